@@ -1,0 +1,112 @@
+import mujoco
+import numpy as np
+import pytest
+
+from vsim.camera import Camera
+from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_x, se3_exp
+from vsim.sim.plant import Plant
+from vsim.sim.scene import BodyParams, Scene
+from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid
+
+CAMERA = Camera.from_focal_mm(640, 480, 8.0, (0.011, 0.01), (320.0, 240.0))
+ALL_TARGETS = [MarkedSphere(), PolyhedronFace(), TruncatedPyramid(), PointCloud()]
+
+
+def random_pose(rng):
+    axis = rng.normal(size=3)
+    return Pose(axis_angle_to_matrix(axis, rng.uniform(0, np.pi)), rng.normal(size=3) + [0, 0, 2])
+
+
+@pytest.mark.parametrize("target", ALL_TARGETS, ids=lambda t: t.kind)
+def test_place_camera_then_read_pose_back(target):
+    scene = Scene(target, CAMERA)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        H = random_pose(rng)
+        scene.set_target_in_camera(H)
+        back = scene.target_in_camera()
+        assert np.allclose(back.R, H.R, atol=1e-9)
+        assert np.allclose(back.d, H.d, atol=1e-9)
+
+
+def test_twist_read_back_is_in_body_frame():
+    scene = Scene(PolyhedronFace(), CAMERA)
+    scene.set_target_in_camera(random_pose(np.random.default_rng(1)))
+    twist = np.array([0.1, -0.2, 0.3, 0.5, -0.4, 0.2])
+    scene.set_camera_twist(twist)
+    assert np.allclose(scene.camera_twist(), twist)
+
+
+def test_constant_wrench_matches_newton_euler():
+    body = BodyParams(mass=2.0, inertia=(0.02, 0.03, 0.04), linear_damping=0.0, angular_damping=0.0)
+    scene = Scene(PolyhedronFace(), CAMERA, body)
+    start = Pose(rot_x(0.3), [0.1, 0.0, 1.0])
+    scene.reset(start)
+    force = np.array([0.4, -0.2, 0.6])
+    plant = Plant(scene)
+    plant.apply_wrench(np.concatenate([force, np.zeros(3)]), steps=1000)
+    # m a = F: after 1 s from rest, v = F t / m in the (non-rotating) body frame.
+    assert np.allclose(scene.camera_twist()[:3], force / body.mass, atol=1e-6)
+    assert np.allclose(scene.camera_twist()[3:], 0.0, atol=1e-12)
+
+    scene.reset(start)
+    torque = np.array([0.0, 0.0, 0.02])  # about a principal axis: no gyroscopic coupling
+    plant.apply_wrench(np.concatenate([np.zeros(3), torque]), steps=1000)
+    # I alpha = tau: w = tau t / I.
+    assert np.allclose(scene.camera_twist()[3:], torque / np.array(body.inertia), atol=1e-6)
+    assert np.isclose(scene.data.time, 1.0)
+
+
+def test_instantaneous_acceleration_is_wrench_over_mass_and_inertia():
+    body = BodyParams(mass=1.5, inertia=(0.01, 0.02, 0.03), linear_damping=0.0, angular_damping=0.0)
+    scene = Scene(PolyhedronFace(), CAMERA, body)
+    scene.reset(Pose(axis_angle_to_matrix([1, 2, 3], 0.7), [0.0, 0.1, 1.2]))
+    wrench = np.array([0.3, 0.1, -0.2, 0.01, -0.02, 0.005])
+    scene.set_body_wrench(wrench)
+    mujoco.mj_forward(scene.model, scene.data)
+    R = scene.camera_in_world().R
+    linear_acc_body = R.T @ scene.data.qacc[:3]
+    assert np.allclose(linear_acc_body, wrench[:3] / body.mass, atol=1e-9)
+    assert np.allclose(scene.data.qacc[3:], wrench[3:] / np.array(body.inertia), atol=1e-9)
+
+
+@pytest.mark.parametrize("mass,damping", [(1.0, 2.0), (3.0, 1.5)])
+def test_damping_decays_with_time_constant_m_over_b(mass, damping):
+    body = BodyParams(mass=mass, linear_damping=damping)
+    scene = Scene(PolyhedronFace(), CAMERA, body)
+    scene.reset(Pose(np.eye(3), [0, 0, 1.0]))
+    scene.set_camera_twist(np.array([1.0, 0, 0, 0, 0, 0]))
+    tau = mass / damping
+    Plant(scene).apply_wrench(np.zeros(6), steps=int(round(tau / body.dt)))
+    # After one time constant the speed is 1/e of the start, within 1 %.
+    assert abs(scene.camera_twist()[0] - np.exp(-1.0)) / np.exp(-1.0) < 0.01
+
+
+def test_kinematic_mode_follows_constant_twist_exactly():
+    scene = Scene(TruncatedPyramid(), CAMERA)
+    start = Pose(rot_x(0.2), [0.05, -0.1, 1.5])
+    scene.reset(start)
+    camera_start = scene.camera_in_world()
+    twist = np.array([0.1, -0.05, 0.2, 0.3, -0.2, 0.4])
+    plant = Plant(scene, mode="kinematic")
+    for _ in range(10):
+        plant.track_twist(twist, steps=50)
+    expected = camera_start @ se3_exp(twist * 0.5)
+    got = scene.camera_in_world()
+    assert np.allclose(got.R, expected.R, atol=1e-9)
+    assert np.allclose(got.d, expected.d, atol=1e-9)
+    assert np.isclose(scene.time, 0.5)
+
+
+def test_velocity_loop_tracks_a_commanded_twist():
+    scene = Scene(PolyhedronFace(), CAMERA)
+    scene.reset(Pose(np.eye(3), [0, 0, 1.0]))
+    twist = np.array([0.05, -0.02, 0.1, 0.2, -0.1, 0.3])
+    Plant(scene).track_twist(twist, steps=500)
+    assert np.allclose(scene.camera_twist(), twist, atol=1e-4)
+
+
+def test_kinematic_plant_refuses_a_wrench():
+    plant = Plant(Scene(PolyhedronFace(), CAMERA), mode="kinematic")
+    with pytest.raises(ValueError, match="kinematic"):
+        plant.apply_wrench(np.zeros(6))

@@ -1,0 +1,83 @@
+"""The analytic sensor: exact projection of the target's features, with visibility flags.
+
+Fast and exact, it is the ground truth the rendered pipeline is checked against.
+Each feature is seen when it is in front of the camera, projects inside the
+image, and the body itself does not hide it (:meth:`Target.unoccluded`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsim.camera import Camera
+from vsim.math.se3 import Pose
+from vsim.measurement import Measurement
+from vsim.targets import Target
+
+
+@dataclass(frozen=True)
+class FeatureView:
+    """Per-feature ground truth for one pose."""
+
+    pixels: np.ndarray  # (N, 2), projected even when not seen (NaN behind the camera)
+    in_front: np.ndarray  # (N,) depth > 0
+    in_image: np.ndarray  # (N,) projects inside the image
+    unoccluded: np.ndarray  # (N,) not hidden by the body
+    depth: np.ndarray  # (N,) z in the camera frame
+
+    @property
+    def visible(self) -> np.ndarray:
+        return self.in_front & self.in_image & self.unoccluded
+
+
+def view_features(camera: Camera, target: Target, target_in_camera: Pose) -> FeatureView:
+    points = target_in_camera.apply(target.points)
+    depth = points[:, 2]
+    in_front = depth > 1e-9
+    pixels = np.full((len(points), 2), np.nan)
+    pixels[in_front] = camera.project(points[in_front])
+    in_image = np.zeros(len(points), dtype=bool)
+    in_image[in_front] = camera.in_image(pixels[in_front])
+    return FeatureView(pixels, in_front, in_image, target.unoccluded(target_in_camera), depth)
+
+
+def sphere_in_fov(camera: Camera, target_in_camera: Pose, radius: float) -> bool:
+    """True when the whole bounding sphere of the body lies inside the FOV pyramid.
+
+    Tests the sphere's centre against each of the four side planes of the
+    pyramid, at a signed distance of at least ``radius`` inside.
+    """
+    centre = target_in_camera.d
+    corners = camera.pixel_to_ray(
+        np.array([[0, 0], [camera.width, 0], [camera.width, camera.height], [0, camera.height]])
+    )
+    for a, b in zip(corners, np.roll(corners, -1, axis=0)):
+        inward = np.cross(a, b)
+        inward /= np.linalg.norm(inward)
+        if centre @ inward < radius:
+            return False
+    return True
+
+
+@dataclass
+class AnalyticSensor:
+    """Exact pixels of the visible features; missing features are NaN.
+
+    ``provide_pose`` hands the controller the true pose as well (the papers'
+    ideal "virtual sensor"); otherwise pose-based controllers run PnP.
+    """
+
+    camera: Camera
+    target: Target
+    provide_pose: bool = False
+
+    def measure(self, target_in_camera: Pose, time: float = 0.0) -> Measurement:
+        view = view_features(self.camera, self.target, target_in_camera)
+        pixels = np.where(view.visible[:, None], view.pixels, np.nan)
+        return Measurement(
+            time=time,
+            pixels=pixels,
+            visible=view.visible.copy(),
+            target_in_camera=target_in_camera if self.provide_pose else None,
+        )

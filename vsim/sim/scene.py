@@ -1,0 +1,210 @@
+"""MuJoCo scene: the target fixed in the world and a free-floating camera body.
+
+Frames. The world frame is the target's body frame (the target is fixed at the
+origin, eye-in-hand servoing). The camera *body* frame is the OpenCV camera
+frame (x right, y down, z forward), so body wrenches and twists are camera-frame
+quantities. MuJoCo cameras look along their own -z with +y up; the MuJoCo
+camera element sits in the body rotated by pi about x. That rotation
+(:data:`MUJOCO_CAMERA_IN_BODY`) is the one place where the two conventions meet.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from vsim.camera import Camera
+from vsim.math.se3 import Pose, matrix_to_quat, quat_to_matrix
+from vsim.targets import Geom, Target
+
+#: MuJoCo camera frame in the camera body (OpenCV) frame: a rotation by pi about x.
+MUJOCO_CAMERA_IN_BODY = np.array([0.0, 1.0, 0.0, 0.0])
+#: Geom group of the camera body's own shell: hidden when rendering through the camera.
+CAMERA_SHELL_GROUP = 3
+_SENSOR_PIXEL = 1e-5  # metres per pixel of the virtual sensor; only ratios matter
+
+CAMERA_BODY = "camera"
+CAMERA_NAME = "eye"
+OVERVIEW_CAMERA = "overview"
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    """Mass properties and damping of the free-floating camera body."""
+
+    mass: float = 1.0
+    inertia: tuple[float, float, float] = (0.01, 0.01, 0.01)
+    linear_damping: float = 2.0
+    angular_damping: float = 0.02
+    dt: float = 0.001
+    gravity: bool = False
+
+
+def _quat_from_z(axis: np.ndarray) -> np.ndarray:
+    """A quaternion whose rotation takes e3 to ``axis``."""
+    axis = np.asarray(axis, dtype=float)
+    axis = axis / np.linalg.norm(axis)
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, axis)
+    c = float(z @ axis)
+    if np.linalg.norm(v) < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
+    q = np.array([1.0 + c, *v])
+    return q / np.linalg.norm(q)
+
+
+def set_intrinsics(mj_camera, camera: Camera) -> None:
+    """Give a MuJoCo camera element the intrinsics K of ``camera`` (not only fovy).
+
+    MuJoCo's principal offset is measured from the sensor centre with the
+    opposite sign of OpenCV's (cx, cy), and MuJoCo pixel centres sit at half
+    integers; both are checked by rendering in the tests.
+    """
+    if abs(camera.skew) > 0:
+        raise ValueError("camera.skew: MuJoCo cameras cannot render skewed pixels; use 0")
+    px = _SENSOR_PIXEL
+    mj_camera.resolution = [camera.width, camera.height]
+    mj_camera.sensor_size = [camera.width * px, camera.height * px]
+    mj_camera.focal_length = [camera.fx * px, camera.fy * px]
+    mj_camera.principal_length = [
+        -(camera.cx + 0.5 - camera.width / 2.0) * px,
+        -(camera.cy + 0.5 - camera.height / 2.0) * px,
+    ]
+
+
+def _add_geom(body, geom: Geom, spec: mujoco.MjSpec, index: int) -> None:
+    kinds = {
+        "box": mujoco.mjtGeom.mjGEOM_BOX,
+        "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+        "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+        "mesh": mujoco.mjtGeom.mjGEOM_MESH,
+    }
+    kwargs = dict(
+        type=kinds[geom.kind],
+        pos=list(geom.pos),
+        quat=list(_quat_from_z(geom.normal)),
+        rgba=list(geom.rgba),
+        contype=0,
+        conaffinity=0,
+    )
+    if geom.kind == "mesh":
+        mesh = spec.add_mesh(name=f"target_mesh_{index}")
+        mesh.uservert = np.asarray(geom.vertices, dtype=float).ravel().tolist()
+        kwargs["meshname"] = mesh.name
+    else:
+        kwargs["size"] = list(geom.size) + [0.0] * (3 - len(geom.size))
+    if geom.marker is not None:
+        material = spec.add_material(name=f"marker_{geom.marker}", rgba=list(geom.rgba), emission=1.0)
+        material.specular = 0.0
+        material.shininess = 0.0
+        kwargs["material"] = material.name
+        kwargs["name"] = f"marker_{geom.marker}"
+    body.add_geom(**kwargs)
+
+
+def build_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) -> mujoco.MjSpec:
+    """The MJCF scene as an :class:`mujoco.MjSpec` (compile it, or save it with ``to_xml``)."""
+    spec = mujoco.MjSpec()
+    spec.modelname = f"vsim_{target.kind}"
+    spec.option.timestep = body.dt
+    spec.option.gravity = [0.0, 0.0, -9.81] if body.gravity else [0.0, 0.0, 0.0]
+    spec.visual.headlight.ambient = [0.45, 0.45, 0.45]
+    spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
+    spec.visual.global_.offwidth = max(camera.width, 640)
+    spec.visual.global_.offheight = max(camera.height, 480)
+    spec.stat.extent = 2.0
+    spec.stat.center = [0.0, 0.0, 0.0]
+
+    target_body = spec.worldbody.add_body(name="target")
+    for index, geom in enumerate(target.geoms()):
+        _add_geom(target_body, geom, spec, index)
+    spec.worldbody.add_light(
+        name="key", pos=[0.0, 0.0, -3.0], dir=[0.0, 0.0, 1.0], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+    )
+    spec.worldbody.add_camera(
+        name=OVERVIEW_CAMERA, pos=[2.2, -1.6, -2.4], mode=mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY,
+        targetbody="target", fovy=50.0,
+    )
+
+    cam_body = spec.worldbody.add_body(
+        name=CAMERA_BODY, mass=body.mass, inertia=list(body.inertia), ipos=[0.0, 0.0, 0.0]
+    )
+    cam_body.add_freejoint(name="camera_free")
+    shell = 0.03
+    cam_body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=[shell, shell, shell], pos=[0, 0, -shell],
+        rgba=[0.2, 0.2, 0.25, 1.0], group=CAMERA_SHELL_GROUP, contype=0, conaffinity=0, mass=0.0,
+    )
+    cam_body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.6 * shell, 0.5 * shell, 0], pos=[0, 0, 0.5 * shell],
+        rgba=[0.1, 0.1, 0.1, 1.0], group=CAMERA_SHELL_GROUP, contype=0, conaffinity=0, mass=0.0,
+    )
+    eye = cam_body.add_camera(name=CAMERA_NAME, quat=list(MUJOCO_CAMERA_IN_BODY))
+    set_intrinsics(eye, camera)
+    return spec
+
+
+class Scene:
+    """A compiled scene with its state, and the pose <-> state conversions."""
+
+    def __init__(self, target: Target, camera: Camera, body: BodyParams = BodyParams()):
+        self.target = target
+        self.camera = camera
+        self.body = body
+        self.spec = build_spec(target, camera, body)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.camera_body_id = self.model.body(CAMERA_BODY).id
+        joint = self.model.joint("camera_free")
+        self._qpos = int(joint.qposadr[0])
+        self._qvel = int(joint.dofadr[0])
+        self.model.dof_damping[self._qvel : self._qvel + 3] = body.linear_damping
+        self.model.dof_damping[self._qvel + 3 : self._qvel + 6] = body.angular_damping
+        self.target_in_world = Pose.identity()
+        mujoco.mj_forward(self.model, self.data)
+
+    # -- pose -----------------------------------------------------------------
+    def camera_in_world(self) -> Pose:
+        q = self.data.qpos[self._qpos : self._qpos + 7]
+        return Pose(quat_to_matrix(q[3:]), q[:3])
+
+    def set_camera_in_world(self, camera_in_world: Pose) -> None:
+        self.data.qpos[self._qpos : self._qpos + 3] = camera_in_world.d
+        self.data.qpos[self._qpos + 3 : self._qpos + 7] = matrix_to_quat(camera_in_world.R)
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def target_in_camera(self) -> Pose:
+        """H = (R, d): the target frame in the camera frame, read from the state."""
+        return self.camera_in_world().inverse() @ self.target_in_world
+
+    def set_target_in_camera(self, target_in_camera: Pose) -> None:
+        """Place the camera so that the target-in-camera pose equals H."""
+        self.set_camera_in_world(self.target_in_world @ target_in_camera.inverse())
+
+    # -- velocity -------------------------------------------------------------
+    def camera_twist(self) -> np.ndarray:
+        """The camera body's twist (v, w) in its own frame."""
+        R = self.camera_in_world().R
+        qvel = self.data.qvel[self._qvel : self._qvel + 6]
+        return np.concatenate([R.T @ qvel[:3], qvel[3:]])
+
+    def set_camera_twist(self, twist: np.ndarray) -> None:
+        R = self.camera_in_world().R
+        self.data.qvel[self._qvel : self._qvel + 3] = R @ twist[:3]
+        self.data.qvel[self._qvel + 3 : self._qvel + 6] = twist[3:]
+
+    def set_body_wrench(self, wrench: np.ndarray) -> None:
+        """Apply (force, torque), given in the camera frame, at the body origin (its COM)."""
+        R = self.camera_in_world().R
+        self.data.xfrc_applied[self.camera_body_id, :3] = R @ wrench[:3]
+        self.data.xfrc_applied[self.camera_body_id, 3:] = R @ wrench[3:]
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def reset(self, target_in_camera: Pose) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.set_target_in_camera(target_in_camera)
+        mujoco.mj_forward(self.model, self.data)

@@ -1,0 +1,361 @@
+"""The four targets: feature points in the body frame, bounding radius, self-occlusion, looks.
+
+Each target knows its feature points ``points`` (N, 3) in its own body frame, a
+label and a distinct marker colour per feature, the radius ``rho`` of a sphere
+about the body origin that contains every feature, which features a camera can
+see without the body itself in the way (:meth:`Target.unoccluded`), and the
+primitives that draw it (:meth:`Target.geoms`, turned into MuJoCo geometry by
+``vsim.sim.scene``). Lengths are in metres.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vsim.math.se3 import Pose
+
+#: Marker colours (RGB, 0-255): saturated hues a colour detector tells apart.
+MARKER_COLOURS = np.array(
+    [
+        [255, 0, 0],
+        [0, 255, 0],
+        [0, 0, 255],
+        [255, 255, 0],
+        [255, 0, 255],
+        [0, 255, 255],
+        [255, 128, 0],
+        [128, 0, 255],
+    ],
+    dtype=np.uint8,
+)
+BODY_RGBA = (0.55, 0.55, 0.6, 1.0)
+
+
+@dataclass(frozen=True)
+class Geom:
+    """A drawing primitive in the target's body frame (MuJoCo sizes and conventions).
+
+    ``kind`` is 'box', 'sphere', 'cylinder' or 'mesh'; ``normal`` orients a
+    cylinder's axis; ``vertices`` is for meshes; ``marker`` is the feature index
+    a marker draws (emissive, flat colour) or None for the body.
+    """
+
+    kind: str
+    size: tuple[float, ...]
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    rgba: tuple[float, float, float, float] = BODY_RGBA
+    vertices: np.ndarray | None = None
+    marker: int | None = None
+
+
+class Target(ABC):
+    kind: str
+    description: str
+
+    @property
+    @abstractmethod
+    def points(self) -> np.ndarray:
+        """Feature points (N, 3) in the body frame."""
+
+    @property
+    def num_features(self) -> int:
+        return len(self.points)
+
+    @property
+    def labels(self) -> list[str]:
+        return [f"p{i}" for i in range(self.num_features)]
+
+    @property
+    def colours(self) -> np.ndarray:
+        return MARKER_COLOURS[: self.num_features]
+
+    @property
+    def rho(self) -> float:
+        """Radius of a sphere about the body origin containing every feature."""
+        return float(np.max(np.linalg.norm(self.points, axis=1)))
+
+    @property
+    def marker_radius(self) -> float:
+        return 0.006
+
+    @abstractmethod
+    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
+        """(N,) True where the body itself does not hide the feature from the camera pinhole."""
+
+    @abstractmethod
+    def geoms(self) -> list[Geom]:
+        """Body and marker primitives in the body frame."""
+
+    @abstractmethod
+    def scaled(self, factor: float) -> "Target":
+        """The same target with every length scaled (for a controller's wrong size estimate)."""
+
+    def _markers_on_face(self, normal: np.ndarray, thickness: float = 0.001) -> list[Geom]:
+        return [
+            Geom(
+                "cylinder",
+                (self.marker_radius, thickness),
+                tuple(p + normal * thickness),
+                tuple(normal),
+                rgba=(*(c / 255.0), 1.0),
+                marker=i,
+            )
+            for i, (p, c) in enumerate(zip(self.points, self.colours))
+        ]
+
+
+def _facing(points_in_camera: np.ndarray, normals_in_camera: np.ndarray) -> np.ndarray:
+    """True where the outward normal at a surface point faces the pinhole at the origin."""
+    return np.einsum("ij,ij->i", -points_in_camera, normals_in_camera) > 0.0
+
+
+@dataclass(frozen=True)
+class MarkedSphere(Target):
+    """Paper 001 Sec. II: sphere of radius rho, mark b = -rho e3, arrow a = e2 at b.
+
+    The arrow is drawn as a second mark on the sphere, ``arrow_angle`` radians
+    from b towards +e2 along the great circle.
+    """
+
+    radius: float = 0.1
+    arrow_angle: float = 0.35
+    kind: str = field(default="marked_sphere", init=False)
+    description: str = field(
+        default="sphere of radius rho with a mark at -rho e3 and an arrow along e2 (paper 001)",
+        init=False,
+    )
+
+    @property
+    def points(self) -> np.ndarray:
+        a = self.arrow_angle
+        return self.radius * np.array([[0.0, 0.0, -1.0], [0.0, np.sin(a), -np.cos(a)]])
+
+    @property
+    def labels(self) -> list[str]:
+        return ["mark", "arrow"]
+
+    @property
+    def marker_radius(self) -> float:
+        return 0.12 * self.radius
+
+    @property
+    def rho(self) -> float:
+        return self.radius
+
+    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
+        """Horizon test: the outward normal at the mark faces the camera."""
+        p = target_in_camera.apply(self.points)
+        normals = (p - target_in_camera.d) / self.radius
+        return _facing(p, normals)
+
+    def geoms(self) -> list[Geom]:
+        body = Geom("sphere", (self.radius,), rgba=(0.85, 0.85, 0.85, 1.0))
+        markers = [
+            Geom(
+                "cylinder",
+                (self.marker_radius, 0.002 * self.radius),
+                tuple(p),
+                tuple(p / self.radius),
+                rgba=(*(c / 255.0), 1.0),
+                marker=i,
+            )
+            for i, (p, c) in enumerate(zip(self.points, self.colours))
+        ]
+        return [body, *markers]
+
+    def scaled(self, factor: float) -> "MarkedSphere":
+        return MarkedSphere(radius=self.radius * factor, arrow_angle=self.arrow_angle)
+
+
+@dataclass(frozen=True)
+class PolyhedronFace(Target):
+    """Paper 000: N >= 4 coplanar features on one face of a box, body z-axis into the body.
+
+    The features lie on a circle of radius ``feature_radius`` in the face z = 0,
+    the first at +x (for N = 4, the corners of a square of half-diagonal
+    ``feature_radius`` rotated 45 deg). The box is ``2 half_x`` by ``2 half_y``
+    and ``depth`` deep, behind the face (z > 0).
+    """
+
+    feature_radius: float = 0.1
+    num_points: int = 4
+    half_x: float = 0.12
+    half_y: float = 0.12
+    depth: float = 0.1
+    kind: str = field(default="polyhedron_face", init=False)
+    description: str = field(
+        default="coplanar features on one face of a box, z into the body (paper 000)", init=False
+    )
+
+    def __post_init__(self) -> None:
+        if self.num_points < 4:
+            raise ValueError("polyhedron_face needs num_points >= 4")
+
+    @property
+    def points(self) -> np.ndarray:
+        angles = np.pi / 4 + 2 * np.pi * np.arange(self.num_points) / self.num_points
+        r = self.feature_radius
+        return np.column_stack([r * np.cos(angles), r * np.sin(angles), np.zeros(self.num_points)])
+
+    @property
+    def face_normal(self) -> np.ndarray:
+        """Outward normal of the feature face, in the body frame."""
+        return np.array([0.0, 0.0, -1.0])
+
+    def facing(self, target_in_camera: Pose) -> bool:
+        """Paper 000's facing condition T . r3 > 0 (the face's outside holds the pinhole)."""
+        return bool(target_in_camera.d @ target_in_camera.R[:, 2] > 1e-9)
+
+    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
+        return np.full(self.num_features, self.facing(target_in_camera))
+
+    def geoms(self) -> list[Geom]:
+        body = Geom("box", (self.half_x, self.half_y, self.depth / 2), (0.0, 0.0, self.depth / 2))
+        return [body, *self._markers_on_face(self.face_normal)]
+
+    def scaled(self, factor: float) -> "PolyhedronFace":
+        return PolyhedronFace(
+            self.feature_radius * factor,
+            self.num_points,
+            self.half_x * factor,
+            self.half_y * factor,
+            self.depth * factor,
+        )
+
+
+@dataclass(frozen=True)
+class TruncatedPyramid(Target):
+    """Paper 002 Sec. 4: the 8 vertices of a frustum; frame at the upper face's centroid.
+
+    X1 = (+-a1, +-b1, 0) is the upper (smaller) face, X2 = (+-a2, +-b2, c) the
+    larger one. The paper prints -c for X2, which puts the larger face on the
+    camera side; vsim puts it behind the upper face (z into the body, away from
+    the camera), so the frustum is seen from its small end.
+    """
+
+    a1: float = 0.12
+    b1: float = 0.12
+    a2: float = 0.14
+    b2: float = 0.14
+    c: float = 0.04
+    kind: str = field(default="truncated_pyramid", init=False)
+    description: str = field(
+        default="8 vertices of a truncated pyramid, upper face at z = 0 (paper 002)", init=False
+    )
+
+    def __post_init__(self) -> None:
+        if not (0 < self.a1 < self.a2 and 0 < self.b1 < self.b2 and self.c > 0):
+            raise ValueError("truncated_pyramid needs 0 < a1 < a2, 0 < b1 < b2 and c > 0")
+
+    @property
+    def points(self) -> np.ndarray:
+        signs_x = np.array([1.0, 1.0, -1.0, -1.0])
+        signs_y = np.array([1.0, -1.0, -1.0, 1.0])
+        upper = np.column_stack([self.a1 * signs_x, self.b1 * signs_y, np.zeros(4)])
+        lower = np.column_stack([self.a2 * signs_x, self.b2 * signs_y, np.full(4, self.c)])
+        return np.vstack([upper, lower])
+
+    @property
+    def labels(self) -> list[str]:
+        return [f"x1_{i}" for i in range(4)] + [f"x2_{i}" for i in range(4)]
+
+    def _faces(self) -> list[tuple[np.ndarray, np.ndarray, list[int]]]:
+        """(point on face, outward normal, vertex indices) for the 6 faces."""
+        pts = self.points
+        centroid = pts.mean(axis=0)
+        faces = [[0, 1, 2, 3], [4, 5, 6, 7]] + [[i, (i + 1) % 4, 4 + (i + 1) % 4, 4 + i] for i in range(4)]
+        out = []
+        for idx in faces:
+            a, b, c = pts[idx[0]], pts[idx[1]], pts[idx[2]]
+            n = np.cross(b - a, c - a)
+            n /= np.linalg.norm(n)
+            if n @ (a - centroid) < 0:
+                n = -n
+            out.append((a, n, idx))
+        return out
+
+    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
+        """A vertex of a convex body is seen iff one of its incident faces faces the camera."""
+        visible = np.zeros(8, dtype=bool)
+        for point, normal, idx in self._faces():
+            p_c = target_in_camera.apply(point)
+            n_c = target_in_camera.R @ normal
+            if -p_c @ n_c > 0:
+                visible[idx] = True
+        return visible
+
+    def geoms(self) -> list[Geom]:
+        inset = 0.6 * self.marker_radius
+        centroid = self.points.mean(axis=0)
+        shrunk = centroid + (self.points - centroid) * (1 - inset / np.linalg.norm(self.points - centroid, axis=1))[:, None]
+        body = Geom("mesh", (), vertices=shrunk)
+        markers = [
+            Geom("sphere", (self.marker_radius,), tuple(p), rgba=(*(c / 255.0), 1.0), marker=i)
+            for i, (p, c) in enumerate(zip(self.points, self.colours))
+        ]
+        return [body, *markers]
+
+    def scaled(self, factor: float) -> "TruncatedPyramid":
+        return TruncatedPyramid(*(factor * v for v in (self.a1, self.b1, self.a2, self.b2, self.c)))
+
+
+@dataclass(frozen=True)
+class PointCloud(Target):
+    """Paper 001 eq. (43): six isolated points, scaled by ``scale`` metres.
+
+    P = scale * [[0, 0, -dx, -dx, dx, dx], [-1/2, 1/2, -1, 1, 1, -1], [-dz, -dz, 0, 0, 0, 0]].
+    The points float free (drawn as spheres): nothing occludes them.
+    """
+
+    delta_x: float = 0.5
+    delta_z: float = 0.5
+    scale: float = 0.1
+    kind: str = field(default="point_cloud", init=False)
+    description: str = field(
+        default="six free points of paper 001 eq. (43) with delta_x, delta_z", init=False
+    )
+
+    @property
+    def points(self) -> np.ndarray:
+        dx, dz = self.delta_x, self.delta_z
+        P = np.array(
+            [
+                [0.0, 0.0, -dx, -dx, dx, dx],
+                [-0.5, 0.5, -1.0, 1.0, 1.0, -1.0],
+                [-dz, -dz, 0.0, 0.0, 0.0, 0.0],
+            ]
+        )
+        return self.scale * P.T
+
+    @property
+    def marker_radius(self) -> float:
+        return 0.08 * self.scale
+
+    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
+        return np.ones(self.num_features, dtype=bool)
+
+    def geoms(self) -> list[Geom]:
+        return [
+            Geom("sphere", (self.marker_radius,), tuple(p), rgba=(*(c / 255.0), 1.0), marker=i)
+            for i, (p, c) in enumerate(zip(self.points, self.colours))
+        ]
+
+    def scaled(self, factor: float) -> "PointCloud":
+        return PointCloud(self.delta_x, self.delta_z, self.scale * factor)
+
+
+TARGETS: dict[str, type[Target]] = {
+    "marked_sphere": MarkedSphere,
+    "polyhedron_face": PolyhedronFace,
+    "truncated_pyramid": TruncatedPyramid,
+    "point_cloud": PointCloud,
+}
+
+
+def make_target(kind: str, **params) -> Target:
+    if kind not in TARGETS:
+        raise ValueError(f"target.type: unknown target '{kind}'; accepted: {', '.join(TARGETS)}")
+    return TARGETS[kind](**params)
