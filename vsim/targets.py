@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -262,6 +263,7 @@ class TruncatedPyramid(Target):
     def labels(self) -> list[str]:
         return [f"x1_{i}" for i in range(4)] + [f"x2_{i}" for i in range(4)]
 
+    @cached_property
     def _faces(self) -> list[tuple[np.ndarray, np.ndarray, list[int]]]:
         """(point on face, outward normal, vertex indices) for the 6 faces."""
         pts = self.points
@@ -280,10 +282,10 @@ class TruncatedPyramid(Target):
     def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
         """A vertex of a convex body is seen iff one of its incident faces faces the camera."""
         visible = np.zeros(8, dtype=bool)
-        for point, normal, idx in self._faces():
-            p_c = target_in_camera.apply(point)
-            n_c = target_in_camera.R @ normal
-            if -p_c @ n_c > 0:
+        camera_in_body = -target_in_camera.R.T @ target_in_camera.d
+        for point, normal, idx in self._faces:
+            # The camera (the pinhole) on the outer side of the face plane.
+            if (camera_in_body - point) @ normal > 0:
                 visible[idx] = True
         return visible
 

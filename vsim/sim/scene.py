@@ -116,7 +116,8 @@ def build_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) 
     spec.stat.extent = 2.0
     spec.stat.center = [0.0, 0.0, 0.0]
 
-    target_body = spec.worldbody.add_body(name="target")
+    target_body = spec.worldbody.add_body(name="target", mass=1.0, inertia=[1.0, 1.0, 1.0])
+    target_body.explicitinertial = True  # a static body: its inertia is never used
     for index, geom in enumerate(target.geoms()):
         _add_geom(target_body, geom, spec, index)
     spec.worldbody.add_light(
@@ -130,6 +131,7 @@ def build_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) 
     cam_body = spec.worldbody.add_body(
         name=CAMERA_BODY, mass=body.mass, inertia=list(body.inertia), ipos=[0.0, 0.0, 0.0]
     )
+    cam_body.explicitinertial = True
     cam_body.add_freejoint(name="camera_free")
     shell = 0.03
     cam_body.add_geom(
@@ -196,9 +198,11 @@ class Scene:
 
     def set_body_wrench(self, wrench: np.ndarray) -> None:
         """Apply (force, torque), given in the camera frame, at the body origin (its COM)."""
-        R = self.camera_in_world().R
-        self.data.xfrc_applied[self.camera_body_id, :3] = R @ wrench[:3]
-        self.data.xfrc_applied[self.camera_body_id, 3:] = R @ wrench[3:]
+        quat = self.data.qpos[self._qpos + 3 : self._qpos + 7]
+        applied = self.data.xfrc_applied[self.camera_body_id]
+        wrench = np.asarray(wrench, dtype=float)
+        mujoco.mju_rotVecQuat(applied[:3], wrench[:3], quat)
+        mujoco.mju_rotVecQuat(applied[3:], wrench[3:], quat)
 
     @property
     def time(self) -> float:

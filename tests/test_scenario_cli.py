@@ -1,0 +1,146 @@
+"""Scenario schema, overrides, bundled scenarios, and the CLI's answers to bad input."""
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from vsim.cli import main
+from vsim.run.scenario import ScenarioError, apply_overrides, dump_scenario, load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"
+BUNDLED = sorted((ROOT / "scenarios").glob("**/*.yaml"))
+
+
+def quickstart_data() -> dict:
+    return yaml.safe_load(QUICKSTART.read_text())
+
+
+def test_schema_round_trip():
+    scenario = load_scenario(QUICKSTART)
+    again = parse_scenario(yaml.safe_load(dump_scenario(scenario)))
+    assert again == scenario
+
+
+@pytest.mark.parametrize("path", BUNDLED, ids=lambda p: str(p.relative_to(ROOT)))
+def test_bundled_scenarios_validate(path):
+    from vsim.run.runner import Simulation
+    from vsim.run.sensors import sensor_factory_for
+
+    scenario = load_scenario(path)
+    Simulation(scenario, sensor_factory_for(scenario)).close()
+
+
+def test_set_overrides_parse_values_as_yaml():
+    data = apply_overrides(quickstart_data(), ["controller.type=pbvs", "duration_s=3.5", "sensing.noise_px=2", "camera.principal=[300, 200]"])
+    scenario = parse_scenario(data)
+    assert scenario.controller.type == "pbvs" and scenario.duration_s == 3.5
+    assert scenario.sensing.noise_px == 2.0 and scenario.camera.principal == [300.0, 200.0]
+
+
+def test_rotation_forms_agree():
+    import numpy as np
+
+    from vsim.run.scenario import RotationSpec
+
+    by_axis = RotationSpec(axis=[0, 0, 1], angle_deg=90).matrix()
+    by_quat = RotationSpec(quat_wxyz=[np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]).matrix()
+    by_rpy = RotationSpec(rpy_deg=[0, 0, 90]).matrix()
+    assert np.allclose(by_axis, by_quat) and np.allclose(by_axis, by_rpy)
+
+
+def write_yaml(tmp_path, data) -> Path:
+    path = tmp_path / "scenario.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def edited(change) -> dict:
+    data = quickstart_data()
+    change(data)
+    return data
+
+
+INVALID = {
+    "unknown top-level field": (edited(lambda d: d.update(durration_s=3)), "durration_s: unknown field; accepted:"),
+    "unknown nested field": (edited(lambda d: d["camera"].update(focl_mm=8)), "camera.focl_mm: unknown field; accepted: cx, cy"),
+    "wrong type": (edited(lambda d: d.update(duration_s="long")), "duration_s: Input should be a valid number"),
+    "unknown controller": (edited(lambda d: d["controller"].update(type="magic")), "controller.type: unknown controller 'magic'; accepted:"),
+    "controller does not fit target": (edited(lambda d: d["controller"].update(type="nf_sphere", gains={})), "controller.type: 'nf_sphere' does not fit target 'polyhedron_face'"),
+    "target behind the camera": (
+        edited(lambda d: d["initial"]["target_in_camera"].update(position=[0, 0, -1])),
+        "initial.target_in_camera: the target is not fully visible from this pose",
+    ),
+    "target out of the image": (
+        edited(lambda d: d["goal"]["target_in_camera"].update(position=[2, 0, 1])),
+        "goal.target_in_camera: the target is not fully visible",
+    ),
+    "unknown target type": (edited(lambda d: d.update(target={"type": "cube"})), "target: unknown target type; accepted: marked_sphere"),
+    "two rotation forms": (
+        edited(lambda d: d["initial"]["target_in_camera"].update(rotation={"axis": [0, 0, 1], "angle_deg": 3, "rpy_deg": [0, 0, 0]})),
+        "initial.target_in_camera.rotation: give exactly one of axis + angle_deg, quat_wxyz, rpy_deg",
+    ),
+    "unknown gain": (edited(lambda d: d["controller"].update(gains={"lamda": 1})), "controller.gains.lamda: unknown gain for 'ibvs'; accepted:"),
+    "negative mass": (edited(lambda d: d["dynamics"].update(mass=-1)), "dynamics.mass: Input should be greater than 0"),
+    "wrong sensing mode": (edited(lambda d: d["sensing"].update(mode="lidar")), "sensing.mode: Input should be 'analytic' or 'rendered'"),
+    "top level is a list": ([1, 2, 3], "must hold a mapping of fields at the top level"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(INVALID), ids=str)
+def test_invalid_scenarios_exit_2_with_one_clear_line(case, tmp_path, capsys):
+    data, expected = INVALID[case]
+    metrics = tmp_path / "m.json"
+    status = main(["run", str(write_yaml(tmp_path, data)), "--metrics", str(metrics), "--quiet"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1 and err.startswith("error: "), err
+    assert expected in err, err
+    assert not metrics.exists()
+
+
+@pytest.mark.parametrize(
+    "argv,expected",
+    [
+        (["run", "missing.yaml"], "scenario: file not found: missing.yaml"),
+        (["run", str(QUICKSTART), "--metrics", "/nonexistent-dir/m.json"], "--metrics /nonexistent-dir/m.json: directory /nonexistent-dir does not exist"),
+        (["run", str(QUICKSTART), "--video", "out.avi"], "--video out.avi: only .mp4 files are written"),
+        (["run", str(QUICKSTART), "--set", "duration_s"], "--set duration_s: expected KEY=VALUE"),
+        (["run", str(QUICKSTART), "--set", "controller.type=magic"], "controller.type: unknown controller 'magic'"),
+        (["run", str(QUICKSTART), "--bogus"], "unrecognized arguments: --bogus"),
+        (["sweep", str(QUICKSTART), "--trials", "0", "--out", "x"], "--trials 0: must be at least 1"),
+        (["frobnicate"], "invalid choice: 'frobnicate'"),
+    ],
+)
+def test_bad_command_lines_exit_2_with_one_clear_line(argv, expected, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    status = main(argv)
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1 and err.startswith("error: "), err
+    assert expected in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_invalid_yaml_syntax(tmp_path, capsys):
+    path = tmp_path / "bad.yaml"
+    path.write_text("name: [unclosed\n")
+    assert main(["run", str(path)]) == 2
+    assert "is not valid YAML (line" in capsys.readouterr().err
+
+
+def test_list_names_targets_controllers_and_scenarios(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("marked_sphere", "polyhedron_face", "truncated_pyramid", "point_cloud", "ibvs", "scenarios/quickstart.yaml"):
+        assert name in out
+
+
+def test_run_writes_metrics_of_a_known_run(tmp_path):
+    metrics_path = tmp_path / "m.json"
+    assert main(["run", str(QUICKSTART), "--metrics", str(metrics_path), "--quiet"]) == 0
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["converged"] and metrics["termination"] == "converged"
+    assert metrics["final_position_error_m"] < 1e-3 and metrics["final_rotation_error_deg"] < 0.1
+    assert metrics["min_fov_margin_px"] > 0 and not metrics["features_lost"]
+    assert metrics["steps"] > 10 and 0 < metrics["time_to_converge_s"] < 10

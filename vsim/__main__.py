@@ -1,0 +1,5 @@
+import sys
+
+from vsim.cli import main
+
+sys.exit(main())
