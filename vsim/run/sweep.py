@@ -82,7 +82,9 @@ def run_sweep(scenario_path, overrides, trials: int, workers: int | None, seed: 
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    done = {t["trial"]: t for t in load_trials(out) if t.get("trial", -1) < trials}
+    finished = load_trials(out)
+    _rewrite_trials(out / TRIALS_FILE, finished)  # drop a line an interruption cut short
+    done = {t["trial"]: t for t in finished if t.get("trial", -1) < trials}
     todo = [i for i in range(trials) if i not in done]
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=trials, initial=len(done), disable=not progress, desc="trials")
@@ -103,6 +105,14 @@ def run_sweep(scenario_path, overrides, trials: int, workers: int | None, seed: 
     temporary.write_text(json.dumps(summary, indent=2) + "\n")
     temporary.replace(out / SUMMARY_FILE)
     return summary
+
+
+def _rewrite_trials(path: Path, finished: list[dict]) -> None:
+    if not path.exists():
+        return
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text("".join(json.dumps(trial) + "\n" for trial in finished))
+    temporary.replace(path)
 
 
 def _store(sink, done: dict, record: dict, bar) -> None:
