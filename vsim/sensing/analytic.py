@@ -12,8 +12,9 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose
-from vsim.measurement import Measurement
-from vsim.targets import Target
+from vsim.math.sphere_map import camera_map, visibility
+from vsim.measurement import Measurement, SphereFeatures
+from vsim.targets import MarkedSphere, Target
 
 
 @dataclass(frozen=True)
@@ -80,4 +81,13 @@ class AnalyticSensor:
             pixels=pixels,
             visible=view.visible.copy(),
             target_in_camera=target_in_camera if self.provide_pose else None,
+            sphere=self._sphere_features(target_in_camera, view.visible),
         )
+
+    def _sphere_features(self, target_in_camera: Pose, visible: np.ndarray) -> SphereFeatures | None:
+        """Paper 001's exact y = c(H) of a marked sphere whose mark and arrow are both seen."""
+        if not isinstance(self.target, MarkedSphere) or not visible.all():
+            return None
+        if visibility(target_in_camera, self.target.radius) <= 0.0:
+            return None
+        return SphereFeatures(*camera_map(target_in_camera, self.target.radius))
