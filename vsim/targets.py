@@ -73,7 +73,7 @@ class Target(ABC):
     def colours(self) -> np.ndarray:
         return MARKER_COLOURS[: self.num_features]
 
-    @property
+    @cached_property
     def rho(self) -> float:
         """Radius of a sphere about the body origin containing every feature."""
         return float(np.max(np.linalg.norm(self.points, axis=1)))
@@ -108,6 +108,11 @@ class Target(ABC):
         ]
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
 def _facing(points_in_camera: np.ndarray, normals_in_camera: np.ndarray) -> np.ndarray:
     """True where the outward normal at a surface point faces the pinhole at the origin."""
     return np.einsum("ij,ij->i", -points_in_camera, normals_in_camera) > 0.0
@@ -129,10 +134,10 @@ class MarkedSphere(Target):
         init=False,
     )
 
-    @property
+    @cached_property
     def points(self) -> np.ndarray:
         a = self.arrow_angle
-        return self.radius * np.array([[0.0, 0.0, -1.0], [0.0, np.sin(a), -np.cos(a)]])
+        return _read_only(self.radius * np.array([[0.0, 0.0, -1.0], [0.0, np.sin(a), -np.cos(a)]]))
 
     @property
     def labels(self) -> list[str]:
@@ -195,11 +200,11 @@ class PolyhedronFace(Target):
         if self.num_points < 4:
             raise ValueError("polyhedron_face needs num_points >= 4")
 
-    @property
+    @cached_property
     def points(self) -> np.ndarray:
         angles = np.pi / 4 + 2 * np.pi * np.arange(self.num_points) / self.num_points
         r = self.feature_radius
-        return np.column_stack([r * np.cos(angles), r * np.sin(angles), np.zeros(self.num_points)])
+        return _read_only(np.column_stack([r * np.cos(angles), r * np.sin(angles), np.zeros(self.num_points)]))
 
     @property
     def face_normal(self) -> np.ndarray:
@@ -251,13 +256,13 @@ class TruncatedPyramid(Target):
         if not (0 < self.a1 < self.a2 and 0 < self.b1 < self.b2 and self.c > 0):
             raise ValueError("truncated_pyramid needs 0 < a1 < a2, 0 < b1 < b2 and c > 0")
 
-    @property
+    @cached_property
     def points(self) -> np.ndarray:
         signs_x = np.array([1.0, 1.0, -1.0, -1.0])
         signs_y = np.array([1.0, -1.0, -1.0, 1.0])
         upper = np.column_stack([self.a1 * signs_x, self.b1 * signs_y, np.zeros(4)])
         lower = np.column_stack([self.a2 * signs_x, self.b2 * signs_y, np.full(4, self.c)])
-        return np.vstack([upper, lower])
+        return _read_only(np.vstack([upper, lower]))
 
     @property
     def labels(self) -> list[str]:
@@ -320,7 +325,7 @@ class PointCloud(Target):
         default="six free points of paper 001 eq. (43) with delta_x, delta_z", init=False
     )
 
-    @property
+    @cached_property
     def points(self) -> np.ndarray:
         dx, dz = self.delta_x, self.delta_z
         P = np.array(
@@ -330,7 +335,7 @@ class PointCloud(Target):
                 [-dz, -dz, 0.0, 0.0, 0.0, 0.0],
             ]
         )
-        return self.scale * P.T
+        return _read_only(self.scale * P.T)
 
     @property
     def marker_radius(self) -> float:

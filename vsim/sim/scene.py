@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.math.se3 import Pose, matrix_to_quat, quat_to_matrix
+from vsim.math.se3 import Pose, matrix_to_quat
 from vsim.targets import Geom, Target
 
 #: MuJoCo camera frame in the camera body (OpenCV) frame: a rotation by pi about x.
@@ -169,7 +169,9 @@ class Scene:
     # -- pose -----------------------------------------------------------------
     def camera_in_world(self) -> Pose:
         q = self.data.qpos[self._qpos : self._qpos + 7]
-        return Pose(quat_to_matrix(q[3:]), q[:3])
+        rotation = np.empty(9)
+        mujoco.mju_quat2Mat(rotation, q[3:])
+        return Pose(rotation, q[:3])
 
     def set_camera_in_world(self, camera_in_world: Pose) -> None:
         self.data.qpos[self._qpos : self._qpos + 3] = camera_in_world.d
@@ -187,9 +189,13 @@ class Scene:
     # -- velocity -------------------------------------------------------------
     def camera_twist(self) -> np.ndarray:
         """The camera body's twist (v, w) in its own frame."""
-        R = self.camera_in_world().R
         qvel = self.data.qvel[self._qvel : self._qvel + 6]
-        return np.concatenate([R.T @ qvel[:3], qvel[3:]])
+        twist = np.empty(6)
+        inverse = np.empty(4)
+        mujoco.mju_negQuat(inverse, self.data.qpos[self._qpos + 3 : self._qpos + 7])
+        mujoco.mju_rotVecQuat(twist[:3], qvel[:3], inverse)
+        twist[3:] = qvel[3:]
+        return twist
 
     def set_camera_twist(self, twist: np.ndarray) -> None:
         R = self.camera_in_world().R
