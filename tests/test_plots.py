@@ -1,0 +1,117 @@
+"""Run and sweep figures: non-empty PNGs, and the numbers they show agree with the run's metrics."""
+import math
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+from vsim.controllers.base import Command, Controller, register
+from vsim.run.plots import (
+    RUN_PLOTS,
+    convergence_times,
+    goal_pixels,
+    plot_controller_internals,
+    pose_errors,
+    termination_counts,
+    write_run_plots,
+    write_sweep_plots,
+)
+from vsim.run.runner import Simulation, run_simulation
+from vsim.run.scenario import parse_scenario
+
+
+@register
+class PlotsTestTwist(Controller):
+    """Test-only: a constant camera twist, reporting two internals unless told to report none."""
+
+    name = "test_plots_constant_twist"
+    description = "constant twist (tests only)"
+    targets = ("polyhedron_face",)
+    default_gains = {"report": 1.0}
+
+    def step(self, measurement, camera_twist):
+        info = {"nf": 1.0 / (1.0 + measurement.time), "stage": float(measurement.time > 0.5)} if self.gains["report"] else {}
+        return Command("twist", np.array([0.03, -0.02, 0.1, 0.05, 0.0, 0.3]), info)
+
+
+def run(report: float = 1.0):
+    scenario = parse_scenario({
+        "name": "plots_test",
+        "target": {"type": "polyhedron_face"},
+        "controller": {"type": "test_plots_constant_twist", "gains": {"report": report}},
+        "initial": {"target_in_camera": {"position": [0.05, 0.02, 1.0], "rotation": {"axis": [0, 0, 1], "angle_deg": 20}}},
+        "goal": {"target_in_camera": {"position": [0.0, 0.0, 0.8], "rotation": {"axis": [1, 0, 0], "angle_deg": 10}}},
+        "dynamics": {"mode": "kinematic"},
+        "duration_s": 1.0,
+    })
+    sim = Simulation(scenario)
+    return sim, run_simulation(sim)
+
+
+@pytest.fixture(scope="module")
+def simulated():
+    return run()
+
+
+def assert_is_a_figure_png(path):
+    assert path.is_file() and path.stat().st_size > 5000
+    image = imageio.imread(path)
+    assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 200
+    assert image[..., :3].std() > 5  # something is drawn
+
+
+def test_run_plots_are_written_as_pngs(simulated, tmp_path):
+    _, result = simulated
+    paths = write_run_plots(result, tmp_path / "plots")
+    assert [path.stem for path in paths] == list(RUN_PLOTS)
+    for path in paths:
+        assert_is_a_figure_png(path)
+
+
+def test_internals_figure_is_left_out_when_the_controller_reports_none(simulated):
+    _, result = simulated
+    assert plot_controller_internals(result) is not None
+    _, quiet = run(report=0.0)
+    assert plot_controller_internals(quiet) is None
+
+
+def test_goal_marks_are_the_goal_measurement(simulated):
+    sim, result = simulated
+    np.testing.assert_allclose(goal_pixels(result), sim.controller.goal.pixels, atol=1e-9)
+
+
+def test_plotted_pose_errors_agree_with_the_metrics(simulated):
+    _, result = simulated
+    errors = pose_errors(result)
+    assert errors["position_norm"][-1] == pytest.approx(result.metrics.final_position_error_m, rel=1e-9)
+    assert errors["rotation_norm"][-1] == pytest.approx(result.metrics.final_rotation_error_deg, rel=1e-6)
+    assert errors["rotation_norm"][0] == pytest.approx(math.degrees(np.arccos((np.trace(
+        result.initial_pose.R @ result.goal_pose.R.T) - 1) / 2)), rel=1e-6)
+
+
+SWEEP = [
+    {"trial": 0, "metrics": {"termination": "converged", "time_to_converge_s": 2.5}},
+    {"trial": 1, "metrics": {"termination": "converged", "time_to_converge_s": 3.5}},
+    {"trial": 2, "metrics": {"termination": "features_lost", "time_to_converge_s": None}},
+    {"trial": 3, "metrics": {"termination": "time_limit", "time_to_converge_s": None}},
+    {"trial": 4, "metrics": {"termination": "converged", "time_to_converge_s": 1.0}},
+]
+
+
+def test_sweep_plots_are_written_as_pngs(tmp_path):
+    paths = write_sweep_plots(SWEEP, tmp_path)
+    assert [path.stem for path in paths] == ["terminations", "convergence_times"]
+    for path in paths:
+        assert_is_a_figure_png(path)
+    with pytest.raises(ValueError):
+        write_sweep_plots([], tmp_path)
+
+
+def test_sweep_tables_count_terminations_and_converged_times():
+    counts = termination_counts(SWEEP)
+    assert list(counts)[:3] == ["converged", "time_limit", "features_lost"]
+    assert counts["converged"] == 3 and counts["features_lost"] == 1 and counts["diverged"] == 0
+    assert sum(counts.values()) == len(SWEEP)
+    assert sorted(convergence_times(SWEEP)) == [1.0, 2.5, 3.5]
+    flat = [trial["metrics"] for trial in SWEEP]  # plain metrics dicts work too
+    assert termination_counts(flat) == counts

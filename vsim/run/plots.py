@@ -1,0 +1,294 @@
+"""Figures of servo runs and sweeps, like the papers': image trajectories, errors, twists, internals.
+
+Each ``plot_*`` function takes a run result (or a sweep's trial list) and returns
+a matplotlib :class:`~matplotlib.figure.Figure`; :func:`write_run_plots` and
+:func:`write_sweep_plots` save them all as PNGs. Figures are drawn on the Agg
+canvas directly (no pyplot), so nothing here needs a display, touches the
+process-wide backend or keeps figures alive after they are saved.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from vsim.math.se3 import so3_log
+from vsim.run.metrics import TERMINATIONS
+from vsim.run.runner import RunResult, build_target
+
+_DPI = 120
+_AXIS_LABELS = ("x", "y", "z")
+
+
+def _figure(rows: int = 1, width: float = 7.0, row_height: float = 2.6, sharex: bool = True):
+    figure = Figure(figsize=(width, max(3.0, row_height * rows)), layout="constrained")
+    FigureCanvasAgg(figure)
+    axes = figure.subplots(rows, 1, sharex=sharex, squeeze=False)[:, 0]
+    return figure, axes
+
+
+def _set_title(ax, result: RunResult, what: str) -> None:
+    ax.set_title(f"{what}\n{result.scenario.name}, controller {result.scenario.controller.type}", fontsize=10)
+
+
+def _colours(result: RunResult) -> np.ndarray:
+    return build_target(result.scenario).colours / 255.0
+
+
+def goal_pixels(result: RunResult) -> np.ndarray:
+    """(N, 2) pixels of the features at the goal pose, projected with the true camera."""
+    camera = result.scenario.camera.camera()
+    target = build_target(result.scenario)
+    return camera.project(result.goal_pose.apply(target.points))
+
+
+def pose_errors(result: RunResult) -> dict[str, np.ndarray]:
+    """Per step: position error d - d* (K, 3) m, rotation error log(R R*^T) (K, 3) deg, and their norms."""
+    poses = result.trajectory.arrays()["target_in_camera"]
+    goal = result.goal_pose
+    position = poses[:, :3, 3] - goal.d
+    rotation = np.degrees([so3_log(R @ goal.R.T) for R in poses[:, :3, :3]]).reshape(-1, 3)
+    return {
+        "position": position,
+        "position_norm": np.linalg.norm(position, axis=1),
+        "rotation": rotation,
+        "rotation_norm": np.linalg.norm(rotation, axis=1),
+    }
+
+
+# -- one run --------------------------------------------------------------------------------------
+
+
+def plot_image_trajectories(result: RunResult) -> Figure:
+    """Feature trajectories in the image plane: true (solid), measured (dots), start (o), goal (*), border."""
+    data = result.trajectory.arrays()
+    camera = result.scenario.camera.camera()
+    figure = Figure(figsize=(7.0, 7.0 * camera.height / camera.width + 0.8), layout="constrained")
+    FigureCanvasAgg(figure)
+    ax = figure.subplots()
+    ax.add_patch(Rectangle((0, 0), camera.width, camera.height, fill=False, color="0.3", lw=1.5, label="image border"))
+    goal = goal_pixels(result)
+    labels = build_target(result.scenario).labels
+    for index, colour in enumerate(_colours(result)):
+        true = data["true_pixels"][:, index]
+        measured = data["measured_pixels"][:, index]
+        ax.plot(true[:, 0], true[:, 1], "-", color=colour, lw=1.5, label=f"{labels[index]} true")
+        ax.plot(measured[:, 0], measured[:, 1], ".", color=colour, ms=2.5, alpha=0.6)
+        ax.plot(*true[0], "o", mfc="none", mec=colour, ms=9, mew=1.5)
+        ax.plot(*goal[index], "*", color=colour, mec="k", mew=0.5, ms=13)
+    ax.plot([], [], "k.", ms=4, label="measured")
+    ax.plot([], [], "o", mfc="none", mec="k", label="start")
+    ax.plot([], [], "*", color="w", mec="k", ms=11, label="goal")
+    _image_limits(ax, camera, data["true_pixels"], goal)
+    ax.set_aspect("equal")
+    ax.set_xlabel("u (px)")
+    ax.set_ylabel("v (px)")
+    _set_title(ax, result, "image-plane feature trajectories")
+    ax.legend(fontsize=7, loc="upper right", ncols=2, framealpha=0.8)
+    return figure
+
+
+def _image_limits(ax, camera, pixels: np.ndarray, goal: np.ndarray) -> None:
+    """The image plus any excursion of the trajectories beyond it (up to an image size), a small margin; v grows down."""
+    points = np.vstack([pixels.reshape(-1, 2), goal, [[0.0, 0.0], [camera.width, camera.height]]])
+    points = points[np.isfinite(points).all(axis=1)]
+    size = np.array([camera.width, camera.height], dtype=float)
+    low, high = np.maximum(points.min(axis=0), -size), np.minimum(points.max(axis=0), 2.0 * size)
+    margin = 0.04 * (high - low)
+    ax.set_xlim(low[0] - margin[0], high[0] + margin[0])
+    ax.set_ylim(high[1] + margin[1], low[1] - margin[1])
+
+
+def plot_pose_errors(result: RunResult) -> Figure:
+    """Position error (m) and rotation error (deg) over time, components and norm, with the success tolerances."""
+    time = result.trajectory.arrays()["time"]
+    errors = pose_errors(result)
+    success = result.scenario.success
+    figure, (position_ax, rotation_ax) = _figure(2)
+    for ax, key, tolerance, unit in (
+        (position_ax, "position", success.position_tol, "m"),
+        (rotation_ax, "rotation", success.rotation_tol_deg, "deg"),
+    ):
+        ax.plot(time, errors[f"{key}_norm"], color="0.15", lw=2.5, alpha=0.5, label="norm")
+        for axis, label in enumerate(_AXIS_LABELS):
+            ax.plot(time, errors[key][:, axis], lw=1.2, label=label)
+        ax.axhline(tolerance, color="0.5", ls="--", lw=1.0, label="tolerance")
+        ax.axhline(0.0, color="0.8", lw=0.8)
+        ax.set_ylabel(f"{key} error ({unit})")
+        ax.legend(fontsize=7, ncols=5, loc="upper right")
+        ax.grid(alpha=0.3)
+    _set_title(position_ax, result, "pose error (target in camera vs goal)")
+    rotation_ax.set_xlabel("time (s)")
+    if result.metrics.time_to_converge_s is not None:
+        for ax in (position_ax, rotation_ax):
+            ax.axvline(result.metrics.time_to_converge_s, color="g", ls=":", lw=1.2)
+    return figure
+
+
+def _plot_six(result: RunResult, key: str, what: str, linear_unit: str, angular_unit: str) -> Figure:
+    data = result.trajectory.arrays()
+    time, values = data["time"], data[key]
+    figure, (linear_ax, angular_ax) = _figure(2)
+    for axis, label in enumerate(_AXIS_LABELS):
+        linear_ax.plot(time, values[:, axis], lw=1.2, label=label)
+        angular_ax.plot(time, values[:, 3 + axis], lw=1.2, label=label)
+    linear_ax.set_ylabel(linear_unit)
+    angular_ax.set_ylabel(angular_unit)
+    angular_ax.set_xlabel("time (s)")
+    _set_title(linear_ax, result, what)
+    for ax in (linear_ax, angular_ax):
+        ax.axhline(0.0, color="0.8", lw=0.8)
+        ax.legend(fontsize=7, ncols=3, loc="upper right")
+        ax.grid(alpha=0.3)
+    return figure
+
+
+def plot_twists(result: RunResult) -> Figure:
+    """The camera body's twist (v, w) in the camera frame over time."""
+    return _plot_six(result, "twist", "camera twist (camera frame)", "v (m/s)", "w (rad/s)")
+
+
+def plot_commands(result: RunResult) -> Figure:
+    """The controller's command over time: linear part (v or force) and angular part (w or torque)."""
+    return _plot_six(
+        result, "command", "controller command (camera frame)", "linear: v (m/s) or f (N)", "angular: w (rad/s) or tau (N m)"
+    )
+
+
+def plot_visibility(result: RunResult) -> Figure:
+    """The smallest distance of any true feature to the image border (px, < 0 outside) and the feature depths."""
+    data = result.trajectory.arrays()
+    time = data["time"]
+    camera = result.scenario.camera.camera()
+    pixels = data["true_pixels"]
+    margins = np.array([camera.border_margin(step) for step in pixels])  # NaN (a gap) where a feature has no image
+    figure, (margin_ax, depth_ax) = _figure(2)
+    margin_ax.plot(time, margins.min(axis=1), "k", lw=1.5, label="min over features")
+    margin_ax.axhline(0.0, color="r", ls="--", lw=1.0, label="image border")
+    margin_ax.set_ylabel("border margin (px)")
+    _set_title(margin_ax, result, "field of view")
+    for index, colour in enumerate(_colours(result)):
+        depth_ax.plot(time, data["depth"][:, index], color=colour, lw=1.2)
+    depth_ax.set_ylabel("feature depth (m)")
+    depth_ax.set_xlabel("time (s)")
+    for ax in (margin_ax, depth_ax):
+        ax.grid(alpha=0.3)
+    margin_ax.legend(fontsize=7, loc="upper right")
+    return figure
+
+
+def plot_controller_internals(result: RunResult) -> Figure | None:
+    """Every key of the controller's info over time (e.g. navigation-function value 'nf', 'stage'); None if it has none."""
+    info = result.trajectory.info
+    if not info:
+        return None
+    time = result.trajectory.arrays()["time"]
+    figure, axes = _figure(len(info), row_height=1.8)
+    for ax, (key, column) in zip(axes, sorted(info.items())):
+        ax.plot(time, column, drawstyle="steps-post", lw=1.3)
+        ax.set_ylabel(key)
+        values = np.asarray(column, dtype=float)
+        if np.all(np.isin(values[np.isfinite(values)], (0.0, 1.0))):  # a flag such as 'valid'
+            ax.set_ylim(-0.15, 1.15)
+            ax.set_yticks([0.0, 1.0])
+        ax.grid(alpha=0.3)
+    _set_title(axes[0], result, "controller internals")
+    axes[-1].set_xlabel("time (s)")
+    return figure
+
+
+RUN_PLOTS = {
+    "image_trajectories": plot_image_trajectories,
+    "pose_errors": plot_pose_errors,
+    "twists": plot_twists,
+    "commands": plot_commands,
+    "visibility": plot_visibility,
+    "controller_internals": plot_controller_internals,
+}
+
+
+def save_figure(figure: Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=_DPI)
+    return path
+
+
+def write_run_plots(result: RunResult, directory: str | Path) -> list[Path]:
+    """Save every run figure as ``<directory>/<name>.png``; returns the paths written."""
+    directory = Path(directory)
+    written = []
+    for name, plot in RUN_PLOTS.items():
+        figure = plot(result)
+        if figure is not None:
+            written.append(save_figure(figure, directory / f"{name}.png"))
+    return written
+
+
+# -- sweeps ---------------------------------------------------------------------------------------
+
+
+def _metrics(trial: dict) -> dict:
+    """A trial's metrics: the 'metrics' entry of a sweep's trial record, or the record itself."""
+    return trial.get("metrics", trial)
+
+
+def termination_counts(trials: list[dict]) -> dict[str, int]:
+    """How many trials ended for each reason, in the order of metrics.TERMINATIONS (then any others)."""
+    reasons = [str(_metrics(trial)["termination"]) for trial in trials]
+    order = list(TERMINATIONS) + sorted(set(reasons) - set(TERMINATIONS))
+    return {reason: reasons.count(reason) for reason in order}
+
+
+def plot_terminations(trials: list[dict]) -> Figure:
+    """A bar per termination reason (converged is success), labelled with count and share."""
+    counts = termination_counts(trials)
+    total = max(len(trials), 1)
+    figure, (ax,) = _figure(1, row_height=3.6)
+    names = list(counts)
+    colours = ["tab:green" if name == "converged" else "tab:red" if name in ("diverged", "error") else "tab:orange" for name in names]
+    bars = ax.bar(names, [counts[name] for name in names], color=colours)
+    for bar, name in zip(bars, names):
+        ax.annotate(f"{counts[name]} ({100.0 * counts[name] / total:.0f}%)", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                    ha="center", va="bottom", fontsize=8)
+    ax.set_ylabel("trials")
+    ax.set_ylim(0, max(counts.values(), default=0) * 1.15 + 1)
+    ax.set_title(f"termination of {len(trials)} trials: {100.0 * counts.get('converged', 0) / total:.0f}% converged")
+    ax.tick_params(axis="x", labelsize=8)
+    return figure
+
+
+def convergence_times(trials: list[dict]) -> np.ndarray:
+    times = [_metrics(trial).get("time_to_converge_s") for trial in trials]
+    return np.array([time for time in times if time is not None and math.isfinite(time)], dtype=float)
+
+
+def plot_convergence_times(trials: list[dict]) -> Figure:
+    """Histogram of the time to converge over the converged trials, with the median."""
+    times = convergence_times(trials)
+    figure, (ax,) = _figure(1, row_height=3.6)
+    if len(times):
+        ax.hist(times, bins=min(30, max(5, int(math.sqrt(len(times))) * 2)), color="tab:blue", edgecolor="white")
+        median = float(np.median(times))
+        ax.axvline(median, color="k", ls="--", lw=1.2, label=f"median {median:.2f} s")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no trial converged", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("time to converge (s)")
+    ax.set_ylabel("trials")
+    ax.set_title(f"convergence time of {len(times)} converged trials (of {len(trials)})")
+    return figure
+
+
+SWEEP_PLOTS = {"terminations": plot_terminations, "convergence_times": plot_convergence_times}
+
+
+def write_sweep_plots(trials: list[dict], directory: str | Path) -> list[Path]:
+    """Save the sweep figures as ``<directory>/<name>.png``; returns the paths written."""
+    if not trials:
+        raise ValueError("write_sweep_plots: no trials to plot")
+    directory = Path(directory)
+    return [save_figure(plot(trials), directory / f"{name}.png") for name, plot in SWEEP_PLOTS.items()]
