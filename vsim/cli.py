@@ -72,6 +72,7 @@ def _print_metrics(name: str, metrics: dict) -> None:
 def cmd_run(args) -> int:
     from vsim.run.runner import Simulation, run_simulation
     from vsim.run.scenario import load_scenario
+    from vsim.run.video import VideoError
 
     metrics_path = _writable_file(args.metrics, "--metrics") if args.metrics else None
     video_path = _writable_file(args.video, "--video") if args.video else None
@@ -87,6 +88,8 @@ def cmd_run(args) -> int:
         observers.append(VideoRecorder(video_path))
     try:
         result = run_simulation(simulation, observers)
+    except VideoError as error:
+        raise CliError(f"--video {args.video}: {error}") from None
     finally:
         simulation.close()
     metrics = result.metrics.to_dict()
@@ -118,10 +121,17 @@ def cmd_sweep(args) -> int:
         raise CliError(f"--workers {args.workers}: must be at least 1")
     out = _writable_dir(args.out, "--out")
     load_scenario(args.scenario, args.set)  # validate before any output exists
+    plots_dir = _writable_dir(args.plots, "--plots") if args.plots else None
     summary = run_sweep(
         args.scenario, args.set, trials=args.trials, workers=args.workers, seed=args.seed, out=out,
         progress=not args.quiet,
     )
+    if plots_dir is not None:
+        from vsim.run.plots import write_sweep_plots
+        from vsim.run.sweep import load_trials
+
+        plots_dir.mkdir(parents=True, exist_ok=True)
+        write_sweep_plots(load_trials(out), plots_dir)
     if not args.quiet:
         print(json.dumps(summary, indent=2))
     return 0
@@ -177,6 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--seed", type=int, default=0, help="trial i uses seed S + i")
     sweep.add_argument("--out", required=True, metavar="DIR")
     sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sweep.add_argument("--plots", metavar="DIR", help="write the success table and convergence-time figures")
     sweep.add_argument("--quiet", action="store_true")
     sweep.set_defaults(func=cmd_sweep)
 

@@ -42,6 +42,7 @@ class Trajectory:
     camera_in_world: list = field(default_factory=list)  # 4x4
     twist: list = field(default_factory=list)  # camera body twist (v, w)
     command: list = field(default_factory=list)  # (6,) as the controller gave it
+    command_kind: list = field(default_factory=list)  # 'twist' or 'wrench', per step
     measured_pixels: list = field(default_factory=list)  # (N, 2), NaN where missing
     true_pixels: list = field(default_factory=list)  # (N, 2), exact projection
     visible: list = field(default_factory=list)  # (N,) truly visible
@@ -63,7 +64,7 @@ class Trajectory:
         out = {
             name: np.asarray(getattr(self, name))
             for name in (
-                "time", "target_in_camera", "camera_in_world", "twist", "command", "measured_pixels",
+                "time", "target_in_camera", "camera_in_world", "twist", "command", "command_kind", "measured_pixels",
                 "true_pixels", "visible", "in_image", "unoccluded", "depth",
             )
         }
@@ -198,6 +199,7 @@ def _record(sim: Simulation, record: Trajectory, measurement: Measurement, twist
     record.camera_in_world.append(scene.camera_in_world().matrix())
     record.twist.append(np.asarray(twist, dtype=float))
     record.command.append(np.asarray(command.value, dtype=float))
+    record.command_kind.append(command.kind)
     record.measured_pixels.append(np.array(measurement.pixels, dtype=float))
     record.true_pixels.append(view.pixels)
     record.visible.append(view.visible)
