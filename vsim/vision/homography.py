@@ -1,0 +1,346 @@
+"""Paper 002's reconstruction (6)-(7): R_e and alpha = z/z* from the homography of the upper face.
+
+The truncated pyramid (vsim.targets.TruncatedPyramid) gives 8 image points per
+view: 0-3 are the upper face X1 (the plane z = 0 of the feature frame {I}, whose
+origin is the face's centroid), 4-7 the larger face X2 at z = +c, behind it.
+
+Homography direction. With ``p_j = R_e p_j* + t`` (``R_e = R R*^T``,
+``t = p - R_e p*``) and the plane ``n^T p_j* = d`` in the *desired* camera frame,
+``p_j = H p_j*`` with ``H = R_e + t n^T / d``; in images ``y_j = (z_j*/z_j) H y_j*``
+(the paper's eq. (6) prints the ratio upside down). So H maps the desired view to
+the current one, ``cv2.findHomography(desired, current)``; the other direction
+decomposes into ``R_e^T``. In pixels ``G = K H K^-1`` with the controller's K.
+
+Scale and sign. The Euclidean ``R_e + t n^T/d`` has middle singular value 1, so H
+is divided by sigma_2; its sign makes the depth ratio positive (points in front
+of both cameras). The origin of {I} lies on the plane, so ``alpha = z/z* = e3^T H y*``
+with y* the desired image of the centroid, and ``alpha y = H y*`` (eq. 7).
+
+Centroid. X1 is a rectangle, so its centroid is where the diagonals x1-x3 and
+x2-x4 cross; perspective keeps incidence, so its image y is where the image
+diagonals cross (Sec. 4).
+
+Choosing among the decompositions. cv2.decomposeHomographyMat returns two
+rotations, each with (t, n) and (-t, -n). The rule, in order:
+
+1. Orientation: of each twin keep the one that puts the desired upper points
+   in front of the plane's camera side, ``sum_j n^T y_j* > 0``.
+2. Consistency with the target model, X2 included (paper Sec. 4 applies the
+   planar reconstruction to the pairs (Y1, X1) and (Y2, X2)): the desired pose
+   (R*, p*) is solved once from the goal image (PnP on the seen points, vsim.vision.pnp);
+   each candidate implies the current pose ``(R_e R*, alpha z* y)``, and the one
+   whose implied pose reprojects the seen model points (both faces) with the
+   smaller RMS error wins, if the two RMS errors differ by more than ``margin_px``.
+3. Continuity: otherwise the rotation nearest (geodesic angle) to the previous
+   choice wins; without a previous choice, the smaller RMS error (or, without
+   a model, the first candidate).
+
+Why not the simpler tests. With 3 px noise the decomposition is ill-conditioned
+near convergence: noise in the perspective row of H turns into a spurious
+``t n^T`` (|t/d| of 0.1-0.5 at the goal) with a normal almost orthogonal to the
+optical axis, while the wrong twin gets a normal close to the true one. "All
+points in front of both cameras" then keeps the wrong rotation in most frames, a
+normal prior likewise, and the image-only X2 test (distance of the X2 points to
+their epipolar lines) decides right in only 50-70% of frames because c = 0.04 m
+gives a few pixels of parallax. Continuity alone follows the wrong branch once
+noise swaps the two where they come close, and the closed loop settles where that
+branch reads R_e = I: with p = p* and R_e about an axis in the feature plane, the
+twin of R_e is exactly I; the Sec. 4 runs ended 15-30 deg off. The model test
+picks right in 80-95% of frames and, when wrong, mostly between candidates a few
+degrees apart; being memoryless, it cannot lock in (tests/test_homography.py).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from vsim.camera import Camera
+from vsim.vision.pnp import estimate_pose
+
+UPPER = slice(0, 4)
+
+Vector = tuple[float, float, float]
+_IDENTITY = np.eye(3)
+
+
+def _dot(a: Vector, b: Vector) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: Vector, b: Vector) -> Vector:
+    # Plain floats: numpy's per-call overhead dominates on 3-vectors (np.cross ~ 50 us).
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def homogeneous_normalized(pixels: np.ndarray, K_inv: np.ndarray) -> np.ndarray:
+    """Rows (x, y, 1) = K^-1 (u, v, 1) for pixels (N, 2); NaN rows stay NaN."""
+    uv = np.asarray(pixels, dtype=float)
+    rays = np.ones((len(uv), 3))
+    rays[:, :2] = uv @ K_inv[:2, :2].T + K_inv[:2, 2]
+    return rays
+
+
+def diagonal_intersection(quad: np.ndarray) -> np.ndarray:
+    """Crossing of the diagonals 0-2 and 1-3 of a quadrilateral, as (x, y, 1).
+
+    ``quad`` is (4, 2) image points or (4, 3) homogeneous ones (last coordinate 1).
+    Returns NaNs when the diagonals are parallel (a degenerate quadrilateral).
+    """
+    q = [(float(r[0]), float(r[1]), 1.0) for r in np.asarray(quad, dtype=float).tolist()]
+    crossing = _cross(_cross(q[0], q[2]), _cross(q[1], q[3]))
+    if abs(crossing[2]) <= 1e-12 * math.sqrt(_dot(crossing, crossing)):
+        return np.full(3, np.nan)
+    return np.array([crossing[0] / crossing[2], crossing[1] / crossing[2], 1.0])
+
+
+def euclidean_homography(
+    desired_pixels: np.ndarray,
+    current_pixels: np.ndarray,
+    K: np.ndarray,
+    K_inv: np.ndarray | None = None,
+    desired_centroid: np.ndarray | None = None,
+) -> np.ndarray | None:
+    """H with current ~ H desired in normalized coordinates, sigma_2(H) = 1, positive depth ratios.
+
+    ``desired_pixels`` and ``current_pixels`` are the (4, 2) upper-face points,
+    ``K`` the controller's intrinsics. The sign makes the depth ratio at the
+    desired centroid (the diagonals' crossing, inside the face) positive.
+    Returns None when OpenCV finds no homography.
+    """
+    G, _ = cv2.findHomography(
+        np.asarray(desired_pixels, dtype=np.float64), np.asarray(current_pixels, dtype=np.float64), 0
+    )
+    if G is None:
+        return None
+    K_inv = np.linalg.inv(K) if K_inv is None else K_inv
+    if desired_centroid is None:
+        desired_centroid = diagonal_intersection(homogeneous_normalized(desired_pixels, K_inv))
+    H = K_inv @ G @ K
+    sigma_2 = middle_singular_value(H)
+    if not sigma_2 > 1e-12:
+        return None
+    if float(H[2] @ desired_centroid) < 0.0:  # depth ratio z/z* = e3^T H y* must be positive
+        sigma_2 = -sigma_2
+    return H / sigma_2
+
+
+def middle_singular_value(A: np.ndarray) -> float:
+    """sigma_2 of a 3x3 matrix, from the eigenvalues of S = A^T A in closed form (no SVD call).
+
+    Smith's trigonometric solution (Comm. ACM 4(4), 1961): with q = tr(S)/3,
+    B = (S - q I)/p and p = sqrt(tr((S - q I)^2)/6), the eigenvalues are
+    q + 2 p cos(phi + 2 pi k/3), phi = acos(det(B)/2)/3. Forming B from S keeps the
+    precision near a triple root (A close to a rotation), where the plain cubic loses it.
+    """
+    (s00, s01, s02), (_, s11, s12), (_, _, s22) = (A.T @ A).tolist()
+    q = (s00 + s11 + s22) / 3.0
+    d0, d1, d2 = s00 - q, s11 - q, s22 - q
+    p = math.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * (s01 * s01 + s02 * s02 + s12 * s12)) / 6.0)
+    if p < 1e-300:
+        return math.sqrt(max(q, 0.0))
+    det_b = d0 * (d1 * d2 - s12 * s12) - s01 * (s01 * d2 - s12 * s02) + s02 * (s01 * s12 - d1 * s02)
+    det_b /= p**3
+    phi = math.acos(max(-1.0, min(1.0, 0.5 * det_b))) / 3.0
+    largest = q + 2.0 * p * math.cos(phi)
+    smallest = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return math.sqrt(max(3.0 * q - largest - smallest, 0.0))
+
+
+@dataclass(frozen=True)
+class HomographySolution:
+    """One decomposition H = R_e + t n^T (t already divided by d)."""
+
+    rotation: np.ndarray  # R_e = R R*^T
+    translation: np.ndarray  # t / d, t = p - R_e p*, current camera frame
+    normal: np.ndarray  # n: unit normal of the plane in the desired camera frame, n^T p_j* = d
+
+
+def decomposition_candidates(H: np.ndarray, desired_rays: np.ndarray) -> list[HomographySolution]:
+    """cv2.decomposeHomographyMat(H, I), one solution per rotation: step 1 of the rule.
+
+    Of each (t, n), (-t, -n) twin the one with ``sum_j n^T y_j* > 0`` is kept
+    (``desired_rays`` (4, 3): the desired upper points on the camera side of the
+    plane). A pure rotation (t = 0) comes back as one solution with n = 0.
+    """
+    _, rotations, translations, normals = cv2.decomposeHomographyMat(H, _IDENTITY)
+    if len(rotations) == 1:
+        return [HomographySolution(rotations[0], translations[0].ravel(), normals[0].ravel())]
+    ray_sum = np.asarray(desired_rays, dtype=float).sum(axis=0).tolist()
+    out = []
+    for R, t, n in zip(rotations, translations, normals):
+        n = n.ravel()
+        if _dot(n.tolist(), ray_sum) > 0.0:
+            out.append(HomographySolution(R, t.ravel(), n))
+    return out
+
+
+def rotation_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Geodesic angle between two rotations (rad)."""
+    trace = float(np.vdot(a, b))  # tr(a^T b)
+    return math.acos(max(-1.0, min(1.0, 0.5 * (trace - 1.0))))
+
+
+def reprojection_rms(
+    rotations: list[np.ndarray],
+    model_in_desired: list[Vector],
+    position: Vector,
+    K: np.ndarray,
+    pixels: list[tuple[float, float]],
+) -> list[float]:
+    """Step 2, per candidate: RMS pixel error of the model under the implied current pose.
+
+    ``model_in_desired`` holds the seen model points rotated into the desired
+    camera's axes, ``X R*^T``; a candidate R_e implies the current points
+    ``R_e X R*^T + p`` with ``p = alpha z* y`` (``position``). ``pixels`` are the
+    matching measurements; a point behind the camera makes the error infinite.
+    Plain floats: 8 points are too few for numpy to pay off.
+    """
+    fx, skew, cx = K[0].tolist()
+    fy, cy = float(K[1, 1]), float(K[1, 2])
+    p0, p1, p2 = position
+    out = []
+    for R in rotations:
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+        total = 0.0
+        for (a, b, c), (u, v) in zip(model_in_desired, pixels):
+            z = r20 * a + r21 * b + r22 * c + p2
+            if z <= 1e-9:  # a model point behind the camera: this candidate is impossible
+                total = math.inf
+                break
+            x = (r00 * a + r01 * b + r02 * c + p0) / z
+            y = (r10 * a + r11 * b + r12 * c + p1) / z
+            du = fx * x + skew * y + cx - u
+            dv = fy * y + cy - v
+            total += du * du + dv * dv
+        out.append(math.sqrt(total / len(pixels)))
+    return out
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    rotation: np.ndarray  # R_e = R R*^T
+    alpha: float  # z / z*, eq. (7)
+    centroid: np.ndarray  # y: (x, y, 1), current image of the upper face's centroid
+    homography: np.ndarray  # Euclidean H, current ~ H desired, sigma_2 = 1
+    solution: HomographySolution
+    candidates: tuple[HomographySolution, ...]  # after step 1
+    rule: str  # which step chose: 'unique', 'model', 'continuity', 'first'
+    residuals: tuple[float, ...]  # step 2's RMS reprojection errors (px), per candidate
+
+    @property
+    def alpha_centroid(self) -> np.ndarray:
+        """alpha y = H y* = p / z*, the variable of the control law."""
+        return self.alpha * self.centroid
+
+
+def _argmin(values) -> int:
+    return min(range(len(values)), key=values.__getitem__)
+
+
+class HomographyReconstructor:
+    """R_e and alpha from the current view, against the desired one, with the controller's K.
+
+    ``desired_pixels`` is (8, 2): the 4 upper points (required) and the 4 lower
+    ones (NaN where not seen). ``model_points`` (8, 3), the controller's model of
+    the target in its body frame, enables step 2 of the rule; ``margin_px`` is the
+    RMS difference that makes it decisive. The previous choice (step 3) is kept
+    until :meth:`reset`.
+    """
+
+    def __init__(
+        self,
+        camera: Camera,
+        desired_pixels: np.ndarray,
+        model_points: np.ndarray | None = None,
+        margin_px: float = 0.5,
+    ):
+        desired = np.asarray(desired_pixels, dtype=float)
+        if desired.shape != (8, 2):
+            raise ValueError("the desired view must hold the 8 points of the truncated pyramid")
+        if not np.all(np.isfinite(desired[UPPER])):
+            raise ValueError("the desired view must show the 4 points of the upper face")
+        self.K = camera.K
+        self.K_inv = np.linalg.inv(self.K)
+        self.margin_px = float(margin_px)
+        rays = homogeneous_normalized(desired, self.K_inv)
+        self.desired_upper_px = np.ascontiguousarray(desired[UPPER])
+        self.desired_upper = rays[UPPER]
+        self.desired_centroid = diagonal_intersection(rays[UPPER])
+        self.model_in_desired, self.desired_depth = self._desired_model(model_points, desired, camera)
+        self.reset()
+
+    @staticmethod
+    def _desired_model(model_points, desired, camera) -> tuple[list[Vector] | None, float]:
+        """The model rotated into the desired camera's axes and z* (step 2), or (None, nan).
+
+        The desired pose (R*, p*) comes from PnP on the goal image (vsim.vision.pnp).
+        """
+        if model_points is None:
+            return None, math.nan
+        model = np.asarray(model_points, dtype=float)
+        if model.shape != (8, 3):
+            raise ValueError("the target model must hold the 8 points of the truncated pyramid")
+        goal = estimate_pose(desired, np.isfinite(desired[:, 0]), model, camera)
+        if goal is None:
+            raise ValueError("the desired pose cannot be solved from the goal image")
+        return [tuple(row) for row in (model @ goal.R.T).tolist()], float(goal.d[2])
+
+    def reset(self) -> None:
+        self.previous_rotation: np.ndarray | None = None
+
+    def reconstruct(self, current_pixels: np.ndarray) -> Reconstruction | None:
+        """None when the upper face is not fully seen or the homography is degenerate."""
+        current = np.asarray(current_pixels, dtype=float)
+        upper = current[UPPER]
+        if not math.isfinite(float(upper.sum())):
+            return None
+        H = euclidean_homography(
+            self.desired_upper_px, upper, self.K, self.K_inv, self.desired_centroid
+        )
+        if H is None:
+            return None
+        centroid = self.K_inv @ diagonal_intersection(upper)  # K^-1 maps lines to lines
+        centroid /= centroid[2]
+        alpha = float(H[2] @ self.desired_centroid)  # eq. (7): alpha y = H y*
+        if not (math.isfinite(centroid[0]) and alpha > 0.0):
+            return None
+        candidates = decomposition_candidates(H, self.desired_upper)
+        if not candidates:
+            return None
+        index, rule, residuals = self._choose(candidates, alpha * centroid, current.tolist())
+        chosen = candidates[index]
+        self.previous_rotation = chosen.rotation
+        return Reconstruction(
+            chosen.rotation, alpha, centroid, H, chosen, tuple(candidates), rule, residuals
+        )
+
+    def _choose(
+        self,
+        candidates: list[HomographySolution],
+        alpha_centroid: np.ndarray,
+        current: list[list[float]],
+    ) -> tuple[int, str, tuple[float, ...]]:
+        """Steps 2-3 of the rule: the chosen candidate's index, the deciding step, step 2's errors."""
+        if len(candidates) == 1:
+            return 0, "unique", ()
+        residuals: tuple[float, ...] = ()
+        if self.model_in_desired is not None:
+            seen = [i for i, (u, _) in enumerate(current) if math.isfinite(u)]
+            residuals = tuple(
+                reprojection_rms(
+                    [c.rotation for c in candidates],
+                    [self.model_in_desired[i] for i in seen],
+                    tuple((self.desired_depth * alpha_centroid).tolist()),
+                    self.K,
+                    [current[i] for i in seen],
+                )
+            )
+            if abs(residuals[0] - residuals[1]) > self.margin_px:
+                return _argmin(residuals), "model", residuals
+        if self.previous_rotation is not None:
+            distances = [rotation_distance(c.rotation, self.previous_rotation) for c in candidates]
+            return _argmin(distances), "continuity", residuals
+        return (_argmin(residuals) if residuals else 0), "first", residuals
