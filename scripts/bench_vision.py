@@ -1,0 +1,132 @@
+"""Frames per second of the rendered camera: bare mujoco.Renderer vs vsim's render + detect.
+
+For each target and image size (320x240, 640x480) it times, on the same scene
+with the same fast settings (no shadows, no multisampling, buffer sized to the
+image, vsim's mesh tessellation):
+
+* bare: ``mujoco.Renderer.update_scene`` + ``render`` (what any MuJoCo user pays);
+* vsim: :class:`vsim.sensing.rendered.RenderedSensor.measure` (render, detect
+  the markers, for the marked sphere also measure the sphere, build the Measurement);
+* detection alone and, for the marked sphere, the sphere measurement (ms per
+  frame, on a stored frame), and the ratio vsim / bare fps, from wall time and
+  from CPU time (all of this process's threads: robust to other load).
+
+The camera moves a little between frames so that nothing is cached. Bare and
+vsim frames are interleaved in rounds so that machine load hits both alike;
+each figure is the median over rounds. Run: ``python scripts/bench_vision.py``
+(``--frames``, ``--rounds``, ``--targets``).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
+import mujoco
+import numpy as np
+
+from vsim.camera import Camera
+from vsim.math.se3 import Pose, rot_x, rot_y
+from vsim.sensing.rendered import RenderedSensor
+from vsim.sim.render import eye_option, mujoco_renderer, render_settings
+from vsim.sim.scene import CAMERA_NAME, Scene
+from vsim.targets import make_target
+
+SIZES = [(320, 240), (640, 480)]
+TARGETS = ["polyhedron_face", "truncated_pyramid", "point_cloud", "marked_sphere"]
+
+
+def poses(count: int) -> list[Pose]:
+    """A slow sweep of views of the target (about 0.8 m away, tilted up to ~0.3 rad)."""
+    angles = np.linspace(0.0, 2.0 * np.pi, count, endpoint=False)
+    return [
+        Pose(rot_x(0.25 * np.sin(a)) @ rot_y(0.25 * np.cos(a)), [0.03 * np.cos(a), 0.02 * np.sin(a), 0.8])
+        for a in angles
+    ]
+
+
+def per_frame(work, frames: int) -> tuple[float, float]:
+    """(wall, CPU) seconds per frame of ``work()``; CPU time counts every thread of this process
+    (llvmpipe's too), so it is what a frame costs whatever else the machine runs."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    work()
+    return (time.perf_counter() - wall) / frames, (time.process_time() - cpu) / frames
+
+
+def time_bare(scene: Scene, renderer: mujoco.Renderer, views: list[Pose]) -> None:
+    option = eye_option()
+    for pose in views:
+        scene.set_target_in_camera(pose)
+        mujoco.mj_camlight(scene.model, scene.data)
+        renderer.update_scene(scene.data, camera=CAMERA_NAME, scene_option=option)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        renderer.render()
+
+
+def time_vsim(scene: Scene, sensor: RenderedSensor, views: list[Pose]) -> None:
+    for pose in views:
+        scene.set_target_in_camera(pose)
+        sensor.measure(scene, 0.0)
+
+
+def time_ms(work, repeats: int) -> float:
+    start = time.perf_counter()
+    for _ in range(repeats):
+        work()
+    return (time.perf_counter() - start) / repeats * 1e3
+
+
+def bench(kind: str, width: int, height: int, frames: int, rounds: int) -> dict:
+    camera = Camera.from_fovy(width, height, np.deg2rad(45.0))
+    target = make_target(kind)
+    scene = Scene(target, camera)
+    views = poses(frames)
+    bare_renderer = mujoco_renderer(scene.model, width, height, render_settings(target))
+    sensor = RenderedSensor(scene, camera, target)
+    try:
+        time_bare(scene, bare_renderer, views[:3])
+        time_vsim(scene, sensor, views[:3])
+        bare, ours, detect, measure = [], [], [], []
+        for _ in range(rounds):
+            bare.append(per_frame(lambda: time_bare(scene, bare_renderer, views), frames))
+            ours.append(per_frame(lambda: time_vsim(scene, sensor, views), frames))
+            scene.set_target_in_camera(views[0])
+            image = sensor.renderer.rgb()
+            detect.append(time_ms(lambda: sensor.detector.detect(image), frames))
+            measure.append(time_ms(lambda: sensor.measure_image(image, 0.0), frames))
+    finally:
+        bare_renderer.close()
+        sensor.close()
+    (bare_wall, bare_cpu), (vsim_wall, vsim_cpu) = np.median(bare, axis=0), np.median(ours, axis=0)
+    detect_ms = float(np.median(detect))
+    return dict(
+        bare=1.0 / bare_wall, vsim=1.0 / vsim_wall, detect_ms=detect_ms,
+        sphere_ms=float(np.median(measure)) - detect_ms, ratio=bare_wall / vsim_wall, cpu_ratio=bare_cpu / vsim_cpu,
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=60, help="frames per round")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--targets", nargs="*", default=TARGETS)
+    args = parser.parse_args()
+    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
+    print(
+        f"{'target':18s} {'size':>9s} {'bare fps':>9s} {'vsim fps':>9s} {'detect ms':>10s} {'sphere ms':>10s} "
+        f"{'vsim/bare':>9s} {'(CPU time)':>10s}"
+    )
+    for width, height in SIZES:
+        for kind in args.targets:
+            r = bench(kind, width, height, args.frames, args.rounds)
+            sphere = f"{r['sphere_ms']:10.3f}" if kind == "marked_sphere" else f"{'-':>10s}"
+            print(
+                f"{kind:18s} {width:4d}x{height:<4d} {r['bare']:9.1f} {r['vsim']:9.1f} "
+                f"{r['detect_ms']:10.3f} {sphere} {r['ratio']:9.3f} {r['cpu_ratio']:10.3f}"
+            )
+    print(f"load average {os.getloadavg()[0]:.2f} at the end (timings on a shared machine vary with it)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,156 @@
+"""Paper 001's y = (Q, lambda, s) from the image: circle fit, arrow recovery, rendered accuracy."""
+import numpy as np
+import pytest
+
+from vsim.camera import Camera
+from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, so3_exp
+from vsim.math.sphere_map import approximate_sphere_image, camera_map
+from vsim.sensing.analytic import sphere_in_fov
+from vsim.sensing.rendered import RenderedSensor
+from vsim.sim.render import CameraRenderer
+from vsim.sim.scene import Scene
+from vsim.targets import MarkedSphere
+from vsim.vision.sphere_fit import (
+    fit_circle,
+    fit_image_circle,
+    measure_circle,
+    outline_pixels,
+    reconstruct_pose,
+    sphere_features,
+)
+
+CAMERA = Camera.from_fovy(640, 480, np.deg2rad(45.0))
+TARGET = MarkedSphere()
+
+
+def angle(a, b) -> float:
+    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
+
+
+def circle_rays(centre: np.ndarray, radius: float, count: int) -> np.ndarray:
+    """Unit rays on the image-sphere circle {r : s . r = sqrt(1 - lambda^2)}."""
+    centre = centre / np.linalg.norm(centre)
+    u = np.cross(centre, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(centre, u)
+    t = np.linspace(0.0, 2.0 * np.pi, count, endpoint=False)
+    ring = np.cos(t)[:, None] * u + np.sin(t)[:, None] * w
+    return np.sqrt(1.0 - radius**2) * centre + radius * ring
+
+
+def visible_poses(count: int, seed: int) -> list[Pose]:
+    """Random poses with the mark and the arrow mark facing the camera."""
+    rng = np.random.default_rng(seed)
+    poses = []
+    while len(poses) < count:
+        d = np.array([rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1), rng.uniform(0.6, 1.2)])
+        R = so3_exp(rng.normal(size=3) * 0.6)  # r3 near e3: the mark -rho r3 faces the camera
+        pose = Pose(R, d)
+        if TARGET.unoccluded(pose).all():
+            poses.append(pose)
+    return poses
+
+
+def test_fit_circle_recovers_the_plane_of_exact_rays():
+    centre = np.array([0.2, -0.1, 1.0])
+    rays = circle_rays(centre, 0.12, 50)
+    normal, offset = fit_circle(rays)
+    assert angle(normal, centre) < 1e-12
+    assert abs(np.sqrt(1 - offset**2) - 0.12) < 1e-12
+
+
+def test_fit_image_circle_drops_outliers():
+    centre = np.array([-0.1, 0.05, 1.0])
+    rays = circle_rays(centre, 0.08, 200)
+    rng = np.random.default_rng(0)
+    rays += rng.normal(scale=2e-4, size=rays.shape)  # ~0.1 px of noise at f = 580
+    outward = rays[:10] - (rays[:10] @ centre)[:, None] * centre / (centre @ centre)
+    bump = rays[:10] + 5e-3 * outward / np.linalg.norm(outward, axis=1, keepdims=True)  # a mark on the limb, ~3 px out
+    rays = np.vstack([bump / np.linalg.norm(bump, axis=1, keepdims=True), rays[10:]])
+    fit = fit_image_circle(rays / np.linalg.norm(rays, axis=1, keepdims=True), outlier=1e-3)
+    assert fit is not None and fit.inliers <= 190
+    assert angle(fit.centre, centre) < 1e-4
+    assert abs(fit.radius / 0.08 - 1) < 2e-3
+
+
+def test_reconstructed_pose_and_Q_match_the_camera_map_exactly():
+    """Round trip: exact rays of both marks + exact (lambda, s) give H / rho and c(H) again."""
+    for pose in visible_poses(20, seed=1):
+        Q, radius, centre = camera_map(pose, TARGET.radius)
+        rays = pose.apply(TARGET.points)
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        rebuilt = reconstruct_pose(rays[0], rays[1], radius, centre, TARGET.arrow_angle)
+        assert np.allclose(rebuilt.R, pose.R, atol=1e-9)
+        assert np.allclose(rebuilt.d * TARGET.radius, pose.d, atol=1e-9)
+        pixels = CAMERA.project(pose.apply(TARGET.points))
+        y = sphere_features(pixels[0], pixels[1], radius, centre, CAMERA, TARGET.arrow_angle)
+        assert np.allclose(y.Q, Q, atol=1e-9)
+        assert abs(y.radius - radius) < 1e-12 and np.allclose(y.centre, centre, atol=1e-12)
+
+
+def test_the_two_point_chord_is_not_the_arrow_and_the_correction_is_needed():
+    """Eq. (5) with p = arrow mark gives the direction of p - b, tilted alpha / 2 into r3."""
+    errors = []
+    for pose in visible_poses(10, seed=2):
+        Q, _, _ = camera_map(pose, TARGET.radius)
+        rays = pose.apply(TARGET.points)
+        chord_Q, _, _ = approximate_sphere_image(rays / np.linalg.norm(rays, axis=1, keepdims=True))
+        errors.append(angle(chord_Q[:, 1], Q[:, 1]))
+    assert np.median(errors) > 0.01  # > 10 mrad: far above the measurement's own error
+
+
+def test_sphere_features_is_none_when_a_ray_misses_the_sphere():
+    pose = visible_poses(1, seed=3)[0]
+    _, radius, centre = camera_map(pose, TARGET.radius)
+    mark = CAMERA.project(pose.apply(TARGET.points[:1]))[0]
+    far = CAMERA.project(np.array([pose.d + np.array([0.5, 0.0, 0.0])]))[0]  # a ray well off the sphere
+    assert sphere_features(mark, far, radius, centre, CAMERA, TARGET.arrow_angle) is None
+    assert sphere_features(mark, np.array([np.nan, np.nan]), radius, centre, CAMERA, TARGET.arrow_angle) is None
+
+
+def test_outline_is_none_when_the_sphere_is_cut_by_the_border_or_absent():
+    scene = Scene(TARGET, CAMERA)
+    with CameraRenderer(scene) as renderer:
+        scene.reset(Pose(np.eye(3), [0.4, 0.0, 0.8]))  # cut by the right border
+        assert outline_pixels(renderer.rgb()) is None
+        scene.reset(Pose(rot_y(np.pi), [0.0, 0.0, -1.0]))  # behind the camera
+        assert outline_pixels(renderer.rgb()) is None
+        scene.reset(Pose(np.eye(3), [0.0, 0.0, 0.8]))
+        assert measure_circle(renderer.rgb(), CAMERA) is not None
+
+
+def test_rendered_sphere_measurement_against_the_camera_map():
+    """Noise-free renders, fast settings: s and q1 within 1 mrad, lambda within 0.5%.
+
+    q2 is limited by the arrow mark's centroid (about 0.06 px of aliasing over a
+    chord of 15-35 px between the marks: a few mrad; scripts/study_vision.py).
+    """
+    scene = Scene(TARGET, CAMERA)
+    rows = []
+    with RenderedSensor(scene, CAMERA) as sensor:
+        for pose in visible_poses(12, seed=4):
+            if not sphere_in_fov(CAMERA, pose, TARGET.radius):
+                continue
+            scene.reset(pose)
+            y = sensor.measure(scene, 0.0).sphere
+            Q, radius, centre = camera_map(pose, TARGET.radius)
+            assert y is not None
+            rows.append([angle(y.centre, centre), abs(y.radius / radius - 1), angle(y.Q[:, 0], Q[:, 0]), angle(y.Q[:, 1], Q[:, 1])])
+    rows = np.array(rows)
+    assert len(rows) >= 8
+    s_err, lambda_err, q1_err, q2_err = np.median(rows, axis=0)
+    assert s_err < 1e-3 and q1_err < 1e-3 and lambda_err < 5e-3
+    assert q2_err < 10e-3
+
+
+def test_camera_estimate_error_shows_in_the_measurement():
+    """A 10% focal error rescales lambda and tilts s: the sensor uses the estimate, not the truth."""
+    scene = Scene(TARGET, CAMERA)
+    pose = Pose(rot_x(0.3) @ rot_z(0.3), [0.12, 0.05, 0.9])
+    scene.reset(pose)
+    wrong = CAMERA.with_relative_error(focal=0.1)
+    with RenderedSensor(scene, CAMERA) as right_sensor, RenderedSensor(scene, wrong) as wrong_sensor:
+        right = right_sensor.measure(scene, 0.0).sphere
+        biased = wrong_sensor.measure(scene, 0.0).sphere
+    assert biased.radius == pytest.approx(right.radius / 1.1, rel=0.01)
+    assert angle(biased.centre, right.centre) > 5e-3

@@ -1,0 +1,105 @@
+"""The rendered sensor: a MuJoCo image of the scene, markers found by colour, the sphere measured.
+
+Calling convention (shared with the analytic sensor's adapter in
+``vsim.run.runner`` and with :class:`vsim.sensing.settings.SampledSensor`):
+``measure(scene, time) -> Measurement`` takes the scene itself, not the pose,
+because an image can only be made of a scene; ``goal_measurement(scene)``,
+``reset()`` and ``close()`` complete it.
+
+Only the image is used: the detector never sees the segmentation or the true
+pose. Pixels are those of the marker centroids (NaN where a feature is
+missing); for the marked sphere, ``sphere`` holds paper 001's y = (Q, lambda, s)
+measured with the controller's *camera estimate* (so calibration error acts on
+it, as on a real camera), or None when the outline or a mark is not seen.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from vsim.camera import Camera
+from vsim.measurement import Measurement
+from vsim.sim.render import CameraRenderer
+from vsim.sim.scene import Scene
+from vsim.targets import MarkedSphere, Target
+from vsim.vision.detect import DetectorSettings, MarkerDetector
+from vsim.vision.sphere_fit import OutlineSettings, SphereMeter
+
+
+class RenderedSensor:
+    """Renders the scene's eye view and measures it; create it in the process that renders.
+
+    ``camera_estimate`` turns pixels into rays for the sphere measurement (the
+    pixels themselves are image measurements and need no camera). ``target``
+    defaults to the scene's target: its colours say which marker is which
+    feature, and for the marked sphere its arrow angle (a shape, not a size).
+    ``provide_pose`` also hands over the true pose (the papers' ideal sensor).
+    The renderer's GL context is made on the first measurement.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        camera_estimate: Camera,
+        target: Target | None = None,
+        *,
+        pretty: bool = False,
+        provide_pose: bool = False,
+        detector: DetectorSettings = DetectorSettings(),
+        outline: OutlineSettings = OutlineSettings(),
+    ):
+        self.scene = scene
+        self.camera_estimate = camera_estimate
+        self.target = target if target is not None else scene.target
+        self.provide_pose = provide_pose
+        self.renderer = CameraRenderer(scene, pretty=pretty)
+        self.detector = MarkerDetector(self.target.colours, detector)
+        self.sphere_meter = (
+            SphereMeter(camera_estimate, self.target.arrow_angle, outline)
+            if isinstance(self.target, MarkedSphere)
+            else None
+        )
+
+    def __enter__(self) -> "RenderedSensor":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def measure(self, scene: Scene, time: float) -> Measurement:
+        """Render ``scene`` (the one this sensor was made for) now and measure the image."""
+        if scene is not self.scene:
+            raise ValueError("RenderedSensor.measure: this sensor renders the scene it was created with")
+        measurement = self.measure_image(self.renderer.rgb(), time)
+        if self.provide_pose:
+            return Measurement(
+                measurement.time,
+                measurement.pixels,
+                measurement.visible,
+                scene.target_in_camera(),
+                measurement.sphere,
+                measurement.extras,
+            )
+        return measurement
+
+    def measure_image(self, image: np.ndarray, time: float) -> Measurement:
+        """The measurement of an RGB eye-view image (no true state involved)."""
+        detection = self.detector.detect(image)
+        sphere = None
+        if self.sphere_meter is not None and detection.visible[:2].all():
+            sphere = self.sphere_meter.measure(image, detection.pixels[0], detection.pixels[1])
+        return Measurement(
+            time=time,
+            pixels=detection.pixels,
+            visible=detection.visible,
+            sphere=sphere,
+            extras={"status": detection.status, "area": detection.area},
+        )
+
+    def goal_measurement(self, scene: Scene) -> Measurement:
+        return self.measure(scene, scene.time)
+
+    def reset(self) -> None:
+        """Nothing to forget: each measurement is one image."""
+
+    def close(self) -> None:
+        self.renderer.close()

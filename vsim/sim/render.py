@@ -1,0 +1,239 @@
+"""Offscreen rendering of a :class:`~vsim.sim.scene.Scene`: the eye view and an overview.
+
+:class:`CameraRenderer` renders what the camera body's ``eye`` camera sees (RGB,
+and for ground truth in tests: depth along the optical axis and per-pixel geom
+ids), with the camera's own shell geoms hidden, and an external overview of
+camera and target.
+
+Fast by default for software EGL (Mesa llvmpipe): no shadows (the shadow map
+pass costs ~10x a frame), no multisampling (``vis.quality.offsamples = 0``) and
+an offscreen buffer the size of the image. ``pretty=True`` turns shadows and
+multisampling (8 samples asked for) on, for videos. For the marked sphere, whose silhouette is
+measured (``vsim.vision.sphere_fit``), MuJoCo's built-in sphere mesh is made
+finer (:data:`SILHOUETTE_MESH`): with MuJoCo's default 28 slices x 16 stacks its
+silhouette is a polygon 0.6% smaller than the sphere, which would bias lambda by
+-0.6%; 48 x 24 leaves -0.2% at 1.4x the frame time (64 x 32: -0.1%, 2x).
+
+GL contexts are created lazily, on the first image, in the process that asks
+for it; :meth:`CameraRenderer.close` is idempotent. A GL context must not cross
+a fork: a child forked from a process holding one deadlocks when it creates its
+own, so in a child forked from a process that has made a context here,
+rendering raises :class:`RenderError` instead of hanging. Create scenes and renderers
+inside worker processes, after the fork (the parent should not render first).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+
+import mujoco
+import numpy as np
+
+from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, OVERVIEW_CAMERA, Scene
+from vsim.targets import MarkedSphere, Target
+
+#: (slices, stacks) of MuJoCo's built-in sphere and cylinder meshes: MuJoCo's default,
+#: and the finer one used where a sphere's silhouette is measured.
+DEFAULT_MESH = (28, 16)
+SILHOUETTE_MESH = (48, 24)
+
+#: Process ids that have created a GL context (inherited by forked children).
+_PROCESSES_WITH_CONTEXT: set[int] = set()
+
+
+class RenderError(RuntimeError):
+    """Rendering is not possible here (closed renderer, or a GL context inherited across a fork)."""
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    shadows: bool
+    offsamples: int  # multisamples of the offscreen buffer
+    shadowsize: int  # shadow map size (0: none allocated)
+    mesh: tuple[int, int] = DEFAULT_MESH  # (slices, stacks) of built-in meshes
+
+
+FAST = RenderSettings(shadows=False, offsamples=0, shadowsize=0)
+PRETTY = RenderSettings(shadows=True, offsamples=8, shadowsize=4096)
+
+
+def render_settings(target: Target, pretty: bool = False) -> RenderSettings:
+    """FAST or PRETTY, with the finer sphere mesh for a target whose silhouette is measured."""
+    base = PRETTY if pretty else FAST
+    if isinstance(target, MarkedSphere):
+        return replace(base, mesh=SILHOUETTE_MESH)
+    return base
+
+
+def _check_process() -> None:
+    """Refuse to create a context in a forked child of a process that held one (it would deadlock)."""
+    pid = os.getpid()
+    inherited = _PROCESSES_WITH_CONTEXT - {pid}
+    if inherited:
+        raise RenderError(
+            f"a GL context was created in parent process {min(inherited)} before this process was forked; "
+            "a forked child cannot render then (EGL deadlocks): render only in worker processes, "
+            "or start workers with the 'spawn' method"
+        )
+
+
+def mujoco_renderer(model: mujoco.MjModel, width: int, height: int, settings: RenderSettings) -> mujoco.Renderer:
+    """A mujoco.Renderer whose GL context gets ``settings`` and a ``width`` x ``height`` buffer.
+
+    The offscreen buffer, multisampling and mesh quality are read from the model
+    when the context is made; they are set for that moment and restored after.
+    """
+    _check_process()
+    saved = (
+        model.vis.global_.offwidth,
+        model.vis.global_.offheight,
+        model.vis.quality.offsamples,
+        model.vis.quality.shadowsize,
+        model.vis.quality.numslices,
+        model.vis.quality.numstacks,
+    )
+    try:
+        model.vis.global_.offwidth = width
+        model.vis.global_.offheight = height
+        model.vis.quality.offsamples = settings.offsamples
+        model.vis.quality.shadowsize = settings.shadowsize
+        model.vis.quality.numslices, model.vis.quality.numstacks = settings.mesh
+        renderer = mujoco.Renderer(model, height, width)
+    finally:
+        (
+            model.vis.global_.offwidth,
+            model.vis.global_.offheight,
+            model.vis.quality.offsamples,
+            model.vis.quality.shadowsize,
+            model.vis.quality.numslices,
+            model.vis.quality.numstacks,
+        ) = saved
+    _PROCESSES_WITH_CONTEXT.add(os.getpid())
+    return renderer
+
+
+def eye_option() -> mujoco.MjvOption:
+    """Visualisation options for the eye view: the camera's own shell group hidden."""
+    option = mujoco.MjvOption()
+    option.geomgroup[CAMERA_SHELL_GROUP] = 0
+    return option
+
+
+def overview_option() -> mujoco.MjvOption:
+    """Visualisation options for the overview: the camera's shell shown (MuJoCo hides groups 3-5 by default)."""
+    option = mujoco.MjvOption()
+    option.geomgroup[CAMERA_SHELL_GROUP] = 1
+    return option
+
+
+class CameraRenderer:
+    """The eye view (RGB, depth, segmentation) and the overview of a scene, rendered offscreen.
+
+    Every image shows the scene's current state: the camera pose is recomputed
+    from ``qpos`` first (``mj_kinematics`` + ``mj_camlight``), because after
+    ``mj_step`` MuJoCo's derived poses are those of the state before the step.
+    Images are fresh arrays the caller may keep.
+    """
+
+    def __init__(self, scene: Scene, pretty: bool = False):
+        self.scene = scene
+        self.pretty = pretty
+        self.settings = render_settings(scene.target, pretty)
+        self._eye: mujoco.Renderer | None = None
+        self._overviews: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._eye_option = eye_option()
+        self._overview_option = overview_option()
+        self._pid = os.getpid()
+        self._closed = False
+
+    # -- life cycle ---------------------------------------------------------------
+    def __enter__(self) -> "CameraRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Free the GL contexts (idempotent). A closed renderer cannot render again."""
+        self._closed = True
+        if os.getpid() != self._pid:
+            self._forget_inherited()
+            return
+        renderers = [self._eye, *self._overviews.values()]
+        self._eye = None
+        self._overviews = {}
+        for renderer in renderers:
+            if renderer is not None:
+                renderer.close()
+
+    def _forget_inherited(self) -> None:
+        """Drop contexts inherited across a fork without touching them (they belong to the parent)."""
+        self._eye = None
+        self._overviews = {}
+        self._pid = os.getpid()
+
+    # -- images -------------------------------------------------------------------
+    def rgb(self) -> np.ndarray:
+        """The eye view, (H, W, 3) uint8, row 0 at the top (pixel (u, v) is ``image[v, u]``)."""
+        renderer = self._eye_renderer()
+        self._update(renderer, CAMERA_NAME, self._eye_option)
+        return renderer.render()
+
+    def depth(self) -> np.ndarray:
+        """(H, W) float32: depth z (m) along the optical axis; the far plane where nothing is seen."""
+        renderer = self._eye_renderer()
+        self._update(renderer, CAMERA_NAME, self._eye_option)
+        renderer.enable_depth_rendering()
+        try:
+            return renderer.render()
+        finally:
+            renderer.disable_depth_rendering()
+
+    def segmentation(self) -> np.ndarray:
+        """(H, W) int32: the id of the geom seen at each pixel, -1 where no geom is seen."""
+        renderer = self._eye_renderer()
+        self._update(renderer, CAMERA_NAME, self._eye_option)
+        renderer.enable_segmentation_rendering()
+        try:
+            ids = renderer.render()
+        finally:
+            renderer.disable_segmentation_rendering()
+        return np.where(ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), ids[..., 0], -1).astype(np.int32)
+
+    def overview(self, width: int = 640, height: int = 480, camera: str | mujoco.MjvCamera = OVERVIEW_CAMERA) -> np.ndarray:
+        """An external view of camera body and target, (height, width, 3) uint8.
+
+        ``camera`` is the scene's overview camera by default, or any MjvCamera
+        (e.g. a free camera with lookat, distance, azimuth, elevation).
+        """
+        renderer = self._overview_renderer(width, height)
+        self._update(renderer, camera, self._overview_option)
+        return renderer.render()
+
+    # -- internals ----------------------------------------------------------------
+    def _usable(self) -> None:
+        if self._closed:
+            raise RenderError("CameraRenderer: render called after close()")
+        if os.getpid() != self._pid:
+            self._forget_inherited()
+
+    def _eye_renderer(self) -> mujoco.Renderer:
+        self._usable()
+        if self._eye is None:
+            camera = self.scene.camera
+            self._eye = mujoco_renderer(self.scene.model, camera.width, camera.height, self.settings)
+        return self._eye
+
+    def _overview_renderer(self, width: int, height: int) -> mujoco.Renderer:
+        self._usable()
+        key = (int(width), int(height))
+        if key not in self._overviews:
+            self._overviews[key] = mujoco_renderer(self.scene.model, key[0], key[1], self.settings)
+        return self._overviews[key]
+
+    def _update(self, renderer: mujoco.Renderer, camera, option: mujoco.MjvOption) -> None:
+        model, data = self.scene.model, self.scene.data
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)
+        renderer.update_scene(data, camera=camera, scene_option=option)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.settings.shadows
