@@ -80,7 +80,7 @@ def cmd_run(args) -> int:
         raise CliError(f"--video {args.video}: only .mp4 files are written")
     plots_dir = _writable_dir(args.plots, "--plots") if args.plots else None
     scenario = load_scenario(args.scenario, args.set)
-    simulation = Simulation(scenario, sensor_factory=_sensor_factory(scenario))
+    simulation = Simulation(scenario)
     observers = []
     if video_path is not None:
         from vsim.run.video import VideoRecorder
@@ -103,12 +103,6 @@ def cmd_run(args) -> int:
     if not args.quiet:
         _print_metrics(scenario.name, metrics)
     return 0
-
-
-def _sensor_factory(scenario):
-    from vsim.run.sensors import sensor_factory_for
-
-    return sensor_factory_for(scenario)
 
 
 def cmd_sweep(args) -> int:

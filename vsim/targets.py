@@ -17,7 +17,9 @@ import numpy as np
 
 from vsim.math.se3 import Pose
 
-#: Marker colours (RGB, 0-255): saturated hues a colour detector tells apart.
+#: Marker colours (RGB, 0-255): saturated hues a colour detector tells apart. No channel
+#: is at half intensity: scene lighting brightens emissive markers, and a 128 would
+#: saturate (orange would render as yellow).
 MARKER_COLOURS = np.array(
     [
         [255, 0, 0],
@@ -26,8 +28,8 @@ MARKER_COLOURS = np.array(
         [255, 255, 0],
         [255, 0, 255],
         [0, 255, 255],
-        [255, 128, 0],
-        [128, 0, 255],
+        [255, 64, 0],
+        [64, 0, 255],
     ],
     dtype=np.uint8,
 )
@@ -95,11 +97,12 @@ class Target(ABC):
         """The same target with every length scaled (for a controller's wrong size estimate)."""
 
     def _markers_on_face(self, normal: np.ndarray, thickness: float = 0.001) -> list[Geom]:
+        """Thin discs sunk into the face, their top 0.1 mm proud (a taller disc biases the centroid)."""
         return [
             Geom(
                 "cylinder",
                 (self.marker_radius, thickness),
-                tuple(p + normal * thickness),
+                tuple(p + normal * (1e-4 - thickness)),
                 tuple(normal),
                 rgba=(*(c / 255.0), 1.0),
                 marker=i,

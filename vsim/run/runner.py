@@ -19,10 +19,14 @@ from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics, compute_metrics
 from vsim.run.sampling import sample_pose
 from vsim.run.scenario import Scenario, ScenarioError, StateSpec
-from vsim.sensing.analytic import AnalyticSensor, view_features
+from vsim.run.sensors import sensor_factory_for
+from vsim.sensing.analytic import view_features
 from vsim.sim.plant import Plant, VelocityLoop
 from vsim.sim.scene import BodyParams, Scene
 from vsim.targets import Target, make_target
+
+
+MIN_VISIBLE = 4  # features a pose must show when not all are required
 
 
 class Observer(Protocol):
@@ -92,7 +96,8 @@ def resolve_state(state: StateSpec, field_name: str, camera: Camera, target: Tar
         state.random, camera, target, rng
     )
     view = view_features(camera, target, pose)
-    if not view.visible.all():
+    enough = view.visible.all() if state.require_all_visible else view.visible.sum() >= MIN_VISIBLE
+    if not enough:
         hidden = [label for label, seen in zip(target.labels, view.visible) if not seen]
         reasons = []
         if not view.in_front.all():
@@ -132,7 +137,7 @@ class Simulation:
         body = BodyParams(dyn.mass, tuple(dyn.inertia), dyn.linear_damping, dyn.angular_damping, dyn.dt)
         self.scene = Scene(self.target, self.camera, body)
         self.plant = Plant(self.scene, dyn.mode, VelocityLoop(dyn.velocity_loop_gain, dyn.velocity_loop_gain))
-        self.sensor = (sensor_factory or default_sensor_factory)(self)
+        self.sensor = (sensor_factory or sensor_factory_for(scenario))(self)
         self.scene.reset(self.goal_pose)
         goal = self.sensor.goal_measurement(self.scene)
         try:
@@ -158,27 +163,6 @@ def _controllers_for(target_kind: str) -> list[str]:
     from vsim.controllers.base import available_controllers
 
     return [name for name, cls in available_controllers().items() if target_kind in cls.targets]
-
-
-class AnalyticSensorAdapter:
-    """The analytic sensor with the runner's calling convention: ``measure(scene, time)``."""
-
-    def __init__(self, simulation: Simulation):
-        spec = simulation.scenario.sensing
-        self.sensor = AnalyticSensor(simulation.camera, simulation.target, provide_pose=spec.provide_pose)
-
-    def goal_measurement(self, scene: Scene) -> Measurement:
-        return self.sensor.measure(scene.target_in_camera(), scene.time)
-
-    def measure(self, scene: Scene, time: float) -> Measurement:
-        return self.sensor.measure(scene.target_in_camera(), time)
-
-    def reset(self) -> None:
-        pass
-
-
-def default_sensor_factory(simulation: Simulation):
-    return AnalyticSensorAdapter(simulation)
 
 
 @dataclass

@@ -84,8 +84,12 @@ class RandomPoseSpec(Strict):
 
 
 class StateSpec(Strict):
+    """A pose given or drawn. Every feature must be in view, unless ``require_all_visible``
+    is false (a paper's start with a feature just outside the image): then four must be."""
+
     target_in_camera: PoseSpec | None = None
     random: RandomPoseSpec | None = None
+    require_all_visible: bool = True
 
     @model_validator(mode="after")
     def _one_form(self) -> "StateSpec":

@@ -24,12 +24,11 @@ def run_trial(scenario_path: str, overrides: list[str], seed: int, index: int) -
     """Run trial ``index`` with seed ``seed`` and return its JSON record (never raises)."""
     from vsim.run.runner import Simulation, run_simulation
     from vsim.run.scenario import load_scenario
-    from vsim.run.sensors import sensor_factory_for
 
     record: dict = {"trial": index, "seed": seed}
     try:
         scenario = load_scenario(scenario_path, [*overrides, f"seed={seed}"])
-        simulation = Simulation(scenario, sensor_factory=sensor_factory_for(scenario))
+        simulation = Simulation(scenario)
         record["initial"] = _pose_record(simulation.initial_pose)
         record["goal"] = _pose_record(simulation.goal_pose)
         try:
