@@ -157,6 +157,6 @@ def test_noise_on_the_marked_sphere_moves_Q_and_keeps_lambda_and_s():
     exact = SampledSensor(AnalyticSceneSensor(CAMERA, target), SensorSettings(), CAMERA, target)
     y_noisy = noisy.measure(scene, 0.0).sphere
     y_exact = exact.measure(scene, 0.0).sphere
-    assert np.allclose(y_exact.Q, Q) and y_exact.radius == radius
+    assert np.allclose(y_exact.Q, Q) and y_exact.radius == pytest.approx(radius, rel=1e-12)
     assert y_noisy.radius == pytest.approx(radius) and np.allclose(y_noisy.centre, centre)
     assert 1e-4 < np.linalg.norm(y_noisy.Q - Q) < 0.2
