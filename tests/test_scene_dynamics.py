@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from vsim.camera import Camera
-from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_x, se3_exp
+from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_x, rot_z, se3_exp
 from vsim.sim.plant import Plant
 from vsim.sim.scene import BodyParams, Scene
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid
@@ -110,3 +110,28 @@ def test_kinematic_plant_refuses_a_wrench():
     plant = Plant(Scene(PolyhedronFace(), CAMERA), mode="kinematic")
     with pytest.raises(ValueError, match="kinematic"):
         plant.apply_wrench(np.zeros(6))
+
+
+def test_velocity_servo_lets_go_after_tracking():
+    body = BodyParams(mass=1.0, linear_damping=2.0)
+    scene = Scene(PolyhedronFace(), CAMERA, body)
+    scene.reset(Pose(np.eye(3), [0, 0, 1.0]))
+    plant = Plant(scene)
+    plant.track_twist(np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0]), steps=300)
+    start = scene.camera_twist()[0]
+    tau = body.mass / body.linear_damping
+    plant.apply_wrench(np.zeros(6), steps=int(round(tau / body.dt)))
+    assert np.isclose(scene.camera_twist()[0], start * np.exp(-1.0), rtol=2e-3)
+
+
+def test_pose_read_back_follows_every_state_change():
+    scene = Scene(PolyhedronFace(), CAMERA)
+    first = Pose(rot_z(0.2), [0.0, 0.0, 1.0])
+    scene.reset(first)
+    before = scene.target_in_camera()
+    Plant(scene, mode="kinematic").track_twist(np.array([0.0, 0.0, 0.1, 0.0, 0.0, 0.0]), steps=100)
+    moved = scene.target_in_camera()
+    assert np.isclose(moved.d[2], before.d[2] - 0.01, atol=1e-9)
+    assert np.allclose(scene.true_view().depth, moved.apply(scene.target.points)[:, 2])
+    scene.reset(first)
+    assert np.allclose(scene.target_in_camera().d, first.d, atol=1e-12)

@@ -177,7 +177,7 @@ class RunResult:
 def _record(sim: Simulation, record: Trajectory, measurement: Measurement, twist, command) -> None:
     scene = sim.scene
     pose = scene.target_in_camera()
-    view = view_features(sim.camera, sim.target, pose)
+    view = scene.true_view()
     record.time.append(scene.time)
     record.target_in_camera.append(pose.matrix())
     record.camera_in_world.append(scene.camera_in_world().matrix())
@@ -211,7 +211,7 @@ def run_simulation(sim: Simulation, observers: list | None = None) -> RunResult:
             _record(sim, record, measurement, twist, command)
             for observer in observers:
                 observer.on_step(sim, record)
-            termination = tracker.check(record, measurement, command)
+            termination = tracker.check(record, measurement, command, sim.scene.target_in_camera())
             if termination is not None or k == n_control - 1:
                 termination = termination or "time_limit"
                 break
@@ -240,8 +240,9 @@ class ConvergenceTracker:
         self.goal = goal_pose
         self.inside_since: float | None = None
 
-    def check(self, record: Trajectory, measurement: Measurement, command) -> str | None:
-        pose = Pose.from_matrix(record.target_in_camera[-1])
+    def check(self, record: Trajectory, measurement: Measurement, command, pose: Pose | None = None) -> str | None:
+        """Why the run ends after the step just recorded, or None; ``pose`` is that step's true pose if at hand."""
+        pose = pose if pose is not None else Pose.from_matrix(record.target_in_camera[-1])
         position_error, rotation_error = pose.distance_to(self.goal)
         now = record.time[-1]
         if not np.isfinite(position_error) or np.linalg.norm(pose.d) > self.termination.max_distance:

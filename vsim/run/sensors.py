@@ -26,7 +26,7 @@ class AnalyticSensorAdapter:
         return self.sensor.measure(scene.target_in_camera(), scene.time)
 
     def measure(self, scene, time: float) -> Measurement:
-        return self.sensor.measure(scene.target_in_camera(), time)
+        return self.sensor.measure(scene.target_in_camera(), time, scene.true_view())
 
 
 def sensor_factory_for(scenario: Scenario):

@@ -73,8 +73,9 @@ class AnalyticSensor:
     target: Target
     provide_pose: bool = False
 
-    def measure(self, target_in_camera: Pose, time: float = 0.0) -> Measurement:
-        view = view_features(self.camera, self.target, target_in_camera)
+    def measure(self, target_in_camera: Pose, time: float = 0.0, view: FeatureView | None = None) -> Measurement:
+        """The measurement at ``target_in_camera``; ``view`` is its exact view when already computed."""
+        view = view if view is not None else view_features(self.camera, self.target, target_in_camera)
         pixels = np.where(view.visible[:, None], view.pixels, np.nan)
         return Measurement(
             time=time,

@@ -17,10 +17,12 @@ import numpy as np
 from vsim.math.se3 import se3_exp
 from vsim.sim.scene import Scene
 
+_ZERO_WRENCH = np.zeros(6)
+
 
 @dataclass(frozen=True)
 class VelocityLoop:
-    """Inner loop gains (1/s): wrench = M k (v_cmd - v) + D v_cmd + (m w x v, w x I w)."""
+    """Inner loop gains (1/s): wrench = M k (v_cmd - v) + D v_cmd + (m w_cmd x v_cmd, w_cmd x I w_cmd)."""
 
     linear_gain: float = 20.0
     angular_gain: float = 20.0
@@ -37,6 +39,7 @@ class Plant:
         self._mass = body.mass
         self._inertia = np.asarray(body.inertia, dtype=float)
         self._damping = np.array([body.linear_damping] * 3 + [body.angular_damping] * 3)
+        self._servo_gains = np.concatenate([self._mass * np.full(3, loop.linear_gain), self._inertia * loop.angular_gain])
 
     @property
     def dt(self) -> float:
@@ -46,36 +49,43 @@ class Plant:
         """Hold a body wrench (camera frame) for ``steps`` physics steps."""
         if self.mode == "kinematic":
             raise ValueError("a wrench cannot drive the kinematic plant; use a twist command")
-        for _ in range(steps):
-            self.scene.set_body_wrench(wrench)
-            mujoco.mj_step(self.scene.model, self.scene.data)
-        self.scene.set_body_wrench(np.zeros(6))
+        self.scene.set_body_wrench(wrench)
+        self.scene.step(steps)
+        self.scene.set_body_wrench(_ZERO_WRENCH)
 
     def track_twist(self, twist: np.ndarray, steps: int = 1) -> None:
-        """Follow a commanded body twist for ``steps`` physics steps (either mode)."""
+        """Follow a commanded body twist for ``steps`` physics steps (either mode).
+
+        On the second-order plant the feedback M k (v_cmd - v) acts at every
+        physics step (MuJoCo's velocity servos on the body axes), plus the
+        feed-forward that holds the commanded twist against damping and the
+        body's rotation, so the twist settles on the command exactly.
+        """
         twist = np.asarray(twist, dtype=float)
         if self.mode == "kinematic":
             self._move_kinematic(twist, steps)
             return
-        for _ in range(steps):
-            self.scene.set_body_wrench(self.tracking_wrench(twist, self.scene.camera_twist()))
-            mujoco.mj_step(self.scene.model, self.scene.data)
-        self.scene.set_body_wrench(np.zeros(6))
+        scene = self.scene
+        scene.set_velocity_servo(self._servo_gains, twist)
+        scene.set_body_wrench(self._feed_forward(twist))
+        scene.step(steps)
+        scene.set_body_wrench(_ZERO_WRENCH)
+        scene.set_velocity_servo(None)
 
     def tracking_wrench(self, twist_cmd: np.ndarray, twist: np.ndarray) -> np.ndarray:
         """The inner loop's wrench: feedback on the twist error, damping, Coriolis and gyroscopic feed-forward."""
-        v, w = twist[:3], twist[3:]
-        force = (
-            self._mass * self.loop.linear_gain * (twist_cmd[:3] - v)
-            + self._damping[:3] * twist_cmd[:3]
-            + self._mass * np.cross(w, v)
+        return self._servo_gains * (twist_cmd - twist) + self._feed_forward(twist_cmd)
+
+    def _feed_forward(self, twist_cmd: np.ndarray) -> np.ndarray:
+        """D v + (m w x v, w x I w) at the commanded twist (v, w): the wrench that holds it."""
+        vx, vy, vz, wx, wy, wz = twist_cmd
+        ix, iy, iz = self._inertia * twist_cmd[3:]
+        m = self._mass
+        coriolis = (
+            m * (wy * vz - wz * vy), m * (wz * vx - wx * vz), m * (wx * vy - wy * vx),
+            wy * iz - wz * iy, wz * ix - wx * iz, wx * iy - wy * ix,
         )
-        torque = (
-            self._inertia * self.loop.angular_gain * (twist_cmd[3:] - w)
-            + self._damping[3:] * twist_cmd[3:]
-            + np.cross(w, self._inertia * w)
-        )
-        return np.concatenate([force, torque])
+        return self._damping * twist_cmd + np.array(coriolis)
 
     def _move_kinematic(self, twist: np.ndarray, steps: int) -> None:
         scene = self.scene

@@ -16,6 +16,7 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, matrix_to_quat
+from vsim.sensing.analytic import FeatureView, view_features
 from vsim.targets import Geom, Target
 
 #: MuJoCo camera frame in the camera body (OpenCV) frame: a rotation by pi about x.
@@ -27,6 +28,7 @@ _SENSOR_PIXEL = 1e-5  # metres per pixel of the virtual sensor; only ratios matt
 CAMERA_BODY = "camera"
 CAMERA_NAME = "eye"
 OVERVIEW_CAMERA = "overview"
+WRENCH_SITE = "wrench_site"
 
 
 @dataclass(frozen=True)
@@ -144,7 +146,31 @@ def build_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) 
     )
     eye = cam_body.add_camera(name=CAMERA_NAME, quat=list(MUJOCO_CAMERA_IN_BODY))
     set_intrinsics(eye, camera)
+    _add_body_actuators(spec, cam_body)
     return spec
+
+
+def _add_body_actuators(spec: mujoco.MjSpec, cam_body) -> None:
+    """Twelve actuators on a site at the camera body origin, acting along the body axes.
+
+    ``wrench_i`` (i = 0..5): motors whose controls are the body wrench (force,
+    torque) in the camera frame, so MuJoCo holds a body-frame wrench through many
+    physics steps by itself. ``servo_i``: velocity servos, force = kv (ctrl - v_i)
+    on the body twist component v_i; their gains are zero (off) until
+    :meth:`Scene.set_velocity_servo` turns them on.
+    """
+    cam_body.add_site(name=WRENCH_SITE, pos=[0.0, 0.0, 0.0], quat=[1.0, 0.0, 0.0, 0.0], group=CAMERA_SHELL_GROUP)
+    for prefix in ("wrench", "servo"):
+        for axis in range(6):
+            gear = [0.0] * 6
+            gear[axis] = 1.0
+            actuator = spec.add_actuator(
+                name=f"{prefix}_{axis}", trntype=mujoco.mjtTrn.mjTRN_SITE, target=WRENCH_SITE, gear=gear,
+                ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+            )
+            if prefix == "servo":
+                actuator.gainprm[0] = 0.0
+                actuator.biastype = mujoco.mjtBias.mjBIAS_AFFINE
 
 
 class Scene:
@@ -163,7 +189,11 @@ class Scene:
         self._qvel = int(joint.dofadr[0])
         self.model.dof_damping[self._qvel : self._qvel + 3] = body.linear_damping
         self.model.dof_damping[self._qvel + 3 : self._qvel + 6] = body.angular_damping
+        self._wrench_ctrl = slice(self.model.actuator("wrench_0").id, self.model.actuator("wrench_5").id + 1)
+        self._servo_ctrl = slice(self.model.actuator("servo_0").id, self.model.actuator("servo_5").id + 1)
         self.target_in_world = Pose.identity()
+        self._truth_key: bytes | None = None
+        self._truth: tuple[Pose, FeatureView] | None = None
         mujoco.mj_forward(self.model, self.data)
 
     # -- pose -----------------------------------------------------------------
@@ -180,7 +210,21 @@ class Scene:
 
     def target_in_camera(self) -> Pose:
         """H = (R, d): the target frame in the camera frame, read from the state."""
-        return self.camera_in_world().inverse() @ self.target_in_world
+        return self._true_state()[0]
+
+    def true_view(self) -> FeatureView:
+        """The exact projection of the target's features with the true camera, in the current state."""
+        return self._true_state()[1]
+
+    def _true_state(self) -> tuple[Pose, FeatureView]:
+        """The pose and view of the current state, computed once per state (keyed on qpos)."""
+        key = self.data.qpos.tobytes()
+        if key != self._truth_key:
+            pose = self.camera_in_world().inverse() @ self.target_in_world
+            pose.R.flags.writeable = pose.d.flags.writeable = False  # shared by every reader of this state
+            self._truth = (pose, view_features(self.camera, self.target, pose))
+            self._truth_key = key
+        return self._truth
 
     def set_target_in_camera(self, target_in_camera: Pose) -> None:
         """Place the camera so that the target-in-camera pose equals H."""
@@ -203,12 +247,26 @@ class Scene:
         self.data.qvel[self._qvel + 3 : self._qvel + 6] = twist[3:]
 
     def set_body_wrench(self, wrench: np.ndarray) -> None:
-        """Apply (force, torque), given in the camera frame, at the body origin (its COM)."""
-        quat = self.data.qpos[self._qpos + 3 : self._qpos + 7]
-        applied = self.data.xfrc_applied[self.camera_body_id]
-        wrench = np.asarray(wrench, dtype=float)
-        mujoco.mju_rotVecQuat(applied[:3], wrench[:3], quat)
-        mujoco.mju_rotVecQuat(applied[3:], wrench[3:], quat)
+        """Apply (force, torque), given in the camera frame, at the body origin (its COM).
+
+        The wrench stays fixed in the body frame, and applied, until it is set again.
+        """
+        self.data.ctrl[self._wrench_ctrl] = wrench
+
+    def set_velocity_servo(self, gains: np.ndarray | None, twist: np.ndarray | None = None) -> None:
+        """Servo the body twist to ``twist`` with wrench = gains * (twist - current twist); None turns it off."""
+        if gains is None:
+            self.model.actuator_gainprm[self._servo_ctrl, 0] = 0.0
+            self.model.actuator_biasprm[self._servo_ctrl, 2] = 0.0
+            self.data.ctrl[self._servo_ctrl] = 0.0
+            return
+        self.model.actuator_gainprm[self._servo_ctrl, 0] = gains
+        self.model.actuator_biasprm[self._servo_ctrl, 2] = -gains
+        self.data.ctrl[self._servo_ctrl] = twist
+
+    def step(self, steps: int = 1) -> None:
+        """Advance the physics ``steps`` steps with the controls as they are."""
+        mujoco.mj_step(self.model, self.data, nstep=steps)
 
     @property
     def time(self) -> float:
