@@ -69,9 +69,11 @@ class Camera:
     def project(self, points_in_camera: np.ndarray) -> np.ndarray:
         """Pixel coordinates (N, 2) of points (N, 3) in the camera frame."""
         p = np.atleast_2d(np.asarray(points_in_camera, dtype=float))
-        x = p[:, 0] / p[:, 2]
-        y = p[:, 1] / p[:, 2]
-        return np.column_stack([self.fx * x + self.skew * y + self.cx, self.fy * y + self.cy])
+        normalized = p[:, :2] / p[:, 2:3]
+        pixels = normalized * (self.fx, self.fy) + (self.cx, self.cy)
+        if self.skew:
+            pixels[:, 0] += self.skew * normalized[:, 1]
+        return pixels
 
     def pixel_to_normalized(self, pixels: np.ndarray) -> np.ndarray:
         """(u, v) -> (x, y) on the plane z = 1 (inverse of K)."""
@@ -95,12 +97,7 @@ class Camera:
     def in_image(self, pixels: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """True where a pixel lies inside the image, at least ``margin`` px from the border."""
         uv = np.atleast_2d(np.asarray(pixels, dtype=float))
-        return (
-            (uv[:, 0] >= margin)
-            & (uv[:, 0] <= self.width - margin)
-            & (uv[:, 1] >= margin)
-            & (uv[:, 1] <= self.height - margin)
-        )
+        return ((uv >= margin) & (uv <= (self.width - margin, self.height - margin))).all(axis=1)
 
     def border_margin(self, pixels: np.ndarray) -> np.ndarray:
         """Signed distance (px) of each pixel to the image border: negative outside."""

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 _EPS = 1e-12
@@ -192,7 +194,9 @@ class Pose:
 
     def distance_to(self, other: "Pose") -> tuple[float, float]:
         """Translation distance (m) and rotation angle (rad) between two poses."""
-        return float(np.linalg.norm(self.d - other.d)), rotation_angle(self.R.T @ other.R)
+        offset = self.d - other.d
+        cosine = 0.5 * (float(np.vdot(self.R, other.R)) - 1.0)  # tr(R1^T R2) = sum of R1 * R2
+        return math.sqrt(float(offset @ offset)), math.acos(min(1.0, max(-1.0, cosine)))
 
 
 def se3_exp(twist: np.ndarray) -> Pose:

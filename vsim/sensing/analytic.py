@@ -36,10 +36,14 @@ def view_features(camera: Camera, target: Target, target_in_camera: Pose) -> Fea
     points = target_in_camera.apply(target.points)
     depth = points[:, 2]
     in_front = depth > 1e-9
-    pixels = np.full((len(points), 2), np.nan)
-    pixels[in_front] = camera.project(points[in_front])
-    in_image = np.zeros(len(points), dtype=bool)
-    in_image[in_front] = camera.in_image(pixels[in_front])
+    if in_front.all():
+        pixels = camera.project(points)
+        in_image = camera.in_image(pixels)
+    else:
+        pixels = np.full((len(points), 2), np.nan)
+        pixels[in_front] = camera.project(points[in_front])
+        in_image = np.zeros(len(points), dtype=bool)
+        in_image[in_front] = camera.in_image(pixels[in_front])
     return FeatureView(pixels, in_front, in_image, target.unoccluded(target_in_camera), depth)
 
 
