@@ -95,8 +95,7 @@ class SampledSensor:
         if slot is not None:
             self._next_slot = slot + 1
             self._frames.append(self._take_frame(scene, time, slot))
-        delivered = self._frames[0]
-        return replace(delivered, extras={**delivered.extras, "delivered": float(time)})
+        return _with_extras(self._frames[0], delivered=float(time))
 
     def goal_measurement(self, scene) -> Measurement:
         """The goal as the controller is given it: one noise-free frame, now."""
@@ -123,7 +122,7 @@ class SampledSensor:
         measurement = self.sensor.measure(scene, time)
         noise = self._rng.standard_normal(measurement.pixels.shape) * self.settings.noise_px
         noisy = self._with_noise(measurement, noise) if self.settings.noise_px > 0 else measurement
-        return replace(noisy, extras={**noisy.extras, "frame": slot})
+        return _with_extras(noisy, frame=slot)
 
     def _with_noise(self, measurement: Measurement, noise: np.ndarray) -> Measurement:
         pixels = np.where(measurement.visible[:, None], measurement.pixels + noise, np.nan)
@@ -135,3 +134,9 @@ class SampledSensor:
                 pixels[0], pixels[1], sphere.radius, sphere.centre, self.camera, self.target.arrow_angle
             )
         return replace(measurement, pixels=pixels, sphere=sphere)
+
+
+def _with_extras(measurement: Measurement, **extras: float) -> Measurement:
+    """A copy of ``measurement`` with ``extras`` added (``dataclasses.replace``, without its per-call introspection)."""
+    m = measurement
+    return Measurement(m.time, m.pixels, m.visible, m.target_in_camera, m.sphere, {**m.extras, **extras})
