@@ -113,6 +113,31 @@ def test_a_marker_partly_behind_another_is_occluded_and_the_front_one_found():
     assert np.abs(detection.pixels[0] - (163.0, 120.0)).max() < 0.15
 
 
+def test_small_touching_markers_the_smaller_blob_is_the_one_behind():
+    """Markers a few pixels across: the common edge bows less than a pixel step, so the bow
+    alone picks at random (bow_px 0); the area decides, as the front marker is whole."""
+    settings, bow_only = DetectorSettings(stride=1, min_area=4), DetectorSettings(stride=1, min_area=4, bow_px=0.0)
+    right = wrong = 0
+    for dx in np.linspace(0.0, 0.9, 10):
+        for dy in np.linspace(0.0, 0.9, 4):
+            image = grey_image(80, 60)
+            draw_disc(image, (30.0 + dx, 30.0 + dy), 3.0, SAFE_COLOURS[1])  # behind
+            draw_disc(image, (34.5 + dx, 30.0 + dy), 3.0, SAFE_COLOURS[0])  # in front
+            assert MarkerDetector(SAFE_COLOURS[:2], settings).detect(image).status == ("found", "occluded")
+            by_bow = MarkerDetector(SAFE_COLOURS[:2], bow_only).detect(image).status
+            right, wrong = right + (by_bow == ("found", "occluded")), wrong + (by_bow != ("found", "occluded"))
+    assert wrong > 0  # the bow of a 3 px marker's edge is no evidence
+
+
+def test_a_single_coloured_sample_in_the_coarse_pass_is_classified():
+    """One chroma sample: OpenCV must not read the 1x1 sample image as a scalar."""
+    image = grey_image(320, 240)
+    image[120, 160] = SAFE_COLOURS[2]  # on the stride-2 grid, alone
+    detection = MarkerDetector(SAFE_COLOURS[:3], DetectorSettings(stride=2, min_area=1, fragment_area=1)).detect(image)
+    assert detection.status == ("not_seen", "not_seen", "found")
+    assert np.allclose(detection.pixels[2], (160.0, 120.0))
+
+
 def test_bow_sign_says_which_side_the_common_edge_bulges_into():
     angles = np.linspace(-0.6, 0.6, 9)
     arc = np.column_stack([10 * np.cos(angles), 10 * np.sin(angles)])  # part of a circle about 0

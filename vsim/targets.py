@@ -297,11 +297,27 @@ class TruncatedPyramid(Target):
                 visible[idx] = True
         return visible
 
+    @property
+    def marker_radius(self) -> float:
+        """12 mm: sized for paper 002's scene (f = 727 px, the camera 1 to 7.4 m away). At 6.7 m
+        a marker is 1.3 px in radius (4-7 pixels: vsim.sensing.rendered finds such markers
+        with a full-resolution pass); at 1 m, 9.6 px, so most of X2 still shows beside X1."""
+        return 0.012
+
+    def body_vertices(self) -> np.ndarray:
+        """The drawn body: the frustum with every face moved inward by the marker radius
+        (capped at 40% of the thickness and half-widths), so a marker sphere never enters it
+        and the body never hides an upper-face marker from the camera side of the plane."""
+        inset = min(self.marker_radius, 0.4 * min(self.c, self.a1, self.b1))
+        vertices = []
+        for i in range(len(self.points)):
+            incident = [(normal, normal @ point - inset) for point, normal, idx in self._faces if i in idx]
+            normals = np.array([normal for normal, _ in incident])
+            vertices.append(np.linalg.solve(normals, np.array([offset for _, offset in incident])))
+        return np.array(vertices)
+
     def geoms(self) -> list[Geom]:
-        inset = 0.6 * self.marker_radius
-        centroid = self.points.mean(axis=0)
-        shrunk = centroid + (self.points - centroid) * (1 - inset / np.linalg.norm(self.points - centroid, axis=1))[:, None]
-        body = Geom("mesh", (), vertices=shrunk)
+        body = Geom("mesh", (), vertices=self.body_vertices())
         markers = [
             Geom("sphere", (self.marker_radius,), tuple(p), rgba=(*(c / 255.0), 1.0), marker=i)
             for i, (p, c) in enumerate(zip(self.points, self.colours))

@@ -20,9 +20,19 @@ from vsim.camera import Camera
 from vsim.measurement import Measurement
 from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import Scene
-from vsim.targets import MarkedSphere, Target
+from vsim.targets import MarkedSphere, Target, TruncatedPyramid
 from vsim.vision.detect import DetectorSettings, MarkerDetector
 from vsim.vision.sphere_fit import OutlineSettings, SphereMeter
+
+#: Paper 002's scene images the truncated pyramid from up to 7.4 m with f = 727 px: its markers
+#: are then 1.3 px in radius (4-7 pixels), so the coarse pass looks at every pixel (a stride s
+#: only guarantees markers of radius >= s / sqrt(2)) and 4-pixel blobs count.
+SMALL_MARKERS = DetectorSettings(stride=1, min_area=4)
+
+
+def detector_settings_for(target: Target) -> DetectorSettings:
+    """The detector thresholds a target's markers need (the defaults, but for the pyramid)."""
+    return SMALL_MARKERS if isinstance(target, TruncatedPyramid) else DetectorSettings()
 
 
 class RenderedSensor:
@@ -44,7 +54,7 @@ class RenderedSensor:
         *,
         pretty: bool = False,
         provide_pose: bool = False,
-        detector: DetectorSettings = DetectorSettings(),
+        detector: DetectorSettings | None = None,
         outline: OutlineSettings = OutlineSettings(),
     ):
         self.scene = scene
@@ -52,7 +62,8 @@ class RenderedSensor:
         self.target = target if target is not None else scene.target
         self.provide_pose = provide_pose
         self.renderer = CameraRenderer(scene, pretty=pretty)
-        self.detector = MarkerDetector(self.target.colours, detector)
+        settings = detector if detector is not None else detector_settings_for(self.target)
+        self.detector = MarkerDetector(self.target.colours, settings)
         self.sphere_meter = (
             SphereMeter(camera_estimate, self.target.arrow_angle, outline)
             if isinstance(self.target, MarkedSphere)

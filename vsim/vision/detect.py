@@ -28,7 +28,9 @@ A feature is missing (NaN pixel, visible False) when it is
 * 'ambiguous': two separate blobs of its colour;
 * 'occluded': its blob touches another marker's blob and their common edge
   bows into it (by more than ``bow_px``; that edge is the outline of the marker
-  in front, convex; the one behind has a bite out of it and a biased centroid);
+  in front, convex; the one behind has a bite out of it and a biased centroid),
+  or, where the edge bows less than ``bow_px`` either way (pixel steps then
+  swamp the shape), its blob is the smaller of the two;
 * 'indistinguishable': its colour cannot be told from another one under the
   scene's lighting (see above).
 """
@@ -59,7 +61,8 @@ class DetectorSettings:
     light_gain: tuple[float, float] = (1.4, 2.7)  # what the scene's lights multiply marker colours by
     stride: int | None = None  # coarse pass step; None: image width // 160, at least 1
     border_px: int = 1
-    bow_px: float = 0.0  # a touching blob whose common edge bows into it by more is 'occluded'
+    bow_px: float = 0.5  # a touching blob whose common edge bows into it by more is 'occluded'; less
+    # either way is pixel steps, and the smaller of the two blobs is 'occluded'
 
 
 @dataclass(frozen=True)
@@ -153,7 +156,9 @@ class MarkerDetector:
         """Per pixel: feature label (``_NONE`` if none) and chroma (uint8, max - min channel)."""
         hue, saturation, value = cv2.split(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL))
         chroma = cv2.multiply(saturation, value, scale=1.0 / 255.0)  # S V / 255 = max - min
-        faint = cv2.compare(chroma, self.settings.min_chroma, cv2.CMP_LT)  # 255 where too faint
+        # The threshold as an array: with a scalar, OpenCV reads a 1x1 image as a scalar too (4x1 out).
+        threshold = np.full_like(chroma, self.settings.min_chroma)
+        faint = cv2.compare(chroma, threshold, cv2.CMP_LT)  # 255 where too faint
         return cv2.bitwise_or(cv2.LUT(hue, self.lookup), faint), chroma
 
     # -- coarse pass: where to look -----------------------------------------------
@@ -269,9 +274,22 @@ class MarkerDetector:
         if blob.area < self.settings.min_area:
             return "too_small"
         for label, edge in blob.contacts.items():
-            if label in by_label and bow(edge, blob.centroid) > self.settings.bow_px:
+            if label in by_label and self._behind(blob, edge, by_label[label]):
                 return "occluded"
         return "found"
+
+    def _behind(self, blob: _Blob, edge: np.ndarray, others: list[_Blob]) -> bool:
+        """Whether ``blob`` is the one behind where it touches ``others`` along ``edge``.
+
+        The common edge is the front marker's outline and bows into the one behind. On
+        small blobs the bow is below a pixel step (a 4 px marker's edge bows 0.2 px the
+        wrong way as often as not): then the smaller blob is behind, as the one in front
+        of an equal marker is whole and no farther away.
+        """
+        bulge = bow(edge, blob.centroid)
+        if abs(bulge) > self.settings.bow_px:
+            return bulge > 0.0
+        return blob.area < max(other.area for other in others)
 
 
 def _atlas(image: np.ndarray, boxes: list[tuple[int, list[int]]]):

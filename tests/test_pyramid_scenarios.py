@@ -1,0 +1,246 @@
+"""Paper 002's Sec. 4 scenarios (scenarios/paper002) on vsim's runner, and the study's set J and sampler."""
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vsim  # noqa: F401  (before mujoco)
+import vsim.controllers.two_stage_homography  # noqa: F401  (registers two_stage_homography)
+from vsim.math import two_stage as ts
+from vsim.math.se3 import Pose, rotation_angle
+from vsim.run.runner import Simulation, run_simulation
+from vsim.run.scenario import load_scenario
+from vsim.sensing.analytic import view_features
+
+ROOT = Path(__file__).resolve().parent.parent
+SEC4 = ROOT / "scenarios" / "paper002" / "cunha2011_sec4.yaml"
+IDEAL = ROOT / "scenarios" / "paper002" / "cunha2011_sec4_ideal.yaml"
+STOP_ONCE_CONVERGED = ["termination.stop_on_convergence=true"]
+
+
+def load_study():
+    spec = importlib.util.spec_from_file_location("study_pyramid", ROOT / "scripts" / "study_pyramid.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+study = load_study()
+
+
+def run(scenario):
+    simulation = Simulation(scenario)
+    try:
+        return run_simulation(simulation)
+    finally:
+        simulation.close()
+
+
+def camera_positions(data) -> np.ndarray:
+    """^I p = -R^T d per step: the camera in the target frame, whose z < 0 side is the camera side."""
+    poses = data["target_in_camera"]
+    return -np.einsum("kji,kj->ki", poses[:, :3, :3], poses[:, :3, 3])
+
+
+@pytest.mark.parametrize("path", [SEC4, IDEAL], ids=["sec4", "ideal"])
+def test_scenarios_hold_the_papers_sec4_setup(path):
+    scenario = load_scenario(path)
+    assert scenario.description.strip()
+    assert scenario.target.model_dump(exclude={"type"}) == ts.PAPER_SEC4_TARGET
+    gains = scenario.controller.gains
+    assert scenario.controller.type == "two_stage_homography"
+    assert {k: gains[k] for k in ts.PAPER_SEC4_GAINS} == ts.PAPER_SEC4_GAINS
+    assert gains["gamma"] == 0.1
+    camera = scenario.camera.camera()
+    assert (camera.width, camera.height, camera.cx, camera.cy) == (640, 480, 320.0, 240.0)
+    assert camera.fx == pytest.approx(8.0 / 0.011) and camera.fy == pytest.approx(8.0 / 0.01)
+    initial, goal = ts.paper_sec4_poses()
+    for state, pose in ((scenario.initial, initial), (scenario.goal, goal)):
+        written = state.target_in_camera.pose()
+        assert np.allclose(written.R, pose.R, atol=1e-12) and np.allclose(written.d, pose.d, atol=1e-12)
+    assert np.allclose(study.camera_in_target(scenario.initial.target_in_camera.pose()), [-4.5, 4.5, -3.8])
+    assert scenario.sensing.mode == "analytic" and scenario.sensing.rate_hz == 10.0
+    assert scenario.dynamics.mode == "kinematic"
+
+
+def test_noise_and_calibration_error_only_in_the_sec4_scenario():
+    noisy, ideal = load_scenario(SEC4), load_scenario(IDEAL)
+    assert (noisy.estimate.focal_error, noisy.sensing.noise_px) == (0.25, 3.0)
+    assert (ideal.estimate.focal_error, ideal.sensing.noise_px) == (0.0, 0.0)
+    assert (ideal.success.position_tol, ideal.success.rotation_tol_deg) == (0.001, 0.1)
+    # Above the ~1 cm / ~3 deg noise floor the description states.
+    assert noisy.success.position_tol >= 0.02 and noisy.success.rotation_tol_deg >= 4.0
+
+
+def check_sec4_run(data, switch_window=(5.0, 15.0)):
+    """Above the feature plane, z > 0, the upper face always seen, all 8 in the image after t0,
+    one switch from stage 1 to stage 2."""
+    assert np.all(camera_positions(data)[:, 2] < 0.0)
+    assert np.all(data["target_in_camera"][:, 2, 3] > 0.5)
+    assert data["visible"][:, :4].all()
+    assert not data["in_image"][0].all()  # the paper's start: x2_0 just outside the image
+    assert data["in_image"][1:].all()
+    stage = data["info_stage"]
+    assert stage[0] == 1.0 and stage[-1] == 2.0
+    assert np.count_nonzero(np.diff(stage)) == 1
+    switch = data["time"][np.argmax(stage == 2.0)]
+    assert switch_window[0] < switch < switch_window[1]
+
+
+def test_ideal_sec4_converges_to_the_goal():
+    result = run(load_scenario(IDEAL, STOP_ONCE_CONVERGED))
+    metrics = result.metrics
+    assert metrics.converged and metrics.termination == "converged"
+    assert metrics.final_position_error_m < 1e-3 and metrics.final_rotation_error_deg < 0.1
+    data = result.trajectory.arrays()
+    start = Pose.from_matrix(data["target_in_camera"][0])
+    assert math.degrees(rotation_angle(ts.rotation_error(start, result.goal_pose))) == pytest.approx(159.5, abs=0.1)
+    check_sec4_run(data)
+
+
+def test_noisy_sec4_converges_within_its_tolerance():
+    scenario = load_scenario(SEC4, STOP_ONCE_CONVERGED)
+    result = run(scenario)
+    data = result.trajectory.arrays()
+    gap = data["measured_pixels"][0] - data["true_pixels"][0]
+    seen = np.isfinite(gap[:, 0])
+    assert 1.0 < np.sqrt(np.mean(gap[seen] ** 2)) < 6.0, "the measurements must carry sensing.noise_px = 3"
+    frame = np.floor(data["time"] * scenario.sensing.rate_hz + 1e-6)
+    same_frame = frame[1:] == frame[:-1]
+    held = [np.array_equal(a, b, equal_nan=True) for a, b in zip(data["measured_pixels"][1:], data["measured_pixels"][:-1])]
+    assert np.array_equal(np.array(held), same_frame), "frames must come at 10 per second and be held between"
+    metrics = result.metrics
+    assert metrics.converged
+    assert metrics.final_position_error_m < scenario.success.position_tol
+    assert metrics.final_rotation_error_deg < scenario.success.rotation_tol_deg
+    check_sec4_run(data)
+
+
+# --- the set J (11)-(14) and the study's draws --------------------------------------------------
+
+
+def test_set_j_cone_of_sec4():
+    scenario = load_scenario(IDEAL)
+    initial, goal = ts.paper_sec4_poses()
+    camera_at_goal = -goal.R.T @ goal.d
+    elevation = math.asin(-camera_at_goal[2] / np.linalg.norm(camera_at_goal))
+    assert study.plane_angle(goal) == pytest.approx(elevation)
+    gains = dict(scenario.controller.gains)
+    radius = math.hypot(0.1, 0.5)  # sqrt((z* gamma)^2 + z*/kz z~*^2), z* = 1, z~* = 0.5
+    assert study.cone_reduction(goal, gains) == pytest.approx(2 * math.atan(radius / np.linalg.norm(camera_at_goal)))
+    cone = study.cone_c(goal, gains)
+    assert math.degrees(cone.half_angle) == pytest.approx(13.6, abs=0.1)
+    assert study.in_set_j(goal, goal, cone)
+    # Sec. 4's start lies ~37 deg off ^I p*: outside J for z_hat*(t0) = 1.5, inside for an exact z_hat*(t0).
+    assert not study.in_set_j(initial, goal, cone)
+    assert study.in_set_j(initial, goal, study.cone_c(goal, {**gains, "z_star_initial": 1.0}))
+
+
+def test_study_draws_starts_in_j_and_in_view():
+    sampler = study.study_sampler()
+    rng = np.random.default_rng(3)
+    for set_name in study.SETS:
+        angles = []
+        for _ in range(15):
+            pose = sampler.draw(rng, set_name)
+            view = view_features(sampler.camera, sampler.target, pose)
+            assert view.visible.all()
+            assert study.camera_in_target(pose)[2] < 0.0
+            if set_name == "J":
+                assert study.in_set_j(pose, sampler.goal, sampler.cone)
+            angles.append(sampler.cone.angle(study.camera_in_target(pose)))
+        assert max(angles) > (0.5 * sampler.cone.half_angle if set_name == "J" else sampler.cone.half_angle)
+
+
+def test_aimed_pose_puts_the_camera_where_asked():
+    sampler = study.study_sampler()
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        position = rng.uniform(1.5, 5.0) * study.direction_in_cap(rng, study.N_PI, math.pi / 2)
+        pose = study.aimed_pose(rng, position, sampler.camera)
+        assert np.allclose(study.camera_in_target(pose), position)
+        assert np.allclose(pose.R @ pose.R.T, np.eye(3)) and np.linalg.det(pose.R) == pytest.approx(1.0)
+        pixel = sampler.camera.project(pose.d[None])[0]
+        assert 0.0 <= pixel[0] <= sampler.camera.width and 0.0 <= pixel[1] <= sampler.camera.height
+
+
+def test_one_study_trial_is_scored():
+    record = study.run_trial(study.TrialSpec("in_view", "noisy", 0, 0))
+    assert "error" not in record, record.get("error")
+    assert record["all_in_image_at_t0"] and record["sensing_problem"] is None
+    assert record["success"] == (record["converged"] and record["all_in_image_after_t0"])
+
+
+# --- the rendered pipeline at the paper's range ---------------------------------------------
+
+
+@pytest.mark.parametrize("where", ["start", "goal"])
+def test_rendered_sensor_sees_the_upper_face_at_the_papers_start_and_goal(where):
+    """At t0 the pyramid is 26 px across, 6.7 m away (markers 1.3 px in radius) and x1_0 is
+    2 px from the border; at the goal X2 sits beside X1. The controller needs the upper 4."""
+    scenario = load_scenario(SEC4, ["sensing.mode=rendered", "sensing.noise_px=0"])
+    simulation = Simulation(scenario)
+    try:
+        pose = simulation.initial_pose if where == "start" else simulation.goal_pose
+        simulation.scene.reset(pose)
+        measurement = simulation.sensor.sensor.measure(simulation.scene, 0.0)
+    finally:
+        simulation.close()
+    truth = view_features(simulation.camera, simulation.target, pose)
+    assert measurement.visible[:4].all(), measurement.extras["status"]
+    assert not (measurement.visible & ~truth.visible).any()
+    error = np.linalg.norm(measurement.pixels - truth.pixels, axis=1)[measurement.visible]
+    assert error.max() < 0.5, error
+    if where == "goal":
+        assert measurement.visible[4:].sum() >= 3  # X2 picks the homography's decomposition
+
+
+# --- the study's command line and JSON output ---------------------------------------------------
+
+
+def test_study_command_line_keeps_the_benchmark_names():
+    args = study.build_parser().parse_args(["--trials", "7", "--json", "out.json", "--rendered"])
+    assert (args.trials, args.json, args.rendered, args.quick) == (7, Path("out.json"), True, False)
+    assert study.build_parser().parse_args(["--quick"]).quick
+
+
+def test_study_json_holds_sec4_and_rows_and_is_written_atomically(tmp_path):
+    sec4 = {"job": "sec4", "condition": "ideal", "plant": "kinematic", "sensing": "analytic"}
+    sec4.update(study.trajectory_checks(run(load_scenario(IDEAL, ["duration_s=2"]))))
+    trial = study.run_trial(study.TrialSpec("in_view", "noisy", 0, 0))
+    failed = {"job": "trial", "set": "J", "condition": "ideal", "trial": 0, "success": False, "error": "RuntimeError: x"}
+    data = study.results_json([sec4, trial, failed], {"trials_per_set": 1})
+    path = tmp_path / "out.json"
+    study.write_json_atomically(path, data)
+    assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
+    loaded = json.loads(path.read_text())
+    assert loaded["study"] == "pyramid" and loaded["settings"] == {"trials_per_set": 1}
+    (entry,) = loaded["sec4"]
+    assert entry["final_position_error"] == pytest.approx(sec4["final_position_error_m"])
+    assert entry["switch_time"] is None and entry["converged"] is False  # 2 s: still in stage 1
+    assert entry["min_depth"] == sec4["min_origin_depth_m"] and entry["above_plane"] is True
+    assert entry["all_in_view"] is True and entry["all_in_view_at_t0"] is False  # x2_0 starts outside
+    rows = {(row["set"], row["condition"]): row for row in loaded["rows"]}
+    assert set(rows) == {("J", "ideal"), ("in_view", "noisy")}
+    assert rows["J", "ideal"] == {**rows["J", "ideal"], "n": 1, "success": 0, "errors": 1, "visibility_violations": 0}
+    assert rows["in_view", "noisy"]["n"] == 1 and rows["in_view", "noisy"]["success"] == int(trial["success"])
+
+
+def test_drawn_pyramid_body_keeps_clear_of_its_marker_spheres():
+    """The body is the frustum with its faces moved in by the marker radius: each marker
+    sphere lies outside one of the body's half-spaces, so the body never cuts a marker."""
+    from vsim.targets import TruncatedPyramid
+
+    pyramid = TruncatedPyramid()
+    body, radius = pyramid.body_vertices(), pyramid.marker_radius
+    for point, normal, idx in pyramid._faces:
+        assert np.allclose(body[idx] @ normal, point @ normal - radius)  # each face moved in by r
+        assert np.all(body @ normal <= point @ normal - radius + 1e-12)
+    for centre in pyramid.points:
+        clearance = max(normal @ centre - (point @ normal - radius) for point, normal, _ in pyramid._faces)
+        assert clearance >= radius - 1e-12
