@@ -1,0 +1,19 @@
+# The scenario of the Gymnasium env vsim/ServoFace-v0 (vsim/envs/servo_env.py DEFAULT_SCENARIOS holds
+# the same; a test checks they agree). Each episode draws its initial and goal views with the
+# episode's seed. `vsim run scenarios/env_face.yaml` runs the reference controller on seed 0.
+name: env_face
+description: "Gymnasium env: four-point face, random initial and goal views, wrench-driven camera body"
+seed: 0
+camera: {width: 640, height: 480, fovy_deg: 45.0}
+sensing: {mode: analytic}
+# 20 Hz control (2 physics steps of 25 ms): the env's dt = 0.05 s, render_fps = 20
+dynamics: {mode: second_order, mass: 1.0, inertia: [0.01, 0.01, 0.01], linear_damping: 2.0, angular_damping: 0.02, dt: 0.025, control_period_steps: 2, velocity_loop_gain: 20.0}
+duration_s: 10.0
+success: {position_tol: 0.01, rotation_tol_deg: 1.0, hold_s: 0.25}
+termination: {stop_on_feature_loss: true, stop_on_convergence: true, max_distance: 5.0}
+target: {type: polyhedron_face, feature_radius: 0.1}
+controller: {type: nf_polyhedron, gains: {k: 1.0}}
+initial:
+  random: {distance: [0.7, 1.2], lateral_fraction: 0.4, tilt_deg: 25.0, roll_deg: [-90.0, 90.0], margin_px: 40.0}
+goal:
+  random: {distance: [0.6, 0.9], lateral_fraction: 0.2, tilt_deg: 10.0, roll_deg: [-20.0, 20.0], margin_px: 60.0}

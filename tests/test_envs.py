@@ -1,0 +1,437 @@
+"""The Gymnasium environments: API checkers, determinism, the env's fast paths against vsim's own
+functions, reward and episode ends, rendering, vector envs, and controllers as policies."""
+import math
+import pickle
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
+from vsim.controllers.base import Command
+from vsim.envs import ENV_IDS, register_envs
+from vsim.envs.policies import ControllerPolicy, evaluate, summarize
+from vsim.envs.servo_env import DEFAULT_SCENARIOS, ServoEnv
+from vsim.math.se3 import Pose, rot_x, rot_y, rot_z
+from vsim.run.runner import ConvergenceTracker, Simulation, run_simulation
+from vsim.run.scenario import load_scenario, parse_scenario
+from vsim.sensing.analytic import view_features
+from vsim.sim.plant import Plant
+from vsim.sim.scene import Scene
+
+register_envs()
+
+REPO = Path(__file__).resolve().parents[1]
+TARGET_IDS = {
+    "polyhedron_face": "vsim/ServoFace-v0",
+    "marked_sphere": "vsim/ServoSphere-v0",
+    "truncated_pyramid": "vsim/ServoPyramid-v0",
+}
+SCENARIO_FILES = {
+    "polyhedron_face": "env_face.yaml", "marked_sphere": "env_sphere.yaml", "truncated_pyramid": "env_pyramid.yaml",
+}
+MODES = ("features", "image", "both")
+
+
+def make(env_id: str, **kwargs) -> ServoEnv:
+    return gym.make(env_id, **kwargs).unwrapped
+
+
+def scenario_dict(base: str, **changes) -> dict:
+    data = {key: (dict(value) if isinstance(value, dict) else value) for key, value in DEFAULT_SCENARIOS[base].items()}
+    for key, value in changes.items():
+        if key != "target" and isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    return data
+
+
+def run_actions(env, seed: int, actions):
+    observation, _ = env.reset(seed=seed)
+    observations, rewards = [observation], []
+    for action in actions:
+        observation, reward, terminated, truncated, _ = env.step(action)
+        observations.append(observation)
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    return observations, rewards
+
+
+# -- registration and scenarios ------------------------------------------------------------
+def test_import_vsim_registers_the_envs_without_importing_mujoco():
+    register_envs()
+    register_envs()
+    for env_id in ENV_IDS:
+        assert env_id in gym.registry
+    code = (
+        "import sys, vsim; import gymnasium as gym; "
+        "heavy = [m for m in ('mujoco', 'cv2', 'torch', 'vsim.envs.servo_env') if m in sys.modules]; "
+        "env = gym.make('vsim/ServoFace-v0'); env.reset(seed=0); "
+        "print(heavy, all(i in gym.registry for i in vsim.envs.ENV_IDS), 'mujoco' in sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[] True True"
+
+
+@pytest.mark.parametrize("target", list(SCENARIO_FILES))
+def test_scenario_files_are_the_registered_scenarios(target):
+    assert load_scenario(REPO / "scenarios" / SCENARIO_FILES[target]) == parse_scenario(DEFAULT_SCENARIOS[target])
+
+
+def test_generic_id_takes_a_scenario_file_and_needs_one():
+    env = make("vsim/Servo-v0", scenario=str(REPO / "scenarios" / "env_pyramid.yaml"))
+    assert env.target.kind == "truncated_pyramid"
+    with pytest.raises(ValueError, match="give a scenario"):
+        gym.make("vsim/Servo-v0")
+    with pytest.raises(ValueError, match="does not match"):
+        gym.make("vsim/ServoFace-v0", scenario=str(REPO / "scenarios" / "env_sphere.yaml"))
+
+
+def test_keyword_errors_name_the_argument():
+    with pytest.raises(ValueError, match="observation: unknown value 'pixels'"):
+        ServoEnv(target="polyhedron_face", observation="pixels")
+    with pytest.raises(ValueError, match="control_hz"):
+        ServoEnv(target="polyhedron_face", control_hz=7.0)
+    with pytest.raises(ValueError, match="a wrench cannot drive the kinematic plant"):
+        ServoEnv(scenario=scenario_dict("polyhedron_face", dynamics={"mode": "kinematic"}), action="wrench")
+    with pytest.raises(ValueError, match="render_mode"):
+        ServoEnv(target="polyhedron_face", render_mode="human")
+
+
+def test_rates_follow_frame_skip_and_control_hz():
+    env = ServoEnv(target="polyhedron_face", control_hz=10.0)
+    assert env.frame_skip == 4 and math.isclose(env.dt, 0.1)
+    assert math.isclose(env.metadata["render_fps"], 1.0 / env.dt)
+    env = ServoEnv(target="polyhedron_face", frame_skip=1, physics_dt=0.01, duration_s=1.0)
+    assert math.isclose(env.dt, 0.01) and env.max_episode_steps == 100
+    assert env.metadata["render_modes"] == ["rgb_array"]
+
+
+# -- the checkers --------------------------------------------------------------------------
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("target", list(TARGET_IDS))
+def test_gymnasium_check_env_passes_without_warnings(target, mode):
+    env = make(TARGET_IDS[target], observation=mode, goal_image=(mode == "both"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env)
+    env.close()
+    assert [str(w.message) for w in caught] == []
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("target", list(TARGET_IDS))
+def test_stable_baselines3_check_env_passes_without_warnings(target, mode):
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = make(TARGET_IDS[target], observation=mode, goal_image=(mode == "both"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_checker.check_env(env, warn=True)
+    env.close()
+    assert [str(w.message) for w in caught] == []
+
+
+# -- determinism ---------------------------------------------------------------------------
+@pytest.mark.parametrize("target", list(TARGET_IDS))
+def test_features_are_exactly_deterministic(target):
+    actions = np.random.default_rng(7).uniform(-1, 1, (40, 6)).astype(np.float32)
+    first = run_actions(make(TARGET_IDS[target]), 11, actions)
+    second = run_actions(make(TARGET_IDS[target]), 11, actions)
+    assert len(first[0]) == len(second[0]) > 1
+    assert all(np.array_equal(a, b) for a, b in zip(first[0], second[0]))
+    assert first[1] == second[1]
+    other = run_actions(make(TARGET_IDS[target]), 12, actions)
+    assert not np.array_equal(first[0][0], other[0][0])
+
+
+def test_image_observations_are_exactly_deterministic():
+    actions = np.random.default_rng(3).uniform(-1, 1, (5, 6)).astype(np.float32)
+    first, rewards = run_actions(make("vsim/ServoFace-v0", observation="image"), 5, actions)
+    second, rewards_again = run_actions(make("vsim/ServoFace-v0", observation="image"), 5, actions)
+    assert all(np.array_equal(a, b) for a, b in zip(first, second)) and rewards == rewards_again
+    assert first[0].shape == (84, 84, 3) and first[0].dtype == np.uint8
+    assert not np.array_equal(first[0], first[-1])
+
+
+def test_pickled_env_behaves_the_same():
+    env = make("vsim/ServoSphere-v0")
+    clone = pickle.loads(pickle.dumps(env))
+    assert np.array_equal(env.reset(seed=4)[0], clone.reset(seed=4)[0])
+
+
+# -- the env's fast paths against vsim's own functions ---------------------------------------
+def random_poses(rng, count):
+    for _ in range(count):
+        rotation = rot_z(rng.uniform(-np.pi, np.pi)) @ rot_x(rng.uniform(-1.4, 1.4)) @ rot_y(rng.uniform(-1.4, 1.4))
+        yield Pose(rotation, [rng.uniform(-0.4, 0.4), rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 1.5)])
+
+
+@pytest.mark.parametrize("target", ["polyhedron_face", "marked_sphere", "truncated_pyramid", "point_cloud"])
+def test_frame_matches_scene_and_view_features(target):
+    if target == "point_cloud":
+        data = scenario_dict("polyhedron_face", target={"type": "point_cloud"}, controller={"type": "ibvs"})
+        env = ServoEnv(scenario=data)
+    else:
+        env = ServoEnv(target=target)
+    rng = np.random.default_rng(1)
+    for pose in random_poses(rng, 60):
+        env.scene.reset(pose)
+        env.scene.set_camera_twist(rng.normal(size=6))
+        frame = env._geometry.frame(env.scene.data)
+        truth = env.scene.target_in_camera()
+        view = view_features(env.camera, env.target, truth)
+        assert np.allclose(np.reshape(frame.R, (3, 3)), truth.R, atol=1e-12)
+        assert np.allclose(frame.d, truth.d, atol=1e-12)
+        assert np.allclose(frame.twist, env.scene.camera_twist(), atol=1e-12)
+        assert np.allclose(frame.pixels, view.pixels, atol=1e-9, equal_nan=True)
+        assert np.allclose(frame.depth, view.depth, atol=1e-12)
+        assert frame.in_image == view.in_image.tolist() and frame.unoccluded == view.unoccluded.tolist()
+        assert frame.visible == view.visible.tolist()
+        seen = np.isfinite(view.pixels).all(axis=1)
+        margins = np.where(seen, env.camera.border_margin(np.nan_to_num(view.pixels)), -np.inf)
+        assert math.isclose(frame.min_margin, float(margins.min()), abs_tol=1e-9) or frame.min_margin == margins.min()
+
+
+def test_a_wrench_action_is_the_scaled_wrench_held_for_frame_skip_steps():
+    env = make("vsim/ServoFace-v0", max_force=2.0, max_torque=0.05)
+    reference = Scene(env.target, env.camera, env.scene.body)
+    plant = Plant(reference)
+    pose = Pose(rot_z(0.4) @ rot_x(0.2), [0.05, -0.03, 0.9])
+    env.reset(seed=0, options={"initial": pose, "goal": pose})
+    reference.reset(pose)
+    action = np.array([0.3, -0.2, 0.5, 0.08, -0.12, 0.2], np.float32)
+    for _ in range(20):
+        env.step(action)
+        plant.apply_wrench(np.concatenate([action[:3].astype(float) * 2.0, action[3:].astype(float) * 0.05]), 2)
+    assert env.frame_skip == 2
+    assert np.array_equal(env.scene.data.qpos, reference.data.qpos)
+    assert np.array_equal(env.scene.data.qvel, reference.data.qvel)
+    assert np.linalg.norm(env.scene.camera_twist()) > 0.1
+
+
+def test_termination_agrees_with_the_runners_tracker():
+    env = make("vsim/ServoFace-v0", duration_s=8.0)
+    drift = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.3], np.float32)
+    for policy in (ControllerPolicy(env, "nf_polyhedron"), lambda _: drift):
+        observation, _ = env.reset(seed=21)
+        tracker = ConvergenceTracker(env.scenario, env.goal_pose)
+        while True:
+            observation, _, terminated, truncated, info = env.step(policy(observation))
+            expected = tracker.check(env.trajectory, env.measurement, Command("twist", np.zeros(6), {}))
+            assert info.get("termination") == (expected or ("time_limit" if truncated else None))
+            if terminated or truncated:
+                break
+
+
+def test_a_controller_in_the_env_scores_as_in_the_runner():
+    """IBVS on the kinematic plant with unclipped actions: env episode == vsim run."""
+    data = scenario_dict(
+        "polyhedron_face", seed=5, dynamics={"mode": "kinematic"}, controller={"type": "ibvs", "gains": {"k": 1.0}}
+    )
+    env = ServoEnv(scenario=data, max_linear_speed=50.0, max_angular_speed=50.0)
+    episode = evaluate(env, ControllerPolicy(env), [5])[0]
+    result = run_simulation(Simulation(parse_scenario(data)))
+    assert np.allclose(env.initial_pose.matrix(), result.initial_pose.matrix())
+    assert np.allclose(env.goal_pose.matrix(), result.goal_pose.matrix())
+    expected = result.metrics.to_dict()
+    assert episode["termination"] == expected["termination"] == "converged"
+    assert episode["steps"] == expected["steps"]
+    keys = ("final_position_error_m", "final_rotation_error_deg", "min_fov_margin_px", "path_length_m", "min_depth_m")
+    for key in keys:
+        assert math.isclose(episode[key], expected[key], rel_tol=1e-6, abs_tol=1e-9), key
+
+
+# -- reward, episode ends, info ---------------------------------------------------------------
+def test_reward_terms_and_feature_error():
+    env = make("vsim/ServoFace-v0")
+    env.reset(seed=2)
+    action = np.array([0.5, -0.2, 0.1, 0.0, 0.3, -1.0], np.float32)
+    _, reward, terminated, truncated, info = env.step(action)
+    assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
+    pose, goal = env.scene.target_in_camera(), env.goal_pose
+    half = np.array([env.camera.width, env.camera.height]) / 2.0
+    current = view_features(env.camera, env.target, pose).pixels / half
+    target = view_features(env.camera, env.target, goal).pixels / half
+    error = math.sqrt(np.mean(np.sum((current - target) ** 2, axis=1)))
+    assert math.isclose(info["feature_error"], error, rel_tol=1e-9)
+    assert math.isclose(info["reward_action"], -0.05 * float(np.mean(action.astype(float) ** 2)), rel_tol=1e-6)
+    assert math.isclose(reward, info["reward_error"] + info["reward_action"], rel_tol=1e-12)
+    assert math.isclose(info["position_error_m"], float(np.linalg.norm(pose.d - goal.d)), rel_tol=1e-9)
+
+
+def test_feature_loss_terminates_with_the_remaining_error_charged():
+    env = make("vsim/ServoFace-v0")
+    env.reset(seed=3)
+    push = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0], np.float32)
+    while True:
+        _, reward, terminated, truncated, info = env.step(push)
+        if terminated or truncated:
+            break
+    assert terminated is True and truncated is False and type(reward) is float
+    assert info["termination"] == "features_lost"
+    assert info["metrics"]["features_lost"] and not info["is_success"]
+    steps_left = env.max_episode_steps - info["metrics"]["steps"] + 1
+    assert math.isclose(info["reward_penalty"], -(10.0 + info["feature_error"] * steps_left), rel_tol=1e-12)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(push)
+
+
+def test_time_limit_truncates_with_metrics():
+    env = make("vsim/ServoFace-v0", duration_s=0.2)
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(6, np.float32))[2:4] for _ in range(4)]
+    assert flags == [(False, False)] * 3 + [(False, True)]
+    metrics = env.metrics()
+    assert metrics.steps == 5 and math.isclose(metrics.sim_time_s, 0.2)
+
+
+def test_convergence_terminates_with_the_bonus():
+    env = make("vsim/ServoFace-v0")
+    episode = evaluate(env, ControllerPolicy(env, "nf_polyhedron"), [1])[0]
+    assert episode["termination"] == "converged" and episode["converged"]
+    assert episode["final_position_error_m"] < 0.01 and episode["final_rotation_error_deg"] < 1.0
+
+
+def test_reset_options_fix_the_poses():
+    env = make("vsim/ServoFace-v0")
+    initial, goal = Pose(rot_z(0.3), [0.02, 0.0, 1.0]), Pose(np.eye(3), [0.0, 0.0, 0.8])
+    _, info = env.reset(seed=0, options={"initial": initial, "goal": goal.matrix()})
+    assert math.isclose(info["position_error_m"], float(np.linalg.norm(initial.d - goal.d)), rel_tol=1e-9)
+    assert math.isclose(info["rotation_error_deg"], 0.3 * 180 / math.pi, rel_tol=1e-9)
+
+
+# -- observations and rendering ---------------------------------------------------------------
+def test_features_layout_and_round_trip_to_a_measurement():
+    env = make("vsim/ServoPyramid-v0")
+    observation, _ = env.reset(seed=8)
+    assert sum(env.observation_structure.values()) == observation.shape[0] == 46
+    measurement, goal, twist = env.measurement_from_features(observation)
+    truth = env.measurement
+    assert np.array_equal(measurement.visible, truth.visible)
+    assert np.allclose(measurement.pixels, truth.pixels, atol=1e-3, equal_nan=True)
+    assert np.allclose(goal.pixels, env.goal_measurement.pixels, atol=1e-3) and np.allclose(twist, 0.0)
+
+
+def test_sphere_outline_matches_the_sensors_sphere_image():
+    env = make("vsim/ServoSphere-v0")
+    observation, _ = env.reset(seed=6)
+    outline = observation[-6:-3]
+    sphere = env.measurement.sphere
+    half = np.array([env.camera.width, env.camera.height]) / 2.0
+    centre = env.camera.project(sphere.centre[None, :])[0] / half - 1.0
+    assert np.allclose(outline, [*centre, sphere.radius], atol=1e-6)
+
+
+def test_image_observation_shows_the_markers_where_scaled_K_puts_them():
+    env = make("vsim/ServoFace-v0", observation="image", goal_image=True)
+    pose = Pose(rot_z(0.5), [0.03, -0.02, 0.45])
+    image, _ = env.reset(seed=0, options={"initial": pose, "goal": pose})
+    assert image.shape == (84, 84, 6) and np.array_equal(image[..., :3], image[..., 3:])
+    scale = np.array([84 / env.camera.width, 84 / env.camera.height])
+    predicted = (env.camera.project(pose.apply(env.target.points)) + 0.5) * scale - 0.5
+    for index, colour in enumerate(env.target.colours):
+        distance = np.abs(image[..., :3].astype(float) - colour).sum(axis=2)
+        ys, xs = np.nonzero(distance < 200)
+        assert len(xs) > 0, f"marker {index} not in the 84x84 image"
+        assert abs(xs.mean() - predicted[index, 0]) < 1.0 and abs(ys.mean() - predicted[index, 1]) < 1.0
+
+
+def test_render_gives_overview_and_camera_and_no_gl_before_use():
+    env = make("vsim/ServoFace-v0", render_mode="rgb_array", render_size=(160, 120))
+    env.reset(seed=0)
+    env.step(np.zeros(6, np.float32))
+    assert env._views is None  # features mode: no renderer until something is drawn
+    frame = env.render()
+    assert frame.shape == (120, 320, 3) and frame.dtype == np.uint8
+    views = env.render_views()
+    assert np.array_equal(frame[:, 160:], views["camera"]) and views["overview"].std() > 0
+    env.close()
+    assert make("vsim/ServoFace-v0").render() is None
+
+
+# -- vector envs -------------------------------------------------------------------------------
+@pytest.mark.parametrize("context", ["spawn", "forkserver"])
+def test_async_vector_env_with_spawn_or_forkserver_workers(context):
+    envs = gym.make_vec(
+        "vsim/ServoFace-v0", num_envs=2, vectorization_mode="async", vector_kwargs={"context": context},
+        observation="both",
+    )
+    try:
+        observations, _ = envs.reset(seed=[1, 2])
+        assert observations["features"].shape == (2, 26) and observations["image"].shape == (2, 84, 84, 3)
+        single = make("vsim/ServoFace-v0", observation="both")
+        assert np.array_equal(observations["features"][1], single.reset(seed=2)[0]["features"])
+        _, rewards, terminated, _, _ = envs.step(np.zeros((2, 6), np.float32))
+        assert rewards.shape == (2,) and not terminated.any()
+    finally:
+        envs.close()
+
+
+def test_stable_baselines3_subproc_vec_env():
+    vec_env = pytest.importorskip("stable_baselines3.common.vec_env")
+    # "vsim.envs:" makes the worker import the registering module (a fresh process has no vsim ids)
+    envs = vec_env.SubprocVecEnv([lambda: gym.make("vsim.envs:vsim/ServoSphere-v0")] * 2, start_method="forkserver")
+    try:
+        envs.seed(4)
+        observations = envs.reset()
+        assert observations.shape == (2, 22)
+        observations, rewards, dones, infos = envs.step(np.zeros((2, 6), np.float32))
+        assert rewards.shape == (2,) and not dones.any() and "feature_error" in infos[0]
+    finally:
+        envs.close()
+
+
+# -- controllers as policies -------------------------------------------------------------------
+def test_policy_from_the_observation_matches_the_policy_from_the_measurement():
+    env = make("vsim/ServoFace-v0")
+    observation, _ = env.reset(seed=9)
+    by_measurement = ControllerPolicy(env, "ibvs", {"depth": "estimated"})
+    by_observation = ControllerPolicy(env, "ibvs", {"depth": "estimated"}, source="observation")
+    assert np.allclose(by_measurement(observation), by_observation(observation), atol=1e-3)
+
+
+def test_wrench_controller_drives_the_wrench_env_and_summary_counts():
+    env = make("vsim/ServoSphere-v0")
+    episodes = evaluate(env, ControllerPolicy(env, "nf_sphere", {"law": "damped"}), [0, 1])
+    summary = summarize(episodes)
+    assert summary["episodes"] == 2 and 0.0 <= summary["success_rate"] <= 1.0
+    assert all(e["final_position_error_m"] < 0.3 for e in episodes) and summary["feature_loss_rate"] == 0.0
+
+
+def test_twist_env_rejects_a_wrench_law():
+    env = make("vsim/Servo-v0", scenario=scenario_dict("marked_sphere", dynamics={"mode": "kinematic"}))
+    observation, _ = env.reset(seed=0)
+    with pytest.raises(Exception, match="outputs a wrench"):
+        ControllerPolicy(env, "nf_sphere", {"law": "damped"})(observation)
+
+
+@pytest.mark.parametrize("target", ["polyhedron_face", "marked_sphere"])
+def test_sensor_path_gives_the_fast_paths_observations(target):
+    """With a sensor other than the exact analytic one the env reads env.measurement; same data here."""
+    fast, through_sensor = ServoEnv(target=target), ServoEnv(target=target)
+    through_sensor._exact_sensing = False
+    actions = np.random.default_rng(2).uniform(-1, 1, (15, 6)).astype(np.float32)
+    expected, rewards = run_actions(fast, 4, actions)
+    observed, rewards_again = run_actions(through_sensor, 4, actions)
+    assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(expected, observed)) and rewards == rewards_again
+    assert np.allclose(fast.metrics().final_position_error_m, through_sensor.metrics().final_position_error_m)
+
+
+def test_kinematic_twist_env_follows_the_action_exactly():
+    env = make("vsim/Servo-v0", scenario=scenario_dict("polyhedron_face", dynamics={"mode": "kinematic"}))
+    assert env.action_mode == "twist"
+    observation, _ = env.reset(seed=0)
+    action = np.array([0.2, -0.1, 0.3, 0.1, 0.0, -0.2], np.float32)
+    observation, *_ = env.step(action)
+    expected = action.astype(float) * np.array(env.action_scale)
+    assert np.allclose(env.camera_twist, expected, atol=1e-12)
+    structure = env.observation_structure
+    start = structure["pixels"] + structure["goal_pixels"] + structure["visible"]
+    assert np.allclose(observation[start : start + 6], action, atol=1e-6)  # twist over the same unit-action scale
