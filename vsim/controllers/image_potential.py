@@ -23,6 +23,7 @@ for both potentials (a constant factor).
 """
 from __future__ import annotations
 
+import math
 from abc import abstractmethod
 from itertools import combinations
 
@@ -34,7 +35,7 @@ from vsim.controllers.ibvs import (
     PixelNormalizer,
     gain_choice,
     goal_pose,
-    interaction_matrix,
+    interaction_transpose_product,
     invalid_command,
     point_depths,
     twist_damping,
@@ -48,7 +49,7 @@ from vsim.vision.pnp import measured_pose
 def image_error_potential(normalized: np.ndarray, goal: np.ndarray) -> tuple[float, np.ndarray]:
     """Eq. (9): sum_i ||s_i - s_i*||^2 and its gradient (N, 2) w.r.t. s."""
     error = normalized - goal
-    return float(np.sum(error * error)), 2.0 * error
+    return float((error * error).sum()), 2.0 * error
 
 
 class Triangles:
@@ -56,6 +57,7 @@ class Triangles:
 
     def __init__(self, count: int):
         self.triples = np.array(list(combinations(range(count), 3)))  # S: all triples
+        self.corners = [tuple(triple) for triple in self.triples.tolist()]  # the same, as Python ints
         self.next = self.triples[:, [1, 2, 0]]
         self.after_next = self.triples[:, [2, 0, 1]]
         # incidence[n, 3 t + c] = 1 where point n is corner c of triple t: scatters per-corner terms.
@@ -79,15 +81,29 @@ class Triangles:
 def obstacle_potential(
     normalized: np.ndarray, goal: np.ndarray, triangles: Triangles, goal_denominator: float
 ) -> tuple[float, np.ndarray]:
-    """Eq. (10) times the goal denominator: E(s) D* / prod_t |det_t|^(1/2), and its gradient."""
+    """Eq. (10) times the goal denominator: E(s) D* / prod_t |det_t|^(1/2), and its gradient.
+
+    The determinants and grad log D = sum_t grad det_t / (2 det_t) are summed in plain floats
+    (the arithmetic of :meth:`Triangles.determinants`): a few triples are too few for numpy.
+    """
     error_value, error_gradient = image_error_potential(normalized, goal)
-    det, det_gradient = triangles.determinants(normalized)
-    if np.any(det == 0.0):
-        return np.inf, np.full_like(normalized, np.nan)
-    scale = goal_denominator / np.prod(np.sqrt(np.abs(det)))
+    points = normalized.tolist()
+    log_gradient = [[0.0, 0.0] for _ in points]
+    denominator = 1.0
+    for corners in triangles.corners:
+        (xi, yi), (xj, yj), (xk, yk) = (points[c] for c in corners)
+        d_x = (yj - yk, yk - yi, yi - yj)  # d det / d x_c; d det / d y_c below
+        d_y = (xk - xj, xi - xk, xj - xi)
+        det = xi * d_x[0] + xj * d_x[1] + xk * d_x[2]
+        if det == 0.0:
+            return math.inf, np.full_like(normalized, np.nan)
+        denominator *= math.sqrt(abs(det))
+        for c, gx, gy in zip(corners, d_x, d_y):
+            log_gradient[c][0] += 0.5 * gx / det
+            log_gradient[c][1] += 0.5 * gy / det
+    scale = goal_denominator / denominator
     value = scale * error_value
-    log_gradient = triangles.scatter(0.5 * det_gradient / det[:, None, None])  # grad log D
-    return value, scale * error_gradient - value * log_gradient
+    return value, scale * error_gradient - value * np.array(log_gradient)
 
 
 class _ImagePotentialController(Controller):
@@ -168,12 +184,12 @@ class _ImagePotentialController(Controller):
         if normalized is None:
             return invalid_command(self.output)
         depths = point_depths(pose, self.model_points) if self.depth == "pose" else self.goal_depths
-        if np.any(depths <= 0.0):
+        if (depths <= 0.0).any():
             return invalid_command(self.output)
         value, feature_gradient = self.potential(normalized)
-        if not np.isfinite(value):
+        if not math.isfinite(value):
             return invalid_command(self.output)
-        gradient = interaction_matrix(normalized, depths).T @ feature_gradient.ravel()  # g = L^T grad_s V
+        gradient = interaction_transpose_product(normalized, depths, feature_gradient)  # g = L^T grad_s V
         command = self._command(gradient, pose, np.asarray(camera_twist, dtype=float))
         info = {"valid": 1.0, "potential": value}
         if pose is not None:

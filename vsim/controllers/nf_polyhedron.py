@@ -79,15 +79,16 @@ class NavigationFunctionPolyhedron(Controller):
         if not self.chart.in_domain(q):
             return invalid_command(self.output, in_domain=0.0, facing=self.chart.facing(pose))
         k = self.gains["k"]
+        phi, gradient, model_point = self.nf.evaluate(q)
         if self.law == "kinematic":
-            value = self.nf.descent_twist(q, k)  # eq. (8)
+            value = self.nf.descent_twist(q, k, gradient)  # eq. (8)
         else:
-            value = self.nf.damped_wrench(q, np.asarray(camera_twist, dtype=float), k, self.damping)
+            value = self.nf.damped_wrench(q, np.asarray(camera_twist, dtype=float), k, self.damping, gradient)
         info = {
             "valid": 1.0,
             "in_domain": 1.0,
             "facing": float(self.chart.facing(pose)),
-            "phi": self.nf.value_q(q),
-            "theta_error": float(self.nf.model_point(q)[5]),
+            "phi": phi,
+            "theta_error": float(model_point[5]),
         }
         return Command(self.output, value, info)

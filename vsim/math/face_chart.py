@@ -108,10 +108,6 @@ def _dot(u: Vector3, v: Vector3) -> float:
     return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
 
-def _cross(u: Vector3, v: Vector3) -> Vector3:
-    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
-
-
 @dataclass(frozen=True)
 class FaceChart:
     """The chart h of Appendix B for a camera's FOV pyramid and a feature disk of radius rho.
@@ -237,16 +233,20 @@ class FaceChart:
         columns_w = [
             (-ca * de, da, sa * de) for da, de in zip(*self._angle_derivatives(T, d_translation))
         ]
-        A = _reference_rows(a, e)
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = _reference_rows(a, e)
         c4, s4, c5, s5 = math.cos(q4), math.sin(q4), math.cos(q5), math.sin(q5)
-        for axis in ((-1.0, 0.0, 0.0), (0.0, -c4, s4), (s5, -s4 * c5, -c4 * c5)):
-            columns_w.append((_dot(A[0], axis), _dot(A[1], axis), _dot(A[2], axis)))
-        columns_v = [_cross(w, T) for w in columns_w]
-        columns_v[:3] = [
-            (v[0] - t[0], v[1] - t[1], v[2] - t[2]) for v, t in zip(columns_v[:3], d_translation)
-        ]
-        M = np.array([(*v, -w[0], -w[1], -w[2]) for v, w in zip(columns_v, columns_w)])
-        return M.T
+        for x, y, z in ((-1.0, 0.0, 0.0), (0.0, -c4, s4), (s5, -s4 * c5, -c4 * c5)):  # A @ axis
+            columns_w.append((a00 * x + a01 * y + a02 * z, a10 * x + a11 * y + a12 * z, a20 * x + a21 * y + a22 * z))
+        # Inlined arithmetic (plain floats, no helper calls): column j is (w_j x T - dT/dq_j, -w_j).
+        tx, ty, tz = T
+        rows = []
+        for j, (wx, wy, wz) in enumerate(columns_w):
+            vx, vy, vz = wy * tz - wz * ty, wz * tx - wx * tz, wx * ty - wy * tx
+            if j < 3:
+                dx, dy, dz = d_translation[j]
+                vx, vy, vz = vx - dx, vy - dy, vz - dz
+            rows.append((vx, vy, vz, -wx, -wy, -wz))
+        return np.array(rows).T
 
     @staticmethod
     def _translation_columns(q1: float, q2: float, q3: float) -> list[Vector3]:
@@ -404,22 +404,45 @@ class FaceNavigationFunction:
         d_b1 = self.chart._b1_derivative(q_list)
         return np.array([g * u * w for g, u, w in zip(d_phi, d_b2, d_b1)])
 
+    def evaluate(self, q: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """(value_q(q), gradient_q(q), model_point(q)) with b1 and b2 evaluated once."""
+        q_list = q.tolist()
+        a = self.chart._b1(q_list)
+        x = _b2(a, self._goal_model)
+        if not self.chart.in_domain(q):
+            return 1.0, np.zeros(6), np.array(x)
+        d_phi = _nf_gradient(x)
+        d_b2 = _b2_derivative(a, self._goal_model)
+        d_b1 = self.chart._b1_derivative(q_list)
+        gradient = np.array([g * u * w for g, u, w in zip(d_phi, d_b2, d_b1)])
+        return _nf_value(x), gradient, np.array(x)
+
     def value(self, H: Pose) -> float:
         return self.value_q(self.chart.to_coords(H))
 
     def gradient(self, H: Pose) -> np.ndarray:
         return self.gradient_q(self.chart.to_coords(H))
 
-    def descent_twist(self, q: np.ndarray, gain: float) -> np.ndarray:
-        """Eq. (8) qdot = -k D_q(phi_bar o h), as the camera body twist M(q) qdot."""
-        return self.chart.twist_jacobian(q) @ (-gain * self.gradient_q(q))
+    def descent_twist(self, q: np.ndarray, gain: float, gradient: np.ndarray | None = None) -> np.ndarray:
+        """Eq. (8) qdot = -k D_q(phi_bar o h), as the camera body twist M(q) qdot.
+
+        ``gradient``: D_q(phi_bar o h)(q) when the caller has it already (from :meth:`evaluate`).
+        """
+        gradient = self.gradient_q(q) if gradient is None else gradient
+        return self.chart.twist_jacobian(q) @ (-gain * gradient)
 
     def damped_wrench(
-        self, q: np.ndarray, twist: np.ndarray, gain: float, twist_damping: np.ndarray
+        self,
+        q: np.ndarray,
+        twist: np.ndarray,
+        gain: float,
+        twist_damping: np.ndarray,
+        gradient: np.ndarray | None = None,
     ) -> np.ndarray:
         """Appendix A's u = -k D_q phi_bar - M^T B M qdot as the camera wrench F = M^-T u.
 
         With qdot = M^-1 xi this is F = -k M^-T D_q phi_bar - B xi; ``twist_damping``
-        is the diagonal of B (or a scalar).
+        is the diagonal of B (or a scalar); ``gradient`` as in :meth:`descent_twist`.
         """
-        return self.chart.wrench_from_generalized_force(q, -gain * self.gradient_q(q)) - twist_damping * twist
+        gradient = self.gradient_q(q) if gradient is None else gradient
+        return self.chart.wrench_from_generalized_force(q, -gain * gradient) - twist_damping * twist
