@@ -17,8 +17,17 @@ Detector (per feature the analytic sensor calls visible):
   their rendered blob touches another marker's (ground truth: the analytic
   sensor does not model markers hiding one another).
 
+PnP (targets of 4 or more points): vsim.vision.pnp on the detected pixels against
+the true pose: translation error (mm) and rotation error (deg), median and p99.
+
 Sphere (marked_sphere): angular errors of s, q1, q2 (mrad) and the relative
 error of lambda against c(H), and how often y could not be measured.
+
+Homography (truncated_pyramid, paper 002): the desired view is rendered at
+``GOAL`` and each random pose is the current view; vsim.vision.homography's R_e
+and alpha = z/z* against the true relative pose (R R*^T, d_z / d*_z), noise-free
+and with 3 px Gaussian pixel noise on the current view (seeded; the goal
+noise-free, as the sensor settings deliver it).
 
 Run: ``python scripts/study_vision.py`` (``--poses 200 --seed 0``).
 """
@@ -32,6 +41,7 @@ import cv2
 import numpy as np
 
 from vsim.camera import Camera
+from vsim.math.se3 import Pose, rot_x, rot_y
 from vsim.math.sphere_map import camera_map
 from vsim.run.sampling import sample_pose
 from vsim.run.scenario import RandomPoseSpec
@@ -39,10 +49,14 @@ from vsim.sensing.analytic import AnalyticSensor, sphere_in_fov
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
 from vsim.targets import Target, make_target
+from vsim.vision.homography import HomographyReconstructor, rotation_distance
+from vsim.vision.pnp import estimate_pose
 
 CAMERA = Camera.from_fovy(640, 480, np.deg2rad(45.0))
 TARGETS = ["polyhedron_face", "truncated_pyramid", "point_cloud", "marked_sphere"]
 MIN_RADIUS_PX = 4.0
+GOAL = Pose(rot_x(0.2) @ rot_y(-0.15), [0.02, -0.03, 1.0])  # the homography's desired view
+NOISE_PX = 3.0
 
 
 def draw_poses(target: Target, count: int, rng: np.random.Generator) -> list:
@@ -87,7 +101,7 @@ def study_detector(kind: str, count: int, rng: np.random.Generator) -> dict:
     analytic = AnalyticSensor(CAMERA, target)
     marker_ids = [scene.model.geom(f"marker_{k}").id for k in range(target.num_features)]
     errors, blob_bias, detector_error, missed = [], [], [], Counter()
-    false, extra, statuses = 0, 0, Counter()
+    false, extra, statuses, pnp = 0, 0, Counter(), []
     with RenderedSensor(scene, CAMERA) as sensor:
         for pose in draw_poses(target, count, rng):
             scene.reset(pose)
@@ -107,11 +121,21 @@ def study_detector(kind: str, count: int, rng: np.random.Generator) -> dict:
             for k in np.flatnonzero(truth.visible & ~measured.visible & (radius_px >= MIN_RADIUS_PX)):
                 cause = "behind another marker" if overlapped(segmentation, marker_ids, k) else "in the clear"
                 missed[f"{status[k]} ({cause})"] += 1
+            if target.num_features >= 4:
+                pnp.append(pose_errors(estimate_pose(measured.pixels, measured.visible, target.points, CAMERA), pose))
     indistinguishable = (~sensor.detector.distinguishable).sum()
     return dict(
         errors=np.array(errors), blob_bias=np.array(blob_bias), detector=np.array(detector_error),
         false=false, extra=extra, missed=missed, statuses=statuses, indistinguishable=int(indistinguishable),
+        pnp=np.array(pnp),
     )
+
+
+def pose_errors(estimate: Pose | None, truth: Pose) -> tuple[float, float]:
+    """(translation error in mm, rotation error in deg); NaN when no pose was found."""
+    if estimate is None:
+        return np.nan, np.nan
+    return 1e3 * float(np.linalg.norm(estimate.d - truth.d)), float(np.degrees(rotation_distance(estimate.R, truth.R)))
 
 
 def angle(a: np.ndarray, b: np.ndarray) -> float:
@@ -136,6 +160,53 @@ def study_sphere(count: int, rng: np.random.Generator) -> dict:
     return dict(rows=np.array(rows), unmeasured=unmeasured, chords=np.array(chords))
 
 
+def study_homography(count: int, rng: np.random.Generator) -> dict:
+    target = make_target("truncated_pyramid")
+    scene = Scene(target, CAMERA)
+    rows, failed = [], Counter()
+    with RenderedSensor(scene, CAMERA) as sensor:
+        scene.reset(GOAL)
+        desired = sensor.measure(scene, 0.0)
+        reconstructor = HomographyReconstructor(CAMERA, desired.pixels, target.points)
+        noise_rng = np.random.default_rng(rng.integers(2**32))
+        for pose in draw_poses(target, count, rng):
+            scene.reset(pose)
+            current = sensor.measure(scene, 0.0).pixels
+            noisy = current + NOISE_PX * noise_rng.standard_normal(current.shape)
+            R_e, alpha = pose.R @ GOAL.R.T, pose.d[2] / GOAL.d[2]
+            row = []
+            for label, pixels in (("noise-free", current), ("3 px", noisy)):
+                reconstructor.reset()  # each pose alone: no continuity from an unrelated previous pose
+                found = reconstructor.reconstruct(pixels)
+                if found is None:
+                    failed[label] += 1
+                    row += [np.nan, np.nan]
+                else:
+                    row += [np.degrees(rotation_distance(found.rotation, R_e)), found.alpha / alpha - 1.0]
+            rows.append(row)
+    return dict(rows=np.array(rows), failed=failed)
+
+
+def print_homography(r: dict) -> None:
+    rows = r["rows"]
+    print(f"\ntruncated_pyramid homography vs the true relative pose: {len(rows)} poses, "
+          f"no reconstruction: {dict(r['failed']) or 'none'}")
+    for j, label in enumerate(("noise-free", f"{NOISE_PX:g} px noise")):
+        rotation, alpha = rows[:, 2 * j], np.abs(rows[:, 2 * j + 1]) * 100.0
+        rotation, alpha = rotation[np.isfinite(rotation)], alpha[np.isfinite(alpha)]
+        quantiles = "  ".join(f"p{q} {np.percentile(rotation, q):.3f}" for q in (50, 75, 90, 95, 99))
+        print(f"  {label:14s} R_e error (deg): {quantiles}  max {rotation.max():.3f}")
+        quantiles = "  ".join(f"p{q} {np.percentile(alpha, q):.3f}" for q in (50, 75, 90, 95, 99))
+        print(f"  {label:14s} |alpha error| (%): {quantiles}  max {alpha.max():.3f}")
+
+
+def print_pnp(kind: str, errors: np.ndarray) -> None:
+    found = errors[np.isfinite(errors[:, 0])]
+    print(f"  PnP ({len(found)} of {len(errors)} poses solved): translation (mm) median {np.median(found[:, 0]):.3f} "
+          f"p99 {np.percentile(found[:, 0], 99):.3f};  rotation (deg) median {np.median(found[:, 1]):.4f} "
+          f"p99 {np.percentile(found[:, 1], 99):.4f}")
+
+
 def print_detector(kind: str, r: dict) -> None:
     e, b, d = r["errors"], r["blob_bias"], r["detector"]
     print(f"\n{kind}: {len(e)} feature views compared")
@@ -148,6 +219,8 @@ def print_detector(kind: str, r: dict) -> None:
     missed = ", ".join(f"{k} {v}" for k, v in sorted(r["missed"].items())) or "none"
     print(f"  visible, radius >= {MIN_RADIUS_PX:.0f} px, not found: {missed}")
     print(f"  detector status of visible features: {dict(sorted(r['statuses'].items()))}")
+    if len(r["pnp"]):
+        print_pnp(kind, r["pnp"])
 
 
 def print_sphere(r: dict) -> None:
@@ -157,7 +230,7 @@ def print_sphere(r: dict) -> None:
         values = np.abs(rows[:, j]) * scale
         extra = f"  mean {rows[:, j].mean() * scale:+.3f}" if name == "lambda" else ""
         print(f"  {name:6s} error ({unit}): median {np.median(values):.3f}  p90 {np.percentile(values, 90):.3f}  max {values.max():.3f}{extra}")
-    print(f"  mark-to-arrow chord (px): median {np.median(r['chords']):.1f}  (q2 error ~ centroid error x sqrt(2) / chord)")
+    print(f"  mark-to-arrow chord (px): median {np.median(r['chords']):.1f}  (q2 error ~ centroid error across the arrow / chord)")
 
 
 def main() -> None:
@@ -171,6 +244,8 @@ def main() -> None:
         print_detector(kind, study_detector(kind, args.poses, np.random.default_rng(args.seed)))
     if "marked_sphere" in args.targets:
         print_sphere(study_sphere(args.poses, np.random.default_rng(args.seed)))
+    if "truncated_pyramid" in args.targets:
+        print_homography(study_homography(args.poses, np.random.default_rng(args.seed)))
 
 
 if __name__ == "__main__":

@@ -52,7 +52,10 @@ def test_every_target_is_fully_visible_straight_ahead(kind):
     target = make_target(kind)
     view = view_features(CAMERA, target, Pose(np.eye(3), [0.0, 0.0, 1.0]))
     assert view.visible.all()
-    assert target.rho >= np.linalg.norm(target.points, axis=1).max() - 1e-12
+    # rho bounds every feature; the marked sphere's rho is the sphere's radius (paper 001), and its
+    # arrow runs on the tangent at b out to tan(arrow_angle) rho
+    bound = target.rho / np.cos(target.arrow_angle) if kind == "marked_sphere" else target.rho
+    assert bound >= np.linalg.norm(target.points, axis=1).max() - 1e-12
     assert len(set(map(tuple, target.colours))) == target.num_features
 
 

@@ -4,7 +4,7 @@ import pytest
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, so3_exp
-from vsim.math.sphere_map import approximate_sphere_image, camera_map
+from vsim.math.sphere_map import approximate_sphere_image, camera_map, visibility
 from vsim.sensing.analytic import sphere_in_fov
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.render import CameraRenderer
@@ -15,7 +15,6 @@ from vsim.vision.sphere_fit import (
     fit_image_circle,
     measure_circle,
     outline_pixels,
-    reconstruct_pose,
     sphere_features,
 )
 
@@ -73,39 +72,37 @@ def test_fit_image_circle_drops_outliers():
     assert abs(fit.radius / 0.08 - 1) < 2e-3
 
 
-def test_reconstructed_pose_and_Q_match_the_camera_map_exactly():
-    """Round trip: exact rays of both marks + exact (lambda, s) give H / rho and c(H) again."""
+def test_Q_from_exact_pixels_matches_the_camera_map_exactly():
+    """Eqs. (5), (10)-(11): the rays of the mark and the arrow point give c(H)'s Q, and y keeps lambda, s."""
     for pose in visible_poses(20, seed=1):
         Q, radius, centre = camera_map(pose, TARGET.radius)
-        rays = pose.apply(TARGET.points)
-        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-        rebuilt = reconstruct_pose(rays[0], rays[1], radius, centre, TARGET.arrow_angle)
-        assert np.allclose(rebuilt.R, pose.R, atol=1e-9)
-        assert np.allclose(rebuilt.d * TARGET.radius, pose.d, atol=1e-9)
         pixels = CAMERA.project(pose.apply(TARGET.points))
-        y = sphere_features(pixels[0], pixels[1], radius, centre, CAMERA, TARGET.arrow_angle)
+        y = sphere_features(pixels[0], pixels[1], radius, centre, CAMERA)
         assert np.allclose(y.Q, Q, atol=1e-9)
-        assert abs(y.radius - radius) < 1e-12 and np.allclose(y.centre, centre, atol=1e-12)
+        assert y.radius == radius and np.array_equal(y.centre, centre)
 
 
-def test_the_two_point_chord_is_not_the_arrow_and_the_correction_is_needed():
-    """Eq. (5) with p = arrow mark gives the direction of p - b, tilted alpha / 2 into r3."""
-    errors = []
+def test_the_arrow_point_is_on_the_tangent_at_b_along_e2():
+    """Both markers lie on b + t e2: the point-cloud chord (40)-(41) is then the arrow exactly,
+    and the sphere hides the markers exactly when the mark is hidden (eq. 8)."""
+    mark, arrow = TARGET.points
+    assert np.allclose(mark, [0.0, 0.0, -TARGET.radius]) and arrow[0] == 0.0 and arrow[2] == mark[2] and arrow[1] > 0
     for pose in visible_poses(10, seed=2):
-        Q, _, _ = camera_map(pose, TARGET.radius)
         rays = pose.apply(TARGET.points)
         chord_Q, _, _ = approximate_sphere_image(rays / np.linalg.norm(rays, axis=1, keepdims=True))
-        errors.append(angle(chord_Q[:, 1], Q[:, 1]))
-    assert np.median(errors) > 0.01  # > 10 mrad: far above the measurement's own error
+        assert np.allclose(chord_Q, camera_map(pose, TARGET.radius)[0], atol=1e-9)
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        pose = Pose(so3_exp(rng.normal(size=3)), [0.0, 0.0, rng.uniform(0.3, 1.5)])
+        assert np.array_equal(TARGET.unoccluded(pose), np.full(2, visibility(pose, TARGET.radius) > 0.0))
 
 
-def test_sphere_features_is_none_when_a_ray_misses_the_sphere():
+def test_sphere_features_is_none_when_a_pixel_is_missing_or_gives_no_direction():
     pose = visible_poses(1, seed=3)[0]
     _, radius, centre = camera_map(pose, TARGET.radius)
     mark = CAMERA.project(pose.apply(TARGET.points[:1]))[0]
-    far = CAMERA.project(np.array([pose.d + np.array([0.5, 0.0, 0.0])]))[0]  # a ray well off the sphere
-    assert sphere_features(mark, far, radius, centre, CAMERA, TARGET.arrow_angle) is None
-    assert sphere_features(mark, np.array([np.nan, np.nan]), radius, centre, CAMERA, TARGET.arrow_angle) is None
+    assert sphere_features(mark, np.array([np.nan, np.nan]), radius, centre, CAMERA) is None
+    assert sphere_features(mark, mark.copy(), radius, centre, CAMERA) is None
 
 
 def test_outline_is_none_when_the_sphere_is_cut_by_the_border_or_absent():
@@ -120,15 +117,15 @@ def test_outline_is_none_when_the_sphere_is_cut_by_the_border_or_absent():
 
 
 def test_rendered_sphere_measurement_against_the_camera_map():
-    """Noise-free renders, fast settings: s and q1 within 1 mrad, lambda within 0.5%.
+    """Noise-free renders, fast settings: s, q1 and q2 within 1 mrad, lambda within 0.5% (medians).
 
-    q2 is limited by the arrow mark's centroid (about 0.06 px of aliasing over a
-    chord of 15-35 px between the marks: a few mrad; scripts/study_vision.py).
+    q2 is the centroids' error across the arrow over the chord between the markers
+    (0.02 px over 25-35 px; scripts/study_vision.py has the 200-pose figures).
     """
     scene = Scene(TARGET, CAMERA)
     rows = []
     with RenderedSensor(scene, CAMERA) as sensor:
-        for pose in visible_poses(12, seed=4):
+        for pose in visible_poses(16, seed=4):
             if not sphere_in_fov(CAMERA, pose, TARGET.radius):
                 continue
             scene.reset(pose)
@@ -137,10 +134,11 @@ def test_rendered_sphere_measurement_against_the_camera_map():
             assert y is not None
             rows.append([angle(y.centre, centre), abs(y.radius / radius - 1), angle(y.Q[:, 0], Q[:, 0]), angle(y.Q[:, 1], Q[:, 1])])
     rows = np.array(rows)
-    assert len(rows) >= 8
+    assert len(rows) >= 10
     s_err, lambda_err, q1_err, q2_err = np.median(rows, axis=0)
-    assert s_err < 1e-3 and q1_err < 1e-3 and lambda_err < 5e-3
-    assert q2_err < 10e-3
+    print(f"\nmedians over {len(rows)} poses: s {1e3 * s_err:.3f} mrad, lambda {100 * lambda_err:.3f}%, "
+          f"q1 {1e3 * q1_err:.3f} mrad, q2 {1e3 * q2_err:.3f} mrad")
+    assert s_err < 1e-3 and q1_err < 1e-3 and q2_err < 1e-3 and lambda_err < 5e-3
 
 
 def test_camera_estimate_error_shows_in_the_measurement():

@@ -121,26 +121,50 @@ def _facing(points_in_camera: np.ndarray, normals_in_camera: np.ndarray) -> np.n
     return np.einsum("ij,ij->i", -points_in_camera, normals_in_camera) > 0.0
 
 
+#: The marked sphere's markers along the tangent at b, as fractions of the arrow's reach
+#: tan(arrow_angle) rho: the mark a dash over [-0.3, 0.3], the arrow a bar over [0.42, 1]
+#: (chosen with scripts/study_vision.py: longer bars, longer chord, smaller q2 error).
+_DASH_HALF_LENGTH, _ARROW_START = 0.3, 0.42
+_BAR_HALF_WIDTH = 0.03  # both markers, in units of rho
+_BAR_HALF_THICKNESS = 2e-4  # in units of rho: a thin bar, as a thick one's side faces bias its centroid
+
+
 @dataclass(frozen=True)
 class MarkedSphere(Target):
     """Paper 001 Sec. II: sphere of radius rho, mark b = -rho e3, arrow a = e2 at b.
 
-    The arrow is drawn as a second mark on the sphere, ``arrow_angle`` radians
-    from b towards +e2 along the great circle.
+    Both markers lie on the tangent line {b + t rho e2} of the sphere at b, as
+    thin flat bars in the tangent plane: the mark is a short dash centred on b,
+    the arrow a longer bar from it out to t = tan(``arrow_angle``) (the arrow's
+    reach as the angle it subtends at the sphere's centre); the arrow's feature
+    point is the bar's centre. So the chord from the mark to the arrow point is
+    along e2, and eq. (5) gives q2 = Gamma_q1 pi(arrow point) exactly, and the
+    sphere never hides either marker while the mark's tangent plane faces the
+    camera (eq. 8). Bars, not discs: the across-the-arrow centroid error of a
+    bar is half a disc's or less (its long edges average the pixel steps), and q2
+    is that error over the chord (scripts/study_vision.py). The arrow floats off
+    the sphere (up to rho (sqrt(1 + tan^2) - 1) at its tip); ``rho`` is the
+    sphere's radius, the paper's rho, not a bound on the arrow.
     """
 
     radius: float = 0.1
-    arrow_angle: float = 0.35
+    arrow_angle: float = 0.6
     kind: str = field(default="marked_sphere", init=False)
     description: str = field(
         default="sphere of radius rho with a mark at -rho e3 and an arrow along e2 (paper 001)",
         init=False,
     )
 
+    @property
+    def arrow_reach(self) -> float:
+        """tan(arrow_angle): where the arrow ends along the tangent at b, in units of rho."""
+        return float(np.tan(self.arrow_angle))
+
     @cached_property
     def points(self) -> np.ndarray:
-        a = self.arrow_angle
-        return _read_only(self.radius * np.array([[0.0, 0.0, -1.0], [0.0, np.sin(a), -np.cos(a)]]))
+        """The mark b and the arrow bar's centre, on the tangent at b along e2."""
+        arrow_centre = 0.5 * (_ARROW_START + 1.0) * self.arrow_reach
+        return _read_only(self.radius * np.array([[0.0, 0.0, -1.0], [0.0, arrow_centre, -1.0]]))
 
     @property
     def labels(self) -> list[str]:
@@ -148,32 +172,40 @@ class MarkedSphere(Target):
 
     @property
     def marker_radius(self) -> float:
-        return 0.12 * self.radius
+        """The radius of a disc as large as the mark's dash (the smaller marker)."""
+        area = 4.0 * _BAR_HALF_WIDTH * _DASH_HALF_LENGTH * self.arrow_reach
+        return float(self.radius * np.sqrt(area / np.pi))
 
     @property
     def rho(self) -> float:
         return self.radius
 
     def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
-        """Horizon test: the outward normal at the mark faces the camera."""
-        p = target_in_camera.apply(self.points)
-        normals = (p - target_in_camera.d) / self.radius
-        return _facing(p, normals)
+        """Both markers are seen iff the mark's outward normal faces the camera (eq. 8, nu > 0):
+        they lie in the tangent plane at b, which the sphere stays behind."""
+        R, d = target_in_camera.R, target_in_camera.d
+        facing = float(d @ R[:, 2]) - self.radius > 0.0
+        return np.full(self.num_features, facing)
 
     def geoms(self) -> list[Geom]:
         body = Geom("sphere", (self.radius,), rgba=(0.85, 0.85, 0.85, 1.0))
+        reach = self.arrow_reach
+        spans = [(-_DASH_HALF_LENGTH * reach, _DASH_HALF_LENGTH * reach), (_ARROW_START * reach, reach)]
         markers = [
-            Geom(
-                "cylinder",
-                (self.marker_radius, 0.002 * self.radius),
-                tuple(p),
-                tuple(p / self.radius),
-                rgba=(*(c / 255.0), 1.0),
-                marker=i,
-            )
-            for i, (p, c) in enumerate(zip(self.points, self.colours))
+            Geom("mesh", (), vertices=self._tangent_bar(*span), rgba=(*(c / 255.0), 1.0), marker=i)
+            for i, (span, c) in enumerate(zip(spans, self.colours))
         ]
         return [body, *markers]
+
+    def _tangent_bar(self, start: float, end: float) -> np.ndarray:
+        """Corners of a thin bar over [start, end] rho along e2 on the tangent plane at b,
+        its underside 0.01 mm above b (the sphere curves away from it everywhere else)."""
+        r = self.radius
+        underside = -r * (1.0 + 0.5e-4)
+        z = (underside, underside - 2.0 * _BAR_HALF_THICKNESS * r)
+        return np.array(
+            [[x, y, h] for x in (-_BAR_HALF_WIDTH * r, _BAR_HALF_WIDTH * r) for y in (start * r, end * r) for h in z]
+        )
 
     def scaled(self, factor: float) -> "MarkedSphere":
         return MarkedSphere(radius=self.radius * factor, arrow_angle=self.arrow_angle)

@@ -314,7 +314,17 @@ def approximate_sphere_image(rays: np.ndarray, mark: int = 0, arrow: int = 1) ->
     radius = 0.5 * math.sqrt(max(2.0 - 2.0 * smallest_cosine, 0.0))  # |a - b|^2 = 2 - 2 a.b
     total = [sum(ray[k] for ray in rays) for k in range(3)]
     centre = np.array(_normalised(total))
-    q1, arrow_ray = rays[mark], rays[arrow]
-    along = _dot(q1, arrow_ray)
-    q2 = _normalised([arrow_ray[i] - along * q1[i] for i in range(3)])
-    return _rotation(q1, q2), radius, centre
+    return mark_arrow_frame(rays[mark], rays[arrow]), radius, centre
+
+
+def mark_arrow_frame(mark_ray, arrow_ray) -> np.ndarray:
+    """Q = [q1 q2 q1 x q2] from a ray through the mark and one through a point on the arrow's line.
+
+    Eqs. (10)-(11) with eq. (5): q1 = pi(b), and for any p = b + t a (t > 0),
+    Gamma_q1 (p - b) = t Gamma_q1 a is parallel to Gamma_q1 pi(p), so q2 needs only the rays.
+    """
+    q1 = _normalised([float(v) for v in mark_ray])
+    arrow = [float(v) for v in arrow_ray]
+    along = _dot(q1, arrow)
+    q2 = _normalised([arrow[i] - along * q1[i] for i in range(3)])
+    return _rotation(q1, q2)

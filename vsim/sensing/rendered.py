@@ -41,7 +41,7 @@ class RenderedSensor:
     ``camera_estimate`` turns pixels into rays for the sphere measurement (the
     pixels themselves are image measurements and need no camera). ``target``
     defaults to the scene's target: its colours say which marker is which
-    feature, and for the marked sphere its arrow angle (a shape, not a size).
+    feature.
     ``provide_pose`` also hands over the true pose (the papers' ideal sensor).
     The renderer's GL context is made on the first measurement.
     """
@@ -65,7 +65,7 @@ class RenderedSensor:
         settings = detector if detector is not None else detector_settings_for(self.target)
         self.detector = MarkerDetector(self.target.colours, settings)
         self.sphere_meter = (
-            SphereMeter(camera_estimate, self.target.arrow_angle, outline)
+            SphereMeter(camera_estimate, outline)
             if isinstance(self.target, MarkedSphere)
             else None
         )

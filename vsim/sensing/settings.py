@@ -130,9 +130,7 @@ class SampledSensor:
         if sphere is not None:
             if not isinstance(self.target, MarkedSphere) or self.camera is None:
                 raise ValueError("SampledSensor: noise on sphere features needs the camera and the MarkedSphere target")
-            sphere = sphere_features(
-                pixels[0], pixels[1], sphere.radius, sphere.centre, self.camera, self.target.arrow_angle
-            )
+            sphere = sphere_features(pixels[0], pixels[1], sphere.radius, sphere.centre, self.camera)
         return replace(measurement, pixels=pixels, sphere=sphere)
 
 

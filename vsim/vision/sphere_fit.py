@@ -13,16 +13,16 @@
   section of the image sphere (eq. 6: lambda = rho / ||d||, s = d / ||d||). The
   plane is fitted by total least squares (s the normal minimising the scatter of
   s . r_i about its mean), with outliers (a mark on the limb) rejected and refit.
-* Mark and arrow. q1 = pi(b) is the ray of the mark's centroid (eq. 10). The
-  arrow a = e2 at b (eq. 9) is recovered from the second mark, drawn
-  ``arrow_angle`` from b towards +e2 along the great circle: in units of rho the
-  sphere's centre is c = s / lambda, each mark is where its ray first meets the
-  unit sphere about c, r3 = c - b, and the arrow mark p = c + sin(alpha) r2 -
-  cos(alpha) r3 gives r2. Eq. (5)'s two-point chord p - b is *not* along e2
-  (it tilts by alpha / 2 into r3), hence this correction. Q then follows from
-  q1 and r2 by eqs. (10)-(11): :func:`vsim.math.sphere_map.camera_map` of the
-  pose (R = [r2 x r3, r2, r3], d = c) reconstructed in units of rho, which
-  reproduces the measured lambda and s exactly.
+* Mark and arrow. q1 = pi(b) is the ray of the mark's centroid (eq. 10). Both
+  markers are thin bars on the tangent line of the sphere at b along e2
+  (vsim.targets.MarkedSphere), so the arrow bar's centroid lies on the image of
+  the arrow's line: its ray is that of a point p = b + t a, and q2 =
+  Gamma_q1 pi(p) / |.| by eq. (5), needing neither lambda nor s
+  (:func:`vsim.math.sphere_map.mark_arrow_frame`); q3 = q1 x q2 (eq. 11). q2's
+  error is the centroids' error across the arrow over the chord between them:
+  a bar's, set by its long edges, is about 0.02 px, half a disc's or less.
+  (Where the arrow reaches past the outline, its edge points there are the
+  outliers the circle fit drops.)
 """
 from __future__ import annotations
 
@@ -33,8 +33,7 @@ import cv2
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.math.se3 import Pose
-from vsim.math.sphere_map import camera_map
+from vsim.math.sphere_map import mark_arrow_frame
 from vsim.measurement import SphereFeatures
 
 
@@ -122,12 +121,12 @@ def outline_pixels(image: np.ndarray, settings: OutlineSettings = OutlineSetting
 
 def fit_circle(rays: np.ndarray) -> tuple[np.ndarray, float]:
     """Total least squares plane s . r = c to unit rays (M, 3): (s, c) with |s| = 1, s . mean > 0."""
-    mean = rays.mean(axis=0)
-    scatter = rays.T @ rays - len(rays) * np.outer(mean, mean)  # sum of (r - mean)(r - mean)^T
+    total = rays.sum(axis=0)
+    mean = total / len(rays)
+    scatter = rays.T @ rays - np.outer(total, mean)  # sum of (r - mean)(r - mean)^T
     normal = np.linalg.eigh(scatter)[1][:, 0]
-    if normal @ mean < 0:
-        normal = -normal
-    return normal, float(normal @ mean)
+    offset = float(normal @ mean)
+    return (normal, offset) if offset >= 0.0 else (-normal, -offset)
 
 
 def fit_image_circle(rays: np.ndarray, outlier: float, min_points: int = 3) -> CircleFit | None:
@@ -136,7 +135,8 @@ def fit_image_circle(rays: np.ndarray, outlier: float, min_points: int = 3) -> C
     A residual s . r_i - sqrt(1 - lambda^2) is lambda times the ray's angular
     distance from the circle; rays farther than max(``outlier``, 3 sigma) rad
     (sigma = 1.2533 times the inliers' mean absolute distance) are dropped and
-    the plane refit, until the inliers settle.
+    the plane refit, until the inliers settle. (Sums, not np.mean: a few numpy
+    calls per pass cost more than the arithmetic on a few hundred rays.)
     """
     keep = None
     chosen = rays
@@ -146,17 +146,17 @@ def fit_image_circle(rays: np.ndarray, outlier: float, min_points: int = 3) -> C
         centre, offset = fit_circle(chosen)
         if not 0.0 < offset < 1.0:
             return None
-        distance = (rays @ centre - offset) / np.sqrt(1.0 - offset * offset)  # rad from the circle
+        distance = (rays @ centre - offset) / math.sqrt(1.0 - offset * offset)  # rad from the circle
         magnitude = np.abs(distance)
-        sigma = 1.2533 * float((magnitude if keep is None else magnitude[keep]).mean())  # Gaussian: E|x| = 0.80 sigma
-        settled = magnitude <= max(outlier, 3.0 * sigma)
+        mean_magnitude = float(magnitude.sum() if keep is None else magnitude[keep].sum()) / len(chosen)
+        settled = magnitude <= max(outlier, 3.0 * 1.2533 * mean_magnitude)  # Gaussian: E|x| = 0.80 sigma
         if (keep is None and settled.all()) or (keep is not None and np.array_equal(settled, keep)):
             break
         keep = settled
         chosen = rays[keep]
     inliers = distance if keep is None else distance[keep]
-    rms = float(np.sqrt(np.mean(inliers**2)))
-    return CircleFit(float(np.sqrt(1.0 - offset * offset)), centre, rms, len(inliers))
+    rms = math.sqrt(float(inliers @ inliers) / len(inliers))
+    return CircleFit(math.sqrt(1.0 - offset * offset), centre, rms, len(inliers))
 
 
 def measure_circle(image: np.ndarray, camera: Camera, settings: OutlineSettings = OutlineSettings()) -> CircleFit | None:
@@ -169,74 +169,21 @@ def measure_circle(image: np.ndarray, camera: Camera, settings: OutlineSettings 
     return fit_image_circle(rays, outlier, settings.min_points)
 
 
-def _dot(a, b) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a, b) -> list[float]:
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
-def _first_hit(ray, centre) -> list[float] | None:
-    """Where the unit ray first meets the unit sphere about ``centre`` (None if it misses by > 1e-3)."""
-    along = _dot(ray, centre)
-    discriminant = along * along - _dot(centre, centre) + 1.0
-    if discriminant < -1e-3:
-        return None
-    depth = along - math.sqrt(max(discriminant, 0.0))
-    return [depth * ray[0], depth * ray[1], depth * ray[2]]
-
-
-def reconstruct_pose(
-    mark_ray: np.ndarray, arrow_ray: np.ndarray, radius: float, centre: np.ndarray, arrow_angle: float
-) -> Pose | None:
-    """The sphere's pose in units of rho from lambda, s and the rays of the mark and the arrow mark.
-
-    Centre c = s / lambda; b and p are the rays' first hits on the unit sphere
-    about c; r3 = c - b (b = -rho e3 in the body); r2 from p = c + sin(alpha) r2
-    - cos(alpha) r3, made orthogonal to r3. None when a ray misses the sphere or
-    the mark is not in front of it. (Python floats: numpy's overhead dominates for 3-vectors.)
-    """
-    c = [float(v) / radius for v in centre]
-    mark = _first_hit([float(v) for v in mark_ray], c)
-    arrow = _first_hit([float(v) for v in arrow_ray], c)
-    if mark is None or arrow is None:
-        return None
-    r3 = [c[i] - mark[i] for i in range(3)]
-    norm3 = math.sqrt(_dot(r3, r3))
-    r3 = [v / norm3 for v in r3]
-    cos_alpha = math.cos(arrow_angle)
-    r2 = [arrow[i] - c[i] + cos_alpha * r3[i] for i in range(3)]
-    along = _dot(r2, r3)
-    r2 = [r2[i] - along * r3[i] for i in range(3)]
-    norm2 = math.sqrt(_dot(r2, r2))
-    if norm2 < 1e-9 or _dot(mark, r3) <= 0.0:
-        return None
-    r2 = [v / norm2 for v in r2]
-    r1 = _cross(r2, r3)
-    return Pose(np.array([r1, r2, r3]).T, np.array(c))
-
-
 def sphere_features(
-    mark_pixel: np.ndarray,
-    arrow_pixel: np.ndarray,
-    radius: float,
-    centre: np.ndarray,
-    camera: Camera,
-    arrow_angle: float,
+    mark_pixel: np.ndarray, arrow_pixel: np.ndarray, radius: float, centre: np.ndarray, camera: Camera
 ) -> SphereFeatures | None:
-    """y = (Q, lambda, s), eq. (12), from lambda, s and the mark and arrow pixels (camera estimate)."""
+    """y = (Q, lambda, s), eq. (12): Q from the mark and arrow pixels (camera estimate), eqs. (5), (10)-(11).
+
+    None when a pixel is missing or the two rays coincide (no arrow direction).
+    """
     if not (np.all(np.isfinite(mark_pixel)) and np.all(np.isfinite(arrow_pixel))):
         return None
     mark_ray, arrow_ray = camera.pixel_to_ray(np.array([mark_pixel, arrow_pixel], dtype=float))
-    pose = reconstruct_pose(mark_ray, arrow_ray, radius, centre, arrow_angle)
-    if pose is None:
+    along = float(mark_ray @ arrow_ray)
+    if 1.0 - along * along < 1e-12:  # |mark x arrow|^2 of unit rays: (nearly) the same ray
         return None
-    try:
-        Q, fitted_radius, fitted_centre = camera_map(pose, 1.0)
-    except ValueError:
-        return None
-    return SphereFeatures(Q=Q, radius=float(fitted_radius), centre=np.asarray(fitted_centre, dtype=float))
+    Q = mark_arrow_frame(mark_ray, arrow_ray)
+    return SphereFeatures(Q=Q, radius=float(radius), centre=np.asarray(centre, dtype=float))
 
 
 @dataclass
@@ -244,7 +191,6 @@ class SphereMeter:
     """Measures y of a marked sphere in images, with the controller's camera estimate."""
 
     camera: Camera
-    arrow_angle: float
     settings: OutlineSettings = OutlineSettings()
 
     def measure(self, image: np.ndarray, mark_pixel: np.ndarray, arrow_pixel: np.ndarray) -> SphereFeatures | None:
@@ -254,4 +200,4 @@ class SphereMeter:
         circle = measure_circle(image, self.camera, self.settings)
         if circle is None:
             return None
-        return sphere_features(mark_pixel, arrow_pixel, circle.radius, circle.centre, self.camera, self.arrow_angle)
+        return sphere_features(mark_pixel, arrow_pixel, circle.radius, circle.centre, self.camera)
