@@ -1,0 +1,21 @@
+name: paper000-fig2a-nf-damped
+description: "Paper 000 Fig. 2a, second order: Appendix A's damped law u = -k D_q phi_bar - D qdot as a camera body wrench (k 4, b 2, b_angular 1.2) on the damped MuJoCo rigid body (1 kg, 0.01 kg m^2, 5 ms control period), from the start and goal of fig2a_nf.yaml (study pair 13): it converges with every feature in view. The NF damped row of scripts/study_face.py uses these settings"
+seed: 0
+target: {type: polyhedron_face, feature_radius: 0.1, num_points: 4}
+camera: {width: 640, height: 480, fovy_deg: 45}
+sensing: {mode: analytic, provide_pose: true}
+dynamics: {mode: second_order, mass: 1.0, inertia: [0.01, 0.01, 0.01], linear_damping: 2.0, angular_damping: 0.02, dt: 0.001, control_period_steps: 5}
+controller:
+  type: nf_polyhedron
+  gains: {law: damped, k: 4.0, b: 2.0, b_angular: 1.2}
+initial:
+  target_in_camera:
+    position: [0.103101, 0.046974, 1.121923]
+    rotation: {quat_wxyz: [0.19879253, -0.54944241, -0.30869067, -0.75053623]}
+goal:
+  target_in_camera:
+    position: [-0.068344, -0.009105, 0.606549]
+    rotation: {quat_wxyz: [0.94148944, 0.0435854, -0.14251889, 0.3023017]}
+duration_s: 20
+success: {position_tol: 0.005, rotation_tol_deg: 1.0, hold_s: 0.2}
+termination: {stop_on_feature_loss: false}

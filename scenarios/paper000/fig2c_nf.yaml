@@ -1,0 +1,21 @@
+name: paper000-fig2c-nf
+description: "Paper 000 Fig. 2c's start and goal (study pair 199, seed 0) with the navigation function (7) and the kinematic law (8), k 2, kinematic camera body (10 ms): where eq. (10) (fig2c_obstacle_potential.yaml) stops in a local minimum, the NF converges with every feature in view"
+seed: 0
+target: {type: polyhedron_face, feature_radius: 0.1, num_points: 4}
+camera: {width: 640, height: 480, fovy_deg: 45}
+sensing: {mode: analytic, provide_pose: true}
+dynamics: {mode: kinematic, dt: 0.01, control_period_steps: 1}
+controller:
+  type: nf_polyhedron
+  gains: {law: kinematic, k: 2.0}
+initial:
+  target_in_camera:
+    position: [0.438415, -0.196491, 1.30012]
+    rotation: {quat_wxyz: [0.53918642, -0.05185226, 0.11361946, 0.83287452]}
+goal:
+  target_in_camera:
+    position: [-0.038132, -0.024088, 0.622959]
+    rotation: {quat_wxyz: [0.14984859, 0.13158471, -0.23854358, 0.9504356]}
+duration_s: 20
+success: {position_tol: 0.005, rotation_tol_deg: 1.0, hold_s: 0.2}
+termination: {stop_on_feature_loss: false}

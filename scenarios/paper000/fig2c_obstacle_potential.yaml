@@ -1,0 +1,21 @@
+name: paper000-fig2c-obstacle-potential
+description: "Paper 000 Fig. 2c: the determinant-obstacle potential (10) as a gradient law in the same chart and plant as the NF (k 20, kinematic, 10 ms, reprojected features). From study pair 199 (seed 0) it stays in view and unoccluded but stops in a local minimum near the goal's flipped-tilt twin (the face tilted the other way about the line of sight), about 57 deg from the goal; fig2c_nf.yaml converges from the same start. The (10) row of scripts/study_face.py uses these settings"
+seed: 0
+target: {type: polyhedron_face, feature_radius: 0.1, num_points: 4}
+camera: {width: 640, height: 480, fovy_deg: 45}
+sensing: {mode: analytic, provide_pose: true}
+dynamics: {mode: kinematic, dt: 0.01, control_period_steps: 1}
+controller:
+  type: image_potential_obstacle
+  gains: {law: kinematic, metric: chart, features: reprojected, depth: pose, k: 20.0}
+initial:
+  target_in_camera:
+    position: [0.438415, -0.196491, 1.30012]
+    rotation: {quat_wxyz: [0.53918642, -0.05185226, 0.11361946, 0.83287452]}
+goal:
+  target_in_camera:
+    position: [-0.038132, -0.024088, 0.622959]
+    rotation: {quat_wxyz: [0.14984859, 0.13158471, -0.23854358, 0.9504356]}
+duration_s: 18
+success: {position_tol: 0.005, rotation_tol_deg: 1.0, hold_s: 0.2}
+termination: {stop_on_feature_loss: false}

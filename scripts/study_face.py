@@ -1,0 +1,616 @@
+"""Paper 000 Sec. 3 on vsim's runner: random initial/goal pairs inside V', six controllers.
+
+Each pair (initial pose, goal pose of the four-point face in the camera) is drawn
+inside V' through the chart of :mod:`vsim.math.face_chart`: q = (q1, ..., q6) is
+drawn uniformly in a box inside Table 1's bounds (the corrected half-widths
+alpha, gamma of the camera's FOV pyramid and |q4|, |q5| < pi/2, q1 a distance
+from the apex varrho e3), mapped to H = h(q) by ``FaceChart.from_coords`` and
+kept only when h^-1(H) is back inside the box, every feature projects into the
+image and the face faces the camera (T . r3 > 0). Initial poses fill most of the
+box (including poses very close to the camera); goals lie in a smaller,
+better-conditioned part of it. Every row runs the same pairs, from rest, with the
+analytic sensor handing each controller the true pose (the paper's c^-1), or with
+``--rendered`` the rendered pipeline (MuJoCo image, marker detection, pose by PnP;
+no true pose); the camera, target, plant and gains of each row are those of the
+bundled scenario named in ``ROWS`` (only its initial and goal poses, its duration
+and, with ``--rendered``, its sensing are replaced), with ``termination.stop_on_feature_loss: false`` so that a law may run
+on through a self-occlusion or a FOV exit and its outcome can be classed; (9) and
+(10) use the ``reprojected`` features, as the paper's simulations do.
+
+Outcome classes (a run may be in several; "success" excludes every failure):
+
+* converged: pose error under the scenario's tolerance, held ``hold_s``;
+* success: converged, every feature visible (in the image and unoccluded) at
+  every control step, and the camera never hit;
+* stalled: ran to the time limit without converging, away from the goal (position
+  error > AWAY x tolerance or rotation error > AWAY x tolerance) with the camera
+  speed |v| + rho |w| below STALL_SPEED over the final STALL_WINDOW_S: a local
+  minimum; "twin" counts the stalls within TWIN_TOL of the goal's flipped-tilt
+  twin h(q1*, q2*, q3*, -q4*, -q5*, q6*) (the face tilted the other way about the
+  line of sight, which projects nearly like the goal);
+* left the FOV: some feature's true projection left the image (or went behind
+  the camera) at some step;
+* self-occluded: the face turned away from the pinhole (T . r3 <= 0) at some step;
+* hit the camera: some feature came nearer than HIT_DEPTH_M to the image plane
+  (the runner stops a run whose depth reaches 0: "diverged");
+* other: not converged for another reason, counted by cause: slow (still moving
+  at the time limit), left V' (the NF's pose left the chart's domain, which stops
+  the run), blind (the controller could not act at the end, e.g. IBVS with fewer
+  than three features), diverged (runner stop without a camera hit), error; with the
+  rendered sensor also: undetected start (fewer than 4 markers detected in the first
+  image: a far, steeply tilted face makes a marker too small) and lost markers (fewer
+  than 4 detected when the run stopped).
+
+    python scripts/study_face.py --quick
+    python scripts/study_face.py --pairs 200 --json face.json [--rendered] [--workers 2] [--records face.jsonl]
+    python scripts/study_face.py --search fig2 --candidates 200 --workers 2
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+import vsim  # noqa: F401  (chooses the GL back end before mujoco loads)
+from vsim.math.face_chart import FaceChart
+from vsim.math.se3 import Pose, matrix_to_quat
+from vsim.run.scenario import load_scenario_data, parse_scenario
+from vsim.sensing.analytic import view_features
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+ROWS = {  # row -> the bundled scenario that holds its camera, target, plant and gains
+    "NF kinematic (8)": "paper000/fig2a_nf.yaml",
+    "NF damped": "paper000/fig2a_nf_damped.yaml",
+    "(9) image": "paper000/fig2b_image_potential.yaml",
+    "(10) obstacle": "paper000/fig2c_obstacle_potential.yaml",
+    "IBVS": "classical/ibvs_rot90.yaml",
+    "PBVS": "classical/pbvs_face.yaml",
+}
+DURATION_S = 30.0
+STALL_SPEED = 1e-3  # m/s, |v| + rho |w|
+STALL_WINDOW_S = 2.0
+MAX_SPEED = 0.5  # m/s, |v| + rho |w| of a twist command (the guard's cap)
+AWAY = 10.0  # stalled means farther than AWAY x the success tolerance
+HIT_DEPTH_M = 0.05
+TWIN_TOL = (0.02, 10.0)  # m, deg
+JUMP_M = 0.05  # one control period moving a feature farther than this: the explicit step blew up
+MAX_DRAWS = 10_000
+QUICK_PAIRS = 20
+MIN_DETECTED = 4  # features PnP needs
+
+
+@dataclass(frozen=True)
+class Box:
+    """A box inside Table 1's bounds: q1 in ``q1`` (m), |q2..q5| < ``reach`` x half-width, q6 free."""
+
+    q1: tuple[float, float]
+    reach: float
+
+    def describe(self) -> str:
+        return f"q1 in [{self.q1[0]:g}, {self.q1[1]:g}] m, |q2..q5| <= {self.reach:g} x half-width, q6 in [-pi, pi)"
+
+
+INITIAL_BOX = Box((0.05, 1.2), 0.8)
+GOAL_BOX = Box((0.15, 0.5), 0.5)
+CLOSE_BOX = Box((0.01, 0.06), 0.8)  # Fig. 5: very close to the camera, yet inside V'
+
+
+# -- the settings of each row -----------------------------------------------------------------
+
+
+def row_base(row: str) -> dict:
+    """The raw scenario mapping of a row's bundled scenario."""
+    return load_scenario_data(SCENARIOS / ROWS[row])
+
+
+def chart_and_view(base: dict):
+    """The true chart (the controllers' estimates are exact here), camera and target of a base."""
+    from vsim.run.runner import build_target
+
+    scenario = parse_scenario(base)
+    camera = scenario.camera.camera()
+    target = build_target(scenario)
+    return FaceChart.for_camera(camera, target.rho), camera, target
+
+
+# -- drawing poses inside V' ---------------------------------------------------------------------
+
+
+def draw_coords(chart: FaceChart, box: Box, rng: np.random.Generator) -> np.ndarray:
+    half = np.array(chart.half_widths)
+    return np.concatenate(
+        [[rng.uniform(*box.q1)], box.reach * half * rng.uniform(-1.0, 1.0, 4), [rng.uniform(-math.pi, math.pi)]]
+    )
+
+
+def in_visible_set(chart: FaceChart, camera, target, pose: Pose) -> bool:
+    """h^-1(H) inside the chart's box, every feature in the image, the face facing the pinhole."""
+    return bool(
+        chart.in_domain(chart.to_coords(pose))
+        and view_features(camera, target, pose).visible.all()
+        and target.facing(pose)
+    )
+
+
+def draw_pose(chart: FaceChart, camera, target, box: Box, rng: np.random.Generator) -> tuple[Pose, int]:
+    """h(q) for q uniform in the box, redrawn until in V' and fully visible; also the rejections."""
+    for rejected in range(MAX_DRAWS):
+        pose = chart.from_coords(draw_coords(chart, box, rng))
+        if in_visible_set(chart, camera, target, pose):
+            return pose, rejected
+    raise RuntimeError(f"no pose in V' after {MAX_DRAWS} draws from {box.describe()}")
+
+
+def draw_pair(index: int, seed: int, initial_box: Box = INITIAL_BOX) -> tuple[Pose, Pose, int]:
+    """(initial, goal, rejected draws) of pair ``index``: the same for every row."""
+    chart, camera, target = chart_and_view(row_base("NF kinematic (8)"))
+    rng = np.random.default_rng([seed, index])
+    goal, rejected_goal = draw_pose(chart, camera, target, GOAL_BOX, rng)
+    initial, rejected_initial = draw_pose(chart, camera, target, initial_box, rng)
+    return initial, goal, rejected_goal + rejected_initial
+
+
+def flipped_tilt_twin(chart: FaceChart, goal: Pose) -> Pose:
+    """h(q1, q2, q3, -q4, -q5, q6): R' = A Rz(pi) B Rz(pi), the tilt mirrored about the line of sight."""
+    q = chart.to_coords(goal)
+    q[3:5] *= -1.0
+    return chart.from_coords(q)
+
+
+def pose_field(pose: Pose) -> dict:
+    return {
+        "position": [round(float(v), 6) for v in pose.d],
+        "rotation": {"quat_wxyz": [round(float(v), 8) for v in matrix_to_quat(pose.R)]},
+    }
+
+
+def scenario_data(row: str, initial: Pose, goal: Pose, duration_s: float, sensing: str = "analytic") -> dict:
+    """The row's scenario with the pair's poses; ``sensing='rendered'``: rendered image, pose by PnP."""
+    data = row_base(row)
+    data.update(
+        name=f"{data['name']}-pair",
+        initial={"target_in_camera": pose_field(initial)},
+        goal={"target_in_camera": pose_field(goal)},
+        duration_s=duration_s,
+    )
+    data.setdefault("termination", {})["stop_on_feature_loss"] = False
+    if sensing == "rendered":
+        data["sensing"] = {**data.get("sensing", {}), "mode": "rendered", "provide_pose": False}
+    return data
+
+
+# -- one run and its classes ------------------------------------------------------------------------
+
+
+class RunGuard:
+    """The study's referee around a controller: caps twist commands, ends runs whose outcome is decided.
+
+    * Speed cap: a twist command whose feature speed |v| + rho |w| exceeds MAX_SPEED is
+      scaled down to it. For a kinematic law this only reparametrizes time (the path of
+      the continuous-time flow is unchanged); it keeps each explicit 10 ms step short
+      where a gradient is steep (far from the goal, near a barrier). Wrench commands
+      are left alone. ``capped`` counts the capped steps.
+    * Stop: the camera still (speed below STALL_SPEED) for STALL_WINDOW_S, or a feature
+      nearer than HIT_DEPTH_M. The runner ends a run whose command reports
+      ``in_domain = 0`` (as 'left_safe_set'); ``reason`` tells these stops from the NF's
+      own exits from V'. The guard, a referee and not part of any law, reads the
+      scene's true pose (``true_pose``); the controller it wraps sees only the measurement.
+    """
+
+    def __init__(self, controller, true_pose, model_points: np.ndarray, rho: float, speed_cap: bool = True):
+        self.controller = controller
+        self.true_pose = true_pose
+        self.model_points = model_points
+        self.rho = rho
+        self.speed_cap = speed_cap
+        self.capped = 0
+        self.peak_speed = 0.0
+        self.still_since: float | None = None
+        self.reason: str | None = None
+
+    def __getattr__(self, name):
+        return getattr(self.controller, name)
+
+    def feature_speed(self, twist: np.ndarray) -> float:
+        return float(np.linalg.norm(twist[:3]) + self.rho * np.linalg.norm(twist[3:]))
+
+    def step(self, measurement, camera_twist):
+        command = self.controller.step(measurement, camera_twist)
+        if command.kind == "twist":
+            commanded = self.feature_speed(command.value)
+            self.peak_speed = max(self.peak_speed, commanded)
+            if self.speed_cap and commanded > MAX_SPEED:
+                command = replace(command, value=command.value * (MAX_SPEED / commanded))
+                self.capped += 1
+        speed = self.feature_speed(np.asarray(camera_twist, dtype=float))
+        if speed >= STALL_SPEED or self.still_since is None:
+            self.still_since = measurement.time if speed < STALL_SPEED else None
+        depth = float(np.min(self.true_pose().apply(self.model_points)[:, 2]))
+        if depth < HIT_DEPTH_M:
+            self.reason = "hit"
+        elif self.still_since is not None and measurement.time - self.still_since >= STALL_WINDOW_S - 1e-9:
+            self.reason = "still"
+        if self.reason is not None:
+            command.info["in_domain"] = 0.0
+        return command
+
+
+def run_row(
+    row: str, initial: Pose, goal: Pose, duration_s: float = DURATION_S, speed_cap: bool = True,
+    sensing: str = "analytic",
+):
+    """The run of one row from a start to a goal, and its guard (why it stopped, capped steps)."""
+    return run_guarded(parse_scenario(scenario_data(row, initial, goal, duration_s, sensing)), speed_cap)
+
+
+def run_guarded(scenario, speed_cap: bool = True):
+    """A scenario on the runner with the study's RunGuard around its controller; (result, guard)."""
+    from vsim.run.runner import Simulation, run_simulation
+    from vsim.run.sensors import sensor_factory_for
+
+    simulation = Simulation(scenario, sensor_factory=sensor_factory_for(scenario))
+    scene = simulation.scene
+    guard = RunGuard(
+        simulation.controller, scene.target_in_camera, simulation.target.points, simulation.target.rho, speed_cap
+    )
+    simulation.controller = guard
+    try:
+        return run_simulation(simulation), guard
+    finally:
+        simulation.close()
+
+
+def final_speed(data: dict, rho: float) -> float:
+    """Largest |v| + rho |w| of the camera over the final STALL_WINDOW_S."""
+    time_s, twist = data["time"], data["twist"]
+    window = time_s >= time_s[-1] - STALL_WINDOW_S
+    speed = np.linalg.norm(twist[window, :3], axis=1) + rho * np.linalg.norm(twist[window, 3:], axis=1)
+    return float(np.max(speed))
+
+
+def first_jump(data: dict, rho: float) -> int | None:
+    """The first step after which a feature moved farther than JUMP_M in one control period, or None."""
+    poses = data["target_in_camera"]
+    step = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1) + rho * np.linalg.norm(
+        np.diff(poses[:, :3, :3], axis=0).reshape(len(poses) - 1, 9), axis=1
+    )
+    jumps = np.nonzero(step > JUMP_M)[0]
+    return int(jumps[0]) + 1 if len(jumps) else None
+
+
+def classify(result, guard: RunGuard, chart: FaceChart) -> dict:
+    """The outcome classes of one run (see the module docstring)."""
+    reason = guard.reason
+    metrics, success_spec = result.metrics, result.scenario.success
+    data = result.trajectory.arrays()
+    left_fov = not bool(data["in_image"].all())
+    self_occluded = not bool(data["unoccluded"].all())
+    jump = first_jump(data, chart.rho)
+    depth_before_jump = np.min(data["depth"][: jump if jump is not None else len(data["depth"])])
+    hit_camera = bool(depth_before_jump < HIT_DEPTH_M)
+    blew_up = jump is not None
+    valid_at_end = float(data["info_valid"][-1]) >= 0.5 if "info_valid" in data else True
+    detected_per_step = np.isfinite(data["measured_pixels"]).all(axis=2).sum(axis=1)
+    detected = (int(detected_per_step[0]), int(detected_per_step[-1]))
+    speed = final_speed(data, chart.rho)
+    away = (
+        metrics.final_position_error_m > AWAY * success_spec.position_tol
+        or metrics.final_rotation_error_deg > AWAY * success_spec.rotation_tol_deg
+    )
+    still = reason == "still" or (metrics.termination == "time_limit" and speed < STALL_SPEED)
+    stalled = still and away and valid_at_end and not (hit_camera or blew_up or metrics.converged)
+    final = Pose.from_matrix(data["target_in_camera"][-1])
+    twin_position, twin_rotation = final.distance_to(flipped_tilt_twin(chart, result.goal_pose))
+    at_twin = not metrics.converged and twin_position < TWIN_TOL[0] and math.degrees(twin_rotation) < TWIN_TOL[1]
+    failed = not metrics.converged or left_fov or self_occluded or hit_camera or blew_up
+    return {
+        "success": not failed,
+        "converged": bool(metrics.converged),
+        "stalled": bool(stalled),
+        "at_twin": bool(at_twin),
+        "left_fov": left_fov,
+        "self_occluded": self_occluded,
+        "hit_camera": bool(hit_camera),
+        "blew_up": blew_up,
+        "other": None if metrics.converged or stalled else other_cause(
+            metrics, reason, valid_at_end, hit_camera, blew_up, detected
+        ),
+        "termination": metrics.termination,
+        "guard": reason,
+        "capped_steps": guard.capped,
+        "peak_command_speed": guard.peak_speed,
+        "time_to_converge_s": metrics.time_to_converge_s,
+        "final_position_error_m": metrics.final_position_error_m,
+        "final_rotation_error_deg": metrics.final_rotation_error_deg,
+        "final_speed": speed,
+        "twin_distance": [twin_position, math.degrees(twin_rotation)],
+        "min_depth_m": metrics.min_depth_m,
+        "min_fov_margin_px": metrics.min_fov_margin_px,
+        "max_retreat_m": metrics.max_retreat_m,
+        "sim_time_s": metrics.sim_time_s,
+    }
+
+
+def other_cause(
+    metrics, reason: str | None, valid_at_end: bool, hit_camera: bool, blew_up: bool, detected: tuple[int, int]
+) -> str:
+    """Why a run that neither converged nor stalled away from the goal failed.
+
+    ``detected``: the features the sensor reported at the first and the last step
+    (fewer than 4 happens with the rendered sensor: a marker too small to detect).
+    """
+    if blew_up and not hit_camera:
+        return "blew up"
+    if hit_camera:
+        return "camera hit"
+    if metrics.termination == "diverged":
+        return "diverged"
+    if detected[0] < MIN_DETECTED:
+        return "undetected start"
+    if not valid_at_end and detected[1] < MIN_DETECTED:
+        return "lost markers"
+    if metrics.termination == "left_safe_set" and reason is None:
+        return "left V'"
+    if not valid_at_end:
+        return "blind"
+    return "still near goal" if reason == "still" else "slow"
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    row: str
+    index: int
+    seed: int
+    sensing: str = "analytic"
+
+
+def run_trial(spec: TrialSpec) -> dict:
+    """One row on one pair; never raises (errors are records)."""
+    started = time.perf_counter()
+    record = {"row": spec.row, "pair": spec.index}
+    try:
+        initial, goal, rejected = draw_pair(spec.index, spec.seed)
+        chart, _, _ = chart_and_view(row_base(spec.row))
+        record.update(rejected=rejected, initial=pose_field(initial), goal=pose_field(goal))
+        record.update(classify(*run_row(spec.row, initial, goal, sensing=spec.sensing), chart))
+    except Exception as error:  # recorded; the study goes on
+        record.update(success=False, converged=False, other="error", error=f"{type(error).__name__}: {error}")
+    record["wall_s"] = time.perf_counter() - started
+    return record
+
+
+def run_all(function, specs: list, workers: int, progress) -> list[dict]:
+    if workers == 1:
+        return [progress(function(spec)) for spec in specs]
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        return [progress(record) for record in pool.map(function, specs, chunksize=2)]
+
+
+# -- the table ------------------------------------------------------------------------------------
+
+
+SENSING_LINES = {
+    "analytic": "sensor: analytic, true pose handed to the controllers (c^-1)",
+    "rendered": "sensor: rendered MuJoCo image, coloured-marker detection, pose by PnP on the detected markers "
+    "(no true pose); a law without 4 detected markers commands zero",
+}
+
+
+def study_settings(pairs: int, seed: int, sensing: str) -> dict:
+    """The settings of a study run, for its JSON file."""
+    base = row_base("NF kinematic (8)")
+    chart, camera, target = chart_and_view(base)
+    return {
+        "pairs": pairs,
+        "seed": seed,
+        "sensing": sensing,
+        "camera": base["camera"],
+        "half_fov_deg": [math.degrees(a) for a in camera.half_fov()],
+        "face": base["target"],
+        "rho_m": target.rho,
+        "apex_offset_m": chart.apex_offset,
+        "goal_box": GOAL_BOX.describe(),
+        "initial_box": INITIAL_BOX.describe(),
+        "duration_s": DURATION_S,
+        "success": base["success"],
+        "rows": {row: {"scenario": path, "controller": row_base(row)["controller"]} for row, path in ROWS.items()},
+    }
+
+
+def settings_header(pairs: int, seed: int, sensing: str = "analytic") -> list[str]:
+    base = row_base("NF kinematic (8)")
+    chart, camera, target = chart_and_view(base)
+    lines = [
+        "Paper 000 (Cowan, Lopes, Koditschek) Sec. 3 on vsim's runner: random initial/goal pairs inside V'",
+        f"camera {base['camera']}: fx {camera.fx:.1f} px, half-FOV {math.degrees(chart.alpha):.2f} x "
+        f"{math.degrees(camera.half_fov()[1]):.2f} deg (chart alpha {math.degrees(chart.alpha):.2f}, "
+        f"gamma {math.degrees(chart.gamma):.2f} deg); face {base['target']}: 4 coplanar features on a circle "
+        f"rho {target.rho:g} m, apex offset varrho = rho / sin(min half-FOV) = {chart.apex_offset:.4f} m",
+        f"pairs: {pairs} (seed {seed}); q uniform in a box, H = h(q) (FaceChart.from_coords), kept when in V', "
+        "every feature in the image and facing; goals: " + GOAL_BOX.describe() + "; initial: " + INITIAL_BOX.describe(),
+        SENSING_LINES[sensing] + "; stop_on_feature_loss false; from rest",
+    ]
+    for row, path in ROWS.items():
+        data = row_base(row)
+        dyn = data["dynamics"]
+        period = dyn["dt"] * dyn.get("control_period_steps", 10)
+        lines.append(
+            f"  {row:<17} {data['controller']['type']} {data['controller'].get('gains', {})}; "
+            f"plant {dyn['mode']}, control period {period * 1000:g} ms  [{path}]"
+        )
+    success = base["success"]
+    lines += [
+        f"{DURATION_S:g} s per run, stopped once converged: position error < {success['position_tol']} m and rotation "
+        f"error < {success['rotation_tol_deg']} deg held {success['hold_s']} s",
+        "success = converged, every feature visible at every step, camera not hit; stalled = time limit, "
+        f"error > {AWAY:g} x tolerance, |v| + rho|w| < {STALL_SPEED:g} m/s over the last {STALL_WINDOW_S:g} s "
+        f"(twin: final pose within {TWIN_TOL[0]} m, {TWIN_TOL[1]:g} deg of the flipped-tilt twin of the goal); "
+        "left FOV = a feature's projection outside the image at some step; self-occluded = T . r3 <= 0 at some "
+        f"step; hit camera = a feature depth < {HIT_DEPTH_M} m; classes overlap, 'other' lists the remaining causes",
+    ]
+    return lines
+
+
+COLUMNS = (
+    ("controller", 17), ("pairs", 5), ("success", 11), ("converged", 9), ("stalled", 7), ("at twin", 7),
+    ("left FOV", 8), ("self-occl", 9), ("hit cam", 7), ("other", 24), ("t_conv med", 10), ("wall s", 6),
+)
+
+
+def table(records: list[dict]) -> list[str]:
+    lines = ["  ".join(f"{name:>{width}}" for name, width in COLUMNS)]
+    for row in ROWS:
+        of_row = [r for r in records if r["row"] == row]
+        if of_row:
+            lines.append(table_row(row, of_row))
+    return lines
+
+
+def table_row(row: str, records: list[dict]) -> str:
+    def count(key: str) -> str:
+        return str(sum(bool(r.get(key)) for r in records))
+
+    successes = sum(r["success"] for r in records)
+    others = Counter(r["other"] for r in records if r.get("other"))
+    times = [r["time_to_converge_s"] for r in records if r["success"]]
+    cells = [
+        row, str(len(records)), f"{successes} ({successes / len(records):.0%})", count("converged"),
+        count("stalled"), count("at_twin"), count("left_fov"), count("self_occluded"), count("hit_camera"),
+        ", ".join(f"{cause} {n}" for cause, n in sorted(others.items())) or "-",
+        f"{np.median(times):.1f}" if times else "-", f"{sum(r['wall_s'] for r in records):.0f}",
+    ]
+    return "  ".join(f"{cell:>{width}}" for cell, (_, width) in zip(cells, COLUMNS))
+
+
+# -- searching for the Figs. 2 and 5 cases ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SearchSpec:
+    case: str  # 'fig2' or 'fig5'
+    index: int
+    seed: int
+
+
+def search_candidate(spec: SearchSpec) -> dict:
+    """Whether pair ``index`` shows the case: cheapest test first, stopping at the first miss.
+
+    fig2: (9) self-occludes, (10) stalls in a local minimum without occlusion, FOV
+    exit or camera hit, and the NF succeeds, all from the same start and goal.
+    fig5: a start very close to the camera (CLOSE_BOX) from which (9) leaves the
+    FOV, and the NF succeeds.
+    """
+    initial_box = CLOSE_BOX if spec.case == "fig5" else INITIAL_BOX
+    initial, goal, _ = draw_pair(spec.index, spec.seed, initial_box)
+    chart, _, _ = chart_and_view(row_base("NF kinematic (8)"))
+    found = {"case": spec.case, "pair": spec.index, "initial": pose_field(initial), "goal": pose_field(goal)}
+    eq9 = classify(*run_row("(9) image", initial, goal), chart)
+    found["(9)"] = {k: eq9[k] for k in ("self_occluded", "left_fov", "stalled", "at_twin", "converged", "hit_camera")}
+    if spec.case == "fig2" and not eq9["self_occluded"]:
+        return {**found, "match": False}
+    if spec.case == "fig5" and not eq9["left_fov"]:
+        return {**found, "match": False}
+    if spec.case == "fig2":
+        eq10 = classify(*run_row("(10) obstacle", initial, goal), chart)
+        found["(10)"] = {k: eq10[k] for k in ("stalled", "at_twin", "self_occluded", "left_fov", "hit_camera")}
+        clean_stall = eq10["stalled"] and not (eq10["self_occluded"] or eq10["left_fov"] or eq10["hit_camera"])
+        if not clean_stall:
+            return {**found, "match": False}
+    nf = classify(*run_row("NF kinematic (8)", initial, goal), chart)
+    found["nf_time_to_converge_s"] = nf["time_to_converge_s"]
+    return {**found, "match": bool(nf["success"])}
+
+
+def search(case: str, candidates: int, seed: int, workers: int) -> int:
+    specs = [SearchSpec(case, index, seed) for index in range(candidates)]
+    matches = [r for r in run_all(search_candidate, specs, workers, lambda r: r) if r["match"]]
+    print(f"{case}: {len(matches)} of {candidates} candidate pairs (seed {seed}) show the case")
+    for record in matches:
+        print(json.dumps(record))
+    return 0
+
+
+COUNTED = ("success", "converged", "stalled", "at_twin", "left_fov", "self_occluded", "hit_camera")
+
+
+def summary_rows(records: list[dict]) -> list[dict]:
+    """Counts per row, in ROWS order: the JSON form of the table."""
+    rows = []
+    for row in ROWS:
+        of_row = [r for r in records if r["row"] == row]
+        if of_row:
+            counts = {key: sum(bool(r.get(key)) for r in of_row) for key in COUNTED}
+            others = dict(sorted(Counter(r["other"] for r in of_row if r.get("other")).items()))
+            rows.append({"controller": row, "n": len(of_row), **counts, "other": others})
+    return rows
+
+
+def write_json(path: Path, settings: dict, records: list[dict]) -> None:
+    """{"study": "face", "settings": ..., "rows": [...]}, written atomically (temp file + os.replace)."""
+    document = {"study": "face", "settings": settings, "rows": summary_rows(records)}
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary.write_text(json.dumps(document, indent=2) + "\n")
+    os.replace(temporary, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--pairs", type=int, default=200)
+    parser.add_argument("--workers", type=int, default=1, help="processes (spawn pool)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help=f"{QUICK_PAIRS} pairs")
+    parser.add_argument("--sensing", choices=("analytic", "rendered"), default="analytic")
+    parser.add_argument("--rendered", action="store_true", help="same as --sensing rendered")
+    parser.add_argument("--json", type=Path, default=None, help="write the table as JSON to this file")
+    parser.add_argument("--records", type=Path, default=None, help="write every run's record to this JSON-lines file")
+    parser.add_argument("--search", choices=("fig2", "fig5"), default=None, help="look for a Fig. 2 or Fig. 5 case")
+    parser.add_argument("--candidates", type=int, default=100, help="pairs tried by --search")
+    args = parser.parse_args(argv)
+    if min(args.pairs, args.workers, args.candidates) < 1:
+        parser.error("--pairs, --workers and --candidates must be at least 1")
+    if args.search is not None:
+        return search(args.search, args.candidates, args.seed, args.workers)
+    pairs = QUICK_PAIRS if args.quick else args.pairs
+    sensing = "rendered" if args.rendered else args.sensing
+    for line in settings_header(pairs, args.seed, sensing):
+        print(line)
+    specs = [TrialSpec(row, index, args.seed, sensing) for index in range(pairs) for row in ROWS]
+    done: list[dict] = []
+    started = time.perf_counter()
+
+    def progress(record: dict) -> dict:
+        done.append(record)
+        if len(done) % 60 == 0 or len(done) == len(specs):
+            print(f"  {len(done)}/{len(specs)} runs, {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+        return record
+
+    records = run_all(run_trial, specs, args.workers, progress)
+    wall = time.perf_counter() - started
+    print()
+    for line in table(records):
+        print(line)
+    print(f"rejected draws (outside V' or not fully visible): {sum(r.get('rejected', 0) for r in records) // len(ROWS)}")
+    for record in [r for r in records if r.get("other") == "error"][:5]:
+        print(f"error in {record['row']} pair {record['pair']}: {record['error']}")
+    print(f"\n{len(records)} runs in {wall:.0f} s on {args.workers} worker(s)")
+    if args.records is not None:
+        args.records.write_text("".join(json.dumps(r) + "\n" for r in records))
+    if args.json is not None:
+        write_json(args.json, study_settings(pairs, args.seed, sensing), records)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

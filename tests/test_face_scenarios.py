@@ -1,0 +1,209 @@
+"""Paper 000's bundled cases (Fig. 2), the classical IBVS rotation failure, and study_face's outputs.
+
+Every run goes through the scenario loader and the runner, as ``vsim run`` does;
+durations are shortened (``--set duration_s=...``) where the outcome is already
+clear by then.
+"""
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vsim  # noqa: F401  (before mujoco)
+from vsim.math.face_chart import FaceChart
+from vsim.math.se3 import Pose
+from vsim.run.runner import build_target, run_scenario
+from vsim.run.scenario import load_scenario
+from vsim.vision.pnp import estimate_pose
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "scenarios" / "paper000"
+CLASSICAL = ROOT / "scenarios" / "classical"
+FIG2_NF = PAPER / "fig2a_nf.yaml"
+FIG2_NF_DAMPED = PAPER / "fig2a_nf_damped.yaml"
+FIG2_IMAGE = PAPER / "fig2b_image_potential.yaml"
+FIG2_OBSTACLE = PAPER / "fig2c_obstacle_potential.yaml"
+FIG2_OBSTACLE_NF = PAPER / "fig2c_nf.yaml"
+STILL_SPEED = 1e-3  # m/s, |v| + rho |w|: the study's stall threshold
+
+
+def run(path, *overrides):
+    scenario = load_scenario(path, list(overrides))
+    result = run_scenario(scenario)
+    return result, result.trajectory.arrays()
+
+
+def load_study():
+    """scripts/study_face.py as a module (registered first: its dataclasses look their module up)."""
+    if "study_face" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("study_face", ROOT / "scripts" / "study_face.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["study_face"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["study_face"]
+
+
+def chart_of(path) -> FaceChart:
+    scenario = load_scenario(path)
+    return FaceChart.for_camera(scenario.camera.camera(), build_target(scenario).rho)
+
+
+def speed(twist: np.ndarray, rho: float = 0.1) -> np.ndarray:
+    return np.linalg.norm(twist[:, :3], axis=1) + rho * np.linalg.norm(twist[:, 3:], axis=1)
+
+
+def assert_nf_converged_in_view(result, data):
+    metrics = result.metrics
+    assert metrics.termination == "converged"
+    assert data["visible"].all() and data["in_image"].all() and data["unoccluded"].all()
+    assert not metrics.features_lost and not metrics.self_occluded and metrics.min_fov_margin_px > 0.0
+    assert (data["info_in_domain"] == 1.0).all()  # the pose never left V'
+
+
+def same_start_and_goal(first, second):
+    a, b = load_scenario(first), load_scenario(second)
+    assert a.initial == b.initial and a.goal == b.goal
+    return a
+
+
+@pytest.mark.parametrize(
+    "path", sorted(PAPER.glob("*.yaml")) + sorted(CLASSICAL.glob("*.yaml")), ids=lambda p: p.stem
+)
+def test_bundled_face_scenarios_describe_themselves_and_start_inside_v_prime(path):
+    scenario = load_scenario(path)
+    assert len(scenario.description) > 80  # says what the case is
+    assert scenario.target.type == "polyhedron_face"
+    if path.parent == PAPER:
+        chart = chart_of(path)
+        for state in (scenario.initial, scenario.goal):
+            pose = state.target_in_camera.pose()
+            assert chart.in_domain(chart.to_coords(pose)) and chart.facing(pose)
+
+
+def test_fig2_nf_kinematic_and_damped_converge_with_every_feature_in_view():
+    same_start_and_goal(FIG2_NF, FIG2_IMAGE)
+    same_start_and_goal(FIG2_NF, FIG2_NF_DAMPED)
+    for path in (FIG2_NF, FIG2_NF_DAMPED):
+        result, data = run(path)
+        assert_nf_converged_in_view(result, data)
+    assert result.trajectory.command_kind[0] == "wrench"  # the damped law drove the second-order body
+
+
+def test_fig2b_image_potential_self_occludes():
+    result, data = run(FIG2_IMAGE, "duration_s=3")  # occluded after 0.5 s
+    unoccluded = data["unoccluded"].all(axis=1)
+    assert not unoccluded.all()  # the face turned away from the pinhole: T . r3 <= 0
+    assert unoccluded[0] and not result.metrics.converged
+    facing = data["info_facing"]
+    assert facing[0] == 1.0 and (facing == 0.0).any()  # the law's own pose estimate saw it too
+
+
+def test_fig2c_obstacle_potential_stops_in_a_local_minimum_where_the_nf_converges():
+    """Under the study's guard (twist speed capped at 0.5 m/s, a time reparametrization of the
+    kinematic flow; without it the 10 ms explicit step of (10)'s steep gradient diverges)."""
+    study = load_study()
+    same_start_and_goal(FIG2_OBSTACLE, FIG2_OBSTACLE_NF)
+    result, guard = study.run_guarded(load_scenario(FIG2_OBSTACLE))
+    classes = study.classify(result, guard, chart_of(FIG2_OBSTACLE))
+    assert guard.reason == "still" and classes["stalled"] and not classes["converged"]
+    assert classes["at_twin"]  # at the goal's flipped-tilt twin
+    assert not (classes["left_fov"] or classes["self_occluded"] or classes["hit_camera"] or classes["blew_up"])
+    assert result.trajectory.arrays()["visible"].all()
+    assert classes["final_rotation_error_deg"] > 30.0
+    assert_nf_converged_in_view(*run(FIG2_OBSTACLE_NF))
+
+
+def test_ibvs_180_deg_about_the_optical_axis_retreats_without_converging():
+    result, data = run(CLASSICAL / "ibvs_rot180.yaml")
+    metrics = result.metrics
+    assert not metrics.converged and metrics.termination in ("diverged", "time_limit")
+    poses = data["target_in_camera"]
+    depth = poses[:, 2, 3]
+    assert depth[-1] > 5.0 and np.all(np.diff(depth) > 0.0)  # backs away along the optical axis
+    np.testing.assert_allclose(poses[:, :2, 3], 0.0, atol=1e-9)  # on the axis
+    np.testing.assert_allclose(data["twist"][1:, 3:], 0.0, atol=1e-9)  # and never turns
+    assert metrics.final_rotation_error_deg == pytest.approx(180.0, abs=1e-6)
+    assert metrics.max_retreat_m > 5.0
+
+
+def test_ibvs_90_deg_converges_with_a_measurable_retreat():
+    result, data = run(CLASSICAL / "ibvs_rot90.yaml")
+    metrics = result.metrics
+    assert metrics.converged and data["visible"].all()
+    assert metrics.max_retreat_m > 0.1  # the camera backs off by more than 10 cm (0.29 m) before it returns
+    assert data["target_in_camera"][-1, 2, 3] == pytest.approx(0.7, abs=0.005)
+
+
+def test_pbvs_face_converges_on_a_straight_line():
+    result, data = run(CLASSICAL / "pbvs_face.yaml")
+    assert result.metrics.converged and data["visible"].all()
+    camera = data["camera_in_world"][:, :3, 3]
+    chord = np.linalg.norm(camera[-1] - camera[0])
+    assert result.metrics.path_length_m == pytest.approx(chord, rel=1e-3)
+
+
+def test_pnp_recovers_an_exactly_fronto_parallel_face():
+    """IPPE returns NaN for an exactly fronto-parallel square; PnP falls back to SQPnP."""
+    scenario = load_scenario(FIG2_NF)
+    camera, target = scenario.camera.camera(), build_target(scenario)
+    pose = Pose(np.eye(3), [0.0, 0.0, 0.7])
+    pixels = camera.project(pose.apply(target.points))
+    found = estimate_pose(pixels, np.ones(4, dtype=bool), target.points, camera)
+    assert found is not None
+    np.testing.assert_allclose(found.d, pose.d, atol=1e-9)
+    np.testing.assert_allclose(found.R, np.eye(3), atol=1e-9)
+
+
+def test_cli_runs_a_paper000_scenario(tmp_path):
+    metrics_path = tmp_path / "m.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "vsim", "run", str(FIG2_OBSTACLE_NF), "--metrics", str(metrics_path), "--quiet"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["converged"] and not metrics["features_lost"]
+
+
+def test_study_draws_pairs_inside_v_prime():
+    study = load_study()
+    chart, camera, target = study.chart_and_view(study.row_base("NF kinematic (8)"))
+    for index in range(20):
+        initial, goal, _ = study.draw_pair(index, 0)
+        for pose in (initial, goal):
+            assert study.in_visible_set(chart, camera, target, pose)
+        assert chart.to_coords(goal)[0] <= study.GOAL_BOX.q1[1] + 1e-9
+
+
+def test_study_json_counts_each_row_and_is_written_atomically(tmp_path):
+    study = load_study()
+    record = {"success": False, "converged": False, "stalled": False, "at_twin": False, "left_fov": False,
+              "self_occluded": False, "hit_camera": False, "other": None}
+    records = [
+        {**record, "row": "NF kinematic (8)", "success": True, "converged": True},
+        {**record, "row": "NF kinematic (8)", "success": True, "converged": True},
+        {**record, "row": "(9) image", "self_occluded": True, "other": "slow"},
+        {**record, "row": "(9) image", "stalled": True, "at_twin": True},
+    ]
+    path = tmp_path / "face.json"
+    study.write_json(path, {"pairs": 2}, records)
+    document = json.loads(path.read_text())
+    assert document["study"] == "face" and document["settings"] == {"pairs": 2}
+    nf, image = document["rows"]
+    assert nf["controller"] == "NF kinematic (8)" and nf["n"] == 2 and nf["success"] == 2 and nf["converged"] == 2
+    assert image == {
+        "controller": "(9) image", "n": 2, "success": 0, "converged": 0, "stalled": 1, "at_twin": 1,
+        "left_fov": 0, "self_occluded": 1, "hit_camera": 0, "other": {"slow": 1},
+    }
+    assert [p.name for p in tmp_path.iterdir()] == ["face.json"]  # no temporary file left behind
+
+
+def test_study_refuses_a_pair_count_below_one(capsys):
+    with pytest.raises(SystemExit) as stop:
+        load_study().main(["--pairs", "0", "--json", "unused.json"])
+    assert stop.value.code == 2 and "--pairs" in capsys.readouterr().err
