@@ -171,6 +171,14 @@ class Pose:
         return cls(np.eye(3), np.zeros(3))
 
     @classmethod
+    def _owning(cls, R: np.ndarray, d: np.ndarray) -> "Pose":
+        """A pose that takes ownership of fresh float arrays R (3, 3) and d (3,): no copies, for hot paths."""
+        pose = object.__new__(cls)
+        object.__setattr__(pose, "R", R)
+        object.__setattr__(pose, "d", d)
+        return pose
+
+    @classmethod
     def from_matrix(cls, T: np.ndarray) -> "Pose":
         T = np.asarray(T, dtype=float)
         return cls(T[:3, :3], T[:3, 3])
@@ -182,10 +190,10 @@ class Pose:
         return T
 
     def __matmul__(self, other: "Pose") -> "Pose":
-        return Pose(self.R @ other.R, self.R @ other.d + self.d)
+        return Pose._owning(self.R @ other.R, self.R @ other.d + self.d)
 
     def inverse(self) -> "Pose":
-        return Pose(self.R.T, -self.R.T @ self.d)
+        return Pose._owning(self.R.T.copy(), -(self.d @ self.R))
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         """Transform points given as rows of an (N, 3) array (or one 3-vector)."""

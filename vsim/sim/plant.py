@@ -89,11 +89,8 @@ class Plant:
 
     def _move_kinematic(self, twist: np.ndarray, steps: int) -> None:
         scene = self.scene
-        step_motion = se3_exp(twist * self.dt)
-        camera_in_world = scene.camera_in_world()
-        for _ in range(steps):
-            camera_in_world = camera_in_world @ step_motion
-        scene.set_camera_in_world(camera_in_world)
+        motion = se3_exp(twist * (steps * self.dt))  # exp(t xi) = exp(dt xi)^steps: a constant twist's flow
+        scene.set_camera_in_world(scene.camera_in_world() @ motion)
         scene.set_camera_twist(twist)
         scene.data.time += steps * self.dt
         mujoco.mj_forward(scene.model, scene.data)

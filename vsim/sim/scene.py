@@ -201,7 +201,7 @@ class Scene:
         q = self.data.qpos[self._qpos : self._qpos + 7]
         rotation = np.empty(9)
         mujoco.mju_quat2Mat(rotation, q[3:])
-        return Pose(rotation, q[:3])
+        return Pose._owning(rotation.reshape(3, 3), q[:3].copy())
 
     def set_camera_in_world(self, camera_in_world: Pose) -> None:
         self.data.qpos[self._qpos : self._qpos + 3] = camera_in_world.d
