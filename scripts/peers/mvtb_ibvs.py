@@ -3,9 +3,11 @@
 The 4-point IBVS case of the toolbox's documentation: CentralCamera.Default,
 mkgrid(2, side=0.5, pose=SE3.Tz(3)), camera start SE3(1, 1, -3) * SE3.Rz(0.6),
 lambda 0.08, desired points 200 px around the principal point, depth from the
-simulation. ``python mvtb_ibvs.py [steps_limit] [repeats]`` runs the servo
-``repeats`` times and prints one JSON object: the best steps/s, iterations to the
-toolbox's 0.5 px error norm, and the camera positions along the path.
+simulation. ``python mvtb_ibvs.py [timed_steps] [repeats]`` runs the servo once
+to the toolbox's 0.5 px error norm (iterations and the camera path), then
+``repeats`` times for ``timed_steps`` steps each without stopping at convergence
+(the steady-state cost of a step, as vsim's loop is timed), and prints one JSON
+object with the best steps/s.
 """
 import json
 import sys
@@ -16,15 +18,15 @@ from machinevisiontoolbox import IBVS, CentralCamera, mkgrid
 from spatialmath import SE3
 
 
-def make_servo():
+def make_servo(eterm):
     camera = CentralCamera.Default(pose=SE3(1, 1, -3) * SE3.Rz(0.6))
     points = mkgrid(2, side=0.5, pose=SE3.Tz(3))
     desired = 200 * np.array([[-1, -1, 1, 1], [-1, 1, 1, -1]]) + np.c_[camera.pp]
-    return IBVS(camera, P=points, p_d=desired, lmbda=0.08, eterm=0.5, graphics=False), camera
+    return IBVS(camera, P=points, p_d=desired, lmbda=0.08, eterm=eterm, graphics=False), camera
 
 
-def run_once(limit):
-    servo, camera = make_servo()
+def run_once(limit, eterm=0.5):
+    servo, camera = make_servo(eterm)
     servo.init()
     positions = [camera.pose.t.tolist()]
     iterations = None
@@ -40,13 +42,13 @@ def run_once(limit):
 
 
 def main():
-    limit = int(sys.argv[1]) if len(sys.argv) > 1 else 200
+    timed_steps = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
     repeats = int(sys.argv[2]) if len(sys.argv) > 2 else 1
-    runs = [run_once(limit) for _ in range(repeats)]
-    rate, iterations, positions = max(runs, key=lambda run: run[0])
+    _, iterations, positions = run_once(timed_steps)
+    rate = max(run_once(timed_steps, eterm=-1.0)[0] for _ in range(repeats))
     print(json.dumps({
         "steps_per_s": rate,
-        "steps": len(positions) - 1,
+        "timed_steps": timed_steps,
         "iterations_to_tolerance": iterations,
         "positions": positions,
     }))
