@@ -18,6 +18,7 @@ from vsim.envs import ENV_IDS, register_envs
 from vsim.envs.policies import ControllerPolicy, evaluate, summarize
 from vsim.envs.servo_env import DEFAULT_SCENARIOS, ServoEnv
 from vsim.math.se3 import Pose, rot_x, rot_y, rot_z
+from vsim.run.metrics import compute_metrics
 from vsim.run.runner import ConvergenceTracker, Simulation, run_simulation
 from vsim.run.scenario import load_scenario, parse_scenario
 from vsim.sensing.analytic import view_features
@@ -183,6 +184,9 @@ def test_frame_matches_scene_and_view_features(target):
     rng = np.random.default_rng(1)
     for pose in random_poses(rng, 60):
         env.scene.reset(pose)
+        rest = env._geometry.frame_at_rest(env.scene.target_in_world, pose)
+        at_reset = env._geometry.frame(env.scene.data)
+        assert (rest.R, rest.d, rest.twist, rest.time) == (at_reset.R, at_reset.d, at_reset.twist, at_reset.time)
         env.scene.set_camera_twist(rng.normal(size=6))
         frame = env._geometry.frame(env.scene.data)
         truth = env.scene.target_in_camera()
@@ -217,7 +221,7 @@ def test_a_wrench_action_is_the_scaled_wrench_held_for_frame_skip_steps():
 
 
 def test_termination_agrees_with_the_runners_tracker():
-    env = make("vsim/ServoFace-v0", duration_s=8.0)
+    env = make("vsim/ServoFace-v0", duration_s=8.0, record_trajectory=True)
     drift = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.3], np.float32)
     for policy in (ControllerPolicy(env, "nf_polyhedron"), lambda _: drift):
         observation, _ = env.reset(seed=21)
@@ -290,6 +294,51 @@ def test_time_limit_truncates_with_metrics():
     assert flags == [(False, False)] * 3 + [(False, True)]
     metrics = env.metrics()
     assert metrics.steps == 5 and math.isclose(metrics.sim_time_s, 0.2)
+
+
+def _episode_metrics(env, policy, seed):
+    """Run one episode; (the env's running metrics, compute_metrics on the episode's recorded trajectory)."""
+    observation, _ = env.reset(seed=seed)
+    while True:
+        observation, _, terminated, truncated, info = env.step(policy(observation))
+        if terminated or truncated:
+            break
+    expected = compute_metrics(
+        env.record, env.scenario, env.camera, env.initial_pose, env.goal_pose, info["termination"], env._wall
+    )
+    return info["metrics"], expected.to_dict()
+
+
+def test_running_metrics_equal_compute_metrics_on_the_episode():
+    drift = np.array([0.6, -0.4, 0.0, 0.0, 0.0, 0.5], np.float32)
+    shaky = lambda _: np.random.default_rng(len(_)).uniform(-1.0, 1.0, 6).astype(np.float32)  # noqa: E731
+    keep = {"record_trajectory": True}
+    no_stop = scenario_dict("polyhedron_face", termination={"stop_on_feature_loss": False, "stop_on_convergence": False})
+    cases = [
+        (make("vsim/ServoFace-v0", **keep), lambda env: ControllerPolicy(env, "nf_polyhedron"), 1, "converged"),
+        (make("vsim/ServoFace-v0", **keep), lambda env: (lambda _: drift), 3, "features_lost"),
+        (ServoEnv(scenario=no_stop, duration_s=3.0, **keep), lambda env: (lambda _: drift), 4, "time_limit"),
+        (ServoEnv(scenario=no_stop, duration_s=6.0, **keep), lambda env: ControllerPolicy(env, "nf_polyhedron"), 1,
+         "converged"),
+        (make("vsim/ServoSphere-v0", **keep), lambda env: shaky, 2, None),
+        (make("vsim/ServoPyramid-v0", **keep), lambda env: ControllerPolicy(env, "ibvs"), 5, None),
+    ]
+    # step-order sums vs numpy's pairwise sums; the env's float pose errors vs numpy's (acos near 0 loses digits)
+    tolerances = {"path_length_m": 1e-12, "visibility_lost_s": 1e-12, "final_position_error_m": 1e-12,
+                  "final_rotation_error_deg": 1e-9}
+    for env, policy, seed, termination in cases:
+        running, expected = _episode_metrics(env, policy(env), seed)
+        assert termination is None or running["termination"] == termination
+        assert running.keys() == expected.keys()
+        for key, value in expected.items():
+            if key in tolerances:
+                assert math.isclose(running[key], value, rel_tol=1e-12, abs_tol=tolerances[key]), key
+            else:
+                assert running[key] == value, key
+    assert running["steps"] > 1
+    assert _episode_metrics(cases[2][0], cases[2][1](None), 4)[0]["visibility_lost_s"] > 0.0
+    with pytest.raises(RuntimeError, match="record_trajectory=True"):
+        make("vsim/ServoFace-v0").trajectory
 
 
 def test_convergence_terminates_with_the_bonus():

@@ -68,8 +68,9 @@ episode by losing the features never pays. ``info`` holds each term.
 (too far, behind the camera). ``truncated`` when ``duration_s`` is reached
 (``max_episode_steps = ceil(duration_s / dt)`` steps). The last step's ``info`` has
 ``termination``, ``is_success`` and ``metrics``: :class:`vsim.run.metrics.RunMetrics`
-as a dict, computed by :func:`vsim.run.metrics.compute_metrics` from the episode's
-trajectory, the same numbers ``vsim run`` reports for a classical controller.
+as a dict, kept up to date step by step (:class:`vsim.run.metrics.RunningMetrics`; a test
+checks it against :func:`vsim.run.metrics.compute_metrics` on the episode's trajectory),
+the same numbers ``vsim run`` reports for a classical controller.
 Every step's ``info`` has ``time_s``, ``position_error_m``, ``rotation_error_deg``,
 ``visible_features``, ``min_fov_margin_px``, ``feature_error`` and the reward terms
 ``reward_error``, ``reward_action``, ``reward_bonus``, ``reward_penalty``.
@@ -80,8 +81,8 @@ The runner's ``left_safe_set`` end is a controller's and does not apply here.
 ``env.unwrapped.measurement`` (the scenario's sensor now), ``goal_measurement``,
 ``camera_twist``, ``estimate`` (the controller's camera and target model),
 ``action_from_command(command)``, ``measurement_from_features(obs)``,
-``metrics()`` and ``trajectory`` (the runner's Trajectory, for plots); see
-:mod:`vsim.envs.policies`.
+``metrics()`` and, with ``record_trajectory=True``, ``trajectory`` (the runner's
+Trajectory, for plots); see :mod:`vsim.envs.policies`.
 
 ## Rendering
 
@@ -99,11 +100,13 @@ See :class:`ServoEnv`. ``dt = frame_skip * dynamics.dt`` and
 ## Speed
 
 The true state is read straight from MuJoCo's ``qpos``/``qvel`` and projected with
-plain Python floats (:class:`_Geometry`), a wrench action goes through
-:meth:`Plant.apply_wrench` (one ``mj_step`` call for all physics steps of an action
-where the scene has body-wrench actuators), and the episode's frames are kept as
-they are until its metrics are computed. Tests check each of these against Scene,
-``view_features``, ``Plant.apply_wrench``, ConvergenceTracker and ``vsim run``.
+plain Python floats (:class:`_Geometry`); a wrench action is :meth:`Plant.apply_wrench`
+written out (one ``mj_step`` call for all physics steps of an action), with MuJoCo's
+collision and constraint phases off where the scene has no contact or constraint to
+find; the run metrics are updated at each step rather than computed from a stored
+trajectory (kept only with ``record_trajectory=True``); a drawn goal pose is viewed
+without moving the scene there. Tests check each of these against Scene,
+``view_features``, ``Plant.apply_wrench``, ConvergenceTracker, compute_metrics and ``vsim run``.
 """
 from __future__ import annotations
 
@@ -122,10 +125,11 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from vsim.controllers.base import Command, ControllerError
-from vsim.math.se3 import Pose
+from vsim.math.se3 import Pose, matrix_to_quat
 from vsim.measurement import Measurement
-from vsim.run.metrics import RunMetrics, compute_metrics
+from vsim.run.metrics import RunMetrics, RunningMetrics
 from vsim.run.runner import Trajectory, build_estimate, build_target, resolve_state
+from vsim.run.sampling import sample_pose
 from vsim.run.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
 from vsim.sensing.analytic import AnalyticSensor
 from vsim.sim.plant import Plant, VelocityLoop
@@ -220,6 +224,8 @@ class ServoEnv(gym.Env, EzPickle):
         max_linear_speed, max_angular_speed: the twist of a unit action (m/s, rad/s); they
             also scale the twist in the observation.
         error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty: the reward terms.
+        record_trajectory: keep every step's true state for :attr:`trajectory` (plots, checks). Off by
+            default: ``info["metrics"]`` does not need it, and keeping the frames costs time.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -246,12 +252,15 @@ class ServoEnv(gym.Env, EzPickle):
         action_cost_weight: float = 0.05,
         convergence_bonus: float = 10.0,
         feature_loss_penalty: float = 10.0,
+        record_trajectory: bool = False,
     ):
         EzPickle.__init__(
             self, scenario, target, observation, action, frame_skip, control_hz, physics_dt, duration_s,
             image_size, goal_image, render_mode, render_size, max_force, max_torque, max_linear_speed,
             max_angular_speed, error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty,
+            record_trajectory,
         )
+        self.record_trajectory = bool(record_trajectory)
         self.scenario = _env_scenario(scenario, target, frame_skip, control_hz, physics_dt, duration_s)
         self.observation_mode = _choice("observation", observation, OBSERVATIONS)
         self.action_mode = _action_mode(action, self.scenario.dynamics.mode)
@@ -276,9 +285,11 @@ class ServoEnv(gym.Env, EzPickle):
         self.max_episode_steps = int(math.ceil(self.scenario.duration_s / self.dt - 1e-9))
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt}
         self.observation_structure = self._observation_structure()
+        self._all_seen_flags = [1.0] * self.target.num_features
         self.observation_space = self._observation_space()
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self._views: _Views | None = None
+        self.record: _EpisodeRecord | None = None
         self._episode_ended = True
         self.episode = 0
 
@@ -291,7 +302,10 @@ class ServoEnv(gym.Env, EzPickle):
         dyn = scenario.dynamics
         body = BodyParams(dyn.mass, tuple(dyn.inertia), dyn.linear_damping, dyn.angular_damping, dyn.dt)
         self.scene = Scene(self.target, self.camera, body)
+        _skip_empty_constraint_phases(self.scene.model)
         self.plant = Plant(self.scene, dyn.mode, VelocityLoop(dyn.velocity_loop_gain, dyn.velocity_loop_gain))
+        model = self.scene.model
+        self._wrench_ctrl = self.scene.data.ctrl[model.actuator("wrench_0").id : model.actuator("wrench_5").id + 1]
         self.is_sphere = isinstance(self.target, MarkedSphere)
         self.sensor = _sensor_for(self)
         self._exact_sensing = _is_exact(scenario.sensing)
@@ -333,44 +347,49 @@ class ServoEnv(gym.Env, EzPickle):
         """
         super().reset(seed=seed)
         options = dict(options or {})
-        self.initial_pose = _option_pose(options, "initial") or resolve_state(
-            self.scenario.initial, "initial", self.camera, self.target, self.np_random
-        )
-        self.goal_pose = _option_pose(options, "goal") or resolve_state(
-            self.scenario.goal, "goal", self.camera, self.target, self.np_random
-        )
+        self.initial_pose = _option_pose(options, "initial") or self._draw_pose(self.scenario.initial, "initial")
+        self.goal_pose = _option_pose(options, "goal") or self._draw_pose(self.scenario.goal, "goal")
         self._reset_goal()
         self.scene.reset(self.initial_pose)
         self._reseed_sensor(seed)
-        self.sensor.reset()
-        self.record = _EpisodeRecord()
+        # the exact sensor is only asked through `measurement`: it is reset there, before its first frame
+        self._sensor_stale = self._exact_sensing
+        if not self._sensor_stale:
+            self.sensor.reset()
+        self.record = _EpisodeRecord() if self.record_trajectory else None
         self._tracker = _Termination(self.scenario, self._goal_frame)
+        self._running_metrics = RunningMetrics(self.scenario, self.initial_pose, self.goal_pose)
         self._steps = 0
         self._wall = 0.0
         self._episode_ended = False
         self.episode += 1
-        self._set_frame(self._geometry.frame(self.scene.data))
-        self.record.append(self._frame, (0.0,) * 6, self._measured_pixels())
-        return self._observation(), self._step_info(self._frame, self._tracker.errors(self._frame))
+        frame = self._geometry.frame(self.scene.data)
+        self._set_frame(frame)
+        if self.record is not None:
+            self.record.append(frame, (0.0,) * 6, self._measured_pixels())
+        errors = self._tracker.errors(frame)
+        self._add_to_metrics(frame, errors)
+        return self._observation(), self._step_info(frame, errors)
 
     def step(self, action):
         if self._episode_ended:
             raise RuntimeError("ServoEnv.step: the episode has ended; call reset() first")
         started = wallclock.perf_counter()
         action = _checked_action(action)
-        command = [a * s for a, s in zip(action, self.action_scale)]
+        command = list(map(operator.mul, action, self.action_scale))
         self._actuate(command)
         self._steps += 1
         frame = self._geometry.frame(self.scene.data)
         self._set_frame(frame)
-        self.record.append(frame, command, self._measured_pixels())
+        if self.record is not None:
+            self.record.append(frame, command, self._measured_pixels())
         errors = self._tracker.errors(frame)
+        self._add_to_metrics(frame, errors)
         termination = self._tracker.check(frame, errors)
         terminated = termination in TERMINAL
         truncated = not terminated and self._steps >= self.max_episode_steps
-        reward, info = self._reward(frame, action, termination)
+        reward, info = self._reward(frame, action, termination, errors)
         observation = self._observation()
-        info.update(self._step_info(frame, errors))
         self._wall += wallclock.perf_counter() - started
         if terminated or truncated:
             self._episode_ended = True
@@ -402,6 +421,9 @@ class ServoEnv(gym.Env, EzPickle):
     def measurement(self) -> Measurement:
         """What the scenario's sensor reports now: the measurement a vsim controller steps on."""
         if self._measurement is None:
+            if self._sensor_stale:
+                self.sensor.reset()
+                self._sensor_stale = False
             self._measurement = self.sensor.measure(self.scene, self.scene.time)
         return self._measurement
 
@@ -420,6 +442,8 @@ class ServoEnv(gym.Env, EzPickle):
     @property
     def trajectory(self) -> Trajectory:
         """The episode so far as the runner's :class:`~vsim.run.runner.Trajectory` (for plots)."""
+        if self.record is None:
+            raise RuntimeError("ServoEnv.trajectory: this env keeps no trajectory; make it with record_trajectory=True")
         return self.record.trajectory()
 
     def measurement_from_features(self, features) -> tuple[Measurement, Measurement, np.ndarray]:
@@ -460,15 +484,26 @@ class ServoEnv(gym.Env, EzPickle):
         return np.clip(value / np.array(self.action_scale), -1.0, 1.0).astype(np.float32)
 
     def metrics(self, termination: str = "time_limit") -> RunMetrics:
-        """RunMetrics of the episode so far (what the last step's ``info['metrics']`` holds)."""
-        return compute_metrics(
-            self.record, self.scenario, self.camera, self.initial_pose, self.goal_pose, termination, self._wall
-        )
+        """RunMetrics of the episode so far (what the last step's ``info['metrics']`` holds): the
+        numbers :func:`vsim.run.metrics.compute_metrics` gives on :attr:`trajectory`, kept up to date
+        at each step (:class:`~vsim.run.metrics.RunningMetrics`)."""
+        return self._running_metrics.result(termination, self._wall)
 
     # -- one step's pieces ------------------------------------------------------------
+    def _draw_pose(self, state, field_name: str) -> Pose:
+        """The runner's resolve_state; a random pose that needs every feature in view is sample_pose's as
+        it stands (sample_pose already draws until every feature is in view)."""
+        if state.random is not None and state.require_all_visible:
+            return sample_pose(state.random, self.camera, self.target, self.np_random)
+        return resolve_state(state, field_name, self.camera, self.target, self.np_random)
+
     def _reset_goal(self) -> None:
-        self.scene.reset(self.goal_pose)
-        self._goal_frame = goal = self._geometry.frame(self.scene.data)
+        wants_image = self.goal_image and self.observation_mode != "features"
+        if self._exact_sensing and not wants_image:  # the goal view without moving the scene there
+            self._goal_frame = goal = self._geometry.frame_at_rest(self.scene.target_in_world, self.goal_pose)
+        else:
+            self.scene.reset(self.goal_pose)
+            self._goal_frame = goal = self._geometry.frame(self.scene.data)
         self._goal_measurement = None if self._exact_sensing else self.sensor.goal_measurement(self.scene)
         if self._exact_sensing:
             self._goal_features = [value for pixel in goal.normalised for value in pixel]
@@ -478,7 +513,6 @@ class ServoEnv(gym.Env, EzPickle):
         if self.is_sphere:
             self._goal_outline_true = self._geometry.outline(goal)
             self._goal_features_outline = self._current_outline(goal, self._goal_measurement)
-        wants_image = self.goal_image and self.observation_mode != "features"
         self._goal_image = self._views_now().eye(self.image_size) if wants_image else None
 
     def _reseed_sensor(self, seed: int | None) -> None:
@@ -490,13 +524,21 @@ class ServoEnv(gym.Env, EzPickle):
         noise_seed = seed if seed is not None else int(self.np_random.integers(2**31))
         self.sensor.settings = replace(settings, seed=noise_seed)
 
+    def _add_to_metrics(self, frame: "_Frame", errors: tuple[float, float]) -> None:
+        self._running_metrics.add(
+            frame.time, errors, frame.min_margin, frame.all_visible, frame.all_unoccluded, frame.min_depth,
+            frame.camera_position, frame.d[2],
+        )
+
     def _set_frame(self, frame: "_Frame") -> None:
         self._frame = frame
         self._measurement = None
 
     def _actuate(self, command: list[float]) -> None:
-        if self.action_mode == "wrench":
-            self.plant.apply_wrench(command, self.frame_skip)
+        if self.action_mode == "wrench":  # Plant.apply_wrench (a test checks they agree)
+            self._wrench_ctrl[:] = command
+            mujoco.mj_step(self.scene.model, self.scene.data, nstep=self.frame_skip)
+            self._wrench_ctrl[:] = 0.0
         else:
             self.plant.track_twist(np.array(command), self.frame_skip)
 
@@ -517,21 +559,26 @@ class ServoEnv(gym.Env, EzPickle):
             count += 2
         return math.sqrt(total / count)
 
-    def _reward(self, frame: "_Frame", action: list[float], termination: str | None) -> tuple[float, dict]:
+    def _reward(
+        self, frame: "_Frame", action: list[float], termination: str | None, errors: tuple[float, float]
+    ) -> tuple[float, dict]:
+        """The step's reward and its info: the reward terms, then :meth:`_step_info`'s entries."""
         weights = self.reward_weights
         error = self._feature_error(frame)
-        terms = {
-            "feature_error": error,
-            "reward_error": -weights["error"] * error,
-            "reward_action": -weights["action"] * sum(map(operator.mul, action, action)) / 6.0,
-            "reward_bonus": weights["bonus"] if termination == "converged" else 0.0,
-            "reward_penalty": 0.0,
-        }
+        reward_error = -weights["error"] * error
+        reward_action = -weights["action"] * sum(map(operator.mul, action, action)) / 6.0
+        bonus = weights["bonus"] if termination == "converged" else 0.0
+        penalty = 0.0
         if termination in ("features_lost", "diverged"):
             steps_left = self.max_episode_steps - self._steps
-            terms["reward_penalty"] = -(weights["loss"] + weights["error"] * error * steps_left)
-        reward = terms["reward_error"] + terms["reward_action"] + terms["reward_bonus"] + terms["reward_penalty"]
-        return float(reward), terms
+            penalty = -(weights["loss"] + weights["error"] * error * steps_left)
+        info = {
+            "feature_error": error, "reward_error": reward_error, "reward_action": reward_action,
+            "reward_bonus": bonus, "reward_penalty": penalty,
+            "time_s": frame.time, "position_error_m": errors[0], "rotation_error_deg": errors[1],
+            "visible_features": sum(frame.visible), "min_fov_margin_px": frame.min_margin,
+        }
+        return reward_error + reward_action + bonus + penalty, info
 
     def _step_info(self, frame: "_Frame", errors: tuple[float, float]) -> dict[str, Any]:
         position_error, rotation_error_deg = errors
@@ -555,28 +602,35 @@ class ServoEnv(gym.Env, EzPickle):
             return self._image()
         return {"features": self._features(), "image": self._image()}
 
-    def _current_view(self) -> tuple[list, list]:
-        """Normalised pixels and visibility flags of what the sensor reports now."""
+    def _current_view(self) -> tuple[list, list, bool]:
+        """Normalised pixels and visibility flags of what the sensor reports now, and whether all are seen."""
         if self._exact_sensing:
-            return self._frame.normalised, self._frame.visible
+            frame = self._frame
+            return frame.normalised, frame.visible, frame.all_visible
         measurement = self.measurement
-        return self._geometry.normalised(measurement.pixels.tolist()), measurement.visible.tolist()
+        visible = measurement.visible.tolist()
+        return self._geometry.normalised(measurement.pixels.tolist()), visible, all(visible)
 
     def _features(self) -> np.ndarray:
-        normalised, visible = self._current_view()
-        values, flags = [], []
-        for (u, v), seen in zip(normalised, visible):
-            if seen:
-                values += (u, v)
-                flags.append(1.0)
-            else:
-                values += (0.0, 0.0)
-                flags.append(0.0)
+        normalised, visible, all_seen = self._current_view()
+        if all_seen:
+            values = list(chain.from_iterable(normalised))
+            flags = self._all_seen_flags
+        else:
+            values, flags = [], []
+            for (u, v), seen in zip(normalised, visible):
+                if seen:
+                    values += (u, v)
+                    flags.append(1.0)
+                else:
+                    values += (0.0, 0.0)
+                    flags.append(0.0)
         values += self._goal_features
         values += flags
-        for t, s in zip(self._frame.twist, self.twist_scale):
-            t /= s
-            values.append(-TWIST_CLIP if t < -TWIST_CLIP else TWIST_CLIP if t > TWIST_CLIP else t)
+        values += [
+            -TWIST_CLIP if t < -TWIST_CLIP else TWIST_CLIP if t > TWIST_CLIP else t
+            for t in map(operator.truediv, self._frame.twist, self.twist_scale)
+        ]
         if self.is_sphere:
             values += self._current_outline(self._frame, None if self._exact_sensing else self.measurement)
             values += self._goal_features_outline
@@ -607,17 +661,23 @@ class ServoEnv(gym.Env, EzPickle):
 class _Frame:
     """The true state after a step, in plain floats.
 
-    ``R`` (row-major, 9) and ``d`` are the target in the camera frame, ``camera_R`` and
-    ``camera_position`` the camera in the world; per feature: ``pixels`` (NaN behind the
-    camera), ``normalised`` pixels (``2 u / width - 1``, ``2 v / height - 1``), ``depth``,
+    ``R`` (row-major, 9) and ``d`` are the target in the camera frame, ``camera_R`` (its
+    transpose) and ``camera_position`` the camera in the world; per feature: ``pixels`` (NaN
+    behind the camera), ``normalised`` pixels (``2 u / width - 1``, ``2 v / height - 1``), ``depth``,
     ``in_image``, ``unoccluded``, ``visible``; ``min_margin`` is the smallest signed distance (px)
-    of a feature to the image border (Camera.border_margin; -inf behind the camera).
+    of a feature to the image border (Camera.border_margin; -inf behind the camera); ``min_depth``,
+    ``all_visible`` and ``all_unoccluded`` summarise the per-feature lists.
     """
 
     __slots__ = (
-        "time", "R", "d", "camera_R", "camera_position", "twist",
-        "pixels", "normalised", "depth", "in_image", "unoccluded", "visible", "min_margin",
+        "time", "R", "d", "camera_position", "twist", "pixels", "normalised", "depth", "in_image", "unoccluded",
+        "visible", "min_margin", "min_depth", "all_visible", "all_unoccluded",
     )
+
+    @property
+    def camera_R(self) -> tuple:
+        R = self.R
+        return (R[0], R[3], R[6], R[1], R[4], R[7], R[2], R[5], R[8])
 
 
 class _Geometry:
@@ -625,7 +685,8 @@ class _Geometry:
 
     The env reads the true state at every step; numpy's per-call overhead on 3-vectors
     dominated the step time, so this computes the same quantities with Python floats
-    (a test checks them against ``Scene`` and ``view_features`` on random poses).
+    (a test checks them against ``Scene`` and ``view_features`` on random poses). The
+    camera has no skew (MuJoCo cannot render it; :func:`vsim.sim.scene.set_intrinsics`).
     """
 
     def __init__(self, scene: Scene, camera, target):
@@ -634,9 +695,7 @@ class _Geometry:
         self.target = target
         self.points = [tuple(point) for point in target.points.tolist()]
         # Python floats: numpy scalars would make every product below a slow numpy operation
-        self.fx, self.fy, self.cx, self.cy, self.skew = (
-            float(value) for value in (camera.fx, camera.fy, camera.cx, camera.cy, camera.skew)
-        )
+        self.fx, self.fy, self.cx, self.cy = (float(value) for value in (camera.fx, camera.fy, camera.cx, camera.cy))
         self.width, self.height = float(camera.width), float(camera.height)
         self.half_size = (camera.width / 2.0, camera.height / 2.0)
         self.rho = float(target.rho)
@@ -644,63 +703,84 @@ class _Geometry:
         self.qpos_slice = slice(int(joint.qposadr[0]), int(joint.qposadr[0]) + 7)
         self.qvel_slice = slice(int(joint.dofadr[0]), int(joint.dofadr[0]) + 6)
         self.occlusion = _occlusion_rule(target)
+        self._data, self._qpos, self._qvel = scene.data, scene.data.qpos, scene.data.qvel  # views, made once
 
     def frame(self, data) -> _Frame:
-        px, py, pz, qw, qx, qy, qz = data.qpos.tolist()[self.qpos_slice]
-        vx, vy, vz, wx, wy, wz = data.qvel.tolist()[self.qvel_slice]
+        """The frame of the scene's state (MjData)."""
+        if data is self._data:
+            qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
+        else:
+            qpos, qvel = data.qpos.tolist(), data.qvel.tolist()
+        return self.frame_of(qpos[self.qpos_slice], qvel[self.qvel_slice], data.time)
+
+    def frame_at_rest(self, target_in_world: Pose, target_in_camera: Pose) -> _Frame:
+        """The frame of the scene after ``Scene.reset(target_in_camera)``, without touching MuJoCo: the
+        camera body's position as Scene.set_target_in_camera writes it, at rest, at time 0."""
+        camera_in_world = target_in_world @ target_in_camera.inverse()
+        qpos = camera_in_world.d.tolist() + matrix_to_quat(camera_in_world.R).tolist()
+        return self.frame_of(qpos, [0.0] * 6, 0.0)
+
+    def frame_of(self, qpos: list, qvel: list, time: float) -> _Frame:
+        """The frame of the camera body's free-joint position (x, y, z, quaternion w, x, y, z) and velocity."""
+        px, py, pz, w, x, y, z = qpos
+        vx, vy, vz, wx, wy, wz = qvel
         frame = _Frame()
-        frame.time = data.time
-        c = frame.camera_R = _quat_to_rows(qw, qx, qy, qz)
+        frame.time = time
         frame.camera_position = (px, py, pz)
-        # the target in the camera = camera_in_world^-1 (the target is the world frame): R = Rc^T, d = -Rc^T p
-        frame.R = R = (c[0], c[3], c[6], c[1], c[4], c[7], c[2], c[5], c[8])
-        frame.d = d = (
-            -(R[0] * px + R[1] * py + R[2] * pz),
-            -(R[3] * px + R[4] * py + R[5] * pz),
-            -(R[6] * px + R[7] * py + R[8] * pz),
+        # vsim.math.se3.quat_to_matrix, transposed: the target in the camera = camera_in_world^-1
+        # (the target is the world frame): R = Rc^T, d = -Rc^T p
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / norm, x / norm, y / norm, z / norm
+        frame.R = R = (
+            1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
+            2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x),
+            2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y),
         )
-        frame.twist = (
-            R[0] * vx + R[1] * vy + R[2] * vz, R[3] * vx + R[4] * vy + R[5] * vz,
-            R[6] * vx + R[7] * vy + R[8] * vz, wx, wy, wz,
-        )
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+        frame.d = d = (-(r0 * px + r1 * py + r2 * pz), -(r3 * px + r4 * py + r5 * pz), -(r6 * px + r7 * py + r8 * pz))
+        frame.twist = (r0 * vx + r1 * vy + r2 * vz, r3 * vx + r4 * vy + r5 * vz, r6 * vx + r7 * vy + r8 * vz, wx, wy, wz)
         self._view(frame, R, d)
         return frame
 
     def _view(self, frame: _Frame, R: tuple, d: tuple) -> None:
         """Pixels, depths and visibility of every feature, as view_features computes them."""
-        fx, fy, cx, cy, skew = self.fx, self.fy, self.cx, self.cy, self.skew
+        fx, fy, cx, cy = self.fx, self.fy, self.cx, self.cy
         width, height = self.width, self.height
         half_w, half_h = self.half_size
         r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
         d0, d1, d2 = d
-        in_camera, depth, pixels, normalised, in_image = [], [], [], [], []
-        margin = math.inf
-        for x, y, z in self.points:
-            px, py, pz = r0 * x + r1 * y + r2 * z + d0, r3 * x + r4 * y + r5 * z + d1, r6 * x + r7 * y + r8 * z + d2
-            in_camera.append((px, py, pz))
+        frame.unoccluded = unoccluded = self.occlusion(R, d)
+        depth, pixels, normalised, in_image, visible = [], [], [], [], []
+        margin = min_depth = math.inf
+        for (x, y, z), seen in zip(self.points, unoccluded):
+            pz = r6 * x + r7 * y + r8 * z + d2
             depth.append(pz)
+            if pz < min_depth:
+                min_depth = pz
             if pz > _IN_FRONT:
-                nx, ny = px / pz, py / pz
-                u, v = fx * nx + skew * ny + cx, fy * ny + cy
-                in_image.append(0.0 <= u <= width and 0.0 <= v <= height)
+                u = fx * ((r0 * x + r1 * y + r2 * z + d0) / pz) + cx
+                v = fy * ((r3 * x + r4 * y + r5 * z + d1) / pz) + cy
+                inside = 0.0 <= u <= width and 0.0 <= v <= height
                 margin = min(margin, u, width - u, v, height - v)
             else:
                 u = v = math.nan
-                in_image.append(False)
+                inside = False
                 margin = -math.inf
             pixels.append((u, v))
             normalised.append((u / half_w - 1.0, v / half_h - 1.0))
-        frame.depth, frame.pixels, frame.normalised, frame.in_image = depth, pixels, normalised, in_image
-        frame.min_margin = margin
-        frame.unoccluded = unoccluded = self.occlusion(R, d, in_camera)
-        frame.visible = [z > _IN_FRONT and a and b for z, a, b in zip(depth, in_image, unoccluded)]
+            in_image.append(inside)
+            visible.append(inside and seen)
+        frame.depth, frame.pixels, frame.normalised, frame.in_image, frame.visible = (
+            depth, pixels, normalised, in_image, visible
+        )
+        frame.min_margin, frame.min_depth = margin, min_depth
+        frame.all_visible, frame.all_unoccluded = all(visible), all(unoccluded)
 
     def project(self, x: float, y: float, z: float) -> tuple[float, float]:
         """Camera.project of one point; NaN behind the camera (depth <= 1e-9), as view_features."""
         if not z > _IN_FRONT:
             return (math.nan, math.nan)
-        nx, ny = x / z, y / z
-        return (self.fx * nx + self.skew * ny + self.cx, self.fy * ny + self.cy)
+        return (self.fx * (x / z) + self.cx, self.fy * (y / z) + self.cy)
 
     def normalised(self, pixels) -> list[tuple[float, float]]:
         half_w, half_h = self.half_size
@@ -722,7 +802,7 @@ class _Geometry:
         (paper 001 eq. 8); its centre s = d / |d| projects to the pixel of d.
         """
         R, d = frame.R, frame.d
-        if not all(frame.visible) or d[0] * R[2] + d[1] * R[5] + d[2] * R[8] - self.rho <= 0.0:
+        if not frame.all_visible or d[0] * R[2] + d[1] * R[5] + d[2] * R[8] - self.rho <= 0.0:
             return [0.0, 0.0, 0.0]
         u, v, radius = self.outline(frame)
         return [_clip(u, OUTLINE_CLIP), _clip(v, OUTLINE_CLIP), radius]
@@ -733,29 +813,28 @@ def frame_pose(frame: _Frame) -> Pose:
     return Pose(np.array(frame.R).reshape(3, 3), frame.d)
 
 
-def _quat_to_rows(w: float, x: float, y: float, z: float) -> tuple:
-    """vsim.math.se3.quat_to_matrix in floats, row-major."""
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / norm, x / norm, y / norm, z / norm
-    return (
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    )
+def _skip_empty_constraint_phases(model: mujoco.MjModel) -> None:
+    """Turn off MuJoCo's collision and constraint phases where the scene can have neither (no geom
+    collides; no joint limit, equality, friction loss or tendon): the same physics, a faster mj_step."""
+    if (
+        model.geom_contype.any() or model.geom_conaffinity.any() or model.neq or model.ntendon
+        or model.jnt_limited.any() or model.dof_frictionloss.any()
+    ):
+        return
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
 
 
 def _occlusion_rule(target):
-    """``target.unoccluded`` as a function of (R, d, points in camera); plain floats where the rule is short."""
+    """``target.unoccluded`` as a function of (R, d); plain floats where the rule is short."""
     count = target.num_features
     if type(target) is PolyhedronFace:  # facing: d . r3 > 1e-9
-        return lambda R, d, points: [d[0] * R[2] + d[1] * R[5] + d[2] * R[8] > 1e-9] * count
+        return lambda R, d: [d[0] * R[2] + d[1] * R[5] + d[2] * R[8] > 1e-9] * count
     if type(target) is PointCloud:
-        return lambda R, d, points: [True] * count
-    if type(target) is MarkedSphere:  # the outward normal (p - d) / radius faces the pinhole
-        return lambda R, d, points: [
-            -(p[0] * (p[0] - d[0]) + p[1] * (p[1] - d[1]) + p[2] * (p[2] - d[2])) > 0.0 for p in points
-        ]
-    return lambda R, d, points: target.unoccluded(Pose(np.array(R).reshape(3, 3), d)).tolist()
+        return lambda R, d: [True] * count
+    if type(target) is MarkedSphere:  # the mark's tangent plane faces the pinhole: d . r3 - rho > 0 (eq. 8)
+        rho = float(target.radius)
+        return lambda R, d: [d[0] * R[2] + d[1] * R[5] + d[2] * R[8] - rho > 0.0] * count
+    return lambda R, d: target.unoccluded(Pose(np.array(R).reshape(3, 3), d)).tolist()
 
 
 class _Termination:
@@ -779,9 +858,9 @@ class _Termination:
         position_error, rotation_error_deg = errors
         if not math.isfinite(position_error) or math.hypot(*frame.d) > self.termination.max_distance:
             return "diverged"
-        if min(frame.depth) <= 0.0:
+        if frame.min_depth <= 0.0:
             return "diverged"
-        if self.termination.stop_on_feature_loss and not all(frame.visible):
+        if self.termination.stop_on_feature_loss and not frame.all_visible:
             return "features_lost"
         if not (position_error < self.success.position_tol and rotation_error_deg < self.success.rotation_tol_deg):
             self.inside_since = None

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,9 +29,12 @@ class RunMetrics:
     steps: int
     sim_time_s: float
     wall_time_s: float
+    visibility_lost_s: float = 0.0  # time with at least one feature not truly visible (out of the image or hidden)
 
     def to_dict(self) -> dict:
-        return {k: (float(v) if isinstance(v, (np.floating, float)) and v is not None else v) for k, v in asdict(self).items()}
+        """The fields by name, floats as Python floats (every field is a scalar, a string or None)."""
+        values = ((name, getattr(self, name)) for name in self.__dataclass_fields__)
+        return {k: (float(v) if isinstance(v, (np.floating, float)) and v is not None else v) for k, v in values}
 
 
 def _pose_errors(poses: np.ndarray, goal: Pose) -> tuple[np.ndarray, np.ndarray]:
@@ -52,6 +55,19 @@ def _time_to_converge(time, position_error, rotation_error, success) -> float | 
     return float(time[first])
 
 
+def _time_not_all_visible(time: np.ndarray, visible: np.ndarray) -> float:
+    """Total duration of the control periods that start with some feature not visible."""
+    lost = ~visible.all(axis=1)
+    return float(np.sum(np.diff(time)[lost[:-1]]))
+
+
+def _final_termination(termination: str, time_to_converge: float | None) -> str:
+    """A run that reached its time limit converged if it held the goal for ``hold_s`` at the end."""
+    if termination == "time_limit" and time_to_converge is not None:
+        return "converged"
+    return termination
+
+
 def compute_metrics(record, scenario, camera: Camera, initial: Pose, goal: Pose, termination: str, wall_time: float) -> RunMetrics:
     data = record.arrays()
     time = data["time"]
@@ -64,11 +80,9 @@ def compute_metrics(record, scenario, camera: Camera, initial: Pose, goal: Pose,
     depth_along_axis = poses[:, 2, 3]
     reference_depth = max(initial.d[2], goal.d[2])
     time_to_converge = _time_to_converge(time, position_error, rotation_error, scenario.success)
-    converged = termination == "converged" or (termination == "time_limit" and time_to_converge is not None)
-    if converged:
-        termination = "converged"
+    termination = _final_termination(termination, time_to_converge)
     return RunMetrics(
-        converged=bool(converged),
+        converged=termination == "converged",
         termination=termination,
         time_to_converge_s=time_to_converge,
         final_position_error_m=float(position_error[-1]),
@@ -83,4 +97,87 @@ def compute_metrics(record, scenario, camera: Camera, initial: Pose, goal: Pose,
         steps=int(len(time)),
         sim_time_s=float(time[-1]),
         wall_time_s=float(wall_time),
+        visibility_lost_s=_time_not_all_visible(time, data["visible"]),
     )
+
+
+class RunningMetrics:
+    """:func:`compute_metrics`' numbers kept up to date step by step, without storing the trajectory.
+
+    For many short episodes (the Gymnasium env): :meth:`add` each control step's true
+    state, :meth:`result` gives the :class:`RunMetrics` that compute_metrics gives on the
+    same steps (a test checks it). The sums (path length, time not all visible) run in
+    step order, so they may differ from numpy's pairwise sums in the last bits.
+    """
+
+    def __init__(self, scenario, initial: Pose, goal: Pose):
+        self.success = scenario.success
+        self.reference_depth = max(float(initial.d[2]), float(goal.d[2]))
+        self.steps = 0
+        self.time = 0.0
+        self.position_error = self.rotation_error_deg = math.nan
+        self.inside_since: float | None = None  # first time of the run of steps inside the success tolerances
+        self.min_margin = math.inf
+        self.all_visible = self.all_unoccluded = True
+        self.min_depth = math.inf
+        self.max_depth_along_axis = -math.inf
+        self.path_length = 0.0
+        self.visibility_lost = 0.0
+        self._camera_position: tuple | None = None
+        self._visible_now = True
+
+    def add(
+        self, time: float, errors: tuple[float, float], min_margin: float, visible: bool, unoccluded: bool,
+        min_depth: float, camera_position: tuple, depth_along_axis: float,
+    ) -> None:
+        """One control step: ``errors`` (position m, rotation deg) to the goal, the smallest border margin
+        of the true pixels (-inf behind the camera), whether every feature is visible / unoccluded, the
+        smallest feature depth, the camera position in the world and the target's depth d_z."""
+        if not self._visible_now:
+            self.visibility_lost += time - self.time
+        if self._camera_position is not None:
+            self.path_length += math.dist(camera_position, self._camera_position)
+        self._camera_position = camera_position
+        self._visible_now = visible
+        self.steps += 1
+        self.time = time
+        self.position_error, self.rotation_error_deg = errors
+        success = self.success
+        if self.position_error < success.position_tol and self.rotation_error_deg < success.rotation_tol_deg:
+            if self.inside_since is None:
+                self.inside_since = time
+        else:
+            self.inside_since = None
+        self.min_margin = min(self.min_margin, min_margin)
+        self.all_visible = self.all_visible and visible
+        self.all_unoccluded = self.all_unoccluded and unoccluded
+        self.min_depth = min(self.min_depth, min_depth)
+        self.max_depth_along_axis = max(self.max_depth_along_axis, depth_along_axis)
+
+    def time_to_converge(self) -> float | None:
+        """As compute_metrics: the start of the final stretch inside the tolerances, if it lasted ``hold_s``."""
+        if self.inside_since is None or self.time - self.inside_since < self.success.hold_s - 1e-9:
+            return None
+        return self.inside_since
+
+    def result(self, termination: str, wall_time: float) -> RunMetrics:
+        time_to_converge = self.time_to_converge()
+        termination = _final_termination(termination, time_to_converge)
+        return RunMetrics(
+            converged=termination == "converged",
+            termination=termination,
+            time_to_converge_s=time_to_converge,
+            final_position_error_m=float(self.position_error),
+            final_rotation_error_deg=float(self.rotation_error_deg),
+            min_fov_margin_px=float(self.min_margin),
+            max_fov_excursion_px=float(max(0.0, -self.min_margin)),
+            features_lost=not self.all_visible,
+            self_occluded=not self.all_unoccluded,
+            min_depth_m=float(self.min_depth),
+            path_length_m=self.path_length,
+            max_retreat_m=float(max(0.0, self.max_depth_along_axis - self.reference_depth)),
+            steps=self.steps,
+            sim_time_s=float(self.time),
+            wall_time_s=float(wall_time),
+            visibility_lost_s=self.visibility_lost,
+        )
