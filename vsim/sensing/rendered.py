@@ -26,13 +26,15 @@ from vsim.vision.sphere_fit import OutlineSettings, SphereMeter
 
 #: Paper 002's scene images the truncated pyramid from up to 7.4 m with f = 727 px: its markers
 #: are then 1.3 px in radius (4-7 pixels), so the coarse pass looks at every pixel (a stride s
-#: only guarantees markers of radius >= s / sqrt(2)) and 4-pixel blobs count.
+#: only guarantees markers of radius >= s / sqrt(2)) and 4-pixel blobs count. The marked
+#: sphere's bars are 0.06 rho wide, 20 lambda px at f = 343 px (1-5 px over paper 001's
+#: Y_safe): thinner than the default stride of 4, so they need the same settings.
 SMALL_MARKERS = DetectorSettings(stride=1, min_area=4)
 
 
 def detector_settings_for(target: Target) -> DetectorSettings:
-    """The detector thresholds a target's markers need (the defaults, but for the pyramid)."""
-    return SMALL_MARKERS if isinstance(target, TruncatedPyramid) else DetectorSettings()
+    """The detector thresholds a target's markers need (the defaults, but for the pyramid and the sphere)."""
+    return SMALL_MARKERS if isinstance(target, (TruncatedPyramid, MarkedSphere)) else DetectorSettings()
 
 
 class RenderedSensor:

@@ -1,0 +1,242 @@
+"""Paper 001's bundled scenarios on the runner and the MuJoCo plant, and the study's trial sampler."""
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vsim  # noqa: F401  (before mujoco)
+import vsim.controllers.nf_sphere  # noqa: F401  (registers nf_sphere)
+from vsim.math.se3 import rotation_angle
+from vsim.math.sphere_map import SafeSet, camera_map, model_map
+from vsim.run.runner import Simulation, build_target, resolve_state, run_simulation
+from vsim.run.scenario import load_scenario, parse_scenario
+from vsim.run.sensors import sensor_factory_for
+from vsim.sensing.analytic import view_features
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = sorted((ROOT / "scenarios" / "paper001").glob("*.yaml"))
+DAMPED_ROLL = ROOT / "scenarios" / "paper001" / "sphere_roll170_damped.yaml"
+RANDOM_SWEEP = ROOT / "scenarios" / "paper001" / "sphere_random_kinematic.yaml"
+
+
+def safe_set_of(scenario) -> SafeSet:
+    gains = scenario.controller.gains
+    return SafeSet(gains["theta"], gains["lambda_min"], gains["lambda_max"], gains["epsilon"])
+
+
+def reach(z) -> float:
+    """The largest of |v|, |zeta|, |u|: below 1 exactly when y is inside Y_safe (26)."""
+    return max(math.hypot(z[0], z[1]), abs(z[3]), math.hypot(z[4], z[5]))
+
+
+def run(path, overrides=()):
+    scenario = load_scenario(path, list(overrides))
+    simulation = Simulation(scenario, sensor_factory=sensor_factory_for(scenario))
+    try:
+        return simulation, run_simulation(simulation)
+    finally:
+        simulation.close()
+
+
+def load_study():
+    """scripts/study_sphere.py as a module (registered first: its dataclasses look their module up)."""
+    if "study_sphere" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("study_sphere", ROOT / "scripts" / "study_sphere.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["study_sphere"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["study_sphere"]
+
+
+def test_the_bundled_set_is_complete():
+    names = {path.name for path in SCENARIOS}
+    assert {
+        "sphere_roll170_damped.yaml",
+        "sphere_roll170_kinematic.yaml",
+        "cloud_approximation_kinematic.yaml",
+        "cloud_pnp_kinematic.yaml",
+        "sphere_random_kinematic.yaml",
+    } <= names
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda path: path.stem)
+def test_scenario_has_a_description_and_a_safe_cone_inside_the_fov(path):
+    scenario = load_scenario(path)
+    assert scenario.description.strip()
+    assert scenario.controller.type == "nf_sphere"
+    safe = safe_set_of(scenario)
+    # The sphere's outline lies within theta + asin(lambda_max) of the optical axis (Fig. 2).
+    outline_angle = safe.theta + math.asin(safe.lambda_max)
+    assert outline_angle < min(scenario.camera.camera().half_fov())
+
+
+@pytest.mark.parametrize(
+    "path", [p for p in SCENARIOS if p != DAMPED_ROLL], ids=lambda path: path.stem
+)
+def test_bundled_scenario_converges_through_the_runner(path):
+    simulation, result = run(path)
+    metrics = result.metrics
+    assert metrics.converged, metrics.termination
+    assert not metrics.features_lost
+    assert metrics.final_position_error_m < simulation.scenario.success.position_tol
+    assert metrics.final_rotation_error_deg < simulation.scenario.success.rotation_tol_deg
+    assert metrics.sim_time_s < simulation.scenario.duration_s  # stopped early, once converged
+
+
+def test_exact_sphere_170_deg_converges_on_the_damped_mujoco_plant():
+    simulation, result = run(DAMPED_ROLL)
+    scenario = simulation.scenario
+    # The set-up is what it says: 170 deg about the optical axis, a wrench law on the second-order plant,
+    # and MuJoCo integrating the camera body with the scenario's mass and inertia.
+    turn = simulation.initial_pose.R @ simulation.goal_pose.R.T
+    assert math.degrees(rotation_angle(turn)) == pytest.approx(170.0, abs=1e-6)
+    assert turn[2, 2] == pytest.approx(1.0)  # about e3
+    assert simulation.controller.output == "wrench" and simulation.plant.mode == "second_order"
+    body = simulation.scene.camera_body_id
+    assert simulation.scene.model.body_mass[body] == pytest.approx(scenario.dynamics.mass)
+    np.testing.assert_allclose(simulation.scene.model.body_inertia[body], scenario.dynamics.inertia)
+
+    metrics = result.metrics
+    assert metrics.termination == "converged"
+    assert metrics.final_position_error_m < 0.005
+    assert metrics.final_rotation_error_deg < 1.0
+    data = result.trajectory.arrays()
+    assert data["visible"].all()  # mark and arrow in the image and in front of the horizon, every step
+    assert data["unoccluded"].all() and data["in_image"].all()
+    assert not metrics.features_lost and not metrics.self_occluded
+    assert (data["info_valid"] == 1.0).all() and (data["info_in_safe_set"] == 1.0).all()
+    assert data["info_phi"][-1] < 1e-3 * data["info_phi"][0]
+    assert np.abs(data["command"][:, 3:]).max() > 0.0  # it really turned the body by torques
+
+
+def test_cli_runs_a_bundled_scenario(tmp_path):
+    metrics_path = tmp_path / "m.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "vsim", "run", str(ROOT / "scenarios" / "paper001" / "sphere_roll170_kinematic.yaml"),
+         "--metrics", str(metrics_path), "--quiet"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["converged"] and not metrics["features_lost"]
+
+
+def test_random_sweep_scenario_draws_inside_the_safe_set():
+    """The schema's sampler with these ranges keeps every start and goal inside Y_safe (26)."""
+    scenario = load_scenario(RANDOM_SWEEP)
+    safe = safe_set_of(scenario)
+    camera, target = scenario.camera.camera(), build_target(scenario)
+    for seed in range(200):
+        rng = np.random.default_rng(seed)  # the runner's draws: initial first, then goal
+        initial = resolve_state(scenario.initial, "initial", camera, target, rng)
+        goal = resolve_state(scenario.goal, "goal", camera, target, rng)
+        for pose in (initial, goal):
+            image = camera_map(pose, target.rho)
+            assert safe.contains(*image)
+            assert view_features(camera, target, pose).visible.all()
+        assert reach(model_map(*camera_map(goal, target.rho), safe)) < 0.9
+
+
+@pytest.mark.parametrize("target", ["sphere", "cloud_approximation", "cloud_pnp"])
+def test_study_draws_visible_trials_inside_the_safe_set(target):
+    """The study's own sampler, checked with the controller's own reading of the sensor's measurement."""
+    study = load_study()
+    base = study.plant_base("kinematic")
+    rolls = []
+    for index in range(12):
+        scenario_data, kind = study.trial_setup(study.TrialSpec(target, "kinematic", 1.0, index, 0), base)
+        scenario = parse_scenario(scenario_data)
+        simulation = Simulation(scenario, sensor_factory=sensor_factory_for(scenario))  # the goal check passes
+        controller = simulation.controller
+        assert controller.rho == pytest.approx(study.RHO)
+        measurement = simulation.sensor.measure(simulation.scene, 0.0)
+        assert measurement.all_visible
+        image = controller.image(measurement)
+        assert controller.safe.contains(*image)
+        initial_reach = reach(model_map(*image, controller.safe))
+        assert reach(controller.goal_z) <= study.INTERIOR_REACH + 1e-6
+        if kind == "boundary":
+            assert study.BOUNDARY_REACH[0] - 1e-6 <= initial_reach <= study.BOUNDARY_REACH[1] + 1e-6
+        if kind == "roll":
+            turn = simulation.initial_pose.R @ simulation.goal_pose.R.T
+            assert turn[2, 2] == pytest.approx(1.0)  # about the optical axis
+            rolls.append(math.degrees(rotation_angle(turn)))
+    assert rolls and all(135.0 <= angle <= 180.0 for angle in rolls)
+
+
+def fake_trial(spec):
+    """A stand-in for run_trial: trial 0 of each row succeeds, trial 1 leaves Y_safe with a FOV event."""
+    failed = spec.index == 1
+    return {
+        "target": spec.target, "plant": spec.plant, "rho_scale": spec.rho_scale, "trial": spec.index,
+        "sensing": spec.sensing, "kind": "uniform" if spec.index == 0 else "boundary",
+        "success": not failed, "termination": "left_safe_set" if failed else "converged",
+        "left_safe_set": failed, "fov_event": failed, "occlusion_event": False,
+        "time_to_converge_s": None if failed else 3.0, "wall_s": 0.5,
+    }
+
+
+@pytest.mark.parametrize("rendered", [False, True])
+def test_study_cli_writes_the_table_as_json(tmp_path, monkeypatch, capsys, rendered):
+    study = load_study()
+    monkeypatch.setattr(study, "run_trial", fake_trial)
+    path = tmp_path / "sphere.json"
+    argv = ["--trials", "2", "--json", str(path)] + (["--rendered"] if rendered else [])
+    assert study.main(argv) == 0
+    document = json.loads(path.read_text())
+    assert document["study"] == "sphere"
+    assert not list(tmp_path.glob(".*.tmp"))  # the temporary file was renamed into place
+    settings = document["settings"]
+    assert settings["sensing"] == ("rendered" if rendered else "analytic")
+    for key in ("theta_rad", "lambda_min", "lambda_max", "epsilon", "kinematic", "damped"):
+        assert key in settings
+    assert settings["damped"]["control_period_s"] > 0 and settings["damped"]["K"] > 0
+    rows = document["rows"]
+    targets = ["sphere"] if rendered else list(study.TARGETS)
+    expected = [(t, p, r) for t in targets for p in study.PLANTS for r in study.RHO_SCALES]
+    assert [(row["target"], row["plant"], row["rho_scale"]) for row in rows] == expected
+    for row in rows:
+        assert row["n"] == 2 and row["success"] == 1 and row["left_safe_set"] == 1
+        assert row["fov"] == 1 and row["self_occlusion"] == 0 and row["other"] == {}
+        assert row["sensing"] == settings["sensing"]
+    assert "sphere" in capsys.readouterr().out
+
+
+def test_rendered_sensor_measures_the_study_poses_of_a_near_sphere():
+    """Every drawn start and goal with lambda >= 0.1 and the mark off the limb (|v| <= 0.9) is measured
+    from the image: the sphere's thin bars need the detector's full-resolution pass."""
+    from vsim.math.se3 import Pose, quat_to_matrix, so3_log
+    from vsim.sensing.rendered import RenderedSensor
+
+    study = load_study()
+    base = study.plant_base("kinematic")
+    scenario = parse_scenario(study.trial_setup(study.TrialSpec("sphere", "kinematic", 1.0, 0, 0), base)[0])
+    simulation = Simulation(scenario)
+    sensor = RenderedSensor(simulation.scene, simulation.estimate.camera, simulation.target)
+    checked = 0
+    try:
+        for index in range(20):
+            data, _ = study.trial_setup(study.TrialSpec("sphere", "kinematic", 1.0, index, 0), base)
+            for which in ("initial", "goal"):
+                field = data[which]["target_in_camera"]
+                pose = Pose(quat_to_matrix(np.array(field["rotation"]["quat_wxyz"])), np.array(field["position"]))
+                Q, radius, centre = camera_map(pose, study.RHO)
+                z = model_map(Q, radius, centre, simulation.controller.safe)
+                if radius < 0.1 or math.hypot(z[0], z[1]) > 0.9:
+                    continue
+                simulation.scene.set_target_in_camera(pose)
+                sphere = sensor.measure(simulation.scene, 0.0).sphere
+                assert sphere is not None, f"trial {index} {which}: the rendered sensor measured no y"
+                assert sphere.radius == pytest.approx(radius, rel=0.01)
+                assert np.degrees(np.linalg.norm(so3_log(np.asarray(sphere.Q) @ Q.T))) < 2.0
+                assert np.degrees(np.arccos(min(1.0, float(np.dot(sphere.centre, centre))))) < 0.1
+                checked += 1
+    finally:
+        sensor.close()
+        simulation.close()
+    assert checked >= 15
