@@ -10,7 +10,7 @@ dynamics: {mode: second_order, mass: 1.0, inertia: [0.01, 0.01, 0.01], linear_da
 duration_s: 10.0
 success: {position_tol: 0.01, rotation_tol_deg: 1.0, hold_s: 0.25}
 termination: {stop_on_feature_loss: true, stop_on_convergence: true, max_distance: 5.0}
-target: {type: marked_sphere, radius: 0.1, arrow_angle_deg: 20.0}
+target: {type: marked_sphere, radius: 0.1, arrow_angle_deg: 34.4}
 controller: {type: nf_sphere, gains: {K: 1.0}}
 initial:
   random: {distance: [0.6, 1.2], lateral_fraction: 0.3, tilt_deg: 25.0, roll_deg: [-90.0, 90.0], margin_px: 40.0}

@@ -116,7 +116,7 @@ def cloud_geometry(index: int, rng: np.random.Generator) -> tuple[float, float]:
 def target_spec(target: str, geometry: tuple[float, float]) -> dict:
     """The schema's target field; the cloud (43) scaled so its farthest feature is RHO from its origin."""
     if target == "sphere":
-        return {"type": "marked_sphere", "radius": RHO, "arrow_angle_deg": 20.0}
+        return {"type": "marked_sphere", "radius": RHO, "arrow_angle_deg": 34.4}
     delta_x, delta_z = geometry
     extent = max(math.hypot(0.5, delta_z), math.hypot(1.0, delta_x))
     return {"type": "point_cloud", "delta_x": delta_x, "delta_z": delta_z, "scale": RHO / extent}

@@ -1,7 +1,7 @@
 name: paper001-sphere-roll170-kinematic
 description: "Paper 001: exact marked sphere (rho 0.1 m), 170 deg about the optical axis, kinematic NF law (42) with K 2, the camera body following the commanded twist exactly (SE(3) exponential, 20 ms control period); goal 0.5 m ahead (lambda* = 0.2) inside Y_safe (theta 0.25 rad, lambda 0.04-0.27)"
 seed: 0
-target: {type: marked_sphere, radius: 0.1, arrow_angle_deg: 20}
+target: {type: marked_sphere, radius: 0.1, arrow_angle_deg: 34.4}
 camera: {width: 640, height: 480, fovy_deg: 70}
 sensing: {mode: analytic}
 dynamics: {mode: kinematic, dt: 0.02, control_period_steps: 1}

@@ -186,7 +186,7 @@ DEFAULT_SCENARIOS: dict[str, dict] = {
             "Gymnasium env: marked sphere, random views inside nf_sphere's safe set, wrench-driven camera body"
         ),
         **_COMMON,
-        "target": {"type": "marked_sphere", "radius": 0.1, "arrow_angle_deg": 20.0},
+        "target": {"type": "marked_sphere", "radius": 0.1, "arrow_angle_deg": 34.4},
         "controller": {"type": "nf_sphere", "gains": {"K": 1.0}},
         "initial": {"random": _random_view([0.6, 1.2], 0.3, 25.0)},
         "goal": {"random": {**_GOAL_VIEW, "distance": [0.5, 0.8]}},

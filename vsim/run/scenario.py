@@ -101,7 +101,7 @@ class StateSpec(Strict):
 class MarkedSphereSpec(Strict):
     type: Literal["marked_sphere"]
     radius: float = Field(0.1, gt=0)
-    arrow_angle_deg: float = Field(20.0, gt=0, lt=90)
+    arrow_angle_deg: float = Field(34.4, gt=0, lt=90)  # the arrow reaches tan(angle) rho along the tangent at b
 
 
 class PolyhedronFaceSpec(Strict):
