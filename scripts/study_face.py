@@ -34,8 +34,8 @@ Outcome classes (a run may be in several; "success" excludes every failure):
 * hit the camera: some feature came nearer than HIT_DEPTH_M to the image plane
   (the runner stops a run whose depth reaches 0: "diverged");
 * other: not converged for another reason, counted by cause: slow (still moving
-  at the time limit), left V' (the NF's pose left the chart's domain, which stops
-  the run), blind (the controller could not act at the end, e.g. IBVS with fewer
+  at the time limit), blew up (the sampled loop went unstable: see ``first_blow_up``),
+  left V' (the NF's pose left the chart's domain, which stops the run), blind (the controller could not act at the end, e.g. IBVS with fewer
   than three features), diverged (runner stop without a camera hit), error; with the
   rendered sensor also: undetected start (fewer than 4 markers detected in the first
   image: a far, steeply tilted face makes a marker too small) and lost markers (fewer
@@ -43,7 +43,9 @@ Outcome classes (a run may be in several; "success" excludes every failure):
 
     python scripts/study_face.py --quick
     python scripts/study_face.py --pairs 200 --json face.json [--rendered] [--workers 2] [--records face.jsonl]
+    python scripts/study_face.py --pairs 200 --controllers nf_kinematic,nf_damped [--pairs-only 29,149]
     python scripts/study_face.py --search fig2 --candidates 200 --workers 2
+    python scripts/study_face.py --sampled-check --pairs 200
 """
 from __future__ import annotations
 
@@ -76,6 +78,10 @@ ROWS = {  # row -> the bundled scenario that holds its camera, target, plant and
     "IBVS": "classical/ibvs_rot90.yaml",
     "PBVS": "classical/pbvs_face.yaml",
 }
+ROW_KEYS = {  # --controllers names
+    "nf_kinematic": "NF kinematic (8)", "nf_damped": "NF damped", "image": "(9) image",
+    "obstacle": "(10) obstacle", "ibvs": "IBVS", "pbvs": "PBVS",
+}
 DURATION_S = 30.0
 STALL_SPEED = 1e-3  # m/s, |v| + rho |w|
 STALL_WINDOW_S = 2.0
@@ -83,7 +89,7 @@ MAX_SPEED = 0.5  # m/s, |v| + rho |w| of a twist command (the guard's cap)
 AWAY = 10.0  # stalled means farther than AWAY x the success tolerance
 HIT_DEPTH_M = 0.05
 TWIN_TOL = (0.02, 10.0)  # m, deg
-JUMP_M = 0.05  # one control period moving a feature farther than this: the explicit step blew up
+ENERGY_SLACK = 1.05  # blown up: kinetic energy above 1.05 x the damped law's energy bound (first_blow_up)
 MAX_DRAWS = 10_000
 QUICK_PAIRS = 20
 MIN_DETECTED = 4  # features PnP needs
@@ -278,14 +284,31 @@ def final_speed(data: dict, rho: float) -> float:
     return float(np.max(speed))
 
 
-def first_jump(data: dict, rho: float) -> int | None:
-    """The first step after which a feature moved farther than JUMP_M in one control period, or None."""
-    poses = data["target_in_camera"]
-    step = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1) + rho * np.linalg.norm(
-        np.diff(poses[:, :3, :3], axis=0).reshape(len(poses) - 1, 9), axis=1
-    )
-    jumps = np.nonzero(step > JUMP_M)[0]
-    return int(jumps[0]) + 1 if len(jumps) else None
+def kinetic_energy(twist: np.ndarray, dynamics) -> np.ndarray:
+    """1/2 (m |v|^2 + w^T J w) of the camera body at each step (J diagonal in the body frame)."""
+    return 0.5 * (dynamics.mass * np.sum(twist[:, :3] ** 2, axis=1) + twist[:, 3:] ** 2 @ np.asarray(dynamics.inertia))
+
+
+def first_blow_up(data: dict, scenario) -> int | None:
+    """The first step at which the sampled loop blew up, or None.
+
+    Blown up: a non-finite pose or twist, or, for a wrench law with a navigation
+    function, kinetic energy above the energy the continuous-time law can ever hold:
+    Appendix A's u = -k D phi_bar - D qdot makes KE + k phi_bar non-increasing (the
+    plant's own damping only removes energy), so from the start KE <= k phi_bar(0) +
+    KE(0). Only the held (zero-order-hold) wrench of a too-long control period can
+    inject more. Twist laws are not judged by speed: the kinematic plant moves
+    exactly as commanded and the guard caps the command.
+    """
+    poses, twist = data["target_in_camera"], data["twist"]
+    bad = ~(np.isfinite(poses).all(axis=(1, 2)) & np.isfinite(twist).all(axis=1))
+    wrench_law = len(data["command_kind"]) and data["command_kind"][0] == "wrench"
+    if wrench_law and "info_phi" in data and np.isfinite(data["info_phi"][0]):
+        energy = kinetic_energy(np.nan_to_num(twist), scenario.dynamics)
+        bound = float(scenario.controller.gains["k"]) * float(data["info_phi"][0]) + energy[0]
+        bad |= energy > ENERGY_SLACK * bound
+    steps = np.nonzero(bad)[0]
+    return int(steps[0]) if len(steps) else None
 
 
 def classify(result, guard: RunGuard, chart: FaceChart) -> dict:
@@ -295,10 +318,10 @@ def classify(result, guard: RunGuard, chart: FaceChart) -> dict:
     data = result.trajectory.arrays()
     left_fov = not bool(data["in_image"].all())
     self_occluded = not bool(data["unoccluded"].all())
-    jump = first_jump(data, chart.rho)
-    depth_before_jump = np.min(data["depth"][: jump if jump is not None else len(data["depth"])])
-    hit_camera = bool(depth_before_jump < HIT_DEPTH_M)
-    blew_up = jump is not None
+    blow_up = first_blow_up(data, result.scenario)
+    depth_before_blow_up = np.min(data["depth"][: len(data["depth"]) if blow_up is None else max(blow_up, 1)])
+    hit_camera = bool(depth_before_blow_up < HIT_DEPTH_M)
+    blew_up = blow_up is not None
     valid_at_end = float(data["info_valid"][-1]) >= 0.5 if "info_valid" in data else True
     detected_per_step = np.isfinite(data["measured_pixels"]).all(axis=2).sum(axis=1)
     detected = (int(detected_per_step[0]), int(detected_per_step[-1]))
@@ -395,6 +418,68 @@ def run_all(function, specs: list, workers: int, progress) -> list[dict]:
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         return [progress(record) for record in pool.map(function, specs, chunksize=2)]
+
+
+# -- the damped law's control period (sampled-data check) ------------------------------------------
+
+
+def matrix_exponential(A: np.ndarray, terms: int = 40) -> np.ndarray:
+    """exp(A) by its Taylor series (A T is small here: entries below about 1)."""
+    result, term = np.eye(len(A)), np.eye(len(A))
+    for n in range(1, terms):
+        term = term @ A / n
+        result = result + term
+    return result
+
+
+def held_wrench_radius(goal: Pose, period: float, row: str = "NF damped") -> float:
+    """Spectral radius of the damped NF loop linearized at its goal, the wrench held ``period`` s.
+
+    State: the camera's small displacement eps (H = exp(-eps^) H*) and twist nu; the
+    plant G nudot = F - C nu (G = diag(m I, J), C its own damping) integrated exactly
+    over the period with F = -K eps - B nu frozen at the period's start (zero-order
+    hold), K = -dF/d eps by central differences of the controller's own wrench. Below 1:
+    the goal is a stable equilibrium of the sampled loop; the continuous-time law is
+    stable at any period, so a radius above 1 is the hold's doing.
+    """
+    from vsim.controllers.ibvs import twist_damping
+    from vsim.math.face_chart import FaceNavigationFunction
+    from vsim.math.se3 import se3_exp
+
+    base = row_base(row)
+    gains, dynamics = base["controller"]["gains"], parse_scenario(base).dynamics
+    chart, _, _ = chart_and_view(base)
+    nf, damping = FaceNavigationFunction(chart, goal), np.diag(twist_damping(gains))
+
+    def wrench(eps: np.ndarray) -> np.ndarray:
+        return nf.damped_wrench(chart.to_coords(se3_exp(-eps) @ goal), np.zeros(6), gains["k"], np.diag(damping))
+
+    step = 1e-6
+    stiffness = np.column_stack([-(wrench(step * e) - wrench(-step * e)) / (2 * step) for e in np.eye(6)])
+    inertia = np.diag([dynamics.mass] * 3 + list(dynamics.inertia))
+    plant_damping = np.diag([dynamics.linear_damping] * 3 + [dynamics.angular_damping] * 3)
+    augmented = np.zeros((18, 18))
+    augmented[:6, 6:12] = np.eye(6)
+    augmented[6:12, 6:12] = -np.linalg.solve(inertia, plant_damping)
+    augmented[6:12, 12:] = np.linalg.inv(inertia)
+    flow = matrix_exponential(augmented * period)
+    closed = flow[:12, :12] - flow[:12, 12:] @ np.hstack([stiffness, damping])
+    return float(np.max(np.abs(np.linalg.eigvals(closed))))
+
+
+def sampled_check(pairs: list[int], seed: int, periods_ms: tuple[float, ...] = (5, 4, 3, 2, 1)) -> int:
+    """Print, per control period, the study goals at which the held-wrench loop is unstable."""
+    goals = {index: draw_pair(index, seed)[1] for index in pairs}
+    dynamics = row_base("NF damped")["dynamics"]
+    print(f"NF damped, linearized at each of {len(goals)} goals (seed {seed}); the scenario's period: "
+          f"{dynamics['dt'] * dynamics['control_period_steps'] * 1000:g} ms")
+    for period in periods_ms:
+        radius = {index: held_wrench_radius(goal, period / 1000.0) for index, goal in goals.items()}
+        unstable = sorted((index for index, value in radius.items() if value > 1.0), key=lambda i: -radius[i])
+        worst = max(radius, key=radius.get)
+        print(f"  {period:g} ms: unstable at {len(unstable)} goals {unstable[:20]}; largest radius "
+              f"{radius[worst]:.4f} (pair {worst})")
+    return 0
 
 
 # -- the table ------------------------------------------------------------------------------------
@@ -565,6 +650,30 @@ def write_json(path: Path, settings: dict, records: list[dict]) -> None:
     os.replace(temporary, path)
 
 
+def chosen_rows(parser: argparse.ArgumentParser, names: str | None) -> list[str]:
+    """The rows named by --controllers (ROW_KEYS), in ROWS order; all rows when not given."""
+    if names is None:
+        return list(ROWS)
+    keys = [name.strip() for name in names.split(",") if name.strip()]
+    unknown = [key for key in keys if key not in ROW_KEYS]
+    if unknown or not keys:
+        parser.error(f"--controllers: unknown {', '.join(unknown) or '(empty)'}; accepted: {', '.join(ROW_KEYS)}")
+    return [row for key, row in ROW_KEYS.items() if key in keys]
+
+
+def chosen_pairs(parser: argparse.ArgumentParser, indices: str | None) -> list[int] | None:
+    """The pair indices named by --pairs-only (non-negative integers), or None."""
+    if indices is None:
+        return None
+    try:
+        chosen = [int(index) for index in indices.split(",")]
+    except ValueError:
+        chosen = []
+    if not chosen or min(chosen) < 0:
+        parser.error(f"--pairs-only: '{indices}' is not a comma-separated list of pair indices (0, 1, ...)")
+    return chosen
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--pairs", type=int, default=200)
@@ -577,16 +686,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--records", type=Path, default=None, help="write every run's record to this JSON-lines file")
     parser.add_argument("--search", choices=("fig2", "fig5"), default=None, help="look for a Fig. 2 or Fig. 5 case")
     parser.add_argument("--candidates", type=int, default=100, help="pairs tried by --search")
+    parser.add_argument(
+        "--sampled-check", action="store_true",
+        help="instead of running: the NF damped loop linearized at each goal, per control period (held_wrench_radius)",
+    )
+    parser.add_argument(
+        "--controllers", type=str, default=None,
+        help=f"comma-separated rows to run (default all): {', '.join(ROW_KEYS)}",
+    )
+    parser.add_argument(
+        "--pairs-only", type=str, default=None, help="comma-separated pair indices to run instead of 0..pairs-1"
+    )
     args = parser.parse_args(argv)
     if min(args.pairs, args.workers, args.candidates) < 1:
         parser.error("--pairs, --workers and --candidates must be at least 1")
+    rows = chosen_rows(parser, args.controllers)
+    indices = chosen_pairs(parser, args.pairs_only)
     if args.search is not None:
         return search(args.search, args.candidates, args.seed, args.workers)
+    if args.sampled_check:
+        return sampled_check(list(range(args.pairs)) if indices is None else indices, args.seed)
     pairs = QUICK_PAIRS if args.quick else args.pairs
+    indices = list(range(pairs)) if indices is None else indices
+    pairs = len(indices)
     sensing = "rendered" if args.rendered else args.sensing
     for line in settings_header(pairs, args.seed, sensing):
         print(line)
-    specs = [TrialSpec(row, index, args.seed, sensing) for index in range(pairs) for row in ROWS]
+    specs = [TrialSpec(row, index, args.seed, sensing) for index in indices for row in rows]
     done: list[dict] = []
     started = time.perf_counter()
 
@@ -601,7 +727,11 @@ def main(argv: list[str] | None = None) -> int:
     print()
     for line in table(records):
         print(line)
-    print(f"rejected draws (outside V' or not fully visible): {sum(r.get('rejected', 0) for r in records) // len(ROWS)}")
+    print(f"rejected draws (outside V' or not fully visible): {sum(r.get('rejected', 0) for r in records) // len(rows)}")
+    if args.pairs_only is not None:
+        for record in records:
+            print(f"  pair {record['pair']} {record['row']}: success {record['success']}, other {record.get('other')}, "
+                  f"t_conv {record.get('time_to_converge_s')}, min FOV margin {record.get('min_fov_margin_px')} px")
     for record in [r for r in records if r.get("other") == "error"][:5]:
         print(f"error in {record['row']} pair {record['pair']}: {record['error']}")
     print(f"\n{len(records)} runs in {wall:.0f} s on {args.workers} worker(s)")

@@ -1,4 +1,4 @@
-"""Paper 000's bundled cases (Fig. 2), the classical IBVS rotation failure, and study_face's outputs.
+"""Paper 000's bundled cases (Figs. 2 and 5), the classical IBVS rotation failure, and study_face's outputs.
 
 Every run goes through the scenario loader and the runner, as ``vsim run`` does;
 durations are shortened (``--set duration_s=...``) where the outcome is already
@@ -29,6 +29,8 @@ FIG2_NF_DAMPED = PAPER / "fig2a_nf_damped.yaml"
 FIG2_IMAGE = PAPER / "fig2b_image_potential.yaml"
 FIG2_OBSTACLE = PAPER / "fig2c_obstacle_potential.yaml"
 FIG2_OBSTACLE_NF = PAPER / "fig2c_nf.yaml"
+FIG5_IMAGE = PAPER / "fig5_image_potential.yaml"
+FIG5_NF = PAPER / "fig5_nf.yaml"
 STILL_SPEED = 1e-3  # m/s, |v| + rho |w|: the study's stall threshold
 
 
@@ -116,6 +118,68 @@ def test_fig2c_obstacle_potential_stops_in_a_local_minimum_where_the_nf_converge
     assert result.trajectory.arrays()["visible"].all()
     assert classes["final_rotation_error_deg"] > 30.0
     assert_nf_converged_in_view(*run(FIG2_OBSTACLE_NF))
+
+
+def test_fig5_image_potential_leaves_the_fov_from_a_close_start_where_the_nf_converges():
+    """Under the study's guard, as for (10): (9) drives the face centre through the cone apex."""
+    study = load_study()
+    scenario = same_start_and_goal(FIG5_IMAGE, FIG5_NF)
+    chart = chart_of(FIG5_IMAGE)
+    start = chart.to_coords(scenario.initial.target_in_camera.pose())
+    assert start[0] < 0.05 and scenario.initial.target_in_camera.pose().d[2] < 0.3  # very close
+    result, guard = study.run_guarded(load_scenario(FIG5_IMAGE, ["duration_s=0.3"]))  # out after 0.05 s
+    classes = study.classify(result, guard, chart)
+    data = result.trajectory.arrays()
+    assert data["in_image"].all(axis=1)[0] and classes["left_fov"] and not classes["converged"]
+    assert not (classes["blew_up"] or classes["hit_camera"])  # a gradual exit, 5 mm a step at most
+    q1 = [chart.to_coords(Pose.from_matrix(pose))[0] for pose in data["target_in_camera"]]
+    assert min(q1) < 0.25 * start[0]  # through the apex
+    assert result.metrics.min_fov_margin_px < -5.0
+    nf_result, nf_data = run(FIG5_NF, "duration_s=5")
+    assert_nf_converged_in_view(nf_result, nf_data)
+
+
+def test_damped_nf_period_keeps_the_goal_stable_where_5_ms_does_not():
+    """Study pair 149 (the stiffest goal, near the cone apex): the held wrench destabilises it at 5 ms."""
+    study = load_study()
+    scenario = load_scenario(FIG2_NF_DAMPED)
+    period = scenario.dynamics.dt * scenario.dynamics.control_period_steps
+    goal = study.draw_pair(149, 0)[1]
+    assert study.held_wrench_radius(goal, 0.005) > 1.1
+    assert study.held_wrench_radius(goal, period) < 1.0
+    assert study.held_wrench_radius(scenario.goal.target_in_camera.pose(), period) < 1.0
+
+
+def test_study_counts_a_blow_up_only_above_the_damped_energy_bound():
+    """KE + k phi_bar never grows for the continuous damped law; twist laws are judged by finiteness only."""
+    study = load_study()
+    scenario = load_scenario(FIG2_NF_DAMPED)  # k 4, m 1 kg, J 0.01 kg m^2
+    steps = 5
+    twist = np.zeros((steps, 6))
+    data = {"target_in_camera": np.tile(np.eye(4), (steps, 1, 1)), "twist": twist,
+            "command_kind": np.array(["wrench"] * steps), "info_phi": np.full(steps, 0.5)}
+    twist[1, 3] = 19.0  # 1.8 J < k phi(0) = 2 J
+    assert study.first_blow_up(data, scenario) is None
+    twist[3, 3] = 21.0  # 2.2 J
+    assert study.first_blow_up(data, scenario) == 3
+    data["command_kind"] = np.array(["twist"] * steps)
+    assert study.first_blow_up(data, scenario) is None
+    data["target_in_camera"][2, 0, 3] = np.nan
+    assert study.first_blow_up(data, scenario) == 2
+
+
+def test_study_runs_chosen_rows_and_pairs(capsys):
+    assert load_study().main(["--controllers", "nf_kinematic", "--pairs-only", "29", "--pairs", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "pair 29 NF kinematic (8): success True" in out and "NF damped " not in out.split("t_conv med")[1]
+
+
+def test_study_refuses_unknown_rows_and_pair_lists(capsys):
+    study = load_study()
+    for argv, field in ((["--controllers", "nf"], "--controllers"), (["--pairs-only", "2,x"], "--pairs-only")):
+        with pytest.raises(SystemExit) as stop:
+            study.main(argv)
+        assert stop.value.code == 2 and field in capsys.readouterr().err
 
 
 def test_ibvs_180_deg_about_the_optical_axis_retreats_without_converging():
