@@ -3,6 +3,7 @@
 "Exact" tolerances are 1e-4 rad and 1e-5 relative: OpenCV 5's findHomography leaves
 2-4e-5 px of residual on exact 4-point data (errors of ~5e-7 in H, up to 3e-5 rad in R_e).
 """
+import cv2
 import numpy as np
 import pytest
 
@@ -107,6 +108,51 @@ def test_reverse_homography_decomposes_into_R_e_transpose():
     assert min(forward_errors) < 1e-4
     assert min(hg.rotation_distance(c.rotation, R_e.T) for c in backward_candidates) < 1e-4
     assert min(hg.rotation_distance(c.rotation, R_e) for c in backward_candidates) > 0.5
+
+
+def test_svd_decomposition_matches_opencv_on_physical_homographies():
+    """decompose_homography gives OpenCV's four (R, t, n) wherever OpenCV's are finite."""
+    rng = np.random.default_rng(7)
+    checked = 0
+    while checked < 200:
+        R = so3_exp(random_unit(rng) * rng.uniform(0, 3.0))
+        t, n = rng.normal(size=3) * rng.uniform(0.01, 1.0), random_unit(rng)
+        if 1.0 + n @ R.T @ t <= 0.0:  # the plane between the two cameras: not a real view
+            continue
+        H = R + np.outer(t, n)
+        H /= np.linalg.svd(H, compute_uv=False)[1]
+        _, rotations, translations, normals = cv2.decomposeHomographyMat(H, np.eye(3))
+        ours = hg.decompose_homography(H)
+        assert len(ours) == len(rotations) == 4
+        for Rc, tc, nc in zip(rotations, translations, normals):
+            gaps = [
+                max(np.abs(s.rotation - Rc).max(), np.abs(s.translation - tc.ravel()).max(),
+                    np.abs(s.normal - nc.ravel()).max())
+                for s in ours
+            ]
+            assert min(gaps) < 1e-8
+        assert any(np.abs(s.rotation - R).max() < 1e-8 for s in ours)
+        checked += 1
+
+
+@pytest.mark.parametrize(
+    "goal_depth, start_depth, tilt_deg",
+    [(1.0, 1.932, 0.0), (1.0, 0.752, 0.0), (1.0, 2.0, 0.0), (1.0, 0.7, 0.0), (0.55, 2.2, 50.0), (0.55, 1.3, 20.0)],
+)
+def test_translation_along_the_axis_facing_the_camera_is_reconstructed(goal_depth, start_depth, tilt_deg):
+    """Face fronto-parallel at the goal, the start on the same axis (tilted about y or not):
+    t is parallel to R_e n, two singular values of H are 1, and OpenCV's closed form took the
+    square root of rounding-negative minors (NaN: no reconstruction, the controller stood still
+    at 1.932 m and 0.752 m, and at the tilted start). Two decompositions merge there, so
+    findHomography's ~5e-7 error in H becomes ~sqrt(5e-7) rad in R_e: 1e-3 rad tolerance."""
+    goal = Pose(np.eye(3), [0.0, 0.0, goal_depth])
+    start = Pose(so3_exp([0.0, np.radians(tilt_deg), 0.0]), [0.0, 0.0, start_depth])
+    desired = np.where(SENSOR.measure(goal).visible[:, None], SENSOR.measure(goal).pixels, np.nan)
+    rec = hg.HomographyReconstructor(CAMERA, desired, TARGET.points).reconstruct(seen_pixels(start))
+    assert rec is not None
+    assert hg.rotation_distance(rec.rotation, start.R) < 1e-3
+    assert rec.alpha == pytest.approx(start_depth / goal_depth, rel=1e-5)
+    assert np.all(np.isfinite(rec.solution.translation))
 
 
 def test_desired_pose_from_the_goal_image():

@@ -340,3 +340,23 @@ def test_sec4_converges_with_25_percent_focal_error_and_3px_noise():
     assert distance < 0.04 and angle < 6.0
     assert run.min_depth > 0.5 and run.min_height > 0.3
     assert run.upper_always_in_image
+
+
+@pytest.mark.parametrize("start_depth", [2.0, 0.7])
+def test_pure_translation_along_the_axis_converges(start_depth):
+    """Goal and start fronto-parallel on the optical axis: stage 1 is v = k1 (alpha y - y*)
+    along the axis (R_e = I, w = 0), stage 2 the same with k2. The homography decomposition
+    used to return NaN on this path, and the controller stopped after one frame."""
+    camera = paper_camera()
+    target = TruncatedPyramid(**ts.PAPER_SEC4_TARGET)
+    sensor = AnalyticSensor(camera, target)
+    goal_pose = Pose(np.eye(3), [0.0, 0.0, 1.0])
+    controller = TwoStageHomography(sensor.measure(goal_pose), Estimate(camera, target), ts.PAPER_SEC4_GAINS)
+    pose, dt = Pose(np.eye(3), [0.0, 0.0, start_depth]), 0.05
+    for k in range(200):
+        command = controller.step(sensor.measure(pose, k * dt), np.zeros(6))
+        assert command.info["valid"] == 1.0
+        pose = se3_exp(-dt * command.value) @ pose  # dH/dt = -xi^ H
+    distance, angle = pose.distance_to(goal_pose)
+    assert command.info["stage"] == 2.0
+    assert distance < 1e-3 and angle < 1e-3

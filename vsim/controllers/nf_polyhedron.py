@@ -15,7 +15,10 @@ phi_bar = phi o b2 o b1 (eq. 7) is built around the goal pose, and the laws are:
 
 With vsim's default camera body (m = 1 kg, J = 0.01 kg m^2) the damped defaults need
 a control period of 10 ms or less: held for 20 ms, the wrench destabilises the fast
-modes in which camera rotation moves q2, q3 (about 70 and 110 rad/s).
+modes in which camera rotation moves q2, q3 (about 70 and 110 rad/s). The kinematic
+law held between camera frames has the same limit: at a 0.7 m goal its linearisation
+d(xi)/d(displacement) has eigenvalues down to -16.5 k (1/s, a tilt mode), so a frame
+held for T is stable only for 16.5 k T < 2: k < 1.2 at 10 frames/s (k 2 is not).
 
 Poses outside the chart's visible set V' (after estimation errors or too long a
 kinematic step) give a zero command with ``info['valid'] = 0``.

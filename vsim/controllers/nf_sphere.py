@@ -9,6 +9,12 @@ xi_cam = (v, w) (J = F C of eq. 32, with (omega, v) = -(w, v) from eq. 19):
 * ``law: damped`` (eq. 24 plus damping): wrench = -K J_cam^T grad phi_tilde - B xi_cam,
   B = diag(B, B, B, B_angular, B_angular, B_angular). The energy
   0.5 xi^T M xi + K phi_tilde then never increases, so phi_tilde < 1 holds throughout.
+  That argument needs a fresh y at every wrench update: between camera frames the
+  potential force is held while the body moves. With the default body (1 kg, 0.01 kg m^2)
+  and sphere_roll170_damped.yaml's K 8, B 2, B_angular 1.5, the stiffness at the goal is
+  ~1170 N/m laterally and ~260 N m/rad in tilt, and the loop linearised there is unstable
+  for a hold of 20 ms or more (spectral radius 1.05 at 20 ms, 19 at 0.1 s). At 10 frames/s
+  K 1, B 5, B_angular 1.5 is stable (radius 0.97 per frame), about 8 times slower.
 
 Where y comes from:
 

@@ -20,8 +20,16 @@ Centroid. X1 is a rectangle, so its centroid is where the diagonals x1-x3 and
 x2-x4 cross; perspective keeps incidence, so its image y is where the image
 diagonals cross (Sec. 4).
 
-Choosing among the decompositions. cv2.decomposeHomographyMat returns two
-rotations, each with (t, n) and (-t, -n). The rule, in order:
+Decomposition. cv2.decomposeHomographyMat returns two rotations, each with (t, n)
+and (-t, -n). Its closed form (Malis and Vargas) takes square roots of minors of
+H^T H - I that vanish when a right singular vector of H for sigma = 1 has a zero
+component, e.g. when t is parallel to R_e n (a pure translation along the optical
+axis with the face facing the camera, with or without a tilt about x or y): rounding
+makes them negative and every output NaN, which left the controller standing still.
+There :func:`decompose_homography` (Faugeras' SVD form, the same four solutions
+elsewhere, tests/test_homography.py) takes over.
+
+Choosing among the decompositions. The rule, in order:
 
 1. Orientation: of each twin keep the one that puts the desired upper points
    in front of the plane's camera side, ``sum_j n^T y_j* > 0``.
@@ -64,6 +72,7 @@ UPPER = slice(0, 4)
 
 Vector = tuple[float, float, float]
 _IDENTITY = np.eye(3)
+PURE_ROTATION_TOLERANCE = 1e-3  # as cv2.decomposeHomographyMat
 
 
 def _dot(a: Vector, b: Vector) -> float:
@@ -73,6 +82,10 @@ def _dot(a: Vector, b: Vector) -> float:
 def _cross(a: Vector, b: Vector) -> Vector:
     # Plain floats: numpy's per-call overhead dominates on 3-vectors (np.cross ~ 50 us).
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _mat_vec(rows: list[list[float]], v) -> Vector:
+    return (_dot(rows[0], v), _dot(rows[1], v), _dot(rows[2], v))
 
 
 def homogeneous_normalized(pixels: np.ndarray, K_inv: np.ndarray) -> np.ndarray:
@@ -158,23 +171,64 @@ class HomographySolution:
     normal: np.ndarray  # n: unit normal of the plane in the desired camera frame, n^T p_j* = d
 
 
-def decomposition_candidates(H: np.ndarray, desired_rays: np.ndarray) -> list[HomographySolution]:
-    """cv2.decomposeHomographyMat(H, I), one solution per rotation: step 1 of the rule.
+def decompose_homography(H: np.ndarray) -> list[HomographySolution]:
+    """All (R, t/d, n) with H = R + t n^T, for a Euclidean H (sigma_2 = 1).
 
-    Of each (t, n), (-t, -n) twin the one with ``sum_j n^T y_j* > 0`` is kept
-    (``desired_rays`` (4, 3): the desired upper points on the camera side of the
-    plane). A pure rotation (t = 0) comes back as one solution with n = 0.
+    Faugeras' SVD form (Ma, Soatto, Kosecka, Sastry, An Invitation to 3-D Vision,
+    Sec. 5.3.3): with H^T H = V diag(s1^2, 1, s3^2) V^T and
+    ``u = (sqrt(1 - s3^2) v1 +- sqrt(s1^2 - 1) v3) / sqrt(s1^2 - s3^2)``, the rotation maps
+    the orthonormal frame (v2, u, n = v2 x u) to (H v2, H u, H v2 x H u), so
+    ``R = H v2 v2^T + H u u^T + (H v2 x H u) n^T`` and ``t = H n - R n``. Four solutions,
+    the two rotations each with (t, n) and (-t, -n); when s1 or s3 is 1 (t parallel to
+    R n) the two rotations coincide. Near a pure rotation, |H^T H - I| (spectral norm) under
+    PURE_ROTATION_TOLERANCE (OpenCV's threshold, there on the largest entry), one
+    solution R = H, t = n = 0.
+    """
+    singular, _, vt = cv2.SVDecomp(H)
+    s1, s3 = float(singular[0, 0]) ** 2, float(singular[2, 0]) ** 2
+    if max(s1 - 1.0, 1.0 - s3) < PURE_ROTATION_TOLERANCE:
+        return [HomographySolution(H, np.zeros(3), np.zeros(3))]
+    (v1, v2, v3), rows = vt.tolist(), H.tolist()
+    a, b = math.sqrt(max(1.0 - s3, 0.0)), math.sqrt(max(s1 - 1.0, 0.0))
+    scale = 1.0 / math.sqrt(s1 - s3)
+    Hv2 = _mat_vec(rows, v2)
+    out = []
+    for sign in (1.0, -1.0):
+        u = tuple((a * v1[i] + sign * b * v3[i]) * scale for i in range(3))
+        n = _cross(v2, u)
+        Hu = _mat_vec(rows, u)
+        third = _cross(Hv2, Hu)  # = R n
+        R = np.array([[Hv2[i] * v2[j] + Hu[i] * u[j] + third[i] * n[j] for j in range(3)] for i in range(3)])
+        Hn = _mat_vec(rows, n)
+        t = np.array([Hn[0] - third[0], Hn[1] - third[1], Hn[2] - third[2]])
+        n = np.array(n)
+        out += [HomographySolution(R, t, n), HomographySolution(R, -t, -n)]
+    return out
+
+
+def decomposition_candidates(H: np.ndarray, desired_rays: np.ndarray) -> list[HomographySolution]:
+    """The homography's decompositions, one solution per rotation: step 1 of the rule.
+
+    cv2.decomposeHomographyMat(H, I) (fast, closed form); where its output is not finite,
+    :func:`decompose_homography`. Of each (t, n), (-t, -n) twin the one with
+    ``sum_j n^T y_j* > 0`` is kept (``desired_rays`` (4, 3): the desired upper points on
+    the camera side of the plane). A pure rotation (t = 0) comes back as one solution with n = 0.
     """
     _, rotations, translations, normals = cv2.decomposeHomographyMat(H, _IDENTITY)
     if len(rotations) == 1:
         return [HomographySolution(rotations[0], translations[0].ravel(), normals[0].ravel())]
     ray_sum = np.asarray(desired_rays, dtype=float).sum(axis=0).tolist()
-    out = []
-    for R, t, n in zip(rotations, translations, normals):
-        n = n.ravel()
-        if _dot(n.tolist(), ray_sum) > 0.0:
-            out.append(HomographySolution(R, t.ravel(), n))
-    return out
+    sides = [_dot(n.ravel().tolist(), ray_sum) for n in normals]
+    if not math.isfinite(sum(sides)):  # OpenCV's NaN case (t parallel to R n)
+        solutions = decompose_homography(H)
+        if len(solutions) == 1:
+            return solutions
+        return [s for s in solutions if _dot(s.normal.tolist(), ray_sum) > 0.0]
+    return [
+        HomographySolution(R, t.ravel(), n.ravel())
+        for R, t, n, side in zip(rotations, translations, normals, sides)
+        if side > 0.0
+    ]
 
 
 def rotation_distance(a: np.ndarray, b: np.ndarray) -> float:
