@@ -240,3 +240,25 @@ def test_rendered_sensor_measures_the_study_poses_of_a_near_sphere():
         sensor.close()
         simulation.close()
     assert checked >= 15
+
+
+def test_analytic_sphere_features_are_read_through_the_camera_estimate():
+    from vsim.camera import Camera
+    from vsim.math.se3 import Pose, rot_x
+    from vsim.math.sphere_map import camera_map
+    from vsim.measurement import SphereFeatures
+    from vsim.run.sensors import sphere_through_estimate
+    from vsim.targets import MarkedSphere
+
+    camera = Camera.from_fovy(640, 480, np.deg2rad(70.0))
+    target = MarkedSphere()
+    pose = Pose(rot_x(0.3), [0.05, -0.03, 0.6])
+    Q, radius, centre = camera_map(pose, target.radius)
+    pixels = camera.project(pose.apply(target.points))
+    exact = sphere_through_estimate(SphereFeatures(Q, radius, centre), pixels, camera, camera)
+    assert np.allclose(exact.Q, Q, atol=1e-9) and np.isclose(exact.radius, radius, rtol=1e-9)
+    assert np.allclose(exact.centre, centre, atol=1e-9)
+    longer = camera.with_relative_error(focal=0.25)
+    seen = sphere_through_estimate(SphereFeatures(Q, radius, centre), pixels, camera, longer)
+    assert seen.radius < 0.9 * radius  # a longer assumed focal length shrinks every angle
+    assert np.linalg.norm(seen.centre[:2]) < np.linalg.norm(centre[:2])
