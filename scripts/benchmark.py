@@ -183,6 +183,16 @@ def machine() -> str:
     )
 
 
+def _controller_text(name: str, entry) -> str:
+    """A controller's base scenario and, where a profile retunes it, the overrides (gains for a 10 Hz frame hold)."""
+    base, retuned = bench._controller_entry(entry)
+    extra = "".join(
+        f"; in **{profile}** cells " + ", ".join(f"`{k}: {json.dumps(v)}`" for k, v in values.items())
+        for profile, values in retuned.items()
+    )
+    return f"{name} (`scenarios/{base}`{extra})"
+
+
 def settings_lines(suite: dict) -> list[str]:
     lines = ["## Settings", "", "Sensing profiles (applied to every controller's base scenario):", ""]
     for name, profile in suite["sensing"].items():
@@ -202,7 +212,7 @@ def settings_lines(suite: dict) -> list[str]:
         "",
     ]
     for target, spec in suite["targets"].items():
-        bases = ", ".join(f"{name} (`scenarios/{path}`)" for name, path in spec["controllers"].items())
+        bases = ", ".join(_controller_text(name, entry) for name, entry in spec["controllers"].items())
         lines.append(f"* **{target}**: {spec.get('description', '')}; goal {spec['goal']['position']} m; {bases}")
     lines += [
         "",

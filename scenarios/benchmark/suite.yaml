@@ -6,6 +6,10 @@
 # `python scripts/benchmark.py --show CELL` prints the equivalent `vsim run` command of a cell, e.g.
 #     python scripts/benchmark.py --show face/ibvs/roll_090/degraded
 # Poses are the target frame in the camera frame (x right, y down, z forward), angles in degrees.
+# A controller is `name: base.yaml`, or `name: {base: base.yaml, degraded: {KEY: VALUE}}` where the gains
+# tuned for the base's sensing would make the sampled loop unstable at the degraded profile's 10 frames/s
+# (a frame held 0.1 s against a stiff law: see the frame-hold notes in nf_polyhedron.py and nf_sphere.py);
+# those overrides come last, and the tables say which cells use them.
 # A test gives its start (and may give its own goal, else the target's); every start is the goal moved or turned; a start from which the target cannot be
 # seen (fewer features in view than the scenario requires) is reported as "not in view", not run.
 
@@ -44,9 +48,9 @@ targets:
   face:
     description: four coplanar points of paper 000's polyhedron face (fovy 45 deg)
     controllers:
-      nf_kinematic: paper000/fig2a_nf.yaml
-      nf_damped: paper000/fig2a_nf_damped.yaml
-      image_potential: paper000/fig2b_image_potential.yaml
+      nf_kinematic: {base: paper000/fig2a_nf.yaml, degraded: {controller.gains.k: 1.0}}
+      nf_damped: {base: paper000/fig2a_nf_damped.yaml, degraded: {controller.gains.k: 2.0, controller.gains.b: 2.0, controller.gains.b_angular: 5.0}}
+      image_potential: {base: paper000/fig2b_image_potential.yaml, degraded: {controller.gains.k: 5.0}}
       image_potential_obstacle: paper000/fig2c_obstacle_potential.yaml
       ibvs: classical/ibvs_rot90.yaml
       pbvs: classical/pbvs_face.yaml
@@ -76,7 +80,7 @@ targets:
     description: paper 001's marked sphere, radius 0.1 m (fovy 70 deg)
     controllers:
       nf_kinematic: paper001/sphere_roll170_kinematic.yaml
-      nf_damped: paper001/sphere_roll170_damped.yaml
+      nf_damped: {base: paper001/sphere_roll170_damped.yaml, degraded: {controller.gains.K: 1.0, controller.gains.B: 5.0, controller.gains.B_angular: 1.5}}
     overrides: {duration_s: 25}
     goal: {position: [0.0, 0.0, 0.5]}
     tests: &sphere_tests

@@ -113,7 +113,8 @@ def build_cells(suite: dict, roll_deg: list[float] | None = None) -> list[Cell]:
     cells = []
     for target_name, target in suite["targets"].items():
         tests = target_tests(suite, target, roll_deg)
-        for controller, base in target["controllers"].items():
+        for controller, entry in target["controllers"].items():
+            base, retuned = _controller_entry(entry)
             for test_name, test in tests.items():
                 for sensing, profile in suite["sensing"].items():
                     overrides = [
@@ -122,9 +123,17 @@ def build_cells(suite: dict, roll_deg: list[float] | None = None) -> list[Cell]:
                         _setting("initial.target_in_camera", test["start"]),
                         _setting("goal.target_in_camera", test.get("goal", target["goal"])),
                         *_settings(profile),
+                        *_settings(retuned.get(sensing)),
                     ]
                     cells.append(Cell(target_name, controller, test_name, test["family"], sensing, base, tuple(overrides)))
     return cells
+
+
+def _controller_entry(entry) -> tuple[str, dict]:
+    """A controller's base scenario and its per-profile overrides: ``path`` or ``{base: path, <profile>: {...}}``."""
+    if isinstance(entry, str):
+        return entry, {}
+    return entry["base"], {key: value for key, value in entry.items() if key != "base"}
 
 
 def select_cells(cells: list[Cell], patterns: list[str]) -> list[Cell]:
