@@ -16,7 +16,7 @@ import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 from vsim.controllers.base import Command
 from vsim.envs import ENV_IDS, register_envs
 from vsim.envs.policies import ControllerPolicy, evaluate, summarize
-from vsim.envs.servo_env import DEFAULT_SCENARIOS, ServoEnv
+from vsim.envs.servo_env import DEFAULT_SCENARIOS, ServoEnv, _camera_qpos
 from vsim.math.se3 import Pose, rot_x, rot_y, rot_z
 from vsim.run.metrics import compute_metrics
 from vsim.run.runner import ConvergenceTracker, Simulation, run_simulation
@@ -182,13 +182,16 @@ def test_frame_matches_scene_and_view_features(target):
     else:
         env = ServoEnv(target=target)
     rng = np.random.default_rng(1)
+    half = np.array([env.camera.width, env.camera.height]) / 2.0
+    goal = [(0.1, -0.2)] * env.target.num_features
     for pose in random_poses(rng, 60):
         env.scene.reset(pose)
-        rest = env._geometry.frame_at_rest(env.scene.target_in_world, pose)
+        rest = env._geometry.frame_at_rest(_camera_qpos(pose))
         at_reset = env._geometry.frame(env.scene.data)
         assert (rest.R, rest.d, rest.twist, rest.time) == (at_reset.R, at_reset.d, at_reset.twist, at_reset.time)
+        assert _camera_qpos(pose) == env.scene.data.qpos[env._geometry.qpos_slice].tolist()
         env.scene.set_camera_twist(rng.normal(size=6))
-        frame = env._geometry.frame(env.scene.data)
+        frame = env._geometry.with_details(env._geometry.frame(env.scene.data, goal))
         truth = env.scene.target_in_camera()
         view = view_features(env.camera, env.target, truth)
         assert np.allclose(np.reshape(frame.R, (3, 3)), truth.R, atol=1e-12)
@@ -201,6 +204,24 @@ def test_frame_matches_scene_and_view_features(target):
         seen = np.isfinite(view.pixels).all(axis=1)
         margins = np.where(seen, env.camera.border_margin(np.nan_to_num(view.pixels)), -np.inf)
         assert math.isclose(frame.min_margin, float(margins.min()), abs_tol=1e-9) or frame.min_margin == margins.min()
+        assert frame.visible_count == view.visible.sum() and frame.all_visible == view.visible.all()
+        squares = np.minimum(np.sum((view.pixels / half - 1.0 - np.array(goal)) ** 2, axis=1), 4.0)
+        assert math.isclose(frame.goal_squares, float(np.nan_to_num(squares, nan=4.0).sum()), rel_tol=1e-9)
+        goal = list(zip(rest.normalised[0::2], rest.normalised[1::2]))  # the next pose's goal
+
+
+def test_the_envs_reset_leaves_mujoco_as_scene_reset_does():
+    env = make("vsim/ServoFace-v0")
+    reference = Scene(env.target, env.camera, env.scene.body)
+    env.reset(seed=0)
+    for seed in range(5):
+        env.step(np.full(6, 0.5, np.float32))  # a moving state and a wrench left behind
+        env.reset(seed=seed)
+        reference.data.qvel[:] = 1.0
+        reference.reset(env.initial_pose)
+        fields = ("time", "qpos", "qvel", "ctrl", "qacc_warmstart", "qacc", "xpos", "xquat", "cam_xpos", "qfrc_passive")
+        for name in fields:
+            assert np.array_equal(getattr(env.scene.data, name), getattr(reference.data, name)), name
 
 
 def test_a_wrench_action_is_the_scaled_wrench_held_for_frame_skip_steps():

@@ -125,17 +125,17 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from vsim.controllers.base import Command, ControllerError
-from vsim.math.se3 import Pose, matrix_to_quat
+from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics, RunningMetrics
 from vsim.run.runner import Trajectory, build_estimate, build_target, resolve_state
-from vsim.run.sampling import sample_pose
+from vsim.run.sampling import PoseSampler, occlusion_rule
 from vsim.run.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
 from vsim.sensing.analytic import AnalyticSensor
 from vsim.sim.plant import Plant, VelocityLoop
 from vsim.sim.render import eye_option, mujoco_renderer, overview_option, render_settings
 from vsim.sim.scene import CAMERA_NAME, OVERVIEW_CAMERA, BodyParams, Scene
-from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace
+from vsim.targets import MarkedSphere
 
 OBSERVATIONS = ("features", "image", "both")
 ACTIONS = ("wrench", "twist")
@@ -144,6 +144,7 @@ ERROR_CAP = 2.0  # largest per-point distance in normalised pixels (and that of 
 TWIST_CLIP = 2.0
 OUTLINE_CLIP = 2.0
 _IN_FRONT = 1e-9  # view_features' depth threshold
+_INTEGRATION_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 _COMMON = {
     "seed": 0,
@@ -310,6 +311,8 @@ class ServoEnv(gym.Env, EzPickle):
         self.sensor = _sensor_for(self)
         self._exact_sensing = _is_exact(scenario.sensing)
         self._geometry = _Geometry(self.scene, self.camera, self.target)
+        self._sampler = PoseSampler(self.camera, self.target)
+        self._reset_state, self._state_camera = _reset_state(self.scene, self._geometry.qpos_slice)
         self._exact_sensor = AnalyticSensor(self.camera, self.target, provide_pose=scenario.sensing.provide_pose)
 
     def _observation_structure(self) -> dict[str, int]:
@@ -350,7 +353,8 @@ class ServoEnv(gym.Env, EzPickle):
         self.initial_pose = _option_pose(options, "initial") or self._draw_pose(self.scenario.initial, "initial")
         self.goal_pose = _option_pose(options, "goal") or self._draw_pose(self.scenario.goal, "goal")
         self._reset_goal()
-        self.scene.reset(self.initial_pose)
+        initial_qpos = _camera_qpos(self.initial_pose)
+        self._reset_scene(initial_qpos)
         self._reseed_sensor(seed)
         # the exact sensor is only asked through `measurement`: it is reset there, before its first frame
         self._sensor_stale = self._exact_sensing
@@ -363,10 +367,10 @@ class ServoEnv(gym.Env, EzPickle):
         self._wall = 0.0
         self._episode_ended = False
         self.episode += 1
-        frame = self._geometry.frame(self.scene.data)
+        frame = self._geometry.frame_of(initial_qpos, [0.0] * 6, 0.0, self._goal_pairs)
         self._set_frame(frame)
         if self.record is not None:
-            self.record.append(frame, (0.0,) * 6, self._measured_pixels())
+            self.record.append(self._geometry.with_details(frame), (0.0,) * 6, self._measured_pixels())
         errors = self._tracker.errors(frame)
         self._add_to_metrics(frame, errors)
         return self._observation(), self._step_info(frame, errors)
@@ -379,10 +383,10 @@ class ServoEnv(gym.Env, EzPickle):
         command = list(map(operator.mul, action, self.action_scale))
         self._actuate(command)
         self._steps += 1
-        frame = self._geometry.frame(self.scene.data)
-        self._set_frame(frame)
+        self._frame = frame = self._geometry.frame(self.scene.data, self._goal_pairs)
+        self._measurement = None
         if self.record is not None:
-            self.record.append(frame, command, self._measured_pixels())
+            self.record.append(self._geometry.with_details(frame), command, self._measured_pixels())
         errors = self._tracker.errors(frame)
         self._add_to_metrics(frame, errors)
         termination = self._tracker.check(frame, errors)
@@ -492,24 +496,36 @@ class ServoEnv(gym.Env, EzPickle):
     # -- one step's pieces ------------------------------------------------------------
     def _draw_pose(self, state, field_name: str) -> Pose:
         """The runner's resolve_state; a random pose that needs every feature in view is sample_pose's as
-        it stands (sample_pose already draws until every feature is in view)."""
+        it stands (sample_pose already draws until every feature is in view; the env keeps its sampler)."""
         if state.random is not None and state.require_all_visible:
-            return sample_pose(state.random, self.camera, self.target, self.np_random)
+            R, d = self._sampler.draw(state.random, self.np_random)
+            return Pose._owning(np.array(R).reshape(3, 3), np.array(d))
         return resolve_state(state, field_name, self.camera, self.target, self.np_random)
+
+    def _reset_scene(self, camera_qpos: list[float]) -> None:
+        """Scene.reset with the camera body's position already computed (:func:`_camera_qpos`): MuJoCo's
+        integration state (time, qpos, qvel, controls, applied forces...: all that mj_step reads) set to that
+        of mj_resetData with the camera there, then mj_forward. mj_resetData would also clear a 20 kB buffer
+        that mj_forward computes again."""
+        model, data = self.scene.model, self.scene.data
+        state = self._reset_state
+        state[self._state_camera] = camera_qpos
+        mujoco.mj_setState(model, data, state, _INTEGRATION_STATE)
+        mujoco.mj_forward(model, data)
 
     def _reset_goal(self) -> None:
         wants_image = self.goal_image and self.observation_mode != "features"
         if self._exact_sensing and not wants_image:  # the goal view without moving the scene there
-            self._goal_frame = goal = self._geometry.frame_at_rest(self.scene.target_in_world, self.goal_pose)
+            self._goal_frame = goal = self._geometry.frame_at_rest(_camera_qpos(self.goal_pose))
         else:
-            self.scene.reset(self.goal_pose)
+            self._reset_scene(_camera_qpos(self.goal_pose))
             self._goal_frame = goal = self._geometry.frame(self.scene.data)
         self._goal_measurement = None if self._exact_sensing else self.sensor.goal_measurement(self.scene)
         if self._exact_sensing:
-            self._goal_features = [value for pixel in goal.normalised for value in pixel]
+            self._goal_features = list(goal.normalised)
         else:
-            pixels = self._geometry.normalised(self._goal_measurement.pixels.tolist())
-            self._goal_features = [value for pixel in pixels for value in pixel]
+            self._goal_features = self._geometry.normalised(self._goal_measurement.pixels.tolist())
+        self._goal_pairs = list(zip(goal.normalised[0::2], goal.normalised[1::2]))  # what frames are compared to
         if self.is_sphere:
             self._goal_outline_true = self._geometry.outline(goal)
             self._goal_features_outline = self._current_outline(goal, self._goal_measurement)
@@ -538,7 +554,7 @@ class ServoEnv(gym.Env, EzPickle):
         if self.action_mode == "wrench":  # Plant.apply_wrench (a test checks they agree)
             self._wrench_ctrl[:] = command
             mujoco.mj_step(self.scene.model, self.scene.data, nstep=self.frame_skip)
-            self._wrench_ctrl[:] = 0.0
+            self._wrench_ctrl.fill(0.0)
         else:
             self.plant.track_twist(np.array(command), self.frame_skip)
 
@@ -547,12 +563,7 @@ class ServoEnv(gym.Env, EzPickle):
 
     def _feature_error(self, frame: "_Frame") -> float:
         """RMS of the capped distances between current and goal normalised pixels (the reward's e)."""
-        total, cap = 0.0, ERROR_CAP * ERROR_CAP
-        for (u, v), (goal_u, goal_v) in zip(frame.normalised, self._goal_frame.normalised):
-            du, dv = u - goal_u, v - goal_v
-            square = du * du + dv * dv
-            total += square if square <= cap else cap  # NaN (behind the camera) counts the cap
-        count = len(frame.normalised)
+        total, count = frame.goal_squares, len(self._goal_pairs)
         if self.is_sphere:
             (u, v, radius), (goal_u, goal_v, goal_radius) = self._geometry.outline(frame), self._goal_outline_true
             total += _capped_square(u - goal_u, v - goal_v) + min(abs(radius / goal_radius - 1.0), ERROR_CAP) ** 2
@@ -576,7 +587,7 @@ class ServoEnv(gym.Env, EzPickle):
             "feature_error": error, "reward_error": reward_error, "reward_action": reward_action,
             "reward_bonus": bonus, "reward_penalty": penalty,
             "time_s": frame.time, "position_error_m": errors[0], "rotation_error_deg": errors[1],
-            "visible_features": sum(frame.visible), "min_fov_margin_px": frame.min_margin,
+            "visible_features": frame.visible_count, "min_fov_margin_px": frame.min_margin,
         }
         return reward_error + reward_action + bonus + penalty, info
 
@@ -586,7 +597,7 @@ class ServoEnv(gym.Env, EzPickle):
             "time_s": frame.time,
             "position_error_m": position_error,
             "rotation_error_deg": rotation_error_deg,
-            "visible_features": sum(frame.visible),
+            "visible_features": frame.visible_count,
             "min_fov_margin_px": frame.min_margin,
         }
 
@@ -603,7 +614,8 @@ class ServoEnv(gym.Env, EzPickle):
         return {"features": self._features(), "image": self._image()}
 
     def _current_view(self) -> tuple[list, list, bool]:
-        """Normalised pixels and visibility flags of what the sensor reports now, and whether all are seen."""
+        """Normalised pixels (u0, v0, u1, ...) and visibility flags of what the sensor reports now, and whether
+        all are seen (the exact sensor's are the frame's)."""
         if self._exact_sensing:
             frame = self._frame
             return frame.normalised, frame.visible, frame.all_visible
@@ -614,19 +626,18 @@ class ServoEnv(gym.Env, EzPickle):
     def _features(self) -> np.ndarray:
         normalised, visible, all_seen = self._current_view()
         if all_seen:
-            values = list(chain.from_iterable(normalised))
-            flags = self._all_seen_flags
+            values = normalised + self._goal_features + self._all_seen_flags
         else:
             values, flags = [], []
-            for (u, v), seen in zip(normalised, visible):
+            for u, v, seen in zip(normalised[0::2], normalised[1::2], visible):
                 if seen:
                     values += (u, v)
                     flags.append(1.0)
                 else:
                     values += (0.0, 0.0)
                     flags.append(0.0)
-        values += self._goal_features
-        values += flags
+            values += self._goal_features
+            values += flags
         values += [
             -TWIST_CLIP if t < -TWIST_CLIP else TWIST_CLIP if t > TWIST_CLIP else t
             for t in map(operator.truediv, self._frame.twist, self.twist_scale)
@@ -643,7 +654,7 @@ class ServoEnv(gym.Env, EzPickle):
         sphere = measurement.sphere
         if sphere is None:
             return [0.0, 0.0, 0.0]
-        (u, v), = self._geometry.normalised([self._geometry.project(*sphere.centre.tolist())])
+        u, v = self._geometry.normalised([self._geometry.project(*sphere.centre.tolist())])
         return [_clip(u, OUTLINE_CLIP), _clip(v, OUTLINE_CLIP), float(sphere.radius)]
 
     def _image(self) -> np.ndarray:
@@ -662,22 +673,29 @@ class _Frame:
     """The true state after a step, in plain floats.
 
     ``R`` (row-major, 9) and ``d`` are the target in the camera frame, ``camera_R`` (its
-    transpose) and ``camera_position`` the camera in the world; per feature: ``pixels`` (NaN
-    behind the camera), ``normalised`` pixels (``2 u / width - 1``, ``2 v / height - 1``), ``depth``,
-    ``in_image``, ``unoccluded``, ``visible``; ``min_margin`` is the smallest signed distance (px)
-    of a feature to the image border (Camera.border_margin; -inf behind the camera); ``min_depth``,
-    ``all_visible`` and ``all_unoccluded`` summarise the per-feature lists.
+    transpose) and ``camera_position`` the camera in the world; ``normalised``: the features' pixels as
+    (u0, v0, u1, v1, ...) with ``2 u / width - 1``, ``2 v / height - 1`` (NaN behind the camera); per
+    feature: ``unoccluded``, ``visible``;
+    ``min_margin`` is the smallest signed distance (px) of a feature to the image border
+    (Camera.border_margin; -inf behind the camera); ``min_depth``, ``all_visible``, ``visible_count``
+    and ``all_unoccluded`` summarise the per-feature lists; ``goal_squares`` is the sum over the
+    features of the squared distances to the goal's normalised pixels, each capped at ERROR_CAP**2.
+    ``pixels`` (NaN behind the camera), ``depth`` and ``in_image`` are filled in only where they are
+    kept (:meth:`_Geometry.with_details`).
     """
 
     __slots__ = (
         "time", "R", "d", "camera_position", "twist", "pixels", "normalised", "depth", "in_image", "unoccluded",
-        "visible", "min_margin", "min_depth", "all_visible", "all_unoccluded",
+        "visible", "visible_count", "min_margin", "min_depth", "all_visible", "all_unoccluded", "goal_squares",
     )
 
     @property
     def camera_R(self) -> tuple:
         R = self.R
         return (R[0], R[3], R[6], R[1], R[4], R[7], R[2], R[5], R[8])
+
+
+_BEHIND = (math.nan, math.nan)
 
 
 class _Geometry:
@@ -698,29 +716,29 @@ class _Geometry:
         self.fx, self.fy, self.cx, self.cy = (float(value) for value in (camera.fx, camera.fy, camera.cx, camera.cy))
         self.width, self.height = float(camera.width), float(camera.height)
         self.half_size = (camera.width / 2.0, camera.height / 2.0)
+        self.centre = [(0.0, 0.0)] * len(self.points)  # the goal of a frame that has none
+        self.all_seen = [True] * len(self.points)  # every frame that sees every feature shares it: read only
         self.rho = float(target.rho)
         joint = scene.model.joint("camera_free")
         self.qpos_slice = slice(int(joint.qposadr[0]), int(joint.qposadr[0]) + 7)
         self.qvel_slice = slice(int(joint.dofadr[0]), int(joint.dofadr[0]) + 6)
-        self.occlusion = _occlusion_rule(target)
+        self.occlusion = occlusion_rule(target)
         self._data, self._qpos, self._qvel = scene.data, scene.data.qpos, scene.data.qvel  # views, made once
 
-    def frame(self, data) -> _Frame:
-        """The frame of the scene's state (MjData)."""
+    def frame(self, data, goal: list | None = None) -> _Frame:
+        """The frame of the scene's state (MjData); ``goal``: the goal's normalised pixels as (u, v) pairs."""
         if data is self._data:
             qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
         else:
             qpos, qvel = data.qpos.tolist(), data.qvel.tolist()
-        return self.frame_of(qpos[self.qpos_slice], qvel[self.qvel_slice], data.time)
+        return self.frame_of(qpos[self.qpos_slice], qvel[self.qvel_slice], data.time, goal)
 
-    def frame_at_rest(self, target_in_world: Pose, target_in_camera: Pose) -> _Frame:
-        """The frame of the scene after ``Scene.reset(target_in_camera)``, without touching MuJoCo: the
-        camera body's position as Scene.set_target_in_camera writes it, at rest, at time 0."""
-        camera_in_world = target_in_world @ target_in_camera.inverse()
-        qpos = camera_in_world.d.tolist() + matrix_to_quat(camera_in_world.R).tolist()
-        return self.frame_of(qpos, [0.0] * 6, 0.0)
+    def frame_at_rest(self, camera_qpos: list[float]) -> _Frame:
+        """The frame of the scene reset with the camera body at ``camera_qpos`` (:func:`_camera_qpos`), at
+        rest, at time 0, without touching MuJoCo."""
+        return self.frame_of(camera_qpos, [0.0] * 6, 0.0)
 
-    def frame_of(self, qpos: list, qvel: list, time: float) -> _Frame:
+    def frame_of(self, qpos: list, qvel: list, time: float, goal: list | None = None) -> _Frame:
         """The frame of the camera body's free-joint position (x, y, z, quaternion w, x, y, z) and velocity."""
         px, py, pz, w, x, y, z = qpos
         vx, vy, vz, wx, wy, wz = qvel
@@ -731,50 +749,94 @@ class _Geometry:
         # (the target is the world frame): R = Rc^T, d = -Rc^T p
         norm = math.sqrt(w * w + x * x + y * y + z * z)
         w, x, y, z = w / norm, x / norm, y / norm, z / norm
+        xx, yy, zz, xy, xz, yz, wx_, wy_, wz_ = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
         frame.R = R = (
-            1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
-            2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x),
-            2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y),
+            1 - 2 * (yy + zz), 2 * (xy + wz_), 2 * (xz - wy_),
+            2 * (xy - wz_), 1 - 2 * (xx + zz), 2 * (yz + wx_),
+            2 * (xz + wy_), 2 * (yz - wx_), 1 - 2 * (xx + yy),
         )
         r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
         frame.d = d = (-(r0 * px + r1 * py + r2 * pz), -(r3 * px + r4 * py + r5 * pz), -(r6 * px + r7 * py + r8 * pz))
         frame.twist = (r0 * vx + r1 * vy + r2 * vz, r3 * vx + r4 * vy + r5 * vz, r6 * vx + r7 * vy + r8 * vz, wx, wy, wz)
-        self._view(frame, R, d)
+        self._view(frame, R, d, self.centre if goal is None else goal)
         return frame
 
-    def _view(self, frame: _Frame, R: tuple, d: tuple) -> None:
-        """Pixels, depths and visibility of every feature, as view_features computes them."""
+    def _view(self, frame: _Frame, R: tuple, d: tuple, goal: list) -> None:
+        """Normalised pixels and visibility of every feature, as view_features computes them, and their
+        capped squared distances to ``goal`` (the reward's error): one pass over the features."""
         fx, fy, cx, cy = self.fx, self.fy, self.cx, self.cy
-        width, height = self.width, self.height
         half_w, half_h = self.half_size
         r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
         d0, d1, d2 = d
-        frame.unoccluded = unoccluded = self.occlusion(R, d)
-        depth, pixels, normalised, in_image, visible = [], [], [], [], []
-        margin = min_depth = math.inf
-        for (x, y, z), seen in zip(self.points, unoccluded):
+        cap = ERROR_CAP * ERROR_CAP
+        normalised = []
+        min_depth = min_u = min_v = math.inf
+        max_u = max_v = -math.inf
+        squares = 0.0
+        behind = False
+        for (x, y, z), (goal_u, goal_v) in zip(self.points, goal):
             pz = r6 * x + r7 * y + r8 * z + d2
-            depth.append(pz)
             if pz < min_depth:
                 min_depth = pz
             if pz > _IN_FRONT:
                 u = fx * ((r0 * x + r1 * y + r2 * z + d0) / pz) + cx
                 v = fy * ((r3 * x + r4 * y + r5 * z + d1) / pz) + cy
-                inside = 0.0 <= u <= width and 0.0 <= v <= height
-                margin = min(margin, u, width - u, v, height - v)
+                if u < min_u:
+                    min_u = u
+                if u > max_u:
+                    max_u = u
+                if v < min_v:
+                    min_v = v
+                if v > max_v:
+                    max_v = v
+                nu, nv = u / half_w - 1.0, v / half_h - 1.0
+                normalised += (nu, nv)
+                du, dv = nu - goal_u, nv - goal_v
+                square = du * du + dv * dv
+                squares += square if square <= cap else cap
             else:
-                u = v = math.nan
-                inside = False
-                margin = -math.inf
-            pixels.append((u, v))
-            normalised.append((u / half_w - 1.0, v / half_h - 1.0))
-            in_image.append(inside)
-            visible.append(inside and seen)
-        frame.depth, frame.pixels, frame.normalised, frame.in_image, frame.visible = (
-            depth, pixels, normalised, in_image, visible
-        )
-        frame.min_margin, frame.min_depth = margin, min_depth
-        frame.all_visible, frame.all_unoccluded = all(visible), all(unoccluded)
+                normalised += _BEHIND
+                squares += cap  # a point behind the camera counts the cap
+                behind = True
+        frame.normalised, frame.goal_squares, frame.min_depth = normalised, squares, min_depth
+        # min over the features of min(u, width - u, v, height - v), as Camera.border_margin
+        width, height = self.width, self.height
+        frame.min_margin = margin = -math.inf if behind else min(min_u, width - max_u, min_v, height - max_v)
+        self._visibility(frame, margin >= 0.0)
+
+    def _visibility(self, frame: _Frame, all_in_image: bool) -> None:
+        """``unoccluded``, ``visible`` and their summaries; ``all_in_image``: every feature's pixel is in the
+        image (0 <= u <= width, 0 <= v <= height: a border margin >= 0), else they are looked at one by one."""
+        frame.unoccluded = unoccluded = self.occlusion(frame.R, frame.d)
+        frame.all_unoccluded = all(unoccluded)
+        if all_in_image and frame.all_unoccluded:
+            frame.visible, frame.visible_count, frame.all_visible = self.all_seen, len(self.points), True
+            return
+        frame.visible = visible = [
+            seen and inside for seen, inside in zip(unoccluded, self.with_details(frame).in_image)
+        ]
+        frame.visible_count = visible.count(True)
+        frame.all_visible = frame.visible_count == len(visible)
+
+    def with_details(self, frame: _Frame) -> _Frame:
+        """The frame with ``pixels``, ``depth`` and ``in_image`` filled in (what a kept trajectory holds)."""
+        fx, fy, cx, cy = self.fx, self.fy, self.cx, self.cy
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = frame.R
+        d0, d1, d2 = frame.d
+        depth, pixels, in_image = [], [], []
+        for x, y, z in self.points:
+            pz = r6 * x + r7 * y + r8 * z + d2
+            depth.append(pz)
+            if pz > _IN_FRONT:
+                u = fx * ((r0 * x + r1 * y + r2 * z + d0) / pz) + cx
+                v = fy * ((r3 * x + r4 * y + r5 * z + d1) / pz) + cy
+                pixels.append((u, v))
+                in_image.append(0.0 <= u <= self.width and 0.0 <= v <= self.height)
+            else:
+                pixels.append(_BEHIND)
+                in_image.append(False)
+        frame.depth, frame.pixels, frame.in_image = depth, pixels, in_image
+        return frame
 
     def project(self, x: float, y: float, z: float) -> tuple[float, float]:
         """Camera.project of one point; NaN behind the camera (depth <= 1e-9), as view_features."""
@@ -782,9 +844,10 @@ class _Geometry:
             return (math.nan, math.nan)
         return (self.fx * (x / z) + self.cx, self.fy * (y / z) + self.cy)
 
-    def normalised(self, pixels) -> list[tuple[float, float]]:
+    def normalised(self, pixels) -> list[float]:
+        """(u0, v0, u1, v1, ...) of pixels (u, v): ``2 u / width - 1``, ``2 v / height - 1``."""
         half_w, half_h = self.half_size
-        return [(u / half_w - 1.0, v / half_h - 1.0) for u, v in pixels]
+        return [value for u, v in pixels for value in (u / half_w - 1.0, v / half_h - 1.0)]
 
     def outline(self, frame: _Frame) -> tuple[float, float, float]:
         """The sphere's normalised centre pixel and apparent radius rho / |d| (paper 001 eq. 6), true state."""
@@ -792,7 +855,7 @@ class _Geometry:
         radius = self.rho / math.sqrt(x * x + y * y + z * z)
         if not z > _IN_FRONT:
             return (math.inf, math.inf, radius)
-        (u, v), = self.normalised([self.project(x, y, z)])
+        u, v = self.normalised([self.project(x, y, z)])
         return (u, v, radius)
 
     def measured_outline(self, frame: _Frame) -> list[float]:
@@ -806,6 +869,47 @@ class _Geometry:
             return [0.0, 0.0, 0.0]
         u, v, radius = self.outline(frame)
         return [_clip(u, OUTLINE_CLIP), _clip(v, OUTLINE_CLIP), radius]
+
+
+def _camera_qpos(target_in_camera: Pose) -> list[float]:
+    """The camera body's free-joint position (x, y, z, quaternion w, x, y, z) for the target (at the world
+    origin) at ``target_in_camera``: the numbers Scene.set_target_in_camera writes, bit for bit (the same
+    numpy products where numpy's BLAS rounds differently from Python), without its Pose algebra.
+    The quaternion is matrix_to_quat's of the camera rotation R^T (Shepperd's method)."""
+    R = target_in_camera.R
+    position = (-(target_in_camera.d @ R)).tolist()
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = R.ravel().tolist()  # R^T[i, j] = R[j, i]
+    trace = r0 + r4 + r8
+    if trace > 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        quat = [0.25 * s, (r5 - r7) / s, (r6 - r2) / s, (r1 - r3) / s]
+    elif r0 > r4 and r0 > r8:
+        s = 2.0 * math.sqrt(1.0 + r0 - r4 - r8)
+        quat = [(r5 - r7) / s, 0.25 * s, (r3 + r1) / s, (r6 + r2) / s]
+    elif r4 > r8:
+        s = 2.0 * math.sqrt(1.0 + r4 - r0 - r8)
+        quat = [(r6 - r2) / s, (r3 + r1) / s, 0.25 * s, (r7 + r5) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + r8 - r0 - r4)
+        quat = [(r1 - r3) / s, (r6 + r2) / s, (r7 + r5) / s, 0.25 * s]
+    values = np.array(quat)
+    norm = math.sqrt(values.dot(values))  # np.linalg.norm
+    sign = 1.0 if quat[0] / norm >= 0 else -1.0
+    return position + [sign * (q / norm) for q in quat]
+
+
+def _reset_state(scene: Scene, qpos_slice: slice) -> tuple[np.ndarray, slice]:
+    """MuJoCo's integration state after mj_resetData, and where the camera body's qpos lies in it."""
+    model, data = scene.model, scene.data
+    saved = np.empty(mujoco.mj_stateSize(model, _INTEGRATION_STATE))
+    mujoco.mj_getState(model, data, saved, _INTEGRATION_STATE)
+    mujoco.mj_resetData(model, data)
+    state = np.empty_like(saved)
+    mujoco.mj_getState(model, data, state, _INTEGRATION_STATE)
+    mujoco.mj_setState(model, data, saved, _INTEGRATION_STATE)
+    mujoco.mj_forward(model, data)
+    offset = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)  # the state holds time, then qpos
+    return state, slice(offset + qpos_slice.start, offset + qpos_slice.stop)
 
 
 def frame_pose(frame: _Frame) -> Pose:
@@ -824,19 +928,6 @@ def _skip_empty_constraint_phases(model: mujoco.MjModel) -> None:
     model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
 
 
-def _occlusion_rule(target):
-    """``target.unoccluded`` as a function of (R, d); plain floats where the rule is short."""
-    count = target.num_features
-    if type(target) is PolyhedronFace:  # facing: d . r3 > 1e-9
-        return lambda R, d: [d[0] * R[2] + d[1] * R[5] + d[2] * R[8] > 1e-9] * count
-    if type(target) is PointCloud:
-        return lambda R, d: [True] * count
-    if type(target) is MarkedSphere:  # the mark's tangent plane faces the pinhole: d . r3 - rho > 0 (eq. 8)
-        rho = float(target.radius)
-        return lambda R, d: [d[0] * R[2] + d[1] * R[5] + d[2] * R[8] - rho > 0.0] * count
-    return lambda R, d: target.unoccluded(Pose(np.array(R).reshape(3, 3), d)).tolist()
-
-
 class _Termination:
     """:class:`vsim.run.runner.ConvergenceTracker`'s rules on a :class:`_Frame` (a test checks they agree)."""
 
@@ -851,7 +942,8 @@ class _Termination:
         """Position error (m) and rotation error (deg) to the goal: Pose.distance_to."""
         position = math.dist(frame.d, self.goal_d)
         cos_angle = 0.5 * (sum(map(operator.mul, frame.R, self.goal_R)) - 1.0)  # trace(R^T R*)
-        return position, math.degrees(math.acos(min(1.0, max(-1.0, cos_angle))))
+        cos_angle = 1.0 if cos_angle > 1.0 else cos_angle if cos_angle >= -1.0 else -1.0  # min(1, max(-1, .))
+        return position, math.degrees(math.acos(cos_angle))
 
     def check(self, frame: _Frame, errors: tuple[float, float]) -> str | None:
         """The termination this frame calls for, or None; ``errors`` are :meth:`errors` of the frame."""
@@ -982,7 +1074,7 @@ def _checked_action(action) -> list[float]:
     values = action.tolist() if isinstance(action, np.ndarray) else np.asarray(action, dtype=float).ravel().tolist()
     if len(values) != 6 or isinstance(values[0], list):
         raise ValueError(f"ServoEnv.step: expected an action of shape (6,), got {np.shape(action)}")
-    if not all(map(math.isfinite, values)):
+    if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):  # a finite sum: all are finite
         raise ValueError(f"ServoEnv.step: the action must be finite, got {values}")
     return [-1.0 if value < -1.0 else 1.0 if value > 1.0 else value for value in values]
 

@@ -15,7 +15,7 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.math.se3 import Pose
 from vsim.run.scenario import ScenarioError
-from vsim.targets import Target
+from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, Target
 
 MAX_DRAWS = 10_000
 _IN_FRONT = 1e-9  # view_features' depth threshold
@@ -45,53 +45,88 @@ def _tilt_then_roll(axis_x: float, axis_y: float, tilt: float, roll: float) -> t
     return tuple(rows)
 
 
-def _uniform(rng: np.random.Generator, low: float, high: float) -> float:
-    """``rng.uniform(low, high)`` (the same number: low + (high - low) u), without its per-call overhead."""
-    return low + (high - low) * rng.random()
+def _uniform(low: float, high: float, u: float) -> float:
+    """``rng.uniform(low, high)`` from the generator's next ``u = rng.random()``: low + (high - low) u."""
+    return low + (high - low) * u
 
 
 def _draw(spec, tan_half_fov: tuple[float, float], rng: np.random.Generator) -> tuple[tuple, tuple]:
     """A candidate pose as (R row-major, d): the target at ``distance`` along a ray inside
     ``lateral_fraction`` of the image half-size, tilted and rolled."""
-    distance = _uniform(rng, *spec.distance)
-    x = tan_half_fov[0] * spec.lateral_fraction * _uniform(rng, -1.0, 1.0)
-    y = tan_half_fov[1] * spec.lateral_fraction * _uniform(rng, -1.0, 1.0)
+    u_distance, u_x, u_y, u_roll = rng.random(4).tolist()  # the numbers of four rng.random() calls, in order
+    distance = _uniform(*spec.distance, u_distance)
+    x = tan_half_fov[0] * spec.lateral_fraction * _uniform(-1.0, 1.0, u_x)
+    y = tan_half_fov[1] * spec.lateral_fraction * _uniform(-1.0, 1.0, u_y)
     scale = distance / math.sqrt(x * x + y * y + 1.0)
-    roll = math.radians(_uniform(rng, *spec.roll_deg))
+    roll = math.radians(_uniform(*spec.roll_deg, u_roll))
     axis_x, axis_y = rng.normal(size=2).tolist()
-    tilt = math.radians(_uniform(rng, 0.0, spec.tilt_deg))
+    tilt = math.radians(_uniform(0.0, spec.tilt_deg, rng.random()))
     return _tilt_then_roll(axis_x, axis_y, tilt, roll), (x * scale, y * scale, scale)
 
 
 def _min_border_margin(R: tuple, d: tuple, points: list, intrinsics: tuple) -> float:
     """Smallest signed distance (px) of the projected points to the image border; -inf if one is behind."""
     fx, fy, cx, cy, skew, width, height = intrinsics
-    margin = math.inf
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+    d0, d1, d2 = d
+    min_u = min_v = math.inf
+    max_u = max_v = -math.inf
     for px, py, pz in points:
-        z = R[6] * px + R[7] * py + R[8] * pz + d[2]
+        z = r6 * px + r7 * py + r8 * pz + d2
         if not z > _IN_FRONT:
             return -math.inf
-        nx = (R[0] * px + R[1] * py + R[2] * pz + d[0]) / z
-        ny = (R[3] * px + R[4] * py + R[5] * pz + d[1]) / z
+        nx = (r0 * px + r1 * py + r2 * pz + d0) / z
+        ny = (r3 * px + r4 * py + r5 * pz + d1) / z
         u, v = nx * fx + cx + skew * ny, ny * fy + cy  # Camera.project
-        margin = min(margin, u, width - u, v, height - v)
-    return margin
+        if u < min_u:
+            min_u = u
+        if u > max_u:
+            max_u = u
+        if v < min_v:
+            min_v = v
+        if v > max_v:
+            max_v = v
+    return min(min_u, width - max_u, min_v, height - max_v)  # width - u is smallest at the largest u
+
+
+def occlusion_rule(target: Target):
+    """``target.unoccluded`` as a function of (R row-major, d) in floats, for the targets whose rule is short."""
+    count = target.num_features
+    if type(target) is PolyhedronFace:  # facing: d . r3 > 1e-9
+        return lambda R, d: [d[0] * R[2] + d[1] * R[5] + d[2] * R[8] > 1e-9] * count
+    if type(target) is PointCloud:
+        return lambda R, d: [True] * count
+    if type(target) is MarkedSphere:  # the mark's tangent plane faces the pinhole: d . r3 - rho > 0 (eq. 8)
+        rho = float(target.radius)
+        return lambda R, d: [d[0] * R[2] + d[1] * R[5] + d[2] * R[8] - rho > 0.0] * count
+    return lambda R, d: target.unoccluded(Pose(np.reshape(R, (3, 3)), d)).tolist()
+
+
+class PoseSampler:
+    """:func:`sample_pose` for one camera and target, with their constants converted once."""
+
+    def __init__(self, camera: Camera, target: Target):
+        self.tan_half_fov = tuple(math.tan(angle) for angle in camera.half_fov())
+        self.points = [tuple(point) for point in target.points.tolist()]
+        self.intrinsics = tuple(
+            float(value)
+            for value in (camera.fx, camera.fy, camera.cx, camera.cy, camera.skew, camera.width, camera.height)
+        )
+        self.unoccluded = occlusion_rule(target)
+
+    def draw(self, spec, rng: np.random.Generator) -> tuple[tuple, tuple]:
+        """A pose as (R row-major, d) floats with every feature visible at least ``spec.margin_px`` inside."""
+        for _ in range(MAX_DRAWS):
+            R, d = _draw(spec, self.tan_half_fov, rng)
+            if _min_border_margin(R, d, self.points, self.intrinsics) >= spec.margin_px and all(self.unoccluded(R, d)):
+                return R, d
+        raise SamplingError(
+            "random: no pose with every feature in view was found in "
+            f"{MAX_DRAWS} draws; widen distance or lower margin_px"
+        )
 
 
 def sample_pose(spec, camera: Camera, target: Target, rng: np.random.Generator) -> Pose:
     """A pose with every feature visible at least ``spec.margin_px`` inside the image."""
-    tan_half_fov = tuple(math.tan(angle) for angle in camera.half_fov())
-    points = [tuple(point) for point in target.points.tolist()]
-    intrinsics = tuple(
-        float(value) for value in (camera.fx, camera.fy, camera.cx, camera.cy, camera.skew, camera.width, camera.height)
-    )
-    for _ in range(MAX_DRAWS):
-        R, d = _draw(spec, tan_half_fov, rng)
-        if _min_border_margin(R, d, points, intrinsics) >= spec.margin_px:
-            pose = Pose(np.reshape(R, (3, 3)), d)
-            if target.unoccluded(pose).all():
-                return pose
-    raise SamplingError(
-        "random: no pose with every feature in view was found in "
-        f"{MAX_DRAWS} draws; widen distance or lower margin_px"
-    )
+    R, d = PoseSampler(camera, target).draw(spec, rng)
+    return Pose(np.reshape(R, (3, 3)), d)
