@@ -215,3 +215,33 @@ def test_rendered_sensor_provides_the_pose_only_when_asked():
         assert plain.measure(scene, 0.0).target_in_camera is None
         pose = ideal.measure(scene, 0.0).target_in_camera
     assert np.allclose(pose.matrix(), POSES[1].matrix(), atol=1e-9)
+
+
+def test_sample_keeps_every_stride_th_pixel_of_rgb_rgba_and_row_reversed_images():
+    from vsim.vision.detect import sample
+
+    rng = np.random.default_rng(4)
+    rgba = rng.integers(0, 256, size=(37, 53, 4), dtype=np.uint8)
+    rgb = np.ascontiguousarray(rgba[..., :3])
+    for stride in (1, 2, 3, 4):
+        expected = rgb[: 37 // stride * stride : stride, : 53 // stride * stride : stride]
+        for image in (rgb, rgba, rgba[::-1][::-1], np.ascontiguousarray(rgba[::-1])[::-1], rgba[:, :, :3]):
+            assert np.array_equal(sample(image, stride), expected)
+
+
+@pytest.mark.parametrize("target", [PolyhedronFace(), TruncatedPyramid(), MarkedSphere()])
+def test_detection_is_the_same_on_rgb_rgba_and_row_reversed_rgba_views(target):
+    """The rendered sensor hands the detector an RGBA view of the GL buffer, rows reversed by
+    strides: it must see exactly what it sees in the RGB copy."""
+    scene = Scene(target, CAMERA)
+    scene.reset(Pose(rot_x(0.15) @ rot_y(-0.1), [0.02, -0.03, 0.9]))
+    with RenderedSensor(scene, CAMERA, target) as sensor:
+        frame = sensor.renderer.frame()
+        rgb = np.ascontiguousarray(frame[..., :3])
+        reference = sensor.detector.detect(rgb)
+        assert reference.visible.sum() >= 2
+        for image in (frame, np.ascontiguousarray(frame)):
+            detection = sensor.detector.detect(image)
+            assert detection.status == reference.status
+            assert np.array_equal(detection.pixels, reference.pixels, equal_nan=True)
+            assert np.array_equal(detection.area, reference.area)

@@ -166,3 +166,20 @@ def test_a_forked_child_of_a_process_with_a_gl_context_refuses_instead_of_hangin
             child.kill()
             pytest.fail("the forked child hung instead of refusing to render")
     assert queue.get(timeout=5).startswith("RenderError: a GL context was created in parent process")
+
+
+def test_frame_is_the_rgb_image_as_a_read_only_rgba_view_that_the_next_image_overwrites():
+    """frame(): the same pixels as rgb(), no copy (the GL buffer's rows reversed by strides);
+    rgb() images are the caller's to keep."""
+    scene = make_scene()
+    with CameraRenderer(scene) as renderer:
+        first_rgb, first_frame = renderer.rgb(), renderer.frame()
+        kept = first_frame.copy()
+        assert first_frame.shape == (240, 320, 4) and first_frame.dtype == np.uint8
+        assert np.array_equal(first_frame[..., :3], first_rgb)
+        assert not first_frame.flags.writeable and first_frame.strides[0] < 0
+        scene.set_target_in_camera(Pose(rot_x(-0.2), [0.05, 0.02, 0.9]))
+        second_rgb, second_frame = renderer.rgb(), renderer.frame()
+    assert np.shares_memory(first_frame, second_frame)
+    assert np.array_equal(first_frame, second_frame) and not np.array_equal(kept, second_frame)
+    assert np.array_equal(second_frame[..., :3], second_rgb) and not np.array_equal(first_rgb, second_rgb)

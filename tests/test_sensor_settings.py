@@ -120,8 +120,8 @@ def test_same_settings_act_alike_on_the_analytic_and_the_rendered_sensor():
     settings = SensorSettings(rate_hz=20.0, noise_px=1.0, latency_frames=1, seed=11)
     rendered = RenderedSensor(scene, CAMERA)
     renders = []
-    original_rgb = rendered.renderer.rgb
-    rendered.renderer.rgb = lambda: renders.append(1) or original_rgb()
+    original_frame = rendered.renderer.frame
+    rendered.renderer.frame = lambda: renders.append(1) or original_frame()
     analytic = SampledSensor(AnalyticSceneSensor(CAMERA, target), settings)
     through_renderer = SampledSensor(rendered, settings)
     try:

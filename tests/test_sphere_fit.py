@@ -152,3 +152,13 @@ def test_camera_estimate_error_shows_in_the_measurement():
         biased = wrong_sensor.measure(scene, 0.0).sphere
     assert biased.radius == pytest.approx(right.radius / 1.1, rel=0.01)
     assert angle(biased.centre, right.centre) > 5e-3
+
+
+def test_outline_is_the_same_on_rgb_and_on_the_renderers_rgba_view():
+    scene = Scene(TARGET, CAMERA)
+    with CameraRenderer(scene) as renderer:
+        scene.reset(visible_poses(1, seed=5)[0])
+        frame = renderer.frame()
+        from_rgb = outline_pixels(np.ascontiguousarray(frame[..., :3]))
+        from_view = outline_pixels(frame)
+    assert from_rgb is not None and np.array_equal(from_rgb, from_view)

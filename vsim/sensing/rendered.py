@@ -82,7 +82,7 @@ class RenderedSensor:
         """Render ``scene`` (the one this sensor was made for) now and measure the image."""
         if scene is not self.scene:
             raise ValueError("RenderedSensor.measure: this sensor renders the scene it was created with")
-        measurement = self.measure_image(self.renderer.rgb(), time)
+        measurement = self.measure_image(self.renderer.frame(), time)
         if self.provide_pose:
             return Measurement(
                 measurement.time,
@@ -95,7 +95,7 @@ class RenderedSensor:
         return measurement
 
     def measure_image(self, image: np.ndarray, time: float) -> Measurement:
-        """The measurement of an RGB eye-view image (no true state involved)."""
+        """The measurement of an RGB or RGBA eye-view image (no true state involved)."""
         detection = self.detector.detect(image)
         sphere = None
         if self.sphere_meter is not None and detection.visible[:2].all():

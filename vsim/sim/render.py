@@ -14,6 +14,13 @@ finer (:data:`SILHOUETTE_MESH`): with MuJoCo's default 28 slices x 16 stacks its
 silhouette is a polygon 0.6% smaller than the sphere, which would bias lambda by
 -0.6%; 48 x 24 leaves -0.2% at 1.4x the frame time (64 x 32: -0.1%, 2x).
 
+Reading the eye view: the GL buffer is read into an array the renderer keeps
+(no array made per frame); :meth:`CameraRenderer.rgb` hands out a fresh
+top-down copy, and :meth:`CameraRenderer.frame` the fast path for measuring: a
+top-down RGBA *view* of that buffer (rows reversed by strides, no copy), read as
+RGBA, which Mesa copies out of its RGBA framebuffer without converting each
+pixel (RGB costs ~0.2 ms more at 640x480).
+
 GL contexts are created lazily, on the first image, in the process that asks
 for it; :meth:`CameraRenderer.close` is idempotent. A GL context must not cross
 a fork: a child forked from a process holding one deadlocks when it creates its
@@ -36,6 +43,10 @@ from vsim.targets import MarkedSphere, Target
 #: and the finer one used where a sphere's silhouette is measured.
 DEFAULT_MESH = (28, 16)
 SILHOUETTE_MESH = (48, 24)
+
+#: glReadPixels formats (MjrContext.readPixelFormat): MuJoCo's default, and the fast one.
+_GL_RGB = 0x1907
+_GL_RGBA = 0x1908
 
 #: Process ids that have created a GL context (inherited by forked children).
 _PROCESSES_WITH_CONTEXT: set[int] = set()
@@ -126,13 +137,22 @@ def overview_option() -> mujoco.MjvOption:
     return option
 
 
+def fixed_camera(model: mujoco.MjModel, name: str) -> mujoco.MjvCamera:
+    """The MjvCamera that renders through the model's camera ``name``."""
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+    camera.fixedcamid = model.camera(name).id
+    return camera
+
+
 class CameraRenderer:
     """The eye view (RGB, depth, segmentation) and the overview of a scene, rendered offscreen.
 
     Every image shows the scene's current state: the camera pose is recomputed
     from ``qpos`` first (``mj_kinematics`` + ``mj_camlight``), because after
     ``mj_step`` MuJoCo's derived poses are those of the state before the step.
-    Images are fresh arrays the caller may keep.
+    Images are fresh arrays the caller may keep, but for :meth:`frame`, a view
+    that the next image overwrites.
     """
 
     def __init__(self, scene: Scene, pretty: bool = False):
@@ -143,6 +163,9 @@ class CameraRenderer:
         self._overviews: dict[tuple[int, int], mujoco.Renderer] = {}
         self._eye_option = eye_option()
         self._overview_option = overview_option()
+        self._eye_camera = fixed_camera(scene.model, CAMERA_NAME)
+        self._perturb = mujoco.MjvPerturb()
+        self._pixels: dict[tuple[int, int], np.ndarray] = {}  # (readPixelFormat, renderer id) -> buffer
         self._pid = os.getpid()
         self._closed = False
 
@@ -162,6 +185,7 @@ class CameraRenderer:
         renderers = [self._eye, *self._overviews.values()]
         self._eye = None
         self._overviews = {}
+        self._pixels = {}
         for renderer in renderers:
             if renderer is not None:
                 renderer.close()
@@ -170,14 +194,28 @@ class CameraRenderer:
         """Drop contexts inherited across a fork without touching them (they belong to the parent)."""
         self._eye = None
         self._overviews = {}
+        self._pixels = {}
         self._pid = os.getpid()
 
     # -- images -------------------------------------------------------------------
     def rgb(self) -> np.ndarray:
         """The eye view, (H, W, 3) uint8, row 0 at the top (pixel (u, v) is ``image[v, u]``)."""
         renderer = self._eye_renderer()
-        self._update(renderer, CAMERA_NAME, self._eye_option)
-        return renderer.render()
+        self._draw(renderer, self._eye_camera, self._eye_option)
+        return self._read(renderer, _GL_RGB).copy()
+
+    def frame(self) -> np.ndarray:
+        """The eye view as a read-only (H, W, 4) RGBA view of the renderer's buffer, row 0 at the top.
+
+        No copy is made: the view's rows run backwards through the GL buffer, and
+        the next image from this renderer overwrites it. The alpha channel carries
+        no information. For measuring images without keeping them (the rendered sensor).
+        """
+        renderer = self._eye_renderer()
+        self._draw(renderer, self._eye_camera, self._eye_option)
+        view = self._read(renderer, _GL_RGBA)
+        view.flags.writeable = False
+        return view
 
     def depth(self) -> np.ndarray:
         """(H, W) float32: depth z (m) along the optical axis; the far plane where nothing is seen."""
@@ -231,9 +269,40 @@ class CameraRenderer:
             self._overviews[key] = mujoco_renderer(self.scene.model, key[0], key[1], self.settings)
         return self._overviews[key]
 
+    def _pose_from_state(self) -> None:
+        """MuJoCo's derived poses (bodies, cameras, lights) from the current ``qpos``."""
+        mujoco.mj_kinematics(self.scene.model, self.scene.data)
+        mujoco.mj_camlight(self.scene.model, self.scene.data)
+
     def _update(self, renderer: mujoco.Renderer, camera, option: mujoco.MjvOption) -> None:
-        model, data = self.scene.model, self.scene.data
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_camlight(model, data)
-        renderer.update_scene(data, camera=camera, scene_option=option)
+        self._pose_from_state()
+        renderer.update_scene(self.scene.data, camera=camera, scene_option=option)
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.settings.shadows
+
+    def _draw(self, renderer: mujoco.Renderer, camera: mujoco.MjvCamera, option: mujoco.MjvOption) -> None:
+        """Render the current state into the renderer's offscreen buffer: what ``update_scene`` +
+        ``render`` do, without looking the camera up by name or reading the pixels."""
+        self._pose_from_state()
+        model, data = self.scene.model, self.scene.data
+        scene = renderer.scene
+        mujoco.mjv_updateScene(model, data, option, self._perturb, camera, mujoco.mjtCatBit.mjCAT_ALL, scene)
+        scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.settings.shadows
+        if renderer._gl_context is not None:
+            renderer._gl_context.make_current()
+        mujoco.mjr_render(renderer._rect, scene, renderer._mjr_context)
+
+    def _read(self, renderer: mujoco.Renderer, pixel_format: int) -> np.ndarray:
+        """The drawn image, (H, W, 3) RGB or (H, W, 4) RGBA, row 0 at the top: a view of a buffer kept per
+        format (GL writes the bottom row first; the view reverses the rows, no copy)."""
+        key = (pixel_format, id(renderer))
+        pixels = self._pixels.get(key)
+        if pixels is None:
+            channels = 4 if pixel_format == _GL_RGBA else 3
+            pixels = self._pixels[key] = np.empty((renderer.height, renderer.width, channels), dtype=np.uint8)
+        context = renderer._mjr_context
+        context.readPixelFormat = pixel_format
+        try:
+            mujoco.mjr_readPixels(pixels, None, renderer._rect, context)
+        finally:
+            context.readPixelFormat = _GL_RGB
+        return pixels[::-1] if renderer._gl_context is not None else pixels[:]

@@ -18,7 +18,10 @@ missing ('indistinguishable') rather than guessed.
 Speed: the chroma test runs first on the image sampled every ``stride`` pixels
 (a marker of radius >= stride / sqrt(2) always holds a sample), then at full
 resolution only inside a box around each colour's samples; all boxes are
-classified in one pass, side by side in one "atlas" image.
+classified in one pass, side by side in one "atlas" image. With stride 1 every
+pixel is classified once, and the atlas is cut from those labels. Images may be
+RGB or RGBA (alpha ignored) and any strides (a view with its rows reversed,
+straight from the GL buffer, costs no copy: only samples and boxes are copied).
 
 A feature is missing (NaN pixel, visible False) when it is
 
@@ -36,6 +39,7 @@ A feature is missing (NaN pixel, visible False) when it is
 """
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from dataclasses import dataclass, field
 
@@ -138,9 +142,10 @@ class MarkerDetector:
         return max(1, int(width) // 160)
 
     def detect(self, image: np.ndarray) -> Detection:
-        """Centroids (u, v) of each feature's marker in an (H, W, 3) uint8 RGB image (row 0 on top)."""
-        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-            raise ValueError("MarkerDetector.detect: expected an (H, W, 3) uint8 RGB image")
+        """Centroids (u, v) of each feature's marker in an (H, W, 3) RGB or (H, W, 4) RGBA uint8 image
+        (row 0 on top; any strides)."""
+        if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
+            raise ValueError("MarkerDetector.detect: expected an (H, W, 3) uint8 RGB or (H, W, 4) uint8 RGBA image")
         stride = self.stride_for(image.shape[1])
         pending = self._coarse_boxes(image, stride)
         blobs: list[_Blob] = []
@@ -156,9 +161,7 @@ class MarkerDetector:
         """Per pixel: feature label (``_NONE`` if none) and chroma (uint8, max - min channel)."""
         hue, saturation, value = cv2.split(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL))
         chroma = cv2.multiply(saturation, value, scale=1.0 / 255.0)  # S V / 255 = max - min
-        # The threshold as an array: with a scalar, OpenCV reads a 1x1 image as a scalar too (4x1 out).
-        threshold = np.full_like(chroma, self.settings.min_chroma)
-        faint = cv2.compare(chroma, threshold, cv2.CMP_LT)  # 255 where too faint
+        faint = cv2.threshold(chroma, self.settings.min_chroma - 1, 255, cv2.THRESH_BINARY_INV)[1]  # 255: too faint
         return cv2.bitwise_or(cv2.LUT(hue, self.lookup), faint), chroma
 
     # -- coarse pass: where to look -----------------------------------------------
@@ -167,33 +170,23 @@ class MarkerDetector:
 
         Chroma is tested on every sample at once: the saturated differences
         (R - G, G - B, B - R) hold max - min in one of their channels. Hue is
-        computed only for the few samples that pass.
+        computed only for the few samples that pass. (Samples with their rows
+        reversed are tested as stored, and the rows of what passes counted back.)
         """
         height, width = image.shape[:2]
-        rows, cols = height // stride, width // stride
-        small = cv2.resize(image[: rows * stride, : cols * stride], (cols, rows), interpolation=cv2.INTER_NEAREST)
-        differences = cv2.transform(small, _CHANNEL_DIFFERENCES).reshape(rows, cols * 3)
+        small = sample(image, stride)
+        rows, cols = small.shape[:2]
+        stored = small[::-1] if small.strides[0] < 0 else small
+        differences = cv2.transform(stored, _CHANNEL_DIFFERENCES).reshape(rows, cols * 3)
         points = cv2.findNonZero(cv2.compare(differences, self.settings.min_chroma, cv2.CMP_GE))
         if points is None:
             return []
-        points = points.reshape(-1, 2) // (3, 1)  # (x, y) of the coarse samples with chroma
+        points = points.reshape(-1, 2)
+        points[:, 0] //= 3  # (x, y) of the coarse samples with chroma
+        if stored is not small:
+            points[:, 1] = rows - 1 - points[:, 1]
         found = self._labels(small[points[:, 1], points[:, 0]][:, None, :])[0][:, 0]
-        order = np.argsort(found, kind="stable")
-        found, points = found[order], points[order]
-        starts = np.flatnonzero(np.concatenate(([True], found[1:] != found[:-1])))
-        lows = np.minimum.reduceat(points, starts, axis=0).tolist()
-        highs = np.maximum.reduceat(points, starts, axis=0).tolist()
-        boxes = []
-        for label, (x0, y0), (x1, y1) in zip(found[starts].tolist(), lows, highs):
-            if label != _NONE:
-                box = [  # two strides of margin: a blob's rim can slip between the samples
-                    max(0, (x0 - 2) * stride),
-                    max(0, (y0 - 2) * stride),
-                    min(width, (x1 + 3) * stride),
-                    min(height, (y1 + 3) * stride),
-                ]
-                boxes.append((label, box))
-        return boxes
+        return _label_boxes(found, points, stride, width, height)
 
     # -- fine pass: centroids -----------------------------------------------------
     def _blobs_in_boxes(self, image: np.ndarray, boxes: list[tuple[int, list[int]]], stride: int):
@@ -236,7 +229,7 @@ class MarkerDetector:
                 (u, v), mass = centroid, 255.0 * pixels
             blob = _Blob(label, (u + x0, v + y0), mass / 255.0, blob_box)
             if touching is not None and touching[by : by + bh, bx : bx + bw].any():
-                _contacts(blob, components, labels, component, (bx, by, bw, bh), (x0, y0))
+                _contacts(blob, components, labels, touching, component, (bx, by, bw, bh), (x0, y0))
             blobs.setdefault(index, []).append(blob)
         found = [blob for index, group in blobs.items() if index not in grown for blob in group]
         again = [(boxes[index][0], box) for index, box in grown.items()]
@@ -293,19 +286,62 @@ class MarkerDetector:
 
 
 def _atlas(image: np.ndarray, boxes: list[tuple[int, list[int]]]):
-    """The boxes' pixels side by side with one black column between them, the atlas column
+    """The boxes' RGB pixels side by side with one black column between them, the atlas column
     where each box starts, and the label each atlas column looks for (``_GAP`` between boxes)."""
     widths = [box[2] - box[0] for _, box in boxes]
     atlas = np.zeros((max(box[3] - box[1] for _, box in boxes), sum(widths) + len(boxes), 3), dtype=np.uint8)
     starts = []
     x = 0
     for (_, (x0, y0, x1, y1)), w in zip(boxes, widths):
-        atlas[: y1 - y0, x : x + w] = image[y0:y1, x0:x1]
+        atlas[: y1 - y0, x : x + w] = image[y0:y1, x0:x1, :3]
         starts.append(x)
         x += w + 1
     runs = [value for label, _ in boxes for value in (label, _GAP)]
     label_row = np.repeat(np.array(runs, dtype=np.uint8), [n for w in widths for n in (w, 1)])[None, :]
     return atlas, starts, label_row
+
+
+def sample(image: np.ndarray, stride: int) -> np.ndarray:
+    """The pixels of an RGB or RGBA image (any strides) at every ``stride``-th row and column from
+    (0, 0), as (H // stride, W // stride, 3) RGB (what a nearest-neighbour resize keeps): contiguous,
+    or at stride 1 of an image with its rows reversed, a row-reversed view of a contiguous array."""
+    rows, cols = image.shape[0] // stride, image.shape[1] // stride
+    if stride == 1:
+        if image.strides[0] < 0:
+            return sample(image[::-1], 1)[::-1]
+        return cv2.cvtColor(_cv_ready(image), cv2.COLOR_RGBA2RGB) if image.shape[2] == 4 else _cv_ready(image)
+    if image.shape[2] == 4 and image.strides[1:] == (4, 1):  # one 32-bit word a pixel: numpy picks them fast
+        words = image.view(np.uint32)[: rows * stride : stride, : cols * stride : stride]
+        return cv2.cvtColor(np.ascontiguousarray(words).view(np.uint8).reshape(rows, cols, 4), cv2.COLOR_RGBA2RGB)
+    small = cv2.resize(_cv_ready(image[: rows * stride, : cols * stride]), (cols, rows), interpolation=cv2.INTER_NEAREST)
+    return cv2.cvtColor(small, cv2.COLOR_RGBA2RGB) if image.shape[2] == 4 else small
+
+
+def _cv_ready(image: np.ndarray) -> np.ndarray:
+    """``image`` as OpenCV takes it without copying (rows at positive steps, pixels packed), copied if not."""
+    if image.strides[0] > 0 and image.strides[1:] == (image.shape[2], 1):
+        return image
+    return np.ascontiguousarray(image)
+
+
+def _label_boxes(found: np.ndarray, points: np.ndarray, stride: int, width: int, height: int):
+    """(label, full-resolution box) around the samples ``points`` (x, y) of each label in ``found``."""
+    order = np.argsort(found, kind="stable")
+    found, points = found[order], points[order]
+    starts = np.flatnonzero(np.concatenate(([True], found[1:] != found[:-1])))
+    lows = np.minimum.reduceat(points, starts, axis=0).tolist()
+    highs = np.maximum.reduceat(points, starts, axis=0).tolist()
+    boxes = []
+    for label, (x0, y0), (x1, y1) in zip(found[starts].tolist(), lows, highs):
+        if label != _NONE:
+            box = [  # two strides of margin: a blob's rim can slip between the samples
+                max(0, (x0 - 2) * stride),
+                max(0, (y0 - 2) * stride),
+                min(width, (x1 + 3) * stride),
+                min(height, (y1 + 3) * stride),
+            ]
+            boxes.append((label, box))
+    return boxes
 
 
 def _weighted_centroid(components: np.ndarray, chroma: np.ndarray, component: int, box) -> tuple[float, float, float]:
@@ -316,17 +352,22 @@ def _weighted_centroid(components: np.ndarray, chroma: np.ndarray, component: in
     return bx + moments["m10"] / moments["m00"], by + moments["m01"] / moments["m00"], moments["m00"]
 
 
-def _contacts(blob: _Blob, components, labels, component: int, box, offset: tuple[int, int]) -> None:
-    """Record, per other marker the blob touches, the blob's pixels along their common edge (image px)."""
+def _contacts(blob: _Blob, components, labels, touching, component: int, box, offset: tuple[int, int]) -> None:
+    """Record, per other marker the blob touches, the blob's pixels along their common edge (image px).
+
+    ``touching`` marks the member pixels next to another marker's: where the blob touches
+    one other marker only (the usual case), those are its common edge.
+    """
     bx, by, bw, bh = box
     y0, x0 = max(0, by - 1), max(0, bx - 1)
     window = (slice(y0, by + bh + 1), slice(x0, bx + bw + 1))
     mask = (components[window] == component).view(np.uint8)
     around = labels[window]
-    for other in np.unique(around[cv2.dilate(mask, _NEIGHBOURS) > mask]).tolist():
-        if other not in (_NONE, blob.label):
-            contact = cv2.findNonZero(mask & cv2.dilate((around == other).view(np.uint8), _NEIGHBOURS))
-            blob.contacts[int(other)] = contact.reshape(-1, 2) + (x0 + offset[0], y0 + offset[1])
+    others = [o for o in np.unique(around[cv2.dilate(mask, _NEIGHBOURS) > mask]).tolist() if o not in (_NONE, blob.label)]
+    for other in others:
+        near = touching[window] if len(others) == 1 else cv2.dilate((around == other).view(np.uint8), _NEIGHBOURS)
+        contact = cv2.findNonZero(mask & near)
+        blob.contacts[int(other)] = contact.reshape(-1, 2) + (x0 + offset[0], y0 + offset[1])
 
 
 def bow(edge: np.ndarray, centre: tuple[float, float]) -> float:
@@ -334,17 +375,21 @@ def bow(edge: np.ndarray, centre: tuple[float, float]) -> float:
 
     Where a marker in front hides part of one behind, their common edge is the
     front marker's convex outline: it bows out of the front blob and into the
-    one behind. Positive: the blob at ``centre`` is the one behind.
+    one behind. Positive: the blob at ``centre`` is the one behind. The chord joins
+    the edge's two farthest-apart points (the first such pair, row-major).
     """
-    if len(edge) < 3:
+    count = len(edge)
+    if count < 3:
         return 0.0
-    span = edge[:, None, :] - edge[None, :, :]
-    first, last = np.unravel_index(np.argmax(np.einsum("ijk,ijk->ij", span, span)), span.shape[:2])
-    chord = (edge[last] - edge[first]).astype(float)
-    normal = np.array([-chord[1], chord[0]]) / np.hypot(*chord)
-    if (np.asarray(centre) - edge[first]) @ normal < 0:
-        normal = -normal
-    return float(np.mean((edge - edge[first]) @ normal))
+    x, y = edge[:, 0], edge[:, 1]
+    dx, dy = x[:, None] - x, y[:, None] - y
+    first, last = divmod(int(np.argmax(dx * dx + dy * dy)), count)
+    (fx, fy), (lx, ly) = edge[first].tolist(), edge[last].tolist()
+    length = math.hypot(lx - fx, ly - fy)
+    nx, ny = (fy - ly) / length, (lx - fx) / length  # unit normal of the chord
+    if (centre[0] - fx) * nx + (centre[1] - fy) * ny < 0:
+        nx, ny = -nx, -ny
+    return float(((x - fx) * nx + (y - fy) * ny).sum()) / count
 
 
 def _grow(box: list[int], blob: tuple[int, int, int, int], width: int, height: int, stride: int) -> list[int]:

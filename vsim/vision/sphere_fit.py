@@ -35,6 +35,7 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.math.sphere_map import mark_arrow_frame
 from vsim.measurement import SphereFeatures
+from vsim.vision.detect import sample
 
 
 @dataclass(frozen=True)
@@ -61,8 +62,7 @@ def silhouette_box(image: np.ndarray, threshold: int, stride: int) -> tuple[int,
     The marked sphere's scene holds nothing else bright: the box is the sphere's.
     """
     height, width = image.shape[:2]
-    rows, cols = height // stride, width // stride
-    small = cv2.resize(image[: rows * stride, : cols * stride], (cols, rows), interpolation=cv2.INTER_NEAREST)
+    small = sample(image, stride)
     x, y, w, h = cv2.boundingRect(cv2.compare(cv2.cvtColor(small, cv2.COLOR_RGB2GRAY), threshold, cv2.CMP_GT))
     if w == 0 or h == 0:
         return None
@@ -74,6 +74,12 @@ def silhouette_box(image: np.ndarray, threshold: int, stride: int) -> tuple[int,
     )
 
 
+def grey(image: np.ndarray) -> np.ndarray:
+    """The grey level of an RGB or RGBA image (any strides), (H, W) uint8."""
+    code = cv2.COLOR_RGBA2GRAY if image.shape[2] == 4 else cv2.COLOR_RGB2GRAY
+    return cv2.cvtColor(np.ascontiguousarray(image), code)
+
+
 def silhouette_in_box(
     image: np.ndarray, box: tuple[int, int, int, int], threshold: int, stride: int
 ) -> tuple[np.ndarray, tuple[int, int, int, int]] | None:
@@ -82,7 +88,7 @@ def silhouette_in_box(
     height, width = image.shape[:2]
     x0, y0, x1, y1 = box
     for _ in range(16):
-        inside = cv2.compare(cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_RGB2GRAY), threshold, cv2.CMP_GT)
+        inside = cv2.compare(grey(image[y0:y1, x0:x1]), threshold, cv2.CMP_GT)
         reaches = (inside[:, 0].any(), inside[0].any(), inside[:, -1].any(), inside[-1].any())
         at_border = (x0 == 0, y0 == 0, x1 == width, y1 == height)
         if any(r and b for r, b in zip(reaches, at_border)):
@@ -97,7 +103,8 @@ def silhouette_in_box(
 
 
 def outline_pixels(image: np.ndarray, settings: OutlineSettings = OutlineSettings()) -> np.ndarray | None:
-    """Sub-pixel edge points (M, 2) of the sphere's silhouette, or None when it is cut by the border.
+    """Sub-pixel edge points (M, 2) of the sphere's silhouette in an RGB or RGBA image (any strides),
+    or None when it is cut by the border.
 
     The midpoints between each inside and outside pixel pair along rows and
     columns. A silhouette that reaches the image border, or none, gives None:
