@@ -135,3 +135,13 @@ def test_pose_read_back_follows_every_state_change():
     assert np.allclose(scene.true_view().depth, moved.apply(scene.target.points)[:, 2])
     scene.reset(first)
     assert np.allclose(scene.target_in_camera().d, first.d, atol=1e-12)
+
+
+def test_a_scene_without_velocity_servos_takes_wrenches_and_refuses_twists():
+    scene = Scene(PolyhedronFace(), CAMERA, velocity_servo=False)
+    scene.reset(Pose(np.eye(3), [0, 0, 1.0]))
+    assert scene.model.nu == 6
+    Plant(scene).apply_wrench(np.array([0.1, 0, 0, 0, 0, 0]), steps=10)
+    assert scene.camera_twist()[0] > 0
+    with pytest.raises(ValueError, match="without velocity servos"):
+        Plant(scene).track_twist(np.zeros(6), steps=1)

@@ -302,7 +302,8 @@ class ServoEnv(gym.Env, EzPickle):
         self.estimate = build_estimate(scenario, self.camera, self.target)
         dyn = scenario.dynamics
         body = BodyParams(dyn.mass, tuple(dyn.inertia), dyn.linear_damping, dyn.angular_damping, dyn.dt)
-        self.scene = Scene(self.target, self.camera, body)
+        servo = self.action_mode == "twist" and dyn.mode == "second_order"  # only a twist action uses the loop
+        self.scene = Scene(self.target, self.camera, body, velocity_servo=servo)
         _skip_empty_constraint_phases(self.scene.model)
         self.plant = Plant(self.scene, dyn.mode, VelocityLoop(dyn.velocity_loop_gain, dyn.velocity_loop_gain))
         model = self.scene.model

@@ -105,7 +105,9 @@ def _add_geom(body, geom: Geom, spec: mujoco.MjSpec, index: int) -> None:
     body.add_geom(**kwargs)
 
 
-def build_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) -> mujoco.MjSpec:
+def build_spec(
+    target: Target, camera: Camera, body: BodyParams = BodyParams(), velocity_servo: bool = True
+) -> mujoco.MjSpec:
     """The MJCF scene as an :class:`mujoco.MjSpec` (compile it, or save it with ``to_xml``)."""
     spec = mujoco.MjSpec()
     spec.modelname = f"vsim_{target.kind}"
@@ -146,21 +148,22 @@ def build_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) 
     )
     eye = cam_body.add_camera(name=CAMERA_NAME, quat=list(MUJOCO_CAMERA_IN_BODY))
     set_intrinsics(eye, camera)
-    _add_body_actuators(spec, cam_body)
+    _add_body_actuators(spec, cam_body, velocity_servo)
     return spec
 
 
-def _add_body_actuators(spec: mujoco.MjSpec, cam_body) -> None:
+def _add_body_actuators(spec: mujoco.MjSpec, cam_body, velocity_servo: bool = True) -> None:
     """Twelve actuators on a site at the camera body origin, acting along the body axes.
 
     ``wrench_i`` (i = 0..5): motors whose controls are the body wrench (force,
     torque) in the camera frame, so MuJoCo holds a body-frame wrench through many
     physics steps by itself. ``servo_i``: velocity servos, force = kv (ctrl - v_i)
     on the body twist component v_i; their gains are zero (off) until
-    :meth:`Scene.set_velocity_servo` turns them on.
+    :meth:`Scene.set_velocity_servo` turns them on; a scene driven by wrenches only can
+    leave them out (``velocity_servo=False``: six actuators fewer in every physics step).
     """
     cam_body.add_site(name=WRENCH_SITE, pos=[0.0, 0.0, 0.0], quat=[1.0, 0.0, 0.0, 0.0], group=CAMERA_SHELL_GROUP)
-    for prefix in ("wrench", "servo"):
+    for prefix in ("wrench", "servo") if velocity_servo else ("wrench",):
         for axis in range(6):
             gear = [0.0] * 6
             gear[axis] = 1.0
@@ -176,11 +179,11 @@ def _add_body_actuators(spec: mujoco.MjSpec, cam_body) -> None:
 class Scene:
     """A compiled scene with its state, and the pose <-> state conversions."""
 
-    def __init__(self, target: Target, camera: Camera, body: BodyParams = BodyParams()):
+    def __init__(self, target: Target, camera: Camera, body: BodyParams = BodyParams(), velocity_servo: bool = True):
         self.target = target
         self.camera = camera
         self.body = body
-        self.spec = build_spec(target, camera, body)
+        self.spec = build_spec(target, camera, body, velocity_servo)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self.camera_body_id = self.model.body(CAMERA_BODY).id
@@ -190,7 +193,9 @@ class Scene:
         self.model.dof_damping[self._qvel : self._qvel + 3] = body.linear_damping
         self.model.dof_damping[self._qvel + 3 : self._qvel + 6] = body.angular_damping
         self._wrench_ctrl = slice(self.model.actuator("wrench_0").id, self.model.actuator("wrench_5").id + 1)
-        self._servo_ctrl = slice(self.model.actuator("servo_0").id, self.model.actuator("servo_5").id + 1)
+        self._servo_ctrl = (
+            slice(self.model.actuator("servo_0").id, self.model.actuator("servo_5").id + 1) if velocity_servo else None
+        )
         self.target_in_world = Pose.identity()
         self._truth_key: bytes | None = None
         self._truth: tuple[Pose, FeatureView] | None = None
@@ -255,6 +260,8 @@ class Scene:
 
     def set_velocity_servo(self, gains: np.ndarray | None, twist: np.ndarray | None = None) -> None:
         """Servo the body twist to ``twist`` with wrench = gains * (twist - current twist); None turns it off."""
+        if self._servo_ctrl is None:
+            raise ValueError("this scene was built without velocity servos (velocity_servo=False): apply wrenches only")
         if gains is None:
             self.model.actuator_gainprm[self._servo_ctrl, 0] = 0.0
             self.model.actuator_biasprm[self._servo_ctrl, 2] = 0.0
