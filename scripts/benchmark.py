@@ -56,11 +56,11 @@ class Study:
 
 
 STUDIES = (  # the pyramid script's --rendered adds the rendered Sec. 4 runs to its analytic study
-    Study("paper 000 (face NF), analytic", "scripts/study_face.py", ("--pairs", "120"), ("--pairs", "2"), False),
-    Study("paper 000 (face NF), rendered", "scripts/study_face.py", ("--pairs", "6"), ("--pairs", "1"), True),
-    Study("paper 001 (sphere NF), analytic", "scripts/study_sphere.py", ("--trials", "80", "--damped-trials", "20"), ("--trials", "1"), False),
-    Study("paper 001 (sphere NF), rendered", "scripts/study_sphere.py", ("--trials", "3", "--damped-trials", "1"), ("--trials", "1"), True),
-    Study("paper 002 (pyramid two-stage), analytic + rendered Sec. 4", "scripts/study_pyramid.py", ("--trials", "40"), ("--trials", "1"), True),
+    Study("paper 000 (face NF), analytic", "scripts/study_face.py", ("--pairs", "200"), ("--pairs", "2"), False),
+    Study("paper 000 (face NF), rendered", "scripts/study_face.py", ("--pairs", "20"), ("--pairs", "1"), True),
+    Study("paper 001 (sphere NF), analytic", "scripts/study_sphere.py", ("--trials", "50", "--damped-trials", "30"), ("--trials", "1"), False),
+    Study("paper 001 (sphere NF), rendered", "scripts/study_sphere.py", ("--trials", "10", "--damped-trials", "5"), ("--trials", "1"), True),
+    Study("paper 002 (pyramid two-stage), analytic + rendered Sec. 4", "scripts/study_pyramid.py", ("--trials", "100"), ("--trials", "1"), True),
 )
 
 
