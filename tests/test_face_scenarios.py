@@ -4,15 +4,14 @@ Every run goes through the scenario loader and the runner, as ``vsim run`` does;
 durations are shortened (``--set duration_s=...``) where the outcome is already
 clear by then.
 """
-import importlib.util
 import json
-import math
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 import vsim  # noqa: F401  (before mujoco)
 from vsim.math.face_chart import FaceChart
@@ -41,13 +40,7 @@ def run(path, *overrides):
 
 
 def load_study():
-    """scripts/study_face.py as a module (registered first: its dataclasses look their module up)."""
-    if "study_face" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("study_face", ROOT / "scripts" / "study_face.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["study_face"] = module
-        spec.loader.exec_module(module)
-    return sys.modules["study_face"]
+    return load_script("study_face")
 
 
 def chart_of(path) -> FaceChart:

@@ -1,12 +1,11 @@
 """Paper 002's Sec. 4 scenarios (scenarios/paper002) on vsim's runner, and the study's set J and sampler."""
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 import vsim  # noqa: F401  (before mujoco)
 import vsim.controllers.two_stage_homography  # noqa: F401  (registers two_stage_homography)
@@ -23,11 +22,7 @@ STOP_ONCE_CONVERGED = ["termination.stop_on_convergence=true"]
 
 
 def load_study():
-    spec = importlib.util.spec_from_file_location("study_pyramid", ROOT / "scripts" / "study_pyramid.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    return load_script("study_pyramid")
 
 
 study = load_study()

@@ -1,5 +1,4 @@
 """Paper 001's bundled scenarios on the runner and the MuJoCo plant, and the study's trial sampler."""
-import importlib.util
 import json
 import math
 import subprocess
@@ -8,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 import vsim  # noqa: F401  (before mujoco)
 import vsim.controllers.nf_sphere  # noqa: F401  (registers nf_sphere)
@@ -44,13 +44,7 @@ def run(path, overrides=()):
 
 
 def load_study():
-    """scripts/study_sphere.py as a module (registered first: its dataclasses look their module up)."""
-    if "study_sphere" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("study_sphere", ROOT / "scripts" / "study_sphere.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["study_sphere"] = module
-        spec.loader.exec_module(module)
-    return sys.modules["study_sphere"]
+    return load_script("study_sphere")
 
 
 def test_the_bundled_set_is_complete():
