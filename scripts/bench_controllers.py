@@ -142,10 +142,7 @@ def fly(sim: Simulation, steps: int) -> tuple[list, list]:
             pose = sim.scene.target_in_camera()
             if not np.all(np.isfinite(value)) or np.linalg.norm(pose.d) > scenario.termination.max_distance:
                 break
-            if command.kind == "wrench":
-                sim.plant.apply_wrench(value, period_steps)
-            else:
-                sim.plant.track_twist(value, period_steps)
+            sim.plant.execute(command.kind, value, period_steps)
     finally:
         sim.close()
     return inputs, commands

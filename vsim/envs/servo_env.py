@@ -306,8 +306,7 @@ class ServoEnv(gym.Env, EzPickle):
         self.scene = Scene(self.target, self.camera, body, velocity_servo=servo)
         _skip_empty_constraint_phases(self.scene.model)
         self.plant = Plant(self.scene, dyn.mode, VelocityLoop(dyn.velocity_loop_gain, dyn.velocity_loop_gain))
-        model = self.scene.model
-        self._wrench_ctrl = self.scene.data.ctrl[model.actuator("wrench_0").id : model.actuator("wrench_5").id + 1]
+        self._wrench_ctrl = self.scene.wrench_control
         self.is_sphere = isinstance(self.target, MarkedSphere)
         self.sensor = _sensor_for(self)
         self._exact_sensing = _is_exact(scenario.sensing)

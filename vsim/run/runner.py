@@ -219,10 +219,7 @@ def run_simulation(sim: Simulation, observers: list | None = None) -> RunResult:
             if not np.all(np.isfinite(value)):
                 termination = "diverged"
                 break
-            if command.kind == "wrench":
-                sim.plant.apply_wrench(value, steps)
-            else:
-                sim.plant.track_twist(value, steps)
+            sim.plant.execute(command.kind, value, steps)
     finally:
         for observer in observers:
             observer.close()

@@ -45,6 +45,13 @@ class Plant:
     def dt(self) -> float:
         return self.scene.body.dt
 
+    def execute(self, kind: str, value: np.ndarray, steps: int = 1) -> None:
+        """Carry out a controller's command for ``steps`` physics steps: a ``'wrench'`` held, else a twist tracked."""
+        if kind == "wrench":
+            self.apply_wrench(value, steps)
+        else:
+            self.track_twist(value, steps)
+
     def apply_wrench(self, wrench: np.ndarray, steps: int = 1) -> None:
         """Hold a body wrench (camera frame) for ``steps`` physics steps."""
         if self.mode == "kinematic":

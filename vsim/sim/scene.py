@@ -192,7 +192,8 @@ class Scene:
         self._qvel = int(joint.dofadr[0])
         self.model.dof_damping[self._qvel : self._qvel + 3] = body.linear_damping
         self.model.dof_damping[self._qvel + 3 : self._qvel + 6] = body.angular_damping
-        self._wrench_ctrl = slice(self.model.actuator("wrench_0").id, self.model.actuator("wrench_5").id + 1)
+        wrench_ids = slice(self.model.actuator("wrench_0").id, self.model.actuator("wrench_5").id + 1)
+        self.wrench_control = self.data.ctrl[wrench_ids]  # a view: writing it sets the body wrench
         self._servo_ctrl = (
             slice(self.model.actuator("servo_0").id, self.model.actuator("servo_5").id + 1) if velocity_servo else None
         )
@@ -256,7 +257,7 @@ class Scene:
 
         The wrench stays fixed in the body frame, and applied, until it is set again.
         """
-        self.data.ctrl[self._wrench_ctrl] = wrench
+        self.wrench_control[:] = wrench
 
     def set_velocity_servo(self, gains: np.ndarray | None, twist: np.ndarray | None = None) -> None:
         """Servo the body twist to ``twist`` with wrench = gains * (twist - current twist); None turns it off."""
