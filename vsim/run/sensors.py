@@ -32,6 +32,7 @@ class AnalyticSensorAdapter:
         self.sensor = AnalyticSensor(simulation.camera, simulation.target, provide_pose=spec.provide_pose)
         self.camera = simulation.camera
         self.estimate = simulation.estimate.camera
+        self._calibrated = self.estimate == self.camera  # then y = c(H) exactly, as the sensor gives it
 
     def goal_measurement(self, scene) -> Measurement:
         return self._through_estimate(self.sensor.measure(scene.target_in_camera(), scene.time))
@@ -41,7 +42,7 @@ class AnalyticSensorAdapter:
 
     def _through_estimate(self, measurement: Measurement) -> Measurement:
         sphere = measurement.sphere
-        if sphere is None or self.estimate == self.camera:
+        if sphere is None or self._calibrated:
             return measurement
         seen = sphere_through_estimate(sphere, measurement.pixels, self.camera, self.estimate)
         m = measurement
