@@ -6,15 +6,20 @@ image, vsim's mesh tessellation):
 
 * bare: ``mujoco.Renderer.update_scene`` + ``render`` (what any MuJoCo user pays);
 * vsim: :class:`vsim.sensing.rendered.RenderedSensor.measure` (render, detect
-  the markers, for the marked sphere also measure the sphere, build the Measurement);
-* detection alone and, for the marked sphere, the sphere measurement (ms per
-  frame, on a stored frame), and the ratio vsim / bare fps, from wall time and
-  from CPU time (all of this process's threads: robust to other load).
+  the markers, for the marked sphere also measure the sphere, build the
+  Measurement), markers and outline tracked from frame to frame as in a servo
+  loop, and how many of its frames needed a search of the whole image;
+* on stored frames (ms per frame): a search of the whole image for the markers
+  (what the first frame, or a frame after a marker was lost, costs), and the
+  tracked measurement alone (detection and, for the marked sphere, the sphere);
+* the ratio vsim / bare fps, from wall time and from CPU time (all of this
+  process's threads: robust to other load).
 
-The camera moves a little between frames so that nothing is cached. Bare and
-vsim frames are interleaved in rounds so that machine load hits both alike;
-each figure is the median over rounds. Run: ``python scripts/bench_vision.py``
-(``--frames``, ``--rounds``, ``--targets``).
+The camera moves a little between frames (a slow sweep of views, as a servo
+run sees them) so that no image repeats. Bare and vsim frames are interleaved
+in rounds so that machine load hits both alike; each figure is the median over
+rounds. Run: ``python scripts/bench_vision.py`` (``--frames``, ``--rounds``,
+``--targets``).
 """
 from __future__ import annotations
 
@@ -35,6 +40,7 @@ from vsim.targets import make_target
 
 SIZES = [(320, 240), (640, 480)]
 TARGETS = ["polyhedron_face", "truncated_pyramid", "point_cloud", "marked_sphere"]
+TARGET_RATIO = 0.85
 
 
 def poses(count: int) -> list[Pose]:
@@ -87,22 +93,27 @@ def bench(kind: str, width: int, height: int, frames: int, rounds: int) -> dict:
     try:
         time_bare(scene, bare_renderer, views[:3])
         time_vsim(scene, sensor, views[:3])
-        bare, ours, detect, measure = [], [], [], []
+        stored = []
+        for pose in views:
+            scene.set_target_in_camera(pose)
+            stored.append(sensor.renderer.frame().copy())
+        bare, ours, search, tracked = [], [], [], []
+        searches_before, frames_before = sensor.tracker.searches, sensor.tracker.frames
         for _ in range(rounds):
             bare.append(per_frame(lambda: time_bare(scene, bare_renderer, views), frames))
             ours.append(per_frame(lambda: time_vsim(scene, sensor, views), frames))
-            scene.set_target_in_camera(views[0])
-            image = sensor.renderer.rgb()
-            detect.append(time_ms(lambda: sensor.detector.detect(image), frames))
-            measure.append(time_ms(lambda: sensor.measure_image(image, 0.0), frames))
+            search.append(time_ms(lambda: [sensor.detector.detect(image) for image in stored], 1) / frames)
+            tracked.append(time_ms(lambda: [sensor.measure_image(image, 0.0) for image in stored], 1) / frames)
+        searched = sensor.tracker.searches - searches_before
+        measured = sensor.tracker.frames - frames_before
     finally:
         bare_renderer.close()
         sensor.close()
     (bare_wall, bare_cpu), (vsim_wall, vsim_cpu) = np.median(bare, axis=0), np.median(ours, axis=0)
-    detect_ms = float(np.median(detect))
     return dict(
-        bare=1.0 / bare_wall, vsim=1.0 / vsim_wall, detect_ms=detect_ms,
-        sphere_ms=float(np.median(measure)) - detect_ms, ratio=bare_wall / vsim_wall, cpu_ratio=bare_cpu / vsim_cpu,
+        bare=1.0 / bare_wall, vsim=1.0 / vsim_wall, search_ms=float(np.median(search)),
+        tracked_ms=float(np.median(tracked)), searched=searched, measured=measured,
+        ratio=bare_wall / vsim_wall, cpu_ratio=bare_cpu / vsim_cpu,
     )
 
 
@@ -114,17 +125,22 @@ def main() -> None:
     args = parser.parse_args()
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     print(
-        f"{'target':18s} {'size':>9s} {'bare fps':>9s} {'vsim fps':>9s} {'detect ms':>10s} {'sphere ms':>10s} "
-        f"{'vsim/bare':>9s} {'(CPU time)':>10s}"
+        f"{'target':18s} {'size':>9s} {'bare fps':>9s} {'vsim fps':>9s} {'search ms':>10s} {'tracked ms':>10s} "
+        f"{'searches':>9s} {'vsim/bare':>9s} {'(CPU time)':>10s} {'target':>7s}"
     )
     for width, height in SIZES:
         for kind in args.targets:
             r = bench(kind, width, height, args.frames, args.rounds)
-            sphere = f"{r['sphere_ms']:10.3f}" if kind == "marked_sphere" else f"{'-':>10s}"
+            verdict = "met" if r["ratio"] >= TARGET_RATIO else "NOT met"
             print(
-                f"{kind:18s} {width:4d}x{height:<4d} {r['bare']:9.1f} {r['vsim']:9.1f} "
-                f"{r['detect_ms']:10.3f} {sphere} {r['ratio']:9.3f} {r['cpu_ratio']:10.3f}"
+                f"{kind:18s} {width:4d}x{height:<4d} {r['bare']:9.1f} {r['vsim']:9.1f} {r['search_ms']:10.3f} "
+                f"{r['tracked_ms']:10.3f} {r['searched']:>4d}/{r['measured']:<4d} {r['ratio']:9.3f} "
+                f"{r['cpu_ratio']:10.3f} {verdict:>7s}"
             )
+    print(
+        f"target: vsim/bare >= {TARGET_RATIO} (wall time); 'searches': frames of the vsim loop that needed a search "
+        "of the whole image; 'tracked ms': measurement of a frame with markers tracked (detection, sphere)"
+    )
     print(f"load average {os.getloadavg()[0]:.2f} at the end (timings on a shared machine vary with it)")
 
 

@@ -21,7 +21,7 @@ from vsim.measurement import Measurement
 from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import Scene
 from vsim.targets import MarkedSphere, Target, TruncatedPyramid
-from vsim.vision.detect import DetectorSettings, MarkerDetector
+from vsim.vision.detect import DetectorSettings, MarkerDetector, MarkerTracker
 from vsim.vision.sphere_fit import OutlineSettings, SphereMeter
 
 #: Paper 002's scene images the truncated pyramid from up to 7.4 m with f = 727 px: its markers
@@ -66,6 +66,7 @@ class RenderedSensor:
         self.renderer = CameraRenderer(scene, pretty=pretty)
         settings = detector if detector is not None else detector_settings_for(self.target)
         self.detector = MarkerDetector(self.target.colours, settings)
+        self.tracker = MarkerTracker(self.detector)
         self.sphere_meter = (
             SphereMeter(camera_estimate, outline)
             if isinstance(self.target, MarkedSphere)
@@ -95,8 +96,13 @@ class RenderedSensor:
         return measurement
 
     def measure_image(self, image: np.ndarray, time: float) -> Measurement:
-        """The measurement of an RGB or RGBA eye-view image (no true state involved)."""
-        detection = self.detector.detect(image)
+        """The measurement of an RGB or RGBA eye-view image (no true state involved).
+
+        Markers and the sphere's outline are tracked from the previous image
+        (:class:`~vsim.vision.detect.MarkerTracker`): the same measurement as from
+        the image alone, found faster while the target stays in view.
+        """
+        detection = self.tracker.detect(image)
         sphere = None
         if self.sphere_meter is not None and detection.visible[:2].all():
             sphere = self.sphere_meter.measure(image, detection.pixels[0], detection.pixels[1])
@@ -112,7 +118,10 @@ class RenderedSensor:
         return self.measure(scene, scene.time)
 
     def reset(self) -> None:
-        """Nothing to forget: each measurement is one image."""
+        """Forget the tracked markers and outline (a new run starts with a full search)."""
+        self.tracker.reset()
+        if self.sphere_meter is not None:
+            self.sphere_meter.reset()
 
     def close(self) -> None:
         self.renderer.close()

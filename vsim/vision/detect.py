@@ -15,13 +15,33 @@ brightens with the light: (255, 128, 0) renders anywhere from (255, 185, 0) to
 intervals overlap cannot be told apart, and their features are always reported
 missing ('indistinguishable') rather than guessed.
 
+Classifying a pixel is one table lookup: the label of every 24-bit colour is
+worked out once per palette (OpenCV's HSV conversion of all 2^24 colours once a
+process, ~0.3 s, then the rule above, ~0.05 s a palette) and read at the
+pixel's RGB bytes taken as one little-endian number (every platform MuJoCo runs
+on); its chroma likewise, from one table shared by all palettes. These are the
+labels OpenCV's conversion gives, without its ~35 us a call.
+
 Speed: the chroma test runs first on the image sampled every ``stride`` pixels
 (a marker of radius >= stride / sqrt(2) always holds a sample), then at full
-resolution only inside a box around each colour's samples; all boxes are
-classified in one pass, side by side in one "atlas" image. With stride 1 every
-pixel is classified once, and the atlas is cut from those labels. Images may be
-RGB or RGBA (alpha ignored) and any strides (a view with its rows reversed,
-straight from the GL buffer, costs no copy: only samples and boxes are copied).
+resolution only inside a box around each colour's samples. All boxes are
+measured in one compiled pass (:mod:`vsim.vision._kernels`, numba): labels,
+8-connected blobs, their sums and their pixels next to other markers. Images
+may be RGB or RGBA (alpha ignored) and any strides (a view with its rows
+reversed, straight from the GL buffer, costs no copy).
+
+Tracking (:class:`MarkerTracker`): in a servo loop the markers move a few
+pixels between frames, so the coarse pass can be skipped. Each feature is looked
+for in a window around its blob in the previous frame, moved by the blob's last
+displacement (constant velocity) and widened by a margin; a window whose blob
+reaches its side grows until the blob is whole, so a tracked blob is the blob a
+full search finds. The full search runs when there is nothing to track from
+(first frame, after ``reset``), when a feature had no blob in the previous frame
+(it may have come into view anywhere), or when a window holds no blob of its
+colour (the marker moved farther than predicted, or left): missing features are
+never reported from a window alone. (A second blob of a colour far from the
+first one, which a full search reports 'ambiguous', is not looked for while
+tracking; each colour marks one feature of one target.)
 
 A feature is missing (NaN pixel, visible False) when it is
 
@@ -40,18 +60,19 @@ A feature is missing (NaN pixel, visible False) when it is
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+import sys
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
 
 _NONE = 255  # label of a pixel that is no marker colour
-_GAP = 254  # label the atlas looks for between boxes: no pixel has it
 _HUE_BINS = 256  # OpenCV's 8-bit full-range hue: bin h is h * 360 / 256 degrees
 #: cv2.transform matrix giving (R - G, G - B, B - R), saturated at 0: their maximum is max - min.
 _CHANNEL_DIFFERENCES = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.0, 1.0]])
-_NEIGHBOURS = np.ones((3, 3), dtype=np.uint8)
+_RGB_BITS = 0x00FFFFFF  # the R, G, B bytes of a pixel read as a little-endian 32-bit word
+_COLOURS = 1 << 24
 
 
 @dataclass(frozen=True)
@@ -77,6 +98,7 @@ class Detection:
     visible: np.ndarray  # (N,) bool
     area: np.ndarray  # (N,) float, chroma-weighted pixel count (0 when not seen)
     status: tuple[str, ...]  # 'found' or why not (see the module docstring)
+    boxes: np.ndarray | None = None  # (N, 4) int: x0, y0, x1, y1 (exclusive) around the feature's blobs; -1: none
 
 
 @dataclass
@@ -85,7 +107,7 @@ class _Blob:
     centroid: tuple[float, float]
     area: float
     box: tuple[int, int, int, int]  # x0, y0, x1, y1 (exclusive) in the image
-    contacts: dict[int, np.ndarray] = field(default_factory=dict)  # touching label -> edge pixels
+    contacts: dict[int, float] = field(default_factory=dict)  # touching label -> bow of the common edge (px)
 
 
 def _hue_deg(rgb: np.ndarray) -> np.ndarray:
@@ -103,6 +125,45 @@ def hue_interval(colour: np.ndarray, light_gain: tuple[float, float]) -> tuple[f
     offsets = (hues - reference + 180.0) % 360.0 - 180.0
     lo, hi = offsets.min(), offsets.max()
     return float((reference + 0.5 * (lo + hi)) % 360.0), float(0.5 * (hi - lo))
+
+
+@lru_cache(maxsize=1)
+def _colour_cube() -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's 8-bit full-range hue and the chroma (S V / 255 = max - min) of every 24-bit colour,
+    indexed by the colour's RGB bytes read as a little-endian word (~0.3 s, once a process)."""
+    if sys.byteorder != "little":
+        raise RuntimeError("vsim.vision.detect reads pixels as little-endian words")
+    words = np.arange(_COLOURS, dtype=np.uint32).reshape(4096, 4096)
+    hsv = cv2.cvtColor(cv2.cvtColor(words.view(np.uint8).reshape(4096, 4096, 4), cv2.COLOR_RGBA2RGB), cv2.COLOR_RGB2HSV_FULL)
+    hue, saturation, value = cv2.split(hsv)
+    chroma = cv2.multiply(saturation, value, scale=1.0 / 255.0)
+    for table in (hue, chroma):
+        table.flags.writeable = False
+    return hue.ravel(), chroma.ravel()
+
+
+def chroma_table() -> np.ndarray:
+    """The chroma (max - min channel) of every 24-bit colour, indexed by its little-endian RGB word."""
+    return _colour_cube()[1]
+
+
+@lru_cache(maxsize=8)
+def _label_table(hue_labels: bytes, min_chroma: int) -> np.ndarray:
+    """The feature label of every 24-bit colour (``_NONE`` if none): its hue bin's label where its
+    chroma reaches ``min_chroma``."""
+    hue, chroma = _colour_cube()
+    table = cv2.LUT(hue, np.frombuffer(hue_labels, dtype=np.uint8)).ravel()
+    table[chroma < min_chroma] = _NONE
+    table.flags.writeable = False
+    return table
+
+
+def rgb_words(pixels: np.ndarray) -> np.ndarray:
+    """The table index (little-endian RGB word) of each pixel of a (..., 3) or (..., 4) uint8 array."""
+    if pixels.shape[-1] == 4 and pixels.strides[-1] == 1 and pixels.strides[-2] == 4:
+        return pixels.view(np.uint32)[..., 0] & _RGB_BITS
+    rgb = pixels[..., :3].astype(np.uint32)
+    return rgb[..., 0] | (rgb[..., 1] << 8) | (rgb[..., 2] << 16)
 
 
 def hue_lookup(colours: np.ndarray, settings: DetectorSettings) -> tuple[np.ndarray, np.ndarray]:
@@ -127,10 +188,13 @@ class MarkerDetector:
 
     def __init__(self, colours: np.ndarray, settings: DetectorSettings = DetectorSettings()):
         self.colours = np.asarray(colours, dtype=np.uint8).reshape(-1, 3)
-        if len(self.colours) >= _GAP:
-            raise ValueError("MarkerDetector: at most 253 colours")
+        if len(self.colours) >= _NONE:
+            raise ValueError("MarkerDetector: at most 254 colours")
         self.settings = settings
         self.lookup, self.distinguishable = hue_lookup(self.colours, settings)
+        self._label_of = _label_table(self.lookup.tobytes(), int(settings.min_chroma))
+        self._indistinguishable = np.flatnonzero(~self.distinguishable).tolist()
+        self._chroma_of = chroma_table()
 
     @property
     def num_features(self) -> int:
@@ -143,26 +207,38 @@ class MarkerDetector:
 
     def detect(self, image: np.ndarray) -> Detection:
         """Centroids (u, v) of each feature's marker in an (H, W, 3) RGB or (H, W, 4) RGBA uint8 image
-        (row 0 on top; any strides)."""
-        if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
-            raise ValueError("MarkerDetector.detect: expected an (H, W, 3) uint8 RGB or (H, W, 4) uint8 RGBA image")
+        (row 0 on top; any strides), from a search of the whole image."""
+        _check_image(image)
         stride = self.stride_for(image.shape[1])
-        pending = self._coarse_boxes(image, stride)
+        blobs, _ = self._blobs_growing(image, self._coarse_boxes(image, stride), stride)
+        return self._assign(blobs, image.shape[1], image.shape[0])
+
+    def detect_in_windows(self, image: np.ndarray, windows: list[tuple[int, list[int]]], step: int) -> Detection | None:
+        """The detection from the given (label, window) pairs only, or None when a window holds no blob
+        of its label (then only a full search can tell what became of that feature). Windows whose blob
+        reaches a side grow by ``step`` there. Labels without a window are reported 'not_seen'."""
+        _check_image(image)
+        blobs, pending = self._blobs_growing(image, windows, step)
+        if pending or len({blob.label for blob in blobs}) < len(windows):
+            return None
+        return self._assign(blobs, image.shape[1], image.shape[0])
+
+    def _blobs_growing(self, image: np.ndarray, boxes: list[tuple[int, list[int]]], step: int):
+        """The blobs in ``boxes``, growing by ``step`` those a blob reaches the side of (up to 8 times),
+        and the boxes still growing after that."""
+        pending = boxes
         blobs: list[_Blob] = []
         for _ in range(8):
             if not pending:
                 break
-            found, pending = self._blobs_in_boxes(image, pending, stride)
+            found, pending = self._blobs_in_boxes(image, pending, step)
             blobs.extend(found)
-        return self._assign(blobs, image.shape[1], image.shape[0])
+        return blobs, pending
 
     # -- classification -----------------------------------------------------------
-    def _labels(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per pixel: feature label (``_NONE`` if none) and chroma (uint8, max - min channel)."""
-        hue, saturation, value = cv2.split(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL))
-        chroma = cv2.multiply(saturation, value, scale=1.0 / 255.0)  # S V / 255 = max - min
-        faint = cv2.threshold(chroma, self.settings.min_chroma - 1, 255, cv2.THRESH_BINARY_INV)[1]  # 255: too faint
-        return cv2.bitwise_or(cv2.LUT(hue, self.lookup), faint), chroma
+    def labels(self, pixels: np.ndarray) -> np.ndarray:
+        """Per pixel of a (..., 3) RGB or (..., 4) RGBA uint8 array: its feature label (``_NONE`` if none)."""
+        return self._label_of[rgb_words(pixels)]
 
     # -- coarse pass: where to look -----------------------------------------------
     def _coarse_boxes(self, image: np.ndarray, stride: int) -> list[tuple[int, list[int]]]:
@@ -185,38 +261,28 @@ class MarkerDetector:
         points[:, 0] //= 3  # (x, y) of the coarse samples with chroma
         if stored is not small:
             points[:, 1] = rows - 1 - points[:, 1]
-        found = self._labels(small[points[:, 1], points[:, 0]][:, None, :])[0][:, 0]
+        found = self.labels(small[points[:, 1], points[:, 0]])
         return _label_boxes(found, points, stride, width, height)
 
     # -- fine pass: centroids -----------------------------------------------------
     def _blobs_in_boxes(self, image: np.ndarray, boxes: list[tuple[int, list[int]]], stride: int):
-        """Blobs in all boxes at once: the boxes side by side in one atlas image, one pass over it.
+        """Blobs in all boxes at once (one compiled pass, :mod:`vsim.vision._kernels`).
 
         Returns the blobs of the boxes that no blob reaches the side of, and those
         boxes grown by ``stride`` (to look at again) where one does. Centroids are
-        weighted by chroma (coverage); where every member pixel has full chroma
-        (no anti-aliasing) that is the plain centroid connected components give.
+        weighted by chroma (coverage); where every blob pixel has full chroma
+        (no anti-aliasing) that is the plain centroid.
         """
-        atlas, starts, label_row = _atlas(image, boxes)
-        labels, chroma = self._labels(atlas)
-        member = (labels == label_row).view(np.uint8)
-        count, components, stats, centroids = cv2.connectedComponentsWithStats(member, connectivity=8)
-        weighted = count > 1 and cv2.minMaxLoc(chroma, mask=member)[0] < 255
-        marked = cv2.compare(labels, _NONE, cv2.CMP_NE)
-        touching = None
-        if count > 1 and cv2.countNonZero(marked) > cv2.countNonZero(member):  # other markers' pixels here
-            foreign = cv2.bitwise_and(marked, cv2.compare(member, 0, cv2.CMP_EQ))
-            touching = cv2.bitwise_and(cv2.dilate(foreign, _NEIGHBOURS), member)
+        stats, contacts, least_chroma = compiled().scan(image, boxes, self._label_of, self._chroma_of, _NONE)
+        weighted = least_chroma < 255
         height, width = image.shape[:2]
         grown: dict[int, list[int]] = {}
         blobs: dict[int, list[_Blob]] = {}
-        for component, ((bx, by, bw, bh, pixels), centroid) in enumerate(zip(stats.tolist(), centroids.tolist())):
-            if component == 0:
-                continue
-            index = bisect_right(starts, bx) - 1
+        kept: dict[int, _Blob] = {}  # stats row -> blob
+        for row, (index, x0, y0, x1, y1, pixels, sum_x, sum_y, weight, weight_x, weight_y) in enumerate(stats.tolist()):
+            index = int(index)
             label, box = boxes[index]
-            x0, y0 = box[0] - starts[index], box[1]  # image = atlas + (x0, y0) inside this box
-            blob_box = (bx + x0, by + y0, bx + bw + x0, by + bh + y0)
+            blob_box = (int(x0), int(y0), int(x1), int(y1))
             wider = _grow(box, blob_box, width, height, stride)
             if wider != box:
                 grown[index] = _union(grown.get(index, box), wider)
@@ -224,13 +290,13 @@ class MarkerDetector:
             if pixels < self.settings.fragment_area:
                 continue
             if weighted:
-                u, v, mass = _weighted_centroid(components, chroma, component, (bx, by, bw, bh))
+                centroid, mass = (weight_x / weight, weight_y / weight), weight / 255.0
             else:
-                (u, v), mass = centroid, 255.0 * pixels
-            blob = _Blob(label, (u + x0, v + y0), mass / 255.0, blob_box)
-            if touching is not None and touching[by : by + bh, bx : bx + bw].any():
-                _contacts(blob, components, labels, touching, component, (bx, by, bw, bh), (x0, y0))
+                centroid, mass = (sum_x / pixels, sum_y / pixels), pixels
+            blob = kept[row] = _Blob(label, centroid, mass, blob_box)
             blobs.setdefault(index, []).append(blob)
+        if len(contacts):
+            _record_contacts(kept, contacts)
         found = [blob for index, group in blobs.items() if index not in grown for blob in group]
         again = [(boxes[index][0], box) for index, box in grown.items()]
         return found, again
@@ -238,26 +304,27 @@ class MarkerDetector:
     # -- which blob is which feature ----------------------------------------------
     def _assign(self, blobs: list[_Blob], width: int, height: int) -> Detection:
         n = self.num_features
-        pixels = np.full((n, 2), np.nan)
-        area = np.zeros(n)
+        nan = math.nan
+        pixels, area, boxes = [(nan, nan)] * n, [0.0] * n, [(-1, -1, -1, -1)] * n
         status = ["not_seen"] * n
         by_label: dict[int, list[_Blob]] = {}
         for blob in blobs:
             by_label.setdefault(blob.label, []).append(blob)
-        for k in range(n):
-            found = by_label.get(k, [])
-            if not self.distinguishable[k]:
-                status[k] = "indistinguishable"
-            elif len(found) > 1:
+        for k, found in by_label.items():
+            boxes[k] = found[0].box if len(found) == 1 else _union_of([blob.box for blob in found])
+            if len(found) > 1:
                 status[k] = "ambiguous"
-            elif found:
+            else:
                 blob = found[0]
                 area[k] = blob.area
                 status[k] = self._blob_status(blob, by_label, width, height)
                 if status[k] == "found":
                     pixels[k] = blob.centroid
+        for k in self._indistinguishable:
+            status[k] = "indistinguishable"
+            pixels[k] = (nan, nan)
         visible = np.array([s == "found" for s in status], dtype=bool)
-        return Detection(pixels, visible, area, tuple(status))
+        return Detection(np.array(pixels, dtype=float), visible, np.array(area), tuple(status), np.array(boxes, dtype=int))
 
     def _blob_status(self, blob: _Blob, by_label: dict[int, list[_Blob]], width: int, height: int) -> str:
         margin = self.settings.border_px
@@ -266,39 +333,100 @@ class MarkerDetector:
             return "border"
         if blob.area < self.settings.min_area:
             return "too_small"
-        for label, edge in blob.contacts.items():
-            if label in by_label and self._behind(blob, edge, by_label[label]):
+        for label, bulge in blob.contacts.items():
+            if label in by_label and self._behind(blob, bulge, by_label[label]):
                 return "occluded"
         return "found"
 
-    def _behind(self, blob: _Blob, edge: np.ndarray, others: list[_Blob]) -> bool:
-        """Whether ``blob`` is the one behind where it touches ``others`` along ``edge``.
+    def _behind(self, blob: _Blob, bulge: float, others: list[_Blob]) -> bool:
+        """Whether ``blob`` is the one behind where it touches ``others``, their common edge bowing
+        ``bulge`` px into it.
 
         The common edge is the front marker's outline and bows into the one behind. On
         small blobs the bow is below a pixel step (a 4 px marker's edge bows 0.2 px the
         wrong way as often as not): then the smaller blob is behind, as the one in front
         of an equal marker is whole and no farther away.
         """
-        bulge = bow(edge, blob.centroid)
         if abs(bulge) > self.settings.bow_px:
             return bulge > 0.0
         return blob.area < max(other.area for other in others)
 
 
-def _atlas(image: np.ndarray, boxes: list[tuple[int, list[int]]]):
-    """The boxes' RGB pixels side by side with one black column between them, the atlas column
-    where each box starts, and the label each atlas column looks for (``_GAP`` between boxes)."""
-    widths = [box[2] - box[0] for _, box in boxes]
-    atlas = np.zeros((max(box[3] - box[1] for _, box in boxes), sum(widths) + len(boxes), 3), dtype=np.uint8)
-    starts = []
-    x = 0
-    for (_, (x0, y0, x1, y1)), w in zip(boxes, widths):
-        atlas[: y1 - y0, x : x + w] = image[y0:y1, x0:x1, :3]
-        starts.append(x)
-        x += w + 1
-    runs = [value for label, _ in boxes for value in (label, _GAP)]
-    label_row = np.repeat(np.array(runs, dtype=np.uint8), [n for w in widths for n in (w, 1)])[None, :]
-    return atlas, starts, label_row
+class MarkerTracker:
+    """Detection frame to frame: each marker looked for near where it was (see the module docstring).
+
+    Gives the detections a full search would give, at a fraction of its cost
+    while every feature stays in view. ``searches`` and ``frames`` count the full
+    searches and all detections, for benchmarks. Call :meth:`reset` between
+    unrelated images sequences (it only saves time: a wrong guess costs a search).
+    """
+
+    def __init__(self, detector: MarkerDetector):
+        self.detector = detector
+        self.searches = 0
+        self.frames = 0
+        self._wanted = np.flatnonzero(detector.distinguishable).tolist()
+        self._last: Detection | None = None
+        self._before: Detection | None = None
+
+    def reset(self) -> None:
+        self._last = self._before = None
+
+    def detect(self, image: np.ndarray) -> Detection:
+        windows = self._windows(image.shape[1], image.shape[0])
+        detection = None
+        if windows is not None:
+            detection = self.detector.detect_in_windows(image, windows[0], windows[1])
+        if detection is None:
+            detection = self.detector.detect(image)
+            self.searches += 1
+        self.frames += 1
+        self._before, self._last = self._last, detection
+        return detection
+
+    def _windows(self, width: int, height: int) -> tuple[list[tuple[int, list[int]]], int] | None:
+        """(label, window) per feature, from the previous blobs moved by their last displacement, and the
+        step to grow windows by; None when some distinguishable feature had no blob to follow.
+        (Plain Python: a few boxes cost less so than as numpy arrays.)"""
+        if self._last is None or self._last.boxes is None:
+            return None
+        boxes = self._last.boxes.tolist()
+        before = self._before.boxes.tolist() if self._before is not None and self._before.boxes is not None else None
+        windows, step = [], 2
+        for k in self._wanted:
+            x0, y0, x1, y1 = boxes[k]
+            if x0 < 0:
+                return None
+            dx = dy = 0
+            if before is not None and before[k][0] >= 0:
+                bx0, by0, bx1, by1 = before[k]
+                dx, dy = (x0 + x1 - bx0 - bx1) // 2, (y0 + y1 - by0 - by1) // 2
+            margin = 2 + max(x1 - x0, y1 - y0) // 8 + max(abs(dx), abs(dy)) // 2
+            window = [max(0, x0 + dx - margin), max(0, y0 + dy - margin), min(width, x1 + dx + margin), min(height, y1 + dy + margin)]
+            if window[2] <= window[0] or window[3] <= window[1]:
+                return None
+            windows.append((k, window))
+            step = max(step, margin)
+        return windows, step
+
+
+@lru_cache(maxsize=1)
+def compiled():
+    """:mod:`vsim.vision._kernels`, the vision layer's compiled loops, imported on first use (it loads
+    numba, ~0.5 s, which ``import vsim`` and the analytic sensor do without)."""
+    from vsim.vision import _kernels
+
+    return _kernels
+
+
+def _check_image(image: np.ndarray) -> None:
+    if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
+        raise ValueError("MarkerDetector.detect: expected an (H, W, 3) uint8 RGB or (H, W, 4) uint8 RGBA image")
+
+
+def _union_of(boxes) -> tuple[int, int, int, int]:
+    x0, y0, x1, y1 = zip(*boxes)
+    return min(x0), min(y0), max(x1), max(y1)
 
 
 def sample(image: np.ndarray, stride: int) -> np.ndarray:
@@ -344,30 +472,16 @@ def _label_boxes(found: np.ndarray, points: np.ndarray, stride: int, width: int,
     return boxes
 
 
-def _weighted_centroid(components: np.ndarray, chroma: np.ndarray, component: int, box) -> tuple[float, float, float]:
-    """Chroma-weighted centroid (atlas coordinates) and chroma mass of one component."""
-    bx, by, bw, bh = box
-    weights = np.where(components[by : by + bh, bx : bx + bw] == component, chroma[by : by + bh, bx : bx + bw], 0)
-    moments = cv2.moments(weights.astype(np.float32))
-    return bx + moments["m10"] / moments["m00"], by + moments["m01"] / moments["m00"], moments["m00"]
-
-
-def _contacts(blob: _Blob, components, labels, touching, component: int, box, offset: tuple[int, int]) -> None:
-    """Record, per other marker the blob touches, the blob's pixels along their common edge (image px).
-
-    ``touching`` marks the member pixels next to another marker's: where the blob touches
-    one other marker only (the usual case), those are its common edge.
-    """
-    bx, by, bw, bh = box
-    y0, x0 = max(0, by - 1), max(0, bx - 1)
-    window = (slice(y0, by + bh + 1), slice(x0, bx + bw + 1))
-    mask = (components[window] == component).view(np.uint8)
-    around = labels[window]
-    others = [o for o in np.unique(around[cv2.dilate(mask, _NEIGHBOURS) > mask]).tolist() if o not in (_NONE, blob.label)]
-    for other in others:
-        near = touching[window] if len(others) == 1 else cv2.dilate((around == other).view(np.uint8), _NEIGHBOURS)
-        contact = cv2.findNonZero(mask & near)
-        blob.contacts[int(other)] = contact.reshape(-1, 2) + (x0 + offset[0], y0 + offset[1])
+def _record_contacts(blobs: dict[int, _Blob], contacts: np.ndarray) -> None:
+    """Record in each blob, per other marker it touches, the bow of their common edge: its pixels
+    next to that marker's (``contacts`` rows: blob row, x, y, other label, in raster order)."""
+    edges: dict[tuple[int, int], list[list[int]]] = {}
+    for row, x, y, other in contacts.tolist():
+        if row in blobs:  # not a fragment, nor a blob in a box that grows
+            edges.setdefault((row, other), []).append([x, y])
+    for (row, other), edge in edges.items():
+        blob = blobs[row]
+        blob.contacts[other] = _bow(edge, blob.centroid)
 
 
 def bow(edge: np.ndarray, centre: tuple[float, float]) -> float:
@@ -377,19 +491,44 @@ def bow(edge: np.ndarray, centre: tuple[float, float]) -> float:
     front marker's convex outline: it bows out of the front blob and into the
     one behind. Positive: the blob at ``centre`` is the one behind. The chord joins
     the edge's two farthest-apart points (the first such pair, row-major).
+
+    Edges are a few to a few dozen pixels: plain Python beats numpy on them. The
+    pair is looked for among the convex hull's vertices only (kept in their order):
+    a point inside the hull or on a hull side is never one end of the farthest pair,
+    so it is the same pair.
     """
-    count = len(edge)
+    return _bow(np.asarray(edge).tolist(), centre)
+
+
+def _bow(points: list[list[int]], centre: tuple[float, float]) -> float:
+    """:func:`bow` of edge points given as [x, y] lists."""
+    count = len(points)
     if count < 3:
         return 0.0
-    x, y = edge[:, 0], edge[:, 1]
-    dx, dy = x[:, None] - x, y[:, None] - y
-    first, last = divmod(int(np.argmax(dx * dx + dy * dy)), count)
-    (fx, fy), (lx, ly) = edge[first].tolist(), edge[last].tolist()
+    if count <= 8:
+        corners = points
+    else:
+        hull = cv2.convexHull(np.array(points, dtype=np.float32), returnPoints=False)
+        corners = [points[i] for i in sorted(hull.ravel().tolist())]
+    (fx, fy), (lx, ly) = _farthest_pair(corners)
     length = math.hypot(lx - fx, ly - fy)
     nx, ny = (fy - ly) / length, (lx - fx) / length  # unit normal of the chord
     if (centre[0] - fx) * nx + (centre[1] - fy) * ny < 0:
         nx, ny = -nx, -ny
-    return float(((x - fx) * nx + (y - fy) * ny).sum()) / count
+    sum_x, sum_y = sum(x for x, _ in points), sum(y for _, y in points)
+    return ((sum_x - count * fx) * nx + (sum_y - count * fy) * ny) / count
+
+
+def _farthest_pair(points: list[list[int]]) -> tuple[list[int], list[int]]:
+    """The first pair (row-major over (i, j)) of points farthest apart. It has i < j (its mirror
+    (j, i) comes later), so only those pairs are looked at."""
+    best, pair = -1, (points[0], points[0])
+    for i, (px, py) in enumerate(points):
+        for q in points[i + 1 :]:
+            distance = (px - q[0]) ** 2 + (py - q[1]) ** 2
+            if distance > best:
+                best, pair = distance, (points[i], q)
+    return pair
 
 
 def _grow(box: list[int], blob: tuple[int, int, int, int], width: int, height: int, stride: int) -> list[int]:

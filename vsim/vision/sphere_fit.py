@@ -35,7 +35,7 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.math.sphere_map import mark_arrow_frame
 from vsim.measurement import SphereFeatures
-from vsim.vision.detect import sample
+from vsim.vision.detect import compiled, sample
 
 
 @dataclass(frozen=True)
@@ -74,27 +74,25 @@ def silhouette_box(image: np.ndarray, threshold: int, stride: int) -> tuple[int,
     )
 
 
-def grey(image: np.ndarray) -> np.ndarray:
-    """The grey level of an RGB or RGBA image (any strides), (H, W) uint8."""
-    code = cv2.COLOR_RGBA2GRAY if image.shape[2] == 4 else cv2.COLOR_RGB2GRAY
-    return cv2.cvtColor(np.ascontiguousarray(image), code)
-
-
 def silhouette_in_box(
     image: np.ndarray, box: tuple[int, int, int, int], threshold: int, stride: int
-) -> tuple[np.ndarray, tuple[int, int, int, int]] | None:
-    """The bright mask (uint8 0/255) inside ``box``, the box grown by ``stride`` while the mask
-    reaches one of its sides. None when the mask reaches the image border (the silhouette is cut)."""
+) -> tuple[int, tuple[int, int, int, int], np.ndarray] | None:
+    """The bright silhouette seen from ``box``, the box grown by ``stride`` while the silhouette
+    reaches one of its sides: (bright pixel count, their bounding box, sub-pixel edge points (M, 2),
+    empty when there is no edge along rows or none along columns). None when it reaches the image
+    border (the silhouette is cut). One compiled pass a box (:func:`vsim.vision._kernels.silhouette_scan`)."""
     height, width = image.shape[:2]
     x0, y0, x1, y1 = box
+    kernels = compiled()
+    words = kernels.packed_words(image)
     for _ in range(16):
-        inside = cv2.compare(grey(image[y0:y1, x0:x1]), threshold, cv2.CMP_GT)
-        reaches = (inside[:, 0].any(), inside[0].any(), inside[:, -1].any(), inside[-1].any())
+        count, (bx0, by0, bx1, by1), points = kernels.silhouette_scan(words, x0, y0, x1, y1, threshold)
+        reaches = (count > 0 and bx0 == x0, count > 0 and by0 == y0, count > 0 and bx1 == x1, count > 0 and by1 == y1)
         at_border = (x0 == 0, y0 == 0, x1 == width, y1 == height)
         if any(r and b for r, b in zip(reaches, at_border)):
             return None
         if not any(reaches):
-            return inside, (x0, y0, x1, y1)
+            return count, (bx0, by0, bx1, by1), points
         x0 = max(0, x0 - stride) if reaches[0] else x0
         y0 = max(0, y0 - stride) if reaches[1] else y0
         x1 = min(width, x1 + stride) if reaches[2] else x1
@@ -115,24 +113,18 @@ def outline_pixels(image: np.ndarray, settings: OutlineSettings = OutlineSetting
     if box is None:
         return None
     found = silhouette_in_box(image, box, settings.threshold, stride)
-    if found is None:
-        return None
-    inside, (x0, y0, _, _) = found
-    along_rows = cv2.findNonZero(cv2.bitwise_xor(inside[:, 1:], inside[:, :-1]))
-    along_columns = cv2.findNonZero(cv2.bitwise_xor(inside[1:, :], inside[:-1, :]))
-    if along_rows is None or along_columns is None:
-        return None
-    points = np.vstack([along_rows.reshape(-1, 2) + (x0 + 0.5, y0), along_columns.reshape(-1, 2) + (x0, y0 + 0.5)])
-    return points.astype(float)
+    return None if found is None or not len(found[2]) else found[2]
 
 
 def fit_circle(rays: np.ndarray) -> tuple[np.ndarray, float]:
-    """Total least squares plane s . r = c to unit rays (M, 3): (s, c) with |s| = 1, s . mean > 0."""
-    total = rays.sum(axis=0)
-    mean = total / len(rays)
-    scatter = rays.T @ rays - np.outer(total, mean)  # sum of (r - mean)(r - mean)^T
-    normal = np.linalg.eigh(scatter)[1][:, 0]
-    offset = float(normal @ mean)
+    """Total least squares plane s . r = c to unit rays (M, 3): (s, c) with |s| = 1, s . mean > 0.
+
+    s is the eigenvector of the rays' scatter about their mean with the smallest
+    eigenvalue (OpenCV's calcCovarMatrix and eigen: a few microseconds, where
+    numpy's reductions and eigh on an (M, 3) array cost tens)."""
+    scatter, mean = cv2.calcCovarMatrix(rays, None, cv2.COVAR_NORMAL | cv2.COVAR_ROWS)
+    normal = cv2.eigen(scatter)[2][2]  # eigenvalues in descending order
+    offset = float(normal @ mean[0])
     return (normal, offset) if offset >= 0.0 else (-normal, -offset)
 
 
@@ -168,12 +160,18 @@ def fit_image_circle(rays: np.ndarray, outlier: float, min_points: int = 3) -> C
 
 def measure_circle(image: np.ndarray, camera: Camera, settings: OutlineSettings = OutlineSettings()) -> CircleFit | None:
     """lambda and s of the sphere in the image (None when its outline is not fully seen)."""
-    points = outline_pixels(image, settings)
-    if points is None or len(points) < settings.min_points:
+    return circle_from_outline(outline_pixels(image, settings), camera, settings)
+
+
+def _ray(camera: Camera, pixel) -> tuple[float, float, float] | None:
+    """The unit ray through one pixel (what Camera.pixel_to_ray gives, in plain floats), None if not finite."""
+    u, v = float(pixel[0]), float(pixel[1])
+    if not (math.isfinite(u) and math.isfinite(v)):
         return None
-    rays = camera.pixel_to_ray(points)
-    outlier = settings.outlier_px / max(camera.fx, camera.fy)
-    return fit_image_circle(rays, outlier, settings.min_points)
+    y = (v - camera.cy) / camera.fy
+    x = (u - camera.cx - camera.skew * y) / camera.fx
+    norm = math.sqrt(x * x + y * y + 1.0)
+    return x / norm, y / norm, 1.0 / norm
 
 
 def sphere_features(
@@ -183,28 +181,79 @@ def sphere_features(
 
     None when a pixel is missing or the two rays coincide (no arrow direction).
     """
-    if not (np.all(np.isfinite(mark_pixel)) and np.all(np.isfinite(arrow_pixel))):
+    mark_ray, arrow_ray = _ray(camera, mark_pixel), _ray(camera, arrow_pixel)
+    if mark_ray is None or arrow_ray is None:
         return None
-    mark_ray, arrow_ray = camera.pixel_to_ray(np.array([mark_pixel, arrow_pixel], dtype=float))
-    along = float(mark_ray @ arrow_ray)
+    along = sum(m * a for m, a in zip(mark_ray, arrow_ray))
     if 1.0 - along * along < 1e-12:  # |mark x arrow|^2 of unit rays: (nearly) the same ray
         return None
     Q = mark_arrow_frame(mark_ray, arrow_ray)
     return SphereFeatures(Q=Q, radius=float(radius), centre=np.asarray(centre, dtype=float))
 
 
-@dataclass
-class SphereMeter:
-    """Measures y of a marked sphere in images, with the controller's camera estimate."""
+def circle_from_outline(points: np.ndarray | None, camera: Camera, settings: OutlineSettings) -> CircleFit | None:
+    """lambda and s from the outline's edge points (None when there are too few)."""
+    if points is None or len(points) < settings.min_points:
+        return None
+    rays = compiled().unit_rays(points, camera.fx, camera.fy, camera.cx, camera.cy, camera.skew)
+    outlier = settings.outlier_px / max(camera.fx, camera.fy)
+    return fit_image_circle(rays, outlier, settings.min_points)
 
-    camera: Camera
-    settings: OutlineSettings = OutlineSettings()
+
+class SphereMeter:
+    """Measures y of a marked sphere in images, with the controller's camera estimate.
+
+    Frame to frame, the silhouette is looked for in a window around where it was
+    (moved by its last displacement, widened by a quarter of its size), grown
+    while the silhouette reaches a side: the same mask as a search of the whole
+    image, without the coarse pass. An empty window, or no silhouette in the
+    previous image, means a full search. :meth:`reset` forgets the last one.
+    """
+
+    def __init__(self, camera: Camera, settings: OutlineSettings = OutlineSettings()):
+        self.camera = camera
+        self.settings = settings
+        self._boxes: list[tuple[int, int, int, int]] = []  # the last two silhouette boxes, newest last
+
+    def reset(self) -> None:
+        self._boxes = []
 
     def measure(self, image: np.ndarray, mark_pixel: np.ndarray, arrow_pixel: np.ndarray) -> SphereFeatures | None:
         """y from the image's sphere outline and the detected mark and arrow pixels (None if any is missing)."""
         if not (np.all(np.isfinite(mark_pixel)) and np.all(np.isfinite(arrow_pixel))):
+            self.reset()
             return None
-        circle = measure_circle(image, self.camera, self.settings)
+        circle = circle_from_outline(self._outline(image), self.camera, self.settings)
         if circle is None:
             return None
         return sphere_features(mark_pixel, arrow_pixel, circle.radius, circle.centre, self.camera)
+
+    def _outline(self, image: np.ndarray) -> np.ndarray | None:
+        threshold = self.settings.threshold
+        stride = self.settings.stride or max(1, image.shape[1] // 160)
+        found = None
+        window = self._window(image.shape[1], image.shape[0])
+        if window is not None:
+            found = silhouette_in_box(image, window[0], threshold, window[1])
+            if found is not None and found[0] == 0:
+                found = None  # an empty window: the sphere is elsewhere, or gone
+        if found is None:
+            box = silhouette_box(image, threshold, stride)
+            found = None if box is None else silhouette_in_box(image, box, threshold, stride)
+        self._boxes = [] if found is None or found[0] == 0 else [*self._boxes[-1:], found[1]]
+        return None if found is None or not len(found[2]) else found[2]
+
+    def _window(self, width: int, height: int) -> tuple[tuple[int, int, int, int], int] | None:
+        """The window to look for the silhouette in and the step to grow it by, or None (search)."""
+        if not self._boxes:
+            return None
+        x0, y0, x1, y1 = self._boxes[-1]
+        dx = dy = 0
+        if len(self._boxes) == 2:
+            px0, py0, px1, py1 = self._boxes[0]
+            dx, dy = (x0 + x1 - px0 - px1) // 2, (y0 + y1 - py0 - py1) // 2
+        margin = 2 + max(x1 - x0, y1 - y0) // 8 + max(abs(dx), abs(dy)) // 2
+        window = (max(0, x0 + dx - margin), max(0, y0 + dy - margin), min(width, x1 + dx + margin), min(height, y1 + dy + margin))
+        if window[2] <= window[0] or window[3] <= window[1]:
+            return None
+        return window, margin
