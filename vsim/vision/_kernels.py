@@ -252,3 +252,61 @@ def unit_rays(points, fx, fy, cx, cy, skew):  # pragma: no cover (compiled)
         rays[i, 1] = y / norm
         rays[i, 2] = 1.0 / norm
     return rays
+
+
+@numba.njit(cache=True, nogil=True)
+def contact_bows(contacts, centres):  # pragma: no cover (compiled)
+    """The bow (px) of each common edge listed in ``contacts`` (rows: blob row, x, y, other label),
+    towards its blob's centre (``centres`` (B, 2), NaN for blobs to skip): (G, 3) rows of blob row,
+    other label, bow, one per (blob, other) in order of first appearance.
+
+    As :func:`vsim.vision.detect.bow`: the chord joins the first farthest-apart pair of edge
+    points (row-major over (i, j), so i < j), and the bow is the mean height of the edge
+    points over it, positive towards the centre; 0 for edges of fewer than 3 points.
+    """
+    count = contacts.shape[0]
+    done = np.zeros(count, dtype=np.bool_)
+    result = np.empty((count, 3))
+    groups = 0
+    members = np.empty(count, dtype=np.int64)
+    for start in range(count):
+        row, other = contacts[start, 0], contacts[start, 3]
+        if done[start] or np.isnan(centres[row, 0]):
+            continue
+        size = 0
+        for i in range(start, count):
+            if not done[i] and contacts[i, 0] == row and contacts[i, 3] == other:
+                done[i] = True
+                members[size] = i
+                size += 1
+        result[groups, 0] = row
+        result[groups, 1] = other
+        result[groups, 2] = _edge_bow(contacts, members[:size], centres[row, 0], centres[row, 1])
+        groups += 1
+    return result[:groups]
+
+
+@numba.njit(cache=True, nogil=True)
+def _edge_bow(contacts, members, centre_x, centre_y):  # pragma: no cover (compiled)
+    size = members.shape[0]
+    if size < 3:
+        return 0.0
+    best, first, last = -1, 0, 0
+    for a in range(size):
+        ax, ay = contacts[members[a], 1], contacts[members[a], 2]
+        for b in range(a + 1, size):
+            dx, dy = ax - contacts[members[b], 1], ay - contacts[members[b], 2]
+            distance = dx * dx + dy * dy
+            if distance > best:
+                best, first, last = distance, a, b
+    fx, fy = float(contacts[members[first], 1]), float(contacts[members[first], 2])
+    lx, ly = float(contacts[members[last], 1]), float(contacts[members[last], 2])
+    length = np.hypot(lx - fx, ly - fy)
+    nx, ny = (fy - ly) / length, (lx - fx) / length
+    if (centre_x - fx) * nx + (centre_y - fy) * ny < 0:
+        nx, ny = -nx, -ny
+    sum_x = sum_y = 0.0
+    for a in range(size):
+        sum_x += contacts[members[a], 1]
+        sum_y += contacts[members[a], 2]
+    return ((sum_x - size * fx) * nx + (sum_y - size * fy) * ny) / size

@@ -296,7 +296,7 @@ class MarkerDetector:
             blob = kept[row] = _Blob(label, centroid, mass, blob_box)
             blobs.setdefault(index, []).append(blob)
         if len(contacts):
-            _record_contacts(kept, contacts)
+            _record_contacts(kept, contacts, len(stats))
         found = [blob for index, group in blobs.items() if index not in grown for blob in group]
         again = [(boxes[index][0], box) for index, box in grown.items()]
         return found, again
@@ -472,63 +472,32 @@ def _label_boxes(found: np.ndarray, points: np.ndarray, stride: int, width: int,
     return boxes
 
 
-def _record_contacts(blobs: dict[int, _Blob], contacts: np.ndarray) -> None:
+def _record_contacts(blobs: dict[int, _Blob], contacts: np.ndarray, rows: int) -> None:
     """Record in each blob, per other marker it touches, the bow of their common edge: its pixels
-    next to that marker's (``contacts`` rows: blob row, x, y, other label, in raster order)."""
-    edges: dict[tuple[int, int], list[list[int]]] = {}
-    for row, x, y, other in contacts.tolist():
-        if row in blobs:  # not a fragment, nor a blob in a box that grows
-            edges.setdefault((row, other), []).append([x, y])
-    for (row, other), edge in edges.items():
-        blob = blobs[row]
-        blob.contacts[other] = _bow(edge, blob.centroid)
+    next to that marker's (``contacts`` rows: blob row, x, y, other label, in raster order; ``rows``
+    blob rows in all, of which ``blobs`` are kept)."""
+    centres = np.full((rows, 2), np.nan)
+    for row, blob in blobs.items():
+        centres[row] = blob.centroid
+    for row, other, bulge in compiled().contact_bows(contacts, centres).tolist():
+        blobs[int(row)].contacts[int(other)] = bulge
 
 
 def bow(edge: np.ndarray, centre: tuple[float, float]) -> float:
-    """How far (px, mean) the edge points bow from their chord towards the blob's ``centre``.
+    """How far (px, mean) the edge points (n, 2) bow from their chord towards the blob's ``centre``.
 
     Where a marker in front hides part of one behind, their common edge is the
     front marker's convex outline: it bows out of the front blob and into the
     one behind. Positive: the blob at ``centre`` is the one behind. The chord joins
-    the edge's two farthest-apart points (the first such pair, row-major).
-
-    Edges are a few to a few dozen pixels: plain Python beats numpy on them. The
-    pair is looked for among the convex hull's vertices only (kept in their order):
-    a point inside the hull or on a hull side is never one end of the farthest pair,
-    so it is the same pair.
+    the edge's two farthest-apart points (the first such pair, row-major). The
+    detector measures all edges of a frame at once (``_kernels.contact_bows``);
+    this is the same for one edge.
     """
-    return _bow(np.asarray(edge).tolist(), centre)
-
-
-def _bow(points: list[list[int]], centre: tuple[float, float]) -> float:
-    """:func:`bow` of edge points given as [x, y] lists."""
-    count = len(points)
-    if count < 3:
-        return 0.0
-    if count <= 8:
-        corners = points
-    else:
-        hull = cv2.convexHull(np.array(points, dtype=np.float32), returnPoints=False)
-        corners = [points[i] for i in sorted(hull.ravel().tolist())]
-    (fx, fy), (lx, ly) = _farthest_pair(corners)
-    length = math.hypot(lx - fx, ly - fy)
-    nx, ny = (fy - ly) / length, (lx - fx) / length  # unit normal of the chord
-    if (centre[0] - fx) * nx + (centre[1] - fy) * ny < 0:
-        nx, ny = -nx, -ny
-    sum_x, sum_y = sum(x for x, _ in points), sum(y for _, y in points)
-    return ((sum_x - count * fx) * nx + (sum_y - count * fy) * ny) / count
-
-
-def _farthest_pair(points: list[list[int]]) -> tuple[list[int], list[int]]:
-    """The first pair (row-major over (i, j)) of points farthest apart. It has i < j (its mirror
-    (j, i) comes later), so only those pairs are looked at."""
-    best, pair = -1, (points[0], points[0])
-    for i, (px, py) in enumerate(points):
-        for q in points[i + 1 :]:
-            distance = (px - q[0]) ** 2 + (py - q[1]) ** 2
-            if distance > best:
-                best, pair = distance, (points[i], q)
-    return pair
+    points = np.asarray(edge, dtype=np.int64).reshape(-1, 2)
+    contacts = np.zeros((len(points), 4), dtype=np.int64)
+    contacts[:, 1:3] = points
+    result = compiled().contact_bows(contacts, np.array([centre], dtype=float))
+    return float(result[0, 2]) if len(result) else 0.0
 
 
 def _grow(box: list[int], blob: tuple[int, int, int, int], width: int, height: int, stride: int) -> list[int]:
