@@ -322,7 +322,6 @@ class MarkerDetector:
                     pixels[k] = blob.centroid
         for k in self._indistinguishable:
             status[k] = "indistinguishable"
-            pixels[k] = (nan, nan)
         visible = np.array([s == "found" for s in status], dtype=bool)
         return Detection(np.array(pixels, dtype=float), visible, np.array(area), tuple(status), np.array(boxes, dtype=int))
 
@@ -358,7 +357,7 @@ class MarkerTracker:
     Gives the detections a full search would give, at a fraction of its cost
     while every feature stays in view. ``searches`` and ``frames`` count the full
     searches and all detections, for benchmarks. Call :meth:`reset` between
-    unrelated images sequences (it only saves time: a wrong guess costs a search).
+    unrelated image sequences (it only saves time: a wrong guess costs a search).
     """
 
     def __init__(self, detector: MarkerDetector):

@@ -204,7 +204,7 @@ class SphereMeter:
     """Measures y of a marked sphere in images, with the controller's camera estimate.
 
     Frame to frame, the silhouette is looked for in a window around where it was
-    (moved by its last displacement, widened by a quarter of its size), grown
+    (moved by its last displacement, widened by an eighth of its size), grown
     while the silhouette reaches a side: the same mask as a search of the whole
     image, without the coarse pass. An empty window, or no silhouette in the
     previous image, means a full search. :meth:`reset` forgets the last one.
