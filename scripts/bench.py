@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -84,6 +85,24 @@ def peer_rate(python: Path, repeats: int) -> dict:
     return json.loads(out.stdout)
 
 
+def physics_floor_us(repeats: int = 2000) -> float:
+    """Microseconds of the MuJoCo steps alone of one control step of the MVTB case (mj_step with
+    nstep = control_period_steps on its scene, best of 5 rounds): no loop can go faster."""
+    scenario = load_scenario(MVTB_SCENARIO, [])
+    sim = Simulation(scenario)
+    try:
+        model, data, steps = sim.scene.model, sim.scene.data, scenario.dynamics.control_period_steps
+        best = math.inf
+        for _ in range(5):
+            started = time.perf_counter()
+            for _ in range(repeats):
+                mujoco.mj_step(model, data, nstep=steps)
+            best = min(best, (time.perf_counter() - started) / repeats * 1e6)
+        return best
+    finally:
+        sim.close()
+
+
 def bench_ibvs(rounds: int, use_peer: bool) -> dict:
     python = ensure_peer_venv() if use_peer else None
     ours, kinematic, peer, peer_run = [], [], [], None
@@ -96,6 +115,7 @@ def bench_ibvs(rounds: int, use_peer: bool) -> dict:
             peer.append(peer_run["steps_per_s"])
     camera_in_world = result.trajectory.camera_in_world[-1]
     figures = {
+        "physics_us_per_step": physics_floor_us(),
         "vsim_steps_per_s": max(ours),
         "vsim_kinematic_steps_per_s": max(kinematic),
         "vsim_converged_s": result.metrics.time_to_converge_s,
@@ -195,8 +215,12 @@ def report(figures: dict) -> None:
     print("\n1. analytic IBVS loop, MVTB 4-point case (control steps/s, best round)")
     print(f"   vsim, damped MuJoCo body (10 physics steps/step) {ibvs['vsim_steps_per_s']:10.0f}")
     print(f"   vsim, kinematic plant                           {ibvs['vsim_kinematic_steps_per_s']:10.0f}")
+    floor = ibvs["physics_us_per_step"]
+    print(f"   MuJoCo steps alone, {floor:5.1f} us a control step: at most {1e6 / floor:10.0f}")
     if "mvtb_steps_per_s" in ibvs:
         print(f"   Machine Vision Toolbox IBVS.step                 {ibvs['mvtb_steps_per_s']:10.0f}")
+        wanted = TARGET_IBVS_RATIO * ibvs["mvtb_steps_per_s"]
+        print(f"   the {TARGET_IBVS_RATIO:g}x target asks {wanted:.0f} steps/s: {1e6 / wanted:.1f} us a control step, all in")
         print(
             f"   ratio vsim / toolbox {ibvs['ratio']:.2f}  (target >= {TARGET_IBVS_RATIO:g}: "
             f"{verdict(ibvs['ratio'], TARGET_IBVS_RATIO)})"

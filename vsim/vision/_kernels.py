@@ -199,44 +199,42 @@ def silhouette_scan(words, x0, y0, x1, y1, threshold):  # pragma: no cover (comp
     on the XOR of the shifted masks lists them); none when either kind is absent.
     """
     width, height = x1 - x0, y1 - y0
-    inside = np.empty((height, width), dtype=np.bool_)
-    count = 0
+    above = np.zeros(width, dtype=np.bool_)  # the previous row's pixels
+    rows = np.empty((2 * height + 8, 2))  # edges along rows, grown by doubling
+    columns = np.empty((2 * width + 8, 2))  # edges along columns
+    along_rows = along_columns = count = 0
     low_x, low_y, high_x, high_y = width, height, -1, -1
     half = 1 << (GREY_SHIFT - 1)
     for y in range(height):
-        row = words[y0 + y]
+        while along_rows + width > rows.shape[0]:  # room for this row's edges (grown outside the inner
+            rows = _doubled(rows)  # loop, where a reassignable array slows every store)
+        while along_columns + width > columns.shape[0]:
+            columns = _doubled(columns)
+        line = words[y0 + y]
+        left = False
         for x in range(width):
-            word = np.int64(row[x0 + x])
+            word = np.int64(line[x0 + x])
             grey = (GREY_R * (word & 255) + GREY_G * ((word >> 8) & 255) + GREY_B * ((word >> 16) & 255) + half) >> GREY_SHIFT
             bright = grey > threshold
-            inside[y, x] = bright
             if bright:
                 count += 1
                 low_x, low_y = min(low_x, x), min(low_y, y)
                 high_x, high_y = max(high_x, x), max(high_y, y)
-    points = np.empty((4 * (width + height), 2))  # grown by doubling
-    along_rows = 0
-    for y in range(height):
-        while along_rows + width > points.shape[0]:  # room for a row's edges (grown outside the inner loop,
-            points = _doubled(points)  # where a reassignable array slows every store)
-        for x in range(width - 1):
-            if inside[y, x] != inside[y, x + 1]:
-                points[along_rows, 0] = x0 + x + 0.5
-                points[along_rows, 1] = y0 + y
+            if x > 0 and bright != left:
+                rows[along_rows, 0] = x0 + x - 0.5
+                rows[along_rows, 1] = y0 + y
                 along_rows += 1
-    edges = along_rows
-    for y in range(height - 1):
-        while edges + width > points.shape[0]:
-            points = _doubled(points)
-        for x in range(width):
-            if inside[y, x] != inside[y + 1, x]:
-                points[edges, 0] = x0 + x
-                points[edges, 1] = y0 + y + 0.5
-                edges += 1
-    if along_rows == 0 or edges == along_rows:
-        edges = 0
+            if y > 0 and bright != above[x]:
+                columns[along_columns, 0] = x0 + x
+                columns[along_columns, 1] = y0 + y - 0.5
+                along_columns += 1
+            above[x] = bright
+            left = bright
+    points = np.empty((0, 2))
+    if along_rows and along_columns:
+        points = np.concatenate((rows[:along_rows], columns[:along_columns]))
     box = (x0 + low_x, y0 + low_y, x0 + high_x + 1, y0 + high_y + 1) if count else (x0, y0, x0, y0)
-    return count, box, points[:edges].copy()
+    return count, box, points
 
 
 @numba.njit(cache=True, nogil=True)
