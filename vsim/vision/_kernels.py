@@ -106,13 +106,8 @@ def scan_windows(words, windows, window_labels, label_table, chroma_table, none_
                             stack[top, 0] = ny
                             stack[top, 1] = nx
                             top += 1
-                _store_blob(stats, row, k, x0 + low_x, y0 + low_y, x0 + high_x + 1, y0 + high_y + 1)
-                stats[row, PIXELS] = count
-                stats[row, SUM_X] = sum_x
-                stats[row, SUM_Y] = sum_y
-                stats[row, CHROMA] = weight
-                stats[row, CHROMA_X] = weight_x
-                stats[row, CHROMA_Y] = weight_y
+                box = (x0 + low_x, y0 + low_y, x0 + high_x + 1, y0 + high_y + 1)
+                _store_blob(stats[row], k, box, count, sum_x, sum_y, weight, weight_x, weight_y)
         if blobs == first_blob:
             continue
         seen = np.empty(8, dtype=np.int64)
@@ -150,12 +145,19 @@ def scan_windows(words, windows, window_labels, label_table, chroma_table, none_
 
 
 @numba.njit(cache=True, nogil=True)
-def _store_blob(stats, row, window, x0, y0, x1, y1):  # pragma: no cover (compiled)
-    stats[row, WINDOW] = window
-    stats[row, X0] = x0
-    stats[row, Y0] = y0
-    stats[row, X1] = x1
-    stats[row, Y1] = y1
+def _store_blob(stats, window, box, count, sum_x, sum_y, weight, weight_x, weight_y):  # pragma: no cover (compiled)
+    """Write one blob's row of statistics (column by column: see the module's column names)."""
+    stats[WINDOW] = window
+    stats[X0] = box[0]
+    stats[Y0] = box[1]
+    stats[X1] = box[2]
+    stats[Y1] = box[3]
+    stats[PIXELS] = count
+    stats[SUM_X] = sum_x
+    stats[SUM_Y] = sum_y
+    stats[CHROMA] = weight
+    stats[CHROMA_X] = weight_x
+    stats[CHROMA_Y] = weight_y
 
 
 @numba.njit(cache=True, nogil=True)
