@@ -111,3 +111,19 @@ def test_point_cloud_matches_paper_001_eq_43():
 def test_unknown_target_names_the_accepted_ones():
     with pytest.raises(ValueError, match="accepted: marked_sphere, polyhedron_face"):
         make_target("cube")
+
+
+@pytest.mark.parametrize("skew", [0.0, 3.5])
+def test_view_features_projects_as_the_camera_does_bit_for_bit(skew):
+    camera = Camera(640, 480, 500.0, 520.0, 320.0, 240.0, skew)
+    target = PointCloud()
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        pose = Pose(rot_x(rng.uniform(-3, 3)) @ rot_y(rng.uniform(-3, 3)), rng.normal(size=3) * [0.3, 0.3, 0.5])
+        view = view_features(camera, target, pose)
+        points = pose.apply(target.points)
+        front = points[:, 2] > 1e-9
+        assert np.array_equal(view.in_front, front) and np.array_equal(view.depth, points[:, 2])
+        assert np.isnan(view.pixels[~front]).all() and not view.in_image[~front].any()
+        assert np.array_equal(view.pixels[front], camera.project(points[front]))
+        assert np.array_equal(view.in_image[front], camera.in_image(camera.project(points[front])))

@@ -264,3 +264,4 @@ def test_study_refuses_a_pair_count_below_one(capsys):
     with pytest.raises(SystemExit) as stop:
         load_study().main(["--pairs", "0", "--json", "unused.json"])
     assert stop.value.code == 2 and "--pairs" in capsys.readouterr().err
+

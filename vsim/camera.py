@@ -6,9 +6,20 @@ The *true* camera renders the images; the controller holds a separate
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
+
+
+IN_FRONT_DEPTH = 1e-9  # m: a point at this depth or less (behind the camera) is not in front
+
+
+def _as_rows(values) -> np.ndarray:
+    """``values`` as a float array of rows (one row for a single vector): np.atleast_2d, cheaper on 2-D input."""
+    array = np.asarray(values, dtype=float)
+    return array if array.ndim == 2 else np.atleast_2d(array)
 
 
 @dataclass(frozen=True)
@@ -52,6 +63,24 @@ class Camera:
         cx, cy = principal if principal is not None else (width / 2.0, height / 2.0)
         return cls(width, height, f, f, float(cx), float(cy))
 
+    @cached_property
+    def _plain(self) -> tuple[float, ...]:
+        """fx, fy, cx, cy, skew, width, height as Python floats (numpy scalars would make float arithmetic slow)."""
+        return tuple(float(value) for value in (self.fx, self.fy, self.cx, self.cy, self.skew, self.width, self.height))
+
+    @cached_property
+    def _focal(self) -> np.ndarray:
+        """(fx, fy) as an array, made once: numpy converts a tuple operand anew at every call."""
+        return np.array([self.fx, self.fy], dtype=float)
+
+    @cached_property
+    def _principal(self) -> np.ndarray:
+        return np.array([self.cx, self.cy], dtype=float)
+
+    @cached_property
+    def _size(self) -> np.ndarray:
+        return np.array([self.width, self.height], dtype=float)
+
     @property
     def K(self) -> np.ndarray:
         return np.array([[self.fx, self.skew, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
@@ -68,12 +97,34 @@ class Camera:
 
     def project(self, points_in_camera: np.ndarray) -> np.ndarray:
         """Pixel coordinates (N, 2) of points (N, 3) in the camera frame."""
-        p = np.atleast_2d(np.asarray(points_in_camera, dtype=float))
+        p = _as_rows(points_in_camera)
         normalized = p[:, :2] / p[:, 2:3]
-        pixels = normalized * (self.fx, self.fy) + (self.cx, self.cy)
+        pixels = normalized * self._focal + self._principal
         if self.skew:
             pixels[:, 0] += self.skew * normalized[:, 1]
         return pixels
+
+    def project_in_front(self, points_in_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixels (N, 2), in-front and in-image flags (N,) of points (N, 3); NaN pixels behind the camera.
+
+        A point is in front at a depth above 1e-9; its pixel and flag are :meth:`project`'s and
+        :meth:`in_image`'s bit for bit (the same IEEE operations in the same order), computed
+        in plain floats: for a target's few features, a fraction of the cost of their numpy calls.
+        """
+        fx, fy, cx, cy, skew, width, height = self._plain
+        pixels, in_front, in_image = [], [], []
+        for x, y, z in np.asarray(points_in_camera, dtype=float).tolist():
+            front = z > IN_FRONT_DEPTH
+            u = v = math.nan
+            if front:
+                nx, ny = x / z, y / z
+                u, v = nx * fx + cx, ny * fy + cy
+                if skew:
+                    u += skew * ny
+            pixels += (u, v)
+            in_front.append(front)
+            in_image.append(front and 0.0 <= u <= width and 0.0 <= v <= height)
+        return np.array(pixels).reshape(-1, 2), np.array(in_front, dtype=bool), np.array(in_image, dtype=bool)
 
     def pixel_to_normalized(self, pixels: np.ndarray) -> np.ndarray:
         """(u, v) -> (x, y) on the plane z = 1 (inverse of K)."""
@@ -90,14 +141,19 @@ class Camera:
 
     def pixel_to_ray(self, pixels: np.ndarray) -> np.ndarray:
         """Unit rays (N, 3) through pixel centres (back-projection onto the image sphere)."""
-        xy = self.pixel_to_normalized(pixels)
-        rays = np.column_stack([xy, np.ones(len(xy))])
-        return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        uv = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        rays = np.empty((len(uv), 3))
+        rays[:, 1] = (uv[:, 1] - self.cy) / self.fy
+        rays[:, 0] = (uv[:, 0] - self.cx - self.skew * rays[:, 1]) / self.fx
+        rays[:, 2] = 1.0
+        rays /= np.sqrt(np.einsum("ij,ij->i", rays, rays))[:, None]
+        return rays
 
     def in_image(self, pixels: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """True where a pixel lies inside the image, at least ``margin`` px from the border."""
-        uv = np.atleast_2d(np.asarray(pixels, dtype=float))
-        return ((uv >= margin) & (uv <= (self.width - margin, self.height - margin))).all(axis=1)
+        uv = _as_rows(pixels)
+        inside = (uv >= margin) & (uv <= (self._size - margin if margin else self._size))
+        return inside[:, 0] & inside[:, 1]
 
     def border_margin(self, pixels: np.ndarray) -> np.ndarray:
         """Signed distance (px) of each pixel to the image border: negative outside."""

@@ -30,6 +30,8 @@ from vsim.measurement import Measurement
 from vsim.vision.pnp import estimate_pose, measured_pose
 
 LAWS = ("kinematic", "damped")
+#: Index of every feature: with all features seen, arrays are read whole instead of copied through a mask.
+ALL_FEATURES = slice(None)
 POINT_TARGETS = ("polyhedron_face", "truncated_pyramid", "point_cloud")
 
 
@@ -69,15 +71,15 @@ def interaction_matrix(normalized: np.ndarray, depths: np.ndarray) -> np.ndarray
     """(2N, 6) stacked point interaction matrices, rows (x0, y0, x1, y1, ...).
 
     Row pairs equal :func:`vsim.math.projection.point_interaction_matrix`. Built from plain
-    floats: for a few points that is cheaper than a dozen numpy calls.
+    floats, as one flat list: for a few points that is cheaper than a dozen numpy calls.
     """
-    rows = []
+    entries = []
     for (x, y), depth in zip(np.asarray(normalized, dtype=float).tolist(), np.asarray(depths, dtype=float).tolist()):
         inv_z = 1.0 / depth
         xy = x * y
-        rows.append((-inv_z, 0.0, x * inv_z, xy, -(1.0 + x * x), y))
-        rows.append((0.0, -inv_z, y * inv_z, 1.0 + y * y, -xy, -x))
-    return np.array(rows).reshape(-1, 6)
+        entries += (-inv_z, 0.0, x * inv_z, xy, -(1.0 + x * x), y)
+        entries += (0.0, -inv_z, y * inv_z, 1.0 + y * y, -xy, -x)
+    return np.array(entries).reshape(-1, 6)
 
 
 def interaction_transpose_product(normalized: np.ndarray, depths: np.ndarray, vectors: np.ndarray) -> np.ndarray:
@@ -142,45 +144,50 @@ class IBVS(Controller):
         self.depth = gain_choice(self.name, self.gains, "depth", self.DEPTHS)
         if not goal.all_visible:
             raise ControllerError(f"controller '{self.name}': every feature must be visible in the goal")
-        self.model_points = estimate.target.points
+        self.model_points = np.ascontiguousarray(estimate.target.points)  # C order, as a masked copy: depths round alike
         self.normalize = PixelNormalizer(estimate.camera)
         self.goal_normalized = self.normalize(goal.pixels)
         self.goal_depths = point_depths(goal_pose(self.name, goal, estimate), self.model_points)
         self.goal_interaction = interaction_matrix(self.goal_normalized, self.goal_depths)
 
-    def _current_depths(self, measurement: Measurement, visible: np.ndarray) -> np.ndarray | None:
+    def _current_depths(self, measurement: Measurement, seen) -> np.ndarray | None:
         if self.depth == "fixed":
-            return self.goal_depths[visible]
+            return self.goal_depths[seen]
         if self.depth == "true":
             pose = measured_pose(measurement, self.estimate.camera, self.model_points)
         else:
             pose = estimate_pose(measurement.pixels, measurement.visible, self.model_points, self.estimate.camera)
         if pose is None:
             return None
-        return point_depths(pose, self.model_points[visible])
+        return point_depths(pose, self.model_points[seen])
 
-    def _interaction(self, normalized: np.ndarray, depths: np.ndarray | None, visible: np.ndarray) -> np.ndarray:
-        rows = np.repeat(visible, 2)
-        if self.interaction == "desired":
-            return self.goal_interaction[rows]
-        current = interaction_matrix(normalized, depths)
+    def _interaction(self, normalized: np.ndarray, depths: np.ndarray | None, seen) -> np.ndarray:
         if self.interaction == "current":
-            return current
-        return 0.5 * (current + self.goal_interaction[rows])
+            return interaction_matrix(normalized, depths)
+        goal = self.goal_interaction[_feature_rows(seen)]
+        if self.interaction == "desired":
+            return goal
+        return 0.5 * (interaction_matrix(normalized, depths) + goal)
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         visible = measurement.visible
         count = int(np.count_nonzero(visible))
         if count < 3:
             return invalid_command("twist", visible_features=count)
+        seen = ALL_FEATURES if count == len(visible) else visible
         depths = None
         if self.interaction != "desired":
-            depths = self._current_depths(measurement, visible)
-            if depths is None or (depths <= 0.0).any():
+            depths = self._current_depths(measurement, seen)
+            if depths is None or any(depth <= 0.0 for depth in depths.tolist()):
                 return invalid_command("twist", visible_features=count)
-        normalized = self.normalize(measurement.pixels[visible])
-        error = (normalized - self.goal_normalized[visible]).ravel()
-        L = self._interaction(normalized, depths, visible)
+        normalized = self.normalize(measurement.pixels[seen])
+        error = (normalized - self.goal_normalized[seen]).ravel()
+        L = self._interaction(normalized, depths, seen)
         twist = -self.gains["k"] * pseudo_inverse_solve(L, error)  # v = -lambda L^+ (s - s*)
         info = {"valid": 1.0, "visible_features": float(count), "error_norm": math.sqrt(error @ error)}
         return Command("twist", twist, info)
+
+
+def _feature_rows(seen) -> np.ndarray | slice:
+    """The rows (x_i, y_i) of a stacked interaction matrix for the features ``seen`` (a mask, or ALL_FEATURES)."""
+    return seen if seen is ALL_FEATURES else np.repeat(seen, 2)

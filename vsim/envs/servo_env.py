@@ -101,9 +101,9 @@ See :class:`ServoEnv`. ``dt = frame_skip * dynamics.dt`` and
 
 The true state is read straight from MuJoCo's ``qpos``/``qvel`` and projected with
 plain Python floats (:class:`_Geometry`); a wrench action is :meth:`Plant.apply_wrench`
-written out (one ``mj_step`` call for all physics steps of an action), with MuJoCo's
-collision and constraint phases off where the scene has no contact or constraint to
-find; the run metrics are updated at each step rather than computed from a stored
+written out (one ``mj_step`` call for all physics steps of an action; the Scene turns
+MuJoCo's collision and constraint phases off where it has no contact or constraint to
+find); the run metrics are updated at each step rather than computed from a stored
 trajectory (kept only with ``record_trajectory=True``); a drawn goal pose is viewed
 without moving the scene there. Tests check each of these against Scene,
 ``view_features``, ``Plant.apply_wrench``, ConvergenceTracker, compute_metrics and ``vsim run``.
@@ -304,7 +304,6 @@ class ServoEnv(gym.Env, EzPickle):
         body = BodyParams(dyn.mass, tuple(dyn.inertia), dyn.linear_damping, dyn.angular_damping, dyn.dt)
         servo = self.action_mode == "twist" and dyn.mode == "second_order"  # only a twist action uses the loop
         self.scene = Scene(self.target, self.camera, body, velocity_servo=servo)
-        _skip_empty_constraint_phases(self.scene.model)
         self.plant = Plant(self.scene, dyn.mode, VelocityLoop(dyn.velocity_loop_gain, dyn.velocity_loop_gain))
         self._wrench_ctrl = self.scene.wrench_control
         self.is_sphere = isinstance(self.target, MarkedSphere)
@@ -915,17 +914,6 @@ def _reset_state(scene: Scene, qpos_slice: slice) -> tuple[np.ndarray, slice]:
 def frame_pose(frame: _Frame) -> Pose:
     """The target-in-camera pose of a frame as a :class:`Pose`."""
     return Pose(np.array(frame.R).reshape(3, 3), frame.d)
-
-
-def _skip_empty_constraint_phases(model: mujoco.MjModel) -> None:
-    """Turn off MuJoCo's collision and constraint phases where the scene can have neither (no geom
-    collides; no joint limit, equality, friction loss or tendon): the same physics, a faster mj_step."""
-    if (
-        model.geom_contype.any() or model.geom_conaffinity.any() or model.neq or model.ntendon
-        or model.jnt_limited.any() or model.dof_frictionloss.any()
-    ):
-        return
-    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
 
 
 class _Termination:

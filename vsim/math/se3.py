@@ -18,11 +18,15 @@ import math
 import numpy as np
 
 _EPS = 1e-12
+_IDENTITY_3 = np.eye(3)  # read-only constants: cheaper than a new np.eye
+_IDENTITY_3.setflags(write=False)
+_IDENTITY_4 = np.eye(4)  # copied by Pose.matrix
+_IDENTITY_4.setflags(write=False)
 
 
 def hat(w: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrix with ``hat(w) @ x == cross(w, x)``."""
-    wx, wy, wz = np.asarray(w, dtype=float)
+    wx, wy, wz = np.asarray(w, dtype=float).tolist()
     return np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
 
 
@@ -34,12 +38,19 @@ def vee(omega_hat: np.ndarray) -> np.ndarray:
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
     """Rodrigues' formula: rotation by angle ``|w|`` about ``w / |w|``."""
+    return _so3_exp(*_angle_and_hat(w))
+
+
+def _angle_and_hat(w: np.ndarray) -> tuple[float, np.ndarray]:
+    """|w| (np.linalg.norm's: the square root of the dot product) and hat(w)."""
     w = np.asarray(w, dtype=float)
-    theta = float(np.linalg.norm(w))
-    K = hat(w)
+    return math.sqrt(w @ w), hat(w)
+
+
+def _so3_exp(theta: float, K: np.ndarray) -> np.ndarray:
     if theta < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + np.sin(theta) / theta * K + (1.0 - np.cos(theta)) / theta**2 * K @ K
+        return _IDENTITY_3 + K + 0.5 * K @ K
+    return _IDENTITY_3 + np.sin(theta) / theta * K + (1.0 - np.cos(theta)) / theta**2 * K @ K
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
@@ -96,23 +107,27 @@ def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method)."""
-    R = np.asarray(R, dtype=float)
-    trace = np.trace(R)
+    """Unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method).
+
+    The entries are read as Python floats (numpy scalars make each operation a slow numpy
+    call); the norm is numpy's (a dot product), so the result is the same bit for bit.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    trace = r00 + r11 + r22
     if trace > 0:
-        s = 2.0 * np.sqrt(1.0 + trace)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = [0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s]
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        q = [(r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s]
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        q = [(r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s]
     else:
-        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        q = [(r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s]
+    q = np.array(q)
+    q /= math.sqrt(q @ q)
     return q if q[0] >= 0 else -q
 
 
@@ -144,12 +159,14 @@ def project_to_so3(M: np.ndarray) -> np.ndarray:
 
 
 def _left_jacobian(w: np.ndarray) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
-    K = hat(w)
+    return _left_jacobian_of(*_angle_and_hat(w))
+
+
+def _left_jacobian_of(theta: float, K: np.ndarray) -> np.ndarray:
     if theta < 1e-8:
-        return np.eye(3) + 0.5 * K + K @ K / 6.0
+        return _IDENTITY_3 + 0.5 * K + K @ K / 6.0
     return (
-        np.eye(3)
+        _IDENTITY_3
         + (1.0 - np.cos(theta)) / theta**2 * K
         + (theta - np.sin(theta)) / theta**3 * K @ K
     )
@@ -184,7 +201,7 @@ class Pose:
         return cls(T[:3, :3], T[:3, 3])
 
     def matrix(self) -> np.ndarray:
-        T = np.eye(4)
+        T = _IDENTITY_4.copy()
         T[:3, :3] = self.R
         T[:3, 3] = self.d
         return T
@@ -210,8 +227,8 @@ class Pose:
 def se3_exp(twist: np.ndarray) -> Pose:
     """Exponential of a twist ``(v, w)``: the motion after unit time at that body twist."""
     twist = np.asarray(twist, dtype=float)
-    v, w = twist[:3], twist[3:]
-    return Pose(so3_exp(w), _left_jacobian(w) @ v)
+    theta, K = _angle_and_hat(twist[3:])
+    return Pose._owning(_so3_exp(theta, K), _left_jacobian_of(theta, K) @ twist[:3])
 
 
 def se3_log(pose: Pose) -> np.ndarray:

@@ -20,7 +20,7 @@ from vsim.run.metrics import RunMetrics, compute_metrics
 from vsim.run.sampling import sample_pose
 from vsim.run.scenario import Scenario, ScenarioError, StateSpec
 from vsim.run.sensors import sensor_factory_for
-from vsim.sensing.analytic import view_features
+from vsim.sensing.analytic import FeatureView, view_features
 from vsim.sim.plant import Plant, VelocityLoop
 from vsim.sim.scene import BodyParams, Scene
 from vsim.targets import Target, make_target
@@ -56,13 +56,18 @@ class Trajectory:
     info: dict = field(default_factory=dict)  # controller internals, one list per key
 
     def append_info(self, info: dict) -> None:
+        """Add this step's controller internals; a key first seen now is NaN before, a key missing now NaN."""
         step = len(self.time) - 1
+        columns = self.info
         for key, value in info.items():
-            column = self.info.setdefault(key, [math.nan] * step)
+            column = columns.get(key)
+            if column is None:
+                column = columns[key] = [math.nan] * step
             column.append(float(value))
-        for key, column in self.info.items():
-            if len(column) < step + 1:
-                column.append(math.nan)
+        if len(columns) > len(info):
+            for column in columns.values():
+                if len(column) < step + 1:
+                    column.append(math.nan)
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {
@@ -175,9 +180,9 @@ class RunResult:
 
 
 def _record(sim: Simulation, record: Trajectory, measurement: Measurement, twist, command) -> None:
+    """Append this step to ``record`` (the true view's arrays as they are: the scene makes new ones per state)."""
     scene = sim.scene
-    pose = scene.target_in_camera()
-    view = scene.true_view()
+    pose, view = scene.true_state()
     record.time.append(scene.time)
     record.target_in_camera.append(pose.matrix())
     record.camera_in_world.append(scene.camera_in_world().matrix())
@@ -211,12 +216,12 @@ def run_simulation(sim: Simulation, observers: list | None = None) -> RunResult:
             _record(sim, record, measurement, twist, command)
             for observer in observers:
                 observer.on_step(sim, record)
-            termination = tracker.check(record, measurement, command, sim.scene.target_in_camera())
+            termination = tracker.check(record, measurement, command, *sim.scene.true_state())
             if termination is not None or k == n_control - 1:
                 termination = termination or "time_limit"
                 break
             value = np.asarray(command.value, dtype=float)
-            if not np.all(np.isfinite(value)):
+            if not np.isfinite(value).all():
                 termination = "diverged"
                 break
             sim.plant.execute(command.kind, value, steps)
@@ -237,16 +242,22 @@ class ConvergenceTracker:
         self.goal = goal_pose
         self.inside_since: float | None = None
 
-    def check(self, record: Trajectory, measurement: Measurement, command, pose: Pose | None = None) -> str | None:
-        """Why the run ends after the step just recorded, or None; ``pose`` is that step's true pose if at hand."""
+    def check(
+        self, record: Trajectory, measurement: Measurement, command, pose: Pose | None = None, view: FeatureView | None = None
+    ) -> str | None:
+        """Why the run ends after the step just recorded, or None.
+
+        ``pose`` and ``view`` are that step's true pose and view if at hand (else read back from ``record``).
+        """
         pose = pose if pose is not None else Pose.from_matrix(record.target_in_camera[-1])
+        depth, visible = (view.depth, view.visible) if view is not None else (record.depth[-1], record.visible[-1])
         position_error, rotation_error = pose.distance_to(self.goal)
         now = record.time[-1]
-        if not np.isfinite(position_error) or np.linalg.norm(pose.d) > self.termination.max_distance:
+        if not math.isfinite(position_error) or math.sqrt(pose.d @ pose.d) > self.termination.max_distance:
+            return "diverged"  # (the distance is np.linalg.norm's: the square root of the dot product)
+        if min(depth.tolist()) <= 0.0:
             return "diverged"
-        if np.min(record.depth[-1]) <= 0.0:
-            return "diverged"
-        if self.termination.stop_on_feature_loss and not record.visible[-1].all():
+        if self.termination.stop_on_feature_loss and not all(visible.tolist()):
             return "features_lost"
         if command.info.get("in_domain", 1.0) < 0.5:
             return "left_safe_set"

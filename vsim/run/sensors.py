@@ -38,7 +38,8 @@ class AnalyticSensorAdapter:
         return self._through_estimate(self.sensor.measure(scene.target_in_camera(), scene.time))
 
     def measure(self, scene, time: float) -> Measurement:
-        return self._through_estimate(self.sensor.measure(scene.target_in_camera(), time, scene.true_view()))
+        pose, view = scene.true_state()
+        return self._through_estimate(self.sensor.measure(pose, time, view))
 
     def _through_estimate(self, measurement: Measurement) -> Measurement:
         sphere = measurement.sphere

@@ -6,7 +6,7 @@ image, and the body itself does not hide it (:meth:`Target.unoccluded`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,24 +27,18 @@ class FeatureView:
     unoccluded: np.ndarray  # (N,) not hidden by the body
     depth: np.ndarray  # (N,) z in the camera frame
 
-    @property
-    def visible(self) -> np.ndarray:
-        return self.in_front & self.in_image & self.unoccluded
+    visible: np.ndarray = field(init=False)  # (N,) in_front & in_image & unoccluded (read-only: readers share it)
+
+    def __post_init__(self) -> None:
+        visible = self.in_front & self.in_image & self.unoccluded
+        visible.setflags(write=False)
+        object.__setattr__(self, "visible", visible)
 
 
 def view_features(camera: Camera, target: Target, target_in_camera: Pose) -> FeatureView:
     points = target_in_camera.apply(target.points)
-    depth = points[:, 2]
-    in_front = depth > 1e-9
-    if in_front.all():
-        pixels = camera.project(points)
-        in_image = camera.in_image(pixels)
-    else:
-        pixels = np.full((len(points), 2), np.nan)
-        pixels[in_front] = camera.project(points[in_front])
-        in_image = np.zeros(len(points), dtype=bool)
-        in_image[in_front] = camera.in_image(pixels[in_front])
-    return FeatureView(pixels, in_front, in_image, target.unoccluded(target_in_camera), depth)
+    pixels, in_front, in_image = camera.project_in_front(points)
+    return FeatureView(pixels, in_front, in_image, target.unoccluded(target_in_camera), points[:, 2])
 
 
 def sphere_in_fov(camera: Camera, target_in_camera: Pose, radius: float) -> bool:

@@ -78,7 +78,7 @@ class SampledSensor:
     def reset(self) -> None:
         """Forget every frame and restart the noise from the seed."""
         self._rng = np.random.default_rng(self.settings.seed)
-        self._frames: deque[Measurement] = deque(maxlen=self.settings.latency_frames + 1)
+        self._frames: deque[tuple[Measurement, int]] = deque(maxlen=self.settings.latency_frames + 1)  # (frame, slot)
         self._first_frame_time: float | None = None
         self._next_slot = 0
         reset = getattr(self.sensor, "reset", None)
@@ -94,8 +94,9 @@ class SampledSensor:
         slot = self._due_slot(time)
         if slot is not None:
             self._next_slot = slot + 1
-            self._frames.append(self._take_frame(scene, time, slot))
-        return _with_extras(self._frames[0], delivered=float(time))
+            self._frames.append((self._take_frame(scene, time), slot))
+        frame, slot = self._frames[0]
+        return _with_extras(frame, frame=slot, delivered=float(time))
 
     def goal_measurement(self, scene) -> Measurement:
         """The goal as the controller is given it: one noise-free frame, now."""
@@ -118,11 +119,13 @@ class SampledSensor:
         slot = int(np.floor((time - self._first_frame_time + _TIME_SLACK) * self.settings.rate_hz))
         return slot if slot >= self._next_slot else None
 
-    def _take_frame(self, scene, time: float, slot: int) -> Measurement:
+    def _take_frame(self, scene, time: float) -> Measurement:
+        """The inner sensor's measurement now, with pixel noise (none drawn while noise_px is 0)."""
         measurement = self.sensor.measure(scene, time)
-        noise = self._rng.standard_normal(measurement.pixels.shape) * self.settings.noise_px
-        noisy = self._with_noise(measurement, noise) if self.settings.noise_px > 0 else measurement
-        return _with_extras(noisy, frame=slot)
+        if self.settings.noise_px > 0:
+            noise = self._rng.standard_normal(measurement.pixels.shape) * self.settings.noise_px
+            return self._with_noise(measurement, noise)
+        return measurement
 
     def _with_noise(self, measurement: Measurement, noise: np.ndarray) -> Measurement:
         pixels = np.where(measurement.visible[:, None], measurement.pixels + noise, np.nan)

@@ -36,10 +36,11 @@ class Plant:
         self.mode = mode
         self.loop = loop
         body = scene.body
-        self._mass = body.mass
-        self._inertia = np.asarray(body.inertia, dtype=float)
-        self._damping = np.array([body.linear_damping] * 3 + [body.angular_damping] * 3)
-        self._servo_gains = np.concatenate([self._mass * np.full(3, loop.linear_gain), self._inertia * loop.angular_gain])
+        self._mass = float(body.mass)
+        self._inertia = tuple(float(value) for value in body.inertia)
+        self._damping = (float(body.linear_damping), float(body.angular_damping))
+        inertia = np.asarray(body.inertia, dtype=float)
+        self._servo_gains = np.concatenate([self._mass * np.full(3, loop.linear_gain), inertia * loop.angular_gain])
 
     @property
     def dt(self) -> float:
@@ -84,15 +85,23 @@ class Plant:
         return self._servo_gains * (twist_cmd - twist) + self._feed_forward(twist_cmd)
 
     def _feed_forward(self, twist_cmd: np.ndarray) -> np.ndarray:
-        """D v + (m w x v, w x I w) at the commanded twist (v, w): the wrench that holds it."""
-        vx, vy, vz, wx, wy, wz = twist_cmd
-        ix, iy, iz = self._inertia * twist_cmd[3:]
+        """D v + (m w x v, w x I w) at the commanded twist (v, w): the wrench that holds it.
+
+        In Python floats (the same IEEE operations as numpy's elementwise ones, without their per-call cost).
+        """
+        vx, vy, vz, wx, wy, wz = np.asarray(twist_cmd, dtype=float).tolist()
+        inertia_x, inertia_y, inertia_z = self._inertia
+        ix, iy, iz = inertia_x * wx, inertia_y * wy, inertia_z * wz
         m = self._mass
-        coriolis = (
-            m * (wy * vz - wz * vy), m * (wz * vx - wx * vz), m * (wx * vy - wy * vx),
-            wy * iz - wz * iy, wz * ix - wx * iz, wx * iy - wy * ix,
-        )
-        return self._damping * twist_cmd + np.array(coriolis)
+        linear, angular = self._damping
+        return np.array((
+            linear * vx + m * (wy * vz - wz * vy),
+            linear * vy + m * (wz * vx - wx * vz),
+            linear * vz + m * (wx * vy - wy * vx),
+            angular * wx + (wy * iz - wz * iy),
+            angular * wy + (wz * ix - wx * iz),
+            angular * wz + (wx * iy - wy * ix),
+        ))
 
     def _move_kinematic(self, twist: np.ndarray, steps: int) -> None:
         scene = self.scene

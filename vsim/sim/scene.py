@@ -25,6 +25,11 @@ MUJOCO_CAMERA_IN_BODY = np.array([0.0, 1.0, 0.0, 0.0])
 CAMERA_SHELL_GROUP = 3
 _SENSOR_PIXEL = 1e-5  # metres per pixel of the virtual sensor; only ratios matter
 
+#: The target's pose in the world: the world frame is the target frame (a scene may set another pose).
+TARGET_AT_ORIGIN = Pose.identity()
+TARGET_AT_ORIGIN.R.setflags(write=False)
+TARGET_AT_ORIGIN.d.setflags(write=False)
+
 CAMERA_BODY = "camera"
 CAMERA_NAME = "eye"
 OVERVIEW_CAMERA = "overview"
@@ -176,8 +181,43 @@ def _add_body_actuators(spec: mujoco.MjSpec, cam_body, velocity_servo: bool = Tr
                 actuator.biastype = mujoco.mjtBias.mjBIAS_AFFINE
 
 
+def skip_empty_constraint_phases(model: mujoco.MjModel) -> None:
+    """Turn off MuJoCo's collision and constraint phases where the scene can have neither (no geom
+    collides; no joint limit, equality, friction loss or tendon): the same physics, a faster mj_step."""
+    if (
+        model.geom_contype.any() or model.geom_conaffinity.any() or model.neq or model.ntendon
+        or model.jnt_limited.any() or model.dof_frictionloss.any()
+    ):
+        return
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+
+
+class _ServoViews:
+    """The velocity servos' gain, bias and control entries, as views made once (cheap to write each step)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
+        ids = slice(model.actuator("servo_0").id, model.actuator("servo_5").id + 1)
+        self.gain = model.actuator_gainprm[ids, 0]
+        self.bias = model.actuator_biasprm[ids, 2]
+        self.control = data.ctrl[ids]
+
+    def set(self, gains: np.ndarray | None, twist: np.ndarray | None) -> None:
+        if gains is None:
+            self.gain[:] = self.bias[:] = self.control[:] = 0.0
+            return
+        self.gain[:] = gains
+        self.bias[:] = -gains
+        self.control[:] = twist
+
+
 class Scene:
-    """A compiled scene with its state, and the pose <-> state conversions."""
+    """A compiled scene with its state, and the pose <-> state conversions.
+
+    The true state read from ``qpos`` (camera and target poses, the exact feature view) is
+    computed once per state and shared by every reader of that state (the poses' arrays are
+    read-only); MuJoCo's collision and constraint phases are off when the scene has nothing
+    for them to find.
+    """
 
     def __init__(self, target: Target, camera: Camera, body: BodyParams = BodyParams(), velocity_servo: bool = True):
         self.target = target
@@ -194,24 +234,27 @@ class Scene:
         self.model.dof_damping[self._qvel + 3 : self._qvel + 6] = body.angular_damping
         wrench_ids = slice(self.model.actuator("wrench_0").id, self.model.actuator("wrench_5").id + 1)
         self.wrench_control = self.data.ctrl[wrench_ids]  # a view: writing it sets the body wrench
-        self._servo_ctrl = (
-            slice(self.model.actuator("servo_0").id, self.model.actuator("servo_5").id + 1) if velocity_servo else None
-        )
-        self.target_in_world = Pose.identity()
+        self._servo = _ServoViews(self.model, self.data) if velocity_servo else None
+        # views into MjData, made once (each attribute read of MjData builds a new array)
+        self._camera_qpos = self.data.qpos[self._qpos : self._qpos + 7]
+        self._camera_position, self._camera_quat = self._camera_qpos[:3], self._camera_qpos[3:]
+        self._camera_qvel = self.data.qvel[self._qvel : self._qvel + 6]
+        self._linear_velocity, self._angular_velocity = self._camera_qvel[:3], self._camera_qvel[3:]
+        self._quat_inverse = np.empty(4)
+        self.target_in_world = TARGET_AT_ORIGIN
         self._truth_key: bytes | None = None
-        self._truth: tuple[Pose, FeatureView] | None = None
+        self._truth: tuple[Pose, FeatureView, Pose] | None = None
+        skip_empty_constraint_phases(self.model)
         mujoco.mj_forward(self.model, self.data)
 
     # -- pose -----------------------------------------------------------------
     def camera_in_world(self) -> Pose:
-        q = self.data.qpos[self._qpos : self._qpos + 7]
-        rotation = np.empty(9)
-        mujoco.mju_quat2Mat(rotation, q[3:])
-        return Pose._owning(rotation.reshape(3, 3), q[:3].copy())
+        """The camera body's pose in the world, read from the state (its arrays read-only: readers share them)."""
+        return self._true_state()[2]
 
     def set_camera_in_world(self, camera_in_world: Pose) -> None:
-        self.data.qpos[self._qpos : self._qpos + 3] = camera_in_world.d
-        self.data.qpos[self._qpos + 3 : self._qpos + 7] = matrix_to_quat(camera_in_world.R)
+        self._camera_position[:] = camera_in_world.d
+        self._camera_quat[:] = matrix_to_quat(camera_in_world.R)
         mujoco.mj_kinematics(self.model, self.data)
 
     def target_in_camera(self) -> Pose:
@@ -222,15 +265,32 @@ class Scene:
         """The exact projection of the target's features with the true camera, in the current state."""
         return self._true_state()[1]
 
-    def _true_state(self) -> tuple[Pose, FeatureView]:
-        """The pose and view of the current state, computed once per state (keyed on qpos)."""
-        key = self.data.qpos.tobytes()
+    def true_state(self) -> tuple[Pose, FeatureView]:
+        """:meth:`target_in_camera` and :meth:`true_view` together (one look-up of the state)."""
+        truth = self._true_state()
+        return truth[0], truth[1]
+
+    def _true_state(self) -> tuple[Pose, FeatureView, Pose]:
+        """The target pose, view and camera pose of the current state, computed once per state (keyed on qpos).
+
+        Every reader of this state shares them; the poses' arrays are read-only.
+        """
+        key = self._camera_qpos.tobytes()
         if key != self._truth_key:
-            pose = self.camera_in_world().inverse() @ self.target_in_world
-            pose.R.flags.writeable = pose.d.flags.writeable = False  # shared by every reader of this state
-            self._truth = (pose, view_features(self.camera, self.target, pose))
+            camera = self._read_camera_in_world()
+            pose = camera.inverse()
+            if self.target_in_world is not TARGET_AT_ORIGIN:
+                pose = pose @ self.target_in_world
+            for array in (pose.R, pose.d, camera.R, camera.d):
+                array.setflags(write=False)
+            self._truth = (pose, view_features(self.camera, self.target, pose), camera)
             self._truth_key = key
         return self._truth
+
+    def _read_camera_in_world(self) -> Pose:
+        rotation = np.empty(9)
+        mujoco.mju_quat2Mat(rotation, self._camera_quat)
+        return Pose._owning(rotation.reshape(3, 3), self._camera_position.copy())
 
     def set_target_in_camera(self, target_in_camera: Pose) -> None:
         """Place the camera so that the target-in-camera pose equals H."""
@@ -239,18 +299,17 @@ class Scene:
     # -- velocity -------------------------------------------------------------
     def camera_twist(self) -> np.ndarray:
         """The camera body's twist (v, w) in its own frame."""
-        qvel = self.data.qvel[self._qvel : self._qvel + 6]
         twist = np.empty(6)
-        inverse = np.empty(4)
-        mujoco.mju_negQuat(inverse, self.data.qpos[self._qpos + 3 : self._qpos + 7])
-        mujoco.mju_rotVecQuat(twist[:3], qvel[:3], inverse)
-        twist[3:] = qvel[3:]
+        inverse = self._quat_inverse
+        mujoco.mju_negQuat(inverse, self._camera_quat)
+        mujoco.mju_rotVecQuat(twist[:3], self._linear_velocity, inverse)
+        twist[3:] = self._angular_velocity
         return twist
 
     def set_camera_twist(self, twist: np.ndarray) -> None:
         R = self.camera_in_world().R
-        self.data.qvel[self._qvel : self._qvel + 3] = R @ twist[:3]
-        self.data.qvel[self._qvel + 3 : self._qvel + 6] = twist[3:]
+        self._linear_velocity[:] = R @ twist[:3]
+        self._angular_velocity[:] = twist[3:]
 
     def set_body_wrench(self, wrench: np.ndarray) -> None:
         """Apply (force, torque), given in the camera frame, at the body origin (its COM).
@@ -261,16 +320,9 @@ class Scene:
 
     def set_velocity_servo(self, gains: np.ndarray | None, twist: np.ndarray | None = None) -> None:
         """Servo the body twist to ``twist`` with wrench = gains * (twist - current twist); None turns it off."""
-        if self._servo_ctrl is None:
+        if self._servo is None:
             raise ValueError("this scene was built without velocity servos (velocity_servo=False): apply wrenches only")
-        if gains is None:
-            self.model.actuator_gainprm[self._servo_ctrl, 0] = 0.0
-            self.model.actuator_biasprm[self._servo_ctrl, 2] = 0.0
-            self.data.ctrl[self._servo_ctrl] = 0.0
-            return
-        self.model.actuator_gainprm[self._servo_ctrl, 0] = gains
-        self.model.actuator_biasprm[self._servo_ctrl, 2] = -gains
-        self.data.ctrl[self._servo_ctrl] = twist
+        self._servo.set(gains, twist)
 
     def step(self, steps: int = 1) -> None:
         """Advance the physics ``steps`` steps with the controls as they are."""
