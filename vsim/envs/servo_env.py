@@ -125,7 +125,7 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from vsim.controllers.base import Command, ControllerError
-from vsim.math.se3 import Pose
+from vsim.math.se3 import Pose, matrix_to_quat
 from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics, RunningMetrics
 from vsim.run.runner import Trajectory, build_estimate, build_target, resolve_state
@@ -874,27 +874,10 @@ def _camera_qpos(target_in_camera: Pose) -> list[float]:
     """The camera body's free-joint position (x, y, z, quaternion w, x, y, z) for the target (at the world
     origin) at ``target_in_camera``: the numbers Scene.set_target_in_camera writes, bit for bit (the same
     numpy products where numpy's BLAS rounds differently from Python), without its Pose algebra.
-    The quaternion is matrix_to_quat's of the camera rotation R^T (Shepperd's method)."""
+    """
     R = target_in_camera.R
     position = (-(target_in_camera.d @ R)).tolist()
-    r0, r1, r2, r3, r4, r5, r6, r7, r8 = R.ravel().tolist()  # R^T[i, j] = R[j, i]
-    trace = r0 + r4 + r8
-    if trace > 0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        quat = [0.25 * s, (r5 - r7) / s, (r6 - r2) / s, (r1 - r3) / s]
-    elif r0 > r4 and r0 > r8:
-        s = 2.0 * math.sqrt(1.0 + r0 - r4 - r8)
-        quat = [(r5 - r7) / s, 0.25 * s, (r3 + r1) / s, (r6 + r2) / s]
-    elif r4 > r8:
-        s = 2.0 * math.sqrt(1.0 + r4 - r0 - r8)
-        quat = [(r6 - r2) / s, (r3 + r1) / s, 0.25 * s, (r7 + r5) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + r8 - r0 - r4)
-        quat = [(r1 - r3) / s, (r6 + r2) / s, (r7 + r5) / s, 0.25 * s]
-    values = np.array(quat)
-    norm = math.sqrt(values.dot(values))  # np.linalg.norm
-    sign = 1.0 if quat[0] / norm >= 0 else -1.0
-    return position + [sign * (q / norm) for q in quat]
+    return position + matrix_to_quat(R.T).tolist()
 
 
 def _reset_state(scene: Scene, qpos_slice: slice) -> tuple[np.ndarray, slice]:
