@@ -64,7 +64,7 @@ class Camera:
         return cls(width, height, f, f, float(cx), float(cy))
 
     @cached_property
-    def _plain(self) -> tuple[float, ...]:
+    def _float_intrinsics(self) -> tuple[float, ...]:
         """fx, fy, cx, cy, skew, width, height as Python floats (numpy scalars would make float arithmetic slow)."""
         return tuple(float(value) for value in (self.fx, self.fy, self.cx, self.cy, self.skew, self.width, self.height))
 
@@ -111,7 +111,7 @@ class Camera:
         :meth:`in_image`'s bit for bit (the same IEEE operations in the same order), computed
         in plain floats: for a target's few features, a fraction of the cost of their numpy calls.
         """
-        fx, fy, cx, cy, skew, width, height = self._plain
+        fx, fy, cx, cy, skew, width, height = self._float_intrinsics
         pixels, in_front, in_image = [], [], []
         for x, y, z in np.asarray(points_in_camera, dtype=float).tolist():
             front = z > IN_FRONT_DEPTH
