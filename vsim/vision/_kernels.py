@@ -19,10 +19,11 @@ import cv2
 import numba
 import numpy as np
 
+from vsim.vision.detect import _RGB_BITS as RGB_BITS  # R, G, B of a little-endian RGBA word
+
 #: Columns of the per-blob statistics :func:`scan_windows` returns.
 WINDOW, X0, Y0, X1, Y1, PIXELS, SUM_X, SUM_Y, CHROMA, CHROMA_X, CHROMA_Y = range(11)
 STATS = 11
-RGB_BITS = 0x00FFFFFF  # R, G, B of a little-endian RGBA word
 
 
 @numba.njit(cache=True, nogil=True)

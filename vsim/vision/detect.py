@@ -393,20 +393,32 @@ class MarkerTracker:
         before = self._before.boxes.tolist() if self._before is not None and self._before.boxes is not None else None
         windows, step = [], 2
         for k in self._wanted:
-            x0, y0, x1, y1 = boxes[k]
-            if x0 < 0:
+            if boxes[k][0] < 0:
                 return None
-            dx = dy = 0
-            if before is not None and before[k][0] >= 0:
-                bx0, by0, bx1, by1 = before[k]
-                dx, dy = (x0 + x1 - bx0 - bx1) // 2, (y0 + y1 - by0 - by1) // 2
-            margin = 2 + max(x1 - x0, y1 - y0) // 8 + max(abs(dx), abs(dy)) // 2
-            window = [max(0, x0 + dx - margin), max(0, y0 + dy - margin), min(width, x1 + dx + margin), min(height, y1 + dy + margin)]
-            if window[2] <= window[0] or window[3] <= window[1]:
+            previous = before[k] if before is not None and before[k][0] >= 0 else None
+            predicted = predicted_window(boxes[k], previous, width, height)
+            if predicted is None:
                 return None
-            windows.append((k, window))
-            step = max(step, margin)
+            windows.append((k, list(predicted[0])))
+            step = max(step, predicted[1])
         return windows, step
+
+
+def predicted_window(box, previous, width: int, height: int) -> tuple[tuple[int, int, int, int], int] | None:
+    """Where to look for a blob that was in ``box`` (x0, y0, x1, y1) and before that in ``previous``
+    (or None): the box moved by its last displacement and widened by a margin of 2 px, an eighth of
+    its size and half the displacement, inside the image; with that margin (the step to grow the
+    window by). None when nothing of it is left inside the image."""
+    x0, y0, x1, y1 = box
+    dx = dy = 0
+    if previous is not None:
+        px0, py0, px1, py1 = previous
+        dx, dy = (x0 + x1 - px0 - px1) // 2, (y0 + y1 - py0 - py1) // 2
+    margin = 2 + max(x1 - x0, y1 - y0) // 8 + max(abs(dx), abs(dy)) // 2
+    window = (max(0, x0 + dx - margin), max(0, y0 + dy - margin), min(width, x1 + dx + margin), min(height, y1 + dy + margin))
+    if window[2] <= window[0] or window[3] <= window[1]:
+        return None
+    return window, margin
 
 
 @lru_cache(maxsize=1)

@@ -35,7 +35,7 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.math.sphere_map import mark_arrow_frame
 from vsim.measurement import SphereFeatures
-from vsim.vision.detect import compiled, sample
+from vsim.vision.detect import compiled, predicted_window, sample
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,10 @@ class OutlineSettings:
     min_points: int = 40  # fewer edge points: no fit
     outlier_px: float = 1.0  # residuals beyond max(this, 3 sigma) (px, on the image plane) are dropped
     stride: int | None = None  # coarse pass step; None: width // 160
+
+    def coarse_stride(self, width: int) -> int:
+        """The coarse pass's step for an image ``width`` px wide."""
+        return self.stride or max(1, width // 160)
 
 
 @dataclass(frozen=True)
@@ -108,7 +112,7 @@ def outline_pixels(image: np.ndarray, settings: OutlineSettings = OutlineSetting
     columns. A silhouette that reaches the image border, or none, gives None:
     the circle would be fitted to a biased arc.
     """
-    stride = settings.stride or max(1, image.shape[1] // 160)
+    stride = settings.coarse_stride(image.shape[1])
     box = silhouette_box(image, settings.threshold, stride)
     if box is None:
         return None
@@ -230,7 +234,7 @@ class SphereMeter:
 
     def _outline(self, image: np.ndarray) -> np.ndarray | None:
         threshold = self.settings.threshold
-        stride = self.settings.stride or max(1, image.shape[1] // 160)
+        stride = self.settings.coarse_stride(image.shape[1])
         found = None
         window = self._window(image.shape[1], image.shape[0])
         if window is not None:
@@ -247,13 +251,4 @@ class SphereMeter:
         """The window to look for the silhouette in and the step to grow it by, or None (search)."""
         if not self._boxes:
             return None
-        x0, y0, x1, y1 = self._boxes[-1]
-        dx = dy = 0
-        if len(self._boxes) == 2:
-            px0, py0, px1, py1 = self._boxes[0]
-            dx, dy = (x0 + x1 - px0 - px1) // 2, (y0 + y1 - py0 - py1) // 2
-        margin = 2 + max(x1 - x0, y1 - y0) // 8 + max(abs(dx), abs(dy)) // 2
-        window = (max(0, x0 + dx - margin), max(0, y0 + dy - margin), min(width, x1 + dx + margin), min(height, y1 + dy + margin))
-        if window[2] <= window[0] or window[3] <= window[1]:
-            return None
-        return window, margin
+        return predicted_window(self._boxes[-1], self._boxes[0] if len(self._boxes) == 2 else None, width, height)
