@@ -3,8 +3,8 @@
 Each target knows its feature points ``points`` (N, 3) in its own body frame, a
 label and a distinct marker colour per feature, the radius ``rho`` of a sphere
 about the body origin that contains every feature, which features a camera can
-see without the body itself in the way (:meth:`Target.unoccluded`), and the
-primitives that draw it (:meth:`Target.geoms`, turned into MuJoCo geometry by
+see without the body itself in the way (:meth:`Target.unoccluded`, from the
+body's :class:`OccludingPlanes`), and the primitives that draw it (:meth:`Target.geoms`, turned into MuJoCo geometry by
 ``vsim.sim.scene``). Lengths are in metres.
 """
 from __future__ import annotations
@@ -54,6 +54,46 @@ class Geom:
     marker: int | None = None
 
 
+@dataclass(frozen=True)
+class OccludingPlanes:
+    """A convex body's self-occlusion of its features, as planes of its surface.
+
+    Plane j passes through ``points[j]`` with outward unit normal ``normals[j]`` and
+    holds the features where ``incidence[j]`` is True. A feature on no plane is
+    never hidden; a feature on some planes is seen iff the camera's pinhole c lies
+    more than ``offsets[j]`` outside one of them: (c - points[j]) . normals[j] >
+    offsets[j] (body frame). The analytic sensor and the scene's compiled true
+    state both read these arrays.
+    """
+
+    points: np.ndarray  # (P, 3)
+    normals: np.ndarray  # (P, 3)
+    offsets: np.ndarray  # (P,)
+    incidence: np.ndarray  # (P, N) bool
+
+    @classmethod
+    def single(cls, normal, offset: float, num_features: int) -> "OccludingPlanes":
+        """One plane through the body origin holding every feature."""
+        return cls(
+            _read_only(np.zeros((1, 3))),
+            _read_only(np.array([normal], dtype=float)),
+            _read_only(np.array([offset], dtype=float)),
+            _read_only(np.ones((1, num_features), dtype=bool)),
+        )
+
+    @classmethod
+    def none(cls, num_features: int) -> "OccludingPlanes":
+        """Nothing hides any feature."""
+        empty = _read_only(np.zeros((0, 3)))
+        return cls(empty, empty, _read_only(np.zeros(0)), _read_only(np.zeros((0, num_features), dtype=bool)))
+
+    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
+        """(N,) True where no plane of the body hides the feature from the camera pinhole."""
+        camera_in_body = -(target_in_camera.d @ target_in_camera.R)  # -R^T d
+        outside = np.einsum("ij,ij->i", camera_in_body - self.points, self.normals) > self.offsets
+        return ~self.incidence.any(axis=0) | (self.incidence & outside[:, None]).any(axis=0)
+
+
 class Target(ABC):
     kind: str
     description: str
@@ -84,9 +124,14 @@ class Target(ABC):
     def marker_radius(self) -> float:
         return 0.006
 
+    @property
     @abstractmethod
+    def occluding_planes(self) -> OccludingPlanes:
+        """The planes of the body that can hide its features."""
+
     def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
         """(N,) True where the body itself does not hide the feature from the camera pinhole."""
+        return self.occluding_planes.unoccluded(target_in_camera)
 
     @abstractmethod
     def geoms(self) -> list[Geom]:
@@ -114,11 +159,6 @@ class Target(ABC):
 def _read_only(array: np.ndarray) -> np.ndarray:
     array.setflags(write=False)
     return array
-
-
-def _facing(points_in_camera: np.ndarray, normals_in_camera: np.ndarray) -> np.ndarray:
-    """True where the outward normal at a surface point faces the pinhole at the origin."""
-    return np.einsum("ij,ij->i", -points_in_camera, normals_in_camera) > 0.0
 
 
 #: The marked sphere's markers along the tangent at b, as fractions of the arrow's reach
@@ -180,12 +220,11 @@ class MarkedSphere(Target):
     def rho(self) -> float:
         return self.radius
 
-    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
-        """Both markers are seen iff the mark's outward normal faces the camera (eq. 8, nu > 0):
-        they lie in the tangent plane at b, which the sphere stays behind."""
-        R, d = target_in_camera.R, target_in_camera.d
-        facing = float(d @ R[:, 2]) - self.radius > 0.0
-        return np.full(self.num_features, facing)
+    @cached_property
+    def occluding_planes(self) -> OccludingPlanes:
+        """Both markers are seen iff the mark's outward normal faces the camera (eq. 8, nu > 0): they lie
+        in the tangent plane at b = -rho e3, which the sphere stays behind: c . (-e3) > rho."""
+        return OccludingPlanes.single((0.0, 0.0, -1.0), self.radius, self.num_features)
 
     def geoms(self) -> list[Geom]:
         body = Geom("sphere", (self.radius,), rgba=(0.85, 0.85, 0.85, 1.0))
@@ -250,8 +289,10 @@ class PolyhedronFace(Target):
         """Paper 000's facing condition T . r3 > 0 (the face's outside holds the pinhole)."""
         return bool(target_in_camera.d @ target_in_camera.R[:, 2] > 1e-9)
 
-    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
-        return np.full(self.num_features, self.facing(target_in_camera))
+    @cached_property
+    def occluding_planes(self) -> OccludingPlanes:
+        """The feature face: every feature is seen iff the pinhole is outside it (:meth:`facing`)."""
+        return OccludingPlanes.single(self.face_normal, 1e-9, self.num_features)
 
     def geoms(self) -> list[Geom]:
         body = Geom("box", (self.half_x, self.half_y, self.depth / 2), (0.0, 0.0, self.depth / 2))
@@ -319,15 +360,18 @@ class TruncatedPyramid(Target):
             out.append((a, n, idx))
         return out
 
-    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
-        """A vertex of a convex body is seen iff one of its incident faces faces the camera."""
-        visible = np.zeros(8, dtype=bool)
-        camera_in_body = -target_in_camera.R.T @ target_in_camera.d
-        for point, normal, idx in self._faces:
-            # The camera (the pinhole) on the outer side of the face plane.
-            if (camera_in_body - point) @ normal > 0:
-                visible[idx] = True
-        return visible
+    @cached_property
+    def occluding_planes(self) -> OccludingPlanes:
+        """A vertex of a convex body is seen iff one of its incident faces has the pinhole on its outer side."""
+        incidence = np.zeros((len(self._faces), self.num_features), dtype=bool)
+        for row, (_, _, idx) in zip(incidence, self._faces):
+            row[idx] = True
+        return OccludingPlanes(
+            _read_only(np.array([point for point, _, _ in self._faces])),
+            _read_only(np.array([normal for _, normal, _ in self._faces])),
+            _read_only(np.zeros(len(self._faces))),
+            _read_only(incidence),
+        )
 
     @property
     def marker_radius(self) -> float:
@@ -392,8 +436,9 @@ class PointCloud(Target):
     def marker_radius(self) -> float:
         return 0.08 * self.scale
 
-    def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
-        return np.ones(self.num_features, dtype=bool)
+    @cached_property
+    def occluding_planes(self) -> OccludingPlanes:
+        return OccludingPlanes.none(self.num_features)
 
     def geoms(self) -> list[Geom]:
         return [
