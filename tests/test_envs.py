@@ -212,7 +212,7 @@ def test_frame_matches_scene_and_view_features(target):
 
 def test_the_envs_reset_leaves_mujoco_as_scene_reset_does():
     env = make("vsim/ServoFace-v0")
-    reference = Scene(env.target, env.camera, env.scene.body, velocity_servo=False)  # a wrench env has no servos
+    reference = Scene(env.target, env.camera, env.scene.body)
     env.reset(seed=0)
     for seed in range(5):
         env.step(np.full(6, 0.5, np.float32))  # a moving state and a wrench left behind
@@ -226,7 +226,7 @@ def test_the_envs_reset_leaves_mujoco_as_scene_reset_does():
 
 def test_a_wrench_action_is_the_scaled_wrench_held_for_frame_skip_steps():
     env = make("vsim/ServoFace-v0", max_force=2.0, max_torque=0.05)
-    reference = Scene(env.target, env.camera, env.scene.body, velocity_servo=False)  # a wrench env has no servos
+    reference = Scene(env.target, env.camera, env.scene.body)
     plant = Plant(reference)
     pose = Pose(rot_z(0.4) @ rot_x(0.2), [0.05, -0.03, 0.9])
     env.reset(seed=0, options={"initial": pose, "goal": pose})

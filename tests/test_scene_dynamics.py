@@ -106,6 +106,19 @@ def test_velocity_loop_tracks_a_commanded_twist():
     assert np.allclose(scene.camera_twist(), twist, atol=1e-4)
 
 
+def test_velocity_loop_feedback_acts_in_the_body_frame_of_an_anisotropic_body():
+    """The loop's -K v is joint damping: body-frame only if the free joint's angular dofs are body-frame
+    (with an anisotropic K, a world-frame damping would settle on another twist)."""
+    body = BodyParams(mass=2.0, inertia=(0.02, 0.03, 0.045), linear_damping=1.0, angular_damping=0.05)
+    scene = Scene(PolyhedronFace(), CAMERA, body)
+    scene.reset(Pose(rot_z(0.7) @ rot_x(0.5), [0.1, 0.0, 1.0]))
+    twist = np.array([0.04, -0.03, 0.02, 0.3, -0.2, 0.25])
+    plant = Plant(scene)
+    plant.track_twist(twist, steps=600)
+    assert np.allclose(scene.camera_twist(), twist, atol=1e-5)
+    assert np.array_equal(scene.camera_damping, scene.body_damping) and not scene.wrench_control.any()
+
+
 def test_kinematic_plant_refuses_a_wrench():
     plant = Plant(Scene(PolyhedronFace(), CAMERA), mode="kinematic")
     with pytest.raises(ValueError, match="kinematic"):
@@ -137,11 +150,50 @@ def test_pose_read_back_follows_every_state_change():
     assert np.allclose(scene.target_in_camera().d, first.d, atol=1e-12)
 
 
-def test_a_scene_without_velocity_servos_takes_wrenches_and_refuses_twists():
-    scene = Scene(PolyhedronFace(), CAMERA, velocity_servo=False)
-    scene.reset(Pose(np.eye(3), [0, 0, 1.0]))
-    assert scene.model.nu == 6
-    Plant(scene).apply_wrench(np.array([0.1, 0, 0, 0, 0, 0]), steps=10)
-    assert scene.camera_twist()[0] > 0
-    with pytest.raises(ValueError, match="without velocity servos"):
-        Plant(scene).track_twist(np.zeros(6), steps=1)
+def _random_pose(rng, distance: float) -> Pose:
+    axis = rng.normal(size=3)
+    rotation = axis_angle_to_matrix(axis / np.linalg.norm(axis), rng.uniform(0, np.pi))
+    return Pose(rotation, rng.normal(0, 0.3, 3) + [0, 0, distance])
+
+
+@pytest.mark.parametrize(
+    "target", [PolyhedronFace(), MarkedSphere(), TruncatedPyramid(), PointCloud()], ids=lambda target: target.kind
+)
+def test_compiled_true_state_equals_the_numpy_view(target):
+    """Scene's compiled true state against view_features and Pose.inverse, on random poses (many seen from
+    behind the body or partly behind the camera), with a target away from the world origin."""
+    from vsim.sensing.analytic import view_features
+
+    camera = Camera(320, 240, 300.0, 310.0, 150.0, 125.0)
+    scene = Scene(target, camera)
+    scene.target_in_world = Pose(rot_z(0.3), [0.2, -0.1, 0.4])
+    rng = np.random.default_rng(7)
+    occluded = behind = 0
+    for _ in range(200):
+        expected_pose = _random_pose(rng, rng.uniform(-0.2, 1.5))
+        scene.set_target_in_camera(expected_pose)
+        pose, view = scene.true_state()
+        camera_in_world = scene.camera_in_world()
+        expected_view = view_features(camera, target, pose)
+        assert np.allclose(pose.matrix(), expected_pose.matrix(), atol=1e-12)
+        expected_camera = scene.target_in_world @ expected_pose.inverse()
+        assert np.allclose(camera_in_world.matrix(), expected_camera.matrix(), atol=1e-12)
+        assert np.array_equal(scene.true_matrices(), np.stack([pose.matrix(), camera_in_world.matrix()]))
+        assert np.allclose(view.pixels, expected_view.pixels, atol=1e-9, equal_nan=True)
+        assert np.allclose(view.depth, expected_view.depth, atol=1e-12)
+        for flag in ("in_front", "in_image", "unoccluded", "visible"):
+            assert np.array_equal(getattr(view, flag), getattr(expected_view, flag)), flag
+        occluded += int(not view.unoccluded.all())
+        behind += int(not view.in_front.all())
+    assert behind > 10 and (occluded > 10 or target.kind == "point_cloud")
+
+
+def test_compiled_body_twist_rotates_the_world_velocity_into_the_body():
+    scene = Scene(PolyhedronFace(), CAMERA)
+    scene.reset(Pose(rot_z(0.4) @ rot_x(-0.9), [0.1, 0.2, 1.0]))
+    world_velocity = np.array([0.3, -0.2, 0.5])
+    scene.data.qvel[:3] = world_velocity
+    scene.data.qvel[3:6] = [0.1, 0.2, -0.3]
+    twist = scene.camera_twist()
+    assert np.allclose(twist[:3], scene.camera_in_world().R.T @ world_velocity, atol=1e-15)
+    assert np.array_equal(twist[3:], [0.1, 0.2, -0.3])

@@ -302,8 +302,7 @@ class ServoEnv(gym.Env, EzPickle):
         self.estimate = build_estimate(scenario, self.camera, self.target)
         dyn = scenario.dynamics
         body = BodyParams(dyn.mass, tuple(dyn.inertia), dyn.linear_damping, dyn.angular_damping, dyn.dt)
-        servo = self.action_mode == "twist" and dyn.mode == "second_order"  # only a twist action uses the loop
-        self.scene = Scene(self.target, self.camera, body, velocity_servo=servo)
+        self.scene = Scene(self.target, self.camera, body)
         self.plant = Plant(self.scene, dyn.mode, VelocityLoop(dyn.velocity_loop_gain, dyn.velocity_loop_gain))
         self._wrench_ctrl = self.scene.wrench_control
         self.is_sphere = isinstance(self.target, MarkedSphere)

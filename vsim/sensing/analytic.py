@@ -34,10 +34,21 @@ class FeatureView:
         visible.setflags(write=False)
         object.__setattr__(self, "visible", visible)
 
+    @classmethod
+    def of_rows(cls, pixels: np.ndarray, depth: np.ndarray, flags: np.ndarray) -> "FeatureView":
+        """The view made of ``flags``' rows (in front, in image, unoccluded, visible: already combined) without
+        copies, as the scene's compiled true state gives them."""
+        view = object.__new__(cls)
+        view.__dict__.update(
+            pixels=pixels, in_front=flags[0], in_image=flags[1], unoccluded=flags[2], depth=depth, visible=flags[3]
+        )
+        return view
+
 
 def view_features(camera: Camera, target: Target, target_in_camera: Pose) -> FeatureView:
     points = target_in_camera.apply(target.points)
     pixels, in_front, in_image = camera.project_in_front(points)
+    pixels.setflags(write=False)  # measurements share it
     return FeatureView(pixels, in_front, in_image, target.unoccluded(target_in_camera), points[:, 2])
 
 
@@ -61,7 +72,8 @@ def sphere_in_fov(camera: Camera, target_in_camera: Pose, radius: float) -> bool
 
 @dataclass
 class AnalyticSensor:
-    """Exact pixels of the visible features; missing features are NaN.
+    """Exact pixels of the visible features; missing features are NaN. The measurement shares the view's
+    arrays where it can (``visible`` always; ``pixels`` when every feature is seen): treat them as read-only.
 
     ``provide_pose`` hands the controller the true pose as well (the papers'
     ideal "virtual sensor"); otherwise pose-based controllers run PnP.
@@ -74,11 +86,12 @@ class AnalyticSensor:
     def measure(self, target_in_camera: Pose, time: float = 0.0, view: FeatureView | None = None) -> Measurement:
         """The measurement at ``target_in_camera``; ``view`` is its exact view when already computed."""
         view = view if view is not None else view_features(self.camera, self.target, target_in_camera)
-        pixels = np.where(view.visible[:, None], view.pixels, np.nan)
+        visible = view.visible  # read-only: shared
+        pixels = view.pixels if all(visible.tolist()) else np.where(visible[:, None], view.pixels, np.nan)
         return Measurement(
             time=time,
             pixels=pixels,
-            visible=view.visible.copy(),
+            visible=visible,
             target_in_camera=target_in_camera if self.provide_pose else None,
             sphere=self._sphere_features(target_in_camera, view.visible),
         )

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from vsim.math.se3 import se3_exp
+from vsim.sim import _kernels as kernels
 from vsim.sim.scene import Scene
 
 _ZERO_WRENCH = np.zeros(6)
@@ -36,11 +37,9 @@ class Plant:
         self.mode = mode
         self.loop = loop
         body = scene.body
-        self._mass = float(body.mass)
-        self._inertia = tuple(float(value) for value in body.inertia)
-        self._damping = (float(body.linear_damping), float(body.angular_damping))
+        self._body = np.array([body.mass, *body.inertia, body.linear_damping, body.angular_damping], dtype=float)
         inertia = np.asarray(body.inertia, dtype=float)
-        self._servo_gains = np.concatenate([self._mass * np.full(3, loop.linear_gain), inertia * loop.angular_gain])
+        self._loop_gains = np.concatenate([body.mass * np.full(3, loop.linear_gain), inertia * loop.angular_gain])
 
     @property
     def dt(self) -> float:
@@ -65,43 +64,33 @@ class Plant:
         """Follow a commanded body twist for ``steps`` physics steps (either mode).
 
         On the second-order plant the feedback M k (v_cmd - v) acts at every
-        physics step (MuJoCo's velocity servos on the body axes), plus the
-        feed-forward that holds the commanded twist against damping and the
-        body's rotation, so the twist settles on the command exactly.
+        physics step, plus the feed-forward that holds the commanded twist
+        against damping and the body's rotation, so the twist settles on the
+        command exactly. MuJoCo integrates the feedback's -M k v implicitly, as
+        extra joint damping (the free joint's linear damping is isotropic, M k
+        too, and its angular velocity is in the body frame, so joint damping is
+        body-frame damping); M k v_cmd rides on the wrench motors.
         """
         twist = np.asarray(twist, dtype=float)
         if self.mode == "kinematic":
             self._move_kinematic(twist, steps)
             return
         scene = self.scene
-        scene.set_velocity_servo(self._servo_gains, twist)
-        scene.set_body_wrench(self._feed_forward(twist))
+        kernels.engage_velocity_loop(
+            twist, self._loop_gains, self._body, scene.body_damping, scene.camera_damping, scene.wrench_control
+        )
         scene.step(steps)
-        scene.set_body_wrench(_ZERO_WRENCH)
-        scene.set_velocity_servo(None)
+        kernels.release_velocity_loop(scene.body_damping, scene.camera_damping, scene.wrench_control)
 
     def tracking_wrench(self, twist_cmd: np.ndarray, twist: np.ndarray) -> np.ndarray:
         """The inner loop's wrench: feedback on the twist error, damping, Coriolis and gyroscopic feed-forward."""
-        return self._servo_gains * (twist_cmd - twist) + self._feed_forward(twist_cmd)
+        return self._loop_gains * (twist_cmd - twist) + self._feed_forward(twist_cmd)
 
     def _feed_forward(self, twist_cmd: np.ndarray) -> np.ndarray:
-        """D v + (m w x v, w x I w) at the commanded twist (v, w): the wrench that holds it.
-
-        In Python floats (the same IEEE operations as numpy's elementwise ones, without their per-call cost).
-        """
-        vx, vy, vz, wx, wy, wz = np.asarray(twist_cmd, dtype=float).tolist()
-        inertia_x, inertia_y, inertia_z = self._inertia
-        ix, iy, iz = inertia_x * wx, inertia_y * wy, inertia_z * wz
-        m = self._mass
-        linear, angular = self._damping
-        return np.array((
-            linear * vx + m * (wy * vz - wz * vy),
-            linear * vy + m * (wz * vx - wx * vz),
-            linear * vz + m * (wx * vy - wy * vx),
-            angular * wx + (wy * iz - wz * iy),
-            angular * wy + (wz * ix - wx * iz),
-            angular * wz + (wx * iy - wy * ix),
-        ))
+        """D v + (m w x v, w x I w) at the commanded twist (v, w): the wrench that holds it."""
+        wrench = np.empty(6)
+        kernels.feed_forward(np.asarray(twist_cmd, dtype=float), self._body, wrench)
+        return wrench
 
     def _move_kinematic(self, twist: np.ndarray, steps: int) -> None:
         scene = self.scene

@@ -16,7 +16,8 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, matrix_to_quat
-from vsim.sensing.analytic import FeatureView, view_features
+from vsim.sensing.analytic import FeatureView
+from vsim.sim import _kernels as kernels
 from vsim.targets import Geom, Target
 
 #: MuJoCo camera frame in the camera body (OpenCV) frame: a rotation by pi about x.
@@ -110,9 +111,7 @@ def _add_geom(body, geom: Geom, spec: mujoco.MjSpec, index: int) -> None:
     body.add_geom(**kwargs)
 
 
-def build_spec(
-    target: Target, camera: Camera, body: BodyParams = BodyParams(), velocity_servo: bool = True
-) -> mujoco.MjSpec:
+def build_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) -> mujoco.MjSpec:
     """The MJCF scene as an :class:`mujoco.MjSpec` (compile it, or save it with ``to_xml``)."""
     spec = mujoco.MjSpec()
     spec.modelname = f"vsim_{target.kind}"
@@ -153,32 +152,22 @@ def build_spec(
     )
     eye = cam_body.add_camera(name=CAMERA_NAME, quat=list(MUJOCO_CAMERA_IN_BODY))
     set_intrinsics(eye, camera)
-    _add_body_actuators(spec, cam_body, velocity_servo)
+    _add_body_actuators(spec, cam_body)
     return spec
 
 
-def _add_body_actuators(spec: mujoco.MjSpec, cam_body, velocity_servo: bool = True) -> None:
-    """Twelve actuators on a site at the camera body origin, acting along the body axes.
-
-    ``wrench_i`` (i = 0..5): motors whose controls are the body wrench (force,
-    torque) in the camera frame, so MuJoCo holds a body-frame wrench through many
-    physics steps by itself. ``servo_i``: velocity servos, force = kv (ctrl - v_i)
-    on the body twist component v_i; their gains are zero (off) until
-    :meth:`Scene.set_velocity_servo` turns them on; a scene driven by wrenches only can
-    leave them out (``velocity_servo=False``: six actuators fewer in every physics step).
-    """
+def _add_body_actuators(spec: mujoco.MjSpec, cam_body) -> None:
+    """Six motors ``wrench_i`` on a site at the camera body origin, acting along the body axes: their
+    controls are the body wrench (force, torque) in the camera frame, so MuJoCo holds a body-frame
+    wrench through many physics steps by itself."""
     cam_body.add_site(name=WRENCH_SITE, pos=[0.0, 0.0, 0.0], quat=[1.0, 0.0, 0.0, 0.0], group=CAMERA_SHELL_GROUP)
-    for prefix in ("wrench", "servo") if velocity_servo else ("wrench",):
-        for axis in range(6):
-            gear = [0.0] * 6
-            gear[axis] = 1.0
-            actuator = spec.add_actuator(
-                name=f"{prefix}_{axis}", trntype=mujoco.mjtTrn.mjTRN_SITE, target=WRENCH_SITE, gear=gear,
-                ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
-            )
-            if prefix == "servo":
-                actuator.gainprm[0] = 0.0
-                actuator.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+    for axis in range(6):
+        gear = [0.0] * 6
+        gear[axis] = 1.0
+        spec.add_actuator(
+            name=f"wrench_{axis}", trntype=mujoco.mjtTrn.mjTRN_SITE, target=WRENCH_SITE, gear=gear,
+            ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+        )
 
 
 def skip_empty_constraint_phases(model: mujoco.MjModel) -> None:
@@ -192,24 +181,6 @@ def skip_empty_constraint_phases(model: mujoco.MjModel) -> None:
     model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
 
 
-class _ServoViews:
-    """The velocity servos' gain, bias and control entries, as views made once (cheap to write each step)."""
-
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
-        ids = slice(model.actuator("servo_0").id, model.actuator("servo_5").id + 1)
-        self.gain = model.actuator_gainprm[ids, 0]
-        self.bias = model.actuator_biasprm[ids, 2]
-        self.control = data.ctrl[ids]
-
-    def set(self, gains: np.ndarray | None, twist: np.ndarray | None) -> None:
-        if gains is None:
-            self.gain[:] = self.bias[:] = self.control[:] = 0.0
-            return
-        self.gain[:] = gains
-        self.bias[:] = -gains
-        self.control[:] = twist
-
-
 class Scene:
     """A compiled scene with its state, and the pose <-> state conversions.
 
@@ -219,31 +190,37 @@ class Scene:
     for them to find.
     """
 
-    def __init__(self, target: Target, camera: Camera, body: BodyParams = BodyParams(), velocity_servo: bool = True):
+    def __init__(self, target: Target, camera: Camera, body: BodyParams = BodyParams()):
         self.target = target
         self.camera = camera
         self.body = body
-        self.spec = build_spec(target, camera, body, velocity_servo)
+        self.spec = build_spec(target, camera, body)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self.camera_body_id = self.model.body(CAMERA_BODY).id
         joint = self.model.joint("camera_free")
         self._qpos = int(joint.qposadr[0])
         self._qvel = int(joint.dofadr[0])
-        self.model.dof_damping[self._qvel : self._qvel + 3] = body.linear_damping
-        self.model.dof_damping[self._qvel + 3 : self._qvel + 6] = body.angular_damping
+        self.camera_damping = self.model.dof_damping[self._qvel : self._qvel + 6]  # a view into the model
+        self.body_damping = np.repeat([float(body.linear_damping), float(body.angular_damping)], 3)
+        self.body_damping.setflags(write=False)
+        self.camera_damping[:] = self.body_damping
         wrench_ids = slice(self.model.actuator("wrench_0").id, self.model.actuator("wrench_5").id + 1)
         self.wrench_control = self.data.ctrl[wrench_ids]  # a view: writing it sets the body wrench
-        self._servo = _ServoViews(self.model, self.data) if velocity_servo else None
         # views into MjData, made once (each attribute read of MjData builds a new array)
         self._camera_qpos = self.data.qpos[self._qpos : self._qpos + 7]
         self._camera_position, self._camera_quat = self._camera_qpos[:3], self._camera_qpos[3:]
         self._camera_qvel = self.data.qvel[self._qvel : self._qvel + 6]
         self._linear_velocity, self._angular_velocity = self._camera_qvel[:3], self._camera_qvel[3:]
-        self._quat_inverse = np.empty(4)
         self.target_in_world = TARGET_AT_ORIGIN
         self._truth_key: bytes | None = None
-        self._truth: tuple[Pose, FeatureView, Pose] | None = None
+        self._truth: tuple[Pose, FeatureView, Pose, np.ndarray] | None = None
+        planes = target.occluding_planes
+        intrinsics = (camera.fx, camera.fy, camera.cx, camera.cy, camera.skew, camera.width, camera.height)
+        self._truth_inputs = (  # true_state's arguments after the qpos and the target's pose
+            np.ascontiguousarray(target.points, dtype=float), np.array(intrinsics, dtype=float),
+            planes.points, planes.normals, planes.offsets, planes.incidence,
+        )
         skip_empty_constraint_phases(self.model)
         mujoco.mj_forward(self.model, self.data)
 
@@ -270,27 +247,27 @@ class Scene:
         truth = self._true_state()
         return truth[0], truth[1]
 
-    def _true_state(self) -> tuple[Pose, FeatureView, Pose]:
-        """The target pose, view and camera pose of the current state, computed once per state (keyed on qpos).
+    def _true_state(self) -> tuple[Pose, FeatureView, Pose, np.ndarray]:
+        """The target pose, view, camera pose and both poses' matrices of the current state, computed once per
+        state (keyed on qpos) by the compiled :func:`vsim.sim._kernels.true_state`.
 
-        Every reader of this state shares them; the poses' arrays are read-only.
+        Every reader of this state shares them; their arrays are read-only (the poses' are views of the matrices).
         """
         key = self._camera_qpos.tobytes()
         if key != self._truth_key:
-            camera = self._read_camera_in_world()
-            pose = camera.inverse()
-            if self.target_in_world is not TARGET_AT_ORIGIN:
-                pose = pose @ self.target_in_world
-            for array in (pose.R, pose.d, camera.R, camera.d):
+            target = self.target_in_world
+            frames, pixels, depth, flags = kernels.true_state(self._camera_qpos, target.R, target.d, *self._truth_inputs)
+            for array in (frames, pixels, depth, flags):
                 array.setflags(write=False)
-            self._truth = (pose, view_features(self.camera, self.target, pose), camera)
+            pose = Pose._owning(frames[0, :3, :3], frames[0, :3, 3])
+            camera = Pose._owning(frames[1, :3, :3], frames[1, :3, 3])
+            self._truth = (pose, FeatureView.of_rows(pixels, depth, flags), camera, frames)
             self._truth_key = key
         return self._truth
 
-    def _read_camera_in_world(self) -> Pose:
-        rotation = np.empty(9)
-        mujoco.mju_quat2Mat(rotation, self._camera_quat)
-        return Pose._owning(rotation.reshape(3, 3), self._camera_position.copy())
+    def true_matrices(self) -> np.ndarray:
+        """(2, 4, 4) read-only: the homogeneous matrices of :meth:`target_in_camera` and :meth:`camera_in_world`."""
+        return self._true_state()[3]
 
     def set_target_in_camera(self, target_in_camera: Pose) -> None:
         """Place the camera so that the target-in-camera pose equals H."""
@@ -299,12 +276,7 @@ class Scene:
     # -- velocity -------------------------------------------------------------
     def camera_twist(self) -> np.ndarray:
         """The camera body's twist (v, w) in its own frame."""
-        twist = np.empty(6)
-        inverse = self._quat_inverse
-        mujoco.mju_negQuat(inverse, self._camera_quat)
-        mujoco.mju_rotVecQuat(twist[:3], self._linear_velocity, inverse)
-        twist[3:] = self._angular_velocity
-        return twist
+        return kernels.body_twist(self._camera_quat, self._linear_velocity, self._angular_velocity)
 
     def set_camera_twist(self, twist: np.ndarray) -> None:
         R = self.camera_in_world().R
@@ -317,12 +289,6 @@ class Scene:
         The wrench stays fixed in the body frame, and applied, until it is set again.
         """
         self.wrench_control[:] = wrench
-
-    def set_velocity_servo(self, gains: np.ndarray | None, twist: np.ndarray | None = None) -> None:
-        """Servo the body twist to ``twist`` with wrench = gains * (twist - current twist); None turns it off."""
-        if self._servo is None:
-            raise ValueError("this scene was built without velocity servos (velocity_servo=False): apply wrenches only")
-        self._servo.set(gains, twist)
 
     def step(self, steps: int = 1) -> None:
         """Advance the physics ``steps`` steps with the controls as they are."""
