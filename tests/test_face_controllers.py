@@ -384,3 +384,28 @@ def test_missing_features_give_an_invalid_zero_command(cls):
     command = controller.step(Measurement(0.0, pixels, visible), np.zeros(6))
     assert command.info["valid"] == 0.0 and np.all(command.value == 0.0)
     assert all(isinstance(v, float) for v in command.info.values())
+
+
+def test_compiled_point_system_equals_the_stacked_interaction_matrix_of_the_seen_features():
+    from vsim.controllers._kernels import point_system
+
+    skewed = Camera(640, 480, 700.0, 720.0, 310.0, 250.0, skew=15.0)
+    rng = np.random.default_rng(3)
+    model = rng.uniform(-0.2, 0.2, (6, 3))
+    pose = Pose(rot_z(0.3), [0.05, -0.02, 1.1])
+    pixels = rng.uniform(0, 600, (6, 2))
+    pixels[2] = np.nan
+    visible = np.array([True, True, False, True, True, True])
+    goal = rng.uniform(-0.3, 0.3, (6, 2))
+    normalize = PixelNormalizer(skewed)
+    count, least_depth, error, error_norm, L = point_system(
+        pixels, visible, goal, model, pose.R[2], pose.d[2], normalize.offset, normalize.matrix_t
+    )
+    normalized = skewed.pixel_to_normalized(pixels[visible])
+    depths = pose.apply(model[visible])[:, 2]
+    expected_error = (normalized - goal[visible]).ravel()
+    assert count == 5 and least_depth == pytest.approx(depths.min(), abs=1e-15)
+    assert np.allclose(error.ravel(), expected_error, atol=1e-14) and error.shape == (10, 1)
+    assert error_norm == pytest.approx(np.linalg.norm(expected_error), rel=1e-14)
+    expected = np.vstack([point_interaction_matrix(x, y, z) for (x, y), z in zip(normalized, depths)])
+    assert np.allclose(L, expected, atol=1e-13)

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from vsim.camera import Camera
+from vsim.controllers import _kernels as kernels
 from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
@@ -106,7 +107,7 @@ def interaction_transpose_product(normalized: np.ndarray, depths: np.ndarray, ve
 
 def pseudo_inverse_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """A^+ b, the minimum-norm least-squares solution (as np.linalg.lstsq), by OpenCV's SVD solver:
-    about 4 us against lstsq's 13 us for an 8 x 6 system."""
+    about 4 us against lstsq's 13 us for an 8 x 6 system; ``b`` a vector or a column."""
     _, solution = cv2.solve(np.ascontiguousarray(A, dtype=float), np.asarray(b, dtype=float).reshape(-1, 1), flags=cv2.DECOMP_SVD)
     return solution.ravel()
 
@@ -147,45 +148,44 @@ class IBVS(Controller):
         self.model_points = np.ascontiguousarray(estimate.target.points)  # C order, as a masked copy: depths round alike
         self.normalize = PixelNormalizer(estimate.camera)
         self.goal_normalized = self.normalize(goal.pixels)
-        self.goal_depths = point_depths(goal_pose(self.name, goal, estimate), self.model_points)
-        self.goal_interaction = interaction_matrix(self.goal_normalized, self.goal_depths)
+        self.goal_in_camera = goal_pose(self.name, goal, estimate)
+        goal_depths = point_depths(self.goal_in_camera, self.model_points)
+        self.goal_interaction = interaction_matrix(self.goal_normalized, goal_depths)
 
-    def _current_depths(self, measurement: Measurement, seen) -> np.ndarray | None:
-        if self.depth == "fixed":
-            return self.goal_depths[seen]
+    def _depth_pose(self, measurement: Measurement) -> Pose | None:
+        """The pose whose depths Z the current L(s, Z) takes: the goal's with fixed depths (or with no
+        current L at all), else the sensor's or PnP's as the ``depth`` gain says; None without one."""
+        if self.depth == "fixed" or self.interaction == "desired":
+            return self.goal_in_camera
         if self.depth == "true":
-            pose = measured_pose(measurement, self.estimate.camera, self.model_points)
-        else:
-            pose = estimate_pose(measurement.pixels, measurement.visible, self.model_points, self.estimate.camera)
-        if pose is None:
-            return None
-        return point_depths(pose, self.model_points[seen])
+            return measured_pose(measurement, self.estimate.camera, self.model_points)
+        return estimate_pose(measurement.pixels, measurement.visible, self.model_points, self.estimate.camera)
 
-    def _interaction(self, normalized: np.ndarray, depths: np.ndarray | None, seen) -> np.ndarray:
+    def _interaction(self, current: np.ndarray, seen) -> np.ndarray:
         if self.interaction == "current":
-            return interaction_matrix(normalized, depths)
+            return current
         goal = self.goal_interaction[_feature_rows(seen)]
         if self.interaction == "desired":
             return goal
-        return 0.5 * (interaction_matrix(normalized, depths) + goal)
+        return 0.5 * (current + goal)
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         visible = measurement.visible
         count = int(np.count_nonzero(visible))
         if count < 3:
             return invalid_command("twist", visible_features=count)
-        seen = ALL_FEATURES if count == len(visible) else visible
-        depths = None
-        if self.interaction != "desired":
-            depths = self._current_depths(measurement, seen)
-            if depths is None or any(depth <= 0.0 for depth in depths.tolist()):
-                return invalid_command("twist", visible_features=count)
-        normalized = self.normalize(measurement.pixels[seen])
-        error = (normalized - self.goal_normalized[seen]).ravel()
-        L = self._interaction(normalized, depths, seen)
+        pose = self._depth_pose(measurement)
+        if pose is None:
+            return invalid_command("twist", visible_features=count)
+        count, least_depth, error, error_norm, current = kernels.point_system(
+            measurement.pixels, visible, self.goal_normalized, self.model_points, pose.R[2], pose.d[2],
+            self.normalize.offset, self.normalize.matrix_t,
+        )
+        if not least_depth > 0.0:
+            return invalid_command("twist", visible_features=count)
+        L = self._interaction(current, ALL_FEATURES if count == len(visible) else visible)
         twist = -self.gains["k"] * pseudo_inverse_solve(L, error)  # v = -lambda L^+ (s - s*)
-        info = {"valid": 1.0, "visible_features": float(count), "error_norm": math.sqrt(error @ error)}
-        return Command("twist", twist, info)
+        return Command("twist", twist, {"valid": 1.0, "visible_features": float(count), "error_norm": error_norm})
 
 
 def _feature_rows(seen) -> np.ndarray | slice:
