@@ -42,8 +42,8 @@ class Trajectory:
     """Everything recorded at each control step; arrays are stacked by :meth:`arrays`."""
 
     time: list = field(default_factory=list)
-    target_in_camera: list = field(default_factory=list)  # 4x4 true poses
-    camera_in_world: list = field(default_factory=list)  # 4x4
+    target_in_camera: list = field(default_factory=list)  # 4x4 true poses (read-only: shared with the scene)
+    camera_in_world: list = field(default_factory=list)  # 4x4 (read-only)
     twist: list = field(default_factory=list)  # camera body twist (v, w)
     command: list = field(default_factory=list)  # (6,) as the controller gave it
     command_kind: list = field(default_factory=list)  # 'twist' or 'wrench', per step
@@ -54,9 +54,16 @@ class Trajectory:
     unoccluded: list = field(default_factory=list)
     depth: list = field(default_factory=list)  # (N,) feature depths
     info: dict = field(default_factory=dict)  # controller internals, one list per key
+    _info_keys: tuple | None = field(default=None, repr=False)  # the last step's info keys, when they are all of info's
+    _info_columns: list = field(default_factory=list, repr=False)  # info's lists in that order
 
     def append_info(self, info: dict) -> None:
         """Add this step's controller internals; a key first seen now is NaN before, a key missing now NaN."""
+        keys = tuple(info)
+        if keys == self._info_keys:  # the same keys as the last step: one value a column
+            for column, value in zip(self._info_columns, info.values()):
+                column.append(float(value))
+            return
         step = len(self.time) - 1
         columns = self.info
         for key, value in info.items():
@@ -68,6 +75,9 @@ class Trajectory:
             for column in columns.values():
                 if len(column) < step + 1:
                     column.append(math.nan)
+        same_columns = len(columns) == len(keys)
+        self._info_keys = keys if same_columns else None
+        self._info_columns = [columns[key] for key in keys] if same_columns else []
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {
@@ -180,13 +190,15 @@ class RunResult:
 
 
 def _record(sim: Simulation, record: Trajectory, measurement: Measurement, twist, command) -> None:
-    """Append this step to ``record`` (the true view's arrays as they are: the scene makes new ones per state)."""
+    """Append this step to ``record`` (the true state's arrays as they are: read-only, the scene makes new ones
+    per state; ``twist`` is camera_twist's new array)."""
     scene = sim.scene
-    pose, view = scene.true_state()
+    view = scene.true_view()
+    target_in_camera, camera_in_world = scene.true_matrices()
     record.time.append(scene.time)
-    record.target_in_camera.append(pose.matrix())
-    record.camera_in_world.append(scene.camera_in_world().matrix())
-    record.twist.append(np.asarray(twist, dtype=float))
+    record.target_in_camera.append(target_in_camera)
+    record.camera_in_world.append(camera_in_world)
+    record.twist.append(twist)
     record.command.append(np.asarray(command.value, dtype=float))
     record.command_kind.append(command.kind)
     record.measured_pixels.append(np.array(measurement.pixels, dtype=float))
@@ -240,7 +252,19 @@ class ConvergenceTracker:
         self.success = scenario.success
         self.termination = scenario.termination
         self.goal = goal_pose
+        self._goal_rotation = goal_pose.R.tolist()
+        self._goal_position = goal_pose.d.tolist()
         self.inside_since: float | None = None
+
+    def _errors(self, pose: Pose) -> tuple[float, float, float]:
+        """Pose.distance_to(goal) (m, rad) and the target's distance |d| (m), in plain floats (a few
+        numpy calls on 3-vectors cost more than the arithmetic)."""
+        x, y, z = pose.d.tolist()
+        gx, gy, gz = self._goal_position
+        trace = sum(a * b for row, goal_row in zip(pose.R.tolist(), self._goal_rotation) for a, b in zip(row, goal_row))
+        cosine = 0.5 * (trace - 1.0)  # tr(R1^T R2) = sum of R1 * R2
+        offset_squares = (x - gx) ** 2 + (y - gy) ** 2 + (z - gz) ** 2
+        return math.sqrt(offset_squares), math.acos(min(1.0, max(-1.0, cosine))), math.sqrt(x * x + y * y + z * z)
 
     def check(
         self, record: Trajectory, measurement: Measurement, command, pose: Pose | None = None, view: FeatureView | None = None
@@ -251,10 +275,10 @@ class ConvergenceTracker:
         """
         pose = pose if pose is not None else Pose.from_matrix(record.target_in_camera[-1])
         depth, visible = (view.depth, view.visible) if view is not None else (record.depth[-1], record.visible[-1])
-        position_error, rotation_error = pose.distance_to(self.goal)
+        position_error, rotation_error, distance = self._errors(pose)
         now = record.time[-1]
-        if not math.isfinite(position_error) or math.sqrt(pose.d @ pose.d) > self.termination.max_distance:
-            return "diverged"  # (the distance is np.linalg.norm's: the square root of the dot product)
+        if not math.isfinite(position_error) or distance > self.termination.max_distance:
+            return "diverged"
         if min(depth.tolist()) <= 0.0:
             return "diverged"
         if self.termination.stop_on_feature_loss and not all(visible.tolist()):

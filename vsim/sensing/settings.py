@@ -64,7 +64,11 @@ class SensorSettings:
 
 
 class SampledSensor:
-    """A sensor seen through a camera with a frame rate, a latency and pixel noise."""
+    """A sensor seen through a camera with a frame rate, a latency and pixel noise.
+
+    The wrapped sensor's ``measure`` must return a new :class:`Measurement` at each call: its
+    ``extras`` get the frame's index and delivery time in place.
+    """
 
     def __init__(self, sensor, settings: SensorSettings, camera: Camera | None = None, target: Target | None = None):
         if settings.noise_px > 0 and isinstance(target, MarkedSphere) and camera is None:
@@ -78,7 +82,7 @@ class SampledSensor:
     def reset(self) -> None:
         """Forget every frame and restart the noise from the seed."""
         self._rng = np.random.default_rng(self.settings.seed)
-        self._frames: deque[tuple[Measurement, int]] = deque(maxlen=self.settings.latency_frames + 1)  # (frame, slot)
+        self._frames: deque[Measurement] = deque(maxlen=self.settings.latency_frames + 1)
         self._first_frame_time: float | None = None
         self._next_slot = 0
         reset = getattr(self.sensor, "reset", None)
@@ -94,9 +98,13 @@ class SampledSensor:
         slot = self._due_slot(time)
         if slot is not None:
             self._next_slot = slot + 1
-            self._frames.append((self._take_frame(scene, time), slot))
-        frame, slot = self._frames[0]
-        return _with_extras(frame, frame=slot, delivered=float(time))
+            frame = self._take_frame(scene, time)
+            frame.extras.update(frame=slot, delivered=float(time))  # the inner sensor's new measurement: ours to fill
+            self._frames.append(frame)
+        frame = self._frames[0]
+        if frame.extras["delivered"] == time:
+            return frame
+        return _with_extras(frame, delivered=float(time))
 
     def goal_measurement(self, scene) -> Measurement:
         """The goal as the controller is given it: one noise-free frame, now."""
