@@ -409,3 +409,44 @@ def test_compiled_point_system_equals_the_stacked_interaction_matrix_of_the_seen
     assert error_norm == pytest.approx(np.linalg.norm(expected_error), rel=1e-14)
     expected = np.vstack([point_interaction_matrix(x, y, z) for (x, y), z in zip(normalized, depths)])
     assert np.allclose(L, expected, atol=1e-13)
+
+
+def test_compiled_least_squares_equals_lstsq_and_declines_a_rank_deficient_system():
+    from vsim.controllers._kernels import least_squares
+
+    rng = np.random.default_rng(5)
+    for rows in (6, 8, 12):
+        A, b = rng.normal(size=(rows, 6)), rng.normal(size=(rows, 1))
+        out = np.empty(6)
+        assert least_squares(A, b, out)
+        assert np.allclose(out, np.linalg.lstsq(A, b[:, 0], rcond=None)[0], atol=1e-12)
+    badly_scaled = rng.normal(size=(8, 6)) * [1e-4, 1e-4, 1e-4, 1.0, 1.0, 1.0]  # far points: small 1/Z columns
+    out = np.empty(6)
+    assert least_squares(badly_scaled, b[:8], out)
+    expected = np.linalg.lstsq(badly_scaled, b[:8, 0], rcond=None)[0]
+    assert np.allclose(out, expected, rtol=1e-9, atol=0)
+    deficient = rng.normal(size=(8, 6))
+    deficient[:, 5] = deficient[:, 0] - 2.0 * deficient[:, 3]
+    assert not least_squares(deficient, rng.normal(size=(8, 1)), np.empty(6))
+    assert not least_squares(rng.normal(size=(4, 6)), rng.normal(size=(4, 1)), np.empty(6))
+
+
+@pytest.mark.parametrize("interaction", ["current", "desired", "mean"])
+def test_ibvs_twist_equals_the_pseudo_inverse_law_with_a_feature_missing(interaction):
+    """v = -k L^+ (s - s*) from the compiled step against numpy's pinv on the same L."""
+    goal = sensor(PolyhedronFace(num_points=5), True).measure(GOAL)
+    controller = IBVS(goal, Estimate(CAMERA, PolyhedronFace(num_points=5)), {"k": 0.7, "interaction": interaction})
+    pose = Pose(rot_z(0.4) @ rot_x(0.1), [0.05, -0.03, 1.3])
+    measurement = sensor(PolyhedronFace(num_points=5), True).measure(pose)
+    visible = measurement.visible.copy()
+    visible[1] = False
+    pixels = np.where(visible[:, None], measurement.pixels, np.nan)
+    seen = Measurement(0.0, pixels, visible, pose)
+    command = controller.step(seen, np.zeros(6))
+    normalized = CAMERA.pixel_to_normalized(pixels[visible])
+    current = interaction_matrix(normalized, pose.apply(controller.model_points[visible])[:, 2])
+    desired = controller.goal_interaction[np.repeat(visible, 2)]
+    L = {"current": current, "desired": desired, "mean": 0.5 * (current + desired)}[interaction]
+    error = (normalized - controller.goal_normalized[visible]).ravel()
+    assert command.info["visible_features"] == 4
+    assert np.allclose(command.value, -0.7 * np.linalg.pinv(L) @ error, atol=1e-12)

@@ -148,6 +148,9 @@ class IBVS(Controller):
         self.model_points = np.ascontiguousarray(estimate.target.points)  # C order, as a masked copy: depths round alike
         self.normalize = PixelNormalizer(estimate.camera)
         self.goal_normalized = self.normalize(goal.pixels)
+        self._mode = {"current": kernels.CURRENT, "desired": kernels.DESIRED, "mean": kernels.MEAN}[self.interaction]
+        self._goal_terms = (self.goal_normalized, self.model_points)
+        self._normalizer_terms = (self.normalize.offset, self.normalize.matrix_t)
         self.goal_in_camera = goal_pose(self.name, goal, estimate)
         goal_depths = point_depths(self.goal_in_camera, self.model_points)
         self.goal_interaction = interaction_matrix(self.goal_normalized, goal_depths)
@@ -177,14 +180,16 @@ class IBVS(Controller):
         pose = self._depth_pose(measurement)
         if pose is None:
             return invalid_command("twist", visible_features=count)
-        count, least_depth, error, error_norm, current = kernels.point_system(
-            measurement.pixels, visible, self.goal_normalized, self.model_points, pose.R[2], pose.d[2],
-            self.normalize.offset, self.normalize.matrix_t,
-        )
+        system = (measurement.pixels, visible, *self._goal_terms, pose.R[2], pose.d[2], *self._normalizer_terms)
+        count, least_depth, error_norm, solved, twist = kernels.ibvs_twist(
+            *system, self.goal_interaction, self._mode, self.gains["k"]
+        )  # v = -lambda L^+ (s - s*)
         if not least_depth > 0.0:
             return invalid_command("twist", visible_features=count)
-        L = self._interaction(current, ALL_FEATURES if count == len(visible) else visible)
-        twist = -self.gains["k"] * pseudo_inverse_solve(L, error)  # v = -lambda L^+ (s - s*)
+        if not solved:  # L nearly rank deficient: the minimum-norm solution by SVD
+            _, _, error, _, current = kernels.point_system(*system)
+            L = self._interaction(current, ALL_FEATURES if count == len(visible) else visible)
+            twist = -self.gains["k"] * pseudo_inverse_solve(L, error)
         return Command("twist", twist, {"valid": 1.0, "visible_features": float(count), "error_norm": error_norm})
 
 
