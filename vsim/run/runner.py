@@ -6,6 +6,7 @@ One control step: true state -> sensor -> measurement -> controller -> command
 from __future__ import annotations
 
 import math
+import operator
 import time as wallclock
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
@@ -189,15 +190,14 @@ class RunResult:
     goal_pose: Pose
 
 
-def _record(sim: Simulation, record: Trajectory, measurement: Measurement, twist, command) -> None:
-    """Append this step to ``record`` (the true state's arrays as they are: read-only, the scene makes new ones
-    per state; ``twist`` is camera_twist's new array)."""
-    scene = sim.scene
-    view = scene.true_view()
-    target_in_camera, camera_in_world = scene.true_matrices()
-    record.time.append(scene.time)
-    record.target_in_camera.append(target_in_camera)
-    record.camera_in_world.append(camera_in_world)
+def _record(record: Trajectory, time: float, frames: np.ndarray, view: FeatureView, measurement: Measurement,
+            twist: np.ndarray, command) -> None:
+    """Append this step to ``record``: the true state's arrays as they are (``frames``: the scene's read-only
+    target-in-camera and camera-in-world matrices; ``view``: its exact view; it makes new ones per state), and
+    ``twist`` (camera_twist's new array)."""
+    record.time.append(time)
+    record.target_in_camera.append(frames[0])
+    record.camera_in_world.append(frames[1])
     record.twist.append(twist)
     record.command.append(np.asarray(command.value, dtype=float))
     record.command_kind.append(command.kind)
@@ -212,6 +212,7 @@ def _record(sim: Simulation, record: Trajectory, measurement: Measurement, twist
 
 def run_simulation(sim: Simulation, observers: list | None = None) -> RunResult:
     scenario = sim.scenario
+    scene, sensor, controller, plant = sim.scene, sim.sensor, sim.controller, sim.plant
     observers = list(observers or [])
     steps = scenario.dynamics.control_period_steps
     period = steps * scenario.dynamics.dt
@@ -222,21 +223,23 @@ def run_simulation(sim: Simulation, observers: list | None = None) -> RunResult:
     started = wallclock.perf_counter()
     try:
         for k in range(n_control):
-            measurement = sim.sensor.measure(sim.scene, sim.scene.time)
-            twist = sim.scene.camera_twist()
-            command = sim.controller.step(measurement, twist)
-            _record(sim, record, measurement, twist, command)
+            time = scene.time
+            measurement = sensor.measure(scene, time)
+            twist = scene.camera_twist()
+            command = controller.step(measurement, twist)
+            pose, view = scene.true_state()
+            _record(record, time, scene.true_matrices(), view, measurement, twist, command)
             for observer in observers:
                 observer.on_step(sim, record)
-            termination = tracker.check(record, measurement, command, *sim.scene.true_state())
+            termination = tracker.check(record, measurement, command, pose, view)
             if termination is not None or k == n_control - 1:
                 termination = termination or "time_limit"
                 break
             value = np.asarray(command.value, dtype=float)
-            if not np.isfinite(value).all():
+            if not all(map(math.isfinite, value.tolist())):
                 termination = "diverged"
                 break
-            sim.plant.execute(command.kind, value, steps)
+            plant.execute(command.kind, value, steps)
     finally:
         for observer in observers:
             observer.close()
@@ -252,7 +255,7 @@ class ConvergenceTracker:
         self.success = scenario.success
         self.termination = scenario.termination
         self.goal = goal_pose
-        self._goal_rotation = goal_pose.R.tolist()
+        self._goal_rotation = goal_pose.R.ravel().tolist()
         self._goal_position = goal_pose.d.tolist()
         self.inside_since: float | None = None
 
@@ -261,7 +264,7 @@ class ConvergenceTracker:
         numpy calls on 3-vectors cost more than the arithmetic)."""
         x, y, z = pose.d.tolist()
         gx, gy, gz = self._goal_position
-        trace = sum(a * b for row, goal_row in zip(pose.R.tolist(), self._goal_rotation) for a, b in zip(row, goal_row))
+        trace = sum(map(operator.mul, pose.R.ravel().tolist(), self._goal_rotation))
         cosine = 0.5 * (trace - 1.0)  # tr(R1^T R2) = sum of R1 * R2
         offset_squares = (x - gx) ** 2 + (y - gy) ** 2 + (z - gz) ** 2
         return math.sqrt(offset_squares), math.acos(min(1.0, max(-1.0, cosine))), math.sqrt(x * x + y * y + z * z)

@@ -79,6 +79,15 @@ class SampledSensor:
         self.target = target
         self.reset()
 
+    @property
+    def settings(self) -> SensorSettings:
+        return self._settings
+
+    @settings.setter
+    def settings(self, settings: SensorSettings) -> None:
+        self._settings = settings
+        self._every_frame = settings.rate_hz is None and settings.latency_frames == 0
+
     def reset(self) -> None:
         """Forget every frame and restart the noise from the seed."""
         self._rng = np.random.default_rng(self.settings.seed)
@@ -95,6 +104,11 @@ class SampledSensor:
         The deque holds the last latency_frames + 1 frames, so its oldest is the
         one due now (or the first frame, while fewer have been taken).
         """
+        if self._every_frame:  # a frame at each call, handed over at once
+            frame = self._take_frame(scene, time)
+            frame.extras.update(frame=self._next_slot, delivered=float(time))
+            self._next_slot += 1
+            return frame
         slot = self._due_slot(time)
         if slot is not None:
             self._next_slot = slot + 1
