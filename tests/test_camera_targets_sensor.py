@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from vsim.camera import Camera
-from vsim.math.se3 import Pose, rot_x, rot_y
+from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_x, rot_y
 from vsim.sensing.analytic import AnalyticSensor, sphere_in_fov, view_features
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid, make_target
 
@@ -127,3 +127,21 @@ def test_view_features_projects_as_the_camera_does_bit_for_bit(skew):
         assert np.isnan(view.pixels[~front]).all() and not view.in_image[~front].any()
         assert np.array_equal(view.pixels[front], camera.project(points[front]))
         assert np.array_equal(view.in_image[front], camera.in_image(camera.project(points[front])))
+
+
+@pytest.mark.parametrize(
+    "target", [PolyhedronFace(), MarkedSphere(), TruncatedPyramid(), PointCloud()], ids=lambda target: target.kind
+)
+def test_the_float_occlusion_rule_equals_the_targets_own(target):
+    from vsim.run.sampling import occlusion_rule
+
+    rule = occlusion_rule(target)
+    rng = np.random.default_rng(11)
+    hidden = 0
+    for _ in range(300):
+        axis = rng.normal(size=3)
+        pose = Pose(axis_angle_to_matrix(axis / np.linalg.norm(axis), rng.uniform(0, np.pi)), rng.normal(0, 0.5, 3))
+        expected = target.unoccluded(pose).tolist()
+        assert rule(pose.R.ravel().tolist(), pose.d.tolist()) == expected
+        hidden += not all(expected)
+    assert hidden > 30 or target.kind == "point_cloud"

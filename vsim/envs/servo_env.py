@@ -125,11 +125,12 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from vsim.controllers.base import Command, ControllerError
+from vsim.envs import _kernels as kernels
 from vsim.math.se3 import Pose, matrix_to_quat
 from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics, RunningMetrics
 from vsim.run.runner import Trajectory, build_estimate, build_target, resolve_state
-from vsim.run.sampling import PoseSampler, occlusion_rule
+from vsim.run.sampling import PoseSampler
 from vsim.run.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
 from vsim.sensing.analytic import AnalyticSensor
 from vsim.sim.plant import Plant, VelocityLoop
@@ -697,12 +698,13 @@ _BEHIND = (math.nan, math.nan)
 
 
 class _Geometry:
-    """:func:`vsim.sensing.analytic.view_features` and the scene's pose reading, in plain floats.
+    """:func:`vsim.sensing.analytic.view_features` and the scene's pose reading, for the env's frames.
 
     The env reads the true state at every step; numpy's per-call overhead on 3-vectors
-    dominated the step time, so this computes the same quantities with Python floats
-    (a test checks them against ``Scene`` and ``view_features`` on random poses). The
-    camera has no skew (MuJoCo cannot render it; :func:`vsim.sim.scene.set_intrinsics`).
+    dominated the step time, so a frame's quantities come from one compiled call
+    (:func:`vsim.envs._kernels.frame_values`) and the rest is plain floats (a test checks
+    them against ``Scene`` and ``view_features`` on random poses). The camera has no
+    skew (MuJoCo cannot render it; :func:`vsim.sim.scene.set_intrinsics`).
     """
 
     def __init__(self, scene: Scene, camera, target):
@@ -720,16 +722,26 @@ class _Geometry:
         joint = scene.model.joint("camera_free")
         self.qpos_slice = slice(int(joint.qposadr[0]), int(joint.qposadr[0]) + 7)
         self.qvel_slice = slice(int(joint.dofadr[0]), int(joint.dofadr[0]) + 6)
-        self.occlusion = occlusion_rule(target)
-        self._data, self._qpos, self._qvel = scene.data, scene.data.qpos, scene.data.qvel  # views, made once
+        self._data = scene.data
+        self._camera_qpos, self._camera_qvel = scene.data.qpos[self.qpos_slice], scene.data.qvel[self.qvel_slice]
+        planes = target.occluding_planes
+        constants = np.array([self.fx, self.fy, self.cx, self.cy, self.width, self.height])
+        self._kernel_terms = (constants, ERROR_CAP * ERROR_CAP, planes.points, planes.normals, planes.offsets,
+                              planes.incidence)
+        self._points = np.ascontiguousarray(target.points, dtype=float)
+        self._layout = kernels.layout(len(self.points))
+        self._values = np.empty(self._layout[-1].stop)  # frame_values' output, read out at once
+        self._centre_array = np.zeros((len(self.points), 2))
+        self._goal_list: list | None = None
+        self._goal_pixels = self._centre_array
 
     def frame(self, data, goal: list | None = None) -> _Frame:
         """The frame of the scene's state (MjData); ``goal``: the goal's normalised pixels as (u, v) pairs."""
         if data is self._data:
-            qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
+            qpos, qvel = self._camera_qpos, self._camera_qvel
         else:
-            qpos, qvel = data.qpos.tolist(), data.qvel.tolist()
-        return self.frame_of(qpos[self.qpos_slice], qvel[self.qvel_slice], data.time, goal)
+            qpos, qvel = data.qpos[self.qpos_slice], data.qvel[self.qvel_slice]
+        return self._frame_of(qpos, qvel, float(data.time), goal)
 
     def frame_at_rest(self, camera_qpos: list[float]) -> _Frame:
         """The frame of the scene reset with the camera body at ``camera_qpos`` (:func:`_camera_qpos`), at
@@ -738,74 +750,33 @@ class _Geometry:
 
     def frame_of(self, qpos: list, qvel: list, time: float, goal: list | None = None) -> _Frame:
         """The frame of the camera body's free-joint position (x, y, z, quaternion w, x, y, z) and velocity."""
-        px, py, pz, w, x, y, z = qpos
-        vx, vy, vz, wx, wy, wz = qvel
+        return self._frame_of(np.array(qpos, dtype=float), np.array(qvel, dtype=float), time, goal)
+
+    def _frame_of(self, qpos: np.ndarray, qvel: np.ndarray, time: float, goal: list | None) -> _Frame:
+        kernels.frame_values(qpos, qvel, self._points, self._goal_array(goal), *self._kernel_terms, self._values)
+        values = self._values.tolist()
+        R, d, twist, position, normalised, summaries, unoccluded = self._layout
         frame = _Frame()
         frame.time = time
-        frame.camera_position = (px, py, pz)
-        # vsim.math.se3.quat_to_matrix, transposed: the target in the camera = camera_in_world^-1
-        # (the target is the world frame): R = Rc^T, d = -Rc^T p
-        norm = math.sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w / norm, x / norm, y / norm, z / norm
-        xx, yy, zz, xy, xz, yz, wx_, wy_, wz_ = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
-        frame.R = R = (
-            1 - 2 * (yy + zz), 2 * (xy + wz_), 2 * (xz - wy_),
-            2 * (xy - wz_), 1 - 2 * (xx + zz), 2 * (yz + wx_),
-            2 * (xz + wy_), 2 * (yz - wx_), 1 - 2 * (xx + yy),
-        )
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
-        frame.d = d = (-(r0 * px + r1 * py + r2 * pz), -(r3 * px + r4 * py + r5 * pz), -(r6 * px + r7 * py + r8 * pz))
-        frame.twist = (r0 * vx + r1 * vy + r2 * vz, r3 * vx + r4 * vy + r5 * vz, r6 * vx + r7 * vy + r8 * vz, wx, wy, wz)
-        self._view(frame, R, d, self.centre if goal is None else goal)
+        frame.R, frame.d, frame.twist = tuple(values[R]), tuple(values[d]), tuple(values[twist])
+        frame.camera_position, frame.normalised = tuple(values[position]), values[normalised]
+        frame.goal_squares, frame.min_depth, frame.min_margin = values[summaries]
+        frame.unoccluded = [flag > 0.0 for flag in values[unoccluded]]
+        self._visibility(frame, frame.min_margin >= 0.0)
         return frame
 
-    def _view(self, frame: _Frame, R: tuple, d: tuple, goal: list) -> None:
-        """Normalised pixels and visibility of every feature, as view_features computes them, and their
-        capped squared distances to ``goal`` (the reward's error): one pass over the features."""
-        fx, fy, cx, cy = self.fx, self.fy, self.cx, self.cy
-        half_w, half_h = self.half_size
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
-        d0, d1, d2 = d
-        cap = ERROR_CAP * ERROR_CAP
-        normalised = []
-        min_depth = min_u = min_v = math.inf
-        max_u = max_v = -math.inf
-        squares = 0.0
-        behind = False
-        for (x, y, z), (goal_u, goal_v) in zip(self.points, goal):
-            pz = r6 * x + r7 * y + r8 * z + d2
-            if pz < min_depth:
-                min_depth = pz
-            if pz > _IN_FRONT:
-                u = fx * ((r0 * x + r1 * y + r2 * z + d0) / pz) + cx
-                v = fy * ((r3 * x + r4 * y + r5 * z + d1) / pz) + cy
-                if u < min_u:
-                    min_u = u
-                if u > max_u:
-                    max_u = u
-                if v < min_v:
-                    min_v = v
-                if v > max_v:
-                    max_v = v
-                nu, nv = u / half_w - 1.0, v / half_h - 1.0
-                normalised += (nu, nv)
-                du, dv = nu - goal_u, nv - goal_v
-                square = du * du + dv * dv
-                squares += square if square <= cap else cap
-            else:
-                normalised += _BEHIND
-                squares += cap  # a point behind the camera counts the cap
-                behind = True
-        frame.normalised, frame.goal_squares, frame.min_depth = normalised, squares, min_depth
-        # min over the features of min(u, width - u, v, height - v), as Camera.border_margin
-        width, height = self.width, self.height
-        frame.min_margin = margin = -math.inf if behind else min(min_u, width - max_u, min_v, height - max_v)
-        self._visibility(frame, margin >= 0.0)
+    def _goal_array(self, goal: list | None) -> np.ndarray:
+        """``goal`` as an (N, 2) array, converted once per goal list."""
+        if goal is None:
+            return self._centre_array
+        if goal is not self._goal_list:
+            self._goal_list, self._goal_pixels = goal, np.array(goal, dtype=float).reshape(-1, 2)
+        return self._goal_pixels
 
     def _visibility(self, frame: _Frame, all_in_image: bool) -> None:
-        """``unoccluded``, ``visible`` and their summaries; ``all_in_image``: every feature's pixel is in the
-        image (0 <= u <= width, 0 <= v <= height: a border margin >= 0), else they are looked at one by one."""
-        frame.unoccluded = unoccluded = self.occlusion(frame.R, frame.d)
+        """``visible`` and the summaries of it and ``unoccluded``; ``all_in_image``: every feature's pixel is in
+        the image (0 <= u <= width, 0 <= v <= height: a border margin >= 0), else they are looked at one by one."""
+        unoccluded = frame.unoccluded
         frame.all_unoccluded = all(unoccluded)
         if all_in_image and frame.all_unoccluded:
             frame.visible, frame.visible_count, frame.all_visible = self.all_seen, len(self.points), True
