@@ -11,7 +11,7 @@ from vsim.sim.scene import Scene
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid
 from vsim.vision import _kernels
 from vsim.vision.detect import DetectorSettings, MarkerDetector, MarkerTracker, hue_lookup
-from vsim.vision.sphere_fit import SphereMeter, measure_circle
+from vsim.vision.sphere_fit import SphereMeter, fit_circle, fit_image_circle, measure_circle
 
 CAMERA = Camera.from_fovy(320, 240, np.deg2rad(45.0))
 COLOURS = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 0, 255]], dtype=np.uint8)
@@ -148,3 +148,54 @@ def test_compiled_rays_are_the_cameras_rays():
     camera = Camera(width=320, height=240, fx=300.0, fy=280.0, cx=150.0, cy=125.0, skew=2.5)
     pixels = np.random.default_rng(1).uniform([0.0, 0.0], [320.0, 240.0], size=(50, 2))
     assert np.allclose(_kernels.unit_rays(pixels, 300.0, 280.0, 150.0, 125.0, 2.5), camera.pixel_to_ray(pixels), atol=1e-15)
+
+
+def test_scan_windows_blobs_are_the_8_connected_components_in_raster_order():
+    """The run-joining blob finder against OpenCV's connected components on random shapes."""
+    rng = np.random.default_rng(3)
+    label_table = np.full(1 << 24, 255, dtype=np.uint8)
+    label_table[0x0000FF] = 0  # red
+    label_table[0x00FF00] = 1  # green
+    chroma_table = np.zeros(1 << 24, dtype=np.uint8)
+    chroma_table[0x0000FF], chroma_table[0x00FF00] = 200, 255
+    for _ in range(20):
+        kinds = rng.choice(3, size=(40, 50), p=[0.45, 0.35, 0.2])
+        words = np.array([0, 0x0000FF, 0x00FF00], dtype=np.uint32)[kinds]
+        stats, contacts, least = _kernels.scan_windows(
+            words, np.array([[0, 0, 50, 40]]), np.array([0]), label_table, chroma_table, 255
+        )
+        mask = (kinds == 1).astype(np.uint8)
+        count, components, cv_stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        first_pixel = [np.flatnonzero(components.ravel() == c)[0] for c in range(1, count)]
+        order = 1 + np.argsort(first_pixel)
+        assert len(stats) == count - 1 and least == 200
+        ys, xs = np.mgrid[:40, :50]
+        for row, component in zip(stats, order):
+            x, y, w, h, area = cv_stats[component]
+            inside = components == component
+            assert tuple(row[_kernels.X0:_kernels.PIXELS + 1]) == (x, y, x + w, y + h, area)
+            assert row[_kernels.SUM_X] == xs[inside].sum() and row[_kernels.SUM_Y] == ys[inside].sum()
+            assert row[_kernels.CHROMA_X] == 200 * xs[inside].sum()
+        touching = cv2.dilate((kinds == 2).astype(np.uint8), np.ones((3, 3), np.uint8)) & mask
+        assert len(contacts) == touching.sum()
+        assert np.array_equal(contacts[:, 1:3], np.argwhere(touching)[:, ::-1])  # raster order
+
+
+def test_compiled_circle_fit_is_opencvs_plane_fit_to_rounding():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        centre = rng.normal(size=3) * [0.2, 0.2, 0.0] + [0.0, 0.0, 1.0]
+        centre /= np.linalg.norm(centre)
+        radius = rng.uniform(0.02, 0.3)
+        u = np.cross(centre, [1.0, 0.0, 0.0])
+        u /= np.linalg.norm(u)
+        w = np.cross(centre, u)
+        t = rng.uniform(0.0, 2.0 * np.pi, 300)
+        rays = np.sqrt(1 - radius**2) * centre + radius * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * w)
+        rays += rng.normal(scale=1e-5, size=rays.shape)
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        normal, offset = fit_circle(rays)
+        fit = fit_image_circle(rays, outlier=1.0)  # no ray is an outlier: one plane fit
+        assert fit.inliers == len(rays)
+        assert abs(fit.radius - np.sqrt(1 - offset**2)) < 1e-12
+        assert np.allclose(fit.centre, normal, atol=1e-12)

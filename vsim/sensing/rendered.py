@@ -104,7 +104,7 @@ class RenderedSensor:
         """
         detection = self.tracker.detect(image)
         sphere = None
-        if self.sphere_meter is not None and detection.visible[:2].all():
+        if self.sphere_meter is not None and detection.visible[0] and detection.visible[1]:
             sphere = self.sphere_meter.measure(image, detection.pixels[0], detection.pixels[1])
         return Measurement(
             time=time,

@@ -25,9 +25,11 @@ labels OpenCV's conversion gives, without its ~35 us a call.
 Speed: the chroma test runs first on the image sampled every ``stride`` pixels
 (a marker of radius >= stride / sqrt(2) always holds a sample), then at full
 resolution only inside a box around each colour's samples. All boxes are
-measured in one compiled pass (:mod:`vsim.vision._kernels`, numba): labels,
-8-connected blobs, their sums and their pixels next to other markers. Images
-may be RGB or RGBA (alpha ignored) and any strides (a view with its rows
+measured, grown where a blob reaches a box's side, and their blobs turned into
+each feature's status and centroid in one compiled call
+(:func:`vsim.vision._kernels.measure_windows`, numba): labels, 8-connected blobs,
+their sums, their pixels next to other markers and the bows of those edges.
+Images may be RGB or RGBA (alpha ignored) and any strides (a view with its rows
 reversed, straight from the GL buffer, costs no copy).
 
 Tracking (:class:`MarkerTracker`): in a servo loop the markers move a few
@@ -59,9 +61,8 @@ A feature is missing (NaN pixel, visible False) when it is
 """
 from __future__ import annotations
 
-import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
@@ -99,15 +100,6 @@ class Detection:
     area: np.ndarray  # (N,) float, chroma-weighted pixel count (0 when not seen)
     status: tuple[str, ...]  # 'found' or why not (see the module docstring)
     boxes: np.ndarray | None = None  # (N, 4) int: x0, y0, x1, y1 (exclusive) around the feature's blobs; -1: none
-
-
-@dataclass
-class _Blob:
-    label: int
-    centroid: tuple[float, float]
-    area: float
-    box: tuple[int, int, int, int]  # x0, y0, x1, y1 (exclusive) in the image
-    contacts: dict[int, float] = field(default_factory=dict)  # touching label -> bow of the common edge (px)
 
 
 def _hue_deg(rgb: np.ndarray) -> np.ndarray:
@@ -193,8 +185,8 @@ class MarkerDetector:
         self.settings = settings
         self.lookup, self.distinguishable = hue_lookup(self.colours, settings)
         self._label_of = _label_table(self.lookup.tobytes(), int(settings.min_chroma))
-        self._indistinguishable = np.flatnonzero(~self.distinguishable).tolist()
         self._chroma_of = chroma_table()
+        self._limits = np.array([settings.fragment_area, settings.min_area, settings.border_px, settings.bow_px], dtype=float)
 
     @property
     def num_features(self) -> int:
@@ -210,30 +202,34 @@ class MarkerDetector:
         (row 0 on top; any strides), from a search of the whole image."""
         _check_image(image)
         stride = self.stride_for(image.shape[1])
-        blobs, _ = self._blobs_growing(image, self._coarse_boxes(image, stride), stride)
-        return self._assign(blobs, image.shape[1], image.shape[0])
+        windows, labels = self._coarse_boxes(image, stride)
+        kernels = compiled()
+        *found, _ = kernels.measure_windows(
+            kernels.packed_words(image), windows, labels, stride, self._label_of, self._chroma_of, _NONE,
+            self.distinguishable, self._limits,
+        )
+        return self._detection(*found)
 
-    def detect_in_windows(self, image: np.ndarray, windows: list[tuple[int, list[int]]], step: int) -> Detection | None:
-        """The detection from the given (label, window) pairs only, or None when a window holds no blob
-        of its label (then only a full search can tell what became of that feature). Windows whose blob
-        reaches a side grow by ``step`` there. Labels without a window are reported 'not_seen'."""
+    def detect_near(self, image: np.ndarray, boxes: np.ndarray, before: np.ndarray, wanted: np.ndarray) -> Detection | None:
+        """The detection from a window per feature ``wanted`` ((K,) int64) around its blob's box in the
+        previous frame (``boxes`` (N, 4) int64, x0 < 0: none) moved by its displacement from the frame
+        before (``before``, likewise) (:func:`vsim.vision._kernels.predicted_windows`), windows whose
+        blob reaches a side grown until it is whole; labels without a window reported 'not_seen'. None
+        when a wanted feature had no blob, its window left the image, or a window holds no blob of its
+        label (then only a full search can tell what became of that feature). One compiled call."""
         _check_image(image)
-        blobs, pending = self._blobs_growing(image, windows, step)
-        if pending or len({blob.label for blob in blobs}) < len(windows):
-            return None
-        return self._assign(blobs, image.shape[1], image.shape[0])
+        kernels = compiled()
+        *found, settled = kernels.measure_tracked(
+            kernels.packed_words(image), boxes, before, wanted, self._label_of, self._chroma_of, _NONE,
+            self.distinguishable, self._limits,
+        )
+        return self._detection(*found) if settled else None
 
-    def _blobs_growing(self, image: np.ndarray, boxes: list[tuple[int, list[int]]], step: int):
-        """The blobs in ``boxes``, growing by ``step`` those a blob reaches the side of (up to 8 times),
-        and the boxes still growing after that."""
-        pending = boxes
-        blobs: list[_Blob] = []
-        for _ in range(8):
-            if not pending:
-                break
-            found, pending = self._blobs_in_boxes(image, pending, step)
-            blobs.extend(found)
-        return blobs, pending
+    @staticmethod
+    def _detection(pixels, area, boxes, codes, visible) -> Detection:
+        """The Detection of the compiled loops' results (status codes named)."""
+        names = compiled().STATUS_NAMES
+        return Detection(pixels, visible, area, tuple([names[code] for code in codes.tolist()]), boxes)
 
     # -- classification -----------------------------------------------------------
     def labels(self, pixels: np.ndarray) -> np.ndarray:
@@ -241,8 +237,9 @@ class MarkerDetector:
         return self._label_of[rgb_words(pixels)]
 
     # -- coarse pass: where to look -----------------------------------------------
-    def _coarse_boxes(self, image: np.ndarray, stride: int) -> list[tuple[int, list[int]]]:
-        """(label, full-resolution box [x0, y0, x1, y1)) around each colour's samples in the coarse image.
+    def _coarse_boxes(self, image: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray]:
+        """Full-resolution boxes ((K, 4) int64 x0, y0, x1, y1, exclusive) around each colour's samples in
+        the coarse image, and their labels ((K,) int64).
 
         Chroma is tested on every sample at once: the saturated differences
         (R - G, G - B, B - R) hold max - min in one of their channels. Hue is
@@ -256,99 +253,13 @@ class MarkerDetector:
         differences = cv2.transform(stored, _CHANNEL_DIFFERENCES).reshape(rows, cols * 3)
         points = cv2.findNonZero(cv2.compare(differences, self.settings.min_chroma, cv2.CMP_GE))
         if points is None:
-            return []
+            return np.empty((0, 4), dtype=np.int64), np.empty(0, dtype=np.int64)
         points = points.reshape(-1, 2)
         points[:, 0] //= 3  # (x, y) of the coarse samples with chroma
         if stored is not small:
             points[:, 1] = rows - 1 - points[:, 1]
         found = self.labels(small[points[:, 1], points[:, 0]])
         return _label_boxes(found, points, stride, width, height)
-
-    # -- fine pass: centroids -----------------------------------------------------
-    def _blobs_in_boxes(self, image: np.ndarray, boxes: list[tuple[int, list[int]]], stride: int):
-        """Blobs in all boxes at once (one compiled pass, :mod:`vsim.vision._kernels`).
-
-        Returns the blobs of the boxes that no blob reaches the side of, and those
-        boxes grown by ``stride`` (to look at again) where one does. Centroids are
-        weighted by chroma (coverage); where every blob pixel has full chroma
-        (no anti-aliasing) that is the plain centroid.
-        """
-        stats, contacts, least_chroma = compiled().scan(image, boxes, self._label_of, self._chroma_of, _NONE)
-        weighted = least_chroma < 255
-        height, width = image.shape[:2]
-        grown: dict[int, list[int]] = {}
-        blobs: dict[int, list[_Blob]] = {}
-        kept: dict[int, _Blob] = {}  # stats row -> blob
-        for row, (index, x0, y0, x1, y1, pixels, sum_x, sum_y, weight, weight_x, weight_y) in enumerate(stats.tolist()):
-            index = int(index)
-            label, box = boxes[index]
-            blob_box = (int(x0), int(y0), int(x1), int(y1))
-            wider = _grow(box, blob_box, width, height, stride)
-            if wider != box:
-                grown[index] = _union(grown.get(index, box), wider)
-                continue
-            if pixels < self.settings.fragment_area:
-                continue
-            if weighted:
-                centroid, mass = (weight_x / weight, weight_y / weight), weight / 255.0
-            else:
-                centroid, mass = (sum_x / pixels, sum_y / pixels), pixels
-            blob = kept[row] = _Blob(label, centroid, mass, blob_box)
-            blobs.setdefault(index, []).append(blob)
-        if len(contacts):
-            _record_contacts(kept, contacts, len(stats))
-        found = [blob for index, group in blobs.items() if index not in grown for blob in group]
-        again = [(boxes[index][0], box) for index, box in grown.items()]
-        return found, again
-
-    # -- which blob is which feature ----------------------------------------------
-    def _assign(self, blobs: list[_Blob], width: int, height: int) -> Detection:
-        n = self.num_features
-        nan = math.nan
-        pixels, area, boxes = [(nan, nan)] * n, [0.0] * n, [(-1, -1, -1, -1)] * n
-        status = ["not_seen"] * n
-        by_label: dict[int, list[_Blob]] = {}
-        for blob in blobs:
-            by_label.setdefault(blob.label, []).append(blob)
-        for k, found in by_label.items():
-            boxes[k] = found[0].box if len(found) == 1 else _union_of([blob.box for blob in found])
-            if len(found) > 1:
-                status[k] = "ambiguous"
-            else:
-                blob = found[0]
-                area[k] = blob.area
-                status[k] = self._blob_status(blob, by_label, width, height)
-                if status[k] == "found":
-                    pixels[k] = blob.centroid
-        for k in self._indistinguishable:
-            status[k] = "indistinguishable"
-        visible = np.array([s == "found" for s in status], dtype=bool)
-        return Detection(np.array(pixels, dtype=float), visible, np.array(area), tuple(status), np.array(boxes, dtype=int))
-
-    def _blob_status(self, blob: _Blob, by_label: dict[int, list[_Blob]], width: int, height: int) -> str:
-        margin = self.settings.border_px
-        x0, y0, x1, y1 = blob.box
-        if x0 < margin or y0 < margin or x1 > width - margin or y1 > height - margin:
-            return "border"
-        if blob.area < self.settings.min_area:
-            return "too_small"
-        for label, bulge in blob.contacts.items():
-            if label in by_label and self._behind(blob, bulge, by_label[label]):
-                return "occluded"
-        return "found"
-
-    def _behind(self, blob: _Blob, bulge: float, others: list[_Blob]) -> bool:
-        """Whether ``blob`` is the one behind where it touches ``others``, their common edge bowing
-        ``bulge`` px into it.
-
-        The common edge is the front marker's outline and bows into the one behind. On
-        small blobs the bow is below a pixel step (a 4 px marker's edge bows 0.2 px the
-        wrong way as often as not): then the smaller blob is behind, as the one in front
-        of an equal marker is whole and no farther away.
-        """
-        if abs(bulge) > self.settings.bow_px:
-            return bulge > 0.0
-        return blob.area < max(other.area for other in others)
 
 
 class MarkerTracker:
@@ -364,7 +275,8 @@ class MarkerTracker:
         self.detector = detector
         self.searches = 0
         self.frames = 0
-        self._wanted = np.flatnonzero(detector.distinguishable).tolist()
+        self._wanted = np.flatnonzero(detector.distinguishable).astype(np.int64)
+        self._unknown = np.full((detector.num_features, 4), -1, dtype=np.int64)  # boxes of no blob
         self._last: Detection | None = None
         self._before: Detection | None = None
 
@@ -372,53 +284,16 @@ class MarkerTracker:
         self._last = self._before = None
 
     def detect(self, image: np.ndarray) -> Detection:
-        windows = self._windows(image.shape[1], image.shape[0])
         detection = None
-        if windows is not None:
-            detection = self.detector.detect_in_windows(image, windows[0], windows[1])
+        if self._last is not None and self._last.boxes is not None:
+            before = self._before.boxes if self._before is not None and self._before.boxes is not None else self._unknown
+            detection = self.detector.detect_near(image, self._last.boxes, before, self._wanted)
         if detection is None:
             detection = self.detector.detect(image)
             self.searches += 1
         self.frames += 1
         self._before, self._last = self._last, detection
         return detection
-
-    def _windows(self, width: int, height: int) -> tuple[list[tuple[int, list[int]]], int] | None:
-        """(label, window) per feature, from the previous blobs moved by their last displacement, and the
-        step to grow windows by; None when some distinguishable feature had no blob to follow.
-        (Plain Python: a few boxes cost less so than as numpy arrays.)"""
-        if self._last is None or self._last.boxes is None:
-            return None
-        boxes = self._last.boxes.tolist()
-        before = self._before.boxes.tolist() if self._before is not None and self._before.boxes is not None else None
-        windows, step = [], 2
-        for k in self._wanted:
-            if boxes[k][0] < 0:
-                return None
-            previous = before[k] if before is not None and before[k][0] >= 0 else None
-            predicted = predicted_window(boxes[k], previous, width, height)
-            if predicted is None:
-                return None
-            windows.append((k, list(predicted[0])))
-            step = max(step, predicted[1])
-        return windows, step
-
-
-def predicted_window(box, previous, width: int, height: int) -> tuple[tuple[int, int, int, int], int] | None:
-    """Where to look for a blob that was in ``box`` (x0, y0, x1, y1) and before that in ``previous``
-    (or None): the box moved by its last displacement and widened by a margin of 2 px, an eighth of
-    its size and half the displacement, inside the image; with that margin (the step to grow the
-    window by). None when nothing of it is left inside the image."""
-    x0, y0, x1, y1 = box
-    dx = dy = 0
-    if previous is not None:
-        px0, py0, px1, py1 = previous
-        dx, dy = (x0 + x1 - px0 - px1) // 2, (y0 + y1 - py0 - py1) // 2
-    margin = 2 + max(x1 - x0, y1 - y0) // 8 + max(abs(dx), abs(dy)) // 2
-    window = (max(0, x0 + dx - margin), max(0, y0 + dy - margin), min(width, x1 + dx + margin), min(height, y1 + dy + margin))
-    if window[2] <= window[0] or window[3] <= window[1]:
-        return None
-    return window, margin
 
 
 @lru_cache(maxsize=1)
@@ -433,11 +308,6 @@ def compiled():
 def _check_image(image: np.ndarray) -> None:
     if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
         raise ValueError("MarkerDetector.detect: expected an (H, W, 3) uint8 RGB or (H, W, 4) uint8 RGBA image")
-
-
-def _union_of(boxes) -> tuple[int, int, int, int]:
-    x0, y0, x1, y1 = zip(*boxes)
-    return min(x0), min(y0), max(x1), max(y1)
 
 
 def sample(image: np.ndarray, stride: int) -> np.ndarray:
@@ -463,35 +333,25 @@ def _cv_ready(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
-def _label_boxes(found: np.ndarray, points: np.ndarray, stride: int, width: int, height: int):
-    """(label, full-resolution box) around the samples ``points`` (x, y) of each label in ``found``."""
+def _label_boxes(found: np.ndarray, points: np.ndarray, stride: int, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Full-resolution boxes ((K, 4) int64) around the samples ``points`` (x, y) of each label in
+    ``found`` (but ``_NONE``), in label order, and those labels ((K,) int64)."""
     order = np.argsort(found, kind="stable")
     found, points = found[order], points[order]
     starts = np.flatnonzero(np.concatenate(([True], found[1:] != found[:-1])))
     lows = np.minimum.reduceat(points, starts, axis=0).tolist()
     highs = np.maximum.reduceat(points, starts, axis=0).tolist()
-    boxes = []
+    boxes, labels = [], []
     for label, (x0, y0), (x1, y1) in zip(found[starts].tolist(), lows, highs):
         if label != _NONE:
-            box = [  # two strides of margin: a blob's rim can slip between the samples
+            boxes.append([  # two strides of margin: a blob's rim can slip between the samples
                 max(0, (x0 - 2) * stride),
                 max(0, (y0 - 2) * stride),
                 min(width, (x1 + 3) * stride),
                 min(height, (y1 + 3) * stride),
-            ]
-            boxes.append((label, box))
-    return boxes
-
-
-def _record_contacts(blobs: dict[int, _Blob], contacts: np.ndarray, rows: int) -> None:
-    """Record in each blob, per other marker it touches, the bow of their common edge: its pixels
-    next to that marker's (``contacts`` rows: blob row, x, y, other label, in raster order; ``rows``
-    blob rows in all, of which ``blobs`` are kept)."""
-    centres = np.full((rows, 2), np.nan)
-    for row, blob in blobs.items():
-        centres[row] = blob.centroid
-    for row, other, bulge in compiled().contact_bows(contacts, centres).tolist():
-        blobs[int(row)].contacts[int(other)] = bulge
+            ])
+            labels.append(label)
+    return np.array(boxes, dtype=np.int64).reshape(-1, 4), np.array(labels, dtype=np.int64)
 
 
 def bow(edge: np.ndarray, centre: tuple[float, float]) -> float:
@@ -509,18 +369,3 @@ def bow(edge: np.ndarray, centre: tuple[float, float]) -> float:
     contacts[:, 1:3] = points
     result = compiled().contact_bows(contacts, np.array([centre], dtype=float))
     return float(result[0, 2]) if len(result) else 0.0
-
-
-def _grow(box: list[int], blob: tuple[int, int, int, int], width: int, height: int, stride: int) -> list[int]:
-    """``box`` pushed out by ``stride`` on each side that ``blob`` (image coordinates) reaches, inside the image."""
-    x0, y0, x1, y1 = box
-    return [
-        max(0, x0 - stride) if blob[0] == x0 else x0,
-        max(0, y0 - stride) if blob[1] == y0 else y0,
-        min(width, x1 + stride) if blob[2] == x1 else x1,
-        min(height, y1 + stride) if blob[3] == y1 else y1,
-    ]
-
-
-def _union(a: list[int], b: list[int]) -> list[int]:
-    return [min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])]

@@ -35,7 +35,7 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.math.sphere_map import mark_arrow_frame
 from vsim.measurement import SphereFeatures
-from vsim.vision.detect import compiled, predicted_window, sample
+from vsim.vision.detect import compiled, sample
 
 
 @dataclass(frozen=True)
@@ -84,24 +84,11 @@ def silhouette_in_box(
     """The bright silhouette seen from ``box``, the box grown by ``stride`` while the silhouette
     reaches one of its sides: (bright pixel count, their bounding box, sub-pixel edge points (M, 2),
     empty when there is no edge along rows or none along columns). None when it reaches the image
-    border (the silhouette is cut). One compiled pass a box (:func:`vsim.vision._kernels.silhouette_scan`)."""
-    height, width = image.shape[:2]
-    x0, y0, x1, y1 = box
+    border (the silhouette is cut). One compiled call (:func:`vsim.vision._kernels.grown_silhouette`)."""
     kernels = compiled()
-    words = kernels.packed_words(image)
-    for _ in range(16):
-        count, (bx0, by0, bx1, by1), points = kernels.silhouette_scan(words, x0, y0, x1, y1, threshold)
-        reaches = (count > 0 and bx0 == x0, count > 0 and by0 == y0, count > 0 and bx1 == x1, count > 0 and by1 == y1)
-        at_border = (x0 == 0, y0 == 0, x1 == width, y1 == height)
-        if any(r and b for r, b in zip(reaches, at_border)):
-            return None
-        if not any(reaches):
-            return count, (bx0, by0, bx1, by1), points
-        x0 = max(0, x0 - stride) if reaches[0] else x0
-        y0 = max(0, y0 - stride) if reaches[1] else y0
-        x1 = min(width, x1 + stride) if reaches[2] else x1
-        y1 = min(height, y1 + stride) if reaches[3] else y1
-    return None
+    x0, y0, x1, y1 = box
+    settled, count, found, points = kernels.grown_silhouette(kernels.packed_words(image), x0, y0, x1, y1, threshold, stride)
+    return (count, found, points) if settled else None
 
 
 def outline_pixels(image: np.ndarray, settings: OutlineSettings = OutlineSettings()) -> np.ndarray | None:
@@ -138,28 +125,14 @@ def fit_image_circle(rays: np.ndarray, outlier: float, min_points: int = 3) -> C
     A residual s . r_i - sqrt(1 - lambda^2) is lambda times the ray's angular
     distance from the circle; rays farther than max(``outlier``, 3 sigma) rad
     (sigma = 1.2533 times the inliers' mean absolute distance) are dropped and
-    the plane refit, until the inliers settle. (Sums, not np.mean: a few numpy
-    calls per pass cost more than the arithmetic on a few hundred rays.)
+    the plane refit, until the inliers settle. One compiled call
+    (:func:`vsim.vision._kernels.fit_ray_circle`, its plane fit :func:`fit_circle`'s
+    to rounding), where numpy and OpenCV calls on a few hundred rays cost tens of
+    microseconds a pass.
     """
-    keep = None
-    chosen = rays
-    for _ in range(4):
-        if len(chosen) < max(min_points, 3):
-            return None
-        centre, offset = fit_circle(chosen)
-        if not 0.0 < offset < 1.0:
-            return None
-        distance = (rays @ centre - offset) / math.sqrt(1.0 - offset * offset)  # rad from the circle
-        magnitude = np.abs(distance)
-        mean_magnitude = float(magnitude.sum() if keep is None else magnitude[keep].sum()) / len(chosen)
-        settled = magnitude <= max(outlier, 3.0 * 1.2533 * mean_magnitude)  # Gaussian: E|x| = 0.80 sigma
-        if (keep is None and settled.all()) or (keep is not None and np.array_equal(settled, keep)):
-            break
-        keep = settled
-        chosen = rays[keep]
-    inliers = distance if keep is None else distance[keep]
-    rms = math.sqrt(float(inliers @ inliers) / len(inliers))
-    return CircleFit(math.sqrt(1.0 - offset * offset), centre, rms, len(inliers))
+    rays = np.ascontiguousarray(rays, dtype=float)
+    fitted, radius, centre, rms, inliers = compiled().fit_ray_circle(rays, float(outlier), int(min_points))
+    return CircleFit(radius, centre, rms, inliers) if fitted else None
 
 
 def measure_circle(image: np.ndarray, camera: Camera, settings: OutlineSettings = OutlineSettings()) -> CircleFit | None:
@@ -188,7 +161,7 @@ def sphere_features(
     mark_ray, arrow_ray = _ray(camera, mark_pixel), _ray(camera, arrow_pixel)
     if mark_ray is None or arrow_ray is None:
         return None
-    along = sum(m * a for m, a in zip(mark_ray, arrow_ray))
+    along = mark_ray[0] * arrow_ray[0] + mark_ray[1] * arrow_ray[1] + mark_ray[2] * arrow_ray[2]
     if 1.0 - along * along < 1e-12:  # |mark x arrow|^2 of unit rays: (nearly) the same ray
         return None
     Q = mark_arrow_frame(mark_ray, arrow_ray)
@@ -196,12 +169,15 @@ def sphere_features(
 
 
 def circle_from_outline(points: np.ndarray | None, camera: Camera, settings: OutlineSettings) -> CircleFit | None:
-    """lambda and s from the outline's edge points (None when there are too few)."""
+    """lambda and s from the outline's edge points (None when there are too few): their rays and
+    :func:`fit_image_circle`'s fit in one compiled call (:func:`vsim.vision._kernels.fit_pixel_circle`)."""
     if points is None or len(points) < settings.min_points:
         return None
-    rays = compiled().unit_rays(points, camera.fx, camera.fy, camera.cx, camera.cy, camera.skew)
     outlier = settings.outlier_px / max(camera.fx, camera.fy)
-    return fit_image_circle(rays, outlier, settings.min_points)
+    fitted, radius, centre, rms, inliers = compiled().fit_pixel_circle(
+        points, camera.fx, camera.fy, camera.cx, camera.cy, camera.skew, outlier, settings.min_points
+    )
+    return CircleFit(radius, centre, rms, inliers) if fitted else None
 
 
 class SphereMeter:
@@ -217,38 +193,61 @@ class SphereMeter:
     def __init__(self, camera: Camera, settings: OutlineSettings = OutlineSettings()):
         self.camera = camera
         self.settings = settings
-        self._boxes: list[tuple[int, int, int, int]] = []  # the last two silhouette boxes, newest last
+        self._last: np.ndarray | None = None  # (1, 4) int64: the last silhouette box
+        self._before = _NO_BOX  # the one before it
 
     def reset(self) -> None:
-        self._boxes = []
+        self._last, self._before = None, _NO_BOX
 
     def measure(self, image: np.ndarray, mark_pixel: np.ndarray, arrow_pixel: np.ndarray) -> SphereFeatures | None:
         """y from the image's sphere outline and the detected mark and arrow pixels (None if any is missing)."""
-        if not (np.all(np.isfinite(mark_pixel)) and np.all(np.isfinite(arrow_pixel))):
+        if not (_finite(mark_pixel) and _finite(arrow_pixel)):
             self.reset()
             return None
-        circle = circle_from_outline(self._outline(image), self.camera, self.settings)
+        circle = self._circle(image)
         if circle is None:
             return None
-        return sphere_features(mark_pixel, arrow_pixel, circle.radius, circle.centre, self.camera)
+        return sphere_features(mark_pixel, arrow_pixel, circle[0], circle[1], self.camera)
 
-    def _outline(self, image: np.ndarray) -> np.ndarray | None:
+    def _circle(self, image: np.ndarray) -> tuple[float, np.ndarray] | None:
+        """lambda and s of the outline (None when not fully seen): tracked from the last silhouette box
+        in one compiled call (:func:`vsim.vision._kernels.tracked_circle`) where it can be, else from a
+        search of the image."""
+        if self._last is not None:
+            camera, settings = self.camera, self.settings
+            tracked, box, fitted, radius, centre = compiled().tracked_circle(
+                compiled().packed_words(image), self._last, self._before, settings.threshold,
+                camera.fx, camera.fy, camera.cx, camera.cy, camera.skew,
+                settings.outlier_px / max(camera.fx, camera.fy), settings.min_points,
+            )
+            if tracked:
+                self._follow(box)
+                return (radius, centre) if fitted else None
+        circle = circle_from_outline(self._searched_outline(image), self.camera, self.settings)
+        return None if circle is None else (circle.radius, circle.centre)
+
+    def _searched_outline(self, image: np.ndarray) -> np.ndarray | None:
+        """The outline's edge points from a search of the whole image (None when not fully seen)."""
         threshold = self.settings.threshold
         stride = self.settings.coarse_stride(image.shape[1])
-        found = None
-        window = self._window(image.shape[1], image.shape[0])
-        if window is not None:
-            found = silhouette_in_box(image, window[0], threshold, window[1])
-            if found is not None and found[0] == 0:
-                found = None  # an empty window: the sphere is elsewhere, or gone
-        if found is None:
-            box = silhouette_box(image, threshold, stride)
-            found = None if box is None else silhouette_in_box(image, box, threshold, stride)
-        self._boxes = [] if found is None or found[0] == 0 else [*self._boxes[-1:], found[1]]
+        box = silhouette_box(image, threshold, stride)
+        found = None if box is None else silhouette_in_box(image, box, threshold, stride)
+        if found is None or found[0] == 0:
+            self.reset()
+        else:
+            self._follow(found[1])
         return None if found is None or not len(found[2]) else found[2]
 
-    def _window(self, width: int, height: int) -> tuple[tuple[int, int, int, int], int] | None:
-        """The window to look for the silhouette in and the step to grow it by, or None (search)."""
-        if not self._boxes:
-            return None
-        return predicted_window(self._boxes[-1], self._boxes[0] if len(self._boxes) == 2 else None, width, height)
+    def _follow(self, box: tuple[int, int, int, int]) -> None:
+        """Make ``box`` the last silhouette box (the last one the one before)."""
+        self._before = _NO_BOX if self._last is None else self._last
+        self._last = np.array([box], dtype=np.int64)
+
+
+#: The silhouette box before the first one: none known.
+_NO_BOX = np.full((1, 4), -1, dtype=np.int64)
+
+
+def _finite(pixel) -> bool:
+    """Whether both coordinates of a pixel are finite (math.isfinite: numpy's costs microseconds a call)."""
+    return math.isfinite(pixel[0]) and math.isfinite(pixel[1])
