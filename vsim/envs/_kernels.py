@@ -14,7 +14,7 @@ import math
 import numba
 import numpy as np
 
-from vsim.sim._kernels import quat_to_matrix
+from vsim.sim._kernels import quat_to_matrix, unoccluded
 
 IN_FRONT = 1e-9  # view_features' depth threshold
 
@@ -83,24 +83,5 @@ def frame_values(
     base += 2 * count
     out[base], out[base + 1] = squares, min_depth
     out[base + 2] = -np.inf if behind else min(min_u, width - max_u, min_v, height - max_v)
-    base += 3
-    pinhole = np.empty(3)  # the camera in the body (= world) frame
-    for i in range(3):
-        pinhole[i] = qpos[i]
-    for k in range(count):
-        out[base + k] = 0.0
-    for k in range(count):
-        on_a_plane = False
-        for j in range(plane_points.shape[0]):
-            if not incidence[j, k]:
-                continue
-            on_a_plane = True
-            outside = (
-                (pinhole[0] - plane_points[j, 0]) * plane_normals[j, 0]
-                + (pinhole[1] - plane_points[j, 1]) * plane_normals[j, 1]
-                + (pinhole[2] - plane_points[j, 2]) * plane_normals[j, 2]
-            ) > plane_offsets[j]
-            if outside:
-                out[base + k] = 1.0
-        if not on_a_plane:
-            out[base + k] = 1.0
+    # the camera position is the pinhole in the body frame: the target frame is the world frame
+    unoccluded(qpos[:3], plane_points, plane_normals, plane_offsets, incidence, out[base + 3 : base + 3 + count])

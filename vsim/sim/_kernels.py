@@ -34,6 +34,25 @@ def quat_to_matrix(quat, out):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True, nogil=True)
+def unoccluded(pinhole, plane_points, plane_normals, plane_offsets, incidence, out):  # pragma: no cover (compiled)
+    """:class:`~vsim.targets.OccludingPlanes`' rule into ``out`` (N,) (bool, or 1.0 / 0.0 in a float array):
+    feature k is seen when it lies on no plane, or the ``pinhole`` (body frame) is more than the offset
+    outside one of its planes."""
+    for k in range(out.shape[0]):
+        on_a_plane = seen = False
+        for j in range(plane_points.shape[0]):
+            if incidence[j, k]:
+                on_a_plane = True
+                outside = (
+                    (pinhole[0] - plane_points[j, 0]) * plane_normals[j, 0]
+                    + (pinhole[1] - plane_points[j, 1]) * plane_normals[j, 1]
+                    + (pinhole[2] - plane_points[j, 2]) * plane_normals[j, 2]
+                ) > plane_offsets[j]
+                seen = seen or outside
+        out[k] = seen or not on_a_plane
+
+
+@numba.njit(cache=True, nogil=True)
 def true_state(
     qpos, target_rotation, target_position, points, intrinsics, plane_points, plane_normals, plane_offsets, incidence
 ):  # pragma: no cover (compiled)
@@ -95,20 +114,8 @@ def true_state(
         pinhole[i] = -(
             translation[0] * rotation[0, i] + translation[1] * rotation[1, i] + translation[2] * rotation[2, i]
         )
-    on_a_plane = np.zeros(count, dtype=np.bool_)
-    seen = np.zeros(count, dtype=np.bool_)
-    for j in range(plane_points.shape[0]):
-        outside = (
-            (pinhole[0] - plane_points[j, 0]) * plane_normals[j, 0]
-            + (pinhole[1] - plane_points[j, 1]) * plane_normals[j, 1]
-            + (pinhole[2] - plane_points[j, 2]) * plane_normals[j, 2]
-        ) > plane_offsets[j]
-        for k in range(count):
-            if incidence[j, k]:
-                on_a_plane[k] = True
-                seen[k] = seen[k] or outside
+    unoccluded(pinhole, plane_points, plane_normals, plane_offsets, incidence, flags[UNOCCLUDED])
     for k in range(count):
-        flags[UNOCCLUDED, k] = seen[k] or not on_a_plane[k]
         flags[VISIBLE, k] = flags[IN_FRONT, k] and flags[IN_IMAGE, k] and flags[UNOCCLUDED, k]
     return frames, pixels, depths, flags
 
