@@ -186,6 +186,9 @@ def test_compiled_true_state_equals_the_numpy_view(target):
         occluded += int(not view.unoccluded.all())
         behind += int(not view.in_front.all())
     assert behind > 10 and (occluded > 10 or target.kind == "point_cloud")
+    scene.target_in_world = Pose(rot_x(0.2), [0.0, 0.1, 0.0])  # the same camera state, the target moved
+    expected_pose = scene.camera_in_world().inverse() @ scene.target_in_world
+    assert np.allclose(scene.target_in_camera().matrix(), expected_pose.matrix(), atol=1e-12)
 
 
 def test_compiled_body_twist_rotates_the_world_velocity_into_the_body():

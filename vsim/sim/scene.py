@@ -212,7 +212,7 @@ class Scene:
         self._camera_position, self._camera_quat = self._camera_qpos[:3], self._camera_qpos[3:]
         self._camera_qvel = self.data.qvel[self._qvel : self._qvel + 6]
         self._linear_velocity, self._angular_velocity = self._camera_qvel[:3], self._camera_qvel[3:]
-        self.target_in_world = TARGET_AT_ORIGIN
+        self._target_in_world = TARGET_AT_ORIGIN
         self._truth_key: bytes | None = None
         self._truth: tuple[Pose, FeatureView, Pose, np.ndarray] | None = None
         planes = target.occluding_planes
@@ -225,6 +225,16 @@ class Scene:
         mujoco.mj_forward(self.model, self.data)
 
     # -- pose -----------------------------------------------------------------
+    @property
+    def target_in_world(self) -> Pose:
+        """The target's pose in the world (the world origin unless set)."""
+        return self._target_in_world
+
+    @target_in_world.setter
+    def target_in_world(self, pose: Pose) -> None:
+        self._target_in_world = pose
+        self._truth_key = None  # the true state is read anew
+
     def camera_in_world(self) -> Pose:
         """The camera body's pose in the world, read from the state (its arrays read-only: readers share them)."""
         return self._true_state()[2]
@@ -255,7 +265,7 @@ class Scene:
         """
         key = self._camera_qpos.tobytes()
         if key != self._truth_key:
-            target = self.target_in_world
+            target = self._target_in_world
             frames, pixels, depth, flags = kernels.true_state(self._camera_qpos, target.R, target.d, *self._truth_inputs)
             for array in (frames, pixels, depth, flags):
                 array.setflags(write=False)
