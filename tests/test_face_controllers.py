@@ -450,3 +450,23 @@ def test_ibvs_twist_equals_the_pseudo_inverse_law_with_a_feature_missing(interac
     error = (normalized - controller.goal_normalized[visible]).ravel()
     assert command.info["visible_features"] == 4
     assert np.allclose(command.value, -0.7 * np.linalg.pinv(L) @ error, atol=1e-12)
+
+
+def test_ibvs_falls_back_to_the_minimum_norm_solution_when_L_is_rank_deficient():
+    """Two features at one pixel and one depth give L two equal row pairs (rank 4 with 3 features):
+    QR declines and the law is numpy's pinv solution, the minimum-norm one."""
+    face = PolyhedronFace(num_points=5)
+    goal = sensor(face, True).measure(GOAL)
+    controller = IBVS(goal, Estimate(CAMERA, face), {"k": 0.6})
+    pose = Pose(np.eye(3), [0.02, -0.01, 0.9])  # face parallel to the image: every depth 0.9
+    measurement = sensor(face, True).measure(pose)
+    visible = np.array([True, True, False, True, False])
+    pixels = np.where(visible[:, None], measurement.pixels, np.nan)
+    pixels[3] = pixels[0]
+    command = controller.step(Measurement(0.0, pixels, visible, pose), np.zeros(6))
+    normalized = CAMERA.pixel_to_normalized(pixels[visible])
+    L = interaction_matrix(normalized, np.full(3, 0.9))
+    assert np.linalg.matrix_rank(L) == 4
+    error = (normalized - controller.goal_normalized[visible]).ravel()
+    assert command.info["valid"] == 1.0
+    assert np.allclose(command.value, -0.6 * np.linalg.pinv(L) @ error, atol=1e-12)

@@ -116,18 +116,15 @@ def least_squares(A, b, out):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True, nogil=True)
-def ibvs_twist(
+def ibvs_system(
     pixels, visible, goal_normalized, model_points, depth_row, depth_offset, principal, normalizer,
-    goal_interaction, mode, gain,
+    goal_interaction, mode,
 ):  # pragma: no cover (compiled)
-    """IBVS v = -gain L^+ (s - s*) of the seen features (Chaumette & Hutchinson 2006), with L the current
-    L(s, Z) (``mode`` CURRENT), the goal's rows of ``goal_interaction`` (DESIRED) or their mean (MEAN);
-    arguments as :func:`point_system`'s. Returns the seen count, the least seen depth, |s - s*|, whether
-    :func:`least_squares` solved it, and v (6,) (zero where it did not: the caller solves by SVD)."""
-    count, least_depth, error, error_norm, current = point_system(
+    """:func:`point_system` with the L that IBVS uses: the current L(s, Z) (``mode`` CURRENT), the seen
+    features' rows of ``goal_interaction`` (DESIRED) or their mean (MEAN). Returns what point_system does."""
+    count, least_depth, error, error_norm, interaction = point_system(
         pixels, visible, goal_normalized, model_points, depth_row, depth_offset, principal, normalizer
     )
-    interaction = current
     if mode != CURRENT:
         row = 0
         for i in range(visible.shape[0]):
@@ -136,8 +133,23 @@ def ibvs_twist(
             for axis in range(2):
                 for j in range(6):
                     goal = goal_interaction[2 * i + axis, j]
-                    interaction[row, j] = goal if mode == DESIRED else 0.5 * (current[row, j] + goal)
+                    interaction[row, j] = goal if mode == DESIRED else 0.5 * (interaction[row, j] + goal)
                 row += 1
+    return count, least_depth, error, error_norm, interaction
+
+
+@numba.njit(cache=True, nogil=True)
+def ibvs_twist(
+    pixels, visible, goal_normalized, model_points, depth_row, depth_offset, principal, normalizer,
+    goal_interaction, mode, gain,
+):  # pragma: no cover (compiled)
+    """IBVS v = -gain L^+ (s - s*) of the seen features (Chaumette & Hutchinson 2006), L as
+    :func:`ibvs_system` chooses it. Returns the seen count, the least seen depth, |s - s*|, whether
+    :func:`least_squares` solved it, and v (6,) (zero where it did not: the caller solves by SVD)."""
+    count, least_depth, error, error_norm, interaction = ibvs_system(
+        pixels, visible, goal_normalized, model_points, depth_row, depth_offset, principal, normalizer,
+        goal_interaction, mode,
+    )
     twist = np.zeros(6)
     solved = least_squares(interaction, error, twist)
     if solved:

@@ -31,8 +31,6 @@ from vsim.measurement import Measurement
 from vsim.vision.pnp import estimate_pose, measured_pose
 
 LAWS = ("kinematic", "damped")
-#: Index of every feature: with all features seen, arrays are read whole instead of copied through a mask.
-ALL_FEATURES = slice(None)
 POINT_TARGETS = ("polyhedron_face", "truncated_pyramid", "point_cloud")
 
 
@@ -164,14 +162,6 @@ class IBVS(Controller):
             return measured_pose(measurement, self.estimate.camera, self.model_points)
         return estimate_pose(measurement.pixels, measurement.visible, self.model_points, self.estimate.camera)
 
-    def _interaction(self, current: np.ndarray, seen) -> np.ndarray:
-        if self.interaction == "current":
-            return current
-        goal = self.goal_interaction[_feature_rows(seen)]
-        if self.interaction == "desired":
-            return goal
-        return 0.5 * (current + goal)
-
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         visible = measurement.visible
         count = int(np.count_nonzero(visible))
@@ -180,19 +170,14 @@ class IBVS(Controller):
         pose = self._depth_pose(measurement)
         if pose is None:
             return invalid_command("twist", visible_features=count)
-        system = (measurement.pixels, visible, *self._goal_terms, pose.R[2], pose.d[2], *self._normalizer_terms)
-        count, least_depth, error_norm, solved, twist = kernels.ibvs_twist(
-            *system, self.goal_interaction, self._mode, self.gains["k"]
-        )  # v = -lambda L^+ (s - s*)
+        system = (
+            measurement.pixels, visible, *self._goal_terms, pose.R[2], pose.d[2], *self._normalizer_terms,
+            self.goal_interaction, self._mode,
+        )
+        count, least_depth, error_norm, solved, twist = kernels.ibvs_twist(*system, self.gains["k"])
         if not least_depth > 0.0:
             return invalid_command("twist", visible_features=count)
         if not solved:  # L nearly rank deficient: the minimum-norm solution by SVD
-            _, _, error, _, current = kernels.point_system(*system)
-            L = self._interaction(current, ALL_FEATURES if count == len(visible) else visible)
-            twist = -self.gains["k"] * pseudo_inverse_solve(L, error)
+            _, _, error, _, L = kernels.ibvs_system(*system)
+            twist = -self.gains["k"] * pseudo_inverse_solve(L, error)  # v = -lambda L^+ (s - s*)
         return Command("twist", twist, {"valid": 1.0, "visible_features": float(count), "error_norm": error_norm})
-
-
-def _feature_rows(seen) -> np.ndarray | slice:
-    """The rows (x_i, y_i) of a stacked interaction matrix for the features ``seen`` (a mask, or ALL_FEATURES)."""
-    return seen if seen is ALL_FEATURES else np.repeat(seen, 2)
