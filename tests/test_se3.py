@@ -97,3 +97,13 @@ def test_spherical_projection_jacobian_by_finite_differences():
 def test_axis_must_be_nonzero():
     with pytest.raises(ValueError, match="non-zero"):
         se3.axis_angle_to_matrix([0, 0, 0], 1.0)
+
+
+def test_pose_distance_equals_the_matrix_formulas():
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        a = se3.Pose(se3.so3_exp(rng.normal(size=3)), rng.normal(size=3))
+        b = se3.Pose(se3.so3_exp(rng.normal(size=3)), rng.normal(size=3))
+        translation, rotation = a.distance_to(b)
+        assert translation == pytest.approx(np.linalg.norm(a.d - b.d), rel=1e-14)
+        assert rotation == pytest.approx(np.linalg.norm(se3.so3_log(a.R.T @ b.R)), abs=1e-7)

@@ -126,7 +126,7 @@ from gymnasium.utils import EzPickle
 
 from vsim.controllers.base import Command, ControllerError
 from vsim.envs import _kernels as kernels
-from vsim.math.se3 import Pose, matrix_to_quat
+from vsim.math.se3 import Pose, matrix_to_quat, pose_distance
 from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics, RunningMetrics
 from vsim.run.runner import Trajectory, build_estimate, build_target, resolve_state
@@ -881,10 +881,8 @@ class _Termination:
 
     def errors(self, frame: _Frame) -> tuple[float, float]:
         """Position error (m) and rotation error (deg) to the goal: Pose.distance_to."""
-        position = math.dist(frame.d, self.goal_d)
-        cos_angle = 0.5 * (sum(map(operator.mul, frame.R, self.goal_R)) - 1.0)  # trace(R^T R*)
-        cos_angle = 1.0 if cos_angle > 1.0 else cos_angle if cos_angle >= -1.0 else -1.0  # min(1, max(-1, .))
-        return position, math.degrees(math.acos(cos_angle))
+        position, angle = pose_distance(frame.R, frame.d, self.goal_R, self.goal_d)
+        return position, math.degrees(angle)
 
     def check(self, frame: _Frame, errors: tuple[float, float]) -> str | None:
         """The termination this frame calls for, or None; ``errors`` are :meth:`errors` of the frame."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import math
+import operator
 
 import numpy as np
 
@@ -218,10 +219,18 @@ class Pose:
         return points @ self.R.T + self.d
 
     def distance_to(self, other: "Pose") -> tuple[float, float]:
-        """Translation distance (m) and rotation angle (rad) between two poses."""
-        offset = self.d - other.d
-        cosine = 0.5 * (float(np.vdot(self.R, other.R)) - 1.0)  # tr(R1^T R2) = sum of R1 * R2
-        return math.sqrt(float(offset @ offset)), math.acos(min(1.0, max(-1.0, cosine)))
+        """Translation distance (m) and rotation angle (rad) between two poses (:func:`pose_distance`)."""
+        return pose_distance(self.R.ravel().tolist(), self.d.tolist(), other.R.ravel().tolist(), other.d.tolist())
+
+
+def pose_distance(rotation_a, position_a, rotation_b, position_b) -> tuple[float, float]:
+    """Translation distance (m) and rotation angle (rad) between poses given as plain floats: rotations
+    row-major (9), positions (3). Plain floats: numpy calls on 3-vectors cost more than the arithmetic
+    (the runner and the env check this at every step)."""
+    (x, y, z), (ox, oy, oz) = position_a, position_b
+    trace = sum(map(operator.mul, rotation_a, rotation_b))  # tr(R1^T R2) = sum of R1 * R2
+    cosine = 0.5 * (trace - 1.0)
+    return math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2), math.acos(min(1.0, max(-1.0, cosine)))
 
 
 def se3_exp(twist: np.ndarray) -> Pose:

@@ -6,7 +6,6 @@ One control step: true state -> sensor -> measurement -> controller -> command
 from __future__ import annotations
 
 import math
-import operator
 import time as wallclock
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
@@ -255,19 +254,7 @@ class ConvergenceTracker:
         self.success = scenario.success
         self.termination = scenario.termination
         self.goal = goal_pose
-        self._goal_rotation = goal_pose.R.ravel().tolist()
-        self._goal_position = goal_pose.d.tolist()
         self.inside_since: float | None = None
-
-    def _errors(self, pose: Pose) -> tuple[float, float, float]:
-        """Pose.distance_to(goal) (m, rad) and the target's distance |d| (m), in plain floats (a few
-        numpy calls on 3-vectors cost more than the arithmetic)."""
-        x, y, z = pose.d.tolist()
-        gx, gy, gz = self._goal_position
-        trace = sum(map(operator.mul, pose.R.ravel().tolist(), self._goal_rotation))
-        cosine = 0.5 * (trace - 1.0)  # tr(R1^T R2) = sum of R1 * R2
-        offset_squares = (x - gx) ** 2 + (y - gy) ** 2 + (z - gz) ** 2
-        return math.sqrt(offset_squares), math.acos(min(1.0, max(-1.0, cosine))), math.sqrt(x * x + y * y + z * z)
 
     def check(
         self, record: Trajectory, measurement: Measurement, command, pose: Pose | None = None, view: FeatureView | None = None
@@ -278,9 +265,10 @@ class ConvergenceTracker:
         """
         pose = pose if pose is not None else Pose.from_matrix(record.target_in_camera[-1])
         depth, visible = (view.depth, view.visible) if view is not None else (record.depth[-1], record.visible[-1])
-        position_error, rotation_error, distance = self._errors(pose)
+        position_error, rotation_error = pose.distance_to(self.goal)
+        x, y, z = pose.d.tolist()
         now = record.time[-1]
-        if not math.isfinite(position_error) or distance > self.termination.max_distance:
+        if not math.isfinite(position_error) or math.sqrt(x * x + y * y + z * z) > self.termination.max_distance:
             return "diverged"
         if min(depth.tolist()) <= 0.0:
             return "diverged"
