@@ -9,14 +9,13 @@ Compiled with numba on first use and cached on disk (``cache=True``).
 """
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 
-from vsim.sim._kernels import quat_to_matrix, unoccluded
+from vsim.sim._kernels import quat_to_matrix, target_in_camera, unoccluded
 
 IN_FRONT = 1e-9  # view_features' depth threshold
+_IDENTITY, _ORIGIN = np.eye(3), np.zeros(3)  # the target's pose in the world, the env's
 
 
 def layout(count: int) -> tuple[slice, ...]:
@@ -42,17 +41,13 @@ def frame_values(
       min(u, width - u, v, height - v) over the features (-inf when one is behind the camera);
     * 1.0 where the body does not hide the feature (:class:`~vsim.targets.OccludingPlanes`), else 0.0.
 
-    ``constants``: fx, fy, cx, cy, width, height. The quaternion is normalised first.
+    ``constants``: fx, fy, cx, cy, width, height.
     """
     count = points.shape[0]
-    quat = qpos[3:7] / math.sqrt(qpos[3] ** 2 + qpos[4] ** 2 + qpos[5] ** 2 + qpos[6] ** 2)
     camera_rotation = np.empty((3, 3))
-    quat_to_matrix(quat, camera_rotation)
-    px, py, pz = qpos[0], qpos[1], qpos[2]
+    quat_to_matrix(qpos[3:7], camera_rotation)
+    target_in_camera(camera_rotation, qpos, _IDENTITY, _ORIGIN, out[0:9].reshape((3, 3)), out[9:12])
     for i in range(3):
-        for j in range(3):
-            out[3 * i + j] = camera_rotation[j, i]
-        out[9 + i] = -(camera_rotation[0, i] * px + camera_rotation[1, i] * py + camera_rotation[2, i] * pz)
         out[12 + i] = camera_rotation[0, i] * qvel[0] + camera_rotation[1, i] * qvel[1] + camera_rotation[2, i] * qvel[2]
         out[15 + i] = qvel[3 + i]
         out[18 + i] = qpos[i]

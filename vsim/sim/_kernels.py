@@ -34,6 +34,27 @@ def quat_to_matrix(quat, out):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True, nogil=True)
+def target_in_camera(
+    camera_rotation, camera_position, target_rotation, target_position, rotation, translation
+):  # pragma: no cover (compiled)
+    """H = (R, d), the target in the camera, from both poses in the world, into ``rotation`` (3, 3) and
+    ``translation`` (3,): R = R_wc^T R_wt, d = R_wc^T (p_wt - p_wc) (``camera_position``: its first 3)."""
+    offset = np.empty(3)
+    for i in range(3):
+        offset[i] = target_position[i] - camera_position[i]
+    for i in range(3):
+        translation[i] = (
+            camera_rotation[0, i] * offset[0] + camera_rotation[1, i] * offset[1] + camera_rotation[2, i] * offset[2]
+        )
+        for j in range(3):
+            rotation[i, j] = (
+                camera_rotation[0, i] * target_rotation[0, j]
+                + camera_rotation[1, i] * target_rotation[1, j]
+                + camera_rotation[2, i] * target_rotation[2, j]
+            )
+
+
+@numba.njit(cache=True, nogil=True)
 def unoccluded(pinhole, plane_points, plane_normals, plane_offsets, incidence, out):  # pragma: no cover (compiled)
     """:class:`~vsim.targets.OccludingPlanes`' rule into ``out`` (N,) (bool, or 1.0 / 0.0 in a float array):
     feature k is seen when it lies on no plane, or the ``pinhole`` (body frame) is more than the offset
@@ -72,20 +93,8 @@ def true_state(
     quat_to_matrix(qpos[3:7], camera_rotation)
     for i in range(3):
         frames[1, i, 3] = qpos[i]
-    offset = np.empty(3)
-    for i in range(3):
-        offset[i] = target_position[i] - qpos[i]
-    for i in range(3):  # target in camera: R_wc^T R_wt, R_wc^T (p_wt - p_wc)
-        frames[0, i, 3] = (
-            camera_rotation[0, i] * offset[0] + camera_rotation[1, i] * offset[1] + camera_rotation[2, i] * offset[2]
-        )
-        for j in range(3):
-            frames[0, i, j] = (
-                camera_rotation[0, i] * target_rotation[0, j]
-                + camera_rotation[1, i] * target_rotation[1, j]
-                + camera_rotation[2, i] * target_rotation[2, j]
-            )
     rotation, translation = frames[0, :3, :3], frames[0, :3, 3]
+    target_in_camera(camera_rotation, qpos, target_rotation, target_position, rotation, translation)
     fx, fy, cx, cy, skew, width, height = (
         intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3], intrinsics[4], intrinsics[5], intrinsics[6]
     )
