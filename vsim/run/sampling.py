@@ -15,6 +15,7 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.math.se3 import Pose
 from vsim.run.scenario import ScenarioError
+from vsim.sim import _kernels as kernels
 from vsim.targets import Target
 
 MAX_DRAWS = 10_000
@@ -91,27 +92,20 @@ def _min_border_margin(R: tuple, d: tuple, points: list, intrinsics: tuple) -> f
 
 def occlusion_rule(target: Target):
     """``target.unoccluded`` as a function of (R row-major, d) in floats: the rule of its
-    :class:`~vsim.targets.OccludingPlanes` (a feature on no plane is seen; else it is seen when the pinhole
-    c = -R^T d is more than the offset outside one of its planes)."""
+    :class:`~vsim.targets.OccludingPlanes` at the pinhole c = -R^T d, by the scene's compiled
+    :func:`vsim.sim._kernels.unoccluded`."""
     planes = target.occluding_planes
-    rows = [
-        (*point, *normal, offset, [k for k, on in enumerate(incident) if on])
-        for point, normal, offset, incident in zip(
-            planes.points.tolist(), planes.normals.tolist(), planes.offsets.tolist(), planes.incidence.tolist()
-        )
-    ]
-    free = (~planes.incidence.any(axis=0)).tolist()
+    arguments = (planes.points, planes.normals, planes.offsets, planes.incidence)
+    seen = np.empty(target.num_features, dtype=bool)
 
     def unoccluded(R, d) -> list[bool]:
-        c0 = -(R[0] * d[0] + R[3] * d[1] + R[6] * d[2])
-        c1 = -(R[1] * d[0] + R[4] * d[1] + R[7] * d[2])
-        c2 = -(R[2] * d[0] + R[5] * d[1] + R[8] * d[2])
-        seen = list(free)
-        for p0, p1, p2, n0, n1, n2, offset, features in rows:
-            if (c0 - p0) * n0 + (c1 - p1) * n1 + (c2 - p2) * n2 > offset:
-                for k in features:
-                    seen[k] = True
-        return seen
+        pinhole = np.array((
+            -(R[0] * d[0] + R[3] * d[1] + R[6] * d[2]),
+            -(R[1] * d[0] + R[4] * d[1] + R[7] * d[2]),
+            -(R[2] * d[0] + R[5] * d[1] + R[8] * d[2]),
+        ))
+        kernels.unoccluded(pinhole, *arguments, seen)
+        return seen.tolist()
 
     return unoccluded
 
