@@ -412,7 +412,7 @@ def test_compiled_point_system_equals_the_stacked_interaction_matrix_of_the_seen
 
 
 def test_compiled_least_squares_equals_lstsq_and_declines_a_rank_deficient_system():
-    from vsim.controllers._kernels import least_squares
+    from vsim._linalg import least_squares
 
     rng = np.random.default_rng(5)
     for rows in (6, 8, 12):

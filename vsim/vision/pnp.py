@@ -1,17 +1,19 @@
-"""Pose from feature pixels (PnP) with OpenCV, and the pose a controller works with.
+"""Pose from feature pixels (PnP), and the pose a controller works with.
 
 The pixels are first mapped to normalized coordinates with the controller's own
 camera estimate (this handles skew, which OpenCV's camera matrix ignores), then
-solved with identity intrinsics: SOLVEPNP_IPPE for coplanar model points, SQPNP
-otherwise, each refined by OpenCV's iterative Levenberg-Marquardt (SOLVEPNP_ITERATIVE
-from that guess; solvePnPRefineLM gives the same result several times slower). The
-refinement is skipped when the first solution already reprojects exactly (RMS below
-``EXACT_RMS`` in normalized units, about 1e-9 px): it could not move.
+solved with identity intrinsics: IPPE for coplanar model points, OpenCV's SQPnP
+otherwise (and where IPPE has no solution in front of the camera), each refined by
+Levenberg-Marquardt on the reprojection error, run to convergence. IPPE and the
+refinement are compiled (vsim/vision/_pnp_kernels.py; tests/test_pnp.py checks them
+against OpenCV's SOLVEPNP_IPPE and SOLVEPNP_ITERATIVE). The refinement is skipped
+when the first solution already reprojects exactly (RMS below ``EXACT_RMS`` in
+normalized units, about 1e-9 px): it could not move. (From SQPnP's solution the
+refinement stops at once where its first step is below the kernels' STEP_TOLERANCE.)
 """
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -19,24 +21,19 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
+from vsim.vision import _pnp_kernels as kernels
 
 MIN_POINTS = 4
 _IDENTITY_K = np.eye(3)
-_COPLANAR_TOLERANCE = 1e-6
+#: Coplanar: no point farther from the plane through the points than this fraction of their extent.
+COPLANAR_TOLERANCE = 1e-6
 EXACT_RMS = 1e-12
 
 
 def is_coplanar(points: np.ndarray) -> bool:
-    """True when the points' smallest principal extent is negligible against the largest."""
-    points = np.ascontiguousarray(points, dtype=float)
-    return _coplanar_bytes(points.tobytes(), len(points))
-
-
-@lru_cache(maxsize=256)
-def _coplanar_bytes(buffer: bytes, count: int) -> bool:
-    points = np.frombuffer(buffer).reshape(count, 3)
-    singular = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
-    return bool(singular[-1] <= _COPLANAR_TOLERANCE * max(singular[0], 1e-12))
+    """True when every point lies within COPLANAR_TOLERANCE of the points' extent from one plane
+    (the rule :func:`estimate_pose` chooses IPPE by); False for fewer than three non-collinear points."""
+    return bool(kernels.plane_frame(np.asarray(points, dtype=float), COPLANAR_TOLERANCE)[2])
 
 
 def _finite(vector: np.ndarray) -> bool:
@@ -44,58 +41,28 @@ def _finite(vector: np.ndarray) -> bool:
     return all(map(math.isfinite, vector.ravel().tolist()))
 
 
-def _in_front(model_points: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray | None:
-    """The rotation matrix of ``rvec`` when every model point lies in front of the camera, else None."""
+def _in_front(model_points: np.ndarray, rvec: np.ndarray, tvec: np.ndarray):
+    """(R, t) when finite with every model point in front of the camera, else None."""
+    if not (_finite(rvec) and _finite(tvec)):
+        return None
     R, _ = cv2.Rodrigues(rvec)
-    r20, r21, r22 = R[2].tolist()
-    tz = float(tvec[2, 0])
-    in_front = all(r20 * a + r21 * b + r22 * c + tz > 0.0 for a, b, c in model_points.tolist())
-    return R if in_front else None
+    t = tvec.ravel().copy()
+    return (R, t) if np.all(model_points @ R[2] + t[2] > 0.0) else None
 
 
-def _initial_solution(model_points: np.ndarray, normalized: np.ndarray):
-    """IPPE (coplanar) or SQPnP; SQPnP also when IPPE gives NaN (an exactly fronto-parallel plane)."""
-    if is_coplanar(model_points):
-        found = _ippe_first(model_points, normalized) or _best_in_front(model_points, normalized, cv2.SOLVEPNP_IPPE)
+def _sqpnp_in_front(model_points: np.ndarray, normalized: np.ndarray):
+    """SQPnP's best solution with every model point in front of the camera, as (R, t), or None.
+
+    cv2.solvePnP returns its best; only where that one is unusable are the others asked for."""
+    ok, rvec, tvec = cv2.solvePnP(model_points, normalized, _IDENTITY_K, None, flags=cv2.SOLVEPNP_SQPNP)
+    best = _in_front(model_points, rvec, tvec) if ok else None
+    if best is not None:
+        return best
+    count, rvecs, tvecs, _ = cv2.solvePnPGeneric(model_points, normalized, _IDENTITY_K, None, flags=cv2.SOLVEPNP_SQPNP)
+    for rvec, tvec in zip(rvecs[:count], tvecs[:count]):  # sorted by reprojection error
+        found = _in_front(model_points, rvec, tvec)
         if found is not None:
             return found
-    return _best_in_front(model_points, normalized, cv2.SOLVEPNP_SQPNP)
-
-
-def _ippe_first(model_points: np.ndarray, normalized: np.ndarray):
-    """IPPE's better solution, as solvePnPGeneric ranks it, when it is finite and in front; else None.
-
-    cv2.solvePnP returns that solution without reprojecting both (solvePnPGeneric's errors):
-    its RMS error is computed here, in plain floats, for this one.
-    """
-    ok, rvec, tvec = cv2.solvePnP(model_points, normalized, _IDENTITY_K, None, flags=cv2.SOLVEPNP_IPPE)
-    if not (ok and _finite(rvec) and _finite(tvec)):
-        return None
-    R = _in_front(model_points, rvec, tvec)
-    return None if R is None else (rvec, tvec, _rms_error(model_points, normalized, R, tvec), R)
-
-
-def _rms_error(model_points: np.ndarray, normalized: np.ndarray, R: np.ndarray, tvec: np.ndarray) -> float:
-    """RMS over coordinates of the normalized reprojection error (solvePnPGeneric's reprojectionError)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    t0, t1, t2 = tvec.ravel().tolist()
-    total = 0.0
-    for (a, b, c), (u, v) in zip(model_points.tolist(), normalized.tolist()):
-        z = r20 * a + r21 * b + r22 * c + t2
-        du = (r00 * a + r01 * b + r02 * c + t0) / z - u
-        dv = (r10 * a + r11 * b + r12 * c + t1) / z - v
-        total += du * du + dv * dv
-    return math.sqrt(total / (2 * len(normalized)))
-
-
-def _best_in_front(model_points: np.ndarray, normalized: np.ndarray, flags: int):
-    count, rvecs, tvecs, errors = cv2.solvePnPGeneric(model_points, normalized, _IDENTITY_K, None, flags=flags)
-    # Solutions come sorted by reprojection error; keep the best finite one in front of the camera.
-    for rvec, tvec, error in zip(rvecs[:count], tvecs[:count], np.ravel(errors)[:count].tolist()):
-        if _finite(rvec) and _finite(tvec):
-            R = _in_front(model_points, rvec, tvec)
-            if R is not None:
-                return rvec, tvec, error, R
     return None
 
 
@@ -103,36 +70,24 @@ def estimate_pose(
     pixels: np.ndarray, visible: np.ndarray, model_points: np.ndarray, camera: Camera
 ) -> Pose | None:
     """Target pose in the camera frame from its visible features; None below 4 points or on failure."""
-    visible = np.asarray(visible, dtype=bool)
-    if np.count_nonzero(visible) < MIN_POINTS:
+    intrinsics = (float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy), float(camera.skew))
+    status, R, t, model, normalized = kernels.seen_pose(
+        np.asarray(pixels, dtype=float), np.asarray(visible, dtype=bool), np.asarray(model_points, dtype=float),
+        intrinsics, COPLANAR_TOLERANCE, EXACT_RMS,
+    )
+    if status == kernels.TOO_FEW:
         return None
-    model = np.ascontiguousarray(np.asarray(model_points, dtype=float)[visible])
-    normalized = _normalized(np.asarray(pixels, dtype=float)[visible], camera)
-    try:
-        initial = _initial_solution(model, normalized)
+    if status != kernels.SOLVED:
+        try:
+            initial = _sqpnp_in_front(model, normalized)
+        except cv2.error:
+            return None
         if initial is None:
             return None
-        rvec, tvec, rms, R = initial
-        if rms > EXACT_RMS:
-            ok, rvec, tvec = cv2.solvePnP(
-                model, normalized, _IDENTITY_K, None, rvec.copy(), tvec.copy(),
-                useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE,
-            )
-            if not (ok and _finite(rvec) and _finite(tvec)):
-                return None
-            R, _ = cv2.Rodrigues(rvec)
-    except cv2.error:
-        return None
-    return Pose(R, tvec.ravel())
-
-
-def _normalized(pixels: np.ndarray, camera: Camera) -> np.ndarray:
-    """Camera.pixel_to_normalized (the same arithmetic, bit for bit) into one contiguous (N, 2) array."""
-    offset = pixels - (camera.cx, camera.cy)
-    out = np.empty_like(offset)
-    out[:, 1] = offset[:, 1] / camera.fy
-    out[:, 0] = (offset[:, 0] - camera.skew * out[:, 1]) / camera.fx
-    return out
+        R, t = initial
+        if not kernels.refine_pose(model, normalized, R, t) < math.inf:
+            return None
+    return Pose(R, t)
 
 
 def measured_pose(measurement: Measurement, camera: Camera, model_points: np.ndarray) -> Pose | None:
