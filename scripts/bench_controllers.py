@@ -8,7 +8,8 @@ sensor, goal measurement, controller estimate and gains). The closed loop then r
 (measurement, camera twist) the controller was handed: poses along its own path (or
 along the path that a variant's ``path`` scenario flies), analytic sensor with exact
 pixels or issue 9's 3 px noise and 25% focal error. The timing replays that sequence:
-each round resets the controller and times each ``step`` call, in wall time
+each round resets the controller and times each ``step`` call (round r of every variant
+runs before round r + 1 of any), in wall time
 (``perf_counter_ns``) and in this thread's CPU time (``thread_time_ns``, which leaves
 out the time spent waiting while other processes ran). Each figure is the median or
 99th percentile over the valid calls of a round, minimum over rounds (robust to other
@@ -192,12 +193,16 @@ def controller_timings(repeats: int = 5, steps: int = 300, only: str | None = No
     target). The figures are over the valid calls (a zero command for an unusable frame
     costs a few microseconds and would hide the real cost); NaN when there are none.
     """
+    recordings = [record(variant, steps) for variant in VARIANTS if only is None or only in variant.label]
+    # Round r of every variant before round r + 1 of any: a slow spell of the machine then costs a variant
+    # one round, not all of them.
+    rounds_of = [[] for _ in recordings]
+    for _ in range(repeats):
+        for recording, rounds in zip(recordings, rounds_of):
+            rounds.append(time_round(recording))
     rows = []
-    for variant in VARIANTS:
-        if only is not None and only not in variant.label:
-            continue
-        recording = record(variant, steps)
-        rounds = [time_round(recording) for _ in range(repeats)]
+    for recording, rounds in zip(recordings, rounds_of):
+        variant = recording.variant
         valid = recording.valid
         figures = {
             name: min(float(np.percentile(times[index][valid], q)) if valid.any() else math.nan for times in rounds)
