@@ -240,3 +240,64 @@ def test_kinematic_loop_tolerates_a_wrong_rho_estimate(factor):
     pose, _ = run_kinematic(sensor, controller, START_POSE, dt=0.02, duration=12.0)
     distance, angle = pose.distance_to(GOAL_POSE)
     assert distance < 1e-5 and angle < 1e-4
+
+
+def test_compiled_sphere_law_equals_the_math_reference():
+    """vsim/controllers/_sphere_kernels.py against sphere_map / navigation on random visible poses:
+    c(H), the safe set, f(y), phi_tilde with its gradient, J_cam and both laws."""
+    from vsim.controllers import _sphere_kernels as kernels
+    from vsim.math.sphere_map import SafeSet, sphere_jacobian_camera, visibility
+
+    rng = np.random.default_rng(7)
+    safe = SafeSet(0.25, 0.04, 0.27, 0.02)
+    safe_tuple = (0.25, 0.04, 0.27, 0.02)
+    kappa = (1.0, 2.0, 3.0, 4.0)
+    rho, checked = 0.1, 0
+    for _ in range(3000):
+        pose = Pose(so3_exp(rng.normal(size=3)), [rng.normal() * 0.1, rng.normal() * 0.1, 0.5 + rng.random()])
+        visible, Q, radius, centre = kernels.sphere_image_from_pose(pose.R, pose.d, rho)
+        assert visible == (visibility(pose, rho) > 0.0)
+        if not visible:
+            continue
+        y = camera_map(pose, rho)
+        assert np.allclose(Q, y[0], atol=1e-14) and radius == pytest.approx(y[1], rel=1e-14)
+        assert np.allclose(centre, y[2], atol=1e-14)
+        assert kernels.in_safe_set(Q, radius, centre, safe_tuple) == safe.contains(*y)
+        if not safe.contains(*y):
+            continue
+        z = model_map(*y, safe)
+        assert np.allclose(kernels.model_point(Q, radius, centre, safe_tuple), z, atol=1e-13)
+        goal = 0.3 * z
+        phi, gradient, parts = model_space_nf(z, goal, kappa)
+        value, compiled_gradient, compiled_parts = kernels.model_space_potential(z, goal, kappa)
+        assert value == pytest.approx(phi, abs=1e-14) and np.allclose(compiled_gradient, gradient, atol=1e-13)
+        assert np.allclose(compiled_parts, parts, atol=1e-14)
+        jacobian = sphere_jacobian_camera(*y, rho, safe)
+        assert np.allclose(kernels.sphere_jacobian_camera(Q, radius, centre, rho, safe_tuple), jacobian, rtol=1e-12, atol=1e-12)
+        twist = rng.normal(size=6)
+        damping = np.array([4.0, 4.0, 4.0, 0.2, 0.2, 0.2])
+        for damped, expected in (
+            (False, -1.5 * np.linalg.solve(jacobian, gradient)),
+            (True, -1.5 * jacobian.T @ gradient - damping * twist),
+        ):
+            status, command, _, _ = kernels.sphere_law(Q, radius, centre, rho, safe_tuple, goal, kappa, 1.5, damped, damping, twist)
+            assert status == kernels.SOLVED
+            assert np.allclose(command, expected, rtol=1e-9, atol=1e-12)
+        checked += 1
+    assert checked > 500
+
+
+def test_compiled_cloud_approximation_equals_the_reference():
+    """Eqs. (38)-(41) from pixels in one compiled call equal approximate_sphere_image(pixel_to_ray(...))."""
+    from vsim.controllers import _sphere_kernels as kernels
+    from vsim.math.sphere_map import approximate_sphere_image
+
+    skewed = Camera(640, 480, 700.0, 720.0, 310.0, 250.0, skew=15.0)
+    intrinsics = (700.0, 720.0, 310.0, 250.0, 15.0)
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        pixels = rng.uniform(0.0, 600.0, size=(len(CLOUD.points), 2))
+        Q, radius, centre = approximate_sphere_image(skewed.pixel_to_ray(pixels))
+        compiled_Q, compiled_radius, compiled_centre = kernels.sphere_image_from_rays(pixels, intrinsics, 0, 1)
+        assert np.allclose(compiled_Q, Q, atol=1e-14) and compiled_radius == pytest.approx(radius, rel=1e-13)
+        assert np.allclose(compiled_centre, centre, atol=1e-14)

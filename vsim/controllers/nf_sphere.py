@@ -28,22 +28,17 @@ Where y comes from:
 
 rho is the estimate ``estimate.target.rho``. Outside the safe set (26) the NF is
 undefined: the controller returns a zero command with info['valid'] = 0.
+
+The per-step arithmetic is compiled (vsim/controllers/_sphere_kernels.py); its readable
+reference, which the tests compare it with, is vsim/math/sphere_map.py and vsim/math/navigation.py.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from vsim.controllers import _sphere_kernels as kernels
 from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
-from vsim.math.navigation import model_space_nf
-from vsim.math.sphere_map import (
-    SafeSet,
-    SphereImage,
-    approximate_sphere_image,
-    camera_map,
-    model_map,
-    sphere_jacobian_camera,
-    visibility,
-)
+from vsim.math.sphere_map import SafeSet, SphereImage, model_map
 from vsim.measurement import Measurement
 
 _LAWS = ("kinematic", "damped")
@@ -92,8 +87,11 @@ class NFSphere(Controller):
             raise ControllerError(f"controller.gains: {error}") from error
         self.output = "wrench" if g["law"] == "damped" else "twist"
         self.rho = float(estimate.target.rho)
-        self.kappa = (g["kappa_v"], g["kappa_alpha"], g["kappa_zeta"], g["kappa_u"])
-        self.damping = np.array([g["B"]] * 3 + [g["B_angular"]] * 3)
+        self.kappa = tuple(float(g[key]) for key in ("kappa_v", "kappa_alpha", "kappa_zeta", "kappa_u"))
+        self.damping = np.array([g["B"]] * 3 + [g["B_angular"]] * 3, dtype=float)
+        self._safe = tuple(float(v) for v in (g["theta"], g["lambda_min"], g["lambda_max"], g["epsilon"]))
+        camera = estimate.camera
+        self._intrinsics = tuple(float(v) for v in (camera.fx, camera.fy, camera.cx, camera.cy, camera.skew))
         self._pose_estimator = None
         self.goal_image = self._goal_image(goal)
         self.goal_z = model_map(*self.goal_image, self.safe)
@@ -127,16 +125,18 @@ class NFSphere(Controller):
             return self._bounding_sphere_image(measurement)
         if not measurement.all_visible:
             return None
-        return approximate_sphere_image(self.estimate.camera.pixel_to_ray(measurement.pixels))
+        pixels = np.asarray(measurement.pixels, dtype=float)
+        return kernels.sphere_image_from_rays(pixels, self._intrinsics, 0, 1)  # eqs. (38)-(41)
 
     def _bounding_sphere_image(self, measurement: Measurement) -> SphereImage | None:
         """c(H) of the bounding sphere (radius rho, mark -rho e3, arrow e2) at the cloud's pose."""
         pose = measurement.target_in_camera
         if pose is None:
             pose = self._estimate_pose(measurement)
-        if pose is None or visibility(pose, self.rho) <= 0.0:
+        if pose is None:
             return None
-        return camera_map(pose, self.rho)
+        visible, Q, radius, centre = kernels.sphere_image_from_pose(pose.R, pose.d, self.rho)
+        return (Q, radius, centre) if visible else None
 
     def _estimate_pose(self, measurement: Measurement):
         if self._pose_estimator is None:
@@ -156,28 +156,24 @@ class NFSphere(Controller):
         image = self.image(measurement)
         if image is None:
             return self._invalid()
-        if not self.safe.contains(*image):
+        Q, radius, centre = image
+        status, value, phi, parts = kernels.sphere_law(
+            Q, radius, centre, self.rho, self._safe, self.goal_z, self.kappa, float(self.gains["K"]),
+            self.output == "wrench", self.damping, np.asarray(camera_twist, dtype=float),
+        )
+        if status == kernels.OUTSIDE_SAFE_SET:
             return self._invalid()
-        z = model_map(*image, self.safe)
-        phi, gradient, parts = model_space_nf(z, self.goal_z, self.kappa)
-        jacobian = sphere_jacobian_camera(*image, self.rho, self.safe)
-        K = self.gains["K"]
-        if self.output == "twist":
-            try:
-                value = -K * np.linalg.solve(jacobian, gradient)  # eq. (42)
-            except np.linalg.LinAlgError:
-                return self._invalid(in_safe_set=1.0)
-        else:
-            twist = np.asarray(camera_twist, dtype=float)
-            value = -K * (jacobian.T @ gradient) - self.damping * twist  # eq. (24) + damping
+        if status == kernels.SINGULAR:
+            return self._invalid(in_safe_set=1.0)
+        phi_v, phi_alpha, phi_zeta, phi_u = parts.tolist()
         info = {
             "valid": 1.0,
             "in_safe_set": 1.0,
-            "phi": float(phi),
-            "phi_v": float(parts[0]),
-            "phi_alpha": float(parts[1]),
-            "phi_zeta": float(parts[2]),
-            "phi_u": float(parts[3]),
+            "phi": phi,
+            "phi_v": phi_v,
+            "phi_alpha": phi_alpha,
+            "phi_zeta": phi_zeta,
+            "phi_u": phi_u,
         }
         return Command(self.output, value, info)
 
