@@ -12,7 +12,7 @@ from vsim.math.face_chart import (
     nf_value,
     reference_rotation,
 )
-from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, se3_exp, se3_log
+from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, se3_exp, se3_log, so3_exp
 from vsim.sensing.analytic import sphere_in_fov
 from vsim.targets import PolyhedronFace
 
@@ -255,3 +255,46 @@ def test_goal_outside_the_visible_set_is_rejected():
     chart = make_chart()
     with pytest.raises(ValueError):
         FaceNavigationFunction(chart, Pose(rot_y(np.pi), [0, 0, 1.0]))  # face turned away
+
+
+@pytest.mark.parametrize("reference", ["line_of_sight", "apex"])
+def test_compiled_chart_and_laws_equal_the_reference(reference):
+    """vsim/controllers/_face_kernels.py against FaceChart / FaceNavigationFunction on random poses:
+    h^-1, the box, the NF with its q-gradient and model point, M(q), both laws and the chart metric."""
+    from vsim.controllers import _face_kernels as kernels
+
+    chart = FaceChart(0.5, 0.4, 0.1, rotation_reference=reference, q1_scale=0.8)
+    parameters = kernels.chart_parameters(chart)
+    nf = FaceNavigationFunction(chart, Pose(np.eye(3), [0.0, 0.0, 0.7]))
+    rng = np.random.default_rng(11)
+    damping = np.array([2.0, 2.0, 2.0, 0.6, 0.6, 0.6])
+    inside = 0
+    for _ in range(2000):
+        pose = Pose(so3_exp(rng.normal(size=3) * 0.6), [rng.normal() * 0.2, rng.normal() * 0.2, 0.4 + rng.random()])
+        q = chart.to_coords(pose)
+        compiled_q = kernels.chart_coords(pose.R, pose.d, parameters)
+        assert np.allclose(compiled_q, q, atol=1e-14)
+        assert kernels.in_domain(compiled_q, parameters) == chart.in_domain(q)
+        value, gradient, model_point = nf.evaluate(q)
+        compiled_value, compiled_gradient, compiled_point = kernels.nf_evaluate(compiled_q, nf.goal_model, parameters)
+        assert compiled_value == pytest.approx(value, abs=1e-14)
+        assert np.allclose(compiled_gradient, gradient, atol=1e-13) and np.allclose(compiled_point, model_point, atol=1e-14)
+        M = chart.twist_jacobian(q)
+        assert np.allclose(kernels.twist_jacobian(compiled_q, parameters), M, atol=1e-14)
+        twist, g = rng.normal(size=6), rng.normal(size=6)
+        assert np.allclose(kernels.chart_metric_twist(pose.R, pose.d, parameters, g, 1.3), M @ (-1.3 * (M.T @ g)), atol=1e-12)
+        status, command, phi, theta_error, facing = kernels.face_nf_law(
+            pose.R, pose.d, parameters, nf.goal_model, 1.3, False, damping, twist
+        )
+        assert facing == chart.facing(pose)
+        if not chart.in_domain(q):
+            assert status == kernels.OUTSIDE_DOMAIN and not np.any(command)
+            continue
+        inside += 1
+        assert status == kernels.SOLVED and phi == pytest.approx(value, abs=1e-14)
+        assert theta_error == pytest.approx(model_point[5], abs=1e-14)
+        assert np.allclose(command, nf.descent_twist(q, 1.3, gradient), atol=1e-12)
+        status, command, _, _, _ = kernels.face_nf_law(pose.R, pose.d, parameters, nf.goal_model, 1.3, True, damping, twist)
+        expected = nf.damped_wrench(q, twist, 1.3, damping, gradient)
+        assert np.allclose(command, expected, rtol=1e-10, atol=1e-10)
+    assert inside > 500

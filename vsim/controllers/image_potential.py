@@ -29,6 +29,7 @@ from itertools import combinations
 
 import numpy as np
 
+from vsim.controllers import _face_kernels as kernels
 from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
 from vsim.controllers.ibvs import (
     LAWS,
@@ -135,6 +136,7 @@ class _ImagePotentialController(Controller):
         self.depth = gain_choice(self.name, self.gains, "depth", self.DEPTHS)
         self.features = gain_choice(self.name, self.gains, "features", self.FEATURES)
         self.chart = face_chart(self.name, estimate, self.gains)
+        self._chart = kernels.chart_parameters(self.chart)
         self.model_points = estimate.target.points
         self.normalize = PixelNormalizer(estimate.camera)
         goal_in_camera = goal_pose(self.name, goal, estimate)
@@ -173,8 +175,7 @@ class _ImagePotentialController(Controller):
             return -k * gradient - self.damping * camera_twist
         if self.metric == "twist":
             return -k * gradient
-        M = self.chart.twist_jacobian(self.chart.to_coords(pose))
-        return M @ (-k * (M.T @ gradient))  # qdot = -k D_q V, D_q V = M^T g
+        return kernels.chart_metric_twist(pose.R, pose.d, self._chart, gradient, float(k))  # qdot = -k D_q V, D_q V = M^T g
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         pose = measured_pose(measurement, self.estimate.camera, self.model_points) if self.needs_pose else None

@@ -22,6 +22,9 @@ held for T is stable only for 16.5 k T < 2: k < 1.2 at 10 frames/s (k 2 is not).
 
 Poses outside the chart's visible set V' (after estimation errors or too long a
 kinematic step) give a zero command with ``info['valid'] = 0``.
+
+The step's chart, NF and law are compiled (vsim/controllers/_face_kernels.py), from the
+readable reference :mod:`vsim.math.face_chart`, which the tests compare them with.
 """
 from __future__ import annotations
 
@@ -29,6 +32,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from vsim.controllers import _face_kernels as kernels
 from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
 from vsim.controllers.ibvs import LAWS, gain_choice, goal_pose, invalid_command, twist_damping
 from vsim.math.face_chart import ROTATION_REFERENCES, FaceChart, FaceNavigationFunction
@@ -72,26 +76,18 @@ class NavigationFunctionPolyhedron(Controller):
             self.nf = FaceNavigationFunction(self.chart, goal_pose(self.name, goal, estimate))
         except ValueError as error:
             raise ControllerError(f"controller '{self.name}': {error}") from error
-        self.damping = twist_damping(self.gains)
+        self.damping = twist_damping(self.gains).astype(float)
+        self._chart = kernels.chart_parameters(self.chart)
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         pose = measured_pose(measurement, self.estimate.camera, self.model_points)
         if pose is None:
             return invalid_command(self.output, in_domain=0.0)
-        q = self.chart.to_coords(pose)
-        if not self.chart.in_domain(q):
-            return invalid_command(self.output, in_domain=0.0, facing=self.chart.facing(pose))
-        k = self.gains["k"]
-        phi, gradient, model_point = self.nf.evaluate(q)
-        if self.law == "kinematic":
-            value = self.nf.descent_twist(q, k, gradient)  # eq. (8)
-        else:
-            value = self.nf.damped_wrench(q, np.asarray(camera_twist, dtype=float), k, self.damping, gradient)
-        info = {
-            "valid": 1.0,
-            "in_domain": 1.0,
-            "facing": float(self.chart.facing(pose)),
-            "phi": phi,
-            "theta_error": float(model_point[5]),
-        }
+        status, value, phi, theta_error, facing = kernels.face_nf_law(  # eq. (8) or Appendix A
+            pose.R, pose.d, self._chart, self.nf.goal_model, float(self.gains["k"]), self.law == "damped",
+            self.damping, np.asarray(camera_twist, dtype=float),
+        )
+        if status != kernels.SOLVED:
+            return invalid_command(self.output, in_domain=float(status == kernels.SINGULAR), facing=facing)
+        info = {"valid": 1.0, "in_domain": 1.0, "facing": float(facing), "phi": phi, "theta_error": theta_error}
         return Command(self.output, value, info)
