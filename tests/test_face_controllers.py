@@ -470,3 +470,27 @@ def test_ibvs_falls_back_to_the_minimum_norm_solution_when_L_is_rank_deficient()
     error = (normalized - controller.goal_normalized[visible]).ravel()
     assert command.info["valid"] == 1.0
     assert np.allclose(command.value, -0.6 * np.linalg.pinv(L) @ error, atol=1e-12)
+
+
+def test_compiled_potentials_and_twist_gradient_equal_the_reference():
+    """potential_twist_gradient against eq. (9) / eq. (10) in numpy and L^T from interaction_matrix."""
+    from vsim.controllers._kernels import potential_twist_gradient
+    from vsim.controllers.image_potential import image_error_potential, obstacle_potential
+
+    rng = np.random.default_rng(12)
+    triangles = Triangles(4)
+    triples = np.ascontiguousarray(triangles.triples, dtype=np.int64)
+    goal = projected(GOAL)
+    for _ in range(200):
+        s = goal + rng.normal(scale=0.05, size=goal.shape)
+        depths = rng.uniform(0.3, 2.0, size=4)
+        L = interaction_matrix(s, depths)
+        value, gradient = image_error_potential(s, goal)
+        compiled_value, g = potential_twist_gradient(s, depths, goal, np.zeros((0, 3), np.int64), 1.0)
+        assert compiled_value == pytest.approx(value, rel=1e-14) and np.allclose(g, L.T @ gradient.ravel(), atol=1e-12)
+        value, gradient = obstacle_potential(s, goal, triangles, 0.37)
+        compiled_value, g = potential_twist_gradient(s, depths, goal, triples, 0.37)
+        assert compiled_value == pytest.approx(value, rel=1e-12)
+        assert np.allclose(g, L.T @ gradient.ravel(), rtol=1e-10, atol=1e-12)
+    collinear = np.array([[0.0, 0.0], [0.1, 0.1], [0.2, 0.2], [0.3, 0.3]])
+    assert potential_twist_gradient(collinear, np.ones(4), goal, triples, 1.0)[0] == np.inf

@@ -106,3 +106,64 @@ def ibvs_twist(
         for j in range(6):
             twist[j] = -gain * twist[j]
     return count, least_depth, error_norm, solved, twist
+
+
+@numba.njit(cache=True, nogil=True)
+def potential_twist_gradient(normalized, depths, goal, triples, goal_denominator):  # pragma: no cover (compiled)
+    """Paper 000's image potentials and their twist gradient g = L^T grad_s V, in one call: (value, g (6,)).
+
+    No ``triples`` (shape (0, 3)): eq. (9), V = sum_i ||s_i - s_i*||^2. Else eq. (10) times the goal
+    denominator D*: V = E(s) D* / prod_t |det_t|^(1/2) over the triples t = (i, j, k) with
+    det_t = x_i (y_j - y_k) + x_j (y_k - y_i) + x_k (y_i - y_j), and
+    grad V = (D* / D) grad E - V grad log D, grad log D = sum_t grad det_t / (2 det_t).
+    Value infinity (g NaN) where a determinant vanishes. L^T f is summed point by point, without
+    forming L; the readable reference is image_potential's image_error_potential and obstacle_potential
+    with ibvs.interaction_matrix."""
+    count = normalized.shape[0]
+    feature_gradient = np.empty((count, 2))
+    error_value = 0.0
+    for i in range(count):
+        for axis in range(2):
+            error = normalized[i, axis] - goal[i, axis]
+            error_value += error * error
+            feature_gradient[i, axis] = 2.0 * error
+    value = error_value
+    if triples.shape[0] > 0:
+        log_gradient = np.zeros((count, 2))
+        denominator = 1.0
+        d_x, d_y = np.empty(3), np.empty(3)
+        for t in range(triples.shape[0]):
+            i, j, k = triples[t, 0], triples[t, 1], triples[t, 2]
+            xi, yi, xj, yj, xk, yk = normalized[i, 0], normalized[i, 1], normalized[j, 0], normalized[j, 1], normalized[k, 0], normalized[k, 1]
+            d_x[0], d_x[1], d_x[2] = yj - yk, yk - yi, yi - yj
+            d_y[0], d_y[1], d_y[2] = xk - xj, xi - xk, xj - xi
+            det = xi * d_x[0] + xj * d_x[1] + xk * d_x[2]
+            if det == 0.0:
+                return math.inf, np.full(6, math.nan)
+            denominator *= math.sqrt(abs(det))
+            for c in range(3):
+                corner = triples[t, c]
+                log_gradient[corner, 0] += 0.5 * d_x[c] / det
+                log_gradient[corner, 1] += 0.5 * d_y[c] / det
+        scale = goal_denominator / denominator
+        value = scale * error_value
+        for i in range(count):
+            for axis in range(2):
+                feature_gradient[i, axis] = scale * feature_gradient[i, axis] - value * log_gradient[i, axis]
+    g = np.zeros(6)
+    for i in range(count):
+        x, y = normalized[i, 0], normalized[i, 1]
+        fx, fy = feature_gradient[i, 0], feature_gradient[i, 1]
+        inv_z = 1.0 / depths[i]
+        xy = x * y
+        g[0] += -inv_z * fx
+        g[1] += -inv_z * fy
+        g[2] += x * inv_z * fx
+        g[2] += y * inv_z * fy
+        g[3] += xy * fx
+        g[3] += (1.0 + y * y) * fy
+        g[4] += -(1.0 + x * x) * fx
+        g[4] += -xy * fy
+        g[5] += y * fx
+        g[5] += -x * fy
+    return value, g

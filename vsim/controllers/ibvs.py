@@ -81,28 +81,6 @@ def interaction_matrix(normalized: np.ndarray, depths: np.ndarray) -> np.ndarray
     return np.array(entries).reshape(-1, 6)
 
 
-def interaction_transpose_product(normalized: np.ndarray, depths: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """L^T f for the stacked L of :func:`interaction_matrix` and f = ``vectors`` (N, 2), rows (x_i, y_i).
-
-    Summed in plain floats without forming L (point by point, x row before y row, as L.T @ f.ravel()).
-    """
-    g0 = g1 = g2 = g3 = g4 = g5 = 0.0
-    for (x, y), depth, (fx, fy) in zip(normalized.tolist(), depths.tolist(), vectors.tolist()):
-        inv_z = 1.0 / depth
-        xy = x * y
-        g0 += -inv_z * fx
-        g1 += -inv_z * fy
-        g2 += x * inv_z * fx
-        g2 += y * inv_z * fy
-        g3 += xy * fx
-        g3 += (1.0 + y * y) * fy
-        g4 += -(1.0 + x * x) * fx
-        g4 += -xy * fy
-        g5 += y * fx
-        g5 += -x * fy
-    return np.array([g0, g1, g2, g3, g4, g5])
-
-
 def pseudo_inverse_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """A^+ b, the minimum-norm least-squares solution (as np.linalg.lstsq), by OpenCV's SVD solver:
     about 4 us against lstsq's 13 us for an 8 x 6 system; ``b`` a vector or a column."""

@@ -30,13 +30,13 @@ from itertools import combinations
 import numpy as np
 
 from vsim.controllers import _face_kernels as kernels
+from vsim.controllers import _kernels as point_kernels
 from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
 from vsim.controllers.ibvs import (
     LAWS,
     PixelNormalizer,
     gain_choice,
     goal_pose,
-    interaction_transpose_product,
     invalid_command,
     point_depths,
     twist_damping,
@@ -144,6 +144,8 @@ class _ImagePotentialController(Controller):
         self.goal_depths = point_depths(goal_in_camera, self.model_points)
         self.damping = twist_damping(self.gains)
         chart_metric = self.metric == "chart" and self.law == "kinematic"
+        self._triples = np.zeros((0, 3), dtype=np.int64)  # eq. (9); eq. (10)'s subclass sets them
+        self._goal_denominator = 1.0
         self.needs_pose = chart_metric or self.depth == "pose" or self.features == "reprojected"
 
     def _goal_features(self, goal: Measurement, goal_in_camera: Pose) -> np.ndarray:
@@ -160,7 +162,8 @@ class _ImagePotentialController(Controller):
 
     @abstractmethod
     def potential(self, normalized: np.ndarray) -> tuple[float, np.ndarray]:
-        """The potential of the normalized features (N, 2) and its gradient w.r.t. them."""
+        """The potential of the normalized features (N, 2) and its gradient w.r.t. them: the readable
+        reference of what :meth:`step` computes in one compiled call (``_kernels.potential_twist_gradient``)."""
 
     def _features(self, measurement: Measurement, pose: Pose | None) -> np.ndarray | None:
         if self.features == "reprojected":
@@ -187,10 +190,11 @@ class _ImagePotentialController(Controller):
         depths = point_depths(pose, self.model_points) if self.depth == "pose" else self.goal_depths
         if (depths <= 0.0).any():
             return invalid_command(self.output)
-        value, feature_gradient = self.potential(normalized)
+        value, gradient = point_kernels.potential_twist_gradient(  # V and g = L^T grad_s V
+            normalized, depths, self.goal_normalized, self._triples, self._goal_denominator
+        )
         if not math.isfinite(value):
             return invalid_command(self.output)
-        gradient = interaction_transpose_product(normalized, depths, feature_gradient)  # g = L^T grad_s V
         command = self._command(gradient, pose, np.asarray(camera_twist, dtype=float))
         info = {"valid": 1.0, "potential": value}
         if pose is not None:
@@ -217,6 +221,8 @@ class ImagePotentialObstacle(_ImagePotentialController):
         self.triangles = Triangles(len(self.model_points))  # the paper's four triples for N = 4
         det, _ = self.triangles.determinants(self.goal_normalized)
         self.goal_denominator = float(np.prod(np.sqrt(np.abs(det))))
+        self._triples = np.ascontiguousarray(self.triangles.triples, dtype=np.int64)
+        self._goal_denominator = self.goal_denominator
 
     def potential(self, normalized: np.ndarray) -> tuple[float, np.ndarray]:
         return obstacle_potential(normalized, self.goal_normalized, self.triangles, self.goal_denominator)
