@@ -56,6 +56,16 @@ branch reads R_e = I: with p = p* and R_e about an axis in the feature plane, th
 twin of R_e is exactly I; the Sec. 4 runs ended 15-30 deg off. The model test
 picks right in 80-95% of frames and, when wrong, mostly between candidates a few
 degrees apart; being memoryless, it cannot lock in (tests/test_homography.py).
+
+Computation. :meth:`HomographyReconstructor.reconstruct` runs compiled, in one call
+(vsim/vision/_homography_kernels.py): cv2.findHomography's 4-point solution (float32 points,
+OpenCV's normalization, solved exactly), the Euclidean scaling, the centroid,
+cv2.decomposeHomographyMat's closed form and steps 1-3 of the rule, with the same results
+(to the last bits; the kernels' docstring says where those differ). The functions below
+(:func:`euclidean_homography`, :func:`middle_singular_value`, :func:`diagonal_intersection`,
+:func:`decomposition_candidates`, :func:`reprojection_rms`, :func:`rotation_distance`) are the
+readable reference, on OpenCV, that tests/test_homography.py holds the compiled code to;
+:func:`decompose_homography` also serves OpenCV's NaN case.
 """
 from __future__ import annotations
 
@@ -66,13 +76,15 @@ import cv2
 import numpy as np
 
 from vsim.camera import Camera
+from vsim.vision import _homography_kernels as _kernels
 from vsim.vision.pnp import estimate_pose
 
 UPPER = slice(0, 4)
 
 Vector = tuple[float, float, float]
 _IDENTITY = np.eye(3)
-PURE_ROTATION_TOLERANCE = 1e-3  # as cv2.decomposeHomographyMat
+PURE_ROTATION_TOLERANCE = _kernels.PURE_ROTATION_TOLERANCE  # as cv2.decomposeHomographyMat
+RULES = ("unique", "model", "continuity", "first")  # Reconstruction.rule, by _kernels' rule code
 
 
 def _dot(a: Vector, b: Vector) -> float:
@@ -290,10 +302,6 @@ class Reconstruction:
         return self.alpha * self.centroid
 
 
-def _argmin(values) -> int:
-    return min(range(len(values)), key=values.__getitem__)
-
-
 class HomographyReconstructor:
     """R_e and alpha from the current view, against the desired one, with the controller's K.
 
@@ -302,6 +310,11 @@ class HomographyReconstructor:
     the target in its body frame, enables step 2 of the rule; ``margin_px`` is the
     RMS difference that makes it decisive. The previous choice (step 3) is kept
     until :meth:`reset`.
+
+    :meth:`reconstruct` runs compiled (vsim.vision._homography_kernels, one call): the same
+    arithmetic as :func:`euclidean_homography`, :func:`diagonal_intersection`,
+    :func:`decomposition_candidates`, :func:`reprojection_rms` and :func:`rotation_distance`,
+    which stay as the readable reference that tests/test_homography.py compares it against.
     """
 
     def __init__(
@@ -316,19 +329,22 @@ class HomographyReconstructor:
             raise ValueError("the desired view must hold the 8 points of the truncated pyramid")
         if not np.all(np.isfinite(desired[UPPER])):
             raise ValueError("the desired view must show the 4 points of the upper face")
-        self.K = camera.K
+        self.K = np.ascontiguousarray(camera.K, dtype=float)
         self.K_inv = np.linalg.inv(self.K)
         self.margin_px = float(margin_px)
         rays = homogeneous_normalized(desired, self.K_inv)
         self.desired_upper_px = np.ascontiguousarray(desired[UPPER])
         self.desired_upper = rays[UPPER]
-        self.desired_centroid = diagonal_intersection(rays[UPPER])
+        self.desired_centroid = np.empty(3)
+        _kernels.diagonal_intersection(self.desired_upper, self.desired_centroid)
+        self._ray_sum = self.desired_upper.sum(axis=0)  # step 1's side test: n^T sum_j y_j* > 0
         self.model_in_desired, self.desired_depth = self._desired_model(model_points, desired, camera)
+        self._model_rows = np.empty((0, 3)) if self.model_in_desired is None else self.model_in_desired
         self.reset()
 
     @staticmethod
-    def _desired_model(model_points, desired, camera) -> tuple[list[Vector] | None, float]:
-        """The model rotated into the desired camera's axes and z* (step 2), or (None, nan).
+    def _desired_model(model_points, desired, camera) -> tuple[np.ndarray | None, float]:
+        """The model (8, 3) rotated into the desired camera's axes, X R*^T, and z* (step 2), or (None, nan).
 
         The desired pose (R*, p*) comes from PnP on the goal image (vsim.vision.pnp).
         """
@@ -340,61 +356,43 @@ class HomographyReconstructor:
         goal = estimate_pose(desired, np.isfinite(desired[:, 0]), model, camera)
         if goal is None:
             raise ValueError("the desired pose cannot be solved from the goal image")
-        return [tuple(row) for row in (model @ goal.R.T).tolist()], float(goal.d[2])
+        return np.ascontiguousarray(model @ goal.R.T), float(goal.d[2])
 
     def reset(self) -> None:
         self.previous_rotation: np.ndarray | None = None
 
     def reconstruct(self, current_pixels: np.ndarray) -> Reconstruction | None:
         """None when the upper face is not fully seen or the homography is degenerate."""
-        current = np.asarray(current_pixels, dtype=float)
-        upper = current[UPPER]
-        if not math.isfinite(float(upper.sum())):
-            return None
-        H = euclidean_homography(
-            self.desired_upper_px, upper, self.K, self.K_inv, self.desired_centroid
+        current = np.ascontiguousarray(current_pixels, dtype=float)
+        if current.ndim != 2 or current.shape[1] != 2 or current.shape[0] < 4:
+            raise ValueError("the current view must hold the pyramid's image points, (8, 2)")
+        previous = self.previous_rotation
+        has_previous = previous is not None
+        previous = np.ascontiguousarray(previous, dtype=float) if has_previous else _IDENTITY
+        status, H, centroid, alpha, rotations, translations, normals, count, index, rule, residuals = (
+            _kernels.reconstruct_upper_face(
+                current, self.desired_upper_px, self.K, self.K_inv, self.desired_centroid, self._ray_sum,
+                self._model_rows, self.desired_depth, self.margin_px, previous, has_previous,
+            )
         )
-        if H is None:
+        if status == _kernels.NOT_FINITE:  # OpenCV's NaN case: Faugeras' SVD form decomposes H
+            solutions = decompose_homography(H)
+            rotations = np.array([s.rotation for s in solutions])
+            translations = np.array([s.translation for s in solutions])
+            normals = np.array([s.normal for s in solutions])
+            count = _kernels.keep_front_side(rotations, translations, normals, len(solutions), self._ray_sum)
+            if count > 0:
+                index, rule, residuals = _kernels.choose_candidate(
+                    rotations, count, self._model_rows, self.desired_depth, alpha * centroid, self.K, current,
+                    self.margin_px, previous, has_previous,
+                )
+        elif status != _kernels.SOLVED:
             return None
-        centroid = self.K_inv @ diagonal_intersection(upper)  # K^-1 maps lines to lines
-        centroid /= centroid[2]
-        alpha = float(H[2] @ self.desired_centroid)  # eq. (7): alpha y = H y*
-        if not (math.isfinite(centroid[0]) and alpha > 0.0):
+        if count <= 0:
             return None
-        candidates = decomposition_candidates(H, self.desired_upper)
-        if not candidates:
-            return None
-        index, rule, residuals = self._choose(candidates, alpha * centroid, current.tolist())
+        candidates = tuple(HomographySolution(rotations[i], translations[i], normals[i]) for i in range(count))
         chosen = candidates[index]
         self.previous_rotation = chosen.rotation
         return Reconstruction(
-            chosen.rotation, alpha, centroid, H, chosen, tuple(candidates), rule, residuals
+            chosen.rotation, alpha, centroid, H, chosen, candidates, RULES[rule], tuple(residuals.tolist())
         )
-
-    def _choose(
-        self,
-        candidates: list[HomographySolution],
-        alpha_centroid: np.ndarray,
-        current: list[list[float]],
-    ) -> tuple[int, str, tuple[float, ...]]:
-        """Steps 2-3 of the rule: the chosen candidate's index, the deciding step, step 2's errors."""
-        if len(candidates) == 1:
-            return 0, "unique", ()
-        residuals: tuple[float, ...] = ()
-        if self.model_in_desired is not None:
-            seen = [i for i, (u, _) in enumerate(current) if math.isfinite(u)]
-            residuals = tuple(
-                reprojection_rms(
-                    [c.rotation for c in candidates],
-                    [self.model_in_desired[i] for i in seen],
-                    tuple((self.desired_depth * alpha_centroid).tolist()),
-                    self.K,
-                    [current[i] for i in seen],
-                )
-            )
-            if abs(residuals[0] - residuals[1]) > self.margin_px:
-                return _argmin(residuals), "model", residuals
-        if self.previous_rotation is not None:
-            distances = [rotation_distance(c.rotation, self.previous_rotation) for c in candidates]
-            return _argmin(distances), "continuity", residuals
-        return (_argmin(residuals) if residuals else 0), "first", residuals
