@@ -494,3 +494,29 @@ def test_compiled_potentials_and_twist_gradient_equal_the_reference():
         assert np.allclose(g, L.T @ gradient.ravel(), rtol=1e-10, atol=1e-12)
     collinear = np.array([[0.0, 0.0], [0.1, 0.1], [0.2, 0.2], [0.3, 0.3]])
     assert potential_twist_gradient(collinear, np.ones(4), goal, triples, 1.0)[0] == np.inf
+
+
+def test_compiled_pbvs_law_equals_the_reference():
+    """pbvs_law against pbvs_twist / pbvs_gradient / Pose.distance_to, and rotation_log against so3_log
+    near 0, in general and near pi."""
+    from vsim.controllers._kernels import pbvs_law, rotation_log
+    from vsim.controllers.pbvs import pbvs_twist
+    from vsim.math.se3 import so3_exp, so3_log
+
+    rng = np.random.default_rng(13)
+    for angle in (0.0, 1e-9, 1e-4, 1.0, 3.0, np.pi - 1e-7, np.pi):
+        axis = rng.normal(size=3)
+        R = so3_exp(angle * axis / np.linalg.norm(axis))
+        assert np.allclose(rotation_log(R), so3_log(R), atol=1e-12)
+    damping = np.array([2.0, 2.0, 2.0, 0.6, 0.6, 0.6])
+    for _ in range(200):
+        pose = Pose(so3_exp(rng.normal(size=3)), rng.normal(size=3) * 0.3 + [0.0, 0.0, 1.0])
+        twist = rng.normal(size=6)
+        for error in ("camera", "target"):
+            command, translation, rotation = pbvs_law(
+                pose.R, pose.d, GOAL.R, GOAL.d, error == "camera", 0.7, False, damping, twist
+            )
+            assert np.allclose(command, 0.7 * pbvs_twist(pose, GOAL, error), atol=1e-12)
+            assert (translation, rotation) == pytest.approx(pose.distance_to(GOAL), abs=1e-12)
+            command, _, _ = pbvs_law(pose.R, pose.d, GOAL.R, GOAL.d, error == "camera", 0.7, True, damping, twist)
+            assert np.allclose(command, -0.7 * pbvs_gradient(pose, GOAL, error) - damping * twist, atol=1e-12)

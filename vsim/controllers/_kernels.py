@@ -167,3 +167,68 @@ def potential_twist_gradient(normalized, depths, goal, triples, goal_denominator
         g[5] += y * fx
         g[5] += -x * fy
     return value, g
+
+
+@numba.njit(cache=True, nogil=True)
+def rotation_log(R):  # pragma: no cover (compiled)
+    """se3.so3_log: theta u with exp([theta u]x) = R, |theta u| <= pi (its three branches)."""
+    cosine = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    theta = math.acos(cosine)
+    skew = np.array([0.5 * (R[2, 1] - R[1, 2]), 0.5 * (R[0, 2] - R[2, 0]), 0.5 * (R[1, 0] - R[0, 1])])
+    if theta < 1e-8:
+        return 0.5 * (1.0 + theta * theta / 6.0) * 2.0 * skew
+    if math.pi - theta < 1e-6:  # near pi: the axis from the symmetric part, its sign from the skew part
+        k = 0
+        for i in range(3):
+            if 0.5 * (R[i, i] + 1.0) > 0.5 * (R[k, k] + 1.0):
+                k = i
+        largest = math.sqrt(max(0.5 * (R[k, k] + 1.0), 0.0))
+        axis = np.empty(3)
+        for j in range(3):
+            axis[j] = 0.5 * (R[k, j] + (1.0 if k == j else 0.0)) / max(largest, 1e-12)
+        norm = math.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+        sign = 1.0 if skew[0] * axis[0] + skew[1] * axis[1] + skew[2] * axis[2] >= 0.0 else -1.0
+        return theta * sign / norm * axis
+    return theta / math.sin(theta) * skew
+
+
+@numba.njit(cache=True, nogil=True)
+def pbvs_law(R, d, goal_R, goal_d, camera_error, gain, damped, damping, twist):  # pragma: no cover (compiled)
+    """PBVS from the pose H = (R, d) to the goal (R*, d*): (command (6,), |d - d*|, angle of R^T R*).
+
+    The camera's pose in the goal camera, c*H_c = H* H^-1 = (R* R^T, d* - R* R^T d), gives
+    (t, theta u). ``camera_error``: V on (c*t_c, theta u), kinematic twist -(R_c^T t, theta u) and
+    gradient (R_c^T t, theta u); else V on the target's position, twist (d - d* - d x theta u, -theta u),
+    gradient (d* - d, theta u + d x d*). Kinematic: gain times the twist; damped: -gain g - damping * twist."""
+    Rc = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            Rc[i, j] = goal_R[i, 0] * R[j, 0] + goal_R[i, 1] * R[j, 1] + goal_R[i, 2] * R[j, 2]
+    tc = np.empty(3)
+    for i in range(3):
+        tc[i] = goal_d[i] - (Rc[i, 0] * d[0] + Rc[i, 1] * d[1] + Rc[i, 2] * d[2])
+    theta_u = rotation_log(Rc)
+    unit_twist = np.empty(6)
+    gradient = np.empty(6)
+    if camera_error:
+        for i in range(3):
+            value = Rc[0, i] * tc[0] + Rc[1, i] * tc[1] + Rc[2, i] * tc[2]
+            unit_twist[i], gradient[i] = -value, value
+            unit_twist[3 + i], gradient[3 + i] = -theta_u[i], theta_u[i]
+    else:
+        d_x_theta = np.array([d[1] * theta_u[2] - d[2] * theta_u[1], d[2] * theta_u[0] - d[0] * theta_u[2], d[0] * theta_u[1] - d[1] * theta_u[0]])
+        d_x_goal = np.array([d[1] * goal_d[2] - d[2] * goal_d[1], d[2] * goal_d[0] - d[0] * goal_d[2], d[0] * goal_d[1] - d[1] * goal_d[0]])
+        for i in range(3):
+            unit_twist[i] = (d[i] - goal_d[i]) - d_x_theta[i]
+            unit_twist[3 + i] = -theta_u[i]
+            gradient[i] = goal_d[i] - d[i]
+            gradient[3 + i] = theta_u[i] + d_x_goal[i]
+    command = np.empty(6)
+    for i in range(6):
+        command[i] = -gain * gradient[i] - damping[i] * twist[i] if damped else gain * unit_twist[i]
+    trace = 0.0
+    for i in range(3):
+        for j in range(3):
+            trace += R[i, j] * goal_R[i, j]
+    translation = math.sqrt((d[0] - goal_d[0]) ** 2 + (d[1] - goal_d[1]) ** 2 + (d[2] - goal_d[2]) ** 2)
+    return command, translation, math.acos(min(1.0, max(-1.0, 0.5 * (trace - 1.0))))

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vsim.controllers import _kernels as kernels
 from vsim.controllers.base import Command, Controller, Estimate, register
 from vsim.controllers.ibvs import LAWS, POINT_TARGETS, gain_choice, goal_pose, invalid_command, twist_damping
 from vsim.math.se3 import Pose, so3_log
@@ -68,18 +69,16 @@ class PBVS(Controller):
         self.error = gain_choice(self.name, self.gains, "error", self.ERRORS)
         self.model_points = estimate.target.points
         self.goal_in_camera = goal_pose(self.name, goal, estimate)
-        self.damping = twist_damping(self.gains)
+        self.damping = twist_damping(self.gains).astype(float)
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         pose = measured_pose(measurement, self.estimate.camera, self.model_points)
         if pose is None:
             return invalid_command(self.output)
-        k = self.gains["k"]
-        if self.law == "kinematic":
-            value = k * pbvs_twist(pose, self.goal_in_camera, self.error)
-        else:
-            gradient = pbvs_gradient(pose, self.goal_in_camera, self.error)
-            value = -k * gradient - self.damping * np.asarray(camera_twist, dtype=float)
-        translation, rotation = pose.distance_to(self.goal_in_camera)
+        goal = self.goal_in_camera
+        value, translation, rotation = kernels.pbvs_law(  # pbvs_twist / pbvs_gradient, compiled
+            pose.R, pose.d, goal.R, goal.d, self.error == "camera", float(self.gains["k"]), self.law == "damped",
+            self.damping, np.asarray(camera_twist, dtype=float),
+        )
         info = {"valid": 1.0, "translation_error": translation, "rotation_error": rotation}
         return Command(self.output, value, info)
