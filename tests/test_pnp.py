@@ -33,6 +33,15 @@ def planar_cases(count, noise, seed=0, points=SQUARE):
         yield np.ascontiguousarray(model), np.ascontiguousarray(image), R, t
 
 
+def perturbed(R, t, k, amount):
+    """(exp([w]x) R, t + dt) for the step ``amount`` along parameter k of (dt, w): the refinement's own update."""
+    delta = np.zeros(6)
+    delta[k] = amount
+    moved = np.empty((3, 3))
+    kernels.rotate_by(delta[3:], R, moved)
+    return moved, t + delta[:3]
+
+
 def cost(model, image, R, t):
     in_camera = model @ R.T + t
     return float(((in_camera[:, :2] / in_camera[:, 2:] - image) ** 2).sum())
@@ -72,11 +81,7 @@ def test_residual_jacobian_equals_finite_differences():
     for k in range(6):
         columns = []
         for sign in (1.0, -1.0):
-            delta = np.zeros(6)
-            delta[k] = sign * step
-            moved = np.empty((3, 3))
-            kernels.rotate_by(delta[3:], R, moved)
-            kernels.residuals(model, image, moved, t + delta[:3], residual)
+            kernels.residuals(model, image, *perturbed(R, t, k, sign * step), residual)
             columns.append(residual[:, 0].copy())
         assert np.allclose((columns[0] - columns[1]) / (2 * step), jacobian[:, k], atol=1e-7)
 
@@ -125,13 +130,7 @@ def test_refinement_reaches_the_minimum_opencv_approaches(points):
         assert np.allclose(R.T @ R, np.eye(3), atol=1e-12)
         step = 1e-6
         for k in range(6):
-            costs = []
-            for sign in (1.0, -1.0):
-                delta = np.zeros(6)
-                delta[k] = sign * step
-                moved = np.empty((3, 3))
-                kernels.rotate_by(delta[3:], R, moved)
-                costs.append(cost(model, image, moved, t + delta[:3]))
+            costs = [cost(model, image, *perturbed(R, t, k, sign * step)) for sign in (1.0, -1.0)]
             assert abs(costs[0] - costs[1]) / (2 * step) < 1e-9  # at OpenCV's own end: 1.1e-9 to 2.4e-8
         checked += 1
     assert checked > 50
