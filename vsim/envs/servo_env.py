@@ -716,7 +716,6 @@ class _Geometry:
         self.fx, self.fy, self.cx, self.cy = (float(value) for value in (camera.fx, camera.fy, camera.cx, camera.cy))
         self.width, self.height = float(camera.width), float(camera.height)
         self.half_size = (camera.width / 2.0, camera.height / 2.0)
-        self.centre = [(0.0, 0.0)] * len(self.points)  # the goal of a frame that has none
         self.all_seen = [True] * len(self.points)  # every frame that sees every feature shares it: read only
         self.rho = float(target.rho)
         joint = scene.model.joint("camera_free")
@@ -731,7 +730,7 @@ class _Geometry:
         self._points = np.ascontiguousarray(target.points, dtype=float)
         self._layout = kernels.layout(len(self.points))
         self._values = np.empty(self._layout[-1].stop)  # frame_values' output, read out at once
-        self._centre_array = np.zeros((len(self.points), 2))
+        self._centre_array = np.zeros((len(self.points), 2))  # the goal of a frame that has none
         self._goal_list: list | None = None
         self._goal_pixels = self._centre_array
 

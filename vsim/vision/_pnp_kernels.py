@@ -429,6 +429,12 @@ def ippe_pose(model, normalized, rotation, translation):  # pragma: no cover (co
     centroid, basis, planar = plane_frame(model, math.inf)
     if not planar:
         return math.inf
+    return ippe_in_plane(model, normalized, centroid, basis, rotation, translation)
+
+
+@numba.njit(cache=True, nogil=True)
+def ippe_in_plane(model, normalized, centroid, basis, rotation, translation):  # pragma: no cover (compiled)
+    """:func:`ippe_pose` with the points' :func:`plane_frame` (``centroid``, ``basis``) already at hand."""
     count = model.shape[0]
     plane = np.empty((count, 2))
     for i in range(count):
@@ -479,10 +485,10 @@ def seen_pose(pixels, visible, model_points, intrinsics, coplanar_tolerance, exa
     translation = np.zeros(3)
     if model.shape[0] < 4:
         return TOO_FEW, rotation, translation, model, normalized
-    planar = plane_frame(model, coplanar_tolerance)[2]
+    centroid, basis, planar = plane_frame(model, coplanar_tolerance)
     if not planar:
         return NOT_COPLANAR, rotation, translation, model, normalized
-    rms = ippe_pose(model, normalized, rotation, translation)
+    rms = ippe_in_plane(model, normalized, centroid, basis, rotation, translation)
     if rms > exact_rms and rms < math.inf:
         rms = refine_pose(model, normalized, rotation, translation)
     if not rms < math.inf:
