@@ -82,6 +82,8 @@ INVALID = {
         "initial.target_in_camera.rotation: give exactly one of axis + angle_deg, quat_wxyz, rpy_deg",
     ),
     "unknown gain": (edited(lambda d: d["controller"].update(gains={"lamda": 1})), "controller.gains.lamda: unknown gain for 'ibvs'; accepted:"),
+    "gain not a number": (edited(lambda d: d["controller"].update(gains={"k": "abc"})), "controller.gains.k: must be a number, got 'abc'"),
+    "gain a bool": (edited(lambda d: d["controller"].update(gains={"k": True})), "controller.gains.k: must be a number, got True"),
     "negative mass": (edited(lambda d: d["dynamics"].update(mass=-1)), "dynamics.mass: Input should be greater than 0"),
     "wrong sensing mode": (edited(lambda d: d["sensing"].update(mode="lidar")), "sensing.mode: Input should be 'analytic' or 'rendered'"),
     "top level is a list": ([1, 2, 3], "must hold a mapping of fields at the top level"),

@@ -74,7 +74,7 @@ class Controller(ABC):
             if isinstance(default, str):
                 merged[key] = str(value)
             else:
-                merged[key] = float(value)
+                merged[key] = _number(key, value)
         return merged
 
     def reset(self) -> None:
@@ -83,6 +83,16 @@ class Controller(ABC):
     @abstractmethod
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         """One control update from the current measurement and the body's own twist."""
+
+
+def _number(key: str, value) -> float:
+    """A numeric gain as a float; ControllerError naming the gain for anything else (a bool included)."""
+    try:
+        if isinstance(value, bool):
+            raise TypeError
+        return float(value)
+    except (TypeError, ValueError):
+        raise ControllerError(f"controller.gains.{key}: must be a number, got {value!r}") from None
 
 
 _REGISTRY: dict[str, type[Controller]] = {}

@@ -10,7 +10,7 @@ from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, axis_angle_to_matrix, quat_to_matrix, rpy_to_matrix
@@ -222,9 +222,16 @@ class DynamicsSpec(Strict):
         return self
 
 
+def _not_a_bool(value):
+    """Gains are numbers or words: YAML's yes/no/true/false would otherwise pass as 1.0 and 0.0."""
+    if isinstance(value, bool):
+        raise ValueError(f"must be a number, got {value}")
+    return value
+
+
 class ControllerSpec(Strict):
     type: str
-    gains: dict[str, float | str] = {}
+    gains: dict[str, Annotated[float | str, BeforeValidator(_not_a_bool)]] = {}
 
 
 class SuccessSpec(Strict):
