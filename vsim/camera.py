@@ -3,23 +3,21 @@
 The camera frame is OpenCV's: x right, y down, z forward (the optical axis).
 The *true* camera renders the images; the controller holds a separate
 :class:`Camera` built by :meth:`Camera.with_relative_error` (calibration error).
+Every method takes points, pixels or rays as the last axis of arrays of any leading shape
+(one point ``(3,)``, a target's ``(P, 3)``, N worlds' ``(N, P, 3)``).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from functools import cached_property
 
 import numpy as np
-
 
 IN_FRONT_DEPTH = 1e-9  # m: a point at this depth or less (behind the camera) is not in front
 
 
-def _as_rows(values) -> np.ndarray:
-    """``values`` as a float array of rows (one row for a single vector): np.atleast_2d, cheaper on 2-D input."""
-    array = np.asarray(values, dtype=float)
-    return array if array.ndim == 2 else np.atleast_2d(array)
+def _floats(values) -> np.ndarray:
+    return np.asarray(values, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -59,31 +57,17 @@ class Camera:
         cls, width: int, height: int, fovy_rad: float, principal: tuple[float, float] | None = None
     ) -> "Camera":
         """Square pixels with the given full vertical field of view."""
-        f = 0.5 * height / np.tan(0.5 * fovy_rad)
+        f = 0.5 * height / math.tan(0.5 * fovy_rad)
         cx, cy = principal if principal is not None else (width / 2.0, height / 2.0)
         return cls(width, height, f, f, float(cx), float(cy))
-
-    @cached_property
-    def _float_intrinsics(self) -> tuple[float, ...]:
-        """fx, fy, cx, cy, skew, width, height as Python floats (numpy scalars would make float arithmetic slow)."""
-        return tuple(float(value) for value in (self.fx, self.fy, self.cx, self.cy, self.skew, self.width, self.height))
-
-    @cached_property
-    def _focal(self) -> np.ndarray:
-        """(fx, fy) as an array, made once: numpy converts a tuple operand anew at every call."""
-        return np.array([self.fx, self.fy], dtype=float)
-
-    @cached_property
-    def _principal(self) -> np.ndarray:
-        return np.array([self.cx, self.cy], dtype=float)
-
-    @cached_property
-    def _size(self) -> np.ndarray:
-        return np.array([self.width, self.height], dtype=float)
 
     @property
     def K(self) -> np.ndarray:
         return np.array([[self.fx, self.skew, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def size(self) -> np.ndarray:
+        return np.array([float(self.width), float(self.height)])
 
     def with_relative_error(self, focal: float = 0.0, principal: float = 0.0) -> "Camera":
         """The controller's estimate: fx, fy scaled by (1 + focal), cx, cy by (1 + principal)."""
@@ -95,88 +79,59 @@ class Camera:
             cy=self.cy * (1.0 + principal),
         )
 
-    def project(self, points_in_camera: np.ndarray) -> np.ndarray:
-        """Pixel coordinates (N, 2) of points (N, 3) in the camera frame."""
-        p = _as_rows(points_in_camera)
-        normalized = p[:, :2] / p[:, 2:3]
-        pixels = normalized * self._focal + self._principal
-        if self.skew:
-            pixels[:, 0] += self.skew * normalized[:, 1]
-        return pixels
-
-    def project_in_front(self, points_in_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pixels (N, 2), in-front and in-image flags (N,) of points (N, 3); NaN pixels behind the camera.
-
-        A point is in front at a depth above 1e-9; its pixel and flag are :meth:`project`'s and
-        :meth:`in_image`'s bit for bit (the same IEEE operations in the same order), computed
-        in plain floats: for a target's few features, a fraction of the cost of their numpy calls.
-        """
-        fx, fy, cx, cy, skew, width, height = self._float_intrinsics
-        pixels, in_front, in_image = [], [], []
-        for x, y, z in np.asarray(points_in_camera, dtype=float).tolist():
-            front = z > IN_FRONT_DEPTH
-            u = v = math.nan
-            if front:
-                nx, ny = x / z, y / z
-                u, v = nx * fx + cx, ny * fy + cy
-                if skew:
-                    u += skew * ny
-            pixels += (u, v)
-            in_front.append(front)
-            in_image.append(front and 0.0 <= u <= width and 0.0 <= v <= height)
-        return np.array(pixels).reshape(-1, 2), np.array(in_front, dtype=bool), np.array(in_image, dtype=bool)
+    def normalized_to_pixel(self, normalized: np.ndarray) -> np.ndarray:
+        """(x, y) on the plane z = 1 -> (u, v) = (fx x + skew y + cx, fy y + cy)."""
+        xy = _floats(normalized)
+        x, y = xy[..., 0], xy[..., 1]
+        return np.stack([self.fx * x + self.skew * y + self.cx, self.fy * y + self.cy], -1)
 
     def pixel_to_normalized(self, pixels: np.ndarray) -> np.ndarray:
         """(u, v) -> (x, y) on the plane z = 1 (inverse of K)."""
-        uv = np.atleast_2d(np.asarray(pixels, dtype=float))
-        y = (uv[:, 1] - self.cy) / self.fy
-        x = (uv[:, 0] - self.cx - self.skew * y) / self.fx
-        return np.column_stack([x, y])
+        uv = _floats(pixels)
+        y = (uv[..., 1] - self.cy) / self.fy
+        x = (uv[..., 0] - self.cx - self.skew * y) / self.fx
+        return np.stack([x, y], -1)
 
-    def normalized_to_pixel(self, normalized: np.ndarray) -> np.ndarray:
-        xy = np.atleast_2d(np.asarray(normalized, dtype=float))
-        return np.column_stack(
-            [self.fx * xy[:, 0] + self.skew * xy[:, 1] + self.cx, self.fy * xy[:, 1] + self.cy]
-        )
+    def project(self, points_in_camera: np.ndarray) -> np.ndarray:
+        """Pixels (..., 2) of points (..., 3) in the camera frame (no test of the depth)."""
+        p = _floats(points_in_camera)
+        return self.normalized_to_pixel(p[..., :2] / p[..., 2:3])
+
+    def project_in_front(self, points_in_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixels (..., 2), NaN for points not in front (depth <= IN_FRONT_DEPTH), and the in-front and
+        in-image flags (...)."""
+        p = _floats(points_in_camera)
+        in_front = p[..., 2] > IN_FRONT_DEPTH
+        depth = np.where(in_front, p[..., 2], np.nan)
+        pixels = self.normalized_to_pixel(p[..., :2] / depth[..., None])
+        return pixels, in_front, in_front & self.in_image(pixels)
 
     def pixel_to_ray(self, pixels: np.ndarray) -> np.ndarray:
-        """Unit rays (N, 3) through pixel centres (back-projection onto the image sphere)."""
-        uv = np.asarray(pixels, dtype=float).reshape(-1, 2)
-        rays = np.empty((len(uv), 3))
-        rays[:, 1] = (uv[:, 1] - self.cy) / self.fy
-        rays[:, 0] = (uv[:, 0] - self.cx - self.skew * rays[:, 1]) / self.fx
-        rays[:, 2] = 1.0
-        rays /= np.sqrt(np.einsum("ij,ij->i", rays, rays))[:, None]
-        return rays
+        """Unit rays (..., 3) through pixels (back-projection onto the image sphere)."""
+        xy = self.pixel_to_normalized(pixels)
+        rays = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+        return rays / np.sqrt(np.sum(rays * rays, axis=-1, keepdims=True))
 
     def in_image(self, pixels: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """True where a pixel lies inside the image, at least ``margin`` px from the border."""
-        uv = _as_rows(pixels)
-        inside = (uv >= margin) & (uv <= (self._size - margin if margin else self._size))
-        return inside[:, 0] & inside[:, 1]
+        """True where a pixel lies inside the image, at least ``margin`` px from the border (NaN: False)."""
+        return self.border_margin(pixels) >= margin
 
     def border_margin(self, pixels: np.ndarray) -> np.ndarray:
-        """Signed distance (px) of each pixel to the image border: negative outside."""
-        uv = np.atleast_2d(np.asarray(pixels, dtype=float))
-        return np.min(
-            np.column_stack([uv[:, 0], self.width - uv[:, 0], uv[:, 1], self.height - uv[:, 1]]),
-            axis=1,
-        )
+        """Signed distance (px) of each pixel to the image border: negative outside, NaN for NaN pixels."""
+        uv = _floats(pixels)
+        u, v = uv[..., 0], uv[..., 1]
+        return np.minimum(np.minimum(u, self.width - u), np.minimum(v, self.height - v))
 
     def in_fov(self, points_in_camera: np.ndarray) -> np.ndarray:
         """The FOV pyramid test: in front of the camera and projecting inside the image."""
-        p = np.atleast_2d(np.asarray(points_in_camera, dtype=float))
-        front = p[:, 2] > 1e-9
-        inside = np.zeros(len(p), dtype=bool)
-        inside[front] = self.in_image(self.project(p[front]))
-        return inside
+        return self.project_in_front(points_in_camera)[2]
 
     def half_fov(self) -> tuple[float, float]:
         """Smallest horizontal and vertical half-angles (rad) of the FOV pyramid."""
-        horizontal = min(np.arctan(self.cx / self.fx), np.arctan((self.width - self.cx) / self.fx))
-        vertical = min(np.arctan(self.cy / self.fy), np.arctan((self.height - self.cy) / self.fy))
-        return float(horizontal), float(vertical)
+        horizontal = min(math.atan(self.cx / self.fx), math.atan((self.width - self.cx) / self.fx))
+        vertical = min(math.atan(self.cy / self.fy), math.atan((self.height - self.cy) / self.fy))
+        return horizontal, vertical
 
     def fovy(self) -> float:
         """Full vertical field of view (rad) for a centred principal point."""
-        return float(2.0 * np.arctan(0.5 * self.height / self.fy))
+        return 2.0 * math.atan(0.5 * self.height / self.fy)

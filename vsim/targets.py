@@ -62,8 +62,7 @@ class OccludingPlanes:
     holds the features where ``incidence[j]`` is True. A feature on no plane is
     never hidden; a feature on some planes is seen iff the camera's pinhole c lies
     more than ``offsets[j]`` outside one of them: (c - points[j]) . normals[j] >
-    offsets[j] (body frame). The analytic sensor and the scene's compiled true
-    state both read these arrays.
+    offsets[j] (body frame).
     """
 
     points: np.ndarray  # (P, 3)
@@ -88,10 +87,10 @@ class OccludingPlanes:
         return cls(empty, empty, _read_only(np.zeros(0)), _read_only(np.zeros((0, num_features), dtype=bool)))
 
     def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
-        """(N,) True where no plane of the body hides the feature from the camera pinhole."""
-        camera_in_body = -(target_in_camera.d @ target_in_camera.R)  # -R^T d
-        outside = np.einsum("ij,ij->i", camera_in_body - self.points, self.normals) > self.offsets
-        return ~self.incidence.any(axis=0) | (self.incidence & outside[:, None]).any(axis=0)
+        """(..., N) True where no plane of the body hides the feature from the camera pinhole."""
+        camera_in_body = target_in_camera.inverse().d  # -R^T d
+        outside = np.einsum("...pj,pj->...p", camera_in_body[..., None, :] - self.points, self.normals) > self.offsets
+        return ~self.incidence.any(axis=0) | (self.incidence & outside[..., :, None]).any(axis=-2)
 
 
 class Target(ABC):
@@ -285,9 +284,9 @@ class PolyhedronFace(Target):
         """Outward normal of the feature face, in the body frame."""
         return np.array([0.0, 0.0, -1.0])
 
-    def facing(self, target_in_camera: Pose) -> bool:
+    def facing(self, target_in_camera: Pose) -> np.ndarray:
         """Paper 000's facing condition T . r3 > 0 (the face's outside holds the pinhole)."""
-        return bool(target_in_camera.d @ target_in_camera.R[:, 2] > 1e-9)
+        return np.sum(target_in_camera.d * target_in_camera.R[..., :, 2], axis=-1) > 1e-9
 
     @cached_property
     def occluding_planes(self) -> OccludingPlanes:

@@ -1,5 +1,6 @@
 """Built-in controllers; importing this package registers them by name."""
-from vsim.controllers import ibvs, image_potential, nf_polyhedron, nf_sphere, pbvs, two_stage_homography  # noqa: F401
+from vsim.controllers import ibvs  # noqa: F401
+from vsim.controllers import pbvs  # noqa: F401
 from vsim.controllers.base import Command, Controller, ControllerError, Estimate, available_controllers, make_controller
 
 __all__ = ["Command", "Controller", "ControllerError", "Estimate", "available_controllers", "make_controller"]

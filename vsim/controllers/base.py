@@ -1,25 +1,31 @@
-"""The controller interface and the registry that finds controllers by name.
+"""The controller interface, the registry that finds controllers by name, and what controllers share.
 
-A controller is built from the goal measurement, the controller's own parameter
-estimates and its gains. Each :meth:`Controller.step` takes the current
-measurement and the camera body's own twist (proprioception) and returns a
-:class:`Command`: a body twist (first-order laws) or a body wrench
-(second-order laws), both in the camera frame (x right, y down, z forward),
-ordered linear part first: ``(v, w)`` or ``(force, torque)``.
+A controller is built from the goal measurement of each of N worlds (one row per world), the
+controller's own parameter estimates and its gains. Each :meth:`Controller.step` takes the
+current measurement of some of the worlds (``measurement.worlds`` says which) and their camera
+bodies' own twists (proprioception, (n, 6)) and returns a :class:`Command` for them: body twists
+(first-order laws) or body wrenches (second-order laws), in the camera frame (x right, y down,
+z forward), ordered linear part first: ``(v, w)`` or ``(force, torque)``. Laws are written over
+the rows; a row where a law cannot act (no pose, outside its domain) gets a zero command and
+``valid`` False, a mask, not a branch.
 """
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
-from typing import ClassVar, Literal
+from dataclasses import dataclass
+from typing import ClassVar, Literal, NamedTuple
 
 import numpy as np
 
 from vsim.camera import Camera
+from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.targets import Target
+from vsim.vision.pnp import measured_pose
 
 CommandKind = Literal["twist", "wrench"]
+LAWS = ("kinematic", "damped")
+POINT_TARGETS = ("polyhedron_face", "truncated_pyramid", "point_cloud")
 
 
 @dataclass(frozen=True)
@@ -30,11 +36,21 @@ class Estimate:
     target: Target
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(NamedTuple):
+    """The commands of n rows: ``value`` (n, 6) twist (v, w) or wrench (force, torque), camera frame; zero
+    where ``valid`` (n,) is False; ``info``: the controller's internals for logs and plots, (n,) floats."""
+
     kind: CommandKind
-    value: np.ndarray  # (6,) twist (v, w) or wrench (force, torque), camera frame
-    info: dict = field(default_factory=dict)  # controller internals for logs and plots
+    value: np.ndarray
+    valid: np.ndarray
+    info: dict
+
+    @classmethod
+    def of(cls, kind: CommandKind, value: np.ndarray, valid: np.ndarray, **info) -> "Command":
+        """A command whose invalid rows are zeroed."""
+        valid = np.asarray(valid, dtype=bool)
+        value = np.where(valid[:, None], value, 0.0)
+        return cls(kind, value, valid, {key: np.asarray(v, dtype=float) for key, v in info.items()})
 
 
 class ControllerError(ValueError):
@@ -42,13 +58,17 @@ class ControllerError(ValueError):
 
 
 class Controller(ABC):
-    """Base class. Subclasses set ``name``, ``targets``, ``default_gains`` and ``output``."""
+    """Base class. Subclasses set ``name``, ``targets``, ``default_gains`` and ``output``.
+
+    ``goal`` has one row per world; per-world data (goal poses, adaptive estimates) are arrays
+    indexed by ``measurement.worlds`` in :meth:`step`.
+    """
 
     name: ClassVar[str]
     description: ClassVar[str]
     targets: ClassVar[tuple[str, ...]]  # target types this controller fits
-    default_gains: ClassVar[dict[str, float]]
-    output: ClassVar[CommandKind] = "twist"
+    default_gains: ClassVar[dict[str, float | str]]
+    output: CommandKind = "twist"
 
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
         if estimate.target.kind not in self.targets:
@@ -59,6 +79,7 @@ class Controller(ABC):
         self.goal = goal
         self.estimate = estimate
         self.gains = self._merge_gains(gains or {})
+        self.num_worlds = len(goal)
 
     @classmethod
     def _merge_gains(cls, gains: dict) -> dict:
@@ -70,19 +91,49 @@ class Controller(ABC):
             )
         merged = dict(cls.default_gains)
         for key, value in gains.items():
-            default = cls.default_gains[key]
-            if isinstance(default, str):
-                merged[key] = str(value)
-            else:
-                merged[key] = _number(key, value)
+            merged[key] = str(value) if isinstance(cls.default_gains[key], str) else _number(key, value)
         return merged
 
-    def reset(self) -> None:
-        """Forget internal state (adaptive estimates, stage) before a new run."""
+    def choice(self, key: str, options: tuple[str, ...]) -> str:
+        """The string gain ``key`` if it is one of ``options``, else a ControllerError."""
+        value = self.gains[key]
+        if value not in options:
+            raise ControllerError(
+                f"controller.gains.{key}: unknown value '{value}' for '{self.name}'; accepted: {', '.join(options)}"
+            )
+        return value
+
+    def positive(self, *keys: str, allow_zero: bool = False) -> None:
+        """A ControllerError naming the first of the gains ``keys`` that is not > 0 (>= 0 with ``allow_zero``)."""
+        for key in keys:
+            value = self.gains[key]
+            if not (value >= 0.0 if allow_zero else value > 0.0):
+                raise ControllerError(f"controller.gains.{key}: must be {'>=' if allow_zero else '>'} 0, got {value}")
+
+    def twist_damping(self, linear: str = "b", angular: str = "b_angular") -> np.ndarray:
+        """Diagonal (6,) of B in a damped law's ``- B xi``: gain ``linear`` on v, ``angular`` on w."""
+        return np.repeat([float(self.gains[linear]), float(self.gains[angular])], 3)
+
+    def goal_pose(self) -> Pose:
+        """The goal poses (N,): the goal measurement's, else PnP on its pixels; ControllerError if any is missing."""
+        poses, known = measured_pose(self.goal, self.estimate.camera, self.estimate.target.points)
+        if not known.all():
+            raise ControllerError(
+                f"controller '{self.name}': the goal pose cannot be reconstructed "
+                "(fewer than 4 goal features visible and no pose in the goal measurement)"
+            )
+        return poses
+
+    def require_all_visible_goal(self) -> None:
+        if not self.goal.all_visible.all():
+            raise ControllerError(f"controller '{self.name}': every feature must be visible in the goal")
+
+    def reset(self, worlds: np.ndarray | None = None) -> None:
+        """Forget internal state (adaptive estimates, stage) of ``worlds`` (all by default) before a new run."""
 
     @abstractmethod
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
-        """One control update from the current measurement and the body's own twist."""
+        """One control update of the measured rows from their measurement and the bodies' own twists (n, 6)."""
 
 
 def _number(key: str, value) -> float:
@@ -118,7 +169,7 @@ def available_controllers() -> dict[str, type[Controller]]:
     return dict(sorted(_REGISTRY.items()))
 
 
-def make_controller(name: str, goal: Measurement, estimate: Estimate, gains: dict | None = None):
+def make_controller(name: str, goal: Measurement, estimate: Estimate, gains: dict | None = None) -> Controller:
     return controller_class(name)(goal, estimate, gains)
 
 

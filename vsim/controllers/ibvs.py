@@ -2,7 +2,8 @@
 
 Chaumette & Hutchinson (2006): ``s`` are the normalized image coordinates of the
 visible features (from the pixels through the controller's camera estimate), ``L``
-their stacked interaction matrices, chosen by the gain ``interaction``:
+their stacked interaction matrices (:func:`vsim.math.projection.interaction_matrix`),
+chosen by the gain ``interaction``:
 
 * ``'current'``: L(s, Z) with the current depths (the classical law);
 * ``'desired'``: L(s*, Z*) at the goal, constant;
@@ -14,94 +15,46 @@ Z* (no pose needed), ``'estimated'`` always from PnP on the pixels. IBVS is not 
 gradient law, so it has only the kinematic law (a wrench plant follows its twist
 through the plant's velocity loop).
 
-This module also holds the helpers the other controllers of paper 000 share.
+A feature that is not seen drops out of the system: its rows of L and of s - s* are zero,
+which leaves the least-squares solution of the remaining rows unchanged. A row needs 3
+seen features, a depth for each, all in front of the camera.
 """
 from __future__ import annotations
 
-import math
-
-import cv2
 import numpy as np
 
-from vsim.camera import Camera
-from vsim.controllers import _kernels as kernels
-from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
+from vsim.controllers.base import POINT_TARGETS, Command, Controller, Estimate, register
+from vsim.math.projection import interaction_matrix
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.vision.pnp import estimate_pose, measured_pose
 
-LAWS = ("kinematic", "damped")
-POINT_TARGETS = ("polyhedron_face", "truncated_pyramid", "point_cloud")
-
-
-def gain_choice(controller: str, gains: dict, key: str, options: tuple[str, ...]) -> str:
-    """The string gain ``key`` if it is one of ``options``, else a ControllerError."""
-    value = gains[key]
-    if value not in options:
-        raise ControllerError(
-            f"controller.gains.{key}: unknown value '{value}' for '{controller}'; "
-            f"accepted: {', '.join(options)}"
-        )
-    return value
-
-
-def invalid_command(kind: str, **info: float) -> Command:
-    """The zero command of a controller that cannot act this step."""
-    return Command(kind, np.zeros(6), {"valid": 0.0, **{k: float(v) for k, v in info.items()}})
-
-
-def goal_pose(controller: str, goal: Measurement, estimate: Estimate) -> Pose:
-    """The goal pose: the goal measurement's pose, else PnP on its pixels; ControllerError if neither."""
-    pose = measured_pose(goal, estimate.camera, estimate.target.points)
-    if pose is None:
-        raise ControllerError(
-            f"controller '{controller}': the goal pose cannot be reconstructed "
-            "(fewer than 4 goal features visible and no pose in the goal measurement)"
-        )
-    return pose
-
-
-def twist_damping(gains: dict) -> np.ndarray:
-    """Diagonal of B in a damped law's ``- B xi``: ``b`` on v, ``b_angular`` on w."""
-    return np.repeat([gains["b"], gains["b_angular"]], 3)
-
-
-def interaction_matrix(normalized: np.ndarray, depths: np.ndarray) -> np.ndarray:
-    """(2N, 6) stacked point interaction matrices, rows (x0, y0, x1, y1, ...).
-
-    Row pairs equal :func:`vsim.math.projection.point_interaction_matrix`. Built from plain
-    floats, as one flat list: for a few points that is cheaper than a dozen numpy calls.
-    """
-    entries = []
-    for (x, y), depth in zip(np.asarray(normalized, dtype=float).tolist(), np.asarray(depths, dtype=float).tolist()):
-        inv_z = 1.0 / depth
-        xy = x * y
-        entries += (-inv_z, 0.0, x * inv_z, xy, -(1.0 + x * x), y)
-        entries += (0.0, -inv_z, y * inv_z, 1.0 + y * y, -xy, -x)
-    return np.array(entries).reshape(-1, 6)
-
-
-def pseudo_inverse_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """A^+ b, the minimum-norm least-squares solution (as np.linalg.lstsq), by OpenCV's SVD solver:
-    about 4 us against lstsq's 13 us for an 8 x 6 system; ``b`` a vector or a column."""
-    _, solution = cv2.solve(np.ascontiguousarray(A, dtype=float), np.asarray(b, dtype=float).reshape(-1, 1), flags=cv2.DECOMP_SVD)
-    return solution.ravel()
-
-
-class PixelNormalizer:
-    """Camera.pixel_to_normalized as one affine map (fast for per-step use)."""
-
-    def __init__(self, camera: Camera):
-        self.offset = np.array([camera.cx, camera.cy])
-        self.matrix_t = np.linalg.inv(np.array([[camera.fx, camera.skew], [0.0, camera.fy]])).T
-
-    def __call__(self, pixels: np.ndarray) -> np.ndarray:
-        return (pixels - self.offset) @ self.matrix_t
+MIN_FEATURES = 3
+#: A least-squares system whose triangular factor has a diagonal entry below this fraction of its
+#: largest is rank deficient there: its minimum-norm solution comes from the pseudo-inverse.
+RANK_TOLERANCE = 1e-10
 
 
 def point_depths(pose: Pose, model_points: np.ndarray) -> np.ndarray:
-    """Depths (z in the camera frame) of the model points under a pose."""
-    return model_points @ pose.R[2] + pose.d[2]
+    """Depths (n, P), z in the camera frame, of the model points (P, 3) under poses (n,)."""
+    return np.einsum("nj,pj->np", pose.R[:, 2], model_points) + pose.d[:, 2:3]
+
+
+def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The minimum-norm least-squares solutions x = A^+ b (n, k) of n systems A (n, m, k), b (n, m).
+
+    By QR (A = Q R, x = R^-1 Q^T b) where A has full column rank; by the pseudo-inverse (SVD)
+    in the rows where R's diagonal says it has not.
+    """
+    Q, R = np.linalg.qr(A)
+    diagonal = np.abs(np.diagonal(R, axis1=-2, axis2=-1))
+    full_rank = np.min(diagonal, axis=-1) > RANK_TOLERANCE * np.max(diagonal, axis=-1)
+    safe_R = np.where(full_rank[:, None, None], R, np.eye(R.shape[-1]))
+    x = np.linalg.solve(safe_R, np.einsum("nmk,nm->nk", Q, b)[..., None])[..., 0]
+    if not full_rank.all():
+        deficient = ~full_rank
+        x[deficient] = np.einsum("nkm,nm->nk", np.linalg.pinv(A[deficient]), b[deficient])
+    return x
 
 
 @register
@@ -116,46 +69,46 @@ class IBVS(Controller):
 
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
         super().__init__(goal, estimate, gains)
-        gain_choice(self.name, self.gains, "law", ("kinematic",))
-        self.interaction = gain_choice(self.name, self.gains, "interaction", self.INTERACTIONS)
-        self.depth = gain_choice(self.name, self.gains, "depth", self.DEPTHS)
-        if not goal.all_visible:
-            raise ControllerError(f"controller '{self.name}': every feature must be visible in the goal")
-        self.model_points = np.ascontiguousarray(estimate.target.points)  # C order, as a masked copy: depths round alike
-        self.normalize = PixelNormalizer(estimate.camera)
-        self.goal_normalized = self.normalize(goal.pixels)
-        self._mode = {"current": kernels.CURRENT, "desired": kernels.DESIRED, "mean": kernels.MEAN}[self.interaction]
-        self._goal_terms = (self.goal_normalized, self.model_points)
-        self._normalizer_terms = (self.normalize.offset, self.normalize.matrix_t)
-        self.goal_in_camera = goal_pose(self.name, goal, estimate)
-        goal_depths = point_depths(self.goal_in_camera, self.model_points)
-        self.goal_interaction = interaction_matrix(self.goal_normalized, goal_depths)
+        self.choice("law", ("kinematic",))
+        self.interaction = self.choice("interaction", self.INTERACTIONS)
+        self.depth = self.choice("depth", self.DEPTHS)
+        self.require_all_visible_goal()
+        self.model_points = estimate.target.points
+        self.goal_normalized = estimate.camera.pixel_to_normalized(goal.pixels)  # s*, (N, P, 2)
+        self.goal_in_camera = self.goal_pose()
+        self.goal_depths = point_depths(self.goal_in_camera, self.model_points)  # Z*
+        self.goal_interaction = interaction_matrix(self.goal_normalized, self.goal_depths)  # L(s*, Z*)
 
-    def _depth_pose(self, measurement: Measurement) -> Pose | None:
-        """The pose whose depths Z the current L(s, Z) takes: the goal's with fixed depths (or with no
-        current L at all), else the sensor's or PnP's as the ``depth`` gain says; None without one."""
+    def _depths(self, measurement: Measurement) -> tuple[np.ndarray, np.ndarray]:
+        """The depths Z (n, P) the current L(s, Z) takes, and where they are known (n,)."""
+        worlds = measurement.worlds
         if self.depth == "fixed" or self.interaction == "desired":
-            return self.goal_in_camera
+            return self.goal_depths[worlds], np.ones(len(worlds), dtype=bool)
+        camera = self.estimate.camera
         if self.depth == "true":
-            return measured_pose(measurement, self.estimate.camera, self.model_points)
-        return estimate_pose(measurement.pixels, measurement.visible, self.model_points, self.estimate.camera)
+            pose, known = measured_pose(measurement, camera, self.model_points)
+        else:
+            pose, known = estimate_pose(measurement.pixels, measurement.visible, self.model_points, camera)
+        return point_depths(pose, self.model_points), known
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
-        visible = measurement.visible
-        count = int(np.count_nonzero(visible))
-        if count < 3:
-            return invalid_command("twist", visible_features=count)
-        pose = self._depth_pose(measurement)
-        if pose is None:
-            return invalid_command("twist", visible_features=count)
-        system = (
-            measurement.pixels, visible, *self._goal_terms, pose.R[2], pose.d[2], *self._normalizer_terms,
-            self.goal_interaction, self._mode,
+        worlds, seen = measurement.worlds, measurement.visible
+        count = np.count_nonzero(seen, axis=1)
+        depths, known = self._depths(measurement)
+        depths = np.where(known[:, None], depths, 1.0)
+        in_front = np.all(np.where(seen, depths, 1.0) > 0.0, axis=1)
+        s = self.estimate.camera.pixel_to_normalized(measurement.pixels)
+        error = np.where(seen[..., None], s - self.goal_normalized[worlds], 0.0).reshape(len(worlds), -1)  # s - s*
+        L = self._interaction(np.where(seen[..., None], s, 0.0), np.where(seen, depths, 1.0), worlds)
+        L = np.where(np.repeat(seen, 2, axis=1)[..., None], L, 0.0)
+        valid = (count >= MIN_FEATURES) & known & in_front
+        twist = -self.gains["k"] * least_squares(L, error)  # v = -k L^+ (s - s*)
+        return Command.of(
+            "twist", twist, valid, visible_features=count, error_norm=np.linalg.norm(error, axis=1)
         )
-        count, least_depth, error_norm, solved, twist = kernels.ibvs_twist(*system, self.gains["k"])
-        if not least_depth > 0.0:
-            return invalid_command("twist", visible_features=count)
-        if not solved:  # L nearly rank deficient: the minimum-norm solution by SVD
-            _, _, error, _, L = kernels.ibvs_system(*system)
-            twist = -self.gains["k"] * pseudo_inverse_solve(L, error)  # v = -lambda L^+ (s - s*)
-        return Command("twist", twist, {"valid": 1.0, "visible_features": float(count), "error_norm": error_norm})
+
+    def _interaction(self, normalized: np.ndarray, depths: np.ndarray, worlds: np.ndarray) -> np.ndarray:
+        if self.interaction == "desired":
+            return self.goal_interaction[worlds]
+        current = interaction_matrix(normalized, depths)
+        return current if self.interaction == "current" else 0.5 * (current + self.goal_interaction[worlds])

@@ -22,35 +22,32 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsim.controllers import _kernels as kernels
-from vsim.controllers.base import Command, Controller, Estimate, register
-from vsim.controllers.ibvs import LAWS, POINT_TARGETS, gain_choice, goal_pose, invalid_command, twist_damping
-from vsim.math.se3 import Pose, so3_log
+from vsim.controllers.base import LAWS, POINT_TARGETS, Command, Controller, Estimate, register
+from vsim.math.se3 import Pose, pose_distance, so3_log
 from vsim.measurement import Measurement
 from vsim.vision.pnp import measured_pose
 
 
 def camera_error(pose: Pose, goal: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(c*t_c, theta.u of c*R_c, c*R_c) for the current and goal target poses."""
+    """(c*t_c, theta.u of c*R_c, c*R_c) for the current and goal target poses: c*H_c = H* H^-1."""
     camera_in_goal_camera = goal @ pose.inverse()
     return camera_in_goal_camera.d, so3_log(camera_in_goal_camera.R), camera_in_goal_camera.R
 
 
 def pbvs_twist(pose: Pose, goal: Pose, error: str) -> np.ndarray:
-    """The kinematic PBVS twist at unit gain."""
+    """The kinematic PBVS twists (n, 6) at unit gain."""
     t, theta_u, R = camera_error(pose, goal)
     if error == "camera":
-        return -np.concatenate([R.T @ t, theta_u])
-    offset = pose.d - goal.d
-    return np.concatenate([offset - np.cross(pose.d, theta_u), -theta_u])
+        return -np.concatenate([np.einsum("nji,nj->ni", R, t), theta_u], axis=-1)  # -(R^T t, theta.u)
+    return np.concatenate([pose.d - goal.d - np.cross(pose.d, theta_u), -theta_u], axis=-1)
 
 
 def pbvs_gradient(pose: Pose, goal: Pose, error: str) -> np.ndarray:
-    """The gradient g of V w.r.t. the camera twist (dV/dt = g . xi)."""
+    """The gradients g (n, 6) of V w.r.t. the camera twist (dV/dt = g . xi)."""
     t, theta_u, R = camera_error(pose, goal)
     if error == "camera":
-        return np.concatenate([R.T @ t, theta_u])
-    return np.concatenate([goal.d - pose.d, theta_u + np.cross(pose.d, goal.d)])
+        return np.concatenate([np.einsum("nji,nj->ni", R, t), theta_u], axis=-1)
+    return np.concatenate([goal.d - pose.d, theta_u + np.cross(pose.d, goal.d)], axis=-1)
 
 
 @register
@@ -64,21 +61,20 @@ class PBVS(Controller):
 
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
         super().__init__(goal, estimate, gains)
-        self.law = gain_choice(self.name, self.gains, "law", LAWS)
+        self.law = self.choice("law", LAWS)
         self.output = "wrench" if self.law == "damped" else "twist"
-        self.error = gain_choice(self.name, self.gains, "error", self.ERRORS)
-        self.model_points = estimate.target.points
-        self.goal_in_camera = goal_pose(self.name, goal, estimate)
-        self.damping = twist_damping(self.gains).astype(float)
+        self.error = self.choice("error", self.ERRORS)
+        self.goal_in_camera = self.goal_pose()
+        self.damping = self.twist_damping()
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
-        pose = measured_pose(measurement, self.estimate.camera, self.model_points)
-        if pose is None:
-            return invalid_command(self.output)
-        goal = self.goal_in_camera
-        value, translation, rotation = kernels.pbvs_law(  # pbvs_twist / pbvs_gradient, compiled
-            pose.R, pose.d, goal.R, goal.d, self.error == "camera", float(self.gains["k"]), self.law == "damped",
-            self.damping, np.asarray(camera_twist, dtype=float),
-        )
-        info = {"valid": 1.0, "translation_error": translation, "rotation_error": rotation}
-        return Command(self.output, value, info)
+        pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target.points)
+        pose = Pose(np.where(known[:, None, None], pose.R, np.eye(3)), np.where(known[:, None], pose.d, 0.0))
+        goal = self.goal_in_camera[measurement.worlds]
+        k = self.gains["k"]
+        if self.law == "damped":
+            value = -k * pbvs_gradient(pose, goal, self.error) - self.damping * camera_twist
+        else:
+            value = k * pbvs_twist(pose, goal, self.error)
+        translation, rotation = pose_distance(pose, goal)
+        return Command.of(self.output, value, known, translation_error=translation, rotation_error=rotation)

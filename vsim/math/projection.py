@@ -1,39 +1,51 @@
-"""Projections of points in the camera frame (x right, y down, z forward)."""
+"""Projections of points in the camera frame (x right, y down, z forward), and the point interaction matrix.
+
+Points are the last axis of arrays of any leading shape: (..., 3).
+"""
 from __future__ import annotations
 
 import numpy as np
 
 
 def spherical_projection(points: np.ndarray) -> np.ndarray:
-    """Panoramic projection pi(p) = p / ||p|| of paper 001 eq. (1), row-wise."""
+    """Panoramic projection pi(p) = p / ||p|| of paper 001 eq. (1)."""
     points = np.asarray(points, dtype=float)
     return points / np.linalg.norm(points, axis=-1, keepdims=True)
 
 
-def spherical_projection_jacobian(point: np.ndarray) -> np.ndarray:
-    """T_p pi = (I - pi pi^T) / ||p||, paper 001 eq. (3)."""
-    point = np.asarray(point, dtype=float)
-    norm = np.linalg.norm(point)
-    direction = point / norm
-    return (np.eye(3) - np.outer(direction, direction)) / norm
+def spherical_projection_jacobian(points: np.ndarray) -> np.ndarray:
+    """T_p pi = (I - pi pi^T) / ||p||, paper 001 eq. (3); (..., 3, 3)."""
+    points = np.asarray(points, dtype=float)
+    norm = np.linalg.norm(points, axis=-1)[..., None, None]
+    direction = points / norm[..., 0]
+    return (np.eye(3) - direction[..., :, None] * direction[..., None, :]) / norm
 
 
 def normalized_projection(points: np.ndarray) -> np.ndarray:
-    """Perspective projection onto the plane z = 1: (x/z, y/z), row-wise."""
+    """Perspective projection onto the plane z = 1: (x/z, y/z)."""
     points = np.asarray(points, dtype=float)
     return points[..., :2] / points[..., 2:3]
 
 
-def point_interaction_matrix(x: float, y: float, depth: float) -> np.ndarray:
-    """2x6 interaction matrix of a normalized image point for a camera twist (v, w).
+def point_interaction_matrix(normalized: np.ndarray, depths: np.ndarray) -> np.ndarray:
+    """The 2x6 interaction matrices (..., 2, 6) of normalized image points (..., 2) at depths (...).
 
     d(x, y)/dt = L @ (v, w) when the camera moves with body twist (v, w) and the
-    point is fixed in the world (Chaumette & Hutchinson 2006, eq. 11).
+    point is fixed in the world (Chaumette & Hutchinson 2006, eq. 11):
+
+        L = [[-1/Z,    0, x/Z,     x y, -(1 + x^2),  y],
+             [   0, -1/Z, y/Z, 1 + y^2,       -x y, -x]]
     """
-    inv_z = 1.0 / depth
-    return np.array(
-        [
-            [-inv_z, 0.0, x * inv_z, x * y, -(1.0 + x * x), y],
-            [0.0, -inv_z, y * inv_z, 1.0 + y * y, -x * y, -x],
-        ]
-    )
+    xy = np.asarray(normalized, dtype=float)
+    x, y = xy[..., 0], xy[..., 1]
+    inv_z = 1.0 / np.asarray(depths, dtype=float)
+    zero = np.zeros_like(x * inv_z)
+    first = np.stack([-inv_z, zero, x * inv_z, x * y, -(1.0 + x * x), y], axis=-1)
+    second = np.stack([zero, -inv_z, y * inv_z, 1.0 + y * y, -x * y, -x], axis=-1)
+    return np.stack([first, second], axis=-2)
+
+
+def interaction_matrix(normalized: np.ndarray, depths: np.ndarray) -> np.ndarray:
+    """The stacked interaction matrix (..., 2P, 6) of P points (..., P, 2) at depths (..., P), rows (x0, y0, x1, ...)."""
+    L = point_interaction_matrix(normalized, depths)
+    return L.reshape(L.shape[:-3] + (2 * L.shape[-3], 6))

@@ -1,4 +1,9 @@
-"""SO(3) and SE(3) in numpy: hat/vee, exp/log, axis-angle, quaternions, poses.
+"""SO(3) and SE(3) in numpy, over any leading batch shape: hat/vee, exp/log, quaternions, poses.
+
+Every function takes arrays whose last axes are the object (a 3-vector ``(..., 3)``, a rotation
+``(..., 3, 3)``, a quaternion ``(..., 4)``, a twist ``(..., 6)``) and any leading axes: one pose is
+a batch of shape ``()``, N poses a batch of shape ``(N,)``. Branches (small angles, angles near pi)
+are masks, evaluated for every element.
 
 Conventions (used throughout vsim):
 
@@ -13,244 +18,263 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import math
-import operator
-
 import numpy as np
 
-_EPS = 1e-12
-_IDENTITY_3 = np.eye(3)  # read-only constants: cheaper than a new np.eye
-_IDENTITY_3.setflags(write=False)
-_IDENTITY_4 = np.eye(4)  # copied by Pose.matrix
-_IDENTITY_4.setflags(write=False)
+SMALL_ANGLE = 1e-8  # below it, exp and log use their series
+NEAR_PI = 1e-6  # within it of pi, log takes the axis from the symmetric part
+
+
+def _floats(array) -> np.ndarray:
+    return np.asarray(array, dtype=float)
 
 
 def hat(w: np.ndarray) -> np.ndarray:
-    """Skew-symmetric matrix with ``hat(w) @ x == cross(w, x)``."""
-    wx, wy, wz = np.asarray(w, dtype=float).tolist()
-    return np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
+    """Skew-symmetric matrices (..., 3, 3) with ``hat(w) @ x == cross(w, x)``."""
+    w = _floats(w)
+    out = np.zeros(w.shape + (3,))
+    out[..., 0, 1], out[..., 0, 2] = -w[..., 2], w[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = w[..., 2], -w[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -w[..., 1], w[..., 0]
+    return out
 
 
 def vee(omega_hat: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`hat` (the skew part of the argument)."""
-    m = np.asarray(omega_hat, dtype=float)
-    return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    """Inverse of :func:`hat`: the vector of the skew part of (..., 3, 3)."""
+    m = _floats(omega_hat)
+    return 0.5 * np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1)
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum(v * v, axis=-1))
+
+
+def _exp_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """sin(t)/t, (1 - cos t)/t^2, (t - sin t)/t^3, with their series' first terms below SMALL_ANGLE."""
+    small = theta < SMALL_ANGLE
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
+    c = np.where(small, 1.0 / 6.0, (safe - np.sin(safe)) / safe**3)
+    return a, b, c
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: rotation by angle ``|w|`` about ``w / |w|``."""
-    return _so3_exp(*_angle_and_hat(w))
+    """Rodrigues' formula: R = I + sin(t)/t K + (1 - cos t)/t^2 K^2, K = hat(w), t = |w|."""
+    w = _floats(w)
+    K = hat(w)
+    a, b, _ = _exp_coefficients(_norm(w))
+    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
 
 
-def _angle_and_hat(w: np.ndarray) -> tuple[float, np.ndarray]:
-    """|w| (np.linalg.norm's: the square root of the dot product) and hat(w)."""
-    w = np.asarray(w, dtype=float)
-    return math.sqrt(w @ w), hat(w)
+def left_jacobian(w: np.ndarray) -> np.ndarray:
+    """SO(3)'s left Jacobian V(w) = I + (1 - cos t)/t^2 K + (t - sin t)/t^3 K^2 (se3_exp's translation)."""
+    w = _floats(w)
+    K = hat(w)
+    _, b, c = _exp_coefficients(_norm(w))
+    return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
 
 
-def _so3_exp(theta: float, K: np.ndarray) -> np.ndarray:
-    if theta < 1e-8:
-        return _IDENTITY_3 + K + 0.5 * K @ K
-    return _IDENTITY_3 + np.sin(theta) / theta * K + (1.0 - np.cos(theta)) / theta**2 * K @ K
+def rotation_angle(R: np.ndarray) -> np.ndarray:
+    """Geodesic angle of ``R`` from the identity, in [0, pi]: acos((tr R - 1) / 2)."""
+    R = _floats(R)
+    return np.arccos(np.clip(0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0))
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector ``w`` with ``so3_exp(w) == R`` and ``|w| <= pi``."""
-    R = np.asarray(R, dtype=float)
-    cos_theta = np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)
-    theta = float(np.arccos(cos_theta))
-    if theta < 1e-8:
-        return 0.5 * (1.0 + theta**2 / 6.0) * vee(R - R.T)
-    if np.pi - theta < 1e-6:
-        # Near pi: axis from the symmetric part, sign from the skew part.
-        B = 0.5 * (R + np.eye(3))
-        axis = np.sqrt(np.clip(np.diag(B), 0.0, None))
-        k = int(np.argmax(axis))
-        axis = B[k] / max(axis[k], _EPS)
-        axis /= np.linalg.norm(axis)
-        skew = vee(R - R.T)
-        if skew @ axis < 0:
-            axis = -axis
-        return theta * axis
-    return theta / (2.0 * np.sin(theta)) * vee(R - R.T)
+    """Rotation vectors ``w`` with ``so3_exp(w) == R`` and ``|w| <= pi``.
+
+    theta / (2 sin theta) vee(R - R^T) in general; its series below SMALL_ANGLE; within NEAR_PI of
+    pi the axis comes from the symmetric part (R + I) / 2 = u u^T (its largest column, normalised)
+    with the sign of the skew part.
+    """
+    R = _floats(R)
+    theta = rotation_angle(R)
+    skew = vee(R)  # sin(theta) u
+    small = theta < SMALL_ANGLE
+    near_pi = np.pi - theta < NEAR_PI
+    sin_theta = np.where(small | near_pi, 1.0, np.sin(theta))
+    scale = np.where(small, 1.0 + theta**2 / 6.0, theta / sin_theta)
+    general = scale[..., None] * skew
+    symmetric = 0.5 * (R + np.eye(3))
+    diagonal = np.diagonal(symmetric, axis1=-2, axis2=-1)
+    column = np.argmax(diagonal, axis=-1)[..., None, None]
+    axis = np.take_along_axis(symmetric, column, axis=-2)[..., 0, :]
+    axis = axis / np.maximum(_norm(axis), 1e-300)[..., None]
+    sign = np.where(np.sum(skew * axis, axis=-1) < 0.0, -1.0, 1.0)
+    return np.where(near_pi[..., None], (sign * theta)[..., None] * axis, general)
 
 
-def rotation_angle(R: np.ndarray) -> float:
-    """Geodesic angle of ``R`` from the identity, in [0, pi]."""
-    return float(np.arccos(np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)))
-
-
-def axis_angle_to_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = np.asarray(axis, dtype=float)
-    norm = np.linalg.norm(axis)
-    if norm < _EPS:
+def axis_angle_to_matrix(axis: np.ndarray, angle) -> np.ndarray:
+    """The rotation by ``angle`` (rad) about ``axis`` (any non-zero length)."""
+    axis = _floats(axis)
+    norm = _norm(axis)
+    if np.any(norm < 1e-12):
         raise ValueError("rotation axis must be non-zero")
-    return so3_exp(axis / norm * angle)
-
-
-def matrix_to_axis_angle(R: np.ndarray) -> tuple[np.ndarray, float]:
-    w = so3_log(R)
-    angle = float(np.linalg.norm(w))
-    if angle < _EPS:
-        return np.array([0.0, 0.0, 1.0]), 0.0
-    return w / angle, angle
+    return so3_exp(axis / norm[..., None] * np.asarray(angle, dtype=float)[..., None])
 
 
 def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
-    w, x, y, z = np.asarray(q_wxyz, dtype=float) / np.linalg.norm(q_wxyz)
-    return np.array(
+    """Rotation matrices of quaternions (w, x, y, z), normalised first."""
+    q = _floats(q_wxyz)
+    w, x, y, z = np.moveaxis(q / _norm(q)[..., None], -1, 0)
+    return np.stack(
         [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
     )
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method).
+    """Unit quaternions (w, x, y, z) with w >= 0, by Shepperd's method (the largest of 1 + tr R and the
+    1 + 2 R_ii - tr R picks the component that is computed from a square root)."""
+    R = _floats(R)
+    r = [[R[..., i, j] for j in range(3)] for i in range(3)]
+    trace = r[0][0] + r[1][1] + r[2][2]
+    case = np.where(
+        trace > 0, 0,
+        np.where((r[0][0] > r[1][1]) & (r[0][0] > r[2][2]), 1, np.where(r[1][1] > r[2][2], 2, 3)),
+    )
+    roots = 2.0 * np.sqrt(np.maximum(1.0 + np.stack(
+        [trace, r[0][0] - r[1][1] - r[2][2], r[1][1] - r[0][0] - r[2][2], r[2][2] - r[0][0] - r[1][1]], -1
+    ), 1e-300))
+    s = np.take_along_axis(roots, case[..., None], -1)[..., 0]
+    by_case = np.stack(
+        [
+            np.stack([0.25 * s, (r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s], -1),
+            np.stack([(r[2][1] - r[1][2]) / s, 0.25 * s, (r[0][1] + r[1][0]) / s, (r[0][2] + r[2][0]) / s], -1),
+            np.stack([(r[0][2] - r[2][0]) / s, (r[0][1] + r[1][0]) / s, 0.25 * s, (r[1][2] + r[2][1]) / s], -1),
+            np.stack([(r[1][0] - r[0][1]) / s, (r[0][2] + r[2][0]) / s, (r[1][2] + r[2][1]) / s, 0.25 * s], -1),
+        ],
+        -2,
+    )
+    q = np.take_along_axis(by_case, case[..., None, None], -2)[..., 0, :]
+    q = q / _norm(q)[..., None]
+    return np.where(q[..., :1] < 0.0, -q, q)
 
-    The entries are read as Python floats (numpy scalars make each operation a slow numpy
-    call); the norm is numpy's (a dot product), so the result is the same bit for bit.
-    """
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
-    trace = r00 + r11 + r22
-    if trace > 0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = [0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s]
-    elif r00 > r11 and r00 > r22:
-        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
-        q = [(r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s]
-    elif r11 > r22:
-        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
-        q = [(r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
-        q = [(r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s]
-    q = np.array(q)
-    q /= math.sqrt(q @ q)
-    return q if q[0] >= 0 else -q
+
+def rot_x(angle) -> np.ndarray:
+    return axis_angle_to_matrix(np.array([1.0, 0.0, 0.0]), angle)
 
 
-def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+def rot_y(angle) -> np.ndarray:
+    return axis_angle_to_matrix(np.array([0.0, 1.0, 0.0]), angle)
+
+
+def rot_z(angle) -> np.ndarray:
+    return axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), angle)
+
+
+def rpy_to_matrix(roll, pitch, yaw) -> np.ndarray:
     """``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (fixed-axis X-Y-Z roll, pitch, yaw)."""
     return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
 
 
-def rot_x(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def project_to_so3(M: np.ndarray) -> np.ndarray:
-    """Nearest rotation matrix (SVD), for cleaning up accumulated round-off."""
-    U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.linalg.det(U @ Vt)])
-    return U @ D @ Vt
-
-
-def _left_jacobian(w: np.ndarray) -> np.ndarray:
-    return _left_jacobian_of(*_angle_and_hat(w))
-
-
-def _left_jacobian_of(theta: float, K: np.ndarray) -> np.ndarray:
-    if theta < 1e-8:
-        return _IDENTITY_3 + 0.5 * K + K @ K / 6.0
-    return (
-        _IDENTITY_3
-        + (1.0 - np.cos(theta)) / theta**2 * K
-        + (theta - np.sin(theta)) / theta**3 * K @ K
-    )
+    """Nearest rotation matrices (SVD), for cleaning up accumulated round-off."""
+    U, _, Vt = np.linalg.svd(_floats(M))
+    D = np.ones(U.shape[:-1])
+    D[..., 2] = np.linalg.det(U @ Vt)
+    return (U * D[..., None, :]) @ Vt
 
 
 @dataclass(frozen=True)
 class Pose:
-    """A rigid transformation ``H = (R, d)``: ``p_ref = R p_body + d``."""
+    """Rigid transformations ``H = (R, d)``: ``p_ref = R p_body + d``; R (..., 3, 3), d (..., 3).
+
+    The leading axes are the batch: ``Pose(np.eye(3), np.zeros(3))`` is one pose, a Pose of
+    ``R`` (N, 3, 3) and ``d`` (N, 3) holds N of them; indexing (``poses[i]``, ``poses[mask]``) picks some.
+    """
 
     R: np.ndarray
     d: np.ndarray
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "R", np.array(self.R, dtype=float).reshape(3, 3))
-        object.__setattr__(self, "d", np.array(self.d, dtype=float).reshape(3))
+        R, d = _floats(self.R), _floats(self.d)
+        if R.shape[-2:] != (3, 3) or d.shape[-1:] != (3,) or R.shape[:-2] != d.shape[:-1]:
+            raise ValueError(f"Pose: R must be (..., 3, 3) and d (..., 3) with the same batch; got {R.shape}, {d.shape}")
+        object.__setattr__(self, "R", R)
+        object.__setattr__(self, "d", d)
 
     @classmethod
-    def identity(cls) -> "Pose":
-        return cls(np.eye(3), np.zeros(3))
-
-    @classmethod
-    def _owning(cls, R: np.ndarray, d: np.ndarray) -> "Pose":
-        """A pose that takes ownership of fresh float arrays R (3, 3) and d (3,): no copies, for hot paths."""
-        pose = object.__new__(cls)
-        object.__setattr__(pose, "R", R)
-        object.__setattr__(pose, "d", d)
-        return pose
+    def identity(cls, *batch: int) -> "Pose":
+        return cls(np.broadcast_to(np.eye(3), batch + (3, 3)).copy(), np.zeros(batch + (3,)))
 
     @classmethod
     def from_matrix(cls, T: np.ndarray) -> "Pose":
-        T = np.asarray(T, dtype=float)
-        return cls(T[:3, :3], T[:3, 3])
+        T = _floats(T)
+        return cls(T[..., :3, :3], T[..., :3, 3])
+
+    @classmethod
+    def stack(cls, poses) -> "Pose":
+        """One batch of the given poses."""
+        poses = list(poses)
+        return cls(np.stack([p.R for p in poses]), np.stack([p.d for p in poses]))
+
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        return self.d.shape[:-1]
+
+    def __len__(self) -> int:
+        return self.d.shape[0]
+
+    def __getitem__(self, index) -> "Pose":
+        return Pose(self.R[index], self.d[index])
 
     def matrix(self) -> np.ndarray:
-        T = _IDENTITY_4.copy()
-        T[:3, :3] = self.R
-        T[:3, 3] = self.d
+        T = np.zeros(self.batch_shape + (4, 4))
+        T[..., :3, :3] = self.R
+        T[..., :3, 3] = self.d
+        T[..., 3, 3] = 1.0
         return T
 
     def __matmul__(self, other: "Pose") -> "Pose":
-        return Pose._owning(self.R @ other.R, self.R @ other.d + self.d)
+        return Pose(self.R @ other.R, self.apply_to_vectors(other.d) + self.d)
 
     def inverse(self) -> "Pose":
-        return Pose._owning(self.R.T.copy(), -(self.d @ self.R))
+        Rt = np.swapaxes(self.R, -1, -2)
+        return Pose(Rt, -np.einsum("...ij,...j->...i", Rt, self.d))
+
+    def apply_to_vectors(self, vectors: np.ndarray) -> np.ndarray:
+        """R v for vectors (..., 3) (a direction: no translation)."""
+        return np.einsum("...ij,...j->...i", self.R, _floats(vectors))
 
     def apply(self, points: np.ndarray) -> np.ndarray:
-        """Transform points given as rows of an (N, 3) array (or one 3-vector)."""
-        points = np.asarray(points, dtype=float)
-        return points @ self.R.T + self.d
+        """R p + d for points given as rows: (P, 3) or (..., P, 3) against the batch; (..., P, 3)."""
+        return np.einsum("...ij,...pj->...pi", self.R, _floats(points)) + self.d[..., None, :]
 
-    def distance_to(self, other: "Pose") -> tuple[float, float]:
-        """Translation distance (m) and rotation angle (rad) between two poses (:func:`pose_distance`)."""
-        return pose_distance(self.R.ravel().tolist(), self.d.tolist(), other.R.ravel().tolist(), other.d.tolist())
+    def distance_to(self, other: "Pose") -> tuple[np.ndarray, np.ndarray]:
+        """Translation distance (m) and rotation angle (rad) between two (batches of) poses."""
+        return pose_distance(self, other)
 
 
-def pose_distance(rotation_a, position_a, rotation_b, position_b) -> tuple[float, float]:
-    """Translation distance (m) and rotation angle (rad) between poses given as plain floats: rotations
-    row-major (9), positions (3). Plain floats: numpy calls on 3-vectors cost more than the arithmetic
-    (the runner and the env check this at every step)."""
-    (x, y, z), (ox, oy, oz) = position_a, position_b
-    trace = sum(map(operator.mul, rotation_a, rotation_b))  # tr(R1^T R2) = sum of R1 * R2
-    cosine = 0.5 * (trace - 1.0)
-    return math.sqrt((x - ox) ** 2 + (y - oy) ** 2 + (z - oz) ** 2), math.acos(min(1.0, max(-1.0, cosine)))
+def pose_distance(a: Pose, b: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """|d_a - d_b| and the angle of R_a^T R_b (acos((tr(R_a^T R_b) - 1) / 2), tr(R_a^T R_b) = sum R_a * R_b)."""
+    trace = np.sum(a.R * b.R, axis=(-2, -1))
+    angle = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
+    return _norm(a.d - b.d), angle
 
 
 def se3_exp(twist: np.ndarray) -> Pose:
-    """Exponential of a twist ``(v, w)``: the motion after unit time at that body twist."""
-    twist = np.asarray(twist, dtype=float)
-    theta, K = _angle_and_hat(twist[3:])
-    return Pose._owning(_so3_exp(theta, K), _left_jacobian_of(theta, K) @ twist[:3])
+    """Exponential of twists ``(v, w)`` (..., 6): (so3_exp(w), V(w) v), the motion after unit time."""
+    twist = _floats(twist)
+    v, w = twist[..., :3], twist[..., 3:]
+    return Pose(so3_exp(w), np.einsum("...ij,...j->...i", left_jacobian(w), v))
 
 
 def se3_log(pose: Pose) -> np.ndarray:
-    """Inverse of :func:`se3_exp` for rotation angles below pi."""
+    """Inverse of :func:`se3_exp` for rotation angles below pi: (V(w)^-1 d, w), w = so3_log(R)."""
     w = so3_log(pose.R)
-    v = np.linalg.solve(_left_jacobian(w), pose.d)
-    return np.concatenate([v, w])
+    v = np.linalg.solve(left_jacobian(w), pose.d[..., None])[..., 0]
+    return np.concatenate([v, w], axis=-1)
 
 
 def adjoint(pose: Pose) -> np.ndarray:
-    """6x6 adjoint for twists ordered ``(v, w)``: maps a body twist to the reference frame."""
-    Ad = np.zeros((6, 6))
-    Ad[:3, :3] = pose.R
-    Ad[:3, 3:] = hat(pose.d) @ pose.R
-    Ad[3:, 3:] = pose.R
+    """6x6 adjoints for twists ordered ``(v, w)``: [[R, hat(d) R], [0, R]] maps a body twist to the reference."""
+    Ad = np.zeros(pose.batch_shape + (6, 6))
+    Ad[..., :3, :3] = pose.R
+    Ad[..., :3, 3:] = hat(pose.d) @ pose.R
+    Ad[..., 3:, 3:] = pose.R
     return Ad

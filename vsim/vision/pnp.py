@@ -1,64 +1,86 @@
-"""Pose from feature pixels (PnP), and the pose a controller works with.
+"""Pose from feature pixels (PnP) with OpenCV, and the pose a controller works with.
 
-The pixels are first mapped to normalized coordinates with the controller's own
-camera estimate (this handles skew, which OpenCV's camera matrix ignores), then
-solved with identity intrinsics: IPPE for coplanar model points, SQPnP otherwise
-(and where IPPE has no solution in front of the camera), each refined by
-Levenberg-Marquardt on the reprojection error, run to convergence. All of it is
-compiled (vsim/vision/_pnp_kernels.py, vsim/vision/_sqpnp_kernels.py; SQPnP is
-called apart so that numba compiles it, on its first call, only in a process that
-sees non-coplanar points);
-tests/test_pnp.py and tests/test_sqpnp.py hold it to OpenCV's SOLVEPNP_IPPE,
-SOLVEPNP_SQPNP and SOLVEPNP_ITERATIVE. The refinement after IPPE is skipped when
-IPPE already reprojects exactly (RMS below ``EXACT_RMS`` in normalized units, about
-1e-9 px): it could not move. (From SQPnP's solution the refinement stops at once
-where its first step is below the kernels' STEP_TOLERANCE.)
+Per view (row), the seen pixels are first mapped to normalized coordinates with the
+controller's own camera estimate (this handles skew, which OpenCV's camera matrix
+ignores), then solved with identity intrinsics by OpenCV: ``SOLVEPNP_IPPE`` for coplanar
+model points (of its two solutions, the better one that puts every point in front of the
+camera), ``SOLVEPNP_SQPNP`` otherwise and where IPPE has no such solution, each refined by
+``cv2.solvePnPRefineLM`` (Levenberg-Marquardt on the reprojection error). A row with fewer
+than 4 seen points, or whose solution puts a point behind the camera, has no pose.
 """
 from __future__ import annotations
 
-import math
-
+import cv2
 import numpy as np
 
-from vsim.camera import Camera
+from vsim.camera import IN_FRONT_DEPTH, Camera
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
-from vsim.vision import _pnp_kernels as kernels
-from vsim.vision import _sqpnp_kernels as sqpnp_kernels
 
 MIN_POINTS = 4
 #: Coplanar: no point farther from the plane through the points than this fraction of their extent.
 COPLANAR_TOLERANCE = 1e-6
-EXACT_RMS = 1e-12
+#: solvePnPRefineLM's stopping rule: at most 50 iterations, or a step below 1e-12.
+REFINE_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+_IDENTITY = np.eye(3)
 
 
 def is_coplanar(points: np.ndarray) -> bool:
-    """True when every point lies within COPLANAR_TOLERANCE of the points' extent from one plane
-    (the rule :func:`estimate_pose` chooses IPPE by); False for fewer than three non-collinear points."""
-    return bool(kernels.plane_frame(np.asarray(points, dtype=float), COPLANAR_TOLERANCE)[2])
+    """True when the points (P, 3) span a plane and none lies farther from their least-squares plane (the
+    last right singular vector of the centred points) than COPLANAR_TOLERANCE times their largest distance
+    from the centroid."""
+    centred = np.asarray(points, dtype=float) - np.mean(points, axis=0)
+    extent = float(np.max(np.linalg.norm(centred, axis=1), initial=0.0))
+    if len(centred) < 3 or not extent > 0.0:
+        return False
+    _, singular, axes = np.linalg.svd(centred)
+    heights = np.abs(centred @ axes[2])
+    return bool(singular[1] > 1e-9 * extent and np.max(heights) <= COPLANAR_TOLERANCE * extent)
+
+
+def _in_front(model: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> bool:
+    R = cv2.Rodrigues(rvec)[0]
+    return bool(np.all(model @ R[2] + tvec[2, 0] > IN_FRONT_DEPTH))
+
+
+def _solve_view(model: np.ndarray, normalized: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(rvec, tvec) of one view from its seen model points (M, 3) and normalized pixels (M, 2), or None."""
+    start = None
+    if is_coplanar(model):
+        count, rvecs, tvecs, _ = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_IPPE)
+        start = next(((r, t) for r, t in zip(rvecs[:count], tvecs[:count]) if _in_front(model, r, t)), None)
+    if start is None:
+        solved, rvec, tvec = cv2.solvePnP(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_SQPNP)
+        if not solved:
+            return None
+        start = (rvec, tvec)
+    rvec, tvec = cv2.solvePnPRefineLM(model, normalized, _IDENTITY, None, *start, REFINE_CRITERIA)
+    return (rvec, tvec) if _in_front(model, rvec, tvec) else None
 
 
 def estimate_pose(
     pixels: np.ndarray, visible: np.ndarray, model_points: np.ndarray, camera: Camera
-) -> Pose | None:
-    """Target pose in the camera frame from its visible features; None below 4 points or on failure."""
-    intrinsics = (float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy), float(camera.skew))
-    status, R, t, model, normalized = kernels.seen_pose(
-        np.asarray(pixels, dtype=float), np.asarray(visible, dtype=bool), np.asarray(model_points, dtype=float),
-        intrinsics, COPLANAR_TOLERANCE, EXACT_RMS,
-    )
-    if status == kernels.TOO_FEW:
-        return None
-    if status != kernels.SOLVED:
-        if not sqpnp_kernels.sqpnp_in_front(model, normalized, R, t):
-            return None
-        if not kernels.refine_pose(model, normalized, R, t) < math.inf:
-            return None
-    return Pose(R, t)
+) -> tuple[Pose, np.ndarray]:
+    """Target poses in the camera frame from each row's visible features (pixels (N, P, 2), visible (N, P));
+    (poses (N,), solved (N,) bool), the pose NaN where not solved."""
+    pixels = np.asarray(pixels, dtype=float)
+    normalized = camera.pixel_to_normalized(pixels)
+    model_points = np.asarray(model_points, dtype=float)
+    count = len(pixels)
+    R, d = np.full((count, 3, 3), np.nan), np.full((count, 3), np.nan)
+    for row, seen in enumerate(np.asarray(visible, dtype=bool)):
+        if np.count_nonzero(seen) < MIN_POINTS:
+            continue
+        solution = _solve_view(np.ascontiguousarray(model_points[seen]), np.ascontiguousarray(normalized[row, seen]))
+        if solution is not None:
+            R[row] = cv2.Rodrigues(solution[0])[0]
+            d[row] = solution[1][:, 0]
+    return Pose(R, d), np.isfinite(d[:, 0])
 
 
-def measured_pose(measurement: Measurement, camera: Camera, model_points: np.ndarray) -> Pose | None:
-    """The sensor's pose when it provides one, else PnP with the controller's camera and model."""
+def measured_pose(measurement: Measurement, camera: Camera, model_points: np.ndarray) -> tuple[Pose, np.ndarray]:
+    """The sensor's poses when it provides them, else PnP with the controller's camera and model:
+    (poses (N,), known (N,) bool)."""
     if measurement.target_in_camera is not None:
-        return measurement.target_in_camera
+        return measurement.target_in_camera, np.ones(len(measurement), dtype=bool)
     return estimate_pose(measurement.pixels, measurement.visible, model_points, camera)
