@@ -60,7 +60,10 @@ def test_every_target_is_fully_visible_straight_ahead(kind):
 
 
 def test_behind_camera_is_not_visible():
-    measurement = AnalyticSensor(CAMERA, PolyhedronFace()).measure(Pose(np.eye(3), [0, 0, -1.0]))
+    pose = Pose(np.eye(3)[None], [[0, 0, -1.0]])
+    measurement = AnalyticSensor(CAMERA, PolyhedronFace()).measure(
+        pose, view_features(CAMERA, PolyhedronFace(), pose), np.zeros(1), np.arange(1)
+    )
     assert not measurement.visible.any() and np.isnan(measurement.pixels).all()
 
 
@@ -114,34 +117,36 @@ def test_unknown_target_names_the_accepted_ones():
 
 
 @pytest.mark.parametrize("skew", [0.0, 3.5])
-def test_view_features_projects_as_the_camera_does_bit_for_bit(skew):
+def test_view_features_projects_as_the_camera_does(skew):
     camera = Camera(640, 480, 500.0, 520.0, 320.0, 240.0, skew)
     target = PointCloud()
     rng = np.random.default_rng(3)
-    for _ in range(50):
-        pose = Pose(rot_x(rng.uniform(-3, 3)) @ rot_y(rng.uniform(-3, 3)), rng.normal(size=3) * [0.3, 0.3, 0.5])
-        view = view_features(camera, target, pose)
-        points = pose.apply(target.points)
-        front = points[:, 2] > 1e-9
-        assert np.array_equal(view.in_front, front) and np.array_equal(view.depth, points[:, 2])
-        assert np.isnan(view.pixels[~front]).all() and not view.in_image[~front].any()
-        assert np.array_equal(view.pixels[front], camera.project(points[front]))
-        assert np.array_equal(view.in_image[front], camera.in_image(camera.project(points[front])))
+    poses = Pose(
+        np.stack([rot_x(rng.uniform(-3, 3)) @ rot_y(rng.uniform(-3, 3)) for _ in range(50)]),
+        rng.normal(size=(50, 3)) * [0.3, 0.3, 0.5],
+    )
+    view = view_features(camera, target, poses)
+    points = np.einsum("nij,pj->npi", poses.R, target.points) + poses.d[:, None]
+    front = points[..., 2] > 1e-9
+    assert front.any() and not front.all()
+    assert np.array_equal(view.in_front, front) and np.allclose(view.depth, points[..., 2], atol=1e-15)
+    assert np.isnan(view.pixels[~front]).all() and not view.in_image[~front].any()
+    x, y = points[front, 0] / points[front, 2], points[front, 1] / points[front, 2]
+    expected = np.column_stack([camera.fx * x + skew * y + camera.cx, camera.fy * y + camera.cy])  # K (x, y, 1)
+    assert np.allclose(view.pixels[front], expected, atol=1e-9)
+    inside = (expected >= 0).all(axis=1) & (expected[:, 0] <= 640) & (expected[:, 1] <= 480)
+    assert np.array_equal(view.in_image[front], inside)
 
 
 @pytest.mark.parametrize(
     "target", [PolyhedronFace(), MarkedSphere(), TruncatedPyramid(), PointCloud()], ids=lambda target: target.kind
 )
-def test_the_float_occlusion_rule_equals_the_targets_own(target):
-    from vsim.run.sampling import occlusion_rule
-
-    rule = occlusion_rule(target)
+def test_a_batch_of_poses_is_seen_as_each_pose_alone(target):
     rng = np.random.default_rng(11)
-    hidden = 0
-    for _ in range(300):
-        axis = rng.normal(size=3)
-        pose = Pose(axis_angle_to_matrix(axis / np.linalg.norm(axis), rng.uniform(0, np.pi)), rng.normal(0, 0.5, 3))
-        expected = target.unoccluded(pose).tolist()
-        assert rule(pose.R.ravel().tolist(), pose.d.tolist()) == expected
-        hidden += not all(expected)
-    assert hidden > 30 or target.kind == "point_cloud"
+    axes = rng.normal(size=(300, 3))
+    poses = Pose(axis_angle_to_matrix(axes, rng.uniform(0, np.pi, 300)), rng.normal(0, 0.5, (300, 3)))
+    batch = target.unoccluded(poses)
+    assert batch.shape == (300, target.num_features)
+    for row in range(0, 300, 17):
+        assert np.array_equal(target.unoccluded(poses[row]), batch[row])
+    assert (~batch.all(axis=1)).sum() > 30 or target.kind == "point_cloud"

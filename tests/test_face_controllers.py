@@ -1,40 +1,63 @@
+"""Paper 000's controllers (nf_polyhedron, the image potentials (9) and (10)) and the point-feature baselines
+(PnP, IBVS, PBVS) on batches of worlds, with the analytic sensor and kinematic or rigid-body updates."""
 import numpy as np
 import pytest
 
 from vsim.camera import Camera
 from vsim.controllers.base import ControllerError, Estimate, available_controllers
-from vsim.controllers.ibvs import IBVS, PixelNormalizer, interaction_matrix
-from vsim.controllers.image_potential import ImagePotential, ImagePotentialObstacle, Triangles
+from vsim.controllers.ibvs import IBVS, least_squares
+from vsim.controllers.image_potential import (
+    ImagePotential,
+    ImagePotentialObstacle,
+    Triangles,
+    obstacle_potential,
+    twist_gradient,
+)
 from vsim.controllers.nf_polyhedron import NavigationFunctionPolyhedron
 from vsim.controllers.pbvs import PBVS, camera_error, pbvs_gradient
-from vsim.math.projection import point_interaction_matrix
-from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, se3_exp
+from vsim.math.projection import interaction_matrix, normalized_projection, point_interaction_matrix
+from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, se3_exp, so3_exp
 from vsim.measurement import Measurement
-from vsim.sensing.analytic import AnalyticSensor
+from vsim.sensing.analytic import AnalyticSensor, view_features
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid
 from vsim.vision.pnp import estimate_pose, is_coplanar
 
 CAMERA = Camera.from_focal_mm(640, 480, 8.0, (0.011, 0.01), (320.0, 240.0))
 FACE = PolyhedronFace()
-GOAL = Pose(np.eye(3), [0.0, 0.0, 0.7])
+GOAL = Pose(np.eye(3)[None], [[0.0, 0.0, 0.7]])
 FAR_START = Pose(rot_z(2.6) @ rot_x(0.5) @ rot_y(-0.4), [0.25, -0.15, 1.6])
+START = Pose(rot_z(1.0) @ rot_x(0.3), [0.1, 0.05, 1.1])
+NEAR = Pose(rot_z(0.7) @ rot_x(0.3), [0.05, -0.04, 0.9])
+TARGETS = [FACE, TruncatedPyramid(), PointCloud()]
 
 
-def sensor(target=FACE, provide_pose=True, camera=CAMERA):
-    return AnalyticSensor(camera, target, provide_pose=provide_pose)
+def batch(*poses: Pose) -> Pose:
+    """One batch (n,) of single poses (shape ()) and batches."""
+    return Pose(np.concatenate([np.reshape(p.R, (-1, 3, 3)) for p in poses]), np.concatenate([np.reshape(p.d, (-1, 3)) for p in poses]))
+
+
+def measure(poses: Pose, target=FACE, provide_pose=True, camera=CAMERA, worlds=None) -> Measurement:
+    """The analytic measurement of the poses (n,), rows of worlds 0..n-1 unless ``worlds`` says otherwise."""
+    poses = batch(poses)
+    n = len(poses)
+    worlds = np.arange(n) if worlds is None else np.asarray(worlds)
+    return AnalyticSensor(camera, target, provide_pose).measure(poses, view_features(camera, target, poses), np.zeros(n), worlds)
 
 
 def build(cls, gains=None, target=FACE, goal=GOAL, provide_pose=True):
-    return cls(sensor(target, provide_pose).measure(goal), Estimate(CAMERA, target), gains or {})
+    return cls(measure(goal, target, provide_pose), Estimate(CAMERA, target), gains or {})
+
+
+def zero_twist(n=1):
+    return np.zeros((n, 6))
 
 
 def run_kinematic(controller, start, dt, steps, target=FACE, provide_pose=True):
-    """H <- exp(-dt xi^) H with the analytic sensor; returns poses, measurements, commands."""
-    view = sensor(target, provide_pose)
-    H, poses, measurements, commands = start, [], [], []
+    """H <- exp(-dt xi^) H for every world at once with the analytic sensor; returns poses, measurements, commands."""
+    H, poses, measurements, commands = batch(start), [], [], []
     for _ in range(steps):
-        measurement = view.measure(H)
-        command = controller.step(measurement, np.zeros(6))
+        measurement = measure(H, target, provide_pose)
+        command = controller.step(measurement, zero_twist(len(H)))
         assert command.kind == "twist"
         poses.append(H)
         measurements.append(measurement)
@@ -44,58 +67,65 @@ def run_kinematic(controller, start, dt, steps, target=FACE, provide_pose=True):
     return poses, measurements, commands
 
 
-def random_pose(rng, max_angle=0.8):
-    w = rng.normal(size=3)
-    w *= rng.uniform(0, max_angle) / np.linalg.norm(w)
-    return Pose(se3_exp(np.concatenate([np.zeros(3), w])).R, [*rng.uniform(-0.1, 0.1, 2), rng.uniform(0.7, 1.5)])
+def random_poses(rng, n, max_angle=0.8):
+    w = rng.normal(size=(n, 3))
+    w *= (rng.uniform(0, max_angle, n) / np.linalg.norm(w, axis=1))[:, None]
+    return Pose(so3_exp(w), np.column_stack([rng.uniform(-0.1, 0.1, (n, 2)), rng.uniform(0.7, 1.5, n)]))
+
+
+def without_features(measurement: Measurement, hidden) -> Measurement:
+    """The measurement with the features ``hidden`` ((n, P) mask) not seen."""
+    visible = measurement.visible & ~np.asarray(hidden)
+    return measurement.replace(visible=visible, pixels=np.where(visible[..., None], measurement.pixels, np.nan))
 
 
 # --- PnP -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("target", [FACE, TruncatedPyramid(), PointCloud()], ids=lambda t: t.kind)
+@pytest.mark.parametrize("target", TARGETS, ids=lambda t: t.kind)
 def test_pnp_round_trip_on_analytic_pixels(target):
-    rng = np.random.default_rng(0)
-    view = sensor(target, provide_pose=False)
-    checked = 0
-    while checked < 40:
-        H = random_pose(rng)
-        measurement = view.measure(H)
-        if measurement.visible.sum() < 4:
-            continue
-        checked += 1
-        estimate = estimate_pose(measurement.pixels, measurement.visible, target.points, CAMERA)
-        translation, rotation = H.distance_to(estimate)
-        assert translation < 1e-6 and rotation < 1e-6
+    H = random_poses(np.random.default_rng(0), 80)
+    measurement = measure(H, target, provide_pose=False)
+    enough = measurement.visible_count >= 4
+    assert enough.sum() >= 40
+    estimate, solved = estimate_pose(measurement.pixels, measurement.visible, target.points, CAMERA)
+    assert np.all(solved == enough)
+    translation, rotation = H[enough].distance_to(estimate[enough])
+    assert translation.max() < 1e-6 and rotation.max() < 1e-6
 
 
 def test_pnp_uses_the_camera_estimate_including_skew():
     skewed = Camera(640, 480, 700.0, 720.0, 310.0, 250.0, skew=15.0)
     H = Pose(rot_x(0.3) @ rot_y(-0.2), [0.05, -0.02, 0.9])
-    measurement = sensor(FACE, False, skewed).measure(H)
-    estimate = estimate_pose(measurement.pixels, measurement.visible, FACE.points, skewed)
-    assert max(H.distance_to(estimate)) < 1e-6
-    biased = estimate_pose(measurement.pixels, measurement.visible, FACE.points, CAMERA)
-    assert max(H.distance_to(biased)) > 1e-3
+    measurement = measure(H, FACE, False, skewed)
+    estimate, _ = estimate_pose(measurement.pixels, measurement.visible, FACE.points, skewed)
+    assert max(batch(H).distance_to(estimate)) < 1e-6
+    biased, _ = estimate_pose(measurement.pixels, measurement.visible, FACE.points, CAMERA)
+    assert max(batch(H).distance_to(biased)) > 1e-3
 
 
 def test_pnp_needs_four_points_and_detects_coplanarity():
-    measurement = sensor(FACE, False).measure(GOAL)
-    visible = measurement.visible.copy()
-    visible[0] = False
-    assert estimate_pose(measurement.pixels, visible, FACE.points, CAMERA) is None
+    measurement = without_features(measure(GOAL, FACE, False), [[True, False, False, False]])
+    _, solved = estimate_pose(measurement.pixels, measurement.visible, FACE.points, CAMERA)
+    assert not solved.any()
     assert is_coplanar(FACE.points) and not is_coplanar(TruncatedPyramid().points)
     assert is_coplanar(TruncatedPyramid().points[:4])
 
 
-def test_pixel_normalizer_and_stacked_interaction_matrix():
-    skewed = Camera(640, 480, 700.0, 720.0, 310.0, 250.0, skew=15.0)
-    pixels = np.random.default_rng(1).uniform(0, 600, (5, 2))
-    assert np.allclose(PixelNormalizer(skewed)(pixels), skewed.pixel_to_normalized(pixels))
-    xy = np.array([[0.1, -0.2], [-0.3, 0.05]])
-    depths = np.array([0.8, 1.3])
-    expected = np.vstack([point_interaction_matrix(x, y, z) for (x, y), z in zip(xy, depths)])
-    assert np.allclose(interaction_matrix(xy, depths), expected)
+def test_stacked_interaction_matrix_rows_and_the_feature_velocity():
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(-0.3, 0.3, (3, 2, 2))
+    depths = rng.uniform(0.5, 1.5, (3, 2))
+    L = interaction_matrix(xy, depths)
+    assert L.shape == (3, 4, 6)
+    assert np.allclose(L[:, 2:4], point_interaction_matrix(xy[:, 1], depths[:, 1]))
+    # ds/dt = L xi for points fixed in the world while the camera moves with body twist xi.
+    points = np.concatenate([xy * depths[..., None], depths[..., None]], axis=-1)
+    twist = rng.normal(size=(3, 6))
+    dt = 1e-7
+    moved = se3_exp(-dt * twist).apply(points)
+    rate = (normalized_projection(moved) - xy) / dt
+    assert np.allclose(rate.reshape(3, -1), np.einsum("nij,nj->ni", L, twist), atol=1e-5)
 
 
 # --- nf_polyhedron -----------------------------------------------------------------------
@@ -104,21 +134,46 @@ def test_pixel_normalizer_and_stacked_interaction_matrix():
 def test_nf_kinematic_converges_from_far_keeping_every_feature_visible():
     controller = build(NavigationFunctionPolyhedron)
     poses, measurements, commands = run_kinematic(controller, FAR_START, dt=0.02, steps=1000)
-    assert FAR_START.distance_to(GOAL)[0] > 0.9 and FAR_START.distance_to(GOAL)[1] > 2.5
-    assert all(m.all_visible for m in measurements)
-    assert all(FACE.facing(H) for H in poses)
-    phi = np.array([c.info["phi"] for c in commands])
+    start = batch(FAR_START)
+    assert start.distance_to(GOAL)[0][0] > 0.9 and start.distance_to(GOAL)[1][0] > 2.5
+    assert all(m.all_visible.all() for m in measurements)
+    assert all(FACE.facing(H).all() for H in poses)
+    phi = np.array([c.info["phi"][0] for c in commands])
     assert phi[0] > 0.8 and np.all(np.diff(phi) <= 1e-12)
     translation, rotation = poses[-1].distance_to(GOAL)
-    assert translation < 1e-5 and rotation < 1e-3
+    assert translation[0] < 1e-5 and rotation[0] < 1e-3
+
+
+def test_nf_worlds_with_their_own_goals_converge_together():
+    goals = batch(GOAL, Pose(rot_z(0.5) @ rot_x(0.2), [0.05, 0.02, 0.8]))
+    controller = build(NavigationFunctionPolyhedron, goal=goals)
+    poses, _, commands = run_kinematic(controller, batch(START, NEAR), dt=0.02, steps=600)
+    translation, rotation = poses[-1].distance_to(goals)
+    assert np.all(translation < 1e-5) and np.all(rotation < 1e-3)
+    assert all(c.valid.all() for c in commands)
+
+
+def test_nf_kinematic_twist_decreases_phi_to_first_order():
+    """d phi_bar / dt = -k |D_q phi_bar|^2 when the camera moves with the commanded twist."""
+    controller = build(NavigationFunctionPolyhedron, {"k": 1.3})
+    H = random_poses(np.random.default_rng(2), 30, max_angle=1.0)
+    command = controller.step(measure(H, provide_pose=True, worlds=np.zeros(30, int)), zero_twist(30))
+    valid = command.valid
+    assert valid.sum() > 15
+    dt = 1e-7
+    moved = se3_exp(-dt * command.value) @ H
+    later = controller.step(measure(moved, provide_pose=True, worlds=np.zeros(30, int)), zero_twist(30))
+    gradient = controller.nf.gradient(H, np.zeros(30, int))
+    rate = (later.info["phi"] - command.info["phi"]) / dt
+    assert np.all(rate[valid] < 0.0)
+    assert np.allclose(rate[valid], -1.3 * np.sum(gradient[valid] ** 2, -1), rtol=1e-4, atol=1e-9)
 
 
 def test_nf_pnp_and_provided_pose_give_the_same_command():
     with_pose = build(NavigationFunctionPolyhedron)
     with_pnp = build(NavigationFunctionPolyhedron, provide_pose=False)
-    H = Pose(rot_z(1.0) @ rot_x(0.3), [0.1, 0.05, 1.1])
-    a = with_pose.step(sensor().measure(H), np.zeros(6))
-    b = with_pnp.step(sensor(provide_pose=False).measure(H), np.zeros(6))
+    a = with_pose.step(measure(START), zero_twist())
+    b = with_pnp.step(measure(START, provide_pose=False), zero_twist())
     assert np.allclose(a.value, b.value, atol=1e-6)
 
 
@@ -126,57 +181,88 @@ def test_nf_damped_wrench_pulls_back_the_gradient_and_dissipates():
     gains = {"law": "damped", "k": 1.5, "b": 2.0, "b_angular": 0.5}
     controller = build(NavigationFunctionPolyhedron, gains)
     assert controller.output == "wrench"
-    H = Pose(rot_z(1.0) @ rot_x(0.3), [0.1, 0.05, 1.1])
-    twist = np.array([0.05, -0.02, 0.1, 0.2, -0.1, 0.3])
-    command = controller.step(sensor().measure(H), twist)
-    assert command.kind == "wrench"
-    q = controller.chart.to_coords(H)
+    twist = np.array([[0.05, -0.02, 0.1, 0.2, -0.1, 0.3]])
+    command = controller.step(measure(START), twist)
+    assert command.kind == "wrench" and command.valid[0]
+    q = controller.chart.to_coords(batch(START))
     qdot = controller.chart.qdot_from_twist(q, twist)
     gradient = controller.nf.gradient_q(q)
     damping = np.repeat([2.0, 0.5], 3)
     # Power balance: F . xi = u . qdot with u = -k grad - M^T B M qdot.
-    assert command.value @ twist == pytest.approx(-1.5 * gradient @ qdot - twist @ (damping * twist))
-    at_rest = controller.step(sensor().measure(H), np.zeros(6))
-    assert np.allclose(controller.chart.twist_jacobian(q).T @ at_rest.value, -1.5 * gradient)
+    assert command.value[0] @ twist[0] == pytest.approx(-1.5 * gradient[0] @ qdot[0] - twist[0] @ (damping * twist[0]))
+    at_rest = controller.step(measure(START), zero_twist())
+    M = controller.chart.twist_jacobian(q)
+    assert np.allclose(M[0].T @ at_rest.value[0], -1.5 * gradient[0])
 
 
 def test_nf_damped_converges_on_a_rigid_body():
     controller = build(NavigationFunctionPolyhedron, {"law": "damped"})
-    view = sensor()
     start = Pose(rot_z(1.2) @ rot_x(0.3), [0.1, -0.05, 1.0])
-    H, twist, dt, mass, inertia = start, np.zeros(6), 0.002, 1.0, 0.01
-    phi_start = controller.step(view.measure(H), twist).info["phi"]
+    H, twist, dt, mass, inertia = batch(start), zero_twist(), 0.002, 1.0, 0.01
+    phi_start = controller.step(measure(H), twist).info["phi"][0]
     for i in range(4000):
         if i % 2 == 0:
-            command = controller.step(view.measure(H), twist)
-            assert command.info["valid"] == 1.0
-            energy = command.info["phi"] + 0.5 * (mass * twist[:3] @ twist[:3] + inertia * twist[3:] @ twist[3:])
+            command = controller.step(measure(H), twist)
+            assert command.valid[0] and command.info["in_domain"][0] == 1.0
+            v, w = twist[0, :3], twist[0, 3:]
+            energy = command.info["phi"][0] + 0.5 * (mass * v @ v + inertia * w @ w)
             assert energy <= phi_start + 1e-9
-        v, w = twist[:3], twist[3:]
-        twist = twist + dt * np.concatenate([command.value[:3] / mass - np.cross(w, v), command.value[3:] / inertia])
+        v, w = twist[:, :3], twist[:, 3:]
+        twist = twist + dt * np.concatenate([command.value[:, :3] / mass - np.cross(w, v), command.value[:, 3:] / inertia], 1)
         H = se3_exp(-dt * twist) @ H
     translation, rotation = H.distance_to(GOAL)
-    assert translation < 1e-3 and rotation < 1e-2
+    assert translation[0] < 1e-3 and rotation[0] < 1e-2
 
 
-def test_nf_outside_the_visible_set_returns_an_invalid_zero_command():
-    controller = build(NavigationFunctionPolyhedron)
+def test_nf_invalid_rows_are_zero_and_leave_the_valid_rows_unchanged():
+    """A batch of worlds: in V', turned away (outside V'), and one without a pose (PnP on hidden features)."""
     turned_away = Pose(rot_y(2.0), [0.0, 0.0, 1.0])
-    command = controller.step(Measurement(0.0, np.full((4, 2), np.nan), np.zeros(4, bool), turned_away), np.zeros(6))
-    assert command.info["valid"] == 0.0 and np.all(command.value == 0.0)
-    blind = build(NavigationFunctionPolyhedron, provide_pose=False)
-    missing = Measurement(0.0, np.full((4, 2), np.nan), np.zeros(4, bool))
-    assert blind.step(missing, np.zeros(6)).info["valid"] == 0.0
+    for law in ("kinematic", "damped"):
+        with_pose = build(NavigationFunctionPolyhedron, {"law": law})
+        twist = np.tile([0.05, -0.02, 0.1, 0.2, -0.1, 0.3], (2, 1))
+        command = with_pose.step(measure(batch(START, turned_away), worlds=[0, 0]), twist)
+        alone = with_pose.step(measure(START), twist[:1])
+        assert np.array_equal(command.valid, [True, False]) and np.array_equal(command.info["in_domain"], [1.0, 0.0])
+        assert np.allclose(command.value[0], alone.value[0], rtol=1e-14, atol=1e-300)
+        assert np.all(command.value[1] == 0.0) and np.isnan(command.info["phi"][1])
+        assert np.array_equal(command.info["facing"], [1.0, 0.0])
+        blind = build(NavigationFunctionPolyhedron, {"law": law}, provide_pose=False)
+        measurement = measure(batch(START, START), provide_pose=False, worlds=[0, 0])
+        measurement = without_features(measurement, [[False] * 4, [True] * 4])
+        command = blind.step(measurement, twist)
+        assert np.array_equal(command.valid, [True, False]) and np.array_equal(command.info["in_domain"], [1.0, 0.0])
+        assert np.all(command.value[1] == 0.0) and np.isnan(command.info["facing"][1])
+
+
+def test_nf_batch_equals_rows():
+    controller = build(NavigationFunctionPolyhedron, {"law": "damped"}, goal=batch(GOAL, Pose(rot_z(0.3), [0.0, 0.05, 0.8])))
+    H = random_poses(np.random.default_rng(3), 8)
+    worlds = np.array([0, 1, 1, 0, 1, 0, 0, 1])
+    twist = np.random.default_rng(4).normal(size=(8, 6))
+    command = controller.step(measure(H, worlds=worlds), twist)
+    assert command.valid.sum() >= 4
+    for row in range(8):
+        alone = controller.step(measure(H[row : row + 1], worlds=worlds[row : row + 1]), twist[row : row + 1])
+        assert alone.valid[0] == command.valid[row]
+        assert np.allclose(alone.value[0], command.value[row], rtol=1e-13, atol=1e-15)
+        for key, value in command.info.items():
+            assert np.allclose(alone.info[key][0], value[row], rtol=1e-13, equal_nan=True)
 
 
 def test_face_controllers_reject_other_targets_and_unknown_options():
     for cls in (NavigationFunctionPolyhedron, ImagePotential, ImagePotentialObstacle):
         with pytest.raises(ControllerError):
-            build(cls, target=PointCloud(), goal=Pose(np.eye(3), [0, 0, 1.0]))
+            build(cls, target=PointCloud(), goal=Pose(np.eye(3)[None], [[0, 0, 1.0]]))
+        with pytest.raises(ControllerError, match="rotation_reference"):
+            build(cls, {"rotation_reference": "pinhole"})
+        with pytest.raises(ControllerError, match="apex_margin and q1_scale must be positive"):
+            build(cls, {"apex_margin": 0.0})
     with pytest.raises(ControllerError, match="law"):
         build(NavigationFunctionPolyhedron, {"law": "fast"})
     with pytest.raises(ControllerError, match="outside"):
-        build(NavigationFunctionPolyhedron, goal=Pose(np.eye(3), [0.0, 0.0, 0.3]))
+        build(NavigationFunctionPolyhedron, goal=Pose(np.eye(3)[None], [[0.0, 0.0, 0.3]]))
+    with pytest.raises(ControllerError, match="metric"):
+        build(ImagePotential, {"metric": "euclidean"})
     with pytest.raises(ControllerError, match="interaction"):
         build(IBVS, {"interaction": "both"})
     with pytest.raises(ControllerError):
@@ -195,22 +281,20 @@ def test_controllers_are_registered_by_name():
 
 
 def projected(H, target=FACE):
-    points = H.apply(target.points)
-    return points[:, :2] / points[:, 2:3]
+    return normalized_projection(batch(H).apply(target.points))
 
 
 @pytest.mark.parametrize("cls", [ImagePotential, ImagePotentialObstacle])
 def test_image_potential_gradient_matches_finite_differences(cls):
+    """g = L^T grad_s V against central differences of V along camera twists."""
     controller = build(cls, {"metric": "twist", "k": 1.0})
-    rng = np.random.default_rng(2)
-    H = Pose(rot_z(0.7) @ rot_x(0.3), [0.05, -0.04, 0.9])
-    gradient = -controller.step(sensor().measure(H), np.zeros(6)).value  # xi = -k g
-    for _ in range(5):
-        direction = rng.normal(size=6)
-        eps = 1e-6
-        forward = controller.potential(projected(se3_exp(-eps * direction) @ H))[0]
-        backward = controller.potential(projected(se3_exp(eps * direction) @ H))[0]
-        assert gradient @ direction == pytest.approx((forward - backward) / (2 * eps), rel=1e-5)
+    directions = np.random.default_rng(2).normal(size=(5, 6))
+    gradient = -controller.step(measure(NEAR), zero_twist()).value[0]  # xi = -k g
+    eps = 1e-6
+    H = batch(*[NEAR] * 5)
+    forward = controller.potential(projected(se3_exp(-eps * directions) @ H), np.zeros(5, int))[0]
+    backward = controller.potential(projected(se3_exp(eps * directions) @ H), np.zeros(5, int))[0]
+    assert np.allclose(directions @ gradient, (forward - backward) / (2 * eps), rtol=1e-5)
 
 
 def test_obstacle_feature_gradient_and_edge_on_blow_up():
@@ -219,57 +303,92 @@ def test_obstacle_feature_gradient_and_edge_on_blow_up():
     triangles = Triangles(4)
     det, _ = triangles.determinants(goal)
     controller = build(ImagePotentialObstacle)
-    s = goal + rng.normal(scale=0.02, size=goal.shape)
-    value, gradient = controller.potential(s)
-    numerical = np.zeros_like(s)
-    for index in np.ndindex(s.shape):
-        step = np.zeros_like(s)
-        step[index] = 1e-7
-        numerical[index] = (controller.potential(s + step)[0] - controller.potential(s - step)[0]) / 2e-7
-    assert np.allclose(gradient, numerical, rtol=1e-5)
+    s = goal + rng.normal(scale=0.02, size=(3,) + goal.shape[1:])
+    value, gradient = controller.potential(s, np.zeros(3, int))
+    steps = np.eye(8).reshape(8, 4, 2) * 1e-7
+    forward = controller.potential(s[:, None] + steps, np.zeros((3, 8), int))[0]
+    backward = controller.potential(s[:, None] - steps, np.zeros((3, 8), int))[0]
+    assert np.allclose(gradient.reshape(3, 8), (forward - backward) / 2e-7, rtol=1e-5)
     assert len(triangles.triples) == 4 and np.all(np.abs(det) > 0)
-    edge_on = projected(Pose(rot_y(1.5), [0.0, 0.0, 0.7]))
-    assert controller.potential(edge_on)[0] > 1e3 * controller.potential(projected(Pose(rot_y(0.3), [0, 0, 0.7])))[0]
+    edge_on = controller.potential(projected(Pose(rot_y(1.5), [0.0, 0.0, 0.7])))[0]
+    assert edge_on > 1e3 * controller.potential(projected(Pose(rot_y(0.3), [0, 0, 0.7])))[0]
+
+
+def test_obstacle_potential_is_infinite_on_collinear_features_and_the_law_invalid_there():
+    collinear = np.array([[[0.0, 0.0], [0.1, 0.1], [0.2, 0.2], [0.3, 0.3]]])
+    goal = projected(GOAL)
+    value, gradient = obstacle_potential(collinear, goal, Triangles(4), np.ones(1))
+    assert value[0] == np.inf and np.isnan(gradient).all()
+    controller = build(ImagePotentialObstacle, {"features": "measured", "metric": "twist", "depth": "fixed"})
+    pixels = np.concatenate([CAMERA.normalized_to_pixel(collinear), measure(NEAR).pixels])
+    measurement = Measurement(np.zeros(2), pixels, np.ones((2, 4), bool), np.zeros(2, int))
+    command = controller.step(measurement, zero_twist(2))
+    assert np.array_equal(command.valid, [False, True]) and np.all(command.value[0] == 0.0)
+    assert np.isnan(command.info["potential"][0]) and np.isfinite(command.info["potential"][1])
+
+
+def test_twist_gradient_is_the_transposed_interaction_matrix():
+    rng = np.random.default_rng(18)
+    s, depths, feature_gradient = rng.normal(size=(3, 4, 2)), rng.uniform(0.5, 2.0, (3, 4)), rng.normal(size=(3, 4, 2))
+    L = interaction_matrix(s, depths)
+    assert np.allclose(twist_gradient(s, depths, feature_gradient), np.einsum("nki,nk->ni", L, feature_gradient.reshape(3, 8)))
 
 
 def test_image_potential_chart_metric_is_the_chart_gradient_law():
     chart_law = build(ImagePotential, {"metric": "chart"})
     twist_law = build(ImagePotential, {"metric": "twist"})
-    H = Pose(rot_z(0.7) @ rot_x(0.3), [0.05, -0.04, 0.9])
-    measurement = sensor().measure(H)
-    M = chart_law.chart.twist_jacobian(chart_law.chart.to_coords(H))
-    assert np.allclose(chart_law.step(measurement, np.zeros(6)).value,
-                       M @ M.T @ twist_law.step(measurement, np.zeros(6)).value)
+    measurement = measure(NEAR)
+    M = chart_law.chart.twist_jacobian(chart_law.chart.to_coords(batch(NEAR)))[0]
+    assert np.allclose(chart_law.step(measurement, zero_twist()).value[0],
+                       M @ M.T @ twist_law.step(measurement, zero_twist()).value[0])
 
 
 def test_image_potential_descends_near_the_goal_and_stops_when_a_feature_is_lost():
     controller = build(ImagePotential, {"features": "measured", "metric": "twist"})
     start = Pose(rot_z(0.3) @ rot_x(0.1), [0.03, -0.02, 0.8])
     poses, _, commands = run_kinematic(controller, start, dt=0.05, steps=600)
-    potential = np.array([c.info["potential"] for c in commands])
+    potential = np.array([c.info["potential"][0] for c in commands])
     assert np.all(np.diff(potential) <= 1e-12) and potential[-1] < 1e-3 * potential[0]
     # The transpose-gradient law is slow in its ill-conditioned directions, but it gets there.
-    assert poses[-1].distance_to(GOAL)[0] < 2e-3 and poses[-1].distance_to(GOAL)[1] < 0.1
-    measurement = sensor().measure(start)
-    pixels = measurement.pixels.copy()
-    pixels[2] = np.nan
-    visible = measurement.visible.copy()
-    visible[2] = False
-    lost = Measurement(0.0, pixels, visible, start)
-    assert controller.step(lost, np.zeros(6)).info["valid"] == 0.0
+    translation, rotation = poses[-1].distance_to(GOAL)
+    assert translation[0] < 2e-3 and rotation[0] < 0.1
+    lost = without_features(measure(batch(start, start), worlds=[0, 0]), [[False, False, True, False], [False] * 4])
+    command = controller.step(lost, zero_twist(2))
+    assert np.array_equal(command.valid, [False, True]) and np.all(command.value[0] == 0.0)
+    assert np.allclose(command.value[1], controller.step(measure(start), zero_twist()).value[0], rtol=1e-14)
     reprojecting = build(ImagePotential, {"features": "reprojected"})
-    assert reprojecting.step(lost, np.zeros(6)).info["valid"] == 1.0
+    assert reprojecting.step(lost, zero_twist(2)).valid.all()
 
 
 def test_image_potential_damped_law():
     controller = build(ImagePotentialObstacle, {"law": "damped", "k": 2.0, "b": 3.0, "b_angular": 0.4})
     kinematic = build(ImagePotentialObstacle, {"metric": "twist", "k": 1.0})
-    H = Pose(rot_z(0.7) @ rot_x(0.3), [0.05, -0.04, 0.9])
-    twist = np.array([0.1, 0.0, -0.1, 0.2, 0.1, -0.3])
-    gradient = -kinematic.step(sensor().measure(H), np.zeros(6)).value
-    command = controller.step(sensor().measure(H), twist)
+    twist = np.array([[0.1, 0.0, -0.1, 0.2, 0.1, -0.3]])
+    gradient = -kinematic.step(measure(NEAR), zero_twist()).value
+    command = controller.step(measure(NEAR), twist)
     assert command.kind == "wrench"
     assert np.allclose(command.value, -2.0 * gradient - np.repeat([3.0, 0.4], 3) * twist)
+
+
+@pytest.mark.parametrize("cls", [ImagePotential, ImagePotentialObstacle])
+@pytest.mark.parametrize(
+    "gains",
+    [{}, {"features": "reprojected"}, {"depth": "fixed", "metric": "twist"}, {"law": "damped"}],
+    ids=["chart", "reprojected", "fixed-twist", "damped"],
+)
+def test_image_potential_batch_equals_rows_with_per_world_goals(cls, gains):
+    goals = batch(GOAL, Pose(rot_z(0.3), [0.0, 0.05, 0.8]))
+    controller = build(cls, gains, goal=goals)
+    H = random_poses(np.random.default_rng(5), 6, max_angle=0.5)
+    worlds = np.array([1, 0, 0, 1, 1, 0])
+    twist = np.random.default_rng(6).normal(size=(6, 6))
+    command = controller.step(measure(H, worlds=worlds), twist)
+    assert command.valid.sum() >= 3
+    for row in range(6):
+        alone = controller.step(measure(H[row : row + 1], worlds=worlds[row : row + 1]), twist[row : row + 1])
+        assert alone.valid[0] == command.valid[row]
+        assert np.allclose(alone.value[0], command.value[row], rtol=1e-12, atol=1e-15)
+        assert np.allclose(alone.info["potential"][0], command.info["potential"][row], rtol=1e-13, equal_nan=True)
 
 
 # --- IBVS --------------------------------------------------------------------------------
@@ -277,41 +396,95 @@ def test_image_potential_damped_law():
 
 def test_ibvs_quarter_turn_about_the_optical_axis_converges_with_a_retreat():
     controller = build(IBVS, {"interaction": "current", "depth": "true"})
-    start = Pose(rot_z(np.pi / 2), GOAL.d)
+    start = Pose(rot_z(np.pi / 2), GOAL.d[0])
     poses, measurements, _ = run_kinematic(controller, start, dt=0.05, steps=400)
-    depths = np.array([H.d[2] for H in poses])
-    assert depths.max() > 1.3 * GOAL.d[2]  # the camera backs off (about 0.7 m -> 1.0 m) ...
+    depths = np.array([H.d[0, 2] for H in poses])
+    assert depths.max() > 1.3 * GOAL.d[0, 2]  # the camera backs off (about 0.7 m -> 1.0 m) ...
     translation, rotation = poses[-1].distance_to(GOAL)
-    assert translation < 1e-4 and rotation < 1e-4  # ... and still converges
-    assert all(m.all_visible for m in measurements)
+    assert translation[0] < 1e-4 and rotation[0] < 1e-4  # ... and still converges
+    assert all(m.all_visible.all() for m in measurements)
 
 
 def test_ibvs_mean_interaction_turns_without_retreat():
     controller = build(IBVS, {"interaction": "mean"})
-    poses, _, _ = run_kinematic(controller, Pose(rot_z(np.pi / 2), GOAL.d), dt=0.05, steps=400)
-    assert max(H.d[2] for H in poses) < GOAL.d[2] + 1e-6
-    assert max(poses[-1].distance_to(GOAL)) < 1e-3
+    poses, _, _ = run_kinematic(controller, Pose(rot_z(np.pi / 2), GOAL.d[0]), dt=0.05, steps=400)
+    assert max(H.d[0, 2] for H in poses) < GOAL.d[0, 2] + 1e-6
+    assert max(d[0] for d in poses[-1].distance_to(GOAL)) < 1e-3
 
 
 def test_ibvs_half_turn_retreats_along_the_optical_axis_without_converging():
     controller = build(IBVS, {"interaction": "current"})
-    start = Pose(rot_z(np.pi), GOAL.d)
-    poses, _, commands = run_kinematic(controller, start, dt=0.01, steps=100)
-    assert poses[-1].d[2] > 3.0 * GOAL.d[2]  # retreats far along the optical axis ...
-    assert np.allclose([H.d[:2] for H in poses], 0.0, atol=1e-9)
-    assert all(np.allclose(c.value[[0, 1, 3, 4, 5]], 0.0, atol=1e-9) for c in commands)  # only v_z
-    assert poses[-1].distance_to(GOAL)[1] == pytest.approx(np.pi)  # ... without turning at all
+    poses, _, commands = run_kinematic(controller, Pose(rot_z(np.pi), GOAL.d[0]), dt=0.01, steps=100)
+    assert poses[-1].d[0, 2] > 3.0 * GOAL.d[0, 2]  # retreats far along the optical axis ...
+    assert np.allclose([H.d[0, :2] for H in poses], 0.0, atol=1e-9)
+    assert all(np.allclose(c.value[0, [0, 1, 3, 4, 5]], 0.0, atol=1e-9) for c in commands)  # only v_z
+    assert poses[-1].distance_to(GOAL)[1][0] == pytest.approx(np.pi)  # ... without turning at all
 
 
 @pytest.mark.parametrize("depth", ["fixed", "estimated"])
-@pytest.mark.parametrize("target", [FACE, TruncatedPyramid(), PointCloud()], ids=lambda t: t.kind)
+@pytest.mark.parametrize("target", TARGETS, ids=lambda t: t.kind)
 def test_ibvs_depth_options_converge_from_a_small_offset(depth, target):
-    goal = Pose(np.eye(3), [0.0, 0.0, 1.0])
+    goal = Pose(np.eye(3)[None], [[0.0, 0.0, 1.0]])
     controller = build(IBVS, {"depth": depth}, target=target, goal=goal, provide_pose=False)
     start = Pose(rot_z(0.3) @ rot_x(0.1), [0.03, -0.02, 1.1])
     poses, _, commands = run_kinematic(controller, start, dt=0.1, steps=200, target=target, provide_pose=False)
-    assert all(c.info["valid"] == 1.0 for c in commands)
-    assert max(poses[-1].distance_to(goal)) < 1e-3
+    assert all(c.valid.all() for c in commands)
+    assert max(d[0] for d in poses[-1].distance_to(goal)) < 1e-3
+
+
+def test_least_squares_is_the_minimum_norm_solution():
+    """ibvs.least_squares against numpy's lstsq: full rank, badly scaled columns, rank deficient, underdetermined."""
+    rng = np.random.default_rng(5)
+    for rows in (6, 8, 12):
+        A, b = rng.normal(size=(3, rows, 6)), rng.normal(size=(3, rows))
+        expected = [np.linalg.lstsq(a, y, rcond=None)[0] for a, y in zip(A, b)]
+        assert np.allclose(least_squares(A, b), expected, atol=1e-12)
+    badly_scaled = rng.normal(size=(1, 8, 6)) * [1e-4, 1e-4, 1e-4, 1.0, 1.0, 1.0]  # far points: small 1/Z columns
+    b = rng.normal(size=(1, 8))
+    assert np.allclose(least_squares(badly_scaled, b)[0], np.linalg.lstsq(badly_scaled[0], b[0], rcond=None)[0], rtol=1e-9, atol=0)
+    deficient = rng.normal(size=(2, 8, 6))
+    deficient[1, :, 5] = deficient[1, :, 0] - 2.0 * deficient[1, :, 3]
+    b = rng.normal(size=(2, 8))
+    expected = [np.linalg.pinv(a) @ y for a, y in zip(deficient, b)]
+    assert np.allclose(least_squares(deficient, b), expected, atol=1e-10)
+
+
+@pytest.mark.parametrize("interaction", ["current", "desired", "mean"])
+def test_ibvs_twist_equals_the_pseudo_inverse_law_with_a_feature_missing(interaction):
+    """v = -k L^+ (s - s*) of the seen features against numpy's pinv on the same L."""
+    face = PolyhedronFace(num_points=5)
+    controller = IBVS(measure(GOAL, face), Estimate(CAMERA, face), {"k": 0.7, "interaction": interaction})
+    pose = Pose(rot_z(0.4) @ rot_x(0.1), [0.05, -0.03, 1.3])
+    hidden = np.array([[False, True, False, False, False]])
+    seen = without_features(measure(pose, face), hidden)
+    command = controller.step(seen, zero_twist())
+    visible = ~hidden[0]
+    normalized = CAMERA.pixel_to_normalized(seen.pixels[0, visible])
+    current = interaction_matrix(normalized, batch(pose).apply(controller.model_points[visible])[0, :, 2])
+    desired = controller.goal_interaction[0][np.repeat(visible, 2)]
+    L = {"current": current, "desired": desired, "mean": 0.5 * (current + desired)}[interaction]
+    error = (normalized - controller.goal_normalized[0, visible]).ravel()
+    assert command.info["visible_features"][0] == 4
+    assert np.allclose(command.value[0], -0.7 * np.linalg.pinv(L) @ error, atol=1e-12)
+
+
+def test_ibvs_falls_back_to_the_minimum_norm_solution_when_L_is_rank_deficient():
+    """Two features at one pixel and one depth give L two equal row pairs (rank 4 with 3 features):
+    QR declines and the law is numpy's pinv solution, the minimum-norm one."""
+    face = PolyhedronFace(num_points=5)
+    controller = IBVS(measure(GOAL, face), Estimate(CAMERA, face), {"k": 0.6})
+    pose = Pose(np.eye(3), [0.02, -0.01, 0.9])  # face parallel to the image: every depth 0.9
+    measurement = without_features(measure(pose, face), [[False, False, True, False, True]])
+    pixels = measurement.pixels.copy()
+    pixels[0, 3] = pixels[0, 0]
+    command = controller.step(measurement.replace(pixels=pixels), zero_twist())
+    visible = measurement.visible[0]
+    normalized = CAMERA.pixel_to_normalized(pixels[0, visible])
+    L = interaction_matrix(normalized, np.full(3, 0.9))
+    assert np.linalg.matrix_rank(L) == 4
+    error = (normalized - controller.goal_normalized[0, visible]).ravel()
+    assert command.valid[0]
+    assert np.allclose(command.value[0], -0.6 * np.linalg.pinv(L) @ error, atol=1e-12)
 
 
 # --- PBVS --------------------------------------------------------------------------------
@@ -319,20 +492,20 @@ def test_ibvs_depth_options_converge_from_a_small_offset(depth, target):
 
 @pytest.mark.parametrize("error", ["camera", "target"])
 def test_pbvs_gradient_matches_finite_differences(error):
-    rng = np.random.default_rng(4)
+    directions = np.random.default_rng(4).normal(size=(5, 6))
     H = Pose(rot_z(2.0) @ rot_x(0.4), [0.1, -0.05, 1.2])
+    goal = batch(*[GOAL] * 5)
 
     def potential(pose):
-        t, theta_u, _ = camera_error(pose, GOAL)
-        translation = t if error == "camera" else pose.d - GOAL.d
-        return 0.5 * (translation @ translation + theta_u @ theta_u)
+        t, theta_u, _ = camera_error(pose, goal)
+        translation = t if error == "camera" else pose.d - goal.d
+        return 0.5 * (np.sum(translation**2, -1) + np.sum(theta_u**2, -1))
 
-    gradient = pbvs_gradient(H, GOAL, error)
-    for _ in range(5):
-        direction = rng.normal(size=6)
-        eps = 1e-6
-        numerical = (potential(se3_exp(-eps * direction) @ H) - potential(se3_exp(eps * direction) @ H)) / (2 * eps)
-        assert gradient @ direction == pytest.approx(numerical, rel=1e-6)
+    gradient = pbvs_gradient(batch(H), GOAL, error)[0]
+    eps = 1e-6
+    H = batch(*[H] * 5)
+    numerical = (potential(se3_exp(-eps * directions) @ H) - potential(se3_exp(eps * directions) @ H)) / (2 * eps)
+    assert np.allclose(directions @ gradient, numerical, rtol=1e-6)
 
 
 def straightness(points):
@@ -348,175 +521,36 @@ def test_pbvs_moves_the_camera_or_the_target_on_a_straight_line(error):
     controller = build(PBVS, {"error": error})
     start = Pose(rot_z(1.5) @ rot_x(0.3), [0.1, -0.05, 1.1])
     poses, _, _ = run_kinematic(controller, start, dt=0.05, steps=400)
-    camera_path = straightness(np.array([(GOAL @ H.inverse()).d for H in poses]))
-    target_path = straightness(np.array([H.d for H in poses]))
+    camera_path = straightness(np.array([(GOAL @ H.inverse()).d[0] for H in poses]))
+    target_path = straightness(np.array([H.d[0] for H in poses]))
     # Straight up to the O(dt) error of holding each twist for dt, on paths about 0.4 m long.
     straight, curved = (camera_path, target_path) if error == "camera" else (target_path, camera_path)
     assert straight < 2e-3 and curved > 2e-2
-    assert max(poses[-1].distance_to(GOAL)) < 1e-3
+    assert max(d[0] for d in poses[-1].distance_to(GOAL)) < 1e-3
 
 
-@pytest.mark.parametrize("target", [FACE, TruncatedPyramid(), PointCloud()], ids=lambda t: t.kind)
+@pytest.mark.parametrize("target", TARGETS, ids=lambda t: t.kind)
 def test_pbvs_with_pnp_converges_on_every_point_target(target):
     controller = build(PBVS, target=target, provide_pose=False)
     start = Pose(rot_z(1.5) @ rot_x(0.3), [0.1, -0.05, 1.1])
     poses, _, commands = run_kinematic(controller, start, dt=0.1, steps=150, target=target, provide_pose=False)
-    assert all(c.info["valid"] == 1.0 for c in commands)
-    assert max(poses[-1].distance_to(GOAL)) < 1e-3
+    assert all(c.valid.all() for c in commands)
+    assert max(d[0] for d in poses[-1].distance_to(GOAL)) < 1e-3
 
 
 def test_pbvs_damped_law():
     damped = build(PBVS, {"law": "damped", "error": "target", "k": 2.0, "b": 1.0, "b_angular": 0.3})
     start = Pose(rot_z(1.5) @ rot_x(0.3), [0.1, -0.05, 1.1])
-    twist = np.array([0.1, 0.0, -0.1, 0.2, 0.1, -0.3])
-    command = damped.step(sensor().measure(start), twist)
-    expected = -2.0 * pbvs_gradient(start, GOAL, "target") - np.repeat([1.0, 0.3], 3) * twist
+    twist = np.array([[0.1, 0.0, -0.1, 0.2, 0.1, -0.3]])
+    command = damped.step(measure(start), twist)
+    expected = -2.0 * pbvs_gradient(batch(start), GOAL, "target") - np.repeat([1.0, 0.3], 3) * twist
     assert command.kind == "wrench" and np.allclose(command.value, expected)
 
 
 @pytest.mark.parametrize("cls", [IBVS, PBVS, ImagePotential, ImagePotentialObstacle, NavigationFunctionPolyhedron])
 def test_missing_features_give_an_invalid_zero_command(cls):
     controller = build(cls, provide_pose=False)
-    measurement = sensor(provide_pose=False).measure(GOAL)
-    visible = measurement.visible.copy()
-    visible[1:] = False
-    pixels = np.where(visible[:, None], measurement.pixels, np.nan)
-    command = controller.step(Measurement(0.0, pixels, visible), np.zeros(6))
-    assert command.info["valid"] == 0.0 and np.all(command.value == 0.0)
-    assert all(isinstance(v, float) for v in command.info.values())
-
-
-def test_compiled_point_system_equals_the_stacked_interaction_matrix_of_the_seen_features():
-    from vsim.controllers._kernels import point_system
-
-    skewed = Camera(640, 480, 700.0, 720.0, 310.0, 250.0, skew=15.0)
-    rng = np.random.default_rng(3)
-    model = rng.uniform(-0.2, 0.2, (6, 3))
-    pose = Pose(rot_z(0.3), [0.05, -0.02, 1.1])
-    pixels = rng.uniform(0, 600, (6, 2))
-    pixels[2] = np.nan
-    visible = np.array([True, True, False, True, True, True])
-    goal = rng.uniform(-0.3, 0.3, (6, 2))
-    normalize = PixelNormalizer(skewed)
-    count, least_depth, error, error_norm, L = point_system(
-        pixels, visible, goal, model, pose.R[2], pose.d[2], normalize.offset, normalize.matrix_t
-    )
-    normalized = skewed.pixel_to_normalized(pixels[visible])
-    depths = pose.apply(model[visible])[:, 2]
-    expected_error = (normalized - goal[visible]).ravel()
-    assert count == 5 and least_depth == pytest.approx(depths.min(), abs=1e-15)
-    assert np.allclose(error.ravel(), expected_error, atol=1e-14) and error.shape == (10, 1)
-    assert error_norm == pytest.approx(np.linalg.norm(expected_error), rel=1e-14)
-    expected = np.vstack([point_interaction_matrix(x, y, z) for (x, y), z in zip(normalized, depths)])
-    assert np.allclose(L, expected, atol=1e-13)
-
-
-def test_compiled_least_squares_equals_lstsq_and_declines_a_rank_deficient_system():
-    from vsim._linalg import least_squares
-
-    rng = np.random.default_rng(5)
-    for rows in (6, 8, 12):
-        A, b = rng.normal(size=(rows, 6)), rng.normal(size=(rows, 1))
-        out = np.empty(6)
-        assert least_squares(A, b, out)
-        assert np.allclose(out, np.linalg.lstsq(A, b[:, 0], rcond=None)[0], atol=1e-12)
-    badly_scaled = rng.normal(size=(8, 6)) * [1e-4, 1e-4, 1e-4, 1.0, 1.0, 1.0]  # far points: small 1/Z columns
-    out = np.empty(6)
-    assert least_squares(badly_scaled, b[:8], out)
-    expected = np.linalg.lstsq(badly_scaled, b[:8, 0], rcond=None)[0]
-    assert np.allclose(out, expected, rtol=1e-9, atol=0)
-    deficient = rng.normal(size=(8, 6))
-    deficient[:, 5] = deficient[:, 0] - 2.0 * deficient[:, 3]
-    assert not least_squares(deficient, rng.normal(size=(8, 1)), np.empty(6))
-    assert not least_squares(rng.normal(size=(4, 6)), rng.normal(size=(4, 1)), np.empty(6))
-
-
-@pytest.mark.parametrize("interaction", ["current", "desired", "mean"])
-def test_ibvs_twist_equals_the_pseudo_inverse_law_with_a_feature_missing(interaction):
-    """v = -k L^+ (s - s*) from the compiled step against numpy's pinv on the same L."""
-    goal = sensor(PolyhedronFace(num_points=5), True).measure(GOAL)
-    controller = IBVS(goal, Estimate(CAMERA, PolyhedronFace(num_points=5)), {"k": 0.7, "interaction": interaction})
-    pose = Pose(rot_z(0.4) @ rot_x(0.1), [0.05, -0.03, 1.3])
-    measurement = sensor(PolyhedronFace(num_points=5), True).measure(pose)
-    visible = measurement.visible.copy()
-    visible[1] = False
-    pixels = np.where(visible[:, None], measurement.pixels, np.nan)
-    seen = Measurement(0.0, pixels, visible, pose)
-    command = controller.step(seen, np.zeros(6))
-    normalized = CAMERA.pixel_to_normalized(pixels[visible])
-    current = interaction_matrix(normalized, pose.apply(controller.model_points[visible])[:, 2])
-    desired = controller.goal_interaction[np.repeat(visible, 2)]
-    L = {"current": current, "desired": desired, "mean": 0.5 * (current + desired)}[interaction]
-    error = (normalized - controller.goal_normalized[visible]).ravel()
-    assert command.info["visible_features"] == 4
-    assert np.allclose(command.value, -0.7 * np.linalg.pinv(L) @ error, atol=1e-12)
-
-
-def test_ibvs_falls_back_to_the_minimum_norm_solution_when_L_is_rank_deficient():
-    """Two features at one pixel and one depth give L two equal row pairs (rank 4 with 3 features):
-    QR declines and the law is numpy's pinv solution, the minimum-norm one."""
-    face = PolyhedronFace(num_points=5)
-    goal = sensor(face, True).measure(GOAL)
-    controller = IBVS(goal, Estimate(CAMERA, face), {"k": 0.6})
-    pose = Pose(np.eye(3), [0.02, -0.01, 0.9])  # face parallel to the image: every depth 0.9
-    measurement = sensor(face, True).measure(pose)
-    visible = np.array([True, True, False, True, False])
-    pixels = np.where(visible[:, None], measurement.pixels, np.nan)
-    pixels[3] = pixels[0]
-    command = controller.step(Measurement(0.0, pixels, visible, pose), np.zeros(6))
-    normalized = CAMERA.pixel_to_normalized(pixels[visible])
-    L = interaction_matrix(normalized, np.full(3, 0.9))
-    assert np.linalg.matrix_rank(L) == 4
-    error = (normalized - controller.goal_normalized[visible]).ravel()
-    assert command.info["valid"] == 1.0
-    assert np.allclose(command.value, -0.6 * np.linalg.pinv(L) @ error, atol=1e-12)
-
-
-def test_compiled_potentials_and_twist_gradient_equal_the_reference():
-    """potential_twist_gradient against eq. (9) / eq. (10) in numpy and L^T from interaction_matrix."""
-    from vsim.controllers._kernels import potential_twist_gradient
-    from vsim.controllers.image_potential import image_error_potential, obstacle_potential
-
-    rng = np.random.default_rng(12)
-    triangles = Triangles(4)
-    triples = np.ascontiguousarray(triangles.triples, dtype=np.int64)
-    goal = projected(GOAL)
-    for _ in range(200):
-        s = goal + rng.normal(scale=0.05, size=goal.shape)
-        depths = rng.uniform(0.3, 2.0, size=4)
-        L = interaction_matrix(s, depths)
-        value, gradient = image_error_potential(s, goal)
-        compiled_value, g = potential_twist_gradient(s, depths, goal, np.zeros((0, 3), np.int64), 1.0)
-        assert compiled_value == pytest.approx(value, rel=1e-14) and np.allclose(g, L.T @ gradient.ravel(), atol=1e-12)
-        value, gradient = obstacle_potential(s, goal, triangles, 0.37)
-        compiled_value, g = potential_twist_gradient(s, depths, goal, triples, 0.37)
-        assert compiled_value == pytest.approx(value, rel=1e-12)
-        assert np.allclose(g, L.T @ gradient.ravel(), rtol=1e-10, atol=1e-12)
-    collinear = np.array([[0.0, 0.0], [0.1, 0.1], [0.2, 0.2], [0.3, 0.3]])
-    assert potential_twist_gradient(collinear, np.ones(4), goal, triples, 1.0)[0] == np.inf
-
-
-def test_compiled_pbvs_law_equals_the_reference():
-    """pbvs_law against pbvs_twist / pbvs_gradient / Pose.distance_to, and rotation_log against so3_log
-    near 0, in general and near pi."""
-    from vsim.controllers._kernels import pbvs_law, rotation_log
-    from vsim.controllers.pbvs import pbvs_twist
-    from vsim.math.se3 import so3_exp, so3_log
-
-    rng = np.random.default_rng(13)
-    for angle in (0.0, 1e-9, 1e-4, 1.0, 3.0, np.pi - 1e-7, np.pi):
-        axis = rng.normal(size=3)
-        R = so3_exp(angle * axis / np.linalg.norm(axis))
-        assert np.allclose(rotation_log(R), so3_log(R), atol=1e-12)
-    damping = np.array([2.0, 2.0, 2.0, 0.6, 0.6, 0.6])
-    for _ in range(200):
-        pose = Pose(so3_exp(rng.normal(size=3)), rng.normal(size=3) * 0.3 + [0.0, 0.0, 1.0])
-        twist = rng.normal(size=6)
-        for error in ("camera", "target"):
-            command, translation, rotation = pbvs_law(
-                pose.R, pose.d, GOAL.R, GOAL.d, error == "camera", 0.7, False, damping, twist
-            )
-            assert np.allclose(command, 0.7 * pbvs_twist(pose, GOAL, error), atol=1e-12)
-            assert (translation, rotation) == pytest.approx(pose.distance_to(GOAL), abs=1e-12)
-            command, _, _ = pbvs_law(pose.R, pose.d, GOAL.R, GOAL.d, error == "camera", 0.7, True, damping, twist)
-            assert np.allclose(command, -0.7 * pbvs_gradient(pose, GOAL, error) - damping * twist, atol=1e-12)
+    measurement = without_features(measure(GOAL, provide_pose=False), [[False, True, True, True]])
+    command = controller.step(measurement, zero_twist())
+    assert not command.valid[0] and np.all(command.value == 0.0)
+    assert all(value.shape == (1,) and value.dtype == float for value in command.info.values())

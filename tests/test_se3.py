@@ -1,3 +1,5 @@
+"""SO(3)/SE(3) over batches: closed forms, series, MuJoCo's quaternion conversions, and row-by-row equality."""
+import mujoco
 import numpy as np
 import pytest
 
@@ -11,55 +13,67 @@ def random_rotation_vectors(rng, n, max_angle=np.pi - 1e-3):
     return axes * rng.uniform(0.0, max_angle, size=(n, 1))
 
 
+def matrix_exponential(A: np.ndarray) -> np.ndarray:
+    """exp(A) of a small square matrix by its power series (no SciPy)."""
+    series, term = np.eye(len(A)), np.eye(len(A))
+    for k in range(1, 40):
+        term = term @ A / k
+        series = series + term
+    return series
+
+
 def test_hat_vee_round_trip_and_cross_product():
     rng = np.random.default_rng(0)
-    w, x = rng.normal(size=(2, 3))
+    w, x = rng.normal(size=(2, 50, 3))
     assert np.allclose(se3.vee(se3.hat(w)), w)
-    assert np.allclose(se3.hat(w) @ x, np.cross(w, x))
+    assert np.allclose((se3.hat(w) @ x[..., None])[..., 0], np.cross(w, x))
 
 
-def test_so3_exp_log_round_trip():
+def test_so3_exp_is_the_matrix_exponential_and_log_inverts_it():
     rng = np.random.default_rng(1)
-    for w in random_rotation_vectors(rng, 200):
-        R = se3.so3_exp(w)
-        assert np.allclose(R.T @ R, np.eye(3), atol=1e-12)
-        assert np.isclose(np.linalg.det(R), 1.0)
-        assert np.allclose(se3.so3_log(R), w, atol=1e-9)
+    w = np.vstack([random_rotation_vectors(rng, 200), [[0.0, 0.0, 0.0], [1e-9, 0.0, 0.0]]])
+    R = se3.so3_exp(w)
+    for row in (0, 57, 200, 201):
+        assert np.allclose(R[row], matrix_exponential(se3.hat(w[row])), atol=1e-12)
+    assert np.allclose(np.swapaxes(R, 1, 2) @ R, np.eye(3), atol=1e-12)
+    assert np.allclose(np.linalg.det(R), 1.0)
+    assert np.allclose(se3.so3_log(R), w, atol=1e-9)
 
 
 def test_so3_log_at_and_near_pi():
-    for axis in (np.array([1.0, 0, 0]), np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])):
-        for angle in (np.pi, np.pi - 1e-7):
-            R = se3.so3_exp(axis * angle)
-            assert np.allclose(se3.so3_exp(se3.so3_log(R)), R, atol=1e-7)
+    axes = np.array([[1.0, 0, 0], [1.0, 2.0, -0.5]]) / np.linalg.norm([[1.0, 0, 0], [1.0, 2.0, -0.5]], axis=1, keepdims=True)
+    for angle in (np.pi, np.pi - 1e-7, np.pi - 1e-5):
+        R = se3.so3_exp(axes * angle)
+        assert np.allclose(se3.so3_exp(se3.so3_log(R)), R, atol=1e-7)
+        assert np.allclose(np.linalg.norm(se3.so3_log(R), axis=1), angle, atol=1e-7)
 
 
-def test_se3_exp_log_round_trip():
+def test_se3_exp_is_the_matrix_exponential_of_the_twist():
     rng = np.random.default_rng(2)
-    for w in random_rotation_vectors(rng, 100, max_angle=3.0):
-        twist = np.concatenate([rng.normal(size=3), w])
-        assert np.allclose(se3.se3_log(se3.se3_exp(twist)), twist, atol=1e-9)
+    twists = np.hstack([rng.normal(size=(20, 3)), random_rotation_vectors(rng, 20, 3.0)])
+    twists[0, 3:] = 0.0  # a pure translation: the small-angle series
+    poses = se3.se3_exp(twists)
+    for row in range(20):
+        xi_hat = np.zeros((4, 4))
+        xi_hat[:3, :3] = se3.hat(twists[row, 3:])
+        xi_hat[:3, 3] = twists[row, :3]
+        assert np.allclose(poses[row].matrix(), matrix_exponential(xi_hat), atol=1e-12)
 
 
-def test_se3_exp_matches_matrix_exponential_series():
-    twist = np.array([0.3, -0.2, 0.5, 0.4, -0.7, 0.2])
-    xi_hat = np.zeros((4, 4))
-    xi_hat[:3, :3] = se3.hat(twist[3:])
-    xi_hat[:3, 3] = twist[:3]
-    series, term = np.eye(4), np.eye(4)
-    for k in range(1, 30):
-        term = term @ xi_hat / k
-        series = series + term
-    assert np.allclose(se3.se3_exp(twist).matrix(), series, atol=1e-12)
-
-
-def test_quaternion_and_axis_angle_round_trips():
+def test_quaternions_are_mujocos():
     rng = np.random.default_rng(3)
-    for w in random_rotation_vectors(rng, 100):
-        R = se3.so3_exp(w)
-        assert np.allclose(se3.quat_to_matrix(se3.matrix_to_quat(R)), R, atol=1e-12)
-        axis, angle = se3.matrix_to_axis_angle(R)
-        assert np.allclose(se3.axis_angle_to_matrix(axis, angle), R, atol=1e-9)
+    R = se3.so3_exp(random_rotation_vectors(rng, 100))
+    q = se3.matrix_to_quat(R)
+    assert np.all(q[:, 0] >= 0.0) and np.allclose(np.linalg.norm(q, axis=1), 1.0)
+    for row in range(100):
+        expected = np.empty(4)
+        mujoco.mju_mat2Quat(expected, R[row].ravel())
+        assert np.allclose(q[row], expected * np.sign(expected[0]), atol=1e-12)
+        matrix = np.empty(9)
+        mujoco.mju_quat2Mat(matrix, q[row])
+        assert np.allclose(se3.quat_to_matrix(q[row]), matrix.reshape(3, 3), atol=1e-12)
+    assert np.allclose(se3.quat_to_matrix(q), R, atol=1e-12)
+    assert np.allclose(se3.quat_to_matrix(3.0 * q), R, atol=1e-12)  # normalised first
 
 
 def test_quaternion_convention_is_wxyz():
@@ -67,21 +81,32 @@ def test_quaternion_convention_is_wxyz():
     assert np.allclose(se3.quat_to_matrix(q), se3.rot_z(0.5))
 
 
-def test_pose_composition_inverse_and_adjoint():
+def test_pose_algebra_is_that_of_homogeneous_matrices():
     rng = np.random.default_rng(4)
-    A = se3.se3_exp(rng.normal(size=6))
-    B = se3.se3_exp(rng.normal(size=6))
+    A = se3.se3_exp(rng.normal(size=(10, 6)))
+    B = se3.se3_exp(rng.normal(size=(10, 6)))
     assert np.allclose((A @ B).matrix(), A.matrix() @ B.matrix())
     assert np.allclose((A @ A.inverse()).matrix(), np.eye(4), atol=1e-12)
-    twist = rng.normal(size=6)
-    lhs = (A @ se3.se3_exp(1e-7 * twist) @ A.inverse()).matrix() - np.eye(4)
-    rhs_twist = se3.adjoint(A) @ twist * 1e-7
-    assert np.allclose(lhs[:3, 3], rhs_twist[:3], atol=1e-12)
-    assert np.allclose(se3.vee(lhs[:3, :3]), rhs_twist[3:], atol=1e-12)
+    points = rng.normal(size=(5, 3))
+    homogeneous = np.hstack([points, np.ones((5, 1))])
+    assert np.allclose(A.apply(points), np.einsum("nij,pj->npi", A.matrix(), homogeneous)[..., :3])
+    assert np.allclose(A[3].apply(points), A.apply(points)[3])
+    assert len(A) == 10 and A[2:5].batch_shape == (3,) and se3.Pose.stack([A[1], A[7]]).batch_shape == (2,)
+
+
+def test_batches_equal_rows():
+    rng = np.random.default_rng(5)
+    w = random_rotation_vectors(rng, 8)
+    R = se3.so3_exp(w)
+    for row in range(8):
+        assert np.array_equal(se3.so3_exp(w[row]), R[row])
+        assert np.array_equal(se3.so3_log(R[row]), se3.so3_log(R)[row])
+        assert np.array_equal(se3.matrix_to_quat(R[row]), se3.matrix_to_quat(R)[row])
 
 
 def test_rpy_matches_fixed_axis_composition():
     assert np.allclose(se3.rpy_to_matrix(0.1, 0.2, 0.3), se3.rot_z(0.3) @ se3.rot_y(0.2) @ se3.rot_x(0.1))
+    assert np.allclose(se3.rot_x(0.4), [[1, 0, 0], [0, np.cos(0.4), -np.sin(0.4)], [0, np.sin(0.4), np.cos(0.4)]])
 
 
 def test_spherical_projection_jacobian_by_finite_differences():
@@ -99,11 +124,10 @@ def test_axis_must_be_nonzero():
         se3.axis_angle_to_matrix([0, 0, 0], 1.0)
 
 
-def test_pose_distance_equals_the_matrix_formulas():
-    rng = np.random.default_rng(4)
-    for _ in range(50):
-        a = se3.Pose(se3.so3_exp(rng.normal(size=3)), rng.normal(size=3))
-        b = se3.Pose(se3.so3_exp(rng.normal(size=3)), rng.normal(size=3))
-        translation, rotation = a.distance_to(b)
-        assert translation == pytest.approx(np.linalg.norm(a.d - b.d), rel=1e-14)
-        assert rotation == pytest.approx(np.linalg.norm(se3.so3_log(a.R.T @ b.R)), abs=1e-7)
+def test_pose_distance_is_the_translation_and_the_angle_of_the_relative_rotation():
+    rng = np.random.default_rng(6)
+    a = se3.Pose(se3.so3_exp(random_rotation_vectors(rng, 50)), rng.normal(size=(50, 3)))
+    b = se3.Pose(se3.so3_exp(random_rotation_vectors(rng, 50)), rng.normal(size=(50, 3)))
+    translation, rotation = a.distance_to(b)
+    assert np.allclose(translation, np.linalg.norm(a.d - b.d, axis=1), rtol=1e-14)
+    assert np.allclose(rotation, np.linalg.norm(se3.so3_log(np.swapaxes(a.R, 1, 2) @ b.R), axis=1), atol=1e-7)

@@ -1,21 +1,25 @@
-"""Paper 001's y = (Q, lambda, s) from the image: circle fit, arrow recovery, rendered accuracy."""
+"""Paper 001's y = (Q, lambda, s) from the image: circle fit, arrow recovery, the analytic read-out through a
+camera estimate, rendered accuracy."""
 import numpy as np
 import pytest
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, so3_exp
 from vsim.math.sphere_map import approximate_sphere_image, camera_map, visibility
+from vsim.measurement import SphereFeatures
 from vsim.sensing.analytic import sphere_in_fov
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import Scene
 from vsim.targets import MarkedSphere
 from vsim.vision.sphere_fit import (
+    SphereMeter,
     fit_circle,
     fit_image_circle,
     measure_circle,
     outline_pixels,
     sphere_features,
+    sphere_through_estimate,
 )
 
 CAMERA = Camera.from_fovy(640, 480, np.deg2rad(45.0))
@@ -51,11 +55,31 @@ def visible_poses(count: int, seed: int) -> list[Pose]:
 
 
 def test_fit_circle_recovers_the_plane_of_exact_rays():
+    rng = np.random.default_rng(8)
+    centres = rng.normal(size=(6, 3)) * [0.2, 0.2, 0.0] + [0.0, 0.0, 1.0]
+    radii = rng.uniform(0.02, 0.3, 6)
+    rays = np.stack([circle_rays(c, r, 50) for c, r in zip(centres, radii)])
+    normal, offset = fit_circle(rays)
+    assert normal.shape == (6, 3) and offset.shape == (6,)
+    for i in range(6):
+        assert angle(normal[i], centres[i]) < 1e-12
+        assert abs(np.sqrt(1 - offset[i] ** 2) - radii[i]) < 1e-12
+    single = fit_circle(rays[2])  # one set of rays, no batch axis
+    assert np.allclose(single[0], normal[2], atol=1e-15) and single[1] == pytest.approx(offset[2], abs=1e-15)
+
+
+def test_fit_circle_fits_only_the_used_rays_and_gives_nan_for_non_finite_ones():
     centre = np.array([0.2, -0.1, 1.0])
     rays = circle_rays(centre, 0.12, 50)
-    normal, offset = fit_circle(rays)
-    assert angle(normal, centre) < 1e-12
-    assert abs(np.sqrt(1 - offset**2) - 0.12) < 1e-12
+    spoilt = rays.copy()
+    spoilt[:10] = [0.0, 0.0, 1.0]  # not on the circle
+    spoilt[10] = np.nan
+    used = np.ones((3, 50), dtype=bool)
+    used[0, :11] = False
+    normal, offset = fit_circle(np.stack([spoilt, spoilt, rays]), used=used)
+    assert angle(normal[0], centre) < 1e-12 and abs(np.sqrt(1 - offset[0] ** 2) - 0.12) < 1e-12
+    assert np.all(np.isnan(normal[1])) and np.isnan(offset[1])
+    assert np.allclose(normal[2], normal[0], atol=1e-12)
 
 
 def test_fit_image_circle_drops_outliers():
@@ -74,12 +98,12 @@ def test_fit_image_circle_drops_outliers():
 
 def test_Q_from_exact_pixels_matches_the_camera_map_exactly():
     """Eqs. (5), (10)-(11): the rays of the mark and the arrow point give c(H)'s Q, and y keeps lambda, s."""
-    for pose in visible_poses(20, seed=1):
-        Q, radius, centre = camera_map(pose, TARGET.radius)
-        pixels = CAMERA.project(pose.apply(TARGET.points))
-        y = sphere_features(pixels[0], pixels[1], radius, centre, CAMERA)
-        assert np.allclose(y.Q, Q, atol=1e-9)
-        assert y.radius == radius and np.array_equal(y.centre, centre)
+    poses = Pose.stack(visible_poses(20, seed=1))
+    Q, radius, centre = camera_map(poses, TARGET.radius)
+    pixels = CAMERA.project(poses.apply(TARGET.points))
+    y = sphere_features(pixels[:, 0], pixels[:, 1], radius, centre, CAMERA)
+    assert np.allclose(y.Q, Q, atol=1e-9)
+    assert np.array_equal(y.radius, radius) and np.array_equal(y.centre, centre)
 
 
 def test_the_arrow_point_is_on_the_tangent_at_b_along_e2():
@@ -87,22 +111,75 @@ def test_the_arrow_point_is_on_the_tangent_at_b_along_e2():
     and the sphere hides the markers exactly when the mark is hidden (eq. 8)."""
     mark, arrow = TARGET.points
     assert np.allclose(mark, [0.0, 0.0, -TARGET.radius]) and arrow[0] == 0.0 and arrow[2] == mark[2] and arrow[1] > 0
-    for pose in visible_poses(10, seed=2):
-        rays = pose.apply(TARGET.points)
-        chord_Q, _, _ = approximate_sphere_image(rays / np.linalg.norm(rays, axis=1, keepdims=True))
-        assert np.allclose(chord_Q, camera_map(pose, TARGET.radius)[0], atol=1e-9)
+    poses = Pose.stack(visible_poses(10, seed=2))
+    rays = poses.apply(TARGET.points)
+    chord_Q, _, _ = approximate_sphere_image(rays / np.linalg.norm(rays, axis=2, keepdims=True))
+    assert np.allclose(chord_Q, camera_map(poses, TARGET.radius)[0], atol=1e-9)
     rng = np.random.default_rng(7)
-    for _ in range(200):
-        pose = Pose(so3_exp(rng.normal(size=3)), [0.0, 0.0, rng.uniform(0.3, 1.5)])
-        assert np.array_equal(TARGET.unoccluded(pose), np.full(2, visibility(pose, TARGET.radius) > 0.0))
+    poses = Pose(so3_exp(rng.normal(size=(200, 3))), np.column_stack([np.zeros((200, 2)), rng.uniform(0.3, 1.5, 200)]))
+    seen = visibility(poses, TARGET.radius) > 0.0
+    assert np.array_equal(TARGET.unoccluded(poses), np.column_stack([seen, seen]))
 
 
-def test_sphere_features_is_none_when_a_pixel_is_missing_or_gives_no_direction():
+def test_sphere_features_is_nan_where_a_pixel_is_missing_or_gives_no_direction():
     pose = visible_poses(1, seed=3)[0]
     _, radius, centre = camera_map(pose, TARGET.radius)
-    mark = CAMERA.project(pose.apply(TARGET.points[:1]))[0]
-    assert sphere_features(mark, np.array([np.nan, np.nan]), radius, centre, CAMERA) is None
-    assert sphere_features(mark, mark.copy(), radius, centre, CAMERA) is None
+    mark, arrow = CAMERA.project(pose.apply(TARGET.points))
+    y = sphere_features(
+        np.array([mark, mark, mark, mark]), np.array([arrow, [np.nan, np.nan], mark, arrow]),
+        np.array([radius, radius, radius, np.nan]), np.tile(centre, (4, 1)), CAMERA,
+    )
+    assert np.array_equal(y.measured, [True, False, False, False])
+    assert np.all(np.isnan(y.Q[1:])) and np.all(np.isnan(y.centre[1:]))
+
+
+def test_analytic_sphere_features_are_read_through_the_camera_estimate():
+    """With the true camera the exact outline and marks give c(H) back (eq. 6 and 10-11); with a longer
+    assumed focal length every angle shrinks. Unmeasured rows stay NaN; one row is the batch's row."""
+    camera = Camera.from_fovy(640, 480, np.deg2rad(70.0))
+    poses = Pose.stack(
+        [
+            Pose(rot_x(0.3), [0.05, -0.03, 0.6]),
+            Pose(rot_y(0.2) @ rot_z(1.0), [-0.1, 0.04, 0.8]),
+            Pose(rot_y(1.4), [0.3, 0.0, 0.05]),  # the sphere reaches behind the camera: part of its outline is unseen
+            Pose(np.eye(3), [0.0, 0.0, 0.5]),  # not measured
+        ]
+    )
+    Q, radius, centre = camera_map(poses, TARGET.radius)
+    measured = np.array([True, True, True, False])
+    sphere = SphereFeatures(np.where(measured[:, None, None], Q, np.nan), np.where(measured, radius, np.nan),
+                            np.where(measured[:, None], centre, np.nan))
+    pixels = camera.project(poses.apply(TARGET.points))
+    assert np.any(poses.d[:, 2] - TARGET.radius < 0.0)
+    exact = sphere_through_estimate(sphere, pixels, camera, camera)
+    assert np.array_equal(exact.measured, measured)
+    assert np.allclose(exact.Q[:3], Q[:3], atol=1e-9) and np.allclose(exact.radius[:3], radius[:3], rtol=1e-9)
+    assert np.allclose(exact.centre[:3], centre[:3], atol=1e-9)
+    longer = camera.with_relative_error(focal=0.25)
+    seen = sphere_through_estimate(sphere, pixels, camera, longer)
+    assert seen.radius[0] < 0.9 * radius[0]  # a longer assumed focal length shrinks every angle
+    assert np.linalg.norm(seen.centre[0, :2]) < np.linalg.norm(centre[0, :2])
+    for i in range(4):
+        row = sphere_through_estimate(sphere.select(slice(i, i + 1)), pixels[i : i + 1], camera, longer)
+        for whole, single in zip(seen, row):
+            assert np.allclose(whole[i : i + 1], single, rtol=1e-12, atol=1e-14, equal_nan=True)
+
+
+def test_sphere_meter_gives_one_row_and_a_nan_row_when_a_marker_is_missing():
+    """SphereMeter on a drawn disc (no renderer): lambda of a centred sphere, and y one row either way."""
+    import cv2
+
+    image = np.zeros((CAMERA.height, CAMERA.width, 3), dtype=np.uint8)
+    radius_px = 60
+    cv2.circle(image, (320, 240), radius_px, (200, 200, 200), thickness=-1, lineType=cv2.LINE_8)
+    meter = SphereMeter(CAMERA)
+    y = meter.measure(image, np.array([320.0, 250.0]), np.array([320.0, 280.0]))
+    assert y.Q.shape == (1, 3, 3) and y.measured[0]
+    assert y.radius[0] == pytest.approx(np.sin(np.arctan(radius_px / CAMERA.fy)), rel=0.02)
+    assert np.allclose(y.centre[0], [0.0, 0.0, 1.0], atol=2e-3)
+    assert np.allclose(y.Q[0, :, 1], [0.0, 1.0, 0.0], atol=0.05)
+    missing = meter.measure(image, np.array([320.0, 250.0]), np.array([np.nan, np.nan]))
+    assert missing.Q.shape == (1, 3, 3) and not missing.measured[0]
 
 
 def test_outline_is_none_when_the_sphere_is_cut_by_the_border_or_absent():

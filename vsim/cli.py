@@ -87,7 +87,7 @@ def cmd_run(args) -> int:
 
         observers.append(VideoRecorder(video_path))
     try:
-        result = run_simulation(simulation, observers)
+        (result,) = run_simulation(simulation, observers)
     except VideoError as error:
         raise CliError(f"--video {args.video}: {error}") from None
     finally:

@@ -1,9 +1,9 @@
 """Paper 000's image-based baselines: the potentials (9) and (10), as gradient laws.
 
 Both work in normalized image coordinates s (pixels through the controller's
-camera estimate). A potential V(s) changes along a camera twist xi as
+camera estimate), per row (n, P, 2). A potential V(s) changes along a camera twist xi as
 dV/dt = grad_s V . L xi, so its gradient w.r.t. the twist is g = L^T grad_s V, with
-L the stacked point interaction matrix. Gains:
+L the stacked point interaction matrix (:func:`vsim.math.projection.interaction_matrix`). Gains:
 
 * ``metric='chart'`` (default): the same plant as ``nf_polyhedron``, qdot = -k D_q V
   in the chart q of :mod:`vsim.math.face_chart`, i.e. xi = -k M M^T g (as in the
@@ -13,44 +13,38 @@ L the stacked point interaction matrix. Gains:
   metric's D_q V = M^T g pulls back to g), B = diag(b I3, b_angular I3).
 * ``depth``: the depths in L, ``'pose'`` from the pose estimate (the sensor's pose,
   else PnP) or ``'fixed'``, each feature's goal depth.
-* ``features``: ``'measured'`` pixels (the law stops, valid = 0, as soon as one
+* ``features``: ``'measured'`` pixels (the law stops, valid False, as soon as one
   feature is missing) or ``'reprojected'``: the target model projected with the pose
   estimate, which lets the law run on through self-occlusion and FOV exits, as the
   paper's simulations (Figs. 2, 5) do.
 
 Eq. (10)'s denominator is divided by its goal value so that k has the same scale
 for both potentials (a constant factor).
+
+A row is invalid (zero command) where the pose it needs is unknown, a measured feature is
+missing, a depth is <= 0 or a determinant of eq. (10) vanishes. Info per row: ``potential``
+(V, NaN where not valid) and, where the law uses a pose, ``facing`` (T . r3 > 0; NaN without a pose).
 """
 from __future__ import annotations
 
-import math
 from abc import abstractmethod
 from itertools import combinations
 
 import numpy as np
 
-from vsim.controllers import _face_kernels as kernels
-from vsim.controllers import _kernels as point_kernels
-from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
-from vsim.controllers.ibvs import (
-    LAWS,
-    PixelNormalizer,
-    gain_choice,
-    goal_pose,
-    invalid_command,
-    point_depths,
-    twist_damping,
-)
-from vsim.controllers.nf_polyhedron import face_chart
+from vsim.controllers.base import LAWS, Command, Controller, Estimate, register
+from vsim.controllers.ibvs import point_depths
+from vsim.controllers.nf_polyhedron import face_chart, known_or
+from vsim.math.projection import interaction_matrix, normalized_projection
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.vision.pnp import measured_pose
 
 
-def image_error_potential(normalized: np.ndarray, goal: np.ndarray) -> tuple[float, np.ndarray]:
-    """Eq. (9): sum_i ||s_i - s_i*||^2 and its gradient (N, 2) w.r.t. s."""
+def image_error_potential(normalized: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (9): sum_i ||s_i - s_i*||^2 (...) and its gradient 2 (s - s*) (..., P, 2) w.r.t. s (..., P, 2)."""
     error = normalized - goal
-    return float((error * error).sum()), 2.0 * error
+    return np.sum(error * error, axis=(-2, -1)), 2.0 * error
 
 
 class Triangles:
@@ -58,53 +52,51 @@ class Triangles:
 
     def __init__(self, count: int):
         self.triples = np.array(list(combinations(range(count), 3)))  # S: all triples
-        self.corners = [tuple(triple) for triple in self.triples.tolist()]  # the same, as Python ints
         self.next = self.triples[:, [1, 2, 0]]
         self.after_next = self.triples[:, [2, 0, 1]]
-        # incidence[n, 3 t + c] = 1 where point n is corner c of triple t: scatters per-corner terms.
+        # incidence[p, 3 t + c] = 1 where point p is corner c of triple t: scatters per-corner terms.
         self.incidence = np.zeros((count, self.triples.size))
         self.incidence[self.triples.ravel(), np.arange(self.triples.size)] = 1.0
 
     def determinants(self, normalized: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Determinant per triple (T,) and its gradient (T, 3, 2) w.r.t. the triple's corners."""
-        x, y = normalized[:, 0], normalized[:, 1]
+        """Determinant per triple (..., T) of points (..., P, 2) and its gradient (..., T, 3, 2) w.r.t. the
+        triple's corners."""
+        x, y = normalized[..., 0], normalized[..., 1]
         # Cofactor expansion: det = x_i (y_j - y_k) + x_j (y_k - y_i) + x_k (y_i - y_j).
-        d_x = y[self.next] - y[self.after_next]
-        d_y = x[self.after_next] - x[self.next]
-        det = np.sum(x[self.triples] * d_x, axis=1)
+        d_x = y[..., self.next] - y[..., self.after_next]
+        d_y = x[..., self.after_next] - x[..., self.next]
+        det = np.sum(x[..., self.triples] * d_x, axis=-1)
         return det, np.stack([d_x, d_y], axis=-1)
 
     def scatter(self, per_corner: np.ndarray) -> np.ndarray:
-        """Sum (T, 3, 2) per-corner terms onto the (N, 2) points."""
-        return self.incidence @ per_corner.reshape(-1, 2)
+        """Sum (..., T, 3, 2) per-corner terms onto the (..., P, 2) points."""
+        flat = per_corner.reshape(per_corner.shape[:-3] + (-1, 2))
+        return np.einsum("pk,...kc->...pc", self.incidence, flat)
 
 
 def obstacle_potential(
-    normalized: np.ndarray, goal: np.ndarray, triangles: Triangles, goal_denominator: float
-) -> tuple[float, np.ndarray]:
-    """Eq. (10) times the goal denominator: E(s) D* / prod_t |det_t|^(1/2), and its gradient.
+    normalized: np.ndarray, goal: np.ndarray, triangles: Triangles, goal_denominator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (10) times the goal denominator D*: V = E(s) D* / D, D = prod_t |det_t|^(1/2), and its gradient.
 
-    The determinants and grad log D = sum_t grad det_t / (2 det_t) are summed in plain floats
-    (the arithmetic of :meth:`Triangles.determinants`): a few triples are too few for numpy.
+    grad V = (D* / D) grad E - V grad log D, grad log D = sum_t grad det_t / (2 det_t). Where a
+    determinant vanishes: V infinite, gradient NaN.
     """
     error_value, error_gradient = image_error_potential(normalized, goal)
-    points = normalized.tolist()
-    log_gradient = [[0.0, 0.0] for _ in points]
-    denominator = 1.0
-    for corners in triangles.corners:
-        (xi, yi), (xj, yj), (xk, yk) = (points[c] for c in corners)
-        d_x = (yj - yk, yk - yi, yi - yj)  # d det / d x_c; d det / d y_c below
-        d_y = (xk - xj, xi - xk, xj - xi)
-        det = xi * d_x[0] + xj * d_x[1] + xk * d_x[2]
-        if det == 0.0:
-            return math.inf, np.full_like(normalized, np.nan)
-        denominator *= math.sqrt(abs(det))
-        for c, gx, gy in zip(corners, d_x, d_y):
-            log_gradient[c][0] += 0.5 * gx / det
-            log_gradient[c][1] += 0.5 * gy / det
-    scale = goal_denominator / denominator
+    det, det_gradient = triangles.determinants(normalized)
+    degenerate = np.any(det == 0.0, axis=-1)
+    det = np.where(det == 0.0, 1.0, det)
+    log_gradient = triangles.scatter(0.5 * det_gradient / det[..., None, None])
+    scale = goal_denominator / np.prod(np.sqrt(np.abs(det)), axis=-1)
     value = scale * error_value
-    return value, scale * error_gradient - value * np.array(log_gradient)
+    gradient = scale[..., None, None] * error_gradient - value[..., None, None] * log_gradient
+    return np.where(degenerate, np.inf, value), np.where(degenerate[..., None, None], np.nan, gradient)
+
+
+def twist_gradient(normalized: np.ndarray, depths: np.ndarray, feature_gradient: np.ndarray) -> np.ndarray:
+    """g = L(s, Z)^T grad_s V (..., 6): dV/dt = grad_s V . ds/dt = grad_s V . L xi = g . xi."""
+    L = interaction_matrix(normalized, depths)
+    return np.einsum("...ki,...k->...i", L, feature_gradient.reshape(feature_gradient.shape[:-2] + (-1,)))
 
 
 class _ImagePotentialController(Controller):
@@ -130,76 +122,72 @@ class _ImagePotentialController(Controller):
 
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
         super().__init__(goal, estimate, gains)
-        self.law = gain_choice(self.name, self.gains, "law", LAWS)
+        self.law = self.choice("law", LAWS)
         self.output = "wrench" if self.law == "damped" else "twist"
-        self.metric = gain_choice(self.name, self.gains, "metric", self.METRICS)
-        self.depth = gain_choice(self.name, self.gains, "depth", self.DEPTHS)
-        self.features = gain_choice(self.name, self.gains, "features", self.FEATURES)
-        self.chart = face_chart(self.name, estimate, self.gains)
-        self._chart = kernels.chart_parameters(self.chart)
+        self.metric = self.choice("metric", self.METRICS)
+        self.depth = self.choice("depth", self.DEPTHS)
+        self.features = self.choice("features", self.FEATURES)
+        self.chart = face_chart(self)
         self.model_points = estimate.target.points
-        self.normalize = PixelNormalizer(estimate.camera)
-        goal_in_camera = goal_pose(self.name, goal, estimate)
-        self.goal_normalized = self._goal_features(goal, goal_in_camera)
-        self.goal_depths = point_depths(goal_in_camera, self.model_points)
-        self.damping = twist_damping(self.gains)
+        self.goal_in_camera = self.goal_pose()
+        self.goal_normalized = self._goal_features(goal)  # s* (N, P, 2)
+        self.goal_depths = point_depths(self.goal_in_camera, self.model_points)  # Z* (N, P)
+        self.damping = self.twist_damping()
         chart_metric = self.metric == "chart" and self.law == "kinematic"
-        self._triples = np.zeros((0, 3), dtype=np.int64)  # eq. (9); eq. (10)'s subclass sets them
-        self._goal_denominator = 1.0
         self.needs_pose = chart_metric or self.depth == "pose" or self.features == "reprojected"
 
-    def _goal_features(self, goal: Measurement, goal_in_camera: Pose) -> np.ndarray:
+    def _goal_features(self, goal: Measurement) -> np.ndarray:
         """s*, from the same source as s: the goal pixels, or the model reprojected at the goal pose."""
         if self.features == "reprojected":
-            return self._project(goal_in_camera)
-        if not goal.all_visible:
-            raise ControllerError(f"controller '{self.name}': every feature must be visible in the goal")
-        return self.normalize(goal.pixels)
+            return self._project(self.goal_in_camera)
+        self.require_all_visible_goal()
+        return self.estimate.camera.pixel_to_normalized(goal.pixels)
 
     def _project(self, pose: Pose) -> np.ndarray:
-        points = pose.apply(self.model_points)
-        return points[:, :2] / points[:, 2:3]
+        return normalized_projection(pose.apply(self.model_points))
 
     @abstractmethod
-    def potential(self, normalized: np.ndarray) -> tuple[float, np.ndarray]:
-        """The potential of the normalized features (N, 2) and its gradient w.r.t. them: the readable
-        reference of what :meth:`step` computes in one compiled call (``_kernels.potential_twist_gradient``)."""
+    def potential(self, normalized: np.ndarray, worlds=None) -> tuple[np.ndarray, np.ndarray]:
+        """The potential (n,) of the normalized features (n, P, 2) of rows ``worlds`` and its gradient
+        (n, P, 2) w.r.t. them (without ``worlds``: one row per goal)."""
 
-    def _features(self, measurement: Measurement, pose: Pose | None) -> np.ndarray | None:
+    def _features(self, measurement: Measurement, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+        """s (n, P, 2) and where it is complete (n,); the goal's s* in incomplete rows."""
         if self.features == "reprojected":
-            return self._project(pose)
-        if not measurement.all_visible:
-            return None
-        return self.normalize(measurement.pixels)
+            return self._project(pose), np.ones(len(measurement), dtype=bool)
+        seen = measurement.all_visible
+        s = self.estimate.camera.pixel_to_normalized(measurement.pixels)
+        return np.where(seen[:, None, None], s, self.goal_normalized[measurement.worlds]), seen
 
-    def _command(self, gradient: np.ndarray, pose: Pose | None, camera_twist: np.ndarray) -> np.ndarray:
+    def _command(self, g: np.ndarray, pose: Pose, camera_twist: np.ndarray) -> np.ndarray:
         k = self.gains["k"]
         if self.law == "damped":
-            return -k * gradient - self.damping * camera_twist
+            return -k * g - self.damping * camera_twist
         if self.metric == "twist":
-            return -k * gradient
-        return kernels.chart_metric_twist(pose.R, pose.d, self._chart, gradient, float(k))  # qdot = -k D_q V, D_q V = M^T g
+            return -k * g
+        M = self.chart.twist_jacobian(self.chart.to_coords(pose))
+        qdot = np.einsum("nji,nj->ni", M, -k * g)  # qdot = -k D_q V, D_q V = M^T g
+        return np.einsum("nij,nj->ni", M, qdot)
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
-        pose = measured_pose(measurement, self.estimate.camera, self.model_points) if self.needs_pose else None
-        if self.needs_pose and pose is None:
-            return invalid_command(self.output)
-        normalized = self._features(measurement, pose)
-        if normalized is None:
-            return invalid_command(self.output)
-        depths = point_depths(pose, self.model_points) if self.depth == "pose" else self.goal_depths
-        if (depths <= 0.0).any():
-            return invalid_command(self.output)
-        value, gradient = point_kernels.potential_twist_gradient(  # V and g = L^T grad_s V
-            normalized, depths, self.goal_normalized, self._triples, self._goal_denominator
-        )
-        if not math.isfinite(value):
-            return invalid_command(self.output)
-        command = self._command(gradient, pose, np.asarray(camera_twist, dtype=float))
-        info = {"valid": 1.0, "potential": value}
-        if pose is not None:
-            info["facing"] = float(self.chart.facing(pose))
-        return Command(self.output, command, info)
+        worlds = measurement.worlds
+        goal = self.goal_in_camera[worlds]
+        if self.needs_pose:
+            pose, known = measured_pose(measurement, self.estimate.camera, self.model_points)
+            pose = known_or(pose, known, goal)
+        else:
+            pose, known = goal, np.ones(len(worlds), dtype=bool)
+        s, complete = self._features(measurement, pose)
+        depths = point_depths(pose, self.model_points) if self.depth == "pose" else self.goal_depths[worlds]
+        in_front = np.all(depths > 0.0, axis=-1)
+        value, feature_gradient = self.potential(s, worlds)
+        finite = np.isfinite(value)
+        g = twist_gradient(s, np.where(in_front[:, None], depths, 1.0), feature_gradient)  # g = L^T grad_s V
+        valid = known & complete & in_front & finite
+        info = {"potential": np.where(valid, value, np.nan)}
+        if self.needs_pose:
+            info["facing"] = np.where(known, self.chart.facing(pose), np.nan)
+        return Command.of(self.output, self._command(g, pose, camera_twist), valid, **info)
 
 
 @register
@@ -207,8 +195,9 @@ class ImagePotential(_ImagePotentialController):
     name = "image_potential"
     description = "paper 000 eq. (9): gradient law on sum_i ||y_i - y_i*||^2 (baseline of Figs. 2b, 5)"
 
-    def potential(self, normalized: np.ndarray) -> tuple[float, np.ndarray]:
-        return image_error_potential(normalized, self.goal_normalized)
+    def potential(self, normalized: np.ndarray, worlds=None) -> tuple[np.ndarray, np.ndarray]:
+        goal = self.goal_normalized if worlds is None else self.goal_normalized[worlds]
+        return image_error_potential(normalized, goal)
 
 
 @register
@@ -218,11 +207,13 @@ class ImagePotentialObstacle(_ImagePotentialController):
 
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
         super().__init__(goal, estimate, gains)
-        self.triangles = Triangles(len(self.model_points))  # the paper's four triples for N = 4
+        self.triangles = Triangles(len(self.model_points))  # the paper's four triples for P = 4
         det, _ = self.triangles.determinants(self.goal_normalized)
-        self.goal_denominator = float(np.prod(np.sqrt(np.abs(det))))
-        self._triples = np.ascontiguousarray(self.triangles.triples, dtype=np.int64)
-        self._goal_denominator = self.goal_denominator
+        self.goal_denominator = np.prod(np.sqrt(np.abs(det)), axis=-1)  # D* (N,)
 
-    def potential(self, normalized: np.ndarray) -> tuple[float, np.ndarray]:
-        return obstacle_potential(normalized, self.goal_normalized, self.triangles, self.goal_denominator)
+    def potential(self, normalized: np.ndarray, worlds=None) -> tuple[np.ndarray, np.ndarray]:
+        if worlds is None:
+            return obstacle_potential(normalized, self.goal_normalized, self.triangles, self.goal_denominator)
+        return obstacle_potential(
+            normalized, self.goal_normalized[worlds], self.triangles, self.goal_denominator[worlds]
+        )

@@ -2,7 +2,7 @@
 
 The pose (the sensor's, else PnP with the controller's camera and target model)
 is mapped through the chart q = h^-1(H) of :mod:`vsim.math.face_chart`; the NF
-phi_bar = phi o b2 o b1 (eq. 7) is built around the goal pose, and the laws are:
+phi_bar = phi o b2 o b1 (eq. 7) is built around each world's goal pose, and the laws are:
 
 * ``law='kinematic'``: eq. (8), qdot = -k D_q(phi_bar o h), sent as the camera body
   twist xi = M(q) qdot.
@@ -20,11 +20,12 @@ law held between camera frames has the same limit: at a 0.7 m goal its linearisa
 d(xi)/d(displacement) has eigenvalues down to -16.5 k (1/s, a tilt mode), so a frame
 held for T is stable only for 16.5 k T < 2: k < 1.2 at 10 frames/s (k 2 is not).
 
-Poses outside the chart's visible set V' (after estimation errors or too long a
-kinematic step) give a zero command with ``info['valid'] = 0``.
-
-The step's chart, NF and law are compiled (vsim/controllers/_face_kernels.py), from the
-readable reference :mod:`vsim.math.face_chart`, which the tests compare them with.
+A row whose pose is unknown or lies outside the chart's visible set V' (after estimation
+errors or too long a kinematic step) gets a zero command, ``valid`` False and
+``info['in_domain']`` 0 (the runner ends such a run as 'left_safe_set'); a damped row where
+M(q) is numerically singular (M^-T does not exist) is invalid with ``in_domain`` 1.
+Info per row: ``in_domain``, ``facing`` (T . r3 > 0; NaN without a pose), ``phi``
+(phi_bar) and ``theta_error`` (the model point's angle q6 - q6*), both NaN where not valid.
 """
 from __future__ import annotations
 
@@ -32,23 +33,30 @@ from dataclasses import replace
 
 import numpy as np
 
-from vsim.controllers import _face_kernels as kernels
-from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
-from vsim.controllers.ibvs import LAWS, gain_choice, goal_pose, invalid_command, twist_damping
+from vsim.controllers.base import LAWS, Command, Controller, ControllerError, Estimate, register
 from vsim.math.face_chart import ROTATION_REFERENCES, FaceChart, FaceNavigationFunction
+from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.vision.pnp import measured_pose
 
 
-def face_chart(controller: str, estimate: Estimate, gains: dict) -> FaceChart:
-    """The chart for the controller's camera estimate and the target model's feature disk."""
-    reference = gain_choice(controller, gains, "rotation_reference", ROTATION_REFERENCES)
+def face_chart(controller: Controller) -> FaceChart:
+    """The chart for the controller's camera estimate and its target model's feature disk, from the gains
+    ``rotation_reference``, ``q1_scale`` and ``apex_margin`` (varrho = apex_margin times the least safe offset)."""
+    gains = controller.gains
+    reference = controller.choice("rotation_reference", ROTATION_REFERENCES)
     if gains["apex_margin"] <= 0.0 or gains["q1_scale"] <= 0.0:
-        raise ControllerError(f"controller '{controller}': apex_margin and q1_scale must be positive")
+        raise ControllerError(f"controller '{controller.name}': apex_margin and q1_scale must be positive")
+    estimate = controller.estimate
     chart = FaceChart.for_camera(
         estimate.camera, estimate.target.rho, rotation_reference=reference, q1_scale=gains["q1_scale"]
     )
     return replace(chart, apex_offset=gains["apex_margin"] * chart.min_apex_offset)
+
+
+def known_or(pose: Pose, known: np.ndarray, fallback: Pose) -> Pose:
+    """``pose`` where ``known``, else ``fallback`` (per row): keeps unknown (NaN) rows out of the arithmetic."""
+    return Pose(np.where(known[:, None, None], pose.R, fallback.R), np.where(known[:, None], pose.d, fallback.d))
 
 
 @register
@@ -68,26 +76,36 @@ class NavigationFunctionPolyhedron(Controller):
 
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
         super().__init__(goal, estimate, gains)
-        self.law = gain_choice(self.name, self.gains, "law", LAWS)
+        self.law = self.choice("law", LAWS)
         self.output = "wrench" if self.law == "damped" else "twist"
-        self.chart = face_chart(self.name, estimate, self.gains)
+        self.chart = face_chart(self)
         self.model_points = estimate.target.points
+        self.goal_in_camera = self.goal_pose()
         try:
-            self.nf = FaceNavigationFunction(self.chart, goal_pose(self.name, goal, estimate))
+            self.nf = FaceNavigationFunction(self.chart, self.goal_in_camera)
         except ValueError as error:
             raise ControllerError(f"controller '{self.name}': {error}") from error
-        self.damping = twist_damping(self.gains).astype(float)
-        self._chart = kernels.chart_parameters(self.chart)
+        self.damping = self.twist_damping()
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
-        pose = measured_pose(measurement, self.estimate.camera, self.model_points)
-        if pose is None:
-            return invalid_command(self.output, in_domain=0.0)
-        status, value, phi, theta_error, facing = kernels.face_nf_law(  # eq. (8) or Appendix A
-            pose.R, pose.d, self._chart, self.nf.goal_model, float(self.gains["k"]), self.law == "damped",
-            self.damping, np.asarray(camera_twist, dtype=float),
+        worlds = measurement.worlds
+        pose, known = measured_pose(measurement, self.estimate.camera, self.model_points)
+        pose = known_or(pose, known, self.goal_in_camera[worlds])
+        q = self.chart.to_coords(pose)  # h^-1(H)
+        in_domain = known & self.chart.in_domain(q)
+        q = np.where(in_domain[:, None], q, self.nf.goal_coords[worlds])  # M(q) only inside the box
+        phi, gradient, model_point = self.nf.evaluate(q, worlds)
+        k = self.gains["k"]
+        if self.law == "damped":  # Appendix A: F = -k M^-T D_q phi_bar - B xi
+            value = self.nf.damped_wrench(q, camera_twist, k, self.damping, worlds, gradient)
+            valid = in_domain & np.all(np.isfinite(value), axis=-1)
+        else:  # eq. (8): xi = M(q) (-k D_q phi_bar)
+            value = self.nf.descent_twist(q, k, worlds, gradient)
+            valid = in_domain
+        return Command.of(
+            self.output, value, valid,
+            in_domain=in_domain,
+            facing=np.where(known, self.chart.facing(pose), np.nan),
+            phi=np.where(valid, phi, np.nan),
+            theta_error=np.where(valid, model_point[:, 5], np.nan),
         )
-        if status != kernels.SOLVED:
-            return invalid_command(self.output, in_domain=float(status == kernels.SINGULAR), facing=facing)
-        info = {"valid": 1.0, "in_domain": 1.0, "facing": float(facing), "phi": phi, "theta_error": theta_error}
-        return Command(self.output, value, info)

@@ -16,7 +16,7 @@ xi_cam = (v, w) (J = F C of eq. 32, with (omega, v) = -(w, v) from eq. 19):
   for a hold of 20 ms or more (spectral radius 1.05 at 20 ms, 19 at 0.1 s). At 10 frames/s
   K 1, B 5, B_angular 1.5 is stable (radius 0.97 per frame), about 8 times slower.
 
-Where y comes from:
+Where y comes from (one row per measured world):
 
 * ``marked_sphere``: ``measurement.sphere`` (the analytic sensor fills it from the
   exact camera map c(H); a rendered pipeline from an outline fit);
@@ -27,22 +27,44 @@ Where y comes from:
   and model) and then the exact c(H) of the cloud's bounding sphere of radius rho.
 
 rho is the estimate ``estimate.target.rho``. Outside the safe set (26) the NF is
-undefined: the controller returns a zero command with info['valid'] = 0.
-
-The per-step arithmetic is compiled (vsim/controllers/_sphere_kernels.py); its readable
-reference, which the tests compare it with, is vsim/math/sphere_map.py and vsim/math/navigation.py.
+undefined: such a row gets a zero command, ``valid`` False and info ``in_safe_set`` 0; so does a
+row of the kinematic law whose J_cam is singular (info ``in_safe_set`` 1). The phi entries of
+the info are NaN on the rows that are not valid.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from vsim.controllers import _sphere_kernels as kernels
-from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
-from vsim.math.sphere_map import SafeSet, SphereImage, model_map
-from vsim.measurement import Measurement
+from vsim.controllers.base import LAWS, Command, Controller, ControllerError, Estimate, register
+from vsim.math.navigation import model_space_nf
+from vsim.math.sphere_map import (
+    SafeSet,
+    approximate_sphere_image,
+    camera_map,
+    masked_image,
+    model_map,
+    sphere_jacobian_camera,
+)
+from vsim.measurement import Measurement, SphereFeatures
+from vsim.vision.pnp import measured_pose
 
-_LAWS = ("kinematic", "damped")
-_MEASUREMENTS = ("approximation", "pnp")
+#: A diagonal entry of J_cam's QR factor R below this fraction of its largest (cond(J) above ~1e10):
+#: J_cam is singular and the kinematic law (42) has no twist.
+RANK_FLOOR = 1e-10
+
+
+def solve_full_rank(J: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x = J^-1 b (n, 6) for square J (n, 6, 6) and b (n, 6), and where J has full rank (n,) by its
+    QR factor's diagonal (RANK_FLOOR); x is zero on the other rows."""
+    diagonal = np.abs(np.diagonal(np.linalg.qr(J, mode="r"), axis1=-2, axis2=-1))
+    full_rank = np.min(diagonal, axis=-1) > RANK_FLOOR * np.max(diagonal, axis=-1)
+    x = np.linalg.solve(np.where(full_rank[:, None, None], J, np.eye(J.shape[-1])), b[..., None])[..., 0]
+    return np.where(full_rank[:, None], x, 0.0), full_rank
+
+
+def _interior(z: np.ndarray) -> np.ndarray:
+    """(n,) True where z lies in the open interior of Z: |v| < 1, |zeta| < 1, |u| < 1."""
+    return (z[:, 0] ** 2 + z[:, 1] ** 2 < 1.0) & (np.abs(z[:, 3]) < 1.0) & (z[:, 4] ** 2 + z[:, 5] ** 2 < 1.0)
 
 
 @register
@@ -53,7 +75,6 @@ class NFSphere(Controller):
         "(Cowan & Chang 2005)"
     )
     targets = ("marked_sphere", "point_cloud")
-    output = "twist"
     default_gains = {
         "law": "kinematic",  # 'kinematic' (camera twist, eq. 42) | 'damped' (wrench)
         "measurement": "approximation",  # point_cloud only: 'approximation' (38-41) | 'pnp'
@@ -70,119 +91,78 @@ class NFSphere(Controller):
         "epsilon": 0.02,  # eq. (26): margin of the mark from the projected outline
     }
 
+    MEASUREMENTS = ("approximation", "pnp")
+    KAPPAS = ("kappa_v", "kappa_alpha", "kappa_zeta", "kappa_u")
+
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
         super().__init__(goal, estimate, gains)
+        self.law = self.choice("law", LAWS)
+        self.measurement = self.choice("measurement", self.MEASUREMENTS)
+        self.positive("K", *self.KAPPAS)
+        self.positive("B", "B_angular", allow_zero=True)
         g = self.gains
-        _check_choice("law", g["law"], _LAWS)
-        _check_choice("measurement", g["measurement"], _MEASUREMENTS)
-        for key in ("K", "kappa_v", "kappa_alpha", "kappa_zeta", "kappa_u"):
-            if not g[key] > 0.0:
-                raise ControllerError(f"controller.gains.{key}: must be > 0, got {g[key]}")
-        for key in ("B", "B_angular"):
-            if not g[key] >= 0.0:
-                raise ControllerError(f"controller.gains.{key}: must be >= 0, got {g[key]}")
         try:
             self.safe = SafeSet(g["theta"], g["lambda_min"], g["lambda_max"], g["epsilon"])
         except ValueError as error:
             raise ControllerError(f"controller.gains: {error}") from error
-        self.output = "wrench" if g["law"] == "damped" else "twist"
+        self.output = "wrench" if self.law == "damped" else "twist"
         self.rho = float(estimate.target.rho)
-        self.kappa = tuple(float(g[key]) for key in ("kappa_v", "kappa_alpha", "kappa_zeta", "kappa_u"))
-        self.damping = np.array([g["B"]] * 3 + [g["B_angular"]] * 3, dtype=float)
-        self._safe = tuple(float(v) for v in (g["theta"], g["lambda_min"], g["lambda_max"], g["epsilon"]))
-        camera = estimate.camera
-        self._intrinsics = tuple(float(v) for v in (camera.fx, camera.fy, camera.cx, camera.cy, camera.skew))
-        self._pose_estimator = None
-        self.goal_image = self._goal_image(goal)
-        self.goal_z = model_map(*self.goal_image, self.safe)
+        self.kappa = np.array([g[key] for key in self.KAPPAS])
+        self.damping = self.twist_damping("B", "B_angular")
+        self.goal_image = self._goal_image()  # y* (N,)
+        self.goal_z = model_map(*self.goal_image, self.safe)  # z* = f(y*) (N, 6)
 
-    def _goal_image(self, goal: Measurement) -> SphereImage:
-        image = self.image(goal)
-        if image is None:
+    def _goal_image(self) -> SphereFeatures:
+        """y* of every world; a ControllerError where one is missing or not inside the safe set."""
+        image = self.image(self.goal)
+        if not image.measured.all():
             raise ControllerError(
                 "controller 'nf_sphere': the goal measurement gives no sphere image y "
                 "(features missing or pose not reconstructable)"
             )
-        z = model_map(*image, self.safe)
-        inside = z[0] ** 2 + z[1] ** 2 < 1.0 and abs(z[3]) < 1.0 and z[4] ** 2 + z[5] ** 2 < 1.0
-        if not (self.safe.contains(*image) and inside):
+        inside = self.safe.contains(*image) & _interior(model_map(*image, self.safe))
+        if not inside.all():
+            world = int(np.argmin(inside))
             raise ControllerError(
                 f"controller 'nf_sphere': the goal lies outside the safe set (26) "
-                f"(lambda = {image[1]:.3f}, s.e3 = {image[2][2]:.3f}); adjust "
+                f"(lambda = {image.radius[world]:.3f}, s.e3 = {image.centre[world, 2]:.3f}); adjust "
                 f"theta, lambda_min, lambda_max, epsilon"
             )
         return image
 
-    def image(self, measurement: Measurement) -> SphereImage | None:
-        """The sphere image y = (Q, lambda, s) this controller reads off a measurement."""
+    def image(self, measurement: Measurement) -> SphereFeatures:
+        """The sphere image y = (Q, lambda, s) (n,) this controller reads off a measurement, NaN rows where
+        it has none."""
         if self.estimate.target.kind == "marked_sphere":
-            sphere = measurement.sphere
-            if sphere is None:
-                return None
-            Q = np.asarray(sphere.Q, dtype=float)
-            return Q, float(sphere.radius), np.asarray(sphere.centre, dtype=float)
-        if self.gains["measurement"] == "pnp":
+            return measurement.sphere if measurement.sphere is not None else SphereFeatures.missing(len(measurement))
+        if self.measurement == "pnp":
             return self._bounding_sphere_image(measurement)
-        if not measurement.all_visible:
-            return None
-        pixels = np.asarray(measurement.pixels, dtype=float)
-        return kernels.sphere_image_from_rays(pixels, self._intrinsics, 0, 1)  # eqs. (38)-(41)
+        rays = self.estimate.camera.pixel_to_ray(measurement.pixels)
+        return masked_image(approximate_sphere_image(rays), measurement.all_visible)  # eqs. (38)-(41)
 
-    def _bounding_sphere_image(self, measurement: Measurement) -> SphereImage | None:
-        """c(H) of the bounding sphere (radius rho, mark -rho e3, arrow e2) at the cloud's pose."""
-        pose = measurement.target_in_camera
-        if pose is None:
-            pose = self._estimate_pose(measurement)
-        if pose is None:
-            return None
-        visible, Q, radius, centre = kernels.sphere_image_from_pose(pose.R, pose.d, self.rho)
-        return (Q, radius, centre) if visible else None
-
-    def _estimate_pose(self, measurement: Measurement):
-        if self._pose_estimator is None:
-            try:
-                from vsim.vision.pnp import estimate_pose
-            except ImportError as error:
-                raise ControllerError(
-                    "controller.gains.measurement: 'pnp' needs vsim.vision.pnp.estimate_pose "
-                    "(or a sensor that provides target_in_camera)"
-                ) from error
-            self._pose_estimator = estimate_pose
-        return self._pose_estimator(
-            measurement.pixels, measurement.visible, self.estimate.target.points, self.estimate.camera
-        )
+    def _bounding_sphere_image(self, measurement: Measurement) -> SphereFeatures:
+        """c(H) of the bounding sphere (radius rho, mark -rho e3, arrow e2) at the cloud's pose, where the pose
+        is known and the mark is seen (eq. 8)."""
+        pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target.points)
+        return masked_image(camera_map(pose, self.rho), known)
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
+        worlds = measurement.worlds
         image = self.image(measurement)
-        if image is None:
-            return self._invalid()
-        Q, radius, centre = image
-        status, value, phi, parts = kernels.sphere_law(
-            Q, radius, centre, self.rho, self._safe, self.goal_z, self.kappa, float(self.gains["K"]),
-            self.output == "wrench", self.damping, np.asarray(camera_twist, dtype=float),
-        )
-        if status == kernels.OUTSIDE_SAFE_SET:
-            return self._invalid()
-        if status == kernels.SINGULAR:
-            return self._invalid(in_safe_set=1.0)
-        phi_v, phi_alpha, phi_zeta, phi_u = parts.tolist()
-        info = {
-            "valid": 1.0,
-            "in_safe_set": 1.0,
-            "phi": phi,
-            "phi_v": phi_v,
-            "phi_alpha": phi_alpha,
-            "phi_zeta": phi_zeta,
-            "phi_u": phi_u,
-        }
-        return Command(self.output, value, info)
-
-    def _invalid(self, in_safe_set: float = 0.0) -> Command:
-        return Command(self.output, np.zeros(6), {"valid": 0.0, "in_safe_set": in_safe_set})
-
-
-def _check_choice(key: str, value: str, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ControllerError(
-            f"controller.gains.{key}: unknown value '{value}'; accepted: {', '.join(choices)}"
-        )
+        in_safe_set = self.safe.contains(*image)
+        # The rows outside the safe set are evaluated at their goal's y*, a point of the safe set where every
+        # formula is defined; Command.of zeroes their command.
+        y = masked_image(image, in_safe_set, fill=self.goal_image.select(worlds))
+        z = model_map(*y, self.safe)
+        phi, gradient, parts = model_space_nf(z, self.goal_z[worlds], self.kappa)
+        jacobian = sphere_jacobian_camera(*y, self.rho, self.safe)
+        K = self.gains["K"]
+        if self.law == "damped":
+            value = -K * np.einsum("nij,ni->nj", jacobian, gradient) - self.damping * camera_twist  # J^T grad, eq. (24)
+            valid = in_safe_set
+        else:
+            descent, solved = solve_full_rank(jacobian, gradient)  # J^-1 grad, eq. (42)
+            value, valid = -K * descent, in_safe_set & solved
+        phis = np.where(valid[:, None], np.column_stack([phi, parts]), np.nan)
+        info = dict(zip(("phi", "phi_v", "phi_alpha", "phi_zeta", "phi_u"), phis.T))
+        return Command.of(self.output, value, valid, in_safe_set=in_safe_set, **info)

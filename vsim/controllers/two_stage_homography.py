@@ -10,8 +10,15 @@ rotation axis tend to ``y*``, and adapts the depth estimate ``z^*`` by (17b).
 
 The law is kinematic: it returns the camera body twist ``(v, w)`` (the paper's
 velocities are the camera's own, ``dH/dt = -xi^ H``, no sign change). Between
-frames the measurement is held: a step with the same ``measurement.time`` as the
-previous one returns the same command; ``dt`` for (17b) is the time between frames.
+frames the measurement is held: a step whose row has the same ``measurement.time`` as
+that world's previous one returns the same command; ``dt`` for (17b) is the time between
+frames. A frame without a valid reconstruction idles the law: (17) is finished over dt,
+the command is zero and not valid.
+
+Each world (a row of the goal measurement) has its own goal ``y*``, ``M``, stage, ``z^*``
+and its rate (vsim.math.two_stage.TwoStageLaw), last frame time and command, and the
+decomposition's previous choice (step 3 of vision.homography's rule); :meth:`reset` forgets
+those of some worlds.
 
 The law uses only y, y*, R_e and alpha. The controller's target model
 (``estimate.target.points``, both faces) serves only to pick the right one of the
@@ -23,20 +30,20 @@ gamma (switching threshold, see DEFAULT_GAMMA), z_star_initial (z^*(t0)),
 decomposition_margin_px (RMS reprojection gap that makes the model test decisive).
 ``info``: valid, stage (1 or 2), image_error |alpha y - y*|, z_star_estimate,
 alpha, rotation_error (angle of the reconstructed R_e, rad), rotation_lyapunov
-tr(I - R_e), decomposition_rule (RULE_CODES), model_gap_px; NaN where invalid.
+tr(I - R_e), decomposition_rule (RULE_CODES), model_gap_px; NaN where invalid
+(but valid, stage and z_star_estimate).
 """
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
+from vsim.math.se3 import rotation_angle
 from vsim.math.two_stage import TwoStageGains, TwoStageLaw, paper_sec4_poses, rotation_lyapunov
 from vsim.measurement import Measurement
-from vsim.vision.homography import HomographyReconstructor
+from vsim.vision.homography import RULES, HomographyReconstructor, Reconstruction
 
-RULE_CODES = {"unique": 0.0, "model": 1.0, "continuity": 2.0, "first": 3.0}
+RULE_CODES = {rule: float(code) for code, rule in enumerate(RULES)}  # unique 0, model 1, continuity 2, first 3
 INFO_KEYS = (
     "valid",
     "stage",
@@ -86,7 +93,7 @@ class TwoStageHomography(Controller):
         g = self.gains
         self._check_gains(g)
         pixels = np.asarray(goal.pixels, dtype=float)
-        if pixels.shape != (8, 2) or not np.all(np.isfinite(pixels[:4])):
+        if pixels.shape[1:] != (8, 2) or not np.all(np.isfinite(pixels[:, :4])):
             raise ControllerError(
                 f"controller '{self.name}': the goal measurement must show the 4 upper-face "
                 "points of the truncated pyramid (pixels of shape (8, 2))"
@@ -103,6 +110,13 @@ class TwoStageHomography(Controller):
             (g["lambda1"], g["lambda2"], g["lambda3"]),
             g["z_star_initial"],
         )
+        count = self.num_worlds
+        self.previous_rotation = np.tile(np.eye(3), (count, 1, 1))  # the decomposition's last choice
+        self.has_previous = np.zeros(count, dtype=bool)
+        self.last_time = np.full(count, np.nan)  # of the last frame; NaN: none since the reset
+        self.last_value = np.zeros((count, 6))
+        self.last_valid = np.zeros(count, dtype=bool)
+        self.last_info = {key: np.full(count, np.nan) for key in INFO_KEYS}
         self.reset()
 
     @staticmethod
@@ -118,44 +132,57 @@ class TwoStageHomography(Controller):
                 f"{g['lambda1']}, {g['lambda2']}, {g['lambda3']}"
             )
 
-    def reset(self) -> None:
-        self.law.reset()
-        self.reconstructor.reset()
-        self._last_time: float | None = None
-        self._last_command: Command | None = None
+    def reset(self, worlds: np.ndarray | None = None) -> None:
+        rows = slice(None) if worlds is None else worlds
+        self.law.reset(worlds)
+        self.has_previous[rows] = False
+        self.last_time[rows] = np.nan
+        self.last_value[rows] = 0.0
+        self.last_valid[rows] = False
+        for values in self.last_info.values():
+            values[rows] = np.nan
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
-        time = float(measurement.time)
-        if self._last_command is not None and time == self._last_time:
-            return self._last_command
-        dt = 0.0 if self._last_time is None else max(time - self._last_time, 0.0)
-        self._last_time = time
-        reconstruction = self.reconstructor.reconstruct(measurement.pixels)
-        if reconstruction is None:
-            self.law.idle(dt)
-            command = Command("twist", np.zeros(6), self._info_invalid())
-        else:
-            out = self.law.update(reconstruction.alpha_centroid, reconstruction.rotation, dt)
-            command = Command("twist", out.twist, self._info(out, reconstruction))
-        self._last_command = command
-        return command
+        worlds = measurement.worlds
+        new_frame = ~(measurement.time == self.last_time[worlds])  # held frames keep their command
+        if new_frame.any():
+            self._update(measurement.select(new_frame))
+        return Command(
+            "twist", self.last_value[worlds], self.last_valid[worlds],
+            {key: values[worlds] for key, values in self.last_info.items()},
+        )
 
-    def _info_invalid(self) -> dict:
-        info = dict.fromkeys(INFO_KEYS, math.nan)
-        info.update(valid=0.0, stage=float(self.law.stage), z_star_estimate=float(self.law.z_star_estimate))
-        return info
+    def _update(self, measurement: Measurement) -> None:
+        """Run the law on new frames and store each world's command."""
+        worlds, time = measurement.worlds, measurement.time
+        last = self.last_time[worlds]
+        dt = np.where(np.isnan(last), 0.0, np.maximum(time - last, 0.0))
+        self.last_time[worlds] = time
+        found = self.reconstructor.reconstruct(
+            measurement.pixels, worlds, self.previous_rotation[worlds], self.has_previous[worlds]
+        )
+        valid = found.valid
+        self.previous_rotation[worlds[valid]] = found.rotation[valid]
+        self.has_previous[worlds[valid]] = True
+        alpha_y = np.where(valid[:, None], found.alpha_centroid, self.law.y_star[worlds])
+        R_e = np.where(valid[:, None, None], found.rotation, np.eye(3))
+        out = self.law.update(worlds, alpha_y, R_e, dt, valid)
+        self.last_value[worlds], self.last_valid[worlds] = out.twist, valid  # the law's twist is 0 where idle
+        for key, values in self._info(out, found, R_e).items():
+            self.last_info[key][worlds] = values
 
-    def _info(self, out, reconstruction) -> dict:
-        residuals = reconstruction.residuals
-        lyapunov = rotation_lyapunov(reconstruction.rotation)  # tr(I - R_e) = 2 (1 - cos theta)
+    @staticmethod
+    def _info(out, found: Reconstruction, R_e: np.ndarray) -> dict:
+        valid = found.valid
+        known = lambda values: np.where(valid, values, np.nan)  # noqa: E731
         return {
-            "valid": 1.0,
-            "stage": float(out.stage),
+            "valid": valid.astype(float),
+            "stage": out.stage.astype(float),
             "image_error": out.image_error,
             "z_star_estimate": out.z_star_estimate,
-            "alpha": reconstruction.alpha,
-            "rotation_error": math.acos(max(-1.0, min(1.0, 1.0 - 0.5 * lyapunov))),
-            "rotation_lyapunov": lyapunov,
-            "decomposition_rule": RULE_CODES[reconstruction.rule],
-            "model_gap_px": float(abs(residuals[0] - residuals[1])) if len(residuals) == 2 else 0.0,
+            "alpha": found.alpha,
+            "rotation_error": known(rotation_angle(R_e)),
+            "rotation_lyapunov": known(rotation_lyapunov(R_e)),  # tr(I - R_e) = 2 (1 - cos theta)
+            "decomposition_rule": known(found.rule),
+            "model_gap_px": found.model_gap,
         }

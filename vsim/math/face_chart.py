@@ -1,5 +1,9 @@
 """Paper 000's chart of SE(3) for a polyhedron face, the maps b1, b2 and its navigation function.
 
+Every function works over a leading batch shape: coordinates ``q`` are arrays (..., 6), poses
+:class:`~vsim.math.se3.Pose` batches of the same shape (one pose: shape ``()``), and the results
+keep that shape.
+
 The chart (Appendix B, eqs. 11-12) is ``h(q) = h1 h2 h3``: ``h1`` offsets the origin
 by ``apex_offset`` (the paper's varrho) along the optical axis, ``h2`` places the
 face centre at spherical coordinates ``(q1, q2, q3)`` about that apex and ``h3``
@@ -53,59 +57,62 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsim.math.se3 import Pose
+from vsim.math.se3 import Pose, hat
 
 ROTATION_REFERENCES = ("line_of_sight", "apex")
-
-Vector3 = tuple[float, float, float]
-
-
-def reference_rotation(a: float, e: float) -> np.ndarray:
-    """``Ry(a) Rx(-e)``: the paper's R2, whose third column points at azimuth a, elevation e."""
-    return np.array(_reference_rows(a, e))
+#: M^T counts as singular where a diagonal entry of its QR factor R is below this fraction of the largest.
+RANK_FLOOR = 1e-10
 
 
-def _reference_rows(a: float, e: float) -> tuple[Vector3, Vector3, Vector3]:
-    ca, sa, ce, se = math.cos(a), math.sin(a), math.cos(e), math.sin(e)
-    return (ca, -sa * se, sa * ce), (0.0, ce, se), (-sa, -ca * se, ca * ce)
+def _matrix(rows) -> np.ndarray:
+    """A batch of 3x3 matrices (..., 3, 3) from three rows of three arrays (...)."""
+    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
 
 
-def euler_rotation(q4: float, q5: float, q6: float) -> np.ndarray:
-    """The paper's R3 = Rx(-q4) Ry(-q5) Rz(-q6)."""
-    c4, s4, c5, s5 = math.cos(q4), math.sin(q4), math.cos(q5), math.sin(q5)
-    c6, s6 = math.cos(q6), math.sin(q6)
-    return np.array(
+def reference_rotation(a, e) -> np.ndarray:
+    """``Ry(a) Rx(-e)`` (..., 3, 3): the paper's R2, whose third column points at azimuth a, elevation e."""
+    ca, sa, ce, se = np.cos(a), np.sin(a), np.cos(e), np.sin(e)
+    return _matrix([(ca, -sa * se, sa * ce), (np.zeros_like(ca), ce, se), (-sa, -ca * se, ca * ce)])
+
+
+def euler_rotation(q4, q5, q6) -> np.ndarray:
+    """The paper's R3 = Rx(-q4) Ry(-q5) Rz(-q6) (..., 3, 3)."""
+    c4, s4, c5, s5, c6, s6 = np.cos(q4), np.sin(q4), np.cos(q5), np.sin(q5), np.cos(q6), np.sin(q6)
+    return _matrix(
         [
-            [c5 * c6, c5 * s6, -s5],
-            [s4 * s5 * c6 - c4 * s6, s4 * s5 * s6 + c4 * c6, s4 * c5],
-            [c4 * s5 * c6 + s4 * s6, c4 * s5 * s6 - s4 * c6, c4 * c5],
+            (c5 * c6, c5 * s6, -s5),
+            (s4 * s5 * c6 - c4 * s6, s4 * s5 * s6 + c4 * c6, s4 * c5),
+            (c4 * s5 * c6 + s4 * s6, c4 * s5 * s6 - s4 * c6, c4 * c5),
         ]
     )
 
 
-def _euler_angles(B: np.ndarray) -> Vector3:
-    """Inverse of :func:`euler_rotation` (for cos q5 > 0)."""
-    b = B.tolist()
-    q4 = math.atan2(b[1][2], b[2][2])
-    q5 = math.atan2(-b[0][2], math.hypot(b[1][2], b[2][2]))
-    q6 = math.atan2(b[0][1], b[0][0])
+def euler_angles(B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of :func:`euler_rotation` (for cos q5 > 0): q4, q5 from the third column, q6 from the first row."""
+    q4 = np.arctan2(B[..., 1, 2], B[..., 2, 2])
+    q5 = np.arctan2(-B[..., 0, 2], np.hypot(B[..., 1, 2], B[..., 2, 2]))
+    q6 = np.arctan2(B[..., 0, 1], B[..., 0, 0])
     return q4, q5, q6
 
 
-def _line_of_sight_angles(tx: float, ty: float, tz: float) -> tuple[float, float]:
-    return math.atan2(tx, tz), math.atan2(ty, math.hypot(tx, tz))
+def spherical_angles(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Azimuth atan2(vx, vz) and elevation atan2(vy, hypot(vx, vz)) of vectors (..., 3): v = |v| u(a, e)."""
+    return np.arctan2(v[..., 0], v[..., 2]), np.arctan2(v[..., 1], np.hypot(v[..., 0], v[..., 2]))
 
 
-def _line_of_sight_gradients(tx: float, ty: float, tz: float) -> tuple[Vector3, Vector3]:
-    """Gradients w.r.t. T of a = atan2(Tx, Tz) and e = atan2(Ty, hypot(Tx, Tz))."""
-    rxz2 = tx * tx + tz * tz
-    rxz = math.sqrt(rxz2)
-    r2 = rxz2 + ty * ty
-    return (tz / rxz2, 0.0, -tx / rxz2), (-ty * tx / (rxz * r2), rxz / r2, -ty * tz / (rxz * r2))
+def spherical_angle_gradients(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gradients (..., 3) w.r.t. v of the azimuth and the elevation of :func:`spherical_angles`:
 
-
-def _dot(u: Vector3, v: Vector3) -> float:
-    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    d a = (vz, 0, -vx) / rxz^2,  d e = (-vy vx / (rxz r^2), rxz / r^2, -vy vz / (rxz r^2)),
+    rxz = hypot(vx, vz), r = |v|.
+    """
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    rxz2 = vx * vx + vz * vz
+    rxz = np.sqrt(rxz2)
+    r2 = rxz2 + vy * vy
+    grad_a = np.stack([vz / rxz2, np.zeros_like(vx), -vx / rxz2], axis=-1)
+    grad_e = np.stack([-vy * vx / (rxz * r2), rxz / r2, -vy * vz / (rxz * r2)], axis=-1)
+    return grad_a, grad_e
 
 
 @dataclass(frozen=True)
@@ -168,268 +175,270 @@ class FaceChart:
         """Table 1's bounds on |q2|, ..., |q5| (q1 ranges over (0, inf))."""
         return self.alpha, self.gamma, self.q45_max, self.q45_max
 
+    @property
+    def apex(self) -> np.ndarray:
+        """varrho e3, the cone's apex (h1's translation)."""
+        return np.array([0.0, 0.0, self.apex_offset])
+
     # --- the chart and its inverse -------------------------------------------------
 
-    def _translation(self, q1: float, q2: float, q3: float) -> Vector3:
-        c3 = math.cos(q3)
-        return q1 * math.sin(q2) * c3, q1 * math.sin(q3), q1 * math.cos(q2) * c3 + self.apex_offset
-
     def translation(self, q: np.ndarray) -> np.ndarray:
-        """T(q) = varrho e3 + q1 u(q2, q3)."""
-        return np.array(self._translation(float(q[0]), float(q[1]), float(q[2])))
+        """T(q) = varrho e3 + q1 u(q2, q3), (..., 3)."""
+        q = np.asarray(q, dtype=float)
+        q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
+        u = np.stack([np.sin(q2) * np.cos(q3), np.sin(q3), np.cos(q2) * np.cos(q3)], axis=-1)
+        return self.apex + q1[..., None] * u
 
-    def _reference_angles(self, q2: float, q3: float, T: Vector3) -> tuple[float, float]:
+    def translation_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """dT/d(q1, q2, q3) (..., 3, 3), column j the derivative w.r.t. q_(j+1)."""
+        q = np.asarray(q, dtype=float)
+        q1, c2, s2, c3, s3 = q[..., 0], np.cos(q[..., 1]), np.sin(q[..., 1]), np.cos(q[..., 2]), np.sin(q[..., 2])
+        return _matrix(
+            [
+                (s2 * c3, q1 * c2 * c3, -q1 * s2 * s3),
+                (s3, np.zeros_like(q1), q1 * c3),
+                (c2 * c3, -q1 * s2 * c3, -q1 * c2 * s3),
+            ]
+        )
+
+    def reference_angles(self, q2: np.ndarray, q3: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(a, e) of A(a, e): the apex angles (q2, q3), or the line of sight's azimuth and elevation (of T)."""
         if self.rotation_reference == "apex":
             return q2, q3
-        return _line_of_sight_angles(*T)
+        return spherical_angles(T)
+
+    def reference_angle_derivatives(self, T: np.ndarray, dT: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Derivatives (..., 3) of the reference angles (a, e) w.r.t. (q1, q2, q3); ``dT`` the translation Jacobian."""
+        if self.rotation_reference == "apex":
+            unit = np.broadcast_to(np.eye(3), dT.shape)
+            return unit[..., 1], unit[..., 2]
+        grad_a, grad_e = spherical_angle_gradients(T)
+        return np.einsum("...i,...ij->...j", grad_a, dT), np.einsum("...i,...ij->...j", grad_e, dT)
 
     def from_coords(self, q: np.ndarray) -> Pose:
         """h(q), eqs. (11)-(12)."""
-        q1, q2, q3, q4, q5, q6 = np.asarray(q, dtype=float).tolist()
-        T = self._translation(q1, q2, q3)
-        a, e = self._reference_angles(q2, q3, T)
-        return Pose(reference_rotation(a, e) @ euler_rotation(q4, q5, q6), T)
+        q = np.asarray(q, dtype=float)
+        T = self.translation(q)
+        a, e = self.reference_angles(q[..., 1], q[..., 2], T)
+        return Pose(reference_rotation(a, e) @ euler_rotation(q[..., 3], q[..., 4], q[..., 5]), T)
 
-    def to_coords(self, H: Pose) -> np.ndarray:
-        """h^-1(H) in closed form; q2, q4, q6 in (-pi, pi], q3, q5 in [-pi/2, pi/2]."""
-        tx, ty, tz = H.d.tolist()
-        px, py, pz = tx, ty, tz - self.apex_offset
-        q1 = math.sqrt(px * px + py * py + pz * pz)
-        q2 = math.atan2(px, pz)
-        q3 = math.atan2(py, math.hypot(px, pz))
-        a, e = self._reference_angles(q2, q3, (tx, ty, tz))
-        q4, q5, q6 = _euler_angles(reference_rotation(a, e).T @ H.R)
-        return np.array([q1, q2, q3, q4, q5, q6])
+    def to_coords(self, pose: Pose) -> np.ndarray:
+        """h^-1(H) (..., 6) in closed form; q2, q4, q6 in (-pi, pi], q3, q5 in [-pi/2, pi/2].
 
-    def in_domain(self, q: np.ndarray) -> bool:
-        """q inside Table 1's box (with the corrected gamma and the facing bound on q4, q5)."""
-        _, q2, q3, q4, q5, _ = q.tolist()
-        return (
-            q[0] > 0.0
-            and abs(q2) < self.alpha
-            and abs(q3) < self.gamma
-            and abs(q4) < self.q45_max
-            and abs(q5) < self.q45_max
-        )
+        q1, q2, q3 are the spherical coordinates of T - varrho e3; (q4, q5, q6) the Euler
+        angles of B = A(a, e)^T R.
+        """
+        offset = pose.d - self.apex
+        q1 = np.sqrt(np.sum(offset * offset, axis=-1))
+        q2, q3 = spherical_angles(offset)
+        a, e = self.reference_angles(q2, q3, pose.d)
+        q4, q5, q6 = euler_angles(np.swapaxes(reference_rotation(a, e), -1, -2) @ pose.R)
+        return np.stack([q1, q2, q3, q4, q5, q6], axis=-1)
 
-    def facing(self, H: Pose) -> bool:
-        """Paper 000's F: T . r3 > 0."""
-        return bool(H.d @ H.R[:, 2] > 0.0)
+    def in_domain(self, q: np.ndarray) -> np.ndarray:
+        """True (...) where q lies inside Table 1's box (with the corrected gamma and the facing bound on q4, q5)."""
+        q = np.asarray(q, dtype=float)
+        return (q[..., 0] > 0.0) & np.all(np.abs(q[..., 1:5]) < np.array(self.half_widths), axis=-1)
+
+    def facing(self, pose: Pose) -> np.ndarray:
+        """Paper 000's F: T . r3 > 0, (...) bool."""
+        return np.sum(pose.d * pose.R[..., :, 2], axis=-1) > 0.0
 
     # --- velocities ---------------------------------------------------------------
 
     def twist_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """6x6 M(q) with camera body twist xi = (v, w) = M(q) qdot, from dH/dt = -xi^ H.
+        """M(q) (..., 6, 6) with camera body twist xi = (v, w) = M(q) qdot, from dH/dt = -xi^ H.
 
         Columns: v_j = -dT/dq_j - T x (J_w)_j and w_j = -(J_w)_j, with omega_s = J_w qdot
         the spatial angular velocity of R = A(a, e) B(q4, q5, q6):
-        omega_s = a' e_y - e' Ry(a) e_x + A (-q4' e_x - q5' Rx(-q4) e_y - q6' Rx(-q4) Ry(-q5) e_z).
+        omega_s = a' e_y - e' Ry(a) e_x + A (-q4' e_x - q5' Rx(-q4) e_y - q6' Rx(-q4) Ry(-q5) e_z),
+        where Ry(a) e_x = (cos a, 0, -sin a) and a', e' depend on q1..q3 only.
         """
-        q1, q2, q3, q4, q5, _ = np.asarray(q, dtype=float).tolist()
-        T = self._translation(q1, q2, q3)
-        d_translation = self._translation_columns(q1, q2, q3)
-        a, e = self._reference_angles(q2, q3, T)
-        ca, sa = math.cos(a), math.sin(a)
-        columns_w = [
-            (-ca * de, da, sa * de) for da, de in zip(*self._angle_derivatives(T, d_translation))
-        ]
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = _reference_rows(a, e)
-        c4, s4, c5, s5 = math.cos(q4), math.sin(q4), math.cos(q5), math.sin(q5)
-        for x, y, z in ((-1.0, 0.0, 0.0), (0.0, -c4, s4), (s5, -s4 * c5, -c4 * c5)):  # A @ axis
-            columns_w.append((a00 * x + a01 * y + a02 * z, a10 * x + a11 * y + a12 * z, a20 * x + a21 * y + a22 * z))
-        # Inlined arithmetic (plain floats, no helper calls): column j is (w_j x T - dT/dq_j, -w_j).
-        tx, ty, tz = T
-        rows = []
-        for j, (wx, wy, wz) in enumerate(columns_w):
-            vx, vy, vz = wy * tz - wz * ty, wz * tx - wx * tz, wx * ty - wy * tx
-            if j < 3:
-                dx, dy, dz = d_translation[j]
-                vx, vy, vz = vx - dx, vy - dy, vz - dz
-            rows.append((vx, vy, vz, -wx, -wy, -wz))
-        return np.array(rows).T
-
-    @staticmethod
-    def _translation_columns(q1: float, q2: float, q3: float) -> list[Vector3]:
-        """dT/dq1, dT/dq2, dT/dq3."""
-        c2, s2, c3, s3 = math.cos(q2), math.sin(q2), math.cos(q3), math.sin(q3)
-        return [
-            (s2 * c3, s3, c2 * c3),
-            (q1 * c2 * c3, 0.0, -q1 * s2 * c3),
-            (-q1 * s2 * s3, q1 * c3, -q1 * c2 * s3),
-        ]
-
-    def _angle_derivatives(self, T: Vector3, d_translation: list[Vector3]) -> tuple[Vector3, Vector3]:
-        """Derivatives of the reference angles (a, e) w.r.t. (q1, q2, q3)."""
-        if self.rotation_reference == "apex":
-            return (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
-        grad_a, grad_e = _line_of_sight_gradients(*T)
-        return (
-            tuple(_dot(grad_a, column) for column in d_translation),
-            tuple(_dot(grad_e, column) for column in d_translation),
-        )
+        q = np.asarray(q, dtype=float)
+        T = self.translation(q)
+        dT = self.translation_jacobian(q)
+        a, e = self.reference_angles(q[..., 1], q[..., 2], T)
+        da, de = self.reference_angle_derivatives(T, dT)
+        zero = np.zeros_like(a)
+        # a' e_y - e' Ry(a) e_x, per q1..q3: column j = da_j e_y + de_j (-cos a, 0, sin a) (outer products).
+        e_y = np.array([0.0, 1.0, 0.0])
+        minus_elevation_axis = np.stack([-np.cos(a), zero, np.sin(a)], axis=-1)
+        reference_columns = np.einsum("i,...j->...ij", e_y, da) + np.einsum("...i,...j->...ij", minus_elevation_axis, de)
+        c4, s4, c5, s5 = np.cos(q[..., 3]), np.sin(q[..., 3]), np.cos(q[..., 4]), np.sin(q[..., 4])
+        # -e_x, -Rx(-q4) e_y, -Rx(-q4) Ry(-q5) e_z as columns.
+        euler_axes = _matrix([(-1.0 + zero, zero, s5), (zero, -c4, -s4 * c5), (zero, s4, -c4 * c5)])
+        J_w = np.concatenate([reference_columns, reference_rotation(a, e) @ euler_axes], axis=-1)
+        J_T = np.concatenate([dT, np.zeros_like(dT)], axis=-1)
+        return np.concatenate([-J_T - hat(T) @ J_w, -J_w], axis=-2)
 
     def qdot_from_twist(self, q: np.ndarray, twist: np.ndarray) -> np.ndarray:
-        return np.linalg.solve(self.twist_jacobian(q), twist)
+        """qdot = M(q)^-1 xi, (..., 6)."""
+        return np.linalg.solve(self.twist_jacobian(q), np.asarray(twist, dtype=float)[..., None])[..., 0]
 
     def wrench_from_generalized_force(self, q: np.ndarray, force: np.ndarray) -> np.ndarray:
-        """The camera wrench F = M^-T tau doing the same work as tau on q (F . xi = tau . qdot)."""
-        return np.linalg.solve(self.twist_jacobian(q).T, force)
+        """The camera wrench F = M^-T tau (..., 6) doing the same work as tau on q (F . xi = tau . qdot);
+        NaN where M(q) is numerically singular (:func:`solve_full_rank`)."""
+        return solve_full_rank(np.swapaxes(self.twist_jacobian(q), -1, -2), force)
 
     # --- b1 (eq. 4) ---------------------------------------------------------------
 
-    def _b1(self, q: list[float]) -> list[float]:
-        s = self.q1_scale
-        return [(q[0] - s) / (q[0] + s), q[1] / self.alpha, q[2] / self.gamma,
-                q[3] / self.q45_max, q[4] / self.q45_max, q[5]]
-
-    def _b1_derivative(self, q: list[float]) -> list[float]:
-        s = self.q1_scale
-        return [2.0 * s / (q[0] + s) ** 2, 1.0 / self.alpha, 1.0 / self.gamma,
-                1.0 / self.q45_max, 1.0 / self.q45_max, 1.0]
+    @property
+    def _box_scale(self) -> np.ndarray:
+        """1 / (alpha, gamma, q45_max, q45_max): b1 on q2..q5."""
+        return 1.0 / np.array(self.half_widths)
 
     def b1(self, q: np.ndarray) -> np.ndarray:
-        """Eq. (4): (a1..a5, q6), with a in (-1, 1)^5 exactly on the chart's box."""
-        return np.array(self._b1(np.asarray(q, dtype=float).tolist()))
+        """Eq. (4): (a1..a5, q6) (..., 6), with a in (-1, 1)^5 exactly on the chart's box."""
+        q = np.asarray(q, dtype=float)
+        s = self.q1_scale
+        a1 = (q[..., :1] - s) / (q[..., :1] + s)
+        return np.concatenate([a1, q[..., 1:5] * self._box_scale, q[..., 5:]], axis=-1)
 
     def b1_derivative(self, q: np.ndarray) -> np.ndarray:
-        """Diagonal of D b1."""
-        return np.array(self._b1_derivative(np.asarray(q, dtype=float).tolist()))
+        """Diagonal of D b1, (..., 6): 2 s / (q1 + s)^2, the box's scales, 1."""
+        q = np.asarray(q, dtype=float)
+        s = self.q1_scale
+        d1 = 2.0 * s / (q[..., :1] + s) ** 2
+        rest = np.broadcast_to(np.concatenate([self._box_scale, [1.0]]), q.shape[:-1] + (5,))
+        return np.concatenate([d1, rest], axis=-1)
+
+
+def solve_full_rank(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x = A^-1 b (..., k) for square A (..., k, k) by QR (A = Q R, R x = Q^T b); NaN where A is singular
+    or nearly so: a diagonal entry of R under RANK_FLOOR times the largest."""
+    Q, R = np.linalg.qr(A)
+    diagonal = np.abs(np.diagonal(R, axis1=-2, axis2=-1))
+    full_rank = np.min(diagonal, axis=-1) > RANK_FLOOR * np.max(diagonal, axis=-1)
+    safe_R = np.where(full_rank[..., None, None], R, np.eye(A.shape[-1]))
+    x = np.linalg.solve(safe_R, np.einsum("...ji,...j->...i", Q, b)[..., None])[..., 0]
+    return np.where(full_rank[..., None], x, np.nan)
 
 
 # --- b2 (eqs. 5-6) and the NF (eqs. 2-3) -----------------------------------------------
 
 
-def wrap_angle(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def _b2(a: list[float], a_star: list[float]) -> list[float]:
-    x = [(ai - si) / (1.0 - ai * si) for ai, si in zip(a[:5], a_star[:5])]
-    x.append(wrap_angle(a[5] - a_star[5]))
-    return x
-
-
-def _b2_derivative(a: list[float], a_star: list[float]) -> list[float]:
-    d = [(1.0 - si * si) / (1.0 - ai * si) ** 2 for ai, si in zip(a[:5], a_star[:5])]
-    d.append(1.0)
-    return d
+def wrap_angle(angle):
+    """The angle in [-pi, pi)."""
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def b2(a: np.ndarray, a_star: np.ndarray) -> np.ndarray:
-    """Eq. (5): Moebius warp (a - a*) / (1 - a a*) of each interval coordinate, a6 - a6* on S^1."""
-    return np.array(_b2(np.asarray(a, dtype=float).tolist(), np.asarray(a_star, dtype=float).tolist()))
+    """Eq. (5): Moebius warp (a - a*) / (1 - a a*) of each interval coordinate, a6 - a6* on S^1; (..., 6)."""
+    a, a_star = np.asarray(a, dtype=float), np.asarray(a_star, dtype=float)
+    intervals = (a[..., :5] - a_star[..., :5]) / (1.0 - a[..., :5] * a_star[..., :5])
+    return np.concatenate([intervals, wrap_angle(a[..., 5:] - a_star[..., 5:])], axis=-1)
 
 
 def b2_derivative(a: np.ndarray, a_star: np.ndarray) -> np.ndarray:
-    """Diagonal of D b2: (1 - a*^2) / (1 - a a*)^2 on the intervals, 1 on the angle."""
-    return np.array(
-        _b2_derivative(np.asarray(a, dtype=float).tolist(), np.asarray(a_star, dtype=float).tolist())
-    )
+    """Diagonal of D b2 (..., 6): (1 - a*^2) / (1 - a a*)^2 on the intervals, 1 on the angle."""
+    a, a_star = np.asarray(a, dtype=float), np.asarray(a_star, dtype=float)
+    intervals = (1.0 - a_star[..., :5] ** 2) / (1.0 - a[..., :5] * a_star[..., :5]) ** 2
+    return np.concatenate([intervals, np.ones_like(intervals[..., :1])], axis=-1)
 
 
-def _inside(x: list[float]) -> bool:
-    return all(abs(xi) < 1.0 for xi in x[:5])
+def inside_box(x: np.ndarray) -> np.ndarray:
+    """True (...) where the model point (x1..x5, theta) lies in D^5 x S^1: ||x||_inf < 1."""
+    return np.all(np.abs(np.asarray(x, dtype=float)[..., :5]) < 1.0, axis=-1)
 
 
-def _nf_tilde(x: list[float]) -> float:
-    numerator = sum(xi * xi for xi in x[:5]) + 1.0 - math.cos(x[5])
-    return numerator / math.prod(1.0 - xi * xi for xi in x[:5])
+def nf_tilde(x: np.ndarray) -> np.ndarray:
+    """Eq. (2) at model points (x1..x5, theta) (..., 6) inside the box: (|x|^2 + 1 - cos theta) / prod (1 - x_i^2)."""
+    x = np.asarray(x, dtype=float)
+    squares = x[..., :5] ** 2
+    return (np.sum(squares, axis=-1) + 1.0 - np.cos(x[..., 5])) / np.prod(1.0 - squares, axis=-1)
 
 
-def _nf_value(x: list[float]) -> float:
-    if not _inside(x):
-        return 1.0
-    tilde = _nf_tilde(x)
-    return tilde / (1.0 + tilde)
-
-
-def _nf_gradient(x: list[float]) -> list[float]:
-    if not _inside(x):
-        return [0.0] * 6
-    one_minus = [1.0 - xi * xi for xi in x[:5]]
-    denominator = math.prod(one_minus)
-    tilde = (sum(xi * xi for xi in x[:5]) + 1.0 - math.cos(x[5])) / denominator
-    scale = 1.0 / (1.0 + tilde) ** 2
-    # d phi~/dx_i = 2 x_i / D + phi~ 2 x_i / (1 - x_i^2),  d phi~/d theta = sin(theta) / D
-    gradient = [scale * 2.0 * xi * (1.0 / denominator + tilde / om) for xi, om in zip(x[:5], one_minus)]
-    gradient.append(scale * math.sin(x[5]) / denominator)
-    return gradient
-
-
-def nf_tilde(x: np.ndarray) -> float:
-    """Eq. (2) at a model point (x1..x5, theta) inside the box."""
-    return _nf_tilde(np.asarray(x, dtype=float).tolist())
-
-
-def nf_value(x: np.ndarray) -> float:
-    """Eq. (3): phi = phi~ / (1 + phi~), equal to 1 on and outside the boundary ||x||_inf = 1."""
-    return _nf_value(np.asarray(x, dtype=float).tolist())
+def nf_value(x: np.ndarray) -> np.ndarray:
+    """Eq. (3): phi = phi~ / (1 + phi~), equal to 1 on and outside the boundary ||x||_inf = 1; (...)."""
+    inside = inside_box(x)
+    tilde = nf_tilde(np.where(inside[..., None], x, 0.0))
+    return np.where(inside, tilde / (1.0 + tilde), 1.0)
 
 
 def nf_gradient(x: np.ndarray) -> np.ndarray:
-    """Gradient of eq. (3) w.r.t. (x1..x5, theta); zero on and outside the boundary."""
-    return np.array(_nf_gradient(np.asarray(x, dtype=float).tolist()))
+    """Gradient (..., 6) of eq. (3) w.r.t. (x1..x5, theta); zero on and outside the boundary.
+
+    d phi / d phi~ = 1 / (1 + phi~)^2 and, with D = prod (1 - x_i^2),
+    d phi~/dx_i = 2 x_i / D + phi~ 2 x_i / (1 - x_i^2),  d phi~/d theta = sin(theta) / D.
+    """
+    inside = inside_box(x)
+    x = np.where(inside[..., None], x, 0.0)
+    one_minus = 1.0 - x[..., :5] ** 2
+    denominator = np.prod(one_minus, axis=-1)[..., None]
+    tilde = nf_tilde(x)[..., None]
+    weight = 1.0 / (1.0 + tilde) ** 2
+    intervals = weight * 2.0 * x[..., :5] * (1.0 / denominator + tilde / one_minus)
+    angle = weight * np.sin(x[..., 5:]) / denominator
+    return np.where(inside[..., None], np.concatenate([intervals, angle], axis=-1), 0.0)
 
 
 class FaceNavigationFunction:
-    """phi_bar = phi o b2 o b1 o h^-1 (eq. 7) for a goal pose, with its q-gradient and laws."""
+    """phi_bar = phi o b2 o b1 o h^-1 (eq. 7) for goal poses (one per world), with its q-gradient and laws.
+
+    ``goal``: a Pose batch (N,) (or one pose). Methods take coordinates q (..., 6) and ``worlds``,
+    the goal row of each q (an index array); without ``worlds`` the goals broadcast against q
+    (one goal, or q with one row per goal).
+    """
 
     def __init__(self, chart: FaceChart, goal: Pose):
         self.chart = chart
         self.goal = goal
         self.goal_coords = chart.to_coords(goal)
-        if not chart.in_domain(self.goal_coords):
+        if not np.all(chart.in_domain(self.goal_coords)):
             raise ValueError("the goal pose lies outside the chart's visible set V'")
-        self.goal_model = chart.b1(self.goal_coords)
-        self._goal_model = self.goal_model.tolist()
+        self.goal_model = chart.b1(self.goal_coords)  # a* = b1(h^-1(H*)), eq. (6)
 
-    def model_point(self, q: np.ndarray) -> np.ndarray:
-        """b2 o b1 (q): the point of D^5 x S^1, the goal at the origin (eq. 6)."""
-        return np.array(_b2(self.chart._b1(np.asarray(q, dtype=float).tolist()), self._goal_model))
+    def _goal_rows(self, worlds) -> tuple[np.ndarray, np.ndarray]:
+        """(goal coordinates, goal model points) of the rows ``worlds`` (all goals when None)."""
+        if worlds is None:
+            return self.goal_coords, self.goal_model
+        return self.goal_coords[worlds], self.goal_model[worlds]
 
-    def value_q(self, q: np.ndarray) -> float:
+    def model_point(self, q: np.ndarray, worlds=None) -> np.ndarray:
+        """b2 o b1 (q) (..., 6): the point of D^5 x S^1, the goal at the origin (eq. 6)."""
+        return b2(self.chart.b1(q), self._goal_rows(worlds)[1])
+
+    def evaluate(self, q: np.ndarray, worlds=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(phi_bar o h)(q) (...), its gradient D_q (..., 6) and the model point b2(b1(q)) (..., 6).
+
+        Outside the chart's box: value 1, zero gradient, NaN model point (b1 and b2 are evaluated
+        at the goal there instead, so that nothing divides by zero). The gradient is the exact chain
+        rule through the diagonal maps: D phi * D b2 * D b1.
+        """
+        q = np.asarray(q, dtype=float)
+        goal_coords, goal_model = self._goal_rows(worlds)
+        in_domain = self.chart.in_domain(q)
+        q = np.where(in_domain[..., None], q, goal_coords)
+        a = self.chart.b1(q)
+        x = b2(a, goal_model)
+        gradient = nf_gradient(x) * b2_derivative(a, goal_model) * self.chart.b1_derivative(q)
+        return (
+            np.where(in_domain, nf_value(x), 1.0),
+            np.where(in_domain[..., None], gradient, 0.0),
+            np.where(in_domain[..., None], x, np.nan),
+        )
+
+    def value_q(self, q: np.ndarray, worlds=None) -> np.ndarray:
         """(phi_bar o h)(q); 1 outside the chart's box."""
-        if not self.chart.in_domain(q):
-            return 1.0
-        return _nf_value(_b2(self.chart._b1(q.tolist()), self._goal_model))
+        return self.evaluate(q, worlds)[0]
 
-    def gradient_q(self, q: np.ndarray) -> np.ndarray:
-        """D_q(phi_bar o h)(q), exact chain rule through the diagonal maps b1, b2."""
-        if not self.chart.in_domain(q):
-            return np.zeros(6)
-        q_list = q.tolist()
-        a = self.chart._b1(q_list)
-        d_phi = _nf_gradient(_b2(a, self._goal_model))
-        d_b2 = _b2_derivative(a, self._goal_model)
-        d_b1 = self.chart._b1_derivative(q_list)
-        return np.array([g * u * w for g, u, w in zip(d_phi, d_b2, d_b1)])
+    def gradient_q(self, q: np.ndarray, worlds=None) -> np.ndarray:
+        """D_q(phi_bar o h)(q); zero outside the chart's box."""
+        return self.evaluate(q, worlds)[1]
 
-    def evaluate(self, q: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """(value_q(q), gradient_q(q), model_point(q)) with b1 and b2 evaluated once."""
-        q_list = q.tolist()
-        a = self.chart._b1(q_list)
-        x = _b2(a, self._goal_model)
-        if not self.chart.in_domain(q):
-            return 1.0, np.zeros(6), np.array(x)
-        d_phi = _nf_gradient(x)
-        d_b2 = _b2_derivative(a, self._goal_model)
-        d_b1 = self.chart._b1_derivative(q_list)
-        gradient = np.array([g * u * w for g, u, w in zip(d_phi, d_b2, d_b1)])
-        return _nf_value(x), gradient, np.array(x)
+    def value(self, pose: Pose, worlds=None) -> np.ndarray:
+        return self.value_q(self.chart.to_coords(pose), worlds)
 
-    def value(self, H: Pose) -> float:
-        return self.value_q(self.chart.to_coords(H))
+    def gradient(self, pose: Pose, worlds=None) -> np.ndarray:
+        return self.gradient_q(self.chart.to_coords(pose), worlds)
 
-    def gradient(self, H: Pose) -> np.ndarray:
-        return self.gradient_q(self.chart.to_coords(H))
-
-    def descent_twist(self, q: np.ndarray, gain: float, gradient: np.ndarray | None = None) -> np.ndarray:
-        """Eq. (8) qdot = -k D_q(phi_bar o h), as the camera body twist M(q) qdot.
+    def descent_twist(self, q: np.ndarray, gain: float, worlds=None, gradient: np.ndarray | None = None) -> np.ndarray:
+        """Eq. (8) qdot = -k D_q(phi_bar o h), as the camera body twist M(q) qdot (..., 6).
 
         ``gradient``: D_q(phi_bar o h)(q) when the caller has it already (from :meth:`evaluate`).
         """
-        gradient = self.gradient_q(q) if gradient is None else gradient
-        return self.chart.twist_jacobian(q) @ (-gain * gradient)
+        gradient = self.gradient_q(q, worlds) if gradient is None else gradient
+        return np.einsum("...ij,...j->...i", self.chart.twist_jacobian(q), -gain * gradient)
 
     def damped_wrench(
         self,
@@ -437,12 +446,14 @@ class FaceNavigationFunction:
         twist: np.ndarray,
         gain: float,
         twist_damping: np.ndarray,
+        worlds=None,
         gradient: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Appendix A's u = -k D_q phi_bar - M^T B M qdot as the camera wrench F = M^-T u.
+        """Appendix A's u = -k D_q phi_bar - M^T B M qdot as the camera wrench F = M^-T u (..., 6).
 
         With qdot = M^-1 xi this is F = -k M^-T D_q phi_bar - B xi; ``twist_damping``
         is the diagonal of B (or a scalar); ``gradient`` as in :meth:`descent_twist`.
+        NaN where M(q) is numerically singular.
         """
-        gradient = self.gradient_q(q) if gradient is None else gradient
-        return self.chart.wrench_from_generalized_force(q, -gain * gradient) - twist_damping * twist
+        gradient = self.gradient_q(q, worlds) if gradient is None else gradient
+        return self.chart.wrench_from_generalized_force(q, -gain * gradient) - twist_damping * np.asarray(twist)

@@ -83,17 +83,18 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
 def so3_log(R: np.ndarray) -> np.ndarray:
     """Rotation vectors ``w`` with ``so3_exp(w) == R`` and ``|w| <= pi``.
 
-    theta / (2 sin theta) vee(R - R^T) in general; its series below SMALL_ANGLE; within NEAR_PI of
-    pi the axis comes from the symmetric part (R + I) / 2 = u u^T (its largest column, normalised)
-    with the sign of the skew part.
+    With s = vee(R) = sin(theta) u and c = (tr R - 1) / 2 = cos(theta): theta = atan2(|s|, c)
+    (accurate at every angle, where acos(c) is not near 0 and pi) and w = theta s / |s|; its series
+    (1 + theta^2 / 6) s below SMALL_ANGLE; within NEAR_PI of pi, where s vanishes, the axis comes from
+    the symmetric part (R + I) / 2 = u u^T (its largest column, normalised), its sign from s.
     """
     R = _floats(R)
-    theta = rotation_angle(R)
-    skew = vee(R)  # sin(theta) u
+    skew = vee(R)
+    sin_theta = _norm(skew)
+    theta = np.arctan2(sin_theta, 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0))
     small = theta < SMALL_ANGLE
     near_pi = np.pi - theta < NEAR_PI
-    sin_theta = np.where(small | near_pi, 1.0, np.sin(theta))
-    scale = np.where(small, 1.0 + theta**2 / 6.0, theta / sin_theta)
+    scale = np.where(small, 1.0 + theta**2 / 6.0, theta / np.where(small | near_pi, 1.0, sin_theta))
     general = scale[..., None] * skew
     symmetric = 0.5 * (R + np.eye(3))
     diagonal = np.diagonal(symmetric, axis1=-2, axis2=-1)
@@ -170,14 +171,6 @@ def rot_z(angle) -> np.ndarray:
 def rpy_to_matrix(roll, pitch, yaw) -> np.ndarray:
     """``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (fixed-axis X-Y-Z roll, pitch, yaw)."""
     return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
-
-
-def project_to_so3(M: np.ndarray) -> np.ndarray:
-    """Nearest rotation matrices (SVD), for cleaning up accumulated round-off."""
-    U, _, Vt = np.linalg.svd(_floats(M))
-    D = np.ones(U.shape[:-1])
-    D[..., 2] = np.linalg.det(U @ Vt)
-    return (U * D[..., None, :]) @ Vt
 
 
 @dataclass(frozen=True)
@@ -262,19 +255,3 @@ def se3_exp(twist: np.ndarray) -> Pose:
     twist = _floats(twist)
     v, w = twist[..., :3], twist[..., 3:]
     return Pose(so3_exp(w), np.einsum("...ij,...j->...i", left_jacobian(w), v))
-
-
-def se3_log(pose: Pose) -> np.ndarray:
-    """Inverse of :func:`se3_exp` for rotation angles below pi: (V(w)^-1 d, w), w = so3_log(R)."""
-    w = so3_log(pose.R)
-    v = np.linalg.solve(left_jacobian(w), pose.d[..., None])[..., 0]
-    return np.concatenate([v, w], axis=-1)
-
-
-def adjoint(pose: Pose) -> np.ndarray:
-    """6x6 adjoints for twists ordered ``(v, w)``: [[R, hat(d) R], [0, R]] maps a body twist to the reference."""
-    Ad = np.zeros(pose.batch_shape + (6, 6))
-    Ad[..., :3, :3] = pose.R
-    Ad[..., :3, 3:] = hat(pose.d) @ pose.R
-    Ad[..., 3:, 3:] = pose.R
-    return Ad

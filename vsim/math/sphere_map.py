@@ -3,8 +3,11 @@
 The target is a sphere of radius rho with a mark b = -rho e3 and an arrow
 a = e2 tangent at b (body frame). For H = (R, d), the target in the camera
 frame, the image is y = c(H) = (Q, lambda, s) (eqs. 6-12) with Q = [q1 q2 q3].
-Here y is passed as three arguments ``(Q, radius, centre)``: the 3x3 rotation Q,
-lambda and the unit 3-vector s.
+Here y is passed as three arrays ``(Q, radius, centre)``: the rotations Q (n, 3, 3),
+lambda (n,) and the unit vectors s (n, 3); the functions that give a y return a
+:class:`~vsim.measurement.SphereFeatures`, which unpacks into them. Every function works over a
+leading batch axis (any leading shape, in fact): one row per pose or image, no branch per row;
+a row where y is not defined is NaN.
 
 Velocity conventions. The paper's velocities of H are the right (spatial)
 trivialisation (eq. 15): Hdot H^-1 = [omega^ v; 0 0], ordered (omega, v).
@@ -16,157 +19,169 @@ xi = (Qdot Q^-1)^vee (eq. 17) and s_dot in T_s S^2 embedded in R^3.
 
 The model space map f (28)-(29) sends the safe set (26) onto
 Z = B x S^1 x [-1, 1] x B, z = (v1, v2, alpha, zeta, u1, u2).
-
-The per-step functions work on Python floats internally: numpy's per-call
-overhead dominates for 3-vectors, and controllers call these every step.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from vsim.math.se3 import Pose
+from vsim.math.se3 import Pose, hat
+from vsim.measurement import SphereFeatures
 
 #: (omega, v) = PAPER_FROM_CAMERA_TWIST @ (v_c, w_c): eq. (19) in vsim's twist order.
 PAPER_FROM_CAMERA_TWIST = np.block(
     [[np.zeros((3, 3)), -np.eye(3)], [-np.eye(3), np.zeros((3, 3))]]
 )
 
-SphereImage = tuple[np.ndarray, float, np.ndarray]  # (Q, lambda, s)
+_E2 = np.array([0.0, 1.0, 0.0])
+_E3 = np.array([0.0, 0.0, 1.0])
 
 
-def _cross(a, b) -> list[float]:
-    """Cross product of two 3-sequences of floats (np.cross is slow for single vectors)."""
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a . b over the last axis."""
+    return np.einsum("...i,...i->...", a, b)
 
 
-def _dot(a, b) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis, as hat(a) b (np.cross costs ~25 us a call on small batches)."""
+    return np.einsum("...ij,...j->...i", hat(a), b)
 
 
-def _normalised(a) -> list[float]:
-    norm = math.sqrt(_dot(a, a))
-    return [a[0] / norm, a[1] / norm, a[2] / norm]
+def _unit(a: np.ndarray) -> np.ndarray:
+    return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
-def _rotation(q1, q2) -> np.ndarray:
-    """The rotation matrix with columns q1, q2 and q1 x q2 (eq. 11)."""
-    q3 = _cross(q1, q2)
-    return np.array([[q1[0], q2[0], q3[0]], [q1[1], q2[1], q3[1]], [q1[2], q2[2], q3[2]]])
+def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., :, None] * b[..., None, :]
 
 
-def _columns(Q: np.ndarray) -> tuple[list[float], list[float], list[float]]:
-    q1, q2, q3 = Q.T.tolist()
-    return q1, q2, q3
+def _scaled(values: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """values (...) times vectors (..., 3)."""
+    return values[..., None] * vectors
 
 
-def visibility(target_in_camera: Pose, rho: float) -> float:
-    """Eq. (8): nu(H) = (d - rho r3) . r3; the mark is seen (H in V) iff nu > 0."""
-    r3 = target_in_camera.R[:, 2].tolist()
-    d = target_in_camera.d.tolist()
-    return _dot(d, r3) - rho * _dot(r3, r3)
+def _rotation(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """The rotation matrices with columns q1, q2 and q1 x q2 (eq. 11)."""
+    return np.stack([q1, q2, _cross(q1, q2)], axis=-1)
 
 
-def camera_map(target_in_camera: Pose, rho: float) -> SphereImage:
-    """Eqs. (6)-(12): c(H) = (Q, lambda, s) of the marked sphere; H must be visible (8)."""
-    _, r2, r3 = target_in_camera.R.T.tolist()
-    d = target_in_camera.d.tolist()
-    mark = [d[i] - rho * r3[i] for i in range(3)]  # b = d - rho r3
-    if _dot(mark, r3) <= 0.0:
-        raise ValueError("camera_map: the mark is hidden (nu(H) <= 0, eq. 8): H is not in V")
-    distance = math.sqrt(_dot(d, d))
-    radius = rho / distance  # lambda, eq. (6)
-    centre = np.array(d) / distance  # s, eq. (6)
-    q1 = _normalised(mark)  # eq. (10)
-    along = _dot(q1, r2)
-    q2 = _normalised([r2[i] - along * q1[i] for i in range(3)])  # eq. (10): Gamma_q1 r2
-    return _rotation(q1, q2), radius, centre
+def masked_image(image, keep: np.ndarray, fill=None) -> SphereFeatures:
+    """The rows of y = (Q, lambda, s) where ``keep`` (n,) is True; elsewhere those of ``fill`` (a y of as
+    many rows), NaN rows by default."""
+    Q, radius, centre = image
+    fill_Q, fill_radius, fill_centre = (np.nan, np.nan, np.nan) if fill is None else fill
+    return SphereFeatures(
+        np.where(keep[..., None, None], Q, fill_Q),
+        np.where(keep, radius, fill_radius),
+        np.where(keep[..., None], centre, fill_centre),
+    )
 
 
-def in_image_space(Q: np.ndarray, radius: float, centre: np.ndarray) -> bool:
-    """Eq. (13): y in Y, i.e. 0 < lambda < 1 and q1 . s > sqrt(1 - lambda^2)."""
-    if not 0.0 < radius < 1.0:
-        return False
-    return float(Q[:, 0] @ centre) > math.sqrt(1.0 - radius * radius)
+def visibility(target_in_camera: Pose, rho: float) -> np.ndarray:
+    """Eq. (8): nu(H) = (d - rho r3) . r3 (n,); the mark is seen (H in V) iff nu > 0."""
+    r3 = target_in_camera.R[..., :, 2]
+    return _dot(target_in_camera.d, r3) - rho * _dot(r3, r3)
 
 
-def _mark_geometry(q1, radius: float, s) -> tuple[float, float]:
+def camera_map(target_in_camera: Pose, rho: float) -> SphereFeatures:
+    """Eqs. (6)-(12): c(H) = (Q, lambda, s) of the marked sphere at poses H (n,).
+
+    lambda = rho / ||d||, s = d / ||d|| (6); q1 = pi(b), b = d - rho r3, and q2 = Gamma_q1 r2
+    normalised (10), q3 = q1 x q2 (11). c is defined on V (eq. 8): rows where the mark is
+    hidden (nu(H) <= 0) are NaN.
+    """
+    R, d = target_in_camera.R, target_in_camera.d
+    mark = d - rho * R[..., :, 2]  # b = d - rho r3
+    distance = np.linalg.norm(d, axis=-1)
+    image = SphereFeatures(mark_arrow_frame(mark, R[..., :, 1]), rho / distance, d / distance[..., None])
+    return masked_image(image, visibility(target_in_camera, rho) > 0.0)
+
+
+def mark_arrow_frame(mark_ray: np.ndarray, arrow_ray: np.ndarray) -> np.ndarray:
+    """Q = [q1 q2 q1 x q2] (n, 3, 3) from rays (n, 3) through the mark and through a point on the arrow's line.
+
+    Eqs. (10)-(11) with eq. (5): q1 = pi(b), and for any p = b + t a (t > 0),
+    Gamma_q1 (p - b) = t Gamma_q1 a is parallel to Gamma_q1 pi(p), so q2 needs only the rays.
+    """
+    q1 = _unit(mark_ray)
+    return _rotation(q1, _unit(arrow_ray - _scaled(_dot(q1, arrow_ray), q1)))
+
+
+def in_image_space(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Eq. (13): y in Y (n,), i.e. 0 < lambda < 1 and q1 . s > sqrt(1 - lambda^2)."""
+    cosine = np.sqrt(np.clip(1.0 - radius * radius, 0.0, None))
+    return (radius > 0.0) & (radius < 1.0) & (_dot(Q[..., :, 0], centre) > cosine)
+
+
+def _mark_geometry(q1: np.ndarray, radius: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """cos(phi) = s . q1 and sqrt(lambda^2 - sin^2 phi) (Appendix I-C, eq. 44)."""
     q1_x_s = _cross(q1, s)
-    root = math.sqrt(max(radius * radius - _dot(q1_x_s, q1_x_s), 0.0))
-    return _dot(q1, s), root
+    return _dot(q1, s), np.sqrt(np.maximum(radius * radius - _dot(q1_x_s, q1_x_s), 0.0))
 
 
-def mark_distance(Q: np.ndarray, radius: float, centre: np.ndarray, rho: float) -> float:
-    """Eq. (44): ||b||, the distance from the pinhole to the mark, from the image y."""
-    cos_phi, root = _mark_geometry(Q[:, 0].tolist(), radius, centre.tolist())
+def mark_distance(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rho: float) -> np.ndarray:
+    """Eq. (44): ||b|| (n,), the distance from the pinhole to the mark, from the image y:
+    ||b|| = rho / lambda (cos phi - sqrt(lambda^2 - sin^2 phi)), phi the angle between q1 and s."""
+    cos_phi, root = _mark_geometry(Q[..., :, 0], radius, centre)
     return rho / radius * (cos_phi - root)
 
 
-def camera_map_inverse(Q: np.ndarray, radius: float, centre: np.ndarray, rho: float) -> Pose:
-    """Eq. (46): H = c^-1(Q, lambda, s) for y in Y (13)."""
-    q1, q2, _ = _columns(Q)
-    s = centre.tolist()
-    cos_phi, root = _mark_geometry(q1, radius, s)
-    r3 = [(s[i] - (cos_phi - root) * q1[i]) / radius for i in range(3)]
+def camera_map_inverse(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rho: float) -> Pose:
+    """Eq. (46): H = c^-1(Q, lambda, s) (n,) for y in Y (13).
+
+    d = rho / lambda s; b = ||b|| q1 with ||b|| of (44), so r3 = (d - b) / rho =
+    (s - (cos phi - root) q1) / lambda; r2 lies in the plane of q1 and q2, at
+    r2 = (q2 - delta q1) / ||.||, delta = (r3 . q2) / (r3 . q1) making it orthogonal to r3 (55);
+    r1 = r2 x r3.
+    """
+    q1, q2 = Q[..., :, 0], Q[..., :, 1]
+    cos_phi, root = _mark_geometry(q1, radius, centre)
+    r3 = _scaled(1.0 / radius, centre - _scaled(cos_phi - root, q1))
     delta = _dot(r3, q2) / _dot(r3, q1)  # eq. (55)
-    r2 = _normalised([q2[i] - delta * q1[i] for i in range(3)])
-    r1 = _cross(r2, r3)
-    R = np.array([[r1[0], r2[0], r3[0]], [r1[1], r2[1], r3[1]], [r1[2], r2[2], r3[2]]])
-    return Pose(R, rho / radius * np.asarray(centre, dtype=float))
+    r2 = _unit(q2 - _scaled(delta, q1))
+    R = np.stack([_cross(r2, r3), r2, r3], axis=-1)
+    return Pose(R, _scaled(rho / radius, centre))
 
 
-def _image_jacobian_blocks(Q: np.ndarray, radius: float, centre: np.ndarray, rho: float):
-    """The rows of C(y) (18) split into omega columns and v columns (lists of 3 floats)."""
-    q1, q2, q3 = _columns(Q)
-    s0, s1, s2 = s = centre.tolist()
+def _image_jacobian_blocks(
+    Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rho: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """C(y) (18) split into its omega columns and its v columns, (n, 7, 3) each."""
+    q1, q2, q3 = Q[..., :, 0], Q[..., :, 1], Q[..., :, 2]
+    s = centre
     cos_phi, root = _mark_geometry(q1, radius, s)
     inv_beta = radius / (rho * (cos_phi - root))  # 1 / ||b||, eq. (44)
     delta_b = _dot(s, q2) / root * inv_beta  # delta / ||b||, eq. (62)
-    xi_v = [  # (delta q1 q3^T - q2 q3^T + q3 q2^T) / ||b||, eq. (63)
-        [delta_b * q1[i] * q3[j] + inv_beta * (q3[i] * q2[j] - q2[i] * q3[j]) for j in range(3)]
-        for i in range(3)
-    ]
-    k_lambda = -radius * radius / rho  # eq. (48)
-    k_s = radius / rho  # eq. (49)
-    omega_columns = [
-        [1.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0],
-        [0.0, 0.0, 1.0],
-        [0.0, 0.0, 0.0],
-        [0.0, s2, -s1],  # -s^ omega
-        [-s2, 0.0, s0],
-        [s1, -s0, 0.0],
-    ]
-    v_columns = [
-        *xi_v,
-        [k_lambda * s0, k_lambda * s1, k_lambda * s2],
-        [k_s * (1.0 - s0 * s0), -k_s * s0 * s1, -k_s * s0 * s2],
-        [-k_s * s1 * s0, k_s * (1.0 - s1 * s1), -k_s * s1 * s2],
-        [-k_s * s2 * s0, -k_s * s2 * s1, k_s * (1.0 - s2 * s2)],
-    ]
+    xi_v = (  # (delta q1 q3^T - q2 q3^T + q3 q2^T) / ||b||, eq. (63)
+        delta_b[..., None, None] * _outer(q1, q3) + inv_beta[..., None, None] * (_outer(q3, q2) - _outer(q2, q3))
+    )
+    lambda_v = _scaled(-radius * radius / rho, s)[..., None, :]  # eq. (48)
+    s_v = (radius / rho)[..., None, None] * (np.eye(3) - _outer(s, s))  # eq. (49)
+    identity = np.broadcast_to(np.eye(3), xi_v.shape)
+    omega_columns = np.concatenate([identity, np.zeros_like(lambda_v), -hat(s)], axis=-2)  # xi = omega + ...; -s^ omega
+    v_columns = np.concatenate([xi_v, lambda_v, s_v], axis=-2)
     return omega_columns, v_columns
 
 
-def image_jacobian(Q: np.ndarray, radius: float, centre: np.ndarray, rho: float) -> np.ndarray:
-    """Eq. (18): C(y), (xi, lambda_dot, s_dot) = C(y) (omega, v); 7x6, paper order (omega, v).
+def image_jacobian(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rho: float) -> np.ndarray:
+    """Eq. (18): C(y) (n, 7, 6), (xi, lambda_dot, s_dot) = C(y) (omega, v) in paper order (omega, v).
 
     Rows: xi = omega + (delta q1 q3^T - q2 q3^T + q3 q2^T) v / ||b|| (63),
     lambda_dot = -lambda^2 / rho s . v (48), s_dot = -s^ omega + lambda / rho (I - s s^T) v (49).
     """
-    omega_columns, v_columns = _image_jacobian_blocks(Q, radius, centre, rho)
-    return np.array([w + v for w, v in zip(omega_columns, v_columns)])
+    return np.concatenate(_image_jacobian_blocks(Q, radius, centre, rho), axis=-1)
 
 
-def image_jacobian_camera(Q: np.ndarray, radius: float, centre: np.ndarray, rho: float) -> np.ndarray:
-    """C(y) for the camera body twist: (xi, lambda_dot, s_dot) = C_cam (v_c, w_c).
+def image_jacobian_camera(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rho: float) -> np.ndarray:
+    """C(y) for the camera body twist: (xi, lambda_dot, s_dot) = C_cam (v_c, w_c), (n, 7, 6).
 
     C_cam = C PAPER_FROM_CAMERA_TWIST, i.e. columns (-C_v, -C_omega).
     """
     omega_columns, v_columns = _image_jacobian_blocks(Q, radius, centre, rho)
-    return -np.array([v + w for w, v in zip(omega_columns, v_columns)])
+    return -np.concatenate([v_columns, omega_columns], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -192,64 +207,72 @@ class SafeSet:
         if self.mark_cone_angle() >= 0.5 * math.pi:
             raise ValueError("safe set: need theta + asin(lambda_max - epsilon) < pi/2")
 
-    def contains(self, Q: np.ndarray, radius: float, centre: np.ndarray) -> bool:
-        """y in Y_safe (26)."""
-        if not self.lambda_min <= radius <= self.lambda_max:
-            return False
-        s = centre.tolist()
-        if s[2] < math.cos(self.theta):
-            return False
+    def contains(self, Q: np.ndarray, radius: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """y in Y_safe (26), (n,) bool; False for NaN rows."""
         margin = radius - self.epsilon
-        return _dot(Q[:, 0].tolist(), s) >= math.sqrt(1.0 - margin * margin)
+        mark_inside = _dot(Q[..., :, 0], centre) >= np.sqrt(np.clip(1.0 - margin * margin, 0.0, None))
+        radius_inside = (self.lambda_min <= radius) & (radius <= self.lambda_max)
+        return radius_inside & (centre[..., 2] >= math.cos(self.theta)) & mark_inside
 
     def mark_cone_angle(self) -> float:
         """Largest angle between the mark q1 and the optical axis over Y_safe (rad)."""
         return self.theta + math.asin(self.lambda_max - self.epsilon)
 
 
-def _centre_basis(s) -> tuple[list[float], list[float], float]:
+def _centre_basis(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. (29): x1 = s x e2 / ||s x e2||, x2 = s x x1, and varsigma = ||s x e2||."""
-    varsigma = math.sqrt(s[0] * s[0] + s[2] * s[2])
-    x1 = [-s[2] / varsigma, 0.0, s[0] / varsigma]  # s x e2 = (-s3, 0, s1)
+    varsigma = np.sqrt(s[..., 0] * s[..., 0] + s[..., 2] * s[..., 2])
+    x1 = _scaled(1.0 / varsigma, np.stack([-s[..., 2], np.zeros_like(varsigma), s[..., 0]], axis=-1))  # s x e2
     return x1, _cross(s, x1), varsigma
 
 
-def model_map(Q: np.ndarray, radius: float, centre: np.ndarray, safe: SafeSet) -> np.ndarray:
-    """Eqs. (28)-(29): z = f(y) = (v1, v2, alpha, zeta, u1, u2) in Z."""
-    q1, q2, _ = _columns(Q)
-    s = centre.tolist()
-    x1, x2, _ = _centre_basis(s)
+def model_map(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, safe: SafeSet) -> np.ndarray:
+    """Eqs. (28)-(29): z = f(y) = (v1, v2, alpha, zeta, u1, u2) in Z, (n, 6).
+
+    v = (q1 . x1, q1 . x2) / (lambda - epsilon), alpha = atan2(q22, q21),
+    zeta = (2 lambda - lambda_max - lambda_min) / (lambda_max - lambda_min), u = (s1, s2) / sin(theta).
+    """
+    q1, q2 = Q[..., :, 0], Q[..., :, 1]
+    x1, x2, _ = _centre_basis(centre)
     margin = radius - safe.epsilon
-    sin_theta = math.sin(safe.theta)
-    return np.array(
+    span = safe.lambda_max - safe.lambda_min
+    return np.stack(
         [
             _dot(q1, x1) / margin,
             _dot(q1, x2) / margin,
-            math.atan2(q2[1], q2[0]),
-            (2.0 * radius - safe.lambda_max - safe.lambda_min) / (safe.lambda_max - safe.lambda_min),
-            s[0] / sin_theta,
-            s[1] / sin_theta,
-        ]
+            np.arctan2(q2[..., 1], q2[..., 0]),
+            (2.0 * radius - safe.lambda_max - safe.lambda_min) / span,
+            centre[..., 0] / math.sin(safe.theta),
+            centre[..., 1] / math.sin(safe.theta),
+        ],
+        axis=-1,
     )
 
 
-def model_map_inverse(z: np.ndarray, safe: SafeSet) -> SphereImage:
-    """Eq. (30): y = f^-1(z) for z in Z."""
-    v1, v2, alpha, zeta, u1, u2 = np.asarray(z, dtype=float).tolist()
+def model_map_inverse(z: np.ndarray, safe: SafeSet) -> SphereFeatures:
+    """Eq. (30): y = f^-1(z) for z (n, 6) in Z.
+
+    s = (u sin theta, sqrt(1 - |u|^2 sin^2 theta)), lambda from zeta, q1 = (lambda - epsilon)
+    (v1 x1 + v2 x2) + sqrt(1 - |v|^2 (lambda - epsilon)^2) s, and q2 the unit vector orthogonal
+    to q1 whose (1, 2) components point along alpha: (cos a, sin a, -(q11 cos a + q12 sin a) / q13).
+    """
+    z = np.asarray(z, dtype=float)
+    v1, v2, alpha, zeta, u1, u2 = np.moveaxis(z, -1, 0)
     sin_theta = math.sin(safe.theta)
-    s = [u1 * sin_theta, u2 * sin_theta, math.sqrt(1.0 - (u1 * u1 + u2 * u2) * sin_theta**2)]
+    s = np.stack([u1 * sin_theta, u2 * sin_theta, np.sqrt(1.0 - (u1 * u1 + u2 * u2) * sin_theta**2)], axis=-1)
     radius = 0.5 * ((safe.lambda_max - safe.lambda_min) * zeta + safe.lambda_max + safe.lambda_min)
     margin = radius - safe.epsilon
     x1, x2, _ = _centre_basis(s)
-    along_s = math.sqrt(1.0 - (v1 * v1 + v2 * v2) * margin * margin)
-    q1 = [v1 * margin * x1[i] + v2 * margin * x2[i] + along_s * s[i] for i in range(3)]
-    c, sn = math.cos(alpha), math.sin(alpha)
-    q2 = _normalised([c, sn, -(q1[0] * c + q1[1] * sn) / q1[2]])
-    return _rotation(q1, q2), radius, np.array(s)
+    along_s = np.sqrt(1.0 - (v1 * v1 + v2 * v2) * margin * margin)
+    q1 = _scaled(v1 * margin, x1) + _scaled(v2 * margin, x2) + _scaled(along_s, s)
+    cos_alpha, sin_alpha = np.cos(alpha), np.sin(alpha)
+    q2_z = -(q1[..., 0] * cos_alpha + q1[..., 1] * sin_alpha) / q1[..., 2]  # q1 . q2 = 0
+    q2 = _unit(np.stack([cos_alpha, sin_alpha, q2_z], axis=-1))
+    return SphereFeatures(_rotation(q1, q2), radius, s)
 
 
-def model_jacobian(Q: np.ndarray, radius: float, centre: np.ndarray, safe: SafeSet) -> np.ndarray:
-    """Eq. (31), derived again: F(y) = T_y f, z_dot = F(y) (xi, lambda_dot, s_dot); 6x7.
+def model_jacobian(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, safe: SafeSet) -> np.ndarray:
+    """Eq. (31), derived again: F(y) = T_y f (n, 6, 7), z_dot = F(y) (xi, lambda_dot, s_dot).
 
     With Qdot = xi^ Q, x1 = (s x e2)/varsigma, x2 = s x x1, m = lambda - epsilon:
       v1 row:    ((q1 x x1)/m, -(q1.x1)/m^2, (e2 x q1 + (q1.x1)(x1 x e2))/(m varsigma))
@@ -260,71 +283,58 @@ def model_jacobian(Q: np.ndarray, radius: float, centre: np.ndarray, safe: SafeS
       u rows:    (0, 0, csc(theta) e1) and (0, 0, csc(theta) e2)
     The s columns act on s_dot in T_s S^2 (they extend f off the sphere by the same formulas).
     """
-    q1, q2, _ = _columns(Q)
-    s = centre.tolist()
+    q1, q2 = Q[..., :, 0], Q[..., :, 1]
+    s = centre
     x1, x2, varsigma = _centre_basis(s)
     m = radius - safe.epsilon
     a1, a2 = _dot(q1, x1), _dot(q1, x2)
-    x1_x_e2 = (-x1[2], 0.0, x1[0])
-    e2_x_q1 = (q1[2], 0.0, -q1[0])
-    q1_x_s = _cross(q1, s)
-    e2_x_q1_x_s = (q1_x_s[2], 0.0, -q1_x_s[0])
-    x1_x_q1 = _cross(x1, q1)
-    m_vs = m * varsigma
-    v1_s = [(e2_x_q1[i] + a1 * x1_x_e2[i]) / m_vs for i in range(3)]
-    v2_s = [x1_x_q1[i] / m + (e2_x_q1_x_s[i] + a2 * x1_x_e2[i]) / m_vs for i in range(3)]
-    alpha_xi = _cross(q2, (-q2[1], q2[0], 0.0))  # q2 x (e3 x q2)
-    alpha_scale = 1.0 / (q2[0] * q2[0] + q2[1] * q2[1])
-    csc_theta = 1.0 / math.sin(safe.theta)
-    return np.array(
-        [
-            [*(c / m for c in _cross(q1, x1)), -a1 / (m * m), *v1_s],
-            [*(c / m for c in _cross(q1, x2)), -a2 / (m * m), *v2_s],
-            [*(c * alpha_scale for c in alpha_xi), 0.0, 0.0, 0.0, 0.0],
-            [0.0, 0.0, 0.0, 2.0 / (safe.lambda_max - safe.lambda_min), 0.0, 0.0, 0.0],
-            [0.0, 0.0, 0.0, 0.0, csc_theta, 0.0, 0.0],
-            [0.0, 0.0, 0.0, 0.0, 0.0, csc_theta, 0.0],
-        ]
-    )
+    q1_x_x1, q1_x_x2, q1_x_s = np.moveaxis(_cross(q1[..., None, :], np.stack([x1, x2, s], axis=-2)), -2, 0)
+    e2_x_q1, e2_x_q1_x_s, e2_x_x1 = np.moveaxis(_cross(_E2, np.stack([q1, q1_x_s, x1], axis=-2)), -2, 0)
+    m_varsigma = m * varsigma
+    v1_s = _scaled(1.0 / m_varsigma, e2_x_q1 - _scaled(a1, e2_x_x1))  # x1 x e2 = -e2 x x1
+    v2_s = _scaled(-1.0 / m, q1_x_x1) + _scaled(1.0 / m_varsigma, e2_x_q1_x_s - _scaled(a2, e2_x_x1))
+    alpha_xi = _scaled(1.0 / (q2[..., 0] ** 2 + q2[..., 1] ** 2), _cross(q2, _cross(_E3, q2)))
+    F = np.zeros(np.shape(radius) + (6, 7))
+    F[..., 0, 0:3] = _scaled(1.0 / m, q1_x_x1)
+    F[..., 0, 3] = -a1 / (m * m)
+    F[..., 0, 4:7] = v1_s
+    F[..., 1, 0:3] = _scaled(1.0 / m, q1_x_x2)
+    F[..., 1, 3] = -a2 / (m * m)
+    F[..., 1, 4:7] = v2_s
+    F[..., 2, 0:3] = alpha_xi
+    F[..., 3, 3] = 2.0 / (safe.lambda_max - safe.lambda_min)
+    F[..., 4, 4] = F[..., 5, 5] = 1.0 / math.sin(safe.theta)
+    return F
 
 
-def sphere_jacobian(
-    Q: np.ndarray, radius: float, centre: np.ndarray, rho: float, safe: SafeSet
-) -> np.ndarray:
-    """Eq. (32): J(y) = F(y) C(y), z_dot = J (omega, v); 6x6, paper order (omega, v)."""
+def sphere_jacobian(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rho: float, safe: SafeSet) -> np.ndarray:
+    """Eq. (32): J(y) = F(y) C(y) (n, 6, 6), z_dot = J (omega, v) in paper order (omega, v)."""
     return model_jacobian(Q, radius, centre, safe) @ image_jacobian(Q, radius, centre, rho)
 
 
 def sphere_jacobian_camera(
-    Q: np.ndarray, radius: float, centre: np.ndarray, rho: float, safe: SafeSet
+    Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rho: float, safe: SafeSet
 ) -> np.ndarray:
-    """J for the camera body twist: z_dot = J_cam (v_c, w_c), J_cam = F C_cam."""
+    """J for the camera body twist: z_dot = J_cam (v_c, w_c), J_cam = F C_cam (n, 6, 6)."""
     return model_jacobian(Q, radius, centre, safe) @ image_jacobian_camera(Q, radius, centre, rho)
 
 
-def approximate_sphere_image(rays: np.ndarray, mark: int = 0, arrow: int = 1) -> SphereImage:
-    """Eqs. (38)-(41): y from unit rays pi(p_i) (N, 3) of a point cloud.
+@functools.cache
+def _pairs(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The index pairs (i, j), i < j, of ``count`` items."""
+    return np.triu_indices(count, k=1)
 
-    lambda is half the largest chord between two rays (38), s the normalised mean
-    ray (39), and (q1, q2) = T^1 pi(p_mark, p_arrow - p_mark) (40)-(41), which
-    needs only the rays: Gamma_q1 (p2 - p1) is parallel to Gamma_q1 pi(p2) (eq. 5).
+
+def approximate_sphere_image(rays: np.ndarray, mark: int = 0, arrow: int = 1) -> SphereFeatures:
+    """Eqs. (38)-(41): y from the unit rays pi(p_i) (n, P, 3) of a point cloud.
+
+    lambda is half the largest chord between two rays (38) (|a - b|^2 = 2 - 2 a . b for unit rays),
+    s the normalised mean ray (39), and (q1, q2) = T^1 pi(p_mark, p_arrow - p_mark) (40)-(41),
+    which needs only the rays: Gamma_q1 (p2 - p1) is parallel to Gamma_q1 pi(p2) (eq. 5).
     """
-    rays = np.asarray(rays, dtype=float).tolist()
-    smallest_cosine = min(_dot(a, b) for i, a in enumerate(rays) for b in rays[i + 1 :])
-    radius = 0.5 * math.sqrt(max(2.0 - 2.0 * smallest_cosine, 0.0))  # |a - b|^2 = 2 - 2 a.b
-    total = [sum(ray[k] for ray in rays) for k in range(3)]
-    centre = np.array(_normalised(total))
-    return mark_arrow_frame(rays[mark], rays[arrow]), radius, centre
-
-
-def mark_arrow_frame(mark_ray, arrow_ray) -> np.ndarray:
-    """Q = [q1 q2 q1 x q2] from a ray through the mark and one through a point on the arrow's line.
-
-    Eqs. (10)-(11) with eq. (5): q1 = pi(b), and for any p = b + t a (t > 0),
-    Gamma_q1 (p - b) = t Gamma_q1 a is parallel to Gamma_q1 pi(p), so q2 needs only the rays.
-    """
-    q1 = _normalised([float(v) for v in mark_ray])
-    arrow = [float(v) for v in arrow_ray]
-    along = _dot(q1, arrow)
-    q2 = _normalised([arrow[i] - along * q1[i] for i in range(3)])
-    return _rotation(q1, q2)
+    rays = np.asarray(rays, dtype=float)
+    first, second = _pairs(rays.shape[-2])
+    cosines = (rays @ np.swapaxes(rays, -1, -2))[..., first, second]
+    radius = 0.5 * np.sqrt(np.maximum(2.0 - 2.0 * np.min(cosines, axis=-1), 0.0))
+    centre = _unit(np.sum(rays, axis=-2))
+    return SphereFeatures(mark_arrow_frame(rays[..., mark, :], rays[..., arrow, :]), radius, centre)

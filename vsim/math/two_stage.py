@@ -26,15 +26,18 @@ Derivation fixes (checked numerically in tests/test_two_stage.py):
 
 The paper gives no switching threshold gamma; vsim.controllers.two_stage_homography
 chooses it above the noise floor of |alpha y - y*|.
+
+Every function works over leading batch axes: vectors ``(..., 3)``, rotations and
+``M`` ``(..., 3, 3)``, twists ``(..., 6)``, scalars ``(...)``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from vsim.math.se3 import Pose, axis_angle_to_matrix
+from vsim.math.se3 import Pose, axis_angle_to_matrix, vee
 
 PAPER_EIGENVALUES = (0.8, 0.78, 0.75)
 
@@ -66,68 +69,66 @@ PAPER_SEC4_CAMERA = {
     "frame_rate": 10.0,
 }
 
+#: Below this |S(n1) e1|, n1 is taken as parallel to e1 and e2 builds U (24) instead.
+PARALLEL_TO_E1 = 1e-6
 
-def _floats(vector) -> list[float]:
-    return np.asarray(vector, dtype=float).tolist()
-
-
-def _cross(a, b) -> tuple[float, float, float]:
-    """a x b for 3-sequences of floats (numpy's call overhead dominates on 3-vectors)."""
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+#: The Levi-Civita symbol eps_ijk = det(e_i, e_j, e_k): (a x b)_i = eps_ijk a_j b_k.
+LEVI_CIVITA = np.linalg.det(np.eye(3)[np.stack(np.meshgrid(*[range(3)] * 3, indexing="ij"), axis=-1)])
 
 
-def _skew_to_vector(m) -> tuple[float, float, float]:
-    """S^{-1} of the skew part of the nested-list 3x3 matrix m (exact on so(3))."""
-    return (0.5 * (m[2][1] - m[1][2]), 0.5 * (m[0][2] - m[2][0]), 0.5 * (m[1][0] - m[0][1]))
+def cross(a, b) -> np.ndarray:
+    """a x b over the last axis of (broadcast) arrays (..., 3): np.cross's result without its overhead
+    (np.cross moves axes: ~30 us a call on small batches, several times this einsum)."""
+    return np.einsum("ijk,...j,...k->...i", LEVI_CIVITA, np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.sum(a * b, axis=-1)
 
 
 def eigenbasis(y_star: np.ndarray) -> np.ndarray:
-    """U of eq. (24): columns n1 = y*/|y*|, S(n1) e1 and S(n1)^2 e1, normalized.
+    """U of eq. (24), (..., 3, 3): columns n1 = y*/|y*|, S(n1) e1 and S(n1)^2 e1, normalized.
 
-    When n1 is (nearly) parallel to e1 the construction breaks down; e2 replaces e1.
+    When n1 is (nearly) parallel to e1 the construction breaks down; e2 replaces e1 there.
     """
-    n1 = np.asarray(y_star, dtype=float) / np.linalg.norm(y_star)
-    second = np.array(_cross(n1, (1.0, 0.0, 0.0)))
-    if np.linalg.norm(second) < 1e-6:
-        second = np.array(_cross(n1, (0.0, 1.0, 0.0)))
-    second /= np.linalg.norm(second)
-    third = np.array(_cross(n1, second))  # S(n1)^2 e1 / |S(n1)^2 e1|
-    third /= np.linalg.norm(third)
-    return np.column_stack([n1, second, third])
+    n1 = _unit(np.asarray(y_star, dtype=float))
+    second = cross(n1, [1.0, 0.0, 0.0])
+    along_e1 = np.linalg.norm(second, axis=-1, keepdims=True) < PARALLEL_TO_E1
+    second = _unit(np.where(along_e1, cross(n1, [0.0, 1.0, 0.0]), second))
+    third = _unit(cross(n1, second))  # S(n1)^2 e1 / |S(n1)^2 e1|
+    return np.stack([n1, second, third], axis=-1)
 
 
 def attitude_weight_matrix(
     y_star: np.ndarray, eigenvalues: tuple[float, float, float] = PAPER_EIGENVALUES
 ) -> np.ndarray:
-    """M = U diag(lambda1, lambda2, lambda3) U^T, eq. (24), with M y* = lambda1 y*."""
-    lambda1, lambda2, lambda3 = (float(x) for x in eigenvalues)
-    if not (lambda1 > lambda2 > lambda3 > 0.0):
+    """M = U diag(lambda1, lambda2, lambda3) U^T, eq. (24), with M y* = lambda1 y*; (..., 3, 3)."""
+    lambdas = np.asarray(eigenvalues, dtype=float)
+    if not (lambdas[0] > lambdas[1] > lambdas[2] > 0.0):
         raise ValueError("M (24) needs eigenvalues lambda1 > lambda2 > lambda3 > 0")
     U = eigenbasis(y_star)
-    return U @ np.diag([lambda1, lambda2, lambda3]) @ U.T
+    return np.einsum("...ik,k,...jk->...ij", U, lambdas, U)
 
 
-def image_error(alpha_y: np.ndarray, y_star: np.ndarray) -> float:
+def image_error(alpha_y: np.ndarray, y_star: np.ndarray) -> np.ndarray:
     """|alpha y - y*| = |p_e| / z*: the switching variable of (15)-(17)."""
-    return math.dist(_floats(alpha_y), _floats(y_star))
+    return np.linalg.norm(np.asarray(alpha_y, dtype=float) - y_star, axis=-1)
 
 
 def stage_one_twist(alpha_y: np.ndarray, y_star: np.ndarray, k1: float, k3: float) -> np.ndarray:
     """First stage: v = k1 (alpha y - y*) (15a), w = k3 S(y*) alpha y (16a)."""
-    a, s = _floats(alpha_y), _floats(y_star)
-    v = [k1 * (a[i] - s[i]) for i in range(3)]
-    w = [k3 * c for c in _cross(s, a)]
-    return np.array(v + w)
+    alpha_y = np.asarray(alpha_y, dtype=float)
+    return np.concatenate([k1 * (alpha_y - y_star), k3 * cross(y_star, alpha_y)], axis=-1)
 
 
-def _rotation_feedback(R_e: np.ndarray, M: np.ndarray, gain: float) -> list[float]:
-    # R_e M - M R_e^T = RM - RM^T, whose S^{-1} is twice that of RM's skew part.
-    return [2.0 * gain * c for c in _skew_to_vector((R_e @ M).tolist())]
-
-
-def rotation_feedback(R_e: np.ndarray, M: np.ndarray, gain: float) -> np.ndarray:
+def rotation_feedback(R_e: np.ndarray, M: np.ndarray, gain) -> np.ndarray:
     """w = k S^{-1}(R_e M - M R_e^T), eqs. (16b) and (20)."""
-    return np.array(_rotation_feedback(R_e, M, gain))
+    R_e_M = R_e @ M
+    return np.asarray(gain)[..., None] * vee(R_e_M - np.swapaxes(R_e_M, -1, -2))  # M R_e^T = (R_e M)^T
 
 
 def stage_two_twist(
@@ -135,45 +136,40 @@ def stage_two_twist(
     y_star: np.ndarray,
     R_e: np.ndarray,
     M: np.ndarray,
-    z_star_estimate: float,
+    z_star_estimate,
     k2: float,
     k4: float,
 ) -> np.ndarray:
     """Second stage: v = k2 (alpha y - y*) - z^* S(w) alpha y (15b), w from (16b)."""
-    a, s = _floats(alpha_y), _floats(y_star)
-    w = _rotation_feedback(R_e, M, k4)
-    w_cross_a = _cross(w, a)
-    v = [k2 * (a[i] - s[i]) - z_star_estimate * w_cross_a[i] for i in range(3)]
-    return np.array(v + w)
+    alpha_y = np.asarray(alpha_y, dtype=float)
+    w = rotation_feedback(R_e, M, k4)
+    v = k2 * (alpha_y - y_star) - np.asarray(z_star_estimate)[..., None] * cross(w, alpha_y)
+    return np.concatenate([v, w], axis=-1)
 
 
-def depth_estimate_rate(alpha_y: np.ndarray, y_star: np.ndarray, w: np.ndarray, kz: float) -> float:
+def depth_estimate_rate(alpha_y: np.ndarray, y_star: np.ndarray, w: np.ndarray, kz: float) -> np.ndarray:
     """d z^*/dt = kz y*^T S(w) alpha y, eq. (17b)."""
-    c = _cross(_floats(w), _floats(alpha_y))
-    s = _floats(y_star)
-    return float(kz * (s[0] * c[0] + s[1] * c[1] + s[2] * c[2]))
+    return kz * _dot(y_star, cross(w, alpha_y))
 
 
-def rotation_lyapunov(R_e: np.ndarray) -> float:
+def rotation_lyapunov(R_e: np.ndarray) -> np.ndarray:
     """V = tr(I - R_e) = 2 (1 - cos theta) (Lemma 7)."""
-    return 3.0 - float(R_e[0, 0] + R_e[1, 1] + R_e[2, 2])
+    return 3.0 - np.trace(R_e, axis1=-2, axis2=-1)
 
 
-def rotation_lyapunov_rate(R_e: np.ndarray, M: np.ndarray, gain: float) -> float:
-    """Lemma 7's closed form dV/dt = -k/2 V (4 - V) n^T P n, P = tr(M) I - M."""
+def rotation_lyapunov_rate(R_e: np.ndarray, M: np.ndarray, gain: float) -> np.ndarray:
+    """Lemma 7's closed form dV/dt = -k/2 V (4 - V) n^T P n, P = tr(M) I - M (0 where R_e = I)."""
     V = rotation_lyapunov(R_e)
-    axis = np.array(_skew_to_vector(R_e.tolist()))
-    norm = np.linalg.norm(axis)
-    if norm < 1e-12:
-        return 0.0
-    n = axis / norm
-    P = np.trace(M) * np.eye(3) - M
-    return float(-0.5 * gain * V * (4.0 - V) * (n @ P @ n))
+    axis = vee(R_e)  # sin(theta) n
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    n = axis / np.where(norm < 1e-12, 1.0, norm)
+    P = np.trace(M, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - M
+    return -0.5 * gain * V * (4.0 - V) * np.einsum("...i,...ij,...j->...", n, P, n)
 
 
-def position_lyapunov(p_e: np.ndarray, z_star_error: float, z_star: float, kz: float) -> float:
+def position_lyapunov(p_e: np.ndarray, z_star_error, z_star, kz: float) -> np.ndarray:
     """V2 = z*/2 |p_e|^2 + z*^2/(2 kz) z~*^2 (proof of Lemma 5)."""
-    return float(0.5 * z_star * (p_e @ p_e) + 0.5 * z_star**2 / kz * z_star_error**2)
+    return 0.5 * z_star * _dot(p_e, p_e) + 0.5 * np.square(z_star) / kz * np.square(z_star_error)
 
 
 @dataclass(frozen=True)
@@ -191,19 +187,22 @@ class TwoStageGains:
                 raise ValueError(f"two-stage gain {name} must be positive")
 
 
-@dataclass(frozen=True)
-class TwoStageOutput:
-    twist: np.ndarray  # (v, w), camera body twist
-    stage: int  # 1 or 2
-    image_error: float  # |alpha y - y*|
-    z_star_estimate: float  # z^* used in this command
+class TwoStageOutput(NamedTuple):
+    """One update of n rows."""
+
+    twist: np.ndarray  # (n, 6) (v, w), camera body twist; zero where the row idled
+    stage: np.ndarray  # (n,) int, 1 or 2
+    image_error: np.ndarray  # (n,) |alpha y - y*|, NaN where the row idled
+    z_star_estimate: np.ndarray  # (n,) z^* used in this command
 
 
 class TwoStageLaw:
-    """The switched law (15)-(17): stage 1 until |alpha y - y*| < gamma, then stage 2 for good.
+    """The switched law (15)-(17) of N worlds: stage 1 until |alpha y - y*| < gamma, then stage 2 for good.
 
-    ``z^*`` integrates (17b) by forward Euler: the rate computed at one update is
-    applied over the ``dt`` passed to the next. There is no switching back (Remark 6).
+    Each world has its own goal ``y*`` (rows of ``y_star`` (N, 3)), its ``M`` (24), stage,
+    estimate ``z^*`` and that estimate's rate. ``z^*`` integrates (17b) by forward Euler: the
+    rate computed at one update is applied over the ``dt`` passed to the next. There is no
+    switching back (Remark 6).
     """
 
     def __init__(
@@ -215,38 +214,42 @@ class TwoStageLaw:
     ):
         if not z_star_initial > 0.0:
             raise ValueError("the initial depth estimate z_star_initial must be positive")
-        self.y_star = np.asarray(y_star, dtype=float).reshape(3)
+        self.y_star = np.asarray(y_star, dtype=float).reshape(-1, 3)
         self.gains = gains
         self.M = attitude_weight_matrix(self.y_star, eigenvalues)
         self.z_star_initial = float(z_star_initial)
-        self.reset()
+        count = len(self.y_star)
+        self.stage = np.ones(count, dtype=int)
+        self.z_star_estimate = np.full(count, self.z_star_initial)
+        self.z_star_rate = np.zeros(count)
 
-    def reset(self) -> None:
-        self.stage = 1
-        self.z_star_estimate = self.z_star_initial
-        self._z_star_rate = 0.0
+    def reset(self, worlds: np.ndarray | None = None) -> None:
+        """Back to stage 1 and z^*(t0) in ``worlds`` (all by default)."""
+        rows = slice(None) if worlds is None else worlds
+        self.stage[rows] = 1
+        self.z_star_estimate[rows] = self.z_star_initial
+        self.z_star_rate[rows] = 0.0
 
-    def idle(self, dt: float) -> None:
-        """A frame without a valid reconstruction: finish (17) over dt; the zero command that
-        follows has w = 0, hence a zero rate."""
-        self.z_star_estimate += max(dt, 0.0) * self._z_star_rate
-        self._z_star_rate = 0.0
+    def update(
+        self, worlds: np.ndarray, alpha_y: np.ndarray, R_e: np.ndarray, dt: np.ndarray, valid: np.ndarray
+    ) -> TwoStageOutput:
+        """One update of rows ``worlds`` from alpha y (n, 3) and R_e (n, 3, 3), ``dt`` (n,) after the last one.
 
-    def update(self, alpha_y: np.ndarray, R_e: np.ndarray, dt: float) -> TwoStageOutput:
-        self.z_star_estimate += max(dt, 0.0) * self._z_star_rate  # (17) over the last interval
-        error = image_error(alpha_y, self.y_star)
-        if self.stage == 1 and error < self.gains.gamma:
-            self.stage = 2
+        Rows that are not ``valid`` (no reconstruction) idle: they finish (17) over dt and get a
+        zero command, whose w = 0 makes the next rate zero; their stage stays.
+        """
         g = self.gains
-        if self.stage == 1:
-            twist = stage_one_twist(alpha_y, self.y_star, g.k1, g.k3)
-            self._z_star_rate = 0.0  # (17a)
-        else:
-            twist = stage_two_twist(
-                alpha_y, self.y_star, R_e, self.M, self.z_star_estimate, g.k2, g.k4
-            )
-            self._z_star_rate = depth_estimate_rate(alpha_y, self.y_star, twist[3:], g.kz)
-        return TwoStageOutput(twist, self.stage, error, self.z_star_estimate)
+        y_star, M = self.y_star[worlds], self.M[worlds]
+        z_star = self.z_star_estimate[worlds] + np.maximum(dt, 0.0) * self.z_star_rate[worlds]  # (17) over dt
+        error = np.where(valid, image_error(alpha_y, y_star), np.nan)
+        stage = np.where(valid & (error < g.gamma), 2, self.stage[worlds])
+        first = stage_one_twist(alpha_y, y_star, g.k1, g.k3)
+        second = stage_two_twist(alpha_y, y_star, R_e, M, z_star, g.k2, g.k4)
+        twist = np.where(~valid[:, None], 0.0, np.where(stage[:, None] == 1, first, second))
+        rate = depth_estimate_rate(alpha_y, y_star, twist[:, 3:], g.kz)  # (17b); (17a) in stage 1, 0 when idle
+        self.stage[worlds], self.z_star_estimate[worlds] = stage, z_star
+        self.z_star_rate[worlds] = np.where(valid & (stage == 2), rate, 0.0)
+        return TwoStageOutput(twist, stage, error, z_star)
 
 
 def paper_rot(angle: float, axis) -> np.ndarray:
@@ -255,7 +258,7 @@ def paper_rot(angle: float, axis) -> np.ndarray:
 
 
 def paper_sec4_poses() -> tuple[Pose, Pose]:
-    """(initial, goal) target-in-camera poses (vsim's H = (R, p)) of paper 002 Sec. 4.
+    """(initial, goal) target-in-camera poses (vsim's H = (R, p), batch shape ()) of paper 002 Sec. 4.
 
     Goal: p* = [0.05 0.06 1], R* = rot(-0.4, [0.77 0.63 -0.1]), so that the camera
     sits at ^I p* = -R*^T p* = [-0.29 0.25 -0.93] in the feature frame. Start: the
@@ -275,13 +278,12 @@ def paper_sec4_poses() -> tuple[Pose, Pose]:
 
 def rotation_error(current: Pose, goal: Pose) -> np.ndarray:
     """R_e = R R*^T, eq. (2)."""
-    return current.R @ goal.R.T
+    return current.R @ np.swapaxes(goal.R, -1, -2)
 
 
-def feature_plane_height(target_in_camera: Pose) -> float:
+def feature_plane_height(target_in_camera: Pose) -> np.ndarray:
     """n_pi^T ^I p with n_pi = -e3: the camera's height above the upper face's plane, eq. (10)."""
-    camera_in_target = -target_in_camera.R.T @ target_in_camera.d
-    return float(-camera_in_target[2])
+    return -target_in_camera.inverse().d[..., 2]
 
 
 __all__ = [

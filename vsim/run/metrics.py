@@ -1,15 +1,19 @@
-"""Run metrics, computed from the recorded trajectory (the true state, not the measurements)."""
+"""Run metrics of N worlds, kept up to date step by step from the true state (not the measurements).
+
+:class:`Metrics` is the one implementation: the runner adds every control step of its running
+worlds, the Gymnasium envs every env step; :meth:`Metrics.result` gives a world's
+:class:`RunMetrics` at any time.
+"""
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.math.se3 import Pose
+from vsim.math.se3 import Pose, pose_distance
 
-TERMINATIONS = ("converged", "time_limit", "features_lost", "left_safe_set", "diverged", "error")
+HOLD_SLACK = 1e-9  # s: a stretch held for hold_s - slack counts as held (float sums of dt)
 
 
 @dataclass
@@ -32,152 +36,107 @@ class RunMetrics:
     visibility_lost_s: float = 0.0  # time with at least one feature not truly visible (out of the image or hidden)
 
     def to_dict(self) -> dict:
-        """The fields by name, floats as Python floats (every field is a scalar, a string or None)."""
-        values = ((name, getattr(self, name)) for name in self.__dataclass_fields__)
-        return {k: (float(v) if isinstance(v, (np.floating, float)) and v is not None else v) for k, v in values}
+        """The fields by name (every field is a scalar, a string or None)."""
+        return asdict(self)
 
 
-def _pose_errors(poses: np.ndarray, goal: Pose) -> tuple[np.ndarray, np.ndarray]:
-    position = np.linalg.norm(poses[:, :3, 3] - goal.d, axis=1)
-    relative = np.einsum("kij,jl->kil", poses[:, :3, :3], goal.R.T)
-    cos_angle = np.clip(0.5 * (np.trace(relative, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
-    return position, np.degrees(np.arccos(cos_angle))
+def pose_errors(target_in_camera: Pose, goal: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """Position error (m) and rotation error (deg) of poses (n,) to their goals (n,)."""
+    position, angle = pose_distance(target_in_camera, goal)
+    return position, np.degrees(angle)
 
 
-def _time_to_converge(time, position_error, rotation_error, success) -> float | None:
-    inside = (position_error < success.position_tol) & (rotation_error < success.rotation_tol_deg)
-    if not inside[-1]:
-        return None
-    outside = np.nonzero(~inside)[0]
-    first = outside[-1] + 1 if len(outside) else 0
-    if time[-1] - time[first] < success.hold_s - 1e-9:
-        return None
-    return float(time[first])
+class Metrics:
+    """The running metrics of N worlds (arrays (N,)), from each world's initial and goal pose."""
 
+    def __init__(self, success, camera: Camera, initial: Pose, goal: Pose):
+        self.success = success
+        self.camera = camera
+        count = len(goal)
+        self.goal = Pose(goal.R.copy(), goal.d.copy())
+        self.reference_depth = np.zeros(count)
+        self.steps = np.zeros(count, dtype=np.int64)
+        self.time = np.zeros(count)
+        self.position_error = np.full(count, np.nan)
+        self.rotation_error_deg = np.full(count, np.nan)
+        self.inside_since = np.full(count, np.nan)  # start of the current stretch inside the tolerances
+        self.min_margin = np.full(count, np.inf)
+        self.all_visible = np.ones(count, dtype=bool)
+        self.all_unoccluded = np.ones(count, dtype=bool)
+        self.min_depth = np.full(count, np.inf)
+        self.path_length = np.zeros(count)
+        self.visibility_lost = np.zeros(count)
+        self.max_depth_along_axis = np.full(count, -np.inf)
+        self.camera_position = np.full((count, 3), np.nan)
+        self.visible_now = np.ones(count, dtype=bool)
+        self.reset(np.arange(count), initial, goal)
 
-def _time_not_all_visible(time: np.ndarray, visible: np.ndarray) -> float:
-    """Total duration of the control periods that start with some feature not visible."""
-    lost = ~visible.all(axis=1)
-    return float(np.sum(np.diff(time)[lost[:-1]]))
+    def reset(self, worlds: np.ndarray, initial: Pose, goal: Pose) -> None:
+        """Start the metrics of ``worlds`` anew, with new initial and goal poses (n,)."""
+        self.goal.R[worlds], self.goal.d[worlds] = goal.R, goal.d
+        self.reference_depth[worlds] = np.maximum(initial.d[:, 2], goal.d[:, 2])
+        self.steps[worlds] = 0
+        self.time[worlds] = 0.0
+        for array, start in (
+            (self.position_error, np.nan), (self.rotation_error_deg, np.nan), (self.inside_since, np.nan),
+            (self.min_margin, np.inf), (self.min_depth, np.inf), (self.max_depth_along_axis, -np.inf),
+            (self.path_length, 0.0), (self.visibility_lost, 0.0), (self.camera_position, np.nan),
+        ):
+            array[worlds] = start
+        self.all_visible[worlds] = self.all_unoccluded[worlds] = self.visible_now[worlds] = True
 
+    def add(self, truth) -> tuple[np.ndarray, np.ndarray]:
+        """One control step of the worlds of ``truth`` (a TrueState); returns their pose errors (m, deg)."""
+        worlds, time, view = truth.worlds, truth.time, truth.view
+        position_error, rotation_error = pose_errors(truth.target_in_camera, self.goal[worlds])
+        self.visibility_lost[worlds] += np.where(self.visible_now[worlds], 0.0, time - self.time[worlds])
+        step = np.linalg.norm(truth.camera_in_world.d - self.camera_position[worlds], axis=1)
+        self.path_length[worlds] += np.where(np.isfinite(step), step, 0.0)
+        self.camera_position[worlds] = truth.camera_in_world.d
+        visible = view.visible.all(axis=1)
+        self.visible_now[worlds] = visible
+        self.steps[worlds] += 1
+        self.time[worlds] = time
+        self.position_error[worlds], self.rotation_error_deg[worlds] = position_error, rotation_error
+        inside = (position_error < self.success.position_tol) & (rotation_error < self.success.rotation_tol_deg)
+        since = self.inside_since[worlds]
+        self.inside_since[worlds] = np.where(inside, np.where(np.isnan(since), time, since), np.nan)
+        margins = np.where(np.isfinite(view.pixels).all(axis=2), self.camera.border_margin(view.pixels), -np.inf)
+        self.min_margin[worlds] = np.minimum(self.min_margin[worlds], margins.min(axis=1))
+        self.all_visible[worlds] &= visible
+        self.all_unoccluded[worlds] &= view.unoccluded.all(axis=1)
+        self.min_depth[worlds] = np.minimum(self.min_depth[worlds], view.depth.min(axis=1))
+        self.max_depth_along_axis[worlds] = np.maximum(self.max_depth_along_axis[worlds], truth.target_in_camera.d[:, 2])
+        return position_error, rotation_error
 
-def _final_termination(termination: str, time_to_converge: float | None) -> str:
-    """A run that reached its time limit converged if it held the goal for ``hold_s`` at the end."""
-    if termination == "time_limit" and time_to_converge is not None:
-        return "converged"
-    return termination
+    def held(self, worlds: np.ndarray) -> np.ndarray:
+        """(n,) True where the final stretch inside the tolerances has lasted ``hold_s``."""
+        return self.time[worlds] - self.inside_since[worlds] >= self.success.hold_s - HOLD_SLACK
 
-
-def compute_metrics(record, scenario, camera: Camera, initial: Pose, goal: Pose, termination: str, wall_time: float) -> RunMetrics:
-    data = record.arrays()
-    time = data["time"]
-    poses = data["target_in_camera"]
-    position_error, rotation_error = _pose_errors(poses, goal)
-    pixels = data["true_pixels"].reshape(-1, 2)
-    margins = np.where(np.isfinite(pixels).all(axis=1), camera.border_margin(np.nan_to_num(pixels)), -math.inf)
-    min_margin = float(np.min(margins))
-    camera_positions = data["camera_in_world"][:, :3, 3]
-    depth_along_axis = poses[:, 2, 3]
-    reference_depth = max(initial.d[2], goal.d[2])
-    time_to_converge = _time_to_converge(time, position_error, rotation_error, scenario.success)
-    termination = _final_termination(termination, time_to_converge)
-    return RunMetrics(
-        converged=termination == "converged",
-        termination=termination,
-        time_to_converge_s=time_to_converge,
-        final_position_error_m=float(position_error[-1]),
-        final_rotation_error_deg=float(rotation_error[-1]),
-        min_fov_margin_px=min_margin,
-        max_fov_excursion_px=float(max(0.0, -min_margin)),
-        features_lost=bool(not data["visible"].all()),
-        self_occluded=bool(not data["unoccluded"].all()),
-        min_depth_m=float(np.min(data["depth"])),
-        path_length_m=float(np.sum(np.linalg.norm(np.diff(camera_positions, axis=0), axis=1))),
-        max_retreat_m=float(max(0.0, np.max(depth_along_axis) - reference_depth)),
-        steps=int(len(time)),
-        sim_time_s=float(time[-1]),
-        wall_time_s=float(wall_time),
-        visibility_lost_s=_time_not_all_visible(time, data["visible"]),
-    )
-
-
-class RunningMetrics:
-    """:func:`compute_metrics`' numbers kept up to date step by step, without storing the trajectory.
-
-    For many short episodes (the Gymnasium env): :meth:`add` each control step's true
-    state, :meth:`result` gives the :class:`RunMetrics` that compute_metrics gives on the
-    same steps (a test checks it). The sums (path length, time not all visible) run in
-    step order, so they may differ from numpy's pairwise sums in the last bits.
-    """
-
-    def __init__(self, scenario, initial: Pose, goal: Pose):
-        self.success = scenario.success
-        self.reference_depth = max(float(initial.d[2]), float(goal.d[2]))
-        self.steps = 0
-        self.time = 0.0
-        self.position_error = self.rotation_error_deg = math.nan
-        self.inside_since: float | None = None  # first time of the run of steps inside the success tolerances
-        self.min_margin = math.inf
-        self.all_visible = self.all_unoccluded = True
-        self.min_depth = math.inf
-        self.max_depth_along_axis = -math.inf
-        self.path_length = 0.0
-        self.visibility_lost = 0.0
-        self._camera_position: tuple | None = None
-        self._visible_now = True
-
-    def add(
-        self, time: float, errors: tuple[float, float], min_margin: float, visible: bool, unoccluded: bool,
-        min_depth: float, camera_position: tuple, depth_along_axis: float,
-    ) -> None:
-        """One control step: ``errors`` (position m, rotation deg) to the goal, the smallest border margin
-        of the true pixels (-inf behind the camera), whether every feature is visible / unoccluded, the
-        smallest feature depth, the camera position in the world and the target's depth d_z."""
-        if not self._visible_now:
-            self.visibility_lost += time - self.time
-        if self._camera_position is not None:
-            self.path_length += math.dist(camera_position, self._camera_position)
-        self._camera_position = camera_position
-        self._visible_now = visible
-        self.steps += 1
-        self.time = time
-        self.position_error, self.rotation_error_deg = errors
-        success = self.success
-        if self.position_error < success.position_tol and self.rotation_error_deg < success.rotation_tol_deg:
-            if self.inside_since is None:
-                self.inside_since = time
-        else:
-            self.inside_since = None
-        self.min_margin = min(self.min_margin, min_margin)
-        self.all_visible = self.all_visible and visible
-        self.all_unoccluded = self.all_unoccluded and unoccluded
-        self.min_depth = min(self.min_depth, min_depth)
-        self.max_depth_along_axis = max(self.max_depth_along_axis, depth_along_axis)
-
-    def time_to_converge(self) -> float | None:
-        """As compute_metrics: the start of the final stretch inside the tolerances, if it lasted ``hold_s``."""
-        if self.inside_since is None or self.time - self.inside_since < self.success.hold_s - 1e-9:
-            return None
-        return self.inside_since
-
-    def result(self, termination: str, wall_time: float) -> RunMetrics:
-        time_to_converge = self.time_to_converge()
-        termination = _final_termination(termination, time_to_converge)
+    def result(self, world: int, termination: str, wall_time: float) -> RunMetrics:
+        """World ``world``'s RunMetrics so far; a run that reached its time limit converged if it held the goal
+        for ``hold_s`` at the end."""
+        held = bool(self.held(np.array([world]))[0])
+        time_to_converge = float(self.inside_since[world]) if held else None
+        if termination == "time_limit" and held:
+            termination = "converged"
+        min_margin = float(self.min_margin[world])
         return RunMetrics(
             converged=termination == "converged",
             termination=termination,
             time_to_converge_s=time_to_converge,
-            final_position_error_m=float(self.position_error),
-            final_rotation_error_deg=float(self.rotation_error_deg),
-            min_fov_margin_px=float(self.min_margin),
-            max_fov_excursion_px=float(max(0.0, -self.min_margin)),
-            features_lost=not self.all_visible,
-            self_occluded=not self.all_unoccluded,
-            min_depth_m=float(self.min_depth),
-            path_length_m=self.path_length,
-            max_retreat_m=float(max(0.0, self.max_depth_along_axis - self.reference_depth)),
-            steps=self.steps,
-            sim_time_s=float(self.time),
+            final_position_error_m=float(self.position_error[world]),
+            final_rotation_error_deg=float(self.rotation_error_deg[world]),
+            min_fov_margin_px=min_margin,
+            max_fov_excursion_px=max(0.0, -min_margin),
+            features_lost=not bool(self.all_visible[world]),
+            self_occluded=not bool(self.all_unoccluded[world]),
+            min_depth_m=float(self.min_depth[world]),
+            path_length_m=float(self.path_length[world]),
+            max_retreat_m=max(0.0, float(self.max_depth_along_axis[world] - self.reference_depth[world])),
+            steps=int(self.steps[world]),
+            sim_time_s=float(self.time[world]),
             wall_time_s=float(wall_time),
-            visibility_lost_s=self.visibility_lost,
+            visibility_lost_s=float(self.visibility_lost[world]),
         )
+

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from vsim.math.se3 import so3_log
-from vsim.run.metrics import TERMINATIONS
+from vsim.run.termination import TERMINATIONS
 from vsim.run.runner import RunResult, build_target
 
 _DPI = 120

@@ -347,12 +347,16 @@ class VideoRecorder:
         self._writer = None
 
     # -- observer interface
-    def on_step(self, sim, record) -> None:
+    def on_step(self, sim, step) -> None:
+        """One control step (a StepRecord); the video shows world 0 of the simulation."""
         if self.closed:
             raise VideoError(f"{self.path}: the recorder is closed; make a new VideoRecorder for each run")
-        self._trails.append(np.array(record.measured_pixels[-1], dtype=float))
-        self._camera_path.append(np.asarray(record.camera_in_world[-1])[:3, 3].copy())
-        time_s = float(record.time[-1])
+        record = step.row(0)
+        if not len(record.worlds):
+            return
+        self._trails.append(np.array(record.measured_pixels[0], dtype=float))
+        self._camera_path.append(record.camera_in_world[0][:3, 3].copy())
+        time_s = float(record.time[0])
         if self._start_time is None:
             self._start_time = time_s
         count = self._frames_for_step(time_s)
@@ -385,9 +389,10 @@ class VideoRecorder:
 
     # -- frames
     def compose(self, sim, record) -> np.ndarray:
-        """One video frame (H, W, 3) uint8 RGB for the current step."""
+        """One video frame (H, W, 3) uint8 RGB for the current step (``record``: world 0's StepRecord)."""
         if self._renderer is None:
             self._renderer = _make_renderer(sim.scene, self.pretty)
+        sim.worlds.load(0)
         eye = self._eye_panel(sim, record)
         panels = [eye]
         if self.show_overview:
@@ -405,12 +410,12 @@ class VideoRecorder:
 
     def _eye_panel(self, sim, record) -> np.ndarray:
         image = self._renderer.rgb()
-        draw_features(image, np.asarray(self._trails), np.asarray(sim.controller.goal.pixels, dtype=float), sim.target.colours)
-        pose = Pose.from_matrix(record.target_in_camera[-1])
-        position_error, rotation_error = pose.distance_to(sim.goal_pose)
-        info = {key: column[-1] for key, column in record.info.items()}
+        draw_features(image, np.asarray(self._trails), np.asarray(sim.controller.goal.pixels[0], dtype=float), sim.target.colours)
+        pose = Pose.from_matrix(record.target_in_camera[0])
+        position_error, rotation_error = pose.distance_to(sim.goal_pose[0])
+        info = {key: column[0] for key, column in record.info.items()}
         lines = status_lines(
-            record.time[-1], sim.controller.name, position_error, math.degrees(rotation_error), info, image.shape[1]
+            record.time[0], sim.controller.name, position_error, math.degrees(rotation_error), info, image.shape[1]
         )
         draw_text_lines(image, lines)
         draw_text_lines(image, ["camera view: o goal  * measured  - trail"], (8, image.shape[0] - 30), 0.45)
@@ -418,15 +423,16 @@ class VideoRecorder:
 
     def _overview_panel(self, sim, record) -> np.ndarray:
         scene = sim.scene
-        goal_camera = scene.target_in_world @ sim.goal_pose.inverse()
-        camera_in_world = Pose.from_matrix(record.camera_in_world[-1])
-        frustum = frustum_lines(camera_in_world, sim.camera, max(float(record.target_in_camera[-1][2, 3]), 0.05))
-        goal_frustum = frustum_lines(goal_camera, sim.camera, max(float(sim.goal_pose.d[2]), 0.05))
+        goal = sim.goal_pose[0]
+        goal_camera = goal.inverse()  # the target sits at the world origin
+        camera_in_world = Pose.from_matrix(record.camera_in_world[0])
+        frustum = frustum_lines(camera_in_world, sim.camera, max(float(record.target_in_camera[0][2, 3]), 0.05))
+        goal_frustum = frustum_lines(goal_camera, sim.camera, max(float(goal.d[2]), 0.05))
         if self._view is None:
-            side = np.asarray(scene.model.camera(OVERVIEW_CAMERA).pos, dtype=float) - scene.target_in_world.d
+            side = np.asarray(scene.model.camera(OVERVIEW_CAMERA).pos, dtype=float)
             corners = np.array([end for _, end in frustum[:4] + goal_frustum[:4]])
             self._view = external_view(
-                scene.target_in_world, [camera_in_world.d, goal_camera.d], sim.target.rho, side,
+                Pose.identity(), [camera_in_world.d, goal_camera.d], sim.target.rho, side,
                 float(scene.model.vis.global_.fovy), self._overview_size(scene), also_show=corners,
             )
         view = self._view

@@ -1,13 +1,13 @@
 """The rendered sensor: a MuJoCo image of the scene, markers found by colour, the sphere measured.
 
 Calling convention (shared with the analytic sensor's adapter in
-``vsim.run.runner`` and with :class:`vsim.sensing.settings.SampledSensor`):
-``measure(scene, time) -> Measurement`` takes the scene itself, not the pose,
-because an image can only be made of a scene; ``goal_measurement(scene)``,
-``reset()`` and ``close()`` complete it.
+``vsim.run.sensors`` and with :class:`vsim.sensing.settings.SampledSensor`):
+``measure(truth) -> Measurement`` for the worlds of a :class:`~vsim.sim.worlds.TrueState`; each
+world is rendered in turn (its state loaded into the scene's MjData) and measured with its own
+tracker; ``reset(worlds)`` and ``close()`` complete it.
 
 Only the image is used: the detector never sees the segmentation or the true
-pose. Pixels are those of the marker centroids (NaN where a feature is
+pose (the truth only says which worlds to render, and when). Pixels are those of the marker centroids (NaN where a feature is
 missing); for the marked sphere, ``sphere`` holds paper 001's y = (Q, lambda, s)
 measured with the controller's *camera estimate* (so calibration error acts on
 it, as on a real camera), or None when the outline or a mark is not seen.
@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.measurement import Measurement
+from vsim.measurement import Measurement, SphereFeatures
 from vsim.sim.render import CameraRenderer
-from vsim.sim.scene import Scene
+from vsim.sim.worlds import Worlds
 from vsim.targets import MarkedSphere, Target, TruncatedPyramid
 from vsim.vision.detect import DetectorSettings, MarkerDetector, MarkerTracker
 from vsim.vision.sphere_fit import OutlineSettings, SphereMeter
@@ -38,19 +38,18 @@ def detector_settings_for(target: Target) -> DetectorSettings:
 
 
 class RenderedSensor:
-    """Renders the scene's eye view and measures it; create it in the process that renders.
+    """Renders each world's eye view and measures it; create it in the process that renders.
 
     ``camera_estimate`` turns pixels into rays for the sphere measurement (the
     pixels themselves are image measurements and need no camera). ``target``
     defaults to the scene's target: its colours say which marker is which
-    feature.
-    ``provide_pose`` also hands over the true pose (the papers' ideal sensor).
+    feature. ``provide_pose`` also hands over the true pose (the papers' ideal sensor).
     The renderer's GL context is made on the first measurement.
     """
 
     def __init__(
         self,
-        scene: Scene,
+        worlds: Worlds,
         camera_estimate: Camera,
         target: Target | None = None,
         *,
@@ -59,19 +58,15 @@ class RenderedSensor:
         detector: DetectorSettings | None = None,
         outline: OutlineSettings = OutlineSettings(),
     ):
-        self.scene = scene
+        self.worlds = worlds
         self.camera_estimate = camera_estimate
-        self.target = target if target is not None else scene.target
+        self.target = target if target is not None else worlds.scene.target
         self.provide_pose = provide_pose
-        self.renderer = CameraRenderer(scene, pretty=pretty)
+        self.outline = outline
+        self.renderer = CameraRenderer(worlds.scene, pretty=pretty)
         settings = detector if detector is not None else detector_settings_for(self.target)
         self.detector = MarkerDetector(self.target.colours, settings)
-        self.tracker = MarkerTracker(self.detector)
-        self.sphere_meter = (
-            SphereMeter(camera_estimate, outline)
-            if isinstance(self.target, MarkedSphere)
-            else None
-        )
+        self._trackers: dict[int, tuple[MarkerTracker, SphereMeter | None]] = {}  # per world, made on first use
 
     def __enter__(self) -> "RenderedSensor":
         return self
@@ -79,49 +74,48 @@ class RenderedSensor:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def measure(self, scene: Scene, time: float) -> Measurement:
-        """Render ``scene`` (the one this sensor was made for) now and measure the image."""
-        if scene is not self.scene:
-            raise ValueError("RenderedSensor.measure: this sensor renders the scene it was created with")
-        measurement = self.measure_image(self.renderer.frame(), time)
-        if self.provide_pose:
-            return Measurement(
-                measurement.time,
-                measurement.pixels,
-                measurement.visible,
-                scene.target_in_camera(),
-                measurement.sphere,
-                measurement.extras,
-            )
-        return measurement
+    def measure(self, truth) -> Measurement:
+        """Render and measure the worlds of ``truth`` (each at its current state)."""
+        rows = []
+        for world in truth.worlds.tolist():
+            self.worlds.load(world)
+            rows.append(self.measure_image(self.renderer.frame(), world))
+        pixels = np.stack([row[0] for row in rows])
+        visible = np.stack([row[1] for row in rows])
+        sphere = None
+        if isinstance(self.target, MarkedSphere):
+            sphere = SphereFeatures(*(np.concatenate(field) for field in zip(*(row[2] for row in rows))))
+        extras = {"area": np.stack([row[3] for row in rows])}
+        return Measurement(
+            time=truth.time, pixels=pixels, visible=visible, worlds=truth.worlds,
+            target_in_camera=truth.target_in_camera if self.provide_pose else None, sphere=sphere, extras=extras,
+        )
 
-    def measure_image(self, image: np.ndarray, time: float) -> Measurement:
-        """The measurement of an RGB or RGBA eye-view image (no true state involved).
+    def measure_image(self, image: np.ndarray, world: int = 0):
+        """(pixels (P, 2), visible (P,), sphere (one row, or None), marker areas (P,)) of one world's eye-view
+        image (RGB or RGBA; no true state involved).
 
-        Markers and the sphere's outline are tracked from the previous image
+        Markers and the sphere's outline are tracked from the world's previous image
         (:class:`~vsim.vision.detect.MarkerTracker`): the same measurement as from
         the image alone, found faster while the target stays in view.
         """
-        detection = self.tracker.detect(image)
+        tracker, meter = self._tracker(world)
+        detection = tracker.detect(image)
         sphere = None
-        if self.sphere_meter is not None and detection.visible[0] and detection.visible[1]:
-            sphere = self.sphere_meter.measure(image, detection.pixels[0], detection.pixels[1])
-        return Measurement(
-            time=time,
-            pixels=detection.pixels,
-            visible=detection.visible,
-            sphere=sphere,
-            extras={"status": detection.status, "area": detection.area},
-        )
+        if meter is not None:
+            sphere = meter.measure(image, detection.pixels[0], detection.pixels[1])
+        return detection.pixels, detection.visible, sphere, detection.area
 
-    def goal_measurement(self, scene: Scene) -> Measurement:
-        return self.measure(scene, scene.time)
+    def _tracker(self, world: int) -> tuple[MarkerTracker, SphereMeter | None]:
+        if world not in self._trackers:
+            meter = SphereMeter(self.camera_estimate, self.outline) if isinstance(self.target, MarkedSphere) else None
+            self._trackers[world] = (MarkerTracker(self.detector), meter)
+        return self._trackers[world]
 
-    def reset(self) -> None:
-        """Forget the tracked markers and outline (a new run starts with a full search)."""
-        self.tracker.reset()
-        if self.sphere_meter is not None:
-            self.sphere_meter.reset()
+    def reset(self, worlds=None) -> None:
+        """Forget the tracked markers and outlines of ``worlds`` (all by default): a new run starts with a full search."""
+        for world in list(self._trackers) if worlds is None else np.asarray(worlds).tolist():
+            self._trackers.pop(world, None)
 
     def close(self) -> None:
         self.renderer.close()

@@ -1,10 +1,10 @@
-"""Frame rate, latency and pixel noise, applied alike on top of any sensor.
+"""Frame rate, latency and pixel noise, applied alike on top of any sensor, per world.
 
-:class:`SampledSensor` wraps a sensor with the runner's calling convention
-(``measure(scene, time) -> Measurement``: the rendered sensor, or the analytic
-sensor's adapter) and turns it into a camera that
+:class:`SampledSensor` wraps a sensor (``measure(truth) -> Measurement`` for the worlds of a
+:class:`~vsim.sim.worlds.TrueState`: the rendered sensor, or the analytic sensor's adapter) and
+turns it into a camera in each world that
 
-* takes a frame only at ``rate_hz`` (frame k at t0 + k / rate_hz, t0 the first
+* takes a frame only at ``rate_hz`` (frame k at t0 + k / rate_hz, t0 the world's first
   call after :meth:`~SampledSensor.reset`) and holds the last measurement in
   between; ``rate_hz=None`` takes a frame at every call. A frame is taken at
   the first call at or after its time, so the rate should not exceed the
@@ -13,15 +13,14 @@ sensor's adapter) and turns it into a camera that
   exist, the first frame stands in: the camera is taken to have sat at its
   initial pose before the run);
 * adds Gaussian pixel noise of standard deviation ``noise_px`` to each
-  coordinate of every seen feature, from ``numpy.random.default_rng(seed)``:
-  the same seed gives the same numbers after every reset, and the noise of
-  frame k does not depend on which features were seen.
+  coordinate of every seen feature, from ``numpy.random.default_rng(seed)`` of the
+  world's seed: the same seed gives the same numbers after every reset, whatever the other
+  worlds do, and the noise of frame k does not depend on which features were seen.
 
-A measurement's ``time`` stays the time its frame was taken;
-``extras['frame']`` is the frame's index and ``extras['delivered']`` the time it
-was handed over. For the marked sphere, paper 001's (Q, lambda, s) is derived
-again from the noisy mark and arrow pixels (lambda and s, fitted to hundreds of
-outline points, keep their values: their noise is averaged away), with
+A measurement's ``time`` stays the time its frame was taken, ``frame`` is the frame's index
+and ``delivered`` the time it was handed over. For the marked sphere, paper 001's
+(Q, lambda, s) is derived again from the noisy mark and arrow pixels (lambda and s, fitted to
+hundreds of outline points, keep their values: their noise is averaged away), with
 ``camera``, the camera that turned the sensor's pixels into rays.
 
 The calibration error is not here: it lives in the controller's camera
@@ -29,14 +28,13 @@ estimate (:meth:`vsim.camera.Camera.with_relative_error`).
 """
 from __future__ import annotations
 
-from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.measurement import Measurement
-from vsim.targets import MarkedSphere, Target
+from vsim.math.se3 import Pose
+from vsim.measurement import Measurement, SphereFeatures
 from vsim.vision.sphere_fit import sphere_features
 
 _TIME_SLACK = 1e-9  # s: a frame due at t is taken by a call at t - slack (float sums of dt)
@@ -47,83 +45,76 @@ class SensorSettings:
     rate_hz: float | None = None
     noise_px: float = 0.0
     latency_frames: int = 0
-    seed: int = 0
 
     def __post_init__(self) -> None:
         if self.rate_hz is not None and not self.rate_hz > 0:
             raise ValueError("sensing.rate_hz: must be positive, or null for a frame at every control step")
-        if self.noise_px < 0:
+        if not self.noise_px >= 0:
             raise ValueError("sensing.noise_px: must be >= 0")
         if self.latency_frames < 0 or int(self.latency_frames) != self.latency_frames:
             raise ValueError("sensing.latency_frames: must be a whole number >= 0")
 
     @classmethod
-    def from_spec(cls, spec, seed: int = 0) -> "SensorSettings":
+    def from_spec(cls, spec) -> "SensorSettings":
         """From a scenario's ``sensing`` section (rate_hz, noise_px, latency_frames)."""
-        return cls(spec.rate_hz, spec.noise_px, spec.latency_frames, seed)
+        return cls(spec.rate_hz, spec.noise_px, spec.latency_frames)
+
+    @property
+    def every_frame(self) -> bool:
+        """A frame at every call, handed over at once."""
+        return self.rate_hz is None and self.latency_frames == 0
 
 
 class SampledSensor:
-    """A sensor seen through a camera with a frame rate, a latency and pixel noise.
+    """A sensor seen through a camera with a frame rate, a latency and pixel noise, in each of N worlds.
 
-    The wrapped sensor's ``measure`` must return a new :class:`Measurement` at each call: its
-    ``extras`` get the frame's index and delivery time in place.
+    ``seeds`` (N,): each world's noise seed. ``camera``: the camera that turns the pixels into rays
+    (needed to derive the marked sphere's y again from noisy pixels).
     """
 
-    def __init__(self, sensor, settings: SensorSettings, camera: Camera | None = None, target: Target | None = None):
-        if settings.noise_px > 0 and isinstance(target, MarkedSphere) and camera is None:
-            raise ValueError("SampledSensor: noise on a marked sphere needs the camera that made its rays")
+    def __init__(self, sensor, settings: SensorSettings, seeds, camera: Camera | None = None):
         self.sensor = sensor
         self.settings = settings
         self.camera = camera
-        self.target = target
-        self.reset()
+        self.seeds = np.array(seeds, dtype=np.int64)
+        count = len(self.seeds)
+        self._rngs = [np.random.default_rng(int(seed)) for seed in self.seeds]
+        self._first_time = np.full(count, np.nan)  # each world's first frame time since its reset
+        self._next_slot = np.zeros(count, dtype=np.int64)  # the index of its next frame (a frame time)
+        self._taken = np.zeros(count, dtype=np.int64)  # frames taken since its reset
+        self._ring: list[Measurement | None] = [None] * (settings.latency_frames + 1)  # the last frames, by slot
 
-    @property
-    def settings(self) -> SensorSettings:
-        return self._settings
-
-    @settings.setter
-    def settings(self, settings: SensorSettings) -> None:
-        self._settings = settings
-        self._every_frame = settings.rate_hz is None and settings.latency_frames == 0
-
-    def reset(self) -> None:
-        """Forget every frame and restart the noise from the seed."""
-        self._rng = np.random.default_rng(self.settings.seed)
-        self._frames: deque[Measurement] = deque(maxlen=self.settings.latency_frames + 1)
-        self._first_frame_time: float | None = None
-        self._next_slot = 0
+    def reset(self, worlds: np.ndarray | None = None, seeds=None) -> None:
+        """Forget the frames of ``worlds`` (all by default) and restart their noise from their seeds
+        (``seeds``: new ones for those worlds)."""
+        worlds = np.arange(len(self.seeds)) if worlds is None else np.asarray(worlds)
+        if seeds is not None:
+            self.seeds[worlds] = seeds
+        for world in worlds.tolist():
+            self._rngs[world] = np.random.default_rng(int(self.seeds[world]))
+        self._first_time[worlds] = np.nan
+        self._next_slot[worlds] = 0
+        self._taken[worlds] = 0
         reset = getattr(self.sensor, "reset", None)
         if reset is not None:
-            reset()
+            reset(worlds)
 
-    def measure(self, scene, time: float) -> Measurement:
-        """The measurement delivered at ``time``: a new frame when one is due, else the last one.
-
-        The deque holds the last latency_frames + 1 frames, so its oldest is the
-        one due now (or the first frame, while fewer have been taken).
-        """
-        if self._every_frame:  # a frame at each call, handed over at once
-            frame = self._take_frame(scene, time)
-            frame.extras.update(frame=self._next_slot, delivered=float(time))
-            self._next_slot += 1
-            return frame
-        slot = self._due_slot(time)
-        if slot is not None:
-            self._next_slot = slot + 1
-            frame = self._take_frame(scene, time)
-            frame.extras.update(frame=slot, delivered=float(time))  # the inner sensor's new measurement: ours to fill
-            self._frames.append(frame)
-        frame = self._frames[0]
-        if frame.extras["delivered"] == time:
-            return frame
-        return _with_extras(frame, delivered=float(time))
-
-    def goal_measurement(self, scene) -> Measurement:
+    def goal_measurement(self, truth) -> Measurement:
         """The goal as the controller is given it: one noise-free frame, now."""
-        goal = getattr(self.sensor, "goal_measurement", None)
-        return goal(scene) if goal is not None else self.sensor.measure(scene, scene.time)
+        measurement = self.sensor.measure(truth)
+        return measurement.replace(frame=np.zeros(len(truth.worlds), dtype=np.int64), delivered=truth.time)
+
+    def measure(self, truth) -> Measurement:
+        """The measurements delivered now in the worlds of ``truth``: new frames where one is due, else the
+        last ones (the one ``latency_frames`` frames back)."""
+        worlds, time = truth.worlds, truth.time
+        slots = self._due_slots(worlds, time)
+        if self.settings.every_frame:
+            return self._take_frames(truth, slots).replace(delivered=time)
+        due = slots >= 0
+        if due.any():
+            self._store(self._take_frames(truth.select(due), slots[due]))
+        return self._delivered(worlds, time)
 
     def close(self) -> None:
         close = getattr(self.sensor, "close", None)
@@ -131,35 +122,85 @@ class SampledSensor:
             close()
 
     # -- internals ----------------------------------------------------------------
-    def _due_slot(self, time: float) -> int | None:
-        """The frame slot (index) to take at ``time``, or None while the last frame still holds."""
-        if self._first_frame_time is None:
-            self._first_frame_time = float(time)
-            return 0
+    def _due_slots(self, worlds: np.ndarray, time: np.ndarray) -> np.ndarray:
+        """(n,) the index of the frame each world takes now, -1 where its last frame still holds: frame k is
+        due at the world's first call + k / rate_hz (every call without a rate); missed frames are skipped."""
+        first = np.isnan(self._first_time[worlds])
+        self._first_time[worlds] = np.where(first, time, self._first_time[worlds])
+        next_slot = self._next_slot[worlds]
         if self.settings.rate_hz is None:
-            return self._next_slot
-        slot = int(np.floor((time - self._first_frame_time + _TIME_SLACK) * self.settings.rate_hz))
-        return slot if slot >= self._next_slot else None
+            slots = next_slot
+        else:
+            slots = np.floor((time - self._first_time[worlds] + _TIME_SLACK) * self.settings.rate_hz).astype(np.int64)
+            slots = np.where(first, 0, np.where(slots >= next_slot, slots, -1))
+        self._next_slot[worlds] = np.where(slots >= 0, slots + 1, next_slot)
+        return slots
 
-    def _take_frame(self, scene, time: float) -> Measurement:
-        """The inner sensor's measurement now, with pixel noise (none drawn while noise_px is 0)."""
-        measurement = self.sensor.measure(scene, time)
+    def _take_frames(self, truth, slots: np.ndarray) -> Measurement:
+        """The inner sensor's measurements now, with pixel noise (none drawn while noise_px is 0), as frames ``slots``."""
+        measurement = self.sensor.measure(truth)
         if self.settings.noise_px > 0:
-            noise = self._rng.standard_normal(measurement.pixels.shape) * self.settings.noise_px
-            return self._with_noise(measurement, noise)
-        return measurement
+            measurement = self._with_noise(measurement)
+        return measurement.replace(frame=slots)
 
-    def _with_noise(self, measurement: Measurement, noise: np.ndarray) -> Measurement:
-        pixels = np.where(measurement.visible[:, None], measurement.pixels + noise, np.nan)
+    def _with_noise(self, measurement: Measurement) -> Measurement:
+        shape = measurement.pixels.shape[1:]
+        noise = np.stack([self._rngs[world].standard_normal(shape) for world in measurement.worlds.tolist()])
+        pixels = np.where(measurement.visible[..., None], measurement.pixels + noise * self.settings.noise_px, np.nan)
         sphere = measurement.sphere
         if sphere is not None:
-            if not isinstance(self.target, MarkedSphere) or self.camera is None:
-                raise ValueError("SampledSensor: noise on sphere features needs the camera and the MarkedSphere target")
-            sphere = sphere_features(pixels[0], pixels[1], sphere.radius, sphere.centre, self.camera)
-        return replace(measurement, pixels=pixels, sphere=sphere)
+            if self.camera is None:
+                raise ValueError("SampledSensor: noise on sphere features needs the camera that made their rays")
+            sphere = sphere_features(pixels[:, 0], pixels[:, 1], sphere.radius, sphere.centre, self.camera)
+        return measurement.replace(pixels=pixels, sphere=sphere)
+
+    def _store(self, frames: Measurement) -> None:
+        """Keep new frames in their worlds' ring slots (frames taken modulo latency_frames + 1; row = world)."""
+        slots = self._taken[frames.worlds] % len(self._ring)
+        self._taken[frames.worlds] += 1
+        for slot in np.unique(slots).tolist():
+            rows = np.flatnonzero(slots == slot)
+            if self._ring[slot] is None:
+                self._ring[slot] = _blank(frames, len(self.seeds))
+            _assign(self._ring[slot], frames.worlds[rows], frames, rows)
+
+    def _delivered(self, worlds: np.ndarray, time: np.ndarray) -> Measurement:
+        """The frame each world hands over now: the oldest of its last latency_frames + 1 (the first while fewer)."""
+        slots = np.maximum(self._taken[worlds] - len(self._ring), 0) % len(self._ring)
+        unique = np.unique(slots).tolist()
+        if len(unique) == 1:
+            delivered = self._ring[unique[0]].select(worlds)
+        else:
+            delivered = _blank(self._ring[unique[0]], len(worlds))
+            for slot in unique:
+                rows = np.flatnonzero(slots == slot)
+                _assign(delivered, rows, self._ring[slot], worlds[rows])
+        return delivered.replace(worlds=worlds, delivered=time)
 
 
-def _with_extras(measurement: Measurement, **extras: float) -> Measurement:
-    """A copy of ``measurement`` with ``extras`` added (``dataclasses.replace``, without its per-call introspection)."""
-    m = measurement
-    return Measurement(m.time, m.pixels, m.visible, m.target_in_camera, m.sphere, {**m.extras, **extras})
+def _arrays(measurement: Measurement) -> list[np.ndarray]:
+    """The per-row arrays of a measurement, in a fixed order."""
+    pose, sphere = measurement.target_in_camera, measurement.sphere
+    return [
+        measurement.time, measurement.pixels, measurement.visible, measurement.worlds, measurement.frame,
+        *(() if pose is None else (pose.R, pose.d)), *(() if sphere is None else sphere),
+        *measurement.extras.values(),
+    ]
+
+
+def _assign(target: Measurement, target_rows: np.ndarray, source: Measurement, source_rows: np.ndarray) -> None:
+    """Write rows ``source_rows`` of ``source`` into rows ``target_rows`` of ``target`` (same fields)."""
+    for into, values in zip(_arrays(target), _arrays(source)):
+        into[target_rows] = values[source_rows]
+
+
+def _blank(like: Measurement, count: int) -> Measurement:
+    """A measurement of ``count`` rows with the fields (and shapes) of ``like``, not yet filled."""
+    grow = lambda array: np.zeros((count,) + array.shape[1:], dtype=array.dtype)  # noqa: E731
+    pose = like.target_in_camera
+    return Measurement(
+        time=grow(like.time), pixels=grow(like.pixels), visible=grow(like.visible), worlds=np.arange(count),
+        target_in_camera=None if pose is None else Pose(grow(pose.R), grow(pose.d)),
+        sphere=None if like.sphere is None else SphereFeatures(*(grow(field) for field in like.sphere)),
+        frame=grow(like.frame), extras={key: grow(value) for key, value in like.extras.items()},
+    )

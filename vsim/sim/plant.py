@@ -1,11 +1,12 @@
-"""The camera body's dynamics: damped rigid body driven by a wrench, or kinematic.
+"""The camera bodies' dynamics: damped rigid bodies driven by a wrench, or kinematic.
 
 * ``second_order``: MuJoCo integrates ``M dv/dt = wrench - damping * v`` (plus the
-  gyroscopic term) for the free camera body. A controller that outputs a twist
-  drives it through a damped velocity-tracking inner loop
-  (:meth:`Plant.track_twist`).
-* ``kinematic``: the body follows the commanded twist exactly, integrated on
+  gyroscopic term) for each free camera body. A controller that outputs a twist
+  drives it through a damped velocity-tracking inner loop (:meth:`Plant.track_twist`).
+* ``kinematic``: the bodies follow the commanded twists exactly, integrated on
   SE(3) by the exponential map, as in the papers' kinematic laws.
+
+Every method acts on some worlds of a :class:`~vsim.sim.worlds.Worlds` at once (rows ``ids``).
 """
 from __future__ import annotations
 
@@ -13,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsim.sim import _kernels as kernels
-from vsim.sim.scene import Scene
+from vsim.math.se3 import se3_exp
+from vsim.sim.worlds import Worlds
 
-_ZERO_WRENCH = np.zeros(6)
+MODES = ("second_order", "kinematic")
 
 
 @dataclass(frozen=True)
@@ -28,67 +29,78 @@ class VelocityLoop:
 
 
 class Plant:
-    def __init__(self, scene: Scene, mode: str = "second_order", loop: VelocityLoop = VelocityLoop()):
-        if mode not in ("second_order", "kinematic"):
-            raise ValueError(f"dynamics.mode: unknown mode '{mode}'; accepted: second_order, kinematic")
-        self.scene = scene
+    def __init__(self, worlds: Worlds, mode: str = "second_order", loop: VelocityLoop = VelocityLoop()):
+        if mode not in MODES:
+            raise ValueError(f"dynamics.mode: unknown mode '{mode}'; accepted: {', '.join(MODES)}")
+        self.worlds = worlds
         self.mode = mode
         self.loop = loop
-        body = scene.body
-        self._body = np.array([body.mass, *body.inertia, body.linear_damping, body.angular_damping], dtype=float)
-        inertia = np.asarray(body.inertia, dtype=float)
-        self._loop_gains = np.concatenate([body.mass * np.full(3, loop.linear_gain), inertia * loop.angular_gain])
+        body = worlds.scene.body
+        self.mass = float(body.mass)
+        self.inertia = np.asarray(body.inertia, dtype=float)
+        self.loop_gains = np.concatenate([np.full(3, body.mass * loop.linear_gain), self.inertia * loop.angular_gain])
 
     @property
     def dt(self) -> float:
-        return self.scene.body.dt
+        return self.worlds.scene.body.dt
 
-    def execute(self, kind: str, value: np.ndarray, steps: int = 1) -> None:
-        """Carry out a controller's command for ``steps`` physics steps: a ``'wrench'`` held, else a twist tracked."""
+    def execute(self, ids: np.ndarray, kind: str, value: np.ndarray, steps: int) -> None:
+        """Carry out commands (n, 6) for ``steps`` physics steps: wrenches held, else twists tracked."""
         if kind == "wrench":
-            self.apply_wrench(value, steps)
+            self.apply_wrench(ids, value, steps)
         else:
-            self.track_twist(value, steps)
+            self.track_twist(ids, value, steps)
 
-    def apply_wrench(self, wrench: np.ndarray, steps: int = 1) -> None:
-        """Hold a body wrench (camera frame) for ``steps`` physics steps."""
+    def apply_wrench(self, ids: np.ndarray, wrench: np.ndarray, steps: int = 1) -> None:
+        """Hold body wrenches (force, torque) (n, 6), camera frame, for ``steps`` physics steps: six motors
+        on a site at the body origin act along the body axes (vsim.sim.scene)."""
         if self.mode == "kinematic":
             raise ValueError("a wrench cannot drive the kinematic plant; use a twist command")
-        self.scene.set_body_wrench(wrench)
-        self.scene.step(steps)
-        self.scene.set_body_wrench(_ZERO_WRENCH)
+        self.worlds.step(ids, self._controls(wrench), steps)
 
-    def track_twist(self, twist: np.ndarray, steps: int = 1) -> None:
-        """Follow a commanded body twist for ``steps`` physics steps (either mode).
+    def track_twist(self, ids: np.ndarray, twist: np.ndarray, steps: int = 1) -> None:
+        """Follow commanded body twists (n, 6) for ``steps`` physics steps (either mode).
 
-        On the second-order plant the feedback M k (v_cmd - v) acts at every
-        physics step, plus the feed-forward that holds the commanded twist
-        against damping and the body's rotation, so the twist settles on the
-        command exactly. MuJoCo integrates the feedback's -M k v implicitly, as
-        extra joint damping (the free joint's linear damping is isotropic, M k
-        too, and its angular velocity is in the body frame, so joint damping is
-        body-frame damping); M k v_cmd rides on the wrench motors.
+        On the second-order plant the feedback M k (v_cmd - v) acts at every physics step, plus the
+        feed-forward that holds the commanded twist against damping and the body's rotation, so the
+        twist settles on the command exactly. MuJoCo integrates the feedback's -M k v implicitly, as
+        extra joint damping (the free joint's linear damping is isotropic, M k too, and its angular
+        velocity is in the body frame, so joint damping is body-frame damping); M k v_cmd rides on
+        the wrench motors with the feed-forward.
         """
         twist = np.asarray(twist, dtype=float)
         if self.mode == "kinematic":
-            self._move_kinematic(twist, steps)
+            self.follow_twist(ids, twist, steps * self.dt)
             return
-        scene = self.scene
-        kernels.engage_velocity_loop(
-            twist, self._loop_gains, self._body, scene.body_damping, scene.camera_damping, scene.wrench_control
-        )
-        scene.step(steps)
-        kernels.release_velocity_loop(scene.body_damping, scene.camera_damping, scene.wrench_control)
+        scene = self.worlds.scene
+        scene.camera_damping[:] = scene.body_damping + self.loop_gains
+        try:
+            self.worlds.step(ids, self._controls(self.feed_forward(twist) + self.loop_gains * twist), steps)
+        finally:
+            scene.camera_damping[:] = scene.body_damping
 
     def tracking_wrench(self, twist_cmd: np.ndarray, twist: np.ndarray) -> np.ndarray:
-        """The inner loop's wrench: feedback on the twist error, damping, Coriolis and gyroscopic feed-forward."""
-        return self._loop_gains * (twist_cmd - twist) + self._feed_forward(twist_cmd)
+        """The inner loop's wrench (n, 6): feedback on the twist error plus :meth:`feed_forward`."""
+        return self.loop_gains * (twist_cmd - twist) + self.feed_forward(twist_cmd)
 
-    def _feed_forward(self, twist_cmd: np.ndarray) -> np.ndarray:
-        """D v + (m w x v, w x I w) at the commanded twist (v, w): the wrench that holds it."""
-        wrench = np.empty(6)
-        kernels.feed_forward(np.asarray(twist_cmd, dtype=float), self._body, wrench)
-        return wrench
+    def feed_forward(self, twist: np.ndarray) -> np.ndarray:
+        """D v + (m w x v, w x I w) at body twists (v, w) (n, 6): the wrench that holds each twist against
+        the damping and the body's rotation (Newton-Euler in the body frame at constant v, w)."""
+        v, w = twist[:, :3], twist[:, 3:]
+        scene = self.worlds.scene
+        force = scene.body_damping[:3] * v + self.mass * np.cross(w, v)
+        torque = scene.body_damping[3:] * w + np.cross(w, self.inertia * w)
+        return np.concatenate([force, torque], axis=1)
 
-    def _move_kinematic(self, twist: np.ndarray, steps: int) -> None:
-        self.scene.follow_twist(twist, steps * self.dt)  # exp(t xi) = exp(dt xi)^steps: a constant twist's flow
+    def follow_twist(self, ids: np.ndarray, twist: np.ndarray, duration: float) -> None:
+        """Move the camera bodies along constant body twists for ``duration``: pose <- pose exp(duration xi),
+        the twist's flow, with the twist as the body's velocity; the worlds' time advances."""
+        worlds = self.worlds
+        moved = worlds.camera_pose(ids) @ se3_exp(duration * twist)
+        worlds.set_pose(ids, moved, worlds.time(ids) + duration)
+        worlds.set_twist(ids, twist)
+
+    def _controls(self, wrench: np.ndarray) -> np.ndarray:
+        controls = np.zeros((len(wrench), self.worlds.scene.model.nu))
+        controls[:, self.worlds.scene.wrench_actuators] = wrench
+        return controls

@@ -15,9 +15,7 @@ import mujoco
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.math.se3 import Pose, matrix_to_quat
-from vsim.sensing.analytic import FeatureView
-from vsim.sim import _kernels as kernels
+from vsim.math.se3 import Pose, matrix_to_quat, quat_to_matrix
 from vsim.targets import Geom, Target
 
 #: MuJoCo camera frame in the camera body (OpenCV) frame: a rotation by pi about x.
@@ -25,11 +23,6 @@ MUJOCO_CAMERA_IN_BODY = np.array([0.0, 1.0, 0.0, 0.0])
 #: Geom group of the camera body's own shell: hidden when rendering through the camera.
 CAMERA_SHELL_GROUP = 3
 _SENSOR_PIXEL = 1e-5  # metres per pixel of the virtual sensor; only ratios matter
-
-#: The target's pose in the world: the world frame is the target frame (a scene may set another pose).
-TARGET_AT_ORIGIN = Pose.identity()
-TARGET_AT_ORIGIN.R.setflags(write=False)
-TARGET_AT_ORIGIN.d.setflags(write=False)
 
 CAMERA_BODY = "camera"
 CAMERA_NAME = "eye"
@@ -182,13 +175,17 @@ def skip_empty_constraint_phases(model: mujoco.MjModel) -> None:
 
 
 class Scene:
-    """A compiled scene with its state, and the pose <-> state conversions.
+    """A compiled scene and the conversions between the camera body's state and poses.
 
-    The true state read from ``qpos`` (camera and target poses, the exact feature view) is
-    computed once per state and shared by every reader of that state (the poses' arrays are
-    read-only); MuJoCo's collision and constraint phases are off when the scene has nothing
-    for them to find.
+    The target is fixed at the world origin (the world frame is the target frame), so the camera
+    body's pose in the world is the inverse of H = (R, d), the target in the camera. A state is
+    MuJoCo's ``mjSTATE_FULLPHYSICS`` vector (time, qpos, qvel, ...); the conversions take the
+    camera body's qpos (n, 7) and qvel (n, 6) rows. ``data`` is one MjData of the model, for
+    rendering and viewing one world (:meth:`load`). MuJoCo's collision and constraint phases are
+    off when the scene has nothing for them to find.
     """
+
+    STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
     def __init__(self, target: Target, camera: Camera, body: BodyParams = BodyParams()):
         self.target = target
@@ -197,127 +194,55 @@ class Scene:
         self.spec = build_spec(target, camera, body)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
-        self.camera_body_id = self.model.body(CAMERA_BODY).id
         joint = self.model.joint("camera_free")
-        self._qpos = int(joint.qposadr[0])
-        self._qvel = int(joint.dofadr[0])
-        self.camera_damping = self.model.dof_damping[self._qvel : self._qvel + 6]  # a view into the model
         self.body_damping = np.repeat([float(body.linear_damping), float(body.angular_damping)], 3)
-        self.body_damping.setflags(write=False)
+        self.camera_damping = self.model.dof_damping[int(joint.dofadr[0]) : int(joint.dofadr[0]) + 6]  # a view
         self.camera_damping[:] = self.body_damping
-        wrench_ids = slice(self.model.actuator("wrench_0").id, self.model.actuator("wrench_5").id + 1)
-        self.wrench_control = self.data.ctrl[wrench_ids]  # a view: writing it sets the body wrench
-        # views into MjData, made once (each attribute read of MjData builds a new array)
-        self._camera_qpos = self.data.qpos[self._qpos : self._qpos + 7]
-        self._camera_position, self._camera_quat = self._camera_qpos[:3], self._camera_qpos[3:]
-        self._camera_qvel = self.data.qvel[self._qvel : self._qvel + 6]
-        self._linear_velocity, self._angular_velocity = self._camera_qvel[:3], self._camera_qvel[3:]
-        self._target_in_world = TARGET_AT_ORIGIN
-        self._truth_key: bytes | None = None
-        self._truth: tuple[Pose, FeatureView, Pose, np.ndarray] | None = None
-        planes = target.occluding_planes
-        intrinsics = (camera.fx, camera.fy, camera.cx, camera.cy, camera.skew, camera.width, camera.height)
-        self._truth_inputs = (  # true_state's arguments after the qpos and the target's pose
-            np.ascontiguousarray(target.points, dtype=float), np.array(intrinsics, dtype=float),
-            planes.points, planes.normals, planes.offsets, planes.incidence,
-        )
+        first_wrench = self.model.actuator("wrench_0").id
+        self.wrench_actuators = slice(first_wrench, first_wrench + 6)
         skip_empty_constraint_phases(self.model)
-        mujoco.mj_forward(self.model, self.data)
-
-    # -- pose -----------------------------------------------------------------
-    @property
-    def target_in_world(self) -> Pose:
-        """The target's pose in the world (the world origin unless set)."""
-        return self._target_in_world
-
-    @target_in_world.setter
-    def target_in_world(self, pose: Pose) -> None:
-        self._target_in_world = pose
-        self._truth_key = None  # the true state is read anew
-
-    def camera_in_world(self) -> Pose:
-        """The camera body's pose in the world, read from the state (its arrays read-only: readers share them)."""
-        return self._true_state()[2]
-
-    def set_camera_in_world(self, camera_in_world: Pose) -> None:
-        self._camera_position[:] = camera_in_world.d
-        self._camera_quat[:] = matrix_to_quat(camera_in_world.R)
-        mujoco.mj_kinematics(self.model, self.data)
-
-    def target_in_camera(self) -> Pose:
-        """H = (R, d): the target frame in the camera frame, read from the state."""
-        return self._true_state()[0]
-
-    def true_view(self) -> FeatureView:
-        """The exact projection of the target's features with the true camera, in the current state."""
-        return self._true_state()[1]
-
-    def true_state(self) -> tuple[Pose, FeatureView]:
-        """:meth:`target_in_camera` and :meth:`true_view` together (one look-up of the state)."""
-        truth = self._true_state()
-        return truth[0], truth[1]
-
-    def _true_state(self) -> tuple[Pose, FeatureView, Pose, np.ndarray]:
-        """The target pose, view, camera pose and both poses' matrices of the current state, computed once per
-        state (keyed on qpos) by the compiled :func:`vsim.sim._kernels.true_state`.
-
-        Every reader of this state shares them; their arrays are read-only (the poses' are views of the matrices).
-        """
-        key = self._camera_qpos.tobytes()
-        if key != self._truth_key:
-            target = self._target_in_world
-            frames, pixels, depth, flags = kernels.true_state(self._camera_qpos, target.R, target.d, *self._truth_inputs)
-            for array in (frames, pixels, depth, flags):
-                array.setflags(write=False)
-            pose = Pose._owning(frames[0, :3, :3], frames[0, :3, 3])
-            camera = Pose._owning(frames[1, :3, :3], frames[1, :3, 3])
-            self._truth = (pose, FeatureView.of_rows(pixels, depth, flags), camera, frames)
-            self._truth_key = key
-        return self._truth
-
-    def true_matrices(self) -> np.ndarray:
-        """(2, 4, 4) read-only: the homogeneous matrices of :meth:`target_in_camera` and :meth:`camera_in_world`."""
-        return self._true_state()[3]
-
-    def set_target_in_camera(self, target_in_camera: Pose) -> None:
-        """Place the camera so that the target-in-camera pose equals H."""
-        self.set_camera_in_world(self.target_in_world @ target_in_camera.inverse())
-
-    # -- velocity -------------------------------------------------------------
-    def camera_twist(self) -> np.ndarray:
-        """The camera body's twist (v, w) in its own frame."""
-        return kernels.body_twist(self._camera_quat, self._linear_velocity, self._angular_velocity)
-
-    def set_camera_twist(self, twist: np.ndarray) -> None:
-        R = self.camera_in_world().R
-        self._linear_velocity[:] = R @ twist[:3]
-        self._angular_velocity[:] = twist[3:]
-
-    def follow_twist(self, twist: np.ndarray, duration: float) -> None:
-        """Move the camera body along the constant body twist for ``duration`` (pose <- pose exp(duration xi),
-        the twist's flow), with that twist as its velocity, and advance the time: the kinematic plant's step."""
-        kernels.twist_flow(
-            twist, duration, self._camera_position, self._camera_quat, self._linear_velocity, self._angular_velocity
-        )
-        self.data.time += duration
-        mujoco.mj_forward(self.model, self.data)
-
-    def set_body_wrench(self, wrench: np.ndarray) -> None:
-        """Apply (force, torque), given in the camera frame, at the body origin (its COM).
-
-        The wrench stays fixed in the body frame, and applied, until it is set again.
-        """
-        self.wrench_control[:] = wrench
-
-    def step(self, steps: int = 1) -> None:
-        """Advance the physics ``steps`` steps with the controls as they are."""
-        mujoco.mj_step(self.model, self.data, nstep=steps)
-
-    @property
-    def time(self) -> float:
-        return float(self.data.time)
-
-    def reset(self, target_in_camera: Pose) -> None:
+        self.state_size = mujoco.mj_stateSize(self.model, self.STATE)
+        time_size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
+        qpos_start = time_size + int(joint.qposadr[0])
+        qvel_start = time_size + self.model.nq + int(joint.dofadr[0])
+        self.qpos_columns = slice(qpos_start, qpos_start + 7)  # the camera body's qpos in a state
+        self.qvel_columns = slice(qvel_start, qvel_start + 6)
         mujoco.mj_resetData(self.model, self.data)
-        self.set_target_in_camera(target_in_camera)
+        self.rest_state = np.empty(self.state_size)  # the state after mj_resetData
+        mujoco.mj_getState(self.model, self.data, self.rest_state, self.STATE)
+
+    def states_at(self, target_in_camera: Pose) -> np.ndarray:
+        """States (n, state_size) at rest, at time 0, with the target at the poses (n,) in the camera."""
+        states = np.tile(self.rest_state, (len(target_in_camera), 1))
+        states[:, self.qpos_columns] = camera_qpos(target_in_camera.inverse())
+        return states
+
+    def load(self, state: np.ndarray) -> mujoco.MjData:
+        """``data`` set to one world's state, its derived quantities computed (mj_forward)."""
+        mujoco.mj_setState(self.model, self.data, state, self.STATE)
         mujoco.mj_forward(self.model, self.data)
+        return self.data
+
+
+def camera_qpos(camera_in_world: Pose) -> np.ndarray:
+    """The camera bodies' qpos (n, 7) (position, quaternion w x y z) at poses (n,) in the world. With the
+    target at the world origin, the camera at H (the target in the camera) is at H^-1 = (R^T, -R^T d)."""
+    return np.concatenate([camera_in_world.d, matrix_to_quat(camera_in_world.R)], axis=-1)
+
+
+def camera_in_world(qpos: np.ndarray) -> Pose:
+    """The camera bodies' poses in the world from their qpos (n, 7)."""
+    return Pose(quat_to_matrix(qpos[..., 3:]), qpos[..., :3])
+
+
+def body_twist(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+    """The camera bodies' twists (v, w) in their own frames (n, 6): a free joint's qvel holds the linear
+    velocity in the world and the angular velocity in the body, so v = R^T v_world."""
+    R = quat_to_matrix(qpos[..., 3:])
+    return np.concatenate([np.einsum("...ji,...j->...i", R, qvel[..., :3]), qvel[..., 3:]], axis=-1)
+
+
+def joint_velocity(qpos: np.ndarray, twist: np.ndarray) -> np.ndarray:
+    """The free joint's qvel (n, 6) for body twists (n, 6): (R v, w)."""
+    R = quat_to_matrix(qpos[..., 3:])
+    return np.concatenate([np.einsum("...ij,...j->...i", R, twist[..., :3]), twist[..., 3:]], axis=-1)

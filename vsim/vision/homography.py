@@ -3,6 +3,7 @@
 The truncated pyramid (vsim.targets.TruncatedPyramid) gives 8 image points per
 view: 0-3 are the upper face X1 (the plane z = 0 of the feature frame {I}, whose
 origin is the face's centroid), 4-7 the larger face X2 at z = +c, behind it.
+Every function works on a batch of views, one per row (n, ...).
 
 Homography direction. With ``p_j = R_e p_j* + t`` (``R_e = R R*^T``,
 ``t = p - R_e p*``) and the plane ``n^T p_j* = d`` in the *desired* camera frame,
@@ -57,264 +58,273 @@ twin of R_e is exactly I; the Sec. 4 runs ended 15-30 deg off. The model test
 picks right in 80-95% of frames and, when wrong, mostly between candidates a few
 degrees apart; being memoryless, it cannot lock in (tests/test_homography.py).
 
-Computation. :meth:`HomographyReconstructor.reconstruct` runs compiled, in one call
-(vsim/vision/_homography_kernels.py): cv2.findHomography's 4-point solution (float32 points,
-OpenCV's normalization, solved exactly), the Euclidean scaling, the centroid,
-cv2.decomposeHomographyMat's closed form and steps 1-3 of the rule, with the same results
-(to the last bits; the kernels' docstring says where those differ). The functions below
-(:func:`euclidean_homography`, :func:`middle_singular_value`, :func:`diagonal_intersection`,
-:func:`decomposition_candidates`, :func:`reprojection_rms`, :func:`rotation_distance`) are the
-readable reference, on OpenCV, that tests/test_homography.py holds the compiled code to;
-:func:`decompose_homography` also serves OpenCV's NaN case.
+Computation. The two OpenCV calls run per view (:func:`pixel_homographies`,
+:func:`opencv_decompositions`); the rest (scaling, centroid, side test, the rule) runs over
+the rows, its branches as masks. ``cv2.findHomography`` converts the points to float32:
+on exact 4-point data it leaves 2-4e-5 px of residual (errors of ~5e-7 in H, up to 3e-5 rad
+in R_e).
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 
-from vsim.camera import Camera
-from vsim.vision import _homography_kernels as _kernels
+from vsim.camera import IN_FRONT_DEPTH, Camera
+from vsim.math.two_stage import cross
 from vsim.vision.pnp import estimate_pose
 
 UPPER = slice(0, 4)
-
-Vector = tuple[float, float, float]
+#: cv2.decomposeHomographyMat's test for a pure rotation (one solution, R = H, t = n = 0), on the
+#: largest entry of H^T H - I; decompose_homography applies it to the spectral norm.
+PURE_ROTATION_TOLERANCE = 1e-3
+#: A homography whose middle singular value is not above this has no Euclidean scale.
+MIN_SIGMA_2 = 1e-12
+#: Reconstruction.rule: which step of the rule chose (the index of the name).
+RULES = ("unique", "model", "continuity", "first")
+UNIQUE, MODEL, CONTINUITY, FIRST = range(len(RULES))
 _IDENTITY = np.eye(3)
-PURE_ROTATION_TOLERANCE = _kernels.PURE_ROTATION_TOLERANCE  # as cv2.decomposeHomographyMat
-RULES = ("unique", "model", "continuity", "first")  # Reconstruction.rule, by _kernels' rule code
-
-
-def _dot(a: Vector, b: Vector) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a: Vector, b: Vector) -> Vector:
-    # Plain floats: numpy's per-call overhead dominates on 3-vectors (np.cross ~ 50 us).
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _mat_vec(rows: list[list[float]], v) -> Vector:
-    return (_dot(rows[0], v), _dot(rows[1], v), _dot(rows[2], v))
 
 
 def homogeneous_normalized(pixels: np.ndarray, K_inv: np.ndarray) -> np.ndarray:
-    """Rows (x, y, 1) = K^-1 (u, v, 1) for pixels (N, 2); NaN rows stay NaN."""
+    """Rows (x, y, 1) = K^-1 (u, v, 1) for pixels (..., 2); NaN pixels stay NaN."""
     uv = np.asarray(pixels, dtype=float)
-    rays = np.ones((len(uv), 3))
-    rays[:, :2] = uv @ K_inv[:2, :2].T + K_inv[:2, 2]
-    return rays
+    xy = uv @ K_inv[:2, :2].T + K_inv[:2, 2]
+    return np.concatenate([xy, np.ones(uv.shape[:-1] + (1,))], axis=-1)
 
 
 def diagonal_intersection(quad: np.ndarray) -> np.ndarray:
-    """Crossing of the diagonals 0-2 and 1-3 of a quadrilateral, as (x, y, 1).
+    """Crossing (..., 3) = (x, y, 1) of the diagonals 0-2 and 1-3 of quadrilaterals (..., 4, 2 or 3).
 
-    ``quad`` is (4, 2) image points or (4, 3) homogeneous ones (last coordinate 1).
-    Returns NaNs when the diagonals are parallel (a degenerate quadrilateral).
+    With q_i = (x_i, y_i, 1), the diagonals are the lines q0 x q2 and q1 x q3; they meet at
+    their cross product. NaN where the diagonals are parallel, |(l x m)_3| <= 1e-12 |l x m|.
     """
-    q = [(float(r[0]), float(r[1]), 1.0) for r in np.asarray(quad, dtype=float).tolist()]
-    crossing = _cross(_cross(q[0], q[2]), _cross(q[1], q[3]))
-    if abs(crossing[2]) <= 1e-12 * math.sqrt(_dot(crossing, crossing)):
-        return np.full(3, np.nan)
-    return np.array([crossing[0] / crossing[2], crossing[1] / crossing[2], 1.0])
+    xy = np.asarray(quad, dtype=float)[..., :2]
+    q = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+    crossing = cross(cross(q[..., 0, :], q[..., 2, :]), cross(q[..., 1, :], q[..., 3, :]))
+    third = crossing[..., 2:]
+    parallel = np.abs(third) <= 1e-12 * np.linalg.norm(crossing, axis=-1, keepdims=True)
+    return np.where(parallel, np.nan, crossing / np.where(third == 0.0, 1.0, third))
+
+
+def pixel_homographies(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """G (n, 3, 3) with target ~ G source, ``cv2.findHomography(source, target, 0)`` per view of the
+    (n, 4, 2) pixels; NaN where OpenCV finds none (or a row is not finite)."""
+    source, target = (np.ascontiguousarray(p, dtype=float) for p in (source, target))
+    G = np.full((len(source), 3, 3), np.nan)
+    for row in np.flatnonzero(np.isfinite(source).all(axis=(1, 2)) & np.isfinite(target).all(axis=(1, 2))):
+        found, _ = cv2.findHomography(source[row], target[row], 0)
+        if found is not None:
+            G[row] = found
+    return G
 
 
 def euclidean_homography(
-    desired_pixels: np.ndarray,
-    current_pixels: np.ndarray,
-    K: np.ndarray,
-    K_inv: np.ndarray | None = None,
-    desired_centroid: np.ndarray | None = None,
-) -> np.ndarray | None:
-    """H with current ~ H desired in normalized coordinates, sigma_2(H) = 1, positive depth ratios.
+    G: np.ndarray, K: np.ndarray, K_inv: np.ndarray, desired_centroid: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(H (n, 3, 3), found (n,)): H = K^-1 G K / (+-sigma_2), current ~ H desired in normalized coordinates.
 
-    ``desired_pixels`` and ``current_pixels`` are the (4, 2) upper-face points,
-    ``K`` the controller's intrinsics. The sign makes the depth ratio at the
-    desired centroid (the diagonals' crossing, inside the face) positive.
-    Returns None when OpenCV finds no homography.
+    Dividing by the middle singular value sigma_2 makes H Euclidean; the sign makes the depth
+    ratio e3^T H y* at the desired centroid y* (n, 3) (the diagonals' crossing, inside the face)
+    positive. Not found (H NaN) where G is NaN or sigma_2 <= MIN_SIGMA_2.
     """
-    G, _ = cv2.findHomography(
-        np.asarray(desired_pixels, dtype=np.float64), np.asarray(current_pixels, dtype=np.float64), 0
-    )
-    if G is None:
-        return None
-    K_inv = np.linalg.inv(K) if K_inv is None else K_inv
-    if desired_centroid is None:
-        desired_centroid = diagonal_intersection(homogeneous_normalized(desired_pixels, K_inv))
-    H = K_inv @ G @ K
-    sigma_2 = middle_singular_value(H)
-    if not sigma_2 > 1e-12:
-        return None
-    if float(H[2] @ desired_centroid) < 0.0:  # depth ratio z/z* = e3^T H y* must be positive
-        sigma_2 = -sigma_2
-    return H / sigma_2
+    finite = np.isfinite(G).all(axis=(1, 2))
+    H = K_inv @ np.where(finite[:, None, None], G, _IDENTITY) @ K
+    sigma_2 = np.linalg.svd(H, compute_uv=False)[:, 1]
+    found = finite & (sigma_2 > MIN_SIGMA_2)
+    sign = np.where(np.einsum("ni,ni->n", H[:, 2], desired_centroid) < 0.0, -1.0, 1.0)
+    scale = np.where(found, sign * sigma_2, np.nan)
+    return H / scale[:, None, None], found
 
 
-def middle_singular_value(A: np.ndarray) -> float:
-    """sigma_2 of a 3x3 matrix, from the eigenvalues of S = A^T A in closed form (no SVD call).
+class Decompositions(NamedTuple):
+    """Up to 4 solutions H = R + t n^T (t already divided by d) per row, NaN beyond ``count``."""
 
-    Smith's trigonometric solution (Comm. ACM 4(4), 1961): with q = tr(S)/3,
-    B = (S - q I)/p and p = sqrt(tr((S - q I)^2)/6), the eigenvalues are
-    q + 2 p cos(phi + 2 pi k/3), phi = acos(det(B)/2)/3. Forming B from S keeps the
-    precision near a triple root (A close to a rotation), where the plain cubic loses it.
-    """
-    (s00, s01, s02), (_, s11, s12), (_, _, s22) = (A.T @ A).tolist()
-    q = (s00 + s11 + s22) / 3.0
-    d0, d1, d2 = s00 - q, s11 - q, s22 - q
-    p = math.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * (s01 * s01 + s02 * s02 + s12 * s12)) / 6.0)
-    if p < 1e-300:
-        return math.sqrt(max(q, 0.0))
-    det_b = d0 * (d1 * d2 - s12 * s12) - s01 * (s01 * d2 - s12 * s02) + s02 * (s01 * s12 - d1 * s02)
-    det_b /= p**3
-    phi = math.acos(max(-1.0, min(1.0, 0.5 * det_b))) / 3.0
-    largest = q + 2.0 * p * math.cos(phi)
-    smallest = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
-    return math.sqrt(max(3.0 * q - largest - smallest, 0.0))
+    rotation: np.ndarray  # (n, 4, 3, 3) R_e = R R*^T
+    translation: np.ndarray  # (n, 4, 3) t / d, t = p - R_e p*, current camera frame
+    normal: np.ndarray  # (n, 4, 3) n: unit normal of the plane in the desired camera frame, n^T p_j* = d
+    count: np.ndarray  # (n,) 4, or 1 for a pure rotation (R = H, t = n = 0)
 
 
-@dataclass(frozen=True)
-class HomographySolution:
-    """One decomposition H = R_e + t n^T (t already divided by d)."""
+def _pure_rotation(H: np.ndarray, pure: np.ndarray, solutions: Decompositions) -> Decompositions:
+    """``solutions`` with the rows ``pure`` replaced by the single solution (H, 0, 0)."""
+    rotation, translation, normal = (field.copy() for field in solutions[:3])
+    for field, first in ((rotation, H[pure]), (translation, 0.0), (normal, 0.0)):
+        field[pure] = np.nan
+        field[pure, 0] = first
+    return Decompositions(rotation, translation, normal, np.where(pure, 1, 4))
 
-    rotation: np.ndarray  # R_e = R R*^T
-    translation: np.ndarray  # t / d, t = p - R_e p*, current camera frame
-    normal: np.ndarray  # n: unit normal of the plane in the desired camera frame, n^T p_j* = d
 
-
-def decompose_homography(H: np.ndarray) -> list[HomographySolution]:
-    """All (R, t/d, n) with H = R + t n^T, for a Euclidean H (sigma_2 = 1).
+def decompose_homography(H: np.ndarray) -> Decompositions:
+    """All (R, t/d, n) with H = R + t n^T, for Euclidean H (n, 3, 3) (sigma_2 = 1).
 
     Faugeras' SVD form (Ma, Soatto, Kosecka, Sastry, An Invitation to 3-D Vision,
     Sec. 5.3.3): with H^T H = V diag(s1^2, 1, s3^2) V^T and
     ``u = (sqrt(1 - s3^2) v1 +- sqrt(s1^2 - 1) v3) / sqrt(s1^2 - s3^2)``, the rotation maps
     the orthonormal frame (v2, u, n = v2 x u) to (H v2, H u, H v2 x H u), so
-    ``R = H v2 v2^T + H u u^T + (H v2 x H u) n^T`` and ``t = H n - R n``. Four solutions,
-    the two rotations each with (t, n) and (-t, -n); when s1 or s3 is 1 (t parallel to
-    R n) the two rotations coincide. Near a pure rotation, |H^T H - I| (spectral norm) under
-    PURE_ROTATION_TOLERANCE (OpenCV's threshold, there on the largest entry), one
-    solution R = H, t = n = 0.
+    ``R = H v2 v2^T + H u u^T + (H v2 x H u) n^T`` and ``t = H n - R n``. Four solutions, in
+    OpenCV's order: the two rotations each with (t, n) and (-t, -n); when s1 or s3 is 1 (t
+    parallel to R n) the two rotations coincide. Near a pure rotation, |H^T H - I| (spectral
+    norm) under PURE_ROTATION_TOLERANCE, one solution R = H, t = n = 0.
     """
-    singular, _, vt = cv2.SVDecomp(H)
-    s1, s3 = float(singular[0, 0]) ** 2, float(singular[2, 0]) ** 2
-    if max(s1 - 1.0, 1.0 - s3) < PURE_ROTATION_TOLERANCE:
-        return [HomographySolution(H, np.zeros(3), np.zeros(3))]
-    (v1, v2, v3), rows = vt.tolist(), H.tolist()
-    a, b = math.sqrt(max(1.0 - s3, 0.0)), math.sqrt(max(s1 - 1.0, 0.0))
-    scale = 1.0 / math.sqrt(s1 - s3)
-    Hv2 = _mat_vec(rows, v2)
-    out = []
-    for sign in (1.0, -1.0):
-        u = tuple((a * v1[i] + sign * b * v3[i]) * scale for i in range(3))
-        n = _cross(v2, u)
-        Hu = _mat_vec(rows, u)
-        third = _cross(Hv2, Hu)  # = R n
-        R = np.array([[Hv2[i] * v2[j] + Hu[i] * u[j] + third[i] * n[j] for j in range(3)] for i in range(3)])
-        Hn = _mat_vec(rows, n)
-        t = np.array([Hn[0] - third[0], Hn[1] - third[1], Hn[2] - third[2]])
-        n = np.array(n)
-        out += [HomographySolution(R, t, n), HomographySolution(R, -t, -n)]
+    H = np.asarray(H, dtype=float)
+    _, singular, Vt = np.linalg.svd(H)
+    s1, s3 = singular[:, 0] ** 2, singular[:, 2] ** 2
+    pure = np.maximum(s1 - 1.0, 1.0 - s3) < PURE_ROTATION_TOLERANCE
+    v1, v2, v3 = Vt[:, 0], Vt[:, 1], Vt[:, 2]
+    a, b = np.sqrt(np.maximum(1.0 - s3, 0.0)), np.sqrt(np.maximum(s1 - 1.0, 0.0))
+    scale = 1.0 / np.sqrt(np.where(pure, 1.0, s1 - s3))
+    signs = np.array([1.0, -1.0])[None, :, None]
+    u = (a[:, None, None] * v1[:, None] + signs * b[:, None, None] * v3[:, None]) * scale[:, None, None]  # (n, 2, 3)
+    v2 = np.broadcast_to(v2[:, None], u.shape)
+    normal = cross(v2, u)
+    Hv2, Hu = np.einsum("nij,nkj->nki", H, v2), np.einsum("nij,nkj->nki", H, u)
+    third = cross(Hv2, Hu)  # = R n
+    R = (Hv2[..., :, None] * v2[..., None, :] + Hu[..., :, None] * u[..., None, :]
+         + third[..., :, None] * normal[..., None, :])
+    t = np.einsum("nij,nkj->nki", H, normal) - third
+    twins = [0, 0, 1, 1]
+    flip = np.array([1.0, -1.0, 1.0, -1.0])[None, :, None]
+    solutions = Decompositions(R[:, twins], flip * t[:, twins], flip * normal[:, twins], np.full(len(H), 4))
+    return _pure_rotation(H, pure, solutions)
+
+
+def opencv_decompositions(H: np.ndarray) -> Decompositions:
+    """``cv2.decomposeHomographyMat(H, I)`` per row of Euclidean H (n, 3, 3) (Malis and Vargas' closed
+    form); :func:`decompose_homography` in the rows where any of OpenCV's outputs is not finite."""
+    count = len(H)
+    rotation = np.full((count, 4, 3, 3), np.nan)
+    translation, normal = np.full((count, 4, 3, 1), np.nan), np.full((count, 4, 3, 1), np.nan)  # OpenCV's columns
+    solutions = np.zeros(count, dtype=int)
+    for row in range(count):
+        found, rotations, translations, normals = cv2.decomposeHomographyMat(H[row], _IDENTITY)
+        rotation[row, :found], translation[row, :found], normal[row, :found] = rotations, translations, normals
+        solutions[row] = found
+    translation, normal = translation[..., 0], normal[..., 0]
+    out = Decompositions(rotation, translation, normal, solutions)
+    finite = np.isfinite(rotation).all(axis=(2, 3)) & np.isfinite(translation).all(axis=2) & np.isfinite(normal).all(axis=2)
+    broken = np.any(~finite & (np.arange(4) < solutions[:, None]), axis=1)
+    if broken.any():  # OpenCV's NaN case (t parallel to R n)
+        faugeras = decompose_homography(H[broken])
+        for field, replacement in zip(out, faugeras):
+            field[broken] = replacement
     return out
 
 
-def decomposition_candidates(H: np.ndarray, desired_rays: np.ndarray) -> list[HomographySolution]:
-    """The homography's decompositions, one solution per rotation: step 1 of the rule.
+class Candidates(NamedTuple):
+    """The decompositions that pass step 1, one slot per rotation (n, 2, ...), ``present`` (n, 2)."""
 
-    cv2.decomposeHomographyMat(H, I) (fast, closed form); where its output is not finite,
-    :func:`decompose_homography`. Of each (t, n), (-t, -n) twin the one with
-    ``sum_j n^T y_j* > 0`` is kept (``desired_rays`` (4, 3): the desired upper points on
-    the camera side of the plane). A pure rotation (t = 0) comes back as one solution with n = 0.
+    rotation: np.ndarray  # (n, 2, 3, 3)
+    translation: np.ndarray  # (n, 2, 3)
+    normal: np.ndarray  # (n, 2, 3)
+    present: np.ndarray  # (n, 2) bool
+
+    @property
+    def count(self) -> np.ndarray:
+        return np.count_nonzero(self.present, axis=1)
+
+
+def front_side(decompositions: Decompositions, ray_sum: np.ndarray) -> Candidates:
+    """Step 1 of the rule: of each (t, n), (-t, -n) twin the one with ``n^T sum_j y_j* > 0``.
+
+    ``ray_sum`` (n, 3) is the sum of the desired upper points' rays (on the camera side of the
+    plane); a twin with the plane through that sum has neither. A pure rotation (count 1) is
+    its one candidate, in the first slot.
     """
-    _, rotations, translations, normals = cv2.decomposeHomographyMat(H, _IDENTITY)
-    if len(rotations) == 1:
-        return [HomographySolution(rotations[0], translations[0].ravel(), normals[0].ravel())]
-    ray_sum = np.asarray(desired_rays, dtype=float).sum(axis=0).tolist()
-    sides = [_dot(n.ravel().tolist(), ray_sum) for n in normals]
-    if not math.isfinite(sum(sides)):  # OpenCV's NaN case (t parallel to R n)
-        solutions = decompose_homography(H)
-        if len(solutions) == 1:
-            return solutions
-        return [s for s in solutions if _dot(s.normal.tolist(), ray_sum) > 0.0]
-    return [
-        HomographySolution(R, t.ravel(), n.ravel())
-        for R, t, n, side in zip(rotations, translations, normals, sides)
-        if side > 0.0
-    ]
+    sides = np.einsum("nkj,nj->nk", decompositions.normal, ray_sum)  # (n, 4)
+    first_in_front = sides[:, 0::2] > 0.0
+    pick = np.where(first_in_front, [0, 2], [1, 3])
+    present = first_in_front | (sides[:, 1::2] > 0.0)
+    single = decompositions.count == 1
+    pick = np.where(single[:, None], [0, 1], pick)
+    present = np.where(single[:, None], [True, False], present)
+    rows = np.arange(len(pick))[:, None]
+    return Candidates(*(field[rows, pick] for field in decompositions[:3]), present)
 
 
-def rotation_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Geodesic angle between two rotations (rad)."""
-    trace = float(np.vdot(a, b))  # tr(a^T b)
-    return math.acos(max(-1.0, min(1.0, 0.5 * (trace - 1.0))))
+def rotation_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Geodesic angle (rad) between rotations (..., 3, 3): acos((tr(a^T b) - 1) / 2), tr(a^T b) = sum a * b."""
+    return np.arccos(np.clip(0.5 * (np.sum(a * b, axis=(-2, -1)) - 1.0), -1.0, 1.0))
 
 
 def reprojection_rms(
-    rotations: list[np.ndarray],
-    model_in_desired: list[Vector],
-    position: Vector,
-    K: np.ndarray,
-    pixels: list[tuple[float, float]],
-) -> list[float]:
-    """Step 2, per candidate: RMS pixel error of the model under the implied current pose.
+    rotations: np.ndarray, model_in_desired: np.ndarray, position: np.ndarray, camera: Camera, pixels: np.ndarray
+) -> np.ndarray:
+    """Step 2: RMS pixel errors (n, k) of the model under the current poses that candidates imply.
 
-    ``model_in_desired`` holds the seen model points rotated into the desired
-    camera's axes, ``X R*^T``; a candidate R_e implies the current points
-    ``R_e X R*^T + p`` with ``p = alpha z* y`` (``position``). ``pixels`` are the
-    matching measurements; a point behind the camera makes the error infinite.
-    Plain floats: 8 points are too few for numpy to pay off.
+    ``model_in_desired`` (n, P, 3) holds the model points rotated into the desired camera's
+    axes, ``X R*^T``; a candidate R_e of ``rotations`` (n, k, 3, 3) implies the current points
+    ``R_e X R*^T + p`` with ``p = alpha z* y`` (``position`` (n, 3)), projected by the
+    controller's ``camera``. Only the seen points count (finite ``pixels`` (n, P, 2)); one of
+    them behind the camera (z <= IN_FRONT_DEPTH) makes the error infinite.
     """
-    fx, skew, cx = K[0].tolist()
-    fy, cy = float(K[1, 1]), float(K[1, 2])
-    p0, p1, p2 = position
-    out = []
-    for R in rotations:
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-        total = 0.0
-        for (a, b, c), (u, v) in zip(model_in_desired, pixels):
-            z = r20 * a + r21 * b + r22 * c + p2
-            if z <= 1e-9:  # a model point behind the camera: this candidate is impossible
-                total = math.inf
-                break
-            x = (r00 * a + r01 * b + r02 * c + p0) / z
-            y = (r10 * a + r11 * b + r12 * c + p1) / z
-            du = fx * x + skew * y + cx - u
-            dv = fy * y + cy - v
-            total += du * du + dv * dv
-        out.append(math.sqrt(total / len(pixels)))
-    return out
+    points = np.einsum("nkij,npj->nkpi", rotations, model_in_desired) + position[:, None, None, :]
+    seen = np.isfinite(pixels[..., 0])[:, None, :]  # (n, 1, P)
+    depth = np.where(seen, points[..., 2], 1.0)
+    behind = np.any(depth <= IN_FRONT_DEPTH, axis=-1)
+    safe = np.concatenate([points[..., :2], np.where(depth > IN_FRONT_DEPTH, depth, 1.0)[..., None]], axis=-1)
+    squared = np.sum((camera.project(safe) - pixels[:, None]) ** 2, axis=-1)
+    mean = np.sum(np.where(seen, squared, 0.0), axis=-1) / np.maximum(np.count_nonzero(seen, axis=-1), 1)
+    return np.where(behind, np.inf, np.sqrt(mean))
 
 
-@dataclass(frozen=True)
-class Reconstruction:
-    rotation: np.ndarray  # R_e = R R*^T
-    alpha: float  # z / z*, eq. (7)
-    centroid: np.ndarray  # y: (x, y, 1), current image of the upper face's centroid
-    homography: np.ndarray  # Euclidean H, current ~ H desired, sigma_2 = 1
-    solution: HomographySolution
-    candidates: tuple[HomographySolution, ...]  # after step 1
-    rule: str  # which step chose: 'unique', 'model', 'continuity', 'first'
-    residuals: tuple[float, ...]  # step 2's RMS reprojection errors (px), per candidate
+def choose_candidates(
+    candidates: Candidates,
+    residuals: np.ndarray,
+    margin_px: float,
+    previous: np.ndarray,
+    has_previous: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 2-3 of the rule: the chosen slot (n,) and the step that chose it (n,), an index into RULES.
+
+    One candidate: UNIQUE. Two: MODEL, the smaller of step 2's ``residuals`` (n, 2) (NaN
+    without a model), if they differ by more than ``margin_px``; else CONTINUITY, the rotation
+    nearest to ``previous`` (n, 3, 3) where ``has_previous``; else FIRST, the smaller residual
+    (the first candidate without a model). Of two equal values the first wins (as does a NaN).
+    """
+    two = candidates.count == 2
+    first, second = residuals[:, 0], residuals[:, 1]
+    decisive = (first > second + margin_px) | (second > first + margin_px)  # |first - second| > margin, inf - inf not
+    by_model = np.where(second < first, 1, 0)
+    safe_rotation = np.where(candidates.present[..., None, None], candidates.rotation, _IDENTITY)
+    distance = rotation_distance(safe_rotation, previous[:, None])
+    by_continuity = np.where(distance[:, 1] < distance[:, 0], 1, 0)
+    only = np.where(candidates.present[:, 0], 0, 1)
+    rule = np.where(~two, UNIQUE, np.where(decisive, MODEL, np.where(has_previous, CONTINUITY, FIRST)))
+    chosen = np.select([rule == UNIQUE, rule == CONTINUITY], [only, by_continuity], by_model)
+    return chosen, rule
+
+
+class Reconstruction(NamedTuple):
+    """The reconstruction of n views; rotation to model_gap NaN (rule -1) where not ``valid``."""
+
+    valid: np.ndarray  # (n,) upper face seen, a homography, a centroid, alpha > 0 and a candidate
+    rotation: np.ndarray  # (n, 3, 3) R_e = R R*^T, the chosen candidate's
+    translation: np.ndarray  # (n, 3) its t / d
+    normal: np.ndarray  # (n, 3) its n
+    alpha: np.ndarray  # (n,) z / z*, eq. (7)
+    centroid: np.ndarray  # (n, 3) y: (x, y, 1), current image of the upper face's centroid
+    homography: np.ndarray  # (n, 3, 3) Euclidean H, current ~ H desired, sigma_2 = 1
+    candidates: Candidates  # after step 1
+    chosen: np.ndarray  # (n,) the chosen slot of candidates
+    rule: np.ndarray  # (n,) int: which step chose, RULES[rule]
+    residuals: np.ndarray  # (n, 2) step 2's RMS reprojection errors (px), NaN where step 2 did not run
+    model_gap: np.ndarray  # (n,) |residuals[0] - residuals[1]| where step 2 ran, 0 where it did not
 
     @property
     def alpha_centroid(self) -> np.ndarray:
-        """alpha y = H y* = p / z*, the variable of the control law."""
-        return self.alpha * self.centroid
+        """alpha y = H y* = p / z* (n, 3), the variable of the control law."""
+        return self.alpha[:, None] * self.centroid
 
 
 class HomographyReconstructor:
-    """R_e and alpha from the current view, against the desired one, with the controller's K.
+    """R_e and alpha of current views against the desired ones of N worlds, with the controller's camera.
 
-    ``desired_pixels`` is (8, 2): the 4 upper points (required) and the 4 lower
-    ones (NaN where not seen). ``model_points`` (8, 3), the controller's model of
-    the target in its body frame, enables step 2 of the rule; ``margin_px`` is the
-    RMS difference that makes it decisive. The previous choice (step 3) is kept
-    until :meth:`reset`.
-
-    :meth:`reconstruct` runs compiled (vsim.vision._homography_kernels, one call): the same
-    arithmetic as :func:`euclidean_homography`, :func:`diagonal_intersection`,
-    :func:`decomposition_candidates`, :func:`reprojection_rms` and :func:`rotation_distance`,
-    which stay as the readable reference that tests/test_homography.py compares it against.
+    ``desired_pixels`` is (N, 8, 2): per world the 4 upper points (required) and the 4 lower
+    ones (NaN where not seen). ``model_points`` (8, 3), the controller's model of the target in
+    its body frame, enables step 2 of the rule; ``margin_px`` is the RMS difference that makes it
+    decisive. The reconstructor holds no state: the previous choice (step 3) is the caller's.
     """
 
     def __init__(
@@ -325,74 +335,110 @@ class HomographyReconstructor:
         margin_px: float = 0.5,
     ):
         desired = np.asarray(desired_pixels, dtype=float)
-        if desired.shape != (8, 2):
+        if desired.ndim != 3 or desired.shape[1:] != (8, 2):
             raise ValueError("the desired view must hold the 8 points of the truncated pyramid")
-        if not np.all(np.isfinite(desired[UPPER])):
+        if not np.all(np.isfinite(desired[:, UPPER])):
             raise ValueError("the desired view must show the 4 points of the upper face")
-        self.K = np.ascontiguousarray(camera.K, dtype=float)
+        self.camera = camera
+        self.K = camera.K
         self.K_inv = np.linalg.inv(self.K)
         self.margin_px = float(margin_px)
-        rays = homogeneous_normalized(desired, self.K_inv)
-        self.desired_upper_px = np.ascontiguousarray(desired[UPPER])
-        self.desired_upper = rays[UPPER]
-        self.desired_centroid = np.empty(3)
-        _kernels.diagonal_intersection(self.desired_upper, self.desired_centroid)
-        self._ray_sum = self.desired_upper.sum(axis=0)  # step 1's side test: n^T sum_j y_j* > 0
+        self.desired_upper_px = np.ascontiguousarray(desired[:, UPPER])
+        self.desired_upper = homogeneous_normalized(self.desired_upper_px, self.K_inv)  # (N, 4, 3)
+        self.desired_centroid = diagonal_intersection(self.desired_upper)  # y*, (N, 3)
+        self.ray_sum = self.desired_upper.sum(axis=1)  # step 1's side test: n^T sum_j y_j* > 0
         self.model_in_desired, self.desired_depth = self._desired_model(model_points, desired, camera)
-        self._model_rows = np.empty((0, 3)) if self.model_in_desired is None else self.model_in_desired
-        self.reset()
 
     @staticmethod
-    def _desired_model(model_points, desired, camera) -> tuple[np.ndarray | None, float]:
-        """The model (8, 3) rotated into the desired camera's axes, X R*^T, and z* (step 2), or (None, nan).
+    def _desired_model(model_points, desired, camera) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The model rotated into each desired camera's axes, X R*^T (N, 8, 3), and z* (N,) (step 2), or Nones.
 
-        The desired pose (R*, p*) comes from PnP on the goal image (vsim.vision.pnp).
+        The desired poses (R*, p*) come from PnP on the goal images (vsim.vision.pnp).
         """
         if model_points is None:
-            return None, math.nan
+            return None, None
         model = np.asarray(model_points, dtype=float)
         if model.shape != (8, 3):
             raise ValueError("the target model must hold the 8 points of the truncated pyramid")
-        goal = estimate_pose(desired, np.isfinite(desired[:, 0]), model, camera)
-        if goal is None:
+        goal, solved = estimate_pose(desired, np.isfinite(desired[..., 0]), model, camera)
+        if not solved.all():
             raise ValueError("the desired pose cannot be solved from the goal image")
-        return np.ascontiguousarray(model @ goal.R.T), float(goal.d[2])
+        return np.einsum("nij,pj->npi", goal.R, model), goal.d[:, 2]
 
-    def reset(self) -> None:
-        self.previous_rotation: np.ndarray | None = None
+    def reconstruct(
+        self,
+        current_pixels: np.ndarray,
+        worlds: np.ndarray,
+        previous: np.ndarray | None = None,
+        has_previous: np.ndarray | None = None,
+    ) -> Reconstruction:
+        """The reconstructions of current views (n, 8, 2) of ``worlds`` (n,), with the previous choices
+        ``previous`` (n, 3, 3) where ``has_previous`` (n,) (none by default) for step 3.
 
-    def reconstruct(self, current_pixels: np.ndarray) -> Reconstruction | None:
-        """None when the upper face is not fully seen or the homography is degenerate."""
-        current = np.ascontiguousarray(current_pixels, dtype=float)
-        if current.ndim != 2 or current.shape[1] != 2 or current.shape[0] < 4:
+        Not valid where the upper face is not fully seen, OpenCV finds no homography, the
+        diagonals are parallel, alpha <= 0, or no decomposition passes step 1.
+        """
+        current = np.asarray(current_pixels, dtype=float)
+        if current.ndim != 3 or current.shape[2] != 2 or current.shape[1] < 4:
             raise ValueError("the current view must hold the pyramid's image points, (8, 2)")
-        previous = self.previous_rotation
-        has_previous = previous is not None
-        previous = np.ascontiguousarray(previous, dtype=float) if has_previous else _IDENTITY
-        status, H, centroid, alpha, rotations, translations, normals, count, index, rule, residuals = (
-            _kernels.reconstruct_upper_face(
-                current, self.desired_upper_px, self.K, self.K_inv, self.desired_centroid, self._ray_sum,
-                self._model_rows, self.desired_depth, self.margin_px, previous, has_previous,
-            )
+        worlds = np.asarray(worlds)
+        count = len(current)
+        previous = np.broadcast_to(_IDENTITY, (count, 3, 3)) if previous is None else previous
+        has_previous = np.zeros(count, dtype=bool) if has_previous is None else has_previous
+        desired_centroid = self.desired_centroid[worlds]
+        upper = current[:, UPPER]
+        H, found = euclidean_homography(
+            pixel_homographies(self.desired_upper_px[worlds], upper), self.K, self.K_inv, desired_centroid
         )
-        if status == _kernels.NOT_FINITE:  # OpenCV's NaN case: Faugeras' SVD form decomposes H
-            solutions = decompose_homography(H)
-            rotations = np.array([s.rotation for s in solutions])
-            translations = np.array([s.translation for s in solutions])
-            normals = np.array([s.normal for s in solutions])
-            count = _kernels.keep_front_side(rotations, translations, normals, len(solutions), self._ray_sum)
-            if count > 0:
-                index, rule, residuals = _kernels.choose_candidate(
-                    rotations, count, self._model_rows, self.desired_depth, alpha * centroid, self.K, current,
-                    self.margin_px, previous, has_previous,
-                )
-        elif status != _kernels.SOLVED:
-            return None
-        if count <= 0:
-            return None
-        candidates = tuple(HomographySolution(rotations[i], translations[i], normals[i]) for i in range(count))
-        chosen = candidates[index]
-        self.previous_rotation = chosen.rotation
+        crossing = diagonal_intersection(upper) @ self.K_inv.T  # K^-1 maps lines to lines
+        centroid = crossing / crossing[:, 2:]
+        alpha = np.einsum("ni,ni->n", H[:, 2], desired_centroid)  # e3^T H y*
+        solved = found & np.isfinite(centroid[:, 0]) & (alpha > 0.0)
+        candidates = self._candidates(H, solved, worlds)
+        residuals = self._residuals(candidates, worlds, (alpha[:, None] * centroid), current)
+        chosen, rule = choose_candidates(candidates, residuals, self.margin_px, previous, has_previous)
+        return self._assemble(candidates.present.any(axis=1), H, centroid, alpha, candidates, chosen, rule, residuals)
+
+    def _candidates(self, H: np.ndarray, solved: np.ndarray, worlds: np.ndarray) -> Candidates:
+        """Step 1's candidates of the ``solved`` rows (none elsewhere)."""
+        rows = np.flatnonzero(solved)
+        solutions = opencv_decompositions(H[rows])
+        kept = front_side(solutions, self.ray_sum[worlds[rows]])
+        count = len(H)
+        out = Candidates(
+            np.full((count, 2, 3, 3), np.nan), np.full((count, 2, 3), np.nan), np.full((count, 2, 3), np.nan),
+            np.zeros((count, 2), dtype=bool),
+        )
+        for field, values in zip(out, kept):
+            field[rows] = values
+        return out
+
+    def _residuals(
+        self, candidates: Candidates, worlds: np.ndarray, alpha_centroid: np.ndarray, current: np.ndarray
+    ) -> np.ndarray:
+        """Step 2's RMS errors (n, 2) where there are two candidates and a model, NaN elsewhere."""
+        count = len(worlds)
+        if self.model_in_desired is None:
+            return np.full((count, 2), np.nan)
+        two = candidates.count == 2
+        position = self.desired_depth[worlds, None] * alpha_centroid  # p = z* (alpha y)
+        safe_rotation = np.where(two[:, None, None, None], candidates.rotation, _IDENTITY)
+        safe_position = np.where(two[:, None], position, [0.0, 0.0, 1.0])
+        points = min(current.shape[1], self.model_in_desired.shape[1])
+        rms = reprojection_rms(
+            safe_rotation, self.model_in_desired[worlds, :points], safe_position, self.camera, current[:, :points]
+        )
+        return np.where(two[:, None], rms, np.nan)
+
+    @staticmethod
+    def _assemble(valid, H, centroid, alpha, candidates, chosen, rule, residuals) -> Reconstruction:
+        rows = np.arange(len(chosen))
+        pick = lambda field: field[rows, chosen]  # noqa: E731
+        where = lambda values: np.where(valid.reshape((-1,) + (1,) * (values.ndim - 1)), values, np.nan)  # noqa: E731
+        tested = ~np.isnan(residuals[:, 0])  # step 2's errors are finite or infinite where it ran
+        with np.errstate(invalid="ignore"):  # two infinite errors: a NaN gap
+            gap = np.where(tested, np.abs(residuals[:, 0] - residuals[:, 1]), 0.0)
         return Reconstruction(
-            chosen.rotation, alpha, centroid, H, chosen, candidates, RULES[rule], tuple(residuals.tolist())
+            valid, where(pick(candidates.rotation)), where(pick(candidates.translation)), where(pick(candidates.normal)),
+            where(alpha), where(centroid), where(H), candidates, chosen, np.where(valid, rule, -1), residuals, where(gap),
         )

@@ -23,19 +23,25 @@
   a bar's, set by its long edges, is about 0.02 px, half a disc's or less.
   (Where the arrow reaches past the outline, its edge points there are the
   outliers the circle fit drops.)
+* Without an image (the analytic sensor under calibration error),
+  :func:`sphere_through_estimate` reads y the same way from the exact outline and marks.
+
+:func:`sphere_features`, :func:`fit_circle` and :func:`sphere_through_estimate` work over a
+leading batch axis (one row per view); the outline search and :class:`SphereMeter` take one image.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.math.sphere_map import mark_arrow_frame
+from vsim.math.sphere_map import mark_arrow_frame, masked_image
 from vsim.measurement import SphereFeatures
 from vsim.vision.detect import compiled, sample
+
+OUTLINE_POINTS = 64  # points of the exact outline imaged for sphere_through_estimate
 
 
 @dataclass(frozen=True)
@@ -107,16 +113,26 @@ def outline_pixels(image: np.ndarray, settings: OutlineSettings = OutlineSetting
     return None if found is None or not len(found[2]) else found[2]
 
 
-def fit_circle(rays: np.ndarray) -> tuple[np.ndarray, float]:
-    """Total least squares plane s . r = c to unit rays (M, 3): (s, c) with |s| = 1, s . mean > 0.
+def fit_circle(rays: np.ndarray, used: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Total least squares planes s . r = c to unit rays (n, M, 3): (s (n, 3), c (n,)) with |s| = 1, c >= 0.
 
-    s is the eigenvector of the rays' scatter about their mean with the smallest
-    eigenvalue (OpenCV's calcCovarMatrix and eigen: a few microseconds, where
-    numpy's reductions and eigh on an (M, 3) array cost tens)."""
-    scatter, mean = cv2.calcCovarMatrix(rays, None, cv2.COVAR_NORMAL | cv2.COVAR_ROWS)
-    normal = cv2.eigen(scatter)[2][2]  # eigenvalues in descending order
-    offset = float(normal @ mean[0])
-    return (normal, offset) if offset >= 0.0 else (-normal, -offset)
+    s is the eigenvector of the rays' scatter sum_i (r_i - m)(r_i - m)^T about their mean m with the
+    smallest eigenvalue (np.linalg.eigh, batched), c = s . m. ``used`` (n, M) picks the rays each
+    row fits (all by default). A row with a non-finite used ray gives NaN.
+    """
+    rays = np.asarray(rays, dtype=float)
+    used = np.ones(rays.shape[:-1], dtype=bool) if used is None else np.asarray(used, dtype=bool)
+    finite = np.all(np.isfinite(rays) | ~used[..., None], axis=(-2, -1))
+    weights = used.astype(float)
+    rays = np.where(used[..., None], rays, 0.0)
+    mean = np.einsum("...m,...mi->...i", weights, rays) / np.sum(weights, axis=-1)[..., None]
+    centred = (rays - mean[..., None, :]) * weights[..., None]
+    scatter = np.einsum("...mi,...mj->...ij", centred, centred)
+    scatter = np.where(finite[..., None, None], scatter, np.eye(3))  # eigh fails on NaN
+    normal = np.linalg.eigh(scatter)[1][..., :, 0]  # eigenvalues in ascending order
+    offset = np.einsum("...i,...i->...", normal, mean)
+    sign = np.where(offset < 0.0, -1.0, 1.0)
+    return np.where(finite[..., None], sign[..., None] * normal, np.nan), np.where(finite, sign * offset, np.nan)
 
 
 def fit_image_circle(rays: np.ndarray, outlier: float, min_points: int = 3) -> CircleFit | None:
@@ -140,32 +156,51 @@ def measure_circle(image: np.ndarray, camera: Camera, settings: OutlineSettings 
     return circle_from_outline(outline_pixels(image, settings), camera, settings)
 
 
-def _ray(camera: Camera, pixel) -> tuple[float, float, float] | None:
-    """The unit ray through one pixel (what Camera.pixel_to_ray gives, in plain floats), None if not finite."""
-    u, v = float(pixel[0]), float(pixel[1])
-    if not (math.isfinite(u) and math.isfinite(v)):
-        return None
-    y = (v - camera.cy) / camera.fy
-    x = (u - camera.cx - camera.skew * y) / camera.fx
-    norm = math.sqrt(x * x + y * y + 1.0)
-    return x / norm, y / norm, 1.0 / norm
-
-
 def sphere_features(
-    mark_pixel: np.ndarray, arrow_pixel: np.ndarray, radius: float, centre: np.ndarray, camera: Camera
-) -> SphereFeatures | None:
-    """y = (Q, lambda, s), eq. (12): Q from the mark and arrow pixels (camera estimate), eqs. (5), (10)-(11).
+    mark_pixels: np.ndarray, arrow_pixels: np.ndarray, radius: np.ndarray, centre: np.ndarray, camera: Camera
+) -> SphereFeatures:
+    """y = (Q, lambda, s), eq. (12), per row: Q from the mark and arrow pixels (n, 2) through the camera
+    (estimate), eqs. (5), (10)-(11); lambda (n,) and s (n, 3) as given.
 
-    None when a pixel is missing or the two rays coincide (no arrow direction).
+    NaN rows where a pixel is missing or the two rays coincide (no arrow direction), and where lambda or
+    s is NaN.
     """
-    mark_ray, arrow_ray = _ray(camera, mark_pixel), _ray(camera, arrow_pixel)
-    if mark_ray is None or arrow_ray is None:
-        return None
-    along = mark_ray[0] * arrow_ray[0] + mark_ray[1] * arrow_ray[1] + mark_ray[2] * arrow_ray[2]
-    if 1.0 - along * along < 1e-12:  # |mark x arrow|^2 of unit rays: (nearly) the same ray
-        return None
-    Q = mark_arrow_frame(mark_ray, arrow_ray)
-    return SphereFeatures(Q=Q, radius=float(radius), centre=np.asarray(centre, dtype=float))
+    radius, centre = np.asarray(radius, dtype=float), np.asarray(centre, dtype=float)
+    mark_ray, arrow_ray = camera.pixel_to_ray(mark_pixels), camera.pixel_to_ray(arrow_pixels)
+    along = np.einsum("...i,...i->...", mark_ray, arrow_ray)
+    distinct = 1.0 - along * along >= 1e-12  # |mark x arrow|^2 of unit rays; False for NaN
+    with np.errstate(invalid="ignore", divide="ignore"):  # the rows without a direction, masked below
+        Q = mark_arrow_frame(mark_ray, arrow_ray)
+    measured = distinct & np.isfinite(radius) & np.all(np.isfinite(centre), axis=-1)
+    return masked_image(SphereFeatures(Q, radius, centre), measured)
+
+
+def sphere_through_estimate(
+    sphere: SphereFeatures, pixels: np.ndarray, camera: Camera, estimate: Camera
+) -> SphereFeatures:
+    """Paper 001's y as the controller reads it: the exact outline (the circle s . r = sqrt(1 - lambda^2)
+    on the image sphere, eq. (6)) and mark and arrow pixels (``pixels`` (n, P, 2), features 0 and 1),
+    imaged with the true K and back-projected with the estimate.
+
+    OUTLINE_POINTS rays on the circle, those in front of the camera (z > 1e-6), are projected with
+    ``camera``, turned into rays with ``estimate`` and fitted by :func:`fit_circle`. The rows where
+    ``sphere`` is not measured stay NaN.
+    """
+    measured = sphere.measured
+    centre = np.where(measured[:, None], sphere.centre, [0.0, 0.0, 1.0])  # the unmeasured rows: any finite circle
+    radius = np.where(measured, sphere.radius, 0.1)
+    helper = np.eye(3)[np.argmin(np.abs(centre), axis=-1)]  # the axis least along s
+    first = np.cross(centre, helper)
+    first /= np.linalg.norm(first, axis=-1, keepdims=True)
+    second = np.cross(centre, first)
+    angles = np.linspace(0.0, 2.0 * np.pi, OUTLINE_POINTS, endpoint=False)
+    ring = np.cos(angles)[:, None] * first[:, None, :] + np.sin(angles)[:, None] * second[:, None, :]  # (n, M, 3)
+    rays = (np.sqrt(1.0 - radius**2)[:, None] * centre)[:, None, :] + radius[:, None, None] * ring
+    in_front = rays[..., 2] > 1e-6
+    rays = np.where(in_front[..., None], rays, [0.0, 0.0, 1.0])  # the others are not fitted
+    normal, offset = fit_circle(estimate.pixel_to_ray(camera.project(rays)), used=in_front)
+    fitted = sphere_features(pixels[:, 0], pixels[:, 1], np.sqrt(np.maximum(0.0, 1.0 - offset**2)), normal, estimate)
+    return masked_image(fitted, measured)
 
 
 def circle_from_outline(points: np.ndarray | None, camera: Camera, settings: OutlineSettings) -> CircleFit | None:
@@ -199,15 +234,18 @@ class SphereMeter:
     def reset(self) -> None:
         self._last, self._before = None, _NO_BOX
 
-    def measure(self, image: np.ndarray, mark_pixel: np.ndarray, arrow_pixel: np.ndarray) -> SphereFeatures | None:
-        """y from the image's sphere outline and the detected mark and arrow pixels (None if any is missing)."""
-        if not (_finite(mark_pixel) and _finite(arrow_pixel)):
+    def measure(self, image: np.ndarray, mark_pixel: np.ndarray, arrow_pixel: np.ndarray) -> SphereFeatures:
+        """y (one row) from the image's sphere outline and the detected mark and arrow pixels (2,); a NaN row
+        if any is missing."""
+        mark_pixel, arrow_pixel = np.reshape(mark_pixel, (1, 2)), np.reshape(arrow_pixel, (1, 2))
+        if not (np.all(np.isfinite(mark_pixel)) and np.all(np.isfinite(arrow_pixel))):
             self.reset()
-            return None
+            return SphereFeatures.missing(1)
         circle = self._circle(image)
         if circle is None:
-            return None
-        return sphere_features(mark_pixel, arrow_pixel, circle[0], circle[1], self.camera)
+            return SphereFeatures.missing(1)
+        radius, centre = np.array([circle[0]]), np.reshape(circle[1], (1, 3))
+        return sphere_features(mark_pixel, arrow_pixel, radius, centre, self.camera)
 
     def _circle(self, image: np.ndarray) -> tuple[float, np.ndarray] | None:
         """lambda and s of the outline (None when not fully seen): tracked from the last silhouette box
@@ -246,8 +284,3 @@ class SphereMeter:
 
 #: The silhouette box before the first one: none known.
 _NO_BOX = np.full((1, 4), -1, dtype=np.int64)
-
-
-def _finite(pixel) -> bool:
-    """Whether both coordinates of a pixel are finite (math.isfinite: numpy's costs microseconds a call)."""
-    return math.isfinite(pixel[0]) and math.isfinite(pixel[1])

@@ -1,0 +1,49 @@
+"""Why a run ends: the one set of rules for the runner and the envs, over N worlds at once."""
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+
+
+class Termination(IntEnum):
+    """How a world's run ended (RUNNING: it has not); ``label`` is the name the metrics and tables use."""
+
+    RUNNING = 0
+    CONVERGED = 1
+    TIME_LIMIT = 2
+    FEATURES_LOST = 3
+    LEFT_SAFE_SET = 4
+    DIVERGED = 5
+    ERROR = 6
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+TERMINATIONS = tuple(t.label for t in Termination if t is not Termination.RUNNING)
+
+
+def check_termination(spec, truth, position_error: np.ndarray, command, held: np.ndarray) -> np.ndarray:
+    """The terminations (n,) of the step just taken in the worlds of ``truth``, RUNNING where the run goes on.
+
+    In order: diverged (a non-finite error, the target farther than ``max_distance``, a feature at or
+    behind the pinhole's depth 0), features_lost (with ``stop_on_feature_loss``, a feature not truly
+    visible), left_safe_set (the controller reports ``in_domain`` < 0.5), converged (with
+    ``stop_on_convergence``, the pose errors held inside the tolerances: ``held``).
+    """
+    distance = np.linalg.norm(truth.target_in_camera.d, axis=1)
+    out = np.full(len(truth.worlds), Termination.RUNNING, dtype=np.int64)
+    in_domain = command.info.get("in_domain")
+    rules = [
+        (~np.isfinite(position_error) | (distance > spec.max_distance) | (truth.view.depth.min(axis=1) <= 0.0),
+         Termination.DIVERGED),
+        (~truth.view.visible.all(axis=1) if spec.stop_on_feature_loss else None, Termination.FEATURES_LOST),
+        (None if in_domain is None else in_domain < 0.5, Termination.LEFT_SAFE_SET),
+        (held if spec.stop_on_convergence else None, Termination.CONVERGED),
+    ]
+    for hit, termination in reversed(rules):  # the first rule that holds wins
+        if hit is not None:
+            out = np.where(hit, termination, out)
+    return out

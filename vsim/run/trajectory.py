@@ -1,0 +1,116 @@
+"""What a run records at each control step, for N worlds at once, and each world's trajectory after it.
+
+:class:`Recorder` keeps one :class:`StepRecord` per control step, holding the rows of the worlds
+still running; :meth:`Recorder.trajectories` turns them into one :class:`Trajectory` per world,
+its fields stacked over that world's steps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import NamedTuple
+
+import numpy as np
+
+from vsim.controllers.base import Command
+from vsim.measurement import Measurement
+
+
+class StepRecord(NamedTuple):
+    """One control step of the running worlds (rows)."""
+
+    worlds: np.ndarray  # (n,)
+    time: np.ndarray  # (n,)
+    target_in_camera: np.ndarray  # (n, 4, 4) true poses
+    camera_in_world: np.ndarray  # (n, 4, 4)
+    twist: np.ndarray  # (n, 6) camera body twist (v, w)
+    command: np.ndarray  # (n, 6) as the controller gave it
+    valid: np.ndarray  # (n,) whether the controller could act
+    measured_pixels: np.ndarray  # (n, P, 2), NaN where missing
+    true_pixels: np.ndarray  # (n, P, 2) exact projection, NaN behind the camera
+    visible: np.ndarray  # (n, P) truly visible
+    in_image: np.ndarray  # (n, P)
+    unoccluded: np.ndarray  # (n, P)
+    depth: np.ndarray  # (n, P) feature depths
+    info: dict  # controller internals, (n,) per key
+
+    @classmethod
+    def of(cls, truth, measurement: Measurement, command: Command) -> "StepRecord":
+        view = truth.view
+        return cls(
+            truth.worlds, truth.time, truth.target_in_camera.matrix(), truth.camera_in_world.matrix(), truth.twist,
+            np.asarray(command.value, dtype=float), command.valid, measurement.pixels, view.pixels, view.visible,
+            view.in_image, view.unoccluded, view.depth, command.info,
+        )
+
+    def row(self, world: int) -> "StepRecord":
+        """This step's record of one world (rows of one), e.g. for a video of world 0."""
+        rows = np.flatnonzero(self.worlds == world)
+        return StepRecord(*(value[rows] for value in self[:-1]), {k: v[rows] for k, v in self.info.items()})
+
+
+@dataclass
+class Trajectory:
+    """One world's run: every StepRecord field stacked over its control steps (first axis: the step)."""
+
+    time: np.ndarray
+    target_in_camera: np.ndarray
+    camera_in_world: np.ndarray
+    twist: np.ndarray
+    command: np.ndarray
+    valid: np.ndarray
+    measured_pixels: np.ndarray
+    true_pixels: np.ndarray
+    visible: np.ndarray
+    in_image: np.ndarray
+    unoccluded: np.ndarray
+    depth: np.ndarray
+    info: dict = field(default_factory=dict)  # one (steps,) array per key
+    command_kind: str = "twist"
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The fields by name, the info keys as ``info_<key>``."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("info", "command_kind")}
+        out.update({f"info_{key}": value for key, value in self.info.items()})
+        return out
+
+
+class Recorder:
+    """The StepRecords of a run of N worlds."""
+
+    def __init__(self, count: int, command_kind: str):
+        self.count = count
+        self.command_kind = command_kind
+        self.steps: list[StepRecord] = []
+
+    def append(self, step: StepRecord) -> None:
+        self.steps.append(step)
+
+    def trajectories(self) -> list[Trajectory]:
+        """Each world's Trajectory, in world order."""
+        worlds = np.concatenate([step.worlds for step in self.steps])
+        order = np.argsort(worlds, kind="stable")  # each world's rows in step order
+        cuts = np.cumsum(np.bincount(worlds, minlength=self.count))[:-1]
+        columns = {
+            name: np.split(np.concatenate([getattr(step, name) for step in self.steps])[order], cuts)
+            for name in StepRecord._fields if name not in ("worlds", "info")
+        }
+        keys = list(dict.fromkeys(key for step in self.steps for key in step.info))
+        info = {
+            key: np.split(np.concatenate([_info_column(step, key) for step in self.steps])[order], cuts) for key in keys
+        }
+        return [
+            Trajectory(
+                **{name: columns[name][world] for name in columns},
+                info={key: info[key][world] for key in keys},
+                command_kind=self.command_kind,
+            )
+            for world in range(self.count)
+        ]
+
+
+def _info_column(step: StepRecord, key: str) -> np.ndarray:
+    value = step.info.get(key)
+    return np.full(len(step.worlds), np.nan) if value is None else np.asarray(value, dtype=float)
