@@ -13,17 +13,19 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
-from vsim.controllers.base import Command
+import mujoco
+
 from vsim.envs import ENV_IDS, register_envs
 from vsim.envs.policies import ControllerPolicy, evaluate, summarize
-from vsim.envs.servo_env import DEFAULT_SCENARIOS, ServoEnv, _camera_qpos
-from vsim.math.se3 import Pose, rot_x, rot_y, rot_z
-from vsim.run.metrics import compute_metrics
-from vsim.run.runner import ConvergenceTracker, Simulation, run_simulation
+from vsim.envs.scenarios import DEFAULT_SCENARIOS
+from vsim.envs.servo_env import ServoEnv
+from vsim.math.se3 import Pose, rot_x, rot_z
+from vsim.run.runner import Simulation, run_simulation
 from vsim.run.scenario import load_scenario, parse_scenario
 from vsim.sensing.analytic import view_features
 from vsim.sim.plant import Plant
-from vsim.sim.scene import Scene
+from vsim.sim.scene import Scene, camera_qpos
+from vsim.sim.worlds import Worlds
 
 register_envs()
 
@@ -167,92 +169,54 @@ def test_pickled_env_behaves_the_same():
     assert np.array_equal(env.reset(seed=4)[0], clone.reset(seed=4)[0])
 
 
-# -- the env's fast paths against vsim's own functions ---------------------------------------
-def random_poses(rng, count):
-    for _ in range(count):
-        rotation = rot_z(rng.uniform(-np.pi, np.pi)) @ rot_x(rng.uniform(-1.4, 1.4)) @ rot_y(rng.uniform(-1.4, 1.4))
-        yield Pose(rotation, [rng.uniform(-0.4, 0.4), rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 1.5)])
-
-
-@pytest.mark.parametrize("target", ["polyhedron_face", "marked_sphere", "truncated_pyramid", "point_cloud"])
-def test_frame_matches_scene_and_view_features(target):
-    if target == "point_cloud":
-        data = scenario_dict("polyhedron_face", target={"type": "point_cloud"}, controller={"type": "ibvs"})
-        env = ServoEnv(scenario=data)
-    else:
-        env = ServoEnv(target=target)
-    rng = np.random.default_rng(1)
+# -- the env is the runner's parts --------------------------------------------------------------
+def test_the_observation_is_the_sensors_view_of_the_true_state():
+    env = make("vsim/ServoPyramid-v0")
+    observation, _ = env.reset(seed=3)
+    actions = np.random.default_rng(0).uniform(-1, 1, (30, 6)).astype(np.float32)
     half = np.array([env.camera.width, env.camera.height]) / 2.0
-    goal = [(0.1, -0.2)] * env.target.num_features
-    for pose in random_poses(rng, 60):
-        env.scene.reset(pose)
-        rest = env._geometry.frame_at_rest(_camera_qpos(pose))
-        at_reset = env._geometry.frame(env.scene.data)
-        assert (rest.R, rest.d, rest.twist, rest.time) == (at_reset.R, at_reset.d, at_reset.twist, at_reset.time)
-        assert _camera_qpos(pose) == env.scene.data.qpos[env._geometry.qpos_slice].tolist()
-        env.scene.set_camera_twist(rng.normal(size=6))
-        frame = env._geometry.with_details(env._geometry.frame(env.scene.data, goal))
-        truth = env.scene.target_in_camera()
-        view = view_features(env.camera, env.target, truth)
-        assert np.allclose(np.reshape(frame.R, (3, 3)), truth.R, atol=1e-12)
-        assert np.allclose(frame.d, truth.d, atol=1e-12)
-        assert np.allclose(frame.twist, env.scene.camera_twist(), atol=1e-12)
-        assert np.allclose(frame.pixels, view.pixels, atol=1e-9, equal_nan=True)
-        assert np.allclose(frame.depth, view.depth, atol=1e-12)
-        assert frame.in_image == view.in_image.tolist() and frame.unoccluded == view.unoccluded.tolist()
-        assert frame.visible == view.visible.tolist()
-        seen = np.isfinite(view.pixels).all(axis=1)
-        margins = np.where(seen, env.camera.border_margin(np.nan_to_num(view.pixels)), -np.inf)
-        assert math.isclose(frame.min_margin, float(margins.min()), abs_tol=1e-9) or frame.min_margin == margins.min()
-        assert frame.visible_count == view.visible.sum() and frame.all_visible == view.visible.all()
-        squares = np.minimum(np.sum((view.pixels / half - 1.0 - np.array(goal)) ** 2, axis=1), 4.0)
-        assert math.isclose(frame.goal_squares, float(np.nan_to_num(squares, nan=4.0).sum()), rel_tol=1e-9)
-        goal = list(zip(rest.normalised[0::2], rest.normalised[1::2]))  # the next pose's goal
+    for action in actions:
+        observation, _, terminated, truncated, _ = env.step(action)
+        data = env.data
+        body = env.model.body("camera").id
+        pose = Pose(data.xmat[body].reshape(3, 3), data.xpos[body]).inverse()  # MuJoCo's camera body
+        view = view_features(env.camera, env.target, pose)
+        parts = env.layout.split(observation)
+        expected = np.where(view.visible[:, None], view.pixels / half - 1.0, 0.0).ravel()
+        assert np.allclose(parts["pixels"], expected, atol=1e-5)
+        assert np.array_equal(parts["visible"] > 0.5, view.visible)
+        if terminated or truncated:
+            break
 
 
-def test_the_envs_reset_leaves_mujoco_as_scene_reset_does():
+def test_the_envs_reset_leaves_mujoco_as_mj_resetData_does():
     env = make("vsim/ServoFace-v0")
-    reference = Scene(env.target, env.camera, env.scene.body)
     env.reset(seed=0)
     for seed in range(5):
         env.step(np.full(6, 0.5, np.float32))  # a moving state and a wrench left behind
         env.reset(seed=seed)
-        reference.data.qvel[:] = 1.0
-        reference.reset(env.initial_pose)
-        fields = ("time", "qpos", "qvel", "ctrl", "qacc_warmstart", "qacc", "xpos", "xquat", "cam_xpos", "qfrc_passive")
-        for name in fields:
-            assert np.array_equal(getattr(env.scene.data, name), getattr(reference.data, name)), name
+        reference = mujoco.MjData(env.model)
+        reference.qpos[:7] = camera_qpos(env.initial_pose.inverse())
+        mujoco.mj_forward(env.model, reference)
+        data = env.data
+        for name in ("time", "qpos", "qvel", "ctrl", "xpos", "xquat", "cam_xpos"):
+            assert np.allclose(getattr(data, name), getattr(reference, name), atol=1e-15), name
 
 
 def test_a_wrench_action_is_the_scaled_wrench_held_for_frame_skip_steps():
     env = make("vsim/ServoFace-v0", max_force=2.0, max_torque=0.05)
-    reference = Scene(env.target, env.camera, env.scene.body)
-    plant = Plant(reference)
     pose = Pose(rot_z(0.4) @ rot_x(0.2), [0.05, -0.03, 0.9])
     env.reset(seed=0, options={"initial": pose, "goal": pose})
-    reference.reset(pose)
+    reference = Worlds(Scene(env.target, env.camera, env.episodes.scene.body), 1)
+    reference.reset(Pose(pose.R[None], pose.d[None]))
+    plant = Plant(reference)
     action = np.array([0.3, -0.2, 0.5, 0.08, -0.12, 0.2], np.float32)
     for _ in range(20):
         env.step(action)
-        plant.apply_wrench(np.concatenate([action[:3].astype(float) * 2.0, action[3:].astype(float) * 0.05]), 2)
+        plant.apply_wrench(reference.all, np.concatenate([action[:3].astype(float) * 2.0, action[3:].astype(float) * 0.05])[None], 2)
     assert env.frame_skip == 2
-    assert np.array_equal(env.scene.data.qpos, reference.data.qpos)
-    assert np.array_equal(env.scene.data.qvel, reference.data.qvel)
-    assert np.linalg.norm(env.scene.camera_twist()) > 0.1
-
-
-def test_termination_agrees_with_the_runners_tracker():
-    env = make("vsim/ServoFace-v0", duration_s=8.0, record_trajectory=True)
-    drift = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.3], np.float32)
-    for policy in (ControllerPolicy(env, "nf_polyhedron"), lambda _: drift):
-        observation, _ = env.reset(seed=21)
-        tracker = ConvergenceTracker(env.scenario, env.goal_pose)
-        while True:
-            observation, _, terminated, truncated, info = env.step(policy(observation))
-            expected = tracker.check(env.trajectory, env.measurement, Command("twist", np.zeros(6), {}))
-            assert info.get("termination") == (expected or ("time_limit" if truncated else None))
-            if terminated or truncated:
-                break
+    assert np.array_equal(env.episodes.worlds.states, reference.states)
+    assert np.linalg.norm(env.camera_twist) > 0.1
 
 
 def test_a_controller_in_the_env_scores_as_in_the_runner():
@@ -262,7 +226,7 @@ def test_a_controller_in_the_env_scores_as_in_the_runner():
     )
     env = ServoEnv(scenario=data, max_linear_speed=50.0, max_angular_speed=50.0)
     episode = evaluate(env, ControllerPolicy(env), [5])[0]
-    result = run_simulation(Simulation(parse_scenario(data)))
+    (result,) = run_simulation(Simulation(parse_scenario(data)))
     assert np.allclose(env.initial_pose.matrix(), result.initial_pose.matrix())
     assert np.allclose(env.goal_pose.matrix(), result.goal_pose.matrix())
     expected = result.metrics.to_dict()
@@ -280,7 +244,7 @@ def test_reward_terms_and_feature_error():
     action = np.array([0.5, -0.2, 0.1, 0.0, 0.3, -1.0], np.float32)
     _, reward, terminated, truncated, info = env.step(action)
     assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
-    pose, goal = env.scene.target_in_camera(), env.goal_pose
+    pose, goal = env.episodes.observation.truth.target_in_camera[0], env.goal_pose
     half = np.array([env.camera.width, env.camera.height]) / 2.0
     current = view_features(env.camera, env.target, pose).pixels / half
     target = view_features(env.camera, env.target, goal).pixels / half
@@ -317,47 +281,34 @@ def test_time_limit_truncates_with_metrics():
     assert metrics.steps == 5 and math.isclose(metrics.sim_time_s, 0.2)
 
 
-def _episode_metrics(env, policy, seed):
-    """Run one episode; (the env's running metrics, compute_metrics on the episode's recorded trajectory)."""
-    observation, _ = env.reset(seed=seed)
-    while True:
-        observation, _, terminated, truncated, info = env.step(policy(observation))
-        if terminated or truncated:
-            break
-    expected = compute_metrics(
-        env.record, env.scenario, env.camera, env.initial_pose, env.goal_pose, info["termination"], env._wall
-    )
-    return info["metrics"], expected.to_dict()
-
-
-def test_running_metrics_equal_compute_metrics_on_the_episode():
+def test_metrics_are_those_of_the_recorded_episode():
+    """The running metrics against their definitions on the episode's recorded true states."""
     drift = np.array([0.6, -0.4, 0.0, 0.0, 0.0, 0.5], np.float32)
-    shaky = lambda _: np.random.default_rng(len(_)).uniform(-1.0, 1.0, 6).astype(np.float32)  # noqa: E731
-    keep = {"record_trajectory": True}
     no_stop = scenario_dict("polyhedron_face", termination={"stop_on_feature_loss": False, "stop_on_convergence": False})
     cases = [
-        (make("vsim/ServoFace-v0", **keep), lambda env: ControllerPolicy(env, "nf_polyhedron"), 1, "converged"),
-        (make("vsim/ServoFace-v0", **keep), lambda env: (lambda _: drift), 3, "features_lost"),
-        (ServoEnv(scenario=no_stop, duration_s=3.0, **keep), lambda env: (lambda _: drift), 4, "time_limit"),
-        (ServoEnv(scenario=no_stop, duration_s=6.0, **keep), lambda env: ControllerPolicy(env, "nf_polyhedron"), 1,
-         "converged"),
-        (make("vsim/ServoSphere-v0", **keep), lambda env: shaky, 2, None),
-        (make("vsim/ServoPyramid-v0", **keep), lambda env: ControllerPolicy(env, "ibvs"), 5, None),
+        (make("vsim/ServoFace-v0", record_trajectory=True), lambda env: ControllerPolicy(env, "nf_polyhedron"), 1, "converged"),
+        (make("vsim/ServoFace-v0", record_trajectory=True), lambda env: (lambda _: drift), 3, "features_lost"),
+        (ServoEnv(scenario=no_stop, duration_s=3.0, record_trajectory=True), lambda env: (lambda _: drift), 4, "time_limit"),
     ]
-    # step-order sums vs numpy's pairwise sums; the env's float pose errors vs numpy's (acos near 0 loses digits)
-    tolerances = {"path_length_m": 1e-12, "visibility_lost_s": 1e-12, "final_position_error_m": 1e-12,
-                  "final_rotation_error_deg": 1e-9}
     for env, policy, seed, termination in cases:
-        running, expected = _episode_metrics(env, policy(env), seed)
-        assert termination is None or running["termination"] == termination
-        assert running.keys() == expected.keys()
-        for key, value in expected.items():
-            if key in tolerances:
-                assert math.isclose(running[key], value, rel_tol=1e-12, abs_tol=tolerances[key]), key
-            else:
-                assert running[key] == value, key
-    assert running["steps"] > 1
-    assert _episode_metrics(cases[2][0], cases[2][1](None), 4)[0]["visibility_lost_s"] > 0.0
+        observation, _ = env.reset(seed=seed)
+        act = policy(env)
+        while True:
+            observation, _, terminated, truncated, info = env.step(act(observation))
+            if terminated or truncated:
+                break
+        metrics, data = info["metrics"], env.trajectory.arrays()
+        assert metrics["termination"] == termination and metrics["steps"] == len(data["time"])
+        positions = data["camera_in_world"][:, :3, 3]
+        assert math.isclose(metrics["path_length_m"], np.linalg.norm(np.diff(positions, axis=0), axis=1).sum(), rel_tol=1e-12)
+        lost = ~data["visible"].all(axis=1)
+        assert math.isclose(metrics["visibility_lost_s"], np.diff(data["time"])[lost[:-1]].sum(), abs_tol=1e-12)
+        assert metrics["features_lost"] == bool(lost.any()) and metrics["min_depth_m"] == data["depth"].min()
+        final = Pose.from_matrix(data["target_in_camera"][-1])
+        assert math.isclose(metrics["final_position_error_m"], np.linalg.norm(final.d - env.goal_pose.d), rel_tol=1e-12)
+        margins = np.where(np.isfinite(data["true_pixels"]).all(axis=2), env.camera.border_margin(data["true_pixels"]), -np.inf)
+        assert metrics["min_fov_margin_px"] == margins.min()
+    assert cases[2][0].metrics().visibility_lost_s > 0.0
     with pytest.raises(RuntimeError, match="record_trajectory=True"):
         make("vsim/ServoFace-v0").trajectory
 
@@ -395,8 +346,8 @@ def test_sphere_outline_matches_the_sensors_sphere_image():
     outline = observation[-6:-3]
     sphere = env.measurement.sphere
     half = np.array([env.camera.width, env.camera.height]) / 2.0
-    centre = env.camera.project(sphere.centre[None, :])[0] / half - 1.0
-    assert np.allclose(outline, [*centre, sphere.radius], atol=1e-6)
+    centre = env.camera.project(sphere.centre[0]) / half - 1.0
+    assert np.allclose(outline, [*centre, sphere.radius[0]], atol=1e-6)
 
 
 def test_image_observation_shows_the_markers_where_scaled_K_puts_them():
@@ -482,26 +433,14 @@ def test_twist_env_rejects_a_wrench_law():
         ControllerPolicy(env, "nf_sphere", {"law": "damped"})(observation)
 
 
-@pytest.mark.parametrize("target", ["polyhedron_face", "marked_sphere"])
-def test_sensor_path_gives_the_fast_paths_observations(target):
-    """With a sensor other than the exact analytic one the env reads env.measurement; same data here."""
-    fast, through_sensor = ServoEnv(target=target), ServoEnv(target=target)
-    through_sensor._exact_sensing = False
-    actions = np.random.default_rng(2).uniform(-1, 1, (15, 6)).astype(np.float32)
-    expected, rewards = run_actions(fast, 4, actions)
-    observed, rewards_again = run_actions(through_sensor, 4, actions)
-    assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(expected, observed)) and rewards == rewards_again
-    assert np.allclose(fast.metrics().final_position_error_m, through_sensor.metrics().final_position_error_m)
-
-
 def test_kinematic_twist_env_follows_the_action_exactly():
     env = make("vsim/Servo-v0", scenario=scenario_dict("polyhedron_face", dynamics={"mode": "kinematic"}))
     assert env.action_mode == "twist"
     observation, _ = env.reset(seed=0)
     action = np.array([0.2, -0.1, 0.3, 0.1, 0.0, -0.2], np.float32)
     observation, *_ = env.step(action)
-    expected = action.astype(float) * np.array(env.action_scale)
-    assert np.allclose(env.camera_twist, expected, atol=1e-12)
+    expected = action.astype(float) * env.episodes.action_scale
+    assert np.allclose(env.camera_twist[0], expected, atol=1e-12)
     structure = env.observation_structure
     start = structure["pixels"] + structure["goal_pixels"] + structure["visible"]
     assert np.allclose(observation[start : start + 6], action, atol=1e-6)  # twist over the same unit-action scale

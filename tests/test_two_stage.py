@@ -31,6 +31,13 @@ def random_units(rng, count):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
+def test_cross_is_numpys():
+    rng = np.random.default_rng(9)
+    a, b = rng.normal(size=(7, 3)), rng.normal(size=(5, 1, 3))
+    assert np.allclose(ts.cross(a, b), np.cross(a, b), rtol=1e-15, atol=1e-15)
+    assert np.array_equal(ts.cross([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]), [0.0, 0.0, 1.0])
+
+
 # --- M (24) ---------------------------------------------------------------------------
 
 

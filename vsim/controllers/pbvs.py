@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from vsim.controllers.base import LAWS, POINT_TARGETS, Command, Controller, Estimate, register
-from vsim.math.se3 import Pose, pose_distance, so3_log
+from vsim.math.se3 import Pose, cross, pose_distance, so3_log
 from vsim.measurement import Measurement
 from vsim.vision.pnp import measured_pose
 
@@ -39,7 +39,7 @@ def pbvs_twist(pose: Pose, goal: Pose, error: str) -> np.ndarray:
     t, theta_u, R = camera_error(pose, goal)
     if error == "camera":
         return -np.concatenate([np.einsum("nji,nj->ni", R, t), theta_u], axis=-1)  # -(R^T t, theta.u)
-    return np.concatenate([pose.d - goal.d - np.cross(pose.d, theta_u), -theta_u], axis=-1)
+    return np.concatenate([pose.d - goal.d - cross(pose.d, theta_u), -theta_u], axis=-1)
 
 
 def pbvs_gradient(pose: Pose, goal: Pose, error: str) -> np.ndarray:
@@ -47,7 +47,7 @@ def pbvs_gradient(pose: Pose, goal: Pose, error: str) -> np.ndarray:
     t, theta_u, R = camera_error(pose, goal)
     if error == "camera":
         return np.concatenate([np.einsum("nji,nj->ni", R, t), theta_u], axis=-1)
-    return np.concatenate([goal.d - pose.d, theta_u + np.cross(pose.d, goal.d)], axis=-1)
+    return np.concatenate([goal.d - pose.d, theta_u + cross(pose.d, goal.d)], axis=-1)
 
 
 @register

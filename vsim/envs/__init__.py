@@ -39,10 +39,14 @@ def register_envs() -> None:
 
 def __getattr__(name: str):
     """``ServoEnv``, ``DEFAULT_SCENARIOS``, ``ControllerPolicy``... on first use (they import MuJoCo)."""
-    if name in ("ServoEnv", "DEFAULT_SCENARIOS"):
-        from vsim.envs import servo_env
+    if name == "ServoEnv":
+        from vsim.envs.servo_env import ServoEnv
 
-        return getattr(servo_env, name)
+        return ServoEnv
+    if name == "DEFAULT_SCENARIOS":
+        from vsim.envs.scenarios import DEFAULT_SCENARIOS
+
+        return DEFAULT_SCENARIOS
     if name in ("ControllerPolicy", "ModelPolicy", "evaluate", "summarize"):
         from vsim.envs import policies
 

@@ -28,6 +28,16 @@ def _floats(array) -> np.ndarray:
     return np.asarray(array, dtype=float)
 
 
+_NEXT, _AFTER_NEXT = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis of (broadcast) arrays (..., 3): (a_y b_z - a_z b_y, a_z b_x - a_x b_z, a_x b_y - a_y b_x)
+    (np.cross moves axes around: several times slower on small batches)."""
+    a, b = _floats(a), _floats(b)
+    return a[..., _NEXT] * b[..., _AFTER_NEXT] - a[..., _AFTER_NEXT] * b[..., _NEXT]
+
+
 def hat(w: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrices (..., 3, 3) with ``hat(w) @ x == cross(w, x)``."""
     w = _floats(w)

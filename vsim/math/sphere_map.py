@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsim.math.se3 import Pose, hat
+from vsim.math.se3 import Pose, cross, hat
 from vsim.measurement import SphereFeatures
 
 #: (omega, v) = PAPER_FROM_CAMERA_TWIST @ (v_c, w_c): eq. (19) in vsim's twist order.
@@ -43,11 +43,6 @@ _E3 = np.array([0.0, 0.0, 1.0])
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a . b over the last axis."""
     return np.einsum("...i,...i->...", a, b)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis, as hat(a) b (np.cross costs ~25 us a call on small batches)."""
-    return np.einsum("...ij,...j->...i", hat(a), b)
 
 
 def _unit(a: np.ndarray) -> np.ndarray:
@@ -65,7 +60,7 @@ def _scaled(values: np.ndarray, vectors: np.ndarray) -> np.ndarray:
 
 def _rotation(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """The rotation matrices with columns q1, q2 and q1 x q2 (eq. 11)."""
-    return np.stack([q1, q2, _cross(q1, q2)], axis=-1)
+    return np.stack([q1, q2, cross(q1, q2)], axis=-1)
 
 
 def masked_image(image, keep: np.ndarray, fill=None) -> SphereFeatures:
@@ -118,7 +113,7 @@ def in_image_space(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray) -> np.
 
 def _mark_geometry(q1: np.ndarray, radius: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """cos(phi) = s . q1 and sqrt(lambda^2 - sin^2 phi) (Appendix I-C, eq. 44)."""
-    q1_x_s = _cross(q1, s)
+    q1_x_s = cross(q1, s)
     return _dot(q1, s), np.sqrt(np.maximum(radius * radius - _dot(q1_x_s, q1_x_s), 0.0))
 
 
@@ -142,7 +137,7 @@ def camera_map_inverse(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rh
     r3 = _scaled(1.0 / radius, centre - _scaled(cos_phi - root, q1))
     delta = _dot(r3, q2) / _dot(r3, q1)  # eq. (55)
     r2 = _unit(q2 - _scaled(delta, q1))
-    R = np.stack([_cross(r2, r3), r2, r3], axis=-1)
+    R = np.stack([cross(r2, r3), r2, r3], axis=-1)
     return Pose(R, _scaled(rho / radius, centre))
 
 
@@ -223,7 +218,7 @@ def _centre_basis(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. (29): x1 = s x e2 / ||s x e2||, x2 = s x x1, and varsigma = ||s x e2||."""
     varsigma = np.sqrt(s[..., 0] * s[..., 0] + s[..., 2] * s[..., 2])
     x1 = _scaled(1.0 / varsigma, np.stack([-s[..., 2], np.zeros_like(varsigma), s[..., 0]], axis=-1))  # s x e2
-    return x1, _cross(s, x1), varsigma
+    return x1, cross(s, x1), varsigma
 
 
 def model_map(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, safe: SafeSet) -> np.ndarray:
@@ -288,12 +283,12 @@ def model_jacobian(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, safe: 
     x1, x2, varsigma = _centre_basis(s)
     m = radius - safe.epsilon
     a1, a2 = _dot(q1, x1), _dot(q1, x2)
-    q1_x_x1, q1_x_x2, q1_x_s = np.moveaxis(_cross(q1[..., None, :], np.stack([x1, x2, s], axis=-2)), -2, 0)
-    e2_x_q1, e2_x_q1_x_s, e2_x_x1 = np.moveaxis(_cross(_E2, np.stack([q1, q1_x_s, x1], axis=-2)), -2, 0)
+    q1_x_x1, q1_x_x2, q1_x_s = np.moveaxis(cross(q1[..., None, :], np.stack([x1, x2, s], axis=-2)), -2, 0)
+    e2_x_q1, e2_x_q1_x_s, e2_x_x1 = np.moveaxis(cross(_E2, np.stack([q1, q1_x_s, x1], axis=-2)), -2, 0)
     m_varsigma = m * varsigma
     v1_s = _scaled(1.0 / m_varsigma, e2_x_q1 - _scaled(a1, e2_x_x1))  # x1 x e2 = -e2 x x1
     v2_s = _scaled(-1.0 / m, q1_x_x1) + _scaled(1.0 / m_varsigma, e2_x_q1_x_s - _scaled(a2, e2_x_x1))
-    alpha_xi = _scaled(1.0 / (q2[..., 0] ** 2 + q2[..., 1] ** 2), _cross(q2, _cross(_E3, q2)))
+    alpha_xi = _scaled(1.0 / (q2[..., 0] ** 2 + q2[..., 1] ** 2), cross(q2, cross(_E3, q2)))
     F = np.zeros(np.shape(radius) + (6, 7))
     F[..., 0, 0:3] = _scaled(1.0 / m, q1_x_x1)
     F[..., 0, 3] = -a1 / (m * m)

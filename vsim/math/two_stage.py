@@ -37,7 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vsim.math.se3 import Pose, axis_angle_to_matrix, vee
+from vsim.math.se3 import Pose, axis_angle_to_matrix, cross, vee
 
 PAPER_EIGENVALUES = (0.8, 0.78, 0.75)
 
@@ -71,16 +71,6 @@ PAPER_SEC4_CAMERA = {
 
 #: Below this |S(n1) e1|, n1 is taken as parallel to e1 and e2 builds U (24) instead.
 PARALLEL_TO_E1 = 1e-6
-
-#: The Levi-Civita symbol eps_ijk = det(e_i, e_j, e_k): (a x b)_i = eps_ijk a_j b_k.
-LEVI_CIVITA = np.linalg.det(np.eye(3)[np.stack(np.meshgrid(*[range(3)] * 3, indexing="ij"), axis=-1)])
-
-
-def cross(a, b) -> np.ndarray:
-    """a x b over the last axis of (broadcast) arrays (..., 3): np.cross's result without its overhead
-    (np.cross moves axes: ~30 us a call on small batches, several times this einsum)."""
-    return np.einsum("ijk,...j,...k->...i", LEVI_CIVITA, np.asarray(a, dtype=float), np.asarray(b, dtype=float))
-
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)

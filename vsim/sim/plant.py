@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsim.math.se3 import se3_exp
+from vsim.math.se3 import cross, se3_exp
 from vsim.sim.worlds import Worlds
 
 MODES = ("second_order", "kinematic")
@@ -88,8 +88,8 @@ class Plant:
         the damping and the body's rotation (Newton-Euler in the body frame at constant v, w)."""
         v, w = twist[:, :3], twist[:, 3:]
         scene = self.worlds.scene
-        force = scene.body_damping[:3] * v + self.mass * np.cross(w, v)
-        torque = scene.body_damping[3:] * w + np.cross(w, self.inertia * w)
+        force = scene.body_damping[:3] * v + self.mass * cross(w, v)
+        torque = scene.body_damping[3:] * w + cross(w, self.inertia * w)
         return np.concatenate([force, torque], axis=1)
 
     def follow_twist(self, ids: np.ndarray, twist: np.ndarray, duration: float) -> None:

@@ -72,7 +72,7 @@ import cv2
 import numpy as np
 
 from vsim.camera import IN_FRONT_DEPTH, Camera
-from vsim.math.two_stage import cross
+from vsim.math.se3 import cross
 from vsim.vision.pnp import estimate_pose
 
 UPPER = slice(0, 4)
@@ -259,7 +259,7 @@ def reprojection_rms(
     controller's ``camera``. Only the seen points count (finite ``pixels`` (n, P, 2)); one of
     them behind the camera (z <= IN_FRONT_DEPTH) makes the error infinite.
     """
-    points = np.einsum("nkij,npj->nkpi", rotations, model_in_desired) + position[:, None, None, :]
+    points = model_in_desired[:, None] @ np.swapaxes(rotations, -1, -2) + position[:, None, None, :]  # (n, k, P, 3)
     seen = np.isfinite(pixels[..., 0])[:, None, :]  # (n, 1, P)
     depth = np.where(seen, points[..., 2], 1.0)
     behind = np.any(depth <= IN_FRONT_DEPTH, axis=-1)

@@ -1,0 +1,147 @@
+"""Episodes of a scenario in N worlds at once: the runner's parts, as the Gymnasium envs step them.
+
+:class:`Episodes` holds the runner's pieces (scene, worlds, plant, sensor, metrics, termination:
+vsim.run and vsim.sim) for N worlds whose episodes start and end on their own. An env step is
+:meth:`Episodes.start` for the worlds that begin an episode, :meth:`Episodes.actuate` for the
+others, then one :meth:`Episodes.observe` of every world: its true state, one sensor frame, its
+metrics and, for the worlds that moved, whether their episode ended. The single env is N = 1.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from vsim.controllers.base import Command
+from vsim.math.se3 import Pose
+from vsim.measurement import Measurement
+from vsim.run.metrics import Metrics, RunMetrics
+from vsim.run.runner import build_estimate, build_plant, build_scene, build_target, resolve_state
+from vsim.run.scenario import Scenario
+from vsim.run.sensors import build_sensor
+from vsim.run.termination import Termination, check_termination
+from vsim.run.trajectory import Recorder, StepRecord, Trajectory
+from vsim.sim.worlds import TrueState, Worlds
+
+ACTIONS = ("wrench", "twist")
+_NO_INFO = Command("twist", np.zeros((0, 6)), np.zeros(0, dtype=bool), {})  # an env's actions carry no controller info
+
+
+class Observation(NamedTuple):
+    """Every world after an env step."""
+
+    truth: TrueState
+    measurement: Measurement
+    position_error: np.ndarray  # (N,) m
+    rotation_error_deg: np.ndarray  # (N,)
+    termination: np.ndarray  # (N,) Termination codes; RUNNING where the episode goes on (and where it just began)
+    truncated: np.ndarray  # (N,) the time limit reached while running
+
+
+class Episodes:
+    """N worlds of a scenario with episodes of their own.
+
+    ``action``: ``"wrench"`` (body wrenches) or ``"twist"`` (body twists, tracked by the plant's
+    velocity loop or followed exactly on a kinematic plant); ``action_scale`` (6,) turns a unit
+    action into that command. ``record``: keep each world's steps for :meth:`trajectory`.
+    """
+
+    def __init__(self, scenario: Scenario, count: int, action: str, action_scale: np.ndarray, record: bool = False):
+        self.scenario = scenario
+        self.count = count
+        self.action = action
+        self.action_scale = np.asarray(action_scale, dtype=float)
+        self.camera = scenario.camera.camera()
+        self.target = build_target(scenario)
+        self.estimate = build_estimate(scenario, self.camera, self.target)
+        self.scene = build_scene(scenario, self.camera, self.target)
+        self.worlds = Worlds(self.scene, count)
+        self.plant = build_plant(scenario, self.worlds)
+        self.seeds = np.zeros(count, dtype=np.int64)  # the sensors' noise seeds
+        self.sensor = build_sensor(self)
+        self.frame_skip = scenario.dynamics.control_period_steps
+        self.dt = self.frame_skip * scenario.dynamics.dt
+        self.max_episode_steps = int(np.ceil(scenario.duration_s / self.dt - 1e-9))
+        self.initial_pose = Pose.identity(count)
+        self.goal_pose = Pose.identity(count)
+        self.goal: Measurement | None = None  # each world's goal measurement (a row per world)
+        self.metrics: Metrics | None = None
+        self.steps = np.zeros(count, dtype=np.int64)
+        self.moved = np.zeros(count, dtype=bool)  # actuated since the last observation
+        self.commands = np.zeros((count, 6))
+        self.recorders = [Recorder(1, action) for _ in range(count)] if record else None
+        self.observation: Observation | None = None
+
+    def draw_pose(self, which: str, rng: np.random.Generator) -> Pose:
+        """The scenario's ``initial`` or ``goal`` pose, drawn from ``rng`` where it is random (as the runner draws
+        a seed's: initial, then goal)."""
+        return resolve_state(getattr(self.scenario, which), which, self.camera, self.target, rng)
+
+    def start(self, worlds: np.ndarray, initial: Pose, goal: Pose, noise_seeds: np.ndarray) -> None:
+        """New episodes in ``worlds`` (the first call: every world) from the poses (n,), with these noise seeds."""
+        self.initial_pose.R[worlds], self.initial_pose.d[worlds] = initial.R, initial.d
+        self.goal_pose.R[worlds], self.goal_pose.d[worlds] = goal.R, goal.d
+        self.worlds.reset(goal, worlds)
+        goal_rows = self.sensor.goal_measurement(self.worlds.truth(worlds))
+        if self.goal is None:
+            if len(worlds) != self.count:
+                raise ValueError("Episodes.start: the first episodes must start in every world")
+            self.goal, self.metrics = goal_rows, Metrics(self.scenario.success, self.camera, initial, goal)
+        else:
+            _write_rows(self.goal, worlds, goal_rows)
+            self.metrics.reset(worlds, initial, goal)
+        self.worlds.reset(initial, worlds)
+        self.sensor.reset(worlds, noise_seeds)
+        self.steps[worlds] = 0
+        self.moved[worlds] = False
+        self.commands[worlds] = 0.0
+        if self.recorders is not None:
+            for world in worlds.tolist():
+                self.recorders[world] = Recorder(1, self.action)
+
+    def actuate(self, worlds: np.ndarray, actions: np.ndarray) -> None:
+        """One env step of ``worlds`` with unit actions (n, 6), already clipped to [-1, 1]."""
+        command = actions * self.action_scale
+        self.plant.execute(worlds, self.action, command, self.frame_skip)
+        self.steps[worlds] += 1
+        self.moved[worlds] = True
+        self.commands[worlds] = command
+
+    def observe(self) -> Observation:
+        """Every world now: true state, one sensor frame, metrics; the episodes of the worlds that moved may end."""
+        all_worlds = self.worlds.all
+        truth = self.worlds.truth(all_worlds)
+        measurement = self.sensor.measure(truth)
+        position_error, rotation_error = self.metrics.add(truth)
+        termination = check_termination(self.scenario.termination, truth, position_error, _NO_INFO, self.metrics.held(all_worlds))
+        termination = np.where(self.moved, termination, Termination.RUNNING)
+        truncated = (termination == Termination.RUNNING) & self.moved & (self.steps >= self.max_episode_steps)
+        if self.recorders is not None:
+            record = StepRecord.of(truth, measurement, Command(self.action, self.commands.copy(), np.ones(self.count, bool), {}))
+            for world in all_worlds.tolist():
+                self.recorders[world].append(record.row(world)._replace(worlds=np.zeros(1, dtype=np.int64)))
+        self.moved[:] = False
+        self.observation = Observation(truth, measurement, position_error, rotation_error, termination, truncated)
+        return self.observation
+
+    def result(self, world: int, termination: Termination, wall_time: float) -> RunMetrics:
+        """World ``world``'s RunMetrics of its episode so far."""
+        return self.metrics.result(world, termination.label, wall_time)
+
+    def trajectory(self, world: int) -> Trajectory:
+        if self.recorders is None:
+            raise RuntimeError("this env keeps no trajectory; make it with record_trajectory=True")
+        return self.recorders[world].trajectories()[0]
+
+    def close(self) -> None:
+        self.sensor.close()
+
+
+def _write_rows(goal: Measurement, worlds: np.ndarray, rows: Measurement) -> None:
+    """Rows ``worlds`` of the goal measurement replaced by ``rows``."""
+    goal.time[worlds], goal.pixels[worlds], goal.visible[worlds] = rows.time, rows.pixels, rows.visible
+    if rows.sphere is not None:
+        for stored, new in zip(goal.sphere, rows.sphere):
+            stored[worlds] = new
+    if rows.target_in_camera is not None:
+        goal.target_in_camera.R[worlds], goal.target_in_camera.d[worlds] = rows.target_in_camera.R, rows.target_in_camera.d

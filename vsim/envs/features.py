@@ -1,0 +1,109 @@
+"""The envs' features observation, over N worlds: its layout, its space, and the way back to a measurement.
+
+A row is the concatenation of (``FeatureLayout.parts``, sizes for P features):
+
+==============  =======  ===================================================================
+part            size     content
+==============  =======  ===================================================================
+pixels          2P       current feature pixels (u, v) as ``2 u / width - 1``, ``2 v / height - 1``
+                         (in [-1, 1] inside the image); 0 where the feature is not seen
+goal_pixels     2P       the goal features, the same way
+visible         P        1 where the feature is seen, else 0
+twist           6        the camera body's own twist over (max_linear_speed, max_angular_speed),
+                         clipped to [-2, 2]
+outline         6        marked sphere only: centre pixel of the sphere (clipped to [-2, 2]) and
+                         its apparent radius lambda (paper 001 eq. 6), current then goal;
+                         0 while the sphere image is not measured
+==============  =======  ===================================================================
+"""
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from vsim.camera import Camera
+from vsim.measurement import Measurement
+
+TWIST_CLIP = 2.0
+OUTLINE_CLIP = 2.0
+
+
+def normalised(pixels: np.ndarray, camera: Camera) -> np.ndarray:
+    """Pixels (..., 2) as (2 u / width - 1, 2 v / height - 1): [-1, 1] over the image."""
+    return np.asarray(pixels, dtype=float) / (0.5 * camera.size) - 1.0
+
+
+def from_normalised(values: np.ndarray, camera: Camera) -> np.ndarray:
+    return (np.asarray(values, dtype=float) + 1.0) * (0.5 * camera.size)
+
+
+def sphere_outline(measurement: Measurement, camera: Camera) -> np.ndarray:
+    """(n, 3): the measured sphere's normalised centre pixel (clipped) and lambda; zeros where not measured."""
+    sphere = measurement.sphere
+    measured = sphere.measured
+    centre = normalised(camera.project(np.where(measured[:, None], sphere.centre, [0.0, 0.0, 1.0])), camera)
+    outline = np.column_stack([np.clip(centre, -OUTLINE_CLIP, OUTLINE_CLIP), sphere.radius])
+    return np.where(measured[:, None], outline, 0.0)
+
+
+class FeatureLayout:
+    """The features observation of one target: ``parts`` (name -> size), its Box, and its rows."""
+
+    def __init__(self, camera: Camera, num_features: int, sphere: bool, twist_scale: np.ndarray):
+        self.camera = camera
+        self.twist_scale = np.asarray(twist_scale, dtype=float)
+        self.parts = {"pixels": 2 * num_features, "goal_pixels": 2 * num_features, "visible": num_features, "twist": 6}
+        if sphere:
+            self.parts["outline"] = 6
+
+    @property
+    def size(self) -> int:
+        return sum(self.parts.values())
+
+    def space(self) -> spaces.Box:
+        bounds = {"visible": (0.0, 1.0), "twist": (-TWIST_CLIP, TWIST_CLIP), "outline": (-OUTLINE_CLIP, OUTLINE_CLIP)}
+        low = np.concatenate([np.full(size, bounds.get(part, (-1.0, 1.0))[0]) for part, size in self.parts.items()])
+        high = np.concatenate([np.full(size, bounds.get(part, (-1.0, 1.0))[1]) for part, size in self.parts.items()])
+        return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+    def goal_part(self, goal: Measurement) -> np.ndarray:
+        """(n, 2P [+ 3]) the goal's pixels (and outline) part of the rows."""
+        parts = [normalised(np.nan_to_num(goal.pixels), self.camera).reshape(len(goal), -1)]
+        if "outline" in self.parts:
+            parts.append(sphere_outline(goal, self.camera))
+        return np.concatenate(parts, axis=1)
+
+    def rows(self, measurement: Measurement, goal_part: np.ndarray, twist: np.ndarray) -> np.ndarray:
+        """(n, size) float32 observations from the current measurement, the goal part and the bodies' twists."""
+        count = len(measurement)
+        seen = measurement.visible
+        pixels = np.where(seen[..., None], normalised(measurement.pixels, self.camera), 0.0).reshape(count, -1)
+        twist = np.clip(twist / self.twist_scale, -TWIST_CLIP, TWIST_CLIP)
+        points = goal_part[:, : self.parts["goal_pixels"]]
+        parts = [pixels, points, seen.astype(float), twist]
+        if "outline" in self.parts:
+            parts += [sphere_outline(measurement, self.camera), goal_part[:, self.parts["goal_pixels"] :]]
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def split(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """The parts of observations (n, size), by name."""
+        rows = np.asarray(rows, dtype=float)
+        cuts = np.cumsum(list(self.parts.values()))[:-1]
+        return dict(zip(self.parts, np.split(rows, cuts, axis=-1)))
+
+    def measurements(self, rows: np.ndarray, time: np.ndarray) -> tuple[Measurement, Measurement, np.ndarray]:
+        """(current measurement, goal measurement, camera twists) rebuilt from features observations (n, size).
+
+        Pixels come back from the normalised values (NaN where not seen); the goal features are all
+        seen; the twist is the observation's, clipped as it is there. No pose or sphere image:
+        controllers that need one run PnP, or cannot act.
+        """
+        parts = self.split(np.atleast_2d(rows))
+        count = len(parts["visible"])
+        worlds = np.arange(count)
+        visible = parts["visible"] > 0.5
+        pixels = np.where(visible[..., None], from_normalised(parts["pixels"].reshape(count, -1, 2), self.camera), np.nan)
+        goal_pixels = from_normalised(parts["goal_pixels"].reshape(count, -1, 2), self.camera)
+        current = Measurement(np.asarray(time, dtype=float), pixels, visible, worlds)
+        goal = Measurement(np.zeros(count), goal_pixels, np.ones(visible.shape, dtype=bool), worlds)
+        return current, goal, parts["twist"] * self.twist_scale

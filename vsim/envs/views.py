@@ -1,0 +1,47 @@
+"""The envs' offscreen views: the eye camera (image observations) and the overview (``render``) of one world.
+
+Built with :mod:`vsim.sim.render` (its fast settings for software EGL: no shadows, no
+multisampling; its fork check; the eye view hides the camera's own shell), at the env's
+``image_size`` and ``render_size``; renderers are created on first use, in the process that
+renders, so no GL context exists before vector-env workers start.
+"""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from vsim.sim.render import eye_option, mujoco_renderer, overview_option, render_settings
+from vsim.sim.scene import CAMERA_NAME, OVERVIEW_CAMERA
+from vsim.sim.worlds import Worlds
+
+
+class Views:
+    def __init__(self, worlds: Worlds):
+        self.worlds = worlds
+        self.settings = render_settings(worlds.scene.target)
+        self.renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self.options = {CAMERA_NAME: eye_option(), OVERVIEW_CAMERA: overview_option()}
+
+    def _renderer(self, size: tuple[int, int]) -> mujoco.Renderer:
+        if size not in self.renderers:
+            self.renderers[size] = mujoco_renderer(self.worlds.scene.model, size[0], size[1], self.settings)
+        return self.renderers[size]
+
+    def render(self, world: int, camera: str, size: tuple[int, int]) -> np.ndarray:
+        """World ``world`` through ``camera`` (the eye or the overview), (height, width, 3) uint8."""
+        data = self.worlds.load(world)
+        renderer = self._renderer(size)
+        renderer.update_scene(data, camera=camera, scene_option=self.options[camera])
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.settings.shadows
+        return renderer.render()
+
+    def eye(self, world: int, size: tuple[int, int]) -> np.ndarray:
+        return self.render(world, CAMERA_NAME, size)
+
+    def overview(self, world: int, size: tuple[int, int]) -> np.ndarray:
+        return self.render(world, OVERVIEW_CAMERA, size)
+
+    def close(self) -> None:
+        for renderer in self.renderers.values():
+            renderer.close()
+        self.renderers.clear()
