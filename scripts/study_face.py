@@ -17,6 +17,11 @@ and, with ``--rendered``, its sensing are replaced), with ``termination.stop_on_
 on through a self-occlusion or a FOV exit and its outcome can be classed; (9) and
 (10) use the ``reprojected`` features, as the paper's simulations do.
 
+With the analytic sensor a row's pairs run as one Simulation of many worlds (one batch per
+worker process; the worlds run in lockstep, each stopping on its own), with the rendered
+sensor one Simulation per pair. A world runs the same in a batch as alone
+(:func:`compare_batched` times both ways and checks the outcomes agree).
+
 Outcome classes (a run may be in several; "success" excludes every failure):
 
 * converged: pose error under the scenario's tolerance, held ``hold_s``;
@@ -46,6 +51,7 @@ Outcome classes (a run may be in several; "success" excludes every failure):
     python scripts/study_face.py --pairs 200 --controllers nf_kinematic,nf_damped [--pairs-only 29,149]
     python scripts/study_face.py --search fig2 --candidates 200 --workers 2
     python scripts/study_face.py --sampled-check --pairs 200
+    python scripts/study_face.py --compare-batched --pairs 200 [--controllers nf_damped]
 """
 from __future__ import annotations
 
@@ -58,15 +64,16 @@ import sys
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco loads)
 from vsim.math.face_chart import FaceChart
 from vsim.math.se3 import Pose, matrix_to_quat
-from vsim.run.scenario import load_scenario_data, parse_scenario
+from vsim.run.scenario import PoseSpec, load_scenario_data, parse_scenario
 from vsim.sensing.analytic import view_features
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
@@ -180,100 +187,132 @@ def pose_field(pose: Pose) -> dict:
     }
 
 
-def scenario_data(row: str, initial: Pose, goal: Pose, duration_s: float, sensing: str = "analytic") -> dict:
-    """The row's scenario with the pair's poses; ``sensing='rendered'``: rendered image, pose by PnP."""
+def scenario_pose(pose: Pose) -> Pose:
+    """The pose as a scenario file holds it (:func:`pose_field`, rounded) and the loader reads it back."""
+    return PoseSpec.model_validate(pose_field(pose)).pose()
+
+
+def scenario_data(row: str, duration_s: float = DURATION_S, sensing: str = "analytic") -> dict:
+    """The row's scenario for the study's pairs (which replace its initial and goal poses); ``sensing='rendered'``:
+    rendered image, pose by PnP."""
     data = row_base(row)
-    data.update(
-        name=f"{data['name']}-pair",
-        initial={"target_in_camera": pose_field(initial)},
-        goal={"target_in_camera": pose_field(goal)},
-        duration_s=duration_s,
-    )
+    data.update(name=f"{data['name']}-pairs", duration_s=duration_s)
     data.setdefault("termination", {})["stop_on_feature_loss"] = False
     if sensing == "rendered":
         data["sensing"] = {**data.get("sensing", {}), "mode": "rendered", "provide_pose": False}
     return data
 
 
-# -- one run and its classes ------------------------------------------------------------------------
+# -- the runs and their classes ---------------------------------------------------------------------
+
+
+class GuardOutcome(NamedTuple):
+    """What the guard saw of one world: why it stopped the run (None, 'hit', 'still'), capped steps, peak speed."""
+
+    reason: str | None
+    capped: int
+    peak_speed: float
 
 
 class RunGuard:
-    """The study's referee around a controller: caps twist commands, ends runs whose outcome is decided.
+    """The study's referee around a simulation's controller: caps twist commands, ends runs whose outcome is decided.
 
     * Speed cap: a twist command whose feature speed |v| + rho |w| exceeds MAX_SPEED is
       scaled down to it. For a kinematic law this only reparametrizes time (the path of
       the continuous-time flow is unchanged); it keeps each explicit 10 ms step short
       where a gradient is steep (far from the goal, near a barrier). Wrench commands
-      are left alone. ``capped`` counts the capped steps.
+      are left alone. ``capped`` counts each world's capped steps.
     * Stop: the camera still (speed below STALL_SPEED) for STALL_WINDOW_S, or a feature
-      nearer than HIT_DEPTH_M. The runner ends a run whose command reports
+      nearer than HIT_DEPTH_M. The runner ends a world whose command reports
       ``in_domain = 0`` (as 'left_safe_set'); ``reason`` tells these stops from the NF's
-      own exits from V'. The guard, a referee and not part of any law, reads the
-      scene's true pose (``true_pose``); the controller it wraps sees only the measurement.
+      own exits from V'. The guard, a referee and not part of any law, reads the worlds'
+      true poses (``simulation.worlds``); the controller it wraps sees only the measurement.
+
+    Every array is per world (N,), the rows of a step indexed by ``measurement.worlds``.
     """
 
-    def __init__(self, controller, true_pose, model_points: np.ndarray, rho: float, speed_cap: bool = True):
-        self.controller = controller
-        self.true_pose = true_pose
-        self.model_points = model_points
-        self.rho = rho
+    def __init__(self, simulation, speed_cap: bool = True):
+        self.controller = simulation.controller
+        self.worlds = simulation.worlds
+        self.points = simulation.target.points
+        self.rho = simulation.target.rho
         self.speed_cap = speed_cap
-        self.capped = 0
-        self.peak_speed = 0.0
-        self.still_since: float | None = None
-        self.reason: str | None = None
+        count = simulation.count
+        self.capped = np.zeros(count, dtype=np.int64)
+        self.peak_speed = np.zeros(count)
+        self.still_since = np.full(count, np.nan)  # start of the current stretch below STALL_SPEED
+        self.reason = np.full(count, None, dtype=object)
 
     def __getattr__(self, name):
         return getattr(self.controller, name)
 
-    def feature_speed(self, twist: np.ndarray) -> float:
-        return float(np.linalg.norm(twist[:3]) + self.rho * np.linalg.norm(twist[3:]))
+    def feature_speed(self, twist: np.ndarray) -> np.ndarray:
+        """|v| + rho |w| of twists (n, 6)."""
+        return np.linalg.norm(twist[:, :3], axis=1) + self.rho * np.linalg.norm(twist[:, 3:], axis=1)
 
     def step(self, measurement, camera_twist):
+        worlds = measurement.worlds
         command = self.controller.step(measurement, camera_twist)
         if command.kind == "twist":
-            commanded = self.feature_speed(command.value)
-            self.peak_speed = max(self.peak_speed, commanded)
-            if self.speed_cap and commanded > MAX_SPEED:
-                command = replace(command, value=command.value * (MAX_SPEED / commanded))
-                self.capped += 1
+            command = self.cap(worlds, command)
         speed = self.feature_speed(np.asarray(camera_twist, dtype=float))
-        if speed >= STALL_SPEED or self.still_since is None:
-            self.still_since = measurement.time if speed < STALL_SPEED else None
-        depth = float(np.min(self.true_pose().apply(self.model_points)[:, 2]))
-        if depth < HIT_DEPTH_M:
-            self.reason = "hit"
-        elif self.still_since is not None and measurement.time - self.still_since >= STALL_WINDOW_S - 1e-9:
-            self.reason = "still"
-        if self.reason is not None:
-            command.info["in_domain"] = 0.0
-        return command
+        since = self.still_since[worlds]
+        self.still_since[worlds] = np.where(speed < STALL_SPEED, np.where(np.isnan(since), measurement.time, since), np.nan)
+        depth = self.worlds.camera_pose(worlds).inverse().apply(self.points)[..., 2].min(axis=1)
+        hit = depth < HIT_DEPTH_M
+        still = ~hit & (measurement.time - self.still_since[worlds] >= STALL_WINDOW_S - 1e-9)
+        self.reason[worlds[hit]] = "hit"
+        self.reason[worlds[still]] = "still"
+        in_domain = np.where(hit | still, 0.0, command.info.get("in_domain", 1.0))
+        return command._replace(info={**command.info, "in_domain": in_domain})
+
+    def cap(self, worlds: np.ndarray, command):
+        """The twist command with each row faster than MAX_SPEED scaled down to it (with speed_cap)."""
+        commanded = self.feature_speed(command.value)
+        self.peak_speed[worlds] = np.maximum(self.peak_speed[worlds], commanded)
+        if not self.speed_cap:
+            return command
+        capped = commanded > MAX_SPEED
+        self.capped[worlds] += capped
+        scale = np.where(capped, MAX_SPEED / np.maximum(commanded, MAX_SPEED), 1.0)
+        return command._replace(value=command.value * scale[:, None])
+
+    def outcome(self, world: int) -> GuardOutcome:
+        return GuardOutcome(self.reason[world], int(self.capped[world]), float(self.peak_speed[world]))
 
 
-def run_row(
-    row: str, initial: Pose, goal: Pose, duration_s: float = DURATION_S, speed_cap: bool = True,
-    sensing: str = "analytic",
-):
-    """The run of one row from a start to a goal, and its guard (why it stopped, capped steps)."""
-    return run_guarded(parse_scenario(scenario_data(row, initial, goal, duration_s, sensing)), speed_cap)
-
-
-def run_guarded(scenario, speed_cap: bool = True):
-    """A scenario on the runner with the study's RunGuard around its controller; (result, guard)."""
+def run_guarded(scenario, poses: tuple[Pose, Pose] | None = None, speed_cap: bool = True) -> list[tuple]:
+    """A scenario on the runner, as one Simulation of the pairs ``poses`` = (initial, goal) (N,) (default: the
+    scenario's own), the study's RunGuard around its controller; (result, GuardOutcome) per pair."""
     from vsim.run.runner import Simulation, run_simulation
-    from vsim.run.sensors import sensor_factory_for
 
-    simulation = Simulation(scenario, sensor_factory=sensor_factory_for(scenario))
-    scene = simulation.scene
-    guard = RunGuard(
-        simulation.controller, scene.target_in_camera, simulation.target.points, simulation.target.rho, speed_cap
-    )
+    simulation = Simulation(scenario, poses=poses)
+    guard = RunGuard(simulation, speed_cap)
     simulation.controller = guard
     try:
-        return run_simulation(simulation), guard
+        results = run_simulation(simulation)
     finally:
         simulation.close()
+    return [(result, guard.outcome(world)) for world, result in enumerate(results)]
+
+
+def run_pairs(
+    row: str, initial: list[Pose], goal: list[Pose], duration_s: float = DURATION_S, speed_cap: bool = True,
+    sensing: str = "analytic",
+) -> list[tuple]:
+    """(result, GuardOutcome) of one row from each start to its goal, the poses rounded as a scenario file holds
+    them: all the pairs as one Simulation with the analytic sensor, one Simulation per pair with the rendered one."""
+    scenario = parse_scenario(scenario_data(row, duration_s, sensing))
+    poses = Pose.stack([scenario_pose(p) for p in initial]), Pose.stack([scenario_pose(p) for p in goal])
+    if sensing == "rendered":
+        return [run for k in range(len(poses[0])) for run in run_guarded(scenario, (poses[0][k:k + 1], poses[1][k:k + 1]), speed_cap)]
+    return run_guarded(scenario, poses, speed_cap)
+
+
+def run_row(row: str, initial: Pose, goal: Pose, duration_s: float = DURATION_S, speed_cap: bool = True,
+            sensing: str = "analytic") -> tuple:
+    """The run of one row from one start to its goal, and its GuardOutcome."""
+    return run_pairs(row, [initial], [goal], duration_s, speed_cap, sensing)[0]
 
 
 def final_speed(data: dict, rho: float) -> float:
@@ -289,11 +328,11 @@ def kinetic_energy(twist: np.ndarray, dynamics) -> np.ndarray:
     return 0.5 * (dynamics.mass * np.sum(twist[:, :3] ** 2, axis=1) + twist[:, 3:] ** 2 @ np.asarray(dynamics.inertia))
 
 
-def first_blow_up(data: dict, scenario) -> int | None:
+def first_blow_up(data: dict, scenario, command_kind: str) -> int | None:
     """The first step at which the sampled loop blew up, or None.
 
-    Blown up: a non-finite pose or twist, or, for a wrench law with a navigation
-    function, kinetic energy above the energy the continuous-time law can ever hold:
+    Blown up: a non-finite pose or twist, or, for a wrench law (``command_kind``) with a
+    navigation function, kinetic energy above the energy the continuous-time law can ever hold:
     Appendix A's u = -k D phi_bar - D qdot makes KE + k phi_bar non-increasing (the
     plant's own damping only removes energy), so from the start KE <= k phi_bar(0) +
     KE(0). Only the held (zero-order-hold) wrench of a too-long control period can
@@ -302,8 +341,7 @@ def first_blow_up(data: dict, scenario) -> int | None:
     """
     poses, twist = data["target_in_camera"], data["twist"]
     bad = ~(np.isfinite(poses).all(axis=(1, 2)) & np.isfinite(twist).all(axis=1))
-    wrench_law = len(data["command_kind"]) and data["command_kind"][0] == "wrench"
-    if wrench_law and "info_phi" in data and np.isfinite(data["info_phi"][0]):
+    if command_kind == "wrench" and "info_phi" in data and np.isfinite(data["info_phi"][0]):
         energy = kinetic_energy(np.nan_to_num(twist), scenario.dynamics)
         bound = float(scenario.controller.gains["k"]) * float(data["info_phi"][0]) + energy[0]
         bad |= energy > ENERGY_SLACK * bound
@@ -311,18 +349,18 @@ def first_blow_up(data: dict, scenario) -> int | None:
     return int(steps[0]) if len(steps) else None
 
 
-def classify(result, guard: RunGuard, chart: FaceChart) -> dict:
+def classify(result, guard: GuardOutcome, chart: FaceChart) -> dict:
     """The outcome classes of one run (see the module docstring)."""
     reason = guard.reason
     metrics, success_spec = result.metrics, result.scenario.success
     data = result.trajectory.arrays()
     left_fov = not bool(data["in_image"].all())
     self_occluded = not bool(data["unoccluded"].all())
-    blow_up = first_blow_up(data, result.scenario)
+    blow_up = first_blow_up(data, result.scenario, result.trajectory.command_kind)
     depth_before_blow_up = np.min(data["depth"][: len(data["depth"]) if blow_up is None else max(blow_up, 1)])
     hit_camera = bool(depth_before_blow_up < HIT_DEPTH_M)
     blew_up = blow_up is not None
-    valid_at_end = float(data["info_valid"][-1]) >= 0.5 if "info_valid" in data else True
+    valid_at_end = bool(data["valid"][-1])
     detected_per_step = np.isfinite(data["measured_pixels"]).all(axis=2).sum(axis=1)
     detected = (int(detected_per_step[0]), int(detected_per_step[-1]))
     speed = final_speed(data, chart.rho)
@@ -333,7 +371,7 @@ def classify(result, guard: RunGuard, chart: FaceChart) -> dict:
     still = reason == "still" or (metrics.termination == "time_limit" and speed < STALL_SPEED)
     stalled = still and away and valid_at_end and not (hit_camera or blew_up or metrics.converged)
     final = Pose.from_matrix(data["target_in_camera"][-1])
-    twin_position, twin_rotation = final.distance_to(flipped_tilt_twin(chart, result.goal_pose))
+    twin_position, twin_rotation = (float(v) for v in final.distance_to(flipped_tilt_twin(chart, result.goal_pose)))
     at_twin = not metrics.converged and twin_position < TWIN_TOL[0] and math.degrees(twin_rotation) < TWIN_TOL[1]
     failed = not metrics.converged or left_fov or self_occluded or hit_camera or blew_up
     return {
@@ -389,35 +427,83 @@ def other_cause(
     return "still near goal" if reason == "still" else "slow"
 
 
+def classify_pairs(row: str, pairs: list[tuple[Pose, Pose]], sensing: str = "analytic", **options) -> list[dict]:
+    """The outcome classes of one row on each (initial, goal) pair (``options``: those of :func:`run_pairs`)."""
+    if not pairs:
+        return []
+    chart, _, _ = chart_and_view(row_base(row))
+    runs = run_pairs(row, [initial for initial, _ in pairs], [goal for _, goal in pairs], sensing=sensing, **options)
+    return [classify(result, guard, chart) for result, guard in runs]
+
+
 @dataclass(frozen=True)
-class TrialSpec:
+class BatchSpec:
+    """One row on some pairs: one job of the worker pool."""
+
     row: str
-    index: int
+    indices: tuple[int, ...]
     seed: int
     sensing: str = "analytic"
 
 
-def run_trial(spec: TrialSpec) -> dict:
-    """One row on one pair; never raises (errors are records)."""
+def run_batch(spec: BatchSpec) -> list[dict]:
+    """One row on the batch's pairs, a record per pair; never raises (an error is every pair's record).
+    ``wall_s``: the batch's wall time, shared out evenly among its pairs."""
     started = time.perf_counter()
-    record = {"row": spec.row, "pair": spec.index}
+    records = [{"row": spec.row, "pair": index} for index in spec.indices]
     try:
-        initial, goal, rejected = draw_pair(spec.index, spec.seed)
-        chart, _, _ = chart_and_view(row_base(spec.row))
-        record.update(rejected=rejected, initial=pose_field(initial), goal=pose_field(goal))
-        record.update(classify(*run_row(spec.row, initial, goal, sensing=spec.sensing), chart))
+        drawn = [draw_pair(index, spec.seed) for index in spec.indices]
+        classes = classify_pairs(spec.row, [(initial, goal) for initial, goal, _ in drawn], spec.sensing)
+        for record, (initial, goal, rejected), outcome in zip(records, drawn, classes):
+            record.update(rejected=rejected, initial=pose_field(initial), goal=pose_field(goal), **outcome)
     except Exception as error:  # recorded; the study goes on
-        record.update(success=False, converged=False, other="error", error=f"{type(error).__name__}: {error}")
-    record["wall_s"] = time.perf_counter() - started
-    return record
+        for record in records:
+            record.update(success=False, converged=False, other="error", error=f"{type(error).__name__}: {error}")
+    for record in records:
+        record["wall_s"] = (time.perf_counter() - started) / len(records)
+    return records
+
+
+def batch_specs(rows: list[str], indices: list[int], seed: int, sensing: str, workers: int) -> list[BatchSpec]:
+    """The jobs of a study: with the analytic sensor each row's pairs in ``workers`` batches (one Simulation
+    each), with the rendered sensor one pair per job."""
+    chunks = [indices[k::workers] for k in range(workers)] if sensing == "analytic" else [[i] for i in indices]
+    return [BatchSpec(row, tuple(chunk), seed, sensing) for row in rows for chunk in chunks if chunk]
 
 
 def run_all(function, specs: list, workers: int, progress) -> list[dict]:
+    """``function(spec)`` (a list of records) for every spec, in a spawn pool of ``workers``; the records in order."""
     if workers == 1:
-        return [progress(function(spec)) for spec in specs]
+        return [record for spec in specs for record in progress(function(spec))]
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        return [progress(record) for record in pool.map(function, specs, chunksize=2)]
+        return [record for records in pool.map(function, specs) for record in progress(records)]
+
+
+def compare_batched(row: str = "NF kinematic (8)", pairs: int = 200, seed: int = 0) -> dict:
+    """One row on ``pairs`` pairs twice, on this process's core: as one Simulation of all the pairs (batched) and
+    as one Simulation per pair (one at a time). Wall times (the pairs' draws excluded), trials per second, and
+    whether every pair's outcome record is the same both ways (``identical``: exactly equal; ``same_classes``:
+    the same outcome classes, termination and guard stop)."""
+    drawn = [draw_pair(index, seed)[:2] for index in range(pairs)]
+    started = time.perf_counter()
+    batched = classify_pairs(row, drawn)
+    batched_s = time.perf_counter() - started
+    started = time.perf_counter()
+    single = [record for pair in drawn for record in classify_pairs(row, [pair])]
+    single_s = time.perf_counter() - started
+    keys = (*COUNTED, "blew_up", "other", "termination", "guard")
+    return {
+        "row": row,
+        "pairs": pairs,
+        "batched_s": batched_s,
+        "one_at_a_time_s": single_s,
+        "batched_trials_per_s": pairs / batched_s,
+        "one_at_a_time_trials_per_s": pairs / single_s,
+        "speedup": single_s / batched_s,
+        "identical": batched == single,
+        "same_classes": all({k: a[k] for k in keys} == {k: b[k] for k in keys} for a, b in zip(batched, single)),
+    }
 
 
 # -- the damped law's control period (sampled-data check) ------------------------------------------
@@ -442,14 +528,13 @@ def held_wrench_radius(goal: Pose, period: float, row: str = "NF damped") -> flo
     the goal is a stable equilibrium of the sampled loop; the continuous-time law is
     stable at any period, so a radius above 1 is the hold's doing.
     """
-    from vsim.controllers.ibvs import twist_damping
     from vsim.math.face_chart import FaceNavigationFunction
     from vsim.math.se3 import se3_exp
 
     base = row_base(row)
     gains, dynamics = base["controller"]["gains"], parse_scenario(base).dynamics
     chart, _, _ = chart_and_view(base)
-    nf, damping = FaceNavigationFunction(chart, goal), np.diag(twist_damping(gains))
+    nf, damping = FaceNavigationFunction(chart, goal), np.diag(np.repeat([gains["b"], gains["b_angular"]], 3))
 
     def wrench(eps: np.ndarray) -> np.ndarray:
         return nf.damped_wrench(chart.to_coords(se3_exp(-eps) @ goal), np.zeros(6), gains["k"], np.diag(damping))
@@ -584,12 +669,13 @@ def table_row(row: str, records: list[dict]) -> str:
 @dataclass(frozen=True)
 class SearchSpec:
     case: str  # 'fig2' or 'fig5'
-    index: int
+    indices: tuple[int, ...]
     seed: int
 
 
-def search_candidate(spec: SearchSpec) -> dict:
-    """Whether pair ``index`` shows the case: cheapest test first, stopping at the first miss.
+def search_candidates(spec: SearchSpec) -> list[dict]:
+    """Whether each pair of ``indices`` shows the case: cheapest test first, each test run (batched) only on the
+    pairs that passed the ones before.
 
     fig2: (9) self-occludes, (10) stalls in a local minimum without occlusion, FOV
     exit or camera hit, and the NF succeeds, all from the same start and goal.
@@ -597,29 +683,36 @@ def search_candidate(spec: SearchSpec) -> dict:
     FOV, and the NF succeeds.
     """
     initial_box = CLOSE_BOX if spec.case == "fig5" else INITIAL_BOX
-    initial, goal, _ = draw_pair(spec.index, spec.seed, initial_box)
-    chart, _, _ = chart_and_view(row_base("NF kinematic (8)"))
-    found = {"case": spec.case, "pair": spec.index, "initial": pose_field(initial), "goal": pose_field(goal)}
-    eq9 = classify(*run_row("(9) image", initial, goal), chart)
-    found["(9)"] = {k: eq9[k] for k in ("self_occluded", "left_fov", "stalled", "at_twin", "converged", "hit_camera")}
-    if spec.case == "fig2" and not eq9["self_occluded"]:
-        return {**found, "match": False}
-    if spec.case == "fig5" and not eq9["left_fov"]:
-        return {**found, "match": False}
+    pairs = {index: draw_pair(index, spec.seed, initial_box)[:2] for index in spec.indices}
+    found = {
+        index: {"case": spec.case, "pair": index, "initial": pose_field(initial), "goal": pose_field(goal)}
+        for index, (initial, goal) in pairs.items()
+    }
+
+    def run(row: str, indices: list[int]) -> dict[int, dict]:
+        return dict(zip(indices, classify_pairs(row, [pairs[index] for index in indices])))
+
+    alive = list(spec.indices)
+    for index, eq9 in run("(9) image", alive).items():
+        found[index]["(9)"] = {k: eq9[k] for k in ("self_occluded", "left_fov", "stalled", "at_twin", "converged", "hit_camera")}
+    alive = [index for index in alive if found[index]["(9)"]["self_occluded" if spec.case == "fig2" else "left_fov"]]
     if spec.case == "fig2":
-        eq10 = classify(*run_row("(10) obstacle", initial, goal), chart)
-        found["(10)"] = {k: eq10[k] for k in ("stalled", "at_twin", "self_occluded", "left_fov", "hit_camera")}
-        clean_stall = eq10["stalled"] and not (eq10["self_occluded"] or eq10["left_fov"] or eq10["hit_camera"])
-        if not clean_stall:
-            return {**found, "match": False}
-    nf = classify(*run_row("NF kinematic (8)", initial, goal), chart)
-    found["nf_time_to_converge_s"] = nf["time_to_converge_s"]
-    return {**found, "match": bool(nf["success"])}
+        for index, eq10 in run("(10) obstacle", alive).items():
+            found[index]["(10)"] = {k: eq10[k] for k in ("stalled", "at_twin", "self_occluded", "left_fov", "hit_camera")}
+        alive = [
+            index for index in alive
+            if found[index]["(10)"]["stalled"]
+            and not any(found[index]["(10)"][k] for k in ("self_occluded", "left_fov", "hit_camera"))
+        ]
+    for index, nf in run("NF kinematic (8)", alive).items():
+        found[index].update(nf_time_to_converge_s=nf["time_to_converge_s"], match=bool(nf["success"]))
+    return [{**found[index], "match": found[index].get("match", False)} for index in spec.indices]
 
 
 def search(case: str, candidates: int, seed: int, workers: int) -> int:
-    specs = [SearchSpec(case, index, seed) for index in range(candidates)]
-    matches = [r for r in run_all(search_candidate, specs, workers, lambda r: r) if r["match"]]
+    specs = [SearchSpec(case, tuple(range(k, candidates, workers)), seed) for k in range(min(workers, candidates))]
+    records = sorted(run_all(search_candidates, specs, workers, lambda r: r), key=lambda r: r["pair"])
+    matches = [r for r in records if r["match"]]
     print(f"{case}: {len(matches)} of {candidates} candidate pairs (seed {seed}) show the case")
     for record in matches:
         print(json.dumps(record))
@@ -697,6 +790,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--pairs-only", type=str, default=None, help="comma-separated pair indices to run instead of 0..pairs-1"
     )
+    parser.add_argument(
+        "--compare-batched", action="store_true",
+        help="instead of the study: one row (default NF kinematic) on --pairs pairs batched and one at a time, timed",
+    )
     args = parser.parse_args(argv)
     if min(args.pairs, args.workers, args.candidates) < 1:
         parser.error("--pairs, --workers and --candidates must be at least 1")
@@ -706,23 +803,27 @@ def main(argv: list[str] | None = None) -> int:
         return search(args.search, args.candidates, args.seed, args.workers)
     if args.sampled_check:
         return sampled_check(list(range(args.pairs)) if indices is None else indices, args.seed)
+    if args.compare_batched:
+        print(json.dumps(compare_batched(rows[0] if args.controllers else "NF kinematic (8)", args.pairs, args.seed), indent=1))
+        return 0
     pairs = QUICK_PAIRS if args.quick else args.pairs
     indices = list(range(pairs)) if indices is None else indices
     pairs = len(indices)
     sensing = "rendered" if args.rendered else args.sensing
     for line in settings_header(pairs, args.seed, sensing):
         print(line)
-    specs = [TrialSpec(row, index, args.seed, sensing) for index in indices for row in rows]
+    specs = batch_specs(rows, indices, args.seed, sensing, args.workers)
+    total = len(rows) * len(indices)
     done: list[dict] = []
     started = time.perf_counter()
 
-    def progress(record: dict) -> dict:
-        done.append(record)
-        if len(done) % 60 == 0 or len(done) == len(specs):
-            print(f"  {len(done)}/{len(specs)} runs, {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
-        return record
+    def progress(records: list[dict]) -> list[dict]:
+        done.extend(records)
+        print(f"  {len(done)}/{total} runs, {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+        return records
 
-    records = run_all(run_trial, specs, args.workers, progress)
+    order = {(row, index): k for k, (index, row) in enumerate((index, row) for index in indices for row in rows)}
+    records = sorted(run_all(run_batch, specs, args.workers, progress), key=lambda r: order[r["row"], r["pair"]])
     wall = time.perf_counter() - started
     print()
     for line in table(records):

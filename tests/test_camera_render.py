@@ -9,6 +9,11 @@ from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, Scene
 from vsim.targets import PolyhedronFace
 
 
+def place(scene: Scene, pose: Pose) -> None:
+    """The scene's MjData at rest with the target at ``pose`` in the camera (mj_forward done)."""
+    scene.load(scene.states_at(Pose.stack([pose]))[0])
+
+
 def render(scene: Scene) -> np.ndarray:
     renderer = mujoco.Renderer(scene.model, scene.camera.height, scene.camera.width)
     try:
@@ -44,8 +49,7 @@ def test_rendered_marker_lands_where_K_predicts(camera):
         Pose(rot_y(0.4), [-0.1, 0.07, 1.3]),
     ]
     for pose in poses:
-        scene.set_target_in_camera(pose)
-        mujoco.mj_forward(scene.model, scene.data)
+        place(scene, pose)
         image = render(scene)
         predicted = camera.project(pose.apply(target.points))
         for index, colour in enumerate(target.colours):
@@ -61,8 +65,7 @@ def test_image_axes_follow_opencv_convention():
     camera = Camera(320, 240, 600.0, 600.0, 160.0, 120.0)
     target = PolyhedronFace()
     scene = Scene(target, camera)
-    scene.set_target_in_camera(Pose(np.eye(3), [0.0, 0.0, 1.0]))
-    mujoco.mj_forward(scene.model, scene.data)
+    place(scene, Pose(np.eye(3), [0.0, 0.0, 1.0]))
     image = render(scene)
     u, v = marker_centroid(image, target.colours[0])  # body point (+x, +y)
     assert u > camera.cx + 10 and v > camera.cy + 10

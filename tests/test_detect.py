@@ -10,6 +10,7 @@ from vsim.math.se3 import Pose, rot_x, rot_y, rot_z
 from vsim.sensing.analytic import AnalyticSensor
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
+from vsim.sim.worlds import Worlds
 from vsim.targets import MARKER_COLOURS, MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid
 from vsim.vision.detect import DetectorSettings, MarkerDetector, bow, hue_interval, hue_lookup
 
@@ -165,56 +166,68 @@ POSES = [
 ]
 
 
+def worlds_at(target, poses) -> Worlds:
+    """A world per pose of a scene of ``target``, at rest."""
+    worlds = Worlds(Scene(target, CAMERA), len(poses))
+    worlds.reset(Pose.stack(poses))
+    return worlds
+
+
 @pytest.mark.parametrize(
     "target", [PolyhedronFace(), SafePyramid(), PointCloud(), MarkedSphere()], ids=lambda t: t.kind
 )
 def test_rendered_features_are_found_where_the_analytic_sensor_puts_them(target):
-    scene = Scene(target, CAMERA)
-    analytic = AnalyticSensor(CAMERA, target)
-    with RenderedSensor(scene, CAMERA) as sensor:
-        for pose in POSES:
-            scene.reset(pose)
-            measured = sensor.measure(scene, 0.0)
-            truth = analytic.measure(pose)
-            radius_px = CAMERA.fx * target.marker_radius / pose.apply(target.points)[:, 2]
-            must_find = truth.visible & (radius_px >= 4.0) & (np.array(measured.extras["status"]) != "occluded")
-            assert measured.visible[must_find].all(), measured.extras["status"]
-            assert not (measured.visible & ~truth.visible).any()
-            error = np.linalg.norm(measured.pixels - truth.pixels, axis=1)[measured.visible]
-            assert error.max() < 1.0, error
-            # no false correspondence: each detection is nearest to its own feature
-            for k in np.flatnonzero(measured.visible):
-                nearest = np.nanargmin(np.linalg.norm(truth.pixels - measured.pixels[k], axis=1))
-                assert nearest == k
+    worlds = worlds_at(target, POSES)
+    state = worlds.truth(worlds.all)
+    truth = AnalyticSensor(CAMERA, target).measure(state.target_in_camera, state.view, state.time, state.worlds)
+    with RenderedSensor(worlds, CAMERA) as sensor:
+        measured = sensor.measure(state)
+    status = measured.extras["status"]
+    radius_px = CAMERA.fx * target.marker_radius / state.view.depth
+    must_find = truth.visible & (radius_px >= 4.0) & (status != "occluded")
+    assert measured.visible[must_find].all(), status
+    assert not (measured.visible & ~truth.visible).any()
+    error = np.linalg.norm(measured.pixels - truth.pixels, axis=-1)[measured.visible]
+    assert error.max() < 1.0, error
+    # no false correspondence: each detection is nearest to its own feature
+    distances = np.linalg.norm(measured.pixels[:, :, None] - truth.pixels[:, None], axis=-1)  # (n, detected, true)
+    nearest = np.argmin(np.where(np.isnan(distances), np.inf, distances), axis=-1)
+    features = np.broadcast_to(np.arange(target.num_features), nearest.shape)
+    assert np.array_equal(nearest[measured.visible], features[measured.visible])
 
 
 def test_no_target_in_view_gives_all_features_missing():
-    target = PointCloud()
-    scene = Scene(target, CAMERA)
-    with RenderedSensor(scene, CAMERA) as sensor:
-        scene.reset(Pose(rot_y(np.pi), [0.0, 0.0, -1.0]))  # the target behind the camera
-        measurement = sensor.measure(scene, 1.5)
-    assert measurement.time == 1.5
+    worlds = worlds_at(PointCloud(), [Pose(rot_y(np.pi), [0.0, 0.0, -1.0])])  # the target behind the camera
+    truth = worlds.truth(worlds.all)._replace(time=np.array([1.5]))
+    with RenderedSensor(worlds, CAMERA) as sensor:
+        measurement = sensor.measure(truth)
+    assert measurement.time.tolist() == [1.5] and measurement.worlds.tolist() == [0]
     assert not measurement.visible.any() and np.isnan(measurement.pixels).all()
-    assert set(measurement.extras["status"]) == {"not_seen"}
+    assert set(measurement.extras["status"].ravel()) == {"not_seen"}
 
 
-def test_rendered_sensor_measures_only_its_own_scene():
-    target = PolyhedronFace()
-    scene = Scene(target, CAMERA)
-    with RenderedSensor(scene, CAMERA) as sensor:
-        with pytest.raises(ValueError, match="scene it was created with"):
-            sensor.measure(Scene(target, CAMERA), 0.0)
+def test_rendered_sensor_measures_each_world_at_its_own_state_with_its_own_tracker():
+    """Rows in any order and any subset of the worlds: each is the measurement of that world alone."""
+    worlds = worlds_at(PolyhedronFace(), POSES)
+    with RenderedSensor(worlds, CAMERA) as together, RenderedSensor(worlds, CAMERA) as alone:
+        for order in ([0, 1, 2], [2, 0], [1, 2, 0]):
+            rows = together.measure(worlds.truth(np.array(order)))
+            assert rows.worlds.tolist() == order
+            for row, world in enumerate(order):
+                single = alone.measure(worlds.truth(np.array([world])))
+                assert np.array_equal(rows.pixels[row], single.pixels[0], equal_nan=True)
+                assert np.array_equal(rows.extras["area"][row], single.extras["area"][0])
+        assert together.tracking(0).markers.searches == 1  # each world's markers tracked from its own last image
+    assert not np.allclose(rows.pixels[0], rows.pixels[1], equal_nan=True)
 
 
 def test_rendered_sensor_provides_the_pose_only_when_asked():
-    target = PolyhedronFace()
-    scene = Scene(target, CAMERA)
-    scene.reset(POSES[1])
-    with RenderedSensor(scene, CAMERA) as plain, RenderedSensor(scene, CAMERA, provide_pose=True) as ideal:
-        assert plain.measure(scene, 0.0).target_in_camera is None
-        pose = ideal.measure(scene, 0.0).target_in_camera
-    assert np.allclose(pose.matrix(), POSES[1].matrix(), atol=1e-9)
+    worlds = worlds_at(PolyhedronFace(), POSES[1:])
+    truth = worlds.truth(worlds.all)
+    with RenderedSensor(worlds, CAMERA) as plain, RenderedSensor(worlds, CAMERA, provide_pose=True) as ideal:
+        assert plain.measure(truth).target_in_camera is None
+        pose = ideal.measure(truth).target_in_camera
+    assert np.allclose(pose.matrix(), Pose.stack(POSES[1:]).matrix(), atol=1e-9)
 
 
 def test_sample_keeps_every_stride_th_pixel_of_rgb_rgba_and_row_reversed_images():
@@ -233,9 +246,9 @@ def test_sample_keeps_every_stride_th_pixel_of_rgb_rgba_and_row_reversed_images(
 def test_detection_is_the_same_on_rgb_rgba_and_row_reversed_rgba_views(target):
     """The rendered sensor hands the detector an RGBA view of the GL buffer, rows reversed by
     strides: it must see exactly what it sees in the RGB copy."""
-    scene = Scene(target, CAMERA)
-    scene.reset(Pose(rot_x(0.15) @ rot_y(-0.1), [0.02, -0.03, 0.9]))
-    with RenderedSensor(scene, CAMERA, target) as sensor:
+    worlds = worlds_at(target, [Pose(rot_x(0.15) @ rot_y(-0.1), [0.02, -0.03, 0.9])])
+    worlds.load(0)
+    with RenderedSensor(worlds, CAMERA, target) as sensor:
         frame = sensor.renderer.frame()
         rgb = np.ascontiguousarray(frame[..., :3])
         reference = sensor.detector.detect(rgb)

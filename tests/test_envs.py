@@ -286,9 +286,9 @@ def test_metrics_are_those_of_the_recorded_episode():
     drift = np.array([0.6, -0.4, 0.0, 0.0, 0.0, 0.5], np.float32)
     no_stop = scenario_dict("polyhedron_face", termination={"stop_on_feature_loss": False, "stop_on_convergence": False})
     cases = [
-        (make("vsim/ServoFace-v0", record_trajectory=True), lambda env: ControllerPolicy(env, "nf_polyhedron"), 1, "converged"),
-        (make("vsim/ServoFace-v0", record_trajectory=True), lambda env: (lambda _: drift), 3, "features_lost"),
-        (ServoEnv(scenario=no_stop, duration_s=3.0, record_trajectory=True), lambda env: (lambda _: drift), 4, "time_limit"),
+        (make("vsim/ServoFace-v0"), lambda env: ControllerPolicy(env, "nf_polyhedron"), 1, "converged"),
+        (make("vsim/ServoFace-v0"), lambda env: (lambda _: drift), 3, "features_lost"),
+        (ServoEnv(scenario=no_stop, duration_s=3.0), lambda env: (lambda _: drift), 4, "time_limit"),
     ]
     for env, policy, seed, termination in cases:
         observation, _ = env.reset(seed=seed)
@@ -309,8 +309,6 @@ def test_metrics_are_those_of_the_recorded_episode():
         margins = np.where(np.isfinite(data["true_pixels"]).all(axis=2), env.camera.border_margin(data["true_pixels"]), -np.inf)
         assert metrics["min_fov_margin_px"] == margins.min()
     assert cases[2][0].metrics().visibility_lost_s > 0.0
-    with pytest.raises(RuntimeError, match="record_trajectory=True"):
-        make("vsim/ServoFace-v0").trajectory
 
 
 def test_convergence_terminates_with_the_bonus():

@@ -8,6 +8,7 @@ import pytest
 from vsim.controllers.base import Command, Controller, register
 from vsim.run.plots import (
     RUN_PLOTS,
+    controller_internals,
     convergence_times,
     goal_pixels,
     plot_controller_internals,
@@ -30,8 +31,10 @@ class PlotsTestTwist(Controller):
     default_gains = {"report": 1.0}
 
     def step(self, measurement, camera_twist):
-        info = {"nf": 1.0 / (1.0 + measurement.time), "stage": float(measurement.time > 0.5)} if self.gains["report"] else {}
-        return Command("twist", np.array([0.03, -0.02, 0.1, 0.05, 0.0, 0.3]), info)
+        time = measurement.time
+        info = {"nf": 1.0 / (1.0 + time), "stage": (time > 0.5).astype(float)} if self.gains["report"] else {}
+        twist = np.tile([0.03, -0.02, 0.1, 0.05, 0.0, 0.3], (len(measurement), 1))
+        return Command.of("twist", twist, time < 0.9, **info)
 
 
 def run(report: float = 1.0):
@@ -45,7 +48,8 @@ def run(report: float = 1.0):
         "duration_s": 1.0,
     })
     sim = Simulation(scenario)
-    return sim, run_simulation(sim)
+    (result,) = run_simulation(sim)
+    return sim, result
 
 
 @pytest.fixture(scope="module")
@@ -70,14 +74,17 @@ def test_run_plots_are_written_as_pngs(simulated, tmp_path):
 
 def test_internals_figure_is_left_out_when_the_controller_reports_none(simulated):
     _, result = simulated
+    internals = controller_internals(result)
+    assert sorted(internals) == ["nf", "stage", "valid"]
+    assert np.array_equal(internals["valid"], (result.trajectory.time < 0.9).astype(float))
     assert plot_controller_internals(result) is not None
     _, quiet = run(report=0.0)
-    assert plot_controller_internals(quiet) is None
+    assert controller_internals(quiet) == {} and plot_controller_internals(quiet) is None
 
 
 def test_goal_marks_are_the_goal_measurement(simulated):
     sim, result = simulated
-    np.testing.assert_allclose(goal_pixels(result), sim.controller.goal.pixels, atol=1e-9)
+    np.testing.assert_allclose(goal_pixels(result), sim.controller.goal.pixels[0], atol=1e-9)
 
 
 def test_plotted_pose_errors_agree_with_the_metrics(simulated):

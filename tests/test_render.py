@@ -15,16 +15,21 @@ from vsim.sim.render import (
     RenderError,
     render_settings,
 )
-from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, Scene
+from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, Scene, joint_velocity
 from vsim.targets import MarkedSphere, PolyhedronFace
 
 CAMERA = Camera(320, 240, 300.0, 300.0, 160.0, 120.0)
 POSE = Pose(rot_x(0.2), [0.02, -0.01, 0.8])
 
 
+def place(scene: Scene, pose: Pose) -> None:
+    """The scene's MjData at rest with the target at ``pose`` in the camera."""
+    scene.load(scene.states_at(Pose.stack([pose]))[0])
+
+
 def make_scene(target=PolyhedronFace(), camera=CAMERA) -> Scene:
     scene = Scene(target, camera)
-    scene.reset(POSE)
+    place(scene, POSE)
     return scene
 
 
@@ -89,7 +94,7 @@ def test_overview_has_the_requested_size_and_shows_the_camera_body():
     scene = make_scene()
     with CameraRenderer(scene) as renderer:
         wide = renderer.overview(400, 300)
-        scene.set_target_in_camera(Pose(np.eye(3), [0.0, 0.0, 50.0]))  # the camera far away, out of view
+        place(scene, Pose(np.eye(3), [0.0, 0.0, 50.0]))  # the camera far away, out of view
         without_camera = renderer.overview(400, 300)
     assert wide.shape == (300, 400, 3) and wide.std() > 5.0
     assert not np.array_equal(wide, without_camera)
@@ -97,15 +102,18 @@ def test_overview_has_the_requested_size_and_shows_the_camera_body():
 
 def test_image_follows_the_state_after_a_physics_step_without_mj_forward():
     """After mj_step, MuJoCo's camera pose is that of the previous state; the renderer recomputes it."""
-    scene = make_scene()
+    scene = Scene(PolyhedronFace(), CAMERA)
+    state = scene.states_at(Pose.stack([POSE]))[0]
+    state[scene.qvel_columns] = joint_velocity(state[scene.qpos_columns], np.array([0.0, 0.0, 0.0, 0.0, 0.0, 2.0]))
+    scene.load(state)
     with CameraRenderer(scene) as renderer:
         before = renderer.rgb()
-        scene.set_camera_twist(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 2.0]))
         for _ in range(50):
             mujoco.mj_step(scene.model, scene.data)
         moved = renderer.rgb()
-        scene.set_target_in_camera(scene.target_in_camera())  # same state, fresh kinematics
-        mujoco.mj_forward(scene.model, scene.data)
+        stepped = np.empty(scene.state_size)
+        mujoco.mj_getState(scene.model, scene.data, stepped, Scene.STATE)
+        scene.load(stepped)  # same state, fresh kinematics (mj_forward)
         reference = renderer.rgb()
     assert not np.array_equal(before, moved)
     assert np.array_equal(moved, reference)
@@ -178,7 +186,7 @@ def test_frame_is_the_rgb_image_as_a_read_only_rgba_view_that_the_next_image_ove
         assert first_frame.shape == (240, 320, 4) and first_frame.dtype == np.uint8
         assert np.array_equal(first_frame[..., :3], first_rgb)
         assert not first_frame.flags.writeable and first_frame.strides[0] < 0
-        scene.set_target_in_camera(Pose(rot_x(-0.2), [0.05, 0.02, 0.9]))
+        place(scene, Pose(rot_x(-0.2), [0.05, 0.02, 0.9]))
         second_rgb, second_frame = renderer.rgb(), renderer.frame()
     assert np.shares_memory(first_frame, second_frame)
     assert np.array_equal(first_frame, second_frame) and not np.array_equal(kept, second_frame)

@@ -26,10 +26,8 @@ def test_schema_round_trip():
 @pytest.mark.parametrize("path", BUNDLED, ids=lambda p: str(p.relative_to(ROOT)))
 def test_bundled_scenarios_validate(path):
     from vsim.run.runner import Simulation
-    from vsim.run.sensors import sensor_factory_for
 
-    scenario = load_scenario(path)
-    Simulation(scenario, sensor_factory_for(scenario)).close()
+    Simulation(load_scenario(path)).close()
 
 
 def test_set_overrides_parse_values_as_yaml():

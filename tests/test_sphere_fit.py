@@ -11,6 +11,7 @@ from vsim.sensing.analytic import sphere_in_fov
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import Scene
+from vsim.sim.worlds import Worlds
 from vsim.targets import MarkedSphere
 from vsim.vision.sphere_fit import (
     SphereMeter,
@@ -28,6 +29,11 @@ TARGET = MarkedSphere()
 
 def angle(a, b) -> float:
     return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
+
+
+def angles(a, b) -> np.ndarray:
+    """Angles between the rows of a and b (n, 3)."""
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.einsum("ni,ni->n", a, b))
 
 
 def circle_rays(centre: np.ndarray, radius: float, count: int) -> np.ndarray:
@@ -182,15 +188,23 @@ def test_sphere_meter_gives_one_row_and_a_nan_row_when_a_marker_is_missing():
     assert missing.Q.shape == (1, 3, 3) and not missing.measured[0]
 
 
+def sphere_worlds(poses: Pose) -> Worlds:
+    """One world per pose (n,) of the marked sphere's scene, at rest."""
+    worlds = Worlds(Scene(TARGET, CAMERA), len(poses))
+    worlds.reset(poses)
+    return worlds
+
+
 def test_outline_is_none_when_the_sphere_is_cut_by_the_border_or_absent():
-    scene = Scene(TARGET, CAMERA)
-    with CameraRenderer(scene) as renderer:
-        scene.reset(Pose(np.eye(3), [0.4, 0.0, 0.8]))  # cut by the right border
-        assert outline_pixels(renderer.rgb()) is None
-        scene.reset(Pose(rot_y(np.pi), [0.0, 0.0, -1.0]))  # behind the camera
-        assert outline_pixels(renderer.rgb()) is None
-        scene.reset(Pose(np.eye(3), [0.0, 0.0, 0.8]))
-        assert measure_circle(renderer.rgb(), CAMERA) is not None
+    cut, behind, whole = Pose(np.eye(3), [0.4, 0.0, 0.8]), Pose(rot_y(np.pi), [0.0, 0.0, -1.0]), Pose(np.eye(3), [0.0, 0.0, 0.8])
+    worlds = sphere_worlds(Pose.stack([cut, behind, whole]))  # cut by the right border; behind the camera; in view
+    with CameraRenderer(worlds.scene) as renderer:
+        images = []
+        for world in worlds.all:
+            worlds.load(world)
+            images.append(renderer.rgb())
+    assert outline_pixels(images[0]) is None and outline_pixels(images[1]) is None
+    assert measure_circle(images[2], CAMERA) is not None
 
 
 def test_rendered_sphere_measurement_against_the_camera_map():
@@ -199,42 +213,38 @@ def test_rendered_sphere_measurement_against_the_camera_map():
     q2 is the centroids' error across the arrow over the chord between the markers
     (0.02 px over 25-35 px; scripts/study_vision.py has the 200-pose figures).
     """
-    scene = Scene(TARGET, CAMERA)
-    rows = []
-    with RenderedSensor(scene, CAMERA) as sensor:
-        for pose in visible_poses(16, seed=4):
-            if not sphere_in_fov(CAMERA, pose, TARGET.radius):
-                continue
-            scene.reset(pose)
-            y = sensor.measure(scene, 0.0).sphere
-            Q, radius, centre = camera_map(pose, TARGET.radius)
-            assert y is not None
-            rows.append([angle(y.centre, centre), abs(y.radius / radius - 1), angle(y.Q[:, 0], Q[:, 0]), angle(y.Q[:, 1], Q[:, 1])])
-    rows = np.array(rows)
-    assert len(rows) >= 10
-    s_err, lambda_err, q1_err, q2_err = np.median(rows, axis=0)
-    print(f"\nmedians over {len(rows)} poses: s {1e3 * s_err:.3f} mrad, lambda {100 * lambda_err:.3f}%, "
+    poses = Pose.stack(visible_poses(16, seed=4))
+    poses = poses[sphere_in_fov(CAMERA, poses, TARGET.radius)]
+    assert len(poses) >= 10
+    worlds = sphere_worlds(poses)
+    with RenderedSensor(worlds, CAMERA) as sensor:
+        y = sensor.measure(worlds.truth(worlds.all)).sphere
+    Q, radius, centre = camera_map(poses, TARGET.radius)
+    assert y.measured.all()
+    s_err = np.median(angles(y.centre, centre))
+    lambda_err = np.median(np.abs(y.radius / radius - 1))
+    q1_err, q2_err = np.median(angles(y.Q[..., 0], Q[..., 0])), np.median(angles(y.Q[..., 1], Q[..., 1]))
+    print(f"\nmedians over {len(poses)} poses: s {1e3 * s_err:.3f} mrad, lambda {100 * lambda_err:.3f}%, "
           f"q1 {1e3 * q1_err:.3f} mrad, q2 {1e3 * q2_err:.3f} mrad")
     assert s_err < 1e-3 and q1_err < 1e-3 and q2_err < 1e-3 and lambda_err < 5e-3
 
 
 def test_camera_estimate_error_shows_in_the_measurement():
     """A 10% focal error rescales lambda and tilts s: the sensor uses the estimate, not the truth."""
-    scene = Scene(TARGET, CAMERA)
-    pose = Pose(rot_x(0.3) @ rot_z(0.3), [0.12, 0.05, 0.9])
-    scene.reset(pose)
+    worlds = sphere_worlds(Pose.stack([Pose(rot_x(0.3) @ rot_z(0.3), [0.12, 0.05, 0.9])]))
+    truth = worlds.truth(worlds.all)
     wrong = CAMERA.with_relative_error(focal=0.1)
-    with RenderedSensor(scene, CAMERA) as right_sensor, RenderedSensor(scene, wrong) as wrong_sensor:
-        right = right_sensor.measure(scene, 0.0).sphere
-        biased = wrong_sensor.measure(scene, 0.0).sphere
-    assert biased.radius == pytest.approx(right.radius / 1.1, rel=0.01)
-    assert angle(biased.centre, right.centre) > 5e-3
+    with RenderedSensor(worlds, CAMERA) as right_sensor, RenderedSensor(worlds, wrong) as wrong_sensor:
+        right = right_sensor.measure(truth).sphere
+        biased = wrong_sensor.measure(truth).sphere
+    assert biased.radius[0] == pytest.approx(right.radius[0] / 1.1, rel=0.01)
+    assert angle(biased.centre[0], right.centre[0]) > 5e-3
 
 
 def test_outline_is_the_same_on_rgb_and_on_the_renderers_rgba_view():
-    scene = Scene(TARGET, CAMERA)
-    with CameraRenderer(scene) as renderer:
-        scene.reset(visible_poses(1, seed=5)[0])
+    worlds = sphere_worlds(Pose.stack(visible_poses(1, seed=5)))
+    worlds.load(0)
+    with CameraRenderer(worlds.scene) as renderer:
         frame = renderer.frame()
         from_rgb = outline_pixels(np.ascontiguousarray(frame[..., :3]))
         from_view = outline_pixels(frame)

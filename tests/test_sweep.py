@@ -38,12 +38,25 @@ def test_interrupted_sweep_resumes_without_repeating_finished_trials(tmp_path):
     assert indices.count(0) == 1  # trial 0 was not run again
 
 
-def test_a_trial_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path):
-    summary = run_sweep(SCENARIO, [*SHORT, "controller.gains.k=-1", "dynamics.dt=0.5"], trials=2, workers=1, seed=0, out=tmp_path, progress=False)
-    trials = load_trials(tmp_path)
-    assert len(trials) == 2 and all(t["metrics"]["termination"] == "error" for t in trials)
-    assert "dynamics.dt" in trials[0]["error"]
-    assert summary["terminations"] == {"error": 2}
+def test_a_trial_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    """A trial whose random pose cannot be drawn is an error; its batch is run again trial by trial, the others
+    are recorded as they ran."""
+    import vsim.run.runner as runner
+    from vsim.run.sampling import SamplingError
+
+    drawn = runner.sample_pose
+
+    def failing(spec, camera, target, rng):
+        if rng.bit_generator.seed_seq.entropy == 1:  # the trial with seed 1
+            raise SamplingError("random: no pose found (on purpose)")
+        return drawn(spec, camera, target, rng)
+
+    monkeypatch.setattr(runner, "sample_pose", failing)
+    summary = run_sweep(SCENARIO, SHORT, trials=3, workers=1, seed=0, out=tmp_path, progress=False)
+    trials = sorted(load_trials(tmp_path), key=lambda t: t["trial"])
+    assert [t["metrics"]["termination"] == "error" for t in trials] == [False, True, False]
+    assert "on purpose" in trials[1]["error"]
+    assert summary["terminations"].get("error") == 1
 
 
 def test_parallel_sweep_matches_serial(tmp_path):

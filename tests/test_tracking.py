@@ -8,6 +8,7 @@ from vsim.camera import Camera
 from vsim.math.se3 import Pose, rot_x, rot_y, rot_z
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
+from vsim.sim.worlds import Worlds
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid
 from vsim.vision import _kernels
 from vsim.vision.detect import DetectorSettings, MarkerDetector, MarkerTracker, hue_lookup
@@ -36,13 +37,20 @@ def same_detection(tracked, full) -> bool:
     )
 
 
+def sequence_worlds(target) -> Worlds:
+    """One world per view of :func:`sequence`, in its order: load them one after the other."""
+    worlds = Worlds(Scene(target, CAMERA), len(sequence()))
+    worlds.reset(Pose.stack(sequence()))
+    return worlds
+
+
 @pytest.mark.parametrize("target", [PolyhedronFace(), TruncatedPyramid(), PointCloud(), MarkedSphere()])
 def test_tracked_markers_are_the_markers_a_full_search_finds(target):
-    scene = Scene(target, CAMERA)
-    with RenderedSensor(scene, CAMERA, target) as sensor:
+    worlds = sequence_worlds(target)
+    with RenderedSensor(worlds, CAMERA, target) as sensor:
         tracker = MarkerTracker(sensor.detector)
-        for pose in sequence():
-            scene.reset(pose)
+        for world in worlds.all:
+            worlds.load(world)
             frame = sensor.renderer.frame()
             assert same_detection(tracker.detect(frame), sensor.detector.detect(frame))
     assert tracker.frames == len(sequence())
@@ -51,22 +59,22 @@ def test_tracked_markers_are_the_markers_a_full_search_finds(target):
 
 def test_sphere_outline_tracked_is_the_outline_of_a_full_search():
     target = MarkedSphere()
-    scene = Scene(target, CAMERA)
+    worlds = sequence_worlds(target)
     meter = SphereMeter(CAMERA)
     fitted = 0
-    with RenderedSensor(scene, CAMERA, target) as sensor:
-        for pose in sequence():
-            scene.reset(pose)
+    with RenderedSensor(worlds, CAMERA, target) as sensor:
+        for world in worlds.all:
+            worlds.load(world)
             frame = sensor.renderer.frame()
             detection = sensor.detector.detect(frame)
             tracked = meter.measure(frame, detection.pixels[0], detection.pixels[1])
             full = measure_circle(frame, CAMERA)
-            if tracked is None:
+            if not tracked.measured[0]:
                 assert full is None or not detection.visible[:2].all()
                 continue
             fitted += 1
-            assert abs(tracked.radius - full.radius) < 1e-12
-            assert np.allclose(tracked.centre, full.centre, atol=1e-12)
+            assert abs(tracked.radius[0] - full.radius) < 1e-12
+            assert np.allclose(tracked.centre[0], full.centre, atol=1e-12)
     assert fitted >= 8
 
 

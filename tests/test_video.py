@@ -14,6 +14,7 @@ import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 import mujoco
 
 from vsim.controllers.base import Command, Controller, register
+from vsim.math.se3 import Pose, rot_z
 from vsim.run.runner import Simulation, run_simulation
 from vsim.run.scenario import parse_scenario
 from vsim.run.video import (
@@ -38,24 +39,29 @@ class VideoTestTwist(Controller):
     default_gains = {"fail_at": -1.0, "failure": "none"}
 
     def step(self, measurement, camera_twist):
-        if 0.0 <= self.gains["fail_at"] <= measurement.time:
+        if 0.0 <= self.gains["fail_at"] <= measurement.time.min():
             if self.gains["failure"] == "sigint":
                 os.kill(os.getpid(), signal.SIGINT)
             else:
                 raise RuntimeError("controller failed on purpose")
-        return Command("twist", np.array([0.05, 0.0, 0.1, 0.0, 0.0, 0.2]), {"nf": measurement.time})
+        twist = np.tile([0.05, 0.0, 0.1, 0.0, 0.0, 0.2], (len(measurement), 1))
+        return Command.of("twist", twist, np.ones(len(measurement), dtype=bool), nf=measurement.time)
 
 
-def make_sim(duration_s=1.0, control_period_steps=10, mode="kinematic", **gains) -> Simulation:
-    scenario = parse_scenario({
+def make_scenario(duration_s=1.0, control_period_steps=10, mode="kinematic", sensing="analytic", **gains):
+    return parse_scenario({
         "target": {"type": "polyhedron_face"},
         "controller": {"type": "test_video_constant_twist", "gains": gains},
         "initial": {"target_in_camera": {"position": [0.05, 0.0, 1.0], "rotation": {"axis": [0, 0, 1], "angle_deg": 20}}},
         "goal": {"target_in_camera": {"position": [0.0, 0.0, 0.8]}},
         "dynamics": {"mode": mode, "control_period_steps": control_period_steps},
+        "sensing": {"mode": sensing},
         "duration_s": duration_s,
     })
-    return Simulation(scenario)
+
+
+def make_sim(duration_s=1.0, control_period_steps=10, mode="kinematic", **gains) -> Simulation:
+    return Simulation(make_scenario(duration_s, control_period_steps, mode, **gains))
 
 
 def read_frames(path) -> tuple[list[np.ndarray], dict]:
@@ -68,7 +74,7 @@ def recorded(tmp_path_factory):
     """One 1 s second-order run recorded at 10 fps with both panels: (recorder, simulation, result)."""
     recorder = VideoRecorder(tmp_path_factory.mktemp("video") / "run.mp4", fps=10)
     sim = make_sim(mode="second_order")
-    result = run_simulation(sim, [recorder])
+    (result,) = run_simulation(sim, [recorder])
     return recorder, sim, result
 
 
@@ -85,14 +91,14 @@ def test_video_is_an_h264_mp4_with_one_frame_per_clock_tick(recorded):
 
 def test_recording_leaves_the_run_unchanged(recorded):
     _, _, result = recorded
-    plain = run_simulation(make_sim(mode="second_order"))
-    assert np.array_equal(result.trajectory.arrays()["target_in_camera"], plain.trajectory.arrays()["target_in_camera"])
+    (plain,) = run_simulation(make_sim(mode="second_order"))
+    assert np.array_equal(result.trajectory.target_in_camera, plain.trajectory.target_in_camera)
 
 
 def test_goal_marks_are_drawn_at_the_goal_pixels(recorded):
     recorder, sim, _ = recorded
     frame = read_frames(recorder.path)[0][0].astype(float)
-    u, v = np.round(sim.controller.goal.pixels[0]).astype(int)  # feature 0 is red
+    u, v = np.round(sim.controller.goal.pixels[0, 0]).astype(int)  # world 0's feature 0, red
     ring = frame[v - 10 : v + 11, u - 10 : u + 11]
     distance = np.hypot(*np.meshgrid(np.arange(-10, 11), np.arange(-10, 11)))
     on_ring = ring[(distance > 8) & (distance < 10)]
@@ -120,6 +126,22 @@ def test_a_truncated_file_fails_the_check(recorded, tmp_path):
         check_video(tmp_path / "missing.mp4", 1)
 
 
+def test_a_video_of_several_worlds_shows_world_0(tmp_path):
+    """The rendered sensor loads every world's state in turn; the video still shows world 0's, frame for frame
+    the video of world 0 run alone (the same frames make the same H.264 file)."""
+    scenario = make_scenario(duration_s=0.3, sensing="rendered")
+    alone = Simulation(scenario)
+    other = Pose(rot_z(-0.4), [-0.08, 0.05, 1.2])
+    together = Simulation(scenario, poses=(Pose.stack([alone.initial_pose[0], other]), Pose.stack([alone.goal_pose[0]] * 2)))
+    paths = [tmp_path / "alone.mp4", tmp_path / "together.mp4"]
+    for sim, path in zip((alone, together), paths):
+        try:
+            run_simulation(sim, [VideoRecorder(path, fps=10)])
+        finally:
+            sim.close()
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
 def test_long_control_periods_repeat_frames_to_play_in_real_time(tmp_path):
     recorder = VideoRecorder(tmp_path / "slow.mp4", fps=30, overview=False)
     run_simulation(make_sim(duration_s=0.5, control_period_steps=100), [recorder])
@@ -128,7 +150,7 @@ def test_long_control_periods_repeat_frames_to_play_in_real_time(tmp_path):
 
 def test_every_writes_every_nth_control_step(tmp_path):
     recorder = VideoRecorder(tmp_path / "every.mp4", fps=30, every=3, overview=False)
-    result = run_simulation(make_sim(duration_s=0.5, control_period_steps=100), [recorder])
+    (result,) = run_simulation(make_sim(duration_s=0.5, control_period_steps=100), [recorder])
     assert result.metrics.steps == 6
     assert recorder.frames_written == recorder.check_file() == 2
 
@@ -221,7 +243,6 @@ def test_world_points_project_onto_their_rendered_image(quarter_turns):
     red = (image[..., 0] > 150) & (image[..., 1] < 90) & (image[..., 2] < 90)  # feature 0's marker
     assert red.sum() > 20
     rows, cols = np.nonzero(red)
-    marker = sim.scene.target_in_world.apply(sim.target.points[0])
-    pixel, in_front = view.project(marker)
+    pixel, in_front = view.project(sim.target.points[0])  # the target sits at the world origin
     assert in_front[0]
     np.testing.assert_allclose(pixel[0], [cols.mean() + 0.5, rows.mean() + 0.5], atol=1.0)

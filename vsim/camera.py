@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -65,8 +66,9 @@ class Camera:
     def K(self) -> np.ndarray:
         return np.array([[self.fx, self.skew, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
-    @property
+    @cached_property
     def size(self) -> np.ndarray:
+        """(width, height) as floats."""
         return np.array([float(self.width), float(self.height)])
 
     def with_relative_error(self, focal: float = 0.0, principal: float = 0.0) -> "Camera":
@@ -79,18 +81,27 @@ class Camera:
             cy=self.cy * (1.0 + principal),
         )
 
+    @cached_property
+    def _pixels_from_normalized(self) -> np.ndarray:
+        """The 2x2 part of K, transposed: (u, v) = (x, y) @ this + (cx, cy)."""
+        return np.array([[self.fx, 0.0], [self.skew, self.fy]])
+
+    @cached_property
+    def _principal(self) -> np.ndarray:
+        return np.array([self.cx, self.cy])
+
     def normalized_to_pixel(self, normalized: np.ndarray) -> np.ndarray:
         """(x, y) on the plane z = 1 -> (u, v) = (fx x + skew y + cx, fy y + cy)."""
-        xy = _floats(normalized)
-        x, y = xy[..., 0], xy[..., 1]
-        return np.stack([self.fx * x + self.skew * y + self.cx, self.fy * y + self.cy], -1)
+        return _floats(normalized) @ self._pixels_from_normalized + self._principal
+
+    @cached_property
+    def _normalized_from_pixels(self) -> np.ndarray:
+        """The inverse of the 2x2 part of K, transposed: (x, y) = ((u, v) - (cx, cy)) @ this."""
+        return np.linalg.inv(self._pixels_from_normalized)
 
     def pixel_to_normalized(self, pixels: np.ndarray) -> np.ndarray:
         """(u, v) -> (x, y) on the plane z = 1 (inverse of K)."""
-        uv = _floats(pixels)
-        y = (uv[..., 1] - self.cy) / self.fy
-        x = (uv[..., 0] - self.cx - self.skew * y) / self.fx
-        return np.stack([x, y], -1)
+        return (_floats(pixels) - self._principal) @ self._normalized_from_pixels
 
     def project(self, points_in_camera: np.ndarray) -> np.ndarray:
         """Pixels (..., 2) of points (..., 3) in the camera frame (no test of the depth)."""
@@ -117,10 +128,10 @@ class Camera:
         return self.border_margin(pixels) >= margin
 
     def border_margin(self, pixels: np.ndarray) -> np.ndarray:
-        """Signed distance (px) of each pixel to the image border: negative outside, NaN for NaN pixels."""
+        """Signed distance (px) of each pixel to the image border, min(u, width - u, v, height - v): negative
+        outside, NaN for NaN pixels."""
         uv = _floats(pixels)
-        u, v = uv[..., 0], uv[..., 1]
-        return np.minimum(np.minimum(u, self.width - u), np.minimum(v, self.height - v))
+        return np.minimum(uv, self.size - uv).min(axis=-1)
 
     def in_fov(self, points_in_camera: np.ndarray) -> np.ndarray:
         """The FOV pyramid test: in front of the camera and projecting inside the image."""

@@ -86,11 +86,25 @@ class OccludingPlanes:
         empty = _read_only(np.zeros((0, 3)))
         return cls(empty, empty, _read_only(np.zeros(0)), _read_only(np.zeros((0, num_features), dtype=bool)))
 
+    @cached_property
+    def levels(self) -> np.ndarray:
+        """(P,) points[j] . normals[j] + offsets[j]: the pinhole c is outside plane j iff c . normals[j] > this."""
+        return np.sum(self.points * self.normals, axis=1) + self.offsets
+
+    @cached_property
+    def _incidence(self) -> np.ndarray:
+        return self.incidence.astype(float)
+
+    @cached_property
+    def never_hidden(self) -> np.ndarray:
+        """(N,) the features on no plane."""
+        return ~self.incidence.any(axis=0)
+
     def unoccluded(self, target_in_camera: Pose) -> np.ndarray:
         """(..., N) True where no plane of the body hides the feature from the camera pinhole."""
-        camera_in_body = target_in_camera.inverse().d  # -R^T d
-        outside = np.einsum("...pj,pj->...p", camera_in_body[..., None, :] - self.points, self.normals) > self.offsets
-        return ~self.incidence.any(axis=0) | (self.incidence & outside[..., :, None]).any(axis=-2)
+        camera_in_body = -np.einsum("...ji,...j->...i", target_in_camera.R, target_in_camera.d)  # -R^T d
+        outside = (camera_in_body @ self.normals.T > self.levels).astype(float)  # (..., planes)
+        return self.never_hidden | (outside @ self._incidence > 0.0)
 
 
 class Target(ABC):

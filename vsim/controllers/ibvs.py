@@ -17,7 +17,8 @@ through the plant's velocity loop).
 
 A feature that is not seen drops out of the system: its rows of L and of s - s* are zero,
 which leaves the least-squares solution of the remaining rows unchanged. A row needs 3
-seen features, a depth for each, all in front of the camera.
+seen features, a depth for each, all in front of the camera. L^+ (s - s*) is solved by QR, or by the
+pseudo-inverse where L is rank deficient (:func:`least_squares`).
 """
 from __future__ import annotations
 
@@ -43,14 +44,15 @@ def point_depths(pose: Pose, model_points: np.ndarray) -> np.ndarray:
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The minimum-norm least-squares solutions x = A^+ b (n, k) of n systems A (n, m, k), b (n, m).
 
-    By QR (A = Q R, x = R^-1 Q^T b) where A has full column rank; by the pseudo-inverse (SVD)
-    in the rows where R's diagonal says it has not.
+    By QR where A has full column rank: the triangular factor of [A | b] is [[R, Q^T b], [0, r]], and
+    x = R^-1 Q^T b; by the pseudo-inverse (SVD) in the rows where R's diagonal says it has not.
     """
-    Q, R = np.linalg.qr(A)
+    k = A.shape[-1]
+    factor = np.linalg.qr(np.concatenate([A, b[..., None]], axis=-1), mode="r")
+    R, Qt_b = factor[:, :k, :k], factor[:, :k, k]
     diagonal = np.abs(np.diagonal(R, axis1=-2, axis2=-1))
     full_rank = np.min(diagonal, axis=-1) > RANK_TOLERANCE * np.max(diagonal, axis=-1)
-    safe_R = np.where(full_rank[:, None, None], R, np.eye(R.shape[-1]))
-    x = np.linalg.solve(safe_R, np.einsum("nmk,nm->nk", Q, b)[..., None])[..., 0]
+    x = np.linalg.solve(np.where(full_rank[:, None, None], R, np.eye(k)), Qt_b[..., None])[..., 0]
     if not full_rank.all():
         deficient = ~full_rank
         x[deficient] = np.einsum("nkm,nm->nk", np.linalg.pinv(A[deficient]), b[deficient])

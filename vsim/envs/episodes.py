@@ -15,16 +15,17 @@ import numpy as np
 from vsim.controllers.base import Command
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
-from vsim.run.metrics import Metrics, RunMetrics
+from vsim.run.metrics import RunMetrics, compute_metrics, inside_tolerance, pose_errors
 from vsim.run.runner import build_estimate, build_plant, build_scene, build_target, resolve_state
 from vsim.run.scenario import Scenario
 from vsim.run.sensors import build_sensor
-from vsim.run.termination import Termination, check_termination
-from vsim.run.trajectory import Recorder, StepRecord, Trajectory
+from vsim.run.termination import ConvergenceClock, Termination, check_termination
+from vsim.run.trajectory import EpisodeLog, StepRecord, Trajectory
 from vsim.sim.worlds import TrueState, Worlds
 
 ACTIONS = ("wrench", "twist")
 _NO_INFO = Command("twist", np.zeros((0, 6)), np.zeros(0, dtype=bool), {})  # an env's actions carry no controller info
+_VALID = np.ones(1 << 16, dtype=bool)  # every action is a valid command
 
 
 class Observation(NamedTuple):
@@ -43,10 +44,11 @@ class Episodes:
 
     ``action``: ``"wrench"`` (body wrenches) or ``"twist"`` (body twists, tracked by the plant's
     velocity loop or followed exactly on a kinematic plant); ``action_scale`` (6,) turns a unit
-    action into that command. ``record``: keep each world's steps for :meth:`trajectory`.
+    action into that command. Each world's episode is recorded (:meth:`trajectory`), and scored from its
+    record (:meth:`result`), as the runner scores a run.
     """
 
-    def __init__(self, scenario: Scenario, count: int, action: str, action_scale: np.ndarray, record: bool = False):
+    def __init__(self, scenario: Scenario, count: int, action: str, action_scale: np.ndarray):
         self.scenario = scenario
         self.count = count
         self.action = action
@@ -65,11 +67,11 @@ class Episodes:
         self.initial_pose = Pose.identity(count)
         self.goal_pose = Pose.identity(count)
         self.goal: Measurement | None = None  # each world's goal measurement (a row per world)
-        self.metrics: Metrics | None = None
+        self.clock = ConvergenceClock(count, scenario.success.hold_s)
+        self.log = EpisodeLog(count, action)
         self.steps = np.zeros(count, dtype=np.int64)
         self.moved = np.zeros(count, dtype=bool)  # actuated since the last observation
         self.commands = np.zeros((count, 6))
-        self.recorders = [Recorder(1, action) for _ in range(count)] if record else None
         self.observation: Observation | None = None
 
     def draw_pose(self, which: str, rng: np.random.Generator) -> Pose:
@@ -86,18 +88,16 @@ class Episodes:
         if self.goal is None:
             if len(worlds) != self.count:
                 raise ValueError("Episodes.start: the first episodes must start in every world")
-            self.goal, self.metrics = goal_rows, Metrics(self.scenario.success, self.camera, initial, goal)
+            self.goal = goal_rows
         else:
             _write_rows(self.goal, worlds, goal_rows)
-            self.metrics.reset(worlds, initial, goal)
         self.worlds.reset(initial, worlds)
         self.sensor.reset(worlds, noise_seeds)
+        self.clock.reset(worlds)
+        self.log.begin(worlds)
         self.steps[worlds] = 0
         self.moved[worlds] = False
         self.commands[worlds] = 0.0
-        if self.recorders is not None:
-            for world in worlds.tolist():
-                self.recorders[world] = Recorder(1, self.action)
 
     def actuate(self, worlds: np.ndarray, actions: np.ndarray) -> None:
         """One env step of ``worlds`` with unit actions (n, 6), already clipped to [-1, 1]."""
@@ -112,26 +112,26 @@ class Episodes:
         all_worlds = self.worlds.all
         truth = self.worlds.truth(all_worlds)
         measurement = self.sensor.measure(truth)
-        position_error, rotation_error = self.metrics.add(truth)
-        termination = check_termination(self.scenario.termination, truth, position_error, _NO_INFO, self.metrics.held(all_worlds))
+        self.log.append(StepRecord.of(truth, measurement, Command(self.action, self.commands.copy(), _VALID[: self.count], {})))
+        position_error, rotation_error = pose_errors(truth.target_in_camera, self.goal_pose)
+        held = self.clock.held(all_worlds, truth.time, inside_tolerance(position_error, rotation_error, self.scenario.success))
+        termination = check_termination(self.scenario.termination, truth, position_error, _NO_INFO, held)
         termination = np.where(self.moved, termination, Termination.RUNNING)
         truncated = (termination == Termination.RUNNING) & self.moved & (self.steps >= self.max_episode_steps)
-        if self.recorders is not None:
-            record = StepRecord.of(truth, measurement, Command(self.action, self.commands.copy(), np.ones(self.count, bool), {}))
-            for world in all_worlds.tolist():
-                self.recorders[world].append(record.row(world)._replace(worlds=np.zeros(1, dtype=np.int64)))
         self.moved[:] = False
         self.observation = Observation(truth, measurement, position_error, rotation_error, termination, truncated)
         return self.observation
 
     def result(self, world: int, termination: Termination, wall_time: float) -> RunMetrics:
-        """World ``world``'s RunMetrics of its episode so far."""
-        return self.metrics.result(world, termination.label, wall_time)
+        """World ``world``'s RunMetrics of its episode so far, from its record (as the runner scores a run)."""
+        return compute_metrics(
+            self.trajectory(world), self.scenario.success, self.camera, self.initial_pose[world], self.goal_pose[world],
+            termination.label, wall_time,
+        )
 
     def trajectory(self, world: int) -> Trajectory:
-        if self.recorders is None:
-            raise RuntimeError("this env keeps no trajectory; make it with record_trajectory=True")
-        return self.recorders[world].trajectories()[0]
+        """World ``world``'s episode so far."""
+        return self.log.trajectory(world)
 
     def close(self) -> None:
         self.sensor.close()

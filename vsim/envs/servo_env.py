@@ -52,9 +52,8 @@ Every step's ``info`` has ``time_s``, ``position_error_m``, ``rotation_error_deg
 ``env.unwrapped.model`` and ``.data`` (MuJoCo's, as Gymnasium's ``MujocoEnv`` has them; ``data``
 holds the current state), ``measurement`` (the scenario's sensor now), ``goal_measurement``,
 ``camera_twist``, ``estimate`` (the controller's camera and target model),
-``action_from_command(command)``, ``measurement_from_features(obs)``, ``metrics()`` and, with
-``record_trajectory=True``, ``trajectory`` (the runner's Trajectory, for plots); see
-:mod:`vsim.envs.policies`.
+``action_from_command(command)``, ``measurement_from_features(obs)``, ``metrics()`` and
+``trajectory`` (the episode so far, the runner's Trajectory, for plots); see :mod:`vsim.envs.policies`.
 
 ## Rendering
 
@@ -118,7 +117,8 @@ class ServoEnv(gym.Env, EzPickle):
         max_linear_speed, max_angular_speed: the twist of a unit action (m/s, rad/s); they
             also scale the twist in the observation.
         error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty: the reward terms.
-        record_trajectory: keep every step's true state for :attr:`trajectory` (plots, checks).
+
+    Every episode is recorded (:attr:`trajectory`), as the runner records a run, and scored from the record.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -145,13 +145,11 @@ class ServoEnv(gym.Env, EzPickle):
         action_cost_weight: float = 0.05,
         convergence_bonus: float = 10.0,
         feature_loss_penalty: float = 10.0,
-        record_trajectory: bool = False,
     ):
         EzPickle.__init__(
             self, scenario, target, observation, action, frame_skip, control_hz, physics_dt, duration_s,
             image_size, goal_image, render_mode, render_size, max_force, max_torque, max_linear_speed,
             max_angular_speed, error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty,
-            record_trajectory,
         )
         self.scenario = env_scenario(scenario, target, frame_skip, control_hz, physics_dt, duration_s)
         self.observation_mode = _choice("observation", observation, OBSERVATIONS)
@@ -168,7 +166,7 @@ class ServoEnv(gym.Env, EzPickle):
             action_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
         self.twist_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
         self.weights = RewardWeights(float(error_weight), float(action_cost_weight), float(convergence_bonus), float(feature_loss_penalty))
-        self.episodes = Episodes(self.scenario, 1, self.action_mode, action_scale, record=bool(record_trajectory))
+        self.episodes = Episodes(self.scenario, 1, self.action_mode, action_scale)
         self.camera, self.target, self.estimate = self.episodes.camera, self.episodes.target, self.episodes.estimate
         self.plant = self.episodes.plant
         self.is_sphere = isinstance(self.target, MarkedSphere)

@@ -39,10 +39,13 @@ def point_interaction_matrix(normalized: np.ndarray, depths: np.ndarray) -> np.n
     xy = np.asarray(normalized, dtype=float)
     x, y = xy[..., 0], xy[..., 1]
     inv_z = 1.0 / np.asarray(depths, dtype=float)
-    zero = np.zeros_like(x * inv_z)
-    first = np.stack([-inv_z, zero, x * inv_z, x * y, -(1.0 + x * x), y], axis=-1)
-    second = np.stack([zero, -inv_z, y * inv_z, 1.0 + y * y, -x * y, -x], axis=-1)
-    return np.stack([first, second], axis=-2)
+    L = np.zeros(np.broadcast_shapes(x.shape, inv_z.shape) + (2, 6))
+    L[..., 0, 0] = L[..., 1, 1] = -inv_z
+    L[..., 0, 2], L[..., 1, 2] = x * inv_z, y * inv_z
+    L[..., 0, 3], L[..., 1, 3] = x * y, 1.0 + y * y
+    L[..., 0, 4], L[..., 1, 4] = -(1.0 + x * x), -x * y
+    L[..., 0, 5], L[..., 1, 5] = y, -x
+    return L
 
 
 def interaction_matrix(normalized: np.ndarray, depths: np.ndarray) -> np.ndarray:

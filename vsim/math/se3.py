@@ -124,18 +124,40 @@ def axis_angle_to_matrix(axis: np.ndarray, angle) -> np.ndarray:
     return so3_exp(axis / norm[..., None] * np.asarray(angle, dtype=float)[..., None])
 
 
+#: The rotation of a quaternion q = (w, x, y, z), entry by entry, as quadratic forms in q:
+#: R_ij = sum c q_a q_b / |q|^2 over the terms (c, a, b) of entry (i, j).
+_ROTATION_TERMS = {
+    (0, 0): [(1, "w", "w"), (1, "x", "x"), (-1, "y", "y"), (-1, "z", "z")],
+    (0, 1): [(2, "x", "y"), (-2, "w", "z")],
+    (0, 2): [(2, "x", "z"), (2, "w", "y")],
+    (1, 0): [(2, "x", "y"), (2, "w", "z")],
+    (1, 1): [(1, "w", "w"), (-1, "x", "x"), (1, "y", "y"), (-1, "z", "z")],
+    (1, 2): [(2, "y", "z"), (-2, "w", "x")],
+    (2, 0): [(2, "x", "z"), (-2, "w", "y")],
+    (2, 1): [(2, "y", "z"), (2, "w", "x")],
+    (2, 2): [(1, "w", "w"), (-1, "x", "x"), (-1, "y", "y"), (1, "z", "z")],
+}
+
+
+def _quadratic_forms() -> np.ndarray:
+    """(16, 9): row 4 a + b, column 3 i + j holds the coefficient of q_a q_b in R_ij."""
+    forms = np.zeros((4, 4, 3, 3))
+    for (i, j), terms in _ROTATION_TERMS.items():
+        for coefficient, a, b in terms:
+            forms["wxyz".index(a), "wxyz".index(b), i, j] += coefficient
+    return forms.reshape(16, 9)
+
+
+_QUADRATIC_FORMS = _quadratic_forms()
+
+
 def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrices of quaternions (w, x, y, z), normalised first."""
+    """Rotation matrices (..., 3, 3) of quaternions (w, x, y, z) (..., 4) of any norm: the quadratic forms of
+    _ROTATION_TERMS (MuJoCo's mju_quat2Mat for unit quaternions) over |q|^2."""
     q = _floats(q_wxyz)
-    w, x, y, z = np.moveaxis(q / _norm(q)[..., None], -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
+    batch = q.shape[:-1]
+    outer = (q[..., :, None] * q[..., None, :]).reshape(batch + (16,))
+    return (outer @ _QUADRATIC_FORMS).reshape(batch + (3, 3)) / np.sum(q * q, axis=-1)[..., None, None]
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:

@@ -48,10 +48,10 @@ def goal_pixels(result: RunResult) -> np.ndarray:
 
 def pose_errors(result: RunResult) -> dict[str, np.ndarray]:
     """Per step: position error d - d* (K, 3) m, rotation error log(R R*^T) (K, 3) deg, and their norms."""
-    poses = result.trajectory.arrays()["target_in_camera"]
+    poses = result.trajectory.target_in_camera
     goal = result.goal_pose
     position = poses[:, :3, 3] - goal.d
-    rotation = np.degrees([so3_log(R @ goal.R.T) for R in poses[:, :3, :3]]).reshape(-1, 3)
+    rotation = np.degrees(so3_log(poses[:, :3, :3] @ goal.R.T))
     return {
         "position": position,
         "position_norm": np.linalg.norm(position, axis=1),
@@ -65,7 +65,7 @@ def pose_errors(result: RunResult) -> dict[str, np.ndarray]:
 
 def plot_image_trajectories(result: RunResult) -> Figure:
     """Feature trajectories in the image plane: true (solid), measured (dots), start (o), goal (*), border."""
-    data = result.trajectory.arrays()
+    trajectory = result.trajectory
     camera = result.scenario.camera.camera()
     figure = Figure(figsize=(7.0, 7.0 * camera.height / camera.width + 0.8), layout="constrained")
     FigureCanvasAgg(figure)
@@ -74,8 +74,8 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     goal = goal_pixels(result)
     labels = build_target(result.scenario).labels
     for index, colour in enumerate(_colours(result)):
-        true = data["true_pixels"][:, index]
-        measured = data["measured_pixels"][:, index]
+        true = trajectory.true_pixels[:, index]
+        measured = trajectory.measured_pixels[:, index]
         ax.plot(true[:, 0], true[:, 1], "-", color=colour, lw=1.5, label=f"{labels[index]} true")
         ax.plot(measured[:, 0], measured[:, 1], ".", color=colour, ms=2.5, alpha=0.6)
         ax.plot(*true[0], "o", mfc="none", mec=colour, ms=9, mew=1.5)
@@ -83,7 +83,7 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     ax.plot([], [], "k.", ms=4, label="measured")
     ax.plot([], [], "o", mfc="none", mec="k", label="start")
     ax.plot([], [], "*", color="w", mec="k", ms=11, label="goal")
-    _image_limits(ax, camera, data["true_pixels"], goal)
+    _image_limits(ax, camera, trajectory.true_pixels, goal)
     ax.set_aspect("equal")
     ax.set_xlabel("u (px)")
     ax.set_ylabel("v (px)")
@@ -105,7 +105,7 @@ def _image_limits(ax, camera, pixels: np.ndarray, goal: np.ndarray) -> None:
 
 def plot_pose_errors(result: RunResult) -> Figure:
     """Position error (m) and rotation error (deg) over time, components and norm, with the success tolerances."""
-    time = result.trajectory.arrays()["time"]
+    time = result.trajectory.time
     errors = pose_errors(result)
     success = result.scenario.success
     figure, (position_ax, rotation_ax) = _figure(2)
@@ -130,8 +130,7 @@ def plot_pose_errors(result: RunResult) -> Figure:
 
 
 def _plot_six(result: RunResult, key: str, what: str, linear_unit: str, angular_unit: str) -> Figure:
-    data = result.trajectory.arrays()
-    time, values = data["time"], data[key]
+    time, values = result.trajectory.time, getattr(result.trajectory, key)
     figure, (linear_ax, angular_ax) = _figure(2)
     for axis, label in enumerate(_AXIS_LABELS):
         linear_ax.plot(time, values[:, axis], lw=1.2, label=label)
@@ -161,18 +160,17 @@ def plot_commands(result: RunResult) -> Figure:
 
 def plot_visibility(result: RunResult) -> Figure:
     """The smallest distance of any true feature to the image border (px, < 0 outside) and the feature depths."""
-    data = result.trajectory.arrays()
-    time = data["time"]
+    trajectory = result.trajectory
+    time = trajectory.time
     camera = result.scenario.camera.camera()
-    pixels = data["true_pixels"]
-    margins = np.array([camera.border_margin(step) for step in pixels])  # NaN (a gap) where a feature has no image
+    margins = camera.border_margin(trajectory.true_pixels)  # (K, P); NaN (a gap) where a feature has no image
     figure, (margin_ax, depth_ax) = _figure(2)
     margin_ax.plot(time, margins.min(axis=1), "k", lw=1.5, label="min over features")
     margin_ax.axhline(0.0, color="r", ls="--", lw=1.0, label="image border")
     margin_ax.set_ylabel("border margin (px)")
     _set_title(margin_ax, result, "field of view")
     for index, colour in enumerate(_colours(result)):
-        depth_ax.plot(time, data["depth"][:, index], color=colour, lw=1.2)
+        depth_ax.plot(time, trajectory.depth[:, index], color=colour, lw=1.2)
     depth_ax.set_ylabel("feature depth (m)")
     depth_ax.set_xlabel("time (s)")
     for ax in (margin_ax, depth_ax):
@@ -181,12 +179,22 @@ def plot_visibility(result: RunResult) -> Figure:
     return figure
 
 
+def controller_internals(result: RunResult) -> dict[str, np.ndarray]:
+    """The controller's info over the steps, by key, with the command's 'valid' flag beside it; empty
+    when the controller reports no info."""
+    trajectory = result.trajectory
+    if not trajectory.info:
+        return {}
+    return {**trajectory.info, "valid": trajectory.valid.astype(float)}
+
+
 def plot_controller_internals(result: RunResult) -> Figure | None:
-    """Every key of the controller's info over time (e.g. navigation-function value 'nf', 'stage'); None if it has none."""
-    info = result.trajectory.info
+    """Every key of the controller's info over time (e.g. navigation-function value 'nf', 'stage') and whether
+    the command was valid; None if the controller reports no info."""
+    info = controller_internals(result)
     if not info:
         return None
-    time = result.trajectory.arrays()["time"]
+    time = result.trajectory.time
     figure, axes = _figure(len(info), row_height=1.8)
     for ax, (key, column) in zip(axes, sorted(info.items())):
         ax.plot(time, column, drawstyle="steps-post", lw=1.3)

@@ -17,11 +17,11 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.controllers.base import Controller, ControllerError, Estimate, available_controllers, controller_class
 from vsim.math.se3 import Pose
-from vsim.run.metrics import Metrics, RunMetrics
+from vsim.run.metrics import RunMetrics, compute_metrics, inside_tolerance, pose_errors
 from vsim.run.sampling import sample_pose
 from vsim.run.scenario import Scenario, ScenarioError, StateSpec
 from vsim.run.sensors import build_sensor
-from vsim.run.termination import Termination, check_termination
+from vsim.run.termination import ConvergenceClock, Termination, check_termination
 from vsim.run.trajectory import Recorder, StepRecord, Trajectory
 from vsim.sensing.analytic import view_features
 from vsim.sim.plant import Plant, VelocityLoop
@@ -101,11 +101,23 @@ def controllers_for(target_kind: str) -> list[str]:
 
 class Simulation:
     """A scenario made concrete in N worlds, one per seed (default: the scenario's own): scene, worlds,
-    plant, sensor, controller, and each world's initial and goal pose."""
+    plant, sensor, controller, and each world's initial and goal pose.
 
-    def __init__(self, scenario: Scenario, seeds: Sequence[int] | None = None, sensor_factory: Callable | None = None):
+    ``poses``: (initial, goal) poses (N,) given instead of the scenario's (a study's own draws); each
+    world's seed then seeds only its noise. ``sensor_factory(simulation)`` replaces the scenario's sensor.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        seeds: Sequence[int] | None = None,
+        sensor_factory: Callable | None = None,
+        poses: tuple[Pose, Pose] | None = None,
+    ):
         self.scenario = scenario
-        self.seeds = [scenario.seed] if seeds is None else [int(seed) for seed in seeds]
+        if seeds is None:
+            seeds = [scenario.seed] * (1 if poses is None else len(poses[1]))
+        self.seeds = [int(seed) for seed in seeds]
         self.camera = scenario.camera.camera()
         self.target = build_target(scenario)
         self.estimate = build_estimate(scenario, self.camera, self.target)
@@ -118,9 +130,12 @@ class Simulation:
                 f"controller.type: '{controller_cls.name}' does not fit target '{self.target.kind}'; "
                 f"for {self.target.kind} use one of: {', '.join(controllers_for(self.target.kind))}"
             )
-        poses = [scenario_poses(scenario, self.camera, self.target, seed) for seed in self.seeds]
-        self.initial_pose = Pose.stack(initial for initial, _ in poses)
-        self.goal_pose = Pose.stack(goal for _, goal in poses)
+        if poses is None:
+            drawn = [scenario_poses(scenario, self.camera, self.target, seed) for seed in self.seeds]
+            poses = Pose.stack(initial for initial, _ in drawn), Pose.stack(goal for _, goal in drawn)
+        self.initial_pose, self.goal_pose = poses
+        if not len(self.initial_pose) == len(self.goal_pose) == len(self.seeds):
+            raise ValueError("Simulation: give one seed, one initial and one goal pose per world")
         self.scene = build_scene(scenario, self.camera, self.target)
         self.worlds = Worlds(self.scene, len(self.seeds))
         self.plant = build_plant(scenario, self.worlds)
@@ -170,8 +185,8 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
     observers = list(observers or [])
     steps = scenario.dynamics.control_period_steps
     last_step = control_steps(scenario) - 1
-    metrics = Metrics(scenario.success, simulation.camera, simulation.initial_pose, simulation.goal_pose)
     recorder = Recorder(simulation.count, controller.output)
+    clock = ConvergenceClock(simulation.count, scenario.success.hold_s)
     terminations = np.full(simulation.count, Termination.TIME_LIMIT, dtype=np.int64)
     walls = np.zeros(simulation.count)
     active = worlds.all
@@ -185,8 +200,9 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
             recorder.append(record)
             for observer in observers:
                 observer.on_step(simulation, record)
-            position_error, _ = metrics.add(truth)
-            ended = check_termination(scenario.termination, truth, position_error, command, metrics.held(active))
+            position_error, rotation_error = pose_errors(truth.target_in_camera, simulation.goal_pose[active])
+            held = clock.held(active, truth.time, inside_tolerance(position_error, rotation_error, scenario.success))
+            ended = check_termination(scenario.termination, truth, position_error, command, held)
             if k == last_step:
                 ended = np.where(ended == Termination.RUNNING, Termination.TIME_LIMIT, ended)
             finite = np.isfinite(command.value).all(axis=1)
@@ -202,14 +218,16 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
     finally:
         for observer in observers:
             observer.close()
-    trajectories = recorder.trajectories()
     return [
         RunResult(
             scenario, simulation.seeds[world],
-            metrics.result(world, Termination(terminations[world]).label, walls[world]),
-            trajectories[world], simulation.initial_pose[world], simulation.goal_pose[world],
+            compute_metrics(
+                trajectory, scenario.success, simulation.camera, simulation.initial_pose[world],
+                simulation.goal_pose[world], Termination(terminations[world]).label, walls[world],
+            ),
+            trajectory, simulation.initial_pose[world], simulation.goal_pose[world],
         )
-        for world in range(simulation.count)
+        for world, trajectory in enumerate(recorder.trajectories())
     ]
 
 

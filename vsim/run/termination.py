@@ -5,6 +5,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from vsim.run.metrics import HOLD_SLACK
+
 
 class Termination(IntEnum):
     """How a world's run ended (RUNNING: it has not); ``label`` is the name the metrics and tables use."""
@@ -23,6 +25,24 @@ class Termination(IntEnum):
 
 
 TERMINATIONS = tuple(t.label for t in Termination if t is not Termination.RUNNING)
+
+
+class ConvergenceClock:
+    """Per world, when its pose errors last entered the success tolerances (NaN while they are outside)."""
+
+    def __init__(self, count: int, hold_s: float):
+        self.hold_s = hold_s
+        self.inside_since = np.full(count, np.nan)
+
+    def reset(self, worlds: np.ndarray) -> None:
+        self.inside_since[worlds] = np.nan
+
+    def held(self, worlds: np.ndarray, time: np.ndarray, inside: np.ndarray) -> np.ndarray:
+        """(n,) this step's ``inside`` noted; True where the stretch inside has lasted ``hold_s``."""
+        since = self.inside_since[worlds]
+        since = np.where(inside, np.where(np.isnan(since), time, since), np.nan)
+        self.inside_since[worlds] = since
+        return time - since >= self.hold_s - HOLD_SLACK
 
 
 def check_termination(spec, truth, position_error: np.ndarray, command, held: np.ndarray) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 :class:`Recorder` keeps one :class:`StepRecord` per control step, holding the rows of the worlds
 still running; :meth:`Recorder.trajectories` turns them into one :class:`Trajectory` per world,
-its fields stacked over that world's steps.
+its fields stacked over that world's steps. :class:`EpisodeLog` does the same for worlds whose
+episodes start and end on their own (the envs).
 """
 from __future__ import annotations
 
@@ -44,7 +45,9 @@ class StepRecord(NamedTuple):
 
     def row(self, world: int) -> "StepRecord":
         """This step's record of one world (rows of one), e.g. for a video of world 0."""
-        rows = np.flatnonzero(self.worlds == world)
+        return self.select(np.flatnonzero(self.worlds == world))
+
+    def select(self, rows) -> "StepRecord":
         return StepRecord(*(value[rows] for value in self[:-1]), {k: v[rows] for k, v in self.info.items()})
 
 
@@ -90,25 +93,54 @@ class Recorder:
 
     def trajectories(self) -> list[Trajectory]:
         """Each world's Trajectory, in world order."""
-        worlds = np.concatenate([step.worlds for step in self.steps])
-        order = np.argsort(worlds, kind="stable")  # each world's rows in step order
-        cuts = np.cumsum(np.bincount(worlds, minlength=self.count))[:-1]
-        columns = {
-            name: np.split(np.concatenate([getattr(step, name) for step in self.steps])[order], cuts)
-            for name in StepRecord._fields if name not in ("worlds", "info")
-        }
-        keys = list(dict.fromkeys(key for step in self.steps for key in step.info))
-        info = {
-            key: np.split(np.concatenate([_info_column(step, key) for step in self.steps])[order], cuts) for key in keys
-        }
-        return [
-            Trajectory(
-                **{name: columns[name][world] for name in columns},
-                info={key: info[key][world] for key in keys},
-                command_kind=self.command_kind,
-            )
-            for world in range(self.count)
-        ]
+        return _trajectories(self.steps, self.count, self.command_kind)
+
+
+class EpisodeLog:
+    """The StepRecords of N worlds (every world, every step) whose episodes start on their own; the steps
+    before every world's current episode are dropped."""
+
+    def __init__(self, count: int, command_kind: str):
+        self.command_kind = command_kind
+        self.steps: list[StepRecord] = []
+        self.first = 0  # the index of steps[0] among all steps appended
+        self.start = np.zeros(count, dtype=np.int64)  # each world's episode start, by that index
+
+    def begin(self, worlds: np.ndarray) -> None:
+        """Episodes of ``worlds`` start with the next step."""
+        self.start[worlds] = self.first + len(self.steps)
+        drop = int(self.start.min()) - self.first
+        del self.steps[:drop]
+        self.first += drop
+
+    def append(self, step: StepRecord) -> None:
+        self.steps.append(step)
+
+    def trajectory(self, world: int) -> Trajectory:
+        """World ``world``'s current episode so far."""
+        rows = [step.row(world)._replace(worlds=np.zeros(1, dtype=np.int64)) for step in self.steps[self.start[world] - self.first :]]
+        return _trajectories(rows, 1, self.command_kind)[0]
+
+
+def _trajectories(steps: list[StepRecord], count: int, command_kind: str) -> list[Trajectory]:
+    """The Trajectory of each of ``count`` worlds from StepRecords in step order."""
+    worlds = np.concatenate([step.worlds for step in steps])
+    order = np.argsort(worlds, kind="stable")  # each world's rows in step order
+    cuts = np.cumsum(np.bincount(worlds, minlength=count))[:-1]
+    columns = {
+        name: np.split(np.concatenate([getattr(step, name) for step in steps])[order], cuts)
+        for name in StepRecord._fields if name not in ("worlds", "info")
+    }
+    keys = list(dict.fromkeys(key for step in steps for key in step.info))
+    info = {key: np.split(np.concatenate([_info_column(step, key) for step in steps])[order], cuts) for key in keys}
+    return [
+        Trajectory(
+            **{name: columns[name][world] for name in columns},
+            info={key: info[key][world] for key in keys},
+            command_kind=command_kind,
+        )
+        for world in range(count)
+    ]
 
 
 def _info_column(step: StepRecord, key: str) -> np.ndarray:

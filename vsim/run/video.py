@@ -413,7 +413,7 @@ class VideoRecorder:
         draw_features(image, np.asarray(self._trails), np.asarray(sim.controller.goal.pixels[0], dtype=float), sim.target.colours)
         pose = Pose.from_matrix(record.target_in_camera[0])
         position_error, rotation_error = pose.distance_to(sim.goal_pose[0])
-        info = {key: column[0] for key, column in record.info.items()}
+        info = {"valid": float(record.valid[0]), **{key: column[0] for key, column in record.info.items()}}
         lines = status_lines(
             record.time[0], sim.controller.name, position_error, math.degrees(rotation_error), info, image.shape[1]
         )

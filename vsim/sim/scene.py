@@ -235,11 +235,11 @@ def camera_in_world(qpos: np.ndarray) -> Pose:
     return Pose(quat_to_matrix(qpos[..., 3:]), qpos[..., :3])
 
 
-def body_twist(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+def body_twist(camera_in_world: Pose, qvel: np.ndarray) -> np.ndarray:
     """The camera bodies' twists (v, w) in their own frames (n, 6): a free joint's qvel holds the linear
     velocity in the world and the angular velocity in the body, so v = R^T v_world."""
-    R = quat_to_matrix(qpos[..., 3:])
-    return np.concatenate([np.einsum("...ji,...j->...i", R, qvel[..., :3]), qvel[..., 3:]], axis=-1)
+    v = np.einsum("...ji,...j->...i", camera_in_world.R, qvel[..., :3])
+    return np.concatenate([v, qvel[..., 3:]], axis=-1)
 
 
 def joint_velocity(qpos: np.ndarray, twist: np.ndarray) -> np.ndarray:

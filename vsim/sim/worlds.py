@@ -75,7 +75,7 @@ class Worlds:
         camera = camera_in_world(qpos)
         target = camera.inverse()
         view = view_features(self.scene.camera, self.scene.target, target)
-        return TrueState(worlds, self.time(worlds), target, camera, body_twist(qpos, qvel), view)
+        return TrueState(worlds, self.time(worlds), target, camera, body_twist(camera, qvel), view)
 
     def set_twist(self, worlds: np.ndarray, twist: np.ndarray) -> None:
         """Give the camera bodies of ``worlds`` the body twists (n, 6)."""
