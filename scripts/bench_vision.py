@@ -4,11 +4,12 @@ For each target and image size (320x240, 640x480) it times, on the same scene
 with the same fast settings (no shadows, no multisampling, buffer sized to the
 image, vsim's mesh tessellation):
 
-* bare: ``mujoco.Renderer.update_scene`` + ``render`` (what any MuJoCo user pays);
-* vsim: :class:`vsim.sensing.rendered.RenderedSensor.measure` (render, detect
-  the markers, for the marked sphere also measure the sphere, build the
-  Measurement), markers and outline tracked from frame to frame as in a servo
-  loop, and how many of its frames needed a search of the whole image;
+* bare: ``mj_setState`` + kinematics, ``mujoco.Renderer.update_scene`` + ``render`` (what any
+  MuJoCo user pays);
+* vsim: :class:`vsim.sensing.rendered.RenderedSensor.measure` of one world whose state is set
+  to each view in turn (load the state, render, detect the markers, for the marked sphere also
+  measure the sphere, build the Measurement), markers and outline tracked from frame to frame
+  as in a servo loop, and how many of its frames needed a search of the whole image;
 * on stored frames (ms per frame): a search of the whole image for the markers
   (what the first frame, or a frame after a marker was lost, costs), and the
   tracked measurement alone (detection and, for the marked sphere, the sphere);
@@ -36,6 +37,7 @@ from vsim.math.se3 import Pose, rot_x, rot_y
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.render import eye_option, mujoco_renderer, render_settings
 from vsim.sim.scene import CAMERA_NAME, Scene
+from vsim.sim.worlds import Worlds
 from vsim.targets import make_target
 
 SIZES = [(320, 240), (640, 480)]
@@ -43,13 +45,13 @@ TARGETS = ["polyhedron_face", "truncated_pyramid", "point_cloud", "marked_sphere
 TARGET_RATIO = 0.85
 
 
-def poses(count: int) -> list[Pose]:
-    """A slow sweep of views of the target (about 0.8 m away, tilted up to ~0.3 rad)."""
+def poses(count: int) -> Pose:
+    """A slow sweep of views of the target (about 0.8 m away, tilted up to ~0.3 rad), a batch (count,)."""
     angles = np.linspace(0.0, 2.0 * np.pi, count, endpoint=False)
-    return [
+    return Pose.stack(
         Pose(rot_x(0.25 * np.sin(a)) @ rot_y(0.25 * np.cos(a)), [0.03 * np.cos(a), 0.02 * np.sin(a), 0.8])
         for a in angles
-    ]
+    )
 
 
 def per_frame(work, frames: int) -> tuple[float, float]:
@@ -60,20 +62,24 @@ def per_frame(work, frames: int) -> tuple[float, float]:
     return (time.perf_counter() - wall) / frames, (time.process_time() - cpu) / frames
 
 
-def time_bare(scene: Scene, renderer: mujoco.Renderer, views: list[Pose]) -> None:
+def time_bare(scene: Scene, renderer: mujoco.Renderer, states: np.ndarray) -> None:
+    """Set each state (``mj_setState``, kinematics), render it."""
     option = eye_option()
-    for pose in views:
-        scene.set_target_in_camera(pose)
+    for state in states:
+        mujoco.mj_setState(scene.model, scene.data, state, Scene.STATE)
+        mujoco.mj_kinematics(scene.model, scene.data)
         mujoco.mj_camlight(scene.model, scene.data)
         renderer.update_scene(scene.data, camera=CAMERA_NAME, scene_option=option)
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         renderer.render()
 
 
-def time_vsim(scene: Scene, sensor: RenderedSensor, views: list[Pose]) -> None:
-    for pose in views:
-        scene.set_target_in_camera(pose)
-        sensor.measure(scene, 0.0)
+def time_vsim(worlds: Worlds, sensor: RenderedSensor, states: np.ndarray) -> None:
+    """World 0 at each state in turn (a servo run's frames), measured by the sensor."""
+    truth = worlds.truth(np.array([0]))  # which world, and when: the sensor renders the world's current state
+    for state in states:
+        worlds.states[0] = state
+        sensor.measure(truth)
 
 
 def time_ms(work, repeats: int) -> float:
@@ -87,25 +93,28 @@ def bench(kind: str, width: int, height: int, frames: int, rounds: int) -> dict:
     camera = Camera.from_fovy(width, height, np.deg2rad(45.0))
     target = make_target(kind)
     scene = Scene(target, camera)
-    views = poses(frames)
+    worlds = Worlds(scene, 1)
+    states = scene.states_at(poses(frames))
     bare_renderer = mujoco_renderer(scene.model, width, height, render_settings(target))
-    sensor = RenderedSensor(scene, camera, target)
+    sensor = RenderedSensor(worlds, camera, target)
     try:
-        time_bare(scene, bare_renderer, views[:3])
-        time_vsim(scene, sensor, views[:3])
+        time_bare(scene, bare_renderer, states[:3])
+        time_vsim(worlds, sensor, states[:3])
         stored = []
-        for pose in views:
-            scene.set_target_in_camera(pose)
+        for state in states:
+            worlds.states[0] = state
+            worlds.load(0)
             stored.append(sensor.renderer.frame().copy())
         bare, ours, search, tracked = [], [], [], []
-        searches_before, frames_before = sensor.tracker.searches, sensor.tracker.frames
+        tracker = sensor.tracking(0).markers
+        searches_before, frames_before = tracker.searches, tracker.frames
         for _ in range(rounds):
-            bare.append(per_frame(lambda: time_bare(scene, bare_renderer, views), frames))
-            ours.append(per_frame(lambda: time_vsim(scene, sensor, views), frames))
+            bare.append(per_frame(lambda: time_bare(scene, bare_renderer, states), frames))
+            ours.append(per_frame(lambda: time_vsim(worlds, sensor, states), frames))
             search.append(time_ms(lambda: [sensor.detector.detect(image) for image in stored], 1) / frames)
-            tracked.append(time_ms(lambda: [sensor.measure_image(image, 0.0) for image in stored], 1) / frames)
-        searched = sensor.tracker.searches - searches_before
-        measured = sensor.tracker.frames - frames_before
+            tracked.append(time_ms(lambda: [sensor.measure_image(image, 0) for image in stored], 1) / frames)
+        searched = tracker.searches - searches_before
+        measured = tracker.frames - frames_before
     finally:
         bare_renderer.close()
         sensor.close()

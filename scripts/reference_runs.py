@@ -33,7 +33,7 @@ def record(paths: list[Path]) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for path in paths:
         name = str(path.relative_to(ROOT / "scenarios"))
-        result = run_scenario(load_scenario(path))
+        (result,) = run_scenario(load_scenario(path))
         arrays = result.trajectory.arrays()
         for key in ARRAYS:
             out[f"{name}::{key}"] = np.asarray(arrays[key], dtype=float)
@@ -74,9 +74,11 @@ def compare(new: dict, old: dict, tolerance: float) -> bool:
 
 
 def _differs(a, b, tolerance: float) -> bool:
+    if a == b:
+        return False
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
         return not (abs(a - b) <= tolerance * max(1.0, abs(a)) or (a != a and b != b))
-    return a != b
+    return True
 
 
 def main() -> int:

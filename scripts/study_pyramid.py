@@ -33,7 +33,8 @@ and ``noisy`` (f/sx, f/sy 25% wrong, 3 px noise); both take 10 frames/s.
    start in both conditions (and a noise seed of its own). Runs last up to
    300 s, stop once converged (the scenario's tolerances), and take one
    control step per frame (0.1 s: exact for the kinematic plant, whose
-   command the controller holds between frames).
+   command the controller holds between frames). A set and condition's trials
+   run as one Simulation of a world per trial (a batch per worker process).
 
    Scored from the true state: converged; out of image (a point left the
    image); occluded (a point hidden by the solid frustum: vsim's X2 lies
@@ -71,7 +72,7 @@ import vsim  # noqa: F401  (chooses the GL back end before mujoco loads)
 import vsim.controllers.two_stage_homography  # noqa: F401  (registers two_stage_homography)
 from vsim.math.se3 import Pose, axis_angle_to_matrix, matrix_to_quat, rotation_angle
 from vsim.math.two_stage import feature_plane_height, rotation_error
-from vsim.run.scenario import apply_overrides, load_scenario, load_scenario_data, parse_scenario
+from vsim.run.scenario import PoseSpec, apply_overrides, load_scenario, load_scenario_data, parse_scenario
 from vsim.sensing.analytic import view_features
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios" / "paper002"
@@ -92,12 +93,13 @@ def load_condition(condition: str, overrides=()):
     return load_scenario(SCENARIOS / CONDITIONS[condition], list(overrides))
 
 
-def run(scenario):
-    """One run on vsim's runner (the Sec. 4 scenarios set initial.require_all_visible false:
-    the paper's start shows 6 of the 8 points)."""
+def run(scenario, seeds=None, poses=None) -> list:
+    """The runs of a scenario on vsim's runner, one world per seed or per (initial, goal) pair of ``poses``
+    (default: the scenario's own, one world); the Sec. 4 scenarios set initial.require_all_visible false:
+    the paper's start shows 6 of the 8 points."""
     from vsim.run.runner import Simulation, run_simulation
 
-    simulation = Simulation(scenario)
+    simulation = Simulation(scenario, seeds=seeds, poses=poses)
     try:
         return run_simulation(simulation)
     finally:
@@ -313,7 +315,7 @@ def run_sec4(spec: Sec4Spec) -> dict:
     record = {"job": "sec4", "condition": spec.condition, "plant": spec.plant, "sensing": spec.sensing}
     try:
         scenario = load_condition(spec.condition, [f"dynamics.mode={spec.plant}", f"sensing.mode={spec.sensing}"])
-        result = run(scenario)
+        (result,) = run(scenario)
         record.update(trajectory_checks(result))
         record["sensing_problem"] = sensing_check(result, scenario)
     except Exception as error:  # recorded; the study goes on
@@ -330,42 +332,69 @@ class TrialSpec:
     seed: int
 
 
-def trial_scenario(spec: TrialSpec, sampler: StartSampler):
+@dataclass(frozen=True)
+class BatchSpec:
+    """Trials of one set and condition: one job of the worker pool, one Simulation of a world per trial."""
+
+    set_name: str
+    condition: str
+    indices: tuple[int, ...]
+    seed: int
+
+
+def trial_start(spec: TrialSpec, sampler: StartSampler) -> PoseSpec:
+    """Trial ``spec.index``'s start, as a scenario file holds it (the same in both conditions)."""
     rng = np.random.default_rng([spec.seed, SETS.index(spec.set_name), spec.index])
-    start = sampler.draw(rng, spec.set_name)
-    data = load_scenario_data(SCENARIOS / CONDITIONS[spec.condition])
-    data["name"] = f"study-pyramid-{spec.set_name}-{spec.condition}-{spec.index}"
-    data["seed"] = spec.seed * 100_003 + spec.index
-    data["initial"] = {"target_in_camera": pose_field(start)}
-    return parse_scenario(apply_overrides(data, STUDY_OVERRIDES))
+    return PoseSpec.model_validate(pose_field(sampler.draw(rng, spec.set_name)))
+
+
+def trial_seed(seed: int, index: int) -> int:
+    """The noise seed of trial ``index``."""
+    return seed * 100_003 + index
+
+
+def run_batch(spec: BatchSpec) -> list[dict]:
+    """The batch's trials as one Simulation (their own starts and noise seeds, the condition's goal); a record
+    per trial, never raising (an error is every trial's record). ``wall_s``: the batch's wall time shared out
+    evenly among its trials."""
+    started = time.perf_counter()
+    records = [{"job": "trial", "set": spec.set_name, "condition": spec.condition, "trial": i} for i in spec.indices]
+    try:
+        sampler = study_sampler()
+        starts = [trial_start(TrialSpec(spec.set_name, spec.condition, i, spec.seed), sampler) for i in spec.indices]
+        scenario = load_condition(spec.condition, STUDY_OVERRIDES)
+        goal = scenario.goal.target_in_camera.pose()
+        poses = Pose.stack([start.pose() for start in starts]), Pose.stack([goal] * len(starts))
+        results = run(scenario, [trial_seed(spec.seed, i) for i in spec.indices], poses)
+        for record, start, result in zip(records, starts, results):
+            record["initial"] = start.model_dump()
+            record.update(trajectory_checks(result))
+            record["sensing_problem"] = sensing_check(result, scenario)
+            record["success"] = bool(record["converged"] and record["all_in_image_after_t0"] and record["all_in_image_at_t0"])
+    except Exception as error:  # recorded; the study goes on
+        for record in records:
+            record.update(success=False, error=f"{type(error).__name__}: {error}")
+    for record in records:
+        record["wall_s"] = (time.perf_counter() - started) / len(records)
+    return records
 
 
 def run_trial(spec: TrialSpec) -> dict:
-    started = time.perf_counter()
-    record = {"job": "trial", "set": spec.set_name, "condition": spec.condition, "trial": spec.index}
-    try:
-        scenario = trial_scenario(spec, study_sampler())
-        record["initial"] = scenario.initial.target_in_camera.model_dump()
-        result = run(scenario)
-        record.update(trajectory_checks(result))
-        record["sensing_problem"] = sensing_check(result, scenario)
-        record["success"] = bool(record["converged"] and record["all_in_image_after_t0"] and record["all_in_image_at_t0"])
-    except Exception as error:  # recorded; the study goes on
-        record.update(success=False, error=f"{type(error).__name__}: {error}")
-    record["wall_s"] = time.perf_counter() - started
-    return record
+    """One trial's record, alone in its Simulation."""
+    return run_batch(BatchSpec(spec.set_name, spec.condition, (spec.index,), spec.seed))[0]
 
 
-def run_job(spec) -> dict:
-    return run_sec4(spec) if isinstance(spec, Sec4Spec) else run_trial(spec)
+def run_job(spec) -> list[dict]:
+    return [run_sec4(spec)] if isinstance(spec, Sec4Spec) else run_batch(spec)
 
 
 def run_all(specs: list, workers: int, progress) -> list[dict]:
+    """Every job's records, in the order of ``specs``, from a spawn pool of ``workers``."""
     if workers == 1:
-        return [progress(run_job(spec)) for spec in specs]
+        return [record for spec in specs for record in progress(run_job(spec))]
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        return [progress(record) for record in pool.map(run_job, specs)]
+        return [record for records in pool.map(run_job, specs) for record in progress(records)]
 
 
 # -- printing ---------------------------------------------------------------------------------
@@ -491,12 +520,21 @@ def failure_lines(records: list[dict]) -> list[str]:
     return lines
 
 
-def job_specs(trials: int, seed: int, rendered: bool, sec4_only: bool) -> list:
+def record_order(record: dict) -> tuple:
+    """The records in the order the jobs list them: the Sec. 4 runs, then trials by set, condition and index."""
+    if record["job"] == "sec4":
+        return (0,)
+    return 1, SETS.index(record["set"]), list(CONDITIONS).index(record["condition"]), record["trial"]
+
+
+def job_specs(trials: int, seed: int, rendered: bool, sec4_only: bool, workers: int = 1) -> list:
+    """The Sec. 4 runs (one job each), then each set and condition's trials in ``workers`` batches."""
     specs: list = [Sec4Spec(c, p, "analytic") for c, p in (("ideal", "kinematic"), ("noisy", "kinematic"), ("noisy", "second_order"))]
     if rendered:
         specs += [Sec4Spec(c, "kinematic", "rendered") for c in CONDITIONS]
     if not sec4_only:
-        specs += [TrialSpec(s, c, i, seed) for s in SETS for c in CONDITIONS for i in range(trials)]
+        chunks = [tuple(range(k, trials, workers)) for k in range(min(workers, trials))]
+        specs += [BatchSpec(s, c, chunk, seed) for s in SETS for c in CONDITIONS for chunk in chunks]
     return specs
 
 
@@ -622,17 +660,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--trials and --workers must be at least 1")
     for line in header(trials, args.seed):
         print(line)
-    specs = job_specs(trials, args.seed, args.rendered, args.sec4_only)
+    specs = job_specs(trials, args.seed, args.rendered, args.sec4_only, args.workers)
+    total = sum(len(spec.indices) if isinstance(spec, BatchSpec) else 1 for spec in specs)
     started = time.perf_counter()
     done: list[dict] = []
 
-    def progress(record: dict) -> dict:
-        done.append(record)
-        if len(done) % 25 == 0 or len(done) == len(specs):
-            print(f"  {len(done)}/{len(specs)} runs, {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
-        return record
+    def progress(records: list[dict]) -> list[dict]:
+        done.extend(records)
+        print(f"  {len(done)}/{total} runs, {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+        return records
 
-    records = run_all(specs, args.workers, progress)
+    records = sorted(run_all(specs, args.workers, progress), key=record_order)
     wall = time.perf_counter() - started
     print()
     for line in sec4_lines([r for r in records if r["job"] == "sec4"]):

@@ -26,6 +26,13 @@ uses the paper's hand-picked bad geometry delta_x = 0.2, delta_z = 0 (planar);
 the others draw delta_x in [0.2, 1] and delta_z in [0, 1]; the cloud is scaled
 to rho = 0.1 m (its features inside that sphere about the body origin).
 
+A row's trials that share a target (all of the marked sphere's; a point cloud's only every
+tenth, the others draw their own geometry) run as one Simulation of a world per trial (a batch
+per worker process) with the analytic sensor, one Simulation per trial with the rendered one.
+The success tolerance is each trial's own (a share of its goal's distance), so the worlds'
+scenario does not stop on convergence: the study's referee (:class:`TrialReferee`) holds each
+world's tolerance and stops it once converged.
+
 Gains and plants are those of the bundled sphere_roll170_{kinematic,damped}.yaml.
 The damped law's stiffness in depth scales as lambda^4 / rho_est^2 (J's v
 columns carry lambda^2 / rho), so one (K, B) must serve goals ~600 times apart
@@ -57,6 +64,7 @@ from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -70,10 +78,10 @@ from vsim.math.sphere_map import (
     model_map,
     model_map_inverse,
 )
+from vsim.run.metrics import HOLD_SLACK, pose_errors
 from vsim.run.runner import Simulation, run_simulation
 from vsim.run.runner import build_target as runner_build_target
-from vsim.run.scenario import load_scenario_data, parse_scenario
-from vsim.run.sensors import sensor_factory_for
+from vsim.run.scenario import PoseSpec, load_scenario_data, parse_scenario
 from vsim.sensing.analytic import view_features
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios" / "paper001"
@@ -249,10 +257,9 @@ def rolled(goal: Pose, rng: np.random.Generator) -> Pose:
     return Pose(turn @ goal.R, rng.uniform(*ROLL_DEPTH_FACTOR) * (turn @ goal.d))
 
 
-# -- one trial ------------------------------------------------------------------------------
+# -- the trials of a row ----------------------------------------------------------------------------
 
 SENSINGS = ("analytic", "rendered")
-
 
 
 @dataclass(frozen=True)
@@ -307,73 +314,160 @@ def _pose_field(pose: Pose) -> dict:
     }
 
 
-class StopOutsideSafeSet:
-    """Wraps the controller: a step it cannot act on ends the run (the runner stops on in_domain = 0).
+class TrialReferee:
+    """The study's referee around a simulation's controller, per world (arrays (N,), rows ``measurement.worlds``).
 
-    It records why: 'left_safe_set' (the measured y is outside Y_safe),
-    'no_measurement' (features missing, PnP failed) or 'singular'.
+    * A step the controller cannot act on ends the run (the runner stops a world whose command
+      reports ``in_domain`` 0); ``reason`` records why: 'left_safe_set' (the measured y is
+      outside Y_safe), 'no_measurement' (features missing, PnP failed) or 'singular'. Either
+      stop ends the world's run, so each world gets one reason at most.
+    * Success tolerances of each trial's own: the position tolerance is a share of each goal's
+      distance (``position_tol`` (N,)), which the runner's metrics (one tolerance for all worlds)
+      cannot hold, so the worlds' scenario does not stop on convergence and the referee does: a
+      world whose pose errors (:func:`vsim.run.metrics.pose_errors` of its true pose) have stayed
+      under its tolerances for ``hold_s`` (the rule of :meth:`vsim.run.metrics.Metrics.held`) stops
+      with reason 'converged'. ``held`` and ``inside_since`` are those of each world's latest step.
     """
 
-    def __init__(self, controller):
-        self.controller = controller
-        self.reason: str | None = None
+    def __init__(self, simulation, position_tol: np.ndarray, rotation_tol_deg: float, hold_s: float):
+        self.controller = simulation.controller
+        self.worlds = simulation.worlds
+        self.goal = simulation.goal_pose
+        self.position_tol = np.asarray(position_tol, dtype=float)
+        self.rotation_tol_deg = rotation_tol_deg
+        self.hold_s = hold_s
+        self.reason = np.full(simulation.count, None, dtype=object)
+        self.inside_since = np.full(simulation.count, np.nan)
+        self.held = np.zeros(simulation.count, dtype=bool)
 
     def __getattr__(self, name):
         return getattr(self.controller, name)
 
     def step(self, measurement, camera_twist):
+        worlds = measurement.worlds
         command = self.controller.step(measurement, camera_twist)
-        if command.info.get("valid", 1.0) < 0.5:
-            self.reason = self.reason or self._why(measurement)
-            command.info["in_domain"] = 0.0
-        return command
+        invalid = ~command.valid
+        converged = self.hold(worlds) & ~invalid  # a step it cannot act on is no convergence (as the runner ranks them)
+        self.reason[worlds[invalid]] = self._why(measurement, invalid)
+        self.reason[worlds[converged]] = "converged"
+        in_domain = np.where(invalid | converged, 0.0, command.info.get("in_domain", 1.0))
+        return command._replace(info={**command.info, "in_domain": in_domain})
 
-    def _why(self, measurement) -> str:
-        image = self.controller.image(measurement)
-        if image is None:
-            return "no_measurement"
-        return "singular" if self.controller.safe.contains(*image) else "left_safe_set"
+    def hold(self, worlds: np.ndarray) -> np.ndarray:
+        """Update and return (n,) whether each world's pose errors have stayed inside its tolerances hold_s."""
+        time = self.worlds.time(worlds)
+        position_error, rotation_error = pose_errors(self.worlds.camera_pose(worlds).inverse(), self.goal[worlds])
+        inside = (position_error < self.position_tol[worlds]) & (rotation_error < self.rotation_tol_deg)
+        since = self.inside_since[worlds]
+        self.inside_since[worlds] = np.where(inside, np.where(np.isnan(since), time, since), np.nan)
+        self.held[worlds] = time - self.inside_since[worlds] >= self.hold_s - HOLD_SLACK
+        return self.held[worlds]
+
+    def _why(self, measurement, rows: np.ndarray) -> np.ndarray:
+        image = self.controller.image(measurement.select(rows))
+        inside = self.controller.safe.contains(*image)
+        return np.where(~image.measured, "no_measurement", np.where(inside, "singular", "left_safe_set"))
+
+    def outcome(self, world: int, termination: str) -> "TrialOutcome":
+        """World ``world``'s outcome once its run ended with the runner's ``termination``."""
+        stopped = termination == "left_safe_set" and self.reason[world] is not None
+        ran_out = termination in ("time_limit", "converged")  # the runner's own 'converged': its one tolerance
+        converged = (stopped and self.reason[world] == "converged") or (ran_out and bool(self.held[world]))
+        if stopped:
+            termination = self.reason[world]
+        elif ran_out:
+            termination = "converged" if converged else "time_limit"
+        invalid = self.reason[world] if self.reason[world] != "converged" else None
+        return TrialOutcome(converged, termination, float(self.inside_since[world]) if converged else None, invalid)
 
 
-def run_trial(spec: TrialSpec) -> dict:
-    """Run one trial and return its record (never raises)."""
-    started = time.perf_counter()
-    record = {
-        "target": spec.target, "plant": spec.plant, "rho_scale": spec.rho_scale, "trial": spec.index,
-        "sensing": spec.sensing,
-    }
+class TrialOutcome(NamedTuple):
+    converged: bool
+    termination: str  # converged, time_limit, left_safe_set, no_measurement, singular, features_lost, diverged
+    time_to_converge_s: float | None
+    invalid: str | None  # why the controller could not act, if it could not at some step
+
+
+def run_trials(scenarios: list[dict]) -> list[tuple]:
+    """(result, TrialOutcome) of trials that share a target, plant, rho estimate and sensing, as one Simulation
+    of a world per trial (each with its own poses, noise seed and position tolerance)."""
+    data = {**scenarios[0], "termination": {**scenarios[0].get("termination", {}), "stop_on_convergence": False}}
+    poses = tuple(Pose.stack([PoseSpec.model_validate(s[which]["target_in_camera"]).pose() for s in scenarios])
+                  for which in ("initial", "goal"))
+    simulation = Simulation(parse_scenario(data), seeds=[s["seed"] for s in scenarios], poses=poses)
+    referee = TrialReferee(
+        simulation, [s["success"]["position_tol"] for s in scenarios], ROTATION_TOL_DEG, HOLD_S
+    )
+    simulation.controller = referee
     try:
-        scenario_data, record["kind"] = trial_setup(spec, plant_base(spec.plant))
-        scenario = parse_scenario(scenario_data)
-        record["initial"] = scenario_data["initial"]["target_in_camera"]
-        record["goal"] = scenario_data["goal"]["target_in_camera"]
-        record["cloud"] = [scenario.target.model_dump().get(k) for k in ("delta_x", "delta_z")]
-        simulation = Simulation(scenario, sensor_factory=sensor_factory_for(scenario))
-        guard = StopOutsideSafeSet(simulation.controller)
-        simulation.controller = guard
+        results = run_simulation(simulation)
+    finally:
+        simulation.close()
+    return [(result, referee.outcome(world, result.metrics.termination)) for world, result in enumerate(results)]
+
+
+@dataclass(frozen=True)
+class BatchSpec:
+    """Trials of one row (target, plant, rho_scale): one job of the worker pool."""
+
+    target: str
+    plant: str
+    rho_scale: float
+    indices: tuple[int, ...]
+    seed: int
+    sensing: str = "analytic"
+
+    def trial(self, index: int) -> TrialSpec:
+        return TrialSpec(self.target, self.plant, self.rho_scale, index, self.seed, self.sensing)
+
+
+def run_batch(spec: BatchSpec) -> list[dict]:
+    """Run a batch's trials and return their records (never raises: errors are records). Trials with the same
+    target (all the marked sphere's; the point cloud's differ but for every tenth) run as one Simulation with
+    the analytic sensor; with the rendered one, each trial is its own. ``wall_s``: each Simulation's wall time
+    shared out evenly among its trials."""
+    base = plant_base(spec.plant)
+    records, groups = {}, {}
+    for index in spec.indices:
+        started = time.perf_counter()
+        record = {
+            "target": spec.target, "plant": spec.plant, "rho_scale": spec.rho_scale, "trial": index,
+            "sensing": spec.sensing,
+        }
         try:
-            result = run_simulation(simulation)
-        finally:
-            simulation.close()
-        record.update(score(result, guard.reason, scenario))
-    except Exception as error:  # recorded; the study goes on
-        record.update(success=False, termination="error", error=f"{type(error).__name__}: {error}")
-    record["wall_s"] = time.perf_counter() - started
-    return record
+            scenario_data, record["kind"] = trial_setup(spec.trial(index), base)
+            record["initial"] = scenario_data["initial"]["target_in_camera"]
+            record["goal"] = scenario_data["goal"]["target_in_camera"]
+            record["cloud"] = [scenario_data["target"].get(k) for k in ("delta_x", "delta_z")]
+            shared = json.dumps(scenario_data["target"]) if spec.sensing == "analytic" else index
+            groups.setdefault(shared, []).append((index, scenario_data))
+        except Exception as error:  # recorded; the study goes on
+            record.update(success=False, termination="error", error=f"{type(error).__name__}: {error}")
+        record["wall_s"] = time.perf_counter() - started
+        records[index] = record
+    for trials in groups.values():
+        started = time.perf_counter()
+        try:
+            runs = run_trials([scenario_data for _, scenario_data in trials])
+            for (index, scenario_data), (result, outcome) in zip(trials, runs):
+                records[index].update(score(result, outcome, scenario_data["success"]["position_tol"]))
+        except Exception as error:  # recorded; the study goes on
+            for index, _ in trials:
+                records[index].update(success=False, termination="error", error=f"{type(error).__name__}: {error}")
+        for index, _ in trials:
+            records[index]["wall_s"] += (time.perf_counter() - started) / len(trials)
+    return [records[index] for index in spec.indices]
 
 
-def score(result, reason: str | None, scenario) -> dict:
+def score(result, outcome: TrialOutcome, position_tol: float) -> dict:
     data = result.trajectory.arrays()
     metrics = result.metrics
     fov_event = not bool(data["in_image"].all())
     occlusion_event = not bool(data["unoccluded"].all())
-    left_safe_set = reason == "left_safe_set"
-    final_ok = (
-        metrics.final_position_error_m < scenario.success.position_tol
-        and metrics.final_rotation_error_deg < ROTATION_TOL_DEG
-    )
-    success = metrics.converged and final_ok and not (fov_event or occlusion_event or reason)
-    termination = reason if reason and metrics.termination == "left_safe_set" else metrics.termination
+    left_safe_set = outcome.invalid == "left_safe_set"
+    final_ok = metrics.final_position_error_m < position_tol and metrics.final_rotation_error_deg < ROTATION_TOL_DEG
+    success = outcome.converged and final_ok and not (fov_event or occlusion_event or outcome.invalid)
+    termination = outcome.termination
     if termination == "no_measurement" and len(data["time"]) == 1:
         termination = "no_measurement_at_start"  # the sensor could not measure the initial view
     return {
@@ -382,7 +476,7 @@ def score(result, reason: str | None, scenario) -> dict:
         "left_safe_set": left_safe_set,
         "fov_event": fov_event,
         "occlusion_event": occlusion_event,
-        "time_to_converge_s": metrics.time_to_converge_s,
+        "time_to_converge_s": outcome.time_to_converge_s,
         "final_position_error_m": metrics.final_position_error_m,
         "final_rotation_error_deg": metrics.final_rotation_error_deg,
         "sim_time_s": metrics.sim_time_s,
@@ -410,12 +504,24 @@ def trial_specs(counts: dict[tuple[str, str], int], seed: int, sensing: str = "a
     return specs
 
 
-def run_all(specs: list[TrialSpec], workers: int, progress) -> list[dict]:
+def batch_specs(counts: dict[tuple[str, str], int], seed: int, sensing: str, workers: int) -> list[BatchSpec]:
+    """The jobs of a study: each row's trials in ``workers`` batches (the rendered sensor: one trial per job)."""
+    specs = []
+    for (target, plant), count in counts.items():
+        indices = list(range(count))
+        chunks = [indices[k::workers] for k in range(workers)] if sensing == "analytic" else [[i] for i in indices]
+        for rho_scale in RHO_SCALES:
+            specs.extend(BatchSpec(target, plant, rho_scale, tuple(c), seed, sensing) for c in chunks if c)
+    return specs
+
+
+def run_all(specs: list[BatchSpec], workers: int, progress) -> list[dict]:
+    """Every batch's records, in the order of ``specs``, from a spawn pool of ``workers``."""
     if workers == 1:
-        return [progress(run_trial(spec)) for spec in specs]
+        return [record for spec in specs for record in progress(run_batch(spec))]
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        return [progress(record) for record in pool.map(run_trial, specs, chunksize=4)]
+        return [record for records in pool.map(run_batch, specs) for record in progress(records)]
 
 
 def study_settings(counts: dict[tuple[str, str], int], seed: int, sensing: str) -> dict:
@@ -586,18 +692,19 @@ def main(argv: list[str] | None = None) -> int:
     settings = study_settings(counts, args.seed, sensing)
     for line in settings_header(settings):
         print(line)
-    specs = trial_specs(counts, args.seed, sensing)
+    order = {(s.target, s.plant, s.rho_scale, s.index): k for k, s in enumerate(trial_specs(counts, args.seed, sensing))}
+    specs = batch_specs(counts, args.seed, sensing, args.workers)
     done = []
     started = time.perf_counter()
 
-    def progress(record: dict) -> dict:
-        done.append(record)
-        if len(done) % 50 == 0 or len(done) == len(specs):
-            elapsed = time.perf_counter() - started
-            print(f"  {len(done)}/{len(specs)} trials, {elapsed:.0f} s", file=sys.stderr, flush=True)
-        return record
+    def progress(records: list[dict]) -> list[dict]:
+        done.extend(records)
+        print(f"  {len(done)}/{len(order)} trials, {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+        return records
 
-    records = run_all(specs, args.workers, progress)
+    records = sorted(
+        run_all(specs, args.workers, progress), key=lambda r: order[r["target"], r["plant"], r["rho_scale"], r["trial"]]
+    )
     wall = time.perf_counter() - started
     rows = summary_rows(records)
     print()

@@ -3,7 +3,8 @@
 For each target at 640x480 (45 deg vertical field of view), ``--poses`` random
 poses drawn as scenarios draw them (``RandomPoseSpec`` defaults: 0.6-1.4 m,
 within half the image, tilt up to 30 deg, every feature 20 px inside the
-image; the marked sphere also wholly in view). Noise-free fast renders.
+image; the marked sphere also wholly in view). Noise-free fast renders; each pose is a
+world of one scene (vsim.sim.worlds), all measured in one call of the rendered sensor.
 
 Detector (per feature the analytic sensor calls visible):
 
@@ -48,6 +49,7 @@ from vsim.run.scenario import RandomPoseSpec
 from vsim.sensing.analytic import AnalyticSensor, sphere_in_fov
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
+from vsim.sim.worlds import Worlds
 from vsim.targets import Target, make_target
 from vsim.vision.homography import HomographyReconstructor, rotation_distance
 from vsim.vision.pnp import estimate_pose
@@ -59,14 +61,22 @@ GOAL = Pose(rot_x(0.2) @ rot_y(-0.15), [0.02, -0.03, 1.0])  # the homography's d
 NOISE_PX = 3.0
 
 
-def draw_poses(target: Target, count: int, rng: np.random.Generator) -> list:
+def draw_poses(target: Target, count: int, rng: np.random.Generator) -> Pose:
+    """``count`` poses (a batch) drawn as scenarios draw them (the marked sphere's also wholly in view)."""
     spec = RandomPoseSpec()
     poses = []
     while len(poses) < count:
         pose = sample_pose(spec, CAMERA, target, rng)
         if target.kind != "marked_sphere" or sphere_in_fov(CAMERA, pose, target.rho):
             poses.append(pose)
-    return poses
+    return Pose.stack(poses)
+
+
+def rendered_worlds(target: Target, poses: Pose) -> Worlds:
+    """One world per pose (n,) of a scene of ``target``, at rest."""
+    worlds = Worlds(Scene(target, CAMERA), len(poses))
+    worlds.reset(poses)
+    return worlds
 
 
 def blob_centroids(segmentation: np.ndarray, marker_ids: list[int]) -> np.ndarray:
@@ -88,103 +98,99 @@ def overlapped(segmentation: np.ndarray, marker_ids: list[int], k: int) -> bool:
 
 
 def false_correspondences(detected: np.ndarray, found: np.ndarray, truth: np.ndarray) -> int:
-    count = 0
-    for k in np.flatnonzero(found):
-        distances = np.linalg.norm(truth - detected[k], axis=1)
-        count += int(np.nanargmin(distances) != k)
-    return count
+    """Detections (n, P, 2) nearer another feature's projection (truth (n, P, 2), NaN where not visible) than their own."""
+    distances = np.linalg.norm(detected[:, :, None] - truth[:, None], axis=-1)  # (n, detected, true)
+    nearest = np.argmin(np.where(np.isnan(distances), np.inf, distances), axis=-1)
+    return int((found & (nearest != np.arange(detected.shape[1]))).sum())
 
 
 def study_detector(kind: str, count: int, rng: np.random.Generator) -> dict:
     target = make_target(kind)
-    scene = Scene(target, CAMERA)
-    analytic = AnalyticSensor(CAMERA, target)
-    marker_ids = [scene.model.geom(f"marker_{k}").id for k in range(target.num_features)]
-    errors, blob_bias, detector_error, missed = [], [], [], Counter()
-    false, extra, statuses, pnp = 0, 0, Counter(), []
-    with RenderedSensor(scene, CAMERA) as sensor:
-        for pose in draw_poses(target, count, rng):
-            scene.reset(pose)
-            measured = sensor.measure(scene, 0.0)
-            truth = analytic.measure(pose)
+    poses = draw_poses(target, count, rng)
+    worlds = rendered_worlds(target, poses)
+    state = worlds.truth(worlds.all)
+    truth = AnalyticSensor(CAMERA, target).measure(state.target_in_camera, state.view, state.time, state.worlds)
+    marker_ids = [worlds.scene.model.geom(f"marker_{k}").id for k in range(target.num_features)]
+    blobs, missed = [], Counter()
+    with RenderedSensor(worlds, CAMERA) as sensor:
+        measured = sensor.measure(state)
+        status = measured.extras["status"]
+        radius_px = CAMERA.fx * target.marker_radius / state.view.depth
+        lost = truth.visible & ~measured.visible & (radius_px >= MIN_RADIUS_PX)
+        for world in worlds.all:
+            worlds.load(world)
             segmentation = sensor.renderer.segmentation()
-            blobs = blob_centroids(segmentation, marker_ids)
-            both = measured.visible & truth.visible
-            errors.extend(np.linalg.norm(measured.pixels - truth.pixels, axis=1)[both])
-            blob_bias.extend(np.linalg.norm(blobs - truth.pixels, axis=1)[both])
-            detector_error.extend(np.linalg.norm(measured.pixels - blobs, axis=1)[both])
-            false += false_correspondences(measured.pixels, measured.visible, truth.pixels)
-            extra += int((measured.visible & ~truth.visible).sum())
-            radius_px = CAMERA.fx * target.marker_radius / pose.apply(target.points)[:, 2]
-            status = np.array(measured.extras["status"])
-            statuses.update(status[truth.visible].tolist())
-            for k in np.flatnonzero(truth.visible & ~measured.visible & (radius_px >= MIN_RADIUS_PX)):
+            blobs.append(blob_centroids(segmentation, marker_ids))
+            for k in np.flatnonzero(lost[world]):
                 cause = "behind another marker" if overlapped(segmentation, marker_ids, k) else "in the clear"
-                missed[f"{status[k]} ({cause})"] += 1
-            if target.num_features >= 4:
-                pnp.append(pose_errors(estimate_pose(measured.pixels, measured.visible, target.points, CAMERA), pose))
-    indistinguishable = (~sensor.detector.distinguishable).sum()
+                missed[f"{status[world, k]} ({cause})"] += 1
+        indistinguishable = int((~sensor.detector.distinguishable).sum())
+    blobs = np.stack(blobs)
+    both = measured.visible & truth.visible
+    pnp = np.empty((0, 2))
+    if target.num_features >= 4:
+        pnp = pose_errors(*estimate_pose(measured.pixels, measured.visible, target.points, CAMERA), poses)
     return dict(
-        errors=np.array(errors), blob_bias=np.array(blob_bias), detector=np.array(detector_error),
-        false=false, extra=extra, missed=missed, statuses=statuses, indistinguishable=int(indistinguishable),
-        pnp=np.array(pnp),
+        errors=np.linalg.norm(measured.pixels - truth.pixels, axis=-1)[both],
+        blob_bias=np.linalg.norm(blobs - truth.pixels, axis=-1)[both],
+        detector=np.linalg.norm(measured.pixels - blobs, axis=-1)[both],
+        false=false_correspondences(measured.pixels, measured.visible, truth.pixels),
+        extra=int((measured.visible & ~truth.visible).sum()), missed=missed,
+        statuses=Counter(status[truth.visible].tolist()), indistinguishable=indistinguishable,
+        pnp=pnp,
     )
 
 
-def pose_errors(estimate: Pose | None, truth: Pose) -> tuple[float, float]:
-    """(translation error in mm, rotation error in deg); NaN when no pose was found."""
-    if estimate is None:
-        return np.nan, np.nan
-    return 1e3 * float(np.linalg.norm(estimate.d - truth.d)), float(np.degrees(rotation_distance(estimate.R, truth.R)))
+def pose_errors(estimate: Pose, solved: np.ndarray, truth: Pose) -> np.ndarray:
+    """(n, 2): translation error in mm and rotation error in deg; NaN where no pose was found."""
+    translation = 1e3 * np.linalg.norm(estimate.d - truth.d, axis=-1)
+    rotation = np.degrees(rotation_distance(estimate.R, truth.R))
+    return np.where(solved[:, None], np.column_stack([translation, rotation]), np.nan)
 
 
-def angle(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.arctan2(np.linalg.norm(np.cross(a, b)), np.dot(a, b)))
+def angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The angles between the rows of a and b (n, 3)."""
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.einsum("ni,ni->n", a, b))
 
 
 def study_sphere(count: int, rng: np.random.Generator) -> dict:
     target = make_target("marked_sphere")
-    scene = Scene(target, CAMERA)
-    rows, unmeasured, chords = [], 0, []
-    with RenderedSensor(scene, CAMERA) as sensor:
-        for pose in draw_poses(target, count, rng):
-            scene.reset(pose)
-            y = sensor.measure(scene, 0.0).sphere
-            if y is None:
-                unmeasured += 1
-                continue
-            Q, radius, centre = camera_map(pose, target.radius)
-            rows.append([angle(y.centre, centre), y.radius / radius - 1.0, angle(y.Q[:, 0], Q[:, 0]), angle(y.Q[:, 1], Q[:, 1])])
-            marks = CAMERA.project(pose.apply(target.points))
-            chords.append(np.linalg.norm(marks[1] - marks[0]))
-    return dict(rows=np.array(rows), unmeasured=unmeasured, chords=np.array(chords))
+    poses = draw_poses(target, count, rng)
+    worlds = rendered_worlds(target, poses)
+    with RenderedSensor(worlds, CAMERA) as sensor:
+        y = sensor.measure(worlds.truth(worlds.all)).sphere
+    Q, radius, centre = camera_map(poses, target.radius)
+    rows = np.column_stack([
+        angles(y.centre, centre), y.radius / radius - 1.0, angles(y.Q[..., 0], Q[..., 0]), angles(y.Q[..., 1], Q[..., 1]),
+    ])
+    marks = CAMERA.project(poses.apply(target.points))
+    measured = y.measured
+    return dict(
+        rows=rows[measured], unmeasured=int((~measured).sum()),
+        chords=np.linalg.norm(marks[:, 1] - marks[:, 0], axis=-1)[measured],
+    )
 
 
 def study_homography(count: int, rng: np.random.Generator) -> dict:
+    """Each pose alone against the goal (no continuity from an unrelated previous pose)."""
     target = make_target("truncated_pyramid")
-    scene = Scene(target, CAMERA)
-    rows, failed = [], Counter()
-    with RenderedSensor(scene, CAMERA) as sensor:
-        scene.reset(GOAL)
-        desired = sensor.measure(scene, 0.0)
-        reconstructor = HomographyReconstructor(CAMERA, desired.pixels, target.points)
-        noise_rng = np.random.default_rng(rng.integers(2**32))
-        for pose in draw_poses(target, count, rng):
-            scene.reset(pose)
-            current = sensor.measure(scene, 0.0).pixels
-            noisy = current + NOISE_PX * noise_rng.standard_normal(current.shape)
-            R_e, alpha = pose.R @ GOAL.R.T, pose.d[2] / GOAL.d[2]
-            row = []
-            for label, pixels in (("noise-free", current), ("3 px", noisy)):
-                reconstructor.reset()  # each pose alone: no continuity from an unrelated previous pose
-                found = reconstructor.reconstruct(pixels)
-                if found is None:
-                    failed[label] += 1
-                    row += [np.nan, np.nan]
-                else:
-                    row += [np.degrees(rotation_distance(found.rotation, R_e)), found.alpha / alpha - 1.0]
-            rows.append(row)
-    return dict(rows=np.array(rows), failed=failed)
+    goal_worlds = rendered_worlds(target, Pose.stack([GOAL]))
+    with RenderedSensor(goal_worlds, CAMERA) as sensor:
+        desired = sensor.measure(goal_worlds.truth(goal_worlds.all))
+    reconstructor = HomographyReconstructor(CAMERA, desired.pixels, target.points)
+    noise_rng = np.random.default_rng(rng.integers(2**32))
+    poses = draw_poses(target, count, rng)
+    worlds = rendered_worlds(target, poses)
+    with RenderedSensor(worlds, CAMERA) as sensor:
+        current = sensor.measure(worlds.truth(worlds.all)).pixels
+    noisy = current + NOISE_PX * noise_rng.standard_normal(current.shape)
+    R_e, alpha = poses.R @ GOAL.R.T, poses.d[:, 2] / GOAL.d[2]
+    columns, failed = [], Counter()
+    for label, pixels in (("noise-free", current), ("3 px", noisy)):
+        found = reconstructor.reconstruct(pixels, np.zeros(len(poses), dtype=int))
+        failed[label] += int((~found.valid).sum())
+        columns += [np.degrees(rotation_distance(found.rotation, R_e)), found.alpha / alpha - 1.0]  # NaN where not valid
+    return dict(rows=np.column_stack(columns), failed=+failed)
 
 
 def print_homography(r: dict) -> None:

@@ -35,7 +35,7 @@ STILL_SPEED = 1e-3  # m/s, |v| + rho |w|: the study's stall threshold
 
 def run(path, *overrides):
     scenario = load_scenario(path, list(overrides))
-    result = run_scenario(scenario)
+    (result,) = run_scenario(scenario)
     return result, result.trajectory.arrays()
 
 
@@ -86,7 +86,7 @@ def test_fig2_nf_kinematic_and_damped_converge_with_every_feature_in_view():
     for path in (FIG2_NF, FIG2_NF_DAMPED):
         result, data = run(path)
         assert_nf_converged_in_view(result, data)
-    assert result.trajectory.command_kind[0] == "wrench"  # the damped law drove the second-order body
+    assert result.trajectory.command_kind == "wrench"  # the damped law drove the second-order body
 
 
 def test_fig2b_image_potential_self_occludes():
@@ -103,7 +103,7 @@ def test_fig2c_obstacle_potential_stops_in_a_local_minimum_where_the_nf_converge
     kinematic flow; without it the 10 ms explicit step of (10)'s steep gradient diverges)."""
     study = load_study()
     same_start_and_goal(FIG2_OBSTACLE, FIG2_OBSTACLE_NF)
-    result, guard = study.run_guarded(load_scenario(FIG2_OBSTACLE))
+    [(result, guard)] = study.run_guarded(load_scenario(FIG2_OBSTACLE))
     classes = study.classify(result, guard, chart_of(FIG2_OBSTACLE))
     assert guard.reason == "still" and classes["stalled"] and not classes["converged"]
     assert classes["at_twin"]  # at the goal's flipped-tilt twin
@@ -120,7 +120,7 @@ def test_fig5_image_potential_leaves_the_fov_from_a_close_start_where_the_nf_con
     chart = chart_of(FIG5_IMAGE)
     start = chart.to_coords(scenario.initial.target_in_camera.pose())
     assert start[0] < 0.05 and scenario.initial.target_in_camera.pose().d[2] < 0.3  # very close
-    result, guard = study.run_guarded(load_scenario(FIG5_IMAGE, ["duration_s=0.3"]))  # out after 0.05 s
+    [(result, guard)] = study.run_guarded(load_scenario(FIG5_IMAGE, ["duration_s=0.3"]))  # out after 0.05 s
     classes = study.classify(result, guard, chart)
     data = result.trajectory.arrays()
     assert data["in_image"].all(axis=1)[0] and classes["left_fov"] and not classes["converged"]
@@ -130,6 +130,25 @@ def test_fig5_image_potential_leaves_the_fov_from_a_close_start_where_the_nf_con
     assert result.metrics.min_fov_margin_px < -5.0
     nf_result, nf_data = run(FIG5_NF, "duration_s=5")
     assert_nf_converged_in_view(nf_result, nf_data)
+
+
+def test_study_guard_treats_each_world_of_a_batch_as_the_world_alone():
+    """A row's pairs as one Simulation of many worlds: the batched guard caps, stops and scores each world as
+    it does that pair in a Simulation of its own (a stall, a loss of markers, a clean run, camera hits)."""
+    study = load_study()
+    for row, indices, expected in (
+        ("IBVS", (3, 13, 16), ({"stalled": True}, {"other": "lost markers"}, {"success": True})),
+        ("(10) obstacle", (2, 16), ({"other": "camera hit"}, {"other": "camera hit"})),
+    ):
+        pairs = [study.draw_pair(index, 0)[:2] for index in indices]
+        batched = study.classify_pairs(row, pairs)
+        for pair, classes, outcome in zip(pairs, batched, expected):
+            (alone,) = study.classify_pairs(row, [pair])
+            for key in (*study.COUNTED, "other", "termination", "guard", "capped_steps", "sim_time_s"):
+                assert classes[key] == alone[key], (row, key)
+            assert classes["final_position_error_m"] == pytest.approx(alone["final_position_error_m"], abs=1e-9)
+            assert {key: classes[key] for key in outcome} == outcome
+        assert batched[0]["capped_steps"] > 0  # the cap acted
 
 
 def test_damped_nf_period_keeps_the_goal_stable_where_5_ms_does_not():
@@ -149,16 +168,14 @@ def test_study_counts_a_blow_up_only_above_the_damped_energy_bound():
     scenario = load_scenario(FIG2_NF_DAMPED)  # k 4, m 1 kg, J 0.01 kg m^2
     steps = 5
     twist = np.zeros((steps, 6))
-    data = {"target_in_camera": np.tile(np.eye(4), (steps, 1, 1)), "twist": twist,
-            "command_kind": np.array(["wrench"] * steps), "info_phi": np.full(steps, 0.5)}
+    data = {"target_in_camera": np.tile(np.eye(4), (steps, 1, 1)), "twist": twist, "info_phi": np.full(steps, 0.5)}
     twist[1, 3] = 19.0  # 1.8 J < k phi(0) = 2 J
-    assert study.first_blow_up(data, scenario) is None
+    assert study.first_blow_up(data, scenario, "wrench") is None
     twist[3, 3] = 21.0  # 2.2 J
-    assert study.first_blow_up(data, scenario) == 3
-    data["command_kind"] = np.array(["twist"] * steps)
-    assert study.first_blow_up(data, scenario) is None
+    assert study.first_blow_up(data, scenario, "wrench") == 3
+    assert study.first_blow_up(data, scenario, "twist") is None
     data["target_in_camera"][2, 0, 3] = np.nan
-    assert study.first_blow_up(data, scenario) == 2
+    assert study.first_blow_up(data, scenario, "twist") == 2
 
 
 def test_study_runs_chosen_rows_and_pairs(capsys):
@@ -208,12 +225,12 @@ def test_pnp_recovers_an_exactly_fronto_parallel_face():
     """IPPE returns NaN for an exactly fronto-parallel square; PnP falls back to SQPnP."""
     scenario = load_scenario(FIG2_NF)
     camera, target = scenario.camera.camera(), build_target(scenario)
-    pose = Pose(np.eye(3), [0.0, 0.0, 0.7])
+    pose = Pose(np.eye(3)[None], np.array([[0.0, 0.0, 0.7]]))
     pixels = camera.project(pose.apply(target.points))
-    found = estimate_pose(pixels, np.ones(4, dtype=bool), target.points, camera)
-    assert found is not None
+    found, solved = estimate_pose(pixels, np.ones((1, 4), dtype=bool), target.points, camera)
+    assert solved.all()
     np.testing.assert_allclose(found.d, pose.d, atol=1e-9)
-    np.testing.assert_allclose(found.R, np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(found.R, pose.R, atol=1e-9)
 
 
 def test_cli_runs_a_paper000_scenario(tmp_path):

@@ -11,7 +11,7 @@ import vsim  # noqa: F401  (before mujoco)
 import vsim.controllers.two_stage_homography  # noqa: F401  (registers two_stage_homography)
 from vsim.math import two_stage as ts
 from vsim.math.se3 import Pose, rotation_angle
-from vsim.run.runner import Simulation, run_simulation
+from vsim.run.runner import Simulation
 from vsim.run.scenario import load_scenario
 from vsim.sensing.analytic import view_features
 
@@ -29,11 +29,8 @@ study = load_study()
 
 
 def run(scenario):
-    simulation = Simulation(scenario)
-    try:
-        return run_simulation(simulation)
-    finally:
-        simulation.close()
+    (result,) = study.run(scenario)
+    return result
 
 
 def camera_positions(data) -> np.ndarray:
@@ -164,11 +161,18 @@ def test_aimed_pose_puts_the_camera_where_asked():
         assert 0.0 <= pixel[0] <= sampler.camera.width and 0.0 <= pixel[1] <= sampler.camera.height
 
 
-def test_one_study_trial_is_scored():
-    record = study.run_trial(study.TrialSpec("in_view", "noisy", 0, 0))
-    assert "error" not in record, record.get("error")
-    assert record["all_in_image_at_t0"] and record["sensing_problem"] is None
-    assert record["success"] == (record["converged"] and record["all_in_image_after_t0"])
+def test_study_trials_are_scored_alike_in_a_batch_and_alone():
+    """Two noisy trials as one Simulation (each world its own start and noise seed), and the first alone."""
+    batch = study.run_batch(study.BatchSpec("in_view", "noisy", (0, 1), 0))
+    for record in batch:
+        assert "error" not in record, record.get("error")
+        assert record["all_in_image_at_t0"] and record["sensing_problem"] is None
+        assert record["success"] == (record["converged"] and record["all_in_image_after_t0"])
+    assert batch[0]["initial"] != batch[1]["initial"]
+    alone = study.run_trial(study.TrialSpec("in_view", "noisy", 0, 0))
+    assert alone["initial"] == batch[0]["initial"] and alone["steps"] == batch[0]["steps"]
+    assert alone["final_position_error_m"] == pytest.approx(batch[0]["final_position_error_m"], abs=1e-9)
+    assert alone["converged"] == batch[0]["converged"] and alone["switch_time_s"] == batch[0]["switch_time_s"]
 
 
 # --- the rendered pipeline at the paper's range ---------------------------------------------
@@ -182,17 +186,18 @@ def test_rendered_sensor_sees_the_upper_face_at_the_papers_start_and_goal(where)
     simulation = Simulation(scenario)
     try:
         pose = simulation.initial_pose if where == "start" else simulation.goal_pose
-        simulation.scene.reset(pose)
-        measurement = simulation.sensor.sensor.measure(simulation.scene, 0.0)
+        simulation.worlds.reset(pose)
+        measurement = simulation.sensor.sensor.measure(simulation.worlds.truth(simulation.worlds.all))
     finally:
         simulation.close()
     truth = view_features(simulation.camera, simulation.target, pose)
-    assert measurement.visible[:4].all(), measurement.extras["status"]
-    assert not (measurement.visible & ~truth.visible).any()
-    error = np.linalg.norm(measurement.pixels - truth.pixels, axis=1)[measurement.visible]
+    seen = measurement.visible[0]
+    assert seen[:4].all(), seen
+    assert not (seen & ~truth.visible[0]).any()
+    error = np.linalg.norm(measurement.pixels[0] - truth.pixels[0], axis=1)[seen]
     assert error.max() < 0.5, error
     if where == "goal":
-        assert measurement.visible[4:].sum() >= 3  # X2 picks the homography's decomposition
+        assert seen[4:].sum() >= 3  # X2 picks the homography's decomposition
 
 
 # --- the study's command line and JSON output ---------------------------------------------------

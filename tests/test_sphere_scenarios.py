@@ -15,8 +15,8 @@ from vsim.math.se3 import rotation_angle
 from vsim.math.sphere_map import SafeSet, camera_map, model_map
 from vsim.run.runner import Simulation, build_target, resolve_state, run_simulation
 from vsim.run.scenario import load_scenario, parse_scenario
-from vsim.run.sensors import sensor_factory_for
 from vsim.sensing.analytic import view_features
+from vsim.sim.scene import CAMERA_BODY
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = sorted((ROOT / "scenarios" / "paper001").glob("*.yaml"))
@@ -36,9 +36,10 @@ def reach(z) -> float:
 
 def run(path, overrides=()):
     scenario = load_scenario(path, list(overrides))
-    simulation = Simulation(scenario, sensor_factory=sensor_factory_for(scenario))
+    simulation = Simulation(scenario)
     try:
-        return simulation, run_simulation(simulation)
+        (result,) = run_simulation(simulation)
+        return simulation, result
     finally:
         simulation.close()
 
@@ -87,11 +88,11 @@ def test_exact_sphere_170_deg_converges_on_the_damped_mujoco_plant():
     scenario = simulation.scenario
     # The set-up is what it says: 170 deg about the optical axis, a wrench law on the second-order plant,
     # and MuJoCo integrating the camera body with the scenario's mass and inertia.
-    turn = simulation.initial_pose.R @ simulation.goal_pose.R.T
+    turn = simulation.initial_pose.R[0] @ simulation.goal_pose.R[0].T
     assert math.degrees(rotation_angle(turn)) == pytest.approx(170.0, abs=1e-6)
     assert turn[2, 2] == pytest.approx(1.0)  # about e3
     assert simulation.controller.output == "wrench" and simulation.plant.mode == "second_order"
-    body = simulation.scene.camera_body_id
+    body = simulation.scene.model.body(CAMERA_BODY).id
     assert simulation.scene.model.body_mass[body] == pytest.approx(scenario.dynamics.mass)
     np.testing.assert_allclose(simulation.scene.model.body_inertia[body], scenario.dynamics.inertia)
 
@@ -103,7 +104,7 @@ def test_exact_sphere_170_deg_converges_on_the_damped_mujoco_plant():
     assert data["visible"].all()  # mark and arrow in the image and in front of the horizon, every step
     assert data["unoccluded"].all() and data["in_image"].all()
     assert not metrics.features_lost and not metrics.self_occluded
-    assert (data["info_valid"] == 1.0).all() and (data["info_in_safe_set"] == 1.0).all()
+    assert data["valid"].all() and (data["info_in_safe_set"] == 1.0).all()
     assert data["info_phi"][-1] < 1e-3 * data["info_phi"][0]
     assert np.abs(data["command"][:, 3:]).max() > 0.0  # it really turned the body by torques
 
@@ -145,22 +146,50 @@ def test_study_draws_visible_trials_inside_the_safe_set(target):
     for index in range(12):
         scenario_data, kind = study.trial_setup(study.TrialSpec(target, "kinematic", 1.0, index, 0), base)
         scenario = parse_scenario(scenario_data)
-        simulation = Simulation(scenario, sensor_factory=sensor_factory_for(scenario))  # the goal check passes
+        simulation = Simulation(scenario)  # the goal check passes
         controller = simulation.controller
         assert controller.rho == pytest.approx(study.RHO)
-        measurement = simulation.sensor.measure(simulation.scene, 0.0)
-        assert measurement.all_visible
+        measurement = simulation.sensor.measure(simulation.worlds.truth(simulation.worlds.all))
+        assert measurement.all_visible.all()
         image = controller.image(measurement)
-        assert controller.safe.contains(*image)
-        initial_reach = reach(model_map(*image, controller.safe))
-        assert reach(controller.goal_z) <= study.INTERIOR_REACH + 1e-6
+        assert controller.safe.contains(*image).all()
+        initial_reach = reach(model_map(*image, controller.safe)[0])
+        assert reach(controller.goal_z[0]) <= study.INTERIOR_REACH + 1e-6
         if kind == "boundary":
             assert study.BOUNDARY_REACH[0] - 1e-6 <= initial_reach <= study.BOUNDARY_REACH[1] + 1e-6
         if kind == "roll":
-            turn = simulation.initial_pose.R @ simulation.goal_pose.R.T
+            turn = simulation.initial_pose.R[0] @ simulation.goal_pose.R[0].T
             assert turn[2, 2] == pytest.approx(1.0)  # about the optical axis
             rolls.append(math.degrees(rotation_angle(turn)))
     assert rolls and all(135.0 <= angle <= 180.0 for angle in rolls)
+
+
+def test_study_referee_stops_each_world_where_the_runner_stops_its_trial_alone():
+    """A batch of sphere trials (one Simulation, each world its own tolerance, stopped by the study's referee)
+    against each trial as its own scenario on the runner (its own tolerance, stopped on convergence)."""
+    study = load_study()
+    base = study.plant_base("kinematic")
+    trials = [study.trial_setup(study.TrialSpec("sphere", "kinematic", 0.5, index, 0), base)[0] for index in range(4)]
+    batched = study.run_trials(trials)
+    for data, (result, outcome) in zip(trials, batched):
+        simulation, alone = run_scenario_data(data)
+        assert outcome.converged == alone.metrics.converged and outcome.termination == alone.metrics.termination
+        assert outcome.time_to_converge_s == alone.metrics.time_to_converge_s
+        assert result.metrics.steps == alone.metrics.steps
+        assert result.metrics.final_position_error_m == pytest.approx(alone.metrics.final_position_error_m, abs=1e-9)
+        record = study.score(result, outcome, data["success"]["position_tol"])
+        assert record["success"] and record["termination"] == "converged"
+    tolerances = [data["success"]["position_tol"] for data in trials]
+    assert max(tolerances) > 1.2 * min(tolerances)  # the worlds' tolerances differ
+
+
+def run_scenario_data(data):
+    simulation = Simulation(parse_scenario(data))
+    try:
+        (result,) = run_simulation(simulation)
+        return simulation, result
+    finally:
+        simulation.close()
 
 
 def fake_trial(spec):
@@ -175,10 +204,14 @@ def fake_trial(spec):
     }
 
 
+def fake_batch(spec):
+    return [fake_trial(spec.trial(index)) for index in spec.indices]
+
+
 @pytest.mark.parametrize("rendered", [False, True])
 def test_study_cli_writes_the_table_as_json(tmp_path, monkeypatch, capsys, rendered):
     study = load_study()
-    monkeypatch.setattr(study, "run_trial", fake_trial)
+    monkeypatch.setattr(study, "run_batch", fake_batch)
     path = tmp_path / "sphere.json"
     argv = ["--trials", "2", "--json", str(path)] + (["--rendered"] if rendered else [])
     assert study.main(argv) == 0
@@ -211,24 +244,24 @@ def test_rendered_sensor_measures_the_study_poses_of_a_near_sphere():
     base = study.plant_base("kinematic")
     scenario = parse_scenario(study.trial_setup(study.TrialSpec("sphere", "kinematic", 1.0, 0, 0), base)[0])
     simulation = Simulation(scenario)
-    sensor = RenderedSensor(simulation.scene, simulation.estimate.camera, simulation.target)
+    sensor = RenderedSensor(simulation.worlds, simulation.estimate.camera, simulation.target)
     checked = 0
     try:
         for index in range(20):
             data, _ = study.trial_setup(study.TrialSpec("sphere", "kinematic", 1.0, index, 0), base)
             for which in ("initial", "goal"):
                 field = data[which]["target_in_camera"]
-                pose = Pose(quat_to_matrix(np.array(field["rotation"]["quat_wxyz"])), np.array(field["position"]))
-                Q, radius, centre = camera_map(pose, study.RHO)
+                pose = Pose(quat_to_matrix(np.array([field["rotation"]["quat_wxyz"]])), np.array([field["position"]]))
+                Q, radius, centre = (value[0] for value in camera_map(pose, study.RHO))
                 z = model_map(Q, radius, centre, simulation.controller.safe)
                 if radius < 0.1 or math.hypot(z[0], z[1]) > 0.9:
                     continue
-                simulation.scene.set_target_in_camera(pose)
-                sphere = sensor.measure(simulation.scene, 0.0).sphere
-                assert sphere is not None, f"trial {index} {which}: the rendered sensor measured no y"
-                assert sphere.radius == pytest.approx(radius, rel=0.01)
-                assert np.degrees(np.linalg.norm(so3_log(np.asarray(sphere.Q) @ Q.T))) < 2.0
-                assert np.degrees(np.arccos(min(1.0, float(np.dot(sphere.centre, centre))))) < 0.1
+                simulation.worlds.reset(pose)
+                sphere = sensor.measure(simulation.worlds.truth(simulation.worlds.all)).sphere
+                assert sphere.measured[0], f"trial {index} {which}: the rendered sensor measured no y"
+                assert sphere.radius[0] == pytest.approx(radius, rel=0.01)
+                assert np.degrees(np.linalg.norm(so3_log(sphere.Q[0] @ Q.T))) < 2.0
+                assert np.degrees(np.arccos(min(1.0, float(np.dot(sphere.centre[0], centre))))) < 0.1
                 checked += 1
     finally:
         sensor.close()
@@ -241,18 +274,18 @@ def test_analytic_sphere_features_are_read_through_the_camera_estimate():
     from vsim.math.se3 import Pose, rot_x
     from vsim.math.sphere_map import camera_map
     from vsim.measurement import SphereFeatures
-    from vsim.run.sensors import sphere_through_estimate
+    from vsim.vision.sphere_fit import sphere_through_estimate
     from vsim.targets import MarkedSphere
 
     camera = Camera.from_fovy(640, 480, np.deg2rad(70.0))
     target = MarkedSphere()
-    pose = Pose(rot_x(0.3), [0.05, -0.03, 0.6])
+    pose = Pose(rot_x(0.3)[None], np.array([[0.05, -0.03, 0.6]]))
     Q, radius, centre = camera_map(pose, target.radius)
     pixels = camera.project(pose.apply(target.points))
     exact = sphere_through_estimate(SphereFeatures(Q, radius, centre), pixels, camera, camera)
-    assert np.allclose(exact.Q, Q, atol=1e-9) and np.isclose(exact.radius, radius, rtol=1e-9)
+    assert np.allclose(exact.Q, Q, atol=1e-9) and np.allclose(exact.radius, radius, rtol=1e-9)
     assert np.allclose(exact.centre, centre, atol=1e-9)
     longer = camera.with_relative_error(focal=0.25)
     seen = sphere_through_estimate(SphereFeatures(Q, radius, centre), pixels, camera, longer)
-    assert seen.radius < 0.9 * radius  # a longer assumed focal length shrinks every angle
-    assert np.linalg.norm(seen.centre[:2]) < np.linalg.norm(centre[:2])
+    assert seen.radius[0] < 0.9 * radius[0]  # a longer assumed focal length shrinks every angle
+    assert np.linalg.norm(seen.centre[0, :2]) < np.linalg.norm(centre[0, :2])

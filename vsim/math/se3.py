@@ -267,8 +267,12 @@ class Pose:
         return np.einsum("...ij,...j->...i", self.R, _floats(vectors))
 
     def apply(self, points: np.ndarray) -> np.ndarray:
-        """R p + d for points given as rows: (P, 3) or (..., P, 3) against the batch; (..., P, 3)."""
-        return np.einsum("...ij,...pj->...pi", self.R, _floats(points)) + self.d[..., None, :]
+        """R p + d for points given as rows: (P, 3) for every pose, or (..., P, 3) against the batch; (..., P, 3)."""
+        points = _floats(points)
+        if points.ndim == 2:  # the same points under every pose: one matrix product for the whole batch
+            rotated = (self.R.reshape(-1, 3) @ points.T).reshape(self.batch_shape + (3, len(points)))
+            return np.swapaxes(rotated, -1, -2) + self.d[..., None, :]
+        return np.einsum("...ij,...pj->...pi", self.R, points) + self.d[..., None, :]
 
     def distance_to(self, other: "Pose") -> tuple[np.ndarray, np.ndarray]:
         """Translation distance (m) and rotation angle (rad) between two (batches of) poses."""

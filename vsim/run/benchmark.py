@@ -15,6 +15,7 @@ import traceback
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from vsim.run.scenario import ScenarioError
@@ -181,20 +182,20 @@ def run_cell(cell: Cell) -> dict:
             return {**record, "outcome": "not_in_view", "detail": unseen}
         simulation = Simulation(scenario)
         try:
-            result = run_simulation(simulation)
+            (result,) = run_simulation(simulation)
         finally:
             simulation.close()
         metrics = result.metrics.to_dict()
-        inactive = never_commanded(result.trajectory.info.get("valid"))
+        inactive = never_commanded(result.trajectory.valid)
         return {**record, "outcome": outcome(metrics, inactive), "inactive": inactive, "metrics": metrics}
     except Exception as error:  # recorded: the suite goes on and the table shows it
         detail = f"{type(error).__name__}: {error}"
         return {**record, "outcome": "error", "detail": detail, "traceback": traceback.format_exc(limit=5)}
 
 
-def never_commanded(valid: list | None) -> bool:
-    """True when the controller reported ``valid = 0`` (no command) at every control step."""
-    return bool(valid) and all(value == 0.0 for value in valid)
+def never_commanded(valid: np.ndarray) -> bool:
+    """True when the controller reported no valid command at any control step (``valid`` (steps,) all False)."""
+    return len(valid) > 0 and not np.any(valid)
 
 
 def outcome(metrics: dict, inactive: bool = False) -> str:

@@ -1,10 +1,11 @@
 """Videos of servo runs: the camera's view with feature overlays beside an external view.
 
 :class:`VideoRecorder` is a run observer (``run_simulation(sim, observers=[recorder])``).
-Each frame shows, on the left, what the eye camera renders with the measured
-features, their trails, the goal features and a status line drawn on top and,
-on the right, an external view of the camera (its viewing frustum out to the
-target), its goal pose and the path it took. Frames stream to an H.264 mp4
+Of a run of several worlds it shows world 0. Each frame shows, on the left,
+what the eye camera renders with the measured features, their trails, the goal
+features and a status line drawn on top and, on the right, an external view of
+the camera (its viewing frustum out to the target), its goal pose and the path
+it took. Frames stream to an H.264 mp4
 through imageio-ffmpeg at a fixed frame rate; control steps are sub-sampled (or
 repeated) so that the video plays in real time.
 
@@ -145,22 +146,23 @@ class ExternalView:
 
 
 def external_view(
-    target_in_world: Pose, camera_positions: list[np.ndarray], radius: float, side: np.ndarray,
+    target_position: np.ndarray, camera_positions: list[np.ndarray], radius: float, side: np.ndarray,
     fovy_deg: float, panel_size: tuple[int, int], also_show: np.ndarray | None = None,
 ) -> ExternalView:
-    """A view framing the target (a ball of ``radius``), the camera positions and the points ``also_show``.
+    """A view framing the target (a ball of ``radius`` at ``target_position``), the camera positions and the
+    points ``also_show``.
 
     The first camera is on the left, the target on the right: the view looks
     across that line of sight from ``side`` (a world direction, e.g. the scene's
     overview camera) and 35 deg from behind the camera, so that the target's
     side facing the camera shows.
     """
-    sight = target_in_world.d - camera_positions[0]
+    sight = target_position - camera_positions[0]
     sight = sight / max(np.linalg.norm(sight), 1e-9)
     across = _unit_perpendicular(-np.asarray(side, dtype=float), sight)
     forward = math.cos(math.radians(35.0)) * across + math.sin(math.radians(35.0)) * sight
     forward = forward / np.linalg.norm(forward)
-    points = np.vstack([target_in_world.d, *camera_positions])
+    points = np.vstack([target_position, *camera_positions])
     pads = np.r_[radius, np.zeros(len(camera_positions))]
     if also_show is not None:
         points = np.vstack([points, also_show])
@@ -432,7 +434,7 @@ class VideoRecorder:
             side = np.asarray(scene.model.camera(OVERVIEW_CAMERA).pos, dtype=float)
             corners = np.array([end for _, end in frustum[:4] + goal_frustum[:4]])
             self._view = external_view(
-                Pose.identity(), [camera_in_world.d, goal_camera.d], sim.target.rho, side,
+                np.zeros(3), [camera_in_world.d, goal_camera.d], sim.target.rho, side,
                 float(scene.model.vis.global_.fovy), self._overview_size(scene), also_show=corners,
             )
         view = self._view

@@ -110,7 +110,7 @@ class SampledSensor:
         worlds, time = truth.worlds, truth.time
         slots = self._due_slots(worlds, time)
         if self.settings.every_frame:
-            return self._take_frames(truth, slots).replace(delivered=time)
+            return self._take_frames(truth, slots, delivered=time)
         due = slots >= 0
         if due.any():
             self._store(self._take_frames(truth.select(due), slots[due]))
@@ -136,12 +136,12 @@ class SampledSensor:
         self._next_slot[worlds] = np.where(slots >= 0, slots + 1, next_slot)
         return slots
 
-    def _take_frames(self, truth, slots: np.ndarray) -> Measurement:
+    def _take_frames(self, truth, slots: np.ndarray, delivered: np.ndarray | None = None) -> Measurement:
         """The inner sensor's measurements now, with pixel noise (none drawn while noise_px is 0), as frames ``slots``."""
         measurement = self.sensor.measure(truth)
         if self.settings.noise_px > 0:
             measurement = self._with_noise(measurement)
-        return measurement.replace(frame=slots)
+        return measurement.replace(frame=slots, delivered=delivered)
 
     def _with_noise(self, measurement: Measurement) -> Measurement:
         shape = measurement.pixels.shape[1:]

@@ -131,7 +131,8 @@ def euclidean_homography(
     """
     finite = np.isfinite(G).all(axis=(1, 2))
     H = K_inv @ np.where(finite[:, None, None], G, _IDENTITY) @ K
-    sigma_2 = np.linalg.svd(H, compute_uv=False)[:, 1]
+    squares = np.linalg.eigvalsh(np.swapaxes(H, 1, 2) @ H)  # sigma^2, ascending: the eigenvalues of H^T H
+    sigma_2 = np.sqrt(np.maximum(squares[:, 1], 0.0))
     found = finite & (sigma_2 > MIN_SIGMA_2)
     sign = np.where(np.einsum("ni,ni->n", H[:, 2], desired_centroid) < 0.0, -1.0, 1.0)
     scale = np.where(found, sign * sigma_2, np.nan)
