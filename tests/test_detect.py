@@ -218,6 +218,10 @@ def test_rendered_sensor_measures_each_world_at_its_own_state_with_its_own_track
                 assert np.array_equal(rows.pixels[row], single.pixels[0], equal_nan=True)
                 assert np.array_equal(rows.extras["area"][row], single.extras["area"][0])
         assert together.tracking(0).markers.searches == 1  # each world's markers tracked from its own last image
+        together.reset([0])  # world 0 starts again with a search; world 1 keeps tracking
+        together.measure(worlds.truth(np.array([0, 1])))
+        assert (together.tracking(0).markers.frames, together.tracking(0).markers.searches) == (1, 1)
+        assert (together.tracking(1).markers.frames, together.tracking(1).markers.searches) == (3, 1)
     assert not np.allclose(rows.pixels[0], rows.pixels[1], equal_nan=True)
 
 

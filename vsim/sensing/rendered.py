@@ -22,7 +22,7 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.measurement import Measurement, SphereFeatures
 from vsim.sim.render import CameraRenderer
-from vsim.sim.worlds import Worlds
+from vsim.sim.worlds import TrueState, Worlds
 from vsim.targets import MarkedSphere, Target, TruncatedPyramid
 from vsim.vision.detect import Detection, DetectorSettings, MarkerDetector, MarkerTracker
 from vsim.vision.sphere_fit import OutlineSettings, SphereMeter
@@ -85,7 +85,7 @@ class RenderedSensor:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def measure(self, truth) -> Measurement:
+    def measure(self, truth: TrueState) -> Measurement:
         """Render and measure the worlds of ``truth`` (each at its current state), one row per world."""
         detections, spheres = [], []
         for world in truth.worlds.tolist():
