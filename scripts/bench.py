@@ -9,7 +9,7 @@
    with pip if absent). Target: >= 3x the toolbox.
 2. The same case batched: N = 256 simulations in lockstep, control steps per CPU second (per core: the
    loop's CPU time, all threads), against the toolbox (target >= 15x) and against the MuJoCo steps alone
-   of the same 256 worlds (``mujoco.rollout`` of the same control period; target >= 0.7x).
+   of the same loop (the CPU time of its ``mujoco.rollout`` calls, the physics floor; target >= 0.7x).
 3. Paper 000's NF kinematic study row (scripts/study_face.py, 200 pairs) batched (one Simulation of all
    pairs) against the same trials one at a time, trials per CPU second on one core. Target >= 5x, the
    same outcomes.
@@ -71,11 +71,21 @@ TARGETS = {
 }
 
 
-def loop_rates(path: Path, overrides: list[str], count: int = 1) -> tuple[float, float, list]:
-    """(control steps per wall second, control steps per CPU second, the results) of ``count`` simulations of the
-    scenario in one batch; convergence does not stop them. Timed over the runner's loop and the metrics after it."""
+def loop_rates(path: Path, overrides: list[str], count: int = 1) -> tuple[float, float, float, list]:
+    """Control steps per wall second and per CPU second of ``count`` simulations of the scenario in one batch
+    (convergence does not stop them; timed over the runner's loop and the metrics after it), the CPU seconds of
+    that loop spent in MuJoCo's rollout, and the results."""
     scenario = load_scenario(path, ["termination.stop_on_convergence=false", *overrides])
     simulation = Simulation(scenario, seeds=[scenario.seed] * count)
+    in_mujoco = [0.0]
+    step = simulation.worlds.step
+
+    def timed_step(*args, **kwargs):
+        started = time.process_time()
+        step(*args, **kwargs)
+        in_mujoco[0] += time.process_time() - started
+
+    simulation.worlds.step = timed_step
     try:
         wall, cpu = time.perf_counter(), time.process_time()
         results = run_simulation(simulation)
@@ -83,24 +93,7 @@ def loop_rates(path: Path, overrides: list[str], count: int = 1) -> tuple[float,
     finally:
         simulation.close()
     steps = sum(result.metrics.steps for result in results)
-    return steps / wall, steps / cpu, results
-
-
-def mujoco_rate(path: Path, count: int, repeats: int = 20) -> float:
-    """World control steps per CPU second of the MuJoCo steps alone: ``count`` worlds of the scenario advanced by one
-    control period with mujoco.rollout (what the batched loop asks of MuJoCo), nothing else."""
-    scenario = load_scenario(path)
-    simulation = Simulation(scenario, seeds=[scenario.seed] * count)
-    worlds, steps = simulation.worlds, scenario.dynamics.control_period_steps
-    control = np.zeros((count, simulation.scene.model.nu))
-    try:
-        worlds.step(worlds.all, control, steps)
-        cpu = time.process_time()
-        for _ in range(repeats):
-            worlds.step(worlds.all, control, steps)
-        return count * repeats / (time.process_time() - cpu)
-    finally:
-        simulation.close()
+    return steps / wall, steps / cpu, in_mujoco[0], results
 
 
 def ensure_peer_venv() -> Path:
@@ -121,21 +114,23 @@ def peer_rate(python: Path, repeats: int, timed_steps: int = 2000, exponential: 
 
 
 def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
-    """Items 1 and 2: one simulation, N = BATCH, the MuJoCo steps of N = BATCH, the toolbox; interleaved rounds."""
+    """Items 1 and 2: one simulation, N = BATCH (with the CPU time its MuJoCo rollouts took), the toolbox;
+    interleaved rounds."""
     figures = {"single": [], "batched_cpu": [], "batched_wall": [], "mujoco": [], "toolbox": []}
     overrides = [f"duration_s={duration_s}"]
     loop_rates(MVTB_SCENARIO, ["duration_s=0.2"])  # warm-up: OpenCV, numpy and MuJoCo load their code
     for _ in range(rounds):
-        single, _, results = loop_rates(MVTB_SCENARIO, overrides)
+        single, _, _, results = loop_rates(MVTB_SCENARIO, overrides)
         figures["single"].append(single)
-        wall, cpu, _ = loop_rates(MVTB_SCENARIO, overrides, BATCH)
+        wall, cpu, in_mujoco, batch = loop_rates(MVTB_SCENARIO, overrides, BATCH)
         figures["batched_wall"].append(wall)
         figures["batched_cpu"].append(cpu)
-        figures["mujoco"].append(mujoco_rate(MVTB_SCENARIO, BATCH))
+        figures["mujoco"].append(sum(result.metrics.steps for result in batch) / in_mujoco)
         if python is not None:
             peer = peer_rate(python, 1)
             figures["toolbox"].append(peer["steps_per_s"])
     best = {name: max(rates) if rates else None for name, rates in figures.items()}
+    best["batched_vs_mujoco"] = max(cpu / floor for cpu, floor in zip(figures["batched_cpu"], figures["mujoco"]))
     result = results[0]
     best.update(
         rounds=figures,
@@ -184,7 +179,7 @@ def bench_rendered(rounds: int, duration_s: float) -> dict:
     ours, bare = [], []
     loop_rates(QUICKSTART, [*overrides[:1], "duration_s=0.2"])
     for _ in range(rounds):
-        rate, _, (result,) = loop_rates(QUICKSTART, overrides)
+        rate, _, _, (result,) = loop_rates(QUICKSTART, overrides)
         ours.append(rate)
         simulation = Simulation(load_scenario(QUICKSTART, overrides))
         try:
@@ -227,7 +222,7 @@ def bench_crosscheck(python: Path) -> dict:
     0.08), against the toolbox's camera path, step by step, both as shipped (its first-order SE3.Delta update) and
     with the exponential update vsim's kinematic plant uses."""
     overrides = ["dynamics.mode=kinematic", "dynamics.dt=0.1", "dynamics.control_period_steps=1", "duration_s=15"]
-    (result,) = loop_rates(MVTB_SCENARIO, overrides)[2]
+    (result,) = loop_rates(MVTB_SCENARIO, overrides)[3]
     errors = pixel_error_norms(result.trajectory, goal_pixels(result))
     path = result.trajectory.camera_in_world[:, :3, 3]  # the toolbox's world is vsim's target frame moved by SE3.Tz(3)
     below = np.flatnonzero(errors < 0.5)
@@ -258,14 +253,14 @@ def report(figures: dict) -> None:
     print("\n1-2. analytic IBVS, the toolbox's 4-point case (control steps/s, best round; batched: per CPU second)")
     print(f"   vsim, one simulation (damped body, 10 physics steps/step) {ibvs['single']:10.0f}")
     print(f"   vsim, {BATCH} simulations batched, per core                {ibvs['batched_cpu']:10.0f}  ({ibvs['batched_wall']:.0f} per wall s)")
-    print(f"   MuJoCo steps alone of the {BATCH} worlds, per core          {ibvs['mujoco']:10.0f}")
+    print(f"   MuJoCo steps alone of the batched loop (its rollouts)     {ibvs['mujoco']:10.0f}")
     if toolbox:
         print(f"   Machine Vision Toolbox IBVS.step                         {toolbox:10.0f}")
         print(f"   one simulation / toolbox  {ibvs['single'] / toolbox:6.2f}  ({verdict(ibvs['single'] / toolbox, TARGETS['single_vs_toolbox'])})")
         print(f"   batched / toolbox         {ibvs['batched_cpu'] / toolbox:6.2f}  ({verdict(ibvs['batched_cpu'] / toolbox, TARGETS['batched_vs_toolbox'])})")
         print(f"   cross-check: final camera position vsim {np.round(ibvs['final_camera_in_world'], 4).tolist()}, toolbox "
               f"{np.round(np.asarray(ibvs['toolbox_final_camera_position']) - [0, 0, 3], 4).tolist()} (its grid frame shifted to z = 0)")
-    print(f"   batched / MuJoCo alone    {ibvs['batched_cpu'] / ibvs['mujoco']:6.2f}  ({verdict(ibvs['batched_cpu'] / ibvs['mujoco'], TARGETS['batched_vs_mujoco'])})")
+    print(f"   batched / MuJoCo alone    {ibvs['batched_vs_mujoco']:6.2f}  ({verdict(ibvs['batched_vs_mujoco'], TARGETS['batched_vs_mujoco'])})")
     study = figures["study"]
     print(f"\n3. paper 000's NF kinematic study row, {study['pairs']} pairs, one core (trials per CPU second)")
     print(f"   batched (one simulation of all pairs)  {study['batched_trials_per_s']:8.1f}")

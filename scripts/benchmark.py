@@ -2,8 +2,9 @@
 
 1. The test set of scenarios/benchmark/suite.yaml (vsim.run.benchmark): every controller that fits
    a target, on rotations about the optical axis, translations along it, a far tilted start with a
-   close goal, a general motion and a very close start, each under ideal and degraded sensing; one
-   run per cell in a spawn process pool, each record appended to RESULTS/cells.jsonl as it finishes
+   close goal, a general motion and a very close start, each under ideal and degraded sensing; the
+   cells of one controller and sensing profile as one Simulation of a world per cell, these batches in
+   a spawn process pool, each record appended to RESULTS/cells.jsonl as its batch finishes
    (``--resume`` keeps the finished cells of an interrupted run).
 2. The random-trial studies of papers 000, 001 and 002 (scripts/study_*.py, run as subprocesses one
    after the other, each with ``--workers``), with the analytic sensor and with the rendered pipeline;
@@ -73,27 +74,30 @@ def run_cells(cells: list, workers: int, out: Path, resume: bool) -> list[dict]:
     path = out / CELLS_FILE
     done = {r["cell"]: r for r in _read_jsonl(path)} if resume else {}
     done = {cell.id: done[cell.id] for cell in cells if cell.id in done and done[cell.id]["command"] == cell.command()}
-    todo = sorted((c for c in cells if c.id not in done), key=lambda c: TARGET_ORDER.get(c.target, 9))
+    groups: dict[tuple, list] = {}
+    for cell in sorted((c for c in cells if c.id not in done), key=lambda c: TARGET_ORDER.get(c.target, 9)):
+        groups.setdefault(cell.group, []).append(cell)
     path.write_text("".join(json.dumps(r) + "\n" for r in done.values()))
     bar = tqdm(total=len(cells), initial=len(done), desc="cells", unit="cell", file=sys.stderr)
     with open(path, "a") as sink:
         if workers == 1:
-            for cell in todo:
-                _store(sink, done, bench.run_cell(cell), bar)
+            for group in groups.values():
+                _store(sink, done, bench.run_cells(group), bar)
         else:
             context = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-                for future in as_completed([pool.submit(bench.run_cell, cell) for cell in todo]):
+                for future in as_completed([pool.submit(bench.run_cells, group) for group in groups.values()]):
                     _store(sink, done, future.result(), bar)
     bar.close()
     return [done[cell.id] for cell in cells]
 
 
-def _store(sink, done: dict, record: dict, bar) -> None:
-    sink.write(json.dumps(record) + "\n")
+def _store(sink, done: dict, records: list[dict], bar) -> None:
+    for record in records:
+        sink.write(json.dumps(record) + "\n")
+        done[record["cell"]] = record
     sink.flush()
-    done[record["cell"]] = record
-    bar.update(1)
+    bar.update(len(records))
 
 
 def _read_jsonl(path: Path) -> list[dict]:

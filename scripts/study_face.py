@@ -303,16 +303,10 @@ def run_pairs(
     """(result, GuardOutcome) of one row from each start to its goal, the poses rounded as a scenario file holds
     them: all the pairs as one Simulation with the analytic sensor, one Simulation per pair with the rendered one."""
     scenario = parse_scenario(scenario_data(row, duration_s, sensing))
-    poses = Pose.stack([scenario_pose(p) for p in initial]), Pose.stack([scenario_pose(p) for p in goal])
-    if sensing == "rendered":
-        return [run for k in range(len(poses[0])) for run in run_guarded(scenario, (poses[0][k:k + 1], poses[1][k:k + 1]), speed_cap)]
-    return run_guarded(scenario, poses, speed_cap)
-
-
-def run_row(row: str, initial: Pose, goal: Pose, duration_s: float = DURATION_S, speed_cap: bool = True,
-            sensing: str = "analytic") -> tuple:
-    """The run of one row from one start to its goal, and its GuardOutcome."""
-    return run_pairs(row, [initial], [goal], duration_s, speed_cap, sensing)[0]
+    initial, goal = Pose.stack([scenario_pose(p) for p in initial]), Pose.stack([scenario_pose(p) for p in goal])
+    if sensing == "analytic":
+        return run_guarded(scenario, (initial, goal), speed_cap)
+    return [run for k in range(len(goal)) for run in run_guarded(scenario, (initial[k : k + 1], goal[k : k + 1]), speed_cap)]
 
 
 def final_speed(data: dict, rho: float) -> float:

@@ -348,7 +348,8 @@ class TrialReferee:
         command = self.controller.step(measurement, camera_twist)
         invalid = ~command.valid
         converged = self.hold(worlds) & ~invalid  # a step it cannot act on is no convergence (as the runner ranks them)
-        self.reason[worlds[invalid]] = self._why(measurement, invalid)
+        if invalid.any():
+            self.reason[worlds[invalid]] = self._why(measurement, invalid)
         self.reason[worlds[converged]] = "converged"
         in_domain = np.where(invalid | converged, 0.0, command.info.get("in_domain", 1.0))
         return command._replace(info={**command.info, "in_domain": in_domain})

@@ -2,6 +2,8 @@
 import json
 import shlex
 
+import pytest
+
 from vsim.cli import main
 from vsim.run import benchmark as bench
 
@@ -56,3 +58,25 @@ def test_roll_table_marks_failures_and_counts_the_passes():
     ]
     row = bench.roll_table(records, [90, 180])[-1]
     assert row == "| face | ibvs | ideal | ok 4.2 s | **diverged** | 1/2 |"
+
+
+def test_the_cells_of_a_group_run_as_one_simulation_as_each_would_alone():
+    """Cells that differ only in start and goal (one controller, one sensing profile) as one Simulation of
+    a world per cell, a start out of view among them: each record is the cell's own."""
+    suite = bench.load_suite()
+    suite["targets"] = {"face": suite["targets"]["face"]}
+    suite["targets"]["face"]["controllers"] = {"pbvs": "classical/pbvs_face.yaml"}
+    suite["targets"]["face"]["tests"]["behind"] = {"family": "close", "start": {"position": [0.0, 0.0, -0.5]}}
+    cells = [c for c in bench.build_cells(suite, roll_deg=[90]) if c.sensing == "degraded"]
+    chosen = [c for c in cells if c.test in ("roll_090", "behind", "tilt_y")]
+    assert len({c.group for c in chosen}) == 1
+    batched = bench.run_cells(chosen)
+    assert [r["cell"] for r in batched] == [c.id for c in chosen]
+    for record, cell in zip(batched, chosen):
+        alone = bench.run_cell(cell)
+        assert record["outcome"] == alone["outcome"]
+        for key, value in alone.get("metrics", {}).items():
+            if key != "wall_time_s":
+                assert record["metrics"][key] == (pytest.approx(value, abs=1e-9) if isinstance(value, float) else value)
+    assert batched[2]["outcome"] == "not_in_view"
+    assert batched[1]["metrics"]["steps"] != batched[0]["metrics"]["steps"]  # its own goal and start

@@ -161,7 +161,13 @@ def test_aimed_pose_puts_the_camera_where_asked():
         assert 0.0 <= pixel[0] <= sampler.camera.width and 0.0 <= pixel[1] <= sampler.camera.height
 
 
-def test_study_trials_are_scored_alike_in_a_batch_and_alone():
+@pytest.fixture(scope="module")
+def noisy_trial() -> dict:
+    """The record of the study's first noisy in_view trial, alone in its Simulation."""
+    return study.run_trial(study.TrialSpec("in_view", "noisy", 0, 0))
+
+
+def test_study_trials_are_scored_alike_in_a_batch_and_alone(noisy_trial):
     """Two noisy trials as one Simulation (each world its own start and noise seed), and the first alone."""
     batch = study.run_batch(study.BatchSpec("in_view", "noisy", (0, 1), 0))
     for record in batch:
@@ -169,7 +175,7 @@ def test_study_trials_are_scored_alike_in_a_batch_and_alone():
         assert record["all_in_image_at_t0"] and record["sensing_problem"] is None
         assert record["success"] == (record["converged"] and record["all_in_image_after_t0"])
     assert batch[0]["initial"] != batch[1]["initial"]
-    alone = study.run_trial(study.TrialSpec("in_view", "noisy", 0, 0))
+    alone = noisy_trial
     assert alone["initial"] == batch[0]["initial"] and alone["steps"] == batch[0]["steps"]
     assert alone["final_position_error_m"] == pytest.approx(batch[0]["final_position_error_m"], abs=1e-9)
     assert alone["converged"] == batch[0]["converged"] and alone["switch_time_s"] == batch[0]["switch_time_s"]
@@ -209,10 +215,10 @@ def test_study_command_line_keeps_the_benchmark_names():
     assert study.build_parser().parse_args(["--quick"]).quick
 
 
-def test_study_json_holds_sec4_and_rows_and_is_written_atomically(tmp_path):
+def test_study_json_holds_sec4_and_rows_and_is_written_atomically(tmp_path, noisy_trial):
     sec4 = {"job": "sec4", "condition": "ideal", "plant": "kinematic", "sensing": "analytic"}
     sec4.update(study.trajectory_checks(run(load_scenario(IDEAL, ["duration_s=2"]))))
-    trial = study.run_trial(study.TrialSpec("in_view", "noisy", 0, 0))
+    trial = noisy_trial
     failed = {"job": "trial", "set": "J", "condition": "ideal", "trial": 0, "success": False, "error": "RuntimeError: x"}
     data = study.results_json([sec4, trial, failed], {"trials_per_set": 1})
     path = tmp_path / "out.json"

@@ -121,7 +121,7 @@ class Camera:
         """Unit rays (..., 3) through pixels (back-projection onto the image sphere)."""
         xy = self.pixel_to_normalized(pixels)
         rays = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
-        return rays / np.sqrt(np.sum(rays * rays, axis=-1, keepdims=True))
+        return rays / np.sqrt((rays * rays).sum(axis=-1, keepdims=True))
 
     def in_image(self, pixels: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """True where a pixel lies inside the image, at least ``margin`` px from the border (NaN: False)."""

@@ -6,7 +6,7 @@ measured worlds (rows); ``worlds`` says which world each row is.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -61,11 +61,11 @@ class Measurement:
     @property
     def all_visible(self) -> np.ndarray:
         """(N,) True where every feature was seen."""
-        return np.all(self.visible, axis=-1)
+        return self.visible.all(axis=-1)
 
     @property
     def visible_count(self) -> np.ndarray:
-        return np.count_nonzero(self.visible, axis=-1)
+        return self.visible.sum(axis=-1)
 
     def select(self, rows) -> "Measurement":
         """The measurement of some rows (an index array or a mask)."""
@@ -78,4 +78,11 @@ class Measurement:
         )
 
     def replace(self, **changes) -> "Measurement":
-        return replace(self, **changes)
+        """A copy with some fields changed (dataclasses.replace, without its per-call introspection)."""
+        fields = {
+            "time": self.time, "pixels": self.pixels, "visible": self.visible, "worlds": self.worlds,
+            "target_in_camera": self.target_in_camera, "sphere": self.sphere, "frame": self.frame,
+            "delivered": self.delivered, "extras": self.extras,
+        }
+        fields.update(changes)
+        return Measurement(**fields)

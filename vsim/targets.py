@@ -300,7 +300,7 @@ class PolyhedronFace(Target):
 
     def facing(self, target_in_camera: Pose) -> np.ndarray:
         """Paper 000's facing condition T . r3 > 0 (the face's outside holds the pinhole)."""
-        return np.sum(target_in_camera.d * target_in_camera.R[..., :, 2], axis=-1) > 1e-9
+        return (target_in_camera.d * target_in_camera.R[..., :, 2]).sum(axis=-1) > 1e-9
 
     @cached_property
     def occluding_planes(self) -> OccludingPlanes:

@@ -51,7 +51,7 @@ def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     factor = np.linalg.qr(np.concatenate([A, b[..., None]], axis=-1), mode="r")
     R, Qt_b = factor[:, :k, :k], factor[:, :k, k]
     diagonal = np.abs(np.diagonal(R, axis1=-2, axis2=-1))
-    full_rank = np.min(diagonal, axis=-1) > RANK_TOLERANCE * np.max(diagonal, axis=-1)
+    full_rank = diagonal.min(axis=-1) > RANK_TOLERANCE * diagonal.max(axis=-1)
     x = np.linalg.solve(np.where(full_rank[:, None, None], R, np.eye(k)), Qt_b[..., None])[..., 0]
     if not full_rank.all():
         deficient = ~full_rank
@@ -95,10 +95,10 @@ class IBVS(Controller):
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         worlds, seen = measurement.worlds, measurement.visible
-        count = np.count_nonzero(seen, axis=1)
+        count = seen.sum(axis=1)
         depths, known = self._depths(measurement)
         depths = np.where(known[:, None], depths, 1.0)
-        in_front = np.all(np.where(seen, depths, 1.0) > 0.0, axis=1)
+        in_front = (np.where(seen, depths, 1.0) > 0.0).all(axis=1)
         s = self.estimate.camera.pixel_to_normalized(measurement.pixels)
         error = np.where(seen[..., None], s - self.goal_normalized[worlds], 0.0).reshape(len(worlds), -1)  # s - s*
         L = self._interaction(np.where(seen[..., None], s, 0.0), np.where(seen, depths, 1.0), worlds)
@@ -106,7 +106,7 @@ class IBVS(Controller):
         valid = (count >= MIN_FEATURES) & known & in_front
         twist = -self.gains["k"] * least_squares(L, error)  # v = -k L^+ (s - s*)
         return Command.of(
-            "twist", twist, valid, visible_features=count, error_norm=np.linalg.norm(error, axis=1)
+            "twist", twist, valid, visible_features=count, error_norm=np.sqrt((error * error).sum(axis=1))
         )
 
     def _interaction(self, normalized: np.ndarray, depths: np.ndarray, worlds: np.ndarray) -> np.ndarray:

@@ -49,13 +49,15 @@ def true_points(target_in_camera: Pose, pixels: np.ndarray, rho: float | None, c
 
 def apparent_radius(target_in_camera: Pose, rho: float) -> np.ndarray:
     """lambda = rho / |d|, paper 001 eq. (6)."""
-    return rho / np.linalg.norm(target_in_camera.d, axis=1)
+    d = target_in_camera.d
+    return rho / np.sqrt((d * d).sum(axis=1))
 
 
 def feature_error(points: np.ndarray, goal_points: np.ndarray, radius=None, goal_radius=None) -> np.ndarray:
     """e (n,): the RMS of the capped distances between current and goal points (n, K, 2) (NaN counts the cap),
     with the relative radius error |lambda / lambda* - 1| (capped) as one more term where radii are given."""
-    squares = np.sum((points - goal_points) ** 2, axis=-1)
+    offsets = points - goal_points
+    squares = (offsets * offsets).sum(axis=-1)
     squares = np.where(squares <= ERROR_CAP**2, squares, ERROR_CAP**2)  # NaN (behind the camera) counts the cap
     terms = [squares]
     if radius is not None:

@@ -341,7 +341,7 @@ class ServoEnv(gym.Env, EzPickle):
             "time_s": float(truth.time[0]),
             "position_error_m": float(observed.position_error[0]),
             "rotation_error_deg": float(observed.rotation_error_deg[0]),
-            "visible_features": int(np.count_nonzero(truth.view.visible[0])),
+            "visible_features": int(truth.view.visible[0].sum()),
             "min_fov_margin_px": float(margins[0].min()),
         }
 

@@ -55,7 +55,7 @@ def vee(omega_hat: np.ndarray) -> np.ndarray:
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.sum(v * v, axis=-1))
+    return np.sqrt((v * v).sum(axis=-1))
 
 
 def _exp_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -111,7 +111,7 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     column = np.argmax(diagonal, axis=-1)[..., None, None]
     axis = np.take_along_axis(symmetric, column, axis=-2)[..., 0, :]
     axis = axis / np.maximum(_norm(axis), 1e-300)[..., None]
-    sign = np.where(np.sum(skew * axis, axis=-1) < 0.0, -1.0, 1.0)
+    sign = np.where((skew * axis).sum(axis=-1) < 0.0, -1.0, 1.0)
     return np.where(near_pi[..., None], (sign * theta)[..., None] * axis, general)
 
 
@@ -157,7 +157,7 @@ def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     q = _floats(q_wxyz)
     batch = q.shape[:-1]
     outer = (q[..., :, None] * q[..., None, :]).reshape(batch + (16,))
-    return (outer @ _QUADRATIC_FORMS).reshape(batch + (3, 3)) / np.sum(q * q, axis=-1)[..., None, None]
+    return (outer @ _QUADRATIC_FORMS).reshape(batch + (3, 3)) / (q * q).sum(axis=-1)[..., None, None]
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
@@ -281,7 +281,7 @@ class Pose:
 
 def pose_distance(a: Pose, b: Pose) -> tuple[np.ndarray, np.ndarray]:
     """|d_a - d_b| and the angle of R_a^T R_b (acos((tr(R_a^T R_b) - 1) / 2), tr(R_a^T R_b) = sum R_a * R_b)."""
-    trace = np.sum(a.R * b.R, axis=(-2, -1))
+    trace = (a.R * b.R).sum(axis=(-2, -1))
     angle = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
     return _norm(a.d - b.d), angle
 

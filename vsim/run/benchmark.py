@@ -2,10 +2,13 @@
 
 A cell is one (target, controller, test, sensing) combination: the controller's
 base scenario with ``KEY=VALUE`` overrides, exactly what ``vsim run BASE --set
-KEY=VALUE ...`` loads (:meth:`Cell.command` prints that command). :func:`run_cell`
-runs a cell and never raises: a start from which the target cannot be seen is
-recorded as ``not_in_view``, an exception as ``error``. :func:`outcome` classes a
-record; only ``ok`` (converged with every feature seen at every step) is a success.
+KEY=VALUE ...`` loads (:meth:`Cell.command` prints that command). The cells of one
+controller under one sensing profile differ only in their start and goal
+(:attr:`Cell.group`): :func:`run_cells` runs them as one Simulation of a world per cell
+(each world runs as it would alone), :func:`run_cell` one cell; neither raises: a start
+from which the target cannot be seen is recorded as ``not_in_view``, an exception as
+``error``. :func:`outcome` classes a record; only ``ok`` (converged with every feature
+seen at every step) is a success.
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from vsim.math.se3 import Pose
 from vsim.run.scenario import ScenarioError
 
 ROOT = Path(__file__).resolve().parent.parent.parent
@@ -26,6 +30,7 @@ SUITE_PATH = SCENARIOS / "benchmark" / "suite.yaml"
 ROLL_FAMILY = "roll"
 SUITE_KEYS = ("common", "sensing", "families", "roll_deg", "targets")
 TARGET_KEYS = ("controllers", "goal", "tests")
+POSE_OVERRIDES = ("initial.target_in_camera=", "goal.target_in_camera=")
 
 OUTCOME_LABELS = {
     "ok": "ok",
@@ -53,6 +58,11 @@ class Cell:
     @property
     def id(self) -> str:
         return f"{self.target}/{self.controller}/{self.test}/{self.sensing}"
+
+    @property
+    def group(self) -> tuple:
+        """The base and the overrides but the start and the goal: cells of one group share a scenario."""
+        return self.base, tuple(item for item in self.overrides if not item.startswith(POSE_OVERRIDES))
 
     def command(self) -> str:
         """The ``vsim run`` command line (from the repository root) that runs this cell."""
@@ -171,26 +181,53 @@ def start_out_of_view(scenario) -> str | None:
 
 def run_cell(cell: Cell) -> dict:
     """Run one cell and return its JSON record (never raises)."""
-    from vsim.run.runner import Simulation, run_simulation
+    return run_cells([cell])[0]
+
+
+def run_cells(cells: list[Cell]) -> list[dict]:
+    """Run cells of one :attr:`Cell.group` as one Simulation of a world per cell (its start, goal and seed), and
+    return their JSON records in order (never raises). ``metrics.wall_time_s`` is the time from the start of
+    the Simulation's run to the end of the cell's world."""
+    from vsim.run.runner import Simulation, build_target, run_simulation, scenario_poses
     from vsim.run.scenario import load_scenario
 
-    record = {**{k: v for k, v in asdict(cell).items() if k != "overrides"}, "cell": cell.id, "command": cell.command()}
-    try:
-        scenario = load_scenario(SCENARIOS / cell.base, list(cell.overrides))
-        unseen = start_out_of_view(scenario)
-        if unseen is not None:
-            return {**record, "outcome": "not_in_view", "detail": unseen}
-        simulation = Simulation(scenario)
+    if len({cell.group for cell in cells}) > 1:
+        raise ValueError("run_cells: the cells must share a base and every override but the start and the goal")
+    records, running = [], []
+    for cell in cells:
+        record = {**{k: v for k, v in asdict(cell).items() if k != "overrides"}, "cell": cell.id, "command": cell.command()}
         try:
-            (result,) = run_simulation(simulation)
-        finally:
-            simulation.close()
-        metrics = result.metrics.to_dict()
-        inactive = never_commanded(result.trajectory.valid)
-        return {**record, "outcome": outcome(metrics, inactive), "inactive": inactive, "metrics": metrics}
-    except Exception as error:  # recorded: the suite goes on and the table shows it
-        detail = f"{type(error).__name__}: {error}"
-        return {**record, "outcome": "error", "detail": detail, "traceback": traceback.format_exc(limit=5)}
+            scenario = load_scenario(SCENARIOS / cell.base, list(cell.overrides))
+            unseen = start_out_of_view(scenario)
+            if unseen is None:
+                poses = scenario_poses(scenario, scenario.camera.camera(), build_target(scenario), scenario.seed)
+                running.append((len(records), scenario, poses))
+            else:
+                record.update(outcome="not_in_view", detail=unseen)
+        except Exception as error:  # recorded: the suite goes on and the table shows it
+            record.update(error_record(error))
+        records.append(record)
+    if running:
+        try:
+            scenario = running[0][1]
+            initial, goal = (Pose.stack([poses[k] for _, _, poses in running]) for k in (0, 1))
+            simulation = Simulation(scenario, seeds=[s.seed for _, s, _ in running], poses=(initial, goal))
+            try:
+                results = run_simulation(simulation)
+            finally:
+                simulation.close()
+            for (row, _, _), result in zip(running, results):
+                metrics = result.metrics.to_dict()
+                inactive = never_commanded(result.trajectory.valid)
+                records[row].update(outcome=outcome(metrics, inactive), inactive=inactive, metrics=metrics)
+        except Exception as error:  # recorded: the suite goes on and the table shows it
+            for row, _, _ in running:
+                records[row].update(error_record(error))
+    return records
+
+
+def error_record(error: Exception) -> dict:
+    return {"outcome": "error", "detail": f"{type(error).__name__}: {error}", "traceback": traceback.format_exc(limit=5)}
 
 
 def never_commanded(valid: np.ndarray) -> bool:

@@ -30,6 +30,7 @@ from vsim.sim.worlds import Worlds
 from vsim.targets import Target, make_target
 
 MIN_VISIBLE = 4  # features a pose must show when not all are required
+RUNNING = Termination.RUNNING.value
 
 
 class Observer(Protocol):
@@ -187,7 +188,7 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
     last_step = control_steps(scenario) - 1
     recorder = Recorder(simulation.count, controller.output)
     clock = ConvergenceClock(simulation.count, scenario.success.hold_s)
-    terminations = np.full(simulation.count, Termination.TIME_LIMIT, dtype=np.int64)
+    terminations = np.full(simulation.count, Termination.TIME_LIMIT.value, dtype=np.int64)
     walls = np.zeros(simulation.count)
     active = worlds.all
     started = wallclock.perf_counter()
@@ -204,10 +205,10 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
             held = clock.held(active, truth.time, inside_tolerance(position_error, rotation_error, scenario.success))
             ended = check_termination(scenario.termination, truth, position_error, command, held)
             if k == last_step:
-                ended = np.where(ended == Termination.RUNNING, Termination.TIME_LIMIT, ended)
-            finite = np.isfinite(command.value).all(axis=1)
-            ended = np.where((ended == Termination.RUNNING) & ~finite, Termination.DIVERGED, ended)
-            stopping = ended != Termination.RUNNING
+                ended = np.where(ended == RUNNING, Termination.TIME_LIMIT.value, ended)
+            not_finite = ~np.isfinite(command.value).all(axis=1)
+            ended = np.where((ended == RUNNING) & not_finite, Termination.DIVERGED.value, ended)
+            stopping = ended != RUNNING
             terminations[active[stopping]] = ended[stopping]
             walls[active[stopping]] = wallclock.perf_counter() - started
             going = ~stopping

@@ -53,8 +53,8 @@ def check_termination(spec, truth, position_error: np.ndarray, command, held: np
     visible), left_safe_set (the controller reports ``in_domain`` < 0.5), converged (with
     ``stop_on_convergence``, the pose errors held inside the tolerances: ``held``).
     """
-    distance = np.linalg.norm(truth.target_in_camera.d, axis=1)
-    out = np.full(len(truth.worlds), Termination.RUNNING, dtype=np.int64)
+    d = truth.target_in_camera.d
+    distance = np.sqrt((d * d).sum(axis=1))
     in_domain = command.info.get("in_domain")
     rules = [
         (~np.isfinite(position_error) | (distance > spec.max_distance) | (truth.view.depth.min(axis=1) <= 0.0),
@@ -63,7 +63,8 @@ def check_termination(spec, truth, position_error: np.ndarray, command, held: np
         (None if in_domain is None else in_domain < 0.5, Termination.LEFT_SAFE_SET),
         (held if spec.stop_on_convergence else None, Termination.CONVERGED),
     ]
+    out = np.zeros(len(truth.worlds), dtype=np.int64)  # RUNNING
     for hit, termination in reversed(rules):  # the first rule that holds wins
         if hit is not None:
-            out = np.where(hit, termination, out)
+            out = np.where(hit, termination.value, out)
     return out

@@ -123,24 +123,33 @@ class EpisodeLog:
 
 
 def _trajectories(steps: list[StepRecord], count: int, command_kind: str) -> list[Trajectory]:
-    """The Trajectory of each of ``count`` worlds from StepRecords in step order."""
-    worlds = np.concatenate([step.worlds for step in steps])
-    order = np.argsort(worlds, kind="stable")  # each world's rows in step order
-    cuts = np.cumsum(np.bincount(worlds, minlength=count))[:-1]
+    """The Trajectory of each of ``count`` worlds from StepRecords in step order, in which each world takes part
+    from the first step until its run ends (worlds stop; none starts late): world w's rows are those of the
+    steps before its length. Each field is laid out as (steps, worlds, ...) once; a trajectory is a view of it."""
+    lengths = np.bincount(np.concatenate([step.worlds for step in steps]), minlength=count)
     columns = {
-        name: np.split(np.concatenate([getattr(step, name) for step in steps])[order], cuts)
+        name: _by_step_and_world(steps, count, lambda step, name=name: getattr(step, name))
         for name in StepRecord._fields if name not in ("worlds", "info")
     }
     keys = list(dict.fromkeys(key for step in steps for key in step.info))
-    info = {key: np.split(np.concatenate([_info_column(step, key) for step in steps])[order], cuts) for key in keys}
+    info = {key: _by_step_and_world(steps, count, lambda step, key=key: _info_column(step, key)) for key in keys}
     return [
         Trajectory(
-            **{name: columns[name][world] for name in columns},
-            info={key: info[key][world] for key in keys},
+            **{name: column[: lengths[world], world] for name, column in columns.items()},
+            info={key: column[: lengths[world], world] for key, column in info.items()},
             command_kind=command_kind,
         )
         for world in range(count)
     ]
+
+
+def _by_step_and_world(steps: list[StepRecord], count: int, field) -> np.ndarray:
+    """(steps, count, ...): the rows ``field(step)`` of each step placed at their worlds."""
+    first = field(steps[0])
+    out = np.zeros((len(steps), count) + first.shape[1:], dtype=first.dtype)
+    for k, step in enumerate(steps):
+        out[k, step.worlds] = field(step)
+    return out
 
 
 def _info_column(step: StepRecord, key: str) -> np.ndarray:

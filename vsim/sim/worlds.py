@@ -90,7 +90,7 @@ class Worlds:
         """Advance ``worlds`` by ``steps`` physics steps, MuJoCo's controls held at ``control`` (n, nu)."""
         model = self.scene.model
         count = len(worlds)
-        controls = np.ascontiguousarray(np.broadcast_to(control[:, None, :], (count, steps, model.nu)), dtype=float)
+        controls = np.repeat(np.asarray(control, dtype=float)[:, None, :], steps, axis=1)  # held for every step
         initial = np.ascontiguousarray(self.states[worlds])
         out = np.empty((count, steps, self.scene.state_size))
         self._rollout.rollout(
