@@ -14,7 +14,6 @@ from vsim.math.face_chart import (
     nf_gradient,
     nf_value,
     reference_rotation,
-    solve_full_rank,
     spherical_angle_gradients,
     spherical_angles,
 )
@@ -232,16 +231,6 @@ def test_twist_jacobian_is_singular_at_the_euler_gimbal_lock_and_the_wrench_mark
     assert abs(np.linalg.det(M[1])) < 1e-12 < abs(np.linalg.det(M[0]))
     wrench = chart.wrench_from_generalized_force(q, np.ones((2, 6)))
     assert np.isnan(wrench[1]).all() and np.allclose(wrench[0], np.linalg.solve(M[0].T, np.ones(6)))
-
-
-def test_solve_full_rank_solves_and_marks_singular_rows():
-    rng = np.random.default_rng(14)
-    A, b = rng.normal(size=(5, 6, 6)), rng.normal(size=(5, 6))
-    A[2, :, 5] = A[2, :, 0] - 2.0 * A[2, :, 3]  # rank 5
-    x = solve_full_rank(A, b)
-    keep = np.arange(5) != 2
-    assert np.isnan(x[2]).all()
-    assert np.allclose(x[keep], np.linalg.solve(A[keep], b[keep][..., None])[..., 0], atol=1e-10)
 
 
 # --- b1, b2 and the NF ----------------------------------------------------------------------------

@@ -5,7 +5,7 @@ import pytest
 
 from vsim.camera import Camera
 from vsim.controllers.base import ControllerError, Estimate, available_controllers
-from vsim.controllers.ibvs import IBVS, least_squares
+from vsim.controllers.ibvs import IBVS
 from vsim.controllers.image_potential import (
     ImagePotential,
     ImagePotentialObstacle,
@@ -430,23 +430,6 @@ def test_ibvs_depth_options_converge_from_a_small_offset(depth, target):
     poses, _, commands = run_kinematic(controller, start, dt=0.1, steps=200, target=target, provide_pose=False)
     assert all(c.valid.all() for c in commands)
     assert max(d[0] for d in poses[-1].distance_to(goal)) < 1e-3
-
-
-def test_least_squares_is_the_minimum_norm_solution():
-    """ibvs.least_squares against numpy's lstsq: full rank, badly scaled columns, rank deficient, underdetermined."""
-    rng = np.random.default_rng(5)
-    for rows in (6, 8, 12):
-        A, b = rng.normal(size=(3, rows, 6)), rng.normal(size=(3, rows))
-        expected = [np.linalg.lstsq(a, y, rcond=None)[0] for a, y in zip(A, b)]
-        assert np.allclose(least_squares(A, b), expected, atol=1e-12)
-    badly_scaled = rng.normal(size=(1, 8, 6)) * [1e-4, 1e-4, 1e-4, 1.0, 1.0, 1.0]  # far points: small 1/Z columns
-    b = rng.normal(size=(1, 8))
-    assert np.allclose(least_squares(badly_scaled, b)[0], np.linalg.lstsq(badly_scaled[0], b[0], rcond=None)[0], rtol=1e-9, atol=0)
-    deficient = rng.normal(size=(2, 8, 6))
-    deficient[1, :, 5] = deficient[1, :, 0] - 2.0 * deficient[1, :, 3]
-    b = rng.normal(size=(2, 8))
-    expected = [np.linalg.pinv(a) @ y for a, y in zip(deficient, b)]
-    assert np.allclose(least_squares(deficient, b), expected, atol=1e-10)
 
 
 @pytest.mark.parametrize("interaction", ["current", "desired", "mean"])

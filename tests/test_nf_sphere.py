@@ -4,7 +4,7 @@ import pytest
 
 from vsim.camera import Camera
 from vsim.controllers.base import ControllerError, Estimate, controller_class
-from vsim.controllers.nf_sphere import NFSphere, solve_full_rank
+from vsim.controllers.nf_sphere import NFSphere
 from vsim.math.navigation import model_space_nf
 from vsim.math.se3 import Pose, rot_x, rot_z, se3_exp, so3_exp
 from vsim.math.sphere_map import camera_map, camera_map_inverse, model_map, model_map_inverse
@@ -197,14 +197,6 @@ def test_invalid_rows_without_features_or_outside_the_safe_set():
             assert np.array_equal(np.isnan(command.info[key]), ~expected)
         no_sphere = controller.step(measurement.replace(sphere=None), np.ones((4, 6)))
         assert not no_sphere.valid.any() and np.all(no_sphere.value == 0.0)
-
-
-def test_a_singular_jacobian_has_no_kinematic_twist():
-    J = np.stack([np.eye(6), np.diag([1.0, 1.0, 1.0, 1.0, 1.0, 1e-12]), np.zeros((6, 6))])
-    b = np.ones((3, 6))
-    x, full_rank = solve_full_rank(J, b)
-    assert np.array_equal(full_rank, [True, False, False])
-    assert np.allclose(x[0], 1.0) and np.all(x[1:] == 0.0)
 
 
 def test_a_batch_of_rows_is_each_row_on_its_own():

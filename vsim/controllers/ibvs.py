@@ -18,45 +18,23 @@ through the plant's velocity loop).
 A feature that is not seen drops out of the system: its rows of L and of s - s* are zero,
 which leaves the least-squares solution of the remaining rows unchanged. A row needs 3
 seen features, a depth for each, all in front of the camera. L^+ (s - s*) is solved by QR, or by the
-pseudo-inverse where L is rank deficient (:func:`least_squares`).
+pseudo-inverse where L is rank deficient (:func:`vsim.math.linear.least_squares`).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from vsim.controllers.base import POINT_TARGETS, Command, Controller, Estimate, register
+from vsim.math.linear import least_squares
 from vsim.math.projection import interaction_matrix
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.vision.pnp import estimate_pose, measured_pose
 
 MIN_FEATURES = 3
-#: A least-squares system whose triangular factor has a diagonal entry below this fraction of its
-#: largest is rank deficient there: its minimum-norm solution comes from the pseudo-inverse.
-RANK_TOLERANCE = 1e-10
-
-
 def point_depths(pose: Pose, model_points: np.ndarray) -> np.ndarray:
     """Depths (n, P), z in the camera frame, of the model points (P, 3) under poses (n,)."""
     return np.einsum("nj,pj->np", pose.R[:, 2], model_points) + pose.d[:, 2:3]
-
-
-def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The minimum-norm least-squares solutions x = A^+ b (n, k) of n systems A (n, m, k), b (n, m).
-
-    By QR where A has full column rank: the triangular factor of [A | b] is [[R, Q^T b], [0, r]], and
-    x = R^-1 Q^T b; by the pseudo-inverse (SVD) in the rows where R's diagonal says it has not.
-    """
-    k = A.shape[-1]
-    factor = np.linalg.qr(np.concatenate([A, b[..., None]], axis=-1), mode="r")
-    R, Qt_b = factor[:, :k, :k], factor[:, :k, k]
-    diagonal = np.abs(np.diagonal(R, axis1=-2, axis2=-1))
-    full_rank = diagonal.min(axis=-1) > RANK_TOLERANCE * diagonal.max(axis=-1)
-    x = np.linalg.solve(np.where(full_rank[:, None, None], R, np.eye(k)), Qt_b[..., None])[..., 0]
-    if not full_rank.all():
-        deficient = ~full_rank
-        x[deficient] = np.einsum("nkm,nm->nk", np.linalg.pinv(A[deficient]), b[deficient])
-    return x
 
 
 @register
@@ -104,7 +82,7 @@ class IBVS(Controller):
         L = self._interaction(np.where(seen[..., None], s, 0.0), np.where(seen, depths, 1.0), worlds)
         L = np.where(np.repeat(seen, 2, axis=1)[..., None], L, 0.0)
         valid = (count >= MIN_FEATURES) & known & in_front
-        twist = -self.gains["k"] * least_squares(L, error)  # v = -k L^+ (s - s*)
+        twist = -self.gains["k"] * least_squares(L, error)[0]  # v = -k L^+ (s - s*)
         return Command.of(
             "twist", twist, valid, visible_features=count, error_norm=np.sqrt((error * error).sum(axis=1))
         )

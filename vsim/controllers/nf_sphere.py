@@ -45,22 +45,9 @@ from vsim.math.sphere_map import (
     model_map,
     sphere_jacobian_camera,
 )
+from vsim.math.linear import least_squares
 from vsim.measurement import Measurement, SphereFeatures
 from vsim.vision.pnp import measured_pose
-
-#: A diagonal entry of J_cam's QR factor R below this fraction of its largest (cond(J) above ~1e10):
-#: J_cam is singular and the kinematic law (42) has no twist.
-RANK_FLOOR = 1e-10
-
-
-def solve_full_rank(J: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """x = J^-1 b (n, 6) for square J (n, 6, 6) and b (n, 6), and where J has full rank (n,) by its
-    QR factor's diagonal (RANK_FLOOR); x is zero on the other rows."""
-    diagonal = np.abs(np.diagonal(np.linalg.qr(J, mode="r"), axis1=-2, axis2=-1))
-    full_rank = np.min(diagonal, axis=-1) > RANK_FLOOR * np.max(diagonal, axis=-1)
-    x = np.linalg.solve(np.where(full_rank[:, None, None], J, np.eye(J.shape[-1])), b[..., None])[..., 0]
-    return np.where(full_rank[:, None], x, 0.0), full_rank
-
 
 def _interior(z: np.ndarray) -> np.ndarray:
     """(n,) True where z lies in the open interior of Z: |v| < 1, |zeta| < 1, |u| < 1."""
@@ -161,7 +148,7 @@ class NFSphere(Controller):
             value = -K * np.einsum("nij,ni->nj", jacobian, gradient) - self.damping * camera_twist  # J^T grad, eq. (24)
             valid = in_safe_set
         else:
-            descent, solved = solve_full_rank(jacobian, gradient)  # J^-1 grad, eq. (42)
+            descent, solved = least_squares(jacobian, gradient)  # J^-1 grad, eq. (42); J singular: not solved
             value, valid = -K * descent, in_safe_set & solved
         phis = np.where(valid[:, None], np.column_stack([phi, parts]), np.nan)
         info = dict(zip(("phi", "phi_v", "phi_alpha", "phi_zeta", "phi_u"), phis.T))

@@ -57,11 +57,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vsim.math.linear import least_squares
 from vsim.math.se3 import Pose, hat
 
 ROTATION_REFERENCES = ("line_of_sight", "apex")
-#: M^T counts as singular where a diagonal entry of its QR factor R is below this fraction of the largest.
-RANK_FLOOR = 1e-10
 
 
 def _matrix(rows) -> np.ndarray:
@@ -277,8 +276,9 @@ class FaceChart:
 
     def wrench_from_generalized_force(self, q: np.ndarray, force: np.ndarray) -> np.ndarray:
         """The camera wrench F = M^-T tau (..., 6) doing the same work as tau on q (F . xi = tau . qdot);
-        NaN where M(q) is numerically singular (:func:`solve_full_rank`)."""
-        return solve_full_rank(np.swapaxes(self.twist_jacobian(q), -1, -2), force)
+        NaN where M(q) is numerically singular (:func:`vsim.math.linear.least_squares`' rank test)."""
+        wrench, full_rank = least_squares(np.swapaxes(self.twist_jacobian(q), -1, -2), force)
+        return np.where(full_rank[..., None], wrench, np.nan)
 
     # --- b1 (eq. 4) ---------------------------------------------------------------
 
@@ -301,17 +301,6 @@ class FaceChart:
         d1 = 2.0 * s / (q[..., :1] + s) ** 2
         rest = np.broadcast_to(np.concatenate([self._box_scale, [1.0]]), q.shape[:-1] + (5,))
         return np.concatenate([d1, rest], axis=-1)
-
-
-def solve_full_rank(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x = A^-1 b (..., k) for square A (..., k, k) by QR (A = Q R, R x = Q^T b); NaN where A is singular
-    or nearly so: a diagonal entry of R under RANK_FLOOR times the largest."""
-    Q, R = np.linalg.qr(A)
-    diagonal = np.abs(np.diagonal(R, axis1=-2, axis2=-1))
-    full_rank = np.min(diagonal, axis=-1) > RANK_FLOOR * np.max(diagonal, axis=-1)
-    safe_R = np.where(full_rank[..., None, None], R, np.eye(A.shape[-1]))
-    x = np.linalg.solve(safe_R, np.einsum("...ji,...j->...i", Q, b)[..., None])[..., 0]
-    return np.where(full_rank[..., None], x, np.nan)
 
 
 # --- b2 (eqs. 5-6) and the NF (eqs. 2-3) -----------------------------------------------
