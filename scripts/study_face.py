@@ -20,7 +20,7 @@ on through a self-occlusion or a FOV exit and its outcome can be classed; (9) an
 With the analytic sensor a row's pairs run as one Simulation of many worlds (one batch per
 worker process; the worlds run in lockstep, each stopping on its own), with the rendered
 sensor one Simulation per pair. A world runs the same in a batch as alone
-(:func:`compare_batched` times both ways and checks the outcomes agree).
+(:func:`batched_against_one_at_a_time` times both ways and checks the outcomes agree).
 
 Outcome classes (a run may be in several; "success" excludes every failure):
 
@@ -474,29 +474,34 @@ def run_all(function, specs: list, workers: int, progress) -> list[dict]:
         return [record for records in pool.map(function, specs) for record in progress(records)]
 
 
-def compare_batched(row: str = "NF kinematic (8)", pairs: int = 200, seed: int = 0) -> dict:
-    """One row on ``pairs`` pairs twice, on this process's core: as one Simulation of all the pairs (batched) and
-    as one Simulation per pair (one at a time). Wall times (the pairs' draws excluded), trials per second, and
-    whether every pair's outcome record is the same both ways (``identical``: exactly equal; ``same_classes``:
-    the same outcome classes, termination and guard stop)."""
+def timed(run) -> tuple:
+    """(run(), wall seconds, CPU seconds of this process)."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = run()
+    return result, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def batched_against_one_at_a_time(row: str = "NF kinematic (8)", pairs: int = 200, seed: int = 0) -> dict:
+    """One row on ``pairs`` pairs twice, in this process: as one Simulation of all the pairs (batched) and as
+    one Simulation per pair (one at a time). Wall and CPU seconds of each (the pairs' draws excluded), trials
+    per CPU second, and whether the pairs' outcomes agree: ``same_outcomes``, the same classes, termination,
+    guard stop and capped steps; ``identical``, every number of the records equal."""
     drawn = [draw_pair(index, seed)[:2] for index in range(pairs)]
-    started = time.perf_counter()
-    batched = classify_pairs(row, drawn)
-    batched_s = time.perf_counter() - started
-    started = time.perf_counter()
-    single = [record for pair in drawn for record in classify_pairs(row, [pair])]
-    single_s = time.perf_counter() - started
-    keys = (*COUNTED, "blew_up", "other", "termination", "guard")
+    batched, batched_wall, batched_cpu = timed(lambda: classify_pairs(row, drawn))
+    single, single_wall, single_cpu = timed(lambda: [record for pair in drawn for record in classify_pairs(row, [pair])])
+    keys = (*COUNTED, "blew_up", "other", "termination", "guard", "capped_steps")
     return {
         "row": row,
         "pairs": pairs,
-        "batched_s": batched_s,
-        "one_at_a_time_s": single_s,
-        "batched_trials_per_s": pairs / batched_s,
-        "one_at_a_time_trials_per_s": pairs / single_s,
-        "speedup": single_s / batched_s,
+        "batched_wall_s": batched_wall,
+        "single_wall_s": single_wall,
+        "batched_cpu_s": batched_cpu,
+        "single_cpu_s": single_cpu,
+        "batched_trials_per_s": pairs / batched_cpu,
+        "single_trials_per_s": pairs / single_cpu,
+        "same_outcomes": all({k: a[k] for k in keys} == {k: b[k] for k in keys} for a, b in zip(batched, single)),
         "identical": batched == single,
-        "same_classes": all({k: a[k] for k in keys} == {k: b[k] for k in keys} for a, b in zip(batched, single)),
+        "successes": sum(record["success"] for record in batched),
     }
 
 
@@ -798,7 +803,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.sampled_check:
         return sampled_check(list(range(args.pairs)) if indices is None else indices, args.seed)
     if args.compare_batched:
-        print(json.dumps(compare_batched(rows[0] if args.controllers else "NF kinematic (8)", args.pairs, args.seed), indent=1))
+        row = rows[0] if args.controllers else "NF kinematic (8)"
+        print(json.dumps(batched_against_one_at_a_time(row, args.pairs, args.seed), indent=1))
         return 0
     pairs = QUICK_PAIRS if args.quick else args.pairs
     indices = list(range(pairs)) if indices is None else indices

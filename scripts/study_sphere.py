@@ -78,10 +78,11 @@ from vsim.math.sphere_map import (
     model_map,
     model_map_inverse,
 )
-from vsim.run.metrics import HOLD_SLACK, pose_errors
+from vsim.run.metrics import pose_errors
 from vsim.run.runner import Simulation, run_simulation
 from vsim.run.runner import build_target as runner_build_target
 from vsim.run.scenario import PoseSpec, load_scenario_data, parse_scenario
+from vsim.run.termination import ConvergenceClock
 from vsim.sensing.analytic import view_features
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios" / "paper001"
@@ -325,8 +326,8 @@ class TrialReferee:
       distance (``position_tol`` (N,)), which the runner's metrics (one tolerance for all worlds)
       cannot hold, so the worlds' scenario does not stop on convergence and the referee does: a
       world whose pose errors (:func:`vsim.run.metrics.pose_errors` of its true pose) have stayed
-      under its tolerances for ``hold_s`` (the rule of :meth:`vsim.run.metrics.Metrics.held`) stops
-      with reason 'converged'. ``held`` and ``inside_since`` are those of each world's latest step.
+      under its tolerances for ``hold_s`` (the runner's own :class:`~vsim.run.termination.ConvergenceClock`)
+      stops with reason 'converged'. ``held`` is each world's at its latest step.
     """
 
     def __init__(self, simulation, position_tol: np.ndarray, rotation_tol_deg: float, hold_s: float):
@@ -335,9 +336,8 @@ class TrialReferee:
         self.goal = simulation.goal_pose
         self.position_tol = np.asarray(position_tol, dtype=float)
         self.rotation_tol_deg = rotation_tol_deg
-        self.hold_s = hold_s
         self.reason = np.full(simulation.count, None, dtype=object)
-        self.inside_since = np.full(simulation.count, np.nan)
+        self.clock = ConvergenceClock(simulation.count, hold_s)
         self.held = np.zeros(simulation.count, dtype=bool)
 
     def __getattr__(self, name):
@@ -356,12 +356,9 @@ class TrialReferee:
 
     def hold(self, worlds: np.ndarray) -> np.ndarray:
         """Update and return (n,) whether each world's pose errors have stayed inside its tolerances hold_s."""
-        time = self.worlds.time(worlds)
         position_error, rotation_error = pose_errors(self.worlds.camera_pose(worlds).inverse(), self.goal[worlds])
         inside = (position_error < self.position_tol[worlds]) & (rotation_error < self.rotation_tol_deg)
-        since = self.inside_since[worlds]
-        self.inside_since[worlds] = np.where(inside, np.where(np.isnan(since), time, since), np.nan)
-        self.held[worlds] = time - self.inside_since[worlds] >= self.hold_s - HOLD_SLACK
+        self.held[worlds] = self.clock.held(worlds, self.worlds.time(worlds), inside)
         return self.held[worlds]
 
     def _why(self, measurement, rows: np.ndarray) -> np.ndarray:
@@ -379,7 +376,8 @@ class TrialReferee:
         elif ran_out:
             termination = "converged" if converged else "time_limit"
         invalid = self.reason[world] if self.reason[world] != "converged" else None
-        return TrialOutcome(converged, termination, float(self.inside_since[world]) if converged else None, invalid)
+        since = float(self.clock.inside_since[world]) if converged else None
+        return TrialOutcome(converged, termination, since, invalid)
 
 
 class TrialOutcome(NamedTuple):

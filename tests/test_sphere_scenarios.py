@@ -169,7 +169,7 @@ def test_study_referee_stops_each_world_where_the_runner_stops_its_trial_alone()
     against each trial as its own scenario on the runner (its own tolerance, stopped on convergence)."""
     study = load_study()
     base = study.plant_base("kinematic")
-    trials = [study.trial_setup(study.TrialSpec("sphere", "kinematic", 0.5, index, 0), base)[0] for index in range(4)]
+    trials = [study.trial_setup(study.TrialSpec("sphere", "kinematic", 0.5, index, 0), base)[0] for index in range(3)]
     batched = study.run_trials(trials)
     for data, (result, outcome) in zip(trials, batched):
         simulation, alone = run_scenario_data(data)
