@@ -35,6 +35,16 @@ def test_square_systems_are_solved_and_singular_ones_marked():
     assert np.allclose(least_squares(np.zeros((1, 6, 6)), np.ones((1, 6)))[0], 0.0)  # no information: x = 0
 
 
+def test_a_system_with_a_non_finite_entry_has_no_solution_and_leaves_the_others_alone():
+    rng = np.random.default_rng(8)
+    A, b = rng.normal(size=(3, 8, 6)), rng.normal(size=(3, 8))
+    A[1, 2, 3] = np.nan
+    b[2, 0] = np.inf
+    x, full_rank = least_squares(A, b)
+    assert np.isnan(x[1:]).all() and full_rank.tolist() == [True, False, False]
+    assert np.array_equal(x[0], least_squares(A[:1], b[:1])[0][0])
+
+
 def test_any_leading_shape_and_rows_alone():
     rng = np.random.default_rng(3)
     A, b = rng.normal(size=(2, 3, 8, 6)), rng.normal(size=(2, 3, 8))

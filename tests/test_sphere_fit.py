@@ -6,7 +6,7 @@ import pytest
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, so3_exp
 from vsim.math.sphere_map import approximate_sphere_image, camera_map, visibility
-from vsim.measurement import SphereFeatures
+from vsim.math.sphere_map import SphereImage
 from vsim.sensing.analytic import sphere_in_fov
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.render import CameraRenderer
@@ -153,7 +153,7 @@ def test_analytic_sphere_features_are_read_through_the_camera_estimate():
     )
     Q, radius, centre = camera_map(poses, TARGET.radius)
     measured = np.array([True, True, True, False])
-    sphere = SphereFeatures(np.where(measured[:, None, None], Q, np.nan), np.where(measured, radius, np.nan),
+    sphere = SphereImage(np.where(measured[:, None, None], Q, np.nan), np.where(measured, radius, np.nan),
                             np.where(measured[:, None], centre, np.nan))
     pixels = camera.project(poses.apply(TARGET.points))
     assert np.any(poses.d[:, 2] - TARGET.radius < 0.0)

@@ -23,7 +23,7 @@ from vsim.math.sphere_map import (
     sphere_jacobian_camera,
     visibility,
 )
-from vsim.measurement import SphereFeatures
+from vsim.math.sphere_map import SphereImage
 from vsim.sensing.analytic import AnalyticSensor, view_features
 from vsim.targets import MarkedSphere
 
@@ -132,7 +132,7 @@ def test_camera_map_is_nan_where_the_mark_is_hidden_and_visibility_matches_the_t
     poses = Pose.stack([Pose(rot_x(np.pi), [0.0, 0.0, 0.5]), Pose(np.eye(3), [0.0, 0.0, 0.5])])  # mark far, near
     nu = visibility(poses, RHO)
     assert nu[0] < 0 < nu[1]
-    image = SphereFeatures(*camera_map(poses, RHO))
+    image = SphereImage(*camera_map(poses, RHO))
     assert np.array_equal(image.measured, [False, True])
     assert np.all(np.isnan(image.Q[0])) and np.all(np.isnan(image.centre[0]))
     rng = np.random.default_rng(12)
@@ -336,7 +336,7 @@ def test_every_function_on_a_batch_equals_it_row_by_row():
     rays /= np.linalg.norm(rays, axis=2, keepdims=True)
 
     def outputs(rows):
-        image = SphereFeatures(*y).select(rows)
+        image = SphereImage(*y).select(rows)
         pose = poses[rows]
         back = camera_map_inverse(*image, RHO)
         return [

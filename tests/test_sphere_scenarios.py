@@ -273,7 +273,7 @@ def test_analytic_sphere_features_are_read_through_the_camera_estimate():
     from vsim.camera import Camera
     from vsim.math.se3 import Pose, rot_x
     from vsim.math.sphere_map import camera_map
-    from vsim.measurement import SphereFeatures
+    from vsim.math.sphere_map import SphereImage
     from vsim.vision.sphere_fit import sphere_through_estimate
     from vsim.targets import MarkedSphere
 
@@ -282,10 +282,10 @@ def test_analytic_sphere_features_are_read_through_the_camera_estimate():
     pose = Pose(rot_x(0.3)[None], np.array([[0.05, -0.03, 0.6]]))
     Q, radius, centre = camera_map(pose, target.radius)
     pixels = camera.project(pose.apply(target.points))
-    exact = sphere_through_estimate(SphereFeatures(Q, radius, centre), pixels, camera, camera)
+    exact = sphere_through_estimate(SphereImage(Q, radius, centre), pixels, camera, camera)
     assert np.allclose(exact.Q, Q, atol=1e-9) and np.allclose(exact.radius, radius, rtol=1e-9)
     assert np.allclose(exact.centre, centre, atol=1e-9)
     longer = camera.with_relative_error(focal=0.25)
-    seen = sphere_through_estimate(SphereFeatures(Q, radius, centre), pixels, camera, longer)
+    seen = sphere_through_estimate(SphereImage(Q, radius, centre), pixels, camera, longer)
     assert seen.radius[0] < 0.9 * radius[0]  # a longer assumed focal length shrinks every angle
     assert np.linalg.norm(seen.centre[0, :2]) < np.linalg.norm(centre[0, :2])

@@ -7,31 +7,10 @@ measured worlds (rows); ``worlds`` says which world each row is.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple
-
 import numpy as np
 
 from vsim.math.se3 import Pose
-
-
-class SphereFeatures(NamedTuple):
-    """Paper 001's image of the marked sphere, y = (Q, lambda, s), eq. (12), per row; NaN where not measured."""
-
-    Q: np.ndarray  # (N, 3, 3) rotation built from the mark q1 and the arrow q2, eq. (11)
-    radius: np.ndarray  # (N,) lambda: projected radius on the image sphere, eq. (6)
-    centre: np.ndarray  # (N, 3) s: projected centre on the image sphere, eq. (6)
-
-    @classmethod
-    def missing(cls, count: int) -> "SphereFeatures":
-        return cls(np.full((count, 3, 3), np.nan), np.full(count, np.nan), np.full((count, 3), np.nan))
-
-    @property
-    def measured(self) -> np.ndarray:
-        """(N,) True where y was measured."""
-        return np.isfinite(self.radius)
-
-    def select(self, rows) -> "SphereFeatures":
-        return SphereFeatures(self.Q[rows], self.radius[rows], self.centre[rows])
+from vsim.math.sphere_map import SphereImage
 
 
 @dataclass(frozen=True)
@@ -50,7 +29,7 @@ class Measurement:
     visible: np.ndarray  # (N, P) bool
     worlds: np.ndarray  # (N,) int: the world of each row
     target_in_camera: Pose | None = None  # batch (N,)
-    sphere: SphereFeatures | None = None
+    sphere: SphereImage | None = None
     frame: np.ndarray | None = None  # (N,) int
     delivered: np.ndarray | None = None  # (N,)
     extras: dict = field(default_factory=dict)  # sensor details, (N, ...) arrays

@@ -46,7 +46,8 @@ from vsim.math.sphere_map import (
     sphere_jacobian_camera,
 )
 from vsim.math.linear import least_squares
-from vsim.measurement import Measurement, SphereFeatures
+from vsim.math.sphere_map import SphereImage
+from vsim.measurement import Measurement
 from vsim.vision.pnp import measured_pose
 
 def _interior(z: np.ndarray) -> np.ndarray:
@@ -99,7 +100,7 @@ class NFSphere(Controller):
         self.goal_image = self._goal_image()  # y* (N,)
         self.goal_z = model_map(*self.goal_image, self.safe)  # z* = f(y*) (N, 6)
 
-    def _goal_image(self) -> SphereFeatures:
+    def _goal_image(self) -> SphereImage:
         """y* of every world; a ControllerError where one is missing or not inside the safe set."""
         image = self.image(self.goal)
         if not image.measured.all():
@@ -117,17 +118,17 @@ class NFSphere(Controller):
             )
         return image
 
-    def image(self, measurement: Measurement) -> SphereFeatures:
+    def image(self, measurement: Measurement) -> SphereImage:
         """The sphere image y = (Q, lambda, s) (n,) this controller reads off a measurement, NaN rows where
         it has none."""
         if self.estimate.target.kind == "marked_sphere":
-            return measurement.sphere if measurement.sphere is not None else SphereFeatures.missing(len(measurement))
+            return measurement.sphere if measurement.sphere is not None else SphereImage.missing(len(measurement))
         if self.measurement == "pnp":
             return self._bounding_sphere_image(measurement)
         rays = self.estimate.camera.pixel_to_ray(measurement.pixels)
         return masked_image(approximate_sphere_image(rays), measurement.all_visible)  # eqs. (38)-(41)
 
-    def _bounding_sphere_image(self, measurement: Measurement) -> SphereFeatures:
+    def _bounding_sphere_image(self, measurement: Measurement) -> SphereImage:
         """c(H) of the bounding sphere (radius rho, mark -rho e3, arrow e2) at the cloud's pose, where the pose
         is known and the mark is seen (eq. 8)."""
         pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target.points)

@@ -12,16 +12,20 @@ def least_squares(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     and where A has full column rank (...).
 
     By QR where A has full column rank: the triangular factor of [A | b] is [[R, Q^T b], [0, r]], and
-    x = R^-1 Q^T b; by the pseudo-inverse (SVD) in the rows where R's diagonal (RANK_FLOOR) says it has not.
+    x = R^-1 Q^T b; by the pseudo-inverse (SVD) in the rows where R's diagonal (RANK_FLOOR) says it has not. A
+    system with a non-finite entry has no solution: x is NaN there (and full rank False).
     """
-    k = A.shape[-1]
     A, b = np.asarray(A, dtype=float), np.asarray(b, dtype=float)
-    factor = np.linalg.qr(np.concatenate([A, b[..., None]], axis=-1), mode="r")
+    k = A.shape[-1]
+    finite = np.isfinite(A).all(axis=(-2, -1)) & np.isfinite(b).all(axis=-1)
+    system = np.where(finite[..., None, None], np.concatenate([A, b[..., None]], axis=-1), 0.0)
+    factor = np.linalg.qr(system, mode="r")
     R, Qt_b = factor[..., :k, :k], factor[..., :k, k]
     diagonal = np.abs(np.diagonal(R, axis1=-2, axis2=-1))
     full_rank = diagonal.min(axis=-1) > RANK_FLOOR * diagonal.max(axis=-1)
     x = np.linalg.solve(np.where(full_rank[..., None, None], R, np.eye(k)), Qt_b[..., None])[..., 0]
-    if not full_rank.all():
-        deficient = ~full_rank
+    deficient = ~full_rank & finite
+    if deficient.any():
         x[deficient] = np.einsum("nkm,nm->nk", np.linalg.pinv(A[deficient]), b[deficient])
+    x[~finite] = np.nan
     return x, full_rank

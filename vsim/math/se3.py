@@ -157,7 +157,9 @@ def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     q = _floats(q_wxyz)
     batch = q.shape[:-1]
     outer = (q[..., :, None] * q[..., None, :]).reshape(batch + (16,))
-    return (outer @ _QUADRATIC_FORMS).reshape(batch + (3, 3)) / (q * q).sum(axis=-1)[..., None, None]
+    # einsum, not a matrix product: BLAS's blocking (and so its rounding) depends on the batch size
+    forms = np.einsum("...a,ab->...b", outer, _QUADRATIC_FORMS)
+    return forms.reshape(batch + (3, 3)) / (q * q).sum(axis=-1)[..., None, None]
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:

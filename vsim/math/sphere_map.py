@@ -5,7 +5,7 @@ a = e2 tangent at b (body frame). For H = (R, d), the target in the camera
 frame, the image is y = c(H) = (Q, lambda, s) (eqs. 6-12) with Q = [q1 q2 q3].
 Here y is passed as three arrays ``(Q, radius, centre)``: the rotations Q (n, 3, 3),
 lambda (n,) and the unit vectors s (n, 3); the functions that give a y return a
-:class:`~vsim.measurement.SphereFeatures`, which unpacks into them. Every function works over a
+:class:`SphereImage`, which unpacks into them. Every function works over a
 leading batch axis (any leading shape, in fact): one row per pose or image, no branch per row;
 a row where y is not defined is NaN.
 
@@ -25,11 +25,11 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from vsim.math.se3 import Pose, cross, hat
-from vsim.measurement import SphereFeatures
 
 #: (omega, v) = PAPER_FROM_CAMERA_TWIST @ (v_c, w_c): eq. (19) in vsim's twist order.
 PAPER_FROM_CAMERA_TWIST = np.block(
@@ -40,9 +40,29 @@ _E2 = np.array([0.0, 1.0, 0.0])
 _E3 = np.array([0.0, 0.0, 1.0])
 
 
+class SphereImage(NamedTuple):
+    """Paper 001's image of the marked sphere, y = (Q, lambda, s), eq. (12), per row; NaN where not measured."""
+
+    Q: np.ndarray  # (N, 3, 3) rotation built from the mark q1 and the arrow q2, eq. (11)
+    radius: np.ndarray  # (N,) lambda: projected radius on the image sphere, eq. (6)
+    centre: np.ndarray  # (N, 3) s: projected centre on the image sphere, eq. (6)
+
+    @classmethod
+    def missing(cls, count: int) -> "SphereImage":
+        return cls(np.full((count, 3, 3), np.nan), np.full(count, np.nan), np.full((count, 3), np.nan))
+
+    @property
+    def measured(self) -> np.ndarray:
+        """(N,) True where y was measured."""
+        return np.isfinite(self.radius)
+
+    def select(self, rows) -> "SphereImage":
+        return SphereImage(self.Q[rows], self.radius[rows], self.centre[rows])
+
+
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a . b over the last axis."""
-    return np.einsum("...i,...i->...", a, b)
+    """a . b over the last axis (a sum, not einsum: einsum's rounding depends on the inputs' memory layout)."""
+    return (a * b).sum(axis=-1)
 
 
 def _unit(a: np.ndarray) -> np.ndarray:
@@ -63,12 +83,12 @@ def _rotation(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     return np.stack([q1, q2, cross(q1, q2)], axis=-1)
 
 
-def masked_image(image, keep: np.ndarray, fill=None) -> SphereFeatures:
+def masked_image(image, keep: np.ndarray, fill=None) -> SphereImage:
     """The rows of y = (Q, lambda, s) where ``keep`` (n,) is True; elsewhere those of ``fill`` (a y of as
     many rows), NaN rows by default."""
     Q, radius, centre = image
     fill_Q, fill_radius, fill_centre = (np.nan, np.nan, np.nan) if fill is None else fill
-    return SphereFeatures(
+    return SphereImage(
         np.where(keep[..., None, None], Q, fill_Q),
         np.where(keep, radius, fill_radius),
         np.where(keep[..., None], centre, fill_centre),
@@ -81,7 +101,7 @@ def visibility(target_in_camera: Pose, rho: float) -> np.ndarray:
     return _dot(target_in_camera.d, r3) - rho * _dot(r3, r3)
 
 
-def camera_map(target_in_camera: Pose, rho: float) -> SphereFeatures:
+def camera_map(target_in_camera: Pose, rho: float) -> SphereImage:
     """Eqs. (6)-(12): c(H) = (Q, lambda, s) of the marked sphere at poses H (n,).
 
     lambda = rho / ||d||, s = d / ||d|| (6); q1 = pi(b), b = d - rho r3, and q2 = Gamma_q1 r2
@@ -91,7 +111,7 @@ def camera_map(target_in_camera: Pose, rho: float) -> SphereFeatures:
     R, d = target_in_camera.R, target_in_camera.d
     mark = d - rho * R[..., :, 2]  # b = d - rho r3
     distance = np.linalg.norm(d, axis=-1)
-    image = SphereFeatures(mark_arrow_frame(mark, R[..., :, 1]), rho / distance, d / distance[..., None])
+    image = SphereImage(mark_arrow_frame(mark, R[..., :, 1]), rho / distance, d / distance[..., None])
     return masked_image(image, visibility(target_in_camera, rho) > 0.0)
 
 
@@ -244,7 +264,7 @@ def model_map(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, safe: SafeS
     )
 
 
-def model_map_inverse(z: np.ndarray, safe: SafeSet) -> SphereFeatures:
+def model_map_inverse(z: np.ndarray, safe: SafeSet) -> SphereImage:
     """Eq. (30): y = f^-1(z) for z (n, 6) in Z.
 
     s = (u sin theta, sqrt(1 - |u|^2 sin^2 theta)), lambda from zeta, q1 = (lambda - epsilon)
@@ -263,7 +283,7 @@ def model_map_inverse(z: np.ndarray, safe: SafeSet) -> SphereFeatures:
     cos_alpha, sin_alpha = np.cos(alpha), np.sin(alpha)
     q2_z = -(q1[..., 0] * cos_alpha + q1[..., 1] * sin_alpha) / q1[..., 2]  # q1 . q2 = 0
     q2 = _unit(np.stack([cos_alpha, sin_alpha, q2_z], axis=-1))
-    return SphereFeatures(_rotation(q1, q2), radius, s)
+    return SphereImage(_rotation(q1, q2), radius, s)
 
 
 def model_jacobian(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, safe: SafeSet) -> np.ndarray:
@@ -320,7 +340,7 @@ def _pairs(count: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(count, k=1)
 
 
-def approximate_sphere_image(rays: np.ndarray, mark: int = 0, arrow: int = 1) -> SphereFeatures:
+def approximate_sphere_image(rays: np.ndarray, mark: int = 0, arrow: int = 1) -> SphereImage:
     """Eqs. (38)-(41): y from the unit rays pi(p_i) (n, P, 3) of a point cloud.
 
     lambda is half the largest chord between two rays (38) (|a - b|^2 = 2 - 2 a . b for unit rays),
@@ -332,4 +352,4 @@ def approximate_sphere_image(rays: np.ndarray, mark: int = 0, arrow: int = 1) ->
     cosines = (rays @ np.swapaxes(rays, -1, -2))[..., first, second]
     radius = 0.5 * np.sqrt(np.maximum(2.0 - 2.0 * np.min(cosines, axis=-1), 0.0))
     centre = _unit(np.sum(rays, axis=-2))
-    return SphereFeatures(mark_arrow_frame(rays[..., mark, :], rays[..., arrow, :]), radius, centre)
+    return SphereImage(mark_arrow_frame(rays[..., mark, :], rays[..., arrow, :]), radius, centre)

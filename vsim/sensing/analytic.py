@@ -14,7 +14,8 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.math.se3 import Pose
 from vsim.math.sphere_map import camera_map, visibility
-from vsim.measurement import Measurement, SphereFeatures
+from vsim.math.sphere_map import SphereImage
+from vsim.measurement import Measurement
 from vsim.targets import MarkedSphere, Target
 
 
@@ -75,12 +76,12 @@ class AnalyticSensor:
             sphere=self._sphere_features(target_in_camera, view.visible),
         )
 
-    def _sphere_features(self, target_in_camera: Pose, visible: np.ndarray) -> SphereFeatures | None:
+    def _sphere_features(self, target_in_camera: Pose, visible: np.ndarray) -> SphereImage | None:
         if not isinstance(self.target, MarkedSphere):
             return None
         rho = self.target.radius
         seen = visible.all(axis=-1) & (visibility(target_in_camera, rho) > 0.0)
         Q, radius, centre = camera_map(target_in_camera, rho)
-        return SphereFeatures(
+        return SphereImage(
             np.where(seen[:, None, None], Q, np.nan), np.where(seen, radius, np.nan), np.where(seen[:, None], centre, np.nan)
         )

@@ -20,7 +20,8 @@ from typing import NamedTuple
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.measurement import Measurement, SphereFeatures
+from vsim.math.sphere_map import SphereImage
+from vsim.measurement import Measurement
 from vsim.sim.render import CameraRenderer
 from vsim.sim.worlds import TrueState, Worlds
 from vsim.targets import MarkedSphere, Target, TruncatedPyramid
@@ -95,7 +96,7 @@ class RenderedSensor:
             spheres.append(sphere)
         sphere = None
         if isinstance(self.target, MarkedSphere):
-            sphere = SphereFeatures(*(np.concatenate(field) for field in zip(*spheres)))
+            sphere = SphereImage(*(np.concatenate(field) for field in zip(*spheres)))
         extras = {
             "status": np.array([detection.status for detection in detections], dtype=object),  # (n, P) str
             "area": np.stack([detection.area for detection in detections]),
@@ -106,7 +107,7 @@ class RenderedSensor:
             target_in_camera=truth.target_in_camera if self.provide_pose else None, sphere=sphere, extras=extras,
         )
 
-    def measure_image(self, image: np.ndarray, world: int = 0) -> tuple[Detection, SphereFeatures | None]:
+    def measure_image(self, image: np.ndarray, world: int = 0) -> tuple[Detection, SphereImage | None]:
         """The markers' detection and, for the marked sphere, y (one row, NaN where not measured) of one world's
         eye-view image (RGB or RGBA; no true state involved).
 

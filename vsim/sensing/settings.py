@@ -34,7 +34,8 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose
-from vsim.measurement import Measurement, SphereFeatures
+from vsim.math.sphere_map import SphereImage
+from vsim.measurement import Measurement
 from vsim.vision.sphere_fit import sphere_features
 
 _TIME_SLACK = 1e-9  # s: a frame due at t is taken by a call at t - slack (float sums of dt)
@@ -201,6 +202,6 @@ def _blank(like: Measurement, count: int) -> Measurement:
     return Measurement(
         time=grow(like.time), pixels=grow(like.pixels), visible=grow(like.visible), worlds=np.arange(count),
         target_in_camera=None if pose is None else Pose(grow(pose.R), grow(pose.d)),
-        sphere=None if like.sphere is None else SphereFeatures(*(grow(field) for field in like.sphere)),
+        sphere=None if like.sphere is None else SphereImage(*(grow(field) for field in like.sphere)),
         frame=grow(like.frame), extras={key: grow(value) for key, value in like.extras.items()},
     )

@@ -38,7 +38,7 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.sphere_map import mark_arrow_frame, masked_image
-from vsim.measurement import SphereFeatures
+from vsim.math.sphere_map import SphereImage
 from vsim.vision.detect import compiled, sample
 
 OUTLINE_POINTS = 64  # points of the exact outline imaged for sphere_through_estimate
@@ -158,7 +158,7 @@ def measure_circle(image: np.ndarray, camera: Camera, settings: OutlineSettings 
 
 def sphere_features(
     mark_pixels: np.ndarray, arrow_pixels: np.ndarray, radius: np.ndarray, centre: np.ndarray, camera: Camera
-) -> SphereFeatures:
+) -> SphereImage:
     """y = (Q, lambda, s), eq. (12), per row: Q from the mark and arrow pixels (n, 2) through the camera
     (estimate), eqs. (5), (10)-(11); lambda (n,) and s (n, 3) as given.
 
@@ -172,12 +172,12 @@ def sphere_features(
     with np.errstate(invalid="ignore", divide="ignore"):  # the rows without a direction, masked below
         Q = mark_arrow_frame(mark_ray, arrow_ray)
     measured = distinct & np.isfinite(radius) & np.all(np.isfinite(centre), axis=-1)
-    return masked_image(SphereFeatures(Q, radius, centre), measured)
+    return masked_image(SphereImage(Q, radius, centre), measured)
 
 
 def sphere_through_estimate(
-    sphere: SphereFeatures, pixels: np.ndarray, camera: Camera, estimate: Camera
-) -> SphereFeatures:
+    sphere: SphereImage, pixels: np.ndarray, camera: Camera, estimate: Camera
+) -> SphereImage:
     """Paper 001's y as the controller reads it: the exact outline (the circle s . r = sqrt(1 - lambda^2)
     on the image sphere, eq. (6)) and mark and arrow pixels (``pixels`` (n, P, 2), features 0 and 1),
     imaged with the true K and back-projected with the estimate.
@@ -234,16 +234,16 @@ class SphereMeter:
     def reset(self) -> None:
         self._last, self._before = None, _NO_BOX
 
-    def measure(self, image: np.ndarray, mark_pixel: np.ndarray, arrow_pixel: np.ndarray) -> SphereFeatures:
+    def measure(self, image: np.ndarray, mark_pixel: np.ndarray, arrow_pixel: np.ndarray) -> SphereImage:
         """y (one row) from the image's sphere outline and the detected mark and arrow pixels (2,); a NaN row
         if any is missing."""
         mark_pixel, arrow_pixel = np.reshape(mark_pixel, (1, 2)), np.reshape(arrow_pixel, (1, 2))
         if not (np.all(np.isfinite(mark_pixel)) and np.all(np.isfinite(arrow_pixel))):
             self.reset()
-            return SphereFeatures.missing(1)
+            return SphereImage.missing(1)
         circle = self._circle(image)
         if circle is None:
-            return SphereFeatures.missing(1)
+            return SphereImage.missing(1)
         radius, centre = np.array([circle[0]]), np.reshape(circle[1], (1, 3))
         return sphere_features(mark_pixel, arrow_pixel, radius, centre, self.camera)
 

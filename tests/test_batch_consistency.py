@@ -1,0 +1,57 @@
+"""A world's run does not depend on the worlds beside it: N seeded simulations stepped together give,
+bit for bit, the runs each gives alone (the reason the laws avoid kernels whose rounding depends on the
+batch's size or memory layout, such as one matrix product over the whole batch)."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vsim  # noqa: F401  (before mujoco)
+from vsim.math import se3
+from vsim.math.se3 import Pose
+from vsim.run.runner import Simulation, run_simulation, scenario_poses
+from vsim.run.scenario import load_scenario
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+CASES = {
+    "ibvs": ("quickstart.yaml", ["sensing.noise_px=0.3"]),
+    "pbvs": ("classical/pbvs_face.yaml", ["sensing.noise_px=0.3"]),
+    "nf_polyhedron": ("paper000/fig2a_nf.yaml", []),
+    "image_potential": ("paper000/fig2b_image_potential.yaml", []),
+    "nf_sphere": ("paper001/sphere_roll170_kinematic.yaml", []),
+    "nf_sphere_cloud": ("paper001/cloud_pnp_kinematic.yaml", []),
+    "two_stage_homography": ("paper002/cunha2011_sec4_ideal.yaml", []),
+}
+WORLDS = 16
+RECORDED = ("target_in_camera", "twist", "command", "measured_pixels")
+
+
+def perturbed_poses(scenario, simulation_like, rng):
+    initial, goal = scenario_poses(scenario, simulation_like.camera, simulation_like.target, scenario.seed)
+    turns = se3.so3_exp(rng.normal(scale=0.03, size=(WORLDS, 3)))
+    shifts = rng.normal(scale=0.01, size=(WORLDS, 3))
+    initial = Pose(turns @ initial.R, initial.d + shifts)
+    return initial, Pose.stack([goal] * WORLDS)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_worlds_stepped_together_equal_each_world_alone(case):
+    path, overrides = CASES[case]
+    scenario = load_scenario(SCENARIOS / path, overrides + ["duration_s=1.5"])
+    probe = Simulation(scenario)
+    probe.close()
+    initial, goal = perturbed_poses(scenario, probe, np.random.default_rng(5))
+    seeds = list(range(7, 7 + WORLDS))
+    together = Simulation(scenario, seeds, poses=(initial, goal))
+    results = run_simulation(together)
+    together.close()
+    for world in (0, 5, WORLDS - 1):
+        seed = seeds[world]
+        alone = Simulation(scenario, [seed], poses=(initial[world : world + 1], goal[world : world + 1]))
+        (result,) = run_simulation(alone)
+        alone.close()
+        batched, single = results[world].trajectory.arrays(), result.trajectory.arrays()
+        assert len(single["time"]) > 10
+        for key in RECORDED:
+            assert np.array_equal(batched[key], single[key], equal_nan=True), (case, world, key)
+        assert results[world].metrics.termination == result.metrics.termination
