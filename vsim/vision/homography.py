@@ -293,7 +293,7 @@ def choose_candidates(
     by_continuity = np.where(distance[:, 1] < distance[:, 0], 1, 0)
     only = np.where(candidates.present[:, 0], 0, 1)
     rule = np.where(~two, UNIQUE, np.where(decisive, MODEL, np.where(has_previous, CONTINUITY, FIRST)))
-    chosen = np.select([rule == UNIQUE, rule == CONTINUITY], [only, by_continuity], by_model)
+    chosen = np.where(rule == UNIQUE, only, np.where(rule == CONTINUITY, by_continuity, by_model))
     return chosen, rule
 
 

@@ -14,6 +14,8 @@ seen points, or whose solution puts a point behind the camera, has no pose.
 """
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -42,15 +44,23 @@ def is_coplanar(points: np.ndarray) -> bool:
     return bool(singular[1] > 1e-9 * extent and np.max(heights) <= COPLANAR_TOLERANCE * extent)
 
 
+@functools.lru_cache(maxsize=1024)
+def _coplanar_subset(model_bytes: bytes, seen_bytes: bytes) -> bool:
+    """is_coplanar of the seen model points, once per model and set of seen points."""
+    model = np.frombuffer(model_bytes).reshape(-1, 3)
+    return is_coplanar(model[np.frombuffer(seen_bytes, dtype=bool)])
+
+
 def _in_front(model: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> bool:
     R = cv2.Rodrigues(rvec)[0]
-    return bool(np.all(model @ R[2] + tvec[2, 0] > IN_FRONT_DEPTH))
+    return float((model @ R[2]).min()) + float(tvec[2, 0]) > IN_FRONT_DEPTH
 
 
-def _solve_view(model: np.ndarray, normalized: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(rvec, tvec) of one view from its seen model points (M, 3) and normalized pixels (M, 2), or None."""
+def _solve_view(model: np.ndarray, normalized: np.ndarray, coplanar: bool) -> tuple[np.ndarray, np.ndarray] | None:
+    """(rvec, tvec) of one view from its seen model points (M, 3) and normalized pixels (M, 2), or None
+    (the caller checks that the refined pose puts the points in front)."""
     start = None
-    if is_coplanar(model):
+    if coplanar:
         count, rvecs, tvecs, _ = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_IPPE)
         start = next(((r, t) for r, t in zip(rvecs[:count], tvecs[:count]) if _in_front(model, r, t)), None)
     if start is None:
@@ -58,8 +68,7 @@ def _solve_view(model: np.ndarray, normalized: np.ndarray) -> tuple[np.ndarray, 
         if not solved:
             return None
         start = (rvec, tvec)
-    rvec, tvec = cv2.solvePnPRefineVVS(model, normalized, _IDENTITY, None, *start, REFINE_CRITERIA)
-    return (rvec, tvec) if _in_front(model, rvec, tvec) else None
+    return cv2.solvePnPRefineVVS(model, normalized, _IDENTITY, None, *start, REFINE_CRITERIA)
 
 
 def estimate_pose(
@@ -69,17 +78,21 @@ def estimate_pose(
     (poses (N,), solved (N,) bool), the pose NaN where not solved."""
     pixels = np.asarray(pixels, dtype=float)
     normalized = camera.pixel_to_normalized(pixels)
-    model_points = np.asarray(model_points, dtype=float)
+    model_points = np.ascontiguousarray(model_points, dtype=float)
+    visible = np.asarray(visible, dtype=bool)
     count = len(pixels)
     R, d = np.full((count, 3, 3), np.nan), np.full((count, 3), np.nan)
-    for row, seen in enumerate(np.asarray(visible, dtype=bool)):
-        if np.count_nonzero(seen) < MIN_POINTS:
-            continue
-        solution = _solve_view(np.ascontiguousarray(model_points[seen]), np.ascontiguousarray(normalized[row, seen]))
+    for row in np.flatnonzero(visible.sum(axis=1) >= MIN_POINTS):
+        seen = visible[row]
+        coplanar = _coplanar_subset(model_points.tobytes(), seen.tobytes())
+        solution = _solve_view(np.ascontiguousarray(model_points[seen]), np.ascontiguousarray(normalized[row, seen]), coplanar)
         if solution is not None:
             R[row] = cv2.Rodrigues(solution[0])[0]
             d[row] = solution[1][:, 0]
-    return Pose(R, d), np.isfinite(d[:, 0])
+    depth = model_points @ R[:, 2, :, None] + d[:, None, 2:]  # (N, P, 1) the model points' depths in the camera
+    solved = np.isfinite(d[:, 0]) & (np.where(visible, depth[..., 0], np.inf).min(axis=1) > IN_FRONT_DEPTH)
+    R[~solved], d[~solved] = np.nan, np.nan
+    return Pose(R, d), solved
 
 
 def measured_pose(measurement: Measurement, camera: Camera, model_points: np.ndarray) -> tuple[Pose, np.ndarray]:
