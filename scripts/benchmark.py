@@ -5,7 +5,7 @@
    close goal, a general motion and a very close start, each under ideal and degraded sensing; the
    cells of one controller and sensing profile as one Simulation of a world per cell, these batches in
    a spawn process pool, each record appended to RESULTS/cells.jsonl as its batch finishes
-   (``--resume`` keeps the finished cells of an interrupted run).
+   (``--resume`` keeps the finished cells and studies of an interrupted run).
 2. The random-trial studies of papers 000, 001 and 002 (scripts/study_*.py, run as subprocesses one
    after the other, each with ``--workers``), with the analytic sensor and with the rendered pipeline;
    their JSON (or, for a script without ``--json``, its records and printed table) goes to
@@ -128,8 +128,11 @@ def trial_counts(study: Study, quick: bool, scale: float) -> list[str]:
     return [word for flag, count in zip(flags, counts) for word in (flag, str(max(1, round(int(count) * scale))))]
 
 
-def run_study(study: Study, quick: bool, workers: int, out: Path, scale: float = 1.0) -> dict:
-    """Run one study script; its record holds the command, wall time, exit status and what it wrote."""
+def run_study(study: Study, quick: bool, workers: int, out: Path, scale: float = 1.0, resume: bool = False) -> dict:
+    """Run one study script; its record holds the command, wall time, exit status and what it wrote.
+
+    The record is saved beside the study's output; with ``resume`` a saved record of the same command is kept.
+    """
     stem = out / "studies" / f"{Path(study.script).stem}_{'rendered' if study.rendered else 'analytic'}"
     stem.parent.mkdir(parents=True, exist_ok=True)
     flags = study_flags(study.script)
@@ -145,6 +148,9 @@ def run_study(study: Study, quick: bool, workers: int, out: Path, scale: float =
     else:
         args += ["--records", str(relative.with_suffix(".jsonl"))]
     record["command"] = " ".join(shlex.quote(a) for a in ["python", *args])
+    saved = stem.with_suffix(".record.json")
+    if resume and saved.exists() and json.loads(saved.read_text()).get("command") == record["command"]:
+        return json.loads(saved.read_text())
     started = time.perf_counter()
     completed = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True)
     record["wall_s"] = time.perf_counter() - started
@@ -154,15 +160,16 @@ def run_study(study: Study, quick: bool, workers: int, out: Path, scale: float =
         record["detail"] = (completed.stderr.strip().splitlines() or ["no output"])[-1]
     if stem.with_suffix(".json").exists() and "--json" in flags:
         record["json"] = json.loads(stem.with_suffix(".json").read_text())
+    saved.write_text(json.dumps(record) + "\n")
     return record
 
 
-def run_studies(quick: bool, workers: int, out: Path, scale: float) -> list[dict]:
+def run_studies(quick: bool, workers: int, out: Path, scale: float, resume: bool = False) -> list[dict]:
     from tqdm import tqdm
 
     results = []
     for study in tqdm(STUDIES, desc="studies", unit="study", file=sys.stderr):
-        results.append(run_study(study, quick, workers, out, scale))
+        results.append(run_study(study, quick, workers, out, scale, resume))
     (out / "studies.json").write_text(json.dumps(results, indent=1) + "\n")
     return results
 
@@ -392,7 +399,7 @@ def parse_args(argv):
     parser.add_argument("--only", nargs="+", default=[], metavar="GLOB", help="cells whose id matches, e.g. 'face/ibvs/*'")
     parser.add_argument("--no-studies", action="store_true", help="skip the paper reproductions")
     parser.add_argument("--study-scale", type=float, default=1.0, metavar="F", help="full mode: study trial counts times F")
-    parser.add_argument("--resume", action="store_true", help="keep the finished cells of RESULTS/cells.jsonl")
+    parser.add_argument("--resume", action="store_true", help="keep the finished cells of RESULTS/cells.jsonl and the finished studies")
     parser.add_argument("--list", action="store_true", help="print every cell id and exit")
     parser.add_argument("--show", metavar="CELL", help="print the vsim run command of one cell and exit")
     args = parser.parse_args(argv)
@@ -419,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     records = run_cells(cells, args.workers, args.out, args.resume)
     cells_s = time.perf_counter() - started
-    studies = [] if args.no_studies else run_studies(args.quick, args.workers, args.out, args.study_scale)
+    studies = [] if args.no_studies else run_studies(args.quick, args.workers, args.out, args.study_scale, args.resume)
     total_s = time.perf_counter() - started
     context = {
         "command": " ".join(["python scripts/benchmark.py", *(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))]),

@@ -234,19 +234,25 @@ def test_nf_invalid_rows_are_zero_and_leave_the_valid_rows_unchanged():
         assert np.all(command.value[1] == 0.0) and np.isnan(command.info["facing"][1])
 
 
+def assert_rows_alone(controller, H: Pose, worlds: np.ndarray, twist: np.ndarray, rtol: float):
+    """The command for a batch of views, row by row the command for each view alone (value and info)."""
+    command = controller.step(measure(H, worlds=worlds), twist)
+    for row in range(len(worlds)):
+        alone = controller.step(measure(H[row : row + 1], worlds=worlds[row : row + 1]), twist[row : row + 1])
+        assert alone.valid[0] == command.valid[row]
+        assert np.allclose(alone.value[0], command.value[row], rtol=rtol, atol=1e-15)
+        for key, value in command.info.items():
+            assert np.allclose(alone.info[key][0], value[row], rtol=1e-13, equal_nan=True)
+    return command
+
+
 def test_nf_batch_equals_rows():
     controller = build(NavigationFunctionPolyhedron, {"law": "damped"}, goal=batch(GOAL, Pose(rot_z(0.3), [0.0, 0.05, 0.8])))
     H = random_poses(np.random.default_rng(3), 8)
     worlds = np.array([0, 1, 1, 0, 1, 0, 0, 1])
     twist = np.random.default_rng(4).normal(size=(8, 6))
-    command = controller.step(measure(H, worlds=worlds), twist)
+    command = assert_rows_alone(controller, H, worlds, twist, rtol=1e-13)
     assert command.valid.sum() >= 4
-    for row in range(8):
-        alone = controller.step(measure(H[row : row + 1], worlds=worlds[row : row + 1]), twist[row : row + 1])
-        assert alone.valid[0] == command.valid[row]
-        assert np.allclose(alone.value[0], command.value[row], rtol=1e-13, atol=1e-15)
-        for key, value in command.info.items():
-            assert np.allclose(alone.info[key][0], value[row], rtol=1e-13, equal_nan=True)
 
 
 def test_face_controllers_reject_other_targets_and_unknown_options():
@@ -382,13 +388,8 @@ def test_image_potential_batch_equals_rows_with_per_world_goals(cls, gains):
     H = random_poses(np.random.default_rng(5), 6, max_angle=0.5)
     worlds = np.array([1, 0, 0, 1, 1, 0])
     twist = np.random.default_rng(6).normal(size=(6, 6))
-    command = controller.step(measure(H, worlds=worlds), twist)
+    command = assert_rows_alone(controller, H, worlds, twist, rtol=1e-12)
     assert command.valid.sum() >= 3
-    for row in range(6):
-        alone = controller.step(measure(H[row : row + 1], worlds=worlds[row : row + 1]), twist[row : row + 1])
-        assert alone.valid[0] == command.valid[row]
-        assert np.allclose(alone.value[0], command.value[row], rtol=1e-12, atol=1e-15)
-        assert np.allclose(alone.info["potential"][0], command.info["potential"][row], rtol=1e-13, equal_nan=True)
 
 
 # --- IBVS --------------------------------------------------------------------------------
