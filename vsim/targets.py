@@ -1,14 +1,18 @@
 """The four targets: feature points in the body frame, bounding radius, self-occlusion, looks.
 
 Each target knows its feature points ``points`` (N, 3) in its own body frame, a
-label and a distinct marker colour per feature, the radius ``rho`` of a sphere
+label and a display colour per feature (for plots and videos), the radius ``rho`` of a sphere
 about the body origin that contains every feature, which features a camera can
 see without the body itself in the way (:meth:`Target.unoccluded`, from the
-body's :class:`OccludingPlanes`), and the primitives that draw it (:meth:`Target.geoms`, turned into MuJoCo geometry by
-``vsim.sim.scene``). Lengths are in metres.
+body's :class:`OccludingPlanes`), how it looks as a lab would make it (:meth:`Target.geoms`: its body
+and the sheets printed with fiducial tags that carry the face's, the pyramid's and the point cloud's
+features, or the marked sphere's printed mark and arrow; turned into MuJoCo geometry by
+``vsim.sim.scene``), and which tag point each feature is (:attr:`Target.tag_features`,
+``vsim.prints``). Lengths are in metres.
 """
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -16,11 +20,10 @@ from functools import cached_property
 import numpy as np
 
 from vsim.math.se3 import Pose
+from vsim.prints import SHEET_THICKNESS, Sheet, Tag, TagFeature, largest_tag, quiet_zone
 
-#: Marker colours (RGB, 0-255): saturated hues a colour detector tells apart. No channel
-#: is at half intensity: scene lighting brightens emissive markers, and a 128 would
-#: saturate (orange would render as yellow).
-MARKER_COLOURS = np.array(
+#: Feature display colours (RGB, 0-255) for plots and videos.
+FEATURE_COLOURS = np.array(
     [
         [255, 0, 0],
         [0, 255, 0],
@@ -34,24 +37,35 @@ MARKER_COLOURS = np.array(
     dtype=np.uint8,
 )
 BODY_RGBA = (0.55, 0.55, 0.6, 1.0)
+#: The pyramid's body: white card, as its printed sheets.
+CARD_RGBA = (0.92, 0.92, 0.9, 1.0)
+#: The marked sphere: matte orange (its outline is found by colour), its mark and arrow printed black.
+SPHERE_RGBA = (0.95, 0.55, 0.15, 1.0)
+INK_RGBA = (0.05, 0.05, 0.05, 1.0)
 
 
 @dataclass(frozen=True)
 class Geom:
-    """A drawing primitive in the target's body frame (MuJoCo sizes and conventions).
+    """A drawing primitive in the target's body frame (MuJoCo sizes and conventions), named.
 
     ``kind`` is 'box', 'sphere', 'cylinder' or 'mesh'; ``normal`` orients a
-    cylinder's axis; ``vertices`` is for meshes; ``marker`` is the feature index
-    a marker draws (emissive, flat colour) or None for the body.
+    cylinder's axis; ``vertices`` is for meshes; ``sheet`` is the printed sheet a
+    textured plate draws (its vertices are the plate's, ``Sheet.plate_vertices``).
     """
 
+    name: str
     kind: str
     size: tuple[float, ...]
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
     normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
     rgba: tuple[float, float, float, float] = BODY_RGBA
     vertices: np.ndarray | None = None
-    marker: int | None = None
+    sheet: Sheet | None = None
+
+
+def sheet_geom(sheet: Sheet) -> Geom:
+    """The thin white plate that carries ``sheet``'s print."""
+    return Geom(sheet.name, "mesh", (), rgba=(1.0, 1.0, 1.0, 1.0), vertices=sheet.plate_vertices(), sheet=sheet)
 
 
 @dataclass(frozen=True)
@@ -126,16 +140,23 @@ class Target(ABC):
 
     @property
     def colours(self) -> np.ndarray:
-        return MARKER_COLOURS[: self.num_features]
+        """(N, 3) uint8: each feature's display colour (plots, videos)."""
+        return FEATURE_COLOURS[np.arange(self.num_features) % len(FEATURE_COLOURS)]
+
+    @property
+    def sheets(self) -> tuple[Sheet, ...]:
+        """The printed sheets carrying the features' tags (none for the marked sphere)."""
+        return ()
+
+    @property
+    def tag_features(self) -> tuple[TagFeature, ...]:
+        """Which tag point each feature is, in feature order (empty for the marked sphere)."""
+        return ()
 
     @cached_property
     def rho(self) -> float:
         """Radius of a sphere about the body origin containing every feature."""
         return float(np.max(np.linalg.norm(self.points, axis=1)))
-
-    @property
-    def marker_radius(self) -> float:
-        return 0.006
 
     @property
     @abstractmethod
@@ -154,31 +175,29 @@ class Target(ABC):
     def scaled(self, factor: float) -> "Target":
         """The same target with every length scaled (for a controller's wrong size estimate)."""
 
-    def _markers_on_face(self, normal: np.ndarray, thickness: float = 0.001) -> list[Geom]:
-        """Thin discs sunk into the face, their top 0.1 mm proud (a taller disc biases the centroid)."""
-        return [
-            Geom(
-                "cylinder",
-                (self.marker_radius, thickness),
-                tuple(p + normal * (1e-4 - thickness)),
-                tuple(normal),
-                rgba=(*(c / 255.0), 1.0),
-                marker=i,
-            )
-            for i, (p, c) in enumerate(zip(self.points, self.colours))
-        ]
-
 
 def _read_only(array: np.ndarray) -> np.ndarray:
     array.setflags(write=False)
     return array
 
 
-#: The marked sphere's markers along the tangent at b, as fractions of the arrow's reach
-#: tan(arrow_angle) rho: the mark a dash over [-0.3, 0.3], the arrow a bar over [0.42, 1]
-#: (chosen with scripts/study_vision.py: longer bars, longer chord, smaller q2 error).
-_DASH_HALF_LENGTH, _ARROW_START = 0.3, 0.42
-_BAR_HALF_WIDTH = 0.03  # both markers, in units of rho
+def _chebyshev_spacing(points: np.ndarray) -> float:
+    """The smallest max(|dx|, |dy|) between two of the points (P, 2): how close two axis-aligned squares
+    centred on them may get."""
+    gaps = np.abs(points[:, None, :] - points[None, :, :]).max(axis=-1)
+    return float(gaps[~np.eye(len(points), dtype=bool)].min())
+
+
+def _millimetres(length: float) -> float:
+    """``length`` (m) rounded down to a whole millimetre (a printable size)."""
+    return math.floor(length * 1000.0 + 1e-9) / 1000.0
+
+
+#: The marked sphere's printed mark and arrow along the tangent at b, as fractions of the arrow's reach
+#: tan(arrow_angle) rho: the mark a dash over [-0.2, 0.2], the arrow a bar over [0.42, 1], so the
+#: arrow is 1.45 times as long as the mark on the same line (how the detector tells them apart).
+_DASH_HALF_LENGTH, _ARROW_START = 0.2, 0.42
+_BAR_HALF_WIDTH = 0.05  # both, in units of rho
 _BAR_HALF_THICKNESS = 2e-4  # in units of rho: a thin bar, as a thick one's side faces bias its centroid
 
 
@@ -186,8 +205,9 @@ _BAR_HALF_THICKNESS = 2e-4  # in units of rho: a thin bar, as a thick one's side
 class MarkedSphere(Target):
     """Paper 001 Sec. II: sphere of radius rho, mark b = -rho e3, arrow a = e2 at b.
 
-    Both markers lie on the tangent line {b + t rho e2} of the sphere at b, as
-    thin flat bars in the tangent plane: the mark is a short dash centred on b,
+    The sphere is matte orange; the mark and the arrow are printed black, on the tangent line
+    {b + t rho e2} of the sphere at b, as thin flat bars in the tangent plane (stickers): the mark is a
+    short dash centred on b,
     the arrow a longer bar from it out to t = tan(``arrow_angle``) (the arrow's
     reach as the angle it subtends at the sphere's centre); the arrow's feature
     point is the bar's centre. So the chord from the mark to the arrow point is
@@ -195,7 +215,7 @@ class MarkedSphere(Target):
     sphere never hides either marker while the mark's tangent plane faces the
     camera (eq. 8). Bars, not discs: the across-the-arrow centroid error of a
     bar is half a disc's or less (its long edges average the pixel steps), and q2
-    is that error over the chord (scripts/study_vision.py). The arrow floats off
+    is that error over the chord. The arrow floats off
     the sphere (up to rho (sqrt(1 + tan^2) - 1) at its tip); ``rho`` is the
     sphere's radius, the paper's rho, not a bound on the arrow.
     """
@@ -224,12 +244,6 @@ class MarkedSphere(Target):
         return ["mark", "arrow"]
 
     @property
-    def marker_radius(self) -> float:
-        """The radius of a disc as large as the mark's dash (the smaller marker)."""
-        area = 4.0 * _BAR_HALF_WIDTH * _DASH_HALF_LENGTH * self.arrow_reach
-        return float(self.radius * np.sqrt(area / np.pi))
-
-    @property
     def rho(self) -> float:
         return self.radius
 
@@ -240,14 +254,11 @@ class MarkedSphere(Target):
         return OccludingPlanes.single((0.0, 0.0, -1.0), self.radius, self.num_features)
 
     def geoms(self) -> list[Geom]:
-        body = Geom("sphere", (self.radius,), rgba=(0.85, 0.85, 0.85, 1.0))
+        body = Geom("sphere", "sphere", (self.radius,), rgba=SPHERE_RGBA)
         reach = self.arrow_reach
-        spans = [(-_DASH_HALF_LENGTH * reach, _DASH_HALF_LENGTH * reach), (_ARROW_START * reach, reach)]
-        markers = [
-            Geom("mesh", (), vertices=self._tangent_bar(*span), rgba=(*(c / 255.0), 1.0), marker=i)
-            for i, (span, c) in enumerate(zip(spans, self.colours))
-        ]
-        return [body, *markers]
+        spans = {"mark": (-_DASH_HALF_LENGTH * reach, _DASH_HALF_LENGTH * reach), "arrow": (_ARROW_START * reach, reach)}
+        prints = [Geom(name, "mesh", (), vertices=self._tangent_bar(*span), rgba=INK_RGBA) for name, span in spans.items()]
+        return [body, *prints]
 
     def _tangent_bar(self, start: float, end: float) -> np.ndarray:
         """Corners of a thin bar over [start, end] rho along e2 on the tangent plane at b,
@@ -307,9 +318,28 @@ class PolyhedronFace(Target):
         """The feature face: every feature is seen iff the pinhole is outside it (:meth:`facing`)."""
         return OccludingPlanes.single(self.face_normal, 1e-9, self.num_features)
 
+    @cached_property
+    def tag_side(self) -> float:
+        """The printed tags' side: the largest whose quiet zones keep clear of each other and of the face's
+        edges (0.078 m for the default face, rounded down to a millimetre)."""
+        margin = np.min(np.minimum(self.half_x - np.abs(self.points[:, 0]), self.half_y - np.abs(self.points[:, 1])))
+        return _millimetres(largest_tag(_chebyshev_spacing(self.points[:, :2]), float(margin)))
+
+    @cached_property
+    def sheets(self) -> tuple[Sheet, ...]:
+        """The face printed as one sheet: a tag centred on each feature, id = feature index."""
+        tags = tuple(Tag(index, self.tag_side, (float(x), float(y))) for index, (x, y, _) in enumerate(self.points))
+        return (Sheet("print", (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 2 * self.half_x, 2 * self.half_y, tags),)
+
+    @cached_property
+    def tag_features(self) -> tuple[TagFeature, ...]:
+        return tuple(TagFeature(0, index, (0.0, 0.0)) for index in range(self.num_points))
+
     def geoms(self) -> list[Geom]:
-        body = Geom("box", (self.half_x, self.half_y, self.depth / 2), (0.0, 0.0, self.depth / 2))
-        return [body, *self._markers_on_face(self.face_normal)]
+        """The box behind the face (its front hidden inside the printed sheet's plate) and the sheet."""
+        front = 0.5 * SHEET_THICKNESS
+        box = Geom("body", "box", (self.half_x, self.half_y, (self.depth - front) / 2), (0.0, 0.0, (self.depth + front) / 2))
+        return [box, *map(sheet_geom, self.sheets)]
 
     def scaled(self, factor: float) -> "PolyhedronFace":
         return PolyhedronFace(
@@ -386,32 +416,50 @@ class TruncatedPyramid(Target):
             _read_only(incidence),
         )
 
-    @property
-    def marker_radius(self) -> float:
-        """12 mm: sized for paper 002's scene (f = 727 px, the camera 1 to 7.4 m away). At 6.7 m
-        a marker is 1.3 px in radius (4-7 pixels: vsim.sensing.rendered finds such markers
-        with a full-resolution pass); at 1 m, 9.6 px, so most of X2 still shows beside X1."""
-        return 0.012
+    @cached_property
+    def tag_side(self) -> float:
+        """The printed tags' side: four fit on the upper face, each in its quarter with a quiet zone to the
+        face's edges and to its neighbours (s + 1.5 s / 6 <= min(a1, b1)): 0.096 m for paper 002's pyramid."""
+        return _millimetres(0.8 * min(self.a1, self.b1))
+
+    @cached_property
+    def _tag_offsets(self) -> np.ndarray:
+        """(8, 2) each feature's tag centre minus the feature (x, y): X1's tags sit inside the upper face,
+        X2's on the base board outside the frustum, each a quiet zone in from its vertex along x and y."""
+        inset = quiet_zone(self.tag_side) + self.tag_side / 2.0
+        outward = np.sign(self.points[:, :2])
+        return np.concatenate([-outward[:4], outward[4:]]) * inset
+
+    @cached_property
+    def sheets(self) -> tuple[Sheet, ...]:
+        """The upper face printed as one sheet (X1's four tags) and the board the frustum stands on, in the
+        plane of X2 (X2's four tags, diagonally outside the frustum's foot); tag id = feature index."""
+        side, reach = self.tag_side, self.tag_side + 2.0 * quiet_zone(self.tag_side)
+        centres = self.points[:, :2] + self._tag_offsets
+        tags = [Tag(index, side, (float(x), float(y))) for index, (x, y) in enumerate(centres)]
+        x_axis, y_axis = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
+        return (
+            Sheet("print_upper", (0.0, 0.0, 0.0), x_axis, y_axis, 2 * self.a1, 2 * self.b1, tuple(tags[:4])),
+            Sheet("print_base", (0.0, 0.0, self.c), x_axis, y_axis, 2 * (self.a2 + reach), 2 * (self.b2 + reach), tuple(tags[4:])),
+        )
+
+    @cached_property
+    def tag_features(self) -> tuple[TagFeature, ...]:
+        """Each vertex, a point of its tag's plane beside the tag (a quiet zone out from its corner)."""
+        return tuple(
+            TagFeature(index // 4, index % 4, tuple(map(float, offset))) for index, offset in enumerate(-self._tag_offsets)
+        )
 
     def body_vertices(self) -> np.ndarray:
-        """The drawn body: the frustum with every face moved inward by the marker radius
-        (capped at 40% of the thickness and half-widths), so a marker sphere never enters it
-        and the body never hides an upper-face marker from the camera side of the plane."""
-        inset = min(self.marker_radius, 0.4 * min(self.c, self.a1, self.b1))
-        vertices = []
-        for i in range(len(self.points)):
-            incident = [(normal, normal @ point - inset) for point, normal, idx in self._faces if i in idx]
-            normals = np.array([normal for normal, _ in incident])
-            vertices.append(np.linalg.solve(normals, np.array([offset for _, offset in incident])))
-        return np.array(vertices)
+        """The drawn frustum: its vertices, the upper face sunk half a sheet's thickness into the printed
+        sheet's plate (so the sheet, not the body, shows there)."""
+        lift = np.zeros((8, 3))
+        lift[:4, 2] = 0.5 * SHEET_THICKNESS
+        return np.asarray(self.points) + lift
 
     def geoms(self) -> list[Geom]:
-        body = Geom("mesh", (), vertices=self.body_vertices())
-        markers = [
-            Geom("sphere", (self.marker_radius,), tuple(p), rgba=(*(c / 255.0), 1.0), marker=i)
-            for i, (p, c) in enumerate(zip(self.points, self.colours))
-        ]
-        return [body, *markers]
+        body = Geom("body", "mesh", (), rgba=CARD_RGBA, vertices=self.body_vertices())
+        return [body, *map(sheet_geom, self.sheets)]
 
     def scaled(self, factor: float) -> "TruncatedPyramid":
         return TruncatedPyramid(*(factor * v for v in (self.a1, self.b1, self.a2, self.b2, self.c)))
@@ -422,7 +470,9 @@ class PointCloud(Target):
     """Paper 001 eq. (43): six isolated points, scaled by ``scale`` metres.
 
     P = scale * [[0, 0, -dx, -dx, dx, dx], [-1/2, 1/2, -1, 1, 1, -1], [-dz, -dz, 0, 0, 0, 0]].
-    The points float free (drawn as spheres): nothing occludes them.
+    Each point is the centre of a tag printed on a small plate facing the camera side (-z), floating
+    free; the analytic sensor lets nothing occlude them (a plate can hide part of another seen obliquely:
+    the rendered camera then misses that tag).
     """
 
     delta_x: float = 0.5
@@ -445,19 +495,37 @@ class PointCloud(Target):
         )
         return _read_only(self.scale * P.T)
 
-    @property
-    def marker_radius(self) -> float:
-        return 0.08 * self.scale
-
     @cached_property
     def occluding_planes(self) -> OccludingPlanes:
         return OccludingPlanes.none(self.num_features)
 
+    @cached_property
+    def tag_side(self) -> float:
+        """The printed tags' side: the largest for which, seen square on, no tag's black reaches another's
+        quiet zone (s + q <= the Chebyshev spacing) and plates in one plane do not touch (s + 2 q): 0.042 m
+        for the default cloud."""
+        xy, z = self.points[:, :2], self.points[:, 2]
+        gaps = np.abs(xy[:, None] - xy[None, :]).max(axis=-1)
+        quiet = np.where(np.isclose(z[:, None], z[None, :]), 2.0, 1.0) / 6.0  # quiet zones between, in tag sides
+        allowed = (gaps / (1.0 + quiet))[~np.eye(len(xy), dtype=bool)]
+        return _millimetres(float(allowed.min()))
+
+    @cached_property
+    def sheets(self) -> tuple[Sheet, ...]:
+        """One small plate per point, facing -z, its tag centred on the point; tag id = feature index."""
+        side = self.tag_side
+        plate = side + 2.0 * quiet_zone(side)
+        return tuple(
+            Sheet(f"print_{index}", tuple(map(float, point)), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), plate, plate, (Tag(index, side, (0.0, 0.0)),))
+            for index, point in enumerate(self.points)
+        )
+
+    @cached_property
+    def tag_features(self) -> tuple[TagFeature, ...]:
+        return tuple(TagFeature(index, 0, (0.0, 0.0)) for index in range(self.num_features))
+
     def geoms(self) -> list[Geom]:
-        return [
-            Geom("sphere", (self.marker_radius,), tuple(p), rgba=(*(c / 255.0), 1.0), marker=i)
-            for i, (p, c) in enumerate(zip(self.points, self.colours))
-        ]
+        return list(map(sheet_geom, self.sheets))
 
     def scaled(self, factor: float) -> "PointCloud":
         return PointCloud(self.delta_x, self.delta_z, self.scale * factor)

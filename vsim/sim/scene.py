@@ -10,7 +10,9 @@ camera element sits in the body rotated by pi about x. That rotation
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -74,86 +76,158 @@ def set_intrinsics(mj_camera, camera: Camera) -> None:
     ]
 
 
-def _add_geom(body, geom: Geom, spec: mujoco.MjSpec, index: int) -> None:
-    kinds = {
-        "box": mujoco.mjtGeom.mjGEOM_BOX,
-        "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
-        "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
-        "mesh": mujoco.mjtGeom.mjGEOM_MESH,
-    }
-    kwargs = dict(
-        type=kinds[geom.kind],
-        pos=list(geom.pos),
-        quat=list(_quat_from_z(geom.normal)),
-        rgba=list(geom.rgba),
-        contype=0,
-        conaffinity=0,
-    )
-    if geom.kind == "mesh":
-        mesh = spec.add_mesh(name=f"target_mesh_{index}")
-        mesh.uservert = np.asarray(geom.vertices, dtype=float).ravel().tolist()
-        kwargs["meshname"] = mesh.name
-    else:
-        kwargs["size"] = list(geom.size) + [0.0] * (3 - len(geom.size))
-    if geom.marker is not None:
-        material = spec.add_material(name=f"marker_{geom.marker}", rgba=list(geom.rgba), emission=1.0)
-        material.specular = 0.0
-        material.shininess = 0.0
-        kwargs["material"] = material.name
-        kwargs["name"] = f"marker_{geom.marker}"
-    body.add_geom(**kwargs)
+#: Where the MJCF scenes live: assets/<target kind>.xml, with their textures in assets/textures/.
+ASSET_DIR = Path(__file__).resolve().parents[2] / "assets"
+#: The backdrop: a textured wall this far behind the target (m), facing it, so the eye sees a lit scene
+#: (and the marked sphere's outline has a background to stand out from).
+BACKDROP_DISTANCE = 1.5
+BACKDROP_HALF_SIZE = 12.0
+_GEOM_TYPES = {
+    "box": mujoco.mjtGeom.mjGEOM_BOX,
+    "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+    "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+    "mesh": mujoco.mjtGeom.mjGEOM_MESH,
+}
+#: The camera body's joints: three slides along the world axes and a ball, so the MJCF states the
+#: linear and the angular damping apart (a free joint has one damping for its six dofs); the qpos
+#: (position, quaternion w x y z) and qvel (world linear, body angular velocity) are a free joint's.
+SLIDE_JOINTS = ("camera_x", "camera_y", "camera_z")
+BALL_JOINT = "camera_rotation"
+#: A sheet's plate (Sheet.plate_vertices: the printed face's corners, then the back's): the printed face
+#: wound to face away from the body, the back and the four sides; the print's texture coordinates on the
+#: printed face (texel (0, 0) at its first corner), the back's at the image's corner (white paper).
+_PLATE_FACES = (0, 2, 1, 0, 3, 2, 4, 5, 6, 4, 6, 7, 0, 1, 5, 0, 5, 4, 1, 2, 6, 1, 6, 5, 2, 3, 7, 2, 7, 6, 3, 0, 4, 3, 4, 7)
+_PLATE_TEXCOORDS = (0, 0, 1, 0, 1, 1, 0, 1) + (0, 0) * 4
 
 
-def build_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) -> mujoco.MjSpec:
-    """The MJCF scene as an :class:`mujoco.MjSpec` (compile it, or save it with ``to_xml``)."""
-    spec = mujoco.MjSpec()
-    spec.modelname = f"vsim_{target.kind}"
-    spec.option.timestep = body.dt
-    spec.option.gravity = [0.0, 0.0, -9.81] if body.gravity else [0.0, 0.0, 0.0]
-    spec.visual.headlight.ambient = [0.45, 0.45, 0.45]
-    spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
-    spec.visual.global_.offwidth = max(camera.width, 640)
-    spec.visual.global_.offheight = max(camera.height, 480)
-    spec.stat.extent = 2.0
-    spec.stat.center = [0.0, 0.0, 0.0]
+def asset_file(kind: str) -> Path:
+    """The MJCF file of a target kind's scene."""
+    return ASSET_DIR / f"{kind}.xml"
 
-    target_body = spec.worldbody.add_body(name="target", mass=1.0, inertia=[1.0, 1.0, 1.0])
-    target_body.explicitinertial = True  # a static body: its inertia is never used
-    for index, geom in enumerate(target.geoms()):
-        _add_geom(target_body, geom, spec, index)
-    spec.worldbody.add_light(
-        name="key", pos=[0.0, 0.0, -3.0], dir=[0.0, 0.0, 1.0], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
-    )
-    spec.worldbody.add_camera(
-        name=OVERVIEW_CAMERA, pos=[2.2, -1.6, -2.4], mode=mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY,
-        targetbody="target", fovy=50.0,
-    )
 
-    cam_body = spec.worldbody.add_body(
-        name=CAMERA_BODY, mass=body.mass, inertia=list(body.inertia), ipos=[0.0, 0.0, 0.0]
-    )
-    cam_body.explicitinertial = True
-    cam_body.add_freejoint(name="camera_free")
-    shell = 0.03
-    cam_body.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_BOX, size=[shell, shell, shell], pos=[0, 0, -shell],
-        rgba=[0.2, 0.2, 0.25, 1.0], group=CAMERA_SHELL_GROUP, contype=0, conaffinity=0, mass=0.0,
-    )
-    cam_body.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.6 * shell, 0.5 * shell, 0], pos=[0, 0, 0.5 * shell],
-        rgba=[0.1, 0.1, 0.1, 1.0], group=CAMERA_SHELL_GROUP, contype=0, conaffinity=0, mass=0.0,
-    )
-    eye = cam_body.add_camera(name=CAMERA_NAME, quat=list(MUJOCO_CAMERA_IN_BODY))
-    set_intrinsics(eye, camera)
-    _add_body_actuators(spec, cam_body)
+def scene_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) -> mujoco.MjSpec:
+    """The scene of ``target`` as an :class:`mujoco.MjSpec`: its MJCF file in assets/, with the target's
+    sizes and prints, the camera's intrinsics and the body's parameters set (:func:`configure`)."""
+    spec = mujoco.MjSpec.from_file(str(asset_file(target.kind)))
+    configure(spec, target, camera, body)
     return spec
 
 
-def _add_body_actuators(spec: mujoco.MjSpec, cam_body) -> None:
-    """Six motors ``wrench_i`` on a site at the camera body origin, acting along the body axes: their
-    controls are the body wrench (force, torque) in the camera frame, so MuJoCo holds a body-frame
-    wrench through many physics steps by itself."""
-    cam_body.add_site(name=WRENCH_SITE, pos=[0.0, 0.0, 0.0], quat=[1.0, 0.0, 0.0, 0.0], group=CAMERA_SHELL_GROUP)
+def configure(spec: mujoco.MjSpec, target: Target, camera: Camera, body: BodyParams = BodyParams()) -> None:
+    """Set every parameter a scenario chooses on the named elements of a scene spec: the time step and
+    gravity, the camera body's mass, inertia and joint damping, the eye's intrinsics and the target's
+    geometry and prints. On an asset file with the defaults it changes nothing (tests/test_assets.py)."""
+    spec.option.timestep = body.dt
+    spec.option.gravity = [0.0, 0.0, -9.81] if body.gravity else [0.0, 0.0, 0.0]
+    spec.visual.global_.offwidth = max(camera.width, 640)
+    spec.visual.global_.offheight = max(camera.height, 480)
+    camera_body = spec.body(CAMERA_BODY)
+    camera_body.mass = body.mass
+    camera_body.inertia = list(body.inertia)
+    for name in SLIDE_JOINTS:
+        spec.joint(name).damping = [body.linear_damping, 0.0, 0.0]
+    spec.joint(BALL_JOINT).damping = [body.angular_damping, 0.0, 0.0]
+    set_intrinsics(spec.camera(CAMERA_NAME), camera)
+    for geom in target.geoms():
+        _configure_geom(spec, geom)
+
+
+def _configure_geom(spec: mujoco.MjSpec, geom: Geom) -> None:
+    element = spec.geom(geom.name)
+    element.type = _GEOM_TYPES[geom.kind]
+    element.pos = list(geom.pos)
+    element.quat = list(_quat_from_z(geom.normal))
+    if geom.kind == "mesh":
+        mesh = spec.mesh(geom.name)
+        mesh.uservert = np.asarray(geom.vertices, dtype=float).ravel().tolist()
+        if geom.sheet is not None:
+            mesh.userface = list(_PLATE_FACES)
+            mesh.usertexcoord = list(_PLATE_TEXCOORDS)
+            image = geom.sheet.image()
+            texture = spec.texture(geom.name)
+            texture.file = ""
+            texture.height, texture.width, texture.nchannel = image.shape
+            texture.data = image.tobytes()
+    else:
+        element.size = list(geom.size) + [0.0] * (3 - len(geom.size))
+    spec.material(geom.name).rgba = list(geom.rgba)
+
+
+def scene_skeleton(target: Target) -> mujoco.MjSpec:
+    """The named elements of a target's scene, their values unset: what an asset file holds before
+    :func:`configure` fills the values in (scripts/write_assets.py writes assets/ from it)."""
+    spec = mujoco.MjSpec()
+    spec.modelname = f"vsim_{target.kind}"
+    spec.compiler.texturedir = "textures"
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    spec.visual.headlight.ambient = [0.3, 0.3, 0.3]
+    spec.visual.headlight.diffuse = [0.25, 0.25, 0.25]
+    spec.stat.extent = 2.0
+    spec.stat.center = [0.0, 0.0, 0.0]
+    spec.add_texture(
+        name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.62, 0.68, 0.74], rgb2=[0.2, 0.22, 0.26], width=256, height=1536,
+    )
+    spec.add_texture(name="backdrop", type=mujoco.mjtTexture.mjTEXTURE_2D, file="backdrop.png")
+    backdrop = spec.add_material(name="backdrop", texrepeat=[2.0, 2.0], texuniform=True, specular=0.0, shininess=0.0)
+    backdrop.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = "backdrop"
+    world = spec.worldbody
+    world.add_geom(
+        name="backdrop", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[BACKDROP_HALF_SIZE, BACKDROP_HALF_SIZE, 0.1],
+        pos=[0.0, 0.0, BACKDROP_DISTANCE], quat=[0.0, 1.0, 0.0, 0.0], material="backdrop", contype=0, conaffinity=0,
+    )
+    world.add_light(
+        name="key", pos=[0.0, 0.0, -3.0], dir=[0.0, 0.0, 1.0], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        diffuse=[0.4, 0.4, 0.4], castshadow=True,
+    )
+    world.add_light(
+        name="fill", pos=[-1.5, -2.0, -2.5], dir=[0.45, 0.6, 0.75], type=mujoco.mjtLightType.mjLIGHT_SPOT,
+        diffuse=[0.2, 0.2, 0.2], cutoff=60.0, castshadow=False,
+    )
+    world.add_camera(
+        name=OVERVIEW_CAMERA, pos=[2.2, -1.6, -2.4], mode=mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY,
+        targetbody="target", fovy=50.0,
+    )
+    target_body = world.add_body(name="target", mass=1.0, inertia=[1.0, 1.0, 1.0])
+    target_body.explicitinertial = True  # a static body: its inertia is never used
+    for geom in target.geoms():
+        _add_geom(spec, target_body, geom)
+    _add_camera_body(spec)
+    return spec
+
+
+def _add_geom(spec: mujoco.MjSpec, body, geom: Geom) -> None:
+    material = spec.add_material(name=geom.name, specular=0.0, shininess=0.0)
+    if geom.sheet is not None:
+        spec.add_texture(name=geom.name, type=mujoco.mjtTexture.mjTEXTURE_2D, file=f"{spec.modelname[5:]}_{geom.name}.png")
+        material.textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = geom.name
+    kwargs = dict(name=geom.name, material=geom.name, contype=0, conaffinity=0)
+    if geom.kind == "mesh":
+        spec.add_mesh(name=geom.name, inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
+        kwargs["meshname"] = geom.name
+    body.add_geom(**kwargs)
+
+
+def _add_camera_body(spec: mujoco.MjSpec) -> None:
+    """The free-floating camera body: its joints, its shell (hidden from its own eye), the eye, and six
+    motors on a site at its origin acting along its axes: their controls are the body wrench (force,
+    torque) in the camera frame, which MuJoCo holds through many physics steps by itself."""
+    camera_body = spec.worldbody.add_body(name=CAMERA_BODY, ipos=[0.0, 0.0, 0.0])
+    camera_body.explicitinertial = True
+    for name, axis in zip(SLIDE_JOINTS, np.eye(3)):
+        camera_body.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(axis))
+    camera_body.add_joint(name=BALL_JOINT, type=mujoco.mjtJoint.mjJNT_BALL)
+    shell = 0.03
+    camera_body.add_geom(
+        name="camera_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[shell, shell, shell], pos=[0, 0, -shell],
+        rgba=[0.2, 0.2, 0.25, 1.0], group=CAMERA_SHELL_GROUP, contype=0, conaffinity=0, mass=0.0,
+    )
+    camera_body.add_geom(
+        name="camera_lens", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.6 * shell, 0.5 * shell, 0],
+        pos=[0, 0, 0.5 * shell], rgba=[0.1, 0.1, 0.1, 1.0], group=CAMERA_SHELL_GROUP, contype=0, conaffinity=0, mass=0.0,
+    )
+    camera_body.add_camera(name=CAMERA_NAME, quat=list(MUJOCO_CAMERA_IN_BODY))
+    camera_body.add_site(name=WRENCH_SITE, pos=[0.0, 0.0, 0.0], quat=[1.0, 0.0, 0.0, 0.0], group=CAMERA_SHELL_GROUP)
     for axis in range(6):
         gear = [0.0] * 6
         gear[axis] = 1.0
@@ -163,15 +237,21 @@ def _add_body_actuators(spec: mujoco.MjSpec, cam_body) -> None:
         )
 
 
-def skip_empty_constraint_phases(model: mujoco.MjModel) -> None:
-    """Turn off MuJoCo's collision and constraint phases where the scene can have neither (no geom
-    collides; no joint limit, equality, friction loss or tendon): the same physics, a faster mj_step."""
-    if (
-        model.geom_contype.any() or model.geom_conaffinity.any() or model.neq or model.ntendon
-        or model.jnt_limited.any() or model.dof_frictionloss.any()
-    ):
-        return
-    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+def write_scene(spec: mujoco.MjSpec, path: Path) -> None:
+    """Write a scene spec as MJCF to ``path``, its 2-D textures beside it in ``textures/`` as PNG files
+    (those :func:`configure` set as pixel data included)."""
+    path = Path(path)
+    textures = path.parent / spec.compiler.texturedir
+    textures.mkdir(parents=True, exist_ok=True)
+    for texture in spec.textures:
+        if texture.type == mujoco.mjtTexture.mjTEXTURE_2D and len(texture.data):
+            image = np.frombuffer(bytes(texture.data), dtype=np.uint8).reshape(texture.height, texture.width, texture.nchannel)
+            name = f"{spec.modelname[5:]}_{texture.name}.png"
+            cv2.imwrite(str(textures / name), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+            texture.data = b""
+            texture.file = name
+    spec.modelfiledir = str(path.parent.resolve())
+    path.write_text(spec.to_xml())
 
 
 class Scene:
@@ -181,8 +261,9 @@ class Scene:
     body's pose in the world is the inverse of H = (R, d), the target in the camera. A state is
     MuJoCo's ``mjSTATE_FULLPHYSICS`` vector (time, qpos, qvel, ...); the conversions take the
     camera body's qpos (n, 7) and qvel (n, 6) rows. ``data`` is one MjData of the model, for
-    rendering and viewing one world (:meth:`load`). MuJoCo's collision and constraint phases are
-    off when the scene has nothing for them to find.
+    rendering and viewing one world (:meth:`load`). The model is the target's MJCF file in
+    assets/ with the scenario's parameters set (:func:`scene_spec`); its collision and constraint
+    phases are off (the MJCF says so: nothing in the scene collides).
     """
 
     STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -191,16 +272,14 @@ class Scene:
         self.target = target
         self.camera = camera
         self.body = body
-        self.spec = build_spec(target, camera, body)
+        self.spec = scene_spec(target, camera, body)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
-        joint = self.model.joint("camera_free")
+        joint = self.model.joint(SLIDE_JOINTS[0])  # the first of the camera body's four joints: 7 qpos, 6 dofs
         self.body_damping = np.repeat([float(body.linear_damping), float(body.angular_damping)], 3)
         self.camera_damping = self.model.dof_damping[int(joint.dofadr[0]) : int(joint.dofadr[0]) + 6]  # a view
-        self.camera_damping[:] = self.body_damping
         first_wrench = self.model.actuator("wrench_0").id
         self.wrench_actuators = slice(first_wrench, first_wrench + 6)
-        skip_empty_constraint_phases(self.model)
         self.state_size = mujoco.mj_stateSize(self.model, self.STATE)
         time_size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
         qpos_start = time_size + int(joint.qposadr[0])
@@ -236,13 +315,13 @@ def camera_in_world(qpos: np.ndarray) -> Pose:
 
 
 def body_twist(camera_in_world: Pose, qvel: np.ndarray) -> np.ndarray:
-    """The camera bodies' twists (v, w) in their own frames (n, 6): a free joint's qvel holds the linear
-    velocity in the world and the angular velocity in the body, so v = R^T v_world."""
+    """The camera bodies' twists (v, w) in their own frames (n, 6): the joints' qvel holds the linear
+    velocity in the world (the slides) and the angular velocity in the body (the ball), so v = R^T v_world."""
     v = np.einsum("...ji,...j->...i", camera_in_world.R, qvel[..., :3])
     return np.concatenate([v, qvel[..., 3:]], axis=-1)
 
 
 def joint_velocity(qpos: np.ndarray, twist: np.ndarray) -> np.ndarray:
-    """The free joint's qvel (n, 6) for body twists (n, 6): (R v, w)."""
+    """The camera joints' qvel (n, 6) for body twists (n, 6): (R v, w)."""
     R = quat_to_matrix(qpos[..., 3:])
     return np.concatenate([np.einsum("...ij,...j->...i", R, twist[..., :3]), twist[..., 3:]], axis=-1)
