@@ -1,257 +1,179 @@
-"""Accuracy of the rendered camera against the analytic sensor, over random visible poses.
+"""The rendered camera against the analytic sensor over each target's standard workspace.
 
-For each target at 640x480 (45 deg vertical field of view), ``--poses`` random
-poses drawn as scenarios draw them (``RandomPoseSpec`` defaults: 0.6-1.4 m,
-within half the image, tilt up to 30 deg, every feature 20 px inside the
-image; the marked sphere also wholly in view). Noise-free fast renders; each pose is a
-world of one scene (vsim.sim.worlds), all measured in one call of the rendered sensor.
+For each target, ``--poses`` (200) poses drawn over the standard tests' distances and tilts
+(scenarios/benchmark/suite.yaml: the nearest and farthest start or goal, the largest tilt), seeded: the
+target turned by a tilt in [0, max] about a random axis in the image plane and a roll in [-180, 180]
+deg, at a distance in [near, far] along a ray through a random image point, kept where the analytic
+sensor sees every feature with at least 10 px margin (and, for the marked sphere, its whole outline in
+view). Each pose is rendered noise-free by the target's camera (fast settings, the scene's lights, no
+shadows) and measured by the rendered sensor from the whole image (no tracking): the tags by OpenCV's
+ArUco detector, the sphere's prints and outline by colour.
 
-Detector (per feature the analytic sensor calls visible):
+Printed targets: every feature found (share of features over all poses, and by tilt band), and the
+found features' pixel error against the analytic projection (median, p99, max). Marked sphere: its mark
+and arrow found, their pixel errors, and y's errors against c(H): lambda (relative), s, q1, q2 (mrad).
 
-* centroid error |detected - projected| (px): median, 99th percentile, max;
-* its two parts: the rendered blob's own centroid (from the segmentation, ground
-  truth) against the projection of the feature point ("blob bias": perspective,
-  the marker's shape, aliasing) and the detector against that blob centroid;
-* false correspondences (a detection nearer another feature's projection), and
-  detections of features the analytic sensor calls hidden;
-* features of radius >= 4 px not found, by the detector's reason and whether
-  their rendered blob touches another marker's (ground truth: the analytic
-  sensor does not model markers hiding one another).
-
-PnP (targets of 4 or more points): vsim.vision.pnp on the detected pixels against
-the true pose: translation error (mm) and rotation error (deg), median and p99.
-
-Sphere (marked_sphere): angular errors of s, q1, q2 (mrad) and the relative
-error of lambda against c(H), and how often y could not be measured.
-
-Homography (truncated_pyramid, paper 002): the desired view is rendered at
-``GOAL`` and each random pose is the current view; vsim.vision.homography's R_e
-and alpha = z/z* against the true relative pose (R R*^T, d_z / d*_z), noise-free
-and with 3 px Gaussian pixel noise on the current view (seeded; the goal
-noise-free, as the sensor settings deliver it).
-
-Run: ``python scripts/study_vision.py`` (``--poses 200 --seed 0``).
+Run: ``python scripts/study_vision.py [--poses 200] [--seed 0] [--only polyhedron_face] [--json out.json]``.
 """
 from __future__ import annotations
 
 import argparse
-from collections import Counter
+import json
+import time
+from dataclasses import dataclass
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
-import cv2
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.math.se3 import Pose, rot_x, rot_y
+from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_z
 from vsim.math.sphere_map import camera_map
-from vsim.run.sampling import sample_pose
-from vsim.run.scenario import RandomPoseSpec
-from vsim.sensing.analytic import AnalyticSensor, sphere_in_fov
+from vsim.sensing.analytic import sphere_in_fov, view_features
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
 from vsim.targets import Target, make_target
-from vsim.vision.homography import HomographyReconstructor, rotation_distance
-from vsim.vision.pnp import estimate_pose
 
-CAMERA = Camera.from_fovy(640, 480, np.deg2rad(45.0))
-TARGETS = ["polyhedron_face", "truncated_pyramid", "point_cloud", "marked_sphere"]
-MIN_RADIUS_PX = 4.0
-GOAL = Pose(rot_x(0.2) @ rot_y(-0.15), [0.02, -0.03, 1.0])  # the homography's desired view
-NOISE_PX = 3.0
+MARGIN_PX = 10.0
+TILT_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
 
 
-def draw_poses(target: Target, count: int, rng: np.random.Generator) -> Pose:
-    """``count`` poses (a batch) drawn as scenarios draw them (the marked sphere's also wholly in view)."""
-    spec = RandomPoseSpec()
-    poses = []
+@dataclass(frozen=True)
+class Workspace:
+    """A target's standard workspace: its camera, and the distances and largest tilt of its tests."""
+
+    target: str
+    camera: Camera
+    near: float
+    far: float
+    max_tilt_deg: float
+
+
+FOVY_45 = Camera.from_fovy(640, 480, np.deg2rad(45.0))
+FOVY_70 = Camera.from_fovy(640, 480, np.deg2rad(70.0))
+PAPER_002 = Camera(640, 480, 8.0 / 0.011, 8.0 / 0.01, 320.0, 240.0, 0.0)  # 8 mm lens, 11 x 10 um pixels
+WORKSPACES = (
+    Workspace("polyhedron_face", FOVY_45, 0.27, 1.5, 75.0),
+    Workspace("truncated_pyramid", PAPER_002, 0.5, 2.2, 50.0),
+    Workspace("point_cloud", FOVY_70, 0.38, 1.2, 60.0),
+    Workspace("marked_sphere", FOVY_70, 0.38, 1.2, 60.0),
+)
+
+
+def draw_poses(space: Workspace, target: Target, count: int, rng: np.random.Generator) -> tuple[Pose, np.ndarray]:
+    """``count`` poses over the workspace where the analytic sensor sees every feature, and their tilts (deg)."""
+    poses, tilts = [], []
+    camera = space.camera
     while len(poses) < count:
-        pose = sample_pose(spec, CAMERA, target, rng)
-        if target.kind != "marked_sphere" or sphere_in_fov(CAMERA, pose, target.rho):
-            poses.append(pose)
-    return Pose.stack(poses)
+        tilt = rng.uniform(0.0, np.deg2rad(space.max_tilt_deg))
+        heading = rng.uniform(-np.pi, np.pi)
+        R = axis_angle_to_matrix(np.array([np.cos(heading), np.sin(heading), 0.0]), tilt) @ rot_z(rng.uniform(-np.pi, np.pi))
+        pixel = rng.uniform([0.0, 0.0], [camera.width, camera.height])
+        ray = camera.pixel_to_ray(pixel)
+        pose = Pose.stack([Pose(R, rng.uniform(space.near, space.far) * ray / ray[2])])
+        view = view_features(camera, target, pose)
+        inside = camera.in_image(view.pixels, MARGIN_PX) & view.unoccluded & view.in_front
+        if not inside.all():
+            continue
+        if target.kind == "marked_sphere" and not sphere_in_fov(camera, pose, target.rho)[0]:
+            continue
+        poses.append(pose[0])
+        tilts.append(np.rad2deg(tilt))
+    return Pose.stack(poses), np.array(tilts)
 
 
-def rendered_worlds(target: Target, poses: Pose) -> Worlds:
-    """One world per pose (n,) of a scene of ``target``, at rest."""
-    worlds = Worlds(Scene(target, CAMERA), len(poses))
+def measure(space: Workspace, target: Target, poses: Pose) -> tuple[object, float]:
+    """The rendered sensor's measurement of every pose (one world each, measured from the whole image), and
+    the seconds per image."""
+    worlds = Worlds(Scene(target, space.camera), len(poses))
     worlds.reset(poses)
-    return worlds
+    with RenderedSensor(worlds, space.camera) as sensor:
+        sensor.measure(worlds.truth(worlds.all[:1]))  # the GL context and the textures
+        sensor.reset()
+        started = time.perf_counter()
+        measurement = sensor.measure(worlds.truth(worlds.all))
+        return measurement, (time.perf_counter() - started) / len(poses)
 
 
-def blob_centroids(segmentation: np.ndarray, marker_ids: list[int]) -> np.ndarray:
-    centroids = np.full((len(marker_ids), 2), np.nan)
-    for k, geom in enumerate(marker_ids):
-        vs, us = np.nonzero(segmentation == geom)
-        if len(us):
-            centroids[k] = us.mean(), vs.mean()
-    return centroids
+def error_summary(errors: np.ndarray) -> dict:
+    if not len(errors):
+        return {"median": None, "p99": None, "max": None}
+    return {"median": float(np.median(errors)), "p99": float(np.percentile(errors, 99)), "max": float(errors.max())}
 
 
-def overlapped(segmentation: np.ndarray, marker_ids: list[int], k: int) -> bool:
-    """Ground truth: marker k's rendered blob touches another marker's blob (or is hidden entirely)."""
-    mask = (segmentation == marker_ids[k]).astype(np.uint8)
-    if mask.sum() == 0:
-        return True
-    ring = cv2.dilate(mask, np.ones((3, 3), np.uint8)) > 0
-    return bool(np.isin(segmentation[ring], [g for j, g in enumerate(marker_ids) if j != k]).any())
+def study_target(space: Workspace, count: int, seed: int) -> dict:
+    target = make_target(space.target)
+    poses, tilts = draw_poses(space, target, count, np.random.default_rng(seed))
+    measurement, seconds = measure(space, target, poses)
+    projected = space.camera.project(poses.apply(target.points))
+    found = np.isfinite(measurement.pixels).all(axis=-1)  # (n, P)
+    errors = np.linalg.norm(measurement.pixels - projected, axis=-1)[found]
+    bands = {}
+    for low, high in zip(TILT_BANDS_DEG[:-1], TILT_BANDS_DEG[1:]):
+        rows = (tilts >= low) & (tilts < high)
+        if rows.any() and high <= space.max_tilt_deg + 1e-9:
+            bands[f"{low:.0f}-{high:.0f}"] = {"poses": int(rows.sum()), "found": float(found[rows].mean())}
+    result = {
+        "target": space.target, "camera": f"{space.camera.width}x{space.camera.height} fx {space.camera.fx:.0f}",
+        "distance_m": [space.near, space.far], "max_tilt_deg": space.max_tilt_deg, "poses": len(poses),
+        "features": int(found.size), "found": float(found.mean()), "all_found_poses": float(found.all(axis=1).mean()),
+        "pixel_error_px": error_summary(errors), "by_tilt": bands, "seconds_per_image": seconds,
+    }
+    if target.kind == "marked_sphere":
+        result["sphere"] = sphere_errors(measurement.sphere, camera_map(poses, target.radius))
+    return result
 
 
-def false_correspondences(detected: np.ndarray, found: np.ndarray, truth: np.ndarray) -> int:
-    """Detections (n, P, 2) nearer another feature's projection (truth (n, P, 2), NaN where not visible) than their own."""
-    distances = np.linalg.norm(detected[:, :, None] - truth[:, None], axis=-1)  # (n, detected, true)
-    nearest = np.argmin(np.where(np.isnan(distances), np.inf, distances), axis=-1)
-    return int((found & (nearest != np.arange(detected.shape[1]))).sum())
+def sphere_errors(measured, exact) -> dict:
+    rows = measured.measured
+    angle = lambda a, b: np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), (a * b).sum(-1))  # noqa: E731
+    return {
+        "measured": float(rows.mean()),
+        "lambda_rel": error_summary(np.abs(measured.radius[rows] / exact.radius[rows] - 1.0)),
+        "s_mrad": error_summary(1e3 * angle(measured.centre[rows], exact.centre[rows])),
+        "q1_mrad": error_summary(1e3 * angle(measured.Q[rows, :, 0], exact.Q[rows, :, 0])),
+        "q2_mrad": error_summary(1e3 * angle(measured.Q[rows, :, 1], exact.Q[rows, :, 1])),
+    }
 
 
-def study_detector(kind: str, count: int, rng: np.random.Generator) -> dict:
-    target = make_target(kind)
-    poses = draw_poses(target, count, rng)
-    worlds = rendered_worlds(target, poses)
-    state = worlds.truth(worlds.all)
-    truth = AnalyticSensor(CAMERA, target).measure(state.target_in_camera, state.view, state.time, state.worlds)
-    marker_ids = [worlds.scene.model.geom(f"marker_{k}").id for k in range(target.num_features)]
-    blobs, missed = [], Counter()
-    with RenderedSensor(worlds, CAMERA) as sensor:
-        measured = sensor.measure(state)
-        status = measured.extras["status"]
-        radius_px = CAMERA.fx * target.marker_radius / state.view.depth
-        lost = truth.visible & ~measured.visible & (radius_px >= MIN_RADIUS_PX)
-        for world in worlds.all:
-            worlds.load(world)
-            segmentation = sensor.renderer.segmentation()
-            blobs.append(blob_centroids(segmentation, marker_ids))
-            for k in np.flatnonzero(lost[world]):
-                cause = "behind another marker" if overlapped(segmentation, marker_ids, k) else "in the clear"
-                missed[f"{status[world, k]} ({cause})"] += 1
-        indistinguishable = int((~sensor.detector.distinguishable).sum())
-    blobs = np.stack(blobs)
-    both = measured.visible & truth.visible
-    pnp = np.empty((0, 2))
-    if target.num_features >= 4:
-        pnp = pose_errors(*estimate_pose(measured.pixels, measured.visible, target.points, CAMERA), poses)
-    return dict(
-        errors=np.linalg.norm(measured.pixels - truth.pixels, axis=-1)[both],
-        blob_bias=np.linalg.norm(blobs - truth.pixels, axis=-1)[both],
-        detector=np.linalg.norm(measured.pixels - blobs, axis=-1)[both],
-        false=false_correspondences(measured.pixels, measured.visible, truth.pixels),
-        extra=int((measured.visible & ~truth.visible).sum()), missed=missed,
-        statuses=Counter(status[truth.visible].tolist()), indistinguishable=indistinguishable,
-        pnp=pnp,
-    )
-
-
-def pose_errors(estimate: Pose, solved: np.ndarray, truth: Pose) -> np.ndarray:
-    """(n, 2): translation error in mm and rotation error in deg; NaN where no pose was found."""
-    translation = 1e3 * np.linalg.norm(estimate.d - truth.d, axis=-1)
-    rotation = np.degrees(rotation_distance(estimate.R, truth.R))
-    return np.where(solved[:, None], np.column_stack([translation, rotation]), np.nan)
-
-
-def angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The angles between the rows of a and b (n, 3)."""
-    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.einsum("ni,ni->n", a, b))
-
-
-def study_sphere(count: int, rng: np.random.Generator) -> dict:
-    target = make_target("marked_sphere")
-    poses = draw_poses(target, count, rng)
-    worlds = rendered_worlds(target, poses)
-    with RenderedSensor(worlds, CAMERA) as sensor:
-        y = sensor.measure(worlds.truth(worlds.all)).sphere
-    Q, radius, centre = camera_map(poses, target.radius)
-    rows = np.column_stack([
-        angles(y.centre, centre), y.radius / radius - 1.0, angles(y.Q[..., 0], Q[..., 0]), angles(y.Q[..., 1], Q[..., 1]),
-    ])
-    marks = CAMERA.project(poses.apply(target.points))
-    measured = y.measured
-    return dict(
-        rows=rows[measured], unmeasured=int((~measured).sum()),
-        chords=np.linalg.norm(marks[:, 1] - marks[:, 0], axis=-1)[measured],
-    )
-
-
-def study_homography(count: int, rng: np.random.Generator) -> dict:
-    """Each pose alone against the goal (no continuity from an unrelated previous pose)."""
-    target = make_target("truncated_pyramid")
-    goal_worlds = rendered_worlds(target, Pose.stack([GOAL]))
-    with RenderedSensor(goal_worlds, CAMERA) as sensor:
-        desired = sensor.measure(goal_worlds.truth(goal_worlds.all))
-    reconstructor = HomographyReconstructor(CAMERA, desired.pixels, target.points)
-    noise_rng = np.random.default_rng(rng.integers(2**32))
-    poses = draw_poses(target, count, rng)
-    worlds = rendered_worlds(target, poses)
-    with RenderedSensor(worlds, CAMERA) as sensor:
-        current = sensor.measure(worlds.truth(worlds.all)).pixels
-    noisy = current + NOISE_PX * noise_rng.standard_normal(current.shape)
-    R_e, alpha = poses.R @ GOAL.R.T, poses.d[:, 2] / GOAL.d[2]
-    columns, failed = [], Counter()
-    for label, pixels in (("noise-free", current), ("3 px", noisy)):
-        found = reconstructor.reconstruct(pixels, np.zeros(len(poses), dtype=int))
-        failed[label] += int((~found.valid).sum())
-        columns += [np.degrees(rotation_distance(found.rotation, R_e)), found.alpha / alpha - 1.0]  # NaN where not valid
-    return dict(rows=np.column_stack(columns), failed=+failed)
-
-
-def print_homography(r: dict) -> None:
-    rows = r["rows"]
-    print(f"\ntruncated_pyramid homography vs the true relative pose: {len(rows)} poses, "
-          f"no reconstruction: {dict(r['failed']) or 'none'}")
-    for j, label in enumerate(("noise-free", f"{NOISE_PX:g} px noise")):
-        rotation, alpha = rows[:, 2 * j], np.abs(rows[:, 2 * j + 1]) * 100.0
-        rotation, alpha = rotation[np.isfinite(rotation)], alpha[np.isfinite(alpha)]
-        quantiles = "  ".join(f"p{q} {np.percentile(rotation, q):.3f}" for q in (50, 75, 90, 95, 99))
-        print(f"  {label:14s} R_e error (deg): {quantiles}  max {rotation.max():.3f}")
-        quantiles = "  ".join(f"p{q} {np.percentile(alpha, q):.3f}" for q in (50, 75, 90, 95, 99))
-        print(f"  {label:14s} |alpha error| (%): {quantiles}  max {alpha.max():.3f}")
-
-
-def print_pnp(kind: str, errors: np.ndarray) -> None:
-    found = errors[np.isfinite(errors[:, 0])]
-    print(f"  PnP ({len(found)} of {len(errors)} poses solved): translation (mm) median {np.median(found[:, 0]):.3f} "
-          f"p99 {np.percentile(found[:, 0], 99):.3f};  rotation (deg) median {np.median(found[:, 1]):.4f} "
-          f"p99 {np.percentile(found[:, 1], 99):.4f}")
-
-
-def print_detector(kind: str, r: dict) -> None:
-    e, b, d = r["errors"], r["blob_bias"], r["detector"]
-    print(f"\n{kind}: {len(e)} feature views compared")
-    if r["indistinguishable"]:
-        print(f"  WARNING: {r['indistinguishable']} marker colours cannot be told apart under the scene lighting")
-    print(f"  centroid error (px): median {np.median(e):.3f}  p99 {np.percentile(e, 99):.3f}  max {e.max():.3f}")
-    print(f"  blob bias (px):      median {np.median(b):.3f}  p99 {np.percentile(b, 99):.3f}  (segmentation centroid vs projection)")
-    print(f"  detector (px):       median {np.median(d):.3f}  p99 {np.percentile(d, 99):.3f}  (detected vs segmentation centroid)")
-    print(f"  false correspondences: {r['false']}   found although hidden: {r['extra']}")
-    missed = ", ".join(f"{k} {v}" for k, v in sorted(r["missed"].items())) or "none"
-    print(f"  visible, radius >= {MIN_RADIUS_PX:.0f} px, not found: {missed}")
-    print(f"  detector status of visible features: {dict(sorted(r['statuses'].items()))}")
-    if len(r["pnp"]):
-        print_pnp(kind, r["pnp"])
-
-
-def print_sphere(r: dict) -> None:
-    rows = r["rows"]
-    print(f"\nmarked_sphere y = (Q, lambda, s): {len(rows)} poses measured, {r['unmeasured']} not")
-    for j, (name, scale, unit) in enumerate([("s", 1e3, "mrad"), ("lambda", 100.0, "%"), ("q1", 1e3, "mrad"), ("q2", 1e3, "mrad")]):
-        values = np.abs(rows[:, j]) * scale
-        extra = f"  mean {rows[:, j].mean() * scale:+.3f}" if name == "lambda" else ""
-        print(f"  {name:6s} error ({unit}): median {np.median(values):.3f}  p90 {np.percentile(values, 90):.3f}  max {values.max():.3f}{extra}")
-    print(f"  mark-to-arrow chord (px): median {np.median(r['chords']):.1f}  (q2 error ~ centroid error across the arrow / chord)")
+def report(result: dict) -> None:
+    pixel = result["pixel_error_px"]
+    print(f"\n{result['target']}  ({result['camera']}, {result['distance_m'][0]}-{result['distance_m'][1]} m, "
+          f"tilt 0-{result['max_tilt_deg']:.0f} deg, {result['poses']} poses, {1e3 * result['seconds_per_image']:.1f} ms/image)")
+    verdict = "met" if result["found"] >= 0.99 else "NOT met"
+    print(f"  features found   {100 * result['found']:6.2f}% of {result['features']}  (target >= 99%: {verdict}); "
+          f"every feature of a pose: {100 * result['all_found_poses']:.1f}% of poses")
+    if pixel["median"] is not None:
+        met = pixel["median"] <= 0.3 and pixel["p99"] <= 1.5
+        print(f"  pixel error      median {pixel['median']:.3f}  p99 {pixel['p99']:.3f}  max {pixel['max']:.3f} px  "
+              f"(target median <= 0.3, p99 <= 1.5: {'met' if met else 'NOT met'})")
+    for band, figures in result["by_tilt"].items():
+        print(f"    tilt {band:>5s} deg: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")
+    if "sphere" in result:
+        sphere = result["sphere"]
+        print(f"  y measured       {100 * sphere['measured']:.1f}% of poses")
+        for name, unit in (("lambda_rel", ""), ("s_mrad", " mrad"), ("q1_mrad", " mrad"), ("q2_mrad", " mrad")):
+            figures = sphere[name]
+            print(f"    {name:10s} median {figures['median']:.4f}  p99 {figures['p99']:.4f}  max {figures['max']:.4f}{unit}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--targets", nargs="*", default=TARGETS)
+    parser.add_argument("--only", nargs="*", default=None, help="targets to study (default: all four)")
+    parser.add_argument("--json", default=None, help="also write the table as JSON here")
     args = parser.parse_args()
-    print(f"camera {CAMERA.width}x{CAMERA.height}, fx = fy = {CAMERA.fx:.1f} px, {args.poses} poses per target, seed {args.seed}")
-    for kind in args.targets:
-        print_detector(kind, study_detector(kind, args.poses, np.random.default_rng(args.seed)))
-    if "marked_sphere" in args.targets:
-        print_sphere(study_sphere(args.poses, np.random.default_rng(args.seed)))
-    if "truncated_pyramid" in args.targets:
-        print_homography(study_homography(args.poses, np.random.default_rng(args.seed)))
+    results = []
+    for space in WORKSPACES:
+        if args.only and space.target not in args.only:
+            continue
+        result = study_target(space, args.poses, args.seed)
+        report(result)
+        results.append(result)
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(results, handle, indent=2)
 
 
 if __name__ == "__main__":

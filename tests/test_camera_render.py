@@ -1,12 +1,15 @@
-"""The MuJoCo camera renders with exactly the intrinsics K (guards the axis flip)."""
-import mujoco
+"""The MuJoCo camera renders with exactly the intrinsics K (guards the axis flip): the printed tags'
+corners, found by OpenCV's ArUco detector, land where K projects them."""
+import cv2
 import numpy as np
 import pytest
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, rot_x, rot_y
-from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, Scene
+from vsim.sim.render import CameraRenderer
+from vsim.sim.scene import Scene
 from vsim.targets import PolyhedronFace
+from vsim.vision.fiducials import TagDetector, TagLayout
 
 
 def place(scene: Scene, pose: Pose) -> None:
@@ -15,21 +18,21 @@ def place(scene: Scene, pose: Pose) -> None:
 
 
 def render(scene: Scene) -> np.ndarray:
-    renderer = mujoco.Renderer(scene.model, scene.camera.height, scene.camera.width)
-    try:
-        option = mujoco.MjvOption()
-        option.geomgroup[CAMERA_SHELL_GROUP] = 0
-        renderer.update_scene(scene.data, camera=CAMERA_NAME, scene_option=option)
-        return renderer.render().copy()
-    finally:
-        renderer.close()
+    """The eye view with the rendered sensor's settings (vsim.sim.render.CameraRenderer: no multisampling)."""
+    with CameraRenderer(scene) as renderer:
+        return renderer.rgb()
 
 
-def marker_centroid(image: np.ndarray, rgb) -> tuple[float, float]:
-    diff = np.abs(image.astype(float) - np.asarray(rgb, dtype=float)).sum(axis=2)
-    ys, xs = np.nonzero(diff < 60)
-    assert len(xs) > 10, "marker not found in the rendered image"
-    return float(xs.mean()), float(ys.mean())
+def tag_corners(image: np.ndarray, target) -> np.ndarray:
+    """(T, 4, 2) the target's tag corners found in the image (each must be found)."""
+    corners = TagDetector(TagLayout.of(target)).corners(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY))
+    assert np.isfinite(corners).all(), "a tag was not found in the rendered image"
+    return corners
+
+
+def printed_corners(target) -> np.ndarray:
+    """(T, 4, 3) the tags' corners in the target's body frame."""
+    return np.array([sheet.to_body(tag.corners()) for sheet in target.sheets for tag in sheet.tags])
 
 
 @pytest.mark.parametrize(
@@ -40,7 +43,7 @@ def marker_centroid(image: np.ndarray, rgb) -> tuple[float, float]:
     ],
     ids=["640x480", "320x240"],
 )
-def test_rendered_marker_lands_where_K_predicts(camera):
+def test_rendered_tag_corners_land_where_K_predicts(camera):
     target = PolyhedronFace()
     scene = Scene(target, camera)
     poses = [
@@ -50,22 +53,20 @@ def test_rendered_marker_lands_where_K_predicts(camera):
     ]
     for pose in poses:
         place(scene, pose)
-        image = render(scene)
-        predicted = camera.project(pose.apply(target.points))
-        for index, colour in enumerate(target.colours):
-            u, v = marker_centroid(image, colour)
-            assert abs(u - predicted[index, 0]) < 0.5 and abs(v - predicted[index, 1]) < 0.5, (
-                f"feature {index}: rendered ({u:.2f}, {v:.2f}) vs K ({predicted[index, 0]:.2f}, "
-                f"{predicted[index, 1]:.2f})"
-            )
+        found = tag_corners(render(scene), target)
+        predicted = camera.project(pose.apply(printed_corners(target)))
+        error = np.linalg.norm(found - predicted, axis=-1)
+        assert np.median(error) < 0.3 and error.max() < 0.7, f"corner errors (px): {np.round(error, 2)}"
 
 
 def test_image_axes_follow_opencv_convention():
-    """A marker right of and below the optical axis appears right of and below the centre."""
+    """The tag of the feature right of and below the optical axis appears right of and below the centre,
+    its corners in OpenCV's order (clockwise in the image from top-left: the print is not mirrored)."""
     camera = Camera(320, 240, 600.0, 600.0, 160.0, 120.0)
     target = PolyhedronFace()
     scene = Scene(target, camera)
     place(scene, Pose(np.eye(3), [0.0, 0.0, 1.0]))
-    image = render(scene)
-    u, v = marker_centroid(image, target.colours[0])  # body point (+x, +y)
-    assert u > camera.cx + 10 and v > camera.cy + 10
+    corners = tag_corners(render(scene), target)[0]  # feature 0's tag: body point (+x, +y)
+    assert corners[:, 0].min() > camera.cx + 10 and corners[:, 1].min() > camera.cy + 10
+    top_left, top_right, bottom_right, bottom_left = corners
+    assert top_right[0] > top_left[0] and bottom_left[1] > top_left[1] and bottom_right[0] > bottom_left[0]

@@ -348,18 +348,24 @@ def test_sphere_outline_matches_the_sensors_sphere_image():
     assert np.allclose(outline, [*centre, sphere.radius[0]], atol=1e-6)
 
 
-def test_image_observation_shows_the_markers_where_scaled_K_puts_them():
+def test_image_observation_shows_the_tags_where_scaled_K_puts_them():
+    """At 84 x 84 the face's tags (16 px across here) are read by OpenCV's detector from the observation
+    (enlarged 4 x), and their centres lie where K scaled to the observation's size puts the features."""
+    import cv2
+
+    from vsim.vision.fiducials import TagDetector, TagLayout, feature_pixels
+
     env = make("vsim/ServoFace-v0", observation="image", goal_image=True)
     pose = Pose(rot_z(0.5), [0.03, -0.02, 0.45])
     image, _ = env.reset(seed=0, options={"initial": pose, "goal": pose})
     assert image.shape == (84, 84, 6) and np.array_equal(image[..., :3], image[..., 3:])
     scale = np.array([84 / env.camera.width, 84 / env.camera.height])
     predicted = (env.camera.project(pose.apply(env.target.points)) + 0.5) * scale - 0.5
-    for index, colour in enumerate(env.target.colours):
-        distance = np.abs(image[..., :3].astype(float) - colour).sum(axis=2)
-        ys, xs = np.nonzero(distance < 200)
-        assert len(xs) > 0, f"marker {index} not in the 84x84 image"
-        assert abs(xs.mean() - predicted[index, 0]) < 1.0 and abs(ys.mean() - predicted[index, 1]) < 1.0
+    layout = TagLayout.of(env.target)
+    enlarged = cv2.resize(cv2.cvtColor(image[..., :3], cv2.COLOR_RGB2GRAY), (336, 336), interpolation=cv2.INTER_CUBIC)
+    found = (feature_pixels(layout, TagDetector(layout).corners(enlarged)) + 0.5) / 4.0 - 0.5
+    assert np.isfinite(found).all(), "a tag was not read from the 84 x 84 observation"
+    assert np.abs(found - predicted).max() < 0.5
 
 
 def test_render_gives_overview_and_camera_and_no_gl_before_use():

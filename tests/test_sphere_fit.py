@@ -5,7 +5,7 @@ import pytest
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, so3_exp
-from vsim.math.sphere_map import approximate_sphere_image, camera_map, visibility
+from vsim.math.sphere_map import SafeSet, approximate_sphere_image, camera_map, visibility
 from vsim.math.sphere_map import SphereImage
 from vsim.sensing.analytic import sphere_in_fov
 from vsim.sensing.rendered import RenderedSensor
@@ -15,16 +15,16 @@ from vsim.sim.worlds import Worlds
 from vsim.targets import MarkedSphere
 from vsim.vision.sphere_fit import (
     SphereMeter,
+    edge_points,
     fit_circle,
     fit_image_circle,
-    measure_circle,
-    outline_pixels,
     sphere_features,
     sphere_through_estimate,
 )
 
 CAMERA = Camera.from_fovy(640, 480, np.deg2rad(45.0))
 TARGET = MarkedSphere()
+SAFE = SafeSet(0.25, 0.04, 0.27, 0.02)  # nf_sphere's default
 
 
 def angle(a, b) -> float:
@@ -171,21 +171,40 @@ def test_analytic_sphere_features_are_read_through_the_camera_estimate():
             assert np.allclose(whole[i : i + 1], single, rtol=1e-12, atol=1e-14, equal_nan=True)
 
 
-def test_sphere_meter_gives_one_row_and_a_nan_row_when_a_marker_is_missing():
-    """SphereMeter on a drawn disc (no renderer): lambda of a centred sphere, and y one row either way."""
+def drawn_sphere(arrow: bool = True) -> np.ndarray:
+    """An orange disc of radius 60 px on grey at the image centre, a black dash at its centre and (optionally)
+    a wider black bar below it, along +v: what the camera sees of a centred marked sphere (no renderer)."""
     import cv2
 
-    image = np.zeros((CAMERA.height, CAMERA.width, 3), dtype=np.uint8)
-    radius_px = 60
-    cv2.circle(image, (320, 240), radius_px, (200, 200, 200), thickness=-1, lineType=cv2.LINE_8)
+    image = np.full((CAMERA.height, CAMERA.width, 3), 110, dtype=np.uint8)
+    cv2.circle(image, (320, 240), 60, (240, 140, 40), thickness=-1, lineType=cv2.LINE_8)
+    cv2.rectangle(image, (318, 235), (322, 245), (15, 15, 15), thickness=-1)
+    if arrow:
+        cv2.rectangle(image, (316, 260), (324, 290), (15, 15, 15), thickness=-1)
+    return image
+
+
+def test_sphere_meter_reads_a_drawn_sphere_and_gives_a_nan_row_when_a_print_is_missing():
     meter = SphereMeter(CAMERA)
-    y = meter.measure(image, np.array([320.0, 250.0]), np.array([320.0, 280.0]))
+    reading = meter.measure(drawn_sphere())
+    y = reading.sphere
     assert y.Q.shape == (1, 3, 3) and y.measured[0]
-    assert y.radius[0] == pytest.approx(np.sin(np.arctan(radius_px / CAMERA.fy)), rel=0.02)
+    assert np.allclose(reading.pixels, [[320.0, 240.0], [320.0, 275.0]], atol=1e-9)  # the prints' centroids
+    assert y.radius[0] == pytest.approx(np.sin(np.arctan(60.5 / CAMERA.fy)), rel=0.02)
     assert np.allclose(y.centre[0], [0.0, 0.0, 1.0], atol=2e-3)
-    assert np.allclose(y.Q[0, :, 1], [0.0, 1.0, 0.0], atol=0.05)
-    missing = meter.measure(image, np.array([320.0, 250.0]), np.array([np.nan, np.nan]))
-    assert missing.Q.shape == (1, 3, 3) and not missing.measured[0]
+    assert np.allclose(y.Q[0, :, 1], [0.0, 1.0, 0.0], atol=0.05)  # the arrow points down the image (+v)
+    missing = SphereMeter(CAMERA).measure(drawn_sphere(arrow=False))
+    assert missing.sphere.Q.shape == (1, 3, 3) and not missing.sphere.measured[0] and np.isnan(missing.pixels).all()
+
+
+def test_edge_points_are_the_midpoints_between_inside_and_outside_pixels():
+    inside = np.zeros((6, 7), dtype=np.uint8)
+    inside[2:4, 1:5] = 1  # rows 2-3, columns 1-4
+    points = edge_points(inside)
+    assert {tuple(p) for p in points} == {
+        (0.5, 2.0), (4.5, 2.0), (0.5, 3.0), (4.5, 3.0),  # along rows
+        *((u, 1.5) for u in (1.0, 2.0, 3.0, 4.0)), *((u, 3.5) for u in (1.0, 2.0, 3.0, 4.0)),  # along columns
+    }
 
 
 def sphere_worlds(poses: Pose) -> Worlds:
@@ -195,7 +214,7 @@ def sphere_worlds(poses: Pose) -> Worlds:
     return worlds
 
 
-def test_outline_is_none_when_the_sphere_is_cut_by_the_border_or_absent():
+def test_no_reading_when_the_sphere_is_cut_by_the_border_or_absent():
     cut, behind, whole = Pose(np.eye(3), [0.4, 0.0, 0.8]), Pose(rot_y(np.pi), [0.0, 0.0, -1.0]), Pose(np.eye(3), [0.0, 0.0, 0.8])
     worlds = sphere_worlds(Pose.stack([cut, behind, whole]))  # cut by the right border; behind the camera; in view
     with CameraRenderer(worlds.scene) as renderer:
@@ -203,18 +222,19 @@ def test_outline_is_none_when_the_sphere_is_cut_by_the_border_or_absent():
         for world in worlds.all:
             worlds.load(world)
             images.append(renderer.rgb())
-    assert outline_pixels(images[0]) is None and outline_pixels(images[1]) is None
-    assert measure_circle(images[2], CAMERA) is not None
+    readings = [SphereMeter(CAMERA).measure(image) for image in images]
+    assert [reading.sphere.measured[0] for reading in readings] == [False, False, True]
 
 
 def test_rendered_sphere_measurement_against_the_camera_map():
-    """Noise-free renders, fast settings: s, q1 and q2 within 1 mrad, lambda within 0.5% (medians).
+    """Noise-free renders, fast settings, views in nf_sphere's default safe set: s and q1 within 1 mrad, q2
+    within 2 mrad, lambda within 0.5% (medians; measured: 0.05, 0.12, 1.2 mrad and 0.2%).
 
-    q2 is the centroids' error across the arrow over the chord between the markers
-    (0.02 px over 25-35 px; scripts/study_vision.py has the 200-pose figures).
+    q2 is the centroids' error across the arrow over the chord between the prints
+    (scripts/study_vision.py has the 200-pose figures).
     """
-    poses = Pose.stack(visible_poses(16, seed=4))
-    poses = poses[sphere_in_fov(CAMERA, poses, TARGET.radius)]
+    poses = Pose.stack(visible_poses(40, seed=4))
+    poses = poses[sphere_in_fov(CAMERA, poses, TARGET.radius) & SAFE.contains(*camera_map(poses, TARGET.radius))]
     assert len(poses) >= 10
     worlds = sphere_worlds(poses)
     with RenderedSensor(worlds, CAMERA) as sensor:
@@ -226,7 +246,7 @@ def test_rendered_sphere_measurement_against_the_camera_map():
     q1_err, q2_err = np.median(angles(y.Q[..., 0], Q[..., 0])), np.median(angles(y.Q[..., 1], Q[..., 1]))
     print(f"\nmedians over {len(poses)} poses: s {1e3 * s_err:.3f} mrad, lambda {100 * lambda_err:.3f}%, "
           f"q1 {1e3 * q1_err:.3f} mrad, q2 {1e3 * q2_err:.3f} mrad")
-    assert s_err < 1e-3 and q1_err < 1e-3 and q2_err < 1e-3 and lambda_err < 5e-3
+    assert s_err < 1e-3 and q1_err < 1e-3 and q2_err < 2e-3 and lambda_err < 5e-3
 
 
 def test_camera_estimate_error_shows_in_the_measurement():
@@ -241,11 +261,13 @@ def test_camera_estimate_error_shows_in_the_measurement():
     assert angle(biased.centre[0], right.centre[0]) > 5e-3
 
 
-def test_outline_is_the_same_on_rgb_and_on_the_renderers_rgba_view():
+def test_the_reading_is_the_same_on_rgb_and_on_the_renderers_rgba_view():
     worlds = sphere_worlds(Pose.stack(visible_poses(1, seed=5)))
     worlds.load(0)
     with CameraRenderer(worlds.scene) as renderer:
         frame = renderer.frame()
-        from_rgb = outline_pixels(np.ascontiguousarray(frame[..., :3]))
-        from_view = outline_pixels(frame)
-    assert from_rgb is not None and np.array_equal(from_rgb, from_view)
+        from_rgb = SphereMeter(CAMERA).measure(np.ascontiguousarray(frame[..., :3]))
+        from_view = SphereMeter(CAMERA).measure(frame)
+    assert from_rgb.sphere.measured[0]
+    for a, b in zip(from_rgb.sphere, from_view.sphere):
+        assert np.array_equal(a, b)

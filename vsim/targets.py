@@ -194,10 +194,11 @@ def _millimetres(length: float) -> float:
 
 
 #: The marked sphere's printed mark and arrow along the tangent at b, as fractions of the arrow's reach
-#: tan(arrow_angle) rho: the mark a dash over [-0.2, 0.2], the arrow a bar over [0.42, 1], so the
-#: arrow is 1.45 times as long as the mark on the same line (how the detector tells them apart).
+#: tan(arrow_angle) rho: the mark a dash over [-0.2, 0.2], the arrow a bar over [0.42, 1]; the arrow
+#: twice as wide as the dash (how the detector tells them apart: widths across the same line shrink
+#: alike when seen obliquely, and the limb may hide the arrow's tip, never its width).
 _DASH_HALF_LENGTH, _ARROW_START = 0.2, 0.42
-_BAR_HALF_WIDTH = 0.05  # both, in units of rho
+_DASH_HALF_WIDTH, _ARROW_HALF_WIDTH = 0.04, 0.08  # in units of rho
 _BAR_HALF_THICKNESS = 2e-4  # in units of rho: a thin bar, as a thick one's side faces bias its centroid
 
 
@@ -256,18 +257,21 @@ class MarkedSphere(Target):
     def geoms(self) -> list[Geom]:
         body = Geom("sphere", "sphere", (self.radius,), rgba=SPHERE_RGBA)
         reach = self.arrow_reach
-        spans = {"mark": (-_DASH_HALF_LENGTH * reach, _DASH_HALF_LENGTH * reach), "arrow": (_ARROW_START * reach, reach)}
-        prints = [Geom(name, "mesh", (), vertices=self._tangent_bar(*span), rgba=INK_RGBA) for name, span in spans.items()]
+        bars = {
+            "mark": (-_DASH_HALF_LENGTH * reach, _DASH_HALF_LENGTH * reach, _DASH_HALF_WIDTH),
+            "arrow": (_ARROW_START * reach, reach, _ARROW_HALF_WIDTH),
+        }
+        prints = [Geom(name, "mesh", (), vertices=self._tangent_bar(*bar), rgba=INK_RGBA) for name, bar in bars.items()]
         return [body, *prints]
 
-    def _tangent_bar(self, start: float, end: float) -> np.ndarray:
-        """Corners of a thin bar over [start, end] rho along e2 on the tangent plane at b,
-        its underside 0.01 mm above b (the sphere curves away from it everywhere else)."""
+    def _tangent_bar(self, start: float, end: float, half_width: float) -> np.ndarray:
+        """Corners of a thin bar over [start, end] rho along e2, ``half_width`` rho to each side, on the
+        tangent plane at b, its underside 0.01 mm above b (the sphere curves away from it everywhere else)."""
         r = self.radius
         underside = -r * (1.0 + 0.5e-4)
         z = (underside, underside - 2.0 * _BAR_HALF_THICKNESS * r)
         return np.array(
-            [[x, y, h] for x in (-_BAR_HALF_WIDTH * r, _BAR_HALF_WIDTH * r) for y in (start * r, end * r) for h in z]
+            [[x, y, h] for x in (-half_width * r, half_width * r) for y in (start * r, end * r) for h in z]
         )
 
     def scaled(self, factor: float) -> "MarkedSphere":
@@ -318,22 +322,39 @@ class PolyhedronFace(Target):
         """The feature face: every feature is seen iff the pinhole is outside it (:meth:`facing`)."""
         return OccludingPlanes.single(self.face_normal, 1e-9, self.num_features)
 
+    @property
+    def corner_tags(self) -> bool:
+        """Four features (the corners of a square): each is the outer corner of a tag that lies inside the
+        square, so the tags are in the image wherever the features are (the image is convex). Otherwise
+        each feature is a tag's centre."""
+        return self.num_points == 4
+
     @cached_property
     def tag_side(self) -> float:
-        """The printed tags' side: the largest whose quiet zones keep clear of each other and of the face's
-        edges (0.078 m for the default face, rounded down to a millimetre)."""
+        """The printed tags' side, the largest that keeps a quiet zone between tags (and, centred tags, to
+        the face's edges), rounded down to a millimetre: 0.065 m for the default face's corner tags."""
+        if self.corner_tags:
+            return _millimetres(float(np.abs(self.points[0, 0])) / (1.0 + 0.5 * quiet_zone(1.0)))
         margin = np.min(np.minimum(self.half_x - np.abs(self.points[:, 0]), self.half_y - np.abs(self.points[:, 1])))
         return _millimetres(largest_tag(_chebyshev_spacing(self.points[:, :2]), float(margin)))
 
     @cached_property
+    def _tag_offsets(self) -> np.ndarray:
+        """(N, 2) each tag's centre minus its feature: half a side inwards along x and y for corner tags."""
+        if self.corner_tags:
+            return -np.sign(self.points[:, :2]) * self.tag_side / 2.0
+        return np.zeros((self.num_points, 2))
+
+    @cached_property
     def sheets(self) -> tuple[Sheet, ...]:
-        """The face printed as one sheet: a tag centred on each feature, id = feature index."""
-        tags = tuple(Tag(index, self.tag_side, (float(x), float(y))) for index, (x, y, _) in enumerate(self.points))
+        """The face printed as one sheet carrying a tag per feature, id = feature index."""
+        centres = self.points[:, :2] + self._tag_offsets
+        tags = tuple(Tag(index, self.tag_side, (float(x), float(y))) for index, (x, y) in enumerate(centres))
         return (Sheet("print", (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 2 * self.half_x, 2 * self.half_y, tags),)
 
     @cached_property
     def tag_features(self) -> tuple[TagFeature, ...]:
-        return tuple(TagFeature(0, index, (0.0, 0.0)) for index in range(self.num_points))
+        return tuple(TagFeature(0, index, tuple(map(float, -offset))) for index, offset in enumerate(self._tag_offsets))
 
     def geoms(self) -> list[Geom]:
         """The box behind the face (its front hidden inside the printed sheet's plate) and the sheet."""
@@ -419,14 +440,17 @@ class TruncatedPyramid(Target):
     @cached_property
     def tag_side(self) -> float:
         """The printed tags' side: four fit on the upper face, each in its quarter with a quiet zone to the
-        face's edges and to its neighbours (s + 1.5 s / 6 <= min(a1, b1)): 0.096 m for paper 002's pyramid."""
-        return _millimetres(0.8 * min(self.a1, self.b1))
+        face's edges and between neighbours (s + 1.5 s / 6 <= min(a1, b1)): 0.096 m for paper 002's pyramid."""
+        return _millimetres(min(self.a1, self.b1) / (1.0 + 1.5 * quiet_zone(1.0)))
 
     @cached_property
     def _tag_offsets(self) -> np.ndarray:
-        """(8, 2) each feature's tag centre minus the feature (x, y): X1's tags sit inside the upper face,
-        X2's on the base board outside the frustum, each a quiet zone in from its vertex along x and y."""
-        inset = quiet_zone(self.tag_side) + self.tag_side / 2.0
+        """(8, 2) each feature's tag centre minus the feature (x, y). X1's tags lie inside the upper face, a
+        quiet zone in from its edges (the card's side faces beyond an edge are no quiet zone), X2's on the
+        base board diagonally outside the frustum's foot, a quiet zone out from it; each vertex is the
+        point a quiet zone beyond its tag's corner nearest to it, along x and y (the homography of the
+        tag's plane carries it there exactly)."""
+        inset = self.tag_side / 2.0 + quiet_zone(self.tag_side)
         outward = np.sign(self.points[:, :2])
         return np.concatenate([-outward[:4], outward[4:]]) * inset
 
@@ -445,7 +469,7 @@ class TruncatedPyramid(Target):
 
     @cached_property
     def tag_features(self) -> tuple[TagFeature, ...]:
-        """Each vertex, a point of its tag's plane beside the tag (a quiet zone out from its corner)."""
+        """Each vertex as a point of its tag's plane (:attr:`_tag_offsets`)."""
         return tuple(
             TagFeature(index // 4, index % 4, tuple(map(float, offset))) for index, offset in enumerate(-self._tag_offsets)
         )

@@ -4,15 +4,26 @@ Built with :mod:`vsim.sim.render` (its fast settings for software EGL: no shadow
 multisampling; its fork check; the eye view hides the camera's own shell), at the env's
 ``image_size`` and ``render_size``; renderers are created on first use, in the process that
 renders, so no GL context exists before vector-env workers start.
+
+The eye view (the image observation) is rendered at EYE_SUPERSAMPLE times its size and averaged down
+(``cv2.INTER_AREA``): each pixel is the mean of the scene over its area, as a camera's pixel is, so a
+tag's cells and the sphere's thin prints show as the grey levels they cover instead of aliasing away.
+At the default 84 x 84 a face tag covers about 10 x 10 pixels at the goal (0.6-0.9 m), a pyramid tag
+13 x 13, the marked sphere's disc about 700 pixels (its mark and arrow a few pixels each).
 """
 from __future__ import annotations
 
+import cv2
 import mujoco
 import numpy as np
 
 from vsim.sim.render import eye_option, mujoco_renderer, overview_option, render_settings
 from vsim.sim.scene import CAMERA_NAME, OVERVIEW_CAMERA
 from vsim.sim.worlds import Worlds
+
+
+#: The eye view is rendered this many times finer in each direction and averaged down.
+EYE_SUPERSAMPLE = 4
 
 
 class Views:
@@ -36,7 +47,8 @@ class Views:
         return renderer.render()
 
     def eye(self, world: int, size: tuple[int, int]) -> np.ndarray:
-        return self.render(world, CAMERA_NAME, size)
+        fine = self.render(world, CAMERA_NAME, (size[0] * EYE_SUPERSAMPLE, size[1] * EYE_SUPERSAMPLE))
+        return cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
 
     def overview(self, world: int, size: tuple[int, int]) -> np.ndarray:
         return self.render(world, OVERVIEW_CAMERA, size)

@@ -192,8 +192,12 @@ class EstimateSpec(Strict):
 class SensingSpec(Strict):
     """``analytic`` (exact projection) or ``rendered`` (MuJoCo image + OpenCV detection).
 
-    ``rate_hz`` null means a new frame at every control step; ``provide_pose``
-    hands pose-based controllers the true pose (the papers' ideal sensor).
+    ``rate_hz`` null means a new frame at every control step; ``noise_px`` is Gaussian noise on the
+    measured pixels (either mode); ``provide_pose`` hands pose-based controllers the true pose (the
+    papers' ideal sensor). The rendered camera's own effects (vsim.sensing.effects): ``exposure`` (gain)
+    and ``gamma``, ``image_noise`` (grey levels per pixel), motion blur over ``exposure_time_s``
+    (``blur_samples`` renders), radial ``distortion`` [k1, k2] (undone on the measured points) and
+    ``shadows``.
     """
 
     mode: Literal["analytic", "rendered"] = "analytic"
@@ -201,6 +205,26 @@ class SensingSpec(Strict):
     noise_px: float = Field(0.0, ge=0)
     latency_frames: int = Field(0, ge=0)
     provide_pose: bool = False
+    exposure: float = Field(1.0, gt=0, le=100)
+    gamma: float = Field(1.0, gt=0, le=10)
+    image_noise: float = Field(0.0, ge=0, le=255)
+    exposure_time_s: float = Field(0.0, ge=0, le=1.0)
+    blur_samples: int = Field(5, ge=2, le=64)
+    distortion: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.0, 0.0]
+    shadows: bool = False
+
+    @model_validator(mode="after")
+    def _camera_effects_need_an_image(self) -> "SensingSpec":
+        changed = [name for name in _IMAGE_EFFECTS if getattr(self, name) != SensingSpec.model_fields[name].default]
+        if changed and self.mode != "rendered":
+            raise ValueError(f"{changed[0]} acts on the rendered image; set sensing.mode: rendered to use it")
+        if any(abs(k) > 1.0 for k in self.distortion):
+            raise ValueError("distortion: [k1, k2] each in [-1, 1]")
+        return self
+
+
+#: The sensing fields that act on the rendered image only.
+_IMAGE_EFFECTS = ("exposure", "gamma", "image_noise", "exposure_time_s", "blur_samples", "distortion", "shadows")
 
 
 class DynamicsSpec(Strict):

@@ -7,8 +7,9 @@ latency, seeded pixel noise, per world; the goal measurement is one noise-free f
   sphere's y = (Q, lambda, s) is then read, as a camera would, from the exact
   image of its outline and marks back-projected with the controller's camera
   estimate (with no calibration error, that is c(H) itself);
-* ``rendered``: the MuJoCo eye image of each world, marker detection and, for the marked
-  sphere, the outline fit, turned into rays with the controller's camera estimate.
+* ``rendered``: the MuJoCo eye image of each world as its camera takes it (blur, distortion,
+  exposure, gamma, noise), the printed tags found by OpenCV's ArUco detector or, for the marked
+  sphere, its prints and outline, turned into rays with the controller's camera estimate.
 """
 from __future__ import annotations
 
@@ -40,9 +41,13 @@ def build_sensor(simulation) -> SampledSensor:
     spec = simulation.scenario.sensing
     estimate = simulation.estimate.camera  # the camera that turns the sensor's pixels into rays
     if spec.mode == "rendered":
+        from vsim.sensing.effects import ImageEffects
         from vsim.sensing.rendered import RenderedSensor
 
-        sensor = RenderedSensor(simulation.worlds, estimate, simulation.target, provide_pose=spec.provide_pose)
+        sensor = RenderedSensor(
+            simulation.worlds, estimate, simulation.target, effects=ImageEffects.from_spec(spec), seeds=simulation.seeds,
+            shadows=spec.shadows, provide_pose=spec.provide_pose,
+        )
     else:
         sensor = AnalyticSensorAdapter(simulation.camera, estimate, simulation.target, provide_pose=spec.provide_pose)
     return SampledSensor(sensor, SensorSettings.from_spec(spec), simulation.seeds, camera=estimate)

@@ -1,62 +1,58 @@
-"""The rendered sensor: a MuJoCo image of the scene, markers found by colour, the sphere measured.
+"""The rendered sensor: a MuJoCo image of the scene as the camera takes it, measured with OpenCV.
 
 Calling convention (shared with the analytic sensor's adapter in
 ``vsim.run.sensors`` and with :class:`vsim.sensing.settings.SampledSensor`):
 ``measure(truth) -> Measurement`` for the worlds of a :class:`~vsim.sim.worlds.TrueState`; each
-world is rendered in turn (its state loaded into the scene's MjData) and measured with its own
-tracker; ``reset(worlds)`` and ``close()`` complete it.
+world is rendered in turn (its state loaded into the scene's MjData), the camera's effects applied
+(:mod:`vsim.sensing.effects`: motion blur, distortion, exposure, gamma, noise) and the image measured
+with the world's own trackers; ``reset(worlds)`` and ``close()`` complete it.
 
-Only the image is used: the detector never sees the segmentation or the true
-pose (the truth only says which worlds to render, and when; and, with ``provide_pose``, the ideal
-sensor's pose). Pixels are those of the marker centroids (NaN where a feature is missing); for the
-marked sphere, ``sphere`` holds paper 001's y = (Q, lambda, s) measured with the controller's
-*camera estimate* (so calibration error acts on it, as on a real camera), a NaN row where the
-outline or a mark is not seen.
+Only the image is used: the detector never sees the segmentation or the true pose (the truth only
+says which worlds to render, when, and along which motion the exposure blurs; and, with
+``provide_pose``, the ideal sensor's pose). The printed targets' features are read from their tags
+(:mod:`vsim.vision.fiducials`: ``cv2.aruco``, a missing tag a missing feature); the marked sphere's
+mark, arrow and outline from its colours (:mod:`vsim.vision.sphere_fit`), and ``sphere`` holds paper
+001's y = (Q, lambda, s) measured with the controller's *camera estimate* (so calibration error acts on
+it, as on a real camera), a NaN row where the outline or a print is not seen. Distortion is undone on
+the measured points (``cv2.undistortPoints``) before anything is read from them.
+
+A measurement's ``extras["found"]`` (n, P) says which features the detector found.
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import cv2
 import numpy as np
 
 from vsim.camera import Camera
+from vsim.math.se3 import se3_exp
 from vsim.math.sphere_map import SphereImage
 from vsim.measurement import Measurement
+from vsim.sensing.effects import Distortion, ImageEffects, finish
 from vsim.sim.render import CameraRenderer
 from vsim.sim.worlds import TrueState, Worlds
-from vsim.targets import MarkedSphere, Target, TruncatedPyramid
-from vsim.vision.detect import Detection, DetectorSettings, MarkerDetector, MarkerTracker
+from vsim.targets import MarkedSphere, Target
+from vsim.vision.fiducials import TagDetector, TagLayout, TagTracker, feature_pixels
 from vsim.vision.sphere_fit import OutlineSettings, SphereMeter
 
-#: Paper 002's scene images the truncated pyramid from up to 7.4 m with f = 727 px: its markers
-#: are then 1.3 px in radius (4-7 pixels), so the coarse pass looks at every pixel (a stride s
-#: only guarantees markers of radius >= s / sqrt(2)) and 4-pixel blobs count. The marked
-#: sphere's bars are 0.06 rho wide, 20 lambda px at f = 343 px (1-5 px over paper 001's
-#: Y_safe): thinner than the default stride of 4, so they need the same settings.
-SMALL_MARKERS = DetectorSettings(stride=1, min_area=4)
 
+class Reading(NamedTuple):
+    """One image's measurement: feature pixels (P, 2) (NaN where missing) and, for the marked sphere, y
+    (one row)."""
 
-def detector_settings_for(target: Target) -> DetectorSettings:
-    """The detector thresholds a target's markers need (the defaults, but for the pyramid and the sphere)."""
-    return SMALL_MARKERS if isinstance(target, (TruncatedPyramid, MarkedSphere)) else DetectorSettings()
-
-
-class Tracking(NamedTuple):
-    """One world's trackers: its markers, and the marked sphere's outline (None for other targets)."""
-
-    markers: MarkerTracker
-    sphere: SphereMeter | None
+    pixels: np.ndarray
+    sphere: SphereImage | None
 
 
 class RenderedSensor:
-    """Renders each world's eye view and measures it; create it in the process that renders.
+    """Renders each world's eye view as the camera takes it and measures it; create it in the process that
+    renders.
 
-    ``camera_estimate`` turns pixels into rays for the sphere measurement (the
-    pixels themselves are image measurements and need no camera). ``target``
-    defaults to the scene's target: its colours say which marker is which
-    feature. ``provide_pose`` also hands over the true pose (the papers' ideal sensor).
-    The renderer's GL context is made on the first measurement. A measurement's ``extras``
-    hold each feature's detector ``status`` ('found' or why not) and blob ``area`` (px), (n, P).
+    ``camera_estimate`` turns pixels into rays for the sphere measurement (the pixels themselves are image
+    measurements and need no camera). ``target`` defaults to the scene's target. ``provide_pose`` also
+    hands over the true pose (the papers' ideal sensor). ``seeds`` (one per world) seed the image noise.
+    The renderer's GL context is made on the first measurement.
     """
 
     def __init__(
@@ -65,20 +61,27 @@ class RenderedSensor:
         camera_estimate: Camera,
         target: Target | None = None,
         *,
+        effects: ImageEffects = ImageEffects(),
+        seeds=None,
+        shadows: bool = False,
         pretty: bool = False,
         provide_pose: bool = False,
-        detector: DetectorSettings | None = None,
         outline: OutlineSettings = OutlineSettings(),
     ):
         self.worlds = worlds
         self.camera_estimate = camera_estimate
         self.target = target if target is not None else worlds.scene.target
+        self.effects = effects
+        self.seeds = np.zeros(worlds.count, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64)
         self.provide_pose = provide_pose
         self.outline = outline
-        self.renderer = CameraRenderer(worlds.scene, pretty=pretty)
-        settings = detector if detector is not None else detector_settings_for(self.target)
-        self.detector = MarkerDetector(self.target.colours, settings)
-        self._tracking: dict[int, Tracking] = {}  # per world, made on first use
+        self.renderer = CameraRenderer(worlds.scene, pretty=pretty, shadows=shadows)
+        camera = worlds.scene.camera
+        self.distortion = Distortion(camera, *effects.distortion) if effects.distorted else None
+        self.layout = None if isinstance(self.target, MarkedSphere) else TagLayout.of(self.target)
+        self._detector = None if self.layout is None else TagDetector(self.layout)
+        self._trackers: dict[int, TagTracker | SphereMeter] = {}  # per world, made on first use
+        self._frames = np.zeros(worlds.count, dtype=np.int64)  # images taken per world since its reset
 
     def __enter__(self) -> "RenderedSensor":
         return self
@@ -88,50 +91,74 @@ class RenderedSensor:
 
     def measure(self, truth: TrueState) -> Measurement:
         """Render and measure the worlds of ``truth`` (each at its current state), one row per world."""
-        detections, spheres = [], []
-        for world in truth.worlds.tolist():
-            self.worlds.load(world)
-            detection, sphere = self.measure_image(self.renderer.frame(), world)
-            detections.append(detection)
-            spheres.append(sphere)
+        readings = [
+            self.measure_image(self.image(truth, row), int(world)) for row, world in enumerate(truth.worlds)
+        ]
+        pixels = np.stack([reading.pixels for reading in readings])
         sphere = None
         if isinstance(self.target, MarkedSphere):
-            sphere = SphereImage(*(np.concatenate(field) for field in zip(*spheres)))
-        extras = {
-            "status": np.array([detection.status for detection in detections], dtype=object),  # (n, P) str
-            "area": np.stack([detection.area for detection in detections]),
-        }
+            sphere = SphereImage(*(np.concatenate(field) for field in zip(*(reading.sphere for reading in readings))))
+        found = np.isfinite(pixels).all(axis=-1)
         return Measurement(
-            time=truth.time, pixels=np.stack([detection.pixels for detection in detections]),
-            visible=np.stack([detection.visible for detection in detections]), worlds=truth.worlds,
-            target_in_camera=truth.target_in_camera if self.provide_pose else None, sphere=sphere, extras=extras,
+            time=truth.time, pixels=pixels, visible=found, worlds=truth.worlds,
+            target_in_camera=truth.target_in_camera if self.provide_pose else None, sphere=sphere,
+            extras={"found": found},
         )
 
-    def measure_image(self, image: np.ndarray, world: int = 0) -> tuple[Detection, SphereImage | None]:
-        """The markers' detection and, for the marked sphere, y (one row, NaN where not measured) of one world's
-        eye-view image (RGB or RGBA; no true state involved).
+    def image(self, truth: TrueState, row: int) -> np.ndarray:
+        """World ``truth.worlds[row]``'s image as its camera takes it (RGB uint8): the render (averaged over
+        the exposure along the body's twist when blurred), then distortion, tone and noise."""
+        world = int(truth.worlds[row])
+        offsets = self.effects.exposure_offsets()
+        if len(offsets) == 1:
+            self.worlds.load(world)
+            rendered = np.array(self.renderer.frame()[..., :3])
+        else:
+            rendered = self._blurred(truth, row, offsets)
+        frame = self._frames[world]
+        self._frames[world] += 1
+        rng = np.random.default_rng((int(self.seeds[world]), int(frame))) if self.effects.noise > 0.0 else None
+        return finish(rendered, self.effects, self.distortion, rng)
 
-        Markers and the sphere's outline are tracked from the world's previous image
-        (:class:`~vsim.vision.detect.MarkerTracker`): the same measurement as from
-        the image alone, found faster while the target stays in view.
-        """
-        tracking = self.tracking(world)
-        detection = tracking.markers.detect(image)
-        if tracking.sphere is None:
-            return detection, None
-        return detection, tracking.sphere.measure(image, detection.pixels[0], detection.pixels[1])
+    def _blurred(self, truth: TrueState, row: int, offsets: np.ndarray) -> np.ndarray:
+        """The mean of the renders at the camera's poses ``offsets`` (s) before the frame along its twist."""
+        scene = self.worlds.scene
+        camera_poses = truth.camera_in_world[row : row + 1] @ se3_exp(-offsets[:, None] * truth.twist[row])
+        total = None
+        for state in scene.states_at(camera_poses.inverse()):
+            scene.load(state)
+            frame = self.renderer.frame()[..., :3].astype(np.float32)
+            total = frame if total is None else total + frame
+        return np.round(total / len(offsets)).astype(np.uint8)
 
-    def tracking(self, world: int) -> Tracking:
-        """The trackers of ``world`` (made on its first image)."""
-        if world not in self._tracking:
-            meter = SphereMeter(self.camera_estimate, self.outline) if isinstance(self.target, MarkedSphere) else None
-            self._tracking[world] = Tracking(MarkerTracker(self.detector), meter)
-        return self._tracking[world]
+    def measure_image(self, image: np.ndarray, world: int = 0) -> Reading:
+        """The features of one world's image (RGB or RGBA; no true state involved), tracked from the world's
+        previous image."""
+        tracker = self.tracker(world)
+        if isinstance(tracker, SphereMeter):
+            return Reading(*tracker.measure(image))
+        grey = cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2GRAY)
+        return Reading(feature_pixels(self.layout, self._undistort_points(tracker.corners(grey))), None)
+
+    def tracker(self, world: int) -> TagTracker | SphereMeter:
+        """The tracker of ``world`` (made on its first image)."""
+        if world not in self._trackers:
+            if self._detector is None:
+                self._trackers[world] = SphereMeter(self.camera_estimate, self.outline, self._undistort_points)
+            else:
+                self._trackers[world] = TagTracker(self._detector)
+        return self._trackers[world]
+
+    def _undistort_points(self, pixels: np.ndarray) -> np.ndarray:
+        return pixels if self.distortion is None else self.distortion.undistort(pixels)
 
     def reset(self, worlds=None) -> None:
-        """Forget the tracked markers and outlines of ``worlds`` (all by default): a new run starts with a full search."""
-        for world in list(self._tracking) if worlds is None else np.asarray(worlds).tolist():
-            self._tracking.pop(world, None)
+        """Forget the tracked tags and outlines of ``worlds`` (all by default), and restart their frame
+        counts: a new run starts with a full search and the same noise."""
+        chosen = list(self._trackers) if worlds is None else np.asarray(worlds).tolist()
+        for world in chosen:
+            self._trackers.pop(world, None)
+        self._frames[slice(None) if worlds is None else np.asarray(worlds)] = 0
 
     def close(self) -> None:
         self.renderer.close()

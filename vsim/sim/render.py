@@ -68,9 +68,10 @@ FAST = RenderSettings(shadows=False, offsamples=0, shadowsize=0)
 PRETTY = RenderSettings(shadows=True, offsamples=8, shadowsize=4096)
 
 
-def render_settings(target: Target, pretty: bool = False) -> RenderSettings:
-    """FAST or PRETTY, with the finer sphere mesh for a target whose silhouette is measured."""
-    base = PRETTY if pretty else FAST
+def render_settings(target: Target, pretty: bool = False, shadows: bool = False) -> RenderSettings:
+    """FAST or PRETTY (FAST with shadows: the scene's lights cast them, at ~10x a frame's cost on
+    software EGL), with the finer sphere mesh for a target whose silhouette is measured."""
+    base = PRETTY if pretty else replace(FAST, shadows=True, shadowsize=2048) if shadows else FAST
     if isinstance(target, MarkedSphere):
         return replace(base, mesh=SILHOUETTE_MESH)
     return base
@@ -155,10 +156,10 @@ class CameraRenderer:
     that the next image overwrites.
     """
 
-    def __init__(self, scene: Scene, pretty: bool = False):
+    def __init__(self, scene: Scene, pretty: bool = False, shadows: bool = False):
         self.scene = scene
         self.pretty = pretty
-        self.settings = render_settings(scene.target, pretty)
+        self.settings = render_settings(scene.target, pretty, shadows)
         self._eye: mujoco.Renderer | None = None
         self._overviews: dict[tuple[int, int], mujoco.Renderer] = {}
         self._eye_option = eye_option()

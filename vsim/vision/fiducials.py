@@ -20,9 +20,11 @@ import numpy as np
 from vsim.prints import dictionary
 from vsim.targets import Target
 
-#: Sub-pixel corner refinement: a window of up to 5 px (cornerSubPix's half size; OpenCV scales it down
-#: to a third of a tag cell for small tags), stopping at 0.01 px or 50 iterations.
-REFINE_WINDOW = 5
+#: Sub-pixel corner refinement (cornerSubPix): a half window of half a tag cell, at most 8 px (OpenCV's
+#: default, a third of a cell, leaves 0.25 px median error on rendered tags; half a cell 0.2 px; a whole
+#: cell reaches into the tag's bits), stopping at 0.01 px or 50 iterations.
+REFINE_WINDOW = 8
+REFINE_WINDOW_CELLS = 0.5
 REFINE_ACCURACY = 0.01
 REFINE_ITERATIONS = 50
 
@@ -53,6 +55,7 @@ def detector_parameters() -> cv2.aruco.DetectorParameters:
     parameters = cv2.aruco.DetectorParameters()
     parameters.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     parameters.cornerRefinementWinSize = REFINE_WINDOW
+    parameters.relativeCornerRefinmentWinSize = REFINE_WINDOW_CELLS
     parameters.cornerRefinementMinAccuracy = REFINE_ACCURACY
     parameters.cornerRefinementMaxIterations = REFINE_ITERATIONS
     return parameters

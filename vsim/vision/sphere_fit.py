@@ -1,59 +1,57 @@
 """Paper 001 Sec. II from an image: y = (Q, lambda, s) of the marked sphere.
 
-* Outline. The sphere is light grey on a black background. Its silhouette (grey
-  level above ``threshold``) is found around the blob seen in a coarse pass; the
-  edge points are the midpoints between each inside and outside pixel pair along
-  rows and columns (the 0.5 level of the bilinearly interpolated mask): for the
-  fast, aliased render the true edge lies anywhere between the two pixel
-  centres, so the midpoint is unbiased. (In an anti-aliased render the grey
-  fringe counts as inside and lambda comes out ~0.6% large: measure with the
-  fast settings.)
-* Circle on the image sphere. Back-projected to unit rays r_i with the camera
-  *estimate*, the outline is the circle {r : s . r = sqrt(1 - lambda^2)}, a plane
-  section of the image sphere (eq. 6: lambda = rho / ||d||, s = d / ||d||). The
-  plane is fitted by total least squares (s the normal minimising the scatter of
-  s . r_i about its mean), with outliers (a mark on the limb) rejected and refit.
-* Mark and arrow. q1 = pi(b) is the ray of the mark's centroid (eq. 10). Both
-  markers are thin bars on the tangent line of the sphere at b along e2
-  (vsim.targets.MarkedSphere), so the arrow bar's centroid lies on the image of
-  the arrow's line: its ray is that of a point p = b + t a, and q2 =
-  Gamma_q1 pi(p) / |.| by eq. (5), needing neither lambda nor s
-  (:func:`vsim.math.sphere_map.mark_arrow_frame`); q3 = q1 x q2 (eq. 11). q2's
-  error is the centroids' error across the arrow over the chord between them:
-  a bar's, set by its long edges, is about 0.02 px, half a disc's or less.
-  (Where the arrow reaches past the outline, its edge points there are the
-  outliers the circle fit drops.)
+The sphere is matte orange against the grey backdrop; its mark and arrow are printed black on it
+(vsim.targets.MarkedSphere).
+
+* Silhouette. The sphere's pixels are those of its colour (``cv2.inRange`` on HSV: saturated and not
+  dark); the silhouette is the largest outer contour of them (``cv2.findContours``), filled
+  (``cv2.drawContours``), so the printed marks inside it count as sphere; a print that reaches the limb
+  notches it (its edge points there are outliers the circle fit drops), so the prints are looked for
+  inside the contour's convex hull. Frame to frame it is looked for
+  in the box around its last silhouette (grown by a quarter of its size and 8 px), in the whole image
+  when it is not found there or reaches the box's side.
+* Outline. The edge points are the midpoints between each inside and outside pixel pair of the filled
+  silhouette along rows and columns (the 0.5 level of the bilinearly interpolated mask): for the fast,
+  aliased render the true edge lies anywhere between the two pixel centres, so the midpoint is unbiased.
+  A silhouette that reaches the image border is cut: no outline.
+* Circle on the image sphere. Back-projected to unit rays r_i with the camera *estimate*, the outline
+  is the circle {r : s . r = sqrt(1 - lambda^2)}, a plane section of the image sphere (eq. 6: lambda =
+  rho / ||d||, s = d / ||d||). The plane is fitted by total least squares (s the normal minimising the
+  scatter of s . r_i about its mean), with outliers rejected and refit.
+* Mark and arrow. The pixels inside the hull that are not the sphere's colour, in connected blobs (``cv2.connectedComponentsWithStats``); the two largest are the mark and the arrow,
+  told apart by length (the arrow is 1.45 times the mark's length on the same line; the length is the
+  blob's major axis from its second moments), each located by its darkness-weighted centroid
+  (``cv2.moments``). q1 = pi(b) is the ray of the mark's centroid (eq. 10). Both prints are thin bars on
+  the tangent line of the sphere at b along e2, so the arrow bar's centroid lies on the image of the
+  arrow's line: its ray is that of a point p = b + t a, and q2 = Gamma_q1 pi(p) / |.| by eq. (5), needing
+  neither lambda nor s (:func:`vsim.math.sphere_map.mark_arrow_frame`); q3 = q1 x q2 (eq. 11).
 * Without an image (the analytic sensor under calibration error),
   :func:`sphere_through_estimate` reads y the same way from the exact outline and marks.
 
 :func:`sphere_features`, :func:`fit_circle` and :func:`sphere_through_estimate` work over a
-leading batch axis (one row per view); the outline search and :class:`SphereMeter` take one image.
+leading batch axis (one row per view); :class:`SphereMeter` measures one image.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.math.sphere_map import mark_arrow_frame, masked_image
-from vsim.math.sphere_map import SphereImage
-from vsim.vision.detect import compiled, sample
+from vsim.math.sphere_map import SphereImage, mark_arrow_frame, masked_image
 
 OUTLINE_POINTS = 64  # points of the exact outline imaged for sphere_through_estimate
 
 
 @dataclass(frozen=True)
 class OutlineSettings:
-    threshold: int = 12  # grey level (0-255) above the black background
+    min_saturation: int = 100  # HSV (OpenCV's 0-255 scale): the orange sphere, lit or in shade
+    min_value: int = 40
     min_points: int = 40  # fewer edge points: no fit
     outlier_px: float = 1.0  # residuals beyond max(this, 3 sigma) (px, on the image plane) are dropped
-    stride: int | None = None  # coarse pass step; None: width // 160
-
-    def coarse_stride(self, width: int) -> int:
-        """The coarse pass's step for an image ``width`` px wide."""
-        return self.stride or max(1, width // 160)
+    min_print_area: int = 2  # px: a smaller dark blob is not a print
 
 
 @dataclass(frozen=True)
@@ -64,53 +62,6 @@ class CircleFit:
     centre: np.ndarray  # s
     rms: float  # rms angular distance (rad) of the inlier rays from the fitted circle
     inliers: int
-
-
-def silhouette_box(image: np.ndarray, threshold: int, stride: int) -> tuple[int, int, int, int] | None:
-    """Full-resolution box (x0, y0, x1, y1) around everything bright in the coarse image.
-
-    The marked sphere's scene holds nothing else bright: the box is the sphere's.
-    """
-    height, width = image.shape[:2]
-    small = sample(image, stride)
-    x, y, w, h = cv2.boundingRect(cv2.compare(cv2.cvtColor(small, cv2.COLOR_RGB2GRAY), threshold, cv2.CMP_GT))
-    if w == 0 or h == 0:
-        return None
-    return (
-        max(0, (x - 1) * stride),
-        max(0, (y - 1) * stride),
-        min(width, (x + w + 1) * stride),
-        min(height, (y + h + 1) * stride),
-    )
-
-
-def silhouette_in_box(
-    image: np.ndarray, box: tuple[int, int, int, int], threshold: int, stride: int
-) -> tuple[int, tuple[int, int, int, int], np.ndarray] | None:
-    """The bright silhouette seen from ``box``, the box grown by ``stride`` while the silhouette
-    reaches one of its sides: (bright pixel count, their bounding box, sub-pixel edge points (M, 2),
-    empty when there is no edge along rows or none along columns). None when it reaches the image
-    border (the silhouette is cut). One compiled call (:func:`vsim.vision._kernels.grown_silhouette`)."""
-    kernels = compiled()
-    x0, y0, x1, y1 = box
-    settled, count, found, points = kernels.grown_silhouette(kernels.packed_words(image), x0, y0, x1, y1, threshold, stride)
-    return (count, found, points) if settled else None
-
-
-def outline_pixels(image: np.ndarray, settings: OutlineSettings = OutlineSettings()) -> np.ndarray | None:
-    """Sub-pixel edge points (M, 2) of the sphere's silhouette in an RGB or RGBA image (any strides),
-    or None when it is cut by the border.
-
-    The midpoints between each inside and outside pixel pair along rows and
-    columns. A silhouette that reaches the image border, or none, gives None:
-    the circle would be fitted to a biased arc.
-    """
-    stride = settings.coarse_stride(image.shape[1])
-    box = silhouette_box(image, settings.threshold, stride)
-    if box is None:
-        return None
-    found = silhouette_in_box(image, box, settings.threshold, stride)
-    return None if found is None or not len(found[2]) else found[2]
 
 
 def fit_circle(rays: np.ndarray, used: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -136,24 +87,27 @@ def fit_circle(rays: np.ndarray, used: np.ndarray | None = None) -> tuple[np.nda
 
 
 def fit_image_circle(rays: np.ndarray, outlier: float, min_points: int = 3) -> CircleFit | None:
-    """Eq. (6) from the outline: the plane s . r = sqrt(1 - lambda^2), refit without outliers.
+    """Eq. (6) from the outline's rays (M, 3): the plane s . r = sqrt(1 - lambda^2), refit without outliers.
 
-    A residual s . r_i - sqrt(1 - lambda^2) is lambda times the ray's angular
-    distance from the circle; rays farther than max(``outlier``, 3 sigma) rad
-    (sigma = 1.2533 times the inliers' mean absolute distance) are dropped and
-    the plane refit, until the inliers settle. One compiled call
-    (:func:`vsim.vision._kernels.fit_ray_circle`, its plane fit :func:`fit_circle`'s
-    to rounding), where numpy and OpenCV calls on a few hundred rays cost tens of
-    microseconds a pass.
+    A residual s . r_i - sqrt(1 - lambda^2) is lambda times the ray's angular distance from the circle;
+    rays farther than max(``outlier``, 3 sigma) rad (sigma = 1.2533 times the inliers' mean absolute
+    distance) are dropped and the plane refit, until the inliers settle (at most 10 fits).
     """
-    rays = np.ascontiguousarray(rays, dtype=float)
-    fitted, radius, centre, rms, inliers = compiled().fit_ray_circle(rays, float(outlier), int(min_points))
-    return CircleFit(radius, centre, rms, inliers) if fitted else None
-
-
-def measure_circle(image: np.ndarray, camera: Camera, settings: OutlineSettings = OutlineSettings()) -> CircleFit | None:
-    """lambda and s of the sphere in the image (None when its outline is not fully seen)."""
-    return circle_from_outline(outline_pixels(image, settings), camera, settings)
+    rays = np.asarray(rays, dtype=float)
+    used = np.ones(len(rays), dtype=bool)
+    for _ in range(10):
+        if np.count_nonzero(used) < min_points:
+            return None
+        normal, offset = (field[0] for field in fit_circle(rays[None], used[None]))
+        radius = float(np.sqrt(max(0.0, 1.0 - offset * offset)))
+        distance = np.abs(rays @ normal - offset) / max(radius, 1e-12)
+        sigma = 1.2533 * float(distance[used].mean())
+        kept = distance <= max(outlier, 3.0 * sigma)
+        if np.array_equal(kept, used):
+            break
+        used = kept
+    rms = float(np.sqrt(np.mean(distance[used] ** 2)))
+    return CircleFit(radius, normal, rms, int(np.count_nonzero(used)))
 
 
 def sphere_features(
@@ -203,84 +157,131 @@ def sphere_through_estimate(
     return masked_image(fitted, measured)
 
 
-def circle_from_outline(points: np.ndarray | None, camera: Camera, settings: OutlineSettings) -> CircleFit | None:
-    """lambda and s from the outline's edge points (None when there are too few): their rays and
-    :func:`fit_image_circle`'s fit in one compiled call (:func:`vsim.vision._kernels.fit_pixel_circle`)."""
-    if points is None or len(points) < settings.min_points:
+class SphereMeasurement(NamedTuple):
+    """One image's reading of the marked sphere: the mark's and the arrow's pixels (2, 2) (NaN rows where
+    not found) and y (one row, NaN where any part is missing)."""
+
+    pixels: np.ndarray
+    sphere: SphereImage
+
+
+def sphere_coloured(hsv: np.ndarray, settings: OutlineSettings) -> np.ndarray:
+    """uint8 mask (255) of the pixels of the sphere's colour (saturated, not dark) in an HSV image."""
+    return cv2.inRange(hsv, (0, settings.min_saturation, settings.min_value), (255, 255, 255))
+
+
+def silhouette(hsv: np.ndarray, settings: OutlineSettings) -> tuple[np.ndarray, np.ndarray] | None:
+    """The largest sphere-coloured region of an HSV image, filled (uint8 masks, 1 inside): as seen (the
+    outline: a print reaching the limb notches it), and its convex hull (where the prints are looked
+    for); None when there is none."""
+    coloured = sphere_coloured(hsv, settings)
+    contours, _ = cv2.findContours(coloured, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
         return None
-    outlier = settings.outlier_px / max(camera.fx, camera.fy)
-    fitted, radius, centre, rms, inliers = compiled().fit_pixel_circle(
-        points, camera.fx, camera.fy, camera.cx, camera.cy, camera.skew, outlier, settings.min_points
-    )
-    return CircleFit(radius, centre, rms, inliers) if fitted else None
+    largest = max(contours, key=cv2.contourArea)
+    filled, hull = np.zeros(coloured.shape, dtype=np.uint8), np.zeros(coloured.shape, dtype=np.uint8)
+    cv2.drawContours(filled, [largest], -1, 1, thickness=cv2.FILLED)
+    cv2.drawContours(hull, [cv2.convexHull(largest)], -1, 1, thickness=cv2.FILLED)
+    return filled, hull
+
+
+def edge_points(inside: np.ndarray) -> np.ndarray:
+    """(M, 2) the midpoints (u, v) between each inside and outside pixel pair of a mask, along rows and
+    along columns (pixel centres at integer coordinates)."""
+    rows, columns = np.nonzero(inside[:, 1:] != inside[:, :-1])
+    along_rows = np.column_stack([columns + 0.5, rows])
+    rows, columns = np.nonzero(inside[1:, :] != inside[:-1, :])
+    along_columns = np.column_stack([columns, rows + 0.5])
+    return np.concatenate([along_rows, along_columns]).astype(float)
+
+
+def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) -> np.ndarray | None:
+    """The mark's and the arrow's pixels (2, 2) among the printed blobs: the pixels inside the silhouette's
+    hull that are not the sphere's colour. The two largest are the mark and the arrow (the wider across
+    the line through both). The
+    limb may cut the arrow (its centroid stays on the arrow's line, all q2 needs), not the mark (a cut
+    dash's centroid leaves b): None then, and when there are fewer than two."""
+    ink = ((hull > 0) & (sphere_coloured(hsv, settings) == 0)).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(ink, connectivity=8)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    blobs = 1 + np.argsort(areas)[::-1][:2]
+    if len(blobs) < 2 or areas[blobs[1] - 1] < settings.min_print_area:
+        return None
+    darkness = 255.0 - hsv[..., 2].astype(float)
+    centroids, spreads = [], []
+    for blob in blobs:
+        x, y, w, h = stats[blob, :4]
+        weight = np.where(labels[y : y + h, x : x + w] == blob, darkness[y : y + h, x : x + w], 0.0)
+        moments = cv2.moments(weight)
+        centroids.append(np.array([moments["m10"], moments["m01"]]) / moments["m00"] + (x, y))
+        spreads.append(np.array([[moments["mu20"], moments["mu11"]], [moments["mu11"], moments["mu02"]]]) / moments["m00"])
+    line = centroids[1] - centroids[0]
+    across = np.array([-line[1], line[0]]) / max(float(np.linalg.norm(line)), 1e-12)
+    widths = [float(across @ spread @ across) for spread in spreads]  # each blob's spread across the line
+    mark, arrow = (0, 1) if widths[0] < widths[1] else (1, 0)
+    rim = cv2.dilate((hull == 0).astype(np.uint8), np.ones((3, 3), np.uint8), borderValue=1) > 0
+    if np.any(rim & (labels == blobs[mark])):
+        return None
+    return np.array([centroids[mark], centroids[arrow]])
 
 
 class SphereMeter:
-    """Measures y of a marked sphere in images, with the controller's camera estimate.
+    """Measures the marked sphere in one camera's images, frame to frame, with the controller's camera
+    estimate: the silhouette looked for around its last box (grown by a quarter of its size and 8 px), in
+    the whole image when it is not found there or reaches the box's side; :meth:`reset` forgets it.
+    ``undistort`` maps the image's pixels (..., 2) to ideal ones (a lens with distortion) before any is
+    read."""
 
-    Frame to frame, the silhouette is looked for in a window around where it was
-    (moved by its last displacement, widened by an eighth of its size), grown
-    while the silhouette reaches a side: the same mask as a search of the whole
-    image, without the coarse pass. An empty window, or no silhouette in the
-    previous image, means a full search. :meth:`reset` forgets the last one.
-    """
-
-    def __init__(self, camera: Camera, settings: OutlineSettings = OutlineSettings()):
+    def __init__(self, camera: Camera, settings: OutlineSettings = OutlineSettings(), undistort=None):
         self.camera = camera
         self.settings = settings
-        self._last: np.ndarray | None = None  # (1, 4) int64: the last silhouette box
-        self._before = _NO_BOX  # the one before it
+        self.undistort = undistort if undistort is not None else (lambda pixels: pixels)
+        self._box: tuple[int, int, int, int] | None = None
 
     def reset(self) -> None:
-        self._last, self._before = None, _NO_BOX
+        self._box = None
 
-    def measure(self, image: np.ndarray, mark_pixel: np.ndarray, arrow_pixel: np.ndarray) -> SphereImage:
-        """y (one row) from the image's sphere outline and the detected mark and arrow pixels (2,); a NaN row
-        if any is missing."""
-        mark_pixel, arrow_pixel = np.reshape(mark_pixel, (1, 2)), np.reshape(arrow_pixel, (1, 2))
-        if not (np.all(np.isfinite(mark_pixel)) and np.all(np.isfinite(arrow_pixel))):
-            self.reset()
-            return SphereImage.missing(1)
-        circle = self._circle(image)
+    def measure(self, image: np.ndarray) -> SphereMeasurement:
+        """The mark's and arrow's pixels and y from an RGB(A) image."""
+        missing = SphereMeasurement(np.full((2, 2), np.nan), SphereImage.missing(1))
+        found = self._silhouette(cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2HSV))
+        if found is None:
+            return missing
+        (inside, hull), hsv_box, (x0, y0) = found
+        prints = print_blobs(hsv_box, hull, self.settings)
+        points = edge_points(inside)
+        if prints is None or len(points) < self.settings.min_points:
+            return missing._replace(pixels=missing.pixels if prints is None else self.undistort(prints + (x0, y0)))
+        circle = fit_image_circle(
+            self.camera.pixel_to_ray(self.undistort(points + (x0, y0))),
+            self.settings.outlier_px / max(self.camera.fx, self.camera.fy), self.settings.min_points,
+        )
+        pixels = self.undistort(prints + (x0, y0))
         if circle is None:
-            return SphereImage.missing(1)
-        radius, centre = np.array([circle[0]]), np.reshape(circle[1], (1, 3))
-        return sphere_features(mark_pixel, arrow_pixel, radius, centre, self.camera)
+            return missing._replace(pixels=pixels)
+        sphere = sphere_features(pixels[:1], pixels[1:], np.array([circle.radius]), circle.centre[None], self.camera)
+        return SphereMeasurement(pixels, sphere)
 
-    def _circle(self, image: np.ndarray) -> tuple[float, np.ndarray] | None:
-        """lambda and s of the outline (None when not fully seen): tracked from the last silhouette box
-        in one compiled call (:func:`vsim.vision._kernels.tracked_circle`) where it can be, else from a
-        search of the image."""
-        if self._last is not None:
-            camera, settings = self.camera, self.settings
-            tracked, box, fitted, radius, centre = compiled().tracked_circle(
-                compiled().packed_words(image), self._last, self._before, settings.threshold,
-                camera.fx, camera.fy, camera.cx, camera.cy, camera.skew,
-                settings.outlier_px / max(camera.fx, camera.fy), settings.min_points,
-            )
-            if tracked:
-                self._follow(box)
-                return (radius, centre) if fitted else None
-        circle = circle_from_outline(self._searched_outline(image), self.camera, self.settings)
-        return None if circle is None else (circle.radius, circle.centre)
+    def _silhouette(self, hsv: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, tuple[int, int]] | None:
+        """(the silhouette's masks (:func:`silhouette`), the HSV image in its box, (x0, y0)) of the box it was found in; None when none is found or it
+        reaches the image's border (a cut outline)."""
+        height, width = hsv.shape[:2]
+        for box in ([self._box] if self._box is not None else []) + [(0, 0, width, height)]:
+            x0, y0, x1, y1 = box
+            masks = silhouette(hsv[y0:y1, x0:x1], self.settings)
+            if masks is None:
+                continue
+            x, y, w, h = cv2.boundingRect(masks[1])
+            touches = x == 0 or y == 0 or x + w == x1 - x0 or y + h == y1 - y0
+            if touches and box != (0, 0, width, height):
+                continue  # reaches the tracked box's side: look at the whole image
+            self._box = None if touches else self._grown((x0 + x, y0 + y, w, h), width, height)
+            return None if touches else (masks, hsv[y0:y1, x0:x1], (x0, y0))
+        self._box = None
+        return None
 
-    def _searched_outline(self, image: np.ndarray) -> np.ndarray | None:
-        """The outline's edge points from a search of the whole image (None when not fully seen)."""
-        threshold = self.settings.threshold
-        stride = self.settings.coarse_stride(image.shape[1])
-        box = silhouette_box(image, threshold, stride)
-        found = None if box is None else silhouette_in_box(image, box, threshold, stride)
-        if found is None or found[0] == 0:
-            self.reset()
-        else:
-            self._follow(found[1])
-        return None if found is None or not len(found[2]) else found[2]
-
-    def _follow(self, box: tuple[int, int, int, int]) -> None:
-        """Make ``box`` the last silhouette box (the last one the one before)."""
-        self._before = _NO_BOX if self._last is None else self._last
-        self._last = np.array([box], dtype=np.int64)
-
-
-#: The silhouette box before the first one: none known.
-_NO_BOX = np.full((1, 4), -1, dtype=np.int64)
+    @staticmethod
+    def _grown(rect: tuple[int, int, int, int], width: int, height: int) -> tuple[int, int, int, int]:
+        x, y, w, h = rect
+        grow = max(8, (max(w, h) + 3) // 4)
+        return max(0, x - grow), max(0, y - grow), min(width, x + w + grow), min(height, y + h + grow)

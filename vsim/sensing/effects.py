@@ -1,0 +1,103 @@
+"""What a real camera does to the rendered image: motion blur, lens distortion, exposure, gamma, noise.
+
+The renderer draws the ideal pinhole image at the camera's exact intrinsics K. :class:`ImageEffects`
+turns it into the camera's image, in the order light takes:
+
+* motion blur: the average of ``blur_samples`` renders at the camera's poses over the exposure
+  (``exposure_time_s`` before the frame's time, along the body's twist at the frame: pose(t - tau) =
+  pose(t) exp(-tau xi)); the rendered sensor draws them (:meth:`ImageEffects.exposure_offsets`);
+* radial lens distortion (k1, k2): the image a lens with OpenCV's model x_d = x (1 + k1 r^2 + k2 r^4)
+  forms, by ``cv2.remap`` from the ideal image at each distorted pixel's undistorted position
+  (``cv2.undistortPointsIter``, once per camera); the measurement undoes it on the found points with
+  ``cv2.undistortPoints`` (:meth:`Distortion.undistort`), as a calibrated camera's software does;
+* exposure (a gain on the image's intensity) and gamma (I_out = I_in^(1 / gamma)), one lookup table;
+* sensor noise: Gaussian, ``noise`` grey levels (0-255) standard deviation per pixel and channel, from
+  ``numpy.random.default_rng((seed, frame))``: the world's seed and the frame's index, so the same
+  seed gives the same image whatever the other worlds do.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from vsim.camera import Camera
+
+
+@dataclass(frozen=True)
+class ImageEffects:
+    exposure: float = 1.0
+    gamma: float = 1.0
+    noise: float = 0.0
+    exposure_time_s: float = 0.0
+    blur_samples: int = 5
+    distortion: tuple[float, float] = (0.0, 0.0)
+
+    @classmethod
+    def from_spec(cls, spec) -> "ImageEffects":
+        """From a scenario's ``sensing`` section."""
+        return cls(spec.exposure, spec.gamma, spec.image_noise, spec.exposure_time_s, spec.blur_samples, tuple(spec.distortion))
+
+    @property
+    def blurred(self) -> bool:
+        return self.exposure_time_s > 0.0
+
+    @property
+    def distorted(self) -> bool:
+        return any(k != 0.0 for k in self.distortion)
+
+    def exposure_offsets(self) -> np.ndarray:
+        """(K,) how long before the frame's time (s) each of the blur's renders is taken (0 without blur)."""
+        if not self.blurred:
+            return np.zeros(1)
+        return np.linspace(0.0, self.exposure_time_s, self.blur_samples)
+
+    def tone_table(self) -> np.ndarray | None:
+        """The 256-entry lookup table of exposure and gamma (None when both are 1)."""
+        if self.exposure == 1.0 and self.gamma == 1.0:
+            return None
+        levels = np.clip(self.exposure * np.arange(256) / 255.0, 0.0, 1.0) ** (1.0 / self.gamma)
+        return np.round(255.0 * levels).astype(np.uint8)
+
+
+class Distortion:
+    """Radial distortion (k1, k2) of a camera with intrinsics K: the remap that makes the distorted image
+    from the ideal one, and the undistortion of measured pixels."""
+
+    def __init__(self, camera: Camera, k1: float, k2: float):
+        self.K = camera.K
+        self.coefficients = np.array([k1, k2, 0.0, 0.0, 0.0])
+        u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
+        distorted = np.stack([u.ravel(), v.ravel()], axis=-1)[:, None, :]
+        ideal = self.undistort(distorted[:, 0, :]).reshape(camera.height, camera.width, 2)
+        self.map_u, self.map_v = ideal[..., 0].astype(np.float32), ideal[..., 1].astype(np.float32)
+
+    def apply(self, image: np.ndarray) -> np.ndarray:
+        """The distorted image: each pixel takes the ideal image at its undistorted position (bilinear)."""
+        return cv2.remap(image, self.map_u, self.map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    def undistort(self, pixels: np.ndarray) -> np.ndarray:
+        """(..., 2) ideal pixels of distorted ones (NaN stays NaN)."""
+        pixels = np.asarray(pixels, dtype=np.float64)
+        flat = pixels.reshape(-1, 1, 2)
+        finite = np.isfinite(flat).all(axis=-1)[:, 0]
+        out = np.full(flat.shape, np.nan)
+        if finite.any():
+            criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+            out[finite] = cv2.undistortPointsIter(flat[finite], self.K, self.coefficients, None, self.K, criteria)
+        return out.reshape(pixels.shape)
+
+
+def finish(image: np.ndarray, effects: ImageEffects, distortion: Distortion | None, rng: np.random.Generator | None) -> np.ndarray:
+    """The camera's RGB image (uint8) from the ideal render (blur already averaged in): distortion, tone,
+    noise."""
+    if distortion is not None:
+        image = distortion.apply(image)
+    table = effects.tone_table()
+    if table is not None:
+        image = cv2.LUT(image, table)
+    if effects.noise > 0.0 and rng is not None:
+        noisy = image.astype(np.float32) + rng.normal(0.0, effects.noise, size=image.shape).astype(np.float32)
+        image = np.clip(np.round(noisy), 0, 255).astype(np.uint8)
+    return image
