@@ -14,11 +14,20 @@
   <asset>
     <texture type="skybox" colorspace="auto" name="sky" builtin="gradient" rgb1="0.62 0.68 0.74" rgb2="0.2 0.22 0.26" width="256" height="1536"/>
     <texture type="2d" colorspace="linear" name="backdrop" file="backdrop.png"/>
-    <texture type="2d" colorspace="linear" name="print" file="polyhedron_face_print.png"/>
+    <texture type="2d" colorspace="linear" name="print_0" file="polyhedron_face_print_0.png"/>
+    <texture type="2d" colorspace="linear" name="print_1" file="polyhedron_face_print_1.png"/>
+    <texture type="2d" colorspace="linear" name="print_2" file="polyhedron_face_print_2.png"/>
+    <texture type="2d" colorspace="linear" name="print_3" file="polyhedron_face_print_3.png"/>
     <material name="backdrop" texture="backdrop" texrepeat="2 2" texuniform="true" specular="0" shininess="0"/>
-    <material name="body" specular="0" shininess="0" rgba="0.55 0.55 0.6 1"/>
-    <material name="print" texture="print" specular="0" shininess="0"/>
-    <mesh name="print" vertex="-0.12 -0.12 0 0.12 -0.12 0 0.12 0.12 0 -0.12 0.12 0 -0.12 -0.12 0.001 0.12 -0.12 0.001 0.12 0.12 0.001 -0.12 0.12 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <material name="body" specular="0" shininess="0" rgba="0.92 0.92 0.9 1"/>
+    <material name="print_0" texture="print_0" specular="0" shininess="0"/>
+    <material name="print_1" texture="print_1" specular="0" shininess="0"/>
+    <material name="print_2" texture="print_2" specular="0" shininess="0"/>
+    <material name="print_3" texture="print_3" specular="0" shininess="0"/>
+    <mesh name="print_0" vertex="-0.00512266 -0.00512266 0 0.081544 -0.00512266 0 0.081544 0.081544 0 -0.00512266 0.081544 0 -0.00512266 -0.00512266 0.001 0.081544 -0.00512266 0.001 0.081544 0.081544 0.001 -0.00512266 0.081544 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_1" vertex="-0.081544 -0.00512266 0 0.00512266 -0.00512266 0 0.00512266 0.081544 0 -0.081544 0.081544 0 -0.081544 -0.00512266 0.001 0.00512266 -0.00512266 0.001 0.00512266 0.081544 0.001 -0.081544 0.081544 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_2" vertex="-0.081544 -0.081544 0 0.00512266 -0.081544 0 0.00512266 0.00512266 0 -0.081544 0.00512266 0 -0.081544 -0.081544 0.001 0.00512266 -0.081544 0.001 0.00512266 0.00512266 0.001 -0.081544 0.00512266 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_3" vertex="-0.00512266 -0.081544 0 0.081544 -0.081544 0 0.081544 0.00512266 0 -0.00512266 0.00512266 0 -0.00512266 -0.081544 0.001 0.081544 -0.081544 0.001 0.081544 0.00512266 0.001 -0.00512266 0.00512266 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
   </asset>
 
   <worldbody>
@@ -28,7 +37,10 @@
     <light name="fill" castshadow="false" pos="-1.5 -2 -2.5" dir="0.424264 0.565685 0.707107" cutoff="60" diffuse="0.2 0.2 0.2"/>
     <body name="target">
       <geom name="body" size="0.12 0.12 0.04975" pos="0 0 0.05025" type="box" contype="0" conaffinity="0" material="body"/>
-      <geom name="print" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print" mesh="print"/>
+      <geom name="print_0" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_0" mesh="print_0"/>
+      <geom name="print_1" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_1" mesh="print_1"/>
+      <geom name="print_2" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_2" mesh="print_2"/>
+      <geom name="print_3" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_3" mesh="print_3"/>
     </body>
     <body name="camera">
       <inertial pos="0 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>

@@ -14,15 +14,34 @@
   <asset>
     <texture type="skybox" colorspace="auto" name="sky" builtin="gradient" rgb1="0.62 0.68 0.74" rgb2="0.2 0.22 0.26" width="256" height="1536"/>
     <texture type="2d" colorspace="linear" name="backdrop" file="backdrop.png"/>
-    <texture type="2d" colorspace="linear" name="print_upper" file="truncated_pyramid_print_upper.png"/>
-    <texture type="2d" colorspace="linear" name="print_base" file="truncated_pyramid_print_base.png"/>
+    <texture type="2d" colorspace="linear" name="print_0" file="truncated_pyramid_print_0.png"/>
+    <texture type="2d" colorspace="linear" name="print_1" file="truncated_pyramid_print_1.png"/>
+    <texture type="2d" colorspace="linear" name="print_2" file="truncated_pyramid_print_2.png"/>
+    <texture type="2d" colorspace="linear" name="print_3" file="truncated_pyramid_print_3.png"/>
+    <texture type="2d" colorspace="linear" name="print_4" file="truncated_pyramid_print_4.png"/>
+    <texture type="2d" colorspace="linear" name="print_5" file="truncated_pyramid_print_5.png"/>
+    <texture type="2d" colorspace="linear" name="print_6" file="truncated_pyramid_print_6.png"/>
+    <texture type="2d" colorspace="linear" name="print_7" file="truncated_pyramid_print_7.png"/>
     <material name="backdrop" texture="backdrop" texrepeat="2 2" texuniform="true" specular="0" shininess="0"/>
     <material name="body" specular="0" shininess="0" rgba="0.92 0.92 0.9 1"/>
-    <material name="print_upper" texture="print_upper" specular="0" shininess="0"/>
-    <material name="print_base" texture="print_base" specular="0" shininess="0"/>
+    <material name="board" specular="0" shininess="0" rgba="0.92 0.92 0.9 1"/>
+    <material name="print_0" texture="print_0" specular="0" shininess="0"/>
+    <material name="print_1" texture="print_1" specular="0" shininess="0"/>
+    <material name="print_2" texture="print_2" specular="0" shininess="0"/>
+    <material name="print_3" texture="print_3" specular="0" shininess="0"/>
+    <material name="print_4" texture="print_4" specular="0" shininess="0"/>
+    <material name="print_5" texture="print_5" specular="0" shininess="0"/>
+    <material name="print_6" texture="print_6" specular="0" shininess="0"/>
+    <material name="print_7" texture="print_7" specular="0" shininess="0"/>
     <mesh name="body" vertex="0.12 0.12 0.0005 0.12 -0.12 0.0005 -0.12 -0.12 0.0005 -0.12 0.12 0.0005 0.14 0.14 0.04 0.14 -0.14 0.04 -0.14 -0.14 0.04 -0.14 0.14 0.04" inertia="shell"/>
-    <mesh name="print_upper" vertex="-0.12 -0.12 0 0.12 -0.12 0 0.12 0.12 0 -0.12 0.12 0 -0.12 -0.12 0.001 0.12 -0.12 0.001 0.12 0.12 0.001 -0.12 0.12 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
-    <mesh name="print_base" vertex="-0.268 -0.268 0.04 0.268 -0.268 0.04 0.268 0.268 0.04 -0.268 0.268 0.04 -0.268 -0.268 0.041 0.268 -0.268 0.041 0.268 0.268 0.041 -0.268 0.268 0.041" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_0" vertex="-0.008 -0.008 0 0.12 -0.008 0 0.12 0.12 0 -0.008 0.12 0 -0.008 -0.008 0.001 0.12 -0.008 0.001 0.12 0.12 0.001 -0.008 0.12 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_1" vertex="-0.008 -0.12 0 0.12 -0.12 0 0.12 0.008 0 -0.008 0.008 0 -0.008 -0.12 0.001 0.12 -0.12 0.001 0.12 0.008 0.001 -0.008 0.008 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_2" vertex="-0.12 -0.12 0 0.008 -0.12 0 0.008 0.008 0 -0.12 0.008 0 -0.12 -0.12 0.001 0.008 -0.12 0.001 0.008 0.008 0.001 -0.12 0.008 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_3" vertex="-0.12 -0.008 0 0.008 -0.008 0 0.008 0.12 0 -0.12 0.12 0 -0.12 -0.008 0.001 0.008 -0.008 0.001 0.008 0.12 0.001 -0.12 0.12 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_4" vertex="0.14 0.14 0.04 0.268 0.14 0.04 0.268 0.268 0.04 0.14 0.268 0.04 0.14 0.14 0.041 0.268 0.14 0.041 0.268 0.268 0.041 0.14 0.268 0.041" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_5" vertex="0.14 -0.268 0.04 0.268 -0.268 0.04 0.268 -0.14 0.04 0.14 -0.14 0.04 0.14 -0.268 0.041 0.268 -0.268 0.041 0.268 -0.14 0.041 0.14 -0.14 0.041" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_6" vertex="-0.268 -0.268 0.04 -0.14 -0.268 0.04 -0.14 -0.14 0.04 -0.268 -0.14 0.04 -0.268 -0.268 0.041 -0.14 -0.268 0.041 -0.14 -0.14 0.041 -0.268 -0.14 0.041" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_7" vertex="-0.268 0.14 0.04 -0.14 0.14 0.04 -0.14 0.268 0.04 -0.268 0.268 0.04 -0.268 0.14 0.041 -0.14 0.14 0.041 -0.14 0.268 0.041 -0.268 0.268 0.041" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
   </asset>
 
   <worldbody>
@@ -32,8 +51,15 @@
     <light name="fill" castshadow="false" pos="-1.5 -2 -2.5" dir="0.424264 0.565685 0.707107" cutoff="60" diffuse="0.2 0.2 0.2"/>
     <body name="target">
       <geom name="body" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="body" mesh="body"/>
-      <geom name="print_upper" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_upper" mesh="print_upper"/>
-      <geom name="print_base" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_base" mesh="print_base"/>
+      <geom name="board" size="0.284 0.284 0.0005" pos="0 0 0.041" type="box" contype="0" conaffinity="0" material="board"/>
+      <geom name="print_0" pos="-2.98372e-16 -2.98372e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_0" mesh="print_0"/>
+      <geom name="print_1" pos="-2.98372e-16 2.98372e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_1" mesh="print_1"/>
+      <geom name="print_2" pos="2.98372e-16 2.98372e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_2" mesh="print_2"/>
+      <geom name="print_3" pos="2.98372e-16 -2.98372e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_3" mesh="print_3"/>
+      <geom name="print_4" pos="-1.08247e-15 -1.08247e-15 -2.15106e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_4" mesh="print_4"/>
+      <geom name="print_5" pos="-1.08247e-15 1.08247e-15 -2.15106e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_5" mesh="print_5"/>
+      <geom name="print_6" pos="1.08247e-15 1.08247e-15 -2.15106e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_6" mesh="print_6"/>
+      <geom name="print_7" pos="1.08247e-15 -1.08247e-15 -2.15106e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_7" mesh="print_7"/>
     </body>
     <body name="camera">
       <inertial pos="0 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>

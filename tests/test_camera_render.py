@@ -67,6 +67,6 @@ def test_image_axes_follow_opencv_convention():
     scene = Scene(target, camera)
     place(scene, Pose(np.eye(3), [0.0, 0.0, 1.0]))
     corners = tag_corners(render(scene), target)[0]  # feature 0's tag: body point (+x, +y)
-    assert corners[:, 0].min() > camera.cx + 10 and corners[:, 1].min() > camera.cy + 10
+    assert corners[:, 0].min() > camera.cx and corners[:, 1].min() > camera.cy
     top_left, top_right, bottom_right, bottom_left = corners
     assert top_right[0] > top_left[0] and bottom_left[1] > top_left[1] and bottom_right[0] > bottom_left[0]

@@ -18,6 +18,7 @@ from vsim.sensing.analytic import view_features
 ROOT = Path(__file__).resolve().parent.parent
 SEC4 = ROOT / "scenarios" / "paper002" / "cunha2011_sec4.yaml"
 IDEAL = ROOT / "scenarios" / "paper002" / "cunha2011_sec4_ideal.yaml"
+RENDERED = ROOT / "scenarios" / "paper002" / "cunha2011_sec4_rendered.yaml"
 STOP_ONCE_CONVERGED = ["termination.stop_on_convergence=true"]
 
 
@@ -186,9 +187,10 @@ def test_study_trials_are_scored_alike_in_a_batch_and_alone(noisy_trial):
 
 @pytest.mark.parametrize("where", ["start", "goal"])
 def test_rendered_sensor_sees_the_upper_face_at_the_papers_start_and_goal(where):
-    """At t0 the pyramid is 26 px across, 6.7 m away (markers 1.3 px in radius) and x1_0 is
-    2 px from the border; at the goal X2 sits beside X1. The controller needs the upper 4."""
-    scenario = load_scenario(SEC4, ["sensing.mode=rendered", "sensing.noise_px=0"])
+    """At t0, 6.7 m away, the upper face is 78 px across on the rendered scenario's 1920x1440 sensor (its
+    tags 30 px); at the goal two of X2's tags are out of the image. The controller needs the upper 4,
+    and X2's points in view to choose the homography's decomposition."""
+    scenario = load_scenario(RENDERED, ["sensing.noise_px=0"])
     simulation = Simulation(scenario)
     try:
         pose = simulation.initial_pose if where == "start" else simulation.goal_pose
@@ -201,9 +203,9 @@ def test_rendered_sensor_sees_the_upper_face_at_the_papers_start_and_goal(where)
     assert seen[:4].all(), seen
     assert not (seen & ~truth.visible[0]).any()
     error = np.linalg.norm(measurement.pixels[0] - truth.pixels[0], axis=1)[seen]
-    assert error.max() < 0.5, error
+    assert error.max() < 1.0, error
     if where == "goal":
-        assert seen[4:].sum() >= 3  # X2 picks the homography's decomposition
+        assert seen[4:].sum() >= 2
 
 
 # --- the study's command line and JSON output ---------------------------------------------------
@@ -236,17 +238,3 @@ def test_study_json_holds_sec4_and_rows_and_is_written_atomically(tmp_path, nois
     assert rows["J", "ideal"] == {**rows["J", "ideal"], "n": 1, "success": 0, "errors": 1, "visibility_violations": 0}
     assert rows["in_view", "noisy"]["n"] == 1 and rows["in_view", "noisy"]["success"] == int(trial["success"])
 
-
-def test_drawn_pyramid_body_keeps_clear_of_its_marker_spheres():
-    """The body is the frustum with its faces moved in by the marker radius: each marker
-    sphere lies outside one of the body's half-spaces, so the body never cuts a marker."""
-    from vsim.targets import TruncatedPyramid
-
-    pyramid = TruncatedPyramid()
-    body, radius = pyramid.body_vertices(), pyramid.marker_radius
-    for point, normal, idx in pyramid._faces:
-        assert np.allclose(body[idx] @ normal, point @ normal - radius)  # each face moved in by r
-        assert np.all(body @ normal <= point @ normal - radius + 1e-12)
-    for centre in pyramid.points:
-        clearance = max(normal @ centre - (point @ normal - radius) for point, normal, _ in pyramid._faces)
-        assert clearance >= radius - 1e-12

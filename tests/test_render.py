@@ -37,13 +37,21 @@ def shell_geoms(scene: Scene) -> set[int]:
     return {g for g in range(scene.model.ngeom) if scene.model.geom_group[g] == CAMERA_SHELL_GROUP}
 
 
-def test_rgb_is_an_image_of_the_camera_size_and_shows_the_markers():
-    scene = make_scene()
+def test_rgb_is_an_image_of_the_camera_size_and_shows_the_printed_tags():
+    """Black ink on white cards where the tags project (a tag's centre cell is black or white, its
+    border black)."""
+    target = PolyhedronFace()
+    scene = make_scene(target)
     with CameraRenderer(scene) as renderer:
         image = renderer.rgb()
     assert image.shape == (240, 320, 3) and image.dtype == np.uint8
-    red = (image[..., 0] > 200) & (image[..., 1] < 50) & (image[..., 2] < 50)
-    assert red.sum() > 10
+    grey = image.mean(axis=-1)
+    for sheet in target.sheets:
+        (tag,) = sheet.tags
+        border = sheet.to_body(tag.centre + 0.45 * tag.side * np.array([1.0, 0.0]))  # in the black border
+        card = sheet.to_body(tag.centre + 0.58 * tag.side * np.array([1.0, 0.0]))  # in the quiet zone
+        (u, v), (uc, vc) = CAMERA.project(POSE.apply(np.stack([border, card])))
+        assert grey[int(round(v)), int(round(u))] < 60 and grey[int(round(vc)), int(round(uc))] > 170
 
 
 def test_the_eye_view_hides_the_camera_shell_group():
@@ -68,7 +76,7 @@ def test_the_eye_view_hides_the_camera_shell_group():
     assert not seen_eye & set(shell)
 
 
-def test_segmentation_puts_each_marker_where_it_projects():
+def test_segmentation_puts_each_tag_card_where_its_feature_projects():
     target = PolyhedronFace()
     scene = make_scene(target)
     with CameraRenderer(scene) as renderer:
@@ -76,8 +84,8 @@ def test_segmentation_puts_each_marker_where_it_projects():
     assert ids.shape == (240, 320) and ids.dtype == np.int32
     projected = CAMERA.project(POSE.apply(target.points))
     for k, (u, v) in enumerate(projected):
-        assert ids[int(round(v)), int(round(u))] == scene.model.geom(f"marker_{k}").id
-    assert ids[0, 0] == -1  # background
+        assert ids[int(round(v)), int(round(u))] == scene.model.geom(f"print_{k}").id
+    assert ids[0, 0] == scene.model.geom("backdrop").id
 
 
 def test_depth_is_z_along_the_optical_axis():
@@ -87,7 +95,7 @@ def test_depth_is_z_along_the_optical_axis():
     u, v = CAMERA.project(POSE.apply(np.zeros((1, 3))))[0]  # the face's centre (a point on the face)
     assert depth.shape == (240, 320)
     assert abs(depth[int(round(v)), int(round(u))] - POSE.d[2]) < 2e-3
-    assert depth[0, 0] > 10.0  # nothing there: the far plane
+    assert depth[0, 0] > POSE.d[2] + 0.3  # the backdrop, behind the target
 
 
 def test_overview_has_the_requested_size_and_shows_the_camera_body():

@@ -7,6 +7,7 @@ import threading
 import time
 
 import imageio.v2 as imageio
+import cv2
 import numpy as np
 import pytest
 
@@ -26,6 +27,7 @@ from vsim.run.video import (
     frames_due,
     sigint_deferred,
 )
+from vsim.vision.fiducials import TagDetector, TagLayout
 from vsim.sim.render import CameraRenderer
 
 
@@ -237,12 +239,16 @@ def test_world_points_project_onto_their_rendered_image(quarter_turns):
     sim = make_sim(duration_s=0.1)
     size = (640, 480) if quarter_turns == 0 else (480, 640)
     view = ExternalView(np.zeros(3), 0.7, 30.0, 60.0, float(sim.scene.model.vis.global_.fovy), size, quarter_turns)
+    far = sim.scene.states_at(Pose.stack([Pose(np.eye(3), [0.0, 0.0, 50.0])]))[0]
+    sim.scene.load(far)  # the camera body out of the way: it would hide the tags' middles
     with CameraRenderer(sim.scene) as renderer:
         image = view.turned(renderer.overview(*size, camera=view.mjv_camera())).astype(float)
     assert image.shape == (480, 640, 3)
-    red = (image[..., 0] > 150) & (image[..., 1] < 90) & (image[..., 2] < 90)  # feature 0's marker
-    assert red.sum() > 20
-    rows, cols = np.nonzero(red)
-    pixel, in_front = view.project(sim.target.points[0])  # the target sits at the world origin
-    assert in_front[0]
-    np.testing.assert_allclose(pixel[0], [cols.mean() + 0.5, rows.mean() + 0.5], atol=1.0)
+    grey = cv2.cvtColor(image.astype(np.uint8), cv2.COLOR_RGB2GRAY)
+    found = TagDetector(TagLayout.of(sim.target)).corners(grey)  # (T, 4, 2) the printed tags' corners
+    seen = np.isfinite(found).all(axis=(1, 2))
+    assert seen.sum() >= 3
+    printed = np.array([sheet.to_body(tag.corners()) for sheet in sim.target.sheets for tag in sheet.tags])
+    pixel, in_front = view.project(printed[seen].reshape(-1, 3))  # the target sits at the world origin
+    assert in_front.all()
+    np.testing.assert_allclose(pixel, found[seen].reshape(-1, 2), atol=1.0)

@@ -97,7 +97,7 @@ class Sheet:
     def texture_size(self) -> tuple[int, int]:
         """(width, height) in pixels of the sheet's image: PIXELS_PER_CELL per cell of its smallest tag."""
         per_metre = PIXELS_PER_CELL * TAG_CELLS / min(tag.side for tag in self.tags)
-        return max(1, math.ceil(self.width * per_metre)), max(1, math.ceil(self.height * per_metre))
+        return max(1, math.ceil(self.width * per_metre - 1e-6)), max(1, math.ceil(self.height * per_metre - 1e-6))
 
     def image(self) -> np.ndarray:
         """(H, W, 3) uint8: white paper with the tags printed where they sit (row 0 at v = -height/2).

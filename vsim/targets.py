@@ -63,6 +63,18 @@ class Geom:
     sheet: Sheet | None = None
 
 
+def tag_sheet(name: str, centre: tuple[float, float, float], tag_id: int, side: float) -> Sheet:
+    """A card facing the body's -z carrying one tag of id ``tag_id`` centred on ``centre``, with its quiet zone.
+
+    One card per tag keeps every cell edge on a texel edge of the card's texture at each of the GPU's
+    mipmap levels down to a texel per cell (:meth:`Sheet.texture_size`): tags sharing one texture sit at
+    offsets that are no whole number of cells, and the mipmaps' averages then shift some of their edges by
+    up to a texel (0.3 px at 1 m for the face's tags, measured).
+    """
+    card = side + 2.0 * quiet_zone(side)
+    return Sheet(name, centre, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), card, card, (Tag(tag_id, side, (0.0, 0.0)),))
+
+
 def sheet_geom(sheet: Sheet) -> Geom:
     """The thin white plate that carries ``sheet``'s print."""
     return Geom(sheet.name, "mesh", (), rgba=(1.0, 1.0, 1.0, 1.0), vertices=sheet.plate_vertices(), sheet=sheet)
@@ -347,19 +359,20 @@ class PolyhedronFace(Target):
 
     @cached_property
     def sheets(self) -> tuple[Sheet, ...]:
-        """The face printed as one sheet carrying a tag per feature, id = feature index."""
+        """A printed tag per feature (id = feature index), each on its own card with its quiet zone
+        (:func:`tag_sheet`), stuck on the face."""
         centres = self.points[:, :2] + self._tag_offsets
-        tags = tuple(Tag(index, self.tag_side, (float(x), float(y))) for index, (x, y) in enumerate(centres))
-        return (Sheet("print", (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 2 * self.half_x, 2 * self.half_y, tags),)
+        return tuple(tag_sheet(f"print_{index}", (float(x), float(y), 0.0), index, self.tag_side) for index, (x, y) in enumerate(centres))
 
     @cached_property
     def tag_features(self) -> tuple[TagFeature, ...]:
-        return tuple(TagFeature(0, index, tuple(map(float, -offset))) for index, offset in enumerate(self._tag_offsets))
+        return tuple(TagFeature(index, 0, tuple(map(float, -offset))) for index, offset in enumerate(self._tag_offsets))
 
     def geoms(self) -> list[Geom]:
-        """The box behind the face (its front hidden inside the printed sheet's plate) and the sheet."""
+        """The white box behind the face (its front half a card's thickness behind the printed plane) and the
+        tags' cards."""
         front = 0.5 * SHEET_THICKNESS
-        box = Geom("body", "box", (self.half_x, self.half_y, (self.depth - front) / 2), (0.0, 0.0, (self.depth + front) / 2))
+        box = Geom("body", "box", (self.half_x, self.half_y, (self.depth - front) / 2), (0.0, 0.0, (self.depth + front) / 2), rgba=CARD_RGBA)
         return [box, *map(sheet_geom, self.sheets)]
 
     def scaled(self, factor: float) -> "PolyhedronFace":
@@ -456,22 +469,19 @@ class TruncatedPyramid(Target):
 
     @cached_property
     def sheets(self) -> tuple[Sheet, ...]:
-        """The upper face printed as one sheet (X1's four tags) and the board the frustum stands on, in the
-        plane of X2 (X2's four tags, diagonally outside the frustum's foot); tag id = feature index."""
-        side, reach = self.tag_side, self.tag_side + 2.0 * quiet_zone(self.tag_side)
+        """A printed tag per vertex (id = vertex index) on its own card (:func:`tag_sheet`): X1's on the upper
+        face, X2's on the board the frustum stands on, in the plane of X2, diagonally outside its foot."""
         centres = self.points[:, :2] + self._tag_offsets
-        tags = [Tag(index, side, (float(x), float(y))) for index, (x, y) in enumerate(centres)]
-        x_axis, y_axis = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
-        return (
-            Sheet("print_upper", (0.0, 0.0, 0.0), x_axis, y_axis, 2 * self.a1, 2 * self.b1, tuple(tags[:4])),
-            Sheet("print_base", (0.0, 0.0, self.c), x_axis, y_axis, 2 * (self.a2 + reach), 2 * (self.b2 + reach), tuple(tags[4:])),
+        return tuple(
+            tag_sheet(f"print_{index}", (float(x), float(y), float(z)), index, self.tag_side)
+            for index, ((x, y), z) in enumerate(zip(centres, self.points[:, 2]))
         )
 
     @cached_property
     def tag_features(self) -> tuple[TagFeature, ...]:
         """Each vertex as a point of its tag's plane (:attr:`_tag_offsets`)."""
         return tuple(
-            TagFeature(index // 4, index % 4, tuple(map(float, offset))) for index, offset in enumerate(-self._tag_offsets)
+            TagFeature(index, 0, tuple(map(float, offset))) for index, offset in enumerate(-self._tag_offsets)
         )
 
     def body_vertices(self) -> np.ndarray:
@@ -483,7 +493,14 @@ class TruncatedPyramid(Target):
 
     def geoms(self) -> list[Geom]:
         body = Geom("body", "mesh", (), rgba=CARD_RGBA, vertices=self.body_vertices())
-        return [body, *map(sheet_geom, self.sheets)]
+        return [body, self.base_board(), *map(sheet_geom, self.sheets)]
+
+    def base_board(self) -> Geom:
+        """The white board under the frustum that carries X2's cards, its face half a card's thickness behind
+        X2's plane, reaching a quiet zone beyond the cards."""
+        reach = self.tag_side + 2.0 * quiet_zone(self.tag_side)
+        half = (self.a2 + reach + quiet_zone(self.tag_side), self.b2 + reach + quiet_zone(self.tag_side), 0.5 * SHEET_THICKNESS)
+        return Geom("board", "box", half, (0.0, 0.0, self.c + SHEET_THICKNESS), rgba=CARD_RGBA)
 
     def scaled(self, factor: float) -> "TruncatedPyramid":
         return TruncatedPyramid(*(factor * v for v in (self.a1, self.b1, self.a2, self.b2, self.c)))
@@ -536,13 +553,8 @@ class PointCloud(Target):
 
     @cached_property
     def sheets(self) -> tuple[Sheet, ...]:
-        """One small plate per point, facing -z, its tag centred on the point; tag id = feature index."""
-        side = self.tag_side
-        plate = side + 2.0 * quiet_zone(side)
-        return tuple(
-            Sheet(f"print_{index}", tuple(map(float, point)), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), plate, plate, (Tag(index, side, (0.0, 0.0)),))
-            for index, point in enumerate(self.points)
-        )
+        """One card per point, facing -z, its tag centred on the point (:func:`tag_sheet`); id = feature index."""
+        return tuple(tag_sheet(f"print_{index}", tuple(map(float, point)), index, self.tag_side) for index, point in enumerate(self.points))
 
     @cached_property
     def tag_features(self) -> tuple[TagFeature, ...]:
