@@ -36,8 +36,11 @@ def backdrop_image(size: int = 512, seed: int = 0) -> np.ndarray:
 
 
 def write_assets(directory: Path = ASSET_DIR) -> list[Path]:
+    """Write every asset into ``directory`` (its textures/ written afresh: no stale image stays)."""
     written = []
     (directory / "textures").mkdir(parents=True, exist_ok=True)
+    for stale in (directory / "textures").glob("*.png"):
+        stale.unlink()
     backdrop = directory / "textures" / "backdrop.png"
     cv2.imwrite(str(backdrop), cv2.cvtColor(backdrop_image(), cv2.COLOR_RGB2BGR))
     written.append(backdrop)

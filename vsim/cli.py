@@ -105,6 +105,21 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from vsim.run.runner import scenario_spec
+    from vsim.run.scenario import load_scenario
+    from vsim.sim.scene import write_scene
+
+    out = _writable_file(args.out, "OUT")
+    if out.suffix.lower() != ".xml":
+        raise CliError(f"OUT {args.out}: an MJCF file ending in .xml")
+    scenario = load_scenario(args.scenario, args.set)
+    write_scene(scenario_spec(scenario), out)
+    if not args.quiet:
+        print(f"{out}: the model of {scenario.name} (textures in {out.parent / 'textures'})")
+    return 0
+
+
 def cmd_sweep(args) -> int:
     from vsim.run.scenario import load_scenario
     from vsim.run.sweep import run_sweep
@@ -173,6 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--plots", metavar="DIR", help="write PNG figures of the run")
     run.add_argument("--quiet", action="store_true", help="print nothing")
     run.set_defaults(func=cmd_run)
+
+    export = sub.add_parser("export", help="write the MJCF model a scenario steps (python -m mujoco.viewer --mjcf OUT opens it)")
+    export.add_argument("scenario", help="scenario YAML file")
+    export.add_argument("out", metavar="OUT", help="the .xml file to write (its textures go to textures/ beside it)")
+    export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field")
+    export.add_argument("--quiet", action="store_true", help="print nothing")
+    export.set_defaults(func=cmd_export)
 
     sweep = sub.add_parser("sweep", help="run random trials of a scenario in parallel")
     sweep.add_argument("scenario")

@@ -12,6 +12,7 @@ import time as wallclock
 from dataclasses import dataclass
 from typing import Callable, Protocol, Sequence
 
+import mujoco
 import numpy as np
 
 from vsim.camera import Camera
@@ -25,7 +26,7 @@ from vsim.run.termination import ConvergenceClock, Termination, check_terminatio
 from vsim.run.trajectory import Recorder, StepRecord, Trajectory
 from vsim.sensing.analytic import view_features
 from vsim.sim.plant import Plant, VelocityLoop
-from vsim.sim.scene import BodyParams, Scene
+from vsim.sim.scene import BodyParams, Scene, scene_spec
 from vsim.sim.worlds import Worlds
 from vsim.targets import Target, make_target
 
@@ -56,9 +57,18 @@ def build_estimate(scenario: Scenario, camera: Camera, target: Target) -> Estima
     )
 
 
-def build_scene(scenario: Scenario, camera: Camera, target: Target) -> Scene:
+def body_params(scenario: Scenario) -> BodyParams:
     dyn = scenario.dynamics
-    return Scene(target, camera, BodyParams(dyn.mass, tuple(dyn.inertia), dyn.linear_damping, dyn.angular_damping, dyn.dt))
+    return BodyParams(dyn.mass, tuple(dyn.inertia), dyn.linear_damping, dyn.angular_damping, dyn.dt)
+
+
+def build_scene(scenario: Scenario, camera: Camera, target: Target) -> Scene:
+    return Scene(target, camera, body_params(scenario))
+
+
+def scenario_spec(scenario: Scenario) -> mujoco.MjSpec:
+    """The MjSpec of the model a run of ``scenario`` steps (``vsim export`` writes it as MJCF)."""
+    return scene_spec(build_target(scenario), scenario.camera.camera(), body_params(scenario))
 
 
 def build_plant(scenario: Scenario, worlds: Worlds) -> Plant:

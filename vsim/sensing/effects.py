@@ -8,7 +8,7 @@ turns it into the camera's image, in the order light takes:
   pose(t) exp(-tau xi)); the rendered sensor draws them (:meth:`ImageEffects.exposure_offsets`);
 * radial lens distortion (k1, k2): the image a lens with OpenCV's model x_d = x (1 + k1 r^2 + k2 r^4)
   forms, by ``cv2.remap`` from the ideal image at each distorted pixel's undistorted position
-  (``cv2.undistortPointsIter``, once per camera); the measurement undoes it on the found points with
+  (``cv2.undistortPoints`` iterated to 1e-10, once per camera); the measurement undoes it on the found points with
   ``cv2.undistortPoints`` (:meth:`Distortion.undistort`), as a calibrated camera's software does;
 * exposure (a gain on the image's intensity) and gamma (I_out = I_in^(1 / gamma)), one lookup table;
 * sensor noise: Gaussian, ``noise`` grey levels (0-255) standard deviation per pixel and channel, from
@@ -85,7 +85,7 @@ class Distortion:
         out = np.full(flat.shape, np.nan)
         if finite.any():
             criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
-            out[finite] = cv2.undistortPointsIter(flat[finite], self.K, self.coefficients, None, self.K, criteria)
+            out[finite] = cv2.undistortPoints(flat[finite], self.K, self.coefficients, None, None, self.K, criteria)
         return out.reshape(pixels.shape)
 
 

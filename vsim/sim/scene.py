@@ -10,6 +10,7 @@ camera element sits in the body rotated by pi about x. That rotation
 from __future__ import annotations
 
 from dataclasses import dataclass
+import shutil
 from pathlib import Path
 
 import cv2
@@ -239,8 +240,9 @@ def _add_camera_body(spec: mujoco.MjSpec) -> None:
 
 def write_scene(spec: mujoco.MjSpec, path: Path) -> None:
     """Write a scene spec as MJCF to ``path``, its 2-D textures beside it in ``textures/`` as PNG files
-    (those :func:`configure` set as pixel data included)."""
+    (those :func:`configure` set as pixel data, and copies of those read from files)."""
     path = Path(path)
+    source = Path(spec.modelfiledir) / spec.compiler.texturedir
     textures = path.parent / spec.compiler.texturedir
     textures.mkdir(parents=True, exist_ok=True)
     for texture in spec.textures:
@@ -250,6 +252,8 @@ def write_scene(spec: mujoco.MjSpec, path: Path) -> None:
             cv2.imwrite(str(textures / name), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
             texture.data = b""
             texture.file = name
+        elif texture.file and spec.modelfiledir and (source / texture.file).resolve() != (textures / texture.file).resolve():
+            shutil.copyfile(source / texture.file, textures / texture.file)
     spec.modelfiledir = str(path.parent.resolve())
     path.write_text(spec.to_xml())
 

@@ -8,7 +8,8 @@ the homography from its tag's plane to the image, fitted to the tag's four corne
 never a guess.
 
 :class:`TagTracker` runs the detector on the region around the tags of the previous frame (grown by a
-tag's size on each side), and on the whole image when a tag is missing there (lost, or not seen before).
+tag's size on each side), and on the whole image when a tag found in the previous frame is missing there
+(lost), and every few frames.
 """
 from __future__ import annotations
 
@@ -114,30 +115,37 @@ def feature_pixels(layout: TagLayout, corners: np.ndarray) -> np.ndarray:
 
 class TagTracker:
     """One camera's tags frame to frame: the detector on the region around the last frame's tags (grown by
-    the largest tag's extent on every side, at least ``margin_px``), on the whole image when a tag is
-    missing there."""
+    the largest tag's extent on every side, at least ``margin_px``); on the whole image when a tag found in
+    the last frame is not found there (lost), when none was found, and every ``refresh_frames`` frames (a
+    tag that comes into view far from the others)."""
 
-    def __init__(self, detector: TagDetector, margin_px: int = 16):
+    def __init__(self, detector: TagDetector, margin_px: int = 16, refresh_frames: int = 10):
         self.detector = detector
         self.margin_px = margin_px
-        self._region: tuple[int, int, int, int] | None = None
+        self.refresh_frames = refresh_frames
+        self.reset()
 
     def reset(self) -> None:
-        self._region = None
+        self._region: tuple[int, int, int, int] | None = None
+        self._found = np.zeros(len(self.detector.layout.ids), dtype=bool)
+        self._since_search = 0
 
     def corners(self, grey: np.ndarray) -> np.ndarray:
-        if self._region is not None:
+        if self._region is not None and self._since_search < self.refresh_frames:
             corners = self.detector.corners(grey, self._region)
-            if np.isfinite(corners).all():
+            if np.isfinite(corners).all(axis=(1, 2))[self._found].all():
+                self._since_search += 1
                 self._follow(corners, grey.shape)
                 return corners
         corners = self.detector.corners(grey)
+        self._since_search = 1
         self._follow(corners, grey.shape)
         return corners
 
     def _follow(self, corners: np.ndarray, shape: tuple[int, ...]) -> None:
         """The next frame's region: around every tag found, grown by the largest tag's extent."""
-        found = corners[np.isfinite(corners).all(axis=(1, 2))]
+        self._found = np.isfinite(corners).all(axis=(1, 2))
+        found = corners[self._found]
         if not len(found):
             self._region = None
             return

@@ -1,0 +1,123 @@
+"""assets/: the MJCF scenes vsim loads are what scripts/write_assets.py writes; the model a scenario steps
+is the asset with the scenario's values set, and `vsim export` writes it so that MuJoCo loads the same
+model back (masses, inertias, damping, actuators, cameras, lights) and steps it to the same state."""
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import load_script
+
+import vsim  # noqa: F401  (before mujoco renders)
+from vsim.cli import main
+from vsim.run.runner import Simulation, scenario_spec
+from vsim.run.scenario import load_scenario
+from vsim.sim.scene import ASSET_DIR, BodyParams, Scene, asset_file
+from vsim.targets import TARGETS
+
+ROOT = Path(__file__).resolve().parent.parent
+write_assets = load_script("write_assets")
+
+
+def test_assets_are_what_the_script_writes(tmp_path):
+    written = write_assets.write_assets(tmp_path)
+    names = sorted(str(path.relative_to(tmp_path)) for path in tmp_path.rglob("*") if path.is_file())
+    bundled = sorted(str(path.relative_to(ASSET_DIR)) for path in ASSET_DIR.rglob("*") if path.is_file())
+    assert names == bundled and len(written) == len(TARGETS) + 1
+    for name in names:
+        assert (tmp_path / name).read_bytes() == (ASSET_DIR / name).read_bytes(), name
+
+
+#: Equal bit for bit: the camera body's physics, its actuators, the cameras, lights and textures.
+EXACT = [
+    "dof_damping", "dof_armature", "jnt_type", "actuator_gear", "actuator_trntype", "actuator_ctrlrange",
+    "actuator_ctrllimited", "cam_pos", "cam_quat", "cam_resolution",
+    "light_pos", "light_dir", "light_type", "light_diffuse", "light_castshadow", "geom_rgba", "tex_data",
+]
+#: MuJoCo writes MJCF numbers with 6 significant digits: what a scenario derives (the eye's focal length
+#: and sensor size from its K, the target's geometry) is equal to 1e-5, relative (the eye to 5e-7: 0.0002 px at 640x480;
+#: the fixed target's mass, computed from its geometry, moves no state). A scenario's own decimals (mass,
+#: inertia, damping, time step) go through exactly.
+CLOSE = [
+    "body_mass", "body_inertia", "body_pos", "body_quat", "body_ipos", "geom_size", "geom_pos", "mesh_vert",
+    "cam_fovy", "cam_intrinsic", "cam_sensorsize",
+]
+
+
+def compiled_equal(a: mujoco.MjModel, b: mujoco.MjModel) -> None:
+    """The model's physics and the parts a user sees (cameras, lights, textures) agree."""
+    assert (a.nbody, a.njnt, a.nu, a.ncam, a.nlight, a.ngeom, a.ntex) == (b.nbody, b.njnt, b.nu, b.ncam, b.nlight, b.ngeom, b.ntex)
+    for name in EXACT:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for name in CLOSE:
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-5, atol=1e-9, err_msg=name)
+    camera = mujoco.mj_name2id(a, mujoco.mjtObj.mjOBJ_BODY, "camera")
+    assert (a.body_mass[camera], *a.body_inertia[camera]) == (b.body_mass[camera], *b.body_inertia[camera])
+    np.testing.assert_array_equal([a.opt.timestep, a.opt.disableflags, *a.opt.gravity], [b.opt.timestep, b.opt.disableflags, *b.opt.gravity])
+
+
+@pytest.mark.parametrize("kind", sorted(TARGETS))
+def test_an_asset_loads_as_the_scene_with_the_defaults(kind):
+    """configure() on an asset file with the default target, camera and body changes nothing."""
+    scene = Scene(TARGETS[kind](), write_assets.DEFAULT_CAMERA, BodyParams())
+    compiled_equal(mujoco.MjModel.from_xml_path(str(asset_file(kind))), scene.model)
+
+
+def test_the_scene_keeps_its_joint_damping_and_disabled_phases_in_the_mjcf():
+    text = asset_file("polyhedron_face").read_text()
+    model = mujoco.MjModel.from_xml_path(str(asset_file("polyhedron_face")))
+    assert 'damping="' in text and model.dof_damping.min() > 0
+    assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+
+
+SCENARIO = ROOT / "scenarios" / "paper000" / "fig2a_nf_damped.yaml"
+SETTINGS = ["dynamics.mass=2.5", "dynamics.inertia=[0.02,0.03,0.04]", "dynamics.linear_damping=3.5", "camera.fovy_deg=50"]
+
+
+def stepped_state(model: mujoco.MjModel, state: np.ndarray) -> np.ndarray:
+    """``state`` after 200 steps of ``model`` under a constant wrench."""
+    data = mujoco.MjData(model)
+    mujoco.mj_setState(model, data, state, Scene.STATE)
+    data.ctrl[:] = [0.3, -0.2, 0.5, 0.01, 0.02, -0.03]
+    for _ in range(200):
+        mujoco.mj_step(model, data)
+    after = np.empty_like(state)
+    mujoco.mj_getState(model, data, after, Scene.STATE)
+    return after
+
+
+def test_export_writes_the_model_the_run_steps(tmp_path):
+    out = tmp_path / "scene.xml"
+    assert main(["export", str(SCENARIO), str(out), "--quiet", *[f"--set={s}" for s in SETTINGS]]) == 0
+    scenario = load_scenario(SCENARIO, SETTINGS)
+    simulation = Simulation(scenario)
+    try:
+        stepped = simulation.scene.model
+        exported = mujoco.MjModel.from_xml_path(str(out))
+        compiled_equal(exported, stepped)
+        assert exported.body("camera").mass[0] == 2.5
+        # the same state stepped by both models: equal bit for bit
+        start = simulation.worlds.states[0]
+        after_stepped, after_exported = (stepped_state(model, start) for model in (stepped, exported))
+        assert not np.array_equal(after_stepped, start)
+        np.testing.assert_array_equal(after_stepped, after_exported)
+    finally:
+        simulation.close()
+
+
+def test_the_exported_xml_opens_in_mujoco_from_another_folder(tmp_path):
+    out = tmp_path / "exported" / "scene.xml"
+    out.parent.mkdir()
+    assert main(["export", str(SCENARIO), str(out), "--quiet"]) == 0
+    code = "import mujoco, sys; m = mujoco.MjModel.from_xml_path(sys.argv[1]); print(m.ntex, m.nu)"
+    done = subprocess.run([sys.executable, "-c", code, str(out)], cwd="/", capture_output=True, text=True, check=True)
+    model = scenario_spec(load_scenario(SCENARIO)).compile()
+    assert done.stdout.split() == [str(model.ntex), str(model.nu)]
+
+
+def test_export_refuses_a_path_that_is_not_xml(tmp_path, capsys):
+    assert main(["export", str(SCENARIO), str(tmp_path / "scene.txt")]) == 2
+    assert "error: OUT" in capsys.readouterr().err and not (tmp_path / "scene.txt").exists()

@@ -1,0 +1,87 @@
+"""vsim.sensing.effects: the camera's image from the ideal render (distortion, tone, noise) against OpenCV's
+lens model and closed forms, and motion blur through the rendered sensor."""
+import cv2
+import numpy as np
+import pytest
+
+from vsim.camera import Camera
+from vsim.math.se3 import Pose, rot_x
+from vsim.sensing.effects import Distortion, ImageEffects, finish
+from vsim.sensing.rendered import RenderedSensor
+from vsim.sim.scene import Scene
+from vsim.sim.worlds import Worlds
+from vsim.targets import PolyhedronFace
+
+CAMERA = Camera(320, 240, 300.0, 310.0, 158.0, 121.0)
+K1, K2 = -0.25, 0.08
+
+
+def distort(pixels: np.ndarray, k1: float = K1, k2: float = K2) -> np.ndarray:
+    """OpenCV's lens model (cv2.projectPoints) applied to ideal pixels (N, 2)."""
+    normalized = cv2.undistortPoints(pixels.reshape(-1, 1, 2), CAMERA.K, None).reshape(-1, 2)
+    rays = np.c_[normalized, np.ones(len(normalized))]
+    image, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), CAMERA.K, np.array([k1, k2, 0.0, 0.0, 0.0]))
+    return image.reshape(-1, 2)
+
+
+def test_undistort_inverts_opencvs_lens_model():
+    ideal = np.random.default_rng(0).uniform([10, 10], [310, 230], (50, 2))
+    recovered = Distortion(CAMERA, K1, K2).undistort(distort(ideal))
+    np.testing.assert_allclose(recovered, ideal, atol=1e-6)
+    assert np.isnan(Distortion(CAMERA, K1, K2).undistort(np.full((2, 2), np.nan))).all()
+
+
+def test_the_distorted_image_shows_a_point_where_the_lens_puts_it():
+    """A bright dot at an ideal pixel appears, in the distorted image, at OpenCV's distorted pixel."""
+    ideal = np.array([[60.0, 50.0], [270.0, 200.0], [150.0, 190.0]])
+    image = np.zeros((CAMERA.height * 8, CAMERA.width * 8), np.uint8)
+    for u, v in ideal:  # drawn 8x finer, with a 2 px radius (sub-pixel centre)
+        cv2.circle(image, (int(round((u + 0.4375) * 8 * 16)), int(round((v + 0.4375) * 8 * 16))), 2 * 8 * 16, 255, -1, cv2.LINE_AA, shift=4)
+    ideal_image = cv2.resize(image, (CAMERA.width, CAMERA.height), interpolation=cv2.INTER_AREA)
+    distorted = Distortion(CAMERA, K1, K2).apply(ideal_image).astype(float)
+    for expected in distort(ideal):
+        u0, v0 = np.round(expected).astype(int)
+        patch = distorted[v0 - 5 : v0 + 6, u0 - 5 : u0 + 6]
+        rows, cols = np.mgrid[v0 - 5 : v0 + 6, u0 - 5 : u0 + 6]
+        centroid = np.array([(cols * patch).sum(), (rows * patch).sum()]) / patch.sum()
+        np.testing.assert_allclose(centroid, expected, atol=0.15)
+
+
+def test_exposure_and_gamma_are_one_lookup_table():
+    effects = ImageEffects(exposure=1.5, gamma=2.2)
+    table = effects.tone_table()
+    levels = np.arange(256)
+    np.testing.assert_array_equal(table, np.round(255 * np.clip(1.5 * levels / 255, 0, 1) ** (1 / 2.2)))
+    assert ImageEffects().tone_table() is None
+    image = np.random.default_rng(1).integers(0, 256, (8, 8, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(finish(image, effects, None, None), table[image])
+
+
+def test_noise_is_seeded_by_world_and_frame_and_has_its_standard_deviation():
+    effects = ImageEffects(noise=4.0)
+    flat = np.full((200, 200, 3), 128, np.uint8)
+    first = finish(flat, effects, None, np.random.default_rng((7, 0)))
+    again = finish(flat, effects, None, np.random.default_rng((7, 0)))
+    other = finish(flat, effects, None, np.random.default_rng((7, 1)))
+    assert np.array_equal(first, again) and not np.array_equal(first, other)
+    assert first.astype(float).std() == pytest.approx(4.0, rel=0.03)
+
+
+def measured_images(effects: ImageEffects, twist: np.ndarray) -> np.ndarray:
+    """The rendered sensor's image of the face from one world moving with ``twist`` (camera frame)."""
+    scene = Scene(PolyhedronFace(), CAMERA)
+    worlds = Worlds(scene, 1)
+    worlds.reset(Pose.stack([Pose(rot_x(0.1), [0.0, 0.0, 0.8])]))
+    truth = worlds.truth(worlds.all)
+    truth = truth._replace(twist=np.asarray(twist, dtype=float)[None])
+    with RenderedSensor(worlds, CAMERA, effects=effects) as sensor:
+        return sensor.image(truth, 0)
+
+
+def test_motion_blur_averages_the_views_along_the_twist():
+    still = measured_images(ImageEffects(), np.zeros(6))
+    assert np.array_equal(measured_images(ImageEffects(exposure_time_s=0.02), np.zeros(6)), still)
+    blurred = measured_images(ImageEffects(exposure_time_s=0.02, blur_samples=5), [0.0, 0.0, 0.0, 0.0, 0.0, 3.0])
+    changed = np.abs(blurred.astype(int) - still.astype(int)).max(axis=-1) > 40
+    grey_levels = np.unique(cv2.cvtColor(blurred, cv2.COLOR_RGB2GRAY))
+    assert changed.sum() > 200 and len(grey_levels) > len(np.unique(cv2.cvtColor(still, cv2.COLOR_RGB2GRAY)))
