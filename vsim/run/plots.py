@@ -4,7 +4,8 @@ Each ``plot_*`` function takes a run result (or a sweep's trial list) and return
 a matplotlib :class:`~matplotlib.figure.Figure`; :func:`write_run_plots` and
 :func:`write_sweep_plots` save them all as PNGs. Figures are drawn on the Agg
 canvas directly (no pyplot), so nothing here needs a display, touches the
-process-wide backend or keeps figures alive after they are saved.
+process-wide backend or keeps figures alive after they are saved. Each PNG is written
+to a temporary name and renamed once complete (:mod:`vsim.run.atomic`).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from vsim.math.se3 import so3_log
+from vsim.run.atomic import atomic_output
 from vsim.run.termination import TERMINATIONS
 from vsim.run.runner import RunResult, build_target
 
@@ -220,19 +222,25 @@ RUN_PLOTS = {
 
 
 def save_figure(figure: Figure, path: Path) -> Path:
+    """Save ``figure`` as the PNG ``path``, atomically (a killed run leaves no empty PNG under that name)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=_DPI)
+    with atomic_output(path) as temporary:
+        figure.savefig(temporary, dpi=_DPI)
     return path
+
+
+def run_plot_files(directory: str | Path) -> list[Path]:
+    """The files :func:`write_run_plots` may write in ``directory``."""
+    return [Path(directory) / f"{name}.png" for name in RUN_PLOTS]
 
 
 def write_run_plots(result: RunResult, directory: str | Path) -> list[Path]:
     """Save every run figure as ``<directory>/<name>.png``; returns the paths written."""
-    directory = Path(directory)
     written = []
-    for name, plot in RUN_PLOTS.items():
+    for path, plot in zip(run_plot_files(directory), RUN_PLOTS.values()):
         figure = plot(result)
         if figure is not None:
-            written.append(save_figure(figure, directory / f"{name}.png"))
+            written.append(save_figure(figure, path))
     return written
 
 
@@ -257,7 +265,7 @@ def plot_terminations(trials: list[dict]) -> Figure:
     total = max(len(trials), 1)
     figure, (ax,) = _figure(1, row_height=3.6)
     names = list(counts)
-    colours = ["tab:green" if name == "converged" else "tab:red" if name in ("diverged", "error") else "tab:orange" for name in names]
+    colours = ["tab:green" if name == "converged" else "tab:red" if name in ("diverged", "error", "invalid_command") else "tab:orange" for name in names]
     bars = ax.bar(names, [counts[name] for name in names], color=colours)
     for bar, name in zip(bars, names):
         ax.annotate(f"{counts[name]} ({100.0 * counts[name] / total:.0f}%)", (bar.get_x() + bar.get_width() / 2, bar.get_height()),

@@ -9,15 +9,18 @@ it took. Frames stream to an H.264 mp4
 through imageio-ffmpeg at a fixed frame rate; control steps are sub-sampled (or
 repeated) so that the video plays in real time.
 
-Interruptions: the runner calls :meth:`VideoRecorder.close` from a ``finally``
-block, so a run stopped by an exception or Ctrl-C still ends with a finished,
-playable file. Ctrl-C is held back while a frame is handed to ffmpeg and while
+Interruptions: ffmpeg writes to a temporary name beside the final one
+(:mod:`vsim.run.atomic`), renamed to the final name once the file is finished and read
+back, so a killed run never leaves a corrupt mp4 under that name. The runner calls
+:meth:`VideoRecorder.close` from a ``finally`` block, so a run stopped by an exception or
+Ctrl-C still ends with a finished, playable file. Ctrl-C is held back while a frame is handed to ffmpeg and while
 ffmpeg finishes the file (a KeyboardInterrupt inside imageio-ffmpeg's writer
 kills ffmpeg and leaves a file without its index); it is raised right after.
 """
 from __future__ import annotations
 
 import math
+import os
 import signal
 import threading
 from contextlib import contextmanager
@@ -31,6 +34,7 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose
+from vsim.run.atomic import temporary_path
 from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import OVERVIEW_CAMERA, Scene
 
@@ -347,6 +351,7 @@ class VideoRecorder:
         self._renderer: CameraRenderer | None = None
         self._view: ExternalView | None = None
         self._writer = None
+        self._temporary: Path | None = None  # the file ffmpeg writes, renamed to path once complete
 
     # -- observer interface
     def on_step(self, sim, step) -> None:
@@ -374,20 +379,29 @@ class VideoRecorder:
         return frames_due(time_s, self._start_time, self.fps, self.frames_written)
 
     def close(self) -> None:
-        """Finish the file (idempotent); verify it holds every frame written."""
+        """Finish the file (idempotent): verify that the temporary file holds every frame written, then rename it
+        to ``path`` (so ``path`` is never a partial video); a failed video leaves no file."""
         if self.closed:
             return
         self.closed = True
         try:
             if self._writer is not None:
                 with sigint_deferred():
-                    self._writer.close()
+                    self._finish()
         finally:
             if self._renderer is not None:
                 self._renderer.close()
                 self._renderer = None
-        if self._writer is not None and self.verify:
-            self.check_file()
+
+    def _finish(self) -> None:
+        try:
+            self._writer.close()
+            if self.verify:
+                check_video(self._temporary, self.frames_written, self.path)
+            os.replace(self._temporary, self.path)
+        except BaseException:
+            self._temporary.unlink(missing_ok=True)
+            raise
 
     # -- frames
     def compose(self, sim, record) -> np.ndarray:
@@ -462,8 +476,9 @@ class VideoRecorder:
     def _open(self, frame: np.ndarray) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.frame_size = (frame.shape[1], frame.shape[0])
+        self._temporary = temporary_path(self.path)
         self._writer = imageio_ffmpeg.write_frames(
-            str(self.path), self.frame_size, pix_fmt_in="rgb24", pix_fmt_out="yuv420p", fps=self.fps,
+            str(self._temporary), self.frame_size, pix_fmt_in="rgb24", pix_fmt_out="yuv420p", fps=self.fps,
             codec="libx264", quality=self.quality, macro_block_size=2, ffmpeg_log_level="error",
         )
         self._writer.send(None)
@@ -473,20 +488,22 @@ class VideoRecorder:
         return check_video(self.path, self.frames_written)
 
 
-def check_video(path: str | Path, expected_frames: int) -> int:
-    """Decode the video at ``path``; raise VideoError unless it holds ``expected_frames``. Returns the count."""
+def check_video(path: str | Path, expected_frames: int, name: str | Path | None = None) -> int:
+    """Decode the video at ``path``; raise VideoError (about ``name``, default ``path``) unless it holds
+    ``expected_frames``. Returns the count."""
     path = Path(path)
+    name = path if name is None else name
     if not path.is_file() or path.stat().st_size == 0:
         raise VideoError(
-            f"{path}: ffmpeg wrote no video ({expected_frames} frames were sent); "
+            f"{name}: ffmpeg wrote no video ({expected_frames} frames were sent); "
             "check that the name ends in .mp4 and that the frame size is even"
         )
     try:
         frames, _ = imageio_ffmpeg.count_frames_and_secs(str(path))
     except RuntimeError as error:
-        raise VideoError(f"{path}: the written video cannot be read back: {error}") from None
+        raise VideoError(f"{name}: the written video cannot be read back: {error}") from None
     if frames != expected_frames:
-        raise VideoError(f"{path}: incomplete video: {expected_frames} frames sent, the file holds {frames}")
+        raise VideoError(f"{name}: incomplete video: {expected_frames} frames sent, the file holds {frames}")
     return frames
 
 

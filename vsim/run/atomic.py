@@ -1,0 +1,40 @@
+"""Outputs written atomically: to a temporary name beside the final one, renamed to it once complete.
+
+A run killed part way (SIGKILL, a power cut) leaves at most a hidden temporary file
+``.<stem>.<token>.tmp<suffix>`` beside the final name, never a partial or empty file under the final
+name; a run that fails with an exception removes its temporary file. The temporary name keeps the
+final suffix, since the writers (ffmpeg, matplotlib) choose the format by it.
+"""
+from __future__ import annotations
+
+import os
+import secrets
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+_TOKEN_BYTES = 4
+
+
+def temporary_path(final: str | Path) -> Path:
+    """A fresh temporary path beside ``final``, with the same suffix."""
+    final = Path(final)
+    return final.with_name(f".{final.stem}.{secrets.token_hex(_TOKEN_BYTES)}.tmp{final.suffix}")
+
+
+#: The characters a temporary name adds to the final name (a final name must leave room for them).
+TEMPORARY_NAME_EXTRA = len(temporary_path("x").name) - 1
+
+
+@contextmanager
+def atomic_output(final: str | Path) -> Iterator[Path]:
+    """Yield a temporary path to write ``final``'s content to; when the block ends normally it replaces
+    ``final`` (one rename), when it raises it is removed."""
+    final = Path(final)
+    temporary = temporary_path(final)
+    try:
+        yield temporary
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+    os.replace(temporary, final)
