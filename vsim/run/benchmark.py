@@ -39,6 +39,7 @@ OUTCOME_LABELS = {
     "diverged": "FAIL diverged",
     "left_safe_set": "FAIL left safe set",
     "features_lost": "FAIL features lost",
+    "invalid_command": "FAIL invalid command (MuJoCo refused it)",
     "inactive": "FAIL no command (start outside the law's domain)",
     "not_in_view": "start not in view",
     "error": "ERROR",
@@ -329,6 +330,7 @@ def success_counts(records: list[dict]) -> dict[str, dict[str, int]]:
 OUTCOME_COLOURS = {
     "ok": "#2ca02c", "view_lost": "#ffbf00", "time_limit": "#d62728", "diverged": "#7f0000",
     "left_safe_set": "#9467bd", "features_lost": "#ff7f0e", "inactive": "#8c564b", "not_in_view": "#bbbbbb", "error": "#000000",
+    "invalid_command": "#e377c2",
 }
 
 

@@ -2,7 +2,8 @@
 
 One control step, for all the running worlds at once: true state -> sensor -> measurement ->
 controller -> command -> record, metrics, termination -> plant (wrench, or twist through the inner
-velocity loop) -> physics steps. A world whose run has ended stops counting: it is no longer
+velocity loop) -> physics steps; a world whose command MuJoCo refuses (not finite, or beyond its
+bound) ends as ``invalid_command``. A world whose run has ended stops counting: it is no longer
 measured, commanded, stepped or recorded. One run (``vsim run``) is N = 1.
 """
 from __future__ import annotations
@@ -206,16 +207,19 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
             ended = check_termination(scenario.termination, truth, position_error, command, held)
             if k == last_step:
                 ended = np.where(ended == RUNNING, Termination.TIME_LIMIT.value, ended)
-            not_finite = ~np.isfinite(command.value).all(axis=1)
-            ended = np.where((ended == RUNNING) & not_finite, Termination.DIVERGED.value, ended)
             stopping = ended != RUNNING
             terminations[active[stopping]] = ended[stopping]
             walls[active[stopping]] = wallclock.perf_counter() - started
             going = ~stopping
             if not going.any():
                 break
-            simulation.plant.execute(active[going], command.kind, command.value[going], steps)
-            active = active[going]
+            moved = simulation.plant.execute(active[going], command.kind, command.value[going], steps)
+            refused = active[going][~moved]  # MuJoCo refused the command (not finite, huge) or stopped the world
+            terminations[refused] = Termination.INVALID_COMMAND.value
+            walls[refused] = wallclock.perf_counter() - started
+            active = active[going][moved]
+            if not len(active):
+                break
     finally:
         for observer in observers:
             observer.close()

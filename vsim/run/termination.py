@@ -18,6 +18,7 @@ class Termination(IntEnum):
     LEFT_SAFE_SET = 4
     DIVERGED = 5
     ERROR = 6
+    INVALID_COMMAND = 7  # MuJoCo refused the command (not finite, or beyond mjMAXVAL) or stopped the world on it
 
     @property
     def label(self) -> str:
@@ -51,7 +52,9 @@ def check_termination(spec, truth, position_error: np.ndarray, command, held: np
     In order: diverged (a non-finite error, the target farther than ``max_distance``, a feature at or
     behind the pinhole's depth 0), features_lost (with ``stop_on_feature_loss``, a feature not truly
     visible), left_safe_set (the controller reports ``in_domain`` < 0.5), converged (with
-    ``stop_on_convergence``, the pose errors held inside the tolerances: ``held``).
+    ``stop_on_convergence``, the pose errors held inside the tolerances: ``held``). The runner adds
+    time_limit (the last control step) and, after the plant, invalid_command (a command MuJoCo refuses:
+    not finite or beyond its bound 1e10, or one that made MuJoCo stop the world: vsim.sim.plant).
     """
     d = truth.target_in_camera.d
     distance = np.sqrt((d * d).sum(axis=1))

@@ -7,17 +7,49 @@
   SE(3) by the exponential map, as in the papers' kinematic laws.
 
 Every method acts on some worlds of a :class:`~vsim.sim.worlds.Worlds` at once (rows ``ids``).
+
+Commands MuJoCo refuses. MuJoCo takes no control, velocity or acceleration that is not finite or
+beyond ``mujoco.mjMAXVAL`` (1e10): it zeroes the controls (the body coasts) or resets the world,
+and prints a warning (to stderr and MUJOCO_LOG.TXT). The plant steps no world whose command, or
+the controls it makes, MuJoCo would refuse, steps the others with MuJoCo's log output off, and
+reports which worlds MuJoCo stopped part way (rollout ends a world's steps at its first warning,
+so its time falls short); every stepping method returns ``(n,)`` True where the world went
+through all its steps. The runner ends the others as ``invalid_command``.
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from vsim.math.se3 import cross, se3_exp
 from vsim.sim.worlds import Worlds
 
 MODES = ("second_order", "kinematic")
+#: MuJoCo's bound on any control, velocity or acceleration (mju_isBad: not finite, or beyond it, is refused).
+MAX_VALUE = mujoco.mjMAXVAL
+
+
+def accepted(values: np.ndarray) -> np.ndarray:
+    """(n,) the rows (n, k) whose entries are all finite and within MAX_VALUE: what MuJoCo accepts."""
+    return (np.abs(values) <= MAX_VALUE).all(axis=1)  # NaN compares False
+
+
+@contextmanager
+def mujoco_log_off():
+    """MuJoCo's default log handler prints nothing inside the block: no warning on stderr, no MUJOCO_LOG.TXT in
+    the working folder (the plant tells a stopped world from its time instead)."""
+    previous = mujoco.MjLogConfig.get()
+    quiet = mujoco.MjLogConfig.get()
+    quiet.logto_console = False
+    quiet.logto_file = False
+    quiet.set()
+    try:
+        yield
+    finally:
+        previous.set()
 
 
 @dataclass(frozen=True)
@@ -44,22 +76,22 @@ class Plant:
     def dt(self) -> float:
         return self.worlds.scene.body.dt
 
-    def execute(self, ids: np.ndarray, kind: str, value: np.ndarray, steps: int) -> None:
-        """Carry out commands (n, 6) for ``steps`` physics steps: wrenches held, else twists tracked."""
+    def execute(self, ids: np.ndarray, kind: str, value: np.ndarray, steps: int) -> np.ndarray:
+        """Carry out commands (n, 6) for ``steps`` physics steps: wrenches held, else twists tracked. (n,) True
+        where the world went through every step (False: MuJoCo refuses its command, or stopped it)."""
         if kind == "wrench":
-            self.apply_wrench(ids, value, steps)
-        else:
-            self.track_twist(ids, value, steps)
+            return self.apply_wrench(ids, value, steps)
+        return self.track_twist(ids, value, steps)
 
-    def apply_wrench(self, ids: np.ndarray, wrench: np.ndarray, steps: int = 1) -> None:
+    def apply_wrench(self, ids: np.ndarray, wrench: np.ndarray, steps: int = 1) -> np.ndarray:
         """Hold body wrenches (force, torque) (n, 6), camera frame, for ``steps`` physics steps: six motors
-        on a site at the body origin act along the body axes (vsim.sim.scene)."""
+        on a site at the body origin act along the body axes (vsim.sim.scene). (n,) True where stepped."""
         if self.mode == "kinematic":
             raise ValueError("a wrench cannot drive the kinematic plant; use a twist command")
-        self.worlds.step(ids, self._controls(wrench), steps)
+        return self._step(ids, np.asarray(wrench, dtype=float), steps)
 
-    def track_twist(self, ids: np.ndarray, twist: np.ndarray, steps: int = 1) -> None:
-        """Follow commanded body twists (n, 6) for ``steps`` physics steps (either mode).
+    def track_twist(self, ids: np.ndarray, twist: np.ndarray, steps: int = 1) -> np.ndarray:
+        """Follow commanded body twists (n, 6) for ``steps`` physics steps (either mode). (n,) True where stepped.
 
         On the second-order plant the feedback M k (v_cmd - v) acts at every physics step, plus the
         feed-forward that holds the commanded twist against damping and the body's rotation, so the
@@ -69,15 +101,31 @@ class Plant:
         the wrench motors with the feed-forward.
         """
         twist = np.asarray(twist, dtype=float)
+        ok = accepted(twist)  # a twist beyond MuJoCo's bound is refused before any arithmetic can overflow
         if self.mode == "kinematic":
-            self.follow_twist(ids, twist, steps * self.dt)
-            return
+            self.follow_twist(ids[ok], twist[ok], steps * self.dt)
+            return ok
+        twist = np.where(ok[:, None], twist, 0.0)
+        wrench = self.feed_forward(twist) + self.loop_gains * twist
+        wrench[~ok] = np.nan
         scene = self.worlds.scene
         scene.camera_damping[:] = scene.body_damping + self.loop_gains
         try:
-            self.worlds.step(ids, self._controls(self.feed_forward(twist) + self.loop_gains * twist), steps)
+            return self._step(ids, wrench, steps)
         finally:
             scene.camera_damping[:] = scene.body_damping
+
+    def _step(self, ids: np.ndarray, wrench: np.ndarray, steps: int) -> np.ndarray:
+        """The worlds whose wrench MuJoCo accepts, stepped with MuJoCo's log off; (n,) True where every step was
+        taken (a world MuJoCo stopped ends short of its time)."""
+        ok = accepted(wrench)
+        stepped = ids[ok]
+        if len(stepped):
+            start = self.worlds.time(stepped)
+            with mujoco_log_off():
+                self.worlds.step(stepped, self._controls(wrench[ok]), steps)
+            ok[ok] = np.abs(self.worlds.time(stepped) - start - steps * self.dt) < 0.5 * self.dt
+        return ok
 
     def tracking_wrench(self, twist_cmd: np.ndarray, twist: np.ndarray) -> np.ndarray:
         """The inner loop's wrench (n, 6): feedback on the twist error plus :meth:`feed_forward`."""
