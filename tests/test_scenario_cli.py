@@ -82,7 +82,7 @@ INVALID = {
     "unknown gain": (edited(lambda d: d["controller"].update(gains={"lamda": 1})), "controller.gains.lamda: unknown gain for 'ibvs'; accepted:"),
     "gain not a number": (edited(lambda d: d["controller"].update(gains={"k": "abc"})), "controller.gains.k: must be a number, got 'abc'"),
     "gain a bool": (edited(lambda d: d["controller"].update(gains={"k": True})), "controller.gains.k: must be a number, got True"),
-    "negative mass": (edited(lambda d: d["dynamics"].update(mass=-1)), "dynamics.mass: Input should be greater than 0"),
+    "negative mass": (edited(lambda d: d["dynamics"].update(mass=-1)), "dynamics.mass: Input should be greater than or equal to 0.000001"),
     "wrong sensing mode": (edited(lambda d: d["sensing"].update(mode="lidar")), "sensing.mode: Input should be 'analytic' or 'rendered'"),
     "top level is a list": ([1, 2, 3], "must hold a mapping of fields at the top level"),
 }

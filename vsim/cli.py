@@ -1,4 +1,4 @@
-"""The ``vsim`` command: ``run``, ``sweep`` and ``list``.
+"""The ``vsim`` command: ``run``, ``sweep`` and ``list`` (and ``--version``).
 
 Invalid input exits with status 2 and one line ``error: ...`` naming the field
 and what is accepted; nothing is written in that case.
@@ -6,11 +6,15 @@ and what is accepted; nothing is written in that case.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
+import stat
 import sys
+import tempfile
 from pathlib import Path
 
+from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output
 from vsim.run.scenario import ScenarioError
 
 
@@ -23,32 +27,102 @@ class _Parser(argparse.ArgumentParser):
         raise CliError(f"{self.prog}: {message}")
 
 
+_KINDS = {
+    stat.S_IFREG: "a regular file", stat.S_IFDIR: "a directory", stat.S_IFIFO: "a FIFO", stat.S_IFSOCK: "a socket", stat.S_IFCHR: "a device",
+    stat.S_IFBLK: "a device", stat.S_IFLNK: "a symbolic link",
+}
+
+
+def _kind(path: Path, flag: str) -> int | None:
+    """The file type of ``path`` itself (a symbolic link is not followed), None where nothing can be there (no such
+    file, a file above it, a name too long: :func:`_check_names` says which)."""
+    try:
+        return stat.S_IFMT(os.lstat(path).st_mode)
+    except OSError as error:
+        if error.errno in (errno.ENOENT, errno.ENOTDIR, errno.ENAMETOOLONG):
+            return None
+        raise CliError(f"{flag} {path}: {error.strerror}") from None
+
+
+def _check_names(flag: str, path: Path, existing: Path) -> None:
+    """Every name in ``path`` below ``existing`` (and the temporary name of its last one) fits the file system."""
+    try:
+        name_max = os.pathconf(existing, "PC_NAME_MAX")
+        path_max = os.pathconf(existing, "PC_PATH_MAX")
+    except (OSError, ValueError):
+        name_max, path_max = 255, 4096
+    for part in Path(os.path.abspath(path)).relative_to(os.path.abspath(existing)).parts:
+        if len(os.fsencode(part)) > name_max:
+            raise CliError(f"{flag} {path}: the name '{part[:40]}...' is longer than {name_max} bytes, the file system's limit")
+    if len(os.fsencode(path.name)) + TEMPORARY_NAME_EXTRA > name_max:
+        raise CliError(
+            f"{flag} {path}: the name is longer than {name_max - TEMPORARY_NAME_EXTRA} bytes "
+            f"(the file system's limit, {name_max}, less the temporary name's {TEMPORARY_NAME_EXTRA})"
+        )
+    if len(os.fsencode(os.path.abspath(path))) + TEMPORARY_NAME_EXTRA >= path_max:
+        raise CliError(f"{flag} {path}: the path is longer than the file system's limit of {path_max} bytes")
+
+
+def _probe_writable(flag: str, path: Path, directory: Path) -> None:
+    """Create and remove a file in ``directory``: the one test of writability that holds for every user and
+    file system (a read-only mount, root's files); nothing is left behind."""
+    try:
+        descriptor, probe = tempfile.mkstemp(dir=directory, prefix=".vsim-probe-")
+    except OSError as error:
+        raise CliError(f"{flag} {path}: cannot write in {directory} ({error.strerror})") from None
+    os.close(descriptor)
+    os.unlink(probe)
+
+
+def _nearest_existing(flag: str, path: Path) -> Path:
+    """The nearest folder above ``path`` that exists: it must be a directory (and not a symbolic link's target)."""
+    for parent in path.absolute().parents:
+        kind = _kind(parent, flag)
+        if kind is None:
+            continue
+        if kind != stat.S_IFDIR and not parent.is_dir():
+            raise CliError(f"{flag} {path}: {parent} is {_KINDS.get(kind, 'something else')}, not a directory")
+        return parent
+    return Path("/")
+
+
 def _writable_file(path: str, flag: str) -> Path:
+    """An output file: a new path or an existing regular file (replaced atomically), in an existing directory
+    that can be written, with names the file system takes. A directory, a device, a FIFO, a socket or a
+    symbolic link there is refused, never replaced."""
     target = Path(path)
-    parent = target.parent if str(target.parent) else Path(".")
-    if target.is_dir():
-        raise CliError(f"{flag} {path}: is a directory; give a file path")
-    if not parent.is_dir():
-        raise CliError(f"{flag} {path}: directory {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise CliError(f"{flag} {path}: directory {parent} is not writable")
+    kind = _kind(target, flag)
+    if kind is not None and kind != stat.S_IFREG:
+        raise CliError(f"{flag} {path}: is {_KINDS.get(kind, 'not a regular file')}; refused (give a new file path or a regular file)")
+    existing = _nearest_existing(flag, target)
+    _check_names(flag, target, existing)
+    if existing != Path(os.path.abspath(target.parent)):
+        raise CliError(f"{flag} {path}: directory {target.parent} does not exist")
+    _probe_writable(flag, target, existing)
     return target
 
 
-def _writable_dir(path: str, flag: str) -> Path:
+def _writable_dir(path: str, flag: str, files: tuple[Path, ...] = ()) -> Path:
+    """An output folder: an existing directory (not a symbolic link) or a new one (made after the run, in an
+    existing directory that can be written). ``files``: the names it will hold; any of them that exists must be
+    a regular file (it is replaced atomically)."""
     target = Path(path)
-    if target.exists() and not target.is_dir():
-        raise CliError(f"{flag} {path}: exists and is not a directory")
-    existing = target if target.exists() else next((p for p in target.parents if p.exists()), Path("."))
-    if not os.access(existing, os.W_OK):
-        raise CliError(f"{flag} {path}: {existing} is not writable")
+    kind = _kind(target, flag)
+    if kind is not None and kind != stat.S_IFDIR:
+        raise CliError(f"{flag} {path}: is {_KINDS.get(kind, 'not a directory')}; refused (give a directory)")
+    existing = target if kind is not None else _nearest_existing(flag, target)
+    _check_names(flag, target / (files[0].name if files else "x"), existing)
+    _probe_writable(flag, target, existing)
+    for name in files:
+        file_kind = _kind(target / name.name, flag)
+        if file_kind is not None and file_kind != stat.S_IFREG:
+            raise CliError(f"{flag} {path}: {target / name.name} is {_KINDS.get(file_kind, 'not a regular file')}; refused")
     return target
 
 
 def write_json_atomic(path: Path, payload) -> None:
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(json.dumps(payload, indent=2) + "\n")
-    temporary.replace(path)
+    with atomic_output(path) as temporary:
+        temporary.write_text(json.dumps(payload, indent=2) + "\n")
 
 
 def _print_metrics(name: str, metrics: dict) -> None:
@@ -78,7 +152,7 @@ def cmd_run(args) -> int:
     video_path = _writable_file(args.video, "--video") if args.video else None
     if video_path is not None and video_path.suffix.lower() != ".mp4":
         raise CliError(f"--video {args.video}: only .mp4 files are written")
-    plots_dir = _writable_dir(args.plots, "--plots") if args.plots else None
+    plots_dir = _plots_dir(args.plots) if args.plots else None
     scenario = load_scenario(args.scenario, args.set)
     simulation = Simulation(scenario)
     observers = []
@@ -103,6 +177,12 @@ def cmd_run(args) -> int:
     if not args.quiet:
         _print_metrics(scenario.name, metrics)
     return 0
+
+
+def _plots_dir(path: str) -> Path:
+    from vsim.run.plots import run_plot_files
+
+    return _writable_dir(path, "--plots", tuple(run_plot_files(path)))
 
 
 def cmd_sweep(args) -> int:
@@ -148,25 +228,29 @@ def cmd_list(args) -> int:
 
 
 def _bundled_scenarios() -> list[tuple[str, str]]:
-    import yaml
+    """(name, first line of its description) of every bundled scenario (``vsim run NAME`` runs it from any folder)."""
+    from vsim.resources import bundled_scenarios, scenario_name
+    from vsim.run.scenario import load_scenario_data
 
-    root = Path(__file__).resolve().parent.parent / "scenarios"
     found = []
-    for path in sorted(root.glob("**/*.yaml")):
+    for path in bundled_scenarios():
         try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError:
-            data = {}
-        found.append((str(path.relative_to(root.parent)), str(data.get("description", "")).strip().splitlines()[0] if data.get("description") else ""))
+            description = str(load_scenario_data(path).get("description", "")).strip()
+        except ScenarioError:
+            description = ""
+        found.append((scenario_name(path), description.splitlines()[0] if description else ""))
     return found
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from vsim import __version__
+
     parser = _Parser(prog="vsim", description="Visual-servoing simulator with a rendered camera in MuJoCo.")
+    parser.add_argument("--version", action="version", version=f"vsim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="run one scenario headless")
-    run.add_argument("scenario", help="scenario YAML file")
+    run.add_argument("scenario", help="scenario YAML file, or a bundled scenario's name (vsim list)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field, e.g. controller.type=ibvs")
     run.add_argument("--metrics", metavar="PATH", help="write the run metrics as JSON")
     run.add_argument("--video", metavar="PATH", help="write an mp4 of the camera view and an external view")
@@ -197,6 +281,8 @@ def main(argv: list[str] | None = None) -> int:
     except (CliError, ScenarioError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except SystemExit as done:  # --help, --version
+        return done.code or 0
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130

@@ -22,10 +22,10 @@ import numpy as np
 import yaml
 
 from vsim.math.se3 import Pose
+from vsim.resources import scenarios_dir
 from vsim.run.scenario import ScenarioError
 
-ROOT = Path(__file__).resolve().parent.parent.parent
-SCENARIOS = ROOT / "scenarios"
+SCENARIOS = scenarios_dir()
 SUITE_PATH = SCENARIOS / "benchmark" / "suite.yaml"
 ROLL_FAMILY = "roll"
 SUITE_KEYS = ("common", "sensing", "families", "roll_deg", "targets")

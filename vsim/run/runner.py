@@ -20,7 +20,7 @@ from vsim.controllers.base import Controller, ControllerError, Estimate, availab
 from vsim.math.se3 import Pose
 from vsim.run.metrics import RunMetrics, compute_metrics, inside_tolerance, pose_errors
 from vsim.run.sampling import sample_pose
-from vsim.run.scenario import Scenario, ScenarioError, StateSpec
+from vsim.run.scenario import Scenario, ScenarioError, StateSpec, control_step_count
 from vsim.run.sensors import build_sensor
 from vsim.run.termination import ConvergenceClock, Termination, check_termination
 from vsim.run.trajectory import Recorder, StepRecord, Trajectory
@@ -177,8 +177,8 @@ class RunResult:
 
 def control_steps(scenario: Scenario) -> int:
     """Control steps of a run: t = 0, one period, ... up to duration_s (the last one included)."""
-    period = scenario.dynamics.control_period_steps * scenario.dynamics.dt
-    return int(math.ceil(scenario.duration_s / period - 1e-9)) + 1
+    dyn = scenario.dynamics
+    return control_step_count(scenario.duration_s, dyn.dt, dyn.control_period_steps)
 
 
 def run_simulation(simulation: Simulation, observers: list | None = None) -> list[RunResult]:

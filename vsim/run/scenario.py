@@ -2,18 +2,36 @@
 
 This module is the one place where defaults are documented. Angles in YAML are
 in degrees and their fields end in ``_deg``; everything else is SI.
+
+Every number must be finite and lie in its field's range, which each field below states; the ranges
+are wide enough for any lab setup and keep every number away from where floating point overflows or
+MuJoCo refuses it (positions and distances up to 1 km, target sizes 1 mm to 10 m, masses 1 mg to
+1000 t, angles up to 360 deg, focal lengths 1 to 10^6 px). A run may take at most
+:data:`MAX_PHYSICS_STEPS` physics steps (``duration_s / dynamics.dt``, whole control periods).
 """
 from __future__ import annotations
 
+import math
+import os
+import stat
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, axis_angle_to_matrix, quat_to_matrix, rpy_to_matrix
+from vsim.resources import bundled_scenario
+
+#: The most physics steps one run may take (about a minute of MuJoCo for one world on this machine).
+MAX_PHYSICS_STEPS = 10_000_000
+MAX_DISTANCE_M = 1000.0
+MIN_SIZE_M, MAX_SIZE_M = 1e-3, 10.0
+MAX_ANGLE_DEG = 360.0
+MAX_FOCAL_PX = 1e6
+MAX_DIRECTION = 1e6  # entries of an axis or a quaternion (of any norm)
 
 
 class ScenarioError(ValueError):
@@ -21,19 +39,29 @@ class ScenarioError(ValueError):
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
+Position = Annotated[float, Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)]
+Size = Annotated[float, Field(ge=MIN_SIZE_M, le=MAX_SIZE_M)]
+Angle = Annotated[float, Field(ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)]
+Direction = Annotated[float, Field(ge=-MAX_DIRECTION, le=MAX_DIRECTION)]
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
 
-class RotationSpec(Strict):
-    """One of: axis + angle_deg, quat_wxyz, rpy_deg (roll, pitch, yaw about fixed x, y, z)."""
+def _not_zero(name: str, vector: list[float] | None) -> None:
+    if vector is not None and np.linalg.norm(vector) < 1.0 / MAX_DIRECTION:
+        raise ValueError(f"{name} must be non-zero (norm at least {1.0 / MAX_DIRECTION:g})")
 
-    axis: Vec3 | None = None
-    angle_deg: float | None = None
-    quat_wxyz: Annotated[list[float], Field(min_length=4, max_length=4)] | None = None
-    rpy_deg: Vec3 | None = None
+
+class RotationSpec(Strict):
+    """One of: axis + angle_deg, quat_wxyz, rpy_deg (roll, pitch, yaw about fixed x, y, z). Angles within
+    +-360 deg; axis and quaternion entries within +-1e6, of norm at least 1e-6 (any norm: they are normalized)."""
+
+    axis: Annotated[list[Direction], Field(min_length=3, max_length=3)] | None = None
+    angle_deg: Angle | None = None
+    quat_wxyz: Annotated[list[Direction], Field(min_length=4, max_length=4)] | None = None
+    rpy_deg: Annotated[list[Angle], Field(min_length=3, max_length=3)] | None = None
 
     @model_validator(mode="after")
     def _one_form(self) -> "RotationSpec":
@@ -42,10 +70,8 @@ class RotationSpec(Strict):
             raise ValueError("give exactly one of axis + angle_deg, quat_wxyz, rpy_deg")
         if forms[0] and (self.axis is None or self.angle_deg is None):
             raise ValueError("axis and angle_deg go together")
-        if self.axis is not None and np.linalg.norm(self.axis) == 0:
-            raise ValueError("axis must be non-zero")
-        if self.quat_wxyz is not None and np.linalg.norm(self.quat_wxyz) == 0:
-            raise ValueError("quat_wxyz must be non-zero")
+        _not_zero("axis", self.axis)
+        _not_zero("quat_wxyz", self.quat_wxyz)
         return self
 
     def matrix(self) -> np.ndarray:
@@ -59,9 +85,9 @@ class RotationSpec(Strict):
 
 
 class PoseSpec(Strict):
-    """The target frame in the camera frame: position (m) and rotation."""
+    """The target frame in the camera frame: position (m, each entry within +-1000) and rotation."""
 
-    position: Vec3
+    position: Annotated[list[Position], Field(min_length=3, max_length=3)]
     rotation: RotationSpec = RotationSpec()
 
     def pose(self) -> Pose:
@@ -76,11 +102,11 @@ class RandomPoseSpec(Strict):
     optical axis by ``roll_deg`` (a range).
     """
 
-    distance: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.6, 1.4]
+    distance: Annotated[list[Annotated[float, Field(gt=0.0, le=MAX_DISTANCE_M)]], Field(min_length=2, max_length=2)] = [0.6, 1.4]
     lateral_fraction: float = Field(0.5, ge=0.0, le=1.0)
     tilt_deg: float = Field(30.0, ge=0.0, lt=90.0)
-    roll_deg: Annotated[list[float], Field(min_length=2, max_length=2)] = [-180.0, 180.0]
-    margin_px: float = Field(20.0, ge=0.0)
+    roll_deg: Annotated[list[Angle], Field(min_length=2, max_length=2)] = [-180.0, 180.0]
+    margin_px: float = Field(20.0, ge=0.0, le=4096.0)
 
 
 class StateSpec(Strict):
@@ -98,35 +124,36 @@ class StateSpec(Strict):
         return self
 
 
+# Target sizes (m) lie in [MIN_SIZE_M, MAX_SIZE_M].
 class MarkedSphereSpec(Strict):
     type: Literal["marked_sphere"]
-    radius: float = Field(0.1, gt=0)
+    radius: Size = 0.1
     arrow_angle_deg: float = Field(34.4, gt=0, lt=90)  # the arrow reaches tan(angle) rho along the tangent at b
 
 
 class PolyhedronFaceSpec(Strict):
     type: Literal["polyhedron_face"]
-    feature_radius: float = Field(0.1, gt=0)
+    feature_radius: Size = 0.1
     num_points: int = Field(4, ge=4, le=8)
-    half_x: float = Field(0.12, gt=0)
-    half_y: float = Field(0.12, gt=0)
-    depth: float = Field(0.1, gt=0)
+    half_x: Size = 0.12
+    half_y: Size = 0.12
+    depth: Size = 0.1
 
 
 class TruncatedPyramidSpec(Strict):
     type: Literal["truncated_pyramid"]
-    a1: float = Field(0.12, gt=0)
-    b1: float = Field(0.12, gt=0)
-    a2: float = Field(0.14, gt=0)
-    b2: float = Field(0.14, gt=0)
-    c: float = Field(0.04, gt=0)
+    a1: Size = 0.12
+    b1: Size = 0.12
+    a2: Size = 0.14
+    b2: Size = 0.14
+    c: Size = 0.04
 
 
 class PointCloudSpec(Strict):
     type: Literal["point_cloud"]
-    delta_x: float = Field(0.5, ge=0)
-    delta_z: float = Field(0.5, ge=0)
-    scale: float = Field(0.1, gt=0)
+    delta_x: float = Field(0.5, ge=0, le=MAX_SIZE_M)
+    delta_z: float = Field(0.5, ge=0, le=MAX_SIZE_M)
+    scale: Size = 0.1
 
 
 _TARGET_SPECS = {
@@ -142,14 +169,15 @@ TargetSpec = Annotated[
 
 
 class CameraSpec(Strict):
-    """Image size and one of: focal_mm + pixel_mm, fx + fy, fovy_deg. ``principal`` defaults to the centre."""
+    """Image size and one of: focal_mm + pixel_mm, fx + fy, fovy_deg. ``principal`` (or cx, cy) defaults to the
+    centre and must lie in the image; the focal lengths in pixels they give must lie in [1, 1e6]."""
 
     width: int = Field(640, gt=0, le=4096)
     height: int = Field(480, gt=0, le=4096)
-    focal_mm: float | None = Field(None, gt=0)
-    pixel_mm: Annotated[list[float], Field(min_length=2, max_length=2)] | None = None
-    fx: float | None = Field(None, gt=0)
-    fy: float | None = Field(None, gt=0)
+    focal_mm: float | None = Field(None, gt=0, le=1e4)
+    pixel_mm: Annotated[list[Annotated[float, Field(gt=0, le=1e3)]], Field(min_length=2, max_length=2)] | None = None
+    fx: float | None = Field(None, ge=1.0, le=MAX_FOCAL_PX)
+    fy: float | None = Field(None, ge=1.0, le=MAX_FOCAL_PX)
     cx: float | None = None
     cy: float | None = None
     fovy_deg: float | None = Field(None, gt=0, lt=180)
@@ -164,8 +192,16 @@ class CameraSpec(Strict):
             raise ValueError("focal_mm needs pixel_mm")
         if forms[1] and (self.fx is None or self.fy is None):
             raise ValueError("fx and fy go together")
-        if self.pixel_mm is not None and min(self.pixel_mm) <= 0:
-            raise ValueError("pixel_mm must be positive")
+        camera = self.camera()
+        for name, value, size in (("cx", camera.cx, self.width), ("cy", camera.cy, self.height)):
+            if not 0.0 <= value <= size:
+                raise ValueError(f"principal point {name} = {value:g} px is outside the image; accepted: 0 to {size}")
+        focal = min(camera.fx, camera.fy), max(camera.fx, camera.fy)
+        if focal[0] < 1.0 or focal[1] > MAX_FOCAL_PX:
+            given = ["focal_mm / pixel_mm", "fx, fy", "fovy_deg"][forms.index(True)] if any(forms) else "fovy_deg"
+            raise ValueError(
+                f"{given} gives focal lengths of {focal[0]:.3g} to {focal[1]:.3g} px; accepted: 1 to {MAX_FOCAL_PX:g} px"
+            )
         return self
 
     def camera(self) -> Camera:
@@ -182,11 +218,11 @@ class CameraSpec(Strict):
 
 
 class EstimateSpec(Strict):
-    """The controller's view of the world: relative errors of its intrinsics and target size."""
+    """The controller's view of the world: relative errors of its intrinsics (-1 to 10) and target size (0.01 to 100)."""
 
-    focal_error: float = Field(0.0, gt=-1.0)
-    principal_error: float = Field(0.0, gt=-1.0)
-    rho_scale: float = Field(1.0, gt=0.0)
+    focal_error: float = Field(0.0, gt=-1.0, le=10.0)
+    principal_error: float = Field(0.0, gt=-1.0, le=10.0)
+    rho_scale: float = Field(1.0, ge=0.01, le=100.0)
 
 
 class SensingSpec(Strict):
@@ -197,61 +233,88 @@ class SensingSpec(Strict):
     """
 
     mode: Literal["analytic", "rendered"] = "analytic"
-    rate_hz: float | None = Field(None, gt=0)
-    noise_px: float = Field(0.0, ge=0)
-    latency_frames: int = Field(0, ge=0)
+    rate_hz: float | None = Field(None, gt=0, le=1e6)
+    noise_px: float = Field(0.0, ge=0, le=1e4)
+    latency_frames: int = Field(0, ge=0, le=1000)
     provide_pose: bool = False
 
 
 class DynamicsSpec(Strict):
-    """``second_order`` (damped rigid body) or ``kinematic`` (exact twist following)."""
+    """``second_order`` (damped rigid body) or ``kinematic`` (exact twist following).
+
+    Mass 1e-6 to 1e6 kg, principal inertias 1e-9 to 1e6 kg m^2 (each at most the sum of the other two,
+    as MuJoCo requires), damping up to 1e6, at most 10,000 physics steps per control period.
+    """
 
     mode: Literal["second_order", "kinematic"] = "second_order"
-    mass: float = Field(1.0, gt=0)
-    inertia: Vec3 = [0.01, 0.01, 0.01]
-    linear_damping: float = Field(2.0, ge=0)
-    angular_damping: float = Field(0.02, ge=0)
+    mass: float = Field(1.0, ge=1e-6, le=1e6)
+    inertia: Annotated[list[Annotated[float, Field(ge=1e-9, le=1e6)]], Field(min_length=3, max_length=3)] = [0.01, 0.01, 0.01]
+    linear_damping: float = Field(2.0, ge=0, le=1e6)
+    angular_damping: float = Field(0.02, ge=0, le=1e6)
     dt: float = Field(0.001, gt=0, le=0.1)
-    control_period_steps: int = Field(10, ge=1)
-    velocity_loop_gain: float = Field(20.0, gt=0)
+    control_period_steps: int = Field(10, ge=1, le=10_000)
+    velocity_loop_gain: float = Field(20.0, gt=0, le=1e6)
 
-    @model_validator(mode="after")
-    def _positive_inertia(self) -> "DynamicsSpec":
-        if min(self.inertia) <= 0:
-            raise ValueError("inertia entries must be positive")
-        return self
+    @field_validator("inertia")
+    @classmethod
+    def _rigid_body_inertia(cls, inertia: list[float]) -> list[float]:
+        if 2.0 * max(inertia) > sum(inertia) * (1.0 + 1e-12):
+            raise ValueError(
+                f"principal inertias {inertia} are not a rigid body's: each must be at most the sum of the other two"
+            )
+        return inertia
 
 
-def _not_a_bool(value):
-    """Gains are numbers or words: YAML's yes/no/true/false would otherwise pass as 1.0 and 0.0."""
+MAX_GAIN = 1e9
+
+
+def _gain(value):
+    """Gains are numbers (finite, within +-MAX_GAIN) or words: YAML's yes/no/true/false would otherwise pass as
+    1.0 and 0.0, and words that read as numbers (YAML 1.1 takes ``1e6`` or ``inf`` for text) are numbers to the
+    controllers. The controller checks each gain's own range."""
     if isinstance(value, bool):
         raise ValueError(f"must be a number, got {value}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return value
+    if not abs(number) <= MAX_GAIN:
+        raise ValueError(f"must be a finite number within +-{MAX_GAIN:g}, got {value}")
     return value
 
 
 class ControllerSpec(Strict):
     type: str
-    gains: dict[str, Annotated[float | str, BeforeValidator(_not_a_bool)]] = {}
+    gains: dict[str, Annotated[float | str, BeforeValidator(_gain)]] = {}
 
 
 class SuccessSpec(Strict):
     """Converged when both errors stay under tolerance for ``hold_s`` seconds."""
 
-    position_tol: float = Field(0.01, gt=0)
-    rotation_tol_deg: float = Field(1.0, gt=0)
-    hold_s: float = Field(0.5, ge=0)
+    position_tol: float = Field(0.01, gt=0, le=MAX_DISTANCE_M)
+    rotation_tol_deg: float = Field(1.0, gt=0, le=180.0)
+    hold_s: float = Field(0.5, ge=0, le=3600.0)
 
 
 class TerminationSpec(Strict):
     stop_on_feature_loss: bool = True
     stop_on_convergence: bool = True
-    max_distance: float = Field(20.0, gt=0)
+    max_distance: float = Field(20.0, gt=0, le=MAX_DISTANCE_M)
+
+
+def control_step_count(duration_s: float, dt: float, control_period_steps: int) -> int:
+    """Control steps of a run: t = 0, one period, ... up to duration_s (the last one included)."""
+    period = control_period_steps * dt
+    return int(math.ceil(duration_s / period - 1e-9)) + 1
 
 
 class Scenario(Strict):
-    name: str = "scenario"
+    """``name``: at most 100 characters, no control characters and no '$' (the plots would read it as mathtext);
+    ``seed``: 0 to 2^63 - 1."""
+
+    name: str = Field("scenario", min_length=1, max_length=100)
     description: str = ""
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=2**63 - 1)
     target: TargetSpec
     camera: CameraSpec = CameraSpec()
     estimate: EstimateSpec = EstimateSpec()
@@ -263,6 +326,28 @@ class Scenario(Strict):
     duration_s: float = Field(20.0, gt=0, le=3600)
     success: SuccessSpec = SuccessSpec()
     termination: TerminationSpec = TerminationSpec()
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, name: str) -> str:
+        if "$" in name:
+            raise ValueError("'$' would be read by the plots as mathtext; use a name without '$'")
+        if any(ord(char) < 32 or ord(char) == 127 for char in name):
+            raise ValueError("control characters (a newline, a tab, ...) are not accepted; use one line of text")
+        return name
+
+    @model_validator(mode="after")
+    def _bounded_run(self) -> "Scenario":
+        dyn = self.dynamics
+        steps = self.duration_s / dyn.dt  # a float: no overflow for any dt > 0
+        if steps > MAX_PHYSICS_STEPS or (
+            control_step_count(self.duration_s, dyn.dt, dyn.control_period_steps) * dyn.control_period_steps > MAX_PHYSICS_STEPS
+        ):
+            raise ValueError(
+                f"dynamics.dt: a run of duration_s {self.duration_s:g} s at dt {dyn.dt:g} s takes {steps:.3g} physics steps; "
+                f"at most {MAX_PHYSICS_STEPS:,} are accepted (raise dynamics.dt or lower duration_s)"
+            )
+        return self
 
 
 def _format_error(error: ValidationError) -> str:
@@ -315,9 +400,12 @@ def parse_scenario(data: Any) -> Scenario:
         raise ScenarioError(_format_error(error)) from None
 
 
-def _parse_override_value(text: str) -> Any:
+def _parse_override_value(item: str, text: str) -> Any:
+    """A ``--set`` value parsed as YAML (with the scenario files' checks); text that is not YAML stays text."""
     try:
-        return yaml.safe_load(text)
+        return parse_yaml(text)
+    except YamlInputError as error:
+        raise ScenarioError(f"--set {item}: {error.problem}") from None
     except yaml.YAMLError:
         return text
 
@@ -339,16 +427,18 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
             if not isinstance(child, dict):
                 raise ScenarioError(f"--set {item}: '{part}' is not a mapping of fields")
             node = child
-        node[parts[-1]] = _parse_override_value(value)
+        node[parts[-1]] = _parse_override_value(item, value)
     return data
 
 
 def load_scenario_data(path: str | Path) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"scenario: file not found: {path}")
+    """The raw mapping of a scenario file: ``path``, or the bundled scenario of that name where no such file
+    exists (``vsim run quickstart``); checked as :func:`read_scenario_text` and :func:`parse_yaml` say."""
+    path = _scenario_file(Path(path))
     try:
-        data = yaml.safe_load(path.read_text())
+        data = parse_yaml(read_scenario_text(path))
+    except YamlInputError as error:
+        raise ScenarioError(f"scenario: {path} line {error.line}: {error.problem}") from None
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
@@ -356,6 +446,111 @@ def load_scenario_data(path: str | Path) -> dict:
     if not isinstance(data, dict):
         raise ScenarioError(f"scenario: {path} must hold a mapping of fields at the top level")
     return data
+
+
+def _scenario_file(path: Path) -> Path:
+    """``path`` where something is there (a file, or anything :func:`read_scenario_text` refuses), else the
+    bundled scenario of that name, else ``path`` (which then reads as not found)."""
+    try:
+        path.lstat()
+        return path
+    except OSError:
+        return bundled_scenario(path) or path
+
+
+#: The largest scenario file read (scenario files are a few kB).
+MAX_SCENARIO_BYTES = 1 << 20
+_FILE_KINDS = {
+    stat.S_IFDIR: "a directory", stat.S_IFIFO: "a FIFO", stat.S_IFSOCK: "a socket", stat.S_IFCHR: "a character device",
+    stat.S_IFBLK: "a block device",
+}
+
+
+def read_scenario_text(path: Path) -> str:
+    """The text of a scenario file; ScenarioError unless it is a readable regular file of UTF-8 text of at most
+    MAX_SCENARIO_BYTES. Opened without blocking, so a FIFO is refused, never waited on."""
+    try:
+        descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario: file not found: {path} (vsim list shows the bundled scenarios)") from None
+    except PermissionError:
+        raise ScenarioError(f"scenario: {path}: permission denied; the file must be readable by you") from None
+    except OSError as error:
+        raise ScenarioError(f"scenario: {path}: cannot be opened ({error.strerror}); give a scenario YAML file") from None
+    kind = stat.S_IFMT(os.fstat(descriptor).st_mode)
+    if kind != stat.S_IFREG:
+        os.close(descriptor)
+        raise ScenarioError(f"scenario: {path} is {_FILE_KINDS.get(kind, 'not a regular file')}; give a scenario YAML file")
+    with os.fdopen(descriptor, "rb") as stream:
+        try:
+            content = stream.read(MAX_SCENARIO_BYTES + 1)
+        except OSError as error:
+            raise ScenarioError(f"scenario: {path}: cannot be read ({error.strerror})") from None
+    if len(content) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"scenario: {path} is larger than {MAX_SCENARIO_BYTES} bytes; a scenario file is a few kB of YAML")
+    try:
+        return content.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise ScenarioError(f"scenario: {path} is not UTF-8 text (byte {error.start}); save it as UTF-8") from None
+
+
+#: YAML nesting accepted: the schema's deepest field (initial.target_in_camera.rotation.axis[i]) is 6 levels down.
+MAX_YAML_DEPTH = 16
+
+
+class YamlInputError(yaml.YAMLError):
+    """YAML that parses but that a scenario refuses: a duplicate key, nesting deeper than MAX_YAML_DEPTH."""
+
+    def __init__(self, problem: str, mark):
+        super().__init__(problem)
+        self.problem = problem
+        self.line = mark.line + 1
+
+
+class _ScenarioLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that refuses duplicate keys (it would keep the last silently) and nesting deeper
+    than MAX_YAML_DEPTH (it would recurse until Python's limit)."""
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self.depth = 0
+
+    def compose_node(self, parent, index):
+        self.depth += 1
+        try:
+            if self.depth > MAX_YAML_DEPTH:
+                raise YamlInputError(
+                    f"nested deeper than {MAX_YAML_DEPTH} levels; a scenario's deepest field is 6 levels down",
+                    self.peek_event().start_mark,
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            first_line: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    seen = first_line.get(key)
+                except TypeError:  # an unhashable key: SafeConstructor's own error names it
+                    continue
+                if seen is not None:
+                    raise YamlInputError(f"duplicate key '{key}' (first on line {seen}); give each field once", key_node.start_mark)
+                first_line[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep=deep)
+
+
+def parse_yaml(text: str) -> Any:
+    """YAML text as Python data, with :class:`_ScenarioLoader`'s checks (YamlInputError, else yaml.YAMLError)."""
+    loader = _ScenarioLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:

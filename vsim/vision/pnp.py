@@ -64,7 +64,10 @@ def _solve_view(model: np.ndarray, normalized: np.ndarray, coplanar: bool) -> tu
         count, rvecs, tvecs, _ = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_IPPE)
         start = next(((r, t) for r, t in zip(rvecs[:count], tvecs[:count]) if _in_front(model, r, t)), None)
     if start is None:
-        solved, rvec, tvec = cv2.solvePnP(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_SQPNP)
+        try:
+            solved, rvec, tvec = cv2.solvePnP(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_SQPNP)
+        except cv2.error:  # SQPnP asserts on degenerate input (model points within ~3 mm of each other): no pose
+            return None
         if not solved:
             return None
         start = (rvec, tvec)

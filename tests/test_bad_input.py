@@ -1,0 +1,263 @@
+"""Bad input, as a new user would give it: every case exits 2 with one ``error:`` line naming the field and
+what is accepted, prints no Python warning, and writes nothing (no file, no folder, no MUJOCO_LOG.TXT)."""
+import os
+import stat
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+import yaml
+
+from vsim.cli import main
+from vsim.run.atomic import TEMPORARY_NAME_EXTRA
+from vsim.run.scenario import MAX_PHYSICS_STEPS, MAX_YAML_DEPTH, load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"
+
+
+def refused(argv, tmp_path, capsys, monkeypatch) -> str:
+    """Run ``vsim argv`` in ``tmp_path`` with every warning an error; the one error line, after checking that
+    the exit status is 2 and that ``tmp_path`` holds what it held before."""
+    monkeypatch.chdir(tmp_path)
+    before = sorted(os.listdir(tmp_path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        status = main([str(word) for word in argv])
+    err = capsys.readouterr().err
+    assert status == 2, err
+    assert err.count("\n") == 1 and err.startswith("error: "), err
+    assert sorted(os.listdir(tmp_path)) == before, "something was written"
+    return err
+
+
+def quickstart_with(tmp_path, **changes) -> Path:
+    data = yaml.safe_load(QUICKSTART.read_text())
+    data.update(changes)
+    path = tmp_path / "scenario.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+# -- the scenario file ----------------------------------------------------------------------------
+def test_a_file_that_is_not_utf8_text(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(b"name: \xff\xfe\x00 binary")
+    assert "is not UTF-8 text (byte 6); save it as UTF-8" in refused(["run", path], tmp_path, capsys, monkeypatch)
+
+
+def test_a_directory(tmp_path, capsys, monkeypatch):
+    (tmp_path / "folder.yaml").mkdir()
+    assert "folder.yaml is a directory; give a scenario YAML file" in refused(["run", "folder.yaml"], tmp_path, capsys, monkeypatch)
+
+
+def test_a_fifo_is_refused_not_waited_on(tmp_path, capsys, monkeypatch):
+    os.mkfifo(tmp_path / "pipe.yaml")
+    assert "pipe.yaml is a FIFO; give a scenario YAML file" in refused(["run", "pipe.yaml"], tmp_path, capsys, monkeypatch)
+
+
+def test_a_device(tmp_path, capsys, monkeypatch):
+    assert "/dev/null is a character device" in refused(["run", "/dev/null"], tmp_path, capsys, monkeypatch)
+
+
+def test_a_file_the_user_cannot_read(tmp_path, capsys, monkeypatch):
+    """As root every file is readable, so the refusal of the open is stood in for."""
+    path = quickstart_with(tmp_path)
+    real_open = os.open
+
+    def denied(name, flags, *args, **kwargs):
+        if Path(name) == path:
+            raise PermissionError(13, "Permission denied", str(name))
+        return real_open(name, flags, *args, **kwargs)
+
+    monkeypatch.setattr(os, "open", denied)
+    assert "permission denied; the file must be readable by you" in refused(["run", path], tmp_path, capsys, monkeypatch)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root reads every file")
+def test_a_file_without_read_permission(tmp_path, capsys, monkeypatch):
+    path = quickstart_with(tmp_path)
+    path.chmod(0)
+    assert "permission denied" in refused(["run", path], tmp_path, capsys, monkeypatch)
+
+
+def test_a_name_too_long_for_the_file_system(tmp_path, capsys, monkeypatch):
+    assert "cannot be opened (File name too long)" in refused(["run", "x" * 300 + ".yaml"], tmp_path, capsys, monkeypatch)
+
+
+@pytest.mark.parametrize("style", ["flow", "block"])
+def test_yaml_nested_hundreds_of_levels_deep(style, tmp_path, capsys, monkeypatch):
+    path = tmp_path / "deep.yaml"
+    if style == "flow":
+        path.write_text("name: " + "[" * 500 + "]" * 500 + "\n")
+    else:
+        path.write_text("".join("  " * level + f"k{level}:\n" for level in range(400)) + "  " * 400 + "1\n")
+    err = refused(["run", path], tmp_path, capsys, monkeypatch)
+    assert f"nested deeper than {MAX_YAML_DEPTH} levels" in err
+
+
+def test_duplicate_keys_in_a_file_and_in_an_override(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "dup.yaml"
+    path.write_text(QUICKSTART.read_text() + "seed: 3\n")
+    err = refused(["run", path], tmp_path, capsys, monkeypatch)
+    assert "line 18: duplicate key 'seed' (first on line 3); give each field once" in err
+    err = refused(["run", QUICKSTART, "--set", "camera={width: 320, width: 640}"], tmp_path, capsys, monkeypatch)
+    assert "--set camera={width: 320, width: 640}: duplicate key 'width'" in err
+
+
+def test_merge_keys_are_not_duplicates(tmp_path):
+    """YAML's merge key fills in fields; a field given beside it wins, as in PyYAML."""
+    path = tmp_path / "merged.yaml"
+    path.write_text(QUICKSTART.read_text().replace("seed: 0\n", "") + "<<: {seed: 5, duration_s: 3}\n")
+    scenario = load_scenario(path)
+    assert scenario.seed == 5 and scenario.duration_s == 10
+
+
+def test_a_bundled_scenario_runs_by_name_from_any_folder(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert load_scenario("quickstart") == load_scenario("scenarios/quickstart.yaml") == load_scenario(QUICKSTART)
+    assert load_scenario("paper000/fig5_nf").name == load_scenario(ROOT / "scenarios" / "paper000" / "fig5_nf.yaml").name
+    (tmp_path / "quickstart.yaml").write_text(QUICKSTART.read_text().replace("name: quickstart", "name: mine"))
+    assert load_scenario("quickstart.yaml").name == "mine"  # a file of that name comes first
+    assert "file not found: nothere (vsim list shows the bundled scenarios)" in refused(["run", "nothere"], tmp_path, capsys, monkeypatch)
+
+
+def test_version(capsys):
+    from vsim import __version__
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out == f"vsim {__version__}\n"
+
+
+# -- numbers --------------------------------------------------------------------------------------
+NUMBERS = {
+    "infinite rate": ("sensing.rate_hz=.inf", "sensing.rate_hz: Input should be a finite number"),
+    "infinite noise": ("sensing.noise_px=.inf", "sensing.noise_px: Input should be a finite number"),
+    "NaN noise": ("sensing.noise_px=.nan", "sensing.noise_px: Input should be a finite number"),
+    "infinite gain": ("controller.gains.k=.inf", "controller.gains.k: must be a finite number within +-1e+09, got inf"),
+    "huge gain": ("controller.gains.k=1e300", "controller.gains.k: must be a finite number within +-1e+09"),
+    "huge size": ("target.feature_radius=1e308", "target.feature_radius: Input should be less than or equal to 10"),
+    "tiny size": ("target.feature_radius=1e-300", "target.feature_radius: Input should be greater than or equal to 0.001"),
+    "huge angle": ("initial.target_in_camera.rotation.angle_deg=1e308", "initial.target_in_camera.rotation.angle_deg: Input should be less than or equal to 360"),
+    "huge position": ("initial.target_in_camera.position=[0, 0, 1e308]", "initial.target_in_camera.position.2: Input should be less than or equal to 1000"),
+    "huge axis": ("initial.target_in_camera.rotation.axis=[1e200, 0, 0]", "rotation.axis.0: Input should be less than or equal to 1000000"),
+    "vanishing quaternion": ("initial.target_in_camera.rotation={quat_wxyz: [1e-300, 0, 0, 0]}", "quat_wxyz must be non-zero"),
+    "negative seed": ("seed=-1", "seed: Input should be greater than or equal to 0"),
+    "huge seed": ("seed=1e30", "seed: Input should be"),
+    "tiny mass": ("dynamics.mass=1e-300", "dynamics.mass: Input should be greater than or equal to 0.000001"),
+    "tiny inertia": ("dynamics.inertia=[1e-300, 1e-300, 1e-300]", "dynamics.inertia.0: Input should be greater than or equal to 0.000000001"),
+    "inertia no body has": ("dynamics.inertia=[1, 1, 5]", "dynamics.inertia: principal inertias [1.0, 1.0, 5.0] are not a rigid body's"),
+    "infinite damping": ("dynamics.linear_damping=.inf", "dynamics.linear_damping: Input should be a finite number"),
+    "huge loop gain": ("dynamics.velocity_loop_gain=1e308", "dynamics.velocity_loop_gain: Input should be less than or equal to 1000000"),
+    "NaN fovy": ("camera.fovy_deg=.nan", "camera.fovy_deg: Input should be a finite number"),
+    "needle fovy": ("camera.fovy_deg=1e-9", "camera: fovy_deg gives focal lengths of 2.75e+13 to 2.75e+13 px; accepted: 1 to 1e+06 px"),
+    "principal off the image": ("camera.principal=[1000, 0]", "camera: principal point cx = 1000 px is outside the image; accepted: 0 to 640"),
+    "infinite principal": ("camera.principal=[.inf, 0]", "camera.principal.0: Input should be a finite number"),
+    "huge estimate": ("estimate.rho_scale=1e308", "estimate.rho_scale: Input should be less than or equal to 100"),
+    "infinite tolerance": ("success.position_tol=.inf", "success.position_tol: Input should be a finite number"),
+    "infinite hold": ("success.hold_s=.inf", "success.hold_s: Input should be a finite number"),
+    "infinite distance": ("termination.max_distance=.inf", "termination.max_distance: Input should be a finite number"),
+    "NaN duration": ("duration_s=.nan", "duration_s: Input should be a finite number"),
+    "endless time step": ("dynamics.dt=1e-9", f"dynamics.dt: a run of duration_s 10 s at dt 1e-09 s takes 1e+10 physics steps; at most {MAX_PHYSICS_STEPS:,} are accepted"),
+    "denormal time step": ("dynamics.dt=1e-320", "takes inf physics steps"),
+    "endless control period": ("dynamics.control_period_steps=1000000000", "dynamics.control_period_steps: Input should be less than or equal to 10000"),
+    "mathtext name": ("name=$x^2$", "name: '$' would be read by the plots as mathtext; use a name without '$'"),
+    "name of two lines": ("name=\"a\\nb\"", "name: control characters (a newline, a tab, ...) are not accepted"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(NUMBERS), ids=str)
+def test_numbers_that_overflow_or_never_finish(case, tmp_path, capsys, monkeypatch):
+    override, expected = NUMBERS[case]
+    err = refused(["run", QUICKSTART, "--set", override, "--metrics", "m.json", "--plots", "figs"], tmp_path, capsys, monkeypatch)
+    assert expected in err, err
+
+
+def test_no_python_warning_reaches_the_terminal(tmp_path):
+    """The same in a real process: stderr is the one error line (no RuntimeWarning before it)."""
+    for override in ("target.feature_radius=1e308", "initial.target_in_camera.rotation.angle_deg=1e308", "controller.gains.k=.inf"):
+        done = subprocess.run(
+            [sys.executable, "-m", "vsim", "run", str(QUICKSTART), "--set", override], cwd=tmp_path, capture_output=True,
+            text=True, timeout=120,
+        )
+        assert done.returncode == 2 and done.stderr.count("\n") == 1 and done.stderr.startswith("error: "), done.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+# -- output paths ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("flag", ["--metrics", "--video", "--plots"])
+def test_outputs_that_are_devices_fifos_or_symlinks_are_refused_never_replaced(flag, tmp_path, capsys, monkeypatch):
+    suffix = {"--metrics": ".json", "--video": ".mp4", "--plots": ""}[flag]
+    fifo, link, regular = tmp_path / f"fifo{suffix}", tmp_path / f"link{suffix}", tmp_path / f"regular{suffix}"
+    os.mkfifo(fifo)
+    regular.write_text("mine")
+    link.symlink_to(regular)
+    for target, kind in ((fifo, "a FIFO"), (link, "a symbolic link"), ("/dev/null", "a device")):
+        err = refused(["run", QUICKSTART, flag, target], tmp_path, capsys, monkeypatch)
+        assert f"{flag} {target}: is {kind}; refused" in err, err
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode) and link.is_symlink() and regular.read_text() == "mine"
+
+
+def test_a_file_output_that_is_a_directory_and_a_folder_output_that_is_a_file(tmp_path, capsys, monkeypatch):
+    (tmp_path / "taken.json").mkdir()
+    (tmp_path / "figs").write_text("a file")
+    assert "--metrics taken.json: is a directory; refused" in refused(["run", QUICKSTART, "--metrics", "taken.json"], tmp_path, capsys, monkeypatch)
+    assert "--plots figs: is a regular file; refused (give a directory)" in refused(["run", QUICKSTART, "--plots", "figs"], tmp_path, capsys, monkeypatch)
+    err = refused(["run", QUICKSTART, "--plots", "figs/sub"], tmp_path, capsys, monkeypatch)
+    assert f"--plots figs/sub: {tmp_path / 'figs'} is a regular file, not a directory" in err
+
+
+def test_a_plot_inside_the_folder_that_is_a_fifo_is_refused(tmp_path, capsys, monkeypatch):
+    (tmp_path / "figs").mkdir()
+    os.mkfifo(tmp_path / "figs" / "pose_errors.png")
+    err = refused(["run", QUICKSTART, "--plots", "figs"], tmp_path, capsys, monkeypatch)
+    assert "figs/pose_errors.png is a FIFO; refused" in err
+
+
+def test_names_too_long_for_the_file_system(tmp_path, capsys, monkeypatch):
+    longest = os.pathconf(tmp_path, "PC_NAME_MAX") - TEMPORARY_NAME_EXTRA
+    err = refused(["run", QUICKSTART, "--metrics", "m" * (longest - 4) + "x.json"], tmp_path, capsys, monkeypatch)
+    assert f"the name is longer than {longest} bytes" in err
+    err = refused(["run", QUICKSTART, "--plots", "p" * 300 + "/figs"], tmp_path, capsys, monkeypatch)
+    assert "is longer than 255 bytes, the file system's limit" in err
+
+
+def test_outputs_that_cannot_be_written_are_found_before_the_run(tmp_path, capsys, monkeypatch):
+    """A folder where files cannot be created (as root: a read-only file system, stood in for here) is found by
+    creating and removing a probe file before the run, not by the write after it."""
+    import tempfile
+
+    def read_only(*args, **kwargs):
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    ran = []
+    monkeypatch.setattr("vsim.run.runner.run_simulation", lambda *args: ran.append(args))
+    for flag, target in (("--metrics", "m.json"), ("--video", "v.mp4"), ("--plots", "new/figs")):
+        err = refused(["run", QUICKSTART, flag, target], tmp_path, capsys, monkeypatch)
+        assert f"{flag} {target}: cannot write in " in err and "(Read-only file system)" in err, err
+    assert ran == []
+
+
+def test_an_existing_regular_output_file_is_replaced(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "m.json").write_text("old")
+    assert main(["run", str(QUICKSTART), "--set", "duration_s=0.2", "--metrics", "m.json", "--quiet"]) == 0
+    assert '"scenario": "quickstart"' in (tmp_path / "m.json").read_text()
+    assert sorted(os.listdir(tmp_path)) == ["m.json"]  # no probe, no temporary file left
+
+
+def test_a_degenerate_pnp_view_has_no_pose_instead_of_a_traceback():
+    """SQPnP asserts on model points within ~3 mm of each other (a 1 mm point cloud, which the schema accepts):
+    that view has no pose."""
+    import numpy as np
+
+    from vsim.camera import Camera
+    from vsim.vision.pnp import estimate_pose
+
+    camera = Camera.from_fovy(640, 480, 0.8)
+    model = np.random.default_rng(0).normal(size=(8, 3)) * 1e-3
+    pose, solved = estimate_pose(camera.project(model + [0.0, 0.0, 1.0])[None], np.ones((1, 8), dtype=bool), model, camera)
+    assert solved.tolist() == [False] and np.isnan(pose.d).all()
