@@ -187,9 +187,9 @@ def test_no_python_warning_reaches_the_terminal(tmp_path):
 
 
 # -- output paths ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("flag", ["--metrics", "--video", "--plots"])
+@pytest.mark.parametrize("flag", ["--metrics", "--video", "--plots", "--trajectory"])
 def test_outputs_that_are_devices_fifos_or_symlinks_are_refused_never_replaced(flag, tmp_path, capsys, monkeypatch):
-    suffix = {"--metrics": ".json", "--video": ".mp4", "--plots": ""}[flag]
+    suffix = {"--metrics": ".json", "--video": ".mp4", "--plots": "", "--trajectory": ".npz"}[flag]
     fifo, link, regular = tmp_path / f"fifo{suffix}", tmp_path / f"link{suffix}", tmp_path / f"regular{suffix}"
     os.mkfifo(fifo)
     regular.write_text("mine")
@@ -235,7 +235,7 @@ def test_outputs_that_cannot_be_written_are_found_before_the_run(tmp_path, capsy
     monkeypatch.setattr(tempfile, "mkstemp", read_only)
     ran = []
     monkeypatch.setattr("vsim.run.runner.run_simulation", lambda *args: ran.append(args))
-    for flag, target in (("--metrics", "m.json"), ("--video", "v.mp4"), ("--plots", "new/figs")):
+    for flag, target in (("--metrics", "m.json"), ("--video", "v.mp4"), ("--plots", "new/figs"), ("--trajectory", "t.npz")):
         err = refused(["run", QUICKSTART, flag, target], tmp_path, capsys, monkeypatch)
         assert f"{flag} {target}: cannot write in " in err and "(Read-only file system)" in err, err
     assert ran == []

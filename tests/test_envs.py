@@ -22,6 +22,7 @@ from vsim.envs.servo_env import ServoEnv
 from vsim.math.se3 import Pose, rot_x, rot_z
 from vsim.run.runner import Simulation, run_simulation
 from vsim.run.scenario import load_scenario, parse_scenario
+from vsim.run.viewer import display_problem
 from vsim.sensing.analytic import view_features
 from vsim.sim.plant import Plant
 from vsim.sim.scene import Scene, camera_qpos
@@ -114,7 +115,7 @@ def test_rates_follow_frame_skip_and_control_hz():
     assert math.isclose(env.metadata["render_fps"], 1.0 / env.dt)
     env = ServoEnv(target="polyhedron_face", frame_skip=1, physics_dt=0.01, duration_s=1.0)
     assert math.isclose(env.dt, 0.01) and env.max_episode_steps == 100
-    assert env.metadata["render_modes"] == ["rgb_array"]
+    assert env.metadata["render_modes"] == ["rgb_array", "human"]
 
 
 # -- the checkers --------------------------------------------------------------------------
@@ -124,7 +125,7 @@ def test_gymnasium_check_env_passes_without_warnings(target, mode):
     env = make(TARGET_IDS[target], observation=mode, goal_image=(mode == "both"))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(env)
+        check_env(env, skip_render_check=display_problem() is not None)  # it makes an env of every render mode: "human" needs a display
     env.close()
     assert [str(w.message) for w in caught] == []
 

@@ -1,4 +1,4 @@
-"""The ``vsim`` command: ``run``, ``sweep`` and ``list`` (and ``--version``).
+"""The ``vsim`` command: ``run``, ``view``, ``sweep`` and ``list`` (and ``--version``).
 
 Invalid input exits with status 2 and one line ``error: ...`` naming the field
 and what is accepted; nothing is written in that case.
@@ -153,6 +153,7 @@ def cmd_run(args) -> int:
     if video_path is not None and video_path.suffix.lower() != ".mp4":
         raise CliError(f"--video {args.video}: only .mp4 files are written")
     plots_dir = _plots_dir(args.plots) if args.plots else None
+    trajectory_path = _trajectory_file(args.trajectory) if args.trajectory else None
     scenario = load_scenario(args.scenario, args.set)
     simulation = Simulation(scenario)
     observers = []
@@ -174,6 +175,10 @@ def cmd_run(args) -> int:
 
         plots_dir.mkdir(parents=True, exist_ok=True)
         write_run_plots(result, plots_dir)
+    if trajectory_path is not None:
+        from vsim.run.saved_run import save_run
+
+        save_run(trajectory_path, scenario, result.seed, result.trajectory)
     if not args.quiet:
         _print_metrics(scenario.name, metrics)
     return 0
@@ -183,6 +188,63 @@ def _plots_dir(path: str) -> Path:
     from vsim.run.plots import run_plot_files
 
     return _writable_dir(path, "--plots", tuple(run_plot_files(path)))
+
+
+def _trajectory_file(path: str) -> Path:
+    from vsim.run.saved_run import SUFFIX
+
+    target = _writable_file(path, "--trajectory")
+    if target.suffix != SUFFIX:
+        raise CliError(f"--trajectory {path}: a saved run is a {SUFFIX} file; give a name ending in {SUFFIX}")
+    return target
+
+
+def cmd_view(args) -> int:
+    """MuJoCo's viewer on a live run of a scenario, or on a run saved by ``vsim run --trajectory``."""
+    from vsim.run import viewer as views
+    from vsim.run.saved_run import SUFFIX, load_run
+    from vsim.run.scenario import load_scenario
+
+    if not 0.0 < args.speed <= 1000.0:
+        raise CliError(f"--speed {args.speed}: accepted: more than 0, at most 1000 (1 is real time)")
+    saved = args.source.endswith(SUFFIX)
+    if saved and args.set:
+        raise CliError(f"--set: {args.source} is a saved run, replayed as recorded; --set applies to scenario files")
+    source = load_run(args.source) if saved else load_scenario(args.source, args.set)
+    problem = views.display_problem()
+    if problem is not None:
+        raise CliError(f"vsim view: {problem}")
+    return _view_saved(source, args.speed, views) if saved else _view_live(source, args.speed, views)
+
+
+def _view_live(scenario, speed: float, views) -> int:
+    from vsim.run.runner import Simulation, run_simulation
+
+    simulation = Simulation(scenario)
+    viewer = views.open_viewer(simulation.scene)
+    try:
+        (result,) = run_simulation(simulation, [views.LiveView(viewer, views.Pacer(speed))])
+        _print_metrics(scenario.name, result.metrics.to_dict())
+        views.wait_closed(viewer)
+    except views.ViewerClosed as closed:
+        print(f"{scenario.name}: stopped, {closed}")
+    finally:
+        viewer.close()
+        simulation.close()
+    return 0
+
+
+def _view_saved(saved, speed: float, views) -> int:
+    from vsim.run.runner import build_scene, build_target
+
+    scene = build_scene(saved.scenario, saved.scenario.camera.camera(), build_target(saved.scenario))
+    viewer = views.open_viewer(scene)
+    try:
+        views.replay(viewer, scene, saved.trajectory, views.Pacer(speed))
+        views.wait_closed(viewer)
+    finally:
+        viewer.close()
+    return 0
 
 
 def cmd_sweep(args) -> int:
@@ -255,8 +317,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--metrics", metavar="PATH", help="write the run metrics as JSON")
     run.add_argument("--video", metavar="PATH", help="write an mp4 of the camera view and an external view")
     run.add_argument("--plots", metavar="DIR", help="write PNG figures of the run")
+    run.add_argument("--trajectory", metavar="PATH.npz", help="save the run (scenario and trajectory) for vsim view")
     run.add_argument("--quiet", action="store_true", help="print nothing")
     run.set_defaults(func=cmd_run)
+
+    view = sub.add_parser("view", help="MuJoCo's viewer on a live run, or on a run saved with --trajectory")
+    view.add_argument("source", help="scenario YAML file or bundled name, or a saved run (.npz)")
+    view.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario field")
+    view.add_argument("--speed", type=float, default=1.0, help="playback speed (1: real time)")
+    view.set_defaults(func=cmd_view)
 
     sweep = sub.add_parser("sweep", help="run random trials of a scenario in parallel")
     sweep.add_argument("scenario")

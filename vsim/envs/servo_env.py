@@ -58,7 +58,9 @@ holds the current state), ``measurement`` (the scenario's sensor now), ``goal_me
 ## Rendering
 
 ``render_mode="rgb_array"``: :meth:`render` returns the overview camera and the eye camera side
-by side, each ``render_size``; :meth:`render_views` returns them apart.
+by side, each ``render_size``; :meth:`render_views` returns them apart. ``render_mode="human"``:
+MuJoCo's passive viewer shows the scene at every ``reset`` and ``step``, paced to real time
+(:mod:`vsim.run.viewer`; it needs a display, checked when the env is made).
 
 ## Arguments
 
@@ -86,6 +88,7 @@ from vsim.envs.views import Views
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics
+from vsim.run.runner import require_in_view
 from vsim.run.scenario import Scenario
 from vsim.run.termination import Termination
 from vsim.run.trajectory import Trajectory
@@ -111,7 +114,7 @@ class ServoEnv(gym.Env, EzPickle):
         duration_s: episode time limit (default: the scenario's ``duration_s``).
         image_size: (width, height) of the image observation.
         goal_image: stack the goal view on the image observation's channels.
-        render_mode: None or ``"rgb_array"``.
+        render_mode: None, ``"rgb_array"`` or ``"human"``.
         render_size: (width, height) of each view :meth:`render` returns.
         max_force, max_torque: the wrench of a unit action (N, N m).
         max_linear_speed, max_angular_speed: the twist of a unit action (m/s, rad/s); they
@@ -121,7 +124,7 @@ class ServoEnv(gym.Env, EzPickle):
     Every episode is recorded (:attr:`trajectory`), as the runner records a run, and scored from the record.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
 
     def __init__(
         self,
@@ -155,7 +158,9 @@ class ServoEnv(gym.Env, EzPickle):
         self.observation_mode = _choice("observation", observation, OBSERVATIONS)
         self.action_mode = _action_mode(action, self.scenario.dynamics.mode)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode: unknown mode '{render_mode}'; accepted: rgb_array or None")
+            raise ValueError(f"render_mode: unknown mode '{render_mode}'; accepted: rgb_array, human or None")
+        if render_mode == "human":
+            _require_display()
         self.render_mode = render_mode
         self.image_size = _size("image_size", image_size)
         self.render_size = _size("render_size", render_size)
@@ -179,6 +184,7 @@ class ServoEnv(gym.Env, EzPickle):
         self.observation_space = self._observation_space()
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self._views: Views | None = None
+        self._viewer = None  # MuJoCo's passive viewer (render_mode "human"), opened at the first reset
         self._episode_ended = True
         self._wall = 0.0
         self.episode = 0
@@ -214,9 +220,11 @@ class ServoEnv(gym.Env, EzPickle):
         after the poses, as ``vsim sweep`` seeds a trial's noise with its seed.
         """
         super().reset(seed=seed)
-        options = dict(options or {})
-        initial = _option_pose(options, "initial") or self.episodes.draw_pose("initial", self.np_random)
-        goal = _option_pose(options, "goal") or self.episodes.draw_pose("goal", self.np_random)
+        options = _checked_options(options)
+        initial, goal = (
+            self.episodes.draw_pose(which, self.np_random) if options.get(which) is None else self._option_pose(options, which)
+            for which in ("initial", "goal")
+        )
         noise_seed = seed
         if noise_seed is None:
             noise_seed = int(self.np_random.integers(2**31)) if self.scenario.sensing.noise_px > 0 else 0
@@ -229,6 +237,7 @@ class ServoEnv(gym.Env, EzPickle):
         self._episode_ended = False
         self.episode += 1
         observed = self.episodes.observe()
+        self._show_human(new_episode=True)
         return self._observation(observed), self._step_info(observed)
 
     def step(self, action):
@@ -249,6 +258,7 @@ class ServoEnv(gym.Env, EzPickle):
         info.update(self._step_info(observed))
         observation = self._observation(observed)
         self._wall += wallclock.perf_counter() - started
+        self._show_human()
         if terminated or truncated:
             self._episode_ended = True
             info.update(self._episode_info(termination if terminated else Termination.TIME_LIMIT))
@@ -270,6 +280,9 @@ class ServoEnv(gym.Env, EzPickle):
         if self._views is not None:
             self._views.close()
             self._views = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
         self.episodes.close()
 
     # -- what policies and scripts read ------------------------------------------------------------
@@ -375,6 +388,27 @@ class ServoEnv(gym.Env, EzPickle):
         finally:
             worlds.states[0] = state
 
+    def _show_human(self, new_episode: bool = False) -> None:
+        """render_mode "human": the current state in MuJoCo's viewer (opened on first use), each episode paced
+        to real time."""
+        if self.render_mode != "human":
+            return
+        from vsim.run import viewer as views
+
+        if self._viewer is None:
+            self._viewer, self._pacer = views.open_viewer(self.episodes.scene), views.Pacer()
+        if new_episode:
+            self._pacer.restart()
+        self._pacer.wait(float(self.episodes.worlds.time(_WORLD)[0]))
+        views.show(self._viewer, lambda: self.episodes.worlds.load(0))
+
+    def _option_pose(self, options: dict, which: str) -> Pose:
+        """``options[which]`` as a pose, checked: a rigid transform (a Pose or a 4x4 matrix) with the target in view."""
+        pose = _rigid_pose(options[which], f"options['{which}']")
+        state = getattr(self.scenario, which)
+        require_in_view(pose, f"options['{which}']", self.camera, self.target, state.require_all_visible)
+        return pose
+
     def _views_now(self) -> Views:
         if self._views is None:
             self._views = Views(self.episodes.worlds)
@@ -383,10 +417,14 @@ class ServoEnv(gym.Env, EzPickle):
 
 # -- argument checks ------------------------------------------------------------------------------
 def _checked_action(action) -> np.ndarray:
-    """The action as (1, 6) floats clipped to [-1, 1]; ValueError for another shape or a non-finite entry."""
-    values = np.asarray(action, dtype=float)
+    """The action as (1, 6) floats clipped to [-1, 1]; ValueError for another shape (a list or an array alike), an
+    entry that is not a number, or a non-finite entry."""
+    try:
+        values = np.asarray(action, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"ServoEnv.step: expected an action of shape (6,) of numbers, got {action!r:.80}") from None
     if values.shape != (6,):
-        raise ValueError(f"ServoEnv.step: expected an action of shape (6,), got {values.shape}")
+        raise ValueError(f"ServoEnv.step: expected an action of shape (6,), got shape {values.shape}")
     if not np.isfinite(values).all():
         raise ValueError(f"ServoEnv.step: the action must be finite, got {values.tolist()}")
     return np.clip(values, -1.0, 1.0)[None]
@@ -423,11 +461,54 @@ def _scale(names: str, linear: float, angular: float) -> np.ndarray:
     return np.repeat([linear, angular], 3)
 
 
-def _option_pose(options: dict, key: str) -> Pose | None:
-    value = options.get(key)
-    if value is None or isinstance(value, Pose):
-        return value
-    return Pose.from_matrix(np.asarray(value, dtype=float))
+#: How far a given rotation may be from orthonormal (|R^T R - I|, |det R - 1|) and a 4x4's last row from (0, 0, 0, 1).
+RIGID_TOLERANCE = 1e-6
+OPTION_KEYS = ("initial", "goal")
+
+
+def _checked_options(options) -> dict:
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"options: expected a dict with keys {', '.join(OPTION_KEYS)}, got {type(options).__name__}")
+    unknown = sorted(str(key) for key in options if key not in OPTION_KEYS)
+    if unknown:
+        raise ValueError(f"options: unknown key(s) {', '.join(unknown)}; accepted: {', '.join(OPTION_KEYS)}")
+    return options
+
+
+def _rigid_pose(value, label: str) -> Pose:
+    """A Pose or a 4x4 matrix as one Pose; ValueError naming ``label`` unless it is a finite rigid transform."""
+    if isinstance(value, Pose):
+        R, d = np.asarray(value.R, dtype=float), np.asarray(value.d, dtype=float)
+        if R.shape != (3, 3) or d.shape != (3,):
+            raise ValueError(f"{label}: expected one pose (R (3, 3), d (3,)), got R {R.shape}, d {d.shape}")
+        T = Pose(R, d).matrix()
+    else:
+        try:
+            T = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{label}: expected a Pose or a 4x4 homogeneous matrix, got {type(value).__name__}") from None
+        if T.shape != (4, 4):
+            raise ValueError(f"{label}: expected a Pose or a 4x4 homogeneous matrix, got shape {T.shape}")
+    if not np.isfinite(T).all():
+        raise ValueError(f"{label}: the transform must be finite")
+    R = T[:3, :3]
+    orthonormal = np.abs(R.T @ R - np.eye(3)).max()
+    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > RIGID_TOLERANCE or orthonormal > RIGID_TOLERANCE or abs(np.linalg.det(R) - 1.0) > RIGID_TOLERANCE:
+        raise ValueError(
+            f"{label}: not a rigid transform (|R^T R - I| = {orthonormal:.2g}, det R = {np.linalg.det(R):.6g}, "
+            f"last row {T[3].tolist()}); accepted: a rotation (orthonormal, det +1) and a translation, last row 0 0 0 1"
+        )
+    return Pose.from_matrix(T)
+
+
+def _require_display() -> None:
+    from vsim.run.viewer import display_problem
+
+    problem = display_problem()
+    if problem is not None:
+        raise ValueError(f"render_mode: 'human' opens MuJoCo's viewer, which cannot open here: {problem}")
 
 
 def _batch(pose: Pose) -> Pose:

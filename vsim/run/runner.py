@@ -72,10 +72,16 @@ def resolve_state(state: StateSpec, field_name: str, camera: Camera, target: Tar
     pose = state.target_in_camera.pose() if state.target_in_camera is not None else sample_pose(
         state.random, camera, target, rng
     )
+    require_in_view(pose, f"{field_name}.target_in_camera", camera, target, state.require_all_visible)
+    return pose
+
+
+def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_visible: bool = True) -> None:
+    """ScenarioError (naming ``label``) unless every feature (``all_visible``), else MIN_VISIBLE of them, is in view."""
     view = view_features(camera, target, pose)
-    enough = view.visible.all() if state.require_all_visible else view.visible.sum() >= MIN_VISIBLE
+    enough = view.visible.all() if all_visible else view.visible.sum() >= MIN_VISIBLE
     if not enough:
-        hidden = [label for label, seen in zip(target.labels, view.visible) if not seen]
+        hidden = [name for name, seen in zip(target.labels, view.visible) if not seen]
         reasons = []
         if not view.in_front.all():
             reasons.append("behind the camera")
@@ -84,10 +90,9 @@ def resolve_state(state: StateSpec, field_name: str, camera: Camera, target: Tar
         if not view.unoccluded.all():
             reasons.append("hidden by the body")
         raise ScenarioError(
-            f"{field_name}.target_in_camera: the target is not fully visible from this pose "
+            f"{label}: the target is not fully visible from this pose "
             f"(features {', '.join(hidden)} {' and '.join(reasons)}); choose a pose with every feature in view"
         )
-    return pose
 
 
 def scenario_poses(scenario: Scenario, camera: Camera, target: Target, seed: int) -> tuple[Pose, Pose]:

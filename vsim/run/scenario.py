@@ -460,7 +460,7 @@ def _scenario_file(path: Path) -> Path:
 
 #: The largest scenario file read (scenario files are a few kB).
 MAX_SCENARIO_BYTES = 1 << 20
-_FILE_KINDS = {
+FILE_KINDS = {
     stat.S_IFDIR: "a directory", stat.S_IFIFO: "a FIFO", stat.S_IFSOCK: "a socket", stat.S_IFCHR: "a character device",
     stat.S_IFBLK: "a block device",
 }
@@ -480,7 +480,7 @@ def read_scenario_text(path: Path) -> str:
     kind = stat.S_IFMT(os.fstat(descriptor).st_mode)
     if kind != stat.S_IFREG:
         os.close(descriptor)
-        raise ScenarioError(f"scenario: {path} is {_FILE_KINDS.get(kind, 'not a regular file')}; give a scenario YAML file")
+        raise ScenarioError(f"scenario: {path} is {FILE_KINDS.get(kind, 'not a regular file')}; give a scenario YAML file")
     with os.fdopen(descriptor, "rb") as stream:
         try:
             content = stream.read(MAX_SCENARIO_BYTES + 1)

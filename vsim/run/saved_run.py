@@ -1,0 +1,95 @@
+"""A run saved to disk (``vsim run --trajectory run.npz``) and read back (``vsim view run.npz``).
+
+The file is one numpy ``.npz`` archive (no pickles): ``format`` (:data:`FORMAT`), ``scenario`` (the
+scenario as YAML, overrides applied: it rebuilds the exact scene), ``seed``, ``command_kind``, every
+:class:`~vsim.run.trajectory.Trajectory` array under its field's name and each controller-internal
+series as ``info_<key>``. :func:`load_run` gives back the same scenario and trajectory, bit for bit.
+It is written atomically (:mod:`vsim.run.atomic`).
+"""
+from __future__ import annotations
+
+import os
+import stat
+import zipfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from vsim.run.atomic import atomic_output
+from vsim.run.scenario import FILE_KINDS, Scenario, ScenarioError, dump_scenario, parse_scenario, parse_yaml
+from vsim.run.trajectory import Trajectory
+
+FORMAT = "vsim-run-1"
+SUFFIX = ".npz"
+_INFO = "info_"
+_FIELDS = ("scenario", "seed", "command_kind")
+_ARRAYS = tuple(f.name for f in fields(Trajectory) if f.name not in ("info", "command_kind"))
+
+
+@dataclass
+class SavedRun:
+    scenario: Scenario
+    seed: int
+    trajectory: Trajectory
+
+
+def save_run(path: str | Path, scenario: Scenario, seed: int, trajectory: Trajectory) -> Path:
+    """Write one world's run to ``path`` (an ``.npz`` file), atomically."""
+    path = Path(path)
+    arrays = {
+        "format": np.array(FORMAT), "scenario": np.array(dump_scenario(scenario)), "seed": np.array(str(int(seed))),
+        "command_kind": np.array(trajectory.command_kind), **trajectory.arrays(),
+    }
+    with atomic_output(path) as temporary:
+        with open(temporary, "wb") as stream:  # a file object: np.savez would append .npz to the temporary name
+            np.savez_compressed(stream, **arrays)
+    return path
+
+
+def load_run(path: str | Path) -> SavedRun:
+    """The run saved at ``path``; ScenarioError (one line) if it is not a file :func:`save_run` wrote. Opened
+    without blocking, so a FIFO is refused, never waited on."""
+    path = Path(path)
+    stream = _open_regular(path)
+    try:
+        with stream, np.load(stream, allow_pickle=False) as archive:
+            stored = {key: archive[key] for key in archive.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
+        raise _not_a_run(path, str(error)) from None
+    if str(stored.get("format", "")) != FORMAT or any(name not in stored for name in (*_ARRAYS, *_FIELDS)):
+        raise _not_a_run(path, f"not of format {FORMAT}")
+    steps = stored["time"].shape[0] if stored["time"].ndim else -1
+    shapes = {"time": (steps,), "camera_in_world": (steps, 4, 4), "target_in_camera": (steps, 4, 4), "twist": (steps, 6)}
+    wrong = [name for name, shape in shapes.items() if stored[name].shape != shape]
+    if wrong or any(stored[name].shape[:1] != (steps,) for name in _ARRAYS):
+        raise _not_a_run(path, f"its arrays ({', '.join(wrong) or 'some'}) do not have one row per step")
+    scenario = parse_scenario(parse_yaml(str(stored["scenario"])))  # a scenario of this vsim, or ScenarioError
+    try:
+        seed = int(str(stored["seed"]))
+    except ValueError:
+        raise _not_a_run(path, "its seed is not a whole number") from None
+    trajectory = Trajectory(
+        **{name: stored[name] for name in _ARRAYS},
+        info={key.removeprefix(_INFO): value for key, value in stored.items() if key.startswith(_INFO)},
+        command_kind=str(stored["command_kind"]),
+    )
+    return SavedRun(scenario, seed, trajectory)
+
+
+def _open_regular(path: Path):
+    """``path`` opened for reading if it is a regular file (a symbolic link to one is followed); else ScenarioError."""
+    try:
+        descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as error:
+        raise _not_a_run(path, f"cannot be opened: {error.strerror}") from None
+    kind = stat.S_IFMT(os.fstat(descriptor).st_mode)
+    if kind != stat.S_IFREG:
+        os.close(descriptor)
+        raise _not_a_run(path, f"it is {FILE_KINDS.get(kind, 'not a regular file')}")
+    return os.fdopen(descriptor, "rb")
+
+
+def _not_a_run(path: Path, reason: str) -> ScenarioError:
+    reason = " ".join(reason.split())  # one line
+    return ScenarioError(f"{path}: not a saved vsim run ({reason}); write one with vsim run --trajectory RUN.npz")
