@@ -109,7 +109,10 @@ def test_invalid_scenarios_exit_2_with_one_clear_line(case, tmp_path, capsys):
         (["run", str(QUICKSTART), "--set", "duration_s"], "--set duration_s: expected KEY=VALUE"),
         (["run", str(QUICKSTART), "--set", "controller.type=magic"], "controller.type: unknown controller 'magic'"),
         (["run", str(QUICKSTART), "--bogus"], "unrecognized arguments: --bogus"),
-        (["sweep", str(QUICKSTART), "--trials", "0", "--out", "x"], "--trials 0: must be at least 1"),
+        (["sweep", str(QUICKSTART), "--trials", "0", "--out", "x"], "--trials 0: accepted: 1 to 1,000,000"),
+        (["sweep", str(QUICKSTART), "--trials", "1000000000", "--out", "x"], "--trials 1000000000: accepted: 1 to 1,000,000"),
+        (["sweep", str(QUICKSTART), "--trials", "2", "--seed", "-1", "--out", "x"], "--seed -1: accepted: 0 to 9223372036854775806"),
+        (["sweep", str(QUICKSTART), "--trials", "1", "--seed", str(2**63), "--out", "x"], "--seed 9223372036854775808: accepted: 0 to 9223372036854775807"),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
     ],
 )

@@ -247,12 +247,18 @@ def _view_saved(saved, speed: float, views) -> int:
     return 0
 
 
+#: The most trials one ``vsim sweep`` runs (its trial list and table are held in memory).
+MAX_TRIALS = 1_000_000
+
+
 def cmd_sweep(args) -> int:
-    from vsim.run.scenario import load_scenario
+    from vsim.run.scenario import MAX_SEED, load_scenario
     from vsim.run.sweep import run_sweep
 
-    if args.trials < 1:
-        raise CliError(f"--trials {args.trials}: must be at least 1")
+    if not 1 <= args.trials <= MAX_TRIALS:
+        raise CliError(f"--trials {args.trials}: accepted: 1 to {MAX_TRIALS:,} (a larger study is several sweeps, --seed apart)")
+    if not 0 <= args.seed <= MAX_SEED - (args.trials - 1):
+        raise CliError(f"--seed {args.seed}: accepted: 0 to {MAX_SEED - (args.trials - 1)} (trial i uses seed S + i, at most {MAX_SEED})")
     if args.workers is not None and args.workers < 1:
         raise CliError(f"--workers {args.workers}: must be at least 1")
     out = _writable_dir(args.out, "--out")

@@ -34,6 +34,10 @@ MAX_FOCAL_PX = 1e6
 MAX_DIRECTION = 1e6  # entries of an axis or a quaternion (of any norm)
 
 
+#: The largest seed (numpy's generators take seeds of any size; the result tables store int64).
+MAX_SEED = 2**63 - 1
+
+
 class ScenarioError(ValueError):
     """Invalid scenario input; the message is one line naming the field and what is accepted."""
 
@@ -314,7 +318,7 @@ class Scenario(Strict):
 
     name: str = Field("scenario", min_length=1, max_length=100)
     description: str = ""
-    seed: int = Field(0, ge=0, le=2**63 - 1)
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     target: TargetSpec
     camera: CameraSpec = CameraSpec()
     estimate: EstimateSpec = EstimateSpec()
