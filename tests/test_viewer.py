@@ -253,6 +253,9 @@ def test_human_render_mode_shows_every_reset_and_step(monkeypatch):
     (viewer,) = opened
     assert np.allclose([time for time, _ in viewer.synced], times)
     assert np.allclose(viewer.synced[-1][1], env.episodes.worlds.camera_pose(np.zeros(1, dtype=int)).matrix()[0], atol=1e-12)
+    viewer.close_after = len(viewer.synced)  # the user closes the window: the episode goes on, unshown
+    env.step(np.zeros(6, dtype=np.float32))
+    assert len(viewer.synced) == len(times)
     env.close()
     assert viewer.closed
 
@@ -277,6 +280,8 @@ for _ in range(3):
     env.step(np.zeros(6, dtype=np.float32))
 viewer = env._viewer
 assert viewer.is_running()
+from vsim.sim.scene import CAMERA_SHELL_GROUP
+assert viewer.handle.opt.geomgroup[CAMERA_SHELL_GROUP] == 1  # the camera body, hidden from the eye, is seen here
 env.close()
 assert not viewer.is_running()
 print("shown")

@@ -390,13 +390,15 @@ class ServoEnv(gym.Env, EzPickle):
 
     def _show_human(self, new_episode: bool = False) -> None:
         """render_mode "human": the current state in MuJoCo's viewer (opened on first use), each episode paced
-        to real time."""
+        to real time; once the window is closed, the episodes go on unshown and unpaced."""
         if self.render_mode != "human":
             return
         from vsim.run import viewer as views
 
         if self._viewer is None:
             self._viewer, self._pacer = views.open_viewer(self.episodes.scene), views.Pacer()
+        if not self._viewer.is_running():
+            return
         if new_episode:
             self._pacer.restart()
         self._pacer.wait(float(self.episodes.worlds.time(_WORLD)[0]))

@@ -3,7 +3,8 @@
 The viewer is MuJoCo's passive one (``mujoco.viewer.launch_passive``): vsim keeps stepping the
 worlds and, at each control step, loads world 0's state into the scene's ``MjData`` under the
 viewer's lock and calls ``sync()`` (:func:`show`); the window renders from its own copy in between.
-The scene is the model vsim steps, camera body, target and cameras included. Runs are paced to
+The scene is the model vsim steps, camera body, target and cameras included; the viewer shows the
+camera body's shell (hidden when rendering through the eye) and the eye's frustum. Runs are paced to
 real time (:class:`Pacer`; ``speed`` scales it). A window needs a display: :func:`display_problem`
 says why there is none (no ``DISPLAY`` / ``WAYLAND_DISPLAY``, GLFW cannot open it, macOS without
 ``mjpython``) before anything is launched, since ``launch_passive`` would otherwise wait forever
@@ -26,7 +27,7 @@ import numpy as np
 
 from vsim.math.se3 import Pose
 from vsim.run.trajectory import Trajectory
-from vsim.sim.scene import Scene
+from vsim.sim.scene import CAMERA_SHELL_GROUP, Scene
 from vsim.sim.worlds import Worlds
 
 
@@ -61,11 +62,16 @@ def _glfw_opens(display: str) -> bool:
 
 def open_viewer(scene: Scene) -> "Window":
     """MuJoCo's passive viewer on ``scene.model`` and ``scene.data`` (check :func:`display_problem` first)."""
+    import mujoco
     import mujoco.viewer
 
     before = set(threading.enumerate())
     handle = mujoco.viewer.launch_passive(scene.model, scene.data)
-    return Window(handle, [thread for thread in threading.enumerate() if thread not in before])
+    window = Window(handle, [thread for thread in threading.enumerate() if thread not in before])
+    with handle.lock():  # the moving camera body is what a run is about: its shell (hidden from the eye) and its frustum
+        handle.opt.geomgroup[CAMERA_SHELL_GROUP] = 1
+        handle.opt.flags[mujoco.mjtVisFlag.mjVIS_CAMERA] = 1
+    return window
 
 
 class Window:
