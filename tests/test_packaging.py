@@ -60,6 +60,9 @@ def test_an_installed_wheel_lists_and_runs_bundled_scenarios_from_another_folder
     scenarios = {f"vsim/_data/scenarios/{path.relative_to(ROOT / 'scenarios').as_posix()}" for path in (ROOT / "scenarios").rglob("*.yaml")}
     assert scenarios and scenarios <= names
     assert {"vsim/_data/assets/stand_in_scene.xml", "vsim/_data/assets/textures/stand_in.png"} <= names
+    assets = {f"vsim/_data/assets/{path.relative_to(ROOT / 'assets').as_posix()}" for path in (ROOT / "assets").rglob("*")
+              if path.is_file() and not path.name.startswith(".")}
+    assert assets <= names, sorted(assets - names)  # every MJCF scene and texture of the checkout
 
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
