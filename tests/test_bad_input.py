@@ -209,6 +209,11 @@ def test_a_file_output_that_is_a_directory_and_a_folder_output_that_is_a_file(tm
     assert f"--plots figs/sub: {tmp_path / 'figs'} is a regular file, not a directory" in err
 
 
+def test_a_saved_run_needs_the_npz_suffix(tmp_path, capsys, monkeypatch):
+    err = refused(["run", QUICKSTART, "--trajectory", "run.txt"], tmp_path, capsys, monkeypatch)
+    assert "--trajectory run.txt: a saved run is a .npz file; give a name ending in .npz" in err
+
+
 def test_a_plot_inside_the_folder_that_is_a_fifo_is_refused(tmp_path, capsys, monkeypatch):
     (tmp_path / "figs").mkdir()
     os.mkfifo(tmp_path / "figs" / "pose_errors.png")
