@@ -82,7 +82,7 @@ INVALID = {
     "unknown gain": (edited(lambda d: d["controller"].update(gains={"lamda": 1})), "controller.gains.lamda: unknown gain for 'ibvs'; accepted:"),
     "gain not a number": (edited(lambda d: d["controller"].update(gains={"k": "abc"})), "controller.gains.k: must be a number, got 'abc'"),
     "gain a bool": (edited(lambda d: d["controller"].update(gains={"k": True})), "controller.gains.k: must be a number, got True"),
-    "negative mass": (edited(lambda d: d["dynamics"].update(mass=-1)), "dynamics.mass: Input should be greater than 0"),
+    "negative mass": (edited(lambda d: d["dynamics"].update(mass=-1)), "dynamics.mass: Input should be greater than or equal to 0.000001"),
     "wrong sensing mode": (edited(lambda d: d["sensing"].update(mode="lidar")), "sensing.mode: Input should be 'analytic' or 'rendered'"),
     "top level is a list": ([1, 2, 3], "must hold a mapping of fields at the top level"),
 }
@@ -109,7 +109,10 @@ def test_invalid_scenarios_exit_2_with_one_clear_line(case, tmp_path, capsys):
         (["run", str(QUICKSTART), "--set", "duration_s"], "--set duration_s: expected KEY=VALUE"),
         (["run", str(QUICKSTART), "--set", "controller.type=magic"], "controller.type: unknown controller 'magic'"),
         (["run", str(QUICKSTART), "--bogus"], "unrecognized arguments: --bogus"),
-        (["sweep", str(QUICKSTART), "--trials", "0", "--out", "x"], "--trials 0: must be at least 1"),
+        (["sweep", str(QUICKSTART), "--trials", "0", "--out", "x"], "--trials 0: accepted: 1 to 1,000,000"),
+        (["sweep", str(QUICKSTART), "--trials", "1000000000", "--out", "x"], "--trials 1000000000: accepted: 1 to 1,000,000"),
+        (["sweep", str(QUICKSTART), "--trials", "2", "--seed", "-1", "--out", "x"], "--seed -1: accepted: 0 to 9223372036854775806"),
+        (["sweep", str(QUICKSTART), "--trials", "1", "--seed", str(2**63), "--out", "x"], "--seed 9223372036854775808: accepted: 0 to 9223372036854775807"),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
     ],
 )

@@ -2,7 +2,8 @@
 
 One control step, for all the running worlds at once: true state -> sensor -> measurement ->
 controller -> command -> record, metrics, termination -> plant (wrench, or twist through the inner
-velocity loop) -> physics steps. A world whose run has ended stops counting: it is no longer
+velocity loop) -> physics steps; a world whose command MuJoCo refuses (not finite, or beyond its
+bound) ends as ``invalid_command``. A world whose run has ended stops counting: it is no longer
 measured, commanded, stepped or recorded. One run (``vsim run``) is N = 1.
 """
 from __future__ import annotations
@@ -20,7 +21,7 @@ from vsim.controllers.base import Controller, ControllerError, Estimate, availab
 from vsim.math.se3 import Pose
 from vsim.run.metrics import RunMetrics, compute_metrics, inside_tolerance, pose_errors
 from vsim.run.sampling import sample_pose
-from vsim.run.scenario import Scenario, ScenarioError, StateSpec
+from vsim.run.scenario import Scenario, ScenarioError, StateSpec, control_step_count
 from vsim.run.sensors import build_sensor
 from vsim.run.termination import ConvergenceClock, Termination, check_termination
 from vsim.run.trajectory import Recorder, StepRecord, Trajectory
@@ -81,10 +82,16 @@ def resolve_state(state: StateSpec, field_name: str, camera: Camera, target: Tar
     pose = state.target_in_camera.pose() if state.target_in_camera is not None else sample_pose(
         state.random, camera, target, rng
     )
+    require_in_view(pose, f"{field_name}.target_in_camera", camera, target, state.require_all_visible)
+    return pose
+
+
+def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_visible: bool = True) -> None:
+    """ScenarioError (naming ``label``) unless every feature (``all_visible``), else MIN_VISIBLE of them, is in view."""
     view = view_features(camera, target, pose)
-    enough = view.visible.all() if state.require_all_visible else view.visible.sum() >= MIN_VISIBLE
+    enough = view.visible.all() if all_visible else view.visible.sum() >= MIN_VISIBLE
     if not enough:
-        hidden = [label for label, seen in zip(target.labels, view.visible) if not seen]
+        hidden = [name for name, seen in zip(target.labels, view.visible) if not seen]
         reasons = []
         if not view.in_front.all():
             reasons.append("behind the camera")
@@ -93,10 +100,9 @@ def resolve_state(state: StateSpec, field_name: str, camera: Camera, target: Tar
         if not view.unoccluded.all():
             reasons.append("hidden by the body")
         raise ScenarioError(
-            f"{field_name}.target_in_camera: the target is not fully visible from this pose "
+            f"{label}: the target is not fully visible from this pose "
             f"(features {', '.join(hidden)} {' and '.join(reasons)}); choose a pose with every feature in view"
         )
-    return pose
 
 
 def scenario_poses(scenario: Scenario, camera: Camera, target: Target, seed: int) -> tuple[Pose, Pose]:
@@ -186,8 +192,8 @@ class RunResult:
 
 def control_steps(scenario: Scenario) -> int:
     """Control steps of a run: t = 0, one period, ... up to duration_s (the last one included)."""
-    period = scenario.dynamics.control_period_steps * scenario.dynamics.dt
-    return int(math.ceil(scenario.duration_s / period - 1e-9)) + 1
+    dyn = scenario.dynamics
+    return control_step_count(scenario.duration_s, dyn.dt, dyn.control_period_steps)
 
 
 def run_simulation(simulation: Simulation, observers: list | None = None) -> list[RunResult]:
@@ -216,16 +222,19 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
             ended = check_termination(scenario.termination, truth, position_error, command, held)
             if k == last_step:
                 ended = np.where(ended == RUNNING, Termination.TIME_LIMIT.value, ended)
-            not_finite = ~np.isfinite(command.value).all(axis=1)
-            ended = np.where((ended == RUNNING) & not_finite, Termination.DIVERGED.value, ended)
             stopping = ended != RUNNING
             terminations[active[stopping]] = ended[stopping]
             walls[active[stopping]] = wallclock.perf_counter() - started
             going = ~stopping
             if not going.any():
                 break
-            simulation.plant.execute(active[going], command.kind, command.value[going], steps)
-            active = active[going]
+            moved = simulation.plant.execute(active[going], command.kind, command.value[going], steps)
+            refused = active[going][~moved]  # MuJoCo refused the command (not finite, huge) or stopped the world
+            terminations[refused] = Termination.INVALID_COMMAND.value
+            walls[refused] = wallclock.perf_counter() - started
+            active = active[going][moved]
+            if not len(active):
+                break
     finally:
         for observer in observers:
             observer.close()

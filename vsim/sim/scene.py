@@ -19,6 +19,7 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, matrix_to_quat, quat_to_matrix
+from vsim.resources import assets_dir
 from vsim.targets import Geom, Target
 
 #: MuJoCo camera frame in the camera body (OpenCV) frame: a rotation by pi about x.
@@ -78,7 +79,7 @@ def set_intrinsics(mj_camera, camera: Camera) -> None:
 
 
 #: Where the MJCF scenes live: assets/<target kind>.xml, with their textures in assets/textures/.
-ASSET_DIR = Path(__file__).resolve().parents[2] / "assets"
+ASSET_DIR = assets_dir()
 #: The backdrop: a textured wall this far behind the target (m), facing it, so the eye sees a lit scene
 #: (and the marked sphere's outline has a background to stand out from).
 BACKDROP_DISTANCE = 1.5
