@@ -366,7 +366,7 @@ def test_render_gives_overview_and_camera_and_no_gl_before_use():
     env = make("vsim/ServoFace-v0", render_mode="rgb_array", render_size=(160, 120))
     env.reset(seed=0)
     env.step(np.zeros(6, np.float32))
-    assert env._views is None  # features mode: no renderer until something is drawn
+    assert env.task.views is None  # features mode: no renderer until something is drawn
     frame = env.render()
     assert frame.shape == (120, 320, 3) and frame.dtype == np.uint8
     views = env.render_views()

@@ -4,7 +4,9 @@
 idempotent), so ``import vsim; gym.make("vsim/ServoFace-v0")`` works; in a process
 that has not imported vsim (a vector-env worker), ``gym.make("vsim.envs:vsim/ServoFace-v0")``
 imports it first. Registering imports only Gymnasium's registry: the environment
-module (and so MuJoCo) is imported when an environment is made.
+module (and so MuJoCo) is imported when an environment is made. Every id has a native vector
+env too: ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` steps the N
+envs as one batch (:class:`vsim.envs.vector_env.ServoVectorEnv`).
 
 =======================  ===============================================================
 id                       scenario
@@ -18,6 +20,7 @@ id                       scenario
 from __future__ import annotations
 
 ENTRY_POINT = "vsim.envs.servo_env:ServoEnv"
+VECTOR_ENTRY_POINT = "vsim.envs.vector_env:ServoVectorEnv"
 
 #: id -> default keyword arguments of :class:`vsim.envs.servo_env.ServoEnv`.
 ENV_IDS: dict[str, dict] = {
@@ -34,7 +37,7 @@ def register_envs() -> None:
 
     for env_id, kwargs in ENV_IDS.items():
         if env_id not in registry:
-            register(id=env_id, entry_point=ENTRY_POINT, kwargs=dict(kwargs))
+            register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT, kwargs=dict(kwargs))
 
 
 def __getattr__(name: str):
@@ -47,6 +50,10 @@ def __getattr__(name: str):
         from vsim.envs.scenarios import DEFAULT_SCENARIOS
 
         return DEFAULT_SCENARIOS
+    if name == "ServoVectorEnv":
+        from vsim.envs.vector_env import ServoVectorEnv
+
+        return ServoVectorEnv
     if name in ("ControllerPolicy", "ModelPolicy", "evaluate", "summarize"):
         from vsim.envs import policies
 
@@ -57,5 +64,5 @@ def __getattr__(name: str):
 register_envs()
 
 __all__ = [
-    "ENV_IDS", "register_envs", "ServoEnv", "DEFAULT_SCENARIOS", "ControllerPolicy", "ModelPolicy", "evaluate", "summarize",
+    "ENV_IDS", "register_envs", "ServoEnv", "ServoVectorEnv", "DEFAULT_SCENARIOS", "ControllerPolicy", "ModelPolicy", "evaluate", "summarize",
 ]

@@ -4,7 +4,8 @@
 vsim.run and vsim.sim) for N worlds whose episodes start and end on their own. An env step is
 :meth:`Episodes.start` for the worlds that begin an episode, :meth:`Episodes.actuate` for the
 others, then one :meth:`Episodes.observe` of every world: its true state, one sensor frame, its
-metrics and, for the worlds that moved, whether their episode ended. The single env is N = 1.
+metrics and, for the worlds that moved, whether their episode ended (:meth:`Episodes.observe` of some
+worlds observes only those: a vector env's partial reset). The single env is N = 1.
 """
 from __future__ import annotations
 
@@ -44,11 +45,12 @@ class Episodes:
 
     ``action``: ``"wrench"`` (body wrenches) or ``"twist"`` (body twists, tracked by the plant's
     velocity loop or followed exactly on a kinematic plant); ``action_scale`` (6,) turns a unit
-    action into that command. Each world's episode is recorded (:meth:`trajectory`), and scored from its
+    action into that command. ``backend``: ``"cpu"`` (:class:`~vsim.sim.worlds.Worlds`, MuJoCo's rollout) or
+    ``"warp"`` (:class:`~vsim.sim.warp_worlds.WarpWorlds`, MuJoCo Warp). Each world's episode is recorded (:meth:`trajectory`), and scored from its
     record (:meth:`result`), as the runner scores a run.
     """
 
-    def __init__(self, scenario: Scenario, count: int, action: str, action_scale: np.ndarray):
+    def __init__(self, scenario: Scenario, count: int, action: str, action_scale: np.ndarray, backend: str = "cpu"):
         self.scenario = scenario
         self.count = count
         self.action = action
@@ -57,7 +59,7 @@ class Episodes:
         self.target = build_target(scenario)
         self.estimate = build_estimate(scenario, self.camera, self.target)
         self.scene = build_scene(scenario, self.camera, self.target)
-        self.worlds = Worlds(self.scene, count)
+        self.worlds = build_worlds(self.scene, count, backend)
         self.plant = build_plant(scenario, self.worlds)
         self.seeds = np.zeros(count, dtype=np.int64)  # the sensors' noise seeds
         self.sensor = build_sensor(self)
@@ -107,18 +109,21 @@ class Episodes:
         self.moved[worlds] = True
         self.commands[worlds] = command
 
-    def observe(self) -> Observation:
-        """Every world now: true state, one sensor frame, metrics; the episodes of the worlds that moved may end."""
-        all_worlds = self.worlds.all
-        truth = self.worlds.truth(all_worlds)
+    def observe(self, worlds: np.ndarray | None = None) -> Observation:
+        """Worlds ``worlds`` (all by default) now: true state, one sensor frame, metrics; the episodes of the
+        worlds that moved may end. The rows of the Observation are those worlds."""
+        worlds = self.worlds.all if worlds is None else worlds
+        truth = self.worlds.truth(worlds)
         measurement = self.sensor.measure(truth)
-        self.log.append(StepRecord.of(truth, measurement, Command(self.action, self.commands.copy(), _VALID[: self.count], {})))
-        position_error, rotation_error = pose_errors(truth.target_in_camera, self.goal_pose)
-        held = self.clock.held(all_worlds, truth.time, inside_tolerance(position_error, rotation_error, self.scenario.success))
+        self.log.append(StepRecord.of(truth, measurement, Command(self.action, self.commands[worlds], _VALID[: len(worlds)], {})))
+        goal_pose = self.goal_pose if len(worlds) == self.count else self.goal_pose[worlds]
+        position_error, rotation_error = pose_errors(truth.target_in_camera, goal_pose)
+        held = self.clock.held(worlds, truth.time, inside_tolerance(position_error, rotation_error, self.scenario.success))
         termination = check_termination(self.scenario.termination, truth, position_error, _NO_INFO, held)
-        termination = np.where(self.moved, termination, Termination.RUNNING)
-        truncated = (termination == Termination.RUNNING) & self.moved & (self.steps >= self.max_episode_steps)
-        self.moved[:] = False
+        moved = self.moved[worlds]
+        termination = np.where(moved, termination, Termination.RUNNING)
+        truncated = (termination == Termination.RUNNING) & moved & (self.steps[worlds] >= self.max_episode_steps)
+        self.moved[worlds] = False
         self.observation = Observation(truth, measurement, position_error, rotation_error, termination, truncated)
         return self.observation
 
@@ -135,6 +140,15 @@ class Episodes:
 
     def close(self) -> None:
         self.sensor.close()
+
+
+def build_worlds(scene, count: int, backend: str) -> Worlds:
+    """The N worlds of ``scene`` on ``backend``; MuJoCo Warp is imported only when asked for."""
+    if backend == "warp":
+        from vsim.sim.warp_worlds import WarpWorlds
+
+        return WarpWorlds(scene, count)
+    return Worlds(scene, count)
 
 
 def _write_rows(goal: Measurement, worlds: np.ndarray, rows: Measurement) -> None:

@@ -78,21 +78,17 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from vsim.controllers.base import Command, ControllerError
-from vsim.envs.episodes import ACTIONS, Episodes
-from vsim.envs.features import FeatureLayout
-from vsim.envs.rewards import RewardWeights, apparent_radius, feature_error, rewards, true_points
+from vsim.envs.episodes import ACTIONS
+from vsim.envs.rewards import RewardWeights
 from vsim.envs.scenarios import env_scenario
-from vsim.envs.views import Views
+from vsim.envs.task import BACKENDS, OBSERVATIONS, REWARD_INFO, ServoTask
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics
 from vsim.run.scenario import Scenario
 from vsim.run.termination import Termination
 from vsim.run.trajectory import Trajectory
-from vsim.targets import MarkedSphere
 
-OBSERVATIONS = ("features", "image", "both")
-TERMINAL = (Termination.CONVERGED, Termination.FEATURES_LOST, Termination.DIVERGED)
 _WORLD = np.zeros(1, dtype=np.int64)
 
 
@@ -117,6 +113,8 @@ class ServoEnv(gym.Env, EzPickle):
         max_linear_speed, max_angular_speed: the twist of a unit action (m/s, rad/s); they
             also scale the twist in the observation.
         error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty: the reward terms.
+        backend: ``"cpu"`` (MuJoCo's rollout) or ``"warp"`` (MuJoCo Warp's worlds and batched renderer; the
+            ``warp`` extra).
 
     Every episode is recorded (:attr:`trajectory`), as the runner records a run, and scored from the record.
     """
@@ -145,40 +143,39 @@ class ServoEnv(gym.Env, EzPickle):
         action_cost_weight: float = 0.05,
         convergence_bonus: float = 10.0,
         feature_loss_penalty: float = 10.0,
+        backend: str = "cpu",
     ):
         EzPickle.__init__(
             self, scenario, target, observation, action, frame_skip, control_hz, physics_dt, duration_s,
             image_size, goal_image, render_mode, render_size, max_force, max_torque, max_linear_speed,
-            max_angular_speed, error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty,
+            max_angular_speed, error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty, backend,
         )
-        self.scenario = env_scenario(scenario, target, frame_skip, control_hz, physics_dt, duration_s)
-        self.observation_mode = _choice("observation", observation, OBSERVATIONS)
-        self.action_mode = _action_mode(action, self.scenario.dynamics.mode)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: unknown mode '{render_mode}'; accepted: rgb_array or None")
         self.render_mode = render_mode
-        self.image_size = _size("image_size", image_size)
         self.render_size = _size("render_size", render_size)
-        self.goal_image = bool(goal_image)
-        if self.action_mode == "wrench":
-            action_scale = _scale("max_force, max_torque", max_force, max_torque)
-        else:
-            action_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
-        self.twist_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
-        self.weights = RewardWeights(float(error_weight), float(action_cost_weight), float(convergence_bonus), float(feature_loss_penalty))
-        self.episodes = Episodes(self.scenario, 1, self.action_mode, action_scale)
+        self.task = build_task(
+            1, scenario=scenario, target=target, observation=observation, action=action, frame_skip=frame_skip,
+            control_hz=control_hz, physics_dt=physics_dt, duration_s=duration_s, image_size=image_size,
+            goal_image=goal_image, max_force=max_force, max_torque=max_torque, max_linear_speed=max_linear_speed,
+            max_angular_speed=max_angular_speed, error_weight=error_weight, action_cost_weight=action_cost_weight,
+            convergence_bonus=convergence_bonus, feature_loss_penalty=feature_loss_penalty, backend=backend,
+        )
+        self.scenario, self.observation_mode, self.action_mode = self.task.scenario, self.task.observation_mode, self.task.action
+        self.image_size, self.goal_image = self.task.image_size, self.task.goal_image
+        self.twist_scale, self.weights = self.task.layout.twist_scale, self.task.weights
+        self.episodes = self.task.episodes
         self.camera, self.target, self.estimate = self.episodes.camera, self.episodes.target, self.episodes.estimate
         self.plant = self.episodes.plant
-        self.is_sphere = isinstance(self.target, MarkedSphere)
-        self.layout = FeatureLayout(self.camera, self.target.num_features, self.is_sphere, self.twist_scale)
+        self.is_sphere = self.task.rho is not None
+        self.layout = self.task.layout
         self.observation_structure = dict(self.layout.parts)
         self.frame_skip = self.episodes.frame_skip
         self.dt = self.episodes.dt
         self.max_episode_steps = self.episodes.max_episode_steps
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt}
-        self.observation_space = self._observation_space()
+        self.observation_space = self.task.observation_space()
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
-        self._views: Views | None = None
         self._episode_ended = True
         self._wall = 0.0
         self.episode = 0
@@ -192,18 +189,6 @@ class ServoEnv(gym.Env, EzPickle):
     def data(self) -> mujoco.MjData:
         """MuJoCo's data of the current state (reading it is a copy of the state: writing it changes nothing)."""
         return self.episodes.worlds.load(0)
-
-    # -- spaces ------------------------------------------------------------------------------------
-    def _image_space(self) -> spaces.Box:
-        width, height = self.image_size
-        return spaces.Box(0, 255, (height, width, 6 if self.goal_image else 3), np.uint8)
-
-    def _observation_space(self) -> spaces.Space:
-        if self.observation_mode == "features":
-            return self.layout.space()
-        if self.observation_mode == "image":
-            return self._image_space()
-        return spaces.Dict({"features": self.layout.space(), "image": self._image_space()})
 
     # -- the Gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -220,39 +205,28 @@ class ServoEnv(gym.Env, EzPickle):
         noise_seed = seed
         if noise_seed is None:
             noise_seed = int(self.np_random.integers(2**31)) if self.scenario.sensing.noise_px > 0 else 0
-        self.episodes.start(_WORLD, _batch(initial), _batch(goal), np.array([noise_seed]))
-        self._goal_part = self.layout.goal_part(self.episodes.goal)
-        self._goal_points = self._true_points(self.episodes.goal_pose)
-        self._goal_radius = apparent_radius(self.episodes.goal_pose, self.target.rho) if self.is_sphere else None
-        self._goal_image = self._render_goal() if self.goal_image and self.observation_mode != "features" else None
+        self.task.start(_WORLD, _batch(initial), _batch(goal), np.array([noise_seed]))
         self._wall = 0.0
         self._episode_ended = False
         self.episode += 1
-        observed = self.episodes.observe()
-        return self._observation(observed), self._step_info(observed)
+        step = self.task.observe()
+        return self._first(step.observation), {key: _scalar(step.info[key]) for key in step.info if key not in REWARD_INFO}
 
     def step(self, action):
         if self._episode_ended:
             raise RuntimeError("ServoEnv.step: the episode has ended; call reset() first")
         started = wallclock.perf_counter()
         actions = _checked_action(action)
-        self.episodes.actuate(_WORLD, actions)
-        observed = self.episodes.observe()
-        termination = Termination(int(observed.termination[0]))
-        terminated = termination in TERMINAL
-        truncated = bool(observed.truncated[0])
-        steps_left = self.max_episode_steps - self.episodes.steps
-        error = feature_error(self._true_points(observed.truth.target_in_camera, observed.truth.view.pixels),
-                              self._goal_points, *self._radii(observed.truth.target_in_camera))
-        reward, terms = rewards(self.weights, error, actions, observed.termination, steps_left)
-        info = {key: float(value[0]) for key, value in terms.items()}
-        info.update(self._step_info(observed))
-        observation = self._observation(observed)
+        self.task.actuate(_WORLD, actions)
+        step = self.task.observe()
+        terminated, truncated = bool(step.terminated[0]), bool(step.truncated[0])
+        info = {key: _scalar(value) for key, value in step.info.items()}
         self._wall += wallclock.perf_counter() - started
         if terminated or truncated:
             self._episode_ended = True
-            info.update(self._episode_info(termination if terminated else Termination.TIME_LIMIT))
-        return observation, float(reward[0]), terminated, truncated, info
+            termination = Termination(int(step.termination[0])) if terminated else Termination.TIME_LIMIT
+            info.update(self.task.episode_info(0, termination, self._wall))
+        return self._first(step.observation), float(step.reward[0]), terminated, truncated, info
 
     def render(self):
         """``rgb_array``: the overview and the eye camera side by side, (H, 2 W, 3) at ``render_size``."""
@@ -263,14 +237,11 @@ class ServoEnv(gym.Env, EzPickle):
 
     def render_views(self) -> dict[str, np.ndarray]:
         """The overview (external) camera and the eye camera, each at ``render_size``."""
-        views = self._views_now()
+        views = self.task.views_now()
         return {"overview": views.overview(0, self.render_size), "camera": views.eye(0, self.render_size)}
 
     def close(self) -> None:
-        if self._views is not None:
-            self._views.close()
-            self._views = None
-        self.episodes.close()
+        self.task.close()
 
     # -- what policies and scripts read ------------------------------------------------------------
     @property
@@ -323,62 +294,37 @@ class ServoEnv(gym.Env, EzPickle):
 
     def metrics(self, termination: Termination = Termination.TIME_LIMIT) -> RunMetrics:
         """RunMetrics of the episode so far (what the last step's ``info['metrics']`` holds)."""
-        return self.episodes.result(0, termination, self._wall)
+        return self.task.result(0, termination, self._wall)
 
     # -- pieces ------------------------------------------------------------------------------------
-    def _true_points(self, pose: Pose, pixels: np.ndarray | None = None) -> np.ndarray:
-        if pixels is None:
-            pixels = self.camera.project(pose.apply(self.target.points))
-        return true_points(pose, pixels, self.target.rho if self.is_sphere else None, self.camera)
+    @staticmethod
+    def _first(observation):
+        """World 0's observation of a batch of one."""
+        if isinstance(observation, dict):
+            return {key: value[0] for key, value in observation.items()}
+        return observation[0]
 
-    def _radii(self, pose: Pose) -> tuple:
-        return (apparent_radius(pose, self.target.rho), self._goal_radius) if self.is_sphere else ()
 
-    def _step_info(self, observed) -> dict[str, Any]:
-        truth = observed.truth
-        margins = np.where(np.isfinite(truth.view.pixels).all(axis=-1), self.camera.border_margin(truth.view.pixels), -np.inf)
-        return {
-            "time_s": float(truth.time[0]),
-            "position_error_m": float(observed.position_error[0]),
-            "rotation_error_deg": float(observed.rotation_error_deg[0]),
-            "visible_features": int(truth.view.visible[0].sum()),
-            "min_fov_margin_px": float(margins[0].min()),
-        }
-
-    def _episode_info(self, termination: Termination) -> dict[str, Any]:
-        metrics = self.metrics(termination)
-        return {"termination": metrics.termination, "is_success": bool(metrics.converged), "metrics": metrics.to_dict()}
-
-    def _observation(self, observed):
-        if self.observation_mode == "features":
-            return self._features(observed)
-        if self.observation_mode == "image":
-            return self._image()
-        return {"features": self._features(observed), "image": self._image()}
-
-    def _features(self, observed) -> np.ndarray:
-        return self.layout.rows(observed.measurement, self._goal_part, observed.truth.twist)[0]
-
-    def _image(self) -> np.ndarray:
-        image = self._views_now().eye(0, self.image_size)
-        if self._goal_image is not None:
-            image = np.concatenate([image, self._goal_image], axis=2)
-        return image
-
-    def _render_goal(self) -> np.ndarray:
-        """The eye view at the goal pose (the world is put there and back)."""
-        worlds = self.episodes.worlds
-        state = worlds.states[0].copy()
-        worlds.reset(self.episodes.goal_pose, _WORLD)
-        try:
-            return self._views_now().eye(0, self.image_size)
-        finally:
-            worlds.states[0] = state
-
-    def _views_now(self) -> Views:
-        if self._views is None:
-            self._views = Views(self.episodes.worlds)
-        return self._views
+def build_task(
+    count: int, *, scenario, target, observation, action, frame_skip, control_hz, physics_dt, duration_s, image_size,
+    goal_image, max_force, max_torque, max_linear_speed, max_angular_speed, error_weight, action_cost_weight,
+    convergence_bonus, feature_loss_penalty, backend,
+) -> ServoTask:
+    """The task of ``count`` worlds from :class:`ServoEnv`'s keyword arguments (checked, each error naming its
+    argument): the single env's and the vector env's."""
+    scenario = env_scenario(scenario, target, frame_skip, control_hz, physics_dt, duration_s)
+    observation = _choice("observation", observation, OBSERVATIONS)
+    action = _action_mode(action, scenario.dynamics.mode)
+    if action == "wrench":
+        action_scale = _scale("max_force, max_torque", max_force, max_torque)
+    else:
+        action_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
+    twist_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
+    weights = RewardWeights(float(error_weight), float(action_cost_weight), float(convergence_bonus), float(feature_loss_penalty))
+    return ServoTask(
+        scenario, count, observation, action, action_scale, twist_scale, weights, _size("image_size", image_size),
+        bool(goal_image), _choice("backend", backend, BACKENDS),
+    )
 
 
 # -- argument checks ------------------------------------------------------------------------------
@@ -428,6 +374,11 @@ def _option_pose(options: dict, key: str) -> Pose | None:
     if value is None or isinstance(value, Pose):
         return value
     return Pose.from_matrix(np.asarray(value, dtype=float))
+
+
+def _scalar(value: np.ndarray):
+    """World 0's info value as a Python number (int for counts, else float)."""
+    return int(value[0]) if value.dtype.kind in "iu" else float(value[0])
 
 
 def _batch(pose: Pose) -> Pose:

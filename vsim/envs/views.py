@@ -38,6 +38,10 @@ class Views:
     def eye(self, world: int, size: tuple[int, int]) -> np.ndarray:
         return self.render(world, CAMERA_NAME, size)
 
+    def eyes(self, worlds: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        """The eye views of ``worlds`` (n, height, width, 3), one world after another."""
+        return np.stack([self.eye(world, size) for world in worlds.tolist()])
+
     def overview(self, world: int, size: tuple[int, int]) -> np.ndarray:
         return self.render(world, OVERVIEW_CAMERA, size)
 

@@ -3,7 +3,7 @@
 :class:`Recorder` keeps one :class:`StepRecord` per control step, holding the rows of the worlds
 still running; :meth:`Recorder.trajectories` turns them into one :class:`Trajectory` per world,
 its fields stacked over that world's steps. :class:`EpisodeLog` does the same for worlds whose
-episodes start and end on their own (the envs).
+episodes start and end on their own (the envs), keeping each world's columns as it goes.
 """
 from __future__ import annotations
 
@@ -97,29 +97,58 @@ class Recorder:
 
 
 class EpisodeLog:
-    """The StepRecords of N worlds (every world, every step) whose episodes start on their own; the steps
-    before every world's current episode are dropped."""
+    """The StepRecords of N worlds whose episodes start on their own (the envs), kept as each world's columns:
+    every field as (world, step of its episode, ...), grown as episodes get longer, so a world's episode is
+    a slice of them (no search through the steps when it ends). A step may hold some of the worlds."""
 
     def __init__(self, count: int, command_kind: str):
+        self.count = count
         self.command_kind = command_kind
-        self.steps: list[StepRecord] = []
-        self.first = 0  # the index of steps[0] among all steps appended
-        self.start = np.zeros(count, dtype=np.int64)  # each world's episode start, by that index
+        self.length = np.zeros(count, dtype=np.int64)  # steps of each world's current episode
+        self.columns: dict[str, np.ndarray] = {}
+        self.info: dict[str, np.ndarray] = {}
 
     def begin(self, worlds: np.ndarray) -> None:
         """Episodes of ``worlds`` start with the next step."""
-        self.start[worlds] = self.first + len(self.steps)
-        drop = int(self.start.min()) - self.first
-        del self.steps[:drop]
-        self.first += drop
+        self.length[worlds] = 0
 
     def append(self, step: StepRecord) -> None:
-        self.steps.append(step)
+        worlds = step.worlds
+        at = self.length[worlds]
+        capacity = next(iter(self.columns.values())).shape[1] if self.columns else 0
+        if len(at) and at.max() >= capacity:
+            self._grow(step, max(64, 2 * capacity))
+        for name, column in self.columns.items():
+            column[worlds, at] = getattr(step, name)
+        for key, value in step.info.items():
+            if key not in self.info:
+                self.info[key] = np.full(self.columns["time"].shape[:2], np.nan)
+            self.info[key][worlds, at] = value
+        self.length[worlds] = at + 1
 
     def trajectory(self, world: int) -> Trajectory:
-        """World ``world``'s current episode so far."""
-        rows = [step.row(world)._replace(worlds=np.zeros(1, dtype=np.int64)) for step in self.steps[self.start[world] - self.first :]]
-        return _trajectories(rows, 1, self.command_kind)[0]
+        """World ``world``'s current episode so far (copies: the log goes on)."""
+        steps = int(self.length[world])
+        return Trajectory(
+            **{name: column[world, :steps].copy() for name, column in self.columns.items()},
+            info={key: column[world, :steps].copy() for key, column in self.info.items()},
+            command_kind=self.command_kind,
+        )
+
+    def _grow(self, step: StepRecord, capacity: int) -> None:
+        """Room for ``capacity`` steps per world (the fields' shapes from ``step``)."""
+        for name in StepRecord._fields:
+            if name in ("worlds", "info"):
+                continue
+            value = getattr(step, name)
+            grown = np.zeros((self.count, capacity) + value.shape[1:], dtype=value.dtype)
+            if name in self.columns:
+                grown[:, : self.columns[name].shape[1]] = self.columns[name]
+            self.columns[name] = grown
+        for key, column in self.info.items():
+            grown = np.full((self.count, capacity), np.nan)
+            grown[:, : column.shape[1]] = column
+            self.info[key] = grown
 
 
 def _trajectories(steps: list[StepRecord], count: int, command_kind: str) -> list[Trajectory]:
