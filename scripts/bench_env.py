@@ -1,13 +1,25 @@
-"""Env steps/s of the vsim Gymnasium envs, beside Gymnasium's InvertedPendulum-v5 measured in the same run.
+"""Env steps/s of vsim's Gymnasium envs, side by side in one run with Gymnasium's own vector envs and
+InvertedPendulum-v5.
 
-    python scripts/bench_env.py [--env vsim/ServoFace-v0] [--seconds 1.0] [--rounds 3]
+    python scripts/bench_env.py [--env vsim/ServoFace-v0] [--num-envs 64] [--seconds 1.0] [--rounds 3]
+    python scripts/bench_env.py --backend warp [--sizes 1,4,16,64,256,1024,4096] [--seconds 2.0]
 
-Cases: features mode, image mode at 84x84 and 320x240, each as a single env and as
-an AsyncVectorEnv of 2 (forkserver workers; steps/s counts env steps, 2 per vector
-step), and InvertedPendulum-v5 the same ways. Actions are uniform random, episodes
-reset as they end (autoreset in the vector envs). The cases are measured in
-``--rounds`` interleaved rounds and the best round is printed, so that load from
-other processes on the machine hurts every case alike.
+CPU backend (the default): the cases below, measured in ``--rounds`` interleaved rounds (the best
+round of each printed, so that load from other processes on the machine hurts every case alike), then
+the ratios the issue asks for:
+
+* ``native vector``: ``gym.make_vec(env, num_envs=N, vectorization_mode="vector_entry_point")``
+  (one batch of N worlds), features mode, and image mode at 84x84;
+* ``SyncVectorEnv``: Gymnasium's SyncVectorEnv over N single vsim envs, features mode;
+* ``AsyncVectorEnv pendulum``: Gymnasium's AsyncVectorEnv over 8 InvertedPendulum-v5 (forkserver workers);
+* ``single``: one vsim env (features) and one InvertedPendulum-v5.
+
+``--backend warp``: the native vector env on MuJoCo Warp for N in ``--sizes``: features mode
+(env steps/s) and image mode at 84x84 (frames/s: one 84x84 eye image per env step), on the Warp
+device it finds (a CUDA GPU, else the CPU device, which the header names).
+
+Actions are uniform random; episodes reset as they end (autoreset in the vector envs). A vector
+step of N envs counts N env steps.
 """
 from __future__ import annotations
 
@@ -21,77 +33,112 @@ import gymnasium as gym
 from vsim.envs import register_envs
 
 PENDULUM = "InvertedPendulum-v5"
+PENDULUM_ENVS = 8
+TARGETS = {  # (case, reference case, the ratio asked for)
+    "native vector / SyncVectorEnv": ("native vector features", "SyncVectorEnv features", 5.0),
+    "native vector / AsyncVectorEnv pendulum": ("native vector features", "AsyncVectorEnv pendulum", 3.0),
+    "single vsim / single pendulum": ("single vsim features", "single pendulum", 1.0),
+}
 
 
 def single_rate(env, seconds: float) -> float:
     env.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (256, *env.action_space.shape)).astype(np.float32)
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (64, *env.action_space.shape)).astype(np.float32)
     actions *= env.action_space.high
     steps, started = 0, time.perf_counter()
     while time.perf_counter() - started < seconds:
-        for action in actions[:64]:
+        for action in actions:
             _, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:
                 env.reset()
-        steps += 64
+        steps += len(actions)
     return steps / (time.perf_counter() - started)
 
 
-def vector_rate(envs, seconds: float) -> float:
+def vector_rate(envs, seconds: float, least_steps: int = 4) -> float:
+    """Env steps/s of a vector env (N per vector step), over ``seconds`` and at least ``least_steps`` vector steps."""
     envs.reset(seed=0)
     rng = np.random.default_rng(0)
-    actions = rng.uniform(-1.0, 1.0, (64, *envs.action_space.shape)) * envs.single_action_space.high
-    actions = actions.astype(np.float32)
+    actions = (rng.uniform(-1.0, 1.0, (8, *envs.action_space.shape)) * envs.single_action_space.high).astype(np.float32)
+    envs.step(actions[0])  # first-use costs (a renderer, compiled kernels) out of the timing
     steps, started = 0, time.perf_counter()
-    while time.perf_counter() - started < seconds:
-        for action in actions[:16]:
-            envs.step(action)
-        steps += 16 * envs.num_envs
-    return steps / (time.perf_counter() - started)
+    while time.perf_counter() - started < seconds or steps < least_steps:
+        envs.step(actions[steps % len(actions)])
+        steps += 1
+    return steps * envs.num_envs / (time.perf_counter() - started)
 
 
-def cases(env_id: str) -> dict[str, tuple[str, dict]]:
+def cpu_cases(env_id: str, num_envs: int) -> dict:
+    """name -> (rate function, env)."""
+    native = {"vectorization_mode": "vector_entry_point", "num_envs": num_envs}
     return {
-        f"{PENDULUM}": (PENDULUM, {}),
-        f"{env_id} features": (env_id, {"observation": "features"}),
-        f"{env_id} image 84x84": (env_id, {"observation": "image", "image_size": (84, 84)}),
-        f"{env_id} image 320x240": (env_id, {"observation": "image", "image_size": (320, 240)}),
+        "native vector features": (vector_rate, gym.make_vec(env_id, observation="features", **native)),
+        "native vector image 84x84": (vector_rate, gym.make_vec(env_id, observation="image", image_size=(84, 84), **native)),
+        "SyncVectorEnv features": (
+            vector_rate, gym.vector.SyncVectorEnv([lambda: gym.make(env_id, observation="features")] * num_envs),
+        ),
+        "AsyncVectorEnv pendulum": (
+            vector_rate,
+            gym.make_vec(PENDULUM, num_envs=PENDULUM_ENVS, vectorization_mode="async", vector_kwargs={"context": "forkserver"}),
+        ),
+        "single vsim features": (single_rate, gym.make(env_id, observation="features")),
+        "single pendulum": (single_rate, gym.make(PENDULUM)),
     }
+
+
+def measure(cases: dict, seconds: float, rounds: int) -> dict[str, float]:
+    best: dict[str, float] = {}
+    for _ in range(rounds):
+        for name, (rate, env) in cases.items():
+            best[name] = max(best.get(name, 0.0), rate(env, seconds))
+    return best
+
+
+def cpu_main(args) -> None:
+    cases = cpu_cases(args.env, args.num_envs)
+    try:
+        best = measure(cases, args.seconds, args.rounds)
+    finally:
+        for _, env in cases.values():
+            env.close()
+    print(f"{args.env}, N = {args.num_envs} (AsyncVectorEnv: {PENDULUM_ENVS} x {PENDULUM}), best of {args.rounds} rounds:")
+    for name, rate in best.items():
+        print(f"  {name:<32} {rate:>10.0f} env steps/s")
+    for label, (case, reference, asked) in TARGETS.items():
+        ratio = best[case] / best[reference]
+        print(f"  {label:<42} {ratio:6.2f}x  (asked >= {asked:g}x: {'met' if ratio >= asked else 'NOT met'})")
+
+
+def warp_main(args) -> None:
+    from vsim.sim.warp_worlds import warp_device
+
+    device = warp_device()
+    gpu = device.startswith("cuda")
+    print(f"{args.env} on MuJoCo Warp, device {device}" + ("" if gpu else " (no GPU available: CPU-device figures)"))
+    print(f"  {'N':>6} {'features env steps/s':>22} {'image 84x84 frames/s':>22}")
+    for size in args.sizes:
+        rates = []
+        for kwargs in ({"observation": "features"}, {"observation": "image", "image_size": (84, 84)}):
+            envs = gym.make_vec(args.env, num_envs=size, vectorization_mode="vector_entry_point", backend="warp", **kwargs)
+            rates.append(max(vector_rate(envs, args.seconds) for _ in range(args.rounds)))
+            envs.close()
+        print(f"  {size:>6} {rates[0]:>22.0f} {rates[1]:>22.0f}", flush=True)
+    if gpu:
+        print("  asked on one H100: features >= 100,000 env steps/s, image 84x84 >= 10,000 frames/s")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="vsim/ServoFace-v0")
+    parser.add_argument("--backend", default="cpu", choices=("cpu", "warp"))
+    parser.add_argument("--num-envs", type=int, default=64, help="N of the native and Sync vector envs (cpu)")
+    parser.add_argument("--sizes", default="1,4,16,64,256,1024,4096", help="the N of the warp sweep")
     parser.add_argument("--seconds", type=float, default=1.0, help="measuring time per case and round")
     parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
+    args.sizes = [int(size) for size in args.sizes.split(",")]
     register_envs()
-    singles = {name: gym.make(env_id, **kwargs) for name, (env_id, kwargs) in cases(args.env).items()}
-    vectors = {
-        name: gym.make_vec(
-            env_id, num_envs=2, vectorization_mode="async", vector_kwargs={"context": "forkserver"}, **kwargs
-        )
-        for name, (env_id, kwargs) in cases(args.env).items()
-    }
-    best: dict[tuple[str, str], float] = {}
-    try:
-        for _ in range(args.rounds):
-            for name in singles:
-                rates = {
-                    "single": single_rate(singles[name], args.seconds),
-                    "vector of 2": vector_rate(vectors[name], args.seconds),
-                }
-                for kind, rate in rates.items():
-                    best[name, kind] = max(best.get((name, kind), 0.0), rate)
-    finally:
-        for env in (*singles.values(), *vectors.values()):
-            env.close()
-    print(f"{'case':<40} {'single env':>14} {'vector of 2':>14}")
-    for name in singles:
-        print(f"{name:<40} {best[name, 'single']:>10.0f} st/s {best[name, 'vector of 2']:>10.0f} st/s")
-    features = f"{args.env} features"
-    ratio = best[features, "single"] / best[PENDULUM, "single"]
-    print(f"features / {PENDULUM} (single env): {ratio:.2f}")
+    (warp_main if args.backend == "warp" else cpu_main)(args)
 
 
 if __name__ == "__main__":

@@ -1,32 +1,41 @@
-"""Train a stable-baselines3 agent on a vsim servo env (features observation) and compare it with
-the classical controllers on the same seeds.
+"""Train a stable-baselines3 agent (PPO or SAC) on vsim's native vector env (features observation,
+twist actions) and compare it with the classical controllers on the same seeds.
 
-    pip install -e '.[rl]'
-    python scripts/train_rl.py [--env face] [--algo sac] [--minutes 15] [--timesteps N] [--out runs/rl_face]
-    python scripts/train_rl.py --env face --model runs/rl_face/model.zip      # evaluate a saved model only
-    python scripts/train_rl.py ... --report out/rl_face.md                     # also write the table there
+    pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu && pip install stable-baselines3
+    python scripts/train_rl.py [--env face] [--algo ppo] [--minutes 20] [--num-envs 8] [--out runs/rl_face_ppo]
+    python scripts/train_rl.py --env face --algo ppo --model runs/rl_face_ppo/model.zip   # evaluate a saved model
+    python scripts/train_rl.py ... --report out/rl_face.md                               # also write the table there
 
-Training stops at the wall-time budget (``--minutes``) or after ``--timesteps``,
-whichever comes first, and saves the model. Evaluation runs the agent
-(deterministic actions), the scenario's navigation-function controller
-(nf_polyhedron on the face, nf_sphere on the sphere) and IBVS (point targets) on
-the same ``--eval-episodes`` seeds, which training never sees, and prints success
-rate, mean final errors and feature-loss rate from each episode's RunMetrics.
-A trained model's folder gets ``evaluation.json`` and ``evaluation.md``; ``--report``
-writes the same table to any path (markdown for ``.md``, else JSON).
-The classical controllers act through the same normalised, clipped action as
-the agent (a twist law through the plant's velocity loop, held per env step).
+Training steps ``--num-envs`` envs as one batch of worlds (``gym.make_vec(...,
+vectorization_mode="vector_entry_point")`` with same-step autoreset, through
+:class:`vsim.envs.sb3.VectorEnvAdapter`), with the algorithm's default hyper-parameters
+(SB3's, unchanged: the env's observation and reward are scaled for them). The action is
+``twist``: a body twist tracked by the plant's damped velocity loop. Training stops at the
+wall-time budget (``--minutes``) or after ``--timesteps`` env steps, whichever comes first, and
+saves the model and its learning curve (success rate and mean return of the last 100 training
+episodes against env steps) as ``curve.json`` and a plot (``--plot``, by default
+``docs/rl_<env>_<algo>.png``).
+
+Evaluation runs the agent (deterministic actions), the scenario's navigation-function controller
+(nf_polyhedron on the face, nf_sphere on the sphere) and IBVS (point targets) on the same
+``--eval-episodes`` seeds (from 100000, which training never sees: its envs are seeded from
+``--seed``), through the same normalised, clipped twist action, and prints success rate, mean
+final errors and feature-loss rate from each episode's RunMetrics. The model's folder gets
+``evaluation.json`` and ``evaluation.md``; ``--report`` writes the same table to any path
+(markdown for ``.md``, else JSON).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import os
 import time
 from pathlib import Path
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 import gymnasium as gym
+from gymnasium.vector import AutoresetMode
 from vsim.controllers.base import ControllerError
 from vsim.envs import register_envs
 from vsim.envs.policies import ControllerPolicy, ModelPolicy, evaluate, find_controller, summarize
@@ -34,89 +43,142 @@ from vsim.envs.policies import ControllerPolicy, ModelPolicy, evaluate, find_con
 ENVS = {"face": "vsim/ServoFace-v0", "sphere": "vsim/ServoSphere-v0", "pyramid": "vsim/ServoPyramid-v0"}
 NF_CONTROLLERS = {"polyhedron_face": "nf_polyhedron", "marked_sphere": "nf_sphere"}
 EVAL_SEED = 100_000  # evaluation seeds start here; training episodes are seeded from --seed upwards
+ACTION = "twist"
+CURVE_EVERY_S = 15.0  # a learning-curve point this often (wall time)
 
 
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="face", help=f"{', '.join(ENVS)} or a registered env id")
     parser.add_argument("--algo", default="ppo", choices=("ppo", "sac"))
-    parser.add_argument("--minutes", type=float, default=15.0, help="wall-time budget for training")
-    parser.add_argument("--timesteps", type=int, default=10_000_000, help="at most this many env steps")
+    parser.add_argument("--minutes", type=float, default=20.0, help="wall-time budget for training")
+    parser.add_argument("--timesteps", type=int, default=100_000_000, help="at most this many env steps")
+    parser.add_argument("--num-envs", type=int, default=None, help="envs in the batch (default: PPO 8, SAC 4)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--eval-episodes", type=int, default=50)
+    parser.add_argument("--eval-episodes", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/rl_<env>_<algo>)")
+    parser.add_argument("--plot", type=Path, default=None, help="learning-curve plot (default docs/rl_<env>_<algo>.png)")
     parser.add_argument("--model", type=Path, default=None, help="evaluate this saved model instead of training")
     parser.add_argument("--report", type=Path, default=None, help="also write the table here (.md: markdown, else JSON)")
     return parser.parse_args()
 
 
-class WallClockBudget:
-    """An SB3 callback factory: stop training after ``seconds``, print progress every ``every`` seconds."""
+class LearningCurve:
+    """An SB3 callback factory: a curve point (env steps, minutes, success rate and mean return of the last 100
+    training episodes) every ``every`` seconds, printed; training stops after ``seconds``."""
 
-    def __init__(self, seconds: float, every: float = 60.0):
+    def __init__(self, seconds: float, every: float = CURVE_EVERY_S):
         from stable_baselines3.common.callbacks import BaseCallback
 
-        budget = self
+        curve = self
 
         class _Callback(BaseCallback):
             def _on_training_start(self) -> None:
-                budget.started = budget.last = time.perf_counter()
+                curve.started = curve.last = time.perf_counter()
 
             def _on_step(self) -> bool:
                 now = time.perf_counter()
-                if now - budget.last >= every:
-                    budget.last = now
-                    budget.report(self.model, now)
-                return now - budget.started < seconds
+                if now - curve.last >= every:
+                    curve.last = now
+                    curve.record(self.model, now)
+                return now - curve.started < seconds
 
         self.seconds = seconds
+        self.points: list[dict] = []
         self.callback = _Callback()
 
-    def report(self, model, now: float) -> None:
-        episodes = list(model.ep_info_buffer)
-        returns = [e["r"] for e in episodes]
-        mean_return = sum(returns) / len(returns) if returns else math.nan
-        successes = list(getattr(model, "ep_success_buffer", []))
-        success = sum(successes) / len(successes) if successes else math.nan
+    def record(self, model, now: float) -> None:
+        returns = [float(e["r"]) for e in model.ep_info_buffer]
+        successes = [float(success) for success in model.ep_success_buffer]
+        point = {
+            "env_steps": int(model.num_timesteps), "minutes": (now - self.started) / 60.0,
+            "success_rate": sum(successes) / len(successes) if successes else math.nan,
+            "mean_return": sum(returns) / len(returns) if returns else math.nan, "episodes": len(returns),
+        }
+        self.points.append(point)
         print(
-            f"  {now - self.started:6.0f} s  {model.num_timesteps:8d} steps  "
-            f"mean return {mean_return:8.2f}  success {success:.2f} (last {len(returns)} episodes)",
+            f"  {point['minutes']:6.2f} min {point['env_steps']:9d} steps  mean return {point['mean_return']:8.2f}  "
+            f"success {point['success_rate']:.2f} (last {len(returns)} episodes)",
             flush=True,
         )
+
+
+def train_envs(env_id: str, num_envs: int, seed: int):
+    """The native vector env of ``num_envs`` as an SB3 VecEnv, episodes' returns and successes recorded."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from vsim.envs.sb3 import VectorEnvAdapter
+
+    envs = gym.make_vec(
+        env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", autoreset_mode=AutoresetMode.SAME_STEP,
+        action=ACTION,
+    )
+    adapter = VectorEnvAdapter(envs)
+    adapter.seed(seed)
+    return VecMonitor(adapter)
 
 
 def train(args: argparse.Namespace, env_id: str, out: Path):
     import torch
     from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.env_util import make_vec_env
 
     torch.set_num_threads(args.threads)
-    n_envs = 1 if args.algo == "sac" else 4
-    vec_env = make_vec_env(env_id, n_envs=n_envs, seed=args.seed)
-    if args.algo == "sac":
-        model = SAC("MlpPolicy", vec_env, learning_starts=2_000, seed=args.seed, device="cpu", verbose=0)
-    else:
-        model = PPO("MlpPolicy", vec_env, n_steps=1024, batch_size=256, seed=args.seed, device="cpu", verbose=0)
-    budget = WallClockBudget(args.minutes * 60.0)
-    limits = f"at most {args.minutes:g} min / {args.timesteps} steps"
-    print(f"training {args.algo.upper()} on {env_id} for {limits}", flush=True)
+    num_envs = args.num_envs or (4 if args.algo == "sac" else 8)
+    vec_env = train_envs(env_id, num_envs, args.seed)
+    algorithm = SAC if args.algo == "sac" else PPO
+    model = algorithm("MlpPolicy", vec_env, seed=args.seed, device="cpu", verbose=0)  # SB3's defaults
+    curve = LearningCurve(args.minutes * 60.0)
+    print(f"training {args.algo.upper()} on {env_id} x {num_envs} ({ACTION} actions) for at most "
+          f"{args.minutes:g} min / {args.timesteps} steps", flush=True)
     started = time.perf_counter()
-    model.learn(total_timesteps=args.timesteps, callback=budget.callback)
+    model.learn(total_timesteps=args.timesteps, callback=curve.callback)
     elapsed = time.perf_counter() - started
-    budget.report(model, time.perf_counter())
+    curve.record(model, time.perf_counter())
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / "model.zip")
     vec_env.close()
     print(f"trained {model.num_timesteps} steps in {elapsed / 60:.1f} min; saved {out / 'model.zip'}", flush=True)
-    return model, {"algo": args.algo, "timesteps": int(model.num_timesteps), "minutes": elapsed / 60.0}
+    training = {
+        "algo": args.algo, "num_envs": num_envs, "action": ACTION, "timesteps": int(model.num_timesteps),
+        "minutes": elapsed / 60.0, "torch_threads": args.threads,
+    }
+    return model, training, curve.points
+
+
+def plot_curve(points: list[dict], title: str, path: Path, evaluated: float | None) -> None:
+    """The learning curve: training success rate and mean return against env steps (atomic write)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [p["env_steps"] for p in points]
+    figure, (success, returns) = plt.subplots(1, 2, figsize=(10, 3.6))
+    success.plot(steps, [p["success_rate"] for p in points], label="training episodes (last 100)")
+    if evaluated is not None:
+        success.axhline(evaluated, color="k", linestyle="--", label=f"evaluation: {evaluated:.2f}")
+    success.axhline(0.9, color="r", linestyle=":", label="target 0.90")
+    success.set(xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02))
+    success.legend(loc="lower right", fontsize=8)
+    returns.plot(steps, [p["mean_return"] for p in points])
+    returns.set(xlabel="env steps", ylabel="mean return (last 100 episodes)")
+    minutes = points[-1]["minutes"] if points else 0.0
+    figure.suptitle(f"{title} ({minutes:.1f} min of training)", fontsize=10)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(path.stem + ".partial" + path.suffix)
+    figure.savefig(partial, dpi=100)
+    plt.close(figure)
+    os.replace(partial, path)
+    print(f"wrote {path}")
 
 
 def load(args: argparse.Namespace):
     from stable_baselines3 import PPO, SAC
 
     model = (SAC if args.algo == "sac" else PPO).load(args.model, device="cpu")
-    return model, {"algo": args.algo, "model": str(args.model)}
+    return model, {"algo": args.algo, "model": str(args.model)}, []
 
 
 def reference_policies(env) -> dict:
@@ -177,33 +239,45 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(report: dict, path: Path) -> None:
+def write_text(path: Path, text: str) -> None:
+    """``text`` to ``path``, atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = markdown(report) if path.suffix == ".md" else json.dumps(report, indent=2) + "\n"
-    path.write_text(text)
+    partial = path.with_name(path.name + ".partial")
+    partial.write_text(text)
+    os.replace(partial, path)
     print(f"wrote {path}")
+
+
+def write_report(report: dict, path: Path) -> None:
+    write_text(path, markdown(report) if path.suffix == ".md" else json.dumps(report, indent=2) + "\n")
 
 
 def main() -> None:
     args = parse_args()
     register_envs()
     env_id = ENVS.get(args.env, args.env)
-    out = args.out or Path("runs") / f"rl_{args.env.replace('/', '_')}_{args.algo}"
-    model, training = load(args) if args.model else train(args, env_id, out)
-    env = gym.make(env_id)
+    name = args.env.replace("/", "_")
+    out = args.out or Path("runs") / f"rl_{name}_{args.algo}"
+    model, training, curve = load(args) if args.model else train(args, env_id, out)
+    env = gym.make(env_id, action=ACTION)
     seeds = range(EVAL_SEED, EVAL_SEED + args.eval_episodes)
-    policies = {f"RL ({args.algo.upper()})": ModelPolicy(model), **reference_policies(env)}
+    agent = f"RL ({args.algo.upper()})"
+    policies = {agent: ModelPolicy(model), **reference_policies(env)}
     rows = {}
-    for name, policy in policies.items():
+    for policy_name, policy in policies.items():
         started = time.perf_counter()
-        rows[name] = summarize(evaluate(env, policy, seeds))
-        print(f"evaluated {name} on {len(seeds)} seeds in {time.perf_counter() - started:.1f} s", flush=True)
+        rows[policy_name] = summarize(evaluate(env, policy, seeds))
+        print(f"evaluated {policy_name} on {len(seeds)} seeds in {time.perf_counter() - started:.1f} s", flush=True)
     print(f"\n{env_id}, seeds {seeds.start}..{seeds.stop - 1}, training: {json.dumps(training)}")
     print_table(rows)
     report = {"env": env_id, "seeds": list(seeds), "training": training, "results": rows}
     paths = [out / "evaluation.json", out / "evaluation.md"] if not args.model else []
     for path in paths + ([args.report] if args.report else []):
         write_report(report, path)
+    if curve:
+        write_text(out / "curve.json", json.dumps(curve, indent=1) + "\n")
+        title = f"{args.algo.upper()} on {env_id} x {training['num_envs']}, features, {ACTION} actions"
+        plot_curve(curve, title, args.plot or Path("docs") / f"rl_{name}_{args.algo}.png", rows[agent]["success_rate"])
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ import mujoco
 
 from vsim.envs import ENV_IDS, register_envs
 from vsim.envs.policies import ControllerPolicy, evaluate, summarize
+from vsim.envs.rewards import ERROR_CAP, ERROR_SCALE
 from vsim.envs.scenarios import DEFAULT_SCENARIOS
 from vsim.envs.servo_env import ServoEnv
 from vsim.math.se3 import Pose, rot_x, rot_z
@@ -250,6 +251,8 @@ def test_reward_terms_and_feature_error():
     target = view_features(env.camera, env.target, goal).pixels / half
     error = math.sqrt(np.mean(np.sum((current - target) ** 2, axis=1)))
     assert math.isclose(info["feature_error"], error, rel_tol=1e-9)
+    cost = math.log1p(error / ERROR_SCALE) / math.log1p(ERROR_CAP / ERROR_SCALE)  # c(e), vsim.envs.rewards
+    assert math.isclose(info["reward_error"], -cost, rel_tol=1e-9) and 0.0 < cost < 1.0
     assert math.isclose(info["reward_action"], -0.05 * float(np.mean(action.astype(float) ** 2)), rel_tol=1e-6)
     assert math.isclose(reward, info["reward_error"] + info["reward_action"], rel_tol=1e-12)
     assert math.isclose(info["position_error_m"], float(np.linalg.norm(pose.d - goal.d)), rel_tol=1e-9)
@@ -267,7 +270,8 @@ def test_feature_loss_terminates_with_the_remaining_error_charged():
     assert info["termination"] == "features_lost"
     assert info["metrics"]["features_lost"] and not info["is_success"]
     steps_left = env.max_episode_steps - info["metrics"]["steps"] + 1
-    assert math.isclose(info["reward_penalty"], -(10.0 + info["feature_error"] * steps_left), rel_tol=1e-12)
+    cost = math.log1p(info["feature_error"] / ERROR_SCALE) / math.log1p(ERROR_CAP / ERROR_SCALE)
+    assert math.isclose(info["reward_penalty"], -(10.0 + cost * steps_left), rel_tol=1e-12)
     with pytest.raises(RuntimeError, match="reset"):
         env.step(push)
 
@@ -330,7 +334,7 @@ def test_reset_options_fix_the_poses():
 def test_features_layout_and_round_trip_to_a_measurement():
     env = make("vsim/ServoPyramid-v0")
     observation, _ = env.reset(seed=8)
-    assert sum(env.observation_structure.values()) == observation.shape[0] == 46
+    assert sum(env.observation_structure.values()) == observation.shape[0] == 62
     measurement, goal, twist = env.measurement_from_features(observation)
     truth = env.measurement
     assert np.array_equal(measurement.visible, truth.visible)
@@ -384,7 +388,7 @@ def test_async_vector_env_with_spawn_or_forkserver_workers(context):
     )
     try:
         observations, _ = envs.reset(seed=[1, 2])
-        assert observations["features"].shape == (2, 26) and observations["image"].shape == (2, 84, 84, 3)
+        assert observations["features"].shape == (2, 34) and observations["image"].shape == (2, 84, 84, 3)
         single = make("vsim/ServoFace-v0", observation="both")
         assert np.array_equal(observations["features"][1], single.reset(seed=2)[0]["features"])
         _, rewards, terminated, _, _ = envs.step(np.zeros((2, 6), np.float32))
@@ -400,7 +404,7 @@ def test_stable_baselines3_subproc_vec_env():
     try:
         envs.seed(4)
         observations = envs.reset()
-        assert observations.shape == (2, 22)
+        assert observations.shape == (2, 26)
         observations, rewards, dones, infos = envs.step(np.zeros((2, 6), np.float32))
         assert rewards.shape == (2,) and not dones.any() and "feature_error" in infos[0]
     finally:
@@ -440,5 +444,5 @@ def test_kinematic_twist_env_follows_the_action_exactly():
     expected = action.astype(float) * env.episodes.action_scale
     assert np.allclose(env.camera_twist[0], expected, atol=1e-12)
     structure = env.observation_structure
-    start = structure["pixels"] + structure["goal_pixels"] + structure["visible"]
+    start = structure["pixels"] + structure["goal_pixels"] + structure["error"] + structure["visible"]
     assert np.allclose(observation[start : start + 6], action, atol=1e-6)  # twist over the same unit-action scale

@@ -8,6 +8,8 @@ part            size     content
 pixels          2P       current feature pixels (u, v) as ``2 u / width - 1``, ``2 v / height - 1``
                          (in [-1, 1] inside the image); 0 where the feature is not seen
 goal_pixels     2P       the goal features, the same way
+error           2P       ``ERROR_GAIN`` (pixels - goal_pixels), clipped to [-1, 1]: the image error, magnified
+                         so that the last pixels of it still move a policy; 0 where not seen
 visible         P        1 where the feature is seen, else 0
 twist           6        the camera body's own twist over (max_linear_speed, max_angular_speed),
                          clipped to [-2, 2]
@@ -26,6 +28,7 @@ from vsim.measurement import Measurement
 
 TWIST_CLIP = 2.0
 OUTLINE_CLIP = 2.0
+ERROR_GAIN = 10.0  # a 1 px error (0.003 normalised on 640 px) is 0.03 in the error part; 10 % of the image saturates it
 
 
 def normalised(pixels: np.ndarray, camera: Camera) -> np.ndarray:
@@ -52,7 +55,10 @@ class FeatureLayout:
     def __init__(self, camera: Camera, num_features: int, sphere: bool, twist_scale: np.ndarray):
         self.camera = camera
         self.twist_scale = np.asarray(twist_scale, dtype=float)
-        self.parts = {"pixels": 2 * num_features, "goal_pixels": 2 * num_features, "visible": num_features, "twist": 6}
+        self.parts = {
+            "pixels": 2 * num_features, "goal_pixels": 2 * num_features, "error": 2 * num_features,
+            "visible": num_features, "twist": 6,
+        }
         if sphere:
             self.parts["outline"] = 6
 
@@ -80,7 +86,9 @@ class FeatureLayout:
         pixels = np.where(seen[..., None], normalised(measurement.pixels, self.camera), 0.0).reshape(count, -1)
         twist = np.clip(twist / self.twist_scale, -TWIST_CLIP, TWIST_CLIP)
         points = goal_part[:, : self.parts["goal_pixels"]]
-        parts = [pixels, points, seen.astype(float), twist]
+        seen_twice = np.repeat(seen, 2, axis=1)
+        error = np.where(seen_twice, np.clip(ERROR_GAIN * (pixels - points), -1.0, 1.0), 0.0)
+        parts = [pixels, points, error, seen.astype(float), twist]
         if "outline" in self.parts:
             parts += [sphere_outline(measurement, self.camera), goal_part[:, self.parts["goal_pixels"] :]]
         return np.concatenate(parts, axis=1).astype(np.float32)

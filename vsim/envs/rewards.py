@@ -2,15 +2,20 @@
 
 Per step::
 
-    reward = - error_weight * e - action_cost_weight * mean(action**2)
+    reward = - error_weight * c(e) - action_cost_weight * mean(action**2)
              + convergence_bonus                 on the step that converges
-             - (feature_loss_penalty + error_weight * e * steps_left)   on feature loss / divergence
+             - (feature_loss_penalty + error_weight * c(e) * steps_left)   on feature loss / divergence
+
+    c(e) = log(1 + e / ERROR_SCALE) / log(1 + ERROR_CAP / ERROR_SCALE)      in [0, 1]
 
 ``e`` is the RMS, over the target's feature points (plus, for the marked sphere, its centre point
 and the relative apparent-radius error ``lambda / lambda* - 1``), of the distance between the
 current and goal normalised pixels, each distance capped at ``ERROR_CAP`` (points behind the
 camera count the cap). The loss penalty charges the current error for every step the episode
-would still have had, so ending an episode by losing the features never pays.
+would still have had, so ending an episode by losing the features never pays. The cost c(e) is
+bounded (a step costs at most ``error_weight``) and logarithmic in the error: halving the error
+pays as much at 1 px as at 100 px, so a policy is paid to reach the last pixels that the success
+tolerances ask for (``ERROR_SCALE`` is about one pixel on a 640-pixel-wide image).
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ from vsim.math.se3 import Pose
 from vsim.run.termination import Termination
 
 ERROR_CAP = 2.0  # largest per-point distance in normalised pixels (and that of a point behind the camera)
+ERROR_SCALE = 0.003  # the error at which the cost's logarithm bends: ~1 px in normalised pixels
 
 
 @dataclass(frozen=True)
@@ -32,6 +38,7 @@ class RewardWeights:
     action: float = 0.05
     bonus: float = 10.0
     loss: float = 10.0
+    progress: float = 0.0
 
 
 def true_points(target_in_camera: Pose, pixels: np.ndarray, rho: float | None, camera: Camera) -> np.ndarray:
@@ -66,15 +73,24 @@ def feature_error(points: np.ndarray, goal_points: np.ndarray, radius=None, goal
     return np.sqrt(squares.mean(axis=1))
 
 
+def error_cost(error: np.ndarray) -> np.ndarray:
+    """c(e) in [0, 1]: the logarithmic cost of the feature error (1 at the cap)."""
+    return np.log1p(error / ERROR_SCALE) / np.log1p(ERROR_CAP / ERROR_SCALE)
+
+
 def rewards(
-    weights: RewardWeights, error: np.ndarray, actions: np.ndarray, terminations: np.ndarray, steps_left: np.ndarray
+    weights: RewardWeights, error: np.ndarray, previous_cost: np.ndarray, actions: np.ndarray, terminations: np.ndarray,
+    steps_left: np.ndarray,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The rewards (n,) and their terms, named as in each step's ``info``."""
-    reward_error = -weights.error * error
+    """The rewards (n,) and their terms, named as in each step's ``info`` (``cost``: c(e), for the next step's
+    progress)."""
+    cost = error_cost(error)
+    reward_error = -weights.error * cost
+    reward_progress = weights.progress * (previous_cost - cost)
     reward_action = -weights.action * np.mean(actions * actions, axis=1)
     bonus = np.where(terminations == Termination.CONVERGED, weights.bonus, 0.0)
     lost = (terminations == Termination.FEATURES_LOST) | (terminations == Termination.DIVERGED)
-    penalty = np.where(lost, -(weights.loss + weights.error * error * steps_left), 0.0)
-    terms = {"feature_error": error, "reward_error": reward_error, "reward_action": reward_action,
-             "reward_bonus": bonus, "reward_penalty": penalty}
-    return reward_error + reward_action + bonus + penalty, terms
+    penalty = np.where(lost, -(weights.loss + weights.error * cost * steps_left), 0.0)
+    terms = {"feature_error": error, "reward_error": reward_error, "reward_progress": reward_progress,
+             "reward_action": reward_action, "reward_bonus": bonus, "reward_penalty": penalty}
+    return reward_error + reward_progress + reward_action + bonus + penalty, terms, cost

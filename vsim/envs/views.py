@@ -39,7 +39,11 @@ class Views:
         return self.render(world, CAMERA_NAME, size)
 
     def eyes(self, worlds: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-        """The eye views of ``worlds`` (n, height, width, 3), one world after another."""
+        """The eye views of ``worlds`` (n, height, width, 3): one batch on MuJoCo Warp's renderer (the warp
+        backend), else one world after another."""
+        batched = getattr(self.worlds, "eye_images", None)
+        if batched is not None:
+            return batched(worlds, size)
         return np.stack([self.eye(world, size) for world in worlds.tolist()])
 
     def overview(self, world: int, size: tuple[int, int]) -> np.ndarray:

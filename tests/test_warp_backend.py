@@ -1,0 +1,73 @@
+"""The MuJoCo Warp backend (vsim.sim.warp_worlds, the ``warp`` extra), on the Warp device there is (the CPU
+device here): its worlds step as MuJoCo C steps them, to float32 rounding, and the vector env on it gives
+the CPU backend's numbers within the stated tolerance, images included. Skipped without mujoco-warp."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco_warp")
+
+import vsim  # noqa: F401,E402  (chooses the GL back end before mujoco is imported)
+from vsim.envs import register_envs  # noqa: E402
+from vsim.envs.episodes import Episodes  # noqa: E402
+from vsim.envs.scenarios import DEFAULT_SCENARIOS  # noqa: E402
+from vsim.run.scenario import parse_scenario  # noqa: E402
+from vsim.sim.warp_worlds import WarpWorlds  # noqa: E402
+
+register_envs()
+
+#: float32 tolerances of the Warp backend against the CPU backend over the runs below (measured: states
+#: 3e-7 after 20 physics steps; features 1.2e-5 and rewards 4e-7 after 60 env steps).
+STATE_TOLERANCE = 2e-6
+FEATURE_TOLERANCE = 1e-4
+REWARD_TOLERANCE = 1e-5
+N = 8
+
+
+def test_warp_worlds_step_as_mujoco_c_does_to_float32_rounding():
+    """Wrenches held, then twists tracked (the plant changes the joint damping), in a subset of the worlds."""
+    scenario = parse_scenario(DEFAULT_SCENARIOS["polyhedron_face"])
+    cpu, warp = (Episodes(scenario, 3, "twist", np.ones(6), backend) for backend in ("cpu", "warp"))
+    assert isinstance(warp.worlds, WarpWorlds)
+    rng = np.random.default_rng(0)
+    poses = [cpu.draw_pose("initial", rng) for _ in range(3)]
+    for episodes in (cpu, warp):
+        episodes.worlds.reset(type(poses[0]).stack(poses))
+    wrenches = rng.uniform(-1, 1, (10, 3, 6)) * [1, 1, 1, 0.02, 0.02, 0.02]
+    twists = rng.uniform(-1, 1, (10, 2, 6)) * [0.3, 0.3, 0.3, 0.5, 0.5, 0.5]
+    for wrench, twist in zip(wrenches, twists):
+        for episodes in (cpu, warp):
+            episodes.plant.apply_wrench(episodes.worlds.all, wrench, 2)
+            episodes.plant.track_twist(np.array([0, 2]), twist, 2)
+    assert np.array_equal(warp.worlds.time(warp.worlds.all), cpu.worlds.time(cpu.worlds.all))  # host float64 time
+    assert np.abs(warp.worlds.states - cpu.worlds.states).max() < STATE_TOLERANCE
+    assert np.abs(cpu.worlds.states - cpu.worlds.scene.rest_state).max() > 0.1  # the worlds moved
+
+
+def test_the_vector_env_on_warp_gives_the_cpu_backends_numbers():
+    kwargs = {"num_envs": N, "vectorization_mode": "vector_entry_point", "duration_s": 1.0, "action": "twist"}
+    cpu = gym.make_vec("vsim/ServoFace-v0", **kwargs)
+    warp = gym.make_vec("vsim/ServoFace-v0", backend="warp", **kwargs)
+    first, _ = cpu.reset(seed=4)
+    assert np.array_equal(warp.reset(seed=4)[0], first)  # the start is drawn on the host
+    actions = np.random.default_rng(1).uniform(-1, 1, (24, N, 6)).astype(np.float32)
+    for action in actions:
+        expected, got = cpu.step(action), warp.step(action)
+        assert np.abs(got[0] - expected[0]).max() < FEATURE_TOLERANCE
+        assert np.abs(got[1] - expected[1]).max() < REWARD_TOLERANCE
+        assert np.array_equal(got[2], expected[2]) and np.array_equal(got[3], expected[3])
+    assert expected[3].all() or warp.unwrapped.task.episodes.steps.min() < 20  # the episodes ended and restarted
+    cpu.close()
+    warp.close()
+
+
+def test_warp_eye_images_are_the_cpu_renderers():
+    kwargs = {"num_envs": 3, "vectorization_mode": "vector_entry_point", "observation": "image", "image_size": (64, 48)}
+    cpu = gym.make_vec("vsim/ServoSphere-v0", **kwargs)
+    warp = gym.make_vec("vsim/ServoSphere-v0", backend="warp", **kwargs)
+    expected, got = cpu.reset(seed=2)[0], warp.reset(seed=2)[0]
+    assert got.shape == (3, 48, 64, 3) and got.dtype == np.uint8
+    differ = np.abs(got.astype(int) - expected.astype(int)).sum(axis=3) > 30
+    assert differ.mean() < 0.01 and got.std() > 10
+    cpu.close()
+    warp.close()

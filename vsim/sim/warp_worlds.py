@@ -1,0 +1,118 @@
+"""N worlds on MuJoCo Warp: the camera bodies as Warp worlds, stepped and rendered as one batch.
+
+The ``warp`` extra (``pip install mujoco-warp``). :class:`WarpWorlds` is
+:class:`~vsim.sim.worlds.Worlds` with its physics on a Warp device: the scene's model is put on the
+device once (``mujoco_warp.put_model``), the N world states are N Warp worlds
+(``make_data(nworld=N)``), and a control period is ``mujoco_warp.step`` of every world at once.
+The host keeps each world's state row (float64) as the CPU backend does, so everything above the
+physics (sensors, laws, rewards, metrics) is the same numpy code over the same rows: a step
+uploads the rows (``set_state``), steps them on the device and reads them back (``get_state``),
+two transfers of N x 14 numbers. MuJoCo Warp computes in float32, so a world's states agree with
+the CPU backend's to float32 rounding (tests/test_warp_backend.py states the tolerances); time is
+kept on the host, in float64, as MuJoCo C advances it, so frame clocks and the convergence hold
+count the same steps on both backends.
+
+:meth:`WarpWorlds.eye_images` renders every world's eye camera with MuJoCo Warp's batched
+ray-traced renderer (``create_render_context`` / ``render`` / ``get_rgb``) at any image size, the
+camera's intrinsics scaled to it as MuJoCo's renderer scales them. Warp runs on the first CUDA
+device when there is one, else on the CPU device (slowly: each of ``step``'s kernels is a
+CPU loop), which is how the suite tests it.
+"""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, Scene
+from vsim.sim.worlds import Worlds
+
+try:
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING  # no banner, no line per compiled kernel
+    import mujoco_warp as mjw
+except ImportError as error:  # pragma: no cover - the extra is missing
+    raise ImportError("backend='warp' needs MuJoCo Warp: pip install 'vsim[warp]' (mujoco-warp)") from error
+
+_STATE = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+#: The geom groups the eye sees: every group but the camera body's own shell.
+EYE_GROUPS = [group for group in range(6) if group != CAMERA_SHELL_GROUP]
+
+
+def warp_device() -> str:
+    """The Warp device the worlds live on: the first CUDA device, else the CPU."""
+    wp.init()
+    return str(wp.get_preferred_device())
+
+
+class WarpWorlds(Worlds):
+    """N copies of a scene's state, stepped as MuJoCo Warp worlds on one device (rows of ``states`` on the host)."""
+
+    def __init__(self, scene: Scene, count: int):
+        super().__init__(scene, count)
+        self.device = warp_device()
+        with wp.ScopedDevice(self.device):
+            self.model = mjw.put_model(scene.model)
+            self.data = mjw.make_data(scene.model, nworld=count)
+            self._device_states = wp.zeros((count, scene.state_size), dtype=float)
+        self._damping = scene.model.dof_damping.copy()  # what the device model holds
+        self._contexts: dict[tuple[int, int], tuple] = {}
+
+    def step(self, worlds: np.ndarray, control: np.ndarray, steps: int) -> None:
+        """Advance ``worlds`` by ``steps`` physics steps on the device, MuJoCo's controls held at ``control`` (n, nu).
+        Every Warp world steps (the others' results are dropped); time advances on the host, as in MuJoCo C."""
+        controls = np.zeros((self.count, self.scene.model.nu), dtype=np.float32)
+        controls[worlds] = control
+        with wp.ScopedDevice(self.device):
+            self._sync_damping()
+            self._upload(self.states)
+            self.data.ctrl.assign(controls)
+            for _ in range(steps):
+                mjw.step(self.model, self.data)
+            moved = self._download()
+        time = self.states[worlds, 0]
+        for _ in range(steps):
+            time = time + self.scene.model.opt.timestep
+        self.states[worlds] = moved[worlds]
+        self.states[worlds, 0] = time
+
+    def eye_images(self, worlds: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        """The eye views of ``worlds`` (n, height, width, 3) uint8, every world rendered in one batch."""
+        width, height = size
+        with wp.ScopedDevice(self.device):
+            context, rgb = self._context(size)
+            self._upload(self.states)
+            mjw.kinematics(self.model, self.data)
+            mjw.camlight(self.model, self.data)
+            mjw.refit_bvh(self.model, self.data, context)
+            mjw.render(self.model, self.data, context)
+            mjw.get_rgb(context, 0, rgb)
+            images = rgb.numpy()
+        return np.rint(images[worlds] * 255.0).astype(np.uint8).reshape(len(worlds), height, width, 3)
+
+    # -- pieces ----------------------------------------------------------------------------------
+    def _upload(self, states: np.ndarray) -> None:
+        self._device_states.assign(states.astype(np.float32))
+        mjw.set_state(self.model, self.data, self._device_states, _STATE)
+
+    def _download(self) -> np.ndarray:
+        mjw.get_state(self.model, self.data, self._device_states, _STATE)
+        return self._device_states.numpy().astype(float)
+
+    def _sync_damping(self) -> None:
+        """The device model's joint damping set to the host model's (the plant's velocity loop changes it)."""
+        damping = self.scene.model.dof_damping
+        if not np.array_equal(damping, self._damping):
+            self.model.dof_damping.assign(damping.astype(np.float32).reshape(self.model.dof_damping.shape))
+            self._damping = damping.copy()
+
+    def _context(self, size: tuple[int, int]) -> tuple:
+        """The render context of the eye camera at ``size`` (made on first use) and its RGB output array."""
+        if size not in self._contexts:
+            width, height = size
+            context = mjw.create_render_context(
+                self.scene.model, nworld=self.count, cam_res=(width, height), render_rgb=True, render_depth=False,
+                use_shadows=False, enabled_geom_groups=EYE_GROUPS, cam_active=[CAMERA_NAME],
+            )
+            self._contexts[size] = (context, wp.zeros((self.count, height, width), dtype=wp.vec3))
+        return self._contexts[size]
