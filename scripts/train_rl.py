@@ -11,7 +11,7 @@ vectorization_mode="vector_entry_point")`` with same-step autoreset, through
 :class:`vsim.envs.sb3.VectorEnvAdapter`), with the algorithm's default hyper-parameters
 (SB3's, unchanged: the env's observation and reward are scaled for them). The action is
 ``twist``: a body twist tracked by the plant's damped velocity loop. Training stops at the
-wall-time budget (``--minutes``) or after ``--timesteps`` env steps, whichever comes first, and
+time budget (``--minutes`` of wall time, or of the process's CPU time with ``--clock cpu``) or after ``--timesteps`` env steps, whichever comes first, and
 saves the model and its learning curve (success rate and mean return of the last 100 training
 episodes against env steps) as ``curve.json`` and a plot (``--plot``, by default
 ``docs/rl_<env>_<algo>.png``).
@@ -51,7 +51,11 @@ def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="face", help=f"{', '.join(ENVS)} or a registered env id")
     parser.add_argument("--algo", default="ppo", choices=("ppo", "sac"))
-    parser.add_argument("--minutes", type=float, default=20.0, help="wall-time budget for training")
+    parser.add_argument("--minutes", type=float, default=20.0, help="time budget for training (on --clock)")
+    parser.add_argument(
+        "--clock", default="wall", choices=("wall", "cpu"),
+        help="the budget's clock: wall time, or this process's CPU time (a fair budget on a shared machine)",
+    )
     parser.add_argument("--timesteps", type=int, default=100_000_000, help="at most this many env steps")
     parser.add_argument("--num-envs", type=int, default=None, help="envs in the batch (default: PPO 8, SAC 4)")
     parser.add_argument("--seed", type=int, default=0)
@@ -65,10 +69,11 @@ def parse_args() -> argparse.Namespace:
 
 
 class LearningCurve:
-    """An SB3 callback factory: a curve point (env steps, minutes, success rate and mean return of the last 100
-    training episodes) every ``every`` seconds, printed; training stops after ``seconds``."""
+    """An SB3 callback factory: a curve point (env steps, wall and CPU minutes, success rate and mean return of the
+    last 100 training episodes) every ``every`` seconds of wall time, printed; training stops after ``seconds`` on
+    ``clock`` (``"wall"`` or ``"cpu"``: this process's CPU time)."""
 
-    def __init__(self, seconds: float, every: float = CURVE_EVERY_S):
+    def __init__(self, seconds: float, clock: str = "wall", every: float = CURVE_EVERY_S):
         from stable_baselines3.common.callbacks import BaseCallback
 
         curve = self
@@ -76,13 +81,15 @@ class LearningCurve:
         class _Callback(BaseCallback):
             def _on_training_start(self) -> None:
                 curve.started = curve.last = time.perf_counter()
+                curve.cpu_started = time.process_time()
 
             def _on_step(self) -> bool:
                 now = time.perf_counter()
                 if now - curve.last >= every:
                     curve.last = now
                     curve.record(self.model, now)
-                return now - curve.started < seconds
+                spent = now - curve.started if clock == "wall" else time.process_time() - curve.cpu_started
+                return spent < seconds
 
         self.seconds = seconds
         self.points: list[dict] = []
@@ -93,12 +100,13 @@ class LearningCurve:
         successes = [float(success) for success in model.ep_success_buffer]
         point = {
             "env_steps": int(model.num_timesteps), "minutes": (now - self.started) / 60.0,
+            "cpu_minutes": (time.process_time() - self.cpu_started) / 60.0,
             "success_rate": sum(successes) / len(successes) if successes else math.nan,
             "mean_return": sum(returns) / len(returns) if returns else math.nan, "episodes": len(returns),
         }
         self.points.append(point)
         print(
-            f"  {point['minutes']:6.2f} min {point['env_steps']:9d} steps  mean return {point['mean_return']:8.2f}  "
+            f"  {point['minutes']:6.2f} min ({point['cpu_minutes']:5.2f} CPU) {point['env_steps']:9d} steps  mean return {point['mean_return']:8.2f}  "
             f"success {point['success_rate']:.2f} (last {len(returns)} episodes)",
             flush=True,
         )
@@ -128,9 +136,9 @@ def train(args: argparse.Namespace, env_id: str, out: Path):
     vec_env = train_envs(env_id, num_envs, args.seed)
     algorithm = SAC if args.algo == "sac" else PPO
     model = algorithm("MlpPolicy", vec_env, seed=args.seed, device="cpu", verbose=0)  # SB3's defaults
-    curve = LearningCurve(args.minutes * 60.0)
+    curve = LearningCurve(args.minutes * 60.0, args.clock)
     print(f"training {args.algo.upper()} on {env_id} x {num_envs} ({ACTION} actions) for at most "
-          f"{args.minutes:g} min / {args.timesteps} steps", flush=True)
+          f"{args.minutes:g} min ({args.clock} clock) / {args.timesteps} steps", flush=True)
     started = time.perf_counter()
     model.learn(total_timesteps=args.timesteps, callback=curve.callback)
     elapsed = time.perf_counter() - started
@@ -141,7 +149,8 @@ def train(args: argparse.Namespace, env_id: str, out: Path):
     print(f"trained {model.num_timesteps} steps in {elapsed / 60:.1f} min; saved {out / 'model.zip'}", flush=True)
     training = {
         "algo": args.algo, "num_envs": num_envs, "action": ACTION, "timesteps": int(model.num_timesteps),
-        "minutes": elapsed / 60.0, "torch_threads": args.threads,
+        "minutes": elapsed / 60.0, "cpu_minutes": curve.points[-1]["cpu_minutes"], "clock": args.clock,
+        "torch_threads": args.threads,
     }
     return model, training, curve.points
 
@@ -152,19 +161,23 @@ def plot_curve(points: list[dict], title: str, path: Path, evaluated: float | No
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     steps = [p["env_steps"] for p in points]
     figure, (success, returns) = plt.subplots(1, 2, figsize=(10, 3.6))
-    success.plot(steps, [p["success_rate"] for p in points], label="training episodes (last 100)")
+    success.plot(steps, [p["success_rate"] for p in points], ".-", label="training episodes (last 100)")
     if evaluated is not None:
         success.axhline(evaluated, color="k", linestyle="--", label=f"evaluation: {evaluated:.2f}")
     success.axhline(0.9, color="r", linestyle=":", label="target 0.90")
     success.set(xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02))
+    for axes in (success, returns):
+        axes.xaxis.set_major_formatter(matplotlib.ticker.EngFormatter())
     success.legend(loc="lower right", fontsize=8)
-    returns.plot(steps, [p["mean_return"] for p in points])
+    returns.plot(steps, [p["mean_return"] for p in points], ".-")
     returns.set(xlabel="env steps", ylabel="mean return (last 100 episodes)")
-    minutes = points[-1]["minutes"] if points else 0.0
-    figure.suptitle(f"{title} ({minutes:.1f} min of training)", fontsize=10)
+    last = points[-1] if points else {"minutes": 0.0}
+    cpu = f", {last['cpu_minutes']:.1f} min of CPU time" if "cpu_minutes" in last else ""
+    figure.suptitle(f"{title} ({last['minutes']:.1f} min of training{cpu})", fontsize=10)
     figure.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(path.stem + ".partial" + path.suffix)
