@@ -2,6 +2,7 @@
 device here): its worlds step as MuJoCo C steps them, to float32 rounding, and the vector env on it gives
 the CPU backend's numbers within the stated tolerance, images included. Skipped without mujoco-warp."""
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -12,13 +13,14 @@ from vsim.envs import register_envs  # noqa: E402
 from vsim.envs.episodes import Episodes  # noqa: E402
 from vsim.envs.scenarios import DEFAULT_SCENARIOS  # noqa: E402
 from vsim.run.scenario import parse_scenario  # noqa: E402
-from vsim.sim.warp_worlds import WarpWorlds  # noqa: E402
+from vsim.sim.warp_worlds import WarpWorlds, feature_model  # noqa: E402
 
 register_envs()
 
 #: float32 tolerances of the Warp backend against the CPU backend over the runs below (measured: states
-#: 3e-7 after 20 physics steps; features 1.2e-5 and rewards 4e-7 after 60 env steps).
+#: 3e-7 after 20 physics steps; the device's pixels 2e-4 px; features 9e-6 and rewards 2e-7 over 24 env steps).
 STATE_TOLERANCE = 2e-6
+PIXEL_TOLERANCE = 2e-3  # px
 FEATURE_TOLERANCE = 1e-4
 REWARD_TOLERANCE = 1e-5
 N = 8
@@ -44,12 +46,31 @@ def test_warp_worlds_step_as_mujoco_c_does_to_float32_rounding():
     assert np.abs(cpu.worlds.states - cpu.worlds.scene.rest_state).max() > 0.1  # the worlds moved
 
 
+@pytest.mark.parametrize("target", ["polyhedron_face", "marked_sphere"])
+def test_the_device_pixels_are_mujocos_projection_of_the_features(target):
+    """feature_model's camprojection sensors in MuJoCo C give vsim's projection; on the device, to float32."""
+    cpu, warp = (Episodes(parse_scenario(DEFAULT_SCENARIOS[target]), 3, "twist", np.ones(6), b) for b in ("cpu", "warp"))
+    rng = np.random.default_rng(1)
+    poses = type(cpu.draw_pose("initial", rng)).stack([cpu.draw_pose("initial", rng) for _ in range(3)])
+    for episodes in (cpu, warp):
+        episodes.worlds.reset(poses)
+    expected = cpu.worlds.truth(cpu.worlds.all).view.pixels
+    model = feature_model(cpu.scene)
+    data = mujoco.MjData(model)
+    for world in range(3):
+        mujoco.mj_setState(model, data, cpu.worlds.states[world], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_forward(model, data)
+        assert np.abs(data.sensordata.reshape(-1, 2) - expected[world]).max() < 1e-4  # MuJoCo C, float64
+    got = warp.worlds.truth(warp.worlds.all).view.pixels
+    assert np.abs(got - expected).max() < PIXEL_TOLERANCE and not np.array_equal(got, expected)  # the device's
+
+
 def test_the_vector_env_on_warp_gives_the_cpu_backends_numbers():
     kwargs = {"num_envs": N, "vectorization_mode": "vector_entry_point", "duration_s": 1.0, "action": "twist"}
     cpu = gym.make_vec("vsim/ServoFace-v0", **kwargs)
     warp = gym.make_vec("vsim/ServoFace-v0", backend="warp", **kwargs)
     first, _ = cpu.reset(seed=4)
-    assert np.array_equal(warp.reset(seed=4)[0], first)  # the start is drawn on the host
+    assert np.abs(warp.reset(seed=4)[0] - first).max() < FEATURE_TOLERANCE  # the same start (drawn on the host)
     actions = np.random.default_rng(1).uniform(-1, 1, (24, N, 6)).astype(np.float32)
     for action in actions:
         expected, got = cpu.step(action), warp.step(action)

@@ -7,7 +7,14 @@ device once (``mujoco_warp.put_model``), the N world states are N Warp worlds
 The host keeps each world's state row (float64) as the CPU backend does, so everything above the
 physics (sensors, laws, rewards, metrics) is the same numpy code over the same rows: a step
 uploads the rows (``set_state``), steps them on the device and reads them back (``get_state``),
-two transfers of N x 14 numbers. MuJoCo Warp computes in float32, so a world's states agree with
+two transfers of N x 14 numbers.
+
+The features' pixels are computed on the device, by MuJoCo itself: the device model is the scene's
+with a site on each of the target's feature points and a ``camprojection`` sensor of it in the eye
+camera (whose intrinsics are K's, vsim.sim.scene), so :meth:`WarpWorlds.truth` reads the pixels
+(N x P x 2) from MuJoCo Warp's sensor data instead of projecting them on the host (MuJoCo C's
+sensors give vsim's projection to 2e-5 px; the visibility flags, FOV and self-occlusion, stay the
+host's, vsim.sensing.analytic). MuJoCo Warp computes in float32, so a world's states agree with
 the CPU backend's to float32 rounding (tests/test_warp_backend.py states the tolerances); time is
 kept on the host, in float64, as MuJoCo C advances it, so frame clocks and the convergence hold
 count the same steps on both backends.
@@ -24,7 +31,7 @@ import mujoco
 import numpy as np
 
 from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, Scene
-from vsim.sim.worlds import Worlds
+from vsim.sim.worlds import TrueState, Worlds
 
 try:
     import warp as wp
@@ -35,6 +42,7 @@ except ImportError as error:  # pragma: no cover - the extra is missing
     raise ImportError("backend='warp' needs MuJoCo Warp: pip install 'vsim[warp]' (mujoco-warp)") from error
 
 _STATE = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+TARGET_BODY = "target"  # the scene's target body: its frame is the target frame
 #: The geom groups the eye sees: every group but the camera body's own shell.
 EYE_GROUPS = [group for group in range(6) if group != CAMERA_SHELL_GROUP]
 
@@ -51,9 +59,10 @@ class WarpWorlds(Worlds):
     def __init__(self, scene: Scene, count: int):
         super().__init__(scene, count)
         self.device = warp_device()
+        self.host_model = feature_model(scene)
         with wp.ScopedDevice(self.device):
-            self.model = mjw.put_model(scene.model)
-            self.data = mjw.make_data(scene.model, nworld=count)
+            self.model = mjw.put_model(self.host_model)
+            self.data = mjw.make_data(self.host_model, nworld=count)
             self._device_states = wp.zeros((count, scene.state_size), dtype=float)
         self._damping = scene.model.dof_damping.copy()  # what the device model holds
         self._contexts: dict[tuple[int, int], tuple] = {}
@@ -75,6 +84,18 @@ class WarpWorlds(Worlds):
             time = time + self.scene.model.opt.timestep
         self.states[worlds] = moved[worlds]
         self.states[worlds, 0] = time
+
+    def truth(self, worlds: np.ndarray) -> TrueState:
+        """The true state of ``worlds``, the features' pixels from MuJoCo Warp's camprojection sensors (NaN behind
+        the camera, as the host's projection has them)."""
+        truth = super().truth(worlds)
+        with wp.ScopedDevice(self.device):
+            self._upload(self.states)
+            mjw.fwd_position(self.model, self.data)
+            mjw.sensor_pos(self.model, self.data)
+            pixels = self.data.sensordata.numpy()[worlds].astype(float).reshape(truth.view.pixels.shape)
+        pixels = np.where(truth.view.in_front[..., None], pixels, np.nan)
+        return truth._replace(view=truth.view._replace(pixels=pixels))
 
     def eye_images(self, worlds: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         """The eye views of ``worlds`` (n, height, width, 3) uint8, every world rendered in one batch."""
@@ -111,8 +132,29 @@ class WarpWorlds(Worlds):
         if size not in self._contexts:
             width, height = size
             context = mjw.create_render_context(
-                self.scene.model, nworld=self.count, cam_res=(width, height), render_rgb=True, render_depth=False,
+                self.host_model, nworld=self.count, cam_res=(width, height), render_rgb=True, render_depth=False,
                 use_shadows=False, enabled_geom_groups=EYE_GROUPS, cam_active=[CAMERA_NAME],
             )
             self._contexts[size] = (context, wp.zeros((self.count, height, width), dtype=wp.vec3))
         return self._contexts[size]
+
+
+def feature_model(scene: Scene) -> mujoco.MjModel:
+    """The scene's model with MuJoCo's projection of each feature point: a site per point on the target body and a
+    camprojection sensor of it in the eye camera (its data: the pixels (u, v) of every point, in order). Sites and
+    sensors add no state; the joint damping and disabled phases are the scene model's."""
+    spec = scene.spec.copy()
+    target = spec.body(TARGET_BODY)
+    for index, point in enumerate(np.asarray(scene.target.points, dtype=float).tolist()):
+        site = f"feature_{index}"
+        target.add_site(name=site, pos=point)
+        spec.add_sensor(
+            name=f"{site}_pixels", type=mujoco.mjtSensor.mjSENS_CAMPROJECTION, objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=site, reftype=mujoco.mjtObj.mjOBJ_CAMERA, refname=CAMERA_NAME,
+        )
+    model = spec.compile()
+    model.dof_damping[:] = scene.model.dof_damping
+    model.opt.disableflags = scene.model.opt.disableflags
+    if mujoco.mj_stateSize(model, _STATE) != scene.state_size or model.nu != scene.model.nu:
+        raise ValueError("feature_model: the sites and sensors changed the scene's state")
+    return model
