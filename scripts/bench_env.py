@@ -16,7 +16,8 @@ the ratios the issue asks for:
 
 ``--backend warp``: the native vector env on MuJoCo Warp for N in ``--sizes``: features mode
 (env steps/s) and image mode at 84x84 (frames/s: one 84x84 eye image per env step), on the Warp
-device it finds (a CUDA GPU, else the CPU device, which the header names).
+device it finds (a CUDA GPU, else the CPU device, which the header names), beside the CPU backend's
+features mode at the same N.
 
 Actions are uniform random; episodes reset as they end (autoreset in the vector envs). A vector
 step of N envs counts N env steps.
@@ -115,14 +116,18 @@ def warp_main(args) -> None:
     device = warp_device()
     gpu = device.startswith("cuda")
     print(f"{args.env} on MuJoCo Warp, device {device}" + ("" if gpu else " (no GPU available: CPU-device figures)"))
-    print(f"  {'N':>6} {'features env steps/s':>22} {'image 84x84 frames/s':>22}")
+    print(f"  {'N':>6} {'features env steps/s':>22} {'image 84x84 frames/s':>22} {'cpu backend features':>22}")
+    cases = (
+        ("warp", {"observation": "features"}), ("warp", {"observation": "image", "image_size": (84, 84)}),
+        ("cpu", {"observation": "features"}),
+    )
     for size in args.sizes:
         rates = []
-        for kwargs in ({"observation": "features"}, {"observation": "image", "image_size": (84, 84)}):
-            envs = gym.make_vec(args.env, num_envs=size, vectorization_mode="vector_entry_point", backend="warp", **kwargs)
+        for backend, kwargs in cases:
+            envs = gym.make_vec(args.env, num_envs=size, vectorization_mode="vector_entry_point", backend=backend, **kwargs)
             rates.append(max(vector_rate(envs, args.seconds) for _ in range(args.rounds)))
             envs.close()
-        print(f"  {size:>6} {rates[0]:>22.0f} {rates[1]:>22.0f}", flush=True)
+        print(f"  {size:>6} {rates[0]:>22.0f} {rates[1]:>22.0f} {rates[2]:>22.0f}", flush=True)
     if gpu:
         print("  asked on one H100: features >= 100,000 env steps/s, image 84x84 >= 10,000 frames/s")
 
