@@ -38,7 +38,6 @@ class RewardWeights:
     action: float = 0.05
     bonus: float = 10.0
     loss: float = 10.0
-    progress: float = 0.0
 
 
 def true_points(target_in_camera: Pose, pixels: np.ndarray, rho: float | None, camera: Camera) -> np.ndarray:
@@ -79,18 +78,15 @@ def error_cost(error: np.ndarray) -> np.ndarray:
 
 
 def rewards(
-    weights: RewardWeights, error: np.ndarray, previous_cost: np.ndarray, actions: np.ndarray, terminations: np.ndarray,
-    steps_left: np.ndarray,
+    weights: RewardWeights, error: np.ndarray, actions: np.ndarray, terminations: np.ndarray, steps_left: np.ndarray
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The rewards (n,) and their terms, named as in each step's ``info`` (``cost``: c(e), for the next step's
-    progress)."""
+    """The rewards (n,) and their terms, named as in each step's ``info``."""
     cost = error_cost(error)
     reward_error = -weights.error * cost
-    reward_progress = weights.progress * (previous_cost - cost)
     reward_action = -weights.action * np.mean(actions * actions, axis=1)
     bonus = np.where(terminations == Termination.CONVERGED, weights.bonus, 0.0)
     lost = (terminations == Termination.FEATURES_LOST) | (terminations == Termination.DIVERGED)
     penalty = np.where(lost, -(weights.loss + weights.error * cost * steps_left), 0.0)
-    terms = {"feature_error": error, "reward_error": reward_error, "reward_progress": reward_progress,
-             "reward_action": reward_action, "reward_bonus": bonus, "reward_penalty": penalty}
-    return reward_error + reward_progress + reward_action + bonus + penalty, terms, cost
+    terms = {"feature_error": error, "reward_error": reward_error, "reward_action": reward_action,
+             "reward_bonus": bonus, "reward_penalty": penalty}
+    return reward_error + reward_action + bonus + penalty, terms

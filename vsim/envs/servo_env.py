@@ -45,7 +45,7 @@ step's ``info`` has ``termination``, ``is_success`` and ``metrics``: the runner'
 :class:`vsim.run.metrics.RunMetrics` as a dict, the numbers ``vsim run`` reports.
 Every step's ``info`` has ``time_s``, ``position_error_m``, ``rotation_error_deg``,
 ``visible_features``, ``min_fov_margin_px``, ``feature_error`` and the reward terms
-``reward_error``, ``reward_progress``, ``reward_action``, ``reward_bonus``, ``reward_penalty``.
+``reward_error``, ``reward_action``, ``reward_bonus``, ``reward_penalty``.
 
 ## What controllers and scripts read
 
@@ -112,8 +112,8 @@ class ServoEnv(gym.Env, EzPickle):
         max_force, max_torque: the wrench of a unit action (N, N m).
         max_linear_speed, max_angular_speed: the twist of a unit action (m/s, rad/s); they
             also scale the twist in the observation.
-        error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty, progress_weight: the reward
-            terms (:mod:`vsim.envs.rewards`).
+        error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty: the reward terms
+            (:mod:`vsim.envs.rewards`).
         backend: ``"cpu"`` (MuJoCo's rollout) or ``"warp"`` (MuJoCo Warp's worlds and batched renderer; the
             ``warp`` extra).
 
@@ -144,14 +144,12 @@ class ServoEnv(gym.Env, EzPickle):
         action_cost_weight: float = 0.05,
         convergence_bonus: float = 10.0,
         feature_loss_penalty: float = 10.0,
-        progress_weight: float = 0.0,
         backend: str = "cpu",
     ):
         EzPickle.__init__(
             self, scenario, target, observation, action, frame_skip, control_hz, physics_dt, duration_s,
             image_size, goal_image, render_mode, render_size, max_force, max_torque, max_linear_speed,
-            max_angular_speed, error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty,
-            progress_weight, backend,
+            max_angular_speed, error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty, backend,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: unknown mode '{render_mode}'; accepted: rgb_array or None")
@@ -162,8 +160,7 @@ class ServoEnv(gym.Env, EzPickle):
             control_hz=control_hz, physics_dt=physics_dt, duration_s=duration_s, image_size=image_size,
             goal_image=goal_image, max_force=max_force, max_torque=max_torque, max_linear_speed=max_linear_speed,
             max_angular_speed=max_angular_speed, error_weight=error_weight, action_cost_weight=action_cost_weight,
-            convergence_bonus=convergence_bonus, feature_loss_penalty=feature_loss_penalty,
-            progress_weight=progress_weight, backend=backend,
+            convergence_bonus=convergence_bonus, feature_loss_penalty=feature_loss_penalty, backend=backend,
         )
         self.scenario, self.observation_mode, self.action_mode = self.task.scenario, self.task.observation_mode, self.task.action
         self.image_size, self.goal_image = self.task.image_size, self.task.goal_image
@@ -312,7 +309,7 @@ class ServoEnv(gym.Env, EzPickle):
 def build_task(
     count: int, *, scenario, target, observation, action, frame_skip, control_hz, physics_dt, duration_s, image_size,
     goal_image, max_force, max_torque, max_linear_speed, max_angular_speed, error_weight, action_cost_weight,
-    convergence_bonus, feature_loss_penalty, progress_weight, backend,
+    convergence_bonus, feature_loss_penalty, backend,
 ) -> ServoTask:
     """The task of ``count`` worlds from :class:`ServoEnv`'s keyword arguments (checked, each error naming its
     argument): the single env's and the vector env's."""
@@ -324,10 +321,7 @@ def build_task(
     else:
         action_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
     twist_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
-    weights = RewardWeights(
-        float(error_weight), float(action_cost_weight), float(convergence_bonus), float(feature_loss_penalty),
-        float(progress_weight),
-    )
+    weights = RewardWeights(float(error_weight), float(action_cost_weight), float(convergence_bonus), float(feature_loss_penalty))
     return ServoTask(
         scenario, count, observation, action, action_scale, twist_scale, weights, _size("image_size", image_size),
         bool(goal_image), _choice("backend", backend, BACKENDS),

@@ -30,7 +30,7 @@ BACKENDS = ("cpu", "warp")
 TERMINAL = np.array([t in (Termination.CONVERGED, Termination.FEATURES_LOST, Termination.DIVERGED) for t in Termination])
 #: The per-step info keys (one value per world), then the reward terms (absent on an episode's first observation).
 STEP_INFO = ("time_s", "position_error_m", "rotation_error_deg", "visible_features", "min_fov_margin_px")
-REWARD_INFO = ("feature_error", "reward_error", "reward_progress", "reward_action", "reward_bonus", "reward_penalty")
+REWARD_INFO = ("feature_error", "reward_error", "reward_action", "reward_bonus", "reward_penalty")
 
 
 class Step(NamedTuple):
@@ -79,7 +79,6 @@ class ServoTask:
         self.goal_images = np.zeros((count, height, width, 3), dtype=np.uint8) if self.goal_image else None
         self.views: Views | None = None
         self.actions = np.zeros((count, 6))
-        self.cost = np.zeros(count)  # c(e) at the last observation (the progress term's start)
         self.started = np.zeros(count, dtype=bool)  # began an episode since the last observation
 
     # -- spaces ----------------------------------------------------------------------------------
@@ -128,8 +127,7 @@ class ServoTask:
         goal_points = self.goal_points[rows]
         radii = (apparent_radius(truth.target_in_camera, self.rho), self.goal_radius[rows]) if self.rho is not None else ()
         error = feature_error(self._true_points(truth.target_in_camera, truth.view.pixels), goal_points, *radii)
-        reward, terms, cost = rewards(self.weights, error, self.cost[rows], self.actions[rows], observed.termination, steps_left)
-        self.cost[rows] = cost
+        reward, terms = rewards(self.weights, error, self.actions[rows], observed.termination, steps_left)
         moved = ~self.started[rows]
         info = {
             "time_s": truth.time,
