@@ -56,6 +56,7 @@ def parse_args() -> argparse.Namespace:
         "--clock", default="wall", choices=("wall", "cpu"),
         help="the budget's clock: wall time, or this process's CPU time (a fair budget on a shared machine)",
     )
+    parser.add_argument("--wall-limit", type=float, default=None, help="with --clock cpu: stop after this many minutes of wall time too")
     parser.add_argument("--timesteps", type=int, default=100_000_000, help="at most this many env steps")
     parser.add_argument("--num-envs", type=int, default=None, help="envs in the batch (default: PPO 8, SAC 4)")
     parser.add_argument("--seed", type=int, default=0)
@@ -73,7 +74,7 @@ class LearningCurve:
     last 100 training episodes) every ``every`` seconds of wall time, printed; training stops after ``seconds`` on
     ``clock`` (``"wall"`` or ``"cpu"``: this process's CPU time)."""
 
-    def __init__(self, seconds: float, clock: str = "wall", every: float = CURVE_EVERY_S):
+    def __init__(self, seconds: float, clock: str = "wall", wall_limit: float = math.inf, every: float = CURVE_EVERY_S):
         from stable_baselines3.common.callbacks import BaseCallback
 
         curve = self
@@ -89,7 +90,7 @@ class LearningCurve:
                     curve.last = now
                     curve.record(self.model, now)
                 spent = now - curve.started if clock == "wall" else time.process_time() - curve.cpu_started
-                return spent < seconds
+                return spent < seconds and now - curve.started < wall_limit
 
         self.seconds = seconds
         self.points: list[dict] = []
@@ -136,7 +137,8 @@ def train(args: argparse.Namespace, env_id: str, out: Path):
     vec_env = train_envs(env_id, num_envs, args.seed)
     algorithm = SAC if args.algo == "sac" else PPO
     model = algorithm("MlpPolicy", vec_env, seed=args.seed, device="cpu", verbose=0)  # SB3's defaults
-    curve = LearningCurve(args.minutes * 60.0, args.clock)
+    wall_limit = math.inf if args.wall_limit is None else args.wall_limit * 60.0
+    curve = LearningCurve(args.minutes * 60.0, args.clock, wall_limit)
     print(f"training {args.algo.upper()} on {env_id} x {num_envs} ({ACTION} actions) for at most "
           f"{args.minutes:g} min ({args.clock} clock) / {args.timesteps} steps", flush=True)
     started = time.perf_counter()

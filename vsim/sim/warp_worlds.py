@@ -10,7 +10,7 @@ uploads the rows (``set_state``), steps them on the device and reads them back (
 two transfers of N x 14 numbers.
 
 The features' pixels are computed on the device, by MuJoCo itself: the device model is the scene's
-with a site on each of the target's feature points and a ``camprojection`` sensor of it in the eye
+with a site at each of the target's feature points and a ``camprojection`` sensor of it in the eye
 camera (whose intrinsics are K's, vsim.sim.scene), so :meth:`WarpWorlds.truth` reads the pixels
 (N x P x 2) from MuJoCo Warp's sensor data instead of projecting them on the host (MuJoCo C's
 sensors give vsim's projection to 2e-5 px; the visibility flags, FOV and self-occlusion, stay the
@@ -42,7 +42,6 @@ except ImportError as error:  # pragma: no cover - the extra is missing
     raise ImportError("backend='warp' needs MuJoCo Warp: pip install 'vsim[warp]' (mujoco-warp)") from error
 
 _STATE = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
-TARGET_BODY = "target"  # the scene's target body: its frame is the target frame
 #: The geom groups the eye sees: every group but the camera body's own shell.
 EYE_GROUPS = [group for group in range(6) if group != CAMERA_SHELL_GROUP]
 
@@ -140,14 +139,14 @@ class WarpWorlds(Worlds):
 
 
 def feature_model(scene: Scene) -> mujoco.MjModel:
-    """The scene's model with MuJoCo's projection of each feature point: a site per point on the target body and a
-    camprojection sensor of it in the eye camera (its data: the pixels (u, v) of every point, in order). Sites and
-    sensors add no state; the joint damping and disabled phases are the scene model's."""
+    """The scene's model with MuJoCo's projection of each feature point: a site per point (in the world frame, which
+    is the target frame: the target is fixed at the origin) and a camprojection sensor of it in the eye camera (its
+    data: the pixels (u, v) of every point, in order). Sites and sensors add no state; the joint damping and
+    disabled phases are the scene model's."""
     spec = scene.spec.copy()
-    target = spec.body(TARGET_BODY)
     for index, point in enumerate(np.asarray(scene.target.points, dtype=float).tolist()):
         site = f"feature_{index}"
-        target.add_site(name=site, pos=point)
+        spec.worldbody.add_site(name=site, pos=point)
         spec.add_sensor(
             name=f"{site}_pixels", type=mujoco.mjtSensor.mjSENS_CAMPROJECTION, objtype=mujoco.mjtObj.mjOBJ_SITE,
             objname=site, reftype=mujoco.mjtObj.mjOBJ_CAMERA, refname=CAMERA_NAME,
