@@ -50,6 +50,14 @@ class Views:
         fine = self.render(world, CAMERA_NAME, (size[0] * EYE_SUPERSAMPLE, size[1] * EYE_SUPERSAMPLE))
         return cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
 
+    def eyes(self, worlds: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        """The eye views of ``worlds`` (n, height, width, 3): one batch on MuJoCo Warp's renderer (the warp
+        backend), else one world after another."""
+        batched = getattr(self.worlds, "eye_images", None)
+        if batched is not None:
+            return batched(worlds, size)
+        return np.stack([self.eye(world, size) for world in worlds.tolist()])
+
     def overview(self, world: int, size: tuple[int, int]) -> np.ndarray:
         return self.render(world, OVERVIEW_CAMERA, size)
 
