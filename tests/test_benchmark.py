@@ -1,59 +1,63 @@
-"""The benchmark's cells: built from the suite, run as `vsim run` would, and shown in the tables."""
+"""The benchmark study (scenarios/studies/benchmark.yaml): its cells, run as `vsim run` would, and its tables."""
 import json
 import shlex
 
+import pandas as pd
 import pytest
 
 from vsim.cli import main
 from vsim.run import benchmark as bench
+from vsim.study.engine import execute, prepare
+from vsim.study.plan import make_plan
+from vsim.study.spec import conditions, load_study
+from vsim.study.worker import run_batch
 
 
-def cell(cell_id: str) -> bench.Cell:
-    return next(c for c in bench.build_cells(bench.load_suite()) if c.id == cell_id)
-
-
-def test_suite_holds_every_family_for_every_controller():
-    cells = bench.build_cells(bench.load_suite())
-    ids = {c.id for c in cells}
-    assert len(ids) == len(cells)
+def test_the_study_holds_every_family_for_every_controller():
+    cells = conditions(load_study(bench.STUDY_PATH))
+    ids = [c.id for c in cells]
+    assert len(ids) == len(set(ids)) == 360
     for angle in (30, 60, 90, 120, 150, 170, 180):
         assert f"face/nf_kinematic/roll_{angle:03d}/degraded" in ids
-    assert {c.family for c in cells if c.target == "pyramid" and c.controller == "two_stage"} == {
+    assert {c.columns["family"] for c in cells if c.id.startswith("pyramid/two_stage/")} == {
         "roll", "axial", "tilt", "general", "close"
     }
+    tuned = next(c for c in cells if c.id == "face/nf_damped/roll_090/degraded").scenario.controller.gains
+    assert (tuned["k"], tuned["b"], tuned["b_angular"]) == (2.0, 2.0, 5.0)  # the base's retuning, last
+    assert next(c for c in cells if c.id == "face/nf_damped/roll_090/ideal").scenario.controller.gains["k"] == 4.0
 
 
 def test_a_cell_runs_as_its_vsim_run_command_and_gives_its_table_row(tmp_path):
-    retreat = cell("face/nf_kinematic/retreat/ideal")
-    record = bench.run_cell(retreat)
-    assert record["outcome"] == "ok", record
-    words = shlex.split(record["command"])
-    assert words[:2] == ["vsim", "run"]
+    study = load_study(bench.STUDY_PATH)
+    prepared = prepare(study, tmp_path, only=["face/nf_kinematic/retreat/ideal"])
+    (row,) = bench.cell_records(execute(prepared, workers=1).rows)
+    assert row["outcome"] == "ok" and row["family"] == "axial", row
+    (condition,) = prepared.plan.conditions
+    words = shlex.split(bench.cell_command(condition, row["seed"]))
+    assert words[:3] == ["vsim", "run", "scenarios/paper000/fig2a_nf.yaml"]
     assert main([*words[1:], "--quiet", "--metrics", str(tmp_path / "m.json")]) == 0
     by_cli = json.loads((tmp_path / "m.json").read_text())
-    assert by_cli["time_to_converge_s"] == record["metrics"]["time_to_converge_s"]
-    row = bench.family_table([record])[-1].split(" | ")
-    assert row[:5] == ["| face", "nf_kinematic", "retreat", "ideal", "ok"]
-    assert row[5] == f"{record['metrics']['time_to_converge_s']:.1f}"
-    assert row[10] == "0.0"  # no time with a feature unseen
+    assert by_cli["time_to_converge_s"] == row["time_to_converge_s"]
+    cells = bench.family_table([row])[-1].split(" | ")
+    assert cells[:5] == ["| face", "nf_kinematic", "retreat", "ideal", "ok"]
+    assert cells[5] == f"{row['time_to_converge_s']:.1f}"
+    assert cells[10] == "0.0"  # no time with a feature unseen
 
 
-def test_a_start_out_of_view_is_a_visible_row_not_a_crash():
-    suite = bench.load_suite()
-    suite["targets"] = {"face": suite["targets"]["face"]}
-    suite["targets"]["face"]["controllers"] = {"ibvs": "classical/ibvs_rot90.yaml"}
-    suite["targets"]["face"]["tests"] = {"behind": {"family": "close", "start": {"position": [0.0, 0.0, -0.5]}}}
-    hidden = next(c for c in bench.build_cells(suite, roll_deg=[]) if c.sensing == "ideal")
-    record = bench.run_cell(hidden)
-    assert record["outcome"] == "not_in_view" and "behind the camera" in record["detail"]
-    row = bench.family_table([record])[-1]
-    assert "start not in view: 0 of 4 features in view" in row
+def test_a_start_out_of_view_is_refused_before_anything_runs(tmp_path, capsys):
+    """Changed on purpose (issue 18): a cell whose start shows too few features is bad input, not a row."""
+    argv = ["sweep", str(bench.STUDY_PATH), "--only", "face/ibvs/roll_090/ideal", "--out", str(tmp_path / "never"),
+            "--set", "initial.target_in_camera.position=[0.0, 0.0, -0.5]", "--quiet"]
+    assert main(argv) == 2
+    error = capsys.readouterr().err
+    assert error.startswith("error: condition face/ibvs/roll_090/ideal") and "behind the camera" in error
+    assert not (tmp_path / "never").exists()
 
 
 def test_roll_table_marks_failures_and_counts_the_passes():
     records = [
         {"target": "face", "controller": "ibvs", "sensing": "ideal", "test": "roll_090", "outcome": "ok",
-         "metrics": {"time_to_converge_s": 4.2}},
+         "time_to_converge_s": 4.2},
         {"target": "face", "controller": "ibvs", "sensing": "ideal", "test": "roll_180", "outcome": "diverged"},
     ]
     row = bench.roll_table(records, [90, 180])[-1]
@@ -62,21 +66,29 @@ def test_roll_table_marks_failures_and_counts_the_passes():
 
 def test_the_cells_of_a_group_run_as_one_simulation_as_each_would_alone():
     """Cells that differ only in start and goal (one controller, one sensing profile) as one Simulation of
-    a world per cell, a start out of view among them: each record is the cell's own."""
-    suite = bench.load_suite()
-    suite["targets"] = {"face": suite["targets"]["face"]}
-    suite["targets"]["face"]["controllers"] = {"pbvs": "classical/pbvs_face.yaml"}
-    suite["targets"]["face"]["tests"]["behind"] = {"family": "close", "start": {"position": [0.0, 0.0, -0.5]}}
-    suite["targets"]["face"]["overrides"] = {"duration_s": 4}
-    cells = [c for c in bench.build_cells(suite, roll_deg=[90]) if c.sensing == "degraded"]
-    chosen = [c for c in cells if c.test in ("roll_090", "behind", "tilt_y")]
-    assert len({c.group for c in chosen}) == 1
-    batched = bench.run_cells(chosen)
-    assert [r["cell"] for r in batched] == [c.id for c in chosen]
-    for record, cell in zip(batched, chosen):
-        alone = bench.run_cell(cell)
-        assert record["outcome"] == alone["outcome"]
-        for key, value in alone.get("metrics", {}).items():
-            if key != "wall_time_s":
-                assert record["metrics"][key] == (pytest.approx(value, abs=1e-9) if isinstance(value, float) else value)
-    assert batched[2]["outcome"] == "not_in_view"
+    a world per cell: each row is the cell's own."""
+    study = load_study(bench.STUDY_PATH, cli_set=["duration_s=4"])
+    plan = make_plan(study, only=["face/pbvs/roll_090/degraded", "face/pbvs/tilt_y/degraded", "face/pbvs/close/degraded"])
+    (batch,) = plan.batches(plan.trials, workers=1)
+    together = run_batch(batch)
+    alone = [row for single in batch.split(attempt=0) for row in run_batch(single)]
+    assert [row["condition"] for row in together] == [c.id for c in plan.conditions]
+    for a, b in zip(together, alone):
+        for key, value in b.items():
+            if key not in ("run_s", "wall_time_s", "worker"):
+                assert a[key] == (pytest.approx(value, abs=1e-9) if isinstance(value, float) else value), key
+
+
+def test_the_benchmarks_summary_counts_the_outcomes_per_controller_and_profile():
+    from vsim.study.report import summarize
+
+    rows = [
+        {"part": "face", "base": "ibvs", "sensing": "ideal", "status": "ok", "outcome": "ok", "time_to_converge_s": 2.0},
+        {"part": "face", "base": "ibvs", "sensing": "ideal", "status": "ok", "outcome": "diverged", "time_to_converge_s": None},
+        {"part": "face", "base": "ibvs", "sensing": "degraded", "status": "error", "outcome": None, "time_to_converge_s": None},
+    ]
+    spec = make_plan(load_study(bench.STUDY_PATH), only=["face/ibvs/roll_090/*"]).report
+    ideal, degraded = summarize(pd.DataFrame(rows), spec)
+    assert ideal == {"part": "face", "base": "ibvs", "sensing": "ideal", "n": 2, "errors": 0,
+                     "outcome": {"diverged": 1, "ok": 1}, "median time_to_converge_s": 2.0}
+    assert degraded["errors"] == 1 and degraded["outcome"] == {}

@@ -1,4 +1,4 @@
-"""Paper 000's bundled cases (Figs. 2 and 5), the classical IBVS rotation failure, and study_face's outputs.
+"""Paper 000's bundled cases (Figs. 2 and 5), the classical IBVS rotation failure, and the face study's parts.
 
 Every run goes through the scenario loader and the runner, as ``vsim run`` does;
 durations are shortened (``--set duration_s=...``) where the outcome is already
@@ -11,13 +11,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import load_script
-
 import vsim  # noqa: F401  (before mujoco)
 from vsim.math.face_chart import FaceChart
 from vsim.math.se3 import Pose
 from vsim.run.runner import build_target, run_scenario
 from vsim.run.scenario import load_scenario
+from vsim.study import face
+from vsim.study.engine import execute, prepare
+from vsim.study.spec import load_study as load_study_file
 from vsim.vision.pnp import estimate_pose
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,7 +41,11 @@ def run(path, *overrides):
 
 
 def load_study():
-    return load_script("study_face")
+    return face
+
+
+def rows():
+    return face.study_rows()
 
 
 def chart_of(path) -> FaceChart:
@@ -136,14 +141,16 @@ def test_study_guard_treats_each_world_of_a_batch_as_the_world_alone():
     """A row's pairs as one Simulation of many worlds: the batched guard caps, stops and scores each world as
     it does that pair in a Simulation of its own (a stall, a loss of markers, a clean run, camera hits)."""
     study = load_study()
+    scenarios = rows()
+    view = study.chart_of(scenarios["IBVS"])
     for row, indices, expected in (
         ("IBVS", (3, 13, 16), ({"stalled": True}, {"other": "lost markers"}, {"success": True})),
         ("(10) obstacle", (2, 16), ({"other": "camera hit"}, {"other": "camera hit"})),
     ):
-        pairs = [study.draw_pair(index, 0)[:2] for index in indices]
-        batched = study.classify_pairs(row, pairs)
+        pairs = [study.draw_pair(*view, index, 0)[:2] for index in indices]
+        batched = study.classify_pairs(scenarios[row], pairs)
         for pair, classes, outcome in zip(pairs, batched, expected):
-            (alone,) = study.classify_pairs(row, [pair])
+            (alone,) = study.classify_pairs(scenarios[row], [pair])
             for key in (*study.COUNTED, "other", "termination", "guard", "capped_steps", "sim_time_s"):
                 assert classes[key] == alone[key], (row, key)
             assert classes["final_position_error_m"] == pytest.approx(alone["final_position_error_m"], abs=1e-9)
@@ -154,12 +161,12 @@ def test_study_guard_treats_each_world_of_a_batch_as_the_world_alone():
 def test_damped_nf_period_keeps_the_goal_stable_where_5_ms_does_not():
     """Study pair 149 (the stiffest goal, near the cone apex): the held wrench destabilises it at 5 ms."""
     study = load_study()
-    scenario = load_scenario(FIG2_NF_DAMPED)
+    scenario = rows()["NF damped"]
     period = scenario.dynamics.dt * scenario.dynamics.control_period_steps
-    goal = study.draw_pair(149, 0)[1]
-    assert study.held_wrench_radius(goal, 0.005) > 1.1
-    assert study.held_wrench_radius(goal, period) < 1.0
-    assert study.held_wrench_radius(scenario.goal.target_in_camera.pose(), period) < 1.0
+    goal = study.draw_pair(*study.chart_of(scenario), 149, 0)[1]
+    assert study.held_wrench_radius(goal, 0.005, scenario) > 1.1
+    assert study.held_wrench_radius(goal, period, scenario) < 1.0
+    assert study.held_wrench_radius(load_scenario(FIG2_NF_DAMPED).goal.target_in_camera.pose(), period, scenario) < 1.0
 
 
 def test_study_counts_a_blow_up_only_above_the_damped_energy_bound():
@@ -178,18 +185,25 @@ def test_study_counts_a_blow_up_only_above_the_damped_energy_bound():
     assert study.first_blow_up(data, scenario, "twist") == 2
 
 
-def test_study_runs_chosen_rows_and_pairs(capsys):
-    assert load_study().main(["--controllers", "nf_kinematic", "--pairs-only", "29", "--pairs", "1"]) == 0
-    out = capsys.readouterr().out
-    assert "pair 29 NF kinematic (8): success True" in out and "NF damped " not in out.split("t_conv med")[1]
+def test_the_study_file_runs_its_rows_through_the_engine_as_the_parts_do_alone(tmp_path):
+    """Two rows of scenarios/studies/paper000_face.yaml through vsim's study engine (one Simulation per row, the
+    face_pairs sampler and the face_guard referee): each trial's row holds the classes of its pair."""
+    import pandas as pd
 
-
-def test_study_refuses_unknown_rows_and_pair_lists(capsys):
-    study = load_study()
-    for argv, field in ((["--controllers", "nf"], "--controllers"), (["--pairs-only", "2,x"], "--pairs-only")):
-        with pytest.raises(SystemExit) as stop:
-            study.main(argv)
-        assert stop.value.code == 2 and field in capsys.readouterr().err
+    study = load_study_file(face.STUDY, trials=3)
+    outcome = execute(prepare(study, tmp_path, only=["NF kinematic (8)", "(9) image"]), workers=1)
+    assert outcome.ran == 6
+    table = pd.read_parquet(tmp_path / "trials.parquet")
+    scenarios = rows()
+    view = face.chart_of(scenarios["NF kinematic (8)"])
+    for row in ("NF kinematic (8)", "(9) image"):
+        mine = table[table.base == row].sort_values("trial")
+        pairs = [face.draw_pair(*view, index, 0)[:2] for index in range(3)]
+        for (_, trial), classes in zip(mine.iterrows(), face.classify_pairs(scenarios[row], pairs)):
+            for key in (*face.COUNTED, "termination", "guard", "capped_steps"):
+                assert trial[key] == classes[key] or (classes[key] is None and pd.isna(trial[key])), (row, key)
+            assert trial["other"] == classes["other"] or classes["other"] is None
+    assert (table["rejected"] >= 0).all()
 
 
 def test_ibvs_180_deg_about_the_optical_axis_retreats_without_converging():
@@ -246,39 +260,9 @@ def test_cli_runs_a_paper000_scenario(tmp_path):
 
 def test_study_draws_pairs_inside_v_prime():
     study = load_study()
-    chart, camera, target = study.chart_and_view(study.row_base("NF kinematic (8)"))
+    chart, camera, target = study.chart_of(rows()["NF kinematic (8)"])
     for index in range(20):
-        initial, goal, _ = study.draw_pair(index, 0)
+        initial, goal, _ = study.draw_pair(chart, camera, target, index, 0)
         for pose in (initial, goal):
             assert study.in_visible_set(chart, camera, target, pose)
         assert chart.to_coords(goal)[0] <= study.GOAL_BOX.q1[1] + 1e-9
-
-
-def test_study_json_counts_each_row_and_is_written_atomically(tmp_path):
-    study = load_study()
-    record = {"success": False, "converged": False, "stalled": False, "at_twin": False, "left_fov": False,
-              "self_occluded": False, "hit_camera": False, "other": None}
-    records = [
-        {**record, "row": "NF kinematic (8)", "success": True, "converged": True},
-        {**record, "row": "NF kinematic (8)", "success": True, "converged": True},
-        {**record, "row": "(9) image", "self_occluded": True, "other": "slow"},
-        {**record, "row": "(9) image", "stalled": True, "at_twin": True},
-    ]
-    path = tmp_path / "face.json"
-    study.write_json(path, {"pairs": 2}, records)
-    document = json.loads(path.read_text())
-    assert document["study"] == "face" and document["settings"] == {"pairs": 2}
-    nf, image = document["rows"]
-    assert nf["controller"] == "NF kinematic (8)" and nf["n"] == 2 and nf["success"] == 2 and nf["converged"] == 2
-    assert image == {
-        "controller": "(9) image", "n": 2, "success": 0, "converged": 0, "stalled": 1, "at_twin": 1,
-        "left_fov": 0, "self_occluded": 1, "hit_camera": 0, "other": {"slow": 1},
-    }
-    assert [p.name for p in tmp_path.iterdir()] == ["face.json"]  # no temporary file left behind
-
-
-def test_study_refuses_a_pair_count_below_one(capsys):
-    with pytest.raises(SystemExit) as stop:
-        load_study().main(["--pairs", "0", "--json", "unused.json"])
-    assert stop.value.code == 2 and "--pairs" in capsys.readouterr().err
-

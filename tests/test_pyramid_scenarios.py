@@ -1,35 +1,31 @@
-"""Paper 002's Sec. 4 scenarios (scenarios/paper002) on vsim's runner, and the study's set J and sampler."""
-import json
+"""Paper 002's Sec. 4 scenarios (scenarios/paper002) on vsim's runner, and the study's set J, sampler and checks."""
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import load_script
 
 import vsim  # noqa: F401  (before mujoco)
 import vsim.controllers.two_stage_homography  # noqa: F401  (registers two_stage_homography)
 from vsim.math import two_stage as ts
 from vsim.math.se3 import Pose, rotation_angle
-from vsim.run.runner import Simulation
+from vsim.run.runner import Simulation, run_scenario
 from vsim.run.scenario import load_scenario
+from vsim.study import pyramid as study
+from vsim.study.plan import make_plan
+from vsim.study.spec import load_study
+from vsim.study.worker import run_batch
 from vsim.sensing.analytic import view_features
 
 ROOT = Path(__file__).resolve().parent.parent
 SEC4 = ROOT / "scenarios" / "paper002" / "cunha2011_sec4.yaml"
 IDEAL = ROOT / "scenarios" / "paper002" / "cunha2011_sec4_ideal.yaml"
 STOP_ONCE_CONVERGED = ["termination.stop_on_convergence=true"]
-
-
-def load_study():
-    return load_script("study_pyramid")
-
-
-study = load_study()
+STUDY = ROOT / "scenarios" / "studies" / "paper002_pyramid.yaml"
 
 
 def run(scenario):
-    (result,) = study.run(scenario)
+    (result,) = run_scenario(scenario)
     return result
 
 
@@ -134,7 +130,7 @@ def test_set_j_cone_of_sec4():
 
 
 def test_study_draws_starts_in_j_and_in_view():
-    sampler = study.study_sampler()
+    sampler = study.study_sampler(load_scenario(IDEAL))
     rng = np.random.default_rng(3)
     for set_name in study.SETS:
         angles = []
@@ -150,7 +146,7 @@ def test_study_draws_starts_in_j_and_in_view():
 
 
 def test_aimed_pose_puts_the_camera_where_asked():
-    sampler = study.study_sampler()
+    sampler = study.study_sampler(load_scenario(IDEAL))
     rng = np.random.default_rng(4)
     for _ in range(10):
         position = rng.uniform(1.5, 5.0) * study.direction_in_cap(rng, study.N_PI, math.pi / 2)
@@ -162,23 +158,25 @@ def test_aimed_pose_puts_the_camera_where_asked():
 
 
 @pytest.fixture(scope="module")
-def noisy_trial() -> dict:
-    """The record of the study's first noisy in_view trial, alone in its Simulation."""
-    return study.run_trial(study.TrialSpec("in_view", "noisy", 0, 0))
+def noisy_batch() -> tuple[list[dict], list[dict]]:
+    """The study file's first two noisy in_view trials as one batch (one Simulation), and each alone."""
+    plan = make_plan(load_study(STUDY, trials=2), only=["noisy/in_view"])
+    (batch,) = plan.batches(plan.trials, workers=1)
+    return run_batch(batch), [row for alone in batch.split(attempt=0) for row in run_batch(alone)]
 
 
-def test_study_trials_are_scored_alike_in_a_batch_and_alone(noisy_trial):
-    """Two noisy trials as one Simulation (each world its own start and noise seed), and the first alone."""
-    batch = study.run_batch(study.BatchSpec("in_view", "noisy", (0, 1), 0))
+def test_study_trials_are_scored_alike_in_a_batch_and_alone(noisy_batch):
+    """Two noisy trials as one Simulation (each world its own start and noise seed), and each alone."""
+    batch, alone = noisy_batch
     for record in batch:
-        assert "error" not in record, record.get("error")
+        assert record["status"] == "ok", record.get("error")
         assert record["all_in_image_at_t0"] and record["sensing_problem"] is None
         assert record["success"] == (record["converged"] and record["all_in_image_after_t0"])
-    assert batch[0]["initial"] != batch[1]["initial"]
-    alone = noisy_trial
-    assert alone["initial"] == batch[0]["initial"] and alone["steps"] == batch[0]["steps"]
-    assert alone["final_position_error_m"] == pytest.approx(batch[0]["final_position_error_m"], abs=1e-9)
-    assert alone["converged"] == batch[0]["converged"] and alone["switch_time_s"] == batch[0]["switch_time_s"]
+    assert batch[0]["initial_x"] != batch[1]["initial_x"]
+    for together, single in zip(batch, alone):
+        assert single["initial_x"] == together["initial_x"] and single["steps"] == together["steps"]
+        assert single["final_position_error_m"] == pytest.approx(together["final_position_error_m"], abs=1e-9)
+        assert single["converged"] == together["converged"] and single["switch_time_s"] == together["switch_time_s"]
 
 
 # --- the rendered pipeline at the paper's range ---------------------------------------------
@@ -206,35 +204,20 @@ def test_rendered_sensor_sees_the_upper_face_at_the_papers_start_and_goal(where)
         assert seen[4:].sum() >= 3  # X2 picks the homography's decomposition
 
 
-# --- the study's command line and JSON output ---------------------------------------------------
+# --- the study's checks of a run ---------------------------------------------------------------
 
 
-def test_study_command_line_keeps_the_benchmark_names():
-    args = study.build_parser().parse_args(["--trials", "7", "--json", "out.json", "--rendered"])
-    assert (args.trials, args.json, args.rendered, args.quick) == (7, Path("out.json"), True, False)
-    assert study.build_parser().parse_args(["--quick"]).quick
-
-
-def test_study_json_holds_sec4_and_rows_and_is_written_atomically(tmp_path, noisy_trial):
-    sec4 = {"job": "sec4", "condition": "ideal", "plant": "kinematic", "sensing": "analytic"}
-    sec4.update(study.trajectory_checks(run(load_scenario(IDEAL, ["duration_s=2"]))))
-    trial = noisy_trial
-    failed = {"job": "trial", "set": "J", "condition": "ideal", "trial": 0, "success": False, "error": "RuntimeError: x"}
-    data = study.results_json([sec4, trial, failed], {"trials_per_set": 1})
-    path = tmp_path / "out.json"
-    study.write_json_atomically(path, data)
-    assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
-    loaded = json.loads(path.read_text())
-    assert loaded["study"] == "pyramid" and loaded["settings"] == {"trials_per_set": 1}
-    (entry,) = loaded["sec4"]
-    assert entry["final_position_error"] == pytest.approx(sec4["final_position_error_m"])
-    assert entry["switch_time"] is None and entry["converged"] is False  # 2 s: still in stage 1
-    assert entry["min_depth"] == sec4["min_origin_depth_m"] and entry["above_plane"] is True
-    assert entry["all_in_view"] is True and entry["all_in_view_at_t0"] is False  # x2_0 starts outside
-    rows = {(row["set"], row["condition"]): row for row in loaded["rows"]}
-    assert set(rows) == {("J", "ideal"), ("in_view", "noisy")}
-    assert rows["J", "ideal"] == {**rows["J", "ideal"], "n": 1, "success": 0, "errors": 1, "visibility_violations": 0}
-    assert rows["in_view", "noisy"]["n"] == 1 and rows["in_view", "noisy"]["success"] == int(trial["success"])
+def test_the_checks_of_a_short_sec4_run():
+    """2 s of the ideal Sec. 4 run, scored by the study's referee: still in stage 1, above the plane, the start's
+    x2_0 outside the image."""
+    result = run(load_scenario(IDEAL, ["duration_s=2"]))
+    checks = study.PyramidChecks(study.PyramidChecks.Params(), None, []).score(0, result)
+    assert set(checks) == set(study.PyramidChecks.columns)
+    assert checks["switch_time_s"] is None and not result.metrics.converged and not checks["success"]
+    assert checks["min_origin_depth_m"] == pytest.approx(float(result.trajectory.target_in_camera[:, 2, 3].min()))
+    assert checks["above_plane"] and not checks["below_plane"]
+    assert checks["all_in_image_after_t0"] and not checks["all_in_image_at_t0"] and checks["visibility_violation"]
+    assert checks["sensing_problem"] is None
 
 
 def test_drawn_pyramid_body_keeps_clear_of_its_marker_spheres():

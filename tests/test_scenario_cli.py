@@ -10,7 +10,7 @@ from vsim.run.scenario import ScenarioError, apply_overrides, dump_scenario, loa
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"
-BUNDLED = sorted(p for p in (ROOT / "scenarios").glob("**/*.yaml") if p.name != "suite.yaml")  # suite.yaml: the benchmark's test list
+BUNDLED = sorted(p for p in (ROOT / "scenarios").glob("**/*.yaml") if "studies" not in p.parts)  # studies/: study files
 
 
 def quickstart_data() -> dict:

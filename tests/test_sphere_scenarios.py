@@ -1,4 +1,5 @@
-"""Paper 001's bundled scenarios on the runner and the MuJoCo plant, and the study's trial sampler."""
+"""Paper 001's bundled scenarios on the runner and the MuJoCo plant, and the study's sampler and referee."""
+import copy
 import json
 import math
 import subprocess
@@ -7,14 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import load_script
 
 import vsim  # noqa: F401  (before mujoco)
 import vsim.controllers.nf_sphere  # noqa: F401  (registers nf_sphere)
-from vsim.math.se3 import rotation_angle
+from vsim.math.se3 import Pose, rotation_angle
 from vsim.math.sphere_map import SafeSet, camera_map, model_map
 from vsim.run.runner import Simulation, build_target, resolve_state, run_simulation
-from vsim.run.scenario import load_scenario, parse_scenario
+from vsim.run.scenario import apply_overrides, load_scenario, parse_scenario
+from vsim.study import sphere
+from vsim.study.parts import TrialRef
+from vsim.study.spec import conditions, load_study, yaml_text
 from vsim.sensing.analytic import view_features
 from vsim.sim.scene import CAMERA_BODY
 
@@ -22,6 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = sorted((ROOT / "scenarios" / "paper001").glob("*.yaml"))
 DAMPED_ROLL = ROOT / "scenarios" / "paper001" / "sphere_roll170_damped.yaml"
 RANDOM_SWEEP = ROOT / "scenarios" / "paper001" / "sphere_random_kinematic.yaml"
+STUDY = ROOT / "scenarios" / "studies" / "paper001_sphere.yaml"
 
 
 def safe_set_of(scenario) -> SafeSet:
@@ -44,8 +48,19 @@ def run(path, overrides=()):
         simulation.close()
 
 
-def load_study():
-    return load_script("study_sphere")
+def study_condition(target: str, plant: str = "kinematic", rho_scale: float = 1.0):
+    """The condition of the paper 001 study file for one row."""
+    return next(
+        c for c in conditions(load_study(STUDY))
+        if (c.columns["target"], c.part, c.scenario.estimate.rho_scale) == (target, plant, rho_scale)
+    )
+
+
+def drawn_trial(condition, index: int):
+    """(the trial's scenario, its Draw): the condition's scenario with the draw's own fields (a cloud's geometry)."""
+    draw = sphere.SphereSafeSet(sphere.SphereSafeSet.Params(), condition.scenario).draw(TrialRef(index, index, 0))
+    data = apply_overrides(copy.deepcopy(condition.data), [f"{k}={yaml_text(v)}" for k, v in draw.overrides.items()])
+    return parse_scenario(data), draw
 
 
 def test_the_bundled_set_is_complete():
@@ -140,128 +155,100 @@ def test_random_sweep_scenario_draws_inside_the_safe_set():
 @pytest.mark.parametrize("target", ["sphere", "cloud_approximation", "cloud_pnp"])
 def test_study_draws_visible_trials_inside_the_safe_set(target):
     """The study's own sampler, checked with the controller's own reading of the sensor's measurement."""
-    study = load_study()
-    base = study.plant_base("kinematic")
+    condition = study_condition(target)
     rolls = []
     for index in range(12):
-        scenario_data, kind = study.trial_setup(study.TrialSpec(target, "kinematic", 1.0, index, 0), base)
-        scenario = parse_scenario(scenario_data)
-        simulation = Simulation(scenario)  # the goal check passes
+        scenario, draw = drawn_trial(condition, index)
+        simulation = Simulation(scenario, poses=(draw.initial[None], draw.goal[None]))  # the goal check passes
         controller = simulation.controller
-        assert controller.rho == pytest.approx(study.RHO)
+        assert controller.rho == pytest.approx(sphere.RHO)
         measurement = simulation.sensor.measure(simulation.worlds.truth(simulation.worlds.all))
         assert measurement.all_visible.all()
         image = controller.image(measurement)
         assert controller.safe.contains(*image).all()
         initial_reach = reach(model_map(*image, controller.safe)[0])
-        assert reach(controller.goal_z[0]) <= study.INTERIOR_REACH + 1e-6
+        assert reach(controller.goal_z[0]) <= sphere.INTERIOR_REACH + 1e-6
+        kind = draw.columns["kind"]
         if kind == "boundary":
-            assert study.BOUNDARY_REACH[0] - 1e-6 <= initial_reach <= study.BOUNDARY_REACH[1] + 1e-6
+            assert sphere.BOUNDARY_REACH[0] - 1e-6 <= initial_reach <= sphere.BOUNDARY_REACH[1] + 1e-6
         if kind == "roll":
             turn = simulation.initial_pose.R[0] @ simulation.goal_pose.R[0].T
             assert turn[2, 2] == pytest.approx(1.0)  # about the optical axis
             rolls.append(math.degrees(rotation_angle(turn)))
+        if target != "sphere":
+            assert (draw.columns["cloud_delta_x"], draw.columns["cloud_delta_z"]) == (
+                sphere.BAD_CLOUD if index % 10 == 5 else (scenario.target.delta_x, scenario.target.delta_z))
     assert rolls and all(135.0 <= angle <= 180.0 for angle in rolls)
 
 
 def test_study_referee_stops_each_world_where_the_runner_stops_its_trial_alone():
     """A batch of sphere trials (one Simulation, each world its own tolerance, stopped by the study's referee)
     against each trial as its own scenario on the runner (its own tolerance, stopped on convergence)."""
-    study = load_study()
-    base = study.plant_base("kinematic")
-    trials = [study.trial_setup(study.TrialSpec("sphere", "kinematic", 0.5, index, 0), base)[0] for index in range(3)]
-    batched = study.run_trials(trials)
-    for data, (result, outcome) in zip(trials, batched):
-        simulation, alone = run_scenario_data(data)
+    condition = study_condition("sphere", rho_scale=0.5)
+    trials = [drawn_trial(condition, index) for index in range(3)]
+    scenario = trials[0][0]
+    poses = Pose.stack([draw.initial for _, draw in trials]), Pose.stack([draw.goal for _, draw in trials])
+    simulation = Simulation(scenario, seeds=[0, 1, 2], poses=poses)
+    referee = sphere.SphereReferee(sphere.SphereReferee.Params(), simulation, [draw for _, draw in trials])
+    try:
+        batched = run_simulation(simulation)
+    finally:
+        simulation.close()
+    tolerances = referee.position_tol
+    for world, ((_, draw), result) in enumerate(zip(trials, batched)):
+        alone_scenario = parse_scenario(apply_overrides(copy.deepcopy(condition.data), [
+            f"success.position_tol={float(tolerances[world])!r}", "termination.stop_on_convergence=true", f"seed={world}"]))
+        alone_simulation = Simulation(alone_scenario, poses=(draw.initial[None], draw.goal[None]))
+        try:
+            (alone,) = run_simulation(alone_simulation)
+        finally:
+            alone_simulation.close()
+        outcome = referee.referee.outcome(world, result.metrics.termination)
         assert outcome.converged == alone.metrics.converged and outcome.termination == alone.metrics.termination
         assert outcome.time_to_converge_s == alone.metrics.time_to_converge_s
         assert result.metrics.steps == alone.metrics.steps
         assert result.metrics.final_position_error_m == pytest.approx(alone.metrics.final_position_error_m, abs=1e-9)
-        record = study.score(result, outcome, data["success"]["position_tol"])
-        assert record["success"] and record["termination"] == "converged"
-    tolerances = [data["success"]["position_tol"] for data in trials]
+        record = referee.score(world, result)
+        assert record["success"] and record["outcome"] == "converged" and record["other"] is None
     assert max(tolerances) > 1.2 * min(tolerances)  # the worlds' tolerances differ
 
 
-def run_scenario_data(data):
-    simulation = Simulation(parse_scenario(data))
-    try:
-        (result,) = run_simulation(simulation)
-        return simulation, result
-    finally:
-        simulation.close()
+def test_the_study_refuses_a_scenario_that_stops_on_convergence(tmp_path):
+    from vsim.study.engine import prepare
+    from vsim.study.spec import StudyError
 
-
-def fake_trial(spec):
-    """A stand-in for run_trial: trial 0 of each row succeeds, trial 1 leaves Y_safe with a FOV event."""
-    failed = spec.index == 1
-    return {
-        "target": spec.target, "plant": spec.plant, "rho_scale": spec.rho_scale, "trial": spec.index,
-        "sensing": spec.sensing, "kind": "uniform" if spec.index == 0 else "boundary",
-        "success": not failed, "termination": "left_safe_set" if failed else "converged",
-        "left_safe_set": failed, "fov_event": failed, "occlusion_event": False,
-        "time_to_converge_s": None if failed else 3.0, "wall_s": 0.5,
-    }
-
-
-def fake_batch(spec):
-    return [fake_trial(spec.trial(index)) for index in spec.indices]
-
-
-@pytest.mark.parametrize("rendered", [False, True])
-def test_study_cli_writes_the_table_as_json(tmp_path, monkeypatch, capsys, rendered):
-    study = load_study()
-    monkeypatch.setattr(study, "run_batch", fake_batch)
-    path = tmp_path / "sphere.json"
-    argv = ["--trials", "2", "--json", str(path)] + (["--rendered"] if rendered else [])
-    assert study.main(argv) == 0
-    document = json.loads(path.read_text())
-    assert document["study"] == "sphere"
-    assert not list(tmp_path.glob(".*.tmp"))  # the temporary file was renamed into place
-    settings = document["settings"]
-    assert settings["sensing"] == ("rendered" if rendered else "analytic")
-    for key in ("theta_rad", "lambda_min", "lambda_max", "epsilon", "kinematic", "damped"):
-        assert key in settings
-    assert settings["damped"]["control_period_s"] > 0 and settings["damped"]["K"] > 0
-    rows = document["rows"]
-    targets = ["sphere"] if rendered else list(study.TARGETS)
-    expected = [(t, p, r) for t in targets for p in study.PLANTS for r in study.RHO_SCALES]
-    assert [(row["target"], row["plant"], row["rho_scale"]) for row in rows] == expected
-    for row in rows:
-        assert row["n"] == 2 and row["success"] == 1 and row["left_safe_set"] == 1
-        assert row["fov"] == 1 and row["self_occlusion"] == 0 and row["other"] == {}
-        assert row["sensing"] == settings["sensing"]
-    assert "sphere" in capsys.readouterr().out
+    study = load_study(STUDY, cli_set=["termination.stop_on_convergence=true"], trials=1)
+    with pytest.raises(StudyError, match="stop_on_convergence: false"):
+        prepare(study, tmp_path / "never")
+    assert not (tmp_path / "never").exists()
 
 
 def test_rendered_sensor_measures_the_study_poses_of_a_near_sphere():
     """Every drawn start and goal with lambda >= 0.1 and the mark off the limb (|v| <= 0.9) is measured
     from the image: the sphere's thin bars need the detector's full-resolution pass."""
-    from vsim.math.se3 import Pose, quat_to_matrix, so3_log
+    from vsim.math.se3 import so3_log
     from vsim.sensing.rendered import RenderedSensor
 
-    study = load_study()
-    base = study.plant_base("kinematic")
-    scenario = parse_scenario(study.trial_setup(study.TrialSpec("sphere", "kinematic", 1.0, 0, 0), base)[0])
-    simulation = Simulation(scenario)
+    condition = study_condition("sphere")
+    scenario, first = drawn_trial(condition, 0)
+    simulation = Simulation(scenario, poses=(first.initial[None], first.goal[None]))
     sensor = RenderedSensor(simulation.worlds, simulation.estimate.camera, simulation.target)
     checked = 0
     try:
         for index in range(20):
-            data, _ = study.trial_setup(study.TrialSpec("sphere", "kinematic", 1.0, index, 0), base)
+            _, draw = drawn_trial(condition, index)
             for which in ("initial", "goal"):
-                field = data[which]["target_in_camera"]
-                pose = Pose(quat_to_matrix(np.array([field["rotation"]["quat_wxyz"]])), np.array([field["position"]]))
-                Q, radius, centre = (value[0] for value in camera_map(pose, study.RHO))
+                pose = getattr(draw, which)[None]
+                Q, radius, centre = (value[0] for value in camera_map(pose, sphere.RHO))
                 z = model_map(Q, radius, centre, simulation.controller.safe)
                 if radius < 0.1 or math.hypot(z[0], z[1]) > 0.9:
                     continue
                 simulation.worlds.reset(pose)
-                sphere = sensor.measure(simulation.worlds.truth(simulation.worlds.all)).sphere
-                assert sphere.measured[0], f"trial {index} {which}: the rendered sensor measured no y"
-                assert sphere.radius[0] == pytest.approx(radius, rel=0.01)
-                assert np.degrees(np.linalg.norm(so3_log(sphere.Q[0] @ Q.T))) < 2.0
-                assert np.degrees(np.arccos(min(1.0, float(np.dot(sphere.centre[0], centre))))) < 0.1
+                seen = sensor.measure(simulation.worlds.truth(simulation.worlds.all)).sphere
+                assert seen.measured[0], f"trial {index} {which}: the rendered sensor measured no y"
+                assert seen.radius[0] == pytest.approx(radius, rel=0.01)
+                assert np.degrees(np.linalg.norm(so3_log(seen.Q[0] @ Q.T))) < 2.0
+                assert np.degrees(np.arccos(min(1.0, float(np.dot(seen.centre[0], centre))))) < 0.1
                 checked += 1
     finally:
         sensor.close()

@@ -1,65 +1,250 @@
+"""vsim sweep on the study engine: tables, grids, seeds, resume, and each way the old sweep lost or misreported work.
+
+Every failure the old sweep showed (issue 18) is reproduced here as a new user would meet it and answered:
+a rerun into a folder made by other settings, a worker killed, the main process killed or sent SIGTERM,
+records in the folder that are not this study's, and a start no trial can use.
+"""
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
 from vsim.cli import main
-from vsim.run.sweep import TRIALS_FILE, load_trials, run_sweep
+from vsim.study import results
+from vsim.study.engine import execute, prepare
+from vsim.study.plan import BACKEND_COLUMNS
+from vsim.study.spec import load_study
 
-SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "sweep_face_ibvs.yaml"
-SHORT = ["duration_s=1.0"]
-
-
-def test_sweep_writes_one_line_per_trial_and_a_summary(tmp_path):
-    assert main(["sweep", str(SCENARIO), "--trials", "3", "--workers", "1", "--out", str(tmp_path), "--quiet", *sum((["--set", s] for s in SHORT), [])]) == 0
-    trials = load_trials(tmp_path)
-    assert sorted(t["trial"] for t in trials) == [0, 1, 2]
-    assert all("initial" in t and "goal" in t and "termination" in t["metrics"] for t in trials)
-    assert trials[0]["initial"] != trials[1]["initial"]  # each trial draws its own poses
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["trials"] == 3 and sum(summary["terminations"].values()) == 3
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = ROOT / "scenarios" / "sweep_face_ibvs.yaml"
+QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"
+SHORT = ["--set", "duration_s=1.0"]
+LONG = ["--set", "duration_s=6", "--set", "termination.stop_on_convergence=false"]  # ~0.5-1 s a trial alone
 
 
-def test_same_seed_same_trials(tmp_path):
-    first = run_sweep(SCENARIO, SHORT, trials=2, workers=1, seed=7, out=tmp_path / "a", progress=False)
-    second = run_sweep(SCENARIO, SHORT, trials=2, workers=1, seed=7, out=tmp_path / "b", progress=False)
-    strip = lambda trials: [{k: v for k, v in t.items() if k != "metrics"} | {"err": t["metrics"]["final_position_error_m"]} for t in trials]
-    assert strip(load_trials(tmp_path / "a")) == strip(load_trials(tmp_path / "b"))
-    assert first == second
+def sweep(*argv) -> int:
+    return main(["sweep", str(SCENARIO), "--quiet", *argv])
 
 
-def test_interrupted_sweep_resumes_without_repeating_finished_trials(tmp_path):
-    run_sweep(SCENARIO, SHORT, trials=2, workers=1, seed=0, out=tmp_path, progress=False)
-    lines = (tmp_path / TRIALS_FILE).read_text().splitlines()
-    # An interruption mid-write leaves a cut line: that trial must run again.
-    (tmp_path / TRIALS_FILE).write_text(lines[0] + "\n" + lines[1][:20])
-    run_sweep(SCENARIO, SHORT, trials=4, workers=1, seed=0, out=tmp_path, progress=False)
-    trials = load_trials(tmp_path)
-    indices = [t["trial"] for t in trials]
-    assert sorted(indices) == [0, 1, 2, 3]
-    assert indices.count(0) == 1  # trial 0 was not run again
+def table(out: Path) -> pd.DataFrame:
+    return pd.read_parquet(out / "trials.parquet").sort_values(["condition", "trial"]).reset_index(drop=True)
 
 
-def test_a_trial_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
-    """A trial whose random pose cannot be drawn is an error; its batch is run again trial by trial, the others
-    are recorded as they ran."""
-    import vsim.run.runner as runner
-    from vsim.run.sampling import SamplingError
-
-    drawn = runner.sample_pose
-
-    def failing(spec, camera, target, rng):
-        if rng.bit_generator.seed_seq.entropy == 1:  # the trial with seed 1
-            raise SamplingError("random: no pose found (on purpose)")
-        return drawn(spec, camera, target, rng)
-
-    monkeypatch.setattr(runner, "sample_pose", failing)
-    summary = run_sweep(SCENARIO, SHORT, trials=3, workers=1, seed=0, out=tmp_path, progress=False)
-    trials = sorted(load_trials(tmp_path), key=lambda t: t["trial"])
-    assert [t["metrics"]["termination"] == "error" for t in trials] == [False, True, False]
-    assert "on purpose" in trials[1]["error"]
-    assert summary["terminations"].get("error") == 1
+def same_trials(a: pd.DataFrame, b: pd.DataFrame) -> bool:
+    drop = [c for c in BACKEND_COLUMNS if c in a]
+    return a.drop(columns=drop).equals(b.drop(columns=drop))
 
 
-def test_parallel_sweep_matches_serial(tmp_path):
-    serial = run_sweep(SCENARIO, SHORT, trials=2, workers=1, seed=3, out=tmp_path / "s", progress=False)
-    parallel = run_sweep(SCENARIO, SHORT, trials=2, workers=2, seed=3, out=tmp_path / "p", progress=False)
-    assert serial == parallel
+def cli(*argv, **options) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vsim", *argv], capture_output=True, text=True, timeout=300, **options)
+
+
+def test_a_grid_sweep_writes_one_flat_row_per_trial_readable_by_pandas(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["sweep", str(SCENARIO), "--trials", "3", "--workers", "1", "--out", str(out), *SHORT,
+                 "--grid", "controller.gains.k=0.5,2", "--grid", "sensing.noise_px=0,3"]) == 0
+    printed = capsys.readouterr().out
+    frame = pd.read_parquet(out / "trials.parquet")  # the one line of pandas
+    assert len(frame) == 12 and frame["key"].is_unique
+    for column in ("study", "controller.gains.k", "sensing.noise_px", "seed", "termination", "final_position_error_m",
+                   "initial_x", "initial_qw", "goal_z", "status"):
+        assert column in frame
+    assert sorted(frame["controller.gains.k"].unique()) == [0.5, 2.0]
+    assert (frame.groupby("trial")["seed"].nunique() == 1).all()  # every condition's trial i has seed i
+    assert frame[frame.trial == 0]["initial_x"].nunique() == 1  # ... and so the same start
+    assert frame[frame.trial == 1]["initial_x"].iloc[0] != frame[frame.trial == 0]["initial_x"].iloc[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert [(row["controller.gains.k"], row["sensing.noise_px"], row["n"]) for row in summary] == [
+        (0.5, 0, 3), (0.5, 3, 3), (2, 0, 3), (2, 3, 3)]
+    assert "controller.gains.k" in printed and "12 of 12 trials finished" in printed
+
+
+def test_a_trial_is_the_scenario_run_with_its_seed(tmp_path):
+    """Trial i with seed S + i is exactly ``vsim run SCENARIO --set seed=S+i``."""
+    from vsim.run.runner import run_scenario
+    from vsim.run.scenario import load_scenario
+
+    assert sweep("--trials", "2", "--seed", "5", "--workers", "1", "--out", str(tmp_path), *SHORT) == 0
+    row = table(tmp_path).iloc[1]
+    (alone,) = run_scenario(load_scenario(SCENARIO, ["duration_s=1.0", "seed=6"]))
+    assert row["seed"] == 6
+    for key, value in alone.metrics.to_dict().items():
+        if key != "wall_time_s":
+            assert (pd.isna(row[key]) if value is None else row[key] == value), key
+
+
+def test_workers_and_batches_give_the_same_trials(tmp_path):
+    assert sweep("--trials", "4", "--workers", "1", "--out", str(tmp_path / "one"), *SHORT) == 0
+    assert sweep("--trials", "4", "--workers", "2", "--batch-size", "1", "--out", str(tmp_path / "two"), *SHORT) == 0
+    one, two = table(tmp_path / "one"), table(tmp_path / "two")
+    assert same_trials(one, two)
+    assert two["worker"].nunique() == 2 and one["worker"].nunique() == 1
+
+
+def test_resume_runs_only_the_missing_trials(tmp_path):
+    study = load_study(SCENARIO, cli_set=["duration_s=1.0"], trials=2)
+    first = execute(prepare(study, tmp_path), workers=1)
+    assert first.ran == 2
+    more = load_study(SCENARIO, cli_set=["duration_s=1.0"], trials=4)
+    second = execute(prepare(more, tmp_path), workers=1)
+    assert (second.reused, second.ran) == (2, 2)
+    assert sorted(table(tmp_path)["trial"]) == [0, 1, 2, 3]
+
+
+# -- the failures of the old sweep, each reproduced and answered ----------------------------------------
+
+
+@pytest.mark.parametrize("change, named", [
+    (["--seed", "7"], "seed: 0 in the folder, 7 here"),
+    (["--set", "controller.gains.k=3"], "scenario.controller.gains.k: 1.0 in the folder, 3.0 here"),
+    (["--other-scenario"], "study: sweep_face_ibvs in the folder, quickstart here"),
+])
+def test_a_rerun_with_other_settings_exits_2_naming_the_difference(tmp_path, capsys, change, named):
+    """Old: ran nothing and reported the old summary as the new one. Now: exit 2 naming the difference, the folder
+    untouched; with --force the old results are set aside and a new table is started."""
+    out = tmp_path / "out"
+    assert sweep("--trials", "2", "--workers", "1", "--out", str(out), *SHORT) == 0
+    before = sorted(p.name for p in (out / "trials.parquet").iterdir())
+    capsys.readouterr()
+    scenario = QUICKSTART if change == ["--other-scenario"] else SCENARIO
+    argv = ["sweep", str(scenario), "--trials", "2", "--workers", "1", "--out", str(out), "--quiet", *SHORT]
+    argv += [] if change == ["--other-scenario"] else change
+    assert main(argv) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and error.startswith("error: --out") and named in error and "--force" in error
+    assert sorted(p.name for p in (out / "trials.parquet").iterdir()) == before
+    assert main([*argv, "--force"]) == 0
+    fresh = tmp_path / "fresh"
+    assert main([*argv[:argv.index("--out") + 1], str(fresh), *argv[argv.index("--out") + 2:]]) == 0
+    assert same_trials(table(out), table(fresh))  # the new table holds the new settings' trials only
+    assert json.loads((out / "summary.json").read_text()) == json.loads((fresh / "summary.json").read_text())
+    assert (out / "superseded" / "1" / "trials.parquet").is_dir()  # the old table, kept aside
+
+
+def test_a_killed_worker_is_recorded_and_its_trials_run_again_while_the_others_go_on(tmp_path):
+    """Old: one worker killed aborted the sweep with a BrokenProcessPool traceback and lost the trials in flight."""
+    study = load_study(SCENARIO, cli_set=LONG[1::2], trials=6)
+    study.batch_size = 2
+    killed = []
+
+    def kill_the_first(kind, **details):
+        if kind == "submitted" and not killed:
+            worker = next(w for w in details["executor"].pool if w.batch is details["batch"])
+            os.kill(worker.process.pid, signal.SIGKILL)
+            killed.append(worker.process.pid)
+
+    outcome = execute(prepare(study, tmp_path / "out"), workers=2, on_event=kill_the_first)
+    frame = table(tmp_path / "out")
+    assert len(frame) == 6 and frame["key"].is_unique and (frame["status"] == "ok").all()
+    assert outcome.ran == 6 and frame["attempt"].tolist().count(1) == 2  # the lost batch's two trials, again
+    events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
+    (lost,) = [e for e in events if e["event"] == "worker_lost"]
+    assert f"worker {killed[0]} died (signal SIGKILL)" == lost["reason"] and len(lost["trials"]) == 2
+    execute(prepare(load_study(SCENARIO, cli_set=LONG[1::2], trials=6), tmp_path / "again"), workers=1)
+    assert same_trials(frame, table(tmp_path / "again"))
+
+
+def _wait_for_a_part(out: Path, process, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not list((out / "trials.parquet").glob("part-*.parquet")):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "no trial finished in time"
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT", "SIGKILL"])
+def test_stopping_the_main_process_ends_its_workers_and_keeps_the_finished_trials(tmp_path, how):
+    """Old: after the main process was killed (or sent SIGTERM) its workers lived on and kept the caller's pipes
+    open. Now SIGINT/SIGTERM end the workers, keep every finished trial and exit with one line; after SIGKILL the
+    workers end themselves, so the caller's pipes close."""
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "vsim", "sweep", str(SCENARIO), "--trials", "8", "--workers", "2",
+            "--batch-size", "1", "--out", str(out), "--quiet", *LONG]
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_a_part(out, process)
+    process.send_signal(getattr(signal, how))
+    stdout, stderr = process.communicate(timeout=30)  # returns only once every holder of the pipes is gone
+    kept = pd.read_parquet(out / "trials.parquet")
+    assert 1 <= len(kept) < 8 and kept["key"].is_unique
+    if how != "SIGKILL":
+        assert process.returncode == 128 + getattr(signal, how)
+        assert stderr.count("\n") == 1 and stderr.startswith(f"error: {how}: stopped; {len(kept)} of 8 trials")
+    resumed = cli("sweep", str(SCENARIO), "--trials", "8", "--workers", "2", "--batch-size", "1", "--out", str(out),
+                  "--quiet", *LONG)
+    assert resumed.returncode == 0, resumed.stderr
+    assert len(pd.read_parquet(out / "trials.parquet")) == 8
+
+
+def _write_bytes(path: Path, payload: bytes) -> None:
+    path.write_bytes(payload)
+
+
+def test_records_that_are_not_this_studys_are_set_aside_and_their_trials_run_again(tmp_path):
+    """Old: a line of trials.jsonl that was valid JSON but no trial record (a list, a dict without metrics, a string
+    trial number, bytes that are not UTF-8) stopped every later resume with a traceback. Now such files and rows
+    are set aside (DIR/rejected/), the trials they held run again, and the table stays readable."""
+    out = tmp_path / "out"
+    base = ["--trials", "4", "--workers", "1", "--batch-size", "1", "--out", str(out), *SHORT]
+    assert sweep(*base) == 0
+    parts = sorted((out / "trials.parquet").glob("part-*.parquet"))
+    assert len(parts) == 4
+    _write_bytes(parts[0], b'[1, 2, 3]\n')  # a list
+    _write_bytes(parts[1], b'{"trial": 1, "seed": 1}\n')  # a dict without metrics
+    rows = pq.read_table(parts[2]).to_pylist()
+    pq.write_table(pa.table({"key": [rows[0]["key"]], "trial": ["two"]}), parts[2])  # a string trial number
+    no_metrics = pq.read_table(parts[3]).to_pylist()
+    no_metrics[0]["termination"] = None  # a record of this table's columns, but no metrics
+    manifest = results.read_manifest(out)
+    pq.write_table(results.to_table(no_metrics, manifest["columns"]), parts[3])
+    _write_bytes(out / "trials.parquet" / "part-000077.parquet", b"\xff\xfe\x00not utf-8")
+    outcome = execute(prepare(load_study(SCENARIO, cli_set=["duration_s=1.0"], trials=4, seed=0), out), workers=1)
+    assert (outcome.reused, outcome.ran) == (0, 4)
+    assert len(outcome.problems) == 5 and len(list((out / "rejected").iterdir())) == 5
+    assert sweep(*base[:-2], "--out", str(tmp_path / "fresh"), *SHORT) == 0
+    assert same_trials(table(out), table(tmp_path / "fresh"))
+
+
+def test_a_folder_not_made_by_a_study_is_refused_unless_forced(tmp_path, capsys):
+    (tmp_path / "trials.jsonl").write_text('[1, 2]\n{"trial": "1"}\n')  # the old sweep's file
+    assert sweep("--trials", "1", "--out", str(tmp_path), *SHORT) == 2
+    assert "holds files not made by a study (trials.jsonl)" in capsys.readouterr().err
+    assert sweep("--trials", "1", "--workers", "1", "--out", str(tmp_path), "--force", *SHORT) == 0
+    assert (tmp_path / "superseded" / "1" / "trials.jsonl").exists()
+
+
+@pytest.mark.parametrize("argv, named", [
+    ([str(QUICKSTART), "--set", "initial.target_in_camera.position=[0, 0, -1]"], "behind the camera"),
+    ([str(SCENARIO), "--set", "initial.random.margin_px=400"], "random: no pose with every feature in view"),
+    ([str(SCENARIO), "--grid", "sensing.noise_px=0,-1"], "sensing.noise_px=-1"),
+    ([str(SCENARIO), "--grid", "controller.gains.k=1,1.0"], "run the same trials"),
+    ([str(SCENARIO), "--grid", "controller.gains.k"], "--grid controller.gains.k: expected KEY=V1,V2"),
+    ([str(SCENARIO), "--set", "referee.name=nope"], "unknown referee 'nope'"),
+])
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, argv, named):
+    """Old: a start behind the camera, or a random-start region no draw satisfies, gave exit 0 and a folder of
+    'termination: error' trials. Now every condition's scenario, the grid and a first draw are checked first."""
+    out = tmp_path / "never"
+    done = cli("sweep", *argv, "--trials", "3", "--out", str(out))
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and done.stderr.startswith("error: ") and named in done.stderr
+    assert not out.exists()
+
+
+def test_report_prints_the_summary_and_writes_its_figures(tmp_path, capsys):
+    assert sweep("--trials", "2", "--workers", "1", "--out", str(tmp_path), *SHORT, "--grid", "controller.gains.k=0.5,2") == 0
+    capsys.readouterr()
+    assert main(["report", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[1].split()[:3] == ["controller.gains.k", "n", "errors"] and len(printed) == 4
+    figures = sorted(p.name for p in (tmp_path / "plots").iterdir())
+    assert figures == ["counts.png", "termination.png"]
+    assert all((tmp_path / "plots" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for name in figures)
+    assert main(["report", str(tmp_path / "trials.parquet")]) == 2  # not a study folder

@@ -1,4 +1,4 @@
-"""The ``vsim`` command: ``run``, ``sweep`` and ``list``.
+"""The ``vsim`` command: ``run``, ``sweep``, ``report`` and ``list``.
 
 Invalid input exits with status 2 and one line ``error: ...`` naming the field
 and what is accepted; nothing is written in that case.
@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from vsim.run.scenario import ScenarioError
+from vsim.study.spec import Interrupted
 
 
 class CliError(Exception):
@@ -106,28 +107,68 @@ def cmd_run(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from vsim.run.scenario import load_scenario
-    from vsim.run.sweep import run_sweep
+    from vsim.study.engine import execute, prepare
+    from vsim.study.spec import load_study
 
-    if args.trials < 1:
+    if args.trials is not None and args.trials < 1:
         raise CliError(f"--trials {args.trials}: must be at least 1")
     if args.workers is not None and args.workers < 1:
         raise CliError(f"--workers {args.workers}: must be at least 1")
-    out = _writable_dir(args.out, "--out")
-    load_scenario(args.scenario, args.set)  # validate before any output exists
+    if args.batch_size is not None and args.batch_size < 1:
+        raise CliError(f"--batch-size {args.batch_size}: must be at least 1")
+    study = load_study(args.study, grid=args.grid, cli_set=args.set, trials=args.trials, seed=args.seed)
+    if args.batch_size is not None:
+        study.batch_size = args.batch_size
+    out = _writable_dir(args.out or str(Path("runs") / study.name), "--out")
     plots_dir = _writable_dir(args.plots, "--plots") if args.plots else None
-    summary = run_sweep(
-        args.scenario, args.set, trials=args.trials, workers=args.workers, seed=args.seed, out=out,
-        progress=not args.quiet,
-    )
-    if plots_dir is not None:
-        from vsim.run.plots import write_sweep_plots
-        from vsim.run.sweep import load_trials
+    prepared = prepare(study, out, force=args.force, only=args.only)  # every check; nothing written yet
+    bar = _progress_bar(len(prepared.plan.trials), quiet=args.quiet)
+    outcome = execute(prepared, backend=args.backend, workers=args.workers, address=args.address, on_event=bar)
+    bar.close()
+    for note in prepared.notes + outcome.problems:
+        print(f"note: {note}", file=sys.stderr)
+    _report(out, plots_dir, quiet=args.quiet)
+    return 0
 
-        plots_dir.mkdir(parents=True, exist_ok=True)
-        write_sweep_plots(load_trials(out), plots_dir)
-    if not args.quiet:
-        print(json.dumps(summary, indent=2))
+
+class _progress_bar:
+    """tqdm over the trials, fed by the engine's events."""
+
+    def __init__(self, total: int, quiet: bool):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, disable=quiet, desc="trials", unit="trial", file=sys.stderr)
+
+    def __call__(self, kind: str, **details) -> None:
+        if kind == "reused":
+            self.bar.update(details["count"])
+        elif kind == "finished":
+            self.bar.update(len(details["rows"]))
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _report(out: Path, plots_dir: Path | None, quiet: bool) -> None:
+    from vsim.study import report, results
+
+    frame, manifest = report.load_table(out)
+    summary = report.summarize(frame, manifest["report"])
+    results.write_atomic(out / results.SUMMARY, json.dumps(summary, indent=1, default=str) + "\n")
+    if plots_dir is not None:
+        report.write_plots(frame, summary, manifest["report"], plots_dir)
+    if not quiet:
+        print(f"{manifest['study']}: {len(frame)} of {len(manifest['keys'])} trials finished ({out})")
+        for line in report.format_table(summary):
+            print(line)
+
+
+def cmd_report(args) -> int:
+    out = Path(args.dir)
+    if not out.is_dir():
+        raise CliError(f"report {args.dir}: not a directory")
+    plots_dir = _writable_dir(args.plots, "--plots") if args.plots else out / "plots"
+    _report(out, plots_dir, quiet=False)
     return 0
 
 
@@ -174,16 +215,27 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="print nothing")
     run.set_defaults(func=cmd_run)
 
-    sweep = sub.add_parser("sweep", help="run random trials of a scenario in parallel")
-    sweep.add_argument("scenario")
-    sweep.add_argument("--trials", type=int, required=True)
-    sweep.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    sweep.add_argument("--seed", type=int, default=0, help="trial i uses seed S + i")
-    sweep.add_argument("--out", required=True, metavar="DIR")
-    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    sweep.add_argument("--plots", metavar="DIR", help="write the success table and convergence-time figures")
+    sweep = sub.add_parser("sweep", help="run a study (a study file, or a scenario over --grid and seeds) into a table")
+    sweep.add_argument("study", help="study file (scenarios/studies/*.yaml) or scenario file")
+    sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2", help="an axis of conditions, e.g. controller.gains.k=0.5,1,2")
+    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field of every condition")
+    sweep.add_argument("--trials", type=int, default=None, help="trials per condition (required for a scenario file)")
+    sweep.add_argument("--seed", type=int, default=None, help="trial i uses seed S + i (default: the study's, 0)")
+    sweep.add_argument("--out", default=None, metavar="DIR", help="results folder (default runs/<study name>)")
+    sweep.add_argument("--backend", choices=("local", "ray"), default="local")
+    sweep.add_argument("--workers", type=int, default=None, help="local processes (default: all cores) or Ray CPUs")
+    sweep.add_argument("--address", default=None, help="with --backend ray: an existing cluster, e.g. HEAD:6379")
+    sweep.add_argument("--batch-size", type=int, default=None, help="trials in one simulation at most (default 64)")
+    sweep.add_argument("--only", action="append", default=[], metavar="GLOB", help="conditions whose id matches")
+    sweep.add_argument("--force", action="store_true", help="set aside results made with other settings")
+    sweep.add_argument("--plots", metavar="DIR", help="write the summary figures")
     sweep.add_argument("--quiet", action="store_true")
     sweep.set_defaults(func=cmd_sweep)
+
+    report = sub.add_parser("report", help="print a study folder's summary table and write its figures")
+    report.add_argument("dir", help="a folder written by vsim sweep")
+    report.add_argument("--plots", metavar="DIR", help="where the figures go (default DIR/plots)")
+    report.set_defaults(func=cmd_report)
 
     listing = sub.add_parser("list", help="list targets, controllers and bundled scenarios")
     listing.set_defaults(func=cmd_list)
@@ -197,6 +249,9 @@ def main(argv: list[str] | None = None) -> int:
     except (CliError, ScenarioError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except Interrupted as stop:
+        print(f"error: {stop}", file=sys.stderr)
+        return 128 + stop.signum
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130

@@ -1,36 +1,24 @@
-"""The standard visual-servoing benchmark: cells built from scenarios/benchmark/suite.yaml, their runs, their rows.
+"""The standard visual-servoing benchmark: its outcome classes (the ``benchmark`` referee), tables and figures.
 
-A cell is one (target, controller, test, sensing) combination: the controller's
-base scenario with ``KEY=VALUE`` overrides, exactly what ``vsim run BASE --set
-KEY=VALUE ...`` loads (:meth:`Cell.command` prints that command). The cells of one
-controller under one sensing profile differ only in their start and goal
-(:attr:`Cell.group`): :func:`run_cells` runs them as one Simulation of a world per cell
-(each world runs as it would alone), :func:`run_cell` one cell; neither raises: a start
-from which the target cannot be seen is recorded as ``not_in_view``, an exception as
-``error``. :func:`outcome` classes a record; only ``ok`` (converged with every feature
-seen at every step) is a success.
+The test set is the study ``scenarios/studies/benchmark.yaml``: a condition (a cell) is one (target,
+controller, test, sensing) combination, the controller's base scenario with overrides, exactly what ``vsim
+run BASE --set KEY=VALUE ...`` loads (:func:`cell_command`); the cells of one controller under one sensing
+profile differ only in their start and goal and run as one Simulation of a world per cell. The referee
+classes each run (:func:`outcome`); only ``ok`` (converged with every feature seen at every step) is a
+success. The tables and figures take the study's rows as :func:`cell_records` makes them.
 """
 from __future__ import annotations
 
-import json
 import shlex
-import traceback
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from vsim.math.se3 import Pose
-from vsim.run.scenario import ScenarioError
+from vsim.study.parts import Referee, register_referee
 
 ROOT = Path(__file__).resolve().parent.parent.parent
-SCENARIOS = ROOT / "scenarios"
-SUITE_PATH = SCENARIOS / "benchmark" / "suite.yaml"
+STUDY_PATH = ROOT / "scenarios" / "studies" / "benchmark.yaml"
 ROLL_FAMILY = "roll"
-SUITE_KEYS = ("common", "sensing", "families", "roll_deg", "targets")
-TARGET_KEYS = ("controllers", "goal", "tests")
-POSE_OVERRIDES = ("initial.target_in_camera=", "goal.target_in_camera=")
 
 OUTCOME_LABELS = {
     "ok": "ok",
@@ -40,194 +28,13 @@ OUTCOME_LABELS = {
     "left_safe_set": "FAIL left safe set",
     "features_lost": "FAIL features lost",
     "inactive": "FAIL no command (start outside the law's domain)",
-    "not_in_view": "start not in view",
     "error": "ERROR",
 }
 
 
-@dataclass(frozen=True)
-class Cell:
-    target: str
-    controller: str
-    test: str
-    family: str
-    sensing: str
-    base: str  # the controller's base scenario, relative to scenarios/
-    overrides: tuple[str, ...]  # KEY=VALUE, applied in order as by ``vsim run --set``
-
-    @property
-    def id(self) -> str:
-        return f"{self.target}/{self.controller}/{self.test}/{self.sensing}"
-
-    @property
-    def group(self) -> tuple:
-        """The base and the overrides but the start and the goal: cells of one group share a scenario."""
-        return self.base, tuple(item for item in self.overrides if not item.startswith(POSE_OVERRIDES))
-
-    def command(self) -> str:
-        """The ``vsim run`` command line (from the repository root) that runs this cell."""
-        words = ["vsim", "run", f"scenarios/{self.base}"]
-        for item in self.overrides:
-            words += ["--set", item]
-        return " ".join(shlex.quote(word) for word in words)
-
-
-def load_suite(path: Path = SUITE_PATH) -> dict:
-    """The suite mapping, checked for the keys :func:`build_cells` reads."""
-    try:
-        suite = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ScenarioError(f"{path}: cannot read the suite ({type(error).__name__}); expected a YAML mapping") from None
-    missing = [key for key in SUITE_KEYS if key not in (suite or {})]
-    if missing:
-        raise ScenarioError(f"{path}: missing top-level field {missing[0]}; a suite holds: {', '.join(SUITE_KEYS)}")
-    for name, target in suite["targets"].items():
-        lacking = [key for key in TARGET_KEYS if key not in target]
-        if lacking:
-            raise ScenarioError(f"{path}: targets.{name}.{lacking[0]}: missing; a target holds: {', '.join(TARGET_KEYS)}")
-        for test, spec in target["tests"].items():
-            if spec.get("family") not in suite["families"]:
-                raise ScenarioError(
-                    f"{path}: targets.{name}.tests.{test}.family: must be one of {', '.join(suite['families'])}"
-                )
-    return suite
-
-
-def _setting(key: str, value) -> str:
-    return f"{key}={json.dumps(value)}"  # JSON is YAML: vsim's --set parses it back to the same value
-
-
-def _settings(mapping: dict) -> list[str]:
-    return [_setting(key, value) for key, value in (mapping or {}).items()]
-
-
 def roll_test_name(angle_deg: float) -> str:
+    """The roll family's test at ``angle_deg`` about the optical axis (roll_030, ...)."""
     return f"roll_{int(round(angle_deg)):03d}"
-
-
-def target_tests(suite: dict, target: dict, roll_deg: list[float] | None = None) -> dict[str, dict]:
-    """Every test of a target: the roll family (the goal turned about the optical axis) and its own tests."""
-    goal_position = target["goal"]["position"]
-    tests = {
-        roll_test_name(angle): {
-            "family": ROLL_FAMILY,
-            "start": {"position": goal_position, "rotation": {"axis": [0, 0, 1], "angle_deg": angle}},
-        }
-        for angle in (suite["roll_deg"] if roll_deg is None else roll_deg)
-    }
-    tests.update(target["tests"])
-    return tests
-
-
-def build_cells(suite: dict, roll_deg: list[float] | None = None) -> list[Cell]:
-    """All cells, target by target, controller by controller, test by test, sensing by sensing."""
-    cells = []
-    for target_name, target in suite["targets"].items():
-        tests = target_tests(suite, target, roll_deg)
-        for controller, entry in target["controllers"].items():
-            base, retuned = _controller_entry(entry)
-            for test_name, test in tests.items():
-                for sensing, profile in suite["sensing"].items():
-                    overrides = [
-                        *_settings(suite["common"]),
-                        *_settings(target.get("overrides")),
-                        _setting("initial.target_in_camera", test["start"]),
-                        _setting("goal.target_in_camera", test.get("goal", target["goal"])),
-                        *_settings(profile),
-                        *_settings(retuned.get(sensing)),
-                    ]
-                    cells.append(Cell(target_name, controller, test_name, test["family"], sensing, base, tuple(overrides)))
-    return cells
-
-
-def _controller_entry(entry) -> tuple[str, dict]:
-    """A controller's base scenario and its per-profile overrides: ``path`` or ``{base: path, <profile>: {...}}``."""
-    if isinstance(entry, str):
-        return entry, {}
-    return entry["base"], {key: value for key, value in entry.items() if key != "base"}
-
-
-def select_cells(cells: list[Cell], patterns: list[str]) -> list[Cell]:
-    """The cells whose id matches one of the glob ``patterns`` (all when none); ScenarioError if none match."""
-    from fnmatch import fnmatch
-
-    if not patterns:
-        return list(cells)
-    chosen = [cell for cell in cells if any(fnmatch(cell.id, pattern) for pattern in patterns)]
-    if not chosen:
-        raise ScenarioError(f"--only {' '.join(patterns)}: no cell matches; cell ids look like face/ibvs/roll_090/ideal")
-    return chosen
-
-
-def start_out_of_view(scenario) -> str | None:
-    """Why the target cannot be seen from the scenario's start (too few features in view), or None."""
-    from vsim.run.runner import MIN_VISIBLE, build_target
-    from vsim.sensing.analytic import view_features
-
-    target = build_target(scenario)
-    view = view_features(scenario.camera.camera(), target, scenario.initial.target_in_camera.pose())
-    needed = target.num_features if scenario.initial.require_all_visible else MIN_VISIBLE
-    seen = int(view.visible.sum())
-    if seen >= needed:
-        return None
-    reasons = [
-        reason for reason, fine in (
-            ("behind the camera", view.in_front.all()), ("outside the image", view.in_image.all()),
-            ("hidden by the body", view.unoccluded.all()),
-        ) if not fine
-    ]
-    return f"{seen} of {target.num_features} features in view, {needed} needed ({', '.join(reasons)})"
-
-
-def run_cell(cell: Cell) -> dict:
-    """Run one cell and return its JSON record (never raises)."""
-    return run_cells([cell])[0]
-
-
-def run_cells(cells: list[Cell]) -> list[dict]:
-    """Run cells of one :attr:`Cell.group` as one Simulation of a world per cell (its start, goal and seed), and
-    return their JSON records in order (never raises). ``metrics.wall_time_s`` is the time from the start of
-    the Simulation's run to the end of the cell's world."""
-    from vsim.run.runner import Simulation, build_target, run_simulation, scenario_poses
-    from vsim.run.scenario import load_scenario
-
-    if len({cell.group for cell in cells}) > 1:
-        raise ValueError("run_cells: the cells must share a base and every override but the start and the goal")
-    records, running = [], []
-    for cell in cells:
-        record = {**{k: v for k, v in asdict(cell).items() if k != "overrides"}, "cell": cell.id, "command": cell.command()}
-        try:
-            scenario = load_scenario(SCENARIOS / cell.base, list(cell.overrides))
-            unseen = start_out_of_view(scenario)
-            if unseen is None:
-                poses = scenario_poses(scenario, scenario.camera.camera(), build_target(scenario), scenario.seed)
-                running.append((len(records), scenario, poses))
-            else:
-                record.update(outcome="not_in_view", detail=unseen)
-        except Exception as error:  # recorded: the suite goes on and the table shows it
-            record.update(error_record(error))
-        records.append(record)
-    if running:
-        try:
-            scenario = running[0][1]
-            initial, goal = (Pose.stack([poses[k] for _, _, poses in running]) for k in (0, 1))
-            simulation = Simulation(scenario, seeds=[s.seed for _, s, _ in running], poses=(initial, goal))
-            try:
-                results = run_simulation(simulation)
-            finally:
-                simulation.close()
-            for (row, _, _), result in zip(running, results):
-                metrics = result.metrics.to_dict()
-                inactive = never_commanded(result.trajectory.valid)
-                records[row].update(outcome=outcome(metrics, inactive), inactive=inactive, metrics=metrics)
-        except Exception as error:  # recorded: the suite goes on and the table shows it
-            for row, _, _ in running:
-                records[row].update(error_record(error))
-    return records
-
-
-def error_record(error: Exception) -> dict:
-    return {"outcome": "error", "detail": f"{type(error).__name__}: {error}", "traceback": traceback.format_exc(limit=5)}
 
 
 def never_commanded(valid: np.ndarray) -> bool:
@@ -240,6 +47,37 @@ def outcome(metrics: dict, inactive: bool = False) -> str:
     if metrics["converged"]:
         return "view_lost" if metrics["features_lost"] else "ok"
     return "inactive" if inactive else metrics["termination"]
+
+
+@register_referee
+class BenchmarkReferee(Referee):
+    """The benchmark's outcome of each run (:func:`outcome`) and whether the controller never acted."""
+
+    name = "benchmark"
+    columns = {"outcome": str, "inactive": bool}
+    report = {"tally": ["outcome"], "median": ["time_to_converge_s"]}
+
+    def score(self, world: int, result) -> dict:
+        inactive = never_commanded(result.trajectory.valid)
+        return {"outcome": outcome(result.metrics.to_dict(), inactive), "inactive": inactive}
+
+
+def cell_records(rows: list[dict]) -> list[dict]:
+    """The study's rows as the tables take them: ``target`` (the part), ``controller`` (the base), ``test``,
+    ``sensing``, ``family``, the outcome ('error' for a trial that could not run) and the metrics."""
+    return [
+        {**row, "target": row["part"], "controller": row["base"], "cell": row["condition"],
+         "outcome": row["outcome"] if row.get("status") == "ok" else "error"}
+        for row in rows
+    ]
+
+
+def cell_command(condition, seed: int) -> str:
+    """The ``vsim run`` command line (from the repository root) that runs a cell: its base and overrides."""
+    words = ["vsim", "run", str(Path(condition.base.path).relative_to(ROOT))]
+    for item in [*(item for item in condition.overrides if not item.startswith("seed=")), f"seed={seed}"]:
+        words += ["--set", item]
+    return " ".join(shlex.quote(word) for word in words)
 
 
 # -- tables ---------------------------------------------------------------------------------------
@@ -258,24 +96,23 @@ METRIC_COLUMNS = (
 
 
 def _number(value, digits: int) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
+    return "-" if value is None or value != value else f"{value:.{digits}f}"
 
 
 def metric_cells(record: dict) -> list[str]:
     """The table cells of one record, in METRIC_COLUMNS order; a run that did not happen shows why."""
     label = OUTCOME_LABELS.get(record["outcome"], record["outcome"])
-    metrics = record.get("metrics")
-    if metrics is None:
-        return [f"{label}: {record.get('detail', '')}", *["-"] * (len(METRIC_COLUMNS) - 1)]
-    final = f"{metrics['final_position_error_m'] * 1000:.1f} / {metrics['final_rotation_error_deg']:.1f}"
+    if record.get("status") != "ok":
+        return [f"{label}: {record.get('error', '')}", *["-"] * (len(METRIC_COLUMNS) - 1)]
+    final = f"{record['final_position_error_m'] * 1000:.1f} / {record['final_rotation_error_deg']:.1f}"
     return [
         f"**{label}**" if record["outcome"] != "ok" else label,
-        _number(metrics["time_to_converge_s"], 1),
-        _number(metrics["max_fov_excursion_px"], 0),
-        _number(metrics["path_length_m"], 2),
-        _number(metrics["max_retreat_m"], 2),
-        _number(metrics["min_depth_m"], 3),
-        _number(metrics.get("visibility_lost_s"), 1),
+        _number(record["time_to_converge_s"], 1),
+        _number(record["max_fov_excursion_px"], 0),
+        _number(record["path_length_m"], 2),
+        _number(record["max_retreat_m"], 2),
+        _number(record["min_depth_m"], 3),
+        _number(record.get("visibility_lost_s"), 1),
         final,
     ]
 
@@ -297,7 +134,7 @@ def roll_cell(record: dict | None) -> str:
     if record is None:
         return "-"
     if record["outcome"] == "ok":
-        return f"ok {record['metrics']['time_to_converge_s']:.1f} s"
+        return f"ok {record['time_to_converge_s']:.1f} s"
     return f"**{OUTCOME_LABELS.get(record['outcome'], record['outcome']).removeprefix('FAIL ')}**"
 
 
@@ -328,7 +165,7 @@ def success_counts(records: list[dict]) -> dict[str, dict[str, int]]:
 
 OUTCOME_COLOURS = {
     "ok": "#2ca02c", "view_lost": "#ffbf00", "time_limit": "#d62728", "diverged": "#7f0000",
-    "left_safe_set": "#9467bd", "features_lost": "#ff7f0e", "inactive": "#8c564b", "not_in_view": "#bbbbbb", "error": "#000000",
+    "left_safe_set": "#9467bd", "features_lost": "#ff7f0e", "inactive": "#8c564b", "error": "#000000",
 }
 
 
@@ -352,7 +189,7 @@ def roll_figure(records: list[dict], angles: list[float], path: Path) -> None:
                     continue
                 ax.add_patch(_square(j, i, OUTCOME_COLOURS.get(record["outcome"], "#000000")))
                 if record["outcome"] == "ok":
-                    ax.text(j, i, f"{record['metrics']['time_to_converge_s']:.0f}", ha="center", va="center", fontsize=6)
+                    ax.text(j, i, f"{record['time_to_converge_s']:.0f}", ha="center", va="center", fontsize=6)
         ax.set_xlim(-0.5, len(angles) - 0.5)
         ax.set_ylim(len(rows) - 0.5, -0.5)
         ax.set_xticks(range(len(angles)), [f"{a:g}" for a in angles], fontsize=7)

@@ -1,0 +1,216 @@
+"""Run a study into a folder: check everything first, reuse what the folder holds, run the rest anywhere.
+
+:func:`prepare` does every check before anything is written: each condition's scenario (schema, the
+controller fitting the target, its gains), the grid, the sampler's and referee's parameters, a first draw
+of every condition's start and goal (a start behind the camera, a random-start region no draw satisfies),
+and the folder (a folder made by other settings: StudyError naming the difference, unless ``force``).
+:func:`execute` then runs the trials the folder lacks, in batches on an executor, and appends each
+finished batch to the table at once; a batch whose worker dies is run again trial by trial, once, while
+the others go on (a trial whose worker dies twice is recorded as an error); SIGINT and SIGTERM end the
+workers, keep every finished trial and raise :class:`Interrupted`.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import signal
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from vsim.run.scenario import ScenarioError, apply_overrides, parse_scenario
+from vsim.study import results
+from vsim.study.executors import InProcess, LocalPool, RayExecutor
+from vsim.study.parts import TrialRef, part_params
+from vsim.study.plan import Plan, difference, make_plan
+from vsim.study.spec import Interrupted, Study, StudyError, yaml_text
+from vsim.study.worker import SHARED_EXCLUDED, error_row
+
+
+@dataclass
+class Prepared:
+    plan: Plan
+    out: Path
+    force: bool
+    set_aside: bool  # the folder holds other results that --force sets aside
+    notes: list[str] = field(default_factory=list)
+
+
+def prepare(study: Study, out: Path, force: bool = False, only: list[str] = ()) -> Prepared:
+    """Every check of the study and the folder; nothing written. Raises StudyError (exit status 2)."""
+    out = Path(out)
+    plan = make_plan(study, only)
+    check_draws(plan)
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"--out {out}: exists and is not a directory")
+    set_aside = False
+    if out.is_dir() and any(out.iterdir()):
+        manifest = results.read_manifest(out)
+        if manifest is None:
+            found = ", ".join(sorted(p.name for p in out.iterdir())[:4])
+            why = f"holds files not made by a study ({found})"
+        else:
+            why = difference(manifest.get("identity", {}), plan.identity())
+            why = None if why is None else f"holds results made with other settings ({why})"
+        if why is not None:
+            if not force:
+                raise StudyError(f"--out {out}: {why}; use another --out, or --force to set them aside and start a new table")
+            set_aside = True
+    return Prepared(plan, out, force, set_aside)
+
+
+def check_draws(plan: Plan) -> None:
+    """A first draw of every condition's trials, and one Simulation (analytic sensor) per scenario they share:
+    what would otherwise make every trial an error."""
+    from vsim.run.runner import Simulation
+
+    built = set()
+    for condition in plan.conditions:
+        cls, params = part_params("sampler", condition.sampler)
+        try:
+            sampler = cls(params, condition.scenario)
+            draw = sampler.draw(TrialRef(0, plan.study.seed, plan.study.seed))
+            data = condition.data
+            if draw.overrides:
+                data = apply_overrides(copy.deepcopy(data), [f"{k}={yaml_text(v)}" for k, v in draw.overrides.items()])
+            shared = json.dumps({k: v for k, v in data.items() if k not in SHARED_EXCLUDED}, sort_keys=True, default=str)
+            if shared in built:
+                continue
+            built.add(shared)
+            analytic = parse_scenario({**data, "sensing": {**data["sensing"], "mode": "analytic"}})
+            simulation = Simulation(analytic, seeds=[plan.study.seed], poses=(draw.initial[None], draw.goal[None]))
+            simulation.close()
+        except ScenarioError as error:
+            raise StudyError(f"condition {condition.id}: {error}") from None
+
+
+def make_executor(backend: str, workers: int | None, address: str | None):
+    if backend == "ray":
+        return RayExecutor(address=address, num_cpus=workers, max_in_flight=None)
+    if backend != "local":
+        raise StudyError(f"--backend {backend}: accepted: local, ray")
+    if address is not None:
+        raise StudyError("--address: only with --backend ray")
+    workers = workers or os.cpu_count() or 1
+    return InProcess() if workers == 1 else LocalPool(workers)
+
+
+@dataclass
+class Outcome:
+    rows: list[dict]  # the plan's finished rows, in plan order
+    ran: int  # trials run now
+    reused: int  # trials the folder held
+    problems: list[str]
+
+
+def execute(
+    prepared: Prepared, backend: str = "local", workers: int | None = None, address: str | None = None,
+    on_event: Callable | None = None,
+) -> Outcome:
+    """Run what the folder lacks. ``on_event(kind, **details)``: 'reused', 'submitted' (batch, executor),
+    'finished' (rows), 'lost' (batch, reason), for progress bars and tests."""
+    plan, out = prepared.plan, prepared.out
+    notify = on_event or (lambda kind, **details: None)
+    executor = make_executor(backend, workers, address)  # before anything is written: it may refuse
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if prepared.set_aside:
+            moved = results.set_aside_folder(out)
+            prepared.notes.append(f"--force: the earlier contents of {out} are now in {moved}")
+        done, problems = results.load_rows(out, plan.columns, repair=True)
+        results.write_manifest(out, {
+            "study": plan.study.name, "description": plan.study.description, "identity": plan.identity(),
+            "keys": plan.keys, "columns": plan.columns, "report": plan.report,
+        })
+        for problem in problems:
+            results.log_event(out, "set_aside", detail=problem)
+        planned = set(plan.keys)
+        reused = sum(key in done for key in planned)
+        notify("reused", count=reused, total=len(plan.trials))
+        todo = [trial for trial in plan.trials if trial.key not in done]
+        writer = results.Writer(out, plan.columns)
+        ran = _run(plan, executor, todo, writer, done, out, notify)
+    except BaseException:
+        executor.close(cancel=True)
+        raise
+    executor.close()
+    rows = [done[key] for key in plan.keys if key in done]
+    return Outcome(rows, ran, reused, problems)
+
+
+class _Signals:
+    """SIGINT and SIGTERM raise Interrupted, except while a part file is being written (then at its end)."""
+
+    def __init__(self, stop: Callable[[int], BaseException]):
+        self.stop, self.writing, self.pending, self.previous = stop, False, None, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self.previous[signum] = signal.signal(signum, self.handle)
+        return self
+
+    def handle(self, signum, frame):
+        if self.writing:
+            self.pending = signum
+        else:
+            raise self.stop(signum)
+
+    def written(self):
+        self.writing = False
+        if self.pending is not None:
+            raise self.stop(self.pending)
+
+    def __exit__(self, *exc):
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+        return False
+
+
+def _run(plan: Plan, executor, todo, writer, done: dict, out: Path, notify) -> int:
+    queue = plan.batches(todo, executor.workers)
+    total = len(plan.trials)
+    ran = 0
+
+    def stop(signum):
+        finished = sum(key in done for key in set(plan.keys))
+        results.log_event(out, "interrupted", signal=signal.Signals(signum).name, finished=finished)
+        return Interrupted(signum, finished, total, out)
+
+    with _Signals(stop) as signals:
+        while queue or executor.busy:
+            while queue and executor.free:
+                batch = queue.pop(0)
+                executor.submit(batch)
+                notify("submitted", batch=batch, executor=executor)
+            for event in executor.wait():
+                if event.rows is None:
+                    queue = _after_loss(event, out, notify, signals, writer, done) + queue
+                    continue
+                signals.writing = True
+                writer.write(event.rows)
+                for row in event.rows:
+                    done[row["key"]] = row
+                signals.written()
+                ran += len(event.rows)
+                notify("finished", rows=event.rows)
+    return ran
+
+
+def _after_loss(event, out: Path, notify, signals, writer, done: dict) -> list:
+    """A lost batch: its trials again one by one (once); a trial lost on its second run is an error row."""
+    batch = event.batch
+    results.log_event(out, "worker_lost", batch=batch.id, trials=[t.key for t in batch.trials], reason=event.reason)
+    notify("lost", batch=batch, reason=event.reason)
+    if all(trial.attempt == 0 for trial in batch.trials):
+        return batch.split(attempt=1)
+    rows = [error_row(batch, trial, "-", f"worker lost twice: {event.reason}") for trial in batch.trials]
+    signals.writing = True
+    writer.write(rows)
+    for row in rows:
+        done[row["key"]] = row
+    signals.written()
+    notify("finished", rows=rows)
+    return []

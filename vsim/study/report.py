@@ -1,0 +1,155 @@
+"""A study's summary table and figures, from its trial table (``vsim report DIR``).
+
+The summary has one row per combination of the report's ``rows`` columns (in the order the trials
+appear): ``n`` trials, ``errors`` (trials that could not run), then over the trials that ran: ``counts``
+(how many are true), ``tally`` (how many hold each value), ``median`` (of the values present) and
+``per_level`` (for {column: boolean}: trues / trials at each level of the column).
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from vsim.study import results
+from vsim.study.spec import StudyError
+
+
+def load_table(out: Path):
+    """(DataFrame of the folder's finished trials of its last plan, in plan order; its manifest)."""
+    import pandas as pd
+
+    out = Path(out)
+    manifest = results.read_manifest(out)
+    if manifest is None:
+        raise StudyError(f"report {out}: not a study folder (no study.json made by vsim sweep)")
+    rows, _ = results.load_rows(out, manifest["columns"], repair=False)
+    ordered = [rows[key] for key in manifest["keys"] if key in rows]
+    return pd.DataFrame(ordered, columns=list(manifest["columns"])), manifest
+
+
+def summarize(frame, spec: dict) -> list[dict]:
+    """The summary rows of a trial table (see the module docstring)."""
+    keys = spec.get("rows", [])
+    summary = []
+    for values, positions in _positions(frame, keys).items():
+        group = frame.iloc[positions]
+        ran = group[group["status"] == "ok"]
+        row = {**dict(zip(keys, values)), "n": len(group), "errors": int((group["status"] != "ok").sum())}
+        for name in spec.get("counts", []):
+            row[name] = int(ran[name].fillna(False).astype(bool).sum())
+        for name in spec.get("tally", []):
+            counts = ran[name].dropna().value_counts()
+            row[name] = {str(k): int(v) for k, v in sorted(counts.items(), key=lambda kv: str(kv[0]))}
+        for name in spec.get("median", []):
+            present = ran[name].dropna()
+            row[f"median {name}"] = float(np.median(present)) if len(present) else None
+        for level_column, flag in (spec.get("per_level") or {}).items():
+            row[f"{flag} by {level_column}"] = {
+                str(level): [int(part[flag].fillna(False).astype(bool).sum()), len(part)]
+                for level, part in ran.groupby(level_column, sort=False)
+            }
+        summary.append(row)
+    return summary
+
+
+def _text(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, dict):
+        parts = [f"{k} {v[0]}/{v[1]}" if isinstance(v, list) else f"{k} {v}" for k, v in value.items()]
+        return ", ".join(parts) or "-"
+    return str(value)
+
+
+def format_table(summary: list[dict]) -> list[str]:
+    """The summary as aligned text, one line per row under a header."""
+    if not summary:
+        return ["(no finished trials)"]
+    header = list(dict.fromkeys(key for row in summary for key in row))
+    cells = [[_text(row.get(key)) for key in header] for row in summary]
+    widths = [max(len(name), *(len(line[k]) for line in cells)) for k, name in enumerate(header)]
+    lines = ["  ".join(name.ljust(width) for name, width in zip(header, widths))]
+    lines += ["  ".join(cell.ljust(width) for cell, width in zip(line, widths)) for line in cells]
+    return lines
+
+
+def _label(row: dict, keys: list[str]) -> str:
+    return " / ".join(_text(row[key]) for key in keys) or "all"
+
+
+def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list[Path]:
+    """PNG figures of the summary: the share of each count per row, the tally per row, the spread of the
+    first median column per row. Returns the paths written."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    keys = spec.get("rows", [])
+    labels = [_label(row, keys) for row in summary]
+    written = []
+
+    def figure(title: str):
+        fig = Figure(figsize=(7.0, 1.2 + 0.3 * len(summary)), layout="constrained")
+        FigureCanvasAgg(fig)
+        ax = fig.subplots()
+        ax.set_title(title, fontsize=9)
+        ax.set_yticks(range(len(labels)), labels, fontsize=7)
+        ax.set_ylim(len(labels) - 0.5, -0.5)
+        return fig, ax
+
+    counts = spec.get("counts", [])
+    if counts:
+        fig, ax = figure("share of the trials that ran")
+        height = 0.8 / len(counts)
+        for k, name in enumerate(counts):
+            shares = [row[name] / max(1, row["n"] - row["errors"]) for row in summary]
+            ax.barh([i + (k - (len(counts) - 1) / 2) * height for i in range(len(summary))], shares, height, label=name)
+        ax.set_xlim(0, 1)
+        ax.legend(fontsize=7)
+        written.append(_save(fig, directory / "counts.png"))
+    for name in spec.get("tally", []):
+        fig, ax = figure(f"{name} per row")
+        values = list(dict.fromkeys(value for row in summary for value in row[name]))
+        left = np.zeros(len(summary))
+        for value in values:
+            widths = np.array([row[name].get(value, 0) for row in summary], dtype=float)
+            ax.barh(range(len(summary)), widths, left=left, label=value)
+            left += widths
+        ax.set_xlabel("trials", fontsize=7)
+        ax.legend(fontsize=7)
+        written.append(_save(fig, directory / f"{name}.png"))
+    medians = spec.get("median", [])
+    if medians:
+        name = medians[0]
+        groups = _positions(frame, keys)
+        data = [frame.iloc[positions][name].dropna().to_numpy(dtype=float) for positions in groups.values()]
+        if any(len(values) for values in data):
+            fig, ax = figure(f"{name} per row")
+            ax.boxplot([values if len(values) else [np.nan] for values in data], vert=False,
+                       positions=range(len(data)), widths=0.6)
+            ax.set_yticks(range(len(labels)), labels, fontsize=7)
+            ax.set_xlabel(name, fontsize=7)
+            written.append(_save(fig, directory / f"{name}.png"))
+    return written
+
+
+def _positions(frame, keys: list[str]) -> dict[tuple, list[int]]:
+    groups: dict[tuple, list[int]] = {}
+    for position, values in enumerate(frame[keys].itertuples(index=False, name=None) if keys else [()] * len(frame)):
+        groups.setdefault(tuple(values), []).append(position)
+    return groups
+
+
+def _save(fig, path: Path) -> Path:
+    temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
+    fig.savefig(temporary, dpi=100)
+    os.replace(temporary, path)
+    return path

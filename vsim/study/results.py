@@ -1,0 +1,199 @@
+"""A study's folder: the trial table as a Parquet dataset, written batch by batch, and what made it.
+
+::
+
+    DIR/study.json          what the results were made with (identity), the trials' keys, columns, report
+    DIR/trials.parquet/     one part file per finished batch: ``pandas.read_parquet("DIR/trials.parquet")``
+    DIR/summary.json        the summary table of the last run
+    DIR/events.jsonl        what happened on the way (workers lost, records set aside, interruptions)
+    DIR/rejected/           files of the dataset that were not this study's records, set aside on resume
+
+Every file is written to a temporary name and renamed into place, so an interruption leaves either the
+whole part or none of it. :func:`load_rows` reads the dataset back, trusting nothing: a file that is not
+Parquet, holds other columns or other types, or a row without a key, a status or (finished) a
+termination, is set aside (``repair``) or skipped, and its trials run again.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import time
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from vsim.study.spec import yaml_text
+
+DATASET = "trials.parquet"
+MANIFEST = "study.json"
+SUMMARY = "summary.json"
+EVENTS = "events.jsonl"
+REJECTED = "rejected"
+SUPERSEDED = "superseded"
+FORMAT = "vsim-study/1"
+PART = re.compile(r"part-(\d+)\.parquet")
+ARROW = {"bool": pa.bool_(), "int64": pa.int64(), "double": pa.float64(), "string": pa.string()}
+_CAST = {"bool": bool, "int64": int, "double": float}
+
+
+def schema(columns: dict[str, str]) -> pa.Schema:
+    return pa.schema([pa.field(name, ARROW[kind]) for name, kind in columns.items()])
+
+
+def _cell(value, kind: str):
+    if value is None:
+        return None
+    if kind == "string":
+        return value if isinstance(value, str) else yaml_text(value)
+    return _CAST[kind](value)
+
+
+def to_table(rows: list[dict], columns: dict[str, str]) -> pa.Table:
+    """Rows as a table of exactly ``columns`` (a missing value is null, values cast to the column's type)."""
+    data = {name: [_cell(row.get(name), kind) for row in rows] for name, kind in columns.items()}
+    return pa.table(data, schema=schema(columns))
+
+
+def write_atomic(path: Path, text: str) -> None:
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary.write_text(text)
+    os.replace(temporary, path)
+
+
+def _parts(dataset: Path) -> list[Path]:
+    return sorted(path for path in dataset.iterdir() if PART.fullmatch(path.name)) if dataset.is_dir() else []
+
+
+class Writer:
+    """Appends finished rows to the dataset, one part file per call (atomically)."""
+
+    def __init__(self, out: Path, columns: dict[str, str]):
+        self.dataset = Path(out) / DATASET
+        self.dataset.mkdir(parents=True, exist_ok=True)
+        self.columns = columns
+        numbers = [int(PART.fullmatch(path.name).group(1)) for path in _parts(self.dataset)]
+        self.next = max(numbers, default=0) + 1
+
+    def write(self, rows: list[dict]) -> Path:
+        path = self.dataset / f"part-{self.next:06d}.parquet"
+        temporary = self.dataset / f".{path.name}.tmp"
+        pq.write_table(to_table(rows, self.columns), temporary)
+        os.replace(temporary, path)
+        self.next += 1
+        return path
+
+
+def well_formed(row: dict) -> bool:
+    """A record of a trial: a key, a status, and for a finished trial its termination."""
+    if not isinstance(row.get("key"), str) or not row["key"] or row.get("status") not in ("ok", "error"):
+        return False
+    return row["status"] != "ok" or isinstance(row.get("termination"), str)
+
+
+def load_rows(out: Path, columns: dict[str, str], repair: bool = False) -> tuple[dict[str, dict], list[str]]:
+    """The finished rows of the folder's dataset by key, and a line per problem met. With ``repair``, files that
+    are not this study's records move to DIR/rejected/, and rows that are not finished records (errors,
+    malformed rows, repeats) are dropped from their part files (rewritten atomically): their trials run again."""
+    dataset = Path(out) / DATASET
+    if not dataset.is_dir():
+        return {}, []
+    expected = schema(columns)
+    rows: dict[str, dict] = {}
+    problems: list[str] = []
+    for path in sorted(dataset.iterdir()):
+        if path.name.startswith(".") and path.name.endswith(".tmp"):
+            if repair:
+                path.unlink(missing_ok=True)  # a part an interruption cut short
+            continue
+        why = _foreign(path, expected)
+        if why is not None:
+            problems.append(f"{path.name}: {why}")
+            if repair:
+                _set_aside(out, path)
+            continue
+        table = pq.read_table(path)
+        kept, dropped = [], 0
+        for row in table.to_pylist():
+            if well_formed(row) and row["status"] == "ok" and row["key"] not in rows:
+                rows[row["key"]] = row
+                kept.append(row)
+            else:
+                dropped += 1
+        if dropped:
+            problems.append(f"{path.name}: {dropped} row(s) that are not finished trial records (run again)")
+            if repair:
+                _set_aside(out, path, copy=True)
+                if kept:
+                    temporary = dataset / f".{path.name}.tmp"
+                    pq.write_table(to_table(kept, columns), temporary)
+                    os.replace(temporary, path)
+                else:
+                    path.unlink()
+    return rows, problems
+
+
+def _foreign(path: Path, expected: pa.Schema) -> str | None:
+    """Why ``path`` is not a part file of this study's table, or None."""
+    if not path.is_file() or not PART.fullmatch(path.name):
+        return "not a part file of the table (part-NNNNNN.parquet)"
+    try:
+        found = pq.read_schema(path)
+    except Exception as error:  # noqa: BLE001  (any unreadable file is set aside)
+        return f"not a Parquet file ({type(error).__name__})"
+    if found.names != expected.names:
+        missing = [name for name in expected.names if name not in found.names]
+        extra = [name for name in found.names if name not in expected.names]
+        return f"other columns (missing {', '.join(missing[:4]) or '-'}; extra {', '.join(extra[:4]) or '-'})"
+    for field in expected:
+        if found.field(field.name).type != field.type:
+            return f"column {field.name} is {found.field(field.name).type}, expected {field.type}"
+    try:
+        pq.read_metadata(path)
+    except Exception as error:  # noqa: BLE001
+        return f"unreadable ({type(error).__name__})"
+    return None
+
+
+def _set_aside(out: Path, path: Path, copy: bool = False) -> None:
+    rejected = Path(out) / REJECTED
+    rejected.mkdir(exist_ok=True)
+    target = rejected / f"{time.strftime('%Y%m%d-%H%M%S')}-{path.name}"
+    if copy:
+        shutil.copy2(path, target)
+    else:
+        shutil.move(str(path), target)
+
+
+def read_manifest(out: Path) -> dict | None:
+    """The folder's study.json, or None if it has none or it is not one (unreadable, other format)."""
+    path = Path(out) / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return manifest if isinstance(manifest, dict) and manifest.get("format") == FORMAT else None
+
+
+def write_manifest(out: Path, manifest: dict) -> None:
+    write_atomic(Path(out) / MANIFEST, json.dumps({"format": FORMAT, **manifest}, indent=1, default=str) + "\n")
+
+
+def log_event(out: Path, kind: str, **details) -> None:
+    with open(Path(out) / EVENTS, "a") as sink:
+        sink.write(json.dumps({"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "event": kind, **details}, default=str) + "\n")
+
+
+def set_aside_folder(out: Path) -> Path:
+    """Move everything in ``out`` into out/superseded/N/ (the first free N); returns that folder."""
+    root = Path(out) / SUPERSEDED
+    root.mkdir(exist_ok=True)
+    number = 1 + max((int(p.name) for p in root.iterdir() if p.name.isdigit()), default=0)
+    target = root / str(number)
+    target.mkdir()
+    for path in Path(out).iterdir():
+        if path.name != SUPERSEDED:
+            shutil.move(str(path), target / path.name)
+    return target

@@ -1,0 +1,170 @@
+"""One batch of trials, run where an executor puts it (this process, a worker process, a Ray node).
+
+A :class:`Batch` is self-contained (the resolved scenario of each of its conditions, not file paths), so a
+node of a cluster needs vsim and nothing else. :func:`run_batch` draws each trial (its condition's
+sampler), runs the trials that share a scenario (all but their start, goal and seed) as one Simulation of a
+world per trial, scores each world (its referee) and returns one flat row per trial, in order. It never
+raises: a group that fails is run again trial by trial, a trial that fails is a row with ``status: error``.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import socket
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vsim.math.se3 import Pose, matrix_to_quat
+from vsim.run.scenario import apply_overrides, parse_scenario
+from vsim.study.parts import Draw, TrialRef, flat, part_params
+from vsim.study.spec import CONTENT_EXCLUDED, yaml_text
+
+POSE_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz")
+SHARED_EXCLUDED = (*CONTENT_EXCLUDED, "initial", "goal")  # fields the worlds of one Simulation may differ in
+
+
+@dataclass(frozen=True)
+class TrialTask:
+    key: str
+    condition: str
+    index: int
+    seed: int
+    attempt: int = 0  # 1: run again after its worker died
+
+
+@dataclass
+class ConditionTask:
+    """What a worker needs of a condition: its scenario (resolved fields), sampler, referee and columns."""
+
+    data: dict
+    sampler: dict
+    referee: dict
+    columns: dict
+
+
+@dataclass
+class Batch:
+    id: int
+    study: str
+    study_seed: int
+    conditions: dict[str, ConditionTask]
+    trials: list[TrialTask]
+    rendered: bool = False
+    metadata: dict = field(default_factory=dict)
+
+    def split(self, attempt: int) -> list["Batch"]:
+        """One batch per trial, each marked with ``attempt``."""
+        return [
+            Batch(self.id, self.study, self.study_seed, {t.condition: self.conditions[t.condition]},
+                  [TrialTask(t.key, t.condition, t.index, t.seed, attempt)], self.rendered)
+            for t in self.trials
+        ]
+
+
+def pose_columns(prefix: str, pose: Pose) -> dict:
+    values = [*np.asarray(pose.d, dtype=float), *matrix_to_quat(pose.R)]
+    return {f"{prefix}_{name}": float(value) for name, value in zip(POSE_FIELDS, values)}
+
+
+def base_row(batch: Batch, trial: TrialTask, node: str) -> dict:
+    return {
+        "study": batch.study, "key": trial.key, "condition": trial.condition, "trial": trial.index,
+        "seed": trial.seed, **batch.conditions[trial.condition].columns, "node": node, "worker": os.getpid(),
+        "attempt": trial.attempt,
+    }
+
+
+def error_row(batch: Batch, trial: TrialTask, node: str, error: str, draw: Draw | None = None) -> dict:
+    row = {**base_row(batch, trial, node), "status": "error", "error": error}
+    if draw is not None:
+        row.update(draw.columns)
+        row.update(pose_columns("initial", draw.initial))
+        row.update(pose_columns("goal", draw.goal))
+    return row
+
+
+def describe(error: BaseException) -> str:
+    return f"{type(error).__name__}: {error} | {traceback.format_exc(limit=3).strip().splitlines()[-1]}"
+
+
+@dataclass
+class _Drawn:
+    trial: TrialTask
+    draw: Draw
+    data: dict  # the trial's scenario: its condition's, with the draw's own fields
+
+
+def run_batch(batch: Batch, node: str | None = None) -> list[dict]:
+    """The batch's rows, one per trial in order (never raises)."""
+    node = node or socket.gethostname()
+    rows: dict[str, dict] = {}
+    samplers: dict = {}
+    drawn: list[_Drawn] = []
+    for trial in batch.trials:
+        condition = batch.conditions[trial.condition]
+        try:
+            if trial.condition not in samplers:
+                cls, params = part_params("sampler", condition.sampler)
+                samplers[trial.condition] = cls(params, parse_scenario(condition.data))
+            draw = samplers[trial.condition].draw(TrialRef(trial.index, trial.seed, batch.study_seed))
+            data = condition.data
+            if draw.overrides:
+                data = apply_overrides(copy.deepcopy(data), [f"{k}={yaml_text(v)}" for k, v in draw.overrides.items()])
+            drawn.append(_Drawn(trial, draw, data))
+        except Exception as error:  # recorded: the batch goes on
+            rows[trial.key] = error_row(batch, trial, node, describe(error))
+    for group in _groups(batch, drawn):
+        rows.update(_run_group(batch, group, node))
+    return [rows[trial.key] for trial in batch.trials]
+
+
+def _groups(batch: Batch, drawn: list[_Drawn]) -> list[list[_Drawn]]:
+    """The trials that can share one Simulation: the same scenario but for start, goal and seed, the same
+    referee, the analytic sensor (a rendered trial runs alone)."""
+    groups: dict[str, list[_Drawn]] = {}
+    for k, item in enumerate(drawn):
+        shared = {key: value for key, value in item.data.items() if key not in SHARED_EXCLUDED}
+        referee = batch.conditions[item.trial.condition].referee
+        alone = shared.get("sensing", {}).get("mode") == "rendered"
+        groups.setdefault(str(k) if alone else json.dumps([shared, referee], sort_keys=True, default=str), []).append(item)
+    return list(groups.values())
+
+
+def _run_group(batch: Batch, group: list[_Drawn], node: str) -> dict[str, dict]:
+    from vsim.run.runner import Simulation, run_simulation
+
+    started = time.perf_counter()
+    try:
+        scenario = parse_scenario(group[0].data)
+        cls, params = part_params("referee", batch.conditions[group[0].trial.condition].referee)
+        draws = [item.draw for item in group]
+        poses = Pose.stack([d.initial for d in draws]), Pose.stack([d.goal for d in draws])
+        seeds = [item.trial.seed if item.draw.noise_seed is None else item.draw.noise_seed for item in group]
+        simulation = Simulation(scenario, seeds=seeds, poses=poses)
+        try:
+            referee = cls(params, simulation, draws)
+            results = run_simulation(simulation)
+            scores = [referee.score(world, result) for world, result in enumerate(results)]
+        finally:
+            simulation.close()
+    except Exception as error:  # noqa: BLE001  (one faulty trial must not take its group with it)
+        if len(group) > 1:
+            return {key: row for item in group for key, row in _run_group(batch, [item], node).items()}
+        item = group[0]
+        return {item.trial.key: error_row(batch, item.trial, node, describe(error), item.draw)}
+    run_s = (time.perf_counter() - started) / len(group)
+    rows = {}
+    for item, result, score in zip(group, results, scores):
+        row = base_row(batch, item.trial, node)
+        row.update(item.draw.columns)
+        row.update(result.metrics.to_dict())
+        row.update({key: flat(value) for key, value in score.items()})
+        row.update(pose_columns("initial", item.draw.initial))
+        row.update(pose_columns("goal", item.draw.goal))
+        row.update(status="ok", error=None, run_s=run_s)
+        rows[item.trial.key] = row
+    return rows
