@@ -1,47 +1,85 @@
-"""Wall time of ``vsim sweep`` on 1 and on 2 workers for the same 40 trials, and the speed-up.
+"""The study engine's speed, side by side in one run: one worker, two local processes and Ray with 2 CPUs on
+the same 40-trial sweep, and the engine's own cost per trial beside the trial's run time.
 
     python scripts/bench_sweep.py [--trials 40] [--set KEY=VALUE ...]
 
-Two workloads of scenarios/sweep_face_ibvs.yaml: ``analytic`` (as bundled: a trial is ~0.1 s of
-computing, so starting the worker processes, ~1 s, is a large share of the 2-worker time) and
-``rendered`` (``sensing.mode=rendered``: every control step renders and detects, ~1 s a trial,
-the Monte-Carlo study of a rendered-camera servo). Both sweeps of a workload must give the same results.
+The workload is scenarios/sweep_face_ibvs.yaml (IBVS, random start and goal) run for ``duration_s`` with
+``termination.stop_on_convergence=false``, so every trial costs the same. Each backend runs the trials in
+batches (one Simulation of a world per trial; 1 worker: one batch of 40, 2 workers: two of 20). Ray is
+started once before the timings (as a cluster is, before ``--address`` points at it; its start is printed
+apart). Every backend must give the same rows. The engine's overhead is the one-worker sweep's wall time
+(checks, draws, batches, the Parquet table, the manifest) less the trials' own run time (the time their
+Simulations took, ``run_s`` summed), per trial, as a share of a trial's run time.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
-from vsim.run.sweep import run_sweep
+import pandas as pd
+
+import vsim  # noqa: F401  (chooses the GL back end before mujoco loads)
+from vsim.study.engine import execute, prepare
+from vsim.study.plan import BACKEND_COLUMNS
+from vsim.study.spec import load_study
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "sweep_face_ibvs.yaml"
+WORKLOAD = ["duration_s=20", "termination.stop_on_convergence=false"]
 
 
-WORKLOADS = {"analytic": [], "rendered": ["sensing.mode=rendered"]}
-
-
-def timed_sweep(trials: int, workers: int, overrides: list[str]) -> tuple[float, dict]:
+def timed(trials: int, overrides: list[str], backend: str, workers: int | None) -> tuple[float, pd.DataFrame]:
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        summary = run_sweep(SCENARIO, overrides, trials=trials, workers=workers, seed=0, out=Path(out), progress=False)
-        return time.perf_counter() - start, summary
+        outcome = execute(prepare(load_study(SCENARIO, cli_set=overrides, trials=trials), Path(out)),
+                          backend=backend, workers=workers)
+        wall = time.perf_counter() - start
+    return wall, pd.DataFrame(outcome.rows)
+
+
+def trial_results(frame: pd.DataFrame) -> pd.DataFrame:
+    return frame.drop(columns=[c for c in BACKEND_COLUMNS if c in frame]).sort_values("key").reset_index(drop=True)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--trials", type=int, default=40)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra scenario overrides")
     args = parser.parse_args()
-    for name, overrides in WORKLOADS.items():
-        one, summary_one = timed_sweep(args.trials, 1, overrides + args.set)
-        two, summary_two = timed_sweep(args.trials, 2, overrides + args.set)
-        assert summary_one == summary_two, "the two sweeps must give the same results"
-        print(f"{name}: {args.trials} trials, success rate {summary_one['success_rate']:.2f}")
-        print(f"  1 worker : {one:7.2f} s")
-        print(f"  2 workers: {two:7.2f} s")
-        print(f"  speed-up : {one / two:7.2f}x (target >= 1.8x)")
+    overrides = WORKLOAD + args.set
+    print(f"{args.trials} trials of {SCENARIO.name} ({', '.join(overrides)}); {os.cpu_count()} CPUs, "
+          f"load average {os.getloadavg()[0]:.1f} at the start")
+
+    one, frame = timed(args.trials, overrides, "local", 1)
+    pool, pool_frame = timed(args.trials, overrides, "local", 2)
+    import logging
+
+    import ray
+
+    started = time.perf_counter()
+    ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
+    ray_start = time.perf_counter() - started
+    try:
+        on_ray, ray_frame = timed(args.trials, overrides, "ray", None)
+    finally:
+        ray.shutdown()
+    reference = trial_results(frame)
+    for name, other in (("2 local processes", pool_frame), ("Ray", ray_frame)):
+        pd.testing.assert_frame_equal(trial_results(other), reference, obj=name)
+    run_s = float(frame["run_s"].sum())
+    overhead = (one - run_s) / args.trials
+    per_trial = run_s / args.trials
+    print(f"  the same rows on every backend; {int((frame['status'] == 'ok').sum())} trials ran, "
+          f"{int(frame['converged'].sum())} converged")
+    print(f"  1 worker          : {one:7.2f} s")
+    print(f"  2 local processes : {pool:7.2f} s   speed-up {one / pool:5.2f}x")
+    print(f"  Ray, 2 CPUs       : {on_ray:7.2f} s   speed-up {one / on_ray:5.2f}x (target >= 1.8x); "
+          f"ray.init took {ray_start:.1f} s before")
+    print(f"  engine overhead   : {1000 * overhead:7.1f} ms a trial beside its {1000 * per_trial:.1f} ms run "
+          f"= {100 * overhead / per_trial:.1f}% (target <= 5%)")
+    print(f"  load average {os.getloadavg()[0]:.1f} at the end")
 
 
 if __name__ == "__main__":

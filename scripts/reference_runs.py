@@ -3,7 +3,7 @@
     python scripts/reference_runs.py --out /tmp/before.npz            # record
     python scripts/reference_runs.py --out /tmp/after.npz --compare /tmp/before.npz
 
-For each scenario under scenarios/ (the benchmark's suite.yaml excepted) it keeps the recorded true
+For each scenario under scenarios/ (the study files of scenarios/studies/ excepted) it keeps the recorded true
 poses, twists, commands and measured pixels of every control step, and the run's metrics. With
 ``--compare`` it prints, per scenario, the largest difference of each array (same step count needed),
 the metrics that changed, and exits 1 when a trajectory differs by more than ``--tolerance``.
@@ -23,7 +23,7 @@ TIMING = ("wall_time_s",)
 
 
 def scenario_paths() -> list[Path]:
-    return sorted(p for p in (ROOT / "scenarios").glob("**/*.yaml") if p.name != "suite.yaml" and "studies" not in p.parts)
+    return sorted(p for p in (ROOT / "scenarios").glob("**/*.yaml") if "studies" not in p.parts)
 
 
 def record(paths: list[Path]) -> dict[str, np.ndarray]:

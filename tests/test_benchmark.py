@@ -92,3 +92,15 @@ def test_the_benchmarks_summary_counts_the_outcomes_per_controller_and_profile()
     assert ideal == {"part": "face", "base": "ibvs", "sensing": "ideal", "n": 2, "errors": 0,
                      "outcome": {"diverged": 1, "ok": 1}, "median time_to_converge_s": 2.0}
     assert degraded["errors"] == 1 and degraded["outcome"] == {}
+
+
+def test_the_benchmark_script_runs_its_cells_through_the_engine_into_the_report(tmp_path):
+    from conftest import load_script
+
+    script = load_script("benchmark")
+    report = tmp_path / "benchmark.md"
+    assert script.main(["--only", "face/ibvs/roll_090/ideal", "face/ibvs/roll_180/ideal", "--no-studies", "--workers", "1",
+                        "--out", str(tmp_path / "out"), "--report", str(report), "--figures", str(tmp_path / "fig")]) == 0
+    text = report.read_text()
+    assert "* ideal: **1 of 2 cells ok** (FAIL diverged 1)" in text  # docs/benchmark.md's outcomes of these cells
+    assert pd.read_parquet(tmp_path / "out" / "cells" / "trials.parquet")["condition"].nunique() == 2

@@ -1,4 +1,4 @@
-"""Run and sweep figures: non-empty PNGs, and the numbers they show agree with the run's metrics."""
+"""Run figures: non-empty PNGs, and the numbers they show agree with the run's metrics."""
 import math
 
 import imageio.v2 as imageio
@@ -9,13 +9,10 @@ from vsim.controllers.base import Command, Controller, register
 from vsim.run.plots import (
     RUN_PLOTS,
     controller_internals,
-    convergence_times,
     goal_pixels,
     plot_controller_internals,
     pose_errors,
-    termination_counts,
     write_run_plots,
-    write_sweep_plots,
 )
 from vsim.run.runner import Simulation, run_simulation
 from vsim.run.scenario import parse_scenario
@@ -94,31 +91,3 @@ def test_plotted_pose_errors_agree_with_the_metrics(simulated):
     assert errors["rotation_norm"][-1] == pytest.approx(result.metrics.final_rotation_error_deg, rel=1e-6)
     assert errors["rotation_norm"][0] == pytest.approx(math.degrees(np.arccos((np.trace(
         result.initial_pose.R @ result.goal_pose.R.T) - 1) / 2)), rel=1e-6)
-
-
-SWEEP = [
-    {"trial": 0, "metrics": {"termination": "converged", "time_to_converge_s": 2.5}},
-    {"trial": 1, "metrics": {"termination": "converged", "time_to_converge_s": 3.5}},
-    {"trial": 2, "metrics": {"termination": "features_lost", "time_to_converge_s": None}},
-    {"trial": 3, "metrics": {"termination": "time_limit", "time_to_converge_s": None}},
-    {"trial": 4, "metrics": {"termination": "converged", "time_to_converge_s": 1.0}},
-]
-
-
-def test_sweep_plots_are_written_as_pngs(tmp_path):
-    paths = write_sweep_plots(SWEEP, tmp_path)
-    assert [path.stem for path in paths] == ["terminations", "convergence_times"]
-    for path in paths:
-        assert_is_a_figure_png(path)
-    with pytest.raises(ValueError):
-        write_sweep_plots([], tmp_path)
-
-
-def test_sweep_tables_count_terminations_and_converged_times():
-    counts = termination_counts(SWEEP)
-    assert list(counts)[:3] == ["converged", "time_limit", "features_lost"]
-    assert counts["converged"] == 3 and counts["features_lost"] == 1 and counts["diverged"] == 0
-    assert sum(counts.values()) == len(SWEEP)
-    assert sorted(convergence_times(SWEEP)) == [1.0, 2.5, 3.5]
-    flat = [trial["metrics"] for trial in SWEEP]  # plain metrics dicts work too
-    assert termination_counts(flat) == counts

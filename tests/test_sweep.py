@@ -248,3 +248,17 @@ def test_report_prints_the_summary_and_writes_its_figures(tmp_path, capsys):
     assert figures == ["counts.png", "termination.png"]
     assert all((tmp_path / "plots" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for name in figures)
     assert main(["report", str(tmp_path / "trials.parquet")]) == 2  # not a study folder
+
+
+def test_the_readmes_study_of_three_lines_runs_as_written(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    block = readme[readme.index("## Studies"):].split("```yaml\n", 1)[1].split("```", 1)[0]
+    assert len(block.strip().splitlines()) == 3
+    path = tmp_path / "my-study.yaml"
+    path.write_text(block.replace("../sweep_face_ibvs.yaml", str(SCENARIO)))
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--trials", "1", "--out", str(out), "--workers", "1", "--quiet", *SHORT]) == 0
+    frame = table(out)
+    assert len(frame) == 6 and frame["study"].eq("my-study").all()
+    assert sorted(set(zip(frame["controller.gains.k"], frame["sensing.noise_px"]))) == [
+        (0.5, 0), (0.5, 3), (1, 0), (1, 3), (2, 0), (2, 3)]

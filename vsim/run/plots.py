@@ -1,14 +1,13 @@
-"""Figures of servo runs and sweeps, like the papers': image trajectories, errors, twists, internals.
+"""Figures of servo runs, like the papers': image trajectories, errors, twists, internals.
 
-Each ``plot_*`` function takes a run result (or a sweep's trial list) and returns
-a matplotlib :class:`~matplotlib.figure.Figure`; :func:`write_run_plots` and
-:func:`write_sweep_plots` save them all as PNGs. Figures are drawn on the Agg
+Each ``plot_*`` function takes a run result and returns a matplotlib
+:class:`~matplotlib.figure.Figure`; :func:`write_run_plots` saves them all as PNGs
+(a study's figures: vsim.study.report). Figures are drawn on the Agg
 canvas directly (no pyplot), so nothing here needs a display, touches the
 process-wide backend or keeps figures alive after they are saved.
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +16,6 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from vsim.math.se3 import so3_log
-from vsim.run.termination import TERMINATIONS
 from vsim.run.runner import RunResult, build_target
 
 _DPI = 120
@@ -234,69 +232,3 @@ def write_run_plots(result: RunResult, directory: str | Path) -> list[Path]:
         if figure is not None:
             written.append(save_figure(figure, directory / f"{name}.png"))
     return written
-
-
-# -- sweeps ---------------------------------------------------------------------------------------
-
-
-def _metrics(trial: dict) -> dict:
-    """A trial's metrics: the 'metrics' entry of a sweep's trial record, or the record itself."""
-    return trial.get("metrics", trial)
-
-
-def termination_counts(trials: list[dict]) -> dict[str, int]:
-    """How many trials ended for each reason, in the order of metrics.TERMINATIONS (then any others)."""
-    reasons = [str(_metrics(trial)["termination"]) for trial in trials]
-    order = list(TERMINATIONS) + sorted(set(reasons) - set(TERMINATIONS))
-    return {reason: reasons.count(reason) for reason in order}
-
-
-def plot_terminations(trials: list[dict]) -> Figure:
-    """A bar per termination reason (converged is success), labelled with count and share."""
-    counts = termination_counts(trials)
-    total = max(len(trials), 1)
-    figure, (ax,) = _figure(1, row_height=3.6)
-    names = list(counts)
-    colours = ["tab:green" if name == "converged" else "tab:red" if name in ("diverged", "error") else "tab:orange" for name in names]
-    bars = ax.bar(names, [counts[name] for name in names], color=colours)
-    for bar, name in zip(bars, names):
-        ax.annotate(f"{counts[name]} ({100.0 * counts[name] / total:.0f}%)", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
-                    ha="center", va="bottom", fontsize=8)
-    ax.set_ylabel("trials")
-    ax.set_ylim(0, max(counts.values(), default=0) * 1.15 + 1)
-    ax.set_title(f"termination of {len(trials)} trials: {100.0 * counts.get('converged', 0) / total:.0f}% converged")
-    ax.tick_params(axis="x", labelsize=8)
-    return figure
-
-
-def convergence_times(trials: list[dict]) -> np.ndarray:
-    times = [_metrics(trial).get("time_to_converge_s") for trial in trials]
-    return np.array([time for time in times if time is not None and math.isfinite(time)], dtype=float)
-
-
-def plot_convergence_times(trials: list[dict]) -> Figure:
-    """Histogram of the time to converge over the converged trials, with the median."""
-    times = convergence_times(trials)
-    figure, (ax,) = _figure(1, row_height=3.6)
-    if len(times):
-        ax.hist(times, bins=min(30, max(5, int(math.sqrt(len(times))) * 2)), color="tab:blue", edgecolor="white")
-        median = float(np.median(times))
-        ax.axvline(median, color="k", ls="--", lw=1.2, label=f"median {median:.2f} s")
-        ax.legend(fontsize=8)
-    else:
-        ax.text(0.5, 0.5, "no trial converged", ha="center", va="center", transform=ax.transAxes)
-    ax.set_xlabel("time to converge (s)")
-    ax.set_ylabel("trials")
-    ax.set_title(f"convergence time of {len(times)} converged trials (of {len(trials)})")
-    return figure
-
-
-SWEEP_PLOTS = {"terminations": plot_terminations, "convergence_times": plot_convergence_times}
-
-
-def write_sweep_plots(trials: list[dict], directory: str | Path) -> list[Path]:
-    """Save the sweep figures as ``<directory>/<name>.png``; returns the paths written."""
-    if not trials:
-        raise ValueError("write_sweep_plots: no trials to plot")
-    directory = Path(directory)
-    return [save_figure(plot(trials), directory / f"{name}.png") for name, plot in SWEEP_PLOTS.items()]
