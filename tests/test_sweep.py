@@ -262,3 +262,55 @@ def test_the_readmes_study_of_three_lines_runs_as_written(tmp_path):
     assert len(frame) == 6 and frame["study"].eq("my-study").all()
     assert sorted(set(zip(frame["controller.gains.k"], frame["sensing.noise_px"]))) == [
         (0.5, 0), (0.5, 3), (1, 0), (1, 3), (2, 0), (2, 3)]
+
+
+class _LosesEveryBatch:
+    """An executor whose worker dies on every batch (the engine's side of a loss, without killing anything)."""
+
+    workers = 1
+
+    def __init__(self):
+        self.queue, self.submitted = [], []
+
+    free = property(lambda self: 0 if self.queue else 1)
+    busy = property(lambda self: len(self.queue))
+
+    def submit(self, batch):
+        self.queue.append(batch)
+        self.submitted.append([trial.attempt for trial in batch.trials])
+
+    def wait(self):
+        from vsim.study.executors import Finished
+
+        return [Finished(self.queue.pop(0), None, "worker 1 died (signal SIGKILL)")]
+
+    def close(self, cancel=False):
+        self.queue.clear()
+
+
+def test_a_trial_whose_worker_dies_twice_is_recorded_as_an_error_and_run_again_on_resume(tmp_path, monkeypatch):
+    from vsim.study import engine
+
+    lossy = _LosesEveryBatch()
+    monkeypatch.setattr(engine, "make_executor", lambda *args: lossy)
+    study = load_study(SCENARIO, cli_set=["duration_s=1.0"], trials=2)
+    outcome = execute(prepare(study, tmp_path), workers=1)
+    assert lossy.submitted == [[0, 0], [1], [1]]  # the batch, then each of its trials once more
+    assert [row["status"] for row in outcome.rows] == ["error", "error"]
+    assert all(row["error"] == "worker lost twice: worker 1 died (signal SIGKILL)" for row in outcome.rows)
+    monkeypatch.undo()
+    again = execute(prepare(load_study(SCENARIO, cli_set=["duration_s=1.0"], trials=2), tmp_path), workers=1)
+    assert (again.reused, again.ran) == (0, 2) and all(row["status"] == "ok" for row in again.rows)
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["--address", "127.0.0.1:6379"], "--address: only with --backend ray"),
+    (["--backend", "ray"], "--backend ray: ray is not installed; pip install 'vsim[ray]'"),
+])
+def test_a_backend_that_cannot_run_exits_2_and_writes_nothing(tmp_path, capsys, monkeypatch, argv, named):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as where ray is not installed
+    out = tmp_path / "never"
+    assert sweep("--trials", "1", "--out", str(out), *SHORT, *argv) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and error == f"error: {named}\n"
+    assert not out.exists()
