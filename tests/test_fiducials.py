@@ -2,9 +2,7 @@
 tags warped by known homographies, honest misses, and tracking that finds what a full search finds."""
 import cv2
 import numpy as np
-import pytest
 
-from vsim.prints import PIXELS_PER_CELL, TAG_CELLS
 from vsim.targets import PointCloud, PolyhedronFace, TruncatedPyramid
 from vsim.vision.fiducials import TagDetector, TagLayout, TagTracker, feature_pixels, tag_homographies
 

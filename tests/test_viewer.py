@@ -187,7 +187,7 @@ def test_a_file_that_is_not_a_saved_run(tmp_path):
     (tmp_path / "text.npz").write_text("not a zip")
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     for name in ("text.npz", "other.npz", "missing.npz"):
-        with pytest.raises(ScenarioError, match=f"not a saved vsim run.*vsim run --trajectory RUN.npz"):
+        with pytest.raises(ScenarioError, match="not a saved vsim run.*vsim run --trajectory RUN.npz"):
             load_run(tmp_path / name)
     assert FORMAT == "vsim-run-1"
 

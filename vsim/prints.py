@@ -83,11 +83,6 @@ class Sheet:
         uv = np.asarray(uv, dtype=float)
         return np.asarray(self.centre) + uv[..., :1] * np.asarray(self.x_axis) + uv[..., 1:] * np.asarray(self.y_axis)
 
-    def from_body(self, points: np.ndarray) -> np.ndarray:
-        """(..., 2) sheet coordinates of body-frame points (..., 3) (their projection onto the sheet's plane)."""
-        offset = np.asarray(points, dtype=float) - np.asarray(self.centre)
-        return np.stack([offset @ np.asarray(self.x_axis), offset @ np.asarray(self.y_axis)], axis=-1)
-
     def plate_vertices(self) -> np.ndarray:
         """(8, 3) the plate's corners: the printed face (in the sheet's plane) first, then the back."""
         w, h = self.width / 2.0, self.height / 2.0

@@ -69,8 +69,8 @@ class Distortion:
         self.K = camera.K
         self.coefficients = np.array([k1, k2, 0.0, 0.0, 0.0])
         u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
-        distorted = np.stack([u.ravel(), v.ravel()], axis=-1)[:, None, :]
-        ideal = self.undistort(distorted[:, 0, :]).reshape(camera.height, camera.width, 2)
+        distorted = np.stack([u.ravel(), v.ravel()], axis=-1)
+        ideal = self.undistort(distorted).reshape(camera.height, camera.width, 2)
         self.map_u, self.map_v = ideal[..., 0].astype(np.float32), ideal[..., 1].astype(np.float32)
 
     def apply(self, image: np.ndarray) -> np.ndarray:
