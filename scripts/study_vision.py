@@ -1,7 +1,7 @@
 """The rendered camera against the analytic sensor over each target's standard workspace.
 
 For each target, ``--poses`` (200) poses drawn over the standard tests' distances and tilts
-(scenarios/benchmark/suite.yaml: the nearest and farthest start or goal, the largest tilt), seeded: the
+(the tests of scenarios/studies/benchmark.yaml: the nearest and farthest start or goal, the largest tilt), seeded: the
 target turned by a tilt in [0, max] about a random axis in the image plane and a roll in [-180, 180]
 deg, at a distance in [near, far] along a ray through a random image point, kept where the analytic
 sensor sees every feature with at least 10 px margin (and, for the marked sphere, its whole outline in
@@ -10,7 +10,14 @@ shadows) and measured by the rendered sensor from the whole image (no tracking):
 ArUco detector, the sphere's prints and outline by colour.
 
 Printed targets: every feature found (share of features over all poses, and by tilt band), and the
-found features' pixel error against the analytic projection (median, p99, max). Marked sphere: its mark
+found features' pixel error against the analytic projection (median, p99, max). Then why features were
+missed, from the ground truth of each pose (the projected tag corners and MuJoCo's segmentation image,
+which the sensor never sees): a feature's tag is *clipped* when part of it lies within ArUco's 3 px border
+of the image's edge (a feature 10 px inside the image may carry a tag that reaches out of it: the
+pyramid's base vertices sit beside their tags), *occluded* when another surface hides over 1% of its
+inside (the point cloud's nearer plates seen obliquely), else in view; the features in view are counted
+by the tag's resolution, the image pixels across one of its cells along its shortest side (a face seen at
+70 deg squeezes its tags' cells to 2 px and fewer). Marked sphere: its mark
 and arrow found, their pixel errors, and y's errors against c(H): lambda (relative), s, q1, q2 (mrad).
 
 Run: ``python scripts/study_vision.py [--poses 200] [--seed 0] [--only polyhedron_face] [--json out.json]``.
@@ -21,6 +28,7 @@ import argparse
 import json
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 import numpy as np
@@ -30,12 +38,23 @@ from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_z
 from vsim.math.sphere_map import camera_map
 from vsim.sensing.analytic import sphere_in_fov, view_features
 from vsim.sensing.rendered import RenderedSensor
+import cv2
+
+from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
+from vsim.prints import TAG_CELLS
 from vsim.targets import Target, make_target
+from vsim.vision.fiducials import TagLayout
 
 MARGIN_PX = 10.0
 TILT_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
+#: ArUco drops a candidate within this many pixels of the image's edge (DetectorParameters.minDistanceToBorder).
+BORDER_PX = 3.0
+#: A tag is occluded when less than this share of its inside (its projection less a pixel all round) shows it.
+UNOCCLUDED_SHARE = 0.99
+#: Bands of a tag's resolution: image pixels per cell along its shortest projected side.
+CELL_BANDS_PX = (0.0, 2.0, 3.0, 4.0, np.inf)
 
 
 @dataclass(frozen=True)
@@ -95,6 +114,61 @@ def measure(space: Workspace, target: Target, poses: Pose) -> tuple[object, floa
         return measurement, (time.perf_counter() - started) / len(poses)
 
 
+class TagViews(NamedTuple):
+    """Each feature's tag as the camera sees it, per pose (n, P): wholly inside the image's border, unhidden,
+    and its resolution (px per cell along its shortest projected side)."""
+
+    inside: np.ndarray
+    unoccluded: np.ndarray
+    pixels_per_cell: np.ndarray
+
+
+def tag_views(space: Workspace, target: Target, poses: Pose) -> TagViews:
+    """The ground truth of the features' tags: their projected corners and the segmentation image."""
+    scene, layout = Scene(target, space.camera), TagLayout.of(target)
+    worlds = Worlds(scene, len(poses))
+    worlds.reset(poses)
+    tags = [(sheet, tag) for sheet in target.sheets for tag in sheet.tags]  # the layout's tag order
+    corners = np.stack([sheet.to_body(tag.corners()) for sheet, tag in tags])  # (T, 4, 3)
+    projected = space.camera.project(poses.apply(corners.reshape(-1, 3))).reshape(len(poses), len(tags), 4, 2)
+    inside = space.camera.in_image(projected.reshape(len(poses), -1, 2), BORDER_PX).reshape(len(poses), len(tags), 4).all(-1)
+    sides = np.linalg.norm(projected - np.roll(projected, 1, axis=2), axis=-1).min(axis=-1)
+    cells = TAG_CELLS
+    shown = np.zeros((len(poses), len(tags)))
+    geom_ids = [scene.model.geom(sheet.name).id for sheet, _ in tags]
+    with CameraRenderer(scene) as renderer:
+        for pose in range(len(poses)):
+            worlds.load(pose)
+            segmentation = renderer.segmentation()
+            for row, geom in enumerate(geom_ids):
+                area = np.zeros(segmentation.shape, np.uint8)
+                cv2.fillConvexPoly(area, np.round(16 * projected[pose, row]).astype(np.int32), 1, shift=4)
+                inner = cv2.erode(area, np.ones((3, 3), np.uint8)) > 0
+                shown[pose, row] = (segmentation[inner] == geom).mean() if inner.any() else 0.0
+    feature = layout.feature_tag
+    return TagViews(inside[:, feature], shown[:, feature] >= UNOCCLUDED_SHARE, sides[:, feature] / cells)
+
+
+def miss_summary(found: np.ndarray, views: TagViews) -> dict:
+    """Shares of the features whose tags are clipped, occluded, and in view; the share of those in view found,
+    by resolution band."""
+    clipped = ~views.inside
+    occluded = views.inside & ~views.unoccluded
+    in_view = views.inside & views.unoccluded
+    bands = {}
+    for low, high in zip(CELL_BANDS_PX[:-1], CELL_BANDS_PX[1:]):
+        rows = in_view & (views.pixels_per_cell >= low) & (views.pixels_per_cell < high)
+        if rows.any():
+            bands[f"{low:.0f}-{high:.0f}" if np.isfinite(high) else f">={low:.0f}"] = {
+                "features": int(rows.sum()), "found": float(found[rows].mean())}
+    return {
+        "clipped": float(clipped.mean()), "clipped_found": float(found[clipped].mean()) if clipped.any() else None,
+        "occluded": float(occluded.mean()), "occluded_found": float(found[occluded].mean()) if occluded.any() else None,
+        "in_view": float(in_view.mean()), "in_view_found": float(found[in_view].mean()) if in_view.any() else None,
+        "by_resolution": bands,
+    }
+
+
 def error_summary(errors: np.ndarray) -> dict:
     if not len(errors):
         return {"median": None, "p99": None, "max": None}
@@ -121,6 +195,8 @@ def study_target(space: Workspace, count: int, seed: int) -> dict:
     }
     if target.kind == "marked_sphere":
         result["sphere"] = sphere_errors(measurement.sphere, camera_map(poses, target.radius))
+    else:
+        result["misses"] = miss_summary(found, tag_views(space, target, poses))
     return result
 
 
@@ -149,6 +225,14 @@ def report(result: dict) -> None:
               f"(target median <= 0.3, p99 <= 1.5: {'met' if met else 'NOT met'})")
     for band, figures in result["by_tilt"].items():
         print(f"    tilt {band:>5s} deg: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")
+    if "misses" in result:
+        misses = result["misses"]
+        share = lambda value: "-" if value is None else f"{100 * value:.1f}%"  # noqa: E731
+        print(f"  tags clipped     {share(misses['clipped'])} of features (found {share(misses['clipped_found'])}); "
+              f"occluded {share(misses['occluded'])} (found {share(misses['occluded_found'])}); "
+              f"in view {share(misses['in_view'])} (found {share(misses['in_view_found'])})")
+        for band, figures in misses["by_resolution"].items():
+            print(f"    in view, {band:>4s} px/cell: {figures['features']:5d} features, {100 * figures['found']:6.2f}% found")
     if "sphere" in result:
         sphere = result["sphere"]
         print(f"  y measured       {100 * sphere['measured']:.1f}% of poses")

@@ -3,11 +3,15 @@
 A few seeded random poses each, one world per pose, measured in one call (scripts/study_vision.py
 has the 200-pose figures).
 """
+import importlib.util
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from vsim.camera import Camera
-from vsim.math.se3 import Pose, rot_x, rot_y
+from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_x, rot_y
 from vsim.run.sampling import sample_pose
 from vsim.run.scenario import RandomPoseSpec
 from vsim.sensing.rendered import RenderedSensor
@@ -17,6 +21,7 @@ from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyra
 from vsim.vision.homography import HomographyReconstructor, rotation_distance
 from vsim.vision.pnp import estimate_pose
 
+ROOT = Path(__file__).resolve().parents[1]
 CAMERA = Camera.from_fovy(640, 480, np.deg2rad(45.0))
 GOAL = Pose(rot_x(0.2) @ rot_y(-0.15), [0.02, -0.03, 1.0])
 
@@ -74,3 +79,40 @@ def test_no_target_in_view_gives_all_features_missing_and_no_sphere(target):
     assert (measured.sphere is None) == (target.kind != "marked_sphere")
     if measured.sphere is not None:
         assert not measured.sphere.measured.any() and np.isnan(measured.sphere.Q).all()
+
+
+# --- why a tag is missed: scripts/study_vision.py's ground truth of each feature's tag --------------
+
+
+def study_vision():
+    spec = importlib.util.spec_from_file_location("study_vision", ROOT / "scripts" / "study_vision.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_study_tells_clipped_occluded_and_resolution_of_each_tag():
+    """Square on at 0.5 m every face tag is inside and unhidden, 0.065 m x fx / 0.5 m / 6 cells per cell; a
+    pyramid's base vertex 20 px from the image's right edge has its tag (beyond the vertex) clipped; the
+    point cloud seen 45 deg along its diagonal hides a far tag behind a near plate."""
+    study = study_vision()
+    face = PolyhedronFace()
+    space = study.Workspace("polyhedron_face", CAMERA, 0.3, 1.0, 60.0)
+    views = study.tag_views(space, face, Pose.stack([Pose(np.eye(3), [0.0, 0.0, 0.5])]))
+    assert views.inside.all() and views.unoccluded.all()
+    np.testing.assert_allclose(views.pixels_per_cell, face.tag_side * CAMERA.fx / 0.5 / 6, rtol=1e-9)
+
+    pyramid = TruncatedPyramid()
+    vertex = pyramid.points[4]  # (0.14, 0.14, 0.04): its tag lies beyond it along +x and +y
+    depth = 1.0 + vertex[2]
+    shift = (CAMERA.width - 20.0 - CAMERA.cx) * depth / CAMERA.fx - vertex[0]
+    views = study.tag_views(study.Workspace("truncated_pyramid", CAMERA, 0.5, 2.0, 45.0), pyramid, Pose.stack([Pose(np.eye(3), [shift, 0.0, 1.0])]))
+    assert CAMERA.in_image(CAMERA.project(Pose(np.eye(3), [shift, 0.0, 1.0]).apply(pyramid.points)), 10.0).all()
+    assert not views.inside[0, 4] and views.inside[0, :4].all() and views.unoccluded.all()
+
+    cloud = PointCloud()
+    turn = axis_angle_to_matrix(np.array([1.0, -1.0, 0.0]) / np.sqrt(2.0), np.deg2rad(45.0))
+    views = study.tag_views(study.Workspace("point_cloud", CAMERA, 0.3, 1.0, 60.0), cloud, Pose.stack([Pose(turn, [0.0, 0.0, 0.6])]))
+    assert views.inside.all()
+    assert not views.unoccluded.all() and views.unoccluded[:, :2].all()  # the near plates are never hidden
