@@ -175,7 +175,7 @@ def opencv_part(recording: Recording, measurement: Measurement) -> None:
     """The OpenCV calls of one batched step, alone: PnP of every row, or the homography and its decomposition."""
     controller = recording.batched
     if recording.opencv == "pnp":
-        measured_pose(measurement, controller.estimate.camera, controller.estimate.target.points)
+        measured_pose(measurement, controller.estimate.camera, controller.estimate.target)
     elif recording.opencv == "homography":
         reconstructor = controller.reconstructor
         homographies = pixel_homographies(reconstructor.desired_upper_px[measurement.worlds], measurement.pixels[:, :4])

@@ -100,5 +100,40 @@ def test_measured_pose_passes_the_sensors_pose_through():
     measurement = Measurement(
         np.zeros(2), np.full((2, 4, 2), np.nan), np.zeros((2, 4), bool), np.arange(2), target_in_camera=poses
     )
-    pose, known = measured_pose(measurement, CAMERA, face.points)
+    pose, known = measured_pose(measurement, CAMERA, face)
     assert pose is poses and known.all()
+
+
+@pytest.mark.parametrize("target", TARGETS, ids=lambda t: t.kind)
+def test_the_tags_corners_are_the_printed_layout(target):
+    """Target.tag_corners, tag by tag: squares of the tag's side about its centre, and each feature the tag
+    point its TagFeature names (a face's corner tag: its outer corner; a cloud's tag: its centre)."""
+    corners = target.tag_corners
+    tags = [(sheet, tag) for sheet in target.sheets for tag in sheet.tags]
+    assert corners.shape == (len(tags), 4, 3)
+    for (sheet, tag), square in zip(tags, corners):
+        sides = np.linalg.norm(square - np.roll(square, 1, axis=0), axis=-1)
+        np.testing.assert_allclose(sides, tag.side, rtol=1e-12)
+        np.testing.assert_allclose(square.mean(axis=0), sheet.to_body(np.asarray(tag.centre)), atol=1e-15)
+    for point, feature in zip(target.points, target.tag_features):
+        sheet = target.sheets[feature.sheet]
+        tag = sheet.tags[feature.tag]
+        np.testing.assert_allclose(sheet.to_body(np.asarray(tag.centre) + feature.uv), point, atol=1e-15)
+
+
+@pytest.mark.parametrize("target", TARGETS, ids=lambda t: t.kind)
+def test_measured_pose_takes_the_tags_corners_where_the_sensor_gives_them(target):
+    """With tag corners in the measurement, PnP runs on them: one tag's four exact corners give the true
+    pose though no feature was seen; without corners, PnP on the features (none seen: no pose)."""
+    poses = random_views(np.random.default_rng(6), 3)
+    corners = pixels_of(poses, target.tag_corners.reshape(-1, 3)).reshape(3, -1, 4, 2)
+    corners[:, 1:] = np.nan  # only the first tag found
+    features = np.full((3, target.num_features, 2), np.nan)
+    seen = np.zeros((3, target.num_features), dtype=bool)
+    measurement = Measurement(np.zeros(3), features, seen, np.arange(3), tag_corners=corners)
+    pose, known = measured_pose(measurement, CAMERA, target)
+    assert known.all()
+    np.testing.assert_allclose(pose.R, poses.R, atol=1e-8)
+    np.testing.assert_allclose(pose.d, poses.d, atol=1e-8)
+    _, known = measured_pose(measurement.replace(tag_corners=None), CAMERA, target)
+    assert not known.any()

@@ -110,6 +110,34 @@ def test_noise_is_seeded_and_same_seed_gives_same_numbers():
     assert all(np.isnan(m.pixels[0, 1]).all() and not m.visible[0, 1] for m in first)  # missing stays missing
 
 
+class TagClockSensor(ClockSensor):
+    """The fake sensor with one detected tag, its corners at (100 * time + w, 50) + the unit square, and a
+    second tag missing."""
+
+    def measure(self, truth) -> Measurement:
+        measurement = super().measure(truth)
+        corners = np.full((len(truth.worlds), 2, 4, 2), np.nan)
+        corners[:, 0] = measurement.pixels[:, :1] + np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+        return measurement.replace(tag_corners=corners)
+
+
+def test_tag_corners_get_the_noise_too_from_a_second_stream_and_are_held_and_delayed_alike():
+    """Each found corner coordinate gets noise_px of noise (seeded; a missing tag stays missing), while the
+    features get the very numbers they get without corners; frames held and delivered late carry their corners."""
+    settings = SensorSettings(rate_hz=20.0, noise_px=1.5, latency_frames=1)
+    with_corners = run(SampledSensor(TagClockSensor(), settings, [4]), 2000)
+    without = run(SampledSensor(ClockSensor(), settings, [4]), 2000)
+    again = run(SampledSensor(TagClockSensor(), settings, [4]), 2000)
+    for a, b, c in zip(with_corners, without, again):
+        assert np.array_equal(a.pixels, b.pixels, equal_nan=True) and a.frame == b.frame
+        assert np.array_equal(a.tag_corners, c.tag_corners, equal_nan=True)
+        assert np.isnan(a.tag_corners[0, 1]).all()
+    exact = [TagClockSensor().measure(clock([0], m.time[0])).tag_corners[0, 0] for m in with_corners]
+    errors = np.array([m.tag_corners[0, 0] - e for m, e in zip(with_corners, exact)])[::5]  # one row per frame
+    assert np.allclose(errors.std(axis=0), 1.5, rtol=0.1) and np.abs(errors.mean(axis=0)).max() < 0.3
+    assert not np.allclose(errors[:, 0], errors[:, 1])  # each corner its own draw
+
+
 def test_reset_restarts_the_noise_and_the_frames():
     sensor = SampledSensor(ClockSensor(), SensorSettings(rate_hz=10.0, noise_px=1.0), [3])
     first = run(sensor, 25)

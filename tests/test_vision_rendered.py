@@ -19,7 +19,7 @@ from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid
 from vsim.vision.homography import HomographyReconstructor, rotation_distance
-from vsim.vision.pnp import estimate_pose
+from vsim.vision.pnp import estimate_pose, measured_pose
 
 ROOT = Path(__file__).resolve().parents[1]
 CAMERA = Camera.from_fovy(640, 480, np.deg2rad(45.0))
@@ -55,6 +55,30 @@ def test_pnp_on_rendered_detections_recovers_the_pose(target, median_deg):
     rotation = np.degrees(rotation_distance(estimate.R, poses.R))
     assert np.median(translation) < 2e-3 and max(translation) < 10e-3  # m
     assert np.median(rotation) < median_deg and max(rotation) < 3.0  # deg
+
+
+@pytest.mark.parametrize("target", [PolyhedronFace(), TruncatedPyramid(), PointCloud()], ids=lambda t: t.kind)
+def test_the_detected_tag_corners_are_the_projected_layout_and_one_tag_gives_the_pose(target):
+    """The rendered sensor's tag corners, in the layout's order, lie on the projections of
+    Target.tag_corners (but where a nearer card of the cloud hides a corner of a farther tag: the
+    detector's quad then ends on the card's edge, 5.7 px off here). The pose from the corners of the face's
+    or the pyramid's first tag alone (the others dropped) is within 3% of the distance and 2 deg of the
+    truth; the cloud's 4.2 cm tag, 19 px across at 1.25 m, leaves its rotation 10 deg off alone (a quarter
+    pixel on its corners), so the cloud's pose takes every tag found."""
+    poses = random_poses(target, 4, seed=13)
+    measured = rendered(target, poses)
+    projected = CAMERA.project(poses.apply(target.tag_corners.reshape(-1, 3))).reshape(measured.tag_corners.shape)
+    found = np.isfinite(measured.tag_corners).all(axis=(-1, -2))
+    assert found[:, 0].all() and found.mean() > 0.9
+    error = np.linalg.norm(measured.tag_corners - projected, axis=-1)[found]
+    assert np.median(error) < 0.3 and (error.max() < 1.5 or target.kind == "point_cloud")  # px
+    tags = measured.tag_corners.copy()
+    if target.kind != "point_cloud":
+        tags[:, 1:] = np.nan
+    estimate, known = measured_pose(measured.replace(tag_corners=tags), CAMERA, target)
+    assert known.all()
+    assert (np.linalg.norm(estimate.d - poses.d, axis=-1) < 0.03 * np.linalg.norm(poses.d, axis=-1)).all()
+    assert np.degrees(rotation_distance(estimate.R, poses.R)).max() < 2.0
 
 
 def test_homography_on_rendered_views_recovers_R_e_and_alpha():

@@ -19,7 +19,9 @@ class Measurement:
 
     ``target_in_camera`` is set only by sensors that know the pose (the ideal
     analytic sensor when asked to); controllers that need a pose otherwise run
-    PnP on ``pixels`` with their own camera estimate. ``time`` is when each frame was
+    PnP with their own camera estimate: on ``tag_corners`` where a tag detector
+    gave them (every corner of every printed tag found, as a lab takes a marker
+    board's pose), else on ``pixels``. ``time`` is when each frame was
     taken, ``delivered`` when it was handed over (later with latency, or while a frame is
     held between frames), ``frame`` its index since the sensor's reset.
     """
@@ -33,6 +35,7 @@ class Measurement:
     frame: np.ndarray | None = None  # (N,) int
     delivered: np.ndarray | None = None  # (N,)
     extras: dict = field(default_factory=dict)  # sensor details, (N, ...) arrays
+    tag_corners: np.ndarray | None = None  # (N, T, 4, 2) the printed tags' corners, NaN where a tag is missing
 
     def __len__(self) -> int:
         return len(self.worlds)
@@ -53,7 +56,7 @@ class Measurement:
             self.time[rows], self.pixels[rows], self.visible[rows], self.worlds[rows],
             pick(self.target_in_camera), None if self.sphere is None else self.sphere.select(rows),
             pick(self.frame), pick(self.delivered),
-            {key: value[rows] for key, value in self.extras.items()},
+            {key: value[rows] for key, value in self.extras.items()}, pick(self.tag_corners),
         )
 
     def replace(self, **changes) -> "Measurement":
@@ -61,7 +64,7 @@ class Measurement:
         fields = {
             "time": self.time, "pixels": self.pixels, "visible": self.visible, "worlds": self.worlds,
             "target_in_camera": self.target_in_camera, "sphere": self.sphere, "frame": self.frame,
-            "delivered": self.delivered, "extras": self.extras,
+            "delivered": self.delivered, "extras": self.extras, "tag_corners": self.tag_corners,
         }
         fields.update(changes)
         return Measurement(**fields)

@@ -166,6 +166,13 @@ class Target(ABC):
         return ()
 
     @cached_property
+    def tag_corners(self) -> np.ndarray:
+        """(T, 4, 3) every printed tag's corners in the body frame, tags in sheet order, corners in OpenCV's
+        order (the rows of ``vsim.vision.fiducials.TagLayout``); (0, 4, 3) for the marked sphere."""
+        corners = [sheet.to_body(tag.corners()) for sheet in self.sheets for tag in sheet.tags]
+        return _read_only(np.array(corners, dtype=float).reshape(-1, 4, 3))
+
+    @cached_property
     def rho(self) -> float:
         """Radius of a sphere about the body origin containing every feature."""
         return float(np.max(np.linalg.norm(self.points, axis=1)))

@@ -116,7 +116,7 @@ class Controller(ABC):
 
     def goal_pose(self) -> Pose:
         """The goal poses (N,): the goal measurement's, else PnP on its pixels; ControllerError if any is missing."""
-        poses, known = measured_pose(self.goal, self.estimate.camera, self.estimate.target.points)
+        poses, known = measured_pose(self.goal, self.estimate.camera, self.estimate.target)
         if not known.all():
             raise ControllerError(
                 f"controller '{self.name}': the goal pose cannot be reconstructed "

@@ -66,7 +66,7 @@ class IBVS(Controller):
             return self.goal_depths[worlds], np.ones(len(worlds), dtype=bool)
         camera = self.estimate.camera
         if self.depth == "true":
-            pose, known = measured_pose(measurement, camera, self.model_points)
+            pose, known = measured_pose(measurement, camera, self.estimate.target)
         else:
             pose, known = estimate_pose(measurement.pixels, measurement.visible, self.model_points, camera)
         return point_depths(pose, self.model_points), known

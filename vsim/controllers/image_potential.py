@@ -173,7 +173,7 @@ class _ImagePotentialController(Controller):
         worlds = measurement.worlds
         goal = self.goal_in_camera[worlds]
         if self.needs_pose:
-            pose, known = measured_pose(measurement, self.estimate.camera, self.model_points)
+            pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
             pose = known_or(pose, known, goal)
         else:
             pose, known = goal, np.ones(len(worlds), dtype=bool)

@@ -79,7 +79,6 @@ class NavigationFunctionPolyhedron(Controller):
         self.law = self.choice("law", LAWS)
         self.output = "wrench" if self.law == "damped" else "twist"
         self.chart = face_chart(self)
-        self.model_points = estimate.target.points
         self.goal_in_camera = self.goal_pose()
         try:
             self.nf = FaceNavigationFunction(self.chart, self.goal_in_camera)
@@ -89,7 +88,7 @@ class NavigationFunctionPolyhedron(Controller):
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         worlds = measurement.worlds
-        pose, known = measured_pose(measurement, self.estimate.camera, self.model_points)
+        pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
         pose = known_or(pose, known, self.goal_in_camera[worlds])
         q = self.chart.to_coords(pose)  # h^-1(H)
         in_domain = known & self.chart.in_domain(q)

@@ -131,7 +131,7 @@ class NFSphere(Controller):
     def _bounding_sphere_image(self, measurement: Measurement) -> SphereImage:
         """c(H) of the bounding sphere (radius rho, mark -rho e3, arrow e2) at the cloud's pose, where the pose
         is known and the mark is seen (eq. 8)."""
-        pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target.points)
+        pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
         return masked_image(camera_map(pose, self.rho), known)
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:

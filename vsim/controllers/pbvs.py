@@ -68,7 +68,7 @@ class PBVS(Controller):
         self.damping = self.twist_damping()
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
-        pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target.points)
+        pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
         pose = Pose(np.where(known[:, None, None], pose.R, np.eye(3)), np.where(known[:, None], pose.d, 0.0))
         goal = self.goal_in_camera[measurement.worlds]
         k = self.gains["k"]

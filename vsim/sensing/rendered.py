@@ -16,7 +16,8 @@ mark, arrow and outline from its colours (:mod:`vsim.vision.sphere_fit`), and ``
 it, as on a real camera), a NaN row where the outline or a print is not seen. Distortion is undone on
 the measured points (``cv2.undistortPoints``) before anything is read from them.
 
-A measurement's ``extras["found"]`` (n, P) says which features the detector found.
+A measurement's ``extras["found"]`` (n, P) says which features the detector found, and its ``tag_corners``
+(n, T, 4, 2) are the detected tags' corners (undistorted), from which a controller takes the pose.
 """
 from __future__ import annotations
 
@@ -39,10 +40,11 @@ from vsim.vision.sphere_fit import OutlineSettings, SphereMeter
 
 class Reading(NamedTuple):
     """One image's measurement: feature pixels (P, 2) (NaN where missing) and, for the marked sphere, y
-    (one row)."""
+    (one row); for a printed target the tags' corners (T, 4, 2) (NaN where a tag is missing)."""
 
     pixels: np.ndarray
     sphere: SphereImage | None
+    tag_corners: np.ndarray | None = None
 
 
 class RenderedSensor:
@@ -103,6 +105,7 @@ class RenderedSensor:
             time=truth.time, pixels=pixels, visible=found, worlds=truth.worlds,
             target_in_camera=truth.target_in_camera if self.provide_pose else None, sphere=sphere,
             extras={"found": found},
+            tag_corners=None if self.layout is None else np.stack([reading.tag_corners for reading in readings]),
         )
 
     def image(self, truth: TrueState, row: int) -> np.ndarray:
@@ -138,7 +141,8 @@ class RenderedSensor:
         if isinstance(tracker, SphereMeter):
             return Reading(*tracker.measure(image))
         grey = cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2GRAY)
-        return Reading(feature_pixels(self.layout, self._undistort_points(tracker.corners(grey))), None)
+        corners = self._undistort_points(tracker.corners(grey))
+        return Reading(feature_pixels(self.layout, corners), None, corners)
 
     def tracker(self, world: int) -> TagTracker | SphereMeter:
         """The tracker of ``world`` (made on its first image)."""

@@ -15,7 +15,9 @@ turns it into a camera in each world that
 * adds Gaussian pixel noise of standard deviation ``noise_px`` to each
   coordinate of every seen feature, from ``numpy.random.default_rng(seed)`` of the
   world's seed: the same seed gives the same numbers after every reset, whatever the other
-  worlds do, and the noise of frame k does not depend on which features were seen.
+  worlds do, and the noise of frame k does not depend on which features were seen; and to
+  every found tag corner (the rendered sensor's, from which a controller takes the pose),
+  from ``default_rng([seed, CORNER_STREAM])``, so the features' noise is the same on both sensors.
 
 A measurement's ``time`` stays the time its frame was taken, ``frame`` is the frame's index
 and ``delivered`` the time it was handed over. For the marked sphere, paper 001's
@@ -39,6 +41,10 @@ from vsim.measurement import Measurement
 from vsim.vision.sphere_fit import sphere_features
 
 _TIME_SLACK = 1e-9  # s: a frame due at t is taken by a call at t - slack (float sums of dt)
+
+
+#: The second seed word of each world's generator of tag-corner noise.
+CORNER_STREAM = 1
 
 
 @dataclass(frozen=True)
@@ -80,6 +86,7 @@ class SampledSensor:
         self.seeds = np.array(seeds, dtype=np.int64)
         count = len(self.seeds)
         self._rngs = [np.random.default_rng(int(seed)) for seed in self.seeds]
+        self._corner_rngs = [np.random.default_rng([int(seed), CORNER_STREAM]) for seed in self.seeds]
         self._first_time = np.full(count, np.nan)  # each world's first frame time since its reset
         self._next_slot = np.zeros(count, dtype=np.int64)  # the index of its next frame (a frame time)
         self._taken = np.zeros(count, dtype=np.int64)  # frames taken since its reset
@@ -93,6 +100,7 @@ class SampledSensor:
             self.seeds[worlds] = seeds
         for world in worlds.tolist():
             self._rngs[world] = np.random.default_rng(int(self.seeds[world]))
+            self._corner_rngs[world] = np.random.default_rng([int(self.seeds[world]), CORNER_STREAM])
         self._first_time[worlds] = np.nan
         self._next_slot[worlds] = 0
         self._taken[worlds] = 0
@@ -145,9 +153,16 @@ class SampledSensor:
         return measurement.replace(frame=slots, delivered=delivered)
 
     def _with_noise(self, measurement: Measurement) -> Measurement:
+        """Gaussian noise of noise_px on every seen feature pixel (each world's generator) and on every found
+        tag corner (each world's second generator: the features' noise is the analytic sensor's)."""
+        worlds = measurement.worlds.tolist()
         shape = measurement.pixels.shape[1:]
-        noise = np.stack([self._rngs[world].standard_normal(shape) for world in measurement.worlds.tolist()])
+        noise = np.stack([self._rngs[world].standard_normal(shape) for world in worlds])
         pixels = np.where(measurement.visible[..., None], measurement.pixels + noise * self.settings.noise_px, np.nan)
+        corners = measurement.tag_corners
+        if corners is not None:
+            corner_noise = np.stack([self._corner_rngs[world].standard_normal(corners.shape[1:]) for world in worlds])
+            measurement = measurement.replace(tag_corners=corners + corner_noise * self.settings.noise_px)
         sphere = measurement.sphere
         if sphere is not None:
             if self.camera is None:
@@ -185,7 +200,7 @@ def _arrays(measurement: Measurement) -> list[np.ndarray]:
     return [
         measurement.time, measurement.pixels, measurement.visible, measurement.worlds, measurement.frame,
         *(() if pose is None else (pose.R, pose.d)), *(() if sphere is None else sphere),
-        *measurement.extras.values(),
+        *measurement.extras.values(), *(() if measurement.tag_corners is None else (measurement.tag_corners,)),
     ]
 
 
@@ -204,4 +219,5 @@ def _blank(like: Measurement, count: int) -> Measurement:
         target_in_camera=None if pose is None else Pose(grow(pose.R), grow(pose.d)),
         sphere=None if like.sphere is None else SphereImage(*(grow(field) for field in like.sphere)),
         frame=grow(like.frame), extras={key: grow(value) for key, value in like.extras.items()},
+        tag_corners=None if like.tag_corners is None else grow(like.tag_corners),
     )

@@ -11,6 +11,9 @@ visual servoing: Gauss-Newton steps through the points' interaction matrices).
 flat valley leaves the pose up to 6e-3 from the minimum under 1 px noise (the error's gradient
 up to 7e-7); the Gauss-Newton steps end with a gradient below 1e-9. A row with fewer than 4
 seen points, or whose solution puts a point behind the camera, has no pose.
+
+:func:`measured_pose` is the pose a controller works with: the sensor's own, or PnP on the detected
+tags' corners (a printed target seen by the rendered camera), or on the feature pixels.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ import numpy as np
 from vsim.camera import IN_FRONT_DEPTH, Camera
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
+from vsim.targets import Target
 
 MIN_POINTS = 4
 #: Coplanar: no point farther from the plane through the points than this fraction of their extent.
@@ -98,9 +102,13 @@ def estimate_pose(
     return Pose(R, d), solved
 
 
-def measured_pose(measurement: Measurement, camera: Camera, model_points: np.ndarray) -> tuple[Pose, np.ndarray]:
-    """The sensor's poses when it provides them, else PnP with the controller's camera and model:
-    (poses (N,), known (N,) bool)."""
+def measured_pose(measurement: Measurement, camera: Camera, target: Target) -> tuple[Pose, np.ndarray]:
+    """The sensor's poses when it provides them, else PnP with the controller's camera and target model:
+    on every corner of the printed tags found where the sensor detected tags (one tag's four corners
+    suffice, as for a marker board), else on the feature pixels; (poses (N,), known (N,) bool)."""
     if measurement.target_in_camera is not None:
         return measurement.target_in_camera, np.ones(len(measurement), dtype=bool)
-    return estimate_pose(measurement.pixels, measurement.visible, model_points, camera)
+    if measurement.tag_corners is not None:
+        corners = measurement.tag_corners.reshape(len(measurement), -1, 2)
+        return estimate_pose(corners, np.isfinite(corners).all(axis=-1), target.tag_corners.reshape(-1, 3), camera)
+    return estimate_pose(measurement.pixels, measurement.visible, target.points, camera)
