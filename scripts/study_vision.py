@@ -128,14 +128,13 @@ def tag_views(space: Workspace, target: Target, poses: Pose) -> TagViews:
     scene, layout = Scene(target, space.camera), TagLayout.of(target)
     worlds = Worlds(scene, len(poses))
     worlds.reset(poses)
-    tags = [(sheet, tag) for sheet in target.sheets for tag in sheet.tags]  # the layout's tag order
-    corners = np.stack([sheet.to_body(tag.corners()) for sheet, tag in tags])  # (T, 4, 3)
-    projected = space.camera.project(poses.apply(corners.reshape(-1, 3))).reshape(len(poses), len(tags), 4, 2)
+    tags = [sheet for sheet in target.sheets for _ in sheet.tags]  # the sheet of each tag, in the layout's order
+    projected = space.camera.project(poses.apply(target.tag_corners.reshape(-1, 3))).reshape(len(poses), len(tags), 4, 2)
     inside = space.camera.in_image(projected.reshape(len(poses), -1, 2), BORDER_PX).reshape(len(poses), len(tags), 4).all(-1)
     sides = np.linalg.norm(projected - np.roll(projected, 1, axis=2), axis=-1).min(axis=-1)
     cells = TAG_CELLS
     shown = np.zeros((len(poses), len(tags)))
-    geom_ids = [scene.model.geom(sheet.name).id for sheet, _ in tags]
+    geom_ids = [scene.model.geom(sheet.name).id for sheet in tags]
     with CameraRenderer(scene) as renderer:
         for pose in range(len(poses)):
             worlds.load(pose)
