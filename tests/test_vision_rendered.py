@@ -3,13 +3,10 @@
 A few seeded random poses each, one world per pose, measured in one call (scripts/study_vision.py
 has the 200-pose figures).
 """
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from conftest import load_script
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_x, rot_y
 from vsim.run.sampling import sample_pose
@@ -21,7 +18,6 @@ from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyra
 from vsim.vision.homography import HomographyReconstructor, rotation_distance
 from vsim.vision.pnp import estimate_pose, measured_pose
 
-ROOT = Path(__file__).resolve().parents[1]
 CAMERA = Camera.from_fovy(640, 480, np.deg2rad(45.0))
 GOAL = Pose(rot_x(0.2) @ rot_y(-0.15), [0.02, -0.03, 1.0])
 
@@ -108,19 +104,11 @@ def test_no_target_in_view_gives_all_features_missing_and_no_sphere(target):
 # --- why a tag is missed: scripts/study_vision.py's ground truth of each feature's tag --------------
 
 
-def study_vision():
-    spec = importlib.util.spec_from_file_location("study_vision", ROOT / "scripts" / "study_vision.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_study_tells_clipped_occluded_and_resolution_of_each_tag():
     """Square on at 0.5 m every face tag is inside and unhidden, 0.065 m x fx / 0.5 m / 6 cells per cell; a
     pyramid's base vertex 20 px from the image's right edge has its tag (beyond the vertex) clipped; the
     point cloud seen 45 deg along its diagonal hides a far tag behind a near plate."""
-    study = study_vision()
+    study = load_script("study_vision")
     face = PolyhedronFace()
     space = study.Workspace("polyhedron_face", CAMERA, 0.3, 1.0, 60.0)
     views = study.tag_views(space, face, Pose.stack([Pose(np.eye(3), [0.0, 0.0, 0.5])]))
