@@ -115,12 +115,13 @@ class Controller(ABC):
         return np.repeat([float(self.gains[linear]), float(self.gains[angular])], 3)
 
     def goal_pose(self) -> Pose:
-        """The goal poses (N,): the goal measurement's, else PnP on its pixels; ControllerError if any is missing."""
+        """The goal poses (N,): the goal measurement's, else PnP on it (vsim.vision.pnp.measured_pose); ControllerError
+        if any is missing."""
         poses, known = measured_pose(self.goal, self.estimate.camera, self.estimate.target)
         if not known.all():
             raise ControllerError(
                 f"controller '{self.name}': the goal pose cannot be reconstructed "
-                "(fewer than 4 goal features visible and no pose in the goal measurement)"
+                "(fewer than 4 goal features or tag corners seen, and no pose in the goal measurement)"
             )
         return poses
 
