@@ -16,3 +16,9 @@ def load_script(name: str):
         sys.modules[name] = module
         spec.loader.exec_module(module)
     return sys.modules[name]
+
+
+def pytest_collection_modifyitems(items):
+    """The slow tests first (a stable sort), so that pytest-xdist's workers share out the short ones last and
+    finish together, rather than one worker starting a 13 s test as the other runs out of tests."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

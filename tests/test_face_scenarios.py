@@ -85,6 +85,7 @@ def test_bundled_face_scenarios_describe_themselves_and_start_inside_v_prime(pat
             assert chart.in_domain(chart.to_coords(pose)) and chart.facing(pose)
 
 
+@pytest.mark.slow
 def test_fig2_nf_kinematic_and_damped_converge_with_every_feature_in_view():
     same_start_and_goal(FIG2_NF, FIG2_IMAGE)
     same_start_and_goal(FIG2_NF, FIG2_NF_DAMPED)
@@ -185,6 +186,7 @@ def test_study_counts_a_blow_up_only_above_the_damped_energy_bound():
     assert study.first_blow_up(data, scenario, "twist") == 2
 
 
+@pytest.mark.slow
 def test_the_study_file_runs_its_rows_through_the_engine_as_the_parts_do_alone(tmp_path):
     """Two rows of scenarios/studies/paper000_face.yaml through vsim's study engine (one Simulation per row, the
     face_pairs sampler and the face_guard referee): each trial's row holds the classes of its pair."""

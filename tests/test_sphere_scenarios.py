@@ -181,6 +181,7 @@ def test_study_draws_visible_trials_inside_the_safe_set(target):
     assert rolls and all(135.0 <= angle <= 180.0 for angle in rolls)
 
 
+@pytest.mark.slow
 def test_study_referee_stops_each_world_where_the_runner_stops_its_trial_alone():
     """A batch of sphere trials (one Simulation, each world its own tolerance, stopped by the study's referee)
     against each trial as its own scenario on the runner (its own tolerance, stopped on convergence)."""

@@ -129,6 +129,7 @@ def test_a_rerun_with_other_settings_exits_2_naming_the_difference(tmp_path, cap
     assert (out / "superseded" / "1" / "trials.parquet").is_dir()  # the old table, kept aside
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_recorded_and_its_trials_run_again_while_the_others_go_on(tmp_path):
     """Old: one worker killed aborted the sweep with a BrokenProcessPool traceback and lost the trials in flight."""
     study = load_study(SCENARIO, cli_set=LONG[1::2], trials=6)
@@ -160,6 +161,7 @@ def _wait_for_a_part(out: Path, process, timeout: float = 120.0) -> None:
         time.sleep(0.1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGINT", "SIGKILL"])
 def test_stopping_the_main_process_ends_its_workers_and_keeps_the_finished_trials(tmp_path, how):
     """Old: after the main process was killed (or sent SIGTERM) its workers lived on and kept the caller's pipes

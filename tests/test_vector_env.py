@@ -124,6 +124,7 @@ def test_next_step_autoreset_equals_single_envs_bit_for_bit(env_id, kwargs):
     assert run_both(env_id, AutoresetMode.NEXT_STEP, 70, 1.0, duration_s=1.5, **kwargs) >= 8
 
 
+@pytest.mark.slow
 def test_same_step_autoreset_with_images_equals_single_envs():
     ended = run_both(
         "vsim/ServoPyramid-v0", AutoresetMode.SAME_STEP, 14, 1.0, duration_s=0.5, observation="both",

@@ -128,6 +128,7 @@ def test_a_truncated_file_fails_the_check(recorded, tmp_path):
         check_video(tmp_path / "missing.mp4", 1)
 
 
+@pytest.mark.slow
 def test_a_video_of_several_worlds_shows_world_0(tmp_path):
     """The rendered sensor loads every world's state in turn; the video still shows world 0's, frame for frame
     the video of world 0 run alone (the same frames make the same H.264 file)."""
