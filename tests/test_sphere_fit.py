@@ -171,17 +171,31 @@ def test_analytic_sphere_features_are_read_through_the_camera_estimate():
             assert np.allclose(whole[i : i + 1], single, rtol=1e-12, atol=1e-14, equal_nan=True)
 
 
-def drawn_sphere(arrow: bool = True) -> np.ndarray:
+def drawn_sphere(arrow: bool = True, arrow_end: int = 290) -> np.ndarray:
     """An orange disc of radius 60 px on grey at the image centre, a black dash at its centre and (optionally)
-    a wider black bar below it, along +v: what the camera sees of a centred marked sphere (no renderer)."""
+    a wider black bar below it, along +v from v = 260 to ``arrow_end``: what the camera sees of a centred
+    marked sphere (no renderer)."""
     import cv2
 
     image = np.full((CAMERA.height, CAMERA.width, 3), 110, dtype=np.uint8)
     cv2.circle(image, (320, 240), 60, (240, 140, 40), thickness=-1, lineType=cv2.LINE_8)
     cv2.rectangle(image, (318, 235), (322, 245), (15, 15, 15), thickness=-1)
     if arrow:
-        cv2.rectangle(image, (316, 260), (324, 290), (15, 15, 15), thickness=-1)
+        cv2.rectangle(image, (316, 260), (324, arrow_end), (15, 15, 15), thickness=-1)
     return image
+
+
+def test_an_arrow_reaching_past_the_limb_is_read_whole_and_dark_background_beside_it_is_not():
+    """The arrow floats off the sphere in the mark's tangent plane: a bar from v = 260 to 320 crosses the limb
+    at v = 300 onto the grey background and its centroid is still the whole bar's (v = 290); a dark blot on
+    the background away from the sphere is no print."""
+    import cv2
+
+    image = drawn_sphere(arrow_end=320)
+    cv2.rectangle(image, (40, 40), (140, 140), (15, 15, 15), thickness=-1)  # larger than either print
+    reading = SphereMeter(CAMERA).measure(image)
+    assert np.allclose(reading.pixels, [[320.0, 240.0], [320.0, 290.0]], atol=1e-9)
+    assert reading.sphere.measured[0]
 
 
 def test_sphere_meter_reads_a_drawn_sphere_and_gives_a_nan_row_when_a_print_is_missing():

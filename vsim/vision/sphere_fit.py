@@ -52,6 +52,7 @@ class OutlineSettings:
     min_points: int = 40  # fewer edge points: no fit
     outlier_px: float = 1.0  # residuals beyond max(this, 3 sigma) (px, on the image plane) are dropped
     min_print_area: int = 2  # px: a smaller dark blob is not a print
+    max_ink_value: int = 49  # HSV value: the black print renders at 14 under the scene's lights, the backdrop >= 84
 
 
 @dataclass(frozen=True)
@@ -197,15 +198,20 @@ def edge_points(inside: np.ndarray) -> np.ndarray:
 
 def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) -> np.ndarray | None:
     """The mark's and the arrow's pixels (2, 2) among the printed blobs: the pixels inside the silhouette's
-    hull that are not the sphere's colour. The two largest are the mark and the arrow (the wider across
-    the line through both). The
-    limb may cut the arrow (its centroid stays on the arrow's line, all q2 needs), not the mark (a cut
-    dash's centroid leaves b): None then, and when there are fewer than two."""
-    ink = ((hull > 0) & (sphere_coloured(hsv, settings) == 0)).astype(np.uint8)
+    hull that are not the sphere's colour, with the ink-dark pixels (value <= max_ink_value) joined to them
+    beyond the hull (the arrow lies in the mark's tangent plane, off the sphere, and seen obliquely it
+    reaches past the limb against the background: cut at the hull, its centroid would slide along it). The
+    two largest blobs that reach inside the hull are the mark and the arrow (the wider across the line
+    through both). The limb may hide the arrow's tip (its centroid stays on the arrow's line, all q2 needs),
+    not the mark (a cut dash's centroid leaves b): None then, and when there are fewer than two."""
+    foreign = sphere_coloured(hsv, settings) == 0
+    inside = (hull > 0) & foreign
+    ink = (inside | (foreign & (hsv[..., 2] <= settings.max_ink_value))).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(ink, connectivity=8)
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    blobs = 1 + np.argsort(areas)[::-1][:2]
-    if len(blobs) < 2 or areas[blobs[1] - 1] < settings.min_print_area:
+    reaching = np.unique(labels[inside])
+    reaching = reaching[reaching > 0]  # the blobs with a pixel inside the hull
+    blobs = reaching[np.argsort(stats[reaching, cv2.CC_STAT_AREA])[::-1][:2]]
+    if len(blobs) < 2 or stats[blobs[1], cv2.CC_STAT_AREA] < settings.min_print_area:
         return None
     darkness = 255.0 - hsv[..., 2].astype(float)
     centroids, spreads = [], []
