@@ -252,6 +252,21 @@ def test_report_prints_the_summary_and_writes_its_figures(tmp_path, capsys):
     assert main(["report", str(tmp_path / "trials.parquet")]) == 2  # not a study folder
 
 
+def test_an_empty_tally_is_drawn_without_a_warning(tmp_path):
+    """Old: `vsim report` on a study whose tallied column held nothing (every trial a success) printed
+    matplotlib's "No artists with labels found to put in legend" warning. Now the empty tally's figure has no
+    legend and nothing is printed."""
+    import warnings
+
+    from vsim.study.report import write_plots
+
+    summary = [{"n": 3, "errors": 0, "success": 3, "other": {}}]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        written = write_plots(pd.DataFrame({"success": [True] * 3}), summary, {"counts": ["success"], "tally": ["other"]}, tmp_path)
+    assert sorted(path.name for path in written) == ["counts.png", "other.png"]
+
+
 def test_the_readmes_study_of_three_lines_runs_as_written(tmp_path):
     readme = (ROOT / "README.md").read_text()
     block = readme[readme.index("## Studies"):].split("```yaml\n", 1)[1].split("```", 1)[0]

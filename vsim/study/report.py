@@ -124,7 +124,8 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
             ax.barh(range(len(summary)), widths, left=left, label=value)
             left += widths
         ax.set_xlabel("trials", fontsize=7)
-        ax.legend(fontsize=7)
+        if values:  # a tally of no trials (every run succeeded) has no bars to name
+            ax.legend(fontsize=7)
         written.append(_save(fig, directory / f"{name}.png"))
     medians = spec.get("median", [])
     if medians:
