@@ -144,8 +144,8 @@ def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
 
 
 def bench_study(rounds: int, pairs: int) -> dict:
-    """Item 3: the NF kinematic row of paper 000's study, batched and one trial at a time (study_face.py)."""
-    from study_face import batched_against_one_at_a_time
+    """Item 3: the NF kinematic row of paper 000's study, batched and one trial at a time (vsim.study.face)."""
+    from vsim.study.face import batched_against_one_at_a_time
 
     best = None
     for _ in range(rounds):

@@ -115,7 +115,8 @@ class RenderedSensor:
         offsets = self.effects.exposure_offsets()
         if len(offsets) == 1:
             self.worlds.load(world)
-            rendered = np.array(self.renderer.frame()[..., :3])
+            rendered = cv2.cvtColor(np.ascontiguousarray(self.renderer.frame()), cv2.COLOR_RGBA2RGB)  # 0.1 ms; numpy's
+            # copy of the RGB channels of the bottom-up RGBA view takes 2 ms at 640x480
         else:
             rendered = self._blurred(truth, row, offsets)
         frame = self._frames[world]
