@@ -31,19 +31,18 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
+import cv2
 import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_z
 from vsim.math.sphere_map import camera_map
+from vsim.prints import TAG_CELLS
 from vsim.sensing.analytic import sphere_in_fov, view_features
 from vsim.sensing.rendered import RenderedSensor
-import cv2
-
 from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
-from vsim.prints import TAG_CELLS
 from vsim.targets import Target, make_target
 from vsim.vision.fiducials import TagLayout
 
@@ -132,7 +131,6 @@ def tag_views(space: Workspace, target: Target, poses: Pose) -> TagViews:
     projected = space.camera.project(poses.apply(target.tag_corners.reshape(-1, 3))).reshape(len(poses), len(tags), 4, 2)
     inside = space.camera.in_image(projected.reshape(len(poses), -1, 2), BORDER_PX).reshape(len(poses), len(tags), 4).all(-1)
     sides = np.linalg.norm(projected - np.roll(projected, 1, axis=2), axis=-1).min(axis=-1)
-    cells = TAG_CELLS
     shown = np.zeros((len(poses), len(tags)))
     geom_ids = [scene.model.geom(sheet.name).id for sheet in tags]
     with CameraRenderer(scene) as renderer:
@@ -145,7 +143,7 @@ def tag_views(space: Workspace, target: Target, poses: Pose) -> TagViews:
                 inner = cv2.erode(area, np.ones((3, 3), np.uint8)) > 0
                 shown[pose, row] = (segmentation[inner] == geom).mean() if inner.any() else 0.0
     feature = layout.feature_tag
-    return TagViews(inside[:, feature], shown[:, feature] >= UNOCCLUDED_SHARE, sides[:, feature] / cells)
+    return TagViews(inside[:, feature], shown[:, feature] >= UNOCCLUDED_SHARE, sides[:, feature] / TAG_CELLS)
 
 
 def miss_summary(found: np.ndarray, views: TagViews) -> dict:
