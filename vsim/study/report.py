@@ -8,11 +8,11 @@ appear): ``n`` trials, ``errors`` (trials that could not run), then over the tri
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
+from vsim.run.atomic import atomic_output
 from vsim.study import results
 from vsim.study.spec import StudyError
 
@@ -150,7 +150,6 @@ def _positions(frame, keys: list[str]) -> dict[tuple, list[int]]:
 
 
 def _save(fig, path: Path) -> Path:
-    temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(temporary, dpi=100)
-    os.replace(temporary, path)
+    with atomic_output(path) as temporary:
+        fig.savefig(temporary, dpi=100)
     return path

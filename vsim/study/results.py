@@ -25,6 +25,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from vsim.run.atomic import atomic_output
 from vsim.study.spec import yaml_text
 
 DATASET = "trials.parquet"
@@ -58,9 +59,8 @@ def to_table(rows: list[dict], columns: dict[str, str]) -> pa.Table:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    temporary.write_text(text)
-    os.replace(temporary, path)
+    with atomic_output(path) as temporary:
+        temporary.write_text(text)
 
 
 def _parts(dataset: Path) -> list[Path]:
@@ -79,11 +79,17 @@ class Writer:
 
     def write(self, rows: list[dict]) -> Path:
         path = self.dataset / f"part-{self.next:06d}.parquet"
-        temporary = self.dataset / f".{path.name}.tmp"
-        pq.write_table(to_table(rows, self.columns), temporary)
-        os.replace(temporary, path)
+        _write_part(path, rows, self.columns)
         self.next += 1
         return path
+
+
+def _write_part(path: Path, rows: list[dict], columns: dict[str, str]) -> None:
+    """A part file written atomically: to ``.NAME.tmp`` beside it (what :func:`load_rows` clears as a part an
+    interruption cut short), then renamed."""
+    temporary = path.with_name(f".{path.name}.tmp")
+    pq.write_table(to_table(rows, columns), temporary)
+    os.replace(temporary, path)
 
 
 def well_formed(row: dict) -> bool:
@@ -127,9 +133,7 @@ def load_rows(out: Path, columns: dict[str, str], repair: bool = False) -> tuple
             if repair:
                 _set_aside(out, path, copy=True)
                 if kept:
-                    temporary = dataset / f".{path.name}.tmp"
-                    pq.write_table(to_table(kept, columns), temporary)
-                    os.replace(temporary, path)
+                    _write_part(path, kept, columns)
                 else:
                     path.unlink()
     return rows, problems
