@@ -115,8 +115,7 @@ class RenderedSensor:
         offsets = self.effects.exposure_offsets()
         if len(offsets) == 1:
             self.worlds.load(world)
-            rendered = cv2.cvtColor(np.ascontiguousarray(self.renderer.frame()), cv2.COLOR_RGBA2RGB)  # 0.1 ms; numpy's
-            # copy of the RGB channels of the bottom-up RGBA view takes 2 ms at 640x480
+            rendered = self._render()
         else:
             rendered = self._blurred(truth, row, offsets)
         frame = self._frames[world]
@@ -131,9 +130,14 @@ class RenderedSensor:
         total = None
         for state in scene.states_at(camera_poses.inverse()):
             scene.load(state)
-            frame = self.renderer.frame()[..., :3].astype(np.float32)
+            frame = self._render().astype(np.float32)
             total = frame if total is None else total + frame
         return np.round(total / len(offsets)).astype(np.uint8)
+
+    def _render(self) -> np.ndarray:
+        """The eye view of the loaded state, RGB uint8: the renderer's bottom-up RGBA view made contiguous and
+        converted by OpenCV (0.1 ms at 640x480; numpy's copy of its three channels takes 2 ms)."""
+        return cv2.cvtColor(np.ascontiguousarray(self.renderer.frame()), cv2.COLOR_RGBA2RGB)
 
     def measure_image(self, image: np.ndarray, world: int = 0) -> Reading:
         """The features of one world's image (RGB or RGBA; no true state involved), tracked from the world's
