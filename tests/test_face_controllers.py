@@ -215,7 +215,8 @@ def test_nf_damped_converges_on_a_rigid_body():
 
 
 def test_nf_invalid_rows_are_zero_and_leave_the_valid_rows_unchanged():
-    """A batch of worlds: in V', turned away (outside V'), and one without a pose (PnP on hidden features)."""
+    """A batch of worlds: in V', turned away (outside V'), and one without a pose (PnP on hidden features): zero
+    commands; only the pose outside V' reports in_domain 0 (the runner's left_safe_set), the unknown one NaN."""
     turned_away = Pose(rot_y(2.0), [0.0, 0.0, 1.0])
     for law in ("kinematic", "damped"):
         with_pose = build(NavigationFunctionPolyhedron, {"law": law})
@@ -230,7 +231,8 @@ def test_nf_invalid_rows_are_zero_and_leave_the_valid_rows_unchanged():
         measurement = measure(batch(START, START), provide_pose=False, worlds=[0, 0])
         measurement = without_features(measurement, [[False] * 4, [True] * 4])
         command = blind.step(measurement, twist)
-        assert np.array_equal(command.valid, [True, False]) and np.array_equal(command.info["in_domain"], [1.0, 0.0])
+        assert np.array_equal(command.valid, [True, False])
+        assert command.info["in_domain"][0] == 1.0 and np.isnan(command.info["in_domain"][1])  # not known to be outside
         assert np.all(command.value[1] == 0.0) and np.isnan(command.info["facing"][1])
 
 

@@ -14,7 +14,8 @@ import pytest
 import vsim  # noqa: F401  (before mujoco)
 from vsim.math.face_chart import FaceChart
 from vsim.math.se3 import Pose
-from vsim.run.runner import build_target, run_scenario
+from vsim.run.runner import Simulation, build_target, run_scenario, run_simulation
+from vsim.run.sensors import build_sensor
 from vsim.run.scenario import load_scenario
 from vsim.study import face
 from vsim.study.engine import execute, prepare
@@ -93,6 +94,35 @@ def test_fig2_nf_kinematic_and_damped_converge_with_every_feature_in_view():
         result, data = run(path)
         assert_nf_converged_in_view(result, data)
     assert result.trajectory.command_kind == "wrench"  # the damped law drove the second-order body
+
+
+class BlindFrames:
+    """The scenario's sensor with no feature seen in the frames taken at ``times`` (s): a detector that found no tag."""
+
+    def __init__(self, simulation, times):
+        self.sensor, self.times = build_sensor(simulation), np.asarray(times)
+
+    def __getattr__(self, name):
+        return getattr(self.sensor, name)
+
+    def measure(self, truth):
+        measurement = self.sensor.measure(truth)
+        blind = np.isclose(measurement.time[:, None], self.times).any(axis=1)
+        visible = measurement.visible & ~blind[:, None]
+        return measurement.replace(visible=visible, pixels=np.where(visible[..., None], measurement.pixels, np.nan))
+
+
+def test_an_nf_run_goes_on_through_frames_without_a_pose():
+    """No tag found for three frames: the NF commands zero (no pose, not known to be outside V') and acts again."""
+    scenario = load_scenario(FIG2_NF, ["sensing.provide_pose=false", "duration_s=12"])
+    blind = [0.05, 0.06, 0.07]
+    simulation = Simulation(scenario, sensor_factory=lambda sim: BlindFrames(sim, blind))
+    (result,) = run_simulation(simulation)
+    data = result.trajectory.arrays()
+    frames = np.isin(np.round(data["time"], 6), blind)
+    assert frames.sum() == 3 and not data["valid"][frames].any() and np.all(data["command"][frames] == 0.0)
+    assert np.isnan(data["info_in_domain"][frames]).all() and (data["info_in_domain"][~frames] == 1.0).all()
+    assert data["valid"][~frames].all() and result.metrics.termination == "converged"
 
 
 def test_fig2b_image_potential_self_occludes():

@@ -1,6 +1,6 @@
 # Paper 000 Sec. 3 as paper000_face.yaml, on the rendered pipeline: each trial renders the MuJoCo image, detects
 # the tags and takes the pose by PnP on every corner of the tags found (no true pose; one tag's four corners are
-# enough); a law with no tag found has no pose and commands zero.
+# enough); a law with no tag found has no pose and commands zero for that frame, and the run goes on.
 # One simulation per trial (a GL context each, in the worker processes).
 #
 #     vsim sweep scenarios/studies/paper000_face_rendered.yaml   # 20 pairs x 6 rows

@@ -20,10 +20,13 @@ law held between camera frames has the same limit: at a 0.7 m goal its linearisa
 d(xi)/d(displacement) has eigenvalues down to -16.5 k (1/s, a tilt mode), so a frame
 held for T is stable only for 16.5 k T < 2: k < 1.2 at 10 frames/s (k 2 is not).
 
-A row whose pose is unknown or lies outside the chart's visible set V' (after estimation
-errors or too long a kinematic step) gets a zero command, ``valid`` False and
-``info['in_domain']`` 0 (the runner ends such a run as 'left_safe_set'); a damped row where
-M(q) is numerically singular (M^-T does not exist) is invalid with ``in_domain`` 1.
+A row whose pose lies outside the chart's visible set V' (after estimation errors or too
+long a kinematic step) gets a zero command, ``valid`` False and ``info['in_domain']`` 0 (the
+runner ends such a run as 'left_safe_set'). A row without a pose (no tag found, too few
+features for PnP) gets a zero command, ``valid`` False and ``in_domain`` NaN: the law cannot
+act on that frame, but nothing says the camera left V', so the run goes on, as IBVS and PBVS
+runs do, and the next frame with a pose acts again. A damped row where M(q) is numerically
+singular (M^-T does not exist) is invalid with ``in_domain`` 1.
 Info per row: ``in_domain``, ``facing`` (T . r3 > 0; NaN without a pose), ``phi``
 (phi_bar) and ``theta_error`` (the model point's angle q6 - q6*), both NaN where not valid.
 """
@@ -91,19 +94,20 @@ class NavigationFunctionPolyhedron(Controller):
         pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
         pose = known_or(pose, known, self.goal_in_camera[worlds])
         q = self.chart.to_coords(pose)  # h^-1(H)
-        in_domain = known & self.chart.in_domain(q)
-        q = np.where(in_domain[:, None], q, self.nf.goal_coords[worlds])  # M(q) only inside the box
+        in_domain = self.chart.in_domain(q)  # the goal's q, inside, where the pose is unknown
+        acting = known & in_domain
+        q = np.where(acting[:, None], q, self.nf.goal_coords[worlds])  # M(q) only inside the box
         phi, gradient, model_point = self.nf.evaluate(q, worlds)
         k = self.gains["k"]
         if self.law == "damped":  # Appendix A: F = -k M^-T D_q phi_bar - B xi
             value = self.nf.damped_wrench(q, camera_twist, k, self.damping, worlds, gradient)
-            valid = in_domain & np.all(np.isfinite(value), axis=-1)
+            valid = acting & np.all(np.isfinite(value), axis=-1)
         else:  # eq. (8): xi = M(q) (-k D_q phi_bar)
             value = self.nf.descent_twist(q, k, worlds, gradient)
-            valid = in_domain
+            valid = acting
         return Command.of(
             self.output, value, valid,
-            in_domain=in_domain,
+            in_domain=np.where(known, in_domain, np.nan),
             facing=np.where(known, self.chart.facing(pose), np.nan),
             phi=np.where(valid, phi, np.nan),
             theta_error=np.where(valid, model_point[:, 5], np.nan),
