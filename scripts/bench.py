@@ -10,6 +10,8 @@
 2. The same case batched: N = 256 simulations in lockstep, control steps per CPU second (per core: the
    loop's CPU time, all threads), against the toolbox (target >= 15x) and against the MuJoCo steps alone
    of the same loop (the CPU time of its ``mujoco.rollout`` calls, the physics floor; target >= 0.7x).
+   Beside items 1 and 2 (no target of their own): the same case in vsim's kinematic mode, the toolbox's
+   own model (the camera follows each twist exactly, one pose update per 10 ms control step, no physics).
 3. Paper 000's NF kinematic study row (scripts/study_face.py, 200 pairs) batched (one Simulation of all
    pairs) against the same trials one at a time, trials per CPU second on one core. Target >= 5x, the
    same outcomes.
@@ -58,6 +60,8 @@ PEER_VENV = ROOT / "build" / "mvtb-venv"
 PEER_SCRIPT = ROOT / "scripts" / "peers" / "mvtb_ibvs.py"
 PEER_PACKAGE = "machinevision-toolbox-python"
 BATCH = 256
+#: The toolbox's model in vsim: the kinematic plant at the damped case's control rate (10 ms).
+KINEMATIC_10MS = ["dynamics.mode=kinematic", "dynamics.dt=0.01", "dynamics.control_period_steps=1"]
 
 TARGETS = {
     "single_vs_toolbox": 3.0,
@@ -116,8 +120,12 @@ def peer_rate(python: Path, repeats: int, timed_steps: int = 2000, exponential: 
 def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
     """Items 1 and 2: one simulation, N = BATCH (with the CPU time its MuJoCo rollouts took), the toolbox;
     interleaved rounds."""
-    figures = {"single": [], "batched_cpu": [], "batched_wall": [], "mujoco": [], "toolbox": []}
+    figures = {
+        "single": [], "batched_cpu": [], "batched_wall": [], "mujoco": [], "toolbox": [],
+        "kinematic_single": [], "kinematic_batched_cpu": [],
+    }
     overrides = [f"duration_s={duration_s}"]
+    kinematic = [*KINEMATIC_10MS, *overrides]
     loop_rates(MVTB_SCENARIO, ["duration_s=0.2"])  # warm-up: OpenCV, numpy and MuJoCo load their code
     for _ in range(rounds):
         single, _, _, results = loop_rates(MVTB_SCENARIO, overrides)
@@ -126,6 +134,8 @@ def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
         figures["batched_wall"].append(wall)
         figures["batched_cpu"].append(cpu)
         figures["mujoco"].append(sum(result.metrics.steps for result in batch) / in_mujoco)
+        figures["kinematic_single"].append(loop_rates(MVTB_SCENARIO, kinematic)[0])
+        figures["kinematic_batched_cpu"].append(loop_rates(MVTB_SCENARIO, kinematic, BATCH)[1])
         if python is not None:
             peer = peer_rate(python, 1)
             figures["toolbox"].append(peer["steps_per_s"])
@@ -254,10 +264,14 @@ def report(figures: dict) -> None:
     print(f"   vsim, one simulation (damped body, 10 physics steps/step) {ibvs['single']:10.0f}")
     print(f"   vsim, {BATCH} simulations batched, per core                {ibvs['batched_cpu']:10.0f}  ({ibvs['batched_wall']:.0f} per wall s)")
     print(f"   MuJoCo steps alone of the batched loop (its rollouts)     {ibvs['mujoco']:10.0f}")
+    print(f"   vsim kinematic (the toolbox's model), one simulation      {ibvs['kinematic_single']:10.0f}")
+    print(f"   vsim kinematic, {BATCH} simulations batched, per core       {ibvs['kinematic_batched_cpu']:10.0f}")
     if toolbox:
         print(f"   Machine Vision Toolbox IBVS.step                         {toolbox:10.0f}")
         print(f"   one simulation / toolbox  {ibvs['single'] / toolbox:6.2f}  ({verdict(ibvs['single'] / toolbox, TARGETS['single_vs_toolbox'])})")
         print(f"   batched / toolbox         {ibvs['batched_cpu'] / toolbox:6.2f}  ({verdict(ibvs['batched_cpu'] / toolbox, TARGETS['batched_vs_toolbox'])})")
+        print(f"   kinematic: one / toolbox {ibvs['kinematic_single'] / toolbox:6.2f}, batched / toolbox "
+              f"{ibvs['kinematic_batched_cpu'] / toolbox:6.2f} (like for like with the toolbox; the targets are the damped body's)")
         print(f"   cross-check: final camera position vsim {np.round(ibvs['final_camera_in_world'], 4).tolist()}, toolbox "
               f"{np.round(np.asarray(ibvs['toolbox_final_camera_position']) - [0, 0, 3], 4).tolist()} (its grid frame shifted to z = 0)")
     print(f"   batched / MuJoCo alone    {ibvs['batched_vs_mujoco']:6.2f}  ({verdict(ibvs['batched_vs_mujoco'], TARGETS['batched_vs_mujoco'])})")

@@ -8,3 +8,14 @@ def test_the_study_timing_runs_the_face_row_batched_and_alone_with_the_same_outc
     figures = load_script("bench").bench_study(1, pairs=2)
     assert figures["pairs"] == 2 and figures["same_outcomes"] and figures["identical"]
     assert figures["batched_trials_per_s"] > 0.0 and figures["single_trials_per_s"] > 0.0
+
+
+def test_the_ibvs_timing_runs_the_damped_body_and_the_kinematic_rows(monkeypatch):
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    bench = load_script("bench")
+    figures = bench.bench_ibvs(1, None, duration_s=0.1)
+    for name in ("single", "batched_cpu", "mujoco", "kinematic_single", "kinematic_batched_cpu"):
+        assert figures[name] > 0.0, name
+    assert figures["toolbox"] is None  # no peer asked for
+    (_, _, in_mujoco, (result,)) = bench.loop_rates(bench.MVTB_SCENARIO, [*bench.KINEMATIC_10MS, "duration_s=0.1"])
+    assert in_mujoco == 0.0 and result.metrics.steps == 11  # the kinematic rows step no physics: 0 s .. 0.1 s
