@@ -177,6 +177,7 @@ def test_the_observation_is_the_sensors_view_of_the_true_state():
     observation, _ = env.reset(seed=3)
     actions = np.random.default_rng(0).uniform(-1, 1, (30, 6)).astype(np.float32)
     half = np.array([env.camera.width, env.camera.height]) / 2.0
+    goal = view_features(env.camera, env.target, env.goal_pose)
     for action in actions:
         observation, _, terminated, truncated, _ = env.step(action)
         data = env.data
@@ -187,6 +188,9 @@ def test_the_observation_is_the_sensors_view_of_the_true_state():
         expected = np.where(view.visible[:, None], view.pixels / half - 1.0, 0.0).ravel()
         assert np.allclose(parts["pixels"], expected, atol=1e-5)
         assert np.array_equal(parts["visible"] > 0.5, view.visible)
+        offset = (view.pixels - goal.pixels) / half  # the error part: sign(e) log(1 + |e| / s) / log(1 + 2 / s)
+        scaled = np.sign(offset) * np.log1p(np.abs(offset) / ERROR_SCALE) / math.log1p(ERROR_CAP / ERROR_SCALE)
+        assert np.allclose(parts["error"], np.where(view.visible[:, None], scaled, 0.0).ravel(), atol=1e-5)
         if terminated or truncated:
             break
 

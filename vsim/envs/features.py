@@ -8,8 +8,10 @@ part            size     content
 pixels          2P       current feature pixels (u, v) as ``2 u / width - 1``, ``2 v / height - 1``
                          (in [-1, 1] inside the image); 0 where the feature is not seen
 goal_pixels     2P       the goal features, the same way
-error           2P       ``ERROR_GAIN`` (pixels - goal_pixels), clipped to [-1, 1]: the image error, magnified
-                         so that the last pixels of it still move a policy; 0 where not seen
+error           2P       the image error e = pixels - goal_pixels on the signed log scale of
+                         :func:`log_scale`, in [-1, 1]: 1 px (on a 640 px wide image) reads 0.11,
+                         10 px 0.37, 100 px 0.72, so the last pixels of it still move a policy
+                         (the reward's cost c(e) is the same scale); 0 where not seen
 visible         P        1 where the feature is seen, else 0
 twist           6        the camera body's own twist over (max_linear_speed, max_angular_speed),
                          clipped to [-2, 2]
@@ -28,12 +30,21 @@ from vsim.measurement import Measurement
 
 TWIST_CLIP = 2.0
 OUTLINE_CLIP = 2.0
-ERROR_GAIN = 10.0  # a 1 px error (0.003 normalised on 640 px) is 0.03 in the error part; 10 % of the image saturates it
+ERROR_SCALE = 0.003  # where the log scale bends: ~1 px in normalised pixels (640 px wide)
+ERROR_CAP = 2.0  # the largest normalised error inside the image: it reads 1 (and the reward caps a distance there)
 
 
 def normalised(pixels: np.ndarray, camera: Camera) -> np.ndarray:
     """Pixels (..., 2) as (2 u / width - 1, 2 v / height - 1): [-1, 1] over the image."""
     return np.asarray(pixels, dtype=float) / (0.5 * camera.size) - 1.0
+
+
+def log_scale(error: np.ndarray) -> np.ndarray:
+    """sign(e) log(1 + |e| / ERROR_SCALE) / log(1 + ERROR_CAP / ERROR_SCALE), clipped to [-1, 1]: the envs' one
+    scale for image errors (normalised pixels), the observation's error part and the reward's cost c(e). Halving
+    an error moves it as much at 1 px as at 100 px."""
+    scaled = np.log1p(np.abs(error) / ERROR_SCALE) / np.log1p(ERROR_CAP / ERROR_SCALE)
+    return np.sign(error) * np.minimum(scaled, 1.0)
 
 
 def from_normalised(values: np.ndarray, camera: Camera) -> np.ndarray:
@@ -87,7 +98,7 @@ class FeatureLayout:
         twist = np.clip(twist / self.twist_scale, -TWIST_CLIP, TWIST_CLIP)
         points = goal_part[:, : self.parts["goal_pixels"]]
         seen_twice = np.repeat(seen, 2, axis=1)
-        error = np.where(seen_twice, np.clip(ERROR_GAIN * (pixels - points), -1.0, 1.0), 0.0)
+        error = np.where(seen_twice, log_scale(pixels - points), 0.0)
         parts = [pixels, points, error, seen.astype(float), twist]
         if "outline" in self.parts:
             parts += [sphere_outline(measurement, self.camera), goal_part[:, self.parts["goal_pixels"] :]]

@@ -6,7 +6,7 @@ Per step::
              + convergence_bonus                 on the step that converges
              - (feature_loss_penalty + error_weight * c(e) * steps_left)   on feature loss / divergence
 
-    c(e) = log(1 + e / ERROR_SCALE) / log(1 + ERROR_CAP / ERROR_SCALE)      in [0, 1]
+    c(e) = log(1 + e / ERROR_SCALE) / log(1 + ERROR_CAP / ERROR_SCALE)      in [0, 1]  (features.log_scale)
 
 ``e`` is the RMS, over the target's feature points (plus, for the marked sphere, its centre point
 and the relative apparent-radius error ``lambda / lambda* - 1``), of the distance between the
@@ -24,12 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.envs.features import normalised
+from vsim.envs.features import ERROR_CAP, ERROR_SCALE, log_scale, normalised
 from vsim.math.se3 import Pose
 from vsim.run.termination import Termination
-
-ERROR_CAP = 2.0  # largest per-point distance in normalised pixels (and that of a point behind the camera)
-ERROR_SCALE = 0.003  # the error at which the cost's logarithm bends: ~1 px in normalised pixels
 
 
 @dataclass(frozen=True)
@@ -73,8 +70,8 @@ def feature_error(points: np.ndarray, goal_points: np.ndarray, radius=None, goal
 
 
 def error_cost(error: np.ndarray) -> np.ndarray:
-    """c(e) in [0, 1]: the logarithmic cost of the feature error (1 at the cap)."""
-    return np.log1p(error / ERROR_SCALE) / np.log1p(ERROR_CAP / ERROR_SCALE)
+    """c(e) in [0, 1]: the logarithmic cost of the feature error (1 at the cap), on the observation's scale."""
+    return log_scale(error)
 
 
 def rewards(
