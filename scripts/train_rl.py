@@ -2,7 +2,7 @@
 twist actions) and compare it with the classical controllers on the same seeds.
 
     pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu && pip install stable-baselines3
-    python scripts/train_rl.py [--env face] [--algo ppo] [--minutes 20] [--num-envs 8] [--out runs/rl_face_ppo]
+    python scripts/train_rl.py [--env face] [--algo ppo] [--minutes 20] [--num-envs 4] [--out runs/rl_face_ppo]
     python scripts/train_rl.py --env face --algo ppo --model runs/rl_face_ppo/model.zip   # evaluate a saved model
     python scripts/train_rl.py ... --report out/rl_face.md                               # also write the table there
 
@@ -58,7 +58,7 @@ def parse_args() -> argparse.Namespace:
     )
     parser.add_argument("--wall-limit", type=float, default=None, help="with --clock cpu: stop after this many minutes of wall time too")
     parser.add_argument("--timesteps", type=int, default=100_000_000, help="at most this many env steps")
-    parser.add_argument("--num-envs", type=int, default=None, help="envs in the batch (default: PPO 8, SAC 4)")
+    parser.add_argument("--num-envs", type=int, default=None, help="envs in the batch (default 4: PPO's 2048-step rollouts of 4 envs)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
@@ -133,7 +133,7 @@ def train(args: argparse.Namespace, env_id: str, out: Path):
     from stable_baselines3 import PPO, SAC
 
     torch.set_num_threads(args.threads)
-    num_envs = args.num_envs or (4 if args.algo == "sac" else 8)
+    num_envs = args.num_envs or 4
     vec_env = train_envs(env_id, num_envs, args.seed)
     algorithm = SAC if args.algo == "sac" else PPO
     model = algorithm("MlpPolicy", vec_env, seed=args.seed, device="cpu", verbose=0)  # SB3's defaults

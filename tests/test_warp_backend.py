@@ -82,13 +82,26 @@ def test_the_vector_env_on_warp_gives_the_cpu_backends_numbers():
     warp.close()
 
 
+def sphere_mask(images: np.ndarray) -> np.ndarray:
+    """(n, H, W) the matte orange sphere's pixels (saturated; the backdrop is grey, its prints black)."""
+    rgb = images.astype(int)
+    return (rgb.max(axis=-1) - rgb.min(axis=-1)) > 120
+
+
 def test_warp_eye_images_are_the_cpu_renderers():
+    """The same scene and views: the sphere's silhouette where the CPU renderer draws it (IoU >= 0.9; measured
+    0.92-0.96 at 64x48; upside down 0.26 at most) and the pixels within a few grey levels on average (measured
+    4.3; upside down 12.3). Pixel for pixel they differ along edges and in the textures (1-5% of pixels by more
+    than 30): MuJoCo's OpenGL renderer filters textures through mipmaps, MuJoCo Warp's ray tracer samples one
+    point a pixel."""
     kwargs = {"num_envs": 3, "vectorization_mode": "vector_entry_point", "observation": "image", "image_size": (64, 48)}
     cpu = gym.make_vec("vsim/ServoSphere-v0", **kwargs)
     warp = gym.make_vec("vsim/ServoSphere-v0", backend="warp", **kwargs)
     expected, got = cpu.reset(seed=2)[0], warp.reset(seed=2)[0]
     assert got.shape == (3, 48, 64, 3) and got.dtype == np.uint8
-    differ = np.abs(got.astype(int) - expected.astype(int)).sum(axis=3) > 30
-    assert differ.mean() < 0.01 and got.std() > 10
+    ours, theirs = sphere_mask(got), sphere_mask(expected)
+    overlap = (ours & theirs).sum(axis=(1, 2)) / (ours | theirs).sum(axis=(1, 2))
+    assert theirs.sum(axis=(1, 2)).min() > 50 and overlap.min() > 0.9
+    assert np.abs(got.astype(int) - expected.astype(int)).mean() < 8.0 and got.std() > 10
     cpu.close()
     warp.close()
