@@ -18,6 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from vsim.cli import main
+from vsim.run.atomic import temporary_path
 from vsim.study import results
 from vsim.study.engine import execute, prepare
 from vsim.study.plan import BACKEND_COLUMNS
@@ -212,6 +213,20 @@ def test_records_that_are_not_this_studys_are_set_aside_and_their_trials_run_aga
     assert len(outcome.problems) == 5 and len(list((out / "rejected").iterdir())) == 5
     assert sweep(*base[:-2], "--out", str(tmp_path / "fresh"), *SHORT) == 0
     assert same_trials(table(out), table(tmp_path / "fresh"))
+
+
+def test_a_part_an_interruption_cut_short_is_cleared_and_nothing_runs_again(tmp_path):
+    """A run killed while writing a part leaves the atomic writer's hidden temporary beside the parts: a resume
+    reads past it (no problem reported, the finished trials kept) and removes it; the report ignores it too."""
+    out = tmp_path / "out"
+    base = ["--trials", "2", "--workers", "1", "--batch-size", "1", "--out", str(out), *SHORT]
+    assert sweep(*base) == 0
+    part = sorted((out / "trials.parquet").glob("part-*.parquet"))[0]
+    cut = temporary_path(part)
+    cut.write_bytes(part.read_bytes()[:100])  # half a parquet file
+    outcome = execute(prepare(load_study(SCENARIO, cli_set=["duration_s=1.0"], trials=2, seed=0), out), workers=1)
+    assert (outcome.reused, outcome.ran, outcome.problems) == (2, 0, []) and not cut.exists()
+    assert len(table(out)) == 2
 
 
 def test_a_folder_not_made_by_a_study_is_refused_unless_forced(tmp_path, capsys):

@@ -16,7 +16,6 @@ termination, is set aside (``repair``) or skipped, and its trials run again.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import time
@@ -85,11 +84,15 @@ class Writer:
 
 
 def _write_part(path: Path, rows: list[dict], columns: dict[str, str]) -> None:
-    """A part file written atomically: to ``.NAME.tmp`` beside it (what :func:`load_rows` clears as a part an
-    interruption cut short), then renamed."""
-    temporary = path.with_name(f".{path.name}.tmp")
-    pq.write_table(to_table(rows, columns), temporary)
-    os.replace(temporary, path)
+    """A part file written atomically (:func:`vsim.run.atomic.atomic_output`; :func:`load_rows` clears the
+    temporary an interruption leaves)."""
+    with atomic_output(path) as temporary:
+        pq.write_table(to_table(rows, columns), temporary)
+
+
+def _temporary(path: Path) -> bool:
+    """A hidden ``.NAME.TOKEN.tmp.parquet`` beside the parts: an atomic write an interruption cut short."""
+    return path.name.startswith(".") and ".tmp" in path.name
 
 
 def well_formed(row: dict) -> bool:
@@ -110,7 +113,7 @@ def load_rows(out: Path, columns: dict[str, str], repair: bool = False) -> tuple
     rows: dict[str, dict] = {}
     problems: list[str] = []
     for path in sorted(dataset.iterdir()):
-        if path.name.startswith(".") and path.name.endswith(".tmp"):
+        if _temporary(path):
             if repair:
                 path.unlink(missing_ok=True)  # a part an interruption cut short
             continue
