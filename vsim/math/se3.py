@@ -29,6 +29,8 @@ def _floats(array) -> np.ndarray:
 
 
 _NEXT, _AFTER_NEXT = np.array([1, 2, 0]), np.array([2, 0, 1])
+_EYE = np.eye(3)
+_EYE.setflags(write=False)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -58,13 +60,15 @@ def _norm(v: np.ndarray) -> np.ndarray:
     return np.sqrt((v * v).sum(axis=-1))
 
 
-def _exp_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """sin(t)/t, (1 - cos t)/t^2, (t - sin t)/t^3, with their series' first terms below SMALL_ANGLE."""
+def _exp_coefficients(theta: np.ndarray, third: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """sin(t)/t, (1 - cos t)/t^2 and (``third``, else None) (t - sin t)/t^3, with their series' first terms below
+    SMALL_ANGLE."""
     small = theta < SMALL_ANGLE
     safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0, np.sin(safe) / safe)
+    sin = np.sin(safe)
+    a = np.where(small, 1.0, sin / safe)
     b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
-    c = np.where(small, 1.0 / 6.0, (safe - np.sin(safe)) / safe**3)
+    c = np.where(small, 1.0 / 6.0, (safe - sin) / safe**3) if third else None
     return a, b, c
 
 
@@ -72,8 +76,8 @@ def so3_exp(w: np.ndarray) -> np.ndarray:
     """Rodrigues' formula: R = I + sin(t)/t K + (1 - cos t)/t^2 K^2, K = hat(w), t = |w|."""
     w = _floats(w)
     K = hat(w)
-    a, b, _ = _exp_coefficients(_norm(w))
-    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+    a, b, _ = _exp_coefficients(_norm(w), third=False)
+    return _EYE + a[..., None, None] * K + b[..., None, None] * (K @ K)
 
 
 def left_jacobian(w: np.ndarray) -> np.ndarray:
@@ -81,7 +85,7 @@ def left_jacobian(w: np.ndarray) -> np.ndarray:
     w = _floats(w)
     K = hat(w)
     _, b, c = _exp_coefficients(_norm(w))
-    return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
+    return _EYE + b[..., None, None] * K + c[..., None, None] * (K @ K)
 
 
 def rotation_angle(R: np.ndarray) -> np.ndarray:
@@ -162,44 +166,51 @@ def quat_to_matrix(q_wxyz: np.ndarray) -> np.ndarray:
     return forms.reshape(batch + (3, 3)) / (q * q).sum(axis=-1)[..., None, None]
 
 
+#: Shepperd's method, row by row: the sums 1 + tr R, 1 + R_00 - R_11 - R_22, ... as (first + second) + third
+#: of R's flattened diagonal entries (the signs applied to second and third), ...
+_ROOT_TERMS = (np.array([0, 0, 4, 8]), np.array([4, 4, 0, 0]), np.array([8, 8, 8, 4]), np.array([1.0, -1.0, -1.0, -1.0]))
+#: ... the off-diagonal pairs R_21 - R_12, R_02 - R_20, R_10 - R_01, R_01 + R_10, R_02 + R_20, R_12 + R_21, ...
+_PAIR_TERMS = (np.array([7, 2, 3, 1, 2, 5]), np.array([5, 6, 1, 3, 6, 7]), np.array([-1.0, -1.0, -1.0, 1.0, 1.0, 1.0]))
+#: ... and, for each case, the quaternion (w, x, y, z) as entries of (pairs / s, s / 4).
+_CASE_ENTRIES = np.array([[6, 0, 1, 2], [0, 6, 3, 4], [1, 3, 6, 5], [2, 4, 5, 6]])
+
+
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (w, x, y, z) with w >= 0, by Shepperd's method (the largest of 1 + tr R and the
-    1 + 2 R_ii - tr R picks the component that is computed from a square root)."""
+    """Unit quaternions (w, x, y, z) with w >= 0, by Shepperd's method: the largest of 1 + tr R and the
+    1 + 2 R_ii - tr R picks the component that is computed from a square root s / 4, s = 2 sqrt(that), the
+    others are the off-diagonal sums or differences over s."""
     R = _floats(R)
-    r = [[R[..., i, j] for j in range(3)] for i in range(3)]
-    trace = r[0][0] + r[1][1] + r[2][2]
-    case = np.where(
-        trace > 0, 0,
-        np.where((r[0][0] > r[1][1]) & (r[0][0] > r[2][2]), 1, np.where(r[1][1] > r[2][2], 2, 3)),
-    )
-    roots = 2.0 * np.sqrt(np.maximum(1.0 + np.stack(
-        [trace, r[0][0] - r[1][1] - r[2][2], r[1][1] - r[0][0] - r[2][2], r[2][2] - r[0][0] - r[1][1]], -1
-    ), 1e-300))
-    s = np.take_along_axis(roots, case[..., None], -1)[..., 0]
-    by_case = np.stack(
-        [
-            np.stack([0.25 * s, (r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s], -1),
-            np.stack([(r[2][1] - r[1][2]) / s, 0.25 * s, (r[0][1] + r[1][0]) / s, (r[0][2] + r[2][0]) / s], -1),
-            np.stack([(r[0][2] - r[2][0]) / s, (r[0][1] + r[1][0]) / s, 0.25 * s, (r[1][2] + r[2][1]) / s], -1),
-            np.stack([(r[1][0] - r[0][1]) / s, (r[0][2] + r[2][0]) / s, (r[1][2] + r[2][1]) / s, 0.25 * s], -1),
-        ],
-        -2,
-    )
-    q = np.take_along_axis(by_case, case[..., None, None], -2)[..., 0, :]
+    flat = R.reshape(R.shape[:-2] + (9,))
+    first, second, third, signs = _ROOT_TERMS
+    sums = (flat[..., first] + flat[..., second] * signs) + flat[..., third] * signs
+    diagonal = flat[..., first[1:]]
+    r00, r11, r22 = diagonal[..., 0], diagonal[..., 1], diagonal[..., 2]
+    case = np.where(sums[..., 0] > 0, 0, np.where((r00 > r11) & (r00 > r22), 1, np.where(r11 > r22, 2, 3)))
+    roots = 2.0 * np.sqrt(np.maximum(1.0 + sums, 1e-300))
+    s = np.take_along_axis(roots, case[..., None], -1)
+    left, right, pair_signs = _PAIR_TERMS
+    pairs = flat[..., left] + flat[..., right] * pair_signs
+    entries = np.concatenate([pairs / s, 0.25 * s], axis=-1)
+    q = np.take_along_axis(entries, _CASE_ENTRIES[case], -1)
     q = q / _norm(q)[..., None]
     return np.where(q[..., :1] < 0.0, -q, q)
 
 
+def _about_axis(axis: int, angle) -> np.ndarray:
+    """The rotation by ``angle`` (rad, any batch shape) about coordinate axis ``axis``: exp(angle e_axis)."""
+    return so3_exp(np.asarray(angle, dtype=float)[..., None] * _EYE[axis])
+
+
 def rot_x(angle) -> np.ndarray:
-    return axis_angle_to_matrix(np.array([1.0, 0.0, 0.0]), angle)
+    return _about_axis(0, angle)
 
 
 def rot_y(angle) -> np.ndarray:
-    return axis_angle_to_matrix(np.array([0.0, 1.0, 0.0]), angle)
+    return _about_axis(1, angle)
 
 
 def rot_z(angle) -> np.ndarray:
-    return axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), angle)
+    return _about_axis(2, angle)
 
 
 def rpy_to_matrix(roll, pitch, yaw) -> np.ndarray:

@@ -6,7 +6,7 @@ Gymnasium envs each episode (their worlds record their steps too). :func:`pose_e
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -37,7 +37,7 @@ class RunMetrics:
 
     def to_dict(self) -> dict:
         """The fields by name (every field is a scalar, a string or None)."""
-        return asdict(self)
+        return {field.name: getattr(self, field.name) for field in fields(self)}
 
 
 def pose_errors(target_in_camera: Pose, goal: Pose) -> tuple[np.ndarray, np.ndarray]:

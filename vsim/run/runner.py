@@ -78,10 +78,11 @@ def build_plant(scenario: Scenario, worlds: Worlds) -> Plant:
 
 
 def resolve_state(state: StateSpec, field_name: str, camera: Camera, target: Target, rng) -> Pose:
-    """The pose a scenario's ``initial`` or ``goal`` gives (drawn from ``rng`` when random), checked in view."""
-    pose = state.target_in_camera.pose() if state.target_in_camera is not None else sample_pose(
-        state.random, camera, target, rng
-    )
+    """The pose a scenario's ``initial`` or ``goal`` gives: a given one checked in view, a random one drawn from
+    ``rng`` (drawn in view, every feature at least ``margin_px`` >= 0 inside the image)."""
+    if state.target_in_camera is None:
+        return sample_pose(state.random, camera, target, rng)
+    pose = state.target_in_camera.pose()
     require_in_view(pose, f"{field_name}.target_in_camera", camera, target, state.require_all_visible)
     return pose
 

@@ -85,8 +85,8 @@ class SampledSensor:
         self.camera = camera
         self.seeds = np.array(seeds, dtype=np.int64)
         count = len(self.seeds)
-        self._rngs = [np.random.default_rng(int(seed)) for seed in self.seeds]
-        self._corner_rngs = [np.random.default_rng([int(seed), CORNER_STREAM]) for seed in self.seeds]
+        self._rngs: list[np.random.Generator | None] = [None] * count  # made from the seeds at first use
+        self._corner_rngs: list[np.random.Generator | None] = [None] * count
         self._first_time = np.full(count, np.nan)  # each world's first frame time since its reset
         self._next_slot = np.zeros(count, dtype=np.int64)  # the index of its next frame (a frame time)
         self._taken = np.zeros(count, dtype=np.int64)  # frames taken since its reset
@@ -99,8 +99,7 @@ class SampledSensor:
         if seeds is not None:
             self.seeds[worlds] = seeds
         for world in worlds.tolist():
-            self._rngs[world] = np.random.default_rng(int(self.seeds[world]))
-            self._corner_rngs[world] = np.random.default_rng([int(self.seeds[world]), CORNER_STREAM])
+            self._rngs[world] = self._corner_rngs[world] = None
         self._first_time[worlds] = np.nan
         self._next_slot[worlds] = 0
         self._taken[worlds] = 0
@@ -157,11 +156,11 @@ class SampledSensor:
         tag corner (each world's second generator: the features' noise is the analytic sensor's)."""
         worlds = measurement.worlds.tolist()
         shape = measurement.pixels.shape[1:]
-        noise = np.stack([self._rngs[world].standard_normal(shape) for world in worlds])
+        noise = np.stack([self._generator(world).standard_normal(shape) for world in worlds])
         pixels = np.where(measurement.visible[..., None], measurement.pixels + noise * self.settings.noise_px, np.nan)
         corners = measurement.tag_corners
         if corners is not None:
-            corner_noise = np.stack([self._corner_rngs[world].standard_normal(corners.shape[1:]) for world in worlds])
+            corner_noise = np.stack([self._generator(world, corners=True).standard_normal(corners.shape[1:]) for world in worlds])
             measurement = measurement.replace(tag_corners=corners + corner_noise * self.settings.noise_px)
         sphere = measurement.sphere
         if sphere is not None:
@@ -169,6 +168,15 @@ class SampledSensor:
                 raise ValueError("SampledSensor: noise on sphere features needs the camera that made their rays")
             sphere = sphere_features(pixels[:, 0], pixels[:, 1], sphere.radius, sphere.centre, self.camera)
         return measurement.replace(pixels=pixels, sphere=sphere)
+
+    def _generator(self, world: int, corners: bool = False) -> np.random.Generator:
+        """World ``world``'s noise generator (``corners``: its second one), made from its seed at its first use since
+        the world's reset: ``default_rng(seed)`` (``default_rng([seed, CORNER_STREAM])``)."""
+        generators = self._corner_rngs if corners else self._rngs
+        if generators[world] is None:
+            seed = int(self.seeds[world])
+            generators[world] = np.random.default_rng([seed, CORNER_STREAM] if corners else seed)
+        return generators[world]
 
     def _store(self, frames: Measurement) -> None:
         """Keep new frames in their worlds' ring slots (frames taken modulo latency_frames + 1; row = world)."""
