@@ -62,10 +62,12 @@ def test_se3_exp_is_the_matrix_exponential_of_the_twist():
 
 def test_quaternions_are_mujocos():
     rng = np.random.default_rng(3)
-    R = se3.so3_exp(random_rotation_vectors(rng, 100))
+    # Shepperd's four cases among them: tr R > 0, and R_xx, R_yy or R_zz the largest (turns of 3 rad about x, y, z)
+    R = np.concatenate([se3.so3_exp(random_rotation_vectors(rng, 100)), se3.so3_exp(3.0 * np.eye(3) + 0.01)])
     q = se3.matrix_to_quat(R)
     assert np.all(q[:, 0] >= 0.0) and np.allclose(np.linalg.norm(q, axis=1), 1.0)
-    for row in range(100):
+    assert np.argmax(np.abs(q[-3:]), axis=1).tolist() == [1, 2, 3]
+    for row in range(len(R)):
         expected = np.empty(4)
         mujoco.mju_mat2Quat(expected, R[row].ravel())
         assert np.allclose(q[row], expected * np.sign(expected[0]), atol=1e-12)
