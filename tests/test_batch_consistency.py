@@ -27,11 +27,11 @@ RECORDED = ("target_in_camera", "twist", "command", "measured_pixels")
 
 
 def perturbed_poses(scenario, simulation_like, rng):
-    initial, goal = scenario_poses(scenario, simulation_like.camera, simulation_like.target, scenario.seed)
+    initial, goal = scenario_poses(scenario, simulation_like.camera, simulation_like.target, [scenario.seed])
     turns = se3.so3_exp(rng.normal(scale=0.03, size=(WORLDS, 3)))
     shifts = rng.normal(scale=0.01, size=(WORLDS, 3))
     initial = Pose(turns @ initial.R, initial.d + shifts)
-    return initial, Pose.stack([goal] * WORLDS)
+    return initial, Pose.stack([goal[0]] * WORLDS)
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

@@ -13,7 +13,7 @@ import vsim  # noqa: F401  (before mujoco)
 import vsim.controllers.nf_sphere  # noqa: F401  (registers nf_sphere)
 from vsim.math.se3 import Pose, rotation_angle
 from vsim.math.sphere_map import SafeSet, camera_map, model_map
-from vsim.run.runner import Simulation, build_target, resolve_state, run_simulation
+from vsim.run.runner import Simulation, build_target, resolve_states, run_simulation
 from vsim.run.scenario import apply_overrides, load_scenario, parse_scenario
 from vsim.study import sphere
 from vsim.study.parts import TrialRef
@@ -143,8 +143,8 @@ def test_random_sweep_scenario_draws_inside_the_safe_set():
     camera, target = scenario.camera.camera(), build_target(scenario)
     for seed in range(200):
         rng = np.random.default_rng(seed)  # the runner's draws: initial first, then goal
-        initial = resolve_state(scenario.initial, "initial", camera, target, rng)
-        goal = resolve_state(scenario.goal, "goal", camera, target, rng)
+        initial = resolve_states(scenario.initial, "initial", camera, target, [rng])[0]
+        goal = resolve_states(scenario.goal, "goal", camera, target, [rng])[0]
         for pose in (initial, goal):
             image = camera_map(pose, target.rho)
             assert safe.contains(*image)

@@ -9,7 +9,7 @@ import pytest
 from conftest import load_script
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_x, rot_y
-from vsim.run.sampling import sample_pose
+from vsim.run.sampling import sample_poses
 from vsim.run.scenario import RandomPoseSpec
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
@@ -24,7 +24,7 @@ GOAL = Pose(rot_x(0.2) @ rot_y(-0.15), [0.02, -0.03, 1.0])
 
 def random_poses(target, count: int, seed: int) -> Pose:
     rng = np.random.default_rng(seed)
-    return Pose.stack(sample_pose(RandomPoseSpec(), CAMERA, target, rng) for _ in range(count))
+    return Pose.stack(sample_poses(RandomPoseSpec(), CAMERA, target, [rng])[0] for _ in range(count))
 
 
 def rendered(target, poses: Pose, **options):

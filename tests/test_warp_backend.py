@@ -32,9 +32,9 @@ def test_warp_worlds_step_as_mujoco_c_does_to_float32_rounding():
     cpu, warp = (Episodes(scenario, 3, "twist", np.ones(6), backend) for backend in ("cpu", "warp"))
     assert isinstance(warp.worlds, WarpWorlds)
     rng = np.random.default_rng(0)
-    poses = [cpu.draw_pose("initial", rng) for _ in range(3)]
+    poses = cpu.draw_poses("initial", [np.random.default_rng(seed) for seed in range(3)])
     for episodes in (cpu, warp):
-        episodes.worlds.reset(type(poses[0]).stack(poses))
+        episodes.worlds.reset(poses)
     wrenches = rng.uniform(-1, 1, (10, 3, 6)) * [1, 1, 1, 0.02, 0.02, 0.02]
     twists = rng.uniform(-1, 1, (10, 2, 6)) * [0.3, 0.3, 0.3, 0.5, 0.5, 0.5]
     for wrench, twist in zip(wrenches, twists):
@@ -50,8 +50,7 @@ def test_warp_worlds_step_as_mujoco_c_does_to_float32_rounding():
 def test_the_device_pixels_are_mujocos_projection_of_the_features(target):
     """feature_model's camprojection sensors in MuJoCo C give vsim's projection; on the device, to float32."""
     cpu, warp = (Episodes(parse_scenario(DEFAULT_SCENARIOS[target]), 3, "twist", np.ones(6), b) for b in ("cpu", "warp"))
-    rng = np.random.default_rng(1)
-    poses = type(cpu.draw_pose("initial", rng)).stack([cpu.draw_pose("initial", rng) for _ in range(3)])
+    poses = cpu.draw_poses("initial", [np.random.default_rng(seed) for seed in (1, 2, 3)])
     for episodes in (cpu, warp):
         episodes.worlds.reset(poses)
     expected = cpu.worlds.truth(cpu.worlds.all).view.pixels

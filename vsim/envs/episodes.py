@@ -17,7 +17,7 @@ from vsim.controllers.base import Command
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics, compute_metrics, inside_tolerance, pose_errors
-from vsim.run.runner import build_estimate, build_plant, build_scene, build_target, resolve_state
+from vsim.run.runner import build_estimate, build_plant, build_scene, build_target, resolve_states
 from vsim.run.scenario import Scenario
 from vsim.run.sensors import build_sensor
 from vsim.run.termination import ConvergenceClock, Termination, check_termination
@@ -76,10 +76,10 @@ class Episodes:
         self.commands = np.zeros((count, 6))
         self.observation: Observation | None = None
 
-    def draw_pose(self, which: str, rng: np.random.Generator) -> Pose:
-        """The scenario's ``initial`` or ``goal`` pose, drawn from ``rng`` where it is random (as the runner draws
-        a seed's: initial, then goal)."""
-        return resolve_state(getattr(self.scenario, which), which, self.camera, self.target, rng)
+    def draw_poses(self, which: str, rngs: list[np.random.Generator]) -> Pose:
+        """The scenario's ``initial`` or ``goal`` poses (n,), drawn from each of ``rngs`` where they are random (as
+        the runner draws a seed's: initial, then goal)."""
+        return resolve_states(getattr(self.scenario, which), which, self.camera, self.target, rngs)
 
     def start(self, worlds: np.ndarray, initial: Pose, goal: Pose, noise_seeds: np.ndarray) -> None:
         """New episodes in ``worlds`` (the first call: every world) from the poses (n,), with these noise seeds."""

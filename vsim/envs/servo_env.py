@@ -208,7 +208,7 @@ class ServoEnv(gym.Env, EzPickle):
         super().reset(seed=seed)
         options = _checked_options(options)
         initial, goal = (
-            self.episodes.draw_pose(which, self.np_random) if options.get(which) is None else self._option_pose(options, which)
+            self.episodes.draw_poses(which, [self.np_random])[0] if options.get(which) is None else self._option_pose(options, which)
             for which in ("initial", "goal")
         )
         noise_seed = seed

@@ -161,15 +161,18 @@ class ServoVectorEnv(VectorEnv):
         episodes = self.task.episodes
         noisy = self.scenario.sensing.noise_px > 0
         fixed = {key: _option_poses(options, key, len(worlds)) for key in ("initial", "goal")}
-        initial, goal, noise_seeds = [], [], []
-        for row, (world, seed) in enumerate(zip(worlds.tolist(), seeds)):
+        for world, seed in zip(worlds.tolist(), seeds):
             if seed is not None or self._generators[world] is None:
                 self._generators[world], _ = seeding.np_random(seed)
-            generator = self._generators[world]
-            initial.append(episodes.draw_pose("initial", generator) if fixed["initial"] is None else fixed["initial"][row])
-            goal.append(episodes.draw_pose("goal", generator) if fixed["goal"] is None else fixed["goal"][row])
-            noise_seeds.append(seed if seed is not None else (int(generator.integers(2**31)) if noisy else 0))
-        self.task.start(worlds, Pose.stack(initial), Pose.stack(goal), np.array(noise_seeds, dtype=np.int64))
+        generators = [self._generators[world] for world in worlds.tolist()]  # each draws initial, goal, noise seed
+        initial, goal = (
+            episodes.draw_poses(key, generators) if fixed[key] is None else fixed[key] for key in ("initial", "goal")
+        )
+        noise_seeds = [
+            seed if seed is not None else (int(generator.integers(2**31)) if noisy else 0)
+            for seed, generator in zip(seeds, generators)
+        ]
+        self.task.start(worlds, initial, goal, np.array(noise_seeds, dtype=np.int64))
         self._wall[worlds] = 0.0
 
     def _infos(self, step, moved: np.ndarray) -> dict:

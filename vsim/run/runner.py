@@ -20,7 +20,7 @@ from vsim.camera import Camera
 from vsim.controllers.base import Controller, ControllerError, Estimate, available_controllers, controller_class
 from vsim.math.se3 import Pose
 from vsim.run.metrics import RunMetrics, compute_metrics, inside_tolerance, pose_errors
-from vsim.run.sampling import sample_pose
+from vsim.run.sampling import sample_poses
 from vsim.run.scenario import Scenario, ScenarioError, StateSpec, control_step_count
 from vsim.run.sensors import build_sensor
 from vsim.run.termination import ConvergenceClock, Termination, check_termination
@@ -77,14 +77,15 @@ def build_plant(scenario: Scenario, worlds: Worlds) -> Plant:
     return Plant(worlds, dyn.mode, VelocityLoop(dyn.velocity_loop_gain, dyn.velocity_loop_gain))
 
 
-def resolve_state(state: StateSpec, field_name: str, camera: Camera, target: Target, rng) -> Pose:
-    """The pose a scenario's ``initial`` or ``goal`` gives: a given one checked in view, a random one drawn from
-    ``rng`` (drawn in view, every feature at least ``margin_px`` >= 0 inside the image)."""
+def resolve_states(state: StateSpec, field_name: str, camera: Camera, target: Target, rngs) -> Pose:
+    """The poses (n,) a scenario's ``initial`` or ``goal`` gives, one per generator of ``rngs``: a given pose (checked
+    in view) in every row, or random ones, each drawn from its generator in view (every feature at least
+    ``margin_px`` >= 0 inside the image)."""
     if state.target_in_camera is None:
-        return sample_pose(state.random, camera, target, rng)
+        return sample_poses(state.random, camera, target, rngs)
     pose = state.target_in_camera.pose()
     require_in_view(pose, f"{field_name}.target_in_camera", camera, target, state.require_all_visible)
-    return pose
+    return Pose.stack([pose] * len(rngs))
 
 
 def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_visible: bool = True) -> None:
@@ -106,11 +107,12 @@ def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_
         )
 
 
-def scenario_poses(scenario: Scenario, camera: Camera, target: Target, seed: int) -> tuple[Pose, Pose]:
-    """(initial, goal) of the scenario with ``seed``: the random ones drawn from default_rng(seed), initial first."""
-    rng = np.random.default_rng(seed)
-    initial = resolve_state(scenario.initial, "initial", camera, target, rng)
-    return initial, resolve_state(scenario.goal, "goal", camera, target, rng)
+def scenario_poses(scenario: Scenario, camera: Camera, target: Target, seeds: Sequence[int]) -> tuple[Pose, Pose]:
+    """(initial, goal) poses (n,) of the scenario with each of ``seeds``: the random ones drawn from default_rng(seed),
+    initial first."""
+    rngs = [np.random.default_rng(seed) for seed in seeds]
+    initial = resolve_states(scenario.initial, "initial", camera, target, rngs)
+    return initial, resolve_states(scenario.goal, "goal", camera, target, rngs)
 
 
 def controllers_for(target_kind: str) -> list[str]:
@@ -149,8 +151,7 @@ class Simulation:
                 f"for {self.target.kind} use one of: {', '.join(controllers_for(self.target.kind))}"
             )
         if poses is None:
-            drawn = [scenario_poses(scenario, self.camera, self.target, seed) for seed in self.seeds]
-            poses = Pose.stack(initial for initial, _ in drawn), Pose.stack(goal for _, goal in drawn)
+            poses = scenario_poses(scenario, self.camera, self.target, self.seeds)
         self.initial_pose, self.goal_pose = poses
         if not len(self.initial_pose) == len(self.goal_pose) == len(self.seeds):
             raise ValueError("Simulation: give one seed, one initial and one goal pose per world")

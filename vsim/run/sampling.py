@@ -23,37 +23,49 @@ class SamplingError(ScenarioError):
     pass
 
 
-def draw_candidate(spec, camera: Camera, rng: np.random.Generator) -> Pose:
-    """A candidate pose: the target at ``distance`` along a ray inside ``lateral_fraction`` of the image
-    half-size, tilted by up to ``tilt_deg`` about a random axis in the image plane, rolled by ``roll_deg``
-    about the optical axis: R = exp(tilt [k]x) Rz(roll)."""
-    u_distance, u_x, u_y, u_roll = rng.random(4)
+def _candidate_numbers(rng: np.random.Generator) -> np.ndarray:
+    """One candidate's random numbers (7,) in their fixed order: distance, lateral x, lateral y, roll (uniform),
+    the tilt axis (two normals), the tilt angle (uniform)."""
+    return np.concatenate([rng.random(4), rng.normal(size=2), [rng.random()]])
+
+
+def draw_candidates(spec, camera: Camera, rngs: list[np.random.Generator]) -> Pose:
+    """A candidate pose from each generator (n,): the target at ``distance`` along a ray inside ``lateral_fraction``
+    of the image half-size, tilted by up to ``tilt_deg`` about a random axis in the image plane, rolled by
+    ``roll_deg`` about the optical axis: R = exp(tilt [k]x) Rz(roll)."""
+    u_distance, u_x, u_y, u_roll, axis_x, axis_y, u_tilt = np.array([_candidate_numbers(rng) for rng in rngs]).T
     distance = spec.distance[0] + (spec.distance[1] - spec.distance[0]) * u_distance
     tan_x, tan_y = (math.tan(angle) for angle in camera.half_fov())
     x = tan_x * spec.lateral_fraction * (2.0 * u_x - 1.0)
     y = tan_y * spec.lateral_fraction * (2.0 * u_y - 1.0)
-    roll = math.radians(spec.roll_deg[0] + (spec.roll_deg[1] - spec.roll_deg[0]) * u_roll)
-    axis = np.append(rng.normal(size=2), 0.0)
-    tilt = math.radians(spec.tilt_deg * rng.random())
-    norm = np.linalg.norm(axis)
-    unit_axis = np.divide(axis, norm, out=np.zeros(3), where=norm > 0.0)
-    scale = distance / math.sqrt(x * x + y * y + 1.0)
-    return Pose(so3_exp(tilt * unit_axis) @ rot_z(roll), [x * scale, y * scale, scale])
+    roll = np.radians(spec.roll_deg[0] + (spec.roll_deg[1] - spec.roll_deg[0]) * u_roll)
+    axis = np.stack([axis_x, axis_y, np.zeros_like(axis_x)], axis=-1)
+    tilt = np.radians(spec.tilt_deg * u_tilt)
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    unit_axis = np.divide(axis, norm, out=np.zeros_like(axis), where=norm > 0.0)
+    scale = distance / np.sqrt(x * x + y * y + 1.0)
+    return Pose(so3_exp(tilt[:, None] * unit_axis) @ rot_z(roll), np.stack([x * scale, y * scale, scale], axis=-1))
 
 
-def in_view(pose: Pose, camera: Camera, target: Target, margin_px: float) -> bool:
-    """Every feature in front of the camera, at least ``margin_px`` inside the image, and not hidden by the body."""
-    view = view_features(camera, target, pose)
+def in_view(poses: Pose, camera: Camera, target: Target, margin_px: float) -> np.ndarray:
+    """(n,) every feature in front of the camera, at least ``margin_px`` inside the image, and not hidden by the body."""
+    view = view_features(camera, target, poses)
     margins = camera.border_margin(view.pixels)
-    return bool(view.in_front.all() and np.all(margins >= margin_px) and view.unoccluded.all())
+    return view.in_front.all(axis=-1) & (margins >= margin_px).all(axis=-1) & view.unoccluded.all(axis=-1)
 
 
-def sample_pose(spec, camera: Camera, target: Target, rng: np.random.Generator) -> Pose:
-    """A pose with every feature visible at least ``spec.margin_px`` inside the image."""
+def sample_poses(spec, camera: Camera, target: Target, rngs: list[np.random.Generator]) -> Pose:
+    """A pose from each generator (n,) with every feature visible at least ``spec.margin_px`` inside the image: each
+    generator's candidates drawn until one is in view (one candidate of every generator still drawing at a time)."""
+    poses = Pose.identity(len(rngs))
+    drawing = np.arange(len(rngs))
     for _ in range(MAX_DRAWS):
-        pose = draw_candidate(spec, camera, rng)
-        if in_view(pose, camera, target, spec.margin_px):
-            return pose
+        candidates = draw_candidates(spec, camera, [rngs[row] for row in drawing.tolist()])
+        seen = in_view(candidates, camera, target, spec.margin_px)
+        poses.R[drawing[seen]], poses.d[drawing[seen]] = candidates.R[seen], candidates.d[seen]
+        drawing = drawing[~seen]
+        if len(drawing) == 0:
+            return poses
     raise SamplingError(
         f"random: no pose with every feature in view was found in {MAX_DRAWS} draws; widen distance or lower margin_px"
     )

@@ -155,8 +155,8 @@ class ScenarioSampler(Sampler):
         self.target = build_target(scenario)
 
     def draw(self, trial: TrialRef) -> Draw:
-        initial, goal = scenario_poses(self.scenario, self.camera, self.target, trial.seed)
-        return Draw(initial, goal)
+        initial, goal = scenario_poses(self.scenario, self.camera, self.target, [trial.seed])
+        return Draw(initial[0], goal[0])
 
 
 @register_referee
