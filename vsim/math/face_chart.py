@@ -64,8 +64,9 @@ ROTATION_REFERENCES = ("line_of_sight", "apex")
 
 
 def _matrix(rows) -> np.ndarray:
-    """A batch of 3x3 matrices (..., 3, 3) from three rows of three arrays (...)."""
-    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
+    """A batch of 3x3 matrices (..., 3, 3) from three rows of three arrays (...) of one shape."""
+    entries = [entry for row in rows for entry in row]
+    return np.stack(entries, axis=-1).reshape(np.shape(entries[0]) + (3, 3))
 
 
 def reference_rotation(a, e) -> np.ndarray:

@@ -28,16 +28,16 @@ def _floats(array) -> np.ndarray:
     return np.asarray(array, dtype=float)
 
 
-_NEXT, _AFTER_NEXT = np.array([1, 2, 0]), np.array([2, 0, 1])
 _EYE = np.eye(3)
 _EYE.setflags(write=False)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b over the last axis of (broadcast) arrays (..., 3): (a_y b_z - a_z b_y, a_z b_x - a_x b_z, a_x b_y - a_y b_x)
-    (np.cross moves axes around: several times slower on small batches)."""
-    a, b = _floats(a), _floats(b)
-    return a[..., _NEXT] * b[..., _AFTER_NEXT] - a[..., _AFTER_NEXT] * b[..., _NEXT]
+    (np.cross moves axes around: several times slower on small batches). With a2 = (a, a) (..., 6), a2[1:4] is
+    (a_y, a_z, a_x) and a2[2:5] is (a_z, a_x, a_y)."""
+    a2, b2 = np.concatenate([a, a], axis=-1, dtype=float), np.concatenate([b, b], axis=-1, dtype=float)
+    return a2[..., 1:4] * b2[..., 2:5] - a2[..., 2:5] * b2[..., 1:4]
 
 
 def hat(w: np.ndarray) -> np.ndarray:
@@ -173,27 +173,26 @@ _ROOT_TERMS = (np.array([0, 0, 4, 8]), np.array([4, 4, 0, 0]), np.array([8, 8, 8
 _PAIR_TERMS = (np.array([7, 2, 3, 1, 2, 5]), np.array([5, 6, 1, 3, 6, 7]), np.array([-1.0, -1.0, -1.0, 1.0, 1.0, 1.0]))
 #: ... and, for each case, the quaternion (w, x, y, z) as entries of (pairs / s, s / 4).
 _CASE_ENTRIES = np.array([[6, 0, 1, 2], [0, 6, 3, 4], [1, 3, 6, 5], [2, 4, 5, 6]])
+_DIAGONAL_LAST_FIRST = np.array([8, 4, 0])  # R_22, R_11, R_00: argmax finds the last of equal diagonal entries
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (w, x, y, z) with w >= 0, by Shepperd's method: the largest of 1 + tr R and the
-    1 + 2 R_ii - tr R picks the component that is computed from a square root s / 4, s = 2 sqrt(that), the
-    others are the off-diagonal sums or differences over s."""
+    """Unit quaternions (w, x, y, z) with w >= 0, by Shepperd's method: where tr R > 0 w comes from a square root,
+    else the component of the largest diagonal entry (the last of equal ones) does, as s / 4 with s = 2 sqrt(1 + tr R)
+    or 2 sqrt(1 + 2 R_ii - tr R); the others are the off-diagonal sums or differences over s."""
     R = _floats(R)
-    flat = R.reshape(R.shape[:-2] + (9,))
+    batch = R.shape[:-2]
+    flat = R.reshape(-1, 9)
+    rows = np.arange(len(flat))
     first, second, third, signs = _ROOT_TERMS
-    sums = (flat[..., first] + flat[..., second] * signs) + flat[..., third] * signs
-    diagonal = flat[..., first[1:]]
-    r00, r11, r22 = diagonal[..., 0], diagonal[..., 1], diagonal[..., 2]
-    case = np.where(sums[..., 0] > 0, 0, np.where((r00 > r11) & (r00 > r22), 1, np.where(r11 > r22, 2, 3)))
-    roots = 2.0 * np.sqrt(np.maximum(1.0 + sums, 1e-300))
-    s = np.take_along_axis(roots, case[..., None], -1)
+    sums = (flat[:, first] + flat[:, second] * signs) + flat[:, third] * signs
+    case = np.where(sums[:, 0] > 0, 0, 3 - np.argmax(flat[:, _DIAGONAL_LAST_FIRST], axis=-1))
+    s = 2.0 * np.sqrt(np.maximum(1.0 + sums[rows, case], 1e-300))[:, None]
     left, right, pair_signs = _PAIR_TERMS
-    pairs = flat[..., left] + flat[..., right] * pair_signs
-    entries = np.concatenate([pairs / s, 0.25 * s], axis=-1)
-    q = np.take_along_axis(entries, _CASE_ENTRIES[case], -1)
-    q = q / _norm(q)[..., None]
-    return np.where(q[..., :1] < 0.0, -q, q)
+    entries = np.concatenate([(flat[:, left] + flat[:, right] * pair_signs) / s, 0.25 * s], axis=-1)
+    q = entries[rows[:, None], _CASE_ENTRIES[case]]
+    q = q / _norm(q)[:, None]
+    return np.where(q[:, :1] < 0.0, -q, q).reshape(batch + (4,))
 
 
 def _about_axis(axis: int, angle) -> np.ndarray:
