@@ -7,9 +7,9 @@ run exactly as the runner runs it (:class:`vsim.run.runner.Simulation`, ``run_si
 poses along its own path (or along the path that a variant's ``path`` scenario flies), analytic
 sensor with exact pixels or 3 px noise and 25% focal error. The timing replays that sequence:
 
-* N = 1: the controller itself, each call timed (median over the valid calls);
+* N = 1: the controller itself, each call timed (median over the valid calls), in a replay of its own;
 * N = 256: a controller built from the goal repeated in 256 worlds, each call given the recorded
-  measurement repeated in 256 rows; the figure is the median call time over 256.
+  measurement repeated in 256 rows, in a second replay; the figure is the median call time over 256.
 
 Each round resets the controllers; round r of every variant runs before round r + 1 of any, and
 each figure is the minimum over rounds (robust to other load). Times are this thread's CPU time
@@ -183,7 +183,9 @@ def opencv_part(recording: Recording, measurement: Measurement) -> None:
 
 
 def time_round(recording: Recording) -> dict[str, np.ndarray]:
-    """CPU microseconds (this thread) of each step call of one replay, at N = 1 and N = BATCH (and OpenCV's part)."""
+    """CPU microseconds (this thread) of each step call of one replay at N = 1, then of one at N = BATCH (and
+    OpenCV's part of each batched call): each replay a loop of its own calls, as a run makes them (a batched call
+    between two single ones would leave the single one a cold cache: 30-40% slower)."""
     clock = time.thread_time_ns
     single, batched = recording.single, recording.batched
     single.reset()
@@ -194,6 +196,8 @@ def time_round(recording: Recording) -> dict[str, np.ndarray]:
         start = clock()
         single.step(measurement, twist)
         times["single"].append(clock() - start)
+    gc.collect()
+    for measurement, twist in recording.inputs:
         rows, twists = tiled(measurement, BATCH), np.repeat(twist, BATCH, axis=0)
         start = clock()
         batched.step(rows, twists)
