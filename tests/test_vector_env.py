@@ -161,6 +161,27 @@ def test_disabled_autoreset_resets_the_envs_a_mask_names():
     assert info["_time_s"].tolist() == mask.tolist()
 
 
+def test_an_env_reset_with_a_given_pose_draws_the_rest_as_the_single_env_does():
+    """The envs draw their episodes ahead (vsim.envs.draws); an episode whose initial pose is given draws only its goal
+    and noise seed from the env's generator, as the single env's does, and the episodes after it go on alike."""
+    envs = native("vsim/Servo-v0", AutoresetMode.DISABLED, scenario=NOISY_FACE)
+    single = gym.make("vsim/Servo-v0", scenario=NOISY_FACE)
+    envs.reset(seed=0)
+    single.reset(seed=2)
+    given = Pose(np.eye(3), [0.02, -0.01, 0.7])
+    mask = np.zeros(N, dtype=bool)
+    mask[2] = True
+    for options in ({}, {}, {"initial": given}, {}, {"goal": given}, {}):
+        batch_options = {key: Pose.stack([pose]) for key, pose in options.items()}
+        observations, _ = envs.reset(options={"reset_mask": mask, **batch_options})
+        observation, _ = single.reset(options=options)
+        assert np.array_equal(observations[2], observation), options
+        batch_episodes, single_episodes = envs.unwrapped.task.episodes, single.unwrapped.task.episodes
+        for which in ("initial_pose", "goal_pose"):
+            assert np.array_equal(getattr(batch_episodes, which).d[2], getattr(single_episodes, which).d[0]), which
+        assert batch_episodes.sensor.seeds[2] == single_episodes.sensor.seeds[0]
+
+
 def test_seeds_poses_and_argument_errors():
     envs = native("vsim/ServoFace-v0", AutoresetMode.NEXT_STEP)
     single = gym.make("vsim/ServoFace-v0")

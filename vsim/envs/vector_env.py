@@ -26,10 +26,10 @@ import time as wallclock
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from vsim.envs.draws import EpisodeDraws
 from vsim.envs.servo_env import ServoEnv, build_task
 from vsim.envs.task import REWARD_INFO, STEP_INFO
 from vsim.math.se3 import Pose
@@ -78,7 +78,7 @@ class ServoVectorEnv(VectorEnv):
         self.single_action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._generators: list[np.random.Generator | None] = [None] * self.num_envs
+        self._draws = EpisodeDraws(episodes, self.num_envs, noisy=self.scenario.sensing.noise_px > 0)
         self._observation = None
         self._pending = np.zeros(self.num_envs, dtype=bool)  # ended: reset by the next step (NEXT_STEP)
         self._ready = False
@@ -157,22 +157,18 @@ class ServoVectorEnv(VectorEnv):
     # -- pieces ------------------------------------------------------------------------------------
     def _start(self, worlds: np.ndarray, seeds: list, options: dict) -> None:
         """New episodes in ``worlds``: each env's generator (re)seeded where its seed is given, its poses
-        (unless ``options`` fix them) and its noise seed drawn from it, as the single env does."""
-        episodes = self.task.episodes
-        noisy = self.scenario.sensing.noise_px > 0
+        (unless ``options`` fix them) and its noise seed drawn from it, as the single env does
+        (:class:`~vsim.envs.draws.EpisodeDraws` draws them ahead, for every env at once)."""
         fixed = {key: _option_poses(options, key, len(worlds)) for key in ("initial", "goal")}
-        for world, seed in zip(worlds.tolist(), seeds):
-            if seed is not None or self._generators[world] is None:
-                self._generators[world], _ = seeding.np_random(seed)
-        generators = [self._generators[world] for world in worlds.tolist()]  # each draws initial, goal, noise seed
-        initial, goal = (
-            episodes.draw_poses(key, generators) if fixed[key] is None else fixed[key] for key in ("initial", "goal")
-        )
-        noise_seeds = [
-            seed if seed is not None else (int(generator.integers(2**31)) if noisy else 0)
-            for seed, generator in zip(seeds, generators)
-        ]
-        self.task.start(worlds, initial, goal, np.array(noise_seeds, dtype=np.int64))
+        rows = worlds.tolist()
+        for world, seed in zip(rows, seeds):
+            if seed is not None or not self._draws.seeded(world):
+                self._draws.seed(world, seed)
+        if fixed["initial"] is None and fixed["goal"] is None:
+            initial, goal, noise_seeds = self._draws.take(rows)
+        else:
+            initial, goal, noise_seeds = self._draws.draw(rows, fixed["initial"], fixed["goal"])
+        self.task.start(worlds, initial, goal, noise_seeds)
         self._wall[worlds] = 0.0
 
     def _infos(self, step, moved: np.ndarray) -> dict:
