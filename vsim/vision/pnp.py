@@ -62,7 +62,7 @@ def _in_front(model: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> bool:
 
 def _solve_view(model: np.ndarray, normalized: np.ndarray, coplanar: bool) -> tuple[np.ndarray, np.ndarray] | None:
     """(rvec, tvec) of one view from its seen model points (M, 3) and normalized pixels (M, 2), or None
-    (the caller checks that the refined pose puts the points in front: :func:`_in_front`)."""
+    (the caller checks that the refined pose puts the points in front)."""
     start = None
     if coplanar:
         count, rvecs, tvecs, _ = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_IPPE)
@@ -89,15 +89,17 @@ def estimate_pose(
     visible = np.asarray(visible, dtype=bool)
     count = len(pixels)
     R, d = np.full((count, 3, 3), np.nan), np.full((count, 3), np.nan)
-    for row in np.flatnonzero(visible.sum(axis=1) >= MIN_POINTS).tolist():
+    for row in np.flatnonzero(visible.sum(axis=1) >= MIN_POINTS):
         seen = visible[row]
         coplanar = _coplanar_subset(model_points.tobytes(), seen.tobytes())
-        seen_model = np.ascontiguousarray(model_points[seen])
-        solution = _solve_view(seen_model, np.ascontiguousarray(normalized[row, seen]), coplanar)
-        if solution is not None and _in_front(seen_model, *solution):
+        solution = _solve_view(np.ascontiguousarray(model_points[seen]), np.ascontiguousarray(normalized[row, seen]), coplanar)
+        if solution is not None:
             R[row] = cv2.Rodrigues(solution[0])[0]
             d[row] = solution[1][:, 0]
-    return Pose(R, d), np.isfinite(d[:, 0])
+    depth = model_points @ R[:, 2, :, None] + d[:, None, 2:]  # (N, P, 1) the model points' depths in the camera
+    solved = np.isfinite(d[:, 0]) & (np.where(visible, depth[..., 0], np.inf).min(axis=1) > IN_FRONT_DEPTH)
+    R[~solved], d[~solved] = np.nan, np.nan
+    return Pose(R, d), solved
 
 
 def measured_pose(measurement: Measurement, camera: Camera, target: Target) -> tuple[Pose, np.ndarray]:
