@@ -28,16 +28,16 @@ def _floats(array) -> np.ndarray:
     return np.asarray(array, dtype=float)
 
 
+_NEXT, _AFTER_NEXT = np.array([1, 2, 0]), np.array([2, 0, 1])
 _EYE = np.eye(3)
 _EYE.setflags(write=False)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b over the last axis of (broadcast) arrays (..., 3): (a_y b_z - a_z b_y, a_z b_x - a_x b_z, a_x b_y - a_y b_x)
-    (np.cross moves axes around: several times slower on small batches). With a2 = (a, a) (..., 6), a2[1:4] is
-    (a_y, a_z, a_x) and a2[2:5] is (a_z, a_x, a_y)."""
-    a2, b2 = np.concatenate([a, a], axis=-1, dtype=float), np.concatenate([b, b], axis=-1, dtype=float)
-    return a2[..., 1:4] * b2[..., 2:5] - a2[..., 2:5] * b2[..., 1:4]
+    (np.cross moves axes around: several times slower on small batches)."""
+    a, b = _floats(a), _floats(b)
+    return a[..., _NEXT] * b[..., _AFTER_NEXT] - a[..., _AFTER_NEXT] * b[..., _NEXT]
 
 
 def hat(w: np.ndarray) -> np.ndarray:
