@@ -8,6 +8,7 @@ final suffix, since the writers (ffmpeg, matplotlib) choose the format by it.
 from __future__ import annotations
 
 import os
+import re
 import secrets
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,6 +22,14 @@ def temporary_path(final: str | Path) -> Path:
     final = Path(final)
     return final.with_name(f".{final.stem}.{secrets.token_hex(_TOKEN_BYTES)}.tmp{final.suffix}")
 
+
+def is_temporary(path: str | Path) -> bool:
+    """True for a name :func:`temporary_path` makes (``.<stem>.<token>.tmp<suffix>``): what an interrupted
+    :func:`atomic_output` leaves behind."""
+    return _TEMPORARY_NAME.fullmatch(Path(path).name) is not None
+
+
+_TEMPORARY_NAME = re.compile(rf"\..+\.[0-9a-f]{{{2 * _TOKEN_BYTES}}}\.tmp(\.[^.]*)?")
 
 #: The characters a temporary name adds to the final name (a final name must leave room for them).
 TEMPORARY_NAME_EXTRA = len(temporary_path("x").name) - 1

@@ -24,7 +24,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from vsim.run.atomic import atomic_output
+from vsim.run.atomic import atomic_output, is_temporary
 from vsim.study.spec import yaml_text
 
 DATASET = "trials.parquet"
@@ -90,9 +90,9 @@ def _write_part(path: Path, rows: list[dict], columns: dict[str, str]) -> None:
         pq.write_table(to_table(rows, columns), temporary)
 
 
-def _temporary(path: Path) -> bool:
-    """A hidden ``.NAME.TOKEN.tmp.parquet`` beside the parts: an atomic write an interruption cut short."""
-    return path.name.startswith(".") and ".tmp" in path.name
+def _legacy_temporary(path: Path) -> bool:
+    """``.NAME.tmp``: the name the parts were written under before they went through atomic_output."""
+    return path.name.startswith(".") and path.name.endswith(".tmp")
 
 
 def well_formed(row: dict) -> bool:
@@ -113,7 +113,7 @@ def load_rows(out: Path, columns: dict[str, str], repair: bool = False) -> tuple
     rows: dict[str, dict] = {}
     problems: list[str] = []
     for path in sorted(dataset.iterdir()):
-        if _temporary(path):
+        if is_temporary(path) or _legacy_temporary(path):  # an atomic write an interruption cut short
             if repair:
                 path.unlink(missing_ok=True)  # a part an interruption cut short
             continue
