@@ -97,9 +97,17 @@ class EpisodeDraws:
                 self.ahead[world].append(Drawn(initial[row], goal[row], noise_seed, *before[row]))
 
     def _noise_seeds(self, worlds: list[int]) -> list[int]:
-        """Each env's episode noise seed: its reset's seed where one is pending, else a draw (0 without noise)."""
+        """Each env's episode noise seed (:func:`noise_seed`), its reset's seed where one is pending."""
         seeds = []
         for world in worlds:
             given, self.given_noise_seed[world] = self.given_noise_seed[world], None
-            seeds.append(given if given is not None else int(self.generators[world].integers(2**31)) if self.noisy else 0)
+            seeds.append(noise_seed(given, self.generators[world], self.noisy))
         return seeds
+
+
+def noise_seed(given: int | None, generator: np.random.Generator, noisy: bool) -> int:
+    """An episode's sensor noise seed: the reset's seed where one was given, else (with pixel noise) a draw from the
+    env's generator after the episode's poses, else 0."""
+    if given is not None:
+        return given
+    return int(generator.integers(2**31)) if noisy else 0

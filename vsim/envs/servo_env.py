@@ -80,6 +80,7 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from vsim.controllers.base import Command, ControllerError
+from vsim.envs.draws import noise_seed
 from vsim.envs.episodes import ACTIONS
 from vsim.envs.rewards import RewardWeights
 from vsim.envs.scenarios import env_scenario
@@ -211,10 +212,8 @@ class ServoEnv(gym.Env, EzPickle):
             self.episodes.draw_poses(which, [self.np_random])[0] if options.get(which) is None else self._option_pose(options, which)
             for which in ("initial", "goal")
         )
-        noise_seed = seed
-        if noise_seed is None:
-            noise_seed = int(self.np_random.integers(2**31)) if self.scenario.sensing.noise_px > 0 else 0
-        self.task.start(_WORLD, _batch(initial), _batch(goal), np.array([noise_seed]))
+        noise = noise_seed(seed, self.np_random, self.scenario.sensing.noise_px > 0)
+        self.task.start(_WORLD, _batch(initial), _batch(goal), np.array([noise]))
         self._wall = 0.0
         self._episode_ended = False
         self.episode += 1
