@@ -1,5 +1,6 @@
 """The wheel carries scenarios/ and assets/ as package data: built (sdist, then the wheel from it, as
-``python -m build`` does), installed without --editable into a fresh virtual environment and run from
+``python -m build`` does, with the build-system's requirements from the test extra instead of a fresh isolated
+environment each: 3 s instead of 11; the README's install builds vsim in an isolated one), installed without --editable into a fresh virtual environment and run from
 another folder, ``vsim list`` and a bundled scenario work; vsim.resources finds the files in a checkout
 and in an installed wheel alike."""
 import json
@@ -39,7 +40,7 @@ def build_and_install(base: Path) -> tuple[Path, Path, Path]:
     (source / "assets" / "textures").mkdir(parents=True, exist_ok=True)
     (source / "assets" / "stand_in_scene.xml").write_text("<mujoco/>\n")
     (source / "assets" / "textures" / "stand_in.png").write_bytes(b"\x89PNG\r\n\x1a\n")
-    run([sys.executable, "-m", "build", "--outdir", base / "dist", source], cwd=base)
+    run([sys.executable, "-m", "build", "--no-isolation", "--outdir", base / "dist", source], cwd=base)
     (wheel,) = (base / "dist").glob("vsim-*.whl")
     venv = base / "venv"
     run([sys.executable, "-m", "venv", "--without-pip", venv], cwd=base)
@@ -54,7 +55,7 @@ def build_and_install(base: Path) -> tuple[Path, Path, Path]:
 
 @pytest.mark.slow
 def test_an_installed_wheel_lists_and_runs_bundled_scenarios_from_another_folder(tmp_path):
-    """One test, so the wheel is built once (about 25 s on 2 cores)."""
+    """One test, so the wheel is built once."""
     venv, site, wheel = build_and_install(tmp_path)
     names = set(zipfile.ZipFile(wheel).namelist())
     scenarios = {f"vsim/_data/scenarios/{path.relative_to(ROOT / 'scenarios').as_posix()}" for path in (ROOT / "scenarios").rglob("*.yaml")}

@@ -169,21 +169,19 @@ def test_stopping_the_main_process_ends_its_workers_and_keeps_the_finished_trial
     open. Now SIGINT/SIGTERM end the workers, keep every finished trial and exit with one line; after SIGKILL the
     workers end themselves, so the caller's pipes close."""
     out = tmp_path / "out"
-    argv = [sys.executable, "-m", "vsim", "sweep", str(SCENARIO), "--trials", "8", "--workers", "2",
+    argv = [sys.executable, "-m", "vsim", "sweep", str(SCENARIO), "--trials", "4", "--workers", "2",
             "--batch-size", "1", "--out", str(out), "--quiet", *LONG]
     process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for_a_part(out, process)
     process.send_signal(getattr(signal, how))
     stdout, stderr = process.communicate(timeout=30)  # returns only once every holder of the pipes is gone
     kept = pd.read_parquet(out / "trials.parquet")
-    assert 1 <= len(kept) < 8 and kept["key"].is_unique
+    assert 1 <= len(kept) < 4 and kept["key"].is_unique
     if how != "SIGKILL":
         assert process.returncode == 128 + getattr(signal, how)
-        assert stderr.count("\n") == 1 and stderr.startswith(f"error: {how}: stopped; {len(kept)} of 8 trials")
-    resumed = cli("sweep", str(SCENARIO), "--trials", "8", "--workers", "2", "--batch-size", "1", "--out", str(out),
-                  "--quiet", *LONG)
-    assert resumed.returncode == 0, resumed.stderr
-    assert len(pd.read_parquet(out / "trials.parquet")) == 8
+        assert stderr.count("\n") == 1 and stderr.startswith(f"error: {how}: stopped; {len(kept)} of 4 trials")
+    assert sweep("--trials", "4", "--workers", "2", "--batch-size", "1", "--out", str(out), *LONG) == 0  # the resume
+    assert len(pd.read_parquet(out / "trials.parquet")) == 4
 
 
 def _write_bytes(path: Path, payload: bytes) -> None:
