@@ -27,12 +27,12 @@
     <material name="print_3" texture="print_3" specular="0" shininess="0"/>
     <material name="print_4" texture="print_4" specular="0" shininess="0"/>
     <material name="print_5" texture="print_5" specular="0" shininess="0"/>
-    <mesh name="print_0" vertex="-0.028 -0.078 -0.05 0.028 -0.078 -0.05 0.028 -0.022 -0.05 -0.028 -0.022 -0.05 -0.028 -0.078 -0.049 0.028 -0.078 -0.049 0.028 -0.022 -0.049 -0.028 -0.022 -0.049" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
-    <mesh name="print_1" vertex="-0.028 0.022 -0.05 0.028 0.022 -0.05 0.028 0.078 -0.05 -0.028 0.078 -0.05 -0.028 0.022 -0.049 0.028 0.022 -0.049 0.028 0.078 -0.049 -0.028 0.078 -0.049" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
-    <mesh name="print_2" vertex="-0.078 -0.128 0 -0.022 -0.128 0 -0.022 -0.072 0 -0.078 -0.072 0 -0.078 -0.128 0.001 -0.022 -0.128 0.001 -0.022 -0.072 0.001 -0.078 -0.072 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
-    <mesh name="print_3" vertex="-0.078 0.072 0 -0.022 0.072 0 -0.022 0.128 0 -0.078 0.128 0 -0.078 0.072 0.001 -0.022 0.072 0.001 -0.022 0.128 0.001 -0.078 0.128 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
-    <mesh name="print_4" vertex="0.022 0.072 0 0.078 0.072 0 0.078 0.128 0 0.022 0.128 0 0.022 0.072 0.001 0.078 0.072 0.001 0.078 0.128 0.001 0.022 0.128 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
-    <mesh name="print_5" vertex="0.022 -0.128 0 0.078 -0.128 0 0.078 -0.072 0 0.022 -0.072 0 0.022 -0.128 0.001 0.078 -0.128 0.001 0.078 -0.072 0.001 0.022 -0.072 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_0" vertex="-0.032 -0.066 -0.05 0.032 -0.066 -0.05 0.032 -0.002 -0.05 -0.032 -0.002 -0.05 -0.032 -0.066 -0.049 0.032 -0.066 -0.049 0.032 -0.002 -0.049 -0.032 -0.002 -0.049" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_1" vertex="-0.032 0.002 -0.05 0.032 0.002 -0.05 0.032 0.066 -0.05 -0.032 0.066 -0.05 -0.032 0.002 -0.049 0.032 0.002 -0.049 0.032 0.066 -0.049 -0.032 0.066 -0.049" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_2" vertex="-0.082 -0.14 0 -0.018 -0.14 0 -0.018 -0.076 0 -0.082 -0.076 0 -0.082 -0.14 0.001 -0.018 -0.14 0.001 -0.018 -0.076 0.001 -0.082 -0.076 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_3" vertex="-0.082 0.076 0 -0.018 0.076 0 -0.018 0.14 0 -0.082 0.14 0 -0.082 0.076 0.001 -0.018 0.076 0.001 -0.018 0.14 0.001 -0.082 0.14 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_4" vertex="0.018 0.076 0 0.082 0.076 0 0.082 0.14 0 0.018 0.14 0 0.018 0.076 0.001 0.082 0.076 0.001 0.082 0.14 0.001 0.018 0.14 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
+    <mesh name="print_5" vertex="0.018 -0.14 0 0.082 -0.14 0 0.082 -0.076 0 0.018 -0.076 0 0.018 -0.14 0.001 0.082 -0.14 0.001 0.082 -0.076 0.001 0.018 -0.076 0.001" texcoord="0 0 1 0 1 1 0 1 0 0 0 0 0 0 0 0" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" inertia="shell"/>
   </asset>
 
   <worldbody>
@@ -41,12 +41,12 @@
     <light name="key" pos="0 0 -3" dir="0 0 1" diffuse="0.4 0.4 0.4" type="directional"/>
     <light name="fill" castshadow="false" pos="-1.5 -2 -2.5" dir="0.424264 0.565685 0.707107" cutoff="60" diffuse="0.2 0.2 0.2"/>
     <body name="target">
-      <geom name="print_0" pos="0 2.63678e-16 2.63678e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_0" mesh="print_0"/>
-      <geom name="print_1" pos="0 -2.63678e-16 2.63678e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_1" mesh="print_1"/>
-      <geom name="print_2" pos="2.63678e-16 5.27356e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_2" mesh="print_2"/>
-      <geom name="print_3" pos="2.63678e-16 -5.27356e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_3" mesh="print_3"/>
-      <geom name="print_4" pos="-2.63678e-16 -5.27356e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_4" mesh="print_4"/>
-      <geom name="print_5" pos="-2.63678e-16 5.27356e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_5" mesh="print_5"/>
+      <geom name="print_0" pos="0 1.80411e-16 2.63678e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_0" mesh="print_0"/>
+      <geom name="print_1" pos="0 -1.80411e-16 2.63678e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_1" mesh="print_1"/>
+      <geom name="print_2" pos="2.63678e-16 5.68989e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_2" mesh="print_2"/>
+      <geom name="print_3" pos="2.63678e-16 -5.68989e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_3" mesh="print_3"/>
+      <geom name="print_4" pos="-2.63678e-16 -5.68989e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_4" mesh="print_4"/>
+      <geom name="print_5" pos="-2.63678e-16 5.68989e-16 -2.71051e-18" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" material="print_5" mesh="print_5"/>
     </body>
     <body name="camera">
       <inertial pos="0 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>

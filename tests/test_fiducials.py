@@ -3,7 +3,7 @@ tags warped by known homographies, honest misses, and tracking that finds what a
 import cv2
 import numpy as np
 
-from vsim.targets import PointCloud, PolyhedronFace, TruncatedPyramid
+from vsim.targets import PolyhedronFace, TruncatedPyramid
 from vsim.vision.fiducials import TagDetector, TagLayout, TagTracker, feature_pixels, tag_homographies
 
 RNG = np.random.default_rng(3)
@@ -38,9 +38,10 @@ def test_tag_homographies_carry_the_corners_and_agree_with_opencv_inside():
 
 
 def test_a_tags_centre_is_where_its_diagonals_cross():
-    """A cloud feature is its tag's centre: the homography puts it at the intersection of the corner
-    quadrilateral's diagonals (closed form: p0 + t (p2 - p0) with t from the 2x2 system)."""
-    layout = TagLayout.of(PointCloud())
+    """A feature of a five-point face is its tag's centre: the homography puts it at the intersection of the
+    corner quadrilateral's diagonals (closed form: p0 + t (p2 - p0) with t from the 2x2 system)."""
+    layout = TagLayout.of(PolyhedronFace(num_points=5))
+    assert not layout.feature_point.any()
     quads = random_quads(len(layout.ids))
     found = feature_pixels(layout, quads)
     for quad, pixel in zip(quads, found):

@@ -37,12 +37,12 @@ def rendered(target, poses: Pose, **options):
 
 @pytest.mark.parametrize(
     "target, median_deg",
-    [(PolyhedronFace(), 0.6), (TruncatedPyramid(), 0.6), (PointCloud(), 1.0)],
+    [(PolyhedronFace(), 0.6), (TruncatedPyramid(), 0.6), (PointCloud(), 0.6)],
     ids=["polyhedron_face", "truncated_pyramid", "point_cloud"],
 )
 def test_pnp_on_rendered_detections_recovers_the_pose(target, median_deg):
-    """The cloud's small tags (0.042 m) at different depths: a nearer card's edge beside a farther tag
-    pulls its corners by up to ~1 px (measured), hence its looser rotation bound."""
+    """The cloud's rotation median 0.04 deg here (0.7 deg with its former centred 0.042 m tags, whose corners
+    a nearer card's edge pulled by ~1.5 px; that bound was 1 deg)."""
     poses = random_poses(target, 5, seed=11)
     measured = rendered(target, poses)
     estimate, solved = estimate_pose(measured.pixels, measured.visible, target.points, CAMERA)
@@ -57,10 +57,10 @@ def test_pnp_on_rendered_detections_recovers_the_pose(target, median_deg):
 def test_the_detected_tag_corners_are_the_projected_layout_and_one_tag_gives_the_pose(target):
     """The rendered sensor's tag corners, in the layout's order, lie on the projections of
     Target.tag_corners (but where a nearer card of the cloud hides a corner of a farther tag: the
-    detector's quad then ends on the card's edge, 5.7 px off here). The pose from the corners of the face's
+    detector's quad then ends on the card's edge, 5.5 px off here). The pose from the corners of the face's
     or the pyramid's first tag alone (the others dropped) is within 3% of the distance and 2 deg of the
-    truth; the cloud's 4.2 cm tag, 19 px across at 1.25 m, leaves its rotation 10 deg off alone (a quarter
-    pixel on its corners), so the cloud's pose takes every tag found."""
+    truth; the cloud's 4.8 cm tags, 22 px across at 1.25 m, leave its rotation up to 1.7 deg off alone
+    (10 deg with the former 4.2 cm tags), so the cloud's pose takes every tag found."""
     poses = random_poses(target, 4, seed=13)
     measured = rendered(target, poses)
     projected = CAMERA.project(poses.apply(target.tag_corners.reshape(-1, 3))).reshape(measured.tag_corners.shape)
@@ -128,3 +128,21 @@ def test_the_study_tells_clipped_occluded_and_resolution_of_each_tag():
     views = study.tag_views(study.Workspace("point_cloud", CAMERA, 0.3, 1.0, 60.0), cloud, Pose.stack([Pose(turn, [0.0, 0.0, 0.6])]))
     assert views.inside.all()
     assert not views.unoccluded.all() and views.unoccluded[:, :2].all()  # the near plates are never hidden
+
+
+
+@pytest.mark.parametrize("turn", [np.eye(3), rot_x(0.175), rot_x(-0.175), rot_y(0.175), rot_y(-0.175)],
+                         ids=["square_on", "x+10deg", "x-10deg", "y+10deg", "y-10deg"])
+def test_the_clouds_nearer_cards_leave_every_tag_clear_near_its_axis(turn):
+    """The cloud 0.6 m ahead, square on or turned 10 deg about x or y: every tag unhidden and every feature
+    found within 0.3 px of its projection (0.13 px measured). With centred tags of the former 0.042 m side,
+    a nearer card's edge pulled the farther tags' corners by 1.6 px square on (features 0.52 px off) and
+    hid one from 5 deg about y."""
+    study = load_script("study_vision")
+    cloud = PointCloud()
+    pose = Pose.stack([Pose(turn, [0.0, 0.0, 0.6])])
+    views = study.tag_views(study.Workspace("point_cloud", CAMERA, 0.3, 1.0, 60.0), cloud, pose)
+    assert views.inside.all() and views.unoccluded.all()
+    measured = rendered(cloud, pose)
+    assert measured.visible.all()
+    assert np.linalg.norm(measured.pixels - CAMERA.project(pose.apply(cloud.points)), axis=-1).max() < 0.3

@@ -518,9 +518,10 @@ class PointCloud(Target):
     """Paper 001 eq. (43): six isolated points, scaled by ``scale`` metres.
 
     P = scale * [[0, 0, -dx, -dx, dx, dx], [-1/2, 1/2, -1, 1, 1, -1], [-dz, -dz, 0, 0, 0, 0]].
-    Each point is the centre of a tag printed on a small plate facing the camera side (-z), floating
-    free; the analytic sensor lets nothing occlude them (a plate can hide part of another seen obliquely:
-    the rendered camera then misses that tag).
+    Each point is a point of a tag printed on a small card facing the camera side (-z), floating free; the
+    analytic sensor lets nothing occlude them (a nearer card can hide part of a farther tag seen
+    obliquely: the rendered camera then misses that tag). The cards are laid out to keep the two nearer
+    ones (the first two points, dz nearer) off the four farther tags (:attr:`_tag_offsets`).
     """
 
     delta_x: float = 0.5
@@ -549,23 +550,39 @@ class PointCloud(Target):
 
     @cached_property
     def tag_side(self) -> float:
-        """The printed tags' side: the largest for which, seen square on, no tag's black reaches another's
-        quiet zone (s + q <= the Chebyshev spacing) and plates in one plane do not touch (s + 2 q): 0.042 m
-        for the default cloud."""
-        xy, z = self.points[:, :2], self.points[:, 2]
-        gaps = np.abs(xy[:, None] - xy[None, :]).max(axis=-1)
-        quiet = np.where(np.isclose(z[:, None], z[None, :]), 2.0, 1.0) / 6.0  # quiet zones between, in tag sides
-        allowed = (gaps / (1.0 + quiet))[~np.eye(len(xy), dtype=bool)]
-        return _millimetres(float(allowed.min()))
+        """The printed tags' side: at most half the scale, and short enough that the farther pairs, 2 dx
+        scale apart along x, keep a quiet zone between their cards, s (1 + 2 q) <= 2 dx scale; in whole
+        6 mm, so that its quiet zone and the cards' offsets (:attr:`_tag_offsets`) are whole millimetres:
+        0.048 m for the default cloud."""
+        largest = min(self.scale / 2.0, 2.0 * self.delta_x * self.scale / (1.0 + 2.0 * quiet_zone(1.0)))
+        return 6e-3 * math.floor(largest / 6e-3 + 1e-9)
+
+    @cached_property
+    def _tag_offsets(self) -> np.ndarray:
+        """(6, 2) each tag's centre minus its point, along y. The nearer pair's tags move two quiet zones (a
+        third of a side) towards each other, or less where their cards would overlap, and the farther tags a
+        quiet zone outwards: seen square on, a nearer card of the default cloud clears the black of the
+        farther tags beside it by 18 mm along y, where centred tags of the former 0.042 m side cleared them
+        by 1 mm (a nearer card hid a corner of a farther tag once the view was 5 deg off the cloud's axis).
+        Every point stays inside its tag, at most a third of a side from its centre."""
+        quiet = quiet_zone(self.tag_side)
+        y = self.points[:, 1]
+        nearer = np.arange(self.num_features) < 2
+        towards_axis = np.minimum(2.0 * quiet, np.abs(y) - (0.5 * self.tag_side + quiet))
+        shift_y = np.sign(y) * np.where(nearer, -towards_axis, quiet)
+        return np.stack([np.zeros_like(shift_y), shift_y], axis=-1)
 
     @cached_property
     def sheets(self) -> tuple[Sheet, ...]:
-        """One card per point, facing -z, its tag centred on the point (:func:`tag_sheet`); id = feature index."""
-        return tuple(tag_sheet(f"print_{index}", tuple(map(float, point)), index, self.tag_side) for index, point in enumerate(self.points))
+        """One card per point, facing -z, carrying tag ``index`` (:func:`tag_sheet`) where
+        :attr:`_tag_offsets` puts it."""
+        centres = self.points.copy()
+        centres[:, :2] += self._tag_offsets
+        return tuple(tag_sheet(f"print_{index}", tuple(map(float, centre)), index, self.tag_side) for index, centre in enumerate(centres))
 
     @cached_property
     def tag_features(self) -> tuple[TagFeature, ...]:
-        return tuple(TagFeature(index, 0, (0.0, 0.0)) for index in range(self.num_features))
+        return tuple(TagFeature(index, 0, tuple(map(float, -offset))) for index, offset in enumerate(self._tag_offsets))
 
     def geoms(self) -> list[Geom]:
         return list(map(sheet_geom, self.sheets))
