@@ -12,17 +12,22 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from vsim.camera import Camera
 from vsim.cli import main
+from vsim.run import sampling
 from vsim.run.atomic import temporary_path
+from vsim.run.scenario import RandomPoseSpec
 from vsim.study import results
 from vsim.study.engine import execute, prepare
 from vsim.study.plan import BACKEND_COLUMNS
 from vsim.study.spec import load_study
+from vsim.targets import PolyhedronFace
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "scenarios" / "sweep_face_ibvs.yaml"
@@ -237,7 +242,7 @@ def test_a_folder_not_made_by_a_study_is_refused_unless_forced(tmp_path, capsys)
 
 @pytest.mark.parametrize("argv, named", [
     ([str(QUICKSTART), "--set", "initial.target_in_camera.position=[0, 0, -1]"], "behind the camera"),
-    ([str(SCENARIO), "--set", "initial.random.margin_px=400"], "random: no pose with every feature in view"),
+    ([str(SCENARIO), "--set", "initial.random.margin_px=400"], "random: margin_px 400 leaves no pixel of the 640x480 image; accepted: below 240"),
     ([str(SCENARIO), "--grid", "sensing.noise_px=0,-1"], "sensing.noise_px=-1"),
     ([str(SCENARIO), "--grid", "controller.gains.k=1,1.0"], "run the same trials"),
     ([str(SCENARIO), "--grid", "controller.gains.k"], "--grid controller.gains.k: expected KEY=V1,V2"),
@@ -251,6 +256,15 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, argv, name
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and done.stderr.startswith("error: ") and named in done.stderr
     assert not out.exists()
+
+
+def test_a_random_region_no_draw_satisfies_is_given_up_after_max_draws(monkeypatch):
+    """A margin that leaves the image's central 20 x 20 px, where the face (over 50 px across at 1.4 m) never
+    fits: the sampler gives up after MAX_DRAWS candidates (20 here) with one line saying what to change."""
+    monkeypatch.setattr(sampling, "MAX_DRAWS", 20)
+    camera = Camera.from_fovy(640, 480, np.deg2rad(45.0))
+    with pytest.raises(sampling.SamplingError, match="no pose with every feature in view was found in 20 draws; widen"):
+        sampling.sample_poses(RandomPoseSpec(margin_px=230.0), camera, PolyhedronFace(), [np.random.default_rng(0)])
 
 
 def test_report_prints_the_summary_and_writes_its_figures(tmp_path, capsys):

@@ -82,7 +82,7 @@ def resolve_states(state: StateSpec, field_name: str, camera: Camera, target: Ta
     in view) in every row, or random ones, each drawn from its generator in view (every feature at least
     ``margin_px`` >= 0 inside the image)."""
     if state.target_in_camera is None:
-        return sample_poses(state.random, camera, target, rngs)
+        return sample_poses(state.random, camera, target, rngs, f"{field_name}.random")
     pose = state.target_in_camera.pose()
     require_in_view(pose, f"{field_name}.target_in_camera", camera, target, state.require_all_visible)
     return Pose.stack([pose] * len(rngs))

@@ -54,9 +54,16 @@ def in_view(poses: Pose, camera: Camera, target: Target, margin_px: float) -> np
     return view.in_front.all(axis=-1) & (margins >= margin_px).all(axis=-1) & view.unoccluded.all(axis=-1)
 
 
-def sample_poses(spec, camera: Camera, target: Target, rngs: list[np.random.Generator]) -> Pose:
+def sample_poses(spec, camera: Camera, target: Target, rngs: list[np.random.Generator], label: str = "random") -> Pose:
     """A pose from each generator (n,) with every feature visible at least ``spec.margin_px`` inside the image: each
-    generator's candidates drawn until one is in view (one candidate of every generator still drawing at a time)."""
+    generator's candidates drawn until one is in view (one candidate of every generator still drawing at a time).
+    A margin that leaves no pixel of the image is refused at once; errors name ``label`` (the spec's field)."""
+    deepest = min(camera.width, camera.height) / 2.0  # the image centre's margin
+    if spec.margin_px >= deepest:
+        raise SamplingError(
+            f"{label}: margin_px {spec.margin_px:g} leaves no pixel of the {camera.width}x{camera.height} image; "
+            f"accepted: below {deepest:g}"
+        )
     poses = Pose.identity(len(rngs))
     drawing = np.arange(len(rngs))
     for _ in range(MAX_DRAWS):
@@ -67,5 +74,5 @@ def sample_poses(spec, camera: Camera, target: Target, rngs: list[np.random.Gene
         if len(drawing) == 0:
             return poses
     raise SamplingError(
-        f"random: no pose with every feature in view was found in {MAX_DRAWS} draws; widen distance or lower margin_px"
+        f"{label}: no pose with every feature in view was found in {MAX_DRAWS} draws; widen distance or lower margin_px"
     )
