@@ -9,7 +9,9 @@ view). Each pose is rendered noise-free by the target's camera (fast settings, t
 shadows) and measured by the rendered sensor from the whole image (no tracking): the tags by OpenCV's
 ArUco detector, the sphere's prints and outline by colour.
 
-Printed targets: every feature found (share of features over all poses, and by tilt band), and the
+Printed targets: every feature found (share of features over all poses, by tilt band, and by viewing angle:
+the angle between the target's z axis and the line of sight, which the ray through a random image point
+adds to the tilt; and over the poses seen at most the largest tilt off the line of sight), and the
 found features' pixel error against the analytic projection (median, p99, max). Then why features were
 missed, from the ground truth of each pose (the projected tag corners and MuJoCo's segmentation image,
 which the sensor never sees): a feature's tag is *clipped* when part of it lies within ArUco's 3 px border
@@ -48,6 +50,8 @@ from vsim.vision.fiducials import TagLayout
 
 MARGIN_PX = 10.0
 TILT_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
+#: Bands of the viewing angle: between the target's z axis and the line of sight to its origin.
+VIEW_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0, 90.0)
 #: ArUco drops a candidate within this many pixels of the image's edge (DetectorParameters.minDistanceToBorder).
 BORDER_PX = 3.0
 #: A tag is occluded when less than this share of its inside (its projection less a pixel all round) shows it.
@@ -184,17 +188,34 @@ def study_target(space: Workspace, count: int, seed: int) -> dict:
         rows = (tilts >= low) & (tilts < high)
         if rows.any() and high <= space.max_tilt_deg + 1e-9:
             bands[f"{low:.0f}-{high:.0f}"] = {"poses": int(rows.sum()), "found": float(found[rows].mean())}
+    views = viewing_angles(poses)
+    within = views <= space.max_tilt_deg
+    view_bands = {}
+    for low, high in zip(VIEW_BANDS_DEG[:-1], VIEW_BANDS_DEG[1:]):
+        rows = (views >= low) & (views < high)
+        if rows.any():
+            view_bands[f"{low:.0f}-{high:.0f}"] = {"poses": int(rows.sum()), "found": float(found[rows].mean())}
     result = {
         "target": space.target, "camera": f"{space.camera.width}x{space.camera.height} fx {space.camera.fx:.0f}",
         "distance_m": [space.near, space.far], "max_tilt_deg": space.max_tilt_deg, "poses": len(poses),
         "features": int(found.size), "found": float(found.mean()), "all_found_poses": float(found.all(axis=1).mean()),
-        "pixel_error_px": error_summary(errors), "by_tilt": bands, "seconds_per_image": seconds,
+        "pixel_error_px": error_summary(errors), "by_tilt": bands, "by_view_angle": view_bands,
+        "seen_within_max_tilt": {"poses": int(within.sum()), "found": float(found[within].mean()) if within.any() else None},
+        "seconds_per_image": seconds,
     }
     if target.kind == "marked_sphere":
         result["sphere"] = sphere_errors(measurement.sphere, camera_map(poses, target.radius))
     else:
         result["misses"] = miss_summary(found, tag_views(space, target, poses))
     return result
+
+
+def viewing_angles(poses: Pose) -> np.ndarray:
+    """(n,) degrees between the target's z axis and the line of sight from the pinhole to its origin: the tilt
+    plus (or minus) the angle of the ray the target was placed on, up to 27 deg off the optical axis in a
+    45 deg camera's corners, so that a face tilted by 75 deg can be seen nearly edge-on."""
+    sight = poses.d / np.linalg.norm(poses.d, axis=-1, keepdims=True)
+    return np.degrees(np.arccos(np.clip((poses.R[..., :, 2] * sight).sum(axis=-1), -1.0, 1.0)))
 
 
 def sphere_errors(measured, exact) -> dict:
@@ -222,6 +243,12 @@ def report(result: dict) -> None:
               f"(target median <= 0.3, p99 <= 1.5: {'met' if met else 'NOT met'})")
     for band, figures in result["by_tilt"].items():
         print(f"    tilt {band:>5s} deg: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")
+    within = result["seen_within_max_tilt"]
+    if within["found"] is not None:
+        print(f"  seen at most {result['max_tilt_deg']:.0f} deg off the line of sight: {within['poses']} poses, "
+              f"{100 * within['found']:.2f}% of their features found")
+    for band, figures in result["by_view_angle"].items():
+        print(f"    viewing angle {band:>6s} deg: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")
     if "misses" in result:
         misses = result["misses"]
         share = lambda value: "-" if value is None else f"{100 * value:.1f}%"  # noqa: E731

@@ -146,3 +146,12 @@ def test_the_clouds_nearer_cards_leave_every_tag_clear_near_its_axis(turn):
     measured = rendered(cloud, pose)
     assert measured.visible.all()
     assert np.linalg.norm(measured.pixels - CAMERA.project(pose.apply(cloud.points)), axis=-1).max() < 0.3
+
+
+def test_the_studys_viewing_angle_adds_the_rays_angle_to_the_tilt():
+    """On the optical axis the viewing angle is the tilt; square on but placed on a ray 20 deg off the axis, it
+    is 20 deg; tilted 30 deg away from that ray, 50 deg."""
+    study = load_script("study_vision")
+    ray = np.array([np.sin(np.deg2rad(20.0)), 0.0, np.cos(np.deg2rad(20.0))])
+    poses = Pose.stack([Pose(rot_x(np.deg2rad(40.0)), [0.0, 0.0, 1.0]), Pose(np.eye(3), ray), Pose(rot_y(np.deg2rad(-30.0)), ray)])
+    np.testing.assert_allclose(study.viewing_angles(poses), [40.0, 20.0, 50.0], atol=1e-9)
