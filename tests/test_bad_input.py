@@ -163,6 +163,7 @@ NUMBERS = {
     "endless time step": ("dynamics.dt=1e-9", f"dynamics.dt: a run of duration_s 10 s at dt 1e-09 s takes 1e+10 physics steps; at most {MAX_PHYSICS_STEPS:,} are accepted"),
     "denormal time step": ("dynamics.dt=1e-320", "takes inf physics steps"),
     "endless control period": ("dynamics.control_period_steps=1000000000", "dynamics.control_period_steps: Input should be less than or equal to 10000"),
+    "face too small to print": ("target.feature_radius=0.001", "target: a polyhedron_face of these sizes has printed tags 0 mm across; accepted: sizes that leave every tag at least 1 mm"),
     "mathtext name": ("name=$x^2$", "name: '$' would be read by the plots as mathtext; use a name without '$'"),
     "name of two lines": ("name=\"a\\nb\"", "name: control characters (a newline, a tab, ...) are not accepted"),
 }

@@ -552,10 +552,10 @@ class PointCloud(Target):
     def tag_side(self) -> float:
         """The printed tags' side: at most half the scale, and short enough that the farther pairs, 2 dx
         scale apart along x, keep a quiet zone between their cards, s (1 + 2 q) <= 2 dx scale; in whole
-        6 mm, so that its quiet zone and the cards' offsets (:attr:`_tag_offsets`) are whole millimetres:
-        0.048 m for the default cloud."""
+        6 mm, so that its quiet zone and the cards' offsets (:attr:`_tag_offsets`) are whole millimetres
+        (0.048 m for the default cloud), or whole millimetres below 6 mm."""
         largest = min(self.scale / 2.0, 2.0 * self.delta_x * self.scale / (1.0 + 2.0 * quiet_zone(1.0)))
-        return 6e-3 * math.floor(largest / 6e-3 + 1e-9)
+        return 6e-3 * math.floor(largest / 6e-3 + 1e-9) if largest >= 6e-3 else _millimetres(largest)
 
     @cached_property
     def _tag_offsets(self) -> np.ndarray:

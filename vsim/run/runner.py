@@ -32,6 +32,7 @@ from vsim.sim.worlds import Worlds
 from vsim.targets import Target, make_target
 
 MIN_VISIBLE = 4  # features a pose must show when not all are required
+MIN_TAG_SIDE_M = 1e-3  # a printed tag smaller than this is refused (the prints round their sizes to whole mm)
 RUNNING = Termination.RUNNING.value
 
 
@@ -44,10 +45,18 @@ class Observer(Protocol):
 
 
 def build_target(scenario: Scenario) -> Target:
+    """The scenario's target; ScenarioError where its sizes leave a printed tag under MIN_TAG_SIDE_M across."""
     params = scenario.target.model_dump(exclude={"type"})
     if "arrow_angle_deg" in params:
         params["arrow_angle"] = math.radians(params.pop("arrow_angle_deg"))
-    return make_target(scenario.target.type, **params)
+    target = make_target(scenario.target.type, **params)
+    sides = [tag.side for sheet in target.sheets for tag in sheet.tags]
+    if sides and min(sides) < MIN_TAG_SIDE_M:
+        raise ScenarioError(
+            f"target: a {target.kind} of these sizes has printed tags {1e3 * min(sides):g} mm across; accepted: "
+            f"sizes that leave every tag at least {1e3 * MIN_TAG_SIDE_M:g} mm"
+        )
+    return target
 
 
 def build_estimate(scenario: Scenario, camera: Camera, target: Target) -> Estimate:
