@@ -1,8 +1,9 @@
 """The wheel carries scenarios/ and assets/ as package data: built (sdist, then the wheel from it, as
-``python -m build`` does, with the build-system's requirements from the test extra instead of a fresh isolated
-environment each: 3 s instead of 11; the README's install builds vsim in an isolated one), installed without --editable into a fresh virtual environment and run from
-another folder, ``vsim list`` and a bundled scenario work; vsim.resources finds the files in a checkout
-and in an installed wheel alike."""
+``python -m build`` does, with the build-system's requirements from the test extra instead of a fresh
+isolated environment for each step: 3 s instead of 11; the README's install builds vsim in an isolated
+one), installed without --editable into a fresh virtual environment and run from another folder,
+``vsim list`` and a bundled scenario work; vsim.resources finds the files in a checkout and in an
+installed wheel alike."""
 import json
 import os
 import shutil

@@ -130,7 +130,6 @@ def test_the_study_tells_clipped_occluded_and_resolution_of_each_tag():
     assert not views.unoccluded.all() and views.unoccluded[:, :2].all()  # the near plates are never hidden
 
 
-
 @pytest.mark.parametrize("turn", [np.eye(3), rot_x(0.175), rot_x(-0.175), rot_y(0.175), rot_y(-0.175)],
                          ids=["square_on", "x+10deg", "x-10deg", "y+10deg", "y-10deg"])
 def test_the_clouds_nearer_cards_leave_every_tag_clear_near_its_axis(turn):
