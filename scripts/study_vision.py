@@ -183,18 +183,10 @@ def study_target(space: Workspace, count: int, seed: int) -> dict:
     projected = space.camera.project(poses.apply(target.points))
     found = np.isfinite(measurement.pixels).all(axis=-1)  # (n, P)
     errors = np.linalg.norm(measurement.pixels - projected, axis=-1)[found]
-    bands = {}
-    for low, high in zip(TILT_BANDS_DEG[:-1], TILT_BANDS_DEG[1:]):
-        rows = (tilts >= low) & (tilts < high)
-        if rows.any() and high <= space.max_tilt_deg + 1e-9:
-            bands[f"{low:.0f}-{high:.0f}"] = {"poses": int(rows.sum()), "found": float(found[rows].mean())}
+    bands = found_by_band(tilts, found, [edge for edge in TILT_BANDS_DEG if edge <= space.max_tilt_deg + 1e-9])
     views = viewing_angles(poses)
     within = views <= space.max_tilt_deg
-    view_bands = {}
-    for low, high in zip(VIEW_BANDS_DEG[:-1], VIEW_BANDS_DEG[1:]):
-        rows = (views >= low) & (views < high)
-        if rows.any():
-            view_bands[f"{low:.0f}-{high:.0f}"] = {"poses": int(rows.sum()), "found": float(found[rows].mean())}
+    view_bands = found_by_band(views, found, VIEW_BANDS_DEG)
     result = {
         "target": space.target, "camera": f"{space.camera.width}x{space.camera.height} fx {space.camera.fx:.0f}",
         "distance_m": [space.near, space.far], "max_tilt_deg": space.max_tilt_deg, "poses": len(poses),
@@ -208,6 +200,17 @@ def study_target(space: Workspace, count: int, seed: int) -> dict:
     else:
         result["misses"] = miss_summary(found, tag_views(space, target, poses))
     return result
+
+
+def found_by_band(values: np.ndarray, found: np.ndarray, edges) -> dict:
+    """For each band [low, high) of ``edges`` holding some of the poses' ``values`` (n,): its poses and the share of
+    their features found (``found`` (n, P))."""
+    bands = {}
+    for low, high in zip(edges[:-1], edges[1:]):
+        rows = (values >= low) & (values < high)
+        if rows.any():
+            bands[f"{low:.0f}-{high:.0f}"] = {"poses": int(rows.sum()), "found": float(found[rows].mean())}
+    return bands
 
 
 def viewing_angles(poses: Pose) -> np.ndarray:
