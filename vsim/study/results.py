@@ -115,7 +115,7 @@ def load_rows(out: Path, columns: dict[str, str], repair: bool = False) -> tuple
     for path in sorted(dataset.iterdir()):
         if is_temporary(path) or _legacy_temporary(path):  # an atomic write an interruption cut short
             if repair:
-                path.unlink(missing_ok=True)  # a part an interruption cut short
+                path.unlink(missing_ok=True)
             continue
         why = _foreign(path, expected)
         if why is not None:
