@@ -58,7 +58,7 @@ def sample_poses(spec, camera: Camera, target: Target, rngs: list[np.random.Gene
     """A pose from each generator (n,) with every feature visible at least ``spec.margin_px`` inside the image: each
     generator's candidates drawn until one is in view (one candidate of every generator still drawing at a time).
     A margin that leaves no pixel of the image is refused at once; errors name ``label`` (the spec's field)."""
-    deepest = min(camera.width, camera.height) / 2.0  # the image centre's margin
+    deepest = float(camera.border_margin(camera.size / 2.0))  # the image centre's margin
     if spec.margin_px >= deepest:
         raise SamplingError(
             f"{label}: margin_px {spec.margin_px:g} leaves no pixel of the {camera.width}x{camera.height} image; "
