@@ -49,10 +49,6 @@ def same_trials(a: pd.DataFrame, b: pd.DataFrame) -> bool:
     return a.drop(columns=drop).equals(b.drop(columns=drop))
 
 
-def cli(*argv, **options) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vsim", *argv], capture_output=True, text=True, timeout=300, **options)
-
-
 def test_a_grid_sweep_writes_one_flat_row_per_trial_readable_by_pandas(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["sweep", str(SCENARIO), "--trials", "3", "--workers", "1", "--out", str(out), *SHORT,
@@ -248,13 +244,14 @@ def test_a_folder_not_made_by_a_study_is_refused_unless_forced(tmp_path, capsys)
     ([str(SCENARIO), "--grid", "controller.gains.k"], "--grid controller.gains.k: expected KEY=V1,V2"),
     ([str(SCENARIO), "--set", "referee.name=nope"], "unknown referee 'nope'"),
 ])
-def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, argv, named):
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, argv, named, capsys):
     """Old: a start behind the camera, or a random-start region no draw satisfies, gave exit 0 and a folder of
-    'termination: error' trials. Now every condition's scenario, the grid and a first draw are checked first."""
+    'termination: error' trials. Now every condition's scenario, the grid and a first draw are checked first.
+    (In-process: tests/test_bad_input.py checks the one line in a real process.)"""
     out = tmp_path / "never"
-    done = cli("sweep", *argv, "--trials", "3", "--out", str(out))
-    assert done.returncode == 2, done.stderr
-    assert done.stderr.count("\n") == 1 and done.stderr.startswith("error: ") and named in done.stderr
+    assert main(["sweep", *argv, "--trials", "3", "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and error.startswith("error: ") and named in error, error
     assert not out.exists()
 
 
