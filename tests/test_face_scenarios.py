@@ -5,13 +5,12 @@ durations are shortened (``--set duration_s=...``) where the outcome is already
 clear by then.
 """
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import vsim  # noqa: F401  (before mujoco)
+from vsim.cli import main
 from vsim.math.face_chart import FaceChart
 from vsim.math.se3 import Pose
 from vsim.run.runner import Simulation, build_target, run_scenario, run_simulation
@@ -281,11 +280,7 @@ def test_pnp_recovers_an_exactly_fronto_parallel_face():
 
 def test_cli_runs_a_paper000_scenario(tmp_path):
     metrics_path = tmp_path / "m.json"
-    done = subprocess.run(
-        [sys.executable, "-m", "vsim", "run", str(FIG2_OBSTACLE_NF), "--metrics", str(metrics_path), "--quiet"],
-        capture_output=True, text=True, timeout=120,
-    )
-    assert done.returncode == 0, done.stderr
+    assert main(["run", str(FIG2_OBSTACLE_NF), "--metrics", str(metrics_path), "--quiet"]) == 0
     metrics = json.loads(metrics_path.read_text())
     assert metrics["converged"] and not metrics["features_lost"]
 

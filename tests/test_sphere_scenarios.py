@@ -2,8 +2,6 @@
 import copy
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +9,7 @@ import pytest
 
 import vsim  # noqa: F401  (before mujoco)
 import vsim.controllers.nf_sphere  # noqa: F401  (registers nf_sphere)
+from vsim.cli import main
 from vsim.math.se3 import Pose, rotation_angle
 from vsim.math.sphere_map import SafeSet, camera_map, model_map
 from vsim.run.runner import Simulation, build_target, resolve_states, run_simulation
@@ -126,12 +125,8 @@ def test_exact_sphere_170_deg_converges_on_the_damped_mujoco_plant():
 
 def test_cli_runs_a_bundled_scenario(tmp_path):
     metrics_path = tmp_path / "m.json"
-    done = subprocess.run(
-        [sys.executable, "-m", "vsim", "run", str(ROOT / "scenarios" / "paper001" / "sphere_roll170_kinematic.yaml"),
-         "--metrics", str(metrics_path), "--quiet"],
-        capture_output=True, text=True, timeout=120,
-    )
-    assert done.returncode == 0, done.stderr
+    scenario = ROOT / "scenarios" / "paper001" / "sphere_roll170_kinematic.yaml"
+    assert main(["run", str(scenario), "--metrics", str(metrics_path), "--quiet"]) == 0
     metrics = json.loads(metrics_path.read_text())
     assert metrics["converged"] and not metrics["features_lost"]
 
