@@ -174,8 +174,11 @@ def test_study_guard_treats_each_world_of_a_batch_as_the_world_alone():
     scenarios = rows()
     view = study.chart_of(scenarios["IBVS"])
     for row, indices, expected in (
-        ("IBVS", (3, 13, 16), ({"stalled": True}, {"other": "lost markers"}, {"success": True})),
-        ("(10) obstacle", (2, 16), ({"other": "camera hit"}, {"other": "camera hit"})),
+        ("IBVS", (3, 13, 16), (
+            {"stalled": True, "termination": "stopped_by_referee", "guard": "still"},  # IBVS has no safe set to leave
+            {"other": "lost markers"}, {"success": True, "termination": "converged"},
+        )),
+        ("(10) obstacle", (2, 16), ({"other": "camera hit", "termination": "stopped_by_referee", "guard": "hit"},) * 2),
     ):
         pairs = [study.draw_pair(*view, index, 0)[:2] for index in indices]
         batched = study.classify_pairs(scenarios[row], pairs)

@@ -199,6 +199,7 @@ def test_study_referee_stops_each_world_where_the_runner_stops_its_trial_alone()
             (alone,) = run_simulation(alone_simulation)
         finally:
             alone_simulation.close()
+        assert result.metrics.termination == "stopped_by_referee"  # the referee's stop, not the law's exit from Y_safe
         outcome = referee.referee.outcome(world, result.metrics.termination)
         assert outcome.converged == alone.metrics.converged and outcome.termination == alone.metrics.termination
         assert outcome.time_to_converge_s == alone.metrics.time_to_converge_s

@@ -19,6 +19,7 @@ class Termination(IntEnum):
     DIVERGED = 5
     ERROR = 6
     INVALID_COMMAND = 7  # MuJoCo refused the command (not finite, or beyond mjMAXVAL) or stopped the world on it
+    STOPPED_BY_REFEREE = 8  # a study's referee ended the run, its outcome decided (the referee's columns say why)
 
     @property
     def label(self) -> str:
@@ -51,18 +52,21 @@ def check_termination(spec, truth, position_error: np.ndarray, command, held: np
 
     In order: diverged (a non-finite error, the target farther than ``max_distance``, a feature at or
     behind the pinhole's depth 0), features_lost (with ``stop_on_feature_loss``, a feature not truly
-    visible), left_safe_set (the controller reports ``in_domain`` < 0.5), converged (with
-    ``stop_on_convergence``, the pose errors held inside the tolerances: ``held``). The runner adds
+    visible), stopped_by_referee (a study's referee around the controller reports ``referee_stop`` > 0.5:
+    :mod:`vsim.study.face`'s guard, :mod:`vsim.study.sphere`'s referee), left_safe_set (the controller reports
+    ``in_domain`` < 0.5), converged (with ``stop_on_convergence``, the pose errors held inside the tolerances:
+    ``held``). The runner adds
     time_limit (the last control step) and, after the plant, invalid_command (a command MuJoCo refuses:
     not finite or beyond its bound 1e10, or one that made MuJoCo stop the world: vsim.sim.plant).
     """
     d = truth.target_in_camera.d
     distance = np.sqrt((d * d).sum(axis=1))
-    in_domain = command.info.get("in_domain")
+    in_domain, referee_stop = command.info.get("in_domain"), command.info.get("referee_stop")
     rules = [
         (~np.isfinite(position_error) | (distance > spec.max_distance) | (truth.view.depth.min(axis=1) <= 0.0),
          Termination.DIVERGED),
         (~truth.view.visible.all(axis=1) if spec.stop_on_feature_loss else None, Termination.FEATURES_LOST),
+        (None if referee_stop is None else referee_stop > 0.5, Termination.STOPPED_BY_REFEREE),
         (None if in_domain is None else in_domain < 0.5, Termination.LEFT_SAFE_SET),
         (held if spec.stop_on_convergence else None, Termination.CONVERGED),
     ]

@@ -191,8 +191,7 @@ class RunGuard:
       are left alone. ``capped`` counts each world's capped steps.
     * Stop: the camera still (speed below STALL_SPEED) for STALL_WINDOW_S, or a feature
       nearer than HIT_DEPTH_M. The runner ends a world whose command reports
-      ``in_domain = 0`` (as 'left_safe_set'); ``reason`` tells these stops from the NF's
-      own exits from V'. The guard, a referee and not part of any law, reads the worlds'
+      ``referee_stop = 1`` (as 'stopped_by_referee'); ``reason`` says which. The guard, a referee and not part of any law, reads the worlds'
       true poses (``simulation.worlds``); the controller it wraps sees only the measurement.
 
     Every array is per world (N,), the rows of a step indexed by ``measurement.worlds``.
@@ -230,8 +229,7 @@ class RunGuard:
         still = ~hit & (measurement.time - self.still_since[worlds] >= STALL_WINDOW_S - 1e-9)
         self.reason[worlds[hit]] = "hit"
         self.reason[worlds[still]] = "still"
-        in_domain = np.where(hit | still, 0.0, command.info.get("in_domain", 1.0))
-        return command._replace(info={**command.info, "in_domain": in_domain})
+        return command._replace(info={**command.info, "referee_stop": (hit | still).astype(float)})
 
     def cap(self, worlds: np.ndarray, command):
         """The twist command with each row faster than MAX_SPEED scaled down to it (with speed_cap)."""

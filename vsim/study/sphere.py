@@ -235,7 +235,7 @@ class TrialReferee:
     """The study's referee around a simulation's controller, per world (arrays (N,), rows ``measurement.worlds``).
 
     * A step the controller cannot act on ends the run (the runner stops a world whose command
-      reports ``in_domain`` 0); ``reason`` records why: 'left_safe_set' (the measured y is
+      reports ``referee_stop`` 1, as 'stopped_by_referee'); ``reason`` records why: 'left_safe_set' (the measured y is
       outside Y_safe), 'no_measurement' (features missing, PnP failed) or 'singular'. Either
       stop ends the world's run, so each world gets one reason at most.
     * Success tolerances of each trial's own: the position tolerance is a share of each goal's
@@ -267,8 +267,7 @@ class TrialReferee:
         if invalid.any():
             self.reason[worlds[invalid]] = self._why(measurement, invalid)
         self.reason[worlds[converged]] = "converged"
-        in_domain = np.where(invalid | converged, 0.0, command.info.get("in_domain", 1.0))
-        return command._replace(info={**command.info, "in_domain": in_domain})
+        return command._replace(info={**command.info, "referee_stop": (invalid | converged).astype(float)})
 
     def hold(self, worlds: np.ndarray) -> np.ndarray:
         """Update and return (n,) whether each world's pose errors have stayed inside its tolerances hold_s."""
@@ -284,7 +283,7 @@ class TrialReferee:
 
     def outcome(self, world: int, termination: str) -> "TrialOutcome":
         """World ``world``'s outcome once its run ended with the runner's ``termination``."""
-        stopped = termination == "left_safe_set" and self.reason[world] is not None
+        stopped = termination == "stopped_by_referee"
         ran_out = termination in ("time_limit", "converged")  # the runner's own 'converged': its one tolerance
         converged = (stopped and self.reason[world] == "converged") or (ran_out and bool(self.held[world]))
         if stopped:
