@@ -55,9 +55,9 @@ def check_termination(spec, truth, position_error: np.ndarray, command, held: np
     visible), stopped_by_referee (a study's referee around the controller reports ``referee_stop`` > 0.5:
     :mod:`vsim.study.face`'s guard, :mod:`vsim.study.sphere`'s referee), left_safe_set (the controller reports
     ``in_domain`` < 0.5), converged (with ``stop_on_convergence``, the pose errors held inside the tolerances:
-    ``held``). The runner adds
-    time_limit (the last control step) and, after the plant, invalid_command (a command MuJoCo refuses:
-    not finite or beyond its bound 1e10, or one that made MuJoCo stop the world: vsim.sim.plant).
+    ``held``). The runner adds time_limit (the last control step) and, after the plant, invalid_command (a
+    command MuJoCo refuses: not finite or beyond its bound 1e10, or one that made MuJoCo stop the world:
+    vsim.sim.plant).
     """
     d = truth.target_in_camera.d
     distance = np.sqrt((d * d).sum(axis=1))

@@ -191,8 +191,9 @@ class RunGuard:
       are left alone. ``capped`` counts each world's capped steps.
     * Stop: the camera still (speed below STALL_SPEED) for STALL_WINDOW_S, or a feature
       nearer than HIT_DEPTH_M. The runner ends a world whose command reports
-      ``referee_stop = 1`` (as 'stopped_by_referee'); ``reason`` says which. The guard, a referee and not part of any law, reads the worlds'
-      true poses (``simulation.worlds``); the controller it wraps sees only the measurement.
+      ``referee_stop = 1`` (as 'stopped_by_referee'); ``reason`` says which. The guard, a
+      referee and not part of any law, reads the worlds' true poses (``simulation.worlds``);
+      the controller it wraps sees only the measurement.
 
     Every array is per world (N,), the rows of a step indexed by ``measurement.worlds``.
     """

@@ -235,9 +235,10 @@ class TrialReferee:
     """The study's referee around a simulation's controller, per world (arrays (N,), rows ``measurement.worlds``).
 
     * A step the controller cannot act on ends the run (the runner stops a world whose command
-      reports ``referee_stop`` 1, as 'stopped_by_referee'); ``reason`` records why: 'left_safe_set' (the measured y is
-      outside Y_safe), 'no_measurement' (features missing, PnP failed) or 'singular'. Either
-      stop ends the world's run, so each world gets one reason at most.
+      reports ``referee_stop`` 1, as 'stopped_by_referee'); ``reason`` records why:
+      'left_safe_set' (the measured y is outside Y_safe), 'no_measurement' (features missing,
+      PnP failed) or 'singular'. Either stop ends the world's run, so each world gets one
+      reason at most.
     * Success tolerances of each trial's own: the position tolerance is a share of each goal's
       distance (``position_tol`` (N,)), which the runner's metrics (one tolerance for all worlds)
       cannot hold, so the worlds' scenario does not stop on convergence and the referee does: a
