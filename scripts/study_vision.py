@@ -11,7 +11,8 @@ ArUco detector, the sphere's prints and outline by colour.
 
 Printed targets: every feature found (share of features over all poses, by tilt band, and by viewing angle:
 the angle between the target's z axis and the line of sight, which the ray through a random image point
-adds to the tilt; and over the poses seen at most the largest tilt off the line of sight), and the
+adds to the tilt, at the marked sphere's mark, elsewhere at the target's origin; and over the poses seen at
+most the largest tilt off the line of sight), and the
 found features' pixel error against the analytic projection (median, p99, max). Then why features were
 missed, from the ground truth of each pose (the projected tag corners and MuJoCo's segmentation image,
 which the sensor never sees): a feature's tag is *clipped* when part of it lies within ArUco's 3 px border
@@ -50,7 +51,7 @@ from vsim.vision.fiducials import TagLayout
 
 MARGIN_PX = 10.0
 TILT_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
-#: Bands of the viewing angle: between the target's z axis and the line of sight to its origin.
+#: Bands of the viewing angle: between the target's z axis and the line of sight to its origin (the sphere: its mark).
 VIEW_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0, 90.0)
 #: ArUco drops a candidate within this many pixels of the image's edge (DetectorParameters.minDistanceToBorder).
 BORDER_PX = 3.0
@@ -184,7 +185,7 @@ def study_target(space: Workspace, count: int, seed: int) -> dict:
     found = np.isfinite(measurement.pixels).all(axis=-1)  # (n, P)
     errors = np.linalg.norm(measurement.pixels - projected, axis=-1)[found]
     bands = found_by_band(tilts, found, [edge for edge in TILT_BANDS_DEG if edge <= space.max_tilt_deg + 1e-9])
-    views = viewing_angles(poses)
+    views = viewing_angles(poses, target.points[0] if target.kind == "marked_sphere" else (0.0, 0.0, 0.0))
     within = views <= space.max_tilt_deg
     view_bands = found_by_band(views, found, VIEW_BANDS_DEG)
     result = {
@@ -213,11 +214,14 @@ def found_by_band(values: np.ndarray, found: np.ndarray, edges) -> dict:
     return bands
 
 
-def viewing_angles(poses: Pose) -> np.ndarray:
-    """(n,) degrees between the target's z axis and the line of sight from the pinhole to its origin: the tilt
-    plus (or minus) the angle of the ray the target was placed on, up to 27 deg off the optical axis in a
-    45 deg camera's corners, so that a face tilted by 75 deg can be seen nearly edge-on."""
-    sight = poses.d / np.linalg.norm(poses.d, axis=-1, keepdims=True)
+def viewing_angles(poses: Pose, point=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(n,) degrees between the target's z axis and the line of sight from the pinhole to ``point`` (target
+    frame; its origin by default): the tilt plus (or minus) the angle of the ray the target was placed on, up to
+    27 deg off the optical axis in a 45 deg camera's corners, so that a face tilted by 75 deg can be seen nearly
+    edge-on. At the marked sphere's mark b = -rho e3, whose outward normal is -e3, it is the angle between the
+    print's normal and its line of sight: 90 deg at the sphere's limb."""
+    seen_at = poses.apply(np.asarray(point, dtype=float)[None])[:, 0]
+    sight = seen_at / np.linalg.norm(seen_at, axis=-1, keepdims=True)
     return np.degrees(np.arccos(np.clip((poses.R[..., :, 2] * sight).sum(axis=-1), -1.0, 1.0)))
 
 
@@ -248,7 +252,8 @@ def report(result: dict) -> None:
         print(f"    tilt {band:>5s} deg: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")
     within = result["seen_within_max_tilt"]
     if within["found"] is not None:
-        print(f"  seen at most {result['max_tilt_deg']:.0f} deg off the line of sight: {within['poses']} poses, "
+        seen = "its mark seen" if result["target"] == "marked_sphere" else "seen"  # the angle at the print
+        print(f"  {seen} at most {result['max_tilt_deg']:.0f} deg off the line of sight: {within['poses']} poses, "
               f"{100 * within['found']:.2f}% of their features found")
     for band, figures in result["by_view_angle"].items():
         print(f"    viewing angle {band:>6s} deg: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")

@@ -154,3 +154,17 @@ def test_the_studys_viewing_angle_adds_the_rays_angle_to_the_tilt():
     ray = np.array([np.sin(np.deg2rad(20.0)), 0.0, np.cos(np.deg2rad(20.0))])
     poses = Pose.stack([Pose(rot_x(np.deg2rad(40.0)), [0.0, 0.0, 1.0]), Pose(np.eye(3), ray), Pose(rot_y(np.deg2rad(-30.0)), ray)])
     np.testing.assert_allclose(study.viewing_angles(poses), [40.0, 20.0, 50.0], atol=1e-9)
+
+
+def test_the_studys_viewing_angle_at_the_spheres_mark_is_90_deg_at_the_limb():
+    """A sphere of radius rho, its centre 1 m ahead, turned by theta about x: the mark b = d - rho r3 lies on the
+    limb, where the line of sight grazes the sphere, when cos(theta) = rho / ||d||; square on, the mark faces the
+    camera (0 deg); the angle at the origin is theta itself."""
+    study = load_script("study_vision")
+    rho = 0.1
+    limb = np.arccos(rho / 1.0)
+    poses = Pose.stack([Pose(rot_x(angle), [0.0, 0.0, 1.0]) for angle in (0.0, np.deg2rad(30.0), limb)])
+    mark = [0.0, 0.0, -rho]
+    cosine = (np.cos(np.deg2rad(30.0)) - rho) / np.hypot(rho * np.sin(np.deg2rad(30.0)), 1.0 - rho * np.cos(np.deg2rad(30.0)))
+    np.testing.assert_allclose(study.viewing_angles(poses, mark), [0.0, np.degrees(np.arccos(cosine)), 90.0], atol=1e-9)
+    np.testing.assert_allclose(study.viewing_angles(poses), np.degrees([0.0, np.deg2rad(30.0), limb]), atol=1e-9)
