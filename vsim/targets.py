@@ -221,6 +221,26 @@ _DASH_HALF_WIDTH, _ARROW_HALF_WIDTH = 0.04, 0.08  # in units of rho
 _BAR_HALF_THICKNESS = 2e-4  # in units of rho: a thin bar, as a thick one's side faces bias its centroid
 
 
+class TagPerFeature(Target):
+    """A target whose every feature is a point of a printed tag of its own: tag ``index`` on a card of its own
+    (:func:`tag_sheet`, side ``tag_side``), the card in the feature's plane z, its centre at the feature plus
+    ``_tag_offsets`` (N, 2) along x and y (each subclass says where and why)."""
+
+    tag_side: float
+    _tag_offsets: np.ndarray
+
+    @cached_property
+    def sheets(self) -> tuple[Sheet, ...]:
+        centres = self.points.copy()
+        centres[:, :2] += self._tag_offsets
+        return tuple(tag_sheet(f"print_{index}", tuple(map(float, centre)), index, self.tag_side) for index, centre in enumerate(centres))
+
+    @cached_property
+    def tag_features(self) -> tuple[TagFeature, ...]:
+        """Each feature as the point of its tag's plane ``-_tag_offsets`` from the tag's centre."""
+        return tuple(TagFeature(index, 0, tuple(map(float, -offset))) for index, offset in enumerate(self._tag_offsets))
+
+
 @dataclass(frozen=True)
 class MarkedSphere(Target):
     """Paper 001 Sec. II: sphere of radius rho, mark b = -rho e3, arrow a = e2 at b.
@@ -298,7 +318,7 @@ class MarkedSphere(Target):
 
 
 @dataclass(frozen=True)
-class PolyhedronFace(Target):
+class PolyhedronFace(TagPerFeature):
     """Paper 000: N >= 4 coplanar features on one face of a box, body z-axis into the body.
 
     The features lie on a circle of radius ``feature_radius`` in the face z = 0,
@@ -364,17 +384,6 @@ class PolyhedronFace(Target):
             return -np.sign(self.points[:, :2]) * self.tag_side / 2.0
         return np.zeros((self.num_points, 2))
 
-    @cached_property
-    def sheets(self) -> tuple[Sheet, ...]:
-        """A printed tag per feature (id = feature index), each on its own card with its quiet zone
-        (:func:`tag_sheet`), stuck on the face."""
-        centres = self.points[:, :2] + self._tag_offsets
-        return tuple(tag_sheet(f"print_{index}", (float(x), float(y), 0.0), index, self.tag_side) for index, (x, y) in enumerate(centres))
-
-    @cached_property
-    def tag_features(self) -> tuple[TagFeature, ...]:
-        return tuple(TagFeature(index, 0, tuple(map(float, -offset))) for index, offset in enumerate(self._tag_offsets))
-
     def geoms(self) -> list[Geom]:
         """The white box behind the face (its front half a card's thickness behind the printed plane) and the
         tags' cards."""
@@ -393,7 +402,7 @@ class PolyhedronFace(Target):
 
 
 @dataclass(frozen=True)
-class TruncatedPyramid(Target):
+class TruncatedPyramid(TagPerFeature):
     """Paper 002 Sec. 4: the 8 vertices of a frustum; frame at the upper face's centroid.
 
     X1 = (+-a1, +-b1, 0) is the upper (smaller) face, X2 = (+-a2, +-b2, c) the
@@ -474,23 +483,6 @@ class TruncatedPyramid(Target):
         outward = np.sign(self.points[:, :2])
         return np.concatenate([-outward[:4], outward[4:]]) * inset
 
-    @cached_property
-    def sheets(self) -> tuple[Sheet, ...]:
-        """A printed tag per vertex (id = vertex index) on its own card (:func:`tag_sheet`): X1's on the upper
-        face, X2's on the board the frustum stands on, in the plane of X2, diagonally outside its foot."""
-        centres = self.points[:, :2] + self._tag_offsets
-        return tuple(
-            tag_sheet(f"print_{index}", (float(x), float(y), float(z)), index, self.tag_side)
-            for index, ((x, y), z) in enumerate(zip(centres, self.points[:, 2]))
-        )
-
-    @cached_property
-    def tag_features(self) -> tuple[TagFeature, ...]:
-        """Each vertex as a point of its tag's plane (:attr:`_tag_offsets`)."""
-        return tuple(
-            TagFeature(index, 0, tuple(map(float, offset))) for index, offset in enumerate(-self._tag_offsets)
-        )
-
     def body_vertices(self) -> np.ndarray:
         """The drawn frustum: its vertices, the upper face sunk half a sheet's thickness into the printed
         sheet's plate (so the sheet, not the body, shows there)."""
@@ -514,7 +506,7 @@ class TruncatedPyramid(Target):
 
 
 @dataclass(frozen=True)
-class PointCloud(Target):
+class PointCloud(TagPerFeature):
     """Paper 001 eq. (43): six isolated points, scaled by ``scale`` metres.
 
     P = scale * [[0, 0, -dx, -dx, dx, dx], [-1/2, 1/2, -1, 1, 1, -1], [-dz, -dz, 0, 0, 0, 0]].
@@ -571,18 +563,6 @@ class PointCloud(Target):
         towards_axis = np.minimum(2.0 * quiet, np.abs(y) - (0.5 * self.tag_side + quiet))
         shift_y = np.sign(y) * np.where(nearer, -towards_axis, quiet)
         return np.stack([np.zeros_like(shift_y), shift_y], axis=-1)
-
-    @cached_property
-    def sheets(self) -> tuple[Sheet, ...]:
-        """One card per point, facing -z, carrying tag ``index`` (:func:`tag_sheet`) where
-        :attr:`_tag_offsets` puts it."""
-        centres = self.points.copy()
-        centres[:, :2] += self._tag_offsets
-        return tuple(tag_sheet(f"print_{index}", tuple(map(float, centre)), index, self.tag_side) for index, centre in enumerate(centres))
-
-    @cached_property
-    def tag_features(self) -> tuple[TagFeature, ...]:
-        return tuple(TagFeature(index, 0, tuple(map(float, -offset))) for index, offset in enumerate(self._tag_offsets))
 
     def geoms(self) -> list[Geom]:
         return list(map(sheet_geom, self.sheets))
