@@ -185,7 +185,8 @@ def study_target(space: Workspace, count: int, seed: int) -> dict:
     found = np.isfinite(measurement.pixels).all(axis=-1)  # (n, P)
     errors = np.linalg.norm(measurement.pixels - projected, axis=-1)[found]
     bands = found_by_band(tilts, found, [edge for edge in TILT_BANDS_DEG if edge <= space.max_tilt_deg + 1e-9])
-    views = viewing_angles(poses, target.points[0] if target.kind == "marked_sphere" else (0.0, 0.0, 0.0))
+    at_mark = target.kind == "marked_sphere"  # the angle at the print: the sphere's mark, else the target's origin
+    views = viewing_angles(poses, target.points[0] if at_mark else (0.0, 0.0, 0.0))
     within = views <= space.max_tilt_deg
     view_bands = found_by_band(views, found, VIEW_BANDS_DEG)
     result = {
@@ -193,6 +194,7 @@ def study_target(space: Workspace, count: int, seed: int) -> dict:
         "distance_m": [space.near, space.far], "max_tilt_deg": space.max_tilt_deg, "poses": len(poses),
         "features": int(found.size), "found": float(found.mean()), "all_found_poses": float(found.all(axis=1).mean()),
         "pixel_error_px": error_summary(errors), "by_tilt": bands, "by_view_angle": view_bands,
+        "viewing_angle_at": "mark" if at_mark else "origin",
         "seen_within_max_tilt": {"poses": int(within.sum()), "found": float(found[within].mean()) if within.any() else None},
         "seconds_per_image": seconds,
     }
@@ -252,7 +254,7 @@ def report(result: dict) -> None:
         print(f"    tilt {band:>5s} deg: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")
     within = result["seen_within_max_tilt"]
     if within["found"] is not None:
-        seen = "its mark seen" if result["target"] == "marked_sphere" else "seen"  # the angle at the print
+        seen = "its mark seen" if result["viewing_angle_at"] == "mark" else "seen"
         print(f"  {seen} at most {result['max_tilt_deg']:.0f} deg off the line of sight: {within['poses']} poses, "
               f"{100 * within['found']:.2f}% of their features found")
     for band, figures in result["by_view_angle"].items():
