@@ -9,7 +9,7 @@
    with pip if absent). Target: >= 3x the toolbox.
 2. The same case batched: N = 256 simulations in lockstep, control steps per CPU second (per core: the
    loop's CPU time, all threads), against the toolbox (target >= 15x) and against the MuJoCo steps alone
-   of the same loop (the CPU time of its ``mujoco.rollout`` calls, the physics floor; target >= 0.7x).
+   of the same loop (the CPU time of its physics steps, ``Worlds.step``: the physics floor; target >= 0.7x).
    Beside items 1 and 2 (no target of their own): the same case in vsim's kinematic mode, the toolbox's
    own model (the camera follows each twist exactly, one pose update per 10 ms control step, no physics).
 3. Paper 000's NF kinematic study row (scripts/study_face.py, 200 pairs) batched (one Simulation of all
@@ -78,7 +78,7 @@ TARGETS = {
 def loop_rates(path: Path, overrides: list[str], count: int = 1) -> tuple[float, float, float, list]:
     """Control steps per wall second and per CPU second of ``count`` simulations of the scenario in one batch
     (convergence does not stop them; timed over the runner's loop and the metrics after it), the CPU seconds of
-    that loop spent in MuJoCo's rollout, and the results."""
+    that loop spent stepping MuJoCo (``Worlds.step``), and the results."""
     scenario = load_scenario(path, ["termination.stop_on_convergence=false", *overrides])
     simulation = Simulation(scenario, seeds=[scenario.seed] * count)
     in_mujoco = [0.0]
@@ -118,7 +118,7 @@ def peer_rate(python: Path, repeats: int, timed_steps: int = 2000, exponential: 
 
 
 def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
-    """Items 1 and 2: one simulation, N = BATCH (with the CPU time its MuJoCo rollouts took), the toolbox;
+    """Items 1 and 2: one simulation, N = BATCH (with the CPU time its MuJoCo steps took), the toolbox;
     interleaved rounds."""
     figures = {
         "single": [], "batched_cpu": [], "batched_wall": [], "mujoco": [], "toolbox": [],
@@ -263,7 +263,7 @@ def report(figures: dict) -> None:
     print("\n1-2. analytic IBVS, the toolbox's 4-point case (control steps/s, best round; batched: per CPU second)")
     print(f"   vsim, one simulation (damped body, 10 physics steps/step) {ibvs['single']:10.0f}")
     print(f"   vsim, {BATCH} simulations batched, per core                {ibvs['batched_cpu']:10.0f}  ({ibvs['batched_wall']:.0f} per wall s)")
-    print(f"   MuJoCo steps alone of the batched loop (its rollouts)     {ibvs['mujoco']:10.0f}")
+    print(f"   MuJoCo steps alone of the batched loop (Worlds.step)     {ibvs['mujoco']:10.0f}")
     print(f"   vsim kinematic (the toolbox's model), one simulation      {ibvs['kinematic_single']:10.0f}")
     print(f"   vsim kinematic, {BATCH} simulations batched, per core       {ibvs['kinematic_batched_cpu']:10.0f}")
     if toolbox:

@@ -74,13 +74,20 @@ def test_a_refused_world_is_not_stepped_and_the_others_step_as_alone(tmp_path, c
 
 
 def test_a_world_mujoco_stops_part_way_is_reported(tmp_path, capfd, monkeypatch):
-    """A wrench MuJoCo accepts (1e5 N) on a 1 mg body: an acceleration of 1e11 > mjMAXVAL, so MuJoCo resets the
-    world and rollout stops it at its first warning; its time falls short, the plant says so, nothing is printed."""
+    """A wrench MuJoCo accepts (1e5 N) on a 1 mg body: a velocity beyond mjMAXVAL within the first step, so MuJoCo
+    resets the data (every body of the batch); the world keeps its state from before the step, its time falls
+    short, the plant says so, the other world steps as alone, nothing is printed."""
     monkeypatch.chdir(tmp_path)
-    worlds, plant = worlds_of(2, BodyParams(mass=1e-6, inertia=(1e-9, 1e-9, 1e-9)))
-    stepped = plant.apply_wrench(worlds.all, np.array([[1e5, 0, 0, 0, 0, 0], [1e-3, 0, 0, 0, 0, 0]]), 10)
+    body = BodyParams(mass=1e-6, inertia=(1e-9, 1e-9, 1e-9))
+    worlds, plant = worlds_of(2, body)
+    alone, alone_plant = worlds_of(1, body)
+    before = worlds.states.copy()
+    wrenches = np.array([[1e5, 0, 0, 0, 0, 0], [1e-3, 0, 0, 0, 0, 0]])
+    stepped = plant.apply_wrench(worlds.all, wrenches, 10)
     assert stepped.tolist() == [False, True]
-    assert worlds.time(worlds.all)[0] < 10 * plant.dt - 0.5 * plant.dt
+    assert np.array_equal(worlds.states[0], before[0])
+    assert alone_plant.apply_wrench(alone.all, wrenches[[1]], 10).tolist() == [True]
+    assert np.array_equal(worlds.states[1], alone.states[0])
     assert capfd.readouterr() == ("", "") and not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 

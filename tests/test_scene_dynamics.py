@@ -1,4 +1,4 @@
-"""The scene's state <-> pose conversions, N worlds stepped by MuJoCo's rollout, and the plant's three modes."""
+"""The scene's state <-> pose conversions, N worlds stepped as bodies of one MuJoCo model, and the plant's three modes."""
 import mujoco
 import numpy as np
 import pytest
@@ -64,7 +64,9 @@ def test_twist_read_back_is_in_the_body_frame():
     assert np.allclose(np.einsum("nij,nj->ni", worlds.camera_pose(worlds.all).R, twists[:, :3]), world_velocity)
 
 
-def test_worlds_stepped_together_equal_each_stepped_alone_and_mj_step():
+def test_worlds_stepped_together_equal_each_stepped_alone_and_mujocos_motors():
+    """Bit for bit alone and among others; against the scene's six site motors driven by MuJoCo itself (which
+    hold the wrench in the body frame as its site transmission computes J^T w), to rounding."""
     poses = random_poses(np.random.default_rng(3), 5)
     wrenches = np.random.default_rng(4).normal(size=(5, 6)) * [0.5, 0.5, 0.5, 0.01, 0.01, 0.01]
     together = worlds_at(poses)
@@ -80,7 +82,8 @@ def test_worlds_stepped_together_equal_each_stepped_alone_and_mj_step():
     mujoco.mj_step(scene.model, data, nstep=40)
     state = np.empty(scene.state_size)
     mujoco.mj_getState(scene.model, data, state, Scene.STATE)
-    assert np.array_equal(state, together.states[2])
+    assert state[0] == together.states[2, 0]  # the same clock
+    assert np.abs(state - together.states[2]).max() < 1e-14
 
 
 def test_a_subset_of_worlds_steps_and_the_others_stand_still():

@@ -45,7 +45,7 @@ class Episodes:
 
     ``action``: ``"wrench"`` (body wrenches) or ``"twist"`` (body twists, tracked by the plant's
     velocity loop or followed exactly on a kinematic plant); ``action_scale`` (6,) turns a unit
-    action into that command. ``backend``: ``"cpu"`` (:class:`~vsim.sim.worlds.Worlds`, MuJoCo's rollout) or
+    action into that command. ``backend``: ``"cpu"`` (:class:`~vsim.sim.worlds.Worlds`, MuJoCo C) or
     ``"warp"`` (:class:`~vsim.sim.warp_worlds.WarpWorlds`, MuJoCo Warp). Each world's episode is recorded (:meth:`trajectory`), and scored from its
     record (:meth:`result`), as the runner scores a run.
     """

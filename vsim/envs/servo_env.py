@@ -118,7 +118,7 @@ class ServoEnv(gym.Env, EzPickle):
             also scale the twist in the observation.
         error_weight, action_cost_weight, convergence_bonus, feature_loss_penalty: the reward terms
             (:mod:`vsim.envs.rewards`).
-        backend: ``"cpu"`` (MuJoCo's rollout) or ``"warp"`` (MuJoCo Warp's worlds and batched renderer; the
+        backend: ``"cpu"`` (MuJoCo C) or ``"warp"`` (MuJoCo Warp's worlds and batched renderer; the
             ``warp`` extra).
 
     Every episode is recorded (:attr:`trajectory`), as the runner records a run, and scored from the record.

@@ -3,8 +3,8 @@
 ``gym.make_vec("vsim/ServoFace-v0", num_envs=N, vectorization_mode="vector_entry_point")`` (the
 registered ids' ``vector_entry_point``) builds a :class:`ServoVectorEnv`: one
 :class:`~vsim.envs.task.ServoTask` of N worlds (the single env's task, with N rows), so every env
-step is one batched law of the sensor, one ``mujoco.rollout`` (or one MuJoCo Warp step) of every
-world, one batched reward. It takes :class:`~vsim.envs.servo_env.ServoEnv`'s keyword arguments
+step is one batched law of the sensor, one MuJoCo stepping of every world's camera body (or one MuJoCo
+Warp step), one batched reward. It takes :class:`~vsim.envs.servo_env.ServoEnv`'s keyword arguments
 and gives the numbers of N single envs reset with the same seeds:
 
 * ``reset(seed=s)`` seeds env i with ``s + i`` (a list gives each its own; None draws fresh

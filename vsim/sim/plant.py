@@ -12,8 +12,8 @@ Commands MuJoCo refuses. MuJoCo takes no control, velocity or acceleration that 
 beyond ``mujoco.mjMAXVAL`` (1e10): it zeroes the controls (the body coasts) or resets the world,
 and prints a warning (to stderr and MUJOCO_LOG.TXT). The plant steps no world whose command, or
 the controls it makes, MuJoCo would refuse, steps the others with MuJoCo's log output off, and
-reports which worlds MuJoCo stopped part way (rollout ends a world's steps at its first warning,
-so its time falls short); every stepping method returns ``(n,)`` True where the world went
+reports which worlds MuJoCo stopped part way (such a world keeps its state from before the step,
+so its time falls short: vsim.sim.worlds); every stepping method returns ``(n,)`` True where the world went
 through all its steps. The runner ends the others as ``invalid_command``.
 """
 from __future__ import annotations
@@ -84,8 +84,9 @@ class Plant:
         return self.track_twist(ids, value, steps)
 
     def apply_wrench(self, ids: np.ndarray, wrench: np.ndarray, steps: int = 1) -> np.ndarray:
-        """Hold body wrenches (force, torque) (n, 6), camera frame, for ``steps`` physics steps: six motors
-        on a site at the body origin act along the body axes (vsim.sim.scene). (n,) True where stepped."""
+        """Hold body wrenches (force, torque) (n, 6), camera frame, for ``steps`` physics steps: the generalized
+        force of six motors on a site at the body origin acting along the body axes (vsim.sim.worlds). (n,) True
+        where stepped."""
         if self.mode == "kinematic":
             raise ValueError("a wrench cannot drive the kinematic plant; use a twist command")
         return self._step(ids, np.asarray(wrench, dtype=float), steps)
@@ -123,7 +124,7 @@ class Plant:
         if len(stepped):
             start = self.worlds.time(stepped)
             with mujoco_log_off():
-                self.worlds.step(stepped, self._controls(wrench[ok]), steps)
+                self.worlds.step(stepped, wrench[ok], steps)
             ok[ok] = np.abs(self.worlds.time(stepped) - start - steps * self.dt) < 0.5 * self.dt
         return ok
 
@@ -147,8 +148,3 @@ class Plant:
         moved = worlds.camera_pose(ids) @ se3_exp(duration * twist)
         worlds.set_pose(ids, moved, worlds.time(ids) + duration)
         worlds.set_twist(ids, twist)
-
-    def _controls(self, wrench: np.ndarray) -> np.ndarray:
-        controls = np.zeros((len(wrench), self.worlds.scene.model.nu))
-        controls[:, self.worlds.scene.wrench_actuators] = wrench
-        return controls

@@ -66,11 +66,13 @@ class WarpWorlds(Worlds):
         self._damping = scene.model.dof_damping.copy()  # what the device model holds
         self._contexts: dict[tuple[int, int], tuple] = {}
 
-    def step(self, worlds: np.ndarray, control: np.ndarray, steps: int) -> None:
-        """Advance ``worlds`` by ``steps`` physics steps on the device, MuJoCo's controls held at ``control`` (n, nu).
-        Every Warp world steps (the others' results are dropped); time advances on the host, as in MuJoCo C."""
+    def step(self, worlds: np.ndarray, wrench: np.ndarray, steps: int) -> None:
+        """Advance ``worlds`` by ``steps`` physics steps on the device, the camera bodies' wrenches (n, 6) held in their
+        own frames by the scene's six motors (a Warp world holds one camera body, so their site transmission costs what
+        it costs one body). Every Warp world steps (the others' results are dropped); time advances on the
+        host, as in MuJoCo C."""
         controls = np.zeros((self.count, self.scene.model.nu), dtype=np.float32)
-        controls[worlds] = control
+        controls[worlds, self.scene.wrench_actuators] = wrench
         with wp.ScopedDevice(self.device):
             self._sync_damping()
             self._upload(self.states)
