@@ -6,9 +6,10 @@ A world is one copy of the scene's state (MuJoCo's ``mjSTATE_FULLPHYSICS``: time
 
 MuJoCo steps them as one model holding many camera bodies (:class:`BodyBatch`: the scene's model with
 its camera body repeated, MjSpec), up to :data:`BODIES_PER_MODEL` a model: the bodies share MuJoCo's
-fixed cost of a step (about 3 us here, 7 times one body's own arithmetic), which N separate models
-(``mujoco.rollout``) each pay. Nothing couples the bodies (no contact, no constraint, each its own
-tree), so a world stepped among others gives the numbers it gives alone, bit for bit.
+fixed cost of a step, which N models of one body each (``mujoco.rollout``) pay N times (here 2.7 us a
+body and step that way, 0.4 us in a model of 128 bodies). Nothing couples the bodies (no contact, no
+constraint, each its own tree), so a world stepped among others gives the numbers it gives alone, bit
+for bit (tests/test_scene_dynamics.py).
 """
 from __future__ import annotations
 
@@ -125,15 +126,19 @@ class BodyBatch:
     and before its accelerations (``mj_step2``, the two halves of ``mj_step``): the slides' axes are the
     world's, so they take R f (R: the body's orientation at that step), and the ball's dofs are the body's
     own axes, so it takes the torque as it is (tests/test_scene_dynamics.py checks it against the motors).
-    The bodies no world uses in a call stand still at the scene's rest pose.
+    The copies carry the body, its inertia and its joints; what MuJoCo's dynamics does not read is left out
+    (the shell's massless geoms, the site, the eye: a third of a step's time). The bodies no world uses in a
+    call stand still at the scene's rest pose.
     """
 
     def __init__(self, scene: Scene, count: int):
         spec = scene.spec.copy()
         for motor in list(spec.actuators):
             spec.delete(motor)
-        spec.copy_during_attach = True
         camera = spec.body(CAMERA_BODY)
+        for part in [*camera.geoms, *camera.sites, *camera.cameras]:  # its shell (no mass), the site and the eye
+            spec.delete(part)
+        spec.copy_during_attach = True
         for copy in range(1, count):
             spec.worldbody.add_frame().attach_body(camera, f"world_{copy}_", "")
         self.model = spec.compile()
