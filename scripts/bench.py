@@ -11,7 +11,9 @@
    loop's CPU time, all threads), against the toolbox (target >= 15x) and against the MuJoCo steps alone
    of the same loop (the CPU time of its physics steps, ``Worlds.step``: the physics floor; target >= 0.7x).
    Beside items 1 and 2 (no target of their own): the same case in vsim's kinematic mode, the toolbox's
-   own model (the camera follows each twist exactly, one pose update per 10 ms control step, no physics).
+   own model (the camera follows each twist exactly, one pose update per 10 ms control step, no physics),
+   and the physics of N bodies alone two ways: vsim's (the bodies in one MuJoCo model) and ``mujoco.rollout``
+   of N one-body models (the way the worlds were stepped before 2026-12-24).
 3. Paper 000's NF kinematic study row (scripts/study_face.py, 200 pairs) batched (one Simulation of all
    pairs) against the same trials one at a time, trials per CPU second on one core. Target >= 5x, the
    same outcomes.
@@ -100,6 +102,35 @@ def loop_rates(path: Path, overrides: list[str], count: int = 1) -> tuple[float,
     return steps / wall, steps / cpu, in_mujoco[0], results
 
 
+def stepping_rates(count: int, periods: int = 100) -> tuple[float, float]:
+    """Control periods (10 physics steps of one damped camera body) per CPU second, ``count`` bodies of the toolbox's
+    case from its start, each pushed by a wrench: vsim's stepping (``Worlds.step``, the bodies in one MuJoCo model)
+    and, beside it, ``mujoco.rollout`` of ``count`` copies of the scene's one-body model driven by its six motors."""
+    from mujoco import rollout
+
+    simulation = Simulation(load_scenario(MVTB_SCENARIO), seeds=list(range(count)))
+    try:
+        worlds, scene = simulation.worlds, simulation.scene
+        steps = simulation.scenario.dynamics.control_period_steps
+        wrench = np.tile([0.05, -0.02, 0.1, 0.001, 0.002, -0.001], (count, 1))
+        start = worlds.states.copy()
+        worlds.step(worlds.all, wrench, steps)  # warm-up: the stepping models are made on first use
+        cpu = time.process_time()
+        for _ in range(periods):
+            worlds.step(worlds.all, wrench, steps)
+        ours = periods * count / (time.process_time() - cpu)
+        controls = np.zeros((count, steps, scene.model.nu))
+        controls[:, :, scene.wrench_actuators] = wrench[:, None, :]
+        runner, data = rollout.Rollout(nthread=0), [mujoco.MjData(scene.model)]
+        out = np.empty((count, steps, scene.state_size))
+        cpu = time.process_time()
+        for _ in range(periods):
+            runner.rollout([scene.model] * count, data, start, controls, nstep=steps, state=out, skip_checks=True)
+        return ours, periods * count / (time.process_time() - cpu)
+    finally:
+        simulation.close()
+
+
 def ensure_peer_venv() -> Path:
     """The toolbox's interpreter, installing it into build/mvtb-venv on first use."""
     python = PEER_VENV / "bin" / "python"
@@ -122,7 +153,7 @@ def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
     interleaved rounds."""
     figures = {
         "single": [], "batched_cpu": [], "batched_wall": [], "mujoco": [], "toolbox": [],
-        "kinematic_single": [], "kinematic_batched_cpu": [],
+        "kinematic_single": [], "kinematic_batched_cpu": [], "stepping": [], "stepping_rollout": [],
     }
     overrides = [f"duration_s={duration_s}"]
     kinematic = [*KINEMATIC_10MS, *overrides]
@@ -136,6 +167,9 @@ def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
         figures["mujoco"].append(sum(result.metrics.steps for result in batch) / in_mujoco)
         figures["kinematic_single"].append(loop_rates(MVTB_SCENARIO, kinematic)[0])
         figures["kinematic_batched_cpu"].append(loop_rates(MVTB_SCENARIO, kinematic, BATCH)[1])
+        stepping, stepping_rollout = stepping_rates(BATCH)
+        figures["stepping"].append(stepping)
+        figures["stepping_rollout"].append(stepping_rollout)
         if python is not None:
             peer = peer_rate(python, 1)
             figures["toolbox"].append(peer["steps_per_s"])
@@ -264,6 +298,9 @@ def report(figures: dict) -> None:
     print(f"   vsim, one simulation (damped body, 10 physics steps/step) {ibvs['single']:10.0f}")
     print(f"   vsim, {BATCH} simulations batched, per core                {ibvs['batched_cpu']:10.0f}  ({ibvs['batched_wall']:.0f} per wall s)")
     print(f"   MuJoCo steps alone of the batched loop (Worlds.step)     {ibvs['mujoco']:10.0f}")
+    print(f"   physics alone, {BATCH} bodies: vsim's stepping (one model)    {ibvs['stepping']:10.0f}  (control periods per CPU s)")
+    print(f"   physics alone, {BATCH} bodies: mujoco.rollout, one model each {ibvs['stepping_rollout']:10.0f}  "
+          f"(vsim's {ibvs['stepping'] / ibvs['stepping_rollout']:.1f}x)")
     print(f"   vsim kinematic (the toolbox's model), one simulation      {ibvs['kinematic_single']:10.0f}")
     print(f"   vsim kinematic, {BATCH} simulations batched, per core       {ibvs['kinematic_batched_cpu']:10.0f}")
     if toolbox:
