@@ -8,7 +8,7 @@ from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_x, rot_z, se3_exp
 from vsim.sensing.analytic import view_features
 from vsim.sim.plant import Plant
 from vsim.sim.scene import BodyParams, Scene
-from vsim.sim.worlds import Worlds
+from vsim.sim.worlds import BODIES_PER_MODEL, BodyBatch, Worlds
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid
 
 CAMERA = Camera.from_focal_mm(640, 480, 8.0, (0.011, 0.01), (320.0, 240.0))
@@ -84,6 +84,29 @@ def test_worlds_stepped_together_equal_each_stepped_alone_and_mujocos_motors():
     mujoco.mj_getState(scene.model, data, state, Scene.STATE)
     assert state[0] == together.states[2, 0]  # the same clock
     assert np.abs(state - together.states[2]).max() < 1e-14
+
+
+def test_worlds_in_several_models_step_as_alone():
+    """More worlds than one stepping model holds: each model's bodies step as alone, bit for bit."""
+    count = BODIES_PER_MODEL + 2
+    poses = random_poses(np.random.default_rng(6), count)
+    wrenches = np.random.default_rng(7).normal(size=(count, 6)) * [0.5, 0.5, 0.5, 0.01, 0.01, 0.01]
+    together = worlds_at(poses)
+    some = np.array([0, 5, BODIES_PER_MODEL, count - 1])
+    Plant(together).apply_wrench(some, wrenches[some], steps=20)
+    for world in some:
+        alone = worlds_at(poses[[world]])
+        Plant(alone).apply_wrench(alone.all, wrenches[[world]], steps=20)
+        assert np.array_equal(alone.states[0], together.states[world])
+    assert np.array_equal(together.time(together.all) > 0, np.isin(together.all, some))
+
+
+def test_an_rk4_scene_is_refused():
+    """mj_step1 / mj_step2 integrate RK4 by Euler: a scene set to RK4 is refused, not stepped otherwise."""
+    scene = Scene(PolyhedronFace(), CAMERA)
+    scene.spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    with pytest.raises(ValueError, match="RK4"):
+        BodyBatch(scene, 1)
 
 
 def test_a_subset_of_worlds_steps_and_the_others_stand_still():

@@ -147,9 +147,10 @@ class BodyBatch:
         self.model = spec.compile()
         if (self.model.nq, self.model.nv) != (7 * count, 6 * count):
             raise ValueError("BodyBatch: the scene has joints besides the camera body's")
+        if self.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:  # mj_step2 would integrate it by Euler
+            raise ValueError("BodyBatch: the scene's integrator is RK4; vsim steps Euler, implicit or implicitfast")
         self.data = mujoco.MjData(self.model)
         first = self.model.body(CAMERA_BODY).id  # the copies follow it: ids first .. first + count - 1
-        self.count = count
         self.rest_qpos = scene.rest_state[scene.qpos_columns]
         self.qpos = self.data.qpos.reshape(count, 7)
         self.qvel = self.data.qvel.reshape(count, 6)
