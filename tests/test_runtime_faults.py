@@ -74,8 +74,8 @@ def test_a_refused_world_is_not_stepped_and_the_others_step_as_alone(tmp_path, c
 
 
 def test_a_world_mujoco_stops_part_way_is_reported(tmp_path, capfd, monkeypatch):
-    """A wrench MuJoCo accepts (1e5 N) on a 1 mg body: a velocity beyond mjMAXVAL within the first step, so MuJoCo
-    resets the data (every body of the batch); the world keeps its state from before the step, its time falls
+    """A wrench MuJoCo accepts (1e5 N) on a 1 mg body: an acceleration of 1e11 > mjMAXVAL, so MuJoCo resets the
+    data (every body of the stepping model); the world keeps its state from before the step, its time falls
     short, the plant says so, the other world steps as alone, nothing is printed."""
     monkeypatch.chdir(tmp_path)
     body = BodyParams(mass=1e-6, inertia=(1e-9, 1e-9, 1e-9))
