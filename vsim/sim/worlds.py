@@ -101,13 +101,14 @@ class Worlds:
         its state from before the call, so its time falls short."""
         wrench = np.asarray(wrench, dtype=float)
         if len(self._batches) == 1:  # every world in one model: world i is its body i
-            self._batch(0).step(self, worlds, worlds, wrench, steps)
+            self.states[worlds] = self._batch(0).step(self.states[worlds], worlds, wrench, steps)
             return
         batch_of, body_of = np.divmod(np.asarray(worlds), BODIES_PER_MODEL)
         for batch in range(len(self._batches)):
             rows = batch_of == batch
             if rows.any():
-                self._batch(batch).step(self, worlds[rows], body_of[rows], wrench[rows], steps)
+                chosen = worlds[rows]
+                self.states[chosen] = self._batch(batch).step(self.states[chosen], body_of[rows], wrench[rows], steps)
 
     def _batch(self, index: int) -> "BodyBatch":
         if self._batches[index] is None:
@@ -149,6 +150,7 @@ class BodyBatch:
             raise ValueError("BodyBatch: the scene has joints besides the camera body's")
         if self.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:  # mj_step2 would integrate it by Euler
             raise ValueError("BodyBatch: the scene's integrator is RK4; vsim steps Euler, implicit or implicitfast")
+        self.scene = scene
         self.data = mujoco.MjData(self.model)
         first = self.model.body(CAMERA_BODY).id  # the copies follow it: ids first .. first + count - 1
         self.rest_qpos = scene.rest_state[scene.qpos_columns]
@@ -162,20 +164,21 @@ class BodyBatch:
         self.warnings = self.data.warning.number  # MuJoCo's warning counts (a view)
         self.timestep = float(self.model.opt.timestep)
 
-    def step(self, worlds: "Worlds", rows: np.ndarray, bodies: np.ndarray, wrench: np.ndarray, steps: int) -> None:
-        """Step the worlds ``rows`` of ``worlds`` as the bodies ``bodies`` of this batch (see :meth:`Worlds.step`)."""
-        scene = worlds.scene
-        stepped = self._advance(worlds.states[rows], bodies, wrench, steps, scene)
-        if stepped is None:  # MuJoCo reset the whole MjData: each world again alone, to find the one it stopped
-            for row, body, one in zip(rows, bodies, wrench):
-                alone = self._advance(worlds.states[[row]], body[None], one[None], steps, scene)
+    def step(self, states: np.ndarray, bodies: np.ndarray, wrench: np.ndarray, steps: int) -> np.ndarray:
+        """The worlds' states (n, state_size) after ``steps`` physics steps as the bodies ``bodies`` of this batch
+        (see :meth:`Worlds.step`); a world MuJoCo stops keeps its row of ``states``."""
+        moved = self._advance(states, bodies, wrench, steps)
+        if moved is None:  # MuJoCo reset the whole MjData: each world again alone, to find the one it stopped
+            moved = states.copy()
+            for row in range(len(states)):
+                alone = self._advance(states[[row]], bodies[[row]], wrench[[row]], steps)
                 if alone is not None:
-                    worlds.states[row] = alone[0]
-            return
-        worlds.states[rows] = stepped
+                    moved[row] = alone[0]
+        return moved
 
-    def _advance(self, states: np.ndarray, bodies: np.ndarray, wrench: np.ndarray, steps: int, scene: Scene):
+    def _advance(self, states: np.ndarray, bodies: np.ndarray, wrench: np.ndarray, steps: int) -> np.ndarray | None:
         """The states (n, state_size) after ``steps`` physics steps of the bodies, or None if MuJoCo warned."""
+        scene = self.scene
         self.qpos[:] = self.rest_qpos
         self.qvel[:] = 0.0
         self.qpos[bodies] = states[:, scene.qpos_columns]
