@@ -198,6 +198,32 @@ def test_an_arrow_reaching_past_the_limb_is_read_whole_and_dark_background_besid
     assert reading.sphere.measured[0]
 
 
+def test_prints_on_and_beyond_the_limb_are_read_where_they_lie():
+    """Seen obliquely, the flat prints leave the outline: a dash across the limb at v = 300 (half on the sphere,
+    half on the backdrop) and an arrow wholly beyond it, 15-45 px below; both centroids are the whole bars'."""
+    import cv2
+
+    image = np.full((CAMERA.height, CAMERA.width, 3), 110, dtype=np.uint8)
+    cv2.circle(image, (320, 240), 60, (240, 140, 40), thickness=-1, lineType=cv2.LINE_8)
+    cv2.rectangle(image, (318, 295), (322, 305), (15, 15, 15), thickness=-1)
+    cv2.rectangle(image, (316, 315), (324, 345), (15, 15, 15), thickness=-1)
+    reading = SphereMeter(CAMERA).measure(image)
+    assert np.allclose(reading.pixels, [[320.0, 300.0], [320.0, 330.0]], atol=1e-9)
+    assert reading.sphere.measured[0]
+
+
+def test_two_blobs_alike_in_size_are_not_the_mark_and_the_arrow():
+    """The arrow covers 2.9 times the mark's area in any view; an edge-on arrow broken into two equal pieces
+    (drawn: two equal dashes) gives no reading, where the same pair with a real arrow gives one."""
+    import cv2
+
+    image = drawn_sphere(arrow=False)
+    cv2.rectangle(image, (318, 265), (322, 275), (15, 15, 15), thickness=-1)  # a second dash, the first's size
+    reading = SphereMeter(CAMERA).measure(image)
+    assert not reading.sphere.measured[0] and np.isnan(reading.pixels).all()
+    assert SphereMeter(CAMERA).measure(drawn_sphere()).sphere.measured[0]
+
+
 def test_sphere_meter_reads_a_drawn_sphere_and_gives_a_nan_row_when_a_print_is_missing():
     meter = SphereMeter(CAMERA)
     reading = meter.measure(drawn_sphere())

@@ -215,7 +215,7 @@ def _millimetres(length: float) -> float:
 #: The marked sphere's printed mark and arrow along the tangent at b, as fractions of the arrow's reach
 #: tan(arrow_angle) rho: the mark a dash over [-0.2, 0.2], the arrow a bar over [0.42, 1]; the arrow
 #: twice as wide as the dash (how the detector tells them apart: widths across the same line shrink
-#: alike when seen obliquely, and the limb may hide the arrow's tip, never its width).
+#: alike when seen obliquely), covering 2.9 times its area (how it tells two prints from a broken-up one).
 _DASH_HALF_LENGTH, _ARROW_START = 0.2, 0.42
 _DASH_HALF_WIDTH, _ARROW_HALF_WIDTH = 0.04, 0.08  # in units of rho
 _BAR_HALF_THICKNESS = 2e-4  # in units of rho: a thin bar, as a thick one's side faces bias its centroid

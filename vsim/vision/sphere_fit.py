@@ -6,8 +6,7 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
 * Silhouette. The sphere's pixels are those of its colour (``cv2.inRange`` on HSV: saturated and not
   dark); the silhouette is the largest outer contour of them (``cv2.findContours``), filled
   (``cv2.drawContours``), so the printed marks inside it count as sphere; a print that reaches the limb
-  notches it (its edge points there are outliers the circle fit drops), so the prints are looked for
-  inside the contour's convex hull. Frame to frame it is looked for
+  notches it (its edge points there are outliers the circle fit drops). Frame to frame it is looked for
   in the box around its last silhouette (grown by a quarter of its size and 8 px), in the whole image
   when it is not found there or reaches the box's side.
 * Outline. The edge points are the midpoints between each inside and outside pixel pair of the filled
@@ -18,10 +17,11 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
   is the circle {r : s . r = sqrt(1 - lambda^2)}, a plane section of the image sphere (eq. 6: lambda =
   rho / ||d||, s = d / ||d||). The plane is fitted by total least squares (s the normal minimising the
   scatter of s . r_i about its mean), with outliers rejected and refit.
-* Mark and arrow. The pixels inside the hull that are not the sphere's colour, in connected blobs (``cv2.connectedComponentsWithStats``); the two largest are the mark and the arrow,
-  told apart by length (the arrow is 1.45 times the mark's length on the same line; the length is the
-  blob's major axis from its second moments), each located by its darkness-weighted centroid
-  (``cv2.moments``). q1 = pi(b) is the ray of the mark's centroid (eq. 10). Both prints are thin bars on
+* Mark and arrow. The ink-dark pixels near the silhouette's convex hull, on the sphere or beyond its limb (the
+  prints are flat stickers in the tangent plane at b), in connected blobs (``cv2.connectedComponentsWithStats``);
+  the two largest are the mark and the arrow, told apart by their widths across the line through both (the
+  arrow is twice as wide; their areas must differ as the prints' do), each located by its darkness-weighted
+  centroid (``cv2.moments``). q1 = pi(b) is the ray of the mark's centroid (eq. 10). Both prints are thin bars on
   the tangent line of the sphere at b along e2, so the arrow bar's centroid lies on the image of the
   arrow's line: its ray is that of a point p = b + t a, and q2 = Gamma_q1 pi(p) / |.| by eq. (5), needing
   neither lambda nor s (:func:`vsim.math.sphere_map.mark_arrow_frame`); q3 = q1 x q2 (eq. 11).
@@ -52,6 +52,10 @@ class OutlineSettings:
     min_points: int = 40  # fewer edge points: no fit
     outlier_px: float = 1.0  # residuals beyond max(this, 3 sigma) (px, on the image plane) are dropped
     min_print_area: int = 2  # px: a smaller dark blob is not a print
+    #: The printed arrow covers 2.9 times the mark's area (vsim.targets: 0.58 by 0.16 rho against 0.4 by 0.08, along
+    #: by across the tangent), a ratio any view of their common tangent plane keeps up to perspective (2.1-5.5 in
+    #: scripts/study_vision.py's poses); two blobs nearer in size are not the two prints (an edge-on arrow broken up).
+    min_arrow_to_mark_area: float = 1.5
     max_ink_value: int = 49  # HSV value: the black print renders at 14 under the scene's lights, the backdrop >= 84
 
 
@@ -197,20 +201,20 @@ def edge_points(inside: np.ndarray) -> np.ndarray:
 
 
 def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) -> np.ndarray | None:
-    """The mark's and the arrow's pixels (2, 2) among the printed blobs: the pixels inside the silhouette's
-    hull that are not the sphere's colour, with the ink-dark pixels (value <= max_ink_value) joined to them
-    beyond the hull (the arrow lies in the mark's tangent plane, off the sphere, and seen obliquely it
-    reaches past the limb against the background: cut at the hull, its centroid would slide along it). The
-    two largest blobs that reach inside the hull are the mark and the arrow (the wider across the line
-    through both). The limb may hide the arrow's tip (its centroid stays on the arrow's line, all q2 needs),
-    not the mark (a cut dash's centroid leaves b): None then, and when there are fewer than two."""
-    foreign = sphere_coloured(hsv, settings) == 0
-    inside = (hull > 0) & foreign
-    ink = (inside | (foreign & (hsv[..., 2] <= settings.max_ink_value))).astype(np.uint8)
+    """The mark's and the arrow's pixels (2, 2) among the printed blobs: the connected ink-dark pixels (HSV
+    value <= max_ink_value) that come within the sphere's image radius (half the larger side of the
+    silhouette hull's box) of its hull. Both prints are flat stickers in the tangent plane at b, which the
+    sphere never hides while they face the camera (eq. 8); seen obliquely, near the limb, either lies partly
+    or wholly beyond the outline, against the backdrop, which is never ink-dark. The two largest such blobs
+    are the mark and the arrow (the wider across the line through both); None when there are fewer than two
+    of min_print_area pixels (the prints run together or are squeezed out of sight), or when the arrow's blob
+    is not min_arrow_to_mark_area times the mark's."""
+    ink = (hsv[..., 2] <= settings.max_ink_value).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(ink, connectivity=8)
-    reaching = np.unique(labels[inside])
-    reaching = reaching[reaching > 0]  # the blobs with a pixel inside the hull
-    blobs = reaching[np.argsort(stats[reaching, cv2.CC_STAT_AREA])[::-1][:2]]
+    reach = 0.5 * max(cv2.boundingRect(hull)[2:])
+    near = cv2.distanceTransform((hull == 0).astype(np.uint8), cv2.DIST_L2, 3) <= reach
+    candidates = np.unique(labels[near & (ink > 0)])
+    blobs = candidates[np.argsort(stats[candidates, cv2.CC_STAT_AREA])[::-1][:2]]
     if len(blobs) < 2 or stats[blobs[1], cv2.CC_STAT_AREA] < settings.min_print_area:
         return None
     darkness = 255.0 - hsv[..., 2].astype(float)
@@ -225,8 +229,8 @@ def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) ->
     across = np.array([-line[1], line[0]]) / max(float(np.linalg.norm(line)), 1e-12)
     widths = [float(across @ spread @ across) for spread in spreads]  # each blob's spread across the line
     mark, arrow = (0, 1) if widths[0] < widths[1] else (1, 0)
-    rim = cv2.dilate((hull == 0).astype(np.uint8), np.ones((3, 3), np.uint8), borderValue=1) > 0
-    if np.any(rim & (labels == blobs[mark])):
+    areas = stats[blobs, cv2.CC_STAT_AREA]
+    if areas[arrow] < settings.min_arrow_to_mark_area * areas[mark]:
         return None
     return np.array([centroids[mark], centroids[arrow]])
 
