@@ -212,6 +212,16 @@ def test_prints_on_and_beyond_the_limb_are_read_where_they_lie():
     assert reading.sphere.measured[0]
 
 
+def test_the_spheres_own_deep_shade_is_no_print():
+    """A dark but saturated orange patch on the sphere (its shaded side, HSV value 45) is the sphere, not ink."""
+    import cv2
+
+    image = drawn_sphere()
+    cv2.rectangle(image, (265, 225), (290, 255), (45, 25, 5), thickness=-1)
+    reading = SphereMeter(CAMERA).measure(image)
+    assert np.allclose(reading.pixels, [[320.0, 240.0], [320.0, 275.0]], atol=1e-9)
+
+
 def test_two_blobs_alike_in_size_are_not_the_mark_and_the_arrow():
     """The arrow covers 2.9 times the mark's area in any view; an edge-on arrow broken into two equal pieces
     (drawn: two equal dashes) gives no reading, where the same pair with a real arrow gives one."""

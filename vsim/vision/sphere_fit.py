@@ -202,14 +202,14 @@ def edge_points(inside: np.ndarray) -> np.ndarray:
 
 def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) -> np.ndarray | None:
     """The mark's and the arrow's pixels (2, 2) among the printed blobs: the connected ink-dark pixels (HSV
-    value <= max_ink_value) that come within the sphere's image radius (half the larger side of the
+    value <= max_ink_value, not the sphere's colour in deep shade) that come within the sphere's image radius (half the larger side of the
     silhouette hull's box) of its hull. Both prints are flat stickers in the tangent plane at b, which the
     sphere never hides while they face the camera (eq. 8); seen obliquely, near the limb, either lies partly
     or wholly beyond the outline, against the backdrop, which is never ink-dark. The two largest such blobs
     are the mark and the arrow (the wider across the line through both); None when there are fewer than two
     of min_print_area pixels (the prints run together or are squeezed out of sight), or when the arrow's blob
     is not min_arrow_to_mark_area times the mark's."""
-    ink = (hsv[..., 2] <= settings.max_ink_value).astype(np.uint8)
+    ink = ((hsv[..., 2] <= settings.max_ink_value) & (sphere_coloured(hsv, settings) == 0)).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(ink, connectivity=8)
     reach = 0.5 * max(cv2.boundingRect(hull)[2:])
     near = cv2.distanceTransform((hull == 0).astype(np.uint8), cv2.DIST_L2, 3) <= reach
