@@ -53,8 +53,9 @@ class OutlineSettings:
     outlier_px: float = 1.0  # residuals beyond max(this, 3 sigma) (px, on the image plane) are dropped
     min_print_area: int = 2  # px: a smaller dark blob is not a print
     #: The printed arrow covers 2.9 times the mark's area (vsim.targets: 0.58 by 0.16 rho against 0.4 by 0.08, along
-    #: by across the tangent), a ratio any view of their common tangent plane keeps up to perspective (2.1-5.5 in
-    #: scripts/study_vision.py's poses); two blobs nearer in size are not the two prints (an edge-on arrow broken up).
+    #: by across the tangent), a ratio any view of their common tangent plane keeps up to perspective (median 2.9,
+    #: 1st percentile 2.2 over scripts/study_vision.py's poses, seeds 0 and 1); two blobs nearer in size are not the
+    #: two prints (an edge-on arrow broken up).
     min_arrow_to_mark_area: float = 1.5
     max_ink_value: int = 49  # HSV value: the black print renders at 14 under the scene's lights, the backdrop >= 84
 
@@ -202,15 +203,15 @@ def edge_points(inside: np.ndarray) -> np.ndarray:
 
 def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) -> np.ndarray | None:
     """The mark's and the arrow's pixels (2, 2) among the printed blobs: the connected ink-dark pixels (HSV
-    value <= max_ink_value, not the sphere's colour in deep shade) that come within the sphere's image radius (half the larger side of the
-    silhouette hull's box) of its hull. Both prints are flat stickers in the tangent plane at b, which the
-    sphere never hides while they face the camera (eq. 8); seen obliquely, near the limb, either lies partly
-    or wholly beyond the outline, against the backdrop, which is never ink-dark. The two largest such blobs
-    are the mark and the arrow (the wider across the line through both); None when there are fewer than two
-    of min_print_area pixels (the prints run together or are squeezed out of sight), or when the arrow's blob
-    is not min_arrow_to_mark_area times the mark's."""
+    value <= max_ink_value, and not the sphere's colour in deep shade) that come within the sphere's image
+    radius (half the larger side of the silhouette hull's box) of its hull. Both prints are flat stickers in
+    the tangent plane at b, which the sphere never hides while they face the camera (eq. 8); seen obliquely,
+    near the limb, either lies partly or wholly beyond the outline, against the backdrop, which is never
+    ink-dark. The two largest such blobs are the mark and the arrow (the wider across the line through both);
+    None when there are fewer than two of min_print_area pixels (the prints run together or are squeezed out
+    of sight), or when the arrow's blob is not min_arrow_to_mark_area times the mark's."""
     ink = ((hsv[..., 2] <= settings.max_ink_value) & (sphere_coloured(hsv, settings) == 0)).astype(np.uint8)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(ink, connectivity=8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(ink, connectivity=8)
     reach = 0.5 * max(cv2.boundingRect(hull)[2:])
     near = cv2.distanceTransform((hull == 0).astype(np.uint8), cv2.DIST_L2, 3) <= reach
     candidates = np.unique(labels[near & (ink > 0)])
