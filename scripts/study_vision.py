@@ -7,7 +7,7 @@ deg, at a distance in [near, far] along a ray through a random image point, kept
 sensor sees every feature with at least 10 px margin (and, for the marked sphere, its whole outline in
 view). Each pose is rendered noise-free by the target's camera (fast settings, the scene's lights, no
 shadows) and measured by the rendered sensor from the whole image (no tracking): the tags by OpenCV's
-ArUco detector, the sphere's prints and outline by colour.
+ArUco detector, the sphere's outline by its colour and its prints by their black ink.
 
 Printed targets: every feature found (share of features over all poses, by tilt band, and by viewing angle:
 the angle between the target's z axis and the line of sight, which the ray through a random image point
