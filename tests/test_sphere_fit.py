@@ -222,6 +222,29 @@ def test_the_spheres_own_deep_shade_is_no_print():
     assert np.allclose(reading.pixels, [[320.0, 240.0], [320.0, 275.0]], atol=1e-9)
 
 
+def test_prints_are_read_through_the_cameras_exposure_and_gamma():
+    """Ink is told by its darkness against the backdrop, not by a fixed grey level: under gamma 2.2 the black
+    print reads 70 of 255 (the old fixed bound was 49), under exposure 0.5 the backdrop 55."""
+    from vsim.sensing.effects import ImageEffects
+
+    for effects in (ImageEffects(gamma=2.2), ImageEffects(exposure=0.5), ImageEffects(exposure=2.0)):
+        reading = SphereMeter(CAMERA).measure(effects.tone_table()[drawn_sphere()])
+        assert np.allclose(reading.pixels, [[320.0, 240.0], [320.0, 275.0]], atol=1e-9)
+
+
+def test_a_mark_outside_the_outline_is_a_piece_of_the_arrow():
+    """The mark b lies on the sphere's visible face: two bars beyond the limb, the smaller 7 px out, are the
+    arrow seen edge-on and broken, not the mark and the arrow."""
+    import cv2
+
+    image = np.full((CAMERA.height, CAMERA.width, 3), 110, dtype=np.uint8)
+    cv2.circle(image, (320, 240), 60, (240, 140, 40), thickness=-1, lineType=cv2.LINE_8)
+    cv2.rectangle(image, (318, 305), (322, 309), (15, 15, 15), thickness=-1)
+    cv2.rectangle(image, (316, 315), (324, 345), (15, 15, 15), thickness=-1)
+    reading = SphereMeter(CAMERA).measure(image)
+    assert not reading.sphere.measured[0] and np.isnan(reading.pixels).all()
+
+
 def test_two_blobs_alike_in_size_are_not_the_mark_and_the_arrow():
     """The arrow covers 2.9 times the mark's area in any view; an edge-on arrow broken into two equal pieces
     (drawn: two equal dashes) gives no reading, where the same pair with a real arrow gives one."""

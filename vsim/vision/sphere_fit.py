@@ -17,8 +17,9 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
   is the circle {r : s . r = sqrt(1 - lambda^2)}, a plane section of the image sphere (eq. 6: lambda =
   rho / ||d||, s = d / ||d||). The plane is fitted by total least squares (s the normal minimising the
   scatter of s . r_i about its mean), with outliers rejected and refit.
-* Mark and arrow. The ink-dark pixels near the silhouette's convex hull, on the sphere or beyond its limb (the
-  prints are flat stickers in the tangent plane at b), in connected blobs (``cv2.connectedComponentsWithStats``);
+* Mark and arrow. The dark pixels near the silhouette's convex hull, on the sphere or beyond its limb (the
+  prints are flat stickers in the tangent plane at b; dark against the backdrop's own brightness, so that the
+  camera's exposure and gamma move both alike), in connected blobs (``cv2.connectedComponentsWithStats``);
   the two largest are the mark and the arrow, told apart by their widths across the line through both (the
   arrow is twice as wide; their areas must differ as the prints' do), each located by its darkness-weighted
   centroid (``cv2.moments``). q1 = pi(b) is the ray of the mark's centroid (eq. 10). Both prints are thin bars on
@@ -57,7 +58,15 @@ class OutlineSettings:
     #: 1st percentile 2.2 over scripts/study_vision.py's poses, seeds 0 and 1); two blobs nearer in size are not the
     #: two prints (an edge-on arrow broken up).
     min_arrow_to_mark_area: float = 1.5
-    max_ink_value: int = 49  # HSV value: the black print renders at 14 under the scene's lights, the backdrop >= 84
+    #: The mark b lies on the sphere's visible face, so its image is inside the outline: a "mark" farther out than
+    #: this (px) is a piece of the arrow, which floats off the sphere (an edge-on view).
+    mark_off_outline_px: float = 1.5
+    #: Ink is darker than this fraction of the median HSV value of the backdrop around the sphere: under the scene's
+    #: lights the black print renders at 0.14 of it, under exposures 0.5-2 and gammas 1-2.2 at most 0.40 (gamma
+    #: lifts the dark), and the backdrop's darkest texture at 0.6 of it or more. A gamma under 1 darkens the
+    #: sphere's shaded side under min_value, where it is taken for ink: at gamma 0.6 the prints of 78.5% of
+    #: scripts/study_vision.py's sphere poses are read, some of them wrongly (p99 64 px).
+    ink_fraction: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -202,19 +211,27 @@ def edge_points(inside: np.ndarray) -> np.ndarray:
 
 
 def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) -> np.ndarray | None:
-    """The mark's and the arrow's pixels (2, 2) among the printed blobs: the connected ink-dark pixels (HSV
-    value <= max_ink_value, and not the sphere's colour in deep shade) that come within the sphere's image
-    radius (half the larger side of the silhouette hull's box) of its hull. Both prints are flat stickers in
-    the tangent plane at b, which the sphere never hides while they face the camera (eq. 8); seen obliquely,
-    near the limb, either lies partly or wholly beyond the outline, against the backdrop, which is never
-    ink-dark. The two largest such blobs are the mark and the arrow (the wider across the line through both);
+    """The mark's and the arrow's pixels (2, 2) among the printed blobs: the connected pixels that are not the
+    sphere's colour inside the silhouette's hull (a print's blurred edge too) or ink-dark anywhere (HSV value
+    under ink_fraction of the backdrop's median around the sphere), those blobs holding ink within the sphere's
+    image radius (half the larger side of the hull's box) of the hull (the limb's own fringe holds none). Both
+    prints are flat stickers in the tangent plane at b, which the sphere never hides while they face the camera
+    (eq. 8); seen obliquely, near the limb, either lies partly or wholly beyond the outline, against the
+    backdrop. The two largest such blobs are the mark and the arrow (the wider across the line through both);
     None when there are fewer than two of min_print_area pixels (the prints run together or are squeezed out
-    of sight), or when the arrow's blob is not min_arrow_to_mark_area times the mark's."""
-    ink = ((hsv[..., 2] <= settings.max_ink_value) & (sphere_coloured(hsv, settings) == 0)).astype(np.uint8)
-    _, labels, stats, _ = cv2.connectedComponentsWithStats(ink, connectivity=8)
+    of sight), when the arrow's blob is not min_arrow_to_mark_area times the mark's, or when the mark's centroid
+    lies more than mark_off_outline_px outside the hull."""
+    value, foreign = hsv[..., 2], sphere_coloured(hsv, settings) == 0
     reach = 0.5 * max(cv2.boundingRect(hull)[2:])
-    near = cv2.distanceTransform((hull == 0).astype(np.uint8), cv2.DIST_L2, 3) <= reach
-    candidates = np.unique(labels[near & (ink > 0)])
+    off_hull = cv2.distanceTransform((hull == 0).astype(np.uint8), cv2.DIST_L2, 3)  # px to the hull, 0 inside
+    near = off_hull <= reach
+    backdrop = value[near & foreign & (hull == 0)]
+    if not len(backdrop):
+        return None
+    dark = foreign & (value < settings.ink_fraction * np.median(backdrop))
+    printed = (dark | ((hull > 0) & foreign)).astype(np.uint8)  # on the sphere a print's blurred edge counts
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(printed, connectivity=8)
+    candidates = np.unique(labels[near & dark])  # the blobs with ink: the limb's own fringe has none
     blobs = candidates[np.argsort(stats[candidates, cv2.CC_STAT_AREA])[::-1][:2]]
     if len(blobs) < 2 or stats[blobs[1], cv2.CC_STAT_AREA] < settings.min_print_area:
         return None
@@ -232,6 +249,9 @@ def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) ->
     mark, arrow = (0, 1) if widths[0] < widths[1] else (1, 0)
     areas = stats[blobs, cv2.CC_STAT_AREA]
     if areas[arrow] < settings.min_arrow_to_mark_area * areas[mark]:
+        return None
+    u, v = np.clip(np.round(centroids[mark]).astype(int), 0, np.array(hull.shape[::-1]) - 1)
+    if off_hull[v, u] > settings.mark_off_outline_px:
         return None
     return np.array([centroids[mark], centroids[arrow]])
 
