@@ -224,7 +224,7 @@ def test_the_spheres_own_deep_shade_is_no_print():
 
 def test_prints_are_read_through_the_cameras_exposure_and_gamma():
     """Ink is told by its darkness against the backdrop, not by a fixed grey level: under gamma 2.2 the black
-    print reads 70 of 255 (the old fixed bound was 49), under exposure 0.5 the backdrop 55."""
+    print reads 70 of 255, under exposure 0.5 the backdrop 55."""
     from vsim.sensing.effects import ImageEffects
 
     for effects in (ImageEffects(gamma=2.2), ImageEffects(exposure=0.5), ImageEffects(exposure=2.0)):
