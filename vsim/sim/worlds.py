@@ -100,9 +100,6 @@ class Worlds:
         held in its own frame. A world MuJoCo stops part way (it warns of a NaN or huge qpos, qvel or qacc) keeps
         its state from before the call, so its time falls short."""
         wrench = np.asarray(wrench, dtype=float)
-        if len(self._batches) == 1:  # every world in one model: world i is its body i
-            self.states[worlds] = self._batch(0).step(self.states[worlds], worlds, wrench, steps)
-            return
         batch_of, body_of = np.divmod(np.asarray(worlds), BODIES_PER_MODEL)
         for batch in range(len(self._batches)):
             rows = batch_of == batch
