@@ -232,6 +232,25 @@ def test_prints_are_read_through_the_cameras_exposure_and_gamma():
         assert np.allclose(reading.pixels, [[320.0, 240.0], [320.0, 275.0]], atol=1e-9)
 
 
+def test_the_spheres_shade_is_sphere_under_a_gamma_under_one():
+    """Gamma 0.6 darkens the sphere's deepest rendered shade (RGB 73, 42, 12 under the scene's lights) to (32, 13,
+    2), darker than half the backdrop (130, to 83): still orange, of chroma (max - min) 30, so it is no print (a
+    floor on the HSV value, 40, took it for ink, a blob larger than either print)."""
+    import cv2
+
+    from vsim.sensing.effects import ImageEffects
+
+    image = np.full((CAMERA.height, CAMERA.width, 3), 130, dtype=np.uint8)
+    cv2.circle(image, (320, 240), 60, (240, 140, 40), thickness=-1, lineType=cv2.LINE_8)
+    cv2.rectangle(image, (265, 225), (290, 255), (73, 42, 12), thickness=-1)
+    cv2.rectangle(image, (318, 235), (322, 245), (15, 15, 15), thickness=-1)
+    cv2.rectangle(image, (316, 260), (324, 290), (15, 15, 15), thickness=-1)
+    darker = ImageEffects(gamma=0.6).tone_table()[image]
+    assert np.array_equal(darker[240, 270], [32, 13, 2]) and darker[0, 0, 0] == 83
+    reading = SphereMeter(CAMERA).measure(darker)
+    assert np.allclose(reading.pixels, [[320.0, 240.0], [320.0, 275.0]], atol=1e-9)
+
+
 def test_a_mark_outside_the_outline_is_a_piece_of_the_arrow():
     """The mark b lies on the sphere's visible face: two bars beyond the limb, the smaller 7 px out, are the
     arrow seen edge-on and broken, not the mark and the arrow."""

@@ -3,8 +3,8 @@
 The sphere is matte orange against the grey backdrop; its mark and arrow are printed black on it
 (vsim.targets.MarkedSphere).
 
-* Silhouette. The sphere's pixels are those of its colour (``cv2.inRange`` on HSV: saturated and not
-  dark); the silhouette is the largest outer contour of them (``cv2.findContours``), filled
+* Silhouette. The sphere's pixels are those of its colour (on HSV: saturated, and of some chroma, so that
+  its shade stays orange however the camera's gamma darkens it); the silhouette is the largest outer contour of them (``cv2.findContours``), filled
   (``cv2.drawContours``), so the printed marks inside it count as sphere; a print that reaches the limb
   notches it (its edge points there are outliers the circle fit drops). Frame to frame it is looked for
   in the box around its last silhouette (grown by a quarter of its size and 8 px), in the whole image
@@ -49,7 +49,11 @@ OUTLINE_POINTS = 64  # points of the exact outline imaged for sphere_through_est
 @dataclass(frozen=True)
 class OutlineSettings:
     min_saturation: int = 100  # HSV (OpenCV's 0-255 scale): the orange sphere, lit or in shade
-    min_value: int = 40
+    #: The sphere's pixels have at least this chroma, max - min of R, G, B (= S V / 255): colour, not brightness,
+    #: so that a gamma under 1, which darkens the shaded side, keeps it orange. Over 40 of scripts/study_vision.py's
+    #: sphere poses its 0.1st percentile is 62 under the scene's lights, 30 at gamma 0.6; the black ink's is 0, and
+    #: image noise 3 gives it a chroma of 20 (the range of three noisy channels) in about 1e-5 of its pixels.
+    min_chroma: int = 20
     min_points: int = 40  # fewer edge points: no fit
     outlier_px: float = 1.0  # residuals beyond max(this, 3 sigma) (px, on the image plane) are dropped
     min_print_area: int = 2  # px: a smaller dark blob is not a print
@@ -63,9 +67,7 @@ class OutlineSettings:
     mark_off_outline_px: float = 1.5
     #: Ink is darker than this fraction of the median HSV value of the backdrop around the sphere: under the scene's
     #: lights the black print renders at 0.14 of it, under exposures 0.5-2 and gammas 1-2.2 at most 0.40 (gamma
-    #: lifts the dark), and the backdrop's darkest texture at 0.6 of it or more. A gamma under 1 darkens the
-    #: sphere's shaded side under min_value, where it is taken for ink: at gamma 0.6 the prints of 78.5% of
-    #: scripts/study_vision.py's sphere poses are read, some of them wrongly (p99 64 px).
+    #: lifts the dark), and the backdrop's darkest texture at 0.6 of it or more.
     ink_fraction: float = 0.5
 
 
@@ -181,8 +183,10 @@ class SphereMeasurement(NamedTuple):
 
 
 def sphere_coloured(hsv: np.ndarray, settings: OutlineSettings) -> np.ndarray:
-    """uint8 mask (255) of the pixels of the sphere's colour (saturated, not dark) in an HSV image."""
-    return cv2.inRange(hsv, (0, settings.min_saturation, settings.min_value), (255, 255, 255))
+    """uint8 mask (255) of the pixels of the sphere's colour (saturated, of min_chroma or more) in an HSV image."""
+    saturated = hsv[..., 1] >= settings.min_saturation
+    chroma = hsv[..., 1].astype(np.uint16) * hsv[..., 2] >= 255 * settings.min_chroma  # S V / 255 = max - min
+    return (saturated & chroma).astype(np.uint8) * np.uint8(255)
 
 
 def silhouette(hsv: np.ndarray, settings: OutlineSettings) -> tuple[np.ndarray, np.ndarray] | None:
