@@ -23,7 +23,11 @@ by the tag's resolution, the image pixels across one of its cells along its shor
 70 deg squeezes its tags' cells to 2 px and fewer). Marked sphere: its mark
 and arrow found, their pixel errors, and y's errors against c(H): lambda (relative), s, q1, q2 (mrad).
 
-Run: ``python scripts/study_vision.py [--poses 200] [--seed 0] [--only polyhedron_face] [--json out.json]``.
+``--effects``: the same poses measured again under each of the camera's effects (EFFECTS: shadows, image noise,
+exposure, gamma, radial distortion; the noise seeded by pose), the share of features found and the pixel error
+under each (against the ideal projection: the sensor undistorts what it measures).
+
+Run: ``python scripts/study_vision.py [--poses 200] [--seed 0] [--only polyhedron_face] [--effects] [--json out.json]``.
 """
 from __future__ import annotations
 
@@ -42,6 +46,7 @@ from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_z
 from vsim.math.sphere_map import camera_map
 from vsim.prints import TAG_CELLS
 from vsim.sensing.analytic import sphere_in_fov, view_features
+from vsim.sensing.effects import ImageEffects
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import Scene
@@ -59,6 +64,17 @@ BORDER_PX = 3.0
 UNOCCLUDED_SHARE = 0.99
 #: Bands of a tag's resolution: image pixels per cell along its shortest projected side.
 CELL_BANDS_PX = (0.0, 2.0, 3.0, 4.0, np.inf)
+#: --effects: (label, the camera's effects, the scene's shadow map on).
+EFFECTS = (
+    ("shadows", ImageEffects(), True),
+    ("image noise 3", ImageEffects(noise=3.0), False),
+    ("exposure 0.5", ImageEffects(exposure=0.5), False),
+    ("exposure 2", ImageEffects(exposure=2.0), False),
+    ("gamma 0.6", ImageEffects(gamma=0.6), False),
+    ("gamma 2.2", ImageEffects(gamma=2.2), False),
+    ("gamma 2.2, noise 3", ImageEffects(gamma=2.2, noise=3.0), False),
+    ("distortion -0.2, 0.05", ImageEffects(distortion=(-0.2, 0.05)), False),
+)
 
 
 @dataclass(frozen=True)
@@ -105,12 +121,14 @@ def draw_poses(space: Workspace, target: Target, count: int, rng: np.random.Gene
     return Pose.stack(poses), np.array(tilts)
 
 
-def measure(space: Workspace, target: Target, poses: Pose) -> tuple[object, float]:
-    """The rendered sensor's measurement of every pose (one world each, measured from the whole image), and
-    the seconds per image."""
+def measure(
+    space: Workspace, target: Target, poses: Pose, effects: ImageEffects = ImageEffects(), shadows: bool = False
+) -> tuple[object, float]:
+    """The rendered sensor's measurement of every pose (one world each, measured from the whole image; the
+    image noise seeded by the pose's index), and the seconds per image."""
     worlds = Worlds(Scene(target, space.camera), len(poses))
     worlds.reset(poses)
-    with RenderedSensor(worlds, space.camera) as sensor:
+    with RenderedSensor(worlds, space.camera, effects=effects, seeds=np.arange(len(poses)), shadows=shadows) as sensor:
         sensor.measure(worlds.truth(worlds.all[:1]))  # the GL context and the textures
         sensor.reset()
         started = time.perf_counter()
@@ -177,13 +195,27 @@ def error_summary(errors: np.ndarray) -> dict:
     return {"median": float(np.median(errors)), "p99": float(np.percentile(errors, 99)), "max": float(errors.max())}
 
 
-def study_target(space: Workspace, count: int, seed: int) -> dict:
+def found_and_errors(measurement, projected: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The features found (n, P) and the found ones' pixel errors against their projections (n, P, 2)."""
+    found = np.isfinite(measurement.pixels).all(axis=-1)
+    return found, np.linalg.norm(measurement.pixels - projected, axis=-1)[found]
+
+
+def under_effects(space: Workspace, target: Target, poses: Pose, projected: np.ndarray) -> dict:
+    """Per entry of EFFECTS: the share of features found and the found ones' pixel errors."""
+    table = {}
+    for label, effects, shadows in EFFECTS:
+        found, errors = found_and_errors(measure(space, target, poses, effects, shadows)[0], projected)
+        table[label] = {"found": float(found.mean()), "pixel_error_px": error_summary(errors)}
+    return table
+
+
+def study_target(space: Workspace, count: int, seed: int, effects: bool = False) -> dict:
     target = make_target(space.target)
     poses, tilts = draw_poses(space, target, count, np.random.default_rng(seed))
     measurement, seconds = measure(space, target, poses)
     projected = space.camera.project(poses.apply(target.points))
-    found = np.isfinite(measurement.pixels).all(axis=-1)  # (n, P)
-    errors = np.linalg.norm(measurement.pixels - projected, axis=-1)[found]
+    found, errors = found_and_errors(measurement, projected)  # (n, P), (found,)
     bands = found_by_band(tilts, found, [edge for edge in TILT_BANDS_DEG if edge <= space.max_tilt_deg + 1e-9])
     at_mark = target.kind == "marked_sphere"  # the angle at the print: the sphere's mark, else the target's origin
     views = viewing_angles(poses, target.points[0] if at_mark else (0.0, 0.0, 0.0))
@@ -202,6 +234,8 @@ def study_target(space: Workspace, count: int, seed: int) -> dict:
         result["sphere"] = sphere_errors(measurement.sphere, camera_map(poses, target.radius))
     else:
         result["misses"] = miss_summary(found, tag_views(space, target, poses))
+    if effects:
+        result["effects"] = under_effects(space, target, poses, projected)
     return result
 
 
@@ -273,6 +307,10 @@ def report(result: dict) -> None:
         for name, unit in (("lambda_rel", ""), ("s_mrad", " mrad"), ("q1_mrad", " mrad"), ("q2_mrad", " mrad")):
             figures = sphere[name]
             print(f"    {name:10s} median {figures['median']:.4f}  p99 {figures['p99']:.4f}  max {figures['max']:.4f}{unit}")
+    for label, figures in result.get("effects", {}).items():
+        pixel = figures["pixel_error_px"]
+        errors = "" if pixel["median"] is None else f"  pixel error median {pixel['median']:.3f}  p99 {pixel['p99']:.3f}  max {pixel['max']:.3f} px"
+        print(f"  under {label:22s} {100 * figures['found']:6.2f}% found{errors}")
 
 
 def main() -> None:
@@ -280,13 +318,14 @@ def main() -> None:
     parser.add_argument("--poses", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--only", nargs="*", default=None, help="targets to study (default: all four)")
+    parser.add_argument("--effects", action="store_true", help="also measure the poses under each of the camera's effects")
     parser.add_argument("--json", default=None, help="also write the table as JSON here")
     args = parser.parse_args()
     results = []
     for space in WORKSPACES:
         if args.only and space.target not in args.only:
             continue
-        result = study_target(space, args.poses, args.seed)
+        result = study_target(space, args.poses, args.seed, args.effects)
         report(result)
         results.append(result)
     if args.json:
