@@ -32,14 +32,22 @@ def test_undistort_inverts_opencvs_lens_model():
 
 
 def test_the_distorted_image_shows_a_point_where_the_lens_puts_it():
-    """A bright dot at an ideal pixel appears, in the distorted image, at OpenCV's distorted pixel."""
-    ideal = np.array([[60.0, 50.0], [270.0, 200.0], [150.0, 190.0]])
-    image = np.zeros((CAMERA.height * 8, CAMERA.width * 8), np.uint8)
-    for u, v in ideal:  # drawn 8x finer, with a 2 px radius (sub-pixel centre)
+    """A bright dot at an ideal pixel appears, in the distorted image, at OpenCV's distorted pixel: the last one
+    lies beyond the sensor's pinhole image, up and left of its corner, where the barrel lens still sees it (the
+    ideal image is rendered on the lens's canvas, which reaches that far)."""
+    lens = Distortion(CAMERA, K1, K2)
+    ideal = np.array([[60.0, 50.0], [270.0, 200.0], [150.0, 190.0], [-6.0, -5.0]])
+    seen = distort(ideal)
+    assert np.all((seen[-1] > 5.0) & (seen[-1] < CAMERA.size - 5.0))
+    corner = np.array([CAMERA.cx - lens.canvas.cx, CAMERA.cy - lens.canvas.cy])  # the canvas's (0, 0), ideal pixels
+    assert np.all(corner < -12.0) and lens.canvas.fx == CAMERA.fx and lens.canvas.fy == CAMERA.fy
+    image = np.zeros((lens.canvas.height * 8, lens.canvas.width * 8), np.uint8)
+    for u, v in ideal - corner:  # drawn 8x finer, with a 2 px radius (sub-pixel centre)
         cv2.circle(image, (int(round((u + 0.4375) * 8 * 16)), int(round((v + 0.4375) * 8 * 16))), 2 * 8 * 16, 255, -1, cv2.LINE_AA, shift=4)
-    ideal_image = cv2.resize(image, (CAMERA.width, CAMERA.height), interpolation=cv2.INTER_AREA)
-    distorted = Distortion(CAMERA, K1, K2).apply(ideal_image).astype(float)
-    for expected in distort(ideal):
+    ideal_image = cv2.resize(image, (lens.canvas.width, lens.canvas.height), interpolation=cv2.INTER_AREA)
+    distorted = lens.apply(ideal_image).astype(float)
+    assert distorted.shape == (CAMERA.height, CAMERA.width)
+    for expected in seen:
         u0, v0 = np.round(expected).astype(int)
         patch = distorted[v0 - 5 : v0 + 6, u0 - 5 : u0 + 6]
         rows, cols = np.mgrid[v0 - 5 : v0 + 6, u0 - 5 : u0 + 6]
@@ -85,3 +93,20 @@ def test_motion_blur_averages_the_views_along_the_twist():
     changed = np.abs(blurred.astype(int) - still.astype(int)).max(axis=-1) > 40
     grey_levels = np.unique(cv2.cvtColor(blurred, cv2.COLOR_RGB2GRAY))
     assert changed.sum() > 200 and len(grey_levels) > len(np.unique(cv2.cvtColor(still, cv2.COLOR_RGB2GRAY)))
+
+
+def test_a_barrel_lens_sees_tags_beyond_the_pinhole_image():
+    """The face down and right, 0.5 m away, before a wide camera (fx 200 on 320x240) with k1 -0.3, k2 0.08: three
+    of its tags reach beyond the sensor's pinhole image, but the lens bends all four into its picture, and the
+    rendered sensor finds every feature where it projects (the sensor's own pinhole render, its border pixels
+    repeated outward, showed one tag only)."""
+    camera = Camera(320, 240, 200.0, 200.0, 160.0, 120.0)
+    face, pose = PolyhedronFace(), Pose.stack([Pose(np.eye(3), [0.36, 0.27, 0.5])])
+    corners = camera.project(pose.apply(face.tag_corners.reshape(-1, 3))).reshape(-1, 4, 2)
+    assert np.count_nonzero((corners > camera.size).any(axis=(1, 2))) == 3
+    worlds = Worlds(Scene(face, camera), 1)
+    worlds.reset(pose)
+    with RenderedSensor(worlds, camera, effects=ImageEffects(distortion=(-0.3, 0.08))) as sensor:
+        measured = sensor.measure(worlds.truth(worlds.all))
+    errors = np.linalg.norm(measured.pixels - camera.project(pose.apply(face.points)), axis=-1)
+    assert np.all(errors < 3.0), errors  # 0.4-2.3 px measured

@@ -8,7 +8,11 @@ turns it into the camera's image, in the order light takes:
   pose(t) exp(-tau xi)); the rendered sensor draws them (:meth:`ImageEffects.exposure_offsets`);
 * radial lens distortion (k1, k2): the image a lens with OpenCV's model x_d = x (1 + k1 r^2 + k2 r^4)
   forms, by ``cv2.remap`` from the ideal image at each distorted pixel's undistorted position
-  (``cv2.undistortPoints`` iterated to 1e-10, once per camera); the measurement undoes it on the found points with
+  (``cv2.undistortPoints`` iterated to 1e-10, once per camera); a barrel lens (k1 < 0) sees beyond the pinhole
+  image of the sensor, so the ideal image is rendered on a canvas wide enough for every distorted pixel
+  (:attr:`Distortion.canvas`: the same focal lengths, the principal point moved with the canvas's corner;
+  before 2026-12-24 the sensor's own, whose border pixels were repeated outward: a print near the border
+  was smeared across the image's edge and read up to 21 px off); the measurement undoes it on the found points with
   ``cv2.undistortPoints`` (:meth:`Distortion.undistort`), as a calibrated camera's software does;
 * exposure (a gain on the image's intensity) and gamma (I_out = I_in^(1 / gamma)), one lookup table;
 * sensor noise: Gaussian, ``noise`` grey levels (0-255) standard deviation per pixel and channel, from
@@ -62,8 +66,8 @@ class ImageEffects:
 
 
 class Distortion:
-    """Radial distortion (k1, k2) of a camera with intrinsics K: the remap that makes the distorted image
-    from the ideal one, and the undistortion of measured pixels."""
+    """Radial distortion (k1, k2) of a camera with intrinsics K: the canvas the ideal image is rendered on, the
+    remap that makes the distorted image from it, and the undistortion of measured pixels."""
 
     def __init__(self, camera: Camera, k1: float, k2: float):
         self.K = camera.K
@@ -71,10 +75,16 @@ class Distortion:
         u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
         distorted = np.stack([u.ravel(), v.ravel()], axis=-1)
         ideal = self.undistort(distorted).reshape(camera.height, camera.width, 2)
-        self.map_u, self.map_v = ideal[..., 0].astype(np.float32), ideal[..., 1].astype(np.float32)
+        corner = np.minimum(np.floor(ideal.min(axis=(0, 1))) - 1.0, 0.0)  # a pixel beyond, for the bilinear taps
+        far = np.maximum(np.ceil(ideal.max(axis=(0, 1))) + 1.0, camera.size - 1.0)
+        width, height = (far - corner + 1.0).astype(int)
+        #: The pinhole image the ideal render covers: the sensor's, grown to every distorted pixel's ideal position.
+        self.canvas = Camera(int(width), int(height), camera.fx, camera.fy, float(camera.cx - corner[0]), float(camera.cy - corner[1]), 0.0)
+        self.map_u, self.map_v = (ideal - corner)[..., 0].astype(np.float32), (ideal - corner)[..., 1].astype(np.float32)
 
     def apply(self, image: np.ndarray) -> np.ndarray:
-        """The distorted image: each pixel takes the ideal image at its undistorted position (bilinear)."""
+        """The distorted image from the ideal one on :attr:`canvas`: each pixel takes it at its undistorted
+        position (bilinear)."""
         return cv2.remap(image, self.map_u, self.map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     def undistort(self, pixels: np.ndarray) -> np.ndarray:

@@ -77,9 +77,10 @@ class RenderedSensor:
         self.seeds = np.zeros(worlds.count, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64)
         self.provide_pose = provide_pose
         self.outline = outline
-        self.renderer = CameraRenderer(worlds.scene, pretty=pretty, shadows=shadows)
         camera = worlds.scene.camera
         self.distortion = Distortion(camera, *effects.distortion) if effects.distorted else None
+        canvas = None if self.distortion is None or self.distortion.canvas == camera else self.distortion.canvas
+        self.renderer = CameraRenderer(worlds.scene, pretty=pretty, shadows=shadows, eye=canvas)
         self.layout = None if isinstance(self.target, MarkedSphere) else TagLayout.of(self.target)
         self._detector = None if self.layout is None else TagDetector(self.layout)
         self._trackers: dict[int, TagTracker | SphereMeter] = {}  # per world, made on first use

@@ -36,6 +36,7 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
+from vsim.camera import Camera
 from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, OVERVIEW_CAMERA, Scene
 from vsim.targets import MarkedSphere, Target
 
@@ -156,8 +157,10 @@ class CameraRenderer:
     that the next image overwrites.
     """
 
-    def __init__(self, scene: Scene, pretty: bool = False, shadows: bool = False):
+    def __init__(self, scene: Scene, pretty: bool = False, shadows: bool = False, eye: Camera | None = None):
         self.scene = scene
+        self.eye = scene.camera if eye is None else eye  # the pinhole image the eye renders: the sensor's by default
+        self._eye_model = scene.model if eye is None else scene.eye_model(eye)
         self.pretty = pretty
         self.settings = render_settings(scene.target, pretty, shadows)
         self._eye: mujoco.Renderer | None = None
@@ -259,8 +262,7 @@ class CameraRenderer:
     def _eye_renderer(self) -> mujoco.Renderer:
         self._usable()
         if self._eye is None:
-            camera = self.scene.camera
-            self._eye = mujoco_renderer(self.scene.model, camera.width, camera.height, self.settings)
+            self._eye = mujoco_renderer(self._eye_model, self.eye.width, self.eye.height, self.settings)
         return self._eye
 
     def _overview_renderer(self, width: int, height: int) -> mujoco.Renderer:
@@ -284,7 +286,7 @@ class CameraRenderer:
         """Render the current state into the renderer's offscreen buffer: what ``update_scene`` +
         ``render`` do, without looking the camera up by name or reading the pixels."""
         self._pose_from_state()
-        model, data = self.scene.model, self.scene.data
+        model, data = self._eye_model, self.scene.data
         scene = renderer.scene
         mujoco.mjv_updateScene(model, data, option, self._perturb, camera, mujoco.mjtCatBit.mjCAT_ALL, scene)
         scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.settings.shadows

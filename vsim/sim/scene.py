@@ -295,6 +295,13 @@ class Scene:
         self.rest_state = np.empty(self.state_size)  # the state after mj_resetData
         mujoco.mj_getState(self.model, self.data, self.rest_state, self.STATE)
 
+    def eye_model(self, camera: Camera) -> mujoco.MjModel:
+        """The scene's model with its eye rendering the pinhole image of ``camera`` (its intrinsics), all else
+        the same: a lens with distortion sees beyond the sensor's pinhole image (vsim.sensing.effects)."""
+        spec = self.spec.copy()
+        set_intrinsics(spec.camera(CAMERA_NAME), camera)
+        return spec.compile()
+
     def states_at(self, target_in_camera: Pose) -> np.ndarray:
         """States (n, state_size) at rest, at time 0, with the target at the poses (n,) in the camera."""
         states = np.tile(self.rest_state, (len(target_in_camera), 1))
