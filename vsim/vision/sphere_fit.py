@@ -4,11 +4,11 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
 (vsim.targets.MarkedSphere).
 
 * Silhouette. The sphere's pixels are those of its colour (on HSV: saturated, and of some chroma, so that
-  its shade stays orange however the camera's gamma darkens it); the silhouette is the largest outer contour of them (``cv2.findContours``), filled
-  (``cv2.drawContours``), so the printed marks inside it count as sphere; a print that reaches the limb
-  notches it (its edge points there are outliers the circle fit drops). Frame to frame it is looked for
-  in the box around its last silhouette (grown by a quarter of its size and 8 px), in the whole image
-  when it is not found there or reaches the box's side.
+  its shade stays orange however the camera's gamma darkens it); the silhouette is the largest outer contour
+  of them (``cv2.findContours``), filled (``cv2.drawContours``), so the printed marks inside it count as
+  sphere; a print that reaches the limb notches it (its edge points there are outliers the circle fit
+  drops). Frame to frame it is looked for in the box around its last silhouette (grown by a quarter of its
+  size and 8 px), in the whole image when it is not found there or reaches the box's side.
 * Outline. The edge points are the midpoints between each inside and outside pixel pair of the filled
   silhouette along rows and columns (the 0.5 level of the bilinearly interpolated mask): for the fast,
   aliased render the true edge lies anywhere between the two pixel centres, so the midpoint is unbiased.
@@ -52,7 +52,7 @@ class OutlineSettings:
     #: The sphere's pixels have at least this chroma, max - min of R, G, B (= S V / 255): colour, not brightness,
     #: so that a gamma under 1, which darkens the shaded side, keeps it orange. Over 40 of scripts/study_vision.py's
     #: sphere poses its 0.1st percentile is 62 under the scene's lights, 30 at gamma 0.6; the black ink's is 0, and
-    #: image noise 3 gives it a chroma of 20 (the range of three noisy channels) in about 1e-5 of its pixels.
+    #: image noise 3 gives it a chroma of 20 (the range of three noisy channels) in 1.3e-5 of its pixels.
     min_chroma: int = 20
     min_points: int = 40  # fewer edge points: no fit
     outlier_px: float = 1.0  # residuals beyond max(this, 3 sigma) (px, on the image plane) are dropped
