@@ -251,6 +251,41 @@ def test_the_spheres_shade_is_sphere_under_a_gamma_under_one():
     assert np.allclose(reading.pixels, [[320.0, 240.0], [320.0, 275.0]], atol=1e-9)
 
 
+def test_a_print_cut_by_the_images_border_is_not_read():
+    """The arrow beyond the limb runs out of the image (the bar from u = 622 to 660, the image 640 wide): its
+    blob ends at the border, and a centroid of its seen part (630.5) would be 10.5 px off; no reading (ArUco
+    likewise drops a candidate at the border)."""
+    import cv2
+
+    image = np.full((CAMERA.height, CAMERA.width, 3), 110, dtype=np.uint8)
+    cv2.circle(image, (590, 240), 40, (240, 140, 40), thickness=-1, lineType=cv2.LINE_8)
+    cv2.rectangle(image, (600, 238), (610, 242), (15, 15, 15), thickness=-1)
+    cv2.rectangle(image, (622, 236), (660, 244), (15, 15, 15), thickness=-1)
+    assert CAMERA.width == 640
+    reading = SphereMeter(CAMERA).measure(image)
+    assert np.isnan(reading.pixels).all() and not reading.sphere.measured[0]
+    inside = image.copy()
+    inside[:, 632:] = 110  # the same arrow ending at u = 631, inside the image: read
+    assert np.allclose(SphereMeter(CAMERA).measure(inside).pixels, [[605.0, 240.0], [626.5, 240.0]], atol=1e-9)
+
+
+def test_an_arrow_reaching_past_the_tracked_box_is_read_whole():
+    """Tracked from a first frame, the sphere is looked for in the box around its last silhouette (u 229-411);
+    an arrow beyond the limb reaching past it (u 385-425) is cut there, so the whole image is searched and the
+    arrow read whole (u = 405)."""
+    import cv2
+
+    meter = SphereMeter(CAMERA)
+    meter.measure(drawn_sphere())
+    assert meter._box == (229, 149, 412, 332)
+    image = np.full((CAMERA.height, CAMERA.width, 3), 110, dtype=np.uint8)
+    cv2.circle(image, (320, 240), 60, (240, 140, 40), thickness=-1, lineType=cv2.LINE_8)
+    cv2.rectangle(image, (350, 238), (360, 242), (15, 15, 15), thickness=-1)
+    cv2.rectangle(image, (385, 236), (425, 244), (15, 15, 15), thickness=-1)
+    reading = meter.measure(image)
+    assert np.allclose(reading.pixels, [[355.0, 240.0], [405.0, 240.0]], atol=1e-9) and reading.sphere.measured[0]
+
+
 def test_a_mark_outside_the_outline_is_a_piece_of_the_arrow():
     """The mark b lies on the sphere's visible face: two bars beyond the limb, the smaller 7 px out, are the
     arrow seen edge-on and broken, not the mark and the arrow."""

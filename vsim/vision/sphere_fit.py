@@ -223,8 +223,9 @@ def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) ->
     (eq. 8); seen obliquely, near the limb, either lies partly or wholly beyond the outline, against the
     backdrop. The two largest such blobs are the mark and the arrow (the wider across the line through both);
     None when there are fewer than two of min_print_area pixels (the prints run together or are squeezed out
-    of sight), when the arrow's blob is not min_arrow_to_mark_area times the mark's, or when the mark's centroid
-    lies more than mark_off_outline_px outside the hull."""
+    of sight), when either reaches the edge of the image region looked at (a print cut there is not read whole),
+    when the arrow's blob is not min_arrow_to_mark_area times the mark's, or when the mark's centroid lies more
+    than mark_off_outline_px outside the hull."""
     value, foreign = hsv[..., 2], sphere_coloured(hsv, settings) == 0
     reach = 0.5 * max(cv2.boundingRect(hull)[2:])
     off_hull = cv2.distanceTransform((hull == 0).astype(np.uint8), cv2.DIST_L2, 3)  # px to the hull, 0 inside
@@ -238,6 +239,9 @@ def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) ->
     candidates = np.unique(labels[near & dark])  # the blobs with ink: the limb's own fringe has none
     blobs = candidates[np.argsort(stats[candidates, cv2.CC_STAT_AREA])[::-1][:2]]
     if len(blobs) < 2 or stats[blobs[1], cv2.CC_STAT_AREA] < settings.min_print_area:
+        return None
+    x, y, w, h = (stats[blobs, column] for column in range(4))
+    if np.any((x == 0) | (y == 0) | (x + w == hull.shape[1]) | (y + h == hull.shape[0])):
         return None
     darkness = 255.0 - hsv[..., 2].astype(float)
     centroids, spreads = [], []
@@ -263,7 +267,8 @@ def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) ->
 class SphereMeter:
     """Measures the marked sphere in one camera's images, frame to frame, with the controller's camera
     estimate: the silhouette looked for around its last box (grown by a quarter of its size and 8 px), in
-    the whole image when it is not found there or reaches the box's side; :meth:`reset` forgets it.
+    the whole image when it is not found there, reaches the box's side, or its prints are not read there (an
+    arrow beyond the limb can reach past the box); :meth:`reset` forgets it.
     ``undistort`` maps the image's pixels (..., 2) to ideal ones (a lens with distortion) before any is
     read."""
 
@@ -279,11 +284,15 @@ class SphereMeter:
     def measure(self, image: np.ndarray) -> SphereMeasurement:
         """The mark's and arrow's pixels and y from an RGB(A) image."""
         missing = SphereMeasurement(np.full((2, 2), np.nan), SphereImage.missing(1))
-        found = self._silhouette(cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2HSV))
+        hsv = cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2HSV)
+        found = self._silhouette(hsv)
         if found is None:
             return missing
         (inside, hull), hsv_box, (x0, y0) = found
         prints = print_blobs(hsv_box, hull, self.settings)
+        if prints is None and hsv_box.shape != hsv.shape:  # a print may reach past the tracked box: the whole image
+            self._box = None
+            return self.measure(image)
         points = edge_points(inside)
         if prints is None or len(points) < self.settings.min_points:
             return missing._replace(pixels=missing.pixels if prints is None else self.undistort(prints + (x0, y0)))
