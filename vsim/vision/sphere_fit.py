@@ -283,8 +283,10 @@ class SphereMeter:
 
     def measure(self, image: np.ndarray) -> SphereMeasurement:
         """The mark's and arrow's pixels and y from an RGB(A) image."""
+        return self._read(cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2HSV))
+
+    def _read(self, hsv: np.ndarray) -> SphereMeasurement:
         missing = SphereMeasurement(np.full((2, 2), np.nan), SphereImage.missing(1))
-        hsv = cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2HSV)
         found = self._silhouette(hsv)
         if found is None:
             return missing
@@ -292,7 +294,7 @@ class SphereMeter:
         prints = print_blobs(hsv_box, hull, self.settings)
         if prints is None and hsv_box.shape != hsv.shape:  # a print may reach past the tracked box: the whole image
             self._box = None
-            return self.measure(image)
+            return self._read(hsv)
         points = edge_points(inside)
         if prints is None or len(points) < self.settings.min_points:
             return missing._replace(pixels=missing.pixels if prints is None else self.undistort(prints + (x0, y0)))
