@@ -77,10 +77,11 @@ class Distortion:
         ideal = self.undistort(distorted).reshape(camera.height, camera.width, 2)
         corner = np.minimum(np.floor(ideal.min(axis=(0, 1))) - 1.0, 0.0)  # a pixel beyond, for the bilinear taps
         far = np.maximum(np.ceil(ideal.max(axis=(0, 1))) + 1.0, camera.size - 1.0)
-        width, height = (far - corner + 1.0).astype(int)
+        width, height = (int(side) for side in far - corner + 1.0)
         #: The pinhole image the ideal render covers: the sensor's, grown to every distorted pixel's ideal position.
-        self.canvas = Camera(int(width), int(height), camera.fx, camera.fy, float(camera.cx - corner[0]), float(camera.cy - corner[1]), 0.0)
-        self.map_u, self.map_v = (ideal - corner)[..., 0].astype(np.float32), (ideal - corner)[..., 1].astype(np.float32)
+        self.canvas = Camera(width, height, camera.fx, camera.fy, float(camera.cx - corner[0]), float(camera.cy - corner[1]), 0.0)
+        on_canvas = (ideal - corner).astype(np.float32)
+        self.map_u, self.map_v = on_canvas[..., 0], on_canvas[..., 1]
 
     def apply(self, image: np.ndarray) -> np.ndarray:
         """The distorted image from the ideal one on :attr:`canvas`: each pixel takes it at its undistorted

@@ -79,7 +79,7 @@ class RenderedSensor:
         self.outline = outline
         camera = worlds.scene.camera
         self.distortion = Distortion(camera, *effects.distortion) if effects.distorted else None
-        canvas = None if self.distortion is None or self.distortion.canvas == camera else self.distortion.canvas
+        canvas = None if self.distortion is None else self.distortion.canvas
         self.renderer = CameraRenderer(worlds.scene, pretty=pretty, shadows=shadows, eye=canvas)
         self.layout = None if isinstance(self.target, MarkedSphere) else TagLayout.of(self.target)
         self._detector = None if self.layout is None else TagDetector(self.layout)

@@ -160,7 +160,7 @@ class CameraRenderer:
     def __init__(self, scene: Scene, pretty: bool = False, shadows: bool = False, eye: Camera | None = None):
         self.scene = scene
         self.eye = scene.camera if eye is None else eye  # the pinhole image the eye renders: the sensor's by default
-        self._eye_model = scene.model if eye is None else scene.eye_model(eye)
+        self._eye_model = scene.model if self.eye == scene.camera else scene.eye_model(self.eye)
         self.pretty = pretty
         self.settings = render_settings(scene.target, pretty, shadows)
         self._eye: mujoco.Renderer | None = None

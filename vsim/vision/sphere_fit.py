@@ -189,10 +189,18 @@ def sphere_coloured(hsv: np.ndarray, settings: OutlineSettings) -> np.ndarray:
     return (saturated & chroma).astype(np.uint8) * np.uint8(255)
 
 
-def silhouette(hsv: np.ndarray, settings: OutlineSettings) -> tuple[np.ndarray, np.ndarray] | None:
-    """The largest sphere-coloured region of an HSV image, filled (uint8 masks, 1 inside): as seen (the
-    outline: a print reaching the limb notches it), and its convex hull (where the prints are looked
-    for); None when there is none."""
+class Silhouette(NamedTuple):
+    """The sphere in an HSV image: its colour's mask (255 where coloured), and its largest region filled (uint8
+    masks, 1 inside), as seen (the outline: a print reaching the limb notches it) and as its convex hull (where
+    the prints are looked for)."""
+
+    coloured: np.ndarray
+    filled: np.ndarray
+    hull: np.ndarray
+
+
+def silhouette(hsv: np.ndarray, settings: OutlineSettings) -> Silhouette | None:
+    """The sphere's :class:`Silhouette` in an HSV image; None when nothing has its colour."""
     coloured = sphere_coloured(hsv, settings)
     contours, _ = cv2.findContours(coloured, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
@@ -201,7 +209,7 @@ def silhouette(hsv: np.ndarray, settings: OutlineSettings) -> tuple[np.ndarray, 
     filled, hull = np.zeros(coloured.shape, dtype=np.uint8), np.zeros(coloured.shape, dtype=np.uint8)
     cv2.drawContours(filled, [largest], -1, 1, thickness=cv2.FILLED)
     cv2.drawContours(hull, [cv2.convexHull(largest)], -1, 1, thickness=cv2.FILLED)
-    return filled, hull
+    return Silhouette(coloured, filled, hull)
 
 
 def edge_points(inside: np.ndarray) -> np.ndarray:
@@ -214,7 +222,7 @@ def edge_points(inside: np.ndarray) -> np.ndarray:
     return np.concatenate([along_rows, along_columns]).astype(float)
 
 
-def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) -> np.ndarray | None:
+def print_blobs(hsv: np.ndarray, coloured: np.ndarray, hull: np.ndarray, settings: OutlineSettings) -> np.ndarray | None:
     """The mark's and the arrow's pixels (2, 2) among the printed blobs: the connected pixels that are not the
     sphere's colour inside the silhouette's hull (a print's blurred edge too) or ink-dark anywhere (HSV value
     under ink_fraction of the backdrop's median around the sphere), those blobs holding ink within the sphere's
@@ -225,8 +233,8 @@ def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) ->
     None when there are fewer than two of min_print_area pixels (the prints run together or are squeezed out
     of sight), when either reaches the edge of the image region looked at (a print cut there is not read whole),
     when the arrow's blob is not min_arrow_to_mark_area times the mark's, or when the mark's centroid lies more
-    than mark_off_outline_px outside the hull."""
-    value, foreign = hsv[..., 2], sphere_coloured(hsv, settings) == 0
+    than mark_off_outline_px outside the hull. ``coloured`` is the image's :func:`sphere_coloured` mask."""
+    value, foreign = hsv[..., 2], coloured == 0
     reach = 0.5 * max(cv2.boundingRect(hull)[2:])
     off_hull = cv2.distanceTransform((hull == 0).astype(np.uint8), cv2.DIST_L2, 3)  # px to the hull, 0 inside
     near = off_hull <= reach
@@ -243,7 +251,7 @@ def print_blobs(hsv: np.ndarray, hull: np.ndarray, settings: OutlineSettings) ->
     x, y, w, h = (stats[blobs, column] for column in range(4))
     if np.any((x == 0) | (y == 0) | (x + w == hull.shape[1]) | (y + h == hull.shape[0])):
         return None
-    darkness = 255.0 - hsv[..., 2].astype(float)
+    darkness = 255.0 - value.astype(float)
     centroids, spreads = [], []
     for blob in blobs:
         x, y, w, h = stats[blob, :4]
@@ -290,12 +298,12 @@ class SphereMeter:
         found = self._silhouette(hsv)
         if found is None:
             return missing
-        (inside, hull), hsv_box, (x0, y0) = found
-        prints = print_blobs(hsv_box, hull, self.settings)
+        sphere, hsv_box, (x0, y0) = found
+        prints = print_blobs(hsv_box, sphere.coloured, sphere.hull, self.settings)
         if prints is None and hsv_box.shape != hsv.shape:  # a print may reach past the tracked box: the whole image
             self._box = None
             return self._read(hsv)
-        points = edge_points(inside)
+        points = edge_points(sphere.filled)
         if prints is None or len(points) < self.settings.min_points:
             return missing._replace(pixels=missing.pixels if prints is None else self.undistort(prints + (x0, y0)))
         circle = fit_image_circle(
@@ -308,21 +316,21 @@ class SphereMeter:
         sphere = sphere_features(pixels[:1], pixels[1:], np.array([circle.radius]), circle.centre[None], self.camera)
         return SphereMeasurement(pixels, sphere)
 
-    def _silhouette(self, hsv: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, tuple[int, int]] | None:
-        """(the silhouette's masks (:func:`silhouette`), the HSV image in its box, (x0, y0)) of the box it was found in; None when none is found or it
-        reaches the image's border (a cut outline)."""
+    def _silhouette(self, hsv: np.ndarray) -> tuple[Silhouette, np.ndarray, tuple[int, int]] | None:
+        """(the :class:`Silhouette`, the HSV image in its box, (x0, y0)) of the box it was found in; None when
+        none is found or it reaches the image's border (a cut outline)."""
         height, width = hsv.shape[:2]
         for box in ([self._box] if self._box is not None else []) + [(0, 0, width, height)]:
             x0, y0, x1, y1 = box
-            masks = silhouette(hsv[y0:y1, x0:x1], self.settings)
-            if masks is None:
+            found = silhouette(hsv[y0:y1, x0:x1], self.settings)
+            if found is None:
                 continue
-            x, y, w, h = cv2.boundingRect(masks[1])
+            x, y, w, h = cv2.boundingRect(found.hull)
             touches = x == 0 or y == 0 or x + w == x1 - x0 or y + h == y1 - y0
             if touches and box != (0, 0, width, height):
                 continue  # reaches the tracked box's side: look at the whole image
             self._box = None if touches else self._grown((x0 + x, y0 + y, w, h), width, height)
-            return None if touches else (masks, hsv[y0:y1, x0:x1], (x0, y0))
+            return None if touches else (found, hsv[y0:y1, x0:x1], (x0, y0))
         self._box = None
         return None
 
