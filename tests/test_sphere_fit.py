@@ -341,14 +341,33 @@ def sphere_worlds(poses: Pose) -> Worlds:
     return worlds
 
 
-def test_no_reading_when_the_sphere_is_cut_by_the_border_or_absent():
-    cut, behind, whole = Pose(np.eye(3), [0.4, 0.0, 0.8]), Pose(rot_y(np.pi), [0.0, 0.0, -1.0]), Pose(np.eye(3), [0.0, 0.0, 0.8])
-    worlds = sphere_worlds(Pose.stack([cut, behind, whole]))  # cut by the right border; behind the camera; in view
+def rendered_images(poses: Pose) -> list[np.ndarray]:
+    worlds = sphere_worlds(poses)
     with CameraRenderer(worlds.scene) as renderer:
         images = []
         for world in worlds.all:
             worlds.load(world)
             images.append(renderer.rgb())
+    return images
+
+
+def test_a_sphere_cut_by_the_border_is_read_from_the_outline_in_view_while_it_goes_half_round():
+    """The sphere beyond the right border, its prints turned into the image: cut to 107 of its 145 px (the outline
+    in view leaves a gap of 139 deg about s), y as c(H) gives it (lambda within 1%, s and q1 within 1 mrad;
+    measured 0.3%, 0.16 and 0.3 mrad); cut to 52 px (a gap of 220 deg), the prints are read but not y."""
+    poses = Pose.stack([Pose(rot_y(1.2), [0.40, 0.0, 0.8]), Pose(rot_y(1.2), [0.48, 0.0, 0.8])])
+    readings = [SphereMeter(CAMERA).measure(image) for image in rendered_images(poses)]
+    Q, radius, centre = camera_map(poses, TARGET.radius)
+    read, beyond = readings[0].sphere, readings[1]
+    assert read.measured[0]
+    assert abs(read.radius[0] / radius[0] - 1.0) < 0.01
+    assert angle(read.centre[0], centre[0]) < 1e-3 and angle(read.Q[0, :, 0], Q[0, :, 0]) < 1e-3
+    assert np.isfinite(beyond.pixels).all() and not beyond.sphere.measured[0]
+
+
+def test_no_reading_when_the_prints_leave_the_image_or_the_sphere_is_absent():
+    cut, behind, whole = Pose(np.eye(3), [0.4, 0.0, 0.8]), Pose(rot_y(np.pi), [0.0, 0.0, -1.0]), Pose(np.eye(3), [0.0, 0.0, 0.8])
+    images = rendered_images(Pose.stack([cut, behind, whole]))  # its prints beyond the right border; behind; in view
     readings = [SphereMeter(CAMERA).measure(image) for image in images]
     assert [reading.sphere.measured[0] for reading in readings] == [False, False, True]
 

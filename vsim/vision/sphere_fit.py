@@ -12,7 +12,8 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
 * Outline. The edge points are the midpoints between each inside and outside pixel pair of the filled
   silhouette along rows and columns (the 0.5 level of the bilinearly interpolated mask): for the fast,
   aliased render the true edge lies anywhere between the two pixel centres, so the midpoint is unbiased.
-  A silhouette that reaches the image border is cut: no outline.
+  A silhouette cut by the image's border gives the part of the outline in view (the border is no edge); it
+  is read while that part goes round at least half of its circle (``max_outline_gap_deg``).
 * Circle on the image sphere. Back-projected to unit rays r_i with the camera *estimate*, the outline
   is the circle {r : s . r = sqrt(1 - lambda^2)}, a plane section of the image sphere (eq. 6: lambda =
   rho / ||d||, s = d / ||d||). The plane is fitted by total least squares (s the normal minimising the
@@ -55,6 +56,10 @@ class OutlineSettings:
     #: image noise 3 gives it a chroma of 20 (the range of three noisy channels) in 1.3e-5 of its pixels.
     min_chroma: int = 20
     min_points: int = 40  # fewer edge points: no fit
+    #: The outline's inlier points must go round its circle with no gap wider than this (deg, about the circle's
+    #: centre s): a sphere cut by the image's border is read from the arc in view while that arc is at least half
+    #: the circle (a shorter arc leaves lambda and s ill-determined); a print notches the outline by far less.
+    max_outline_gap_deg: float = 180.0
     outlier_px: float = 1.0  # residuals beyond max(this, 3 sigma) (px, on the image plane) are dropped
     min_print_area: int = 2  # px: a smaller dark blob is not a print
     #: The printed arrow covers 2.9 times the mark's area (vsim.targets: 0.58 by 0.16 rho against 0.4 by 0.08, along
@@ -79,6 +84,23 @@ class CircleFit:
     centre: np.ndarray  # s
     rms: float  # rms angular distance (rad) of the inlier rays from the fitted circle
     inliers: int
+    gap: float  # the widest angle (rad) about s between consecutive inlier rays: 2 pi less the arc they cover
+
+
+def circle_basis(centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (..., 3) completing the unit vectors ``centre`` (..., 3) to right-handed orthonormal
+    frames: the plane of a circle about s."""
+    helper = np.eye(3)[np.argmin(np.abs(centre), axis=-1)]  # the axis least along s
+    first = np.cross(centre, helper)
+    first /= np.linalg.norm(first, axis=-1, keepdims=True)
+    return first, np.cross(centre, first)
+
+
+def widest_gap(rays: np.ndarray, centre: np.ndarray) -> float:
+    """The widest angle (rad) about the unit vector ``centre`` between consecutive rays (M, 3) around it."""
+    first, second = circle_basis(centre)
+    around = np.sort(np.arctan2(rays @ second, rays @ first))
+    return float(np.max(np.diff(around, append=around[0] + 2.0 * np.pi)))
 
 
 def fit_circle(rays: np.ndarray, used: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -124,7 +146,7 @@ def fit_image_circle(rays: np.ndarray, outlier: float, min_points: int = 3) -> C
             break
         used = kept
     rms = float(np.sqrt(np.mean(distance[used] ** 2)))
-    return CircleFit(radius, normal, rms, int(np.count_nonzero(used)))
+    return CircleFit(radius, normal, rms, int(np.count_nonzero(used)), widest_gap(rays[used], normal))
 
 
 def sphere_features(
@@ -160,10 +182,7 @@ def sphere_through_estimate(
     measured = sphere.measured
     centre = np.where(measured[:, None], sphere.centre, [0.0, 0.0, 1.0])  # the unmeasured rows: any finite circle
     radius = np.where(measured, sphere.radius, 0.1)
-    helper = np.eye(3)[np.argmin(np.abs(centre), axis=-1)]  # the axis least along s
-    first = np.cross(centre, helper)
-    first /= np.linalg.norm(first, axis=-1, keepdims=True)
-    second = np.cross(centre, first)
+    first, second = circle_basis(centre)
     angles = np.linspace(0.0, 2.0 * np.pi, OUTLINE_POINTS, endpoint=False)
     ring = np.cos(angles)[:, None] * first[:, None, :] + np.sin(angles)[:, None] * second[:, None, :]  # (n, M, 3)
     rays = (np.sqrt(1.0 - radius**2)[:, None] * centre)[:, None, :] + radius[:, None, None] * ring
@@ -275,8 +294,8 @@ def print_blobs(hsv: np.ndarray, coloured: np.ndarray, hull: np.ndarray, setting
 class SphereMeter:
     """Measures the marked sphere in one camera's images, frame to frame, with the controller's camera
     estimate: the silhouette looked for around its last box (grown by a quarter of its size and 8 px), in
-    the whole image when it is not found there, reaches the box's side, or its prints are not read there (an
-    arrow beyond the limb can reach past the box); :meth:`reset` forgets it.
+    the whole image when it is not found there, reaches a side of the box within the image, or its prints are
+    not read there (an arrow beyond the limb can reach past the box); :meth:`reset` forgets it.
     ``undistort`` maps the image's pixels (..., 2) to ideal ones (a lens with distortion) before any is
     read."""
 
@@ -311,14 +330,15 @@ class SphereMeter:
             self.settings.outlier_px / max(self.camera.fx, self.camera.fy), self.settings.min_points,
         )
         pixels = self.undistort(prints + (x0, y0))
-        if circle is None:
+        if circle is None or circle.gap > np.deg2rad(self.settings.max_outline_gap_deg):
             return missing._replace(pixels=pixels)
         sphere = sphere_features(pixels[:1], pixels[1:], np.array([circle.radius]), circle.centre[None], self.camera)
         return SphereMeasurement(pixels, sphere)
 
     def _silhouette(self, hsv: np.ndarray) -> tuple[Silhouette, np.ndarray, tuple[int, int]] | None:
         """(the :class:`Silhouette`, the HSV image in its box, (x0, y0)) of the box it was found in; None when
-        none is found or it reaches the image's border (a cut outline)."""
+        none is found. One that reaches a side of the tracked box inside the image is looked for in the whole
+        image; one cut by the image's border is read from the outline in view (``max_outline_gap_deg``)."""
         height, width = hsv.shape[:2]
         for box in ([self._box] if self._box is not None else []) + [(0, 0, width, height)]:
             x0, y0, x1, y1 = box
@@ -326,11 +346,11 @@ class SphereMeter:
             if found is None:
                 continue
             x, y, w, h = cv2.boundingRect(found.hull)
-            touches = x == 0 or y == 0 or x + w == x1 - x0 or y + h == y1 - y0
-            if touches and box != (0, 0, width, height):
+            left, top, right, bottom = x0 + x, y0 + y, x0 + x + w, y0 + y + h
+            if (0 < left == x0) or (0 < top == y0) or (right == x1 < width) or (bottom == y1 < height):
                 continue  # reaches the tracked box's side: look at the whole image
-            self._box = None if touches else self._grown((x0 + x, y0 + y, w, h), width, height)
-            return None if touches else (found, hsv[y0:y1, x0:x1], (x0, y0))
+            self._box = self._grown((left, top, w, h), width, height)
+            return found, hsv[y0:y1, x0:x1], (x0, y0)
         self._box = None
         return None
 
