@@ -3,8 +3,6 @@ tags warped by known homographies, honest misses, and tracking that finds what a
 import cv2
 import numpy as np
 
-from vsim.prints import TAG_CELLS
-from vsim.sensing.effects import ImageEffects
 from vsim.targets import PolyhedronFace, TruncatedPyramid
 from vsim.vision.fiducials import TagDetector, TagLayout, TagTracker, feature_pixels, tag_homographies
 
@@ -103,30 +101,6 @@ def test_the_detector_finds_warped_prints_to_a_fraction_of_a_pixel():
     found = TagDetector(TagLayout.of(target)).corners(image)
     error = np.linalg.norm(found - truth, axis=-1)
     assert np.isfinite(found).all() and np.median(error) < 0.3 and error.max() < 0.6, error
-
-
-def test_small_tags_under_a_brightening_tone_curve_are_read():
-    """Tags of 2.2-2.8 px a cell under gamma 2.2 (the dark cells lifted, their blurred edges with them), in three
-    perspectives: found in at least 32 of 36 (34 measured; OpenCV's default bit reading, 4 px a cell and a 0.13
-    margin, finds 15), each where it is printed (corner errors median 0.7 px, max 2.2: the tone curve moves the edges
-    of tags this small, the same for the tags found either way)."""
-    target = PolyhedronFace()
-    side = float(np.ptp(TagLayout.of(target).corners[0][:, 0]))
-    detector, table = TagDetector(TagLayout.of(target)), ImageEffects(gamma=2.2).tone_table()
-    found, errors = 0, []
-    for pixels_per_cell in (2.2, 2.5, 2.8):
-        scale = pixels_per_cell * TAG_CELLS / side
-        for tilt in ((0.2, -0.3), (0.0, 0.0), (-0.4, 0.1)):
-            def homography(tag, scale=scale, tilt=tilt):
-                centre = np.array([[160.0, 120.0], [480.0, 120.0], [480.0, 360.0], [160.0, 360.0]])[tag]
-                return np.array([[scale, 0.09 * scale, centre[0]], [-0.06 * scale, scale, centre[1]], [*tilt, 1.0]])
-
-            image, truth = printed_view(target, homography)
-            corners = detector.corners(cv2.LUT(image, table))
-            seen = np.isfinite(corners).all(axis=(1, 2))
-            found += int(seen.sum())
-            errors.extend(np.linalg.norm(corners[seen] - truth[seen], axis=-1).ravel())
-    assert found >= 32 and np.median(errors) < 1.0 and max(errors) < 2.5, (found, np.median(errors), max(errors))
 
 
 def test_a_covered_tag_and_a_tag_seen_twice_are_missing():

@@ -28,15 +28,6 @@ REFINE_WINDOW = 8
 REFINE_WINDOW_CELLS = 0.5
 REFINE_ACCURACY = 0.01
 REFINE_ITERATIONS = 50
-#: Reading a candidate's bits: OpenCV warps it to this many pixels a cell (nearest-neighbour samples) and reads
-#: each cell's middle, ignoring this fraction of the cell at each side. OpenCV's defaults, 4 and 0.13, read a tag of
-#: 2-3 image pixels a cell from few samples, some on its blurred cell edges, which a tone curve shifts:
-#: scripts/study_vision.py (seed 0) found with them 61.3% of the point cloud's features under gamma 2.2, 66.3% under
-#: exposure 2, 73.3% under gamma 0.6 and 79.3% without effects; with these 73.2%, 73.6%, 80.0% and 80.4% (the face
-#: under gamma 2.2: 89.8 -> 93.1%). Corners, and so pixel errors, are the same; the detector takes 1.2-1.3 ms a
-#: 640x480 image either way.
-BIT_PIXELS_PER_CELL = 16
-BIT_IGNORED_MARGIN_PER_CELL = 0.25
 
 
 class TagLayout(NamedTuple):
@@ -68,8 +59,6 @@ def detector_parameters() -> cv2.aruco.DetectorParameters:
     parameters.relativeCornerRefinmentWinSize = REFINE_WINDOW_CELLS
     parameters.cornerRefinementMinAccuracy = REFINE_ACCURACY
     parameters.cornerRefinementMaxIterations = REFINE_ITERATIONS
-    parameters.perspectiveRemovePixelPerCell = BIT_PIXELS_PER_CELL
-    parameters.perspectiveRemoveIgnoredMarginPerCell = BIT_IGNORED_MARGIN_PER_CELL
     return parameters
 
 
