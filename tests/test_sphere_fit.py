@@ -354,7 +354,7 @@ def rendered_images(poses: Pose) -> list[np.ndarray]:
 def test_a_sphere_cut_by_the_border_is_read_from_the_outline_in_view_while_it_goes_half_round():
     """The sphere beyond the right border, its prints turned into the image: cut to 107 of its 145 px (the outline
     in view leaves a gap of 139 deg about s), y as c(H) gives it (lambda within 1%, s and q1 within 1 mrad;
-    measured 0.3%, 0.16 and 0.3 mrad); cut to 52 px (a gap of 220 deg), the prints are read but not y."""
+    measured 0.3%, 0.15 and 0.36 mrad); cut to 52 px (a gap of 220 deg), the prints are read but not y."""
     poses = Pose.stack([Pose(rot_y(1.2), [0.40, 0.0, 0.8]), Pose(rot_y(1.2), [0.48, 0.0, 0.8])])
     readings = [SphereMeter(CAMERA).measure(image) for image in rendered_images(poses)]
     Q, radius, centre = camera_map(poses, TARGET.radius)
