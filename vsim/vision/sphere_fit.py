@@ -8,7 +8,7 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
   of them (``cv2.findContours``), filled (``cv2.drawContours``), so the printed marks inside it count as
   sphere; a print that reaches the limb notches it (its edge points there are outliers the circle fit
   drops). Frame to frame it is looked for in the box around its last silhouette (grown by a quarter of its
-  size and 8 px), in the whole image when it is not found there or reaches the box's side.
+  size and 8 px), in the whole image when it is not found there or reaches a side of the box within the image.
 * Outline. The edge points are the midpoints between each inside and outside pixel pair of the filled
   silhouette along rows and columns (the 0.5 level of the bilinearly interpolated mask): for the fast,
   aliased render the true edge lies anywhere between the two pixel centres, so the midpoint is unbiased.
@@ -267,8 +267,8 @@ def print_blobs(hsv: np.ndarray, coloured: np.ndarray, hull: np.ndarray, setting
     blobs = candidates[np.argsort(stats[candidates, cv2.CC_STAT_AREA])[::-1][:2]]
     if len(blobs) < 2 or stats[blobs[1], cv2.CC_STAT_AREA] < settings.min_print_area:
         return None
-    x, y, w, h = (stats[blobs, column] for column in range(4))
-    if np.any((x == 0) | (y == 0) | (x + w == hull.shape[1]) | (y + h == hull.shape[0])):
+    left, top, width, height = stats[blobs, :4].T
+    if np.any((left == 0) | (top == 0) | (left + width == hull.shape[1]) | (top + height == hull.shape[0])):
         return None
     darkness = 255.0 - value.astype(float)
     centroids, spreads = [], []
@@ -319,21 +319,23 @@ class SphereMeter:
             return missing
         sphere, hsv_box, (x0, y0) = found
         prints = print_blobs(hsv_box, sphere.coloured, sphere.hull, self.settings)
-        if prints is None and hsv_box.shape != hsv.shape:  # a print may reach past the tracked box: the whole image
-            self._box = None
+        if prints is None:
+            if hsv_box.shape == hsv.shape:
+                return missing
+            self._box = None  # a print may reach past the tracked box: the whole image
             return self._read(hsv)
+        pixels = self.undistort(prints + (x0, y0))
         points = edge_points(sphere.filled)
-        if prints is None or len(points) < self.settings.min_points:
-            return missing._replace(pixels=missing.pixels if prints is None else self.undistort(prints + (x0, y0)))
+        if len(points) < self.settings.min_points:
+            return missing._replace(pixels=pixels)
         circle = fit_image_circle(
             self.camera.pixel_to_ray(self.undistort(points + (x0, y0))),
             self.settings.outlier_px / max(self.camera.fx, self.camera.fy), self.settings.min_points,
         )
-        pixels = self.undistort(prints + (x0, y0))
         if circle is None or circle.gap > np.deg2rad(self.settings.max_outline_gap_deg):
             return missing._replace(pixels=pixels)
-        sphere = sphere_features(pixels[:1], pixels[1:], np.array([circle.radius]), circle.centre[None], self.camera)
-        return SphereMeasurement(pixels, sphere)
+        y = sphere_features(pixels[:1], pixels[1:], np.array([circle.radius]), circle.centre[None], self.camera)
+        return SphereMeasurement(pixels, y)
 
     def _silhouette(self, hsv: np.ndarray) -> tuple[Silhouette, np.ndarray, tuple[int, int]] | None:
         """(the :class:`Silhouette`, the HSV image in its box, (x0, y0)) of the box it was found in; None when
