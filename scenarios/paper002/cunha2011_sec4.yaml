@@ -9,8 +9,9 @@ description: >-
   kinematic camera as in the paper (dynamics.mode=second_order runs it through the plant's
   velocity loop). The noise floor at the goal is about 1 cm and 3 deg (seed 0, last 30 s: means
   10 mm and 2.9 deg, peaks 22 mm and 3.9 deg), so success is 2.5 cm and 5 deg held for 5 s.
-  sensing.mode=rendered runs it on the MuJoCo image and the marker detector (12 mm markers,
-  1.3 px in radius at t0; vsim.sensing.rendered.SMALL_MARKERS). At t0 vsim sees 6 of the 8 points: x2_0 is 2.9 px above the image (the paper's
+  sensing.mode=rendered on this 640x480 sensor sees nothing at t0 (the printed tags are 10 px
+  across, 1.7 px a cell: the camera never moves); cunha2011_sec4_rendered.yaml runs it through the
+  rendered camera on a sensor three times finer. At t0 vsim sees 6 of the 8 points: x2_0 is 2.9 px above the image (the paper's
   "close to the borders of the FOV") and x2_1 is hidden by the solid frustum (vsim's X2 lies
   behind the upper face, the paper's points are not occluded) until the camera has climbed
   above the side faces (~20 s): hence initial.require_all_visible false.

@@ -3,8 +3,9 @@ description: >-
   Paper 002 Sec. 4 without its errors: the same start, goal, gains, camera and 10 frames/s as
   cunha2011_sec4.yaml, but exact intrinsics (focal_error 0) and noise-free pixels. The law then
   converges to the goal itself: success is 1 mm and 0.1 deg held for 1 s (reached at ~68 s).
-  With sensing.mode=rendered the marker centroids' sub-pixel bias (0.1-0.2 px, no anti-aliasing)
-  leaves ~1 mm and ~0.3 deg: that run does not meet these tolerances.
+  Through the rendered camera (cunha2011_sec4_rendered.yaml's 1920x1440 sensor with focal_error 0 and
+  noise_px 0; this 640x480 one sees no tag at t0) the tags' corners leave 0.07 mm and 0.19 deg at 100 s:
+  that run does not meet these tolerances.
   As in cunha2011_sec4.yaml, 6 of the 8 points are seen at t0 (x2_0 2.9 px outside the image,
   x2_1 hidden by the body until ~19 s): hence initial.require_all_visible false.
 seed: 0
