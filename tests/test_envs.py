@@ -225,14 +225,21 @@ def test_a_wrench_action_is_the_scaled_wrench_held_for_frame_skip_steps():
     assert np.linalg.norm(env.camera_twist) > 0.1
 
 
-def test_a_controller_in_the_env_scores_as_in_the_runner():
-    """IBVS on the kinematic plant with unclipped actions: env episode == vsim run."""
+@pytest.mark.parametrize("max_speed", [None, 0.2])
+def test_a_controller_in_the_env_scores_as_in_the_runner(max_speed):
+    """IBVS on the kinematic plant with unclipped actions: env episode == vsim run (the twist capped by the
+    scenario's controller.max_speed in both)."""
     data = scenario_dict(
-        "polyhedron_face", seed=5, dynamics={"mode": "kinematic"}, controller={"type": "ibvs", "gains": {"k": 1.0}}
+        "polyhedron_face", seed=5, dynamics={"mode": "kinematic"},
+        controller={"type": "ibvs", "gains": {"k": 1.0}, "max_speed": max_speed},
     )
     env = ServoEnv(scenario=data, max_linear_speed=50.0, max_angular_speed=50.0)
-    episode = evaluate(env, ControllerPolicy(env), [5])[0]
+    policy = ControllerPolicy(env)
+    episode = evaluate(env, policy, [5])[0]
     (result,) = run_simulation(Simulation(parse_scenario(data)))
+    commands = result.trajectory.arrays()["command"]
+    speeds = np.linalg.norm(commands[:, :3], axis=1) + env.target.rho * np.linalg.norm(commands[:, 3:], axis=1)
+    assert speeds.max() > 0.6 if max_speed is None else speeds.max() <= max_speed + 1e-12
     assert np.allclose(env.initial_pose.matrix(), result.initial_pose.matrix())
     assert np.allclose(env.goal_pose.matrix(), result.goal_pose.matrix())
     expected = result.metrics.to_dict()

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import vsim  # noqa: F401  (before mujoco)
 from vsim.cli import main
+from vsim.controllers.base import Command
 from vsim.math.face_chart import FaceChart
 from vsim.math.se3 import Pose
 from vsim.run.runner import Simulation, build_target, run_scenario, run_simulation
@@ -134,8 +135,8 @@ def test_fig2b_image_potential_self_occludes():
 
 
 def test_fig2c_obstacle_potential_stops_in_a_local_minimum_where_the_nf_converges():
-    """Under the study's guard (twist speed capped at 0.5 m/s, a time reparametrization of the
-    kinematic flow; without it the 10 ms explicit step of (10)'s steep gradient diverges)."""
+    """Under the study's guard (its stop and classes; the scenario caps the twist at 0.5 m/s, a time
+    reparametrization of the kinematic flow: without it the 10 ms explicit step of (10)'s steep gradient diverges)."""
     study = load_study()
     same_start_and_goal(FIG2_OBSTACLE, FIG2_OBSTACLE_NF)
     [(result, guard)] = study.run_guarded(load_scenario(FIG2_OBSTACLE))
@@ -148,8 +149,33 @@ def test_fig2c_obstacle_potential_stops_in_a_local_minimum_where_the_nf_converge
     assert_nf_converged_in_view(*run(FIG2_OBSTACLE_NF))
 
 
+def test_speed_limit_scales_a_fast_twist_down_to_it_along_its_own_direction():
+    fast, slow = np.array([0.3, -0.4, 0.0, 2.0, 0.0, 0.0]), np.array([0.01, 0.0, 0.0, 0.0, 0.1, 0.0])  # 0.7, 0.02 m/s
+    twist = Command.of("twist", np.array([fast, slow, [np.nan] * 6]), np.array([True, True, True]), k=[1.0, 1.0, 1.0])
+    limited = twist.speed_limited(0.5, 0.1)
+    assert np.allclose(limited.value[0], fast * 0.5 / 0.7) and np.array_equal(limited.value[1], slow)
+    assert np.isnan(limited.value[2]).all()  # a command MuJoCo will refuse stays refused
+    assert np.allclose(limited.info["command_speed"][:2], [0.7, 0.02]) and limited.info["k"].tolist() == [1.0] * 3
+    assert limited.info["speed_limited"].tolist() == [1.0, 0.0, 0.0]
+    wrench = Command.of("wrench", np.array([fast]), np.array([True]))
+    assert wrench.speed_limited(0.5, 0.1) is wrench and twist.speed_limited(None, 0.1) is twist
+
+
+def test_fig2c_as_vsim_run_runs_it_stays_in_view_and_stops_57_deg_from_the_goal_and_diverges_without_its_cap():
+    """The scenario's own speed cap (controller.max_speed 0.5 m/s) is what lets (10)'s explicit steps follow its
+    flow: capped, it ends in view about 57 deg from the goal; uncapped, its first step jumps past the camera."""
+    result, data = run(FIG2_OBSTACLE)
+    assert result.metrics.termination == "time_limit" and data["visible"].all()
+    assert 50.0 < result.metrics.final_rotation_error_deg < 65.0
+    assert speed(data["command"]).max() <= 0.5 + 1e-12 and data["info_speed_limited"].any()
+    assert np.allclose(np.minimum(data["info_command_speed"], 0.5), speed(data["command"]))
+    uncapped, _ = run(FIG2_OBSTACLE, "controller.max_speed=null")
+    assert uncapped.metrics.termination == "diverged" and uncapped.metrics.steps <= 3
+
+
 def test_fig5_image_potential_leaves_the_fov_from_a_close_start_where_the_nf_converges():
-    """Under the study's guard, as for (10): (9) drives the face centre through the cone apex."""
+    """Under the study's guard, the twist capped by the scenario as for (10): (9) drives the face centre through
+    the cone apex."""
     study = load_study()
     scenario = same_start_and_goal(FIG5_IMAGE, FIG5_NF)
     chart = chart_of(FIG5_IMAGE)

@@ -1,5 +1,5 @@
 name: paper000-fig2b-image-potential
-description: "Paper 000 Fig. 2b: the image potential (9), sum ||y_i - y_i*||^2, as the gradient law qdot = -k D_q phi_hat in the same chart and plant as the NF (k 20, kinematic, 10 ms), features reprojected from the pose so the run goes on through occlusion (as in the paper). From the start and goal of fig2a_nf.yaml (study pair 13) the face turns away from the pinhole (T . r3 <= 0: self-occlusion) and it does not converge. The (9) row of scripts/study_face.py uses these settings"
+description: "Paper 000 Fig. 2b: the image potential (9), sum ||y_i - y_i*||^2, as the gradient law qdot = -k D_q phi_hat in the same chart and plant as the NF (k 20, kinematic, 10 ms), its twist capped at 0.5 m/s (|v| + rho |w|: controller.max_speed, as in the study), features reprojected from the pose so the run goes on through occlusion (as in the paper). From the start and goal of fig2a_nf.yaml (study pair 13) the face turns away from the pinhole (T . r3 <= 0: self-occlusion) and it does not converge. The (9) row of scripts/study_face.py uses these settings"
 seed: 0
 target: {type: polyhedron_face, feature_radius: 0.1, num_points: 4}
 camera: {width: 640, height: 480, fovy_deg: 45}
@@ -8,6 +8,7 @@ dynamics: {mode: kinematic, dt: 0.01, control_period_steps: 1}
 controller:
   type: image_potential
   gains: {law: kinematic, metric: chart, features: reprojected, depth: pose, k: 20.0}
+  max_speed: 0.5
 initial:
   target_in_camera:
     position: [0.103101, 0.046974, 1.121923]

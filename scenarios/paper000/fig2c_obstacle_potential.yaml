@@ -1,5 +1,5 @@
 name: paper000-fig2c-obstacle-potential
-description: "Paper 000 Fig. 2c: the determinant-obstacle potential (10) as a gradient law in the same chart and plant as the NF (k 20, kinematic, 10 ms, reprojected features). From study pair 199 (seed 0) it stays in view and unoccluded but stops in a local minimum near the goal's flipped-tilt twin (the face tilted the other way about the line of sight), about 57 deg from the goal; fig2c_nf.yaml converges from the same start. The (10) row of scripts/study_face.py uses these settings"
+description: "Paper 000 Fig. 2c: the determinant-obstacle potential (10) as a gradient law in the same chart and plant as the NF (k 20, kinematic, 10 ms, reprojected features), its twist capped at 0.5 m/s (|v| + rho |w|: controller.max_speed, as in the study; without it the first explicit 10 ms step of (10)'s steep gradient jumps past the camera: diverged at 0.01 s). From study pair 199 (seed 0) it stays in view and unoccluded but stops in a local minimum near the goal's flipped-tilt twin (the face tilted the other way about the line of sight), about 57 deg from the goal; fig2c_nf.yaml converges from the same start. The (10) row of scripts/study_face.py uses these settings"
 seed: 0
 target: {type: polyhedron_face, feature_radius: 0.1, num_points: 4}
 camera: {width: 640, height: 480, fovy_deg: 45}
@@ -8,6 +8,7 @@ dynamics: {mode: kinematic, dt: 0.01, control_period_steps: 1}
 controller:
   type: image_potential_obstacle
   gains: {law: kinematic, metric: chart, features: reprojected, depth: pose, k: 20.0}
+  max_speed: 0.5
 initial:
   target_in_camera:
     position: [0.438415, -0.196491, 1.30012]

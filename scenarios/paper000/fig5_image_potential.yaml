@@ -1,5 +1,5 @@
 name: paper000-fig5-image-potential
-description: "Paper 000 Fig. 5: the image potential (9) as the gradient law qdot = -k D_q phi_hat in the NF's chart and plant (k 20, kinematic, 10 ms, reprojected features), from a start very close to the camera: the face 2 cm from the cone apex (chart q = (0.02 m, 23.1 deg, 0, 28.6 deg, 0, 45 deg), depth 0.28 m, filling most of the image), to a goal 0.3 m from the apex on the other side of the FOV (q = (0.3 m, -23.1 deg, 0, 0, 0, 0)). Inside V' every rotation keeps the features in view; (9) leaves the FOV by leaving the admissible cone: near the apex the chart is polar, its radial gradient drives the face centre straight through the apex (q1 -> 0) toward the goal side and nearer the camera, and a feature leaves the image after 0.05 s; it ends outside V', 1.4 cm nearer the camera than the apex, 0.30 m and 64 deg from the goal, where the capped command alternates sign every step (the explicit step chatters in a minimum of (9)) for the rest of the 30 s. Run under scripts/study_face.py's guard (twist capped at 0.5 m/s, a time reparametrization of the flow); without it the first explicit 10 ms step already jumps past the camera. fig5_nf.yaml converges from the same start"
+description: "Paper 000 Fig. 5: the image potential (9) as the gradient law qdot = -k D_q phi_hat in the NF's chart and plant (k 20, kinematic, 10 ms, reprojected features), from a start very close to the camera: the face 2 cm from the cone apex (chart q = (0.02 m, 23.1 deg, 0, 28.6 deg, 0, 45 deg), depth 0.28 m, filling most of the image), to a goal 0.3 m from the apex on the other side of the FOV (q = (0.3 m, -23.1 deg, 0, 0, 0, 0)). Inside V' every rotation keeps the features in view; (9) leaves the FOV by leaving the admissible cone: near the apex the chart is polar, its radial gradient drives the face centre straight through the apex (q1 -> 0) toward the goal side and nearer the camera, and a feature leaves the image after 0.05 s; it ends outside V', 1.4 cm nearer the camera than the apex, 0.30 m and 64 deg from the goal, where the capped command alternates sign every step (the explicit step chatters in a minimum of (9)) for the rest of the 30 s. Its twist is capped at 0.5 m/s (|v| + rho |w|: controller.max_speed, as in the study; a time reparametrization of the flow); without it the first explicit 10 ms step already jumps past the camera. fig5_nf.yaml converges from the same start"
 seed: 0
 target: {type: polyhedron_face, feature_radius: 0.1, num_points: 4}
 camera: {width: 640, height: 480, fovy_deg: 45}
@@ -8,6 +8,7 @@ dynamics: {mode: kinematic, dt: 0.01, control_period_steps: 1}
 controller:
   type: image_potential
   gains: {law: kinematic, metric: chart, features: reprojected, depth: pose, k: 20.0}
+  max_speed: 0.5
 initial:
   target_in_camera:
     position: [0.007856, 0.0, 0.279705]

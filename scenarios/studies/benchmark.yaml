@@ -60,6 +60,7 @@ parts:
     set:
       duration_s: 30
       goal.target_in_camera: {position: [0.0, 0.0, 0.7]}
+      controller.max_speed: null  # the laws as they are (the Fig. 2b, 2c and 5 scenarios cap (9) and (10) at 0.5 m/s)
     grid:
       test: &face_tests
         roll_030: {set: {initial.target_in_camera: {position: [0.0, 0.0, 0.7], rotation: {axis: [0, 0, 1], angle_deg: 30}}}, columns: {family: roll}}

@@ -9,8 +9,9 @@
 # gains of each row are those of its bundled scenario (only the start and goal, the duration and
 # termination.stop_on_feature_loss are replaced, so that a law may run on through a self-occlusion or a FOV
 # exit and its outcome can be classed); (9) and (10) use the reprojected features, as the paper's simulations
-# do. The referee (face_guard) caps twist commands at 0.5 m/s (|v| + rho |w|), stops a run once the camera is
-# still for 2 s or a feature is 5 cm from the image plane, and classes each run (vsim/study/face.py).
+# do. Every row's twist commands are capped at 0.5 m/s (|v| + rho |w|: controller.max_speed); the referee
+# (face_guard) stops a run once the camera is still for 2 s or a feature is 5 cm from the image plane, and classes
+# each run (vsim/study/face.py).
 name: paper000_face_rendered
 description: "Paper 000 Sec. 3, rendered camera: random initial/goal pairs inside V', the NF (kinematic, damped), (9), (10), IBVS and PBVS"
 seed: 0
@@ -25,6 +26,7 @@ bases:
 set:
   duration_s: 30
   termination.stop_on_feature_loss: false
+  controller.max_speed: 0.5
   sensing.mode: rendered
   sensing.provide_pose: false
 sampler:

@@ -36,6 +36,13 @@ class Estimate:
     target: Target
 
 
+def twist_speed(twist: np.ndarray, rho: float) -> np.ndarray:
+    """|v| + rho |w| of twists (..., 6) (m/s): a bound on how fast the twist moves a point rho from the origin
+    of its frame (rho: the radius of the target's features about its origin)."""
+    twist = np.asarray(twist, dtype=float)
+    return np.linalg.norm(twist[..., :3], axis=-1) + rho * np.linalg.norm(twist[..., 3:], axis=-1)
+
+
 class Command(NamedTuple):
     """The commands of n rows: ``value`` (n, 6) twist (v, w) or wrench (force, torque), camera frame; zero
     where ``valid`` (n,) is False; ``info``: the controller's internals for logs and plots, (n,) floats."""
@@ -51,6 +58,20 @@ class Command(NamedTuple):
         valid = np.asarray(valid, dtype=bool)
         value = np.where(valid[:, None], value, 0.0)
         return cls(kind, value, valid, {key: np.asarray(v, dtype=float) for key, v in info.items()})
+
+    def speed_limited(self, max_speed: float | None, rho: float) -> "Command":
+        """A twist command with each row whose speed |v| + rho |w| (:func:`twist_speed`) exceeds ``max_speed``
+        scaled down to it, its direction kept: for a kinematic law a
+        reparametrization of its flow's time, so that an explicit step stays short where a gradient is steep.
+        Adds ``info`` ``command_speed`` (the law's own |v| + rho |w|) and ``speed_limited`` (1 where scaled). A
+        wrench command, or ``max_speed`` None: the command as it is (the scenario's ``controller.max_speed``)."""
+        if max_speed is None or self.kind != "twist":
+            return self
+        speed = twist_speed(self.value, rho)
+        limited = speed > max_speed
+        scale = np.where(limited, max_speed / np.maximum(speed, max_speed), 1.0)
+        info = {**self.info, "command_speed": speed, "speed_limited": limited.astype(float)}
+        return self._replace(value=self.value * scale[:, None], info=info)
 
 
 class ControllerError(ValueError):

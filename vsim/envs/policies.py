@@ -80,7 +80,8 @@ class ControllerPolicy:
             measurement, twist = self.env.measurement, self.env.camera_twist
         else:
             measurement, _, twist = self._from_observation(observation)
-        self.last_command = self.controller.step(measurement, twist)
+        command = self.controller.step(measurement, twist)
+        self.last_command = command.speed_limited(self.env.scenario.controller.max_speed, self.env.target.rho)
         return self.env.action_from_command(self.last_command)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):

@@ -1,8 +1,8 @@
 """Build N seeded simulations of a scenario, run them in lockstep, record and score each of them.
 
 One control step, for all the running worlds at once: true state -> sensor -> measurement ->
-controller -> command -> record, metrics, termination -> plant (wrench, or twist through the inner
-velocity loop) -> physics steps; a world whose command MuJoCo refuses (not finite, or beyond its
+controller -> command (a twist at most ``controller.max_speed``) -> record, metrics, termination -> plant
+(wrench, or twist through the inner velocity loop) -> physics steps; a world whose command MuJoCo refuses (not finite, or beyond its
 bound) ends as ``invalid_command``. A world whose run has ended stops counting: it is no longer
 measured, commanded, stepped or recorded. One run (``vsim run``) is N = 1.
 """
@@ -211,7 +211,7 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
     """Run every world of ``simulation`` to its end; one RunResult per world, in world order."""
     scenario, worlds, sensor, controller = simulation.scenario, simulation.worlds, simulation.sensor, simulation.controller
     observers = list(observers or [])
-    steps = scenario.dynamics.control_period_steps
+    steps, max_speed = scenario.dynamics.control_period_steps, scenario.controller.max_speed
     last_step = control_steps(scenario) - 1
     recorder = Recorder(simulation.count, controller.output)
     clock = ConvergenceClock(simulation.count, scenario.success.hold_s)
@@ -223,7 +223,7 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
         for k in range(last_step + 1):
             truth = worlds.truth(active)
             measurement = sensor.measure(truth)
-            command = controller.step(measurement, truth.twist)
+            command = controller.step(measurement, truth.twist).speed_limited(max_speed, simulation.target.rho)
             record = StepRecord.of(truth, measurement, command)
             recorder.append(record)
             for observer in observers:

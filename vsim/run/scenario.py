@@ -312,8 +312,13 @@ def _gain(value):
 
 
 class ControllerSpec(Strict):
+    """The law (``type``), its ``gains``, and ``max_speed`` (m/s, default none): a twist command whose
+    |v| + rho |w| (rho: the radius of the target's features about its origin) exceeds it is scaled down to it,
+    its direction kept (``Command.speed_limited``); wrench commands are not limited."""
+
     type: str
     gains: dict[str, Annotated[float | str, BeforeValidator(_gain)]] = {}
+    max_speed: float | None = Field(None, gt=0, le=MAX_GAIN)
 
 
 class SuccessSpec(Strict):

@@ -10,8 +10,9 @@ goals lie in a smaller, better-conditioned part of it. Pair i comes from default
 goal first, so every row (condition) of a study runs the same pairs; the poses are rounded as a scenario
 file holds them (:func:`scenario_pose`).
 
-Referee ``face_guard``: :class:`RunGuard` around the controller (caps twist commands, ends runs whose
-outcome is decided) and :func:`classify` of each run. Outcome classes (a run may be in several;
+Referee ``face_guard``: :class:`RunGuard` around the controller (ends runs whose outcome is decided) and
+:func:`classify` of each run; the study caps every row's twist commands with ``controller.max_speed`` (0.5 m/s
+in the study files, a setting of any scenario: ``Command.speed_limited``). Outcome classes (a run may be in several;
 "success" excludes every failure):
 
 * converged: pose error under the scenario's tolerance, held ``hold_s``;
@@ -47,6 +48,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from vsim.controllers.base import twist_speed
 from vsim.math.face_chart import FaceChart
 from vsim.math.se3 import Pose
 from vsim.run.runner import build_target
@@ -62,9 +64,6 @@ STALL_SPEED = 1e-3  # m/s, |v| + rho |w|
 
 
 STALL_WINDOW_S = 2.0
-
-
-MAX_SPEED = 0.5  # m/s, |v| + rho |w| of a twist command (the guard's cap)
 
 
 AWAY = 10.0  # stalled means farther than AWAY x the success tolerance
@@ -174,21 +173,14 @@ def scenario_pose(pose: Pose) -> Pose:
 
 
 class GuardOutcome(NamedTuple):
-    """What the guard saw of one world: why it stopped the run (None, 'hit', 'still'), capped steps, peak speed."""
+    """What the guard saw of one world: why it stopped the run (None, 'hit', 'still')."""
 
     reason: str | None
-    capped: int
-    peak_speed: float
 
 
 class RunGuard:
-    """The study's referee around a simulation's controller: caps twist commands, ends runs whose outcome is decided.
+    """The study's referee around a simulation's controller: ends runs whose outcome is decided.
 
-    * Speed cap: a twist command whose feature speed |v| + rho |w| exceeds MAX_SPEED is
-      scaled down to it. For a kinematic law this only reparametrizes time (the path of
-      the continuous-time flow is unchanged); it keeps each explicit 10 ms step short
-      where a gradient is steep (far from the goal, near a barrier). Wrench commands
-      are left alone. ``capped`` counts each world's capped steps.
     * Stop: the camera still (speed below STALL_SPEED) for STALL_WINDOW_S, or a feature
       nearer than HIT_DEPTH_M. The runner ends a world whose command reports
       ``referee_stop = 1`` (as 'stopped_by_referee'); ``reason`` says which. The guard, a
@@ -198,31 +190,22 @@ class RunGuard:
     Every array is per world (N,), the rows of a step indexed by ``measurement.worlds``.
     """
 
-    def __init__(self, simulation, speed_cap: bool = True):
+    def __init__(self, simulation):
         self.controller = simulation.controller
         self.worlds = simulation.worlds
         self.points = simulation.target.points
         self.rho = simulation.target.rho
-        self.speed_cap = speed_cap
         count = simulation.count
-        self.capped = np.zeros(count, dtype=np.int64)
-        self.peak_speed = np.zeros(count)
         self.still_since = np.full(count, np.nan)  # start of the current stretch below STALL_SPEED
         self.reason = np.full(count, None, dtype=object)
 
     def __getattr__(self, name):
         return getattr(self.controller, name)
 
-    def feature_speed(self, twist: np.ndarray) -> np.ndarray:
-        """|v| + rho |w| of twists (n, 6)."""
-        return np.linalg.norm(twist[:, :3], axis=1) + self.rho * np.linalg.norm(twist[:, 3:], axis=1)
-
     def step(self, measurement, camera_twist):
         worlds = measurement.worlds
         command = self.controller.step(measurement, camera_twist)
-        if command.kind == "twist":
-            command = self.cap(worlds, command)
-        speed = self.feature_speed(np.asarray(camera_twist, dtype=float))
+        speed = twist_speed(camera_twist, self.rho)
         since = self.still_since[worlds]
         self.still_since[worlds] = np.where(speed < STALL_SPEED, np.where(np.isnan(since), measurement.time, since), np.nan)
         depth = self.worlds.camera_pose(worlds).inverse().apply(self.points)[..., 2].min(axis=1)
@@ -232,28 +215,17 @@ class RunGuard:
         self.reason[worlds[still]] = "still"
         return command._replace(info={**command.info, "referee_stop": (hit | still).astype(float)})
 
-    def cap(self, worlds: np.ndarray, command):
-        """The twist command with each row faster than MAX_SPEED scaled down to it (with speed_cap)."""
-        commanded = self.feature_speed(command.value)
-        self.peak_speed[worlds] = np.maximum(self.peak_speed[worlds], commanded)
-        if not self.speed_cap:
-            return command
-        capped = commanded > MAX_SPEED
-        self.capped[worlds] += capped
-        scale = np.where(capped, MAX_SPEED / np.maximum(commanded, MAX_SPEED), 1.0)
-        return command._replace(value=command.value * scale[:, None])
-
     def outcome(self, world: int) -> GuardOutcome:
-        return GuardOutcome(self.reason[world], int(self.capped[world]), float(self.peak_speed[world]))
+        return GuardOutcome(self.reason[world])
 
 
-def run_guarded(scenario, poses: tuple[Pose, Pose] | None = None, speed_cap: bool = True) -> list[tuple]:
+def run_guarded(scenario, poses: tuple[Pose, Pose] | None = None) -> list[tuple]:
     """A scenario on the runner, as one Simulation of the pairs ``poses`` = (initial, goal) (N,) (default: the
     scenario's own), the study's RunGuard around its controller; (result, GuardOutcome) per pair."""
     from vsim.run.runner import Simulation, run_simulation
 
     simulation = Simulation(scenario, poses=poses)
-    guard = RunGuard(simulation, speed_cap)
+    guard = RunGuard(simulation)
     simulation.controller = guard
     try:
         results = run_simulation(simulation)
@@ -266,8 +238,7 @@ def final_speed(data: dict, rho: float) -> float:
     """Largest |v| + rho |w| of the camera over the final STALL_WINDOW_S."""
     time_s, twist = data["time"], data["twist"]
     window = time_s >= time_s[-1] - STALL_WINDOW_S
-    speed = np.linalg.norm(twist[window, :3], axis=1) + rho * np.linalg.norm(twist[window, 3:], axis=1)
-    return float(np.max(speed))
+    return float(np.max(twist_speed(twist[window], rho)))
 
 
 def kinetic_energy(twist: np.ndarray, dynamics) -> np.ndarray:
@@ -284,7 +255,7 @@ def first_blow_up(data: dict, scenario, command_kind: str) -> int | None:
     plant's own damping only removes energy), so from the start KE <= k phi_bar(0) +
     KE(0). Only the held (zero-order-hold) wrench of a too-long control period can
     inject more. Twist laws are not judged by speed: the kinematic plant moves
-    exactly as commanded and the guard caps the command.
+    exactly as commanded and the study caps the command (``controller.max_speed``).
     """
     poses, twist = data["target_in_camera"], data["twist"]
     bad = ~(np.isfinite(poses).all(axis=(1, 2)) & np.isfinite(twist).all(axis=1))
@@ -335,8 +306,8 @@ def classify(result, guard: GuardOutcome, chart: FaceChart) -> dict:
         ),
         "termination": metrics.termination,
         "guard": reason,
-        "capped_steps": guard.capped,
-        "peak_command_speed": guard.peak_speed,
+        "capped_steps": int(data["info_speed_limited"].sum()) if "info_speed_limited" in data else 0,
+        "peak_command_speed": float(np.max(data["info_command_speed"], initial=0.0)) if "info_command_speed" in data else 0.0,
         "time_to_converge_s": metrics.time_to_converge_s,
         "final_position_error_m": metrics.final_position_error_m,
         "final_rotation_error_deg": metrics.final_rotation_error_deg,
@@ -503,7 +474,7 @@ def search_candidates(spec: SearchSpec) -> list[dict]:
 
 
 
-def classify_pairs(scenario, pairs: list[tuple[Pose, Pose]], speed_cap: bool = True) -> list[dict]:
+def classify_pairs(scenario, pairs: list[tuple[Pose, Pose]]) -> list[dict]:
     """The outcome classes of a scenario (a study row) from each (initial, goal) pair, the poses rounded as a
     scenario file holds them: all the pairs as one Simulation with the analytic sensor, one Simulation per
     pair with the rendered one."""
@@ -513,9 +484,9 @@ def classify_pairs(scenario, pairs: list[tuple[Pose, Pose]], speed_cap: bool = T
     initial = Pose.stack([scenario_pose(pair[0]) for pair in pairs])
     goal = Pose.stack([scenario_pose(pair[1]) for pair in pairs])
     if scenario.sensing.mode == "analytic":
-        runs = run_guarded(scenario, (initial, goal), speed_cap)
+        runs = run_guarded(scenario, (initial, goal))
     else:
-        runs = [run for k in range(len(pairs)) for run in run_guarded(scenario, (initial[k : k + 1], goal[k : k + 1]), speed_cap)]
+        runs = [run for k in range(len(pairs)) for run in run_guarded(scenario, (initial[k : k + 1], goal[k : k + 1]))]
     return [classify(result, guard, chart) for result, guard in runs]
 
 
@@ -571,12 +542,9 @@ class FaceGuard(Referee):
     }
     report = {"counts": list(COUNTED), "tally": ["other"], "median": ["time_to_converge_s"]}
 
-    class Params(Params):
-        speed_cap: bool = True
-
     def __init__(self, params, simulation, draws):
         super().__init__(params, simulation, draws)
-        self.guard = RunGuard(simulation, params.speed_cap)
+        self.guard = RunGuard(simulation)
         simulation.controller = self.guard
         self.chart = FaceChart.for_camera(simulation.camera, simulation.target.rho)
 
