@@ -168,8 +168,11 @@ def settings_lines(study_file: Path) -> list[str]:
             retuned = "".join(f"; in **{level}** cells " + ", ".join(f"`{k}: {json.dumps(v)}`" for k, v in values.items())
                               for level, values in levels.items())
             bases.append(f"{name} (`{os.path.relpath((study_file.parent / path).resolve(), ROOT)}`{retuned})")
-        goal = part.get("set", {}).get("goal.target_in_camera", {}).get("position")
-        lines.append(f"* **{part['name']}**: goal {goal} m; {', '.join(bases)}")
+        settings = dict(part.get("set", {}))
+        goal = settings.pop("goal.target_in_camera", {}).get("position")
+        settings.pop("duration_s", None)
+        also = "".join(f"; `{key}: {json.dumps(value)}`" for key, value in settings.items())
+        lines.append(f"* **{part['name']}**: goal {goal} m{also}; {', '.join(bases)}")
     lines += [
         "",
         "Rerun one cell: `python scripts/benchmark.py --show TARGET/CONTROLLER/TEST/SENSING` prints its "
