@@ -61,10 +61,10 @@ class Command(NamedTuple):
 
     def speed_limited(self, max_speed: float | None, rho: float) -> "Command":
         """A twist command with each row whose speed |v| + rho |w| (:func:`twist_speed`) exceeds ``max_speed``
-        scaled down to it, its direction kept: for a kinematic law a
-        reparametrization of its flow's time, so that an explicit step stays short where a gradient is steep.
-        Adds ``info`` ``command_speed`` (the law's own |v| + rho |w|) and ``speed_limited`` (1 where scaled). A
-        wrench command, or ``max_speed`` None: the command as it is (the scenario's ``controller.max_speed``)."""
+        scaled down to it, its direction kept: for a kinematic law a reparametrization of its flow's time, so
+        that an explicit step stays short where a gradient is steep. Adds ``info`` ``command_speed`` (the law's
+        own |v| + rho |w|) and ``speed_limited`` (1 where scaled). A wrench command, or ``max_speed`` None: the
+        command as it is (the scenario's ``controller.max_speed``)."""
         if max_speed is None or self.kind != "twist":
             return self
         speed = twist_speed(self.value, rho)

@@ -11,8 +11,8 @@ goal first, so every row (condition) of a study runs the same pairs; the poses a
 file holds them (:func:`scenario_pose`).
 
 Referee ``face_guard``: :class:`RunGuard` around the controller (ends runs whose outcome is decided) and
-:func:`classify` of each run; the study caps every row's twist commands with ``controller.max_speed`` (0.5 m/s
-in the study files, a setting of any scenario: ``Command.speed_limited``). Outcome classes (a run may be in several;
+:func:`classify` of each run; the study files cap every row's twist commands with ``controller.max_speed``
+(0.5 m/s, a setting of any scenario: ``Command.speed_limited``). Outcome classes (a run may be in several;
 "success" excludes every failure):
 
 * converged: pose error under the scenario's tolerance, held ``hold_s``;
