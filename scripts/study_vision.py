@@ -16,8 +16,8 @@ most the largest tilt off the line of sight), and the
 found features' pixel error against the analytic projection (median, p99, max). Then why features were
 missed, from the ground truth of each pose (the projected tag corners and MuJoCo's segmentation image,
 which the sensor never sees): a feature's tag is *clipped* when part of it lies within ArUco's 3 px border
-of the image's edge (a feature 10 px inside the image may carry a tag that reaches out of it: the
-pyramid's base vertices sit beside their tags), *occluded* when another surface hides over 1% of its
+(TAG_BORDER_PX) of the image's edge (a feature 10 px inside the image may carry a tag that reaches out of it:
+the pyramid's base vertices sit beside their tags), *occluded* when another surface hides over 1% of its
 inside (the point cloud's nearer plates seen obliquely), else in view; the features in view are counted
 by the tag's resolution, the image pixels across one of its cells along its shortest side (a face seen at
 70 deg squeezes its tags' cells to 2 px and fewer). Marked sphere: its mark
@@ -52,14 +52,12 @@ from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
 from vsim.targets import Target, make_target
-from vsim.vision.fiducials import TagLayout
+from vsim.vision.fiducials import TAG_BORDER_PX, TagLayout
 
 MARGIN_PX = 10.0
 TILT_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
 #: Bands of the viewing angle: between the target's z axis and the line of sight to its origin (the sphere: its mark).
 VIEW_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0, 90.0)
-#: ArUco drops a candidate within this many pixels of the image's edge (DetectorParameters.minDistanceToBorder).
-BORDER_PX = 3.0
 #: A tag is occluded when less than this share of its inside (its projection less a pixel all round) shows it.
 UNOCCLUDED_SHARE = 0.99
 #: Bands of a tag's resolution: image pixels per cell along its shortest projected side.
@@ -152,7 +150,7 @@ def tag_views(space: Workspace, target: Target, poses: Pose) -> TagViews:
     worlds.reset(poses)
     tags = [sheet for sheet in target.sheets for _ in sheet.tags]  # the sheet of each tag, in the layout's order
     projected = space.camera.project(poses.apply(target.tag_corners.reshape(-1, 3))).reshape(len(poses), len(tags), 4, 2)
-    inside = space.camera.in_image(projected.reshape(len(poses), -1, 2), BORDER_PX).reshape(len(poses), len(tags), 4).all(-1)
+    inside = space.camera.in_image(projected.reshape(len(poses), -1, 2), TAG_BORDER_PX).reshape(len(poses), len(tags), 4).all(-1)
     sides = np.linalg.norm(projected - np.roll(projected, 1, axis=2), axis=-1).min(axis=-1)
     shown = np.zeros((len(poses), len(tags)))
     geom_ids = [scene.model.geom(sheet.name).id for sheet in tags]

@@ -138,8 +138,8 @@ def test_random_sweep_scenario_draws_inside_the_safe_set():
     camera, target = scenario.camera.camera(), build_target(scenario)
     for seed in range(200):
         rng = np.random.default_rng(seed)  # the runner's draws: initial first, then goal
-        initial = resolve_states(scenario.initial, "initial", camera, target, [rng])[0]
-        goal = resolve_states(scenario.goal, "goal", camera, target, [rng])[0]
+        initial = resolve_states(scenario, "initial", camera, target, [rng])[0]
+        goal = resolve_states(scenario, "goal", camera, target, [rng])[0]
         for pose in (initial, goal):
             image = camera_map(pose, target.rho)
             assert safe.contains(*image)

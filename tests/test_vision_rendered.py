@@ -9,8 +9,9 @@ import pytest
 from conftest import load_script
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_x, rot_y
-from vsim.run.sampling import sample_poses
-from vsim.run.scenario import RandomPoseSpec
+from vsim.run.runner import Simulation, build_target, scenario_poses
+from vsim.run.sampling import in_view, sample_poses
+from vsim.run.scenario import RandomPoseSpec, ScenarioError, load_scenario
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
@@ -168,3 +169,23 @@ def test_the_studys_viewing_angle_at_the_spheres_mark_is_90_deg_at_the_limb():
     cosine = (np.cos(np.deg2rad(30.0)) - rho) / np.hypot(rho * np.sin(np.deg2rad(30.0)), 1.0 - rho * np.cos(np.deg2rad(30.0)))
     np.testing.assert_allclose(study.viewing_angles(poses, mark), [0.0, np.degrees(np.arccos(cosine)), 90.0], atol=1e-9)
     np.testing.assert_allclose(study.viewing_angles(poses), np.degrees([0.0, np.deg2rad(30.0), limb]), atol=1e-9)
+
+
+def test_random_poses_for_the_rendered_camera_keep_the_tag_of_every_feature_whole_in_the_image():
+    """The pyramid's base tags lie beyond their vertices, so a vertex 60 px inside the image can carry a tag cut by
+    its border, which the detector does not read (seed 0's goal of env_pyramid.yaml as the analytic sensor draws it:
+    x2_0's tag reaches past the last row). With the rendered camera the draws keep every feature's tag whole."""
+    analytic = load_scenario("env_pyramid")
+    camera, target = analytic.camera.camera(), build_target(analytic)
+    _, goal = scenario_poses(analytic, camera, target, [0])
+    assert in_view(goal, camera, target, 60.0).all() and not in_view(goal, camera, target, 60.0, whole_tags=True).any()
+    scenario = load_scenario("env_pyramid", ["sensing.mode=rendered"])
+    with pytest.raises(ScenarioError, match=r"^goal: controller 'ibvs' needs every feature seen .* misses x2_0 there"):
+        Simulation(scenario, poses=(goal, goal))
+    simulation = Simulation(scenario)  # its own draws: the goal view's every tag read
+    try:
+        assert simulation.controller.goal.all_visible.all()
+        for pose in (simulation.initial_pose, simulation.goal_pose):
+            assert in_view(pose, camera, target, 40.0, whole_tags=True).all()
+    finally:
+        simulation.close()

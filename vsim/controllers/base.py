@@ -147,8 +147,15 @@ class Controller(ABC):
         return poses
 
     def require_all_visible_goal(self) -> None:
-        if not self.goal.all_visible.all():
-            raise ControllerError(f"controller '{self.name}': every feature must be visible in the goal")
+        """ControllerError naming the features the sensor missed in the first goal view that misses any."""
+        unseen = ~self.goal.visible
+        if unseen.any():
+            row = int(np.argmax(unseen.any(axis=-1)))
+            labels = ", ".join(label for label, missed in zip(self.estimate.target.labels, unseen[row]) if missed)
+            raise ControllerError(
+                f"goal: controller '{self.name}' needs every feature seen in the goal view; the sensor misses "
+                f"{labels} there (world {int(self.goal.worlds[row])}): choose a goal where it sees them all"
+            )
 
     def reset(self, worlds: np.ndarray | None = None) -> None:
         """Forget internal state (adaptive estimates, stage) of ``worlds`` (all by default) before a new run."""

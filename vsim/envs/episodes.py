@@ -79,7 +79,7 @@ class Episodes:
     def draw_poses(self, which: str, rngs: list[np.random.Generator]) -> Pose:
         """The scenario's ``initial`` or ``goal`` poses (n,), drawn from each of ``rngs`` where they are random (as
         the runner draws a seed's: initial, then goal)."""
-        return resolve_states(getattr(self.scenario, which), which, self.camera, self.target, rngs)
+        return resolve_states(self.scenario, which, self.camera, self.target, rngs)
 
     def start(self, worlds: np.ndarray, initial: Pose, goal: Pose, noise_seeds: np.ndarray) -> None:
         """New episodes in ``worlds`` (the first call: every world) from the poses (n,), with these noise seeds."""

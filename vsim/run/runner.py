@@ -86,12 +86,14 @@ def build_plant(scenario: Scenario, worlds: Worlds) -> Plant:
     return Plant(worlds, dyn.mode, VelocityLoop(dyn.velocity_loop_gain, dyn.velocity_loop_gain))
 
 
-def resolve_states(state: StateSpec, field_name: str, camera: Camera, target: Target, rngs) -> Pose:
-    """The poses (n,) a scenario's ``initial`` or ``goal`` gives, one per generator of ``rngs``: a given pose (checked
-    in view) in every row, or random ones, each drawn from its generator in view (every feature at least
-    ``margin_px`` >= 0 inside the image)."""
+def resolve_states(scenario: Scenario, field_name: str, camera: Camera, target: Target, rngs) -> Pose:
+    """The poses (n,) the scenario's ``initial`` or ``goal`` (``field_name``) gives, one per generator of ``rngs``: a
+    given pose (checked in view) in every row, or random ones, each drawn from its generator in view (every feature
+    at least ``margin_px`` >= 0 inside the image; with the rendered camera, the whole tag that carries it too)."""
+    state: StateSpec = getattr(scenario, field_name)
     if state.target_in_camera is None:
-        return sample_poses(state.random, camera, target, rngs, f"{field_name}.random")
+        whole_tags = scenario.sensing.mode == "rendered"
+        return sample_poses(state.random, camera, target, rngs, f"{field_name}.random", whole_tags)
     pose = state.target_in_camera.pose()
     require_in_view(pose, f"{field_name}.target_in_camera", camera, target, state.require_all_visible)
     return Pose.stack([pose] * len(rngs))
@@ -120,8 +122,8 @@ def scenario_poses(scenario: Scenario, camera: Camera, target: Target, seeds: Se
     """(initial, goal) poses (n,) of the scenario with each of ``seeds``: the random ones drawn from default_rng(seed),
     initial first."""
     rngs = [np.random.default_rng(seed) for seed in seeds]
-    initial = resolve_states(scenario.initial, "initial", camera, target, rngs)
-    return initial, resolve_states(scenario.goal, "goal", camera, target, rngs)
+    initial = resolve_states(scenario, "initial", camera, target, rngs)
+    return initial, resolve_states(scenario, "goal", camera, target, rngs)
 
 
 def controllers_for(target_kind: str) -> list[str]:

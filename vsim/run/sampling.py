@@ -1,4 +1,5 @@
-"""Random initial and goal poses for sweeps, drawn (seeded) until every feature is in view.
+"""Random initial and goal poses for sweeps, drawn (seeded) until every feature is in view (and, for the rendered
+camera, the whole tag that carries it: the detector reads no tag cut by the image's border).
 
 Each candidate takes its random numbers from ``rng`` in a fixed order (distance, lateral x,
 lateral y, roll: uniform; tilt axis: two normals; tilt angle: uniform), so a seed gives the same
@@ -15,6 +16,7 @@ from vsim.math.se3 import Pose, rot_z, so3_exp
 from vsim.run.scenario import ScenarioError
 from vsim.sensing.analytic import view_features
 from vsim.targets import Target
+from vsim.vision.fiducials import TAG_BORDER_PX, feature_tag_corners
 
 MAX_DRAWS = 10_000
 
@@ -47,17 +49,26 @@ def draw_candidates(spec, camera: Camera, rngs: list[np.random.Generator]) -> Po
     return Pose(so3_exp(tilt[:, None] * unit_axis) @ rot_z(roll), np.stack([x * scale, y * scale, scale], axis=-1))
 
 
-def in_view(poses: Pose, camera: Camera, target: Target, margin_px: float) -> np.ndarray:
-    """(n,) every feature in front of the camera, at least ``margin_px`` inside the image, and not hidden by the body."""
+def in_view(poses: Pose, camera: Camera, target: Target, margin_px: float, whole_tags: bool = False) -> np.ndarray:
+    """(n,) every feature in front of the camera, at least ``margin_px`` inside the image, and not hidden by the body;
+    with ``whole_tags``, every corner of each feature's tag in front and TAG_BORDER_PX inside the image as well."""
     view = view_features(camera, target, poses)
     margins = camera.border_margin(view.pixels)
-    return view.in_front.all(axis=-1) & (margins >= margin_px).all(axis=-1) & view.unoccluded.all(axis=-1)
+    seen = view.in_front.all(axis=-1) & (margins >= margin_px).all(axis=-1) & view.unoccluded.all(axis=-1)
+    if not whole_tags:
+        return seen
+    corners = poses.apply(feature_tag_corners(target).reshape(-1, 3))  # (n, P * 4, 3)
+    pixels, in_front, _ = camera.project_in_front(corners)
+    return seen & (in_front & camera.in_image(pixels, TAG_BORDER_PX)).all(axis=-1)
 
 
-def sample_poses(spec, camera: Camera, target: Target, rngs: list[np.random.Generator], label: str = "random") -> Pose:
-    """A pose from each generator (n,) with every feature visible at least ``spec.margin_px`` inside the image: each
-    generator's candidates drawn until one is in view (one candidate of every generator still drawing at a time).
-    A margin that leaves no pixel of the image is refused at once; errors name ``label`` (the spec's field)."""
+def sample_poses(
+    spec, camera: Camera, target: Target, rngs: list[np.random.Generator], label: str = "random", whole_tags: bool = False
+) -> Pose:
+    """A pose from each generator (n,) with every feature visible at least ``spec.margin_px`` inside the image (and,
+    with ``whole_tags``, its tag: :func:`in_view`): each generator's candidates drawn until one is in view (one
+    candidate of every generator still drawing at a time). A margin that leaves no pixel of the image is refused at
+    once; errors name ``label`` (the spec's field)."""
     deepest = float(camera.border_margin(camera.size / 2.0))  # the image centre's margin
     if spec.margin_px >= deepest:
         raise SamplingError(
@@ -68,11 +79,12 @@ def sample_poses(spec, camera: Camera, target: Target, rngs: list[np.random.Gene
     drawing = np.arange(len(rngs))
     for _ in range(MAX_DRAWS):
         candidates = draw_candidates(spec, camera, [rngs[row] for row in drawing.tolist()])
-        seen = in_view(candidates, camera, target, spec.margin_px)
+        seen = in_view(candidates, camera, target, spec.margin_px, whole_tags)
         poses.R[drawing[seen]], poses.d[drawing[seen]] = candidates.R[seen], candidates.d[seen]
         drawing = drawing[~seen]
         if len(drawing) == 0:
             return poses
     raise SamplingError(
-        f"{label}: no pose with every feature in view was found in {MAX_DRAWS} draws; widen distance or lower margin_px"
+        f"{label}: no pose with every feature{' and its tag' if whole_tags else ''} in view was found in "
+        f"{MAX_DRAWS} draws; widen distance or lower margin_px"
     )

@@ -99,7 +99,8 @@ class PoseSpec(Strict):
 
 
 class RandomPoseSpec(Strict):
-    """Random poses, drawn until every feature is visible ``margin_px`` inside the image.
+    """Random poses, drawn until every feature is visible ``margin_px`` inside the image (with
+    ``sensing.mode: rendered``, the whole printed tag that carries it as well: the detector reads no cut tag).
 
     The target sits at ``distance`` (m) along a ray within ``lateral_fraction`` of
     the image half-size, tilted by up to ``tilt_deg`` and rotated about the
