@@ -52,11 +52,6 @@ class TagLayout(NamedTuple):
         return cls(np.array([tag.id for tag in tags]), corners, feature_tag, feature_point)
 
 
-#: The detector drops a candidate tag with a corner nearer than this to the image's edge (OpenCV's default
-#: DetectorParameters.minDistanceToBorder): a tag cut by the border, or just inside it, is not read.
-TAG_BORDER_PX = 3
-
-
 def feature_tag_corners(target: Target) -> np.ndarray:
     """(P, 4, 3) the corners of the tag that carries each feature, in the target's frame ((P, 0, 3) unprinted)."""
     if not len(target.tag_corners):
@@ -72,6 +67,11 @@ def detector_parameters() -> cv2.aruco.DetectorParameters:
     parameters.cornerRefinementMinAccuracy = REFINE_ACCURACY
     parameters.cornerRefinementMaxIterations = REFINE_ITERATIONS
     return parameters
+
+
+#: The detector drops a candidate tag with a corner nearer than this to the image's edge (px: its parameters'
+#: minDistanceToBorder, OpenCV's default 3): a tag cut by the border, or just inside it, is not read.
+TAG_BORDER_PX = detector_parameters().minDistanceToBorder
 
 
 class TagDetector:
