@@ -4,8 +4,8 @@ simulation and at 256 in one batch.
 Each variant is a bundled scenario (scenarios/, with the overrides listed in VARIANTS), built and
 run exactly as the runner runs it (:class:`vsim.run.runner.Simulation`, ``run_simulation``) for
 ``--steps`` control steps, keeping every (measurement, camera twist) the controller was handed:
-poses along its own path (or along the path that a variant's ``path`` scenario flies), analytic
-sensor with exact pixels or 3 px noise and 25% focal error. The timing replays that sequence:
+poses along its own path, analytic sensor with exact pixels or 3 px noise and 25% focal error. The timing
+replays that sequence:
 
 * N = 1: the controller itself, each call timed (median over the valid calls), in a replay of its own;
 * N = 256: a controller built from the goal repeated in 256 worlds, each call given the recorded
@@ -51,14 +51,10 @@ BATCH = 256
 class Variant:
     label: str  # what the row measures
     scenario: str  # path under scenarios/: the timed controller and its configuration
-    overrides: tuple[str, ...] = ()  # vsim run --set style, applied to both scenarios
-    path: str | None = None  # a scenario with the same setup whose controller flies the path instead
+    overrides: tuple[str, ...] = ()  # vsim run --set style
 
 
 NOISY = ("sensing.noise_px=3.0", "estimate.focal_error=0.25")
-#: Fig. 2c's start and goal flown by the NF (fig2c_obstacle_potential.yaml's own first command
-#: throws the camera out of the chart's domain at once, leaving one valid call to time).
-FIG2C_PATH = "paper000/fig2c_nf.yaml"
 
 #: Every controller in each measurement variant the bundled scenarios use. two_stage_homography
 #: gets a new frame at every control step (rate_hz null): at 10 frames/s most calls would
@@ -75,11 +71,8 @@ VARIANTS = (
     Variant("nf_polyhedron damped, PnP", "paper000/fig2a_nf_damped.yaml", ("sensing.provide_pose=false",)),
     Variant("image_potential, pose provided", "paper000/fig2b_image_potential.yaml"),
     Variant("image_potential, PnP", "paper000/fig2b_image_potential.yaml", ("sensing.provide_pose=false",)),
-    Variant("image_potential_obstacle, pose provided", "paper000/fig2c_obstacle_potential.yaml", path=FIG2C_PATH),
-    Variant(
-        "image_potential_obstacle, PnP", "paper000/fig2c_obstacle_potential.yaml", ("sensing.provide_pose=false",),
-        path=FIG2C_PATH,
-    ),
+    Variant("image_potential_obstacle, pose provided", "paper000/fig2c_obstacle_potential.yaml"),
+    Variant("image_potential_obstacle, PnP", "paper000/fig2c_obstacle_potential.yaml", ("sensing.provide_pose=false",)),
     Variant("nf_sphere kinematic, exact sphere", "paper001/sphere_roll170_kinematic.yaml"),
     Variant("nf_sphere damped, exact sphere", "paper001/sphere_roll170_damped.yaml"),
     Variant("nf_sphere kinematic, cloud approximation", "paper001/cloud_approximation_kinematic.yaml"),
@@ -93,8 +86,7 @@ VARIANTS = (
     Variant("nf_polyhedron damped, PnP, noisy", "paper000/fig2a_nf_damped.yaml", ("sensing.provide_pose=false", *NOISY)),
     Variant("image_potential, PnP, noisy", "paper000/fig2b_image_potential.yaml", ("sensing.provide_pose=false", *NOISY)),
     Variant(
-        "image_potential_obstacle, PnP, noisy", "paper000/fig2c_obstacle_potential.yaml",
-        ("sensing.provide_pose=false", *NOISY), path=FIG2C_PATH,
+        "image_potential_obstacle, PnP, noisy", "paper000/fig2c_obstacle_potential.yaml", ("sensing.provide_pose=false", *NOISY)
     ),
     Variant("nf_sphere kinematic, exact sphere, noisy", "paper001/sphere_roll170_kinematic.yaml", NOISY),
     Variant("nf_sphere kinematic, cloud approximation, noisy", "paper001/cloud_approximation_kinematic.yaml", NOISY),
@@ -159,11 +151,10 @@ def record(variant: Variant, steps: int) -> Recording:
     overrides = [*variant.overrides, f"duration_s={steps * period}", "termination.stop_on_convergence=false"]
     scenario = load_scenario(SCENARIOS / variant.scenario, overrides)
     timed = Simulation(scenario)
-    flying = timed if variant.path is None else Simulation(load_scenario(SCENARIOS / variant.path, overrides))
-    recorded = Recorded(flying.controller)
-    flying.controller = recorded
-    run_simulation(flying)
-    flying.controller = recorded.controller
+    recorded = Recorded(timed.controller)
+    timed.controller = recorded
+    run_simulation(timed)
+    timed.controller = recorded.controller
     inputs = recorded.inputs[:steps]
     timed.controller.reset()
     valid = np.array([bool(timed.controller.step(m, t).valid[0]) for m, t in inputs])
