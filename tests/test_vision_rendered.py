@@ -16,6 +16,7 @@ from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace, TruncatedPyramid
+from vsim.vision.fiducials import feature_tag_corners
 from vsim.vision.homography import HomographyReconstructor, rotation_distance
 from vsim.vision.pnp import estimate_pose, measured_pose
 
@@ -178,7 +179,8 @@ def test_random_poses_for_the_rendered_camera_keep_the_tag_of_every_feature_whol
     analytic = load_scenario("env_pyramid")
     camera, target = analytic.camera.camera(), build_target(analytic)
     _, goal = scenario_poses(analytic, camera, target, [0])
-    assert in_view(goal, camera, target, 60.0).all() and not in_view(goal, camera, target, 60.0, whole_tags=True).any()
+    tags = feature_tag_corners(target)
+    assert in_view(goal, camera, target, 60.0).all() and not in_view(goal, camera, target, 60.0, tags).any()
     scenario = load_scenario("env_pyramid", ["sensing.mode=rendered"])
     with pytest.raises(ScenarioError, match=r"^goal: controller 'ibvs' needs every feature seen .* misses x2_0 there"):
         Simulation(scenario, poses=(goal, goal))
@@ -186,6 +188,6 @@ def test_random_poses_for_the_rendered_camera_keep_the_tag_of_every_feature_whol
     try:
         assert simulation.controller.goal.all_visible.all()
         for pose in (simulation.initial_pose, simulation.goal_pose):
-            assert in_view(pose, camera, target, 40.0, whole_tags=True).all()
+            assert in_view(pose, camera, target, 40.0, tags).all()
     finally:
         simulation.close()

@@ -1,9 +1,9 @@
 """Build N seeded simulations of a scenario, run them in lockstep, record and score each of them.
 
 One control step, for all the running worlds at once: true state -> sensor -> measurement ->
-controller -> command (a twist at most ``controller.max_speed``) -> record, metrics, termination -> plant
-(wrench, or twist through the inner velocity loop) -> physics steps; a world whose command MuJoCo refuses (not finite, or beyond its
-bound) ends as ``invalid_command``. A world whose run has ended stops counting: it is no longer
+controller -> command (a twist at most ``controller.max_speed``) -> record, metrics, termination ->
+plant (wrench, or twist through the inner velocity loop) -> physics steps; a world whose command MuJoCo
+refuses (not finite, or beyond its bound) ends as ``invalid_command``. A world whose run has ended stops counting: it is no longer
 measured, commanded, stepped or recorded. One run (``vsim run``) is N = 1.
 """
 from __future__ import annotations

@@ -49,16 +49,18 @@ def draw_candidates(spec, camera: Camera, rngs: list[np.random.Generator]) -> Po
     return Pose(so3_exp(tilt[:, None] * unit_axis) @ rot_z(roll), np.stack([x * scale, y * scale, scale], axis=-1))
 
 
-def in_view(poses: Pose, camera: Camera, target: Target, margin_px: float, whole_tags: bool = False) -> np.ndarray:
+def in_view(
+    poses: Pose, camera: Camera, target: Target, margin_px: float, tag_corners: np.ndarray | None = None
+) -> np.ndarray:
     """(n,) every feature in front of the camera, at least ``margin_px`` inside the image, and not hidden by the body;
-    with ``whole_tags``, every corner of each feature's tag in front and TAG_BORDER_PX inside the image as well."""
+    given ``tag_corners`` (target frame, (..., 3): :func:`vsim.vision.fiducials.feature_tag_corners`), every one of
+    them in front and TAG_BORDER_PX inside the image as well."""
     view = view_features(camera, target, poses)
     margins = camera.border_margin(view.pixels)
     seen = view.in_front.all(axis=-1) & (margins >= margin_px).all(axis=-1) & view.unoccluded.all(axis=-1)
-    if not whole_tags:
+    if tag_corners is None:
         return seen
-    corners = poses.apply(feature_tag_corners(target).reshape(-1, 3))  # (n, P * 4, 3)
-    pixels, in_front, _ = camera.project_in_front(corners)
+    pixels, in_front, _ = camera.project_in_front(poses.apply(np.reshape(tag_corners, (-1, 3))))
     return seen & (in_front & camera.in_image(pixels, TAG_BORDER_PX)).all(axis=-1)
 
 
@@ -66,20 +68,21 @@ def sample_poses(
     spec, camera: Camera, target: Target, rngs: list[np.random.Generator], label: str = "random", whole_tags: bool = False
 ) -> Pose:
     """A pose from each generator (n,) with every feature visible at least ``spec.margin_px`` inside the image (and,
-    with ``whole_tags``, its tag: :func:`in_view`): each generator's candidates drawn until one is in view (one
-    candidate of every generator still drawing at a time). A margin that leaves no pixel of the image is refused at
-    once; errors name ``label`` (the spec's field)."""
+    with ``whole_tags``, the whole tag that carries it: :func:`in_view`): each generator's candidates drawn until
+    one is in view (one candidate of every generator still drawing at a time). A margin that leaves no pixel of the
+    image is refused at once; errors name ``label`` (the spec's field)."""
     deepest = float(camera.border_margin(camera.size / 2.0))  # the image centre's margin
     if spec.margin_px >= deepest:
         raise SamplingError(
             f"{label}: margin_px {spec.margin_px:g} leaves no pixel of the {camera.width}x{camera.height} image; "
             f"accepted: below {deepest:g}"
         )
+    tag_corners = feature_tag_corners(target) if whole_tags else None
     poses = Pose.identity(len(rngs))
     drawing = np.arange(len(rngs))
     for _ in range(MAX_DRAWS):
         candidates = draw_candidates(spec, camera, [rngs[row] for row in drawing.tolist()])
-        seen = in_view(candidates, camera, target, spec.margin_px, whole_tags)
+        seen = in_view(candidates, camera, target, spec.margin_px, tag_corners)
         poses.R[drawing[seen]], poses.d[drawing[seen]] = candidates.R[seen], candidates.d[seen]
         drawing = drawing[~seen]
         if len(drawing) == 0:
