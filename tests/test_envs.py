@@ -110,6 +110,49 @@ def test_keyword_errors_name_the_argument():
         ServoEnv(target="polyhedron_face", render_mode="human")
 
 
+KEYWORDS_REFUSED = {
+    "frame_skip": (2.5, "frame_skip: expected a whole number >= 1, got 2.5"),
+    "image_size": (84, "image_size: expected (width, height), whole numbers of pixels from 1 to 4096, got 84"),
+    "render_size": ((84.7, 84), "render_size: expected (width, height), whole numbers of pixels from 1 to 4096"),
+    "goal_image": ("yes", "goal_image: expected True or False, got 'yes'"),
+    "max_force": ("a", "max_force: expected a finite number > 0, got 'a'"),
+    "max_angular_speed": (0.0, "max_angular_speed: expected a finite number > 0, got 0.0"),
+    "physics_dt": (-0.01, "physics_dt: expected a finite number > 0, got -0.01"),
+    "error_weight": (float("nan"), "error_weight: expected a finite number >= 0, got nan"),
+    "action_cost_weight": (-1.0, "action_cost_weight: expected a finite number >= 0, got -1.0"),
+}
+
+
+@pytest.mark.parametrize("keyword", sorted(KEYWORDS_REFUSED))
+def test_a_keyword_of_the_wrong_kind_is_refused_by_name(keyword):
+    value, expected = KEYWORDS_REFUSED[keyword]
+    with pytest.raises(ValueError) as raised:
+        ServoEnv(target="polyhedron_face", **{keyword: value})
+    assert expected in str(raised.value)
+
+
+def test_a_goal_image_needs_an_image_observation():
+    with pytest.raises(ValueError, match="goal_image: it stacks the goal view on the image observation"):
+        ServoEnv(target="polyhedron_face", observation="features", goal_image=True)
+
+
+@pytest.mark.parametrize("target", ["polyhedron_face", "marked_sphere"])
+def test_noisy_pixels_at_the_border_stay_in_the_observation_space(target):
+    """3 px noise on a feature at the image's edge can put its measurement outside the image: the pixels part is
+    clipped to the space's [-2, 2], not to the image's [-1, 1]."""
+    env = make("vsim/Servo-v0", scenario=scenario_dict(target, sensing={"mode": "analytic", "noise_px": 3.0}), action="twist")
+    env.reset(seed=0)
+    layout, outside = env.unwrapped.layout, 0
+    for _ in range(400):
+        observation, _, terminated, truncated, _ = env.step(np.array([0.3, 0, 0, 0, 0, 0], np.float32))
+        assert env.observation_space.contains(observation)
+        pixels = layout.split(observation)["pixels"]
+        outside += (np.abs(pixels) > 1.0).sum()
+        if terminated or truncated:
+            env.reset()
+    assert outside > 0  # the case this test is about happened
+
+
 def test_rates_follow_frame_skip_and_control_hz():
     env = ServoEnv(target="polyhedron_face", control_hz=10.0)
     assert env.frame_skip == 4 and math.isclose(env.dt, 0.1)

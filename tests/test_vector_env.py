@@ -200,6 +200,29 @@ def test_seeds_poses_and_argument_errors():
         ServoVectorEnv(2, target="polyhedron_face", colour="red")
     with pytest.raises(ValueError, match="observation: unknown value"):
         ServoVectorEnv(2, target="polyhedron_face", observation="pixels")
+    with pytest.raises(ValueError, match="render_size: expected"):
+        ServoVectorEnv(2, target="polyhedron_face", render_size=(0, 0))
+    with pytest.raises(ValueError, match="autoreset_mode: unknown mode 'sometimes'; accepted"):
+        ServoVectorEnv(2, target="polyhedron_face", autoreset_mode="sometimes")
+
+
+def test_reset_options_are_checked_as_the_single_env_checks_them():
+    envs = native("vsim/ServoFace-v0", AutoresetMode.NEXT_STEP)
+    envs.reset(seed=0)
+    before = envs.unwrapped.task.episodes.worlds.states.copy()
+    behind = np.tile(np.eye(4), (N, 1, 1))
+    behind[:, 2, 3] = [0.8] * (N - 1) + [-0.8]
+    refused = {
+        "not a dict": ("x", "options: expected a dict with keys initial, goal, reset_mask, got str"),
+        "a misspelt key": ({"inital": behind}, "options: unknown key(s) inital; accepted: initial, goal, reset_mask"),
+        "one pose for eight envs": ({"initial": np.eye(4)}, "options['initial']: expected 8 poses (one per env reset)"),
+        "a target behind the camera": ({"goal": behind}, f"options['goal'][{N - 1}]: the target is not fully visible"),
+    }
+    for case, (options, expected) in refused.items():
+        with pytest.raises(ValueError) as raised:
+            envs.reset(options=options)
+        assert expected in str(raised.value), case
+    assert np.array_equal(envs.unwrapped.task.episodes.worlds.states, before)
 
 
 def test_render_gives_each_envs_views():

@@ -6,7 +6,9 @@ A row is the concatenation of (``FeatureLayout.parts``, sizes for P features):
 part            size     content
 ==============  =======  ===================================================================
 pixels          2P       current feature pixels (u, v) as ``2 u / width - 1``, ``2 v / height - 1``
-                         (in [-1, 1] inside the image); 0 where the feature is not seen
+                         (in [-1, 1] inside the image; a measurement can lie just outside it, with
+                         pixel noise or undistorted from a lens's distortion), clipped to [-2, 2];
+                         0 where the feature is not seen
 goal_pixels     2P       the goal features, the same way
 error           2P       the image error e = pixels - goal_pixels on the signed log scale of
                          :func:`log_scale`, in [-1, 1]: 1 px (on a 640 px wide image) reads 0.11,
@@ -29,6 +31,7 @@ from vsim.camera import Camera
 from vsim.measurement import Measurement
 
 TWIST_CLIP = 2.0
+PIXEL_CLIP = 2.0  # normalised pixels: the image is [-1, 1]
 OUTLINE_CLIP = 2.0
 ERROR_SCALE = 0.003  # where the log scale bends: ~1 px in normalised pixels (640 px wide)
 ERROR_CAP = 2.0  # the largest normalised error inside the image: it reads 1 (and the reward caps a distance there)
@@ -37,6 +40,11 @@ ERROR_CAP = 2.0  # the largest normalised error inside the image: it reads 1 (an
 def normalised(pixels: np.ndarray, camera: Camera) -> np.ndarray:
     """Pixels (..., 2) as (2 u / width - 1, 2 v / height - 1): [-1, 1] over the image."""
     return np.asarray(pixels, dtype=float) / (0.5 * camera.size) - 1.0
+
+
+def clipped(pixels: np.ndarray, camera: Camera) -> np.ndarray:
+    """Normalised pixels, clipped to [-PIXEL_CLIP, PIXEL_CLIP]."""
+    return np.clip(normalised(pixels, camera), -PIXEL_CLIP, PIXEL_CLIP)
 
 
 def log_scale(error: np.ndarray) -> np.ndarray:
@@ -55,8 +63,8 @@ def sphere_outline(measurement: Measurement, camera: Camera) -> np.ndarray:
     """(n, 3): the measured sphere's normalised centre pixel (clipped) and lambda; zeros where not measured."""
     sphere = measurement.sphere
     measured = sphere.measured
-    centre = normalised(camera.project(np.where(measured[:, None], sphere.centre, [0.0, 0.0, 1.0])), camera)
-    outline = np.column_stack([np.clip(centre, -OUTLINE_CLIP, OUTLINE_CLIP), sphere.radius])
+    centre = clipped(camera.project(np.where(measured[:, None], sphere.centre, [0.0, 0.0, 1.0])), camera)
+    outline = np.column_stack([centre, sphere.radius])
     return np.where(measured[:, None], outline, 0.0)
 
 
@@ -78,14 +86,17 @@ class FeatureLayout:
         return sum(self.parts.values())
 
     def space(self) -> spaces.Box:
-        bounds = {"visible": (0.0, 1.0), "twist": (-TWIST_CLIP, TWIST_CLIP), "outline": (-OUTLINE_CLIP, OUTLINE_CLIP)}
+        bounds = {
+            "pixels": (-PIXEL_CLIP, PIXEL_CLIP), "goal_pixels": (-PIXEL_CLIP, PIXEL_CLIP), "visible": (0.0, 1.0),
+            "twist": (-TWIST_CLIP, TWIST_CLIP), "outline": (-OUTLINE_CLIP, OUTLINE_CLIP),
+        }
         low = np.concatenate([np.full(size, bounds.get(part, (-1.0, 1.0))[0]) for part, size in self.parts.items()])
         high = np.concatenate([np.full(size, bounds.get(part, (-1.0, 1.0))[1]) for part, size in self.parts.items()])
         return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
     def goal_part(self, goal: Measurement) -> np.ndarray:
         """(n, 2P [+ 3]) the goal's pixels (and outline) part of the rows."""
-        parts = [normalised(np.nan_to_num(goal.pixels), self.camera).reshape(len(goal), -1)]
+        parts = [clipped(np.nan_to_num(goal.pixels), self.camera).reshape(len(goal), -1)]
         if "outline" in self.parts:
             parts.append(sphere_outline(goal, self.camera))
         return np.concatenate(parts, axis=1)
@@ -94,7 +105,7 @@ class FeatureLayout:
         """(n, size) float32 observations from the current measurement, the goal part and the bodies' twists."""
         count = len(measurement)
         seen = measurement.visible
-        pixels = np.where(seen[..., None], normalised(measurement.pixels, self.camera), 0.0).reshape(count, -1)
+        pixels = np.where(seen[..., None], clipped(measurement.pixels, self.camera), 0.0).reshape(count, -1)
         twist = np.clip(twist / self.twist_scale, -TWIST_CLIP, TWIST_CLIP)
         points = goal_part[:, : self.parts["goal_pixels"]]
         seen_twice = np.repeat(seen, 2, axis=1)

@@ -83,19 +83,20 @@ def scenario_from(scenario, target: str | None) -> Scenario:
 
 
 def env_scenario(scenario, target, frame_skip, control_hz, physics_dt, duration_s) -> Scenario:
-    """The scenario with the env's keyword overrides applied (and validated by the schema)."""
+    """The scenario with the env's keyword overrides (numbers, checked by the caller) applied, validated by the
+    schema."""
     data = scenario_from(scenario, target).model_dump(mode="json", exclude_none=True)
     dynamics = data["dynamics"]
     if physics_dt is not None:
-        dynamics["dt"] = float(physics_dt)
+        dynamics["dt"] = physics_dt
     if frame_skip is not None and control_hz is not None:
         raise ValueError("frame_skip, control_hz: give at most one of them")
     if frame_skip is not None:
-        dynamics["control_period_steps"] = int(frame_skip)
+        dynamics["control_period_steps"] = frame_skip
     if control_hz is not None:
-        dynamics["control_period_steps"] = _steps_per_control(float(control_hz), dynamics["dt"])
+        dynamics["control_period_steps"] = _steps_per_control(control_hz, dynamics["dt"])
     if duration_s is not None:
-        data["duration_s"] = float(duration_s)
+        data["duration_s"] = duration_s
     try:
         return parse_scenario(data)
     except ScenarioError as error:

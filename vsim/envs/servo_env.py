@@ -20,7 +20,8 @@ parts stepped one world at a time (:class:`vsim.envs.episodes.Episodes`, N = 1).
   ``(v * max_linear_speed, w * max_angular_speed)``, followed exactly on the
   kinematic plant or through the plant's velocity loop on a second-order one.
 
-Actions are clipped to [-1, 1]; an action that is not 6 finite numbers raises ``ValueError``.
+Actions are clipped to [-1, 1]; an action that is not 6 finite numbers raises ``ValueError``, as does a
+keyword argument of the wrong kind (naming it and what it accepts).
 
 ## Observation space (``observation=``)
 
@@ -28,7 +29,7 @@ Actions are clipped to [-1, 1]; an action that is not 6 finite numbers raises ``
   pixels, their scaled error, visibility, twist and, for the marked sphere, its outline), from the scenario's sensor.
 * ``"image"``: the eye camera's rendered image, ``Box(0, 255, (H, W, 3), uint8)`` at
   ``image_size = (W, H)``; with ``goal_image=True`` the goal view is stacked on the channels:
-  ``(H, W, 6)``, current first.
+  ``(H, W, 6)``, current first (with ``"image"`` or ``"both"`` only).
 * ``"both"``: ``Dict(features=..., image=...)`` (one level).
 
 ## Rewards
@@ -50,7 +51,7 @@ Every step's ``info`` has ``time_s``, ``position_error_m``, ``rotation_error_deg
 ## What controllers and scripts read
 
 ``env.unwrapped.model`` and ``.data`` (MuJoCo's, as Gymnasium's ``MujocoEnv`` has them; ``data``
-holds the current state), ``measurement`` (the scenario's sensor now), ``goal_measurement``,
+is set to the current state each time it is read, a copy: hold it across a step and it is stale), ``measurement`` (the scenario's sensor now), ``goal_measurement``,
 ``camera_twist``, ``estimate`` (the controller's camera and target model),
 ``action_from_command(command)``, ``measurement_from_features(obs)``, ``metrics()`` and
 ``trajectory`` (the episode so far, the runner's Trajectory, for plots); see :mod:`vsim.envs.policies`.
@@ -69,6 +70,7 @@ the built-in scenarios step the physics at 25 ms, two steps per action (20 Hz, 2
 """
 from __future__ import annotations
 
+import numbers
 import time as wallclock
 from pathlib import Path
 
@@ -160,7 +162,7 @@ class ServoEnv(gym.Env, EzPickle):
         if render_mode == "human":
             _require_display()
         self.render_mode = render_mode
-        self.render_size = _size("render_size", render_size)
+        self.render_size = checked_size("render_size", render_size)
         self.task = build_task(
             1, scenario=scenario, target=target, observation=observation, action=action, frame_skip=frame_skip,
             control_hz=control_hz, physics_dt=physics_dt, duration_s=duration_s, image_size=image_size,
@@ -195,7 +197,9 @@ class ServoEnv(gym.Env, EzPickle):
 
     @property
     def data(self) -> mujoco.MjData:
-        """MuJoCo's data of the current state (reading it is a copy of the state: writing it changes nothing)."""
+        """MuJoCo's data set to the current state, read anew each time: the env keeps its worlds' states in one array
+        (:class:`vsim.sim.worlds.Worlds`), so this is a copy of it; writing to it changes nothing, and a reference
+        held across ``step`` does not follow it."""
         return self.episodes.worlds.load(0)
 
     # -- the Gymnasium API ---------------------------------------------------------------------------
@@ -207,7 +211,7 @@ class ServoEnv(gym.Env, EzPickle):
         after the poses, as ``vsim sweep`` seeds a trial's noise with its seed.
         """
         super().reset(seed=seed)
-        options = _checked_options(options)
+        options = checked_options(options)
         initial, goal = (
             self.episodes.draw_poses(which, [self.np_random])[0] if options.get(which) is None else self._option_pose(options, which)
             for which in ("initial", "goal")
@@ -335,11 +339,16 @@ class ServoEnv(gym.Env, EzPickle):
         views.show(self._viewer, lambda: self.episodes.worlds.load(0))
 
     def _option_pose(self, options: dict, which: str) -> Pose:
-        """``options[which]`` as a pose, checked: a rigid transform (a Pose or a 4x4 matrix) with the target in view."""
-        pose = _rigid_pose(options[which], f"options['{which}']")
-        state = getattr(self.scenario, which)
-        require_in_view(pose, f"options['{which}']", self.camera, self.target, state.require_all_visible)
-        return pose
+        return checked_pose(options[which], f"options['{which}']", self.task, which)
+
+
+def checked_pose(value, label: str, task: ServoTask, which: str) -> Pose:
+    """A reset option's pose (a Pose or a 4x4 matrix), checked: a rigid transform with the target in view as the
+    scenario's ``which`` ("initial" or "goal") state asks; ValueError naming ``label`` otherwise."""
+    pose = _rigid_pose(value, label)
+    state = getattr(task.scenario, which)
+    require_in_view(pose, label, task.episodes.camera, task.episodes.target, state.require_all_visible)
+    return pose
 
 
 def build_task(
@@ -349,18 +358,26 @@ def build_task(
 ) -> ServoTask:
     """The task of ``count`` worlds from :class:`ServoEnv`'s keyword arguments (checked, each error naming its
     argument): the single env's and the vector env's."""
-    scenario = env_scenario(scenario, target, frame_skip, control_hz, physics_dt, duration_s)
+    scenario = env_scenario(
+        scenario, target, _optional(_whole, "frame_skip", frame_skip), _optional(_number, "control_hz", control_hz),
+        _optional(_number, "physics_dt", physics_dt), _optional(_number, "duration_s", duration_s),
+    )
     observation = _choice("observation", observation, OBSERVATIONS)
     action = _action_mode(action, scenario.dynamics.mode)
     if action == "wrench":
-        action_scale = _scale("max_force, max_torque", max_force, max_torque)
+        action_scale = _scale("max_force", max_force, "max_torque", max_torque)
     else:
-        action_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
-    twist_scale = _scale("max_linear_speed, max_angular_speed", max_linear_speed, max_angular_speed)
-    weights = RewardWeights(float(error_weight), float(action_cost_weight), float(convergence_bonus), float(feature_loss_penalty))
+        action_scale = _scale("max_linear_speed", max_linear_speed, "max_angular_speed", max_angular_speed)
+    twist_scale = _scale("max_linear_speed", max_linear_speed, "max_angular_speed", max_angular_speed)
+    weights = RewardWeights(*(
+        _number(name, value, positive=False) for name, value in (
+            ("error_weight", error_weight), ("action_cost_weight", action_cost_weight),
+            ("convergence_bonus", convergence_bonus), ("feature_loss_penalty", feature_loss_penalty),
+        )
+    ))
     return ServoTask(
-        scenario, count, observation, action, action_scale, twist_scale, weights, _size("image_size", image_size),
-        bool(goal_image), _choice("backend", backend, BACKENDS),
+        scenario, count, observation, action, action_scale, twist_scale, weights, checked_size("image_size", image_size),
+        _goal_image(goal_image, observation), _choice("backend", backend, BACKENDS),
     )
 
 
@@ -396,18 +413,52 @@ def _action_mode(action: str | None, dynamics_mode: str) -> str:
     return action
 
 
-def _size(name: str, size) -> tuple[int, int]:
-    width, height = (int(v) for v in size)
-    if not (1 <= width <= 4096 and 1 <= height <= 4096):
-        raise ValueError(f"{name}: expected (width, height) in pixels, 1 to 4096, got {size}")
-    return width, height
+def checked_size(name: str, size) -> tuple[int, int]:
+    """(width, height) as two whole numbers of pixels, 1 to 4096 each; ValueError naming ``name`` otherwise."""
+    try:
+        width, height = size
+    except (TypeError, ValueError):
+        width = height = None
+    if not all(_is_whole(value) and 1 <= value <= 4096 for value in (width, height)):
+        raise ValueError(f"{name}: expected (width, height), whole numbers of pixels from 1 to 4096, got {size!r}")
+    return int(width), int(height)
 
 
-def _scale(names: str, linear: float, angular: float) -> np.ndarray:
-    linear, angular = float(linear), float(angular)
-    if not (0.0 < linear < np.inf and 0.0 < angular < np.inf):
-        raise ValueError(f"{names}: must be positive and finite, got {linear}, {angular}")
-    return np.repeat([linear, angular], 3)
+def _is_whole(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+
+
+def _whole(name: str, value) -> int:
+    """A whole number >= 1 (not a float, text or bool); ValueError naming ``name`` otherwise."""
+    if not (_is_whole(value) and value >= 1):
+        raise ValueError(f"{name}: expected a whole number >= 1, got {value!r}")
+    return int(value)
+
+
+def _number(name: str, value, positive: bool = True) -> float:
+    """A finite real number, > 0 (``positive``) or >= 0; ValueError naming ``name`` otherwise."""
+    real = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+    if not (real and np.isfinite(value) and (value > 0 if positive else value >= 0)):
+        raise ValueError(f"{name}: expected a finite number {'> 0' if positive else '>= 0'}, got {value!r}")
+    return float(value)
+
+
+def _optional(check, name: str, value):
+    return None if value is None else check(name, value)
+
+
+def _scale(linear_name: str, linear, angular_name: str, angular) -> np.ndarray:
+    """(6,): a linear scale (> 0) thrice and an angular one thrice."""
+    return np.repeat([_number(linear_name, linear), _number(angular_name, angular)], 3)
+
+
+def _goal_image(goal_image, observation: str) -> bool:
+    if not isinstance(goal_image, (bool, np.bool_)):
+        raise ValueError(f"goal_image: expected True or False, got {goal_image!r}")
+    if goal_image and observation == "features":
+        raise ValueError("goal_image: it stacks the goal view on the image observation, which observation='features' "
+                         "has not; accepted: observation='image' or 'both', or goal_image=False")
+    return bool(goal_image)
 
 
 #: How far a given rotation may be from orthonormal (|R^T R - I|, |det R - 1|) and a 4x4's last row from (0, 0, 0, 1).
@@ -415,14 +466,14 @@ RIGID_TOLERANCE = 1e-6
 OPTION_KEYS = ("initial", "goal")
 
 
-def _checked_options(options) -> dict:
+def checked_options(options, accepted: tuple[str, ...] = OPTION_KEYS) -> dict:
     if options is None:
         return {}
     if not isinstance(options, dict):
-        raise ValueError(f"options: expected a dict with keys {', '.join(OPTION_KEYS)}, got {type(options).__name__}")
-    unknown = sorted(str(key) for key in options if key not in OPTION_KEYS)
+        raise ValueError(f"options: expected a dict with keys {', '.join(accepted)}, got {type(options).__name__}")
+    unknown = sorted(str(key) for key in options if key not in accepted)
     if unknown:
-        raise ValueError(f"options: unknown key(s) {', '.join(unknown)}; accepted: {', '.join(OPTION_KEYS)}")
+        raise ValueError(f"options: unknown key(s) {', '.join(unknown)}; accepted: {', '.join(accepted)}")
     return options
 
 

@@ -67,7 +67,7 @@ class ServoTask:
         self.observation_mode = observation
         self.weights = weights
         self.image_size = image_size
-        self.goal_image = goal_image and observation != "features"
+        self.goal_image = goal_image
         episodes = self.episodes
         self.camera, self.target = episodes.camera, episodes.target
         self.rho = self.target.rho if isinstance(self.target, MarkedSphere) else None

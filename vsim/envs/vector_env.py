@@ -30,7 +30,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from vsim.envs.draws import EpisodeDraws
-from vsim.envs.servo_env import ServoEnv, build_task
+from vsim.envs.servo_env import OPTION_KEYS, ServoEnv, build_task, checked_options, checked_pose, checked_size
 from vsim.envs.task import REWARD_INFO, STEP_INFO
 from vsim.math.se3 import Pose
 from vsim.run.termination import Termination
@@ -53,8 +53,8 @@ class ServoVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, **kwargs):
-        if int(num_envs) != num_envs or num_envs < 1:
-            raise ValueError(f"num_envs: expected a whole number >= 1, got {num_envs}")
+        if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool) and num_envs >= 1):
+            raise ValueError(f"num_envs: expected a whole number >= 1, got {num_envs!r}")
         try:
             arguments = _ENV_ARGUMENTS.bind_partial(**kwargs)
         except TypeError as error:
@@ -65,8 +65,8 @@ class ServoVectorEnv(VectorEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: unknown mode '{render_mode}'; accepted: rgb_array or None")
         self.render_mode = render_mode
-        self.render_size = tuple(int(v) for v in render_size)
-        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.render_size = checked_size("render_size", render_size)
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.num_envs = int(num_envs)
         self.task = build_task(self.num_envs, **arguments)
         episodes = self.task.episodes
@@ -88,7 +88,7 @@ class ServoVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         """Reset every env (``options["reset_mask"]``: those it marks); ``options`` may fix the ``initial`` and
         ``goal`` poses of the envs reset (a Pose (n,) or (n, 4, 4) matrices, n the envs reset)."""
-        options = dict(options or {})
+        options = dict(checked_options(options, (*OPTION_KEYS, "reset_mask")))
         mask = options.pop("reset_mask", None)
         if mask is None:
             worlds = np.arange(self.num_envs)
@@ -145,6 +145,8 @@ class ServoVectorEnv(VectorEnv):
         """``rgb_array``: each env's overview and eye view side by side, (H, 2 W, 3) at ``render_size``."""
         if self.render_mode != "rgb_array":
             return None
+        if not self._ready:
+            raise RuntimeError("ServoVectorEnv.render: call reset() first")
         views = self.task.views_now()
         return tuple(
             np.concatenate([views.overview(world, self.render_size), views.eye(world, self.render_size)], axis=1)
@@ -159,7 +161,7 @@ class ServoVectorEnv(VectorEnv):
         """New episodes in ``worlds``: each env's generator (re)seeded where its seed is given, its poses
         (unless ``options`` fix them) and its noise seed drawn from it, as the single env does
         (:class:`~vsim.envs.draws.EpisodeDraws` draws them ahead, for every env at once)."""
-        fixed = {key: _option_poses(options, key, len(worlds)) for key in ("initial", "goal")}
+        fixed = {key: self._option_poses(options, key, len(worlds)) for key in OPTION_KEYS}
         rows = worlds.tolist()
         for world, seed in zip(rows, seeds):
             if seed is not None or not self._draws.seeded(world):
@@ -170,6 +172,22 @@ class ServoVectorEnv(VectorEnv):
             initial, goal, noise_seeds = self._draws.draw(rows, fixed["initial"], fixed["goal"])
         self.task.start(worlds, initial, goal, noise_seeds)
         self._wall[worlds] = 0.0
+
+    def _option_poses(self, options: dict, which: str, count: int) -> Pose | None:
+        """``options[which]``: ``count`` poses (a Pose (n,) or matrices (n, 4, 4)), each checked as the single env
+        checks its one (:func:`~vsim.envs.servo_env.checked_pose`), or None."""
+        value = options.get(which)
+        if value is None:
+            return None
+        label = f"options['{which}']"
+        try:
+            matrices = value.matrix() if isinstance(value, Pose) else np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{label}: expected a Pose (n,) or (n, 4, 4) matrices, got {type(value).__name__}") from None
+        if matrices.shape != (count, 4, 4):
+            raise ValueError(f"{label}: expected {count} poses (one per env reset) as a Pose or (n, 4, 4) matrices, "
+                             f"got shape {matrices.shape}")
+        return Pose.stack(checked_pose(matrix, f"{label}[{row}]", self.task, which) for row, matrix in enumerate(matrices))
 
     def _infos(self, step, moved: np.ndarray) -> dict:
         """The step's info: every env's per-step values, the reward terms of the envs that moved."""
@@ -219,6 +237,14 @@ class ServoVectorEnv(VectorEnv):
         return self._observation.copy()
 
 
+def _autoreset_mode(mode) -> AutoresetMode:
+    try:
+        return AutoresetMode(mode)
+    except ValueError:
+        accepted = ", ".join(repr(member.value) for member in AutoresetMode)
+        raise ValueError(f"autoreset_mode: unknown mode {mode!r}; accepted: an AutoresetMode or {accepted}") from None
+
+
 def _seeds(seed, count: int) -> list:
     if seed is None:
         return [None] * count
@@ -238,16 +264,6 @@ def _checked_actions(actions, count: int) -> np.ndarray:
     if not np.isfinite(values).all():
         raise ValueError("ServoVectorEnv.step: the actions must be finite")
     return np.clip(values, -1.0, 1.0)
-
-
-def _option_poses(options: dict, key: str, count: int) -> Pose | None:
-    value = options.get(key)
-    if value is None:
-        return None
-    poses = value if isinstance(value, Pose) else Pose.from_matrix(np.asarray(value, dtype=float))
-    if poses.R.shape != (count, 3, 3):
-        raise ValueError(f"options['{key}']: expected {count} poses (one per env reset), got shape {poses.R.shape[:-2]}")
-    return poses
 
 
 def _put(infos: dict, key: str, values: np.ndarray, worlds: np.ndarray, mask: np.ndarray, count: int, base=None) -> None:
