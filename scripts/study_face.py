@@ -9,6 +9,7 @@ vsim/study/face.py. Every other option goes to ``vsim sweep`` (--workers, --back
     python scripts/study_face.py [--trials 200] [--rendered] [--workers 2] [--out runs/face]
     python scripts/study_face.py --compare-batched [--trials 200]   # one row batched and one pair at a time, timed
     python scripts/study_face.py --search fig2 [--candidates 100]   # pairs showing Fig. 2's (or Fig. 5's) case
+    python scripts/study_face.py --held-wrench [--trials 200]  # the goals the damped NF's held wrench destabilises
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from vsim.cli import main as vsim_main
 
 STUDIES = Path(__file__).resolve().parent.parent / "scenarios" / "studies"
 QUICK_TRIALS = 2
+HELD_WRENCH_PERIODS_S = (0.002, 0.003, 0.004, 0.005)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,11 +34,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compare-batched", action="store_true", help="time one row batched and one pair at a time")
     parser.add_argument("--search", choices=("fig2", "fig5"), default=None, help="look for a Fig. 2 or Fig. 5 case")
     parser.add_argument("--candidates", type=int, default=100, help="pairs tried by --search")
+    parser.add_argument(
+        "--held-wrench", action="store_true",
+        help="at control periods of 2-5 ms, the study goals where the NF damped loop with the wrench held is unstable",
+    )
     args, sweep = parser.parse_known_args(argv)
-    if args.compare_batched or args.search:
+    if args.compare_batched or args.search or args.held_wrench:
         from vsim.study import face
 
-        if args.compare_batched:
+        if args.held_wrench:
+            print(json.dumps(face.held_wrench_unstable_goals(HELD_WRENCH_PERIODS_S, pairs=args.trials or 200), indent=1))
+        elif args.compare_batched:
             print(json.dumps(face.batched_against_one_at_a_time(pairs=args.trials or 200), indent=1))
         else:
             found = face.search_candidates(face.SearchSpec(args.search, tuple(range(args.candidates)), 0))

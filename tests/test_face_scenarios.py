@@ -228,6 +228,13 @@ def test_damped_nf_period_keeps_the_goal_stable_where_5_ms_does_not():
     assert study.held_wrench_radius(load_scenario(FIG2_NF_DAMPED).goal.target_in_camera.pose(), period, scenario) < 1.0
 
 
+def test_the_held_wrench_destabilises_the_first_study_goals_it_names():
+    """scripts/study_face.py --held-wrench: of the first 30 goals, pairs 7 and 29 are unstable at 5 ms, none at 3 ms."""
+    figures = load_study().held_wrench_unstable_goals((0.003, 0.005), pairs=30)
+    assert figures["3 ms"]["unstable_pairs"] == [] and figures["3 ms"]["largest_radius"] < 1.0
+    assert figures["5 ms"]["unstable_pairs"] == [7, 29]
+
+
 def test_study_counts_a_blow_up_only_above_the_damped_energy_bound():
     """KE + k phi_bar never grows for the continuous damped law; twist laws are judged by finiteness only."""
     study = load_study()

@@ -5,6 +5,7 @@ a rerun into a folder made by other settings, a worker killed, the main process 
 records in the folder that are not this study's, and a start no trial can use.
 """
 import json
+import re
 import os
 import signal
 import subprocess
@@ -355,3 +356,16 @@ def test_a_backend_that_cannot_run_exits_2_and_writes_nothing(tmp_path, capsys, 
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and error == f"error: {named}\n"
     assert not out.exists()
+
+
+def test_sweep_help_names_every_registered_sampler_and_referee(capsys):
+    """`vsim sweep --help` prints vsim/study/spec.py's docstring, which lists the samplers and referees by name."""
+    from vsim.study import parts
+
+    assert main(["sweep", "--help"]) == 0
+    help_text = capsys.readouterr().out
+    parts._load_builtins()
+    samplers, rest = help_text.split("Samplers: ")[1].split("Referees: ")
+    referees = rest.split("Or your own")[0]
+    assert set(re.findall(r"``(\w+)``", samplers)) == set(parts._SAMPLERS)
+    assert set(re.findall(r"``(\w+)``", referees)) == set(parts._REFEREES)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output
 from vsim.run.scenario import ScenarioError
+from vsim.study import spec as study_spec
 from vsim.study.spec import Interrupted
 
 
@@ -398,7 +399,10 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--quiet", action="store_true", help="print nothing")
     export.set_defaults(func=cmd_export)
 
-    sweep = sub.add_parser("sweep", help="run a study (a study file, or a scenario over --grid and seeds) into a table")
+    sweep = sub.add_parser(
+        "sweep", help="run a study (a study file, or a scenario over --grid and seeds) into a table",
+        description=study_spec.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sweep.add_argument("study", help="study file (scenarios/studies/*.yaml) or scenario file")
     sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2", help="an axis of conditions, e.g. controller.gains.k=0.5,1,2")
     sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field of every condition")

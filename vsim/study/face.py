@@ -36,7 +36,7 @@ Referee ``face_guard``: :class:`RunGuard` around the controller (ends runs whose
 
 The study itself is ``scenarios/studies/paper000_face.yaml`` (``vsim sweep``); :func:`study_rows` reads its
 rows' scenarios for the analyses of scripts/study_face.py (:func:`search_candidates` for the Figs. 2 and 5
-cases, :func:`held_wrench_radius` for the damped law's control period, :func:`batched_against_one_at_a_time`).
+cases, :func:`held_wrench_unstable_goals` for the damped law's control period, :func:`batched_against_one_at_a_time`).
 """
 from __future__ import annotations
 
@@ -393,6 +393,22 @@ def held_wrench_radius(goal: Pose, period: float, scenario) -> float:
     closed = flow[:12, :12] - flow[:12, 12:] @ np.hstack([stiffness, damping])
     return float(np.max(np.abs(np.linalg.eigvals(closed))))
 
+
+
+def held_wrench_unstable_goals(periods_s: tuple[float, ...], pairs: int = 200, seed: int = 0) -> dict:
+    """For each control period: the study's goals (pairs 0..pairs-1) at which the NF damped row's loop, linearized
+    with the wrench held that period (:func:`held_wrench_radius`), is unstable (spectral radius >= 1), and the
+    largest radius."""
+    scenario = study_rows()["NF damped"]
+    view = chart_of(scenario)
+    goals = [draw_pair(*view, index, seed)[1] for index in range(pairs)]
+    figures = {}
+    for period in periods_s:
+        radii = np.array([held_wrench_radius(goal, period, scenario) for goal in goals])
+        figures[f"{period * 1e3:g} ms"] = {
+            "unstable_pairs": np.flatnonzero(radii >= 1.0).tolist(), "largest_radius": float(radii.max()),
+        }
+    return figures
 
 
 def timed(run) -> tuple:

@@ -24,6 +24,11 @@ overrides or ``{set: {...}, columns: {...}}`` (columns: extra constant table col
 ``sampler.X`` or ``referee.X`` sets a parameter of the trial's sampler or referee instead of a
 scenario field. A top-level ``definitions`` entry is ignored (a place for YAML anchors).
 
+Samplers: ``scenario`` (the scenario's own start and goal, drawn with the trial's seed), ``face_pairs``,
+``sphere_safe_set``, ``pyramid_starts`` (the papers' draws). Referees: ``metrics`` (the run's metrics),
+``face_guard``, ``sphere_safe_set``, ``pyramid_checks`` (the papers' outcome classes), ``benchmark`` (the
+standard test set's). Or your own, ``module:Class`` (vsim.study.parts).
+
 Overrides of one condition apply in this order: the study's ``set``, the part's, the grid levels in axis
 order, the base's per-level overrides, and last the command line's ``--set``. ``vsim sweep SCENARIO
 --grid KEY=V1,V2 --trials N`` builds a one-base study of a scenario file the same way.
