@@ -65,7 +65,7 @@ def run_study(path: Path, out: Path, workers: int, backend: str, trials: int | N
     started = time.perf_counter()
     study = load_study(path, trials=trials)
     outcome = execute(prepare(study, out, only=list(only)), backend=backend, workers=workers)
-    frame, manifest = study_report.load_table(out)
+    frame, manifest, _ = study_report.load_table(out)
     words = ["vsim", "sweep", os.path.relpath(path, ROOT), "--out", os.path.relpath(out, ROOT)]
     words += ["--trials", str(trials)] if trials else []
     return {

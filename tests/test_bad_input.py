@@ -210,6 +210,30 @@ def test_a_file_output_that_is_a_directory_and_a_folder_output_that_is_a_file(tm
     assert f"--plots figs/sub: {tmp_path / 'figs'} is a regular file, not a directory" in err
 
 
+def test_paths_the_system_cannot_follow_or_that_name_nothing(tmp_path, capsys, monkeypatch):
+    """Old: ``new/../m.json`` passed the checks (it reads as m.json) and failed with a traceback after the run
+    (the system follows '..' only out of a folder that exists); an empty path was ignored; two outputs on one path
+    left only the last."""
+    for flag, target in (("--metrics", "new/../m.json"), ("--trajectory", "new/../t.npz"), ("--plots", "new/../../figs")):
+        err = refused(["run", QUICKSTART, flag, target], tmp_path, capsys, monkeypatch)
+        assert f"{flag} {target}: {tmp_path / 'new'} is not an existing directory, so the '..' after it leads nowhere" in err
+    assert "--metrics: the path is empty" in refused(["run", QUICKSTART, "--metrics", ""], tmp_path, capsys, monkeypatch)
+    err = refused(["run", QUICKSTART, "--video", "same.mp4", "--metrics", "same.mp4"], tmp_path, capsys, monkeypatch)
+    assert "--video same.mp4: the same file as --metrics; give each output its own path" in err
+
+
+def test_a_study_file_given_to_run_is_named_as_one(tmp_path, capsys, monkeypatch):
+    study = ROOT / "scenarios" / "studies" / "paper002_sec4.yaml"
+    err = refused(["run", study], tmp_path, capsys, monkeypatch)
+    assert "is a study file (it has bases or parts), not a scenario; run it with vsim sweep" in err
+
+
+def test_export_refuses_a_textures_folder_that_is_a_file(tmp_path, capsys, monkeypatch):
+    (tmp_path / "textures").write_text("a file")
+    err = refused(["export", QUICKSTART, "scene.xml"], tmp_path, capsys, monkeypatch)
+    assert f"OUT scene.xml: its textures go to textures, which is a regular file" in err
+
+
 def test_a_saved_run_needs_the_npz_suffix(tmp_path, capsys, monkeypatch):
     err = refused(["run", QUICKSTART, "--trajectory", "run.txt"], tmp_path, capsys, monkeypatch)
     assert "--trajectory run.txt: a saved run is a .npz file; give a name ending in .npz" in err

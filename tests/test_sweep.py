@@ -18,6 +18,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+import yaml
 
 from vsim.camera import Camera
 from vsim.cli import main
@@ -244,6 +245,11 @@ def test_a_folder_not_made_by_a_study_is_refused_unless_forced(tmp_path, capsys)
     ([str(SCENARIO), "--grid", "controller.gains.k=1,1.0"], "run the same trials"),
     ([str(SCENARIO), "--grid", "controller.gains.k"], "--grid controller.gains.k: expected KEY=V1,V2"),
     ([str(SCENARIO), "--set", "referee.name=nope"], "unknown referee 'nope'"),
+    ([str(SCENARIO), "--seed", str(2**63 - 1)], "--seed 9223372036854775807: accepted: 0 to 9223372036854775805"),
+    ([str(SCENARIO), "--set", "sampler.name=123"], "sampler.name: expected a name, got 123; accepted: face_pairs"),
+    ([str(SCENARIO), "--set", "referee.name=collections:OrderedDict"], "collections:OrderedDict is not a referee"),
+    ([str(SCENARIO), "--set", "sampler.name=[1"], "--set sampler.name=[1: the value is not valid YAML"),
+    ([str(SCENARIO), "--grid", "controller.gains.k=1,2", "--grid", "controller.gains.k=3"], "--grid controller.gains.k: given twice"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, argv, named, capsys):
     """Old: a start behind the camera, or a random-start region no draw satisfies, gave exit 0 and a folder of
@@ -254,6 +260,38 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, argv, name
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and error.startswith("error: ") and named in error, error
     assert not out.exists()
+
+
+STUDY_FILES_REFUSED = {
+    "a name that is a path": ({"name": "../../elsewhere"}, "name: must be one folder name (no /, not . or ..)"),
+    "a negative seed": ({"seed": -5}, "seed: Input should be greater than or equal to 0"),
+    "seeds past 2^63 - 1": ({"seed": 2**63 - 2, "trials": 3}, "seed 9223372036854775806: accepted: 0 to 9223372036854775805"),
+    "a base level no grid has": (
+        {"bases": {"ibvs": {"scenario": str(SCENARIO), "levels": {"noisey": {"duration_s": 2}}}},
+         "grid": {"sensing": {"noisy": {"sensing.noise_px": 1}}}},
+        "bases.ibvs.levels: 'noisey' is no level of the grid; accepted: noisy",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(STUDY_FILES_REFUSED))
+def test_a_study_file_with_a_bad_field_exits_2_naming_it(case, tmp_path, capsys):
+    changes, named = STUDY_FILES_REFUSED[case]
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump({"name": "s", "bases": [str(SCENARIO)], **changes}))
+    out = tmp_path / "never"
+    assert main(["sweep", str(path), "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and error.startswith("error: ") and named in error, error
+    assert not out.exists()
+
+
+def test_a_bundled_study_runs_from_any_folder(tmp_path, monkeypatch):
+    """Old: `vsim sweep scenarios/studies/...` outside a checkout found the bundled study but looked for its bases
+    beside the path as typed."""
+    monkeypatch.chdir(tmp_path)
+    study = load_study("scenarios/studies/paper002_sec4.yaml")
+    assert all(base.path.is_file() and base.path.parent == ROOT / "scenarios" / "paper002" for part in study.parts for base in part.bases)
 
 
 def test_a_random_region_no_draw_satisfies_is_given_up_after_max_draws(monkeypatch):
@@ -275,6 +313,11 @@ def test_report_prints_the_summary_and_writes_its_figures(tmp_path, capsys):
     assert figures == ["counts.png", "termination.png"]
     assert all((tmp_path / "plots" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for name in figures)
     assert main(["report", str(tmp_path / "trials.parquet")]) == 2  # not a study folder
+    (tmp_path / "plots" / "counts.png").unlink()
+    (tmp_path / "plots" / "counts.png").mkdir()
+    capsys.readouterr()
+    assert main(["report", str(tmp_path)]) == 2  # a figure's path that is a folder, found before anything is written
+    assert "counts.png is a directory; refused" in capsys.readouterr().err
 
 
 def test_an_empty_tally_is_drawn_without_a_warning(tmp_path):
@@ -330,7 +373,7 @@ class _LosesEveryBatch:
         self.queue.clear()
 
 
-def test_a_trial_whose_worker_dies_twice_is_recorded_as_an_error_and_run_again_on_resume(tmp_path, monkeypatch):
+def test_a_trial_whose_worker_dies_twice_is_recorded_as_an_error_and_run_again_on_resume(tmp_path, monkeypatch, capsys):
     from vsim.study import engine
 
     lossy = _LosesEveryBatch()
@@ -340,6 +383,10 @@ def test_a_trial_whose_worker_dies_twice_is_recorded_as_an_error_and_run_again_o
     assert lossy.submitted == [[0, 0], [1], [1]]  # the batch, then each of its trials once more
     assert [row["status"] for row in outcome.rows] == ["error", "error"]
     assert all(row["error"] == "worker lost twice: worker 1 died (signal SIGKILL)" for row in outcome.rows)
+    assert main(["report", str(tmp_path)]) == 0  # the report counts them (old: its errors column was always 0)
+    printed = capsys.readouterr().out.splitlines()
+    assert "0 of 2 trials finished, 2 could not run" in printed[0]
+    assert json.loads((tmp_path / "summary.json").read_text())[0]["errors"] == 2
     monkeypatch.undo()
     again = execute(prepare(load_study(SCENARIO, cli_set=["duration_s=1.0"], trials=2), tmp_path), workers=1)
     assert (again.reused, again.ran) == (0, 2) and all(row["status"] == "ok" for row in again.rows)
@@ -369,3 +416,20 @@ def test_sweep_help_names_every_registered_sampler_and_referee(capsys):
     referees = rest.split("Or your own")[0]
     assert set(re.findall(r"``(\w+)``", samplers)) == set(parts._SAMPLERS)
     assert set(re.findall(r"``(\w+)``", referees)) == set(parts._REFEREES)
+
+
+def test_a_backend_error_is_the_only_line_even_with_the_progress_bar(tmp_path, capsys):
+    """Old: the bar was drawn before the backend started, so its refusal came after the bar, mid-line."""
+    out = tmp_path / "never"
+    assert main(["sweep", str(SCENARIO), "--trials", "1", "--out", str(out), "--address", "127.0.0.1:6379"]) == 2
+    assert capsys.readouterr().err == "error: --address: only with --backend ray\n"
+
+
+def test_a_ray_address_nobody_answers_is_refused_at_once():
+    """Ray retries such an address for minutes; the executor asks the port first."""
+    from vsim.study.executors import _require_listening
+    from vsim.study.spec import StudyError
+
+    with pytest.raises(StudyError, match=r"--address 127.0.0.1:1: nothing answers there \(Connection refused\)"):
+        _require_listening("127.0.0.1:1")
+    _require_listening("auto")  # left to Ray

@@ -88,11 +88,35 @@ def _nearest_existing(flag: str, path: Path) -> Path:
     return Path("/")
 
 
+def _followable(flag: str, path: str) -> Path:
+    """``path``, not empty, in which every '..' follows a folder that exists: the system follows '..' only out of
+    a real folder, so ``new/../m.json`` cannot be written, though it reads as m.json."""
+    if not path:
+        raise CliError(f"{flag}: the path is empty; give a file or folder name")
+    parts = Path(path).absolute().parts
+    for index, part in enumerate(parts):
+        if part == ".." and not Path(*parts[:index]).is_dir():
+            raise CliError(f"{flag} {path}: {Path(*parts[:index])} is not an existing directory, so the '..' after it leads nowhere")
+    return Path(path)
+
+
+def _distinct_outputs(paths: dict[str, Path | None]) -> None:
+    """No two output files on one path (the last written would replace the other)."""
+    seen: dict[Path, str] = {}
+    for flag, path in paths.items():
+        if path is None:
+            continue
+        resolved = path.resolve()
+        if resolved in seen:
+            raise CliError(f"{flag} {path}: the same file as {seen[resolved]}; give each output its own path")
+        seen[resolved] = flag
+
+
 def _writable_file(path: str, flag: str) -> Path:
     """An output file: a new path or an existing regular file (replaced atomically), in an existing directory
     that can be written, with names the file system takes. A directory, a device, a FIFO, a socket or a
     symbolic link there is refused, never replaced."""
-    target = Path(path)
+    target = _followable(flag, path)
     kind = _kind(target, flag)
     if kind is not None and kind != stat.S_IFREG:
         raise CliError(f"{flag} {path}: is {_KINDS.get(kind, 'not a regular file')}; refused (give a new file path or a regular file)")
@@ -108,7 +132,7 @@ def _writable_dir(path: str, flag: str, files: tuple[Path, ...] = ()) -> Path:
     """An output folder: an existing directory (not a symbolic link) or a new one (made after the run, in an
     existing directory that can be written). ``files``: the names it will hold; any of them that exists must be
     a regular file (it is replaced atomically)."""
-    target = Path(path)
+    target = _followable(flag, path)
     kind = _kind(target, flag)
     if kind is not None and kind != stat.S_IFDIR:
         raise CliError(f"{flag} {path}: is {_KINDS.get(kind, 'not a directory')}; refused (give a directory)")
@@ -150,12 +174,13 @@ def cmd_run(args) -> int:
     from vsim.run.scenario import load_scenario
     from vsim.run.video import VideoError
 
-    metrics_path = _writable_file(args.metrics, "--metrics") if args.metrics else None
-    video_path = _writable_file(args.video, "--video") if args.video else None
+    metrics_path = _writable_file(args.metrics, "--metrics") if args.metrics is not None else None
+    video_path = _writable_file(args.video, "--video") if args.video is not None else None
     if video_path is not None and video_path.suffix.lower() != ".mp4":
         raise CliError(f"--video {args.video}: only .mp4 files are written")
-    plots_dir = _plots_dir(args.plots) if args.plots else None
-    trajectory_path = _trajectory_file(args.trajectory) if args.trajectory else None
+    plots_dir = _plots_dir(args.plots) if args.plots is not None else None
+    trajectory_path = _trajectory_file(args.trajectory) if args.trajectory is not None else None
+    _distinct_outputs({"--metrics": metrics_path, "--video": video_path, "--trajectory": trajectory_path})
     scenario = load_scenario(args.scenario, args.set)
     simulation = Simulation(scenario)
     observers = []
@@ -194,11 +219,22 @@ def cmd_export(args) -> int:
     out = _writable_file(args.out, "OUT")
     if out.suffix.lower() != ".xml":
         raise CliError(f"OUT {args.out}: an MJCF file ending in .xml")
+    textures = out.parent / "textures"
+    kind = _kind(textures, "OUT")
+    if kind is not None and kind != stat.S_IFDIR:
+        raise CliError(f"OUT {args.out}: its textures go to {textures}, which is {_KINDS.get(kind, 'not a directory')}; give another folder")
     scenario = load_scenario(args.scenario, args.set)
-    write_scene(scenario_spec(scenario), out)
+    with atomic_output(out) as temporary:
+        write_scene(scenario_spec(scenario), temporary)
     if not args.quiet:
         print(f"{out}: the model of {scenario.name} (textures in {out.parent / 'textures'})")
     return 0
+
+
+def _study_plots_dir(path: str, flag: str, spec: dict) -> Path:
+    from vsim.study.report import plot_names
+
+    return _writable_dir(path, flag, tuple(Path(name) for name in plot_names(spec)))
 
 
 def _plots_dir(path: str) -> Path:
@@ -269,15 +305,11 @@ MAX_TRIALS = 1_000_000
 
 
 def cmd_sweep(args) -> int:
-    from vsim.run.scenario import MAX_SEED
     from vsim.study.engine import execute, prepare
     from vsim.study.spec import load_study
 
     if args.trials is not None and not 1 <= args.trials <= MAX_TRIALS:
         raise CliError(f"--trials {args.trials}: accepted: 1 to {MAX_TRIALS:,} (a larger study is several sweeps, --seed apart)")
-    last_seed = MAX_SEED - ((args.trials or 1) - 1)
-    if args.seed is not None and not 0 <= args.seed <= last_seed:
-        raise CliError(f"--seed {args.seed}: accepted: 0 to {last_seed} (trial i uses seed S + i, at most {MAX_SEED})")
     if args.workers is not None and args.workers < 1:
         raise CliError(f"--workers {args.workers}: must be at least 1")
     if args.batch_size is not None and args.batch_size < 1:
@@ -285,12 +317,14 @@ def cmd_sweep(args) -> int:
     study = load_study(args.study, grid=args.grid, cli_set=args.set, trials=args.trials, seed=args.seed)
     if args.batch_size is not None:
         study.batch_size = args.batch_size
-    out = _writable_dir(args.out or str(Path("runs") / study.name), "--out")
-    plots_dir = _writable_dir(args.plots, "--plots") if args.plots else None
+    out = _writable_dir(str(Path("runs") / study.name) if args.out is None else args.out, "--out")
     prepared = prepare(study, out, force=args.force, only=args.only)  # every check; nothing written yet
+    plots_dir = _study_plots_dir(args.plots, "--plots", prepared.plan.report) if args.plots is not None else None
     bar = _progress_bar(len(prepared.plan.trials), quiet=args.quiet)
-    outcome = execute(prepared, backend=args.backend, workers=args.workers, address=args.address, on_event=bar)
-    bar.close()
+    try:
+        outcome = execute(prepared, backend=args.backend, workers=args.workers, address=args.address, on_event=bar)
+    finally:
+        bar.close()  # an error's line starts a line of its own
     for note in prepared.notes + outcome.problems:
         print(f"note: {note}", file=sys.stderr)
     _report(out, plots_dir, quiet=args.quiet)
@@ -298,42 +332,53 @@ def cmd_sweep(args) -> int:
 
 
 class _progress_bar:
-    """tqdm over the trials, fed by the engine's events."""
+    """tqdm over the trials, fed by the engine's events; shown from the first (once the backend has started, so an
+    error before it is the only line printed)."""
 
     def __init__(self, total: int, quiet: bool):
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=total, disable=quiet, desc="trials", unit="trial", file=sys.stderr)
+        self.total, self.quiet, self.bar = total, quiet, None
 
     def __call__(self, kind: str, **details) -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, disable=self.quiet, desc="trials", unit="trial", file=sys.stderr)
         if kind == "reused":
             self.bar.update(details["count"])
         elif kind == "finished":
             self.bar.update(len(details["rows"]))
 
     def close(self) -> None:
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _report(out: Path, plots_dir: Path | None, quiet: bool) -> None:
     from vsim.study import report, results
 
-    frame, manifest = report.load_table(out)
+    frame, manifest, problems = report.load_table(out)
     summary = report.summarize(frame, manifest["report"])
     results.write_atomic(out / results.SUMMARY, json.dumps(summary, indent=1, default=str) + "\n")
     if plots_dir is not None:
         report.write_plots(frame, summary, manifest["report"], plots_dir)
     if not quiet:
-        print(f"{manifest['study']}: {len(frame)} of {len(manifest['keys'])} trials finished ({out})")
+        failed = int((frame["status"] != "ok").sum())
+        could_not = f", {failed} could not run" if failed else ""
+        print(f"{manifest['study']}: {len(frame) - failed} of {len(manifest['keys'])} trials finished{could_not} ({out})")
         for line in report.format_table(summary):
             print(line)
+        for problem in problems:
+            print(f"note: {problem}", file=sys.stderr)
 
 
 def cmd_report(args) -> int:
+    from vsim.study import report
+
     out = Path(args.dir)
     if not out.is_dir():
         raise CliError(f"report {args.dir}: not a directory")
-    plots_dir = _writable_dir(args.plots, "--plots") if args.plots else out / "plots"
+    manifest = report.study_manifest(out)
+    plots_dir = _study_plots_dir(str(out / "plots") if args.plots is None else args.plots, "--plots", manifest["report"])
     _report(out, plots_dir, quiet=False)
     return 0
 

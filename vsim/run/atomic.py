@@ -43,7 +43,7 @@ def atomic_output(final: str | Path) -> Iterator[Path]:
     temporary = temporary_path(final)
     try:
         yield temporary
+        os.replace(temporary, final)
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
-    os.replace(temporary, final)

@@ -468,7 +468,7 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
 def load_scenario_data(path: str | Path) -> dict:
     """The raw mapping of a scenario file: ``path``, or the bundled scenario of that name where no such file
     exists (``vsim run quickstart``); checked as :func:`read_scenario_text` and :func:`parse_yaml` say."""
-    path = _scenario_file(Path(path))
+    path = scenario_file(Path(path))
     try:
         data = parse_yaml(read_scenario_text(path))
     except YamlInputError as error:
@@ -482,7 +482,7 @@ def load_scenario_data(path: str | Path) -> dict:
     return data
 
 
-def _scenario_file(path: Path) -> Path:
+def scenario_file(path: Path) -> Path:
     """``path`` where something is there (a file, or anything :func:`read_scenario_text` refuses), else the
     bundled scenario of that name, else ``path`` (which then reads as not found)."""
     try:
@@ -588,7 +588,15 @@ def parse_yaml(text: str) -> Any:
 
 
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
-    return parse_scenario(apply_overrides(load_scenario_data(path), list(overrides or [])))
+    data = load_scenario_data(path)
+    if is_study_file(data):
+        raise ScenarioError(f"scenario: {path} is a study file (it has bases or parts), not a scenario; run it with vsim sweep")
+    return parse_scenario(apply_overrides(data, list(overrides or [])))
+
+
+def is_study_file(data) -> bool:
+    """A study file holds ``bases`` or ``parts``; a scenario file holds a target and a controller."""
+    return isinstance(data, dict) and ("bases" in data or "parts" in data)
 
 
 def dump_scenario(scenario: Scenario) -> str:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -191,6 +192,20 @@ def _ray_batch(batch: Batch) -> list[dict]:
     return run_batch(batch, node=ray.get_runtime_context().get_node_id())
 
 
+def _require_listening(address: str, timeout_s: float = 5.0) -> None:
+    """StudyError unless something takes a TCP connection at a HOST:PORT address (Ray itself retries an address
+    nobody answers for minutes); other forms (``auto``, ``ray://...``) are left to Ray."""
+    host, colon, port = address.rpartition(":")
+    if "://" in address or not colon or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as error:
+        raise StudyError(
+            f"--address {address}: nothing answers there ({error.strerror or error}); give a running Ray cluster's HEAD:PORT"
+        ) from None
+
+
 class RayExecutor:
     """Batches as Ray tasks. Connects to ``address`` (an existing cluster), or starts a local Ray with
     ``num_cpus``, unless this process is connected already; shuts down only a Ray it started."""
@@ -205,6 +220,8 @@ class RayExecutor:
         if self.owned:
             import logging
 
+            if address is not None:
+                _require_listening(address)
             try:
                 if address is None:
                     ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False,

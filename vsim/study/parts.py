@@ -111,13 +111,19 @@ def _load_builtins() -> None:
 
 def part_class(kind: str, name: str):
     """The sampler or referee class ``name`` (``kind``: 'sampler' or 'referee'): registered, or ``module:Class``."""
-    registry = _SAMPLERS if kind == "sampler" else _REFEREES
+    registry, base = (_SAMPLERS, Sampler) if kind == "sampler" else (_REFEREES, Referee)
+    if not isinstance(name, str):
+        _load_builtins()
+        raise StudyError(f"{kind}.name: expected a name, got {name!r}; accepted: {', '.join(sorted(registry))} or module:Class")
     if ":" in name:
         module, _, attribute = name.partition(":")
         try:
-            return getattr(importlib.import_module(module), attribute)
-        except (ImportError, AttributeError) as error:
+            found = getattr(importlib.import_module(module), attribute)
+        except (ImportError, AttributeError, ValueError) as error:
             raise StudyError(f"{kind}.name: cannot import {name} ({type(error).__name__}: {error})") from None
+        if not (isinstance(found, type) and issubclass(found, base)):
+            raise StudyError(f"{kind}.name: {name} is not a {kind} (a subclass of vsim.study.parts.{base.__name__})")
+        return found
     if name not in registry:
         _load_builtins()
     if name not in registry:

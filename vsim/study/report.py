@@ -17,17 +17,23 @@ from vsim.study import results
 from vsim.study.spec import StudyError
 
 
-def load_table(out: Path):
-    """(DataFrame of the folder's finished trials of its last plan, in plan order; its manifest)."""
-    import pandas as pd
-
-    out = Path(out)
-    manifest = results.read_manifest(out)
+def study_manifest(out: Path) -> dict:
+    """The folder's study.json; StudyError where vsim sweep made none."""
+    manifest = results.read_manifest(Path(out))
     if manifest is None:
         raise StudyError(f"report {out}: not a study folder (no study.json made by vsim sweep)")
-    rows, _ = results.load_rows(out, manifest["columns"], repair=False)
+    return manifest
+
+
+def load_table(out: Path):
+    """(DataFrame of the folder's trials of its last plan that finished or could not run, in plan order; its
+    manifest; a line per problem met in its table)."""
+    import pandas as pd
+
+    manifest = study_manifest(out)
+    rows, problems = results.load_rows(Path(out), manifest["columns"], repair=False, with_errors=True)
     ordered = [rows[key] for key in manifest["keys"] if key in rows]
-    return pd.DataFrame(ordered, columns=list(manifest["columns"])), manifest
+    return pd.DataFrame(ordered, columns=list(manifest["columns"])), manifest, problems
 
 
 def summarize(frame, spec: dict) -> list[dict]:
@@ -82,6 +88,13 @@ def format_table(summary: list[dict]) -> list[str]:
 
 def _label(row: dict, keys: list[str]) -> str:
     return " / ".join(_text(row[key]) for key in keys) or "all"
+
+
+def plot_names(spec: dict) -> list[str]:
+    """The files :func:`write_plots` may write for a report spec."""
+    names = ["counts.png"] if spec.get("counts") else []
+    names += [f"{name}.png" for name in spec.get("tally", [])]
+    return names + [f"{name}.png" for name in spec.get("median", [])[:1]]
 
 
 def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list[Path]:

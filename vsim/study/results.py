@@ -102,15 +102,20 @@ def well_formed(row: dict) -> bool:
     return row["status"] != "ok" or isinstance(row.get("termination"), str)
 
 
-def load_rows(out: Path, columns: dict[str, str], repair: bool = False) -> tuple[dict[str, dict], list[str]]:
+def load_rows(
+    out: Path, columns: dict[str, str], repair: bool = False, with_errors: bool = False,
+) -> tuple[dict[str, dict], list[str]]:
     """The finished rows of the folder's dataset by key, and a line per problem met. With ``repair``, files that
     are not this study's records move to DIR/rejected/, and rows that are not finished records (errors,
-    malformed rows, repeats) are dropped from their part files (rewritten atomically): their trials run again."""
+    malformed rows, repeats) are dropped from their part files (rewritten atomically): their trials run again.
+    With ``with_errors`` (a report's view), the record of a trial that could not run is kept too (status
+    ``error``) where the trial has no finished record."""
     dataset = Path(out) / DATASET
     if not dataset.is_dir():
         return {}, []
     expected = schema(columns)
     rows: dict[str, dict] = {}
+    failed: dict[str, dict] = {}
     problems: list[str] = []
     for path in sorted(dataset.iterdir()):
         if is_temporary(path) or _legacy_temporary(path):  # an atomic write an interruption cut short
@@ -131,6 +136,8 @@ def load_rows(out: Path, columns: dict[str, str], repair: bool = False) -> tuple
                 kept.append(row)
             else:
                 dropped += 1
+                if with_errors and well_formed(row) and row["status"] == "error":
+                    failed.setdefault(row["key"], row)
         if dropped:
             problems.append(f"{path.name}: {dropped} row(s) that are not finished trial records (run again)")
             if repair:
@@ -139,6 +146,8 @@ def load_rows(out: Path, columns: dict[str, str], repair: bool = False) -> tuple
                     _write_part(path, kept, columns)
                 else:
                     path.unlink()
+    for key, row in failed.items():
+        rows.setdefault(key, row)
     return rows, problems
 
 

@@ -44,9 +44,11 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from vsim.run.scenario import ScenarioError, apply_overrides, load_scenario_data, parse_scenario
+from vsim.run.scenario import (
+    MAX_SEED, ScenarioError, apply_overrides, is_study_file, load_scenario_data, parse_scenario, scenario_file,
+)
 
 COMPONENTS = ("sampler", "referee")
 CONTENT_EXCLUDED = ("name", "description", "seed")  # scenario fields that do not change a trial's run
@@ -100,7 +102,7 @@ class _PartModel(_Strict):
 class _StudyModel(_Strict):
     name: str
     description: str = ""
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     trials: int = Field(1, ge=1)
     batch_size: int = Field(64, ge=1)
     sampler: dict[str, Any] = {"name": "scenario"}
@@ -111,6 +113,14 @@ class _StudyModel(_Strict):
     parts: list[_PartModel] = []
     report: ReportModel | None = None
     definitions: Any = None
+
+    @field_validator("name")
+    @classmethod
+    def _one_folder_name(cls, name: str) -> str:
+        """The results' default folder is runs/NAME: one folder name, no separator, not . or .."""
+        if not name or name in (".", "..") or any(c in name for c in "/\\\x00"):
+            raise ValueError("must be one folder name (no /, not . or ..): the results go to runs/NAME")
+        return name
 
 
 def yaml_text(value) -> str:
@@ -203,11 +213,6 @@ def _message(error: ValidationError, where: str) -> str:
     return f"{where}: {loc}: {message}" if loc else f"{where}: {message}"
 
 
-def is_study_file(data: Any) -> bool:
-    """A study file holds ``bases`` or ``parts``; a scenario file holds a target and a controller."""
-    return isinstance(data, dict) and ("bases" in data or "parts" in data)
-
-
 def read_yaml(path: Path) -> Any:
     return load_scenario_data(path)  # file checks and YAML errors as one line
 
@@ -219,29 +224,59 @@ def load_study(
     """The study of ``path``: a study file, or a scenario file (then a one-base study named after it).
     ``grid`` (KEY=V1,V2 axes added to every part), ``cli_set`` (KEY=VALUE), ``trials`` and ``seed`` come
     from the command line and replace the file's."""
-    path = Path(path)
+    path = scenario_file(Path(path))  # a bundled study's bases lie beside it, wherever it is run from
     data = read_yaml(path)
-    if is_study_file(data):
-        try:
-            model = _StudyModel.model_validate(data)
-        except ValidationError as error:
-            raise StudyError(_message(error, f"study {path}")) from None
-    else:
+    if not is_study_file(data):
         if trials is None:
             raise StudyError(f"--trials: required with a scenario file ({path}); a study file gives its own")
-        model = _StudyModel(name=path.stem, bases={path.stem: path.name})
+        data = {"name": path.stem, "bases": {path.stem: path.name}}
+    try:
+        model = _StudyModel.model_validate(data)
+    except ValidationError as error:
+        raise StudyError(_message(error, f"study {path}")) from None
     study = _study(model, path.parent)
-    extra_axes = [grid_axis(item) for item in grid]
+    extra_axes = _grid_axes(grid)
     for part in study.parts:
         part.axes = _merge_axes(part.axes, extra_axes)
         if trials is not None:
             part.trials = trials
+        _check_base_levels(part)
     if trials is not None and trials < 1:
         raise StudyError(f"--trials {trials}: must be at least 1")
     if seed is not None:
         study.seed = seed
+    _check_seeds(study, "--seed" if seed is not None else "seed")
     study.cli_set = list(cli_set)
     return study
+
+
+def _check_base_levels(part: Part) -> None:
+    """A base's per-level overrides must name levels of the part's grid (a misspelt one would never apply)."""
+    labels = {level.label for axis in part.axes for level in axis.levels}
+    for base in part.bases:
+        unknown = sorted(set(base.levels) - labels)
+        if unknown:
+            raise StudyError(
+                f"bases.{base.label}.levels: '{unknown[0]}' is no level of the grid; accepted: {', '.join(sorted(labels)) or 'none (no grid)'}"
+            )
+
+
+def _check_seeds(study: Study, where: str) -> None:
+    """Trial i of a condition uses seed S + i: S from 0 and S + trials - 1 at most MAX_SEED."""
+    trials = max(part.trials for part in study.parts)
+    last = MAX_SEED - (trials - 1)
+    if not 0 <= study.seed <= last:
+        raise StudyError(f"{where} {study.seed}: accepted: 0 to {last} (trial i of {trials} uses seed S + i, at most {MAX_SEED})")
+
+
+def _grid_axes(items: list[str]) -> list[Axis]:
+    """The --grid axes, each key at most once."""
+    axes = [grid_axis(item) for item in items]
+    names = [axis.name for axis in axes]
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise StudyError(f"--grid {repeated[0]}: given twice; give each key once, all its values in one --grid KEY=V1,V2")
+    return axes
 
 
 def _study(model: _StudyModel, root: Path) -> Study:
@@ -407,7 +442,10 @@ def _cli_item(item: str) -> tuple[str, Any]:
         raise StudyError(f"--set {item}: expected KEY=VALUE, e.g. controller.type=ibvs")
     head = key.strip().partition(".")[0]
     if head in COMPONENTS:
-        return key.strip(), yaml.safe_load(value) if value.strip() else value
+        try:
+            return key.strip(), yaml.safe_load(value) if value.strip() else value
+        except yaml.YAMLError:
+            raise StudyError(f"--set {item}: the value is not valid YAML") from None
     return key.strip(), _Raw(value)
 
 
