@@ -166,6 +166,12 @@ NUMBERS = {
     "face too small to print": ("target.feature_radius=0.001", "target: a polyhedron_face of these sizes has printed tags 0 mm across; accepted: sizes that leave every tag at least 1 mm"),
     "mathtext name": ("name=$x^2$", "name: '$' would be read by the plots as mathtext; use a name without '$'"),
     "name of two lines": ("name=\"a\\nb\"", "name: control characters (a newline, a tab, ...) are not accepted"),
+    "a yes for a duration": ("duration_s=yes", "duration_s: expected a number, got true (YAML reads yes, no, on and off as booleans)"),
+    "an on for a latency": ("sensing.latency_frames=on", "sensing: latency_frames: expected a number, got true"),
+    "a negative IBVS gain": ("controller.gains.k=-5", "controller.gains.k: must be > 0, got -5"),
+    "a start beyond the stop distance": ("initial.target_in_camera.position=[0, 0, 100]", "initial.target_in_camera.position: the target 100 m away is beyond termination.max_distance (20 m)"),
+    "a reversed distance range": ("initial={random: {distance: [1.4, 0.6]}}", "initial.random: distance: [1.4, 0.6] is a range from low to high; give [0.6, 1.4]"),
+    "a negative PBVS damping": ("controller={type: pbvs, gains: {b: -1}}", "controller.gains.b: must be >= 0, got -1"),
 }
 
 

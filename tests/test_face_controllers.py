@@ -263,8 +263,12 @@ def test_face_controllers_reject_other_targets_and_unknown_options():
             build(cls, target=PointCloud(), goal=Pose(np.eye(3)[None], [[0, 0, 1.0]]))
         with pytest.raises(ControllerError, match="rotation_reference"):
             build(cls, {"rotation_reference": "pinhole"})
-        with pytest.raises(ControllerError, match="apex_margin and q1_scale must be positive"):
+        with pytest.raises(ControllerError, match=r"controller.gains.apex_margin: must be > 0, got 0.0"):
             build(cls, {"apex_margin": 0.0})
+        with pytest.raises(ControllerError, match=r"controller.gains.k: must be > 0, got -5"):
+            build(cls, {"k": -5})
+        with pytest.raises(ControllerError, match=r"controller.gains.b_angular: must be >= 0, got -0.1"):
+            build(cls, {"b_angular": -0.1})
     with pytest.raises(ControllerError, match="law"):
         build(NavigationFunctionPolyhedron, {"law": "fast"})
     with pytest.raises(ControllerError, match="outside"):

@@ -132,7 +132,8 @@ class Controller(ABC):
                 raise ControllerError(f"controller.gains.{key}: must be {'>=' if allow_zero else '>'} 0, got {value}")
 
     def twist_damping(self, linear: str = "b", angular: str = "b_angular") -> np.ndarray:
-        """Diagonal (6,) of B in a damped law's ``- B xi``: gain ``linear`` on v, ``angular`` on w."""
+        """Diagonal (6,) of B in a damped law's ``- B xi``: gain ``linear`` on v, ``angular`` on w (each >= 0)."""
+        self.positive(linear, angular, allow_zero=True)
         return np.repeat([float(self.gains[linear]), float(self.gains[angular])], 3)
 
     def goal_pose(self) -> Pose:

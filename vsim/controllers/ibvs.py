@@ -52,6 +52,7 @@ class IBVS(Controller):
         self.choice("law", ("kinematic",))
         self.interaction = self.choice("interaction", self.INTERACTIONS)
         self.depth = self.choice("depth", self.DEPTHS)
+        self.positive("k")
         self.require_all_visible_goal()
         self.model_points = estimate.target.points
         self.goal_normalized = estimate.camera.pixel_to_normalized(goal.pixels)  # s*, (N, P, 2)

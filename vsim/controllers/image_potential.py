@@ -127,6 +127,7 @@ class _ImagePotentialController(Controller):
         self.metric = self.choice("metric", self.METRICS)
         self.depth = self.choice("depth", self.DEPTHS)
         self.features = self.choice("features", self.FEATURES)
+        self.positive("k")
         self.chart = face_chart(self)
         self.model_points = estimate.target.points
         self.goal_in_camera = self.goal_pose()

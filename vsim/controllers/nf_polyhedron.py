@@ -48,8 +48,7 @@ def face_chart(controller: Controller) -> FaceChart:
     ``rotation_reference``, ``q1_scale`` and ``apex_margin`` (varrho = apex_margin times the least safe offset)."""
     gains = controller.gains
     reference = controller.choice("rotation_reference", ROTATION_REFERENCES)
-    if gains["apex_margin"] <= 0.0 or gains["q1_scale"] <= 0.0:
-        raise ControllerError(f"controller '{controller.name}': apex_margin and q1_scale must be positive")
+    controller.positive("apex_margin", "q1_scale")
     estimate = controller.estimate
     chart = FaceChart.for_camera(
         estimate.camera, estimate.target.rho, rotation_reference=reference, q1_scale=gains["q1_scale"]
@@ -81,6 +80,7 @@ class NavigationFunctionPolyhedron(Controller):
         super().__init__(goal, estimate, gains)
         self.law = self.choice("law", LAWS)
         self.output = "wrench" if self.law == "damped" else "twist"
+        self.positive("k")
         self.chart = face_chart(self)
         self.goal_in_camera = self.goal_pose()
         try:

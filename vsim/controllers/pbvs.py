@@ -64,6 +64,7 @@ class PBVS(Controller):
         self.law = self.choice("law", LAWS)
         self.output = "wrench" if self.law == "damped" else "twist"
         self.error = self.choice("error", self.ERRORS)
+        self.positive("k")
         self.goal_in_camera = self.goal_pose()
         self.damping = self.twist_damping()
 

@@ -15,6 +15,8 @@ import math
 import os
 import stat
 from pathlib import Path
+import types
+import typing
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
@@ -44,6 +46,29 @@ class ScenarioError(ValueError):
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _numbers_are_not_booleans(cls, data):
+        """pydantic reads true as 1 for a number; YAML reads yes, no, on and off as booleans: refused."""
+        if isinstance(data, dict):
+            for name, value in data.items():
+                field = cls.model_fields.get(name)
+                if isinstance(value, bool) and field is not None and _numeric(field.annotation):
+                    raise ValueError(f"{name}: expected a number, got {str(value).lower()} (YAML reads yes, no, on and off as booleans)")
+        return data
+
+
+def _numeric(annotation) -> bool:
+    """Whether a field's type is a number (int or float), under Annotated and Optional."""
+    if annotation in (int, float):
+        return True
+    origin = typing.get_origin(annotation)
+    if origin is Annotated:
+        return _numeric(typing.get_args(annotation)[0])
+    if origin in (Union, types.UnionType):
+        return bool not in typing.get_args(annotation) and any(_numeric(arg) for arg in typing.get_args(annotation))
+    return False
 
 
 Position = Annotated[float, Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)]
@@ -112,6 +137,14 @@ class RandomPoseSpec(Strict):
     tilt_deg: float = Field(30.0, ge=0.0, lt=90.0)
     roll_deg: Annotated[list[Angle], Field(min_length=2, max_length=2)] = [-180.0, 180.0]
     margin_px: float = Field(20.0, ge=0.0, le=4096.0)
+
+    @model_validator(mode="after")
+    def _ranges_in_order(self) -> "RandomPoseSpec":
+        for name in ("distance", "roll_deg"):
+            low, high = getattr(self, name)
+            if low > high:
+                raise ValueError(f"{name}: [{low:g}, {high:g}] is a range from low to high; give [{high:g}, {low:g}]")
+        return self
 
 
 class StateSpec(Strict):
@@ -369,6 +402,24 @@ class Scenario(Strict):
         if any(ord(char) < 32 or ord(char) == 127 for char in name):
             raise ValueError("control characters (a newline, a tab, ...) are not accepted; use one line of text")
         return name
+
+    @model_validator(mode="after")
+    def _poses_within_reach(self) -> "Scenario":
+        """A start or goal farther than termination.max_distance would end the run as diverged at once."""
+        limit = self.termination.max_distance
+        for which in ("initial", "goal"):
+            state = getattr(self, which)
+            if state.target_in_camera is not None:
+                distance = float(np.linalg.norm(state.target_in_camera.position))
+                field = f"{which}.target_in_camera.position"
+            else:
+                distance, field = state.random.distance[1], f"{which}.random.distance"
+            if distance > limit:
+                raise ValueError(
+                    f"{field}: the target {distance:g} m away is beyond termination.max_distance ({limit:g} m), where a "
+                    "run stops as diverged; bring it nearer or raise termination.max_distance"
+                )
+        return self
 
     @model_validator(mode="after")
     def _bounded_run(self) -> "Scenario":
