@@ -228,6 +228,13 @@ def test_paths_the_system_cannot_follow_or_that_name_nothing(tmp_path, capsys, m
     assert "--video same.mp4: the same file as --metrics; give each output its own path" in err
 
 
+def test_a_file_that_is_not_a_saved_run_is_named_so(tmp_path, capsys, monkeypatch):
+    """Old: a text file named .npz was read as a pickle, and numpy's advice to allow pickles was printed."""
+    (tmp_path / "fake.npz").write_text("x")
+    err = refused(["view", "fake.npz"], tmp_path, capsys, monkeypatch)
+    assert err == "error: fake.npz: not a saved vsim run (not an .npz archive); write one with vsim run --trajectory RUN.npz\n"
+
+
 def test_a_study_file_given_to_run_is_named_as_one(tmp_path, capsys, monkeypatch):
     study = ROOT / "scenarios" / "studies" / "paper002_sec4.yaml"
     err = refused(["run", study], tmp_path, capsys, monkeypatch)

@@ -476,7 +476,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)
+        args, unknown = build_parser().parse_known_args(argv)
+        if unknown:
+            raise CliError(f"vsim {args.command}: unrecognized arguments: {' '.join(unknown)} (vsim {args.command} --help lists its options)")
         return args.func(args)
     except (CliError, ScenarioError) as error:
         print(f"error: {error}", file=sys.stderr)

@@ -52,6 +52,10 @@ def load_run(path: str | Path) -> SavedRun:
     without blocking, so a FIFO is refused, never waited on."""
     path = Path(path)
     stream = _open_regular(path)
+    if not zipfile.is_zipfile(stream):  # np.load would read it as a pickle, and say so
+        stream.close()
+        raise _not_a_run(path, "not an .npz archive")
+    stream.seek(0)
     try:
         with stream, np.load(stream, allow_pickle=False) as archive:
             stored = {key: archive[key] for key in archive.files}

@@ -446,6 +446,9 @@ def _format_error(error: ValidationError) -> str:
         accepted = _accepted_fields(parent)
         if accepted:
             message += f"; accepted: {', '.join(accepted)}"
+    if first["type"] == "model_type":  # "a valid dictionary or instance of ControllerSpec": the class is ours
+        accepted = _accepted_fields(tuple(first["loc"]))
+        message = "expected a mapping of fields" + (f" ({', '.join(accepted)})" if accepted else "")
     if first["type"] == "union_tag_invalid":
         message = "unknown target type; accepted: marked_sphere, polyhedron_face, truncated_pyramid, point_cloud"
     return f"{path}: {message}" if path else message
