@@ -30,7 +30,7 @@ class RunMetrics:
     min_depth_m: float
     path_length_m: float
     max_retreat_m: float
-    steps: int
+    steps: int  # control steps recorded, the first (at t = 0) included: an env episode of n actions records n + 1
     sim_time_s: float
     wall_time_s: float
     visibility_lost_s: float = 0.0  # time with at least one feature not truly visible (out of the image or hidden)
