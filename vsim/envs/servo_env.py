@@ -51,8 +51,8 @@ Every step's ``info`` has ``time_s``, ``position_error_m``, ``rotation_error_deg
 ## What controllers and scripts read
 
 ``env.unwrapped.model`` and ``.data`` (MuJoCo's, as Gymnasium's ``MujocoEnv`` has them; ``data``
-is set to the current state each time it is read, a copy: hold it across a step and it is stale), ``measurement`` (the scenario's sensor now), ``goal_measurement``,
-``camera_twist``, ``estimate`` (the controller's camera and target model),
+is set to the current state each time it is read, a copy: hold it across a step and it is stale),
+``measurement`` (the scenario's sensor now), ``goal_measurement``, ``camera_twist``, ``estimate`` (the controller's camera and target model),
 ``action_from_command(command)``, ``measurement_from_features(obs)``, ``metrics()`` and
 ``trajectory`` (the episode so far, the runner's Trajectory, for plots); see :mod:`vsim.envs.policies`.
 
@@ -359,7 +359,7 @@ def build_task(
     """The task of ``count`` worlds from :class:`ServoEnv`'s keyword arguments (checked, each error naming its
     argument): the single env's and the vector env's."""
     scenario = env_scenario(
-        scenario, target, _optional(_whole, "frame_skip", frame_skip), _optional(_number, "control_hz", control_hz),
+        scenario, target, _optional(checked_whole, "frame_skip", frame_skip), _optional(_number, "control_hz", control_hz),
         _optional(_number, "physics_dt", physics_dt), _optional(_number, "duration_s", duration_s),
     )
     observation = _choice("observation", observation, OBSERVATIONS)
@@ -428,7 +428,7 @@ def _is_whole(value) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
 
 
-def _whole(name: str, value) -> int:
+def checked_whole(name: str, value) -> int:
     """A whole number >= 1 (not a float, text or bool); ValueError naming ``name`` otherwise."""
     if not (_is_whole(value) and value >= 1):
         raise ValueError(f"{name}: expected a whole number >= 1, got {value!r}")

@@ -30,7 +30,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from vsim.envs.draws import EpisodeDraws
-from vsim.envs.servo_env import OPTION_KEYS, ServoEnv, build_task, checked_options, checked_pose, checked_size
+from vsim.envs.servo_env import (
+    OPTION_KEYS, ServoEnv, build_task, checked_options, checked_pose, checked_size, checked_whole,
+)
 from vsim.envs.task import REWARD_INFO, STEP_INFO
 from vsim.math.se3 import Pose
 from vsim.run.termination import Termination
@@ -53,8 +55,7 @@ class ServoVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, **kwargs):
-        if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool) and num_envs >= 1):
-            raise ValueError(f"num_envs: expected a whole number >= 1, got {num_envs!r}")
+        num_envs = checked_whole("num_envs", num_envs)
         try:
             arguments = _ENV_ARGUMENTS.bind_partial(**kwargs)
         except TypeError as error:
@@ -67,7 +68,7 @@ class ServoVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.render_size = checked_size("render_size", render_size)
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
-        self.num_envs = int(num_envs)
+        self.num_envs = num_envs
         self.task = build_task(self.num_envs, **arguments)
         episodes = self.task.episodes
         self.scenario = self.task.scenario
