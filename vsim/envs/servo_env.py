@@ -52,9 +52,9 @@ Every step's ``info`` has ``time_s``, ``position_error_m``, ``rotation_error_deg
 
 ``env.unwrapped.model`` and ``.data`` (MuJoCo's, as Gymnasium's ``MujocoEnv`` has them; ``data``
 is set to the current state each time it is read, a copy: hold it across a step and it is stale),
-``measurement`` (the scenario's sensor now), ``goal_measurement``, ``camera_twist``, ``estimate`` (the controller's camera and target model),
-``action_from_command(command)``, ``measurement_from_features(obs)``, ``metrics()`` and
-``trajectory`` (the episode so far, the runner's Trajectory, for plots); see :mod:`vsim.envs.policies`.
+``measurement`` (the scenario's sensor now), ``goal_measurement``, ``camera_twist``, ``estimate`` (the
+controller's camera and target model), ``action_from_command(command)``, ``measurement_from_features(obs)``,
+``metrics()`` and ``trajectory`` (the episode so far, the runner's Trajectory, for plots); see :mod:`vsim.envs.policies`.
 
 ## Rendering
 
