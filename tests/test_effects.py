@@ -6,7 +6,7 @@ import pytest
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, rot_x
-from vsim.sensing.effects import Distortion, ImageEffects, finish
+from vsim.sensing.effects import Distortion, ImageEffects, finish, widest_distorted_radius
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
@@ -110,3 +110,16 @@ def test_a_barrel_lens_sees_tags_beyond_the_pinhole_image():
         measured = sensor.measure(worlds.truth(worlds.all))
     errors = np.linalg.norm(measured.pixels - camera.project(pose.apply(face.points)), axis=-1)
     assert np.all(errors < 3.0), errors  # 0.4-2.3 px measured
+
+
+@pytest.mark.parametrize("k1, k2", [(-0.35, 0.0), (-0.5, 0.0), (-0.8, 0.2), (-0.2, -0.3)])
+def test_the_widest_distorted_radius_is_where_the_sampled_lens_map_first_turns_back(k1, k2):
+    r = np.linspace(0.0, 3.0, 300_001)
+    distorted = r * (1.0 + k1 * r**2 + k2 * r**4)
+    first_turn = np.flatnonzero(np.diff(distorted) < 0)[0]
+    assert widest_distorted_radius(k1, k2) == pytest.approx(distorted[first_turn], abs=1e-6)
+
+
+@pytest.mark.parametrize("k1, k2", [(0.3, 0.0), (-1.0, 1.0), (0.0, 0.0)])
+def test_a_lens_map_that_never_turns_back_has_no_widest_radius(k1, k2):
+    assert widest_distorted_radius(k1, k2) == float("inf")

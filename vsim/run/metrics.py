@@ -1,4 +1,7 @@
-"""Run metrics, computed from a world's recorded trajectory (its true state, not the measurements).
+"""Run metrics, computed from a world's recorded trajectory: its true state (the exact pinhole view: what
+``features_lost``, ``visibility_lost_s`` and ``min_fov_margin_px`` read), and what the sensor reported
+(``features_unmeasured``, ``unmeasured_s``: a rendered camera's detector can miss a feature in view, and a lens
+can show one the pinhole view has lost).
 
 :func:`compute_metrics` is the one implementation: the runner scores each world's run with it, the
 Gymnasium envs each episode (their worlds record their steps too). :func:`pose_errors` and
@@ -34,6 +37,8 @@ class RunMetrics:
     sim_time_s: float
     wall_time_s: float
     visibility_lost_s: float = 0.0  # time with at least one feature not truly visible (out of the image or hidden)
+    features_unmeasured: bool = False  # the sensor reported fewer than every feature at some step (a detector's miss too)
+    unmeasured_s: float = 0.0  # time the controller had fewer than every feature from the sensor
 
     def to_dict(self) -> dict:
         """The fields by name (every field is a scalar, a string or None)."""
@@ -77,6 +82,7 @@ def compute_metrics(
         termination = "converged"
     min_margin = float(border_margins(camera, trajectory.true_pixels).min())
     lost = ~trajectory.visible.all(axis=1)
+    unmeasured = ~np.isfinite(trajectory.measured_pixels).all(axis=(1, 2))
     camera_positions = trajectory.camera_in_world[:, :3, 3]
     return RunMetrics(
         converged=termination == "converged",
@@ -95,4 +101,6 @@ def compute_metrics(
         sim_time_s=float(time[-1]),
         wall_time_s=float(wall_time),
         visibility_lost_s=float(np.diff(time)[lost[:-1]].sum()),  # the control periods that start with a feature lost
+        features_unmeasured=bool(unmeasured.any()),
+        unmeasured_s=float(np.diff(time)[unmeasured[:-1]].sum()),
     )

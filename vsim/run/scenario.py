@@ -26,6 +26,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, axis_angle_to_matrix, quat_to_matrix, rpy_to_matrix
 from vsim.resources import bundled_scenario
+from vsim.sensing.effects import widest_distorted_radius
 
 #: The most physics steps one run may take (about a minute of MuJoCo for one world on this machine).
 MAX_PHYSICS_STEPS = 10_000_000
@@ -402,6 +403,28 @@ class Scenario(Strict):
         if any(ord(char) < 32 or ord(char) == 127 for char in name):
             raise ValueError("control characters (a newline, a tab, ...) are not accepted; use one line of text")
         return name
+
+    @model_validator(mode="after")
+    def _sensing_fits_the_loop_and_the_lens(self) -> "Scenario":
+        control_hz = 1.0 / (self.dynamics.dt * self.dynamics.control_period_steps)
+        rate = self.sensing.rate_hz
+        if rate is not None and rate > control_hz * (1.0 + 1e-9):
+            raise ValueError(
+                f"sensing.rate_hz: {rate:g} Hz is above the control rate, {control_hz:g} Hz (a frame is taken at most once "
+                f"a control step); accepted: up to {control_hz:g}, or null for a frame every step"
+            )
+        k1, k2 = self.sensing.distortion
+        camera = self.camera.camera()
+        corners = np.array([[0.0, 0.0], [camera.width, 0.0], [0.0, camera.height], [camera.width, camera.height]])
+        corner_radius = float(np.linalg.norm(camera.pixel_to_normalized(corners), axis=-1).max())
+        widest = widest_distorted_radius(k1, k2)
+        if widest < corner_radius:
+            raise ValueError(
+                f"sensing.distortion: [{k1:g}, {k2:g}] folds the image: the lens's radial map turns back at a normalised "
+                f"radius of {widest:.3g}, inside the image's corners ({corner_radius:.3g}); accepted: coefficients whose "
+                "map keeps growing over the image (a weaker k1 < 0, or a k2 > 0)"
+            )
+        return self
 
     @model_validator(mode="after")
     def _poses_within_reach(self) -> "Scenario":

@@ -65,6 +65,17 @@ class ImageEffects:
         return np.round(255.0 * levels).astype(np.uint8)
 
 
+def widest_distorted_radius(k1: float, k2: float) -> float:
+    """The largest distorted radius r (1 + k1 r^2 + k2 r^4) (normalised coordinates) the lens forms before its radial
+    map turns back, where its slope 1 + 3 k1 r^2 + 5 k2 r^4 first reaches 0; inf where it never does. An image
+    reaching beyond it is folded: two directions meet at one pixel, and undistortion has no one answer there."""
+    turns = [root.real for root in np.roots([5.0 * k2, 3.0 * k1, 1.0]) if abs(root.imag) < 1e-12 and root.real > 0]
+    if not turns:
+        return float("inf")
+    r2 = min(turns)
+    return float(np.sqrt(r2) * (1.0 + k1 * r2 + k2 * r2 * r2))
+
+
 class Distortion:
     """Radial distortion (k1, k2) of a camera with intrinsics K: the canvas the ideal image is rendered on, the
     remap that makes the distorted image from it, and the undistortion of measured pixels."""
