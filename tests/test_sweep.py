@@ -383,6 +383,7 @@ def test_a_trial_whose_worker_dies_twice_is_recorded_as_an_error_and_run_again_o
     assert lossy.submitted == [[0, 0], [1], [1]]  # the batch, then each of its trials once more
     assert [row["status"] for row in outcome.rows] == ["error", "error"]
     assert all(row["error"] == "worker lost twice: worker 1 died (signal SIGKILL)" for row in outcome.rows)
+    assert all(row["termination"] == "error" for row in outcome.rows)  # as the README says (old: None)
     assert main(["report", str(tmp_path)]) == 0  # the report counts them (old: its errors column was always 0)
     printed = capsys.readouterr().out.splitlines()
     assert "0 of 2 trials finished, 2 could not run" in printed[0]
@@ -433,3 +434,39 @@ def test_a_ray_address_nobody_answers_is_refused_at_once():
     with pytest.raises(StudyError, match=r"--address 127.0.0.1:1: nothing answers there \(Connection refused\)"):
         _require_listening("127.0.0.1:1")
     _require_listening("auto")  # left to Ray
+
+
+def test_a_trial_errors_text_says_where_it_was_raised():
+    from vsim.study.worker import describe
+
+    def controller_step():
+        raise RuntimeError("boom")
+
+    try:
+        controller_step()
+    except RuntimeError as error:
+        text = describe(error)
+    assert text.startswith("RuntimeError: boom (at test_sweep.py:") and text.endswith(" in controller_step)")
+
+
+def test_a_grid_that_gains_a_real_level_keeps_the_whole_number_trials(tmp_path):
+    """Old: k=1,4 then k=1,4,2.5 set aside every finished part (its column int64, the study's now double) and ran
+    them all again."""
+    assert sweep("--trials", "1", "--workers", "1", "--out", str(tmp_path), *SHORT, "--grid", "controller.gains.k=1,4") == 0
+    outcome = execute(prepare(load_study(SCENARIO, grid=["controller.gains.k=1,4,2.5"], cli_set=SHORT[1:], trials=1), tmp_path), workers=1)
+    assert (outcome.reused, outcome.ran) == (2, 1) and not (tmp_path / "rejected").exists()
+    assert sorted(table(tmp_path)["controller.gains.k"]) == [1.0, 2.5, 4.0]
+
+
+def test_a_folder_records_the_code_that_ran_it_and_notes_another(tmp_path, capsys):
+    from vsim.resources import code_version
+
+    assert sweep("--trials", "1", "--workers", "1", "--out", str(tmp_path), *SHORT) == 0
+    manifest = json.loads((tmp_path / "study.json").read_text())
+    assert manifest["vsim"] == [code_version()]
+    manifest["vsim"] = ["0.0.1+an-older-commit"]
+    (tmp_path / "study.json").write_text(json.dumps(manifest))
+    capsys.readouterr()
+    assert sweep("--trials", "2", "--workers", "1", "--out", str(tmp_path), *SHORT) == 0
+    assert "its trials were run by vsim 0.0.1+an-older-commit; this is vsim " in capsys.readouterr().err
+    assert json.loads((tmp_path / "study.json").read_text())["vsim"] == ["0.0.1+an-older-commit", code_version()]

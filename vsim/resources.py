@@ -8,6 +8,7 @@ folders hold, subfolders included). Code finds a bundled file through :func:`ass
 """
 from __future__ import annotations
 
+import subprocess
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
@@ -67,3 +68,20 @@ def bundled_scenario(name: str | Path) -> Path | None:
         return path if path.is_file() else None
     except OSError:  # a name too long for the file system
         return None
+
+
+def code_version() -> str:
+    """vsim's version and, in a git checkout, its commit (``-dirty`` with uncommitted changes to tracked files):
+    what a study folder records of the code that ran its trials."""
+    from vsim import __version__
+
+    if not (PACKAGE.parent / ".git").exists():
+        return __version__
+    try:
+        described = subprocess.run(
+            ["git", "-C", str(PACKAGE.parent), "describe", "--always", "--dirty", "--abbrev=12"],
+            capture_output=True, text=True, timeout=10, check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return __version__
+    return f"{__version__}+{described}"

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from vsim.resources import code_version
 from vsim.run.scenario import ScenarioError, apply_overrides, parse_scenario
 from vsim.study import results
 from vsim.study.executors import InProcess, LocalPool, RayExecutor
@@ -45,7 +46,7 @@ def prepare(study: Study, out: Path, force: bool = False, only: list[str] = ()) 
     check_draws(plan)
     if out.exists() and not out.is_dir():
         raise StudyError(f"--out {out}: exists and is not a directory")
-    set_aside = False
+    set_aside, manifest = False, None
     if out.is_dir() and any(out.iterdir()):
         manifest = results.read_manifest(out)
         if manifest is None:
@@ -58,7 +59,14 @@ def prepare(study: Study, out: Path, force: bool = False, only: list[str] = ()) 
             if not force:
                 raise StudyError(f"--out {out}: {why}; use another --out, or --force to set them aside and start a new table")
             set_aside = True
-    return Prepared(plan, out, force, set_aside)
+    prepared = Prepared(plan, out, force, set_aside)
+    earlier = [] if set_aside or manifest is None else manifest.get("vsim", [])
+    if earlier and code_version() not in earlier:
+        prepared.notes.append(
+            f"--out {out}: its trials were run by vsim {', '.join(earlier)}; this is vsim {code_version()}, and the "
+            "table will hold trials of both (another --out, or --force, for a table of one version)"
+        )
+    return prepared
 
 
 def check_draws(plan: Plan) -> None:
@@ -119,10 +127,12 @@ def execute(
         if prepared.set_aside:
             moved = results.set_aside_folder(out)
             prepared.notes.append(f"--force: the earlier contents of {out} are now in {moved}")
+        earlier = (results.read_manifest(out) or {}).get("vsim", [])
         done, problems = results.load_rows(out, plan.columns, repair=True)
         results.write_manifest(out, {
             "study": plan.study.name, "description": plan.study.description, "identity": plan.identity(),
             "keys": plan.keys, "columns": plan.columns, "report": plan.report,
+            "vsim": list(dict.fromkeys([*earlier, code_version()])),  # every version that has run trials here
         })
         for problem in problems:
             results.log_event(out, "set_aside", detail=problem)

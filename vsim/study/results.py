@@ -129,15 +129,18 @@ def load_rows(
                 _set_aside(out, path)
             continue
         table = pq.read_table(path)
+        widened = any(table.schema.field(field.name).type != field.type for field in expected)
         kept, dropped = [], 0
         for row in table.to_pylist():
             if well_formed(row) and row["status"] == "ok" and row["key"] not in rows:
                 rows[row["key"]] = row
                 kept.append(row)
+            elif with_errors and well_formed(row) and row["status"] == "error":
+                failed.setdefault(row["key"], row)
             else:
                 dropped += 1
-                if with_errors and well_formed(row) and row["status"] == "error":
-                    failed.setdefault(row["key"], row)
+        if widened and repair and not dropped:
+            _write_part(path, kept, columns)  # the same rows, each whole-number column now real
         if dropped:
             problems.append(f"{path.name}: {dropped} row(s) that are not finished trial records (run again)")
             if repair:
@@ -164,13 +167,19 @@ def _foreign(path: Path, expected: pa.Schema) -> str | None:
         extra = [name for name in found.names if name not in expected.names]
         return f"other columns (missing {', '.join(missing[:4]) or '-'}; extra {', '.join(extra[:4]) or '-'})"
     for field in expected:
-        if found.field(field.name).type != field.type:
+        if found.field(field.name).type != field.type and not _widened(found.field(field.name).type, field.type):
             return f"column {field.name} is {found.field(field.name).type}, expected {field.type}"
     try:
         pq.read_metadata(path)
     except Exception as error:  # noqa: BLE001
         return f"unreadable ({type(error).__name__})"
     return None
+
+
+def _widened(found: pa.DataType, expected: pa.DataType) -> bool:
+    """A whole-number column that the study now reads as a real one (a grid axis of 1, 4 given a level 2.5): its
+    part files are kept and rewritten with the real type, so that the table's files agree."""
+    return pa.types.is_integer(found) and pa.types.is_floating(expected)
 
 
 def _set_aside(out: Path, path: Path, copy: bool = False) -> None:

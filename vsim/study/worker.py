@@ -15,6 +15,7 @@ import socket
 import time
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -79,7 +80,8 @@ def base_row(batch: Batch, trial: TrialTask, node: str) -> dict:
 
 
 def error_row(batch: Batch, trial: TrialTask, node: str, error: str, draw: Draw | None = None) -> dict:
-    row = {**base_row(batch, trial, node), "status": "error", "error": error}
+    """A trial that could not run: status and termination ``error``, the error's text; its metrics empty."""
+    row = {**base_row(batch, trial, node), "status": "error", "termination": "error", "error": error}
     if draw is not None:
         row.update(draw.columns)
         row.update(pose_columns("initial", draw.initial))
@@ -88,7 +90,10 @@ def error_row(batch: Batch, trial: TrialTask, node: str, error: str, draw: Draw 
 
 
 def describe(error: BaseException) -> str:
-    return f"{type(error).__name__}: {error} | {traceback.format_exc(limit=3).strip().splitlines()[-1]}"
+    """``Type: message (at file:line in function)``, the innermost frame of the error's traceback."""
+    frames = traceback.extract_tb(error.__traceback__)
+    where = f" (at {Path(frames[-1].filename).name}:{frames[-1].lineno} in {frames[-1].name})" if frames else ""
+    return f"{type(error).__name__}: {error}{where}"
 
 
 @dataclass
