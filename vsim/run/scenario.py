@@ -257,7 +257,12 @@ class CameraSpec(Strict):
 
 
 class EstimateSpec(Strict):
-    """The controller's view of the world: relative errors of its intrinsics (-1 to 10) and target size (0.01 to 100)."""
+    """The controller's view of the world: relative errors of its intrinsics (-1 to 10) and target size (0.01 to 100).
+
+    ``focal_error`` scales both focal lengths fx, fy by (1 + e); ``principal_error`` scales cx, cy (their distances
+    from the image's corner: 0.1 moves the principal point of a 640x480 image by 32 px and 24 px). Only the
+    controller's model of the camera changes (its normalized features, its PnP); the sensor's lens undistortion
+    uses the true K and coefficients (a lens calibrated exactly)."""
 
     focal_error: float = Field(0.0, gt=-1.0, le=10.0)
     principal_error: float = Field(0.0, gt=-1.0, le=10.0)
@@ -371,7 +376,8 @@ class TerminationSpec(Strict):
 
 
 def control_step_count(duration_s: float, dt: float, control_period_steps: int) -> int:
-    """Control steps of a run: t = 0, one period, ... up to duration_s (the last one included)."""
+    """Control steps of a run: t = 0, one period, ... up to the first at or after duration_s (a period that does not
+    divide duration_s ends the run up to one period past it)."""
     period = control_period_steps * dt
     return int(math.ceil(duration_s / period - 1e-9)) + 1
 

@@ -108,7 +108,8 @@ class SampledSensor:
             reset(worlds)
 
     def goal_measurement(self, truth) -> Measurement:
-        """The goal as the controller is given it: one noise-free frame, now."""
+        """The goal as the controller is given it: one frame, now, without pixel noise (a rendered goal image has its
+        image noise: frame 0's field, which the run's first frame shares, at other pixels of another view)."""
         measurement = self.sensor.measure(truth)
         return measurement.replace(frame=np.zeros(len(truth.worlds), dtype=np.int64), delivered=truth.time)
 
