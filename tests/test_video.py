@@ -155,7 +155,15 @@ def test_every_writes_every_nth_control_step(tmp_path):
     recorder = VideoRecorder(tmp_path / "every.mp4", fps=30, every=3, overview=False)
     (result,) = run_simulation(make_sim(duration_s=0.5, control_period_steps=100), [recorder])
     assert result.metrics.steps == 6
-    assert recorder.frames_written == recorder.check_file() == 2
+    assert recorder.frames_written == recorder.check_file() == 3  # steps 0 and 3, and the last, 5
+
+
+def test_the_last_frame_shows_the_runs_last_step(tmp_path):
+    """Old: a run ending between two frame ticks (converged, diverged, a short run) lost its end: a 0.01 s run's
+    one frame showed t = 0."""
+    recorder = VideoRecorder(tmp_path / "short.mp4", fps=30, overview=False)
+    (result,) = run_simulation(make_sim(duration_s=0.01), [recorder])
+    assert result.metrics.steps == 2 and recorder.frames_written == recorder.check_file() == 2
 
 
 def test_odd_frame_sizes_are_padded_to_even(tmp_path):
@@ -173,7 +181,7 @@ def test_an_exception_mid_run_still_leaves_a_playable_file(tmp_path):
     with pytest.raises(RuntimeError, match="on purpose"):
         run_simulation(make_sim(duration_s=2.0, fail_at=0.475), [recorder])
     frames, _ = read_frames(path)
-    assert len(frames) == recorder.frames_written == 10  # t = 0 .. 0.45 s; the step at 0.48 s raises
+    assert len(frames) == recorder.frames_written == 11  # t = 0 .. 0.45 s, then the last step seen (0.47 s)
     recorder.close()  # idempotent
 
 

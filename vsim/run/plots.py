@@ -64,7 +64,8 @@ def pose_errors(result: RunResult) -> dict[str, np.ndarray]:
 
 
 def plot_image_trajectories(result: RunResult) -> Figure:
-    """Feature trajectories in the image plane: true (solid), measured (dots), start (o), goal (*), border."""
+    """Feature trajectories in the image plane: true (solid where the feature is visible, dotted where it is hidden
+    or outside the image), measured (dots), start (o), goal (*), border."""
     trajectory = result.trajectory
     camera = result.scenario.camera.camera()
     figure = Figure(figsize=(7.0, 7.0 * camera.height / camera.width + 0.8), layout="constrained")
@@ -76,10 +77,13 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     for index, colour in enumerate(_colours(result)):
         true = trajectory.true_pixels[:, index]
         measured = trajectory.measured_pixels[:, index]
-        ax.plot(true[:, 0], true[:, 1], "-", color=colour, lw=1.5, label=f"{labels[index]} true")
+        seen = np.where(trajectory.visible[:, index, None], true, np.nan)
+        ax.plot(true[:, 0], true[:, 1], ":", color=colour, lw=1.0)
+        ax.plot(seen[:, 0], seen[:, 1], "-", color=colour, lw=1.5, label=f"{labels[index]} true")
         ax.plot(measured[:, 0], measured[:, 1], ".", color=colour, ms=2.5, alpha=0.6)
         ax.plot(*true[0], "o", mfc="none", mec=colour, ms=9, mew=1.5)
         ax.plot(*goal[index], "*", color=colour, mec="k", mew=0.5, ms=13)
+    ax.plot([], [], "k:", lw=1.0, label="not visible")
     ax.plot([], [], "k.", ms=4, label="measured")
     ax.plot([], [], "o", mfc="none", mec="k", label="start")
     ax.plot([], [], "*", color="w", mec="k", ms=11, label="goal")
@@ -152,14 +156,16 @@ def plot_twists(result: RunResult) -> Figure:
 
 
 def plot_commands(result: RunResult) -> Figure:
-    """The controller's command over time: linear part (v or force) and angular part (w or torque)."""
-    return _plot_six(
-        result, "command", "controller command (camera frame)", "linear: v (m/s) or f (N)", "angular: w (rad/s) or tau (N m)"
-    )
+    """The controller's command over time: a twist (v, w) or a wrench (force, torque), as the run's controller gave."""
+    if result.trajectory.command_kind == "wrench":
+        return _plot_six(result, "command", "controller command: wrench (camera frame)", "force (N)", "torque (N m)")
+    return _plot_six(result, "command", "controller command: twist (camera frame)", "v (m/s)", "w (rad/s)")
 
 
 def plot_visibility(result: RunResult) -> Figure:
-    """The smallest distance of any true feature to the image border (px, < 0 outside) and the feature depths."""
+    """The smallest distance of any true feature to the image border (px, < 0 outside), the stretches where a feature
+    is not visible (outside the image or hidden by the body) or not measured (the sensor did not report it), and
+    the feature depths."""
     trajectory = result.trajectory
     time = trajectory.time
     camera = result.scenario.camera.camera()
@@ -167,6 +173,13 @@ def plot_visibility(result: RunResult) -> Figure:
     figure, (margin_ax, depth_ax) = _figure(2)
     margin_ax.plot(time, margins.min(axis=1), "k", lw=1.5, label="min over features")
     margin_ax.axhline(0.0, color="r", ls="--", lw=1.0, label="image border")
+    across = margin_ax.get_xaxis_transform()  # x in data, y over the whole axes
+    lost = ~trajectory.visible.all(axis=1)
+    unmeasured = ~np.isfinite(trajectory.measured_pixels).all(axis=(1, 2))
+    margin_ax.fill_between(time, 0.5, 1.0, where=lost, step="post", transform=across, color="r", alpha=0.15, lw=0,
+                           label="a feature not visible")
+    margin_ax.fill_between(time, 0.0, 0.5, where=unmeasured, step="post", transform=across, color="tab:orange",
+                           alpha=0.2, lw=0, label="a feature not measured")
     margin_ax.set_ylabel("border margin (px)")
     _set_title(margin_ax, result, "field of view")
     for index, colour in enumerate(_colours(result)):

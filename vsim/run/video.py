@@ -2,12 +2,14 @@
 
 :class:`VideoRecorder` is a run observer (``run_simulation(sim, observers=[recorder])``).
 Of a run of several worlds it shows world 0. Each frame shows, on the left,
-what the eye camera renders with the measured features, their trails, the goal
+what the eye camera renders (the ideal pinhole render: the rendered sensor's blur, distortion, tone and
+image noise are not drawn) with the measured features, their trails, the goal
 features and a status line drawn on top and, on the right, an external view of
 the camera (its viewing frustum out to the target), its goal pose and the path
 it took. Frames stream to an H.264 mp4
 through imageio-ffmpeg at a fixed frame rate; control steps are sub-sampled (or
-repeated) so that the video plays in real time.
+repeated) so that the video plays in real time, and the run's last step is always the last frame (one frame
+more where the rate skipped it).
 
 Interruptions: ffmpeg writes to a temporary name beside the final one
 (:mod:`vsim.run.atomic`), renamed to the final name once the file is finished and read
@@ -345,6 +347,7 @@ class VideoRecorder:
         self.frame_size: tuple[int, int] | None = None  # (width, height) of the written frames
         self.closed = False
         self._steps_seen = 0
+        self._unshown = None  # (simulation, record) of the last step seen, when it has no frame yet
         self._start_time: float | None = None
         self._trails: list[np.ndarray] = []
         self._camera_path: list[np.ndarray] = []
@@ -368,6 +371,7 @@ class VideoRecorder:
             self._start_time = time_s
         count = self._frames_for_step(time_s)
         self._steps_seen += 1
+        self._unshown = (sim, record) if count == 0 else None
         if count == 0:
             return
         frame = self.compose(sim, record)
@@ -386,6 +390,9 @@ class VideoRecorder:
         self.closed = True
         try:
             if self._writer is not None:
+                if self._unshown is not None:  # the run's last step, which the frame rate skipped: the last frame
+                    self._write(self.compose(*self._unshown), 1)
+                    self._unshown = None
                 with sigint_deferred():
                     self._finish()
         finally:
