@@ -153,7 +153,7 @@ def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
     interleaved rounds."""
     figures = {
         "single": [], "batched_cpu": [], "batched_wall": [], "mujoco": [], "toolbox": [],
-        "kinematic_single": [], "kinematic_batched_cpu": [], "stepping": [], "stepping_rollout": [],
+        "kinematic_single": [], "kinematic_batched_cpu": [], "stepping": [], "stepping_rollout": [], "toolbox_cpu": [],
     }
     overrides = [f"duration_s={duration_s}"]
     kinematic = [*KINEMATIC_10MS, *overrides]
@@ -173,6 +173,7 @@ def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
         if python is not None:
             peer = peer_rate(python, 1)
             figures["toolbox"].append(peer["steps_per_s"])
+            figures["toolbox_cpu"].append(peer["steps_per_cpu_s"])
     best = {name: max(rates) if rates else None for name, rates in figures.items()}
     best["batched_vs_mujoco"] = max(cpu / floor for cpu, floor in zip(figures["batched_cpu"], figures["mujoco"]))
     result = results[0]
@@ -293,7 +294,7 @@ def verdict(value: float | None, target: float, higher_is_better: bool = True) -
 
 def report(figures: dict) -> None:
     ibvs = figures["ibvs"]
-    toolbox = ibvs["toolbox"]
+    toolbox, toolbox_cpu = ibvs["toolbox"], ibvs["toolbox_cpu"]
     print("\n1-2. analytic IBVS, the toolbox's 4-point case (control steps/s, best round; batched: per CPU second)")
     print(f"   vsim, one simulation (damped body, 10 physics steps/step) {ibvs['single']:10.0f}")
     print(f"   vsim, {BATCH} simulations batched, per core                {ibvs['batched_cpu']:10.0f}  ({ibvs['batched_wall']:.0f} per wall s)")
@@ -304,13 +305,16 @@ def report(figures: dict) -> None:
     print(f"   vsim kinematic (the toolbox's model), one simulation      {ibvs['kinematic_single']:10.0f}")
     print(f"   vsim kinematic, {BATCH} simulations batched, per core       {ibvs['kinematic_batched_cpu']:10.0f}")
     if toolbox:
-        print(f"   Machine Vision Toolbox IBVS.step                         {toolbox:10.0f}")
-        print(f"   one simulation / toolbox  {ibvs['single'] / toolbox:6.2f}  ({verdict(ibvs['single'] / toolbox, TARGETS['single_vs_toolbox'])})")
-        print(f"   batched / toolbox         {ibvs['batched_cpu'] / toolbox:6.2f}  ({verdict(ibvs['batched_cpu'] / toolbox, TARGETS['batched_vs_toolbox'])})")
+        print(f"   Machine Vision Toolbox IBVS.step                         {toolbox:10.0f}  ({toolbox_cpu:.0f} per CPU s)")
+        print(f"   one simulation / toolbox  {ibvs['single'] / toolbox:6.2f}  ({verdict(ibvs['single'] / toolbox, TARGETS['single_vs_toolbox'])}; per wall s)")
+        print(f"   batched / toolbox         {ibvs['batched_cpu'] / toolbox_cpu:6.2f}  "
+              f"({verdict(ibvs['batched_cpu'] / toolbox_cpu, TARGETS['batched_vs_toolbox'])}; per CPU s, both)")
         print(f"   kinematic: one / toolbox {ibvs['kinematic_single'] / toolbox:6.2f}, batched / toolbox "
-              f"{ibvs['kinematic_batched_cpu'] / toolbox:6.2f} (like for like with the toolbox; the targets are the damped body's)")
+              f"{ibvs['kinematic_batched_cpu'] / toolbox_cpu:6.2f} (like for like with the toolbox; the targets are the damped body's)")
         print(f"   cross-check: final camera position vsim {np.round(ibvs['final_camera_in_world'], 4).tolist()}, toolbox "
               f"{np.round(np.asarray(ibvs['toolbox_final_camera_position']) - [0, 0, 3], 4).tolist()} (its grid frame shifted to z = 0)")
+    else:
+        print("   one simulation / toolbox, batched / toolbox: not measured (--no-peer)")
     print(f"   batched / MuJoCo alone    {ibvs['batched_vs_mujoco']:6.2f}  ({verdict(ibvs['batched_vs_mujoco'], TARGETS['batched_vs_mujoco'])})")
     study = figures["study"]
     print(f"\n3. paper 000's NF kinematic study row, {study['pairs']} pairs, one core (trials per CPU second)")
@@ -347,6 +351,8 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     parser.add_argument("--no-peer", action="store_true", help="skip the Machine Vision Toolbox comparison")
     args = parser.parse_args()
+    if args.rounds is not None and args.rounds < 1:
+        parser.error(f"--rounds {args.rounds}: accepted: 1 or more")
     rounds = args.rounds or (1 if args.quick else 5)
     started = time.perf_counter()
     print(f"vsim bench: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "

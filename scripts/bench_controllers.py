@@ -241,10 +241,13 @@ def uncovered_controllers() -> list[str]:
 
 def print_rows(rows: list[dict]) -> None:
     width = max(len(row["label"]) for row in rows)
+    print("medians of CPU time per call over the calls whose command is valid; targets: N=1 us <= "
+          f"{TARGET_SINGLE_US:g}, law us/sim <= {TARGET_PER_SIMULATION_US:g} (the N=256 call less OpenCV's per view)")
     print(f"{'variant':<{width}}  {'valid':>7}  {'N=1 us':>8}  {'N=256 us/sim':>12}  {'OpenCV us/view':>14}  "
-          f"{'law us/sim':>10}  targets (<= {TARGET_SINGLE_US:g} us, <= {TARGET_PER_SIMULATION_US:g} us/sim)")
+          f"{'law us/sim':>10}  verdict")
     for row in rows:
-        verdict = "ok" if row["single_ok"] and row["batch_ok"] else ("N=1 OVER" if not row["single_ok"] else "N=256 OVER")
+        over = [name for name, ok in (("N=1", row["single_ok"]), ("law", row["batch_ok"])) if not ok]
+        verdict = "ok" if not over else " and ".join(over) + " OVER"
         print(
             f"{row['label']:<{width}}  {row['valid_calls']:>3}/{row['calls']:<3}  {row['single_us']:8.1f}  "
             f"{row['per_simulation_us']:12.2f}  {row['opencv_per_view_us']:14.2f}  {row['law_per_simulation_us']:10.2f}  {verdict}"

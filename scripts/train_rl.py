@@ -13,8 +13,9 @@ vectorization_mode="vector_entry_point")`` with same-step autoreset, through
 ``twist``: a body twist tracked by the plant's damped velocity loop. Training stops at the
 time budget (``--minutes`` of wall time, or of the process's CPU time with ``--clock cpu``) or after ``--timesteps`` env steps, whichever comes first, and
 saves the model and its learning curve (success rate and mean return of the last 100 training
-episodes against env steps) as ``curve.json`` and a plot (``--plot``, by default
-``docs/rl_<env>_<algo>.png``).
+episodes against env steps) as ``curve.json`` and a plot (``--plot``, by default ``OUT/curve.png``; docs/rl.md's
+is ``--plot docs/rl_face_ppo.png``). Every option is checked before training starts (one ``error:`` line, exit
+status 2).
 
 Evaluation runs the agent (deterministic actions), the scenario's navigation-function controller
 (nf_polyhedron on the face, nf_sphere on the sphere) and IBVS (point targets) on the same
@@ -30,6 +31,7 @@ import argparse
 import json
 import math
 import os
+import tempfile
 import time
 from pathlib import Path
 
@@ -47,8 +49,13 @@ ACTION = "twist"
 CURVE_EVERY_S = 15.0  # a learning-curve point this often (wall time)
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str):  # bad input: one line, exit status 2 (no usage dump)
+        self.exit(2, f"error: {message}\n")
+
+
 def parse_args() -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = _OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="face", help=f"{', '.join(ENVS)} or a registered env id")
     parser.add_argument("--algo", default="ppo", choices=("ppo", "sac"))
     parser.add_argument("--minutes", type=float, default=20.0, help="time budget for training (on --clock)")
@@ -63,10 +70,52 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--eval-episodes", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/rl_<env>_<algo>)")
-    parser.add_argument("--plot", type=Path, default=None, help="learning-curve plot (default docs/rl_<env>_<algo>.png)")
+    parser.add_argument("--plot", type=Path, default=None, help="learning-curve plot (default OUT/curve.png)")
     parser.add_argument("--model", type=Path, default=None, help="evaluate this saved model instead of training")
     parser.add_argument("--report", type=Path, default=None, help="also write the table here (.md: markdown, else JSON)")
-    return parser.parse_args()
+    args = parser.parse_args()
+    check_args(parser, args)
+    return args
+
+
+def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Every option checked before anything trains or is written (parser.error: one line, exit status 2)."""
+    register_envs()
+    if ENVS.get(args.env, args.env) not in gym.registry:
+        parser.error(f"--env {args.env}: unknown; accepted: {', '.join(ENVS)} or a registered env id")
+    for name in ("minutes", "wall_limit"):
+        value = getattr(args, name)
+        if value is not None and not (0 < value < math.inf):
+            parser.error(f"--{name.replace('_', '-')} {value:g}: accepted: a number of minutes above 0")
+    for name in ("timesteps", "num_envs", "eval_episodes", "threads"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            parser.error(f"--{name.replace('_', '-')} {value}: accepted: 1 or more")
+    if args.model is not None and not (args.model.is_file() or args.model.with_name(args.model.name + ".zip").is_file()):
+        parser.error(f"--model {args.model}: no such file (a model saved by this script, OUT/model.zip)")
+    args.out = args.out or Path("runs") / f"rl_{args.env.replace('/', '_')}_{args.algo}"
+    args.plot = args.plot or args.out / "curve.png"
+    folders = {"--out": args.out, "--plot": args.plot.parent, "--report": args.report and args.report.parent}
+    for flag, folder in folders.items():
+        if folder is not None and not _writable(folder):
+            parser.error(f"{flag} {folder}: cannot be made or written there")
+    for folder in filter(None, folders.values()):  # made once every option has passed
+        folder.mkdir(parents=True, exist_ok=True)
+
+
+def _writable(folder: Path) -> bool:
+    """Whether ``folder`` exists or can be made, and a file can be made in it: a probe file in its nearest existing
+    folder, removed at once (the one test that holds for every user and file system)."""
+    existing = next((above for above in (folder, *folder.parents) if above.exists()), None)
+    if existing is None or not existing.is_dir():
+        return False
+    try:
+        descriptor, probe = tempfile.mkstemp(dir=existing, prefix=".train-rl-probe-")
+    except OSError:
+        return False
+    os.close(descriptor)
+    os.unlink(probe)
+    return True
 
 
 class LearningCurve:
@@ -269,10 +318,7 @@ def write_report(report: dict, path: Path) -> None:
 
 def main() -> None:
     args = parse_args()
-    register_envs()
-    env_id = ENVS.get(args.env, args.env)
-    name = args.env.replace("/", "_")
-    out = args.out or Path("runs") / f"rl_{name}_{args.algo}"
+    env_id, out = ENVS.get(args.env, args.env), args.out
     model, training, curve = load(args) if args.model else train(args, env_id, out)
     env = gym.make(env_id, action=ACTION)
     seeds = range(EVAL_SEED, EVAL_SEED + args.eval_episodes)
@@ -292,7 +338,7 @@ def main() -> None:
     if curve:
         write_text(out / "curve.json", json.dumps(curve, indent=1) + "\n")
         title = f"{args.algo.upper()} on {env_id} x {training['num_envs']}, features, {ACTION} actions"
-        plot_curve(curve, title, args.plot or Path("docs") / f"rl_{name}_{args.algo}.png", rows[agent]["success_rate"])
+        plot_curve(curve, title, args.plot, rows[agent]["success_rate"])
 
 
 if __name__ == "__main__":

@@ -19,3 +19,20 @@ def test_the_ibvs_timing_runs_the_damped_body_and_the_kinematic_rows(monkeypatch
     assert figures["toolbox"] is None  # no peer asked for
     (_, _, in_mujoco, (result,)) = bench.loop_rates(bench.MVTB_SCENARIO, [*bench.KINEMATIC_10MS, "duration_s=0.1"])
     assert in_mujoco == 0.0 and result.metrics.steps == 11  # the kinematic rows step no physics: 0 s .. 0.1 s
+
+
+def test_train_rl_refuses_bad_options_before_it_trains_or_writes(tmp_path):
+    """Old: an unknown env, --minutes 0 or an unwritable --out was a traceback, the last only after training."""
+    import subprocess
+    import sys
+
+    cases = {
+        ("--env", "nope"): "error: --env nope: unknown; accepted: face, sphere, pyramid or a registered env id",
+        ("--minutes", "0"): "error: --minutes 0: accepted: a number of minutes above 0",
+        ("--eval-episodes", "0"): "error: --eval-episodes 0: accepted: 1 or more",
+        ("--out", "/dev/null/x"): "error: --out /dev/null/x: cannot be made or written there",
+    }
+    for argv, expected in cases.items():
+        done = subprocess.run([sys.executable, str(SCRIPTS / "train_rl.py"), *argv], cwd=tmp_path, capture_output=True, text=True)
+        assert done.returncode == 2 and done.stderr == expected + "\n", (argv, done.stderr)
+    assert list(tmp_path.iterdir()) == []

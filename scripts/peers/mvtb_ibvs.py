@@ -10,7 +10,7 @@ simulation.
 runs the servo once to the toolbox's 0.5 px error norm (iterations and the
 camera path), then ``repeats`` times for ``timed_steps`` steps each without
 stopping at convergence (the steady-state cost of a step, as vsim's loop is
-timed), and prints one JSON object with the best steps/s.
+timed), and prints one JSON object with the best steps per wall second and per CPU second.
 
 The toolbox moves the camera by ``SE3.Delta(v)``, the first-order motion
 trnorm(I + [w]x, v). ``--exponential-update`` replaces it by the exponential map
@@ -48,15 +48,15 @@ def run_once(limit, eterm=0.5):
     servo.init()
     positions = [camera.pose.t.tolist()]
     iterations = None
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     for k in range(limit):
         status = servo.step(k)
         positions.append(camera.pose.t.tolist())
         if status == 1:
             iterations = k + 1
             break
-    elapsed = time.perf_counter() - start
-    return (len(positions) - 1) / elapsed, iterations, positions
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
+    return (len(positions) - 1) / elapsed, (len(positions) - 1) / cpu, iterations, positions
 
 
 def main():
@@ -66,11 +66,12 @@ def main():
     repeats = int(arguments[1]) if len(arguments) > 1 else 1
     if exponential:
         VISUAL_SERVO.SE3 = ExponentialSE3
-    _, iterations, positions = run_once(timed_steps)
-    rate = max(run_once(timed_steps, eterm=-1.0)[0] for _ in range(repeats))
+    _, _, iterations, positions = run_once(timed_steps)
+    timed = [run_once(timed_steps, eterm=-1.0)[:2] for _ in range(repeats)]
     print(json.dumps({
         "update": "exponential" if exponential else "toolbox",
-        "steps_per_s": rate,
+        "steps_per_s": max(wall for wall, _ in timed),
+        "steps_per_cpu_s": max(cpu for _, cpu in timed),
         "timed_steps": timed_steps,
         "iterations_to_tolerance": iterations,
         "positions": positions,
