@@ -14,9 +14,9 @@ from __future__ import annotations
 import math
 import os
 import stat
-from pathlib import Path
 import types
 import typing
+from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
@@ -56,7 +56,9 @@ class Strict(BaseModel):
             for name, value in data.items():
                 field = cls.model_fields.get(name)
                 if isinstance(value, bool) and field is not None and _numeric(field.annotation):
-                    raise ValueError(f"{name}: expected a number, got {str(value).lower()} (YAML reads yes, no, on and off as booleans)")
+                    raise ValueError(
+                        f"{name}: expected a number, got {str(value).lower()} (YAML reads yes, no, on and off as booleans)"
+                    )
         return data
 
 

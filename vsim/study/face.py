@@ -394,7 +394,6 @@ def held_wrench_radius(goal: Pose, period: float, scenario) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(closed))))
 
 
-
 def held_wrench_unstable_goals(periods_s: tuple[float, ...], pairs: int = 200, seed: int = 0) -> dict:
     """For each control period: the study's goals (pairs 0..pairs-1) at which the NF damped row's loop, linearized
     with the wrench held that period (:func:`held_wrench_radius`), is unstable (spectral radius >= 1), and the
