@@ -246,7 +246,7 @@ def test_a_study_file_given_to_run_is_named_as_one(tmp_path, capsys, monkeypatch
 def test_export_refuses_a_textures_folder_that_is_a_file(tmp_path, capsys, monkeypatch):
     (tmp_path / "textures").write_text("a file")
     err = refused(["export", QUICKSTART, "scene.xml"], tmp_path, capsys, monkeypatch)
-    assert f"OUT scene.xml: its textures go to textures, which is a regular file" in err
+    assert "OUT scene.xml: its textures go to textures, which is a regular file" in err
 
 
 def test_a_saved_run_needs_the_npz_suffix(tmp_path, capsys, monkeypatch):
