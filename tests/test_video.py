@@ -17,8 +17,9 @@ import mujoco
 from vsim.controllers.base import Command, Controller, register
 from vsim.math.se3 import Pose, rot_z
 from vsim.run.runner import Simulation, run_simulation
-from vsim.run.scenario import parse_scenario
+from vsim.run.scenario import load_scenario, parse_scenario
 from vsim.run.video import (
+    frames_point,
     ExternalView,
     VideoError,
     VideoRecorder,
@@ -261,3 +262,15 @@ def test_world_points_project_onto_their_rendered_image(quarter_turns):
     pixel, in_front = view.project(printed[seen].reshape(-1, 3))  # the target sits at the world origin
     assert in_front.all()
     np.testing.assert_allclose(pixel, found[seen].reshape(-1, 2), atol=1.0)
+
+
+def test_the_external_view_frames_the_camera_again_when_it_leaves(tmp_path):
+    """Old: framed once at the first frame: IBVS's 180 deg retreat to 20 m left the panel, camera and path."""
+    from vsim.resources import scenarios_dir
+
+    recorder = VideoRecorder(tmp_path / "retreat.mp4", fps=30)
+    simulation = Simulation(load_scenario(scenarios_dir() / "classical" / "ibvs_rot180.yaml"))
+    (result,) = run_simulation(simulation, [recorder])
+    assert result.metrics.termination == "diverged" and result.metrics.final_position_error_m > 10.0
+    assert frames_point(recorder._view, result.trajectory.camera_in_world[-1][:3, 3])
+    assert frames_point(recorder._view, result.trajectory.camera_in_world[0][:3, 3])

@@ -6,7 +6,7 @@ what the eye camera renders (the ideal pinhole render: the rendered sensor's blu
 image noise are not drawn) with the measured features, their trails, the goal
 features and a status line drawn on top and, on the right, an external view of
 the camera (its viewing frustum out to the target), its goal pose and the path
-it took. Frames stream to an H.264 mp4
+it took, framed at the start and framed again over the whole path whenever the camera leaves the panel. Frames stream to an H.264 mp4
 through imageio-ffmpeg at a fixed frame rate; control steps are sub-sampled (or
 repeated) so that the video plays in real time, and the run's last step is always the last frame (one frame
 more where the rate skipped it).
@@ -187,6 +187,13 @@ def external_view(
         lookat, _fitting_distance(view, points, pads, radius), view.azimuth_deg, view.elevation_deg, fovy_deg,
         render_size, turns,
     )
+
+
+def frames_point(view: ExternalView, point: np.ndarray, border: float = 0.05) -> bool:
+    """Whether ``point`` (world) lies in front of the view and inside its image, ``border`` of each side in."""
+    pixel, in_front = view.project(point)
+    size = np.array(view.render_size[::-1] if view.quarter_turns else view.render_size, dtype=float)
+    return bool(in_front[0] and np.all(pixel[0] >= border * size) and np.all(pixel[0] <= (1.0 - border) * size))
 
 
 def _fitting_distance(view: ExternalView, points: np.ndarray, pads: np.ndarray, radius: float, fill: float = 0.85) -> float:
@@ -451,12 +458,14 @@ class VideoRecorder:
         camera_in_world = Pose.from_matrix(record.camera_in_world[0])
         frustum = frustum_lines(camera_in_world, sim.camera, max(float(record.target_in_camera[0][2, 3]), 0.05))
         goal_frustum = frustum_lines(goal_camera, sim.camera, max(float(goal.d[2]), 0.05))
-        if self._view is None:
+        if self._view is None or not frames_point(self._view, camera_in_world.d):
+            # framed at the start, and framed again (zoomed out over the whole path) when the camera leaves the panel
             side = np.asarray(scene.model.camera(OVERVIEW_CAMERA).pos, dtype=float)
             corners = np.array([end for _, end in frustum[:4] + goal_frustum[:4]])
             self._view = external_view(
-                np.zeros(3), [camera_in_world.d, goal_camera.d], sim.target.rho, side,
-                float(scene.model.vis.global_.fovy), self._overview_size(scene), also_show=corners,
+                np.zeros(3), [self._camera_path[0], goal_camera.d, camera_in_world.d], sim.target.rho, side,
+                float(scene.model.vis.global_.fovy), self._overview_size(scene),
+                also_show=np.vstack([corners, *self._camera_path]),
             )
         view = self._view
         image = view.turned(self._renderer.overview(*view.render_size, camera=view.mjv_camera()))
