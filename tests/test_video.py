@@ -19,6 +19,7 @@ from vsim.math.se3 import Pose, rot_z
 from vsim.run.runner import Simulation, run_simulation
 from vsim.run.scenario import load_scenario, parse_scenario
 from vsim.run.video import (
+    external_view,
     frames_point,
     ExternalView,
     VideoError,
@@ -244,10 +245,10 @@ def test_external_view_axes_are_mujocos_free_camera():
     assert gl_camera.frustum_top / gl_camera.frustum_near == pytest.approx(math.tan(math.radians(22.5)), rel=1e-5)
 
 
-@pytest.mark.parametrize("quarter_turns", [0, 1, -1])
+@pytest.mark.parametrize("quarter_turns", [0, 1, -1, 2])
 def test_world_points_project_onto_their_rendered_image(quarter_turns):
     sim = make_sim(duration_s=0.1)
-    size = (640, 480) if quarter_turns == 0 else (480, 640)
+    size = (640, 480) if quarter_turns in (0, 2) else (480, 640)
     view = ExternalView(np.zeros(3), 0.7, 30.0, 60.0, float(sim.scene.model.vis.global_.fovy), size, quarter_turns)
     far = sim.scene.states_at(Pose.stack([Pose(np.eye(3), [0.0, 0.0, 50.0])]))[0]
     sim.scene.load(far)  # the camera body out of the way: it would hide the tags' middles
@@ -274,3 +275,14 @@ def test_the_external_view_frames_the_camera_again_when_it_leaves(tmp_path):
     assert result.metrics.termination == "diverged" and result.metrics.final_position_error_m > 10.0
     assert frames_point(recorder._view, result.trajectory.camera_in_world[-1][:3, 3])
     assert frames_point(recorder._view, result.trajectory.camera_in_world[0][:3, 3])
+
+
+def test_the_external_view_puts_the_camera_left_of_the_target_whatever_its_side():
+    """Old: the view was turned by the size of the line of sight's screen components, not their signs: paper 002's
+    camera came out on the right."""
+    rng = np.random.default_rng(3)
+    for direction in rng.normal(size=(40, 3)):
+        camera = 1.5 * direction / np.linalg.norm(direction)
+        view = external_view(np.zeros(3), [camera, 0.6 * camera], 0.1, np.array([2.0, -2.0, 1.5]), 45.0, (640, 480))
+        (camera_pixel, target_pixel), in_front = view.project(np.array([camera, np.zeros(3)]))
+        assert in_front.all() and camera_pixel[0] < target_pixel[0], (direction, view.quarter_turns)

@@ -107,7 +107,7 @@ class ExternalView:
     elevation_deg: float
     fovy_deg: float
     render_size: tuple[int, int]  # (width, height) before turning
-    quarter_turns: int  # 0 or +-1
+    quarter_turns: int  # 0, +-1 or 2 (a half turn)
 
     def mjv_camera(self) -> mujoco.MjvCamera:
         camera = mujoco.MjvCamera()
@@ -143,12 +143,13 @@ class ExternalView:
             return np.column_stack([height - pixels[:, 1], pixels[:, 0]])
         if self.quarter_turns == -1:  # anticlockwise: (u, v) -> (v, width - u)
             return np.column_stack([pixels[:, 1], width - pixels[:, 0]])
+        if self.quarter_turns == 2:  # a half turn: (u, v) -> (width - u, height - v)
+            return np.column_stack([width - pixels[:, 0], height - pixels[:, 1]])
         return pixels
 
     def turned(self, image: np.ndarray) -> np.ndarray:
-        if self.quarter_turns == 0:
-            return image
-        return cv2.rotate(image, cv2.ROTATE_90_CLOCKWISE if self.quarter_turns == 1 else cv2.ROTATE_90_COUNTERCLOCKWISE)
+        rotations = {1: cv2.ROTATE_90_CLOCKWISE, -1: cv2.ROTATE_90_COUNTERCLOCKWISE, 2: cv2.ROTATE_180}
+        return image if self.quarter_turns == 0 else cv2.rotate(image, rotations[self.quarter_turns])
 
 
 def external_view(
@@ -179,9 +180,12 @@ def external_view(
         fovy_deg, panel_size, 0,
     )
     _, _, up, right = upright.axes()
-    upward = float(sight @ up)
-    turns = 0 if abs(upward) < abs(float(sight @ right)) else (1 if upward > 0 else -1)
-    render_size = panel_size if turns == 0 else (panel_size[1], panel_size[0])
+    upward, rightward = float(sight @ up), float(sight @ right)
+    if abs(upward) >= abs(rightward):
+        turns = 1 if upward > 0 else -1
+    else:
+        turns = 0 if rightward > 0 else 2  # a line of sight running leftward: turned half round
+    render_size = panel_size if turns in (0, 2) else (panel_size[1], panel_size[0])
     view = ExternalView(lookat, 1.0, upright.azimuth_deg, upright.elevation_deg, fovy_deg, render_size, turns)
     return ExternalView(
         lookat, _fitting_distance(view, points, pads, radius), view.azimuth_deg, view.elevation_deg, fovy_deg,
@@ -192,7 +196,7 @@ def external_view(
 def frames_point(view: ExternalView, point: np.ndarray, border: float = 0.05) -> bool:
     """Whether ``point`` (world) lies in front of the view and inside its image, ``border`` of each side in."""
     pixel, in_front = view.project(point)
-    size = np.array(view.render_size[::-1] if view.quarter_turns else view.render_size, dtype=float)
+    size = np.array(view.render_size[::-1] if view.quarter_turns in (1, -1) else view.render_size, dtype=float)
     return bool(in_front[0] and np.all(pixel[0] >= border * size) and np.all(pixel[0] <= (1.0 - border) * size))
 
 
