@@ -92,7 +92,7 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     ax.set_xlabel("u (px)")
     ax.set_ylabel("v (px)")
     _set_title(ax, result, "image-plane feature trajectories")
-    ax.legend(fontsize=7, loc="upper right", ncols=2, framealpha=0.8)
+    ax.legend(fontsize=7, loc="best", ncols=2, framealpha=0.8)
     return figure
 
 
@@ -122,14 +122,13 @@ def plot_pose_errors(result: RunResult) -> Figure:
             ax.plot(time, errors[key][:, axis], lw=1.2, label=label)
         ax.axhline(tolerance, color="0.5", ls="--", lw=1.0, label="tolerance")
         ax.axhline(0.0, color="0.8", lw=0.8)
+        if result.metrics.time_to_converge_s is not None:
+            ax.axvline(result.metrics.time_to_converge_s, color="g", ls=":", lw=1.2, label="time to converge")
         ax.set_ylabel(f"{key} error ({unit})")
-        ax.legend(fontsize=7, ncols=5, loc="upper right")
+        ax.legend(fontsize=7, ncols=6, loc="best")
         ax.grid(alpha=0.3)
     _set_title(position_ax, result, "pose error (target in camera vs goal)")
     rotation_ax.set_xlabel("time (s)")
-    if result.metrics.time_to_converge_s is not None:
-        for ax in (position_ax, rotation_ax):
-            ax.axvline(result.metrics.time_to_converge_s, color="g", ls=":", lw=1.2)
     return figure
 
 
@@ -145,7 +144,7 @@ def _plot_six(result: RunResult, key: str, what: str, linear_unit: str, angular_
     _set_title(linear_ax, result, what)
     for ax in (linear_ax, angular_ax):
         ax.axhline(0.0, color="0.8", lw=0.8)
-        ax.legend(fontsize=7, ncols=3, loc="upper right")
+        ax.legend(fontsize=7, ncols=3, loc="best")
         ax.grid(alpha=0.3)
     return figure
 
@@ -188,7 +187,7 @@ def plot_visibility(result: RunResult) -> Figure:
     depth_ax.set_xlabel("time (s)")
     for ax in (margin_ax, depth_ax):
         ax.grid(alpha=0.3)
-    margin_ax.legend(fontsize=7, loc="upper right")
+    margin_ax.legend(fontsize=7, loc="best")
     return figure
 
 
