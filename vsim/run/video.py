@@ -283,30 +283,40 @@ def draw_features(image: np.ndarray, trails: np.ndarray, goal: np.ndarray, colou
             cv2.circle(image, centre, 5 * _SUBPIXEL, colour, -1, cv2.LINE_AA, _SUBPIXEL_BITS)
 
 
+def text_scale(width_px: int) -> float:
+    """How large the overlays' text is on an image ``width_px`` wide: 1 at 640 px, from 0.6 to 3."""
+    return float(np.clip(width_px / 640.0, 0.6, 3.0))
+
+
 def draw_text_lines(image: np.ndarray, lines: list[str], origin: tuple[int, int] = (8, 8), scale: float = 0.5) -> None:
     """Text on a darkened band, one string per line, from the top-left ``origin``."""
     lines = [line for line in lines if line]
     if not lines:
         return
-    (_, height), baseline = cv2.getTextSize("Ag", _FONT, scale, 1)
-    step = height + baseline + 4
-    width = max(cv2.getTextSize(line, _FONT, scale, 1)[0][0] for line in lines)
+    thickness = 1 if scale < 1.0 else 2
+    (_, height), baseline = cv2.getTextSize("Ag", _FONT, scale, thickness)
+    step = height + baseline + round(4 * scale / 0.5)
+    width = max(cv2.getTextSize(line, _FONT, scale, thickness)[0][0] for line in lines)
     x0, y0 = origin
     band = image[y0 : y0 + step * len(lines) + 4, x0 : x0 + width + 8]
     band[:] = (band * 0.35).astype(image.dtype)
     for row, line in enumerate(lines):
-        cv2.putText(image, line, (x0 + 4, y0 + 2 + height + row * step), _FONT, scale, _WHITE, 1, cv2.LINE_AA)
+        cv2.putText(image, line, (x0 + 4, y0 + 2 + height + row * step), _FONT, scale, _WHITE, thickness, cv2.LINE_AA)
 
 
 def status_lines(
-    time_s: float, controller: str, position_error: float, rotation_error_deg: float, info: dict, width_px: int
+    time_s: float, controller: str, position_error: float, rotation_error_deg: float, info: dict, width_px: int,
+    scale: float = 0.5,
 ) -> list[str]:
-    """The status text: time, controller and pose error, then the controller's internals wrapped to ``width_px``."""
-    lines = [f"t {time_s:6.2f} s   {controller}   pose error {position_error:.4f} m  {rotation_error_deg:.2f} deg"]
-    current = ""
-    for item in (f"{key} {value:.3g}" for key, value in info.items() if np.isfinite(value)):
+    """The status text: time, controller and pose error, then the controller's internals, wrapped to ``width_px``
+    at the text ``scale``."""
+    items = [f"t {time_s:6.2f} s", controller, f"pose error {position_error:.4f} m  {rotation_error_deg:.2f} deg"]
+    items += [f"{key} {value:.3g}" for key, value in info.items() if np.isfinite(value)]
+    lines, current = [], ""
+    for index, item in enumerate(items):
         candidate = f"{current}   {item}" if current else item
-        if current and cv2.getTextSize(candidate, _FONT, 0.5, 1)[0][0] > width_px - 24:
+        fits = cv2.getTextSize(candidate, _FONT, scale, 1)[0][0] <= width_px - 24
+        if current and (not fits or index == 3):  # the internals start a line of their own
             lines.append(current)
             candidate = item
         current = candidate
@@ -448,11 +458,15 @@ class VideoRecorder:
         pose = Pose.from_matrix(record.target_in_camera[0])
         position_error, rotation_error = pose.distance_to(sim.goal_pose[0])
         info = {"valid": float(record.valid[0]), **{key: column[0] for key, column in record.info.items()}}
+        scale = text_scale(image.shape[1])
         lines = status_lines(
-            record.time[0], sim.controller.name, position_error, math.degrees(rotation_error), info, image.shape[1]
+            record.time[0], sim.controller.name, position_error, math.degrees(rotation_error), info, image.shape[1],
+            0.5 * scale,
         )
-        draw_text_lines(image, lines)
-        draw_text_lines(image, ["camera view: o goal  * measured  - trail"], (8, image.shape[0] - 30), 0.45)
+        draw_text_lines(image, lines, scale=0.5 * scale)
+        draw_text_lines(
+            image, ["camera view: o goal  * measured  - trail"], (8, image.shape[0] - round(30 * scale)), 0.45 * scale
+        )
         return image
 
     def _overview_panel(self, sim, record) -> np.ndarray:
@@ -479,7 +493,9 @@ class VideoRecorder:
         apex, in_front = view.project(camera_in_world.d)
         if in_front[0]:
             cv2.circle(image, tuple(_fixed(apex[0])), 5 * _SUBPIXEL, _FRUSTUM_RGB, -1, cv2.LINE_AA, _SUBPIXEL_BITS)
-        draw_text_lines(image, ["external view: camera (yellow), goal (green), path (blue)"], scale=0.45)
+        draw_text_lines(
+            image, ["external view: camera (yellow), goal (green), path (blue)"], scale=0.45 * text_scale(image.shape[1])
+        )
         return image
 
     def _write(self, frame: np.ndarray, count: int) -> None:
