@@ -148,3 +148,11 @@ def test_run_writes_metrics_of_a_known_run(tmp_path):
     assert metrics["final_position_error_m"] < 1e-3 and metrics["final_rotation_error_deg"] < 0.1
     assert metrics["min_fov_margin_px"] > 0 and not metrics["features_lost"]
     assert metrics["steps"] > 10 and 0 < metrics["time_to_converge_s"] < 10
+
+
+def test_the_readmes_scenario_runs_as_written(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    block = readme[readme.index("A scenario, its sections written out"):].split("```yaml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "my-scenario.yaml"
+    path.write_text(block)
+    assert main(["run", str(path), "--set", "duration_s=0.2", "--quiet"]) == 0
