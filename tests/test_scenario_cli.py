@@ -110,6 +110,7 @@ def test_invalid_scenarios_exit_2_with_one_clear_line(case, tmp_path, capsys):
         (["run", str(QUICKSTART), "--set", "controller.type=magic"], "controller.type: unknown controller 'magic'"),
         (["run", str(QUICKSTART), "--bogus"], "vsim run: unrecognized arguments: --bogus (vsim run --help lists its options)"),
         (["run", str(QUICKSTART), "--set", "controller=ibvs"], "controller: expected a mapping of fields (gains, max_speed, type)"),
+        (["run", str(QUICKSTART), "--video", "v.mp4", "--video-fps", "0"], "--video-fps 0: accepted: 1 to 240 frames per second"),
         (["sweep", str(QUICKSTART), "--trials", "0", "--out", "x"], "--trials 0: accepted: 1 to 1,000,000"),
         (["sweep", str(QUICKSTART), "--trials", "1000000000", "--out", "x"], "--trials 1000000000: accepted: 1 to 1,000,000"),
         (["sweep", str(QUICKSTART), "--trials", "2", "--seed", "-1", "--out", "x"], "--seed -1: accepted: 0 to 9223372036854775806"),
@@ -156,3 +157,13 @@ def test_the_readmes_scenario_runs_as_written(tmp_path):
     path = tmp_path / "my-scenario.yaml"
     path.write_text(block)
     assert main(["run", str(path), "--set", "duration_s=0.2", "--quiet"]) == 0
+
+
+def test_the_video_options_set_its_rate_and_panels(tmp_path):
+    import imageio.v2 as imageio
+
+    path = tmp_path / "eye.mp4"
+    assert main(["run", str(QUICKSTART), "--set", "duration_s=0.5", "--video", str(path), "--video-fps", "10",
+                 "--video-eye-only", "--quiet"]) == 0
+    with imageio.get_reader(path) as reader:
+        assert reader.get_meta_data()["fps"] == 10 and reader.count_frames() == 6 and reader.get_data(0).shape == (480, 640, 3)

@@ -178,6 +178,8 @@ def cmd_run(args) -> int:
     video_path = _writable_file(args.video, "--video") if args.video is not None else None
     if video_path is not None and video_path.suffix.lower() != ".mp4":
         raise CliError(f"--video {args.video}: only .mp4 files are written")
+    if not 1.0 <= args.video_fps <= 240.0:
+        raise CliError(f"--video-fps {args.video_fps:g}: accepted: 1 to 240 frames per second")
     plots_dir = _plots_dir(args.plots) if args.plots is not None else None
     trajectory_path = _trajectory_file(args.trajectory) if args.trajectory is not None else None
     _distinct_outputs({"--metrics": metrics_path, "--video": video_path, "--trajectory": trajectory_path})
@@ -187,7 +189,7 @@ def cmd_run(args) -> int:
     if video_path is not None:
         from vsim.run.video import VideoRecorder
 
-        observers.append(VideoRecorder(video_path))
+        observers.append(VideoRecorder(video_path, fps=args.video_fps, overview=not args.video_eye_only))
     try:
         (result,) = run_simulation(simulation, observers)
     except VideoError as error:
@@ -426,6 +428,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field, e.g. controller.type=ibvs")
     run.add_argument("--metrics", metavar="PATH", help="write the run metrics as JSON")
     run.add_argument("--video", metavar="PATH", help="write an mp4 of the camera view and an external view")
+    run.add_argument("--video-fps", type=float, default=30.0, metavar="FPS",
+                     help="the video's frame rate, 1 to 240 (default 30; it plays in real time)")
+    run.add_argument("--video-eye-only", action="store_true", help="the video shows the camera view alone")
     run.add_argument("--plots", metavar="DIR", help="write PNG figures of the run")
     run.add_argument("--trajectory", metavar="PATH.npz", help="save the run (scenario and trajectory) for vsim view")
     run.add_argument("--quiet", action="store_true", help="print nothing")
