@@ -6,8 +6,8 @@ what the eye camera renders (the ideal pinhole render: the rendered sensor's blu
 image noise are not drawn) with the measured features, their trails, the goal
 features and a status line drawn on top and, on the right, an external view of
 the camera (its viewing frustum out to the target), its goal pose and the path
-it took, framed at the start and framed again over the whole path whenever the camera leaves the panel. Frames stream to an H.264 mp4
-through imageio-ffmpeg at a fixed frame rate; control steps are sub-sampled (or
+it took, framed at the start and framed again over the whole path whenever the camera leaves the panel.
+Frames stream to an H.264 mp4 through imageio-ffmpeg at a fixed frame rate; control steps are sub-sampled (or
 repeated) so that the video plays in real time, and the run's last step is always the last frame (one frame
 more where the rate skipped it).
 
@@ -288,12 +288,16 @@ def text_scale(width_px: int) -> float:
     return float(np.clip(width_px / 640.0, 0.6, 3.0))
 
 
+def _thickness(scale: float) -> int:
+    return 1 if scale < 1.0 else 2
+
+
 def draw_text_lines(image: np.ndarray, lines: list[str], origin: tuple[int, int] = (8, 8), scale: float = 0.5) -> None:
     """Text on a darkened band, one string per line, from the top-left ``origin``."""
     lines = [line for line in lines if line]
     if not lines:
         return
-    thickness = 1 if scale < 1.0 else 2
+    thickness = _thickness(scale)
     (_, height), baseline = cv2.getTextSize("Ag", _FONT, scale, thickness)
     step = height + baseline + round(4 * scale / 0.5)
     width = max(cv2.getTextSize(line, _FONT, scale, thickness)[0][0] for line in lines)
@@ -315,7 +319,7 @@ def status_lines(
     lines, current = [], ""
     for index, item in enumerate(items):
         candidate = f"{current}   {item}" if current else item
-        fits = cv2.getTextSize(candidate, _FONT, scale, 1)[0][0] <= width_px - 24
+        fits = cv2.getTextSize(candidate, _FONT, scale, _thickness(scale))[0][0] <= width_px - 24
         if current and (not fits or index == 3):  # the internals start a line of their own
             lines.append(current)
             candidate = item
