@@ -191,3 +191,25 @@ def test_random_poses_for_the_rendered_camera_keep_the_tag_of_every_feature_whol
             assert in_view(pose, camera, target, 40.0, tags).all()
     finally:
         simulation.close()
+
+
+def test_a_single_tags_ambiguous_view_gives_no_pose():
+    """One face tag seen small and far at the image's corner: its two planar poses reproject about as well
+    (1.35 times apart), and IPPE's better one was 120 deg off the truth, reported as known. Now no pose."""
+    truth = Pose(  # pose 47 of a probe's random draws (the view is sensitive to it: it is given to full precision)
+        np.array([
+            [-0.8299112557801911, -0.055710910676758964, 0.5551068383301655],
+            [-0.36722273014119866, -0.6945050745370978, -0.6187165489219314],
+            [0.41999377852176656, -0.7173276767794384, 0.5559192658374261],
+        ]),
+        [0.7583703528423538, 0.5306128663684103, 1.3958291703968293],
+    )
+    face = PolyhedronFace()
+    camera = Camera.from_fovy(640, 480, np.deg2rad(45.0))
+    worlds = Worlds(Scene(face, camera), 1)
+    worlds.reset(Pose.stack([truth]))
+    with RenderedSensor(worlds, camera) as sensor:
+        measured = sensor.measure(worlds.truth(worlds.all))
+    assert measured.visible[0].tolist() == [False, False, False, True]
+    _, known = measured_pose(measured, camera, face)
+    assert not known[0]

@@ -28,6 +28,12 @@ from vsim.measurement import Measurement
 from vsim.targets import Target
 
 MIN_POINTS = 4
+#: One printed tag's view is ambiguous where its two IPPE poses lie AMBIGUOUS_DEG or more apart and reproject within
+#: AMBIGUITY_RATIO of each other: both explain the image about as well, and nothing says which is true (over 150
+#: random rendered poses of the face and the cloud, the two single-tag views whose pose was 121 and 145 deg off
+#: had ratios 1.35 and 1.11; the right single-tag poses, but one, 1.5 and more, or their two poses close).
+AMBIGUITY_RATIO = 1.5
+AMBIGUOUS_DEG = 10.0
 #: Coplanar: no point farther from the plane through the points than this fraction of their extent.
 COPLANAR_TOLERANCE = 1e-6
 #: The refinement's stopping rule: at most 100 Gauss-Newton steps, or a step below 1e-14.
@@ -60,13 +66,20 @@ def _in_front(model: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> bool:
     return float((model @ R[2]).min()) + float(tvec[2, 0]) > IN_FRONT_DEPTH
 
 
-def _solve_view(model: np.ndarray, normalized: np.ndarray, coplanar: bool) -> tuple[np.ndarray, np.ndarray] | None:
+def _solve_view(
+    model: np.ndarray, normalized: np.ndarray, coplanar: bool, unambiguous: bool = False
+) -> tuple[np.ndarray, np.ndarray] | None:
     """(rvec, tvec) of one view from its seen model points (M, 3) and normalized pixels (M, 2), or None
-    (the caller checks that the refined pose puts the points in front)."""
+    (the caller checks that the refined pose puts the points in front). With ``unambiguous``, a plane's view
+    whose two IPPE poses both lie in front, AMBIGUOUS_DEG or more apart, and reproject about as well (the
+    second's error under AMBIGUITY_RATIO times the first's) has no pose."""
     start = None
     if coplanar:
-        count, rvecs, tvecs, _ = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_IPPE)
-        start = next(((r, t) for r, t in zip(rvecs[:count], tvecs[:count]) if _in_front(model, r, t)), None)
+        count, rvecs, tvecs, errors = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_IPPE)
+        in_front = [(r, t, float(e)) for r, t, e in zip(rvecs[:count], tvecs[:count], np.ravel(errors)) if _in_front(model, r, t)]
+        if unambiguous and len(in_front) == 2 and _ambiguous(*in_front):
+            return None
+        start = in_front[0][:2] if in_front else None
     if start is None:
         try:
             solved, rvec, tvec = cv2.solvePnP(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_SQPNP)
@@ -78,11 +91,18 @@ def _solve_view(model: np.ndarray, normalized: np.ndarray, coplanar: bool) -> tu
     return cv2.solvePnPRefineVVS(model, normalized, _IDENTITY, None, *start, REFINE_CRITERIA)
 
 
+def _ambiguous(first: tuple, second: tuple) -> bool:
+    """Whether two IPPE poses (rvec, tvec, reprojection error), the better first, tie: far apart, about as good."""
+    apart = np.degrees(np.linalg.norm(cv2.Rodrigues(cv2.Rodrigues(first[0])[0].T @ cv2.Rodrigues(second[0])[0])[0]))
+    return bool(apart >= AMBIGUOUS_DEG and second[2] < AMBIGUITY_RATIO * first[2])
+
+
 def estimate_pose(
-    pixels: np.ndarray, visible: np.ndarray, model_points: np.ndarray, camera: Camera
+    pixels: np.ndarray, visible: np.ndarray, model_points: np.ndarray, camera: Camera, unambiguous: bool = False
 ) -> tuple[Pose, np.ndarray]:
     """Target poses in the camera frame from each row's visible features (pixels (N, P, 2), visible (N, P));
-    (poses (N,), solved (N,) bool), the pose NaN where not solved."""
+    (poses (N,), solved (N,) bool), the pose NaN where not solved (with ``unambiguous``, also where the view of
+    four points, one tag's corners, has two poses far apart that reproject about as well: :func:`_solve_view`)."""
     pixels = np.asarray(pixels, dtype=float)
     normalized = camera.pixel_to_normalized(pixels)
     model_points = np.ascontiguousarray(model_points, dtype=float)
@@ -92,7 +112,10 @@ def estimate_pose(
     for row in np.flatnonzero(visible.sum(axis=1) >= MIN_POINTS):
         seen = visible[row]
         coplanar = _coplanar_subset(model_points.tobytes(), seen.tobytes())
-        solution = _solve_view(np.ascontiguousarray(model_points[seen]), np.ascontiguousarray(normalized[row, seen]), coplanar)
+        solution = _solve_view(  # the ambiguity test on the views of one tag alone (four corners)
+            np.ascontiguousarray(model_points[seen]), np.ascontiguousarray(normalized[row, seen]), coplanar,
+            unambiguous and seen.sum() == 4,
+        )
         if solution is not None:
             R[row] = cv2.Rodrigues(solution[0])[0]
             d[row] = solution[1][:, 0]
@@ -105,10 +128,14 @@ def estimate_pose(
 def measured_pose(measurement: Measurement, camera: Camera, target: Target) -> tuple[Pose, np.ndarray]:
     """The sensor's poses when it provides them, else PnP with the controller's camera and target model:
     on every corner of the printed tags found where the sensor detected tags (one tag's four corners
-    suffice, as for a marker board), else on the feature pixels; (poses (N,), known (N,) bool)."""
+    suffice, as for a marker board, unless its view is ambiguous: a small or far tag's two planar poses
+    reproject about as well, and the wrong one was taken up to 146 deg off), else on the feature pixels;
+    (poses (N,), known (N,) bool)."""
     if measurement.target_in_camera is not None:
         return measurement.target_in_camera, np.ones(len(measurement), dtype=bool)
     if measurement.tag_corners is not None:
         corners = measurement.tag_corners.reshape(len(measurement), -1, 2)
-        return estimate_pose(corners, np.isfinite(corners).all(axis=-1), target.tag_corners.reshape(-1, 3), camera)
+        return estimate_pose(
+            corners, np.isfinite(corners).all(axis=-1), target.tag_corners.reshape(-1, 3), camera, unambiguous=True
+        )
     return estimate_pose(measurement.pixels, measurement.visible, target.points, camera)
