@@ -313,8 +313,8 @@ def report(result: dict) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--poses", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--poses", type=int, default=200, help="poses drawn per target (default 200; 30 for a quick look)")
+    parser.add_argument("--seed", type=int, default=0, help="the poses' seed (default 0)")
     parser.add_argument("--only", nargs="*", default=None, help="targets to study (default: all four)")
     parser.add_argument("--effects", action="store_true", help="also measure the poses under each of the camera's effects")
     parser.add_argument("--json", default=None, help="also write the table as JSON here")
