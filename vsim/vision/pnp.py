@@ -4,7 +4,7 @@ Per view (row), the seen pixels are first mapped to normalized coordinates with 
 controller's own camera estimate (this handles skew, which OpenCV's camera matrix
 ignores), then solved with identity intrinsics by OpenCV: ``SOLVEPNP_IPPE`` for coplanar
 model points (of its two solutions, the better one that puts every point in front of the
-camera), ``SOLVEPNP_SQPNP`` otherwise and where IPPE has no such solution, each refined to
+camera; for one printed tag's corners, none where the two tie: :data:`AMBIGUITY_RATIO`), ``SOLVEPNP_SQPNP`` otherwise and where IPPE has no such solution, each refined to
 the least-squares minimum of the reprojection error by ``cv2.solvePnPRefineVVS`` (virtual
 visual servoing: Gauss-Newton steps through the points' interaction matrices).
 ``cv2.solvePnPRefineLM`` stops at a small relative decrease of the error, which on a face's
