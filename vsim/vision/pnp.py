@@ -4,8 +4,8 @@ Per view (row), the seen pixels are first mapped to normalized coordinates with 
 controller's own camera estimate (this handles skew, which OpenCV's camera matrix
 ignores), then solved with identity intrinsics by OpenCV: ``SOLVEPNP_IPPE`` for coplanar
 model points (of its two solutions, the better one that puts every point in front of the
-camera; for one printed tag's corners, none where the two tie: :data:`AMBIGUITY_RATIO`), ``SOLVEPNP_SQPNP`` otherwise and where IPPE has no such solution, each refined to
-the least-squares minimum of the reprojection error by ``cv2.solvePnPRefineVVS`` (virtual
+camera; for one printed tag's corners, none where the two tie: :data:`AMBIGUITY_RATIO`),
+``SOLVEPNP_SQPNP`` otherwise and where IPPE has no such solution, each refined to the least-squares minimum of the reprojection error by ``cv2.solvePnPRefineVVS`` (virtual
 visual servoing: Gauss-Newton steps through the points' interaction matrices).
 ``cv2.solvePnPRefineLM`` stops at a small relative decrease of the error, which on a face's
 flat valley leaves the pose up to 6e-3 from the minimum under 1 px noise (the error's gradient
@@ -76,7 +76,9 @@ def _solve_view(
     start = None
     if coplanar:
         count, rvecs, tvecs, errors = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_IPPE)
-        in_front = [(r, t, float(e)) for r, t, e in zip(rvecs[:count], tvecs[:count], np.ravel(errors)) if _in_front(model, r, t)]
+        in_front = [
+            (r, t, float(e)) for r, t, e in zip(rvecs[:count], tvecs[:count], np.ravel(errors)) if _in_front(model, r, t)
+        ]
         if unambiguous and len(in_front) == 2 and _ambiguous(*in_front):
             return None
         start = in_front[0][:2] if in_front else None
