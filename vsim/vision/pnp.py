@@ -5,8 +5,9 @@ controller's own camera estimate (this handles skew, which OpenCV's camera matri
 ignores), then solved with identity intrinsics by OpenCV: ``SOLVEPNP_IPPE`` for coplanar
 model points (of its two solutions, the better one that puts every point in front of the
 camera; for one printed tag's corners, none where the two tie: :data:`AMBIGUITY_RATIO`),
-``SOLVEPNP_SQPNP`` otherwise and where IPPE has no such solution, each refined to the least-squares minimum of the reprojection error by ``cv2.solvePnPRefineVVS`` (virtual
-visual servoing: Gauss-Newton steps through the points' interaction matrices).
+``SOLVEPNP_SQPNP`` otherwise and where IPPE has no such solution, each refined to the least-squares
+minimum of the reprojection error by ``cv2.solvePnPRefineVVS`` (virtual visual servoing: Gauss-Newton
+steps through the points' interaction matrices).
 ``cv2.solvePnPRefineLM`` stops at a small relative decrease of the error, which on a face's
 flat valley leaves the pose up to 6e-3 from the minimum under 1 px noise (the error's gradient
 up to 7e-7); the Gauss-Newton steps end with a gradient below 1e-9. A row with fewer than 4
