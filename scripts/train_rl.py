@@ -31,7 +31,6 @@ import argparse
 import json
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -39,6 +38,7 @@ import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 import gymnasium as gym
 from gymnasium.vector import AutoresetMode
 from vsim.controllers.base import ControllerError
+from vsim.cli import CliError, writable_dir
 from vsim.envs import register_envs
 from vsim.envs.policies import ControllerPolicy, ModelPolicy, evaluate, find_controller, summarize
 
@@ -104,17 +104,11 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
 
 
 def _writable(folder: Path) -> bool:
-    """Whether ``folder`` exists or can be made, and a file can be made in it: a probe file in its nearest existing
-    folder, removed at once (the one test that holds for every user and file system)."""
-    existing = next((above for above in (folder, *folder.parents) if above.exists()), None)
-    if existing is None or not existing.is_dir():
-        return False
+    """Whether ``folder`` exists or can be made, and a file can be made there (vsim's own output check)."""
     try:
-        descriptor, probe = tempfile.mkstemp(dir=existing, prefix=".train-rl-probe-")
-    except OSError:
+        writable_dir(str(folder), "--out")
+    except CliError:
         return False
-    os.close(descriptor)
-    os.unlink(probe)
     return True
 
 

@@ -112,7 +112,7 @@ def _distinct_outputs(paths: dict[str, Path | None]) -> None:
         seen[resolved] = flag
 
 
-def _writable_file(path: str, flag: str) -> Path:
+def writable_file(path: str, flag: str) -> Path:
     """An output file: a new path or an existing regular file (replaced atomically), in an existing directory
     that can be written, with names the file system takes. A directory, a device, a FIFO, a socket or a
     symbolic link there is refused, never replaced."""
@@ -128,7 +128,7 @@ def _writable_file(path: str, flag: str) -> Path:
     return target
 
 
-def _writable_dir(path: str, flag: str, files: tuple[Path, ...] = ()) -> Path:
+def writable_dir(path: str, flag: str, files: tuple[Path, ...] = ()) -> Path:
     """An output folder: an existing directory (not a symbolic link) or a new one (made after the run, in an
     existing directory that can be written). ``files``: the names it will hold; any of them that exists must be
     a regular file (it is replaced atomically)."""
@@ -174,8 +174,8 @@ def cmd_run(args) -> int:
     from vsim.run.scenario import load_scenario
     from vsim.run.video import VideoError
 
-    metrics_path = _writable_file(args.metrics, "--metrics") if args.metrics is not None else None
-    video_path = _writable_file(args.video, "--video") if args.video is not None else None
+    metrics_path = writable_file(args.metrics, "--metrics") if args.metrics is not None else None
+    video_path = writable_file(args.video, "--video") if args.video is not None else None
     if video_path is not None and video_path.suffix.lower() != ".mp4":
         raise CliError(f"--video {args.video}: only .mp4 files are written")
     if not 1.0 <= args.video_fps <= 240.0:
@@ -218,7 +218,7 @@ def cmd_export(args) -> int:
     from vsim.run.scenario import load_scenario
     from vsim.sim.scene import write_scene
 
-    out = _writable_file(args.out, "OUT")
+    out = writable_file(args.out, "OUT")
     if out.suffix.lower() != ".xml":
         raise CliError(f"OUT {args.out}: an MJCF file ending in .xml")
     textures = out.parent / "textures"
@@ -236,19 +236,19 @@ def cmd_export(args) -> int:
 def _study_plots_dir(path: str, flag: str, spec: dict) -> Path:
     from vsim.study.report import plot_names
 
-    return _writable_dir(path, flag, tuple(Path(name) for name in plot_names(spec)))
+    return writable_dir(path, flag, tuple(Path(name) for name in plot_names(spec)))
 
 
 def _plots_dir(path: str) -> Path:
     from vsim.run.plots import run_plot_files
 
-    return _writable_dir(path, "--plots", tuple(run_plot_files(path)))
+    return writable_dir(path, "--plots", tuple(run_plot_files(path)))
 
 
 def _trajectory_file(path: str) -> Path:
     from vsim.run.saved_run import SUFFIX
 
-    target = _writable_file(path, "--trajectory")
+    target = writable_file(path, "--trajectory")
     if target.suffix != SUFFIX:
         raise CliError(f"--trajectory {path}: a saved run is a {SUFFIX} file; give a name ending in {SUFFIX}")
     return target
@@ -319,7 +319,7 @@ def cmd_sweep(args) -> int:
     study = load_study(args.study, grid=args.grid, cli_set=args.set, trials=args.trials, seed=args.seed)
     if args.batch_size is not None:
         study.batch_size = args.batch_size
-    out = _writable_dir(str(Path("runs") / study.name) if args.out is None else args.out, "--out")
+    out = writable_dir(str(Path("runs") / study.name) if args.out is None else args.out, "--out")
     prepared = prepare(study, out, force=args.force, only=args.only)  # every check; nothing written yet
     plots_dir = _study_plots_dir(args.plots, "--plots", prepared.plan.report) if args.plots is not None else None
     bar = _progress_bar(len(prepared.plan.trials), quiet=args.quiet)
