@@ -90,11 +90,19 @@ def _label(row: dict, keys: list[str]) -> str:
     return " / ".join(_text(row[key]) for key in keys) or "all"
 
 
+COUNTS_PLOT = "counts.png"
+
+
+def _plot_name(column: str) -> str:
+    """The figure file of a tally or median column."""
+    return f"{column}.png"
+
+
 def plot_names(spec: dict) -> list[str]:
     """The files :func:`write_plots` may write for a report spec."""
-    names = ["counts.png"] if spec.get("counts") else []
-    names += [f"{name}.png" for name in spec.get("tally", [])]
-    return names + [f"{name}.png" for name in spec.get("median", [])[:1]]
+    names = [COUNTS_PLOT] if spec.get("counts") else []
+    names += [_plot_name(name) for name in spec.get("tally", [])]
+    return names + [_plot_name(name) for name in spec.get("median", [])[:1]]
 
 
 def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list[Path]:
@@ -127,7 +135,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
             ax.barh([i + (k - (len(counts) - 1) / 2) * height for i in range(len(summary))], shares, height, label=name)
         ax.set_xlim(0, 1)
         ax.legend(fontsize=7)
-        written.append(_save(fig, directory / "counts.png"))
+        written.append(_save(fig, directory / COUNTS_PLOT))
     for name in spec.get("tally", []):
         fig, ax = figure(f"{name} per row")
         values = list(dict.fromkeys(value for row in summary for value in row[name]))
@@ -139,7 +147,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
         ax.set_xlabel("trials", fontsize=7)
         if values:  # a tally of no trials (every run succeeded) has no bars to name
             ax.legend(fontsize=7)
-        written.append(_save(fig, directory / f"{name}.png"))
+        written.append(_save(fig, directory / _plot_name(name)))
     medians = spec.get("median", [])
     if medians:
         name = medians[0]
@@ -151,7 +159,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
                        positions=range(len(data)), widths=0.6)
             ax.set_yticks(range(len(labels)), labels, fontsize=7)
             ax.set_xlabel(name, fontsize=7)
-            written.append(_save(fig, directory / f"{name}.png"))
+            written.append(_save(fig, directory / _plot_name(name)))
     return written
 
 
