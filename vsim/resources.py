@@ -8,6 +8,7 @@ folders hold, subfolders included). Code finds a bundled file through :func:`ass
 """
 from __future__ import annotations
 
+import functools
 import subprocess
 from pathlib import Path
 
@@ -70,9 +71,10 @@ def bundled_scenario(name: str | Path) -> Path | None:
         return None
 
 
+@functools.lru_cache(maxsize=1)
 def code_version() -> str:
     """vsim's version and, in a git checkout, its commit (``-dirty`` with uncommitted changes to tracked files):
-    what a study folder records of the code that ran its trials."""
+    what a study folder records of the code that ran its trials (asked of git once a process)."""
     from vsim import __version__
 
     if not (PACKAGE.parent / ".git").exists():

@@ -37,6 +37,7 @@ class Prepared:
     force: bool
     set_aside: bool  # the folder holds other results that --force sets aside
     notes: list[str] = field(default_factory=list)
+    versions: list[str] = field(default_factory=list)  # the vsim versions that ran the trials the folder keeps
 
 
 def prepare(study: Study, out: Path, force: bool = False, only: list[str] = ()) -> Prepared:
@@ -59,8 +60,8 @@ def prepare(study: Study, out: Path, force: bool = False, only: list[str] = ()) 
             if not force:
                 raise StudyError(f"--out {out}: {why}; use another --out, or --force to set them aside and start a new table")
             set_aside = True
-    prepared = Prepared(plan, out, force, set_aside)
     earlier = [] if set_aside or manifest is None else manifest.get("vsim", [])
+    prepared = Prepared(plan, out, force, set_aside, versions=earlier)
     if earlier and code_version() not in earlier:
         prepared.notes.append(
             f"--out {out}: its trials were run by vsim {', '.join(earlier)}; this is vsim {code_version()}, and the "
@@ -127,12 +128,11 @@ def execute(
         if prepared.set_aside:
             moved = results.set_aside_folder(out)
             prepared.notes.append(f"--force: the earlier contents of {out} are now in {moved}")
-        earlier = (results.read_manifest(out) or {}).get("vsim", [])
         done, problems = results.load_rows(out, plan.columns, repair=True)
         results.write_manifest(out, {
             "study": plan.study.name, "description": plan.study.description, "identity": plan.identity(),
             "keys": plan.keys, "columns": plan.columns, "report": plan.report,
-            "vsim": list(dict.fromkeys([*earlier, code_version()])),  # every version that has run trials here
+            "vsim": list(dict.fromkeys([*prepared.versions, code_version()])),  # every version that ran trials here
         })
         for problem in problems:
             results.log_event(out, "set_aside", detail=problem)
