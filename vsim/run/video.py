@@ -109,6 +109,11 @@ class ExternalView:
     render_size: tuple[int, int]  # (width, height) before turning
     quarter_turns: int  # 0, +-1 or 2 (a half turn)
 
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height) of the turned image."""
+        return self.render_size[::-1] if self.quarter_turns in (1, -1) else self.render_size
+
     def mjv_camera(self) -> mujoco.MjvCamera:
         camera = mujoco.MjvCamera()
         camera.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -196,7 +201,7 @@ def external_view(
 def frames_point(view: ExternalView, point: np.ndarray, border: float = 0.05) -> bool:
     """Whether ``point`` (world) lies in front of the view and inside its image, ``border`` of each side in."""
     pixel, in_front = view.project(point)
-    size = np.array(view.render_size[::-1] if view.quarter_turns in (1, -1) else view.render_size, dtype=float)
+    size = np.array(view.image_size, dtype=float)
     return bool(in_front[0] and np.all(pixel[0] >= border * size) and np.all(pixel[0] <= (1.0 - border) * size))
 
 
