@@ -31,6 +31,20 @@ def test_undistort_inverts_opencvs_lens_model():
     assert np.isnan(Distortion(CAMERA, K1, K2).undistort(np.full((2, 2), np.nan))).all()
 
 
+def test_distort_is_the_radial_model_and_undistort_its_inverse():
+    """r_d = r (1 + k1 r^2 + k2 r^4) in normalised coordinates, along the same direction from the principal point."""
+    lens = Distortion(CAMERA, K1, K2)
+    ideal = np.random.default_rng(1).uniform([10, 10], [310, 230], (50, 2))
+    normalised = (ideal - [CAMERA.cx, CAMERA.cy]) / [CAMERA.fx, CAMERA.fy]
+    r2 = (normalised**2).sum(axis=-1, keepdims=True)
+    expected = normalised * (1.0 + K1 * r2 + K2 * r2**2) * [CAMERA.fx, CAMERA.fy] + [CAMERA.cx, CAMERA.cy]
+    np.testing.assert_allclose(lens.distort(ideal), expected, atol=1e-9)
+    np.testing.assert_allclose(lens.undistort(lens.distort(ideal)), ideal, atol=1e-6)
+    with_missing = ideal[:3].copy()
+    with_missing[1] = np.nan
+    assert np.isnan(lens.distort(with_missing)[1]).all() and np.isfinite(lens.distort(with_missing)[[0, 2]]).all()
+
+
 def test_the_distorted_image_shows_a_point_where_the_lens_puts_it():
     """A bright dot at an ideal pixel appears, in the distorted image, at OpenCV's distorted pixel: the last one
     lies beyond the sensor's pinhole image, up and left of its corner, where the barrel lens still sees it (the

@@ -147,6 +147,38 @@ def test_a_video_of_several_worlds_shows_world_0(tmp_path):
     assert paths[0].read_bytes() == paths[1].read_bytes()
 
 
+def test_the_eye_panel_is_the_image_the_rendered_camera_took(tmp_path):
+    """With the rendered sensor the eye panel is the image its detector read (image noise and lens distortion
+    drawn), not the ideal render; the measured marks, undistorted by the sensor, are drawn where the lens put
+    them. Old: the ideal render, so a video never showed the noise or the lens a run measured through."""
+    scenario = parse_scenario({
+        "target": {"type": "polyhedron_face"}, "controller": {"type": "ibvs"}, "duration_s": 0.01,
+        "initial": {"target_in_camera": {"position": [0.12, 0.08, 0.7], "rotation": {"axis": [0, 0, 1], "angle_deg": 20}}},
+        "goal": {"target_in_camera": {"position": [0.0, 0.0, 0.8]}},
+        "sensing": {"mode": "rendered", "image_noise": 4, "distortion": [-0.3, 0.1]},
+    })
+    sim = Simulation(scenario)
+    frames = []
+
+    class Kept(VideoRecorder):
+        def _write(self, frame, count):
+            frames.append((frame, sim.sensor.sensor.last_images[0].copy(), self._renderer.rgb()))
+
+    try:
+        (result,) = run_simulation(sim, [Kept(tmp_path / "eye.mp4", overview=False)])
+        lens = sim.sensor.sensor.distortion
+        frame, taken, ideal = frames[0]
+        assert (frame == taken).all(-1).mean() > 0.85 and (frame == ideal).all(-1).mean() < 0.05
+        measured = result.trajectory.measured_pixels[0]
+        seen = lens.distort(measured)
+        assert np.isfinite(measured).all() and np.linalg.norm(seen - measured, axis=-1).max() > 4.0
+        for pixel, colour in zip(seen, sim.target.colours):
+            u, v = np.round(pixel).astype(int)
+            assert np.array_equal(frame[v, u], colour)
+    finally:
+        sim.close()
+
+
 def test_long_control_periods_repeat_frames_to_play_in_real_time(tmp_path):
     recorder = VideoRecorder(tmp_path / "slow.mp4", fps=30, overview=False)
     run_simulation(make_sim(duration_s=0.5, control_period_steps=100), [recorder])

@@ -2,8 +2,10 @@
 
 :class:`VideoRecorder` is a run observer (``run_simulation(sim, observers=[recorder])``).
 Of a run of several worlds it shows world 0. Each frame shows, on the left,
-what the eye camera renders (the ideal pinhole render: the rendered sensor's blur, distortion, tone and
-image noise are not drawn) with the measured features, their trails, the goal
+what the camera saw: with the rendered sensor, the last image its camera took (at its frame rate, with its
+blur, distortion, exposure, gamma and image noise: the image its detector read; the marks drawn are the
+measurement delivered, an earlier image's under latency), with the analytic sensor the ideal pinhole render;
+with the measured features, their trails, the goal
 features and a status line drawn on top and, on the right, an external view of
 the camera (its viewing frustum out to the target), its goal pose and the path
 it took, framed at the start and framed again over the whole path whenever the camera leaves the panel.
@@ -37,6 +39,8 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.math.se3 import Pose
 from vsim.run.atomic import temporary_path
+from vsim.sensing.effects import Distortion
+from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.render import CameraRenderer
 from vsim.sim.scene import OVERVIEW_CAMERA, Scene
 
@@ -462,8 +466,11 @@ class VideoRecorder:
         return 2 * round(height * 2 / 3), height
 
     def _eye_panel(self, sim, record) -> np.ndarray:
-        image = self._renderer.rgb()
-        draw_features(image, np.asarray(self._trails), np.asarray(sim.controller.goal.pixels[0], dtype=float), sim.target.colours)
+        image, lens = self._camera_image(sim)
+        trails, goal = np.asarray(self._trails), np.asarray(sim.controller.goal.pixels[0], dtype=float)
+        if lens is not None:  # the measurement is undistorted: its marks drawn where the lens put them
+            trails, goal = lens.distort(trails), lens.distort(goal)
+        draw_features(image, trails, goal, sim.target.colours)
         pose = Pose.from_matrix(record.target_in_camera[0])
         position_error, rotation_error = pose.distance_to(sim.goal_pose[0])
         info = {"valid": float(record.valid[0]), **{key: column[0] for key, column in record.info.items()}}
@@ -477,6 +484,14 @@ class VideoRecorder:
             image, ["camera view: o goal  * measured  - trail"], (8, image.shape[0] - round(30 * scale)), 0.45 * scale
         )
         return image
+
+    def _camera_image(self, sim) -> tuple[np.ndarray, Distortion | None]:
+        """World 0's camera image to draw on, and the lens that distorted it (None: a pinhole image): the rendered
+        sensor's last image of it, else the ideal render."""
+        sensor = getattr(sim.sensor, "sensor", None)  # the camera inside the frame rate, latency and noise
+        if isinstance(sensor, RenderedSensor) and 0 in sensor.last_images:
+            return sensor.last_images[0].copy(), sensor.distortion
+        return self._renderer.rgb(), None
 
     def _overview_panel(self, sim, record) -> np.ndarray:
         scene = sim.scene

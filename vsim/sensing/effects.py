@@ -99,6 +99,17 @@ class Distortion:
         position (bilinear)."""
         return cv2.remap(image, self.map_u, self.map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
+    def distort(self, pixels: np.ndarray) -> np.ndarray:
+        """(..., 2) where the lens forms ideal pixels ``pixels`` in the distorted image (NaN stays NaN)."""
+        pixels = np.asarray(pixels, dtype=np.float64)
+        flat = pixels.reshape(-1, 2)
+        finite = np.isfinite(flat).all(axis=-1)
+        out = np.full(flat.shape, np.nan)
+        if finite.any():
+            rays = cv2.convertPointsToHomogeneous(cv2.undistortPoints(flat[finite].reshape(-1, 1, 2), self.K, None))
+            out[finite] = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), self.K, self.coefficients)[0].reshape(-1, 2)
+        return out.reshape(pixels.shape)
+
     def undistort(self, pixels: np.ndarray) -> np.ndarray:
         """(..., 2) ideal pixels of distorted ones (NaN stays NaN)."""
         pixels = np.asarray(pixels, dtype=np.float64)

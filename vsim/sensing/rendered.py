@@ -85,6 +85,8 @@ class RenderedSensor:
         self._detector = None if self.layout is None else TagDetector(self.layout)
         self._trackers: dict[int, TagTracker | SphereMeter] = {}  # per world, made on first use
         self._frames = np.zeros(worlds.count, dtype=np.int64)  # images taken per world since its reset
+        #: The last image each world's camera took (what its detector read), by world; none before its first.
+        self.last_images: dict[int, np.ndarray] = {}
 
     def __enter__(self) -> "RenderedSensor":
         return self
@@ -122,7 +124,8 @@ class RenderedSensor:
         frame = self._frames[world]
         self._frames[world] += 1
         rng = np.random.default_rng((int(self.seeds[world]), int(frame))) if self.effects.noise > 0.0 else None
-        return finish(rendered, self.effects, self.distortion, rng)
+        self.last_images[world] = finish(rendered, self.effects, self.distortion, rng)
+        return self.last_images[world]
 
     def _blurred(self, truth: TrueState, row: int, offsets: np.ndarray) -> np.ndarray:
         """The mean of the renders at the camera's poses ``offsets`` (s) before the frame along its twist."""
@@ -168,6 +171,7 @@ class RenderedSensor:
         chosen = list(self._trackers) if worlds is None else np.asarray(worlds).tolist()
         for world in chosen:
             self._trackers.pop(world, None)
+            self.last_images.pop(world, None)
         self._frames[slice(None) if worlds is None else np.asarray(worlds)] = 0
 
     def close(self) -> None:
