@@ -48,6 +48,7 @@ def write_assets(directory: Path = ASSET_DIR) -> list[Path]:
         target = target_class()
         spec = scene_skeleton(target)
         configure(spec, target, DEFAULT_CAMERA, BodyParams())
+        spec.modelfiledir = str(directory)  # where its backdrop texture now is
         path = directory / f"{kind}.xml"
         write_scene(spec, path)
         written.append(path)

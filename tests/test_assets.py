@@ -1,6 +1,7 @@
 """assets/: the MJCF scenes vsim loads are what scripts/write_assets.py writes; the model a scenario steps
 is the asset with the scenario's values set, and `vsim export` writes it so that MuJoCo loads the same
 model back (masses, inertias, damping, actuators, cameras, lights) and steps it to the same state."""
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -97,6 +98,8 @@ def test_export_writes_the_model_the_run_steps(tmp_path):
     try:
         stepped = simulation.scene.model
         exported = mujoco.MjModel.from_xml_path(str(out))
+        assert stepped.light_castshadow.any() and not exported.light_castshadow.any()  # as vsim renders it: no shadows
+        exported.light_castshadow[:] = stepped.light_castshadow
         compiled_equal(exported, stepped)
         assert exported.body("camera").mass[0] == 2.5
         # the same state stepped by both models: equal bit for bit
@@ -121,3 +124,59 @@ def test_the_exported_xml_opens_in_mujoco_from_another_folder(tmp_path):
 def test_export_refuses_a_path_that_is_not_xml(tmp_path, capsys):
     assert main(["export", str(SCENARIO), str(tmp_path / "scene.txt")]) == 2
     assert "error: OUT" in capsys.readouterr().err and not (tmp_path / "scene.txt").exists()
+
+
+@pytest.mark.parametrize("sets", [[], ["sensing.mode=rendered", "sensing.shadows=true"]])
+def test_the_exported_xml_renders_the_eye_image_vsim_renders(tmp_path, sets):
+    """MuJoCo's own renderer of the exported file draws vsim's eye image (within its 6-digit rounding of the
+    intrinsics): the file carries vsim's multisamples, shadow map, mesh quality and the lights' shadows. Old: the
+    key light cast shadows and the buffer was multisampled, 10% of the pixels over 10 levels off."""
+    from vsim.sim.render import CameraRenderer
+
+    out = tmp_path / "scene.xml"
+    assert main(["export", "quickstart", str(out), "--quiet", *[f"--set={s}" for s in sets]]) == 0
+    simulation = Simulation(load_scenario("quickstart", sets))
+    try:
+        simulation.worlds.load(0)
+        with CameraRenderer(simulation.scene, shadows=simulation.scenario.sensing.shadows) as renderer:
+            ours = renderer.rgb()
+        model = mujoco.MjModel.from_xml_path(str(out))
+        data = mujoco.MjData(model)
+        mujoco.mj_setState(model, data, simulation.worlds.states[0], Scene.STATE)
+        mujoco.mj_forward(model, data)
+        with mujoco.Renderer(model, *simulation.camera.size[::-1].astype(int)) as plain:
+            plain.update_scene(data, camera="eye")
+            theirs = plain.render()
+        assert np.abs(theirs.astype(int) - ours.astype(int)).max() <= 2
+    finally:
+        simulation.close()
+
+
+@pytest.mark.parametrize("make", ["symlink", "fifo", "directory"])
+def test_export_refuses_a_texture_path_it_cannot_replace(tmp_path, capsys, make):
+    """Old: a symbolic link in textures/ was followed and its target overwritten, a FIFO hung the export, a
+    folder gave a traceback after writing the other textures."""
+    textures = tmp_path / "textures"
+    textures.mkdir()
+    kept = tmp_path / "kept.txt"
+    kept.write_text("kept")
+    there = textures / "backdrop.png"
+    {"symlink": lambda: there.symlink_to(kept), "fifo": lambda: os.mkfifo(there), "directory": there.mkdir}[make]()
+    assert main(["export", "quickstart", str(tmp_path / "scene.xml")]) == 2
+    assert capsys.readouterr().err.startswith(f"error: OUT {textures}: {there} is a")
+    assert kept.read_text() == "kept" and sorted(p.name for p in tmp_path.iterdir()) == ["kept.txt", "textures"]
+    assert [p.name for p in textures.iterdir()] == ["backdrop.png"]
+
+
+def test_a_face_of_more_points_than_its_asset_file_adds_their_prints():
+    """The asset file holds the default face's four prints; a face of 5 to 8 points gets the others added to
+    the spec (old: every run, export and env of such a face failed with an AttributeError)."""
+    scenario = load_scenario("quickstart", ["target.num_points=6", "sensing.mode=rendered", "duration_s=0.02"])
+    simulation = Simulation(scenario)
+    try:
+        model = simulation.scene.model
+        assert [model.geom(f"print_{i}").id >= 0 for i in range(6)] == [True] * 6
+        measured = simulation.sensor.measure(simulation.worlds.truth(simulation.worlds.all))
+        assert measured.pixels.shape == (1, 6, 2) and measured.visible.all()
+    finally:
+        simulation.close()

@@ -214,22 +214,31 @@ def cmd_run(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from vsim.run.runner import scenario_spec
+    from vsim.run.runner import build_target, scenario_spec
     from vsim.run.scenario import load_scenario
-    from vsim.sim.scene import write_scene
+    from vsim.sim.render import render_settings, set_render_settings
+    from vsim.sim.scene import scene_files
 
     out = writable_file(args.out, "OUT")
     if out.suffix.lower() != ".xml":
         raise CliError(f"OUT {args.out}: an MJCF file ending in .xml")
-    textures = out.parent / "textures"
-    kind = _kind(textures, "OUT")
-    if kind is not None and kind != stat.S_IFDIR:
-        raise CliError(f"OUT {args.out}: its textures go to {textures}, which is {_KINDS.get(kind, 'not a directory')}; give another folder")
     scenario = load_scenario(args.scenario, args.set)
+    spec = scenario_spec(scenario)
+    set_render_settings(spec, render_settings(build_target(scenario), shadows=scenario.sensing.shadows))
+    xml, textures = scene_files(spec)
+    folder = out.parent / spec.compiler.texturedir
+    kind = _kind(folder, "OUT")
+    if kind is not None and kind != stat.S_IFDIR:
+        raise CliError(f"OUT {args.out}: its textures go to {folder}, which is {_KINDS.get(kind, 'not a directory')}; give another folder")
+    folder = writable_dir(str(folder), "OUT", tuple(Path(name) for name in textures))
+    folder.mkdir(exist_ok=True)
+    for name, data in textures.items():
+        with atomic_output(folder / name) as temporary:
+            temporary.write_bytes(data)
     with atomic_output(out) as temporary:
-        write_scene(scenario_spec(scenario), temporary)
+        temporary.write_text(xml)
     if not args.quiet:
-        print(f"{out}: the model of {scenario.name} (textures in {out.parent / 'textures'})")
+        print(f"{out}: the model of {scenario.name} (textures in {folder})")
     return 0
 
 
@@ -442,7 +451,7 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--speed", type=float, default=1.0, help="playback speed (1: real time)")
     view.set_defaults(func=cmd_view)
 
-    export = sub.add_parser("export", help="write the MJCF model a scenario steps (python -m mujoco.viewer --mjcf OUT opens it)")
+    export = sub.add_parser("export", help="write the MJCF model a scenario steps, with its camera's render settings (python -m mujoco.viewer --mjcf OUT opens it; numbers to MuJoCo's 6 significant digits)")
     export.add_argument("scenario", help="scenario YAML file")
     export.add_argument("out", metavar="OUT", help="the .xml file to write (its textures go to textures/ beside it)")
     export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field")

@@ -78,6 +78,17 @@ def render_settings(target: Target, pretty: bool = False, shadows: bool = False)
     return base
 
 
+def set_render_settings(spec: mujoco.MjSpec, settings: RenderSettings) -> None:
+    """Write ``settings`` into a scene spec, so that MuJoCo's own renderer of its MJCF draws the eye view as
+    vsim does: the offscreen multisamples, the shadow map, the built-in meshes' quality, and the lights casting
+    shadows only when shadows are on (``vsim export``)."""
+    spec.visual.quality.offsamples = settings.offsamples
+    spec.visual.quality.shadowsize = settings.shadowsize
+    spec.visual.quality.numslices, spec.visual.quality.numstacks = settings.mesh
+    for light in spec.lights:
+        light.castshadow = light.castshadow and settings.shadows
+
+
 def _check_process() -> None:
     """Refuse to create a context in a forked child of a process that held one (it would deadlock)."""
     pid = os.getpid()

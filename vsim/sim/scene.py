@@ -9,8 +9,8 @@ camera element sits in the body rotated by pi about x. That rotation
 """
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass
-import shutil
 from pathlib import Path
 
 import cv2
@@ -131,6 +131,8 @@ def configure(spec: mujoco.MjSpec, target: Target, camera: Camera, body: BodyPar
     spec.joint(BALL_JOINT).damping = [body.angular_damping, 0.0, 0.0]
     set_intrinsics(spec.camera(CAMERA_NAME), camera)
     for geom in target.geoms():
+        if spec.geom(geom.name) is None:  # a print the file's default target has none of (a face of 5 to 8 points)
+            _add_geom(spec, spec.body("target"), geom)
         _configure_geom(spec, geom)
 
 
@@ -239,24 +241,39 @@ def _add_camera_body(spec: mujoco.MjSpec) -> None:
         )
 
 
-def write_scene(spec: mujoco.MjSpec, path: Path) -> None:
-    """Write a scene spec as MJCF to ``path``, its 2-D textures beside it in ``textures/`` as PNG files
-    (those :func:`configure` set as pixel data, and copies of those read from files)."""
-    path = Path(path)
+def scene_files(spec: mujoco.MjSpec) -> tuple[str, dict[str, bytes]]:
+    """A scene spec as MJCF text and its 2-D textures, PNG files by name, for the ``textures/`` folder beside
+    the file (those :func:`configure` set as pixel data, and those read from files). MuJoCo reads the textures
+    back as it writes the text: they are written to a scratch folder for it first."""
     source = Path(spec.modelfiledir) / spec.compiler.texturedir
-    textures = path.parent / spec.compiler.texturedir
-    textures.mkdir(parents=True, exist_ok=True)
+    textures: dict[str, bytes] = {}
     for texture in spec.textures:
         if texture.type == mujoco.mjtTexture.mjTEXTURE_2D and len(texture.data):
             image = np.frombuffer(bytes(texture.data), dtype=np.uint8).reshape(texture.height, texture.width, texture.nchannel)
             name = f"{spec.modelname[5:]}_{texture.name}.png"
-            cv2.imwrite(str(textures / name), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+            textures[name] = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))[1].tobytes()
             texture.data = b""
             texture.file = name
-        elif texture.file and spec.modelfiledir and (source / texture.file).resolve() != (textures / texture.file).resolve():
-            shutil.copyfile(source / texture.file, textures / texture.file)
-    spec.modelfiledir = str(path.parent.resolve())
-    path.write_text(spec.to_xml())
+        elif texture.file and spec.modelfiledir:
+            textures[texture.file] = (source / texture.file).read_bytes()
+    with tempfile.TemporaryDirectory(prefix="vsim-scene-") as scratch:
+        folder = Path(scratch) / spec.compiler.texturedir
+        folder.mkdir()
+        for name, data in textures.items():
+            (folder / name).write_bytes(data)
+        spec.modelfiledir = scratch
+        return spec.to_xml(), textures
+
+
+def write_scene(spec: mujoco.MjSpec, path: Path) -> None:
+    """Write a scene spec as MJCF to ``path``, its textures beside it in ``textures/`` (:func:`scene_files`)."""
+    path = Path(path)
+    xml, textures = scene_files(spec)
+    folder = path.parent / spec.compiler.texturedir
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, data in textures.items():
+        (folder / name).write_bytes(data)
+    path.write_text(xml)
 
 
 class Scene:
