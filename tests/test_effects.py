@@ -1,5 +1,7 @@
 """vsim.sensing.effects: the camera's image from the ideal render (distortion, tone, noise) against OpenCV's
 lens model and closed forms, and motion blur through the rendered sensor."""
+import warnings
+
 import cv2
 import numpy as np
 import pytest
@@ -124,6 +126,17 @@ def test_a_barrel_lens_sees_tags_beyond_the_pinhole_image():
         measured = sensor.measure(worlds.truth(worlds.all))
     errors = np.linalg.norm(measured.pixels - camera.project(pose.apply(face.points)), axis=-1)
     assert np.all(errors < 3.0), errors  # 0.4-2.3 px measured
+
+
+def test_a_lens_of_coefficients_too_small_to_divide_by_never_folds():
+    """Old: np.roots divided by 5 k2 = 5e-310 (an overflow warning, then 'Array must not contain infs or NaNs' as the
+    scenario's error); the slope's roots are found in the form that holds as k2 goes to 0."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert widest_distorted_radius(1e-310, 0.0) == widest_distorted_radius(0.0, 1e-310) == float("inf")
+        assert widest_distorted_radius(-1e-310, 0.0) == float("inf")  # it turns back some 1e154 out: never in an image
+        assert widest_distorted_radius(0.0, -1e-310) > 1e70
+        assert widest_distorted_radius(-0.35, 0.0) == pytest.approx(2.0 / 3.0 / np.sqrt(1.05))  # r = 1/sqrt(1.05), r (1 - 0.35 r^2)
 
 
 @pytest.mark.parametrize("k1, k2", [(-0.35, 0.0), (-0.5, 0.0), (-0.8, 0.2), (-0.2, -0.3)])

@@ -63,7 +63,7 @@ def edited(change) -> dict:
 INVALID = {
     "unknown top-level field": (edited(lambda d: d.update(durration_s=3)), "durration_s: unknown field; accepted:"),
     "unknown nested field": (edited(lambda d: d["camera"].update(focl_mm=8)), "camera.focl_mm: unknown field; accepted: cx, cy"),
-    "wrong type": (edited(lambda d: d.update(duration_s="long")), "duration_s: Input should be a valid number"),
+    "wrong type": (edited(lambda d: d.update(duration_s="long")), "duration_s: expected a number, got the string 'long' (write a number without quotes)"),
     "unknown controller": (edited(lambda d: d["controller"].update(type="magic")), "controller.type: unknown controller 'magic'; accepted:"),
     "controller does not fit target": (edited(lambda d: d["controller"].update(type="nf_sphere", gains={})), "controller.type: 'nf_sphere' does not fit target 'polyhedron_face'"),
     "target behind the camera": (

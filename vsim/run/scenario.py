@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import stat
 import types
 import typing
@@ -50,28 +51,57 @@ class Strict(BaseModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _numbers_are_not_booleans(cls, data):
-        """pydantic reads true as 1 for a number; YAML reads yes, no, on and off as booleans: refused."""
+    def _numbers_are_numbers(cls, data):
+        """pydantic reads true as 1 and '2.5' as 2.5 for a number, and 1 or 'yes' as true for a boolean; YAML reads
+        yes, no, on and off as booleans: a number (or a list of numbers) must be given as numbers, a boolean as one."""
         if isinstance(data, dict):
             for name, value in data.items():
                 field = cls.model_fields.get(name)
-                if isinstance(value, bool) and field is not None and _numeric(field.annotation):
-                    raise ValueError(
-                        f"{name}: expected a number, got {str(value).lower()} (YAML reads yes, no, on and off as booleans)"
-                    )
+                if field is not None:
+                    _check_scalar(name, field.annotation, value)
+                    if _is(field.annotation, lambda kind: kind is int) and isinstance(value, float) and value.is_integer():
+                        data = {**data, name: int(value)}  # 1e30 for a seed: then its bounds, not a parse error, refuse it
         return data
 
 
-def _numeric(annotation) -> bool:
-    """Whether a field's type is a number (int or float), under Annotated and Optional."""
-    if annotation in (int, float):
-        return True
+def _check_scalar(name: str, annotation, value) -> None:
+    """Refuse a boolean or a string where ``annotation`` is a number, or a list of them, and anything but a boolean
+    where it is a boolean (the message starts with the field's name: :func:`_format_error` joins it to the path)."""
+    if _is(annotation, _numeric) and isinstance(value, (bool, str)):
+        raise ValueError(f"{name}: expected a number, got {_shown(value)}")
+    if _is(annotation, _listed_numbers) and isinstance(value, list):
+        for index, item in enumerate(value):
+            if isinstance(item, (bool, str)):
+                raise ValueError(f"{name}.{index}: expected a number, got {_shown(item)}")
+    if _is(annotation, lambda kind: kind is bool) and value is not None and not isinstance(value, bool):
+        raise ValueError(f"{name}: expected true or false, got {value!r}")
+
+
+def _shown(value) -> str:
+    if isinstance(value, bool):
+        return f"{str(value).lower()} (YAML reads yes, no, on and off as booleans)"
+    return f"the string {value!r} (write a number without quotes)"
+
+
+def _is(annotation, test) -> bool:
+    """Whether a field's type passes ``test``, under Annotated and Optional (a union of it with None)."""
     origin = typing.get_origin(annotation)
     if origin is Annotated:
-        return _numeric(typing.get_args(annotation)[0])
+        return _is(typing.get_args(annotation)[0], test)
     if origin in (Union, types.UnionType):
-        return bool not in typing.get_args(annotation) and any(_numeric(arg) for arg in typing.get_args(annotation))
-    return False
+        options = [arg for arg in typing.get_args(annotation) if arg is not type(None)]
+        return len(options) == 1 and _is(options[0], test)
+    return test(annotation)
+
+
+def _numeric(annotation) -> bool:
+    """Whether a type is a number (int or float)."""
+    return annotation in (int, float)
+
+
+def _listed_numbers(annotation) -> bool:
+    """Whether a type is a list of numbers (under Annotated)."""
+    return typing.get_origin(annotation) is list and _is(typing.get_args(annotation)[0], _numeric)
 
 
 Position = Annotated[float, Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)]
@@ -188,6 +218,16 @@ class TruncatedPyramidSpec(Strict):
     a2: Size = 0.14
     b2: Size = 0.14
     c: Size = 0.04
+
+    @model_validator(mode="after")
+    def _upper_face_is_the_smaller(self) -> "TruncatedPyramidSpec":
+        for upper, lower in (("a1", "a2"), ("b1", "b2")):
+            if not getattr(self, upper) < getattr(self, lower):
+                raise ValueError(
+                    f"{upper}: {getattr(self, upper):g} m must be below {lower}, {getattr(self, lower):g} m (the upper "
+                    f"face, at z = 0, is the frustum's smaller one)"
+                )
+        return self
 
 
 class PointCloudSpec(Strict):
@@ -471,6 +511,9 @@ def _format_error(error: ValidationError) -> str:
     loc = [part for part in first["loc"] if part not in _TARGET_SPECS]
     path = ".".join(str(part) for part in loc)
     message = first["msg"].removeprefix("Value error, ")
+    named = re.match(r"([a-z_][a-z0-9_]*)(\.\d+)?: ", message)
+    if named and named.group(1) in _accepted_fields(tuple(first["loc"])):  # a section's check naming its field
+        path, message = ".".join(filter(None, [path, named.group(0)[:-2]])), message[named.end():]
     if first["type"] == "extra_forbidden":
         parent = tuple(first["loc"][:-1])
         message = "unknown field"
@@ -661,6 +704,15 @@ class _ScenarioLoader(yaml.SafeLoader):
                     raise YamlInputError(f"duplicate key '{key}' (first on line {seen}); give each field once", key_node.start_mark)
                 first_line[key] = key_node.start_mark.line + 1
         return super().construct_mapping(node, deep=deep)
+
+
+#: Numbers with an exponent, 1e-3, 2.5E6, 1.0e5, as YAML 1.2 reads them: PyYAML's YAML 1.1 reads them as strings
+#: (it wants a dot and a signed exponent), which a number field would refuse.
+_ScenarioLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
 
 
 def parse_yaml(text: str) -> Any:

@@ -68,11 +68,20 @@ class ImageEffects:
 def widest_distorted_radius(k1: float, k2: float) -> float:
     """The largest distorted radius r (1 + k1 r^2 + k2 r^4) (normalised coordinates) the lens forms before its radial
     map turns back, where its slope 1 + 3 k1 r^2 + 5 k2 r^4 first reaches 0; inf where it never does. An image
-    reaching beyond it is folded: two directions meet at one pixel, and undistortion has no one answer there."""
-    turns = [root.real for root in np.roots([5.0 * k2, 3.0 * k1, 1.0]) if abs(root.imag) < 1e-12 and root.real > 0]
-    if not turns:
+    reaching beyond it is folded: two directions meet at one pixel, and undistortion has no one answer there.
+
+    The slope's roots in x = r^2, of 5 k2 x^2 + 3 k1 x + 1, as x = 2 / (-3 k1 -+ sqrt(9 k1^2 - 20 k2)): the form
+    that holds as k2 goes to 0 (x = -1 / (3 k1)) and for coefficients too small to divide by."""
+    a, b = 5.0 * k2, 3.0 * k1
+    discriminant = b * b - 4.0 * a
+    if discriminant < 0.0:
         return float("inf")
-    r2 = min(turns)
+    with np.errstate(divide="ignore", over="ignore"):
+        roots = 2.0 / (-b - np.array([1.0, -1.0]) * np.sqrt(discriminant))
+    turns = roots[np.isfinite(roots) & (roots > 0.0)]
+    if not len(turns):
+        return float("inf")
+    r2 = float(turns.min())
     return float(np.sqrt(r2) * (1.0 + k1 * r2 + k2 * r2 * r2))
 
 

@@ -47,7 +47,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from vsim.run.scenario import (
-    MAX_SEED, ScenarioError, apply_overrides, is_study_file, load_scenario_data, parse_scenario, scenario_file,
+    MAX_SEED, ScenarioError, apply_overrides, is_study_file, load_scenario_data, parse_scenario, parse_yaml, scenario_file,
 )
 
 COMPONENTS = ("sampler", "referee")
@@ -365,7 +365,7 @@ def grid_axis(item: str) -> Axis:
     if not sep or not key.strip() or not text.strip():
         raise StudyError(f"--grid {item}: expected KEY=V1,V2,..., e.g. controller.gains.k=0.5,1,2")
     try:
-        values = yaml.safe_load(f"[{text}]")
+        values = parse_yaml(f"[{text}]")
     except yaml.YAMLError:
         raise StudyError(f"--grid {item}: the values are not a comma-separated list") from None
     return _axis(key.strip(), values)
@@ -443,7 +443,7 @@ def _cli_item(item: str) -> tuple[str, Any]:
     head = key.strip().partition(".")[0]
     if head in COMPONENTS:
         try:
-            return key.strip(), yaml.safe_load(value) if value.strip() else value
+            return key.strip(), parse_yaml(value) if value.strip() else value
         except yaml.YAMLError:
             raise StudyError(f"--set {item}: the value is not valid YAML") from None
     return key.strip(), _Raw(value)
