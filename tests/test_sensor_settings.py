@@ -66,6 +66,19 @@ def test_frames_are_held_between_frame_times():
     assert out[14].delivered[0] == pytest.approx(0.14)
 
 
+def test_frames_keep_their_times_over_long_float_sums_of_dt():
+    """Times are float sums of dt (MuJoCo's clock; numpy's cumsum adds in the same order): over 400 s of 1 ms steps
+    they fall 2.5e-9 s behind k dt, and a fixed 1e-9 s slack took the 50 Hz frame due at 334.60 s one 100 Hz control
+    step late, and every frame after it. Now every frame is taken at its time (an hour of 0.1 ms steps, the most
+    a run may take, was checked the same way when this was written: 3.6e7 sums, too slow for the suite)."""
+    for dt, steps_per_control in ((1e-3, 10), (1e-4, 100)):
+        times = np.cumsum(np.concatenate([[0.0], np.full(round(400.0 / dt), dt)]))[::steps_per_control]
+        sensor = SampledSensor(ClockSensor(), SensorSettings(rate_hz=50.0), [0])
+        slots = np.array([sensor._due_slots(np.array([0]), time[None])[0] for time in times])
+        taken = np.flatnonzero(slots >= 0)
+        assert np.array_equal(taken, np.arange(0, len(slots), 2)) and np.array_equal(slots[taken], np.arange(len(taken)))
+
+
 def test_frames_missed_between_slow_calls_are_skipped():
     sensor = SampledSensor(ClockSensor(), SensorSettings(rate_hz=100.0), [0])
     out = [sensor.measure(clock([0], t)) for t in (0.0, 0.035, 0.07)]

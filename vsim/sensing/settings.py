@@ -40,7 +40,12 @@ from vsim.math.sphere_map import SphereImage
 from vsim.measurement import Measurement
 from vsim.vision.sphere_fit import sphere_features
 
-_TIME_SLACK = 1e-9  # s: a frame due at t is taken by a call at t - slack (float sums of dt)
+#: A frame due at t is taken by a call at t - slack, slack = _TIME_SLACK_S + _TIME_SLACK_PER_S * (t - first frame's):
+#: a run's times are float sums of dt, n of them to t off by up to about n ulp(t) ~ 2.2e-16 n t, and a run takes at
+#: most 1e7 physics steps (the scenario's MAX_PHYSICS_STEPS), so by up to 2.2e-9 t (a fixed 1e-9 s took 50 Hz frames
+#: one 100 Hz control step late from 335 s on).
+_TIME_SLACK_S = 1e-9
+_TIME_SLACK_PER_S = 4e-9
 
 
 #: The second seed word of each world's generator of tag-corner noise.
@@ -140,7 +145,8 @@ class SampledSensor:
         if self.settings.rate_hz is None:
             slots = next_slot
         else:
-            slots = np.floor((time - self._first_time[worlds] + _TIME_SLACK) * self.settings.rate_hz).astype(np.int64)
+            elapsed = time - self._first_time[worlds]
+            slots = np.floor((elapsed + _TIME_SLACK_S + _TIME_SLACK_PER_S * elapsed) * self.settings.rate_hz).astype(np.int64)
             slots = np.where(first, 0, np.where(slots >= next_slot, slots, -1))
         self._next_slot[worlds] = np.where(slots >= 0, slots + 1, next_slot)
         return slots
