@@ -34,10 +34,13 @@ class Camera:
     skew: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError("camera width and height must be positive")
+        if int(self.width) != self.width or int(self.height) != self.height or self.width <= 0 or self.height <= 0:
+            raise ValueError(f"camera width and height must be whole numbers of pixels > 0, got {self.width} x {self.height}")
+        for name in ("fx", "fy", "cx", "cy", "skew"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"camera {name} must be a finite number, got {getattr(self, name)}")
         if self.fx <= 0 or self.fy <= 0:
-            raise ValueError("camera focal lengths fx, fy must be positive")
+            raise ValueError(f"camera focal lengths fx, fy must be positive, got {self.fx}, {self.fy}")
 
     @classmethod
     def from_focal_mm(
@@ -57,7 +60,9 @@ class Camera:
     def from_fovy(
         cls, width: int, height: int, fovy_rad: float, principal: tuple[float, float] | None = None
     ) -> "Camera":
-        """Square pixels with the given full vertical field of view."""
+        """Square pixels with the given full vertical field of view (radians, in (0, pi))."""
+        if not 0.0 < fovy_rad < math.pi:
+            raise ValueError(f"camera fovy must lie in (0, pi) rad, got {fovy_rad}")
         f = 0.5 * height / math.tan(0.5 * fovy_rad)
         cx, cy = principal if principal is not None else (width / 2.0, height / 2.0)
         return cls(width, height, f, f, float(cx), float(cy))

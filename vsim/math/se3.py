@@ -255,6 +255,9 @@ class Pose:
         return self.d.shape[:-1]
 
     def __len__(self) -> int:
+        """The batch's size (N of (N,)); a single pose has none (Pose.stack([pose]) is a batch of one)."""
+        if self.d.ndim < 2:
+            raise TypeError("a single Pose has no length: Pose.stack([pose]) makes a batch of one")
         return self.d.shape[0]
 
     def __getitem__(self, index) -> "Pose":

@@ -21,7 +21,7 @@ from vsim.controllers.base import Controller, ControllerError, Estimate, availab
 from vsim.math.se3 import Pose
 from vsim.run.metrics import RunMetrics, compute_metrics, inside_tolerance, pose_errors
 from vsim.run.sampling import sample_poses
-from vsim.run.scenario import Scenario, ScenarioError, StateSpec, control_step_count
+from vsim.run.scenario import MAX_SEED, Scenario, ScenarioError, StateSpec, control_step_count, parse_scenario
 from vsim.run.sensors import build_sensor
 from vsim.run.termination import ConvergenceClock, Termination, check_termination
 from vsim.run.trajectory import Recorder, StepRecord, Trajectory
@@ -130,6 +130,18 @@ def controllers_for(target_kind: str) -> list[str]:
     return [name for name, cls in available_controllers().items() if target_kind in cls.targets]
 
 
+def checked_seeds(seeds: Sequence[int]) -> list[int]:
+    """The worlds' seeds as ints; ScenarioError unless there is at least one and each is a whole number in
+    [0, MAX_SEED]."""
+    seeds = list(seeds)
+    if not seeds:
+        raise ScenarioError("seeds: give at least one (one world each)")
+    for seed in seeds:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
+            raise ScenarioError(f"seeds: {seed!r} is not a seed; accepted: whole numbers from 0 to {MAX_SEED}")
+    return [int(seed) for seed in seeds]
+
+
 class Simulation:
     """A scenario made concrete in N worlds, one per seed (default: the scenario's own): scene, worlds,
     plant, sensor, controller, and each world's initial and goal pose.
@@ -145,10 +157,13 @@ class Simulation:
         sensor_factory: Callable | None = None,
         poses: tuple[Pose, Pose] | None = None,
     ):
+        parse_scenario(scenario.model_dump())  # its whole-scenario checks again, after any change made to its sections
         self.scenario = scenario
+        if poses is not None and not all(isinstance(pose, Pose) and len(pose.batch_shape) == 1 for pose in poses):
+            raise ValueError("Simulation: poses are (initial, goal), each a Pose batch (N,); Pose.stack([pose]) makes one")
         if seeds is None:
             seeds = [scenario.seed] * (1 if poses is None else len(poses[1]))
-        self.seeds = [int(seed) for seed in seeds]
+        self.seeds = checked_seeds(seeds)
         self.camera = scenario.camera.camera()
         self.target = build_target(scenario)
         self.estimate = build_estimate(scenario, self.camera, self.target)
