@@ -107,3 +107,13 @@ def test_a_bundled_scenario_by_its_names(name):
 @pytest.mark.parametrize("name", ["", "missing", "../pyproject.toml", "/etc/passwd", "x" * 300])
 def test_names_that_are_no_bundled_scenario(name):
     assert resources.bundled_scenario(name) is None
+
+
+@pytest.mark.parametrize("order, warned", [("import mujoco, vsim", True), ("import vsim, mujoco", False)])
+def test_mujoco_imported_first_without_a_gl_back_end_is_named(order, warned):
+    """MuJoCo picks its OpenGL back end when imported: imported before vsim with MUJOCO_GL unset it picks GLFW,
+    and vsim's rendering later failed with 'an OpenGL platform library has not been loaded'; now the import
+    says why and what to do."""
+    env = {key: value for key, value in os.environ.items() if key != "MUJOCO_GL"}
+    done = subprocess.run([sys.executable, "-c", order], env=env, capture_output=True, text=True, check=True)
+    assert ("import vsim before mujoco" in done.stderr) == warned, done.stderr

@@ -10,7 +10,17 @@ It also registers the Gymnasium environments (``vsim/ServoFace-v0``, ...; see
 (about 50 ms on top of numpy); MuJoCo and the env module load when an env is made.
 """
 import os
+import sys
+import warnings
 
+if "mujoco" in sys.modules and "MUJOCO_GL" not in os.environ:
+    warnings.warn(
+        "mujoco was imported before vsim with MUJOCO_GL unset, so MuJoCo chose its default OpenGL back end (GLFW, "
+        "which needs a display) and vsim's offscreen rendering will fail; import vsim before mujoco, or set "
+        "MUJOCO_GL=egl in the environment",
+        RuntimeWarning,
+        stacklevel=2,
+    )
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 __version__ = "0.1.0"
