@@ -139,6 +139,9 @@ def test_list_names_targets_controllers_and_scenarios(capsys):
     out = capsys.readouterr().out
     for name in ("marked_sphere", "polyhedron_face", "truncated_pyramid", "point_cloud", "ibvs", "scenarios/quickstart.yaml"):
         assert name in out
+    scenarios, studies = out.split("studies (vsim sweep NAME):\n")
+    assert "scenarios/studies/" not in scenarios  # old: the study files were listed as scenarios, which run refuses
+    assert "scenarios/studies/benchmark.yaml" in studies and "quickstart" not in studies
 
 
 def test_run_writes_metrics_of_a_known_run(tmp_path):

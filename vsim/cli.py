@@ -404,24 +404,32 @@ def cmd_list(args) -> int:
     print("controllers:")
     for name, cls in available_controllers().items():
         print(f"  {name:<26} {cls.description} [targets: {', '.join(cls.targets)}]")
-    print("scenarios:")
-    for path, description in _bundled_scenarios():
-        print(f"  {path:<26} {description}")
+    bundled = _bundled_scenarios()
+    print("scenarios (vsim run NAME):")
+    for name, description, study in bundled:
+        if not study:
+            print(f"  {name:<26} {description}")
+    print("studies (vsim sweep NAME):")
+    for name, description, study in bundled:
+        if study:
+            print(f"  {name:<26} {description}")
     return 0
 
 
-def _bundled_scenarios() -> list[tuple[str, str]]:
-    """(name, first line of its description) of every bundled scenario (``vsim run NAME`` runs it from any folder)."""
+def _bundled_scenarios() -> list[tuple[str, str, bool]]:
+    """(name, first line of its description, whether it is a study file) of every bundled scenario and study file
+    (``vsim run NAME`` runs a scenario from any folder, ``vsim sweep NAME`` a study)."""
     from vsim.resources import bundled_scenarios, scenario_name
-    from vsim.run.scenario import load_scenario_data
+    from vsim.run.scenario import is_study_file, load_scenario_data
 
     found = []
     for path in bundled_scenarios():
         try:
-            description = str(load_scenario_data(path).get("description", "")).strip()
+            data = load_scenario_data(path)
         except ScenarioError:
-            description = ""
-        found.append((scenario_name(path), description.splitlines()[0] if description else ""))
+            data = {}
+        description = str(data.get("description", "")).strip()
+        found.append((scenario_name(path), description.splitlines()[0] if description else "", is_study_file(data)))
     return found
 
 
