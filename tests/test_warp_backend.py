@@ -87,17 +87,19 @@ def sphere_mask(images: np.ndarray) -> np.ndarray:
     return (rgb.max(axis=-1) - rgb.min(axis=-1)) > 120
 
 
-def test_warp_eye_images_are_the_cpu_renderers():
+@pytest.mark.parametrize("size", [(64, 48), (84, 84)])
+def test_warp_eye_images_are_the_cpu_renderers(size):
     """The same scene and views: the sphere's silhouette where the CPU renderer draws it (IoU >= 0.9; measured
     0.92-0.96 at 64x48; upside down 0.26 at most) and the pixels within a few grey levels on average (measured
     4.3; upside down 12.3). Pixel for pixel they differ along edges and in the textures (1-5% of pixels by more
     than 30): MuJoCo's OpenGL renderer filters textures through mipmaps, MuJoCo Warp's ray tracer samples one
-    point a pixel."""
-    kwargs = {"num_envs": 3, "vectorization_mode": "vector_entry_point", "observation": "image", "image_size": (64, 48)}
+    point a pixel. At 84 x 84, not the eye's 4:3, both draw its whole field of view (old: Warp cropped it to
+    its middle square, stretched 4/3 across)."""
+    kwargs = {"num_envs": 3, "vectorization_mode": "vector_entry_point", "observation": "image", "image_size": size}
     cpu = gym.make_vec("vsim/ServoSphere-v0", **kwargs)
     warp = gym.make_vec("vsim/ServoSphere-v0", backend="warp", **kwargs)
     expected, got = cpu.reset(seed=2)[0], warp.reset(seed=2)[0]
-    assert got.shape == (3, 48, 64, 3) and got.dtype == np.uint8
+    assert got.shape == (3, size[1], size[0], 3) and got.dtype == np.uint8
     ours, theirs = sphere_mask(got), sphere_mask(expected)
     overlap = (ours & theirs).sum(axis=(1, 2)) / (ours | theirs).sum(axis=(1, 2))
     assert theirs.sum(axis=(1, 2)).min() > 50 and overlap.min() > 0.9

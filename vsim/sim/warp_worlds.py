@@ -21,11 +21,13 @@ count the same steps on both backends.
 
 :meth:`WarpWorlds.eye_images` renders every world's eye camera with MuJoCo Warp's batched
 ray-traced renderer (``create_render_context`` / ``render`` / ``get_rgb``) at any image size, the
-camera's intrinsics scaled to it as MuJoCo's renderer scales them. Warp runs on the first CUDA
+camera's whole field of view drawn into it as MuJoCo's renderer draws it (:func:`eye_stretched_to`). Warp runs on the first CUDA
 device when there is one, else on the CPU device (slowly: each of ``step``'s kernels is a
 CPU loop), which is how the suite tests it.
 """
 from __future__ import annotations
+
+import copy
 
 import mujoco
 import numpy as np
@@ -133,11 +135,28 @@ class WarpWorlds(Worlds):
         if size not in self._contexts:
             width, height = size
             context = mjw.create_render_context(
-                self.host_model, nworld=self.count, cam_res=(width, height), render_rgb=True, render_depth=False,
+                eye_stretched_to(self.host_model, size), nworld=self.count, cam_res=(width, height), render_rgb=True,
+                render_depth=False,
                 use_shadows=False, enabled_geom_groups=EYE_GROUPS, cam_active=[CAMERA_NAME],
             )
             self._contexts[size] = (context, wp.zeros((self.count, height, width), dtype=wp.vec3))
         return self._contexts[size]
+
+
+def eye_stretched_to(model: mujoco.MjModel, size: tuple[int, int]) -> mujoco.MjModel:
+    """A copy of ``model`` whose eye sensor has the aspect of an image ``size`` (width, height), its field of view
+    kept (the sensor's width, focal length and principal offset along x scaled alike). MuJoCo's OpenGL renderer
+    draws the whole sensor into an image of any aspect, stretched to it; MuJoCo Warp's crops the sensor to the
+    image's aspect (an 84 x 84 image of a 4:3 eye showed its middle 480 x 480 pixels, 4/3 too wide). Its rays
+    are made from the model when the render context is."""
+    stretched = copy.copy(model)
+    eye = stretched.camera(CAMERA_NAME).id
+    width, height = size
+    sensor_width, sensor_height = stretched.cam_sensorsize[eye]
+    stretch = (width / height) / (sensor_width / sensor_height)
+    stretched.cam_sensorsize[eye, 0] *= stretch
+    stretched.cam_intrinsic[eye, [0, 2]] *= stretch  # fx and the principal offset along x, as lengths on the sensor
+    return stretched
 
 
 def feature_model(scene: Scene) -> mujoco.MjModel:
