@@ -56,7 +56,7 @@ class _OneLineParser(argparse.ArgumentParser):
 
 def parse_args() -> argparse.Namespace:
     parser = _OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="face", help=f"{', '.join(ENVS)} or a registered env id")
+    parser.add_argument("--env", default="face", help=f"{', '.join(ENVS)} (or its id: {', '.join(ENVS.values())})")
     parser.add_argument("--algo", default="ppo", choices=("ppo", "sac"))
     parser.add_argument("--minutes", type=float, default=20.0, help="time budget for training (on --clock)")
     parser.add_argument(
@@ -64,7 +64,10 @@ def parse_args() -> argparse.Namespace:
         help="the budget's clock: wall time, or this process's CPU time (a fair budget on a shared machine)",
     )
     parser.add_argument("--wall-limit", type=float, default=None, help="with --clock cpu: stop after this many minutes of wall time too")
-    parser.add_argument("--timesteps", type=int, default=100_000_000, help="at most this many env steps")
+    parser.add_argument(
+        "--timesteps", type=int, default=100_000_000,
+        help="at most this many env steps (a batch of --num-envs at a time: rounded up to a multiple of it)",
+    )
     parser.add_argument("--num-envs", type=int, default=None, help="envs in the batch (default 4: PPO's 2048-step rollouts of 4 envs)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=100)
@@ -81,8 +84,8 @@ def parse_args() -> argparse.Namespace:
 def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """Every option checked before anything trains or is written (parser.error: one line, exit status 2)."""
     register_envs()
-    if ENVS.get(args.env, args.env) not in gym.registry:
-        parser.error(f"--env {args.env}: unknown; accepted: {', '.join(ENVS)} or a registered env id")
+    if ENVS.get(args.env, args.env) not in ENVS.values():
+        parser.error(f"--env {args.env}: not one of vsim's servo envs; accepted: {', '.join(ENVS)} or {', '.join(ENVS.values())}")
     for name in ("minutes", "wall_limit"):
         value = getattr(args, name)
         if value is not None and not (0 < value < math.inf):
@@ -91,16 +94,44 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
         value = getattr(args, name)
         if value is not None and value < 1:
             parser.error(f"--{name.replace('_', '-')} {value}: accepted: 1 or more")
-    if args.model is not None and not (args.model.is_file() or args.model.with_name(args.model.name + ".zip").is_file()):
-        parser.error(f"--model {args.model}: no such file (a model saved by this script, OUT/model.zip)")
+    if args.model is not None:
+        check_model(parser, args)
     args.out = args.out or Path("runs") / f"rl_{args.env.replace('/', '_')}_{args.algo}"
     args.plot = args.plot or args.out / "curve.png"
-    folders = {"--out": args.out, "--plot": args.plot.parent, "--report": args.report and args.report.parent}
+    folders = {"--report": args.report and args.report.parent}
+    if args.model is None:  # training writes the model, its curve and evaluation; evaluating a model only --report
+        folders.update({"--out": args.out, "--plot": args.plot.parent})
     for flag, folder in folders.items():
         if folder is not None and not _writable(folder):
             parser.error(f"{flag} {folder}: cannot be made or written there")
     for folder in filter(None, folders.values()):  # made once every option has passed
         folder.mkdir(parents=True, exist_ok=True)
+
+
+def check_model(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``--model`` is a file this script saved for ``--algo`` on ``--env`` (its spaces the env's)."""
+    path = args.model if args.model.is_file() else args.model.with_name(args.model.name + ".zip")
+    if not path.is_file():
+        parser.error(f"--model {args.model}: no such file (a model saved by this script, OUT/model.zip)")
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    try:
+        data, _, _ = load_from_zip_file(path, device="cpu", print_system_info=False)
+    except Exception as error:  # SB3 raises what zipfile, pickle and torch raise
+        parser.error(f"--model {args.model}: not a model saved by stable-baselines3 ({type(error).__name__}: {error})")
+    algo = "sac" if "SAC" in getattr(data.get("policy_class"), "__module__", "").upper() else "ppo"
+    if algo != args.algo:
+        parser.error(f"--model {args.model}: a {algo.upper()} model; give --algo {algo}")
+    env = gym.make(ENVS.get(args.env, args.env), action=ACTION)
+    spaces = (env.observation_space, env.action_space)
+    env.close()
+    trained = (data.get("observation_space"), data.get("action_space"))
+    if trained != spaces:
+        shapes = [tuple(getattr(space, "shape", None) or ()) for space in trained + spaces]
+        parser.error(
+            f"--model {args.model}: trained on observations {shapes[0]} and actions {shapes[1]}, not those of "
+            f"{args.env} ({shapes[2]} and {shapes[3]}, or other bounds); give the --env it was trained on"
+        )
 
 
 def _writable(folder: Path) -> bool:
@@ -117,7 +148,10 @@ class LearningCurve:
     last 100 training episodes) every ``every`` seconds of wall time, printed; training stops after ``seconds`` on
     ``clock`` (``"wall"`` or ``"cpu"``: this process's CPU time)."""
 
-    def __init__(self, seconds: float, clock: str = "wall", wall_limit: float = math.inf, every: float = CURVE_EVERY_S):
+    def __init__(
+        self, seconds: float, clock: str = "wall", wall_limit: float = math.inf, every: float = CURVE_EVERY_S,
+        timesteps: int | None = None,
+    ):
         from stable_baselines3.common.callbacks import BaseCallback
 
         curve = self
@@ -133,7 +167,8 @@ class LearningCurve:
                     curve.last = now
                     curve.record(self.model, now)
                 spent = now - curve.started if clock == "wall" else time.process_time() - curve.cpu_started
-                return spent < seconds and now - curve.started < wall_limit
+                within_steps = timesteps is None or self.model.num_timesteps < timesteps  # PPO would finish its rollout
+                return spent < seconds and now - curve.started < wall_limit and within_steps
 
         self.seconds = seconds
         self.points: list[dict] = []
@@ -181,7 +216,7 @@ def train(args: argparse.Namespace, env_id: str, out: Path):
     algorithm = SAC if args.algo == "sac" else PPO
     model = algorithm("MlpPolicy", vec_env, seed=args.seed, device="cpu", verbose=0)  # SB3's defaults
     wall_limit = math.inf if args.wall_limit is None else args.wall_limit * 60.0
-    curve = LearningCurve(args.minutes * 60.0, args.clock, wall_limit)
+    curve = LearningCurve(args.minutes * 60.0, args.clock, wall_limit, timesteps=args.timesteps)
     print(f"training {args.algo.upper()} on {env_id} x {num_envs} ({ACTION} actions) for at most "
           f"{args.minutes:g} min ({args.clock} clock) / {args.timesteps} steps", flush=True)
     started = time.perf_counter()
@@ -306,8 +341,22 @@ def write_text(path: Path, text: str) -> None:
     print(f"wrote {path}")
 
 
+def json_text(value, indent: int) -> str:
+    """``value`` as strict JSON: a number that is not finite (a mean over no episodes) is null."""
+    def finite(item):
+        if isinstance(item, float) and not math.isfinite(item):
+            return None
+        if isinstance(item, dict):
+            return {key: finite(entry) for key, entry in item.items()}
+        if isinstance(item, (list, tuple)):
+            return [finite(entry) for entry in item]
+        return item
+
+    return json.dumps(finite(value), indent=indent, allow_nan=False) + "\n"
+
+
 def write_report(report: dict, path: Path) -> None:
-    write_text(path, markdown(report) if path.suffix == ".md" else json.dumps(report, indent=2) + "\n")
+    write_text(path, markdown(report) if path.suffix == ".md" else json_text(report, 2))
 
 
 def main() -> None:
@@ -330,7 +379,7 @@ def main() -> None:
     for path in paths + ([args.report] if args.report else []):
         write_report(report, path)
     if curve:
-        write_text(out / "curve.json", json.dumps(curve, indent=1) + "\n")
+        write_text(out / "curve.json", json_text(curve, 1))
         title = f"{args.algo.upper()} on {env_id} x {training['num_envs']}, features, {ACTION} actions"
         plot_curve(curve, title, args.plot, rows[agent]["success_rate"])
 

@@ -22,12 +22,16 @@ def test_the_ibvs_timing_runs_the_damped_body_and_the_kinematic_rows(monkeypatch
 
 
 def test_train_rl_refuses_bad_options_before_it_trains_or_writes(tmp_path):
-    """Old: an unknown env, --minutes 0 or an unwritable --out was a traceback, the last only after training."""
+    """Old: an unknown env, --minutes 0 or an unwritable --out was a traceback, the last only after training; a
+    registered env id the script cannot run (CartPole-v1, vsim/Servo-v0 without a scenario) passed the check."""
     import subprocess
     import sys
 
     cases = {
-        ("--env", "nope"): "error: --env nope: unknown; accepted: face, sphere, pyramid or a registered env id",
+        ("--env", "nope"): "error: --env nope: not one of vsim's servo envs; accepted: face, sphere, pyramid or "
+        "vsim/ServoFace-v0, vsim/ServoSphere-v0, vsim/ServoPyramid-v0",
+        ("--env", "CartPole-v1"): "error: --env CartPole-v1: not one of vsim's servo envs; accepted: face, sphere, "
+        "pyramid or vsim/ServoFace-v0, vsim/ServoSphere-v0, vsim/ServoPyramid-v0",  # old: accepted, then a traceback
         ("--minutes", "0"): "error: --minutes 0: accepted: a number of minutes above 0",
         ("--eval-episodes", "0"): "error: --eval-episodes 0: accepted: 1 or more",
         ("--out", "/dev/null/x"): "error: --out /dev/null/x: cannot be made or written there",

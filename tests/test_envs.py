@@ -1,5 +1,6 @@
 """The Gymnasium environments: API checkers, determinism, the env's fast paths against vsim's own
 functions, reward and episode ends, rendering, vector envs, and controllers as policies."""
+import json
 import math
 import pickle
 import subprocess
@@ -507,3 +508,25 @@ def test_kinematic_twist_env_follows_the_action_exactly():
     structure = env.observation_structure
     start = structure["pixels"] + structure["goal_pixels"] + structure["error"] + structure["visible"]
     assert np.allclose(observation[start : start + 6], action, atol=1e-6)  # twist over the same unit-action scale
+
+
+def test_train_rl_caps_its_steps_writes_strict_json_and_checks_a_saved_model(tmp_path):
+    """--timesteps is at most that many env steps (old: PPO finished its 2048-step rollouts, 8x the cap); a policy
+    that never converges has a null mean time (old: NaN, not JSON); a saved model given with another --algo or
+    --env is refused in one line (old: a traceback), and evaluating it makes no output folder."""
+    pytest.importorskip("stable_baselines3")
+    script = Path(__file__).resolve().parent.parent / "scripts" / "train_rl.py"
+    out = tmp_path / "rl"
+    train = [sys.executable, str(script), "--timesteps", "64", "--num-envs", "2", "--eval-episodes", "1", "--out", str(out)]
+    subprocess.run(train, cwd=tmp_path, capture_output=True, text=True, check=True)
+    report = json.loads((out / "evaluation.json").read_text(), parse_constant=lambda name: pytest.fail(name))
+    assert report["training"]["timesteps"] == 64
+    json.loads((out / "curve.json").read_text(), parse_constant=lambda name: pytest.fail(name))
+    for flags, expected in (
+        (["--algo", "sac"], "a PPO model; give --algo ppo"),
+        (["--env", "sphere"], "give the --env it was trained on"),
+    ):
+        argv = [sys.executable, str(script), "--model", str(out / "model.zip"), "--eval-episodes", "1", *flags]
+        done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True)
+        assert done.returncode == 2 and done.stderr.startswith("error: --model") and expected in done.stderr, done.stderr
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["rl"]
