@@ -38,8 +38,8 @@ def test_calibration_error_is_relative_per_parameter():
 def test_fov_pyramid_test():
     inside = [[0.0, 0.0, 1.0], [0.39, 0.29, 1.0]]
     outside = [[0.41, 0.0, 1.0], [0.0, -0.31, 1.0], [0.0, 0.0, -1.0]]
-    assert CAMERA.in_fov(np.array(inside)).all()
-    assert not CAMERA.in_fov(np.array(outside)).any()
+    assert CAMERA.project_in_front(np.array(inside))[2].all()
+    assert not CAMERA.project_in_front(np.array(outside))[2].any()
 
 
 def test_sphere_in_fov_uses_the_whole_sphere():

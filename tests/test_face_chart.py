@@ -126,7 +126,7 @@ def features_in_view_for_random_rotations(chart, q, rng, rotations=10):
     """(n,) True where the features are in the FOV for each of ``rotations`` random rotations about T(q)."""
     translation = np.repeat(chart.from_coords(q).d, rotations, axis=0)
     poses = Pose(so3_exp(rng.normal(size=(len(translation), 3))), translation)
-    in_view = np.all(CAMERA.in_fov(poses.apply(TARGET.points)), axis=-1)
+    in_view = np.all(CAMERA.project_in_front(poses.apply(TARGET.points))[2], axis=-1)
     return in_view.reshape(len(q), rotations).all(axis=1)
 
 
@@ -215,7 +215,7 @@ def test_qdot_twist_and_wrench_maps_are_consistent(reference):
     q = random_domain_coords(chart, rng, 50, shrink=0.95)
     qdot, force = rng.normal(size=(2, 50, 6))
     twist = np.einsum("nij,nj->ni", chart.twist_jacobian(q), qdot)
-    assert np.allclose(chart.qdot_from_twist(q, twist), qdot)
+    assert np.allclose(np.linalg.solve(chart.twist_jacobian(q), twist[..., None])[..., 0], qdot)
     wrench = chart.wrench_from_generalized_force(q, force)
     assert np.allclose(np.sum(wrench * twist, -1), np.sum(force * qdot, -1))  # equal power
     # Moving the camera with that twist moves the target pose along dH/dt = -xi^ H.
@@ -337,7 +337,7 @@ def test_damped_wrench_balances_power_and_damps_the_twist():
     twist = rng.normal(size=(40, 6))
     damping = np.repeat([2.0, 0.5], 3)
     wrench = nf.damped_wrench(q, twist, 1.5, damping)
-    qdot = chart.qdot_from_twist(q, twist)
+    qdot = np.linalg.solve(chart.twist_jacobian(q), twist[..., None])[..., 0]
     # F . xi = u . qdot with u = -k D_q phi_bar - M^T B M qdot.
     expected = -1.5 * np.sum(nf.gradient_q(q) * qdot, -1) - np.sum(twist * damping * twist, -1)
     assert np.allclose(np.sum(wrench * twist, -1), expected)

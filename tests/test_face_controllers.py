@@ -86,7 +86,7 @@ def without_features(measurement: Measurement, hidden) -> Measurement:
 def test_pnp_round_trip_on_analytic_pixels(target):
     H = random_poses(np.random.default_rng(0), 80)
     measurement = measure(H, target, provide_pose=False)
-    enough = measurement.visible_count >= 4
+    enough = measurement.visible.sum(axis=-1) >= 4
     assert enough.sum() >= 40
     estimate, solved = estimate_pose(measurement.pixels, measurement.visible, target.points, CAMERA)
     assert np.all(solved == enough)
@@ -185,7 +185,7 @@ def test_nf_damped_wrench_pulls_back_the_gradient_and_dissipates():
     command = controller.step(measure(START), twist)
     assert command.kind == "wrench" and command.valid[0]
     q = controller.chart.to_coords(batch(START))
-    qdot = controller.chart.qdot_from_twist(q, twist)
+    qdot = np.linalg.solve(controller.chart.twist_jacobian(q), twist[..., None])[..., 0]
     gradient = controller.nf.gradient_q(q)
     damping = np.repeat([2.0, 0.5], 3)
     # Power balance: F . xi = u . qdot with u = -k grad - M^T B M qdot.

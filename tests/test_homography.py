@@ -10,7 +10,7 @@ import pytest
 
 from vsim.camera import Camera
 from vsim.math import two_stage as ts
-from vsim.math.se3 import Pose, so3_exp
+from vsim.math.se3 import Pose, rotation_distance, so3_exp
 from vsim.sensing.analytic import AnalyticSensor, view_features
 from vsim.targets import TruncatedPyramid
 from vsim.vision import homography as hg
@@ -139,9 +139,9 @@ def test_reverse_homography_decomposes_into_R_e_transpose():
     forward_candidates = hg.front_side(hg.opencv_decompositions(forward), hg.homogeneous_normalized(desired_px, K_inv).sum(1))
     backward_candidates = hg.front_side(hg.opencv_decompositions(backward), hg.homogeneous_normalized(current_px, K_inv).sum(1))
     assert forward_candidates.present.all() and backward_candidates.present.all()
-    assert hg.rotation_distance(forward_candidates.rotation[0], R_e).min() < 1e-4
-    assert hg.rotation_distance(backward_candidates.rotation[0], np.swapaxes(R_e, -1, -2)).min() < 1e-4
-    assert hg.rotation_distance(backward_candidates.rotation[0], R_e).min() > 0.5
+    assert rotation_distance(forward_candidates.rotation[0], R_e).min() < 1e-4
+    assert rotation_distance(backward_candidates.rotation[0], np.swapaxes(R_e, -1, -2)).min() < 1e-4
+    assert rotation_distance(backward_candidates.rotation[0], R_e).min() > 0.5
 
 
 def random_euclidean_homographies(rng, count, translation_scale):
@@ -277,7 +277,7 @@ def test_translation_along_the_axis_facing_the_camera_is_reconstructed(goal_dept
     start = Pose(so3_exp([0.0, np.radians(tilt_deg), 0.0])[None], [[0.0, 0.0, start_depth]])
     rec = reconstruct(reconstructor(goal=goal), seen_pixels(start))
     assert rec.valid[0]
-    assert hg.rotation_distance(rec.rotation[0], start.R[0]) < 1e-3
+    assert rotation_distance(rec.rotation[0], start.R[0]) < 1e-3
     assert rec.alpha[0] == pytest.approx(start_depth / goal_depth, rel=1e-5)
     assert np.all(np.isfinite(rec.translation))
 
@@ -298,7 +298,7 @@ def test_exact_reconstruction_of_R_e_and_alpha():
     rec = reconstruct(reconstructor(), pixels)
     assert np.array_equal(rec.valid, seen) and seen.sum() > 80
     R_e, alpha = relative(poses[seen])
-    assert np.all(hg.rotation_distance(rec.rotation[seen], R_e) < 1e-4)
+    assert np.all(rotation_distance(rec.rotation[seen], R_e) < 1e-4)
     assert np.allclose(rec.alpha[seen], alpha, rtol=1e-5)
     assert np.allclose(rec.alpha_centroid[seen], poses.d[seen] / GOAL.d[2], rtol=1e-5, atol=1e-7)  # alpha y = p / z*
     assert np.isnan(rec.rotation[~seen]).all() and np.all(rec.rule[~seen] == -1)
@@ -326,7 +326,7 @@ def test_reconstruction_is_the_same_on_a_batch_and_row_by_row_with_its_own_goal(
                 np.testing.assert_array_equal(got[row:row + 1], expected)
     exact = rec.reconstruct(seen_pixels(poses), worlds)
     R_e = poses.R @ np.swapaxes(goals.R[worlds], -1, -2)
-    assert np.all(hg.rotation_distance(exact.rotation, R_e) < 1e-4)
+    assert np.all(rotation_distance(exact.rotation, R_e) < 1e-4)
 
 
 def follow(rec, poses: Pose, rng=None, noise=0.0):
@@ -345,7 +345,7 @@ def noisy_errors(poses, rng, camera=CAMERA, noise=3.0):
     found = follow(reconstructor(camera), poses, rng, noise)
     rotation, alpha = (np.concatenate(x) for x in zip(*[(r.rotation, r.alpha) for r in found]))
     R_e, true_alpha = relative(poses)
-    return np.degrees(hg.rotation_distance(rotation, R_e)), alpha / true_alpha - 1
+    return np.degrees(rotation_distance(rotation, R_e)), alpha / true_alpha - 1
 
 
 def test_reconstruction_error_distribution_with_3px_noise():
@@ -384,12 +384,12 @@ def test_branch_choice_is_stable_near_convergence():
     rec = reconstructor()
     exact = Pose(np.concatenate([path.R, GOAL.R[None]]), np.concatenate([path.d, GOAL.d[None]]))
     for pose, r in zip(exact, follow(rec, exact)):
-        assert hg.rotation_distance(r.rotation[0], relative(pose)[0]) < 1e-4
+        assert rotation_distance(r.rotation[0], relative(pose)[0]) < 1e-4
     noisy = Pose(np.tile(path.R, (3, 1, 1)), np.tile(path.d, (3, 1)))
     found = follow(rec, noisy, rng, 3.0)
     R_e, _ = relative(noisy)
-    errors = np.degrees(hg.rotation_distance(np.concatenate([r.candidates.rotation for r in found]), R_e[:, None]))
-    chosen = np.degrees(hg.rotation_distance(np.concatenate([r.rotation for r in found]), R_e))
+    errors = np.degrees(rotation_distance(np.concatenate([r.candidates.rotation for r in found]), R_e[:, None]))
+    chosen = np.degrees(rotation_distance(np.concatenate([r.rotation for r in found]), R_e))
     better = chosen <= np.nanmin(errors, axis=1) + 1e-9
     other = np.nanmax(errors, axis=1)
     print(
@@ -409,11 +409,11 @@ def test_model_test_rejects_the_twin_that_reads_as_converged():
     R_e = so3_exp(GOAL.R @ np.array([0.6, 0.8, 0.0]) * np.radians(20))
     pixels = seen_pixels(Pose((R_e @ GOAL.R)[None], GOAL.d[None]))
     r = reconstruct(reconstructor(), pixels)
-    assert hg.rotation_distance(r.candidates.rotation[0], np.eye(3)).min() < 1e-4
-    assert hg.RULES[r.rule[0]] == "model" and hg.rotation_distance(r.rotation[0], R_e) < 1e-4
+    assert rotation_distance(r.candidates.rotation[0], np.eye(3)).min() < 1e-4
+    assert hg.RULES[r.rule[0]] == "model" and rotation_distance(r.rotation[0], R_e) < 1e-4
     assert r.model_gap[0] > 0.5
     stuck = reconstruct(reconstructor(model=False), pixels, np.eye(3)[None], np.ones(1, dtype=bool))
-    assert hg.RULES[stuck.rule[0]] == "continuity" and hg.rotation_distance(stuck.rotation[0], np.eye(3)) < 1e-4
+    assert hg.RULES[stuck.rule[0]] == "continuity" and rotation_distance(stuck.rotation[0], np.eye(3)) < 1e-4
     assert stuck.model_gap[0] == 0.0 and np.isnan(stuck.residuals).all()
 
 
@@ -433,7 +433,7 @@ def test_reconstruct_falls_back_to_faugeras_where_opencvs_form_is_not_finite(mon
     got = reconstruct(reconstructor(), pixels)
     assert np.array_equal(got.valid, expected.valid) and got.valid.sum() > 20
     R_e, alpha = relative(poses[got.valid])
-    assert np.all(hg.rotation_distance(got.rotation[got.valid], R_e) < 1e-4)
+    assert np.all(rotation_distance(got.rotation[got.valid], R_e) < 1e-4)
     assert np.allclose(got.alpha[got.valid], alpha, rtol=1e-5)
     assert np.array_equal(got.rule, expected.rule)
 

@@ -6,7 +6,6 @@ from vsim.math.navigation import (
     circle_nf,
     disk_nf,
     goal_obstacle_nf,
-    in_model_space,
     interval_nf,
     model_space_nf,
     product_nf,
@@ -183,19 +182,6 @@ def test_model_space_nf_batch_equals_rows():
         row = model_space_nf(z[i : i + 1], goal[i : i + 1], (1.0, 0.5, 2.0, 1.5))
         for whole, single in zip(batch, row):
             assert np.allclose(whole[i : i + 1], single, rtol=1e-14, atol=0.0)
-
-
-def test_in_model_space():
-    z = np.array(
-        [
-            np.zeros(6),
-            [1.0, 0.0, 10.0, -1.0, 0.0, 1.0],
-            [0.8, 0.7, 0.0, 0.0, 0.0, 0.0],
-            [0.0, 0.0, 0.0, 1.01, 0.0, 0.0],
-            [0.0, 0.0, 0.0, 0.0, -0.8, 0.7],
-        ]
-    )
-    assert np.array_equal(in_model_space(z), [True, True, False, False, False])
 
 
 @pytest.mark.parametrize("shape", [(), (3, 2)])

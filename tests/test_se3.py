@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from vsim.math import se3
-from vsim.math.projection import spherical_projection, spherical_projection_jacobian
 
 
 def random_rotation_vectors(rng, n, max_angle=np.pi - 1e-3):
@@ -109,16 +108,6 @@ def test_batches_equal_rows():
 def test_rpy_matches_fixed_axis_composition():
     assert np.allclose(se3.rpy_to_matrix(0.1, 0.2, 0.3), se3.rot_z(0.3) @ se3.rot_y(0.2) @ se3.rot_x(0.1))
     assert np.allclose(se3.rot_x(0.4), [[1, 0, 0], [0, np.cos(0.4), -np.sin(0.4)], [0, np.sin(0.4), np.cos(0.4)]])
-
-
-def test_spherical_projection_jacobian_by_finite_differences():
-    p = np.array([0.3, -0.2, 1.4])
-    J = spherical_projection_jacobian(p)
-    h = 1e-6
-    numeric = np.column_stack(
-        [(spherical_projection(p + h * e) - spherical_projection(p - h * e)) / (2 * h) for e in np.eye(3)]
-    )
-    assert np.allclose(J, numeric, atol=1e-8)
 
 
 def test_axis_must_be_nonzero():

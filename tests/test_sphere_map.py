@@ -3,7 +3,6 @@ import numpy as np
 import pytest
 
 from vsim.camera import Camera
-from vsim.math.navigation import in_model_space
 from vsim.math.se3 import Pose, rot_x, se3_exp, so3_exp, so3_log
 from vsim.math.sphere_map import (
     PAPER_FROM_CAMERA_TWIST,
@@ -13,13 +12,11 @@ from vsim.math.sphere_map import (
     camera_map_inverse,
     image_jacobian,
     image_jacobian_camera,
-    in_image_space,
     mark_arrow_frame,
     mark_distance,
     model_jacobian,
     model_map,
     model_map_inverse,
-    sphere_jacobian,
     sphere_jacobian_camera,
     visibility,
 )
@@ -28,6 +25,22 @@ from vsim.sensing.analytic import AnalyticSensor, view_features
 from vsim.targets import MarkedSphere
 
 RHO = 0.1
+
+
+def in_image_space(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Eq. (13): y in Y (n,), i.e. 0 < lambda < 1 and q1 . s > sqrt(1 - lambda^2)."""
+    cosine = np.sqrt(np.clip(1.0 - radius * radius, 0.0, None))
+    return (radius > 0.0) & (radius < 1.0) & (np.sum(Q[..., :, 0] * centre, axis=-1) > cosine)
+
+
+def in_model_space(z: np.ndarray) -> np.ndarray:
+    """(n,) True where z lies in Z = B x S^1 x [-1, 1] x B (closed), eq. (27)."""
+    return (z[..., 0] ** 2 + z[..., 1] ** 2 <= 1.0) & (np.abs(z[..., 3]) <= 1.0) & (z[..., 4] ** 2 + z[..., 5] ** 2 <= 1.0)
+
+
+def sphere_jacobian(Q, radius, centre, rho, safe) -> np.ndarray:
+    """Eq. (32): J(y) = F(y) C(y) (n, 6, 6), z_dot = J (omega, v) in the paper's order (omega, v)."""
+    return model_jacobian(Q, radius, centre, safe) @ image_jacobian(Q, radius, centre, rho)
 SAFE = SafeSet(theta=0.25, lambda_min=0.04, lambda_max=0.27, epsilon=0.02)
 STEP = 1e-6
 

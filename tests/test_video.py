@@ -182,14 +182,14 @@ def test_the_eye_panel_is_the_image_the_rendered_camera_took(tmp_path):
 def test_long_control_periods_repeat_frames_to_play_in_real_time(tmp_path):
     recorder = VideoRecorder(tmp_path / "slow.mp4", fps=30, overview=False)
     run_simulation(make_sim(duration_s=0.5, control_period_steps=100), [recorder])
-    assert recorder.frames_written == recorder.check_file() == 16
+    assert recorder.frames_written == check_video(recorder.path, recorder.frames_written) == 16
 
 
 def test_every_writes_every_nth_control_step(tmp_path):
     recorder = VideoRecorder(tmp_path / "every.mp4", fps=30, every=3, overview=False)
     (result,) = run_simulation(make_sim(duration_s=0.5, control_period_steps=100), [recorder])
     assert result.metrics.steps == 6
-    assert recorder.frames_written == recorder.check_file() == 3  # steps 0 and 3, and the last, 5
+    assert recorder.frames_written == check_video(recorder.path, recorder.frames_written) == 3  # steps 0 and 3, and the last, 5
 
 
 def test_the_last_frame_shows_the_runs_last_step(tmp_path):
@@ -197,7 +197,7 @@ def test_the_last_frame_shows_the_runs_last_step(tmp_path):
     one frame showed t = 0."""
     recorder = VideoRecorder(tmp_path / "short.mp4", fps=30, overview=False)
     (result,) = run_simulation(make_sim(duration_s=0.01), [recorder])
-    assert result.metrics.steps == 2 and recorder.frames_written == recorder.check_file() == 2
+    assert result.metrics.steps == 2 and recorder.frames_written == check_video(recorder.path, recorder.frames_written) == 2
 
 
 def test_odd_frame_sizes_are_padded_to_even(tmp_path):

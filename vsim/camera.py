@@ -138,10 +138,6 @@ class Camera:
         uv = _floats(pixels)
         return np.minimum(uv, self.size - uv).min(axis=-1)
 
-    def in_fov(self, points_in_camera: np.ndarray) -> np.ndarray:
-        """The FOV pyramid test: in front of the camera and projecting inside the image."""
-        return self.project_in_front(points_in_camera)[2]
-
     def half_fov(self) -> tuple[float, float]:
         """Smallest horizontal and vertical half-angles (rad) of the FOV pyramid."""
         horizontal = min(math.atan(self.cx / self.fx), math.atan((self.width - self.cx) / self.fx))

@@ -45,10 +45,6 @@ class Measurement:
         """(N,) True where every feature was seen."""
         return self.visible.all(axis=-1)
 
-    @property
-    def visible_count(self) -> np.ndarray:
-        return self.visible.sum(axis=-1)
-
     def select(self, rows) -> "Measurement":
         """The measurement of some rows (an index array or a mask)."""
         pick = lambda value: None if value is None else value[rows]  # noqa: E731

@@ -50,12 +50,6 @@ def true_points(target_in_camera: Pose, pixels: np.ndarray, rho: float | None, c
     return np.concatenate([points, centre[:, None]], axis=1)
 
 
-def apparent_radius(target_in_camera: Pose, rho: float) -> np.ndarray:
-    """lambda = rho / |d|, paper 001 eq. (6)."""
-    d = target_in_camera.d
-    return rho / np.sqrt((d * d).sum(axis=1))
-
-
 def feature_error(points: np.ndarray, goal_points: np.ndarray, radius=None, goal_radius=None) -> np.ndarray:
     """e (n,): the RMS of the capped distances between current and goal points (n, K, 2) (NaN counts the cap),
     with the relative radius error |lambda / lambda* - 1| (capped) as one more term where radii are given."""

@@ -17,9 +17,10 @@ from gymnasium import spaces
 
 from vsim.envs.episodes import Episodes, Observation
 from vsim.envs.features import FeatureLayout
-from vsim.envs.rewards import RewardWeights, apparent_radius, feature_error, rewards, true_points
+from vsim.envs.rewards import RewardWeights, feature_error, rewards, true_points
 from vsim.envs.views import Views
 from vsim.math.se3 import Pose
+from vsim.math.sphere_map import apparent_radius
 from vsim.run.metrics import RunMetrics, border_margins
 from vsim.run.scenario import Scenario
 from vsim.run.termination import Termination

@@ -271,10 +271,6 @@ class FaceChart:
         J_T = np.concatenate([dT, np.zeros_like(dT)], axis=-1)
         return np.concatenate([-J_T - hat(T) @ J_w, -J_w], axis=-2)
 
-    def qdot_from_twist(self, q: np.ndarray, twist: np.ndarray) -> np.ndarray:
-        """qdot = M(q)^-1 xi, (..., 6)."""
-        return np.linalg.solve(self.twist_jacobian(q), np.asarray(twist, dtype=float)[..., None])[..., 0]
-
     def wrench_from_generalized_force(self, q: np.ndarray, force: np.ndarray) -> np.ndarray:
         """The camera wrench F = M^-T tau (..., 6) doing the same work as tau on q (F . xi = tau . qdot);
         NaN where M(q) is numerically singular (:func:`vsim.math.linear.least_squares`' rank test)."""

@@ -11,7 +11,7 @@ product composition (37) of NFs on a Cartesian product,
 :func:`model_space_nf` assembles (37) on the model space
 Z = B x S^1 x [-1, 1] x B of eq. (27), with z ordered (v1, v2, alpha, zeta, u1, u2).
 
-The functions are meant for their domains (:func:`in_model_space`); callers mask the rows
+The functions are meant for their domains (Z, eq. (27)); callers mask the rows
 outside. Where a factor has phi_i >= 1 (its boundary, or the antipode on S^1),
 :func:`product_nf` gives the value 1 and a zero gradient.
 """
@@ -101,14 +101,5 @@ def model_space_nf(z: np.ndarray, goal: np.ndarray, gains=(1.0, 1.0, 1.0, 1.0)):
     phi_zeta, grad_zeta = interval_nf(z[..., 3], goal[..., 3])
     phi_u, grad_u = disk_nf(z[..., 4:6], goal[..., 4:6])
     parts = np.stack([phi_v, phi_alpha, phi_zeta, phi_u], axis=-1)
-    phi, weights = product_nf_weights(parts, gains)
-    factor_gradients = np.concatenate([grad_v, grad_alpha[..., None], grad_zeta[..., None], grad_u], axis=-1)
-    return phi, weights[..., [0, 0, 1, 2, 3, 3]] * factor_gradients, parts
-
-
-def in_model_space(z: np.ndarray) -> np.ndarray:
-    """(n,) True where z lies in Z = B x S^1 x [-1, 1] x B (closed), eq. (27)."""
-    z = np.asarray(z, dtype=float)
-    return (
-        (z[..., 0] ** 2 + z[..., 1] ** 2 <= 1.0) & (np.abs(z[..., 3]) <= 1.0) & (z[..., 4] ** 2 + z[..., 5] ** 2 <= 1.0)
-    )
+    phi, gradients = product_nf(parts, [grad_v, grad_alpha[..., None], grad_zeta[..., None], grad_u], gains)
+    return phi, np.concatenate(gradients, axis=-1), parts

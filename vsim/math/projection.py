@@ -7,20 +7,6 @@ from __future__ import annotations
 import numpy as np
 
 
-def spherical_projection(points: np.ndarray) -> np.ndarray:
-    """Panoramic projection pi(p) = p / ||p|| of paper 001 eq. (1)."""
-    points = np.asarray(points, dtype=float)
-    return points / np.linalg.norm(points, axis=-1, keepdims=True)
-
-
-def spherical_projection_jacobian(points: np.ndarray) -> np.ndarray:
-    """T_p pi = (I - pi pi^T) / ||p||, paper 001 eq. (3); (..., 3, 3)."""
-    points = np.asarray(points, dtype=float)
-    norm = np.linalg.norm(points, axis=-1)[..., None, None]
-    direction = points / norm[..., 0]
-    return (np.eye(3) - direction[..., :, None] * direction[..., None, :]) / norm
-
-
 def normalized_projection(points: np.ndarray) -> np.ndarray:
     """Perspective projection onto the plane z = 1: (x/z, y/z)."""
     points = np.asarray(points, dtype=float)

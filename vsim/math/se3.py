@@ -88,10 +88,14 @@ def left_jacobian(w: np.ndarray) -> np.ndarray:
     return _EYE + b[..., None, None] * K + c[..., None, None] * (K @ K)
 
 
+def rotation_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Geodesic angle (rad, in [0, pi]) between rotations (..., 3, 3): acos((tr(a^T b) - 1) / 2), tr(a^T b) = sum a * b."""
+    return np.arccos(np.clip(0.5 * (np.sum(_floats(a) * _floats(b), axis=(-2, -1)) - 1.0), -1.0, 1.0))
+
+
 def rotation_angle(R: np.ndarray) -> np.ndarray:
-    """Geodesic angle of ``R`` from the identity, in [0, pi]: acos((tr R - 1) / 2)."""
-    R = _floats(R)
-    return np.arccos(np.clip(0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0))
+    """Geodesic angle of ``R`` from the identity, in [0, pi]."""
+    return rotation_distance(_EYE, R)
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
@@ -295,10 +299,8 @@ class Pose:
 
 
 def pose_distance(a: Pose, b: Pose) -> tuple[np.ndarray, np.ndarray]:
-    """|d_a - d_b| and the angle of R_a^T R_b (acos((tr(R_a^T R_b) - 1) / 2), tr(R_a^T R_b) = sum R_a * R_b)."""
-    trace = (a.R * b.R).sum(axis=(-2, -1))
-    angle = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
-    return _norm(a.d - b.d), angle
+    """|d_a - d_b| and the angle of R_a^T R_b (:func:`rotation_distance`)."""
+    return _norm(a.d - b.d), rotation_distance(a.R, b.R)
 
 
 def se3_exp(twist: np.ndarray) -> Pose:

@@ -110,9 +110,14 @@ def camera_map(target_in_camera: Pose, rho: float) -> SphereImage:
     """
     R, d = target_in_camera.R, target_in_camera.d
     mark = d - rho * R[..., :, 2]  # b = d - rho r3
-    distance = np.linalg.norm(d, axis=-1)
-    image = SphereImage(mark_arrow_frame(mark, R[..., :, 1]), rho / distance, d / distance[..., None])
+    radius = apparent_radius(target_in_camera, rho)
+    image = SphereImage(mark_arrow_frame(mark, R[..., :, 1]), radius, d * (radius / rho)[..., None])
     return masked_image(image, visibility(target_in_camera, rho) > 0.0)
+
+
+def apparent_radius(target_in_camera: Pose, rho: float) -> np.ndarray:
+    """Eq. (6): lambda = rho / ||d|| (n,), the sine of the sphere's angular radius seen from the pinhole."""
+    return rho / np.linalg.norm(target_in_camera.d, axis=-1)
 
 
 def mark_arrow_frame(mark_ray: np.ndarray, arrow_ray: np.ndarray) -> np.ndarray:
@@ -125,12 +130,6 @@ def mark_arrow_frame(mark_ray: np.ndarray, arrow_ray: np.ndarray) -> np.ndarray:
     return _rotation(q1, _unit(arrow_ray - _scaled(_dot(q1, arrow_ray), q1)))
 
 
-def in_image_space(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    """Eq. (13): y in Y (n,), i.e. 0 < lambda < 1 and q1 . s > sqrt(1 - lambda^2)."""
-    cosine = np.sqrt(np.clip(1.0 - radius * radius, 0.0, None))
-    return (radius > 0.0) & (radius < 1.0) & (_dot(Q[..., :, 0], centre) > cosine)
-
-
 def _mark_geometry(q1: np.ndarray, radius: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """cos(phi) = s . q1 and sqrt(lambda^2 - sin^2 phi) (Appendix I-C, eq. 44)."""
     q1_x_s = cross(q1, s)
@@ -138,9 +137,12 @@ def _mark_geometry(q1: np.ndarray, radius: np.ndarray, s: np.ndarray) -> tuple[n
 
 
 def mark_distance(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rho: float) -> np.ndarray:
-    """Eq. (44): ||b|| (n,), the distance from the pinhole to the mark, from the image y:
-    ||b|| = rho / lambda (cos phi - sqrt(lambda^2 - sin^2 phi)), phi the angle between q1 and s."""
-    cos_phi, root = _mark_geometry(Q[..., :, 0], radius, centre)
+    """Eq. (44): ||b|| (n,), the distance from the pinhole to the mark, from the image y."""
+    return _distance_to_mark(*_mark_geometry(Q[..., :, 0], radius, centre), radius, rho)
+
+
+def _distance_to_mark(cos_phi: np.ndarray, root: np.ndarray, radius: np.ndarray, rho: float) -> np.ndarray:
+    """Eq. (44): ||b|| = rho / lambda (cos phi - sqrt(lambda^2 - sin^2 phi)), phi the angle between q1 and s."""
     return rho / radius * (cos_phi - root)
 
 
@@ -153,12 +155,12 @@ def camera_map_inverse(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rh
     r1 = r2 x r3.
     """
     q1, q2 = Q[..., :, 0], Q[..., :, 1]
-    cos_phi, root = _mark_geometry(q1, radius, centre)
-    r3 = _scaled(1.0 / radius, centre - _scaled(cos_phi - root, q1))
+    d = _scaled(rho / radius, centre)
+    r3 = (d - _scaled(mark_distance(Q, radius, centre, rho), q1)) / rho  # (d - b) / rho, b = ||b|| q1
     delta = _dot(r3, q2) / _dot(r3, q1)  # eq. (55)
     r2 = _unit(q2 - _scaled(delta, q1))
     R = np.stack([cross(r2, r3), r2, r3], axis=-1)
-    return Pose(R, _scaled(rho / radius, centre))
+    return Pose(R, d)
 
 
 def _image_jacobian_blocks(
@@ -168,7 +170,7 @@ def _image_jacobian_blocks(
     q1, q2, q3 = Q[..., :, 0], Q[..., :, 1], Q[..., :, 2]
     s = centre
     cos_phi, root = _mark_geometry(q1, radius, s)
-    inv_beta = radius / (rho * (cos_phi - root))  # 1 / ||b||, eq. (44)
+    inv_beta = 1.0 / _distance_to_mark(cos_phi, root, radius, rho)  # 1 / ||b||, eq. (44)
     delta_b = _dot(s, q2) / root * inv_beta  # delta / ||b||, eq. (62)
     xi_v = (  # (delta q1 q3^T - q2 q3^T + q3 q2^T) / ||b||, eq. (63)
         delta_b[..., None, None] * _outer(q1, q3) + inv_beta[..., None, None] * (_outer(q3, q2) - _outer(q2, q3))
@@ -320,11 +322,6 @@ def model_jacobian(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, safe: 
     F[..., 3, 3] = 2.0 / (safe.lambda_max - safe.lambda_min)
     F[..., 4, 4] = F[..., 5, 5] = 1.0 / math.sin(safe.theta)
     return F
-
-
-def sphere_jacobian(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, rho: float, safe: SafeSet) -> np.ndarray:
-    """Eq. (32): J(y) = F(y) C(y) (n, 6, 6), z_dot = J (omega, v) in paper order (omega, v)."""
-    return model_jacobian(Q, radius, centre, safe) @ image_jacobian(Q, radius, centre, rho)
 
 
 def sphere_jacobian_camera(

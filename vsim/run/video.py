@@ -543,10 +543,6 @@ class VideoRecorder:
         )
         self._writer.send(None)
 
-    def check_file(self) -> int:
-        """Read the file back; raise VideoError unless it holds every frame written. Returns the frame count."""
-        return check_video(self.path, self.frames_written)
-
 
 def check_video(path: str | Path, expected_frames: int, name: str | Path | None = None) -> int:
     """Decode the video at ``path``; raise VideoError (about ``name``, default ``path``) unless it holds

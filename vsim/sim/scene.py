@@ -19,7 +19,7 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, matrix_to_quat, quat_to_matrix
-from vsim.resources import assets_dir
+from vsim.resources import asset_path, assets_dir
 from vsim.targets import Geom, Target
 
 #: MuJoCo camera frame in the camera body (OpenCV) frame: a rotation by pi about x.
@@ -103,8 +103,8 @@ _PLATE_TEXCOORDS = (0, 0, 1, 0, 1, 1, 0, 1) + (0, 0) * 4
 
 
 def asset_file(kind: str) -> Path:
-    """The MJCF file of a target kind's scene."""
-    return ASSET_DIR / f"{kind}.xml"
+    """The MJCF file of a target kind's scene (FileNotFoundError naming the folder where it is missing)."""
+    return asset_path(f"{kind}.xml")
 
 
 def scene_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) -> mujoco.MjSpec:

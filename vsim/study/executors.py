@@ -129,9 +129,6 @@ class LocalPool:
     def busy(self) -> int:
         return self.workers - self.free
 
-    def pids(self) -> list[int]:
-        return [worker.process.pid for worker in self.pool]
-
     def submit(self, batch: Batch) -> None:
         index = next(k for k, worker in enumerate(self.pool) if worker.batch is None)
         worker = self.pool[index]

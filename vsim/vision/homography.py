@@ -72,7 +72,7 @@ import cv2
 import numpy as np
 
 from vsim.camera import IN_FRONT_DEPTH, Camera
-from vsim.math.se3 import cross
+from vsim.math.se3 import cross, rotation_distance
 from vsim.vision.pnp import estimate_pose
 
 UPPER = slice(0, 4)
@@ -242,11 +242,6 @@ def front_side(decompositions: Decompositions, ray_sum: np.ndarray) -> Candidate
     present = np.where(single[:, None], [True, False], present)
     rows = np.arange(len(pick))[:, None]
     return Candidates(*(field[rows, pick] for field in decompositions[:3]), present)
-
-
-def rotation_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Geodesic angle (rad) between rotations (..., 3, 3): acos((tr(a^T b) - 1) / 2), tr(a^T b) = sum a * b."""
-    return np.arccos(np.clip(0.5 * (np.sum(a * b, axis=(-2, -1)) - 1.0), -1.0, 1.0))
 
 
 def reprojection_rms(
