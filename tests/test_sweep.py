@@ -470,3 +470,32 @@ def test_a_folder_records_the_code_that_ran_it_and_notes_another(tmp_path, capsy
     assert sweep("--trials", "2", "--workers", "1", "--out", str(tmp_path), *SHORT) == 0
     assert "its trials were run by vsim 0.0.1+an-older-commit; this is vsim " in capsys.readouterr().err
     assert json.loads((tmp_path / "study.json").read_text())["vsim"] == ["0.0.1+an-older-commit", code_version()]
+
+
+def test_two_different_uncommitted_edits_are_two_versions(tmp_path):
+    """Old: any uncommitted change read '<commit>-dirty', so a study run with one edit of a law and resumed with
+    another recorded one version and gave no note."""
+    import shutil
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    if shutil.which("git") is None or not (root / ".git").exists():
+        pytest.skip("needs a git checkout")
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(root), str(clone)], check=True)
+
+    def version() -> str:
+        code = "from vsim.resources import code_version; print(code_version())"
+        env = {**os.environ, "PYTHONPATH": str(clone)}
+        done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+        return done.stdout.strip()
+
+    clean = version()
+    law = clone / "vsim" / "math" / "projection.py"
+    law.write_text(law.read_text() + "\n# one edit\n")
+    first = version()
+    law.write_text(law.read_text() + "# another\n")
+    second = version()
+    assert "-dirty" not in clean and first.startswith(clean + "-dirty.") and second.startswith(clean + "-dirty.")
+    assert first != second

@@ -9,6 +9,7 @@ folders hold, subfolders included). Code finds a bundled file through :func:`ass
 from __future__ import annotations
 
 import functools
+import hashlib
 import subprocess
 from pathlib import Path
 
@@ -73,17 +74,32 @@ def bundled_scenario(name: str | Path) -> Path | None:
 
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """vsim's version and, in a git checkout, its commit (``-dirty`` with uncommitted changes to tracked files):
-    what a study folder records of the code that ran its trials (asked of git once a process)."""
+    """vsim's version and, in a git checkout, its commit, with ``-dirty.<hash>`` where it has uncommitted changes:
+    the hash is of the package's uncommitted changes and new files (``vsim/``), so two different edits of a law
+    are two versions. What a study folder records of the code that ran its trials (asked of git once a process)."""
     from vsim import __version__
 
     if not (PACKAGE.parent / ".git").exists():
         return __version__
     try:
-        described = subprocess.run(
-            ["git", "-C", str(PACKAGE.parent), "describe", "--always", "--dirty", "--abbrev=12"],
-            capture_output=True, text=True, timeout=10, check=True,
-        ).stdout.strip()
+        described = _git("describe", "--always", "--dirty", "--abbrev=12").decode().strip()
+        if described.endswith("-dirty"):
+            described += "." + _uncommitted_hash()
     except (OSError, subprocess.SubprocessError):
         return __version__
     return f"{__version__}+{described}"
+
+
+def _git(*arguments: str) -> bytes:
+    return subprocess.run(
+        ["git", "-C", str(PACKAGE.parent), *arguments], capture_output=True, timeout=10, check=True,
+    ).stdout
+
+
+def _uncommitted_hash() -> str:
+    """8 hex digits of the package's changes against the commit and of its files git does not track."""
+    digest = hashlib.sha256(_git("diff", "HEAD", "--binary", "--", PACKAGE.name))
+    for name in sorted(_git("ls-files", "--others", "--exclude-standard", "-z", "--", PACKAGE.name).split(b"\0")):
+        if name:
+            digest.update(name + b"\0" + (PACKAGE.parent / name.decode()).read_bytes())
+    return digest.hexdigest()[:8]
