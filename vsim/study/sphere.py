@@ -21,7 +21,11 @@ and the controller's measured y inside Y_safe (26) all the way. The tolerance is
 the scenario must not stop on convergence (``termination.stop_on_convergence: false``): the referee
 (:class:`TrialReferee`) holds each world's tolerance and stops it once converged, and ends a world the
 controller cannot act on ('left_safe_set', 'no_measurement', 'singular'). ``other``: the termination of
-a failure with no safe-set, occlusion or FOV event.
+a failure with no safe-set, occlusion or FOV event. The point cloud read through (38)-(41) fails this way,
+'time_limit', though not from slowness: in the kinematic rows with rho true (2026-12-25) 7 of its 8 failures end
+with the NF's value under 1e-4 (1e-7 at trial 5, 57 deg from the goal) and the command near 0, the approximate
+image at the goal's while the pose is not: an equilibrium of the approximation away from the goal (5 of the 8
+are the planar cloud, delta_z = 0). The paper reports all its trials converged.
 
 The study: ``scenarios/studies/paper001_sphere.yaml`` (and ``paper001_sphere_rendered.yaml``).
 """
