@@ -174,7 +174,10 @@ class Target(ABC):
 
     @cached_property
     def rho(self) -> float:
-        """Radius of a sphere about the body origin containing every feature."""
+        """Radius of a sphere about the body origin containing every feature. The sphere model's centre is the
+        body origin (c(H)'s d), so this is the largest |p_i|, not paper 001 Sec. V's smallest sphere containing
+        the points (centred elsewhere): for the cloud delta_x 0.2, delta_z 1 it is 1.118 scale against 1.025
+        (9% larger), well inside the 2x error in rho the paper's law tolerates."""
         return float(np.max(np.linalg.norm(self.points, axis=1)))
 
     @property

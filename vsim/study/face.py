@@ -30,9 +30,10 @@ Referee ``face_guard``: :class:`RunGuard` around the controller (ends runs whose
 * other: not converged for another reason, by cause: slow (still moving at the time limit), blew up
   (the sampled loop went unstable: see :func:`first_blow_up`), left V' (the NF's pose left the chart's
   domain, which stops the run), blind (the controller could not act at the end, e.g. IBVS with fewer
-  than three features), diverged (runner stop without a camera hit); with the rendered sensor also:
-  undetected start (fewer than 4 markers detected in the first image) and lost markers (fewer than 4
-  detected when the run stopped).
+  than three features), diverged (runner stop without a camera hit), undetected start (fewer than 4
+  features measured in the first image: with the rendered sensor, tags not found) and lost markers (fewer
+  than 4 measured when the run stopped: with the analytic sensor too, where the face turned away and
+  self-occluded them, as IBVS's 21 in the analytic study).
 
 The study itself is ``scenarios/studies/paper000_face.yaml`` (``vsim sweep``); :func:`study_rows` reads its
 rows' scenarios for the analyses of scripts/study_face.py (:func:`search_candidates` for the Figs. 2 and 5
