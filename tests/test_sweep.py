@@ -499,3 +499,19 @@ def test_two_different_uncommitted_edits_are_two_versions(tmp_path):
     second = version()
     assert "-dirty" not in clean and first.startswith(clean + "-dirty.") and second.startswith(clean + "-dirty.")
     assert first != second
+
+
+def test_a_narrower_grid_or_only_keeps_the_folders_trials(tmp_path, capsys):
+    """Old: --grid k=0.5,1,2 then --only '*k=1' typed the k column int64 from the one condition left, set every
+    part file aside (double) and ran k=1 again; and after --only '*k=1', --only '*k=2' was refused as other
+    settings though the folder held k=2's trials."""
+    grid = ["--grid", "controller.gains.k=0.5,1,2"]
+    base = ["--trials", "2", "--workers", "1", "--out", str(tmp_path), "--quiet", *SHORT, *grid]
+    assert sweep(*base) == 0
+    for only in ("*k=1", "*k=2", "*k=0.5"):
+        outcome = execute(prepare(load_study(SCENARIO, grid=grid[1:], cli_set=SHORT[1:], trials=2), tmp_path, only=[only]), workers=1)
+        assert (outcome.reused, outcome.ran) == (2, 0), only
+    assert not (tmp_path / "rejected").exists() and len(table(tmp_path)) == 6
+    narrower = load_study(SCENARIO, grid=["controller.gains.k=1,2"], cli_set=SHORT[1:], trials=2)
+    outcome = execute(prepare(narrower, tmp_path), workers=1)
+    assert (outcome.reused, outcome.ran) == (4, 0) and not (tmp_path / "rejected").exists()

@@ -38,6 +38,9 @@ class Prepared:
     set_aside: bool  # the folder holds other results that --force sets aside
     notes: list[str] = field(default_factory=list)
     versions: list[str] = field(default_factory=list)  # the vsim versions that ran the trials the folder keeps
+    #: The conditions the folder's trials were made with (its study.json), kept in it beside this run's: a run of
+    #: some of them (--only) leaves the others resumable.
+    earlier_conditions: dict = field(default_factory=dict)
 
 
 def prepare(study: Study, out: Path, force: bool = False, only: list[str] = ()) -> Prepared:
@@ -60,14 +63,29 @@ def prepare(study: Study, out: Path, force: bool = False, only: list[str] = ()) 
             if not force:
                 raise StudyError(f"--out {out}: {why}; use another --out, or --force to set them aside and start a new table")
             set_aside = True
-    earlier = [] if set_aside or manifest is None else manifest.get("vsim", [])
-    prepared = Prepared(plan, out, force, set_aside, versions=earlier)
+    kept = not set_aside and manifest is not None
+    earlier = manifest.get("vsim", []) if kept else []
+    if kept:
+        widen_to_folder(plan, manifest.get("columns", {}))
+    prepared = Prepared(
+        plan, out, force, set_aside, versions=earlier,
+        earlier_conditions=manifest.get("identity", {}).get("conditions", {}) if kept else {},
+    )
     if earlier and code_version() not in earlier:
         prepared.notes.append(
             f"--out {out}: its trials were run by vsim {', '.join(earlier)}; this is vsim {code_version()}, and the "
             "table will hold trials of both (another --out, or --force, for a table of one version)"
         )
     return prepared
+
+
+def widen_to_folder(plan: Plan, folder_columns: dict[str, str]) -> None:
+    """A grid column this run's conditions give whole numbers (int64) that the folder holds as real numbers (double:
+    its earlier grid had a 0.5) stays double, so that its part files and their trials are kept (old: every part
+    file was set aside and its trials run again)."""
+    for name, kind in folder_columns.items():
+        if plan.columns.get(name) == "int64" and kind == "double":
+            plan.columns[name] = "double"
 
 
 def check_draws(plan: Plan) -> None:
@@ -129,8 +147,10 @@ def execute(
             moved = results.set_aside_folder(out)
             prepared.notes.append(f"--force: the earlier contents of {out} are now in {moved}")
         done, problems = results.load_rows(out, plan.columns, repair=True)
+        identity = plan.identity()
+        identity["conditions"] = {**prepared.earlier_conditions, **identity["conditions"]}
         results.write_manifest(out, {
-            "study": plan.study.name, "description": plan.study.description, "identity": plan.identity(),
+            "study": plan.study.name, "description": plan.study.description, "identity": identity,
             "keys": plan.keys, "columns": plan.columns, "report": plan.report,
             "vsim": list(dict.fromkeys([*prepared.versions, code_version()])),  # every version that ran trials here
         })

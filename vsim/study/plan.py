@@ -163,14 +163,12 @@ def report_spec(study: Study, found: list[Condition], columns: dict, referee) ->
 
 def difference(old: dict, new: dict) -> str | None:
     """The first setting in which two studies' identities differ, as 'field: A in the folder, B here'; None
-    when the folder's results fit (the same study and seed, the conditions both hold made alike)."""
+    when the folder's results fit (the same study and seed, the conditions both hold made alike: a run of other
+    conditions of the same study, --only, adds to the folder)."""
     for field in ("study", "seed"):
         if old.get(field) != new.get(field):
             return f"{field}: {_show(old.get(field))} in the folder, {_show(new.get(field))} here"
     shared = [cid for cid in new["conditions"] if cid in old.get("conditions", {})]
-    if not shared:
-        return (f"conditions: the folder holds {_brief(list(old.get('conditions', {})))}, this study "
-                f"{_brief(list(new['conditions']))}")
     for cid in shared:
         found = _first_difference(old["conditions"][cid], new["conditions"][cid], "")
         if found is not None:
@@ -194,7 +192,3 @@ def _first_difference(a, b, where: str):
 
 def _show(value) -> str:
     return json.dumps(value, default=str) if not isinstance(value, str) else value
-
-
-def _brief(ids: list[str]) -> str:
-    return ", ".join(ids[:3]) + (f" (+{len(ids) - 3} more)" if len(ids) > 3 else "")
