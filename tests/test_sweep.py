@@ -432,8 +432,19 @@ def test_a_ray_address_nobody_answers_is_refused_at_once():
     from vsim.study.spec import StudyError
 
     with pytest.raises(StudyError, match=r"--address 127.0.0.1:1: nothing answers there \(Connection refused\)"):
-        _require_listening("127.0.0.1:1")
-    _require_listening("auto")  # left to Ray
+        _require_listening("127.0.0.1:1", "--address")
+    _require_listening("auto", "--address")  # left to Ray
+
+
+def test_ray_without_an_address_takes_ray_address_and_names_it(monkeypatch):
+    """Old: with RAY_ADDRESS set, vsim passed num_cpus to a connection Ray refuses, and blamed '--address None'."""
+    pytest.importorskip("ray")
+    from vsim.study.executors import RayExecutor
+    from vsim.study.spec import StudyError
+
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")
+    with pytest.raises(StudyError, match=r"^RAY_ADDRESS 127.0.0.1:1: nothing answers there"):
+        RayExecutor(num_cpus=2)
 
 
 def test_a_trial_errors_text_says_where_it_was_raised():

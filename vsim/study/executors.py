@@ -189,9 +189,10 @@ def _ray_batch(batch: Batch) -> list[dict]:
     return run_batch(batch, node=ray.get_runtime_context().get_node_id())
 
 
-def _require_listening(address: str, timeout_s: float = 5.0) -> None:
+def _require_listening(address: str, named: str, timeout_s: float = 5.0) -> None:
     """StudyError unless something takes a TCP connection at a HOST:PORT address (Ray itself retries an address
-    nobody answers for minutes); other forms (``auto``, ``ray://...``) are left to Ray."""
+    nobody answers for minutes); other forms (``auto``, ``ray://...``) are left to Ray. ``named``: where the address
+    came from, for the message (``--address`` or ``RAY_ADDRESS``)."""
     host, colon, port = address.rpartition(":")
     if "://" in address or not colon or not port.isdigit():
         return
@@ -199,13 +200,15 @@ def _require_listening(address: str, timeout_s: float = 5.0) -> None:
         socket.create_connection((host, int(port)), timeout=timeout_s).close()
     except OSError as error:
         raise StudyError(
-            f"--address {address}: nothing answers there ({error.strerror or error}); give a running Ray cluster's HEAD:PORT"
+            f"{named} {address}: nothing answers there ({error.strerror or error}); give a running Ray cluster's HEAD:PORT"
         ) from None
 
 
 class RayExecutor:
-    """Batches as Ray tasks. Connects to ``address`` (an existing cluster), or starts a local Ray with
-    ``num_cpus``, unless this process is connected already; shuts down only a Ray it started."""
+    """Batches as Ray tasks. Connects to ``address`` (an existing cluster; else the one the ``RAY_ADDRESS``
+    environment variable names, as Ray's own tools do), or starts a new local Ray with ``num_cpus`` (even where
+    ``ray start`` left one running on this machine, which Ray would otherwise join), unless this process is
+    connected already; shuts down only a Ray it started."""
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None, max_in_flight: int | None = None):
         try:
@@ -217,16 +220,20 @@ class RayExecutor:
         if self.owned:
             import logging
 
+            named = "--address"
+            if address is None and os.environ.get("RAY_ADDRESS"):
+                address, named = os.environ["RAY_ADDRESS"], "RAY_ADDRESS"
             if address is not None:
-                _require_listening(address)
+                _require_listening(address, named)
             try:
                 if address is None:
-                    ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False,
+                    ray.init(address="local", num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False,
                              logging_level=logging.ERROR, log_to_driver=False)
                 else:
                     ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False)
             except (ConnectionError, ValueError, RuntimeError) as error:
-                raise StudyError(f"--address {address}: cannot connect to a Ray cluster ({error})") from None
+                where = f"{named} {address}" if address is not None else "--backend ray"
+                raise StudyError(f"{where}: cannot connect to a Ray cluster ({error})") from None
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self.limit = max_in_flight or 2 * self.workers  # a batch queued on each worker beside the running one
         self.task = ray.remote(num_cpus=1, max_retries=0)(_ray_batch)
