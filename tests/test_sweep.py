@@ -526,3 +526,19 @@ def test_a_narrower_grid_or_only_keeps_the_folders_trials(tmp_path, capsys):
     narrower = load_study(SCENARIO, grid=["controller.gains.k=1,2"], cli_set=SHORT[1:], trials=2)
     outcome = execute(prepare(narrower, tmp_path), workers=1)
     assert (outcome.reused, outcome.ran) == (4, 0) and not (tmp_path / "rejected").exists()
+
+
+def test_a_null_level_is_one_row_and_a_table_without_trials_draws_nothing(tmp_path):
+    """Old: sensing.rate_hz=null,20 summarised as three rows of n=1 for null (each NaN its own key); a summary
+    without rows drew empty figures with matplotlib's warnings."""
+    import warnings
+
+    from vsim.study.report import load_table, summarize, write_plots
+
+    assert sweep("--trials", "2", "--workers", "1", "--out", str(tmp_path), *SHORT, "--grid", "sensing.rate_hz=null,20") == 0
+    frame, manifest, _ = load_table(tmp_path)
+    summary = summarize(frame, manifest["report"])
+    assert [row["n"] for row in summary] == [2, 2]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert write_plots(frame.iloc[:0], [], manifest["report"], tmp_path / "empty") == []

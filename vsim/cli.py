@@ -370,8 +370,8 @@ def _report(out: Path, plots_dir: Path | None, quiet: bool) -> None:
     frame, manifest, problems = report.load_table(out)
     summary = report.summarize(frame, manifest["report"])
     results.write_atomic(out / results.SUMMARY, json.dumps(summary, indent=1, default=str) + "\n")
-    if plots_dir is not None:
-        report.write_plots(frame, summary, manifest["report"], plots_dir)
+    if plots_dir is not None and not report.write_plots(frame, summary, manifest["report"], plots_dir):
+        print(f"note: {out}: no trial has finished, so no figures were written to {plots_dir}", file=sys.stderr)
     if not quiet:
         failed = int((frame["status"] != "ok").sum())
         could_not = f", {failed} could not run" if failed else ""

@@ -107,7 +107,10 @@ def plot_names(spec: dict) -> list[str]:
 
 def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list[Path]:
     """PNG figures of the summary: the share of each count per row, the tally per row, the spread of the
-    first median column per row. Returns the paths written."""
+    first median column per row. Returns the paths written: none for a summary without rows (no trial has
+    finished; old: empty figures and matplotlib's warnings)."""
+    if not summary:
+        return []
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -164,9 +167,12 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
 
 
 def _positions(frame, keys: list[str]) -> dict[tuple, list[int]]:
+    """The rows of each summary row, by its key values; a missing value (a null level: None, or NaN in a number
+    column, which is not equal to itself) is one key, None (old: each NaN trial made a row of its own)."""
     groups: dict[tuple, list[int]] = {}
     for position, values in enumerate(frame[keys].itertuples(index=False, name=None) if keys else [()] * len(frame)):
-        groups.setdefault(tuple(values), []).append(position)
+        key = tuple(None if isinstance(value, float) and math.isnan(value) else value for value in values)
+        groups.setdefault(key, []).append(position)
     return groups
 
 
