@@ -542,3 +542,21 @@ def test_a_null_level_is_one_row_and_a_table_without_trials_draws_nothing(tmp_pa
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert write_plots(frame.iloc[:0], [], manifest["report"], tmp_path / "empty") == []
+
+
+def test_one_trial_of_a_sweep_runs_again_alone_with_the_tables_numbers(tmp_path, capsys):
+    """`vsim trial` replays a row: the same draw, seed and referee, so its metrics are the table's, here with a
+    video (old: no way to rerun a row, the --set values and the studies' own draws are not in it)."""
+    grid = ["--grid", "controller.gains.k=0.5,2"]
+    assert sweep("--trials", "2", "--workers", "1", "--out", str(tmp_path / "out"), *SHORT, *grid) == 0
+    row = table(tmp_path / "out").set_index(["condition", "trial"]).loc[("sweep_face_ibvs/controller.gains.k=2", 1)]
+    metrics, video = tmp_path / "trial.json", tmp_path / "trial.mp4"
+    argv = ["trial", str(SCENARIO), "sweep_face_ibvs/controller.gains.k=2", "1", *SHORT, *grid, "--quiet"]
+    assert main([*argv, "--metrics", str(metrics), "--video", str(video)]) == 0
+    replayed = json.loads(metrics.read_text())
+    assert replayed["key"] == row["key"] and video.stat().st_size > 0
+    for name in ("final_position_error_m", "final_rotation_error_deg", "path_length_m", "steps", "termination"):
+        assert replayed[name] == row[name], name
+    capsys.readouterr()
+    assert main(["trial", str(SCENARIO), "nope", "0", *SHORT]) == 2
+    assert capsys.readouterr().err.startswith("error: CONDITION nope: not a condition of study sweep_face_ibvs; its conditions: ")

@@ -12,7 +12,9 @@ import os
 import stat
 import sys
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import NamedTuple
 
 from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output
 from vsim.run.scenario import ScenarioError
@@ -169,11 +171,17 @@ def _print_metrics(name: str, metrics: dict) -> None:
         print(f"  {label:<24} {value}")
 
 
-def cmd_run(args) -> int:
-    from vsim.run.runner import Simulation, run_simulation
-    from vsim.run.scenario import load_scenario
-    from vsim.run.video import VideoError
+class RunOutputs(NamedTuple):
+    """The checked output paths of one run (``vsim run``, ``vsim trial``): None where not asked for."""
 
+    metrics: Path | None
+    video: Path | None
+    plots: Path | None
+    trajectory: Path | None
+
+
+def _run_outputs(args) -> RunOutputs:
+    """``--metrics``, ``--video`` (with ``--video-fps``), ``--plots`` and ``--trajectory`` checked before the run."""
     metrics_path = writable_file(args.metrics, "--metrics") if args.metrics is not None else None
     video_path = writable_file(args.video, "--video") if args.video is not None else None
     if video_path is not None and video_path.suffix.lower() != ".mp4":
@@ -183,33 +191,81 @@ def cmd_run(args) -> int:
     plots_dir = _plots_dir(args.plots) if args.plots is not None else None
     trajectory_path = _trajectory_file(args.trajectory) if args.trajectory is not None else None
     _distinct_outputs({"--metrics": metrics_path, "--video": video_path, "--trajectory": trajectory_path})
-    scenario = load_scenario(args.scenario, args.set)
-    simulation = Simulation(scenario)
-    observers = []
-    if video_path is not None:
-        from vsim.run.video import VideoRecorder
+    return RunOutputs(metrics_path, video_path, plots_dir, trajectory_path)
 
-        observers.append(VideoRecorder(video_path, fps=args.video_fps, overview=not args.video_eye_only))
+
+def _observers(outputs: RunOutputs, args) -> list:
+    if outputs.video is None:
+        return []
+    from vsim.run.video import VideoRecorder
+
+    return [VideoRecorder(outputs.video, fps=args.video_fps, overview=not args.video_eye_only)]
+
+
+@contextmanager
+def _video_errors(args):
+    """A video that cannot be written as one ``error: --video`` line."""
+    from vsim.run.video import VideoError
+
     try:
-        (result,) = run_simulation(simulation, observers)
+        yield
     except VideoError as error:
         raise CliError(f"--video {args.video}: {error}") from None
+
+
+def _write_outputs(outputs: RunOutputs, scenario, result, metrics: dict) -> None:
+    """The run's metrics (``metrics``: what the JSON holds), figures and saved run, each written atomically."""
+    if outputs.metrics is not None:
+        write_json_atomic(outputs.metrics, metrics)
+    if outputs.plots is not None:
+        from vsim.run.plots import write_run_plots
+
+        outputs.plots.mkdir(parents=True, exist_ok=True)
+        write_run_plots(result, outputs.plots)
+    if outputs.trajectory is not None:
+        from vsim.run.saved_run import save_run
+
+        save_run(outputs.trajectory, scenario, result.seed, result.trajectory)
+
+
+def cmd_run(args) -> int:
+    from vsim.run.runner import Simulation, run_simulation
+    from vsim.run.scenario import load_scenario
+
+    outputs = _run_outputs(args)
+    scenario = load_scenario(args.scenario, args.set)
+    simulation = Simulation(scenario)
+    try:
+        with _video_errors(args):
+            (result,) = run_simulation(simulation, _observers(outputs, args))
     finally:
         simulation.close()
     metrics = result.metrics.to_dict()
-    if metrics_path is not None:
-        write_json_atomic(metrics_path, {"scenario": scenario.name, **metrics})
-    if plots_dir is not None:
-        from vsim.run.plots import write_run_plots
-
-        plots_dir.mkdir(parents=True, exist_ok=True)
-        write_run_plots(result, plots_dir)
-    if trajectory_path is not None:
-        from vsim.run.saved_run import save_run
-
-        save_run(trajectory_path, scenario, result.seed, result.trajectory)
+    _write_outputs(outputs, scenario, result, {"scenario": scenario.name, **metrics})
     if not args.quiet:
         _print_metrics(scenario.name, metrics)
+    return 0
+
+
+def cmd_trial(args) -> int:
+    from vsim.run.scenario import parse_scenario
+    from vsim.study.engine import trial_batch
+    from vsim.study.plan import make_plan
+    from vsim.study.spec import load_study
+    from vsim.study.worker import replay_trial
+
+    if args.index < 0:
+        raise CliError(f"INDEX {args.index}: a trial index, 0 or more (the table's trial column)")
+    outputs = _run_outputs(args)
+    study = load_study(args.study, grid=args.grid, cli_set=args.set, trials=args.index + 1, seed=args.seed)
+    batch = trial_batch(make_plan(study), args.condition, args.index)
+    with _video_errors(args):
+        row, result = replay_trial(batch, _observers(outputs, args))
+    scenario = result.scenario
+    _write_outputs(outputs, scenario, result, {key: value for key, value in row.items() if key not in ("node", "worker")})
+    if not args.quiet:
+        print(f"{study.name}, {args.condition}, trial {args.index} (seed {row['seed']}, key {row['key']}):")
+        _print_metrics(scenario.name, result.metrics.to_dict())
     return 0
 
 
@@ -433,6 +489,17 @@ def _bundled_scenarios() -> list[tuple[str, str, bool]]:
     return found
 
 
+def _add_run_outputs(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--metrics", metavar="PATH", help="write the run metrics as JSON")
+    parser.add_argument("--video", metavar="PATH", help="write an mp4 of the camera view and an external view")
+    parser.add_argument("--video-fps", type=float, default=30.0, metavar="FPS",
+                        help="the video's frame rate, 1 to 240 (default 30; it plays in real time)")
+    parser.add_argument("--video-eye-only", action="store_true", help="the video shows the camera view alone")
+    parser.add_argument("--plots", metavar="DIR", help="write PNG figures of the run")
+    parser.add_argument("--trajectory", metavar="PATH.npz", help="save the run (scenario and trajectory) for vsim view")
+    parser.add_argument("--quiet", action="store_true", help="print nothing")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from vsim import __version__
 
@@ -443,14 +510,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one scenario headless")
     run.add_argument("scenario", help="scenario YAML file, or a bundled scenario's name (vsim list)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field, e.g. controller.type=ibvs")
-    run.add_argument("--metrics", metavar="PATH", help="write the run metrics as JSON")
-    run.add_argument("--video", metavar="PATH", help="write an mp4 of the camera view and an external view")
-    run.add_argument("--video-fps", type=float, default=30.0, metavar="FPS",
-                     help="the video's frame rate, 1 to 240 (default 30; it plays in real time)")
-    run.add_argument("--video-eye-only", action="store_true", help="the video shows the camera view alone")
-    run.add_argument("--plots", metavar="DIR", help="write PNG figures of the run")
-    run.add_argument("--trajectory", metavar="PATH.npz", help="save the run (scenario and trajectory) for vsim view")
-    run.add_argument("--quiet", action="store_true", help="print nothing")
+    _add_run_outputs(run)
     run.set_defaults(func=cmd_run)
 
     view = sub.add_parser("view", help="MuJoCo's viewer on a live run, or on a run saved with --trajectory")
@@ -465,6 +525,19 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field")
     export.add_argument("--quiet", action="store_true", help="print nothing")
     export.set_defaults(func=cmd_export)
+
+    trial = sub.add_parser(
+        "trial", help="run one trial of a study again, alone, as the sweep ran it (its row is the table's), "
+        "with a video, figures or its saved run",
+    )
+    trial.add_argument("study", help="the study file or scenario file the sweep ran")
+    trial.add_argument("condition", help="the trial's condition id (the table's condition column)")
+    trial.add_argument("index", type=int, help="the trial's index (the table's trial column)")
+    trial.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2", help="as given to vsim sweep")
+    trial.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="as given to vsim sweep")
+    trial.add_argument("--seed", type=int, default=None, help="as given to vsim sweep")
+    _add_run_outputs(trial)
+    trial.set_defaults(func=cmd_trial)
 
     sweep = sub.add_parser(
         "sweep", help="run a study (a study file, or a scenario over --grid and seeds) into a table",

@@ -27,7 +27,7 @@ from vsim.study.executors import InProcess, LocalPool, RayExecutor
 from vsim.study.parts import TrialRef, part_params
 from vsim.study.plan import Plan, difference, make_plan
 from vsim.study.spec import Interrupted, Study, StudyError, yaml_text
-from vsim.study.worker import SHARED_EXCLUDED, error_row
+from vsim.study.worker import SHARED_EXCLUDED, Batch, error_row
 
 
 @dataclass
@@ -111,6 +111,19 @@ def check_draws(plan: Plan) -> None:
             simulation.close()
         except ScenarioError as error:
             raise StudyError(f"condition {condition.id}: {error}") from None
+
+
+def trial_batch(plan: Plan, condition: str, index: int) -> Batch:
+    """The batch that runs trial ``index`` of condition ``condition`` alone (``vsim trial``); StudyError naming what
+    the plan has instead."""
+    ids = [c.id for c in plan.conditions]
+    if condition not in ids:
+        shown = ", ".join(ids[:3]) + (f" (+{len(ids) - 3} more)" if len(ids) > 3 else "")
+        raise StudyError(f"CONDITION {condition}: not a condition of study {plan.study.name}; its conditions: {shown}")
+    tasks = [trial for trial in plan.trials if trial.condition == condition and trial.index == index]
+    if not tasks:
+        raise StudyError(f"INDEX {index}: condition {condition} has no trial {index}")
+    return plan.batches(tasks, 1)[0]
 
 
 def make_executor(backend: str, workers: int | None, address: str | None):

@@ -110,21 +110,38 @@ def run_batch(batch: Batch, node: str | None = None) -> list[dict]:
     samplers: dict = {}
     drawn: list[_Drawn] = []
     for trial in batch.trials:
-        condition = batch.conditions[trial.condition]
         try:
-            if trial.condition not in samplers:
-                cls, params = part_params("sampler", condition.sampler)
-                samplers[trial.condition] = cls(params, parse_scenario(condition.data))
-            draw = samplers[trial.condition].draw(TrialRef(trial.index, trial.seed, batch.study_seed))
-            data = condition.data
-            if draw.overrides:
-                data = apply_overrides(copy.deepcopy(data), [f"{k}={yaml_text(v)}" for k, v in draw.overrides.items()])
-            drawn.append(_Drawn(trial, draw, data))
+            drawn.append(_draw(batch, trial, samplers))
         except Exception as error:  # recorded: the batch goes on
             rows[trial.key] = error_row(batch, trial, node, describe(error))
     for group in _groups(batch, drawn):
         rows.update(_run_group(batch, group, node))
     return [rows[trial.key] for trial in batch.trials]
+
+
+def replay_trial(batch: Batch, observers: list) -> tuple[dict, object]:
+    """The batch's one trial run alone as :func:`run_batch` runs it (its draw, scenario, seed and referee),
+    watched by ``observers`` (a video): its row, as the table has it, and its RunResult. Raises what the run
+    raises."""
+    (trial,) = batch.trials
+    item = _draw(batch, trial, {})
+    started = time.perf_counter()
+    (result,), (score,) = _simulate(batch, [item], observers)
+    return _row(batch, item, result, score, socket.gethostname(), time.perf_counter() - started), result
+
+
+def _draw(batch: Batch, trial: TrialTask, samplers: dict) -> _Drawn:
+    """A trial's draw and scenario (its condition's, with the draw's own fields); ``samplers`` caches the
+    conditions' samplers."""
+    condition = batch.conditions[trial.condition]
+    if trial.condition not in samplers:
+        cls, params = part_params("sampler", condition.sampler)
+        samplers[trial.condition] = cls(params, parse_scenario(condition.data))
+    draw = samplers[trial.condition].draw(TrialRef(trial.index, trial.seed, batch.study_seed))
+    data = condition.data
+    if draw.overrides:
+        data = apply_overrides(copy.deepcopy(data), [f"{k}={yaml_text(v)}" for k, v in draw.overrides.items()])
+    return _Drawn(trial, draw, data)
 
 
 def _groups(batch: Batch, drawn: list[_Drawn]) -> list[list[_Drawn]]:
@@ -140,36 +157,45 @@ def _groups(batch: Batch, drawn: list[_Drawn]) -> list[list[_Drawn]]:
 
 
 def _run_group(batch: Batch, group: list[_Drawn], node: str) -> dict[str, dict]:
-    from vsim.run.runner import Simulation, run_simulation
-
     started = time.perf_counter()
     try:
-        scenario = parse_scenario(group[0].data)
-        cls, params = part_params("referee", batch.conditions[group[0].trial.condition].referee)
-        draws = [item.draw for item in group]
-        poses = Pose.stack([d.initial for d in draws]), Pose.stack([d.goal for d in draws])
-        seeds = [item.trial.seed if item.draw.noise_seed is None else item.draw.noise_seed for item in group]
-        simulation = Simulation(scenario, seeds=seeds, poses=poses)
-        try:
-            referee = cls(params, simulation, draws)
-            results = run_simulation(simulation)
-            scores = [referee.score(world, result) for world, result in enumerate(results)]
-        finally:
-            simulation.close()
+        results, scores = _simulate(batch, group)
     except Exception as error:  # noqa: BLE001  (one faulty trial must not take its group with it)
         if len(group) > 1:
             return {key: row for item in group for key, row in _run_group(batch, [item], node).items()}
         item = group[0]
         return {item.trial.key: error_row(batch, item.trial, node, describe(error), item.draw)}
     run_s = (time.perf_counter() - started) / len(group)
-    rows = {}
-    for item, result, score in zip(group, results, scores):
-        row = base_row(batch, item.trial, node)
-        row.update(item.draw.columns)
-        row.update(result.metrics.to_dict())
-        row.update({key: flat(value) for key, value in score.items()})
-        row.update(pose_columns("initial", item.draw.initial))
-        row.update(pose_columns("goal", item.draw.goal))
-        row.update(status="ok", error=None, run_s=run_s)
-        rows[item.trial.key] = row
-    return rows
+    return {
+        item.trial.key: _row(batch, item, result, score, node, run_s) for item, result, score in zip(group, results, scores)
+    }
+
+
+def _simulate(batch: Batch, group: list[_Drawn], observers: list = ()) -> tuple[list, list[dict]]:
+    """The group's trials as one Simulation (a world each, its referee): their RunResults and scores."""
+    from vsim.run.runner import Simulation, run_simulation
+
+    scenario = parse_scenario(group[0].data)
+    cls, params = part_params("referee", batch.conditions[group[0].trial.condition].referee)
+    draws = [item.draw for item in group]
+    poses = Pose.stack([d.initial for d in draws]), Pose.stack([d.goal for d in draws])
+    seeds = [item.trial.seed if item.draw.noise_seed is None else item.draw.noise_seed for item in group]
+    simulation = Simulation(scenario, seeds=seeds, poses=poses)
+    try:
+        referee = cls(params, simulation, draws)
+        results = run_simulation(simulation, list(observers))
+        return results, [referee.score(world, result) for world, result in enumerate(results)]
+    finally:
+        simulation.close()
+
+
+def _row(batch: Batch, item: _Drawn, result, score: dict, node: str, run_s: float) -> dict:
+    """A finished trial's row of the table."""
+    row = base_row(batch, item.trial, node)
+    row.update(item.draw.columns)
+    row.update(result.metrics.to_dict())
+    row.update({key: flat(value) for key, value in score.items()})
+    row.update(pose_columns("initial", item.draw.initial))
+    row.update(pose_columns("goal", item.draw.goal))
+    row.update(status="ok", error=None, run_s=run_s)
+    return row
