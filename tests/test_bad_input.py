@@ -175,7 +175,7 @@ NUMBERS = {
     "a negative IBVS gain": ("controller.gains.k=-5", "controller.gains.k: must be > 0, got -5"),
     "a start beyond the stop distance": ("initial.target_in_camera.position=[0, 0, 100]", "initial.target_in_camera.position: the target 100 m away is beyond termination.max_distance (20 m)"),
     "a reversed distance range": ("initial={random: {distance: [1.4, 0.6]}}", "initial.random.distance: [1.4, 0.6] is a range from low to high; give [0.6, 1.4]"),
-    "a lens that folds the image": ("sensing={mode: rendered, distortion: [-0.35, 0]}", "sensing.distortion: [-0.35, 0] folds the image: the lens's radial map turns back at a normalised radius of 0.651, inside the image's corners (0.69)"),
+    "a lens that folds the image": ("sensing={mode: rendered, distortion: [-0.35, 0]}", "sensing.distortion: [-0.35, 0] folds the image: the lens's radial map turns back at a normalised radius of 0.651, inside the image's corners (0.692)"),
     "frames faster than the loop": ("sensing.rate_hz=250", "sensing.rate_hz: 250 Hz is above the control rate, 100 Hz"),
     "a negative PBVS damping": ("controller={type: pbvs, gains: {b: -1}}", "controller.gains.b: must be >= 0, got -1"),
 }

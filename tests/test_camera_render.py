@@ -70,3 +70,29 @@ def test_image_axes_follow_opencv_convention():
     assert corners[:, 0].min() > camera.cx and corners[:, 1].min() > camera.cy
     top_left, top_right, bottom_right, bottom_left = corners
     assert top_right[0] > top_left[0] and bottom_left[1] > top_left[1] and bottom_right[0] > bottom_left[0]
+
+
+@pytest.mark.parametrize("fraction", [0.3, 0.7])
+def test_a_pixel_is_drawn_where_its_centre_is_covered_so_the_image_spans_half_a_pixel_beyond_its_centres(fraction):
+    """MuJoCo draws pixel (u, v) where the surface covers the point (u, v): a card's right edge projected at
+    u = 371 + fraction has column 371 as its last. So the image covers [-0.5, W - 0.5] x [-0.5, H - 0.5], the
+    edges Camera.border_margin measures to (old: [0, W] x [0, H], half a pixel off: a point at u = 639.8 of a
+    640-wide image, beyond its last pixel, was in view)."""
+    camera = Camera(640, 480, 600.0, 600.0, 320.0, 240.0)
+    target = PolyhedronFace()
+    sheet = target.sheets[0]
+    scene = Scene(target, camera)
+    edge_x = sheet.plate_vertices()[1, 0]  # the printed face's right edge (body x), the face straight ahead
+    depth = 1.0
+    shift = (371.0 + fraction - camera.cx) * depth / camera.fx - edge_x  # the body x moved so the edge lands there
+    pose = Pose(np.eye(3), [shift, 0.0, depth])
+    place(scene, pose)
+    with CameraRenderer(scene) as renderer:
+        segmentation = renderer.segmentation()
+    geom = scene.model.geom(sheet.name).id
+    row = int(round(camera.cy + camera.fy * sheet.centre[1] / depth))  # the card's middle row
+    drawn = np.flatnonzero(segmentation[row] == geom)
+    assert drawn.max() == 371
+    assert camera.border_margin(np.array([camera.width - 1.0, 240.0])) == 0.5
+    assert camera.border_margin(np.array([camera.width - 0.5, 240.0])) == 0.0 > camera.border_margin(np.array([639.8, 240.0]))
+    assert camera.border_margin(np.array([-0.3, 240.0])) == pytest.approx(0.2)

@@ -5,6 +5,10 @@ The *true* camera renders the images; the controller holds a separate
 :class:`Camera` built by :meth:`Camera.with_relative_error` (calibration error).
 Every method takes points, pixels or rays as the last axis of arrays of any leading shape
 (one point ``(3,)``, a target's ``(P, 3)``, N worlds' ``(N, P, 3)``).
+
+Pixel coordinates are OpenCV's: pixel (column u, row v) has its centre at (u, v), so the image covers
+[-0.5, width - 0.5] x [-0.5, height - 0.5] (:data:`PIXEL_HALF`); MuJoCo's render is set to the same (vsim.sim.scene,
+tests/test_camera_render.py) and every FOV test and border margin here is against those edges.
 """
 from __future__ import annotations
 
@@ -15,6 +19,8 @@ from functools import cached_property
 import numpy as np
 
 IN_FRONT_DEPTH = 1e-9  # m: a point at this depth or less (behind the camera) is not in front
+#: A pixel's half width: the image's edges lie this far outside its first and last pixels' centres.
+PIXEL_HALF = 0.5
 
 
 def _floats(values) -> np.ndarray:
@@ -133,15 +139,25 @@ class Camera:
         return self.border_margin(pixels) >= margin
 
     def border_margin(self, pixels: np.ndarray) -> np.ndarray:
-        """Signed distance (px) of each pixel to the image border, min(u, width - u, v, height - v): negative
-        outside, NaN for NaN pixels."""
+        """Signed distance (px) of each pixel to the image's edge, min(u + 1/2, width - 1/2 - u, v + 1/2,
+        height - 1/2 - v): negative outside, NaN for NaN pixels."""
         uv = _floats(pixels)
-        return np.minimum(uv, self.size - uv).min(axis=-1)
+        return np.minimum(uv + PIXEL_HALF, self.size - PIXEL_HALF - uv).min(axis=-1)
+
+    @cached_property
+    def image_corners(self) -> np.ndarray:
+        """(4, 2) the image's outer corners (its edges, not its corner pixels' centres), clockwise from top-left."""
+        low, high = -PIXEL_HALF, self.size - PIXEL_HALF
+        corners = np.array([[low, low], [high[0], low], [high[0], high[1]], [low, high[1]]])
+        corners.setflags(write=False)
+        return corners
 
     def half_fov(self) -> tuple[float, float]:
-        """Smallest horizontal and vertical half-angles (rad) of the FOV pyramid."""
-        horizontal = min(math.atan(self.cx / self.fx), math.atan((self.width - self.cx) / self.fx))
-        vertical = min(math.atan(self.cy / self.fy), math.atan((self.height - self.cy) / self.fy))
+        """Smallest horizontal and vertical half-angles (rad) of the FOV pyramid (to the image's edges)."""
+        left, top = self.cx + PIXEL_HALF, self.cy + PIXEL_HALF
+        right, bottom = self.width - PIXEL_HALF - self.cx, self.height - PIXEL_HALF - self.cy
+        horizontal = min(math.atan(left / self.fx), math.atan(right / self.fx))
+        vertical = min(math.atan(top / self.fy), math.atan(bottom / self.fy))
         return horizontal, vertical
 
     def fovy(self) -> float:

@@ -71,7 +71,7 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     figure = Figure(figsize=(7.0, 7.0 * camera.height / camera.width + 0.8), layout="constrained")
     FigureCanvasAgg(figure)
     ax = figure.subplots()
-    ax.add_patch(Rectangle((0, 0), camera.width, camera.height, fill=False, color="0.3", lw=1.5, label="image border"))
+    ax.add_patch(Rectangle(camera.image_corners[0], camera.width, camera.height, fill=False, color="0.3", lw=1.5, label="image border"))
     goal = goal_pixels(result)
     labels = build_target(result.scenario).labels
     for index, colour in enumerate(_colours(result)):
@@ -98,7 +98,7 @@ def plot_image_trajectories(result: RunResult) -> Figure:
 
 def _image_limits(ax, camera, pixels: np.ndarray, goal: np.ndarray) -> None:
     """The image plus any excursion of the trajectories beyond it (up to an image size), a small margin; v grows down."""
-    points = np.vstack([pixels.reshape(-1, 2), goal, [[0.0, 0.0], [camera.width, camera.height]]])
+    points = np.vstack([pixels.reshape(-1, 2), goal, camera.image_corners])
     points = points[np.isfinite(points).all(axis=1)]
     size = np.array([camera.width, camera.height], dtype=float)
     low, high = np.maximum(points.min(axis=0), -size), np.minimum(points.max(axis=0), 2.0 * size)

@@ -71,7 +71,7 @@ def sample_poses(
     with ``whole_tags``, the whole tag that carries it: :func:`in_view`): each generator's candidates drawn until
     one is in view (one candidate of every generator still drawing at a time). A margin that leaves no pixel of the
     image is refused at once; errors name ``label`` (the spec's field)."""
-    deepest = float(camera.border_margin(camera.size / 2.0))  # the image centre's margin
+    deepest = float(camera.border_margin((camera.size - 1.0) / 2.0))  # the image centre's margin
     if spec.margin_px >= deepest:
         raise SamplingError(
             f"{label}: margin_px {spec.margin_px:g} leaves no pixel of the {camera.width}x{camera.height} image; "

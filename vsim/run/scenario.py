@@ -463,8 +463,7 @@ class Scenario(Strict):
             )
         k1, k2 = self.sensing.distortion
         camera = self.camera.camera()
-        corners = np.array([[0.0, 0.0], [camera.width, 0.0], [0.0, camera.height], [camera.width, camera.height]])
-        corner_radius = float(np.linalg.norm(camera.pixel_to_normalized(corners), axis=-1).max())
+        corner_radius = float(np.linalg.norm(camera.pixel_to_normalized(camera.image_corners), axis=-1).max())
         widest = widest_distorted_radius(k1, k2)
         if widest < corner_radius:
             raise ValueError(

@@ -234,8 +234,7 @@ def _unit_perpendicular(vector: np.ndarray, axis: np.ndarray) -> np.ndarray:
 
 def frustum_lines(camera_in_world: Pose, camera: Camera, depth: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """World segments of the camera's viewing pyramid cut at ``depth`` (m) along its optical axis."""
-    corners = np.array([[0.0, 0.0], [camera.width, 0.0], [camera.width, camera.height], [0.0, camera.height]])
-    rays = np.column_stack([camera.pixel_to_normalized(corners), np.ones(4)]) * depth
+    rays = np.column_stack([camera.pixel_to_normalized(camera.image_corners), np.ones(4)]) * depth
     apex = camera_in_world.d
     far = camera_in_world.apply(rays)
     return [(apex, corner) for corner in far] + [(far[i], far[(i + 1) % 4]) for i in range(4)]

@@ -44,7 +44,7 @@ def view_features(camera: Camera, target: Target, target_in_camera: Pose) -> Fea
 def sphere_in_fov(camera: Camera, target_in_camera: Pose, radius: float) -> np.ndarray:
     """True where the whole bounding sphere of the body lies inside the FOV pyramid: the sphere's centre at a
     signed distance of at least ``radius`` inside each of the pyramid's four side planes."""
-    corners = camera.pixel_to_ray(np.array([[0, 0], [camera.width, 0], [camera.width, camera.height], [0, camera.height]]))
+    corners = camera.pixel_to_ray(camera.image_corners)
     inward = np.cross(corners, np.roll(corners, -1, axis=0))
     inward /= np.linalg.norm(inward, axis=1, keepdims=True)
     return np.all(target_in_camera.d @ inward.T >= radius, axis=-1)
