@@ -6,7 +6,8 @@ A row is the concatenation of (``FeatureLayout.parts``, sizes for P features):
 part            size     content
 ==============  =======  ===================================================================
 pixels          2P       current feature pixels (u, v) as ``2 u / width - 1``, ``2 v / height - 1``
-                         (in [-1, 1] inside the image; a measurement can lie just outside it, with
+                         (about [-1, 1] inside the image: exactly [-1 - 1/width, 1 - 1/width] across, as
+                         pixel u's centre is at u; a measurement can lie just outside it, with
                          pixel noise or undistorted from a lens's distortion), clipped to [-2, 2];
                          0 where the feature is not seen
 goal_pixels     2P       the goal features, the same way
@@ -38,7 +39,8 @@ ERROR_CAP = 2.0  # the largest normalised error inside the image: it reads 1 (an
 
 
 def normalised(pixels: np.ndarray, camera: Camera) -> np.ndarray:
-    """Pixels (..., 2) as (2 u / width - 1, 2 v / height - 1): [-1, 1] over the image."""
+    """Pixels (..., 2) as (2 u / width - 1, 2 v / height - 1): -1 at the first pixel's centre, about [-1, 1] over
+    the image (its edges, half a pixel beyond the centres, at -1 - 1/width and 1 - 1/width)."""
     return np.asarray(pixels, dtype=float) / (0.5 * camera.size) - 1.0
 
 
