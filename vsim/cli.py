@@ -248,7 +248,6 @@ def cmd_run(args) -> int:
 
 
 def cmd_trial(args) -> int:
-    from vsim.run.scenario import parse_scenario
     from vsim.study.engine import trial_batch
     from vsim.study.plan import make_plan
     from vsim.study.spec import load_study
