@@ -10,12 +10,12 @@ controller:
   gains: {law: damped, k: 4.0, b: 2.0, b_angular: 1.2}
 initial:
   target_in_camera:
-    position: [0.103101, 0.046974, 1.121923]
-    rotation: {quat_wxyz: [0.19879253, -0.54944241, -0.30869067, -0.75053623]}
+    position: [0.102967, 0.046899, 1.122409]
+    rotation: {quat_wxyz: [0.19878808, -0.5493761, -0.30867316, -0.75059315]}
 goal:
   target_in_camera:
-    position: [-0.068344, -0.009105, 0.606549]
-    rotation: {quat_wxyz: [0.94148944, 0.0435854, -0.14251889, 0.3023017]}
+    position: [-0.068255, -0.00909, 0.607032]
+    rotation: {quat_wxyz: [0.94150735, 0.04360383, -0.14240429, 0.30229727]}
 duration_s: 20
 success: {position_tol: 0.005, rotation_tol_deg: 1.0, hold_s: 0.2}
 termination: {stop_on_feature_loss: false}

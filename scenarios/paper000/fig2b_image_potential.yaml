@@ -1,5 +1,5 @@
 name: paper000-fig2b-image-potential
-description: "Paper 000 Fig. 2b: the image potential (9), sum ||y_i - y_i*||^2, as the gradient law qdot = -k D_q phi_hat in the same chart and plant as the NF (k 20, kinematic, 10 ms), its twist capped at 0.5 m/s (|v| + rho |w|: controller.max_speed, as in the study), features reprojected from the pose so the run goes on through occlusion (as in the paper). From the start and goal of fig2a_nf.yaml (study pair 13) the face turns away from the pinhole (T . r3 <= 0: self-occlusion) and it does not converge. The (9) row of scripts/study_face.py uses these settings No one pair of the study's 200 shows all three of Fig. 2's outcomes (python scripts/study_face.py --search fig2 --candidates 200 finds none): from this pair (10) does not stop in a local minimum but drives a feature into the image plane (diverged at 2.7 s), so Fig. 2c takes pair 199 (fig2c_*.yaml)."
+description: "Paper 000 Fig. 2b: the image potential (9), sum ||y_i - y_i*||^2, as the gradient law qdot = -k D_q phi_hat in the same chart and plant as the NF (k 20, kinematic, 10 ms), its twist capped at 0.5 m/s (|v| + rho |w|: controller.max_speed, as in the study), features reprojected from the pose so the run goes on through occlusion (as in the paper). From the start and goal of fig2a_nf.yaml (study pair 13) the face turns away from the pinhole (T . r3 <= 0: self-occlusion) and it does not converge. The (9) row of scripts/study_face.py uses these settings No one pair of the study's 200 shows all three of Fig. 2's outcomes (python scripts/study_face.py --search fig2 --candidates 200 finds none): from this pair (10) does not stop in a local minimum but drives a feature into the image plane (diverged at 2.8 s), so Fig. 2c takes pair 199 (fig2c_*.yaml)."
 seed: 0
 target: {type: polyhedron_face, feature_radius: 0.1, num_points: 4}
 camera: {width: 640, height: 480, fovy_deg: 45}
@@ -11,12 +11,12 @@ controller:
   max_speed: 0.5
 initial:
   target_in_camera:
-    position: [0.103101, 0.046974, 1.121923]
-    rotation: {quat_wxyz: [0.19879253, -0.54944241, -0.30869067, -0.75053623]}
+    position: [0.102967, 0.046899, 1.122409]
+    rotation: {quat_wxyz: [0.19878808, -0.5493761, -0.30867316, -0.75059315]}
 goal:
   target_in_camera:
-    position: [-0.068344, -0.009105, 0.606549]
-    rotation: {quat_wxyz: [0.94148944, 0.0435854, -0.14251889, 0.3023017]}
+    position: [-0.068255, -0.00909, 0.607032]
+    rotation: {quat_wxyz: [0.94150735, 0.04360383, -0.14240429, 0.30229727]}
 duration_s: 30
 success: {position_tol: 0.005, rotation_tol_deg: 1.0, hold_s: 0.2}
 termination: {stop_on_feature_loss: false}

@@ -10,12 +10,12 @@ controller:
   gains: {law: kinematic, k: 2.0}
 initial:
   target_in_camera:
-    position: [0.438415, -0.196491, 1.30012]
-    rotation: {quat_wxyz: [0.53918642, -0.05185226, 0.11361946, 0.83287452]}
+    position: [0.437892, -0.196183, 1.300864]
+    rotation: {quat_wxyz: [0.53917343, -0.05215008, 0.11358165, 0.83286949]}
 goal:
   target_in_camera:
-    position: [-0.038132, -0.024088, 0.622959]
-    rotation: {quat_wxyz: [0.14984859, 0.13158471, -0.23854358, 0.9504356]}
+    position: [-0.038082, -0.02405, 0.623432]
+    rotation: {quat_wxyz: [0.14987206, 0.13163697, -0.23849191, 0.95043763]}
 duration_s: 20
 success: {position_tol: 0.005, rotation_tol_deg: 1.0, hold_s: 0.2}
 termination: {stop_on_feature_loss: false}
