@@ -338,6 +338,18 @@ def status_lines(
 # -- the recorder -------------------------------------------------------------------------------
 
 
+def _rendered_sensor(sim) -> RenderedSensor | None:
+    """The simulation's rendered camera, inside the frame rate, latency and noise (None: the analytic sensor)."""
+    sensor = getattr(sim.sensor, "sensor", None)
+    return sensor if isinstance(sensor, RenderedSensor) else None
+
+
+def _lens(sim) -> Distortion | None:
+    """The lens the rendered camera's images are distorted by (None: pinhole images)."""
+    sensor = _rendered_sensor(sim)
+    return None if sensor is None else sensor.distortion
+
+
 class VideoRecorder:
     """Write a run to an mp4: the eye view with overlays beside an external view.
 
@@ -397,7 +409,9 @@ class VideoRecorder:
         record = step.row(0)
         if not len(record.worlds):
             return
-        self._trails.append(np.array(record.measured_pixels[0], dtype=float))
+        measured = np.array(record.measured_pixels[0], dtype=float)
+        lens = _lens(sim)  # the measurement is undistorted: its marks drawn where the lens put them, once a step
+        self._trails.append(measured if lens is None else lens.distort(measured))
         self._camera_path.append(record.camera_in_world[0][:3, 3].copy())
         time_s = float(record.time[0])
         if self._start_time is None:
@@ -465,11 +479,14 @@ class VideoRecorder:
         return 2 * round(height * 2 / 3), height
 
     def _eye_panel(self, sim, record) -> np.ndarray:
-        image, lens = self._camera_image(sim)
-        trails, goal = np.asarray(self._trails), np.asarray(sim.controller.goal.pixels[0], dtype=float)
-        if lens is not None:  # the measurement is undistorted: its marks drawn where the lens put them
-            trails, goal = lens.distort(trails), lens.distort(goal)
-        draw_features(image, trails, goal, sim.target.colours)
+        sensor = _rendered_sensor(sim)
+        if sensor is not None and 0 in sensor.last_images:  # the image its detector read
+            image = sensor.last_images[0].copy()
+        else:
+            image = self._renderer.rgb()
+        goal = np.asarray(sim.controller.goal.pixels[0], dtype=float)
+        lens = _lens(sim)
+        draw_features(image, np.asarray(self._trails), goal if lens is None else lens.distort(goal), sim.target.colours)
         pose = Pose.from_matrix(record.target_in_camera[0])
         position_error, rotation_error = pose.distance_to(sim.goal_pose[0])
         info = {"valid": float(record.valid[0]), **{key: column[0] for key, column in record.info.items()}}
@@ -483,14 +500,6 @@ class VideoRecorder:
             image, ["camera view: o goal  * measured  - trail"], (8, image.shape[0] - round(30 * scale)), 0.45 * scale
         )
         return image
-
-    def _camera_image(self, sim) -> tuple[np.ndarray, Distortion | None]:
-        """World 0's camera image to draw on, and the lens that distorted it (None: a pinhole image): the rendered
-        sensor's last image of it, else the ideal render."""
-        sensor = getattr(sim.sensor, "sensor", None)  # the camera inside the frame rate, latency and noise
-        if isinstance(sensor, RenderedSensor) and 0 in sensor.last_images:
-            return sensor.last_images[0].copy(), sensor.distortion
-        return self._renderer.rgb(), None
 
     def _overview_panel(self, sim, record) -> np.ndarray:
         scene = sim.scene
