@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from vsim.camera import IN_FRONT_DEPTH, Camera
-from vsim.math.se3 import Pose, rotation_angle
+from vsim.math.se3 import Pose, rotation_distance
 from vsim.measurement import Measurement
 from vsim.targets import Target
 
@@ -96,7 +96,7 @@ def _solve_view(
 
 def _ambiguous(first: tuple, second: tuple) -> bool:
     """Whether two IPPE poses (rvec, tvec, reprojection error), the better first, tie: far apart, about as good."""
-    apart = np.degrees(rotation_angle(cv2.Rodrigues(first[0])[0].T @ cv2.Rodrigues(second[0])[0]))
+    apart = np.degrees(rotation_distance(cv2.Rodrigues(first[0])[0], cv2.Rodrigues(second[0])[0]))
     return bool(apart >= AMBIGUOUS_DEG and second[2] < AMBIGUITY_RATIO * first[2])
 
 
