@@ -248,6 +248,10 @@ def test_choice_rules_on_constructed_cases():
         ([a, b], [True, True], [3.0, 1.0], a, True, 1, hg.MODEL),
         ([a, b], [True, True], [1.0, 3.0], b, True, 0, hg.MODEL),
         ([a, b], [True, True], [1.0, 1.2], b, True, 1, hg.CONTINUITY),  # gap under the 0.5 px margin
+        ([a, b], [True, True], [3.0, 3.4], b, True, 1, hg.CONTINUITY),  # 3 px noise: both residuals near it
+        ([a, b], [True, True], [0.11, 4e-5], a, True, 1, hg.MODEL),  # under the margin, over DECISIVE_RATIO
+        ([a, b], [True, True], [0.0, 0.3], b, True, 0, hg.MODEL),
+        ([a, b], [True, True], [0.0, 0.0], b, True, 1, hg.CONTINUITY),
         ([a, b], [True, True], [np.nan, np.nan], so3_exp([0, 0, 0.4]), True, 1, hg.CONTINUITY),
         ([a, b], [True, True], [np.nan, np.nan], midway, True, 0, hg.CONTINUITY),  # equal distances: the first
         ([b, a], [True, True], [np.nan, np.nan], midway, True, 0, hg.CONTINUITY),
@@ -415,6 +419,18 @@ def test_model_test_rejects_the_twin_that_reads_as_converged():
     stuck = reconstruct(reconstructor(model=False), pixels, np.eye(3)[None], np.ones(1, dtype=bool))
     assert hg.RULES[stuck.rule[0]] == "continuity" and rotation_distance(stuck.rotation[0], np.eye(3)) < 1e-4
     assert stuck.model_gap[0] == 0.0 and np.isnan(stuck.residuals).all()
+
+
+def test_model_test_rejects_the_twin_near_the_goal_without_noise():
+    """R_e of 0.3 deg about an axis in the feature plane at p = p*: the twins' RMS errors differ by less than the
+    0.5 px margin, and continuity from the twin I would keep it (the noise-free closed loop stopped there,
+    0.14 deg off the goal); the truth's error is float32's residue, so the ratio test decides for it."""
+    R_e = so3_exp(GOAL.R @ np.array([0.6, 0.8, 0.0]) * np.radians(0.3))
+    pixels = seen_pixels(Pose((R_e @ GOAL.R)[None], GOAL.d[None]))
+    r = reconstruct(reconstructor(), pixels, np.eye(3)[None], np.ones(1, dtype=bool))
+    assert rotation_distance(r.candidates.rotation[0], np.eye(3)).min() < 1e-6
+    assert 0.0 < r.model_gap[0] < 0.5
+    assert hg.RULES[r.rule[0]] == "model" and rotation_distance(r.rotation[0], R_e) < 1e-6
 
 
 def test_reconstruct_falls_back_to_faugeras_where_opencvs_form_is_not_finite(monkeypatch):

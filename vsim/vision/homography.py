@@ -39,7 +39,8 @@ Choosing among the decompositions. The rule, in order:
    (R*, p*) is solved once from the goal image (PnP on the seen points, vsim.vision.pnp);
    each candidate implies the current pose ``(R_e R*, alpha z* y)``, and the one
    whose implied pose reprojects the seen model points (both faces) with the
-   smaller RMS error wins, if the two RMS errors differ by more than ``margin_px``.
+   smaller RMS error wins, if the two RMS errors differ by more than ``margin_px``
+   or the larger is over DECISIVE_RATIO times the smaller.
 3. Continuity: otherwise the rotation nearest (geodesic angle) to the previous
    choice wins; without a previous choice, the smaller RMS error (or, without
    a model, the first candidate).
@@ -57,6 +58,14 @@ branch reads R_e = I: with p = p* and R_e about an axis in the feature plane, th
 twin of R_e is exactly I; the Sec. 4 runs ended 15-30 deg off. The model test
 picks right in 80-95% of frames and, when wrong, mostly between candidates a few
 degrees apart; being memoryless, it cannot lock in (tests/test_homography.py).
+Continuity still decides where the model test does not, and with the margin alone
+it locked in without noise: near the goal the twins are a fraction of a degree
+apart (RMS gap 0.08 px at 0.1 deg, 0.8 px at 1 deg), so below 0.6 deg step 3
+chose, and once it held the twin I the camera stopped 0.14 deg off the goal for
+good (paper002_pyramid, ideal J trial 0), though the true candidate reprojected to
+4e-5 px against the twin's 0.11 px. The ratio test makes such a gap decisive:
+noise gives both candidates about its own RMS error (2.5-3.5 px at 3 px), far
+from a ratio of 2.
 
 Computation. The two OpenCV calls run per view (:func:`pixel_homographies`,
 :func:`opencv_decompositions`); the rest (scaling, centroid, side test, the rule) runs over
@@ -84,6 +93,8 @@ MIN_SIGMA_2 = 1e-12
 #: Reconstruction.rule: which step of the rule chose (the index of the name).
 RULES = ("unique", "model", "continuity", "first")
 UNIQUE, MODEL, CONTINUITY, FIRST = range(len(RULES))
+#: Step 2 is decisive where the larger RMS error is over this many times the smaller (or past the margin).
+DECISIVE_RATIO = 2.0
 _IDENTITY = np.eye(3)
 
 
@@ -275,13 +286,15 @@ def choose_candidates(
     """Steps 2-3 of the rule: the chosen slot (n,) and the step that chose it (n,), an index into RULES.
 
     One candidate: UNIQUE. Two: MODEL, the smaller of step 2's ``residuals`` (n, 2) (NaN
-    without a model), if they differ by more than ``margin_px``; else CONTINUITY, the rotation
+    without a model), if they differ by more than ``margin_px`` or the larger is over DECISIVE_RATIO
+    times the smaller; else CONTINUITY, the rotation
     nearest to ``previous`` (n, 3, 3) where ``has_previous``; else FIRST, the smaller residual
     (the first candidate without a model). Of two equal values the first wins (as does a NaN).
     """
     two = candidates.count == 2
     first, second = residuals[:, 0], residuals[:, 1]
-    decisive = (first > second + margin_px) | (second > first + margin_px)  # |first - second| > margin, inf - inf not
+    larger, smaller = np.maximum(first, second), np.minimum(first, second)
+    decisive = (larger > smaller + margin_px) | (larger > DECISIVE_RATIO * smaller)  # inf against inf, or NaN: not
     by_model = np.where(second < first, 1, 0)
     safe_rotation = np.where(candidates.present[..., None, None], candidates.rotation, _IDENTITY)
     distance = rotation_distance(safe_rotation, previous[:, None])
