@@ -217,6 +217,19 @@ def test_study_guard_treats_each_world_of_a_batch_as_the_world_alone():
         assert batched[0]["capped_steps"] > 0  # the cap acted
 
 
+def test_at_twin_counts_stalls_only_not_slow_runs_near_the_goal():
+    """(9) on study pair 6 is still creeping toward the goal at the time limit (1.3 mm, 7.4 deg off): near a goal
+    of small tilt the twin lies within TWIN_TOL too, but a slow run is no stall at the twin."""
+    study = load_study()
+    scenario = rows()["(9) image"]
+    pair = study.draw_pair(*study.chart_of(scenario), 6, 0)[:2]
+    (classes,) = study.classify_pairs(scenario, [pair])
+    assert not classes["converged"] and classes["other"] == "slow" and not classes["stalled"]
+    position, rotation_deg = classes["twin_distance"]
+    assert position < study.TWIN_TOL[0] and rotation_deg < study.TWIN_TOL[1]  # within the twin's tolerance
+    assert not classes["at_twin"]
+
+
 def test_damped_nf_period_keeps_the_goal_stable_where_5_ms_does_not():
     """Study pair 149 (the stiffest goal, near the cone apex): the held wrench destabilises it at 5 ms."""
     study = load_study()

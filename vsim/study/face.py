@@ -291,7 +291,7 @@ def classify(result, guard: GuardOutcome, chart: FaceChart) -> dict:
     stalled = still and away and valid_at_end and not (hit_camera or blew_up or metrics.converged)
     final = Pose.from_matrix(data["target_in_camera"][-1])
     twin_position, twin_rotation = (float(v) for v in final.distance_to(flipped_tilt_twin(chart, result.goal_pose)))
-    at_twin = not metrics.converged and twin_position < TWIN_TOL[0] and math.degrees(twin_rotation) < TWIN_TOL[1]
+    at_twin = stalled and twin_position < TWIN_TOL[0] and math.degrees(twin_rotation) < TWIN_TOL[1]
     failed = not metrics.converged or left_fov or self_occluded or hit_camera or blew_up
     return {
         "success": not failed,
