@@ -6,16 +6,19 @@ phi_bar = phi o b2 o b1 (eq. 7) is built around each world's goal pose, and the 
 
 * ``law='kinematic'``: eq. (8), qdot = -k D_q(phi_bar o h), sent as the camera body
   twist xi = M(q) qdot.
-* ``law='damped'``: Appendix A's u = -k D_q phi_bar - D qdot with the damping matrix
+* ``law='damped'``: Appendix A's u = -(k/2) D_x phi - b xdot, written u = -k D_q phi_bar - D qdot
+  (vsim's k is the paper's k/2) with the damping matrix
   D = M^T B M, B = diag(b I3, b_angular I3); as a camera body wrench (equal power,
   F . xi = u . qdot) this is F = M^-T u = -k M^-T D_q phi_bar - B xi, where qdot =
   M^-1 xi comes from the camera twist handed to :meth:`step`. Damping the twist
   rather than qdot with b I lets b_angular match the camera's small rotational
   inertia; D is positive definite, so phi_bar plus the kinetic energy still decreases.
 
-With vsim's default camera body (m = 1 kg, J = 0.01 kg m^2) the damped defaults need
-a control period of 10 ms or less: held for 20 ms, the wrench destabilises the fast
-modes in which camera rotation moves q2, q3 (about 70 and 110 rad/s). The kinematic
+With vsim's default camera body (m = 1 kg, J = 0.01 kg m^2) the period the damped defaults
+allow depends on the goal (the spectral radius of the loop linearised there, the wrench held
+one period: ``vsim.study.face.held_wrench_radius``): 5 ms keeps every one of paper 000's 200
+study goals stable, at 10 ms 18 of them are unstable (the nearest: pair 149, 0.43 m, radius
+1.16) and at 20 ms 119, where fig2a's goal 0.61 m away stays stable up to 20 ms (0.992). The kinematic
 law held between camera frames has the same limit: at a 0.7 m goal its linearisation
 d(xi)/d(displacement) has eigenvalues down to -16.5 k (1/s, a tilt mode), so a frame
 held for T is stable only for 16.5 k T < 2: k < 1.2 at 10 frames/s (k 2 is not).

@@ -20,8 +20,8 @@ Corrections to the printed text, checked in tests/test_face_chart.py:
 * The disk radius rho and the apex offset varrho differ. A body-centred sphere of
   radius rho lies inside the FOV pyramid for every centre in the cone with apex
   ``varrho e3`` when ``varrho sin(beta_min) >= rho`` (``varrho sin(beta)`` is the distance
-  between a side plane and its shift), so ``apex_offset >= rho / sin(smallest half-FOV)``. With
-  varrho = rho as printed, V' holds poses whose features leave the image.
+  between a side plane and its shift), so ``apex_offset >= rho / sin(smallest half-FOV)``. The
+  paper gives varrho no value; taken equal to rho, V' would hold poses whose features leave the image.
 * Table 1's alpha and gamma are half-angles: ``|q2| < alpha`` (horizontal half-FOV)
   and ``|q3| < gamma`` with ``tan gamma = cos alpha tan beta`` (beta the vertical
   half-FOV): gamma is the elevation of the image's corner ray, so the rectangle
@@ -33,7 +33,9 @@ Corrections to the printed text, checked in tests/test_face_chart.py:
   - ``'line_of_sight'`` (default): ``A(a, e)`` takes the angles of the line of sight
     from the pinhole, ``a = atan2(Tx, Tz)``, ``e = atan2(Ty, hypot(Tx, Tz))``.
     Then ``T . r3 = |T| cos q4 cos q5`` and the box ``|q4|, |q5| < pi/2`` is exactly
-    the facing set: the chart covers all of ``W' n F`` (Proposition 1's V').
+    the facing set. The chart's box is a part of ``W' n F`` (Proposition 1's V'), not all of it as
+    the paper's Table 1 has it: ``|q3| < gamma`` (the corner ray's elevation) leaves out the cone's
+    centres seen at elevations between gamma and beta near q2 = 0.
   - ``'apex'``: Appendix B verbatim (``a, e = q2, q3``) with ``|q4|, |q5| < q45_max``
     where ``cos^2 q45_max = sin psi_max``, ``cos psi_max = cos alpha cos gamma``: psi_max,
     the largest angle between the apex ray u and the optical axis, bounds the angle
@@ -435,7 +437,8 @@ class FaceNavigationFunction:
         worlds=None,
         gradient: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Appendix A's u = -k D_q phi_bar - M^T B M qdot as the camera wrench F = M^-T u (..., 6).
+        """Appendix A's u = -(k/2) D phi - b qdot, here u = -k D_q phi_bar - M^T B M qdot (``gain`` k is the
+        paper's k/2), as the camera wrench F = M^-T u (..., 6).
 
         With qdot = M^-1 xi this is F = -k M^-T D_q phi_bar - B xi; ``twist_damping``
         is the diagonal of B (or a scalar); ``gradient`` as in :meth:`descent_twist`.
