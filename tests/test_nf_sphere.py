@@ -254,6 +254,24 @@ def test_pnp_mode_without_a_given_pose_estimates_it():
     assert command.info["phi"][0] == pytest.approx(nf_value(controller, START_POSE)[0], abs=1e-4)
 
 
+@pytest.mark.parametrize("rho_scale", [1.0, 0.5])
+def test_pnp_mode_given_pose_carries_the_model_scale_error_where_pnp_cancels_it(rho_scale):
+    """With the model scaled by rho_scale, a given (true) pose gives lambda = rho_scale lambda_true; PnP with the
+    scaled model scales d by rho_scale too, and returns lambda_true (the controller's docstring)."""
+    pose = Pose(rot_x(0.1) @ rot_z(0.5), [0.02, 0.01, 0.6])
+    estimate = Estimate(CAMERA, CLOUD.scaled(rho_scale))
+    goal = batch(GOAL_POSE)
+    images = []
+    for provide_pose in (True, False):
+        sensor = AnalyticSensor(CAMERA, CLOUD, provide_pose=provide_pose)
+        controller = NFSphere(measure(sensor, goal), estimate, {"measurement": "pnp"})
+        images.append(controller.image(measure(sensor, pose)))
+    true_lambda = camera_map(batch(pose), CLOUD.rho).radius[0]
+    given, estimated = images
+    assert given.radius[0] == pytest.approx(rho_scale * true_lambda, rel=1e-12)
+    assert estimated.radius[0] == pytest.approx(true_lambda, rel=1e-6)
+
+
 def test_kinematic_loop_converges_from_170_degrees_about_the_optical_axis():
     sensor, controller = make(K=3.0)
     assert nf_value(controller, START_POSE)[0] > 0.99

@@ -11,7 +11,7 @@
 # turned 135-180 deg about the optical axis; every tenth cloud is the paper's planar one, the others draw their
 # own geometry: the target given below for the clouds is replaced by each trial's).
 #
-# The damped law's stiffness in depth scales as lambda^4 / rho_est^2 (J's v columns carry lambda^2 / rho), so
+# The damped law's stiffness in depth scales as lambda^4 / (rho_est rho) (J's v columns carry lambda^2 / rho), so
 # one (K, B) must serve goals ~600 times apart in stiffness: the far ones (lambda* ~ 0.05) need K / B large to
 # converge within 25 s, the near ones a short wrench hold (a zero-order hold of T acts as a negative damping of
 # about k T / 2). K 8, B 2 at a 1 ms control period does both; K 4, B 4 at 2 ms missed the 25 s on a far goal

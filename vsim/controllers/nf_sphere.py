@@ -24,7 +24,11 @@ Where y comes from (one row per measured world):
   of the feature pixels (mark = feature 0, arrow = feature 1, all features needed);
 * ``point_cloud``, ``measurement: pnp``: the pose H of the cloud (the sensor's
   ``target_in_camera`` when it gives one, else PnP with the controller's camera
-  and model) and then the exact c(H) of the cloud's bounding sphere of radius rho.
+  and model) and then the exact c(H) of the cloud's bounding sphere of radius rho. The two sources
+  differ where the model's scale is wrong (``estimate.rho_scale``): a given pose is the true H, so
+  lambda = rho / |d| carries rho's error, where PnP with the scaled model scales d by the same
+  factor and returns the true lambda (the error cancels: the studies' ``cloud_pnp`` rows, which
+  give no pose, match the exact sphere's).
 
 rho is the estimate ``estimate.target.rho``. Outside the safe set (26) the NF is
 undefined: such a row gets a zero command, ``valid`` False and info ``in_safe_set`` 0; so does a

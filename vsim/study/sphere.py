@@ -22,10 +22,12 @@ the scenario must not stop on convergence (``termination.stop_on_convergence: fa
 (:class:`TrialReferee`) holds each world's tolerance and stops it once converged, and ends a world the
 controller cannot act on ('left_safe_set', 'no_measurement', 'singular'). ``other``: the termination of
 a failure with no safe-set, occlusion or FOV event. The point cloud read through (38)-(41) fails this way,
-'time_limit', though not from slowness: in the kinematic rows with rho true (2026-12-25) 7 of its 8 failures end
-with the NF's value under 1e-4 (1e-7 at trial 5, 57 deg from the goal) and the command near 0, the approximate
-image at the goal's while the pose is not: an equilibrium of the approximation away from the goal (5 of the 8
-are the planar cloud, delta_z = 0). The paper reports all its trials converged.
+'time_limit', where the paper reports all its trials converged; many of these runs are slow, not stuck: given
+75 s instead of 25 the kinematic rows (2026-12-25) converge in 44, 43 and 45 of 50 (rho true, halved, doubled;
+42, 32 and 43 in 25 s). With rho true the 6 left are the 5 planar clouds (delta_z = 0: NF values of 7e-8 to
+3e-6 at 75 s, 2.7-54 deg from the goal; trial 35 still moving) and trial 42, standing still with the NF's value
+at 5e-15 and the pose 49 deg off: the approximate image at the goal's while the pose is not, an equilibrium of
+the approximation away from the goal.
 
 The study: ``scenarios/studies/paper001_sphere.yaml`` (and ``paper001_sphere_rendered.yaml``).
 """
