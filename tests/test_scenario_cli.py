@@ -37,6 +37,19 @@ def test_set_overrides_parse_values_as_yaml():
     assert scenario.sensing.noise_px == 2.0 and scenario.camera.principal == [300.0, 200.0]
 
 
+def test_a_word_gain_read_as_a_yaml_boolean_is_the_word():
+    """IBVS's depth gain takes the word true: YAML reads it as a boolean, and vsim as the word."""
+    from vsim.run.runner import Simulation
+
+    scenario = parse_scenario(apply_overrides(quickstart_data(), ["controller.type=ibvs", "controller.gains.depth=true"]))
+    assert scenario.controller.gains["depth"] == "true"
+    simulation = Simulation(scenario)
+    try:
+        assert simulation.controller.gains["depth"] == "true"
+    finally:
+        simulation.close()
+
+
 def test_rotation_forms_agree():
     import numpy as np
 
@@ -81,7 +94,11 @@ INVALID = {
     ),
     "unknown gain": (edited(lambda d: d["controller"].update(gains={"lamda": 1})), "controller.gains.lamda: unknown gain for 'ibvs'; accepted:"),
     "gain not a number": (edited(lambda d: d["controller"].update(gains={"k": "abc"})), "controller.gains.k: must be a number, got 'abc'"),
-    "gain a bool": (edited(lambda d: d["controller"].update(gains={"k": True})), "controller.gains.k: must be a number, got True"),
+    "gain a bool": (edited(lambda d: d["controller"].update(gains={"k": True})), "controller.gains.k: must be a number, got 'true'"),
+    "word gain a bool": (
+        edited(lambda d: d["controller"].update(gains={"interaction": False})),
+        "controller.gains.interaction: unknown value 'false' for 'ibvs'; accepted: current, desired, mean",
+    ),
     "negative mass": (edited(lambda d: d["dynamics"].update(mass=-1)), "dynamics.mass: Input should be greater than or equal to 0.000001"),
     "wrong sensing mode": (edited(lambda d: d["sensing"].update(mode="lidar")), "sensing.mode: Input should be 'analytic' or 'rendered'"),
     "top level is a list": ([1, 2, 3], "must hold a mapping of fields at the top level"),

@@ -379,11 +379,12 @@ MAX_GAIN = 1e9
 
 
 def _gain(value):
-    """Gains are numbers (finite, within +-MAX_GAIN) or words: YAML's yes/no/true/false would otherwise pass as
-    1.0 and 0.0, and words that read as numbers (YAML 1.1 takes ``1e6`` or ``inf`` for text) are numbers to the
-    controllers. The controller checks each gain's own range."""
+    """Gains are numbers (finite, within +-MAX_GAIN) or words. A YAML boolean is the word ``true`` or ``false`` (an
+    IBVS ``depth: true`` is the word; pydantic would pass True as 1.0), so that the controller, which knows its
+    gains, takes the word or names what it accepts; words that read as numbers (YAML 1.1 takes ``1e6`` or
+    ``inf`` for text) are numbers to the controllers. The controller checks each gain's own range."""
     if isinstance(value, bool):
-        raise ValueError(f"must be a number, got {value}")
+        return str(value).lower()
     try:
         number = float(value)
     except (TypeError, ValueError):
