@@ -153,7 +153,7 @@ def settings_lines(study_file: Path) -> list[str]:
         "",
         "Outcome: **ok** = converged (position and rotation error under the tolerance, held) with every feature "
         "seen at every step; *view lost (converged)* = converged after some feature left the image or was hidden by the body (excursion 0 means hidden only); "
-        "*not converged* = time limit; *no command* = the controller reported no valid command at any step (its start is outside the law's domain); *diverged* = a feature behind the camera or the camera 5 m away; "
+        "*not converged* = time limit; *no command* = the controller reported no valid command at any step (its start is outside the law's domain); *diverged* = a feature at or behind the camera (or a non-finite pose); *too far* = the target beyond `termination.max_distance` (5 m), from where a run may have come back (IBVS at 170 deg); "
         "*left safe set* = the controller reported its state outside its domain. Excursion = how far a feature got beyond the image border "
         "(`inf`: behind the camera); retreat = the largest distance along the optical axis beyond the start's and "
         "the goal's; view lost = time with some feature unseen; final = position (mm) / rotation (deg) error at the end.",

@@ -102,5 +102,5 @@ def test_the_benchmark_script_runs_its_cells_through_the_engine_into_the_report(
     assert script.main(["--only", "face/ibvs/roll_090/ideal", "face/ibvs/roll_180/ideal", "--no-studies", "--workers", "1",
                         "--out", str(tmp_path / "out"), "--report", str(report), "--figures", str(tmp_path / "fig")]) == 0
     text = report.read_text()
-    assert "* ideal: **1 of 2 cells ok** (FAIL diverged 1)" in text  # docs/benchmark.md's outcomes of these cells
+    assert "* ideal: **1 of 2 cells ok** (FAIL too far 1)" in text  # docs/benchmark.md's outcomes of these cells
     assert pd.read_parquet(tmp_path / "out" / "cells" / "trials.parquet")["condition"].nunique() == 2

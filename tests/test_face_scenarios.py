@@ -287,9 +287,11 @@ def test_the_study_file_runs_its_rows_through_the_engine_as_the_parts_do_alone(t
 
 
 def test_ibvs_180_deg_about_the_optical_axis_retreats_without_converging():
+    """Until the target is termination.max_distance (20 m) away: too_far, near the continuous law's escape time ln 2 / k."""
     result, data = run(CLASSICAL / "ibvs_rot180.yaml")
     metrics = result.metrics
-    assert not metrics.converged and metrics.termination in ("diverged", "time_limit")
+    assert not metrics.converged and metrics.termination == "too_far"
+    assert metrics.sim_time_s == pytest.approx(np.log(2.0), abs=0.02)
     poses = data["target_in_camera"]
     depth = poses[:, 2, 3]
     assert depth[-1] > 5.0 and np.all(np.diff(depth) > 0.0)  # backs away along the optical axis

@@ -304,7 +304,7 @@ def test_the_external_view_frames_the_camera_again_when_it_leaves(tmp_path):
     recorder = VideoRecorder(tmp_path / "retreat.mp4", fps=30)
     simulation = Simulation(load_scenario(scenarios_dir() / "classical" / "ibvs_rot180.yaml"))
     (result,) = run_simulation(simulation, [recorder])
-    assert result.metrics.termination == "diverged" and result.metrics.final_position_error_m > 10.0
+    assert result.metrics.termination == "too_far" and result.metrics.final_position_error_m > 10.0
     assert frames_point(recorder._view, result.trajectory.camera_in_world[-1][:3, 3])
     assert frames_point(recorder._view, result.trajectory.camera_in_world[0][:3, 3])
 

@@ -76,7 +76,7 @@ def rewards(
     reward_error = -weights.error * cost
     reward_action = -weights.action * np.mean(actions * actions, axis=1)
     bonus = np.where(terminations == Termination.CONVERGED, weights.bonus, 0.0)
-    lost = (terminations == Termination.FEATURES_LOST) | (terminations == Termination.DIVERGED)
+    lost = np.isin(terminations, (Termination.FEATURES_LOST, Termination.DIVERGED, Termination.TOO_FAR))
     penalty = np.where(lost, -(weights.loss + weights.error * cost * steps_left), 0.0)
     terms = {"feature_error": error, "reward_error": reward_error, "reward_action": reward_action,
              "reward_bonus": bonus, "reward_penalty": penalty}

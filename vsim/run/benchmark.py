@@ -25,6 +25,7 @@ OUTCOME_LABELS = {
     "view_lost": "FAIL view lost (converged)",
     "time_limit": "FAIL not converged",
     "diverged": "FAIL diverged",
+    "too_far": "FAIL too far",
     "left_safe_set": "FAIL left safe set",
     "features_lost": "FAIL features lost",
     "invalid_command": "FAIL invalid command (MuJoCo refused it)",
@@ -167,7 +168,7 @@ def success_counts(records: list[dict]) -> dict[str, dict[str, int]]:
 OUTCOME_COLOURS = {
     "ok": "#2ca02c", "view_lost": "#ffbf00", "time_limit": "#d62728", "diverged": "#7f0000",
     "left_safe_set": "#9467bd", "features_lost": "#ff7f0e", "inactive": "#8c564b", "error": "#000000",
-    "invalid_command": "#e377c2",
+    "invalid_command": "#e377c2", "too_far": "#bcbd22",
 }
 
 

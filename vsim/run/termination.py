@@ -20,6 +20,7 @@ class Termination(IntEnum):
     ERROR = 6
     INVALID_COMMAND = 7  # MuJoCo refused the command (not finite, or beyond mjMAXVAL) or stopped the world on it
     STOPPED_BY_REFEREE = 8  # a study's referee ended the run, its outcome decided (the referee's columns say why)
+    TOO_FAR = 9  # the target farther than termination.max_distance (a run may come back from there: IBVS at 170 deg)
 
     @property
     def label(self) -> str:
@@ -50,8 +51,8 @@ class ConvergenceClock:
 def check_termination(spec, truth, position_error: np.ndarray, command, held: np.ndarray) -> np.ndarray:
     """The terminations (n,) of the step just taken in the worlds of ``truth``, RUNNING where the run goes on.
 
-    In order: diverged (a non-finite error, the target farther than ``max_distance``, a feature at or
-    behind the pinhole's depth 0), features_lost (with ``stop_on_feature_loss``, a feature not truly
+    In order: diverged (a non-finite error, a feature at or behind the pinhole's depth 0), too_far (the
+    target farther than ``max_distance``), features_lost (with ``stop_on_feature_loss``, a feature not truly
     visible), stopped_by_referee (a study's referee around the controller reports ``referee_stop`` > 0.5:
     :mod:`vsim.study.face`'s guard, :mod:`vsim.study.sphere`'s referee), left_safe_set (the controller reports
     ``in_domain`` < 0.5), converged (with ``stop_on_convergence``, the pose errors held inside the tolerances:
@@ -63,8 +64,8 @@ def check_termination(spec, truth, position_error: np.ndarray, command, held: np
     distance = np.sqrt((d * d).sum(axis=1))
     in_domain, referee_stop = command.info.get("in_domain"), command.info.get("referee_stop")
     rules = [
-        (~np.isfinite(position_error) | (distance > spec.max_distance) | (truth.view.depth.min(axis=1) <= 0.0),
-         Termination.DIVERGED),
+        (~np.isfinite(position_error) | (truth.view.depth.min(axis=1) <= 0.0), Termination.DIVERGED),
+        (distance > spec.max_distance, Termination.TOO_FAR),
         (~truth.view.visible.all(axis=1) if spec.stop_on_feature_loss else None, Termination.FEATURES_LOST),
         (None if referee_stop is None else referee_stop > 0.5, Termination.STOPPED_BY_REFEREE),
         (None if in_domain is None else in_domain < 0.5, Termination.LEFT_SAFE_SET),

@@ -30,7 +30,8 @@ Referee ``face_guard``: :class:`RunGuard` around the controller (ends runs whose
 * other: not converged for another reason, by cause: slow (still moving at the time limit), blew up
   (the sampled loop went unstable: see :func:`first_blow_up`), left V' (the NF's pose left the chart's
   domain, which stops the run), blind (the controller could not act at the end, e.g. IBVS with fewer
-  than three features), diverged (runner stop without a camera hit), undetected start (fewer than 4
+  than three features), diverged (runner stop without a camera hit), too far (the target beyond
+  ``termination.max_distance``), undetected start (fewer than 4
   features measured in the first image: with the rendered sensor, tags not found) and lost markers (fewer
   than 4 measured when the run stopped: with the analytic sensor too, where the face turned away and
   self-occluded them, as IBVS's 21 in the analytic study).
@@ -333,8 +334,8 @@ def other_cause(
         return "blew up"
     if hit_camera:
         return "camera hit"
-    if metrics.termination == "diverged":
-        return "diverged"
+    if metrics.termination in ("diverged", "too_far"):
+        return metrics.termination.replace("_", " ")
     if detected[0] < MIN_DETECTED:
         return "undetected start"
     if not valid_at_end and detected[1] < MIN_DETECTED:

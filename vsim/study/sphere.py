@@ -304,7 +304,7 @@ class TrialReferee:
 
 class TrialOutcome(NamedTuple):
     converged: bool
-    termination: str  # converged, time_limit, left_safe_set, no_measurement, singular, features_lost, diverged
+    termination: str  # converged, time_limit, left_safe_set, no_measurement, singular, features_lost, diverged, too_far
     time_to_converge_s: float | None
     invalid: str | None  # why the controller could not act, if it could not at some step
 
