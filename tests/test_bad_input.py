@@ -231,7 +231,7 @@ def test_paths_the_system_cannot_follow_or_that_name_nothing(tmp_path, capsys, m
         assert f"{flag} {target}: {tmp_path / 'new'} is not an existing directory, so the '..' after it leads nowhere" in err
     assert "--metrics: the path is empty" in refused(["run", QUICKSTART, "--metrics", ""], tmp_path, capsys, monkeypatch)
     err = refused(["run", QUICKSTART, "--video", "same.mp4", "--metrics", "same.mp4"], tmp_path, capsys, monkeypatch)
-    assert "--video same.mp4: the same file as --metrics; give each output its own path" in err
+    assert "--video same.mp4: the same path as --metrics; give each output its own path" in err
 
 
 def test_a_file_that_is_not_a_saved_run_is_named_so(tmp_path, capsys, monkeypatch):
@@ -296,6 +296,82 @@ def test_an_existing_regular_output_file_is_replaced(tmp_path, capsys, monkeypat
     assert main(["run", str(QUICKSTART), "--set", "duration_s=0.2", "--metrics", "m.json", "--quiet"]) == 0
     assert '"scenario": "quickstart"' in (tmp_path / "m.json").read_text()
     assert sorted(os.listdir(tmp_path)) == ["m.json"]  # no probe, no temporary file left
+
+
+@pytest.mark.parametrize("outputs", [
+    ["--metrics", "same", "--plots", "same"],
+    ["--plots", "x.npz", "--trajectory", "x.npz"],
+    ["--plots", "v.mp4", "--video", "v.mp4"],
+    ["--metrics", "figs/commands.png", "--plots", "figs"],  # a file the figures' folder will hold
+    ["--metrics", "scenario.yaml"],  # the input itself
+], ids=["metrics-plots", "plots-trajectory", "plots-video", "a-figure", "the-input"])
+def test_outputs_on_one_path_or_on_the_input_are_refused_before_the_run(outputs, tmp_path, capsys, monkeypatch):
+    """Old: the plots folder was compared with no other output and no output with the input: the run went on
+    and ended with a traceback after writing, or replaced the scenario file with the metrics."""
+    scenario = quickstart_with(tmp_path, duration_s=0.2)
+    (tmp_path / "figs").mkdir()
+    text = scenario.read_text()
+    err = refused(["run", scenario.name, *outputs], tmp_path, capsys, monkeypatch)
+    assert "give each output its own path" in err
+    assert scenario.read_text() == text and not any((tmp_path / "figs").iterdir())
+
+
+def test_a_trial_index_beyond_the_sweeps_bound_is_refused(tmp_path, capsys, monkeypatch):
+    """Old: no bound; index 2e9 built a table of 2e9 trials, past 4 GB of memory."""
+    err = refused(["trial", ROOT / "scenarios" / "sweep_face_ibvs.yaml", "sweep_face_ibvs", "2000000000"],
+                  tmp_path, capsys, monkeypatch)
+    assert "INDEX 2000000000: a trial index, 0 to 999,999" in err
+
+
+@pytest.mark.parametrize("name", ["study.json", "trials.parquet/figures"])
+def test_sweep_figures_on_the_files_the_study_keeps_are_refused_before_it_runs(name, tmp_path, capsys, monkeypatch):
+    """Old: --plots OUT/study.json was checked before the study wrote study.json; every trial ran, then a traceback."""
+    scenario = quickstart_with(tmp_path, duration_s=0.2)
+    err = refused(["sweep", scenario.name, "--trials", "1", "--workers", "1", "--out", "o", "--plots", f"o/{name}"],
+                  tmp_path, capsys, monkeypatch)
+    assert "is where the study keeps its" in err
+
+
+def test_a_newline_in_a_path_stays_in_one_error_line(tmp_path, capsys, monkeypatch):
+    err = refused(["run", QUICKSTART, "--metrics", "no\ndir/x.json"], tmp_path, capsys, monkeypatch)
+    assert "no\\ndir" in err
+
+
+def test_a_stdout_that_cannot_be_written_is_one_error_line(tmp_path):
+    """Old: a traceback (OSError: No space left on device) when stdout was /dev/full."""
+    with open("/dev/full", "w") as full:
+        done = subprocess.run([sys.executable, "-m", "vsim", "run", str(QUICKSTART), "--set", "duration_s=0.05"],
+                              stdout=full, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    assert done.returncode == 1 and done.stderr == "error: [Errno 28] No space left on device\n", done.stderr
+
+
+@pytest.mark.parametrize("how", ["sigint", "sigterm"])
+def test_a_run_stopped_part_way_writes_no_video_and_leaves_no_temporary(how, tmp_path, capsys, monkeypatch):
+    """Old: Ctrl-C left the frames so far under the video's final name, SIGTERM its temporary file beside it."""
+    import signal
+
+    from vsim.run.video import VideoRecorder
+
+    monkeypatch.chdir(tmp_path)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    steps = []
+    on_step = VideoRecorder.on_step
+
+    def stopping(self, sim, step):
+        on_step(self, sim, step)
+        steps.append(1)
+        if len(steps) == 15:
+            os.kill(os.getpid(), signal.SIGINT if how == "sigint" else signal.SIGTERM)
+
+    monkeypatch.setattr(VideoRecorder, "on_step", stopping)
+    try:
+        status = main(["run", str(QUICKSTART), "--set", "duration_s=1", "--video", "v.mp4", "--metrics", "m.json"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    err = capsys.readouterr().err
+    assert status == (130 if how == "sigint" else 128 + signal.SIGTERM), err
+    assert err in ("error: interrupted\n", "error: SIGTERM: stopped\n")
+    assert os.listdir(tmp_path) == []
 
 
 def test_a_degenerate_pnp_view_has_no_pose_instead_of_a_traceback():

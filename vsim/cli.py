@@ -9,9 +9,11 @@ import argparse
 import errno
 import json
 import os
+import signal
 import stat
 import sys
 import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
@@ -24,6 +26,38 @@ from vsim.study.spec import Interrupted
 
 class CliError(Exception):
     """Bad command-line input: printed as one line, exit status 2."""
+
+
+class Stopped(BaseException):
+    """SIGTERM or SIGHUP: the command stops as on Ctrl-C (its temporary files removed, no output half written)."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(f"{signal.Signals(signum).name}: stopped")
+
+
+@contextmanager
+def _stopped_by_signals():
+    """SIGTERM and SIGHUP raise :class:`Stopped` inside the block (``vsim sweep`` sets its own, which keep the
+    finished trials); where they cannot be set (not the main thread), the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise Stopped(signum)
+
+    previous = {signum: signal.signal(signum, stop) for signum in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _one_line(message: str) -> str:
+    """The message with control characters (a newline in a path) written as escapes, so it stays one line."""
+    return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in message)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -102,15 +136,17 @@ def _followable(flag: str, path: str) -> Path:
     return Path(path)
 
 
-def _distinct_outputs(paths: dict[str, Path | None]) -> None:
-    """No two output files on one path (the last written would replace the other)."""
-    seen: dict[Path, str] = {}
+def _distinct_outputs(paths: dict[str, Path | None], inputs: dict[str, Path] | None = None) -> None:
+    """No two outputs on one path (the last written would replace the other; a folder's files count as its own),
+    and none on an input (``inputs``: what the command reads)."""
+    seen: dict[Path, str] = {path.resolve(): flag for flag, path in (inputs or {}).items()}
     for flag, path in paths.items():
         if path is None:
             continue
         resolved = path.resolve()
         if resolved in seen:
-            raise CliError(f"{flag} {path}: the same file as {seen[resolved]}; give each output its own path")
+            what = "the input" if seen[resolved] in (inputs or {}) else "the same path as"
+            raise CliError(f"{flag} {path}: {what} {seen[resolved]}; give each output its own path")
         seen[resolved] = flag
 
 
@@ -180,8 +216,9 @@ class RunOutputs(NamedTuple):
     trajectory: Path | None
 
 
-def _run_outputs(args) -> RunOutputs:
-    """``--metrics``, ``--video`` (with ``--video-fps``), ``--plots`` and ``--trajectory`` checked before the run."""
+def _run_outputs(args, inputs: dict[str, str]) -> RunOutputs:
+    """``--metrics``, ``--video`` (with ``--video-fps``), ``--plots`` and ``--trajectory`` checked before the run:
+    each where it can be written, no two on one path (the figures' files included) and none on an input."""
     metrics_path = writable_file(args.metrics, "--metrics") if args.metrics is not None else None
     video_path = writable_file(args.video, "--video") if args.video is not None else None
     if video_path is not None and video_path.suffix.lower() != ".mp4":
@@ -190,7 +227,12 @@ def _run_outputs(args) -> RunOutputs:
         raise CliError(f"--video-fps {args.video_fps:g}: accepted: 1 to 240 frames per second")
     plots_dir = _plots_dir(args.plots) if args.plots is not None else None
     trajectory_path = _trajectory_file(args.trajectory) if args.trajectory is not None else None
-    _distinct_outputs({"--metrics": metrics_path, "--video": video_path, "--trajectory": trajectory_path})
+    outputs = {"--metrics": metrics_path, "--video": video_path, "--trajectory": trajectory_path, "--plots": plots_dir}
+    if plots_dir is not None:
+        from vsim.run.plots import run_plot_files
+
+        outputs.update({f"--plots (its {path.name})": path for path in run_plot_files(plots_dir)})
+    _distinct_outputs(outputs, {flag: Path(path) for flag, path in inputs.items() if os.path.isfile(path)})
     return RunOutputs(metrics_path, video_path, plots_dir, trajectory_path)
 
 
@@ -199,7 +241,7 @@ def _observers(outputs: RunOutputs, args) -> list:
         return []
     from vsim.run.video import VideoRecorder
 
-    return [VideoRecorder(outputs.video, fps=args.video_fps, overview=not args.video_eye_only)]
+    return [VideoRecorder(outputs.video, fps=args.video_fps, overview=not args.video_eye_only, keep_partial=False)]
 
 
 @contextmanager
@@ -232,7 +274,7 @@ def cmd_run(args) -> int:
     from vsim.run.runner import Simulation, run_simulation
     from vsim.run.scenario import load_scenario
 
-    outputs = _run_outputs(args)
+    outputs = _run_outputs(args, {"SCENARIO": args.scenario})
     scenario = load_scenario(args.scenario, args.set)
     simulation = Simulation(scenario)
     try:
@@ -253,9 +295,9 @@ def cmd_trial(args) -> int:
     from vsim.study.spec import load_study
     from vsim.study.worker import replay_trial
 
-    if args.index < 0:
-        raise CliError(f"INDEX {args.index}: a trial index, 0 or more (the table's trial column)")
-    outputs = _run_outputs(args)
+    if not 0 <= args.index < MAX_TRIALS:
+        raise CliError(f"INDEX {args.index}: a trial index, 0 to {MAX_TRIALS - 1:,} (the table's trial column)")
+    outputs = _run_outputs(args, {"STUDY": args.study})
     study = load_study(args.study, grid=args.grid, cli_set=args.set, trials=args.index + 1, seed=args.seed)
     batch = trial_batch(make_plan(study), args.condition, args.index)
     with _video_errors(args):
@@ -297,10 +339,17 @@ def cmd_export(args) -> int:
     return 0
 
 
-def _study_plots_dir(path: str, flag: str, spec: dict) -> Path:
+def _study_plots_dir(path: str, flag: str, spec: dict, out: Path) -> Path:
+    """The figures' folder, where it can be written and not on the files the study keeps in ``out``."""
+    from vsim.study import results
     from vsim.study.report import plot_names
 
-    return writable_dir(path, flag, tuple(Path(name) for name in plot_names(spec)))
+    plots = writable_dir(path, flag, tuple(Path(name) for name in plot_names(spec)))
+    kept = (results.DATASET, results.MANIFEST, results.SUMMARY, results.EVENTS, results.REJECTED, results.SUPERSEDED)
+    for name in kept:
+        if plots.resolve().is_relative_to((out / name).resolve()):
+            raise CliError(f"{flag} {path}: {out / name} is where the study keeps its {name}; give the figures another folder")
+    return plots
 
 
 def _plots_dir(path: str) -> Path:
@@ -385,7 +434,7 @@ def cmd_sweep(args) -> int:
         study.batch_size = args.batch_size
     out = writable_dir(str(Path("runs") / study.name) if args.out is None else args.out, "--out")
     prepared = prepare(study, out, force=args.force, only=args.only)  # every check; nothing written yet
-    plots_dir = _study_plots_dir(args.plots, "--plots", prepared.plan.report) if args.plots is not None else None
+    plots_dir = _study_plots_dir(args.plots, "--plots", prepared.plan.report, out) if args.plots is not None else None
     bar = _progress_bar(len(prepared.plan.trials), quiet=args.quiet)
     try:
         outcome = execute(prepared, backend=args.backend, workers=args.workers, address=args.address, on_event=bar)
@@ -444,7 +493,7 @@ def cmd_report(args) -> int:
     if not out.is_dir():
         raise CliError(f"report {args.dir}: not a directory")
     manifest = report.study_manifest(out)
-    plots_dir = _study_plots_dir(str(out / "plots") if args.plots is None else args.plots, "--plots", manifest["report"])
+    plots_dir = _study_plots_dir(str(out / "plots") if args.plots is None else args.plots, "--plots", manifest["report"], out)
     _report(out, plots_dir, quiet=False)
     return 0
 
@@ -573,13 +622,19 @@ def main(argv: list[str] | None = None) -> int:
         args, unknown = build_parser().parse_known_args(argv)
         if unknown:
             raise CliError(f"vsim {args.command}: unrecognized arguments: {' '.join(unknown)} (vsim {args.command} --help lists its options)")
-        return args.func(args)
+        if args.command == "sweep":
+            return args.func(args)
+        with _stopped_by_signals():
+            return args.func(args)
     except (CliError, ScenarioError) as error:
-        print(f"error: {error}", file=sys.stderr)
+        print(f"error: {_one_line(str(error))}", file=sys.stderr)
         return 2
     except SystemExit as done:  # --help, --version
         return done.code or 0
     except Interrupted as stop:
+        print(f"error: {stop}", file=sys.stderr)
+        return 128 + stop.signum
+    except Stopped as stop:
         print(f"error: {stop}", file=sys.stderr)
         return 128 + stop.signum
     except KeyboardInterrupt:
@@ -588,6 +643,10 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # the reader of stdout went away (``vsim run ... | head``): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as error:  # the system refused a write the checks could not foresee (a full disk, stdout on one)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        print(f"error: {_one_line(str(error))}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

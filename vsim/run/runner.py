@@ -41,7 +41,7 @@ class Observer(Protocol):
 
     def on_step(self, simulation: "Simulation", step: StepRecord) -> None: ...
 
-    def close(self) -> None: ...
+    def close(self) -> None: ...  # the run ended; an observer with ``abort()`` gets that call instead where it failed
 
 
 def build_target(scenario: Scenario) -> Target:
@@ -263,9 +263,12 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
             active = active[going][moved]
             if not len(active):
                 break
-    finally:
+    except BaseException:
         for observer in observers:
-            observer.close()
+            getattr(observer, "abort", observer.close)()
+        raise
+    for observer in observers:
+        observer.close()
     return [
         RunResult(
             scenario, simulation.seeds[world],

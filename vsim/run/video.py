@@ -15,9 +15,9 @@ more where the rate skipped it).
 
 Interruptions: ffmpeg writes to a temporary name beside the final one
 (:mod:`vsim.run.atomic`), renamed to the final name once the file is finished and read
-back, so a killed run never leaves a corrupt mp4 under that name. The runner calls
-:meth:`VideoRecorder.close` from a ``finally`` block, so a run stopped by an exception or
-Ctrl-C still ends with a finished, playable file. Ctrl-C is held back while a frame is handed to ffmpeg and while
+back, so a killed run never leaves a corrupt mp4 under that name. A run stopped by an exception or
+Ctrl-C: the runner calls :meth:`VideoRecorder.abort`, which ends a finished, playable file of the frames so far
+(``keep_partial``, the default) or leaves no file (``vsim run``). Ctrl-C is held back while a frame is handed to ffmpeg and while
 ffmpeg finishes the file (a KeyboardInterrupt inside imageio-ffmpeg's writer
 kills ffmpeg and leaves a file without its index); it is raised right after.
 """
@@ -360,7 +360,9 @@ class VideoRecorder:
     to (None: eye camera size plus the external view at the same height).
     ``overview``: False leaves the external view out. ``pretty``: shadows and
     multisampling (slower; see vsim.sim.render). ``verify``: read the file back
-    after closing and raise :class:`VideoError` unless it holds every frame.
+    after closing and raise :class:`VideoError` unless it holds every frame. ``keep_partial``: a run that
+    stops on an exception or Ctrl-C ends the file with the frames so far (True) or leaves no file (False:
+    ``vsim run``, whose outputs are all or nothing).
     """
 
     def __init__(
@@ -373,6 +375,7 @@ class VideoRecorder:
         pretty: bool = False,
         quality: float = 6.0,
         verify: bool = True,
+        keep_partial: bool = True,
     ):
         if not fps > 0:
             raise ValueError(f"video fps must be positive, got {fps}")
@@ -388,6 +391,7 @@ class VideoRecorder:
         self.pretty = pretty
         self.quality = quality
         self.verify = verify
+        self.keep_partial = keep_partial
         self.frames_written = 0
         self.frame_size: tuple[int, int] | None = None  # (width, height) of the written frames
         self.closed = False
@@ -442,6 +446,25 @@ class VideoRecorder:
                     self._unshown = None
                 with sigint_deferred():
                     self._finish()
+        finally:
+            if self._renderer is not None:
+                self._renderer.close()
+                self._renderer = None
+
+    def abort(self) -> None:
+        """The run stopped on an exception: finish the file with the frames so far (``keep_partial``) or leave
+        none (idempotent, as :meth:`close`)."""
+        if self.keep_partial or self.closed:
+            self.close()
+            return
+        self.closed = True
+        try:
+            if self._writer is not None:
+                with sigint_deferred():
+                    try:
+                        self._writer.close()
+                    finally:
+                        self._temporary.unlink(missing_ok=True)
         finally:
             if self._renderer is not None:
                 self._renderer.close()
