@@ -273,3 +273,13 @@ def test_analytic_sphere_features_are_read_through_the_camera_estimate():
     seen = sphere_through_estimate(SphereImage(Q, radius, centre), pixels, camera, longer)
     assert seen.radius[0] < 0.9 * radius[0]  # a longer assumed focal length shrinks every angle
     assert np.linalg.norm(seen.centre[0, :2]) < np.linalg.norm(centre[0, :2])
+
+
+def test_a_study_trial_with_its_referee_replays_with_a_video(tmp_path):
+    """Old: the referee's own goal pose hid the controller's goal measurement, which the video draws: a traceback."""
+    from vsim.cli import main
+
+    study = Path(__file__).resolve().parent.parent / "scenarios" / "studies" / "paper001_sphere.yaml"
+    video = tmp_path / "t.mp4"
+    argv = ["trial", str(study), "kinematic/nf_kinematic/sphere/estimate.rho_scale=1.0", "0", "--set", "duration_s=0.2"]
+    assert main([*argv, "--video", str(video), "--quiet"]) == 0 and video.stat().st_size > 0

@@ -256,7 +256,7 @@ class TrialReferee:
     def __init__(self, simulation, position_tol: np.ndarray, rotation_tol_deg: float, hold_s: float):
         self.controller = simulation.controller
         self.worlds = simulation.worlds
-        self.goal = simulation.goal_pose
+        self.goal_pose = simulation.goal_pose  # not 'goal': that is the controller's goal measurement
         self.position_tol = np.asarray(position_tol, dtype=float)
         self.rotation_tol_deg = rotation_tol_deg
         self.reason = np.full(simulation.count, None, dtype=object)
@@ -278,7 +278,7 @@ class TrialReferee:
 
     def hold(self, worlds: np.ndarray) -> np.ndarray:
         """Update and return (n,) whether each world's pose errors have stayed inside its tolerances hold_s."""
-        position_error, rotation_error = pose_errors(self.worlds.camera_pose(worlds).inverse(), self.goal[worlds])
+        position_error, rotation_error = pose_errors(self.worlds.camera_pose(worlds).inverse(), self.goal_pose[worlds])
         inside = (position_error < self.position_tol[worlds]) & (rotation_error < self.rotation_tol_deg)
         self.held[worlds] = self.clock.held(worlds, self.worlds.time(worlds), inside)
         return self.held[worlds]
