@@ -560,3 +560,14 @@ def test_one_trial_of_a_sweep_runs_again_alone_with_the_tables_numbers(tmp_path,
     capsys.readouterr()
     assert main(["trial", str(SCENARIO), "nope", "0", *SHORT]) == 2
     assert capsys.readouterr().err.startswith("error: CONDITION nope: not a condition of study sweep_face_ibvs; its conditions: ")
+
+
+def test_the_readmes_own_study_runs_from_any_folder(tmp_path, monkeypatch):
+    """Old: its base was a path relative to scenarios/studies/, so the three lines saved anywhere else failed."""
+    readme = (ROOT / "README.md").read_text()
+    block = re.search(r"A study of your own.*?```yaml\n(.*?)```", readme, re.S).group(1)
+    (tmp_path / "my-study.yaml").write_text(block)
+    monkeypatch.chdir(tmp_path)
+    assert main(["sweep", "my-study.yaml", "--trials", "1", "--workers", "1", "--quiet", "--only", "*k=0.5*noise_px=0*",
+                 "--set", "duration_s=0.3"]) == 0
+    assert len(pd.read_parquet(tmp_path / "runs" / "my-study" / "trials.parquet")) == 1

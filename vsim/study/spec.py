@@ -5,7 +5,7 @@ A study file (``scenarios/studies/*.yaml``) holds::
     name: my-study
     seed: 0                      # trial i of every condition uses seed S + i
     trials: 50                   # trials per condition
-    bases: {ibvs: ../sweep_face_ibvs.yaml}        # label: scenario file (relative to the study file)
+    bases: {ibvs: ../sweep_face_ibvs.yaml}        # label: scenario file (relative to the study file, or a bundled name)
     set: {duration_s: 10}                         # overrides of every condition
     grid:                                         # the conditions: every combination of the axes' levels
       controller.gains.k: [0.5, 1, 2]             # an axis over one field: its values
@@ -46,6 +46,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from vsim.resources import bundled_scenario
 from vsim.run.scenario import (
     MAX_SEED, ScenarioError, apply_overrides, is_study_file, load_scenario_data, parse_scenario, parse_yaml, scenario_file,
 )
@@ -325,8 +326,15 @@ def _bases(entry, root: Path, where: str) -> list[Base]:
     bases = []
     for label, value in entry.items():
         path, levels = (value, {}) if isinstance(value, str) else (value.scenario, value.levels)
-        bases.append(Base(str(label), (root / path).resolve(), dict(levels)))
+        bases.append(Base(str(label), _base_file(root, path), dict(levels)))
     return bases
+
+
+def _base_file(root: Path, path: str) -> Path:
+    """A base's scenario file: ``path`` relative to the study file's folder ``root``, else the bundled scenario of
+    that name (``bases: {ibvs: sweep_face_ibvs}`` from a study file anywhere), else the first (not found)."""
+    beside = root / path
+    return (beside if beside.exists() else bundled_scenario(path) or beside).resolve()
 
 
 def _axis(name: str, levels) -> Axis:
