@@ -25,7 +25,7 @@ a failure with no safe-set, occlusion or FOV event. The point cloud read through
 'time_limit', where the paper reports all its trials converged; many of these runs are slow, not stuck: given
 75 s instead of 25 the kinematic rows (2026-12-25) converge in 44, 43 and 45 of 50 (rho true, halved, doubled;
 42, 32 and 43 in 25 s). With rho true the 6 left are the 5 planar clouds (delta_z = 0: NF values of 7e-8 to
-3e-6 at 75 s, 2.7-54 deg from the goal; trial 35 still moving) and trial 42, standing still with the NF's value
+3e-6 at 75 s, 2.7-54 deg from the goal, and trial 35 still moving, 103 deg off) and trial 42, standing still with the NF's value
 at 5e-15 and the pose 49 deg off: the approximate image at the goal's while the pose is not, an equilibrium of
 the approximation away from the goal.
 
