@@ -178,6 +178,10 @@ NUMBERS = {
     "a lens that folds the image": ("sensing={mode: rendered, distortion: [-0.35, 0]}", "sensing.distortion: [-0.35, 0] folds the image: the lens's radial map turns back at a normalised radius of 0.651, inside the image's corners (0.692)"),
     "frames faster than the loop": ("sensing.rate_hz=250", "sensing.rate_hz: 250 Hz is above the control rate, 100 Hz"),
     "a negative PBVS damping": ("controller={type: pbvs, gains: {b: -1}}", "controller.gains.b: must be >= 0, got -1"),
+    "a list for a gain": ("controller.gains.k=[1, 2]", "controller.gains.k: must be a number or a word, got [1, 2]"),
+    "a null gain": ("controller.gains.k=null", "controller.gains.k: must be a number or a word, got null"),
+    "an unquoted inf": ("duration_s=inf", "duration_s: expected a number, got the string 'inf' (a number must be finite)"),
+    "a mapping not closed": ("controller.gains={k: 2", "--set controller.gains={k: 2: the value is not a valid YAML list or mapping"),
 }
 
 
@@ -197,6 +201,19 @@ def test_no_python_warning_reaches_the_terminal(tmp_path):
         )
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and done.stderr.startswith("error: "), done.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("name: s\ngird: {}\nbases: {q: q.yaml}\n", "gird: unknown field; accepted: bases, batch_size,"),
+    ("name: s\nparts: [{bases: {q: q.yaml}, gird: 1}]\n", "parts.0.gird: unknown field; accepted: bases, grid, name,"),
+    ("name: s\ngrid: {controller.gains.k: 1}\nbases: {q: q.yaml}\n", "grid.controller.gains.k: an axis' levels are a list"),
+])
+def test_study_file_errors_name_what_is_accepted(text, expected, tmp_path, capsys, monkeypatch):
+    """Old: an unknown field without the accepted ones, and pydantic's union members in the path (.list[any])."""
+    (tmp_path / "q.yaml").write_text(QUICKSTART.read_text())
+    (tmp_path / "s.yaml").write_text(text)
+    err = refused(["sweep", "s.yaml", "--trials", "1"], tmp_path, capsys, monkeypatch)
+    assert expected in err and "[any]" not in err
 
 
 # -- output paths ---------------------------------------------------------------------------------

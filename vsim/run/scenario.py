@@ -11,6 +11,7 @@ MuJoCo refuses it (positions and distances up to 1 km, target sizes 1 mm to 10 m
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -80,6 +81,8 @@ def _check_scalar(name: str, annotation, value) -> None:
 def _shown(value) -> str:
     if isinstance(value, bool):
         return f"{str(value).lower()} (YAML reads yes, no, on and off as booleans)"
+    if value.strip().lower().lstrip("+-.") in ("inf", "infinity", "nan"):
+        return f"the string {value!r} (a number must be finite)"
     return f"the string {value!r} (write a number without quotes)"
 
 
@@ -385,6 +388,8 @@ def _gain(value):
     ``inf`` for text) are numbers to the controllers. The controller checks each gain's own range."""
     if isinstance(value, bool):
         return str(value).lower()
+    if not isinstance(value, (int, float, str)):
+        raise ValueError(f"must be a number or a word, got {json.dumps(value, default=str)}")
     try:
         number = float(value)
     except (TypeError, ValueError):
@@ -508,7 +513,7 @@ class Scenario(Strict):
 
 def _format_error(error: ValidationError) -> str:
     first = error.errors()[0]
-    loc = [part for part in first["loc"] if part not in _TARGET_SPECS]
+    loc = [part for part in first["loc"] if part not in _TARGET_SPECS and not union_member(part)]
     path = ".".join(str(part) for part in loc)
     message = first["msg"].removeprefix("Value error, ")
     named = re.match(r"([a-z_][a-z0-9_]*)(\.\d+)?: ", message)
@@ -526,6 +531,11 @@ def _format_error(error: ValidationError) -> str:
     if first["type"] == "union_tag_invalid":
         message = "unknown target type; accepted: marked_sphere, polyhedron_face, truncated_pyramid, point_cloud"
     return f"{path}: {message}" if path else message
+
+
+def union_member(part) -> bool:
+    """pydantic's name of a union's member in an error's path (``float``, ``str``, ``list[any]``, ...)."""
+    return isinstance(part, str) and (part in ("float", "int", "str", "bool", "none") or "[" in part)
 
 
 def _accepted_fields(parent_loc: tuple) -> list[str]:
@@ -563,12 +573,16 @@ def parse_scenario(data: Any) -> Scenario:
 
 
 def _parse_override_value(item: str, text: str) -> Any:
-    """A ``--set`` value parsed as YAML (with the scenario files' checks); text that is not YAML stays text."""
+    """A ``--set`` value parsed as YAML (with the scenario files' checks); text that is not YAML stays text, unless
+    it opens a YAML list or mapping ([ or {): then it was meant as one, and is refused."""
     try:
         return parse_yaml(text)
     except YamlInputError as error:
         raise ScenarioError(f"--set {item}: {error.problem}") from None
-    except yaml.YAMLError:
+    except yaml.YAMLError as error:
+        if text.lstrip()[:1] in ("[", "{"):
+            problem = getattr(error, "problem", None) or "not valid YAML"
+            raise ScenarioError(f"--set {item}: the value is not a valid YAML list or mapping ({problem})") from None
         return text
 
 

@@ -49,6 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from vsim.resources import bundled_scenario
 from vsim.run.scenario import (
     MAX_SEED, ScenarioError, apply_overrides, is_study_file, load_scenario_data, parse_scenario, parse_yaml, scenario_file,
+    union_member,
 )
 
 COMPONENTS = ("sampler", "referee")
@@ -206,12 +207,30 @@ class Condition:
 
 
 def _message(error: ValidationError, where: str) -> str:
+    """One line: the field's path (without pydantic's names of the union's members), what is wrong, what is accepted."""
     first = error.errors()[0]
-    loc = ".".join(str(part) for part in first["loc"])
+    parts = [part for part in first["loc"] if not union_member(part)]
+    loc = ".".join(str(part) for part in parts)
     message = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
-        message = "unknown field"
+        accepted = _study_fields(parts[:-1])
+        message = "unknown field" + (f"; accepted: {', '.join(accepted)}" if accepted else "")
+    elif len(parts) >= 2 and parts[-2] == "grid":
+        message = "an axis' levels are a list (e.g. [0.5, 1, 2]) or a mapping of labelled levels"
     return f"{where}: {loc}: {message}" if loc else f"{where}: {message}"
+
+
+def _study_fields(parent: list) -> list[str]:
+    """The fields accepted where an unknown one was found: the study's, a part's, or a report's."""
+    model = _StudyModel
+    for part in parent:
+        if part == "parts":
+            model = _PartModel
+        elif part == "report":
+            model = ReportModel
+        elif not isinstance(part, int):
+            return []
+    return sorted(model.model_fields)
 
 
 def read_yaml(path: Path) -> Any:
