@@ -59,6 +59,22 @@ def test_se3_exp_is_the_matrix_exponential_of_the_twist():
         assert np.allclose(poses[row].matrix(), matrix_exponential(xi_hat), atol=1e-12)
 
 
+@pytest.mark.parametrize("angle", [1e-8, 3e-8, 1e-7, 1e-6, 1e-5, 1e-3, 0.05, 0.1])
+def test_se3_exp_of_a_small_turn_keeps_its_translation_to_round_off(angle):
+    """A unit x velocity turning about z by ``angle``: d = (sin t / t, (1 - cos t)/t, (t - sin t)/t^2 . 0) by the
+    closed form, here through the series (exact to 1e-17 at these angles). Old: (1 - cos t)/t^2 cancelled to 0 at
+    1e-8 (d_y 0 for 5e-9) and lost 1% at 3e-8."""
+    d = se3.se3_exp(np.array([[1.0, 0.0, 0.0, 0.0, 0.0, angle]])).d[0]
+    t2 = angle * angle
+    expected_y = angle * (0.5 - t2 / 24.0 + t2 * t2 / 720.0 - t2**3 / 40320.0)  # (1 - cos t)/t
+    expected_x = 1.0 - t2 / 6.0 + t2 * t2 / 120.0 - t2**3 / 5040.0  # sin t / t
+    assert d[1] == pytest.approx(expected_y, rel=1e-14) and d[0] == pytest.approx(expected_x, rel=1e-14)
+    twist = np.array([[0.3, -0.2, 0.5, angle, -0.5 * angle, 0.7 * angle]])  # the third coefficient: v off the axis
+    xi_hat = np.zeros((4, 4))
+    xi_hat[:3, :3], xi_hat[:3, 3] = se3.hat(twist[0, 3:]), twist[0, :3]
+    assert np.allclose(se3.se3_exp(twist)[0].matrix(), matrix_exponential(xi_hat), rtol=0, atol=1e-15)
+
+
 def test_quaternions_are_mujocos():
     rng = np.random.default_rng(3)
     # Shepperd's four cases among them: tr R > 0, and R_xx, R_yy or R_zz the largest (turns of 3 rad about x, y, z)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 SMALL_ANGLE = 1e-8  # below it, exp and log use their series
+SERIES_ANGLE = 0.1  # below it, (t - sin t)/t^3 takes its series to t^6 (the rest under t^8 / 4e7: 2e-15 of it)
 NEAR_PI = 1e-6  # within it of pi, log takes the axis from the symmetric part
 
 
@@ -62,13 +63,19 @@ def _norm(v: np.ndarray) -> np.ndarray:
 
 def _exp_coefficients(theta: np.ndarray, third: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """sin(t)/t, (1 - cos t)/t^2 and (``third``, else None) (t - sin t)/t^3, with their series' first terms below
-    SMALL_ANGLE."""
+    SMALL_ANGLE. (1 - cos t)/t^2 is written 2 sin^2(t/2)/t^2, which 1 - cos t loses to cancellation below
+    ~1e-4 (all of it at 1e-8); (t - sin t)/t^3 takes its series below SERIES_ANGLE, where t - sin t cancels."""
     small = theta < SMALL_ANGLE
     safe = np.where(small, 1.0, theta)
     sin = np.sin(safe)
     a = np.where(small, 1.0, sin / safe)
-    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
-    c = np.where(small, 1.0 / 6.0, (safe - sin) / safe**3) if third else None
+    half_sinc = np.sin(0.5 * safe) / safe
+    b = np.where(small, 0.5, 2.0 * half_sinc * half_sinc)
+    if not third:
+        return a, b, None
+    squared = theta * theta
+    series = 1.0 / 6.0 - squared / 120.0 + squared**2 / 5040.0 - squared**3 / 362880.0  # (t - sin t)/t^3
+    c = np.where(theta < SERIES_ANGLE, series, (safe - sin) / safe**3)
     return a, b, c
 
 
