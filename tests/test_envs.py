@@ -332,6 +332,15 @@ def test_feature_loss_terminates_with_the_remaining_error_charged():
         env.step(push)
 
 
+def test_a_command_mujoco_refuses_ends_the_episode_as_in_the_runner():
+    """Old: the refused world stood still at t = 0, the episode never ending, its reward the same every step."""
+    env = make("vsim/ServoFace-v0", max_torque=1e9)
+    env.reset(seed=0)
+    _, reward, terminated, truncated, info = env.step(np.array([0, 0, 0, 0, 0, 1], np.float32))
+    assert terminated is True and truncated is False and info["termination"] == "invalid_command"
+    assert not info["is_success"] and info["reward_penalty"] < -10.0
+
+
 def test_time_limit_truncates_with_metrics():
     env = make("vsim/ServoFace-v0", duration_s=0.2)
     env.reset(seed=0)

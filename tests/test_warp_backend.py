@@ -46,6 +46,19 @@ def test_warp_worlds_step_as_mujoco_c_does_to_float32_rounding():
     assert np.abs(cpu.worlds.states - cpu.worlds.scene.rest_state).max() > 0.1  # the worlds moved
 
 
+def test_a_wrench_mujoco_refuses_stops_the_world_on_both_backends():
+    """Old: Warp stepped on (omega ~1e9 rad/s) where MuJoCo C reset the world and the plant reported it stopped."""
+    scenario = parse_scenario(DEFAULT_SCENARIOS["polyhedron_face"])
+    cpu, warp = (Episodes(scenario, 2, "wrench", np.ones(6), backend) for backend in ("cpu", "warp"))
+    poses = cpu.draw_poses("initial", [np.random.default_rng(seed) for seed in range(2)])
+    wrench = np.array([[0, 0, 0, 0, 0, 0.01], [0, 0, 0, 0, 0, 5e8]])
+    for episodes in (cpu, warp):
+        episodes.worlds.reset(poses)
+        assert episodes.plant.apply_wrench(episodes.worlds.all, wrench, 2).tolist() == [True, False]
+    assert np.array_equal(warp.worlds.states[1], cpu.worlds.states[1])  # both keep the state from before the call
+    assert np.abs(warp.worlds.states[0] - cpu.worlds.states[0]).max() < STATE_TOLERANCE
+
+
 @pytest.mark.parametrize("target", ["polyhedron_face", "marked_sphere"])
 def test_the_device_pixels_are_mujocos_projection_of_the_features(target):
     """feature_model's camprojection sensors in MuJoCo C give vsim's projection; on the device, to float32."""

@@ -73,6 +73,7 @@ class Episodes:
         self.log = EpisodeLog(count, action)
         self.steps = np.zeros(count, dtype=np.int64)
         self.moved = np.zeros(count, dtype=bool)  # actuated since the last observation
+        self.refused = np.zeros(count, dtype=bool)  # MuJoCo refused the last command (the runner's invalid_command)
         self.commands = np.zeros((count, 6))
         self.observation: Observation | None = None
 
@@ -99,12 +100,13 @@ class Episodes:
         self.log.begin(worlds)
         self.steps[worlds] = 0
         self.moved[worlds] = False
+        self.refused[worlds] = False
         self.commands[worlds] = 0.0
 
     def actuate(self, worlds: np.ndarray, actions: np.ndarray) -> None:
         """One env step of ``worlds`` with unit actions (n, 6), already clipped to [-1, 1]."""
         command = actions * self.action_scale
-        self.plant.execute(worlds, self.action, command, self.frame_skip)
+        self.refused[worlds] = ~self.plant.execute(worlds, self.action, command, self.frame_skip)
         self.steps[worlds] += 1
         self.moved[worlds] = True
         self.commands[worlds] = command
@@ -121,6 +123,7 @@ class Episodes:
         held = self.clock.held(worlds, truth.time, inside_tolerance(position_error, rotation_error, self.scenario.success))
         termination = check_termination(self.scenario.termination, truth, position_error, _NO_INFO, held)
         moved = self.moved[worlds]
+        termination = np.where(self.refused[worlds], Termination.INVALID_COMMAND, termination)
         termination = np.where(moved, termination, Termination.RUNNING)
         truncated = (termination == Termination.RUNNING) & moved & (self.steps[worlds] >= self.max_episode_steps)
         self.moved[worlds] = False

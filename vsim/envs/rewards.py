@@ -4,7 +4,7 @@ Per step::
 
     reward = - error_weight * c(e) - action_cost_weight * mean(action**2)
              + convergence_bonus                 on the step that converges
-             - (feature_loss_penalty + error_weight * c(e) * steps_left)   on feature loss / divergence
+             - (feature_loss_penalty + error_weight * c(e) * steps_left)   on feature loss, divergence, too far or a refused command
 
     c(e) = log(1 + e / ERROR_SCALE) / log(1 + ERROR_CAP / ERROR_SCALE)      in [0, 1]  (features.log_scale)
 
@@ -76,7 +76,9 @@ def rewards(
     reward_error = -weights.error * cost
     reward_action = -weights.action * np.mean(actions * actions, axis=1)
     bonus = np.where(terminations == Termination.CONVERGED, weights.bonus, 0.0)
-    lost = np.isin(terminations, (Termination.FEATURES_LOST, Termination.DIVERGED, Termination.TOO_FAR))
+    lost = np.isin(
+        terminations, (Termination.FEATURES_LOST, Termination.DIVERGED, Termination.TOO_FAR, Termination.INVALID_COMMAND)
+    )
     penalty = np.where(lost, -(weights.loss + weights.error * cost * steps_left), 0.0)
     terms = {"feature_error": error, "reward_error": reward_error, "reward_action": reward_action,
              "reward_bonus": bonus, "reward_penalty": penalty}

@@ -40,8 +40,9 @@ keyword argument of the wrong kind (naming it and what it accepts).
 
 ``terminated`` when the runner's rules (:func:`vsim.run.termination.check_termination`) say
 ``converged`` (pose errors under ``success`` tolerances for ``hold_s``), ``features_lost`` (with
-``termination.stop_on_feature_loss``), ``diverged`` (a feature behind the camera) or ``too_far`` (beyond
-``termination.max_distance``). ``truncated``
+``termination.stop_on_feature_loss``), ``diverged`` (a feature behind the camera), ``too_far`` (beyond
+``termination.max_distance``) or ``invalid_command`` (MuJoCo refused the action's command and stopped the
+world, as in ``vsim run``). ``truncated``
 when ``duration_s`` is reached (``max_episode_steps = ceil(duration_s / dt)`` steps). The last
 step's ``info`` has ``termination``, ``is_success`` and ``metrics``: the runner's
 :class:`vsim.run.metrics.RunMetrics` as a dict, the numbers ``vsim run`` reports.

@@ -28,9 +28,11 @@ from vsim.targets import MarkedSphere
 
 OBSERVATIONS = ("features", "image", "both")
 BACKENDS = ("cpu", "warp")
-TERMINAL = np.array([
-    t in (Termination.CONVERGED, Termination.FEATURES_LOST, Termination.DIVERGED, Termination.TOO_FAR) for t in Termination
-])
+#: The terminations that end an episode (terminated); a time limit truncates it.
+ENDING = (
+    Termination.CONVERGED, Termination.FEATURES_LOST, Termination.DIVERGED, Termination.TOO_FAR, Termination.INVALID_COMMAND,
+)
+TERMINAL = np.array([t in ENDING for t in Termination])
 #: The per-step info keys (one value per world), then the reward terms (absent on an episode's first observation).
 STEP_INFO = ("time_s", "position_error_m", "rotation_error_deg", "visible_features", "min_fov_margin_px")
 REWARD_INFO = ("feature_error", "reward_error", "reward_action", "reward_bonus", "reward_penalty")

@@ -72,7 +72,8 @@ class WarpWorlds(Worlds):
         """Advance ``worlds`` by ``steps`` physics steps on the device, the camera bodies' wrenches (n, 6) held in their
         own frames by the scene's six motors (a Warp world holds one camera body, so their site transmission costs what
         it costs one body). Every Warp world steps (the others' results are dropped); time advances on the
-        host, as in MuJoCo C."""
+        host, as in MuJoCo C. A world whose last step's acceleration is not finite or beyond mjMAXVAL (or whose state
+        is not finite), where MuJoCo C stops a world, keeps its state from before the call, as on the CPU backend."""
         controls = np.zeros((self.count, self.scene.model.nu), dtype=np.float32)
         controls[worlds, self.scene.wrench_actuators] = wrench
         with wp.ScopedDevice(self.device):
@@ -82,11 +83,14 @@ class WarpWorlds(Worlds):
             for _ in range(steps):
                 mjw.step(self.model, self.data)
             moved = self._download()
+            accelerations = self.data.qacc.numpy()  # the last step's: one transfer, not one a step
+        bad = ~((np.abs(accelerations) <= mujoco.mjMAXVAL).all(axis=1) & np.isfinite(moved).all(axis=1))
         time = self.states[worlds, 0]
         for _ in range(steps):
             time = time + self.scene.model.opt.timestep
-        self.states[worlds] = moved[worlds]
-        self.states[worlds, 0] = time
+        going = worlds[~bad[worlds]]  # a world MuJoCo C would stop keeps its state from before the call (Worlds.step)
+        self.states[going] = moved[going]
+        self.states[going, 0] = time[~bad[worlds]]
 
     def truth(self, worlds: np.ndarray) -> TrueState:
         """The true state of ``worlds``, the features' pixels from MuJoCo Warp's camprojection sensors (NaN behind
