@@ -178,6 +178,7 @@ NUMBERS = {
     "a lens that folds the image": ("sensing={mode: rendered, distortion: [-0.35, 0]}", "sensing.distortion: [-0.35, 0] folds the image: the lens's radial map turns back at a normalised radius of 0.651, inside the image's corners (0.692)"),
     "frames faster than the loop": ("sensing.rate_hz=250", "sensing.rate_hz: 250 Hz is above the control rate, 100 Hz"),
     "a negative PBVS damping": ("controller={type: pbvs, gains: {b: -1}}", "controller.gains.b: must be >= 0, got -1"),
+    "a loop too stiff for MuJoCo": ("dynamics={mass: 1e6, velocity_loop_gain: 1e6}", "dynamics: mass x velocity_loop_gain = 1e+12 per unit of twist error"),
     "a list for a gain": ("controller.gains.k=[1, 2]", "controller.gains.k: must be a number or a word, got [1, 2]"),
     "a null gain": ("controller.gains.k=null", "controller.gains.k: must be a number or a word, got null"),
     "an unquoted inf": ("duration_s=inf", "duration_s: expected a number, got the string 'inf' (a number must be finite)"),

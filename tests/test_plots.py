@@ -91,3 +91,28 @@ def test_plotted_pose_errors_agree_with_the_metrics(simulated):
     assert errors["rotation_norm"][-1] == pytest.approx(result.metrics.final_rotation_error_deg, rel=1e-6)
     assert errors["rotation_norm"][0] == pytest.approx(math.degrees(np.arccos((np.trace(
         result.initial_pose.R @ result.goal_pose.R.T) - 1) / 2)), rel=1e-6)
+
+
+def test_visibility_bands_cover_each_unseen_step_until_the_next():
+    """A step's state lasts until the next step: a feature hidden at one step is a band one period wide (old:
+    fill_between's where= drew it from that step to itself, no band; a longer stretch lost its last period)."""
+    from copy import deepcopy
+
+    from vsim.run.plots import plot_visibility
+
+    _, result = run()
+    result = deepcopy(result)
+    trajectory, time = result.trajectory, result.trajectory.time
+    trajectory.visible[:] = True
+    trajectory.visible[50, 0] = False  # one step
+    trajectory.visible[70:72, 1] = False  # two steps
+    trajectory.measured_pixels[80, 2] = np.nan
+    axes = plot_visibility(result).axes[0]
+    spans = sorted((patch.get_x(), patch.get_x() + patch.get_width(), patch.get_facecolor()[0] > 0.99)
+                   for patch in axes.patches)
+    period = time[1] - time[0]
+    assert [(round(a, 9), round(b, 9)) for a, b, _ in spans] == [
+        (round(time[50], 9), round(time[50] + period, 9)),
+        (round(time[70], 9), round(time[72], 9)),
+        (round(time[80], 9), round(time[81], 9)),
+    ]

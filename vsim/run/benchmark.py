@@ -192,7 +192,8 @@ def roll_figure(records: list[dict], angles: list[float], path: Path) -> None:
                     continue
                 ax.add_patch(_square(j, i, OUTCOME_COLOURS.get(record["outcome"], "#000000")))
                 if record["outcome"] == "ok":
-                    ax.text(j, i, f"{record['time_to_converge_s']:.0f}", ha="center", va="center", fontsize=6)
+                    seconds = record["time_to_converge_s"]
+                    ax.text(j, i, f"{seconds:.1f}" if seconds < 9.95 else f"{seconds:.0f}", ha="center", va="center", fontsize=6)
         ax.set_xlim(-0.5, len(angles) - 0.5)
         ax.set_ylim(len(rows) - 0.5, -0.5)
         ax.set_xticks(range(len(angles)), [f"{a:g}" for a in angles], fontsize=7)
@@ -215,7 +216,7 @@ def _square(x: float, y: float, colour: str):
 
 
 def success_rate_figure(records: list[dict], path: Path) -> None:
-    """Share of ok cells per controller over the whole suite, ideal vs degraded."""
+    """Share of ok cells per controller over the whole suite, ideal vs degraded (no bar where none ran)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -229,7 +230,7 @@ def success_rate_figure(records: list[dict], path: Path) -> None:
         shares = []
         for row in rows:
             mine = [r for r in records if f"{r['target']}/{r['controller']}" == row and r["sensing"] == sensing]
-            shares.append(sum(r["outcome"] == "ok" for r in mine) / len(mine) if mine else 0.0)
+            shares.append(sum(r["outcome"] == "ok" for r in mine) / len(mine) if mine else np.nan)  # not run: no bar
         ax.barh([i + (k - (len(sensings) - 1) / 2) * height for i in range(len(rows))], shares, height, label=sensing)
     ax.set_yticks(range(len(rows)), rows, fontsize=7)
     ax.set_ylim(len(rows) - 0.5, -0.5)

@@ -161,6 +161,16 @@ def plot_commands(result: RunResult) -> Figure:
     return _plot_six(result, "command", "controller command: twist (camera frame)", "v (m/s)", "w (rad/s)")
 
 
+def _stretches(time: np.ndarray, flags: np.ndarray) -> list[tuple[tuple[float, float], bool]]:
+    """The time stretches where ``flags`` (K,) holds, each from its first step to the next step after its last
+    (a step's state lasts until the next step; the run's last step, one period), and whether it is the first."""
+    period = float(time[-1] - time[-2]) if len(time) > 1 else 0.0
+    ends = np.append(time[1:], time[-1] + period)
+    change = np.diff(np.concatenate([[0], flags.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(change == 1), np.flatnonzero(change == -1) - 1
+    return [((float(time[a]), float(ends[b])), k == 0) for k, (a, b) in enumerate(zip(starts, stops))]
+
+
 def plot_visibility(result: RunResult) -> Figure:
     """The smallest distance of any true feature to the image border (px, < 0 outside), the stretches where a feature
     is not visible (outside the image or hidden by the body) or not measured (the sensor did not report it), and
@@ -175,10 +185,11 @@ def plot_visibility(result: RunResult) -> Figure:
     across = margin_ax.get_xaxis_transform()  # x in data, y over the whole axes
     lost = ~trajectory.visible.all(axis=1)
     unmeasured = ~np.isfinite(trajectory.measured_pixels).all(axis=(1, 2))
-    margin_ax.fill_between(time, 0.5, 1.0, where=lost, step="post", transform=across, color="r", alpha=0.15, lw=0,
-                           label="a feature not visible")
-    margin_ax.fill_between(time, 0.0, 0.5, where=unmeasured, step="post", transform=across, color="tab:orange",
-                           alpha=0.2, lw=0, label="a feature not measured")
+    for (start, end), first in _stretches(time, lost):
+        margin_ax.axvspan(start, end, 0.5, 1.0, color="r", alpha=0.15, lw=0, label="a feature not visible" if first else None)
+    for (start, end), first in _stretches(time, unmeasured):
+        margin_ax.axvspan(start, end, 0.0, 0.5, color="tab:orange", alpha=0.2, lw=0,
+                          label="a feature not measured" if first else None)
     margin_ax.set_ylabel("border margin (px)")
     _set_title(margin_ax, result, "field of view")
     for index, colour in enumerate(_colours(result)):

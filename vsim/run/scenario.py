@@ -352,11 +352,17 @@ class SensingSpec(Strict):
 _IMAGE_EFFECTS = ("exposure", "gamma", "image_noise", "exposure_time_s", "blur_samples", "distortion", "shadows")
 
 
+#: The velocity loop's largest force (N) or torque (N m) per m/s or rad/s of twist error.
+MAX_LOOP_STIFFNESS = 1e8
+
+
 class DynamicsSpec(Strict):
     """``second_order`` (damped rigid body) or ``kinematic`` (exact twist following).
 
     Mass 1e-6 to 1e6 kg, principal inertias 1e-9 to 1e6 kg m^2 (each at most the sum of the other two,
-    as MuJoCo requires), damping up to 1e6, at most 10,000 physics steps per control period.
+    as MuJoCo requires), damping up to 1e6, at most 10,000 physics steps per control period. The velocity
+    loop's gain times the mass, and times each inertia, at most MAX_LOOP_STIFFNESS (1e8 N per m/s): the loop
+    pushes with that per unit of twist error, and MuJoCo refuses a force beyond 1e10 (a 100 m/s command).
     """
 
     mode: Literal["second_order", "kinematic"] = "second_order"
@@ -367,6 +373,16 @@ class DynamicsSpec(Strict):
     dt: float = Field(0.001, gt=0, le=0.1)
     control_period_steps: int = Field(10, ge=1, le=10_000)
     velocity_loop_gain: float = Field(20.0, gt=0, le=1e6)
+
+    @model_validator(mode="after")
+    def _loop_force_within_mujocos_bound(self) -> "DynamicsSpec":
+        for name, value in (("mass", self.mass), ("inertia", max(self.inertia))):
+            if value * self.velocity_loop_gain > MAX_LOOP_STIFFNESS:
+                raise ValueError(
+                    f"{name} x velocity_loop_gain = {value * self.velocity_loop_gain:.3g} per unit of twist error: "
+                    f"a 100 m/s command would ask MuJoCo for more than its 1e10; accepted: at most {MAX_LOOP_STIFFNESS:g}"
+                )
+        return self
 
     @field_validator("inertia")
     @classmethod

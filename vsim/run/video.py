@@ -520,7 +520,7 @@ class VideoRecorder:
         )
         draw_text_lines(image, lines, scale=0.5 * scale)
         draw_text_lines(
-            image, ["camera view: o goal  * measured  - trail"], (8, image.shape[0] - round(30 * scale)), 0.45 * scale
+            image, ["camera view: ring goal  dot measured  line trail"], (8, image.shape[0] - round(30 * scale)), 0.45 * scale
         )
         return image
 

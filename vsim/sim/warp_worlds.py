@@ -15,7 +15,9 @@ camera (whose intrinsics are K's, vsim.sim.scene), so :meth:`WarpWorlds.truth` r
 (N x P x 2) from MuJoCo Warp's sensor data instead of projecting them on the host (MuJoCo C's
 sensors give vsim's projection to 2e-5 px; the visibility flags, FOV and self-occlusion, stay the
 host's, vsim.sensing.analytic). MuJoCo Warp computes in float32, so a world's states agree with
-the CPU backend's to float32 rounding (tests/test_warp_backend.py states the tolerances); time is
+the CPU backend's to float32 rounding, a gap that grows with the run (tests/test_warp_backend.py states the
+tolerances of its short runs: 2e-7 in reward over 24 env steps; random wrenches over 200 steps of 4 envs
+reached 1.8e-5 in reward and 3.5e-5 in the features, every termination the same); time is
 kept on the host, in float64, as MuJoCo C advances it, so frame clocks and the convergence hold
 count the same steps on both backends.
 
