@@ -98,8 +98,8 @@ class Plant:
         feed-forward that holds the commanded twist against damping and the body's rotation, so in
         continuous time the twist settles on the command exactly; MuJoCo's semi-implicit Euler step takes
         the body-frame force at the step's starting orientation, so a turning body's settles about
-        dt (w x v) off it, whatever the gain (0.5 m/s turning at 1 rad/s: 1.25% at the envs' 25 ms, 0.05% at
-        1 ms). MuJoCo integrates the feedback's -M k v implicitly, as
+        dt (w x v) off it, whatever the gain (0.5 m/s turning at 1 rad/s: 12.5 mm/s sideways, 2.5%, at the
+        envs' 25 ms; 0.1% at 1 ms). MuJoCo integrates the feedback's -M k v implicitly, as
         extra joint damping (the free joint's linear damping is isotropic, M k too, and its angular
         velocity is in the body frame, so joint damping is body-frame damping); M k v_cmd rides on
         the wrench motors with the feed-forward.
