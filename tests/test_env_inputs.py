@@ -53,12 +53,13 @@ def test_reset_options_are_checked(case, env):
 
 
 ACTIONS = {
-    "five numbers": ([0.0] * 5, "expected an action of shape (6,), got shape (5,)"),
-    "a row of six": ([[0.0] * 6], "expected an action of shape (6,), got shape (1, 6)"),
-    "a number": (0.5, "expected an action of shape (6,), got shape ()"),
-    "words": (["a"] * 6, "expected an action of shape (6,) of numbers, got ['a', 'a'"),
-    "ragged": ([[0.0, 1.0], [2.0]], "expected an action of shape (6,) of numbers, got [[0.0, 1.0], [2.0]]"),
-    "NaN": ([np.nan] * 6, "the action must be finite"),
+    "five numbers": ([0.0] * 5, "expected actions of shape (6,), got shape (5,)"),
+    "a row of six": ([[0.0] * 6], "expected actions of shape (6,), got shape (1, 6)"),
+    "a number": (0.5, "expected actions of shape (6,), got shape ()"),
+    "words": (["a"] * 6, "expected actions of shape (6,) of real numbers, got ['a', 'a'"),
+    "ragged": ([[0.0, 1.0], [2.0]], "expected actions of shape (6,) of real numbers, got [[0.0, 1.0], [2.0]]"),
+    "NaN": ([np.nan] * 6, "the actions must be finite"),
+    "complex": ([1 + 5j] * 6, "expected actions of shape (6,) of real numbers"),  # old: the imaginary part dropped
 }
 
 
@@ -68,7 +69,7 @@ def test_actions_are_checked_the_same_for_lists_and_arrays(case, env):
     env.reset(seed=0)
     forms = [action]
     try:
-        forms.append(np.array(action, dtype=float))
+        forms.append(np.array(action, dtype=complex if case == "complex" else float))
     except (TypeError, ValueError):
         pass  # words and ragged lists have no array form
     for form in forms:
@@ -76,3 +77,30 @@ def test_actions_are_checked_the_same_for_lists_and_arrays(case, env):
             env.step(form)
         assert expected in str(raised.value), str(raised.value)
     assert env.step([0.0] * 6)[0].shape == env.observation_space.shape
+
+
+@pytest.mark.parametrize("seed", [2**63, 2**64, -1, 1.5])
+def test_a_seed_beyond_int64_is_refused_by_name(seed, env):
+    """Old: an OverflowError from deep inside (the noise seeds are int64), or numpy's SeedSequence error."""
+    with pytest.raises(ValueError, match="seed: .*accepted: None or a whole number 0 to 2\\^63 - 1"):
+        env.reset(seed=seed)
+    assert env.reset(seed=2**63 - 1)[0].shape == env.observation_space.shape
+
+
+def test_the_vector_envs_inputs_are_checked_by_name():
+    """Old: words gave numpy's bare error, complex actions lost their imaginary part, seed + i overflowed, and
+    max_episode_steps (which gym.make_vec passes on) was an unexpected keyword."""
+    from vsim.envs.vector_env import ServoVectorEnv
+
+    envs = ServoVectorEnv(num_envs=2, target="polyhedron_face", max_episode_steps=3)
+    try:
+        with pytest.raises(ValueError, match="seed \\(env 1's, seed \\+ 1\\): .*accepted"):
+            envs.reset(seed=2**63 - 1)
+        envs.reset(seed=0)
+        for actions in ([["a"] * 6] * 2, np.ones((2, 6)) * (1 + 5j)):
+            with pytest.raises(ValueError, match="ServoVectorEnv.step: expected actions of shape \\(2, 6\\) of real numbers"):
+                envs.step(actions)
+        ends = [envs.step(np.zeros((2, 6)))[3] for _ in range(3)]
+        assert [truncated.tolist() for truncated in ends] == [[False, False], [False, False], [True, True]]
+    finally:
+        envs.close()

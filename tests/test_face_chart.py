@@ -251,8 +251,17 @@ def test_nf_gradient_matches_finite_differences(reference):
     assert np.allclose(nf.value(chart.from_coords(q)), nf.value_q(q))
 
 
+def test_b2_of_b1_is_free_of_b1s_length_scale():
+    """(a - a*)/(1 - a a*) with a = (q1 - s)/(q1 + s) is (q1 - q1*)/(q1 + q1*): no scale s reaches the NF."""
+    chart = make_chart()
+    rng = np.random.default_rng(16)
+    q, goal = random_domain_coords(chart, rng, 20), random_domain_coords(chart, rng, 1)[0]
+    warped = b2(chart.b1(q), chart.b1(goal))
+    assert np.allclose(warped[:, 0], (q[:, 0] - goal[0]) / (q[:, 0] + goal[0]), rtol=1e-12, atol=1e-15)
+
+
 def test_b1_derivative_matches_finite_differences():
-    chart = make_chart(q1_scale=0.8)
+    chart = make_chart()
     q = random_domain_coords(chart, np.random.default_rng(15), 20)
     numerical = central_difference(chart.b1, q, 1e-7)
     assert np.allclose(numerical, np.eye(6) * chart.b1_derivative(q)[:, None, :], rtol=1e-6, atol=1e-9)

@@ -113,7 +113,6 @@ class _ImagePotentialController(Controller):
         "features": "measured",
         "rotation_reference": "line_of_sight",
         "apex_margin": 1.0,
-        "q1_scale": 1.0,
     }
 
     METRICS = ("chart", "twist")

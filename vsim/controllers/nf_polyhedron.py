@@ -48,14 +48,12 @@ from vsim.vision.pnp import measured_pose
 
 def face_chart(controller: Controller) -> FaceChart:
     """The chart for the controller's camera estimate and its target model's feature disk, from the gains
-    ``rotation_reference``, ``q1_scale`` and ``apex_margin`` (varrho = apex_margin times the least safe offset)."""
+    ``rotation_reference`` and ``apex_margin`` (varrho = apex_margin times the least safe offset)."""
     gains = controller.gains
     reference = controller.choice("rotation_reference", ROTATION_REFERENCES)
-    controller.positive("apex_margin", "q1_scale")
+    controller.positive("apex_margin")
     estimate = controller.estimate
-    chart = FaceChart.for_camera(
-        estimate.camera, estimate.target.rho, rotation_reference=reference, q1_scale=gains["q1_scale"]
-    )
+    chart = FaceChart.for_camera(estimate.camera, estimate.target.rho, rotation_reference=reference)
     return replace(chart, apex_offset=gains["apex_margin"] * chart.min_apex_offset)
 
 
@@ -76,7 +74,6 @@ class NavigationFunctionPolyhedron(Controller):
         "law": "kinematic",
         "rotation_reference": "line_of_sight",
         "apex_margin": 1.0,
-        "q1_scale": 1.0,
     }
 
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):

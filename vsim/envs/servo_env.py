@@ -43,7 +43,10 @@ keyword argument of the wrong kind (naming it and what it accepts).
 ``termination.stop_on_feature_loss``), ``diverged`` (a feature behind the camera), ``too_far`` (beyond
 ``termination.max_distance``) or ``invalid_command`` (MuJoCo refused the action's command and stopped the
 world, as in ``vsim run``). ``truncated``
-when ``duration_s`` is reached (``max_episode_steps = ceil(duration_s / dt)`` steps). The last
+when ``duration_s`` is reached (``max_episode_steps = ceil(duration_s / dt)`` steps, ``termination``
+``time_limit``; the registered ids leave ``spec.max_episode_steps`` None, since the limit follows
+``duration_s``, ``control_hz`` and ``frame_skip``: ``env.unwrapped.max_episode_steps`` holds it. A
+``gym.make(..., max_episode_steps=K)`` TimeLimit truncates sooner, without vsim's last-step keys). The last
 step's ``info`` has ``termination``, ``is_success`` and ``metrics``: the runner's
 :class:`vsim.run.metrics.RunMetrics` as a dict, the numbers ``vsim run`` reports.
 Every step's ``info`` has ``time_s``, ``position_error_m``, ``rotation_error_deg``,
@@ -93,7 +96,7 @@ from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics
 from vsim.run.runner import require_in_view
-from vsim.run.scenario import Scenario
+from vsim.run.scenario import MAX_SEED, Scenario
 from vsim.run.termination import Termination
 from vsim.run.trajectory import Trajectory
 
@@ -212,7 +215,7 @@ class ServoEnv(gym.Env, EzPickle):
         noise is seeded with ``seed``, else (when the scenario has noise) with a draw from ``np_random``
         after the poses, as ``vsim sweep`` seeds a trial's noise with its seed.
         """
-        super().reset(seed=seed)
+        super().reset(seed=checked_seed(seed))
         options = checked_options(options)
         initial, goal = (
             self.episodes.draw_poses(which, [self.np_random])[0] if options.get(which) is None else self._option_pose(options, which)
@@ -231,7 +234,7 @@ class ServoEnv(gym.Env, EzPickle):
         if self._episode_ended:
             raise RuntimeError("ServoEnv.step: the episode has ended; call reset() first")
         started = wallclock.perf_counter()
-        actions = _checked_action(action)
+        actions = checked_actions(action, (6,), "ServoEnv.step")[None]
         self.task.actuate(_WORLD, actions)
         step = self.task.observe()
         terminated, truncated = bool(step.terminated[0]), bool(step.truncated[0])
@@ -384,18 +387,27 @@ def build_task(
 
 
 # -- argument checks ------------------------------------------------------------------------------
-def _checked_action(action) -> np.ndarray:
-    """The action as (1, 6) floats clipped to [-1, 1]; ValueError for another shape (a list or an array alike), an
-    entry that is not a number, or a non-finite entry."""
+def checked_actions(actions, shape: tuple[int, ...], who: str) -> np.ndarray:
+    """The actions as floats of ``shape`` clipped to [-1, 1]; ValueError naming ``who`` for another shape (a list or
+    an array alike), an entry that is not a real number (a complex one included), or a non-finite entry."""
     try:
-        values = np.asarray(action, dtype=float)
+        if np.iscomplexobj(actions):
+            raise TypeError
+        values = np.asarray(actions, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"ServoEnv.step: expected an action of shape (6,) of numbers, got {action!r:.80}") from None
-    if values.shape != (6,):
-        raise ValueError(f"ServoEnv.step: expected an action of shape (6,), got shape {values.shape}")
+        raise ValueError(f"{who}: expected actions of shape {shape} of real numbers, got {actions!r:.80}") from None
+    if values.shape != shape:
+        raise ValueError(f"{who}: expected actions of shape {shape}, got shape {values.shape}")
     if not np.isfinite(values).all():
-        raise ValueError(f"ServoEnv.step: the action must be finite, got {values.tolist()}")
-    return np.clip(values, -1.0, 1.0)[None]
+        raise ValueError(f"{who}: the actions must be finite, got {values.tolist()!s:.80}")
+    return np.clip(values, -1.0, 1.0)
+
+
+def checked_seed(seed, who: str = "seed"):
+    """A reset's seed: None, or a whole number 0 to MAX_SEED (2^63 - 1: the noise seeds are int64, as a scenario's)."""
+    if seed is not None and not (isinstance(seed, (int, np.integer)) and 0 <= seed <= MAX_SEED):
+        raise ValueError(f"{who}: {seed!r:.40}: accepted: None or a whole number 0 to 2^63 - 1")
+    return None if seed is None else int(seed)
 
 
 def _choice(name: str, value: str, options: tuple[str, ...]) -> str:

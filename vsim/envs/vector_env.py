@@ -31,7 +31,8 @@ from gymnasium.vector.utils import batch_space
 
 from vsim.envs.draws import EpisodeDraws
 from vsim.envs.servo_env import (
-    OPTION_KEYS, ServoEnv, build_task, checked_options, checked_pose, checked_size, checked_whole,
+    OPTION_KEYS, ServoEnv, build_task, checked_actions, checked_options, checked_pose, checked_seed, checked_size,
+    checked_whole,
 )
 from vsim.envs.task import REWARD_INFO, STEP_INFO
 from vsim.math.se3 import Pose
@@ -48,13 +49,18 @@ class ServoVectorEnv(VectorEnv):
         num_envs: N, the number of envs (worlds).
         autoreset_mode: an :class:`~gymnasium.vector.AutoresetMode` (or its value); NEXT_STEP by default.
         render_mode: None or ``"rgb_array"`` (:meth:`render`: each env's overview and eye view, side by side).
+        max_episode_steps: None, or a limit sooner than ``duration_s``'s (``gym.make_vec`` passes it on): an episode
+            reaching it is truncated, its last info's ``termination`` ``time_limit``, as at ``duration_s``.
         **kwargs: :class:`~vsim.envs.servo_env.ServoEnv`'s keyword arguments (``scenario``, ``target``,
             ``observation``, ``action``, ``backend``, ...), with its defaults.
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, **kwargs):
+    def __init__(
+        self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None, **kwargs,
+    ):
         num_envs = checked_whole("num_envs", num_envs)
         try:
             arguments = _ENV_ARGUMENTS.bind_partial(**kwargs)
@@ -73,6 +79,8 @@ class ServoVectorEnv(VectorEnv):
         episodes = self.task.episodes
         self.scenario = self.task.scenario
         self.dt = episodes.dt
+        if max_episode_steps is not None:  # as gym.make's TimeLimit on a single env: the sooner of it and duration_s
+            episodes.max_episode_steps = min(episodes.max_episode_steps, checked_whole("max_episode_steps", max_episode_steps))
         self.max_episode_steps = episodes.max_episode_steps
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode, "render_fps": 1.0 / self.dt}
         self.single_observation_space = self.task.observation_space()
@@ -117,7 +125,7 @@ class ServoVectorEnv(VectorEnv):
         if not self._ready:
             raise RuntimeError("ServoVectorEnv.step: call reset() first")
         started = wallclock.perf_counter()
-        actions = _checked_actions(actions, self.num_envs)
+        actions = checked_actions(actions, (self.num_envs, 6), "ServoVectorEnv.step")
         resetting = self._pending.copy()
         if self.autoreset_mode is AutoresetMode.DISABLED and resetting.any():
             raise RuntimeError(
@@ -250,21 +258,12 @@ def _seeds(seed, count: int) -> list:
     if seed is None:
         return [None] * count
     if isinstance(seed, (int, np.integer)):
-        return [int(seed) + i for i in range(count)]
+        checked_seed(seed)
+        return [checked_seed(int(seed) + i, f"seed (env {i}'s, seed + {i})") for i in range(count)]
     seeds = list(seed)
     if len(seeds) != count:
         raise ValueError(f"seed: a list of seeds must have num_envs={count} entries, got {len(seeds)}")
-    return [None if s is None else int(s) for s in seeds]
-
-
-def _checked_actions(actions, count: int) -> np.ndarray:
-    """The actions as (N, 6) floats clipped to [-1, 1]; ValueError for another shape or a non-finite entry."""
-    values = np.asarray(actions, dtype=float)
-    if values.shape != (count, 6):
-        raise ValueError(f"ServoVectorEnv.step: expected actions of shape ({count}, 6), got {values.shape}")
-    if not np.isfinite(values).all():
-        raise ValueError("ServoVectorEnv.step: the actions must be finite")
-    return np.clip(values, -1.0, 1.0)
+    return [checked_seed(s, f"seed {i}") for i, s in enumerate(seeds)]
 
 
 def _put(infos: dict, key: str, values: np.ndarray, worlds: np.ndarray, mask: np.ndarray, count: int, base=None) -> None:

@@ -42,9 +42,10 @@ Corrections to the printed text, checked in tests/test_face_chart.py:
     between u and T (T lies between e3 and u), and the angle between r3 and u is at
     most ``acos(cos q4 cos q5)``, so the smaller box implies facing.
 
-``b1`` (eq. 4) scales the box onto ``(-1, 1)^5 x S^1``, using ``(q1 - s)/(q1 + s)``
-with the length scale ``s = q1_scale`` (the paper's (q1 - 1)/(q1 + 1): s = 1 m); ``b2`` (eqs. 5-6) moves the
-goal to the origin; the NF is eqs. (2)-(3) and ``phi_bar o h = phi o b2 o b1`` (eq. 7).
+``b1`` (eq. 4) scales the box onto ``(-1, 1)^5 x S^1``, using the paper's ``(q1 - 1)/(q1 + 1)`` (q1 in
+metres: the length scale s = 1 m); ``b2`` (eqs. 5-6) moves the goal to the origin. The scale does not reach
+the NF: with a = (q1 - s)/(q1 + s), Moebius' (a - a*)/(1 - a a*) is (q1 - q1*)/(q1 + q1*) for every s > 0
+(tests/test_face_chart.py), so no choice of s changes a run, and vsim keeps the paper's; the NF is eqs. (2)-(3) and ``phi_bar o h = phi o b2 o b1`` (eq. 7).
 
 Velocities: with ``H = h(q)`` and the camera body twist ``xi = (v, w)``,
 ``dH/dt = -xi^ H`` gives ``w = -omega_s`` and ``v = -dT/dt - w x T``, where
@@ -63,6 +64,8 @@ from vsim.math.linear import least_squares
 from vsim.math.se3 import Pose, hat
 
 ROTATION_REFERENCES = ("line_of_sight", "apex")
+#: b1's length scale s (eq. 4, the paper's 1 m): it cancels in b2 o b1 (the module docstring).
+Q1_SCALE_M = 1.0
 
 
 def _matrix(rows) -> np.ndarray:
@@ -131,7 +134,6 @@ class FaceChart:
     rho: float
     apex_offset: float | None = None
     rotation_reference: str = "line_of_sight"
-    q1_scale: float = 1.0
     alpha: float = field(init=False)
     gamma: float = field(init=False)
     q45_max: float = field(init=False)
@@ -142,8 +144,8 @@ class FaceChart:
                 f"rotation_reference: unknown '{self.rotation_reference}'; "
                 f"accepted: {', '.join(ROTATION_REFERENCES)}"
             )
-        if self.rho <= 0 or self.q1_scale <= 0:
-            raise ValueError("rho and q1_scale must be positive")
+        if self.rho <= 0:
+            raise ValueError("rho must be positive")
         alpha = float(self.horizontal_half_fov)
         gamma = math.atan(math.cos(alpha) * math.tan(self.vertical_half_fov))
         if self.apex_offset is None:
@@ -289,14 +291,14 @@ class FaceChart:
     def b1(self, q: np.ndarray) -> np.ndarray:
         """Eq. (4): (a1..a5, q6) (..., 6), with a in (-1, 1)^5 exactly on the chart's box."""
         q = np.asarray(q, dtype=float)
-        s = self.q1_scale
+        s = Q1_SCALE_M
         a1 = (q[..., :1] - s) / (q[..., :1] + s)
         return np.concatenate([a1, q[..., 1:5] * self._box_scale, q[..., 5:]], axis=-1)
 
     def b1_derivative(self, q: np.ndarray) -> np.ndarray:
         """Diagonal of D b1, (..., 6): 2 s / (q1 + s)^2, the box's scales, 1."""
         q = np.asarray(q, dtype=float)
-        s = self.q1_scale
+        s = Q1_SCALE_M
         d1 = 2.0 * s / (q[..., :1] + s) ** 2
         rest = np.broadcast_to(np.concatenate([self._box_scale, [1.0]]), q.shape[:-1] + (5,))
         return np.concatenate([d1, rest], axis=-1)
