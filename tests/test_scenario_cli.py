@@ -87,6 +87,15 @@ INVALID = {
         edited(lambda d: d["goal"]["target_in_camera"].update(position=[2, 0, 1])),
         "goal.target_in_camera: the target is not fully visible",
     ),
+    "too few features with a start allowed some out": (
+        edited(lambda d: (d["initial"].update(require_all_visible=False, target_in_camera={"position": [0.9, 0, 1]}),
+                          d.update(termination={"stop_on_feature_loss": False}))),
+        "initial.target_in_camera: the target is not enough visible from this pose (features ",
+    ),
+    "lambdas out of order, the second given": (
+        edited(lambda d: d.update(target={"type": "truncated_pyramid"}, controller={"type": "two_stage_homography", "gains": {"lambda2": 0.9}})),
+        "controller.gains.lambda2: M (24) needs lambda1 > lambda2 > lambda3 > 0",
+    ),
     "unknown target type": (edited(lambda d: d.update(target={"type": "cube"})), "target: unknown target type; accepted: marked_sphere"),
     "two rotation forms": (
         edited(lambda d: d["initial"]["target_in_camera"].update(rotation={"axis": [0, 0, 1], "angle_deg": 3, "rpy_deg": [0, 0, 0]})),

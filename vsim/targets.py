@@ -325,8 +325,8 @@ class PolyhedronFace(TagPerFeature):
     """Paper 000: N >= 4 coplanar features on one face of a box, body z-axis into the body.
 
     The features lie on a circle of radius ``feature_radius`` in the face z = 0,
-    the first at +x (for N = 4, the corners of a square of half-diagonal
-    ``feature_radius`` rotated 45 deg). The box is ``2 half_x`` by ``2 half_y``
+    evenly from 45 deg (angles pi/4 + 2 pi k / N from +x toward +y; for N = 4, the
+    corners of an axis-aligned square of half-diagonal ``feature_radius``). The box is ``2 half_x`` by ``2 half_y``
     and ``depth`` deep, behind the face (z > 0).
     """
 

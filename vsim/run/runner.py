@@ -112,9 +112,10 @@ def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_
             reasons.append("outside the image")
         if not view.unoccluded.all():
             reasons.append("hidden by the body")
+        wanted = "every feature" if all_visible else f"at least {MIN_VISIBLE} of the {len(hidden) + int(view.visible.sum())} features"
         raise ScenarioError(
-            f"{label}: the target is not fully visible from this pose "
-            f"(features {', '.join(hidden)} {' and '.join(reasons)}); choose a pose with every feature in view"
+            f"{label}: the target is not {'fully ' if all_visible else 'enough '}visible from this pose "
+            f"(features {', '.join(hidden)} {' and '.join(reasons)}); choose a pose with {wanted} in view"
         )
 
 

@@ -253,8 +253,8 @@ TargetSpec = Annotated[
 
 
 class CameraSpec(Strict):
-    """Image size and one of: focal_mm + pixel_mm, fx + fy, fovy_deg. ``principal`` (or cx, cy) defaults to the
-    centre and must lie in the image; the focal lengths in pixels they give must lie in [1, 1e6]."""
+    """Image size and one of: focal_mm + pixel_mm, fx + fy, fovy_deg. ``principal`` (or cx and cy, not both forms)
+    defaults to the centre and must lie in the image; the focal lengths in pixels they give must lie in [1, 1e6]."""
 
     width: int = Field(640, gt=0, le=4096)
     height: int = Field(480, gt=0, le=4096)
@@ -276,6 +276,12 @@ class CameraSpec(Strict):
             raise ValueError("focal_mm needs pixel_mm")
         if forms[1] and (self.fx is None or self.fy is None):
             raise ValueError("fx and fy go together")
+        if self.pixel_mm is not None and not forms[0]:
+            raise ValueError("pixel_mm goes with focal_mm (the focal length in mm); without it, give fx + fy or fovy_deg alone")
+        if (self.cx is None) != (self.cy is None):
+            raise ValueError("cx and cy go together (or give principal: [cx, cy])")
+        if self.cx is not None and self.principal is not None:
+            raise ValueError("give the principal point once: principal: [cx, cy], or cx and cy")
         camera = self.camera()
         for name, value, size in (("cx", camera.cx, self.width), ("cy", camera.cy, self.height)):
             if not 0.0 <= value <= size:
@@ -290,8 +296,8 @@ class CameraSpec(Strict):
 
     def camera(self) -> Camera:
         principal = tuple(self.principal) if self.principal is not None else None
-        if self.cx is not None or self.cy is not None:
-            principal = (self.cx if self.cx is not None else self.width / 2, self.cy if self.cy is not None else self.height / 2)
+        if self.cx is not None and self.cy is not None:
+            principal = (self.cx, self.cy)
         if self.focal_mm is not None:
             return Camera.from_focal_mm(self.width, self.height, self.focal_mm, tuple(self.pixel_mm), principal)
         if self.fx is not None:
@@ -497,7 +503,7 @@ class Scenario(Strict):
 
     @model_validator(mode="after")
     def _poses_within_reach(self) -> "Scenario":
-        """A start or goal farther than termination.max_distance would end the run as diverged at once."""
+        """A start or goal farther than termination.max_distance would end the run as too_far at once."""
         limit = self.termination.max_distance
         for which in ("initial", "goal"):
             state = getattr(self, which)
@@ -509,8 +515,19 @@ class Scenario(Strict):
             if distance > limit:
                 raise ValueError(
                     f"{field}: the target {distance:g} m away is beyond termination.max_distance ({limit:g} m), where a "
-                    "run stops as diverged; bring it nearer or raise termination.max_distance"
+                    "run stops as too_far; bring it nearer or raise termination.max_distance"
                 )
+        return self
+
+    @model_validator(mode="after")
+    def _a_start_with_a_feature_out_may_run(self) -> "Scenario":
+        """A start allowed a feature outside the image would end at once where the loss of a feature ends a run."""
+        if not self.initial.require_all_visible and self.termination.stop_on_feature_loss:
+            raise ValueError(
+                "initial.require_all_visible: false lets a feature start outside the image, where "
+                "termination.stop_on_feature_loss: true ends the run at its first step (features_lost); "
+                "set termination.stop_on_feature_loss: false with it"
+            )
         return self
 
     @model_validator(mode="after")
