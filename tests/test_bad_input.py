@@ -174,12 +174,10 @@ NUMBERS = {
     "a pyramid upside down": ("target={type: truncated_pyramid, a1: 0.2}", "target.a1: 0.2 m must be below a2, 0.14 m"),
     "a negative IBVS gain": ("controller.gains.k=-5", "controller.gains.k: must be > 0, got -5"),
     "a start beyond the stop distance": ("initial.target_in_camera.position=[0, 0, 100]", "initial.target_in_camera.position: the target 100 m away is beyond termination.max_distance (20 m), where a run stops as too_far"),
-    "a start with a feature out that the loss rule ends": ("initial.require_all_visible=false", "initial.require_all_visible: false lets a feature start outside the image, where termination.stop_on_feature_loss: true ends the run at its first step"),
     "a reversed distance range": ("initial={random: {distance: [1.4, 0.6]}}", "initial.random.distance: [1.4, 0.6] is a range from low to high; give [0.6, 1.4]"),
     "a lens that folds the image": ("sensing={mode: rendered, distortion: [-0.35, 0]}", "sensing.distortion: [-0.35, 0] folds the image: the lens's radial map turns back at a normalised radius of 0.651, inside the image's corners (0.692)"),
     "frames faster than the loop": ("sensing.rate_hz=250", "sensing.rate_hz: 250 Hz is above the control rate, 100 Hz"),
     "a negative PBVS damping": ("controller={type: pbvs, gains: {b: -1}}", "controller.gains.b: must be >= 0, got -1"),
-    "a loop too stiff for MuJoCo": ("dynamics={mass: 1e6, velocity_loop_gain: 1e6}", "dynamics: mass x velocity_loop_gain = 1e+12 per unit of twist error"),
     "two principal points": ("camera={fovy_deg: 45, principal: [330, 230], cx: 300, cy: 240}", "camera: give the principal point once"),
     "cx alone": ("camera={fovy_deg: 45, cx: 300}", "camera: cx and cy go together"),
     "pixel_mm without focal_mm": ("camera={fovy_deg: 45, pixel_mm: [0.011, 0.01]}", "camera: pixel_mm goes with focal_mm"),
@@ -212,6 +210,8 @@ def test_no_python_warning_reaches_the_terminal(tmp_path):
     ("name: s\ngird: {}\nbases: {q: q.yaml}\n", "gird: unknown field; accepted: bases, batch_size,"),
     ("name: s\nparts: [{bases: {q: q.yaml}, gird: 1}]\n", "parts.0.gird: unknown field; accepted: bases, grid, name,"),
     ("name: s\ngrid: {controller.gains.k: 1}\nbases: {q: q.yaml}\n", "grid.controller.gains.k: an axis' levels are a list"),
+    ("name: s\nbases: {ibvs: {scenario: q.yaml, foo: 1}}\n", "bases.ibvs.foo: unknown field; accepted: levels, scenario"),
+    ("name: s\nbases: 5\n", "bases: a base is a scenario file (or a bundled name), a list of them, or a mapping"),
 ])
 def test_study_file_errors_name_what_is_accepted(text, expected, tmp_path, capsys, monkeypatch):
     """Old: an unknown field without the accepted ones, and pydantic's union members in the path (.list[any])."""
@@ -336,6 +336,14 @@ def test_outputs_on_one_path_or_on_the_input_are_refused_before_the_run(outputs,
     err = refused(["run", scenario.name, *outputs], tmp_path, capsys, monkeypatch)
     assert "give each output its own path" in err
     assert scenario.read_text() == text and not any((tmp_path / "figs").iterdir())
+
+
+def test_an_output_on_a_bundled_input_named_by_its_name_is_refused(tmp_path, capsys, monkeypatch):
+    """Old: ``vsim run quickstart --metrics scenarios/quickstart.yaml`` replaced the bundled file with the metrics."""
+    bundled = ROOT / "scenarios" / "quickstart.yaml"
+    text = bundled.read_text()
+    err = refused(["run", "quickstart", "--set", "duration_s=0.05", "--metrics", bundled], tmp_path, capsys, monkeypatch)
+    assert "the input SCENARIO" in err and bundled.read_text() == text
 
 
 def test_a_trial_index_beyond_the_sweeps_bound_is_refused(tmp_path, capsys, monkeypatch):

@@ -79,7 +79,7 @@ def test_actions_are_checked_the_same_for_lists_and_arrays(case, env):
     assert env.step([0.0] * 6)[0].shape == env.observation_space.shape
 
 
-@pytest.mark.parametrize("seed", [2**63, 2**64, -1, 1.5])
+@pytest.mark.parametrize("seed", [2**63, 2**64, -1, 1.5, True])
 def test_a_seed_beyond_int64_is_refused_by_name(seed, env):
     """Old: an OverflowError from deep inside (the noise seeds are int64), or numpy's SeedSequence error."""
     with pytest.raises(ValueError, match="seed: .*accepted: None or a whole number 0 to 2\\^63 - 1"):

@@ -251,11 +251,16 @@ def test_nf_gradient_matches_finite_differences(reference):
     assert np.allclose(nf.value(chart.from_coords(q)), nf.value_q(q))
 
 
-def test_b2_of_b1_is_free_of_b1s_length_scale():
+@pytest.mark.parametrize("scale", [1.0, 0.05, 0.8, 7.0])
+def test_b2_of_b1_is_free_of_b1s_length_scale(scale, monkeypatch):
     """(a - a*)/(1 - a a*) with a = (q1 - s)/(q1 + s) is (q1 - q1*)/(q1 + q1*): no scale s reaches the NF."""
+    from vsim.math import face_chart
+
+    monkeypatch.setattr(face_chart, "Q1_SCALE_M", scale)
     chart = make_chart()
     rng = np.random.default_rng(16)
     q, goal = random_domain_coords(chart, rng, 20), random_domain_coords(chart, rng, 1)[0]
+    assert not np.allclose(chart.b1(q)[:, 0], (q[:, 0] - 1.0) / (q[:, 0] + 1.0)) or scale == 1.0  # the scale acted
     warped = b2(chart.b1(q), chart.b1(goal))
     assert np.allclose(warped[:, 0], (q[:, 0] - goal[0]) / (q[:, 0] + goal[0]), rtol=1e-12, atol=1e-15)
 

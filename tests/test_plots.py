@@ -108,11 +108,11 @@ def test_visibility_bands_cover_each_unseen_step_until_the_next():
     trajectory.visible[70:72, 1] = False  # two steps
     trajectory.measured_pixels[80, 2] = np.nan
     axes = plot_visibility(result).axes[0]
-    spans = sorted((patch.get_x(), patch.get_x() + patch.get_width(), patch.get_facecolor()[0] > 0.99)
+    spans = sorted((patch.get_x(), patch.get_x() + patch.get_width(), patch.get_facecolor()[1] < 0.1)
                    for patch in axes.patches)
     period = time[1] - time[0]
-    assert [(round(a, 9), round(b, 9)) for a, b, _ in spans] == [
-        (round(time[50], 9), round(time[50] + period, 9)),
-        (round(time[70], 9), round(time[72], 9)),
-        (round(time[80], 9), round(time[81], 9)),
+    assert [(round(a, 9), round(b, 9), red) for a, b, red in spans] == [
+        (round(time[50], 9), round(time[50] + period, 9), True),  # not visible: the red band
+        (round(time[70], 9), round(time[72], 9), True),
+        (round(time[80], 9), round(time[81], 9), False),  # not measured: the orange one
     ]

@@ -37,6 +37,18 @@ def test_set_overrides_parse_values_as_yaml():
     assert scenario.sensing.noise_px == 2.0 and scenario.camera.principal == [300.0, 200.0]
 
 
+@pytest.mark.parametrize("initial", [
+    {"random": {"distance": [0.6, 1.0]}, "require_all_visible": False},  # a draw has every feature in view anyway
+    {"target_in_camera": {"position": [0.0, 0.0, 0.8]}, "require_all_visible": False},  # every feature in view
+])
+def test_a_start_allowed_a_feature_out_runs_where_none_is_out(initial):
+    """Only a start that has a feature out is refused with stop_on_feature_loss (it would end at its first step)."""
+    from vsim.run.runner import Simulation
+
+    simulation = Simulation(parse_scenario({**quickstart_data(), "initial": initial, "duration_s": 0.1}))
+    simulation.close()
+
+
 def test_a_word_gain_read_as_a_yaml_boolean_is_the_word():
     """IBVS's depth gain takes the word true: YAML reads it as a boolean, and vsim as the word."""
     from vsim.run.runner import Simulation
@@ -92,9 +104,18 @@ INVALID = {
                           d.update(termination={"stop_on_feature_loss": False}))),
         "initial.target_in_camera: the target is not enough visible from this pose (features ",
     ),
+    "a start with a feature out that the loss rule ends": (
+        edited(lambda d: (d.update(target={"type": "polyhedron_face", "feature_radius": 0.1, "num_points": 8, "half_x": 0.15, "half_y": 0.15}),
+                          d["initial"].update(require_all_visible=False, target_in_camera={"position": [0.47, 0, 1.0]}))),
+        "start out of view, and termination.stop_on_feature_loss: true ends the run at its first step (features_lost)",
+    ),
     "lambdas out of order, the second given": (
         edited(lambda d: d.update(target={"type": "truncated_pyramid"}, controller={"type": "two_stage_homography", "gains": {"lambda2": 0.9}})),
         "controller.gains.lambda2: M (24) needs lambda1 > lambda2 > lambda3 > 0",
+    ),
+    "lambdas out of order, the first and third given": (
+        edited(lambda d: d.update(target={"type": "truncated_pyramid"}, controller={"type": "two_stage_homography", "gains": {"lambda1": 0.9, "lambda3": 0.85}})),
+        "controller.gains.lambda3: M (24) needs lambda1 > lambda2 > lambda3 > 0",
     ),
     "unknown target type": (edited(lambda d: d.update(target={"type": "cube"})), "target: unknown target type; accepted: marked_sphere"),
     "two rotation forms": (

@@ -232,7 +232,10 @@ def _run_outputs(args, inputs: dict[str, str]) -> RunOutputs:
         from vsim.run.plots import run_plot_files
 
         outputs.update({f"--plots (its {path.name})": path for path in run_plot_files(plots_dir)})
-    _distinct_outputs(outputs, {flag: Path(path) for flag, path in inputs.items() if os.path.isfile(path)})
+    from vsim.run.scenario import scenario_file
+
+    read = {flag: scenario_file(Path(path)) for flag, path in inputs.items()}  # a bundled name: its file
+    _distinct_outputs(outputs, {flag: path for flag, path in read.items() if os.path.isfile(path)})
     return RunOutputs(metrics_path, video_path, plots_dir, trajectory_path)
 
 

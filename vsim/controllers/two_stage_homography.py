@@ -127,10 +127,12 @@ class TwoStageHomography(Controller):
         if g["decomposition_margin_px"] < 0.0:
             raise ControllerError("controller.gains.decomposition_margin_px: must not be negative")
         if not g["lambda1"] > g["lambda2"] > g["lambda3"] > 0.0:
-            defaults = TwoStageHomography.default_gains  # the gain given out of order: the first off its default
-            given = [name for name in ("lambda1", "lambda2", "lambda3") if g[name] != defaults[name]] or ["lambda1"]
+            defaults = TwoStageHomography.default_gains
+            pairs = (("lambda1", "lambda2"), ("lambda2", "lambda3"))
+            upper, lower = next(((a, b) for a, b in pairs if not g[a] > g[b]), ("lambda3", "lambda3"))  # else lambda3 <= 0
+            blamed = lower if g[lower] != defaults[lower] or g[upper] == defaults[upper] else upper  # the one given
             raise ControllerError(
-                f"controller.gains.{given[0]}: M (24) needs lambda1 > lambda2 > lambda3 > 0, got "
+                f"controller.gains.{blamed}: M (24) needs lambda1 > lambda2 > lambda3 > 0, got "
                 f"{g['lambda1']}, {g['lambda2']}, {g['lambda3']}"
             )
 

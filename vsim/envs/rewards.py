@@ -26,7 +26,7 @@ import numpy as np
 from vsim.camera import Camera
 from vsim.envs.features import ERROR_CAP, ERROR_SCALE, log_scale, normalised
 from vsim.math.se3 import Pose
-from vsim.run.termination import Termination
+from vsim.run.termination import FAILURES, Termination
 
 
 @dataclass(frozen=True)
@@ -76,9 +76,7 @@ def rewards(
     reward_error = -weights.error * cost
     reward_action = -weights.action * np.mean(actions * actions, axis=1)
     bonus = np.where(terminations == Termination.CONVERGED, weights.bonus, 0.0)
-    lost = np.isin(
-        terminations, (Termination.FEATURES_LOST, Termination.DIVERGED, Termination.TOO_FAR, Termination.INVALID_COMMAND)
-    )
+    lost = np.isin(terminations, FAILURES)
     penalty = np.where(lost, -(weights.loss + weights.error * cost * steps_left), 0.0)
     terms = {"feature_error": error, "reward_error": reward_error, "reward_action": reward_action,
              "reward_bonus": bonus, "reward_penalty": penalty}

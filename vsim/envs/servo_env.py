@@ -405,7 +405,7 @@ def checked_actions(actions, shape: tuple[int, ...], who: str) -> np.ndarray:
 
 def checked_seed(seed, who: str = "seed"):
     """A reset's seed: None, or a whole number 0 to MAX_SEED (2^63 - 1: the noise seeds are int64, as a scenario's)."""
-    if seed is not None and not (isinstance(seed, (int, np.integer)) and 0 <= seed <= MAX_SEED):
+    if seed is not None and not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and 0 <= seed <= MAX_SEED):
         raise ValueError(f"{who}: {seed!r:.40}: accepted: None or a whole number 0 to 2^63 - 1")
     return None if seed is None else int(seed)
 

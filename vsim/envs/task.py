@@ -23,15 +23,13 @@ from vsim.math.se3 import Pose
 from vsim.math.sphere_map import apparent_radius
 from vsim.run.metrics import RunMetrics, border_margins
 from vsim.run.scenario import Scenario
-from vsim.run.termination import Termination
+from vsim.run.termination import FAILURES, Termination
 from vsim.targets import MarkedSphere
 
 OBSERVATIONS = ("features", "image", "both")
 BACKENDS = ("cpu", "warp")
 #: The terminations that end an episode (terminated); a time limit truncates it.
-ENDING = (
-    Termination.CONVERGED, Termination.FEATURES_LOST, Termination.DIVERGED, Termination.TOO_FAR, Termination.INVALID_COMMAND,
-)
+ENDING = (Termination.CONVERGED, *FAILURES)
 TERMINAL = np.array([t in ENDING for t in Termination])
 #: The per-step info keys (one value per world), then the reward terms (absent on an episode's first observation).
 STEP_INFO = ("time_s", "position_error_m", "rotation_error_deg", "visible_features", "min_fov_margin_px")

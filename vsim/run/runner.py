@@ -95,7 +95,16 @@ def resolve_states(scenario: Scenario, field_name: str, camera: Camera, target: 
         whole_tags = scenario.sensing.mode == "rendered"
         return sample_poses(state.random, camera, target, rngs, f"{field_name}.random", whole_tags)
     pose = state.target_in_camera.pose()
-    require_in_view(pose, f"{field_name}.target_in_camera", camera, target, state.require_all_visible)
+    label = f"{field_name}.target_in_camera"
+    require_in_view(pose, label, camera, target, state.require_all_visible)
+    if field_name == "initial" and scenario.termination.stop_on_feature_loss:
+        unseen = [name for name, seen in zip(target.labels, view_features(camera, target, pose).visible) if not seen]
+        if unseen:  # allowed by require_all_visible: false, but the loss rule would end the run at its first step
+            raise ScenarioError(
+                f"{label}: features {', '.join(unseen)} start out of view, and termination.stop_on_feature_loss: true "
+                "ends the run at its first step (features_lost); set termination.stop_on_feature_loss: false with "
+                "initial.require_all_visible: false"
+            )
     return Pose.stack([pose] * len(rngs))
 
 
@@ -112,7 +121,8 @@ def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_
             reasons.append("outside the image")
         if not view.unoccluded.all():
             reasons.append("hidden by the body")
-        wanted = "every feature" if all_visible else f"at least {MIN_VISIBLE} of the {len(hidden) + int(view.visible.sum())} features"
+        count = len(target.labels)
+        wanted = "every feature" if all_visible or count <= MIN_VISIBLE else f"at least {MIN_VISIBLE} of the {count} features"
         raise ScenarioError(
             f"{label}: the target is not {'fully ' if all_visible else 'enough '}visible from this pose "
             f"(features {', '.join(hidden)} {' and '.join(reasons)}); choose a pose with {wanted} in view"

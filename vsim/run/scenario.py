@@ -4,9 +4,10 @@ This module is the one place where defaults are documented. Angles in YAML are
 in degrees and their fields end in ``_deg``; everything else is SI.
 
 Every number must be finite and lie in its field's range, which each field below states; the ranges
-are wide enough for any lab setup and keep every number away from where floating point overflows or
-MuJoCo refuses it (positions and distances up to 1 km, target sizes 1 mm to 10 m, masses 1 mg to
-1000 t, angles up to 360 deg, focal lengths 1 to 10^6 px). A run may take at most
+are wide enough for any lab setup and keep every number away from where floating point overflows
+(positions and distances up to 1 km, target sizes 1 mm to 10 m, masses 1 mg to 1000 t, angles up to
+360 deg, focal lengths 1 to 10^6 px); a command can still ask MuJoCo for more than it takes (a stiff
+velocity loop on a heavy body, :class:`DynamicsSpec`), and that run ends as invalid_command. A run may take at most
 :data:`MAX_PHYSICS_STEPS` physics steps (``duration_s / dynamics.dt``, whole control periods).
 """
 from __future__ import annotations
@@ -358,17 +359,13 @@ class SensingSpec(Strict):
 _IMAGE_EFFECTS = ("exposure", "gamma", "image_noise", "exposure_time_s", "blur_samples", "distortion", "shadows")
 
 
-#: The velocity loop's largest force (N) or torque (N m) per m/s or rad/s of twist error.
-MAX_LOOP_STIFFNESS = 1e8
-
-
 class DynamicsSpec(Strict):
     """``second_order`` (damped rigid body) or ``kinematic`` (exact twist following).
 
     Mass 1e-6 to 1e6 kg, principal inertias 1e-9 to 1e6 kg m^2 (each at most the sum of the other two,
     as MuJoCo requires), damping up to 1e6, at most 10,000 physics steps per control period. The velocity
-    loop's gain times the mass, and times each inertia, at most MAX_LOOP_STIFFNESS (1e8 N per m/s): the loop
-    pushes with that per unit of twist error, and MuJoCo refuses a force beyond 1e10 (a 100 m/s command).
+    loop pushes with mass x velocity_loop_gain (inertia x gain) per unit of twist error: a command that asks
+    MuJoCo for more than 1e10 (1e6 kg at gain 1e6 and 0.01 m/s) ends the run as invalid_command.
     """
 
     mode: Literal["second_order", "kinematic"] = "second_order"
@@ -379,16 +376,6 @@ class DynamicsSpec(Strict):
     dt: float = Field(0.001, gt=0, le=0.1)
     control_period_steps: int = Field(10, ge=1, le=10_000)
     velocity_loop_gain: float = Field(20.0, gt=0, le=1e6)
-
-    @model_validator(mode="after")
-    def _loop_force_within_mujocos_bound(self) -> "DynamicsSpec":
-        for name, value in (("mass", self.mass), ("inertia", max(self.inertia))):
-            if value * self.velocity_loop_gain > MAX_LOOP_STIFFNESS:
-                raise ValueError(
-                    f"{name} x velocity_loop_gain = {value * self.velocity_loop_gain:.3g} per unit of twist error: "
-                    f"a 100 m/s command would ask MuJoCo for more than its 1e10; accepted: at most {MAX_LOOP_STIFFNESS:g}"
-                )
-        return self
 
     @field_validator("inertia")
     @classmethod
@@ -520,17 +507,6 @@ class Scenario(Strict):
         return self
 
     @model_validator(mode="after")
-    def _a_start_with_a_feature_out_may_run(self) -> "Scenario":
-        """A start allowed a feature outside the image would end at once where the loss of a feature ends a run."""
-        if not self.initial.require_all_visible and self.termination.stop_on_feature_loss:
-            raise ValueError(
-                "initial.require_all_visible: false lets a feature start outside the image, where "
-                "termination.stop_on_feature_loss: true ends the run at its first step (features_lost); "
-                "set termination.stop_on_feature_loss: false with it"
-            )
-        return self
-
-    @model_validator(mode="after")
     def _bounded_run(self) -> "Scenario":
         dyn = self.dynamics
         steps = self.duration_s / dyn.dt  # a float: no overflow for any dt > 0
@@ -567,8 +543,10 @@ def _format_error(error: ValidationError) -> str:
 
 
 def union_member(part) -> bool:
-    """pydantic's name of a union's member in an error's path (``float``, ``str``, ``list[any]``, ...)."""
-    return isinstance(part, str) and (part in ("float", "int", "str", "bool", "none") or "[" in part)
+    """pydantic's name of a union's member in an error's path (``float``, ``str``, ``list[any]``, a model's class
+    name): no field's name, which is lower case."""
+    return isinstance(part, str) and (part in ("float", "int", "str", "bool", "none") or "[" in part or part[:1].isupper()
+                                      or part.startswith("_"))
 
 
 def _accepted_fields(parent_loc: tuple) -> list[str]:

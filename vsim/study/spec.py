@@ -208,15 +208,17 @@ class Condition:
 
 def _message(error: ValidationError, where: str) -> str:
     """One line: the field's path (without pydantic's names of the union's members), what is wrong, what is accepted."""
-    first = error.errors()[0]
+    first = max(error.errors(), key=lambda entry: len(entry["loc"]))  # of a union's members, the one read furthest
     parts = [part for part in first["loc"] if not union_member(part)]
     loc = ".".join(str(part) for part in parts)
     message = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
-        accepted = _study_fields(parts[:-1])
+        accepted = sorted(_BaseEntry.model_fields) if "bases" in parts else _study_fields(parts[:-1])
         message = "unknown field" + (f"; accepted: {', '.join(accepted)}" if accepted else "")
     elif len(parts) >= 2 and parts[-2] == "grid":
         message = "an axis' levels are a list (e.g. [0.5, 1, 2]) or a mapping of labelled levels"
+    elif "bases" in parts:
+        message = "a base is a scenario file (or a bundled name), a list of them, or a mapping of labels to files or {scenario, levels}"
     return f"{where}: {loc}: {message}" if loc else f"{where}: {message}"
 
 
