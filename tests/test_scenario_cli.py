@@ -102,7 +102,7 @@ INVALID = {
     "too few features with a start allowed some out": (
         edited(lambda d: (d["initial"].update(require_all_visible=False, target_in_camera={"position": [0.9, 0, 1]}),
                           d.update(termination={"stop_on_feature_loss": False}))),
-        "initial.target_in_camera: the target is not enough visible from this pose (features ",
+        "initial.target_in_camera: too few features are in view from this pose (features ",
     ),
     "a start with a feature out that the loss rule ends": (
         edited(lambda d: (d.update(target={"type": "polyhedron_face", "feature_radius": 0.1, "num_points": 8, "half_x": 0.15, "half_y": 0.15}),

@@ -124,7 +124,7 @@ def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_
         count = len(target.labels)
         wanted = "every feature" if all_visible or count <= MIN_VISIBLE else f"at least {MIN_VISIBLE} of the {count} features"
         raise ScenarioError(
-            f"{label}: the target is not {'fully ' if all_visible else 'enough '}visible from this pose "
+            f"{label}: {'the target is not fully visible' if all_visible else 'too few features are in view'} from this pose "
             f"(features {', '.join(hidden)} {' and '.join(reasons)}); choose a pose with {wanted} in view"
         )
 
