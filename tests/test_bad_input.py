@@ -183,6 +183,7 @@ NUMBERS = {
     "pixel_mm without focal_mm": ("camera={fovy_deg: 45, pixel_mm: [0.011, 0.01]}", "camera: pixel_mm goes with focal_mm"),
     "a list for a gain": ("controller.gains.k=[1, 2]", "controller.gains.k: must be a number or a word, got [1, 2]"),
     "a null gain": ("controller.gains.k=null", "controller.gains.k: must be a number or a word, got null"),
+    "a list for an upper-case gain": ("controller={type: nf_sphere, gains: {K: [1, 2]}}", "controller.gains.K: must be a number or a word, got [1, 2]"),
     "an unquoted inf": ("duration_s=inf", "duration_s: expected a number, got the string 'inf' (a number must be finite)"),
     "a mapping not closed": ("controller.gains={k: 2", "--set controller.gains={k: 2: the value is not a valid YAML list or mapping"),
 }

@@ -543,10 +543,9 @@ def _format_error(error: ValidationError) -> str:
 
 
 def union_member(part) -> bool:
-    """pydantic's name of a union's member in an error's path (``float``, ``str``, ``list[any]``, a model's class
-    name): no field's name, which is lower case."""
-    return isinstance(part, str) and (part in ("float", "int", "str", "bool", "none") or "[" in part or part[:1].isupper()
-                                      or part.startswith("_"))
+    """pydantic's name of a union's member in an error's path (``float``, ``str``, ``list[any]``, a private model's
+    class name such as ``_BaseEntry``), not a field's or a gain's (``K`` is nf_sphere's)."""
+    return isinstance(part, str) and (part in ("float", "int", "str", "bool", "none") or "[" in part or part.startswith("_"))
 
 
 def _accepted_fields(parent_loc: tuple) -> list[str]:
