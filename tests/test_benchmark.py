@@ -2,6 +2,7 @@
 import json
 import shlex
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -62,6 +63,29 @@ def test_roll_table_marks_failures_and_counts_the_passes():
     ]
     row = bench.roll_table(records, [90, 180])[-1]
     assert row == "| face | ibvs | ideal | ok 4.2 s | **diverged** | 1/2 |"
+
+
+def test_the_figures_say_what_ran_and_how_fast(tmp_path, monkeypatch):
+    """The roll figure writes tenths under 10 s (old: a convergence in 0.4 s read 0), and the success figure draws
+    no bar for a controller and sensing that never ran (old: 0%, as if every test failed)."""
+    from matplotlib.figure import Figure
+
+    drawn = []
+    monkeypatch.setattr(Figure, "savefig", lambda figure, path, **kwargs: drawn.append(figure))
+    records = [
+        {"target": "face", "controller": "ibvs", "sensing": "ideal", "test": "roll_090", "family": "roll", "outcome": "ok",
+         "time_to_converge_s": 0.4},
+        {"target": "face", "controller": "ibvs", "sensing": "degraded", "test": "roll_090", "family": "roll",
+         "outcome": "ok", "time_to_converge_s": 12.3},
+        {"target": "face", "controller": "pbvs", "sensing": "ideal", "test": "roll_090", "family": "roll", "outcome": "ok",
+         "time_to_converge_s": 3.0},
+    ]
+    bench.roll_figure(records, [90], tmp_path / "roll.png")
+    texts = sorted(text.get_text() for ax in drawn[0].axes for text in ax.texts)
+    assert texts == ["0.4", "12", "3.0"]
+    bench.success_rate_figure(records, tmp_path / "success.png")
+    widths = [patch.get_width() for patch in drawn[1].axes[0].patches]
+    assert widths[:2] == [1.0, 1.0] and widths[2] == 1.0 and np.isnan(widths[3])  # ideal: ibvs, pbvs; degraded: ibvs, pbvs
 
 
 def test_the_cells_of_a_group_run_as_one_simulation_as_each_would_alone():
