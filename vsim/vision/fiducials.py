@@ -129,8 +129,10 @@ class TagTracker:
     """One camera's tags frame to frame: the detector on the region around the last frame's tags (grown by
     the largest tag's extent on every side, at least ``margin_px``); on the whole image when a tag found in
     the last frame is not found there (lost), when none was found, and every ``refresh_frames`` frames (a
-    tag that comes into view far from the others, which until then is missed: up to ``refresh_frames - 1``
-    frames, a miss, never a guess; a probe of 120 frames of jumps found 182 features tracked against 186 searched)."""
+    tag that comes into view beyond that region, or within OpenCV's 3 px border rule of its edge, which the
+    detector applies at the region's edge as at the image's, is missed until then: up to
+    ``refresh_frames - 1`` frames, a miss, never a guess; a probe of 120 frames of jumps found 182 features
+    tracked against 186 searched, one of a cloud sliding to the image's edge 3 of 40 frames one tag short)."""
 
     def __init__(self, detector: TagDetector, margin_px: int = 16, refresh_frames: int = 10):
         self.detector = detector
