@@ -182,7 +182,6 @@ def plot_visibility(result: RunResult) -> Figure:
     figure, (margin_ax, depth_ax) = _figure(2)
     margin_ax.plot(time, margins.min(axis=1), "k", lw=1.5, label="min over features")
     margin_ax.axhline(0.0, color="r", ls="--", lw=1.0, label="image border")
-    across = margin_ax.get_xaxis_transform()  # x in data, y over the whole axes
     lost = ~trajectory.visible.all(axis=1)
     unmeasured = ~np.isfinite(trajectory.measured_pixels).all(axis=(1, 2))
     for (start, end), first in _stretches(time, lost):

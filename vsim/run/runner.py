@@ -96,24 +96,24 @@ def resolve_states(scenario: Scenario, field_name: str, camera: Camera, target: 
         return sample_poses(state.random, camera, target, rngs, f"{field_name}.random", whole_tags)
     pose = state.target_in_camera.pose()
     label = f"{field_name}.target_in_camera"
-    require_in_view(pose, label, camera, target, state.require_all_visible)
-    if field_name == "initial" and scenario.termination.stop_on_feature_loss:
-        unseen = [name for name, seen in zip(target.labels, view_features(camera, target, pose).visible) if not seen]
-        if unseen:  # allowed by require_all_visible: false, but the loss rule would end the run at its first step
-            raise ScenarioError(
-                f"{label}: features {', '.join(unseen)} start out of view, and termination.stop_on_feature_loss: true "
-                "ends the run at its first step (features_lost); set termination.stop_on_feature_loss: false with "
-                "initial.require_all_visible: false"
-            )
+    unseen = require_in_view(pose, label, camera, target, state.require_all_visible)
+    if unseen and field_name == "initial" and scenario.termination.stop_on_feature_loss:
+        # allowed by require_all_visible: false, but the loss rule would end the run at its first step
+        raise ScenarioError(
+            f"{label}: features {', '.join(unseen)} start out of view, and termination.stop_on_feature_loss: true "
+            "ends the run at its first step (features_lost); set termination.stop_on_feature_loss: false with "
+            "initial.require_all_visible: false"
+        )
     return Pose.stack([pose] * len(rngs))
 
 
-def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_visible: bool = True) -> None:
-    """ScenarioError (naming ``label``) unless every feature (``all_visible``), else MIN_VISIBLE of them, is in view."""
+def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_visible: bool = True) -> list[str]:
+    """ScenarioError (naming ``label``) unless every feature (``all_visible``), else MIN_VISIBLE of them, is in view;
+    the labels of the features not in view (none with ``all_visible``)."""
     view = view_features(camera, target, pose)
+    hidden = [name for name, seen in zip(target.labels, view.visible) if not seen]
     enough = view.visible.all() if all_visible else view.visible.sum() >= MIN_VISIBLE
     if not enough:
-        hidden = [name for name, seen in zip(target.labels, view.visible) if not seen]
         reasons = []
         if not view.in_front.all():
             reasons.append("behind the camera")
@@ -127,6 +127,7 @@ def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_
             f"{label}: {'the target is not fully visible' if all_visible else 'too few features are in view'} from this pose "
             f"(features {', '.join(hidden)} {' and '.join(reasons)}); choose a pose with {wanted} in view"
         )
+    return hidden
 
 
 def scenario_poses(scenario: Scenario, camera: Camera, target: Target, seeds: Sequence[int]) -> tuple[Pose, Pose]:

@@ -508,7 +508,7 @@ class VideoRecorder:
         else:
             image = self._renderer.rgb()
         goal = np.asarray(sim.controller.goal.pixels[0], dtype=float)
-        lens = _lens(sim)
+        lens = None if sensor is None else sensor.distortion
         draw_features(image, np.asarray(self._trails), goal if lens is None else lens.distort(goal), sim.target.colours)
         pose = Pose.from_matrix(record.target_in_camera[0])
         position_error, rotation_error = pose.distance_to(sim.goal_pose[0])

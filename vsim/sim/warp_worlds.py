@@ -90,9 +90,9 @@ class WarpWorlds(Worlds):
         time = self.states[worlds, 0]
         for _ in range(steps):
             time = time + self.scene.model.opt.timestep
-        going = worlds[~bad[worlds]]  # a world MuJoCo C would stop keeps its state from before the call (Worlds.step)
-        self.states[going] = moved[going]
-        self.states[going, 0] = time[~bad[worlds]]
+        keep = ~bad[worlds]  # a world MuJoCo C would stop keeps its state from before the call (Worlds.step)
+        self.states[worlds[keep]] = moved[worlds[keep]]
+        self.states[worlds[keep], 0] = time[keep]
 
     def truth(self, worlds: np.ndarray) -> TrueState:
         """The true state of ``worlds``, the features' pixels from MuJoCo Warp's camprojection sensors (NaN behind
