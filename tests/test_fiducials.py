@@ -129,17 +129,35 @@ class CountingDetector(TagDetector):
         return super().corners(grey, region)
 
 
-def test_tracking_finds_what_a_full_search_finds_and_searches_again_when_a_tag_is_lost():
+def test_tracking_finds_what_a_full_search_finds_and_searches_whole_images_after_a_miss():
     target = PolyhedronFace()
     layout = TagLayout.of(target)
     detector = CountingDetector(layout)
-    tracker = TagTracker(detector, refresh_frames=100)
+    tracker = TagTracker(detector)
     full = TagDetector(layout)
-    for frame in range(12):
-        shift = np.array([[1.0, 0.0, 4.0 * frame], [0.0, 1.0, -3.0 * frame], [0.0, 0.0, 1.0]])
+    searched = []
+    for frame in range(14):
+        jump = 120.0 if frame >= 11 else 0.0  # at frame 11 the tags jump further than the region reaches
+        shift = np.array([[1.0, 0.0, 4.0 * frame - jump], [0.0, 1.0, -3.0 * frame], [0.0, 0.0, 1.0]])
         image, _ = printed_view(target, lambda tag: shift @ face_homography(tag))
-        if frame == 8:
-            image[:240, 320:] = 128  # tag 1 gone
+        if frame in (8, 9):
+            image[:240, 320:] = 128  # tag 1 gone for two frames
+        before = detector.searches
         tracked = tracker.corners(image)
+        searched.append(detector.searches > before)
         np.testing.assert_allclose(tracked, full.corners(image), atol=1e-4)  # float32 corners, offset by the region
-    assert detector.searches == 2  # the first frame and frame 8 (tag 1 lost); tag 1 is back in the region at 9
+        assert np.isfinite(tracked).all() == (frame not in (8, 9))
+    # the first frame, frame 8 (tag 1 lost), 9 and 10 (after a frame without tag 1), 11 (every tag lost by the jump)
+    assert [frame for frame, whole in enumerate(searched) if whole] == [0, 8, 9, 10, 11]
+
+
+def test_a_tag_coming_into_view_far_from_the_tracked_ones_is_found_in_the_frame_it_appears():
+    target = PolyhedronFace()
+    layout = TagLayout.of(target)
+    tracker, full = TagTracker(TagDetector(layout)), TagDetector(layout)
+    for frame in range(6):
+        centres = np.array([[120.0, 120.0], [1000.0 if frame < 3 else 540.0, 120.0], [120.0, 360.0], [120.0, 240.0]])
+        image, _ = printed_view(target, lambda tag: np.array([[700.0, 0.0, centres[tag, 0]], [0.0, 700.0, centres[tag, 1]], [0.0, 0.0, 1.0]]))
+        tracked = tracker.corners(image)
+        np.testing.assert_allclose(tracked, full.corners(image), atol=1e-4)
+        assert np.isfinite(tracked[1]).all() == (frame >= 3)  # tag 1 off the image, then at x = 540

@@ -8,8 +8,8 @@ the homography from its tag's plane to the image, fitted to the tag's four corne
 never a guess.
 
 :class:`TagTracker` runs the detector on the region around the tags of the previous frame (grown by a
-tag's size on each side), and on the whole image when a tag found in the previous frame is missing there
-(lost), and every few frames.
+tag's size on each side) where every tag was found there, and on the whole image otherwise: it finds what a
+search of the whole image finds.
 """
 from __future__ import annotations
 
@@ -126,46 +126,39 @@ def feature_pixels(layout: TagLayout, corners: np.ndarray) -> np.ndarray:
 
 
 class TagTracker:
-    """One camera's tags frame to frame: the detector on the region around the last frame's tags (grown by
-    the largest tag's extent on every side, at least ``margin_px``); on the whole image when a tag found in
-    the last frame is not found there (lost), when none was found, and every ``refresh_frames`` frames (a
-    tag that comes into view beyond that region, or within OpenCV's 3 px border rule of its edge, which the
-    detector applies at the region's edge as at the image's, is missed until then: up to
-    ``refresh_frames - 1`` frames, a miss, never a guess; a probe of 120 frames of jumps found 182 features
-    tracked against 186 searched, one of a cloud sliding to the image's edge 3 of 40 frames one tag short)."""
+    """One camera's tags frame to frame: where every tag was found in the last frame, the detector on the region
+    around them (grown by the largest tag's extent on every side, at least ``margin_px``, and by OpenCV's border
+    rule, TAG_BORDER_PX, which the detector applies at the region's edge as at the image's); on the whole image
+    when a tag of the last frame's region is not found there (lost) and after a frame in which some tag was not
+    found (out of view, hidden, too small). A tag can only be beyond the region after it moved more than a tag's
+    extent in one frame, and then it is lost: the tracker finds what a search of the whole image finds."""
 
-    def __init__(self, detector: TagDetector, margin_px: int = 16, refresh_frames: int = 10):
+    def __init__(self, detector: TagDetector, margin_px: int = 16):
         self.detector = detector
         self.margin_px = margin_px
-        self.refresh_frames = refresh_frames
         self.reset()
 
     def reset(self) -> None:
         self._region: tuple[int, int, int, int] | None = None
-        self._found = np.zeros(len(self.detector.layout.ids), dtype=bool)
-        self._since_search = 0
 
     def corners(self, grey: np.ndarray) -> np.ndarray:
-        if self._region is not None and self._since_search < self.refresh_frames:
+        if self._region is not None:
             corners = self.detector.corners(grey, self._region)
-            if np.isfinite(corners).all(axis=(1, 2))[self._found].all():
-                self._since_search += 1
+            if np.isfinite(corners).all():
                 self._follow(corners, grey.shape)
                 return corners
         corners = self.detector.corners(grey)
-        self._since_search = 1
         self._follow(corners, grey.shape)
         return corners
 
     def _follow(self, corners: np.ndarray, shape: tuple[int, ...]) -> None:
-        """The next frame's region: around every tag found, grown by the largest tag's extent."""
-        self._found = np.isfinite(corners).all(axis=(1, 2))
-        found = corners[self._found]
-        if not len(found):
+        """The next frame's region: around the tags where every one was found, grown by the largest tag's extent
+        and the border rule; else none (the next frame is searched whole)."""
+        if not np.isfinite(corners).all():
             self._region = None
             return
-        low, high = found.reshape(-1, 2).min(axis=0), found.reshape(-1, 2).max(axis=0)
-        grow = max(self.margin_px, float((found.max(axis=1) - found.min(axis=1)).max()))
+        low, high = corners.reshape(-1, 2).min(axis=0), corners.reshape(-1, 2).max(axis=0)
+        grow = max(self.margin_px, float((corners.max(axis=1) - corners.min(axis=1)).max())) + TAG_BORDER_PX
         x0, y0 = np.floor(low - grow).astype(int)
         x1, y1 = np.ceil(high + grow).astype(int) + 1
         self._region = (max(0, x0), max(0, y0), min(shape[1], x1), min(shape[0], y1))
