@@ -36,15 +36,27 @@ def test_so3_exp_is_the_matrix_exponential_and_log_inverts_it():
         assert np.allclose(R[row], matrix_exponential(se3.hat(w[row])), atol=1e-12)
     assert np.allclose(np.swapaxes(R, 1, 2) @ R, np.eye(3), atol=1e-12)
     assert np.allclose(np.linalg.det(R), 1.0)
-    assert np.allclose(se3.so3_log(R), w, atol=1e-9)
+    np.testing.assert_allclose(se3.so3_log(R), w, rtol=0, atol=1e-12)
 
 
 def test_so3_log_at_and_near_pi():
-    axes = np.array([[1.0, 0, 0], [1.0, 2.0, -0.5]]) / np.linalg.norm([[1.0, 0, 0], [1.0, 2.0, -0.5]], axis=1, keepdims=True)
-    for angle in (np.pi, np.pi - 1e-7, np.pi - 1e-5):
-        R = se3.so3_exp(axes * angle)
-        assert np.allclose(se3.so3_exp(se3.so3_log(R)), R, atol=1e-7)
-        assert np.allclose(np.linalg.norm(se3.so3_log(R), axis=1), angle, atol=1e-7)
+    """Within NEAR_PI of pi the axis comes from the symmetric part; the log is as accurate there as beside it
+    (the rotation vectors against the ones exponentiated, 1e-10 rad and less on both sides of the switch)."""
+    axes = np.array([[1.0, 0, 0], [1.0, 2.0, -0.5], [0.3, -0.5, 0.8], [-0.2, 0.1, -0.97]])
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    for gap in (1e-9, 1e-7, 5e-7, 9.9e-7, 1.01e-6, 1e-5):
+        w = axes * (np.pi - gap)
+        np.testing.assert_allclose(se3.so3_log(se3.so3_exp(w)), w, rtol=0, atol=1e-10, err_msg=f"pi - {gap}")
+    at_pi = se3.so3_log(se3.so3_exp(axes * np.pi))  # u pi or -u pi: the same rotation
+    np.testing.assert_allclose(np.abs((at_pi * axes).sum(axis=1)), np.pi, rtol=1e-15)
+    np.testing.assert_allclose(se3.so3_exp(at_pi), se3.so3_exp(axes * np.pi), rtol=0, atol=1e-15)
+
+
+def test_rotation_angle_is_accurate_at_every_angle():
+    """The geodesic angle against the angle exponentiated: from 1e-9 rad (where acos of the trace gives 0) to pi."""
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    angles = np.array([1e-9, 1e-8, 1e-7, 1e-6, 0.3, 2.0, np.pi - 1e-7, np.pi])
+    np.testing.assert_allclose(se3.rotation_angle(se3.so3_exp(axis * angles[:, None])), angles, rtol=1e-12, atol=0)
 
 
 def test_se3_exp_is_the_matrix_exponential_of_the_twist():
@@ -136,5 +148,5 @@ def test_pose_distance_is_the_translation_and_the_angle_of_the_relative_rotation
     a = se3.Pose(se3.so3_exp(random_rotation_vectors(rng, 50)), rng.normal(size=(50, 3)))
     b = se3.Pose(se3.so3_exp(random_rotation_vectors(rng, 50)), rng.normal(size=(50, 3)))
     translation, rotation = a.distance_to(b)
-    assert np.allclose(translation, np.linalg.norm(a.d - b.d, axis=1), rtol=1e-14)
-    assert np.allclose(rotation, np.linalg.norm(se3.so3_log(np.swapaxes(a.R, 1, 2) @ b.R), axis=1), atol=1e-7)
+    np.testing.assert_allclose(translation, np.linalg.norm(a.d - b.d, axis=1), rtol=1e-14)
+    np.testing.assert_allclose(rotation, np.linalg.norm(se3.so3_log(np.swapaxes(a.R, 1, 2) @ b.R), axis=1), rtol=0, atol=1e-12)

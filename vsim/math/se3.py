@@ -96,8 +96,11 @@ def left_jacobian(w: np.ndarray) -> np.ndarray:
 
 
 def rotation_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Geodesic angle (rad, in [0, pi]) between rotations (..., 3, 3): acos((tr(a^T b) - 1) / 2), tr(a^T b) = sum a * b."""
-    return np.arccos(np.clip(0.5 * (np.sum(_floats(a) * _floats(b), axis=(-2, -1)) - 1.0), -1.0, 1.0))
+    """Geodesic angle (rad, in [0, pi]) between rotations (..., 3, 3): that of a^T b, atan2(|vee(a^T b)|,
+    (tr(a^T b) - 1) / 2) (accurate at every angle, as :func:`so3_log`'s; acos of the trace alone loses the angle
+    below 1e-7 rad and near pi)."""
+    relative = np.swapaxes(_floats(a), -1, -2) @ _floats(b)
+    return np.arctan2(_norm(vee(relative)), 0.5 * (np.trace(relative, axis1=-2, axis2=-1) - 1.0))
 
 
 def rotation_angle(R: np.ndarray) -> np.ndarray:
@@ -111,7 +114,8 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     With s = vee(R) = sin(theta) u and c = (tr R - 1) / 2 = cos(theta): theta = atan2(|s|, c)
     (accurate at every angle, where acos(c) is not near 0 and pi) and w = theta s / |s|; its series
     (1 + theta^2 / 6) s below SMALL_ANGLE; within NEAR_PI of pi, where s vanishes, the axis comes from
-    the symmetric part (R + I) / 2 = u u^T (its largest column, normalised), its sign from s.
+    the symmetric part (R + R^T) / 4 + I / 2 = u u^T + (1 + cos theta) / 2 (I - u u^T) (its largest column,
+    normalised), its sign from s.
     """
     R = _floats(R)
     skew = vee(R)
@@ -121,7 +125,7 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     near_pi = np.pi - theta < NEAR_PI
     scale = np.where(small, 1.0 + theta**2 / 6.0, theta / np.where(small | near_pi, 1.0, sin_theta))
     general = scale[..., None] * skew
-    symmetric = 0.5 * (R + np.eye(3))
+    symmetric = 0.25 * (R + np.swapaxes(R, -1, -2)) + 0.5 * np.eye(3)
     diagonal = np.diagonal(symmetric, axis1=-2, axis2=-1)
     column = np.argmax(diagonal, axis=-1)[..., None, None]
     axis = np.take_along_axis(symmetric, column, axis=-2)[..., 0, :]
