@@ -339,11 +339,21 @@ def test_obstacle_potential_is_infinite_on_collinear_features_and_the_law_invali
     assert np.isnan(command.info["potential"][0]) and np.isfinite(command.info["potential"][1])
 
 
-def test_twist_gradient_is_the_transposed_interaction_matrix():
+def test_twist_gradient_is_the_rate_of_the_potential_along_a_camera_twist():
+    """g . xi = d/dt (grad_s V . s) with s the projections of fixed points seen by a camera moving with xi
+    (dP/dt = -v - w x P: the points carried by se3_exp(-t xi)), by central differences."""
     rng = np.random.default_rng(18)
-    s, depths, feature_gradient = rng.normal(size=(3, 4, 2)), rng.uniform(0.5, 2.0, (3, 4)), rng.normal(size=(3, 4, 2))
-    L = interaction_matrix(s, depths)
-    assert np.allclose(twist_gradient(s, depths, feature_gradient), np.einsum("nki,nk->ni", L, feature_gradient.reshape(3, 8)))
+    points = np.concatenate([rng.uniform(-0.4, 0.4, (3, 4, 2)), rng.uniform(0.5, 2.0, (3, 4, 1))], axis=-1)
+    feature_gradient, twist = rng.normal(size=(3, 4, 2)), rng.normal(size=(3, 6))
+    gradient = twist_gradient(points[..., :2] / points[..., 2:], points[..., 2], feature_gradient)
+
+    def weighted_features(t):
+        moved = np.stack([se3_exp(-t * twist[row]).apply(points[row]) for row in range(3)])
+        return np.sum(feature_gradient * moved[..., :2] / moved[..., 2:], axis=(-2, -1))
+
+    eps = 1e-6
+    rate = (weighted_features(eps) - weighted_features(-eps)) / (2 * eps)
+    np.testing.assert_allclose(np.sum(gradient * twist, -1), rate, rtol=1e-7, atol=1e-9)
 
 
 def test_image_potential_chart_metric_is_the_chart_gradient_law():

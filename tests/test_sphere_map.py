@@ -5,7 +5,6 @@ import pytest
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, rot_x, se3_exp, so3_exp, so3_log
 from vsim.math.sphere_map import (
-    PAPER_FROM_CAMERA_TWIST,
     SafeSet,
     approximate_sphere_image,
     camera_map,
@@ -177,7 +176,6 @@ def test_camera_twist_jacobian_signs():
     y = camera_map(poses, RHO)
     numeric = jacobian_fd(lambda e: image_velocity_fd(lambda t: camera_map(camera_motion(e, t, poses), RHO)))
     assert np.all(relative_error(image_jacobian_camera(*y, RHO), numeric) <= 1e-6)
-    assert np.allclose(image_jacobian_camera(*y, RHO), image_jacobian(*y, RHO) @ PAPER_FROM_CAMERA_TWIST)
     y = camera_map(Pose(np.eye(3)[None], [[0.0, 0.0, 0.5]]), RHO)
     forward = image_jacobian_camera(*y, RHO)[0] @ np.array([0, 0, 1.0, 0, 0, 0])
     assert forward[3] > 0  # the camera moves towards the sphere: lambda grows

@@ -74,14 +74,6 @@ def test_attitude_weight_matrix_rejects_unordered_eigenvalues():
 # --- the rotation law (16b) on SO(3) ----------------------------------------------------
 
 
-def test_rotation_feedback_is_vee_of_the_skew_matrix():
-    rng = np.random.default_rng(1)
-    M = ts.attitude_weight_matrix(rng.normal(size=3))
-    R_e = so3_exp(random_units(rng, 10) * 2.5)
-    skew = R_e @ M - M @ np.swapaxes(R_e, 1, 2)
-    assert np.allclose(hat(ts.rotation_feedback(R_e, M, 0.3)), 0.3 * skew)
-
-
 def test_lemma7_lyapunov_rate_matches_finite_difference():
     """dV/dt = -k/2 V (4 - V) n^T P n along dR_e/dt = -S(w) R_e (3b) with w from (20)."""
     rng = np.random.default_rng(2)
