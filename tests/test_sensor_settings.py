@@ -228,3 +228,25 @@ def test_noise_on_the_marked_sphere_moves_Q_and_keeps_lambda_and_s():
     assert np.allclose(y_exact.Q, Q) and y_exact.radius == pytest.approx(radius, rel=1e-12)
     assert y_noisy.radius == pytest.approx(radius) and np.allclose(y_noisy.centre, centre)
     assert 1e-4 < np.linalg.norm(y_noisy.Q - Q) < 0.2
+
+
+def test_pixel_noise_is_independent_of_the_random_poses_drawn_from_the_same_seed():
+    """Random starts come from default_rng(seed), the noise from the seed's own stream: over 400 seeds the first
+    frame's noise is uncorrelated with the start's distance draw (it was 0.8 when both read default_rng(seed))."""
+    from vsim.run.runner import Simulation
+    from vsim.run.scenario import load_scenario
+
+    scenario = load_scenario("scenarios/sweep_face_ibvs.yaml", ["sensing.noise_px=1.0", "duration_s=0.1"])
+    simulation = Simulation(scenario, seeds=list(range(400)))
+    try:
+        truth = simulation.worlds.truth(simulation.worlds.all)
+        noise = (simulation.sensor.measure(truth).pixels - truth.view.pixels)[:, 0, 0]
+        low, high = scenario.initial.random.distance
+        distance_draw = (np.linalg.norm(simulation.initial_pose.d, axis=-1) - low) / (high - low)
+    finally:
+        simulation.close()
+    ranks = lambda values: values.argsort().argsort()  # noqa: E731
+    # the distance's uniform draw and the first normal share their leading bits when they share a stream
+    correlation = np.corrcoef(ranks(np.abs(noise)), ranks((8.0 * distance_draw) % 1.0))[0, 1]
+    assert abs(correlation) < 0.15, correlation
+    assert 0.9 < noise.std() < 1.1

@@ -15,8 +15,8 @@ turns it into the camera's image, in the order light takes:
   was smeared across the image's edge and read up to 21 px off); the measurement undoes it on the found points with
   ``cv2.undistortPoints`` (:meth:`Distortion.undistort`), as a calibrated camera's software does;
 * exposure (a gain on the image's intensity) and gamma (I_out = I_in^(1 / gamma)), one lookup table;
-* sensor noise: Gaussian, ``noise`` grey levels (0-255) standard deviation per pixel and channel, from
-  ``numpy.random.default_rng((seed, frame))``: the world's seed and the frame's index, so the same
+* sensor noise: Gaussian, ``noise`` grey levels (0-255) standard deviation per pixel and channel, from the
+  world's seed's image stream by the frame's index (``vsim.sensing.settings.noise_generator``), so the same
   seed gives the same image whatever the other worlds do.
 """
 from __future__ import annotations

@@ -31,6 +31,7 @@ from vsim.math.se3 import se3_exp
 from vsim.math.sphere_map import SphereImage
 from vsim.measurement import Measurement
 from vsim.sensing.effects import Distortion, ImageEffects, finish
+from vsim.sensing.settings import IMAGE_STREAM, noise_generator
 from vsim.sim.render import CameraRenderer
 from vsim.sim.worlds import TrueState, Worlds
 from vsim.targets import MarkedSphere, Target
@@ -123,7 +124,7 @@ class RenderedSensor:
             rendered = self._blurred(truth, row, offsets)
         frame = self._frames[world]
         self._frames[world] += 1
-        rng = np.random.default_rng((int(self.seeds[world]), int(frame))) if self.effects.noise > 0.0 else None
+        rng = noise_generator(self.seeds[world], IMAGE_STREAM, frame) if self.effects.noise > 0.0 else None
         self.last_images[world] = finish(rendered, self.effects, self.distortion, rng)
         return self.last_images[world]
 

@@ -13,11 +13,12 @@ turns it into a camera in each world that
   exist, the first frame stands in: the camera is taken to have sat at its
   initial pose before the run);
 * adds Gaussian pixel noise of standard deviation ``noise_px`` to each
-  coordinate of every seen feature, from ``numpy.random.default_rng(seed)`` of the
-  world's seed: the same seed gives the same numbers after every reset, whatever the other
-  worlds do, and the noise of frame k does not depend on which features were seen; and to
-  every found tag corner (the rendered sensor's, from which a controller takes the pose),
-  from ``default_rng([seed, CORNER_STREAM])``, so the features' noise is the same on both sensors.
+  coordinate of every seen feature, from the world's seed's own stream (:func:`noise_generator`,
+  PIXEL_STREAM: apart from the scenario's random poses, which default_rng(seed) draws): the same seed
+  gives the same numbers after every reset, whatever the other worlds do, and the noise of frame k does
+  not depend on which features were seen; and to every found tag corner (the rendered sensor's, from which
+  a controller takes the pose), from a second stream (CORNER_STREAM), so the features' noise is the same
+  on both sensors.
 
 A measurement's ``time`` stays the time its frame was taken, ``frame`` is the frame's index
 and ``delivered`` the time it was handed over. For the marked sphere, paper 001's
@@ -48,8 +49,16 @@ _TIME_SLACK_S = 1e-9
 _TIME_SLACK_PER_S = 4e-9
 
 
-#: The second seed word of each world's generator of tag-corner noise.
-CORNER_STREAM = 1
+#: The sensors' random streams: default_rng([seed, SENSOR_STREAMS, stream, *index]) (noise_generator).
+SENSOR_STREAMS = 0x53454E53  # "SENS"
+PIXEL_STREAM, CORNER_STREAM, IMAGE_STREAM = 1, 2, 3
+
+
+def noise_generator(seed: int, stream: int, *index: int) -> np.random.Generator:
+    """World seed ``seed``'s generator of one kind of sensor noise (``stream``; the image noise's also by frame,
+    ``index``), apart from default_rng(seed), which draws the scenario's random poses (numpy takes [s] and
+    [s, 0] for one seed, so default_rng((seed, frame)) gave frame 0 the poses' numbers)."""
+    return np.random.default_rng([int(seed), SENSOR_STREAMS, stream, *map(int, index)])
 
 
 @dataclass(frozen=True)
@@ -177,12 +186,11 @@ class SampledSensor:
         return measurement.replace(pixels=pixels, sphere=sphere)
 
     def _generator(self, world: int, corners: bool = False) -> np.random.Generator:
-        """World ``world``'s noise generator (``corners``: its second one), made from its seed at its first use since
-        the world's reset: ``default_rng(seed)`` (``default_rng([seed, CORNER_STREAM])``)."""
+        """World ``world``'s pixel noise generator (``corners``: its tag corners'), made from its seed at its first use
+        since the world's reset."""
         generators = self._corner_rngs if corners else self._rngs
         if generators[world] is None:
-            seed = int(self.seeds[world])
-            generators[world] = np.random.default_rng([seed, CORNER_STREAM] if corners else seed)
+            generators[world] = noise_generator(self.seeds[world], CORNER_STREAM if corners else PIXEL_STREAM)
         return generators[world]
 
     def _store(self, frames: Measurement) -> None:
