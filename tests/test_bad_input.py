@@ -176,6 +176,7 @@ NUMBERS = {
     "a start beyond the stop distance": ("initial.target_in_camera.position=[0, 0, 100]", "initial.target_in_camera.position: the target 100 m away is beyond termination.max_distance (20 m), where a run stops as too_far"),
     "a reversed distance range": ("initial={random: {distance: [1.4, 0.6]}}", "initial.random.distance: [1.4, 0.6] is a range from low to high; give [0.6, 1.4]"),
     "a lens that folds the image": ("sensing={mode: rendered, distortion: [-0.35, 0]}", "sensing.distortion: [-0.35, 0] folds the image: the lens's radial map turns back at a normalised radius of 0.651, inside the image's corners (0.692)"),
+    "blur samples without an exposure": ("sensing={mode: rendered, blur_samples: 10}", "sensing.blur_samples: needs sensing.exposure_time_s above 0 (its renders are spread over the exposure)"),
     "frames faster than the loop": ("sensing.rate_hz=250", "sensing.rate_hz: 250 Hz is above the control rate, 100 Hz"),
     "a negative PBVS damping": ("controller={type: pbvs, gains: {b: -1}}", "controller.gains.b: must be >= 0, got -1"),
     "two principal points": ("camera={fovy_deg: 45, principal: [330, 230], cx: 300, cy: 240}", "camera: give the principal point once"),

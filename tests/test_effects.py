@@ -33,6 +33,17 @@ def test_undistort_inverts_opencvs_lens_model():
     assert np.isnan(Distortion(CAMERA, K1, K2).undistort(np.full((2, 2), np.nan))).all()
 
 
+@pytest.mark.parametrize("k1, k2", [(-0.9, 0.4), (-1.0, 0.5), (-0.8, 0.3)])
+def test_undistort_converges_for_strong_barrel_lenses_over_the_whole_image(k1, k2):
+    """Every pixel of a 640x480, 45 deg image undistorted and distorted again by OpenCV's model comes back
+    (50 fixed-point iterations left 2.7-5.2 px in the corners for these lenses, which do not fold)."""
+    camera = Camera.from_fovy(640, 480, np.radians(45.0))
+    u, v = np.meshgrid(np.arange(0.0, 640.0, 4.0), np.arange(0.0, 480.0, 4.0))
+    pixels = np.stack([u.ravel(), v.ravel()], axis=-1)
+    lens = Distortion(camera, k1, k2)
+    np.testing.assert_allclose(lens.distort(lens.undistort(pixels)), pixels, rtol=0, atol=1e-6)
+
+
 def test_distort_is_the_radial_model_and_undistort_its_inverse():
     """r_d = r (1 + k1 r^2 + k2 r^4) in normalised coordinates, along the same direction from the principal point."""
     lens = Distortion(CAMERA, K1, K2)

@@ -352,6 +352,8 @@ class SensingSpec(Strict):
             raise ValueError(f"{changed[0]} acts on the rendered image; set sensing.mode: rendered to use it")
         if any(abs(k) > 1.0 for k in self.distortion):
             raise ValueError("distortion: [k1, k2] each in [-1, 1]")
+        if "blur_samples" in changed and self.exposure_time_s == 0.0:
+            raise ValueError("blur_samples: needs sensing.exposure_time_s above 0 (its renders are spread over the exposure)")
         return self
 
 

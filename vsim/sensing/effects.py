@@ -8,7 +8,7 @@ turns it into the camera's image, in the order light takes:
   pose(t) exp(-tau xi)); the rendered sensor draws them (:meth:`ImageEffects.exposure_offsets`);
 * radial lens distortion (k1, k2): the image a lens with OpenCV's model x_d = x (1 + k1 r^2 + k2 r^4)
   forms, by ``cv2.remap`` from the ideal image at each distorted pixel's undistorted position
-  (``cv2.undistortPoints`` iterated to 1e-10, once per camera); a barrel lens (k1 < 0) sees beyond the pinhole
+  (``cv2.undistortPoints`` iterated to 1e-10, UNDISTORT_ITERATIONS at most, once per camera); a barrel lens (k1 < 0) sees beyond the pinhole
   image of the sensor, so the ideal image is rendered on a canvas wide enough for every distorted pixel
   (:attr:`Distortion.canvas`: the same focal lengths, the principal point moved with the canvas's corner;
   before 2026-12-24 the sensor's own, whose border pixels were repeated outward: a print near the border
@@ -85,6 +85,11 @@ def widest_distorted_radius(k1: float, k2: float) -> float:
     return float(np.sqrt(r2) * (1.0 + k1 * r2 + k2 * r2 * r2))
 
 
+#: cv2.undistortPoints' fixed-point iterations at most (it stops at 1e-10 first): strong barrel lenses that do not
+#: fold need up to a few thousand in the image's corners ((-0.8, 0.3): 2.7 px off after 50, 1e-5 after 1000).
+UNDISTORT_ITERATIONS = 10000
+
+
 class Distortion:
     """Radial distortion (k1, k2) of a camera with intrinsics K: the canvas the ideal image is rendered on, the
     remap that makes the distorted image from it, and the undistortion of measured pixels."""
@@ -126,7 +131,7 @@ class Distortion:
         finite = np.isfinite(flat).all(axis=-1)[:, 0]
         out = np.full(flat.shape, np.nan)
         if finite.any():
-            criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+            criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, UNDISTORT_ITERATIONS, 1e-10)
             out[finite] = cv2.undistortPoints(flat[finite], self.K, self.coefficients, None, None, self.K, criteria)
         return out.reshape(pixels.shape)
 
