@@ -196,6 +196,14 @@ def test_seeds_poses_and_argument_errors():
         envs.step(np.full((N, 6), np.nan, np.float32))
     with pytest.raises(ValueError, match="num_envs=8"):
         envs.reset(seed=[1, 2])
+    for bad in (1.5, "3"):
+        with pytest.raises(ValueError, match="seed: expected None, an int or a list"):
+            envs.reset(seed=bad)
+    envs.reset(seed=10)
+    assert envs.np_random_seed == 10  # the base's generator, seeded as Gymnasium's vector envs seed it
+    _, _, _, _, info = envs.step(np.zeros((N, 6), np.float32))
+    info["_time_s"][0] = False
+    assert info["_position_error_m"][0] and info["_reward_error"][0]  # each key its own mask
     with pytest.raises(TypeError, match="colour"):
         ServoVectorEnv(2, target="polyhedron_face", colour="red")
     with pytest.raises(ValueError, match="observation: unknown value"):
@@ -204,6 +212,25 @@ def test_seeds_poses_and_argument_errors():
         ServoVectorEnv(2, target="polyhedron_face", render_size=(0, 0))
     with pytest.raises(ValueError, match="autoreset_mode: unknown mode 'sometimes'; accepted"):
         ServoVectorEnv(2, target="polyhedron_face", autoreset_mode="sometimes")
+
+
+def test_a_sooner_time_limit_gives_the_rewards_and_ends_of_single_envs_under_timelimit():
+    """max_episode_steps: the native env truncates as gym.make's TimeLimit does, with the same rewards (the loss
+    penalty counts the steps to duration_s in both); the info differs where documented (vsim's last-step keys)."""
+    limit = 40
+    batch = gym.make_vec("vsim/ServoFace-v0", num_envs=N, vectorization_mode="vector_entry_point", max_episode_steps=limit)
+    reference = gym.make_vec("vsim/ServoFace-v0", num_envs=N, vectorization_mode="sync", max_episode_steps=limit)
+    assert_same(batch.reset(seed=0)[0], reference.reset(seed=0)[0])
+    push = np.tile(np.float32([1, 0, 0, 0, 0, 0]), (N, 1))  # features lost at different steps
+    losses = 0
+    for k in range(limit + 3):
+        got, expected = batch.step(push), reference.step(push)
+        for name, x, y in zip(("observation", "reward", "terminated", "truncated"), got[:4], expected[:4]):
+            assert_same(x, y, f"step {k} {name}")
+        losses += int(got[2].sum())
+    assert losses > 0
+    batch.close()
+    reference.close()
 
 
 def test_reset_options_are_checked_as_the_single_env_checks_them():
@@ -248,3 +275,19 @@ def test_stable_baselines3_adapter_steps_the_vector_env():
     assert infos[0]["terminal_observation"].shape == (34,) and not np.array_equal(infos[0]["terminal_observation"], observations[0])
     with pytest.raises(ValueError, match="SAME_STEP"):
         VectorEnvAdapter(native("vsim/ServoFace-v0", AutoresetMode.NEXT_STEP))
+
+
+def test_stable_baselines3_adapter_passes_reset_options_and_renders():
+    pytest.importorskip("stable_baselines3")
+    from vsim.envs.sb3 import VectorEnvAdapter
+
+    envs = VectorEnvAdapter(native("vsim/ServoFace-v0", AutoresetMode.SAME_STEP, render_mode="rgb_array", render_size=(40, 30)))
+    pose = np.eye(4)
+    pose[2, 3] = 0.8
+    envs.set_options({"initial": pose, "goal": pose})  # SB3's one dict for every env
+    envs.reset()
+    assert np.allclose(envs.env.unwrapped.task.episodes.initial_pose.d, [0.0, 0.0, 0.8])
+    assert envs.get_images()[0].shape == (30, 80, 3) and envs.render().ndim == 3
+    envs.set_options([{"initial": pose}] + [{}] * (N - 1))
+    with pytest.raises(ValueError, match="same keys"):
+        envs.reset()

@@ -65,7 +65,10 @@ class Episodes:
         self.sensor = build_sensor(self)
         self.frame_skip = scenario.dynamics.control_period_steps
         self.dt = self.frame_skip * scenario.dynamics.dt
-        self.max_episode_steps = int(np.ceil(scenario.duration_s / self.dt - 1e-9))
+        #: ``duration_s`` in steps: the loss penalty's horizon (the steps an episode would still have had)
+        self.duration_steps = int(np.ceil(scenario.duration_s / self.dt - 1e-9))
+        #: the truncation: duration_steps, or a sooner limit the vector env was given (as gym.make's TimeLimit)
+        self.max_episode_steps = self.duration_steps
         self.initial_pose = Pose.identity(count)
         self.goal_pose = Pose.identity(count)
         self.goal: Measurement | None = None  # each world's goal measurement (a row per world)

@@ -12,7 +12,9 @@ Per step::
 and the relative apparent-radius error ``lambda / lambda* - 1``), of the distance between the
 current and goal normalised pixels, each distance capped at ``ERROR_CAP`` (points behind the
 camera count the cap). The loss penalty charges the current error for every step the episode
-would still have had, so ending an episode by losing the features never pays. The cost c(e) is
+would still have had until ``duration_s`` (a sooner time limit, a TimeLimit wrapper's or the vector env's
+``max_episode_steps``, does not shorten it: the same reward either way), so ending an episode by losing the
+features never pays. The cost c(e) is
 bounded (a step costs at most ``error_weight``) and logarithmic in the error: halving the error
 pays as much at 1 px as at 100 px, so a policy is paid to reach the last pixels that the success
 tolerances ask for (``ERROR_SCALE`` is about one pixel on a 640-pixel-wide image).

@@ -6,7 +6,10 @@ Gymnasium's ``VectorEnv``. :class:`VectorEnvAdapter` turns a
 :class:`~vsim.envs.vector_env.ServoVectorEnv` made with ``autoreset_mode=SAME_STEP`` (the
 autoreset SB3 expects) into one, so SB3 trains on the batched env directly: the N envs
 are one batch of worlds, in one process. Each env's info holds what SB3 reads: ``is_success``
-and ``TimeLimit.truncated`` on an episode's last step, with ``terminal_observation``.
+and ``TimeLimit.truncated`` on an episode's last step, with ``terminal_observation``. SB3's per-env reset
+options (``set_options``: a dict for every env, or one per env) reach the vector env's reset stacked over the
+envs: every env's dict names the same keys, ``initial`` and ``goal`` one pose each (a 4x4 matrix).
+``render()`` and SB3's video recorder take each env's frame from the vector env's ``rgb_array`` render.
 """
 from __future__ import annotations
 
@@ -29,10 +32,25 @@ class VectorEnvAdapter(VecEnv):
 
     def reset(self):
         seeds = None if all(seed is None for seed in self._seeds) else self._seeds
-        observations, _ = self.env.reset(seed=seeds)
+        options = self._stacked_options()
         self._reset_seeds()
         self._reset_options()
+        observations, _ = self.env.reset(seed=seeds, options=options)
         return observations
+
+    def _stacked_options(self) -> dict | None:
+        """The envs' reset options as the vector env's: each key's values stacked over the envs."""
+        keys = {frozenset(options) for options in self._options}
+        if keys == {frozenset()}:
+            return None
+        if len(keys) > 1:
+            raise ValueError("VectorEnvAdapter.set_options: give every env the same keys (the vector env resets them together)")
+        return {key: np.stack([np.asarray(options[key], dtype=float) for options in self._options]) for key in self._options[0]}
+
+    def get_images(self) -> list[np.ndarray | None]:
+        if self.render_mode != "rgb_array":
+            return [None] * self.num_envs
+        return list(self.env.render())
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions

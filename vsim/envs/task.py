@@ -126,7 +126,7 @@ class ServoTask:
         observed = episodes.observe(None if every else worlds)
         truth = observed.truth
         rows = slice(None) if every else worlds
-        steps_left = episodes.max_episode_steps - episodes.steps[rows]
+        steps_left = episodes.duration_steps - episodes.steps[rows]
         goal_points = self.goal_points[rows]
         radii = (apparent_radius(truth.target_in_camera, self.rho), self.goal_radius[rows]) if self.rho is not None else ()
         error = feature_error(self._true_points(truth.target_in_camera, truth.view.pixels), goal_points, *radii)

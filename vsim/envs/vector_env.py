@@ -50,7 +50,8 @@ class ServoVectorEnv(VectorEnv):
         autoreset_mode: an :class:`~gymnasium.vector.AutoresetMode` (or its value); NEXT_STEP by default.
         render_mode: None or ``"rgb_array"`` (:meth:`render`: each env's overview and eye view, side by side).
         max_episode_steps: None, or a limit sooner than ``duration_s``'s (``gym.make_vec`` passes it on): an episode
-            reaching it is truncated, its last info's ``termination`` ``time_limit``, as at ``duration_s``.
+            reaching it is truncated, its last info's ``termination`` ``time_limit``, as at ``duration_s``; the
+            rewards are those of single envs under gym.make's TimeLimit (the loss penalty counts to ``duration_s``).
         **kwargs: :class:`~vsim.envs.servo_env.ServoEnv`'s keyword arguments (``scenario``, ``target``,
             ``observation``, ``action``, ``backend``, ...), with its defaults.
     """
@@ -109,6 +110,8 @@ class ServoVectorEnv(VectorEnv):
                 raise RuntimeError("ServoVectorEnv.reset: reset every env once before a reset_mask")
             worlds = np.flatnonzero(mask)
         seeds = _seeds(seed, self.num_envs)
+        if isinstance(seed, (int, np.integer)):
+            super().reset(seed=int(seed))  # the base's np_random, as Gymnasium's vector envs seed it
         self._start(worlds, [seeds[i] for i in worlds.tolist()], options)
         step = self.task.observe(None if mask is None else worlds)
         self._store(worlds, step.observation)
@@ -203,9 +206,9 @@ class ServoVectorEnv(VectorEnv):
         infos: dict = {}
         every = np.ones(self.num_envs, dtype=bool)
         for key in STEP_INFO:
-            infos[key], infos[f"_{key}"] = step.info[key], every
+            infos[key], infos[f"_{key}"] = step.info[key], every.copy()
         for key in REWARD_INFO if moved.any() else ():
-            infos[key], infos[f"_{key}"] = step.info[key], moved
+            infos[key], infos[f"_{key}"] = step.info[key], moved.copy()
         return infos
 
     def _episode_ends(self, infos: dict, step, ended: np.ndarray) -> None:
@@ -260,6 +263,8 @@ def _seeds(seed, count: int) -> list:
     if isinstance(seed, (int, np.integer)):
         checked_seed(seed)
         return [checked_seed(int(seed) + i, f"seed (env {i}'s, seed + {i})") for i in range(count)]
+    if not isinstance(seed, (list, tuple, np.ndarray)):
+        raise ValueError(f"seed: expected None, an int or a list of num_envs={count} ints, got {type(seed).__name__}")
     seeds = list(seed)
     if len(seeds) != count:
         raise ValueError(f"seed: a list of seeds must have num_envs={count} entries, got {len(seeds)}")
