@@ -19,7 +19,7 @@ GOAL_POSE = Pose(rot_x(0.2), [0.03, -0.02, 0.5])
 START_POSE = Pose(rot_z(np.deg2rad(170.0)), np.zeros(3)) @ GOAL_POSE  # 170 deg about the optical axis
 MASS, INERTIA = 1.0, np.array([0.01, 0.01, 0.01])
 STEP = 1e-6
-INFO_KEYS = {"in_safe_set", "phi", "phi_v", "phi_alpha", "phi_zeta", "phi_u"}
+INFO_KEYS = {"in_domain", "phi", "phi_v", "phi_alpha", "phi_zeta", "phi_u"}
 
 
 def batch(pose: Pose) -> Pose:
@@ -141,7 +141,7 @@ def test_zero_command_at_the_goal():
     for law in ("kinematic", "damped"):
         sensor, controller = make(law=law)
         command = controller.step(measure(sensor, GOAL_POSE), np.zeros((1, 6)))
-        assert command.valid[0] and command.info["phi"][0] == 0.0 and command.info["in_safe_set"][0] == 1.0
+        assert command.valid[0] and command.info["phi"][0] == 0.0 and command.info["in_domain"][0] == 1.0
         assert np.allclose(command.value, 0.0, atol=1e-12)
         assert set(command.info) == INFO_KEYS and all(value.shape == (1,) for value in command.info.values())
 
@@ -181,7 +181,8 @@ def test_damped_wrench_is_the_pulled_back_covector_plus_damping():
 
 
 def test_invalid_rows_without_features_or_outside_the_safe_set():
-    """Zero command, valid False, in_safe_set 0 and NaN phis on those rows only."""
+    """Zero command, valid False and NaN phis on those rows only; in_domain 0 outside the safe set, NaN where y is
+    not measured (the mark hidden: the law cannot tell)."""
     for law, kind in (("kinematic", "twist"), ("damped", "wrench")):
         sensor, controller = make(law=law)
         poses = Pose.stack(
@@ -191,12 +192,13 @@ def test_invalid_rows_without_features_or_outside_the_safe_set():
         command = controller.step(measurement, np.ones((4, 6)))
         expected = np.array([True, False, False, True])
         assert command.kind == kind
-        assert np.array_equal(command.valid, expected) and np.array_equal(command.info["in_safe_set"], expected)
+        assert np.array_equal(command.valid, expected)
+        assert np.array_equal(command.info["in_domain"], [1.0, np.nan, 0.0, 1.0], equal_nan=True)
         assert np.all(command.value[~expected] == 0.0) and np.all(np.abs(command.value[3]) > 0.0)
-        for key in INFO_KEYS - {"in_safe_set"}:
+        for key in INFO_KEYS - {"in_domain"}:
             assert np.array_equal(np.isnan(command.info[key]), ~expected)
         no_sphere = controller.step(measurement.replace(sphere=None), np.ones((4, 6)))
-        assert not no_sphere.valid.any() and np.all(no_sphere.value == 0.0)
+        assert not no_sphere.valid.any() and np.all(no_sphere.value == 0.0) and np.isnan(no_sphere.info["in_domain"]).all()
 
 
 def test_a_batch_of_rows_is_each_row_on_its_own():

@@ -118,9 +118,20 @@ def test_exact_sphere_170_deg_converges_on_the_damped_mujoco_plant():
     assert data["visible"].all()  # mark and arrow in the image and in front of the horizon, every step
     assert data["unoccluded"].all() and data["in_image"].all()
     assert not metrics.features_lost and not metrics.self_occluded
-    assert data["valid"].all() and (data["info_in_safe_set"] == 1.0).all()
+    assert data["valid"].all() and (data["info_in_domain"] == 1.0).all()
     assert data["info_phi"][-1] < 1e-3 * data["info_phi"][0]
     assert np.abs(data["command"][:, 3:]).max() > 0.0  # it really turned the body by torques
+
+
+@pytest.mark.parametrize("name", ["sphere_roll170_kinematic", "sphere_roll170_damped"])
+def test_a_start_outside_the_safe_set_ends_as_left_safe_set(name):
+    """lambda = 0.33 > lambda_max: the law has no command there, and the run says so at its first step (it stood
+    still until the time limit)."""
+    scenario = load_scenario(ROOT / "scenarios" / "paper001" / f"{name}.yaml", [
+        "initial.target_in_camera.position=[0, 0, 0.3]", "initial.target_in_camera.rotation={rpy_deg: [0, 0, 30]}",
+    ])
+    (result,) = run_simulation(Simulation(scenario))
+    assert result.metrics.termination == "left_safe_set" and result.metrics.steps == 1
 
 
 def test_cli_runs_a_bundled_scenario(tmp_path):

@@ -31,9 +31,10 @@ Where y comes from (one row per measured world):
   give no pose, match the exact sphere's).
 
 rho is the estimate ``estimate.target.rho``. Outside the safe set (26) the NF is
-undefined: such a row gets a zero command, ``valid`` False and info ``in_safe_set`` 0; so does a
-row of the kinematic law whose J_cam is singular (info ``in_safe_set`` 1). The phi entries of
-the info are NaN on the rows that are not valid.
+undefined: such a row gets a zero command, ``valid`` False and info ``in_domain`` 0 (the runner ends
+its run as ``left_safe_set``, as nf_polyhedron's outside its chart); a row without a measured y gets
+``in_domain`` NaN (the law cannot tell); a row of the kinematic law whose J_cam is singular is invalid
+with ``in_domain`` 1. The phi entries of the info are NaN on the rows that are not valid.
 """
 from __future__ import annotations
 
@@ -157,4 +158,5 @@ class NFSphere(Controller):
             value, valid = -K * descent, in_safe_set & solved
         phis = np.where(valid[:, None], np.column_stack([phi, parts]), np.nan)
         info = dict(zip(("phi", "phi_v", "phi_alpha", "phi_zeta", "phi_u"), phis.T))
-        return Command.of(self.output, value, valid, in_safe_set=in_safe_set, **info)
+        in_domain = np.where(image.measured, in_safe_set, np.nan)
+        return Command.of(self.output, value, valid, in_domain=in_domain, **info)
