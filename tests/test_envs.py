@@ -18,7 +18,7 @@ import mujoco
 
 from vsim.envs import ENV_IDS, register_envs
 from vsim.envs.policies import ControllerPolicy, evaluate, summarize
-from vsim.envs.rewards import ERROR_CAP, ERROR_SCALE
+from vsim.envs.features import ERROR_CAP, ERROR_SCALE
 from vsim.envs.scenarios import DEFAULT_SCENARIOS
 from vsim.envs.servo_env import ServoEnv
 from vsim.math.se3 import Pose, rot_x, rot_z

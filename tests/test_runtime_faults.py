@@ -17,7 +17,7 @@ from vsim.controllers.base import Command, Controller, register
 from vsim.math.se3 import Pose
 from vsim.run.runner import run_scenario
 from vsim.run.scenario import parse_scenario
-from vsim.run.termination import TERMINATIONS, Termination
+from vsim.run.termination import FAILURES, Termination
 from vsim.sim.plant import MAX_VALUE, Plant, accepted, mujoco_log_off
 from vsim.sim.scene import BodyParams, Scene
 from vsim.sim.worlds import Worlds
@@ -35,7 +35,7 @@ def worlds_of(count: int, body: BodyParams = BodyParams(), mode: str = "second_o
 
 
 def test_invalid_command_is_a_termination():
-    assert Termination.INVALID_COMMAND.label == "invalid_command" and "invalid_command" in TERMINATIONS
+    assert Termination.INVALID_COMMAND.label == "invalid_command" and Termination.INVALID_COMMAND in FAILURES
 
 
 def test_the_acceptance_rule_is_mujocos():

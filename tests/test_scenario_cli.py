@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from vsim.cli import main
-from vsim.run.scenario import ScenarioError, apply_overrides, dump_scenario, load_scenario, parse_scenario
+from vsim.run.scenario import apply_overrides, dump_scenario, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"

@@ -150,3 +150,13 @@ def test_pose_distance_is_the_translation_and_the_angle_of_the_relative_rotation
     translation, rotation = a.distance_to(b)
     np.testing.assert_allclose(translation, np.linalg.norm(a.d - b.d, axis=1), rtol=1e-14)
     np.testing.assert_allclose(rotation, np.linalg.norm(se3.so3_log(np.swapaxes(a.R, 1, 2) @ b.R), axis=1), rtol=0, atol=1e-12)
+
+
+def test_pose_where_takes_each_pose_from_one_side_by_the_mask():
+    rng = np.random.default_rng(8)
+    a = se3.Pose(se3.so3_exp(random_rotation_vectors(rng, 4)), rng.normal(size=(4, 3)))
+    b = se3.Pose.identity(4)
+    mixed = a.where(np.array([True, False, True, False]), b)
+    assert np.array_equal(mixed.matrix()[[0, 2]], a.matrix()[[0, 2]]) and np.array_equal(mixed.matrix()[[1, 3]], b.matrix()[[1, 3]])
+    unknown = se3.Pose(np.full((2, 3, 3), np.nan), np.full((2, 3), np.nan))
+    assert np.isfinite(unknown.where(np.zeros(2, bool), b[:2]).matrix()).all()

@@ -199,9 +199,5 @@ def available_controllers() -> dict[str, type[Controller]]:
     return dict(sorted(_REGISTRY.items()))
 
 
-def make_controller(name: str, goal: Measurement, estimate: Estimate, gains: dict | None = None) -> Controller:
-    return controller_class(name)(goal, estimate, gains)
-
-
 def _load_builtin() -> None:
     import vsim.controllers  # noqa: F401  (importing the package registers the built-ins)

@@ -26,17 +26,11 @@ import numpy as np
 
 from vsim.controllers.base import POINT_TARGETS, Command, Controller, Estimate, register
 from vsim.math.linear import least_squares
-from vsim.math.projection import interaction_matrix
-from vsim.math.se3 import Pose
+from vsim.math.projection import interaction_matrix, point_depths
 from vsim.measurement import Measurement
 from vsim.vision.pnp import estimate_pose, measured_pose
 
 MIN_FEATURES = 3
-def point_depths(pose: Pose, model_points: np.ndarray) -> np.ndarray:
-    """Depths (n, P), z in the camera frame, of the model points (P, 3) under poses (n,)."""
-    return np.einsum("nj,pj->np", pose.R[:, 2], model_points) + pose.d[:, 2:3]
-
-
 @register
 class IBVS(Controller):
     name = "ibvs"

@@ -33,9 +33,8 @@ from itertools import combinations
 import numpy as np
 
 from vsim.controllers.base import LAWS, Command, Controller, Estimate, register
-from vsim.controllers.ibvs import point_depths
-from vsim.controllers.nf_polyhedron import face_chart, known_or
-from vsim.math.projection import interaction_matrix, normalized_projection
+from vsim.controllers.nf_polyhedron import face_chart
+from vsim.math.projection import interaction_matrix, normalized_projection, point_depths
 from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.vision.pnp import measured_pose
@@ -174,7 +173,7 @@ class _ImagePotentialController(Controller):
         goal = self.goal_in_camera[worlds]
         if self.needs_pose:
             pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
-            pose = known_or(pose, known, goal)
+            pose = pose.where(known, goal)
         else:
             pose, known = goal, np.ones(len(worlds), dtype=bool)
         s, complete = self._features(measurement, pose)

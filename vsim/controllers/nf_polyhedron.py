@@ -41,7 +41,6 @@ import numpy as np
 
 from vsim.controllers.base import LAWS, Command, Controller, ControllerError, Estimate, register
 from vsim.math.face_chart import ROTATION_REFERENCES, FaceChart, FaceNavigationFunction
-from vsim.math.se3 import Pose
 from vsim.measurement import Measurement
 from vsim.vision.pnp import measured_pose
 
@@ -55,11 +54,6 @@ def face_chart(controller: Controller) -> FaceChart:
     estimate = controller.estimate
     chart = FaceChart.for_camera(estimate.camera, estimate.target.rho, rotation_reference=reference)
     return replace(chart, apex_offset=gains["apex_margin"] * chart.min_apex_offset)
-
-
-def known_or(pose: Pose, known: np.ndarray, fallback: Pose) -> Pose:
-    """``pose`` where ``known``, else ``fallback`` (per row): keeps unknown (NaN) rows out of the arithmetic."""
-    return Pose(np.where(known[:, None, None], pose.R, fallback.R), np.where(known[:, None], pose.d, fallback.d))
 
 
 @register
@@ -92,7 +86,7 @@ class NavigationFunctionPolyhedron(Controller):
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         worlds = measurement.worlds
         pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
-        pose = known_or(pose, known, self.goal_in_camera[worlds])
+        pose = pose.where(known, self.goal_in_camera[worlds])
         q = self.chart.to_coords(pose)  # h^-1(H)
         in_domain = self.chart.in_domain(q)  # the goal's q, inside, where the pose is unknown
         acting = known & in_domain

@@ -70,7 +70,7 @@ class PBVS(Controller):
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
-        pose = Pose(np.where(known[:, None, None], pose.R, np.eye(3)), np.where(known[:, None], pose.d, 0.0))
+        pose = pose.where(known, Pose.identity(len(known)))
         goal = self.goal_in_camera[measurement.worlds]
         k = self.gains["k"]
         if self.law == "damped":

@@ -11,29 +11,16 @@ classical and learned policies are scored on the same numbers.
 """
 from __future__ import annotations
 
-import importlib
 import math
 from collections import Counter
 from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from vsim.controllers.base import Command, Controller, ControllerError, controller_class
+from vsim.controllers.base import Command, Controller, controller_class
 from vsim.measurement import Measurement
 
 SOURCES = ("measurement", "observation")
-
-
-def find_controller(name: str) -> type[Controller]:
-    """The controller class registered as ``name``; imports ``vsim.controllers.<name>`` if it is not yet."""
-    try:
-        return controller_class(name)
-    except ControllerError:
-        try:
-            importlib.import_module(f"vsim.controllers.{name}")
-        except ImportError:
-            raise ControllerError(f"controller '{name}' is not available in this vsim") from None
-        return controller_class(name)
 
 
 class ControllerPolicy:
@@ -60,7 +47,7 @@ class ControllerPolicy:
         if source == "observation" and self.env.observation_mode == "image":
             raise ValueError("source: 'observation' needs the features observation (observation='features' or 'both')")
         self.source = source
-        self.controller_cls = find_controller(self.name)
+        self.controller_cls = controller_class(self.name)
         self.controller: Controller | None = None
         self.last_command: Command | None = None
         self._episode = None

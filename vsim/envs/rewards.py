@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.envs.features import ERROR_CAP, ERROR_SCALE, log_scale, normalised
+from vsim.envs.features import ERROR_CAP, log_scale, normalised
 from vsim.math.se3 import Pose
 from vsim.run.termination import FAILURES, Termination
 

@@ -13,6 +13,11 @@ def normalized_projection(points: np.ndarray) -> np.ndarray:
     return points[..., :2] / points[..., 2:3]
 
 
+def point_depths(pose, model_points: np.ndarray) -> np.ndarray:
+    """Depths (n, P), z in the camera frame, of the model points (P, 3) under poses (n,) (a ``Pose``)."""
+    return np.einsum("nj,pj->np", pose.R[:, 2], model_points) + pose.d[:, 2:3]
+
+
 def point_interaction_matrix(normalized: np.ndarray, depths: np.ndarray) -> np.ndarray:
     """The 2x6 interaction matrices (..., 2, 6) of normalized image points (..., 2) at depths (...).
 

@@ -292,6 +292,12 @@ class Pose:
         Rt = np.swapaxes(self.R, -1, -2)
         return Pose(Rt, -np.einsum("...ij,...j->...i", Rt, self.d))
 
+    def where(self, mask: np.ndarray, other: "Pose") -> "Pose":
+        """This pose where ``mask`` (of the batch's shape), else ``other``, pose by pose: keeps unknown (NaN) poses
+        out of the arithmetic."""
+        mask = np.asarray(mask, dtype=bool)
+        return Pose(np.where(mask[..., None, None], self.R, other.R), np.where(mask[..., None], self.d, other.d))
+
     def apply_to_vectors(self, vectors: np.ndarray) -> np.ndarray:
         """R v for vectors (..., 3) (a direction: no translation)."""
         return np.einsum("...ij,...j->...i", self.R, _floats(vectors))

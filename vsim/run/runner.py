@@ -236,7 +236,7 @@ def control_steps(scenario: Scenario) -> int:
     return control_step_count(scenario.duration_s, dyn.dt, dyn.control_period_steps)
 
 
-def run_simulation(simulation: Simulation, observers: list | None = None) -> list[RunResult]:
+def run_simulation(simulation: Simulation, observers: Sequence[Observer] | None = None) -> list[RunResult]:
     """Run every world of ``simulation`` to its end; one RunResult per world, in world order."""
     scenario, worlds, sensor, controller = simulation.scenario, simulation.worlds, simulation.sensor, simulation.controller
     observers = list(observers or [])
@@ -294,7 +294,7 @@ def run_simulation(simulation: Simulation, observers: list | None = None) -> lis
     ]
 
 
-def run_scenario(scenario: Scenario, observers: list | None = None, seeds: Sequence[int] | None = None) -> list[RunResult]:
+def run_scenario(scenario: Scenario, observers: Sequence[Observer] | None = None, seeds: Sequence[int] | None = None) -> list[RunResult]:
     """Build the simulation of ``scenario`` (one world per seed; default: the scenario's seed), run it, close it."""
     simulation = Simulation(scenario, seeds)
     try:

@@ -112,7 +112,6 @@ Position = Annotated[float, Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)]
 Size = Annotated[float, Field(ge=MIN_SIZE_M, le=MAX_SIZE_M)]
 Angle = Annotated[float, Field(ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)]
 Direction = Annotated[float, Field(ge=-MAX_DIRECTION, le=MAX_DIRECTION)]
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
 
 def _not_zero(name: str, vector: list[float] | None) -> None:

@@ -27,7 +27,6 @@ class Termination(IntEnum):
         return self.name.lower()
 
 
-TERMINATIONS = tuple(t.label for t in Termination if t is not Termination.RUNNING)
 #: The failures that end a run before its time (an env's episode is terminated on these and on converged).
 FAILURES = (Termination.FEATURES_LOST, Termination.DIVERGED, Termination.TOO_FAR, Termination.INVALID_COMMAND)
 
