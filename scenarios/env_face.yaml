@@ -1,5 +1,5 @@
-# The scenario of the Gymnasium env vsim/ServoFace-v0 (vsim/envs/servo_env.py DEFAULT_SCENARIOS holds
-# the same; a test checks they agree). Each episode draws its initial and goal views with the
+# The scenario of the Gymnasium env vsim/ServoFace-v0: the env loads this file
+# (vsim/envs/scenarios.py). Each episode draws its initial and goal views with the
 # episode's seed. `vsim run scenarios/env_face.yaml` runs the reference controller on seed 0.
 name: env_face
 description: "Gymnasium env: four-point face, random initial and goal views, wrench-driven camera body"

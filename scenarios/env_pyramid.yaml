@@ -1,5 +1,5 @@
-# The scenario of the Gymnasium env vsim/ServoPyramid-v0 (vsim/envs/servo_env.py DEFAULT_SCENARIOS holds
-# the same; a test checks they agree). Eight corner features, some hidden by the body at large tilts.
+# The scenario of the Gymnasium env vsim/ServoPyramid-v0: the env loads this file
+# (vsim/envs/scenarios.py). Eight corner features, some hidden by the body at large tilts.
 name: env_pyramid
 description: "Gymnasium env: truncated pyramid (eight corners), random views, wrench-driven camera body"
 seed: 0

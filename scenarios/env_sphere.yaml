@@ -1,5 +1,5 @@
-# The scenario of the Gymnasium env vsim/ServoSphere-v0 (vsim/envs/servo_env.py DEFAULT_SCENARIOS holds
-# the same; a test checks they agree). Views stay inside nf_sphere's default safe set (centre within
+# The scenario of the Gymnasium env vsim/ServoSphere-v0: the env loads this file
+# (vsim/envs/scenarios.py). Views stay inside nf_sphere's default safe set (centre within
 # 0.25 rad of the optical axis, projected radius 0.04..0.27).
 name: env_sphere
 description: "Gymnasium env: marked sphere, random views inside nf_sphere's safe set, wrench-driven camera body"

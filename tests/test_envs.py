@@ -87,8 +87,11 @@ def test_import_vsim_registers_the_envs_without_importing_mujoco():
 
 
 @pytest.mark.parametrize("target", list(SCENARIO_FILES))
-def test_scenario_files_are_the_registered_scenarios(target):
-    assert load_scenario(REPO / "scenarios" / SCENARIO_FILES[target]) == parse_scenario(DEFAULT_SCENARIOS[target])
+def test_the_registered_envs_run_the_bundled_scenario_files(target):
+    env_id = {"polyhedron_face": "vsim/ServoFace-v0", "marked_sphere": "vsim/ServoSphere-v0", "truncated_pyramid": "vsim/ServoPyramid-v0"}[target]
+    env = gym.make(env_id)
+    assert env.unwrapped.scenario == load_scenario(REPO / "scenarios" / SCENARIO_FILES[target])
+    env.close()
 
 
 def test_generic_id_takes_a_scenario_file_and_needs_one():

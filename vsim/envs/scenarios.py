@@ -3,64 +3,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from vsim.run.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+from vsim.run.scenario import Scenario, ScenarioError, load_scenario, load_scenario_data, parse_scenario
 
-_COMMON = {
-    "seed": 0,
-    "camera": {"width": 640, "height": 480, "fovy_deg": 45.0},
-    "sensing": {"mode": "analytic"},
-    "dynamics": {
-        "mode": "second_order", "mass": 1.0, "inertia": [0.01, 0.01, 0.01], "linear_damping": 2.0,
-        "angular_damping": 0.02, "dt": 0.025, "control_period_steps": 2, "velocity_loop_gain": 20.0,
-    },
-    "duration_s": 10.0,
-    "success": {"position_tol": 0.01, "rotation_tol_deg": 1.0, "hold_s": 0.25},
-    "termination": {"stop_on_feature_loss": True, "stop_on_convergence": True, "max_distance": 5.0},
-}
-_GOAL_VIEW = {
-    "distance": [0.6, 0.9], "lateral_fraction": 0.2, "tilt_deg": 10.0, "roll_deg": [-20.0, 20.0], "margin_px": 60.0,
-}
-
-
-def _random_view(distance: list[float], lateral_fraction: float, tilt_deg: float) -> dict:
-    return {
-        "distance": distance, "lateral_fraction": lateral_fraction, "tilt_deg": tilt_deg,
-        "roll_deg": [-90.0, 90.0], "margin_px": 40.0,
-    }
-
-
-#: The registered environments' scenarios; scenarios/env_*.yaml hold the same (a test checks it).
-DEFAULT_SCENARIOS: dict[str, dict] = {
-    "polyhedron_face": {
-        "name": "env_face",
-        "description": "Gymnasium env: four-point face, random initial and goal views, wrench-driven camera body",
-        **_COMMON,
-        "target": {"type": "polyhedron_face", "feature_radius": 0.1},
-        "controller": {"type": "nf_polyhedron", "gains": {"k": 1.0}},
-        "initial": {"random": _random_view([0.7, 1.2], 0.4, 25.0)},
-        "goal": {"random": _GOAL_VIEW},
-    },
-    "marked_sphere": {
-        "name": "env_sphere",
-        "description": (
-            "Gymnasium env: marked sphere, random views inside nf_sphere's safe set, wrench-driven camera body"
-        ),
-        **_COMMON,
-        "target": {"type": "marked_sphere", "radius": 0.1, "arrow_angle_deg": 34.4},
-        "controller": {"type": "nf_sphere", "gains": {"K": 1.0}},
-        "initial": {"random": _random_view([0.6, 1.2], 0.3, 25.0)},
-        "goal": {"random": {**_GOAL_VIEW, "distance": [0.5, 0.8]}},
-    },
-    "truncated_pyramid": {
-        "name": "env_pyramid",
-        "description": "Gymnasium env: truncated pyramid (eight corners), random views, wrench-driven camera body",
-        **_COMMON,
-        "target": {"type": "truncated_pyramid"},
-        "controller": {"type": "ibvs", "gains": {"k": 0.5}},
-        "initial": {"random": _random_view([0.7, 1.2], 0.4, 20.0)},
-        "goal": {"random": _GOAL_VIEW},
-    },
-}
+#: The registered environments' scenarios: each target's bundled scenarios/env_*.yaml, the file a user opens.
+SCENARIO_NAMES = {"polyhedron_face": "env_face", "marked_sphere": "env_sphere", "truncated_pyramid": "env_pyramid"}
+DEFAULT_SCENARIOS: dict[str, dict] = {target: load_scenario_data(name) for target, name in SCENARIO_NAMES.items()}
 
 
 def scenario_from(scenario, target: str | None) -> Scenario:
