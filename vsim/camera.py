@@ -18,6 +18,8 @@ from functools import cached_property
 
 import numpy as np
 
+from vsim.math.projection import normalized_projection
+
 IN_FRONT_DEPTH = 1e-9  # m: a point at this depth or less (behind the camera) is not in front
 #: A pixel's half width: the image's edges lie this far outside its first and last pixels' centres.
 PIXEL_HALF = 0.5
@@ -116,16 +118,14 @@ class Camera:
 
     def project(self, points_in_camera: np.ndarray) -> np.ndarray:
         """Pixels (..., 2) of points (..., 3) in the camera frame (no test of the depth)."""
-        p = _floats(points_in_camera)
-        return self.normalized_to_pixel(p[..., :2] / p[..., 2:3])
+        return self.normalized_to_pixel(normalized_projection(points_in_camera))
 
     def project_in_front(self, points_in_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pixels (..., 2), NaN for points not in front (depth <= IN_FRONT_DEPTH), and the in-front and
         in-image flags (...)."""
         p = _floats(points_in_camera)
         in_front = p[..., 2] > IN_FRONT_DEPTH
-        depth = np.where(in_front, p[..., 2], np.nan)
-        pixels = self.normalized_to_pixel(p[..., :2] / depth[..., None])
+        pixels = self.normalized_to_pixel(normalized_projection(np.where(in_front[..., None], p, np.nan)))
         return pixels, in_front, in_front & self.in_image(pixels)
 
     def pixel_to_ray(self, pixels: np.ndarray) -> np.ndarray:

@@ -135,16 +135,15 @@ class ExternalView:
         return self.lookat - self.distance * forward, forward, up, np.cross(forward, up)
 
     def project(self, points_in_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pixels (N, 2) in the turned image of world points (N, 3), and which lie in front of the viewpoint."""
+        """Pixels (N, 2) in the turned image of world points (N, 3), and which lie in front of the viewpoint: the
+        free camera as the pinhole of its fovy (``Camera.from_fovy``) along its right, down and forward axes
+        (points behind it at pixel (0, 0), flagged)."""
         viewpoint, forward, up, right = self.axes()
         relative = np.atleast_2d(points_in_world) - viewpoint
-        depth = relative @ forward
-        width, height = self.render_size
-        focal = 0.5 * height / math.tan(math.radians(0.5 * self.fovy_deg))
-        safe = np.where(depth > 1e-6, depth, 1e-6)
-        u = 0.5 * width + focal * (relative @ right) / safe
-        v = 0.5 * height - focal * (relative @ up) / safe
-        return self._turn(np.column_stack([u, v])), depth > 1e-6
+        in_view_frame = np.stack([relative @ right, -(relative @ up), relative @ forward], axis=-1)
+        lens = Camera.from_fovy(*self.render_size, math.radians(self.fovy_deg))
+        pixels, in_front, _ = lens.project_in_front(in_view_frame)
+        return self._turn(np.where(in_front[:, None], pixels, 0.0)), in_front
 
     def _turn(self, pixels: np.ndarray) -> np.ndarray:
         width, height = self.render_size
