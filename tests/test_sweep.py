@@ -571,3 +571,11 @@ def test_the_readmes_own_study_runs_from_any_folder(tmp_path, monkeypatch):
     assert main(["sweep", "my-study.yaml", "--trials", "1", "--workers", "1", "--quiet", "--only", "*k=0.5*noise_px=0*",
                  "--set", "duration_s=0.3"]) == 0
     assert len(pd.read_parquet(tmp_path / "runs" / "my-study" / "trials.parquet")) == 1
+
+
+@pytest.mark.parametrize("effect", ["image_noise=3", "exposure=1.5", "gamma=2.2", "exposure_time_s=0.01", "distortion=[-0.1, 0]"])
+def test_a_rendered_study_with_the_cameras_image_effects_passes_the_checks(effect, tmp_path):
+    """The checks build each condition's scenario with the analytic sensor (no GL context in the parent): the
+    image effects, which only the rendered sensor takes, are left out of that copy (they were refused)."""
+    study = load_study(SCENARIO, cli_set=["sensing.mode=rendered", f"sensing.{effect}"], trials=1)
+    assert prepare(study, tmp_path / "out").plan.conditions

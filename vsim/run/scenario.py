@@ -346,7 +346,7 @@ class SensingSpec(Strict):
 
     @model_validator(mode="after")
     def _camera_effects_need_an_image(self) -> "SensingSpec":
-        changed = [name for name in _IMAGE_EFFECTS if getattr(self, name) != SensingSpec.model_fields[name].default]
+        changed = [name for name in IMAGE_EFFECTS if getattr(self, name) != SensingSpec.model_fields[name].default]
         if changed and self.mode != "rendered":
             raise ValueError(f"{changed[0]} acts on the rendered image; set sensing.mode: rendered to use it")
         if any(abs(k) > 1.0 for k in self.distortion):
@@ -357,7 +357,7 @@ class SensingSpec(Strict):
 
 
 #: The sensing fields that act on the rendered image only.
-_IMAGE_EFFECTS = ("exposure", "gamma", "image_noise", "exposure_time_s", "blur_samples", "distortion", "shadows")
+IMAGE_EFFECTS = ("exposure", "gamma", "image_noise", "exposure_time_s", "blur_samples", "distortion", "shadows")
 
 
 class DynamicsSpec(Strict):

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Callable
 
 from vsim.resources import code_version
-from vsim.run.scenario import ScenarioError, apply_overrides, parse_scenario
+from vsim.run.scenario import IMAGE_EFFECTS, ScenarioError, apply_overrides, parse_scenario
 from vsim.study import results
 from vsim.study.executors import InProcess, LocalPool, RayExecutor
 from vsim.study.parts import TrialRef, part_params
@@ -106,7 +106,8 @@ def check_draws(plan: Plan) -> None:
             if shared in built:
                 continue
             built.add(shared)
-            analytic = parse_scenario({**data, "sensing": {**data["sensing"], "mode": "analytic"}})
+            sensing = {key: value for key, value in data["sensing"].items() if key not in IMAGE_EFFECTS}
+            analytic = parse_scenario({**data, "sensing": {**sensing, "mode": "analytic"}})  # no GL context here
             simulation = Simulation(analytic, seeds=[plan.study.seed], poses=(draw.initial[None], draw.goal[None]))
             simulation.close()
         except ScenarioError as error:
