@@ -579,3 +579,67 @@ def test_a_rendered_study_with_the_cameras_image_effects_passes_the_checks(effec
     image effects, which only the rendered sensor takes, are left out of that copy (they were refused)."""
     study = load_study(SCENARIO, cli_set=["sensing.mode=rendered", f"sensing.{effect}"], trials=1)
     assert prepare(study, tmp_path / "out").plan.conditions
+
+
+def study_at(tmp_path, text: str):
+    path = tmp_path / "study.yaml"
+    path.write_text(text.replace("BASE", str(SCENARIO)))
+    return path
+
+
+REFUSED_STUDIES = {
+    "two conditions of one id": (
+        "name: s\nbases: {ibvs: BASE}\ngrid:\n  A: {'p/q': {controller.gains.k: 0.5}, p: {controller.gains.k: 1.0}}\n"
+        "  B: {r: {sensing.noise_px: 0}, 'q/r': {sensing.noise_px: 1}}\n",
+        "grid: two conditions are named ibvs/p/q/r (levels A: p/q, B: r and A: p, B: q/r)",
+    ),
+    "an axis named seed": (
+        "name: s\nbases: {ibvs: BASE}\ngrid:\n  seed: {lo: {controller.gains.k: 0.5}, hi: {controller.gains.k: 1.0}}\n",
+        "grid: the axis or column 'seed' has the name of a column vsim writes",
+    ),
+    "a level column named initial_x": (
+        "name: s\nbases: {ibvs: BASE}\ngrid:\n  g: {a: {set: {controller.gains.k: 0.5}, columns: {initial_x: 1}}}\n",
+        "grid: the axis or column 'initial_x' has the name of a column vsim writes",
+    ),
+    "two bases of one file name": (
+        "name: s\nbases: [BASE, ../study/../BASE_again/sweep_face_ibvs.yaml]\n",
+        "study.bases: two files are named sweep_face_ibvs (its label)",
+    ),
+    "more trials than a sweep holds": ("name: s\nbases: {ibvs: BASE}\ntrials: 99999999999\n", "trials: Input should be less than or equal to 1000000"),
+    "a column beyond 64 bits": (
+        "name: s\nbases: {ibvs: BASE}\ngrid:\n  g: {a: {set: {controller.gains.k: 0.5}, columns: {tag: 99999999999999999999}}}\n",
+        "grid.g.a.columns.tag: 99999999999999999999 does not fit the table's 64-bit integers",
+    ),
+    "the median of a word": ("name: s\nbases: {ibvs: BASE}\nreport: {median: [termination]}\n", "report.median: 'termination' is a string column; median takes int64 or double columns"),
+    "a count of a word": ("name: s\nbases: {ibvs: BASE}\nreport: {counts: [termination]}\n", "report.counts: 'termination' is a string column; counts takes bool columns"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(REFUSED_STUDIES))
+def test_study_files_that_would_run_the_wrong_trials_or_fail_after_them_are_refused(case, tmp_path):
+    from vsim.study.spec import StudyError
+
+    text, expected = REFUSED_STUDIES[case]
+    with pytest.raises(StudyError) as raised:
+        prepare(load_study(study_at(tmp_path, text)), tmp_path / "out")
+    assert expected in str(raised.value)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_relabelled_level_is_refused_on_resume_and_parts_run_apart_share_one_table(tmp_path):
+    """Renaming a level left the folder's rows under the old labels (the table and `vsim trial` disagreed); the
+    parts of one study run with --only one by one keep each other's trials (their columns differ)."""
+    from vsim.study.spec import StudyError
+
+    levels = "name: s\ntrials: 1\nset: {duration_s: 0.1}\nbases: {ibvs: BASE}\ngrid:\n  speed: {LO: {controller.gains.k: 0.5}}\n"
+    execute(prepare(load_study(study_at(tmp_path, levels.replace("LO", "lo"))), tmp_path / "out"), workers=1)
+    with pytest.raises(StudyError, match=r"condition ibvs/slow: its trials are in the folder as condition ibvs/lo"):
+        prepare(load_study(study_at(tmp_path, levels.replace("LO", "slow"))), tmp_path / "out")
+    parts = ("name: p\ntrials: 1\nset: {duration_s: 0.1}\nparts:\n  - {name: A, bases: {ibvs: BASE}, grid: {controller.gains.k: [0.5]}}\n"
+             "  - {name: B, bases: {ibvs: BASE}, grid: {sensing.noise_px: [1]}}\n")
+    path = study_at(tmp_path, parts)
+    for only in ("A/*", "B/*"):
+        execute(prepare(load_study(path), tmp_path / "parts", only=[only]), workers=1)
+    rows, problems = results.load_rows(tmp_path / "parts", prepare(load_study(path), tmp_path / "parts").plan.columns)
+    assert sorted(row["part"] for row in rows.values()) == ["A", "B"] and not problems
+    assert not (tmp_path / "parts" / "rejected").exists()

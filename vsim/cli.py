@@ -21,7 +21,7 @@ from typing import NamedTuple
 from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output
 from vsim.run.scenario import ScenarioError
 from vsim.study import spec as study_spec
-from vsim.study.spec import Interrupted
+from vsim.study.spec import MAX_TRIALS, Interrupted
 
 
 class CliError(Exception):
@@ -416,10 +416,6 @@ def _view_saved(saved, speed: float, views) -> int:
     finally:
         viewer.close()
     return 0
-
-
-#: The most trials one ``vsim sweep`` runs (its trial list and table are held in memory).
-MAX_TRIALS = 1_000_000
 
 
 def cmd_sweep(args) -> int:

@@ -104,18 +104,19 @@ def make_plan(study: Study, only: list[str] = ()) -> Plan:
     if not found:
         raise StudyError(f"--only {' '.join(only)}: no condition matches; they look like {every[0].id}")
     check_distinct(found)  # of the conditions that run: --set may make others alike
-    samplers, referees = {}, {}
-    for condition in found:
+    samplers, referees, running = {}, {}, {c.id for c in found}
+    for condition in every:  # the table's columns are the whole study's, so that --only runs share one table
         samplers[condition.id], _ = part_params("sampler", condition.sampler)
         referee, params = part_params("referee", condition.referee)
         referees[condition.id] = referee
-        referee.check(params, condition.scenario)
+        if condition.id in running:
+            referee.check(params, condition.scenario)
     trials = [
         TrialTask(trial_key(c, index, study.seed + index), c.id, index, study.seed + index)
         for c in found for index in range(c.trials)
     ]
-    columns = table_columns(found, samplers.values(), referees.values())
-    report = report_spec(study, found, columns, next(iter(referees.values())))
+    columns = table_columns(every, samplers.values(), referees.values())
+    report = report_spec(study, found, columns, referees[found[0].id])
     return Plan(study, found, trials, columns, report)
 
 
@@ -124,6 +125,13 @@ def table_columns(found: list[Condition], samplers, referees) -> dict[str, str]:
     axis and level columns, the samplers' columns, the runner's metrics, the referees' columns, start and goal
     poses, and how the trial ran."""
     columns = dict(FIXED)
+    reserved = {**FIXED, **POSES, **STATUS}
+    for condition in found:
+        for _, level in condition.levels:
+            clash = next((name for name, _ in level.columns if name in reserved), None)
+            if clash is not None:
+                raise StudyError(f"grid: the axis or column '{clash}' has the name of a column vsim writes (the trial's "
+                                 "study, key, condition, trial, seed, part, base, poses and status); rename it")
     values: dict[str, list] = {}
     for condition in found:
         for name, value in condition.columns.items():
@@ -158,6 +166,13 @@ def report_spec(study: Study, found: list[Condition], columns: dict, referee) ->
     for name in named:
         if name not in columns:
             raise StudyError(f"report: '{name}' is not a column of the table; columns: {', '.join(columns)}")
+    kinds = {"counts": ("bool",), "median": ("int64", "double"), "per_level": ("bool",)}
+    for entry, accepted in kinds.items():
+        given = spec.get(entry, [])
+        for name in given.values() if isinstance(given, dict) else given:
+            if columns[name] not in accepted:
+                raise StudyError(f"report.{entry}: '{name}' is a {columns[name]} column; {entry} takes "
+                                 f"{' or '.join(accepted)} columns")
     return spec
 
 
@@ -168,6 +183,11 @@ def difference(old: dict, new: dict) -> str | None:
     for field in ("study", "seed"):
         if old.get(field) != new.get(field):
             return f"{field}: {_show(old.get(field))} in the folder, {_show(new.get(field))} here"
+    earlier = {json.dumps(made, sort_keys=True, default=str): cid for cid, made in old.get("conditions", {}).items()}
+    for cid, made in new["conditions"].items():
+        named = earlier.get(json.dumps(made, sort_keys=True, default=str), cid)
+        if named != cid:
+            return f"condition {cid}: its trials are in the folder as condition {named} (a level or value relabelled)"
     shared = [cid for cid in new["conditions"] if cid in old.get("conditions", {})]
     for cid in shared:
         found = _first_difference(old["conditions"][cid], new["conditions"][cid], "")

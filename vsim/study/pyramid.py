@@ -15,7 +15,7 @@ Draws: the camera at ``distance_m`` (1.5-7.5 m; the paper's start is 7.4 m away)
 (J) or in the half-space above the plane (in_view), aimed so that the pyramid's origin lands at a uniform
 pixel, rolled uniformly about that ray; redrawn until all 8 points are ``margin_px`` inside the image and
 unoccluded (and, for J, the pose is in J). The goal is the scenario's. Trial i's start comes from
-default_rng([seed, set, i]) (the same in every condition) and its noise seed is seed x 100003 + i.
+default_rng([seed, set, i]) (the same in every condition) and its noise seed is (seed x 100003 + i) mod 2^63.
 
 Referee ``pyramid_checks`` (:func:`trajectory_checks`), scored from the true state: out of image (a point left
 the image; ``visibility_violation``); occluded (a point hidden by the solid frustum: vsim's X2 lies behind the
@@ -36,6 +36,7 @@ import numpy as np
 from vsim.math.se3 import Pose, axis_angle_to_matrix, rotation_angle
 from vsim.math.two_stage import feature_plane_height, rotation_error
 from vsim.run.runner import build_target
+from vsim.run.scenario import MAX_SEED
 from vsim.run.sampling import SamplingError
 from vsim.sensing.analytic import view_features
 from vsim.study.parts import Draw, Params, Referee, Sampler, TrialRef, register_referee, register_sampler, scenario_pose
@@ -187,8 +188,8 @@ class StartSampler:
 
 
 def trial_seed(seed: int, index: int) -> int:
-    """The noise seed of trial ``index``."""
-    return seed * 100_003 + index
+    """The noise seed of trial ``index``, a seed for every study seed (mod 2^63: MAX_SEED + 1)."""
+    return (seed * 100_003 + index) % (MAX_SEED + 1)
 
 
 def study_sampler(scenario, distance_m=DISTANCE_M, margin_px: float = MARGIN_PX) -> StartSampler:

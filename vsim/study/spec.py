@@ -53,6 +53,8 @@ from vsim.run.scenario import (
 )
 
 COMPONENTS = ("sampler", "referee")
+#: The most trials one ``vsim sweep`` runs (its trial list and table are held in memory).
+MAX_TRIALS = 1_000_000
 CONTENT_EXCLUDED = ("name", "description", "seed")  # scenario fields that do not change a trial's run
 
 
@@ -96,7 +98,7 @@ class _PartModel(_Strict):
     bases: str | list[str] | dict[str, str | _BaseEntry]
     set: dict[str, Any] = {}
     grid: dict[str, list[Any] | dict[str, Any]] = {}
-    trials: int | None = Field(None, ge=1)
+    trials: int | None = Field(None, ge=1, le=MAX_TRIALS)
     sampler: dict[str, Any] | None = None
     referee: dict[str, Any] | None = None
 
@@ -105,7 +107,7 @@ class _StudyModel(_Strict):
     name: str
     description: str = ""
     seed: int = Field(0, ge=0, le=MAX_SEED)
-    trials: int = Field(1, ge=1)
+    trials: int = Field(1, ge=1, le=MAX_TRIALS)
     batch_size: int = Field(64, ge=1)
     sampler: dict[str, Any] = {"name": "scenario"}
     referee: dict[str, Any] = {"name": "metrics"}
@@ -341,7 +343,12 @@ def _bases(entry, root: Path, where: str) -> list[Base]:
     if isinstance(entry, str):
         entry = [entry]
     if isinstance(entry, list):
-        entry = {Path(path).stem: path for path in entry}
+        stems = [Path(path).stem for path in entry]
+        repeated = sorted({stem for stem in stems if stems.count(stem) > 1})
+        if repeated:
+            raise StudyError(f"{where}.bases: two files are named {repeated[0]} (its label); give them labels of their "
+                             f"own as a mapping, e.g. {{{repeated[0]}_a: ..., {repeated[0]}_b: ...}}")
+        entry = dict(zip(stems, entry))
     if not entry:
         raise StudyError(f"{where}.bases: empty; give at least one scenario file")
     bases = []
@@ -385,6 +392,8 @@ def _named_level(axis: str, label: str, value) -> Level:
     for name, column in columns.items():
         if not isinstance(column, (bool, int, float, str)):
             raise StudyError(f"{where}.columns.{name}: must be a number, a word or a boolean")
+        if isinstance(column, int) and not -2**63 <= column < 2**63:
+            raise StudyError(f"{where}.columns.{name}: {column} does not fit the table's 64-bit integers")
     return Level(label, tuple(_items(overrides)), ((axis, label), *_items(columns)), named=True)
 
 
@@ -482,8 +491,21 @@ def _copy(data):
     return copy.deepcopy(data)
 
 
+def _level_labels(condition: Condition) -> str:
+    return ", ".join(f"{axis}: {level.label}" for axis, level in condition.levels) or condition.base.label
+
+
 def check_distinct(found: list[Condition]) -> None:
-    """StudyError if two of the conditions run the same trials."""
+    """StudyError if two of the conditions share an id (the table's and ``vsim trial``'s name for it: labels with a
+    '/' can make two alike) or run the same trials."""
+    ids = {}
+    for condition in found:
+        if condition.id in ids:
+            raise StudyError(
+                f"grid: two conditions are named {condition.id} (levels {ids[condition.id]} and "
+                f"{_level_labels(condition)}); give the levels labels without '/' that tell them apart"
+            )
+        ids[condition.id] = _level_labels(condition)
     seen = {}
     for condition in found:
         signature = json.dumps([condition.content, condition.sampler, condition.referee], sort_keys=True, default=str)
