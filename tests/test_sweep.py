@@ -353,6 +353,7 @@ class _LosesEveryBatch:
     """An executor whose worker dies on every batch (the engine's side of a loss, without killing anything)."""
 
     workers = 1
+    interruptible = True
 
     def __init__(self):
         self.queue, self.submitted = [], []

@@ -185,10 +185,11 @@ def execute(
 
 
 class _Signals:
-    """SIGINT and SIGTERM raise Interrupted, except while a part file is being written (then at its end)."""
+    """SIGINT and SIGTERM raise Interrupted, except while deferred (a part file being written; a wait an exception
+    cannot interrupt, Ray's): then at its end."""
 
     def __init__(self, stop: Callable[[int], BaseException]):
-        self.stop, self.writing, self.pending, self.previous = stop, False, None, {}
+        self.stop, self.deferred, self.pending, self.previous = stop, False, None, {}
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -197,13 +198,13 @@ class _Signals:
         return self
 
     def handle(self, signum, frame):
-        if self.writing:
+        if self.deferred:
             self.pending = signum
         else:
             raise self.stop(signum)
 
-    def written(self):
-        self.writing = False
+    def resume(self):
+        self.deferred = False
         if self.pending is not None:
             raise self.stop(self.pending)
 
@@ -229,15 +230,18 @@ def _run(plan: Plan, executor, todo, writer, done: dict, out: Path, notify) -> i
                 batch = queue.pop(0)
                 executor.submit(batch)
                 notify("submitted", batch=batch, executor=executor)
-            for event in executor.wait():
+            signals.deferred = not executor.interruptible
+            events = executor.wait()
+            signals.resume()
+            for event in events:
                 if event.rows is None:
                     queue = _after_loss(event, out, notify, signals, writer, done) + queue
                     continue
-                signals.writing = True
+                signals.deferred = True
                 writer.write(event.rows)
                 for row in event.rows:
                     done[row["key"]] = row
-                signals.written()
+                signals.resume()
                 ran += len(event.rows)
                 notify("finished", rows=event.rows)
     return ran
@@ -251,10 +255,10 @@ def _after_loss(event, out: Path, notify, signals, writer, done: dict) -> list:
     if all(trial.attempt == 0 for trial in batch.trials):
         return batch.split(attempt=1)
     rows = [error_row(batch, trial, "-", f"worker lost twice: {event.reason}") for trial in batch.trials]
-    signals.writing = True
+    signals.deferred = True
     writer.write(rows)
     for row in rows:
         done[row["key"]] = row
-    signals.written()
+    signals.resume()
     notify("finished", rows=rows)
     return []

@@ -29,6 +29,8 @@ from vsim.study.spec import StudyError
 from vsim.study.worker import Batch, run_batch
 
 WATCH_PERIOD_S = 0.2
+#: How long Ray's wait blocks before the loop looks at a deferred Ctrl-C (raising inside it is a SystemError).
+RAY_WAIT_S = 0.5
 
 
 @dataclass
@@ -42,6 +44,7 @@ class InProcess:
     """Runs each batch here, when waited for."""
 
     workers = 1
+    interruptible = True  # Ctrl-C may raise inside wait()
 
     def __init__(self):
         self.queue: list[Batch] = []
@@ -114,6 +117,8 @@ def start_method() -> str:
 
 
 class LocalPool:
+    interruptible = True
+
     def __init__(self, workers: int):
         self.workers = workers
         self.context = multiprocessing.get_context(start_method())
@@ -210,6 +215,8 @@ class RayExecutor:
     ``ray start`` left one running on this machine, which Ray would otherwise join), unless this process is
     connected already; shuts down only a Ray it started."""
 
+    interruptible = False  # Ray's wait returns a SystemError where a signal handler raises inside it
+
     def __init__(self, address: str | None = None, num_cpus: int | None = None, max_in_flight: int | None = None):
         try:
             import ray
@@ -251,7 +258,8 @@ class RayExecutor:
         self.pending[self.task.remote(batch)] = batch
 
     def wait(self) -> list[Finished]:
-        ready, _ = self.ray.wait(list(self.pending), num_returns=1)
+        """The batches done within RAY_WAIT_S (maybe none)."""
+        ready, _ = self.ray.wait(list(self.pending), num_returns=1, timeout=RAY_WAIT_S)
         finished = []
         for ref in ready:
             batch = self.pending.pop(ref)
