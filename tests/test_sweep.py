@@ -644,3 +644,9 @@ def test_a_relabelled_level_is_refused_on_resume_and_parts_run_apart_share_one_t
     rows, problems = results.load_rows(tmp_path / "parts", prepare(load_study(path), tmp_path / "parts").plan.columns)
     assert sorted(row["part"] for row in rows.values()) == ["A", "B"] and not problems
     assert not (tmp_path / "parts" / "rejected").exists()
+
+
+def test_report_on_a_study_json_without_its_fields_is_no_study_folder(tmp_path, capsys):
+    (tmp_path / "study.json").write_text(json.dumps({"format": results.FORMAT, "study": "x"}))
+    assert main(["report", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.startswith(f"error: report {tmp_path}: not a study folder")

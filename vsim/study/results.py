@@ -34,6 +34,8 @@ EVENTS = "events.jsonl"
 REJECTED = "rejected"
 SUPERSEDED = "superseded"
 FORMAT = "vsim-study/1"
+#: The fields of study.json that reading a folder needs, and their JSON kinds.
+MANIFEST_FIELDS = {"study": str, "identity": dict, "keys": list, "columns": dict, "report": dict}
 PART = re.compile(r"part-(\d+)\.parquet")
 ARROW = {"bool": pa.bool_(), "int64": pa.int64(), "double": pa.float64(), "string": pa.string()}
 _CAST = {"bool": bool, "int64": int, "double": float}
@@ -193,13 +195,17 @@ def _set_aside(out: Path, path: Path, copy: bool = False) -> None:
 
 
 def read_manifest(out: Path) -> dict | None:
-    """The folder's study.json, or None if it has none or it is not one (unreadable, other format)."""
+    """The folder's study.json, or None if it has none or it is not one (unreadable, other format, or without the
+    fields a study writes in their kinds)."""
     path = Path(out) / MANIFEST
     try:
         manifest = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
-    return manifest if isinstance(manifest, dict) and manifest.get("format") == FORMAT else None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        return None
+    whole = all(isinstance(manifest.get(name), kind) for name, kind in MANIFEST_FIELDS.items())
+    return manifest if whole and all(isinstance(key, str) for key in manifest["keys"]) else None
 
 
 def write_manifest(out: Path, manifest: dict) -> None:
