@@ -72,7 +72,7 @@ def true_homography(pose: Pose):
 def euclidean(source_px, target_px, rec_camera=CAMERA):
     """The Euclidean H (n, 3, 3) and its flags from pixels (n, 4, 2), desired centroid from the source."""
     K, K_inv = rec_camera.K, np.linalg.inv(rec_camera.K)
-    centroid = hg.diagonal_intersection(hg.homogeneous_normalized(source_px, K_inv))
+    centroid = hg.diagonal_intersection(hg.homogeneous_normalized(source_px, rec_camera))
     return hg.euclidean_homography(hg.pixel_homographies(source_px, target_px), K, K_inv, centroid)
 
 
@@ -83,7 +83,7 @@ def test_diagonal_intersection_is_the_image_of_the_centroid():
     centroid = hg.diagonal_intersection(upper)
     assert np.allclose(centroid[:, :2], CAMERA.project(poses.d), atol=1e-9)
     assert np.all(centroid[:, 2] == 1.0)
-    rays = hg.homogeneous_normalized(upper, np.linalg.inv(CAMERA.K))
+    rays = hg.homogeneous_normalized(upper, CAMERA)
     assert np.allclose(hg.diagonal_intersection(rays)[:, :2], poses.d[:, :2] / poses.d[:, 2:])
     assert np.all(np.isnan(hg.diagonal_intersection(np.array([[0, 0], [1, 0], [2, 0], [3, 0]]))))
 
@@ -94,7 +94,7 @@ def test_homography_maps_the_desired_view_to_the_current_one():
     count = 30
     poses = perturbed(rng, rng.uniform(0, 2.0, count), rng.uniform(0, 0.5, count))
     desired_px = np.broadcast_to(CAMERA.project(GOAL.apply(TARGET.points[:4])), (count, 4, 2))
-    desired_rays = hg.homogeneous_normalized(desired_px, np.linalg.inv(CAMERA.K))
+    desired_rays = hg.homogeneous_normalized(desired_px, CAMERA)
     depth_desired = GOAL.apply(TARGET.points[:4])[:, 2]
     current = poses.apply(TARGET.points[:4])
     H, found = euclidean(desired_px, CAMERA.project(current))
@@ -116,7 +116,7 @@ def test_euclidean_scale_takes_the_sign_of_a_positive_depth_ratio():
     desired_px = np.broadcast_to(CAMERA.project(GOAL.apply(TARGET.points[:4])), (10, 4, 2))
     G = hg.pixel_homographies(desired_px, CAMERA.project(poses.apply(TARGET.points[:4])))
     K, K_inv = CAMERA.K, np.linalg.inv(CAMERA.K)
-    centroid = hg.diagonal_intersection(hg.homogeneous_normalized(desired_px, K_inv))
+    centroid = hg.diagonal_intersection(hg.homogeneous_normalized(desired_px, CAMERA))
     H, _ = hg.euclidean_homography(G, K, K_inv, centroid)
     scaled, found = hg.euclidean_homography(G * rng.choice([-3.0, -0.2, 0.5, 7.0], size=(10, 1, 1)), K, K_inv, centroid)
     assert found.all() and np.allclose(scaled, H, rtol=1e-12, atol=1e-12)
@@ -133,11 +133,10 @@ def test_reverse_homography_decomposes_into_R_e_transpose():
     R_e, _ = relative(pose)
     desired_px = CAMERA.project(GOAL.apply(TARGET.points[:4]))[None]
     current_px = CAMERA.project(pose.apply(TARGET.points[:4]))
-    K_inv = np.linalg.inv(CAMERA.K)
     forward, _ = euclidean(desired_px, current_px)
     backward, _ = euclidean(current_px, desired_px)
-    forward_candidates = hg.front_side(hg.opencv_decompositions(forward), hg.homogeneous_normalized(desired_px, K_inv).sum(1))
-    backward_candidates = hg.front_side(hg.opencv_decompositions(backward), hg.homogeneous_normalized(current_px, K_inv).sum(1))
+    forward_candidates = hg.front_side(hg.opencv_decompositions(forward), hg.homogeneous_normalized(desired_px, CAMERA).sum(1))
+    backward_candidates = hg.front_side(hg.opencv_decompositions(backward), hg.homogeneous_normalized(current_px, CAMERA).sum(1))
     assert forward_candidates.present.all() and backward_candidates.present.all()
     assert rotation_distance(forward_candidates.rotation[0], R_e).min() < 1e-4
     assert rotation_distance(backward_candidates.rotation[0], np.swapaxes(R_e, -1, -2)).min() < 1e-4

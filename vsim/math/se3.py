@@ -96,11 +96,12 @@ def left_jacobian(w: np.ndarray) -> np.ndarray:
 
 
 def rotation_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Geodesic angle (rad, in [0, pi]) between rotations (..., 3, 3): that of a^T b, atan2(|vee(a^T b)|,
-    (tr(a^T b) - 1) / 2) (accurate at every angle, as :func:`so3_log`'s; acos of the trace alone loses the angle
-    below 1e-7 rad and near pi)."""
-    relative = np.swapaxes(_floats(a), -1, -2) @ _floats(b)
-    return np.arctan2(_norm(vee(relative)), 0.5 * (np.trace(relative, axis1=-2, axis2=-1) - 1.0))
+    """Geodesic angle (rad, in [0, pi]) between rotations (..., 3, 3): acos((tr(a^T b) - 1) / 2), tr(a^T b) = sum a * b.
+    acos of the trace loses the smallest angles (it reads 0 below about 2e-8 rad and is 1% off at 1e-7): the
+    metrics' tolerances are far above that. It is kept for matrices that are rotations only nearly (paper 002's
+    decompositions, a few 1e-4 off orthonormal): their scale moves the trace, not the skew part that an atan2 of
+    vee reads as an angle (tried: paper 002's choice rule then took other candidates)."""
+    return np.arccos(np.clip(0.5 * (np.sum(_floats(a) * _floats(b), axis=(-2, -1)) - 1.0), -1.0, 1.0))
 
 
 def rotation_angle(R: np.ndarray) -> np.ndarray:

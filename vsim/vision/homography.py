@@ -98,11 +98,10 @@ DECISIVE_RATIO = 2.0
 _IDENTITY = np.eye(3)
 
 
-def homogeneous_normalized(pixels: np.ndarray, K_inv: np.ndarray) -> np.ndarray:
-    """Rows (x, y, 1) = K^-1 (u, v, 1) for pixels (..., 2); NaN pixels stay NaN."""
-    uv = np.asarray(pixels, dtype=float)
-    xy = uv @ K_inv[:2, :2].T + K_inv[:2, 2]
-    return np.concatenate([xy, np.ones(uv.shape[:-1] + (1,))], axis=-1)
+def homogeneous_normalized(pixels: np.ndarray, camera: Camera) -> np.ndarray:
+    """Rows (x, y, 1) = K^-1 (u, v, 1) for pixels (..., 2) (``Camera.pixel_to_normalized``); NaN pixels stay NaN."""
+    xy = camera.pixel_to_normalized(pixels)
+    return np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
 
 
 def diagonal_intersection(quad: np.ndarray) -> np.ndarray:
@@ -353,7 +352,7 @@ class HomographyReconstructor:
         self.K_inv = np.linalg.inv(self.K)
         self.margin_px = float(margin_px)
         self.desired_upper_px = np.ascontiguousarray(desired[:, UPPER])
-        self.desired_upper = homogeneous_normalized(self.desired_upper_px, self.K_inv)  # (N, 4, 3)
+        self.desired_upper = homogeneous_normalized(self.desired_upper_px, camera)  # (N, 4, 3)
         self.desired_centroid = diagonal_intersection(self.desired_upper)  # y*, (N, 3)
         self.ray_sum = self.desired_upper.sum(axis=1)  # step 1's side test: n^T sum_j y_j* > 0
         self.model_in_desired, self.desired_depth = self._desired_model(model_points, desired, camera)
