@@ -298,6 +298,8 @@ def model_jacobian(Q: np.ndarray, radius: np.ndarray, centre: np.ndarray, safe: 
       alpha row: ((q2 x (e3 x q2))/(q21^2 + q22^2), 0, 0)
       zeta row:  (0, 2/(lambda_max - lambda_min), 0)
       u rows:    (0, 0, csc(theta) e1) and (0, 0, csc(theta) e2)
+    The print's u rows read "cos theta e1^T"; u = (s1, s2) / sin(theta) (28), theta the safe cone's constant angle,
+    has du/ds = csc(theta) (e1, e2)^T exactly, which the finite-difference test checks: the print's cos is csc.
     The s columns act on s_dot in T_s S^2 (they extend f off the sphere by the same formulas).
     """
     q1, q2 = Q[..., :, 0], Q[..., :, 1]

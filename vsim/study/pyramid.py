@@ -78,7 +78,8 @@ def plane_angle(goal: Pose) -> float:
 
 
 def cone_reduction(goal: Pose, gains: dict) -> float:
-    """epsilon (14) = 2 atan(sqrt((z* gamma)^2 + z*/kz z~*(t0)^2) / |^I p*|)."""
+    """epsilon (14) = 2 atan(sqrt((z* gamma)^2 + z*/kz z~*(t0)^2) / |^I p*|). The print has z~*/kz in the second
+    term; z*/kz is what Remark 6's bound on V2 gives (V2 = |p - p*|^2 + z* z~^2 / kz), so vsim takes it."""
     z_star = float(goal.d[2])
     z_star_error = gains["z_star_initial"] - z_star
     reach = math.sqrt((z_star * gains["gamma"]) ** 2 + z_star / gains["kz"] * z_star_error**2)
