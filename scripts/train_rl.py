@@ -37,10 +37,10 @@ from pathlib import Path
 import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 import gymnasium as gym
 from gymnasium.vector import AutoresetMode
-from vsim.controllers.base import ControllerError
+from vsim.controllers.base import controller_class
 from vsim.cli import CliError, writable_dir
 from vsim.envs import register_envs
-from vsim.envs.policies import ControllerPolicy, ModelPolicy, evaluate, find_controller, summarize
+from vsim.envs.policies import ControllerPolicy, ModelPolicy, evaluate, summarize
 
 ENVS = {"face": "vsim/ServoFace-v0", "sphere": "vsim/ServoSphere-v0", "pyramid": "vsim/ServoPyramid-v0"}
 NF_CONTROLLERS = {"polyhedron_face": "nf_polyhedron", "marked_sphere": "nf_sphere"}
@@ -275,17 +275,12 @@ def load(args: argparse.Namespace):
 
 
 def reference_policies(env) -> dict:
-    """The classical controllers that fit the env's target; a printed note for each that is missing."""
+    """The classical controllers that fit the env's target; a printed note for one that does not."""
     target = env.unwrapped.target.kind
     names = [NF_CONTROLLERS.get(target), "ibvs"]
     policies = {}
     for name in filter(None, names):
-        try:
-            controller = find_controller(name)
-        except ControllerError as error:
-            print(f"note: {error}; skipped")
-            continue
-        if target not in controller.targets:
+        if target not in controller_class(name).targets:
             print(f"note: {name} does not fit target {target}; skipped")
             continue
         policies[name] = ControllerPolicy(env, name)
