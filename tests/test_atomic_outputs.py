@@ -11,7 +11,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output, temporary_path
-from vsim.run.plots import save_figure
+from vsim.run.atomic import save_figure
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"
@@ -56,7 +56,7 @@ def test_a_png_is_written_under_a_temporary_name_and_renamed(tmp_path, monkeypat
     monkeypatch.setattr(Figure, "savefig", watched)
     figure = Figure()
     figure.add_subplot().plot([0, 1], [1, 0])
-    save_figure(figure, final)
+    save_figure(figure, final, 100)
     ((written_to, final_existed),) = seen
     assert written_to != final and written_to.parent == tmp_path and written_to.suffix == ".png" and not final_existed
     assert final.read_bytes().startswith(b"\x89PNG") and os.listdir(tmp_path) == ["pose_errors.png"]

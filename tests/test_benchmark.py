@@ -1,6 +1,7 @@
 """The benchmark study (scenarios/studies/benchmark.yaml): its cells, run as `vsim run` would, and its tables."""
 import json
 import shlex
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -71,7 +72,7 @@ def test_the_figures_say_what_ran_and_how_fast(tmp_path, monkeypatch):
     from matplotlib.figure import Figure
 
     drawn = []
-    monkeypatch.setattr(Figure, "savefig", lambda figure, path, **kwargs: drawn.append(figure))
+    monkeypatch.setattr(Figure, "savefig", lambda figure, path, **kwargs: (drawn.append(figure), Path(path).write_bytes(b"")))
     records = [
         {"target": "face", "controller": "ibvs", "sensing": "ideal", "test": "roll_090", "family": "roll", "outcome": "ok",
          "time_to_converge_s": 0.4},

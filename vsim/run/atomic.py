@@ -47,3 +47,13 @@ def atomic_output(final: str | Path) -> Iterator[Path]:
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
+
+
+def save_figure(figure, path: str | Path, dpi: int) -> Path:
+    """Save the matplotlib ``figure`` as the PNG ``path`` at ``dpi``, atomically (a killed run leaves no empty PNG
+    under that name)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(path) as temporary:
+        figure.savefig(temporary, dpi=dpi, format="png")
+    return path

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from vsim.resources import scenarios_dir
+from vsim.run.atomic import save_figure
 from vsim.study.parts import Referee, register_referee
 
 STUDY_PATH = scenarios_dir() / "studies" / "benchmark.yaml"
@@ -206,7 +207,7 @@ def roll_figure(records: list[dict], angles: list[float], path: Path) -> None:
         loc="outside lower center", ncols=min(4, len(present)), fontsize=6, frameon=False,
     )
     figure.suptitle("roll tests: outcome (number = seconds to converge)", fontsize=8)
-    figure.savefig(path, dpi=100)
+    save_figure(figure, path, 100)
 
 
 def _square(x: float, y: float, colour: str):
@@ -238,4 +239,4 @@ def success_rate_figure(records: list[dict], path: Path) -> None:
     ax.set_xlabel("share of the suite's tests passed (ok)", fontsize=7)
     ax.tick_params(axis="x", labelsize=7)
     ax.legend(fontsize=7)
-    figure.savefig(path, dpi=100)
+    save_figure(figure, path, 100)

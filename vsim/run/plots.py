@@ -16,8 +16,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from vsim.math.se3 import so3_log
-from vsim.run.atomic import atomic_output
+from vsim.math.se3 import Pose, so3_log
+from vsim.run.atomic import save_figure
+from vsim.run.metrics import pose_errors as metric_pose_errors
 from vsim.run.runner import RunResult, build_target
 
 _DPI = 120
@@ -47,16 +48,16 @@ def goal_pixels(result: RunResult) -> np.ndarray:
 
 
 def pose_errors(result: RunResult) -> dict[str, np.ndarray]:
-    """Per step: position error d - d* (K, 3) m, rotation error log(R R*^T) (K, 3) deg, and their norms."""
+    """Per step: the components of the position error d - d* (K, 3) m and of the rotation error log(R R*^T) (K, 3)
+    deg, and the norms the metrics score (:func:`vsim.run.metrics.pose_errors`)."""
     poses = result.trajectory.target_in_camera
     goal = result.goal_pose
-    position = poses[:, :3, 3] - goal.d
-    rotation = np.degrees(so3_log(poses[:, :3, :3] @ goal.R.T))
+    position_norm, rotation_norm = metric_pose_errors(Pose.from_matrix(poses), goal)
     return {
-        "position": position,
-        "position_norm": np.linalg.norm(position, axis=1),
-        "rotation": rotation,
-        "rotation_norm": np.linalg.norm(rotation, axis=1),
+        "position": poses[:, :3, 3] - goal.d,
+        "position_norm": position_norm,
+        "rotation": np.degrees(so3_log(poses[:, :3, :3] @ goal.R.T)),
+        "rotation_norm": rotation_norm,
     }
 
 
@@ -241,14 +242,6 @@ RUN_PLOTS = {
 }
 
 
-def save_figure(figure: Figure, path: Path) -> Path:
-    """Save ``figure`` as the PNG ``path``, atomically (a killed run leaves no empty PNG under that name)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_output(path) as temporary:
-        figure.savefig(temporary, dpi=_DPI)
-    return path
-
-
 def run_plot_files(directory: str | Path) -> list[Path]:
     """The files :func:`write_run_plots` may write in ``directory``."""
     return [Path(directory) / f"{name}.png" for name in RUN_PLOTS]
@@ -260,5 +253,5 @@ def write_run_plots(result: RunResult, directory: str | Path) -> list[Path]:
     for path, plot in zip(run_plot_files(directory), RUN_PLOTS.values()):
         figure = plot(result)
         if figure is not None:
-            written.append(save_figure(figure, path))
+            written.append(save_figure(figure, path, _DPI))
     return written

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vsim.run.atomic import atomic_output
+from vsim.run.atomic import save_figure
 from vsim.study import results
 from vsim.study.spec import StudyError
 
@@ -138,7 +138,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
             ax.barh([i + (k - (len(counts) - 1) / 2) * height for i in range(len(summary))], shares, height, label=name)
         ax.set_xlim(0, 1)
         ax.legend(fontsize=7)
-        written.append(_save(fig, directory / COUNTS_PLOT))
+        written.append(save_figure(fig, directory / COUNTS_PLOT, 100))
     for name in spec.get("tally", []):
         fig, ax = figure(f"{name} per row")
         values = list(dict.fromkeys(value for row in summary for value in row[name]))
@@ -150,7 +150,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
         ax.set_xlabel("trials", fontsize=7)
         if values:  # a tally of no trials (every run succeeded) has no bars to name
             ax.legend(fontsize=7)
-        written.append(_save(fig, directory / _plot_name(name)))
+        written.append(save_figure(fig, directory / _plot_name(name), 100))
     medians = spec.get("median", [])
     if medians:
         name = medians[0]
@@ -162,7 +162,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
                        positions=range(len(data)), widths=0.6)
             ax.set_yticks(range(len(labels)), labels, fontsize=7)
             ax.set_xlabel(name, fontsize=7)
-            written.append(_save(fig, directory / _plot_name(name)))
+            written.append(save_figure(fig, directory / _plot_name(name), 100))
     return written
 
 
@@ -176,7 +176,3 @@ def _positions(frame, keys: list[str]) -> dict[tuple, list[int]]:
     return groups
 
 
-def _save(fig, path: Path) -> Path:
-    with atomic_output(path) as temporary:
-        fig.savefig(temporary, dpi=100)
-    return path
