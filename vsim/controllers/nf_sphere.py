@@ -92,7 +92,6 @@ class NFSphere(Controller):
         self.law = self.choice("law", LAWS)
         self.measurement = self.choice("measurement", self.MEASUREMENTS)
         self.positive("K", *self.KAPPAS)
-        self.positive("B", "B_angular", allow_zero=True)
         g = self.gains
         try:
             self.safe = SafeSet(g["theta"], g["lambda_min"], g["lambda_max"], g["epsilon"])
