@@ -161,3 +161,32 @@ def test_the_widest_distorted_radius_is_where_the_sampled_lens_map_first_turns_b
 @pytest.mark.parametrize("k1, k2", [(0.3, 0.0), (-1.0, 1.0), (0.0, 0.0)])
 def test_a_lens_map_that_never_turns_back_has_no_widest_radius(k1, k2):
     assert widest_distorted_radius(k1, k2) == float("inf")
+
+
+@pytest.mark.parametrize("lens, seen", [("[0, 0]", [False, True, True, False]), ("[-0.25, 0.05]", [True, True, True, True])])
+def test_the_truths_view_is_what_the_lens_shows(lens, seen):
+    """A barrel lens brings features beyond the pinhole image into view: the true state says so (it judged the
+    pinhole image: features_lost while the camera found every tag), and the rendered sensor finds what it says."""
+    from vsim.run.runner import Simulation
+    from vsim.run.scenario import load_scenario
+
+    scenario = load_scenario("scenarios/quickstart.yaml", ["sensing.mode=rendered", "duration_s=0.1", f"sensing.distortion={lens}"])
+    simulation = Simulation(scenario)
+    try:
+        simulation.worlds.reset(Pose.stack([Pose(np.eye(3), [0.52, 0.30, 1.0])]))
+        simulation.sensor.reset()
+        truth = simulation.worlds.truth(simulation.worlds.all)
+        measured = simulation.sensor.measure(truth)
+    finally:
+        simulation.close()
+    assert truth.view.visible[0].tolist() == seen and measured.visible[0].tolist() == seen
+
+
+def test_a_start_the_lens_pushes_out_of_the_image_is_refused(tmp_path, capsys):
+    from vsim.cli import main
+
+    argv = ["run", "scenarios/quickstart.yaml", "--set", "sensing.mode=rendered", "--set", "sensing.distortion=[0.3, 0]",
+            "--set", "initial.target_in_camera.position=[0.44, 0.0, 1.0]", "--set", "initial.target_in_camera.rotation.angle_deg=0",
+            "--metrics", str(tmp_path / "m.json")]
+    assert main(argv) == 2 and "features p0, p3 outside the image" in capsys.readouterr().err
+    assert not (tmp_path / "m.json").exists()

@@ -31,7 +31,14 @@ def _floats(values) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Camera:
-    """Intrinsics ``K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]`` and image size in pixels."""
+    """Intrinsics ``K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]``, image size in pixels and the lens's radial
+    distortion ``(k1, k2)`` (none by default).
+
+    Pixels are ideal (pinhole) pixels everywhere: projections, measurements (a lens's sensor undistorts what it
+    finds) and the controllers' features. The lens says only where an ideal pixel is formed in the image
+    (:meth:`distort`): :meth:`in_image` and :meth:`border_margin` judge that position, so a point the lens forms
+    beyond the image's edge is out of view, and one a barrel lens brings in from beyond the pinhole image is in.
+    """
 
     width: int
     height: int
@@ -40,6 +47,7 @@ class Camera:
     cx: float
     cy: float
     skew: float = 0.0
+    lens: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if int(self.width) != self.width or int(self.height) != self.height or self.width <= 0 or self.height <= 0:
@@ -134,14 +142,24 @@ class Camera:
         rays = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
         return rays / np.sqrt((rays * rays).sum(axis=-1, keepdims=True))
 
+    def distort(self, pixels: np.ndarray) -> np.ndarray:
+        """(..., 2) where the lens forms ideal pixels: x_d = x (1 + k1 r^2 + k2 r^4) in normalised coordinates, r^2 =
+        x^2 + y^2 (OpenCV's radial model); the pixels themselves without a lens."""
+        k1, k2 = self.lens
+        if k1 == 0.0 and k2 == 0.0:
+            return _floats(pixels)
+        xy = self.pixel_to_normalized(pixels)
+        r2 = (xy * xy).sum(axis=-1, keepdims=True)
+        return self.normalized_to_pixel(xy * (1.0 + k1 * r2 + k2 * r2 * r2))
+
     def in_image(self, pixels: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """True where a pixel lies inside the image, at least ``margin`` px from the border (NaN: False)."""
+        """True where an ideal pixel is formed inside the image, at least ``margin`` px from the border (NaN: False)."""
         return self.border_margin(pixels) >= margin
 
     def border_margin(self, pixels: np.ndarray) -> np.ndarray:
-        """Signed distance (px) of each pixel to the image's edge, min(u + 1/2, width - 1/2 - u, v + 1/2,
-        height - 1/2 - v): negative outside, NaN for NaN pixels."""
-        uv = _floats(pixels)
+        """Signed distance (px) to the image's edge of where each ideal pixel is formed (:meth:`distort`), min(u +
+        1/2, width - 1/2 - u, v + 1/2, height - 1/2 - v): negative outside, NaN for NaN pixels."""
+        uv = self.distort(pixels)
         return np.minimum(uv + PIXEL_HALF, self.size - PIXEL_HALF - uv).min(axis=-1)
 
     @cached_property

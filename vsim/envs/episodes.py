@@ -55,7 +55,7 @@ class Episodes:
         self.count = count
         self.action = action
         self.action_scale = np.asarray(action_scale, dtype=float)
-        self.camera = scenario.camera.camera()
+        self.camera = scenario.sensor_camera()
         self.target = build_target(scenario)
         self.estimate = build_estimate(scenario, self.camera, self.target)
         self.scene = build_scene(scenario, self.camera, self.target)

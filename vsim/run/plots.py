@@ -42,7 +42,7 @@ def _colours(result: RunResult) -> np.ndarray:
 
 def goal_pixels(result: RunResult) -> np.ndarray:
     """(N, 2) pixels of the features at the goal pose, projected with the true camera."""
-    camera = result.scenario.camera.camera()
+    camera = result.scenario.sensor_camera()
     target = build_target(result.scenario)
     return camera.project(result.goal_pose.apply(target.points))
 
@@ -68,7 +68,7 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     """Feature trajectories in the image plane: true (solid where the feature is visible, dotted where it is hidden
     or outside the image), measured (dots), start (o), goal (*), border."""
     trajectory = result.trajectory
-    camera = result.scenario.camera.camera()
+    camera = result.scenario.sensor_camera()
     figure = Figure(figsize=(7.0, 7.0 * camera.height / camera.width + 0.8), layout="constrained")
     FigureCanvasAgg(figure)
     ax = figure.subplots()
@@ -178,7 +178,7 @@ def plot_visibility(result: RunResult) -> Figure:
     the feature depths."""
     trajectory = result.trajectory
     time = trajectory.time
-    camera = result.scenario.camera.camera()
+    camera = result.scenario.sensor_camera()
     margins = camera.border_margin(trajectory.true_pixels)  # (K, P); NaN (a gap) where a feature has no image
     figure, (margin_ax, depth_ax) = _figure(2)
     margin_ax.plot(time, margins.min(axis=1), "k", lw=1.5, label="min over features")

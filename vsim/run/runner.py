@@ -176,7 +176,7 @@ class Simulation:
         if seeds is None:
             seeds = [scenario.seed] * (1 if poses is None else len(poses[1]))
         self.seeds = checked_seeds(seeds)
-        self.camera = scenario.camera.camera()
+        self.camera = scenario.sensor_camera()
         self.target = build_target(scenario)
         self.estimate = build_estimate(scenario, self.camera, self.target)
         try:

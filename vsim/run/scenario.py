@@ -19,6 +19,7 @@ import re
 import stat
 import types
 import typing
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -467,6 +468,15 @@ class Scenario(Strict):
         if any(ord(char) < 32 or ord(char) == 127 for char in name):
             raise ValueError("control characters (a newline, a tab, ...) are not accepted; use one line of text")
         return name
+
+    def sensor_camera(self) -> Camera:
+        """The camera the sensor has: the scenario's intrinsics and, for the rendered sensor, the lens of
+        ``sensing.distortion``, which decides what is in view (the truth's visibility, the start checks, the random
+        poses' margins, features_lost and the FOV metrics: :class:`vsim.camera.Camera`)."""
+        camera = self.camera.camera()
+        if self.sensing.mode == "rendered" and any(self.sensing.distortion):
+            camera = replace(camera, lens=(float(self.sensing.distortion[0]), float(self.sensing.distortion[1])))
+        return camera
 
     @model_validator(mode="after")
     def _sensing_fits_the_loop_and_the_lens(self) -> "Scenario":

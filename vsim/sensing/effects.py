@@ -21,7 +21,7 @@ turns it into the camera's image, in the order light takes:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -95,6 +95,7 @@ class Distortion:
     remap that makes the distorted image from it, and the undistortion of measured pixels."""
 
     def __init__(self, camera: Camera, k1: float, k2: float):
+        self.camera = camera
         self.K = camera.K
         self.coefficients = np.array([k1, k2, 0.0, 0.0, 0.0])
         u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
@@ -114,15 +115,9 @@ class Distortion:
         return cv2.remap(image, self.map_u, self.map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     def distort(self, pixels: np.ndarray) -> np.ndarray:
-        """(..., 2) where the lens forms ideal pixels ``pixels`` in the distorted image (NaN stays NaN)."""
-        pixels = np.asarray(pixels, dtype=np.float64)
-        flat = pixels.reshape(-1, 2)
-        finite = np.isfinite(flat).all(axis=-1)
-        out = np.full(flat.shape, np.nan)
-        if finite.any():
-            rays = cv2.convertPointsToHomogeneous(cv2.undistortPoints(flat[finite].reshape(-1, 1, 2), self.K, None))
-            out[finite] = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), self.K, self.coefficients)[0].reshape(-1, 2)
-        return out.reshape(pixels.shape)
+        """(..., 2) where the lens forms ideal pixels ``pixels`` in the distorted image (NaN stays NaN):
+        :meth:`vsim.camera.Camera.distort` of the camera with this lens."""
+        return replace(self.camera, lens=(float(self.coefficients[0]), float(self.coefficients[1]))).distort(pixels)
 
     def undistort(self, pixels: np.ndarray) -> np.ndarray:
         """(..., 2) ideal pixels of distorted ones (NaN stays NaN)."""

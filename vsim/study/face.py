@@ -139,7 +139,7 @@ def draw_pose(chart: FaceChart, camera, target, box: Box, rng: np.random.Generat
 
 def chart_of(scenario) -> tuple[FaceChart, object, object]:
     """The true chart of a face scenario (the controllers' estimates are exact in the study), its camera, target."""
-    camera = scenario.camera.camera()
+    camera = scenario.sensor_camera()
     target = build_target(scenario)
     return FaceChart.for_camera(camera, target.rho), camera, target
 

@@ -157,7 +157,7 @@ class ScenarioSampler(Sampler):
 
     def __init__(self, params, scenario):
         super().__init__(params, scenario)
-        self.camera = scenario.camera.camera()
+        self.camera = scenario.sensor_camera()
         self.target = build_target(scenario)
 
     def draw(self, trial: TrialRef) -> Draw:

@@ -197,7 +197,7 @@ def study_sampler(scenario, distance_m=DISTANCE_M, margin_px: float = MARGIN_PX)
     """The start sampler of a Sec. 4 scenario: its camera, target, goal and the cone C of its gains."""
     goal = scenario.goal.target_in_camera.pose()
     cone = cone_c(goal, scenario.controller.gains)
-    return StartSampler(scenario.camera.camera(), build_target(scenario), goal, cone, tuple(distance_m), margin_px)
+    return StartSampler(scenario.sensor_camera(), build_target(scenario), goal, cone, tuple(distance_m), margin_px)
 
 
 # -- what a run shows ------------------------------------------------------------------------

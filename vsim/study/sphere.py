@@ -355,7 +355,7 @@ class SphereSafeSet(Sampler):
         if scenario.target.type == "marked_sphere" and scenario.target.radius != RHO:
             raise StudyError(f"sampler sphere_safe_set: the marked sphere's radius must be {RHO} m (its draws' rho)")
         self.target = target_kind(scenario)
-        self.camera = scenario.camera.camera()
+        self.camera = scenario.sensor_camera()
         self.safe = safe_set(scenario.controller.gains)
 
     def draw(self, trial: TrialRef) -> Draw:
