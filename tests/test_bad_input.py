@@ -268,7 +268,14 @@ def test_a_file_that_is_not_a_saved_run_is_named_so(tmp_path, capsys, monkeypatc
 def test_a_study_file_given_to_run_is_named_as_one(tmp_path, capsys, monkeypatch):
     study = ROOT / "scenarios" / "studies" / "paper002_sec4.yaml"
     err = refused(["run", study], tmp_path, capsys, monkeypatch)
-    assert "is a study file (it has bases or parts), not a scenario; run it with vsim sweep" in err
+    assert "is a study file (it has parts and no target), not a scenario; run it with vsim sweep" in err
+
+
+def test_a_study_file_with_its_bases_misspelt_is_read_as_a_study(tmp_path, capsys, monkeypatch):
+    """Old: `base:` made it a scenario file ("--trials: required with a scenario file", or "target: Field required")."""
+    (tmp_path / "s.yaml").write_text("name: s\nbase: {ibvs: sweep_face_ibvs}\ntrials: 2\n")
+    err = refused(["sweep", "s.yaml", "--out", "out"], tmp_path, capsys, monkeypatch)
+    assert err.startswith("error: study s.yaml: base: unknown field; accepted: bases, batch_size,")
 
 
 def test_export_refuses_a_textures_folder_that_is_a_file(tmp_path, capsys, monkeypatch):

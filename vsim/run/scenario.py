@@ -762,13 +762,23 @@ def parse_yaml(text: str) -> Any:
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
     data = load_scenario_data(path)
     if is_study_file(data):
-        raise ScenarioError(f"scenario: {path} is a study file (it has bases or parts), not a scenario; run it with vsim sweep")
+        found = next(name for name in STUDY_ONLY_FIELDS if name in data)
+        raise ScenarioError(f"scenario: {path} is a study file (it has {found}{'' if 'target' in data else ' and no target'}), "
+                            "not a scenario; run it with vsim sweep")
     return parse_scenario(apply_overrides(data, list(overrides or [])))
 
 
+#: Fields only a study file has: a file without a target that holds one is a study file (its missing ``bases``,
+#: say misspelt ``base``, then reads as the study's own error).
+STUDY_ONLY_FIELDS = ("bases", "parts", "base", "grid", "trials", "batch_size", "sampler", "referee", "report")
+
+
 def is_study_file(data) -> bool:
-    """A study file holds ``bases`` or ``parts``; a scenario file holds a target and a controller."""
-    return isinstance(data, dict) and ("bases" in data or "parts" in data)
+    """A study file holds ``bases`` or ``parts`` (or, without a target, another field only studies have); a scenario
+    file holds a target and a controller."""
+    if not isinstance(data, dict):
+        return False
+    return "bases" in data or "parts" in data or ("target" not in data and any(name in data for name in STUDY_ONLY_FIELDS))
 
 
 def dump_scenario(scenario: Scenario) -> str:
