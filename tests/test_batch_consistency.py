@@ -55,3 +55,19 @@ def test_worlds_stepped_together_equal_each_world_alone(case):
         for key in RECORDED:
             assert np.array_equal(batched[key], single[key], equal_nan=True), (case, world, key)
         assert results[world].metrics.termination == result.metrics.termination
+
+
+def test_trajectories_hold_only_the_steps_recorded():
+    """Of 200 worlds 199 end at their first step (their target far off the image): the trajectories share one block
+    of the rows recorded, not one of (steps x worlds) (a 1000-world batch of this kind grew by 327 MB)."""
+    scenario = load_scenario(SCENARIOS / "quickstart.yaml", ["duration_s=3"])
+    alone = Simulation(scenario)
+    start, goal = alone.initial_pose[0], alone.goal_pose[0]
+    alone.close()
+    starts = Pose.stack([start] * 200)
+    starts.d[1:, 0] = 5.0  # beyond the image: features lost at once
+    results = run_simulation(Simulation(scenario, list(range(200)), poses=(starts, Pose.stack([goal] * 200))))
+    recorded = sum(result.metrics.steps for result in results)
+    assert results[0].metrics.steps > 100 and all(result.metrics.steps == 1 for result in results[1:])
+    block = results[0].trajectory.time.base
+    assert block is not None and block.size == recorded and results[7].trajectory.time.base is block

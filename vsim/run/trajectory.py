@@ -153,32 +153,26 @@ class EpisodeLog:
 
 def _trajectories(steps: list[StepRecord], count: int, command_kind: str) -> list[Trajectory]:
     """The Trajectory of each of ``count`` worlds from StepRecords in step order, in which each world takes part
-    from the first step until its run ends (worlds stop; none starts late): world w's rows are those of the
-    steps before its length. Each field is laid out as (steps, worlds, ...) once; a trajectory is a view of it."""
-    lengths = np.bincount(np.concatenate([step.worlds for step in steps]), minlength=count)
+    from the first step until its run ends (worlds stop; none starts late). Each field's recorded rows are put in
+    world order once (stable: each world's in step order), as many rows as were recorded; a trajectory is a slice
+    of that (a (steps x worlds) layout cost memory for every world at every step, ended or not)."""
+    worlds = np.concatenate([step.worlds for step in steps])
+    order = np.argsort(worlds, kind="stable")
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(worlds, minlength=count))])
     columns = {
-        name: _by_step_and_world(steps, count, lambda step, name=name: getattr(step, name))
+        name: np.concatenate([getattr(step, name) for step in steps])[order]
         for name in StepRecord._fields if name not in ("worlds", "info")
     }
     keys = list(dict.fromkeys(key for step in steps for key in step.info))
-    info = {key: _by_step_and_world(steps, count, lambda step, key=key: _info_column(step, key)) for key in keys}
+    info = {key: np.concatenate([_info_column(step, key) for step in steps])[order] for key in keys}
     return [
         Trajectory(
-            **{name: column[: lengths[world], world] for name, column in columns.items()},
-            info={key: column[: lengths[world], world] for key, column in info.items()},
+            **{name: column[bounds[world] : bounds[world + 1]] for name, column in columns.items()},
+            info={key: column[bounds[world] : bounds[world + 1]] for key, column in info.items()},
             command_kind=command_kind,
         )
         for world in range(count)
     ]
-
-
-def _by_step_and_world(steps: list[StepRecord], count: int, field) -> np.ndarray:
-    """(steps, count, ...): the rows ``field(step)`` of each step placed at their worlds."""
-    first = field(steps[0])
-    out = np.zeros((len(steps), count) + first.shape[1:], dtype=first.dtype)
-    for k, step in enumerate(steps):
-        out[k, step.worlds] = field(step)
-    return out
 
 
 def _info_column(step: StepRecord, key: str) -> np.ndarray:
