@@ -117,6 +117,10 @@ INVALID = {
         edited(lambda d: d.update(target={"type": "truncated_pyramid"}, controller={"type": "two_stage_homography", "gains": {"lambda1": 0.9, "lambda3": 0.85}})),
         "controller.gains.lambda3: M (24) needs lambda1 > lambda2 > lambda3 > 0",
     ),
+    "a two-stage gain not positive": (
+        edited(lambda d: d.update(target={"type": "truncated_pyramid"}, controller={"type": "two_stage_homography", "gains": {"z_star_initial": 0}})),
+        "controller.gains.z_star_initial: must be > 0, got 0",
+    ),
     "unknown target type": (edited(lambda d: d.update(target={"type": "cube"})), "target: unknown target type; accepted: marked_sphere"),
     "two rotation forms": (
         edited(lambda d: d["initial"]["target_in_camera"].update(rotation={"axis": [0, 0, 1], "angle_deg": 3, "rpy_deg": [0, 0, 0]})),

@@ -39,7 +39,7 @@ import numpy as np
 
 from vsim.controllers.base import Command, Controller, ControllerError, Estimate, register
 from vsim.math.se3 import rotation_angle
-from vsim.math.two_stage import TwoStageGains, TwoStageLaw, paper_sec4_poses, rotation_lyapunov
+from vsim.math.two_stage import EigenvalueOrderError, TwoStageGains, TwoStageLaw, paper_sec4_poses, rotation_lyapunov
 from vsim.measurement import Measurement
 from vsim.vision.homography import RULES, HomographyReconstructor, Reconstruction
 
@@ -91,7 +91,7 @@ class TwoStageHomography(Controller):
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
         super().__init__(goal, estimate, gains)
         g = self.gains
-        self._check_gains(g)
+        self.positive("decomposition_margin_px", allow_zero=True)
         pixels = np.asarray(goal.pixels, dtype=float)
         if pixels.shape[1:] != (8, 2) or not np.all(np.isfinite(pixels[:, :4])):
             raise ControllerError(
@@ -104,12 +104,17 @@ class TwoStageHomography(Controller):
             )
         except ValueError as error:
             raise ControllerError(f"controller '{self.name}': {error}") from error
-        self.law = TwoStageLaw(
-            self.reconstructor.desired_centroid,
-            TwoStageGains(g["k1"], g["k2"], g["k3"], g["k4"], g["kz"], g["gamma"]),
-            (g["lambda1"], g["lambda2"], g["lambda3"]),
-            g["z_star_initial"],
-        )
+        try:  # the law checks its gains (15)-(17) and M's eigenvalues (24)
+            self.law = TwoStageLaw(
+                self.reconstructor.desired_centroid,
+                TwoStageGains(g["k1"], g["k2"], g["k3"], g["k4"], g["kz"], g["gamma"]),
+                (g["lambda1"], g["lambda2"], g["lambda3"]),
+                g["z_star_initial"],
+            )
+        except EigenvalueOrderError as error:
+            raise ControllerError(f"controller.gains.{self._blamed_eigenvalue()}: {error}") from None
+        except ValueError as error:
+            raise ControllerError(f"controller.gains.{error}") from None
         count = self.num_worlds
         self.previous_rotation = np.tile(np.eye(3), (count, 1, 1))  # the decomposition's last choice
         self.has_previous = np.zeros(count, dtype=bool)
@@ -119,22 +124,13 @@ class TwoStageHomography(Controller):
         self.last_info = {key: np.full(count, np.nan) for key in INFO_KEYS}
         self.reset()
 
-    @staticmethod
-    def _check_gains(g: dict) -> None:
-        for name in ("k1", "k2", "k3", "k4", "kz", "gamma", "z_star_initial"):
-            if not g[name] > 0.0:
-                raise ControllerError(f"controller.gains.{name}: must be positive, got {g[name]}")
-        if g["decomposition_margin_px"] < 0.0:
-            raise ControllerError("controller.gains.decomposition_margin_px: must not be negative")
-        if not g["lambda1"] > g["lambda2"] > g["lambda3"] > 0.0:
-            defaults = TwoStageHomography.default_gains
-            pairs = (("lambda1", "lambda2"), ("lambda2", "lambda3"))
-            upper, lower = next(((a, b) for a, b in pairs if not g[a] > g[b]), ("lambda3", "lambda3"))  # else lambda3 <= 0
-            blamed = lower if g[lower] != defaults[lower] or g[upper] == defaults[upper] else upper  # the one given
-            raise ControllerError(
-                f"controller.gains.{blamed}: M (24) needs lambda1 > lambda2 > lambda3 > 0, got "
-                f"{g['lambda1']}, {g['lambda2']}, {g['lambda3']}"
-            )
+    def _blamed_eigenvalue(self) -> str:
+        """The lambda to name where M's eigenvalues are out of order: of the first pair out of order, the one given
+        (not left at its default), the lower where both or neither were; lambda3 where only lambda3 <= 0."""
+        g, defaults = self.gains, TwoStageHomography.default_gains
+        pairs = (("lambda1", "lambda2"), ("lambda2", "lambda3"))
+        upper, lower = next(((a, b) for a, b in pairs if not g[a] > g[b]), ("lambda3", "lambda3"))
+        return lower if g[lower] != defaults[lower] or g[upper] == defaults[upper] else upper
 
     def reset(self, worlds: np.ndarray | None = None) -> None:
         rows = slice(None) if worlds is None else worlds

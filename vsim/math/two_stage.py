@@ -93,13 +93,19 @@ def eigenbasis(y_star: np.ndarray) -> np.ndarray:
     return np.stack([n1, second, third], axis=-1)
 
 
+class EigenvalueOrderError(ValueError):
+    """M's eigenvalues (24) not in the order lambda1 > lambda2 > lambda3 > 0."""
+
+
 def attitude_weight_matrix(
     y_star: np.ndarray, eigenvalues: tuple[float, float, float] = PAPER_EIGENVALUES
 ) -> np.ndarray:
     """M = U diag(lambda1, lambda2, lambda3) U^T, eq. (24), with M y* = lambda1 y*; (..., 3, 3)."""
     lambdas = np.asarray(eigenvalues, dtype=float)
     if not (lambdas[0] > lambdas[1] > lambdas[2] > 0.0):
-        raise ValueError("M (24) needs eigenvalues lambda1 > lambda2 > lambda3 > 0")
+        raise EigenvalueOrderError(
+            f"M (24) needs lambda1 > lambda2 > lambda3 > 0, got {lambdas[0]:g}, {lambdas[1]:g}, {lambdas[2]:g}"
+        )
     U = eigenbasis(y_star)
     return np.einsum("...ik,k,...jk->...ij", U, lambdas, U)
 
@@ -174,7 +180,7 @@ class TwoStageGains:
     def __post_init__(self) -> None:
         for name in ("k1", "k2", "k3", "k4", "kz", "gamma"):
             if not getattr(self, name) > 0.0:
-                raise ValueError(f"two-stage gain {name} must be positive")
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
 
 
 class TwoStageOutput(NamedTuple):
@@ -203,7 +209,7 @@ class TwoStageLaw:
         z_star_initial: float = 1.5,
     ):
         if not z_star_initial > 0.0:
-            raise ValueError("the initial depth estimate z_star_initial must be positive")
+            raise ValueError(f"z_star_initial: must be > 0, got {z_star_initial}")
         self.y_star = np.asarray(y_star, dtype=float).reshape(-1, 3)
         self.gains = gains
         self.M = attitude_weight_matrix(self.y_star, eigenvalues)
