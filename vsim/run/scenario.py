@@ -531,11 +531,18 @@ class Scenario(Strict):
         return self
 
 
+def validation_error_parts(error: ValidationError, deepest: bool = False) -> tuple[dict, list, str]:
+    """(the error entry, its field path without pydantic's names of union members, its message without pydantic's
+    'Value error, ') of a validation error's first entry, or (``deepest``) of the one read furthest: the one
+    message every schema's one-line error starts from (scenarios, study files, samplers' and referees' params)."""
+    entries = error.errors()
+    first = max(entries, key=lambda entry: len(entry["loc"])) if deepest else entries[0]
+    return first, [part for part in first["loc"] if not union_member(part)], first["msg"].removeprefix("Value error, ")
+
+
 def _format_error(error: ValidationError) -> str:
-    first = error.errors()[0]
-    loc = [part for part in first["loc"] if part not in _TARGET_SPECS and not union_member(part)]
-    path = ".".join(str(part) for part in loc)
-    message = first["msg"].removeprefix("Value error, ")
+    first, loc, message = validation_error_parts(error)
+    path = ".".join(str(part) for part in loc if part not in _TARGET_SPECS)
     named = re.match(r"([a-z_][a-z0-9_]*)(\.\d+)?: ", message)
     if named and named.group(1) in _accepted_fields(tuple(first["loc"])):  # a section's check naming its field
         path, message = ".".join(filter(None, [path, named.group(0)[:-2]])), message[named.end():]

@@ -26,7 +26,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from vsim.math.se3 import Pose, matrix_to_quat
 from vsim.run.metrics import RunMetrics
 from vsim.run.runner import build_target, scenario_poses
-from vsim.run.scenario import PoseSpec
+from vsim.run.scenario import PoseSpec, validation_error_parts
 from vsim.study.spec import StudyError
 
 MODULES = ("vsim.study.face", "vsim.study.sphere", "vsim.study.pyramid", "vsim.run.benchmark")  # built-in parts
@@ -138,9 +138,9 @@ def part_params(kind: str, spec: dict):
     try:
         return cls, cls.Params.model_validate(values)
     except ValidationError as error:
-        first = error.errors()[0]
-        where = ".".join(str(part) for part in first["loc"])
-        message = "unknown parameter" if first["type"] == "extra_forbidden" else first["msg"].removeprefix("Value error, ")
+        first, loc, message = validation_error_parts(error)
+        where = ".".join(str(part) for part in loc)
+        message = "unknown parameter" if first["type"] == "extra_forbidden" else message
         accepted = ", ".join(cls.Params.model_fields) or "none"
         raise StudyError(f"{kind}.{where}: {message} (the {cls.name} {kind} takes: {accepted})") from None
 

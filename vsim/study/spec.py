@@ -49,7 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from vsim.resources import bundled_scenario
 from vsim.run.scenario import (
     MAX_SEED, ScenarioError, apply_overrides, is_study_file, load_scenario_data, parse_scenario, parse_yaml, scenario_file,
-    union_member,
+    validation_error_parts,
 )
 
 COMPONENTS = ("sampler", "referee")
@@ -210,10 +210,8 @@ class Condition:
 
 def _message(error: ValidationError, where: str) -> str:
     """One line: the field's path (without pydantic's names of the union's members), what is wrong, what is accepted."""
-    first = max(error.errors(), key=lambda entry: len(entry["loc"]))  # of a union's members, the one read furthest
-    parts = [part for part in first["loc"] if not union_member(part)]
+    first, parts, message = validation_error_parts(error, deepest=True)  # of a union's members, the one read furthest
     loc = ".".join(str(part) for part in parts)
-    message = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
         accepted = sorted(_BaseEntry.model_fields) if "bases" in parts else _study_fields(parts[:-1])
         message = "unknown field" + (f"; accepted: {', '.join(accepted)}" if accepted else "")
