@@ -8,7 +8,8 @@ import pytest
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose, rot_x
-from vsim.sensing.effects import Distortion, ImageEffects, finish, widest_distorted_radius
+from vsim.camera import widest_distorted_radius
+from vsim.sensing.effects import Distortion, ImageEffects, finish
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
@@ -190,3 +191,15 @@ def test_a_start_the_lens_pushes_out_of_the_image_is_refused(tmp_path, capsys):
             "--metrics", str(tmp_path / "m.json")]
     assert main(argv) == 2 and "features p0, p3 outside the image" in capsys.readouterr().err
     assert not (tmp_path / "m.json").exists()
+
+
+def test_directions_beyond_where_the_lens_turns_back_are_not_in_view():
+    """r (1 + k1 r^2) with k1 = -0.25 turns back at r = 1/sqrt(0.75) and comes back inside the image further out: a
+    point 63 deg off the axis mapped to u = 248-384 and was 'in view' (never rendered)."""
+    from vsim.camera import lens_turning_radius
+
+    camera = Camera(640, 480, 579.4, 579.4, 320.0, 240.0, lens=(-0.25, 0.0))
+    assert lens_turning_radius(-0.25, 0.0) == pytest.approx(1.0 / np.sqrt(0.75))
+    ideal = camera.normalized_to_pixel(np.array([[0.5, 0.0], [1.1, 0.0], [2.0, 0.0]]))
+    assert camera.in_image(ideal).tolist() == [True, False, False]
+    assert np.isnan(camera.distort(ideal)[2]).all() and np.isfinite(camera.distort(ideal)[:2]).all()

@@ -29,6 +29,33 @@ def _floats(values) -> np.ndarray:
     return np.asarray(values, dtype=float)
 
 
+def lens_turning_radius(k1: float, k2: float) -> float:
+    """The ideal radius r (normalised coordinates) at which the radial map r (1 + k1 r^2 + k2 r^4) turns back, where
+    its slope 1 + 3 k1 r^2 + 5 k2 r^4 first reaches 0; inf where it never does. The lens forms no image of the
+    directions beyond it (the map would fold them back inside: two directions at one pixel).
+
+    The slope's roots in x = r^2, of 5 k2 x^2 + 3 k1 x + 1, as x = 2 / (-3 k1 -+ sqrt(9 k1^2 - 20 k2)): the form
+    that holds as k2 goes to 0 (x = -1 / (3 k1)) and for coefficients too small to divide by."""
+    a, b = 5.0 * k2, 3.0 * k1
+    discriminant = b * b - 4.0 * a
+    if discriminant < 0.0:
+        return float("inf")
+    with np.errstate(divide="ignore", over="ignore"):
+        roots = 2.0 / (-b - np.array([1.0, -1.0]) * np.sqrt(discriminant))
+    turns = roots[np.isfinite(roots) & (roots > 0.0)]
+    return float(np.sqrt(turns.min())) if len(turns) else float("inf")
+
+
+def widest_distorted_radius(k1: float, k2: float) -> float:
+    """The largest distorted radius the lens forms (normalised coordinates): the map's value at
+    :func:`lens_turning_radius`; inf where it never turns back. An image reaching beyond it is folded."""
+    r = lens_turning_radius(k1, k2)
+    if not math.isfinite(r):
+        return float("inf")
+    r2 = r * r
+    return float(r * (1.0 + k1 * r2 + k2 * r2 * r2))
+
+
 @dataclass(frozen=True)
 class Camera:
     """Intrinsics ``K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]``, image size in pixels and the lens's radial
@@ -144,13 +171,15 @@ class Camera:
 
     def distort(self, pixels: np.ndarray) -> np.ndarray:
         """(..., 2) where the lens forms ideal pixels: x_d = x (1 + k1 r^2 + k2 r^4) in normalised coordinates, r^2 =
-        x^2 + y^2 (OpenCV's radial model); the pixels themselves without a lens."""
+        x^2 + y^2 (OpenCV's radial model), NaN for directions at or beyond :func:`lens_turning_radius` (the lens
+        forms no image of them); the pixels themselves without a lens."""
         k1, k2 = self.lens
         if k1 == 0.0 and k2 == 0.0:
             return _floats(pixels)
         xy = self.pixel_to_normalized(pixels)
         r2 = (xy * xy).sum(axis=-1, keepdims=True)
-        return self.normalized_to_pixel(xy * (1.0 + k1 * r2 + k2 * r2 * r2))
+        formed = np.where(r2 < lens_turning_radius(k1, k2) ** 2, 1.0 + k1 * r2 + k2 * r2 * r2, np.nan)
+        return self.normalized_to_pixel(xy * formed)
 
     def in_image(self, pixels: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """True where an ideal pixel is formed inside the image, at least ``margin`` px from the border (NaN: False)."""

@@ -27,10 +27,9 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from vsim.camera import Camera
+from vsim.camera import Camera, widest_distorted_radius
 from vsim.math.se3 import Pose, axis_angle_to_matrix, quat_to_matrix, rpy_to_matrix
 from vsim.resources import bundled_scenario
-from vsim.sensing.effects import widest_distorted_radius
 
 #: The most physics steps one run may take (about a minute of MuJoCo for one world on this machine).
 MAX_PHYSICS_STEPS = 10_000_000

@@ -65,26 +65,6 @@ class ImageEffects:
         return np.round(255.0 * levels).astype(np.uint8)
 
 
-def widest_distorted_radius(k1: float, k2: float) -> float:
-    """The largest distorted radius r (1 + k1 r^2 + k2 r^4) (normalised coordinates) the lens forms before its radial
-    map turns back, where its slope 1 + 3 k1 r^2 + 5 k2 r^4 first reaches 0; inf where it never does. An image
-    reaching beyond it is folded: two directions meet at one pixel, and undistortion has no one answer there.
-
-    The slope's roots in x = r^2, of 5 k2 x^2 + 3 k1 x + 1, as x = 2 / (-3 k1 -+ sqrt(9 k1^2 - 20 k2)): the form
-    that holds as k2 goes to 0 (x = -1 / (3 k1)) and for coefficients too small to divide by."""
-    a, b = 5.0 * k2, 3.0 * k1
-    discriminant = b * b - 4.0 * a
-    if discriminant < 0.0:
-        return float("inf")
-    with np.errstate(divide="ignore", over="ignore"):
-        roots = 2.0 / (-b - np.array([1.0, -1.0]) * np.sqrt(discriminant))
-    turns = roots[np.isfinite(roots) & (roots > 0.0)]
-    if not len(turns):
-        return float("inf")
-    r2 = float(turns.min())
-    return float(np.sqrt(r2) * (1.0 + k1 * r2 + k2 * r2 * r2))
-
-
 #: cv2.undistortPoints' fixed-point iterations at most (it stops at 1e-10 first): strong barrel lenses that do not
 #: fold need up to a few thousand in the image's corners ((-0.8, 0.3): 2.7 px off after 50, 1e-5 after 1000).
 UNDISTORT_ITERATIONS = 10000
