@@ -650,3 +650,43 @@ def test_report_on_a_study_json_without_its_fields_is_no_study_folder(tmp_path, 
     (tmp_path / "study.json").write_text(json.dumps({"format": results.FORMAT, "study": "x"}))
     assert main(["report", str(tmp_path)]) == 2
     assert capsys.readouterr().err.startswith(f"error: report {tmp_path}: not a study folder")
+
+
+class _InterruptedInWait:
+    """An executor like Ray's (its wait cannot be interrupted by an exception): a Ctrl-C arrives during the wait
+    that returns a finished batch."""
+
+    workers, interruptible = 1, False
+
+    def __init__(self):
+        self.queue = []
+
+    free = property(lambda self: 0 if self.queue else 1)
+    busy = property(lambda self: len(self.queue))
+
+    def submit(self, batch):
+        self.queue.append(batch)
+
+    def wait(self):
+        from vsim.study.executors import Finished
+        from vsim.study.worker import run_batch
+
+        batch = self.queue.pop(0)
+        rows = run_batch(batch)
+        os.kill(os.getpid(), signal.SIGINT)
+        return [Finished(batch, rows)]
+
+    def close(self, cancel=False):
+        self.queue.clear()
+
+
+def test_a_ctrl_c_during_a_wait_that_cannot_be_interrupted_keeps_what_the_wait_returned(tmp_path, monkeypatch):
+    from vsim.study import engine
+    from vsim.study.spec import Interrupted
+
+    monkeypatch.setattr(engine, "make_executor", lambda *args: _InterruptedInWait())
+    prepared = prepare(load_study(SCENARIO, cli_set=["duration_s=0.2"], trials=2), tmp_path / "out")
+    with pytest.raises(Interrupted):
+        execute(prepared, workers=1)
+    rows, _ = results.load_rows(tmp_path / "out", prepared.plan.columns)
+    assert len(rows) == 2  # the batch the wait returned, written before the stop (was: 0 kept)

@@ -16,6 +16,7 @@ import json
 import os
 import signal
 import threading
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -185,11 +186,11 @@ def execute(
 
 
 class _Signals:
-    """SIGINT and SIGTERM raise Interrupted, except while deferred (a part file being written; a wait an exception
-    cannot interrupt, Ray's): then at its end."""
+    """SIGINT and SIGTERM raise Interrupted, except while deferred (a part file being written; the batches a wait
+    returned being written; a wait an exception cannot interrupt, Ray's): then once the outermost deferral ends."""
 
     def __init__(self, stop: Callable[[int], BaseException]):
-        self.stop, self.deferred, self.pending, self.previous = stop, False, None, {}
+        self.stop, self.depth, self.pending, self.previous = stop, 0, None, {}
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -198,14 +199,20 @@ class _Signals:
         return self
 
     def handle(self, signum, frame):
-        if self.deferred:
+        if self.depth:
             self.pending = signum
         else:
             raise self.stop(signum)
 
-    def resume(self):
-        self.deferred = False
-        if self.pending is not None:
+    @contextmanager
+    def deferred(self, defer: bool = True):
+        """A block in which a signal waits for the block's end (``defer`` False: a block that may be interrupted)."""
+        self.depth += defer
+        try:
+            yield
+        finally:
+            self.depth -= defer
+        if not self.depth and self.pending is not None:
             raise self.stop(self.pending)
 
     def __exit__(self, *exc):
@@ -230,35 +237,32 @@ def _run(plan: Plan, executor, todo, writer, done: dict, out: Path, notify) -> i
                 batch = queue.pop(0)
                 executor.submit(batch)
                 notify("submitted", batch=batch, executor=executor)
-            signals.deferred = not executor.interruptible
-            events = executor.wait()
-            signals.resume()
-            for event in events:
-                if event.rows is None:
-                    queue = _after_loss(event, out, notify, signals, writer, done) + queue
-                    continue
-                signals.deferred = True
-                writer.write(event.rows)
-                for row in event.rows:
-                    done[row["key"]] = row
-                signals.resume()
-                ran += len(event.rows)
-                notify("finished", rows=event.rows)
+            with signals.deferred(not executor.interruptible):
+                events = executor.wait()
+                with signals.deferred():  # what the wait returned is written before a stop
+                    for event in events:
+                        if event.rows is None:
+                            queue = _after_loss(event, out, notify, writer, done) + queue
+                            continue
+                        writer.write(event.rows)
+                        for row in event.rows:
+                            done[row["key"]] = row
+                        ran += len(event.rows)
+                        notify("finished", rows=event.rows)
     return ran
 
 
-def _after_loss(event, out: Path, notify, signals, writer, done: dict) -> list:
-    """A lost batch: its trials again one by one (once); a trial lost on its second run is an error row."""
+def _after_loss(event, out: Path, notify, writer, done: dict) -> list:
+    """A lost batch: its trials again one by one (once); a trial lost on its second run is an error row (written in
+    the caller's deferral of signals)."""
     batch = event.batch
     results.log_event(out, "worker_lost", batch=batch.id, trials=[t.key for t in batch.trials], reason=event.reason)
     notify("lost", batch=batch, reason=event.reason)
     if all(trial.attempt == 0 for trial in batch.trials):
         return batch.split(attempt=1)
     rows = [error_row(batch, trial, "-", f"worker lost twice: {event.reason}") for trial in batch.trials]
-    signals.deferred = True
     writer.write(rows)
     for row in rows:
         done[row["key"]] = row
-    signals.resume()
     notify("finished", rows=rows)
     return []
