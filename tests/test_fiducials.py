@@ -3,6 +3,7 @@ tags warped by known homographies, honest misses, and tracking that finds what a
 import cv2
 import numpy as np
 
+from vsim.prints import dictionary
 from vsim.targets import PolyhedronFace, TruncatedPyramid
 from vsim.vision.fiducials import TagDetector, TagLayout, TagTracker, feature_pixels, tag_homographies
 
@@ -161,3 +162,19 @@ def test_a_tag_coming_into_view_far_from_the_tracked_ones_is_found_in_the_frame_
         tracked = tracker.corners(image)
         np.testing.assert_allclose(tracked, full.corners(image), atol=1e-4)
         assert np.isfinite(tracked[1]).all() == (frame >= 3)  # tag 1 off the image, then at x = 540
+
+
+def test_a_region_takes_the_tags_the_whole_image_takes_as_small_as_they_come():
+    """OpenCV's smallest tag is a rate of the searched image's larger side: a region around small tags in a large
+    image took tags of 10-14 px that a search of the whole image drops; the region's rates are now the image's."""
+    layout = TagLayout.of(PolyhedronFace())
+    for side in (24, 14, 10):
+        image = np.full((1080, 1920), 255, np.uint8)
+        for tag, tag_id in enumerate(layout.ids):
+            printed = cv2.resize(cv2.aruco.generateImageMarker(dictionary(), int(tag_id), side * 6), (side, side), interpolation=cv2.INTER_AREA)
+            x, y = 900 + (tag % 2) * 3 * side, 500 + (tag // 2) * 3 * side
+            image[y : y + side, x : x + side] = printed
+        detector = TagDetector(layout)
+        region = (850, 450, 1050, 650)
+        found, whole = detector.corners(image, region), detector.corners(image)
+        assert np.array_equal(np.isfinite(found).all(axis=(1, 2)), np.isfinite(whole).all(axis=(1, 2))), side

@@ -81,13 +81,23 @@ class TagDetector:
     def __init__(self, layout: TagLayout):
         self.layout = layout
         self._detector = cv2.aruco.ArucoDetector(dictionary(), detector_parameters())
+        self._region_detector = cv2.aruco.ArucoDetector(dictionary(), detector_parameters())
         self._row = {int(tag_id): row for row, tag_id in enumerate(layout.ids)}
 
     def corners(self, grey: np.ndarray, region: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """The tags' corners (T, 4, 2) in full-image pixels, looked for in ``region`` (x0, y0, x1, y1) or the
-        whole image."""
+        whole image. In a region the tag size limits, rates of the searched image's larger side in OpenCV
+        (min/maxMarkerPerimeterRate), are scaled to the whole image's, so a region takes the tags the image takes."""
         x0, y0, x1, y1 = region if region is not None else (0, 0, grey.shape[1], grey.shape[0])
-        found, ids, _ = self._detector.detectMarkers(np.ascontiguousarray(grey[y0:y1, x0:x1]))
+        detector = self._detector
+        if region is not None:
+            detector = self._region_detector
+            scale = max(grey.shape[:2]) / max(x1 - x0, y1 - y0)
+            parameters = detector_parameters()
+            parameters.minMarkerPerimeterRate *= scale
+            parameters.maxMarkerPerimeterRate *= scale
+            detector.setDetectorParameters(parameters)
+        found, ids, _ = detector.detectMarkers(np.ascontiguousarray(grey[y0:y1, x0:x1]))
         corners = np.full((len(self.layout.ids), 4, 2), np.nan)
         if ids is None:
             return corners
