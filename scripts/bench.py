@@ -47,6 +47,7 @@ import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 import mujoco
 
 from vsim.math.se3 import Pose
+from vsim.run.atomic import write_text
 from vsim.run.plots import goal_pixels
 from vsim.run.runner import Simulation, run_simulation
 from vsim.run.scenario import load_scenario
@@ -371,10 +372,7 @@ def main() -> None:
     report(figures)
     print(f"\nload average {figures['load_average_end']:.2f} at the end; {time.perf_counter() - started:.0f} s in all")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        temporary = args.json.with_suffix(args.json.suffix + ".tmp")
-        temporary.write_text(json.dumps(figures, indent=2, default=float))
-        os.replace(temporary, args.json)
+        write_text(args.json, json.dumps(figures, indent=2, default=float))
 
 
 if __name__ == "__main__":

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import time
 from pathlib import Path
 
@@ -38,6 +37,7 @@ import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 import gymnasium as gym
 from gymnasium.vector import AutoresetMode
 from vsim.controllers.base import controller_class
+from vsim.run.atomic import save_figure, write_text
 from vsim.cli import CliError, writable_dir
 from vsim.envs import register_envs
 from vsim.envs.policies import ControllerPolicy, ModelPolicy, evaluate, summarize
@@ -259,11 +259,8 @@ def plot_curve(points: list[dict], title: str, path: Path, evaluated: float | No
     cpu = f", {last['cpu_minutes']:.1f} min of CPU time" if "cpu_minutes" in last else ""
     figure.suptitle(f"{title} ({last['minutes']:.1f} min of training{cpu})", fontsize=10)
     figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.stem + ".partial" + path.suffix)
-    figure.savefig(partial, dpi=100)
+    save_figure(figure, path, 100)
     plt.close(figure)
-    os.replace(partial, path)
     print(f"wrote {path}")
 
 
@@ -327,12 +324,9 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_text(path: Path, text: str) -> None:
-    """``text`` to ``path``, atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.name + ".partial")
-    partial.write_text(text)
-    os.replace(partial, path)
+def write_report_text(path: Path, text: str) -> None:
+    """``text`` to ``path``, atomically, and say so."""
+    write_text(path, text)
     print(f"wrote {path}")
 
 
@@ -351,7 +345,7 @@ def json_text(value, indent: int) -> str:
 
 
 def write_report(report: dict, path: Path) -> None:
-    write_text(path, markdown(report) if path.suffix == ".md" else json_text(report, 2))
+    write_report_text(path, markdown(report) if path.suffix == ".md" else json_text(report, 2))
 
 
 def main() -> None:
@@ -374,7 +368,7 @@ def main() -> None:
     for path in paths + ([args.report] if args.report else []):
         write_report(report, path)
     if curve:
-        write_text(out / "curve.json", json_text(curve, 1))
+        write_report_text(out / "curve.json", json_text(curve, 1))
         title = f"{args.algo.upper()} on {env_id} x {training['num_envs']}, features, {ACTION} actions"
         plot_curve(curve, title, args.plot, rows[agent]["success_rate"])
 

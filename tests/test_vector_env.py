@@ -288,6 +288,9 @@ def test_stable_baselines3_adapter_passes_reset_options_and_renders():
     envs.reset()
     assert np.allclose(envs.env.unwrapped.task.episodes.initial_pose.d, [0.0, 0.0, 0.8])
     assert envs.get_images()[0].shape == (30, 80, 3) and envs.render().ndim == 3
+    envs.set_options({"initial": None, "goal": Pose(np.eye(3), [0.0, 0.0, 0.8])})  # None: drawn; a Pose
+    envs.reset()
+    assert np.allclose(envs.env.unwrapped.task.episodes.goal_pose.d, [0.0, 0.0, 0.8])
     envs.set_options([{"initial": pose}] + [{}] * (N - 1))
     with pytest.raises(ValueError, match="same keys"):
         envs.reset()

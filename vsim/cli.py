@@ -18,7 +18,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
-from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output
+from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output, write_text
 from vsim.run.scenario import ScenarioError
 from vsim.study import spec as study_spec
 from vsim.study.spec import MAX_TRIALS, Interrupted
@@ -185,8 +185,7 @@ def writable_dir(path: str, flag: str, files: tuple[Path, ...] = ()) -> Path:
 
 
 def write_json_atomic(path: Path, payload) -> None:
-    with atomic_output(path) as temporary:
-        temporary.write_text(json.dumps(payload, indent=2) + "\n")
+    write_text(path, json.dumps(payload, indent=2) + "\n")
 
 
 def _print_metrics(name: str, metrics: dict) -> None:
@@ -335,8 +334,7 @@ def cmd_export(args) -> int:
     for name, data in textures.items():
         with atomic_output(folder / name) as temporary:
             temporary.write_bytes(data)
-    with atomic_output(out) as temporary:
-        temporary.write_text(xml)
+    write_text(out, xml)
     if not args.quiet:
         print(f"{out}: the model of {scenario.name} (textures in {folder})")
     return 0
@@ -472,7 +470,7 @@ def _report(out: Path, plots_dir: Path | None, quiet: bool) -> None:
 
     frame, manifest, problems = report.load_table(out)
     summary = report.summarize(frame, manifest["report"])
-    results.write_atomic(out / results.SUMMARY, json.dumps(summary, indent=1, default=str) + "\n")
+    write_text(out / results.SUMMARY, json.dumps(summary, indent=1, default=str) + "\n")
     if plots_dir is not None and not report.write_plots(frame, summary, manifest["report"], plots_dir):
         print(f"note: {out}: no trial has finished, so no figures were written to {plots_dir}", file=sys.stderr)
     if not quiet:

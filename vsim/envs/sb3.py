@@ -8,7 +8,8 @@ autoreset SB3 expects) into one, so SB3 trains on the batched env directly: the 
 are one batch of worlds, in one process. Each env's info holds what SB3 reads: ``is_success``
 and ``TimeLimit.truncated`` on an episode's last step, with ``terminal_observation``. SB3's per-env reset
 options (``set_options``: a dict for every env, or one per env) reach the vector env's reset stacked over the
-envs: every env's dict names the same keys, ``initial`` and ``goal`` one pose each (a 4x4 matrix).
+envs: every env's dict names the same keys, ``initial`` and ``goal`` one pose each (a 4x4 matrix or a Pose; None,
+for every env, to draw it).
 ``render()`` and SB3's video recorder take each env's frame from the vector env's ``rgb_array`` render.
 """
 from __future__ import annotations
@@ -18,6 +19,8 @@ from typing import Any
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from vsim.math.se3 import Pose
 
 
 class VectorEnvAdapter(VecEnv):
@@ -45,7 +48,16 @@ class VectorEnvAdapter(VecEnv):
             return None
         if len(keys) > 1:
             raise ValueError("VectorEnvAdapter.set_options: give every env the same keys (the vector env resets them together)")
-        return {key: np.stack([np.asarray(options[key], dtype=float) for options in self._options]) for key in self._options[0]}
+        stacked = {}
+        for key in self._options[0]:
+            values = [options[key] for options in self._options]
+            if all(value is None for value in values):
+                continue  # None: drawn, as the single env takes it
+            if any(value is None for value in values):
+                raise ValueError(f"VectorEnvAdapter.set_options: '{key}' given for some envs and None for others; "
+                                 "give it for every env or for none")
+            stacked[key] = np.stack([value.matrix() if isinstance(value, Pose) else np.asarray(value, dtype=float) for value in values])
+        return stacked or None
 
     def get_images(self) -> list[np.ndarray | None]:
         if self.render_mode != "rgb_array":

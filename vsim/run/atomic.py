@@ -57,3 +57,12 @@ def save_figure(figure, path: str | Path, dpi: int) -> Path:
     with atomic_output(path) as temporary:
         figure.savefig(temporary, dpi=dpi, format="png")
     return path
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """``text`` as the file ``path``, atomically (its folder made if missing)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(path) as temporary:
+        temporary.write_text(text)
+    return path

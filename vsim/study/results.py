@@ -24,7 +24,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from vsim.run.atomic import atomic_output, is_temporary
+from vsim.run.atomic import atomic_output, is_temporary, write_text
 from vsim.study.spec import yaml_text
 
 DATASET = "trials.parquet"
@@ -57,11 +57,6 @@ def to_table(rows: list[dict], columns: dict[str, str]) -> pa.Table:
     """Rows as a table of exactly ``columns`` (a missing value is null, values cast to the column's type)."""
     data = {name: [_cell(row.get(name), kind) for row in rows] for name, kind in columns.items()}
     return pa.table(data, schema=schema(columns))
-
-
-def write_atomic(path: Path, text: str) -> None:
-    with atomic_output(path) as temporary:
-        temporary.write_text(text)
 
 
 def _parts(dataset: Path) -> list[Path]:
@@ -209,7 +204,7 @@ def read_manifest(out: Path) -> dict | None:
 
 
 def write_manifest(out: Path, manifest: dict) -> None:
-    write_atomic(Path(out) / MANIFEST, json.dumps({"format": FORMAT, **manifest}, indent=1, default=str) + "\n")
+    write_text(Path(out) / MANIFEST, json.dumps({"format": FORMAT, **manifest}, indent=1, default=str) + "\n")
 
 
 def log_event(out: Path, kind: str, **details) -> None:
