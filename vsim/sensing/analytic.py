@@ -43,7 +43,9 @@ def view_features(camera: Camera, target: Target, target_in_camera: Pose) -> Fea
 
 def sphere_in_fov(camera: Camera, target_in_camera: Pose, radius: float) -> np.ndarray:
     """True where the whole bounding sphere of the body lies inside the FOV pyramid: the sphere's centre at a
-    signed distance of at least ``radius`` inside each of the pyramid's four side planes."""
+    signed distance of at least ``radius`` inside each of the pyramid's four side planes. The pinhole's pyramid,
+    also under a lens (``Camera.lens``: a barrel lens sees a little more, a pincushion one less, near the image's
+    edges)."""
     corners = camera.pixel_to_ray(camera.image_corners)
     inward = np.cross(corners, np.roll(corners, -1, axis=0))
     inward /= np.linalg.norm(inward, axis=1, keepdims=True)
