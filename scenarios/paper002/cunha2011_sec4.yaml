@@ -7,8 +7,8 @@ description: >-
   to p* = [0.05 0.06 1] m, R* = rot(-0.4, [0.77 0.63 -0.1]); z_hat*(t0) = 1.5 m (z* = 1 m).
   The controller's f/sx and f/sy are 25% wrong, pixels carry 3 px Gaussian noise, 10 frames/s,
   kinematic camera as in the paper (dynamics.mode=second_order runs it through the plant's
-  velocity loop). The noise floor at the goal is about 1 cm and 3 deg (seed 0, last 30 s: means
-  10 mm and 2.9 deg, peaks 22 mm and 3.9 deg), so success is 2.5 cm and 5 deg held for 5 s.
+  velocity loop). The noise floor at the goal is about 6 mm and 2.4 deg (seed 0, last 30 s: means
+  5.7 mm and 2.4 deg, peaks 19 mm and 2.8 deg), so success is 2.5 cm and 5 deg held for 5 s.
   sensing.mode=rendered on this 640x480 sensor sees nothing at t0 (the printed tags are 10 px
   across, 1.7 px a cell: the camera never moves); cunha2011_sec4_rendered.yaml runs it through the
   rendered camera on a sensor three times finer. At t0 vsim sees 6 of the 8 points: x2_0 is 2.9 px above the image (the paper's
