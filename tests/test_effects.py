@@ -203,3 +203,24 @@ def test_directions_beyond_where_the_lens_turns_back_are_not_in_view():
     ideal = camera.normalized_to_pixel(np.array([[0.5, 0.0], [1.1, 0.0], [2.0, 0.0]]))
     assert camera.in_image(ideal).tolist() == [True, False, False]
     assert np.isnan(camera.distort(ideal)[2]).all() and np.isfinite(camera.distort(ideal)[:2]).all()
+
+
+def test_a_direction_beyond_the_lens_field_is_minus_infinity_from_the_border_not_nan():
+    """Its margin was NaN, so a run's min FOV margin read NaN and its excursion 0 while the feature was out of view."""
+    camera = Camera(640, 480, 579.4, 579.4, 320.0, 240.0, lens=(-0.25, 0.0))
+    ideal = camera.normalized_to_pixel(np.array([[0.5, 0.0], [2.0, 0.0]]))
+    margins = camera.border_margin(np.vstack([ideal, [[np.nan, np.nan]]]))
+    assert np.isfinite(margins[0]) and margins[1] == -np.inf and np.isnan(margins[2])
+
+
+def test_the_controllers_camera_is_a_pinhole_whatever_the_lens():
+    """The rendered sensor hands the controller undistorted pixels: its estimate camera has no lens."""
+    from vsim.run.runner import Simulation
+    from vsim.run.scenario import load_scenario
+
+    scenario = load_scenario("scenarios/quickstart.yaml", ["sensing.mode=rendered", "sensing.distortion=[-0.2, 0.05]"])
+    simulation = Simulation(scenario)
+    try:
+        assert simulation.camera.lens == (-0.2, 0.05) and simulation.estimate.camera.lens == (0.0, 0.0)
+    finally:
+        simulation.close()

@@ -294,3 +294,14 @@ def test_a_study_trial_with_its_referee_replays_with_a_video(tmp_path):
     video = tmp_path / "t.mp4"
     argv = ["trial", str(study), "kinematic/nf_kinematic/sphere/estimate.rho_scale=1.0", "0", "--set", "duration_s=0.2"]
     assert main([*argv, "--video", str(video), "--quiet"]) == 0 and video.stat().st_size > 0
+
+
+def test_a_sphere_start_in_view_is_accepted_without_require_all_visible():
+    """MIN_VISIBLE (4) features were wanted of the marked sphere's two: a start in full view was refused as 'too few
+    features are in view (features  )'."""
+    scenario = load_scenario(ROOT / "scenarios" / "env_sphere.yaml", [
+        "initial={target_in_camera: {position: [0, 0, 0.8]}, require_all_visible: false}",
+        "goal={target_in_camera: {position: [0, 0, 0.7]}}", "duration_s=0.1",
+    ])
+    (result,) = run_simulation(Simulation(scenario))
+    assert result.metrics.steps >= 1

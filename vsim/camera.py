@@ -187,9 +187,13 @@ class Camera:
 
     def border_margin(self, pixels: np.ndarray) -> np.ndarray:
         """Signed distance (px) to the image's edge of where each ideal pixel is formed (:meth:`distort`), min(u +
-        1/2, width - 1/2 - u, v + 1/2, height - 1/2 - v): negative outside, NaN for NaN pixels."""
+        1/2, width - 1/2 - u, v + 1/2, height - 1/2 - v): negative outside, -inf for a direction the lens forms no
+        image of, NaN for NaN pixels."""
         uv = self.distort(pixels)
-        return np.minimum(uv + PIXEL_HALF, self.size - PIXEL_HALF - uv).min(axis=-1)
+        margin = np.minimum(uv + PIXEL_HALF, self.size - PIXEL_HALF - uv).min(axis=-1)
+        if self.lens == (0.0, 0.0):
+            return margin
+        return np.where(np.isnan(margin) & np.isfinite(_floats(pixels)).all(axis=-1), -np.inf, margin)
 
     @cached_property
     def image_corners(self) -> np.ndarray:

@@ -57,7 +57,8 @@ def inside_tolerance(position_error: np.ndarray, rotation_error_deg: np.ndarray,
 
 
 def border_margins(camera: Camera, pixels: np.ndarray) -> np.ndarray:
-    """(..., P) each true feature's signed distance to the image border, -inf behind the camera (NaN pixel)."""
+    """(..., P) each true feature's signed distance to the image border, -inf behind the camera (NaN pixel) or in a
+    direction the lens forms no image of (Camera.border_margin)."""
     return np.where(np.isfinite(pixels).all(axis=-1), camera.border_margin(pixels), -np.inf)
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time as wallclock
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Protocol, Sequence
 
 import mujoco
@@ -61,8 +61,8 @@ def build_target(scenario: Scenario) -> Target:
 
 def build_estimate(scenario: Scenario, camera: Camera, target: Target) -> Estimate:
     spec = scenario.estimate
-    return Estimate(
-        camera.with_relative_error(focal=spec.focal_error, principal=spec.principal_error),
+    return Estimate(  # a pinhole: the sensor hands the controller undistorted pixels, whatever the lens
+        replace(camera.with_relative_error(focal=spec.focal_error, principal=spec.principal_error), lens=(0.0, 0.0)),
         target.scaled(spec.rho_scale),
     )
 
@@ -108,11 +108,12 @@ def resolve_states(scenario: Scenario, field_name: str, camera: Camera, target: 
 
 
 def require_in_view(pose: Pose, label: str, camera: Camera, target: Target, all_visible: bool = True) -> list[str]:
-    """ScenarioError (naming ``label``) unless every feature (``all_visible``), else MIN_VISIBLE of them, is in view;
-    the labels of the features not in view (none with ``all_visible``)."""
+    """ScenarioError (naming ``label``) unless every feature (``all_visible``), else MIN_VISIBLE of them (all of a
+    target with fewer: the marked sphere's two), is in view; the labels of the features not in view (none with
+    ``all_visible``)."""
     view = view_features(camera, target, pose)
     hidden = [name for name, seen in zip(target.labels, view.visible) if not seen]
-    enough = view.visible.all() if all_visible else view.visible.sum() >= MIN_VISIBLE
+    enough = view.visible.all() if all_visible else view.visible.sum() >= min(MIN_VISIBLE, len(target.labels))
     if not enough:
         reasons = []
         if not view.in_front.all():
