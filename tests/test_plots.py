@@ -116,3 +116,17 @@ def test_visibility_bands_cover_each_unseen_step_until_the_next():
         (round(time[70], 9), round(time[72], 9), True),
         (round(time[80], 9), round(time[81], 9), False),  # not measured: the orange one
     ]
+
+
+def test_under_a_lens_the_image_border_is_drawn_where_the_lens_forms_the_edge():
+    """The trajectories are ideal pixels; a barrel lens's image reaches beyond the pinhole rectangle at its corners
+    (the rectangle was drawn, so features the camera saw were plotted outside the border)."""
+    from vsim.run.plots import plot_image_trajectories
+    from vsim.run.scenario import load_scenario
+
+    scenario = load_scenario("scenarios/quickstart.yaml", ["sensing.mode=rendered", "sensing.distortion=[-0.3, 0.05]", "duration_s=0.05"])
+    (result,) = run_simulation(Simulation(scenario))
+    figure = plot_image_trajectories(result)
+    (border,) = [line for line in figure.axes[0].lines if line.get_label() == "image border (through the lens)"]
+    u, v = border.get_xdata(), border.get_ydata()
+    assert u.min() < -40 and u.max() > 680 and v.min() < -20 and v.max() > 500  # the corners, beyond 640 x 480

@@ -9,6 +9,7 @@ to a temporary name and renamed once complete (:mod:`vsim.run.atomic`).
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from vsim.math.se3 import Pose, so3_log
 from vsim.run.atomic import save_figure
 from vsim.run.metrics import pose_errors as metric_pose_errors
 from vsim.run.runner import RunResult, build_target
+from vsim.sensing.effects import Distortion
 
 _DPI = 120
 _AXIS_LABELS = ("x", "y", "z")
@@ -72,7 +74,12 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     figure = Figure(figsize=(7.0, 7.0 * camera.height / camera.width + 0.8), layout="constrained")
     FigureCanvasAgg(figure)
     ax = figure.subplots()
-    ax.add_patch(Rectangle(camera.image_corners[0], camera.width, camera.height, fill=False, color="0.3", lw=1.5, label="image border"))
+    border = camera.image_corners
+    if camera.lens == (0.0, 0.0):
+        ax.add_patch(Rectangle(camera.image_corners[0], camera.width, camera.height, fill=False, color="0.3", lw=1.5, label="image border"))
+    else:  # the pixels are ideal ones: the border is where the lens forms the image's edge
+        border = Distortion(replace(camera, lens=(0.0, 0.0)), *camera.lens).undistort(_border_polyline(camera))
+        ax.plot(border[:, 0], border[:, 1], color="0.3", lw=1.5, label="image border (through the lens)")
     goal = goal_pixels(result)
     labels = build_target(result.scenario).labels
     for index, colour in enumerate(_colours(result)):
@@ -88,13 +95,21 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     ax.plot([], [], "k.", ms=4, label="measured")
     ax.plot([], [], "o", mfc="none", mec="k", label="start")
     ax.plot([], [], "*", color="w", mec="k", ms=11, label="goal")
-    _image_limits(ax, camera, trajectory.true_pixels, goal)
+    _image_limits(ax, camera, trajectory.true_pixels, np.vstack([goal, border]))
     ax.set_aspect("equal")
     ax.set_xlabel("u (px)")
     ax.set_ylabel("v (px)")
     _set_title(ax, result, "image-plane feature trajectories")
     ax.legend(fontsize=7, loc="best", ncols=2, framealpha=0.8)
     return figure
+
+
+def _border_polyline(camera, per_edge: int = 64) -> np.ndarray:
+    """(4 per_edge + 1, 2) the image's outer edge, clockwise from the top-left corner, closed."""
+    corners = np.vstack([camera.image_corners, camera.image_corners[:1]])
+    steps = np.linspace(0.0, 1.0, per_edge, endpoint=False)[:, None]
+    edges = [start + steps * (end - start) for start, end in zip(corners[:-1], corners[1:])]
+    return np.vstack([*edges, corners[:1]])
 
 
 def _image_limits(ax, camera, pixels: np.ndarray, goal: np.ndarray) -> None:
