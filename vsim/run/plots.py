@@ -9,7 +9,6 @@ to a temporary name and renamed once complete (:mod:`vsim.run.atomic`).
 """
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -78,7 +77,7 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     if camera.lens == (0.0, 0.0):
         ax.add_patch(Rectangle(camera.image_corners[0], camera.width, camera.height, fill=False, color="0.3", lw=1.5, label="image border"))
     else:  # the pixels are ideal ones: the border is where the lens forms the image's edge
-        border = Distortion(replace(camera, lens=(0.0, 0.0)), *camera.lens).undistort(_border_polyline(camera))
+        border = Distortion(camera, *camera.lens).undistort(_border_polyline(camera))
         ax.plot(border[:, 0], border[:, 1], color="0.3", lw=1.5, label="image border (through the lens)")
     goal = goal_pixels(result)
     labels = build_target(result.scenario).labels

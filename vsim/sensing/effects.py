@@ -22,6 +22,7 @@ turns it into the camera's image, in the order light takes:
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -75,29 +76,40 @@ class Distortion:
     remap that makes the distorted image from it, and the undistortion of measured pixels."""
 
     def __init__(self, camera: Camera, k1: float, k2: float):
-        self.camera = camera
+        self.camera = replace(camera, lens=(float(k1), float(k2)))
         self.K = camera.K
         self.coefficients = np.array([k1, k2, 0.0, 0.0, 0.0])
+
+    @cached_property
+    def _remap(self) -> tuple[Camera, np.ndarray, np.ndarray]:
+        """(canvas, map_u, map_v): every distorted pixel's ideal position, on the canvas (made on first use: it
+        undistorts the whole image, which undistorting measured points does not need)."""
+        camera = self.camera
         u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
         distorted = np.stack([u.ravel(), v.ravel()], axis=-1)
         ideal = self.undistort(distorted).reshape(camera.height, camera.width, 2)
         corner = np.minimum(np.floor(ideal.min(axis=(0, 1))) - 1.0, 0.0)  # a pixel beyond, for the bilinear taps
         far = np.maximum(np.ceil(ideal.max(axis=(0, 1))) + 1.0, camera.size - 1.0)
         width, height = (int(side) for side in far - corner + 1.0)
-        #: The pinhole image the ideal render covers: the sensor's, grown to every distorted pixel's ideal position.
-        self.canvas = Camera(width, height, camera.fx, camera.fy, float(camera.cx - corner[0]), float(camera.cy - corner[1]), 0.0)
+        canvas = Camera(width, height, camera.fx, camera.fy, float(camera.cx - corner[0]), float(camera.cy - corner[1]), 0.0)
         on_canvas = (ideal - corner).astype(np.float32)
-        self.map_u, self.map_v = on_canvas[..., 0], on_canvas[..., 1]
+        return canvas, on_canvas[..., 0], on_canvas[..., 1]
+
+    @property
+    def canvas(self) -> Camera:
+        """The pinhole image the ideal render covers: the sensor's, grown to every distorted pixel's ideal position."""
+        return self._remap[0]
 
     def apply(self, image: np.ndarray) -> np.ndarray:
         """The distorted image from the ideal one on :attr:`canvas`: each pixel takes it at its undistorted
         position (bilinear)."""
-        return cv2.remap(image, self.map_u, self.map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        _, map_u, map_v = self._remap
+        return cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     def distort(self, pixels: np.ndarray) -> np.ndarray:
         """(..., 2) where the lens forms ideal pixels ``pixels`` in the distorted image (NaN stays NaN):
         :meth:`vsim.camera.Camera.distort` of the camera with this lens."""
-        return replace(self.camera, lens=(float(self.coefficients[0]), float(self.coefficients[1]))).distort(pixels)
+        return self.camera.distort(pixels)
 
     def undistort(self, pixels: np.ndarray) -> np.ndarray:
         """(..., 2) ideal pixels of distorted ones (NaN stays NaN)."""
