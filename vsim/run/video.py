@@ -446,9 +446,7 @@ class VideoRecorder:
                 with sigint_deferred():
                     self._finish()
         finally:
-            if self._renderer is not None:
-                self._renderer.close()
-                self._renderer = None
+            self._release_renderer()
 
     def abort(self) -> None:
         """The run stopped on an exception: finish the file with the frames so far (``keep_partial``) or leave
@@ -465,9 +463,12 @@ class VideoRecorder:
                     finally:
                         self._temporary.unlink(missing_ok=True)
         finally:
-            if self._renderer is not None:
-                self._renderer.close()
-                self._renderer = None
+            self._release_renderer()
+
+    def _release_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
 
     def _finish(self) -> None:
         try:
