@@ -1,18 +1,20 @@
 """The rendered camera against the analytic sensor over each target's standard workspace.
 
 For each target, ``--poses`` (200) poses drawn over the standard tests' distances and tilts
-(the tests of scenarios/studies/benchmark.yaml: the nearest and farthest start or goal, the largest tilt), seeded: the
-target turned by a tilt in [0, max] about a random axis in the image plane and a roll in [-180, 180]
-deg, at a distance in [near, far] along a ray through a random image point, kept where the analytic
-sensor sees every feature with at least 10 px margin (and, for the marked sphere, its whole outline in
-view). Each pose is rendered noise-free by the target's camera (fast settings, the scene's lights, no
+(the tests of scenarios/studies/benchmark.yaml: the nearest and farthest start or goal, the largest tilt), seeded:
+the target at a distance in [near, far] along a ray through a random image point, turned by a tilt in [0, max] off
+that line of sight (about a random axis across it) and a roll in [-180, 180] deg about it, kept where the analytic
+sensor sees every feature with at least 10 px margin (and, for the marked sphere, its whole outline in view). The
+tilt is measured from the line of sight as the tests' is: their targets sit on the optical axis, turned about a
+camera axis, so the largest tilt is the most oblique view they give (a tilt about a camera axis at an image
+corner would add the ray's angle, up to 27 deg in a 45 deg camera, and show a face tilted 75 deg nearly edge-on).
+Each pose is rendered noise-free by the target's camera (fast settings, the scene's lights, no
 shadows) and measured by the rendered sensor from the whole image (no tracking): the tags by OpenCV's
 ArUco detector, the sphere's outline by its colour and its prints by their black ink.
 
-Printed targets: every feature found (share of features over all poses, by tilt band, and by viewing angle:
-the angle between the target's z axis and the line of sight, which the ray through a random image point
-adds to the tilt, at the marked sphere's mark, elsewhere at the target's origin; and over the poses seen at
-most the largest tilt off the line of sight), and the
+Printed targets: every feature found (share of features over all poses, and by tilt band; the marked sphere
+also by its mark's viewing angle, the angle between the print's normal and its own line of sight, which
+reaches 90 deg at the sphere's limb), and the
 found features' pixel error against the analytic projection (median, p99, max). Then why features were
 missed, from the ground truth of each pose (the projected tag corners and MuJoCo's segmentation image,
 which the sensor never sees): a feature's tag is *clipped* when part of it lies within ArUco's 3 px border
@@ -42,7 +44,7 @@ import cv2
 import numpy as np
 
 from vsim.camera import Camera
-from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_z
+from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_z, so3_exp
 from vsim.math.sphere_map import camera_map
 from vsim.prints import TAG_CELLS
 from vsim.sensing.analytic import sphere_in_fov, view_features
@@ -56,7 +58,7 @@ from vsim.vision.fiducials import TAG_BORDER_PX, TagLayout
 
 MARGIN_PX = 10.0
 TILT_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0)
-#: Bands of the viewing angle: between the target's z axis and the line of sight to its origin (the sphere: its mark).
+#: Bands of the marked sphere's mark's viewing angle: between its print's normal and the line of sight to it.
 VIEW_BANDS_DEG = (0.0, 30.0, 45.0, 60.0, 75.0, 90.0)
 #: A tag is occluded when less than this share of its inside (its projection less a pixel all round) shows it.
 UNOCCLUDED_SHARE = 0.99
@@ -104,9 +106,10 @@ def draw_poses(space: Workspace, target: Target, count: int, rng: np.random.Gene
     while len(poses) < count:
         tilt = rng.uniform(0.0, np.deg2rad(space.max_tilt_deg))
         heading = rng.uniform(-np.pi, np.pi)
-        R = axis_angle_to_matrix(np.array([np.cos(heading), np.sin(heading), 0.0]), tilt) @ rot_z(rng.uniform(-np.pi, np.pi))
+        turn = axis_angle_to_matrix(np.array([np.cos(heading), np.sin(heading), 0.0]), tilt) @ rot_z(rng.uniform(-np.pi, np.pi))
         pixel = rng.uniform([0.0, 0.0], [camera.width, camera.height])
         ray = camera.pixel_to_ray(pixel)
+        R = line_of_sight(ray) @ turn
         pose = Pose.stack([Pose(R, rng.uniform(space.near, space.far) * ray / ray[2])])
         view = view_features(camera, target, pose)
         inside = camera.in_image(view.pixels, MARGIN_PX) & view.unoccluded & view.in_front
@@ -117,6 +120,13 @@ def draw_poses(space: Workspace, target: Target, count: int, rng: np.random.Gene
         poses.append(pose[0])
         tilts.append(np.rad2deg(tilt))
     return Pose.stack(poses), np.array(tilts)
+
+
+def line_of_sight(ray: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking the optical axis e3 to the unit ``ray``: about e3 x ray by the angle between
+    them (so3_exp of that rotation vector, |e3 x ray| = sin(angle); np.sinc keeps it finite on the axis)."""
+    angle = np.arccos(np.clip(ray[2], -1.0, 1.0))
+    return so3_exp(np.cross([0.0, 0.0, 1.0], ray) / np.sinc(angle / np.pi))
 
 
 def measure(
@@ -215,20 +225,16 @@ def study_target(space: Workspace, count: int, seed: int, effects: bool = False)
     projected = space.camera.project(poses.apply(target.points))
     found, errors = found_and_errors(measurement, projected)  # (n, P), (found,)
     bands = found_by_band(tilts, found, [edge for edge in TILT_BANDS_DEG if edge <= space.max_tilt_deg + 1e-9])
-    at_mark = target.kind == "marked_sphere"  # the angle at the print: the sphere's mark, else the target's origin
-    views = viewing_angles(poses, target.points[0] if at_mark else (0.0, 0.0, 0.0))
-    within = views <= space.max_tilt_deg
-    view_bands = found_by_band(views, found, VIEW_BANDS_DEG)
+    views = viewing_angles(poses, target.points[0]) if target.kind == "marked_sphere" else None  # at its mark
     result = {
         "target": space.target, "camera": f"{space.camera.width}x{space.camera.height} fx {space.camera.fx:.0f}",
         "distance_m": [space.near, space.far], "max_tilt_deg": space.max_tilt_deg, "poses": len(poses),
         "features": int(found.size), "found": float(found.mean()), "all_found_poses": float(found.all(axis=1).mean()),
-        "pixel_error_px": error_summary(errors), "by_tilt": bands, "by_view_angle": view_bands,
-        "viewing_angle_at": "mark" if at_mark else "origin",
-        "seen_within_max_tilt": {"poses": int(within.sum()), "found": float(found[within].mean()) if within.any() else None},
+        "pixel_error_px": error_summary(errors), "by_tilt": bands,
         "seconds_per_image": seconds,
     }
     if target.kind == "marked_sphere":
+        result["by_mark_view_angle"] = found_by_band(views, found, VIEW_BANDS_DEG)
         result["sphere"] = sphere_errors(measurement.sphere, camera_map(poses, target.radius))
     else:
         result["misses"] = miss_summary(found, tag_views(space, target, poses))
@@ -250,10 +256,9 @@ def found_by_band(values: np.ndarray, found: np.ndarray, edges) -> dict:
 
 def viewing_angles(poses: Pose, point=(0.0, 0.0, 0.0)) -> np.ndarray:
     """(n,) degrees between the target's z axis and the line of sight from the pinhole to ``point`` (target
-    frame; its origin by default): the tilt plus (or minus) the angle of the ray the target was placed on, up to
-    27 deg off the optical axis in a 45 deg camera's corners, so that a face tilted by 75 deg can be seen nearly
-    edge-on. At the marked sphere's mark b = -rho e3, whose outward normal is -e3, it is the angle between the
-    print's normal and its line of sight: 90 deg at the sphere's limb."""
+    frame; its origin by default): at the origin of the poses :func:`draw_poses` draws, their tilt. At the marked
+    sphere's mark b = -rho e3, whose outward normal is -e3, it is the angle between the print's normal and its
+    line of sight: 90 deg at the sphere's limb."""
     seen_at = poses.apply(np.asarray(point, dtype=float)[None])[:, 0]
     sight = seen_at / np.linalg.norm(seen_at, axis=-1, keepdims=True)
     return np.degrees(np.arccos(np.clip((poses.R[..., :, 2] * sight).sum(axis=-1), -1.0, 1.0)))
@@ -284,13 +289,8 @@ def report(result: dict) -> None:
               f"(target median <= 0.3, p99 <= 1.5: {'met' if met else 'NOT met'})")
     for band, figures in result["by_tilt"].items():
         print(f"    tilt {band:>5s} deg: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")
-    within = result["seen_within_max_tilt"]
-    if within["found"] is not None:
-        seen = "its mark seen" if result["viewing_angle_at"] == "mark" else "seen"
-        print(f"  {seen} at most {result['max_tilt_deg']:.0f} deg off the line of sight: {within['poses']} poses, "
-              f"{100 * within['found']:.2f}% of their features found")
-    for band, figures in result["by_view_angle"].items():
-        print(f"    viewing angle {band:>6s} deg: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")
+    for band, figures in result.get("by_mark_view_angle", {}).items():
+        print(f"    its mark seen {band:>6s} deg off its line of sight: {figures['poses']:4d} poses, {100 * figures['found']:6.2f}% found")
     if "misses" in result:
         misses = result["misses"]
         share = lambda value: "-" if value is None else f"{100 * value:.1f}%"  # noqa: E731

@@ -158,6 +158,20 @@ def test_the_studys_viewing_angle_adds_the_rays_angle_to_the_tilt():
     np.testing.assert_allclose(study.viewing_angles(poses), [40.0, 20.0, 50.0], atol=1e-9)
 
 
+def test_the_studys_poses_are_tilted_off_their_line_of_sight():
+    """The study's tilt is the viewing angle at the target's origin, as the tests' (centred) targets have it,
+    wherever in the image the pose was placed; the smallest rotation to a ray takes e3 onto it, also on the axis."""
+    study = load_script("study_vision")
+    space = study.Workspace("polyhedron_face", CAMERA, 0.3, 1.0, 75.0)
+    poses, tilts = study.draw_poses(space, PolyhedronFace(), 40, np.random.default_rng(3))
+    np.testing.assert_allclose(study.viewing_angles(poses), tilts, atol=1e-6)
+    assert tilts.max() > 60.0  # the drawn tilts reach towards the largest
+    for ray in ([0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [-0.3, 0.4, np.sqrt(0.75)]):
+        R = study.line_of_sight(np.array(ray))
+        np.testing.assert_allclose(R @ [0.0, 0.0, 1.0], ray, atol=1e-12)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+
+
 def test_the_studys_viewing_angle_at_the_spheres_mark_is_90_deg_at_the_limb():
     """A sphere of radius rho, its centre 1 m ahead, turned by theta about x: the mark b = d - rho r3 lies on the
     limb, where the line of sight grazes the sphere, when cos(theta) = rho / ||d||; square on, the mark faces the
