@@ -26,7 +26,7 @@ by the tag's resolution, the image pixels across one of its cells along its shor
 and arrow found, their pixel errors, and y's errors against c(H): lambda (relative), s, q1, q2 (mrad).
 
 ``--effects``: the same poses measured again under each of the camera's effects (EFFECTS: shadows, image noise,
-exposure, gamma, radial distortion; the noise seeded by pose), the share of features found and the pixel error
+exposure, gamma, both a gamma and shadows or noise, radial distortion; the noise seeded by pose), the share of features found and the pixel error
 under each (against the ideal projection: the sensor undistorts what it measures).
 
 Run: ``python scripts/study_vision.py [--poses 200] [--seed 0] [--only polyhedron_face] [--effects] [--json out.json]``.
@@ -71,6 +71,7 @@ EFFECTS = (
     ("exposure 0.5", ImageEffects(exposure=0.5), False),
     ("exposure 2", ImageEffects(exposure=2.0), False),
     ("gamma 0.6", ImageEffects(gamma=0.6), False),
+    ("shadows, gamma 0.6", ImageEffects(gamma=0.6), True),
     ("gamma 2.2", ImageEffects(gamma=2.2), False),
     ("gamma 2.2, noise 3", ImageEffects(gamma=2.2, noise=3.0), False),
     ("distortion -0.2, 0.05", ImageEffects(distortion=(-0.2, 0.05)), False),

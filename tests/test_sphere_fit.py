@@ -200,15 +200,37 @@ def test_an_arrow_reaching_past_the_limb_is_read_whole_and_dark_background_besid
 
 def test_prints_on_and_beyond_the_limb_are_read_where_they_lie():
     """Seen obliquely, the flat prints leave the outline: a dash across the limb at v = 300 (half on the sphere,
-    half on the backdrop) and an arrow wholly beyond it, 15-45 px below; both centroids are the whole bars'."""
+    half on the backdrop) and an arrow wholly beyond it, 15-45 px below; both centroids are the whole bars'. An
+    arrow floating 45 px off a sphere 60 px in radius reaches 1.75 rho from its centre: a sphere's of arrow angle
+    1 rad (1.85 rho); the default's (1.21 rho) cannot, and its meter takes no such blob for a print."""
     import cv2
 
     image = np.full((CAMERA.height, CAMERA.width, 3), 110, dtype=np.uint8)
     cv2.circle(image, (320, 240), 60, (240, 140, 40), thickness=-1, lineType=cv2.LINE_8)
     cv2.rectangle(image, (318, 295), (322, 305), (15, 15, 15), thickness=-1)
     cv2.rectangle(image, (316, 315), (324, 345), (15, 15, 15), thickness=-1)
-    reading = SphereMeter(CAMERA).measure(image)
+    reading = SphereMeter(CAMERA, print_extent=MarkedSphere(arrow_angle=1.0).print_extent).measure(image)
     assert np.allclose(reading.pixels, [[320.0, 300.0], [320.0, 330.0]], atol=1e-9)
+    assert reading.sphere.measured[0]
+    assert np.isnan(SphereMeter(CAMERA).measure(image).pixels).all()
+
+
+def test_the_spheres_shadow_beside_it_is_no_print():
+    """A dark disc on the backdrop against the sphere's side, reaching 100 px beyond its limb (its shadow, which
+    a gamma under 1 darkens to ink): farther than the default arrow can float (0.21 of the sphere's image
+    radius), so the prints are read as without it. Taken for the arrow (the larger, wider blob), it made the real
+    arrow the mark: Q 139 deg off, reported as measured."""
+    import cv2
+
+    assert MarkedSphere().print_extent == pytest.approx(np.sqrt(1.0 + np.tan(0.6) ** 2 + 0.08**2), abs=1e-12)
+    image = np.full((CAMERA.height, CAMERA.width, 3), 110, dtype=np.uint8)
+    cv2.circle(image, (420, 280), 55, (40, 40, 40), thickness=-1, lineType=cv2.LINE_8)
+    plain = drawn_sphere()
+    sphere = np.any(plain != 110, axis=-1)
+    image[sphere] = plain[sphere]
+    reading = SphereMeter(CAMERA).measure(image)
+    assert np.allclose(reading.pixels, SphereMeter(CAMERA).measure(plain).pixels, atol=1e-9)
+    assert np.allclose(reading.pixels, [[320.0, 240.0], [320.0, 275.0]], atol=1e-9)
     assert reading.sphere.measured[0]
 
 
@@ -272,10 +294,10 @@ def test_a_print_cut_by_the_images_border_is_not_read():
 def test_an_arrow_reaching_past_the_tracked_box_is_read_whole():
     """Tracked from a first frame, the sphere is looked for in the box around its last silhouette (u 229-411);
     an arrow beyond the limb reaching past it (u 385-425) is cut there, so the whole image is searched and the
-    arrow read whole (u = 405)."""
+    arrow read whole (u = 405; 45 px off a sphere 60 px in radius: a sphere's of arrow angle 1 rad)."""
     import cv2
 
-    meter = SphereMeter(CAMERA)
+    meter = SphereMeter(CAMERA, print_extent=MarkedSphere(arrow_angle=1.0).print_extent)
     meter.measure(drawn_sphere())
     assert meter._box == (229, 149, 412, 332)
     image = np.full((CAMERA.height, CAMERA.width, 3), 110, dtype=np.uint8)

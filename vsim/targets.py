@@ -276,6 +276,12 @@ class MarkedSphere(Target):
         """tan(arrow_angle): where the arrow ends along the tangent at b, in units of rho."""
         return float(np.tan(self.arrow_angle))
 
+    @property
+    def print_extent(self) -> float:
+        """The farthest point of the prints from the sphere's centre, in units of rho: the arrow's far corners,
+        sqrt(1 + tan^2 + w^2) (w its half width); the prints lie within the sphere of this radius about it."""
+        return float(np.sqrt(1.0 + self.arrow_reach**2 + _ARROW_HALF_WIDTH**2))
+
     @cached_property
     def points(self) -> np.ndarray:
         """The mark b and the arrow bar's centre, on the tangent at b along e2."""

@@ -158,7 +158,9 @@ class RenderedSensor:
         """The tracker of ``world`` (made on its first image)."""
         if world not in self._trackers:
             if self._detector is None:
-                self._trackers[world] = SphereMeter(self.camera_estimate, self.outline, self._undistort_points)
+                self._trackers[world] = SphereMeter(
+                    self.camera_estimate, self.outline, self._undistort_points, self.target.print_extent
+                )
             else:
                 self._trackers[world] = TagTracker(self._detector)
         return self._trackers[world]

@@ -18,8 +18,8 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
   is the circle {r : s . r = sqrt(1 - lambda^2)}, a plane section of the image sphere (eq. 6: lambda =
   rho / ||d||, s = d / ||d||). The plane is fitted by total least squares (s the normal minimising the
   scatter of s . r_i about its mean), with outliers rejected and refit.
-* Mark and arrow. The dark pixels near the silhouette's convex hull, on the sphere or beyond its limb (the
-  prints are flat stickers in the tangent plane at b; dark against the backdrop's own brightness, so that the
+* Mark and arrow. The dark pixels near the silhouette's convex hull, on the sphere or beyond its limb no farther
+  than a print can float (the prints are flat stickers in the tangent plane at b; dark against the backdrop's own brightness, so that the
   camera's exposure and gamma move both alike), in connected blobs (``cv2.connectedComponentsWithStats``);
   the two largest are the mark and the arrow, told apart by their widths across the line through both (the
   arrow is twice as wide; their areas must differ as the prints' do), each located by its darkness-weighted
@@ -43,6 +43,7 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.sphere_map import SphereImage, mark_arrow_frame, masked_image
+from vsim.targets import MarkedSphere
 
 OUTLINE_POINTS = 64  # points of the exact outline imaged for sphere_through_estimate
 
@@ -74,6 +75,17 @@ class OutlineSettings:
     #: lights the black print renders at 0.14 of it, under exposures 0.5-2 and gammas 1-2.2 at most 0.40 (gamma
     #: lifts the dark), and the backdrop's darkest texture at 0.6 of it or more.
     ink_fraction: float = 0.5
+    #: A print reaches beyond the outline by at most (print_extent - 1) of the outline's image radius (it lies in the
+    #: image of the sphere print_extent rho about the centre; 0.21 for the default arrow, 0.29 at most measured over
+    #: 400 of scripts/study_vision.py's poses): a blob reaching farther than this many times that, plus
+    #: float_off_px, is no print (the sphere's shadow on the backdrop, which a gamma under 1 darkens to ink).
+    float_off_factor: float = 2.0
+    float_off_px: float = 3.0
+    #: A third blob of ink of at least this fraction of the second largest's area could be either print (the mark
+    #: covers a third of the arrow): the view is ambiguous, and not read. Over scripts/study_vision.py's sphere
+    #: poses a third blob is never seen but under a lens (2-3 px beside prints of 30 px and more) and a gamma with
+    #: shadows (the shadow's crescent beside the limb: 0.3-0.85 of the second).
+    ambiguous_fraction: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -241,16 +253,20 @@ def edge_points(inside: np.ndarray) -> np.ndarray:
     return np.concatenate([along_rows, along_columns]).astype(float)
 
 
-def print_blobs(hsv: np.ndarray, coloured: np.ndarray, hull: np.ndarray, settings: OutlineSettings) -> np.ndarray | None:
+def print_blobs(
+    hsv: np.ndarray, coloured: np.ndarray, hull: np.ndarray, settings: OutlineSettings, print_extent: float
+) -> np.ndarray | None:
     """The mark's and the arrow's pixels (2, 2) among the printed blobs: the connected pixels that are not the
     sphere's colour inside the silhouette's hull (a print's blurred edge too) or ink-dark anywhere (HSV value
     under ink_fraction of the backdrop's median around the sphere), those blobs holding ink within the sphere's
-    image radius (half the larger side of the hull's box) of the hull (the limb's own fringe holds none). Both
+    image radius (half the larger side of the hull's box) of the hull (the limb's own fringe holds none) and
+    reaching no farther from it than a print can float (``print_extent``, the target's, and the settings'
+    float_off_factor and float_off_px). Both
     prints are flat stickers in the tangent plane at b, which the sphere never hides while they face the camera
     (eq. 8); seen obliquely, near the limb, either lies partly or wholly beyond the outline, against the
     backdrop. The two largest such blobs are the mark and the arrow (the wider across the line through both);
     None when there are fewer than two of min_print_area pixels (the prints run together or are squeezed out
-    of sight), when either reaches the edge of the image region looked at (a print cut there is not read whole),
+    of sight), when a third could be either (ambiguous_fraction), when either reaches the edge of the image region looked at (a print cut there is not read whole),
     when the arrow's blob is not min_arrow_to_mark_area times the mark's, or when the mark's centroid lies more
     than mark_off_outline_px outside the hull. ``coloured`` is the image's :func:`sphere_coloured` mask."""
     value, foreign = hsv[..., 2], coloured == 0
@@ -264,8 +280,15 @@ def print_blobs(hsv: np.ndarray, coloured: np.ndarray, hull: np.ndarray, setting
     printed = (dark | ((hull > 0) & foreign)).astype(np.uint8)  # on the sphere a print's blurred edge counts
     _, labels, stats, _ = cv2.connectedComponentsWithStats(printed, connectivity=8)
     candidates = np.unique(labels[near & dark])  # the blobs with ink: the limb's own fringe has none
-    blobs = candidates[np.argsort(stats[candidates, cv2.CC_STAT_AREA])[::-1][:2]]
+    reaches = np.zeros(len(stats))
+    np.maximum.at(reaches, labels[printed > 0], off_hull[printed > 0])  # each blob's farthest pixel from the hull
+    float_off = settings.float_off_factor * (print_extent - 1.0) * reach + settings.float_off_px
+    candidates = candidates[reaches[candidates] <= float_off]
+    ranked = candidates[np.argsort(stats[candidates, cv2.CC_STAT_AREA])[::-1]]
+    blobs = ranked[:2]
     if len(blobs) < 2 or stats[blobs[1], cv2.CC_STAT_AREA] < settings.min_print_area:
+        return None
+    if len(ranked) > 2 and stats[ranked[2], cv2.CC_STAT_AREA] >= settings.ambiguous_fraction * stats[blobs[1], cv2.CC_STAT_AREA]:
         return None
     left, top, width, height = stats[blobs, :4].T
     if np.any((left == 0) | (top == 0) | (left + width == hull.shape[1]) | (top + height == hull.shape[0])):
@@ -297,11 +320,15 @@ class SphereMeter:
     the whole image when it is not found there, reaches a side of the box within the image, or its prints are
     not read there (an arrow beyond the limb can reach past the box); :meth:`reset` forgets it.
     ``undistort`` maps the image's pixels (..., 2) to ideal ones (a lens with distortion) before any is
-    read."""
+    read; ``print_extent`` is the sphere's (:attr:`vsim.targets.MarkedSphere.print_extent`)."""
 
-    def __init__(self, camera: Camera, settings: OutlineSettings = OutlineSettings(), undistort=None):
+    def __init__(
+        self, camera: Camera, settings: OutlineSettings = OutlineSettings(), undistort=None,
+        print_extent: float = MarkedSphere().print_extent,
+    ):
         self.camera = camera
         self.settings = settings
+        self.print_extent = print_extent
         self.undistort = undistort if undistort is not None else (lambda pixels: pixels)
         self._box: tuple[int, int, int, int] | None = None
 
@@ -318,7 +345,7 @@ class SphereMeter:
         if found is None:
             return missing
         sphere, hsv_box, (x0, y0) = found
-        prints = print_blobs(hsv_box, sphere.coloured, sphere.hull, self.settings)
+        prints = print_blobs(hsv_box, sphere.coloured, sphere.hull, self.settings, self.print_extent)
         if prints is None:
             if hsv_box.shape == hsv.shape:
                 return missing
