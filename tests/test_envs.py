@@ -212,6 +212,31 @@ def test_image_observations_are_exactly_deterministic():
     assert not np.array_equal(first[0], first[-1])
 
 
+def test_a_rendered_episode_is_its_seeds_whatever_ran_before():
+    """Through the rendered camera with image noise, reset(seed=1) gives the goal measurement (its tag corners, which
+    PnP reads, too) and the first observation of a fresh env's reset(seed=1) after another episode ran: the goal is
+    imaged after the sensor's reset, all its rows are rewritten, and the episode's seed seeds the image noise (seeds
+    1 and 2 at the same poses give other images; before, every episode's noise was seed 0's and the goal's corners
+    stayed the first episode's)."""
+    scenario = scenario_dict("polyhedron_face", sensing={"mode": "rendered", "image_noise": 8.0})
+    actions = np.random.default_rng(2).uniform(-1, 1, (4, 6)).astype(np.float32)
+    fresh = make("vsim/Servo-v0", scenario=scenario)
+    observation, _ = fresh.reset(seed=1)
+    goal = fresh.goal_measurement
+    poses = {"initial": fresh.episodes.initial_pose[0], "goal": fresh.episodes.goal_pose[0]}
+    used = make("vsim/Servo-v0", scenario=scenario)
+    run_actions(used, 3, actions)
+    again, _ = used.reset(seed=1)
+    assert np.array_equal(again, observation)
+    for field in ("pixels", "visible", "tag_corners", "frame"):
+        assert np.array_equal(getattr(used.goal_measurement, field), getattr(goal, field), equal_nan=field != "visible"), field
+    image = fresh.episodes.sensor.sensor.last_images[0].copy()
+    fresh.reset(seed=2, options=poses)
+    assert not np.array_equal(fresh.episodes.sensor.sensor.last_images[0], image)
+    fresh.reset(seed=1, options=poses)
+    assert np.array_equal(fresh.episodes.sensor.sensor.last_images[0], image)
+
+
 def test_pickled_env_behaves_the_same():
     env = make("vsim/ServoSphere-v0")
     clone = pickle.loads(pickle.dumps(env))

@@ -55,6 +55,21 @@ class Measurement:
             {key: value[rows] for key, value in self.extras.items()}, pick(self.tag_corners),
         )
 
+    def arrays(self) -> list[np.ndarray]:
+        """The per-row arrays (all but ``delivered``), in a fixed order."""
+        pose, sphere = self.target_in_camera, self.sphere
+        return [
+            self.time, self.pixels, self.visible, self.worlds, self.frame,
+            *(() if pose is None else (pose.R, pose.d)), *(() if sphere is None else sphere),
+            *self.extras.values(), *(() if self.tag_corners is None else (self.tag_corners,)),
+        ]
+
+    def assign(self, rows, source: "Measurement", source_rows=slice(None)) -> None:
+        """Write rows ``source_rows`` (all by default) of ``source`` into this measurement's rows ``rows``: every
+        per-row field of :meth:`arrays` (``source`` has the same fields)."""
+        for into, values in zip(self.arrays(), source.arrays(), strict=True):
+            into[rows] = values[source_rows]
+
     def replace(self, **changes) -> "Measurement":
         """A copy with some fields changed (dataclasses.replace, without its per-call introspection)."""
         fields = {

@@ -38,7 +38,8 @@ class Drawn(NamedTuple):
 class EpisodeDraws:
     """The episode draws of ``count`` envs from their generators (``episodes.draw_poses`` draws a batch of poses).
 
-    ``noisy``: whether an episode also draws its sensor's noise seed (``integers(2**31)``) after its poses.
+    ``noisy``: whether an episode also draws its sensor's noise seed (``integers(2**31)``) after its poses
+    (``SensingSpec.noisy``).
     """
 
     def __init__(self, episodes, count: int, noisy: bool, depth: int = DEPTH):
@@ -106,8 +107,8 @@ class EpisodeDraws:
 
 
 def noise_seed(given: int | None, generator: np.random.Generator, noisy: bool) -> int:
-    """An episode's sensor noise seed: the reset's seed where one was given, else (with pixel noise) a draw from the
-    env's generator after the episode's poses, else 0."""
+    """An episode's sensor noise seed: the reset's seed where one was given, else (with pixel or image noise) a draw
+    from the env's generator after the episode's poses, else 0."""
     if given is not None:
         return given
     return int(generator.integers(2**31)) if noisy else 0

@@ -90,13 +90,14 @@ class Episodes:
         self.initial_pose.R[worlds], self.initial_pose.d[worlds] = initial.R, initial.d
         self.goal_pose.R[worlds], self.goal_pose.d[worlds] = goal.R, goal.d
         self.worlds.reset(goal, worlds)
+        self.sensor.reset(worlds, noise_seeds)  # the goal image as a new run's: full search, its own noise
         goal_rows = self.sensor.goal_measurement(self.worlds.truth(worlds))
         if self.goal is None:
             if len(worlds) != self.count:
                 raise ValueError("Episodes.start: the first episodes must start in every world")
             self.goal = goal_rows
         else:
-            _write_rows(self.goal, worlds, goal_rows)
+            self.goal.assign(worlds, goal_rows)
         self.worlds.reset(initial, worlds)
         self.sensor.reset(worlds, noise_seeds)
         self.clock.reset(worlds)
@@ -155,13 +156,3 @@ def build_worlds(scene, count: int, backend: str) -> Worlds:
 
         return WarpWorlds(scene, count)
     return Worlds(scene, count)
-
-
-def _write_rows(goal: Measurement, worlds: np.ndarray, rows: Measurement) -> None:
-    """Rows ``worlds`` of the goal measurement replaced by ``rows``."""
-    goal.time[worlds], goal.pixels[worlds], goal.visible[worlds] = rows.time, rows.pixels, rows.visible
-    if rows.sphere is not None:
-        for stored, new in zip(goal.sphere, rows.sphere):
-            stored[worlds] = new
-    if rows.target_in_camera is not None:
-        goal.target_in_camera.R[worlds], goal.target_in_camera.d[worlds] = rows.target_in_camera.R, rows.target_in_camera.d

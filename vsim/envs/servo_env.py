@@ -221,7 +221,7 @@ class ServoEnv(gym.Env, EzPickle):
             self.episodes.draw_poses(which, [self.np_random])[0] if options.get(which) is None else self._option_pose(options, which)
             for which in ("initial", "goal")
         )
-        noise = noise_seed(seed, self.np_random, self.scenario.sensing.noise_px > 0)
+        noise = noise_seed(seed, self.np_random, self.scenario.sensing.noisy)
         self.task.start(_WORLD, _batch(initial), _batch(goal), np.array([noise]))
         self._wall = 0.0
         self._episode_ended = False

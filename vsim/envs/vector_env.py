@@ -88,7 +88,7 @@ class ServoVectorEnv(VectorEnv):
         self.single_action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._draws = EpisodeDraws(episodes, self.num_envs, noisy=self.scenario.sensing.noise_px > 0)
+        self._draws = EpisodeDraws(episodes, self.num_envs, noisy=self.scenario.sensing.noisy)
         self._observation = None
         self._pending = np.zeros(self.num_envs, dtype=bool)  # ended: reset by the next step (NEXT_STEP)
         self._ready = False

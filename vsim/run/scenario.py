@@ -355,6 +355,11 @@ class SensingSpec(Strict):
             raise ValueError("blur_samples: needs sensing.exposure_time_s above 0 (its renders are spread over the exposure)")
         return self
 
+    @property
+    def noisy(self) -> bool:
+        """Whether its measurements draw random numbers: pixel noise, or image noise on the rendered image."""
+        return self.noise_px > 0 or self.image_noise > 0
+
 
 #: The sensing fields that act on the rendered image only.
 IMAGE_EFFECTS = ("exposure", "gamma", "image_noise", "exposure_time_s", "blur_samples", "distortion", "shadows")

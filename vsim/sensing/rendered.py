@@ -75,7 +75,7 @@ class RenderedSensor:
         self.camera_estimate = camera_estimate
         self.target = target if target is not None else worlds.scene.target
         self.effects = effects
-        self.seeds = np.zeros(worlds.count, dtype=np.int64) if seeds is None else np.asarray(seeds, dtype=np.int64)
+        self.seeds = np.zeros(worlds.count, dtype=np.int64) if seeds is None else np.array(seeds, dtype=np.int64)
         self.provide_pose = provide_pose
         self.outline = outline
         camera = worlds.scene.camera
@@ -168,9 +168,11 @@ class RenderedSensor:
     def _undistort_points(self, pixels: np.ndarray) -> np.ndarray:
         return pixels if self.distortion is None else self.distortion.undistort(pixels)
 
-    def reset(self, worlds=None) -> None:
+    def reset(self, worlds=None, seeds=None) -> None:
         """Forget the tracked tags and outlines of ``worlds`` (all by default), and restart their frame
-        counts: a new run starts with a full search and the same noise."""
+        counts: a new run starts with a full search and the same noise (``seeds``: new noise seeds for them)."""
+        if seeds is not None:
+            self.seeds[slice(None) if worlds is None else np.asarray(worlds)] = seeds
         chosen = list(self._trackers) if worlds is None else np.asarray(worlds).tolist()
         for world in chosen:
             self._trackers.pop(world, None)

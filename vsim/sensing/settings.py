@@ -119,7 +119,7 @@ class SampledSensor:
         self._taken[worlds] = 0
         reset = getattr(self.sensor, "reset", None)
         if reset is not None:
-            reset(worlds)
+            reset(worlds, self.seeds[worlds])
 
     def goal_measurement(self, truth) -> Measurement:
         """The goal as the controller is given it: one frame, now, without pixel noise (a rendered goal image has its
@@ -201,7 +201,7 @@ class SampledSensor:
             rows = np.flatnonzero(slots == slot)
             if self._ring[slot] is None:
                 self._ring[slot] = _blank(frames, len(self.seeds))
-            _assign(self._ring[slot], frames.worlds[rows], frames, rows)
+            self._ring[slot].assign(frames.worlds[rows], frames, rows)
 
     def _delivered(self, worlds: np.ndarray, time: np.ndarray) -> Measurement:
         """The frame each world hands over now: the oldest of its last latency_frames + 1 (the first while fewer)."""
@@ -213,24 +213,8 @@ class SampledSensor:
             delivered = _blank(self._ring[unique[0]], len(worlds))
             for slot in unique:
                 rows = np.flatnonzero(slots == slot)
-                _assign(delivered, rows, self._ring[slot], worlds[rows])
+                delivered.assign(rows, self._ring[slot], worlds[rows])
         return delivered.replace(worlds=worlds, delivered=time)
-
-
-def _arrays(measurement: Measurement) -> list[np.ndarray]:
-    """The per-row arrays of a measurement, in a fixed order."""
-    pose, sphere = measurement.target_in_camera, measurement.sphere
-    return [
-        measurement.time, measurement.pixels, measurement.visible, measurement.worlds, measurement.frame,
-        *(() if pose is None else (pose.R, pose.d)), *(() if sphere is None else sphere),
-        *measurement.extras.values(), *(() if measurement.tag_corners is None else (measurement.tag_corners,)),
-    ]
-
-
-def _assign(target: Measurement, target_rows: np.ndarray, source: Measurement, source_rows: np.ndarray) -> None:
-    """Write rows ``source_rows`` of ``source`` into rows ``target_rows`` of ``target`` (same fields)."""
-    for into, values in zip(_arrays(target), _arrays(source)):
-        into[target_rows] = values[source_rows]
 
 
 def _blank(like: Measurement, count: int) -> Measurement:
