@@ -6,7 +6,7 @@ from vsim.camera import Camera
 from vsim.controllers.base import ControllerError, Estimate, controller_class
 from vsim.controllers.nf_sphere import NFSphere
 from vsim.math.navigation import model_space_nf
-from vsim.math.se3 import Pose, rot_x, rot_z, se3_exp, so3_exp
+from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, se3_exp, so3_exp
 from vsim.math.sphere_map import camera_map, camera_map_inverse, model_map, model_map_inverse
 from vsim.measurement import Measurement
 from vsim.sensing.analytic import AnalyticSensor, view_features
@@ -245,6 +245,21 @@ def test_pnp_mode_uses_the_exact_map_of_the_bounding_sphere():
     command = controller.step(measure(sensor, pose), np.zeros((1, 6)))
     assert controller.rho == pytest.approx(CLOUD.rho)
     assert command.info["phi"][0] == pytest.approx(nf_value(controller, pose)[0], rel=1e-12)
+
+
+def test_pnp_mode_a_known_pose_with_the_bounding_spheres_mark_hidden_is_outside_the_domain():
+    """Turned 100 deg about y the bounding sphere's mark faces away (nu <= 0, no y), but the pose is known: outside
+    V, which holds Y_safe, so in_domain 0 (the runner ends it as left_safe_set; it was NaN, and the run stood still
+    to the time limit); a row without a pose stays NaN."""
+    sensor, controller = make(CLOUD, provide_pose=True, measurement="pnp")
+    turned = Pose(rot_y(np.deg2rad(100.0)), [0.0, 0.0, 0.6])
+    assert not np.isfinite(camera_map(batch(turned), controller.rho).radius).any()
+    measurement = measure(sensor, Pose.stack([turned, START_POSE]), [0, 0])
+    command = controller.step(measurement, np.zeros((2, 6)))
+    assert np.array_equal(command.info["in_domain"], [0.0, 1.0]) and np.array_equal(command.valid, [False, True])
+    unposed = measurement.replace(target_in_camera=None, pixels=np.full_like(measurement.pixels, np.nan),
+                                  visible=np.zeros_like(measurement.visible))
+    assert np.isnan(controller.step(unposed, np.zeros((2, 6))).info["in_domain"]).all()
 
 
 def test_pnp_mode_without_a_given_pose_estimates_it():

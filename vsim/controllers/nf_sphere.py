@@ -33,7 +33,8 @@ Where y comes from (one row per measured world):
 rho is the estimate ``estimate.target.rho``. Outside the safe set (26) the NF is
 undefined: such a row gets a zero command, ``valid`` False and info ``in_domain`` 0 (the runner ends
 its run as ``left_safe_set``, as nf_polyhedron's outside its chart); a row without a measured y gets
-``in_domain`` NaN (the law cannot tell); a row of the kinematic law whose J_cam is singular is invalid
+``in_domain`` NaN (the law cannot tell), but for ``measurement: pnp`` a known pose whose bounding sphere's
+mark is hidden (nu <= 0, eq. 8: no y) is outside V, which holds Y_safe, so 0; a row of the kinematic law whose J_cam is singular is invalid
 with ``in_domain`` 1. The phi entries of the info are NaN on the rows that are not valid.
 """
 from __future__ import annotations
@@ -125,22 +126,29 @@ class NFSphere(Controller):
     def image(self, measurement: Measurement) -> SphereImage:
         """The sphere image y = (Q, lambda, s) (n,) this controller reads off a measurement, NaN rows where
         it has none."""
+        return self.read(measurement)[0]
+
+    def read(self, measurement: Measurement) -> tuple[SphereImage, np.ndarray]:
+        """y (n,) as :meth:`image`, and (n,) where the law can tell whether the view is in its domain: where y
+        is measured, and for ``measurement: pnp`` wherever the pose is known."""
         if self.estimate.target.kind == "marked_sphere":
-            return measurement.sphere if measurement.sphere is not None else SphereImage.missing(len(measurement))
+            image = measurement.sphere if measurement.sphere is not None else SphereImage.missing(len(measurement))
+            return image, image.measured
         if self.measurement == "pnp":
             return self._bounding_sphere_image(measurement)
         rays = self.estimate.camera.pixel_to_ray(measurement.pixels)
-        return masked_image(approximate_sphere_image(rays), measurement.all_visible)  # eqs. (38)-(41)
+        image = masked_image(approximate_sphere_image(rays), measurement.all_visible)  # eqs. (38)-(41)
+        return image, image.measured
 
-    def _bounding_sphere_image(self, measurement: Measurement) -> SphereImage:
+    def _bounding_sphere_image(self, measurement: Measurement) -> tuple[SphereImage, np.ndarray]:
         """c(H) of the bounding sphere (radius rho, mark -rho e3, arrow e2) at the cloud's pose, where the pose
-        is known and the mark is seen (eq. 8)."""
+        is known and the mark is seen (eq. 8), and where the pose is known."""
         pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
-        return masked_image(camera_map(pose, self.rho), known)
+        return masked_image(camera_map(pose, self.rho), known), known
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         worlds = measurement.worlds
-        image = self.image(measurement)
+        image, told = self.read(measurement)
         in_safe_set = self.safe.contains(*image)
         # The rows outside the safe set are evaluated at their goal's y*, a point of the safe set where every
         # formula is defined; Command.of zeroes their command.
@@ -157,5 +165,5 @@ class NFSphere(Controller):
             value, valid = -K * descent, in_safe_set & solved
         phis = np.where(valid[:, None], np.column_stack([phi, parts]), np.nan)
         info = dict(zip(("phi", "phi_v", "phi_alpha", "phi_zeta", "phi_u"), phis.T))
-        in_domain = np.where(image.measured, in_safe_set, np.nan)
+        in_domain = np.where(told, in_safe_set, np.nan)
         return Command.of(self.output, value, valid, in_domain=in_domain, **info)
