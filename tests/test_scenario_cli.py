@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from vsim.cli import main
+from vsim.cli import LIST_WIDTH, main
 from vsim.run.scenario import apply_overrides, dump_scenario, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -193,6 +193,12 @@ def test_list_names_targets_controllers_and_scenarios(capsys):
     scenarios, studies = out.split("studies (vsim sweep NAME):\n")
     assert "scenarios/studies/" not in scenarios  # old: the study files were listed as scenarios, which run refuses
     assert "scenarios/studies/benchmark.yaml" in studies and "quickstart" not in studies
+    rows = [line for line in out.splitlines() if line.startswith("  scenarios/")]
+    starts = {len(line) - len(line[2:].split(None, 1)[1]) for line in rows}
+    assert len(starts) == 1  # the descriptions in one column, after the longest name (they overflowed it)
+    start = starts.pop()
+    widest = max(len(line) - start for line in rows)
+    assert 80 < widest <= LIST_WIDTH  # each shortened (a 1,500-character description was printed whole)
 
 
 def test_run_writes_metrics_of_a_known_run(tmp_path):

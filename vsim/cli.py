@@ -13,6 +13,7 @@ import signal
 import stat
 import sys
 import tempfile
+import textwrap
 import threading
 from contextlib import contextmanager
 from pathlib import Path
@@ -64,6 +65,9 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, no usage dump
         raise CliError(f"{self.prog}: {message}")
 
+
+#: ``vsim list`` shortens a bundled scenario's description to this many characters.
+LIST_WIDTH = 110
 
 _KINDS = {
     stat.S_IFREG: "a regular file", stat.S_IFDIR: "a directory", stat.S_IFIFO: "a FIFO", stat.S_IFSOCK: "a socket", stat.S_IFCHR: "a device",
@@ -506,19 +510,20 @@ def cmd_list(args) -> int:
     for name, cls in available_controllers().items():
         print(f"  {name:<26} {cls.description} [targets: {', '.join(cls.targets)}]")
     bundled = _bundled_scenarios()
+    width = max(len(name) for name, _, _ in bundled)
     print("scenarios (vsim run NAME):")
     for name, description, study in bundled:
         if not study:
-            print(f"  {name:<26} {description}")
+            print(f"  {name:<{width}}  {description}")
     print("studies (vsim sweep NAME):")
     for name, description, study in bundled:
         if study:
-            print(f"  {name:<26} {description}")
+            print(f"  {name:<{width}}  {description}")
     return 0
 
 
 def _bundled_scenarios() -> list[tuple[str, str, bool]]:
-    """(name, first line of its description, whether it is a study file) of every bundled scenario and study file
+    """(name, its description shortened to LIST_WIDTH characters, whether it is a study file) of every bundled scenario and study file
     (``vsim run NAME`` runs a scenario from any folder, ``vsim sweep NAME`` a study)."""
     from vsim.resources import bundled_scenarios, scenario_name
     from vsim.run.scenario import is_study_file, load_scenario_data
@@ -529,8 +534,8 @@ def _bundled_scenarios() -> list[tuple[str, str, bool]]:
             data = load_scenario_data(path)
         except ScenarioError:
             data = {}
-        description = str(data.get("description", "")).strip()
-        found.append((scenario_name(path), description.splitlines()[0] if description else "", is_study_file(data)))
+        description = textwrap.shorten(str(data.get("description", "")), width=LIST_WIDTH, placeholder=" ...")
+        found.append((scenario_name(path), description, is_study_file(data)))
     return found
 
 

@@ -1,5 +1,5 @@
 name: paper000-fig2c-nf
-description: "Paper 000 Fig. 2c's start and goal (study pair 199, seed 0) with the navigation function (7) and the kinematic law (8), k 2, kinematic camera body (10 ms): where eq. (10) (fig2c_obstacle_potential.yaml) stops in a local minimum, the NF converges with every feature in view No one pair of the study's 200 shows all three of Fig. 2's outcomes (python scripts/study_face.py --search fig2 --candidates 200 finds none): from this pair (9) does not self-occlude (it stalls 57 deg from the goal, every feature in view), so Figs. 2a and 2b take pair 13 (fig2a_nf.yaml, fig2b_image_potential.yaml)."
+description: "Paper 000 Fig. 2c's start and goal (study pair 199, seed 0) with the navigation function (7) and the kinematic law (8), k 2, kinematic camera body (10 ms): where eq. (10) (fig2c_obstacle_potential.yaml) stops in a local minimum, the NF converges with every feature in view. No one pair of the study's 200 shows all three of Fig. 2's outcomes (python scripts/study_face.py --search fig2 --candidates 200 finds none): from this pair (9) does not self-occlude (it stalls 57 deg from the goal, every feature in view), so Figs. 2a and 2b take pair 13 (fig2a_nf.yaml, fig2b_image_potential.yaml)."
 seed: 0
 target: {type: polyhedron_face, feature_radius: 0.1, num_points: 4}
 camera: {width: 640, height: 480, fovy_deg: 45}
