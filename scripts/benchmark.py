@@ -11,10 +11,14 @@ a folder of its own under ``--out`` (a rerun resumes it):
 3. docs/benchmark.md (tables, settings, machine, command, date) and its figures in docs/benchmark/.
 
     python scripts/benchmark.py                 # the full suite (sized for ~30 min on 2 cores)
-    python scripts/benchmark.py --quick         # roll 90 and 180 deg only, a few study trials (~3 min)
+    python scripts/benchmark.py --quick         # of the rolls only 90 and 180 deg, a few study trials (~3 min)
     python scripts/benchmark.py --list          # every cell id
     python scripts/benchmark.py --show face/ibvs/roll_090/degraded   # the `vsim run` command of a cell
     python scripts/benchmark.py --only 'face/ibvs/*' --no-studies --report /tmp/b.md --figures /tmp/b
+
+A partial run (``--quick``, ``--only`` or ``--no-studies``) writes its results, report and figures under
+runs/benchmark-partial/ by default: only a full run replaces docs/benchmark.md and docs/benchmark/. Every output
+is checked before anything runs (exit status 2 and one ``error:`` line).
 """
 from __future__ import annotations
 
@@ -33,11 +37,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import vsim  # noqa: E402,F401  (chooses the GL back end before mujoco loads)
+from vsim.cli import CliError, writable_dir, writable_file  # noqa: E402
 from vsim.run import benchmark as bench  # noqa: E402
+from vsim.run.atomic import write_text  # noqa: E402
 from vsim.run.scenario import ScenarioError  # noqa: E402
 from vsim.study import report as study_report  # noqa: E402
 from vsim.study.engine import execute, prepare  # noqa: E402
-from vsim.study.spec import conditions, load_study, read_yaml  # noqa: E402
+from vsim.study.spec import Interrupted, conditions, load_study, read_yaml  # noqa: E402
 
 STUDIES_DIR = ROOT / "scenarios" / "studies"
 QUICK_ROLL = ("roll_090", "roll_180")
@@ -226,10 +232,7 @@ def write_report(path: Path, study_file: Path, records: list[dict], papers: list
         bench.success_rate_figure(records, figure)
         lines += ["## Share of tests passed per controller", "", f"![success by controller]({os.path.relpath(figure, path.parent)})", ""]
     lines += paper_lines(papers)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text("\n".join(lines) + "\n")
-    temporary.replace(path)
+    write_text(path, "\n".join(lines) + "\n")
 
 
 # -- main -----------------------------------------------------------------------------------------
@@ -237,12 +240,14 @@ def write_report(path: Path, study_file: Path, records: list[dict], papers: list
 
 def parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help=f"roll tests {', '.join(QUICK_ROLL)} only and a few study trials")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"of the roll tests only {', '.join(QUICK_ROLL)} (the other tests all), and a few study trials")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2), or Ray CPUs")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
-    parser.add_argument("--out", type=Path, default=ROOT / "runs" / "benchmark", help="raw results directory")
-    parser.add_argument("--report", type=Path, default=ROOT / "docs" / "benchmark.md")
-    parser.add_argument("--figures", type=Path, default=ROOT / "docs" / "benchmark")
+    parser.add_argument("--out", type=Path, help="raw results directory (default runs/benchmark; a partial run's "
+                        "runs/benchmark-partial)")
+    parser.add_argument("--report", type=Path, help="the report (default docs/benchmark.md; a partial run's OUT/benchmark.md)")
+    parser.add_argument("--figures", type=Path, help="its figures (default docs/benchmark; a partial run's OUT/figures)")
     parser.add_argument("--study", type=Path, default=bench.STUDY_PATH, help="the test set's study file")
     parser.add_argument("--only", nargs="+", default=[], metavar="GLOB", help="cells whose id matches, e.g. 'face/ibvs/*'")
     parser.add_argument("--no-studies", action="store_true", help="skip the paper reproductions")
@@ -251,7 +256,18 @@ def parse_args(argv):
     args = parser.parse_args(argv)
     if args.workers < 1:
         parser.error(f"--workers {args.workers}: must be at least 1")
+    partial = args.quick or bool(args.only) or args.no_studies  # never replaces the published report
+    args.out = args.out or ROOT / "runs" / ("benchmark-partial" if partial else "benchmark")
+    args.report = args.report or (args.out / "benchmark.md" if partial else ROOT / "docs" / "benchmark.md")
+    args.figures = args.figures or (args.out / "figures" if partial else ROOT / "docs" / "benchmark")
     return args
+
+
+def check_outputs(args) -> None:
+    """Every output path as the CLI checks its own (CliError: its one line), before anything runs."""
+    writable_dir(str(args.out), "--out")
+    writable_file(str(args.report), "--report")
+    writable_dir(str(args.figures), "--figures")
 
 
 def chosen_cells(every: list, only: list[str], quick: bool) -> list[str]:
@@ -274,9 +290,18 @@ def main(argv: list[str] | None = None) -> int:
         if args.list or args.show:
             return show(every, args.show, study.seed)
         cells = chosen_cells(every, args.only, args.quick)
-    except ScenarioError as error:
+        check_outputs(args)
+        return run(args, sys.argv[1:] if argv is None else argv, every, cells)
+    except (ScenarioError, CliError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except Interrupted as stop:  # the finished trials are kept: a rerun resumes them
+        print(f"error: {stop}", file=sys.stderr)
+        return 128 + stop.signum
+
+
+def run(args, argv: list[str], every: list, cells: list[str]) -> int:
+    """The chosen cells and the papers' studies, then the report (``argv``: the command line it records)."""
     angles = sorted({int(c.columns["test"][5:]) for c in every if c.id in set(cells) and c.columns.get("family") == bench.ROLL_FAMILY})
     started = time.perf_counter()
     test_set = run_study(args.study, args.out / "cells", args.workers, args.backend, only=cells)
@@ -290,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
         papers.append({"name": paper.name, "studies": studies})
     total_s = time.perf_counter() - started
     context = {
-        "command": " ".join(["python scripts/benchmark.py", *(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))]),
+        "command": " ".join(["python scripts/benchmark.py", *(shlex.quote(a) for a in argv)]),
         "date": datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"),
         "quick": args.quick, "workers": args.workers, "cells_s": cells_s, "studies_s": total_s - cells_s,
         "total_s": total_s, "out": os.path.relpath(args.out, ROOT), "figures": args.figures,

@@ -10,12 +10,14 @@ the metrics that changed, and exits 1 when a trajectory differs by more than ``-
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from vsim.cli import ScriptParser
+from vsim.run.atomic import atomic_output
 
 ROOT = Path(__file__).resolve().parents[1]
 ARRAYS = ("time", "target_in_camera", "twist", "command", "measured_pixels")
@@ -82,15 +84,17 @@ def _differs(a, b, tolerance: float) -> bool:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ScriptParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True, help="npz file to write the record to")
     parser.add_argument("--compare", help="an earlier record to compare with")
     parser.add_argument("--tolerance", type=float, default=1e-6)
     parser.add_argument("--only", action="append", default=[], help="substring of the scenario paths to run")
     args = parser.parse_args()
+    parser.output_file(args.out, "--out")
     paths = [p for p in scenario_paths() if not args.only or any(s in str(p) for s in args.only)]
     new = record(paths)
-    np.savez_compressed(args.out, **new)
+    with atomic_output(args.out) as temporary, open(temporary, "wb") as handle:  # a handle: numpy adds no suffix
+        np.savez_compressed(handle, **new)
     if args.compare:
         with np.load(args.compare) as old:
             old = {k: old[k] for k in old.files if not args.only or any(s in k for s in args.only)}

@@ -33,7 +33,6 @@ Run: ``python scripts/study_vision.py [--poses 200] [--seed 0] [--only polyhedro
 """
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from dataclasses import dataclass
@@ -44,6 +43,8 @@ import cv2
 import numpy as np
 
 from vsim.camera import Camera
+from vsim.cli import ScriptParser
+from vsim.run.atomic import write_text
 from vsim.math.se3 import Pose, axis_angle_to_matrix, rot_z, so3_exp
 from vsim.math.sphere_map import camera_map
 from vsim.prints import TAG_CELLS
@@ -313,13 +314,20 @@ def report(result: dict) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ScriptParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=200, help="poses drawn per target (default 200; 30 for a quick look)")
     parser.add_argument("--seed", type=int, default=0, help="the poses' seed (default 0)")
     parser.add_argument("--only", nargs="*", default=None, help="targets to study (default: all four)")
     parser.add_argument("--effects", action="store_true", help="also measure the poses under each of the camera's effects")
     parser.add_argument("--json", default=None, help="also write the table as JSON here")
     args = parser.parse_args()
+    if args.poses < 1:
+        parser.error(f"--poses {args.poses}: accepted: 1 or more")
+    unknown = sorted(set(args.only or ()) - {space.target for space in WORKSPACES})
+    if unknown:
+        parser.error(f"--only {unknown[0]}: accepted: {', '.join(space.target for space in WORKSPACES)}")
+    if args.json:
+        parser.output_file(args.json, "--json")
     results = []
     for space in WORKSPACES:
         if args.only and space.target not in args.only:
@@ -328,8 +336,7 @@ def main() -> None:
         report(result)
         results.append(result)
     if args.json:
-        with open(args.json, "w") as handle:
-            json.dump(results, handle, indent=2)
+        write_text(args.json, json.dumps(results, indent=2) + "\n")
 
 
 if __name__ == "__main__":

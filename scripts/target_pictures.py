@@ -13,6 +13,8 @@ import cv2
 import numpy as np
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
+from vsim.cli import ScriptParser
+from vsim.run.atomic import atomic_output
 from vsim.run.runner import Simulation
 from vsim.run.scenario import load_scenario
 from vsim.targets import FEATURE_COLOURS
@@ -73,15 +75,17 @@ def sheet(views: list[np.ndarray]) -> np.ndarray:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ScriptParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "targets")
     args = parser.parse_args(argv)
+    parser.output_dir(args.out, "--out")
     args.out.mkdir(parents=True, exist_ok=True)
     for kind in SCENARIOS:
         views = camera_views(kind)
         observation = env_view(kind)
         path = args.out / f"{kind}.png"
-        cv2.imwrite(str(path), cv2.cvtColor(sheet(views + ([observation] if observation is not None else [])), cv2.COLOR_RGB2BGR))
+        with atomic_output(path) as temporary:
+            cv2.imwrite(str(temporary), cv2.cvtColor(sheet(views + ([observation] if observation is not None else [])), cv2.COLOR_RGB2BGR))
         print(path)
     return 0
 

@@ -425,3 +425,19 @@ def test_a_degenerate_pnp_view_has_no_pose_instead_of_a_traceback():
     model = np.random.default_rng(0).normal(size=(8, 3)) * 1e-3
     pose, solved = estimate_pose(camera.project(model + [0.0, 0.0, 1.0])[None], np.ones((1, 8), dtype=bool), model, camera)
     assert solved.tolist() == [False] and np.isnan(pose.d).all()
+
+
+@pytest.mark.parametrize("script, arguments", [
+    ("study_vision.py", ["--poses", "1", "--only", "polyhedron_face", "--json", "{blocked}/x.json"]),
+    ("target_pictures.py", ["--out", "{blocked}/x"]),
+    ("reference_runs.py", ["--out", "{blocked}/x.npz", "--only", "quickstart"]),
+])
+def test_the_scripts_check_their_outputs_before_they_run(tmp_path, script, arguments):
+    """An output a script cannot write (under a file) is one error line and exit status 2 before anything runs,
+    as vsim's own (vsim.cli.ScriptParser); it was a traceback, some after the whole run."""
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / script), *(a.format(blocked=blocked) for a in arguments)],
+                          capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and done.stderr.startswith("error: --")
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["a_file"]

@@ -129,3 +129,24 @@ def test_the_benchmark_script_runs_its_cells_through_the_engine_into_the_report(
     text = report.read_text()
     assert "* ideal: **1 of 2 cells ok** (FAIL too far 1)" in text  # docs/benchmark.md's outcomes of these cells
     assert pd.read_parquet(tmp_path / "out" / "cells" / "trials.parquet")["condition"].nunique() == 2
+
+
+def test_a_partial_benchmark_never_replaces_the_published_report_and_checks_its_outputs_first(tmp_path, capsys):
+    """--quick, --only or --no-studies write under runs/benchmark-partial/ unless told (they replaced
+    docs/benchmark.md with a 7-cell report); an output that cannot be written is one error line before anything
+    runs (it was a traceback after the whole run)."""
+    from conftest import load_script
+
+    script = load_script("benchmark")
+    full = script.parse_args([])
+    assert full.report == script.ROOT / "docs" / "benchmark.md" and full.figures == script.ROOT / "docs" / "benchmark"
+    for partial in (["--quick"], ["--only", "face/*"], ["--no-studies"]):
+        args = script.parse_args(partial)
+        assert args.out == script.ROOT / "runs" / "benchmark-partial", partial
+        assert (args.report, args.figures) == (args.out / "benchmark.md", args.out / "figures")
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    code = script.main(["--only", "face/ibvs/roll_090/ideal", "--no-studies", "--out", str(tmp_path / "out"),
+                        "--report", str(blocker / "x.md")])
+    assert code == 2 and capsys.readouterr().err.startswith("error: --report")
+    assert not (tmp_path / "out").exists()

@@ -188,6 +188,26 @@ def writable_dir(path: str, flag: str, files: tuple[Path, ...] = ()) -> Path:
     return target
 
 
+class ScriptParser(argparse.ArgumentParser):
+    """The scripts' argument parser: bad input is one ``error:`` line and exit status 2 (no usage dump), and their
+    output paths are checked as vsim's own before anything runs."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {_one_line(message)}\n")
+
+    def output_file(self, path, flag: str) -> Path:
+        try:
+            return writable_file(str(path), flag)
+        except CliError as error:
+            self.error(str(error))
+
+    def output_dir(self, path, flag: str) -> Path:
+        try:
+            return writable_dir(str(path), flag)
+        except CliError as error:
+            self.error(str(error))
+
+
 def write_json_atomic(path: Path, payload) -> None:
     write_text(path, json.dumps(payload, indent=2) + "\n")
 
