@@ -2,10 +2,11 @@
 tags warped by known homographies, honest misses, and tracking that finds what a full search finds."""
 import cv2
 import numpy as np
+import pytest
 
 from vsim.prints import dictionary
 from vsim.targets import PolyhedronFace, TruncatedPyramid
-from vsim.vision.fiducials import TagDetector, TagLayout, TagTracker, feature_pixels, tag_homographies
+from vsim.vision.fiducials import TagDetector, TagLayout, TagTracker, corner_triangles, feature_pixels, tag_homographies
 
 RNG = np.random.default_rng(3)
 
@@ -36,6 +37,21 @@ def test_tag_homographies_carry_the_corners_and_agree_with_opencv_inside():
         np.testing.assert_allclose(apply(ours[tag], layout.corners[tag]), quad, atol=1e-9)
         theirs, _ = cv2.findHomography(layout.corners[tag], quad, 0)
         np.testing.assert_allclose(apply(ours[tag], inside), apply(theirs, inside), atol=1e-4)
+
+
+def test_a_tag_with_three_corners_on_a_line_has_no_homography_and_leaves_the_others():
+    """Corners on a line (or three of them: a triangle of 0.25 px^2) make the DLT singular: NaN for that tag alone,
+    in a batch of worlds (np.linalg.solve raised for the whole batch)."""
+    layout = TagLayout.of(PolyhedronFace())
+    quads = np.broadcast_to(random_quads(len(layout.ids)), (2, len(layout.ids), 4, 2)).copy()
+    quads[1, 0] = [[100.0, 100.0], [120.0, 100.0], [140.0, 100.0], [160.0, 100.0]]
+    side = quads[1, 1, 3] - quads[1, 1, 1]
+    across = np.array([-side[1], side[0]]) / np.linalg.norm(side)
+    quads[1, 1, 2] = quads[1, 1, 1] + 0.5 * side + across * 0.5 / np.linalg.norm(side)  # corner 2 all but on 1-3
+    assert corner_triangles(quads[1, 1])[0] == pytest.approx(0.25, rel=1e-6)
+    H = tag_homographies(layout, quads)
+    assert np.array_equal(np.isnan(H).any(axis=(-2, -1)), [[False] * len(layout.ids), [True, True] + [False] * (len(layout.ids) - 2)])
+    np.testing.assert_array_equal(H[0], tag_homographies(layout, quads[0]))
 
 
 def test_a_tags_centre_is_where_its_diagonals_cross():

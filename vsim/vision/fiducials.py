@@ -109,10 +109,26 @@ class TagDetector:
         return corners
 
 
+#: The least area (px^2) of a triangle of a found tag's corners: below it they are taken to lie on a line.
+MIN_CORNER_TRIANGLE_PX2 = 0.5
+
+
+def corner_triangles(corners: np.ndarray) -> np.ndarray:
+    """(..., 4) the areas of the four triangles of each quad's corners (..., 4, 2), each corner left out in turn
+    (NaN where a corner is)."""
+    triangles = []
+    for left_out in range(4):
+        a, b, c = (corners[..., i, :] for i in range(4) if i != left_out)
+        ab, ac = b - a, c - a
+        triangles.append(0.5 * np.abs(ab[..., 0] * ac[..., 1] - ab[..., 1] * ac[..., 0]))
+    return np.stack(triangles, axis=-1)
+
+
 def tag_homographies(layout: TagLayout, corners: np.ndarray) -> np.ndarray:
     """(..., T, 3, 3) the homographies from each tag's plane (m, from its centre) to the image, from its four
     corners (..., T, 4, 2): the direct linear transform with h33 = 1 (8 equations, 8 unknowns), NaN where a
-    corner is missing."""
+    corner is missing or three of them lie on a line (a triangle of them under MIN_CORNER_TRIANGLE_PX2: no
+    homography takes a square there)."""
     corners = np.asarray(corners, dtype=float)
     x, y = np.broadcast_to(layout.corners[..., 0], corners.shape[:-1]), np.broadcast_to(layout.corners[..., 1], corners.shape[:-1])
     u, v = corners[..., 0], corners[..., 1]
@@ -121,7 +137,7 @@ def tag_homographies(layout: TagLayout, corners: np.ndarray) -> np.ndarray:
     rows_v = np.stack([zero, zero, zero, x, y, one, -v * x, -v * y], axis=-1)
     A = np.concatenate([rows_u, rows_v], axis=-2)  # (..., T, 8, 8)
     b = np.concatenate([u, v], axis=-1)  # (..., T, 8)
-    finite = np.isfinite(b).all(axis=-1)
+    finite = np.isfinite(b).all(axis=-1) & (corner_triangles(corners) >= MIN_CORNER_TRIANGLE_PX2).all(axis=-1)
     h = np.linalg.solve(np.where(finite[..., None, None], A, np.eye(8)), np.where(finite[..., None], b, 0.0)[..., None])[..., 0]
     H = np.concatenate([h, np.ones(h.shape[:-1] + (1,))], axis=-1).reshape(h.shape[:-1] + (3, 3))
     return np.where(finite[..., None, None], H, np.nan)
