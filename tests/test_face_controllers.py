@@ -144,6 +144,23 @@ def test_nf_kinematic_converges_from_far_keeping_every_feature_visible():
     assert translation[0] < 1e-5 and rotation[0] < 1e-3
 
 
+@pytest.mark.parametrize("num_points", [4, 6])
+def test_the_charts_visible_set_keeps_every_printed_tag_in_the_image(num_points):
+    """Proposition 1's disk is the model's print_radius: every pose of V' puts every corner of every printed tag
+    in the image (a six-point face's centred tags reach 0.125 m, beyond rho 0.1: V' of rho put a tag corner out
+    of a 45 deg camera's image in 4.7% of its poses). The four-point face's corner tags lie inside rho."""
+    face = PolyhedronFace(num_points=num_points)
+    controller = build(NavigationFunctionPolyhedron, target=face)
+    assert (face.print_radius == face.rho) == (num_points == 4) and controller.chart.rho == face.print_radius
+    rng = np.random.default_rng(0)
+    half_widths = np.array(controller.chart.half_widths)
+    count = 20000
+    q = np.column_stack([rng.uniform(1e-3, 1.5, count), *(rng.uniform(-1, 1, (4, count)) * half_widths[:, None]),
+                         rng.uniform(-np.pi, np.pi, count)])
+    corners = controller.chart.from_coords(q).apply(face.tag_corners.reshape(-1, 3))
+    assert (corners[..., 2] > 0).all() and CAMERA.in_image(CAMERA.project(corners)).all()
+
+
 def test_nf_worlds_with_their_own_goals_converge_together():
     goals = batch(GOAL, Pose(rot_z(0.5) @ rot_x(0.2), [0.05, 0.02, 0.8]))
     controller = build(NavigationFunctionPolyhedron, goal=goals)

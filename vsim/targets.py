@@ -181,6 +181,14 @@ class Target(ABC):
         return float(np.max(np.linalg.norm(self.points, axis=1)))
 
     @property
+    def print_radius(self) -> float:
+        """Radius of a sphere about the body origin containing every feature and every corner of its printed tags:
+        what a rendered camera must see of the target. rho where the tags lie inside it (the four-point face's
+        corner tags), more where a tag is centred on its feature."""
+        corners = self.tag_corners.reshape(-1, 3)
+        return max(self.rho, float(np.max(np.linalg.norm(corners, axis=1)))) if len(corners) else self.rho
+
+    @property
     @abstractmethod
     def occluding_planes(self) -> OccludingPlanes:
         """The planes of the body that can hide its features."""

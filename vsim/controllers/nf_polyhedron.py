@@ -46,13 +46,14 @@ from vsim.vision.pnp import measured_pose
 
 
 def face_chart(controller: Controller) -> FaceChart:
-    """The chart for the controller's camera estimate and its target model's feature disk, from the gains
+    """The chart for the controller's camera estimate and its target model's disk (Proposition 1's radius: the
+    model's print_radius, which holds its printed tags too, so that V' keeps them in the image), from the gains
     ``rotation_reference`` and ``apex_margin`` (varrho = apex_margin times the least safe offset)."""
     gains = controller.gains
     reference = controller.choice("rotation_reference", ROTATION_REFERENCES)
     controller.positive("apex_margin")
     estimate = controller.estimate
-    chart = FaceChart.for_camera(estimate.camera, estimate.target.rho, rotation_reference=reference)
+    chart = FaceChart.for_camera(estimate.camera, estimate.target.print_radius, rotation_reference=reference)
     return replace(chart, apex_offset=gains["apex_margin"] * chart.min_apex_offset)
 
 

@@ -141,7 +141,7 @@ def chart_of(scenario) -> tuple[FaceChart, object, object]:
     """The true chart of a face scenario (the controllers' estimates are exact in the study), its camera, target."""
     camera = scenario.sensor_camera()
     target = build_target(scenario)
-    return FaceChart.for_camera(camera, target.rho), camera, target
+    return FaceChart.for_camera(camera, target.print_radius), camera, target
 
 
 def draw_pair(
@@ -563,7 +563,7 @@ class FaceGuard(Referee):
         super().__init__(params, simulation, draws)
         self.guard = RunGuard(simulation)
         simulation.controller = self.guard
-        self.chart = FaceChart.for_camera(simulation.camera, simulation.target.rho)
+        self.chart = FaceChart.for_camera(simulation.camera, simulation.target.print_radius)
 
     def score(self, world: int, result) -> dict:
         classes = classify(result, self.guard.outcome(world), self.chart)
