@@ -105,8 +105,8 @@ def test_warp_eye_images_are_the_cpu_renderers(size):
     """The same scene and views: the sphere's silhouette where the CPU renderer draws it (IoU >= 0.9; measured
     0.92-0.96 at 64x48; upside down 0.26 at most) and the pixels within a few grey levels on average (measured
     4.3; upside down 12.3). Pixel for pixel they differ along edges and in the textures (1-5% of pixels by more
-    than 30): MuJoCo's OpenGL renderer filters textures through mipmaps, MuJoCo Warp's ray tracer samples one
-    point a pixel. At 84 x 84, not the eye's 4:3, both draw its whole field of view (old: Warp cropped it to
+    than 30): the CPU backend renders 4 x 4 times finer and averages (vsim.envs.views) through MuJoCo's OpenGL
+    renderer, which filters textures through mipmaps; MuJoCo Warp's ray tracer samples one point a pixel. At 84 x 84, not the eye's 4:3, both draw its whole field of view (old: Warp cropped it to
     its middle square, stretched 4/3 across)."""
     kwargs = {"num_envs": 3, "vectorization_mode": "vector_entry_point", "observation": "image", "image_size": size}
     cpu = gym.make_vec("vsim/ServoSphere-v0", **kwargs)

@@ -10,6 +10,11 @@ The eye view (the image observation) is rendered at EYE_SUPERSAMPLE times its si
 tag's cells and the sphere's thin prints show as the grey levels they cover instead of aliasing away.
 At the default 84 x 84 a face tag covers about 10 x 10 pixels at the goal (0.6-0.9 m), a pyramid tag
 13 x 13, the marked sphere's disc about 700 pixels (its mark and arrow a few pixels each).
+
+On the warp backend the eye views are MuJoCo Warp's ray-traced images at their own size, one ray a pixel (not
+supersampled: EYE_SUPERSAMPLE^2 = 16 rays a pixel would be 16 times the GPU's work): edges and tag cells alias
+where the CPU backend's are averaged, so the two backends' image observations differ along edges (7 grey levels
+on average for the face at 48 x 36), while their features agree within float32 (tests/test_warp_backend.py).
 """
 from __future__ import annotations
 
