@@ -35,7 +35,7 @@ class RunMetrics:
     max_retreat_m: float
     steps: int  # control steps recorded, the first (at t = 0) included: an env episode of n actions records n + 1
     sim_time_s: float
-    wall_time_s: float
+    wall_time_s: float  # from the start of the run's loop to its end; a world of a batch shares its batch's clock
     visibility_lost_s: float = 0.0  # time with at least one feature not truly visible (out of the image or hidden)
     features_unmeasured: bool = False  # the sensor reported fewer than every feature at some step (a detector's miss too)
     unmeasured_s: float = 0.0  # time the controller had fewer than every feature from the sensor
