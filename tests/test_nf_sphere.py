@@ -7,12 +7,12 @@ from vsim.controllers.base import ControllerError, Estimate, controller_class
 from vsim.controllers.nf_sphere import NFSphere
 from vsim.math.navigation import model_space_nf
 from vsim.math.se3 import Pose, rot_x, rot_y, rot_z, se3_exp, so3_exp
-from vsim.math.sphere_map import camera_map, camera_map_inverse, model_map, model_map_inverse
+from vsim.math.sphere_map import SafeSet, camera_map, camera_map_inverse, model_map, model_map_inverse
 from vsim.measurement import Measurement
 from vsim.sensing.analytic import AnalyticSensor, view_features
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace
 
-CAMERA = Camera.from_fovy(640, 480, np.deg2rad(60.0))
+CAMERA = Camera.from_fovy(640, 480, np.deg2rad(62.0))  # its Y_safe of the default gains in view (Fig. 2)
 SPHERE = MarkedSphere(radius=0.1)
 CLOUD = PointCloud()
 GOAL_POSE = Pose(rot_x(0.2), [0.03, -0.02, 0.5])
@@ -245,6 +245,31 @@ def test_pnp_mode_uses_the_exact_map_of_the_bounding_sphere():
     command = controller.step(measure(sensor, pose), np.zeros((1, 6)))
     assert controller.rho == pytest.approx(CLOUD.rho)
     assert command.info["phi"][0] == pytest.approx(nf_value(controller, pose)[0], rel=1e-12)
+
+
+def test_the_safe_sets_sphere_fits_the_cameras_field_of_view():
+    """Paper 001 Fig. 2: lambda_max <= sin(psi - theta) keeps the whole sphere inside the FOV cone of half-angle psi
+    (its points' rays at most psi off the axis, psi reached at the extreme); gains beyond it for the camera estimate
+    are refused, naming lambda_max (the default gains, 0.27, fit a 62 deg camera, not a 45 deg one: sin(22.5 deg -
+    0.25) = 0.141, and 214 of 20,000 views of such a Y_safe had the mark or arrow out of the image)."""
+    theta, psi = 0.25, np.deg2rad(30.0)
+    widest = SafeSet(theta, 0.04, 0.27, 0.02).widest_radius(psi)
+    rng = np.random.default_rng(0)
+    count = 2000
+    tilt, heading = np.concatenate([[theta], rng.uniform(0.0, theta, count)]), rng.uniform(-np.pi, np.pi, count + 1)
+    centre = np.column_stack([np.sin(tilt) * np.cos(heading), np.sin(tilt) * np.sin(heading), np.cos(tilt)])
+    lam = np.concatenate([[widest], rng.uniform(0.04, widest, count)])
+    surface = rng.normal(size=(4000, 3))
+    surface /= np.linalg.norm(surface, axis=1, keepdims=True)
+    points = centre[:, None, :] / lam[:, None, None] + surface[None]  # rho 1: the sphere at distance 1 / lambda
+    off_axis = np.arccos(points[..., 2] / np.linalg.norm(points, axis=-1)).max(axis=1)
+    assert off_axis.max() <= psi + 1e-9 and off_axis[0] == pytest.approx(psi, abs=2e-3)
+    narrow = Camera.from_fovy(640, 480, np.deg2rad(45.0))
+    far_goal = batch(Pose(rot_x(0.2), [0.03, -0.02, 0.6]))
+    goal = AnalyticSensor(narrow, SPHERE).measure(far_goal, view_features(narrow, SPHERE, far_goal), np.zeros(1), np.zeros(1, int))
+    with pytest.raises(ControllerError, match=r"controller.gains.lambda_max: 0.27 .* sin\(psi - theta\) = 0.14"):
+        NFSphere(goal, Estimate(narrow, SPHERE), {})
+    assert NFSphere(goal, Estimate(narrow, SPHERE), {"theta": 0.21, "lambda_max": 0.18}).safe.lambda_max == 0.18
 
 
 def test_pnp_mode_a_known_pose_with_the_bounding_spheres_mark_hidden_is_outside_the_domain():

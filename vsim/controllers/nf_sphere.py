@@ -39,6 +39,8 @@ with ``in_domain`` 1. The phi entries of the info are NaN on the rows that are n
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vsim.controllers.base import LAWS, Command, Controller, ControllerError, Estimate, register
@@ -98,6 +100,14 @@ class NFSphere(Controller):
             self.safe = SafeSet(g["theta"], g["lambda_min"], g["lambda_max"], g["epsilon"])
         except ValueError as error:
             raise ControllerError(f"controller.gains: {error}") from error
+        half_angle = min(estimate.camera.half_fov())  # the cone inscribed in the image's pyramid
+        widest = self.safe.widest_radius(half_angle)
+        if g["lambda_max"] > widest:
+            raise ControllerError(
+                f"controller.gains.lambda_max: {g['lambda_max']:g} keeps the sphere's image in the camera's field of "
+                f"view (half-angle {math.degrees(half_angle):.1f} deg) only up to sin(psi - theta) = {widest:.3f} "
+                f"(paper 001 Fig. 2); accepted: lambda_max <= {max(widest, 0.0):.3f}, or a smaller theta"
+            )
         self.output = "wrench" if self.law == "damped" else "twist"
         self.rho = float(estimate.target.rho)
         self.kappa = np.array([g[key] for key in self.KAPPAS])

@@ -29,7 +29,8 @@ class ControllerPolicy:
     Args:
         env: the env (a wrapper is fine; its ``unwrapped`` is used).
         controller: controller name; None takes the scenario's ``controller.type``.
-        gains: gains; None takes the scenario's when ``controller`` is its type, else the defaults.
+        gains: gains changed from the scenario's when ``controller`` is its type (None: the scenario's as they
+            are; e.g. the sphere env's safe set, which fits its camera, stays), else from the defaults.
         source: ``"measurement"`` steps on ``env.unwrapped.measurement`` (the sensor's full
             output, e.g. the sphere image or the pose); ``"observation"`` rebuilds the
             measurement, the goal and the twist from the features observation alone.
@@ -39,9 +40,7 @@ class ControllerPolicy:
         self.env = env.unwrapped
         spec = self.env.scenario.controller
         self.name = controller or spec.type
-        if gains is None:
-            gains = dict(spec.gains) if self.name == spec.type else {}
-        self.gains = dict(gains)
+        self.gains = {**(spec.gains if self.name == spec.type else {}), **(gains or {})}
         if source not in SOURCES:
             raise ValueError(f"source: unknown value '{source}'; accepted: {', '.join(SOURCES)}")
         if source == "observation" and self.env.observation_mode == "image":

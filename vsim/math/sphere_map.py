@@ -235,6 +235,12 @@ class SafeSet:
         """Largest angle between the mark q1 and the optical axis over Y_safe (rad)."""
         return self.theta + math.asin(self.lambda_max - self.epsilon)
 
+    def widest_radius(self, half_angle: float) -> float:
+        """Fig. 2: the largest lambda_max for which the sphere's whole image stays inside a field of view cone of
+        ``half_angle`` (rad), sin(psi - theta): its outline's angular radius asin(lambda) plus its centre's angle
+        (at most theta) reach at most psi. Not positive where theta >= psi."""
+        return math.sin(half_angle - self.theta)
+
 
 def _centre_basis(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. (29): x1 = s x e2 / ||s x e2||, x2 = s x x1, and varsigma = ||s x e2||."""
