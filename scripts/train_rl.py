@@ -46,6 +46,7 @@ ENVS = {"face": "vsim/ServoFace-v0", "sphere": "vsim/ServoSphere-v0", "pyramid":
 NF_CONTROLLERS = {"polyhedron_face": "nf_polyhedron", "marked_sphere": "nf_sphere"}
 EVAL_SEED = 100_000  # evaluation seeds start here; training episodes are seeded from --seed upwards
 ACTION = "twist"
+MAX_SEED = 2**32 - 1  # SB3 seeds numpy's legacy global generator (np.random.seed) with --seed
 CURVE_EVERY_S = 15.0  # a learning-curve point this often (wall time)
 
 
@@ -69,7 +70,7 @@ def parse_args() -> argparse.Namespace:
         help="at most this many env steps (a batch of --num-envs at a time: rounded up to a multiple of it)",
     )
     parser.add_argument("--num-envs", type=int, default=None, help="envs in the batch (default 4: PPO's 2048-step rollouts of 4 envs)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="0 to 2^32 - 1; training env i is seeded seed + i")
     parser.add_argument("--eval-episodes", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default runs/rl_<env>_<algo>)")
@@ -94,6 +95,10 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
         value = getattr(args, name)
         if value is not None and value < 1:
             parser.error(f"--{name.replace('_', '-')} {value}: accepted: 1 or more")
+    if not 0 <= args.seed <= MAX_SEED:
+        parser.error(
+            f"--seed {args.seed}: accepted: a whole number 0 to 2^32 - 1 (SB3 seeds numpy's global generator with it)"
+        )
     if args.model is not None:
         check_model(parser, args)
     args.out = args.out or Path("runs") / f"rl_{args.env.replace('/', '_')}_{args.algo}"

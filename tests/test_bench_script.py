@@ -23,10 +23,12 @@ def test_the_ibvs_timing_runs_the_damped_body_and_the_kinematic_rows(monkeypatch
 
 def test_train_rl_refuses_bad_options_before_it_trains_or_writes(tmp_path):
     """Old: an unknown env, --minutes 0 or an unwritable --out was a traceback, the last only after training; a
-    registered env id the script cannot run (CartPole-v1, vsim/Servo-v0 without a scenario) passed the check."""
+    registered env id the script cannot run (CartPole-v1, vsim/Servo-v0 without a scenario) passed the check; a
+    --seed numpy cannot take was SB3's traceback after the output folder was made."""
     import subprocess
     import sys
 
+    seeds = "accepted: a whole number 0 to 2^32 - 1 (SB3 seeds numpy's global generator with it)"
     cases = {
         ("--env", "nope"): "error: --env nope: not one of vsim's servo envs; accepted: face, sphere, pyramid or "
         "vsim/ServoFace-v0, vsim/ServoSphere-v0, vsim/ServoPyramid-v0",
@@ -35,6 +37,8 @@ def test_train_rl_refuses_bad_options_before_it_trains_or_writes(tmp_path):
         ("--minutes", "0"): "error: --minutes 0: accepted: a number of minutes above 0",
         ("--eval-episodes", "0"): "error: --eval-episodes 0: accepted: 1 or more",
         ("--out", "/dev/null/x"): "error: --out /dev/null/x: cannot be made or written there",
+        ("--seed", "4294967296"): f"error: --seed 4294967296: {seeds}",  # old: SB3's traceback, an empty --out made
+        ("--seed", "-1"): f"error: --seed -1: {seeds}",
     }
     for argv, expected in cases.items():
         done = subprocess.run([sys.executable, str(SCRIPTS / "train_rl.py"), *argv], cwd=tmp_path, capture_output=True, text=True)
