@@ -22,8 +22,8 @@ Evaluation runs the agent (deterministic actions), the scenario's navigation-fun
 ``--eval-episodes`` seeds (from 100000, which training never sees: its envs are seeded from
 ``--seed``), through the same normalised, clipped twist action, and prints success rate, mean
 final errors and feature-loss rate from each episode's RunMetrics. The model's folder gets
-``evaluation.json`` and ``evaluation.md``; ``--report`` writes the same table to any path
-(markdown for ``.md``, else JSON).
+``evaluation.json`` and ``evaluation.md`` (the table, with the training's seed, steps and budget); ``--report``
+writes the same to any path (markdown for ``.md``, else JSON).
 """
 from __future__ import annotations
 
@@ -179,6 +179,11 @@ class LearningCurve:
         self.points: list[dict] = []
         self.callback = _Callback()
 
+    def finish(self, model, now: float) -> None:
+        """The curve's last point: the model at the end of training, unless the callback's last point is already it."""
+        if not self.points or self.points[-1]["env_steps"] != model.num_timesteps:
+            self.record(model, now)
+
     def record(self, model, now: float) -> None:
         returns = [float(e["r"]) for e in model.ep_info_buffer]
         successes = [float(success) for success in model.ep_success_buffer]
@@ -227,15 +232,15 @@ def train(args: argparse.Namespace, env_id: str, out: Path):
     started = time.perf_counter()
     model.learn(total_timesteps=args.timesteps, callback=curve.callback)
     elapsed = time.perf_counter() - started
-    curve.record(model, time.perf_counter())
+    curve.finish(model, time.perf_counter())
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / "model.zip")
     vec_env.close()
     print(f"trained {model.num_timesteps} steps in {elapsed / 60:.1f} min; saved {out / 'model.zip'}", flush=True)
     training = {
-        "algo": args.algo, "num_envs": num_envs, "action": ACTION, "timesteps": int(model.num_timesteps),
-        "minutes": elapsed / 60.0, "cpu_minutes": curve.points[-1]["cpu_minutes"], "clock": args.clock,
-        "torch_threads": args.threads,
+        "algo": args.algo, "seed": args.seed, "num_envs": num_envs, "action": ACTION,
+        "timesteps": int(model.num_timesteps), "minutes": elapsed / 60.0, "cpu_minutes": curve.points[-1]["cpu_minutes"],
+        "clock": args.clock, "torch_threads": args.threads,
     }
     return model, training, curve.points
 
@@ -273,7 +278,7 @@ def load(args: argparse.Namespace):
     from stable_baselines3 import PPO, SAC
 
     model = (SAC if args.algo == "sac" else PPO).load(args.model, device="cpu")
-    return model, {"algo": args.algo, "model": str(args.model)}, []
+    return model, {"algo": args.algo, "seed": model.seed, "model": str(args.model)}, []  # the seed it was trained with
 
 
 def reference_policies(env) -> dict:

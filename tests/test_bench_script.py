@@ -1,5 +1,6 @@
 """scripts/bench.py's parts on small inputs: they run on main's modules (its study timing once imported a
 function from scripts/study_face.py that issue 18's thin wrapper no longer holds, and no test saw it)."""
+import pytest
 from conftest import SCRIPTS, load_script
 
 
@@ -44,3 +45,21 @@ def test_train_rl_refuses_bad_options_before_it_trains_or_writes(tmp_path):
         done = subprocess.run([sys.executable, str(SCRIPTS / "train_rl.py"), *argv], cwd=tmp_path, capture_output=True, text=True)
         assert done.returncode == 2 and done.stderr == expected + "\n", (argv, done.stderr)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_train_rl_curve_ends_with_one_point_per_sample():
+    """Old: when the callback's last point was taken at the step training stopped, the final record took the same
+    sample again (curve.json's last two points equal, printed twice); the end of training adds a point only when the
+    model stepped since."""
+    pytest.importorskip("stable_baselines3")
+    from types import SimpleNamespace
+
+    curve = load_script("train_rl").LearningCurve(60.0)
+    curve.started, curve.cpu_started = 0.0, 0.0
+    model = SimpleNamespace(num_timesteps=100, ep_info_buffer=[{"r": -1.0}], ep_success_buffer=[True])
+    curve.record(model, 15.0)  # the callback's point
+    curve.finish(model, 15.1)
+    assert [point["env_steps"] for point in curve.points] == [100]
+    model.num_timesteps = 104
+    curve.finish(model, 16.0)
+    assert [point["env_steps"] for point in curve.points] == [100, 104]

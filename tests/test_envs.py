@@ -548,16 +548,21 @@ def test_kinematic_twist_env_follows_the_action_exactly():
 
 
 def test_train_rl_caps_its_steps_writes_strict_json_and_checks_a_saved_model(tmp_path):
-    """--timesteps is at most that many env steps (old: PPO finished its 2048-step rollouts, 8x the cap); a policy
-    that never converges has a null mean time (old: NaN, not JSON); a saved model given with another --algo or
-    --env is refused in one line (old: a traceback), and evaluating it makes no output folder."""
+    """--timesteps is at most that many env steps (old: PPO finished its 2048-step rollouts, 8x the cap); the
+    report names the training seed (old: runs could not be told apart by it); a policy that never converges has a
+    null mean time (old: NaN, not JSON); a saved model given with another --algo or --env is refused in one line
+    (old: a traceback), and evaluating it makes no output folder."""
     pytest.importorskip("stable_baselines3")
     script = Path(__file__).resolve().parent.parent / "scripts" / "train_rl.py"
     out = tmp_path / "rl"
-    train = [sys.executable, str(script), "--timesteps", "64", "--num-envs", "2", "--eval-episodes", "1", "--out", str(out)]
+    train = [
+        sys.executable, str(script), "--timesteps", "64", "--num-envs", "2", "--eval-episodes", "1", "--seed", "3",
+        "--out", str(out),
+    ]
     subprocess.run(train, cwd=tmp_path, capture_output=True, text=True, check=True)
     report = json.loads((out / "evaluation.json").read_text(), parse_constant=lambda name: pytest.fail(name))
     assert report["training"]["timesteps"] == 64
+    assert report["training"]["seed"] == 3 and '"seed": 3' in (out / "evaluation.md").read_text()  # old: no seed
     json.loads((out / "curve.json").read_text(), parse_constant=lambda name: pytest.fail(name))
     for flags, expected in (
         (["--algo", "sac"], "a PPO model; give --algo ppo"),
