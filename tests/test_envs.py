@@ -114,6 +114,24 @@ def test_keyword_errors_name_the_argument():
         ServoEnv(target="polyhedron_face", render_mode="human")
 
 
+@pytest.mark.parametrize(
+    "keywords, expected",
+    [
+        ({"physics_dt": 1.0}, "physics_dt (the scenario's dynamics.dt): Input should be less than or equal to 0.1"),
+        ({"frame_skip": 10**6}, "frame_skip (the scenario's dynamics.control_period_steps): Input should be less than or "
+         "equal to 10000"),
+        ({"control_hz": 0.001}, "control_hz 0.001 Hz, 40000 steps of 0.025 s (the scenario's "
+         "dynamics.control_period_steps): Input should be less than or equal to 10000"),
+        ({"duration_s": 4000.0}, "duration_s: Input should be less than or equal to 3600"),
+    ],
+)
+def test_a_keyword_the_scenario_schema_refuses_is_named_by_it(keywords, expected):
+    """Old: the schema's error named the YAML field the keyword set (dynamics.dt: ...), not the keyword given."""
+    with pytest.raises(ValueError) as raised:
+        ServoEnv(target="polyhedron_face", **keywords)
+    assert str(raised.value) == expected
+
+
 KEYWORDS_REFUSED = {
     "frame_skip": (2.5, "frame_skip: expected a whole number >= 1, got 2.5"),
     "image_size": (84, "image_size: expected (width, height), whole numbers of pixels from 1 to 4096, got 84"),

@@ -31,23 +31,35 @@ def scenario_from(scenario, target: str | None) -> Scenario:
 
 def env_scenario(scenario, target, frame_skip, control_hz, physics_dt, duration_s) -> Scenario:
     """The scenario with the env's keyword overrides (numbers, checked by the caller) applied, validated by the
-    schema."""
+    schema; an error on a field a keyword set names that keyword."""
     data = scenario_from(scenario, target).model_dump(mode="json", exclude_none=True)
     dynamics = data["dynamics"]
+    keywords: dict[str, str] = {}  # the scenario's field -> the keyword that set it, as an error names it
     if physics_dt is not None:
-        dynamics["dt"] = physics_dt
+        dynamics["dt"], keywords["dynamics.dt"] = physics_dt, "physics_dt"
     if frame_skip is not None and control_hz is not None:
         raise ValueError("frame_skip, control_hz: give at most one of them")
     if frame_skip is not None:
-        dynamics["control_period_steps"] = frame_skip
+        dynamics["control_period_steps"], keywords["dynamics.control_period_steps"] = frame_skip, "frame_skip"
     if control_hz is not None:
-        dynamics["control_period_steps"] = _steps_per_control(control_hz, dynamics["dt"])
+        steps = dynamics["control_period_steps"] = _steps_per_control(control_hz, dynamics["dt"])
+        keywords["dynamics.control_period_steps"] = f"control_hz {control_hz:g} Hz, {steps} steps of {dynamics['dt']:g} s"
     if duration_s is not None:
-        data["duration_s"] = duration_s
+        data["duration_s"] = duration_s  # the keyword is the field's name: its errors name it already
     try:
         return parse_scenario(data)
     except ScenarioError as error:
-        raise ValueError(str(error)) from None
+        raise ValueError(_named_by_keyword(str(error), keywords)) from None
+
+
+def _named_by_keyword(message: str, keywords: dict[str, str]) -> str:
+    """A schema error ``field: problem`` on a field an env keyword set, as ``keyword (the scenario's field): problem``
+    (the user gave the keyword, not the YAML field); any other error as it is."""
+    field, separator, problem = message.partition(": ")
+    keyword = keywords.get(field)
+    if not separator or keyword is None:
+        return message
+    return f"{keyword} (the scenario's {field}): {problem}"
 
 
 def _steps_per_control(control_hz: float, dt: float) -> int:
