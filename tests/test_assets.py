@@ -152,6 +152,20 @@ def test_the_exported_xml_renders_the_eye_image_vsim_renders(tmp_path, sets):
         simulation.close()
 
 
+def test_export_names_the_image_effects_the_model_cannot_carry(tmp_path, capsys):
+    """Old: the rendered camera's distortion and gamma were dropped without a word (MuJoCo's render of the file is
+    the ideal pinhole image); the shadows the model carries are not named."""
+    effects = ["sensing.mode=rendered", "sensing.distortion=[-0.3,0.05]", "sensing.gamma=2", "sensing.shadows=true"]
+    assert main(["export", "quickstart", str(tmp_path / "scene.xml"), *[f"--set={s}" for s in effects]]) == 0
+    notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    assert notes == [
+        "note: the MJCF cannot carry sensing.gamma, sensing.distortion (vsim applies them to MuJoCo's image): MuJoCo's "
+        "render of the file is the camera's ideal pinhole image"
+    ]
+    assert main(["export", "quickstart", str(tmp_path / "scene.xml"), "--set=sensing.mode=rendered", "--set=sensing.shadows=true"]) == 0
+    assert "note:" not in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("make", ["symlink", "fifo", "directory"])
 def test_export_refuses_a_texture_path_it_cannot_replace(tmp_path, capsys, make):
     """Old: a symbolic link in textures/ was followed and its target overwritten, a FIFO hung the export, a

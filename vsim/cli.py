@@ -361,7 +361,22 @@ def cmd_export(args) -> int:
     write_text(out, xml)
     if not args.quiet:
         print(f"{out}: the model of {scenario.name} (textures in {folder})")
+        _note_effects_not_exported(scenario)
     return 0
+
+
+#: The rendered camera's image effects an exported model carries (set_render_settings writes them into it).
+EXPORTED_EFFECTS = ("shadows",)
+
+
+def _note_effects_not_exported(scenario) -> None:
+    """A note naming the scenario's image effects the MJCF cannot carry: vsim applies them to MuJoCo's image."""
+    dropped = [f"sensing.{name}" for name in scenario.sensing.image_effects() if name not in EXPORTED_EFFECTS]
+    if dropped:
+        print(
+            f"note: the MJCF cannot carry {', '.join(dropped)} (vsim applies them to MuJoCo's image): MuJoCo's "
+            "render of the file is the camera's ideal pinhole image"
+        )
 
 
 def _study_plots_dir(path: str, flag: str, spec: dict, out: Path) -> Path:
@@ -589,7 +604,15 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--speed", type=float, default=1.0, help="playback speed (1: real time)")
     view.set_defaults(func=cmd_view)
 
-    export = sub.add_parser("export", help="write the MJCF model a scenario steps, with its camera's render settings (python -m mujoco.viewer --mjcf OUT opens it; numbers to MuJoCo's 6 significant digits)")
+    export = sub.add_parser(
+        "export", help="write the MJCF model a scenario steps, with its camera's render settings (python -m mujoco.viewer "
+        "--mjcf OUT opens it; numbers to MuJoCo's 6 significant digits)",
+        description="Write the MJCF model a scenario steps, with its camera's render settings (python -m mujoco.viewer "
+        "--mjcf OUT opens it; numbers to MuJoCo's 6 significant digits). MuJoCo's render of the file is the camera's "
+        "ideal pinhole image (with the scenario's shadows): the rendered camera's image effects (sensing.distortion, "
+        "gamma, exposure, image_noise, exposure_time_s) are vsim's work on that image, which the MJCF cannot carry; "
+        "a note names those the scenario sets.",
+    )
     export.add_argument("scenario", help="scenario YAML file")
     export.add_argument("out", metavar="OUT", help="the .xml file to write (its textures go to textures/ beside it)")
     export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field")

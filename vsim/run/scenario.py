@@ -346,7 +346,7 @@ class SensingSpec(Strict):
 
     @model_validator(mode="after")
     def _camera_effects_need_an_image(self) -> "SensingSpec":
-        changed = [name for name in IMAGE_EFFECTS if getattr(self, name) != SensingSpec.model_fields[name].default]
+        changed = self.image_effects()
         if changed and self.mode != "rendered":
             raise ValueError(f"{changed[0]} acts on the rendered image; set sensing.mode: rendered to use it")
         if any(abs(k) > 1.0 for k in self.distortion):
@@ -359,6 +359,10 @@ class SensingSpec(Strict):
     def noisy(self) -> bool:
         """Whether its measurements draw random numbers: pixel noise, or image noise on the rendered image."""
         return self.noise_px > 0 or self.image_noise > 0
+
+    def image_effects(self) -> list[str]:
+        """The image effects this sensing sets: the fields of IMAGE_EFFECTS off their defaults, in that order."""
+        return [name for name in IMAGE_EFFECTS if getattr(self, name) != SensingSpec.model_fields[name].default]
 
 
 #: The sensing fields that act on the rendered image only.
