@@ -13,9 +13,9 @@ from conftest import load_script
 
 import vsim  # noqa: F401  (before mujoco renders)
 from vsim.cli import main
-from vsim.run.runner import Simulation, scenario_spec
+from vsim.run.runner import Simulation, build_target, scenario_poses, scenario_spec
 from vsim.run.scenario import load_scenario
-from vsim.sim.scene import ASSET_DIR, BodyParams, Scene, asset_file
+from vsim.sim.scene import ASSET_DIR, BodyParams, Scene, asset_file, camera_qpos
 from vsim.targets import TARGETS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -150,6 +150,20 @@ def test_the_exported_xml_renders_the_eye_image_vsim_renders(tmp_path, sets):
         assert np.abs(theirs.astype(int) - ours.astype(int)).max() <= 2
     finally:
         simulation.close()
+
+
+def test_the_exported_keyframe_is_the_runs_start(tmp_path):
+    """Old: the file had no keyframe, MuJoCo's viewer opened it with the camera body at the origin, inside the target.
+    Its keyframe "initial" is the state a run starts from: here a random start, the scenario seed's draw."""
+    out = tmp_path / "scene.xml"
+    assert main(["export", "env_face", str(out), "--quiet", "--set=seed=7"]) == 0
+    scenario = load_scenario("env_face", ["seed=7"])
+    (initial,), _ = scenario_poses(scenario, scenario.sensor_camera(), build_target(scenario), [scenario.seed])
+    model = mujoco.MjModel.from_xml_path(str(out))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("initial").id)
+    np.testing.assert_allclose(data.qpos, camera_qpos(initial.inverse()), rtol=1e-5, atol=1e-6)  # MJCF's 6 digits
+    assert data.time == 0.0 and not data.qvel.any()
 
 
 def test_export_names_the_image_effects_the_model_cannot_carry(tmp_path, capsys):

@@ -284,6 +284,14 @@ def test_export_refuses_a_textures_folder_that_is_a_file(tmp_path, capsys, monke
     assert "OUT scene.xml: its textures go to textures, which is a regular file" in err
 
 
+def test_export_refuses_a_start_a_run_refuses(tmp_path, capsys, monkeypatch):
+    """Old: the model of a scenario `vsim run` refuses (the target behind the camera) was written."""
+    behind = "initial.target_in_camera.position=[0,0,-1]"
+    ran = refused(["run", QUICKSTART, "--set", behind], tmp_path, capsys, monkeypatch)
+    exported = refused(["export", QUICKSTART, "scene.xml", "--set", behind], tmp_path, capsys, monkeypatch)
+    assert exported == ran and exported.startswith("error: initial.target_in_camera: the target is not fully visible")
+
+
 def test_a_saved_run_needs_the_npz_suffix(tmp_path, capsys, monkeypatch):
     err = refused(["run", QUICKSTART, "--trajectory", "run.txt"], tmp_path, capsys, monkeypatch)
     assert "--trajectory run.txt: a saved run is a .npz file; give a name ending in .npz" in err

@@ -337,17 +337,19 @@ def cmd_trial(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from vsim.run.runner import build_target, scenario_spec
+    from vsim.run.runner import build_target, scenario_spec, start_state
     from vsim.run.scenario import load_scenario
     from vsim.sim.render import render_settings, set_render_settings
-    from vsim.sim.scene import scene_files
+    from vsim.sim.scene import add_keyframe, scene_files
 
     out = writable_file(args.out, "OUT")
     if out.suffix.lower() != ".xml":
         raise CliError(f"OUT {args.out}: an MJCF file ending in .xml")
     scenario = load_scenario(args.scenario, args.set)
+    start = start_state(scenario)  # the checks vsim run makes of the start and goal
     spec = scenario_spec(scenario)
     set_render_settings(spec, render_settings(build_target(scenario), shadows=scenario.sensing.shadows))
+    add_keyframe(spec, START_KEY, start)
     xml, textures = scene_files(spec)
     folder = out.parent / spec.compiler.texturedir
     kind = _kind(folder, "OUT")
@@ -364,6 +366,9 @@ def cmd_export(args) -> int:
         _note_effects_not_exported(scenario)
     return 0
 
+
+#: The exported model's keyframe of the run's start.
+START_KEY = "initial"
 
 #: The rendered camera's image effects an exported model carries (set_render_settings writes them into it).
 EXPORTED_EFFECTS = ("shadows",)
@@ -608,7 +613,9 @@ def build_parser() -> argparse.ArgumentParser:
         "export", help="write the MJCF model a scenario steps, with its camera's render settings (python -m mujoco.viewer "
         "--mjcf OUT opens it; numbers to MuJoCo's 6 significant digits)",
         description="Write the MJCF model a scenario steps, with its camera's render settings (python -m mujoco.viewer "
-        "--mjcf OUT opens it; numbers to MuJoCo's 6 significant digits). MuJoCo's render of the file is the camera's "
+        "--mjcf OUT opens it; numbers to MuJoCo's 6 significant digits) and a keyframe 'initial' of the run's start "
+        "(a random start: the scenario seed's draw; the viewer's Load key shows it), after the checks vsim run makes "
+        "of the start and goal. MuJoCo's render of the file is the camera's "
         "ideal pinhole image (with the scenario's shadows): the rendered camera's image effects (sensing.distortion, "
         "gamma, exposure, image_noise, exposure_time_s) are vsim's work on that image, which the MJCF cannot carry; "
         "a note names those the scenario sets.",

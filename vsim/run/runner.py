@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time as wallclock
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Callable, Protocol, Sequence
 
 import mujoco
@@ -219,6 +220,15 @@ class Simulation:
 
     def close(self) -> None:
         self.sensor.close()
+
+
+def start_state(scenario: Scenario) -> np.ndarray:
+    """The MuJoCo state (``Scene.STATE``) a run of ``scenario`` starts from (a random start: its seed's draw), after
+    the checks a run makes of its start and goal (ScenarioError); with the analytic sensor, so that no GL context is
+    made (a rendered goal image is not detected here)."""
+    simulation = Simulation(scenario, sensor_factory=partial(build_sensor, analytic=True))
+    simulation.close()
+    return simulation.worlds.states[0].copy()
 
 
 @dataclass

@@ -36,11 +36,12 @@ class AnalyticSensorAdapter:
         return measurement.replace(sphere=sphere)
 
 
-def build_sensor(simulation) -> SampledSensor:
-    """The scenario's sensor for a :class:`~vsim.run.runner.Simulation` (its worlds' seeds seed the noise)."""
+def build_sensor(simulation, analytic: bool = False) -> SampledSensor:
+    """The scenario's sensor for a :class:`~vsim.run.runner.Simulation` (its worlds' seeds seed the noise);
+    ``analytic``: the analytic one whatever the scenario's mode (no GL context is made)."""
     spec = simulation.scenario.sensing
     estimate = simulation.estimate.camera  # the camera that turns the sensor's pixels into rays
-    if spec.mode == "rendered":
+    if spec.mode == "rendered" and not analytic:
         from vsim.sensing.effects import ImageEffects
         from vsim.sensing.rendered import RenderedSensor
 

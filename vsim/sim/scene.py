@@ -265,6 +265,15 @@ def scene_files(spec: mujoco.MjSpec) -> tuple[str, dict[str, bytes]]:
         return spec.to_xml(), textures
 
 
+def add_keyframe(spec: mujoco.MjSpec, name: str, state: np.ndarray) -> None:
+    """A keyframe ``name`` in ``spec`` holding ``state``, a state (``Scene.STATE``) of its model: MuJoCo's viewer
+    loads it with Load key, ``mj_resetDataKeyframe`` in code."""
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_setState(model, data, state, Scene.STATE)
+    spec.add_key(name=name, time=data.time, qpos=data.qpos, qvel=data.qvel, act=data.act, ctrl=data.ctrl)
+
+
 def write_scene(spec: mujoco.MjSpec, path: Path) -> None:
     """Write a scene spec as MJCF to ``path``, its textures beside it in ``textures/`` (:func:`scene_files`)."""
     path = Path(path)
