@@ -118,6 +118,19 @@ def test_visibility_bands_cover_each_unseen_step_until_the_next():
     ]
 
 
+def test_the_image_trajectories_legend_is_off_the_axes(simulated):
+    """Old: the legend (loc="best") sat inside the axes, where it could cover the image's middle and a goal star."""
+    from vsim.run.plots import plot_image_trajectories
+
+    _, result = simulated
+    figure = plot_image_trajectories(result)
+    figure.canvas.draw()
+    (axes,) = figure.axes
+    (legend,) = [legend for legend in (axes.get_legend(), *figure.legends) if legend is not None]
+    assert not legend.get_window_extent().overlaps(axes.get_window_extent())
+    assert len(legend.get_texts()) == len(axes.get_legend_handles_labels()[1])  # every entry kept
+
+
 def test_under_a_lens_the_image_border_is_drawn_where_the_lens_forms_the_edge():
     """The trajectories are ideal pixels; a barrel lens's image reaches beyond the pinhole rectangle at its corners
     (the rectangle was drawn, so features the camera saw were plotted outside the border)."""

@@ -67,7 +67,7 @@ def pose_errors(result: RunResult) -> dict[str, np.ndarray]:
 
 def plot_image_trajectories(result: RunResult) -> Figure:
     """Feature trajectories in the image plane: true (solid where the feature is visible, dotted where it is hidden
-    or outside the image), measured (dots), start (o), goal (*), border."""
+    or outside the image), measured (dots), start (o), goal (*), border; the legend below the axes."""
     trajectory = result.trajectory
     camera = result.scenario.sensor_camera()
     figure = Figure(figsize=(7.0, 7.0 * camera.height / camera.width + 0.8), layout="constrained")
@@ -99,7 +99,7 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     ax.set_xlabel("u (px)")
     ax.set_ylabel("v (px)")
     _set_title(ax, result, "image-plane feature trajectories")
-    ax.legend(fontsize=7, loc="best", ncols=2, framealpha=0.8)
+    figure.legend(fontsize=7, loc="outside lower center", ncols=5, frameon=False)  # off the image: nothing covered
     return figure
 
 
