@@ -38,7 +38,7 @@ import gymnasium as gym
 from gymnasium.vector import AutoresetMode
 from vsim.controllers.base import controller_class
 from vsim.run.atomic import save_figure, write_text
-from vsim.cli import CliError, writable_dir
+from vsim.cli import ScriptParser
 from vsim.envs import register_envs
 from vsim.envs.policies import ControllerPolicy, ModelPolicy, evaluate, summarize
 
@@ -50,13 +50,8 @@ MAX_SEED = 2**32 - 1  # SB3 seeds numpy's legacy global generator (np.random.see
 CURVE_EVERY_S = 15.0  # a learning-curve point this often (wall time)
 
 
-class _OneLineParser(argparse.ArgumentParser):
-    def error(self, message: str):  # bad input: one line, exit status 2 (no usage dump)
-        self.exit(2, f"error: {message}\n")
-
-
 def parse_args() -> argparse.Namespace:
-    parser = _OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ScriptParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="face", help=f"{', '.join(ENVS)} (or its id: {', '.join(ENVS.values())})")
     parser.add_argument("--algo", default="ppo", choices=("ppo", "sac"))
     parser.add_argument("--minutes", type=float, default=20.0, help="time budget for training (on --clock)")
@@ -107,8 +102,8 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
     if args.model is None:  # training writes the model, its curve and evaluation; evaluating a model only --report
         folders.update({"--out": args.out, "--plot": args.plot.parent})
     for flag, folder in folders.items():
-        if folder is not None and not _writable(folder):
-            parser.error(f"{flag} {folder}: cannot be made or written there")
+        if folder is not None:
+            parser.output_dir(folder, flag)
     for folder in filter(None, folders.values()):  # made once every option has passed
         folder.mkdir(parents=True, exist_ok=True)
 
@@ -138,14 +133,6 @@ def check_model(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
             f"{args.env} ({shapes[2]} and {shapes[3]}, or other bounds); give the --env it was trained on"
         )
 
-
-def _writable(folder: Path) -> bool:
-    """Whether ``folder`` exists or can be made, and a file can be made there (vsim's own output check)."""
-    try:
-        writable_dir(str(folder), "--out")
-    except CliError:
-        return False
-    return True
 
 
 class LearningCurve:

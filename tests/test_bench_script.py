@@ -37,7 +37,7 @@ def test_train_rl_refuses_bad_options_before_it_trains_or_writes(tmp_path):
         "pyramid or vsim/ServoFace-v0, vsim/ServoSphere-v0, vsim/ServoPyramid-v0",  # old: accepted, then a traceback
         ("--minutes", "0"): "error: --minutes 0: accepted: a number of minutes above 0",
         ("--eval-episodes", "0"): "error: --eval-episodes 0: accepted: 1 or more",
-        ("--out", "/dev/null/x"): "error: --out /dev/null/x: cannot be made or written there",
+        ("--out", "/dev/null/x"): "error: --out /dev/null/x: /dev/null is a device, not a directory",  # vsim's own check
         ("--seed", "4294967296"): f"error: --seed 4294967296: {seeds}",  # old: SB3's traceback, an empty --out made
         ("--seed", "-1"): f"error: --seed -1: {seeds}",
     }
