@@ -335,6 +335,19 @@ def test_an_empty_tally_is_drawn_without_a_warning(tmp_path):
     assert sorted(path.name for path in written) == ["counts.png", "other.png"]
 
 
+def test_the_figures_draw_labels_with_dollars_as_written(tmp_path):
+    """Old: a base label or level such as `$\\badcmd{$` ran every trial, then crashed drawing the figures (and
+    `vsim report` too): matplotlib read the tick labels, legends and titles as mathtext. Now they are plain text."""
+    from vsim.study.report import write_plots
+
+    odd = "$\\badcmd{$"
+    frame = pd.DataFrame({"base": [odd] * 2, odd: [True, False], "t": [1.0, 2.0], "other": [odd, "b"]})
+    summary = [{"base": odd, "n": 2, "errors": 0, odd: 1, "other": {odd: 1, "b": 1}}]
+    spec = {"rows": ["base"], "counts": [odd], "tally": ["other"], "median": ["t"]}
+    written = write_plots(frame, summary, spec, tmp_path)
+    assert sorted(path.name for path in written) == ["counts.png", "other.png", "t.png"]
+
+
 def test_the_readmes_study_of_three_lines_runs_as_written(tmp_path):
     readme = (ROOT / "README.md").read_text()
     block = readme[readme.index("## Studies"):].split("```yaml\n", 1)[1].split("```", 1)[0]

@@ -108,7 +108,8 @@ def plot_names(spec: dict) -> list[str]:
 def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list[Path]:
     """PNG figures of the summary: the share of each count per row, the tally per row, the spread of the
     first median column per row. Returns the paths written: none for a summary without rows (no trial has
-    finished; old: empty figures and matplotlib's warnings)."""
+    finished; old: empty figures and matplotlib's warnings). Every text is drawn as written (a label with '$' is
+    no mathtext)."""
     if not summary:
         return []
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -124,8 +125,8 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
         fig = Figure(figsize=(7.0, 1.2 + 0.3 * len(summary)), layout="constrained")
         FigureCanvasAgg(fig)
         ax = fig.subplots()
-        ax.set_title(title, fontsize=9)
-        ax.set_yticks(range(len(labels)), labels, fontsize=7)
+        ax.set_title(title, fontsize=9, parse_math=False)
+        ax.set_yticks(range(len(labels)), labels, fontsize=7, parse_math=False)
         ax.set_ylim(len(labels) - 0.5, -0.5)
         return fig, ax
 
@@ -137,7 +138,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
             shares = [row[name] / max(1, row["n"] - row["errors"]) for row in summary]
             ax.barh([i + (k - (len(counts) - 1) / 2) * height for i in range(len(summary))], shares, height, label=name)
         ax.set_xlim(0, 1)
-        ax.legend(fontsize=7)
+        _legend(ax)
         written.append(save_figure(fig, directory / COUNTS_PLOT, 100))
     for name in spec.get("tally", []):
         fig, ax = figure(f"{name} per row")
@@ -149,7 +150,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
             left += widths
         ax.set_xlabel("trials", fontsize=7)
         if values:  # a tally of no trials (every run succeeded) has no bars to name
-            ax.legend(fontsize=7)
+            _legend(ax)
         written.append(save_figure(fig, directory / _plot_name(name), 100))
     medians = spec.get("median", [])
     if medians:
@@ -160,10 +161,16 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
             fig, ax = figure(f"{name} per row")
             ax.boxplot([values if len(values) else [np.nan] for values in data], vert=False,
                        positions=range(len(data)), widths=0.6)
-            ax.set_yticks(range(len(labels)), labels, fontsize=7)
-            ax.set_xlabel(name, fontsize=7)
+            ax.set_yticks(range(len(labels)), labels, fontsize=7, parse_math=False)
+            ax.set_xlabel(name, fontsize=7, parse_math=False)
             written.append(save_figure(fig, directory / _plot_name(name), 100))
     return written
+
+
+def _legend(ax) -> None:
+    """The axes' legend, its entries (the study's labels and values) drawn as written, not as mathtext."""
+    for text in ax.legend(fontsize=7).get_texts():
+        text.set_parse_math(False)
 
 
 def _positions(frame, keys: list[str]) -> dict[tuple, list[int]]:
