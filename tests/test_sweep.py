@@ -264,6 +264,8 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, argv, name
 
 STUDY_FILES_REFUSED = {
     "a name that is a path": ({"name": "../../elsewhere"}, "name: must be one folder name (no /, not . or ..)"),
+    "a name with control characters": ({"name": "a\tb\nc"}, "name: control characters (a newline, a tab, ...) are not accepted"),
+    "a name with a dollar": ({"name": "$x$"}, "name: '$' would be read by the plots as mathtext"),
     "a negative seed": ({"seed": -5}, "seed: Input should be greater than or equal to 0"),
     "seeds past 2^63 - 1": ({"seed": 2**63 - 2, "trials": 3}, "seed 9223372036854775806: accepted: 0 to 9223372036854775805"),
     "a base level no grid has": (

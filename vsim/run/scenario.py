@@ -442,6 +442,15 @@ class TerminationSpec(Strict):
     max_distance: float = Field(20.0, gt=0, le=MAX_DISTANCE_M)
 
 
+def plain_name(name: str) -> str:
+    """``name`` if it is one line of text without '$' (a scenario's or a study's name), else ValueError saying why."""
+    if "$" in name:
+        raise ValueError("'$' would be read by the plots as mathtext; use a name without '$'")
+    if any(ord(char) < 32 or ord(char) == 127 for char in name):
+        raise ValueError("control characters (a newline, a tab, ...) are not accepted; use one line of text")
+    return name
+
+
 def control_step_count(duration_s: float, dt: float, control_period_steps: int) -> int:
     """Control steps of a run: t = 0, one period, ... up to the first at or after duration_s (a period that does not
     divide duration_s ends the run up to one period past it)."""
@@ -471,11 +480,7 @@ class Scenario(Strict):
     @field_validator("name")
     @classmethod
     def _plain_name(cls, name: str) -> str:
-        if "$" in name:
-            raise ValueError("'$' would be read by the plots as mathtext; use a name without '$'")
-        if any(ord(char) < 32 or ord(char) == 127 for char in name):
-            raise ValueError("control characters (a newline, a tab, ...) are not accepted; use one line of text")
-        return name
+        return plain_name(name)
 
     def sensor_camera(self) -> Camera:
         """The camera the sensor has: the scenario's intrinsics and, for the rendered sensor, the lens of

@@ -48,8 +48,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from vsim.resources import bundled_scenario
 from vsim.run.scenario import (
-    MAX_SEED, ScenarioError, apply_overrides, is_study_file, load_scenario_data, parse_scenario, parse_yaml, scenario_file,
-    validation_error_parts,
+    MAX_SEED, ScenarioError, apply_overrides, is_study_file, load_scenario_data, parse_scenario, parse_yaml, plain_name,
+    scenario_file, validation_error_parts,
 )
 
 COMPONENTS = ("sampler", "referee")
@@ -121,10 +121,11 @@ class _StudyModel(_Strict):
     @field_validator("name")
     @classmethod
     def _one_folder_name(cls, name: str) -> str:
-        """The results' default folder is runs/NAME: one folder name, no separator, not . or .."""
-        if not name or name in (".", "..") or any(c in name for c in "/\\\x00"):
+        """The results' default folder is runs/NAME: one folder name, no separator, not . or .., and a plain name
+        as a scenario's is (one line, no '$')."""
+        if not name or name in (".", "..") or any(c in name for c in "/\\"):
             raise ValueError("must be one folder name (no /, not . or ..): the results go to runs/NAME")
-        return name
+        return plain_name(name)
 
 
 def yaml_text(value) -> str:
