@@ -267,6 +267,14 @@ STUDY_FILES_REFUSED = {
     "a name with control characters": ({"name": "a\tb\nc"}, "name: control characters (a newline, a tab, ...) are not accepted"),
     "a name with a dollar": ({"name": "$x$"}, "name: '$' would be read by the plots as mathtext"),
     "a negative seed": ({"seed": -5}, "seed: Input should be greater than or equal to 0"),
+    "trials given as true": ({"trials": True}, "trials: expected a number, got true (YAML reads yes, no, on and off as booleans)"),
+    "a seed given as yes": ({"seed": True}, "seed: expected a number, got true"),
+    "trials given as a string": ({"trials": "2"}, "trials: expected a number, got the string '2'"),
+    "a batch size given as true": ({"batch_size": True}, "batch_size: expected a number, got true"),
+    "a part's trials given as true": (
+        {"bases": None, "parts": [{"name": "a", "bases": [str(SCENARIO)], "trials": True}]},
+        "parts.0: trials: expected a number, got true",
+    ),
     "seeds past 2^63 - 1": ({"seed": 2**63 - 2, "trials": 3}, "seed 9223372036854775806: accepted: 0 to 9223372036854775805"),
     "a base level no grid has": (
         {"bases": {"ibvs": {"scenario": str(SCENARIO), "levels": {"noisey": {"duration_s": 2}}}},

@@ -44,12 +44,12 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator
 
 from vsim.resources import bundled_scenario
 from vsim.run.scenario import (
     MAX_SEED, ScenarioError, apply_overrides, is_study_file, load_scenario_data, parse_scenario, parse_yaml, plain_name,
-    scenario_file, validation_error_parts,
+    scenario_file, Strict, validation_error_parts,
 )
 
 COMPONENTS = ("sampler", "referee")
@@ -73,8 +73,8 @@ class Interrupted(BaseException):
         )
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class _Strict(Strict):
+    """A scenario's strictness: unknown fields refused, a number given as a number (not true, yes or "2")."""
 
 
 class _BaseEntry(_Strict):
