@@ -713,3 +713,36 @@ def test_a_ctrl_c_during_a_wait_that_cannot_be_interrupted_keeps_what_the_wait_r
         execute(prepared, workers=1)
     rows, _ = results.load_rows(tmp_path / "out", prepared.plan.columns)
     assert len(rows) == 2  # the batch the wait returned, written before the stop (was: 0 kept)
+
+
+SAMPLER_PARAMS_REFUSED = [
+    ("paper002_pyramid", "sampler.distance_m=[7.5, 1.5]", "sampler.distance_m: [7.5, 1.5] is a range from low to high; give [1.5, 7.5]"),
+    ("paper002_pyramid", "sampler.distance_m=[.nan, 2]", "sampler.distance_m.0: Input should be a finite number"),
+    ("paper002_pyramid", "sampler.distance_m=[1000, 2000]", "sampler.distance_m.1: Input should be less than or equal to 1000"),
+    ("paper002_pyramid", "sampler.margin_px=-100", "sampler.margin_px: Input should be greater than or equal to 0"),
+    ("paper002_pyramid", "sampler.margin_px=true", "sampler.margin_px: expected a number, got true"),
+    ("paper000_face", "sampler.goal_box={q1: [0.5, 0.15], reach: 0.5}", "sampler.goal_box.q1: [0.5, 0.15] is a range from low"),
+    ("paper000_face", "sampler.goal_box={q1: [0.15, 0.5], reach: -1}", "sampler.goal_box.reach: Input should be greater than or equal to 0"),
+    ("paper001_sphere", "referee.position_tol_fraction=.nan", "referee.position_tol_fraction: Input should be a finite number"),
+]
+
+
+@pytest.mark.parametrize("study, item, named", SAMPLER_PARAMS_REFUSED)
+def test_a_samplers_or_referees_parameter_out_of_range_is_refused_naming_it(study, item, named):
+    """Old: a reversed or non-finite range crashed numpy (a traceback), a distance past 1000 m failed pydantic's
+    PoseSpec in the first draw, a negative margin or reach and a NaN tolerance ran. Now each is a parameter's error."""
+    from vsim.study.plan import make_plan
+    from vsim.study.spec import StudyError
+
+    with pytest.raises(StudyError) as raised:
+        make_plan(load_study(ROOT / "scenarios" / "studies" / f"{study}.yaml", cli_set=[item], trials=1))
+    assert str(raised.value).startswith(named), raised.value
+
+
+def test_a_drawn_pose_no_scenario_holds_is_a_study_error():
+    from vsim.math.se3 import Pose
+    from vsim.study.parts import scenario_pose
+    from vsim.study.spec import StudyError
+
+    with pytest.raises(StudyError, match=r"sampler: drew a pose no scenario holds, position.0 \[2000.0, 0.0, 1.0\]"):
+        scenario_pose(Pose(np.eye(3), np.array([2000.0, 0.0, 1.0])))

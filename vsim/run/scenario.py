@@ -104,14 +104,22 @@ def _numeric(annotation) -> bool:
 
 
 def _listed_numbers(annotation) -> bool:
-    """Whether a type is a list of numbers (under Annotated)."""
-    return typing.get_origin(annotation) is list and _is(typing.get_args(annotation)[0], _numeric)
+    """Whether a type is a list or a tuple of numbers (under Annotated)."""
+    return typing.get_origin(annotation) in (list, tuple) and _is(typing.get_args(annotation)[0], _numeric)
 
 
 Position = Annotated[float, Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)]
 Size = Annotated[float, Field(ge=MIN_SIZE_M, le=MAX_SIZE_M)]
 Angle = Annotated[float, Field(ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)]
 Direction = Annotated[float, Field(ge=-MAX_DIRECTION, le=MAX_DIRECTION)]
+Distance = Annotated[float, Field(gt=0.0, le=MAX_DISTANCE_M)]
+
+
+def ordered_range(name: str, pair) -> None:
+    """ValueError naming ``name`` unless the range ``pair`` runs from low to high."""
+    low, high = pair
+    if low > high:
+        raise ValueError(f"{name}: [{low:g}, {high:g}] is a range from low to high; give [{high:g}, {low:g}]")
 
 
 def _not_zero(name: str, vector: list[float] | None) -> None:
@@ -168,7 +176,7 @@ class RandomPoseSpec(Strict):
     optical axis by ``roll_deg`` (a range).
     """
 
-    distance: Annotated[list[Annotated[float, Field(gt=0.0, le=MAX_DISTANCE_M)]], Field(min_length=2, max_length=2)] = [0.6, 1.4]
+    distance: Annotated[list[Distance], Field(min_length=2, max_length=2)] = [0.6, 1.4]
     lateral_fraction: float = Field(0.5, ge=0.0, le=1.0)
     tilt_deg: float = Field(30.0, ge=0.0, lt=90.0)
     roll_deg: Annotated[list[Angle], Field(min_length=2, max_length=2)] = [-180.0, 180.0]
@@ -177,9 +185,7 @@ class RandomPoseSpec(Strict):
     @model_validator(mode="after")
     def _ranges_in_order(self) -> "RandomPoseSpec":
         for name in ("distance", "roll_deg"):
-            low, high = getattr(self, name)
-            if low > high:
-                raise ValueError(f"{name}: [{low:g}, {high:g}] is a range from low to high; give [{high:g}, {low:g}]")
+            ordered_range(name, getattr(self, name))
         return self
 
 
@@ -555,10 +561,7 @@ def validation_error_parts(error: ValidationError, deepest: bool = False) -> tup
 
 def _format_error(error: ValidationError) -> str:
     first, loc, message = validation_error_parts(error)
-    path = ".".join(str(part) for part in loc if part not in _TARGET_SPECS)
-    named = re.match(r"([a-z_][a-z0-9_]*)(\.\d+)?: ", message)
-    if named and named.group(1) in _accepted_fields(tuple(first["loc"])):  # a section's check naming its field
-        path, message = ".".join(filter(None, [path, named.group(0)[:-2]])), message[named.end():]
+    path, message = named_field_path(first["loc"], [part for part in loc if part not in _TARGET_SPECS], message)
     if first["type"] == "extra_forbidden":
         parent = tuple(first["loc"][:-1])
         message = "unknown field"
@@ -573,14 +576,25 @@ def _format_error(error: ValidationError) -> str:
     return f"{path}: {message}" if path else message
 
 
+def named_field_path(loc, path: list, message: str, root: type[BaseModel] | None = None) -> tuple[str, str]:
+    """(the field path as text, the message): a model's own check that names its field at the start of its message
+    (``distance: [2, 1] is a range ...``) has that field joined to ``path``. ``loc``: the error's raw location in
+    ``root`` (default the Scenario)."""
+    text = ".".join(str(part) for part in path)
+    named = re.match(r"([a-z_][a-z0-9_]*)(\.\d+)?: ", message)
+    if named and named.group(1) in _accepted_fields(tuple(loc), root or Scenario):
+        return ".".join(filter(None, [text, named.group(0)[:-2]])), message[named.end():]
+    return text, message
+
+
 def union_member(part) -> bool:
     """pydantic's name of a union's member in an error's path (``float``, ``str``, ``list[any]``, a private model's
     class name such as ``_BaseEntry``), not a field's or a gain's (``K`` is nf_sphere's)."""
     return isinstance(part, str) and (part in ("float", "int", "str", "bool", "none") or "[" in part or part.startswith("_"))
 
 
-def _accepted_fields(parent_loc: tuple) -> list[str]:
-    model: Any = Scenario
+def _accepted_fields(parent_loc: tuple, root: type[BaseModel] | None = None) -> list[str]:
+    model: Any = root or Scenario
     for part in parent_loc:
         if isinstance(part, int) or model is None:
             return []

@@ -49,12 +49,14 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from pydantic import Field, model_validator
 
 from vsim.controllers.base import twist_speed
 from vsim.math.face_chart import FaceChart
 from vsim.math.se3 import Pose
 from vsim.run.runner import build_target
 from vsim.run.sampling import SamplingError
+from vsim.run.scenario import Distance, ordered_range
 from vsim.sensing.analytic import view_features
 from vsim.study.parts import Draw, Params, Referee, Sampler, TrialRef, register_referee, register_sampler
 from vsim.study.parts import pose_field as parts_pose_field
@@ -518,8 +520,15 @@ def study_rows(path: Path = STUDY) -> dict:
 
 
 class BoxParams(Params):
-    q1: tuple[float, float]
-    reach: float
+    """:class:`Box`: ``q1`` [low, high] (m, above 0, at most 1000), ``reach`` 0 to 1 (of the half-widths)."""
+
+    q1: tuple[Distance, Distance]
+    reach: float = Field(ge=0.0, le=1.0)
+
+    @model_validator(mode="after")
+    def _q1_in_order(self):
+        ordered_range("q1", self.q1)
+        return self
 
 
 @register_sampler

@@ -21,22 +21,23 @@ import importlib
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import ConfigDict, ValidationError
 
 from vsim.math.se3 import Pose, matrix_to_quat
 from vsim.run.metrics import RunMetrics
 from vsim.run.runner import build_target, scenario_poses
-from vsim.run.scenario import PoseSpec, validation_error_parts
+from vsim.run.scenario import PoseSpec, Strict, named_field_path, validation_error_parts
 from vsim.study.spec import StudyError
 
 MODULES = ("vsim.study.face", "vsim.study.sphere", "vsim.study.pyramid", "vsim.run.benchmark")  # built-in parts
 METRIC_COLUMNS = {name: kind for name, kind in RunMetrics.__annotations__.items()}
 
 
-class Params(BaseModel):
-    """A part's parameters (none by default); subclasses declare theirs as fields with defaults."""
+class Params(Strict):
+    """A part's parameters (none by default); subclasses declare theirs as fields with defaults and their ranges.
+    Checked as a scenario's fields are: finite numbers, given as numbers (not true or "2")."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(frozen=True, validate_assignment=False)
 
 
 @dataclass(frozen=True)
@@ -139,10 +140,10 @@ def part_params(kind: str, spec: dict):
         return cls, cls.Params.model_validate(values)
     except ValidationError as error:
         first, loc, message = validation_error_parts(error)
-        where = ".".join(str(part) for part in loc)
+        where, message = named_field_path(first["loc"], [kind, *loc], message, cls.Params)
         message = "unknown parameter" if first["type"] == "extra_forbidden" else message
         accepted = ", ".join(cls.Params.model_fields) or "none"
-        raise StudyError(f"{kind}.{where}: {message} (the {cls.name} {kind} takes: {accepted})") from None
+        raise StudyError(f"{where}: {message} (the {cls.name} {kind} takes: {accepted})") from None
 
 
 # -- the defaults ---------------------------------------------------------------------------------
@@ -184,8 +185,14 @@ def pose_field(pose: Pose, position_digits: int | None = None, quat_digits: int 
 
 def scenario_pose(pose: Pose, position_digits: int | None = None, quat_digits: int | None = None) -> Pose:
     """The pose as a scenario file holds it (:func:`pose_field`) and the loader reads it back: what a trial drawn
-    into a scenario file runs."""
-    return PoseSpec.model_validate(pose_field(pose, position_digits, quat_digits)).pose()
+    into a scenario file runs. StudyError where no scenario holds it (a position beyond the positions' range)."""
+    field = pose_field(pose, position_digits, quat_digits)
+    try:
+        return PoseSpec.model_validate(field).pose()
+    except ValidationError as error:
+        _, loc, message = validation_error_parts(error)
+        raise StudyError(f"sampler: drew a pose no scenario holds, {'.'.join(map(str, loc))} {field['position']}: "
+                         f"{message}; draw nearer poses (the sampler's distances)") from None
 
 
 def flat(value) -> Any:

@@ -32,11 +32,12 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from pydantic import Field, model_validator
 
 from vsim.math.se3 import Pose, axis_angle_to_matrix, rotation_angle
 from vsim.math.two_stage import feature_plane_height, rotation_error
 from vsim.run.runner import build_target
-from vsim.run.scenario import MAX_SEED
+from vsim.run.scenario import MAX_SEED, Distance, ordered_range
 from vsim.run.sampling import SamplingError
 from vsim.sensing.analytic import view_features
 from vsim.study.parts import Draw, Params, Referee, Sampler, TrialRef, register_referee, register_sampler, scenario_pose
@@ -261,9 +262,17 @@ class PyramidStarts(Sampler):
     name = "pyramid_starts"
 
     class Params(Params):
+        """``set``: J or in_view; ``distance_m``: [low, high] (m, above 0, at most 1000) of the starts' distances;
+        ``margin_px`` (0 to 4096): how far inside the image every point must be."""
+
         set: Literal["J", "in_view"] = "J"
-        distance_m: tuple[float, float] = DISTANCE_M
-        margin_px: float = MARGIN_PX
+        distance_m: tuple[Distance, Distance] = DISTANCE_M
+        margin_px: float = Field(MARGIN_PX, ge=0.0, le=4096.0)
+
+        @model_validator(mode="after")
+        def _distances_in_order(self):
+            ordered_range("distance_m", self.distance_m)
+            return self
 
     def __init__(self, params, scenario):
         super().__init__(params, scenario)

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from pydantic import Field
 
 from vsim.math.se3 import Pose, rot_z
 from vsim.math.sphere_map import (
@@ -381,7 +382,7 @@ class SphereReferee(Referee):
               "per_level": {"kind": "success"}, "median": ["converged_at_s"]}
 
     class Params(Params):
-        position_tol_fraction: float = POSITION_TOL_FRACTION
+        position_tol_fraction: float = Field(POSITION_TOL_FRACTION, gt=0.0, le=1.0)  # of the goal's distance
 
     @classmethod
     def check(cls, params, scenario) -> None:
