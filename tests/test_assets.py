@@ -126,6 +126,15 @@ def test_export_refuses_a_path_that_is_not_xml(tmp_path, capsys):
     assert "error: OUT" in capsys.readouterr().err and not (tmp_path / "scene.txt").exists()
 
 
+def test_export_refuses_to_write_over_its_own_scenario(tmp_path, capsys):
+    """Old: `vsim export scen.xml scen.xml` replaced the scenario file it read with the model (exit 0)."""
+    scenario = tmp_path / "scen.xml"
+    scenario.write_text(SCENARIO.read_text())
+    assert main(["export", str(scenario), str(scenario)]) == 2
+    assert capsys.readouterr().err == f"error: OUT {scenario}: the input SCENARIO; give each output its own path\n"
+    assert scenario.read_text() == SCENARIO.read_text() and not (tmp_path / "textures").exists()
+
+
 @pytest.mark.parametrize("sets", [[], ["sensing.mode=rendered", "sensing.shadows=true"]])
 def test_the_exported_xml_renders_the_eye_image_vsim_renders(tmp_path, sets):
     """MuJoCo's own renderer of the exported file draws vsim's eye image (within its 6-digit rounding of the

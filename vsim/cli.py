@@ -255,11 +255,16 @@ def _run_outputs(args, inputs: dict[str, str]) -> RunOutputs:
         from vsim.run.plots import run_plot_files
 
         outputs.update({f"--plots (its {path.name})": path for path in run_plot_files(plots_dir)})
+    _distinct_outputs(outputs, _input_files(inputs))
+    return RunOutputs(metrics_path, video_path, plots_dir, trajectory_path)
+
+
+def _input_files(inputs: dict[str, str]) -> dict[str, Path]:
+    """The files a command reads ({flag: path as typed}), a bundled scenario's name as its file."""
     from vsim.run.scenario import scenario_file
 
-    read = {flag: scenario_file(Path(path)) for flag, path in inputs.items()}  # a bundled name: its file
-    _distinct_outputs(outputs, {flag: path for flag, path in read.items() if os.path.isfile(path)})
-    return RunOutputs(metrics_path, video_path, plots_dir, trajectory_path)
+    read = {flag: scenario_file(Path(path)) for flag, path in inputs.items()}
+    return {flag: path for flag, path in read.items() if os.path.isfile(path)}
 
 
 def _observers(outputs: RunOutputs, args) -> list:
@@ -356,6 +361,8 @@ def cmd_export(args) -> int:
     if kind is not None and kind != stat.S_IFDIR:
         raise CliError(f"OUT {args.out}: its textures go to {folder}, which is {_KINDS.get(kind, 'not a directory')}; give another folder")
     folder = writable_dir(str(folder), "OUT", tuple(Path(name) for name in textures))
+    outputs = {"OUT": out, **{f"OUT (its texture {name})": folder / name for name in textures}}
+    _distinct_outputs(outputs, _input_files({"SCENARIO": args.scenario}))
     folder.mkdir(exist_ok=True)
     for name, data in textures.items():
         with atomic_output(folder / name) as temporary:
