@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from vsim.cli import LIST_WIDTH, main
-from vsim.run.scenario import apply_overrides, dump_scenario, load_scenario, parse_scenario
+from vsim.run.scenario import ScenarioError, apply_overrides, dump_scenario, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"
@@ -35,6 +35,20 @@ def test_set_overrides_parse_values_as_yaml():
     scenario = parse_scenario(data)
     assert scenario.controller.type == "pbvs" and scenario.duration_s == 3.5
     assert scenario.sensing.noise_px == 2.0 and scenario.camera.principal == [300.0, 200.0]
+
+
+def test_numbers_read_as_yaml_1_2_does_in_files_and_overrides(tmp_path):
+    """Old: PyYAML's YAML 1.1 read camera.width=0640 as octal (416), duration_s=1:30 as base 60 (90) and 1_0 as 10.
+    Now YAML 1.2's core schema: a leading zero is decimal, 0o and 0x are octal and hexadecimal, the rest is text."""
+    data = apply_overrides(quickstart_data(), ["camera.width=0640", "camera.height=0x1e0", "dynamics.control_period_steps=0o12"])
+    scenario = parse_scenario(data)
+    assert (scenario.camera.width, scenario.camera.height, scenario.dynamics.control_period_steps) == (640, 480, 10)
+    for text in ("1:30", "1_0", "1:30.5", "1_0.5", "0b101"):
+        assert apply_overrides({}, [f"duration_s={text}"]) == {"duration_s": text}
+    path = tmp_path / "s.yaml"
+    path.write_text(QUICKSTART.read_text().replace("duration_s: 10\n", "duration_s: 1:30\n"))
+    with pytest.raises(ScenarioError, match="duration_s: expected a number, got the string '1:30'"):
+        load_scenario(path)
 
 
 @pytest.mark.parametrize("initial", [

@@ -775,13 +775,30 @@ class _ScenarioLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-#: Numbers with an exponent, 1e-3, 2.5E6, 1.0e5, as YAML 1.2 reads them: PyYAML's YAML 1.1 reads them as strings
-#: (it wants a dot and a signed exponent), which a number field would refuse.
+#: Numbers as YAML 1.2's core schema reads them, in files and in --set: integers in decimal (0640 is 640), 0o
+#: octal or 0x hexadecimal; floats with an optional exponent (1e-3, 2.5E6), .inf and .nan. PyYAML's YAML 1.1
+#: read 0640 as octal (416), 1:30 as base 60 (90), 1_000 as 1000, and 1e-3 as a string.
+_INT, _FLOAT = "tag:yaml.org,2002:int", "tag:yaml.org,2002:float"
+_ScenarioLoader.yaml_implicit_resolvers = {
+    first: [(tag, pattern) for tag, pattern in resolvers if tag not in (_INT, _FLOAT)]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_ScenarioLoader.add_implicit_resolver(_INT, re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$"), list("-+0123456789"))
 _ScenarioLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    _FLOAT,
+    re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"),
     list("-+0123456789."),
 )
+
+
+def _core_int(loader: _ScenarioLoader, node) -> int:
+    """A YAML 1.2 core-schema integer: decimal, 0o octal or 0x hexadecimal."""
+    text = loader.construct_scalar(node)
+    base = {"0o": 8, "0x": 16}.get(text[:2], 10)
+    return int(text[2:] if base != 10 else text, base)
+
+
+_ScenarioLoader.add_constructor(_INT, _core_int)
 
 
 def parse_yaml(text: str) -> Any:
