@@ -746,3 +746,15 @@ def test_a_drawn_pose_no_scenario_holds_is_a_study_error():
 
     with pytest.raises(StudyError, match=r"sampler: drew a pose no scenario holds, position.0 \[2000.0, 0.0, 1.0\]"):
         scenario_pose(Pose(np.eye(3), np.array([2000.0, 0.0, 1.0])))
+
+
+def test_only_takes_a_condition_id_holding_a_list_as_it_is():
+    """Old: --only with the id of a list-valued level, KEY=[0, 0, 1], matched nothing: fnmatch read [0, 0, 1] as a
+    character class. Now an id is taken as it is, and a glob pattern still matches."""
+    from vsim.study.plan import make_plan
+
+    grid = ["initial.target_in_camera.position=[0,0,1],[0,0,1.1]"]
+    study = load_study(QUICKSTART, grid=grid, cli_set=["duration_s=0.1"], trials=1)
+    exact = "quickstart/initial.target_in_camera.position=[0, 0, 1]"
+    assert [c.id for c in make_plan(study, only=[exact]).conditions] == [exact]
+    assert len(make_plan(study, only=["quickstart/*"]).conditions) == 2

@@ -96,11 +96,12 @@ def _task(condition: Condition) -> ConditionTask:
 
 def make_plan(study: Study, only: list[str] = ()) -> Plan:
     """Every condition loaded and checked, its sampler's and referee's parameters validated, its trials keyed;
-    ``only``: glob patterns of the condition ids to keep (all when empty). Raises StudyError."""
+    ``only``: the condition ids to keep, each an id or a glob pattern of them (all when empty; an id holding a
+    list value, ``KEY=[0, 1]``, is no character class). Raises StudyError."""
     from fnmatch import fnmatch
 
     every = conditions(study)
-    found = [c for c in every if any(fnmatch(c.id, pattern) for pattern in only)] if only else every
+    found = [c for c in every if any(c.id == pattern or fnmatch(c.id, pattern) for pattern in only)] if only else every
     if not found:
         raise StudyError(f"--only {' '.join(only)}: no condition matches; they look like {every[0].id}")
     check_distinct(found)  # of the conditions that run: --set may make others alike
