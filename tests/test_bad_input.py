@@ -421,6 +421,38 @@ def test_a_run_stopped_part_way_writes_no_video_and_leaves_no_temporary(how, tmp
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.parametrize("how", ["sigint", "sigterm"])
+def test_a_signal_while_the_outputs_are_written_stops_after_the_whole_set(how, tmp_path, capsys, monkeypatch):
+    """Old: SIGTERM or Ctrl-C while vsim run wrote its outputs left a part of them (the video, the metrics and one
+    figure of six, no saved run). Now the signal waits until every output is written, then the command stops."""
+    import signal
+
+    from vsim.run import plots
+    from vsim.run.plots import run_plot_files
+
+    monkeypatch.chdir(tmp_path)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    save_figure = plots.save_figure
+    saved = []
+
+    def stopping(figure, path, dpi):
+        saved.append(path)
+        if len(saved) == 2:
+            os.kill(os.getpid(), signal.SIGINT if how == "sigint" else signal.SIGTERM)
+        return save_figure(figure, path, dpi)
+
+    monkeypatch.setattr(plots, "save_figure", stopping)
+    try:
+        status = main(["run", str(QUICKSTART), "--set", "duration_s=1", "--metrics", "m.json", "--plots", "figs",
+                       "--trajectory", "t.npz"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    err = capsys.readouterr().err
+    assert status == (130 if how == "sigint" else 128 + signal.SIGTERM), err
+    figures = sorted(path.name for path in run_plot_files("figs"))
+    assert sorted(os.listdir(tmp_path)) == ["figs", "m.json", "t.npz"] and sorted(os.listdir("figs")) == figures
+
+
 def test_a_degenerate_pnp_view_has_no_pose_instead_of_a_traceback():
     """SQPnP asserts on model points within ~3 mm of each other (a 1 mm point cloud, which the schema accepts):
     that view has no pose."""

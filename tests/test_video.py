@@ -17,6 +17,7 @@ import mujoco
 from vsim.controllers.base import Command, Controller, register
 from vsim.math.se3 import Pose, rot_z
 from vsim.run.runner import Simulation, run_simulation
+from vsim.run.atomic import signals_deferred
 from vsim.run.scenario import load_scenario, parse_scenario
 from vsim.run.video import (
     external_view,
@@ -27,7 +28,6 @@ from vsim.run.video import (
     check_video,
     even_padded,
     frames_due,
-    sigint_deferred,
 )
 from vsim.vision.fiducials import TagDetector, TagLayout
 from vsim.sim.render import CameraRenderer
@@ -243,7 +243,7 @@ def test_ctrl_c_is_held_back_until_the_block_ends_even_with_other_threads(ctrl_c
     reached_end_of_block = False
     try:
         with pytest.raises(KeyboardInterrupt):
-            with sigint_deferred():
+            with signals_deferred():
                 os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.05)  # the signal arrives and Python's handler runs in here
                 reached_end_of_block = True

@@ -19,7 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
-from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output, write_text
+from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output, signals_deferred, write_text
 from vsim.run.scenario import ScenarioError
 from vsim.study import spec as study_spec
 from vsim.study.spec import MAX_TRIALS, Interrupted
@@ -287,7 +287,13 @@ def _video_errors(args):
 
 
 def _write_outputs(outputs: RunOutputs, scenario, result, metrics: dict) -> None:
-    """The run's metrics (``metrics``: what the JSON holds), figures and saved run, each written atomically."""
+    """The run's metrics (``metrics``: what the JSON holds), figures and saved run, each written atomically, and
+    all of them: Ctrl-C, SIGTERM and SIGHUP are held back until the last is written (then the command stops)."""
+    with signals_deferred((signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
+        _write_each_output(outputs, scenario, result, metrics)
+
+
+def _write_each_output(outputs: RunOutputs, scenario, result, metrics: dict) -> None:
     if outputs.metrics is not None:
         write_json_atomic(outputs.metrics, metrics)
     if outputs.plots is not None:

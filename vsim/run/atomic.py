@@ -10,11 +10,40 @@ from __future__ import annotations
 import os
 import re
 import secrets
+import signal
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
 _TOKEN_BYTES = 4
+
+
+@contextmanager
+def signals_deferred(signums: tuple[int, ...] = (signal.SIGINT,)):
+    """Hold back the signals ``signums`` (Ctrl-C, SIGINT, by default) inside the block, so that what it writes is
+    written whole; the first that came is re-raised to its previous handler at the block's end.
+
+    A recording handler stands in for the block (Python runs signal handlers in
+    the main thread, whichever thread the signal reached). Outside the main
+    thread the block runs unprotected, and so does a signal under a handler set from C.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {signum: signal.getsignal(signum) for signum in signums}
+    caught: list[int] = []
+    for signum, handler in previous.items():
+        if handler is not None:
+            signal.signal(signum, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            if handler is not None:
+                signal.signal(signum, handler)
+        if caught:
+            signal.raise_signal(caught[0])
 
 
 def temporary_path(final: str | Path) -> Path:

@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
-import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +36,7 @@ import numpy as np
 
 from vsim.camera import Camera
 from vsim.math.se3 import Pose
-from vsim.run.atomic import temporary_path
+from vsim.run.atomic import signals_deferred, temporary_path
 from vsim.sensing.effects import Distortion
 from vsim.sensing.rendered import RenderedSensor
 from vsim.sim.render import CameraRenderer
@@ -56,28 +54,6 @@ _MAX_PATH_SEGMENTS = 400
 
 class VideoError(RuntimeError):
     """The video could not be written, or the written file is incomplete."""
-
-
-@contextmanager
-def sigint_deferred():
-    """Hold back Ctrl-C (SIGINT) inside the block; one that came is re-raised to the previous handler at its end.
-
-    A recording handler stands in for the block (Python runs signal handlers in
-    the main thread, whichever thread the signal reached). Outside the main
-    thread, or under a handler set from C, the block runs unprotected.
-    """
-    previous = signal.getsignal(signal.SIGINT)
-    if previous is None or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if caught:
-            signal.raise_signal(signal.SIGINT)
 
 
 def even_padded(frame: np.ndarray) -> np.ndarray:
@@ -443,7 +419,7 @@ class VideoRecorder:
                 if self._unshown is not None:  # the run's last step, which the frame rate skipped: the last frame
                     self._write(self.compose(*self._unshown), 1)
                     self._unshown = None
-                with sigint_deferred():
+                with signals_deferred():
                     self._finish()
         finally:
             self._release_renderer()
@@ -457,7 +433,7 @@ class VideoRecorder:
         self.closed = True
         try:
             if self._writer is not None:
-                with sigint_deferred():
+                with signals_deferred():
                     try:
                         self._writer.close()
                     finally:
@@ -560,7 +536,7 @@ class VideoRecorder:
             raise VideoError(f"{self.path}: frame size changed from {self.frame_size} to {frame.shape[1::-1]}")
         data = np.ascontiguousarray(frame)
         for _ in range(count):
-            with sigint_deferred():
+            with signals_deferred():
                 self._writer.send(data)
                 self.frames_written += 1
 
