@@ -553,8 +553,8 @@ def test_a_narrower_grid_or_only_keeps_the_folders_trials(tmp_path, capsys):
 
 
 def test_a_null_level_is_one_row_and_a_table_without_trials_draws_nothing(tmp_path):
-    """Old: sensing.rate_hz=null,20 summarised as three rows of n=1 for null (each NaN its own key); a summary
-    without rows drew empty figures with matplotlib's warnings."""
+    """Old: sensing.rate_hz=null,20 summarised as three rows of n=1 for null (each NaN its own key), and per level
+    without the null level; a summary without rows drew empty figures with matplotlib's warnings."""
     import warnings
 
     from vsim.study.report import load_table, summarize, write_plots
@@ -563,6 +563,9 @@ def test_a_null_level_is_one_row_and_a_table_without_trials_draws_nothing(tmp_pa
     frame, manifest, _ = load_table(tmp_path)
     summary = summarize(frame, manifest["report"])
     assert [row["n"] for row in summary] == [2, 2]
+    # old: the per-level count (pandas' groupby) dropped the null level's trials and named the other 20.0
+    (whole,) = summarize(frame, {"per_level": {"sensing.rate_hz": "converged"}})
+    assert {level: trials for level, (_, trials) in whole["converged by sensing.rate_hz"].items()} == {"null": 2, "20": 2}
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert write_plots(frame.iloc[:0], [], manifest["report"], tmp_path / "empty") == []

@@ -3,7 +3,7 @@
 The summary has one row per combination of the report's ``rows`` columns (in the order the trials
 appear): ``n`` trials, ``errors`` (trials that could not run), then over the trials that ran: ``counts``
 (how many are true), ``tally`` (how many hold each value), ``median`` (of the values present) and
-``per_level`` (for {column: boolean}: trues / trials at each level of the column).
+``per_level`` (for {column: boolean}: trues / trials at each level of the column, a null level as null).
 """
 from __future__ import annotations
 
@@ -54,11 +54,21 @@ def summarize(frame, spec: dict) -> list[dict]:
             row[f"median {name}"] = float(np.median(present)) if len(present) else None
         for level_column, flag in (spec.get("per_level") or {}).items():
             row[f"{flag} by {level_column}"] = {
-                str(level): [int(part[flag].fillna(False).astype(bool).sum()), len(part)]
-                for level, part in ran.groupby(level_column, sort=False)
+                _level_text(level): [int(ran.iloc[positions][flag].fillna(False).astype(bool).sum()), len(positions)]
+                for (level,), positions in _positions(ran, [level_column]).items()
             }
         summary.append(row)
     return summary
+
+
+def _level_text(level) -> str:
+    """A level's name in a per-level count: null for a null level, a whole number without '.0' (a number column
+    with a null level is read as floats)."""
+    if level is None:
+        return "null"
+    if isinstance(level, float) and level.is_integer():
+        return str(int(level))
+    return str(level)
 
 
 def _text(value) -> str:
