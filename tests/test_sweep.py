@@ -250,6 +250,8 @@ def test_a_folder_not_made_by_a_study_is_refused_unless_forced(tmp_path, capsys)
     ([str(SCENARIO), "--set", "referee.name=collections:OrderedDict"], "collections:OrderedDict is not a referee"),
     ([str(SCENARIO), "--set", "sampler.name=[1"], "--set sampler.name=[1: the value is not valid YAML"),
     ([str(SCENARIO), "--grid", "controller.gains.k=1,2", "--grid", "controller.gains.k=3"], "--grid controller.gains.k: given twice"),
+    ([str(SCENARIO), "--set", "seed=7"], "--set seed=7: a trial's seed is the study's seed plus its index"),  # old: ignored
+    ([str(SCENARIO), "--grid", "seed=1,2"], "grid.seed: a trial's seed is the study's seed plus its index"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, argv, named, capsys):
     """Old: a start behind the camera, or a random-start region no draw satisfies, gave exit 0 and a folder of
@@ -638,6 +640,14 @@ REFUSED_STUDIES = {
         "grid.g.a.columns.tag: 99999999999999999999 does not fit the table's 64-bit integers",
     ),
     "the median of a word": ("name: s\nbases: {ibvs: BASE}\nreport: {median: [termination]}\n", "report.median: 'termination' is a string column; median takes int64 or double columns"),
+    "a seed in the study's set": ("name: s\nbases: {ibvs: BASE}\nset: {seed: 3}\n", "set.seed: a trial's seed is the study's seed plus"),
+    "a seed in a level": (
+        "name: s\nbases: {ibvs: BASE}\ngrid:\n  g: {a: {seed: 3}, b: {controller.gains.k: 2}}\n", "grid.g.a.seed: a trial's seed is"
+    ),
+    "a seed in a base's level": (
+        "name: s\nbases: {ibvs: {scenario: BASE, levels: {a: {seed: 1}}}}\ngrid:\n  g: {a: {controller.gains.k: 2}}\n",
+        "study.bases.ibvs.levels.a.seed: a trial's seed is",
+    ),
     "a count of a word": ("name: s\nbases: {ibvs: BASE}\nreport: {counts: [termination]}\n", "report.counts: 'termination' is a string column; counts takes bool columns"),
 }
 

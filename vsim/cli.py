@@ -660,7 +660,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2", help="an axis of conditions, e.g. controller.gains.k=0.5,1,2")
     sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field of every condition")
     sweep.add_argument("--trials", type=int, default=None, help="trials per condition (required for a scenario file)")
-    sweep.add_argument("--seed", type=int, default=None, help="trial i uses seed S + i (default: the study's, 0)")
+    sweep.add_argument("--seed", type=int, default=None, help="trial i uses seed S + i, in place of the scenario's seed (default: the study's, 0)")
     sweep.add_argument("--out", default=None, metavar="DIR", help="results folder (default runs/<study name>)")
     sweep.add_argument("--backend", choices=("local", "ray"), default="local")
     sweep.add_argument("--workers", type=int, default=None, help="local processes (default: all cores) or Ray CPUs")

@@ -47,7 +47,6 @@ definitions:
 set:  # every cell: a run goes on after a feature leaves the image, so that the excursion and a recovery are measured
   termination.stop_on_feature_loss: false
   termination.max_distance: 5.0
-  seed: 0
 parts:
   - name: face  # four coplanar points of paper 000's polyhedron face (fovy 45 deg)
     bases:

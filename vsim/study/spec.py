@@ -30,7 +30,8 @@ Samplers: ``scenario`` (the scenario's own start and goal, drawn with the trial'
 standard test set's). Or your own, ``module:Class`` (vsim.study.parts).
 
 Overrides of one condition apply in this order: the study's ``set``, the part's, the grid levels in axis
-order, the base's per-level overrides, and last the command line's ``--set``. ``vsim sweep SCENARIO
+order, the base's per-level overrides, and last the command line's ``--set``. A trial's seed (the study's
+``seed`` or ``--seed``, plus the trial's index) replaces the scenario file's ``seed``; no override sets it. ``vsim sweep SCENARIO
 --grid KEY=V1,V2 --trials N`` builds a one-base study of a scenario file the same way.
 """
 from __future__ import annotations
@@ -315,7 +316,7 @@ def _study(model: _StudyModel, root: Path) -> Study:
         parts.append(Part(
             name=part.name,
             bases=_bases(part.bases, root, where),
-            overrides=[*_items(model.set), *_items(part.set)],
+            overrides=[*_overrides(model.set, "set"), *_overrides(part.set, f"{where}.set")],
             axes=_merge_axes(top_axes, [_axis(name, levels) for name, levels in part.grid.items()]),
             trials=part.trials or model.trials,
             sampler=_component(part.sampler or model.sampler, f"{where}.sampler"),
@@ -330,6 +331,21 @@ def _study(model: _StudyModel, root: Path) -> Study:
 
 def _items(mapping: dict) -> list[tuple[str, Any]]:
     return [(str(key), value) for key, value in (mapping or {}).items()]
+
+
+def _overrides(mapping: dict, where: str) -> list[tuple[str, Any]]:
+    """The overrides of a ``set``, a level or a base's level; ``seed`` is refused (:func:`_no_seed`)."""
+    items = _items(mapping)
+    for key, _ in items:
+        _no_seed(key, f"{where}.{key}")
+    return items
+
+
+def _no_seed(key: str, where: str) -> None:
+    """A sweep's trials take the seeds S + i: an override of the scenario's seed would be ignored."""
+    if key.strip() == "seed":
+        raise StudyError(f"{where}: a trial's seed is the study's seed plus its index, which replaces the scenario's; "
+                         "give the first with --seed S (or the study file's seed:), not as an override")
 
 
 def _component(spec: dict, where: str) -> dict:
@@ -353,6 +369,8 @@ def _bases(entry, root: Path, where: str) -> list[Base]:
     bases = []
     for label, value in entry.items():
         path, levels = (value, {}) if isinstance(value, str) else (value.scenario, value.levels)
+        for level, overrides in levels.items():
+            _overrides(overrides, f"{where}.bases.{label}.levels.{level}")
         bases.append(Base(str(label), _base_file(root, path), dict(levels)))
     return bases
 
@@ -367,6 +385,7 @@ def _base_file(root: Path, path: str) -> Path:
 def _axis(name: str, levels) -> Axis:
     where = f"grid.{name}"
     if isinstance(levels, list):
+        _no_seed(name, where)
         if not levels:
             raise StudyError(f"{where}: no values; give at least one")
         return Axis(name, tuple(_value_level(name, value) for value in levels))
@@ -393,7 +412,7 @@ def _named_level(axis: str, label: str, value) -> Level:
             raise StudyError(f"{where}.columns.{name}: must be a number, a word or a boolean")
         if isinstance(column, int) and not -2**63 <= column < 2**63:
             raise StudyError(f"{where}.columns.{name}: {column} does not fit the table's 64-bit integers")
-    return Level(label, tuple(_items(overrides)), ((axis, label), *_items(columns)), named=True)
+    return Level(label, tuple(_overrides(overrides, where)), ((axis, label), *_items(columns)), named=True)
 
 
 def grid_axis(item: str) -> Axis:
@@ -477,6 +496,7 @@ def _cli_item(item: str) -> tuple[str, Any]:
     key, sep, value = item.partition("=")
     if not sep or not key.strip():
         raise StudyError(f"--set {item}: expected KEY=VALUE, e.g. controller.type=ibvs")
+    _no_seed(key, f"--set {item}")
     head = key.strip().partition(".")[0]
     if head in COMPONENTS:
         try:
