@@ -169,6 +169,7 @@ NUMBERS = {
     "a yes for a duration": ("duration_s=yes", "duration_s: expected a number, got true (YAML reads yes, no, on and off as booleans)"),
     "an on for a latency": ("sensing.latency_frames=on", "sensing.latency_frames: expected a number, got true"),
     "a quoted number": ("sensing.noise_px='2.5'", "sensing.noise_px: expected a number, got the string '2.5' (write a number without quotes)"),
+    "an entry of a list": ("initial.target_in_camera.position[0]=0.2", "initial.target_in_camera.position[0]: unknown field; accepted: position, rotation"),
     "a quoted number in a list": ("initial.target_in_camera.position=[0, '0.1', 1]", "initial.target_in_camera.position.1: expected a number, got the string '0.1'"),
     "a 1 for a boolean": ("sensing.provide_pose=1", "sensing.provide_pose: expected true or false, got 1"),
     "a pyramid upside down": ("target={type: truncated_pyramid, a1: 0.2}", "target.a1: 0.2 m must be below a2, 0.14 m"),

@@ -250,6 +250,7 @@ def test_a_folder_not_made_by_a_study_is_refused_unless_forced(tmp_path, capsys)
     ([str(SCENARIO), "--set", "referee.name=collections:OrderedDict"], "collections:OrderedDict is not a referee"),
     ([str(SCENARIO), "--set", "sampler.name=[1"], "--set sampler.name=[1: the value is not valid YAML"),
     ([str(SCENARIO), "--grid", "controller.gains.k=1,2", "--grid", "controller.gains.k=3"], "--grid controller.gains.k: given twice"),
+    ([str(SCENARIO), "--grid", "controller.gains.k=1,1"], "grid.controller.gains.k: the value 1 is given twice"),  # old: "labels without '/'"
     ([str(SCENARIO), "--set", "seed=7"], "--set seed=7: a trial's seed is the study's seed plus its index"),  # old: ignored
     ([str(SCENARIO), "--grid", "seed=1,2"], "grid.seed: a trial's seed is the study's seed plus its index"),
 ])
@@ -648,6 +649,10 @@ REFUSED_STUDIES = {
         "name: s\nbases: {ibvs: {scenario: BASE, levels: {a: {seed: 1}}}}\ngrid:\n  g: {a: {controller.gains.k: 2}}\n",
         "study.bases.ibvs.levels.a.seed: a trial's seed is",
     ),
+    "a base file that is not there": ("name: s\nbases: {ibvs: no_such_file}\n", "bases.ibvs: file not found: "),  # old: "scenario: file ..."
+    "a misspelt field of a base": (  # old: "a base is a scenario file (or a bundled name), ..."
+        "name: s\nbases: {a: {scenaro: BASE}}\n", "bases.a.scenaro: unknown field; accepted: levels, scenario"
+    ),
     "a count of a word": ("name: s\nbases: {ibvs: BASE}\nreport: {counts: [termination]}\n", "report.counts: 'termination' is a string column; counts takes bool columns"),
 }
 
@@ -683,9 +688,12 @@ def test_a_relabelled_level_is_refused_on_resume_and_parts_run_apart_share_one_t
 
 
 def test_report_on_a_study_json_without_its_fields_is_no_study_folder(tmp_path, capsys):
-    (tmp_path / "study.json").write_text(json.dumps({"format": results.FORMAT, "study": "x"}))
-    assert main(["report", str(tmp_path)]) == 2
-    assert capsys.readouterr().err.startswith(f"error: report {tmp_path}: not a study folder")
+    """Old: a study.json that is not JSON, or without its fields, read as "no study.json made by vsim sweep"."""
+    for text in (json.dumps({"format": results.FORMAT, "study": "x"}), "{bad"):
+        (tmp_path / "study.json").write_text(text)
+        assert main(["report", str(tmp_path)]) == 2
+        assert capsys.readouterr().err == (f"error: report {tmp_path}: not a study folder (its study.json is not one vsim "
+                                           "sweep wrote: not JSON, or without a study's fields)\n")
 
 
 class _InterruptedInWait:

@@ -553,9 +553,10 @@ class Scenario(Strict):
 def validation_error_parts(error: ValidationError, deepest: bool = False) -> tuple[dict, list, str]:
     """(the error entry, its field path without pydantic's names of union members, its message without pydantic's
     'Value error, ') of a validation error's first entry, or (``deepest``) of the one read furthest: the one
-    message every schema's one-line error starts from (scenarios, study files, samplers' and referees' params)."""
+    message every schema's one-line error starts from (scenarios, study files, samplers' and referees' params). Of
+    the deepest, an unknown field comes first: a misspelt field is also a missing one."""
     entries = error.errors()
-    first = max(entries, key=lambda entry: len(entry["loc"])) if deepest else entries[0]
+    first = max(entries, key=lambda entry: (len(entry["loc"]), entry["type"] == "extra_forbidden")) if deepest else entries[0]
     return first, [part for part in first["loc"] if not union_member(part)], first["msg"].removeprefix("Value error, ")
 
 
@@ -589,8 +590,14 @@ def named_field_path(loc, path: list, message: str, root: type[BaseModel] | None
 
 def union_member(part) -> bool:
     """pydantic's name of a union's member in an error's path (``float``, ``str``, ``list[any]``, a private model's
-    class name such as ``_BaseEntry``), not a field's or a gain's (``K`` is nf_sphere's)."""
-    return isinstance(part, str) and (part in ("float", "int", "str", "bool", "none") or "[" in part or part.startswith("_"))
+    class name such as ``_BaseEntry``), not a field's or a gain's (``K`` is nf_sphere's), nor an unknown key such
+    as ``position[0]``."""
+    return isinstance(part, str) and (
+        part in ("float", "int", "str", "bool", "none") or _TYPE_NAME.match(part) is not None or part.startswith("_")
+    )
+
+
+_TYPE_NAME = re.compile(r"(list|tuple|dict|set|frozenset|union|nullable|function-[a-z]+|constrained-[a-z]+)\[")
 
 
 def _accepted_fields(parent_loc: tuple, root: type[BaseModel] | None = None) -> list[str]:

@@ -20,8 +20,11 @@ from vsim.study.spec import StudyError
 def study_manifest(out: Path) -> dict:
     """The folder's study.json; StudyError where vsim sweep made none."""
     manifest = results.read_manifest(Path(out))
+    if manifest is None and (Path(out) / results.MANIFEST).exists():
+        raise StudyError(f"report {out}: not a study folder (its {results.MANIFEST} is not one vsim sweep wrote: "
+                         "not JSON, or without a study's fields)")
     if manifest is None:
-        raise StudyError(f"report {out}: not a study folder (no study.json made by vsim sweep)")
+        raise StudyError(f"report {out}: not a study folder (no {results.MANIFEST} made by vsim sweep)")
     return manifest
 
 

@@ -388,7 +388,12 @@ def _axis(name: str, levels) -> Axis:
         _no_seed(name, where)
         if not levels:
             raise StudyError(f"{where}: no values; give at least one")
-        return Axis(name, tuple(_value_level(name, value) for value in levels))
+        found = tuple(_value_level(name, value) for value in levels)
+        labels = [level.label for level in found]
+        repeated = next((label for label in labels if labels.count(label) > 1), None)
+        if repeated is not None:
+            raise StudyError(f"{where}: the value {repeated} is given twice; give each value once")
+        return Axis(name, found)
     if not levels:
         raise StudyError(f"{where}: no levels; give at least one")
     return Axis(name, tuple(_named_level(name, str(label), value) for label, value in levels.items()))
@@ -445,10 +450,19 @@ def conditions(study: Study) -> list[Condition]:
     for part in study.parts:
         for base in part.bases:
             if base.path not in raw:
-                raw[base.path] = read_yaml(base.path)
+                raw[base.path] = _base_data(part, base)
             for levels in itertools.product(*(axis.levels for axis in part.axes)):
                 found.append(_condition(study, part, base, raw[base.path], tuple(zip((a.name for a in part.axes), levels))))
     return found
+
+
+def _base_data(part: Part, base: Base) -> dict:
+    """The raw mapping of a base's scenario file; StudyError naming the base where it cannot be read."""
+    try:
+        return read_yaml(base.path)
+    except ScenarioError as error:
+        where = f"bases.{base.label}" + (f" (part {part.name})" if part.name else "")
+        raise StudyError(f"{where}: {str(error).removeprefix('scenario: ')}") from None
 
 
 def condition_id(part: Part, base: Base, levels) -> str:
