@@ -172,7 +172,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
         data = [frame.iloc[positions][name].dropna().to_numpy(dtype=float) for positions in groups.values()]
         if any(len(values) for values in data):
             fig, ax = figure(f"{name} per row")
-            ax.boxplot([values if len(values) else [np.nan] for values in data], vert=False,
+            ax.boxplot([values if len(values) else [np.nan] for values in data], orientation="horizontal",
                        positions=range(len(data)), widths=0.6)
             ax.set_yticks(range(len(labels)), labels, fontsize=7, parse_math=False)
             ax.set_xlabel(name, fontsize=7, parse_math=False)
