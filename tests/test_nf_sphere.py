@@ -1,4 +1,6 @@
 """Paper 001's controller nf_sphere: gains, signs of both laws, masks, worlds, and closed loops from 170 deg."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -12,7 +14,7 @@ from vsim.measurement import Measurement
 from vsim.sensing.analytic import AnalyticSensor, view_features
 from vsim.targets import MarkedSphere, PointCloud, PolyhedronFace
 
-CAMERA = Camera.from_fovy(640, 480, np.deg2rad(62.0))  # its Y_safe of the default gains in view (Fig. 2)
+CAMERA = Camera.from_fovy(640, 480, np.deg2rad(60.0))
 SPHERE = MarkedSphere(radius=0.1)
 CLOUD = PointCloud()
 GOAL_POSE = Pose(rot_x(0.2), [0.03, -0.02, 0.5])
@@ -249,9 +251,10 @@ def test_pnp_mode_uses_the_exact_map_of_the_bounding_sphere():
 
 def test_the_safe_sets_sphere_fits_the_cameras_field_of_view():
     """Paper 001 Fig. 2: lambda_max <= sin(psi - theta) keeps the whole sphere inside the FOV cone of half-angle psi
-    (its points' rays at most psi off the axis, psi reached at the extreme); gains beyond it for the camera estimate
-    are refused, naming lambda_max (the default gains, 0.27, fit a 62 deg camera, not a 45 deg one: sin(22.5 deg -
-    0.25) = 0.141, and 214 of 20,000 views of such a Y_safe had the mark or arrow out of the image)."""
+    (its points' rays at most psi off the axis, psi reached at the extreme); gains beyond it for the true camera are
+    refused, naming lambda_max (the default gains, 0.27, fit the paper 001 scenarios' 70 deg camera, not a 45 deg
+    one: sin(22.5 deg - 0.25) = 0.141, and 214 of 20,000 views of such a Y_safe had the mark or arrow out of the
+    image). The paper's psi is the true field of view: an estimate's focal error does not refuse the gains."""
     theta, psi = 0.25, np.deg2rad(30.0)
     widest = SafeSet(theta, 0.04, 0.27, 0.02).widest_radius(psi)
     rng = np.random.default_rng(0)
@@ -268,8 +271,11 @@ def test_the_safe_sets_sphere_fits_the_cameras_field_of_view():
     far_goal = batch(Pose(rot_x(0.2), [0.03, -0.02, 0.6]))
     goal = AnalyticSensor(narrow, SPHERE).measure(far_goal, view_features(narrow, SPHERE, far_goal), np.zeros(1), np.zeros(1, int))
     with pytest.raises(ControllerError, match=r"controller.gains.lambda_max: 0.27 .* sin\(psi - theta\) = 0.14"):
-        NFSphere(goal, Estimate(narrow, SPHERE), {})
-    assert NFSphere(goal, Estimate(narrow, SPHERE), {"theta": 0.21, "lambda_max": 0.18}).safe.lambda_max == 0.18
+        NFSphere(goal, Estimate(narrow, SPHERE), {}).check_camera(narrow)
+    NFSphere(goal, Estimate(narrow, SPHERE), {"theta": 0.21, "lambda_max": 0.18}).check_camera(narrow)
+    wide = Camera.from_fovy(640, 480, np.deg2rad(70.0))  # the paper 001 scenarios': with a 25% focal error
+    believed = dataclasses.replace(wide, fx=1.25 * wide.fx, fy=1.25 * wide.fy)  # a 29.2 deg half-angle estimate
+    NFSphere(goal, Estimate(believed, SPHERE), {}).check_camera(wide)
 
 
 def test_pnp_mode_a_known_pose_with_the_bounding_spheres_mark_hidden_is_outside_the_domain():

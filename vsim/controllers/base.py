@@ -131,6 +131,10 @@ class Controller(ABC):
             if not (value >= 0.0 if allow_zero else value > 0.0):
                 raise ControllerError(f"controller.gains.{key}: must be {'>=' if allow_zero else '>'} 0, got {value}")
 
+    def check_camera(self, camera: Camera) -> None:
+        """A ControllerError where the gains do not suit the true ``camera`` (the camera the sensor has, which the
+        controller's estimate may get wrong); none by default. The runner and the envs' policies call it."""
+
     def twist_damping(self, linear: str = "b", angular: str = "b_angular") -> np.ndarray:
         """Diagonal (6,) of B in a damped law's ``- B xi``: gain ``linear`` on v, ``angular`` on w (each >= 0)."""
         self.positive(linear, angular, allow_zero=True)

@@ -43,6 +43,7 @@ import math
 
 import numpy as np
 
+from vsim.camera import Camera
 from vsim.controllers.base import LAWS, Command, Controller, ControllerError, Estimate, register
 from vsim.math.navigation import model_space_nf
 from vsim.math.sphere_map import (
@@ -100,20 +101,25 @@ class NFSphere(Controller):
             self.safe = SafeSet(g["theta"], g["lambda_min"], g["lambda_max"], g["epsilon"])
         except ValueError as error:
             raise ControllerError(f"controller.gains: {error}") from error
-        half_angle = min(estimate.camera.half_fov())  # the cone inscribed in the image's pyramid
-        widest = self.safe.widest_radius(half_angle)
-        if g["lambda_max"] > widest:
-            raise ControllerError(
-                f"controller.gains.lambda_max: {g['lambda_max']:g} keeps the sphere's image in the camera's field of "
-                f"view (half-angle {math.degrees(half_angle):.1f} deg) only up to sin(psi - theta) = {widest:.3f} "
-                f"(paper 001 Fig. 2); accepted: lambda_max <= {max(widest, 0.0):.3f}, or a smaller theta"
-            )
+
         self.output = "wrench" if self.law == "damped" else "twist"
         self.rho = float(estimate.target.rho)
         self.kappa = np.array([g[key] for key in self.KAPPAS])
         self.damping = self.twist_damping("B", "B_angular")
         self.goal_image = self._goal_image()  # y* (N,)
         self.goal_z = model_map(*self.goal_image, self.safe)  # z* = f(y*) (N, 6)
+
+    def check_camera(self, camera: Camera) -> None:
+        """Fig. 2: Y_safe keeps the whole sphere in the true field of view, lambda_max <= sin(psi - theta), psi the
+        half-angle of the cone inscribed in the image's pyramid (the paper's psi is the true FOV angle)."""
+        half_angle = min(camera.half_fov())
+        widest = self.safe.widest_radius(half_angle)
+        if self.safe.lambda_max > widest:
+            raise ControllerError(
+                f"controller.gains.lambda_max: {self.safe.lambda_max:g} keeps the sphere's image in the camera's field "
+                f"of view (half-angle {math.degrees(half_angle):.1f} deg) only up to sin(psi - theta) = {widest:.3f} "
+                f"(paper 001 Fig. 2); accepted: lambda_max <= {max(widest, 0.0):.3f}, or a smaller theta"
+            )
 
     def _goal_image(self) -> SphereImage:
         """y* of every world; a ControllerError where one is missing or not inside the safe set."""

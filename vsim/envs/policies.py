@@ -56,6 +56,7 @@ class ControllerPolicy:
         env = self.env
         goal = env.goal_measurement if self.source == "measurement" else self._from_observation(observation)[1]
         self.controller = self.controller_cls(goal, env.estimate, dict(self.gains))
+        self.controller.check_camera(env.episodes.camera)
         self.controller.reset()
         self._episode = env.episode
 

@@ -203,6 +203,7 @@ class Simulation:
         goal = self.sensor.goal_measurement(self.worlds.truth(self.worlds.all))
         try:
             self.controller: Controller = controller_cls(goal, self.estimate, dict(scenario.controller.gains))
+            self.controller.check_camera(self.camera)
         except ControllerError as error:
             raise ScenarioError(str(error)) from None
         if scenario.dynamics.mode == "kinematic" and self.controller.output == "wrench":
