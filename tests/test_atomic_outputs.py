@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from matplotlib.figure import Figure
 
-from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output, temporary_path
+from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output, signals_deferred, temporary_path
 from vsim.run.atomic import save_figure
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -23,6 +23,24 @@ def test_the_temporary_name_is_hidden_beside_the_final_one_with_its_suffix(tmp_p
     assert temporary.parent == tmp_path and temporary.name.startswith(".run.") and temporary.suffix == ".mp4"
     assert len(temporary.name) == len(final.name) + TEMPORARY_NAME_EXTRA
     assert temporary != temporary_path(final)
+
+
+def test_an_ignored_signal_stays_ignored_and_does_not_hide_a_later_one():
+    """SIGINT ignored (a shell's background job), then SIGTERM inside the block: the SIGTERM reaches its handler at
+    the block's end (the ignored SIGINT was caught first and re-raised alone, to nothing: the SIGTERM was lost)."""
+    received = []
+    before = signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
+    ignored = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with signals_deferred((signal.SIGINT, signal.SIGTERM)):
+            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(signal.SIGTERM)
+            assert received == []  # held back inside the block
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert received == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, before)
+        signal.signal(signal.SIGINT, ignored)
 
 
 def test_the_final_name_appears_only_when_the_block_completes(tmp_path):

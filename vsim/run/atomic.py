@@ -26,22 +26,22 @@ def signals_deferred(signums: tuple[int, ...] = (signal.SIGINT,)):
 
     A recording handler stands in for the block (Python runs signal handlers in
     the main thread, whichever thread the signal reached). Outside the main
-    thread the block runs unprotected, and so does a signal under a handler set from C.
+    thread the block runs unprotected, and so does a signal under a handler set from C; an ignored
+    signal (SIG_IGN: SIGINT in a shell's background job) stays ignored.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = {signum: signal.getsignal(signum) for signum in signums}
+    held = {signum: handler for signum, handler in previous.items() if handler not in (None, signal.SIG_IGN)}
     caught: list[int] = []
-    for signum, handler in previous.items():
-        if handler is not None:
-            signal.signal(signum, lambda signum, frame: caught.append(signum))
+    for signum in held:  # an ignored signal stays ignored: re-raised it would do nothing, and hide a later one
+        signal.signal(signum, lambda signum, frame: caught.append(signum))
     try:
         yield
     finally:
-        for signum, handler in previous.items():
-            if handler is not None:
-                signal.signal(signum, handler)
+        for signum, handler in held.items():
+            signal.signal(signum, handler)
         if caught:
             signal.raise_signal(caught[0])
 
