@@ -250,3 +250,18 @@ def test_pixel_noise_is_independent_of_the_random_poses_drawn_from_the_same_seed
     correlation = np.corrcoef(ranks(np.abs(noise)), ranks((8.0 * distance_draw) % 1.0))[0, 1]
     assert abs(correlation) < 0.15, correlation
     assert 0.9 < noise.std() < 1.1
+
+
+def test_assigning_rows_writes_every_field_by_name_and_refuses_other_fields():
+    """Measurement.assign writes each per-row field into its own (extras by name): extras of the same names in
+    another order, or of other names, are refused (they were paired by position: written crosswise)."""
+    def frame(value, extras):
+        return Measurement(np.full(2, value), np.full((2, 1, 2), value), np.ones((2, 1), bool), np.arange(2),
+                           frame=np.zeros(2, dtype=np.int64), extras={key: np.full(2, value) for key in extras})
+
+    into = frame(0.0, ("a", "b"))
+    into.assign([1], frame(5.0, ("a", "b")), [0])
+    assert into.time.tolist() == [0.0, 5.0] and into.extras["a"].tolist() == into.extras["b"].tolist() == [0.0, 5.0]
+    for other in (("b", "a"), ("a", "c")):
+        with pytest.raises(ValueError, match="the fields differ"):
+            into.assign([0], frame(7.0, other))

@@ -66,7 +66,11 @@ class Measurement:
 
     def assign(self, rows, source: "Measurement", source_rows=slice(None)) -> None:
         """Write rows ``source_rows`` (all by default) of ``source`` into this measurement's rows ``rows``: every
-        per-row field of :meth:`arrays` (``source`` has the same fields)."""
+        per-row field of :meth:`arrays`; ValueError unless ``source`` has the same fields (extras by name)."""
+        shape = lambda m: (m.target_in_camera is None, m.sphere is None, m.tag_corners is None, list(m.extras))  # noqa: E731
+        if shape(self) != shape(source):
+            raise ValueError(f"Measurement.assign: the fields differ (pose, sphere, tag corners absent; extras): "
+                             f"{shape(self)} against {shape(source)}")
         for into, values in zip(self.arrays(), source.arrays(), strict=True):
             into[rows] = values[source_rows]
 
