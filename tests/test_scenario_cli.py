@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from vsim.cli import LIST_WIDTH, main
-from vsim.run.scenario import ScenarioError, apply_overrides, dump_scenario, load_scenario, parse_scenario
+from vsim.run.scenario import ScenarioError, apply_overrides, dump_scenario, load_scenario, parse_scenario, parse_yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICKSTART = ROOT / "scenarios" / "quickstart.yaml"
@@ -241,3 +241,11 @@ def test_the_video_options_set_its_rate_and_panels(tmp_path):
                  "--video-eye-only", "--quiet"]) == 0
     with imageio.get_reader(path) as reader:
         assert reader.get_meta_data()["fps"] == 10 and reader.count_frames() == 6 and reader.get_data(0).shape == (480, 640, 3)
+
+
+@pytest.mark.parametrize("name", ["0o17", "1e3", "+1e2", "0640", "yes", "1:30"])
+def test_a_dumped_scenario_reads_back_the_same(name):
+    """dump_scenario writes what the YAML 1.2 loader reads back: a name it would read as a number is quoted
+    (PyYAML's YAML 1.1 dumper left 0o17 and 1e3 plain, and a saved run of such a scenario could not be loaded)."""
+    scenario = load_scenario(QUICKSTART).model_copy(update={"name": name})
+    assert parse_scenario(parse_yaml(dump_scenario(scenario))) == scenario

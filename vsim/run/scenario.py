@@ -839,5 +839,14 @@ def is_study_file(data) -> bool:
     return "bases" in data or "parts" in data or ("target" not in data and any(name in data for name in STUDY_ONLY_FIELDS))
 
 
+class _ScenarioDumper(yaml.SafeDumper):
+    """YAML written as :class:`_ScenarioLoader` reads it back: a string its numbers' resolvers would read as a
+    number (0o17, 1e3) is quoted."""
+
+
+_ScenarioDumper.yaml_implicit_resolvers = {first: list(resolvers) for first, resolvers in _ScenarioLoader.yaml_implicit_resolvers.items()}
+
+
 def dump_scenario(scenario: Scenario) -> str:
-    return yaml.safe_dump(scenario.model_dump(mode="json", exclude_none=True), sort_keys=False)
+    """The scenario as YAML text that :func:`parse_yaml` reads back as the same scenario."""
+    return yaml.dump(scenario.model_dump(mode="json", exclude_none=True), Dumper=_ScenarioDumper, sort_keys=False)
