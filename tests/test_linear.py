@@ -35,6 +35,22 @@ def test_square_systems_are_solved_and_singular_ones_marked():
     assert np.allclose(least_squares(np.zeros((1, 6, 6)), np.ones((1, 6)))[0], 0.0)  # no information: x = 0
 
 
+def test_a_nearly_singular_system_is_solved_as_the_rank_test_reads_it():
+    """A singular value 1e-12 (1e-14) of the largest is under RANK_FLOOR: the row is rank deficient, and its solution
+    the minimum-norm one of the system without it, V diag(1/s, s kept) U^T b (closed form, A built from its SVD);
+    numpy's default pinv cutoff inverted it: |x| 1.6e12."""
+    rng = np.random.default_rng(3)
+    U, _ = np.linalg.qr(rng.normal(size=(8, 8)))
+    V, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    for smallest in (1e-12, 1e-14):
+        s = np.array([3.0, 2.0, 1.5, 1.0, 0.5, smallest])
+        A = U[:, :6] * s @ V.T
+        b = rng.normal(size=8)
+        x, full_rank = least_squares(A[None], b[None])
+        expected = V[:, :5] @ ((U[:, :5].T @ b) / s[:5])
+        assert not full_rank[0] and np.allclose(x[0], expected, atol=1e-9) and np.linalg.norm(x[0]) < 10.0
+
+
 def test_a_system_with_a_non_finite_entry_has_no_solution_and_leaves_the_others_alone():
     rng = np.random.default_rng(8)
     A, b = rng.normal(size=(3, 8, 6)), rng.normal(size=(3, 8))

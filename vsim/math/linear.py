@@ -12,7 +12,9 @@ def least_squares(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     and where A has full column rank (...).
 
     By QR where A has full column rank: the triangular factor of [A | b] is [[R, Q^T b], [0, r]], and
-    x = R^-1 Q^T b; by the pseudo-inverse (SVD) in the rows where R's diagonal (RANK_FLOOR) says it has not. A
+    x = R^-1 Q^T b; by the pseudo-inverse (SVD) in the rows where R's diagonal (RANK_FLOOR) says it has not, its
+    singular values under RANK_FLOOR times the largest taken as zero, as the rank test takes them (numpy's default
+    cutoff, ~1e-15, inverted a singular value of 1e-12: |x| 1.6e12 where the minimum-norm solution is 1.7). A
     system with a non-finite entry has no solution: x is NaN there (and full rank False).
     """
     A, b = np.asarray(A, dtype=float), np.asarray(b, dtype=float)
@@ -26,6 +28,6 @@ def least_squares(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     x = np.linalg.solve(np.where(full_rank[..., None, None], R, np.eye(k)), Qt_b[..., None])[..., 0]
     deficient = ~full_rank & finite
     if deficient.any():
-        x[deficient] = np.einsum("nkm,nm->nk", np.linalg.pinv(A[deficient]), b[deficient])
+        x[deficient] = np.einsum("nkm,nm->nk", np.linalg.pinv(A[deficient], rtol=RANK_FLOOR), b[deficient])
     x[~finite] = np.nan
     return x, full_rank
