@@ -278,6 +278,28 @@ def test_the_safe_sets_sphere_fits_the_cameras_field_of_view():
     NFSphere(goal, Estimate(believed, SPHERE), {}).check_camera(wide)
 
 
+def test_the_field_of_view_check_reads_the_lens():
+    """Under a lens psi is where the lens forms the rays (Camera.inscribed_half_angle: the vertical edge ray's
+    distorted radius tan(psi) (1 + k1 tan^2 psi) is the nearest edge's, 239.5 / fy, closed form): a pincushion lens
+    (k1 1.0) narrows the 45 deg camera to 20.0 deg and refuses the sphere env's lambda_max 0.18; a barrel lens
+    (k1 -0.3) widens it, and lambda_max 0.2 is taken (the pinhole's psi refused it, and took 0.18 under k1 1.0)."""
+    narrow = Camera.from_fovy(640, 480, np.deg2rad(45.0))
+    for k1 in (1.0, 0.3, -0.3):
+        lensed = dataclasses.replace(narrow, lens=(k1, 0.0))
+        t = np.tan(lensed.inscribed_half_angle())
+        assert t * (1.0 + k1 * t * t) == pytest.approx(239.5 / narrow.fy, abs=1e-9)  # the bottom edge, 479.5 - cy
+    far_goal = batch(Pose(rot_x(0.2), [0.03, -0.02, 0.6]))
+    goal = AnalyticSensor(narrow, SPHERE).measure(far_goal, view_features(narrow, SPHERE, far_goal), np.zeros(1), np.zeros(1, int))
+    env_gains = NFSphere(goal, Estimate(narrow, SPHERE), {"theta": 0.21, "lambda_max": 0.18})
+    env_gains.check_camera(narrow)
+    with pytest.raises(ControllerError, match="lambda_max: 0.18"):
+        env_gains.check_camera(dataclasses.replace(narrow, lens=(1.0, 0.0)))
+    wider = NFSphere(goal, Estimate(narrow, SPHERE), {"theta": 0.21, "lambda_max": 0.2})
+    with pytest.raises(ControllerError):
+        wider.check_camera(narrow)
+    wider.check_camera(dataclasses.replace(narrow, lens=(-0.3, 0.0)))
+
+
 def test_pnp_mode_a_known_pose_with_the_bounding_spheres_mark_hidden_is_outside_the_domain():
     """Turned 100 deg about y the bounding sphere's mark faces away (nu <= 0, no y), but the pose is known: outside
     V, which holds Y_safe, so in_domain 0 (the runner ends it as left_safe_set; it was NaN, and the run stood still

@@ -211,6 +211,22 @@ class Camera:
         vertical = min(math.atan(top / self.fy), math.atan(bottom / self.fy))
         return horizontal, vertical
 
+    def inscribed_half_angle(self, rays: int = 720) -> float:
+        """Half-angle (rad) of the widest cone about the optical axis whose every ray is formed inside the image: the
+        smaller of :meth:`half_fov` for a pinhole; under a lens, the largest cone whose ``rays`` rays round its edge
+        :meth:`in_image` takes (bisection to 1e-12 rad: a radial lens moves a ray's pixel along its radius, so a
+        cone in view holds the narrower ones)."""
+        pinhole = min(self.half_fov())
+        if self.lens == (0.0, 0.0):
+            return pinhole
+        around = np.linspace(0.0, 2.0 * np.pi, rays, endpoint=False)
+        low, high = 0.0, 0.5 * np.pi
+        while high - low > 1e-12:
+            angle = 0.5 * (low + high)
+            edge = np.column_stack([np.sin(angle) * np.cos(around), np.sin(angle) * np.sin(around), np.full(rays, np.cos(angle))])
+            low, high = (angle, high) if self.in_image(self.project(edge)).all() else (low, angle)
+        return low
+
     def fovy(self) -> float:
         """Full vertical field of view (rad) for a centred principal point."""
         return 2.0 * math.atan(0.5 * self.height / self.fy)

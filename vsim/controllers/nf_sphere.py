@@ -111,8 +111,9 @@ class NFSphere(Controller):
 
     def check_camera(self, camera: Camera) -> None:
         """Fig. 2: Y_safe keeps the whole sphere in the true field of view, lambda_max <= sin(psi - theta), psi the
-        half-angle of the cone inscribed in the image's pyramid (the paper's psi is the true FOV angle)."""
-        half_angle = min(camera.half_fov())
+        half-angle of the widest cone the camera images (the paper's psi is the true FOV angle; under a lens,
+        where the lens forms the rays: :meth:`vsim.camera.Camera.inscribed_half_angle`)."""
+        half_angle = camera.inscribed_half_angle()
         widest = self.safe.widest_radius(half_angle)
         if self.safe.lambda_max > widest:
             raise ControllerError(
