@@ -14,6 +14,7 @@ from vsim.sim.scene import Scene
 from vsim.sim.worlds import Worlds
 from vsim.targets import MarkedSphere
 from vsim.vision.sphere_fit import (
+    print_float_off,
     SphereMeter,
     edge_points,
     fit_circle,
@@ -439,3 +440,19 @@ def test_the_reading_is_the_same_on_rgb_and_on_the_renderers_rgba_view():
     assert from_rgb.sphere.measured[0]
     for a, b in zip(from_rgb.sphere, from_view.sphere):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("lam", [0.05, 0.4, 0.6, 0.8])
+def test_how_far_the_prints_can_reach_beyond_the_outline(lam):
+    """print_float_off against the sphere's own image: points of the spheres of radius rho and E rho (E the default
+    print_extent) about a centre on the optical axis at rho / lambda, imaged; the farthest image radius of each,
+    their difference (0.21 of the outline's radius far off, 2.1 at lambda 0.8: a fixed fraction dropped a close
+    sphere's prints)."""
+    focal, extent = 600.0, MarkedSphere().print_extent
+    angles = np.linspace(0.0, np.pi, 200001)
+    def image_radius(radius):  # the farthest image radius (px) of the sphere's points, seen from the origin
+        points = np.column_stack([radius * np.sin(angles), 1.0 / lam + radius * np.cos(angles)])  # rho = 1
+        return float(np.max(focal * points[:, 0] / points[:, 1]))
+    outline = image_radius(1.0)
+    assert print_float_off(outline, focal, extent) == pytest.approx(image_radius(extent) - outline, rel=1e-6)
+    assert print_float_off(outline, focal, 1.01 / lam) == np.inf  # the larger sphere holds the camera

@@ -35,6 +35,7 @@ leading batch axis (one row per view); :class:`SphereMeter` measures one image.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -75,9 +76,9 @@ class OutlineSettings:
     #: lights the black print renders at 0.14 of it, under exposures 0.5-2 and gammas 1-2.2 at most 0.40 (gamma
     #: lifts the dark), and the backdrop's darkest texture at 0.6 of it or more.
     ink_fraction: float = 0.5
-    #: A print reaches beyond the outline by at most (print_extent - 1) of the outline's image radius (it lies in the
-    #: image of the sphere print_extent rho about the centre; 0.21 for the default arrow, 0.29 at most measured over
-    #: 400 of scripts/study_vision.py's poses): a blob reaching farther than this many times that, plus
+    #: A print lies in the image of the sphere print_extent rho about the centre (:func:`print_float_off`: beyond the
+    #: outline by 0.21 of its image radius for the default arrow far off, 2.1 at lambda 0.8; 0.29 at most measured
+    #: over 400 of scripts/study_vision.py's poses): a blob reaching farther than this many times that, plus
     #: float_off_px, is no print (the sphere's shadow on the backdrop, which a gamma under 1 darkens to ink).
     float_off_factor: float = 2.0
     float_off_px: float = 3.0
@@ -253,15 +254,28 @@ def edge_points(inside: np.ndarray) -> np.ndarray:
     return np.concatenate([along_rows, along_columns]).astype(float)
 
 
+def print_float_off(radius_px: float, focal_px: float, print_extent: float) -> float:
+    """How far (px) beyond a sphere's outline, of image radius ``radius_px``, its prints can reach: the sphere of
+    ``print_extent`` times its radius about its centre images to angular radius asin(lambda print_extent), the
+    outline to asin(lambda), lambda = sin(atan(radius_px / focal_px)) (a sphere on the optical axis); inf where the
+    larger sphere holds the camera."""
+    outline = math.atan(radius_px / focal_px)
+    reach = math.sin(outline) * print_extent
+    if reach >= 1.0:
+        return math.inf
+    return focal_px * (math.tan(math.asin(reach)) - math.tan(outline))
+
+
 def print_blobs(
-    hsv: np.ndarray, coloured: np.ndarray, hull: np.ndarray, settings: OutlineSettings, print_extent: float
+    hsv: np.ndarray, coloured: np.ndarray, hull: np.ndarray, settings: OutlineSettings, print_extent: float,
+    focal_px: float,
 ) -> np.ndarray | None:
     """The mark's and the arrow's pixels (2, 2) among the printed blobs: the connected pixels that are not the
     sphere's colour inside the silhouette's hull (a print's blurred edge too) or ink-dark anywhere (HSV value
     under ink_fraction of the backdrop's median around the sphere), those blobs holding ink within the sphere's
     image radius (half the larger side of the hull's box) of the hull (the limb's own fringe holds none) and
-    reaching no farther from it than a print can float (``print_extent``, the target's, and the settings'
-    float_off_factor and float_off_px). Both
+    reaching no farther from it than a print can float (:func:`print_float_off` of the target's ``print_extent``
+    and the camera's ``focal_px``, times the settings' float_off_factor, plus float_off_px). Both
     prints are flat stickers in the tangent plane at b, which the sphere never hides while they face the camera
     (eq. 8); seen obliquely, near the limb, either lies partly or wholly beyond the outline, against the
     backdrop. The two largest such blobs are the mark and the arrow (the wider across the line through both);
@@ -282,7 +296,7 @@ def print_blobs(
     candidates = np.unique(labels[near & dark])  # the blobs with ink: the limb's own fringe has none
     reaches = np.zeros(len(stats))
     np.maximum.at(reaches, labels[printed > 0], off_hull[printed > 0])  # each blob's farthest pixel from the hull
-    float_off = settings.float_off_factor * (print_extent - 1.0) * reach + settings.float_off_px
+    float_off = settings.float_off_factor * print_float_off(reach, focal_px, print_extent) + settings.float_off_px
     candidates = candidates[reaches[candidates] <= float_off]
     ranked = candidates[np.argsort(stats[candidates, cv2.CC_STAT_AREA])[::-1]]
     blobs = ranked[:2]
@@ -345,7 +359,8 @@ class SphereMeter:
         if found is None:
             return missing
         sphere, hsv_box, (x0, y0) = found
-        prints = print_blobs(hsv_box, sphere.coloured, sphere.hull, self.settings, self.print_extent)
+        focal = max(self.camera.fx, self.camera.fy)
+        prints = print_blobs(hsv_box, sphere.coloured, sphere.hull, self.settings, self.print_extent, focal)
         if prints is None:
             if hsv_box.shape == hsv.shape:
                 return missing
