@@ -54,6 +54,22 @@ def test_noisy_views_end_at_a_minimum_of_the_reprojection_error(target):
         assert np.allclose(estimate.d[row], poses.d[row], atol=0.05)
 
 
+def test_random_partial_views_of_exact_pixels_give_the_true_pose():
+    """400 random poses of the pyramid, then of the cloud, each point seen with probability 0.75, exact pixels: every
+    view of 4 or more points is solved to the true pose. SQPnP alone ended one four-point view of each in a wrong
+    minimum (65 and 171 deg off, 13-21 px of reprojection error), polished and reported as solved; EPnP's start,
+    refined, is taken there."""
+    camera = Camera.from_focal_mm(640, 480, 8.0, (0.011, 0.01), (320.0, 240.0))
+    rng = np.random.default_rng(2)
+    for target in (TruncatedPyramid(), PointCloud()):
+        poses = Pose(so3_exp(rng.normal(size=(400, 3)) * 0.6), rng.normal(size=(400, 3)) * [0.1, 0.1, 0.2] + [0.0, 0.0, 1.2])
+        seen = rng.random((400, len(target.points))) < 0.75
+        found, solved = estimate_pose(camera.project(poses.apply(target.points)), seen, target.points, camera)
+        assert np.array_equal(solved, seen.sum(axis=1) >= 4)
+        translation, rotation = found[solved].distance_to(poses[solved])
+        assert rotation.max() < 1e-6 and translation.max() < 1e-6, target.kind
+
+
 def test_only_the_seen_points_count_and_fewer_than_four_give_no_pose():
     target = TruncatedPyramid()
     poses = random_views(np.random.default_rng(2), 3)

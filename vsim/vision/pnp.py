@@ -5,7 +5,8 @@ controller's own camera estimate (this handles skew, which OpenCV's camera matri
 ignores), then solved with identity intrinsics by OpenCV: ``SOLVEPNP_IPPE`` for coplanar
 model points (of its two solutions, the better one that puts every point in front of the
 camera; for one printed tag's corners, none where the two tie: :data:`AMBIGUITY_RATIO`),
-``SOLVEPNP_SQPNP`` otherwise and where IPPE has no such solution, each refined to the least-squares
+``SOLVEPNP_SQPNP`` otherwise and where IPPE has no such solution (beside EPnP's start: the better refined pose of
+the two where SQPnP's ends in a wrong minimum, :func:`_general_pose`), each refined to the least-squares
 minimum of the reprojection error by ``cv2.solvePnPRefineVVS`` (virtual visual servoing: Gauss-Newton
 steps through the points' interaction matrices).
 ``cv2.solvePnPRefineLM`` stops at a small relative decrease of the error, which on a face's
@@ -37,6 +38,8 @@ AMBIGUITY_RATIO = 1.5
 AMBIGUOUS_DEG = 10.0
 #: Coplanar: no point farther from the plane through the points than this fraction of their extent.
 COPLANAR_TOLERANCE = 1e-6
+#: Another general solution replaces SQPnP's first where its reprojection error is under this fraction of the first's.
+BETTER_BY = 0.999
 #: The refinement's stopping rule: at most 100 Gauss-Newton steps, or a step below 1e-14.
 REFINE_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
 _IDENTITY = np.eye(3)
@@ -74,7 +77,6 @@ def _solve_view(
     (the caller checks that the refined pose puts the points in front). With ``unambiguous``, a plane's view
     whose two IPPE poses both lie in front, AMBIGUOUS_DEG or more apart, and reproject about as well (the
     second's error under AMBIGUITY_RATIO times the first's) has no pose."""
-    start = None
     if coplanar:
         count, rvecs, tvecs, errors = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_IPPE)
         in_front = [
@@ -82,16 +84,43 @@ def _solve_view(
         ]
         if unambiguous and len(in_front) == 2 and _ambiguous(*in_front):
             return None
-        start = in_front[0][:2] if in_front else None
-    if start is None:
-        try:
-            solved, rvec, tvec = cv2.solvePnP(model, normalized, _IDENTITY, None, flags=cv2.SOLVEPNP_SQPNP)
-        except cv2.error:  # SQPnP asserts on degenerate input (model points within ~3 mm of each other): no pose
-            return None
-        if not solved:
-            return None
-        start = (rvec, tvec)
+        if in_front:
+            return _refined(model, normalized, in_front[0][:2])
+    return _general_pose(model, normalized)
+
+
+def _refined(model: np.ndarray, normalized: np.ndarray, start) -> tuple[np.ndarray, np.ndarray]:
     return cv2.solvePnPRefineVVS(model, normalized, _IDENTITY, None, *start, REFINE_CRITERIA)
+
+
+def _general_pose(model: np.ndarray, normalized: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """SQPnP's solutions (its first, what ``cv2.solvePnP`` returns, first) and EPnP's, each refined; the first unless
+    another that puts the points in front reprojects materially better (BETTER_BY): SQPnP alone can end in a wrong
+    minimum (four non-coplanar points seen: 65-171 deg off, 13-21 px on exact pixels), or rank its right solution
+    second (nearly coplanar points). None without a solution."""
+    starts = []
+    for flag in (cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP):
+        try:  # SQPnP asserts on degenerate input (model points within ~3 mm of each other)
+            count, rvecs, tvecs, _ = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=flag)
+        except cv2.error:
+            continue
+        starts += list(zip(rvecs[:count], tvecs[:count]))
+    poses = [_refined(model, normalized, start) for start in starts]
+    poses = [pose for pose in poses if np.isfinite(pose[1]).all()]
+    if not poses:
+        return None
+    errors = [_reprojection_error(model, normalized, *pose) for pose in poses]
+    fronts = [_in_front(model, *pose) for pose in poses]
+    best = min((i for i in range(len(poses)) if fronts[i]), key=errors.__getitem__, default=0)
+    if fronts[0] and errors[best] >= BETTER_BY * errors[0] - 1e-12:
+        best = 0
+    return poses[best]
+
+
+def _reprojection_error(model: np.ndarray, normalized: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> float:
+    """RMS distance (normalized units) of the pose's projections of the model points from their pixels."""
+    projected = cv2.projectPoints(model, rvec, tvec, _IDENTITY, None)[0][:, 0]
+    return float(np.sqrt(np.mean(np.sum((projected - normalized) ** 2, axis=-1))))
 
 
 def _ambiguous(first: tuple, second: tuple) -> bool:
