@@ -221,3 +221,27 @@ def test_the_checks_of_a_short_sec4_run():
     assert checks["all_in_image_after_t0"] and not checks["all_in_image_at_t0"] and checks["visibility_violation"]
     assert checks["sensing_problem"] is None
 
+
+
+def test_the_pyramid_study_refuses_settings_without_starts_at_once():
+    """gamma 0.5 empties the cone C of (14) (set J holds no start) and margin_px 300 leaves no image to draw in: each
+    a StudyError naming the field, before any draw (they searched 200,000 draws for 40-55 s first); the gains are
+    the controller's own, defaults in (a scenario leaving gamma, kz or z_star_initial out was a KeyError); the
+    pyramid referee scores two_stage_homography runs only, the face's guard a face."""
+    from vsim.study.face import FaceGuard
+    from vsim.study.spec import StudyError
+
+    scenario = load_scenario(IDEAL)
+    narrow = load_scenario(IDEAL, ["controller.gains.gamma=0.5"])
+    with pytest.raises(StudyError, match=r"controller.gains: the cone C of \(14\) is empty"):
+        study.PyramidStarts(study.PyramidStarts.Params(set="J"), narrow)
+    study.PyramidStarts(study.PyramidStarts.Params(set="in_view"), narrow)  # in view of the image: no cone needed
+    with pytest.raises(StudyError, match="sampler.margin_px: 300 leaves no image"):
+        study.PyramidStarts(study.PyramidStarts.Params(margin_px=300.0), scenario)
+    bare = scenario.model_copy(update={"controller": scenario.controller.model_copy(update={"gains": {}})})
+    assert study.PyramidStarts(study.PyramidStarts.Params(), bare).sampler.cone.half_angle > 0.0
+    sphere = load_scenario(ROOT / "scenarios" / "paper001" / "sphere_roll170_kinematic.yaml")
+    with pytest.raises(StudyError, match="pyramid_checks: scores two_stage_homography"):
+        study.PyramidChecks.check(study.PyramidChecks.Params(), sphere)
+    with pytest.raises(StudyError, match="face_guard: scores runs on a polyhedron_face"):
+        FaceGuard.check(FaceGuard.Params(), scenario)

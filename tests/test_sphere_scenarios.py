@@ -305,3 +305,21 @@ def test_a_sphere_start_in_view_is_accepted_without_require_all_visible():
     ])
     (result,) = run_simulation(Simulation(scenario))
     assert result.metrics.steps >= 1
+
+
+def test_the_sphere_studys_safe_set_is_the_controllers_own():
+    """The study's safe set takes the controller's gains with its defaults (a scenario giving only law and K was a
+    KeyError 'theta'), and gains that make none are a StudyError naming them (a ValueError traceback)."""
+    from vsim.controllers.nf_sphere import NFSphere
+    from vsim.run.scenario import load_scenario
+    from vsim.study.sphere import safe_set
+    from vsim.study.spec import StudyError
+
+    path = ROOT / "scenarios" / "paper001" / "sphere_roll170_kinematic.yaml"
+    scenario = load_scenario(path)
+    bare = scenario.controller.model_copy(update={"gains": {"law": "kinematic", "K": 2.0}})
+    defaults = NFSphere.default_gains
+    assert safe_set(bare) == safe_set(scenario.controller.model_copy(update={"gains": dict(defaults)}))
+    assert safe_set(bare).lambda_max == defaults["lambda_max"]
+    with pytest.raises(StudyError, match=r"controller.gains: safe set: need 0 < epsilon < lambda_min"):
+        safe_set(load_scenario(path, ["controller.gains.lambda_min=0.00002"]).controller)

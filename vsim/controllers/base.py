@@ -189,6 +189,12 @@ def register(cls: type[Controller]) -> type[Controller]:
     return cls
 
 
+def resolved_gains(spec) -> dict:
+    """The gains a controller of ``spec`` (a scenario's ``controller``: type and gains) runs with: its defaults, with
+    the given ones in their place (ControllerError naming an unknown gain)."""
+    return controller_class(spec.type)._merge_gains(dict(spec.gains))
+
+
 def controller_class(name: str) -> type[Controller]:
     _load_builtin()
     if name not in _REGISTRY:

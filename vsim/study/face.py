@@ -4,8 +4,9 @@ Sampler ``face_pairs``: each pair (initial pose, goal pose of the four-point fac
 inside V' through the chart of :mod:`vsim.math.face_chart`: q = (q1, ..., q6) uniform in a box inside
 Table 1's bounds (the corrected half-widths alpha, gamma of the camera's FOV pyramid and |q4|, |q5| <
 pi/2, q1 a distance from the apex varrho e3), mapped to H = h(q) by ``FaceChart.from_coords`` and kept
-only when h^-1(H) is back inside the box, every feature projects into the image and the face faces the
-camera (T . r3 > 0). Initial poses fill most of the box (including poses very close to the camera);
+only when h^-1(H) lies in the chart's domain (Table 1's bounds), every feature projects into the image and the
+face faces the camera (T . r3 > 0): a check rather than a filter, as a box inside Table 1's bounds lies in V' by
+construction (the ``rejected`` column counts no draw over the study's pairs). Initial poses fill most of the box (including poses very close to the camera);
 goals lie in a smaller, better-conditioned part of it. Pair i comes from default_rng([study seed, i]),
 goal first, so every row (condition) of a study runs the same pairs; the poses are rounded as a scenario
 file holds them (:func:`scenario_pose`).
@@ -51,7 +52,7 @@ from typing import NamedTuple
 import numpy as np
 from pydantic import Field, model_validator
 
-from vsim.controllers.base import twist_speed
+from vsim.controllers.base import resolved_gains, twist_speed
 from vsim.math.face_chart import FaceChart
 from vsim.math.se3 import Pose
 from vsim.run.runner import build_target
@@ -60,6 +61,7 @@ from vsim.run.scenario import Distance, ordered_range
 from vsim.sensing.analytic import view_features
 from vsim.study.parts import Draw, Params, Referee, Sampler, TrialRef, register_referee, register_sampler
 from vsim.study.parts import pose_field as parts_pose_field
+from vsim.study.spec import StudyError
 from vsim.study.parts import scenario_pose as parts_scenario_pose
 
 STUDY = Path(__file__).resolve().parent.parent.parent / "scenarios" / "studies" / "paper000_face.yaml"
@@ -265,7 +267,7 @@ def first_blow_up(data: dict, scenario, command_kind: str) -> int | None:
     bad = ~(np.isfinite(poses).all(axis=(1, 2)) & np.isfinite(twist).all(axis=1))
     if command_kind == "wrench" and "info_phi" in data and np.isfinite(data["info_phi"][0]):
         energy = kinetic_energy(np.nan_to_num(twist), scenario.dynamics)
-        bound = float(scenario.controller.gains["k"]) * float(data["info_phi"][0]) + energy[0]
+        bound = float(resolved_gains(scenario.controller)["k"]) * float(data["info_phi"][0]) + energy[0]
         bad |= energy > ENERGY_SLACK * bound
     steps = np.nonzero(bad)[0]
     return int(steps[0]) if len(steps) else None
@@ -378,7 +380,7 @@ def held_wrench_radius(goal: Pose, period: float, scenario) -> float:
     from vsim.math.face_chart import FaceNavigationFunction
     from vsim.math.se3 import se3_exp
 
-    gains, dynamics = scenario.controller.gains, scenario.dynamics
+    gains, dynamics = resolved_gains(scenario.controller), scenario.dynamics
     chart, _, _ = chart_of(scenario)
     nf, damping = FaceNavigationFunction(chart, goal), np.diag(np.repeat([gains["b"], gains["b_angular"]], 3))
 
@@ -545,8 +547,6 @@ class FacePairs(Sampler):
     def __init__(self, params, scenario):
         super().__init__(params, scenario)
         if scenario.target.type != "polyhedron_face":
-            from vsim.study.spec import StudyError
-
             raise StudyError(f"sampler face_pairs: draws poses of a polyhedron_face, not a {scenario.target.type}")
         self.view = chart_of(scenario)
         self.boxes = (Box(params.initial_box.q1, params.initial_box.reach), Box(params.goal_box.q1, params.goal_box.reach))
@@ -567,6 +567,11 @@ class FaceGuard(Referee):
         "peak_command_speed": float, "final_speed": float, "twin_position_m": float, "twin_rotation_deg": float,
     }
     report = {"counts": list(COUNTED), "tally": ["other"], "median": ["time_to_converge_s"]}
+
+    @classmethod
+    def check(cls, params, scenario) -> None:
+        if scenario.target.type != "polyhedron_face":
+            raise StudyError("referee face_guard: scores runs on a polyhedron_face (it reads the face's chart)")
 
     def __init__(self, params, simulation, draws):
         super().__init__(params, simulation, draws)

@@ -34,6 +34,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
+from vsim.controllers.base import ControllerError, resolved_gains
 from vsim.math.se3 import Pose, axis_angle_to_matrix, rotation_angle
 from vsim.math.two_stage import feature_plane_height, rotation_error
 from vsim.run.runner import build_target
@@ -197,7 +198,7 @@ def trial_seed(seed: int, index: int) -> int:
 def study_sampler(scenario, distance_m=DISTANCE_M, margin_px: float = MARGIN_PX) -> StartSampler:
     """The start sampler of a Sec. 4 scenario: its camera, target, goal and the cone C of its gains."""
     goal = scenario.goal.target_in_camera.pose()
-    cone = cone_c(goal, scenario.controller.gains)
+    cone = cone_c(goal, resolved_gains(scenario.controller))  # the gains as the controller resolves them
     return StartSampler(scenario.sensor_camera(), build_target(scenario), goal, cone, tuple(distance_m), margin_px)
 
 
@@ -278,7 +279,19 @@ class PyramidStarts(Sampler):
         super().__init__(params, scenario)
         if scenario.controller.type != "two_stage_homography" or scenario.goal.target_in_camera is None:
             raise StudyError("sampler pyramid_starts: draws starts for two_stage_homography to a given goal pose")
-        self.sampler = study_sampler(scenario, params.distance_m, params.margin_px)
+        camera = scenario.sensor_camera()
+        if 2.0 * params.margin_px >= min(camera.width, camera.height):
+            raise StudyError(f"sampler.margin_px: {params.margin_px:g} leaves no image to draw in; accepted: under "
+                             f"{min(camera.width, camera.height) / 2:g} px for a {camera.width}x{camera.height} image")
+        try:
+            self.sampler = study_sampler(scenario, params.distance_m, params.margin_px)
+        except ControllerError as error:
+            raise StudyError(str(error)) from None
+        cone = self.sampler.cone
+        if params.set == "J" and cone.half_angle <= 0.0:
+            raise StudyError(f"controller.gains: the cone C of (14) is empty (alpha_pi - epsilon = "
+                             f"{math.degrees(cone.half_angle):.1f} deg): set J holds no start; a smaller gamma, a "
+                             f"larger kz or a z_star_initial nearer the goal's depth shrink epsilon")
 
     def draw(self, trial: TrialRef) -> Draw:
         rng = np.random.default_rng([trial.study_seed, SETS.index(self.params.set), trial.index])
@@ -303,6 +316,11 @@ class PyramidChecks(Referee):
     report = {"counts": ["success", "visibility_violation", "converged", "occluded", "upper_lost", "below_plane",
                          "depth_nonpositive", "left_cone"],
               "median": ["time_to_converge_s", "final_position_error_m", "final_rotation_error_deg"]}
+
+    @classmethod
+    def check(cls, params, scenario) -> None:
+        if scenario.controller.type != "two_stage_homography":
+            raise StudyError("referee pyramid_checks: scores two_stage_homography runs (it reads their stage)")
 
     def score(self, world: int, result) -> dict:
         checks = trajectory_checks(result)

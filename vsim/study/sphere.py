@@ -40,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 from pydantic import Field
 
+from vsim.controllers.base import ControllerError, resolved_gains
 from vsim.math.se3 import Pose, rot_z
 from vsim.math.sphere_map import (
     SafeSet,
@@ -83,8 +84,14 @@ MAX_DRAWS = 20_000
 
 
 
-def safe_set(gains: dict) -> SafeSet:
-    return SafeSet(gains["theta"], gains["lambda_min"], gains["lambda_max"], gains["epsilon"])
+def safe_set(controller) -> SafeSet:
+    """The safe set (26) of a scenario's nf_sphere controller, its gains resolved as the controller resolves them;
+    StudyError naming the gains where they make none."""
+    try:
+        gains = resolved_gains(controller)
+        return SafeSet(gains["theta"], gains["lambda_min"], gains["lambda_max"], gains["epsilon"])
+    except (ControllerError, ValueError) as error:
+        raise StudyError(f"controller.gains: {str(error).removeprefix('controller.gains: ')}") from None
 
 
 
@@ -357,7 +364,7 @@ class SphereSafeSet(Sampler):
             raise StudyError(f"sampler sphere_safe_set: the marked sphere's radius must be {RHO} m (its draws' rho)")
         self.target = target_kind(scenario)
         self.camera = scenario.sensor_camera()
-        self.safe = safe_set(scenario.controller.gains)
+        self.safe = safe_set(scenario.controller)
 
     def draw(self, trial: TrialRef) -> Draw:
         rng = np.random.default_rng([trial.study_seed, trial.index])
