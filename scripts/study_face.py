@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco loads)
-from vsim.cli import main as vsim_main
+from vsim.cli import ScriptParser, main as vsim_main
 
 STUDIES = Path(__file__).resolve().parent.parent / "scenarios" / "studies"
 QUICK_TRIALS = 2
@@ -27,7 +27,7 @@ HELD_WRENCH_PERIODS_S = (0.002, 0.003, 0.004, 0.005)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ScriptParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--trials", type=int, default=None, help="pairs a row (default: the study file's, 200)")
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_TRIALS} pairs a row")
     parser.add_argument("--rendered", action="store_true", help="the rendered camera's study")
@@ -42,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.compare_batched or args.search or args.held_wrench:
         from vsim.study import face
 
+        if sweep or args.rendered or args.quick:
+            parser.error(f"{' '.join(sweep) or ('--rendered' if args.rendered else '--quick')}: not an option of "
+                         "--search, --held-wrench or --compare-batched (they take --trials and --candidates)")
         if args.held_wrench:
             print(json.dumps(face.held_wrench_unstable_goals(HELD_WRENCH_PERIODS_S, pairs=args.trials or 200), indent=1))
         elif args.compare_batched:
@@ -52,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     trials = QUICK_TRIALS if args.quick else args.trials
     study = STUDIES / ("paper000_face_rendered.yaml" if args.rendered else "paper000_face.yaml")
-    return vsim_main(["sweep", str(study), *(["--trials", str(trials)] if trials else []), *sweep])
+    return vsim_main(["sweep", str(study), *(["--trials", str(trials)] if trials is not None else []), *sweep])
 
 
 if __name__ == "__main__":

@@ -14,14 +14,14 @@ import sys
 from pathlib import Path
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco loads)
-from vsim.cli import main as vsim_main
+from vsim.cli import ScriptParser, main as vsim_main
 
 STUDIES = Path(__file__).resolve().parent.parent / "scenarios" / "studies"
 QUICK_TRIALS = 4
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ScriptParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--trials", type=int, default=None, help="random starts a set (default: the study file's, 100)")
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_TRIALS} starts a set")
     parser.add_argument("--rendered", action="store_true", help="also Sec. 4 with the rendered camera")
@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("runs"), help="the studies' folders go under it")
     args, sweep = parser.parse_known_args(argv)
     trials = QUICK_TRIALS if args.quick else args.trials
-    studies = [("paper002_pyramid", ["--trials", str(trials)] if trials else [])] if not args.sec4_only else []
+    studies = [("paper002_pyramid", ["--trials", str(trials)] if trials is not None else [])] if not args.sec4_only else []
     studies += [("paper002_sec4", [])] + ([("paper002_sec4_rendered", [])] if args.rendered else [])
     for name, extra in studies:
         status = vsim_main(["sweep", str(STUDIES / f"{name}.yaml"), "--out", str(args.out / name), *extra, *sweep])

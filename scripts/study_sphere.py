@@ -16,21 +16,21 @@ import sys
 from pathlib import Path
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco loads)
-from vsim.cli import main as vsim_main
+from vsim.cli import ScriptParser, main as vsim_main
 
 STUDIES = Path(__file__).resolve().parent.parent / "scenarios" / "studies"
 QUICK_TRIALS = 3
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ScriptParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--trials", type=int, default=None, help="trials a row (default: the study file's parts')")
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_TRIALS} trials a row")
     parser.add_argument("--rendered", action="store_true", help="the rendered camera's study")
     args, sweep = parser.parse_known_args(argv)
     trials = QUICK_TRIALS if args.quick else args.trials
     study = STUDIES / ("paper001_sphere_rendered.yaml" if args.rendered else "paper001_sphere.yaml")
-    return vsim_main(["sweep", str(study), *(["--trials", str(trials)] if trials else []), *sweep])
+    return vsim_main(["sweep", str(study), *(["--trials", str(trials)] if trials is not None else []), *sweep])
 
 
 if __name__ == "__main__":

@@ -63,3 +63,20 @@ def test_train_rl_curve_ends_with_one_point_per_sample():
     model.num_timesteps = 104
     curve.finish(model, 16.0)
     assert [point["env_steps"] for point in curve.points] == [100, 104]
+
+
+def test_the_study_scripts_refuse_what_they_would_drop_or_rewrite(tmp_path):
+    """study_face.py --trials 0 ran the whole 200-pair study (a falsy --trials was left out), and its analysis modes
+    dropped a --seed or an unknown flag without a word: each is one error line, exit status 2, nothing written."""
+    import subprocess
+    import sys
+
+    cases = {
+        ("study_face.py", "--trials", "0"): "error: --trials 0: accepted: 1 to 1,000,000",
+        ("study_sphere.py", "--trials", "0"): "error: --trials 0: accepted: 1 to 1,000,000",
+        ("study_face.py", "--search", "fig5", "--seed", "7"): "error: --seed 7: not an option of --search",
+    }
+    for (script, *argv), expected in cases.items():
+        done = subprocess.run([sys.executable, str(SCRIPTS / script), *argv], cwd=tmp_path, capture_output=True, text=True)
+        assert done.returncode == 2 and done.stderr.startswith(expected) and done.stderr.count("\n") == 1, (argv, done.stderr)
+    assert list(tmp_path.iterdir()) == []
