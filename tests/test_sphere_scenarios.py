@@ -296,6 +296,20 @@ def test_a_study_trial_with_its_referee_replays_with_a_video(tmp_path):
     assert main([*argv, "--video", str(video), "--quiet"]) == 0 and video.stat().st_size > 0
 
 
+def test_a_study_trial_prints_its_referees_verdict(capsys):
+    """vsim trial prints the referee's columns after the run's metrics: the sphere referee ends a run at its own
+    tolerance (success, outcome converged) where the metrics, at the scenario's 5 mm, read NOT converged, which was
+    all the trial said."""
+    from vsim.cli import main
+
+    study = Path(__file__).resolve().parent.parent / "scenarios" / "studies" / "paper001_sphere.yaml"
+    assert main(["trial", str(study), "kinematic/nf_kinematic/cloud_approximation/estimate.rho_scale=1.0", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "NOT converged" in out
+    verdict = out.split("referee sphere_safe_set:\n")[1]
+    assert "  success                  True\n" in verdict and "  outcome                  converged\n" in verdict
+
+
 def test_a_sphere_start_in_view_is_accepted_without_require_all_visible():
     """MIN_VISIBLE (4) features were wanted of the marked sphere's two: a start in full view was refused as 'too few
     features are in view (features  )'."""

@@ -336,7 +336,8 @@ def cmd_trial(args) -> int:
         raise CliError(f"INDEX {args.index}: a trial index, 0 to {MAX_TRIALS - 1:,} (the table's trial column)")
     outputs = _run_outputs(args, {"STUDY": args.study})
     study = load_study(args.study, grid=args.grid, cli_set=args.set, trials=args.index + 1, seed=args.seed)
-    batch = trial_batch(make_plan(study), args.condition, args.index)
+    plan = make_plan(study)
+    batch = trial_batch(plan, args.condition, args.index)
     with _video_errors(args):
         row, result = replay_trial(batch, _observers(outputs, args))
     scenario = result.scenario
@@ -344,7 +345,21 @@ def cmd_trial(args) -> int:
     if not args.quiet:
         print(f"{study.name}, {args.condition}, trial {args.index} (seed {row['seed']}, key {row['key']}):")
         _print_metrics(scenario.name, result.metrics.to_dict())
+        _print_verdict(plan, args.condition, row)
     return 0
+
+
+def _print_verdict(plan, condition: str, row: dict) -> None:
+    """The study's referee's columns of the trial's row (its verdict: a referee that ends a run at its own
+    tolerance says it converged where the run's metrics, at the scenario's, may not)."""
+    from vsim.study.parts import part_params
+
+    spec = next(c for c in plan.conditions if c.id == condition).referee
+    referee, _ = part_params("referee", spec)
+    if referee.columns:
+        print(f"referee {referee.name}:")
+        for name in referee.columns:
+            print(f"  {name:<24} {row.get(name)}")
 
 
 def cmd_export(args) -> int:
