@@ -454,9 +454,9 @@ def test_a_signal_while_the_outputs_are_written_stops_after_the_whole_set(how, t
     assert sorted(os.listdir(tmp_path)) == ["figs", "m.json", "t.npz"] and sorted(os.listdir("figs")) == figures
 
 
-def test_a_degenerate_pnp_view_has_no_pose_instead_of_a_traceback():
-    """SQPnP asserts on model points within ~3 mm of each other (a 1 mm point cloud, which the schema accepts):
-    that view has no pose."""
+def test_a_view_sqpnp_cannot_take_is_solved_by_epnp_instead_of_a_traceback():
+    """SQPnP asserts on model points within ~3 mm of each other (a 1 mm point cloud, which the schema accepts): no
+    traceback, and EPnP's start, refined, gives the true pose (before EPnP was tried, that view had no pose)."""
     import numpy as np
 
     from vsim.camera import Camera
@@ -465,7 +465,9 @@ def test_a_degenerate_pnp_view_has_no_pose_instead_of_a_traceback():
     camera = Camera.from_fovy(640, 480, 0.8)
     model = np.random.default_rng(0).normal(size=(8, 3)) * 1e-3
     pose, solved = estimate_pose(camera.project(model + [0.0, 0.0, 1.0])[None], np.ones((1, 8), dtype=bool), model, camera)
-    assert solved.tolist() == [False] and np.isnan(pose.d).all()
+    assert solved.tolist() == [True]
+    np.testing.assert_allclose(pose.d[0], [0.0, 0.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(pose.R[0], np.eye(3), atol=1e-9)
 
 
 @pytest.mark.parametrize("script, arguments", [

@@ -100,7 +100,7 @@ def _general_pose(model: np.ndarray, normalized: np.ndarray) -> tuple[np.ndarray
     second (nearly coplanar points). None without a solution."""
     starts = []
     for flag in (cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP):
-        try:  # SQPnP asserts on degenerate input (model points within ~3 mm of each other)
+        try:  # SQPnP asserts on model points within ~3 mm of each other (EPnP solves them)
             count, rvecs, tvecs, _ = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=flag)
         except cv2.error:
             continue
