@@ -94,27 +94,27 @@ def _refined(model: np.ndarray, normalized: np.ndarray, start) -> tuple[np.ndarr
 
 
 def _general_pose(model: np.ndarray, normalized: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """SQPnP's solutions (its first, what ``cv2.solvePnP`` returns, first) and EPnP's, each refined; the first unless
-    another that puts the points in front reprojects materially better (BETTER_BY): SQPnP alone can end in a wrong
-    minimum (four non-coplanar points seen: 65-171 deg off, 13-21 px on exact pixels), or rank its right solution
-    second (nearly coplanar points). None without a solution."""
+    """SQPnP's first solution (what ``cv2.solvePnP`` returns), refined; then each other start, SQPnP's or EPnP's, whose
+    own reprojection error is under BETTER_BY times the refined first's, refined in turn, and kept where it puts the
+    points in front and reprojects materially better (or the first does not put them in front). SQPnP alone can end
+    in a wrong minimum (four non-coplanar points seen: 65-171 deg off, 13-21 px on exact pixels), rank its right
+    solution second (nearly coplanar points), or assert (points within ~3 mm of each other). None without one."""
     starts = []
     for flag in (cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP):
-        try:  # SQPnP asserts on model points within ~3 mm of each other (EPnP solves them)
+        try:
             count, rvecs, tvecs, _ = cv2.solvePnPGeneric(model, normalized, _IDENTITY, None, flags=flag)
         except cv2.error:
             continue
         starts += list(zip(rvecs[:count], tvecs[:count]))
-    poses = [_refined(model, normalized, start) for start in starts]
-    poses = [pose for pose in poses if np.isfinite(pose[1]).all()]
-    if not poses:
-        return None
-    errors = [_reprojection_error(model, normalized, *pose) for pose in poses]
-    fronts = [_in_front(model, *pose) for pose in poses]
-    best = min((i for i in range(len(poses)) if fronts[i]), key=errors.__getitem__, default=0)
-    if fronts[0] and errors[best] >= BETTER_BY * errors[0] - 1e-12:
-        best = 0
-    return poses[best]
+    best, best_error, best_front = None, np.inf, False
+    for start in starts:
+        if best is not None and best_front and not _reprojection_error(model, normalized, *start) < BETTER_BY * best_error:
+            continue  # it starts no better than the best ends
+        pose = _refined(model, normalized, start)
+        error, front = _reprojection_error(model, normalized, *pose), _in_front(model, *pose)
+        if best is None or (front and (not best_front or error < BETTER_BY * best_error - 1e-12)):
+            best, best_error, best_front = pose, error, front
+    return best
 
 
 def _reprojection_error(model: np.ndarray, normalized: np.ndarray, rvec: np.ndarray, tvec: np.ndarray) -> float:
