@@ -34,8 +34,8 @@ rho is the estimate ``estimate.target.rho``. Outside the safe set (26) the NF is
 undefined: such a row gets a zero command, ``valid`` False and info ``in_domain`` 0 (the runner ends
 its run as ``left_safe_set``, as nf_polyhedron's outside its chart); a row without a measured y gets
 ``in_domain`` NaN (the law cannot tell), but for ``measurement: pnp`` a known pose whose bounding sphere's
-mark is hidden (nu <= 0, eq. 8: no y) is outside V, which holds Y_safe, so 0; a row of the kinematic law whose J_cam is singular is invalid
-with ``in_domain`` 1. The phi entries of the info are NaN on the rows that are not valid.
+mark is hidden (nu <= 0, eq. 8: no y) is outside V, which holds Y_safe, so 0; a row of the kinematic law
+whose J_cam is singular is invalid with ``in_domain`` 1. The phi entries of the info are NaN on the rows that are not valid.
 """
 from __future__ import annotations
 
@@ -101,7 +101,6 @@ class NFSphere(Controller):
             self.safe = SafeSet(g["theta"], g["lambda_min"], g["lambda_max"], g["epsilon"])
         except ValueError as error:
             raise ControllerError(f"controller.gains: {error}") from error
-
         self.output = "wrench" if self.law == "damped" else "twist"
         self.rho = float(estimate.target.rho)
         self.kappa = np.array([g[key] for key in self.KAPPAS])
@@ -158,8 +157,8 @@ class NFSphere(Controller):
         return image, image.measured
 
     def _bounding_sphere_image(self, measurement: Measurement) -> tuple[SphereImage, np.ndarray]:
-        """c(H) of the bounding sphere (radius rho, mark -rho e3, arrow e2) at the cloud's pose, where the pose
-        is known and the mark is seen (eq. 8), and where the pose is known."""
+        """c(H) of the bounding sphere (radius rho, mark -rho e3, arrow e2) at the cloud's pose (NaN rows where the
+        pose is unknown or the mark hidden, eq. 8), and (n,) where the pose is known."""
         pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
         return masked_image(camera_map(pose, self.rho), known), known
 

@@ -75,7 +75,7 @@ def plot_image_trajectories(result: RunResult) -> Figure:
     ax = figure.subplots()
     border = camera.image_corners
     if camera.lens == (0.0, 0.0):
-        ax.add_patch(Rectangle(camera.image_corners[0], camera.width, camera.height, fill=False, color="0.3", lw=1.5, label="image border"))
+        ax.add_patch(Rectangle(border[0], camera.width, camera.height, fill=False, color="0.3", lw=1.5, label="image border"))
     else:  # the pixels are ideal ones: the border is where the lens forms the image's edge
         border = Distortion(camera, *camera.lens).undistort(_border_polyline(camera))
         ax.plot(border[:, 0], border[:, 1], color="0.3", lw=1.5, label="image border (through the lens)")

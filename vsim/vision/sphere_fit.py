@@ -19,8 +19,8 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
   rho / ||d||, s = d / ||d||). The plane is fitted by total least squares (s the normal minimising the
   scatter of s . r_i about its mean), with outliers rejected and refit.
 * Mark and arrow. The dark pixels near the silhouette's convex hull, on the sphere or beyond its limb no farther
-  than a print can float (the prints are flat stickers in the tangent plane at b; dark against the backdrop's own brightness, so that the
-  camera's exposure and gamma move both alike), in connected blobs (``cv2.connectedComponentsWithStats``);
+  than a print can float (the prints are flat stickers in the tangent plane at b; dark against the backdrop's
+  own brightness, so that the camera's exposure and gamma move both alike), in connected blobs (``cv2.connectedComponentsWithStats``);
   the two largest are the mark and the arrow, told apart by their widths across the line through both (the
   arrow is twice as wide; their areas must differ as the prints' do), each located by its darkness-weighted
   centroid (``cv2.moments``). q1 = pi(b) is the ray of the mark's centroid (eq. 10). Both prints are thin bars on
@@ -280,8 +280,8 @@ def print_blobs(
     (eq. 8); seen obliquely, near the limb, either lies partly or wholly beyond the outline, against the
     backdrop. The two largest such blobs are the mark and the arrow (the wider across the line through both);
     None when there are fewer than two of min_print_area pixels (the prints run together or are squeezed out
-    of sight), when a third could be either (ambiguous_fraction), when either reaches the edge of the image region looked at (a print cut there is not read whole),
-    when the arrow's blob is not min_arrow_to_mark_area times the mark's, or when the mark's centroid lies more
+    of sight), when a third could be either (ambiguous_fraction), when either reaches the edge of the image
+    region looked at (a print cut there is not read whole), when the arrow's blob is not min_arrow_to_mark_area times the mark's, or when the mark's centroid lies more
     than mark_off_outline_px outside the hull. ``coloured`` is the image's :func:`sphere_coloured` mask."""
     value, foreign = hsv[..., 2], coloured == 0
     reach = 0.5 * max(cv2.boundingRect(hull)[2:])
