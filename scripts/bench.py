@@ -10,6 +10,7 @@
 2. The same case batched: N = 256 simulations in lockstep, control steps per CPU second (per core: the
    loop's CPU time, all threads), against the toolbox (target >= 15x) and against the MuJoCo steps alone
    of the same loop (the CPU time of its physics steps, ``Worlds.step``: the physics floor; target >= 0.7x).
+   Item 1 prints the one simulation's physics floor beside it: the most its loop could reach.
    Beside items 1 and 2 (no target of their own): the same case in vsim's kinematic mode, the toolbox's
    own model (the camera follows each twist exactly, one pose update per 10 ms control step, no physics),
    and the physics of N bodies alone two ways: vsim's (the bodies in one MuJoCo model) and ``mujoco.rollout``
@@ -22,7 +23,8 @@
 5. Rendered loop: the quickstart scenario with the rendered camera (640x480, render + detect + control
    + physics every control step), frames/s, against bare ``mujoco.Renderer`` frames of the same scene,
    size and path.
-6. Env: ``vsim/ServoFace-v0`` features-mode steps/s against Gymnasium's ``InvertedPendulum-v5``.
+6. Env: ``vsim/ServoFace-v0`` features-mode steps/s against Gymnasium's ``InvertedPendulum-v5``, and the
+   env's MuJoCo steps alone (its ``Worlds.step`` time) as env steps/s: the most it could reach.
 7. Cross-check with the toolbox: the IBVS case in vsim's kinematic mode, one 0.1 s control step per
    toolbox step, camera paths compared step by step; once with the toolbox as shipped and once with its
    first-order camera update replaced by the exponential map.
@@ -155,13 +157,15 @@ def bench_ibvs(rounds: int, python: Path | None, duration_s: float) -> dict:
     figures = {
         "single": [], "batched_cpu": [], "batched_wall": [], "mujoco": [], "toolbox": [],
         "kinematic_single": [], "kinematic_batched_cpu": [], "stepping": [], "stepping_rollout": [], "toolbox_cpu": [],
+        "mujoco_single": [],
     }
     overrides = [f"duration_s={duration_s}"]
     kinematic = [*KINEMATIC_10MS, *overrides]
     loop_rates(MVTB_SCENARIO, ["duration_s=0.2"])  # warm-up: OpenCV, numpy and MuJoCo load their code
     for _ in range(rounds):
-        single, _, _, results = loop_rates(MVTB_SCENARIO, overrides)
+        single, _, in_mujoco, results = loop_rates(MVTB_SCENARIO, overrides)
         figures["single"].append(single)
+        figures["mujoco_single"].append(sum(result.metrics.steps for result in results) / in_mujoco)
         wall, cpu, in_mujoco, batch = loop_rates(MVTB_SCENARIO, overrides, BATCH)
         figures["batched_wall"].append(wall)
         figures["batched_cpu"].append(cpu)
@@ -242,19 +246,23 @@ def bench_rendered(rounds: int, duration_s: float) -> dict:
 def bench_env(rounds: int, seconds: float) -> dict:
     import gymnasium as gym
 
-    from bench_env import PENDULUM, single_rate
+    from bench_env import PENDULUM, physics_rate, single_rate
 
-    ours, pendulum = [], []
+    ours, pendulum, physics = [], [], []
     env = gym.make("vsim/ServoFace-v0", observation="features")
     reference = gym.make(PENDULUM)
     try:
         for _ in range(rounds):
             ours.append(single_rate(env, seconds))
             pendulum.append(single_rate(reference, seconds))
+            physics.append(physics_rate(env, seconds))
     finally:
         env.close()
         reference.close()
-    return {"vsim_steps_per_s": max(ours), "pendulum_steps_per_s": max(pendulum), "ratio": max(ours) / max(pendulum)}
+    return {
+        "vsim_steps_per_s": max(ours), "pendulum_steps_per_s": max(pendulum), "ratio": max(ours) / max(pendulum),
+        "vsim_mujoco_steps_per_s": max(physics),
+    }
 
 
 def pixel_error_norms(trajectory, goal: np.ndarray) -> np.ndarray:
@@ -298,6 +306,7 @@ def report(figures: dict) -> None:
     toolbox, toolbox_cpu = ibvs["toolbox"], ibvs["toolbox_cpu"]
     print("\n1-2. analytic IBVS, the toolbox's 4-point case (control steps/s, best round; batched: per CPU second)")
     print(f"   vsim, one simulation (damped body, 10 physics steps/step) {ibvs['single']:10.0f}")
+    print(f"   MuJoCo steps alone of the one simulation (Worlds.step)   {ibvs['mujoco_single']:10.0f}  (per CPU s: its most)")
     print(f"   vsim, {BATCH} simulations batched, per core                {ibvs['batched_cpu']:10.0f}  ({ibvs['batched_wall']:.0f} per wall s)")
     print(f"   MuJoCo steps alone of the batched loop (Worlds.step)     {ibvs['mujoco']:10.0f}")
     print(f"   physics alone, {BATCH} bodies: vsim's stepping (one model)    {ibvs['stepping']:10.0f}  (control periods per CPU s)")
@@ -307,7 +316,8 @@ def report(figures: dict) -> None:
     print(f"   vsim kinematic, {BATCH} simulations batched, per core       {ibvs['kinematic_batched_cpu']:10.0f}")
     if toolbox:
         print(f"   Machine Vision Toolbox IBVS.step                         {toolbox:10.0f}  ({toolbox_cpu:.0f} per CPU s)")
-        print(f"   one simulation / toolbox  {ibvs['single'] / toolbox:6.2f}  ({verdict(ibvs['single'] / toolbox, TARGETS['single_vs_toolbox'])}; per wall s)")
+        print(f"   one simulation / toolbox  {ibvs['single'] / toolbox:6.2f}  ({verdict(ibvs['single'] / toolbox, TARGETS['single_vs_toolbox'])}; per wall s); "
+              f"its MuJoCo steps alone / toolbox {ibvs['mujoco_single'] / toolbox_cpu:.2f} (per CPU s)")
         print(f"   batched / toolbox         {ibvs['batched_cpu'] / toolbox_cpu:6.2f}  "
               f"({verdict(ibvs['batched_cpu'] / toolbox_cpu, TARGETS['batched_vs_toolbox'])}; per CPU s, both)")
         print(f"   kinematic: one / toolbox {ibvs['kinematic_single'] / toolbox:6.2f}, batched / toolbox "
@@ -334,6 +344,8 @@ def report(figures: dict) -> None:
     print("\n6. Gymnasium env steps/s (single env, random actions, best round)")
     print(f"   vsim/ServoFace-v0, features  {env['vsim_steps_per_s']:10.0f}")
     print(f"   InvertedPendulum-v5          {env['pendulum_steps_per_s']:10.0f}")
+    print(f"   vsim's MuJoCo steps alone    {env['vsim_mujoco_steps_per_s']:10.0f}  (its most: "
+          f"{env['vsim_mujoco_steps_per_s'] / env['pendulum_steps_per_s']:.2f}x the pendulum)")
     print(f"   ratio {env['ratio']:.2f}  ({verdict(env['ratio'], TARGETS['env_vs_pendulum'])})")
     if "crosscheck" in figures:
         check = figures["crosscheck"]

@@ -12,7 +12,9 @@ the ratios the issue asks for:
   (one batch of N worlds), features mode, and image mode at 84x84;
 * ``SyncVectorEnv``: Gymnasium's SyncVectorEnv over N single vsim envs, features mode;
 * ``AsyncVectorEnv pendulum``: Gymnasium's AsyncVectorEnv over 8 InvertedPendulum-v5 (forkserver workers);
-* ``single``: one vsim env (features) and one InvertedPendulum-v5.
+* ``single``: one vsim env (features) and one InvertedPendulum-v5; beside them the vsim env's MuJoCo
+  steps alone (the time of its ``Worlds.step`` calls in a run like the single env's, as env steps/s):
+  the most the single env could reach were everything else free.
 
 ``--backend warp``: the native vector env on MuJoCo Warp for N in ``--sizes``: features mode
 (env steps/s) and image mode at 84x84 (frames/s: one 84x84 eye image per env step), on the Warp
@@ -56,6 +58,26 @@ def single_rate(env, seconds: float) -> float:
     return steps / (time.perf_counter() - started)
 
 
+def physics_rate(env, seconds: float) -> float:
+    """Env steps per second of the MuJoCo stepping alone (the env's ``Worlds.step``) over a :func:`single_rate`
+    run of a vsim env: the most its steps/s could reach were sensing, control, reward and records free."""
+    worlds = env.unwrapped.episodes.worlds
+    step, spent = worlds.step, [0.0]
+
+    def timed_step(*args, **kwargs):
+        started = time.perf_counter()
+        step(*args, **kwargs)
+        spent[0] += time.perf_counter() - started
+
+    worlds.step = timed_step
+    try:
+        started = time.perf_counter()
+        rate = single_rate(env, seconds)
+        return rate * (time.perf_counter() - started) / spent[0]
+    finally:
+        del worlds.step
+
+
 def vector_rate(envs, seconds: float, least_steps: int = 4) -> float:
     """Env steps/s of a vector env (N per vector step), over ``seconds`` and at least ``least_steps`` vector steps."""
     envs.reset(seed=0)
@@ -84,6 +106,7 @@ def cpu_cases(env_id: str, num_envs: int) -> dict:
         ),
         "single vsim features": (single_rate, gym.make(env_id, observation="features")),
         "single pendulum": (single_rate, gym.make(PENDULUM)),
+        "single vsim, MuJoCo steps alone": (physics_rate, gym.make(env_id, observation="features")),
     }
 
 
@@ -108,6 +131,8 @@ def cpu_main(args) -> None:
     for label, (case, reference, asked) in TARGETS.items():
         ratio = best[case] / best[reference]
         print(f"  {label:<42} {ratio:6.2f}x  (asked >= {asked:g}x: {'met' if ratio >= asked else 'NOT met'})")
+    print(f"  single vsim's MuJoCo steps alone / single pendulum {best['single vsim, MuJoCo steps alone'] / best['single pendulum']:6.2f}x"
+          " (the most the single env could reach, its physics steps' own time)")
 
 
 def warp_main(args) -> None:

@@ -15,11 +15,27 @@ def test_the_ibvs_timing_runs_the_damped_body_and_the_kinematic_rows(monkeypatch
     monkeypatch.syspath_prepend(str(SCRIPTS))
     bench = load_script("bench")
     figures = bench.bench_ibvs(1, None, duration_s=0.1)
-    for name in ("single", "batched_cpu", "mujoco", "kinematic_single", "kinematic_batched_cpu"):
+    for name in ("single", "batched_cpu", "mujoco", "mujoco_single", "kinematic_single", "kinematic_batched_cpu"):
         assert figures[name] > 0.0, name
     assert figures["toolbox"] is None  # no peer asked for
     (_, _, in_mujoco, (result,)) = bench.loop_rates(bench.MVTB_SCENARIO, [*bench.KINEMATIC_10MS, "duration_s=0.1"])
     assert in_mujoco == 0.0 and result.metrics.steps == 11  # the kinematic rows step no physics: 0 s .. 0.1 s
+    assert figures["mujoco_single"] > figures["single"]  # the physics is a part of the loop's time
+
+
+def test_the_env_timing_gives_the_physics_alone_as_more_steps_and_leaves_the_env_as_it_was(monkeypatch):
+    pytest.importorskip("gymnasium")
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    import gymnasium as gym
+
+    bench_env = load_script("bench_env")
+    env = gym.make("vsim/ServoFace-v0", observation="features")
+    try:
+        physics, everything = bench_env.physics_rate(env, 0.05), bench_env.single_rate(env, 0.05)
+        assert physics > everything > 0.0
+        assert "step" not in vars(env.unwrapped.episodes.worlds)  # the timing wrapper is gone
+    finally:
+        env.close()
 
 
 def test_train_rl_refuses_bad_options_before_it_trains_or_writes(tmp_path):
