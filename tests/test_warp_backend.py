@@ -13,7 +13,7 @@ from vsim.envs import register_envs  # noqa: E402
 from vsim.envs.episodes import Episodes  # noqa: E402
 from vsim.envs.scenarios import DEFAULT_SCENARIOS  # noqa: E402
 from vsim.run.scenario import parse_scenario  # noqa: E402
-from vsim.sim.warp_worlds import WarpWorlds, feature_model  # noqa: E402
+from vsim.sim.warp_worlds import WarpWorlds, feature_model, sensed_points_in_camera  # noqa: E402
 
 register_envs()
 
@@ -59,10 +59,17 @@ def test_a_wrench_mujoco_refuses_stops_the_world_on_both_backends():
     assert np.abs(warp.worlds.states[0] - cpu.worlds.states[0]).max() < STATE_TOLERANCE
 
 
-@pytest.mark.parametrize("target", ["polyhedron_face", "marked_sphere"])
-def test_the_device_pixels_are_mujocos_projection_of_the_features(target):
-    """feature_model's camprojection sensors in MuJoCo C give vsim's projection; on the device, to float32."""
-    cpu, warp = (Episodes(parse_scenario(DEFAULT_SCENARIOS[target]), 3, "twist", np.ones(6), b) for b in ("cpu", "warp"))
+#: A camera whose principal point is off the image's centre, with fx != fy and an odd size: MuJoCo's camprojection
+#: sensor, which the device's pixels were before, put them 39.6 px (x) and -30.9 px (y) off here.
+OFF_CENTRE = {"width": 643, "height": 401, "fx": 610.7, "fy": 540.3, "cx": 281.9, "cy": 231.4}
+
+
+@pytest.mark.parametrize("target, camera", [("polyhedron_face", None), ("marked_sphere", None), ("polyhedron_face", OFF_CENTRE)])
+def test_the_device_pixels_are_the_projection_of_the_points_mujoco_places_in_the_camera(target, camera):
+    """feature_model's sensors in MuJoCo C place the features where vsim's pose does, so their projection is the
+    host's; on the device, to float32."""
+    scenario = dict(DEFAULT_SCENARIOS[target], **({"camera": camera} if camera else {}))
+    cpu, warp = (Episodes(parse_scenario(scenario), 3, "twist", np.ones(6), b) for b in ("cpu", "warp"))
     poses = cpu.draw_poses("initial", [np.random.default_rng(seed) for seed in (1, 2, 3)])
     for episodes in (cpu, warp):
         episodes.worlds.reset(poses)
@@ -72,7 +79,8 @@ def test_the_device_pixels_are_mujocos_projection_of_the_features(target):
     for world in range(3):
         mujoco.mj_setState(model, data, cpu.worlds.states[world], mujoco.mjtState.mjSTATE_FULLPHYSICS)
         mujoco.mj_forward(model, data)
-        assert np.abs(data.sensordata.reshape(-1, 2) - expected[world]).max() < 1e-4  # MuJoCo C, float64
+        sensed = cpu.scene.camera.project(sensed_points_in_camera(data.sensordata[None]))[0]
+        assert np.abs(sensed - expected[world]).max() < 1e-9  # MuJoCo C, float64
     got = warp.worlds.truth(warp.worlds.all).view.pixels
     assert np.abs(got - expected).max() < PIXEL_TOLERANCE and not np.array_equal(got, expected)  # the device's
 

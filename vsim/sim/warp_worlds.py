@@ -9,12 +9,15 @@ physics (sensors, laws, rewards, metrics) is the same numpy code over the same r
 uploads the rows (``set_state``), steps them on the device and reads them back (``get_state``),
 two transfers of N x 14 numbers.
 
-The features' pixels are computed on the device, by MuJoCo itself: the device model is the scene's
-with a site at each of the target's feature points and a ``camprojection`` sensor of it in the eye
-camera (whose intrinsics are K's, vsim.sim.scene), so :meth:`WarpWorlds.truth` reads the pixels
-(N x P x 2) from MuJoCo Warp's sensor data instead of projecting them on the host (MuJoCo C's
-sensors give vsim's projection to 2e-5 px; the visibility flags, FOV and self-occlusion, stay the
-host's, vsim.sensing.analytic). MuJoCo Warp computes in float32, so a world's states agree with
+The features are placed in the camera on the device, by MuJoCo itself: the device model is the scene's
+with a site at each of the target's feature points and a ``framepos`` sensor of it in the eye camera's
+frame, so :meth:`WarpWorlds.truth` reads the points (N x P x 3) from MuJoCo Warp's sensor data, turns
+them from MuJoCo's camera axes into vsim's (the eye's pose in the body, vsim.sim.scene) and projects them
+by the camera's one projection (``Camera.project_in_front``: K, and the lens where there is one); the
+visibility flags, FOV and self-occlusion, stay the host's (vsim.sensing.analytic). MuJoCo's own
+``camprojection`` sensor is not used: it puts the principal point at the sensor's centre whatever the
+eye's intrinsics say (MuJoCo 4.2; 39.6 px off along x for a camera with cx 281.9 in a 643 px image), where
+its renderer draws it where they say. MuJoCo Warp computes in float32, so a world's states agree with
 the CPU backend's to float32 rounding, a gap that grows with the run (tests/test_warp_backend.py states the
 tolerances of its short runs: 2e-7 in reward over 24 env steps; random wrenches over 200 steps of 4 envs
 reached 1.8e-5 in reward and 3.5e-5 in the features, every termination the same); time is
@@ -34,7 +37,8 @@ import copy
 import mujoco
 import numpy as np
 
-from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, Scene
+from vsim.math.se3 import quat_to_matrix
+from vsim.sim.scene import CAMERA_NAME, CAMERA_SHELL_GROUP, MUJOCO_CAMERA_IN_BODY, Scene
 from vsim.sim.worlds import TrueState, Worlds
 
 try:
@@ -95,15 +99,15 @@ class WarpWorlds(Worlds):
         self.states[worlds[keep], 0] = time[keep]
 
     def truth(self, worlds: np.ndarray) -> TrueState:
-        """The true state of ``worlds``, the features' pixels from MuJoCo Warp's camprojection sensors (NaN behind
-        the camera, as the host's projection has them)."""
+        """The true state of ``worlds``, the features' pixels the projection of the points MuJoCo Warp's sensors
+        place in the camera (NaN behind it)."""
         truth = super().truth(worlds)
         with wp.ScopedDevice(self.device):
             self._upload(self.states)
             mjw.fwd_position(self.model, self.data)
             mjw.sensor_pos(self.model, self.data)
-            pixels = self.data.sensordata.numpy()[worlds].astype(float).reshape(truth.view.pixels.shape)
-        pixels = np.where(truth.view.in_front[..., None], pixels, np.nan)
+            sensed = self.data.sensordata.numpy()[worlds].astype(float)
+        pixels, _, _ = self.scene.camera.project_in_front(sensed_points_in_camera(sensed))
         return truth._replace(view=truth.view._replace(pixels=pixels))
 
     def eye_images(self, worlds: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -166,16 +170,17 @@ def eye_stretched_to(model: mujoco.MjModel, size: tuple[int, int]) -> mujoco.MjM
 
 
 def feature_model(scene: Scene) -> mujoco.MjModel:
-    """The scene's model with MuJoCo's projection of each feature point: a site per point (in the world frame, which
-    is the target frame: the target is fixed at the origin) and a camprojection sensor of it in the eye camera (its
-    data: the pixels (u, v) of every point, in order). Sites and sensors add no state; the joint damping and
-    disabled phases are the scene model's."""
+    """The scene's model with MuJoCo's placement of each feature point in the eye camera: a site per point (in the
+    world frame, which is the target frame: the target is fixed at the origin) and a framepos sensor of it in the
+    eye camera's frame (its data: the points (x, y, z) in MuJoCo's camera axes, in order,
+    :func:`sensed_points_in_camera`). Sites and sensors add no state; the joint damping and disabled phases are the
+    scene model's."""
     spec = scene.spec.copy()
     for index, point in enumerate(np.asarray(scene.target.points, dtype=float).tolist()):
         site = f"feature_{index}"
         spec.worldbody.add_site(name=site, pos=point)
         spec.add_sensor(
-            name=f"{site}_pixels", type=mujoco.mjtSensor.mjSENS_CAMPROJECTION, objtype=mujoco.mjtObj.mjOBJ_SITE,
+            name=f"{site}_in_eye", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
             objname=site, reftype=mujoco.mjtObj.mjOBJ_CAMERA, refname=CAMERA_NAME,
         )
     model = spec.compile()
@@ -184,3 +189,10 @@ def feature_model(scene: Scene) -> mujoco.MjModel:
     if mujoco.mj_stateSize(model, _STATE) != scene.state_size or model.nu != scene.model.nu:
         raise ValueError("feature_model: the sites and sensors changed the scene's state")
     return model
+
+
+def sensed_points_in_camera(sensordata: np.ndarray) -> np.ndarray:
+    """feature_model's sensor data (n, 3P) as the points (n, P, 3) in vsim's camera frame (x right, y down, z
+    forward): MuJoCo's eye axes turned by the eye's orientation in the camera body, whose frame is vsim's."""
+    in_eye = sensordata.reshape(len(sensordata), -1, 3)
+    return in_eye @ quat_to_matrix(MUJOCO_CAMERA_IN_BODY).T
