@@ -217,3 +217,57 @@ def test_a_face_of_more_points_than_its_asset_file_adds_their_prints():
         assert measured.pixels.shape == (1, 6, 2) and measured.visible.all()
     finally:
         simulation.close()
+
+
+@pytest.fixture
+def asset_copy(tmp_path, monkeypatch):
+    """The bundled assets copied under tmp_path, and vsim reading its scenes from the copy."""
+    import shutil
+
+    import vsim.resources
+
+    copy = tmp_path / "assets"
+    shutil.copytree(ASSET_DIR, copy)
+    monkeypatch.setattr(vsim.resources, "assets_dir", lambda: copy)
+    return copy
+
+
+@pytest.mark.parametrize("out", ["polyhedron_face.xml", "marked_sphere.xml", "textures/backdrop.png"])
+def test_export_refuses_to_write_over_the_scenes_vsim_loads(asset_copy, capsys, out):
+    """Old: `vsim export quickstart.yaml assets/polyhedron_face.xml` replaced the bundled scene (exit 0), and
+    every later export of a face scenario was a traceback (its keyframe 'initial' twice)."""
+    before = {path: path.read_bytes() for path in asset_copy.rglob("*") if path.is_file()}
+    target = asset_copy / out
+    code = main(["export", str(SCENARIO), str(target if target.suffix == ".xml" else asset_copy / "scene.xml")])
+    if target.suffix == ".xml":
+        assert code == 2 and capsys.readouterr().err == (
+            f"error: OUT {target}: the input {target} (a scene vsim loads); give each output its own path\n")
+    else:  # a model beside the scenes: its textures would go over the backdrop the scenes read
+        assert code == 2 and f"the input {target} (a texture vsim's scenes read)" in capsys.readouterr().err
+    assert {path: path.read_bytes() for path in asset_copy.rglob("*") if path.is_file()} == before
+
+
+def test_writing_a_scene_leaves_its_spec_as_it_was(tmp_path):
+    """Old: scene_files pointed the spec's textures at files in a scratch folder it then deleted: the Scene's
+    spec no longer compiled (Worlds' stepping models and the eye model are made from it)."""
+    from vsim.sim.scene import write_scene
+
+    scene = Simulation(load_scenario(SCENARIO)).scene
+
+    def textures():
+        return scene.spec.modelfiledir, [(texture.file, bytes(texture.data)) for texture in scene.spec.textures]
+
+    before = textures()
+    write_scene(scene.spec, tmp_path / "scene.xml")
+    assert textures() == before
+    assert scene.spec.compile().ntex == scene.model.ntex
+
+
+def test_a_keyframe_replaces_one_of_its_name(tmp_path):
+    from vsim.sim.scene import add_keyframe
+
+    spec = scenario_spec(load_scenario(SCENARIO))
+    state = Simulation(load_scenario(SCENARIO)).worlds.states[0]
+    add_keyframe(spec, "initial", state)
+    add_keyframe(spec, "initial", state)
+    assert [key.name for key in spec.keys] == ["initial"]

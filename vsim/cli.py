@@ -383,7 +383,7 @@ def cmd_export(args) -> int:
         raise CliError(f"OUT {args.out}: its textures go to {folder}, which is {_KINDS.get(kind, 'not a directory')}; give another folder")
     folder = writable_dir(str(folder), "OUT", tuple(Path(name) for name in textures))
     outputs = {"OUT": out, **{f"OUT (its texture {name})": folder / name for name in textures}}
-    _distinct_outputs(outputs, _input_files({"SCENARIO": args.scenario}))
+    _distinct_outputs(outputs, {**_input_files({"SCENARIO": args.scenario}), **_scene_inputs(spec)})
     folder.mkdir(exist_ok=True)
     for name, data in textures.items():
         with atomic_output(folder / name) as temporary:
@@ -393,6 +393,17 @@ def cmd_export(args) -> int:
         print(f"{out}: the model of {scenario.name} (textures in {folder})")
         _note_effects_not_exported(scenario)
     return 0
+
+
+def _scene_inputs(spec) -> dict[str, Path]:
+    """The files vsim reads scenes from (the MJCF files in the spec's assets folder and the textures it reads),
+    named for an error line: an export over one would replace a scene every later run loads."""
+    folder = Path(spec.modelfiledir)
+    textures = [folder / spec.compiler.texturedir / texture.file for texture in spec.textures if texture.file]
+    return {
+        **{f"{path} (a scene vsim loads)": path for path in folder.glob("*.xml")},
+        **{f"{path} (a texture vsim's scenes read)": path for path in textures},
+    }
 
 
 #: The exported model's keyframe of the run's start.

@@ -244,8 +244,10 @@ def _add_camera_body(spec: mujoco.MjSpec) -> None:
 def scene_files(spec: mujoco.MjSpec) -> tuple[str, dict[str, bytes]]:
     """A scene spec as MJCF text and its 2-D textures, PNG files by name, for the ``textures/`` folder beside
     the file (those :func:`configure` set as pixel data, and those read from files). MuJoCo reads the textures
-    back as it writes the text: they are written to a scratch folder for it first."""
+    back as it writes the text: they are written to a scratch folder for it first. ``spec`` is left as it was
+    (a copy of it points at the files)."""
     source = Path(spec.modelfiledir) / spec.compiler.texturedir
+    spec = spec.copy()
     textures: dict[str, bytes] = {}
     for texture in spec.textures:
         if texture.type == mujoco.mjtTexture.mjTEXTURE_2D and len(texture.data):
@@ -267,7 +269,10 @@ def scene_files(spec: mujoco.MjSpec) -> tuple[str, dict[str, bytes]]:
 
 def add_keyframe(spec: mujoco.MjSpec, name: str, state: np.ndarray) -> None:
     """A keyframe ``name`` in ``spec`` holding ``state``, a state (``Scene.STATE``) of its model: MuJoCo's viewer
-    loads it with Load key, ``mj_resetDataKeyframe`` in code."""
+    loads it with Load key, ``mj_resetDataKeyframe`` in code. It replaces a keyframe of that name (one a scene's
+    MJCF file brings along)."""
+    for key in [key for key in spec.keys if key.name == name]:
+        spec.delete(key)
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_setState(model, data, state, Scene.STATE)
