@@ -183,10 +183,32 @@ def test_export_names_the_image_effects_the_model_cannot_carry(tmp_path, capsys)
     notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
     assert notes == [
         "note: the MJCF cannot carry sensing.gamma, sensing.distortion (vsim applies them to MuJoCo's image): MuJoCo's "
-        "render of the file is the camera's ideal pinhole image"
+        "render of the file is the camera's ideal pinhole image",
+        PLANT_NOTES["twist"],
     ]
     assert main(["export", "quickstart", str(tmp_path / "scene.xml"), "--set=sensing.mode=rendered", "--set=sensing.shadows=true"]) == 0
-    assert "note:" not in capsys.readouterr().out
+    assert [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")] == [PLANT_NOTES["twist"]]
+
+
+PLANT_NOTES = {
+    "twist": "note: the run tracks its controller's twists by a velocity loop (dynamics.velocity_loop_gain 20/s) that adds "
+    "mass x gain (inertia x gain) to the joint damping while it steps; the file holds the body's own damping (its "
+    "motors' wrenches drive it as vsim's wrench plant does)",
+    "kinematic": "note: dynamics.mode kinematic: the run moves the camera body along its twists, not by MuJoCo's dynamics; "
+    "the file holds the body the second-order plant steps",
+}
+
+
+@pytest.mark.parametrize("scenario, note", [
+    ("scenarios/classical/mvtb_ibvs_4points.yaml", "twist"), ("scenarios/paper000/fig2a_nf.yaml", "kinematic"),
+    ("scenarios/paper000/fig2a_nf_damped.yaml", None),
+])
+def test_export_notes_the_plant_control_the_model_cannot_carry(tmp_path, capsys, scenario, note):
+    """Old: a twist command's velocity loop (extra joint damping while a run steps) and the kinematic mode were not
+    said: the file's body, pushed by the run's wrenches, ended 2.56 m off the run's path in 2 s."""
+    assert main(["export", str(ROOT / scenario), str(tmp_path / "scene.xml")]) == 0
+    notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    assert notes == ([PLANT_NOTES[note]] if note else [])
 
 
 @pytest.mark.parametrize("make", ["symlink", "fifo", "directory"])

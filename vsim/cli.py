@@ -372,7 +372,7 @@ def cmd_export(args) -> int:
     if out.suffix.lower() != ".xml":
         raise CliError(f"OUT {args.out}: an MJCF file ending in .xml")
     scenario = load_scenario(args.scenario, args.set)
-    start = start_state(scenario)  # the checks vsim run makes of the start and goal
+    start, command = start_state(scenario)  # the checks vsim run makes of the start and goal
     spec = scenario_spec(scenario)
     set_render_settings(spec, render_settings(build_target(scenario), shadows=scenario.sensing.shadows))
     add_keyframe(spec, START_KEY, start)
@@ -392,6 +392,16 @@ def cmd_export(args) -> int:
     if not args.quiet:
         print(f"{out}: the model of {scenario.name} (textures in {folder})")
         _note_effects_not_exported(scenario)
+        if scenario.dynamics.mode == "kinematic":
+            print("note: dynamics.mode kinematic: the run moves the camera body along its twists, not by MuJoCo's "
+                  "dynamics; the file holds the body the second-order plant steps")
+        elif command == "twist":
+            gain = scenario.dynamics.velocity_loop_gain
+            print(
+                f"note: the run tracks its controller's twists by a velocity loop (dynamics.velocity_loop_gain {gain:g}/s) "
+                "that adds mass x gain (inertia x gain) to the joint damping while it steps; the file holds the body's "
+                "own damping (its motors' wrenches drive it as vsim's wrench plant does)"
+            )
     return 0
 
 
@@ -657,7 +667,9 @@ def build_parser() -> argparse.ArgumentParser:
         "of the start and goal. MuJoCo's render of the file is the camera's "
         "ideal pinhole image (with the scenario's shadows): the rendered camera's image effects (sensing.distortion, "
         "gamma, exposure, image_noise, exposure_time_s) are vsim's work on that image, which the MJCF cannot carry; "
-        "a note names those the scenario sets.",
+        "a note names those the scenario sets. Nor can it carry the plant's control: a controller's twists are tracked "
+        "by a velocity loop that adds to the joint damping while the run steps, and the kinematic mode moves the body "
+        "without dynamics (a note says so); its motors' wrenches drive the file's body as vsim's wrench plant does.",
     )
     export.add_argument("scenario", help="scenario YAML file")
     export.add_argument("out", metavar="OUT", help="the .xml file to write (its textures go to textures/ beside it)")

@@ -223,13 +223,13 @@ class Simulation:
         self.sensor.close()
 
 
-def start_state(scenario: Scenario) -> np.ndarray:
+def start_state(scenario: Scenario) -> tuple[np.ndarray, str]:
     """The MuJoCo state (``Scene.STATE``) a run of ``scenario`` starts from (a random start: its seed's draw), after
-    the checks a run makes of its start and goal (ScenarioError); with the analytic sensor, so that no GL context is
-    made (a rendered goal image is not detected here)."""
+    the checks a run makes of its start and goal (ScenarioError), and its controller's command kind (twist or
+    wrench); with the analytic sensor, so that no GL context is made (a rendered goal image is not detected here)."""
     simulation = Simulation(scenario, sensor_factory=partial(build_sensor, analytic=True))
     simulation.close()
-    return simulation.worlds.states[0].copy()
+    return simulation.worlds.states[0].copy(), simulation.controller.output
 
 
 @dataclass
