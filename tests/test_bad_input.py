@@ -179,6 +179,8 @@ NUMBERS = {
     "a lens that folds the image": ("sensing={mode: rendered, distortion: [-0.35, 0]}", "sensing.distortion: [-0.35, 0] folds the image: the lens's radial map turns back at a normalised radius of 0.651, inside the image's corners (0.692)"),
     "blur samples without an exposure": ("sensing={mode: rendered, blur_samples: 10}", "sensing.blur_samples: needs sensing.exposure_time_s above 0 (its renders are spread over the exposure)"),
     "frames faster than the loop": ("sensing.rate_hz=250", "sensing.rate_hz: 250 Hz is above the control rate, 100 Hz"),
+    "an exposure longer than a frame": ("sensing={mode: rendered, exposure_time_s: 0.3}", "sensing.exposure_time_s: 0.3 s is longer than a frame (0.01 s: the control period): a camera exposes a frame within its frame interval; accepted: 0 to 0.01"),
+    "an exposure longer than a sampled frame": ("sensing={mode: rendered, rate_hz: 20, exposure_time_s: 0.06}", "sensing.exposure_time_s: 0.06 s is longer than a frame (0.05 s: 1 / sensing.rate_hz)"),
     "a negative PBVS damping": ("controller={type: pbvs, gains: {b: -1}}", "controller.gains.b: must be >= 0, got -1"),
     "two principal points": ("camera={fovy_deg: 45, principal: [330, 230], cx: 300, cy: 240}", "camera: give the principal point once"),
     "cx alone": ("camera={fovy_deg: 45, cx: 300}", "camera: cx and cy go together"),

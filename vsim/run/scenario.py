@@ -332,8 +332,8 @@ class SensingSpec(Strict):
     ``rate_hz`` null means a new frame at every control step; ``noise_px`` is Gaussian noise on the
     measured pixels (either mode); ``provide_pose`` hands pose-based controllers the true pose (the
     papers' ideal sensor). The rendered camera's own effects (vsim.sensing.effects): ``exposure`` (gain)
-    and ``gamma``, ``image_noise`` (grey levels per pixel), motion blur over ``exposure_time_s``
-    (``blur_samples`` renders), radial ``distortion`` [k1, k2] (undone on the measured points) and
+    and ``gamma``, ``image_noise`` (grey levels per pixel), motion blur over ``exposure_time_s`` (at most a
+    frame: 1 / ``rate_hz``, or the control period; ``blur_samples`` renders), radial ``distortion`` [k1, k2] (undone on the measured points) and
     ``shadows``.
     """
 
@@ -505,6 +505,13 @@ class Scenario(Strict):
             raise ValueError(
                 f"sensing.rate_hz: {rate:g} Hz is above the control rate, {control_hz:g} Hz (a frame is taken at most once "
                 f"a control step); accepted: up to {control_hz:g}, or null for a frame every step"
+            )
+        frame_s = 1.0 / (control_hz if rate is None else rate)
+        if self.sensing.exposure_time_s > frame_s * (1.0 + 1e-9):
+            raise ValueError(
+                f"sensing.exposure_time_s: {self.sensing.exposure_time_s:g} s is longer than a frame ({frame_s:g} s: "
+                f"{'the control period' if rate is None else '1 / sensing.rate_hz'}): a camera exposes a frame within "
+                f"its frame interval; accepted: 0 to {frame_s:g}"
             )
         k1, k2 = self.sensing.distortion
         camera = self.camera.camera()
