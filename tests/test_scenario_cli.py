@@ -215,6 +215,19 @@ def test_list_names_targets_controllers_and_scenarios(capsys):
     assert 80 < widest <= LIST_WIDTH  # each shortened (a 1,500-character description was printed whole)
 
 
+def test_the_run_summary_says_when_the_sensor_missed_features_in_view(tmp_path, capsys):
+    """Old: it printed 'features lost False' (the true view) alone while a noisy rendered image hid features from
+    the detector for most of the run (unmeasured_s in the JSON only)."""
+    metrics_path = tmp_path / "m.json"
+    sets = ["sensing.mode=rendered", "sensing.image_noise=90", "duration_s=0.3"]
+    assert main(["run", str(QUICKSTART), "--metrics", str(metrics_path), *[f"--set={s}" for s in sets]]) == 0
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["features_unmeasured"] and metrics["unmeasured_s"] > 0.0 and not metrics["features_lost"]
+    out = capsys.readouterr().out
+    assert f"  features unmeasured      True ({metrics['unmeasured_s']:.2f} s)\n" in out
+    assert "  features lost            False\n" in out
+
+
 def test_run_writes_metrics_of_a_known_run(tmp_path):
     metrics_path = tmp_path / "m.json"
     assert main(["run", str(QUICKSTART), "--metrics", str(metrics_path), "--quiet"]) == 0

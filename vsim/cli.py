@@ -220,6 +220,7 @@ def _print_metrics(name: str, metrics: dict) -> None:
         ("final rotation error", f"{metrics['final_rotation_error_deg']:.3f} deg"),
         ("min FOV margin", f"{metrics['min_fov_margin_px']:.1f} px"),
         ("features lost", metrics["features_lost"]),
+        ("features unmeasured", f"{metrics['features_unmeasured']} ({metrics['unmeasured_s']:.2f} s)"),
         ("min depth", f"{metrics['min_depth_m']:.3f} m"),
         ("path length", f"{metrics['path_length_m']:.3f} m"),
         ("max retreat", f"{metrics['max_retreat_m']:.3f} m"),
