@@ -8,6 +8,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -253,6 +254,32 @@ def test_a_rendered_episode_is_its_seeds_whatever_ran_before():
     assert not np.array_equal(fresh.episodes.sensor.sensor.last_images[0], image)
     fresh.reset(seed=1, options=poses)
     assert np.array_equal(fresh.episodes.sensor.sensor.last_images[0], image)
+
+
+def test_the_image_observation_of_a_rendered_sensor_is_the_frame_it_delivered():
+    """Old: the image observation was the eye's ideal render of now whatever the sensing section said (latency,
+    rate, image noise, exposure, distortion: images equal with and without them). Through the rendered camera it
+    is the camera's image of the frame delivered, scaled to image_size: one frame late under latency 1 (frame 0
+    standing in first), with the camera's noise, and the goal image the goal's frame."""
+    actions = np.random.default_rng(4).uniform(-1, 1, (3, 6)).astype(np.float32)
+
+    def images(**sensing):
+        scenario = scenario_dict("polyhedron_face", sensing={"mode": "rendered", "image_noise": 6.0, **sensing})
+        env = make("vsim/Servo-v0", scenario=scenario, observation="image", image_size=(96, 72), goal_image=True)
+        observations, _ = run_actions(env, 7, actions)
+        camera = cv2.resize(env.episodes.sensor.sensor.last_images[0], (96, 72), interpolation=cv2.INTER_AREA)
+        env.close()
+        return observations, camera
+
+    now, last_taken = images()
+    late, _ = images(latency_frames=1)
+    assert now[0].shape == (72, 96, 6) and np.array_equal(now[-1][..., :3], last_taken)
+    assert np.array_equal(late[0], now[0]) and np.array_equal(late[1], now[0])
+    assert all(np.array_equal(late[k], now[k - 1]) for k in range(2, len(now)))
+    assert not np.array_equal(now[1][..., :3], now[0][..., :3])
+    assert all(np.array_equal(image[..., 3:], now[0][..., 3:]) for image in now + late)  # the goal's frame
+    quiet, _ = images(image_noise=0.0)
+    assert not np.array_equal(quiet[0], now[0])  # the camera's noise is in the observation
 
 
 def test_pickled_env_behaves_the_same():

@@ -79,6 +79,8 @@ class Episodes:
         self.refused = np.zeros(count, dtype=bool)  # MuJoCo refused the last command (the runner's invalid_command)
         self.commands = np.zeros((count, 6))
         self.observation: Observation | None = None
+        #: Each world's goal image as its camera took it, by world (a sensor that takes images: the rendered one).
+        self.goal_images: dict[int, np.ndarray] = {}
 
     def draw_poses(self, which: str, rngs: list[np.random.Generator]) -> Pose:
         """The scenario's ``initial`` or ``goal`` poses (n,), drawn from each of ``rngs`` where they are random (as
@@ -92,6 +94,9 @@ class Episodes:
         self.worlds.reset(goal, worlds)
         self.sensor.reset(worlds, noise_seeds)  # the goal image as a new run's: full search, its own noise
         goal_rows = self.sensor.goal_measurement(self.worlds.truth(worlds))
+        goal_images = self.sensor.images(worlds)
+        if goal_images is not None:
+            self.goal_images.update(zip(worlds.tolist(), goal_images))
         if self.goal is None:
             if len(worlds) != self.count:
                 raise ValueError("Episodes.start: the first episodes must start in every world")

@@ -27,9 +27,13 @@ keyword argument of the wrong kind (naming it and what it accepts).
 
 * ``"features"``: ``Box(float32)``, the features of :mod:`vsim.envs.features` (pixels, goal
   pixels, their scaled error, visibility, twist and, for the marked sphere, its outline), from the scenario's sensor.
-* ``"image"``: the eye camera's rendered image, ``Box(0, 255, (H, W, 3), uint8)`` at
-  ``image_size = (W, H)``; with ``goal_image=True`` the goal view is stacked on the channels:
-  ``(H, W, 6)``, current first (with ``"image"`` or ``"both"`` only).
+* ``"image"``: the eye camera's image, ``Box(0, 255, (H, W, 3), uint8)`` at ``image_size = (W, H)``;
+  with ``goal_image=True`` the goal view is stacked on the channels: ``(H, W, 6)``, current first
+  (with ``"image"`` or ``"both"`` only). Through the rendered sensor (``sensing.mode: rendered``) it is
+  the image of the frame the sensor delivered, as its camera took it (frame rate, latency, exposure,
+  gamma, image noise, blur and distortion), scaled to ``image_size`` by area, and the goal view is the
+  goal's frame; with the analytic sensor, which takes no image, it is the eye's ideal view now (rendered
+  at ``image_size``).
 * ``"both"``: ``Dict(features=..., image=...)`` (one level).
 
 ## Rewards

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import cv2
 import numpy as np
 from gymnasium import spaces
 
@@ -108,7 +109,9 @@ class ServoTask:
         if self.rho is not None:
             self.goal_radius[worlds] = apparent_radius(goal_pose, self.rho)
         if self.goal_images is not None:
-            self.goal_images[worlds] = self._render_at(worlds, goal_pose)
+            taken = [episodes.goal_images.get(world) for world in worlds.tolist()]
+            missing = any(image is None for image in taken)  # the analytic sensor takes no image
+            self.goal_images[worlds] = self._render_at(worlds, goal_pose) if missing else self._scaled(taken)
         self.actions[worlds] = 0.0
         self.started[worlds] = True
 
@@ -161,9 +164,11 @@ class ServoTask:
         return self.views
 
     def images(self, worlds: np.ndarray) -> np.ndarray:
-        """The eye views of ``worlds`` (n, H, W, 3 or 6), the goal views stacked on the channels if asked."""
-        views = self.views_now()
-        images = views.eyes(worlds, self.image_size)
+        """The image observations of ``worlds`` (n, H, W, 3 or 6), the goal views stacked on the channels if asked:
+        the images of the frames the sensor delivered, as its camera took them, scaled to image_size (a rendered
+        sensor), else the eye's views now (the analytic sensor takes no image)."""
+        taken = self.episodes.sensor.images(worlds)
+        images = self.views_now().eyes(worlds, self.image_size) if taken is None else self._scaled(taken)
         if self.goal_images is not None:
             images = np.concatenate([images, self.goal_images[worlds]], axis=3)
         return images
@@ -175,6 +180,11 @@ class ServoTask:
         self.episodes.close()
 
     # -- pieces ----------------------------------------------------------------------------------
+    def _scaled(self, images: list[np.ndarray]) -> np.ndarray:
+        """Camera images scaled to image_size (n, H, W, 3), by area (each output pixel the mean of those it covers,
+        as the eye's views are made from their finer renders)."""
+        return np.stack([cv2.resize(image, self.image_size, interpolation=cv2.INTER_AREA) for image in images])
+
     def _true_points(self, pose: Pose, pixels: np.ndarray) -> np.ndarray:
         return true_points(pose, pixels, self.rho, self.camera)
 

@@ -21,7 +21,9 @@ turns it into a camera in each world that
   on both sensors.
 
 A measurement's ``time`` stays the time its frame was taken, ``frame`` is the frame's index
-and ``delivered`` the time it was handed over. For the marked sphere, paper 001's
+and ``delivered`` the time it was handed over. A sensor that takes images (the rendered one: its
+``last_images``) has each frame's image kept with it, so :meth:`SampledSensor.images` gives the images of
+the frames delivered (what the envs' image observation shows). For the marked sphere, paper 001's
 (Q, lambda, s) is derived again from the noisy mark and arrow pixels (lambda and s, fitted to
 hundreds of outline points, keep their values: their noise is averaged away), with
 ``camera``, the camera that turned the sensor's pixels into rays.
@@ -105,6 +107,7 @@ class SampledSensor:
         self._next_slot = np.zeros(count, dtype=np.int64)  # the index of its next frame (a frame time)
         self._taken = np.zeros(count, dtype=np.int64)  # frames taken since its reset
         self._ring: list[Measurement | None] = [None] * (settings.latency_frames + 1)  # the last frames, by slot
+        self._image_ring: list[dict[int, np.ndarray]] = [{} for _ in self._ring]  # their images, by world
 
     def reset(self, worlds: np.ndarray | None = None, seeds=None) -> None:
         """Forget the frames of ``worlds`` (all by default) and restart their noise from their seeds
@@ -114,6 +117,8 @@ class SampledSensor:
             self.seeds[worlds] = seeds
         for world in worlds.tolist():
             self._rngs[world] = self._corner_rngs[world] = None
+            for images in self._image_ring:
+                images.pop(world, None)
         self._first_time[worlds] = np.nan
         self._next_slot[worlds] = 0
         self._taken[worlds] = 0
@@ -138,6 +143,18 @@ class SampledSensor:
         if due.any():
             self._store(self._take_frames(truth.select(due), slots[due]))
         return self._delivered(worlds, time)
+
+    def images(self, worlds: np.ndarray) -> list[np.ndarray] | None:
+        """The images (RGB uint8) of the frames the last :meth:`measure` delivered to ``worlds``, as their camera took
+        them (effects and all), or of the goal after :meth:`goal_measurement`; None for a sensor that takes none (the
+        analytic one)."""
+        taken = getattr(self.sensor, "last_images", None)
+        if taken is None:
+            return None
+        if self.settings.every_frame:
+            return [taken[world] for world in worlds.tolist()]
+        slots = self._delivered_slots(worlds)
+        return [self._image_ring[slot].get(world, taken.get(world)) for slot, world in zip(slots.tolist(), worlds.tolist())]
 
     def close(self) -> None:
         close = getattr(self.sensor, "close", None)
@@ -197,6 +214,10 @@ class SampledSensor:
         """Keep new frames in their worlds' ring slots (frames taken modulo latency_frames + 1; row = world)."""
         slots = self._taken[frames.worlds] % len(self._ring)
         self._taken[frames.worlds] += 1
+        taken = getattr(self.sensor, "last_images", None)
+        if taken is not None:
+            for slot, world in zip(slots.tolist(), frames.worlds.tolist()):
+                self._image_ring[slot][world] = taken[world]
         for slot in np.unique(slots).tolist():
             rows = np.flatnonzero(slots == slot)
             if self._ring[slot] is None:
@@ -205,7 +226,7 @@ class SampledSensor:
 
     def _delivered(self, worlds: np.ndarray, time: np.ndarray) -> Measurement:
         """The frame each world hands over now: the oldest of its last latency_frames + 1 (the first while fewer)."""
-        slots = np.maximum(self._taken[worlds] - len(self._ring), 0) % len(self._ring)
+        slots = self._delivered_slots(worlds)
         unique = np.unique(slots).tolist()
         if len(unique) == 1:
             delivered = self._ring[unique[0]].select(worlds)
@@ -215,6 +236,10 @@ class SampledSensor:
                 rows = np.flatnonzero(slots == slot)
                 delivered.assign(rows, self._ring[slot], worlds[rows])
         return delivered.replace(worlds=worlds, delivered=time)
+
+    def _delivered_slots(self, worlds: np.ndarray) -> np.ndarray:
+        """(n,) the ring slot of the frame each world hands over now."""
+        return np.maximum(self._taken[worlds] - len(self._ring), 0) % len(self._ring)
 
 
 def _blank(like: Measurement, count: int) -> Measurement:
