@@ -736,6 +736,23 @@ def test_a_ctrl_c_during_a_wait_that_cannot_be_interrupted_keeps_what_the_wait_r
     assert len(rows) == 2  # the batch the wait returned, written before the stop (was: 0 kept)
 
 
+def test_a_sweep_leaves_an_ignored_ctrl_c_ignored(tmp_path, monkeypatch):
+    """A shell's background job has SIGINT ignored. Old: the sweep's run loop installed its own handler whatever
+    the signal's was, so a Ctrl-C meant for the shell stopped the sweep once its trials had started (and not
+    before)."""
+    from vsim.study import engine
+
+    monkeypatch.setattr(engine, "make_executor", lambda *args: _InterruptedInWait())
+    prepared = prepare(load_study(SCENARIO, cli_set=["duration_s=0.2"], trials=2), tmp_path / "out")
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        outcome = execute(prepared, workers=1)
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert len(outcome.rows) == 2
+
+
 SAMPLER_PARAMS_REFUSED = [
     ("paper002_pyramid", "sampler.distance_m=[7.5, 1.5]", "sampler.distance_m: [7.5, 1.5] is a range from low to high; give [1.5, 7.5]"),
     ("paper002_pyramid", "sampler.distance_m=[.nan, 2]", "sampler.distance_m.0: Input should be a finite number"),

@@ -187,7 +187,8 @@ def execute(
 
 class _Signals:
     """SIGINT and SIGTERM raise Interrupted, except while deferred (a part file being written; the batches a wait
-    returned being written; a wait an exception cannot interrupt, Ray's): then once the outermost deferral ends."""
+    returned being written; a wait an exception cannot interrupt, Ray's): then once the outermost deferral ends.
+    A signal the process ignores (SIG_IGN: SIGINT in a shell's background job) stays ignored."""
 
     def __init__(self, stop: Callable[[int], BaseException]):
         self.stop, self.depth, self.pending, self.previous = stop, 0, None, {}
@@ -195,7 +196,8 @@ class _Signals:
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
             for signum in (signal.SIGINT, signal.SIGTERM):
-                self.previous[signum] = signal.signal(signum, self.handle)
+                if signal.getsignal(signum) is not signal.SIG_IGN:
+                    self.previous[signum] = signal.signal(signum, self.handle)
         return self
 
     def handle(self, signum, frame):
