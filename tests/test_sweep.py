@@ -28,7 +28,7 @@ from vsim.run.scenario import RandomPoseSpec
 from vsim.study import results
 from vsim.study.engine import execute, prepare
 from vsim.study.plan import BACKEND_COLUMNS
-from vsim.study.spec import load_study
+from vsim.study.spec import StudyError, load_study
 from vsim.targets import PolyhedronFace
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -734,6 +734,21 @@ def test_a_ctrl_c_during_a_wait_that_cannot_be_interrupted_keeps_what_the_wait_r
         execute(prepared, workers=1)
     rows, _ = results.load_rows(tmp_path / "out", prepared.plan.columns)
     assert len(rows) == 2  # the batch the wait returned, written before the stop (was: 0 kept)
+
+
+def test_a_second_sweep_on_a_folder_being_written_is_refused(tmp_path):
+    """Old: two sweeps on one --out (--only A and --only B in two terminals) each numbered their part files from
+    the same last one; the later rename replaced the earlier's part, both reported every trial finished, and one's
+    rows were gone."""
+    out = tmp_path / "out"
+    prepared = prepare(load_study(SCENARIO, cli_set=["duration_s=0.2"], trials=2), out)
+    out.mkdir()
+    with results.held_alone(out):  # another sweep writing to it
+        with pytest.raises(StudyError, match=f"^--out {out}: another vsim sweep is writing to it; wait for it to end"):
+            execute(prepared, workers=1)
+        assert sorted(path.name for path in out.iterdir()) == [".lock"]  # nothing written
+    again = prepare(load_study(SCENARIO, cli_set=["duration_s=0.2"], trials=2), out)  # the lock file alone is no result
+    assert len(execute(again, workers=1).rows) == 2
 
 
 def test_a_sweep_leaves_an_ignored_ctrl_c_ignored(tmp_path, monkeypatch):

@@ -52,10 +52,11 @@ def prepare(study: Study, out: Path, force: bool = False, only: list[str] = ()) 
     if out.exists() and not out.is_dir():
         raise StudyError(f"--out {out}: exists and is not a directory")
     set_aside, manifest = False, None
-    if out.is_dir() and any(out.iterdir()):
+    entries = sorted(path.name for path in out.iterdir() if path.name != results.LOCK) if out.is_dir() else []
+    if entries:
         manifest = results.read_manifest(out)
         if manifest is None:
-            found = ", ".join(sorted(p.name for p in out.iterdir())[:4])
+            found = ", ".join(entries[:4])
             why = f"holds files not made by a study ({found})"
         else:
             why = difference(manifest.get("identity", {}), plan.identity())
@@ -158,31 +159,38 @@ def execute(
     executor = make_executor(backend, workers, address)  # before anything is written: it may refuse
     try:
         out.mkdir(parents=True, exist_ok=True)
-        if prepared.set_aside:
-            moved = results.set_aside_folder(out)
-            prepared.notes.append(f"--force: the earlier contents of {out} are now in {moved}")
-        done, problems = results.load_rows(out, plan.columns, repair=True)
-        identity = plan.identity()
-        identity["conditions"] = {**prepared.earlier_conditions, **identity["conditions"]}
-        results.write_manifest(out, {
-            "study": plan.study.name, "description": plan.study.description, "identity": identity,
-            "keys": plan.keys, "columns": plan.columns, "report": plan.report,
-            "vsim": list(dict.fromkeys([*prepared.versions, code_version()])),  # every version that ran trials here
-        })
-        for problem in problems:
-            results.log_event(out, "set_aside", detail=problem)
-        planned = set(plan.keys)
-        reused = sum(key in done for key in planned)
-        notify("reused", count=reused, total=len(plan.trials))
-        todo = [trial for trial in plan.trials if trial.key not in done]
-        writer = results.Writer(out, plan.columns)
-        ran = _run(plan, executor, todo, writer, done, out, notify)
+        with results.held_alone(out):
+            ran, reused, done, problems = _execute_held(prepared, executor, notify)
     except BaseException:
         executor.close(cancel=True)
         raise
     executor.close()
     rows = [done[key] for key in plan.keys if key in done]
     return Outcome(rows, ran, reused, problems)
+
+
+def _execute_held(prepared: Prepared, executor, notify) -> tuple[int, int, dict, list]:
+    """:func:`execute`'s work once the folder is held: (trials run, reused, rows by key, problems set aside)."""
+    plan, out = prepared.plan, prepared.out
+    if prepared.set_aside:
+        moved = results.set_aside_folder(out)
+        prepared.notes.append(f"--force: the earlier contents of {out} are now in {moved}")
+    done, problems = results.load_rows(out, plan.columns, repair=True)
+    identity = plan.identity()
+    identity["conditions"] = {**prepared.earlier_conditions, **identity["conditions"]}
+    results.write_manifest(out, {
+        "study": plan.study.name, "description": plan.study.description, "identity": identity,
+        "keys": plan.keys, "columns": plan.columns, "report": plan.report,
+        "vsim": list(dict.fromkeys([*prepared.versions, code_version()])),  # every version that ran trials here
+    })
+    for problem in problems:
+        results.log_event(out, "set_aside", detail=problem)
+    planned = set(plan.keys)
+    reused = sum(key in done for key in planned)
+    notify("reused", count=reused, total=len(plan.trials))
+    todo = [trial for trial in plan.trials if trial.key not in done]
+    writer = results.Writer(out, plan.columns)
+    return _run(plan, executor, todo, writer, done, out, notify), reused, done, problems
 
 
 class _Signals:

@@ -7,6 +7,7 @@
     DIR/summary.json        the summary table of the last run
     DIR/events.jsonl        what happened on the way (workers lost, records set aside, interruptions)
     DIR/rejected/           files of the dataset that were not this study's records, set aside on resume
+    DIR/.lock               held by the sweep writing to the folder (:func:`held_alone`), so a second is refused
 
 Every file is written to a temporary name and renamed into place, so an interruption leaves either the
 whole part or none of it. :func:`load_rows` reads the dataset back, trusting nothing: a file that is not
@@ -19,13 +20,19 @@ import json
 import re
 import shutil
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from vsim.run.atomic import atomic_output, is_temporary, write_text
-from vsim.study.spec import yaml_text
+from vsim.study.spec import StudyError, yaml_text
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not a POSIX system: no lock
+    fcntl = None
 
 DATASET = "trials.parquet"
 MANIFEST = "study.json"
@@ -33,6 +40,7 @@ SUMMARY = "summary.json"
 EVENTS = "events.jsonl"
 REJECTED = "rejected"
 SUPERSEDED = "superseded"
+LOCK = ".lock"
 FORMAT = "vsim-study/1"
 #: The fields of study.json that reading a folder needs, and their JSON kinds.
 MANIFEST_FIELDS = {"study": str, "identity": dict, "keys": list, "columns": dict, "report": dict}
@@ -212,6 +220,26 @@ def log_event(out: Path, kind: str, **details) -> None:
         sink.write(json.dumps({"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "event": kind, **details}, default=str) + "\n")
 
 
+@contextmanager
+def held_alone(out: Path):
+    """The study folder ``out`` held by this process while the block runs: an exclusive lock on out/.lock (the
+    system's advisory lock, dropped when the process ends, however it ends). A second sweep on the folder is a
+    StudyError: two writers each numbered their parts from the same last one and the later replaced the
+    earlier's (both reported every trial finished; one's rows were lost)."""
+    handle = open(Path(out) / LOCK, "a")
+    try:
+        if fcntl is not None:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise StudyError(
+                    f"--out {out}: another vsim sweep is writing to it; wait for it to end, or give another --out"
+                ) from None
+        yield
+    finally:
+        handle.close()
+
+
 def set_aside_folder(out: Path) -> Path:
     """Move everything in ``out`` into out/superseded/N/ (the first free N); returns that folder."""
     root = Path(out) / SUPERSEDED
@@ -220,6 +248,6 @@ def set_aside_folder(out: Path) -> Path:
     target = root / str(number)
     target.mkdir()
     for path in Path(out).iterdir():
-        if path.name != SUPERSEDED:
+        if path.name not in (SUPERSEDED, LOCK):
             shutil.move(str(path), target / path.name)
     return target
