@@ -422,7 +422,7 @@ def test_a_trial_whose_worker_dies_twice_is_recorded_as_an_error_and_run_again_o
 
 @pytest.mark.parametrize("argv, named", [
     (["--address", "127.0.0.1:6379"], "--address: only with --backend ray"),
-    (["--backend", "ray"], "--backend ray: ray is not installed; pip install 'vsim[ray]'"),
+    (["--backend", "ray"], "--backend ray: ray is not installed; pip install -e '.[ray]' in vsim's checkout (or pip install ray)"),
 ])
 def test_a_backend_that_cannot_run_exits_2_and_writes_nothing(tmp_path, capsys, monkeypatch, argv, named):
     monkeypatch.setitem(sys.modules, "ray", None)  # as where ray is not installed
@@ -431,6 +431,17 @@ def test_a_backend_that_cannot_run_exits_2_and_writes_nothing(tmp_path, capsys, 
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and error == f"error: {named}\n"
     assert not out.exists()
+
+
+def test_a_folder_named_ray_is_no_ray(tmp_path, capsys, monkeypatch):
+    """Old: with a folder ray/ on the path (Ray's /tmp/ray, python -m vsim from /tmp), `import ray` gave a namespace
+    package and --backend ray was an AttributeError traceback."""
+    import types
+
+    monkeypatch.setitem(sys.modules, "ray", types.ModuleType("ray"))
+    assert sweep("--trials", "1", "--out", str(tmp_path / "never"), *SHORT, "--backend", "ray") == 2
+    assert capsys.readouterr().err.startswith("error: --backend ray: ray is not installed;")
+    assert not (tmp_path / "never").exists()
 
 
 def test_sweep_help_names_every_registered_sampler_and_referee(capsys):

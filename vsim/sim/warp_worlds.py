@@ -47,7 +47,7 @@ try:
     wp.config.log_level = wp.LOG_WARNING  # no banner, no line per compiled kernel
     import mujoco_warp as mjw
 except ImportError as error:  # pragma: no cover - the extra is missing
-    raise ImportError("backend='warp' needs MuJoCo Warp: pip install 'vsim[warp]' (mujoco-warp)") from error
+    raise ImportError("backend='warp' needs MuJoCo Warp: pip install -e '.[warp]' in vsim's checkout (or pip install mujoco-warp)") from error
 
 _STATE = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
 #: The geom groups the eye sees: every group but the camera body's own shell.

@@ -218,10 +218,13 @@ class RayExecutor:
     interruptible = False  # Ray's wait returns a SystemError where a signal handler raises inside it
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None, max_in_flight: int | None = None):
+        missing = StudyError("--backend ray: ray is not installed; pip install -e '.[ray]' in vsim's checkout (or pip install ray)")
         try:
             import ray
         except ImportError:
-            raise StudyError("--backend ray: ray is not installed; pip install 'vsim[ray]'") from None
+            raise missing from None
+        if getattr(ray, "init", None) is None:  # a folder named ray on the path (Ray's own /tmp/ray), no Ray
+            raise missing
         self.ray = ray
         self.owned = not ray.is_initialized()
         if self.owned:
