@@ -27,12 +27,15 @@ step of N envs counts N env steps.
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import math
 import time
 
 import numpy as np
 
 import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 import gymnasium as gym
+from vsim.cli import ScriptParser
 from vsim.envs import register_envs
 
 PENDULUM = "InvertedPendulum-v5"
@@ -157,8 +160,23 @@ def warp_main(args) -> None:
         print("  asked on one H100: features >= 100,000 env steps/s, image 84x84 >= 10,000 frames/s")
 
 
+def check_args(parser: ScriptParser, args) -> None:
+    """Every option checked before anything runs (one ``error:`` line, exit status 2); --sizes made a list."""
+    try:
+        args.sizes = [int(size) for size in args.sizes.split(",")]
+    except ValueError:
+        parser.error(f"--sizes {args.sizes}: accepted: whole numbers of envs, 1 or more, separated by commas (1,4,16)")
+    for flag, value in (("--sizes", min(args.sizes)), ("--num-envs", args.num_envs), ("--rounds", args.rounds)):
+        if value < 1:
+            parser.error(f"{flag} {value}: accepted: 1 or more")
+    if not 0.0 < args.seconds < math.inf:
+        parser.error(f"--seconds {args.seconds:g}: accepted: a number of seconds above 0")
+    if args.backend == "warp" and importlib.util.find_spec("mujoco_warp") is None:
+        parser.error("--backend warp: MuJoCo Warp is not installed; pip install -e '.[warp]' in vsim's checkout (or pip install mujoco-warp)")
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ScriptParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="vsim/ServoFace-v0")
     parser.add_argument("--backend", default="cpu", choices=("cpu", "warp"))
     parser.add_argument("--num-envs", type=int, default=64, help="N of the native and Sync vector envs (cpu)")
@@ -166,7 +184,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=1.0, help="measuring time per case and round")
     parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
-    args.sizes = [int(size) for size in args.sizes.split(",")]
+    check_args(parser, args)
     register_envs()
     (warp_main if args.backend == "warp" else cpu_main)(args)
 

@@ -28,6 +28,7 @@ writes the same to any path (markdown for ``.md``, else JSON).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import time
@@ -94,8 +95,6 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
         parser.error(
             f"--seed {args.seed}: accepted: a whole number 0 to 2^32 - 1 (SB3 seeds numpy's global generator with it)"
         )
-    if args.model is not None:
-        check_model(parser, args)
     args.out = args.out or Path("runs") / f"rl_{args.env.replace('/', '_')}_{args.algo}"
     args.plot = args.plot or args.out / "curve.png"
     folders = {"--report": args.report and args.report.parent}
@@ -104,6 +103,14 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
     for flag, folder in folders.items():
         if folder is not None:
             parser.output_dir(folder, flag)
+    missing = [name for name in ("torch", "stable_baselines3") if importlib.util.find_spec(name) is None]
+    if missing:
+        parser.error(
+            f"{' and '.join(missing)} not installed: pip install torch==2.13.0 --index-url "
+            "https://download.pytorch.org/whl/cpu, then pip install -e '.[rl]' in vsim's checkout"
+        )
+    if args.model is not None:
+        check_model(parser, args)
     for folder in filter(None, folders.values()):  # made once every option has passed
         folder.mkdir(parents=True, exist_ok=True)
 

@@ -63,6 +63,25 @@ def test_train_rl_refuses_bad_options_before_it_trains_or_writes(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_train_rl_without_stable_baselines3_says_what_to_install_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    """Old: a ModuleNotFoundError traceback (torch), exit 1, after it had made runs/rl_face_ppo/."""
+    import importlib.util
+    import sys
+
+    train_rl = load_script("train_rl")
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name in ("torch", "stable_baselines3") else find_spec(name, *a))
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["train_rl.py", "--minutes", "0.1"])
+    with pytest.raises(SystemExit) as stop:
+        train_rl.main()
+    assert stop.value.code == 2
+    assert capsys.readouterr().err == (
+        "error: torch and stable_baselines3 not installed: pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu, "
+        "then pip install -e '.[rl]' in vsim's checkout\n")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_train_rl_curve_ends_with_one_point_per_sample():
     """Old: when the callback's last point was taken at the step training stopped, the final record took the same
     sample again (curve.json's last two points equal, printed twice); the end of training adds a point only when the
@@ -96,3 +115,24 @@ def test_the_study_scripts_refuse_what_they_would_drop_or_rewrite(tmp_path):
         done = subprocess.run([sys.executable, str(SCRIPTS / script), *argv], cwd=tmp_path, capture_output=True, text=True)
         assert done.returncode == 2 and done.stderr.startswith(expected) and done.stderr.count("\n") == 1, (argv, done.stderr)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_bench_env_refuses_bad_options_in_one_line(tmp_path):
+    """Old: --sizes 1,abc was int()'s traceback, --sizes 0 and --seconds -1 ran, and --backend warp without
+    MuJoCo Warp was an ImportError traceback (exit 1)."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    cases = {
+        ("--sizes", "1,abc"): "error: --sizes 1,abc: accepted: whole numbers of envs, 1 or more, separated by commas (1,4,16)",
+        ("--sizes", "4,0"): "error: --sizes 0: accepted: 1 or more",
+        ("--seconds", "-1"): "error: --seconds -1: accepted: a number of seconds above 0",
+        ("--rounds", "0"): "error: --rounds 0: accepted: 1 or more",
+    }
+    if importlib.util.find_spec("mujoco_warp") is None:
+        cases[("--backend", "warp")] = ("error: --backend warp: MuJoCo Warp is not installed; pip install -e '.[warp]' in "
+                                        "vsim's checkout (or pip install mujoco-warp)")
+    for argv, expected in cases.items():
+        done = subprocess.run([sys.executable, str(SCRIPTS / "bench_env.py"), *argv], cwd=tmp_path, capture_output=True, text=True)
+        assert done.returncode == 2 and done.stderr == expected + "\n", (argv, done.stderr)
