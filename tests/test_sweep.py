@@ -5,6 +5,7 @@ a rerun into a folder made by other settings, a worker killed, the main process 
 records in the folder that are not this study's, and a start no trial can use.
 """
 import json
+import math
 import re
 import os
 import signal
@@ -762,6 +763,40 @@ def test_a_second_sweep_on_a_folder_being_written_is_refused(tmp_path):
     assert len(execute(again, workers=1).rows) == 2
 
 
+BAD_CELLS = """
+import math
+from vsim.study.parts import Referee
+
+class Cells(Referee):
+    name = "cells"
+    columns = {"hits": int, "flag": bool}
+
+    def score(self, world, result):
+        case = result.seed % 4
+        return {"hits": {0: 3, 1: 2.7, 2: math.nan, 3: 4}[case], "flag": "no" if case == 3 else True}
+"""
+
+
+def test_a_referee_value_its_column_cannot_hold_is_that_trials_error(tmp_path, monkeypatch):
+    """Old: the values were cast to the columns' types when the part was written, in the sweep's own process:
+    int(nan) stopped the whole sweep with a traceback (and again on every resume), 2.7 was stored as 2 and "no"
+    as True. Now the trial is an error row naming the column and the value; the others are as they were."""
+    (tmp_path / "badcells.py").write_text(BAD_CELLS)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: cells\nbases: {{ibvs: {SCENARIO}}}\nset: {{duration_s: 0.3}}\nreferee: {{name: 'badcells:Cells'}}\n")
+    outcome = execute(prepare(load_study(study, trials=8), tmp_path / "out"), workers=1)
+    errors = {row["seed"] % 4: row["error"] for row in outcome.rows if row["status"] == "error"}
+    assert errors == {
+        1: "referee cells column hits: 2.7 is not a whole number",
+        2: "referee cells column hits: nan is not a whole number",
+        3: "referee cells column flag: 'no' is not true or false",
+    }
+    kept = [row for row in outcome.rows if row["seed"] % 4 == 0]
+    assert len(outcome.rows) == 8 and len(kept) == 2 and all(row["hits"] == 3 and row["flag"] is True for row in kept)
+
+
 def test_a_sweep_leaves_an_ignored_ctrl_c_ignored(tmp_path, monkeypatch):
     """A shell's background job has SIGINT ignored. Old: the sweep's run loop installed its own handler whatever
     the signal's was, so a Ctrl-C meant for the shell stopped the sweep once its trials had started (and not
@@ -822,3 +857,18 @@ def test_only_takes_a_condition_id_holding_a_list_as_it_is():
     exact = "quickstart/initial.target_in_camera.position=[0, 0, 1]"
     assert [c.id for c in make_plan(study, only=[exact]).conditions] == [exact]
     assert len(make_plan(study, only=["quickstart/*"]).conditions) == 2
+
+
+@pytest.mark.parametrize("value, kind, expected", [
+    (3.0, "int64", 3), (np.int64(2), "int64", 2), (np.float32(1.5), "double", 1.5), (np.bool_(True), "bool", True),
+    (None, "int64", None), (float("nan"), "double", "nan"),
+    (True, "int64", "True is true or false, not a number"), (1, "bool", "1 is not true or false"),
+    ("2", "double", "'2' is not a number"), (float("inf"), "int64", "inf is not a whole number"),
+])
+def test_a_table_cell_holds_a_value_as_it_is_or_refuses_it(value, kind, expected):
+    if isinstance(expected, str) and expected != "nan":
+        with pytest.raises(ValueError, match=f"^{re.escape(expected)}$"):
+            results.cell(value, kind)
+    else:
+        held = results.cell(value, kind)
+        assert (math.isnan(held) if expected == "nan" else held == expected and type(held) is type(expected))

@@ -195,6 +195,17 @@ def scenario_pose(pose: Pose, position_digits: int | None = None, quat_digits: i
                          f"{message}; draw nearer poses (the sampler's distances)") from None
 
 
+#: The arrow type of each Python type a column is declared as.
+TYPES = {bool: "bool", int: "int64", float: "double", str: "string"}
+
+
+def type_name(kind) -> str:
+    """The arrow type name of a declared column type (a Python type or its annotation string)."""
+    if isinstance(kind, str):
+        kind = {"bool": bool, "int": int, "float": float, "str": str}.get(kind.split("|")[0].strip(), str)
+    return TYPES[kind]
+
+
 def flat(value) -> Any:
     """A numpy scalar as the Python value a table cell holds."""
     return value.item() if hasattr(value, "item") else value

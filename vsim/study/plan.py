@@ -12,24 +12,16 @@ import json
 import math
 from dataclasses import dataclass
 
-from vsim.study.parts import METRIC_COLUMNS, part_params
+from vsim.study.parts import METRIC_COLUMNS, part_params, type_name
 from vsim.study.spec import Condition, Study, StudyError, check_distinct, conditions
 from vsim.study.worker import POSE_FIELDS, SHARED_EXCLUDED, Batch, ConditionTask, TrialTask
 
-TYPES = {bool: "bool", int: "int64", float: "double", str: "string"}
 FIXED = {"study": "string", "key": "string", "condition": "string", "trial": "int64", "seed": "int64",
          "part": "string", "base": "string"}
 STATUS = {"status": "string", "error": "string", "run_s": "double", "node": "string", "worker": "int64",
           "attempt": "int64"}
 POSES = {f"{which}_{name}": "double" for which in ("initial", "goal") for name in POSE_FIELDS}
 BACKEND_COLUMNS = ("run_s", "node", "worker", "attempt", "wall_time_s")  # differ from one run to the next
-
-
-def type_name(kind) -> str:
-    """The arrow type name of a declared column type (a Python type or its annotation string)."""
-    if isinstance(kind, str):
-        kind = {"bool": bool, "int": int, "float": float, "str": str}.get(kind.split("|")[0].strip(), str)
-    return TYPES[kind]
 
 
 def _value_type(values: list) -> str:

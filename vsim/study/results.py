@@ -17,12 +17,15 @@ termination, is set aside (``repair``) or skipped, and its trials run again.
 from __future__ import annotations
 
 import json
+import math
+import numbers
 import re
 import shutil
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -46,24 +49,39 @@ FORMAT = "vsim-study/1"
 MANIFEST_FIELDS = {"study": str, "identity": dict, "keys": list, "columns": dict, "report": dict}
 PART = re.compile(r"part-(\d+)\.parquet")
 ARROW = {"bool": pa.bool_(), "int64": pa.int64(), "double": pa.float64(), "string": pa.string()}
-_CAST = {"bool": bool, "int64": int, "double": float}
 
 
 def schema(columns: dict[str, str]) -> pa.Schema:
     return pa.schema([pa.field(name, ARROW[kind]) for name, kind in columns.items()])
 
 
-def _cell(value, kind: str):
+def cell(value, kind: str):
+    """``value`` as a cell of a column of arrow type ``kind`` (None: null); ValueError where the column cannot hold
+    it as it is (a cast would change it: NaN or 2.7 as an int64, "no" or 1 as a bool, True as a number)."""
     if value is None:
         return None
     if kind == "string":
         return value if isinstance(value, str) else yaml_text(value)
-    return _CAST[kind](value)
+    if isinstance(value, (bool, np.bool_)):
+        if kind == "bool":
+            return bool(value)
+        raise ValueError(f"{value!r} is true or false, not a number")
+    if kind == "bool":
+        raise ValueError(f"{value!r} is not true or false")
+    if not isinstance(value, numbers.Real):
+        raise ValueError(f"{value!r} is not a number")
+    if kind == "double":
+        return float(value)
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if math.isfinite(value) and float(value).is_integer():
+        return int(value)
+    raise ValueError(f"{value!r} is not a whole number")
 
 
 def to_table(rows: list[dict], columns: dict[str, str]) -> pa.Table:
     """Rows as a table of exactly ``columns`` (a missing value is null, values cast to the column's type)."""
-    data = {name: [_cell(row.get(name), kind) for row in rows] for name, kind in columns.items()}
+    data = {name: [cell(row.get(name), kind) for row in rows] for name, kind in columns.items()}
     return pa.table(data, schema=schema(columns))
 
 

@@ -21,7 +21,8 @@ import numpy as np
 
 from vsim.math.se3 import Pose, matrix_to_quat
 from vsim.run.scenario import apply_overrides, parse_scenario
-from vsim.study.parts import Draw, TrialRef, flat, part_params
+from vsim.study.parts import Draw, TrialRef, flat, part_params, type_name
+from vsim.study.results import cell
 from vsim.study.spec import CONTENT_EXCLUDED, yaml_text
 
 POSE_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz")
@@ -137,7 +138,9 @@ def _draw(batch: Batch, trial: TrialTask, samplers: dict) -> _Drawn:
     if trial.condition not in samplers:
         cls, params = part_params("sampler", condition.sampler)
         samplers[trial.condition] = cls(params, parse_scenario(condition.data))
-    draw = samplers[trial.condition].draw(TrialRef(trial.index, trial.seed, batch.study_seed))
+    sampler = samplers[trial.condition]
+    draw = sampler.draw(TrialRef(trial.index, trial.seed, batch.study_seed))
+    _check_cells(draw.columns, sampler.columns, f"sampler {sampler.name}")
     data = condition.data
     if draw.overrides:
         data = apply_overrides(copy.deepcopy(data), [f"{k}={yaml_text(v)}" for k, v in draw.overrides.items()])
@@ -166,9 +169,28 @@ def _run_group(batch: Batch, group: list[_Drawn], node: str) -> dict[str, dict]:
         item = group[0]
         return {item.trial.key: error_row(batch, item.trial, node, describe(error), item.draw)}
     run_s = (time.perf_counter() - started) / len(group)
-    return {
-        item.trial.key: _row(batch, item, result, score, node, run_s) for item, result, score in zip(group, results, scores)
-    }
+    referee = part_params("referee", batch.conditions[group[0].trial.condition].referee)[0]
+    rows = {}
+    for item, result, score in zip(group, results, scores):
+        try:
+            _check_cells(score, referee.columns, f"referee {referee.name}")
+        except ValueError as error:
+            rows[item.trial.key] = error_row(batch, item.trial, node, str(error), item.draw)
+        else:
+            rows[item.trial.key] = _row(batch, item, result, score, node, run_s)
+    return rows
+
+
+def _check_cells(values: dict, declared: dict, part: str) -> None:
+    """A sampler's or referee's values fit the columns it declares (ValueError naming the first that does not: a
+    value its column cannot hold as it is, NaN or 2.7 in an int column, "no" in a bool one); checked in the
+    worker, so that the trial is an error row (written as the table's cells, a bad value stopped the whole sweep,
+    on every resume)."""
+    for name, kind in declared.items():
+        try:
+            cell(flat(values.get(name)), type_name(kind))
+        except ValueError as error:
+            raise ValueError(f"{part} column {name}: {error}") from None
 
 
 def _simulate(batch: Batch, group: list[_Drawn], observers: list = ()) -> tuple[list, list[dict]]:
