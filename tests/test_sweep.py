@@ -797,6 +797,40 @@ def test_a_referee_value_its_column_cannot_hold_is_that_trials_error(tmp_path, m
     assert len(outcome.rows) == 8 and len(kept) == 2 and all(row["hits"] == 3 and row["flag"] is True for row in kept)
 
 
+FAILING_REFEREE = """
+from vsim.study.parts import Referee
+
+class FailsOnSeed5(Referee):
+    name = "fails_on_seed_5"
+
+    def score(self, world, result):
+        if result.seed == 5:
+            raise RuntimeError("seed 5")
+        return {}
+"""
+
+
+def test_the_trials_beside_a_failing_one_stay_batched(tmp_path, monkeypatch):
+    """Old: a group of 16 with one faulty trial was run again trial by trial (16 more runs, 5x the group's time at
+    64); now as halves, recursively (8 runs more here), and the other trials' rows are those of a clean run."""
+    from vsim.study import worker
+
+    (tmp_path / "failing.py").write_text(FAILING_REFEREE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    runs, simulate = [], worker._simulate
+    monkeypatch.setattr(worker, "_simulate", lambda batch, group, *a: runs.append(len(group)) or simulate(batch, group, *a))
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: failing\nbases: {{ibvs: {SCENARIO}}}\nset: {{duration_s: 0.3}}\nreferee: {{name: 'failing:FailsOnSeed5'}}\n")
+    outcome = execute(prepare(load_study(study, trials=16), tmp_path / "out", ), workers=1)
+    assert runs == [16, 8, 4, 4, 2, 1, 1, 2, 8]  # seed 5 is trial 5: 0-15, 0-7, 0-3, 4-7, 4-5, 4, 5, 6-7, 8-15
+    assert [row["seed"] for row in outcome.rows if row["status"] == "error"] == [5]
+    clean = execute(prepare(load_study(SCENARIO, cli_set=["duration_s=0.3"], trials=16), tmp_path / "clean"), workers=1)
+    for failed, row in zip(outcome.rows, clean.rows):
+        if failed["seed"] != 5:
+            assert failed["final_position_error_m"] == row["final_position_error_m"] and failed["steps"] == row["steps"]
+
+
 def test_a_sweep_leaves_an_ignored_ctrl_c_ignored(tmp_path, monkeypatch):
     """A shell's background job has SIGINT ignored. Old: the sweep's run loop installed its own handler whatever
     the signal's was, so a Ctrl-C meant for the shell stopped the sweep once its trials had started (and not

@@ -4,7 +4,8 @@ A :class:`Batch` is self-contained (the resolved scenario of each of its conditi
 node of a cluster needs vsim and nothing else. :func:`run_batch` draws each trial (its condition's
 sampler), runs the trials that share a scenario (all but their start, goal and seed) as one Simulation of a
 world per trial, scores each world (its referee) and returns one flat row per trial, in order. It never
-raises: a group that fails is run again trial by trial, a trial that fails is a row with ``status: error``.
+raises: a group that fails is run again as its two halves (so the trials beside a faulty one stay batched: about
+2 log2(n) runs, where n single runs took 5x the group's time), a trial that fails alone is a row with ``status: error``.
 """
 from __future__ import annotations
 
@@ -165,7 +166,8 @@ def _run_group(batch: Batch, group: list[_Drawn], node: str) -> dict[str, dict]:
         results, scores = _simulate(batch, group)
     except Exception as error:  # noqa: BLE001  (one faulty trial must not take its group with it)
         if len(group) > 1:
-            return {key: row for item in group for key, row in _run_group(batch, [item], node).items()}
+            half = len(group) // 2
+            return {**_run_group(batch, group[:half], node), **_run_group(batch, group[half:], node)}
         item = group[0]
         return {item.trial.key: error_row(batch, item.trial, node, describe(error), item.draw)}
     run_s = (time.perf_counter() - started) / len(group)
