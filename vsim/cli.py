@@ -704,7 +704,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--backend", choices=("local", "ray"), default="local")
     sweep.add_argument("--workers", type=int, default=None, help="local processes (default: all cores) or Ray CPUs")
     sweep.add_argument("--address", default=None, help="with --backend ray: an existing cluster, e.g. HEAD:6379")
-    sweep.add_argument("--batch-size", type=int, default=None, help="trials in one simulation at most (default 64)")
+    sweep.add_argument("--batch-size", type=int, default=None, help="trials in one simulation at most (default 64; each keeps its trajectory, "
+                       "about 1 kB a control step, until its batch ends)")
     sweep.add_argument("--only", action="append", default=[], metavar="ID|GLOB", help="conditions whose id is ID or matches the glob pattern")
     sweep.add_argument("--force", action="store_true", help="set aside results made with other settings")
     sweep.add_argument("--plots", metavar="DIR", help="write the summary figures")
