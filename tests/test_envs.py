@@ -133,6 +133,17 @@ def test_a_keyword_the_scenario_schema_refuses_is_named_by_it(keywords, expected
     assert str(raised.value) == expected
 
 
+def test_a_sensing_check_a_keyword_failed_names_the_keyword():
+    """The scenario's 0.04 s exposure fits its 20 Hz loop; control_hz 40 shortens the frame under it. Old: the
+    error named sensing.exposure_time_s and the control period alone, not the keyword that changed it."""
+    scenario = scenario_dict("polyhedron_face", sensing={"mode": "rendered", "exposure_time_s": 0.04})
+    with pytest.raises(ValueError) as raised:
+        ServoEnv(scenario=scenario, control_hz=40.0)
+    assert str(raised.value) == (
+        "sensing.exposure_time_s: 0.04 s is longer than a frame (0.025 s: the control period): a camera exposes a "
+        "frame within its frame interval; accepted: 0 to 0.025 (with the env's control_hz 40 Hz, 1 steps of 0.025 s)")
+
+
 KEYWORDS_REFUSED = {
     "frame_skip": (2.5, "frame_skip: expected a whole number >= 1, got 2.5"),
     "image_size": (84, "image_size: expected (width, height), whole numbers of pixels from 1 to 4096, got 84"),

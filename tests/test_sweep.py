@@ -823,12 +823,155 @@ def test_the_trials_beside_a_failing_one_stay_batched(tmp_path, monkeypatch):
     study = tmp_path / "study.yaml"
     study.write_text(f"name: failing\nbases: {{ibvs: {SCENARIO}}}\nset: {{duration_s: 0.3}}\nreferee: {{name: 'failing:FailsOnSeed5'}}\n")
     outcome = execute(prepare(load_study(study, trials=16), tmp_path / "out", ), workers=1)
-    assert runs == [16, 8, 4, 4, 2, 1, 1, 2, 8]  # seed 5 is trial 5: 0-15, 0-7, 0-3, 4-7, 4-5, 4, 5, 6-7, 8-15
+    assert runs == [16, 8, 8, 4, 4, 2, 2, 1, 1]  # seed 5 is trial 5: 0-15; 0-7, 8-15; 0-3, 4-7; 4-5, 6-7; 4, 5
     assert [row["seed"] for row in outcome.rows if row["status"] == "error"] == [5]
     clean = execute(prepare(load_study(SCENARIO, cli_set=["duration_s=0.3"], trials=16), tmp_path / "clean"), workers=1)
     for failed, row in zip(outcome.rows, clean.rows):
         if failed["seed"] != 5:
             assert failed["final_position_error_m"] == row["final_position_error_m"] and failed["steps"] == row["steps"]
+
+
+ALL_FAIL = """
+from vsim.study.parts import Referee
+
+class AlwaysFails(Referee):
+    name = "always_fails"
+
+    def score(self, world, result):
+        raise RuntimeError("a referee bug")
+"""
+
+
+def test_a_group_that_fails_throughout_runs_its_trials_alone_after_one_split(tmp_path, monkeypatch):
+    """Halving a group whose every trial fails ran 2n - 1 groups (127 for 64, 3x the time of trial by trial); once
+    both halves fail, each trial runs alone: n + 3 runs."""
+    from vsim.study import worker
+
+    (tmp_path / "allfail.py").write_text(ALL_FAIL)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    runs, simulate = [], worker._simulate
+    monkeypatch.setattr(worker, "_simulate", lambda batch, group, *a: runs.append(len(group)) or simulate(batch, group, *a))
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: allfail\nbases: {{ibvs: {SCENARIO}}}\nset: {{duration_s: 0.1}}\nreferee: {{name: 'allfail:AlwaysFails'}}\n")
+    outcome = execute(prepare(load_study(study, trials=8), tmp_path / "out"), workers=1)
+    assert runs == [8, 4, 4, 1, 1, 1, 1, 1, 1, 1, 1]
+    assert all(row["status"] == "error" and row["error"].startswith("RuntimeError: a referee bug") for row in outcome.rows)
+
+
+TWO_TYPES = """
+import numpy as np
+from vsim.study.parts import Referee, ScenarioSampler
+
+class Half(Referee):
+    name = "half"
+    columns = {"score": float}
+
+    def score(self, world, result):
+        return {"score": 0.5}
+
+class Whole(Referee):
+    name = "whole"
+    columns = {"score": int}
+
+    def score(self, world, result):
+        return {"score": 1}
+
+class Flagged(Referee):
+    name = "flagged"
+    columns = {"score": bool}
+
+class ArrayColumn(ScenarioSampler):
+    name = "array_column"
+    columns = {"spread": float}
+
+    def draw(self, trial):
+        draw = super().draw(trial)
+        draw.columns = {"spread": np.asarray(0.25 * trial.index)}
+        return draw
+"""
+
+
+def _parts_study(tmp_path, monkeypatch, parts: str) -> Path:
+    (tmp_path / "twotypes.py").write_text(TWO_TYPES)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: parts\nset: {{duration_s: 0.1}}\n{parts.replace('BASES', f'bases: {{ibvs: {SCENARIO}}}')}")
+    return study
+
+
+def test_a_column_two_parts_declare_takes_one_type_or_is_refused(tmp_path, monkeypatch):
+    """Old: the table's type was the last part's (0.5 of a float column declared int by another part stored as 0;
+    with the cells checked against each part's own type, the write stopped the sweep)."""
+    study = _parts_study(tmp_path, monkeypatch, "parts:\n  - {name: a, BASES, referee: {name: 'twotypes:Half'}}\n  - {name: b, BASES, referee: {name: 'twotypes:Whole'}}\n")
+    outcome = execute(prepare(load_study(study, trials=1), tmp_path / "out"), workers=1)
+    assert sorted(row["score"] for row in outcome.rows) == [0.5, 1.0]  # int and float: double
+    study = _parts_study(tmp_path, monkeypatch, "parts:\n  - {name: a, BASES, referee: {name: 'twotypes:Half'}}\n  - {name: b, BASES, referee: {name: 'twotypes:Flagged'}}\n")
+    with pytest.raises(StudyError, match="^column score: referee half declares it double and referee flagged bool; give the two one type$"):
+        prepare(load_study(study, trials=1), tmp_path / "refused")
+
+
+def test_a_sampler_column_of_numpy_zero_d_arrays_is_written_as_numbers(tmp_path, monkeypatch):
+    """Old: np.asarray(x) passed the check (of its flattened value) and the unflattened array stopped the write."""
+    study = _parts_study(tmp_path, monkeypatch, "BASES\nsampler: {name: 'twotypes:ArrayColumn'}\n")
+    outcome = execute(prepare(load_study(study, trials=3), tmp_path / "out"), workers=1)
+    assert [row["spread"] for row in outcome.rows] == [0.0, 0.25, 0.5]
+
+
+BAD_DRAWS = """
+from vsim.study.parts import ScenarioSampler
+
+class Count(ScenarioSampler):
+    name = "count"
+    columns = {"count": int}
+
+    def draw(self, trial):
+        draw = super().draw(trial)
+        draw.columns = {"count": 2.7 if trial.index == 1 else trial.index}
+        return draw
+"""
+
+
+def test_vsim_trial_says_what_the_table_holds_of_a_trial_whose_cells_it_refused(tmp_path, monkeypatch, capsys):
+    """Old: vsim trial of a trial whose sampler column was 2.7 (an int column) was a ValueError traceback, and of
+    one whose referee values the table refused printed them as an ok row (the table's row: an error)."""
+    (tmp_path / "baddraws.py").write_text(BAD_DRAWS)
+    (tmp_path / "badcells.py").write_text(BAD_CELLS)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: draws\nbases: {{ibvs: {SCENARIO}}}\nset: {{duration_s: 0.1}}\nsampler: {{name: 'baddraws:Count'}}\n"
+                     "referee: {name: 'badcells:Cells'}\n")
+    assert main(["trial", str(study), "ibvs", "1", "--quiet"]) == 2
+    assert capsys.readouterr().err == ("error: INDEX 1: sampler count column count: 2.7 is not a whole number (the table's "
+                                       "row of this trial is an error)\n")
+    assert main(["trial", str(study), "ibvs", "2"]) == 0  # seed 2: the referee's hits NaN
+    assert "referee cells: error: referee cells column hits: nan is not a whole number\n" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("make, why", [
+    (lambda path: path.mkdir(), "cannot be opened (Is a directory)"), (os.mkfifo, "cannot be opened (No such device or address)"),
+    (lambda path: path.symlink_to("/etc/hostname"), "cannot be opened (Too many levels of symbolic links)"),
+])
+def test_a_lock_that_is_not_a_file_is_refused_not_followed_or_waited_on(tmp_path, capsys, make, why):
+    """Old: a directory .lock was an OSError line (exit 1), a FIFO hung the sweep, a link was followed."""
+    out = tmp_path / "out"
+    out.mkdir()
+    make(out / ".lock")
+    assert sweep("--trials", "1", "--out", str(out), *SHORT) == 2
+    assert capsys.readouterr().err == f"error: --out {out}: its .lock {why}; remove it\n"
+    assert sorted(path.name for path in out.iterdir()) == [".lock"]
+
+
+def test_a_report_of_a_folder_being_written_says_so(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert sweep("--trials", "2", "--out", str(out), *SHORT) == 0
+    capsys.readouterr()
+    with results.held_alone(out):  # a sweep writing to it
+        assert main(["report", str(out)]) == 0
+        assert capsys.readouterr().out.startswith(f"note: a sweep is writing {out} now; this report is of the trials it")
+    assert main(["report", str(out)]) == 0
+    assert "note: a sweep is writing" not in capsys.readouterr().out
 
 
 def test_a_sweep_leaves_an_ignored_ctrl_c_ignored(tmp_path, monkeypatch):
@@ -898,6 +1041,7 @@ def test_only_takes_a_condition_id_holding_a_list_as_it_is():
     (None, "int64", None), (float("nan"), "double", "nan"),
     (True, "int64", "True is true or false, not a number"), (1, "bool", "1 is not true or false"),
     ("2", "double", "'2' is not a number"), (float("inf"), "int64", "inf is not a whole number"),
+    (2**70, "int64", f"{2**70} is beyond a 64-bit integer"),
 ])
 def test_a_table_cell_holds_a_value_as_it_is_or_refuses_it(value, kind, expected):
     if isinstance(expected, str) and expected != "nan":

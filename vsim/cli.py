@@ -357,7 +357,9 @@ def _print_verdict(plan, condition: str, row: dict) -> None:
 
     spec = next(c for c in plan.conditions if c.id == condition).referee
     referee, _ = part_params("referee", spec)
-    if referee.columns:
+    if row["status"] == "error":  # its values could not be the table's cells: the table's row is an error
+        print(f"referee {referee.name}: error: {row['error']}")
+    elif referee.columns:
         print(f"referee {referee.name}:")
         for name in referee.columns:
             print(f"  {name:<24} {row.get(name)}")
@@ -585,6 +587,10 @@ def cmd_report(args) -> int:
         raise CliError(f"report {args.dir}: not a directory")
     manifest = report.study_manifest(out)
     plots_dir = _study_plots_dir(str(out / "plots") if args.plots is None else args.plots, "--plots", manifest["report"], out)
+    from vsim.study.results import being_written
+
+    if being_written(out):
+        print(f"note: a sweep is writing {out} now; this report is of the trials it has finished so far")
     _report(out, plots_dir, quiet=False)
     return 0
 

@@ -54,12 +54,15 @@ def env_scenario(scenario, target, frame_skip, control_hz, physics_dt, duration_
 
 def _named_by_keyword(message: str, keywords: dict[str, str]) -> str:
     """A schema error ``field: problem`` on a field an env keyword set, as ``keyword (the scenario's field): problem``
-    (the user gave the keyword, not the YAML field); any other error as it is."""
+    (the user gave the keyword, not the YAML field); an error on another field where keywords set the loop (a
+    frame rate or an exposure checked against the control period) says which they were."""
     field, separator, problem = message.partition(": ")
     keyword = keywords.get(field)
-    if not separator or keyword is None:
-        return message
-    return f"{keyword} (the scenario's {field}): {problem}"
+    if separator and keyword is not None:
+        return f"{keyword} (the scenario's {field}): {problem}"
+    if separator and keywords and field.startswith("sensing."):
+        return f"{message} (with the env's {', '.join(keywords.values())})"
+    return message
 
 
 def _steps_per_control(control_hz: float, dt: float) -> int:

@@ -31,7 +31,7 @@ keyword argument of the wrong kind (naming it and what it accepts).
   with ``goal_image=True`` the goal view is stacked on the channels: ``(H, W, 6)``, current first
   (with ``"image"`` or ``"both"`` only). Through the rendered sensor (``sensing.mode: rendered``) it is
   the image of the frame the sensor delivered, as its camera took it (frame rate, latency, exposure,
-  gamma, image noise, blur and distortion), scaled to ``image_size`` by area, and the goal view is the
+  gamma, image noise, blur and distortion), scaled to ``image_size`` (``cv2.INTER_AREA``), and the goal view is the
   goal's frame; with the analytic sensor, which takes no image, it is the eye's ideal view now (rendered
   at ``image_size``).
 * ``"both"``: ``Dict(features=..., image=...)`` (one level).

@@ -181,8 +181,9 @@ class ServoTask:
 
     # -- pieces ----------------------------------------------------------------------------------
     def _scaled(self, images: list[np.ndarray]) -> np.ndarray:
-        """Camera images scaled to image_size (n, H, W, 3), by area (each output pixel the mean of those it covers,
-        as the eye's views are made from their finer renders)."""
+        """Camera images scaled to image_size (n, H, W, 3) by OpenCV's area interpolation: to a smaller size each
+        output pixel is the mean of those it covers (as the eye's views are made from their finer renders); to a
+        larger one it interpolates."""
         return np.stack([cv2.resize(image, self.image_size, interpolation=cv2.INTER_AREA) for image in images])
 
     def _true_points(self, pose: Pose, pixels: np.ndarray) -> np.ndarray:

@@ -13,8 +13,8 @@ The features are placed in the camera on the device, by MuJoCo itself: the devic
 with a site at each of the target's feature points and a ``framepos`` sensor of it in the eye camera's
 frame, so :meth:`WarpWorlds.truth` reads the points (N x P x 3) from MuJoCo Warp's sensor data, turns
 them from MuJoCo's camera axes into vsim's (the eye's pose in the body, vsim.sim.scene) and projects them
-by the camera's one projection (``Camera.project_in_front``: K, and the lens where there is one); the
-visibility flags, FOV and self-occlusion, stay the host's (vsim.sensing.analytic). MuJoCo's own
+by the camera's one projection (``Camera.project_in_front``: K, the ideal pixels the host's truth holds too);
+the visibility flags, FOV and self-occlusion, stay the host's (vsim.sensing.analytic). MuJoCo's own
 ``camprojection`` sensor is not used: it puts the principal point at the sensor's centre whatever the
 eye's intrinsics say (MuJoCo 4.2; 39.6 px off along x for a camera with cx 281.9 in a 643 px image), where
 its renderer draws it where they say. MuJoCo Warp computes in float32, so a world's states agree with

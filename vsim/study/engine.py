@@ -28,7 +28,7 @@ from vsim.study.executors import InProcess, LocalPool, RayExecutor
 from vsim.study.parts import TrialRef, part_params
 from vsim.study.plan import Plan, difference, make_plan
 from vsim.study.spec import Interrupted, Study, StudyError, yaml_text
-from vsim.study.worker import SHARED_EXCLUDED, Batch, error_row
+from vsim.study.worker import SHARED_EXCLUDED, Batch, checked_cells, error_row
 
 
 @dataclass
@@ -101,6 +101,10 @@ def check_draws(plan: Plan) -> None:
         try:
             sampler = cls(params, condition.scenario)
             draw = sampler.draw(TrialRef(0, plan.study.seed, plan.study.seed))
+            try:
+                checked_cells(draw.columns, plan.columns, f"sampler {cls.name}")
+            except ValueError as error:
+                raise StudyError(f"condition {condition.id}: {error}") from None
             data = condition.data
             if draw.overrides:
                 data = apply_overrides(copy.deepcopy(data), [f"{k}={yaml_text(v)}" for k, v in draw.overrides.items()])

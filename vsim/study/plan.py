@@ -78,7 +78,7 @@ class Plan:
             for start in range(0, len(trials), size):
                 chunk = trials[start : start + size]
                 tasks = {t.condition: _task(by_id[t.condition]) for t in chunk}
-                batches.append(Batch(len(batches), self.study.name, self.study.seed, tasks, chunk, rendered))
+                batches.append(Batch(len(batches), self.study.name, self.study.seed, tasks, chunk, rendered, columns=self.columns))
         return batches
 
 
@@ -132,12 +132,14 @@ def table_columns(found: list[Condition], samplers, referees) -> dict[str, str]:
                 values.setdefault(name, []).append(value)
     for name, seen in values.items():
         columns[name] = _value_type(seen)
-    declared = {}
-    for cls in (*dict.fromkeys(samplers),):
-        declared.update({name: type_name(kind) for name, kind in cls.columns.items()})
-    declared.update({name: type_name(kind) for name, kind in METRIC_COLUMNS.items()})
-    for cls in dict.fromkeys(referees):
-        declared.update({name: type_name(kind) for name, kind in cls.columns.items()})
+    declared, by = {}, {}
+    parts = [*(("sampler", cls) for cls in dict.fromkeys(samplers)), ("the runner's metrics", None),
+             *(("referee", cls) for cls in dict.fromkeys(referees))]
+    for part, cls in parts:
+        owner = part if cls is None else f"{part} {cls.name}"
+        for name, kind in (METRIC_COLUMNS if cls is None else cls.columns).items():
+            declared[name] = _merged(name, declared.get(name), type_name(kind), by.get(name), owner)
+            by[name] = owner
     for name in declared:
         if name in values:
             raise StudyError(f"grid: the axis or column '{name}' has the name of a result column; rename it")
@@ -145,6 +147,16 @@ def table_columns(found: list[Condition], samplers, referees) -> dict[str, str]:
     columns.update(POSES)
     columns.update(STATUS)
     return columns
+
+
+def _merged(name: str, earlier: str | None, kind: str, earlier_by: str | None, by: str) -> str:
+    """The type of a column two parts declare: the one they share, double for an int and a float; else a
+    StudyError (a cell of one would not fit the other's)."""
+    if earlier is None or earlier == kind:
+        return kind
+    if {earlier, kind} == {"int64", "double"}:
+        return "double"
+    raise StudyError(f"column {name}: {earlier_by} declares it {earlier} and {by} {kind}; give the two one type")
 
 
 def report_spec(study: Study, found: list[Condition], columns: dict, referee) -> dict:

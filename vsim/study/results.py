@@ -19,7 +19,9 @@ from __future__ import annotations
 import json
 import math
 import numbers
+import os
 import re
+import stat
 import shutil
 import time
 from contextlib import contextmanager
@@ -72,11 +74,11 @@ def cell(value, kind: str):
         raise ValueError(f"{value!r} is not a number")
     if kind == "double":
         return float(value)
-    if isinstance(value, numbers.Integral):
-        return int(value)
-    if math.isfinite(value) and float(value).is_integer():
-        return int(value)
-    raise ValueError(f"{value!r} is not a whole number")
+    if not isinstance(value, numbers.Integral) and not (math.isfinite(value) and float(value).is_integer()):
+        raise ValueError(f"{value!r} is not a whole number")
+    if not -(2**63) <= int(value) < 2**63:
+        raise ValueError(f"{value!r} is beyond a 64-bit integer")
+    return int(value)
 
 
 def to_table(rows: list[dict], columns: dict[str, str]) -> pa.Table:
@@ -244,8 +246,15 @@ def held_alone(out: Path):
     system's advisory lock, dropped when the process ends, however it ends). A second sweep on the folder is a
     StudyError: two writers each numbered their parts from the same last one and the later replaced the
     earlier's (both reported every trial finished; one's rows were lost)."""
-    handle = open(Path(out) / LOCK, "a")
+    path = Path(out) / LOCK
+    try:  # a new or regular file, never followed (a link), never waited on (a FIFO)
+        descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
+    except OSError as error:
+        raise StudyError(f"--out {out}: its {LOCK} cannot be opened ({error.strerror}); remove it") from None
+    handle = os.fdopen(descriptor, "w")
     try:
+        if not stat.S_ISREG(os.fstat(descriptor).st_mode):
+            raise StudyError(f"--out {out}: its {LOCK} is not a regular file; remove it")
         if fcntl is not None:
             try:
                 fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -256,6 +265,23 @@ def held_alone(out: Path):
         yield
     finally:
         handle.close()
+
+
+def being_written(out: Path) -> bool:
+    """Whether a sweep holds the folder now (:func:`held_alone`'s lock; a folder without a lock file is not)."""
+    if fcntl is None:  # pragma: no cover - not a POSIX system
+        return False
+    try:
+        descriptor = os.open(Path(out) / LOCK, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(descriptor)
 
 
 def set_aside_folder(out: Path) -> Path:

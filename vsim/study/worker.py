@@ -22,9 +22,9 @@ import numpy as np
 
 from vsim.math.se3 import Pose, matrix_to_quat
 from vsim.run.scenario import apply_overrides, parse_scenario
-from vsim.study.parts import Draw, TrialRef, flat, part_params, type_name
+from vsim.study.parts import Draw, TrialRef, flat, part_params
 from vsim.study.results import cell
-from vsim.study.spec import CONTENT_EXCLUDED, yaml_text
+from vsim.study.spec import CONTENT_EXCLUDED, StudyError, yaml_text
 
 POSE_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz")
 SHARED_EXCLUDED = (*CONTENT_EXCLUDED, "initial", "goal")  # fields the worlds of one Simulation may differ in
@@ -58,12 +58,13 @@ class Batch:
     trials: list[TrialTask]
     rendered: bool = False
     metadata: dict = field(default_factory=dict)
+    columns: dict[str, str] = field(default_factory=dict)  # the table's columns: name -> arrow type name
 
     def split(self, attempt: int) -> list["Batch"]:
         """One batch per trial, each marked with ``attempt``."""
         return [
             Batch(self.id, self.study, self.study_seed, {t.condition: self.conditions[t.condition]},
-                  [TrialTask(t.key, t.condition, t.index, t.seed, attempt)], self.rendered)
+                  [TrialTask(t.key, t.condition, t.index, t.seed, attempt)], self.rendered, columns=self.columns)
             for t in self.trials
         ]
 
@@ -124,12 +125,15 @@ def run_batch(batch: Batch, node: str | None = None) -> list[dict]:
 def replay_trial(batch: Batch, observers: list) -> tuple[dict, object]:
     """The batch's one trial run alone as :func:`run_batch` runs it (its draw, scenario, seed and referee),
     watched by ``observers`` (a video): its row, as the table has it, and its RunResult. Raises what the run
-    raises."""
+    raises; a draw whose columns cannot be the table's cells (the table's row: an error) is a StudyError."""
     (trial,) = batch.trials
-    item = _draw(batch, trial, {})
+    try:
+        item = _draw(batch, trial, {})
+    except ValueError as error:
+        raise StudyError(f"INDEX {trial.index}: {error} (the table's row of this trial is an error)") from None
     started = time.perf_counter()
     (result,), (score,) = _simulate(batch, [item], observers)
-    return _row(batch, item, result, score, socket.gethostname(), time.perf_counter() - started), result
+    return _scored_row(batch, item, result, score, socket.gethostname(), time.perf_counter() - started), result
 
 
 def _draw(batch: Batch, trial: TrialTask, samplers: dict) -> _Drawn:
@@ -141,7 +145,7 @@ def _draw(batch: Batch, trial: TrialTask, samplers: dict) -> _Drawn:
         samplers[trial.condition] = cls(params, parse_scenario(condition.data))
     sampler = samplers[trial.condition]
     draw = sampler.draw(TrialRef(trial.index, trial.seed, batch.study_seed))
-    _check_cells(draw.columns, sampler.columns, f"sampler {sampler.name}")
+    draw.columns = checked_cells(draw.columns, batch.columns, f"sampler {sampler.name}")
     data = condition.data
     if draw.overrides:
         data = apply_overrides(copy.deepcopy(data), [f"{k}={yaml_text(v)}" for k, v in draw.overrides.items()])
@@ -161,38 +165,70 @@ def _groups(batch: Batch, drawn: list[_Drawn]) -> list[list[_Drawn]]:
 
 
 def _run_group(batch: Batch, group: list[_Drawn], node: str) -> dict[str, dict]:
-    started = time.perf_counter()
+    """The group's rows, by key: one Simulation of them all, or, where it fails, :func:`_run_halves`."""
     try:
-        results, scores = _simulate(batch, group)
+        return _group_rows(batch, group, node)
     except Exception as error:  # noqa: BLE001  (one faulty trial must not take its group with it)
-        if len(group) > 1:
-            half = len(group) // 2
-            return {**_run_group(batch, group[:half], node), **_run_group(batch, group[half:], node)}
-        item = group[0]
-        return {item.trial.key: error_row(batch, item.trial, node, describe(error), item.draw)}
-    run_s = (time.perf_counter() - started) / len(group)
-    referee = part_params("referee", batch.conditions[group[0].trial.condition].referee)[0]
-    rows = {}
-    for item, result, score in zip(group, results, scores):
+        if len(group) == 1:
+            item = group[0]
+            return {item.trial.key: error_row(batch, item.trial, node, describe(error), item.draw)}
+        return _run_halves(batch, group, node)
+
+
+def _run_halves(batch: Batch, group: list[_Drawn], node: str) -> dict[str, dict]:
+    """A failed group's rows: each half again as one Simulation; a half that fails is split in its turn, unless both
+    failed (a fault throughout: then each of their trials alone). One faulty trial of n costs about 2 log2(n) runs
+    and its neighbours stay batched; trial by trial, a group of 64 took 5x its time."""
+    rows, failed = {}, []
+    for half in (group[: len(group) // 2], group[len(group) // 2 :]):
         try:
-            _check_cells(score, referee.columns, f"referee {referee.name}")
-        except ValueError as error:
-            rows[item.trial.key] = error_row(batch, item.trial, node, str(error), item.draw)
+            rows.update(_group_rows(batch, half, node))
+        except Exception as error:  # noqa: BLE001
+            failed.append((half, error))
+    for half, error in failed:
+        if len(half) == 1:
+            item = half[0]
+            rows[item.trial.key] = error_row(batch, item.trial, node, describe(error), item.draw)
+        elif len(failed) == 2:
+            rows.update({key: row for item in half for key, row in _run_group(batch, [item], node).items()})
         else:
-            rows[item.trial.key] = _row(batch, item, result, score, node, run_s)
+            rows.update(_run_halves(batch, half, node))
     return rows
 
 
-def _check_cells(values: dict, declared: dict, part: str) -> None:
-    """A sampler's or referee's values fit the columns it declares (ValueError naming the first that does not: a
-    value its column cannot hold as it is, NaN or 2.7 in an int column, "no" in a bool one); checked in the
-    worker, so that the trial is an error row (written as the table's cells, a bad value stopped the whole sweep,
-    on every resume)."""
-    for name, kind in declared.items():
-        try:
-            cell(flat(values.get(name)), type_name(kind))
-        except ValueError as error:
-            raise ValueError(f"{part} column {name}: {error}") from None
+def _group_rows(batch: Batch, group: list[_Drawn], node: str) -> dict[str, dict]:
+    """The group's rows, by key, from one Simulation of them all (raises what it raises); a trial whose referee
+    values its columns cannot hold is an error row."""
+    started = time.perf_counter()
+    results, scores = _simulate(batch, group)
+    run_s = (time.perf_counter() - started) / len(group)
+    return {item.trial.key: _scored_row(batch, item, result, score, node, run_s)
+            for item, result, score in zip(group, results, scores)}
+
+
+def _scored_row(batch: Batch, item: _Drawn, result, score: dict, node: str, run_s: float) -> dict:
+    referee = part_params("referee", batch.conditions[item.trial.condition].referee)[0]
+    try:
+        score = checked_cells(score, batch.columns, f"referee {referee.name}")
+    except ValueError as error:
+        return error_row(batch, item.trial, node, str(error), item.draw)
+    return _row(batch, item, result, score, node, run_s)
+
+
+def checked_cells(values: dict, columns: dict[str, str], part: str) -> dict:
+    """A sampler's or referee's values as the table's cells (numpy scalars as Python values), each checked against
+    its column's type (``columns``, the plan's): ValueError naming the first its column cannot hold as it is
+    (NaN or 2.7 in an int column, "no" in a bool one). Checked in the worker, so that the trial is an error row
+    (cast when the part was written, in the sweep's process, a bad value stopped the whole sweep, on every
+    resume). Values of no column are the part's own and are not written."""
+    cells = {name: flat(value) for name, value in values.items()}
+    for name, value in cells.items():
+        if name in columns:
+            try:
+                cell(value, columns[name])
+            except ValueError as error:
+                raise ValueError(f"{part} column {name}: {error}") from None
+    return cells
 
 
 def _simulate(batch: Batch, group: list[_Drawn], observers: list = ()) -> tuple[list, list[dict]]:
@@ -218,7 +254,7 @@ def _row(batch: Batch, item: _Drawn, result, score: dict, node: str, run_s: floa
     row = base_row(batch, item.trial, node)
     row.update(item.draw.columns)
     row.update(result.metrics.to_dict())
-    row.update({key: flat(value) for key, value in score.items()})
+    row.update(score)
     row.update(pose_columns("initial", item.draw.initial))
     row.update(pose_columns("goal", item.draw.goal))
     row.update(status="ok", error=None, run_s=run_s)
