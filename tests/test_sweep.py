@@ -763,6 +763,28 @@ def test_a_second_sweep_on_a_folder_being_written_is_refused(tmp_path):
     assert len(execute(again, workers=1).rows) == 2
 
 
+def study_with_parts(tmp_path, monkeypatch, modules: dict[str, str], body: str, duration_s: float = 0.1) -> Path:
+    """A study file under tmp_path whose samplers or referees (``module:Class``) come from ``modules`` ({name:
+    source}, written beside it, on this process's path and its workers'); ``body`` its YAML after its name and
+    duration, BASES standing for the face IBVS base."""
+    for name, source in modules.items():
+        (tmp_path / f"{name}.py").write_text(source)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: parts\nset: {{duration_s: {duration_s}}}\n" + body.replace("BASES", f"bases: {{ibvs: {SCENARIO}}}"))
+    return study
+
+
+def counted_runs(monkeypatch) -> list[int]:
+    """The sizes of the groups the worker simulates from now on, in order."""
+    from vsim.study import worker
+
+    runs, simulate = [], worker._simulate
+    monkeypatch.setattr(worker, "_simulate", lambda batch, group, *a: runs.append(len(group)) or simulate(batch, group, *a))
+    return runs
+
+
 BAD_CELLS = """
 import math
 from vsim.study.parts import Referee
@@ -781,11 +803,7 @@ def test_a_referee_value_its_column_cannot_hold_is_that_trials_error(tmp_path, m
     """Old: the values were cast to the columns' types when the part was written, in the sweep's own process:
     int(nan) stopped the whole sweep with a traceback (and again on every resume), 2.7 was stored as 2 and "no"
     as True. Now the trial is an error row naming the column and the value; the others are as they were."""
-    (tmp_path / "badcells.py").write_text(BAD_CELLS)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
-    study = tmp_path / "study.yaml"
-    study.write_text(f"name: cells\nbases: {{ibvs: {SCENARIO}}}\nset: {{duration_s: 0.3}}\nreferee: {{name: 'badcells:Cells'}}\n")
+    study = study_with_parts(tmp_path, monkeypatch, {"badcells": BAD_CELLS}, "BASES\nreferee: {name: 'badcells:Cells'}\n", 0.3)
     outcome = execute(prepare(load_study(study, trials=8), tmp_path / "out"), workers=1)
     errors = {row["seed"] % 4: row["error"] for row in outcome.rows if row["status"] == "error"}
     assert errors == {
@@ -813,16 +831,9 @@ class FailsOnSeed5(Referee):
 def test_the_trials_beside_a_failing_one_stay_batched(tmp_path, monkeypatch):
     """Old: a group of 16 with one faulty trial was run again trial by trial (16 more runs, 5x the group's time at
     64); now as halves, recursively (8 runs more here), and the other trials' rows are those of a clean run."""
-    from vsim.study import worker
-
-    (tmp_path / "failing.py").write_text(FAILING_REFEREE)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
-    runs, simulate = [], worker._simulate
-    monkeypatch.setattr(worker, "_simulate", lambda batch, group, *a: runs.append(len(group)) or simulate(batch, group, *a))
-    study = tmp_path / "study.yaml"
-    study.write_text(f"name: failing\nbases: {{ibvs: {SCENARIO}}}\nset: {{duration_s: 0.3}}\nreferee: {{name: 'failing:FailsOnSeed5'}}\n")
-    outcome = execute(prepare(load_study(study, trials=16), tmp_path / "out", ), workers=1)
+    study = study_with_parts(tmp_path, monkeypatch, {"failing": FAILING_REFEREE}, "BASES\nreferee: {name: 'failing:FailsOnSeed5'}\n", 0.3)
+    runs = counted_runs(monkeypatch)
+    outcome = execute(prepare(load_study(study, trials=16), tmp_path / "out"), workers=1)
     assert runs == [16, 8, 8, 4, 4, 2, 2, 1, 1]  # seed 5 is trial 5: 0-15; 0-7, 8-15; 0-3, 4-7; 4-5, 6-7; 4, 5
     assert [row["seed"] for row in outcome.rows if row["status"] == "error"] == [5]
     clean = execute(prepare(load_study(SCENARIO, cli_set=["duration_s=0.3"], trials=16), tmp_path / "clean"), workers=1)
@@ -845,15 +856,8 @@ class AlwaysFails(Referee):
 def test_a_group_that_fails_throughout_runs_its_trials_alone_after_one_split(tmp_path, monkeypatch):
     """Halving a group whose every trial fails ran 2n - 1 groups (127 for 64, 3x the time of trial by trial); once
     both halves fail, each trial runs alone: n + 3 runs."""
-    from vsim.study import worker
-
-    (tmp_path / "allfail.py").write_text(ALL_FAIL)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
-    runs, simulate = [], worker._simulate
-    monkeypatch.setattr(worker, "_simulate", lambda batch, group, *a: runs.append(len(group)) or simulate(batch, group, *a))
-    study = tmp_path / "study.yaml"
-    study.write_text(f"name: allfail\nbases: {{ibvs: {SCENARIO}}}\nset: {{duration_s: 0.1}}\nreferee: {{name: 'allfail:AlwaysFails'}}\n")
+    study = study_with_parts(tmp_path, monkeypatch, {"allfail": ALL_FAIL}, "BASES\nreferee: {name: 'allfail:AlwaysFails'}\n")
+    runs = counted_runs(monkeypatch)
     outcome = execute(prepare(load_study(study, trials=8), tmp_path / "out"), workers=1)
     assert runs == [8, 4, 4, 1, 1, 1, 1, 1, 1, 1, 1]
     assert all(row["status"] == "error" and row["error"].startswith("RuntimeError: a referee bug") for row in outcome.rows)
@@ -892,29 +896,20 @@ class ArrayColumn(ScenarioSampler):
 """
 
 
-def _parts_study(tmp_path, monkeypatch, parts: str) -> Path:
-    (tmp_path / "twotypes.py").write_text(TWO_TYPES)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
-    study = tmp_path / "study.yaml"
-    study.write_text(f"name: parts\nset: {{duration_s: 0.1}}\n{parts.replace('BASES', f'bases: {{ibvs: {SCENARIO}}}')}")
-    return study
-
-
 def test_a_column_two_parts_declare_takes_one_type_or_is_refused(tmp_path, monkeypatch):
     """Old: the table's type was the last part's (0.5 of a float column declared int by another part stored as 0;
     with the cells checked against each part's own type, the write stopped the sweep)."""
-    study = _parts_study(tmp_path, monkeypatch, "parts:\n  - {name: a, BASES, referee: {name: 'twotypes:Half'}}\n  - {name: b, BASES, referee: {name: 'twotypes:Whole'}}\n")
+    study = study_with_parts(tmp_path, monkeypatch, {"twotypes": TWO_TYPES}, "parts:\n  - {name: a, BASES, referee: {name: 'twotypes:Half'}}\n  - {name: b, BASES, referee: {name: 'twotypes:Whole'}}\n")
     outcome = execute(prepare(load_study(study, trials=1), tmp_path / "out"), workers=1)
     assert sorted(row["score"] for row in outcome.rows) == [0.5, 1.0]  # int and float: double
-    study = _parts_study(tmp_path, monkeypatch, "parts:\n  - {name: a, BASES, referee: {name: 'twotypes:Half'}}\n  - {name: b, BASES, referee: {name: 'twotypes:Flagged'}}\n")
+    study = study_with_parts(tmp_path, monkeypatch, {"twotypes": TWO_TYPES}, "parts:\n  - {name: a, BASES, referee: {name: 'twotypes:Half'}}\n  - {name: b, BASES, referee: {name: 'twotypes:Flagged'}}\n")
     with pytest.raises(StudyError, match="^column score: referee half declares it double and referee flagged bool; give the two one type$"):
         prepare(load_study(study, trials=1), tmp_path / "refused")
 
 
 def test_a_sampler_column_of_numpy_zero_d_arrays_is_written_as_numbers(tmp_path, monkeypatch):
     """Old: np.asarray(x) passed the check (of its flattened value) and the unflattened array stopped the write."""
-    study = _parts_study(tmp_path, monkeypatch, "BASES\nsampler: {name: 'twotypes:ArrayColumn'}\n")
+    study = study_with_parts(tmp_path, monkeypatch, {"twotypes": TWO_TYPES}, "BASES\nsampler: {name: 'twotypes:ArrayColumn'}\n")
     outcome = execute(prepare(load_study(study, trials=3), tmp_path / "out"), workers=1)
     assert [row["spread"] for row in outcome.rows] == [0.0, 0.25, 0.5]
 
@@ -936,12 +931,8 @@ class Count(ScenarioSampler):
 def test_vsim_trial_says_what_the_table_holds_of_a_trial_whose_cells_it_refused(tmp_path, monkeypatch, capsys):
     """Old: vsim trial of a trial whose sampler column was 2.7 (an int column) was a ValueError traceback, and of
     one whose referee values the table refused printed them as an ok row (the table's row: an error)."""
-    (tmp_path / "baddraws.py").write_text(BAD_DRAWS)
-    (tmp_path / "badcells.py").write_text(BAD_CELLS)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    study = tmp_path / "study.yaml"
-    study.write_text(f"name: draws\nbases: {{ibvs: {SCENARIO}}}\nset: {{duration_s: 0.1}}\nsampler: {{name: 'baddraws:Count'}}\n"
-                     "referee: {name: 'badcells:Cells'}\n")
+    study = study_with_parts(tmp_path, monkeypatch, {"baddraws": BAD_DRAWS, "badcells": BAD_CELLS},
+                             "BASES\nsampler: {name: 'baddraws:Count'}\nreferee: {name: 'badcells:Cells'}\n")
     assert main(["trial", str(study), "ibvs", "1", "--quiet"]) == 2
     assert capsys.readouterr().err == ("error: INDEX 1: sampler count column count: 2.7 is not a whole number (the table's "
                                        "row of this trial is an error)\n")
