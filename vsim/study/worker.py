@@ -133,7 +133,8 @@ def replay_trial(batch: Batch, observers: list) -> tuple[dict, object]:
         raise StudyError(f"INDEX {trial.index}: {error} (the table's row of this trial is an error)") from None
     started = time.perf_counter()
     (result,), (score,) = _simulate(batch, [item], observers)
-    return _scored_row(batch, item, result, score, socket.gethostname(), time.perf_counter() - started), result
+    row = _scored_row(batch, item, result, score, socket.gethostname(), time.perf_counter() - started, _referee_name(batch, item))
+    return row, result
 
 
 def _draw(batch: Batch, trial: TrialTask, samplers: dict) -> _Drawn:
@@ -202,14 +203,20 @@ def _group_rows(batch: Batch, group: list[_Drawn], node: str) -> dict[str, dict]
     started = time.perf_counter()
     results, scores = _simulate(batch, group)
     run_s = (time.perf_counter() - started) / len(group)
-    return {item.trial.key: _scored_row(batch, item, result, score, node, run_s)
+    referee = _referee_name(batch, group[0])  # one a group: its trials share it
+    return {item.trial.key: _scored_row(batch, item, result, score, node, run_s, referee)
             for item, result, score in zip(group, results, scores)}
 
 
-def _scored_row(batch: Batch, item: _Drawn, result, score: dict, node: str, run_s: float) -> dict:
-    referee = part_params("referee", batch.conditions[item.trial.condition].referee)[0]
+def _referee_name(batch: Batch, item: _Drawn) -> str:
+    return part_params("referee", batch.conditions[item.trial.condition].referee)[0].name
+
+
+def _scored_row(batch: Batch, item: _Drawn, result, score: dict, node: str, run_s: float, referee: str) -> dict:
+    """A finished trial's row, or its error row where its referee's values (``referee``: its name) cannot be the
+    table's cells."""
     try:
-        score = checked_cells(score, batch.columns, f"referee {referee.name}")
+        score = checked_cells(score, batch.columns, f"referee {referee}")
     except ValueError as error:
         return error_row(batch, item.trial, node, str(error), item.draw)
     return _row(batch, item, result, score, node, run_s)
