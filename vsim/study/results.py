@@ -251,20 +251,19 @@ def held_alone(out: Path):
         descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
     except OSError as error:
         raise StudyError(f"--out {out}: its {LOCK} cannot be opened ({error.strerror}); remove it") from None
-    handle = os.fdopen(descriptor, "w")
     try:
         if not stat.S_ISREG(os.fstat(descriptor).st_mode):
             raise StudyError(f"--out {out}: its {LOCK} is not a regular file; remove it")
         if fcntl is not None:
             try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 raise StudyError(
                     f"--out {out}: another vsim sweep is writing to it; wait for it to end, or give another --out"
                 ) from None
         yield
     finally:
-        handle.close()
+        os.close(descriptor)
 
 
 def being_written(out: Path) -> bool:
