@@ -265,3 +265,23 @@ def test_assigning_rows_writes_every_field_by_name_and_refuses_other_fields():
     for other in (("b", "a"), ("a", "c")):
         with pytest.raises(ValueError, match="the fields differ"):
             into.assign([0], frame(7.0, other))
+
+
+def test_a_runs_trajectory_records_when_each_measured_frame_was_taken():
+    """At 10 Hz with one frame of latency, a 100 Hz loop is handed frame 0 until 0.2 s (its stand-in before frame 1
+    arrives), then each frame one frame late: the trajectory's measured_time says so, step by step."""
+    from vsim.run.runner import Simulation, run_simulation
+    from vsim.run.scenario import load_scenario
+
+    scenario = load_scenario("scenarios/quickstart.yaml", [
+        "sensing.mode=analytic", "sensing.rate_hz=10", "sensing.latency_frames=1", "duration_s=0.5",
+        "dynamics.dt=0.001", "dynamics.control_period_steps=10", "termination.stop_on_convergence=false",
+    ])
+    simulation = Simulation(scenario, seeds=[scenario.seed])
+    try:
+        trajectory = run_simulation(simulation)[0].trajectory
+    finally:
+        simulation.close()
+    taken = np.maximum(np.floor(trajectory.time * 10 + 1e-6) / 10 - 0.1, 0.0)
+    assert len(trajectory) == 51 and np.allclose(trajectory.measured_time, taken, atol=1e-9)
+    assert trajectory.measured_time[25] == pytest.approx(0.1) and np.all(trajectory.measured_time <= trajectory.time)

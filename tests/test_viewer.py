@@ -189,7 +189,21 @@ def test_a_file_that_is_not_a_saved_run(tmp_path):
     for name in ("text.npz", "other.npz", "missing.npz"):
         with pytest.raises(ScenarioError, match="not a saved vsim run.*vsim run --trajectory RUN.npz"):
             load_run(tmp_path / name)
-    assert FORMAT == "vsim-run-1"
+    assert FORMAT == "vsim-run-2"
+
+
+def test_a_run_saved_before_frame_times_were_recorded_reads_with_them_unknown(saved, tmp_path):
+    """vsim-run-1 files (before 2026-12-25) have no measured_time: read back with NaN there, the rest as saved."""
+    scenario, result, path = saved
+    with np.load(path) as archive:
+        arrays = {key: archive[key] for key in archive.files if key != "measured_time"}
+    np.savez(tmp_path / "old.npz", **{**arrays, "format": np.array("vsim-run-1")})
+    old = load_run(tmp_path / "old.npz").trajectory
+    assert np.isnan(old.measured_time).all() and old.measured_time.shape == (len(result.trajectory),)
+    np.testing.assert_array_equal(old.measured_pixels, result.trajectory.measured_pixels)
+    np.savez(tmp_path / "lacking.npz", **{**arrays, "format": np.array(FORMAT)})
+    with pytest.raises(ScenarioError, match="not of format vsim-run-2"):
+        load_run(tmp_path / "lacking.npz")
 
 
 def test_run_saves_a_trajectory_that_view_replays(tmp_path, monkeypatch, capsys):

@@ -4,7 +4,8 @@ The file is one numpy ``.npz`` archive (no pickles): ``format`` (:data:`FORMAT`)
 scenario as YAML, overrides applied: it rebuilds the exact scene), ``seed``, ``command_kind``, every
 :class:`~vsim.run.trajectory.Trajectory` array under its field's name and each controller-internal
 series as ``info_<key>``. :func:`load_run` gives back the same scenario and trajectory, bit for bit.
-It is written atomically (:mod:`vsim.run.atomic`).
+It is written atomically (:mod:`vsim.run.atomic`). A file of the format before (``vsim-run-1``, without
+``measured_time``) is read with each frame's time unknown (NaN).
 """
 from __future__ import annotations
 
@@ -20,7 +21,9 @@ from vsim.run.atomic import atomic_output
 from vsim.run.scenario import FILE_KINDS, Scenario, ScenarioError, dump_scenario, parse_scenario, parse_yaml
 from vsim.run.trajectory import Trajectory
 
-FORMAT = "vsim-run-1"
+FORMAT = "vsim-run-2"
+#: The arrays each earlier format lacks, read as NaN: vsim-run-1 did not record when each measured frame was taken.
+_EARLIER_FORMATS = {"vsim-run-1": ("measured_time",)}
 SUFFIX = ".npz"
 _INFO = "info_"
 _FIELDS = ("scenario", "seed", "command_kind")
@@ -61,9 +64,14 @@ def load_run(path: str | Path) -> SavedRun:
             stored = {key: archive[key] for key in archive.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise _not_a_run(path, str(error)) from None
-    if str(stored.get("format", "")) != FORMAT or any(name not in stored for name in (*_ARRAYS, *_FIELDS)):
+    written_as = str(stored.get("format", ""))
+    lacking = _EARLIER_FORMATS.get(written_as, ())
+    if (written_as != FORMAT and not lacking) or any(
+        name not in stored for name in (*_ARRAYS, *_FIELDS) if name not in lacking
+    ):
         raise _not_a_run(path, f"not of format {FORMAT}")
     steps = stored["time"].shape[0] if stored["time"].ndim else -1
+    stored.update({name: np.full(max(steps, 0), np.nan) for name in lacking})
     shapes = {"time": (steps,), "camera_in_world": (steps, 4, 4), "target_in_camera": (steps, 4, 4), "twist": (steps, 6)}
     wrong = [name for name, shape in shapes.items() if stored[name].shape != shape]
     if wrong or any(stored[name].shape[:1] != (steps,) for name in _ARRAYS):

@@ -27,6 +27,7 @@ class StepRecord(NamedTuple):
     command: np.ndarray  # (n, 6) as the controller gave it
     valid: np.ndarray  # (n,) whether the controller could act
     measured_pixels: np.ndarray  # (n, P, 2), NaN where missing
+    measured_time: np.ndarray  # (n,) when the frame the controller was handed was taken (earlier: a held or late frame)
     true_pixels: np.ndarray  # (n, P, 2) exact projection, NaN behind the camera
     visible: np.ndarray  # (n, P) truly visible
     in_image: np.ndarray  # (n, P)
@@ -39,8 +40,8 @@ class StepRecord(NamedTuple):
         view = truth.view
         return cls(
             truth.worlds, truth.time, truth.target_in_camera.matrix(), truth.camera_in_world.matrix(), truth.twist,
-            np.asarray(command.value, dtype=float), command.valid, measurement.pixels, view.pixels, view.visible,
-            view.in_image, view.unoccluded, view.depth, command.info,
+            np.asarray(command.value, dtype=float), command.valid, measurement.pixels, measurement.time, view.pixels,
+            view.visible, view.in_image, view.unoccluded, view.depth, command.info,
         )
 
     def row(self, world: int) -> "StepRecord":
@@ -62,6 +63,7 @@ class Trajectory:
     command: np.ndarray
     valid: np.ndarray
     measured_pixels: np.ndarray
+    measured_time: np.ndarray
     true_pixels: np.ndarray
     visible: np.ndarray
     in_image: np.ndarray
