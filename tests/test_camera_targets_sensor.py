@@ -77,8 +77,7 @@ def test_face_turned_away_is_occluded():
     face = PolyhedronFace()
     facing = Pose(rot_y(0.3), [0, 0, 1.0])
     away = Pose(rot_y(np.pi), [0, 0, 1.0])
-    assert face.facing(facing) and face.unoccluded(facing).all()
-    assert not face.facing(away) and not face.unoccluded(away).any()
+    assert face.unoccluded(facing).all() and not face.unoccluded(away).any()
     # Edge-on: the camera lies in the face plane.
     edge_on = Pose(rot_y(np.pi / 2), [0, 0, 1.0])
     assert not face.unoccluded(edge_on).any()

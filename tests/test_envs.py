@@ -300,6 +300,26 @@ def test_pickled_env_behaves_the_same():
 
 
 # -- the env is the runner's parts --------------------------------------------------------------
+def test_a_goal_feature_not_seen_is_no_goal_pixel_and_no_error():
+    """A goal whose measurement lacks features (require_all_visible off, the target half out of the image): the
+    goal part is 0 there and goal_visible says so, the error is 0 there, and the measurement rebuilt from the
+    observation lacks them too (it was a seen goal at pixel (0, 0) that the error was measured against)."""
+    env = make("vsim/Servo-v0", scenario=scenario_dict("truncated_pyramid", goal={"require_all_visible": False}))
+    env.reset(seed=0)
+    goal = env.goal_pose.matrix()
+    goal[0, 3] += 0.3
+    observation, _ = env.reset(seed=0, options={"goal": goal})
+    missing = ~env.goal_measurement.visible[0]
+    assert 0 < missing.sum() < len(missing)
+    parts = env.layout.split(observation)
+    assert np.array_equal(parts["goal_visible"] > 0.5, ~missing)
+    assert np.all(parts["goal_pixels"].reshape(-1, 2)[missing] == 0.0)
+    assert np.all(parts["error"].reshape(-1, 2)[missing] == 0.0) and np.any(parts["error"].reshape(-1, 2)[~missing] != 0)
+    _, rebuilt, _ = env.measurement_from_features(observation)
+    assert np.array_equal(rebuilt.visible[0], ~missing) and np.isnan(rebuilt.pixels[0][missing]).all()
+    assert np.allclose(rebuilt.pixels[0][~missing], env.goal_measurement.pixels[0][~missing], atol=1e-4)
+
+
 def test_the_observation_is_the_sensors_view_of_the_true_state():
     env = make("vsim/ServoPyramid-v0")
     observation, _ = env.reset(seed=3)
@@ -599,7 +619,7 @@ def test_kinematic_twist_env_follows_the_action_exactly():
     expected = action.astype(float) * env.episodes.action_scale
     assert np.allclose(env.camera_twist[0], expected, atol=1e-12)
     structure = env.observation_structure
-    start = structure["pixels"] + structure["goal_pixels"] + structure["error"] + structure["visible"]
+    start = sum(structure[part] for part in ("pixels", "goal_pixels", "error", "visible", "goal_visible"))
     assert np.allclose(observation[start : start + 6], action, atol=1e-6)  # twist over the same unit-action scale
 
 

@@ -159,7 +159,7 @@ def test_line_of_sight_range_is_exactly_the_facing_set():
     H = random_poses(rng, 2000, spread=0.3)
     q = chart.to_coords(H)
     in_euler_box = np.all(np.abs(q[:, 3:5]) < np.pi / 2, axis=1)
-    assert np.array_equal(in_euler_box, chart.facing(H)) and np.array_equal(in_euler_box, TARGET.facing(H))
+    assert np.array_equal(in_euler_box, chart.facing(H)) and np.array_equal(in_euler_box, TARGET.unoccluded(H).all(axis=-1))
     assert 0.2 < in_euler_box.mean() < 0.8  # both sides are well sampled
 
 

@@ -137,7 +137,7 @@ def test_nf_kinematic_converges_from_far_keeping_every_feature_visible():
     start = batch(FAR_START)
     assert start.distance_to(GOAL)[0][0] > 0.9 and start.distance_to(GOAL)[1][0] > 2.5
     assert all(m.all_visible.all() for m in measurements)
-    assert all(FACE.facing(H).all() for H in poses)
+    assert all(FACE.unoccluded(H).all() for H in poses)
     phi = np.array([c.info["phi"][0] for c in commands])
     assert phi[0] > 0.8 and np.all(np.diff(phi) <= 1e-12)
     translation, rotation = poses[-1].distance_to(GOAL)

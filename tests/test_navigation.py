@@ -11,6 +11,7 @@ from vsim.math.navigation import (
     product_nf,
     product_nf_weights,
     sigma,
+    sigma_derivative,
 )
 
 STEP = 1e-6
@@ -102,6 +103,12 @@ def test_interval_nf_gradient_goal_and_ends():
 def test_sigma_maps_half_line_to_unit_interval():
     assert sigma(0.0) == 0.0 and sigma(1.0) == 0.5
     assert 1.0 - sigma(1e9) < 1e-8
+
+
+def test_sigma_derivative_is_the_central_difference_of_sigma():
+    x, step = np.array([0.0, 0.3, 2.0, 40.0]), 1e-6
+    numeric = (sigma(x + step) - sigma(np.maximum(x - step, 0.0))) / (x + step - np.maximum(x - step, 0.0))
+    assert np.allclose(sigma_derivative(x), numeric, rtol=1e-6, atol=1e-9)
 
 
 def test_product_nf_matches_formula_and_its_gradient():

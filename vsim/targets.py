@@ -369,13 +369,10 @@ class PolyhedronFace(TagPerFeature):
         """Outward normal of the feature face, in the body frame."""
         return np.array([0.0, 0.0, -1.0])
 
-    def facing(self, target_in_camera: Pose) -> np.ndarray:
-        """Paper 000's facing condition T . r3 > 0 (the face's outside holds the pinhole)."""
-        return (target_in_camera.d * target_in_camera.R[..., :, 2]).sum(axis=-1) > 1e-9
-
     @cached_property
     def occluding_planes(self) -> OccludingPlanes:
-        """The feature face: every feature is seen iff the pinhole is outside it (:meth:`facing`)."""
+        """The feature face: every feature is seen iff the pinhole is outside it, paper 000's facing condition
+        T . r3 > 0 (:meth:`vsim.math.face_chart.FaceChart.facing`), 1e-9 m clear of the plane."""
         return OccludingPlanes.single(self.face_normal, 1e-9, self.num_features)
 
     @property

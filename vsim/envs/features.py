@@ -10,12 +10,13 @@ pixels          2P       current feature pixels (u, v) as ``2 u / width - 1``, `
                          pixel u's centre is at u; a measurement can lie just outside it, with
                          pixel noise or undistorted from a lens's distortion), clipped to [-2, 2];
                          0 where the feature is not seen
-goal_pixels     2P       the goal features, the same way
+goal_pixels     2P       the goal features, the same way (0 where the goal's measurement lacks one)
 error           2P       the image error e = pixels - goal_pixels on the signed log scale of
                          :func:`log_scale`, in [-1, 1]: 1 px (on a 640 px wide image) reads 0.11,
                          10 px 0.37, 100 px 0.72, so the last pixels of it still move a policy
-                         (the reward's cost c(e) is the same scale); 0 where not seen
+                         (the reward's cost c(e) is the same scale); 0 where not seen now or at the goal
 visible         P        1 where the feature is seen, else 0
+goal_visible    P        1 where the goal's measurement has the feature, else 0
 twist           6        the camera body's own twist over (max_linear_speed, max_angular_speed),
                          clipped to [-2, 2]
 outline         6        marked sphere only: centre pixel of the sphere (clipped to [-2, 2]) and
@@ -78,7 +79,7 @@ class FeatureLayout:
         self.twist_scale = np.asarray(twist_scale, dtype=float)
         self.parts = {
             "pixels": 2 * num_features, "goal_pixels": 2 * num_features, "error": 2 * num_features,
-            "visible": num_features, "twist": 6,
+            "visible": num_features, "goal_visible": num_features, "twist": 6,
         }
         if sphere:
             self.parts["outline"] = 6
@@ -90,15 +91,23 @@ class FeatureLayout:
     def space(self) -> spaces.Box:
         bounds = {
             "pixels": (-PIXEL_CLIP, PIXEL_CLIP), "goal_pixels": (-PIXEL_CLIP, PIXEL_CLIP), "visible": (0.0, 1.0),
-            "twist": (-TWIST_CLIP, TWIST_CLIP), "outline": (-OUTLINE_CLIP, OUTLINE_CLIP),
+            "goal_visible": (0.0, 1.0), "twist": (-TWIST_CLIP, TWIST_CLIP), "outline": (-OUTLINE_CLIP, OUTLINE_CLIP),
         }
         low = np.concatenate([np.full(size, bounds.get(part, (-1.0, 1.0))[0]) for part, size in self.parts.items()])
         high = np.concatenate([np.full(size, bounds.get(part, (-1.0, 1.0))[1]) for part, size in self.parts.items()])
         return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
+    @property
+    def goal_size(self) -> int:
+        """The size of a goal part (:meth:`goal_part`)."""
+        return self.parts["goal_pixels"] + self.parts["goal_visible"] + (3 if "outline" in self.parts else 0)
+
     def goal_part(self, goal: Measurement) -> np.ndarray:
-        """(n, 2P [+ 3]) the goal's pixels (and outline) part of the rows."""
-        parts = [clipped(np.nan_to_num(goal.pixels), self.camera).reshape(len(goal), -1)]
+        """(n, 3P [+ 3]) the goal's pixels (0 where it lacks a feature), which it has, and its outline: what a row
+        shows of the goal."""
+        seen = goal.visible
+        pixels = np.where(seen[..., None], clipped(np.where(seen[..., None], goal.pixels, 0.0), self.camera), 0.0)
+        parts = [pixels.reshape(len(goal), -1), seen.astype(float)]
         if "outline" in self.parts:
             parts.append(sphere_outline(goal, self.camera))
         return np.concatenate(parts, axis=1)
@@ -109,12 +118,13 @@ class FeatureLayout:
         seen = measurement.visible
         pixels = np.where(seen[..., None], clipped(measurement.pixels, self.camera), 0.0).reshape(count, -1)
         twist = np.clip(twist / self.twist_scale, -TWIST_CLIP, TWIST_CLIP)
-        points = goal_part[:, : self.parts["goal_pixels"]]
-        seen_twice = np.repeat(seen, 2, axis=1)
+        pixel_size, size = self.parts["goal_pixels"], self.parts["goal_pixels"] + self.parts["goal_visible"]
+        points, goal_seen = goal_part[:, :pixel_size], goal_part[:, pixel_size:size]
+        seen_twice = np.repeat(seen & (goal_seen > 0.5), 2, axis=1)
         error = np.where(seen_twice, log_scale(pixels - points), 0.0)
-        parts = [pixels, points, error, seen.astype(float), twist]
+        parts = [pixels, points, error, seen.astype(float), goal_seen, twist]
         if "outline" in self.parts:
-            parts += [sphere_outline(measurement, self.camera), goal_part[:, self.parts["goal_pixels"] :]]
+            parts += [sphere_outline(measurement, self.camera), goal_part[:, size:]]
         return np.concatenate(parts, axis=1).astype(np.float32)
 
     def split(self, rows: np.ndarray) -> dict[str, np.ndarray]:
@@ -126,8 +136,8 @@ class FeatureLayout:
     def measurements(self, rows: np.ndarray, time: np.ndarray) -> tuple[Measurement, Measurement, np.ndarray]:
         """(current measurement, goal measurement, camera twists) rebuilt from features observations (n, size).
 
-        Pixels come back from the normalised values (NaN where not seen); the goal features are all
-        seen; the twist is the observation's, clipped as it is there. No pose or sphere image:
+        Pixels come back from the normalised values (NaN where not seen, now or at the goal); the twist is the
+        observation's, clipped as it is there. No pose or sphere image:
         controllers that need one run PnP, or cannot act.
         """
         parts = self.split(np.atleast_2d(rows))
@@ -135,7 +145,8 @@ class FeatureLayout:
         worlds = np.arange(count)
         visible = parts["visible"] > 0.5
         pixels = np.where(visible[..., None], from_normalised(parts["pixels"].reshape(count, -1, 2), self.camera), np.nan)
+        goal_visible = parts["goal_visible"] > 0.5
         goal_pixels = from_normalised(parts["goal_pixels"].reshape(count, -1, 2), self.camera)
         current = Measurement(np.asarray(time, dtype=float), pixels, visible, worlds)
-        goal = Measurement(np.zeros(count), goal_pixels, np.ones(visible.shape, dtype=bool), worlds)
+        goal = Measurement(np.zeros(count), np.where(goal_visible[..., None], goal_pixels, np.nan), goal_visible, worlds)
         return current, goal, parts["twist"] * self.twist_scale

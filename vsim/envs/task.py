@@ -76,7 +76,7 @@ class ServoTask:
         self.camera, self.target = episodes.camera, episodes.target
         self.rho = self.target.rho if isinstance(self.target, MarkedSphere) else None
         self.layout = FeatureLayout(self.camera, self.target.num_features, self.rho is not None, twist_scale)
-        self.goal_part = np.zeros((count, self.layout.parts["goal_pixels"] + (3 if self.rho is not None else 0)))
+        self.goal_part = np.zeros((count, self.layout.goal_size))
         self.goal_points = np.zeros((count, self.target.num_features + (self.rho is not None), 2))
         self.goal_radius = np.ones(count)
         width, height = image_size

@@ -61,6 +61,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vsim.math.linear import least_squares
+from vsim.math.navigation import sigma, sigma_derivative
 from vsim.math.se3 import Pose, hat
 
 ROTATION_REFERENCES = ("line_of_sight", "apex")
@@ -339,16 +340,16 @@ def nf_tilde(x: np.ndarray) -> np.ndarray:
 
 
 def nf_value(x: np.ndarray) -> np.ndarray:
-    """Eq. (3): phi = phi~ / (1 + phi~), equal to 1 on and outside the boundary ||x||_inf = 1; (...)."""
+    """Eq. (3): phi = sigma(phi~) = phi~ / (1 + phi~), equal to 1 on and outside the boundary ||x||_inf = 1; (...)."""
     inside = inside_box(x)
     tilde = nf_tilde(np.where(inside[..., None], x, 0.0))
-    return np.where(inside, tilde / (1.0 + tilde), 1.0)
+    return np.where(inside, sigma(tilde), 1.0)
 
 
 def nf_gradient(x: np.ndarray) -> np.ndarray:
     """Gradient (..., 6) of eq. (3) w.r.t. (x1..x5, theta); zero on and outside the boundary.
 
-    d phi / d phi~ = 1 / (1 + phi~)^2 and, with D = prod (1 - x_i^2),
+    d phi / d phi~ = sigma'(phi~) = 1 / (1 + phi~)^2 and, with D = prod (1 - x_i^2),
     d phi~/dx_i = 2 x_i / D + phi~ 2 x_i / (1 - x_i^2),  d phi~/d theta = sin(theta) / D.
     """
     inside = inside_box(x)
@@ -356,7 +357,7 @@ def nf_gradient(x: np.ndarray) -> np.ndarray:
     one_minus = 1.0 - x[..., :5] ** 2
     denominator = np.prod(one_minus, axis=-1)[..., None]
     tilde = nf_tilde(x)[..., None]
-    weight = 1.0 / (1.0 + tilde) ** 2
+    weight = sigma_derivative(tilde)
     intervals = weight * 2.0 * x[..., :5] * (1.0 / denominator + tilde / one_minus)
     angle = weight * np.sin(x[..., 5:]) / denominator
     return np.where(inside[..., None], np.concatenate([intervals, angle], axis=-1), 0.0)

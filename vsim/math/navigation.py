@@ -55,8 +55,13 @@ def interval_nf(zeta: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def sigma(x):
-    """The diffeomorphism sigma(x) = x / (1 + x) of [0, inf] onto [0, 1] used in eq. (37)."""
+    """The diffeomorphism sigma(x) = x / (1 + x) of [0, inf] onto [0, 1] used in eq. (37) (and paper 000's eq. 3)."""
     return x / (1.0 + x)
+
+
+def sigma_derivative(x):
+    """sigma'(x) = 1 / (1 + x)^2."""
+    return 1.0 / ((1.0 + x) * (1.0 + x))
 
 
 def product_nf_weights(values, gains) -> tuple[np.ndarray, np.ndarray]:
@@ -73,8 +78,7 @@ def product_nf_weights(values, gains) -> tuple[np.ndarray, np.ndarray]:
     saturated = np.max(values, axis=-1) >= 1.0
     inside = np.where(saturated[..., None], 0.0, values)  # keeps 1 / (1 - phi) finite on the saturated rows
     chi = np.sum(gains * inside / (1.0 - inside), axis=-1)
-    dsigma = 1.0 / ((1.0 + chi) * (1.0 + chi))
-    weights = dsigma[..., None] * gains / ((1.0 - inside) * (1.0 - inside))
+    weights = sigma_derivative(chi)[..., None] * gains / ((1.0 - inside) * (1.0 - inside))
     return np.where(saturated, 1.0, sigma(chi)), np.where(saturated[..., None], 0.0, weights)
 
 

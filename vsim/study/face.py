@@ -123,12 +123,9 @@ def draw_coords(chart: FaceChart, box: Box, rng: np.random.Generator) -> np.ndar
 
 
 def in_visible_set(chart: FaceChart, camera, target, pose: Pose) -> bool:
-    """h^-1(H) inside the chart's box, every feature in the image, the face facing the pinhole."""
-    return bool(
-        chart.in_domain(chart.to_coords(pose))
-        and view_features(camera, target, pose).visible.all()
-        and target.facing(pose)
-    )
+    """h^-1(H) inside the chart's box and every feature visible: in the image, the face facing the pinhole (its
+    plane hides every feature otherwise)."""
+    return bool(chart.in_domain(chart.to_coords(pose)) and view_features(camera, target, pose).visible.all())
 
 
 def draw_pose(chart: FaceChart, camera, target, box: Box, rng: np.random.Generator) -> tuple[Pose, int]:
