@@ -121,6 +121,21 @@ def test_the_exported_xml_opens_in_mujoco_from_another_folder(tmp_path):
     assert done.stdout.split() == [str(model.ntex), str(model.nu)]
 
 
+@pytest.mark.parametrize("inertia", [
+    [0.25 * 0.05**2 / 12, 0.25 * 0.08**2 / 12, 0.25 * (0.05**2 + 0.08**2) / 12],  # a plate: Iz over Ix + Iy by 2.7e-20
+    [5.208333e-05, 0.0001333333, 0.0001854166],  # rigid, but not at 6 digits: 5.20833e-05 + 0.000133333 < 0.000185417
+])
+def test_a_thin_plates_inertia_runs_and_exports_a_file_mujoco_loads(tmp_path, inertia):
+    """Old: the first was a traceback in `vsim run` and `vsim export` (MuJoCo's exact A + B >= C against the
+    scenario's slack of 1e-12); the second exported (exit 0) a file MuJoCo refused to load."""
+    setting = f"dynamics.inertia=[{', '.join(repr(value) for value in inertia)}]"
+    assert main(["run", str(SCENARIO), "--quiet", "--set", "duration_s=0.05", "--set", setting]) == 0
+    out = tmp_path / "plate.xml"
+    assert main(["export", str(SCENARIO), str(out), "--quiet", "--set", setting]) == 0
+    exported = mujoco.MjModel.from_xml_path(str(out)).body("camera").inertia
+    assert np.allclose(exported, inertia, rtol=1e-5) and exported[0] + exported[1] >= exported[2]
+
+
 def test_export_refuses_a_path_that_is_not_xml(tmp_path, capsys):
     assert main(["export", str(SCENARIO), str(tmp_path / "scene.txt")]) == 2
     assert "error: OUT" in capsys.readouterr().err and not (tmp_path / "scene.txt").exists()

@@ -165,6 +165,19 @@ def test_a_keyword_of_the_wrong_kind_is_refused_by_name(keyword):
     assert expected in str(raised.value)
 
 
+def test_large_image_observations_are_rendered_less_finely_not_at_four_times_their_size():
+    """The eye view is rendered 4x finer and averaged down, up to 4096 pixels a side: an image_size of 4096 was
+    rendered at 16384 x 16384 (21 s, 5 GB a frame); now once, 2048 twice, 84 four times."""
+    from vsim.envs.views import Views
+
+    requested = []
+    views = Views.__new__(Views)
+    views.render = lambda world, camera, size: requested.append(size) or np.zeros((size[1], size[0], 3), np.uint8)
+    for size in ((84, 84), (2048, 1000), (1500, 4096)):
+        assert views.eye(0, size).shape == (size[1], size[0], 3)
+    assert requested == [(336, 336), (4096, 2000), (1500, 4096)]
+
+
 def test_a_goal_image_needs_an_image_observation():
     with pytest.raises(ValueError, match="goal_image: it stacks the goal view on the image observation"):
         ServoEnv(target="polyhedron_face", observation="features", goal_image=True)

@@ -5,8 +5,8 @@ multisampling; its fork check; the eye view hides the camera's own shell), at th
 ``image_size`` and ``render_size``; renderers are created on first use, in the process that
 renders, so no GL context exists before vector-env workers start.
 
-The eye view (the image observation) is rendered at EYE_SUPERSAMPLE times its size and averaged down
-(``cv2.INTER_AREA``): each pixel is the mean of the scene over its area, as a camera's pixel is, so a
+The eye view (the image observation) is rendered at EYE_SUPERSAMPLE times its size (fewer times, down to once,
+where that would pass MAX_EYE_RENDER pixels a side) and averaged down (``cv2.INTER_AREA``): each pixel is the mean of the scene over its area, as a camera's pixel is, so a
 tag's cells and the sphere's thin prints show as the grey levels they cover instead of aliasing away.
 At the default 84 x 84 a face tag covers about 10 x 10 pixels at the goal (0.6-0.9 m), a pyramid tag
 13 x 13, the marked sphere's disc about 700 pixels (its mark and arrow a few pixels each).
@@ -27,8 +27,15 @@ from vsim.sim.scene import CAMERA_NAME, OVERVIEW_CAMERA
 from vsim.sim.worlds import Worlds
 
 
-#: The eye view is rendered this many times finer in each direction and averaged down.
+#: The eye view is rendered this many times finer in each direction and averaged down ...
 EYE_SUPERSAMPLE = 4
+#: ... to at most this many pixels a side (an image_size of 4096 was rendered at 16384 x 16384: 21 s and 5 GB).
+MAX_EYE_RENDER = 4096
+
+
+def eye_supersample(size: tuple[int, int]) -> int:
+    """How many times finer an eye view of ``size`` (width, height) is rendered."""
+    return max(1, min(EYE_SUPERSAMPLE, MAX_EYE_RENDER // max(size)))
 
 
 class Views:
@@ -52,8 +59,9 @@ class Views:
         return renderer.render()
 
     def eye(self, world: int, size: tuple[int, int]) -> np.ndarray:
-        fine = self.render(world, CAMERA_NAME, (size[0] * EYE_SUPERSAMPLE, size[1] * EYE_SUPERSAMPLE))
-        return cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
+        factor = eye_supersample(size)
+        fine = self.render(world, CAMERA_NAME, (size[0] * factor, size[1] * factor))
+        return fine if factor == 1 else cv2.resize(fine, size, interpolation=cv2.INTER_AREA)
 
     def eyes(self, worlds: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         """The eye views of ``worlds`` (n, height, width, 3): one batch on MuJoCo Warp's renderer (the warp

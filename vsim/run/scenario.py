@@ -173,7 +173,9 @@ class RandomPoseSpec(Strict):
 
     The target sits at ``distance`` (m) along a ray within ``lateral_fraction`` of
     the image half-size, tilted by up to ``tilt_deg`` and rotated about the
-    optical axis by ``roll_deg`` (a range).
+    optical axis by ``roll_deg`` (a range). The rays spread alike to both sides of the optical axis, as far as
+    the nearer image edge (:meth:`vsim.camera.Camera.half_fov`): under a principal point far off the image's centre
+    they cover a band about it, not the whole image.
     """
 
     distance: Annotated[list[Distance], Field(min_length=2, max_length=2)] = [0.6, 1.4]
@@ -290,8 +292,9 @@ class CameraSpec(Strict):
             raise ValueError("give the principal point once: principal: [cx, cy], or cx and cy")
         camera = self.camera()
         for name, value, size in (("cx", camera.cx, self.width), ("cy", camera.cy, self.height)):
-            if not 0.0 <= value <= size:
-                raise ValueError(f"principal point {name} = {value:g} px is outside the image; accepted: 0 to {size}")
+            if not -0.5 < value < size - 0.5:  # pixel centres at 0 .. size - 1: the image's edges half a pixel beyond
+                raise ValueError(f"principal point {name} = {value:g} px is not inside the image (its edges at -0.5 and "
+                                 f"{size - 0.5:g} px); accepted: more than -0.5 and less than {size - 0.5:g}")
         focal = min(camera.fx, camera.fy), max(camera.fx, camera.fy)
         if focal[0] < 1.0 or focal[1] > MAX_FOCAL_PX:
             given = ["focal_mm / pixel_mm", "fx, fy", "fovy_deg"][forms.index(True)] if any(forms) else "fovy_deg"

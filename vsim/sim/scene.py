@@ -9,6 +9,7 @@ camera element sits in the body rotated by pi about x. That rotation
 """
 from __future__ import annotations
 
+import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,16 +35,44 @@ OVERVIEW_CAMERA = "overview"
 WRENCH_SITE = "wrench_site"
 
 
+def rigid_inertia(inertia) -> list[float]:
+    """Principal inertias as MuJoCo takes them, each at most the sum of the other two exactly: the scenario accepts a
+    largest one up to 1e-12 (relative) beyond that sum, where a thin plate's Iz = Ix + Iy lands in floating point
+    (2.7e-20 over for m b^2 / 12, m a^2 / 12, m (a^2 + b^2) / 12), and MuJoCo refuses any excess: it is the sum."""
+    inertia = [float(value) for value in inertia]
+    largest = int(np.argmax(inertia))
+    others = [value for axis, value in enumerate(inertia) if axis != largest]
+    inertia[largest] = min(inertia[largest], others[0] + others[1])
+    return inertia
+
+
+def written_inertia(inertia) -> list[float]:
+    """Principal inertias at MuJoCo's 6 significant digits (as an MJCF file holds them) that still make a rigid
+    body: rounding took a plate's [5.208333e-05, 1.333333e-04, 1.854166e-04] to 5.20833e-05 + 0.000133333 <
+    0.000185417, which MuJoCo refuses to load; the largest is rounded down to the others' sum then."""
+    written = [float(f"{value:.6g}") for value in inertia]
+    largest = int(np.argmax(written))
+    others = sum(value for axis, value in enumerate(written) if axis != largest)
+    value = float(f"{min(written[largest], others):.6g}")
+    while value > others:  # the sum rounded up: one unit of the 6th digit down
+        value = float(f"{value - 10.0 ** (math.floor(math.log10(value)) - 5):.6g}")
+    written[largest] = value
+    return written
+
+
 @dataclass(frozen=True)
 class BodyParams:
-    """Mass properties and damping of the free-floating camera body."""
+    """Mass properties and damping of the free-floating camera body (no gravity: the camera floats, as a robot holding
+    it would keep it; the scenes' files say gravity 0 too)."""
 
     mass: float = 1.0
     inertia: tuple[float, float, float] = (0.01, 0.01, 0.01)
     linear_damping: float = 2.0
     angular_damping: float = 0.02
     dt: float = 0.001
-    gravity: bool = False
+
+    def __post_init__(self):
+        object.__setattr__(self, "inertia", tuple(rigid_inertia(self.inertia)))
 
 
 def _quat_from_z(axis: np.ndarray) -> np.ndarray:
@@ -116,11 +145,11 @@ def scene_spec(target: Target, camera: Camera, body: BodyParams = BodyParams()) 
 
 
 def configure(spec: mujoco.MjSpec, target: Target, camera: Camera, body: BodyParams = BodyParams()) -> None:
-    """Set every parameter a scenario chooses on the named elements of a scene spec: the time step and
-    gravity, the camera body's mass, inertia and joint damping, the eye's intrinsics and the target's
+    """Set every parameter a scenario chooses on the named elements of a scene spec: the time step (and gravity
+    off), the camera body's mass, inertia and joint damping, the eye's intrinsics and the target's
     geometry and prints. On an asset file with the defaults it changes nothing (tests/test_assets.py)."""
     spec.option.timestep = body.dt
-    spec.option.gravity = [0.0, 0.0, -9.81] if body.gravity else [0.0, 0.0, 0.0]
+    spec.option.gravity = [0.0, 0.0, 0.0]
     spec.visual.global_.offwidth = max(camera.width, 640)
     spec.visual.global_.offheight = max(camera.height, 480)
     camera_body = spec.body(CAMERA_BODY)
@@ -245,9 +274,13 @@ def scene_files(spec: mujoco.MjSpec) -> tuple[str, dict[str, bytes]]:
     """A scene spec as MJCF text and its 2-D textures, PNG files by name, for the ``textures/`` folder beside
     the file (those :func:`configure` set as pixel data, and those read from files). MuJoCo reads the textures
     back as it writes the text: they are written to a scratch folder for it first. ``spec`` is left as it was
-    (a copy of it points at the files)."""
+    (a copy of it points at the files). MuJoCo writes numbers to 6 significant digits: the camera body's inertias
+    are given it as it will write them, rounded so that they still make a rigid body (:func:`written_inertia`), and
+    the text is compiled once before it is returned."""
     source = Path(spec.modelfiledir) / spec.compiler.texturedir
     spec = spec.copy()
+    camera_body = spec.body(CAMERA_BODY)
+    camera_body.inertia = written_inertia(camera_body.inertia)
     textures: dict[str, bytes] = {}
     for texture in spec.textures:
         if texture.type == mujoco.mjtTexture.mjTEXTURE_2D and len(texture.data):
@@ -264,7 +297,10 @@ def scene_files(spec: mujoco.MjSpec) -> tuple[str, dict[str, bytes]]:
         for name, data in textures.items():
             (folder / name).write_bytes(data)
         spec.modelfiledir = scratch
-        return spec.to_xml(), textures
+        text = spec.to_xml()
+        (Path(scratch) / "scene.xml").write_text(text)
+        mujoco.MjModel.from_xml_path(str(Path(scratch) / "scene.xml"))  # ValueError (MuJoCo's) if it would not load
+        return text, textures
 
 
 def add_keyframe(spec: mujoco.MjSpec, name: str, state: np.ndarray) -> None:
