@@ -18,6 +18,7 @@ CASES = {
     "pbvs": ("classical/pbvs_face.yaml", ["sensing.noise_px=0.3"]),
     "nf_polyhedron": ("paper000/fig2a_nf.yaml", []),
     "image_potential": ("paper000/fig2b_image_potential.yaml", []),
+    "image_potential_obstacle": ("paper000/fig2c_obstacle_potential.yaml", []),
     "nf_sphere": ("paper001/sphere_roll170_kinematic.yaml", []),
     "nf_sphere_cloud": ("paper001/cloud_pnp_kinematic.yaml", []),
     "two_stage_homography": ("paper002/cunha2011_sec4_ideal.yaml", []),

@@ -356,6 +356,21 @@ def test_the_observation_is_the_sensors_view_of_the_true_state():
             break
 
 
+def test_data_held_across_a_step_keeps_the_state_it_was_read_at():
+    """Old: .data was the scene's one MjData, refilled whenever anything read it (render, a second reader): a held
+    one jumped to the later state without a word."""
+    env = make("vsim/ServoFace-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    held = env.data
+    before = held.qpos.copy()
+    env.step(np.full(6, 0.5, np.float32))
+    env.render()
+    now = env.data
+    assert np.array_equal(held.qpos, before) and not np.array_equal(now.qpos, before) and now is not held
+    now.qpos[:] = 0.0  # writing to it changes nothing
+    assert not np.array_equal(env.data.qpos, now.qpos)
+
+
 def test_the_envs_reset_leaves_mujoco_as_mj_resetData_does():
     env = make("vsim/ServoFace-v0")
     env.reset(seed=0)

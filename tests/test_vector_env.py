@@ -294,3 +294,15 @@ def test_stable_baselines3_adapter_passes_reset_options_and_renders():
     envs.set_options([{"initial": pose}] + [{}] * (N - 1))
     with pytest.raises(ValueError, match="same keys"):
         envs.reset()
+
+
+def test_a_pickled_vector_env_is_the_same_env_made_anew():
+    """As the single env (EzPickle: its arguments, not its state); old: TypeError, cannot pickle 'MjSpec'."""
+    import pickle
+
+    env = ServoVectorEnv(num_envs=3, target="truncated_pyramid", autoreset_mode=AutoresetMode.SAME_STEP, max_episode_steps=7)
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone.num_envs == 3 and clone.max_episode_steps == 7 and clone.autoreset_mode == AutoresetMode.SAME_STEP
+    assert np.array_equal(env.reset(seed=[1, 2, 3])[0], clone.reset(seed=[1, 2, 3])[0])
+    actions = np.full((3, 6), 0.3, np.float32)
+    assert np.array_equal(env.step(actions)[0], clone.step(actions)[0])

@@ -79,6 +79,7 @@ the built-in scenarios step the physics at 25 ms, two steps per action (20 Hz, 2
 """
 from __future__ import annotations
 
+import copy
 import numbers
 import time as wallclock
 from pathlib import Path
@@ -206,10 +207,10 @@ class ServoEnv(gym.Env, EzPickle):
 
     @property
     def data(self) -> mujoco.MjData:
-        """MuJoCo's data set to the current state, read anew each time: the env keeps its worlds' states in one array
-        (:class:`vsim.sim.worlds.Worlds`), so this is a copy of it; writing to it changes nothing, and a reference
-        held across ``step`` does not follow it."""
-        return self.episodes.worlds.load(0)
+        """A new MjData set to the current state each time it is read: the env keeps its worlds' states in one array
+        (:class:`vsim.sim.worlds.Worlds`), so this is a copy of it; writing to it changes nothing, and one held across
+        ``step`` keeps the state it was read at (it was the scene's one MjData, refilled whenever anything read it)."""
+        return copy.copy(self.episodes.worlds.load(0))
 
     # -- the Gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):

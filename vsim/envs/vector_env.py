@@ -26,6 +26,7 @@ import time as wallclock
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import EzPickle
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
@@ -42,7 +43,7 @@ _ENV_ARGUMENTS = inspect.signature(ServoEnv.__init__)
 _RENDERING = ("render_mode", "render_size")
 
 
-class ServoVectorEnv(VectorEnv):
+class ServoVectorEnv(VectorEnv, EzPickle):
     """``num_envs`` servo envs as one batch (the module docstring says how it resets, seeds and reports).
 
     Args:
@@ -62,6 +63,7 @@ class ServoVectorEnv(VectorEnv):
         self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         max_episode_steps: int | None = None, **kwargs,
     ):
+        EzPickle.__init__(self, num_envs=num_envs, autoreset_mode=autoreset_mode, max_episode_steps=max_episode_steps, **kwargs)
         num_envs = checked_whole("num_envs", num_envs)
         try:
             arguments = _ENV_ARGUMENTS.bind_partial(**kwargs)
