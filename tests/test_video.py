@@ -294,7 +294,8 @@ def test_world_points_project_onto_their_rendered_image(quarter_turns):
     printed = np.array([sheet.to_body(tag.corners()) for sheet in sim.target.sheets for tag in sheet.tags])
     pixel, in_front = view.project(printed[seen].reshape(-1, 3))  # the target sits at the world origin
     assert in_front.all()
-    np.testing.assert_allclose(pixel, found[seen].reshape(-1, 2), atol=1.0)
+    gap = pixel - found[seen].reshape(-1, 2)
+    assert np.abs(gap).max() < 0.8 and np.abs(gap.mean(axis=0)).max() < 0.15, gap.mean(axis=0)  # was 0.5 px off
 
 
 def test_the_external_view_frames_the_camera_again_when_it_leaves(tmp_path):

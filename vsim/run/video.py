@@ -111,23 +111,26 @@ class ExternalView:
 
     def project(self, points_in_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixels (N, 2) in the turned image of world points (N, 3), and which lie in front of the viewpoint: the
-        free camera as the pinhole of its fovy (``Camera.from_fovy``) along its right, down and forward axes
-        (points behind it at pixel (0, 0), flagged)."""
+        free camera as the pinhole of its fovy (``Camera.from_fovy``) along its right, down and forward axes, its
+        principal point at the image's centre as MuJoCo's ((W - 1) / 2, (H - 1) / 2 with pixel centres at whole
+        numbers), points behind it at pixel (0, 0), flagged."""
         viewpoint, forward, up, right = self.axes()
         relative = np.atleast_2d(points_in_world) - viewpoint
         in_view_frame = np.stack([relative @ right, -(relative @ up), relative @ forward], axis=-1)
-        lens = Camera.from_fovy(*self.render_size, math.radians(self.fovy_deg))
+        width, height = self.render_size
+        lens = Camera.from_fovy(width, height, math.radians(self.fovy_deg), principal=((width - 1) / 2, (height - 1) / 2))
         pixels, in_front, _ = lens.project_in_front(in_view_frame)
         return self._turn(np.where(in_front[:, None], pixels, 0.0)), in_front
 
     def _turn(self, pixels: np.ndarray) -> np.ndarray:
         width, height = self.render_size
-        if self.quarter_turns == 1:  # clockwise: (u, v) -> (height - v, u)
-            return np.column_stack([height - pixels[:, 1], pixels[:, 0]])
-        if self.quarter_turns == -1:  # anticlockwise: (u, v) -> (v, width - u)
-            return np.column_stack([pixels[:, 1], width - pixels[:, 0]])
-        if self.quarter_turns == 2:  # a half turn: (u, v) -> (width - u, height - v)
-            return np.column_stack([width - pixels[:, 0], height - pixels[:, 1]])
+        last_u, last_v = width - 1, height - 1  # the last pixels' centres: cv2.rotate's turns of the pixel grid
+        if self.quarter_turns == 1:  # clockwise: (u, v) -> (H - 1 - v, u)
+            return np.column_stack([last_v - pixels[:, 1], pixels[:, 0]])
+        if self.quarter_turns == -1:  # anticlockwise: (u, v) -> (v, W - 1 - u)
+            return np.column_stack([pixels[:, 1], last_u - pixels[:, 0]])
+        if self.quarter_turns == 2:  # a half turn: (u, v) -> (W - 1 - u, H - 1 - v)
+            return np.column_stack([last_u - pixels[:, 0], last_v - pixels[:, 1]])
         return pixels
 
     def turned(self, image: np.ndarray) -> np.ndarray:
