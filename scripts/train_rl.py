@@ -38,7 +38,7 @@ import vsim  # noqa: F401  (chooses the GL back end before mujoco is imported)
 import gymnasium as gym
 from gymnasium.vector import AutoresetMode
 from vsim.controllers.base import controller_class
-from vsim.run.atomic import save_figure, write_text
+from vsim.run.atomic import json_text, save_figure, write_text
 from vsim.cli import ScriptParser
 from vsim.envs import register_envs
 from vsim.envs.policies import ControllerPolicy, ModelPolicy, evaluate, summarize
@@ -332,20 +332,6 @@ def write_report_text(path: Path, text: str) -> None:
     """``text`` to ``path``, atomically, and say so."""
     write_text(path, text)
     print(f"wrote {path}")
-
-
-def json_text(value, indent: int) -> str:
-    """``value`` as strict JSON: a number that is not finite (a mean over no episodes) is null."""
-    def finite(item):
-        if isinstance(item, float) and not math.isfinite(item):
-            return None
-        if isinstance(item, dict):
-            return {key: finite(entry) for key, entry in item.items()}
-        if isinstance(item, (list, tuple)):
-            return [finite(entry) for entry in item]
-        return item
-
-    return json.dumps(finite(value), indent=indent, allow_nan=False) + "\n"
 
 
 def write_report(report: dict, path: Path) -> None:

@@ -531,7 +531,7 @@ def test_reset_options_fix_the_poses():
 def test_features_layout_and_round_trip_to_a_measurement():
     env = make("vsim/ServoPyramid-v0")
     observation, _ = env.reset(seed=8)
-    assert sum(env.observation_structure.values()) == observation.shape[0] == 62
+    assert sum(env.observation_structure.values()) == observation.shape[0] == 70  # 8 features: 2P + 2P + 2P + P + P + 6
     measurement, goal, twist = env.measurement_from_features(observation)
     truth = env.measurement
     assert np.array_equal(measurement.visible, truth.visible)
@@ -591,7 +591,7 @@ def test_async_vector_env_with_spawn_or_forkserver_workers(context):
     )
     try:
         observations, _ = envs.reset(seed=[1, 2])
-        assert observations["features"].shape == (2, 34) and observations["image"].shape == (2, 84, 84, 3)
+        assert observations["features"].shape == (2, 38) and observations["image"].shape == (2, 84, 84, 3)
         single = make("vsim/ServoFace-v0", observation="both")
         assert np.array_equal(observations["features"][1], single.reset(seed=2)[0]["features"])
         _, rewards, terminated, _, _ = envs.step(np.zeros((2, 6), np.float32))

@@ -2,6 +2,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -77,8 +78,6 @@ def test_a_word_gain_read_as_a_yaml_boolean_is_the_word():
 
 
 def test_rotation_forms_agree():
-    import numpy as np
-
     from vsim.run.scenario import RotationSpec
 
     by_axis = RotationSpec(axis=[0, 0, 1], angle_deg=90).matrix()
@@ -226,6 +225,15 @@ def test_the_run_summary_says_when_the_sensor_missed_features_in_view(tmp_path, 
     out = capsys.readouterr().out
     assert f"  features unmeasured      True ({metrics['unmeasured_s']:.2f} s)\n" in out
     assert "  features lost            False\n" in out
+    # IBVS cannot act on a frame missing a tag: those control periods are the controller's idle time
+    trajectory_path = tmp_path / "t.npz"
+    assert main(["run", str(QUICKSTART), "--quiet", "--trajectory", str(trajectory_path), *[f"--set={s}" for s in sets]]) == 0
+    from vsim.run.saved_run import load_run
+
+    trajectory = load_run(trajectory_path).trajectory
+    idle_periods = int((~trajectory.valid[:-1]).sum())  # quickstart's control period: 10 ms
+    assert idle_periods >= 2 and metrics["controller_idle_s"] == pytest.approx(0.01 * idle_periods)
+    assert f"  controller idle          {0.01 * idle_periods:.2f} s\n" in out
 
 
 def test_run_writes_metrics_of_a_known_run(tmp_path):
@@ -236,6 +244,29 @@ def test_run_writes_metrics_of_a_known_run(tmp_path):
     assert metrics["final_position_error_m"] < 1e-3 and metrics["final_rotation_error_deg"] < 0.1
     assert metrics["min_fov_margin_px"] > 0 and not metrics["features_lost"]
     assert metrics["steps"] > 10 and 0 < metrics["time_to_converge_s"] < 10
+
+
+def test_a_run_ended_by_a_lost_feature_has_no_time_to_converge_though_it_ended_inside_the_tolerances(tmp_path, capsys):
+    """Old: 'NOT converged' over 'time to converge 2.59 s' (its last stretch held the loose tolerances), and the
+    median time to converge of a study counted it."""
+    metrics_path = tmp_path / "m.json"
+    assert main(["run", str(QUICKSTART), "--metrics", str(metrics_path), "--quiet", "--set", "sensing.latency_frames=40",
+                 "--set", "controller.gains.k=3", "--set", "termination.stop_on_convergence=false", "--set",
+                 "success.position_tol=0.5", "--set", "success.rotation_tol_deg=60", "--set", "success.hold_s=0.1"]) == 0
+    metrics = json.loads(metrics_path.read_text())
+    assert metrics["termination"] == "features_lost" and not metrics["converged"]
+    assert metrics["final_position_error_m"] < 0.5 and metrics["time_to_converge_s"] is None
+
+
+def test_the_metrics_json_is_strict_json_a_margin_behind_the_camera_null(tmp_path):
+    """A feature behind the camera has a margin of -inf: Python's json wrote -Infinity, which JSON.parse refuses."""
+    metrics_path = tmp_path / "m.json"
+    assert main(["run", str(QUICKSTART), "--metrics", str(metrics_path), "--quiet", "--set",
+                 "goal.target_in_camera.position=[0,0,0.3]", "--set", "controller.gains.k=30", "--set",
+                 "dynamics.linear_damping=0.01", "--set", "termination.stop_on_feature_loss=false"]) == 0
+    text = metrics_path.read_text()
+    metrics = json.loads(text, parse_constant=lambda word: pytest.fail(f"{word} in the JSON"))
+    assert metrics["min_fov_margin_px"] is None and metrics["max_fov_excursion_px"] is None
 
 
 def test_the_readmes_scenario_runs_as_written(tmp_path):

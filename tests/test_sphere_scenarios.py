@@ -299,13 +299,15 @@ def test_a_study_trial_with_its_referee_replays_with_a_video(tmp_path):
 def test_a_study_trial_prints_its_referees_verdict(capsys):
     """vsim trial prints the referee's columns after the run's metrics: the sphere referee ends a run at its own
     tolerance (success, outcome converged) where the metrics, at the scenario's 5 mm, read NOT converged, which was
-    all the trial said."""
+    all the trial said (and then, above the referee's verdict, its headline; now it says the referee stopped it,
+    with no time to converge: the runner's tolerance is not the trial's)."""
     from vsim.cli import main
 
     study = Path(__file__).resolve().parent.parent / "scenarios" / "studies" / "paper001_sphere.yaml"
     assert main(["trial", str(study), "kinematic/nf_kinematic/cloud_approximation/estimate.rho_scale=1.0", "1"]) == 0
     out = capsys.readouterr().out
-    assert "NOT converged" in out
+    assert "NOT converged" not in out and ": stopped by its study's referee (its columns say why)\n" in out
+    assert "  time to converge         -\n" in out
     verdict = out.split("referee sphere_safe_set:\n")[1]
     assert "  success                  True\n" in verdict and "  outcome                  converged\n" in verdict
 

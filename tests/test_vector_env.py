@@ -73,7 +73,7 @@ def test_make_vec_gives_the_native_vector_env_for_every_id():
     envs = gym.make_vec("vsim/ServoFace-v0", num_envs=3)  # the registered vector entry point by default
     assert isinstance(envs, ServoVectorEnv) and isinstance(envs, gym.vector.VectorEnv)
     assert envs.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
-    assert envs.observation_space.shape == (3, 34) and envs.action_space.shape == (3, 6)
+    assert envs.observation_space.shape == (3, 38) and envs.action_space.shape == (3, 6)
     assert envs.single_observation_space == gym.make("vsim/ServoFace-v0").observation_space
     envs.close()
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import errno
-import json
 import os
 import signal
 import stat
@@ -19,7 +18,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
-from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output, signals_deferred, write_text
+from vsim.run.atomic import TEMPORARY_NAME_EXTRA, atomic_output, json_text, signals_deferred, write_text
 from vsim.run.scenario import ScenarioError
 from vsim.study import spec as study_spec
 from vsim.study.spec import MAX_TRIALS, Interrupted
@@ -209,7 +208,8 @@ class ScriptParser(argparse.ArgumentParser):
 
 
 def write_json_atomic(path: Path, payload) -> None:
-    write_text(path, json.dumps(payload, indent=2) + "\n")
+    """Strict JSON (:func:`vsim.run.atomic.json_text`: a margin of -inf, a feature behind the camera, is null)."""
+    write_text(path, json_text(payload, 2))
 
 
 def _print_metrics(name: str, metrics: dict) -> None:
@@ -221,12 +221,17 @@ def _print_metrics(name: str, metrics: dict) -> None:
         ("min FOV margin", f"{metrics['min_fov_margin_px']:.1f} px"),
         ("features lost", metrics["features_lost"]),
         ("features unmeasured", f"{metrics['features_unmeasured']} ({metrics['unmeasured_s']:.2f} s)"),
+        ("controller idle", f"{metrics['controller_idle_s']:.2f} s"),
         ("min depth", f"{metrics['min_depth_m']:.3f} m"),
         ("path length", f"{metrics['path_length_m']:.3f} m"),
         ("max retreat", f"{metrics['max_retreat_m']:.3f} m"),
         ("steps / sim time / wall", f"{metrics['steps']} / {metrics['sim_time_s']:.2f} s / {metrics['wall_time_s']:.2f} s"),
     ]
-    print(f"{name}: {'converged' if metrics['converged'] else 'NOT converged'}")
+    if metrics["termination"] == "stopped_by_referee":  # vsim trial of a study whose referee ends its runs
+        headline = "stopped by its study's referee (its columns say why)"
+    else:
+        headline = "converged" if metrics["converged"] else "NOT converged"
+    print(f"{name}: {headline}")
     for label, value in rows:
         print(f"  {label:<24} {value}")
 
@@ -566,7 +571,7 @@ def _report(out: Path, plots_dir: Path | None, quiet: bool) -> None:
 
     frame, manifest, problems = report.load_table(out)
     summary = report.summarize(frame, manifest["report"])
-    write_text(out / results.SUMMARY, json.dumps(summary, indent=1, default=str) + "\n")
+    write_text(out / results.SUMMARY, json_text(summary, 1))
     if plots_dir is not None and not report.write_plots(frame, summary, manifest["report"], plots_dir):
         print(f"note: {out}: no trial has finished, so no figures were written to {plots_dir}", file=sys.stderr)
     if not quiet:

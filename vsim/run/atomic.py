@@ -7,6 +7,8 @@ final suffix, since the writers (ffmpeg, matplotlib) choose the format by it.
 """
 from __future__ import annotations
 
+import json
+import math
 import os
 import re
 import secrets
@@ -95,3 +97,18 @@ def write_text(path: str | Path, text: str) -> Path:
     with atomic_output(path) as temporary:
         temporary.write_text(text)
     return path
+
+
+def json_text(value, indent: int | None = 2) -> str:
+    """``value`` as strict JSON (RFC 8259, which has no Infinity or NaN: Python's json writes them, and JavaScript's
+    JSON.parse refuses them): a float that is not finite is null; other values json cannot write are str()."""
+    def finite(item):
+        if isinstance(item, float) and not math.isfinite(item):
+            return None
+        if isinstance(item, dict):
+            return {key: finite(entry) for key, entry in item.items()}
+        if isinstance(item, (list, tuple)):
+            return [finite(entry) for entry in item]
+        return item
+
+    return json.dumps(finite(value), indent=indent, allow_nan=False, default=str) + "\n"

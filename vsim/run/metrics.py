@@ -1,7 +1,11 @@
 """Run metrics, computed from a world's recorded trajectory: its true state (the exact pinhole view: what
 ``features_lost``, ``visibility_lost_s`` and ``min_fov_margin_px`` read), and what the sensor reported
 (``features_unmeasured``, ``unmeasured_s``: a rendered camera's detector can miss a feature in view, and a lens
-can show one the pinhole view has lost).
+can show one the pinhole view has lost), and what the controller did (``controller_idle_s``).
+
+A trajectory holds one row per control step, so every metric is of the state at the control steps: a feature that
+leaves the view and comes back between two of them (possible only where a control period is long against the
+motion) is not seen lost.
 
 :func:`compute_metrics` is the one implementation: the runner scores each world's run with it, the
 Gymnasium envs each episode (their worlds record their steps too). :func:`pose_errors` and
@@ -23,7 +27,7 @@ HOLD_SLACK = 1e-9  # s: a stretch held for hold_s - slack counts as held (float 
 class RunMetrics:
     converged: bool
     termination: str
-    time_to_converge_s: float | None
+    time_to_converge_s: float | None  # when the final stretch held inside the tolerances began; None unless converged
     final_position_error_m: float
     final_rotation_error_deg: float
     min_fov_margin_px: float  # smallest distance of any true feature to the image border; < 0 outside
@@ -39,6 +43,7 @@ class RunMetrics:
     visibility_lost_s: float = 0.0  # time with at least one feature not truly visible (out of the image or hidden)
     features_unmeasured: bool = False  # the sensor reported fewer than every feature at some step (a detector's miss too)
     unmeasured_s: float = 0.0  # time the controller had fewer than every feature from the sensor
+    controller_idle_s: float = 0.0  # time the controller could not act (no command it could give: held at zero)
 
     def to_dict(self) -> dict:
         """The fields by name (every field is a scalar, a string or None)."""
@@ -75,7 +80,8 @@ def compute_metrics(
     trajectory, success, camera: Camera, initial: Pose, goal: Pose, termination: str, wall_time: float
 ) -> RunMetrics:
     """The RunMetrics of one world's trajectory; a run that reached its time limit converged if it held the goal
-    for ``hold_s`` at the end."""
+    for ``hold_s`` at the end. A run that ended otherwise (features lost, a referee's stop) did not converge, and has
+    no time to converge, whatever its last steps held."""
     time, poses = trajectory.time, Pose.from_matrix(trajectory.target_in_camera)
     position_error, rotation_error = pose_errors(poses, goal)
     converge_time = time_to_converge(time, inside_tolerance(position_error, rotation_error, success), success.hold_s)
@@ -88,7 +94,7 @@ def compute_metrics(
     return RunMetrics(
         converged=termination == "converged",
         termination=termination,
-        time_to_converge_s=converge_time,
+        time_to_converge_s=converge_time if termination == "converged" else None,
         final_position_error_m=float(position_error[-1]),
         final_rotation_error_deg=float(rotation_error[-1]),
         min_fov_margin_px=min_margin,
@@ -104,4 +110,5 @@ def compute_metrics(
         visibility_lost_s=float(np.diff(time)[lost[:-1]].sum()),  # the control periods that start with a feature lost
         features_unmeasured=bool(unmeasured.any()),
         unmeasured_s=float(np.diff(time)[unmeasured[:-1]].sum()),
+        controller_idle_s=float(np.diff(time)[~trajectory.valid[:-1]].sum()),
     )

@@ -20,7 +20,10 @@ error < the scenario's rotation tolerance (held its ``hold_s``), with every feat
 and the controller's measured y inside Y_safe (26) all the way. The tolerance is each trial's own, so
 the scenario must not stop on convergence (``termination.stop_on_convergence: false``): the referee
 (:class:`TrialReferee`) holds each world's tolerance and stops it once converged, and ends a world the
-controller cannot act on ('left_safe_set', 'no_measurement', 'singular'). ``other``: the termination of
+controller cannot act on ('left_safe_set', 'no_measurement', 'singular'). The runner's columns of a world the
+referee stopped read ``termination`` 'stopped_by_referee', ``converged`` False and no ``time_to_converge_s``
+(its own tolerance is not the trial's): ``success``, ``outcome`` and ``converged_at_s`` are the study's verdict.
+``other``: the termination of
 a failure with no safe-set, occlusion or FOV event. The point cloud read through (38)-(41) fails this way,
 'time_limit', where the paper reports all its trials converged; many of these runs are slow, not stuck: given
 75 s instead of 25 the kinematic rows (2026-12-25) converge in 44, 43 and 45 of 50 (rho true, halved, doubled;
