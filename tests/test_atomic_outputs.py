@@ -100,3 +100,28 @@ def test_a_killed_run_leaves_no_video_under_the_final_name(tmp_path):
         run.wait(timeout=60)
     assert not (tmp_path / "v.mp4").exists()
     assert [path.name for path in tmp_path.iterdir()] == [partial[0].name]
+
+
+@pytest.mark.parametrize("command", ["run", "trial"])
+def test_a_signal_after_the_video_is_finished_leaves_no_output_at_all(tmp_path, monkeypatch, capsys, command):
+    """Old: the video was renamed into place as the run ended, before the metrics were computed and the other
+    outputs written: a Ctrl-C in between left v.mp4 alone (exit 130). Now it is renamed with them."""
+    import vsim.run.runner as runner
+    from vsim.cli import main
+
+    scoring = runner.compute_metrics
+
+    def interrupted(*args, **kwargs):  # the user's Ctrl-C, once the video is finished
+        os.kill(os.getpid(), signal.SIGINT)
+        return scoring(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "compute_metrics", interrupted)
+    outputs = ["--video", str(tmp_path / "v.mp4"), "--metrics", str(tmp_path / "m.json"), "--quiet"]
+    if command == "run":
+        argv = ["run", str(QUICKSTART), "--set", "duration_s=0.3", *outputs]
+    else:
+        argv = ["trial", str(ROOT / "scenarios" / "sweep_face_ibvs.yaml"), "sweep_face_ibvs", "0", "--set", "duration_s=0.3", *outputs]
+    assert main(argv) == 130
+    assert capsys.readouterr().err == "error: interrupted\n" and os.listdir(tmp_path) == []
+    monkeypatch.setattr(runner, "compute_metrics", scoring)
+    assert main(argv) == 0 and sorted(os.listdir(tmp_path)) == ["m.json", "v.mp4"]

@@ -965,6 +965,34 @@ def test_a_report_of_a_folder_being_written_says_so(tmp_path, capsys):
     assert "note: a sweep is writing" not in capsys.readouterr().out
 
 
+def test_a_report_of_a_folder_that_cannot_be_written_prints_its_table_and_writes_nothing_there(tmp_path, monkeypatch, capsys):
+    """A results folder one may only read (a read-only mount: root writes anywhere here, so the probe is made to
+    fail). Old: exit 1 naming a hidden temporary file (summary.json written first), or exit 2 naming --plots, a
+    flag not given."""
+    import vsim.cli as cli
+
+    out = tmp_path / "out"
+    assert sweep("--trials", "2", "--out", str(out), *SHORT) == 0
+    (out / "summary.json").unlink()
+    probe = cli._probe_writable
+
+    def read_only(flag, path, directory):
+        if Path(directory).resolve() == out.resolve():
+            raise cli.CliError(f"{flag} {path}: cannot write in {directory} (Read-only file system)")
+        probe(flag, path, directory)
+
+    monkeypatch.setattr(cli, "_probe_writable", read_only)
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 0
+    printed = capsys.readouterr()
+    assert printed.out.splitlines()[1].split()[:3] == ["base", "n", "errors"]
+    assert printed.err == (f"note: {out} cannot be written: its summary.json is not updated nor its figures (give "
+                           "--plots DIR to write them elsewhere)\n")
+    assert not (out / "summary.json").exists() and not (out / "plots").exists()
+    assert main(["report", str(out), "--plots", str(tmp_path / "figures")]) == 0
+    assert (tmp_path / "figures" / "counts.png").exists() and not (out / "summary.json").exists()
+
+
 def test_a_sweep_leaves_an_ignored_ctrl_c_ignored(tmp_path, monkeypatch):
     """A shell's background job has SIGINT ignored. Old: the sweep's run loop installed its own handler whatever
     the signal's was, so a Ctrl-C meant for the shell stopped the sweep once its trials had started (and not

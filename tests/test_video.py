@@ -319,3 +319,15 @@ def test_the_external_view_puts_the_camera_left_of_the_target_whatever_its_side(
         view = external_view(np.zeros(3), [camera, 0.6 * camera], 0.1, np.array([2.0, -2.0, 1.5]), 45.0, (640, 480))
         (camera_pixel, target_pixel), in_front = view.project(np.array([camera, np.zeros(3)]))
         assert in_front.all() and camera_pixel[0] < target_pixel[0], (direction, view.quarter_turns)
+
+
+def test_the_trails_and_the_path_are_drawn_through_a_bounded_number_of_steps():
+    """Old: every frame drew the features' whole trail (19.6 ms a frame 30,000 steps into a run, 7 s at 360,000)."""
+    from vsim.run import video
+
+    steps = [np.full((4, 2), float(k)) for k in range(30_001)]
+    picked = video._thinned(steps, video._MAX_TRAIL_POINTS)
+    assert len(picked) <= video._MAX_TRAIL_POINTS + 1 and picked[0] is steps[0] and picked[-1] is steps[-1]
+    assert len({float(b[0, 0] - a[0, 0]) for a, b in zip(picked[:-2], picked[1:-1])}) == 1  # evenly strided
+    assert video._thinned(steps[:50], video._MAX_TRAIL_POINTS) == steps[:50]  # a short run's trail: every step
+    assert len(video._path_segments(steps)) <= video._MAX_PATH_SEGMENTS

@@ -278,7 +278,9 @@ def _observers(outputs: RunOutputs, args) -> list:
         return []
     from vsim.run.video import VideoRecorder
 
-    return [VideoRecorder(outputs.video, fps=args.video_fps, overview=not args.video_eye_only, keep_partial=False)]
+    return [VideoRecorder(
+        outputs.video, fps=args.video_fps, overview=not args.video_eye_only, keep_partial=False, commit_on_close=False,
+    )]
 
 
 @contextmanager
@@ -292,11 +294,14 @@ def _video_errors(args):
         raise CliError(f"--video {args.video}: {error}") from None
 
 
-def _write_outputs(outputs: RunOutputs, scenario, result, metrics: dict) -> None:
+def _write_outputs(outputs: RunOutputs, scenario, result, metrics: dict, videos: list) -> None:
     """The run's metrics (``metrics``: what the JSON holds), figures and saved run, each written atomically, and
-    all of them: Ctrl-C, SIGTERM and SIGHUP are held back until the last is written (then the command stops)."""
+    its finished video renamed into place last: all of them, as Ctrl-C, SIGTERM and SIGHUP are held back until the
+    last is done (then the command stops)."""
     with signals_deferred((signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
         _write_each_output(outputs, scenario, result, metrics)
+        for video in videos:
+            video.commit()
 
 
 def _write_each_output(outputs: RunOutputs, scenario, result, metrics: dict) -> None:
@@ -320,13 +325,18 @@ def cmd_run(args) -> int:
     outputs = _run_outputs(args, {"SCENARIO": args.scenario})
     scenario = load_scenario(args.scenario, args.set)
     simulation = Simulation(scenario)
+    videos = _observers(outputs, args)
     try:
-        with _video_errors(args):
-            (result,) = run_simulation(simulation, _observers(outputs, args))
+        try:
+            with _video_errors(args):
+                (result,) = run_simulation(simulation, videos)
+        finally:
+            simulation.close()
+        metrics = result.metrics.to_dict()
+        _write_outputs(outputs, scenario, result, {"scenario": scenario.name, **metrics}, videos)
     finally:
-        simulation.close()
-    metrics = result.metrics.to_dict()
-    _write_outputs(outputs, scenario, result, {"scenario": scenario.name, **metrics})
+        for video in videos:  # a run stopped before its outputs were written leaves no video either
+            video.discard()
     if not args.quiet:
         _print_metrics(scenario.name, metrics)
     return 0
@@ -344,10 +354,15 @@ def cmd_trial(args) -> int:
     study = load_study(args.study, grid=args.grid, cli_set=args.set, trials=args.index + 1, seed=args.seed)
     plan = make_plan(study)
     batch = trial_batch(plan, args.condition, args.index)
-    with _video_errors(args):
-        row, result = replay_trial(batch, _observers(outputs, args))
-    scenario = result.scenario
-    _write_outputs(outputs, scenario, result, {key: value for key, value in row.items() if key not in ("node", "worker")})
+    videos = _observers(outputs, args)
+    try:
+        with _video_errors(args):
+            row, result = replay_trial(batch, videos)
+        scenario = result.scenario
+        _write_outputs(outputs, scenario, result, {key: value for key, value in row.items() if key not in ("node", "worker")}, videos)
+    finally:
+        for video in videos:
+            video.discard()
     if not args.quiet:
         print(f"{study.name}, {args.condition}, trial {args.index} (seed {row['seed']}, key {row['key']}):")
         _print_metrics(scenario.name, result.metrics.to_dict())
@@ -566,12 +581,13 @@ class _progress_bar:
             self.bar.close()
 
 
-def _report(out: Path, plots_dir: Path | None, quiet: bool) -> None:
+def _report(out: Path, plots_dir: Path | None, quiet: bool, write_summary: bool = True) -> None:
     from vsim.study import report, results
 
     frame, manifest, problems = report.load_table(out)
     summary = report.summarize(frame, manifest["report"])
-    write_text(out / results.SUMMARY, json_text(summary, 1))
+    if write_summary:
+        write_text(out / results.SUMMARY, json_text(summary, 1))
     if plots_dir is not None and not report.write_plots(frame, summary, manifest["report"], plots_dir):
         print(f"note: {out}: no trial has finished, so no figures were written to {plots_dir}", file=sys.stderr)
     if not quiet:
@@ -591,12 +607,23 @@ def cmd_report(args) -> int:
     if not out.is_dir():
         raise CliError(f"report {args.dir}: not a directory")
     manifest = report.study_manifest(out)
-    plots_dir = _study_plots_dir(str(out / "plots") if args.plots is None else args.plots, "--plots", manifest["report"], out)
+    try:
+        _probe_writable("DIR", out, out)
+        writable = True
+    except CliError:  # a results folder one may only read (a read-only share): the table, and nothing written there
+        writable = False
+    if writable or args.plots is not None:
+        plots_dir = _study_plots_dir(str(out / "plots") if args.plots is None else args.plots, "--plots", manifest["report"], out)
+    else:
+        plots_dir = None
     from vsim.study.results import being_written
 
     if being_written(out):
         print(f"note: a sweep is writing {out} now; this report is of the trials it has finished so far")
-    _report(out, plots_dir, quiet=False)
+    if not writable:
+        figures = "" if args.plots is not None else " nor its figures (give --plots DIR to write them elsewhere)"
+        print(f"note: {out} cannot be written: its summary.json is not updated{figures}", file=sys.stderr)
+    _report(out, plots_dir, quiet=False, write_summary=writable)
     return 0
 
 

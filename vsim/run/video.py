@@ -49,6 +49,7 @@ _FRUSTUM_RGB = (255, 215, 30)
 _GOAL_RGB = (60, 255, 80)
 _PATH_RGB = (60, 200, 255)
 _MAX_PATH_SEGMENTS = 400
+_MAX_TRAIL_POINTS = 2000  # the features' trails drawn through at most this many control steps (a frame's cost stays flat)
 
 
 class VideoError(RuntimeError):
@@ -339,7 +340,9 @@ class VideoRecorder:
     multisampling (slower; see vsim.sim.render). ``verify``: read the file back
     after closing and raise :class:`VideoError` unless it holds every frame. ``keep_partial``: a run that
     stops on an exception or Ctrl-C ends the file with the frames so far (True) or leaves no file (False:
-    ``vsim run``, whose outputs are all or nothing).
+    ``vsim run``, whose outputs are all or nothing). ``commit_on_close``: False leaves the finished, verified file
+    under its temporary name until :meth:`commit` renames it (``vsim run`` renames it with its other outputs, signals
+    held back) or :meth:`discard` removes it.
     """
 
     def __init__(
@@ -353,6 +356,7 @@ class VideoRecorder:
         quality: float = 6.0,
         verify: bool = True,
         keep_partial: bool = True,
+        commit_on_close: bool = True,
     ):
         if not fps > 0:
             raise ValueError(f"video fps must be positive, got {fps}")
@@ -369,6 +373,8 @@ class VideoRecorder:
         self.quality = quality
         self.verify = verify
         self.keep_partial = keep_partial
+        self.commit_on_close = commit_on_close
+        self._finished = False  # the temporary file is whole and verified, not yet renamed
         self.frames_written = 0
         self.frame_size: tuple[int, int] | None = None  # (width, height) of the written frames
         self.closed = False
@@ -453,10 +459,24 @@ class VideoRecorder:
             self._writer.close()
             if self.verify:
                 check_video(self._temporary, self.frames_written, self.path)
-            os.replace(self._temporary, self.path)
+            self._finished = True
+            if self.commit_on_close:
+                self.commit()
         except BaseException:
             self._temporary.unlink(missing_ok=True)
             raise
+
+    def commit(self) -> None:
+        """Rename the finished file to ``path`` (once; nothing before the file is finished)."""
+        if self._finished:
+            os.replace(self._temporary, self.path)
+            self._finished = False
+
+    def discard(self) -> None:
+        """Remove a finished file not yet renamed (idempotent)."""
+        if self._finished:
+            self._temporary.unlink(missing_ok=True)
+            self._finished = False
 
     # -- frames
     def compose(self, sim, record) -> np.ndarray:
@@ -487,7 +507,7 @@ class VideoRecorder:
             image = self._renderer.rgb()
         goal = np.asarray(sim.controller.goal.pixels[0], dtype=float)
         lens = None if sensor is None else sensor.distortion
-        draw_features(image, np.asarray(self._trails), goal if lens is None else lens.distort(goal), sim.target.colours)
+        draw_features(image, np.asarray(_thinned(self._trails, _MAX_TRAIL_POINTS)), goal if lens is None else lens.distort(goal), sim.target.colours)
         pose = Pose.from_matrix(record.target_in_camera[0])
         position_error, rotation_error = pose.distance_to(sim.goal_pose[0])
         info = {"valid": float(record.valid[0]), **{key: column[0] for key, column in record.info.items()}}
@@ -572,12 +592,18 @@ def check_video(path: str | Path, expected_frames: int, name: str | Path | None 
     return frames
 
 
+def _thinned(items: list, most: int) -> list:
+    """At most ``most`` + 1 of ``items``, every k-th from the first (k as small as that allows), and always the last."""
+    if len(items) < 2:
+        return list(items)
+    stride = max(1, math.ceil((len(items) - 1) / most))
+    picked = items[::stride]
+    if picked[-1] is not items[-1]:
+        picked.append(items[-1])
+    return picked
+
+
 def _path_segments(positions: list[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
     """Consecutive segments through at most _MAX_PATH_SEGMENTS + 1 of the camera positions (always the last)."""
-    if len(positions) < 2:
-        return []
-    stride = max(1, math.ceil((len(positions) - 1) / _MAX_PATH_SEGMENTS))
-    picked = positions[::stride]
-    if picked[-1] is not positions[-1]:
-        picked.append(positions[-1])
+    picked = _thinned(positions, _MAX_PATH_SEGMENTS)
     return list(zip(picked[:-1], picked[1:]))
