@@ -47,10 +47,10 @@ def run(path, overrides=()):
         simulation.close()
 
 
-def study_condition(target: str, plant: str = "kinematic", rho_scale: float = 1.0):
-    """The condition of the paper 001 study file for one row."""
+def study_condition(target: str, plant: str = "kinematic", rho_scale: float = 1.0, cli_set=()):
+    """The condition of the paper 001 study file for one row (with ``cli_set``, as vsim sweep's --set)."""
     return next(
-        c for c in conditions(load_study(STUDY))
+        c for c in conditions(load_study(STUDY, cli_set=list(cli_set)))
         if (c.columns["target"], c.part, c.scenario.estimate.rho_scale) == (target, plant, rho_scale)
     )
 
@@ -158,10 +158,15 @@ def test_random_sweep_scenario_draws_inside_the_safe_set():
         assert reach(model_map(*camera_map(goal, target.rho), safe)) < 0.9
 
 
-@pytest.mark.parametrize("target", ["sphere", "cloud_approximation", "cloud_pnp"])
-def test_study_draws_visible_trials_inside_the_safe_set(target):
-    """The study's own sampler, checked with the controller's own reading of the sensor's measurement."""
-    condition = study_condition(target)
+@pytest.mark.parametrize("target, cli_set", [
+    ("sphere", ()), ("cloud_approximation", ()), ("cloud_pnp", ()),
+    ("cloud_approximation", ("estimate.focal_error=0.2",)),  # old: the sampler read y by the true camera
+])
+def test_study_draws_visible_trials_inside_the_safe_set(target, cli_set):
+    """The study's own sampler, checked with the controller's own reading of the sensor's measurement (the
+    sampler reads it so too: with a camera estimate 20% off, the boundary starts it drew by the true camera lay
+    outside the controller's Y_safe, or short of its boundary band)."""
+    condition = study_condition(target, cli_set=cli_set)
     rolls = []
     for index in range(12):
         scenario, draw = drawn_trial(condition, index)

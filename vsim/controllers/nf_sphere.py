@@ -59,6 +59,24 @@ from vsim.math.sphere_map import SphereImage
 from vsim.measurement import Measurement
 from vsim.vision.pnp import measured_pose
 
+def read_sphere_image(measurement: Measurement, estimate: Estimate, reading: str) -> tuple[SphereImage, np.ndarray]:
+    """The sphere image y (n,) the law reads off a measurement through its ``estimate``, NaN rows where it has none,
+    and (n,) where it can tell whether the view is in its domain: where y is measured, and for a point cloud read by
+    ``pnp`` wherever the pose is known. The marked sphere's y is the sensor's; a point cloud's is its approximation
+    (``reading`` 'approximation', eqs. 38-41) or c(H) of its bounding sphere (radius rho, mark -rho e3, arrow e2) at
+    its PnP pose ('pnp'; NaN where the pose is unknown or the mark hidden, eq. 8). The one reading of y: the
+    controller's, and the sphere study's sampler's (vsim.study.sphere) for the starts it draws inside Y_safe."""
+    if estimate.target.kind == "marked_sphere":
+        image = measurement.sphere if measurement.sphere is not None else SphereImage.missing(len(measurement))
+        return image, image.measured
+    if reading == "pnp":
+        pose, known = measured_pose(measurement, estimate.camera, estimate.target)
+        return masked_image(camera_map(pose, float(estimate.target.rho)), known), known
+    rays = estimate.camera.pixel_to_ray(measurement.pixels)
+    image = masked_image(approximate_sphere_image(rays), measurement.all_visible)  # eqs. (38)-(41)
+    return image, image.measured
+
+
 def _interior(z: np.ndarray) -> np.ndarray:
     """(n,) True where z lies in the open interior of Z: |v| < 1, |zeta| < 1, |u| < 1."""
     return (z[:, 0] ** 2 + z[:, 1] ** 2 < 1.0) & (np.abs(z[:, 3]) < 1.0) & (z[:, 4] ** 2 + z[:, 5] ** 2 < 1.0)
@@ -145,22 +163,9 @@ class NFSphere(Controller):
         return self.read(measurement)[0]
 
     def read(self, measurement: Measurement) -> tuple[SphereImage, np.ndarray]:
-        """y (n,) as :meth:`image`, and (n,) where the law can tell whether the view is in its domain: where y
-        is measured, and for ``measurement: pnp`` wherever the pose is known."""
-        if self.estimate.target.kind == "marked_sphere":
-            image = measurement.sphere if measurement.sphere is not None else SphereImage.missing(len(measurement))
-            return image, image.measured
-        if self.measurement == "pnp":
-            return self._bounding_sphere_image(measurement)
-        rays = self.estimate.camera.pixel_to_ray(measurement.pixels)
-        image = masked_image(approximate_sphere_image(rays), measurement.all_visible)  # eqs. (38)-(41)
-        return image, image.measured
-
-    def _bounding_sphere_image(self, measurement: Measurement) -> tuple[SphereImage, np.ndarray]:
-        """c(H) of the bounding sphere (radius rho, mark -rho e3, arrow e2) at the cloud's pose (NaN rows where the
-        pose is unknown or the mark hidden, eq. 8), and (n,) where the pose is known."""
-        pose, known = measured_pose(measurement, self.estimate.camera, self.estimate.target)
-        return masked_image(camera_map(pose, self.rho), known), known
+        """y (n,) as :meth:`image`, and (n,) where the law can tell whether the view is in its domain
+        (:func:`read_sphere_image`)."""
+        return read_sphere_image(measurement, self.estimate, self.measurement)
 
     def step(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
         worlds = measurement.worlds

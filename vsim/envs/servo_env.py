@@ -26,7 +26,8 @@ keyword argument of the wrong kind (naming it and what it accepts).
 ## Observation space (``observation=``)
 
 * ``"features"``: ``Box(float32)``, the features of :mod:`vsim.envs.features` (pixels, goal
-  pixels, their scaled error, visibility, twist and, for the marked sphere, its outline), from the scenario's sensor.
+  pixels, their scaled error, which are seen now and at the goal, twist and, for the marked sphere, its outline),
+  from the scenario's sensor.
 * ``"image"``: the eye camera's image, ``Box(0, 255, (H, W, 3), uint8)`` at ``image_size = (W, H)``;
   with ``goal_image=True`` the goal view is stacked on the channels: ``(H, W, 6)``, current first
   (with ``"image"`` or ``"both"`` only). Through the rendered sensor (``sensing.mode: rendered``) it is

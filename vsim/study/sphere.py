@@ -3,7 +3,7 @@
 Sampler ``sphere_safe_set``: initial and goal poses are drawn in the model space, not by the schema's
 ``random`` sampler (which draws poses with every feature in the image, not y in Y_safe): z is drawn in
 Z = B x S^1 x [-1, 1] x B (27), mapped to y = f^-1(z) (30) and to H = c^-1(y) (46) with rho = 0.1 m, and
-redrawn until every feature is visible and the y the controller will measure is inside Y_safe. Shares of
+redrawn until every feature is visible and the y the controller will read (its own reading, through its estimate) is inside Y_safe. Shares of
 the trials: 40% uniform in Z (|v|, |zeta|, |u| <= 0.9), 30% with the initial y near the boundary of
 Y_safe (one of |v|, |zeta|, |u| in [0.9, 0.98]), 30% whose initial pose is the goal turned by 135-180
 deg about the optical axis (and moved 0.85-1.2 times as far); the column ``kind`` says which. Trial i
@@ -43,22 +43,21 @@ from typing import NamedTuple
 import numpy as np
 from pydantic import Field
 
-from vsim.controllers.base import ControllerError, resolved_gains
+from vsim.controllers.base import ControllerError, Estimate, resolved_gains
+from vsim.controllers.nf_sphere import read_sphere_image
 from vsim.math.se3 import Pose, rot_z
 from vsim.math.sphere_map import (
     SafeSet,
-    approximate_sphere_image,
-    camera_map,
     camera_map_inverse,
     model_map,
     model_map_inverse,
 )
 from vsim.run.metrics import pose_errors
-from vsim.run.runner import build_target as runner_build_target
+from vsim.run.runner import build_estimate, build_target as runner_build_target
 from vsim.run.sampling import SamplingError
 from vsim.run.scenario import parse_scenario
 from vsim.run.termination import ConvergenceClock
-from vsim.sensing.analytic import view_features
+from vsim.sensing.analytic import AnalyticSensor, view_features
 from vsim.study.parts import Draw, Params, Referee, Sampler, TrialRef, register_referee, register_sampler, scenario_pose
 from vsim.study.spec import StudyError
 
@@ -163,14 +162,6 @@ def pose_from_z(z: np.ndarray, safe: SafeSet) -> Pose:
     return camera_map_inverse(*model_map_inverse(z, safe), RHO)
 
 
-def measured_image(target: str, target_object, camera, pose: Pose):
-    """The y the controller will read at this pose (noise-free PnP is the pose itself)."""
-    if target == "cloud_approximation":
-        rays = camera.pixel_to_ray(view_features(camera, target_object, pose).pixels)
-        return approximate_sphere_image(rays)
-    return camera_map(pose, RHO)
-
-
 def reach(z: np.ndarray) -> float:
     """How far z is towards the boundary of Z: the largest of |v|, |zeta|, |u|."""
     return max(math.hypot(z[0], z[1]), abs(z[3]), math.hypot(z[4], z[5]))
@@ -178,21 +169,27 @@ def reach(z: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class Condition:
-    """What one draw must satisfy: features visible and the measured y inside Y_safe, within reach."""
+    """What one draw must satisfy: features visible and the y the controller reads inside Y_safe, within reach: the
+    analytic sensor's measurement at the pose (the true camera and target), read as the controller reads it
+    (:func:`vsim.controllers.nf_sphere.read_sphere_image`, through its estimate)."""
 
     target: str
     target_object: object
     camera: object
     safe: SafeSet
+    estimate: Estimate
+    reading: str  # the controller's gains.measurement: how it reads a point cloud's y
 
     def measured_reach(self, pose: Pose) -> float | None:
-        view = view_features(self.camera, self.target_object, pose)
+        poses = Pose.stack([pose])
+        view = view_features(self.camera, self.target_object, poses)
         if not view.visible.all():
             return None
-        image = measured_image(self.target, self.target_object, self.camera, pose)
-        if not self.safe.contains(*image):
+        measurement = AnalyticSensor(self.camera, self.target_object).measure(poses, view, np.zeros(1), np.zeros(1, dtype=int))
+        image = read_sphere_image(measurement, self.estimate, self.reading)[0]
+        if not self.safe.contains(*image)[0]:
             return None
-        return reach(model_map(*image, self.safe))
+        return reach(model_map(*image, self.safe)[0])
 
 
 def draw(condition: Condition, rng: np.random.Generator, propose, accept) -> Pose:
@@ -368,13 +365,17 @@ class SphereSafeSet(Sampler):
         self.target = target_kind(scenario)
         self.camera = scenario.sensor_camera()
         self.safe = safe_set(scenario.controller)
+        self.reading = resolved_gains(scenario.controller)["measurement"]
 
     def draw(self, trial: TrialRef) -> Draw:
         rng = np.random.default_rng([trial.study_seed, trial.index])
         geometry = cloud_geometry(trial.index, rng)
         target = target_spec(self.target, geometry)
         kind = trial_kind(trial.index)
-        initial, goal = draw_poses(Condition(self.target, build_target(target), self.camera, self.safe), kind, rng)
+        target_object = build_target(target)
+        estimate = build_estimate(self.scenario, self.camera, target_object)
+        condition = Condition(self.target, target_object, self.camera, self.safe, estimate, self.reading)
+        initial, goal = draw_poses(condition, kind, rng)
         columns = {"kind": kind, "cloud_delta_x": target.get("delta_x"), "cloud_delta_z": target.get("delta_z")}
         overrides = {} if self.target == "sphere" else {"target": target}
         return Draw(scenario_pose(initial), scenario_pose(goal), overrides, columns)
