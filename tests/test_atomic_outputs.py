@@ -121,7 +121,11 @@ def test_a_signal_after_the_video_is_finished_leaves_no_output_at_all(tmp_path, 
         argv = ["run", str(QUICKSTART), "--set", "duration_s=0.3", *outputs]
     else:
         argv = ["trial", str(ROOT / "scenarios" / "sweep_face_ibvs.yaml"), "sweep_face_ibvs", "0", "--set", "duration_s=0.3", *outputs]
-    assert main(argv) == 130
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as where the test runner ignores SIGINT
+    try:
+        assert main(argv) == 130
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert capsys.readouterr().err == "error: interrupted\n" and os.listdir(tmp_path) == []
     monkeypatch.setattr(runner, "compute_metrics", scoring)
     assert main(argv) == 0 and sorted(os.listdir(tmp_path)) == ["m.json", "v.mp4"]

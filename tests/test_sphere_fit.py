@@ -388,6 +388,22 @@ def test_a_sphere_cut_by_the_border_is_read_from_the_outline_in_view_while_it_go
     assert np.isfinite(beyond.pixels).all() and not beyond.sphere.measured[0]
 
 
+def test_an_outline_that_is_no_circle_gives_no_reading():
+    """The camera 0.19 m from the sphere, its prints cutting into the limb: the outline's points scatter 41 px
+    about the best circle (every one an inlier, the 3-sigma bound as wide as the scatter). Old: y read as
+    measured with lambda 0.250 for 0.526. The same sphere 0.6 m away is read (its outline within 0.3 px)."""
+    near = Pose(np.array([
+        [-0.3593389774345554, -0.9316264130185324, -0.05429296328725285],
+        [0.9302408217822183, -0.36222509088065724, 0.058694097032349006],
+        [-0.07434724464451434, -0.029414453976277035, 0.9967985137985741],
+    ]), [0.02219965402816954, 0.008784633809640785, 0.18848556671579825])
+    far = Pose(near.R, near.d * (0.6 / near.d[2]))
+    near_reading, far_reading = (SphereMeter(CAMERA).measure(image) for image in rendered_images(Pose.stack([near, far])))
+    assert np.isfinite(near_reading.pixels).all() and not near_reading.sphere.measured[0]
+    radius = camera_map(Pose.stack([far]), TARGET.radius)[1][0]
+    assert far_reading.sphere.measured[0] and abs(far_reading.sphere.radius[0] / radius - 1.0) < 0.01
+
+
 def test_no_reading_when_the_prints_leave_the_image_or_the_sphere_is_absent():
     cut, behind, whole = Pose(np.eye(3), [0.4, 0.0, 0.8]), Pose(rot_y(np.pi), [0.0, 0.0, -1.0]), Pose(np.eye(3), [0.0, 0.0, 0.8])
     images = rendered_images(Pose.stack([cut, behind, whole]))  # its prints beyond the right border; behind; in view

@@ -175,7 +175,10 @@ def test_stopping_the_main_process_ends_its_workers_and_keeps_the_finished_trial
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "vsim", "sweep", str(SCENARIO), "--trials", "4", "--workers", "2",
             "--batch-size", "1", "--out", str(out), "--quiet", *LONG]
-    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(  # SIGINT as a terminal gives it, where the test runner was started with it ignored
+        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     _wait_for_a_part(out, process)
     process.send_signal(getattr(signal, how))
     stdout, stderr = process.communicate(timeout=30)  # returns only once every holder of the pipes is gone
@@ -742,8 +745,12 @@ def test_a_ctrl_c_during_a_wait_that_cannot_be_interrupted_keeps_what_the_wait_r
 
     monkeypatch.setattr(engine, "make_executor", lambda *args: _InterruptedInWait())
     prepared = prepare(load_study(SCENARIO, cli_set=["duration_s=0.2"], trials=2), tmp_path / "out")
-    with pytest.raises(Interrupted):
-        execute(prepared, workers=1)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as where the test runner ignores SIGINT
+    try:
+        with pytest.raises(Interrupted):
+            execute(prepared, workers=1)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     rows, _ = results.load_rows(tmp_path / "out", prepared.plan.columns)
     assert len(rows) == 2  # the batch the wait returned, written before the stop (was: 0 kept)
 

@@ -63,6 +63,11 @@ class OutlineSettings:
     #: the circle (a shorter arc leaves lambda and s ill-determined); a print notches the outline by far less.
     max_outline_gap_deg: float = 180.0
     outlier_px: float = 1.0  # residuals beyond max(this, 3 sigma) (px, on the image plane) are dropped
+    #: The inliers' RMS distance from their circle (px) is at most this, or the outline is no circle: a disc's
+    #: pixel edge scatters 0.23-0.31 px about it (30 poses at 0.12-1.4 m); a camera 0.19 m from the sphere, its
+    #: prints cutting into the limb, gave 41 px with every point an inlier (the 3-sigma bound widens with the
+    #: scatter), and lambda 0.250 for 0.526, read as measured.
+    max_outline_rms_px: float = 1.0
     min_print_area: int = 2  # px: a smaller dark blob is not a print
     #: The printed arrow covers 2.9 times the mark's area (vsim.targets: 0.58 by 0.16 rho against 0.4 by 0.08, along
     #: by across the tangent), a ratio any view of their common tangent plane keeps up to perspective (median 2.9,
@@ -374,7 +379,10 @@ class SphereMeter:
             self.camera.pixel_to_ray(self.undistort(points + (x0, y0))),
             self.settings.outlier_px / max(self.camera.fx, self.camera.fy), self.settings.min_points,
         )
-        if circle is None or circle.gap > np.deg2rad(self.settings.max_outline_gap_deg):
+        if (
+            circle is None or circle.gap > np.deg2rad(self.settings.max_outline_gap_deg)
+            or circle.rms * focal > self.settings.max_outline_rms_px
+        ):
             return missing._replace(pixels=pixels)
         y = sphere_features(pixels[:1], pixels[1:], np.array([circle.radius]), circle.centre[None], self.camera)
         return SphereMeasurement(pixels, y)
