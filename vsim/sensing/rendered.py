@@ -17,7 +17,10 @@ it, as on a real camera), a NaN row where the outline or a print is not seen. Di
 the measured points (``cv2.undistortPoints``) before anything is read from them.
 
 A measurement's ``extras["found"]`` (n, P) says which features the detector found, and its ``tag_corners``
-(n, T, 4, 2) are the detected tags' corners (undistorted), from which a controller takes the pose.
+(n, T, 4, 2) are the detected tags' corners (undistorted), from which a controller takes the pose. ``visible`` is
+``found``: a feature is a point of its tag's plane (a corner or the centre of its sheet's layout), read through the
+homography of its tag, so it may lie a little outside the image or behind the target's own geometry while its tag
+is in view, where the analytic sensor calls it not visible; its pixel is where that point is.
 """
 from __future__ import annotations
 
