@@ -5,7 +5,10 @@ A printed target's features are points of its tags' planes (``vsim.prints``, ``T
 refined to sub-pixel by ``cornerSubPix``), and :func:`feature_pixels` maps each feature's tag point through
 the homography from its tag's plane to the image, fitted to the tag's four corners: exact for a flat tag
 (a tag's centre is where its diagonals cross). A tag the detector does not find is a missing feature,
-never a guess.
+never a guess. A tag it decodes is taken as found, as on a camera's image: one partly hidden by the target's own
+geometry (a grazing pyramid face, a near card of the cloud) or under heavy image noise (25-40 grey levels) can
+still decode with a corner on the hiding edge or a neighbour's corner, its features 5-13 px off in the probes of
+2026-12-25; no check across a sheet's tags drops it.
 
 :class:`TagTracker` runs the detector on the region around the tags of the previous frame (grown by a
 tag's size on each side) where every tag was found there, and on the whole image otherwise: it finds what a

@@ -17,7 +17,8 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
 * Circle on the image sphere. Back-projected to unit rays r_i with the camera *estimate*, the outline
   is the circle {r : s . r = sqrt(1 - lambda^2)}, a plane section of the image sphere (eq. 6: lambda =
   rho / ||d||, s = d / ||d||). The plane is fitted by total least squares (s the normal minimising the
-  scatter of s . r_i about its mean), with outliers rejected and refit.
+  scatter of s . r_i about its mean), with outliers rejected and refit; an outline whose inliers scatter
+  more than ``max_outline_rms_px`` about their circle is no circle, and y is not read.
 * Mark and arrow. The dark pixels near the silhouette's convex hull, on the sphere or beyond its limb no farther
   than a print can float (the prints are flat stickers in the tangent plane at b; dark against the backdrop's
   own brightness, so that the camera's exposure and gamma move both alike), in connected blobs (``cv2.connectedComponentsWithStats``);
@@ -26,7 +27,10 @@ The sphere is matte orange against the grey backdrop; its mark and arrow are pri
   centroid (``cv2.moments``). q1 = pi(b) is the ray of the mark's centroid (eq. 10). Both prints are thin bars on
   the tangent line of the sphere at b along e2, so the arrow bar's centroid lies on the image of the
   arrow's line: its ray is that of a point p = b + t a, and q2 = Gamma_q1 pi(p) / |.| by eq. (5), needing
-  neither lambda nor s (:func:`vsim.math.sphere_map.mark_arrow_frame`); q3 = q1 x q2 (eq. 11).
+  neither lambda nor s (:func:`vsim.math.sphere_map.mark_arrow_frame`); q3 = q1 x q2 (eq. 11). A centroid is the
+  image of the print's centre only as far as perspective keeps the print's shape: within 0.9 px of the projected
+  feature from 0.45 m out, 2.6 px at 0.3-0.45 m, 8 px at 0.2-0.3 m (an arrow bar reaching past the limb, seen
+  close; paper 001's starts are 0.4-1.0 m away).
 * Without an image (the analytic sensor under calibration error),
   :func:`sphere_through_estimate` reads y the same way from the exact outline and marks.
 
