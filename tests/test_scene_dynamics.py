@@ -220,3 +220,15 @@ def test_velocity_servo_lets_go_after_tracking():
     tau = body.mass / body.linear_damping
     plant.apply_wrench(worlds.all, np.zeros((1, 6)), steps=int(round(tau / body.dt)))
     assert np.isclose(worlds.truth(worlds.all).twist[0, 0], start * np.exp(-1.0), rtol=2e-3)
+
+
+def test_a_body_takes_a_plates_rounded_inertia_and_refuses_one_no_rigid_body_has():
+    """Iz = Ix + Iy over by rounding (a thin plate) is the sum, as MuJoCo needs; beyond rounding it is refused (the
+    first version of that clamp made (1, 0.01, 0.01) a body 50 times lighter about x, without a word)."""
+    plate = (0.25 * 0.05**2 / 12, 0.25 * 0.08**2 / 12, 0.25 * (0.05**2 + 0.08**2) / 12)
+    assert plate[2] > plate[0] + plate[1]  # in floating point
+    body = BodyParams(inertia=plate)
+    assert body.inertia[2] == plate[0] + plate[1] and body.inertia[:2] == plate[:2]
+    assert BodyParams(inertia=(0.02, 0.03, 0.045)).inertia == (0.02, 0.03, 0.045)
+    with pytest.raises(ValueError, match=r"principal inertias \[1.0, 0.01, 0.01\] are not a rigid body's"):
+        BodyParams(inertia=(1.0, 0.01, 0.01))

@@ -161,6 +161,7 @@ def test_random_sweep_scenario_draws_inside_the_safe_set():
 @pytest.mark.parametrize("target, cli_set", [
     ("sphere", ()), ("cloud_approximation", ()), ("cloud_pnp", ()),
     ("cloud_approximation", ("estimate.focal_error=0.2",)),  # old: the sampler read y by the true camera
+    ("sphere", ("estimate.focal_error=0.2",)),  # ... and the marked sphere's by it too (the runner's through the estimate)
 ])
 def test_study_draws_visible_trials_inside_the_safe_set(target, cli_set):
     """The study's own sampler, checked with the controller's own reading of the sensor's measurement (the

@@ -28,6 +28,7 @@ import yaml
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from vsim.camera import Camera, widest_distorted_radius
+from vsim.math.inertia import rigid_inertia
 from vsim.math.se3 import Pose, axis_angle_to_matrix, quat_to_matrix, rpy_to_matrix
 from vsim.resources import bundled_scenario
 
@@ -399,10 +400,7 @@ class DynamicsSpec(Strict):
     @field_validator("inertia")
     @classmethod
     def _rigid_body_inertia(cls, inertia: list[float]) -> list[float]:
-        if 2.0 * max(inertia) > sum(inertia) * (1.0 + 1e-12):
-            raise ValueError(
-                f"principal inertias {inertia} are not a rigid body's: each must be at most the sum of the other two"
-            )
+        rigid_inertia(inertia)  # ValueError where they are not a rigid body's (beyond rounding)
         return inertia
 
 

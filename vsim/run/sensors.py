@@ -13,6 +13,8 @@ latency, seeded pixel noise, per world; the goal measurement is one noise-free f
 """
 from __future__ import annotations
 
+import numpy as np
+
 from vsim.camera import Camera
 from vsim.measurement import Measurement
 from vsim.sensing.analytic import AnalyticSensor
@@ -29,7 +31,11 @@ class AnalyticSensorAdapter:
         self.estimate = estimate
 
     def measure(self, truth) -> Measurement:
-        measurement = self.sensor.measure(truth.target_in_camera, truth.view, truth.time, truth.worlds)
+        return self.measure_at(truth.target_in_camera, truth.view, truth.time, truth.worlds)
+
+    def measure_at(self, target_in_camera, view, time: np.ndarray, worlds: np.ndarray) -> Measurement:
+        """The measurement of rows ``worlds`` at poses (n,) with their exact ``view`` (a TrueState's fields)."""
+        measurement = self.sensor.measure(target_in_camera, view, time, worlds)
         if measurement.sphere is None or self.estimate == self.camera:  # then y = c(H) exactly
             return measurement
         sphere = sphere_through_estimate(measurement.sphere, measurement.pixels, self.camera, self.estimate)

@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from vsim.camera import Camera
+from vsim.math.inertia import rigid_inertia
 from vsim.math.se3 import Pose, matrix_to_quat, quat_to_matrix
 from vsim.resources import asset_path, assets_dir
 from vsim.targets import Geom, Target
@@ -33,17 +34,6 @@ CAMERA_BODY = "camera"
 CAMERA_NAME = "eye"
 OVERVIEW_CAMERA = "overview"
 WRENCH_SITE = "wrench_site"
-
-
-def rigid_inertia(inertia) -> list[float]:
-    """Principal inertias as MuJoCo takes them, each at most the sum of the other two exactly: the scenario accepts a
-    largest one up to 1e-12 (relative) beyond that sum, where a thin plate's Iz = Ix + Iy lands in floating point
-    (2.7e-20 over for m b^2 / 12, m a^2 / 12, m (a^2 + b^2) / 12), and MuJoCo refuses any excess: it is the sum."""
-    inertia = [float(value) for value in inertia]
-    largest = int(np.argmax(inertia))
-    others = [value for axis, value in enumerate(inertia) if axis != largest]
-    inertia[largest] = min(inertia[largest], others[0] + others[1])
-    return inertia
 
 
 def written_inertia(inertia) -> list[float]:

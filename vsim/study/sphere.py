@@ -57,7 +57,8 @@ from vsim.run.runner import build_estimate, build_target as runner_build_target
 from vsim.run.sampling import SamplingError
 from vsim.run.scenario import parse_scenario
 from vsim.run.termination import ConvergenceClock
-from vsim.sensing.analytic import AnalyticSensor, view_features
+from vsim.run.sensors import AnalyticSensorAdapter
+from vsim.sensing.analytic import view_features
 from vsim.study.parts import Draw, Params, Referee, Sampler, TrialRef, register_referee, register_sampler, scenario_pose
 from vsim.study.spec import StudyError
 
@@ -170,8 +171,8 @@ def reach(z: np.ndarray) -> float:
 @dataclass(frozen=True)
 class Condition:
     """What one draw must satisfy: features visible and the y the controller reads inside Y_safe, within reach: the
-    analytic sensor's measurement at the pose (the true camera and target), read as the controller reads it
-    (:func:`vsim.controllers.nf_sphere.read_sphere_image`, through its estimate)."""
+    analytic sensor's measurement at the pose, as the runner's sensor makes it (the marked sphere's y through the
+    camera estimate), read as the controller reads it (:func:`vsim.controllers.nf_sphere.read_sphere_image`)."""
 
     target: str
     target_object: object
@@ -185,7 +186,8 @@ class Condition:
         view = view_features(self.camera, self.target_object, poses)
         if not view.visible.all():
             return None
-        measurement = AnalyticSensor(self.camera, self.target_object).measure(poses, view, np.zeros(1), np.zeros(1, dtype=int))
+        sensor = AnalyticSensorAdapter(self.camera, self.estimate.camera, self.target_object)
+        measurement = sensor.measure_at(poses, view, np.zeros(1), np.zeros(1, dtype=int))
         image = read_sphere_image(measurement, self.estimate, self.reading)[0]
         if not self.safe.contains(*image)[0]:
             return None
