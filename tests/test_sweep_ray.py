@@ -54,3 +54,39 @@ def test_a_two_node_cluster_runs_trials_on_both_nodes_with_the_local_backends_ro
     placed = {row["node"] for row in outcome.rows}
     assert len(placed) == 2, placed  # both nodes ran trials (a row's node: the Ray node id it ran on)
     pd.testing.assert_frame_equal(rows(outcome), local_rows)
+
+
+class _FakeRay:
+    """Ray's wait and get on one pending task whose get raises ``error``, with Ray's own exception classes."""
+
+    exceptions = ray.exceptions
+
+    def __init__(self, error):
+        self.error = error
+
+    def wait(self, refs, num_returns, timeout):
+        return refs, []
+
+    def get(self, ref):
+        raise self.error
+
+
+def _waited(error):
+    from vsim.study.executors import RayExecutor
+
+    executor = RayExecutor.__new__(RayExecutor)
+    executor.ray, executor.pending = _FakeRay(error), {"ref": "the batch"}
+    return executor.wait()
+
+
+def test_a_task_that_raised_outside_its_trials_is_named_and_a_dead_local_ray_stops_the_sweep():
+    """Old: a worker that could not import vsim was 'Ray task lost (RayTaskError(RaySystemError))', its error
+    nowhere; a local Ray whose raylet died left every later batch lost and the sweep ended 0 with error rows."""
+    from vsim.study.spec import StudyError
+
+    (failed,) = _waited(ray.exceptions.RayTaskError("_ray_batch", "Traceback ...", ImportError("this node has no vsim")))
+    assert failed.rows is None and failed.reason == "Ray task failed (ImportError: this node has no vsim)"
+    (lost,) = _waited(ray.exceptions.WorkerCrashedError())
+    assert lost.rows is None and lost.reason == "Ray task lost (WorkerCrashedError)"
+    with pytest.raises(StudyError, match=r"^--backend ray: this machine's Ray stopped \(its raylet died\); the finished"):
+        _waited(ray.exceptions.LocalRayletDiedError())

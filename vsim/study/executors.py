@@ -241,11 +241,13 @@ class RayExecutor:
                              logging_level=logging.ERROR, log_to_driver=False)
                 else:
                     ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False)
-            except (ConnectionError, ValueError, RuntimeError) as error:
+            except (ConnectionError, ValueError, RuntimeError, OSError) as error:
                 where = f"{named} {address}" if address is not None else "--backend ray"
                 raise StudyError(f"{where}: cannot connect to a Ray cluster ({error})") from None
-        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        self.limit = max_in_flight or 2 * self.workers  # a batch queued on each worker beside the running one
+        cluster = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self.workers = min(num_cpus, cluster) if num_cpus else cluster  # --workers caps a cluster's CPUs too
+        # a batch queued on each worker beside the running one; only --workers at once where it is fewer than the CPUs
+        self.limit = max_in_flight or (2 * self.workers if self.workers == cluster else self.workers)
         self.task = ray.remote(num_cpus=1, max_retries=0)(_ray_batch)
         self.pending: dict = {}
 
@@ -268,6 +270,15 @@ class RayExecutor:
             batch = self.pending.pop(ref)
             try:
                 finished.append(Finished(batch, self.ray.get(ref)))
+            except self.ray.exceptions.LocalRayletDiedError:
+                raise StudyError(
+                    "--backend ray: this machine's Ray stopped (its raylet died); the finished trials are kept: run "
+                    "the same command to resume"
+                ) from None
+            except self.ray.exceptions.RayTaskError as error:  # the task raised outside a trial (an import, unpickling)
+                cause = getattr(error, "cause", None) or error
+                first = (str(cause).strip().splitlines() or [""])[0]
+                finished.append(Finished(batch, None, f"Ray task failed ({type(cause).__name__}: {first})"))
             except self.ray.exceptions.RayError as error:
                 finished.append(Finished(batch, None, f"Ray task lost ({type(error).__name__})"))
         return finished
