@@ -266,7 +266,10 @@ def parse_args(argv):
 def check_outputs(args) -> None:
     """Every output path as the CLI checks its own (CliError: its one line), before anything runs."""
     writable_dir(str(args.out), "--out")
-    writable_file(str(args.report), "--report")
+    if args.report.parent.absolute() == args.out.absolute():  # a partial run's OUT/benchmark.md: OUT is made by the run
+        writable_dir(str(args.out), "--out", (Path(args.report.name),))
+    else:
+        writable_file(str(args.report), "--report")
     writable_dir(str(args.figures), "--figures")
 
 

@@ -150,3 +150,8 @@ def test_a_partial_benchmark_never_replaces_the_published_report_and_checks_its_
                         "--report", str(blocker / "x.md")])
     assert code == 2 and capsys.readouterr().err.startswith("error: --report")
     assert not (tmp_path / "out").exists()
+    # the default report of a partial run, in an OUT not made yet (a fresh clone has no runs/): old, exit 2,
+    # "directory .../runs/benchmark-partial does not exist"
+    args = script.parse_args(["--quick", "--out", str(tmp_path / "runs" / "benchmark-partial")])
+    script.check_outputs(args)
+    assert not (tmp_path / "runs").exists()
