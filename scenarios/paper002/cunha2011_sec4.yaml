@@ -11,10 +11,10 @@ description: >-
   5.7 mm and 2.4 deg, peaks 19 mm and 2.8 deg), so success is 2.5 cm and 5 deg held for 5 s.
   sensing.mode=rendered on this 640x480 sensor sees nothing at t0 (the printed tags are 10 px
   across, 1.7 px a cell: the camera never moves); cunha2011_sec4_rendered.yaml runs it through the
-  rendered camera on a sensor three times finer. At t0 vsim sees 6 of the 8 points: x2_0 is 2.9 px above the image (the paper's
+  rendered camera on a sensor three times finer. At t0 vsim sees 6 of the 8 points: x2_0 is 2.4 px above the image's edge (the paper's
   "close to the borders of the FOV") and x2_1 is hidden by the solid frustum (vsim's X2 lies
   behind the upper face, the paper's points are not occluded) until the camera has climbed
-  above the side faces (~20 s): hence initial.require_all_visible false.
+  above the side faces (~22 s): hence initial.require_all_visible false.
 seed: 0
 target: {type: truncated_pyramid, a1: 0.12, b1: 0.12, a2: 0.14, b2: 0.14, c: 0.04}
 camera: {width: 640, height: 480, focal_mm: 8.0, pixel_mm: [0.011, 0.01], principal: [320.0, 240.0]}
@@ -35,7 +35,7 @@ controller:
     gamma: 0.1
     z_star_initial: 1.5
 initial:
-  require_all_visible: false  # x2_0 starts 2.9 px outside the image, x2_1 hidden by the body
+  require_all_visible: false  # x2_0 starts 2.4 px beyond the image's edge, x2_1 hidden by the body
   target_in_camera:
     position: [-2.5552444686215217, -1.83716567369365, 6.7108530004002365]
     rotation: {quat_wxyz: [0.21412535305356747, -0.21569692238675406, 0.3823718169583368, -0.8725920951100508]}

@@ -4,9 +4,9 @@ description: >-
   cunha2011_sec4.yaml, but exact intrinsics (focal_error 0) and noise-free pixels. The law then
   converges to the goal itself: success is 1 mm and 0.1 deg held for 1 s (reached at ~68 s).
   Through the rendered camera (cunha2011_sec4_rendered.yaml's 1920x1440 sensor with focal_error 0 and
-  noise_px 0; this 640x480 one sees no tag at t0) the tags' corners leave 0.07 mm and 0.19 deg at 100 s:
-  that run does not meet these tolerances.
-  As in cunha2011_sec4.yaml, 6 of the 8 points are seen at t0 (x2_0 2.9 px outside the image,
+  noise_px 0; this 640x480 one sees no tag at t0) it meets them too, from 71.0 s (0.044 mm and 0.038
+  deg at 100 s; 2026-12-25).
+  As in cunha2011_sec4.yaml, 6 of the 8 points are seen at t0 (x2_0 2.4 px beyond the image's edge,
   x2_1 hidden by the body until ~19 s): hence initial.require_all_visible false.
 seed: 0
 target: {type: truncated_pyramid, a1: 0.12, b1: 0.12, a2: 0.14, b2: 0.14, c: 0.04}
@@ -28,7 +28,7 @@ controller:
     gamma: 0.1
     z_star_initial: 1.5
 initial:
-  require_all_visible: false  # x2_0 starts 2.9 px outside the image, x2_1 hidden by the body
+  require_all_visible: false  # x2_0 starts 2.4 px beyond the image's edge, x2_1 hidden by the body
   target_in_camera:
     position: [-2.5552444686215217, -1.83716567369365, 6.7108530004002365]
     rotation: {quat_wxyz: [0.21412535305356747, -0.21569692238675406, 0.3823718169583368, -0.8725920951100508]}

@@ -28,7 +28,7 @@ controller:
     gamma: 0.1
     z_star_initial: 1.5
 initial:
-  require_all_visible: false  # x2_0 starts 2.9 px outside the image, x2_1 hidden by the body
+  require_all_visible: false  # x2_0 starts 8.2 px beyond the image's edge (this 1920x1440 sensor), x2_1 hidden by the body
   target_in_camera:
     position: [-2.5552444686215217, -1.83716567369365, 6.7108530004002365]
     rotation: {quat_wxyz: [0.21412535305356747, -0.21569692238675406, 0.3823718169583368, -0.8725920951100508]}
