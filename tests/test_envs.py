@@ -607,7 +607,7 @@ def test_stable_baselines3_subproc_vec_env():
     try:
         envs.seed(4)
         observations = envs.reset()
-        assert observations.shape == (2, 26)
+        assert observations.shape == (2, 28)
         observations, rewards, dones, infos = envs.step(np.zeros((2, 6), np.float32))
         assert rewards.shape == (2,) and not dones.any() and "feature_error" in infos[0]
     finally:

@@ -272,7 +272,7 @@ def test_stable_baselines3_adapter_steps_the_vector_env():
         observations, rewards, dones, infos = envs.step(np.zeros((N, 6), np.float32))
     assert dones.all() and rewards.dtype == np.float32
     assert infos[0]["TimeLimit.truncated"] and infos[0]["is_success"] is False
-    assert infos[0]["terminal_observation"].shape == (34,) and not np.array_equal(infos[0]["terminal_observation"], observations[0])
+    assert infos[0]["terminal_observation"].shape == (38,) and not np.array_equal(infos[0]["terminal_observation"], observations[0])
     with pytest.raises(ValueError, match="SAME_STEP"):
         VectorEnvAdapter(native("vsim/ServoFace-v0", AutoresetMode.NEXT_STEP))
 
