@@ -6,9 +6,9 @@ multisampling; its fork check; the eye view hides the camera's own shell), at th
 renders, so no GL context exists before vector-env workers start.
 
 The eye view (the image observation) is rendered at EYE_SUPERSAMPLE times its size (fewer times, down to once,
-where that would pass MAX_EYE_RENDER pixels a side) and averaged down (``cv2.INTER_AREA``): each pixel is the mean of the scene over its area, as a camera's pixel is, so a
-tag's cells and the sphere's thin prints show as the grey levels they cover instead of aliasing away.
-At the default 84 x 84 a face tag covers about 10 x 10 pixels at the goal (0.6-0.9 m), a pyramid tag
+where that would pass MAX_EYE_RENDER pixels a side) and averaged down (``cv2.INTER_AREA``): each pixel is the mean
+of the scene over its area, as a camera's pixel is, so a tag's cells and the sphere's thin prints show as the grey
+levels they cover instead of aliasing away. At the default 84 x 84 a face tag covers about 10 x 10 pixels at the goal (0.6-0.9 m), a pyramid tag
 13 x 13, the marked sphere's disc about 700 pixels (its mark and arrow a few pixels each).
 
 On the warp backend the eye views are MuJoCo Warp's ray-traced images at their own size, one ray a pixel (not
