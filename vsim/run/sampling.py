@@ -34,7 +34,8 @@ def _candidate_numbers(rng: np.random.Generator) -> np.ndarray:
 def draw_candidates(spec, camera: Camera, rngs: list[np.random.Generator]) -> Pose:
     """A candidate pose from each generator (n,): the target at ``distance`` along a ray inside ``lateral_fraction``
     of the image half-size (the half-angles to the nearer edge, both sides of the optical axis alike), tilted by up
-    to ``tilt_deg`` about a random axis in the image plane, rolled by ``roll_deg`` about the optical axis: R = exp(tilt [k]x) Rz(roll)."""
+    to ``tilt_deg`` about a random axis in the image plane, rolled by ``roll_deg`` about the optical axis:
+    R = exp(tilt [k]x) Rz(roll)."""
     u_distance, u_x, u_y, u_roll, axis_x, axis_y, u_tilt = np.array([_candidate_numbers(rng) for rng in rngs]).T
     distance = spec.distance[0] + (spec.distance[1] - spec.distance[0]) * u_distance
     tan_x, tan_y = (math.tan(angle) for angle in camera.half_fov())
