@@ -57,7 +57,6 @@ class Batch:
     conditions: dict[str, ConditionTask]
     trials: list[TrialTask]
     rendered: bool = False
-    metadata: dict = field(default_factory=dict)
     columns: dict[str, str] = field(default_factory=dict)  # the table's columns: name -> arrow type name
 
     def split(self, attempt: int) -> list["Batch"]:
