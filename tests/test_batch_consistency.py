@@ -72,3 +72,28 @@ def test_trajectories_hold_only_the_steps_recorded():
     assert results[0].metrics.steps > 100 and all(result.metrics.steps == 1 for result in results[1:])
     block = results[0].trajectory.time.base
     assert block is not None and block.size == recorded and results[7].trajectory.time.base is block
+
+
+def test_records_joined_as_the_run_goes_give_the_same_trajectories(monkeypatch):
+    """The recorder joins its step records every JOIN_EVERY steps (one world's records held 3.6 kB of Python objects
+    a control step: 1.3 GB for an hour's run): joined every 7 steps, a batch whose worlds end at different steps
+    (one at once) has the same trajectories, field by field, as the one joined never."""
+    from vsim.run.trajectory import Recorder
+
+    scenario = load_scenario(SCENARIOS / "quickstart.yaml", ["duration_s=0.6"])
+    alone = Simulation(scenario)
+    start, goal = alone.initial_pose[0], alone.goal_pose[0]
+    alone.close()
+    starts = Pose.stack([start, start, goal, start, start])  # world 2 starts at the goal: converged once held
+    starts.d[1, 0] = 5.0  # world 1's features lost at once
+
+    def trajectories(join_every):
+        monkeypatch.setattr(Recorder, "JOIN_EVERY", join_every)
+        return [r.trajectory for r in run_simulation(Simulation(scenario, list(range(5)), poses=(starts, Pose.stack([goal] * 5))))]
+
+    joined, whole = trajectories(7), trajectories(10**9)
+    assert len({len(t) for t in whole}) >= 3 and max(len(t) for t in whole) > 7 * 3
+    for a, b in zip(joined, whole):
+        assert a.arrays().keys() == b.arrays().keys()
+        for key, value in b.arrays().items():
+            assert value.dtype == a.arrays()[key].dtype and np.array_equal(a.arrays()[key], value, equal_nan=True), key

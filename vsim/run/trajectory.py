@@ -83,15 +83,24 @@ class Trajectory:
 
 
 class Recorder:
-    """The StepRecords of a run of N worlds."""
+    """The StepRecords of a run of N worlds, every JOIN_EVERY of them joined into one record of all their rows (in
+    step order): a record's arrays cost about 3 kB of Python objects a step for one world, against the 0.5 kB of
+    numbers they hold (1.3 GB for an hour's run at 100 Hz)."""
+
+    JOIN_EVERY = 1024
 
     def __init__(self, count: int, command_kind: str):
         self.count = count
         self.command_kind = command_kind
         self.steps: list[StepRecord] = []
+        self._unjoined = 0  # the last records, each one step's
 
     def append(self, step: StepRecord) -> None:
         self.steps.append(step)
+        self._unjoined += 1
+        if self._unjoined == self.JOIN_EVERY:
+            self.steps[-self._unjoined :] = [_joined(self.steps[-self._unjoined :])]
+            self._unjoined = 0
 
     def trajectories(self) -> list[Trajectory]:
         """Each world's Trajectory, in world order."""
@@ -175,6 +184,15 @@ def _trajectories(steps: list[StepRecord], count: int, command_kind: str) -> lis
         )
         for world in range(count)
     ]
+
+
+def _joined(steps: list[StepRecord]) -> StepRecord:
+    """One record of the rows of ``steps`` in their order (an info key some lack NaN there)."""
+    keys = list(dict.fromkeys(key for step in steps for key in step.info))
+    return StepRecord(
+        *(np.concatenate([getattr(step, name) for step in steps]) for name in StepRecord._fields[:-1]),
+        {key: np.concatenate([_info_column(step, key) for step in steps]) for key in keys},
+    )
 
 
 def _info_column(step: StepRecord, key: str) -> np.ndarray:
