@@ -1,7 +1,5 @@
 """The study engine on a real Ray cluster: a local Ray with 2 CPUs, and two Ray nodes on this machine
 (``ray.cluster_utils.Cluster``) whose trials land on both nodes; either way the same rows as the local backend."""
-import re
-
 import pandas as pd
 import pytest
 
@@ -93,16 +91,3 @@ def test_a_task_that_raised_outside_its_trials_is_named_and_a_dead_local_ray_sto
     with pytest.raises(StudyError, match=r"^--backend ray: this machine's Ray stopped \(its raylet died\); the finished"):
         _waited(ray.exceptions.LocalRayletDiedError())
 
-
-def test_a_ray_node_running_other_code_stops_the_sweep():
-    """Old: a cluster node with another checkout ran the batches, and the folder recorded the driver's version
-    for its numbers. Now the node refuses the batch, and the sweep stops with that one line."""
-    from vsim.resources import code_version
-    from vsim.study.executors import _ray_batch
-    from vsim.study.spec import StudyError
-
-    with pytest.raises(StudyError, match=rf"a Ray node runs vsim {re.escape(code_version())}, this sweep vsim 0.0.0\+other:"):
-        _ray_batch(None, "0.0.0+other")
-    refused = StudyError("--backend ray: a Ray node runs vsim 0.1.0+a, this sweep vsim 0.1.0+b: give every node ...")
-    with pytest.raises(StudyError, match=r"^--backend ray: a Ray node runs vsim 0.1.0\+a, this sweep vsim 0.1.0\+b"):
-        _waited(ray.exceptions.RayTaskError("_ray_batch", "Traceback ...", refused))

@@ -25,7 +25,6 @@ import time
 from dataclasses import dataclass
 from multiprocessing.connection import wait as wait_for
 
-from vsim.resources import code_version
 from vsim.study.spec import StudyError
 from vsim.study.worker import Batch, run_batch
 
@@ -189,17 +188,9 @@ def _exit_text(code) -> str:
     return f"exit status {code}"
 
 
-def _ray_batch(batch: Batch, sweep_code: str) -> list[dict]:
-    """A batch on a Ray node, which must run the sweep's own code (``sweep_code``: the driver's code_version()):
-    a cluster's node with another checkout or install would put its numbers in the folder under the driver's."""
+def _ray_batch(batch: Batch) -> list[dict]:
     import ray
 
-    node_code = code_version()
-    if node_code != sweep_code:
-        raise StudyError(
-            f"--backend ray: a Ray node runs vsim {node_code}, this sweep vsim {sweep_code}: give every node the "
-            "sweep's checkout (or install)"
-        )
     return run_batch(batch, node=ray.get_runtime_context().get_node_id())
 
 
@@ -269,7 +260,7 @@ class RayExecutor:
         return len(self.pending)
 
     def submit(self, batch: Batch) -> None:
-        self.pending[self.task.remote(batch, code_version())] = batch
+        self.pending[self.task.remote(batch)] = batch
 
     def wait(self) -> list[Finished]:
         """The batches done within RAY_WAIT_S (maybe none)."""
@@ -286,8 +277,6 @@ class RayExecutor:
                 ) from None
             except self.ray.exceptions.RayTaskError as error:  # the task raised outside a trial (an import, unpickling)
                 cause = getattr(error, "cause", None) or error
-                if isinstance(cause, StudyError):  # a node that runs other code: every batch would fail alike
-                    raise StudyError(str(cause)) from None
                 first = (str(cause).strip().splitlines() or [""])[0]
                 finished.append(Finished(batch, None, f"Ray task failed ({type(cause).__name__}: {first})"))
             except self.ray.exceptions.RayError as error:
