@@ -273,14 +273,24 @@ def _input_files(inputs: dict[str, str]) -> dict[str, Path]:
     return {flag: path for flag, path in read.items() if os.path.isfile(path)}
 
 
-def _observers(outputs: RunOutputs, args) -> list:
-    if outputs.video is None:
-        return []
-    from vsim.run.video import VideoRecorder
+@contextmanager
+def _videos(outputs: RunOutputs, args):
+    """The run's video recorder (none without ``--video``): its finished file is left under its temporary name for
+    :func:`_write_outputs` to rename with the other outputs, and removed on the way out where the command stopped
+    before that."""
+    videos = []
+    if outputs.video is not None:
+        from vsim.run.video import VideoRecorder
 
-    return [VideoRecorder(
-        outputs.video, fps=args.video_fps, overview=not args.video_eye_only, keep_partial=False, commit_on_close=False,
-    )]
+        videos.append(VideoRecorder(
+            outputs.video, fps=args.video_fps, overview=not args.video_eye_only, keep_partial=False,
+            commit_on_close=False,
+        ))
+    try:
+        yield videos
+    finally:
+        for video in videos:
+            video.discard()
 
 
 @contextmanager
@@ -325,8 +335,7 @@ def cmd_run(args) -> int:
     outputs = _run_outputs(args, {"SCENARIO": args.scenario})
     scenario = load_scenario(args.scenario, args.set)
     simulation = Simulation(scenario)
-    videos = _observers(outputs, args)
-    try:
+    with _videos(outputs, args) as videos:
         try:
             with _video_errors(args):
                 (result,) = run_simulation(simulation, videos)
@@ -334,9 +343,6 @@ def cmd_run(args) -> int:
             simulation.close()
         metrics = result.metrics.to_dict()
         _write_outputs(outputs, scenario, result, {"scenario": scenario.name, **metrics}, videos)
-    finally:
-        for video in videos:  # a run stopped before its outputs were written leaves no video either
-            video.discard()
     if not args.quiet:
         _print_metrics(scenario.name, metrics)
     return 0
@@ -354,15 +360,11 @@ def cmd_trial(args) -> int:
     study = load_study(args.study, grid=args.grid, cli_set=args.set, trials=args.index + 1, seed=args.seed)
     plan = make_plan(study)
     batch = trial_batch(plan, args.condition, args.index)
-    videos = _observers(outputs, args)
-    try:
+    with _videos(outputs, args) as videos:
         with _video_errors(args):
             row, result = replay_trial(batch, videos)
         scenario = result.scenario
         _write_outputs(outputs, scenario, result, {key: value for key, value in row.items() if key not in ("node", "worker")}, videos)
-    finally:
-        for video in videos:
-            video.discard()
     if not args.quiet:
         print(f"{study.name}, {args.condition}, trial {args.index} (seed {row['seed']}, key {row['key']}):")
         _print_metrics(scenario.name, result.metrics.to_dict())

@@ -106,7 +106,7 @@ class FeatureLayout:
         """(n, 3P [+ 3]) the goal's pixels (0 where it lacks a feature), which it has, and its outline: what a row
         shows of the goal."""
         seen = goal.visible
-        pixels = np.where(seen[..., None], clipped(np.where(seen[..., None], goal.pixels, 0.0), self.camera), 0.0)
+        pixels = np.where(seen[..., None], clipped(goal.pixels, self.camera), 0.0)  # as rows() shows the current ones
         parts = [pixels.reshape(len(goal), -1), seen.astype(float)]
         if "outline" in self.parts:
             parts.append(sphere_outline(goal, self.camera))

@@ -167,15 +167,11 @@ def _trajectories(steps: list[StepRecord], count: int, command_kind: str) -> lis
     from the first step until its run ends (worlds stop; none starts late). Each field's recorded rows are put in
     world order once (stable: each world's in step order), as many rows as were recorded; a trajectory is a slice
     of that (a (steps x worlds) layout cost memory for every world at every step, ended or not)."""
-    worlds = np.concatenate([step.worlds for step in steps])
-    order = np.argsort(worlds, kind="stable")
-    bounds = np.concatenate([[0], np.cumsum(np.bincount(worlds, minlength=count))])
-    columns = {
-        name: np.concatenate([getattr(step, name) for step in steps])[order]
-        for name in StepRecord._fields if name not in ("worlds", "info")
-    }
-    keys = list(dict.fromkeys(key for step in steps for key in step.info))
-    info = {key: np.concatenate([_info_column(step, key) for step in steps])[order] for key in keys}
+    rows = _joined(steps)
+    order = np.argsort(rows.worlds, kind="stable")
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(rows.worlds, minlength=count))])
+    columns = {name: getattr(rows, name)[order] for name in StepRecord._fields if name not in ("worlds", "info")}
+    info = {key: column[order] for key, column in rows.info.items()}
     return [
         Trajectory(
             **{name: column[bounds[world] : bounds[world + 1]] for name, column in columns.items()},
