@@ -16,12 +16,13 @@ import json
 import os
 import signal
 import threading
-from contextlib import contextmanager
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from vsim.resources import code_version
+from vsim.run.atomic import signals_deferred
 from vsim.run.scenario import IMAGE_EFFECTS, ScenarioError, apply_overrides, parse_scenario
 from vsim.study import results
 from vsim.study.executors import InProcess, LocalPool, RayExecutor
@@ -198,36 +199,29 @@ def _execute_held(prepared: Prepared, executor, notify) -> tuple[int, int, dict,
 
 
 class _Signals:
-    """SIGINT and SIGTERM raise Interrupted, except while deferred (a part file being written; the batches a wait
-    returned being written; a wait an exception cannot interrupt, Ray's): then once the outermost deferral ends.
-    A signal the process ignores (SIG_IGN: SIGINT in a shell's background job) stays ignored."""
+    """SIGINT and SIGTERM raise Interrupted, except inside :meth:`deferred` (the batches a wait returned being
+    written; a wait an exception cannot interrupt, Ray's): there they wait for the outermost block's end
+    (``vsim.run.atomic.signals_deferred``). A signal the process ignores (SIG_IGN: SIGINT in a shell's background
+    job) stays ignored."""
+
+    SIGNUMS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self, stop: Callable[[int], BaseException]):
-        self.stop, self.depth, self.pending, self.previous = stop, 0, None, {}
+        self.stop, self.previous = stop, {}
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
-            for signum in (signal.SIGINT, signal.SIGTERM):
+            for signum in self.SIGNUMS:
                 if signal.getsignal(signum) is not signal.SIG_IGN:
                     self.previous[signum] = signal.signal(signum, self.handle)
         return self
 
     def handle(self, signum, frame):
-        if self.depth:
-            self.pending = signum
-        else:
-            raise self.stop(signum)
+        raise self.stop(signum)
 
-    @contextmanager
     def deferred(self, defer: bool = True):
         """A block in which a signal waits for the block's end (``defer`` False: a block that may be interrupted)."""
-        self.depth += defer
-        try:
-            yield
-        finally:
-            self.depth -= defer
-        if not self.depth and self.pending is not None:
-            raise self.stop(self.pending)
+        return signals_deferred(self.SIGNUMS) if defer else nullcontext()
 
     def __exit__(self, *exc):
         for signum, handler in self.previous.items():
