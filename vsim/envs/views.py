@@ -3,7 +3,8 @@
 Built with :mod:`vsim.sim.render` (its fast settings for software EGL: no shadows, no
 multisampling; its fork check; the eye view hides the camera's own shell), at the env's
 ``image_size`` and ``render_size``; renderers are created on first use, in the process that
-renders, so no GL context exists before vector-env workers start.
+renders, so no GL context exists before vector-env workers start, and are used in the thread that made them
+(:class:`~vsim.sim.render.RenderError` in another).
 
 The eye view (the image observation) is rendered at EYE_SUPERSAMPLE times its size (fewer times, down to once,
 where that would pass MAX_EYE_RENDER pixels a side) and averaged down (``cv2.INTER_AREA``): each pixel is the mean
@@ -18,11 +19,13 @@ on average for the face at 48 x 36), while their features agree within float32 (
 """
 from __future__ import annotations
 
+import threading
+
 import cv2
 import mujoco
 import numpy as np
 
-from vsim.sim.render import eye_option, mujoco_renderer, overview_option, render_settings
+from vsim.sim.render import eye_option, mujoco_renderer, overview_option, render_settings, rendering_thread
 from vsim.sim.scene import CAMERA_NAME, OVERVIEW_CAMERA
 from vsim.sim.worlds import Worlds
 
@@ -44,8 +47,10 @@ class Views:
         self.settings = render_settings(worlds.scene.target)
         self.renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self.options = {CAMERA_NAME: eye_option(), OVERVIEW_CAMERA: overview_option()}
+        self.thread = threading.get_ident()  # the thread the renderers are made in and bound to
 
     def _renderer(self, size: tuple[int, int]) -> mujoco.Renderer:
+        self.thread = rendering_thread(bool(self.renderers), self.thread, "the env's views")
         if size not in self.renderers:
             self.renderers[size] = mujoco_renderer(self.worlds.scene.model, size[0], size[1], self.settings)
         return self.renderers[size]

@@ -26,11 +26,14 @@ for it; :meth:`CameraRenderer.close` is idempotent. A GL context must not cross
 a fork: a child forked from a process holding one deadlocks when it creates its
 own, so in a child forked from a process that has made a context here,
 rendering raises :class:`RenderError` instead of hanging. Create scenes and renderers
-inside worker processes, after the fork (the parent should not render first).
+inside worker processes, after the fork (the parent should not render first). A context is also bound
+to the thread that made it (EGL's ``eglMakeCurrent`` refuses it in another while it is current): a
+renderer whose contexts were made in one thread raises :class:`RenderError` in another.
 """
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass, replace
 
 import mujoco
@@ -54,7 +57,8 @@ _PROCESSES_WITH_CONTEXT: set[int] = set()
 
 
 class RenderError(RuntimeError):
-    """Rendering is not possible here (closed renderer, or a GL context inherited across a fork)."""
+    """Rendering is not possible here (closed renderer, a GL context inherited across a fork or made in another
+    thread)."""
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,18 @@ def _check_process() -> None:
             "a forked child cannot render then (EGL deadlocks): render only in worker processes, "
             "or start workers with the 'spawn' method"
         )
+
+
+def rendering_thread(contexts_made: bool, made_in: int, owner: str) -> int:
+    """The thread that renders now; RenderError where ``owner`` has made its contexts (``contexts_made``) in another
+    thread, ``made_in`` (EGL binds a context to the thread that made it current)."""
+    thread = threading.get_ident()
+    if contexts_made and thread != made_in:
+        raise RenderError(
+            f"{owner}: its GL contexts were made in thread {made_in}, and EGL binds a context to its thread; render "
+            f"from that thread, or make the simulation or env in the thread that uses it ({thread})"
+        )
+    return thread
 
 
 def mujoco_renderer(model: mujoco.MjModel, width: int, height: int, settings: RenderSettings) -> mujoco.Renderer:
@@ -182,6 +198,7 @@ class CameraRenderer:
         self._perturb = mujoco.MjvPerturb()
         self._pixels: dict[tuple[int, int], np.ndarray] = {}  # (readPixelFormat, renderer id) -> buffer
         self._pid = os.getpid()
+        self._thread = threading.get_ident()  # the thread its contexts are made in and bound to
         self._closed = False
 
     # -- life cycle ---------------------------------------------------------------
@@ -269,6 +286,7 @@ class CameraRenderer:
             raise RenderError("CameraRenderer: render called after close()")
         if os.getpid() != self._pid:
             self._forget_inherited()
+        self._thread = rendering_thread(self._eye is not None or bool(self._overviews), self._thread, "CameraRenderer")
 
     def _eye_renderer(self) -> mujoco.Renderer:
         self._usable()
