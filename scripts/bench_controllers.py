@@ -63,6 +63,7 @@ VARIANTS = (
     Variant("ibvs, pose provided", "classical/ibvs_rot90.yaml"),
     Variant("ibvs, PnP (4 coplanar)", "quickstart.yaml"),
     Variant("ibvs, PnP (8, pyramid)", "env_pyramid.yaml"),
+    Variant("ibvs, L(s*, Z*) (interaction desired)", "quickstart.yaml", ("controller.gains.interaction=desired",)),
     Variant("pbvs, pose provided", "classical/pbvs_face.yaml"),
     Variant("pbvs, PnP", "classical/pbvs_face.yaml", ("sensing.provide_pose=false",)),
     Variant("nf_polyhedron kinematic, pose provided", "paper000/fig2a_nf.yaml"),
@@ -129,7 +130,7 @@ def tiled(measurement: Measurement, count: int) -> Measurement:
     return rows.replace(worlds=np.arange(count))
 
 
-def opencv_work(scenario) -> str | None:
+def opencv_work(scenario, controller) -> str | None:
     """What OpenCV does per view in the controller's step: 'pnp' (no pose from the sensor, a pose-based law),
     'homography' (the two-stage law), or nothing."""
     kind, gains = scenario.controller.type, scenario.controller.gains
@@ -139,7 +140,7 @@ def opencv_work(scenario) -> str | None:
         return None
     if kind == "nf_sphere":
         return "pnp" if gains.get("measurement") == "pnp" and scenario.target.type == "point_cloud" else None
-    if kind == "ibvs" and gains.get("depth", "true") == "fixed":
+    if kind == "ibvs" and not controller.needs_pose:
         return None
     return "pnp"
 
@@ -159,7 +160,7 @@ def record(variant: Variant, steps: int) -> Recording:
     timed.controller.reset()
     valid = np.array([bool(timed.controller.step(m, t).valid[0]) for m, t in inputs])
     batched = type(timed.controller)(tiled(timed.controller.goal, BATCH), timed.estimate, dict(scenario.controller.gains))
-    return Recording(variant, timed.controller, batched, inputs, valid, opencv_work(scenario))
+    return Recording(variant, timed.controller, batched, inputs, valid, opencv_work(scenario, timed.controller))
 
 
 def opencv_part(recording: Recording, measurement: Measurement) -> None:
@@ -217,6 +218,9 @@ def controller_timings(repeats: int = 5, steps: int = 200, only: str | None = No
 
         single, batch, opencv = best("single"), best("batch"), best("opencv")
         law = (batch - opencv) / BATCH
+        if law < 0.0:  # the OpenCV part timed is work the law does not do
+            raise RuntimeError(f"{recording.variant.label}: its OpenCV part ({opencv:.0f} us) took longer than its whole "
+                               f"step ({batch:.0f} us): opencv_work names work the step does not do")
         rows.append({
             "controller": recording.single.name,
             "label": recording.variant.label,

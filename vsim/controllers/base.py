@@ -11,6 +11,7 @@ the rows; a row where a law cannot act (no pose, outside its domain) gets a zero
 """
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar, Literal, NamedTuple
@@ -91,6 +92,13 @@ class Controller(ABC):
     default_gains: ClassVar[dict[str, float | str]]
     output: CommandKind = "twist"
 
+    def __init_subclass__(cls, **kwargs):
+        """A subclass's own ``step`` checks its arguments before its law runs (:func:`_checked_step`)."""
+        super().__init_subclass__(**kwargs)
+        step = cls.__dict__.get("step")
+        if step is not None and not getattr(step, "__isabstractmethod__", False):
+            cls.step = _checked_step(step)
+
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
         if estimate.target.kind not in self.targets:
             raise ControllerError(
@@ -170,6 +178,29 @@ class Controller(ABC):
         """One control update of the measured rows from their measurement and the bodies' own twists (n, 6)."""
 
 
+def _checked_step(step):
+    """``step`` behind a check of its arguments: ValueError unless the twists are one row (6,) per measured row and
+    the measured worlds are the controller's (numpy would broadcast a (1, 6) twist over every row, silently)."""
+
+    @functools.wraps(step)
+    def checked(self, measurement: Measurement, camera_twist: np.ndarray) -> Command:
+        twist = np.asarray(camera_twist, dtype=float)
+        if twist.shape != (len(measurement), 6):
+            raise ValueError(
+                f"{self.name}.step: camera_twist: expected shape ({len(measurement)}, 6), a twist per measured row; "
+                f"got {twist.shape}"
+            )
+        worlds = np.asarray(measurement.worlds)
+        if len(worlds) and not (worlds.min() >= 0 and worlds.max() < self.num_worlds):
+            raise ValueError(
+                f"{self.name}.step: measurement.worlds: expected world indices from 0 to {self.num_worlds - 1} (the goal's "
+                f"rows); got {worlds.min()} to {worlds.max()}"
+            )
+        return step(self, measurement, twist)
+
+    return checked
+
+
 def _number(key: str, value) -> float:
     """A numeric gain as a float; ControllerError naming the gain for anything else (a bool included)."""
     try:
@@ -184,7 +215,14 @@ _REGISTRY: dict[str, type[Controller]] = {}
 
 
 def register(cls: type[Controller]) -> type[Controller]:
-    """Class decorator: make a controller findable by ``cls.name``."""
+    """Class decorator: make a controller findable by ``cls.name``; ControllerError where another class (not this
+    one, nor the same class of a module imported again) has the name."""
+    known = _REGISTRY.get(cls.name)
+    if known is not None and (known.__module__, known.__qualname__) != (cls.__module__, cls.__qualname__):
+        raise ControllerError(
+            f"register: controller name '{cls.name}' is {known.__module__}.{known.__qualname__}'s; give "
+            f"{cls.__module__}.{cls.__qualname__} a name of its own"
+        )
     _REGISTRY[cls.name] = cls
     return cls
 

@@ -54,10 +54,16 @@ class IBVS(Controller):
         self.goal_depths = point_depths(self.goal_in_camera, self.model_points)  # Z*
         self.goal_interaction = interaction_matrix(self.goal_normalized, self.goal_depths)  # L(s*, Z*)
 
+    @property
+    def needs_pose(self) -> bool:
+        """Whether a step reads the current pose (the measured one, else PnP's) for the depths of L: not with
+        ``depth: fixed`` (the goal's depths) nor ``interaction: desired`` (L(s*, Z*) alone)."""
+        return not (self.depth == "fixed" or self.interaction == "desired")
+
     def _depths(self, measurement: Measurement) -> tuple[np.ndarray, np.ndarray]:
         """The depths Z (n, P) the current L(s, Z) takes, and where they are known (n,)."""
         worlds = measurement.worlds
-        if self.depth == "fixed" or self.interaction == "desired":
+        if not self.needs_pose:
             return self.goal_depths[worlds], np.ones(len(worlds), dtype=bool)
         camera = self.estimate.camera
         if self.depth == "true":
@@ -73,7 +79,7 @@ class IBVS(Controller):
         depths = np.where(known[:, None], depths, 1.0)
         in_front = (np.where(seen, depths, 1.0) > 0.0).all(axis=1)
         s = self.estimate.camera.pixel_to_normalized(measurement.pixels)
-        error = np.where(seen[..., None], s - self.goal_normalized[worlds], 0.0).reshape(len(worlds), -1)  # s - s*
+        error = np.where(seen[..., None], s - self.goal_normalized[worlds], 0.0).reshape(len(worlds), 2 * seen.shape[1])  # s - s*
         L = self._interaction(np.where(seen[..., None], s, 0.0), np.where(seen, depths, 1.0), worlds)
         L = np.where(np.repeat(seen, 2, axis=1)[..., None], L, 0.0)
         valid = (count >= MIN_FEATURES) & known & in_front

@@ -69,7 +69,7 @@ class Triangles:
 
     def scatter(self, per_corner: np.ndarray) -> np.ndarray:
         """Sum (..., T, 3, 2) per-corner terms onto the (..., P, 2) points."""
-        flat = per_corner.reshape(per_corner.shape[:-3] + (-1, 2))
+        flat = per_corner.reshape(per_corner.shape[:-3] + (self.triples.size, 2))
         return np.einsum("pk,...kc->...pc", self.incidence, flat)
 
 
@@ -95,7 +95,7 @@ def obstacle_potential(
 def twist_gradient(normalized: np.ndarray, depths: np.ndarray, feature_gradient: np.ndarray) -> np.ndarray:
     """g = L(s, Z)^T grad_s V (..., 6): dV/dt = grad_s V . ds/dt = grad_s V . L xi = g . xi."""
     L = interaction_matrix(normalized, depths)
-    return np.einsum("...ki,...k->...i", L, feature_gradient.reshape(feature_gradient.shape[:-2] + (-1,)))
+    return np.einsum("...ki,...k->...i", L, feature_gradient.reshape(feature_gradient.shape[:-2] + (L.shape[-2],)))
 
 
 class _ImagePotentialController(Controller):
