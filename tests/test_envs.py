@@ -676,3 +676,38 @@ def test_train_rl_caps_its_steps_writes_strict_json_and_checks_a_saved_model(tmp
         done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True)
         assert done.returncode == 2 and done.stderr.startswith("error: --model") and expected in done.stderr, done.stderr
     assert sorted(path.name for path in tmp_path.iterdir()) == ["rl"]
+
+
+def test_the_poses_and_twist_an_env_hands_out_are_copies():
+    """Old: initial_pose, goal_pose and camera_twist were views of the env's own arrays: a user's edit of the goal
+    moved the goal the next step's info was scored against."""
+    env = make("vsim/ServoFace-v0")
+    try:
+        env.reset(seed=0)
+        goal, twist = env.goal_pose, env.camera_twist
+        goal.d[2] += 0.5
+        twist[:] = 9.0
+        env.initial_pose.d[0] += 1.0
+        assert env.goal_pose.d[2] == goal.d[2] - 0.5 and not (env.camera_twist == 9.0).any()
+        assert np.array_equal(env.initial_pose.d, env.episodes.initial_pose.d[0])
+    finally:
+        env.close()
+
+
+def test_an_image_env_refuses_a_thread_other_than_its_views():
+    """Old: env.step in a worker thread, its views' GL context made in the main thread, died in PyOpenGL's
+    EGLError(EGL_BAD_ACCESS); the env goes on in its own thread."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from vsim.sim.render import RenderError
+
+    env = make("vsim/ServoFace-v0", observation="image")
+    try:
+        env.reset(seed=0)
+        action = np.zeros(env.action_space.shape, dtype=np.float32)
+        with ThreadPoolExecutor(1) as pool:
+            with pytest.raises(RenderError, match="^the env's views: its GL contexts were made in thread"):
+                pool.submit(env.step, action).result()
+        assert env.step(action)[0].shape == env.observation_space.shape
+    finally:
+        env.close()

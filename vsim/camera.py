@@ -116,8 +116,10 @@ class Camera:
 
     @cached_property
     def size(self) -> np.ndarray:
-        """(width, height) as floats."""
-        return np.array([float(self.width), float(self.height)])
+        """(width, height) as floats (read-only: the camera's, cached)."""
+        size = np.array([float(self.width), float(self.height)])
+        size.setflags(write=False)
+        return size
 
     def with_relative_error(self, focal: float = 0.0, principal: float = 0.0) -> "Camera":
         """The controller's estimate: fx, fy scaled by (1 + focal), cx, cy by (1 + principal)."""

@@ -98,7 +98,7 @@ from vsim.envs.episodes import ACTIONS
 from vsim.envs.rewards import RewardWeights
 from vsim.envs.scenarios import env_scenario
 from vsim.envs.task import BACKENDS, OBSERVATIONS, REWARD_INFO, ServoTask
-from vsim.math.se3 import Pose
+from vsim.math.se3 import RIGID_TOLERANCE, Pose
 from vsim.measurement import Measurement
 from vsim.run.metrics import RunMetrics
 from vsim.run.runner import require_in_view
@@ -274,11 +274,13 @@ class ServoEnv(gym.Env, EzPickle):
     # -- what policies and scripts read ------------------------------------------------------------
     @property
     def initial_pose(self) -> Pose:
-        return self.episodes.initial_pose[0]
+        """This episode's start (a copy: editing it changes nothing)."""
+        return self.episodes.initial_pose[0].copy()
 
     @property
     def goal_pose(self) -> Pose:
-        return self.episodes.goal_pose[0]
+        """This episode's goal (a copy)."""
+        return self.episodes.goal_pose[0].copy()
 
     @property
     def measurement(self) -> Measurement:
@@ -292,8 +294,8 @@ class ServoEnv(gym.Env, EzPickle):
 
     @property
     def camera_twist(self) -> np.ndarray:
-        """The camera body's own twist (v, w) in the camera frame, (1, 6): the controllers' proprioception."""
-        return self.episodes.observation.truth.twist
+        """The camera body's own twist (v, w) in the camera frame, (1, 6): the controllers' proprioception (a copy)."""
+        return self.episodes.observation.truth.twist.copy()
 
     @property
     def trajectory(self) -> Trajectory:
@@ -481,8 +483,6 @@ def _goal_image(goal_image, observation: str) -> bool:
     return bool(goal_image)
 
 
-#: How far a given rotation may be from orthonormal (|R^T R - I|, |det R - 1|) and a 4x4's last row from (0, 0, 0, 1).
-RIGID_TOLERANCE = 1e-6
 OPTION_KEYS = ("initial", "goal")
 
 
@@ -511,16 +511,12 @@ def _rigid_pose(value, label: str) -> Pose:
             raise ValueError(f"{label}: expected a Pose or a 4x4 homogeneous matrix, got {type(value).__name__}") from None
         if T.shape != (4, 4):
             raise ValueError(f"{label}: expected a Pose or a 4x4 homogeneous matrix, got shape {T.shape}")
-    if not np.isfinite(T).all():
-        raise ValueError(f"{label}: the transform must be finite")
-    R = T[:3, :3]
-    orthonormal = np.abs(R.T @ R - np.eye(3)).max()
-    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > RIGID_TOLERANCE or orthonormal > RIGID_TOLERANCE or abs(np.linalg.det(R) - 1.0) > RIGID_TOLERANCE:
-        raise ValueError(
-            f"{label}: not a rigid transform (|R^T R - I| = {orthonormal:.2g}, det R = {np.linalg.det(R):.6g}, "
-            f"last row {T[3].tolist()}); accepted: a rotation (orthonormal, det +1) and a translation, last row 0 0 0 1"
-        )
-    return Pose.from_matrix(T)
+    pose = Pose.from_matrix(T)
+    problem = pose.rigid_problem() or (None if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() <= RIGID_TOLERANCE else
+                                      f"not a rigid transform (last row {T[3].tolist()}); accepted: last row 0 0 0 1")
+    if problem:
+        raise ValueError(f"{label}: {problem}")
+    return pose
 
 
 def _require_display() -> None:

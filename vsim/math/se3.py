@@ -23,6 +23,8 @@ import numpy as np
 SMALL_ANGLE = 1e-8  # below it, exp and log use their series
 SERIES_ANGLE = 0.1  # below it, (t - sin t)/t^3 takes its series to t^6 (the rest under t^8 / 4e7: 2e-15 of it)
 NEAR_PI = 1e-6  # within it of pi, log takes the axis from the symmetric part
+#: How far a given transform may be from a rigid one (|R^T R - I|, |det R - 1|) and still be taken as one.
+RIGID_TOLERANCE = 1e-6
 
 
 def _floats(array) -> np.ndarray:
@@ -279,6 +281,10 @@ class Pose:
     def __getitem__(self, index) -> "Pose":
         return Pose(self.R[index], self.d[index])
 
+    def copy(self) -> "Pose":
+        """The same poses in arrays of their own (indexing gives views of these)."""
+        return Pose(self.R.copy(), self.d.copy())
+
     def matrix(self) -> np.ndarray:
         T = np.zeros(self.batch_shape + (4, 4))
         T[..., :3, :3] = self.R
@@ -310,6 +316,24 @@ class Pose:
             rotated = (self.R.reshape(-1, 3) @ points.T).reshape(self.batch_shape + (3, len(points)))
             return np.swapaxes(rotated, -1, -2) + self.d[..., None, :]
         return np.einsum("...ij,...pj->...pi", self.R, points) + self.d[..., None, :]
+
+    def rigid_problem(self) -> str | None:
+        """None if every transform is finite and rigid (R orthonormal with det +1, within RIGID_TOLERANCE), else
+        what is wrong with the first that is not (its row first, for a batch)."""
+        R, d = self.R.reshape(-1, 3, 3), self.d.reshape(-1, 3)
+        finite = np.isfinite(R).all(axis=(1, 2)) & np.isfinite(d).all(axis=1)
+        R = np.where(finite[:, None, None], R, _EYE)  # a transform that is not finite is told so, and no NaN goes on
+        orthonormal = np.abs(np.swapaxes(R, 1, 2) @ R - _EYE).max(axis=(1, 2), initial=0.0)
+        det = np.linalg.det(R)
+        bad = np.flatnonzero(~finite | (orthonormal > RIGID_TOLERANCE) | (np.abs(det - 1.0) > RIGID_TOLERANCE))
+        if not len(bad):
+            return None
+        row = int(bad[0])
+        where = f"row {row}: " if self.batch_shape else ""
+        if not finite[row]:
+            return f"{where}the transform must be finite"
+        return (f"{where}not a rigid transform (|R^T R - I| = {orthonormal[row]:.2g}, det R = {det[row]:.6g}); accepted: "
+                "a rotation (orthonormal, det +1) and a translation")
 
     def distance_to(self, other: "Pose") -> tuple[np.ndarray, np.ndarray]:
         """Translation distance (m) and rotation angle (rad) between two (batches of) poses."""

@@ -22,7 +22,7 @@ from vsim.controllers.base import Controller, ControllerError, Estimate, availab
 from vsim.math.se3 import Pose
 from vsim.run.metrics import RunMetrics, compute_metrics, inside_tolerance, pose_errors
 from vsim.run.sampling import sample_poses
-from vsim.run.scenario import MAX_SEED, Scenario, ScenarioError, StateSpec, control_step_count, parse_scenario
+from vsim.run.scenario import Scenario, ScenarioError, StateSpec, checked_seeds, control_step_count, parse_scenario
 from vsim.run.sensors import build_sensor
 from vsim.run.termination import ConvergenceClock, Termination, check_termination
 from vsim.run.trajectory import Recorder, StepRecord, Trajectory
@@ -140,20 +140,18 @@ def scenario_poses(scenario: Scenario, camera: Camera, target: Target, seeds: Se
     return initial, resolve_states(scenario, "goal", camera, target, rngs)
 
 
+def require_rigid_poses(poses: tuple[Pose, Pose]) -> None:
+    """ValueError unless every row of poses (initial, goal) given to a Simulation is a finite rigid transform. What
+    the camera sees there is the run's to find (a start with its features out of view ends as features_lost at its
+    first step, as a study's draw may)."""
+    for field_name, pose in zip(("initial", "goal"), poses):
+        problem = pose.rigid_problem()
+        if problem:
+            raise ValueError(f"Simulation: poses ({field_name}) {problem}")
+
+
 def controllers_for(target_kind: str) -> list[str]:
     return [name for name, cls in available_controllers().items() if target_kind in cls.targets]
-
-
-def checked_seeds(seeds: Sequence[int]) -> list[int]:
-    """The worlds' seeds as ints; ScenarioError unless there is at least one and each is a whole number in
-    [0, MAX_SEED]."""
-    seeds = list(seeds)
-    if not seeds:
-        raise ScenarioError("seeds: give at least one (one world each)")
-    for seed in seeds:
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
-            raise ScenarioError(f"seeds: {seed!r} is not a seed; accepted: whole numbers from 0 to {MAX_SEED}")
-    return [int(seed) for seed in seeds]
 
 
 class Simulation:
@@ -171,6 +169,9 @@ class Simulation:
         sensor_factory: Callable | None = None,
         poses: tuple[Pose, Pose] | None = None,
     ):
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f"Simulation: scenario: expected a Scenario (vsim.run.scenario.load_scenario or parse_scenario "
+                            f"makes one), got {type(scenario).__name__}")
         parse_scenario(scenario.model_dump())  # its whole-scenario checks again, after any change made to its sections
         self.scenario = scenario
         if poses is not None and not all(isinstance(pose, Pose) and len(pose.batch_shape) == 1 for pose in poses):
@@ -192,6 +193,8 @@ class Simulation:
             )
         if poses is None:
             poses = scenario_poses(scenario, self.camera, self.target, self.seeds)
+        else:
+            require_rigid_poses(poses)
         self.initial_pose, self.goal_pose = poses
         if not len(self.initial_pose) == len(self.goal_pose) == len(self.seeds):
             raise ValueError("Simulation: give one seed, one initial and one goal pose per world")
@@ -214,6 +217,7 @@ class Simulation:
         self.worlds.reset(self.initial_pose)
         self.sensor.reset()
         self.controller.reset()
+        self.ran = False  # a Simulation runs once (run_simulation leaves it where its worlds ended)
 
     @property
     def count(self) -> int:
@@ -249,7 +253,12 @@ def control_steps(scenario: Scenario) -> int:
 
 
 def run_simulation(simulation: Simulation, observers: Sequence[Observer] | None = None) -> list[RunResult]:
-    """Run every world of ``simulation`` to its end; one RunResult per world, in world order."""
+    """Run every world of ``simulation`` to its end; one RunResult per world, in world order. A Simulation runs once:
+    RuntimeError for one that has run (its worlds, sensor and controller are where that run ended)."""
+    if simulation.ran:
+        raise RuntimeError("run_simulation: this Simulation has run already (its worlds, sensor and controller are where "
+                           "that run ended); make a new Simulation to run it again")
+    simulation.ran = True
     scenario, worlds, sensor, controller = simulation.scenario, simulation.worlds, simulation.sensor, simulation.controller
     observers = list(observers or [])
     steps, max_speed = scenario.dynamics.control_period_steps, scenario.controller.max_speed
@@ -300,7 +309,7 @@ def run_simulation(simulation: Simulation, observers: Sequence[Observer] | None 
                 trajectory, scenario.success, simulation.camera, simulation.initial_pose[world],
                 simulation.goal_pose[world], Termination(terminations[world]).label, walls[world],
             ),
-            trajectory, simulation.initial_pose[world], simulation.goal_pose[world],
+            trajectory, simulation.initial_pose[world].copy(), simulation.goal_pose[world].copy(),
         )
         for world, trajectory in enumerate(recorder.trajectories())
     ]

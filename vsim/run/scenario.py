@@ -21,7 +21,7 @@ import types
 import typing
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, Sequence, Union
 
 import numpy as np
 import yaml
@@ -31,6 +31,7 @@ from vsim.camera import Camera, widest_distorted_radius
 from vsim.math.inertia import rigid_inertia
 from vsim.math.se3 import Pose, axis_angle_to_matrix, quat_to_matrix, rpy_to_matrix
 from vsim.resources import bundled_scenario
+from vsim.targets import PolyhedronFace
 
 #: The most physics steps one run may take (about a minute of MuJoCo for one world on this machine).
 MAX_PHYSICS_STEPS = 10_000_000
@@ -47,6 +48,20 @@ MAX_SEED = 2**63 - 1
 
 class ScenarioError(ValueError):
     """Invalid scenario input; the message is one line naming the field and what is accepted."""
+
+
+def checked_seeds(seeds: Sequence[int]) -> list[int]:
+    """The worlds' seeds as ints; ScenarioError unless there is at least one and each is a whole number in
+    [0, MAX_SEED]."""
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise ScenarioError(f"seeds: expected a list of seeds (one world each), got {seeds!r}")
+    seeds = list(seeds)
+    if not seeds:
+        raise ScenarioError("seeds: give at least one (one world each)")
+    for seed in seeds:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
+            raise ScenarioError(f"seeds: {seed!r} is not a seed; accepted: whole numbers from 0 to {MAX_SEED}")
+    return [int(seed) for seed in seeds]
 
 
 class Strict(BaseModel):
@@ -221,6 +236,28 @@ class PolyhedronFaceSpec(Strict):
     half_x: Size = 0.12
     half_y: Size = 0.12
     depth: Size = 0.1
+
+    @model_validator(mode="after")
+    def _prints_lie_on_the_face(self) -> "PolyhedronFaceSpec":
+        """Every feature inside the face (2 half_x by 2 half_y), and every card that carries a tag on it."""
+        face = PolyhedronFace(self.feature_radius, self.num_points, self.half_x, self.half_y, self.depth)
+        half = np.array([self.half_x, self.half_y])
+        features = np.abs(face.points[:, :2]).max(axis=0)
+        if (features >= half).any():
+            limit = float(np.min(half / features * self.feature_radius))
+            raise ValueError(
+                f"feature_radius: {self.feature_radius:g} m puts features beyond the face's edges (half_x {self.half_x:g} m, "
+                f"half_y {self.half_y:g} m); accepted: below {limit:.4g} m for this face, or a larger half_x, half_y"
+            )
+        cards = np.abs(np.concatenate([sheet.plate_vertices()[:4, :2] for sheet in face.sheets])).max(axis=0)
+        if (cards > half + 1e-12).any():
+            limit = float(np.min(half / cards * self.feature_radius))
+            raise ValueError(
+                f"feature_radius: {self.feature_radius:g} m puts the tags' cards beyond the face's edges (they reach "
+                f"{cards[0]:.4g} m, {cards[1]:.4g} m from its centre; half_x {self.half_x:g} m, half_y {self.half_y:g} m); "
+                f"accepted: about {limit:.3g} m or less for this face, or a larger half_x, half_y"
+            )
+        return self
 
 
 class TruncatedPyramidSpec(Strict):
