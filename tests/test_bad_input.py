@@ -140,6 +140,10 @@ NUMBERS = {
     "huge gain": ("controller.gains.k=1e300", "controller.gains.k: must be a finite number within +-1e+09"),
     "huge size": ("target.feature_radius=1e308", "target.feature_radius: Input should be less than or equal to 10"),
     "tiny size": ("target.feature_radius=1e-300", "target.feature_radius: Input should be greater than or equal to 0.001"),
+    # old: the tags overhung the box (accepted); five features off the face: "printed tags -117 mm across"
+    "features off the face": ("target.feature_radius=0.3", "target.feature_radius: 0.3 m puts features beyond the face's edges (half_x 0.12 m, half_y 0.12 m); accepted: below 0.1697 m"),
+    "cards off the face": ("target.feature_radius=0.16", "target.feature_radius: 0.16 m puts the tags' cards beyond the face's edges"),
+    "five features off the face": ("target={type: polyhedron_face, num_points: 5, feature_radius: 0.2}", "target.feature_radius: 0.2 m puts features beyond the face's edges"),
     "huge angle": ("initial.target_in_camera.rotation.angle_deg=1e308", "initial.target_in_camera.rotation.angle_deg: Input should be less than or equal to 360"),
     "huge position": ("initial.target_in_camera.position=[0, 0, 1e308]", "initial.target_in_camera.position.2: Input should be less than or equal to 1000"),
     "huge axis": ("initial.target_in_camera.rotation.axis=[1e200, 0, 0]", "rotation.axis.0: Input should be less than or equal to 1000000"),

@@ -12,7 +12,7 @@ import vsim.controllers.nf_sphere  # noqa: F401  (registers nf_sphere)
 from vsim.cli import main
 from vsim.math.se3 import Pose, rotation_angle
 from vsim.math.sphere_map import SafeSet, camera_map, model_map
-from vsim.run.runner import Simulation, build_target, resolve_states, run_simulation
+from vsim.run.runner import Simulation, build_target, resolve_states, run_scenario, run_simulation
 from vsim.run.scenario import apply_overrides, load_scenario, parse_scenario
 from vsim.study import sphere
 from vsim.study.parts import TrialRef
@@ -345,3 +345,19 @@ def test_the_sphere_studys_safe_set_is_the_controllers_own():
     assert safe_set(bare).lambda_max == defaults["lambda_max"]
     with pytest.raises(StudyError, match=r"controller.gains: safe set: need 0 < epsilon < lambda_min"):
         safe_set(load_scenario(path, ["controller.gains.lambda_min=0.00002"]).controller)
+
+
+def test_a_study_trial_saved_holds_its_own_start_and_goal(tmp_path):
+    """Old: vsim trial --trajectory saved the base scenario's start and goal beside a trajectory from the sampler's
+    draw; run again from the file, the run was another one."""
+    from vsim.cli import main
+    from vsim.run.saved_run import load_run
+
+    study = Path(__file__).resolve().parent.parent / "scenarios" / "studies" / "paper001_sphere.yaml"
+    saved = tmp_path / "t.npz"
+    argv = ["trial", str(study), "kinematic/nf_kinematic/sphere/estimate.rho_scale=1.0", "2", "--set", "duration_s=0.3"]
+    assert main([*argv, "--trajectory", str(saved), "--quiet"]) == 0
+    run = load_run(saved)
+    (again,) = run_scenario(run.scenario, seeds=[run.seed])
+    np.testing.assert_allclose(again.trajectory.target_in_camera, run.trajectory.target_in_camera, atol=1e-12)
+    assert np.allclose(run.scenario.goal.target_in_camera.pose().matrix(), again.goal_pose.matrix(), atol=1e-12)

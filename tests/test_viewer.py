@@ -206,6 +206,41 @@ def test_a_run_saved_before_frame_times_were_recorded_reads_with_them_unknown(sa
         load_run(tmp_path / "lacking.npz")
 
 
+@pytest.mark.parametrize("seed", [-1, True, 7.9, 2**64], ids=str)
+def test_a_seed_that_is_no_seed_is_neither_saved_nor_read_back(saved, tmp_path, seed):
+    """Old: save_run(seed=-1) wrote a run whose seed no run accepts, True was saved as 1 and 7.9 as 7; load_run read
+    back any integer."""
+    scenario, result, path = saved
+    with pytest.raises(ScenarioError, match="^seeds: "):
+        save_run(tmp_path / "bad.npz", scenario, seed, result.trajectory)
+    assert not os.listdir(tmp_path)
+    with np.load(path) as archive:
+        arrays = {key: archive[key] for key in archive.files}
+    np.savez(tmp_path / "negative.npz", **{**arrays, "seed": np.array("-1")})
+    with pytest.raises(ScenarioError, match="its seed is not a seed"):
+        load_run(tmp_path / "negative.npz")
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("name: [unclosed", "not a saved vsim run \\(its scenario is not YAML: while parsing"),
+        ("name: a\nname: b\n", "not a saved vsim run \\(its scenario is not YAML: duplicate key 'name'"),
+        ("future_field: 3\n", "its scenario is not one this vsim runs \\(written by another version\\?\\): future_field: unknown"),
+    ],
+    ids=["not YAML", "a duplicate key", "a newer vsim's field"],
+)
+def test_a_saved_run_whose_scenario_this_vsim_cannot_read_is_named(saved, tmp_path, text, message):
+    """Old: a traceback (yaml's ParserError, YamlInputError) and exit 1; a newer field named without the file."""
+    scenario, result, path = saved
+    with np.load(path) as archive:
+        arrays = {key: archive[key] for key in archive.files}
+    body = text if text.startswith("name") else str(arrays["scenario"]) + "\n" + text
+    np.savez(tmp_path / "odd.npz", **{**arrays, "scenario": np.array(body)})
+    with pytest.raises(ScenarioError, match=f"^{tmp_path / 'odd.npz'}: {message}"):
+        load_run(tmp_path / "odd.npz")
+
+
 def test_run_saves_a_trajectory_that_view_replays(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["run", str(QUICKSTART), "--set", "duration_s=0.2", "--trajectory", "t.npz", "--quiet"]) == 0

@@ -16,9 +16,12 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from vsim.run.atomic import atomic_output
-from vsim.run.scenario import FILE_KINDS, Scenario, ScenarioError, dump_scenario, parse_scenario, parse_yaml
+from vsim.run.scenario import (
+    FILE_KINDS, MAX_SEED, Scenario, ScenarioError, checked_seeds, dump_scenario, parse_scenario, parse_yaml,
+)
 from vsim.run.trajectory import Trajectory
 
 FORMAT = "vsim-run-2"
@@ -38,10 +41,11 @@ class SavedRun:
 
 
 def save_run(path: str | Path, scenario: Scenario, seed: int, trajectory: Trajectory) -> Path:
-    """Write one world's run to ``path`` (an ``.npz`` file), atomically."""
+    """Write one world's run to ``path`` (an ``.npz`` file), atomically; ScenarioError for a seed that is no seed."""
     path = Path(path)
+    (seed,) = checked_seeds([seed])
     arrays = {
-        "format": np.array(FORMAT), "scenario": np.array(dump_scenario(scenario)), "seed": np.array(str(int(seed))),
+        "format": np.array(FORMAT), "scenario": np.array(dump_scenario(scenario)), "seed": np.array(str(seed)),
         "command_kind": np.array(trajectory.command_kind), **trajectory.arrays(),
     }
     with atomic_output(path) as temporary:
@@ -76,11 +80,16 @@ def load_run(path: str | Path) -> SavedRun:
     wrong = [name for name, shape in shapes.items() if stored[name].shape != shape]
     if wrong or any(stored[name].shape[:1] != (steps,) for name in _ARRAYS):
         raise _not_a_run(path, f"its arrays ({', '.join(wrong) or 'some'}) do not have one row per step")
-    scenario = parse_scenario(parse_yaml(str(stored["scenario"])))  # a scenario of this vsim, or ScenarioError
     try:
-        seed = int(str(stored["seed"]))
-    except ValueError:
-        raise _not_a_run(path, "its seed is not a whole number") from None
+        scenario = parse_scenario(parse_yaml(str(stored["scenario"])))
+    except yaml.YAMLError as error:
+        raise _not_a_run(path, f"its scenario is not YAML: {error}") from None
+    except ScenarioError as error:  # a scenario another vsim wrote (a field this one does not know), or none
+        raise ScenarioError(f"{path}: its scenario is not one this vsim runs (written by another version?): {error}") from None
+    try:
+        (seed,) = checked_seeds([int(str(stored["seed"]))])
+    except ValueError:  # not a number, or a ScenarioError
+        raise _not_a_run(path, f"its seed is not a seed (whole numbers from 0 to {MAX_SEED})") from None
     trajectory = Trajectory(
         **{name: stored[name] for name in _ARRAYS},
         info={key.removeprefix(_INFO): value for key, value in stored.items() if key.startswith(_INFO)},

@@ -22,7 +22,7 @@ import numpy as np
 
 from vsim.math.se3 import Pose, matrix_to_quat
 from vsim.run.scenario import apply_overrides, parse_scenario
-from vsim.study.parts import Draw, TrialRef, flat, part_params
+from vsim.study.parts import Draw, TrialRef, flat, part_params, pose_field
 from vsim.study.results import cell
 from vsim.study.spec import CONTENT_EXCLUDED, StudyError, yaml_text
 
@@ -123,8 +123,10 @@ def run_batch(batch: Batch, node: str | None = None) -> list[dict]:
 
 def replay_trial(batch: Batch, observers: list) -> tuple[dict, object]:
     """The batch's one trial run alone as :func:`run_batch` runs it (its draw, scenario, seed and referee),
-    watched by ``observers`` (a video): its row, as the table has it, and its RunResult. Raises what the run
-    raises; a draw whose columns cannot be the table's cells (the table's row: an error) is a StudyError."""
+    watched by ``observers`` (a video): its row, as the table has it, and its RunResult, whose scenario has the
+    trial's own start and goal (a sampler's draw, as a scenario file holds a pose: what ``vsim trial
+    --trajectory`` saves). Raises what the run raises; a draw whose columns cannot be the table's cells (the
+    table's row: an error) is a StudyError."""
     (trial,) = batch.trials
     try:
         item = _draw(batch, trial, {})
@@ -133,6 +135,10 @@ def replay_trial(batch: Batch, observers: list) -> tuple[dict, object]:
     started = time.perf_counter()
     (result,), (score,) = _simulate(batch, [item], observers)
     row = _scored_row(batch, item, result, score, socket.gethostname(), time.perf_counter() - started, _referee_name(batch, item))
+    data = result.scenario.model_dump()
+    for name, pose in (("initial", result.initial_pose), ("goal", result.goal_pose)):
+        data[name] = {**data[name], "target_in_camera": pose_field(pose), "random": None}
+    result.scenario = parse_scenario(data)
     return row, result
 
 
