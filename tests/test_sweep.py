@@ -770,6 +770,26 @@ def test_a_second_sweep_on_a_folder_being_written_is_refused(tmp_path):
     assert len(execute(again, workers=1).rows) == 2
 
 
+def test_a_changed_column_or_renamed_axis_is_refused_and_a_folder_without_columns_resumes(tmp_path):
+    """Old: a level's column relabelled (two_px -> three_px) was accepted and the rows kept the old label; an axis
+    renamed, or a column added, set every part file aside with a note and ran every trial again. A folder written
+    before the identity held the columns resumes as it did."""
+    levels = ("name: s\ntrials: 1\nset: {duration_s: 0.1}\nbases: {ibvs: BASE}\ngrid:\n  AXIS:\n"
+              "    noisy: {set: {sensing.noise_px: 2}, columns: {noise_label: LABEL}}\n")
+    made = levels.replace("AXIS", "sensing").replace("LABEL", "two_px")
+    execute(prepare(load_study(study_at(tmp_path, made)), tmp_path / "out"), workers=1)
+    for axis, label, where in (("sensing", "three_px", "columns.noise_label: two_px in the folder, three_px here"),
+                               ("noise", "two_px", "columns.sensing: noisy in the folder, (unset) here")):
+        with pytest.raises(StudyError, match=re.escape(f"condition ibvs/noisy: {where}")):
+            prepare(load_study(study_at(tmp_path, levels.replace("AXIS", axis).replace("LABEL", label))), tmp_path / "out")
+    manifest = json.loads((tmp_path / "out" / "study.json").read_text())
+    for condition in manifest["identity"]["conditions"].values():
+        del condition["columns"]
+    (tmp_path / "out" / "study.json").write_text(json.dumps(manifest))
+    again = execute(prepare(load_study(study_at(tmp_path, made)), tmp_path / "out"), workers=1)
+    assert (again.reused, again.ran) == (1, 0) and not (tmp_path / "out" / "rejected").exists()
+
+
 def study_with_parts(tmp_path, monkeypatch, modules: dict[str, str], body: str, duration_s: float = 0.1) -> Path:
     """A study file under tmp_path whose samplers or referees (``module:Class``) come from ``modules`` ({name:
     source}, written beside it, on this process's path and its workers'); ``body`` its YAML after its name and
@@ -847,6 +867,23 @@ def test_the_trials_beside_a_failing_one_stay_batched(tmp_path, monkeypatch):
     for failed, row in zip(outcome.rows, clean.rows):
         if failed["seed"] != 5:
             assert failed["final_position_error_m"] == row["final_position_error_m"] and failed["steps"] == row["steps"]
+
+
+def test_a_trial_that_fails_again_on_each_resume_leaves_no_copies(tmp_path, monkeypatch):
+    """Old: every resume copied each part file holding an error row into rejected/ (4 copies after one resume, 12
+    after three), and a repeated record was reported as a trial to run again."""
+    study = study_with_parts(tmp_path, monkeypatch, {"failing": FAILING_REFEREE}, "BASES\nreferee: {name: 'failing:FailsOnSeed5'}\n", 0.1)
+    out = tmp_path / "out"
+    execute(prepare(load_study(study, trials=6), out), workers=1)
+    for _ in range(2):
+        again = execute(prepare(load_study(study, trials=6), out), workers=1)
+        assert (again.reused, again.ran) == (5, 1) and not (out / "rejected").exists()
+        assert len(again.problems) == 1 and again.problems[0].endswith(": 1 trial(s) that could not run (run again)")
+    part = next(path for path in sorted((out / "trials.parquet").glob("part-*.parquet")) if "ok" in pq.read_table(path).column("status").to_pylist())
+    (out / "trials.parquet" / "part-000099.parquet").write_bytes(part.read_bytes())
+    rows, problems = results.load_rows(out, prepare(load_study(study, trials=6), out).plan.columns)
+    assert problems[-1] == f"part-000099.parquet: {len(pq.read_table(part))} repeated record(s) of trials the folder holds (dropped)"
+    assert len(rows) == 5 and len(problems) == 2  # the failing trial's error row, and the repeats
 
 
 ALL_FAIL = """

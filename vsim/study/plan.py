@@ -54,11 +54,15 @@ class Plan:
         return [trial.key for trial in self.trials]
 
     def identity(self) -> dict:
-        """What a folder's results were made with (not how many trials, nor where they ran)."""
+        """What a folder's results were made with (not how many trials, nor where they ran), and the constant
+        columns its rows carry (the axes' names and levels, a level's own columns)."""
         return {
             "study": self.study.name,
             "seed": self.study.seed,
-            "conditions": {c.id: {"scenario": c.content, "sampler": c.sampler, "referee": c.referee} for c in self.conditions},
+            "conditions": {
+                c.id: {"scenario": c.content, "sampler": c.sampler, "referee": c.referee, "columns": c.columns}
+                for c in self.conditions
+            },
         }
 
     def batches(self, todo: list[TrialTask], workers: int) -> list[Batch]:
@@ -188,18 +192,25 @@ def difference(old: dict, new: dict) -> str | None:
     for field in ("study", "seed"):
         if old.get(field) != new.get(field):
             return f"{field}: {_show(old.get(field))} in the folder, {_show(new.get(field))} here"
-    earlier = {json.dumps(made, sort_keys=True, default=str): cid for cid, made in old.get("conditions", {}).items()}
+    earlier = {_made(made): cid for cid, made in old.get("conditions", {}).items()}
     for cid, made in new["conditions"].items():
-        named = earlier.get(json.dumps(made, sort_keys=True, default=str), cid)
+        named = earlier.get(_made(made), cid)
         if named != cid:
             return f"condition {cid}: its trials are in the folder as condition {named} (a level or value relabelled)"
     shared = [cid for cid in new["conditions"] if cid in old.get("conditions", {})]
     for cid in shared:
-        found = _first_difference(old["conditions"][cid], new["conditions"][cid], "")
+        kept = old["conditions"][cid]  # a folder from before 2026-12-25 holds no columns: not compared there
+        made = {key: value for key, value in new["conditions"][cid].items() if key != "columns" or key in kept}
+        found = _first_difference(kept, made, "")
         if found is not None:
             where, a, b = found
             return f"condition {cid}: {where}: {_show(a)} in the folder, {_show(b)} here"
     return None
+
+
+def _made(condition: dict) -> str:
+    """What a condition's trials were made with (its identity but for its columns), as one comparable text."""
+    return json.dumps({key: value for key, value in condition.items() if key != "columns"}, sort_keys=True, default=str)
 
 
 def _first_difference(a, b, where: str):

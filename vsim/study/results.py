@@ -132,7 +132,8 @@ def load_rows(
 ) -> tuple[dict[str, dict], list[str]]:
     """The finished rows of the folder's dataset by key, and a line per problem met. With ``repair``, files that
     are not this study's records move to DIR/rejected/, and rows that are not finished records (errors,
-    malformed rows, repeats) are dropped from their part files (rewritten atomically): their trials run again.
+    malformed rows, repeats) are dropped from their part files (rewritten atomically; a copy of the file as it was
+    goes to DIR/rejected/ where a row was malformed): their trials run again (a repeat's trial has its record).
     With ``with_errors`` (a report's view), the record of a trial that could not run is kept too (status
     ``error``) where the trial has no finished record."""
     dataset = Path(out) / DATASET
@@ -155,25 +156,34 @@ def load_rows(
             continue
         table = pq.read_table(path)
         widened = any(table.schema.field(field.name).type != field.type for field in expected)
-        kept, dropped = [], 0
+        kept, errors, repeats, malformed = [], 0, 0, 0
         for row in table.to_pylist():
-            if well_formed(row) and row["status"] == "ok" and row["key"] not in rows:
+            if not well_formed(row):
+                malformed += 1
+            elif row["status"] == "ok" and row["key"] not in rows:
                 rows[row["key"]] = row
                 kept.append(row)
-            elif with_errors and well_formed(row) and row["status"] == "error":
+            elif row["status"] == "ok":
+                repeats += 1
+            elif with_errors:
                 failed.setdefault(row["key"], row)
             else:
-                dropped += 1
+                errors += 1
+        dropped = errors + repeats + malformed
         if widened and repair and not dropped:
             _write_part(path, kept, columns)  # the same rows, each whole-number column now real
-        if dropped:
-            problems.append(f"{path.name}: {dropped} row(s) that are not finished trial records (run again)")
-            if repair:
+        for count, what in ((errors, "trial(s) that could not run (run again)"),
+                            (repeats, "repeated record(s) of trials the folder holds (dropped)"),
+                            (malformed, "row(s) that are not trial records (their trials run again)")):
+            if count:
+                problems.append(f"{path.name}: {count} {what}")
+        if dropped and repair:
+            if malformed:  # what no row of the table keeps: the file as it was, in rejected/
                 _set_aside(out, path, copy=True)
-                if kept:
-                    _write_part(path, kept, columns)
-                else:
-                    path.unlink()
+            if kept:
+                _write_part(path, kept, columns)
+            else:
+                path.unlink()
     for key, row in failed.items():
         rows.setdefault(key, row)
     return rows, problems
