@@ -384,5 +384,25 @@ def test_a_saved_run_with_arrays_of_the_wrong_shape_is_refused(saved, tmp_path):
         arrays = dict(archive)
     arrays["twist"] = arrays["twist"][:-1]
     np.savez(tmp_path / "cut.npz", **arrays)
-    with pytest.raises(ScenarioError, match=r"cut.npz: not a saved vsim run \(its arrays \(twist\) do not have one row per step\)"):
+    with pytest.raises(ScenarioError, match=r"cut.npz: not a saved vsim run \(its arrays \(twist\) are not shaped as a run of its scenario \(a row a step, 4 features\)\)"):
         load_run(tmp_path / "cut.npz")
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda a: {**a, "camera_in_world": a["camera_in_world"].astype(str)}, r"its arrays \(camera_in_world\) do not hold numbers"),
+        (lambda a: {**a, "measured_pixels": a["measured_pixels"][:, :2]}, r"its arrays \(measured_pixels\) are not shaped as a run of its scenario \(a row a step, 4 features\)"),
+        (lambda a: {**a, "info_x": np.zeros(3)}, r"its arrays \(info_x\) are not shaped"),
+        (lambda a: {**a, "command_kind": np.array("bogus")}, "its command kind 'bogus' is neither twist nor wrench"),
+    ],
+    ids=["text poses", "two features of four", "a short info series", "an unknown command kind"],
+)
+def test_a_saved_run_at_odds_with_itself_is_refused(saved, tmp_path, change, message):
+    """Old: each of these loaded, and replayed."""
+    scenario, result, path = saved
+    with np.load(path) as archive:
+        arrays = {key: archive[key] for key in archive.files}
+    np.savez(tmp_path / "odd.npz", **change(arrays))
+    with pytest.raises(ScenarioError, match=f"odd.npz: not a saved vsim run \\({message}"):
+        load_run(tmp_path / "odd.npz")

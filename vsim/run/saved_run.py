@@ -22,6 +22,7 @@ from vsim.run.atomic import atomic_output
 from vsim.run.scenario import (
     FILE_KINDS, MAX_SEED, Scenario, ScenarioError, checked_seeds, dump_scenario, parse_scenario, parse_yaml,
 )
+from vsim.run.runner import build_target
 from vsim.run.trajectory import Trajectory
 
 FORMAT = "vsim-run-2"
@@ -76,16 +77,28 @@ def load_run(path: str | Path) -> SavedRun:
         raise _not_a_run(path, f"not of format {FORMAT}")
     steps = stored["time"].shape[0] if stored["time"].ndim else -1
     stored.update({name: np.full(max(steps, 0), np.nan) for name in lacking})
-    shapes = {"time": (steps,), "camera_in_world": (steps, 4, 4), "target_in_camera": (steps, 4, 4), "twist": (steps, 6)}
-    wrong = [name for name, shape in shapes.items() if stored[name].shape != shape]
-    if wrong or any(stored[name].shape[:1] != (steps,) for name in _ARRAYS):
-        raise _not_a_run(path, f"its arrays ({', '.join(wrong) or 'some'}) do not have one row per step")
     try:
         scenario = parse_scenario(parse_yaml(str(stored["scenario"])))
+        features = build_target(scenario).num_features
     except yaml.YAMLError as error:
         raise _not_a_run(path, f"its scenario is not YAML: {error}") from None
     except ScenarioError as error:  # a scenario another vsim wrote (a field this one does not know), or none
         raise ScenarioError(f"{path}: its scenario is not one this vsim runs (written by another version?): {error}") from None
+    shapes = {
+        "time": (steps,), "camera_in_world": (steps, 4, 4), "target_in_camera": (steps, 4, 4), "twist": (steps, 6),
+        "command": (steps, 6), "valid": (steps,), "measured_time": (steps,), "measured_pixels": (steps, features, 2),
+        "true_pixels": (steps, features, 2), **{name: (steps, features) for name in ("visible", "in_image", "unoccluded", "depth")},
+    }
+    series = [*_ARRAYS, *(key for key in stored if key.startswith(_INFO))]
+    wrong = [name for name, shape in shapes.items() if stored[name].shape != shape]
+    wrong += [name for name in series if stored[name].shape[:1] != (steps,) and name not in wrong]
+    if wrong:
+        raise _not_a_run(path, f"its arrays ({', '.join(wrong)}) are not shaped as a run of its scenario (a row a step, {features} features)")
+    not_numbers = [name for name in series if stored[name].dtype.kind not in "biuf"]
+    if not_numbers:
+        raise _not_a_run(path, f"its arrays ({', '.join(not_numbers)}) do not hold numbers")
+    if str(stored["command_kind"]) not in ("twist", "wrench"):
+        raise _not_a_run(path, f"its command kind {str(stored['command_kind'])!r} is neither twist nor wrench")
     try:
         (seed,) = checked_seeds([int(str(stored["seed"]))])
     except ValueError:  # not a number, or a ScenarioError
