@@ -205,6 +205,15 @@ def test_export_names_the_image_effects_the_model_cannot_carry(tmp_path, capsys)
     assert [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")] == [PLANT_NOTES["twist"]]
 
 
+def test_export_names_the_sensor_settings_the_model_does_not_hold(tmp_path, capsys):
+    """Old: a scenario's frame rate, pixel noise and latency went unmentioned (only the image effects were named)."""
+    sensor = ["sensing.rate_hz=25", "sensing.noise_px=0.5", "sensing.latency_frames=2"]
+    assert main(["export", "quickstart", str(tmp_path / "scene.xml"), *[f"--set={s}" for s in sensor]]) == 0
+    notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    assert notes[0] == ("note: the run's sensor (sensing.rate_hz 25.0, sensing.noise_px 0.5, sensing.latency_frames 2) is "
+                        "vsim's, not the MJCF's: the file holds the scene it looks at")
+
+
 PLANT_NOTES = {
     "twist": "note: the run tracks its controller's twists by a velocity loop (dynamics.velocity_loop_gain 20/s) that adds "
     "mass x gain (inertia x gain) to the joint damping while it steps; the file holds the body's own damping (its "

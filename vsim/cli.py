@@ -448,14 +448,23 @@ START_KEY = "initial"
 EXPORTED_EFFECTS = ("shadows",)
 
 
+#: The sensor's settings beside its image effects that change what it measures (its frames, noise, delay; no MJCF holds them).
+SENSOR_SETTINGS = ("rate_hz", "noise_px", "latency_frames")
+
+
 def _note_effects_not_exported(scenario) -> None:
-    """A note naming the scenario's image effects the MJCF cannot carry: vsim applies them to MuJoCo's image."""
+    """Notes naming the scenario's image effects the MJCF cannot carry (vsim applies them to MuJoCo's image) and its
+    sensor's settings (vsim's sensor applies them to what it measures)."""
     dropped = [f"sensing.{name}" for name in scenario.sensing.image_effects() if name not in EXPORTED_EFFECTS]
     if dropped:
         print(
             f"note: the MJCF cannot carry {', '.join(dropped)} (vsim applies them to MuJoCo's image): MuJoCo's "
             "render of the file is the camera's ideal pinhole image"
         )
+    sensing, default = scenario.sensing, type(scenario.sensing)()
+    settings = [f"sensing.{name} {getattr(sensing, name)}" for name in SENSOR_SETTINGS if getattr(sensing, name) != getattr(default, name)]
+    if settings:
+        print(f"note: the run's sensor ({', '.join(settings)}) is vsim's, not the MJCF's: the file holds the scene it looks at")
 
 
 def _study_plots_dir(path: str, flag: str, spec: dict, out: Path) -> Path:
