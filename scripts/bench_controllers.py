@@ -197,13 +197,16 @@ def time_round(recording: Recording) -> dict[str, np.ndarray]:
         start = clock()
         opencv_part(recording, rows)
         times["opencv"].append(clock() - start if recording.opencv else 0)
-    return {name: np.array(values) * 1e-3 for name, values in times.items()}
+    times = {name: np.array(values) * 1e-3 for name, values in times.items()}
+    times["law"] = times["batch"] - times["opencv"]  # each batched call less its own OpenCV part
+    return times
 
 
 def controller_timings(repeats: int = 5, steps: int = 200, only: str | None = None) -> list[dict]:
     """One row per variant (see VARIANTS), each figure the minimum over ``repeats`` rounds of the median over the
     valid calls: ``single_us`` (N = 1), ``batch_us`` (N = BATCH, per call), ``per_simulation_us`` (batch / BATCH),
-    ``opencv_per_view_us`` and ``law_per_simulation_us`` (the rest), the verdicts ``single_ok``, ``batch_ok``."""
+    ``opencv_per_view_us`` and ``law_per_simulation_us`` (the median over the calls of each one's time less its own
+    OpenCV part, 0 where that is within the timing's noise), the verdicts ``single_ok``, ``batch_ok``."""
     recordings = [record(variant, steps) for variant in VARIANTS if only is None or only in variant.label]
     rounds_of = [[] for _ in recordings]
     for _ in range(repeats):
@@ -216,11 +219,11 @@ def controller_timings(repeats: int = 5, steps: int = 200, only: str | None = No
         def best(name: str) -> float:
             return min(float(np.median(times[name][valid])) if valid.any() else math.nan for times in rounds)
 
-        single, batch, opencv = best("single"), best("batch"), best("opencv")
-        law = (batch - opencv) / BATCH
-        if law < 0.0:  # the OpenCV part timed is work the law does not do
+        single, batch, opencv, law = best("single"), best("batch"), best("opencv"), best("law")
+        if law < -0.05 * batch:  # far beyond the timing's noise: the OpenCV part timed is work the step does not do
             raise RuntimeError(f"{recording.variant.label}: its OpenCV part ({opencv:.0f} us) took longer than its whole "
                                f"step ({batch:.0f} us): opencv_work names work the step does not do")
+        law = max(law, 0.0) / BATCH  # a law within the noise of OpenCV's time: 0
         rows.append({
             "controller": recording.single.name,
             "label": recording.variant.label,

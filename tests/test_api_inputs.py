@@ -143,6 +143,8 @@ def test_a_rendered_simulation_refuses_a_thread_other_than_its_renderer_s(short)
         with ThreadPoolExecutor(1) as pool:
             with pytest.raises(RenderError, match="made in thread .* EGL binds a context to its thread"):
                 pool.submit(run_simulation, simulation).result()
+        (result,) = run_simulation(simulation)  # in its own thread: it had not run
+        assert result.metrics.steps == 6
     finally:
         simulation.close()
 
@@ -197,3 +199,22 @@ def test_a_camera_s_size_is_read_only():
     camera = Camera(640, 480, 500.0, 500.0, 319.5, 239.5)
     with pytest.raises(ValueError, match="read-only"):
         camera.size[0] = 10.0
+
+
+def test_a_step_from_a_mixin_checks_its_arguments_too(short):
+    """Old: only a step in the class's own body was wrapped; a mixin's step, first in the MRO, ran unchecked."""
+    from vsim.controllers.base import Command
+    from vsim.controllers.ibvs import IBVS
+
+    class Still:
+        def step(self, measurement, camera_twist):
+            return Command.of("twist", np.zeros((len(measurement), 6)), np.ones(len(measurement), dtype=bool))
+
+    class StillIBVS(Still, IBVS):
+        name = "still_ibvs_test"
+
+    simulation, measurement, twist = _measured(short)
+    mine = StillIBVS(simulation.controller.goal, simulation.estimate, dict(short.controller.gains))
+    with pytest.raises(ValueError, match=r"^still_ibvs_test.step: camera_twist: expected shape \(2, 6\)"):
+        mine.step(measurement, twist[:1])
+    assert mine.step(measurement, twist).value.shape == (2, 6)

@@ -784,10 +784,22 @@ def test_a_changed_column_or_renamed_axis_is_refused_and_a_folder_without_column
             prepare(load_study(study_at(tmp_path, levels.replace("AXIS", axis).replace("LABEL", label))), tmp_path / "out")
     manifest = json.loads((tmp_path / "out" / "study.json").read_text())
     for condition in manifest["identity"]["conditions"].values():
-        del condition["columns"]
+        del condition["columns"], condition["gains"]
     (tmp_path / "out" / "study.json").write_text(json.dumps(manifest))
     again = execute(prepare(load_study(study_at(tmp_path, made)), tmp_path / "out"), workers=1)
     assert (again.reused, again.ran) == (1, 0) and not (tmp_path / "out" / "rejected").exists()
+
+
+def test_a_changed_default_gain_is_refused_on_resume(tmp_path, monkeypatch):
+    """Old: the trial keys hash the gains as the file writes them; a controller's default changed in the code (the
+    study's runs now other runs) was resumed, every old row reused."""
+    from vsim.controllers.ibvs import IBVS
+
+    study = load_study(SCENARIO, cli_set=["duration_s=0.1", "controller.gains={}"], trials=1)
+    execute(prepare(study, tmp_path / "out"), workers=1)
+    monkeypatch.setattr(IBVS, "default_gains", {**IBVS.default_gains, "k": 0.25})
+    with pytest.raises(StudyError, match=r"condition \S+: gains.k: 0.5 in the folder, 0.25 here"):
+        prepare(load_study(SCENARIO, cli_set=["duration_s=0.1", "controller.gains={}"], trials=1), tmp_path / "out")
 
 
 def study_with_parts(tmp_path, monkeypatch, modules: dict[str, str], body: str, duration_s: float = 0.1) -> Path:

@@ -93,10 +93,11 @@ class Controller(ABC):
     output: CommandKind = "twist"
 
     def __init_subclass__(cls, **kwargs):
-        """A subclass's own ``step`` checks its arguments before its law runs (:func:`_checked_step`)."""
+        """A subclass's ``step`` (its own, or a mixin's before the base's) checks its arguments before its law runs
+        (:func:`_checked_step`)."""
         super().__init_subclass__(**kwargs)
-        step = cls.__dict__.get("step")
-        if step is not None and not getattr(step, "__isabstractmethod__", False):
+        step = cls.step
+        if not getattr(step, "__isabstractmethod__", False) and not getattr(step, "checks_arguments", False):
             cls.step = _checked_step(step)
 
     def __init__(self, goal: Measurement, estimate: Estimate, gains: dict | None = None):
@@ -198,6 +199,7 @@ def _checked_step(step):
             )
         return step(self, measurement, twist)
 
+    checked.checks_arguments = True
     return checked
 
 

@@ -254,11 +254,11 @@ def control_steps(scenario: Scenario) -> int:
 
 def run_simulation(simulation: Simulation, observers: Sequence[Observer] | None = None) -> list[RunResult]:
     """Run every world of ``simulation`` to its end; one RunResult per world, in world order. A Simulation runs once:
-    RuntimeError for one that has run (its worlds, sensor and controller are where that run ended)."""
+    RuntimeError for one that has run (its worlds, sensor and controller are where that run ended; a run that
+    failed before its sensor's first measurement, a RenderError, has not run)."""
     if simulation.ran:
         raise RuntimeError("run_simulation: this Simulation has run already (its worlds, sensor and controller are where "
                            "that run ended); make a new Simulation to run it again")
-    simulation.ran = True
     scenario, worlds, sensor, controller = simulation.scenario, simulation.worlds, simulation.sensor, simulation.controller
     observers = list(observers or [])
     steps, max_speed = scenario.dynamics.control_period_steps, scenario.controller.max_speed
@@ -273,6 +273,7 @@ def run_simulation(simulation: Simulation, observers: Sequence[Observer] | None 
         for k in range(last_step + 1):
             truth = worlds.truth(active)
             measurement = sensor.measure(truth)
+            simulation.ran = True  # the sensor has moved on (its frame queue, its noise)
             command = controller.step(measurement, truth.twist).speed_limited(max_speed, simulation.target.rho)
             record = StepRecord.of(truth, measurement, command)
             recorder.append(record)

@@ -244,20 +244,29 @@ class PolyhedronFaceSpec(Strict):
         half = np.array([self.half_x, self.half_y])
         features = np.abs(face.points[:, :2]).max(axis=0)
         if (features >= half).any():
-            limit = float(np.min(half / features * self.feature_radius))
+            limit = math.floor(float(np.min(half / features * self.feature_radius)) * 1e4) / 1e4  # to 0.1 mm, down
             raise ValueError(
                 f"feature_radius: {self.feature_radius:g} m puts features beyond the face's edges (half_x {self.half_x:g} m, "
-                f"half_y {self.half_y:g} m); accepted: below {limit:.4g} m for this face, or a larger half_x, half_y"
+                f"half_y {self.half_y:g} m); accepted: below {limit:g} m for this face, or a larger half_x, half_y"
             )
-        cards = np.abs(np.concatenate([sheet.plate_vertices()[:4, :2] for sheet in face.sheets])).max(axis=0)
+        cards = self._card_reach(self.feature_radius)
         if (cards > half + 1e-12).any():
-            limit = float(np.min(half / cards * self.feature_radius))
+            fits, over = 0.0, self.feature_radius  # the largest radius whose cards lie on the face, by bisection
+            for _ in range(40):
+                middle = 0.5 * (fits + over)
+                fits, over = (middle, over) if (self._card_reach(middle) <= half + 1e-12).all() else (fits, middle)
+            limit = math.floor(fits * 1e4) / 1e4
             raise ValueError(
                 f"feature_radius: {self.feature_radius:g} m puts the tags' cards beyond the face's edges (they reach "
                 f"{cards[0]:.4g} m, {cards[1]:.4g} m from its centre; half_x {self.half_x:g} m, half_y {self.half_y:g} m); "
-                f"accepted: about {limit:.3g} m or less for this face, or a larger half_x, half_y"
+                f"accepted: {limit:g} m or less for this face, or a larger half_x, half_y"
             )
         return self
+
+    def _card_reach(self, feature_radius: float) -> np.ndarray:
+        """How far (x, y) the cards of a face with ``feature_radius`` reach from its centre."""
+        face = PolyhedronFace(feature_radius, self.num_points, self.half_x, self.half_y, self.depth)
+        return np.abs(np.concatenate([sheet.plate_vertices()[:4, :2] for sheet in face.sheets])).max(axis=0)
 
 
 class TruncatedPyramidSpec(Strict):

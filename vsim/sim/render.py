@@ -26,8 +26,8 @@ for it; :meth:`CameraRenderer.close` is idempotent. A GL context must not cross
 a fork: a child forked from a process holding one deadlocks when it creates its
 own, so in a child forked from a process that has made a context here,
 rendering raises :class:`RenderError` instead of hanging. Create scenes and renderers
-inside worker processes, after the fork (the parent should not render first). A context is also bound
-to the thread that made it (EGL's ``eglMakeCurrent`` refuses it in another while it is current): a
+inside worker processes, after the fork (the parent should not render first). On EGL a context is also
+bound to the thread that made it (``eglMakeCurrent`` refuses it in another while it is current): a
 renderer whose contexts were made in one thread raises :class:`RenderError` in another.
 """
 from __future__ import annotations
@@ -107,9 +107,10 @@ def _check_process() -> None:
 
 def rendering_thread(contexts_made: bool, made_in: int, owner: str) -> int:
     """The thread that renders now; RenderError where ``owner`` has made its contexts (``contexts_made``) in another
-    thread, ``made_in`` (EGL binds a context to the thread that made it current)."""
+    thread, ``made_in``, on EGL (vsim's back end, MUJOCO_GL=egl: it binds a context to the thread that made it
+    current; the other back ends are not checked)."""
     thread = threading.get_ident()
-    if contexts_made and thread != made_in:
+    if contexts_made and thread != made_in and os.environ.get("MUJOCO_GL", "").lower() == "egl":
         raise RenderError(
             f"{owner}: its GL contexts were made in thread {made_in}, and EGL binds a context to its thread; render "
             f"from that thread, or make the simulation or env in the thread that uses it ({thread})"

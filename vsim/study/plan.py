@@ -12,6 +12,7 @@ import json
 import math
 from dataclasses import dataclass
 
+from vsim.controllers.base import resolved_gains
 from vsim.study.parts import METRIC_COLUMNS, part_params, type_name
 from vsim.study.spec import Condition, Study, StudyError, check_distinct, conditions
 from vsim.study.worker import POSE_FIELDS, SHARED_EXCLUDED, Batch, ConditionTask, TrialTask
@@ -54,13 +55,16 @@ class Plan:
         return [trial.key for trial in self.trials]
 
     def identity(self) -> dict:
-        """What a folder's results were made with (not how many trials, nor where they ran), and the constant
-        columns its rows carry (the axes' names and levels, a level's own columns)."""
+        """What a folder's results were made with (not how many trials, nor where they ran): each condition's
+        scenario, sampler and referee, the constant columns its rows carry (the axes' names and levels, a level's
+        own columns) and the gains its controller ran with (its defaults filled in: a default changed in the
+        code changes the results, not the trial keys)."""
         return {
             "study": self.study.name,
             "seed": self.study.seed,
             "conditions": {
-                c.id: {"scenario": c.content, "sampler": c.sampler, "referee": c.referee, "columns": c.columns}
+                c.id: {"scenario": c.content, "sampler": c.sampler, "referee": c.referee, "columns": c.columns,
+                       "gains": resolved_gains(c.scenario.controller)}
                 for c in self.conditions
             },
         }
@@ -199,8 +203,8 @@ def difference(old: dict, new: dict) -> str | None:
             return f"condition {cid}: its trials are in the folder as condition {named} (a level or value relabelled)"
     shared = [cid for cid in new["conditions"] if cid in old.get("conditions", {})]
     for cid in shared:
-        kept = old["conditions"][cid]  # a folder from before 2026-12-25 holds no columns: not compared there
-        made = {key: value for key, value in new["conditions"][cid].items() if key != "columns" or key in kept}
+        kept = old["conditions"][cid]  # a folder from before 2026-12-25 holds no columns nor gains: not compared there
+        made = {key: value for key, value in new["conditions"][cid].items() if key not in LATER_IDENTITY or key in kept}
         found = _first_difference(kept, made, "")
         if found is not None:
             where, a, b = found
@@ -208,9 +212,13 @@ def difference(old: dict, new: dict) -> str | None:
     return None
 
 
+#: The parts of a condition's identity a folder holds since 2026-12-25 (compared only where the folder has them).
+LATER_IDENTITY = ("columns", "gains")
+
+
 def _made(condition: dict) -> str:
-    """What a condition's trials were made with (its identity but for its columns), as one comparable text."""
-    return json.dumps({key: value for key, value in condition.items() if key != "columns"}, sort_keys=True, default=str)
+    """What a condition's trials were made with (its identity but for the parts added later), as one comparable text."""
+    return json.dumps({key: value for key, value in condition.items() if key not in LATER_IDENTITY}, sort_keys=True, default=str)
 
 
 def _first_difference(a, b, where: str):
