@@ -285,3 +285,27 @@ def test_a_runs_trajectory_records_when_each_measured_frame_was_taken():
     taken = np.maximum(np.floor(trajectory.time * 10 + 1e-6) / 10 - 0.1, 0.0)
     assert len(trajectory) == 51 and np.allclose(trajectory.measured_time, taken, atol=1e-9)
     assert trajectory.measured_time[25] == pytest.approx(0.1) and np.all(trajectory.measured_time <= trajectory.time)
+
+
+class ImageSensor(ClockSensor):
+    """The fake sensor with an image per frame (the rendered sensor's last_images): a 1 MB array of the frame's time."""
+
+    def __init__(self):
+        super().__init__()
+        self.last_images = {}
+
+    def measure(self, truth) -> Measurement:
+        for world, time in zip(truth.worlds.tolist(), truth.time.tolist()):
+            self.last_images[world] = np.full((512, 512, 4), time)
+        return super().measure(truth)
+
+
+def test_frame_images_are_kept_only_once_asked_for():
+    """Old: every frame's image was kept for latency_frames + 1 frames in every run, though only the envs' image
+    observation reads them (latency_frames 300 at 1024 x 1024: 920 MB a world in vsim run)."""
+    sensor = SampledSensor(ImageSensor(), SensorSettings(latency_frames=3), [0])
+    run(sensor, 10)
+    assert not any(sensor._image_ring)
+    assert sensor.images(np.array([0]))[0][0, 0, 0] == 9 * DT  # before any is kept: the last image taken
+    out = [sensor.measure(clock([0], k * DT)) for k in range(10, 20)]
+    assert sensor.images(np.array([0]))[0][0, 0, 0] == out[-1].time[0] == 16 * DT  # the frame delivered, 3 late

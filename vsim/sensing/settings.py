@@ -22,8 +22,9 @@ turns it into a camera in each world that
 
 A measurement's ``time`` stays the time its frame was taken, ``frame`` is the frame's index
 and ``delivered`` the time it was handed over. A sensor that takes images (the rendered one: its
-``last_images``) has each frame's image kept with it, so :meth:`SampledSensor.images` gives the images of
-the frames delivered (what the envs' image observation shows). For the marked sphere, paper 001's
+``last_images``) has each frame's image kept with it once :meth:`SampledSensor.images` has been asked for
+them (what the envs' image observation shows: the images of the frames delivered); a run that never asks
+keeps none (latency_frames 300 at 1024 x 1024 held 920 MB of images a world). For the marked sphere, paper 001's
 (Q, lambda, s) is derived again from the noisy mark and arrow pixels (lambda and s, fitted to
 hundreds of outline points, keep their values: their noise is averaged away), with
 ``camera``, the camera that turned the sensor's pixels into rays.
@@ -108,6 +109,7 @@ class SampledSensor:
         self._taken = np.zeros(count, dtype=np.int64)  # frames taken since its reset
         self._ring: list[Measurement | None] = [None] * (settings.latency_frames + 1)  # the last frames, by slot
         self._image_ring: list[dict[int, np.ndarray]] = [{} for _ in self._ring]  # their images, by world
+        self._keep_images = False  # from the first call of images() on
 
     def reset(self, worlds: np.ndarray | None = None, seeds=None) -> None:
         """Forget the frames of ``worlds`` (all by default) and restart their noise from their seeds
@@ -151,6 +153,7 @@ class SampledSensor:
         taken = getattr(self.sensor, "last_images", None)
         if taken is None:
             return None
+        self._keep_images = True
         if self.settings.every_frame:
             return [taken[world] for world in worlds.tolist()]
         slots = self._delivered_slots(worlds)
@@ -215,7 +218,7 @@ class SampledSensor:
         slots = self._taken[frames.worlds] % len(self._ring)
         self._taken[frames.worlds] += 1
         taken = getattr(self.sensor, "last_images", None)
-        if taken is not None:
+        if taken is not None and self._keep_images:
             for slot, world in zip(slots.tolist(), frames.worlds.tolist()):
                 self._image_ring[slot][world] = taken[world]
         for slot in np.unique(slots).tolist():
