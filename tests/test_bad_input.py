@@ -205,6 +205,19 @@ def test_numbers_that_overflow_or_never_finish(case, tmp_path, capsys, monkeypat
     assert expected in err, err
 
 
+@pytest.mark.parametrize("settings, expected", [
+    (["sensing.exposure_time_s=0.01", "sensing.blur_samples=64", "duration_s=3600"],
+     "sensing: a rendered run of duration_s 3600 s renders 23,040,064 images of 640 x 480 px (360,001 frames x blur_samples 64)"),
+    (["camera.width=4096", "camera.height=4096", "duration_s=100"],
+     "sensing: a rendered run of duration_s 100 s renders 10,001 images of 4096 x 4096 px (10,001 frames): 1.68e+11 pixels"),
+], ids=["an hour blurred 64 times", "100 s of 4096 x 4096 frames"])
+def test_a_rendered_run_of_weeks_is_refused(settings, expected, tmp_path, capsys, monkeypatch):
+    """Old: only physics steps were bounded; these, every field in its range, would have rendered for weeks."""
+    overrides = [item for setting in ["sensing.mode=rendered", *settings] for item in ("--set", setting)]
+    err = refused(["run", QUICKSTART, *overrides, "--metrics", "m.json"], tmp_path, capsys, monkeypatch)
+    assert expected in err and "at most 1e+11 are accepted" in err, err
+
+
 def test_no_python_warning_reaches_the_terminal(tmp_path):
     """The same in a real process: stderr is the one error line (no RuntimeWarning before it)."""
     for override in ("target.feature_radius=1e308", "initial.target_in_camera.rotation.angle_deg=1e308", "controller.gains.k=.inf"):

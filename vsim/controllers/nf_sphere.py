@@ -118,7 +118,7 @@ class NFSphere(Controller):
         try:
             self.safe = SafeSet(g["theta"], g["lambda_min"], g["lambda_max"], g["epsilon"])
         except ValueError as error:
-            raise ControllerError(f"controller.gains: {error}") from error
+            raise ControllerError(f"controller.gains.{error}") from error
         self.output = "wrench" if self.law == "damped" else "twist"
         self.rho = float(estimate.target.rho)
         self.kappa = np.array([g[key] for key in self.KAPPAS])

@@ -218,11 +218,17 @@ class SafeSet:
 
     def __post_init__(self) -> None:
         if not 0.0 < self.theta < 0.5 * math.pi:
-            raise ValueError("safe set: theta must lie in (0, pi/2)")
+            raise ValueError(f"theta: {self.theta:g} rad; the safe set's cone needs 0 < theta < pi/2 (radians)")
         if not 0.0 < self.epsilon < self.lambda_min < self.lambda_max < 1.0:
-            raise ValueError("safe set: need 0 < epsilon < lambda_min < lambda_max < 1")
+            raise ValueError(
+                f"lambda_min: the safe set needs 0 < epsilon < lambda_min < lambda_max < 1; got epsilon {self.epsilon:g}, "
+                f"lambda_min {self.lambda_min:g}, lambda_max {self.lambda_max:g}"
+            )
         if self.mark_cone_angle() >= 0.5 * math.pi:
-            raise ValueError("safe set: need theta + asin(lambda_max - epsilon) < pi/2")
+            raise ValueError(
+                f"theta: the safe set needs theta + asin(lambda_max - epsilon) < pi/2; got {self.mark_cone_angle():.4g} "
+                "(a smaller theta or lambda_max)"
+            )
 
     def contains(self, Q: np.ndarray, radius: np.ndarray, centre: np.ndarray) -> np.ndarray:
         """y in Y_safe (26), (n,) bool; False for NaN rows."""

@@ -8,7 +8,9 @@ are wide enough for any lab setup and keep every number away from where floating
 (positions and distances up to 1 km, target sizes 1 mm to 10 m, masses 1 mg to 1000 t, angles up to
 360 deg, focal lengths 1 to 10^6 px); a command can still ask MuJoCo for more than it takes (a stiff
 velocity loop on a heavy body, :class:`DynamicsSpec`), and that run ends as invalid_command. A run may take at most
-:data:`MAX_PHYSICS_STEPS` physics steps (``duration_s / dynamics.dt``, whole control periods).
+:data:`MAX_PHYSICS_STEPS` physics steps (``duration_s / dynamics.dt``, whole control periods), and a rendered
+one render at most :data:`MAX_RENDERED_PIXELS` pixels (frames, times ``blur_samples`` where blurred, times the
+image's size).
 """
 from __future__ import annotations
 
@@ -35,6 +37,9 @@ from vsim.targets import PolyhedronFace
 
 #: The most physics steps one run may take (about a minute of MuJoCo for one world on this machine).
 MAX_PHYSICS_STEPS = 10_000_000
+#: The most pixels a rendered run may render (frames x blur renders x width x height): half an hour of software
+#: EGL at 640 x 480 (6e7 pixels/s here), an hour-long run at 30 frames/s.
+MAX_RENDERED_PIXELS = 1e11
 MAX_DISTANCE_M = 1000.0
 MIN_SIZE_M, MAX_SIZE_M = 1e-3, 10.0
 MAX_ANGLE_DEG = 360.0
@@ -601,6 +606,20 @@ class Scenario(Strict):
                 f"dynamics.dt: a run of duration_s {self.duration_s:g} s at dt {dyn.dt:g} s takes {steps:.3g} physics steps; "
                 f"at most {MAX_PHYSICS_STEPS:,} are accepted (raise dynamics.dt or lower duration_s)"
             )
+        if self.sensing.mode == "rendered":
+            controls = control_step_count(self.duration_s, dyn.dt, dyn.control_period_steps)
+            rate = self.sensing.rate_hz
+            frames = controls if rate is None else min(controls, math.floor(self.duration_s * rate) + 1)
+            renders = frames * (self.sensing.blur_samples if self.sensing.exposure_time_s > 0 else 1)
+            pixels = renders * self.camera.width * self.camera.height
+            if pixels > MAX_RENDERED_PIXELS:
+                raise ValueError(
+                    f"sensing: a rendered run of duration_s {self.duration_s:g} s renders {renders:,} images of "
+                    f"{self.camera.width} x {self.camera.height} px ({frames:,} frames"
+                    f"{f' x blur_samples {self.sensing.blur_samples}' if renders > frames else ''}): {pixels:.3g} pixels; "
+                    f"at most {MAX_RENDERED_PIXELS:.0e} are accepted (lower duration_s, sensing.rate_hz, "
+                    "sensing.blur_samples or the image's size)"
+                )
         return self
 
 

@@ -92,9 +92,12 @@ def safe_set(controller) -> SafeSet:
     StudyError naming the gains where they make none."""
     try:
         gains = resolved_gains(controller)
+    except ControllerError as error:  # it names the gain
+        raise StudyError(str(error)) from None
+    try:
         return SafeSet(gains["theta"], gains["lambda_min"], gains["lambda_max"], gains["epsilon"])
-    except (ControllerError, ValueError) as error:
-        raise StudyError(f"controller.gains: {str(error).removeprefix('controller.gains: ')}") from None
+    except ValueError as error:  # "<gain>: ..."
+        raise StudyError(f"controller.gains.{error}") from None
 
 
 
