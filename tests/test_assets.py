@@ -195,21 +195,21 @@ def test_export_names_the_image_effects_the_model_cannot_carry(tmp_path, capsys)
     the ideal pinhole image); the shadows the model carries are not named."""
     effects = ["sensing.mode=rendered", "sensing.distortion=[-0.3,0.05]", "sensing.gamma=2", "sensing.shadows=true"]
     assert main(["export", "quickstart", str(tmp_path / "scene.xml"), *[f"--set={s}" for s in effects]]) == 0
-    notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
     assert notes == [
         "note: the MJCF cannot carry sensing.gamma, sensing.distortion (vsim applies them to MuJoCo's image): MuJoCo's "
         "render of the file is the camera's ideal pinhole image",
         PLANT_NOTES["twist"],
     ]
     assert main(["export", "quickstart", str(tmp_path / "scene.xml"), "--set=sensing.mode=rendered", "--set=sensing.shadows=true"]) == 0
-    assert [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")] == [PLANT_NOTES["twist"]]
+    assert [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")] == [PLANT_NOTES["twist"]]
 
 
 def test_export_names_the_sensor_settings_the_model_does_not_hold(tmp_path, capsys):
     """Old: a scenario's frame rate, pixel noise and latency went unmentioned (only the image effects were named)."""
     sensor = ["sensing.rate_hz=25", "sensing.noise_px=0.5", "sensing.latency_frames=2"]
     assert main(["export", "quickstart", str(tmp_path / "scene.xml"), *[f"--set={s}" for s in sensor]]) == 0
-    notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
     assert notes[0] == ("note: the run's sensor (sensing.rate_hz 25.0, sensing.noise_px 0.5, sensing.latency_frames 2) is "
                         "vsim's, not the MJCF's: the file holds the scene it looks at")
 
@@ -231,7 +231,7 @@ def test_export_notes_the_plant_control_the_model_cannot_carry(tmp_path, capsys,
     """Old: a twist command's velocity loop (extra joint damping while a run steps) and the kinematic mode were not
     said: the file's body, pushed by the run's wrenches, ended 2.56 m off the run's path in 2 s."""
     assert main(["export", str(ROOT / scenario), str(tmp_path / "scene.xml")]) == 0
-    notes = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note:")]
     assert notes == ([PLANT_NOTES[note]] if note else [])
 
 

@@ -122,13 +122,21 @@ def test_a_bundled_scenario_runs_by_name_from_any_folder(tmp_path, capsys, monke
     (tmp_path / "quickstart.yaml").write_text(QUICKSTART.read_text().replace("name: quickstart", "name: mine"))
     assert load_scenario("quickstart.yaml").name == "mine"  # a file of that name comes first
     assert "file not found: nothere (vsim list shows the bundled scenarios)" in refused(["run", "nothere"], tmp_path, capsys, monkeypatch)
+    # old: the name a run prints (its name: field, paper000-fig2a-nf) was not found, with no hint
+    assert "file not found: paper000-fig2a-nf (did you mean paper000/fig2a_nf? vsim list" in refused(
+        ["run", "paper000-fig2a-nf"], tmp_path, capsys, monkeypatch)
+    assert "file not found: paper000_face (did you mean studies/paper000_face? vsim list" in refused(
+        ["sweep", "paper000_face"], tmp_path, capsys, monkeypatch)
 
 
 def test_version(capsys):
+    """vsim's version as a study folder records it (old: the package's version alone, which a resume's note about
+    the code that ran a folder's trials could not be matched with)."""
     from vsim import __version__
+    from vsim.resources import code_version
 
     assert main(["--version"]) == 0
-    assert capsys.readouterr().out == f"vsim {__version__}\n"
+    assert capsys.readouterr().out == f"vsim {code_version()}\n" and code_version().startswith(__version__)
 
 
 # -- numbers --------------------------------------------------------------------------------------

@@ -269,6 +269,25 @@ def test_the_metrics_json_is_strict_json_a_margin_behind_the_camera_null(tmp_pat
     assert metrics["min_fov_margin_px"] is None and metrics["max_fov_excursion_px"] is None
 
 
+def test_metrics_to_stdout_with_the_summary_on_stderr(tmp_path, monkeypatch, capsys):
+    """Old: --metrics - wrote a file named '-' (and /dev/stdout is refused as a link): no way to pipe them to jq."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(QUICKSTART), "--set", "duration_s=0.05", "--metrics", "-"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["scenario"] == "quickstart" and captured.err.startswith("quickstart: NOT converged\n")
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_folder_with_a_bundled_scenario_s_name_does_not_hide_it(tmp_path, monkeypatch, capsys):
+    """Old: after --plots quickstart, vsim run quickstart said 'quickstart is a directory; give a scenario YAML file'."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "quickstart").mkdir()
+    assert main(["run", "quickstart", "--set", "duration_s=0.01", "--quiet"]) == 0
+    (tmp_path / "mine").mkdir()
+    assert main(["run", "mine", "--quiet"]) == 2
+    assert capsys.readouterr().err == "error: scenario: mine is a directory; give a scenario YAML file\n"
+
+
 def test_the_readmes_scenario_runs_as_written(tmp_path):
     readme = (ROOT / "README.md").read_text()
     block = readme[readme.index("A scenario, its sections written out"):].split("```yaml\n", 1)[1].split("```", 1)[0]

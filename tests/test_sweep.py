@@ -468,6 +468,15 @@ def test_a_backend_error_is_the_only_line_even_with_the_progress_bar(tmp_path, c
     assert capsys.readouterr().err == "error: --address: only with --backend ray\n"
 
 
+def test_progress_to_a_log_is_plain_lines(tmp_path, capfd):
+    """Old: with stderr a file or a pipe, tqdm redrew its bar there: one line of 22 carriage returns for 40 trials,
+    which tail -f and grep cannot read. Now a plain line at most a minute apart, and at the end."""
+    argv = ["sweep", str(SCENARIO), "--trials", "3", "--workers", "1", "--batch-size", "1", "--out", str(tmp_path / "out")]
+    assert main([*argv, *SHORT]) == 0
+    err = capfd.readouterr().err
+    assert "\r" not in err and err.splitlines()[0].startswith("trials: 3/3 (")
+
+
 def test_a_ray_address_nobody_answers_is_refused_at_once():
     """Ray retries such an address for minutes; the executor asks the port first."""
     from vsim.study.executors import _require_listening
@@ -1016,9 +1025,11 @@ def test_a_report_of_a_folder_being_written_says_so(tmp_path, capsys):
     capsys.readouterr()
     with results.held_alone(out):  # a sweep writing to it
         assert main(["report", str(out)]) == 0
-        assert capsys.readouterr().out.startswith(f"note: a sweep is writing {out} now; this report is of the trials it")
+        captured = capsys.readouterr()  # the note on stderr (old: on stdout, in the table piped on)
+        assert captured.err.startswith(f"note: a sweep is writing {out} now; this report is of the trials it")
+        assert "note:" not in captured.out
     assert main(["report", str(out)]) == 0
-    assert "note: a sweep is writing" not in capsys.readouterr().out
+    assert "note: a sweep is writing" not in capsys.readouterr().err
 
 
 def test_a_report_of_a_folder_that_cannot_be_written_prints_its_table_and_writes_nothing_there(tmp_path, monkeypatch, capsys):

@@ -14,6 +14,7 @@ import sys
 import tempfile
 import textwrap
 import threading
+import time
 from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
@@ -212,7 +213,7 @@ def write_json_atomic(path: Path, payload) -> None:
     write_text(path, json_text(payload, 2))
 
 
-def _print_metrics(name: str, metrics: dict) -> None:
+def _print_metrics(name: str, metrics: dict, file=None) -> None:
     rows = [
         ("termination", metrics["termination"]),
         ("time to converge", "-" if metrics["time_to_converge_s"] is None else f"{metrics['time_to_converge_s']:.2f} s"),
@@ -231,24 +232,31 @@ def _print_metrics(name: str, metrics: dict) -> None:
         headline = "stopped by its study's referee (its columns say why)"
     else:
         headline = "converged" if metrics["converged"] else "NOT converged"
-    print(f"{name}: {headline}")
+    print(f"{name}: {headline}", file=file)
     for label, value in rows:
-        print(f"  {label:<24} {value}")
+        print(f"  {label:<24} {value}", file=file)
 
 
 class RunOutputs(NamedTuple):
-    """The checked output paths of one run (``vsim run``, ``vsim trial``): None where not asked for."""
+    """The checked output paths of one run (``vsim run``, ``vsim trial``): None where not asked for; ``--metrics -``
+    writes the metrics to stdout (``metrics_to_stdout``), the run's summary then to stderr."""
 
     metrics: Path | None
     video: Path | None
     plots: Path | None
     trajectory: Path | None
+    metrics_to_stdout: bool = False
+
+    @property
+    def summary(self):
+        """Where the run's summary is printed: stdout, unless the metrics' JSON goes there."""
+        return sys.stderr if self.metrics_to_stdout else sys.stdout
 
 
 def _run_outputs(args, inputs: dict[str, str]) -> RunOutputs:
     """``--metrics``, ``--video`` (with ``--video-fps``), ``--plots`` and ``--trajectory`` checked before the run:
     each where it can be written, no two on one path (the figures' files included) and none on an input."""
-    metrics_path = writable_file(args.metrics, "--metrics") if args.metrics is not None else None
+    metrics_path = writable_file(args.metrics, "--metrics") if args.metrics not in (None, "-") else None
     video_path = writable_file(args.video, "--video") if args.video is not None else None
     if video_path is not None and video_path.suffix.lower() != ".mp4":
         raise CliError(f"--video {args.video}: only .mp4 files are written")
@@ -262,7 +270,7 @@ def _run_outputs(args, inputs: dict[str, str]) -> RunOutputs:
 
         outputs.update({f"--plots (its {path.name})": path for path in run_plot_files(plots_dir)})
     _distinct_outputs(outputs, _input_files(inputs))
-    return RunOutputs(metrics_path, video_path, plots_dir, trajectory_path)
+    return RunOutputs(metrics_path, video_path, plots_dir, trajectory_path, args.metrics == "-")
 
 
 def _input_files(inputs: dict[str, str]) -> dict[str, Path]:
@@ -317,6 +325,8 @@ def _write_outputs(outputs: RunOutputs, scenario, result, metrics: dict, videos:
 def _write_each_output(outputs: RunOutputs, scenario, result, metrics: dict) -> None:
     if outputs.metrics is not None:
         write_json_atomic(outputs.metrics, metrics)
+    if outputs.metrics_to_stdout:
+        sys.stdout.write(json_text(metrics, 2) + "\n")
     if outputs.plots is not None:
         from vsim.run.plots import write_run_plots
 
@@ -344,7 +354,7 @@ def cmd_run(args) -> int:
         metrics = result.metrics.to_dict()
         _write_outputs(outputs, scenario, result, {"scenario": scenario.name, **metrics}, videos)
     if not args.quiet:
-        _print_metrics(scenario.name, metrics)
+        _print_metrics(scenario.name, metrics, outputs.summary)
     return 0
 
 
@@ -366,13 +376,14 @@ def cmd_trial(args) -> int:
         scenario = result.scenario
         _write_outputs(outputs, scenario, result, {key: value for key, value in row.items() if key not in ("node", "worker")}, videos)
     if not args.quiet:
-        print(f"{study.name}, {args.condition}, trial {args.index} (seed {row['seed']}, key {row['key']}):")
-        _print_metrics(scenario.name, result.metrics.to_dict())
-        _print_verdict(plan, args.condition, row)
+        summary = outputs.summary
+        print(f"{study.name}, {args.condition}, trial {args.index} (seed {row['seed']}, key {row['key']}):", file=summary)
+        _print_metrics(scenario.name, result.metrics.to_dict(), summary)
+        _print_verdict(plan, args.condition, row, summary)
     return 0
 
 
-def _print_verdict(plan, condition: str, row: dict) -> None:
+def _print_verdict(plan, condition: str, row: dict, file=None) -> None:
     """The study's referee's columns of the trial's row (its verdict: a referee that ends a run at its own
     tolerance says it converged where the run's metrics, at the scenario's, may not)."""
     from vsim.study.parts import part_params
@@ -380,11 +391,25 @@ def _print_verdict(plan, condition: str, row: dict) -> None:
     spec = next(c for c in plan.conditions if c.id == condition).referee
     referee, _ = part_params("referee", spec)
     if row["status"] == "error":  # its values could not be the table's cells: the table's row is an error
-        print(f"referee {referee.name}: error: {row['error']}")
+        print(f"referee {referee.name}: error: {row['error']}", file=file)
     elif referee.columns:
-        print(f"referee {referee.name}:")
+        print(f"referee {referee.name}:", file=file)
         for name in referee.columns:
-            print(f"  {name:<24} {row.get(name)}")
+            print(f"  {name:<24} {_cell_text(name, row.get(name))}", file=file)
+
+
+#: A column's unit by its name's ending (the table's convention: SI, angles in degrees).
+_UNITS = {"_m": "m", "_s": "s", "_deg": "deg", "_px": "px", "_mps": "m/s"}
+
+
+def _cell_text(name: str, value) -> str:
+    """A referee's cell as the metrics are shown: None as -, a real number to 4 digits with its column's unit."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        unit = next((unit for ending, unit in _UNITS.items() if name.endswith(ending)), "")
+        return f"{value:.4g} {unit}".rstrip()
+    return str(value)
 
 
 def cmd_export(args) -> int:
@@ -419,13 +444,13 @@ def cmd_export(args) -> int:
         _note_effects_not_exported(scenario)
         if scenario.dynamics.mode == "kinematic":
             print("note: dynamics.mode kinematic: the run moves the camera body along its twists, not by MuJoCo's "
-                  "dynamics; the file holds the body the second-order plant steps")
+                  "dynamics; the file holds the body the second-order plant steps", file=sys.stderr)
         elif command == "twist":
             gain = scenario.dynamics.velocity_loop_gain
             print(
                 f"note: the run tracks its controller's twists by a velocity loop (dynamics.velocity_loop_gain {gain:g}/s) "
                 "that adds mass x gain (inertia x gain) to the joint damping while it steps; the file holds the body's "
-                "own damping (its motors' wrenches drive it as vsim's wrench plant does)"
+                "own damping (its motors' wrenches drive it as vsim's wrench plant does)", file=sys.stderr,
             )
     return 0
 
@@ -459,12 +484,13 @@ def _note_effects_not_exported(scenario) -> None:
     if dropped:
         print(
             f"note: the MJCF cannot carry {', '.join(dropped)} (vsim applies them to MuJoCo's image): MuJoCo's "
-            "render of the file is the camera's ideal pinhole image"
+            "render of the file is the camera's ideal pinhole image", file=sys.stderr,
         )
     sensing, default = scenario.sensing, type(scenario.sensing)()
     settings = [f"sensing.{name} {getattr(sensing, name)}" for name in SENSOR_SETTINGS if getattr(sensing, name) != getattr(default, name)]
     if settings:
-        print(f"note: the run's sensor ({', '.join(settings)}) is vsim's, not the MJCF's: the file holds the scene it looks at")
+        print(f"note: the run's sensor ({', '.join(settings)}) is vsim's, not the MJCF's: the file holds the scene it looks at",
+              file=sys.stderr)
 
 
 def _study_plots_dir(path: str, flag: str, spec: dict, out: Path) -> Path:
@@ -572,20 +598,28 @@ def cmd_sweep(args) -> int:
 
 class _progress_bar:
     """tqdm over the trials, fed by the engine's events; shown from the first (once the backend has started, so an
-    error before it is the only line printed)."""
+    error before it is the only line printed). Where stderr is no terminal (a log file, a pipe), a plain line
+    instead, at most one a minute and at the end: tqdm's redrawn bar is one line of carriage returns there."""
 
-    def __init__(self, total: int, quiet: bool):
+    LOG_EVERY_S = 60.0
+
+    def __init__(self, total: int, quiet: bool, terminal: bool | None = None):
         self.total, self.quiet, self.bar = total, quiet, None
+        self.terminal = sys.stderr.isatty() if terminal is None else terminal
+        self.done, self.started, self.logged = 0, time.monotonic(), time.monotonic()
 
     def __call__(self, kind: str, **details) -> None:
-        if self.bar is None:
+        if self.bar is None and self.terminal:
             from tqdm import tqdm
 
             self.bar = tqdm(total=self.total, disable=self.quiet, desc="trials", unit="trial", file=sys.stderr)
-        if kind == "reused":
-            self.bar.update(details["count"])
-        elif kind == "finished":
-            self.bar.update(len(details["rows"]))
+        count = details["count"] if kind == "reused" else len(details["rows"]) if kind == "finished" else 0
+        self.done += count
+        if self.bar is not None:
+            self.bar.update(count)
+        elif count and not self.quiet and (self.done == self.total or time.monotonic() - self.logged >= self.LOG_EVERY_S):
+            self.logged = time.monotonic()
+            print(f"trials: {self.done}/{self.total} ({self.logged - self.started:.0f} s)", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -630,7 +664,7 @@ def cmd_report(args) -> int:
     from vsim.study.results import being_written
 
     if being_written(out):
-        print(f"note: a sweep is writing {out} now; this report is of the trials it has finished so far")
+        print(f"note: a sweep is writing {out} now; this report is of the trials it has finished so far", file=sys.stderr)
     if not writable:
         figures = "" if args.plots is not None else " nor its figures (give --plots DIR to write them elsewhere)"
         print(f"note: {out} cannot be written: its summary.json is not updated{figures}", file=sys.stderr)
@@ -679,7 +713,7 @@ def _bundled_scenarios() -> list[tuple[str, str, bool]]:
 
 
 def _add_run_outputs(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--metrics", metavar="PATH", help="write the run metrics as JSON")
+    parser.add_argument("--metrics", metavar="PATH", help="write the run metrics as JSON (- for stdout; the summary then goes to stderr)")
     parser.add_argument("--video", metavar="PATH", help="write an mp4 of the camera view and an external view")
     parser.add_argument("--video-fps", type=float, default=30.0, metavar="FPS",
                         help="the video's frame rate, 1 to 240 (default 30; it plays in real time)")
@@ -689,23 +723,37 @@ def _add_run_outputs(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="print nothing")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from vsim import __version__
+class _Version(argparse.Action):
+    """``--version``: vsim's version as a study folder records it (with its commit in a git checkout), asked of git
+    only when the option is given."""
 
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="print vsim's version (and its commit, as study folders record it) and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from vsim.resources import code_version
+
+        print(f"vsim {code_version()}")
+        parser.exit()
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="vsim", description="Visual-servoing simulator with a rendered camera in MuJoCo.")
-    parser.add_argument("--version", action="version", version=f"vsim {__version__}")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="run one scenario headless")
     run.add_argument("scenario", help="scenario YAML file, or a bundled scenario's name (vsim list)")
-    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field, e.g. controller.type=ibvs")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a field, e.g. controller.type=ibvs (repeatable; a field set twice takes the last)")
     _add_run_outputs(run)
     run.set_defaults(func=cmd_run)
 
     view = sub.add_parser("view", help="MuJoCo's viewer on a live run, or on a run saved with --trajectory")
     view.add_argument("source", help="scenario YAML file or bundled name, or a saved run (.npz)")
     view.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario field")
-    view.add_argument("--speed", type=float, default=1.0, help="playback speed (1: real time)")
+    view.add_argument("--speed", type=float, default=1.0, help="playback speed (default 1: real time)")
     view.set_defaults(func=cmd_view)
 
     export = sub.add_parser(
@@ -721,7 +769,7 @@ def build_parser() -> argparse.ArgumentParser:
         "by a velocity loop that adds to the joint damping while the run steps, and the kinematic mode moves the body "
         "without dynamics (a note says so); its motors' wrenches drive the file's body as vsim's wrench plant does.",
     )
-    export.add_argument("scenario", help="scenario YAML file")
+    export.add_argument("scenario", help="scenario YAML file, or a bundled scenario's name (vsim list)")
     export.add_argument("out", metavar="OUT", help="the .xml file to write (its textures go to textures/ beside it)")
     export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field")
     export.add_argument("--quiet", action="store_true", help="print nothing")
@@ -747,10 +795,12 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("study", help="study file (scenarios/studies/*.yaml) or scenario file")
     sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2", help="an axis of conditions, e.g. controller.gains.k=0.5,1,2")
     sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field of every condition")
-    sweep.add_argument("--trials", type=int, default=None, help="trials per condition (required for a scenario file)")
+    sweep.add_argument("--trials", type=int, default=None,
+                       help="trials per condition (required for a scenario file; default for a study file: its trials)")
     sweep.add_argument("--seed", type=int, default=None, help="trial i uses seed S + i, in place of the scenario's seed (default: the study's, 0)")
     sweep.add_argument("--out", default=None, metavar="DIR", help="results folder (default runs/<study name>)")
-    sweep.add_argument("--backend", choices=("local", "ray"), default="local")
+    sweep.add_argument("--backend", choices=("local", "ray"), default="local",
+                       help="local processes (default) or a Ray cluster (the ray extra)")
     sweep.add_argument("--workers", type=int, default=None, help="local processes (default: all cores) or Ray CPUs")
     sweep.add_argument("--address", default=None, help="with --backend ray: an existing cluster, e.g. HEAD:6379")
     sweep.add_argument("--batch-size", type=int, default=None, help="trials in one simulation at most (default 64; each keeps its trajectory, "
@@ -758,7 +808,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--only", action="append", default=[], metavar="ID|GLOB", help="conditions whose id is ID or matches the glob pattern")
     sweep.add_argument("--force", action="store_true", help="set aside results made with other settings")
     sweep.add_argument("--plots", metavar="DIR", help="write the summary figures")
-    sweep.add_argument("--quiet", action="store_true")
+    sweep.add_argument("--quiet", action="store_true", help="no progress and no summary table (errors and notes still)")
     sweep.set_defaults(func=cmd_sweep)
 
     report = sub.add_parser("report", help="print a study folder's summary table and write its figures")

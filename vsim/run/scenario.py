@@ -32,7 +32,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 from vsim.camera import Camera, widest_distorted_radius
 from vsim.math.inertia import rigid_inertia
 from vsim.math.se3 import Pose, axis_angle_to_matrix, quat_to_matrix, rpy_to_matrix
-from vsim.resources import bundled_scenario
+from vsim.resources import SCENARIO_SUFFIX, bundled_scenario, bundled_scenarios, scenarios_dir
 from vsim.targets import PolyhedronFace
 
 #: The most physics steps one run may take (about a minute of MuJoCo for one world on this machine).
@@ -760,13 +760,14 @@ def load_scenario_data(path: str | Path) -> dict:
 
 
 def scenario_file(path: Path) -> Path:
-    """``path`` where something is there (a file, or anything :func:`read_scenario_text` refuses), else the
-    bundled scenario of that name, else ``path`` (which then reads as not found)."""
+    """``path`` where something is there (a file, or anything :func:`read_scenario_text` refuses) but a directory
+    with a bundled scenario's name (``--plots quickstart`` made one: no scenario is a directory), else the bundled
+    scenario of that name, else ``path`` (which then reads as not found)."""
     try:
-        path.lstat()
-        return path
+        kind = stat.S_IFMT(path.lstat().st_mode)
     except OSError:
         return bundled_scenario(path) or path
+    return (bundled_scenario(path) or path) if kind == stat.S_IFDIR else path
 
 
 #: The largest scenario file read (scenario files are a few kB).
@@ -777,13 +778,26 @@ FILE_KINDS = {
 }
 
 
+def _closest_bundled(path: Path) -> str:
+    """'did you mean NAME? ' for the bundled scenario (or study) whose name is closest to ``path``'s (a scenario's own
+    ``name:`` field, paper000-fig2a-nf, is its file's path with dashes: paper000/fig2a_nf), else ''."""
+    import difflib
+
+    root = scenarios_dir()
+    names = [found.relative_to(root).with_suffix("").as_posix() for found in bundled_scenarios()]
+    flat = {re.sub(r"[/_-]", "-", name): name for name in names}
+    typed = re.sub(r"[/_-]", "-", path.as_posix().removeprefix("scenarios/").removesuffix(SCENARIO_SUFFIX))
+    close = difflib.get_close_matches(typed, list(flat), n=1, cutoff=0.75)
+    return f"did you mean {flat[close[0]]}? " if close else ""
+
+
 def read_scenario_text(path: Path) -> str:
     """The text of a scenario file; ScenarioError unless it is a readable regular file of UTF-8 text of at most
     MAX_SCENARIO_BYTES. Opened without blocking, so a FIFO is refused, never waited on."""
     try:
         descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except FileNotFoundError:
-        raise ScenarioError(f"scenario: file not found: {path} (vsim list shows the bundled scenarios)") from None
+        raise ScenarioError(f"scenario: file not found: {path} ({_closest_bundled(path)}vsim list shows the bundled scenarios)") from None
     except PermissionError:
         raise ScenarioError(f"scenario: {path}: permission denied; the file must be readable by you") from None
     except OSError as error:
