@@ -212,6 +212,8 @@ def test_list_names_targets_controllers_and_scenarios(capsys):
     start = starts.pop()
     widest = max(len(line) - start for line in rows)
     assert 80 < widest <= LIST_WIDTH  # each shortened (a 1,500-character description was printed whole)
+    # each controller's default gains below it (old: named nowhere but in its module and an unknown gain's error)
+    assert "  ibvs " in out and "default gains (controller.gains): k 0.5, law kinematic, interaction current, depth true\n" in out
 
 
 def test_the_run_summary_says_when_the_sensor_missed_features_in_view(tmp_path, capsys):

@@ -682,6 +682,8 @@ def cmd_list(args) -> int:
     print("controllers:")
     for name, cls in available_controllers().items():
         print(f"  {name:<26} {cls.description} [targets: {', '.join(cls.targets)}]")
+        gains = ", ".join(f"{key} {value:g}" if isinstance(value, float) else f"{key} {value}" for key, value in cls.default_gains.items())
+        print(f"  {'':<26} default gains (controller.gains): {gains or 'none'}")
     bundled = _bundled_scenarios()
     width = max(len(name) for name, _, _ in bundled)
     print("scenarios (vsim run NAME):")

@@ -229,12 +229,19 @@ class StateSpec(Strict):
 
 # Target sizes (m) lie in [MIN_SIZE_M, MAX_SIZE_M].
 class MarkedSphereSpec(Strict):
+    """Paper 001's sphere: ``radius`` rho (m), its mark at -rho e3 and the arrow along e2 printed on it, reaching
+    ``arrow_angle_deg`` about its centre (:class:`vsim.targets.MarkedSphere`)."""
+
     type: Literal["marked_sphere"]
     radius: Size = 0.1
     arrow_angle_deg: float = Field(34.4, gt=0, lt=90)  # the arrow reaches tan(angle) rho along the tangent at b
 
 
 class PolyhedronFaceSpec(Strict):
+    """Paper 000's face: ``num_points`` features on a circle of radius ``feature_radius`` (m) in the face z = 0 of a
+    box ``2 half_x`` by ``2 half_y`` (m), ``depth`` (m) deep behind it (:class:`vsim.targets.PolyhedronFace`);
+    every feature and the card of its printed tag lie on the face."""
+
     type: Literal["polyhedron_face"]
     feature_radius: Size = 0.1
     num_points: int = Field(4, ge=4, le=8)
@@ -275,6 +282,9 @@ class PolyhedronFaceSpec(Strict):
 
 
 class TruncatedPyramidSpec(Strict):
+    """Paper 002's frustum: its 8 vertices (+-a1, +-b1, 0) on the upper face and (+-a2, +-b2, c) on the larger one
+    behind it (m; :class:`vsim.targets.TruncatedPyramid`)."""
+
     type: Literal["truncated_pyramid"]
     a1: Size = 0.12
     b1: Size = 0.12
@@ -294,6 +304,9 @@ class TruncatedPyramidSpec(Strict):
 
 
 class PointCloudSpec(Strict):
+    """Paper 001 eq. (43)'s six points, ``scale`` (m) times [[0, 0, -dx, -dx, dx, dx], [-1/2, 1/2, -1, 1, 1, -1],
+    [-dz, -dz, 0, 0, 0, 0]]: ``delta_x`` and ``delta_z`` are ratios (no unit; :class:`vsim.targets.PointCloud`)."""
+
     type: Literal["point_cloud"]
     delta_x: float = Field(0.5, ge=0, le=MAX_SIZE_M)
     delta_z: float = Field(0.5, ge=0, le=MAX_SIZE_M)
@@ -313,11 +326,13 @@ TargetSpec = Annotated[
 
 
 class CameraSpec(Strict):
-    """Image size and one of: focal_mm + pixel_mm, fx + fy, fovy_deg. ``principal`` (or cx and cy, not both forms)
-    defaults to the centre and must lie in the image; the focal lengths in pixels they give must lie in [1, 1e6]."""
+    """Image size (px) and one of: focal_mm + pixel_mm, fx + fy (px), fovy_deg (none: fovy_deg 45). ``principal``
+    (or cx and cy, not both forms; px) defaults to (width / 2, height / 2), OpenCV's habit, half a pixel right of
+    and below the image's centre ((width - 1) / 2, (height - 1) / 2 with pixel centres at whole numbers), and must
+    lie inside the image; the focal lengths in pixels they give must lie in [1, 1e6]."""
 
-    width: int = Field(640, gt=0, le=4096)
-    height: int = Field(480, gt=0, le=4096)
+    width: int = Field(640, ge=2, le=4096)  # 2 at least: the default principal point (w / 2) inside the image
+    height: int = Field(480, ge=2, le=4096)
     focal_mm: float | None = Field(None, gt=0, le=1e4)
     pixel_mm: Annotated[list[Annotated[float, Field(gt=0, le=1e3)]], Field(min_length=2, max_length=2)] | None = None
     fx: float | None = Field(None, ge=1.0, le=MAX_FOCAL_PX)
@@ -384,8 +399,10 @@ class EstimateSpec(Strict):
 class SensingSpec(Strict):
     """``analytic`` (exact projection) or ``rendered`` (MuJoCo image + OpenCV detection).
 
-    ``rate_hz`` null means a new frame at every control step; ``noise_px`` is Gaussian noise on the
-    measured pixels (either mode); ``provide_pose`` hands pose-based controllers the true pose (the
+    ``rate_hz`` null means a new frame at every control step (a frame is held until the next is due);
+    ``latency_frames`` delivers each frame that many camera frames late (at ``rate_hz``, not control steps; the
+    first frame stands in until the delay has filled); ``noise_px`` is the standard deviation (px) of Gaussian
+    noise on each coordinate of the measured pixels and tag corners (either mode); ``provide_pose`` hands pose-based controllers the true pose (the
     papers' ideal sensor). The rendered camera's own effects (vsim.sensing.effects): ``exposure`` (gain)
     and ``gamma``, ``image_noise`` (grey levels per pixel), motion blur over ``exposure_time_s`` (at most a
     frame: 1 / ``rate_hz``, or the control period; ``blur_samples`` renders), radial ``distortion`` [k1, k2] (undone on the measured points) and
@@ -495,6 +512,13 @@ class SuccessSpec(Strict):
 
 
 class TerminationSpec(Strict):
+    """What ends a run before ``duration_s`` (:func:`vsim.run.termination.check_termination`): with
+    ``stop_on_feature_loss``, a feature that is not truly visible (outside the image, behind the camera or hidden
+    by the target itself: the true view, whatever the sensor made of it) ends it as ``features_lost``; with
+    ``stop_on_convergence``, the pose errors held inside ``success``'s tolerances for ``success.hold_s`` end it as
+    ``converged`` (without it the run goes on to ``duration_s``, and its metrics still say whether it converged);
+    the target farther than ``max_distance`` (m) from the camera ends it as ``too_far``."""
+
     stop_on_feature_loss: bool = True
     stop_on_convergence: bool = True
     max_distance: float = Field(20.0, gt=0, le=MAX_DISTANCE_M)
