@@ -290,6 +290,15 @@ def test_a_folder_with_a_bundled_scenario_s_name_does_not_hide_it(tmp_path, monk
     assert capsys.readouterr().err == "error: scenario: mine is a directory; give a scenario YAML file\n"
 
 
+def test_run_takes_a_seed_as_sweep_and_trial_do(tmp_path):
+    """Old: vsim run --seed 3 was 'unrecognized arguments' (sweep and trial take --seed; run needed --set seed=3)."""
+    scenario = ROOT / "scenarios" / "paper001" / "sphere_random_kinematic.yaml"
+    for flags, name in ((["--seed", "3"], "a.json"), (["--set", "seed=3"], "b.json"), ([], "c.json")):
+        assert main(["run", str(scenario), "--set", "duration_s=0.1", *flags, "--metrics", str(tmp_path / name), "--quiet"]) == 0
+    a, b, c = ({k: v for k, v in json.loads((tmp_path / name).read_text()).items() if k != "wall_time_s"} for name in ("a.json", "b.json", "c.json"))
+    assert a == b and a["final_position_error_m"] != c["final_position_error_m"]  # the seed's own random start
+
+
 def test_the_readmes_scenario_runs_as_written(tmp_path):
     readme = (ROOT / "README.md").read_text()
     block = readme[readme.index("A scenario, its sections written out"):].split("```yaml\n", 1)[1].split("```", 1)[0]

@@ -338,12 +338,17 @@ def _write_each_output(outputs: RunOutputs, scenario, result, metrics: dict) -> 
         save_run(outputs.trajectory, scenario, result.seed, result.trajectory)
 
 
+def _overrides(args) -> list[str]:
+    """The command's ``--set`` overrides, ``--seed S`` last as ``seed=S``."""
+    return [*args.set, *([f"seed={args.seed}"] if args.seed is not None else [])]
+
+
 def cmd_run(args) -> int:
     from vsim.run.runner import Simulation, run_simulation
     from vsim.run.scenario import load_scenario
 
     outputs = _run_outputs(args, {"SCENARIO": args.scenario})
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = load_scenario(args.scenario, _overrides(args))
     simulation = Simulation(scenario)
     with _videos(outputs, args) as videos:
         try:
@@ -421,7 +426,7 @@ def cmd_export(args) -> int:
     out = writable_file(args.out, "OUT")
     if out.suffix.lower() != ".xml":
         raise CliError(f"OUT {args.out}: an MJCF file ending in .xml")
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = load_scenario(args.scenario, _overrides(args))
     start, command = start_state(scenario)  # the checks vsim run makes of the start and goal
     spec = scenario_spec(scenario)
     set_render_settings(spec, render_settings(build_target(scenario), shadows=scenario.sensing.shadows))
@@ -530,9 +535,10 @@ def cmd_view(args) -> int:
     if not 0.0 < args.speed <= 1000.0:
         raise CliError(f"--speed {args.speed}: accepted: more than 0, at most 1000 (1 is real time)")
     saved = args.source.endswith(SUFFIX)
-    if saved and args.set:
-        raise CliError(f"--set: {args.source} is a saved run, replayed as recorded; --set applies to scenario files")
-    source = load_run(args.source) if saved else load_scenario(args.source, args.set)
+    if saved and (args.set or args.seed is not None):
+        flag = "--set" if args.set else "--seed"
+        raise CliError(f"{flag}: {args.source} is a saved run, replayed as recorded; {flag} applies to scenario files")
+    source = load_run(args.source) if saved else load_scenario(args.source, _overrides(args))
     problem = views.display_problem()
     if problem is not None:
         raise CliError(f"vsim view: {problem}")
@@ -749,12 +755,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="scenario YAML file, or a bundled scenario's name (vsim list)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a field, e.g. controller.type=ibvs (repeatable; a field set twice takes the last)")
+    run.add_argument("--seed", type=int, default=None, help="the scenario's seed (its random poses and noise), as --set seed=S")
     _add_run_outputs(run)
     run.set_defaults(func=cmd_run)
 
     view = sub.add_parser("view", help="MuJoCo's viewer on a live run, or on a run saved with --trajectory")
     view.add_argument("source", help="scenario YAML file or bundled name, or a saved run (.npz)")
     view.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario field")
+    view.add_argument("--seed", type=int, default=None, help="the scenario's seed, as --set seed=S (not for a saved run)")
     view.add_argument("--speed", type=float, default=1.0, help="playback speed (default 1: real time)")
     view.set_defaults(func=cmd_view)
 
@@ -774,6 +782,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("scenario", help="scenario YAML file, or a bundled scenario's name (vsim list)")
     export.add_argument("out", metavar="OUT", help="the .xml file to write (its textures go to textures/ beside it)")
     export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field")
+    export.add_argument("--seed", type=int, default=None, help="the scenario's seed (its random start), as --set seed=S")
     export.add_argument("--quiet", action="store_true", help="print nothing")
     export.set_defaults(func=cmd_export)
 

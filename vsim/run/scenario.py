@@ -671,6 +671,11 @@ def _format_error(error: ValidationError) -> str:
         message = "expected a mapping of fields" + (f" ({', '.join(accepted)})" if accepted else "")
     if first["type"] == "union_tag_invalid":
         message = "unknown target type; accepted: marked_sphere, polyhedron_face, truncated_pyramid, point_cloud"
+    if first["type"] == "string_type":  # YAML read the text as a number, a boolean or a date
+        value = first["input"]
+        shown = str(value).lower() if isinstance(value, bool) else str(value)
+        message = (f"expected text, got the {type(value).__name__} {shown} (as YAML reads it); quote it: \"{shown}\" in "
+                   f"a file, {path or 'field'}='\"{shown}\"' with --set")
     return f"{path}: {message}" if path else message
 
 
