@@ -525,6 +525,36 @@ def test_pbvs_gradient_matches_finite_differences(error):
     assert np.allclose(directions @ gradient, numerical, rtol=1e-6)
 
 
+def random_poses(rng, count, max_angle=0.98 * np.pi):
+    axes = rng.normal(size=(count, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    return Pose(so3_exp(axes * rng.uniform(0.0, max_angle, (count, 1))), rng.normal(size=(count, 3)) * 0.3 + [0.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("error", ["camera", "target"])
+def test_pbvs_gradient_and_law_at_random_poses_and_goals(error):
+    """The gradient above at 100 random poses against 100 random goals (rotations up to 0.98 pi, not only R* = I),
+    and the kinematic law's error e = (t, theta u) decaying as de/dt = -e (k = 1) along its own twist."""
+    from vsim.controllers.pbvs import pbvs_twist
+
+    rng = np.random.default_rng(11)
+    poses, goals, directions, eps = random_poses(rng, 100), random_poses(rng, 100), rng.normal(size=(100, 6)), 1e-6
+
+    def error_of(pose):
+        t, theta_u, _ = camera_error(pose, goals)
+        return np.concatenate([t if error == "camera" else pose.d - goals.d, theta_u], axis=-1)
+
+    def potential(pose):
+        return 0.5 * np.sum(error_of(pose) ** 2, axis=-1)
+
+    numerical = (potential(se3_exp(-eps * directions) @ poses) - potential(se3_exp(eps * directions) @ poses)) / (2 * eps)
+    gradient = pbvs_gradient(poses, goals, error)
+    assert np.allclose(np.sum(gradient * directions, axis=-1), numerical, rtol=1e-6, atol=1e-8)
+    twist = pbvs_twist(poses, goals, error)
+    rate = (error_of(se3_exp(-eps * twist) @ poses) - error_of(se3_exp(eps * twist) @ poses)) / (2 * eps)
+    assert np.allclose(rate, -error_of(poses), atol=1e-7)
+
+
 def straightness(points):
     """Largest distance of the points from the chord between the first and the last."""
     start, end = points[0], points[-1]

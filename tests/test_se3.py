@@ -162,3 +162,16 @@ def test_pose_where_takes_each_pose_from_one_side_by_the_mask():
     assert np.array_equal(mixed.matrix()[[0, 2]], a.matrix()[[0, 2]]) and np.array_equal(mixed.matrix()[[1, 3]], b.matrix()[[1, 3]])
     unknown = se3.Pose(np.full((2, 3, 3), np.nan), np.full((2, 3), np.nan))
     assert np.isfinite(unknown.where(np.zeros(2, bool), b[:2]).matrix()).all()
+
+
+def test_left_jacobian_matches_finite_differences_of_exp():
+    """exp(w + h d) exp(w)^T = exp(h J_l(w) d) to first order, from tiny angles through the series switch (0.1) to
+    pi - 1e-6 (it was checked only through se3_exp's translation)."""
+    rng = np.random.default_rng(9)
+    angles = np.array([1e-9, 1e-7, 1e-4, 0.05, 0.0999, 0.1001, 1.0, 2.5, np.pi - 1e-3, np.pi - 1e-6])
+    axes = rng.normal(size=(len(angles), 3))
+    w = axes / np.linalg.norm(axes, axis=1, keepdims=True) * angles[:, None]
+    d = rng.normal(size=(len(angles), 3))
+    h = 1e-6
+    numeric = se3.vee((se3.so3_exp(w + h * d) - se3.so3_exp(w - h * d)) @ np.swapaxes(se3.so3_exp(w), 1, 2)) / (2 * h)
+    assert np.allclose(numeric, np.einsum("nij,nj->ni", se3.left_jacobian(w), d), atol=1e-8)

@@ -89,6 +89,21 @@ def test_lemma7_lyapunov_rate_matches_finite_difference():
     assert ts.rotation_lyapunov_rate(np.eye(3), M, k) == 0.0
 
 
+@pytest.mark.parametrize("eigenvalues", [(1.0, 0.3, 0.1), (2.0, 1.0, 0.01)])
+def test_lemma7_rate_for_anisotropic_weights_and_angles_near_pi(eigenvalues):
+    """Lemma 7's rate as above, for weights far from the paper's nearly isotropic (0.8, 0.78, 0.75), random y*, and
+    attitude errors up to pi - 1e-6 (the test above: the paper's M, one y*, angles up to 3.0)."""
+    rng = np.random.default_rng(5)
+    y_star = rng.normal(size=(60, 3)) + [0.0, 0.0, 2.0]
+    M = ts.attitude_weight_matrix(y_star, eigenvalues)
+    angles = np.concatenate([rng.uniform(0.0, np.pi, 40), np.pi - np.logspace(-6, -1, 20)])
+    R_e = so3_exp(random_units(rng, 60) * angles[:, None])
+    k, h = 0.7, 1e-7
+    w = ts.rotation_feedback(R_e, M, k)
+    numeric = (ts.rotation_lyapunov(so3_exp(-h * w) @ R_e) - ts.rotation_lyapunov(so3_exp(h * w) @ R_e)) / (2 * h)
+    assert np.allclose(numeric, ts.rotation_lyapunov_rate(R_e, M, k), rtol=1e-5, atol=1e-8)
+
+
 def integrate_rotation(R_e, M, gain, dt, steps):
     """R_e (n, 3, 3) under (20) for ``steps`` Euler steps on SO(3); the end and V (steps + 1, n)."""
     values = [ts.rotation_lyapunov(R_e)]
