@@ -73,7 +73,7 @@ the rows, its branches as masks. ``cv2.findHomography`` converts the points to f
 on exact 4-point data it leaves 2-4e-5 px of residual (errors of ~5e-7 in H, up to 3e-5 rad
 in R_e) where the view is well conditioned (paper 002's Sec. 4 start, views near the goal: 4.5e-6 rad);
 a far, oblique view of a small face is not (6.7e-3 rad at 6.1 m with the face 14 px across, its exact H
-nearly singular; a float64 DLT leaves 8.6e-5 rad there), which pixel noise of a pixel outweighs.
+nearly singular; a float64 DLT leaves 8.6e-5 rad there): far less than a pixel of noise costs such a view.
 """
 from __future__ import annotations
 
