@@ -525,12 +525,6 @@ def test_pbvs_gradient_matches_finite_differences(error):
     assert np.allclose(directions @ gradient, numerical, rtol=1e-6)
 
 
-def random_poses(rng, count, max_angle=0.98 * np.pi):
-    axes = rng.normal(size=(count, 3))
-    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    return Pose(so3_exp(axes * rng.uniform(0.0, max_angle, (count, 1))), rng.normal(size=(count, 3)) * 0.3 + [0.0, 0.0, 1.0])
-
-
 @pytest.mark.parametrize("error", ["camera", "target"])
 def test_pbvs_gradient_and_law_at_random_poses_and_goals(error):
     """The gradient above at 100 random poses against 100 random goals (rotations up to 0.98 pi, not only R* = I),
@@ -538,7 +532,8 @@ def test_pbvs_gradient_and_law_at_random_poses_and_goals(error):
     from vsim.controllers.pbvs import pbvs_twist
 
     rng = np.random.default_rng(11)
-    poses, goals, directions, eps = random_poses(rng, 100), random_poses(rng, 100), rng.normal(size=(100, 6)), 1e-6
+    poses, goals = random_poses(rng, 100, max_angle=0.98 * np.pi), random_poses(rng, 100, max_angle=0.98 * np.pi)
+    directions, eps = rng.normal(size=(100, 6)), 1e-6
 
     def error_of(pose):
         t, theta_u, _ = camera_error(pose, goals)
