@@ -133,20 +133,25 @@ def test_a_scenario_that_is_no_scenario_is_named():
         Simulation({"target": {"type": "polyhedron_face"}})
 
 
-def test_a_rendered_simulation_refuses_a_thread_other_than_its_renderer_s(short):
+@pytest.mark.parametrize("rate", ["null", "50"])
+def test_a_rendered_simulation_refuses_a_thread_other_than_its_renderer_s(rate):
     """Old: a Simulation built in one thread (its goal image rendered there) and run in another died in PyOpenGL's
-    EGLError(EGL_BAD_ACCESS) from eglMakeCurrent."""
+    EGLError(EGL_BAD_ACCESS) from eglMakeCurrent. Refused there, it runs in its own thread as if it had not been
+    tried (with a frame rate, the sensor's clock had moved on: no frame was due at its start, an AttributeError)."""
     from vsim.sim.render import RenderError
 
-    simulation = Simulation(load_scenario("quickstart", ["duration_s=0.05", "sensing.mode=rendered"]))
+    overrides = ["duration_s=0.05", "sensing.mode=rendered", f"sensing.rate_hz={rate}"]
+    simulation = Simulation(load_scenario("quickstart", overrides))
     try:
         with ThreadPoolExecutor(1) as pool:
             with pytest.raises(RenderError, match="made in thread .* EGL binds a context to its thread"):
                 pool.submit(run_simulation, simulation).result()
         (result,) = run_simulation(simulation)  # in its own thread: it had not run
-        assert result.metrics.steps == 6
     finally:
         simulation.close()
+    (fresh,) = run_scenario(load_scenario("quickstart", overrides))
+    np.testing.assert_array_equal(result.trajectory.measured_pixels, fresh.trajectory.measured_pixels)
+    np.testing.assert_array_equal(result.trajectory.measured_time, fresh.trajectory.measured_time)
 
 
 def _measured(scenario, count: int = 2):

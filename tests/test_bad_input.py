@@ -148,7 +148,8 @@ NUMBERS = {
     "huge gain": ("controller.gains.k=1e300", "controller.gains.k: must be a finite number within +-1e+09"),
     "huge size": ("target.feature_radius=1e308", "target.feature_radius: Input should be less than or equal to 10"),
     "tiny size": ("target.feature_radius=1e-300", "target.feature_radius: Input should be greater than or equal to 0.001"),
-    "a name YAML reads as a number": ("name=123", "name: expected text, got the int 123 (as YAML reads it); quote it: \"123\" in a file"),  # old: "Input should be a valid string"
+    "a name YAML reads as a number": ("name=123", "name: expected text; YAML read the value as a number: put the text in quotes"),  # old: "Input should be a valid string"
+    "a name YAML reads as a boolean": ("name=yes", "name: expected text; YAML read the value as a boolean (yes, no, on, off, true and false are)"),
     "a one-pixel image": ("camera.width=1", "camera.width: Input should be greater than or equal to 2"),  # old: a principal point error
     # old: the tags overhung the box (accepted); five features off the face: "printed tags -117 mm across"
     "features off the face": ("target.feature_radius=0.3", "target.feature_radius: 0.3 m puts features beyond the face's edges (half_x 0.12 m, half_y 0.12 m); accepted: below 0.1697 m"),

@@ -711,3 +711,20 @@ def test_an_image_env_refuses_a_thread_other_than_its_views():
         assert env.step(action)[0].shape == env.observation_space.shape
     finally:
         env.close()
+
+
+def test_a_features_env_keeps_no_frame_images():
+    """Old: every env asked the sensor for its goal images, which made the rendered sensor keep latency_frames + 1
+    images a world for the features observation too, which shows none of them."""
+    from vsim.run.scenario import load_scenario
+
+    scenario = load_scenario(REPO / "scenarios" / "env_face.yaml", ["sensing.mode=rendered", "sensing.latency_frames=3", "camera.width=320", "camera.height=240"])
+    for observation, kept in (("features", 0), ("image", 4)):
+        env = ServoEnv(scenario=scenario, observation=observation)
+        try:
+            env.reset(seed=0)
+            for _ in range(3):
+                env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+            assert sum(map(len, env.task.episodes.sensor._image_ring)) == kept, observation
+        finally:
+            env.close()

@@ -299,6 +299,15 @@ def test_run_takes_a_seed_as_sweep_and_trial_do(tmp_path):
     assert a == b and a["final_position_error_m"] != c["final_position_error_m"]  # the seed's own random start
 
 
+@pytest.mark.parametrize("flags, message", [
+    (["--seed", "3", "--set", "seed=1"], "error: --seed 3: the scenario's seed is also given by --set seed=...; give it once\n"),
+    (["--seed", "-1"], "error: --seed -1: accepted: whole numbers from 0 to 9223372036854775807\n"),
+])
+def test_a_seed_given_twice_or_that_is_none_is_refused(flags, message, capsys):
+    assert main(["run", "quickstart", *flags, "--quiet"]) == 2
+    assert capsys.readouterr().err == message
+
+
 def test_the_readmes_scenario_runs_as_written(tmp_path):
     readme = (ROOT / "README.md").read_text()
     block = readme[readme.index("A scenario, its sections written out"):].split("```yaml\n", 1)[1].split("```", 1)[0]

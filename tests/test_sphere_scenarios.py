@@ -343,7 +343,7 @@ def test_the_sphere_studys_safe_set_is_the_controllers_own():
     defaults = NFSphere.default_gains
     assert safe_set(bare) == safe_set(scenario.controller.model_copy(update={"gains": dict(defaults)}))
     assert safe_set(bare).lambda_max == defaults["lambda_max"]
-    with pytest.raises(StudyError, match=r"controller.gains.lambda_min: the safe set needs 0 < epsilon < lambda_min"):
+    with pytest.raises(StudyError, match=r"controller.gains.epsilon: the safe set needs 0 < epsilon < lambda_min"):
         safe_set(load_scenario(path, ["controller.gains.lambda_min=0.00002"]).controller)
     with pytest.raises(StudyError, match=r"^controller.gains.theta: 14.3 rad; the safe set's cone needs 0 < theta < pi/2"):
         safe_set(load_scenario(path, ["controller.gains.theta=14.3"]).controller)  # old: "controller.gains: safe set: ..."

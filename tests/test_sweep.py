@@ -554,6 +554,8 @@ def test_two_different_uncommitted_edits_are_two_versions(tmp_path):
         return done.stdout.strip()
 
     clean = version()
+    (clone / "README.md").write_text((clone / "README.md").read_text() + "\nan edit outside the package\n")
+    assert version() == clean  # old: -dirty.e3b0c442 (the hash of no change to the package)
     law = clone / "vsim" / "math" / "projection.py"
     law.write_text(law.read_text() + "\n# one edit\n")
     first = version()

@@ -339,8 +339,16 @@ def _write_each_output(outputs: RunOutputs, scenario, result, metrics: dict) -> 
 
 
 def _overrides(args) -> list[str]:
-    """The command's ``--set`` overrides, ``--seed S`` last as ``seed=S``."""
-    return [*args.set, *([f"seed={args.seed}"] if args.seed is not None else [])]
+    """The command's ``--set`` overrides, ``--seed S`` last as ``seed=S`` (CliError for both, or a seed that is none)."""
+    if args.seed is None:
+        return list(args.set)
+    from vsim.run.scenario import MAX_SEED
+
+    if any(item.partition("=")[0].strip() == "seed" for item in args.set):
+        raise CliError(f"--seed {args.seed}: the scenario's seed is also given by --set seed=...; give it once")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise CliError(f"--seed {args.seed}: accepted: whole numbers from 0 to {MAX_SEED}")
+    return [*args.set, f"seed={args.seed}"]
 
 
 def cmd_run(args) -> int:

@@ -74,20 +74,20 @@ def bundled_scenario(name: str | Path) -> Path | None:
 
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """vsim's version and, in a git checkout, its commit, with ``-dirty.<hash>`` where it has uncommitted changes:
-    the hash is of the package's uncommitted changes and new files (``vsim/``), so two different edits of a law
-    are two versions. What a study folder records of the code that ran its trials (asked of git once a process)."""
+    """vsim's version and, in a git checkout, its commit, with ``-dirty.<hash>`` where the package (``vsim/``) has
+    uncommitted changes or new files: the hash is of those, so two different edits of a law are two versions, and
+    an edit outside the package (a README, a test) is none. What a study folder records of the code that ran its
+    trials (asked of git once a process)."""
     from vsim import __version__
 
     if not (PACKAGE.parent / ".git").exists():
         return __version__
     try:
-        described = _git("describe", "--always", "--dirty", "--abbrev=12").decode().strip()
-        if described.endswith("-dirty"):
-            described += "." + _uncommitted_hash()
+        described = _git("describe", "--always", "--abbrev=12").decode().strip()
+        changes = _uncommitted_hash()
     except (OSError, subprocess.SubprocessError):
         return __version__
-    return f"{__version__}+{described}"
+    return f"{__version__}+{described}" + (f"-dirty.{changes}" if changes else "")
 
 
 def _git(*arguments: str) -> bytes:
@@ -96,10 +96,14 @@ def _git(*arguments: str) -> bytes:
     ).stdout
 
 
-def _uncommitted_hash() -> str:
-    """8 hex digits of the package's changes against the commit and of its files git does not track."""
-    digest = hashlib.sha256(_git("diff", "HEAD", "--binary", "--", PACKAGE.name))
-    for name in sorted(_git("ls-files", "--others", "--exclude-standard", "-z", "--", PACKAGE.name).split(b"\0")):
-        if name:
-            digest.update(name + b"\0" + (PACKAGE.parent / name.decode()).read_bytes())
+def _uncommitted_hash() -> str | None:
+    """8 hex digits of the package's changes against the commit and of its files git does not track; None where it
+    has none."""
+    changes = _git("diff", "HEAD", "--binary", "--", PACKAGE.name)
+    untracked = [name for name in _git("ls-files", "--others", "--exclude-standard", "-z", "--", PACKAGE.name).split(b"\0") if name]
+    if not changes and not untracked:
+        return None
+    digest = hashlib.sha256(changes)
+    for name in sorted(untracked):
+        digest.update(name + b"\0" + (PACKAGE.parent / name.decode()).read_bytes())
     return digest.hexdigest()[:8]

@@ -47,11 +47,15 @@ class Episodes:
     velocity loop or followed exactly on a kinematic plant); ``action_scale`` (6,) turns a unit
     action into that command. ``backend``: ``"cpu"`` (:class:`~vsim.sim.worlds.Worlds`, MuJoCo C) or
     ``"warp"`` (:class:`~vsim.sim.warp_worlds.WarpWorlds`, MuJoCo Warp). Each world's episode is recorded (:meth:`trajectory`), and scored from its
-    record (:meth:`result`), as the runner scores a run.
+    record (:meth:`result`), as the runner scores a run. ``images``: the episodes keep the sensor's images (its
+    goal images, and its frames' for latency: the image observation's); without it none is kept.
     """
 
-    def __init__(self, scenario: Scenario, count: int, action: str, action_scale: np.ndarray, backend: str = "cpu"):
+    def __init__(
+        self, scenario: Scenario, count: int, action: str, action_scale: np.ndarray, backend: str = "cpu", images: bool = False,
+    ):
         self.scenario = scenario
+        self.images = images
         self.count = count
         self.action = action
         self.action_scale = np.asarray(action_scale, dtype=float)
@@ -94,7 +98,7 @@ class Episodes:
         self.worlds.reset(goal, worlds)
         self.sensor.reset(worlds, noise_seeds)  # the goal image as a new run's: full search, its own noise
         goal_rows = self.sensor.goal_measurement(self.worlds.truth(worlds))
-        goal_images = self.sensor.images(worlds)
+        goal_images = self.sensor.images(worlds) if self.images else None
         if goal_images is not None:
             self.goal_images.update(zip(worlds.tolist(), goal_images))
         if self.goal is None:

@@ -63,7 +63,7 @@ class ServoTask:
         twist_scale: np.ndarray, weights: RewardWeights, image_size: tuple[int, int], goal_image: bool,
         backend: str = "cpu",
     ):
-        self.episodes = Episodes(scenario, count, action, action_scale, backend)
+        self.episodes = Episodes(scenario, count, action, action_scale, backend, images=observation != "features")
         self.scenario = scenario
         self.action = action
         self.backend = backend

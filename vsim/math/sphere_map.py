@@ -220,13 +220,15 @@ class SafeSet:
         if not 0.0 < self.theta < 0.5 * math.pi:
             raise ValueError(f"theta: {self.theta:g} rad; the safe set's cone needs 0 < theta < pi/2 (radians)")
         if not 0.0 < self.epsilon < self.lambda_min < self.lambda_max < 1.0:
+            culprit = ("epsilon" if not 0.0 < self.epsilon < self.lambda_min else
+                       "lambda_max" if self.lambda_max >= 1.0 else "lambda_min")
             raise ValueError(
-                f"lambda_min: the safe set needs 0 < epsilon < lambda_min < lambda_max < 1; got epsilon {self.epsilon:g}, "
+                f"{culprit}: the safe set needs 0 < epsilon < lambda_min < lambda_max < 1; got epsilon {self.epsilon:g}, "
                 f"lambda_min {self.lambda_min:g}, lambda_max {self.lambda_max:g}"
             )
         if self.mark_cone_angle() >= 0.5 * math.pi:
             raise ValueError(
-                f"theta: the safe set needs theta + asin(lambda_max - epsilon) < pi/2; got {self.mark_cone_angle():.4g} "
+                f"theta: the safe set needs theta + asin(lambda_max - epsilon) < pi/2; got {self.mark_cone_angle():.4g} rad "
                 "(a smaller theta or lambda_max)"
             )
 

@@ -298,6 +298,8 @@ def run_simulation(simulation: Simulation, observers: Sequence[Observer] | None 
             if not len(active):
                 break
     except BaseException:
+        if not simulation.ran:  # failed in the first measurement: the sensor's frame clock back to its start
+            sensor.reset()
         for observer in observers:
             getattr(observer, "abort", observer.close)()
         raise

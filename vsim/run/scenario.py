@@ -671,12 +671,22 @@ def _format_error(error: ValidationError) -> str:
         message = "expected a mapping of fields" + (f" ({', '.join(accepted)})" if accepted else "")
     if first["type"] == "union_tag_invalid":
         message = "unknown target type; accepted: marked_sphere, polyhedron_face, truncated_pyramid, point_cloud"
-    if first["type"] == "string_type":  # YAML read the text as a number, a boolean or a date
-        value = first["input"]
-        shown = str(value).lower() if isinstance(value, bool) else str(value)
-        message = (f"expected text, got the {type(value).__name__} {shown} (as YAML reads it); quote it: \"{shown}\" in "
-                   f"a file, {path or 'field'}='\"{shown}\"' with --set")
+    if first["type"] == "string_type":  # YAML read the text as a number, a boolean, a date, null, ...
+        message = (f"expected text; YAML read the value as {_yaml_kind(first['input'])}: put the text in quotes "
+                   f"(\"...\" in a file, {path or 'FIELD'}='\"...\"' with --set)")
     return f"{path}: {message}" if path else message
+
+
+def _yaml_kind(value) -> str:
+    """What YAML made of a value, in words (for a field that wanted text)."""
+    if isinstance(value, bool):
+        return "a boolean (yes, no, on, off, true and false are)"
+    if isinstance(value, (int, float)):
+        return "a number"
+    if value is None:
+        return "null (an empty value, ~ and null are)"
+    kinds = {"date": "a date", "datetime": "a date and time", "list": "a list", "dict": "a mapping"}
+    return kinds.get(type(value).__name__, type(value).__name__)
 
 
 def named_field_path(loc, path: list, message: str, root: type[BaseModel] | None = None) -> tuple[str, str]:
@@ -771,12 +781,13 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
     return data
 
 
-def load_scenario_data(path: str | Path) -> dict:
-    """The raw mapping of a scenario file: ``path``, or the bundled scenario of that name where no such file
-    exists (``vsim run quickstart``); checked as :func:`read_scenario_text` and :func:`parse_yaml` say."""
+def load_scenario_data(path: str | Path, studies: bool = True) -> dict:
+    """The raw mapping of a scenario file (or, ``studies``, a study file): ``path``, or the bundled one of that name
+    where no such file exists (``vsim run quickstart``); checked as :func:`read_scenario_text` and
+    :func:`parse_yaml` say."""
     path = scenario_file(Path(path))
     try:
-        data = parse_yaml(read_scenario_text(path))
+        data = parse_yaml(read_scenario_text(path, studies))
     except YamlInputError as error:
         raise ScenarioError(f"scenario: {path} line {error.line}: {error.problem}") from None
     except yaml.YAMLError as error:
@@ -807,26 +818,33 @@ FILE_KINDS = {
 }
 
 
-def _closest_bundled(path: Path) -> str:
-    """'did you mean NAME? ' for the bundled scenario (or study) whose name is closest to ``path``'s (a scenario's own
-    ``name:`` field, paper000-fig2a-nf, is its file's path with dashes: paper000/fig2a_nf), else ''."""
+def _closest_bundled(path: Path, studies: bool) -> str:
+    """'did you mean NAME? ' for the bundled scenario (with ``studies``, or study) whose name is closest to ``path``'s
+    (a scenario's own ``name:`` field, paper000-fig2a-nf, is its file's path with dashes: paper000/fig2a_nf), else
+    '' (also for a path into a folder of the user's own, my/quickstart.yaml)."""
     import difflib
 
     root = scenarios_dir()
-    names = [found.relative_to(root).with_suffix("").as_posix() for found in bundled_scenarios()]
+    found = [found.relative_to(root) for found in bundled_scenarios()]
+    folders = {"scenarios", *(part for name in found for part in name.parts[:-1])}
+    if path.is_absolute() or not set(path.parts[:-1]) <= folders:
+        return ""
+    names = [name.with_suffix("").as_posix() for name in found if studies or name.parts[0] != "studies"]
     flat = {re.sub(r"[/_-]", "-", name): name for name in names}
     typed = re.sub(r"[/_-]", "-", path.as_posix().removeprefix("scenarios/").removesuffix(SCENARIO_SUFFIX))
     close = difflib.get_close_matches(typed, list(flat), n=1, cutoff=0.75)
     return f"did you mean {flat[close[0]]}? " if close else ""
 
 
-def read_scenario_text(path: Path) -> str:
+def read_scenario_text(path: Path, studies: bool = True) -> str:
     """The text of a scenario file; ScenarioError unless it is a readable regular file of UTF-8 text of at most
-    MAX_SCENARIO_BYTES. Opened without blocking, so a FIFO is refused, never waited on."""
+    MAX_SCENARIO_BYTES (one not found: the closest bundled name, a study's only with ``studies``). Opened without
+    blocking, so a FIFO is refused, never waited on."""
     try:
         descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except FileNotFoundError:
-        raise ScenarioError(f"scenario: file not found: {path} ({_closest_bundled(path)}vsim list shows the bundled scenarios)") from None
+        hint = _closest_bundled(path, studies)
+        raise ScenarioError(f"scenario: file not found: {path} ({hint}vsim list shows the bundled scenarios)") from None
     except PermissionError:
         raise ScenarioError(f"scenario: {path}: permission denied; the file must be readable by you") from None
     except OSError as error:
@@ -934,7 +952,7 @@ def parse_yaml(text: str) -> Any:
 
 
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
-    data = load_scenario_data(path)
+    data = load_scenario_data(path, studies=False)
     if is_study_file(data):
         found = next(name for name in STUDY_ONLY_FIELDS if name in data)
         raise ScenarioError(f"scenario: {path} is a study file (it has {found}{'' if 'target' in data else ' and no target'}), "
