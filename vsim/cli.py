@@ -617,9 +617,9 @@ class _progress_bar:
 
     LOG_EVERY_S = 60.0
 
-    def __init__(self, total: int, quiet: bool, terminal: bool | None = None):
+    def __init__(self, total: int, quiet: bool):
         self.total, self.quiet, self.bar = total, quiet, None
-        self.terminal = sys.stderr.isatty() if terminal is None else terminal
+        self.terminal = sys.stderr.isatty()
         self.done, self.started, self.logged = 0, time.monotonic(), time.monotonic()
 
     def __call__(self, kind: str, **details) -> None:

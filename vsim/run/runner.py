@@ -158,8 +158,9 @@ class Simulation:
     """A scenario made concrete in N worlds, one per seed (default: the scenario's own): scene, worlds,
     plant, sensor, controller, and each world's initial and goal pose.
 
-    ``poses``: (initial, goal) poses (N,) given instead of the scenario's (a study's own draws); each
-    world's seed then seeds only its noise. ``sensor_factory(simulation)`` replaces the scenario's sensor.
+    ``poses``: (initial, goal) poses (N,) given instead of the scenario's (a study's own draws: finite rigid
+    transforms, ValueError else); each world's seed then seeds only its noise. ``sensor_factory(simulation)``
+    replaces the scenario's sensor. A Simulation runs once (:func:`run_simulation`).
     """
 
     def __init__(

@@ -402,11 +402,11 @@ class SensingSpec(Strict):
     ``rate_hz`` null means a new frame at every control step (a frame is held until the next is due);
     ``latency_frames`` delivers each frame that many camera frames late (at ``rate_hz``, not control steps; the
     first frame stands in until the delay has filled); ``noise_px`` is the standard deviation (px) of Gaussian
-    noise on each coordinate of the measured pixels and tag corners (either mode); ``provide_pose`` hands pose-based controllers the true pose (the
-    papers' ideal sensor). The rendered camera's own effects (vsim.sensing.effects): ``exposure`` (gain)
-    and ``gamma``, ``image_noise`` (grey levels per pixel), motion blur over ``exposure_time_s`` (at most a
-    frame: 1 / ``rate_hz``, or the control period; ``blur_samples`` renders), radial ``distortion`` [k1, k2] (undone on the measured points) and
-    ``shadows``.
+    noise on each coordinate of the measured pixels and tag corners (either mode); ``provide_pose`` hands
+    pose-based controllers the true pose (the papers' ideal sensor). The rendered camera's own effects
+    (vsim.sensing.effects): ``exposure`` (gain) and ``gamma``, ``image_noise`` (grey levels per pixel), motion
+    blur over ``exposure_time_s`` (at most a frame: 1 / ``rate_hz``, or the control period; ``blur_samples``
+    renders), radial ``distortion`` [k1, k2] (undone on the measured points) and ``shadows``.
     """
 
     mode: Literal["analytic", "rendered"] = "analytic"
