@@ -1138,3 +1138,112 @@ def test_a_table_cell_holds_a_value_as_it_is_or_refuses_it(value, kind, expected
     else:
         held = results.cell(value, kind)
         assert (math.isnan(held) if expected == "nan" else held == expected and type(held) is type(expected))
+
+
+LOUD_PARTS = """
+from vsim.study.parts import Referee, Sampler, Draw, register_sampler
+
+class Overwrites(Referee):
+    name = "overwrites"
+    columns = {"mine": float}
+
+    def score(self, world, result):
+        return {"mine": 1.5, "key": "mine", "trial": 99, "undeclared": 3}
+
+class Restates(Referee):
+    name = "restates"
+    columns = {"converged": bool}
+
+    def score(self, world, result):
+        return {"converged": True}
+
+class Reserved(Referee):
+    name = "reserved"
+    columns = {"seed": int}
+
+class Optional(Referee):
+    name = "optional"
+    columns = {"maybe": float | None}
+
+    def score(self, world, result):
+        return {"maybe": None}
+
+class Numpy(Referee):
+    name = "numpy"
+    import numpy
+    columns = {"bad": numpy.float64}
+
+class TupleDraw(Sampler):
+    name = "tuple_draw"
+
+    def draw(self, trial):
+        return (1, 2)
+
+class FailingDraw(Sampler):
+    name = "failing_draw"
+
+    def draw(self, trial):
+        raise ValueError("no start for you")
+"""
+
+
+def test_a_part_writes_only_its_own_columns_and_none_of_vsims(tmp_path, monkeypatch):
+    """Old: a referee returning key and trial overwrote the trial's own (every row one key, every resume ran them all
+    again), one declaring seed or condition wrote them, one declaring converged replaced the runner's metric, a
+    column type | None or a numpy type was a KeyError traceback, a sampler whose draw failed or returned no Draw a
+    traceback."""
+    study = study_with_parts(tmp_path, monkeypatch, {"loud": LOUD_PARTS}, "BASES\nreferee: {name: 'loud:Overwrites'}\n")
+    outcome = execute(prepare(load_study(study, trials=2), tmp_path / "out"), workers=1)
+    assert [(row["key"] != "mine", row["trial"], row["mine"]) for row in outcome.rows] == [(True, 0, 1.5), (True, 1, 1.5)]
+    again = execute(prepare(load_study(study, trials=2), tmp_path / "out"), workers=1)
+    assert (again.reused, again.ran) == (2, 0)
+    restated = study_with_parts(tmp_path, monkeypatch, {"loud": LOUD_PARTS}, "BASES\nreferee: {name: 'loud:Restates'}\n")
+    rows = execute(prepare(load_study(restated, trials=1), tmp_path / "restated"), workers=1).rows
+    assert rows[0]["status"] == "error" and "referee restates column converged: True is not the runner's converged (False)" in rows[0]["error"]
+    optional = study_with_parts(tmp_path, monkeypatch, {"loud": LOUD_PARTS}, "BASES\nreferee: {name: 'loud:Optional'}\n")
+    assert execute(prepare(load_study(optional, trials=1), tmp_path / "optional"), workers=1).rows[0]["maybe"] is None
+    refused = {
+        "referee: {name: 'loud:Reserved'}": "referee reserved: its column 'seed' has the name of a column vsim writes",
+        "referee: {name: 'loud:Numpy'}": "referee numpy: column bad: type <class 'numpy.float64'> is not a column type; accepted: bool, int",
+        "sampler: {name: 'loud:TupleDraw'}": "sampler tuple_draw: draw returned tuple; expected a vsim.study.parts.Draw",
+        "sampler: {name: 'loud:FailingDraw'}": "sampler failing_draw (its first draw): ValueError: no start for you",
+    }
+    for part, message in refused.items():
+        path = study_with_parts(tmp_path, monkeypatch, {"loud": LOUD_PARTS}, f"BASES\n{part}\n")
+        with pytest.raises(StudyError, match=re.escape(message)):
+            prepare(load_study(path, trials=1), tmp_path / "never")
+    assert not (tmp_path / "never").exists()
+
+
+def test_a_level_column_may_not_be_another_axis_and_trials_are_capped_per_sweep(tmp_path):
+    """Old: a level's column named as another axis replaced that axis's value in every row (k 7 where k 1 and 2 ran);
+    the cap of a million trials held per condition, so three conditions of a million planned for minutes."""
+    clash = ("name: s\ntrials: 1\nset: {duration_s: 0.1}\nbases: {ibvs: BASE}\ngrid:\n  controller.gains.k: [1, 2]\n"
+             "  s: {a: {set: {sensing.noise_px: 0}, columns: {controller.gains.k: 7}}}\n")
+    with pytest.raises(StudyError, match=r"grid: the column 'controller.gains.k' is given by two axes \(controller.gains.k and s\)"):
+        prepare(load_study(study_at(tmp_path, clash)), tmp_path / "out")
+    many = "name: s\ntrials: 400000\nset: {duration_s: 0.1}\nbases: {ibvs: BASE}\ngrid:\n  controller.gains.k: [1, 2, 3]\n"
+    with pytest.raises(StudyError, match=r"^trials: 3 conditions x their trials are 1,200,000 trials; one sweep runs at most 1,000,000"):
+        prepare(load_study(study_at(tmp_path, many)), tmp_path / "out")
+
+
+def test_a_count_of_a_column_no_trial_holds_is_no_count():
+    """Old: counts and per_level filled a column no trial of the row holds with False: 0 (and a share of 0 drawn),
+    read as "false in every trial" for a part whose referee writes no such column."""
+    from vsim.study.report import format_table, summarize
+
+    frame = pd.DataFrame({"part": ["plain", "plain", "custom", "custom"], "status": ["ok"] * 4,
+                          "flag": [None, None, True, False], "level": ["a", "b", "a", "b"]})
+    summary = summarize(frame, {"rows": ["part"], "counts": ["flag"], "per_level": {"level": "flag"}})
+    assert [row["flag"] for row in summary] == [None, 1]
+    assert summary[0]["flag by level"] == {"a": [None, 1], "b": [None, 1]}
+    assert format_table(summary)[1].split()[3:] == ["-", "a", "-/1,", "b", "-/1"]
+
+
+def test_a_sweep_whose_trials_could_not_run_says_why(tmp_path, monkeypatch, capsys):
+    """Old: '0 of 2 trials finished, 2 could not run' and nothing more (a referee importable in the parent but not in
+    the workers made every row an error, each row's error clear but shown nowhere)."""
+    study = study_with_parts(tmp_path, monkeypatch, {"allfail": ALL_FAIL}, "BASES\nreferee: {name: 'allfail:AlwaysFails'}\n")
+    assert main(["sweep", str(study), "--trials", "2", "--workers", "1", "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "note: 2 trial(s) could not run; the first, " in err and "RuntimeError: a referee bug" in err

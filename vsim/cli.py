@@ -606,6 +606,11 @@ def cmd_sweep(args) -> int:
         bar.close()  # an error's line starts a line of its own
     for note in prepared.notes + outcome.problems:
         print(f"note: {note}", file=sys.stderr)
+    failed = [row for row in outcome.rows if row["status"] == "error"]
+    if failed:  # the table's error column has each; the first here, so that a sweep of failures says why
+        first = failed[0]
+        print(f"note: {len(failed)} trial(s) could not run; the first, {first['condition']} trial {first['trial']}: "
+              f"{first['error']}", file=sys.stderr)
     _report(out, plots_dir, quiet=args.quiet)
     return 0
 

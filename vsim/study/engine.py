@@ -26,10 +26,10 @@ from vsim.run.atomic import signals_deferred
 from vsim.run.scenario import IMAGE_EFFECTS, ScenarioError, apply_overrides, parse_scenario
 from vsim.study import results
 from vsim.study.executors import InProcess, LocalPool, RayExecutor
-from vsim.study.parts import TrialRef, part_params
+from vsim.study.parts import Draw, TrialRef, part_params
 from vsim.study.plan import Plan, difference, make_plan
 from vsim.study.spec import Interrupted, Study, StudyError, yaml_text
-from vsim.study.worker import SHARED_EXCLUDED, Batch, checked_cells, error_row
+from vsim.study.worker import SHARED_EXCLUDED, Batch, checked_cells, describe, error_row
 
 
 @dataclass
@@ -102,8 +102,11 @@ def check_draws(plan: Plan) -> None:
         try:
             sampler = cls(params, condition.scenario)
             draw = sampler.draw(TrialRef(0, plan.study.seed, plan.study.seed))
+            if not isinstance(draw, Draw):
+                raise StudyError(f"condition {condition.id}: sampler {cls.name}: draw returned {type(draw).__name__}; "
+                                 "expected a vsim.study.parts.Draw")
             try:
-                checked_cells(draw.columns, plan.columns, f"sampler {cls.name}")
+                checked_cells(draw.columns, cls.columns, plan.columns, f"sampler {cls.name}")
             except ValueError as error:
                 raise StudyError(f"condition {condition.id}: {error}") from None
             data = condition.data
@@ -119,6 +122,10 @@ def check_draws(plan: Plan) -> None:
             simulation.close()
         except ScenarioError as error:
             raise StudyError(f"condition {condition.id}: {error}") from None
+        except StudyError:
+            raise
+        except Exception as error:  # a sampler of the user's own that fails: one line, as its trials' rows would say
+            raise StudyError(f"condition {condition.id}: sampler {cls.name} (its first draw): {describe(error)}") from None
 
 
 def trial_batch(plan: Plan, condition: str, index: int) -> Batch:

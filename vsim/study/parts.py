@@ -1,23 +1,32 @@
 """The named parts a study file refers to: samplers (each trial's start and goal) and referees (its score).
 
-A **sampler** is built once per condition (``Sampler(params, scenario)``) and draws trial by trial
-(:meth:`Sampler.draw` of a :class:`TrialRef`): a :class:`Draw` holds the trial's initial and goal pose,
+A **sampler** is built for a condition's trials in each batch a worker runs (``Sampler(params, scenario)``:
+more than once a condition, so a draw must depend on its params, scenario and :class:`TrialRef` alone, never on
+the draws before it) and draws trial by trial (:meth:`Sampler.draw` of a :class:`TrialRef`): a :class:`Draw`
+holds the trial's initial and goal pose,
 the scenario fields the trial sets for itself (a geometry of its own: such a trial runs in a simulation
 of its own), the columns it records and, where a study keeps an older convention, the seed of its
 noise. The default, ``scenario``, gives the scenario's own poses (its random ones drawn from the
 trial's seed), exactly as ``vsim run --set seed=S`` does.
 
 A **referee** is built once per simulation (``Referee(params, simulation, draws)``): it may wrap the
-simulation's controller (stop runs whose outcome is decided, cap commands) and scores each world's run
-(:meth:`Referee.score`) as flat columns beside the runner's metrics. The default, ``metrics``, adds none.
+simulation's controller (``simulation.controller`` replaced by one that calls it; a command whose ``info`` has
+``referee_stop`` above 0.5 in a world ends that run as ``stopped_by_referee``, :mod:`vsim.study.face`'s guard
+and :mod:`vsim.study.sphere`'s referee do so) and scores each world's run (:meth:`Referee.score`) as flat
+columns beside the runner's metrics. The default, ``metrics``, adds none.
 
-Both declare their ``columns`` ({name: bool | int | float | str}) and their parameters (a pydantic model,
+Both declare their ``columns`` ({name: bool | int | float | str, or that | None}; a cell may be None) and only
+those are written: a column may not take the name of one vsim writes (study, key, condition, trial, seed, part,
+base, the poses, status; a sampler's none of the runner's metrics either), and a referee's column named as a
+metric must hold the metric's own value (else the trial is an error row). And their parameters (a pydantic model,
 ``Params``), and a referee its default report. A study file names them (``sampler: {name: face_pairs,
 ...}``), or names a class of its own by import path (``referee: {name: mypackage.module:MyReferee}``).
 """
 from __future__ import annotations
 
 import importlib
+import types
+import typing
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -200,10 +209,15 @@ TYPES = {bool: "bool", int: "int64", float: "double", str: "string"}
 
 
 def type_name(kind) -> str:
-    """The arrow type name of a declared column type (a Python type or its annotation string)."""
+    """The arrow type name of a declared column type (bool, int, float or str; ``float | None`` as float: any cell may
+    be None; or its annotation string); ValueError for another."""
     if isinstance(kind, str):
         kind = {"bool": bool, "int": int, "float": float, "str": str}.get(kind.split("|")[0].strip(), str)
-    return TYPES[kind]
+    union = typing.get_origin(kind) in (typing.Union, types.UnionType)
+    options = [arg for arg in typing.get_args(kind) if arg is not type(None)] if union else [kind]
+    if len(options) != 1 or options[0] not in TYPES:
+        raise ValueError(f"type {kind!r} is not a column type; accepted: bool, int, float, str (any of them | None)")
+    return TYPES[options[0]]
 
 
 def flat(value) -> Any:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from vsim.controllers.base import resolved_gains
 from vsim.study.parts import METRIC_COLUMNS, part_params, type_name
-from vsim.study.spec import Condition, Study, StudyError, check_distinct, conditions
+from vsim.study.spec import MAX_TRIALS, Condition, Study, StudyError, check_distinct, conditions
 from vsim.study.worker import POSE_FIELDS, SHARED_EXCLUDED, Batch, ConditionTask, TrialTask
 
 FIXED = {"study": "string", "key": "string", "condition": "string", "trial": "int64", "seed": "int64",
@@ -112,6 +112,10 @@ def make_plan(study: Study, only: list[str] = ()) -> Plan:
         referees[condition.id] = referee
         if condition.id in running:
             referee.check(params, condition.scenario)
+    total = sum(c.trials for c in found)
+    if total > MAX_TRIALS:
+        raise StudyError(f"trials: {len(found):,} conditions x their trials are {total:,} trials; one sweep runs at most "
+                         f"{MAX_TRIALS:,} (fewer trials, fewer conditions, or several sweeps with --only)")
     trials = [
         TrialTask(trial_key(c, index, study.seed + index), c.id, index, study.seed + index)
         for c in found for index in range(c.trials)
@@ -133,6 +137,14 @@ def table_columns(found: list[Condition], samplers, referees) -> dict[str, str]:
             if clash is not None:
                 raise StudyError(f"grid: the axis or column '{clash}' has the name of a column vsim writes (the trial's "
                                  "study, key, condition, trial, seed, part, base, poses and status); rename it")
+    for condition in found:
+        given: dict[str, str] = {}  # column -> the axis whose level gives it
+        for axis, level in condition.levels:
+            for name, _ in level.columns:
+                if name in given and given[name] != axis:
+                    raise StudyError(f"grid: the column '{name}' is given by two axes ({given[name]} and {axis}) in "
+                                     f"condition {condition.id}; rename one (the table would hold one of the two)")
+                given[name] = axis
     values: dict[str, list] = {}
     for condition in found:
         for name, value in condition.columns.items():
@@ -145,8 +157,17 @@ def table_columns(found: list[Condition], samplers, referees) -> dict[str, str]:
              *(("referee", cls) for cls in dict.fromkeys(referees))]
     for part, cls in parts:
         owner = part if cls is None else f"{part} {cls.name}"
+        for name in [] if cls is None else cls.columns:
+            if name in reserved or (part == "sampler" and name in METRIC_COLUMNS):
+                raise StudyError(f"{owner}: its column '{name}' has the name of a column vsim writes (the trial's study, "
+                                 "key, condition, trial, seed, part, base, poses, status and, for a sampler, the "
+                                 "runner's metrics); rename it")
         for name, kind in (METRIC_COLUMNS if cls is None else cls.columns).items():
-            declared[name] = _merged(name, declared.get(name), type_name(kind), by.get(name), owner)
+            try:
+                arrow = type_name(kind)
+            except ValueError as error:
+                raise StudyError(f"{owner}: column {name}: {error}") from None
+            declared[name] = _merged(name, declared.get(name), arrow, by.get(name), owner)
             by[name] = owner
     for name in declared:
         if name in values:

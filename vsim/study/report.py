@@ -2,7 +2,7 @@
 
 The summary has one row per combination of the report's ``rows`` columns (in the order the trials
 appear): ``n`` trials, ``errors`` (trials that could not run), then over the trials that ran: ``counts``
-(how many are true), ``tally`` (how many hold each value), ``median`` (of the values present) and
+(how many are true; - where no trial holds the column), ``tally`` (how many hold each value), ``median`` (of the values present) and
 ``per_level`` (for {column: boolean}: trues / trials at each level of the column, a null level as null).
 """
 from __future__ import annotations
@@ -47,8 +47,8 @@ def summarize(frame, spec: dict) -> list[dict]:
         group = frame.iloc[positions]
         ran = group[group["status"] == "ok"]
         row = {**dict(zip(keys, values)), "n": len(group), "errors": int((group["status"] != "ok").sum())}
-        for name in spec.get("counts", []):
-            row[name] = int(ran[name].fillna(False).astype(bool).sum())
+        for name in spec.get("counts", []):  # None where no trial holds the column (a part whose referee writes none)
+            row[name] = _count(ran[name])
         for name in spec.get("tally", []):
             counts = ran[name].dropna().value_counts()
             row[name] = {str(k): int(v) for k, v in sorted(counts.items(), key=lambda kv: str(kv[0]))}
@@ -57,11 +57,16 @@ def summarize(frame, spec: dict) -> list[dict]:
             row[f"median {name}"] = float(np.median(present)) if len(present) else None
         for level_column, flag in (spec.get("per_level") or {}).items():
             row[f"{flag} by {level_column}"] = {
-                _level_text(level): [int(ran.iloc[positions][flag].fillna(False).astype(bool).sum()), len(positions)]
+                _level_text(level): [_count(ran.iloc[positions][flag]), len(positions)]
                 for (level,), positions in _positions(ran, [level_column]).items()
             }
         summary.append(row)
     return summary
+
+
+def _count(values) -> int | None:
+    """How many of a flag column's values are true; None where none is present."""
+    return int(values.fillna(False).astype(bool).sum()) if values.notna().any() else None
 
 
 def _level_text(level) -> str:
@@ -82,7 +87,7 @@ def _text(value) -> str:
     if isinstance(value, float):
         return f"{value:.4g}"
     if isinstance(value, dict):
-        parts = [f"{k} {v[0]}/{v[1]}" if isinstance(v, list) else f"{k} {v}" for k, v in value.items()]
+        parts = [f"{k} {_text(v[0])}/{v[1]}" if isinstance(v, list) else f"{k} {v}" for k, v in value.items()]
         return ", ".join(parts) or "-"
     return str(value)
 
@@ -148,7 +153,7 @@ def write_plots(frame, summary: list[dict], spec: dict, directory: Path) -> list
         fig, ax = figure("share of the trials that ran")
         height = 0.8 / len(counts)
         for k, name in enumerate(counts):
-            shares = [row[name] / max(1, row["n"] - row["errors"]) for row in summary]
+            shares = [np.nan if row[name] is None else row[name] / max(1, row["n"] - row["errors"]) for row in summary]
             ax.barh([i + (k - (len(counts) - 1) / 2) * height for i in range(len(summary))], shares, height, label=name)
         ax.set_xlim(0, 1)
         _legend(ax)

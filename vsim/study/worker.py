@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
 import socket
 import time
@@ -83,9 +84,9 @@ def base_row(batch: Batch, trial: TrialTask, node: str) -> dict:
 
 def error_row(batch: Batch, trial: TrialTask, node: str, error: str, draw: Draw | None = None) -> dict:
     """A trial that could not run: status and termination ``error``, the error's text; its metrics empty."""
-    row = {**base_row(batch, trial, node), "status": "error", "termination": "error", "error": error}
+    row = {**(draw.columns if draw is not None else {}), **base_row(batch, trial, node),
+           "status": "error", "termination": "error", "error": error}
     if draw is not None:
-        row.update(draw.columns)
         row.update(pose_columns("initial", draw.initial))
         row.update(pose_columns("goal", draw.goal))
     return row
@@ -134,7 +135,7 @@ def replay_trial(batch: Batch, observers: list) -> tuple[dict, object]:
         raise StudyError(f"INDEX {trial.index}: {error} (the table's row of this trial is an error)") from None
     started = time.perf_counter()
     (result,), (score,) = _simulate(batch, [item], observers)
-    row = _scored_row(batch, item, result, score, socket.gethostname(), time.perf_counter() - started, _referee_name(batch, item))
+    row = _scored_row(batch, item, result, score, socket.gethostname(), time.perf_counter() - started, _referee_class(batch, item))
     data = result.scenario.model_dump()
     for name, pose in (("initial", result.initial_pose), ("goal", result.goal_pose)):
         data[name] = {**data[name], "target_in_camera": pose_field(pose), "random": None}
@@ -151,7 +152,7 @@ def _draw(batch: Batch, trial: TrialTask, samplers: dict) -> _Drawn:
         samplers[trial.condition] = cls(params, parse_scenario(condition.data))
     sampler = samplers[trial.condition]
     draw = sampler.draw(TrialRef(trial.index, trial.seed, batch.study_seed))
-    draw.columns = checked_cells(draw.columns, batch.columns, f"sampler {sampler.name}")
+    draw.columns = checked_cells(draw.columns, type(sampler).columns, batch.columns, f"sampler {sampler.name}")
     data = condition.data
     if draw.overrides:
         data = apply_overrides(copy.deepcopy(data), [f"{k}={yaml_text(v)}" for k, v in draw.overrides.items()])
@@ -208,38 +209,48 @@ def _group_rows(batch: Batch, group: list[_Drawn], node: str) -> dict[str, dict]
     started = time.perf_counter()
     results, scores = _simulate(batch, group)
     run_s = (time.perf_counter() - started) / len(group)
-    referee = _referee_name(batch, group[0])  # one a group: its trials share it
+    referee = _referee_class(batch, group[0])  # one a group: its trials share it
     return {item.trial.key: _scored_row(batch, item, result, score, node, run_s, referee)
             for item, result, score in zip(group, results, scores)}
 
 
-def _referee_name(batch: Batch, item: _Drawn) -> str:
-    return part_params("referee", batch.conditions[item.trial.condition].referee)[0].name
+def _referee_class(batch: Batch, item: _Drawn):
+    return part_params("referee", batch.conditions[item.trial.condition].referee)[0]
 
 
-def _scored_row(batch: Batch, item: _Drawn, result, score: dict, node: str, run_s: float, referee: str) -> dict:
-    """A finished trial's row, or its error row where its referee's values (``referee``: its name) cannot be the
-    table's cells."""
+def _scored_row(batch: Batch, item: _Drawn, result, score: dict, node: str, run_s: float, referee) -> dict:
+    """A finished trial's row, or its error row where its referee's values (``referee``: its class) cannot be the
+    table's cells, or restate one of the runner's metrics with another value."""
     try:
-        score = checked_cells(score, batch.columns, f"referee {referee}")
+        score = checked_cells(score, referee.columns, batch.columns, f"referee {referee.name}")
+        metrics = result.metrics.to_dict()
+        for name in score.keys() & metrics.keys():
+            if score[name] != metrics[name] and not (_is_nan(score[name]) and _is_nan(metrics[name])):
+                raise ValueError(f"referee {referee.name} column {name}: {score[name]!r} is not the runner's {name} "
+                                 f"({metrics[name]!r}); a result of the referee's own takes a name of its own")
     except ValueError as error:
         return error_row(batch, item.trial, node, str(error), item.draw)
     return _row(batch, item, result, score, node, run_s)
 
 
-def checked_cells(values: dict, columns: dict[str, str], part: str) -> dict:
-    """A sampler's or referee's values as the table's cells (numpy scalars as Python values), each checked against
-    its column's type (``columns``, the plan's): ValueError naming the first its column cannot hold as it is
-    (NaN or 2.7 in an int column, "no" in a bool one). Checked in the worker, so that the trial is an error row
-    (cast when the part was written, in the sweep's process, a bad value stopped the whole sweep, on every
-    resume). Values of no column are the part's own and are not written."""
-    cells = {name: flat(value) for name, value in values.items()}
+def _is_nan(value) -> bool:
+    return isinstance(value, float) and math.isnan(value)
+
+
+def checked_cells(values: dict, declared, columns: dict[str, str], part: str) -> dict:
+    """A sampler's or referee's values of the columns it ``declared`` as the table's cells (numpy scalars as Python
+    values), each checked against its column's type (``columns``, the plan's): ValueError naming the first its
+    column cannot hold as it is (NaN or 2.7 in an int column, "no" in a bool one). Checked in the worker, so that
+    the trial is an error row (cast when the part was written, in the sweep's process, a bad value stopped the
+    whole sweep, on every resume). Values of no column the part declared are its own and are not written (a
+    ``key`` or ``trial`` it returned replaced the trial's own: every row one key, and every resume ran them
+    all again)."""
+    cells = {name: flat(value) for name, value in values.items() if name in declared}
     for name, value in cells.items():
-        if name in columns:
-            try:
-                cell(value, columns[name])
-            except ValueError as error:
-                raise ValueError(f"{part} column {name}: {error}") from None
+        try:
+            cell(value, columns[name])
+        except ValueError as error:
+            raise ValueError(f"{part} column {name}: {error}") from None
     return cells
 
 
@@ -263,10 +274,7 @@ def _simulate(batch: Batch, group: list[_Drawn], observers: list = ()) -> tuple[
 
 def _row(batch: Batch, item: _Drawn, result, score: dict, node: str, run_s: float) -> dict:
     """A finished trial's row of the table."""
-    row = base_row(batch, item.trial, node)
-    row.update(item.draw.columns)
-    row.update(result.metrics.to_dict())
-    row.update(score)
+    row = {**item.draw.columns, **result.metrics.to_dict(), **score, **base_row(batch, item.trial, node)}
     row.update(pose_columns("initial", item.draw.initial))
     row.update(pose_columns("goal", item.draw.goal))
     row.update(status="ok", error=None, run_s=run_s)
