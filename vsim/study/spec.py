@@ -3,8 +3,10 @@
 A study file (``scenarios/studies/*.yaml``) holds::
 
     name: my-study
-    seed: 0                      # trial i of every condition uses seed S + i
-    trials: 50                   # trials per condition
+    description: "what it asks"  # optional (default empty)
+    seed: 0                      # trial i of every condition uses seed S + i (default 0; 0 to 2^63 - trials)
+    trials: 50                   # trials per condition (default 1; a sweep runs at most 1,000,000)
+    batch_size: 64               # trials at most in one Simulation (default 64; --batch-size)
     bases: {ibvs: ../sweep_face_ibvs.yaml}        # label: scenario file (relative to the study file, or a bundled name)
     set: {duration_s: 10}                         # overrides of every condition
     grid:                                         # the conditions: every combination of the axes' levels
@@ -15,6 +17,8 @@ A study file (``scenarios/studies/*.yaml``) holds::
     sampler: {name: scenario}    # who draws each trial's start and goal (vsim.study.parts)
     referee: {name: metrics}     # who scores each trial
     report: {rows: [controller.gains.k, sensing], counts: [converged], tally: [termination]}
+            # also median: [time_to_converge_s] (the first has a figure), per_level: {COLUMN: FLAG};
+            # default: the referee's report, its rows the condition columns that vary
 
 or, instead of one ``bases`` / ``grid``, a list of ``parts`` (each its own bases, set, grid, trials,
 sampler, referee; the top-level ones are their defaults, the top-level grid axes come first). A base
