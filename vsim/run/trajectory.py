@@ -103,8 +103,11 @@ class Recorder:
             self._unjoined = 0
 
     def trajectories(self) -> list[Trajectory]:
-        """Each world's Trajectory, in world order."""
-        return _trajectories(self.steps, self.count, self.command_kind)
+        """Each world's Trajectory, in world order: the records joined into one in place first, so that their parts
+        are freed before the rows are put in world order (two copies of the run's data at the peak, not three)."""
+        if len(self.steps) > 1:
+            self.steps, self._unjoined = [_joined(self.steps)], 0
+        return _trajectories(self.steps[0], self.count, self.command_kind)
 
 
 class EpisodeLog:
@@ -162,12 +165,12 @@ class EpisodeLog:
             self.info[key] = grown
 
 
-def _trajectories(steps: list[StepRecord], count: int, command_kind: str) -> list[Trajectory]:
-    """The Trajectory of each of ``count`` worlds from StepRecords in step order, in which each world takes part
-    from the first step until its run ends (worlds stop; none starts late). Each field's recorded rows are put in
-    world order once (stable: each world's in step order), as many rows as were recorded; a trajectory is a slice
-    of that (a (steps x worlds) layout cost memory for every world at every step, ended or not)."""
-    rows = _joined(steps)
+def _trajectories(rows: StepRecord, count: int, command_kind: str) -> list[Trajectory]:
+    """The Trajectory of each of ``count`` worlds from the rows of its StepRecords in step order (one record), in
+    which each world takes part from the first step until its run ends (worlds stop; none starts late). Each
+    field's recorded rows are put in world order once (stable: each world's in step order), as many rows as were
+    recorded; a trajectory is a slice of that (a (steps x worlds) layout cost memory for every world at every
+    step, ended or not; so a trajectory kept alone keeps its batch's block: copy its arrays to keep them alone)."""
     order = np.argsort(rows.worlds, kind="stable")
     bounds = np.concatenate([[0], np.cumsum(np.bincount(rows.worlds, minlength=count))])
     columns = {name: getattr(rows, name)[order] for name in StepRecord._fields if name not in ("worlds", "info")}
