@@ -680,6 +680,10 @@ REFUSED_STUDIES = {
         "name: s\nbases: {a: {scenaro: BASE}}\n", "bases.a.scenaro: unknown field; accepted: levels, scenario"
     ),
     "a count of a word": ("name: s\nbases: {ibvs: BASE}\nreport: {counts: [termination]}\n", "report.counts: 'termination' is a string column; counts takes bool columns"),
+    "a level's misspelt columns": (  # old: read as overrides, "set: unknown field; accepted: camera, ..."
+        "name: s\nbases: {ibvs: BASE}\ngrid:\n  s: {a: {set: {sensing.noise_px: 1}, column: {c: 1}}}\n",
+        "grid.s.a.column: unknown key beside set and columns",
+    ),
 }
 
 

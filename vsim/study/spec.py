@@ -414,6 +414,10 @@ def _named_level(axis: str, label: str, value) -> Level:
         raise StudyError(f"{where}: expected a mapping of overrides (KEY: VALUE) or {{set: ..., columns: ...}}")
     if value and set(value) <= {"set", "columns"}:
         overrides, columns = value.get("set") or {}, value.get("columns") or {}
+    elif "set" in value or "columns" in value:  # {set: ..., column: ...}: a misspelt key, not a scenario field
+        other = next(key for key in value if key not in ("set", "columns"))
+        raise StudyError(f"{where}.{other}: unknown key beside set and columns; a level is {{set: ..., columns: ...}}, "
+                         "or a mapping of overrides (KEY: VALUE) without them")
     else:
         overrides, columns = value, {}
     for name, column in columns.items():
