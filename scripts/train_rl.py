@@ -1,7 +1,7 @@
 """Train a stable-baselines3 agent (PPO or SAC) on vsim's native vector env (features observation,
 twist actions) and compare it with the classical controllers on the same seeds.
 
-    pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu && pip install stable-baselines3
+    pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu && pip install -e ".[rl]"
     python scripts/train_rl.py [--env face] [--algo ppo] [--minutes 20] [--num-envs 4] [--out runs/rl_face_ppo]
     python scripts/train_rl.py --env face --algo ppo --model runs/rl_face_ppo/model.zip   # evaluate a saved model
     python scripts/train_rl.py ... --report out/rl_face.md                               # also write the table there

@@ -56,5 +56,8 @@ def write_assets(directory: Path = ASSET_DIR) -> list[Path]:
 
 
 if __name__ == "__main__":
+    import argparse
+
+    argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split())).parse_args()  # --help: nothing written
     for path in write_assets():
         print(path)

@@ -317,3 +317,15 @@ def test_a_keyframe_replaces_one_of_its_name(tmp_path):
     add_keyframe(spec, "initial", state)
     add_keyframe(spec, "initial", state)
     assert [key.name for key in spec.keys] == ["initial"]
+
+
+def test_write_assets_help_writes_nothing():
+    """Old: scripts/write_assets.py --help ignored the flag and rewrote assets/."""
+    import subprocess
+    import sys
+
+    before = {path: path.stat().st_mtime_ns for path in (ROOT / "assets").rglob("*") if path.is_file()}
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "write_assets.py"), "--help"], capture_output=True,
+                          text=True, timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0 and done.stdout.startswith("usage: write_assets.py")
+    assert {path: path.stat().st_mtime_ns for path in before} == before
