@@ -252,7 +252,7 @@ class PolyhedronFaceSpec(Strict):
     @model_validator(mode="after")
     def _prints_lie_on_the_face(self) -> "PolyhedronFaceSpec":
         """Every feature inside the face (2 half_x by 2 half_y), and every card that carries a tag on it."""
-        face = PolyhedronFace(self.feature_radius, self.num_points, self.half_x, self.half_y, self.depth)
+        face = self._face(self.feature_radius)
         half = np.array([self.half_x, self.half_y])
         features = np.abs(face.points[:, :2]).max(axis=0)
         if (features >= half).any():
@@ -261,12 +261,12 @@ class PolyhedronFaceSpec(Strict):
                 f"feature_radius: {self.feature_radius:g} m puts features beyond the face's edges (half_x {self.half_x:g} m, "
                 f"half_y {self.half_y:g} m); accepted: below {limit:g} m for this face, or a larger half_x, half_y"
             )
-        cards = self._card_reach(self.feature_radius)
+        cards = _card_reach(face)
         if (cards > half + 1e-12).any():
             fits, over = 0.0, self.feature_radius  # the largest radius whose cards lie on the face, by bisection
             for _ in range(40):
                 middle = 0.5 * (fits + over)
-                fits, over = (middle, over) if (self._card_reach(middle) <= half + 1e-12).all() else (fits, middle)
+                fits, over = (middle, over) if (_card_reach(self._face(middle)) <= half + 1e-12).all() else (fits, middle)
             limit = math.floor(fits * 1e4) / 1e4
             raise ValueError(
                 f"feature_radius: {self.feature_radius:g} m puts the tags' cards beyond the face's edges (they reach "
@@ -275,10 +275,14 @@ class PolyhedronFaceSpec(Strict):
             )
         return self
 
-    def _card_reach(self, feature_radius: float) -> np.ndarray:
-        """How far (x, y) the cards of a face with ``feature_radius`` reach from its centre."""
-        face = PolyhedronFace(feature_radius, self.num_points, self.half_x, self.half_y, self.depth)
-        return np.abs(np.concatenate([sheet.plate_vertices()[:4, :2] for sheet in face.sheets])).max(axis=0)
+    def _face(self, feature_radius: float) -> PolyhedronFace:
+        """This face with features on a circle of radius ``feature_radius``."""
+        return PolyhedronFace(feature_radius, self.num_points, self.half_x, self.half_y, self.depth)
+
+
+def _card_reach(face: PolyhedronFace) -> np.ndarray:
+    """How far (x, y) the cards of a face's printed tags reach from its centre."""
+    return np.abs(np.concatenate([sheet.plate_vertices()[:4, :2] for sheet in face.sheets])).max(axis=0)
 
 
 class TruncatedPyramidSpec(Strict):
