@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -184,13 +185,17 @@ class Condition:
     estimate: Estimate
     reading: str  # the controller's gains.measurement: how it reads a point cloud's y
 
+    @cached_property
+    def sensor(self) -> AnalyticSensorAdapter:
+        """The runner's analytic sensor of this camera, estimate and target (one for every draw)."""
+        return AnalyticSensorAdapter(self.camera, self.estimate.camera, self.target_object)
+
     def measured_reach(self, pose: Pose) -> float | None:
         poses = Pose.stack([pose])
         view = view_features(self.camera, self.target_object, poses)
         if not view.visible.all():
             return None
-        sensor = AnalyticSensorAdapter(self.camera, self.estimate.camera, self.target_object)
-        measurement = sensor.measure_at(poses, view, np.zeros(1), np.zeros(1, dtype=int))
+        measurement = self.sensor.measure_at(poses, view, np.zeros(1), np.zeros(1, dtype=int))
         image = read_sphere_image(measurement, self.estimate, self.reading)[0]
         if not self.safe.contains(*image)[0]:
             return None
