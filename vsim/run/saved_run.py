@@ -89,12 +89,12 @@ def load_run(path: str | Path) -> SavedRun:
         "command": (steps, 6), "valid": (steps,), "measured_time": (steps,), "measured_pixels": (steps, features, 2),
         "true_pixels": (steps, features, 2), **{name: (steps, features) for name in ("visible", "in_image", "unoccluded", "depth")},
     }
-    series = [*_ARRAYS, *(key for key in stored if key.startswith(_INFO))]
-    wrong = [name for name, shape in shapes.items() if stored[name].shape != shape]
-    wrong += [name for name in series if stored[name].shape[:1] != (steps,) and name not in wrong]
+    info = [key for key in stored if key.startswith(_INFO)]
+    wrong = [name for name, shape in shapes.items() if stored[name].shape != shape]  # every array of a Trajectory
+    wrong += [key for key in info if stored[key].shape[:1] != (steps,)]
     if wrong:
         raise _not_a_run(path, f"its arrays ({', '.join(wrong)}) are not shaped as a run of its scenario (a row a step, {features} features)")
-    not_numbers = [name for name in series if stored[name].dtype.kind not in "biuf"]
+    not_numbers = [name for name in (*shapes, *info) if stored[name].dtype.kind not in "biuf"]
     if not_numbers:
         raise _not_a_run(path, f"its arrays ({', '.join(not_numbers)}) do not hold numbers")
     if str(stored["command_kind"]) not in ("twist", "wrench"):
