@@ -342,12 +342,14 @@ def _overrides(args) -> list[str]:
     """The command's ``--set`` overrides, ``--seed S`` last as ``seed=S`` (CliError for both, or a seed that is none)."""
     if args.seed is None:
         return list(args.set)
-    from vsim.run.scenario import MAX_SEED
+    from vsim.run.scenario import MAX_SEED, checked_seeds
 
     if any(item.partition("=")[0].strip() == "seed" for item in args.set):
         raise CliError(f"--seed {args.seed}: the scenario's seed is also given by --set seed=...; give it once")
-    if not 0 <= args.seed <= MAX_SEED:
-        raise CliError(f"--seed {args.seed}: accepted: whole numbers from 0 to {MAX_SEED}")
+    try:
+        checked_seeds([args.seed])
+    except ScenarioError:
+        raise CliError(f"--seed {args.seed}: accepted: whole numbers from 0 to {MAX_SEED}") from None
     return [*args.set, f"seed={args.seed}"]
 
 
